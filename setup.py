@@ -1,4 +1,5 @@
 """ament_python setup for gauge_ros (also a plain pip/editable install)."""
+
 from pathlib import Path
 
 from setuptools import find_packages, setup

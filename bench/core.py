@@ -8,6 +8,7 @@ Prints microseconds per sample and the ratio (aim: <= 1.5x).  No timing asserts 
 
     .venv/bin/python bench/core.py [--robot g1] [--samples 5000] [--rounds 7]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -27,6 +28,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     import pinocchio as pin
+
     from gauge_ros.gauge.attitude import AttitudeIntegrator
     from gauge_ros.model import FreeFloatingModel
 
@@ -73,30 +75,48 @@ def main(argv=None) -> int:
         fn()
         return (time.perf_counter() - t0) / N * 1e6
 
-    res = {'bare computeCentroidalMap': [], 'gauge_terms + push': [], 'gauge_terms only': [],
-           'push only': []}
-    fns = {'bare computeCentroidalMap': bare, 'gauge_terms + push': ours,
-           'gauge_terms only': terms_only, 'push only': push_only}
-    for fn in fns.values():   # warm-up
+    res = {
+        'bare computeCentroidalMap': [],
+        'gauge_terms + push': [],
+        'gauge_terms only': [],
+        'push only': [],
+    }
+    fns = {
+        'bare computeCentroidalMap': bare,
+        'gauge_terms + push': ours,
+        'gauge_terms only': terms_only,
+        'push only': push_only,
+    }
+    for fn in fns.values():  # warm-up
         fn()
-    for _ in range(args.rounds):   # interleaved, so machine load hits all alike
+    for _ in range(args.rounds):  # interleaved, so machine load hits all alike
         for name, fn in fns.items():
             res[name].append(timed(fn))
     R = ours().R
-    print(f'robot {args.robot}: {n} joints, nv = {pm.nv}, {N} samples x {args.rounds} rounds '
-          f'(reference frame {model.reference_frame}); python {sys.version.split()[0]}, pin {pin.__version__}')
+    print(
+        f'robot {args.robot}: {n} joints, nv = {pm.nv}, {N} samples x {args.rounds} rounds '
+        f'(reference frame {model.reference_frame}); python {sys.version.split()[0]}, pin {pin.__version__}'
+    )
     for name, v in res.items():
         print(f'  {name:28s} min {min(v):7.2f} us   median {statistics.median(v):7.2f} us / sample')
     b, o = min(res['bare computeCentroidalMap']), min(res['gauge_terms + push'])
-    bm, om = statistics.median(res['bare computeCentroidalMap']), statistics.median(res['gauge_terms + push'])
-    print(f'ratio (Omega + attitude update) / bare computeCentroidalMap: {o / b:.2f}x (min), '
-          f'{om / bm:.2f}x (median); target <= 1.5x')
-    print(f'  final attitude angle after {N / 1000:.1f} s: {np.degrees(np.linalg.norm(_log(R))):.3f} deg')
+    bm, om = (
+        statistics.median(res['bare computeCentroidalMap']),
+        statistics.median(res['gauge_terms + push']),
+    )
+    print(
+        f'ratio (Omega + attitude update) / bare computeCentroidalMap: {o / b:.2f}x (min), '
+        f'{om / bm:.2f}x (median); target <= 1.5x'
+    )
+    print(
+        f'  final attitude angle after {N / 1000:.1f} s: {np.degrees(np.linalg.norm(_log(R))):.3f} deg'
+    )
     return 0
 
 
 def _log(R):
     from gauge_ros.gauge import so3
+
     return so3.log(R)
 
 

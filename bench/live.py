@@ -18,6 +18,7 @@ an isolated ROS environment (LOCALHOST discovery, own domain id, temporary log d
   .venv/bin/python bench/live.py                 # 60 s
   .venv/bin/python bench/live.py --duration 10   # shorter
 """
+
 from __future__ import annotations
 
 import argparse
@@ -51,23 +52,43 @@ def percentile(sorted_vals, p):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument('--duration', type=float, default=60.0, help='seconds of publishing (default 60)')
-    ap.add_argument('--rate', type=float, default=1000.0, help='joint_states rate in Hz (default 1000)')
+    ap.add_argument(
+        '--duration', type=float, default=60.0, help='seconds of publishing (default 60)'
+    )
+    ap.add_argument(
+        '--rate', type=float, default=1000.0, help='joint_states rate in Hz (default 1000)'
+    )
     ap.add_argument('--robot', default='g1', help='robot (default g1, 29 joints)')
     ap.add_argument('--warmup', type=float, default=2.0, help='seconds published before measuring')
-    ap.add_argument('--executor', choices=('single', 'multi', 'events'), default='events',
-                    help='executor of the composed launcher (default events, as gauge-ros launch)')
+    ap.add_argument(
+        '--executor',
+        choices=('single', 'multi', 'events'),
+        default='events',
+        help='executor of the composed launcher (default events, as gauge-ros launch)',
+    )
     ap.add_argument('--no-planner', action='store_true', help='launch without the planner node')
-    ap.add_argument('--no-parameter-services', action='store_true',
-                    help='launch the nodes without parameter services')
-    ap.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
-                    help='passed to the launcher, e.g. gauge.aux_rate=100 (repeatable)')
+    ap.add_argument(
+        '--no-parameter-services',
+        action='store_true',
+        help='launch the nodes without parameter services',
+    )
+    ap.add_argument(
+        '--set',
+        action='append',
+        default=[],
+        metavar='NODE.PARAM=VALUE',
+        help='passed to the launcher, e.g. gauge.aux_rate=100 (repeatable)',
+    )
     args = ap.parse_args(argv)
 
     from gauge_ros.rosenv import isolated_env
+
     with isolated_env(prefix='gauge_ros_bench_') as env:
-        print(f'bench/live.py: ROS_AUTOMATIC_DISCOVERY_RANGE={env["ROS_AUTOMATIC_DISCOVERY_RANGE"]} '
-              f'ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}', flush=True)
+        print(
+            f'bench/live.py: ROS_AUTOMATIC_DISCOVERY_RANGE={env["ROS_AUTOMATIC_DISCOVERY_RANGE"]} '
+            f'ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}',
+            flush=True,
+        )
         return run(args)
 
 
@@ -84,8 +105,18 @@ def run(args) -> int:
     model = FreeFloatingModel.from_robot(args.robot)
     names = list(model.joint_names)
     n = len(names)
-    cmd = [sys.executable, '-m', 'gauge_ros.cli', 'launch', 'estimator', '--urdf', args.robot,
-           '--composed', '--executor', args.executor]
+    cmd = [
+        sys.executable,
+        '-m',
+        'gauge_ros.cli',
+        'launch',
+        'estimator',
+        '--urdf',
+        args.robot,
+        '--composed',
+        '--executor',
+        args.executor,
+    ]
     if args.no_planner:
         cmd.append('--no-planner')
     for item in args.set:
@@ -93,9 +124,12 @@ def run(args) -> int:
     if args.no_parameter_services:
         cmd.append('--no-parameter-services')
     log = []
-    launcher = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                start_new_session=True)
-    reader = threading.Thread(target=lambda: [log.append(ln.rstrip()) for ln in launcher.stdout], daemon=True)
+    launcher = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True
+    )
+    reader = threading.Thread(
+        target=lambda: [log.append(ln.rstrip()) for ln in launcher.stdout], daemon=True
+    )
     reader.start()
 
     rclpy.init()
@@ -109,10 +143,11 @@ def run(args) -> int:
     node.create_subscription(QuaternionStamped, 'gauge/attitude', on_att, sensor_qos())
     ex = SingleThreadedExecutor()
     ex.add_node(node)
+
     def _spin():
         try:
             ex.spin()
-        except Exception:  # noqa: BLE001 - shutdown while spinning
+        except Exception:
             pass
 
     spin = threading.Thread(target=_spin, daemon=True)
@@ -181,22 +216,30 @@ def run(args) -> int:
         span = wall1 - wall0
         cpu_launch = 100.0 * (cpu1[0] - cpu0[0]) / span
         cpu_bench = 100.0 * (cpu1[1] - cpu0[1]) / span
-        print(f'robot {args.robot}: {n} joints, {args.rate:g} Hz for {args.duration:g} s '
-              f'(after {args.warmup:g} s warm-up), composed launcher, {args.executor} executor'
-              + (', planner off' if args.no_planner else '')
-              + (', no parameter services' if args.no_parameter_services else '')
-              + ''.join(f', {x}' for x in args.set))
-        print(f'  joint_states sent:     {len(sent)}  (publisher late ticks > 1 period: {late}; '
-              f'achieved {len(sent) / span:.1f} Hz)')
+        print(
+            f'robot {args.robot}: {n} joints, {args.rate:g} Hz for {args.duration:g} s '
+            f'(after {args.warmup:g} s warm-up), composed launcher, {args.executor} executor'
+            + (', planner off' if args.no_planner else '')
+            + (', no parameter services' if args.no_parameter_services else '')
+            + ''.join(f', {x}' for x in args.set)
+        )
+        print(
+            f'  joint_states sent:     {len(sent)}  (publisher late ticks > 1 period: {late}; '
+            f'achieved {len(sent) / span:.1f} Hz)'
+        )
         print(f'  gauge/attitude back:   {len(lat)}')
         print(f'  dropped:               {dropped}  ({100.0 * dropped / max(1, len(sent)):.3f} %)')
         if lat:
-            print(f'  latency stamp->receipt: p50 {percentile(lat, 50):.3f} ms, p99 {percentile(lat, 99):.3f} ms, '
-                  f'max {lat[-1]:.3f} ms')
+            print(
+                f'  latency stamp->receipt: p50 {percentile(lat, 50):.3f} ms, p99 {percentile(lat, 99):.3f} ms, '
+                f'max {lat[-1]:.3f} ms'
+            )
             over = sum(1 for x in lat if x > 2.0)
             print(f'  samples over 2 ms:      {over} ({100.0 * over / len(lat):.2f} %)')
-        print(f'  CPU: launcher {cpu_launch:.1f} % of one core, publisher/receiver {cpu_bench:.1f} %, '
-              f'{os.cpu_count()} cores; load average {os.getloadavg()[0]:.2f}')
+        print(
+            f'  CPU: launcher {cpu_launch:.1f} % of one core, publisher/receiver {cpu_bench:.1f} %, '
+            f'{os.cpu_count()} cores; load average {os.getloadavg()[0]:.2f}'
+        )
         target_ok = dropped == 0 and lat and percentile(lat, 99) < 2.0
         print(f'  target (0 dropped, p99 < 2 ms): {"met" if target_ok else "NOT met"}')
     finally:

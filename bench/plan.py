@@ -15,6 +15,7 @@ Both plans are scored with the same reference: the gauge core's RKMK4
     .venv/bin/python bench/plan.py            # all cases
     .venv/bin/python bench/plan.py --case solo12
 """
+
 from __future__ import annotations
 
 import argparse
@@ -28,15 +29,18 @@ from scipy.optimize import least_squares
 
 from gauge_ros.gauge.attitude import integrate_shape_path
 from gauge_ros.model import FreeFloatingModel, resolve_robot
-from gauge_ros.planning import plan_attitude, rpy_matrix
-from gauge_ros.planning import _lie
+from gauge_ros.planning import _lie, plan_attitude, rpy_matrix
 from gauge_ros.planning.path import LoopBasis, ShapePath
 
 CASES = {
     'solo12': dict(robot='solo12', rpy=(0, 0, 30), T=6.0, start=None),
     'g1': dict(robot='g1', rpy=(0, 45, 0), T=4.0, start=None),
-    'satellite_arm': dict(robot='satellite_arm', rpy=(10, -10, 15), T=16.0,
-                          start={'arm_joint2': 0.8, 'arm_joint4': 1.2, 'arm_joint6': 0.6}),
+    'satellite_arm': dict(
+        robot='satellite_arm',
+        rpy=(10, -10, 15),
+        T=16.0,
+        start={'arm_joint2': 0.8, 'arm_joint4': 1.2, 'arm_joint6': 0.6},
+    ),
 }
 
 
@@ -59,7 +63,7 @@ def baseline(model, R_target, T, q0, K=2, N=200):
     lo, hi = np.asarray(model.lower), np.asarray(model.upper)
     room = np.minimum(q0 - lo, hi - q0)
     room = np.where(np.isfinite(room), room, math.pi) * 0.95
-    ub = np.tile(room / (2 * K), (basis.size, 1))       # |q - q0| <= room
+    ub = np.tile(room / (2 * K), (basis.size, 1))  # |q - q0| <= room
     s = (np.arange(N) + 0.5) / N
     h = 1.0 / N
 
@@ -71,7 +75,7 @@ def baseline(model, R_target, T, q0, K=2, N=200):
         Q = p.full(s)
         dq = p.allowed(s, 1) * h
         H = np.eye(3)
-        for qi, dqi in zip(Q, dq):                      # midpoint rule
+        for qi, dqi in zip(Q, dq):  # midpoint rule
             H = H @ _lie.exp(-(model.connection(qi) @ dqi))
         return _lie.log(R_target.T @ H)
 
@@ -79,8 +83,17 @@ def baseline(model, R_target, T, q0, K=2, N=200):
     x0 = np.zeros((basis.size, n))
     x0[0] = 0.3 * ub[0] * np.cos(j)
     x0[1] = 0.3 * ub[1] * np.sin(j + 1.0)
-    sol = least_squares(residual, x0.ravel(), jac='2-point', method='trf', bounds=(-ub.ravel(), ub.ravel()),
-                        xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200)
+    sol = least_squares(
+        residual,
+        x0.ravel(),
+        jac='2-point',
+        method='trf',
+        bounds=(-ub.ravel(), ub.ravel()),
+        xtol=1e-12,
+        ftol=1e-12,
+        gtol=1e-12,
+        max_nfev=200,
+    )
     return path_of(sol.x), sol
 
 
@@ -92,7 +105,7 @@ def run_case(name, repeat):
     for k, v in (c['start'] or {}).items():
         q0[model.joint_names.index(k)] = v
     T = c['T']
-    plan_attitude(model, R, T, start=q0)                # warm-up (imports, caches)
+    plan_attitude(model, R, T, start=q0)  # warm-up (imports, caches)
     times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
@@ -110,12 +123,25 @@ def run_case(name, repeat):
     label = f'{c["robot"]} rpy={c["rpy"]} deg, {T:g} s ({len(model.joint_names)} joints)'
     print(f'\n{label}')
     print(f'  {"":10s} {"time [s]":>10s} {"error [deg]":>12s} {"peak |qdot|/limit":>18s}')
-    print(f'  {"ours":10s} {ours_t:10.3f} {ours_err:12.2e} {ours_v:18.3f}   ({plan.iterations} iterations, median of {repeat})')
-    print(f'  {"baseline":10s} {base_t:10.3f} {base_err:12.2e} {base_v:18.3f}   ({sol.nfev} residual evals, '
-          f'status {sol.status})')
-    print(f'  speed-up {base_t / ours_t:.1f}x; error ratio baseline/ours {base_err / max(ours_err, 1e-12):.3g}')
-    return dict(case=name, ours_t=ours_t, ours_err=ours_err, ours_v=ours_v, base_t=base_t,
-                base_err=base_err, base_v=base_v)
+    print(
+        f'  {"ours":10s} {ours_t:10.3f} {ours_err:12.2e} {ours_v:18.3f}   ({plan.iterations} iterations, median of {repeat})'
+    )
+    print(
+        f'  {"baseline":10s} {base_t:10.3f} {base_err:12.2e} {base_v:18.3f}   ({sol.nfev} residual evals, '
+        f'status {sol.status})'
+    )
+    print(
+        f'  speed-up {base_t / ours_t:.1f}x; error ratio baseline/ours {base_err / max(ours_err, 1e-12):.3g}'
+    )
+    return dict(
+        case=name,
+        ours_t=ours_t,
+        ours_err=ours_err,
+        ours_v=ours_v,
+        base_t=base_t,
+        base_err=base_err,
+        base_v=base_v,
+    )
 
 
 def main(argv=None):
@@ -126,8 +152,10 @@ def main(argv=None):
     rows = [run_case(c, args.repeat) for c in (args.case or list(CASES))]
     print('\nsummary: case, ours s, baseline s, speed-up, ours err deg, baseline err deg')
     for r in rows:
-        print(f'  {r["case"]:14s} {r["ours_t"]:.3f} {r["base_t"]:.3f} {r["base_t"] / r["ours_t"]:.1f}x '
-              f'{r["ours_err"]:.2e} {r["base_err"]:.2e}')
+        print(
+            f'  {r["case"]:14s} {r["ours_t"]:.3f} {r["base_t"]:.3f} {r["base_t"] / r["ours_t"]:.1f}x '
+            f'{r["ours_err"]:.2e} {r["base_err"]:.2e}'
+        )
     return 0
 
 

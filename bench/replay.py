@@ -15,6 +15,7 @@ Prints wall-clock seconds, microseconds per sample and the ratios (aim: <= 1.0x)
 
     .venv/bin/python bench/replay.py [--seconds 60] [--rate 1000] [--rounds 3] [--keep DIR]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -87,9 +88,14 @@ def build_bag(path: Path, seconds: float, rate: float) -> tuple[int, str]:
     t0 = 1_700_000_000_000_000_000
     dt = int(round(1e9 / rate))
     with BagWriter(path) as bw:
-        bw.add_topic('/robot_description', 'std_msgs/msg/String',
-                     qos_profiles=[qosmod.default_profile(durability='transient_local')])
-        bw.add_topic('/joint_states', 'sensor_msgs/msg/JointState', qos_profiles=[qosmod.default_profile()])
+        bw.add_topic(
+            '/robot_description',
+            'std_msgs/msg/String',
+            qos_profiles=[qosmod.default_profile(durability='transient_local')],
+        )
+        bw.add_topic(
+            '/joint_states', 'sensor_msgs/msg/JointState', qos_profiles=[qosmod.default_profile()]
+        )
         bw.write_message('/robot_description', String(data=xml), t0 - 1)
         m = JointState(name=list(model.joint_names))
         for k in range(N):
@@ -104,6 +110,7 @@ def build_bag(path: Path, seconds: float, rate: float) -> tuple[int, str]:
 def timed(cmd, env) -> tuple[float, float]:
     """(wall seconds, CPU seconds user+sys) of one child process."""
     import resource
+
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     r = subprocess.run(cmd, env=env, capture_output=True, text=True)
@@ -123,33 +130,65 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     from gauge_ros.rosenv import ensure_local_discovery
+
     ensure_local_discovery()
     env = dict(os.environ)
     env.setdefault('ROS_LOG_DIR', tempfile.mkdtemp(prefix='gauge_ros_bench_log_'))
-    work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix='gauge_ros_bench_replay_'))
+    work = (
+        Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix='gauge_ros_bench_replay_'))
+    )
     work.mkdir(parents=True, exist_ok=True)
     bag = work / 'g1_log'
     t = time.perf_counter()
     if bag.exists():
         from gauge_ros.io import BagReader
+
         with BagReader(bag) as r:
             N = r.topics['/joint_states'].message_count
         from gauge_ros.model import resolve_robot
+
         urdf = str(resolve_robot('g1'))
     else:
         N, urdf = build_bag(bag, args.seconds, args.rate)
     size = sum(p.stat().st_size for p in bag.glob('*.mcap'))
-    print(f'bag: {bag} ({N} joint states, {size / 1e6:.1f} MB), built in {time.perf_counter() - t:.1f} s')
+    print(
+        f'bag: {bag} ({N} joint states, {size / 1e6:.1f} MB), built in {time.perf_counter() - t:.1f} s'
+    )
 
     py = sys.executable
     csv_out = work / 'out.csv'
     runs = {
-        'gauge-ros replay --csv': [py, '-m', 'gauge_ros.cli', 'replay', str(bag), '--csv', str(csv_out),
-                                   '--no-progress'],
-        'minimal: mcap reader + rclpy deserialize + computeCentroidalMap': [py, '-c', BASELINE, str(bag), 'mcap', urdf],
-        'minimal: our reader + rclpy deserialize + computeCentroidalMap': [py, '-c', BASELINE, str(bag), 'ours', urdf],
-        'python startup + imports only': [py, '-c', 'import numpy, pinocchio, rclpy, gauge_ros.replay, '
-                                          'sensor_msgs.msg'],
+        'gauge-ros replay --csv': [
+            py,
+            '-m',
+            'gauge_ros.cli',
+            'replay',
+            str(bag),
+            '--csv',
+            str(csv_out),
+            '--no-progress',
+        ],
+        'minimal: mcap reader + rclpy deserialize + computeCentroidalMap': [
+            py,
+            '-c',
+            BASELINE,
+            str(bag),
+            'mcap',
+            urdf,
+        ],
+        'minimal: our reader + rclpy deserialize + computeCentroidalMap': [
+            py,
+            '-c',
+            BASELINE,
+            str(bag),
+            'ours',
+            urdf,
+        ],
+        'python startup + imports only': [
+            py,
+            '-c',
+            'import numpy, pinocchio, rclpy, gauge_ros.replay, sensor_msgs.msg',
+        ],
     }
     best = {k: float('inf') for k in runs}
     cpu = {k: float('inf') for k in runs}
@@ -160,14 +199,19 @@ def main(argv=None) -> int:
             cpu[name] = min(cpu[name], c)
     rows = list(csv_out.read_text().splitlines())
     print(f'CSV: {len(rows) - 1} rows, header {rows[0]}')
-    print(f'{"(best of " + str(args.rounds) + ")":66s} {"wall":>9s}  {"us/sample":>9s}  {"CPU":>8s}')
+    print(
+        f'{"(best of " + str(args.rounds) + ")":66s} {"wall":>9s}  {"us/sample":>9s}  {"CPU":>8s}'
+    )
     for name, sec in best.items():
         print(f'{name:66s} {sec:7.3f} s  {sec / N * 1e6:9.2f}  {cpu[name]:6.3f} s')
     for name in list(runs)[1:3]:
-        print(f'ratio replay / [{name}]: wall {best[list(runs)[0]] / best[name]:.2f}x, '
-              f'CPU {cpu[list(runs)[0]] / cpu[name]:.2f}x')
+        print(
+            f'ratio replay / [{name}]: wall {best[list(runs)[0]] / best[name]:.2f}x, '
+            f'CPU {cpu[list(runs)[0]] / cpu[name]:.2f}x'
+        )
     if not args.keep:
         import shutil
+
         shutil.rmtree(work, ignore_errors=True)
     return 0
 

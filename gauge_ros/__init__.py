@@ -9,4 +9,5 @@ Layers, data flowing one way:
 * :mod:`gauge_ros.sim`      - MuJoCo free-floating simulator.
 * :mod:`gauge_ros.nodes`    - thin rclpy nodes over the above.
 """
+
 __version__ = '0.1.0'

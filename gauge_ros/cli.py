@@ -6,6 +6,7 @@ Each subcommand lives in its own module under :mod:`gauge_ros.commands` and expo
 one file.  Errors the user can fix are raised as :class:`gauge_ros.errors.GaugeRosError`
 and printed as one line, never a traceback.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -19,6 +20,7 @@ from gauge_ros.errors import GaugeRosError
 
 def _commands():
     import gauge_ros.commands as pkg
+
     mods = []
     for info in sorted(pkgutil.iter_modules(pkg.__path__), key=lambda i: i.name):
         if info.name.startswith('_'):
@@ -30,7 +32,8 @@ def _commands():
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog='gauge-ros',
-        description='Gauge theory of shape dynamics for free-floating robots (ROS 2).')
+        description='Gauge theory of shape dynamics for free-floating robots (ROS 2).',
+    )
     parser.add_argument('--version', action='version', version=f'gauge-ros {__version__}')
     sub = parser.add_subparsers(dest='command', metavar='COMMAND')
     for mod in _commands():

@@ -18,6 +18,7 @@ sample and mid-step (one ``pinocchio.ccrba`` each, checked against
 :meth:`FreeFloatingModel.gauge_terms`) and one integration.  The first IMU sample, if any,
 sets the angular momentum ``L = R I^S (omega_imu + Omega)``.
 """
+
 from __future__ import annotations
 
 import math
@@ -40,22 +41,23 @@ CSV_HEADER = ['t', 'qw', 'qx', 'qy', 'qz', 'omega_x', 'omega_y', 'omega_z', 'wx'
 @dataclass
 class ReplayResult:
     """Everything ``gauge-ros replay`` writes (arrays: first axis = joint-state sample)."""
-    stamp_ns: np.ndarray          # (N,) header stamps, int ns
-    log_ns: np.ndarray            # (N,) log (receive) times of the same messages
-    quaternion: np.ndarray        # (N, 4) wxyz: reference frame relative to the first sample
-    R: np.ndarray                 # (N, 3, 3)
-    Omega: np.ndarray             # (N, 3) gauge potential, reference frame
-    omega: np.ndarray             # (N, 3) predicted body angular velocity, reference frame
-    locked_inertia: np.ndarray    # (N, 3, 3)
+
+    stamp_ns: np.ndarray  # (N,) header stamps, int ns
+    log_ns: np.ndarray  # (N,) log (receive) times of the same messages
+    quaternion: np.ndarray  # (N, 4) wxyz: reference frame relative to the first sample
+    R: np.ndarray  # (N, 3, 3)
+    Omega: np.ndarray  # (N, 3) gauge potential, reference frame
+    omega: np.ndarray  # (N, 3) predicted body angular velocity, reference frame
+    locked_inertia: np.ndarray  # (N, 3, 3)
     angular_momentum: np.ndarray  # (3,) inertial (= first-sample reference frame)
     joint_names: list
     reference_frame: str
     joint_states_topic: str
-    velocity_source: str          # 'measured' or 'differentiated positions'
-    skipped: dict = field(default_factory=dict)     # kind -> count
-    warnings: list = field(default_factory=list)    # one line each
+    velocity_source: str  # 'measured' or 'differentiated positions'
+    skipped: dict = field(default_factory=dict)  # kind -> count
+    warnings: list = field(default_factory=list)  # one line each
     imu_topic: str = ''
-    gt_quaternion: np.ndarray | None = None          # (N, 4) ground truth, same relative frame
+    gt_quaternion: np.ndarray | None = None  # (N, 4) ground truth, same relative frame
     gt_topic: str = ''
 
     @property
@@ -79,7 +81,7 @@ def quaternion_angle_deg(qa, qb) -> np.ndarray:
     """Rotation angle (deg) of qb^-1 qa for rows of wxyz quaternions, accurate near zero
     (2 atan2(|vec|, |w|) of the relative quaternion, not arccos of a dot product)."""
     wa, va = qa[:, 0], qa[:, 1:]
-    wb, vb = qb[:, 0], -qb[:, 1:]          # conjugate of qb
+    wb, vb = qb[:, 0], -qb[:, 1:]  # conjugate of qb
     w = wb * wa - np.sum(vb * va, axis=1)
     v = wb[:, None] * va + wa[:, None] * vb + np.cross(vb, va)
     return np.degrees(2.0 * np.arctan2(np.linalg.norm(v, axis=1), np.abs(w)))
@@ -122,7 +124,9 @@ def _pick_topic(reader, explicit, msgtype, prefer, what, required=True):
                 if t.type != msgtype:
                     raise BadInputError(f'topic {c} is {t.type}, not {msgtype}')
                 return c
-        raise BadInputError(f'no topic {explicit} in the bag (topics: {", ".join(sorted(reader.topics))})')
+        raise BadInputError(
+            f'no topic {explicit} in the bag (topics: {", ".join(sorted(reader.topics))})'
+        )
     found = [n for n, t in reader.topics.items() if t.type == msgtype and t.message_count > 0]
     if not found:
         if required:
@@ -136,8 +140,10 @@ def _pick_topic(reader, explicit, msgtype, prefer, what, required=True):
 def load_model(reader, urdf=None, reference_frame=None):
     """The robot model: ``urdf`` (file or robot name) or the bag's robot_description."""
     from gauge_ros.model import FreeFloatingModel
+
     if urdf:
         from gauge_ros.model.robots import resolve_robot
+
         path = resolve_robot(urdf)
         return FreeFloatingModel.from_urdf_file(path, reference_frame), f'{path}'
     topic = ''
@@ -148,15 +154,18 @@ def load_model(reader, urdf=None, reference_frame=None):
     if not topic:
         raise BadInputError('the bag has no robot_description; pass the model with --urdf FILE')
     from gauge_ros.io.serde import deserialize
+
     xml = None
     for rec in reader.messages(topic):
         xml = deserialize(rec.data, rec.msgtype).data  # the last description wins (as live)
     try:
         model = FreeFloatingModel.from_urdf_string(xml)
     except ModelError as exc:
-        raise ModelError(f'robot_description in the bag is not usable ({exc}); pass --urdf FILE') from None
+        raise ModelError(
+            f'robot_description in the bag is not usable ({exc}); pass --urdf FILE'
+        ) from None
     if reference_frame:
-        model = model.with_reference_frame(reference_frame)   # ModelError names the links
+        model = model.with_reference_frame(reference_frame)  # ModelError names the links
     return model, f'{topic} in the bag'
 
 
@@ -193,6 +202,7 @@ def _count(skipped, kind, n=1):
 def joint_samples(reader, topic, model) -> JointSamples:
     """Decode, map, clean and sort the joint states of ``topic`` for ``model``."""
     from gauge_ros.model.joints import match_joint_names
+
     log_ns, datas = reader.read_topic(topic)
     batch = decode_joint_states(datas)
     skipped: dict = {}
@@ -238,16 +248,27 @@ def joint_samples(reader, topic, model) -> JointSamples:
         _count(skipped, 'nan', int(bad.sum()))
         good = ~bad
         if good.any():
-            parts.append((g.stamp_ns[good], log_ns[g.index][good], q[good],
-                          None if qd is None else qd[good], np.full(int(good.sum()), len(parts))))
+            parts.append(
+                (
+                    g.stamp_ns[good],
+                    log_ns[g.index][good],
+                    q[good],
+                    None if qd is None else qd[good],
+                    np.full(int(good.sum()), len(parts)),
+                )
+            )
     if unknown_seen:
         u = sorted(unknown_seen)
-        warnings.append(f'joint names not in the model: {", ".join(u[:6])}'
-                        + (f' (+{len(u) - 6} more)' if len(u) > 6 else ''))
+        warnings.append(
+            f'joint names not in the model: {", ".join(u[:6])}'
+            + (f' (+{len(u) - 6} more)' if len(u) > 6 else '')
+        )
     if not parts:
         detail = ', '.join(f'{v} {k}' for k, v in sorted(skipped.items())) or 'no messages'
-        raise BadInputError(f'no usable joint-state sample on {topic} ({detail})'
-                            + (f'; unknown joints: {", ".join(sorted(unknown_seen)[:6])}' if unknown_seen else ''))
+        raise BadInputError(
+            f'no usable joint-state sample on {topic} ({detail})'
+            + (f'; unknown joints: {", ".join(sorted(unknown_seen)[:6])}' if unknown_seen else '')
+        )
     stamp = np.concatenate([p[0] for p in parts])
     logt = np.concatenate([p[1] for p in parts])
     q = np.concatenate([p[2] for p in parts])
@@ -263,8 +284,10 @@ def joint_samples(reader, topic, model) -> JointSamples:
     never = ~np.isfinite(q).any(axis=0)
     if never.any():
         m = [names_model[i] for i in np.flatnonzero(never)]
-        warnings.append(f'model joints never in {topic} (held at neutral): {", ".join(m[:6])}'
-                        + (f' (+{len(m) - 6} more)' if len(m) > 6 else ''))
+        warnings.append(
+            f'model joints never in {topic} (held at neutral): {", ".join(m[:6])}'
+            + (f' (+{len(m) - 6} more)' if len(m) > 6 else '')
+        )
     q = _forward_fill(q, neutral)
     if qd is not None:
         qd = _forward_fill(qd, np.zeros(n))
@@ -272,7 +295,9 @@ def joint_samples(reader, topic, model) -> JointSamples:
     zero = stamp == 0
     if zero.any():
         stamp = np.where(zero, logt, stamp)
-        warnings.append(f'{int(zero.sum())} joint states without a header stamp: using their log time')
+        warnings.append(
+            f'{int(zero.sum())} joint states without a header stamp: using their log time'
+        )
     # stamp order: arrival order first, then sort by stamp; count what was out of order
     backwards = int((np.diff(stamp) < 0).sum()) if stamp.size > 1 else 0
     order = np.argsort(stamp, kind='stable')
@@ -289,13 +314,17 @@ def joint_samples(reader, topic, model) -> JointSamples:
         merged[:-1] = dup[:-1] & (grp[:-1] != grp[1:])
     _count(skipped, 'duplicate_stamp', int((dup & ~merged).sum()))
     if merged.any():
-        warnings.append(f'{int(merged.sum())} partial joint states merged with the next one of '
-                        f'the same stamp (joints split over messages)')
+        warnings.append(
+            f'{int(merged.sum())} partial joint states merged with the next one of '
+            f'the same stamp (joints split over messages)'
+        )
     keep = ~dup
     stamp, logt, q = stamp[keep], logt[keep], q[keep]
     qd = qd[keep] if qd is not None else None
     if stamp.size < 2:
-        raise BadInputError(f'only {stamp.size} usable joint-state sample on {topic}: need at least 2')
+        raise BadInputError(
+            f'only {stamp.size} usable joint-state sample on {topic}: need at least 2'
+        )
     return JointSamples(stamp, logt, q, qd, skipped, warnings)
 
 
@@ -315,6 +344,7 @@ def shape_midpoints(t, q, qdot=None):
         qdm = 1.5 * (q1 - q0) / h - 0.25 * (v0 + v1)
         return qdot, qm, qdm
     from scipy.interpolate import make_interp_spline
+
     k = 5 if t.size >= 6 else (3 if t.size >= 4 else 1)
     spl = make_interp_spline(t, q, k=k)
     der = spl.derivative()
@@ -331,6 +361,7 @@ def _pinocchio_series(model, q, qdot, progress=None, offset=0):
     :meth:`FreeFloatingModel.gauge_terms` does, without its per-call Python.  Checked against
     ``gauge_terms`` at the first, middle and last sample; None when it does not apply."""
     import pinocchio as pin
+
     pm = model.pin_model
     N, n = q.shape
     if N == 0 or model.reference_frame != model.root_link or pm.nv != 6 + n or pm.nq != 7 + n:
@@ -353,7 +384,7 @@ def _pinocchio_series(model, q, qdot, progress=None, offset=0):
         if progress is not None and k % step == 0:
             progress.update(offset + k)
     tr = np.trace(Is, axis1=1, axis2=2)
-    ok = np.linalg.det(Is) > 1e-12 * tr ** 3
+    ok = np.linalg.det(Is) > 1e-12 * tr**3
     Om = np.zeros((N, 3))
     Om[ok] = np.linalg.solve(Is[ok], Ls[ok][..., None])[..., 0]
     for k in sorted({0, N // 2, N - 1}):
@@ -361,8 +392,9 @@ def _pinocchio_series(model, q, qdot, progress=None, offset=0):
             continue
         g = model.gauge_terms(q[k], qdot[k])
         scale = max(1.0, float(np.abs(g.Omega).max()))
-        if (np.abs(g.Omega - Om[k]).max() > 1e-9 * scale or
-                np.abs(g.locked_inertia - Is[k]).max() > 1e-9 * float(np.abs(Is[k]).max())):
+        if np.abs(g.Omega - Om[k]).max() > 1e-9 * scale or np.abs(
+            g.locked_inertia - Is[k]
+        ).max() > 1e-9 * float(np.abs(Is[k]).max()):
             return None
     return Om, Is, ok
 
@@ -426,6 +458,7 @@ def _integrate(t, Om, Omm, I, Im, L=None):
     qdot = 1, A = Omega as a 3x1 column, so A qdot = Omega exactly).
     """
     from gauge_ros.gauge.attitude import _accumulate, integrate_shape_path, rkmk4_increments
+
     if L is None:
         u = rkmk4_increments(np.diff(t), -Om[:-1], -Omm, -Om[1:])
         # the core's product of step exponentials (re-projected onto SO(3) every 64 steps),
@@ -433,13 +466,20 @@ def _integrate(t, Om, Omm, I, Im, L=None):
         return _accumulate(np.eye(3), u)
     tm = 0.5 * (t[1:] + t[:-1])
     look = _TimeLookup(t, tm, Om, Omm, I, Im)
-    return integrate_shape_path(look.connection, t, t[:, None], np.ones((t.size, 1)),
-                                inertia=look.inertia, angular_momentum=L)
+    return integrate_shape_path(
+        look.connection,
+        t,
+        t[:, None],
+        np.ones((t.size, 1)),
+        inertia=look.inertia,
+        angular_momentum=L,
+    )
 
 
 def _imu_momentum(reader, topic, model, stamp_ns, t, q, Om, I, Omm, Im, warnings):
     """L from the first IMU sample: L = R(t_imu) I^S (omega_imu + Omega) (eq. (31))."""
     from gauge_ros.io.serde import deserialize
+
     first = None
     for rec in reader.messages(topic):
         try:
@@ -457,13 +497,15 @@ def _imu_momentum(reader, topic, model, stamp_ns, t, q, Om, I, Omm, Im, warnings
     st, w, frame = first
     k = int(np.argmin(np.abs(stamp_ns - st)))
     if abs(int(stamp_ns[k]) - st) > 50_000_000:
-        warnings.append(f'{topic}: first IMU sample is {abs(int(stamp_ns[k]) - st) * 1e-9:.3f} s away '
-                        f'from the nearest joint state')
+        warnings.append(
+            f'{topic}: first IMU sample is {abs(int(stamp_ns[k]) - st) * 1e-9:.3f} s away '
+            f'from the nearest joint state'
+        )
     if frame and frame != model.reference_frame and frame in getattr(model, 'body_names', ()):
         try:
             U_imu = model.with_reference_frame(frame).reference_rotation(q[k])
             U_ref = model.reference_rotation(q[k])
-            w = U_ref.T @ U_imu @ w   # IMU axes -> reference-frame axes
+            w = U_ref.T @ U_imu @ w  # IMU axes -> reference-frame axes
         except GaugeRosError:
             warnings.append(f'{topic}: cannot place IMU frame {frame!r}; using its rate as is')
     body_L = I[k] @ (w + Om[k])
@@ -471,7 +513,7 @@ def _imu_momentum(reader, topic, model, stamp_ns, t, q, Om, I, Omm, Im, warnings
         return body_L
     L = body_L
     for _ in range(4):  # R(t_k) depends on L: fixed point, converges fast for small t_k - t_0
-        R = _integrate(t[:k + 1], Om[:k + 1], Omm[:k], I[:k + 1], Im[:k], L)[-1]
+        R = _integrate(t[: k + 1], Om[: k + 1], Omm[:k], I[: k + 1], Im[:k], L)[-1]
         L = R @ body_L
     return L
 
@@ -481,17 +523,20 @@ def _quaternions(R) -> np.ndarray:
     hemisphere starting with w >= 0."""
     R = np.asarray(R, dtype=float)
     m00, m11, m22 = R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]
-    cand = np.stack([1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22,
-                     1 - m00 - m11 + m22], axis=1)
+    cand = np.stack(
+        [1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], axis=1
+    )
     pick = np.argmax(cand, axis=1)
     s = 2.0 * np.sqrt(np.maximum(cand[np.arange(len(R)), pick], 1e-300))
     d21, d02, d10 = R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]
     a01, a02, a12 = R[:, 0, 1] + R[:, 1, 0], R[:, 0, 2] + R[:, 2, 0], R[:, 1, 2] + R[:, 2, 1]
     q = np.empty((len(R), 4))
-    rows = [np.stack([0.25 * s, d21 / s, d02 / s, d10 / s], 1),
-            np.stack([d21 / s, 0.25 * s, a01 / s, a02 / s], 1),
-            np.stack([d02 / s, a01 / s, 0.25 * s, a12 / s], 1),
-            np.stack([d10 / s, a02 / s, a12 / s, 0.25 * s], 1)]
+    rows = [
+        np.stack([0.25 * s, d21 / s, d02 / s, d10 / s], 1),
+        np.stack([d21 / s, 0.25 * s, a01 / s, a02 / s], 1),
+        np.stack([d02 / s, a01 / s, 0.25 * s, a12 / s], 1),
+        np.stack([d10 / s, a02 / s, a12 / s, 0.25 * s], 1),
+    ]
     for i in range(4):
         sel = pick == i
         q[sel] = rows[i][sel]
@@ -508,6 +553,7 @@ def _quaternions(R) -> np.ndarray:
 def _ground_truth(reader, topic, model, stamp_ns, q):
     """Ground truth of the reference frame relative to the first sample, at the joint stamps."""
     from scipy.spatial.transform import Rotation, Slerp
+
     _, datas = reader.read_topic(topic)
     gst, gq = decode_odometry_orientation(datas)
     ok = np.isfinite(gq).all(axis=1) & (np.linalg.norm(gq, axis=1) > 0.5)
@@ -529,14 +575,23 @@ def _ground_truth(reader, topic, model, stamp_ns, q):
     return _quaternions(R_rel)
 
 
-def replay(bag, urdf=None, joint_states_topic=None, imu_topic=None, reference_frame=None,
-           progress: bool | None = None, reader=None) -> ReplayResult:
+def replay(
+    bag,
+    urdf=None,
+    joint_states_topic=None,
+    imu_topic=None,
+    reference_frame=None,
+    progress: bool | None = None,
+    reader=None,
+) -> ReplayResult:
     """Run the offline pipeline on ``bag`` (directory or .mcap); see the module docstring."""
     own = reader is None
     reader = BagReader(bag) if own else reader
     try:
         warnings = list(reader.warnings)
-        js_topic = _pick_topic(reader, joint_states_topic, JOINT_STATE, 'joint_states', 'joint-state')
+        js_topic = _pick_topic(
+            reader, joint_states_topic, JOINT_STATE, 'joint_states', 'joint-state'
+        )
         model, _source = load_model(reader, urdf, reference_frame)
         s = joint_samples(reader, js_topic, model)
         warnings += s.warnings
@@ -555,7 +610,7 @@ def replay(bag, urdf=None, joint_states_topic=None, imu_topic=None, reference_fr
             Omm, Im, okm = gauge_series(model, qm, qdm, bar, offset=len(t))
             bar.close()
             bad = ~ok
-            bad[1:] |= ~okm           # a singular mid-step: drop the step's end sample
+            bad[1:] |= ~okm  # a singular mid-step: drop the step's end sample
             if not bad.any():
                 break
             _count(skipped, 'degenerate_inertia', int(bad.sum()))
@@ -583,7 +638,9 @@ def replay(bag, urdf=None, joint_states_topic=None, imu_topic=None, reference_fr
         s = JointSamples(stamp, logt, q, qdot, skipped, warnings)
         quat = _quaternions(R)
         gt, gt_topic = None, ''
-        gt_topic = _pick_topic(reader, None, ODOMETRY, 'ground_truth', 'ground truth', required=False)
+        gt_topic = _pick_topic(
+            reader, None, ODOMETRY, 'ground_truth', 'ground truth', required=False
+        )
         if gt_topic and 'ground_truth' in gt_topic:
             gt = _ground_truth(reader, gt_topic, model, s.stamp_ns, s.q)
         else:
@@ -592,11 +649,24 @@ def replay(bag, urdf=None, joint_states_topic=None, imu_topic=None, reference_fr
             if not np.isfinite(a).all():
                 raise BadInputError(f'non-finite {name} computed; the input is unusable')
         return ReplayResult(
-            stamp_ns=s.stamp_ns, log_ns=s.log_ns, quaternion=quat, R=R, Omega=Om, omega=omega,
-            locked_inertia=I, angular_momentum=L, joint_names=list(model.joint_names),
-            reference_frame=model.reference_frame, joint_states_topic=js_topic,
-            velocity_source=vsrc, skipped=skipped, warnings=warnings, imu_topic=imu,
-            gt_quaternion=gt, gt_topic=gt_topic if gt is not None else '')
+            stamp_ns=s.stamp_ns,
+            log_ns=s.log_ns,
+            quaternion=quat,
+            R=R,
+            Omega=Om,
+            omega=omega,
+            locked_inertia=I,
+            angular_momentum=L,
+            joint_names=list(model.joint_names),
+            reference_frame=model.reference_frame,
+            joint_states_topic=js_topic,
+            velocity_source=vsrc,
+            skipped=skipped,
+            warnings=warnings,
+            imu_topic=imu,
+            gt_quaternion=gt,
+            gt_topic=gt_topic if gt is not None else '',
+        )
     finally:
         if own:
             reader.close()
@@ -610,7 +680,7 @@ def write_csv(result: ReplayResult, path) -> int:
     if result.gt_quaternion is not None:
         cols += [result.gt_quaternion, result.error_deg[:, None]]
         header += ['gt_qw', 'gt_qx', 'gt_qy', 'gt_qz', 'err_deg']
-    data = np.concatenate(cols, axis=1) + 0.0   # + 0.0: no '-0' in the file
+    data = np.concatenate(cols, axis=1) + 0.0  # + 0.0: no '-0' in the file
     sec = result.stamp_ns // 1_000_000_000
     nsec = result.stamp_ns % 1_000_000_000
     ncol = data.shape[1]
@@ -631,6 +701,7 @@ def write_csv(result: ReplayResult, path) -> int:
 def _stamped_cdr(stamp_ns, frame, values):
     """CDR of a std_msgs/Header + n float64 (QuaternionStamped, Vector3Stamped)."""
     import struct
+
     fb = frame.encode() + b'\x00'
     sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
     head = b'\x00\x01\x00\x00' + struct.pack('<iII', sec, nsec, len(fb)) + fb
@@ -648,18 +719,26 @@ def write_bag(result: ReplayResult, bag, out, with_state=True, progress=None) ->
     each at the log time of its joint-state message."""
     from gauge_ros.io import BagWriter
     from gauge_ros.io import qos as qosmod
+
     reader = BagReader(bag)
     n = 0
     try:
         with BagWriter(out) as w:
             for name, info in reader.topics.items():
-                w.add_topic(name, info.type or 'std_msgs/msg/String', qos_profiles=info.offered_qos_profiles,
-                            message_definition=info.message_definition,
-                            type_hash=info.type_description_hash,
-                            serialization_format=info.serialization_format)
+                w.add_topic(
+                    name,
+                    info.type or 'std_msgs/msg/String',
+                    qos_profiles=info.offered_qos_profiles,
+                    message_definition=info.message_definition,
+                    type_hash=info.type_description_hash,
+                    serialization_format=info.serialization_format,
+                )
             offer = [qosmod.default_profile()]
-            att, om, st = (REPLAY_PREFIX + '/gauge/attitude', REPLAY_PREFIX + '/gauge/omega',
-                           REPLAY_PREFIX + '/gauge_state')
+            att, om, st = (
+                REPLAY_PREFIX + '/gauge/attitude',
+                REPLAY_PREFIX + '/gauge/omega',
+                REPLAY_PREFIX + '/gauge_state',
+            )
             w.add_topic(att, 'geometry_msgs/msg/QuaternionStamped', qos_profiles=offer)
             w.add_topic(om, 'geometry_msgs/msg/Vector3Stamped', qos_profiles=offer)
             if with_state:
@@ -673,9 +752,16 @@ def write_bag(result: ReplayResult, bag, out, with_state=True, progress=None) ->
                 nonlocal k, n
                 while k < N and logs[k] <= upto:
                     qw, qx, qy, qz = result.quaternion[k]
-                    w.write(att, _stamped_cdr(result.stamp_ns[k], 'world', (qx, qy, qz, qw)), int(logs[k]))
-                    w.write(om, _stamped_cdr(result.stamp_ns[k], result.reference_frame, result.Omega[k]),
-                            int(logs[k]))
+                    w.write(
+                        att,
+                        _stamped_cdr(result.stamp_ns[k], 'world', (qx, qy, qz, qw)),
+                        int(logs[k]),
+                    )
+                    w.write(
+                        om,
+                        _stamped_cdr(result.stamp_ns[k], result.reference_frame, result.Omega[k]),
+                        int(logs[k]),
+                    )
                     if state is not None:
                         w.write(st, state.cdr(k), int(logs[k]))
                     n += 3 if state is not None else 2
@@ -695,17 +781,21 @@ def write_bag(result: ReplayResult, bag, out, with_state=True, progress=None) ->
 class _StateWriter:
     def __init__(self, result):
         from gauge_ros_interfaces.msg import GaugeState
+
         self.r = result
         self.msg = GaugeState()
         self.msg.reference_frame = result.reference_frame
         self.msg.joint_names = list(result.joint_names)
         L = result.angular_momentum
-        self.msg.angular_momentum.x, self.msg.angular_momentum.y, self.msg.angular_momentum.z = map(float, L)
+        self.msg.angular_momentum.x, self.msg.angular_momentum.y, self.msg.angular_momentum.z = map(
+            float, L
+        )
         self.msg.conserved_quantity = float(L @ L)
         self.cond = np.linalg.cond(result.locked_inertia)
 
     def cdr(self, k):
         from gauge_ros.io.serde import serialize
+
         m, r = self.msg, self.r
         m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(r.stamp_ns[k]), 1_000_000_000)
         m.omega_gauge.x, m.omega_gauge.y, m.omega_gauge.z = map(float, r.Omega[k])
@@ -723,8 +813,10 @@ class _StateWriter:
 def write_plot(result: ReplayResult, path) -> None:
     """Predicted attitude (and ground truth when the bag has it) plus Omega over time."""
     import matplotlib
+
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
+
     t = (result.stamp_ns - result.stamp_ns[0]) * 1e-9
     step = max(1, len(t) // 4000)
     ts = t[::step]
@@ -734,7 +826,9 @@ def write_plot(result: ReplayResult, path) -> None:
     for i, (lab, c) in enumerate(zip(('qw', 'qx', 'qy', 'qz'), ('k', 'r', 'g', 'b'))):
         ax.plot(ts, result.quaternion[::step, i], c, label=f'{lab} predicted')
         if result.gt_quaternion is not None:
-            ax.plot(ts, result.gt_quaternion[::step, i], c + '--', lw=1, label=f'{lab} ground truth')
+            ax.plot(
+                ts, result.gt_quaternion[::step, i], c + '--', lw=1, label=f'{lab} ground truth'
+            )
     ax.set_ylabel('attitude (quaternion)')
     ax.set_title(f'{result.reference_frame}: predicted attitude relative to the first sample')
     ax.legend(ncol=4, fontsize=7)
@@ -759,9 +853,12 @@ def write_plot(result: ReplayResult, path) -> None:
 
 def summary_line(result: ReplayResult) -> str:
     ang = math.degrees(2 * math.acos(min(1.0, abs(float(result.quaternion[-1, 0])))))
-    parts = [f'{result.n_samples} samples from {result.joint_states_topic}',
-             f'{result.velocity_source} velocities', f'reference {result.reference_frame}',
-             f'net rotation {ang:.4f} deg']
+    parts = [
+        f'{result.n_samples} samples from {result.joint_states_topic}',
+        f'{result.velocity_source} velocities',
+        f'reference {result.reference_frame}',
+        f'net rotation {ang:.4f} deg',
+    ]
     if result.imu_topic:
         parts.append(f'|L| {np.linalg.norm(result.angular_momentum):.4g} from {result.imu_topic}')
     if result.gt_quaternion is not None:

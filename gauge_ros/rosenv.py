@@ -5,6 +5,7 @@ DDS multicasts discovery on the LAN.  Every launcher, demo, benchmark and test g
 :func:`ensure_local_discovery` (user-facing tools: keep a range the user chose) or
 :func:`isolated_env` (tests, demo, benchmarks: a fresh domain id and log folder).
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -44,7 +45,9 @@ def isolated_env(environ=None, prefix='gauge_ros_'):
     from domain_coordinator import domain_id
 
     env = os.environ if environ is None else environ
-    saved = {k: env.get(k) for k in (DISCOVERY_VAR, 'ROS_DOMAIN_ID', 'ROS_LOG_DIR', 'AMENT_PREFIX_PATH')}
+    saved = {
+        k: env.get(k) for k in (DISCOVERY_VAR, 'ROS_DOMAIN_ID', 'ROS_LOG_DIR', 'AMENT_PREFIX_PATH')
+    }
     with domain_id() as did, tempfile.TemporaryDirectory(prefix=prefix + 'log_') as logdir:
         env[DISCOVERY_VAR] = 'LOCALHOST'
         env['ROS_DOMAIN_ID'] = str(did)

@@ -24,10 +24,11 @@ Serialised form (``to_dict``/``from_dict``), the plan.json layout::
 
 ``velocities``/``accelerations`` are optional but must then be given for every point or for none.
 """
+
 from __future__ import annotations
 
 import math
-from typing import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -44,8 +45,9 @@ def _as_matrix(name: str, value, K: int, n: int) -> np.ndarray:
     if arr.ndim == 1 and n == 1 and arr.shape[0] == K:
         arr = arr.reshape(K, 1)
     if arr.shape != (K, n):
-        raise BadInputError(f'trajectory {name}: shape {arr.shape}, expected ({K}, {n}) '
-                            f'({K} points x {n} joints)')
+        raise BadInputError(
+            f'trajectory {name}: shape {arr.shape}, expected ({K}, {n}) ({K} points x {n} joints)'
+        )
     if not np.all(np.isfinite(arr)):
         k = int(np.argwhere(~np.isfinite(arr))[0][0])
         raise BadInputError(f'trajectory {name}: NaN or infinite value at point {k}')
@@ -66,8 +68,9 @@ class JointTrajectory:
     Raises :class:`gauge_ros.errors.BadInputError` for malformed input.
     """
 
-    def __init__(self, joint_names: Sequence[str], times, positions, velocities=None,
-                 accelerations=None):
+    def __init__(
+        self, joint_names: Sequence[str], times, positions, velocities=None, accelerations=None
+    ):
         if isinstance(joint_names, str):
             raise BadInputError('trajectory joint_names: expected a list of names, got a string')
         names = [str(j) for j in joint_names]
@@ -87,8 +90,10 @@ class JointTrajectory:
             dt = np.diff(t)
             if np.any(dt <= 0.0):
                 k = int(np.argmax(dt <= 0.0))
-                raise BadInputError(f'trajectory times: not strictly increasing at point {k + 1} '
-                                    f'(t={t[k + 1]!r} after t={t[k]!r})')
+                raise BadInputError(
+                    f'trajectory times: not strictly increasing at point {k + 1} '
+                    f'(t={t[k + 1]!r} after t={t[k]!r})'
+                )
         self._names = names
         self._index = {j: i for i, j in enumerate(names)}
         self._t = t
@@ -96,7 +101,9 @@ class JointTrajectory:
         self._v = None if velocities is None else _as_matrix('velocities', velocities, K, n)
         if accelerations is not None and velocities is None:
             raise BadInputError('trajectory: accelerations given without velocities')
-        self._a = None if accelerations is None else _as_matrix('accelerations', accelerations, K, n)
+        self._a = (
+            None if accelerations is None else _as_matrix('accelerations', accelerations, K, n)
+        )
         for arr in (self._t, self._q, self._v, self._a):
             if arr is not None:
                 arr.setflags(write=False)
@@ -155,8 +162,10 @@ class JointTrajectory:
         return self.num_points
 
     def __repr__(self) -> str:
-        return (f'JointTrajectory({self.num_joints} joints, {self.num_points} points, '
-                f't=[{self.start_time:g}, {self.end_time:g}] s, {self.interpolation})')
+        return (
+            f'JointTrajectory({self.num_joints} joints, {self.num_points} points, '
+            f't=[{self.start_time:g}, {self.end_time:g}] s, {self.interpolation})'
+        )
 
     # ------------------------------------------------------------------ interpolation
     def _coefficients(self) -> np.ndarray | None:
@@ -169,7 +178,7 @@ class JointTrajectory:
         dp = p1 - p0
         if self._v is None:
             return np.stack([p0, dp], axis=1)
-        v0, v1 = self._v[:-1] * h, self._v[1:] * h          # d/du = h d/dt
+        v0, v1 = self._v[:-1] * h, self._v[1:] * h  # d/du = h d/dt
         if self._a is None:
             c2 = 3.0 * dp - 2.0 * v0 - v1
             c3 = -2.0 * dp + v0 + v1
@@ -206,12 +215,12 @@ class JointTrajectory:
             k = np.clip(np.searchsorted(self._t, ti, side='right') - 1, 0, self.num_points - 2)
             h = (self._t[k + 1] - self._t[k])[:, None]
             u = ((ti - self._t[k]) / h[:, 0])[:, None]
-            c = self._coef[k]                     # (m, deg+1, n)
+            c = self._coef[k]  # (m, deg+1, n)
             deg = c.shape[1] - 1
             p = c[:, deg].copy()
             dp = np.zeros_like(p)
             ddp = np.zeros_like(p)
-            for j in range(deg - 1, -1, -1):     # Horner with derivatives
+            for j in range(deg - 1, -1, -1):  # Horner with derivatives
                 ddp = ddp * u + 2.0 * dp
                 dp = dp * u + p
                 p = p * u + c[:, j]
@@ -246,17 +255,18 @@ class JointTrajectory:
         try:
             return self._index[joint_name]
         except KeyError:
-            raise UnknownJointError(f'trajectory has no joint {joint_name!r} '
-                                    f'(it has {self._names})') from None
+            raise UnknownJointError(
+                f'trajectory has no joint {joint_name!r} (it has {self._names})'
+            ) from None
 
-    def subset(self, joint_names: Iterable[str]) -> 'JointTrajectory':
+    def subset(self, joint_names: Iterable[str]) -> JointTrajectory:
         """The trajectory of the named joints only, in the given order."""
         names = list(joint_names)
         idx = [self.index(j) for j in names]
-        pick = (lambda a: None if a is None else a[:, idx])
+        pick = lambda a: None if a is None else a[:, idx]
         return JointTrajectory(names, self._t, self._q[:, idx], pick(self._v), pick(self._a))
 
-    def reorder(self, joint_names: Iterable[str]) -> 'JointTrajectory':
+    def reorder(self, joint_names: Iterable[str]) -> JointTrajectory:
         """The same joints in another order (e.g. the model's ``joint_names``)."""
         names = list(joint_names)
         if sorted(names) != sorted(self._names):
@@ -265,7 +275,7 @@ class JointTrajectory:
             raise BadInputError(f'reorder: joint sets differ (missing {missing}, extra {extra})')
         return self.subset(names)
 
-    def expand(self, joint_names: Sequence[str], default_positions=None) -> 'JointTrajectory':
+    def expand(self, joint_names: Sequence[str], default_positions=None) -> JointTrajectory:
         """Embed into a larger joint set (e.g. the model's ``joint_names``): joints this
         trajectory lacks hold ``default_positions[i]`` (default 0) with zero velocity.
 
@@ -290,7 +300,7 @@ class JointTrajectory:
             a[:, cols] = self._a
         return JointTrajectory(names, self._t, q, v, a)
 
-    def shifted(self, dt: float) -> 'JointTrajectory':
+    def shifted(self, dt: float) -> JointTrajectory:
         """The same trajectory with every time shifted by ``dt`` seconds."""
         return JointTrajectory(self._names, self._t + float(dt), self._q, self._v, self._a)
 
@@ -308,7 +318,7 @@ class JointTrajectory:
         return {'joint_names': list(self._names), 'points': points}
 
     @classmethod
-    def from_dict(cls, data: Mapping) -> 'JointTrajectory':
+    def from_dict(cls, data: Mapping) -> JointTrajectory:
         """Inverse of :meth:`to_dict`; raises :class:`BadInputError` on a malformed dict."""
         if not isinstance(data, Mapping):
             raise BadInputError(f'trajectory: expected a mapping, got {type(data).__name__}')
@@ -335,8 +345,9 @@ class JointTrajectory:
                 return None
             if not all(present):
                 k = present.index(False)
-                raise BadInputError(f'trajectory point {k}: "{what}" missing '
-                                    f'(give it for every point or for none)')
+                raise BadInputError(
+                    f'trajectory point {k}: "{what}" missing (give it for every point or for none)'
+                )
             return vals
 
         try:
@@ -358,6 +369,6 @@ class JointTrajectory:
         return cls(names, tv, qv, vv, av)
 
     @classmethod
-    def from_samples(cls, joint_names, times, positions, velocities=None) -> 'JointTrajectory':
+    def from_samples(cls, joint_names, times, positions, velocities=None) -> JointTrajectory:
         """Alias of the constructor for sampled (measured) data."""
         return cls(joint_names, times, positions, velocities)

@@ -3,6 +3,7 @@
 
 Run with the venv interpreter: python share/gauge_ros/launch_scripts/estimator.py --help
 """
+
 import sys
 
 from gauge_ros.commands.launch import main_script

@@ -7,6 +7,7 @@ process a test starts:
   * a temporary ROS_LOG_DIR.
 Fixtures: ``ros_context`` gives an initialised rclpy context and shuts it down cleanly.
 """
+
 import os
 import sys
 import warnings
@@ -41,6 +42,7 @@ def pytest_sessionfinish(session, exitstatus):
     """Safety net: a test that failed before stopping its launcher must not leave it running
     (it would keep publishing on this domain id, which the next session may be handed)."""
     import signal
+
     for pid in _children(os.getpid()):
         try:
             with open(f'/proc/{pid}/cmdline', 'rb') as f:
@@ -68,8 +70,10 @@ def pytest_unconfigure(config):
 
 
 def pytest_report_header(config):
-    return (f"ROS isolation: ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']} "
-            f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} ROS_LOG_DIR={os.environ['ROS_LOG_DIR']}")
+    return (
+        f"ROS isolation: ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']} "
+        f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} ROS_LOG_DIR={os.environ['ROS_LOG_DIR']}"
+    )
 
 
 @pytest.fixture

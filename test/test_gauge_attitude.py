@@ -1,9 +1,16 @@
 """Attitude integration accuracy on closed-form cases (C1, C3) at 500 Hz, streaming and batch."""
+
 import numpy as np
 import pytest
 
 from gauge_ros.errors import BadInputError
-from gauge_ros.gauge import AttitudeIntegrator, integrate_attitude, integrate_shape_path, holonomy, so3
+from gauge_ros.gauge import (
+    AttitudeIntegrator,
+    holonomy,
+    integrate_attitude,
+    integrate_shape_path,
+    so3,
+)
 from gauge_ros.gauge.cases import Rotors, Turntable, timed_polygon
 
 HZ = 500
@@ -51,13 +58,14 @@ def test_c3_nonabelian_exact_product_of_exponentials():
     assert abs(rot.J[0] * rot.J[1] / (2.0 * 3.0) - 3.3333e-3) < 1e-7
     eps = 0.05
     w = so3.log(rot.square_rotation(eps))
-    assert abs(w[2] - eps ** 2 * 3.33333333e-3) < 1e-3 * eps ** 2 * 3.3333e-3
+    assert abs(w[2] - eps**2 * 3.33333333e-3) < 1e-3 * eps**2 * 3.3333e-3
     assert abs(w[0]) + abs(w[1]) < 0.01 * abs(w[2])
 
 
 def _generic_c1(hz=HZ, T=3.0):
     """Open, non-periodic path (nonzero rates at both ends): exact theta(T) = -int A_phi(r) phidot dt."""
     from scipy.integrate import quad
+
     tt = Turntable()
     r = lambda t: 0.6 + 0.3 * np.sin(1.3 * t)
     rd = lambda t: 0.39 * np.cos(1.3 * t)
@@ -71,6 +79,7 @@ def _generic_c1(hz=HZ, T=3.0):
 def _generic_c3(hz=HZ, T=3.0):
     """Non-abelian rotors, generic path; reference: quaternion ODE by scipy DOP853 (rtol 1e-13)."""
     from scipy.integrate import solve_ivp
+
     rot = Rotors(J=(0.8, 1.1))
     qf = lambda t: np.stack([1.5 * np.sin(2 * t), 1.2 * np.sin(1.7 * t + 1) + 0.3 * t], -1)
     qdf = lambda t: np.stack([3 * np.cos(2 * t), 2.04 * np.cos(1.7 * t + 1) + 0.3 + 0 * t], -1)
@@ -90,7 +99,9 @@ def test_generic_paths_500hz_accuracy_and_naive_euler(case):
     assert np.linalg.norm(so3.log(Rref)) > 0.1  # a sizeable rotation
     e_rk = so3.angle_between(integrate_shape_path(sys_.connection, t, q, qd)[-1], Rref)
     e_pos = so3.angle_between(integrate_shape_path(sys_.connection, t, q)[-1], Rref)
-    e_eu = so3.angle_between(integrate_shape_path(sys_.connection, t, q, qd, method="euler")[-1], Rref)
+    e_eu = so3.angle_between(
+        integrate_shape_path(sys_.connection, t, q, qd, method="euler")[-1], Rref
+    )
     Om = np.array([sys_.connection(a) @ b for a, b in zip(q, qd)])
     it = AttitudeIntegrator()
     for k in range(t.size):
@@ -99,7 +110,9 @@ def test_generic_paths_500hz_accuracy_and_naive_euler(case):
     e_batch = so3.angle_between(integrate_attitude(t, Om)[-1], Rref)
     assert e_rk <= 1e-6 and e_batch <= 1e-6 and e_st <= 1e-6
     assert e_pos <= 1e-4
-    assert e_eu > 1e-5 and e_eu > 1e3 * max(e_rk, e_st)  # naive first order: orders of magnitude worse
+    assert e_eu > 1e-5 and e_eu > 1e3 * max(
+        e_rk, e_st
+    )  # naive first order: orders of magnitude worse
 
 
 def test_batch_integrate_attitude_from_Omega_samples():
@@ -160,6 +173,12 @@ def test_holonomy_c1_and_c3():
     H = holonomy(tt.connection, loop, n=400)
     assert abs(so3.log(H)[2] - tt.rectangle_rotation(0.3, 0.9, 1.5)) < 1e-8
     rot = Rotors()
-    H3 = holonomy(rot.connection, lambda tau: timed_polygon(corners * 0 + np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]]) * 0.5,
-                                                            np.atleast_1d(tau * 4.0))[0][0], n=400)
+    H3 = holonomy(
+        rot.connection,
+        lambda tau: timed_polygon(
+            corners * 0 + np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]]) * 0.5,
+            np.atleast_1d(tau * 4.0),
+        )[0][0],
+        n=400,
+    )
     assert so3.angle_between(H3, rot.square_rotation(0.5)) < 1e-9

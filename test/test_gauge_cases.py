@@ -1,8 +1,10 @@
 """C2 (planar three-body problem, D = 2, shape sphere) and C7 (Kane-Scher falling cat)."""
+
 import numpy as np
 import pytest
 
-from gauge_ros.gauge import assembly as asm, holonomy, integrate_shape_path, so3
+from gauge_ros.gauge import assembly as asm
+from gauge_ros.gauge import holonomy, integrate_shape_path, so3
 from gauge_ros.gauge.cases import KaneScherCat, smoothstep5
 
 # ------------------------------------------------------------------------------------ C2
@@ -59,13 +61,19 @@ def _cap_loop(axis, half_angle, size=lambda tau: 1.0):
     e1 = np.cross(c, [0.0, 0.0, 1.0]) if abs(c[2]) < 0.9 else np.cross(c, [1.0, 0.0, 0.0])
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(c, e1)
+
     def loop(tau):
         ph = 2 * np.pi * tau
-        return size(tau) * (np.cos(half_angle) * c + np.sin(half_angle) * (np.cos(ph) * e1 + np.sin(ph) * e2))
+        return size(tau) * (
+            np.cos(half_angle) * c + np.sin(half_angle) * (np.cos(ph) * e1 + np.sin(ph) * e2)
+        )
+
     return loop
 
 
-@pytest.mark.parametrize("axis,half_angle", [((0, 0, 1), 1.0), ((0.3, -0.4, 0.8), 0.6), ((0.2, 0.9, 0.3), 1.2)])
+@pytest.mark.parametrize(
+    "axis,half_angle", [((0, 0, 1), 1.0), ((0.3, -0.4, 0.8), 0.6), ((0.2, 0.9, 0.3), 1.2)]
+)
 def test_c2_three_body_loop_rotates_by_minus_half_solid_angle(axis, half_angle):
     conn = asm.connection_from_shape(MASSES, positions_from_shape_sphere)
     assert conn(np.array([0.3, -0.5, 0.7])).shape == (1, 3)  # so(2): one pair label
@@ -83,7 +91,10 @@ def test_c2_three_body_loop_rotates_by_minus_half_solid_angle(axis, half_angle):
 
 def test_c2_spherical_triangle_solid_angle_independent_formula():
     conn = asm.connection_from_shape(MASSES, positions_from_shape_sphere)
-    P = [np.array(v, float) / np.linalg.norm(v) for v in ([0.2, 0.1, 1.0], [0.9, 0.2, 0.4], [0.1, 0.9, 0.5])]
+    P = [
+        np.array(v, float) / np.linalg.norm(v)
+        for v in ([0.2, 0.1, 1.0], [0.9, 0.2, 0.4], [0.1, 0.9, 0.5])
+    ]
     a, b, c = P
     # Van Oosterom-Strackee: tan(Omega/2) = a.(b x c) / (1 + a.b + b.c + c.a)
     solid = 2 * np.arctan2(a @ np.cross(b, c), 1 + a @ b + b @ c + c @ a)
@@ -105,11 +116,13 @@ def test_c2_spherical_triangle_solid_angle_independent_formula():
 def test_c2_gauge_choice_does_not_change_planar_holonomy():
     """A different reference shape per shape (rotate every configuration by a shape-dependent
     angle) leaves the closed-loop rotation unchanged (so(2) is abelian)."""
+
     def shape_b(w):
         x = positions_from_shape_sphere(w)
         a = 0.7 * np.sin(w[1]) + w[2] ** 2
         Rm = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
         return x @ Rm
+
     loop = _cap_loop((0.3, -0.4, 0.8), 0.6)
     Ha = holonomy(asm.connection_from_shape(MASSES, positions_from_shape_sphere), loop, n=400)
     Hb = holonomy(asm.connection_from_shape(MASSES, shape_b), loop, n=400)
@@ -140,8 +153,12 @@ def test_c7_cat_turns_over_by_pi_at_500hz():
     th, thd = 2 * np.pi * sg, 2 * np.pi * dsg / T
     q = KaneScherCat.shape_of_theta(th, alpha, beta)
     h = 1e-5
-    dq = (-KaneScherCat.shape_of_theta(th + 2 * h, alpha, beta) + 8 * KaneScherCat.shape_of_theta(th + h, alpha, beta)
-          - 8 * KaneScherCat.shape_of_theta(th - h, alpha, beta) + KaneScherCat.shape_of_theta(th - 2 * h, alpha, beta)) / (12 * h)
+    dq = (
+        -KaneScherCat.shape_of_theta(th + 2 * h, alpha, beta)
+        + 8 * KaneScherCat.shape_of_theta(th + h, alpha, beta)
+        - 8 * KaneScherCat.shape_of_theta(th - h, alpha, beta)
+        + KaneScherCat.shape_of_theta(th - 2 * h, alpha, beta)
+    ) / (12 * h)
     qd = dq * thd[:, None]
     flip = so3.exp([0.0, np.pi, 0.0])
     R = integrate_shape_path(cat.connection, t, q, qd)

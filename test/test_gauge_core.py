@@ -1,10 +1,11 @@
 """gauge core basics: SO(3), so(D) pair labels, assemblies in D = 2, 3, 4, rigid bodies."""
+
 import numpy as np
 import pytest
 
 from gauge_ros.errors import DegenerateInertiaError, GaugeRosError
-from gauge_ros.gauge import assembly as asm, lie, so3
-from gauge_ros.gauge import RigidBodies
+from gauge_ros.gauge import RigidBodies, lie, so3
+from gauge_ros.gauge import assembly as asm
 
 rng = np.random.default_rng(42)
 
@@ -25,6 +26,7 @@ def test_exp_log_roundtrip_near_0_and_pi(theta):
 
 def test_exp_matches_scipy_expm_and_hat_is_cross():
     import scipy.linalg
+
     w = rng.normal(size=3)
     v = rng.normal(size=3)
     assert np.allclose(so3.hat(w) @ v, np.cross(w, v))
@@ -108,8 +110,12 @@ def test_pair_form_inertia_equals_3d_tensor_and_paper_four_index_form():
     # paper eq. (7) four-index I with its 1/2, and eq. (27): I_ab = 1/2 eps eps I_{..;..}
     It = asm.locked_inertia_tilde(m, s)
     d = np.eye(3)
-    I4 = 0.5 * (np.einsum("ac,be->abce", It, d) - np.einsum("ae,bc->abce", It, d)
-                - np.einsum("bc,ae->abce", It, d) + np.einsum("be,ac->abce", It, d))
+    I4 = 0.5 * (
+        np.einsum("ac,be->abce", It, d)
+        - np.einsum("ae,bc->abce", It, d)
+        - np.einsum("bc,ae->abce", It, d)
+        + np.einsum("be,ac->abce", It, d)
+    )
     e = _eps3()
     assert np.allclose(0.5 * np.einsum("aij,bkl,ijkl->ab", e, e, I4), I3, atol=1e-13)
     # M^S = I^S omega, with M^S_ab = sum over ALL ordered (c, e) of I_{ab;ce} omega_ce (eq. (6))
@@ -208,11 +214,29 @@ def test_rigid_bodies_point_masses_match_assembly_and_extended_terms():
         cloud_s += list(p[j] + offs)
         cloud_v += list(v[j] + np.cross(nu[j], offs))
     be = RigidBodies(m, p, v, np.array(Ij), nu)
-    assert np.allclose(be.locked_inertia(), asm.inertia_tensor(cloud_m, np.array(cloud_s)), atol=1e-12)
-    assert np.allclose(be.shape_momentum(), asm.shape_momentum(cloud_m, np.array(cloud_s), np.array(cloud_v)), atol=1e-12)
+    assert np.allclose(
+        be.locked_inertia(), asm.inertia_tensor(cloud_m, np.array(cloud_s)), atol=1e-12
+    )
+    assert np.allclose(
+        be.shape_momentum(),
+        asm.shape_momentum(cloud_m, np.array(cloud_s), np.array(cloud_v)),
+        atol=1e-12,
+    )
     w = rng.normal(size=3)
-    assert abs(be.kinetic_energy(w) - asm.kinetic_energy(cloud_m, np.array(cloud_s), np.array(cloud_v), w)) < 1e-12
-    assert abs(be.shape_kinetic_energy() - asm.shape_kinetic_energy(cloud_m, np.array(cloud_s), np.array(cloud_v))) < 1e-12
+    assert (
+        abs(
+            be.kinetic_energy(w)
+            - asm.kinetic_energy(cloud_m, np.array(cloud_s), np.array(cloud_v), w)
+        )
+        < 1e-12
+    )
+    assert (
+        abs(
+            be.shape_kinetic_energy()
+            - asm.shape_kinetic_energy(cloud_m, np.array(cloud_s), np.array(cloud_v))
+        )
+        < 1e-12
+    )
 
 
 def test_rigid_bodies_degenerate():
@@ -220,6 +244,10 @@ def test_rigid_bodies_degenerate():
     with pytest.raises(DegenerateInertiaError, match="line"):
         b.gauge_potential()
     # a body's own inertia about the line's axis removes the degeneracy
-    b2 = RigidBodies([1.0, 1.0], [[0, 0, 0], [1, 0, 0]], [[0, 0, 0], [0, 1, 0]],
-                     [np.eye(3) * 0.1, np.zeros((3, 3))])
+    b2 = RigidBodies(
+        [1.0, 1.0],
+        [[0, 0, 0], [1, 0, 0]],
+        [[0, 0, 0], [0, 1, 0]],
+        [np.eye(3) * 0.1, np.zeros((3, 3))],
+    )
     assert np.all(np.isfinite(b2.gauge_potential()))

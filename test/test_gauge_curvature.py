@@ -1,9 +1,10 @@
 """Curvature F_ab = d_a A_b - d_b A_a - A_a x A_b: closed forms (C1, C3), small loops (C4),
 holonomic negatives and Stokes (C5)."""
-import numpy as np
-import pytest
 
-from gauge_ros.gauge import assembly as asm, holonomy, so3
+import numpy as np
+
+from gauge_ros.gauge import assembly as asm
+from gauge_ros.gauge import holonomy, so3
 from gauge_ros.gauge.cases import Rotors, Turntable, smoothstep5
 from gauge_ros.gauge.curvature import curvature, curvature_matrix
 
@@ -36,6 +37,7 @@ def square(q0, eps, a=0, b=1, n=2):
     def dloop(tau):
         k = min(int(tau * 4), 3)
         return 4 * (corners[k + 1] - corners[k]) * smoothstep5(tau * 4 - k)[1]
+
     return loop, dloop
 
 
@@ -82,19 +84,23 @@ def test_c4_commutator_sign_distinguishes_body_convention():
     eps = 0.01
     loop, dloop = square(np.zeros(2), eps)
     Phi = so3.log(holonomy(rot.connection, loop, n=64, dloop=dloop))
-    assert np.linalg.norm(Phi + eps ** 2 * F_body) < 0.02 * np.linalg.norm(eps ** 2 * F_body)
-    assert np.linalg.norm(Phi - eps ** 2 * F_body) > 1.5 * np.linalg.norm(eps ** 2 * F_body)
+    assert np.linalg.norm(Phi + eps**2 * F_body) < 0.02 * np.linalg.norm(eps**2 * F_body)
+    assert np.linalg.norm(Phi - eps**2 * F_body) > 1.5 * np.linalg.norm(eps**2 * F_body)
 
 
 def test_c5_one_joint_loop_gives_no_rotation_and_rotor_open_path():
     # one-dimensional shape space: any closed loop (there and back) -> identity
     conn1 = asm.connection_from_shape(M, lambda q: shape3(np.array([q[0], 0.7 * q[0] ** 2])))
-    H = holonomy(conn1, lambda tau: np.array([0.8 * np.sin(2 * np.pi * tau) + 0.3 * np.sin(6 * np.pi * tau)]), n=600)
+    H = holonomy(
+        conn1,
+        lambda tau: np.array([0.8 * np.sin(2 * np.pi * tau) + 0.3 * np.sin(6 * np.pi * tau)]),
+        n=600,
+    )
     assert so3.angle_between(H, np.eye(3)) < 1e-10
     # single rotor about a principal axis: open path Delta theta = -(J/I) Delta phi
     rot = Rotors(I=(2.0, 3.0, 4.0), J=(0.3,), axes=((0, 0, 1),))
     dphi = 2.5
-    H = holonomy(rot.connection, lambda tau: np.array([dphi * tau ** 2]), n=50)
+    H = holonomy(rot.connection, lambda tau: np.array([dphi * tau**2]), n=50)
     assert np.allclose(so3.log(H), [0, 0, -(0.3 / 4.0) * dphi], atol=1e-13)
     # moving one rotor of C3 out and back alone: no net rotation
     rot3 = Rotors()
@@ -106,15 +112,22 @@ def test_c5_stokes_planar_loop_integral_equals_area_integral_of_curl():
     tt = Turntable()
     c, rad = np.array([0.6, 0.5]), 0.25
     loop = lambda tau: c + rad * np.array([np.cos(2 * np.pi * tau), np.sin(2 * np.pi * tau)])
-    dloop = lambda tau: 2 * np.pi * rad * np.array([-np.sin(2 * np.pi * tau), np.cos(2 * np.pi * tau)])
+    dloop = lambda tau: (
+        2 * np.pi * rad * np.array([-np.sin(2 * np.pi * tau), np.cos(2 * np.pi * tau)])
+    )
     theta = so3.log(holonomy(tt.connection, loop, n=400, dloop=dloop))[2]
     # area integral of F_r,phi with F from the finite-difference curvature (not the closed form)
     # (Gauss-Legendre in rho, trapezoid in angle: both spectrally accurate here)
     x, wx = np.polynomial.legendre.leggauss(10)
     rhos, wr = 0.5 * rad * (x + 1), 0.5 * rad * wx
     angs = np.arange(24) * 2 * np.pi / 24
-    area = sum(wr[i] * rhos[i] * (2 * np.pi / 24) *
-               curvature(tt.connection, c + rhos[i] * np.array([np.cos(a), np.sin(a)]), 0, 1)[2]
-               for i in range(len(rhos)) for a in angs)
+    area = sum(
+        wr[i]
+        * rhos[i]
+        * (2 * np.pi / 24)
+        * curvature(tt.connection, c + rhos[i] * np.array([np.cos(a), np.sin(a)]), 0, 1)[2]
+        for i in range(len(rhos))
+        for a in angs
+    )
     assert abs(theta + area) < 1e-8 * abs(area)
     assert abs(theta) > 0.01

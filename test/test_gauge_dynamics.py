@@ -1,5 +1,6 @@
 """Dynamics with angular momentum: C6 (Euler, Dzhanibekov), torque, IMU-set L, and the any-D
 dynamical equation R^-1 dL/dt = D/Dt I^S (omega + Omega) against brute-force L from x = R s."""
+
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -7,8 +8,13 @@ from scipy.integrate import solve_ivp
 from gauge_ros.gauge import AttitudeIntegrator, integrate_shape_path, lie, so3
 from gauge_ros.gauge import assembly as asm
 from gauge_ros.gauge.cases import Turntable
-from gauge_ros.gauge.dynamics import (dynamical_equation_rhs, dynamical_residual, euler_rhs,
-                                      integrate_rigid_body, integrate_with_torque)
+from gauge_ros.gauge.dynamics import (
+    dynamical_equation_rhs,
+    dynamical_residual,
+    euler_rhs,
+    integrate_rigid_body,
+    integrate_with_torque,
+)
 
 I_BODY = np.diag([1.0, 2.0, 3.0])
 HZ = 500
@@ -17,8 +23,15 @@ HZ = 500
 def euler_reference(w0, T, t_eval):
     """Euler's equations I dw/dt = (I w) x w by scipy DOP853 (independent of the core)."""
     Id = np.diag(I_BODY)
-    sol = solve_ivp(lambda t, w: np.cross(Id * w, w) / Id, (0, T), w0, t_eval=t_eval,
-                    method="DOP853", rtol=1e-12, atol=1e-13)
+    sol = solve_ivp(
+        lambda t, w: np.cross(Id * w, w) / Id,
+        (0, T),
+        w0,
+        t_eval=t_eval,
+        method="DOP853",
+        rtol=1e-12,
+        atol=1e-13,
+    )
     return sol.y.T
 
 
@@ -73,7 +86,9 @@ def test_constant_torque_against_scipy():
     L0 = np.array([0.5, 1.0, 0.2])
     R, L = integrate_with_torque(t, np.zeros((t.size, 3)), I_BODY, L0=L0, torque=lambda x: tau)
     assert np.allclose(L, L0 + np.outer(t, tau), atol=1e-12)
-    R2, L2 = integrate_with_torque(t, np.zeros((t.size, 3)), I_BODY, L0=L0, torque=np.tile(tau, (t.size, 1)))
+    R2, L2 = integrate_with_torque(
+        t, np.zeros((t.size, 3)), I_BODY, L0=L0, torque=np.tile(tau, (t.size, 1))
+    )
     assert np.allclose(L2, L, atol=1e-12)
 
     def f(x, y):
@@ -89,7 +104,9 @@ def test_constant_torque_against_scipy():
 
 def _turntable_I_closed(tt, q):
     u = np.array([np.cos(q[1]), np.sin(q[1]), 0.0])
-    return np.diag([tt.I_bxy, tt.I_bxy, tt.I_b]) + 2 * tt.m * q[0] ** 2 * (np.eye(3) - np.outer(u, u))
+    return np.diag([tt.I_bxy, tt.I_bxy, tt.I_b]) + 2 * tt.m * q[0] ** 2 * (
+        np.eye(3) - np.outer(u, u)
+    )
 
 
 def _turntable_with_L(T=3.0):
@@ -151,7 +168,10 @@ def _trajectory(D, seed):
     sd = lambda t: b * 1.1 * np.cos(1.1 * t) + c * t * 0.6
     sdd = lambda t: -b * 1.21 * np.sin(1.1 * t) + c * 0.6
     R = lambda t: lie.expm(v1 * t, D) @ lie.expm(v2 * np.sin(t), D)
-    Rd = lambda t: lie.expm(v1 * t, D) @ lie.hat(v1, D) @ lie.expm(v2 * np.sin(t), D) + R(t) @ lie.hat(v2, D) * np.cos(t)
+    Rd = lambda t: (
+        lie.expm(v1 * t, D) @ lie.hat(v1, D) @ lie.expm(v2 * np.sin(t), D)
+        + R(t) @ lie.hat(v2, D) * np.cos(t)
+    )
 
     def omega(t):
         return lie.rotate_pair(lie.expm(v2 * np.sin(t), D).T, v1) + v2 * np.cos(t)
@@ -166,6 +186,7 @@ def _trajectory(D, seed):
         xd = asm.center(m, s(t), sd(t))[1] @ R(t).T + asm.center(m, s(t)) @ Rd(t).T
         X = (x * m[:, None]).T @ xd
         return lie.matrix_to_pair(X - X.T)
+
     return m, s, sd, sdd, R, Rd, omega, omega_dot, L_brute
 
 
@@ -175,13 +196,25 @@ def test_dynamical_equation_any_D_against_brute_force(D):
     t, h = 0.7, 1e-3
     # check the analytic omega first
     assert np.allclose(lie.hat(omega(t), D), R(t).T @ Rd(t), atol=1e-12)
-    assert np.allclose(omega_dot(t), (-omega(t + 2 * h) + 8 * omega(t + h) - 8 * omega(t - h) + omega(t - 2 * h)) / (12 * h), atol=1e-9)
+    assert np.allclose(
+        omega_dot(t),
+        (-omega(t + 2 * h) + 8 * omega(t + h) - 8 * omega(t - h) + omega(t - 2 * h)) / (12 * h),
+        atol=1e-9,
+    )
     # L from x = R s equals R I^S (omega + Omega) (pair form)
     Om = asm.gauge_potential(m, s(t), sd(t))
-    assert np.allclose(L_brute(t), lie.rotate_pair(R(t), asm.locked_inertia(m, s(t)) @ (omega(t) + Om)), atol=1e-11)
+    assert np.allclose(
+        L_brute(t), lie.rotate_pair(R(t), asm.locked_inertia(m, s(t)) @ (omega(t) + Om)), atol=1e-11
+    )
     # dL/dt by 6th-order central differences of the brute-force L
-    dL = (L_brute(t + 3 * h) - 9 * L_brute(t + 2 * h) + 45 * L_brute(t + h)
-          - 45 * L_brute(t - h) + 9 * L_brute(t - 2 * h) - L_brute(t - 3 * h)) / (60 * h)
+    dL = (
+        L_brute(t + 3 * h)
+        - 9 * L_brute(t + 2 * h)
+        + 45 * L_brute(t + h)
+        - 45 * L_brute(t - h)
+        + 9 * L_brute(t - 2 * h)
+        - L_brute(t - 3 * h)
+    ) / (60 * h)
     res = dynamical_residual(m, s(t), sd(t), sdd(t), omega(t), omega_dot(t), R(t), dL)
     rhs = dynamical_equation_rhs(m, s(t), sd(t), sdd(t), omega(t), omega_dot(t))
     assert np.linalg.norm(rhs) > 0.1

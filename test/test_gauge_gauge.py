@@ -1,8 +1,11 @@
 """Gauge covariance (paper eqs. (12)-(14)) and reference-frame choices (body, principal axes, Eckart)."""
+
 import numpy as np
 import pytest
 
-from gauge_ros.gauge import RigidBodies, assembly as asm, gauge as G, holonomy, lie, so3
+from gauge_ros.gauge import RigidBodies, holonomy, lie, so3
+from gauge_ros.gauge import assembly as asm
+from gauge_ros.gauge import gauge as G
 
 rng = np.random.default_rng(7)
 M = np.array([1.0, 1.5, 0.7, 1.2, 0.9])
@@ -108,7 +111,9 @@ def _conn(shape_fn):
 
 
 def test_holonomy_independent_of_reference_frame_up_to_conjugation():
-    loop = lambda tau: np.array([0.3 + 0.5 * np.cos(2 * np.pi * tau), 0.1 + 0.4 * np.sin(2 * np.pi * tau)])
+    loop = lambda tau: np.array(
+        [0.3 + 0.5 * np.cos(2 * np.pi * tau), 0.1 + 0.4 * np.sin(2 * np.pi * tau)]
+    )
     H = holonomy(_conn(shape3), loop, n=200)
     assert np.linalg.norm(so3.log(H)) > 1e-3
     q0 = loop(0.0)
@@ -128,7 +133,9 @@ def test_holonomy_independent_of_reference_frame_up_to_conjugation():
     Uref = G.principal_axes_frame(asm.inertia_tensor(M, shape3(q0)))[0]
     Up = lambda q: G.principal_axes_frame(asm.inertia_tensor(M, shape3(q)), previous=Uref)[0]
     # (on a smaller loop: the frame must stay within 90 degrees of Uref for the matching)
-    small = lambda tau: np.array([0.5 + 0.2 * np.cos(2 * np.pi * tau), 0.1 + 0.2 * np.sin(2 * np.pi * tau)])
+    small = lambda tau: np.array(
+        [0.5 + 0.2 * np.cos(2 * np.pi * tau), 0.1 + 0.2 * np.sin(2 * np.pi * tau)]
+    )
     Hs = holonomy(_conn(shape3), small, n=200)
     Uref = G.principal_axes_frame(asm.inertia_tensor(M, shape3(small(0.0))))[0]
     Hp = holonomy(_conn(lambda q: asm.center(M, shape3(q)) @ Up(q)), small, n=200)

@@ -1,12 +1,20 @@
 """Monitoring: conservation law (eq. (36)) with L != 0, kinetic-energy split (eqs. (37)-(39))
 against 1/2 sum m |xdot|^2 computed directly, adiabatic residual ~ 1/T (eqs. (40), (41))."""
+
 import numpy as np
 import pytest
 
-from gauge_ros.gauge import assembly as asm, gauge as G, integrate_attitude, lie, so3
-from gauge_ros.gauge.monitor import (adiabatic_residual, conserved_quantity, kinetic_energy_split,
-                                     kinetic_energy_split_bodies, vibrational_energy)
+from gauge_ros.gauge import assembly as asm
+from gauge_ros.gauge import gauge as G
+from gauge_ros.gauge import integrate_attitude, lie, so3
 from gauge_ros.gauge.cases import Turntable
+from gauge_ros.gauge.monitor import (
+    adiabatic_residual,
+    conserved_quantity,
+    kinetic_energy_split,
+    kinetic_energy_split_bodies,
+    vibrational_energy,
+)
 
 rng = np.random.default_rng(11)
 M = np.array([1.0, 1.5, 0.7, 1.2, 0.9])
@@ -73,7 +81,10 @@ def test_kinetic_energy_split_sums_to_direct_energy(D):
     s2 = G.transform_shape(s(t), U)
     sd2 = G.transform_shape_velocity(s(t), sd(t), U, Ud)
     sp2 = kinetic_energy_split(m, s2, sd2, G.transform_omega(w, U, Ud))
-    assert abs(sp2["total"] - sp["total"]) < 1e-8 and abs(sp2["vibrational"] - sp["vibrational"]) < 1e-8
+    assert (
+        abs(sp2["total"] - sp["total"]) < 1e-8
+        and abs(sp2["vibrational"] - sp["vibrational"]) < 1e-8
+    )
     assert abs(sp2["rotational"] - sp["rotational"]) > 1e-3
 
 
@@ -84,7 +95,12 @@ def test_kinetic_energy_split_rigid_bodies():
     sp = kinetic_energy_split_bodies(b, w)
     assert abs(sp["total"] - b.kinetic_energy(w)) < 1e-12
     Om = b.gauge_potential()
-    assert abs(vibrational_energy(b.locked_inertia(), Om, b.shape_kinetic_energy()) - sp["vibrational"]) < 1e-14
+    assert (
+        abs(
+            vibrational_energy(b.locked_inertia(), Om, b.shape_kinetic_energy()) - sp["vibrational"]
+        )
+        < 1e-14
+    )
 
 
 def test_adiabatic_residual_scales_as_one_over_T_while_rotation_does_not():

@@ -1,5 +1,6 @@
 """Bag writer/reader: round trip, rosbag2 layout, third-party readers (rosbags, mcap +
 mcap-ros2-support) both ways, torn-file recovery, bad input, splitting, CDR decoding."""
+
 import os
 import subprocess
 import sys
@@ -19,15 +20,22 @@ from gauge_ros.io.serde import deserialize, serialize
 
 def _js(i, n=3, names=None):
     from sensor_msgs.msg import JointState
-    m = JointState(name=names or [f'joint_{k}' for k in range(n)],
-                   position=[0.001 * i + k for k in range(n)], velocity=[-0.5 * i - k for k in range(n)])
-    m.header.stamp.sec, m.header.stamp.nanosec = divmod(1_000_000_000 + i * 1_000_000, 1_000_000_000)
+
+    m = JointState(
+        name=names or [f'joint_{k}' for k in range(n)],
+        position=[0.001 * i + k for k in range(n)],
+        velocity=[-0.5 * i - k for k in range(n)],
+    )
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(
+        1_000_000_000 + i * 1_000_000, 1_000_000_000
+    )
     m.header.frame_id = 'base'
     return m
 
 
 def _gauge_state(i):
     from gauge_ros_interfaces.msg import GaugeState
+
     g = GaugeState(reference_frame='torso', joint_names=['a', 'b'], connection=[float(i)] * 6)
     g.omega_gauge.x = 0.1 * i
     g.attitude.w = 1.0
@@ -36,13 +44,21 @@ def _gauge_state(i):
 
 def _make_bag(path, n=200, **kw):
     with BagWriter(path, **kw) as w:
-        w.add_topic('/joint_states', 'sensor_msgs/msg/JointState',
-                    qos_profiles=[qosmod.default_profile()])
-        w.add_topic('/robot_description', 'std_msgs/msg/String',
-                    qos_profiles=[qosmod.default_profile(durability='transient_local')])
-        w.add_topic('/gauge_state', 'gauge_ros_interfaces/msg/GaugeState',
-                    qos_profiles=[qosmod.default_profile()])
+        w.add_topic(
+            '/joint_states', 'sensor_msgs/msg/JointState', qos_profiles=[qosmod.default_profile()]
+        )
+        w.add_topic(
+            '/robot_description',
+            'std_msgs/msg/String',
+            qos_profiles=[qosmod.default_profile(durability='transient_local')],
+        )
+        w.add_topic(
+            '/gauge_state',
+            'gauge_ros_interfaces/msg/GaugeState',
+            qos_profiles=[qosmod.default_profile()],
+        )
         from std_msgs.msg import String
+
         w.write_message('/robot_description', String(data='<robot name="r"/>'), 999_000_000)
         for i in range(n):
             t = 1_000_000_000 + i * 1_000_000
@@ -54,10 +70,16 @@ def _make_bag(path, n=200, **kw):
 def test_schema_text_has_full_dependencies():
     text = message_definition('gauge_ros_interfaces/msg/GaugeState')
     sep = '=' * 80 + '\n'
-    assert text.startswith(open(os.path.join(sys.prefix, 'share/gauge_ros_interfaces/msg/GaugeState.msg')).read())
+    assert text.startswith(
+        open(os.path.join(sys.prefix, 'share/gauge_ros_interfaces/msg/GaugeState.msg')).read()
+    )
     deps = [blk.split('\n', 1)[0] for blk in text.split(sep)[1:]]
-    assert deps == ['MSG: geometry_msgs/Quaternion', 'MSG: geometry_msgs/Vector3',
-                    'MSG: std_msgs/Header', 'MSG: builtin_interfaces/Time']
+    assert deps == [
+        'MSG: geometry_msgs/Quaternion',
+        'MSG: geometry_msgs/Vector3',
+        'MSG: std_msgs/Header',
+        'MSG: builtin_interfaces/Time',
+    ]
     assert type_hash('sensor_msgs/msg/JointState').startswith('RIHS01_')
 
 
@@ -80,7 +102,10 @@ def test_roundtrip_layout_and_metadata(tmp_path):
         assert r.warnings == []
         assert r.message_count == 401
         assert r.topics['/gauge_state'].type == 'gauge_ros_interfaces/msg/GaugeState'
-        assert r.topics['/robot_description'].offered_qos_profiles[0]['durability'] == 'transient_local'
+        assert (
+            r.topics['/robot_description'].offered_qos_profiles[0]['durability']
+            == 'transient_local'
+        )
         recs = list(r.messages())
         times = [x.log_time for x in recs]
         assert times == sorted(times) and recs[0].topic == '/robot_description'
@@ -97,6 +122,7 @@ def test_roundtrip_layout_and_metadata(tmp_path):
 def test_rosbags_reads_our_bag(tmp_path):
     from rosbags.rosbag2 import Reader
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
     bag = _make_bag(tmp_path / 'b', n=50)
     ts = get_typestore(Stores.ROS2_KILTED)
     seen = {}
@@ -119,6 +145,7 @@ def test_rosbags_reads_our_bag(tmp_path):
 def test_mcap_ros2_decodes_every_message(tmp_path):
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
+
     bag = _make_bag(tmp_path / 'b', n=50)
     n = 0
     with open(bag / 'b_0.mcap', 'rb') as fh:
@@ -137,22 +164,46 @@ def test_mcap_ros2_decodes_every_message(tmp_path):
 
 
 def test_our_reader_reads_rosbags_bag(tmp_path):
-    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+    from rosbags.interfaces import (
+        Qos,
+        QosDurability,
+        QosHistory,
+        QosLiveliness,
+        QosReliability,
+        QosTime,
+    )
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
+
     ts = get_typestore(Stores.ROS2_KILTED)
     JS = ts.types['sensor_msgs/msg/JointState']
     Header = ts.types['std_msgs/msg/Header']
     Time = ts.types['builtin_interfaces/msg/Time']
     inf = QosTime(9223372036, 854775807)
-    q = Qos(QosHistory.KEEP_LAST, 10, QosReliability.RELIABLE, QosDurability.VOLATILE, inf, inf,
-            QosLiveliness.AUTOMATIC, inf, False)
+    q = Qos(
+        QosHistory.KEEP_LAST,
+        10,
+        QosReliability.RELIABLE,
+        QosDurability.VOLATILE,
+        inf,
+        inf,
+        QosLiveliness.AUTOMATIC,
+        inf,
+        False,
+    )
     path = tmp_path / 'rb'
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
-        conn = w.add_connection('/joint_states', JS.__msgtype__, typestore=ts, offered_qos_profiles=[q])
+        conn = w.add_connection(
+            '/joint_states', JS.__msgtype__, typestore=ts, offered_qos_profiles=[q]
+        )
         for i in range(30):
-            msg = JS(Header(Time(1, i), 'base'), ['a', 'b'], np.array([i, -i], float), np.array([], float),
-                     np.array([], float))
+            msg = JS(
+                Header(Time(1, i), 'base'),
+                ['a', 'b'],
+                np.array([i, -i], float),
+                np.array([], float),
+                np.array([], float),
+            )
             w.write(conn, 5_000 + i, ts.serialize_cdr(msg, JS.__msgtype__))
     with BagReader(path) as r:
         assert r.warnings == []
@@ -178,7 +229,7 @@ def test_truncated_mcap_recovers_prefix(tmp_path, cut):
     bag = _make_bag(tmp_path / 'b', n=3000, chunk_size=16 * 1024)
     data = (bag / 'b_0.mcap').read_bytes()
     torn = tmp_path / 'torn.mcap'
-    torn.write_bytes(data[:int(len(data) * cut)])
+    torn.write_bytes(data[: int(len(data) * cut)])
     with BagReader(torn) as r:
         assert len(r.warnings) == 1 and 'recovered' in r.warnings[0] and '\n' not in r.warnings[0]
         recs = list(r.messages('/joint_states'))
@@ -233,6 +284,7 @@ def test_split_by_size_and_duration(tmp_path):
         recs = list(r.messages('/joint_states'))
         assert [x.log_time for x in recs] == [1_000_000_000 + k * 1_000_000 for k in range(2000)]
     from rosbags.rosbag2 import Reader
+
     with Reader(bag) as r:
         assert sum(1 for _ in r.messages()) == 4001
 
@@ -264,7 +316,9 @@ WRITER_CHILD = textwrap.dedent('''
 
 def test_sigkill_leaves_everything_older_than_a_second(tmp_path):
     bag = tmp_path / 'k'
-    proc = subprocess.Popen([sys.executable, '-c', WRITER_CHILD, str(bag)], stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, '-c', WRITER_CHILD, str(bag)], stdout=subprocess.PIPE, text=True
+    )
     lines = []
     t0 = time.monotonic()
     while time.monotonic() - t0 < 2.5:
@@ -286,16 +340,18 @@ def test_sigkill_leaves_everything_older_than_a_second(tmp_path):
 def test_joint_state_batch_decoder_matches_rclpy():
     from rclpy.serialization import deserialize_message, serialize_message
     from sensor_msgs.msg import JointState
+
     rng = np.random.default_rng(3)
     msgs = [_js(i, n=29) for i in range(300)]
     msgs += [_js(i, n=2, names=['x', 'yy']) for i in range(5)]  # other names/length
-    odd = JointState(name=['a', 'b'], position=[1.0, 2.0])       # no velocities
+    odd = JointState(name=['a', 'b'], position=[1.0, 2.0])  # no velocities
     odd.header.frame_id = 'a_much_longer_frame_id'
     msgs.append(odd)
     for m in msgs[:300]:
         m.position = list(rng.normal(size=29))
     datas = [serialize_message(m) for m in msgs] + [b'\x00\x01\x00\x00\xff']
     from gauge_ros.io.cdr import decode_joint_states
+
     batch = decode_joint_states(datas)
     assert [i for i, _ in batch.bad] == [len(datas) - 1]
     covered = set()
@@ -312,17 +368,23 @@ def test_joint_state_batch_decoder_matches_rclpy():
 
 def test_exact_serialize_matches_wire_length():
     from rclpy.serialization import deserialize_message, serialize_message
+
     from gauge_ros.io.cdr import cdr_size
-    from gauge_ros_interfaces.msg import ShapeState, BodyState
-    m = ShapeState(joint_names=['a', 'bb'], positions=[1.0, 2.0], bodies=[BodyState(name='x', mass=2.0)])
+    from gauge_ros_interfaces.msg import BodyState, ShapeState
+
+    m = ShapeState(
+        joint_names=['a', 'bb'], positions=[1.0, 2.0], bodies=[BodyState(name='x', mass=2.0)]
+    )
     raw = serialize_message(m)
     exact = serialize(m)
-    assert len(exact) <= len(raw) and cdr_size(raw, 'gauge_ros_interfaces/msg/ShapeState') == len(exact)
+    assert len(exact) <= len(raw) and cdr_size(raw, 'gauge_ros_interfaces/msg/ShapeState') == len(
+        exact
+    )
     back = deserialize_message(exact, ShapeState)
     assert back.bodies[0].mass == 2.0 and list(back.positions) == [1.0, 2.0]
     # a message cut short does not measure
     with pytest.raises(BagError):
-        cdr_size(exact[:len(exact) - 9], 'gauge_ros_interfaces/msg/ShapeState')
+        cdr_size(exact[: len(exact) - 9], 'gauge_ros_interfaces/msg/ShapeState')
 
 
 def test_empty_bag_reads_clean(tmp_path):
@@ -330,5 +392,6 @@ def test_empty_bag_reads_clean(tmp_path):
     with BagReader(tmp_path / 'e') as r:
         assert r.warnings == [] and r.message_count == 0 and list(r.messages()) == []
     from rosbags.rosbag2 import Reader
+
     with Reader(tmp_path / 'e') as r:
         assert r.message_count == 0

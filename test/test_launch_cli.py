@@ -1,5 +1,6 @@
 """``gauge-ros launch``: plans, parameter files, discovery range, launch_scripts, and a node
 process that dies under ``--processes --respawn`` being reported and restarted."""
+
 import os
 import re
 import signal
@@ -14,13 +15,19 @@ import yaml
 
 from gauge_ros.commands import launch as launch_cmd
 from gauge_ros.errors import GaugeRosError
-from gauge_ros.nodes.composition import config_dir, default_params_file, launch_scripts_dir, parse_set
+from gauge_ros.nodes.composition import (
+    config_dir,
+    default_params_file,
+    launch_scripts_dir,
+    parse_set,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 
 
 def _args(argv):
     import argparse
+
     p = argparse.ArgumentParser()
     launch_cmd.add_arguments(p)
     return p.parse_args(argv)
@@ -28,6 +35,7 @@ def _args(argv):
 
 def test_every_bundled_robot_and_solo12_has_a_parameter_file():
     from gauge_ros.model.robots import list_bundled
+
     for robot in list_bundled() + ['solo12']:
         path = default_params_file(robot)
         assert path is not None, robot
@@ -39,18 +47,26 @@ def test_every_bundled_robot_and_solo12_has_a_parameter_file():
 
 
 def test_sim_plan_composed_and_processes():
-    plan, mode = launch_cmd.build_plan(_args(['sim', '--robot', 'falling_cat', '--no-record',
-                                              '--set', 'gauge.use_imu=false']), log=lambda s: None)
+    plan, mode = launch_cmd.build_plan(
+        _args(['sim', '--robot', 'falling_cat', '--no-record', '--set', 'gauge.use_imu=false']),
+        log=lambda s: None,
+    )
     assert mode == 'composed'
     names = [n.name for n in plan.nodes]
     assert names[:3] == ['sim', 'shape_estimator', 'gauge']
     assert 'logger' not in names
     assert plan.params_files == [str(config_dir() / 'falling_cat.yaml')]
     assert plan.node('sim').overrides['robot'].endswith('falling_cat.urdf')
-    assert plan.node('gauge').overrides == {'use_sim_time': True, 'input': 'joint_states', 'use_imu': False}
+    assert plan.node('gauge').overrides == {
+        'use_sim_time': True,
+        'input': 'joint_states',
+        'use_imu': False,
+    }
     assert plan.parameter_services
-    plan, mode = launch_cmd.build_plan(_args(['sim', '--robot', 'solo12', '--processes',
-                                              '--no-parameter-services']), log=lambda s: None)
+    plan, mode = launch_cmd.build_plan(
+        _args(['sim', '--robot', 'solo12', '--processes', '--no-parameter-services']),
+        log=lambda s: None,
+    )
     assert mode == 'processes' and not plan.parameter_services
     assert plan.node('gauge').overrides['input'] == 'shape_state'
 
@@ -58,8 +74,9 @@ def test_sim_plan_composed_and_processes():
 def test_estimator_plan_points_every_node_at_the_urdf(tmp_path):
     urdf = tmp_path / 'my_robot.urdf'
     urdf.write_text((config_dir() / 'robots' / 'falling_cat.urdf').read_text())
-    plan, _ = launch_cmd.build_plan(_args(['estimator', '--urdf', str(urdf), '--no-planner']),
-                                    log=lambda s: None)
+    plan, _ = launch_cmd.build_plan(
+        _args(['estimator', '--urdf', str(urdf), '--no-planner']), log=lambda s: None
+    )
     assert [n.name for n in plan.nodes] == ['shape_estimator', 'gauge']
     assert all(n.overrides['urdf_path'] == str(urdf) for n in plan.nodes)
     assert plan.params_files == []  # no config/my_robot.yaml
@@ -69,8 +86,12 @@ def test_estimator_plan_points_every_node_at_the_urdf(tmp_path):
 
 
 def test_overrides_file_and_ros_args(tmp_path):
-    plan, _ = launch_cmd.build_plan(_args(['sim', '--robot', 'falling_cat', '--namespace', 'cat1',
-                                           '--no-record', '--no-planner']), log=lambda s: None)
+    plan, _ = launch_cmd.build_plan(
+        _args(
+            ['sim', '--robot', 'falling_cat', '--namespace', 'cat1', '--no-record', '--no-planner']
+        ),
+        log=lambda s: None,
+    )
     path = plan.write_overrides(str(tmp_path))
     doc = yaml.safe_load(Path(path).read_text())
     assert set(doc) == {'/cat1/sim', '/cat1/shape_estimator', '/cat1/gauge'}
@@ -79,10 +100,13 @@ def test_overrides_file_and_ros_args(tmp_path):
     assert args[-2:] == ['--params-file', path]
 
 
-@pytest.mark.parametrize('bad, match', [
-    (['sim.robot'], 'NODE.PARAMETER=VALUE'),
-    (['robot=x'], 'NODE.PARAMETER=VALUE'),
-])
+@pytest.mark.parametrize(
+    'bad, match',
+    [
+        (['sim.robot'], 'NODE.PARAMETER=VALUE'),
+        (['robot=x'], 'NODE.PARAMETER=VALUE'),
+    ],
+)
 def test_bad_set_is_one_line_error(bad, match):
     with pytest.raises(GaugeRosError, match=match):
         parse_set(bad)
@@ -92,15 +116,22 @@ def test_bad_inputs_are_one_line_errors(tmp_path):
     bad = tmp_path / 'bad.yaml'
     bad.write_text('gauge:\n  use_imu: false\n')
     for argv, match in [
-        (['sim', '--robot', 'falling_cat', '--params', str(tmp_path / 'missing.yaml')], 'not found'),
+        (
+            ['sim', '--robot', 'falling_cat', '--params', str(tmp_path / 'missing.yaml')],
+            'not found',
+        ),
         (['sim', '--robot', 'falling_cat', '--params', str(bad)], 'ros__parameters'),
         (['sim', '--robot', 'no_such_robot_xyz'], 'no_such_robot_xyz'),
         (['sim', '--robot', 'falling_cat', '--set', 'nonode.x=1'], 'unknown node'),
     ]:
         with pytest.raises(GaugeRosError, match=match):
             launch_cmd.build_plan(_args(argv), log=lambda s: None)
-    r = subprocess.run([sys.executable, '-m', 'gauge_ros.cli', 'launch', 'sim', '--robot', 'no_such_robot_xyz'],
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [sys.executable, '-m', 'gauge_ros.cli', 'launch', 'sim', '--robot', 'no_such_robot_xyz'],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 1
     assert r.stderr.strip().count('\n') <= 1 and 'Traceback' not in r.stderr, r.stderr
 
@@ -109,13 +140,16 @@ def test_launch_scripts_exist_and_parse(tmp_path):
     for name in ('sim', 'estimator'):
         script = launch_scripts_dir() / f'{name}.py'
         assert script.is_file()
-        r = subprocess.run([sys.executable, str(script), '--help'], capture_output=True, text=True, timeout=60)
+        r = subprocess.run(
+            [sys.executable, str(script), '--help'], capture_output=True, text=True, timeout=60
+        )
         assert r.returncode == 0, r.stderr
         assert '--processes' in r.stdout and '--composed' in r.stdout
 
 
 def test_discovery_range_kept_when_user_set_it():
     from gauge_ros.rosenv import ensure_local_discovery
+
     env = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'}
     line = ensure_local_discovery(env)
     assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SUBNET' and 'set by you' in line
@@ -128,12 +162,25 @@ def test_discovery_range_kept_when_user_set_it():
 def test_processes_respawn_restarts_a_killed_node():
     """--processes --respawn: SIGKILL the gauge node process; it is reported and restarted,
     and SIGTERM to the launcher stops every node."""
-    cmd = [sys.executable, '-m', 'gauge_ros.cli', 'launch', 'estimator', '--urdf', 'falling_cat',
-           '--processes', '--respawn', '--no-planner']
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)
+    cmd = [
+        sys.executable,
+        '-m',
+        'gauge_ros.cli',
+        'launch',
+        'estimator',
+        '--urdf',
+        'falling_cat',
+        '--processes',
+        '--respawn',
+        '--no-planner',
+    ]
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True
+    )
     lines = []
-    th = threading.Thread(target=lambda: [lines.append(ln.rstrip()) for ln in proc.stdout], daemon=True)
+    th = threading.Thread(
+        target=lambda: [lines.append(ln.rstrip()) for ln in proc.stdout], daemon=True
+    )
     th.start()
 
     def wait_for(pattern, timeout=60.0, after=0):
@@ -173,11 +220,18 @@ def test_processes_respawn_restarts_a_killed_node():
 def test_launch_sim_defaults_start_logger_and_planner_and_stop_cleanly(tmp_path):
     """The default `launch sim` (composed): sim, estimator, gauge, planner and logger in one
     process; SIGINT stops it with exit code 0 and the logger has written a bag."""
-    proc = subprocess.Popen([sys.executable, '-m', 'gauge_ros.cli', 'launch', 'sim', '--robot', 'falling_cat'],
-                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'gauge_ros.cli', 'launch', 'sim', '--robot', 'falling_cat'],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     lines = []
-    th = threading.Thread(target=lambda: [lines.append(ln.rstrip()) for ln in proc.stdout], daemon=True)
+    th = threading.Thread(
+        target=lambda: [lines.append(ln.rstrip()) for ln in proc.stdout], daemon=True
+    )
     th.start()
     try:
         deadline = time.monotonic() + 60

@@ -3,6 +3,7 @@
 Children here are tiny Python programs (no ROS), so each test takes about a second; the
 ROS node processes under the supervisor are covered in test_nodes_integration.py.
 """
+
 import os
 import signal
 import subprocess
@@ -53,7 +54,9 @@ def _wait(pred, timeout=10.0):
 
 def _run_in_thread(sup):
     box = {}
-    th = threading.Thread(target=lambda: box.setdefault('rc', sup.run(install_signal_handlers=False)))
+    th = threading.Thread(
+        target=lambda: box.setdefault('rc', sup.run(install_signal_handlers=False))
+    )
     th.start()
     return th, box
 
@@ -61,8 +64,13 @@ def _run_in_thread(sup):
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
 def test_stop_signal_forwarded_to_every_child(tmp_path, sig):
     files = [tmp_path / f'c{i}.txt' for i in range(2)]
-    sup = Supervisor([ChildSpec(f'c{i}', [sys.executable, '-c', SIGNAL_CHILD, str(f)])
-                      for i, f in enumerate(files)], log=lambda s: None)
+    sup = Supervisor(
+        [
+            ChildSpec(f'c{i}', [sys.executable, '-c', SIGNAL_CHILD, str(f)])
+            for i, f in enumerate(files)
+        ],
+        log=lambda s: None,
+    )
     th, box = _run_in_thread(sup)
     assert _wait(lambda: all(sup.pid(f'c{i}') for i in range(2)))
     time.sleep(1.0)  # let the children install their handlers
@@ -76,8 +84,9 @@ def test_stop_signal_forwarded_to_every_child(tmp_path, sig):
 
 def test_dead_child_reported_and_not_restarted_by_default(tmp_path):
     count = tmp_path / 'n.txt'
-    sup = Supervisor([ChildSpec('crashy', [sys.executable, '-c', CRASH_CHILD, str(count)])],
-                     log=lambda s: None)
+    sup = Supervisor(
+        [ChildSpec('crashy', [sys.executable, '-c', CRASH_CHILD, str(count)])], log=lambda s: None
+    )
     rc = sup.run(install_signal_handlers=False)
     assert rc == 1
     assert count.read_text() == '1'
@@ -86,8 +95,12 @@ def test_dead_child_reported_and_not_restarted_by_default(tmp_path):
 
 def test_respawn_restarts_a_dying_child(tmp_path):
     count = tmp_path / 'n.txt'
-    sup = Supervisor([ChildSpec('crashy', [sys.executable, '-c', CRASH_CHILD, str(count)])],
-                     respawn=True, respawn_delay=0.1, log=lambda s: None)
+    sup = Supervisor(
+        [ChildSpec('crashy', [sys.executable, '-c', CRASH_CHILD, str(count)])],
+        respawn=True,
+        respawn_delay=0.1,
+        log=lambda s: None,
+    )
     th, box = _run_in_thread(sup)
     assert _wait(lambda: count.exists() and count.read_text() == '3')
     assert _wait(lambda: sup.pid('crashy') is not None)
@@ -99,9 +112,13 @@ def test_respawn_restarts_a_dying_child(tmp_path):
 
 def test_killed_child_is_reported_with_its_signal(tmp_path):
     f = tmp_path / 'c.txt'
-    sup = Supervisor([ChildSpec('victim', [sys.executable, '-c', SIGNAL_CHILD, str(f)]),
-                      ChildSpec('other', [sys.executable, '-c', SIGNAL_CHILD, str(tmp_path / 'o.txt')])],
-                     log=lambda s: None)
+    sup = Supervisor(
+        [
+            ChildSpec('victim', [sys.executable, '-c', SIGNAL_CHILD, str(f)]),
+            ChildSpec('other', [sys.executable, '-c', SIGNAL_CHILD, str(tmp_path / 'o.txt')]),
+        ],
+        log=lambda s: None,
+    )
     th, box = _run_in_thread(sup)
     assert _wait(lambda: sup.pid('victim') and sup.pid('other'))
     os.kill(sup.pid('victim'), signal.SIGKILL)
@@ -123,8 +140,9 @@ def test_supervisor_process_forwards_terminal_sigint(tmp_path):
         sup = Supervisor([ChildSpec('c', [sys.executable, '-c', child, {str(f)!r}])])
         sys.exit(sup.run())
     ''')
-    proc = subprocess.Popen([sys.executable, '-c', prog], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, '-c', prog], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
     assert proc.stdout.readline().strip() == '[c] ready'
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=20)

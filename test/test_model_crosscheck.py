@@ -9,6 +9,7 @@ Also: the connection predicts zero total angular momentum; the curvature from fi
 differences agrees with Pinocchio's analytic centroidal derivatives (two analytic routes);
 holonomies seen from two reference links agree up to conjugation (gauge covariance).
 """
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -25,12 +26,24 @@ ROBOTS = [
     ('planar_three_link', 'right'),
     ('satellite_arm', 'arm_link5'),
     ('drone_arm', 'arm_link2'),
-    pytest.param('solo12', 'FL_LOWER_LEG', marks=pytest.mark.skipif(not ERD, reason='no example-robot-data')),
-    pytest.param('borinot_flying_arm_2', 'flying_arm_2__link2',
-                 marks=pytest.mark.skipif(not ERD, reason='no example-robot-data')),
-    pytest.param('hextilt_flying_arm_5', 'flying_arm_5__link_5',
-                 marks=pytest.mark.skipif(not ERD, reason='no example-robot-data')),
-    pytest.param('g1', 'left_wrist_yaw_link', marks=pytest.mark.skipif(not ERD, reason='no example-robot-data')),
+    pytest.param(
+        'solo12', 'FL_LOWER_LEG', marks=pytest.mark.skipif(not ERD, reason='no example-robot-data')
+    ),
+    pytest.param(
+        'borinot_flying_arm_2',
+        'flying_arm_2__link2',
+        marks=pytest.mark.skipif(not ERD, reason='no example-robot-data'),
+    ),
+    pytest.param(
+        'hextilt_flying_arm_5',
+        'flying_arm_5__link_5',
+        marks=pytest.mark.skipif(not ERD, reason='no example-robot-data'),
+    ),
+    pytest.param(
+        'g1',
+        'left_wrist_yaw_link',
+        marks=pytest.mark.skipif(not ERD, reason='no example-robot-data'),
+    ),
     ('telescope', 'tip'),
 ]
 
@@ -60,9 +73,14 @@ def model(name, ref=None):
     key = (name, ref)
     if key not in _CACHE:
         if (name, None) not in _CACHE:
-            _CACHE[(name, None)] = (FreeFloatingModel.from_urdf_string(TELESCOPE) if name == 'telescope'
-                                    else FreeFloatingModel.from_robot(name))
-        _CACHE[key] = _CACHE[(name, None)].with_reference_frame(ref) if ref else _CACHE[(name, None)]
+            _CACHE[(name, None)] = (
+                FreeFloatingModel.from_urdf_string(TELESCOPE)
+                if name == 'telescope'
+                else FreeFloatingModel.from_robot(name)
+            )
+        _CACHE[key] = (
+            _CACHE[(name, None)].with_reference_frame(ref) if ref else _CACHE[(name, None)]
+        )
     return _CACHE[key]
 
 
@@ -96,7 +114,9 @@ def test_core_formula_matches_centroidal_map(name, ref):
             assert bodies.total_mass == pytest.approx(m.total_mass, rel=1e-12)
             # the connection column by column: Omega for qdot = e_k
             A = gt.connection
-            cols = np.column_stack([m.bodies(q, np.eye(m.n)[k]).gauge_potential() for k in range(m.n)])
+            cols = np.column_stack(
+                [m.bodies(q, np.eye(m.n)[k]).gauge_potential() for k in range(m.n)]
+            )
             close(cols, A)
             close(A @ qd, gt.Omega)
 
@@ -111,7 +131,9 @@ def test_connection_predicts_zero_angular_momentum(name, ref):
     rng = np.random.default_rng(7)
     for seed in range(2):
         q, qd = random_state(m, 10 + seed)
-        qp = m.pin_configuration(q, base_pose=(rng.normal(size=3), so3.quat_from_matrix(so3.exp(rng.normal(size=3)))))
+        qp = m.pin_configuration(
+            q, base_pose=(rng.normal(size=3), so3.quat_from_matrix(so3.exp(rng.normal(size=3))))
+        )
         w = -m.connection(q) @ qd
         # linear base velocity (root frame) that makes the CoM still
         Ag0 = pin.computeCentroidalMap(pm, data, m.pin_configuration(q))
@@ -140,7 +162,7 @@ def _dh_dq_connection_derivative(m, q):
     qp = m.pin_configuration(q)
     Ag = pin.computeCentroidalMap(pm, data, qp).copy()
     I, Aj = Ag[3:6, 3:6], Ag[3:6, 6:]
-    dcol = np.empty((pm.nv, 3, m.n))     # [b, :, a] = d_a Ag_ang[:, b]
+    dcol = np.empty((pm.nv, 3, m.n))  # [b, :, a] = d_a Ag_ang[:, b]
     for b in list(range(3, 6)) + list(range(6, pm.nv)):
         v = np.zeros(pm.nv)
         v[b] = 1.0
@@ -149,7 +171,7 @@ def _dh_dq_connection_derivative(m, q):
     A = np.linalg.solve(I, Aj)
     out = np.empty((m.n, 3, m.n))
     for a in range(m.n):
-        dI = dcol[3:6, :, a].T             # d_a I (columns = base angular)
+        dI = dcol[3:6, :, a].T  # d_a I (columns = base angular)
         dAj = dcol[6:, :, a].T
         out[a] = np.linalg.solve(I, dAj - dI @ A)
     return out
@@ -166,9 +188,9 @@ def test_curvature_fd_matches_analytic(name, ref):
     pairs = [(0, 1)] + ([(m.n - 2, m.n - 1), (1, m.n // 2)] if m.n > 3 else [])
     scale = max(1.0, float(np.abs(F).max()))
     for a, b in pairs:
-        fd = m.curvature(q, a, b)                  # Richardson-extrapolated central differences
+        fd = m.curvature(q, a, b)  # Richardson-extrapolated central differences
         assert np.abs(fd - F[a, b]).max() < 1e-9 * scale, (a, b, fd, F[a, b])
-        plain = m.curvature(q, a, b, h=1e-5)       # h -> h/2 Richardson; compare magnitude
+        plain = m.curvature(q, a, b, h=1e-5)  # h -> h/2 Richardson; compare magnitude
         assert np.abs(plain - F[a, b]).max() < 1e-7 * scale
     # another reference link: FD of A_ref (a different function of q) vs U^T F_root
     Fr = mr.curvature_matrix(q)
@@ -189,12 +211,18 @@ def _loop(q0, a, b, radius):
         d[a] = -2 * np.pi * radius * np.sin(2 * np.pi * tau)
         d[b] = 2 * np.pi * radius * np.cos(2 * np.pi * tau)
         return d
+
     return loop, dloop
 
 
-@pytest.mark.parametrize('name,ref,a,b', [('falling_cat', 'rear', 0, 1),
-                                          ('drone_arm', 'arm_link2', 0, 1),
-                                          ('satellite_arm', 'arm_link7', 1, 3)])
+@pytest.mark.parametrize(
+    'name,ref,a,b',
+    [
+        ('falling_cat', 'rear', 0, 1),
+        ('drone_arm', 'arm_link2', 0, 1),
+        ('satellite_arm', 'arm_link7', 1, 3),
+    ],
+)
 def test_holonomy_same_up_to_conjugation_for_two_reference_links(name, ref, a, b):
     """A closed shape loop: H_ref = U(q0)^T H_root U(q0) (the reference link returns with the
     shape, so the net rotations are conjugate; paper: omega -> U^-1 omega U - U^-1 dU/dt)."""
@@ -204,7 +232,7 @@ def test_holonomy_same_up_to_conjugation_for_two_reference_links(name, ref, a, b
     H_root = attitude.holonomy(m.connection, loop, n=400, dloop=dloop)
     H_ref = attitude.holonomy(mr.connection, loop, n=400, dloop=dloop)
     U0 = mr.reference_rotation(q0)
-    assert so3.angle_between(H_root, np.eye(3)) > 1e-2        # a real, non-trivial rotation
+    assert so3.angle_between(H_root, np.eye(3)) > 1e-2  # a real, non-trivial rotation
     assert so3.angle_between(H_ref, U0.T @ H_root @ U0) < 1e-9
     assert so3.angle_between(H_ref, H_root) > 1e-6 or np.allclose(U0, np.eye(3))
 
@@ -249,16 +277,19 @@ def test_falling_cat_cone_motion_turns_it_over():
     m = model('falling_cat')
 
     def cone(beta, sign=1.0):
-        return lambda tau: beta * np.array([np.cos(2 * np.pi * tau), sign * np.sin(2 * np.pi * tau)])
+        return lambda tau: (
+            beta * np.array([np.cos(2 * np.pi * tau), sign * np.sin(2 * np.pi * tau)])
+        )
+
     H = attitude.holonomy(m.connection, cone(1.2), n=1000)
     assert np.degrees(so3.angle_between(H, np.eye(3))) > 150
     Hb = attitude.holonomy(m.connection, cone(1.2, -1.0), n=1000)
-    assert so3.angle_between(Hb, H.T) < 1e-6     # reversed loop (same start) gives the inverse
+    assert so3.angle_between(Hb, H.T) < 1e-6  # reversed loop (same start) gives the inverse
     small = so3.log(attitude.holonomy(m.connection, cone(0.05), n=400))
     F = m.curvature(np.zeros(2), 0, 1)
     assert F[0] > 1.0
-    pred = -np.pi * 0.05 ** 2 * F
-    assert np.linalg.norm(small - pred) < 0.05 * np.linalg.norm(pred)   # O(eps) relative
+    pred = -np.pi * 0.05**2 * F
+    assert np.linalg.norm(small - pred) < 0.05 * np.linalg.norm(pred)  # O(eps) relative
 
 
 def test_reference_link_fixed_to_the_root_with_a_rotation():

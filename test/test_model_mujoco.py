@@ -7,6 +7,7 @@ MuJoCo's *measured* joint trajectory must reproduce MuJoCo's base attitude.  MuJ
 straight from the URDF (its own parser and its own inertia handling), so the test fails if the
 model's masses, frames, signs or reference-frame conventions are wrong.
 """
+
 import numpy as np
 import pytest
 
@@ -26,11 +27,14 @@ def mujoco_model(urdf_xml):
     return spec.compile()
 
 
-@pytest.mark.parametrize('name,qdot0,ref', [
-    ('falling_cat', [2.0, -3.0], None),
-    ('drone_arm', [3.0, 2.0], 'arm_link1'),
-    ('satellite_arm', [0.8, -0.6, 0.9, 0.7, -1.0, 1.2, 1.5], None),
-])
+@pytest.mark.parametrize(
+    'name,qdot0,ref',
+    [
+        ('falling_cat', [2.0, -3.0], None),
+        ('drone_arm', [3.0, 2.0], 'arm_link1'),
+        ('satellite_arm', [0.8, -0.6, 0.9, 0.7, -1.0, 1.2, 1.5], None),
+    ],
+)
 def test_free_floating_attitude_matches_mujoco(name, qdot0, ref):
     m = FreeFloatingModel.from_robot(name)
     mj = mujoco_model(m.urdf_xml)
@@ -42,17 +46,18 @@ def test_free_floating_attitude_matches_mujoco(name, qdot0, ref):
     w0 = -m.connection(q0) @ qd0
     # base linear velocity (root axes = world axes at t = 0) for zero linear momentum
     import pinocchio as pin
+
     Ag = pin.computeCentroidalMap(m.pin_model, m.pin_model.createData(), m.pin_configuration(q0))
     vlin = -(Ag[0:3, 3:6] @ w0 + Ag[0:3, 6:] @ qd0) / m.total_mass
     d.qpos[:] = 0
     d.qpos[3] = 1.0
     d.qpos[adr_q] = q0
     d.qvel[:] = 0
-    d.qvel[0:3] = vlin           # MuJoCo free joint: linear velocity in world axes
-    d.qvel[3:6] = w0             # angular velocity in body axes
+    d.qvel[0:3] = vlin  # MuJoCo free joint: linear velocity in world axes
+    d.qvel[3:6] = w0  # angular velocity in body axes
     d.qvel[adr_v] = qd0
     mujoco.mj_forward(mj, d)
-    T, every = 0.6, 10           # samples at 1 kHz
+    T, every = 0.6, 10  # samples at 1 kHz
     ts, qs, qds, Rs = [], [], [], []
     for k in range(int(round(T / mj.opt.timestep)) + 1):
         if k % every == 0:
@@ -62,7 +67,7 @@ def test_free_floating_attitude_matches_mujoco(name, qdot0, ref):
             Rs.append(so3.matrix_from_quat(d.qpos[3:7].copy()))
         mujoco.mj_step(mj, d)
     t, q, qd, R_mj = np.array(ts), np.array(qs), np.array(qds), np.array(Rs)
-    assert np.ptp(q, axis=0).max() > 0.2                    # the shape really moved
+    assert np.ptp(q, axis=0).max() > 0.2  # the shape really moved
     R = attitude.integrate_shape_path(m.connection, t, q, qd)
     err = max(so3.angle_between(a, b) for a, b in zip(R, R_mj))
     turned = so3.angle_between(R_mj[-1], np.eye(3))
@@ -74,8 +79,11 @@ def test_free_floating_attitude_matches_mujoco(name, qdot0, ref):
     for tk, qk, qdk in zip(t, q, qd):
         integ.push(tk, m.gauge_terms(qk, qdk).Omega)
     assert np.degrees(so3.angle_between(integ.R, R_mj[-1])) < 1e-3
-    if ref:   # another reference link: R_ref = R_root U(q)
+    if ref:  # another reference link: R_ref = R_root U(q)
         mr = m.with_reference_frame(ref)
         Rr = attitude.integrate_shape_path(mr.connection, t, q, qd, R0=mr.reference_rotation(q[0]))
-        err_r = max(so3.angle_between(Rr[k], R_mj[k] @ mr.reference_rotation(q[k])) for k in range(0, len(t), 50))
+        err_r = max(
+            so3.angle_between(Rr[k], R_mj[k] @ mr.reference_rotation(q[k]))
+            for k in range(0, len(t), 50)
+        )
         assert np.degrees(err_r) < 1e-3

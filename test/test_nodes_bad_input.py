@@ -7,8 +7,8 @@ previous model kept).  After every bad message a good one must still produce an 
 Also the services (gauge/reset, gauge/set_angular_momentum) and the imu latch, against the
 closed form of a torque-free rigid rotation about a principal axis.
 """
+
 import math
-import time
 from pathlib import Path
 
 import numpy as np
@@ -30,13 +30,15 @@ class Nodes:
     def __init__(self, ctx, classes, overrides=()):
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.parameter import Parameter
-        params = [Parameter('diagnostics_period', value=0.1)] + [Parameter(k, value=v) for k, v in overrides]
+
+        params = [Parameter('diagnostics_period', value=0.1)] + [
+            Parameter(k, value=v) for k, v in overrides
+        ]
         self.nodes = [cls(context=ctx, parameter_overrides=params) for cls in classes]
         self.ex = SingleThreadedExecutor(context=ctx)
         for n in self.nodes:
             self.ex.add_node(n)
         self.spinner = BackgroundSpin(self.ex)
-
 
     def close(self):
         self.spinner.stop(3.0)
@@ -47,6 +49,7 @@ class Nodes:
 
 def js(names, pos, vel=None, t=0.0):
     from sensor_msgs.msg import JointState
+
     m = JointState(name=list(names), position=[float(p) for p in pos])
     if vel is not None:
         m.velocity = [float(v) for v in vel]
@@ -57,6 +60,7 @@ def js(names, pos, vel=None, t=0.0):
 @pytest.fixture
 def gauge_alone(ros_context):
     from gauge_ros.nodes.gauge_node import GaugeNode
+
     nodes = Nodes(ros_context, [GaugeNode], [('use_imu', False)])
     probe = Probe(ros_context)
     probe.wait(lambda: probe.pub_js.get_subscription_count() > 0, timeout=10)
@@ -80,16 +84,21 @@ def test_gauge_node_counts_each_bad_message_kind_and_keeps_running(gauge_alone):
     node, probe = gauge_alone
     names = ['spine_pitch', 'spine_yaw']
     # 1. no robot_description yet: it waits, says so, counts joint_states it cannot use
-    assert probe.wait(lambda: 'waiting for the robot model' in probe.diag('gauge').get('message', ''))
+    assert probe.wait(
+        lambda: 'waiting for the robot model' in probe.diag('gauge').get('message', '')
+    )
     probe.pub_js.publish(js(names, [0.1, 0.2], [0, 0], t=1.0))
     assert probe.wait(lambda: _count(probe, 'no_robot_description') >= 1)
     assert not probe.attitude
     # robot_description arrives (transient_local topic): model built, good samples flow
     from std_msgs.msg import String
+
     probe.pub_desc.publish(String(data=CAT))
     assert probe.wait(lambda: node.models.model is not None, timeout=10)
     assert _attitude_after(probe, js(names, [0.1, 0.2], [0.3, 0.0], t=2.0))
-    assert probe.wait(lambda: probe.diag('gauge').get('level') == 0 or 'model' in probe.diag('gauge'))
+    assert probe.wait(
+        lambda: probe.diag('gauge').get('level') == 0 or 'model' in probe.diag('gauge')
+    )
 
     t = [2.0]
 
@@ -107,8 +116,12 @@ def test_gauge_node_counts_each_bad_message_kind_and_keeps_running(gauge_alone):
     for kind, make in cases:
         before = _count(probe, kind)
         probe.pub_js.publish(make())
-        assert probe.wait(lambda: _count(probe, kind) > before), f'{kind} not counted: {probe.diag("gauge")}'
-        assert _attitude_after(probe, js(names, [0.1, 0.2], [0.3, 0.0], t=nxt())), f'dead after {kind}'
+        assert probe.wait(lambda: _count(probe, kind) > before), (
+            f'{kind} not counted: {probe.diag("gauge")}'
+        )
+        assert _attitude_after(probe, js(names, [0.1, 0.2], [0.3, 0.0], t=nxt())), (
+            f'dead after {kind}'
+        )
     # stamps going backwards (and repeating)
     last = t[0]
     probe.pub_js.publish(js(names, [0.1, 0.2], [0, 0], t=last - 0.5))
@@ -135,13 +148,16 @@ def test_gauge_node_counts_each_bad_message_kind_and_keeps_running(gauge_alone):
     assert probe.wait(lambda: _count(probe, 'bad_robot_description') >= 1, timeout=10)
     assert node.models.model is not None and node.models.model.joint_names == planar
     assert _attitude_after(probe, js(planar, [0.3, -0.2], [0.1, 0.1], t=nxt()))
-    assert 'not valid XML' in probe.diag('gauge').get('last.bad_robot_description', ''), probe.diag('gauge')
+    assert 'not valid XML' in probe.diag('gauge').get('last.bad_robot_description', ''), probe.diag(
+        'gauge'
+    )
 
 
 def test_shape_estimator_counts_bad_messages(ros_context):
+    from gauge_ros.nodes.common import sensor_qos
     from gauge_ros.nodes.shape_estimator import ShapeEstimatorNode
     from gauge_ros_interfaces.msg import ShapeState
-    from gauge_ros.nodes.common import sensor_qos
+
     nodes = Nodes(ros_context, [ShapeEstimatorNode], [('robot_description', CAT)])
     probe = Probe(ros_context)
     got = []
@@ -155,13 +171,18 @@ def test_shape_estimator_counts_bad_messages(ros_context):
         probe.pub_js.publish(js(names, [0.4, 0.1], [0.5, 0.0], t=1.3))
         probe.pub_js.publish(js(names, [0.4, 0.1], [0.5, 0.0], t=1.0))
         d = lambda: probe.diag('shape_estimator')  # noqa: E731
-        assert probe.wait(lambda: all(int(d().get(f'bad.{k}', 0)) >= 1 for k in
-                                      ('nan', 'unknown_joint', 'length_mismatch', 'stamp_backwards')),
-                          timeout=10), d()
+        assert probe.wait(
+            lambda: all(
+                int(d().get(f'bad.{k}', 0)) >= 1
+                for k in ('nan', 'unknown_joint', 'length_mismatch', 'stamp_backwards')
+            ),
+            timeout=10,
+        ), d()
         assert probe.wait(lambda: len(got) == 1)
         m = got[0]
         # the published shape against the model directly (independent path: Pinocchio FK sum)
         from gauge_ros.model import FreeFloatingModel
+
         model = FreeFloatingModel.from_urdf_string(CAT)
         I = model.locked_inertia(np.array([0.4, 0.1]))
         assert np.allclose(np.array(m.locked_inertia).reshape(3, 3), I, rtol=1e-9, atol=1e-12)
@@ -188,6 +209,7 @@ def _expm(w):
 
 def _rot(q):
     from gauge_ros.nodes.testing import _mat
+
     return _mat(q)
 
 
@@ -209,11 +231,12 @@ def _rigid_rotation_check(node, probe, t_start, omega_expected, duration=1.0, ra
 
 def test_services_and_imu_set_the_angular_momentum(ros_context):
     """set_angular_momentum / imu latch / reset, checked against a steady rigid rotation."""
+    from sensor_msgs.msg import Imu
+    from std_srvs.srv import Trigger
+
     from gauge_ros.model import FreeFloatingModel
     from gauge_ros.nodes.gauge_node import GaugeNode
     from gauge_ros_interfaces.srv import SetAngularMomentum
-    from sensor_msgs.msg import Imu
-    from std_srvs.srv import Trigger
 
     model = FreeFloatingModel.from_urdf_string(CAT)
     I = model.locked_inertia(np.zeros(2))
@@ -224,8 +247,12 @@ def test_services_and_imu_set_the_angular_momentum(ros_context):
     probe = Probe(ros_context)
     imu_pub = probe.node.create_publisher(Imu, 'imu', 10)
     try:
-        assert probe.wait(lambda: probe.pub_js.get_subscription_count() > 0 and
-                          imu_pub.get_subscription_count() > 0, timeout=10)
+        assert probe.wait(
+            lambda: (
+                probe.pub_js.get_subscription_count() > 0 and imu_pub.get_subscription_count() > 0
+            ),
+            timeout=10,
+        )
         # imu: body rate w0 about the principal axis -> L = I w0, then steady rotation at w0
         w0 = 0.8 * axis
         imu = Imu()
@@ -242,7 +269,7 @@ def test_services_and_imu_set_the_angular_momentum(ros_context):
         cli = probe.node.create_client(SetAngularMomentum, 'gauge/set_angular_momentum')
         assert cli.wait_for_service(timeout_sec=10)
         R_now = node.integrator.R
-        L = 0.05 * (R_now @ axis)   # inertial, along the body's principal axis now
+        L = 0.05 * (R_now @ axis)  # inertial, along the body's principal axis now
         req = SetAngularMomentum.Request()
         req.angular_momentum.x, req.angular_momentum.y, req.angular_momentum.z = L.tolist()
         fut = cli.call_async(req)
@@ -252,7 +279,9 @@ def test_services_and_imu_set_the_angular_momentum(ros_context):
 
         # body_frame=true: the same vector read in the current reference frame
         req = SetAngularMomentum.Request(body_frame=True)
-        req.angular_momentum.x, req.angular_momentum.y, req.angular_momentum.z = (-0.03 * axis).tolist()
+        req.angular_momentum.x, req.angular_momentum.y, req.angular_momentum.z = (
+            -0.03 * axis
+        ).tolist()
         fut = cli.call_async(req)
         assert probe.wait(lambda: fut.done(), timeout=10) and fut.result().success
         err = _rigid_rotation_check(node, probe, 5.0, -0.03 * axis / evals[0])

@@ -6,12 +6,11 @@ simulator's ``sim/ground_truth`` base attitude (independent physics: MuJoCo RK4)
 Run for a bundled robot and for example-robot-data's Solo12, composed (one process, one
 executor) and as processes under the supervisor.
 """
-import math
+
 import signal
 import subprocess
 import sys
 import threading
-import time
 
 import pytest
 
@@ -35,8 +34,13 @@ class Launch:
 
     def __init__(self, args):
         self.cmd = [sys.executable, '-m', 'gauge_ros.cli', 'launch', 'sim', *args]
-        self.proc = subprocess.Popen(self.cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     text=True, start_new_session=True)
+        self.proc = subprocess.Popen(
+            self.cmd,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=True,
+        )
         self.lines = []
         self.reader = threading.Thread(target=self._read, daemon=True)
         self.reader.start()
@@ -61,11 +65,22 @@ class Launch:
 
 
 def sim_args(robot, mode, extra=()):
-    return ['--robot', robot, f'--{mode}', '--no-record', '--no-planner',
-            # 250 Hz joint states are plenty for the RKMK4 integrator and keep 2 shared
-            # cores from falling behind; faster than real time where the machine allows
-            '--set', 'sim.publish_rate=250.0', '--set', 'sim.real_time_factor=1.5',
-            '--set', 'gauge.diagnostics_period=0.5', *extra]
+    return [
+        '--robot',
+        robot,
+        f'--{mode}',
+        '--no-record',
+        '--no-planner',
+        # 250 Hz joint states are plenty for the RKMK4 integrator and keep 2 shared
+        # cores from falling behind; faster than real time where the machine allows
+        '--set',
+        'sim.publish_rate=250.0',
+        '--set',
+        'sim.real_time_factor=1.5',
+        '--set',
+        'gauge.diagnostics_period=0.5',
+        *extra,
+    ]
 
 
 @pytest.mark.slow
@@ -75,17 +90,20 @@ def test_attitude_matches_ground_truth_over_a_joint_loop(ros_context, robot, mod
     if robot == 'solo12':
         try:
             resolve_robot('solo12')
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             pytest.skip(f'example-robot-data not installed: {exc}')
     a, b, amp = LOOPS[robot]
     launch = Launch(sim_args(robot, mode))
     probe = Probe(ros_context)
     try:
-        assert probe.wait(lambda: len(probe.attitude) > 50 and len(probe.truth) > 50, timeout=60), \
+        assert probe.wait(lambda: len(probe.attitude) > 50 and len(probe.truth) > 50, timeout=60), (
             f'no gauge/attitude or sim/ground_truth:\n{launch.output()}'
-        assert probe.wait(lambda: probe.pub_traj.get_subscription_count() > 0, timeout=20), \
+        )
+        assert probe.wait(lambda: probe.pub_traj.get_subscription_count() > 0, timeout=20), (
             'the sim does not subscribe to joint_trajectory'
+        )
         from gauge_ros.model import FreeFloatingModel
+
         names = FreeFloatingModel.from_robot(robot).joint_names
         # header stamp 0: the sim starts the loop when it receives it (the loop starts at the
         # current joint positions); the window starts at the last sample seen before that
@@ -93,12 +111,16 @@ def test_attitude_matches_ground_truth_over_a_joint_loop(ros_context, robot, mod
         msg = loop_trajectory(names, a, b, amp, duration=8.0)
         probe.pub_traj.publish(msg)
         t1 = t0 + int(WINDOW_S * 1e9)
-        assert probe.wait(lambda: probe.latest_stamp('truth') > t1 and probe.latest_stamp('attitude') > t1,
-                          timeout=120), f'simulation did not reach {WINDOW_S} s:\n{launch.output()}'
+        assert probe.wait(
+            lambda: probe.latest_stamp('truth') > t1 and probe.latest_stamp('attitude') > t1,
+            timeout=120,
+        ), f'simulation did not reach {WINDOW_S} s:\n{launch.output()}'
         err, matched, net = attitude_error_deg(probe.attitude, probe.truth, t0, t1)
         expected = WINDOW_S * 250
-        print(f'{robot} {mode}: max attitude error {err:.5f} deg over {matched} samples '
-              f'(of {expected:.0f}), base turned up to {net:.2f} deg')
+        print(
+            f'{robot} {mode}: max attitude error {err:.5f} deg over {matched} samples '
+            f'(of {expected:.0f}), base turned up to {net:.2f} deg'
+        )
         assert net > 1.0, 'the joint loop did not turn the base: the test would prove nothing'
         assert matched > 0.5 * expected, f'only {matched} matched samples of {expected:.0f}'
         assert err <= TOL_DEG, f'{err:.4f} deg > {TOL_DEG} deg'
@@ -119,23 +141,40 @@ def test_tumbling_robot_angular_momentum_from_the_imu(ros_context):
     sample (L = R I^S (omega_imu + Omega)) and must still follow the ground truth through a
     joint loop (omega = (I^S)^-1 R^T L - Omega, paper eq. (31))."""
     a, b, amp = LOOPS['falling_cat']
-    launch = Launch(sim_args('falling_cat', 'composed',
-                             ['--set', 'sim.base_angular_velocity=[0.3, -0.2, 0.15]',
-                              '--set', 'sim.publish_rate=500.0']))
+    launch = Launch(
+        sim_args(
+            'falling_cat',
+            'composed',
+            [
+                '--set',
+                'sim.base_angular_velocity=[0.3, -0.2, 0.15]',
+                '--set',
+                'sim.publish_rate=500.0',
+            ],
+        )
+    )
     probe = Probe(ros_context)
     try:
-        assert probe.wait(lambda: len(probe.attitude) > 50 and len(probe.truth) > 50, timeout=60), launch.output()
+        assert probe.wait(lambda: len(probe.attitude) > 50 and len(probe.truth) > 50, timeout=60), (
+            launch.output()
+        )
         assert probe.wait(lambda: probe.pub_traj.get_subscription_count() > 0, timeout=20)
-        assert probe.wait(lambda: probe.diag('gauge').get('imu_latched') == 'True', timeout=20), launch.output()
+        assert probe.wait(lambda: probe.diag('gauge').get('imu_latched') == 'True', timeout=20), (
+            launch.output()
+        )
         t0 = probe.latest_stamp()
         msg = loop_trajectory(['spine_pitch', 'spine_yaw'], a, b, amp, duration=8.0)
         probe.pub_traj.publish(msg)
         t1 = t0 + int(WINDOW_S * 1e9)
-        assert probe.wait(lambda: probe.latest_stamp('truth') > t1 and probe.latest_stamp('attitude') > t1,
-                          timeout=120), launch.output()
+        assert probe.wait(
+            lambda: probe.latest_stamp('truth') > t1 and probe.latest_stamp('attitude') > t1,
+            timeout=120,
+        ), launch.output()
         err, matched, net = attitude_error_deg(probe.attitude, probe.truth, t0, t1)
-        print(f'tumbling falling_cat: max attitude error {err:.5f} deg over {matched} samples, '
-              f'base turned up to {net:.1f} deg')
+        print(
+            f'tumbling falling_cat: max attitude error {err:.5f} deg over {matched} samples, '
+            f'base turned up to {net:.1f} deg'
+        )
         assert net > 30.0
         assert matched > 0.5 * WINDOW_S * 500
         assert err <= TOL_DEG, f'{err:.4f} deg > {TOL_DEG} deg'

@@ -1,5 +1,6 @@
 """The two packages build the way a ROS 2 user builds them (colcon), and install what
 ament_python packages install."""
+
 import os
 import shutil
 import subprocess
@@ -16,9 +17,18 @@ def test_package_xml_declares_real_dependencies():
     root = ET.parse(ROOT / 'package.xml').getroot()
     assert root.get('format') == '3'
     deps = {e.text for e in root if e.tag.endswith('depend')}
-    for dep in ('rclpy', 'sensor_msgs', 'geometry_msgs', 'trajectory_msgs', 'nav_msgs',
-                'diagnostic_msgs', 'gauge_ros_interfaces', 'python3-numpy', 'python3-scipy',
-                'pinocchio'):
+    for dep in (
+        'rclpy',
+        'sensor_msgs',
+        'geometry_msgs',
+        'trajectory_msgs',
+        'nav_msgs',
+        'diagnostic_msgs',
+        'gauge_ros_interfaces',
+        'python3-numpy',
+        'python3-scipy',
+        'pinocchio',
+    ):
         assert dep in deps, dep
     assert root.find('export/build_type').text == 'ament_python'
     ifc = ET.parse(ROOT / 'gauge_ros_interfaces/package.xml').getroot()
@@ -27,8 +37,12 @@ def test_package_xml_declares_real_dependencies():
 
 
 def test_cli_lists_subcommands():
-    out = subprocess.run([str(Path(sys.executable).with_name('gauge-ros')), '--help'],
-                         capture_output=True, text=True, check=True).stdout
+    out = subprocess.run(
+        [str(Path(sys.executable).with_name('gauge-ros')), '--help'],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
     assert 'usage: gauge-ros' in out
 
 
@@ -40,43 +54,80 @@ def test_colcon_build_of_both_packages(tmp_path):
     src = tmp_path / 'src'
     src.mkdir()
     # A workspace with the two packages, as a user would clone them (no venv inside).
-    ignore = shutil.ignore_patterns('.venv', '.git', 'build', 'install', 'log', '__pycache__',
-                                    '*.egg-info', 'bags', 'demo_output')
+    ignore = shutil.ignore_patterns(
+        '.venv',
+        '.git',
+        'build',
+        'install',
+        'log',
+        '__pycache__',
+        '*.egg-info',
+        'bags',
+        'demo_output',
+    )
     shutil.copytree(ROOT, src / 'gauge_ros', ignore=ignore)
     env = dict(os.environ, AMENT_PREFIX_PATH=sys.prefix, CMAKE_PREFIX_PATH=sys.prefix)
     # gauge_ros_interfaces sits inside the gauge_ros repository; colcon does not crawl into a
     # package, so both paths are named (README: "Building with colcon").
-    proc = subprocess.run([str(colcon), '--log-base', str(tmp_path / 'log'), 'build',
-                           '--base-paths', str(src / 'gauge_ros'),
-                           str(src / 'gauge_ros' / 'gauge_ros_interfaces'), '--build-base', str(tmp_path / 'build'),
-                           '--install-base', str(tmp_path / 'install'),
-                           '--event-handlers', 'console_direct-'],
-                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900)
+    proc = subprocess.run(
+        [
+            str(colcon),
+            '--log-base',
+            str(tmp_path / 'log'),
+            'build',
+            '--base-paths',
+            str(src / 'gauge_ros'),
+            str(src / 'gauge_ros' / 'gauge_ros_interfaces'),
+            '--build-base',
+            str(tmp_path / 'build'),
+            '--install-base',
+            str(tmp_path / 'install'),
+            '--event-handlers',
+            'console_direct-',
+        ],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     inst = tmp_path / 'install'
     share = inst / 'gauge_ros' / 'share' / 'gauge_ros'
     assert (share / 'package.xml').is_file()
-    assert (inst / 'gauge_ros' / 'share' / 'ament_index' / 'resource_index' / 'packages' / 'gauge_ros').is_file()
+    assert (
+        inst / 'gauge_ros' / 'share' / 'ament_index' / 'resource_index' / 'packages' / 'gauge_ros'
+    ).is_file()
     assert (inst / 'gauge_ros' / 'lib' / 'gauge_ros' / 'gauge-ros').is_file()
     for folder in ('config', 'launch_scripts'):
-        src_files = sorted(p.relative_to(ROOT).as_posix() for p in (ROOT / folder).rglob('*')
-                           if p.is_file() and '__pycache__' not in p.parts)
-        inst_files = sorted(p.relative_to(share).as_posix() for p in (share / folder).rglob('*')
-                            if p.is_file())
+        src_files = sorted(
+            p.relative_to(ROOT).as_posix()
+            for p in (ROOT / folder).rglob('*')
+            if p.is_file() and '__pycache__' not in p.parts
+        )
+        inst_files = sorted(
+            p.relative_to(share).as_posix() for p in (share / folder).rglob('*') if p.is_file()
+        )
         assert inst_files == src_files
     # The interfaces built by colcon import and work from the install tree.
     ifc = inst / 'gauge_ros_interfaces'
     site = next(ifc.glob('lib/python3*/site-packages'))
-    code = ('from gauge_ros_interfaces.srv import PlanAttitude\n'
-            'from gauge_ros_interfaces.action import Reorient\n'
-            'import gauge_ros_interfaces, rclpy.serialization as s\n'
-            'assert gauge_ros_interfaces.__file__.startswith(%r)\n'
-            'r = PlanAttitude.Request(duration=1.5)\n'
-            'assert s.deserialize_message(s.serialize_message(r), PlanAttitude.Request).duration == 1.5\n'
-            'print("ok")' % str(site))
-    env2 = dict(os.environ, PYTHONPATH=str(site),
-                LD_LIBRARY_PATH=f"{ifc / 'lib'}:{os.environ.get('LD_LIBRARY_PATH', '')}")
+    code = (
+        'from gauge_ros_interfaces.srv import PlanAttitude\n'
+        'from gauge_ros_interfaces.action import Reorient\n'
+        'import gauge_ros_interfaces, rclpy.serialization as s\n'
+        'assert gauge_ros_interfaces.__file__.startswith(%r)\n'
+        'r = PlanAttitude.Request(duration=1.5)\n'
+        'assert s.deserialize_message(s.serialize_message(r), PlanAttitude.Request).duration == 1.5\n'
+        'print("ok")' % str(site)
+    )
+    env2 = dict(
+        os.environ,
+        PYTHONPATH=str(site),
+        LD_LIBRARY_PATH=f"{ifc / 'lib'}:{os.environ.get('LD_LIBRARY_PATH', '')}",
+    )
     env2.pop('_ROS_WHEELS_BOOTSTRAP_COMPLETE', None)
-    out = subprocess.run([sys.executable, '-c', code], env=env2, capture_output=True, text=True,
-                         cwd=tmp_path)
+    out = subprocess.run(
+        [sys.executable, '-c', code], env=env2, capture_output=True, text=True, cwd=tmp_path
+    )
     assert out.stdout.strip().endswith('ok'), out.stderr[-2000:]

@@ -1,8 +1,8 @@
 """The planner's internal integrators and Jacobian against closed forms and the gauge core."""
+
 import math
 
 import numpy as np
-import pytest
 
 from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import holonomy as core_holonomy
@@ -13,6 +13,7 @@ from gauge_ros.planning.path import LoopBasis, ShapePath, warp
 
 class Rotors:
     """test-cases C3: two rotors in a rigid body, constant A_i = J_i I^-1 e_i (zero curl, F = -A1 x A2)."""
+
     joint_names = ['r1', 'r2']
     lower = np.array([-np.inf, -np.inf])
     upper = np.array([np.inf, np.inf])
@@ -34,24 +35,26 @@ class Bent(Rotors):
 
     def connection(self, q):
         a, b = q
-        return self.A + 0.05 * np.array([[math.sin(b), 0.3 * a], [a * b, math.cos(a)], [0.2 * b, a * a]])
+        return self.A + 0.05 * np.array(
+            [[math.sin(b), 0.3 * a], [a * b, math.cos(a)], [0.2 * b, a * a]]
+        )
 
 
 def ellipse(model, eps, K=1):
     basis = LoopBasis(K)
     C = np.zeros((basis.size, 2))
-    C[0, 0] = eps          # q1 = eps sin(2 pi s)
-    C[1, 1] = eps          # q2 = eps (1 - cos(2 pi s)) -> CCW circle of radius eps, area pi eps^2
+    C[0, 0] = eps  # q1 = eps sin(2 pi s)
+    C[1, 1] = eps  # q2 = eps (1 - cos(2 pi s)) -> CCW circle of radius eps, area pi eps^2
     return ShapePath(model.neutral(), [0, 1], basis, C)
 
 
 def test_small_loop_rotates_by_minus_area_times_curvature():
     m = Rotors()
-    F = -np.cross(m.A[:, 0], m.A[:, 1])      # body convention, constant A
+    F = -np.cross(m.A[:, 0], m.A[:, 1])  # body convention, constant A
     for eps in (0.02, 0.01):
         H = holonomy_sigma(m, ellipse(m, eps), 64)
         rv = _lie.log(H)
-        want = -math.pi * eps ** 2 * F
+        want = -math.pi * eps**2 * F
         assert np.linalg.norm(rv - want) < 3 * eps * np.linalg.norm(want)
     # C3 sign: +z for I = diag(2,3,4), J = (0.1, 0.2)
     assert rv[2] > 0
@@ -62,8 +65,12 @@ def test_magnus_matches_the_gauge_core_holonomy():
     p = ellipse(m, 0.8, K=2)
     p.C[2, 0] = 0.3
     H = holonomy_sigma(m, p, 128)
-    Hc = core_holonomy(m.connection, lambda s: p.allowed(np.array([s]))[0], n=4000,
-                       dloop=lambda s: p.allowed(np.array([s]), 1)[0])
+    Hc = core_holonomy(
+        m.connection,
+        lambda s: p.allowed(np.array([s]))[0],
+        n=4000,
+        dloop=lambda s: p.allowed(np.array([s]), 1)[0],
+    )
     assert _lie.angle_between(H, Hc) < 1e-9
 
 

@@ -1,4 +1,5 @@
 """Planner requests: determinism, joint subsets, final shapes, bad requests, CLI (no simulator)."""
+
 import json
 import math
 import subprocess
@@ -8,10 +9,9 @@ import numpy as np
 import pytest
 
 from gauge_ros.errors import BadInputError, PlanningError, UnknownJointError
-from gauge_ros.model import FreeFloatingModel, resolve_robot
-from gauge_ros.planning import plan_attitude, rpy_matrix
-from gauge_ros.planning import _lie
 from gauge_ros.gauge.attitude import integrate_shape_path
+from gauge_ros.model import FreeFloatingModel, resolve_robot
+from gauge_ros.planning import _lie, plan_attitude, rpy_matrix
 
 
 @pytest.fixture(scope='module')
@@ -60,7 +60,9 @@ def test_joint_subset_moves_only_those_joints(solo):
 
 def test_given_final_shape_is_reached(solo):
     final = {'FL_KFE': 0.3, 'HR_HFE': -0.2}
-    plan = plan_attitude(solo, rpy_matrix(0, 0, math.radians(20)), 4.0, final=final, return_to_start=False)
+    plan = plan_attitude(
+        solo, rpy_matrix(0, 0, math.radians(20)), 4.0, final=final, return_to_start=False
+    )
     qf = np.zeros(12)
     qf[solo.joint_names.index('FL_KFE')] = 0.3
     qf[solo.joint_names.index('HR_HFE')] = -0.2
@@ -95,15 +97,35 @@ def test_bad_duration_joints_start(cat):
 
 
 def test_unreachable_in_time_says_why(cat):
-    with pytest.raises(PlanningError, match=r'needs \d+ loop\(s\).*does not fit in 0.3 s at the velocity limit'):
+    with pytest.raises(
+        PlanningError, match=r'needs \d+ loop\(s\).*does not fit in 0.3 s at the velocity limit'
+    ):
         plan_attitude(cat, rpy_matrix(math.radians(170), 0, 0), 0.3)
 
 
 def test_cli_writes_plan_json(tmp_path):
     out = tmp_path / 'plan.json'
-    r = subprocess.run([sys.executable, '-m', 'gauge_ros.cli', 'plan', '--urdf', 'falling_cat',
-                        '--rotation-rpy', '20', '0', '0', '--duration', '2', '--out', str(out)],
-                       capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [
+            sys.executable,
+            '-m',
+            'gauge_ros.cli',
+            'plan',
+            '--urdf',
+            'falling_cat',
+            '--rotation-rpy',
+            '20',
+            '0',
+            '0',
+            '--duration',
+            '2',
+            '--out',
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stderr
     assert 'predicted error' in r.stdout and 'loop(s)' in r.stdout and 'planning time' in r.stdout
     d = json.loads(out.read_text())
@@ -114,14 +136,24 @@ def test_cli_writes_plan_json(tmp_path):
     assert abs(2 * math.degrees(math.acos(min(1.0, abs(qw[0])))) - 20.0) < 1e-3
 
 
-@pytest.mark.parametrize('argv,needle', [
-    (['--rotation-rpy', '10', '0', '0', '--duration', '0'], 'duration must be > 0'),
-    (['--rotation-rpy', '10', '0', '0', '--joints', 'tail'], 'unknown joint'),
-    (['--rotation-rpy', '10', '0', '0', '--start', 'spine_pitch=9'], 'outside the joint limits'),
-    (['--rotation-rpy', '170', '0', '0', '--duration', '0.3'], 'does not fit in'),
-])
+@pytest.mark.parametrize(
+    'argv,needle',
+    [
+        (['--rotation-rpy', '10', '0', '0', '--duration', '0'], 'duration must be > 0'),
+        (['--rotation-rpy', '10', '0', '0', '--joints', 'tail'], 'unknown joint'),
+        (
+            ['--rotation-rpy', '10', '0', '0', '--start', 'spine_pitch=9'],
+            'outside the joint limits',
+        ),
+        (['--rotation-rpy', '170', '0', '0', '--duration', '0.3'], 'does not fit in'),
+    ],
+)
 def test_cli_errors_are_one_line(argv, needle):
-    r = subprocess.run([sys.executable, '-m', 'gauge_ros.cli', 'plan', '--urdf', 'falling_cat'] + argv,
-                       capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [sys.executable, '-m', 'gauge_ros.cli', 'plan', '--urdf', 'falling_cat'] + argv,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 1
     assert needle in r.stderr and r.stderr.count('\n') == 1 and 'Traceback' not in r.stderr

@@ -1,6 +1,7 @@
 """The planner node end to end, across processes: ``gauge-ros launch sim --robot solo12`` runs the
 MuJoCo sim, the estimator, the gauge node and the planner in a child process; this test process
 is the client.  Ground truth: the simulator's ``sim/ground_truth`` base attitude."""
+
 import math
 import signal
 import subprocess
@@ -17,9 +18,13 @@ pytestmark = pytest.mark.ros
 
 class Launch:
     def __init__(self, args):
-        self.proc = subprocess.Popen([sys.executable, '-m', 'gauge_ros.cli', 'launch', 'sim', *args],
-                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                     start_new_session=True)
+        self.proc = subprocess.Popen(
+            [sys.executable, '-m', 'gauge_ros.cli', 'launch', 'sim', *args],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=True,
+        )
         self.lines = []
         self.reader = threading.Thread(target=self._read, daemon=True)
         self.reader.start()
@@ -43,19 +48,24 @@ class Launch:
 
 def _R(wxyz):
     from gauge_ros.planning._lie import matrix_from_quat
+
     return matrix_from_quat(wxyz)
 
 
 def _angle_deg(R1, R2):
     from gauge_ros.planning._lie import angle_between
+
     return math.degrees(angle_between(R1, R2))
 
 
 def _quat_msg(axis, deg):
     from geometry_msgs.msg import Quaternion
+
     h = math.radians(deg) / 2
     a = np.asarray(axis, float) / np.linalg.norm(axis)
-    return Quaternion(x=a[0] * math.sin(h), y=a[1] * math.sin(h), z=a[2] * math.sin(h), w=math.cos(h))
+    return Quaternion(
+        x=a[0] * math.sin(h), y=a[1] * math.sin(h), z=a[2] * math.sin(h), w=math.cos(h)
+    )
 
 
 def _truth_at_least(probe, stamp_ns, timeout):
@@ -67,8 +77,9 @@ def _truth_at_least(probe, stamp_ns, timeout):
 def solo_launch():
     try:
         from gauge_ros.model.robots import resolve_robot
+
         resolve_robot('solo12')
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:
         pytest.skip(f'example-robot-data not installed: {exc}')
     launch = Launch(['--robot', 'solo12', '--no-record', '--set', 'sim.publish_rate=250.0'])
     yield launch
@@ -78,10 +89,13 @@ def solo_launch():
 
 def test_service_45deg_yaw_executes_on_the_running_sim(ros_context, solo_launch):
     from gauge_ros_interfaces.srv import PlanAttitude
+
     probe = Probe(ros_context, name='plan_client')
     try:
         cli = probe.node.create_client(PlanAttitude, 'plan_attitude')
-        assert cli.wait_for_service(timeout_sec=60.0), f'no plan_attitude service:\n{solo_launch.output()}'
+        assert cli.wait_for_service(timeout_sec=60.0), (
+            f'no plan_attitude service:\n{solo_launch.output()}'
+        )
         assert probe.wait(lambda: len(probe.truth) > 20, timeout=60), solo_launch.output()
 
         # bad requests first: success=false with a reason, the node keeps serving
@@ -122,6 +136,7 @@ def test_service_45deg_yaw_executes_on_the_running_sim(ros_context, solo_launch)
         assert res.predicted_error < math.radians(0.01)
         assert len(res.trajectory.points) > 10 and len(res.trajectory.joint_names) == 12
         from gauge_ros.model import FreeFloatingModel
+
         m = FreeFloatingModel.from_robot('solo12')
         assert list(res.trajectory.joint_names) == m.joint_names
         P = np.array([p.positions for p in res.trajectory.points])
@@ -132,7 +147,10 @@ def test_service_45deg_yaw_executes_on_the_running_sim(ros_context, solo_launch)
         # the motion runs on the sim clock; wait until it has ended (+ 1 s)
         end = t_call + int((4.0 + 1.5) * 1e9)
         q_end = _truth_at_least(probe, end, timeout=120)
-        err = _angle_deg(R_before.T @ _R(q_end), _R([math.cos(math.radians(22.5)), 0, 0, math.sin(math.radians(22.5))]))
+        err = _angle_deg(
+            R_before.T @ _R(q_end),
+            _R([math.cos(math.radians(22.5)), 0, 0, math.sin(math.radians(22.5))]),
+        )
         print(f'service 45 deg yaw: sim ground truth ends {err:.4f} deg from the target')
         assert err <= 0.5, f'{err:.3f} deg\n{solo_launch.output()}'
     finally:
@@ -141,13 +159,15 @@ def test_service_45deg_yaw_executes_on_the_running_sim(ros_context, solo_launch)
 
 def test_reorient_action_feedback_result_reject_and_cancel(ros_context, solo_launch):
     from rclpy.action import ActionClient
-    from gauge_ros_interfaces.action import Reorient
     from trajectory_msgs.msg import JointTrajectory
+
+    from gauge_ros_interfaces.action import Reorient
 
     probe = Probe(ros_context, name='reorient_client')
     held = []
-    probe.node.create_subscription(JointTrajectory, 'joint_trajectory',
-                                   lambda m: held.append(len(m.points)), 10)
+    probe.node.create_subscription(
+        JointTrajectory, 'joint_trajectory', lambda m: held.append(len(m.points)), 10
+    )
     try:
         ac = ActionClient(probe.node, Reorient, 'reorient')
         assert ac.wait_for_server(timeout_sec=60.0), solo_launch.output()
@@ -155,6 +175,7 @@ def test_reorient_action_feedback_result_reject_and_cancel(ros_context, solo_lau
         # the sim robot is at rest with L = 0: tell the gauge node (it latches L from one imu
         # sample, which on a loaded machine can come from inside the previous motion)
         from gauge_ros_interfaces.srv import SetAngularMomentum
+
         setL = probe.node.create_client(SetAngularMomentum, 'gauge/set_angular_momentum')
         assert setL.wait_for_service(timeout_sec=30.0)
         f = setL.call_async(SetAngularMomentum.Request())
@@ -174,10 +195,14 @@ def test_reorient_action_feedback_result_reject_and_cancel(ros_context, solo_lau
         rfut = gh.get_result_async()
         assert probe.wait(rfut.done, timeout=120), solo_launch.output()
         result = rfut.result().result
-        truth_err = _angle_deg(R_before.T @ _R(probe.truth[probe.latest_stamp('truth')]),
-                               _R([math.cos(math.radians(10)), math.sin(math.radians(10)), 0, 0]))
-        print(f'reorient 20 deg roll: gauge estimate error {math.degrees(result.final_error):.4f} deg, '
-              f'ground truth error {truth_err:.4f} deg; {result.message}')
+        truth_err = _angle_deg(
+            R_before.T @ _R(probe.truth[probe.latest_stamp('truth')]),
+            _R([math.cos(math.radians(10)), math.sin(math.radians(10)), 0, 0]),
+        )
+        print(
+            f'reorient 20 deg roll: gauge estimate error {math.degrees(result.final_error):.4f} deg, '
+            f'ground truth error {truth_err:.4f} deg; {result.message}'
+        )
         assert result.success, result.message
         assert math.degrees(result.final_error) < 0.5, result.message + '\n' + solo_launch.output()
         assert truth_err < 0.5

@@ -3,19 +3,23 @@
 Each plan is checked on its own terms (limits, at rest at both ends, closed loop) and then run
 in MuJoCo with zero gravity: the simulated base attitude must end within 0.5 deg of the target.
 """
+
 import math
 
 import numpy as np
 import pytest
 
 from gauge_ros.model import FreeFloatingModel, resolve_robot
-from gauge_ros.planning import plan_attitude, rpy_matrix
-from gauge_ros.planning import _lie
+from gauge_ros.planning import _lie, plan_attitude, rpy_matrix
 from gauge_ros.sim import FreeFloatingSim
 
 _MODELS = {}
 
-SAT_START = {'arm_joint2': 0.8, 'arm_joint4': 1.2, 'arm_joint6': 0.6}   # bent arm (straight = no curvature)
+SAT_START = {
+    'arm_joint2': 0.8,
+    'arm_joint4': 1.2,
+    'arm_joint6': 0.6,
+}  # bent arm (straight = no curvature)
 
 
 def model(name):
@@ -45,8 +49,9 @@ def check_plan_limits(m, plan):
 
 def run_in_sim(m, plan, settle=0.3, base_angular_velocity=None):
     traj = plan.trajectory
-    sim = FreeFloatingSim(m.urdf_xml, initial_positions=traj.positions[0],
-                          base_angular_velocity=base_angular_velocity)
+    sim = FreeFloatingSim(
+        m.urdf_xml, initial_positions=traj.positions[0], base_angular_velocity=base_angular_velocity
+    )
     assert sim.joint_names == m.joint_names
     sim.set_trajectory(traj)
     sim.run_until(traj.duration + settle if base_angular_velocity is None else traj.duration)
@@ -60,12 +65,12 @@ CASES = [
     ('falling_cat', (15, 0, 0), 2.0, None),
     ('falling_cat', (90, 0, 0), 3.0, None),
     ('drone_arm', (45, 0, 0), 4.0, None),
-    ('drone_arm', (30, 5, 5), 4.0, None),                  # 3-axis
+    ('drone_arm', (30, 5, 5), 4.0, None),  # 3-axis
     ('satellite_arm', (0, 0, 30), 10.0, SAT_START),
-    ('satellite_arm', (10, -10, 15), 16.0, SAT_START),     # 3-axis
+    ('satellite_arm', (10, -10, 15), 16.0, SAT_START),  # 3-axis
     ('solo12', (0, 0, 30), 4.0, None),
     ('solo12', (0, 0, 90), 4.0, None),
-    ('solo12', (10, 20, 30), 4.0, None),                  # 3-axis
+    ('solo12', (10, 20, 30), 4.0, None),  # 3-axis
 ]
 
 
@@ -91,7 +96,7 @@ def test_dynamic_start_plans_for_the_attitude_at_the_end():
         q0[m.joint_names.index(k)] = v
     w0 = np.array([0.0, 0.005, 0.01])
     sim0 = FreeFloatingSim(m.urdf_xml, initial_positions=q0, base_angular_velocity=w0)
-    L = sim0.angular_momentum()                     # world = start base frame (identity attitude)
+    L = sim0.angular_momentum()  # world = start base frame (identity attitude)
     R_target = rpy_matrix(0.0, 0.0, math.radians(30))
     T = 12.0
     plan = plan_attitude(m, R_target, T, start=q0, angular_momentum=L)

@@ -1,5 +1,6 @@
 """``gauge-ros play``: every message arrives, in order, as recorded bytes, with the recorded QoS
 (a late subscriber still gets the latched robot_description); /clock carries bag time."""
+
 import subprocess
 import sys
 import time
@@ -15,12 +16,19 @@ pytestmark = pytest.mark.ros
 def _bag(path, n=200, dt_ns=5_000_000):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
+
     t0 = 1_700_000_000_000_000_000
     with BagWriter(path) as w:
-        w.add_topic('/robot_description', 'std_msgs/msg/String',
-                    qos_profiles=[qosmod.default_profile(durability='transient_local')])
-        w.add_topic('/joint_states', 'sensor_msgs/msg/JointState', qos_profiles=[qosmod.default_profile()])
+        w.add_topic(
+            '/robot_description',
+            'std_msgs/msg/String',
+            qos_profiles=[qosmod.default_profile(durability='transient_local')],
+        )
+        w.add_topic(
+            '/joint_states', 'sensor_msgs/msg/JointState', qos_profiles=[qosmod.default_profile()]
+        )
         from rcl_interfaces.msg import Log
+
         w.add_topic('/rosout', 'rcl_interfaces/msg/Log', qos_profiles=[qosmod.default_profile()])
         w.write_message('/robot_description', String(data='<robot name="played"/>'), t0)
         w.write_message('/rosout', Log(msg='not replayed'), t0)
@@ -43,16 +51,35 @@ def test_play_publishes_everything_in_order_with_qos(ros_context, tmp_path):
     t0, t1 = _bag(bag)
     node = rclpy.create_node('play_listener', context=ros_context)
     got, clocks, rosout = [], [], []
-    node.create_subscription(JointState, 'joint_states', got.append,
-                             QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+    node.create_subscription(
+        JointState,
+        'joint_states',
+        got.append,
+        QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE),
+    )
     node.create_subscription(Clock, '/clock', clocks.append, 10)
     from rcl_interfaces.msg import Log
+
     node.create_subscription(Log, '/rosout', rosout.append, 10)
     ex = SingleThreadedExecutor(context=ros_context)
     ex.add_node(node)
-    proc = subprocess.Popen([sys.executable, '-m', 'gauge_ros.cli', 'play', str(bag), '--rate', '2',
-                             '--clock', '100', '--wait-for-subscribers'],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            '-m',
+            'gauge_ros.cli',
+            'play',
+            str(bag),
+            '--rate',
+            '2',
+            '--clock',
+            '100',
+            '--wait-for-subscribers',
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     latched = []
     late_sub = None
     deadline = time.monotonic() + 60
@@ -60,9 +87,15 @@ def test_play_publishes_everything_in_order_with_qos(ros_context, tmp_path):
         ex.spin_once(timeout_sec=0.02)
         if late_sub is None and len(got) > 100:  # subscribe late: transient_local still delivers
             late_sub = node.create_subscription(
-                String, 'robot_description', latched.append,
-                QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                           durability=DurabilityPolicy.TRANSIENT_LOCAL))
+                String,
+                'robot_description',
+                latched.append,
+                QoSProfile(
+                    depth=1,
+                    reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                ),
+            )
     for _ in range(20):
         ex.spin_once(timeout_sec=0.02)
     out, err = proc.communicate(timeout=30)
@@ -77,14 +110,22 @@ def test_play_publishes_everything_in_order_with_qos(ros_context, tmp_path):
 
 
 def test_play_bad_input_one_line(tmp_path):
-    r = subprocess.run([sys.executable, '-m', 'gauge_ros.cli', 'play', str(tmp_path / 'nope')],
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [sys.executable, '-m', 'gauge_ros.cli', 'play', str(tmp_path / 'nope')],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 1 and 'Traceback' not in r.stderr
     assert r.stderr.strip().count('\n') == 0 and 'no such file' in r.stderr
     bag = tmp_path / 'b'
     _bag(bag, n=3)
-    r = subprocess.run([sys.executable, '-m', 'gauge_ros.cli', 'play', str(bag), '--topics', 'missing'],
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [sys.executable, '-m', 'gauge_ros.cli', 'play', str(bag), '--topics', 'missing'],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 1 and 'nothing to play' in r.stderr and 'Traceback' not in r.stderr
 
 
@@ -95,17 +136,31 @@ def _sim_bag(path, gap_s=1.5):
 
     from gauge_ros.model import resolve_robot
     from gauge_ros.sim import FreeFloatingSim, circle_loop
+
     xml = resolve_robot('falling_cat').read_text()
     sim = FreeFloatingSim(xml, timestep=2e-4, gravity=(0, 0, 0))
-    traj = circle_loop(sim.joint_names, 'spine_pitch', 'spine_yaw', amplitude=0.6, period=1.0,
-                       loops=1, q0=sim.joint_positions(), rate_hz=50.0)
+    traj = circle_loop(
+        sim.joint_names,
+        'spine_pitch',
+        'spine_yaw',
+        amplitude=0.6,
+        period=1.0,
+        loops=1,
+        q0=sim.joint_positions(),
+        rate_hz=50.0,
+    )
     sim.set_trajectory(traj)
     rec = sim.record(traj.duration + 0.1, rate_hz=500.0)
     t0 = 1_700_000_000_000_000_000
     with BagWriter(path) as w:
-        w.add_topic('/robot_description', 'std_msgs/msg/String',
-                    qos_profiles=[qosmod.default_profile(durability='transient_local')])
-        w.add_topic('/joint_states', 'sensor_msgs/msg/JointState', qos_profiles=[qosmod.default_profile()])
+        w.add_topic(
+            '/robot_description',
+            'std_msgs/msg/String',
+            qos_profiles=[qosmod.default_profile(durability='transient_local')],
+        )
+        w.add_topic(
+            '/joint_states', 'sensor_msgs/msg/JointState', qos_profiles=[qosmod.default_profile()]
+        )
         w.write_message('/robot_description', String(data=xml), t0 - int(gap_s * 1e9))
         js = JointState(name=list(rec.joint_names))
         for k in range(len(rec.t)):
@@ -117,9 +172,12 @@ def _sim_bag(path, gap_s=1.5):
 
 
 def _play(bag, *extra):
-    return subprocess.Popen([sys.executable, '-m', 'gauge_ros.cli', 'play', str(bag),
-                             '--wait-for-subscribers', *extra],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, '-m', 'gauge_ros.cli', 'play', str(bag), '--wait-for-subscribers', *extra],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def _spin_while(ex, proc, timeout=120):
@@ -134,8 +192,13 @@ def _spin_while(ex, proc, timeout=120):
 
 def _quat_rows(msgs):
     import numpy as np
-    return {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec:
-            np.array([m.quaternion.w, m.quaternion.x, m.quaternion.y, m.quaternion.z]) for m in msgs}
+
+    return {
+        m.header.stamp.sec * 10**9 + m.header.stamp.nanosec: np.array(
+            [m.quaternion.w, m.quaternion.x, m.quaternion.y, m.quaternion.z]
+        )
+        for m in msgs
+    }
 
 
 def test_recorded_run_played_into_a_fresh_gauge_node_matches(ros_context, tmp_path):
@@ -161,9 +224,14 @@ def test_recorded_run_played_into_a_fresh_gauge_node_matches(ros_context, tmp_pa
     # run 1: gauge node + logger
     ex = SingleThreadedExecutor(context=ros_context)
     gauge1 = GaugeNode(context=ros_context, parameter_overrides=no_imu)
-    logger = LoggerNode(context=ros_context, parameter_overrides=[
-        Parameter('bag_path', value=str(recorded)), Parameter('discovery_period', value=0.1),
-        Parameter('topics', value=['robot_description', 'joint_states', 'gauge/attitude'])])
+    logger = LoggerNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter('bag_path', value=str(recorded)),
+            Parameter('discovery_period', value=0.1),
+            Parameter('topics', value=['robot_description', 'joint_states', 'gauge/attitude']),
+        ],
+    )
     ex.add_node(gauge1)
     ex.add_node(logger)
     _spin_while(ex, _play(sim_log))
@@ -182,6 +250,7 @@ def test_recorded_run_played_into_a_fresh_gauge_node_matches(ros_context, tmp_pa
     probe = rclpy.create_node('attitude_probe', context=ros_context)
     got = []
     from gauge_ros.nodes.common import sensor_qos
+
     probe.create_subscription(QuaternionStamped, 'gauge/attitude', got.append, sensor_qos())
     ex2 = SingleThreadedExecutor(context=ros_context)
     ex2.add_node(gauge2)
@@ -199,6 +268,7 @@ def test_recorded_run_played_into_a_fresh_gauge_node_matches(ros_context, tmp_pa
     # and the live (streaming) estimate follows MuJoCo: the run really rotated the robot
     R = rec.rotations()
     from scipy.spatial.transform import Rotation
+
     ref = Rotation.from_matrix(np.einsum('ji,njk->nik', R[0], R)).as_quat()[:, [3, 0, 1, 2]]
     assert rp.quaternion_angle_deg(ref[-1:], np.array([[1.0, 0, 0, 0]]))[0] > 10.0
     assert rp.quaternion_angle_deg(qb, ref).max() < 0.05

@@ -1,6 +1,7 @@
 """``gauge-ros record`` / LoggerNode: zero loss at 1 kHz counted against the publisher, latched
 robot_description, topics that appear later, SIGINT/SIGTERM close the bag, SIGKILL leaves a
 readable bag, splitting; our bags are read back by rosbags as the independent reader."""
+
 import json
 import os
 import signal
@@ -98,9 +99,23 @@ def _reap():
 
 
 def _record(bag, *extra, env=None):
-    return _spawn([sys.executable, '-m', 'gauge_ros.cli', 'record', '-o', str(bag),
-                             '--discovery-period', '0.2', *extra], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return _spawn(
+        [
+            sys.executable,
+            '-m',
+            'gauge_ros.cli',
+            'record',
+            '-o',
+            str(bag),
+            '--discovery-period',
+            '0.2',
+            *extra,
+        ],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def _shm_env():
@@ -132,8 +147,12 @@ def _wait_ready(proc, timeout=30):
 
 def _publish(duration, rate=1000.0, expect=1, wait_for=(), env=None):
     extra = [','.join(wait_for)] if wait_for else []
-    return _spawn([sys.executable, '-c', PUBLISHER, str(duration), str(rate), str(expect), *extra], env=env,
-                            stdout=subprocess.PIPE, text=True)
+    return _spawn(
+        [sys.executable, '-c', PUBLISHER, str(duration), str(rate), str(expect), *extra],
+        env=env,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
 
 
 def _finish_publisher(pub):
@@ -166,16 +185,19 @@ def test_zero_loss_at_1khz_sigint_latched_and_late_topics(tmp_path):
         assert r.warnings == []
         got = {name.lstrip('/'): t.message_count for name, t in r.topics.items()}
         for name, n in counts.items():
-            assert got.get(name) == n, (name, got.get(name), n)   # zero lost messages
+            assert got.get(name) == n, (name, got.get(name), n)  # zero lost messages
         assert counts['joint_states'] >= 3900
-        assert got.get('robot_description') == 1                  # latched, published before
-        assert got.get('late_topic', 0) > 0                       # appeared later
+        assert got.get('robot_description') == 1  # latched, published before
+        assert got.get('late_topic', 0) > 0  # appeared later
         rd = r.topics['/robot_description']
         assert rd.offered_qos_profiles[0]['durability'] == 'transient_local'
-        positions = [deserialize(x.data, x.msgtype).position[0] for x in r.messages('/joint_states')]
+        positions = [
+            deserialize(x.data, x.msgtype).position[0] for x in r.messages('/joint_states')
+        ]
     assert positions == [float(i) for i in range(counts['joint_states'])]
 
     from rosbags.rosbag2 import Reader
+
     with Reader(bag) as rb:  # the independent reader agrees
         per = {}
         for c in rb.connections:
@@ -192,9 +214,14 @@ def test_sigterm_closes_and_splits(tmp_path):
     _stop(rec, signal.SIGTERM)
     info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert len(info['relative_file_paths']) >= 3
-    assert {t['topic_metadata']['name'] for t in info['topics_with_message_count']} == \
-        {'/joint_states', '/gauge_state'}
-    assert sum(f['message_count'] for f in info['files']) == counts['joint_states'] + counts['gauge_state']
+    assert {t['topic_metadata']['name'] for t in info['topics_with_message_count']} == {
+        '/joint_states',
+        '/gauge_state',
+    }
+    assert (
+        sum(f['message_count'] for f in info['files'])
+        == counts['joint_states'] + counts['gauge_state']
+    )
     with BagReader(bag) as r:
         assert r.warnings == []
         assert r.topics['/joint_states'].message_count == counts['joint_states']
@@ -221,7 +248,9 @@ def test_sigkill_keeps_all_but_the_last_second(tmp_path):
     pub.wait(timeout=10)
     assert not (bag / 'metadata.yaml').exists()
     with BagReader(bag) as r:
-        positions = [deserialize(x.data, x.msgtype).position[0] for x in r.messages('/joint_states')]
+        positions = [
+            deserialize(x.data, x.msgtype).position[0] for x in r.messages('/joint_states')
+        ]
     assert positions == [float(i) for i in range(len(positions))]
     old = [m['i'] for m in marks if m['t'] < kill_ns - 1_000_000_000]
     assert old and len(positions) > old[-1], (len(positions), old[-1:])
@@ -234,10 +263,16 @@ def test_logger_node_in_process_contract(ros_context, tmp_path):
     from std_msgs.msg import String
 
     from gauge_ros.nodes.logger import LoggerNode
+
     bag = tmp_path / 'inproc'
-    node = LoggerNode(context=ros_context, parameter_overrides=[
-        Parameter('bag_path', value=str(bag)), Parameter('topics', value=['chatter']),
-        Parameter('discovery_period', value=0.1)])
+    node = LoggerNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter('bag_path', value=str(bag)),
+            Parameter('topics', value=['chatter']),
+            Parameter('discovery_period', value=0.1),
+        ],
+    )
     assert node.get_name() == 'logger'
     talker = rclpy.create_node('talker', context=ros_context)
     pub = talker.create_publisher(String, 'chatter', 10)
@@ -258,7 +293,9 @@ def test_logger_node_in_process_contract(ros_context, tmp_path):
     talker.destroy_node()
     with BagReader(bag) as r:
         assert r.warnings == []
-        assert [deserialize(x.data, x.msgtype).data for x in r.messages()] == [str(i) for i in range(20)]
+        assert [deserialize(x.data, x.msgtype).data for x in r.messages()] == [
+            str(i) for i in range(20)
+        ]
 
 
 @pytest.mark.slow

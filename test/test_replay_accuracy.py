@@ -2,6 +2,7 @@
 RK4) written into a bag with our writer -- robot_description, measured joint_states, IMU and
 sim/ground_truth -- then ``gauge-ros replay``; the predicted attitude must match MuJoCo's base
 attitude to <= 1e-3 degrees (velocities measured or positions only; L = 0 or set by the IMU)."""
+
 import csv
 
 import numpy as np
@@ -22,11 +23,24 @@ def _sim(omega0):
     if key not in _cache:
         from gauge_ros.model import resolve_robot
         from gauge_ros.sim import FreeFloatingSim, circle_loop
+
         xml = resolve_robot('falling_cat').read_text()
-        sim = FreeFloatingSim(xml, timestep=2e-4, gravity=(0, 0, 0),
-                              base_angular_velocity=None if omega0 is None else np.asarray(omega0))
-        traj = circle_loop(sim.joint_names, 'spine_pitch', 'spine_yaw', amplitude=0.6, period=1.0,
-                           loops=2, q0=sim.joint_positions(), rate_hz=50.0)
+        sim = FreeFloatingSim(
+            xml,
+            timestep=2e-4,
+            gravity=(0, 0, 0),
+            base_angular_velocity=None if omega0 is None else np.asarray(omega0),
+        )
+        traj = circle_loop(
+            sim.joint_names,
+            'spine_pitch',
+            'spine_yaw',
+            amplitude=0.6,
+            period=1.0,
+            loops=2,
+            q0=sim.joint_positions(),
+            rate_hz=50.0,
+        )
         sim.set_trajectory(traj)
         _cache[key] = (xml, sim.root_link, sim.record(traj.duration + 0.2, rate_hz=500.0))
     return _cache[key]
@@ -37,10 +51,14 @@ def sim_bag(path, omega0=None, velocities=True, imu=False, ground_truth=True):
     from nav_msgs.msg import Odometry
     from sensor_msgs.msg import Imu, JointState
     from std_msgs.msg import String
+
     xml, root, rec = _sim(omega0)
     with BagWriter(path) as w:
-        w.add_topic('/robot_description', 'std_msgs/msg/String',
-                    qos_profiles=[qosmod.default_profile(durability='transient_local')])
+        w.add_topic(
+            '/robot_description',
+            'std_msgs/msg/String',
+            qos_profiles=[qosmod.default_profile(durability='transient_local')],
+        )
         w.write_message('/robot_description', String(data=xml), T0 - 10**8)
         js = JointState(name=list(rec.joint_names))
         gt = Odometry()
@@ -70,6 +88,7 @@ def _reference(rec):
     R = rec.rotations()
     Rrel = np.einsum('ji,njk->nik', R[0], R)
     from scipy.spatial.transform import Rotation
+
     q = Rotation.from_matrix(Rrel).as_quat()[:, [3, 0, 1, 2]]
     return q
 
@@ -95,7 +114,7 @@ def test_zero_momentum_matches_mujoco(tmp_path, velocities, capsys):
     assert cli.main(['replay', str(bag), '--csv', str(out), '--imu-topic', '']) == 0
     data, err, turned = _check(out, rec)
     print(f'positions+velocities={velocities}: turned {turned:.2f} deg, max error {err:.2e} deg')
-    assert turned > 20.0                      # the check has teeth
+    assert turned > 20.0  # the check has teeth
     assert err <= TOL_DEG
     # Omega and omega columns: omega = -Omega at L = 0, and omega matches MuJoCo's body rate
     np.testing.assert_allclose(data[:, 8:11], -data[:, 5:8], atol=1e-12)
@@ -141,16 +160,23 @@ def test_out_bag_and_plot(tmp_path):
     # an independent reader decodes the recomputed topics
     from rosbags.rosbag2 import Reader
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
     ts = get_typestore(Stores.ROS2_KILTED)
     res = rp.replay(bag, progress=False)
     with Reader(out) as r:
         for c in r.connections:
             if c.msgtype not in ts.types:
                 ts.register(get_types_from_msg(c.msgdef.data, c.msgtype))
-        att = [ts.deserialize_cdr(raw, c.msgtype) for c, _, raw in r.messages()
-               if c.topic == '/replay/gauge/attitude']
-        st = [ts.deserialize_cdr(raw, c.msgtype) for c, _, raw in r.messages()
-              if c.topic == '/replay/gauge_state']
+        att = [
+            ts.deserialize_cdr(raw, c.msgtype)
+            for c, _, raw in r.messages()
+            if c.topic == '/replay/gauge/attitude'
+        ]
+        st = [
+            ts.deserialize_cdr(raw, c.msgtype)
+            for c, _, raw in r.messages()
+            if c.topic == '/replay/gauge_state'
+        ]
     q = np.array([[m.quaternion.w, m.quaternion.x, m.quaternion.y, m.quaternion.z] for m in att])
     np.testing.assert_allclose(q, res.quaternion, atol=1e-15)
     assert st[-1].attitude.w == pytest.approx(res.quaternion[-1, 0])
@@ -159,6 +185,7 @@ def test_out_bag_and_plot(tmp_path):
 
 def test_progress_bar_on_a_terminal():
     import io
+
     buf = io.StringIO()
     bar = rp.Progress(200, 'replay', stream=buf, enabled=True)
     for k in range(0, 200, 10):
@@ -167,7 +194,7 @@ def test_progress_bar_on_a_terminal():
     text = buf.getvalue()
     assert '\r' in text and '100%' in text and text.endswith('\n')
     silent = io.StringIO()
-    rp.Progress(10, 'x', stream=silent).update(5)   # not a TTY: nothing
+    rp.Progress(10, 'x', stream=silent).update(5)  # not a TTY: nothing
     assert silent.getvalue() == ''
 
 
@@ -175,6 +202,7 @@ def test_batch_fast_path_equals_gauge_terms():
     """The replay's batch ccrba loop gives what FreeFloatingModel.gauge_terms gives (G1, 29
     joints), and steps aside for a reference link other than the root."""
     from gauge_ros.model import FreeFloatingModel
+
     model = FreeFloatingModel.from_robot('g1')
     rng = np.random.default_rng(2)
     lo = np.where(np.isfinite(model.lower), model.lower, -1.0)
@@ -204,7 +232,14 @@ def test_other_reference_link_with_imu(tmp_path, capsys):
     res = rp.replay(bag, reference_frame='rear', progress=False)
     assert res.reference_frame == 'rear' and res.error_deg.max() <= TOL_DEG
     front = rp.replay(bag, progress=False)
-    assert rp.quaternion_angle_deg(res.quaternion, front.quaternion).max() > 1.0  # a different frame
-    assert cli.main(['replay', str(bag), '--reference-frame', 'tail', '--csv', str(tmp_path / 'x.csv')]) == 1
+    assert (
+        rp.quaternion_angle_deg(res.quaternion, front.quaternion).max() > 1.0
+    )  # a different frame
+    assert (
+        cli.main(
+            ['replay', str(bag), '--reference-frame', 'tail', '--csv', str(tmp_path / 'x.csv')]
+        )
+        == 1
+    )
     err = capsys.readouterr().err
     assert "reference frame 'tail' is not a link" in err and 'Traceback' not in err

@@ -1,5 +1,6 @@
 """``gauge-ros replay`` on bad input: one-line errors or a warning with the count of skipped
 samples; never a traceback, never NaN in the output (checked against a clean replay)."""
+
 import csv
 
 import numpy as np
@@ -15,6 +16,7 @@ DT = 2_000_000
 
 def _model():
     from gauge_ros.model import FreeFloatingModel, resolve_robot
+
     xml = resolve_robot('falling_cat').read_text()
     return xml, FreeFloatingModel.from_urdf_string(xml)
 
@@ -27,16 +29,26 @@ def _motion(model, k):
     return q, qd
 
 
-def make_bag(path, n=300, description='good', tamper=None, topic='/joint_states', chunk_size=768 * 1024):
+def make_bag(
+    path, n=300, description='good', tamper=None, topic='/joint_states', chunk_size=768 * 1024
+):
     """A synthetic log; ``tamper(k, msg) -> msg | None`` edits or drops message k."""
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
+
     xml, model = _model()
     with BagWriter(path, chunk_size=chunk_size) as w:
         if description is not None:
-            w.add_topic('/robot_description', 'std_msgs/msg/String',
-                        qos_profiles=[qosmod.default_profile(durability='transient_local')])
-            w.write_message('/robot_description', String(data=xml if description == 'good' else description), T0 - 1)
+            w.add_topic(
+                '/robot_description',
+                'std_msgs/msg/String',
+                qos_profiles=[qosmod.default_profile(durability='transient_local')],
+            )
+            w.write_message(
+                '/robot_description',
+                String(data=xml if description == 'good' else description),
+                T0 - 1,
+            )
         w.add_topic(topic, 'sensor_msgs/msg/JointState')
         for k in range(n):
             q, qd = _motion(model, k)
@@ -84,6 +96,7 @@ def test_missing_unreadable_and_random(tmp_path, capsys):
     locked.chmod(0)
     try:
         import os
+
         if os.access(locked, os.R_OK):  # running as root: permissions do not bite
             pytest.skip('cannot make a file unreadable as root')
         assert 'cannot open' in _error_line(capsys, locked, '--csv', tmp_path / 'o.csv')
@@ -95,7 +108,7 @@ def test_truncated_mcap_recovers_with_warning(tmp_path, capsys):
     bag = make_bag(tmp_path / 'b', n=3000, chunk_size=16 * 1024)
     data = (bag / 'b_0.mcap').read_bytes()
     torn = tmp_path / 'torn.mcap'
-    torn.write_bytes(data[:len(data) // 2])
+    torn.write_bytes(data[: len(data) // 2])
     code, err = _run(capsys, torn, '--csv', tmp_path / 'o.csv')
     assert code == 0 and 'recovered' in err
     rows = _rows(tmp_path / 'o.csv')
@@ -109,6 +122,7 @@ def test_no_joint_states_and_broken_description(tmp_path, capsys):
     assert code == 0
     # a bag with no JointState at all
     from std_msgs.msg import String
+
     empty = tmp_path / 'nojs'
     with BagWriter(empty) as w:
         w.write_message('/chatter', String(data='x'), 5)
@@ -156,8 +170,10 @@ def _unknown(k, m):
     return m
 
 
-@pytest.mark.parametrize('tamper, kind, count', [
-    (_nan, 'nan', 12), (_mismatch, 'length_mismatch', 16), (_unknown, 'unknown_joint', 10)])
+@pytest.mark.parametrize(
+    'tamper, kind, count',
+    [(_nan, 'nan', 12), (_mismatch, 'length_mismatch', 16), (_unknown, 'unknown_joint', 10)],
+)
 def test_bad_samples_are_skipped_and_counted(tmp_path, capsys, tamper, kind, count):
     clean = _clean(tmp_path, capsys)
     bag = make_bag(tmp_path / 'bad', tamper=tamper)
@@ -175,7 +191,10 @@ def test_all_unknown_joints_is_an_error(tmp_path, capsys):
     def rename(k, m):
         m.name = [f'other_{i}' for i in range(len(m.name))]
         return m
-    line = _error_line(capsys, make_bag(tmp_path / 'u', n=10, tamper=rename), '--csv', tmp_path / 'o.csv')
+
+    line = _error_line(
+        capsys, make_bag(tmp_path / 'u', n=10, tamper=rename), '--csv', tmp_path / 'o.csv'
+    )
     assert 'unknown joints' in line and 'other_0' in line
 
 
@@ -184,9 +203,10 @@ def test_duplicate_and_out_of_order_stamps(tmp_path, capsys):
     order = {}
 
     def shuffle(k, m):
-        if k % 25 == 10:       # this one carries the stamp of the previous sample: a duplicate
+        if k % 25 == 10:  # this one carries the stamp of the previous sample: a duplicate
             m.header.stamp.sec, m.header.stamp.nanosec = divmod(T0 + (k - 1) * DT, 10**9)
         return m
+
     bag = make_bag(tmp_path / 'dup', tamper=shuffle)
     code, err = _run(capsys, bag, '--csv', tmp_path / 'o.csv')
     assert code == 0 and 'duplicate_stamp=12' in err
@@ -196,6 +216,7 @@ def test_duplicate_and_out_of_order_stamps(tmp_path, capsys):
     # messages logged out of stamp order: sorted by stamp, counted in a warning
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
+
     xml, model = _model()
     swapped = tmp_path / 'swap'
     with BagWriter(swapped) as w:
@@ -218,6 +239,7 @@ def test_joints_split_over_two_messages(tmp_path, capsys):
     clean = _clean(tmp_path, capsys)
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
+
     xml, model = _model()
     names = list(model.joint_names)
     bag = tmp_path / 'split'
@@ -226,7 +248,9 @@ def test_joints_split_over_two_messages(tmp_path, capsys):
         for k in range(300):
             q, qd = _motion(model, k)
             for part in (slice(0, 1), slice(1, None)):
-                m = JointState(name=names[part], position=q[part].tolist(), velocity=qd[part].tolist())
+                m = JointState(
+                    name=names[part], position=q[part].tolist(), velocity=qd[part].tolist()
+                )
                 m.header.stamp.sec, m.header.stamp.nanosec = divmod(T0 + k * DT, 10**9)
                 w.write_message('/joint_states', m, T0 + k * DT + 1000 + part.start)
     code, err = _run(capsys, bag, '--csv', tmp_path / 'o.csv')

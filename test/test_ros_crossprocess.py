@@ -1,7 +1,7 @@
 """Cross-process ROS 2 with our own interface type: a JointState crosses processes and a
 PlanAttitude service in another process answers with what it received."""
+
 import subprocess
-import sys
 import textwrap
 import time
 
@@ -49,6 +49,7 @@ def test_jointstate_and_planattitude_across_processes(ros_context, venv_python):
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
+
     from gauge_ros_interfaces.srv import PlanAttitude
 
     proc = subprocess.Popen([venv_python, '-c', SERVER], stdout=subprocess.PIPE, text=True)

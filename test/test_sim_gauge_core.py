@@ -6,6 +6,7 @@ to the gauge core (``integrate_shape_path`` with the Pinocchio model's connectio
 predicted base attitude must match MuJoCo's base attitude to <= 1e-3 degrees.  The loops turn
 the base by tens of degrees, so a sign, frame or inertia error fails by orders of magnitude.
 """
+
 import numpy as np
 import pytest
 
@@ -20,7 +21,7 @@ CASES = {
     'falling_cat': ('spine_pitch', 'spine_yaw', 0.6, 1.0),
     'satellite_arm': ('arm_joint1', 'arm_joint2', 0.9, 2.0),
 }
-OMEGA0 = np.array([0.05, -0.1, 0.2])      # rad/s, an initial tumble (L != 0)
+OMEGA0 = np.array([0.05, -0.1, 0.2])  # rad/s, an initial tumble (L != 0)
 
 _cache = {}
 
@@ -34,8 +35,16 @@ def _run(robot, omega0):
     sim = FreeFloatingSim(xml, timestep=2e-4, gravity=(0, 0, 0), base_angular_velocity=omega0)
     assert sim.joint_names == model.joint_names
     ja, jb, amp, period = CASES[robot]
-    traj = circle_loop(sim.joint_names, ja, jb, amplitude=amp, period=period, loops=2,
-                       q0=sim.joint_positions(), rate_hz=50.0)
+    traj = circle_loop(
+        sim.joint_names,
+        ja,
+        jb,
+        amplitude=amp,
+        period=period,
+        loops=2,
+        q0=sim.joint_positions(),
+        rate_hz=50.0,
+    )
     sim.set_trajectory(traj)
     rec = sim.record(traj.duration + 0.2, rate_hz=500.0)
     _cache[key] = (model, sim, traj, rec)
@@ -74,9 +83,15 @@ def test_nonzero_momentum_imu_start_matches_mujoco(robot):
     np.testing.assert_allclose(L_imu, rec.angular_momentum[0], rtol=1e-9, atol=1e-12)
     drift = np.abs(rec.angular_momentum - rec.angular_momentum[0]).max()
     assert drift < 1e-6 * np.linalg.norm(L_imu) + 1e-9
-    R_core = integrate_shape_path(model.connection, rec.t, rec.q, rec.qdot,
-                                  inertia=model.locked_inertia, angular_momentum=L_imu,
-                                  R0=R_mj[0])
+    R_core = integrate_shape_path(
+        model.connection,
+        rec.t,
+        rec.q,
+        rec.qdot,
+        inertia=model.locked_inertia,
+        angular_momentum=L_imu,
+        R0=R_mj[0],
+    )
     err = _angles_deg(R_core, R_mj)
     turned = np.degrees(so3.angle_between(R_mj[0], R_mj[-1]))
     print(f'{robot} with L: turned {turned:.3f} deg, max mismatch {err.max():.2e} deg')
@@ -91,8 +106,9 @@ def test_streaming_integrator_tracks_mujoco_live():
     R_mj = rec.rotations()
     integ = AttitudeIntegrator(R0=R_mj[0])
     g = model.gauge_terms(rec.q[0], rec.qdot[0])
-    integ.set_angular_momentum_from_body_rate(rec.base_angular_velocity[0], g.locked_inertia,
-                                              g.Omega)
+    integ.set_angular_momentum_from_body_rate(
+        rec.base_angular_velocity[0], g.locked_inertia, g.Omega
+    )
     err = []
     for k in range(len(rec.t)):
         g = model.gauge_terms(rec.q[k], rec.qdot[k])
@@ -108,7 +124,6 @@ def test_prediction_is_sensitive_to_the_joint_path():
     model, sim, traj, rec = _run('falling_cat', None)
     R_mj = rec.rotations()
     q_bad = rec.q.copy()
-    q_bad[:, 1] *= 0.98                        # 2 % smaller loop in one joint
-    R_bad = integrate_shape_path(model.connection, rec.t, q_bad, rec.qdot * [1.0, 0.98],
-                                 R0=R_mj[0])
+    q_bad[:, 1] *= 0.98  # 2 % smaller loop in one joint
+    R_bad = integrate_shape_path(model.connection, rec.t, q_bad, rec.qdot * [1.0, 0.98], R0=R_mj[0])
     assert _angles_deg(R_bad, R_mj).max() > 100 * TOL_DEG

@@ -1,9 +1,9 @@
 """FreeFloatingSim physics: the MuJoCo model equals the URDF (against Pinocchio and closed
 forms), momentum is conserved, energy too when passive, servos track, IMU reads what it should."""
-import numpy as np
-import pytest
 
+import numpy as np
 import pinocchio as pin
+import pytest
 
 from gauge_ros.errors import BadInputError, GaugeRosError, ModelError, UnknownJointError
 from gauge_ros.model import FreeFloatingModel, resolve_robot
@@ -42,8 +42,9 @@ def test_mujoco_model_matches_pinocchio(robot):
         sim.reset(q)
         np.testing.assert_allclose(sim.joint_positions(), q)
         scale = np.abs(model.locked_inertia(q)).max()
-        np.testing.assert_allclose(sim.locked_inertia(), model.locked_inertia(q),
-                                   rtol=0, atol=1e-12 * scale)
+        np.testing.assert_allclose(
+            sim.locked_inertia(), model.locked_inertia(q), rtol=0, atol=1e-12 * scale
+        )
         np.testing.assert_allclose(sim.com() - sim.base_pose()[0], model.com(q), atol=1e-12)
         qp = model.pin_configuration(q)
         pin.framesForwardKinematics(pm, pd, qp)
@@ -54,6 +55,7 @@ def test_mujoco_model_matches_pinocchio(robot):
             np.testing.assert_allclose(p, M.translation, atol=1e-12)
             R = np.empty(9)
             import mujoco
+
             mujoco.mju_quat2Mat(R, quat)
             np.testing.assert_allclose(R.reshape(3, 3), M.rotation, atol=1e-12)
 
@@ -91,11 +93,12 @@ def test_physics_options_are_what_the_model_assumes():
     sim = FreeFloatingSim(_xml('satellite_arm'))
     m = sim.model
     import mujoco
+
     assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
     assert m.opt.timestep == 2e-4
     np.testing.assert_array_equal(m.opt.gravity, 0.0)
     assert m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
-    assert m.ngeom == 0                       # meshes/visuals/collisions stripped
+    assert m.ngeom == 0  # meshes/visuals/collisions stripped
     np.testing.assert_array_equal(m.dof_armature, 0.0)
     np.testing.assert_array_equal(m.dof_damping, 0.0)
     np.testing.assert_array_equal(m.dof_frictionloss, 0.0)
@@ -122,8 +125,9 @@ def test_reaction_wheel_closed_form():
     exactly -J/(I_z + J) * delta_phi (any path, continuous joint, several turns)."""
     sim = FreeFloatingSim(ROTOR)
     dphi = 4.0 * np.pi + 1.0
-    traj = JointTrajectory(['wheel_joint'], [0.0, 1.0, 2.0], [[0.0], [dphi / 2], [dphi]],
-                           [[0.0], [dphi / 1.5], [0.0]])
+    traj = JointTrajectory(
+        ['wheel_joint'], [0.0, 1.0, 2.0], [[0.0], [dphi / 2], [dphi]], [[0.0], [dphi / 1.5], [0.0]]
+    )
     sim.set_trajectory(traj)
     sim.run_until(2.5)
     phi = sim.joint_positions()[0]
@@ -140,8 +144,9 @@ def test_reaction_wheel_closed_form():
 def test_momentum_conserved_while_servos_drive_a_loop(omega0):
     sim = FreeFloatingSim(_xml('drone_arm'), base_angular_velocity=omega0)
     a, b = sim.joint_names[:2]
-    traj = circle_loop(sim.joint_names, a, b, amplitude=0.5, period=1.0, loops=2,
-                       q0=sim.joint_positions())
+    traj = circle_loop(
+        sim.joint_names, a, b, amplitude=0.5, period=1.0, loops=2, q0=sim.joint_positions()
+    )
     sim.set_trajectory(traj)
     L0 = sim.angular_momentum()
     P0 = sim.linear_momentum()
@@ -158,8 +163,9 @@ def test_momentum_conserved_while_servos_drive_a_loop(omega0):
     Ls = max(np.linalg.norm(model.shape_momentum(q, qd)) for q, qd in zip(rec.q, rec.qdot))
     scale = max(np.linalg.norm(L0), Ls)
     drift = np.abs(rec.angular_momentum - L0).max()
-    print(f'omega0={omega0}: |L0|={np.linalg.norm(L0):.3g}, max |L^S| {Ls:.3g}, '
-          f'max drift {drift:.2e}')
+    print(
+        f'omega0={omega0}: |L0|={np.linalg.norm(L0):.3g}, max |L^S| {Ls:.3g}, max drift {drift:.2e}'
+    )
     assert Ls > 1e-2
     assert drift < 1e-9 * scale
     # RK4 keeps the linear momentum to its truncation error (P is nonlinear in qpos, qvel)
@@ -178,10 +184,14 @@ def test_angular_momentum_accessor_against_independent_sum():
     """subtree_angmom vs sum over bodies of m (x-c) x v + R_b I_b R_b^T w_b (MuJoCo's body
     velocities) and vs the base rows of M qvel (momentum conjugate to the base rotation)."""
     import mujoco
+
     sim = FreeFloatingSim(_xml('satellite_arm'))
     rng = np.random.default_rng(3)
-    sim.reset(_random_q(sim, rng), qdot0=rng.normal(size=sim.num_joints),
-              base_angular_velocity=[0.1, 0.2, -0.3])
+    sim.reset(
+        _random_q(sim, rng),
+        qdot0=rng.normal(size=sim.num_joints),
+        base_angular_velocity=[0.1, 0.2, -0.3],
+    )
     sim.step(50)
     L = sim.angular_momentum()
     m, d = sim.model, sim.data
@@ -194,15 +204,19 @@ def test_angular_momentum_accessor_against_independent_sum():
         mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, b, v6, 0)
         w, v_com = v6[:3], v6[3:]
         Rb = d.ximat[b].reshape(3, 3)
-        total += m.body_mass[b] * np.cross(d.xipos[b] - c, v_com) + Rb @ np.diag(m.body_inertia[b]) @ Rb.T @ w
+        total += (
+            m.body_mass[b] * np.cross(d.xipos[b] - c, v_com)
+            + Rb @ np.diag(m.body_inertia[b]) @ Rb.T @ w
+        )
     np.testing.assert_allclose(L, total, rtol=1e-10, atol=1e-12)
     Mq = np.empty(m.nv)
     mujoco.mj_mulM(m, d, Mq, d.qvel)
     P = Mq[0:3]
-    L_origin = sim.base_rotation() @ Mq[3:6]        # about the base origin, world axes
+    L_origin = sim.base_rotation() @ Mq[3:6]  # about the base origin, world axes
     np.testing.assert_allclose(P, sim.linear_momentum(), atol=1e-10)
-    np.testing.assert_allclose(L_origin, L + np.cross(c - sim.base_pose()[0], P),
-                               rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(
+        L_origin, L + np.cross(c - sim.base_pose()[0], P), rtol=1e-10, atol=1e-10
+    )
 
 
 def test_passive_energy_and_momentum_conserved():
@@ -210,8 +224,11 @@ def test_passive_energy_and_momentum_conserved():
     and the momentum (both exact invariants of the free system)."""
     sim = FreeFloatingSim(_xml('satellite_arm'), joint_limits=False)
     rng = np.random.default_rng(11)
-    sim.reset(_random_q(sim, rng), qdot0=0.5 * rng.normal(size=sim.num_joints),
-              base_angular_velocity=[0.05, 0.0, -0.1])
+    sim.reset(
+        _random_q(sim, rng),
+        qdot0=0.5 * rng.normal(size=sim.num_joints),
+        base_angular_velocity=[0.05, 0.0, -0.1],
+    )
     sim.set_servo_enabled(False)
     E0, L0 = sim.kinetic_energy(), sim.angular_momentum()
     q_start = sim.joint_positions()
@@ -226,14 +243,21 @@ def test_zero_momentum_reset_with_joint_velocities():
     sim.reset(qdot0=[1.0, -2.0])
     assert np.abs(sim.angular_momentum()).max() < 1e-12
     assert np.abs(sim.linear_momentum()).max() < 1e-12
-    assert np.linalg.norm(sim.base_angular_velocity()) > 1e-2     # the base counter-rotates
+    assert np.linalg.norm(sim.base_angular_velocity()) > 1e-2  # the base counter-rotates
 
 
 # --------------------------------------------------------------------------- servos
 def test_trajectory_tracking_and_hold():
     sim = FreeFloatingSim(_xml('satellite_arm'))
-    traj = circle_loop(sim.joint_names, 'arm_joint1', 'arm_joint2', amplitude=0.8, period=2.0,
-                       loops=1, q0=sim.joint_positions())
+    traj = circle_loop(
+        sim.joint_names,
+        'arm_joint1',
+        'arm_joint2',
+        amplitude=0.8,
+        period=2.0,
+        loops=1,
+        q0=sim.joint_positions(),
+    )
     sim.set_trajectory(traj)
     rec = sim.record(traj.duration, rate_hz=100.0)
     q_ref, _ = traj.sample(rec.t)
@@ -261,13 +285,14 @@ def test_trajectory_tracking_and_hold():
 def test_servo_gains_from_apparent_inertia():
     sim = FreeFloatingSim(_xml('falling_cat'), servo_frequency=10.0, servo_damping_ratio=0.7)
     import mujoco
+
     M = np.zeros((sim.model.nv, sim.model.nv))
     mujoco.mj_fullM(sim.model, sim.data, M)
     # joint pushed with the base and the other joints free
     m_app = 1.0 / np.diag(np.linalg.inv(M))[6:]
     wn = 2 * np.pi * 10.0
     np.testing.assert_allclose(sim.apparent_inertia, m_app)
-    np.testing.assert_allclose(sim.kp, m_app * wn ** 2)
+    np.testing.assert_allclose(sim.kp, m_app * wn**2)
     np.testing.assert_allclose(sim.kd, 2 * 0.7 * m_app * wn)
     # step response of the PD alone has the designed natural frequency: settle time ~ 4/(zeta wn)
     sim2 = FreeFloatingSim(_xml('falling_cat'), servo_frequency=10.0, feedforward='none')
@@ -286,6 +311,7 @@ def test_servo_modes_bounded_in_every_configuration(robot):
     """With kp_i = wn^2 / (M^-1)_ii the fastest servo mode is <= sqrt(n) wn, also where the
     joint-space inertia is near singular (straight arm: aligned joint axes)."""
     import mujoco
+
     sim = FreeFloatingSim(_xml(robot))
     n, wn = sim.num_joints, 2 * np.pi * 20.0
     rng = np.random.default_rng(5)
@@ -295,7 +321,7 @@ def test_servo_modes_bounded_in_every_configuration(robot):
         sim.reset(q)
         M = np.zeros((sim.model.nv, sim.model.nv))
         mujoco.mj_fullM(sim.model, sim.data, M)
-        Mred_inv = np.linalg.inv(M)[6:, 6:]                  # joint block of M^-1
+        Mred_inv = np.linalg.inv(M)[6:, 6:]  # joint block of M^-1
         w2 = np.linalg.eigvals(Mred_inv @ np.diag(sim.kp)).real
         assert w2.min() > 0
         worst = max(worst, np.sqrt(w2.max()) / wn)
@@ -303,7 +329,7 @@ def test_servo_modes_bounded_in_every_configuration(robot):
 
 
 def test_divergence_raises_instead_of_silently_resetting():
-    sim = FreeFloatingSim(_xml('falling_cat'), servo_frequency=5000.0)   # wn dt = 6.3: unstable
+    sim = FreeFloatingSim(_xml('falling_cat'), servo_frequency=5000.0)  # wn dt = 6.3: unstable
     sim.set_joint_targets([0.5, 0.5])
     with pytest.raises(BadInputError, match='diverged'):
         sim.run_until(0.05)
@@ -312,7 +338,9 @@ def test_divergence_raises_instead_of_silently_resetting():
 # --------------------------------------------------------------------------- IMU
 @pytest.mark.parametrize('gravity', [(0.0, 0.0, 0.0), (0.0, 0.0, -9.81)])
 def test_imu_reads_body_rate_and_specific_force(gravity):
-    sim = FreeFloatingSim(_xml('drone_arm'), gravity=gravity, base_angular_velocity=[0.4, -0.3, 0.6])
+    sim = FreeFloatingSim(
+        _xml('drone_arm'), gravity=gravity, base_angular_velocity=[0.4, -0.3, 0.6]
+    )
     a, b = sim.joint_names[:2]
     sim.set_trajectory(circle_loop(sim.joint_names, a, b, amplitude=0.4, period=1.0, loops=1))
     sim.run_until(0.3)
@@ -328,19 +356,20 @@ def test_imu_reads_body_rate_and_specific_force(gravity):
     v2 = sim.base_linear_velocity()
     a_world = (v2 - v0) / (2 * h * sim.timestep)
     expected = R_mid.T @ (a_world - np.asarray(gravity))
-    assert np.linalg.norm(a_world - np.asarray(gravity)) > 1e-2   # the origin really accelerates
+    assert np.linalg.norm(a_world - np.asarray(gravity)) > 1e-2  # the origin really accelerates
     np.testing.assert_allclose(acc, expected, atol=1e-4 * max(1.0, np.linalg.norm(expected)))
 
 
 # --------------------------------------------------------------------------- other robots, input
 def test_solo12_loads_without_meshes_and_runs():
     xml = _xml('solo12')
-    assert 'package://' in xml and '.stl' in xml.lower()     # the original refers to meshes
+    assert 'package://' in xml and '.stl' in xml.lower()  # the original refers to meshes
     sim = FreeFloatingSim(xml)
     assert sim.num_joints == 12 and sim.model.nmesh == 0
     q0 = sim.joint_positions()
-    traj = circle_loop(sim.joint_names, 'FL_HFE', 'FL_KFE', amplitude=0.4, period=0.5, loops=2,
-                       q0=q0)
+    traj = circle_loop(
+        sim.joint_names, 'FL_HFE', 'FL_KFE', amplitude=0.4, period=0.5, loops=2, q0=q0
+    )
     sim.set_trajectory(traj)
     rec = sim.record(traj.duration, rate_hz=100.0)
     assert np.abs(rec.angular_momentum).max() < 1e-9
@@ -355,22 +384,37 @@ def test_world_root_link_urdf_floats():
     model = FreeFloatingModel.from_urdf_string(xml)
     assert sim.root_link == 'world' and 'world' in sim.body_names
     assert sim.joint_names == model.joint_names
-    sim.set_trajectory(circle_loop(sim.joint_names, sim.joint_names[1], sim.joint_names[2],
-                                   amplitude=0.3, period=0.5, loops=1))
+    sim.set_trajectory(
+        circle_loop(
+            sim.joint_names,
+            sim.joint_names[1],
+            sim.joint_names[2],
+            amplitude=0.3,
+            period=0.5,
+            loops=1,
+        )
+    )
     rec = sim.record(0.6, rate_hz=100.0)
     Ls = max(np.linalg.norm(model.shape_momentum(q, qd)) for q, qd in zip(rec.q, rec.qdot))
     assert Ls > 0.05
     assert np.abs(rec.angular_momentum).max() < 1e-7 * Ls
 
 
-@pytest.mark.parametrize('xml, err, needle', [
-    ('', ModelError, 'empty'),
-    ('<robot name="x"><link name="a"/>', ModelError, 'XML'),
-    ('<sdf/>', ModelError, '<robot>'),
-    ('<robot name="x"><link name="a"/><link name="b"/></robot>', ModelError, 'one root'),
-    ('<robot name="x"><link name="a"/><link name="b"/><joint name="j" type="floating">'
-     '<parent link="a"/><child link="b"/></joint></robot>', ModelError, 'floating'),
-])
+@pytest.mark.parametrize(
+    'xml, err, needle',
+    [
+        ('', ModelError, 'empty'),
+        ('<robot name="x"><link name="a"/>', ModelError, 'XML'),
+        ('<sdf/>', ModelError, '<robot>'),
+        ('<robot name="x"><link name="a"/><link name="b"/></robot>', ModelError, 'one root'),
+        (
+            '<robot name="x"><link name="a"/><link name="b"/><joint name="j" type="floating">'
+            '<parent link="a"/><child link="b"/></joint></robot>',
+            ModelError,
+            'floating',
+        ),
+    ],
+)
 def test_bad_urdf_is_one_line_model_error(xml, err, needle):
     with pytest.raises(err) as exc:
         FreeFloatingSim(xml)
@@ -394,7 +438,7 @@ def test_bad_inputs():
     with pytest.raises(BadInputError):
         sim.reset([np.nan, 0.0])
     with pytest.raises(BadInputError):
-        sim.record(0.1, rate_hz=3000.0)           # 1/3000 s is not a whole number of steps
+        sim.record(0.1, rate_hz=3000.0)  # 1/3000 s is not a whole number of steps
     with pytest.raises(BadInputError):
         FreeFloatingSim(_xml('falling_cat'), timestep=0.0)
     with pytest.raises(BadInputError):

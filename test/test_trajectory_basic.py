@@ -1,4 +1,5 @@
 """JointTrajectory: interpolation against closed forms, holding, validation, serialisation."""
+
 import json
 
 import numpy as np
@@ -13,7 +14,7 @@ def _sine_knots(K=9, n=2):
     w = np.array([1.3, 0.7])[:n]
     q = np.sin(np.outer(t, w))
     v = np.cos(np.outer(t, w)) * w
-    a = -np.sin(np.outer(t, w)) * w ** 2
+    a = -np.sin(np.outer(t, w)) * w**2
     return t, q, v, a, w
 
 
@@ -30,9 +31,9 @@ def test_linear_interpolation_and_slope():
 
 def test_cubic_reproduces_cubic_polynomial_exactly():
     # A cubic Hermite segment is exact for a cubic with the right end slopes.
-    f = lambda t: 0.3 - 0.5 * t + 0.8 * t ** 2 - 0.2 * t ** 3          # noqa: E731
-    df = lambda t: -0.5 + 1.6 * t - 0.6 * t ** 2                       # noqa: E731
-    ddf = lambda t: 1.6 - 1.2 * t                                      # noqa: E731
+    f = lambda t: 0.3 - 0.5 * t + 0.8 * t**2 - 0.2 * t**3  # noqa: E731
+    df = lambda t: -0.5 + 1.6 * t - 0.6 * t**2  # noqa: E731
+    ddf = lambda t: 1.6 - 1.2 * t  # noqa: E731
     t = np.array([0.0, 0.7, 1.5, 2.2])
     traj = JointTrajectory(['j'], t, f(t)[:, None], df(t)[:, None])
     assert traj.interpolation == 'cubic'
@@ -71,7 +72,7 @@ def test_knots_are_interpolated_and_hermite_error_is_fourth_order():
         tr = JointTrajectory(['a', 'b'], t, q, v)
         err.append(np.max(np.abs(tr.sample(ts)[0] - np.sin(np.outer(ts, w)))))
     ratio = err[0] / err[1]
-    assert 12.0 < ratio < 20.0, ratio            # h^4: halving h divides error by ~16
+    assert 12.0 < ratio < 20.0, ratio  # h^4: halving h divides error by ~16
 
 
 def test_hold_before_and_after():
@@ -110,17 +111,20 @@ def test_vectorised_sampling_matches_scalar():
     assert tr[-1] == pytest.approx(2.0)
 
 
-@pytest.mark.parametrize('kwargs, needle', [
-    (dict(times=[0.0, 0.0], positions=[[0.0], [1.0]]), 'strictly increasing'),
-    (dict(times=[0.0, 1.0, 0.5], positions=[[0.0], [1.0], [2.0]]), 'strictly increasing'),
-    (dict(times=[0.0, 1.0], positions=[[0.0, 1.0], [1.0, 2.0]]), 'shape'),
-    (dict(times=[0.0, 1.0], positions=[[0.0], [np.nan]]), 'NaN'),
-    (dict(times=[0.0, np.nan], positions=[[0.0], [1.0]]), 'NaN'),
-    (dict(times=[0.0, 1.0], positions=[[0.0], [1.0]], velocities=[[0.0]]), 'shape'),
-    (dict(times=[0.0, 1.0], positions=[[0.0], [1.0]], velocities=[[0.0], [np.inf]]), 'NaN'),
-    (dict(times=[0.0, 1.0], positions=[[0.0], [1.0]], accelerations=[[0.0], [0.0]]), 'without'),
-    (dict(times=[], positions=np.zeros((0, 1))), 'no points'),
-])
+@pytest.mark.parametrize(
+    'kwargs, needle',
+    [
+        (dict(times=[0.0, 0.0], positions=[[0.0], [1.0]]), 'strictly increasing'),
+        (dict(times=[0.0, 1.0, 0.5], positions=[[0.0], [1.0], [2.0]]), 'strictly increasing'),
+        (dict(times=[0.0, 1.0], positions=[[0.0, 1.0], [1.0, 2.0]]), 'shape'),
+        (dict(times=[0.0, 1.0], positions=[[0.0], [np.nan]]), 'NaN'),
+        (dict(times=[0.0, np.nan], positions=[[0.0], [1.0]]), 'NaN'),
+        (dict(times=[0.0, 1.0], positions=[[0.0], [1.0]], velocities=[[0.0]]), 'shape'),
+        (dict(times=[0.0, 1.0], positions=[[0.0], [1.0]], velocities=[[0.0], [np.inf]]), 'NaN'),
+        (dict(times=[0.0, 1.0], positions=[[0.0], [1.0]], accelerations=[[0.0], [0.0]]), 'without'),
+        (dict(times=[], positions=np.zeros((0, 1))), 'no points'),
+    ],
+)
 def test_validation_raises_bad_input(kwargs, needle):
     with pytest.raises(BadInputError) as exc:
         JointTrajectory(['j'], **kwargs)
@@ -143,8 +147,9 @@ def test_dict_round_trip_through_json():
         traj = JointTrajectory(['a', 'b'], t, q, vel, acc)
         d = json.loads(json.dumps(traj.to_dict()))
         assert d['joint_names'] == ['a', 'b']
-        assert set(d['points'][0]) == {'t', 'positions'} | ({'velocities'} if vel is not None else set()) \
-            | ({'accelerations'} if acc is not None else set())
+        assert set(d['points'][0]) == {'t', 'positions'} | (
+            {'velocities'} if vel is not None else set()
+        ) | ({'accelerations'} if acc is not None else set())
         back = JointTrajectory.from_dict(d)
         assert back.interpolation == traj.interpolation
         ts = np.linspace(-0.5, 2.5, 33)
@@ -152,18 +157,34 @@ def test_dict_round_trip_through_json():
             np.testing.assert_array_equal(x, y)
 
 
-@pytest.mark.parametrize('data, needle', [
-    ([], 'mapping'),
-    ({'points': []}, 'joint_names'),
-    ({'joint_names': ['a'], 'points': []}, 'non-empty'),
-    ({'joint_names': ['a'], 'points': [{'t': 0}]}, 'positions'),
-    ({'joint_names': ['a'], 'points': [{'t': 0, 'positions': [1, 2]}]}, '2 positions for 1'),
-    ({'joint_names': ['a'], 'points': [{'t': 0, 'positions': ['x']}]}, 'non-numeric'),
-    ({'joint_names': ['a'], 'points': [{'t': 0, 'positions': [0], 'velocities': [0]},
-                                       {'t': 1, 'positions': [1]}]}, 'velocities'),
-    ({'joint_names': ['a'], 'points': [{'t': 1, 'positions': [0]},
-                                       {'t': 0, 'positions': [1]}]}, 'increasing'),
-])
+@pytest.mark.parametrize(
+    'data, needle',
+    [
+        ([], 'mapping'),
+        ({'points': []}, 'joint_names'),
+        ({'joint_names': ['a'], 'points': []}, 'non-empty'),
+        ({'joint_names': ['a'], 'points': [{'t': 0}]}, 'positions'),
+        ({'joint_names': ['a'], 'points': [{'t': 0, 'positions': [1, 2]}]}, '2 positions for 1'),
+        ({'joint_names': ['a'], 'points': [{'t': 0, 'positions': ['x']}]}, 'non-numeric'),
+        (
+            {
+                'joint_names': ['a'],
+                'points': [
+                    {'t': 0, 'positions': [0], 'velocities': [0]},
+                    {'t': 1, 'positions': [1]},
+                ],
+            },
+            'velocities',
+        ),
+        (
+            {
+                'joint_names': ['a'],
+                'points': [{'t': 1, 'positions': [0]}, {'t': 0, 'positions': [1]}],
+            },
+            'increasing',
+        ),
+    ],
+)
 def test_from_dict_rejects_malformed(data, needle):
     with pytest.raises(BadInputError, match=needle):
         JointTrajectory.from_dict(data)

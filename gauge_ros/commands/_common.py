@@ -1,4 +1,5 @@
 """Helpers shared by the ``gauge-ros`` subcommands (not a subcommand: the name starts with ``_``)."""
+
 from __future__ import annotations
 
 import math

@@ -8,6 +8,7 @@ F_ab = d_a A_b - d_b A_a - A_a x A_b): a small counter-clockwise loop of area a 
 turn about that axis.  ``--plot out.png`` draws F over the best pair's joint ranges, the way
 sysplotter draws constraint curvature functions.
 """
+
 from __future__ import annotations
 
 import math
@@ -24,15 +25,32 @@ AXES = ('x', 'y', 'z')
 
 
 def add_arguments(p):
-    p.add_argument('--urdf', required=True, metavar='FILE|NAME',
-                   help='URDF file, bundled robot name (falling_cat, ...) or example-robot-data name (solo12, g1, ...)')
-    p.add_argument('--reference-frame', metavar='LINK', default=None,
-                   help='link whose frame is the reference frame (default: the URDF root link)')
-    p.add_argument('--positions', nargs='*', default=[], metavar='NAME=VALUE',
-                   help='joint positions (rad or m); joints not given are at their neutral value')
+    p.add_argument(
+        '--urdf',
+        required=True,
+        metavar='FILE|NAME',
+        help='URDF file, bundled robot name (falling_cat, ...) or example-robot-data name (solo12, g1, ...)',
+    )
+    p.add_argument(
+        '--reference-frame',
+        metavar='LINK',
+        default=None,
+        help='link whose frame is the reference frame (default: the URDF root link)',
+    )
+    p.add_argument(
+        '--positions',
+        nargs='*',
+        default=[],
+        metavar='NAME=VALUE',
+        help='joint positions (rad or m); joints not given are at their neutral value',
+    )
     p.add_argument('--top', type=int, default=3, help='joint pairs listed per axis (default 3)')
-    p.add_argument('--plot', metavar='OUT.png', default=None,
-                   help='write a curvature map over the best joint pair')
+    p.add_argument(
+        '--plot',
+        metavar='OUT.png',
+        default=None,
+        help='write a curvature map over the best joint pair',
+    )
     p.add_argument('--grid', type=int, default=41, help='plot grid points per joint (default 41)')
 
 
@@ -58,7 +76,7 @@ def _clean(x, rel=1e-13):
 
 
 def _fmt_row(label, values, width=10):
-    return f'  {label:>4} ' + ' '.join(f'{v + 0.0:>{width}.4g}' for v in values)   # no '-0'
+    return f'  {label:>4} ' + ' '.join(f'{v + 0.0:>{width}.4g}' for v in values)  # no '-0'
 
 
 def _joint_range(model, k, q):
@@ -83,6 +101,7 @@ def curvature_map(model, q, a, b, axis, grid=41):
 
 def plot_curvature_map(model, q, a, b, axis, out, grid=41):
     import matplotlib
+
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
@@ -96,9 +115,11 @@ def plot_curvature_map(model, q, a, b, axis, out, grid=41):
     na, nb = model.joint_names[a], model.joint_names[b]
     ax.set_xlabel(f'{na} [{"m" if model.joint_kinds[a] == "prismatic" else "rad"}]')
     ax.set_ylabel(f'{nb} [{"m" if model.joint_kinds[b] == "prismatic" else "rad"}]')
-    ax.set_title(f'constraint curvature F_{{{na},{nb}}} about {AXES[axis]}\n'
-                 f'reference frame {model.reference_frame}; CCW loop of area a turns by -a F',
-                 fontsize=9)
+    ax.set_title(
+        f'constraint curvature F_{{{na},{nb}}} about {AXES[axis]}\n'
+        f'reference frame {model.reference_frame}; CCW loop of area a turns by -a F',
+        fontsize=9,
+    )
     fig.colorbar(im, ax=ax, label=f'F_{AXES[axis]}  [rad / unit area]')
     ax.legend(loc='upper right', fontsize=7)
     fig.tight_layout()
@@ -116,6 +137,7 @@ def run(args) -> int:
         raise BadInputError('--grid must be between 3 and 400')
     if args.plot:
         from pathlib import Path
+
         parent = Path(args.plot).expanduser().resolve().parent
         if not parent.is_dir():
             raise BadInputError(f'cannot write {args.plot}: directory {parent} does not exist')
@@ -126,15 +148,19 @@ def run(args) -> int:
     ev = np.linalg.eigvalsh(gt.locked_inertia)
     A = _clean(gt.connection)
     print(f'robot: {model.source}')
-    print(f'joints: {model.n}   reference frame: {model.reference_frame}   root link: {model.root_link}')
+    print(
+        f'joints: {model.n}   reference frame: {model.reference_frame}   root link: {model.root_link}'
+    )
     print('shape q: ' + ', '.join(f'{nm}={v:.4g}' for nm, v in zip(model.joint_names, q)))
     print(f'total mass: {model.total_mass:.6g} kg')
     print('CoM in the reference frame [m]: ' + ' '.join(f'{c + 0.0:.6g}' for c in gt.com))
     print('locked inertia I^S about the CoM, reference axes [kg m^2]:')
     for r in range(3):
         print('  ' + ' '.join(f'{x + 0.0:12.6g}' for x in I[r]))
-    print(f'principal moments: {" ".join(f"{e:.6g}" for e in ev)}   '
-          f'condition number: {ev[-1] / ev[0]:.4g}')
+    print(
+        f'principal moments: {" ".join(f"{e:.6g}" for e in ev)}   '
+        f'condition number: {ev[-1] / ev[0]:.4g}'
+    )
     print('connection A(q) (Omega = A qdot) [rad per rad or per m]:')
     width = max(10, max(len(nm) for nm in model.joint_names) + 1) if model.n else 10
     for k0 in range(0, model.n, 8):
@@ -146,11 +172,15 @@ def run(args) -> int:
     if model.n >= 2:
         F = _clean(model.curvature_matrix(q))
         print('curvature F_ab = d_a A_b - d_b A_a - A_a x A_b: best joint pairs per body axis')
-        print('  (a small counter-clockwise loop of area a in (q_a, q_b) turns the body by -a F_ab)')
+        print(
+            '  (a small counter-clockwise loop of area a in (q_a, q_b) turns the body by -a F_ab)'
+        )
         for ax_i, ax in enumerate(AXES):
             pairs = best_pairs(F, ax_i, args.top)
-            txt = ', '.join(f'({model.joint_names[a]}, {model.joint_names[b]}) F={f + 0.0:+.4g}'
-                            for a, b, f in pairs)
+            txt = ', '.join(
+                f'({model.joint_names[a]}, {model.joint_names[b]}) F={f + 0.0:+.4g}'
+                for a, b, f in pairs
+            )
             print(f'  about {ax}: {txt}')
             if pairs and (best is None or abs(pairs[0][2]) > abs(best[3])):
                 best = (pairs[0][0], pairs[0][1], ax_i, pairs[0][2])
@@ -164,6 +194,8 @@ def run(args) -> int:
             plot_curvature_map(model, q, a, b, ax_i, args.plot, args.grid)
         except OSError as exc:
             raise BadInputError(f'cannot write {args.plot}: {exc.strerror or exc}') from None
-        print(f'curvature map of ({model.joint_names[a]}, {model.joint_names[b]}) about '
-              f'{AXES[ax_i]} written to {args.plot}')
+        print(
+            f'curvature map of ({model.joint_names[a]}, {model.joint_names[b]}) about '
+            f'{AXES[ax_i]} written to {args.plot}'
+        )
     return 0

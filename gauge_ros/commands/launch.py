@@ -9,6 +9,7 @@ Parameters: ``config/<robot>.yaml`` when it exists, then each ``--params FILE`` 
 parameter YAML), then ``--set NODE.PARAM=VALUE``.  DDS discovery is kept on this machine
 (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) unless you set a range yourself.
 """
+
 from __future__ import annotations
 
 import sys
@@ -21,51 +22,105 @@ HELP = 'run the simulator and the gauge nodes (sim), or the gauge nodes beside a
 
 def _common(p) -> None:
     mode = p.add_mutually_exclusive_group()
-    mode.add_argument('--composed', dest='mode', action='store_const', const='composed',
-                      help='all nodes in one process on one executor (default)')
-    mode.add_argument('--processes', dest='mode', action='store_const', const='processes',
-                      help='each node in its own process under a supervisor')
+    mode.add_argument(
+        '--composed',
+        dest='mode',
+        action='store_const',
+        const='composed',
+        help='all nodes in one process on one executor (default)',
+    )
+    mode.add_argument(
+        '--processes',
+        dest='mode',
+        action='store_const',
+        const='processes',
+        help='each node in its own process under a supervisor',
+    )
     p.set_defaults(mode='composed')
-    p.add_argument('--executor', choices=('single', 'multi', 'events'), default='events',
-                   help='executor of --composed: events (rclpy.experimental.EventsExecutor, '
-                        'default: ~10 us a callback), single (SingleThreadedExecutor, ~150 us) or '
-                        'multi (MultiThreadedExecutor, 2 threads)')
-    p.add_argument('--separate', action='append', default=[], choices=('logger', 'shape_estimator'),
-                   help='--composed: run this node in its own process beside the composed ones '
-                        '(uses the second core), repeatable')
+    p.add_argument(
+        '--executor',
+        choices=('single', 'multi', 'events'),
+        default='events',
+        help='executor of --composed: events (rclpy.experimental.EventsExecutor, '
+        'default: ~10 us a callback), single (SingleThreadedExecutor, ~150 us) or '
+        'multi (MultiThreadedExecutor, 2 threads)',
+    )
+    p.add_argument(
+        '--separate',
+        action='append',
+        default=[],
+        choices=('logger', 'shape_estimator'),
+        help='--composed: run this node in its own process beside the composed ones '
+        '(uses the second core), repeatable',
+    )
     p.add_argument('--respawn', action='store_true', help='--processes: restart a node that dies')
-    p.add_argument('--params', action='append', default=[], metavar='FILE',
-                   help='ROS 2 parameter YAML (<node>: ros__parameters: ... or /**:), repeatable')
-    p.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
-                   help='override one parameter, e.g. gauge.use_imu=false (value parsed as YAML)')
+    p.add_argument(
+        '--params',
+        action='append',
+        default=[],
+        metavar='FILE',
+        help='ROS 2 parameter YAML (<node>: ros__parameters: ... or /**:), repeatable',
+    )
+    p.add_argument(
+        '--set',
+        action='append',
+        default=[],
+        metavar='NODE.PARAM=VALUE',
+        help='override one parameter, e.g. gauge.use_imu=false (value parsed as YAML)',
+    )
     p.add_argument('--namespace', default='', help='ROS namespace for all nodes (one per robot)')
     p.add_argument('--no-planner', action='store_true', help='do not start the planner node')
-    p.add_argument('--no-parameter-services', action='store_true',
-                   help='--composed: nodes without the parameter services (less executor work per '
-                        'message at 1 kHz; parameters then cannot be changed at run time)')
-    p.add_argument('--reference-frame', default=None,
-                   help="link whose attitude is tracked (default: the URDF root link)")
+    p.add_argument(
+        '--no-parameter-services',
+        action='store_true',
+        help='--composed: nodes without the parameter services (less executor work per '
+        'message at 1 kHz; parameters then cannot be changed at run time)',
+    )
+    p.add_argument(
+        '--reference-frame',
+        default=None,
+        help="link whose attitude is tracked (default: the URDF root link)",
+    )
 
 
 def add_arguments(parser) -> None:
     sub = parser.add_subparsers(dest='target', metavar='TARGET')
-    sim = sub.add_parser('sim', help='MuJoCo simulator + shape_estimator + gauge + planner + logger',
-                         description='Simulate a free-floating robot (MuJoCo) and run all gauge_ros nodes on it.')
-    sim.add_argument('--robot', required=True,
-                     help='URDF file, bundled robot (falling_cat, planar_three_link, satellite_arm, '
-                          'drone_arm) or example-robot-data name (solo12, g1, ...)')
+    sim = sub.add_parser(
+        'sim',
+        help='MuJoCo simulator + shape_estimator + gauge + planner + logger',
+        description='Simulate a free-floating robot (MuJoCo) and run all gauge_ros nodes on it.',
+    )
+    sim.add_argument(
+        '--robot',
+        required=True,
+        help='URDF file, bundled robot (falling_cat, planar_three_link, satellite_arm, '
+        'drone_arm) or example-robot-data name (solo12, g1, ...)',
+    )
     _common(sim)
     sim.add_argument('--no-record', action='store_true', help='do not start the logger node')
-    sim.add_argument('--real-time-factor', type=float, default=None,
-                     help='simulation speed relative to the wall clock (default 1; 0 = as fast as possible)')
-    sim.add_argument('--no-sim-time', action='store_true',
-                     help='do not set use_sim_time on our nodes (the sim still publishes /clock)')
-    est = sub.add_parser('estimator', help='shape_estimator + gauge (+ planner) beside an existing robot',
-                         description="Attach gauge_ros to a running robot: reads its joint_states "
-                                     "(and robot_description unless --urdf is given).")
-    est.add_argument('--urdf', default=None,
-                     help='robot URDF (file, bundled or example-robot-data name); default: the '
-                          'robot_description topic')
+    sim.add_argument(
+        '--real-time-factor',
+        type=float,
+        default=None,
+        help='simulation speed relative to the wall clock (default 1; 0 = as fast as possible)',
+    )
+    sim.add_argument(
+        '--no-sim-time',
+        action='store_true',
+        help='do not set use_sim_time on our nodes (the sim still publishes /clock)',
+    )
+    est = sub.add_parser(
+        'estimator',
+        help='shape_estimator + gauge (+ planner) beside an existing robot',
+        description="Attach gauge_ros to a running robot: reads its joint_states "
+        "(and robot_description unless --urdf is given).",
+    )
+    est.add_argument(
+        '--urdf',
+        default=None,
+        help='robot URDF (file, bundled or example-robot-data name); default: the '
+        'robot_description topic',
+    )
     _common(est)
     est.add_argument('--record', action='store_true', help='also start the logger node')
     parser.set_defaults(target=None)
@@ -109,11 +164,15 @@ def build_plan(args, log=_say):
                 overrides.setdefault(n, {})['urdf_path'] = path
             files.append(default_params_file(args.urdf))
     else:
-        raise GaugeRosError('launch what? use "gauge-ros launch sim --robot NAME" or '
-                            '"gauge-ros launch estimator --urdf FILE"')
+        raise GaugeRosError(
+            'launch what? use "gauge-ros launch sim --robot NAME" or '
+            '"gauge-ros launch estimator --urdf FILE"'
+        )
     # the gauge node reads joint_states directly when composed with the estimator (one model
     # evaluation per sample), shape_state from the estimator process otherwise
-    overrides.setdefault('gauge', {})['input'] = 'joint_states' if args.mode == 'composed' else 'shape_state'
+    overrides.setdefault('gauge', {})['input'] = (
+        'joint_states' if args.mode == 'composed' else 'shape_state'
+    )
     if args.mode == 'composed':
         # composed, the gauge node does not need shape_state: keep the estimator's (costly,
         # ~0.3 ms for 30 bodies) shape_state at 100 Hz; --set shape_estimator.max_rate=0 for all
@@ -144,8 +203,10 @@ def run(args) -> int:
     ensure_local_discovery(announce=_say)
     plan, mode = build_plan(args)
     used = ', '.join(plan.params_files) or 'none'
-    _say(f'gauge_ros launch {args.target}: {len(plan.nodes)} nodes '
-         f'({", ".join(n.name for n in plan.nodes)}), {mode}; parameter files: {used}')
+    _say(
+        f'gauge_ros launch {args.target}: {len(plan.nodes)} nodes '
+        f'({", ".join(n.name for n in plan.nodes)}), {mode}; parameter files: {used}'
+    )
     if mode == 'processes':
         return run_processes(plan, respawn=args.respawn)
     if args.respawn:
@@ -156,6 +217,7 @@ def run(args) -> int:
 def main_script(target: str, argv=None) -> int:
     """Entry of ``launch_scripts/<target>.py``: same options as ``gauge-ros launch <target>``."""
     import argparse
+
     parser = argparse.ArgumentParser(prog=f'{target}.py', description=HELP)
     add_arguments(parser)
     args = parser.parse_args([target, *(sys.argv[1:] if argv is None else argv)])

@@ -11,6 +11,7 @@ predicted rotation (gauge core, high-order integration of the trajectory), its e
 planning time.  ``--out`` writes plan.json (points + predicted_rotation_wxyz,
 predicted_error_deg, planning_time_s).
 """
+
 from __future__ import annotations
 
 import json
@@ -27,21 +28,52 @@ HELP = 'plan a torque-free reorientation (joint loops that turn the base by a ro
 
 
 def add_arguments(p):
-    p.add_argument('--urdf', required=True, metavar='FILE|NAME',
-                   help='URDF file, bundled robot name (falling_cat, satellite_arm, ...) or '
-                        'example-robot-data name (solo12, g1, ...)')
-    p.add_argument('--rotation-rpy', required=True, nargs=3, type=float, metavar=('ROLL', 'PITCH', 'YAW'),
-                   help='target rotation in degrees, R = Rz(yaw) Ry(pitch) Rx(roll), base frame at the start')
+    p.add_argument(
+        '--urdf',
+        required=True,
+        metavar='FILE|NAME',
+        help='URDF file, bundled robot name (falling_cat, satellite_arm, ...) or '
+        'example-robot-data name (solo12, g1, ...)',
+    )
+    p.add_argument(
+        '--rotation-rpy',
+        required=True,
+        nargs=3,
+        type=float,
+        metavar=('ROLL', 'PITCH', 'YAW'),
+        help='target rotation in degrees, R = Rz(yaw) Ry(pitch) Rx(roll), base frame at the start',
+    )
     p.add_argument('--duration', type=float, default=6.0, help='duration in s (default 6)')
-    p.add_argument('--joints', nargs='+', default=None, metavar='NAME',
-                   help='joints allowed to move (default: all movable joints)')
-    p.add_argument('--start', nargs='+', default=[], metavar='NAME=VALUE',
-                   help='start shape (rad or m); joints not given are at their neutral value')
-    p.add_argument('--final', nargs='+', default=None, metavar='NAME=VALUE',
-                   help='end in this shape instead of returning to the start (joints not given: start value)')
-    p.add_argument('--reference-frame', metavar='LINK', default=None,
-                   help='link whose attitude is planned (default: the URDF root link)')
-    p.add_argument('--rate', type=float, default=50.0, help='trajectory points per second (default 50)')
+    p.add_argument(
+        '--joints',
+        nargs='+',
+        default=None,
+        metavar='NAME',
+        help='joints allowed to move (default: all movable joints)',
+    )
+    p.add_argument(
+        '--start',
+        nargs='+',
+        default=[],
+        metavar='NAME=VALUE',
+        help='start shape (rad or m); joints not given are at their neutral value',
+    )
+    p.add_argument(
+        '--final',
+        nargs='+',
+        default=None,
+        metavar='NAME=VALUE',
+        help='end in this shape instead of returning to the start (joints not given: start value)',
+    )
+    p.add_argument(
+        '--reference-frame',
+        metavar='LINK',
+        default=None,
+        help='link whose attitude is planned (default: the URDF root link)',
+    )
+    p.add_argument(
+        '--rate', type=float, default=50.0, help='trajectory points per second (default 50)'
+    )
     p.add_argument('--out', metavar='plan.json', default=None, help='write the plan as JSON')
 
 
@@ -72,12 +104,21 @@ def run(args) -> int:
                 q0[model.joint_names.index(k)] = v
         final = dict(zip(model.joint_names, q0))
         final.update(_pairs(args.final, 'final'))
-    plan = plan_attitude(model, rpy_matrix(*rpy), args.duration, start=start or None,
-                         joints=args.joints, final=final, return_to_start=final is None,
-                         rate_hz=args.rate)
-    print(f'robot: {path.name if hasattr(path, "name") else path}  '
-          f'target rpy {args.rotation_rpy[0]:g} {args.rotation_rpy[1]:g} {args.rotation_rpy[2]:g} deg  '
-          f'duration {args.duration:g} s')
+    plan = plan_attitude(
+        model,
+        rpy_matrix(*rpy),
+        args.duration,
+        start=start or None,
+        joints=args.joints,
+        final=final,
+        return_to_start=final is None,
+        rate_hz=args.rate,
+    )
+    print(
+        f'robot: {path.name if hasattr(path, "name") else path}  '
+        f'target rpy {args.rotation_rpy[0]:g} {args.rotation_rpy[1]:g} {args.rotation_rpy[2]:g} deg  '
+        f'duration {args.duration:g} s'
+    )
     print(plan.summary())
     if args.out:
         out = Path(args.out)

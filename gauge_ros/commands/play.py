@@ -12,6 +12,7 @@ Examples::
     gauge-ros play bags/run1
     gauge-ros play bags/run1 --rate 2 --topics joint_states robot_description --clock
 """
+
 from __future__ import annotations
 
 import sys
@@ -27,15 +28,31 @@ def add_arguments(p):
     p.add_argument('--rate', type=float, default=1.0, help='playback speed factor (default 1.0)')
     p.add_argument('--topics', nargs='+', default=[], metavar='TOPIC', help='only these topics')
     p.add_argument('--loop', action='store_true', help='play again from the start when done')
-    p.add_argument('--clock', nargs='?', type=float, const=40.0, default=0.0, metavar='HZ',
-                   help='publish /clock with the bag time (default 40 Hz when given)')
-    p.add_argument('--delay', type=float, default=0.5, metavar='SECONDS',
-                   help='wait this long after creating publishers, for subscribers to connect '
-                        '(default 0.5)')
-    p.add_argument('--wait-for-subscribers', action='store_true',
-                   help='before playing, wait (up to 60 s) until every volatile topic played has '
-                        'a subscriber, so nothing is published into the void')
-    p.add_argument('--queue-depth', type=int, default=1000, help='publisher queue depth (default 1000)')
+    p.add_argument(
+        '--clock',
+        nargs='?',
+        type=float,
+        const=40.0,
+        default=0.0,
+        metavar='HZ',
+        help='publish /clock with the bag time (default 40 Hz when given)',
+    )
+    p.add_argument(
+        '--delay',
+        type=float,
+        default=0.5,
+        metavar='SECONDS',
+        help='wait this long after creating publishers, for subscribers to connect (default 0.5)',
+    )
+    p.add_argument(
+        '--wait-for-subscribers',
+        action='store_true',
+        help='before playing, wait (up to 60 s) until every volatile topic played has '
+        'a subscriber, so nothing is published into the void',
+    )
+    p.add_argument(
+        '--queue-depth', type=int, default=1000, help='publisher queue depth (default 1000)'
+    )
 
 
 def _topic_filter(reader, wanted):
@@ -58,6 +75,7 @@ class Player:
         from gauge_ros.errors import GaugeRosError
         from gauge_ros.io import qos as qosmod
         from gauge_ros.io.serde import message_class
+
         self.node, self.reader, self.rate = node, reader, float(rate)
         self.log = log
         self.publishers = {}
@@ -70,15 +88,23 @@ class Player:
                 continue
             offers = info.offered_qos_profiles
             profile = offers[0] if offers else qosmod.default_profile()
-            if offers and any(o['durability'] != profile['durability'] or
-                              o['reliability'] != profile['reliability'] for o in offers):
-                profile = qosmod.default_profile()  # mixed offers: rosbag2 falls back to the default
-            self.publishers[name] = node.create_publisher(cls, name, qosmod.to_rclpy(profile, depth=queue_depth))
+            if offers and any(
+                o['durability'] != profile['durability']
+                or o['reliability'] != profile['reliability']
+                for o in offers
+            ):
+                profile = (
+                    qosmod.default_profile()
+                )  # mixed offers: rosbag2 falls back to the default
+            self.publishers[name] = node.create_publisher(
+                cls, name, qosmod.to_rclpy(profile, depth=queue_depth)
+            )
         self.clock_pub = None
         self.clock_period = 0.0
         if clock_hz and clock_hz > 0:
             from rclpy.qos import QoSProfile
             from rosgraph_msgs.msg import Clock
+
             self.clock_pub = node.create_publisher(Clock, '/clock', QoSProfile(depth=10))
             self.clock_period = 1.0 / clock_hz
         self.published = 0
@@ -86,8 +112,12 @@ class Player:
     def wait_for_subscribers(self, timeout: float, should_stop=lambda: False) -> bool:
         """Wait until every volatile publisher has a subscriber (latched ones need none)."""
         from rclpy.qos import DurabilityPolicy
-        volatile = [p for p in self.publishers.values()
-                    if p.qos_profile.durability != DurabilityPolicy.TRANSIENT_LOCAL]
+
+        volatile = [
+            p
+            for p in self.publishers.values()
+            if p.qos_profile.durability != DurabilityPolicy.TRANSIENT_LOCAL
+        ]
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline and not should_stop():
             if all(p.get_subscription_count() > 0 for p in volatile):
@@ -98,6 +128,7 @@ class Player:
 
     def _clock(self, bag_ns):
         from rosgraph_msgs.msg import Clock
+
         msg = Clock()
         msg.clock.sec, msg.clock.nanosec = divmod(int(bag_ns), 1_000_000_000)
         self.clock_pub.publish(msg)
@@ -167,10 +198,19 @@ def run(args) -> int:
     node = None
     try:
         node = rclpy.create_node('player')
-        player = Player(node, reader, topics, rate=args.rate, clock_hz=args.clock,
-                        queue_depth=args.queue_depth, log=say)
-        say(f'gauge-ros play: {args.bag}: {len(player.publishers)} topics, '
-            f'{reader.duration_ns / 1e9:.3f} s at rate {args.rate:g}')
+        player = Player(
+            node,
+            reader,
+            topics,
+            rate=args.rate,
+            clock_hz=args.clock,
+            queue_depth=args.queue_depth,
+            log=say,
+        )
+        say(
+            f'gauge-ros play: {args.bag}: {len(player.publishers)} topics, '
+            f'{reader.duration_ns / 1e9:.3f} s at rate {args.rate:g}'
+        )
         if args.wait_for_subscribers:
             player.wait_for_subscribers(60.0, lambda: stop['flag'])
         t_end = time.monotonic() + max(0.0, args.delay)
@@ -191,7 +231,7 @@ def run(args) -> int:
         if node is not None:
             try:
                 node.destroy_node()
-            except Exception:  # noqa: BLE001
+            except Exception:
                 pass
         reader.close()
         if rclpy.ok():

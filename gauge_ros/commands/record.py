@@ -5,6 +5,7 @@ Examples::
     gauge-ros record --all -o bags/run1
     gauge-ros record --topics joint_states /imu --max-bag-duration 60
 """
+
 from __future__ import annotations
 
 import sys
@@ -14,16 +15,38 @@ HELP = 'record topics into a rosbag2 MCAP bag (like ros2 bag record -s mcap)'
 
 
 def add_arguments(p):
-    p.add_argument('-o', '--output', metavar='BAG', default='',
-                   help='bag directory to create (default: bags/gauge_ros_<timestamp>)')
+    p.add_argument(
+        '-o',
+        '--output',
+        metavar='BAG',
+        default='',
+        help='bag directory to create (default: bags/gauge_ros_<timestamp>)',
+    )
     p.add_argument('--topics', nargs='+', default=[], metavar='TOPIC', help='topics to record')
-    p.add_argument('--all', action='store_true', help='record every topic (the default without --topics)')
-    p.add_argument('--max-bag-size', type=int, default=0, metavar='BYTES',
-                   help='split into a new .mcap file above this size (0 = never)')
-    p.add_argument('--max-bag-duration', type=float, default=0.0, metavar='SECONDS',
-                   help='split into a new .mcap file after this duration (0 = never)')
-    p.add_argument('--discovery-period', type=float, default=0.5, metavar='SECONDS',
-                   help='how often to look for new topics (default 0.5)')
+    p.add_argument(
+        '--all', action='store_true', help='record every topic (the default without --topics)'
+    )
+    p.add_argument(
+        '--max-bag-size',
+        type=int,
+        default=0,
+        metavar='BYTES',
+        help='split into a new .mcap file above this size (0 = never)',
+    )
+    p.add_argument(
+        '--max-bag-duration',
+        type=float,
+        default=0.0,
+        metavar='SECONDS',
+        help='split into a new .mcap file after this duration (0 = never)',
+    )
+    p.add_argument(
+        '--discovery-period',
+        type=float,
+        default=0.5,
+        metavar='SECONDS',
+        help='how often to look for new topics (default 0.5)',
+    )
 
 
 def run(args) -> int:
@@ -46,5 +69,8 @@ def run(args) -> int:
     ]
     if args.topics:
         overrides.append(Parameter('topics', value=list(args.topics)))
-    return run_logger({'parameter_overrides': overrides}, args=None,
-                      announce=lambda s: print(s, file=sys.stderr, flush=True))
+    return run_logger(
+        {'parameter_overrides': overrides},
+        args=None,
+        announce=lambda s: print(s, file=sys.stderr, flush=True),
+    )

@@ -5,6 +5,7 @@ Examples::
     gauge-ros replay bags/run1 --csv attitude.csv --plot attitude.png
     gauge-ros replay robot_log.mcap --urdf g1 --reference-frame pelvis --out bags/run1_replayed
 """
+
 from __future__ import annotations
 
 import sys
@@ -15,13 +16,24 @@ HELP = 'predict attitude offline from a bag (CSV, plot, or a bag with recomputed
 
 def add_arguments(p):
     p.add_argument('bag', metavar='BAG', help='rosbag2 directory or .mcap file')
-    p.add_argument('--urdf', metavar='FILE', help="robot model (file or robot name); default: the "
-                   "bag's robot_description")
-    p.add_argument('--joint-states-topic', metavar='T', help='default: the JointState topic of the bag')
-    p.add_argument('--imu-topic', metavar='T', help="default: the bag's Imu topic if any; '' for none "
-                   '(then L = 0)')
-    p.add_argument('--reference-frame', metavar='LINK', help='link whose attitude is predicted '
-                   '(default: the URDF root link)')
+    p.add_argument(
+        '--urdf',
+        metavar='FILE',
+        help="robot model (file or robot name); default: the bag's robot_description",
+    )
+    p.add_argument(
+        '--joint-states-topic', metavar='T', help='default: the JointState topic of the bag'
+    )
+    p.add_argument(
+        '--imu-topic',
+        metavar='T',
+        help="default: the bag's Imu topic if any; '' for none (then L = 0)",
+    )
+    p.add_argument(
+        '--reference-frame',
+        metavar='LINK',
+        help='link whose attitude is predicted (default: the URDF root link)',
+    )
     p.add_argument('--csv', metavar='OUT.csv', help='write t,qw,qx,qy,qz,omega_*,w* per sample')
     p.add_argument('--out', metavar='OUT_BAG', help='write the input plus /replay/gauge/* topics')
     p.add_argument('--plot', metavar='OUT.png', help='plot attitude (and ground truth) and Omega')
@@ -32,9 +44,14 @@ def run(args) -> int:
     from gauge_ros import replay as rp
 
     say = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
-    result = rp.replay(args.bag, urdf=args.urdf, joint_states_topic=args.joint_states_topic,
-                       imu_topic=args.imu_topic, reference_frame=args.reference_frame,
-                       progress=False if args.no_progress else None)
+    result = rp.replay(
+        args.bag,
+        urdf=args.urdf,
+        joint_states_topic=args.joint_states_topic,
+        imu_topic=args.imu_topic,
+        reference_frame=args.reference_frame,
+        progress=False if args.no_progress else None,
+    )
     for w in result.warnings:
         say(f'gauge-ros replay: warning: {w}')
     if result.skipped:

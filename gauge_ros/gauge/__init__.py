@@ -56,11 +56,33 @@ Frames and conventions (the only place they are stated)
 * User-fixable errors: ``gauge_ros.errors.DegenerateInertiaError`` (singular I^S),
   ``BadInputError`` (NaN, shapes, stamps going backwards).
 """
-from . import so3, lie, assembly, attitude, gauge, curvature, dynamics, monitor  # noqa: F401
-from .assembly import (RigidBodies, locked_inertia, locked_inertia_tilde, shape_momentum,  # noqa: F401
-                       gauge_potential)
-from .attitude import AttitudeIntegrator, integrate_attitude, integrate_shape_path, holonomy  # noqa: F401
 
-__all__ = ["so3", "lie", "assembly", "attitude", "gauge", "curvature", "dynamics", "monitor", "RigidBodies", "AttitudeIntegrator",
-           "integrate_attitude", "integrate_shape_path", "holonomy", "locked_inertia",
-           "locked_inertia_tilde", "shape_momentum", "gauge_potential"]
+from . import assembly, attitude, curvature, dynamics, gauge, lie, monitor, so3
+from .assembly import (
+    RigidBodies,
+    gauge_potential,
+    locked_inertia,
+    locked_inertia_tilde,
+    shape_momentum,
+)
+from .attitude import AttitudeIntegrator, holonomy, integrate_attitude, integrate_shape_path
+
+__all__ = [
+    "so3",
+    "lie",
+    "assembly",
+    "attitude",
+    "gauge",
+    "curvature",
+    "dynamics",
+    "monitor",
+    "RigidBodies",
+    "AttitudeIntegrator",
+    "integrate_attitude",
+    "integrate_shape_path",
+    "holonomy",
+    "locked_inertia",
+    "locked_inertia_tilde",
+    "shape_momentum",
+    "gauge_potential",
+]

@@ -5,6 +5,7 @@
 Columns: batch with velocities, batch positions only, streaming AttitudeIntegrator (no lag),
 streaming with +-10 % stamp jitter, naive (Lie-)Euler; errors in rad (geodesic angle).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -24,6 +25,7 @@ def _c1_rect(t):
 
 def _c1_open(t):
     from scipy.integrate import quad
+
     tt = Turntable()
     r = lambda x: 0.6 + 0.3 * np.sin(1.3 * x)
     phd = lambda x: 1.08 * np.cos(0.9 * x + 0.4) + 0.5
@@ -51,13 +53,19 @@ def _c7_flip(t):
     return cat.connection, f(th), dq * thd[:, None], so3.exp([0, np.pi, 0])
 
 
-CASES = {"C1 rectangle (4 s)": (_c1_rect, 4.0), "C1 open path (3 s)": (_c1_open, 3.0),
-         "C3 square eps=1 (4 s)": (_c3_square, 4.0), "C7 cat flip (1.5 s)": (_c7_flip, 1.5)}
+CASES = {
+    "C1 rectangle (4 s)": (_c1_rect, 4.0),
+    "C1 open path (3 s)": (_c1_open, 3.0),
+    "C3 square eps=1 (4 s)": (_c3_square, 4.0),
+    "C7 cat flip (1.5 s)": (_c7_flip, 1.5),
+}
 
 
 def run(hz_list=(500,)):
     rng = np.random.default_rng(0)
-    print(f"{'case':24s} {'Hz':>5s} {'with qdot':>10s} {'pos only':>10s} {'stream':>10s} {'stream+jit':>10s} {'Euler':>10s}")
+    print(
+        f"{'case':24s} {'Hz':>5s} {'with qdot':>10s} {'pos only':>10s} {'stream':>10s} {'stream+jit':>10s} {'Euler':>10s}"
+    )
     for name, (make, T) in CASES.items():
         for hz in hz_list:
             t = np.arange(0, int(round(T * hz)) + 1) / hz

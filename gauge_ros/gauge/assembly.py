@@ -16,6 +16,7 @@ Paper objects (see :mod:`gauge_ros.gauge` for conventions and equation numbers):
 The shape ``s^j`` is taken relative to the total centre of mass (the functions subtract the
 mass-weighted mean unless ``centered=True``).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -24,9 +25,19 @@ from ..errors import DegenerateInertiaError
 from . import lie
 
 __all__ = [
-    "center", "locked_inertia_tilde", "locked_inertia", "shape_momentum", "rotational_momentum",
-    "gauge_potential", "gauge_potential_matrix", "check_invertible", "inertia_tensor",
-    "angular_momentum", "kinetic_energy", "shape_kinetic_energy", "connection_from_shape",
+    "center",
+    "locked_inertia_tilde",
+    "locked_inertia",
+    "shape_momentum",
+    "rotational_momentum",
+    "gauge_potential",
+    "gauge_potential_matrix",
+    "check_invertible",
+    "inertia_tensor",
+    "angular_momentum",
+    "kinetic_energy",
+    "shape_kinetic_energy",
+    "connection_from_shape",
     "RigidBodies",
 ]
 
@@ -38,7 +49,9 @@ def _ms(m, s):
     m = np.asarray(m, dtype=float).reshape(-1)
     s = np.asarray(s, dtype=float)
     if s.ndim != 2 or s.shape[0] != m.shape[0]:
-        raise ValueError(f"masses {m.shape} and positions {s.shape} do not match (want (N,), (N, D))")
+        raise ValueError(
+            f"masses {m.shape} and positions {s.shape} do not match (want (N,), (N, D))"
+        )
     if s.shape[1] < 2:
         raise ValueError("positions must have D >= 2 columns")
     return m, s
@@ -72,8 +85,12 @@ def _pair_form(It):
     out = np.empty(It.shape[:-2] + (P, P))
     for i, (a, b) in enumerate(p):
         for j, (c, e) in enumerate(p):
-            out[..., i, j] = (It[..., a, c] * d[b, e] - It[..., a, e] * d[b, c]
-                              - It[..., b, c] * d[a, e] + It[..., b, e] * d[a, c])
+            out[..., i, j] = (
+                It[..., a, c] * d[b, e]
+                - It[..., a, e] * d[b, c]
+                - It[..., b, c] * d[a, e]
+                + It[..., b, e] * d[a, c]
+            )
     return out
 
 
@@ -140,8 +157,10 @@ def check_invertible(I, m=None, s=None, what="I^S"):
             why = "all masses at the centre of mass"
         elif k == 1 and D == 3:
             axis = vec[:, -1]
-            why = (f"all masses on a line (axis {np.array2string(axis, precision=3)}): "
-                   f"I^S singular about that axis")
+            why = (
+                f"all masses on a line (axis {np.array2string(axis, precision=3)}): "
+                f"I^S singular about that axis"
+            )
         elif k == 1:
             why = "all masses on a line through the centre of mass"
         else:
@@ -151,7 +170,8 @@ def check_invertible(I, m=None, s=None, what="I^S"):
         why = f"rank {int(np.sum(ev > DEGENERACY_RTOL * top))} of {P}"
     raise DegenerateInertiaError(
         f"locked inertia {what} is singular ({why}; smallest/largest eigenvalue "
-        f"{ev[0]:.3g}/{ev[-1]:.3g}): the gauge potential Omega = (I^S)^-1 L^S is undefined")
+        f"{ev[0]:.3g}/{ev[-1]:.3g}): the gauge potential Omega = (I^S)^-1 L^S is undefined"
+    )
 
 
 def gauge_potential(m, s, sdot, centered=False):
@@ -207,7 +227,10 @@ def connection_from_shape(m, shape, jacobian=None, h=1e-6):
         for a in range(q.size):
             e = np.zeros_like(q)
             e[a] = h
-            out.append((-shape(q + 2 * e) + 8 * shape(q + e) - 8 * shape(q - e) + shape(q - 2 * e)) / (12 * h))
+            out.append(
+                (-shape(q + 2 * e) + 8 * shape(q + e) - 8 * shape(q - e) + shape(q - 2 * e))
+                / (12 * h)
+            )
         return np.array(out)
 
     def connection(q):
@@ -240,12 +263,19 @@ class RigidBodies:
         self.masses = np.asarray(masses, dtype=float).reshape(-1)
         N = self.masses.size
         self.positions = np.asarray(positions, dtype=float).reshape(N, 3)
-        self.velocities = (np.zeros((N, 3)) if velocities is None
-                           else np.asarray(velocities, dtype=float).reshape(N, 3))
-        self.inertias = (np.zeros((N, 3, 3)) if inertias is None
-                         else np.asarray(inertias, dtype=float).reshape(N, 3, 3))
-        self.spins = (np.zeros((N, 3)) if spins is None
-                      else np.asarray(spins, dtype=float).reshape(N, 3))
+        self.velocities = (
+            np.zeros((N, 3))
+            if velocities is None
+            else np.asarray(velocities, dtype=float).reshape(N, 3)
+        )
+        self.inertias = (
+            np.zeros((N, 3, 3))
+            if inertias is None
+            else np.asarray(inertias, dtype=float).reshape(N, 3, 3)
+        )
+        self.spins = (
+            np.zeros((N, 3)) if spins is None else np.asarray(spins, dtype=float).reshape(N, 3)
+        )
         self.names = list(names) if names is not None else [f"body{j}" for j in range(N)]
         if len(self.names) != N:
             raise ValueError(f"{len(self.names)} names for {N} bodies")
@@ -287,7 +317,9 @@ class RigidBodies:
         """L^S = sum m s x sdot + sum I_j nu_j (reference frame)."""
         ms = self.shape * self.masses[:, None]
         sd = self.shape_velocity
-        orbital = (ms[:, [1, 2, 0]] * sd[:, [2, 0, 1]] - ms[:, [2, 0, 1]] * sd[:, [1, 2, 0]]).sum(axis=0)
+        orbital = (ms[:, [1, 2, 0]] * sd[:, [2, 0, 1]] - ms[:, [2, 0, 1]] * sd[:, [1, 2, 0]]).sum(
+            axis=0
+        )
         return orbital + (self.inertias @ self.spins[:, :, None]).sum(axis=0)[:, 0]
 
     def check_invertible(self):
@@ -312,8 +344,10 @@ class RigidBodies:
     def shape_kinetic_energy(self):
         """E^S_kin = 1/2 sum m |sdot|^2 + 1/2 sum nu.I.nu (eq. (39), extended bodies)."""
         sd = self.shape_velocity
-        return 0.5 * float(self.masses @ np.sum(sd * sd, axis=1)
-                           + np.einsum("ja,jab,jb->", self.spins, self.inertias, self.spins))
+        return 0.5 * float(
+            self.masses @ np.sum(sd * sd, axis=1)
+            + np.einsum("ja,jab,jb->", self.spins, self.inertias, self.spins)
+        )
 
     def kinetic_energy(self, omega):
         """Kinetic energy about the CoM for body angular velocity omega of the reference frame:
@@ -321,8 +355,9 @@ class RigidBodies:
         w = np.asarray(omega, dtype=float)
         v = np.cross(w, self.shape) + self.shape_velocity
         wj = w + self.spins
-        return 0.5 * float(self.masses @ np.sum(v * v, axis=1)
-                           + np.einsum("ja,jab,jb->", wj, self.inertias, wj))
+        return 0.5 * float(
+            self.masses @ np.sum(v * v, axis=1) + np.einsum("ja,jab,jb->", wj, self.inertias, wj)
+        )
 
     def __repr__(self):
         return f"RigidBodies(N={len(self)}, total_mass={self.total_mass:.6g})"

@@ -20,6 +20,7 @@ smooth interpolant of the samples:
 ``method="euler"`` (Lie-Euler, R_{k+1} = R_k exp(h [omega_k]x)) is there only to show what a
 first-order scheme costs (test_gauge_attitude).
 """
+
 from __future__ import annotations
 
 import math
@@ -29,8 +30,16 @@ import numpy as np
 from ..errors import BadInputError, DegenerateInertiaError
 from . import lie, so3
 
-__all__ = ["AttitudeIntegrator", "integrate_attitude", "integrate_shape_path", "holonomy",
-           "rkmk4_increments", "path_ordered_rotation"]
+__all__ = [
+    "AttitudeIntegrator",
+    "integrate_attitude",
+    "integrate_shape_path",
+    "integrate_sampled",
+    "holonomy",
+    "rkmk4_increments",
+    "compose_increments",
+    "path_ordered_rotation",
+]
 
 
 # ----------------------------------------------------------------------------------- helpers
@@ -42,7 +51,9 @@ def _check_times(t):
         raise BadInputError("sample times contain NaN/inf")
     if np.any(np.diff(t) <= 0):
         i = int(np.argmax(np.diff(t) <= 0))
-        raise BadInputError(f"sample times must increase strictly (t[{i + 1}] = {t[i + 1]!r} <= t[{i}] = {t[i]!r})")
+        raise BadInputError(
+            f"sample times must increase strictly (t[{i + 1}] = {t[i + 1]!r} <= t[{i}] = {t[i]!r})"
+        )
     return t
 
 
@@ -57,8 +68,11 @@ def _dexp_inv_batch(u, v):
     th2 = np.sum(u * u, axis=-1)
     small = th2 < 1e-8
     th = np.sqrt(np.where(small, 1.0, th2))
-    c = np.where(small, 1.0 / 12.0 + th2 / 720.0,
-                 (1.0 - 0.5 * th / np.tan(0.5 * np.where(small, 1.0, th))) / np.where(small, 1.0, th2))
+    c = np.where(
+        small,
+        1.0 / 12.0 + th2 / 720.0,
+        (1.0 - 0.5 * th / np.tan(0.5 * np.where(small, 1.0, th))) / np.where(small, 1.0, th2),
+    )
     uxv = np.cross(u, v)
     return v + 0.5 * uxv + c[..., None] * np.cross(u, uxv)
 
@@ -74,7 +88,11 @@ def rkmk4_increments(h, w0, wm, w1):
     return (k1 + 2.0 * k2 + 2.0 * k3 + k4) / 6.0
 
 
-def _accumulate(R0, u):
+def compose_increments(R0, u):
+    """R_k (N+1, 3, 3) from R_0 and exponential-coordinate increments u (N, 3):
+    ``R_{k+1} = R_k exp([u_k]x)`` -- the product of step exponentials that closes every
+    RKMK4 integration at L = 0 (re-projected onto SO(3) every 64 steps against round-off)."""
+    u = np.asarray(u, dtype=float).reshape(-1, 3)
     steps = so3.exp(u)
     out = np.empty((u.shape[0] + 1, 3, 3))
     R = np.array(R0, dtype=float)
@@ -114,9 +132,11 @@ def _rkmk4_coupled(t, R0, Om0, Omm, Om1, Iinv0, Iinvm, Iinv1, L0, Lm, L1):
         k3 = (h * f[0], h * f[1], h * f[2])
         f = _dexpinv_f(k3, rate(_qmul(q, _qexp(k3)), Iinv1[k], L1[k], Om1[k]))
         k4 = (h * f[0], h * f[1], h * f[2])
-        du = ((k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]) / 6.0,
-              (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]) / 6.0,
-              (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]) / 6.0)
+        du = (
+            (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]) / 6.0,
+            (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]) / 6.0,
+            (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]) / 6.0,
+        )
         qn = _qmul(q, _qexp(du))
         nrm = math.sqrt(qn[0] * qn[0] + qn[1] * qn[1] + qn[2] * qn[2] + qn[3] * qn[3])
         q = (qn[0] / nrm, qn[1] / nrm, qn[2] / nrm, qn[3] / nrm)
@@ -129,8 +149,10 @@ def _inv_inertia(I, what="locked_inertia"):
     _finite(what, I)
     ev = np.linalg.eigvalsh(0.5 * (I + np.swapaxes(I, -1, -2)))
     if np.any(ev[..., 0] <= 1e-12 * np.abs(ev[..., -1])):
-        raise DegenerateInertiaError(f"{what} is singular or not positive definite at some sample "
-                                     f"(smallest eigenvalue {ev[..., 0].min():.3g})")
+        raise DegenerateInertiaError(
+            f"{what} is singular or not positive definite at some sample "
+            f"(smallest eigenvalue {ev[..., 0].min():.3g})"
+        )
     return np.linalg.inv(I)
 
 
@@ -155,8 +177,9 @@ def _R0(R0):
 
 
 # ------------------------------------------------------------------------------ batch forms
-def integrate_attitude(t, Omega, locked_inertia=None, angular_momentum=None, R0=None,
-                       Omega_dot=None, method="rk4"):
+def integrate_attitude(
+    t, Omega, locked_inertia=None, angular_momentum=None, R0=None, Omega_dot=None, method="rk4"
+):
     """Attitude R(t_k) (N, 3, 3) from samples of the gauge potential Omega(t_k) (N, 3).
 
     ``angular_momentum``: inertial L, (3,) constant or (N, 3) samples (e.g. L0 + int tau dt);
@@ -193,22 +216,31 @@ def integrate_attitude(t, Omega, locked_inertia=None, angular_momentum=None, R0=
         raise ValueError(f"unknown method {method!r} (rk4 or euler)")
     tm = 0.5 * (t[1:] + t[:-1])
     if Omega_dot is not None:
-        spl = CubicHermiteSpline(t, Om, _finite("Omega_dot", np.asarray(Omega_dot, float).reshape(N, 3)))
+        spl = CubicHermiteSpline(
+            t, Om, _finite("Omega_dot", np.asarray(Omega_dot, float).reshape(N, 3))
+        )
     else:
         spl = CubicSpline(t, Om) if N > 3 else CubicSpline(t, Om, bc_type="natural")
     Omm = spl(tm)
     if not use_L:
         u = rkmk4_increments(np.diff(t), -Om[:-1], -Omm, -Om[1:])
-        return _accumulate(R0, u)
+        return compose_increments(R0, u)
     Iinv = _inv_inertia(I)
-    Ispl = CubicSpline(t, I.reshape(N, 9)) if N > 3 else CubicSpline(t, I.reshape(N, 9), bc_type="natural")
+    Ispl = (
+        CubicSpline(t, I.reshape(N, 9))
+        if N > 3
+        else CubicSpline(t, I.reshape(N, 9), bc_type="natural")
+    )
     Iinvm = _inv_inertia(Ispl(tm).reshape(-1, 3, 3))
     Lm = (CubicSpline(t, L) if N > 3 else CubicSpline(t, L, bc_type="natural"))(tm)
-    return _rkmk4_coupled(t, R0, Om[:-1], Omm, Om[1:], Iinv[:-1], Iinvm, Iinv[1:], L[:-1], Lm, L[1:])
+    return _rkmk4_coupled(
+        t, R0, Om[:-1], Omm, Om[1:], Iinv[:-1], Iinvm, Iinv[1:], L[:-1], Lm, L[1:]
+    )
 
 
 def _shape_interpolant(t, q, qdot):
     from scipy.interpolate import CubicHermiteSpline, make_interp_spline
+
     if qdot is not None:
         spl = CubicHermiteSpline(t, q, qdot)
         return spl, spl.derivative()
@@ -217,8 +249,9 @@ def _shape_interpolant(t, q, qdot):
     return spl, spl.derivative()
 
 
-def integrate_shape_path(connection, t, q, qdot=None, inertia=None, angular_momentum=None,
-                         R0=None, method="rk4"):
+def integrate_shape_path(
+    connection, t, q, qdot=None, inertia=None, angular_momentum=None, R0=None, method="rk4"
+):
     """Attitude (N, 3, 3) along sampled joint coordinates q (N, n), with ``connection(q) -> (3, n)``
     (Omega = A(q) qdot).  ``qdot`` (N, n) or None (positions only: quintic spline derivative).
     With L != 0 pass ``inertia(q) -> (3, 3)`` and ``angular_momentum`` ((3,) or (N, 3))."""
@@ -237,7 +270,6 @@ def integrate_shape_path(connection, t, q, qdot=None, inertia=None, angular_mome
 
     Om = Om_of(q, qd)
     Omm = Om_of(qm, qdm)
-    R0 = _R0(R0)
     use_L = angular_momentum is not None and np.any(np.asarray(angular_momentum) != 0)
     if method == "euler":
         if use_L:
@@ -245,16 +277,61 @@ def integrate_shape_path(connection, t, q, qdot=None, inertia=None, angular_mome
             return integrate_attitude(t, Om, I, angular_momentum, R0, method="euler")
         return integrate_attitude(t, Om, R0=R0, method="euler")
     if not use_L:
-        u = rkmk4_increments(np.diff(t), -Om[:-1], -Omm, -Om[1:])
-        return _accumulate(R0, u)
+        return integrate_sampled(t, Om, Omm, R0=R0)
     if inertia is None:
         raise BadInputError("angular_momentum != 0 needs inertia(q)")
-    Iinv = _inv_inertia(np.array([inertia(a) for a in q]))
-    Iinvm = _inv_inertia(np.array([inertia(a) for a in qm]))
+    return integrate_sampled(
+        t,
+        Om,
+        Omm,
+        np.array([inertia(a) for a in q]),
+        np.array([inertia(a) for a in qm]),
+        angular_momentum,
+        R0,
+    )
+
+
+def integrate_sampled(
+    t,
+    Omega,
+    Omega_mid,
+    locked_inertia=None,
+    locked_inertia_mid=None,
+    angular_momentum=None,
+    R0=None,
+):
+    """RKMK4 attitude (N, 3, 3) from values already known at the samples and the mid-steps.
+
+    ``Omega`` (N, 3) at the sample times t (N,), ``Omega_mid`` (N-1, 3) at
+    ``(t_k + t_{k+1}) / 2``; with L != 0 (eq. (31), omega = (I^S)^-1 R^T L - Omega) also
+    ``locked_inertia`` (N, 3, 3) and ``locked_inertia_mid`` (N-1, 3, 3) and the inertial
+    ``angular_momentum`` ((3,) or (N, 3): a series is interpolated to the mid-steps by a cubic
+    spline).  L = 0 (eq. (35)): omega = -Omega does not depend on R, so the increments are
+    computed for all steps at once (:func:`rkmk4_increments`) and composed.
+    """
+    t = _check_times(t)
+    N = t.size
+    Om = _finite("Omega", np.asarray(Omega, dtype=float).reshape(N, 3))
+    Omm = _finite("Omega_mid", np.asarray(Omega_mid, dtype=float).reshape(N - 1, 3))
+    R0 = _R0(R0)
+    if angular_momentum is None or not np.any(np.asarray(angular_momentum) != 0):
+        return compose_increments(R0, rkmk4_increments(np.diff(t), -Om[:-1], -Omm, -Om[1:]))
+    if locked_inertia is None or locked_inertia_mid is None:
+        raise BadInputError("angular_momentum != 0 needs locked_inertia and locked_inertia_mid")
+    Iinv = _inv_inertia(np.asarray(locked_inertia, dtype=float).reshape(N, 3, 3))
+    Iinvm = _inv_inertia(np.asarray(locked_inertia_mid, dtype=float).reshape(N - 1, 3, 3))
     L = _L_series(angular_momentum, N)
-    from scipy.interpolate import CubicSpline
-    Lm = (CubicSpline(t, L) if N > 3 else CubicSpline(t, L, bc_type="natural"))(tm)
-    return _rkmk4_coupled(t, R0, Om[:-1], Omm, Om[1:], Iinv[:-1], Iinvm, Iinv[1:], L[:-1], Lm, L[1:])
+    if np.asarray(angular_momentum).shape == (3,):
+        Lm = L[:-1]
+    else:
+        from scipy.interpolate import CubicSpline
+
+        Lm = (CubicSpline(t, L) if N > 3 else CubicSpline(t, L, bc_type="natural"))(
+            0.5 * (t[1:] + t[:-1])
+        )
+    return _rkmk4_coupled(
+        t, R0, Om[:-1], Omm, Om[1:], Iinv[:-1], Iinvm, Iinv[1:], L[:-1], Lm, L[1:]
+    )
 
 
 # ------------------------------------------------------------------------------ any-D loops
@@ -294,8 +371,12 @@ def holonomy(connection, loop, n=2000, dloop=None):
     def dq(x):
         if dloop is not None:
             return np.asarray(dloop(x), dtype=float)
-        return (-np.asarray(loop(x + 2 * hstep), float) + 8 * np.asarray(loop(x + hstep), float)
-                - 8 * np.asarray(loop(x - hstep), float) + np.asarray(loop(x - 2 * hstep), float)) / (12 * hstep)
+        return (
+            -np.asarray(loop(x + 2 * hstep), float)
+            + 8 * np.asarray(loop(x + hstep), float)
+            - 8 * np.asarray(loop(x - hstep), float)
+            + np.asarray(loop(x - 2 * hstep), float)
+        ) / (12 * hstep)
 
     def w(x):
         A = np.asarray(connection(np.asarray(loop(x), dtype=float)), dtype=float)
@@ -308,7 +389,7 @@ def holonomy(connection, loop, n=2000, dloop=None):
     h = np.diff(tau)
     if D == 3:
         u = rkmk4_increments(h, wn[:-1], wm, wn[1:])
-        return _accumulate(np.eye(3), u)[-1]
+        return compose_increments(np.eye(3), u)[-1]
     return path_ordered_rotation(h, wn[:-1], wm, wn[1:], D)
 
 
@@ -326,7 +407,11 @@ def _dexpinv_f(u, v):
         c = (1.0 - 0.5 * th / math.tan(0.5 * th)) / th2
     a = _cross(u, v)
     b = _cross(u, a)
-    return (v[0] + 0.5 * a[0] + c * b[0], v[1] + 0.5 * a[1] + c * b[1], v[2] + 0.5 * a[2] + c * b[2])
+    return (
+        v[0] + 0.5 * a[0] + c * b[0],
+        v[1] + 0.5 * a[1] + c * b[1],
+        v[2] + 0.5 * a[2] + c * b[2],
+    )
 
 
 def _qexp(u):
@@ -345,10 +430,12 @@ def _qexp(u):
 def _qmul(p, q):
     pw, px, py, pz = p
     qw, qx, qy, qz = q
-    return (pw * qw - px * qx - py * qy - pz * qz,
-            pw * qx + px * qw + py * qz - pz * qy,
-            pw * qy - px * qz + py * qw + pz * qx,
-            pw * qz + px * qy - py * qx + pz * qw)
+    return (
+        pw * qw - px * qx - py * qy - pz * qz,
+        pw * qx + px * qw + py * qz - pz * qy,
+        pw * qy - px * qz + py * qw + pz * qx,
+        pw * qz + px * qy - py * qx + pz * qw,
+    )
 
 
 def _qrot_T(q, v):
@@ -359,9 +446,11 @@ def _qrot_T(q, v):
     tx = 2.0 * (ry * v[2] - rz * v[1])
     ty = 2.0 * (rz * v[0] - rx * v[2])
     tz = 2.0 * (rx * v[1] - ry * v[0])
-    return (v[0] + w * tx + (ry * tz - rz * ty),
-            v[1] + w * ty + (rz * tx - rx * tz),
-            v[2] + w * tz + (rx * ty - ry * tx))
+    return (
+        v[0] + w * tx + (ry * tz - rz * ty),
+        v[1] + w * ty + (rz * tx - rx * tz),
+        v[2] + w * tz + (rx * ty - ry * tx),
+    )
 
 
 def _inv3(I):
@@ -373,17 +462,23 @@ def _inv3(I):
     C = d * h - e * g
     det = a * A + b * B + c * C
     if not det > 0.0:
-        raise DegenerateInertiaError(f"locked inertia is singular or not positive definite (det {det:.3g})")
+        raise DegenerateInertiaError(
+            f"locked inertia is singular or not positive definite (det {det:.3g})"
+        )
     r = 1.0 / det
-    return ((A * r, -(b * i - c * h) * r, (b * f - c * e) * r),
-            (B * r, (a * i - c * g) * r, -(a * f - c * d) * r),
-            (C * r, -(a * h - b * g) * r, (a * e - b * d) * r))
+    return (
+        (A * r, -(b * i - c * h) * r, (b * f - c * e) * r),
+        (B * r, (a * i - c * g) * r, -(a * f - c * d) * r),
+        (C * r, -(a * h - b * g) * r, (a * e - b * d) * r),
+    )
 
 
 def _mv(M, v):
-    return (M[0][0] * v[0] + M[0][1] * v[1] + M[0][2] * v[2],
-            M[1][0] * v[0] + M[1][1] * v[1] + M[1][2] * v[2],
-            M[2][0] * v[0] + M[2][1] * v[1] + M[2][2] * v[2])
+    return (
+        M[0][0] * v[0] + M[0][1] * v[1] + M[0][2] * v[2],
+        M[1][0] * v[0] + M[1][1] * v[1] + M[1][2] * v[2],
+        M[2][0] * v[0] + M[2][1] * v[1] + M[2][2] * v[2],
+    )
 
 
 class AttitudeIntegrator:
@@ -439,9 +534,13 @@ class AttitudeIntegrator:
     @property
     def R(self):
         w, x, y, z = self._q
-        return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+        return np.array(
+            [
+                [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+            ]
+        )
 
     @property
     def quaternion(self):
@@ -473,27 +572,39 @@ class AttitudeIntegrator:
         t = float(t)
         Om = Omega.tolist() if isinstance(Omega, np.ndarray) else Omega
         if len(Om) != 3:
-            raise BadInputError(f"AttitudeIntegrator.push: Omega must have 3 components, got {len(Om)}")
+            raise BadInputError(
+                f"AttitudeIntegrator.push: Omega must have 3 components, got {len(Om)}"
+            )
         Om = (float(Om[0]), float(Om[1]), float(Om[2]))
         if not (math.isfinite(t) and math.isfinite(Om[0] + Om[1] + Om[2])):
             raise BadInputError("AttitudeIntegrator.push: NaN/inf in t or Omega")
         use_L = self._L != (0.0, 0.0, 0.0)
         if locked_inertia is not None:
-            Ia = locked_inertia if isinstance(locked_inertia, np.ndarray) else np.asarray(locked_inertia, dtype=float)
+            Ia = (
+                locked_inertia
+                if isinstance(locked_inertia, np.ndarray)
+                else np.asarray(locked_inertia, dtype=float)
+            )
             if Ia.shape != (3, 3):
-                raise BadInputError(f"AttitudeIntegrator.push: locked_inertia must be 3x3, got {Ia.shape}")
+                raise BadInputError(
+                    f"AttitudeIntegrator.push: locked_inertia must be 3x3, got {Ia.shape}"
+                )
             I = Ia.tolist()
             if not math.isfinite(sum(I[0]) + sum(I[1]) + sum(I[2])):
                 raise BadInputError("AttitudeIntegrator.push: NaN/inf in locked_inertia")
         elif use_L:
-            raise BadInputError("AttitudeIntegrator.push: angular momentum is set, locked_inertia is required")
+            raise BadInputError(
+                "AttitudeIntegrator.push: angular momentum is set, locked_inertia is required"
+            )
         else:
             I = None
         if self._t is not None:
             if t == self._t:
                 return self.R
             if t < self._t:
-                raise BadInputError(f"AttitudeIntegrator.push: time went backwards ({t!r} < {self._t!r})")
+                raise BadInputError(
+                    f"AttitudeIntegrator.push: time went backwards ({t!r} < {self._t!r})"
+                )
         if use_L and I is None:
             raise BadInputError("locked_inertia required")
         Iinv1 = _inv3(I) if use_L else None
@@ -536,8 +647,12 @@ class AttitudeIntegrator:
                 Im = hist[-2][2] if hist[-2][2] is not None else I
                 Im = tuple(tuple(0.5 * (Im[r][c] + I[r][c]) for c in range(3)) for r in range(3))
             else:
-                Im = tuple(tuple(sum(wts[i] * hist[i][2][r][c] for i in range(len(hist)))
-                                 for c in range(3)) for r in range(3))
+                Im = tuple(
+                    tuple(
+                        sum(wts[i] * hist[i][2][r][c] for i in range(len(hist))) for c in range(3)
+                    )
+                    for r in range(3)
+                )
             Iinvm = _inv3(Im)
         else:
             Iprev = Iinvm = None

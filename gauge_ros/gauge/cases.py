@@ -1,5 +1,6 @@
 """Closed-form test systems (../shared/notes/test-cases.md C1-C7) built from the core's objects,
 plus timed loop helpers.  Used by the tests and benchmarks; handy for examples."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -12,7 +13,7 @@ __all__ = ["Turntable", "Rotors", "timed_polygon", "smoothstep5"]
 def smoothstep5(x):
     """Quintic smoothstep on [0, 1] and its derivative (zero velocity and acceleration at ends)."""
     x = np.clip(x, 0.0, 1.0)
-    return x ** 3 * (10 - 15 * x + 6 * x * x), 30 * x ** 2 * (1 - x) ** 2
+    return x**3 * (10 - 15 * x + 6 * x * x), 30 * x**2 * (1 - x) ** 2
 
 
 def timed_polygon(corners, t, side_time=1.0):
@@ -49,7 +50,9 @@ class Turntable:
     def connection(self, q):
         b0, b1 = self.bodies(q, (1.0, 0.0)), self.bodies(q, (0.0, 1.0))
         b0.check_invertible()
-        return np.linalg.solve(b0.locked_inertia(), np.stack([b0.shape_momentum(), b1.shape_momentum()], axis=1))
+        return np.linalg.solve(
+            b0.locked_inertia(), np.stack([b0.shape_momentum(), b1.shape_momentum()], axis=1)
+        )
 
     def locked_inertia(self, q):
         return self.bodies(q).locked_inertia()
@@ -73,7 +76,9 @@ class Rotors:
         self.I = np.diag(I) if np.ndim(I) == 1 else np.asarray(I, float)
         self.J = np.asarray(J, float)
         self.axes = np.asarray(axes, float)
-        self.A = np.stack([Ja * np.linalg.solve(self.I, e) for Ja, e in zip(self.J, self.axes)], axis=1)
+        self.A = np.stack(
+            [Ja * np.linalg.solve(self.I, e) for Ja, e in zip(self.J, self.axes)], axis=1
+        )
 
     def connection(self, q):
         return self.A
@@ -81,6 +86,7 @@ class Rotors:
     def square_rotation(self, eps):
         """Exact rotation of the CCW square of side eps in (phi_1, phi_2) (product of exponentials)."""
         from .so3 import exp
+
         A1, A2 = self.A[:, 0], self.A[:, 1]
         return exp(-eps * A1) @ exp(-eps * A2) @ exp(eps * A1) @ exp(eps * A2)
 
@@ -132,13 +138,20 @@ class KaneScherCat:
         nuB = chid * (y - _Ry(chi) @ _Rx(g / 2) @ y) + 0.5 * gd * e
         a, b = RA @ -y, RB @ y
         Ib = np.diag([self.I, self.JI * self.I, self.I])  # axis along body y
-        return RigidBodies([self.m, self.m], [self.d * a, self.d * b],
-                           [self.d * np.cross(nuA, a), self.d * np.cross(nuB, b)],
-                           [RA @ Ib @ RA.T, RB @ Ib @ RB.T], [nuA, nuB], ["front", "rear"])
+        return RigidBodies(
+            [self.m, self.m],
+            [self.d * a, self.d * b],
+            [self.d * np.cross(nuA, a), self.d * np.cross(nuB, b)],
+            [RA @ Ib @ RA.T, RB @ Ib @ RB.T],
+            [nuA, nuB],
+            ["front", "rear"],
+        )
 
     def connection(self, q):
         b0, b1 = self.bodies(q, (1.0, 0.0)), self.bodies(q, (0.0, 1.0))
-        return np.linalg.solve(b0.locked_inertia(), np.stack([b0.shape_momentum(), b1.shape_momentum()], axis=1))
+        return np.linalg.solve(
+            b0.locked_inertia(), np.stack([b0.shape_momentum(), b1.shape_momentum()], axis=1)
+        )
 
     # Kane & Scher's parametrisation --------------------------------------------------------
     @staticmethod
@@ -151,7 +164,14 @@ class KaneScherCat:
         u = K - (K @ A1) * A1
         u /= np.linalg.norm(u)
         v = np.cross(A1, u)
-        B1 = np.stack([-np.sin(beta) * np.cos(th), -np.sin(beta) * np.sin(th), np.full_like(th, np.cos(beta))], -1)
+        B1 = np.stack(
+            [
+                -np.sin(beta) * np.cos(th),
+                -np.sin(beta) * np.sin(th),
+                np.full_like(th, np.cos(beta)),
+            ],
+            -1,
+        )
         p = B1 - np.outer(B1 @ A1, A1)
         chi = np.arctan2(p @ v, p @ u)  # in (-pi, pi]
         # continuous lift (beta > alpha: chi winds once, chi(0) = 0, chi(pi) = pi, +2 pi per turn)
@@ -171,11 +191,21 @@ class KaneScherCat:
     @classmethod
     def ks_turn(cls, alpha, beta, JI):
         from scipy.integrate import quad
-        return quad(cls.ks_rate, 0.0, 2 * np.pi, args=(alpha, beta, JI), epsabs=1e-13, epsrel=1e-13, limit=400)[0]
+
+        return quad(
+            cls.ks_rate,
+            0.0,
+            2 * np.pi,
+            args=(alpha, beta, JI),
+            epsabs=1e-13,
+            epsrel=1e-13,
+            limit=400,
+        )[0]
 
     @classmethod
     def beta_for_flip(cls, alpha, JI, bracket=None):
         """beta for which the transcribed eq. (5) gives psi(2 pi) = pi (KS's boundary condition)."""
         from scipy.optimize import brentq
+
         lo, hi = bracket if bracket is not None else (alpha + 0.05, 1.55)
         return brentq(lambda b: cls.ks_turn(alpha, b, JI) - np.pi, lo, hi, xtol=1e-14)

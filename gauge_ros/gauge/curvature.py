@@ -9,6 +9,7 @@ counter-clockwise loop of area ``a`` in the (q_a, q_b) plane rotates the body by
 Derivatives: central differences with one Richardson extrapolation (O(h^4));
 default step ``h = 1e-3 * max(1, |q_a|)``.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -27,7 +28,9 @@ def connection_derivative(connection, q, a, h=None):
     e[a] = 1.0
 
     def D(hh):
-        return (np.asarray(connection(q + hh * e), float) - np.asarray(connection(q - hh * e), float)) / (2 * hh)
+        return (
+            np.asarray(connection(q + hh * e), float) - np.asarray(connection(q - hh * e), float)
+        ) / (2 * hh)
 
     return (4.0 * D(0.5 * h) - D(h)) / 3.0
 

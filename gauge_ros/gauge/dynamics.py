@@ -9,31 +9,43 @@
   ``rotate_pair(R^T, dL/dt)``.
 * L^S = 0 (rigid body): Euler's equations ``I dw/dt + w x I w = tau_body`` (test C6).
 """
+
 from __future__ import annotations
 
 import numpy as np
 
 from ..errors import BadInputError
-from . import lie, so3
+from . import lie
 from .assembly import _pair_form, center
 from .attitude import integrate_attitude
 
 __all__ = [
-    "body_rate", "angular_momentum_from_body_rate", "euler_rhs", "integrate_rigid_body",
-    "integrate_with_torque", "covariant_derivative", "dynamical_equation_rhs",
-    "dynamical_residual", "rigid_body_energy",
+    "body_rate",
+    "angular_momentum_from_body_rate",
+    "euler_rhs",
+    "integrate_rigid_body",
+    "integrate_with_torque",
+    "covariant_derivative",
+    "dynamical_equation_rhs",
+    "dynamical_residual",
+    "rigid_body_energy",
 ]
 
 
 def body_rate(R, locked_inertia, L, Omega):
     """omega = (I^S)^-1 R^T L - Omega (eq. (31))."""
     R = np.asarray(R, dtype=float)
-    return np.linalg.solve(np.asarray(locked_inertia, float), R.T @ np.asarray(L, float)) - np.asarray(Omega, float)
+    return np.linalg.solve(
+        np.asarray(locked_inertia, float), R.T @ np.asarray(L, float)
+    ) - np.asarray(Omega, float)
 
 
 def angular_momentum_from_body_rate(R, locked_inertia, omega_measured, Omega):
     """Inertial L = R I^S (omega + Omega) from one measured body angular velocity (IMU)."""
-    return np.asarray(R, float) @ (np.asarray(locked_inertia, float) @ (np.asarray(omega_measured, float) + np.asarray(Omega, float)))
+    return np.asarray(R, float) @ (
+        np.asarray(locked_inertia, float)
+        @ (np.asarray(omega_measured, float) + np.asarray(Omega, float))
+    )
 
 
 def euler_rhs(I, L_body, tau_body=None):
@@ -53,22 +65,30 @@ def rigid_body_energy(I, omega):
 
 def _cumulative_torque(t, torque):
     """int_0^t tau dt for torque samples (N, 3) (cubic spline antiderivative) or a callable."""
-    from scipy.interpolate import CubicSpline
     from scipy.integrate import quad_vec
+    from scipy.interpolate import CubicSpline
+
     t = np.asarray(t, dtype=float)
     if callable(torque):
         out = np.zeros((t.size, 3))
         for k in range(1, t.size):
-            out[k] = out[k - 1] + quad_vec(lambda x: np.asarray(torque(x), float), t[k - 1], t[k],
-                                           epsabs=1e-14, epsrel=1e-12)[0]
+            out[k] = (
+                out[k - 1]
+                + quad_vec(
+                    lambda x: np.asarray(torque(x), float),
+                    t[k - 1],
+                    t[k],
+                    epsabs=1e-14,
+                    epsrel=1e-12,
+                )[0]
+            )
         return out
     tau = np.asarray(torque, dtype=float).reshape(t.size, 3)
     spl = CubicSpline(t, tau) if t.size > 3 else CubicSpline(t, tau, bc_type="natural")
     return spl.antiderivative()(t)
 
 
-def integrate_with_torque(t, Omega, locked_inertia, L0=None, torque=None, R0=None,
-                          omega0=None):
+def integrate_with_torque(t, Omega, locked_inertia, L0=None, torque=None, R0=None, omega0=None):
     """Attitude and inertial angular momentum under an inertial torque: dL/dt = tau (eq. (2)),
     omega = (I^S)^-1 R^T L - Omega.  L0 (inertial) or ``omega0`` (measured body rate at t[0],
     IMU) sets the momentum.  ``torque``: (N, 3) samples, callable tau(t) -> (3,), or None.

@@ -13,6 +13,7 @@ reference frame relative to the old one, in new-frame axes):
 
 ``Ad(U^-1)`` is ``lie.adjoint(U.T)``; in 3D it is just ``U.T``.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -21,9 +22,17 @@ from . import lie
 from .assembly import RigidBodies
 
 __all__ = [
-    "frame_rate", "transform_shape", "transform_shape_velocity", "transform_attitude",
-    "transform_omega", "transform_gauge_potential", "transform_locked_inertia",
-    "transform_bodies", "body_frame", "principal_axes_frame", "principal_axes_path",
+    "frame_rate",
+    "transform_shape",
+    "transform_shape_velocity",
+    "transform_attitude",
+    "transform_omega",
+    "transform_gauge_potential",
+    "transform_locked_inertia",
+    "transform_bodies",
+    "body_frame",
+    "principal_axes_frame",
+    "principal_axes_path",
     "eckart_frame",
 ]
 
@@ -120,6 +129,7 @@ def principal_axes_frame(I, previous=None):
     P = np.asarray(previous, dtype=float)
     O = np.abs(P.T @ V)  # overlap[i, j] = |prev_i . new_j|
     import itertools
+
     best, perm = -1.0, None
     for p in itertools.permutations(range(3)):
         sc = O[0, p[0]] + O[1, p[1]] + O[2, p[2]]

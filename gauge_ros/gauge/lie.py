@@ -19,17 +19,29 @@ Two matrix maps, both linear and both invertible on antisymmetric matrices:
 
 The bracket ``bracket(u, v) = vee([hat u, hat v])`` is ``u x v`` in 3D.
 """
+
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 
-__all__ = ["pairs", "n_pairs", "pair_to_matrix", "matrix_to_pair", "hat", "vee", "bracket",
-           "expm", "rotate_pair", "adjoint", "dimension_from_pairs"]
+__all__ = [
+    "pairs",
+    "n_pairs",
+    "pair_to_matrix",
+    "matrix_to_pair",
+    "hat",
+    "vee",
+    "bracket",
+    "expm",
+    "rotate_pair",
+    "adjoint",
+    "dimension_from_pairs",
+]
 
 
-@lru_cache(maxsize=None)
+@cache
 def pairs(D: int):
     """Antisymmetric pair labels for so(D), see the module docstring for the order."""
     D = int(D)
@@ -52,7 +64,7 @@ def dimension_from_pairs(P: int) -> int:
     return D
 
 
-@lru_cache(maxsize=None)
+@cache
 def _index(D):
     p = pairs(D)
     return np.array([a for a, _ in p]), np.array([b for _, b in p])
@@ -102,6 +114,7 @@ def expm(v, D=None):
         D = dimension_from_pairs(v.shape[-1])
     if D == 3:
         from . import so3
+
         return so3.exp(v)
     if D == 2:
         c, s = np.cos(v[..., 0]), np.sin(v[..., 0])
@@ -113,6 +126,7 @@ def expm(v, D=None):
         R[..., 1, 1] = c
         return R
     import scipy.linalg
+
     H = hat(v, D)
     if H.ndim == 2:
         return scipy.linalg.expm(H)

@@ -12,15 +12,31 @@
   are second order in the shape rate; slowing the same path by T scales them as 1/T
   (eqs. (40), (41)), while the net rotation -int A dq is T independent.
 """
+
 from __future__ import annotations
 
 import numpy as np
 
-from . import lie
 from .assembly import RigidBodies, center, locked_inertia, shape_momentum
 
-__all__ = ["conserved_quantity", "kinetic_energy_split", "kinetic_energy_split_bodies",
-           "vibrational_energy", "adiabatic_residual"]
+__all__ = [
+    "condition_number",
+    "conserved_quantity",
+    "kinetic_energy_split",
+    "kinetic_energy_split_bodies",
+    "vibrational_energy",
+    "adiabatic_residual",
+]
+
+
+def condition_number(locked_inertia) -> float:
+    """Condition number of the (symmetric positive) locked inertia I^S: max/min eigenvalue;
+    inf when I^S is singular or indefinite, nan when it is not a finite matrix."""
+    I = np.asarray(locked_inertia, dtype=float)
+    if not np.all(np.isfinite(I)):
+        return float("nan")
+    ev = np.linalg.eigvalsh(0.5 * (I + np.swapaxes(I, -1, -2)))
+    return float(ev[-1] / ev[0]) if ev[0] > 0 else float("inf")
 
 
 def conserved_quantity(locked_inertia, omega, Omega, full_index_sum=False):
@@ -46,8 +62,14 @@ def _split(I, Ls, Om, w, shape):
     rot = 0.5 * float(w @ I @ w)
     cross = float(w @ Ls)
     cov = 0.5 * float((w + Om) @ I @ (w + Om))
-    return {"rotational": rot, "cross": cross, "shape": shape, "total": rot + cross + shape,
-            "covariant": cov, "vibrational": shape - 0.5 * float(Om @ I @ Om)}
+    return {
+        "rotational": rot,
+        "cross": cross,
+        "shape": shape,
+        "total": rot + cross + shape,
+        "covariant": cov,
+        "vibrational": shape - 0.5 * float(Om @ I @ Om),
+    }
 
 
 def kinetic_energy_split_bodies(bodies: RigidBodies, omega):
@@ -68,6 +90,7 @@ def adiabatic_residual(t, shape_energy, Omega=None, locked_inertia=None):
     """int E_vib dt (Simpson) along samples: shape_energy (N,), Omega (N, P), I^S (N, P, P).
     Without Omega/I^S returns int E^S_kin dt.  Scales as 1/T for a path slowed by T."""
     from scipy.integrate import simpson
+
     t = np.asarray(t, dtype=float)
     e = np.asarray(shape_energy, dtype=float).copy()
     if Omega is not None:

@@ -4,13 +4,24 @@ Convention (stated once in :mod:`gauge_ros.gauge`): ``hat(w) @ v == cross(w, v)`
 ``dR/dt = R hat(omega)`` for the body angular velocity (paper eq. (52, R_omega)).
 All functions accept a single item or a leading batch axis.
 """
+
 from __future__ import annotations
 
 import numpy as np
 
 __all__ = [
-    "hat", "vee", "exp", "log", "quat_from_matrix", "matrix_from_quat", "quat_multiply",
-    "quat_conjugate", "angle_between", "project_to_so3", "dexp_inv", "dexp_inv_matrix",
+    "hat",
+    "vee",
+    "exp",
+    "log",
+    "quat_from_matrix",
+    "matrix_from_quat",
+    "quat_multiply",
+    "quat_conjugate",
+    "angle_between",
+    "project_to_so3",
+    "dexp_inv",
+    "dexp_inv_matrix",
     "rotation_about",
 ]
 
@@ -31,9 +42,10 @@ def hat(w):
 def vee(W):
     """Inverse of :func:`hat` (antisymmetric part only)."""
     W = np.asarray(W, dtype=float)
-    return 0.5 * np.stack([W[..., 2, 1] - W[..., 1, 2],
-                           W[..., 0, 2] - W[..., 2, 0],
-                           W[..., 1, 0] - W[..., 0, 1]], axis=-1)
+    return 0.5 * np.stack(
+        [W[..., 2, 1] - W[..., 1, 2], W[..., 0, 2] - W[..., 2, 0], W[..., 1, 0] - W[..., 0, 1]],
+        axis=-1,
+    )
 
 
 def exp(w):
@@ -63,16 +75,36 @@ def quat_from_matrix(R):
         c = choice[i]
         if c == 0:
             s = 2.0 * np.sqrt(max(1.0 + tr[i], 0.0))
-            q[i] = [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
+            q[i] = [
+                0.25 * s,
+                (m[2, 1] - m[1, 2]) / s,
+                (m[0, 2] - m[2, 0]) / s,
+                (m[1, 0] - m[0, 1]) / s,
+            ]
         elif c == 1:
             s = 2.0 * np.sqrt(max(1.0 + m[0, 0] - m[1, 1] - m[2, 2], 0.0))
-            q[i] = [(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s]
+            q[i] = [
+                (m[2, 1] - m[1, 2]) / s,
+                0.25 * s,
+                (m[0, 1] + m[1, 0]) / s,
+                (m[0, 2] + m[2, 0]) / s,
+            ]
         elif c == 2:
             s = 2.0 * np.sqrt(max(1.0 - m[0, 0] + m[1, 1] - m[2, 2], 0.0))
-            q[i] = [(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s]
+            q[i] = [
+                (m[0, 2] - m[2, 0]) / s,
+                (m[0, 1] + m[1, 0]) / s,
+                0.25 * s,
+                (m[1, 2] + m[2, 1]) / s,
+            ]
         else:
             s = 2.0 * np.sqrt(max(1.0 - m[0, 0] - m[1, 1] + m[2, 2], 0.0))
-            q[i] = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
+            q[i] = [
+                (m[1, 0] - m[0, 1]) / s,
+                (m[0, 2] + m[2, 0]) / s,
+                (m[1, 2] + m[2, 1]) / s,
+                0.25 * s,
+            ]
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     q[q[:, 0] < 0] *= -1.0
     return q.reshape(batch + (4,))
@@ -102,10 +134,15 @@ def quat_multiply(p, q):
     q = np.asarray(q, dtype=float)
     pw, px, py, pz = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
     qw, qx, qy, qz = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack([pw * qw - px * qx - py * qy - pz * qz,
-                     pw * qx + px * qw + py * qz - pz * qy,
-                     pw * qy - px * qz + py * qw + pz * qx,
-                     pw * qz + px * qy - py * qx + pz * qw], axis=-1)
+    return np.stack(
+        [
+            pw * qw - px * qx - py * qy - pz * qz,
+            pw * qx + px * qw + py * qz - pz * qy,
+            pw * qy - px * qz + py * qw + pz * qx,
+            pw * qz + px * qy - py * qx + pz * qw,
+        ],
+        axis=-1,
+    )
 
 
 def quat_conjugate(q):
@@ -133,6 +170,15 @@ def angle_between(R1, R2):
     R1 = np.asarray(R1, dtype=float)
     R2 = np.asarray(R2, dtype=float)
     return np.linalg.norm(log(np.swapaxes(R1, -1, -2) @ R2), axis=-1)
+
+
+def quat_angle(qa, qb):
+    """Rotation angle (rad) of qb^-1 qa for wxyz quaternions (rows or single), accurate near
+    zero: 2 atan2(|vec|, |w|) of the relative quaternion, not arccos of a dot product."""
+    qa = np.asarray(qa, dtype=float)
+    qb = np.asarray(qb, dtype=float)
+    rel = quat_multiply(quat_conjugate(qb), qa)
+    return 2.0 * np.arctan2(np.linalg.norm(rel[..., 1:], axis=-1), np.abs(rel[..., 0]))
 
 
 def project_to_so3(M):

@@ -10,5 +10,6 @@
 * :mod:`~gauge_ros.io.serde`    -- rclpy (de)serialization, message classes by name
 * :mod:`~gauge_ros.io.cdr`      -- batch numpy decoding of JointState / Imu CDR
 """
+
 from gauge_ros.io.reader import BagReader, Record  # noqa: F401
 from gauge_ros.io.writer import BagWriter  # noqa: F401

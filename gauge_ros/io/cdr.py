@@ -11,6 +11,7 @@ into one ``(N, L)`` byte matrix and reads stamps, positions and velocities as st
 Messages with another layout (other names, another length) are parsed one by one.  The result
 is checked against rclpy's deserializer in ``test/test_io_cdr.py``.
 """
+
 from __future__ import annotations
 
 import struct
@@ -61,7 +62,7 @@ class _Cursor:
         n = self.u32()
         if n > self.end - self.off:
             raise CdrError('string runs past the message')
-        s = bytes(self.buf[self.off:self.off + max(0, n - 1)]).decode('utf-8', 'replace')
+        s = bytes(self.buf[self.off : self.off + max(0, n - 1)]).decode('utf-8', 'replace')
         self.spans.append((self.off, self.off + n))
         self.off += n
         return s
@@ -81,13 +82,14 @@ class _Cursor:
 @dataclass
 class JointStateLayout:
     """Byte layout of one JointState message."""
+
     length: int
     stamp_off: int
     names: tuple
-    names_span: tuple          # (start, end) byte range of frame_id + names
-    key_columns: np.ndarray    # data bytes (no padding) from the header to the last count
+    names_span: tuple  # (start, end) byte range of frame_id + names
+    key_columns: np.ndarray  # data bytes (no padding) from the header to the last count
     frame_id: str
-    position: tuple            # (offset, count)
+    position: tuple  # (offset, count)
     velocity: tuple
     effort: tuple
     little_endian: bool
@@ -114,52 +116,80 @@ def jointstate_layout(buf) -> JointStateLayout:
     # alignment padding is uninitialised in rclpy's output and must not be compared)
     count_spans = [sp for sp in c.spans[nspans:] if sp[1] - sp[0] == 4]
     cols = [np.arange(0, 4)] + [np.arange(a, b) for a, b in c.spans[2:nspans] + count_spans]
-    return JointStateLayout(len(buf), stamp_off, names, (span0, span1), np.concatenate(cols),
-                            frame_id, pos, vel, eff, c.fmt == '<')
+    return JointStateLayout(
+        len(buf),
+        stamp_off,
+        names,
+        (span0, span1),
+        np.concatenate(cols),
+        frame_id,
+        pos,
+        vel,
+        eff,
+        c.fmt == '<',
+    )
 
 
 @dataclass
 class JointStateGroup:
     """Messages that share joint names and array lengths (one row each)."""
+
     names: tuple
-    index: np.ndarray       # positions of these messages in the input list
-    stamp_ns: np.ndarray    # header stamps (int64 ns)
-    position: np.ndarray    # (N, len(position))
-    velocity: np.ndarray    # (N, len(velocity)), may have 0 columns
+    index: np.ndarray  # positions of these messages in the input list
+    stamp_ns: np.ndarray  # header stamps (int64 ns)
+    position: np.ndarray  # (N, len(position))
+    velocity: np.ndarray  # (N, len(velocity)), may have 0 columns
     effort: np.ndarray
 
 
 @dataclass
 class JointStateBatch:
-    groups: list            # [JointStateGroup]
-    bad: list               # [(index, reason)] messages that did not parse
+    groups: list  # [JointStateGroup]
+    bad: list  # [(index, reason)] messages that did not parse
 
 
 def _f64_block(mat, off, n, le):
     if n == 0:
         return np.zeros((mat.shape[0], 0))
-    block = np.ascontiguousarray(mat[:, off:off + 8 * n])
-    return block.view('<f8' if le else '>f8').astype(np.float64, copy=False).reshape(mat.shape[0], n)
+    block = np.ascontiguousarray(mat[:, off : off + 8 * n])
+    return (
+        block.view('<f8' if le else '>f8').astype(np.float64, copy=False).reshape(mat.shape[0], n)
+    )
 
 
 def _extract(lay, mat):
     le = lay.little_endian
     so = lay.stamp_off
-    sec = np.ascontiguousarray(mat[:, so:so + 4]).view('<i4' if le else '>i4').astype(np.int64).ravel()
-    nsec = np.ascontiguousarray(mat[:, so + 4:so + 8]).view('<u4' if le else '>u4').astype(np.int64).ravel()
-    return (sec * 1_000_000_000 + nsec, _f64_block(mat, lay.position[0], lay.position[1], le),
-            _f64_block(mat, lay.velocity[0], lay.velocity[1], le),
-            _f64_block(mat, lay.effort[0], lay.effort[1], le))
+    sec = (
+        np.ascontiguousarray(mat[:, so : so + 4])
+        .view('<i4' if le else '>i4')
+        .astype(np.int64)
+        .ravel()
+    )
+    nsec = (
+        np.ascontiguousarray(mat[:, so + 4 : so + 8])
+        .view('<u4' if le else '>u4')
+        .astype(np.int64)
+        .ravel()
+    )
+    return (
+        sec * 1_000_000_000 + nsec,
+        _f64_block(mat, lay.position[0], lay.position[1], le),
+        _f64_block(mat, lay.velocity[0], lay.velocity[1], le),
+        _f64_block(mat, lay.effort[0], lay.effort[1], le),
+    )
 
 
 def decode_joint_states(datas) -> JointStateBatch:
     """CDR bytes of many JointState messages -> groups of numpy arrays (see module doc)."""
     bad = []
     lengths = np.fromiter((len(d) for d in datas), dtype=np.int64, count=len(datas))
-    parts: dict = {}   # (names, npos, nvel, neff) -> [(index array, stamps, pos, vel, eff)]
+    parts: dict = {}  # (names, npos, nvel, neff) -> [(index array, stamps, pos, vel, eff)]
     for length in np.unique(lengths):
         idx = np.flatnonzero(lengths == length)
-        mat = np.frombuffer(b''.join([datas[i] for i in idx]), dtype=np.uint8).reshape(len(idx), int(length))
+        mat = np.frombuffer(b''.join([datas[i] for i in idx]), dtype=np.uint8).reshape(
+            len(idx), int(length)
+        )
         rows = np.arange(len(idx))
         # messages with the first one's layout bytes (names, counts) share its layout
         while rows.size:
@@ -188,8 +218,16 @@ def decode_joint_states(datas) -> JointStateBatch:
         index = np.concatenate([c[0] for c in chunks])
         order = np.argsort(index, kind='stable')
         cat = [np.concatenate([c[k] for c in chunks])[order] for k in range(1, 5)]
-        groups.append(JointStateGroup(names=names, index=index[order], stamp_ns=cat[0],
-                                      position=cat[1], velocity=cat[2], effort=cat[3]))
+        groups.append(
+            JointStateGroup(
+                names=names,
+                index=index[order],
+                stamp_ns=cat[0],
+                position=cat[1],
+                velocity=cat[2],
+                effort=cat[3],
+            )
+        )
     groups.sort(key=lambda g: -len(g.index))
     bad.sort()
     return JointStateBatch(groups=groups, bad=bad)
@@ -244,7 +282,9 @@ _WSTRINGS = {18, 20, 22}
 
 def _load_descriptions(msgtype: str) -> dict:
     import json
+
     from gauge_ros.io import msgdefs
+
     pkg, name = msgdefs.split_type(msgtype)
     path = msgdefs._find(pkg, name, '.json')
     doc = json.loads(path.read_text(encoding='utf-8'))['type_description_msg']
@@ -267,6 +307,7 @@ def _type_descriptions_cached(msgtype: str) -> dict:
 def cdr_size(buf, msgtype: str) -> int:
     """Exact length of the CDR data (header included) of one ``msgtype`` message in ``buf``."""
     from gauge_ros.io import msgdefs
+
     msgtype = msgdefs.normalize_type(msgtype)
     descs = _type_descriptions_cached(msgtype)
     c = _Cursor(buf)

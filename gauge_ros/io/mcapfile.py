@@ -8,6 +8,7 @@ not decompress or fails its CRC -- remembering what it recovered.  When the file
 summary section (footer -> schemas, channels, statistics) gives the topics without a scan.
 Spec: https://mcap.dev/spec
 """
+
 from __future__ import annotations
 
 import mmap
@@ -19,8 +20,21 @@ from dataclasses import dataclass, field
 from gauge_ros.errors import BagError
 
 MAGIC = b'\x89MCAP0\r\n'
-OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
-OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_ATTACHMENT, OP_STATISTICS, OP_METADATA = 0x07, 0x08, 0x09, 0x0B, 0x0C
+OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = (
+    0x01,
+    0x02,
+    0x03,
+    0x04,
+    0x05,
+    0x06,
+)
+OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_ATTACHMENT, OP_STATISTICS, OP_METADATA = (
+    0x07,
+    0x08,
+    0x09,
+    0x0B,
+    0x0C,
+)
 OP_DATA_END, OP_SUMMARY_OFFSET = 0x0F, 0x0E
 _REC = struct.Struct('<BQ')
 _MSG = struct.Struct('<HIQQ')
@@ -56,7 +70,7 @@ def _string(buf, off):
     off += 4
     if off + n > len(buf):
         raise Damage('string runs past its record')
-    return bytes(buf[off:off + n]).decode('utf-8', errors='replace'), off + n
+    return bytes(buf[off : off + n]).decode('utf-8', errors='replace'), off + n
 
 
 def _map(buf, off):
@@ -76,7 +90,7 @@ def _parse_schema(buf) -> Schema:
     name, off = _string(buf, 2)
     enc, off = _string(buf, off)
     (n,) = _U32.unpack_from(buf, off)
-    return Schema(sid, name, enc, bytes(buf[off + 4:off + 4 + n]))
+    return Schema(sid, name, enc, bytes(buf[off + 4 : off + 4 + n]))
 
 
 def _parse_channel(buf) -> Channel:
@@ -92,9 +106,11 @@ def _decompress(compression: str, data, size: int) -> bytes:
         return bytes(data)
     if compression == 'zstd':
         import zstandard
+
         return zstandard.ZstdDecompressor().decompress(bytes(data), max_output_size=size)
     if compression == 'lz4':
         import lz4.frame
+
         return lz4.frame.decompress(bytes(data))
     raise Damage(f'unsupported chunk compression {compression!r}')
 
@@ -145,7 +161,7 @@ class McapFile:
         op, n = _REC.unpack_from(self.buf, off)
         if op != OP_HEADER or off + 9 + n > self.size:
             raise BagError(f'{self.path} is not a readable MCAP file (no header record)')
-        body = self.buf[off + 9:off + 9 + n]
+        body = self.buf[off + 9 : off + 9 + n]
         try:
             self.profile, o = _string(body, 0)
             self.library, _ = _string(body, o)
@@ -156,7 +172,7 @@ class McapFile:
     def read_summary(self) -> bool:
         """Schemas, channels and statistics from the summary section; False when absent/torn."""
         buf, size = self.buf, self.size
-        if size < len(MAGIC) * 2 + 9 + 20 or bytes(buf[size - 8:]) != MAGIC:
+        if size < len(MAGIC) * 2 + 9 + 20 or bytes(buf[size - 8 :]) != MAGIC:
             return False
         foot = size - 8 - 9 - 20
         try:
@@ -171,7 +187,7 @@ class McapFile:
             counts, rng = None, None
             while off < foot:
                 op, n = _REC.unpack_from(buf, off)
-                body = buf[off + 9:off + 9 + n]
+                body = buf[off + 9 : off + 9 + n]
                 if off + 9 + n > foot:
                     return False
                 if op == OP_SCHEMA:
@@ -181,8 +197,9 @@ class McapFile:
                     c = _parse_channel(body)
                     channels[c.id] = c
                 elif op == OP_STATISTICS:
-                    (msg_count, _schemas, _channels, _att, _meta, _chunks, t0, t1) = \
+                    (msg_count, _schemas, _channels, _att, _meta, _chunks, t0, t1) = (
                         struct.unpack_from('<QHIIIIQQ', body, 0)
+                    )
                     o = 8 + 2 + 4 * 4 + 16
                     (m,) = _U32.unpack_from(body, o)
                     o += 4
@@ -225,7 +242,7 @@ class McapFile:
             if end > size or n > size:
                 self._set_damage(f'record (opcode 0x{op:02x}) cut off', off)
                 return
-            body = buf[off + 9:end]
+            body = buf[off + 9 : end]
             try:
                 if op == OP_CHUNK:
                     out = self._chunk(body, want)
@@ -270,7 +287,7 @@ class McapFile:
         o += 8
         if o + clen > len(body):
             raise Damage('chunk data runs past its record')
-        data = _decompress(comp, body[o:o + clen], usize)
+        data = _decompress(comp, body[o : o + clen], usize)
         if len(data) != usize:
             raise Damage(f'chunk decompressed to {len(data)} bytes, expected {usize}')
         if crc and zlib.crc32(data) != crc:
@@ -291,7 +308,7 @@ class McapFile:
             if op == OP_MESSAGE:
                 cid, _seq, lt, pt = unpack_msg(data, s)
                 if want is None or cid in want:
-                    append((lt, cid, pt, data[s + 22:e]))
+                    append((lt, cid, pt, data[s + 22 : e]))
             elif op == OP_CHANNEL:
                 c = _parse_channel(memoryview(data)[s:e])
                 channels.setdefault(c.id, c)

@@ -7,13 +7,14 @@ statistics, chunk and metadata indexes, summary offsets, footer), but a message 
 process record every topic of a 1 kHz robot.  The files are checked against the ``mcap``
 library's reader and ``mcap-ros2-support`` in ``test/test_io_bag.py``.
 """
+
 from __future__ import annotations
 
 import struct
 import zlib
 
 MAGIC = b'\x89MCAP0\r\n'
-_MSG_HEAD = struct.Struct('<BQHIQQ')   # opcode, record length, channel, sequence, log, publish
+_MSG_HEAD = struct.Struct('<BQHIQQ')  # opcode, record length, channel, sequence, log, publish
 _REC_HEAD = struct.Struct('<BQ')
 _U16, _U32, _U64 = struct.Struct('<H'), struct.Struct('<I'), struct.Struct('<Q')
 
@@ -41,9 +42,11 @@ class McapStream:
         self.chunk_size = int(chunk_size)
         if compression == 'zstd':
             import zstandard
+
             self._compress = zstandard.ZstdCompressor().compress
         elif compression == 'lz4':
             import lz4.frame
+
             self._compress = lz4.frame.compress
         else:
             compression = ''
@@ -78,7 +81,9 @@ class McapStream:
         self._chunk += rec
 
     def add_channel(self, cid: int, schema_id: int, topic: str, encoding: str, metadata: dict):
-        rec = _record(0x04, struct.pack('<HH', cid, schema_id) + _s(topic) + _s(encoding) + _map_ss(metadata))
+        rec = _record(
+            0x04, struct.pack('<HH', cid, schema_id) + _s(topic) + _s(encoding) + _map_ss(metadata)
+        )
         self._channels[cid] = rec
         self._counts.setdefault(cid, 0)
         self._chunk += rec
@@ -113,8 +118,11 @@ class McapStream:
         raw = bytes(self._chunk)
         data = self._compress(raw) if self._compress else raw
         t0, t1 = self._chunk_t0, self._chunk_t1
-        body = (struct.pack('<QQQI', t0, t1, len(raw), zlib.crc32(raw)) + _s(self.compression)
-                + _U64.pack(len(data)))
+        body = (
+            struct.pack('<QQQI', t0, t1, len(raw), zlib.crc32(raw))
+            + _s(self.compression)
+            + _U64.pack(len(data))
+        )
         start = self._pos
         self._write(_REC_HEAD.pack(0x06, len(body) + len(data)) + body)
         self._write(data)
@@ -128,9 +136,17 @@ class McapStream:
             self._write(_record(0x07, _U16.pack(cid) + _U32.pack(16 * n) + recs))
         idx_len = self._pos - idx_start
         offs = b''.join(struct.pack('<HQ', c, o) for c, o in offsets)
-        self._chunk_indexes.append(_record(0x08, struct.pack('<QQQQ', t0, t1, start, chunk_len)
-                                           + _U32.pack(len(offs)) + offs + _U64.pack(idx_len)
-                                           + _s(self.compression) + struct.pack('<QQ', len(data), len(raw))))
+        self._chunk_indexes.append(
+            _record(
+                0x08,
+                struct.pack('<QQQQ', t0, t1, start, chunk_len)
+                + _U32.pack(len(offs))
+                + offs
+                + _U64.pack(idx_len)
+                + _s(self.compression)
+                + struct.pack('<QQ', len(data), len(raw)),
+            )
+        )
         self._t0 = t0 if self._t0 is None else min(self._t0, t0)
         self._t1 = max(self._t1, t1)
         self._n += self._chunk_msgs
@@ -164,9 +180,21 @@ class McapStream:
         group(0x03, list(self._schemas.values()))
         group(0x04, list(self._channels.values()))
         counts = b''.join(struct.pack('<HQ', c, n) for c, n in sorted(self._counts.items()))
-        stats = _record(0x0B, struct.pack('<QHIIII', self._n, len(self._schemas), len(self._channels), 0,
-                                          len(self._metadata_indexes), len(self._chunk_indexes))
-                        + struct.pack('<QQ', self._t0 or 0, self._t1) + _U32.pack(len(counts)) + counts)
+        stats = _record(
+            0x0B,
+            struct.pack(
+                '<QHIIII',
+                self._n,
+                len(self._schemas),
+                len(self._channels),
+                0,
+                len(self._metadata_indexes),
+                len(self._chunk_indexes),
+            )
+            + struct.pack('<QQ', self._t0 or 0, self._t1)
+            + _U32.pack(len(counts))
+            + counts,
+        )
         group(0x0B, [stats])
         group(0x08, self._chunk_indexes)
         group(0x0D, self._metadata_indexes)

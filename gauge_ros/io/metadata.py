@@ -7,6 +7,7 @@ offered_qos_profiles, type_description_hash}, message_count}``, ``compression_fo
 ``compression_mode``, ``relative_file_paths``, ``files[] {path, starting_time, duration,
 message_count}``, ``custom_data``, ``ros_distro``.  Versions 4..9 are read.
 """
+
 from __future__ import annotations
 
 import os
@@ -26,6 +27,7 @@ ROS_DISTRO = 'kilted'
 @dataclass
 class TopicInfo:
     """One recorded topic (one rosbag2 ``topic_metadata`` + its count)."""
+
     name: str
     type: str
     serialization_format: str = 'cdr'
@@ -50,8 +52,8 @@ class BagMetadata:
     starting_time_ns: int = 0
     duration_ns: int = 0
     message_count: int = 0
-    topics: list = field(default_factory=list)   # [TopicInfo]
-    files: list = field(default_factory=list)    # [FileInfo]
+    topics: list = field(default_factory=list)  # [TopicInfo]
+    files: list = field(default_factory=list)  # [FileInfo]
     relative_file_paths: list = field(default_factory=list)
     compression_format: str = ''
     compression_mode: str = ''
@@ -59,33 +61,44 @@ class BagMetadata:
     ros_distro: str = ROS_DISTRO
 
     def to_dict(self) -> dict:
-        return {'rosbag2_bagfile_information': {
-            'version': int(self.version),
-            'storage_identifier': self.storage_identifier,
-            'duration': {'nanoseconds': int(self.duration_ns)},
-            'starting_time': {'nanoseconds_since_epoch': int(self.starting_time_ns)},
-            'message_count': int(self.message_count),
-            'topics_with_message_count': [
-                {'topic_metadata': {
-                    'name': t.name,
-                    'type': t.type,
-                    'serialization_format': t.serialization_format,
-                    'offered_qos_profiles': [qosmod.normalize(p) for p in t.offered_qos_profiles],
-                    'type_description_hash': t.type_description_hash,
-                }, 'message_count': int(t.message_count)}
-                for t in self.topics],
-            'compression_format': self.compression_format,
-            'compression_mode': self.compression_mode,
-            'relative_file_paths': list(self.relative_file_paths),
-            'files': [
-                {'path': f.path,
-                 'starting_time': {'nanoseconds_since_epoch': int(f.starting_time_ns)},
-                 'duration': {'nanoseconds': int(f.duration_ns)},
-                 'message_count': int(f.message_count)}
-                for f in self.files],
-            'custom_data': {str(k): str(v) for k, v in self.custom_data.items()} or None,
-            'ros_distro': self.ros_distro,
-        }}
+        return {
+            'rosbag2_bagfile_information': {
+                'version': int(self.version),
+                'storage_identifier': self.storage_identifier,
+                'duration': {'nanoseconds': int(self.duration_ns)},
+                'starting_time': {'nanoseconds_since_epoch': int(self.starting_time_ns)},
+                'message_count': int(self.message_count),
+                'topics_with_message_count': [
+                    {
+                        'topic_metadata': {
+                            'name': t.name,
+                            'type': t.type,
+                            'serialization_format': t.serialization_format,
+                            'offered_qos_profiles': [
+                                qosmod.normalize(p) for p in t.offered_qos_profiles
+                            ],
+                            'type_description_hash': t.type_description_hash,
+                        },
+                        'message_count': int(t.message_count),
+                    }
+                    for t in self.topics
+                ],
+                'compression_format': self.compression_format,
+                'compression_mode': self.compression_mode,
+                'relative_file_paths': list(self.relative_file_paths),
+                'files': [
+                    {
+                        'path': f.path,
+                        'starting_time': {'nanoseconds_since_epoch': int(f.starting_time_ns)},
+                        'duration': {'nanoseconds': int(f.duration_ns)},
+                        'message_count': int(f.message_count),
+                    }
+                    for f in self.files
+                ],
+                'custom_data': {str(k): str(v) for k, v in self.custom_data.items()} or None,
+                'ros_distro': self.ros_distro,
+            }
+        }
 
     def to_yaml(self) -> str:
         return yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=False)
@@ -122,17 +135,25 @@ def parse_metadata(text: str, where: str = METADATA_FILE) -> BagMetadata:
         topics = []
         for item in info.get('topics_with_message_count') or []:
             tm = item['topic_metadata']
-            topics.append(TopicInfo(
-                name=str(tm['name']), type=str(tm['type']),
-                serialization_format=str(tm.get('serialization_format', 'cdr')),
-                offered_qos_profiles=qosmod.parse(tm.get('offered_qos_profiles')),
-                type_description_hash=str(tm.get('type_description_hash') or ''),
-                message_count=int(item.get('message_count', 0))))
-        files = [FileInfo(path=str(f['path']),
-                          starting_time_ns=_ns(f, 'starting_time', 'nanoseconds_since_epoch'),
-                          duration_ns=_ns(f, 'duration', 'nanoseconds'),
-                          message_count=int(f.get('message_count', 0)))
-                 for f in info.get('files') or []]
+            topics.append(
+                TopicInfo(
+                    name=str(tm['name']),
+                    type=str(tm['type']),
+                    serialization_format=str(tm.get('serialization_format', 'cdr')),
+                    offered_qos_profiles=qosmod.parse(tm.get('offered_qos_profiles')),
+                    type_description_hash=str(tm.get('type_description_hash') or ''),
+                    message_count=int(item.get('message_count', 0)),
+                )
+            )
+        files = [
+            FileInfo(
+                path=str(f['path']),
+                starting_time_ns=_ns(f, 'starting_time', 'nanoseconds_since_epoch'),
+                duration_ns=_ns(f, 'duration', 'nanoseconds'),
+                message_count=int(f.get('message_count', 0)),
+            )
+            for f in info.get('files') or []
+        ]
         rel = [str(p) for p in info.get('relative_file_paths') or [f.path for f in files]]
         return BagMetadata(
             version=version,
@@ -140,11 +161,14 @@ def parse_metadata(text: str, where: str = METADATA_FILE) -> BagMetadata:
             starting_time_ns=_ns(info, 'starting_time', 'nanoseconds_since_epoch'),
             duration_ns=_ns(info, 'duration', 'nanoseconds'),
             message_count=int(info.get('message_count', 0)),
-            topics=topics, files=files, relative_file_paths=rel,
+            topics=topics,
+            files=files,
+            relative_file_paths=rel,
             compression_format=str(info.get('compression_format') or ''),
             compression_mode=str(info.get('compression_mode') or ''),
             custom_data=dict(info.get('custom_data') or {}),
-            ros_distro=str(info.get('ros_distro') or ''))
+            ros_distro=str(info.get('ros_distro') or ''),
+        )
     except BagError:
         raise
     except (KeyError, TypeError, ValueError, AttributeError) as exc:

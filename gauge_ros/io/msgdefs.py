@@ -8,6 +8,7 @@ in the referencing field) and that type's ``.msg`` text.  The ``.msg`` files are
 (the pip-installed ROS wheels put them there).  The type hash (``RIHS01_...``) comes from the
 ``.json`` type description generated next to the ``.msg``.
 """
+
 from __future__ import annotations
 
 import functools
@@ -20,9 +21,25 @@ from pathlib import Path
 from gauge_ros.errors import BagError
 
 DELIMITER = '=' * 80 + '\n'
-PRIMITIVE_TYPES = frozenset({
-    'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16',
-    'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring'})
+PRIMITIVE_TYPES = frozenset(
+    {
+        'bool',
+        'byte',
+        'char',
+        'float32',
+        'float64',
+        'int8',
+        'uint8',
+        'int16',
+        'uint16',
+        'int32',
+        'uint32',
+        'int64',
+        'uint64',
+        'string',
+        'wstring',
+    }
+)
 # same pattern as rosbag2: field types at line starts, optional array suffix
 _FIELD_TYPE = re.compile(r'(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+')
 _TYPE_NAME = re.compile(r'^([a-zA-Z0-9_]+)/(?:(msg|srv|action)/)?([a-zA-Z0-9_]+)$')
@@ -53,17 +70,19 @@ def normalize_type(msgtype: str) -> str:
     return f'{pkg}/msg/{name}'
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _find(pkg: str, name: str, ext: str) -> Path:
     for prefix in prefixes():
         path = prefix / 'share' / pkg / 'msg' / f'{name}{ext}'
         if path.is_file():
             return path
-    raise BagError(f'no definition {pkg}/msg/{name}{ext} under share/ of '
-                   f'{", ".join(str(p) for p in prefixes())}')
+    raise BagError(
+        f'no definition {pkg}/msg/{name}{ext} under share/ of '
+        f'{", ".join(str(p) for p in prefixes())}'
+    )
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def msg_text(msgtype: str) -> str:
     """The ``.msg`` file text of one type."""
     pkg, name = split_type(msgtype)
@@ -81,7 +100,7 @@ def dependencies(text: str, package: str) -> list[str]:
     return sorted(deps)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def message_definition(msgtype: str) -> str:
     """rosbag2 ``ros2msg`` schema text of ``msgtype`` with the full dependency text."""
     seen: set[str] = set()
@@ -101,7 +120,7 @@ def message_definition(msgtype: str) -> str:
     return recurse(msgtype)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def type_hash(msgtype: str) -> str:
     """RIHS01 type description hash from the generated ``.json`` ('' when not available)."""
     pkg, name = split_type(msgtype)

@@ -7,6 +7,7 @@ policies as lower-case names (``reliable``, ``transient_local``...), the MCAP ch
 key ``offered_qos_profiles`` the same list dumped as a YAML string; version <= 8 used the rmw
 enum integers.  Both are read here.
 """
+
 from __future__ import annotations
 
 import yaml
@@ -18,20 +19,49 @@ _FASTDDS_INFINITE = {(0x7FFFFFFF, 0xFFFFFFFF), (0x7FFFFFFF, 0x7FFFFFFF), (922337
 
 # rmw enum values (rmw/types.h) <-> the names rmw_qos_*_policy_to_str gives
 HISTORY = {0: 'system_default', 1: 'keep_last', 2: 'keep_all', 3: 'unknown'}
-RELIABILITY = {0: 'system_default', 1: 'reliable', 2: 'best_effort', 3: 'unknown', 4: 'best_available'}
-DURABILITY = {0: 'system_default', 1: 'transient_local', 2: 'volatile', 3: 'unknown', 4: 'best_available'}
-LIVELINESS = {0: 'system_default', 1: 'automatic', 2: 'manual_by_node', 3: 'manual_by_topic',
-              4: 'unknown', 5: 'best_available'}
-_POLICIES = {'history': HISTORY, 'reliability': RELIABILITY, 'durability': DURABILITY,
-             'liveliness': LIVELINESS}
+RELIABILITY = {
+    0: 'system_default',
+    1: 'reliable',
+    2: 'best_effort',
+    3: 'unknown',
+    4: 'best_available',
+}
+DURABILITY = {
+    0: 'system_default',
+    1: 'transient_local',
+    2: 'volatile',
+    3: 'unknown',
+    4: 'best_available',
+}
+LIVELINESS = {
+    0: 'system_default',
+    1: 'automatic',
+    2: 'manual_by_node',
+    3: 'manual_by_topic',
+    4: 'unknown',
+    5: 'best_available',
+}
+_POLICIES = {
+    'history': HISTORY,
+    'reliability': RELIABILITY,
+    'durability': DURABILITY,
+    'liveliness': LIVELINESS,
+}
 
 
-def default_profile(reliability='reliable', durability='volatile', depth=0, history='unknown') -> dict:
+def default_profile(
+    reliability='reliable', durability='volatile', depth=0, history='unknown'
+) -> dict:
     """A profile as rosbag2 records a publisher discovered through DDS (history not sent)."""
     return {
-        'history': history, 'depth': int(depth), 'reliability': reliability,
-        'durability': durability, 'deadline': dict(INFINITE), 'lifespan': dict(INFINITE),
-        'liveliness': 'automatic', 'liveliness_lease_duration': dict(INFINITE),
+        'history': history,
+        'depth': int(depth),
+        'reliability': reliability,
+        'durability': durability,
+        'deadline': dict(INFINITE),
+        'lifespan': dict(INFINITE),
+        'liveliness': 'automatic',
+        'liveliness_lease_duration': dict(INFINITE),
         'avoid_ros_namespace_conventions': False,
     }
 
@@ -71,7 +101,9 @@ def normalize(profile: dict) -> dict:
             'lifespan': _time(profile.get('lifespan', INFINITE)),
             'liveliness': _policy_name('liveliness', profile.get('liveliness', 'unknown')),
             'liveliness_lease_duration': _time(profile.get('liveliness_lease_duration', INFINITE)),
-            'avoid_ros_namespace_conventions': bool(profile.get('avoid_ros_namespace_conventions', False)),
+            'avoid_ros_namespace_conventions': bool(
+                profile.get('avoid_ros_namespace_conventions', False)
+            ),
         }
     except (AttributeError, TypeError, ValueError) as exc:
         raise BagError(f'bad QoS profile {profile!r}: {exc}') from None
@@ -80,14 +112,19 @@ def normalize(profile: dict) -> dict:
 
 def from_rclpy(qos) -> dict:
     """An rclpy ``QoSProfile`` (e.g. ``TopicEndpointInfo.qos_profile``) -> profile dict."""
-    return normalize({
-        'history': int(qos.history), 'depth': int(qos.depth),
-        'reliability': int(qos.reliability), 'durability': int(qos.durability),
-        'deadline': qos.deadline, 'lifespan': qos.lifespan,
-        'liveliness': int(qos.liveliness),
-        'liveliness_lease_duration': qos.liveliness_lease_duration,
-        'avoid_ros_namespace_conventions': bool(qos.avoid_ros_namespace_conventions),
-    })
+    return normalize(
+        {
+            'history': int(qos.history),
+            'depth': int(qos.depth),
+            'reliability': int(qos.reliability),
+            'durability': int(qos.durability),
+            'deadline': qos.deadline,
+            'lifespan': qos.lifespan,
+            'liveliness': int(qos.liveliness),
+            'liveliness_lease_duration': qos.liveliness_lease_duration,
+            'avoid_ros_namespace_conventions': bool(qos.avoid_ros_namespace_conventions),
+        }
+    )
 
 
 def to_rclpy(profile: dict, depth: int | None = None):
@@ -97,8 +134,14 @@ def to_rclpy(profile: dict, depth: int | None = None):
     least 1); reliability/durability/liveliness/deadline/lifespan as offered.
     """
     from rclpy.duration import Duration
-    from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
-                           ReliabilityPolicy)
+    from rclpy.qos import (
+        DurabilityPolicy,
+        HistoryPolicy,
+        LivelinessPolicy,
+        QoSProfile,
+        ReliabilityPolicy,
+    )
+
     p = normalize(profile)
 
     def dur(t):
@@ -119,9 +162,13 @@ def to_rclpy(profile: dict, depth: int | None = None):
     liveliness = pol(LivelinessPolicy, p['liveliness'], LivelinessPolicy.AUTOMATIC)
     if liveliness in (LivelinessPolicy.UNKNOWN,):
         liveliness = LivelinessPolicy.AUTOMATIC
-    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST,
-                     depth=max(1, int(depth if depth is not None else p['depth'] or 10)),
-                     reliability=reliability, durability=durability, liveliness=liveliness)
+    qos = QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=max(1, int(depth if depth is not None else p['depth'] or 10)),
+        reliability=reliability,
+        durability=durability,
+        liveliness=liveliness,
+    )
     if p['deadline'] != INFINITE:
         qos.deadline = dur(p['deadline'])
     if p['lifespan'] != INFINITE:
@@ -135,8 +182,9 @@ def dump_yaml(profiles: list[dict]) -> str:
     """Profiles -> the YAML string of the MCAP channel metadata ``offered_qos_profiles``."""
     if not profiles:
         return ''
-    return yaml.safe_dump([normalize(p) for p in profiles], sort_keys=False,
-                          default_flow_style=False).strip()
+    return yaml.safe_dump(
+        [normalize(p) for p in profiles], sort_keys=False, default_flow_style=False
+    ).strip()
 
 
 def parse(value) -> list[dict]:
@@ -147,7 +195,9 @@ def parse(value) -> list[dict]:
         try:
             value = yaml.safe_load(value)
         except yaml.YAMLError as exc:
-            raise BagError(f'offered_qos_profiles is not YAML: {str(exc).splitlines()[0]}') from None
+            raise BagError(
+                f'offered_qos_profiles is not YAML: {str(exc).splitlines()[0]}'
+            ) from None
         if value is None:
             return []
     if isinstance(value, dict):
@@ -163,5 +213,9 @@ def adapt_request(profiles: list[dict]) -> dict:
     if not profiles:
         return default_profile()
     rel = 'reliable' if all(p['reliability'] == 'reliable' for p in profiles) else 'best_effort'
-    dur = 'transient_local' if all(p['durability'] == 'transient_local' for p in profiles) else 'volatile'
+    dur = (
+        'transient_local'
+        if all(p['durability'] == 'transient_local' for p in profiles)
+        else 'volatile'
+    )
     return default_profile(reliability=rel, durability=dur)

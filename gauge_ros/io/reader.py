@@ -8,10 +8,12 @@ recorder that was killed) is read from its MCAP files; a torn MCAP is read up to
 :attr:`warnings` says, in one line per file, what was recovered.  Anything that is not a bag
 raises :class:`~gauge_ros.errors.BagError` with a one-line message.
 """
+
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
@@ -25,9 +27,9 @@ from gauge_ros.io.metadata import TopicInfo
 class Record(NamedTuple):
     topic: str
     msgtype: str
-    log_time: int       # ns (receive time)
-    data: bytes         # CDR bytes as recorded
-    publish_time: int   # ns
+    log_time: int  # ns (receive time)
+    data: bytes  # CDR bytes as recorded
+    publish_time: int  # ns
 
 
 def _norm_type(name: str) -> str:
@@ -64,26 +66,36 @@ class BagReader:
         if meta_path.exists():
             self.metadata = md.read_metadata(self.path)
             if self.metadata.storage_identifier not in ('mcap', ''):
-                raise BagError(f'{self.path}: storage {self.metadata.storage_identifier!r} is not '
-                               f'supported (only mcap)')
+                raise BagError(
+                    f'{self.path}: storage {self.metadata.storage_identifier!r} is not '
+                    f'supported (only mcap)'
+                )
             if self.metadata.compression_mode not in ('', 'none'):
-                raise BagError(f'{self.path}: compression mode {self.metadata.compression_mode!r} '
-                               f'is not supported')
+                raise BagError(
+                    f'{self.path}: compression mode {self.metadata.compression_mode!r} '
+                    f'is not supported'
+                )
             files = [self.path / p for p in self.metadata.relative_file_paths]
             missing = [str(p) for p in files if not p.is_file()]
             if missing:
                 present = sorted(self.path.glob('*.mcap'))
                 if not present:
-                    raise BagError(f'{self.path}: metadata.yaml lists {missing[0]}, which is missing')
-                self.warnings.append(f'{self.path}: {len(missing)} file(s) listed in metadata.yaml '
-                                     f'missing; reading the {len(present)} .mcap file(s) present')
+                    raise BagError(
+                        f'{self.path}: metadata.yaml lists {missing[0]}, which is missing'
+                    )
+                self.warnings.append(
+                    f'{self.path}: {len(missing)} file(s) listed in metadata.yaml '
+                    f'missing; reading the {len(present)} .mcap file(s) present'
+                )
                 files = present
             return files
         files = sorted(self.path.glob('*.mcap'), key=_split_index)
         if not files:
             raise BagError(f'{self.path}: not a bag (no metadata.yaml and no .mcap file)')
-        self.warnings.append(f'{self.path}: no metadata.yaml (recorder did not close the bag); '
-                             f'reading {len(files)} .mcap file(s) directly')
+        self.warnings.append(
+            f'{self.path}: no metadata.yaml (recorder did not close the bag); '
+            f'reading {len(files)} .mcap file(s) directly'
+        )
         return files
 
     def _index(self):
@@ -101,10 +113,14 @@ class BagReader:
             else:
                 file_counts, rng = self._scan_counts(i)
                 total = sum(file_counts.values())
-                where = (f'{f.damage} at byte {f.damage_offset} of {f.size}'
-                         if f.damage else 'no summary section')
-                self.warnings.append(f'{f.path}: recovered {total} message(s) from a damaged MCAP '
-                                     f'({where})')
+                where = (
+                    f'{f.damage} at byte {f.damage_offset} of {f.size}'
+                    if f.damage
+                    else 'no summary section'
+                )
+                self.warnings.append(
+                    f'{f.path}: recovered {total} message(s) from a damaged MCAP ({where})'
+                )
             if rng is not None:
                 t0 = rng[0] if t0 is None else min(t0, rng[0])
                 t1 = rng[1] if t1 is None else max(t1, rng[1])
@@ -119,10 +135,13 @@ class BagReader:
                         self.warnings.append(f'{f.path}: topic {name}: {exc}')
                         offers = []
                     topics[name] = TopicInfo(
-                        name=name, type=msgtype, serialization_format=ch.message_encoding,
+                        name=name,
+                        type=msgtype,
+                        serialization_format=ch.message_encoding,
                         offered_qos_profiles=offers,
                         type_description_hash=ch.metadata.get('topic_type_hash', ''),
-                        message_definition=schema.data.decode('utf-8', 'replace') if schema else '')
+                        message_definition=schema.data.decode('utf-8', 'replace') if schema else '',
+                    )
                 counts[name] = counts.get(name, 0) + int(file_counts.get(cid, 0))
         if self.metadata is not None:  # metadata.yaml's offers/hashes win where the MCAP lacks them
             for t in self.metadata.topics:
@@ -270,13 +289,18 @@ class BagReader:
     def deserialized(self, topics=None):
         """``(topic, message object, log_time_ns)`` in time order (rclpy deserializer)."""
         from gauge_ros.io.serde import deserialize
+
         for r in self.messages(topics):
             yield r.topic, deserialize(r.data, r.msgtype), r.log_time
 
     def summary(self) -> str:
         """A few lines like ``ros2 bag info``."""
-        lines = [f'Bag: {self.path}', f'Files: {len(self._files)}',
-                 f'Duration: {self.duration_ns / 1e9:.3f} s', f'Messages: {self.message_count}']
+        lines = [
+            f'Bag: {self.path}',
+            f'Files: {len(self._files)}',
+            f'Duration: {self.duration_ns / 1e9:.3f} s',
+            f'Messages: {self.message_count}',
+        ]
         for name, t in sorted(self.topics.items()):
             lines.append(f'  {name} [{t.type}] {t.message_count}')
         return '\n'.join(lines)

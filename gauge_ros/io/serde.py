@@ -1,4 +1,5 @@
 """CDR (de)serialization through rclpy, and message classes from their type names."""
+
 from __future__ import annotations
 
 import functools
@@ -8,7 +9,7 @@ from gauge_ros.errors import BagError
 from gauge_ros.io.msgdefs import split_type
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def message_class(msgtype: str):
     """``'sensor_msgs/msg/JointState'`` -> the generated Python class (BagError if missing)."""
     pkg, name = split_type(msgtype)
@@ -16,7 +17,9 @@ def message_class(msgtype: str):
         module = importlib.import_module(f'{pkg}.msg')
         return getattr(module, name)
     except (ImportError, AttributeError):
-        raise BagError(f'message type {msgtype} is not installed (no Python module {pkg}.msg.{name})') from None
+        raise BagError(
+            f'message type {msgtype} is not installed (no Python module {pkg}.msg.{name})'
+        ) from None
 
 
 def type_name_of(msg_or_cls) -> str:
@@ -29,6 +32,7 @@ def type_name_of(msg_or_cls) -> str:
 def deserialize(data: bytes, msgtype: str):
     """CDR bytes -> message object (BagError on bytes that do not decode)."""
     from rclpy.serialization import deserialize_message
+
     try:
         return deserialize_message(bytes(data), message_class(msgtype))
     except BagError:
@@ -45,9 +49,11 @@ def serialize(msg, exact: bool = True) -> bytes:
     such as ``rosbags`` reject the longer form).
     """
     from rclpy.serialization import serialize_message
+
     data = serialize_message(msg)
     if exact:
         from gauge_ros.io.cdr import cdr_size
+
         try:
             n = cdr_size(data, type_name_of(msg))
         except Exception:  # no type description available: keep rclpy's bytes

@@ -8,6 +8,7 @@ flushed at least every ``flush_interval`` seconds, so after a SIGKILL everything
 that is in the file (the reader recovers an MCAP without summary).  Files are split when they
 exceed ``max_bag_size`` bytes or ``max_bag_duration`` seconds of log time (0 = no limit).
 """
+
 from __future__ import annotations
 
 import os
@@ -55,10 +56,18 @@ class BagWriter:
     object), then ``close()`` (also as a context manager).
     """
 
-    def __init__(self, path, *, max_bag_size: int = 0, max_bag_duration: float = 0.0,
-                 chunk_size: int = DEFAULT_CHUNK_SIZE, compression: str = 'zstd',
-                 flush_interval: float = 0.5, custom_data: dict | None = None,
-                 storage_name: str | None = None):
+    def __init__(
+        self,
+        path,
+        *,
+        max_bag_size: int = 0,
+        max_bag_duration: float = 0.0,
+        chunk_size: int = DEFAULT_CHUNK_SIZE,
+        compression: str = 'zstd',
+        flush_interval: float = 0.5,
+        custom_data: dict | None = None,
+        storage_name: str | None = None,
+    ):
         self.path = Path(path)
         if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
             raise BagError(f'{self.path} exists already; not overwriting a bag')
@@ -104,20 +113,33 @@ class BagWriter:
         sid = f.schema_ids.get(info.type)
         if sid is None:
             sid = len(f.schema_ids) + 1
-            f.writer.add_schema(sid, info.type, SCHEMA_ENCODING, info.message_definition.encode('utf-8'))
+            f.writer.add_schema(
+                sid, info.type, SCHEMA_ENCODING, info.message_definition.encode('utf-8')
+            )
             f.schema_ids[info.type] = sid
         cid = len(f.channel_ids) + 1
-        f.writer.add_channel(cid, sid, info.name, info.serialization_format,
-                             {'offered_qos_profiles': qosmod.dump_yaml(info.offered_qos_profiles),
-                              'topic_type_hash': info.type_description_hash})
+        f.writer.add_channel(
+            cid,
+            sid,
+            info.name,
+            info.serialization_format,
+            {
+                'offered_qos_profiles': qosmod.dump_yaml(info.offered_qos_profiles),
+                'topic_type_hash': info.type_description_hash,
+            },
+        )
         f.channel_ids[info.name] = cid
 
     def _finish_file(self):
         f, self._file = self._file, None
         if f is None:
             return
-        info = md.FileInfo(path=f.path.name, starting_time_ns=f.start_ns or 0,
-                           duration_ns=max(0, f.end_ns - (f.start_ns or 0)), message_count=f.count)
+        info = md.FileInfo(
+            path=f.path.name,
+            starting_time_ns=f.start_ns or 0,
+            duration_ns=max(0, f.end_ns - (f.start_ns or 0)),
+            message_count=f.count,
+        )
         try:
             # as rosbag2_storage_mcap: a 'rosbag2' metadata record with this file's part
             meta = self._metadata(extra_file=info)
@@ -135,9 +157,16 @@ class BagWriter:
         self._open_file()
 
     # ---------------------------------------------------------------- topics
-    def add_topic(self, topic: str, msgtype: str, *, qos_profiles=None,
-                  message_definition: str | None = None, type_hash: str | None = None,
-                  serialization_format: str = MESSAGE_ENCODING) -> None:
+    def add_topic(
+        self,
+        topic: str,
+        msgtype: str,
+        *,
+        qos_profiles=None,
+        message_definition: str | None = None,
+        type_hash: str | None = None,
+        serialization_format: str = MESSAGE_ENCODING,
+    ) -> None:
         """Register a topic (idempotent for the same type; BagError for a different type)."""
         msgtype = msgdefs.normalize_type(msgtype)
         old = self.topics.get(topic)
@@ -149,9 +178,14 @@ class BagWriter:
             message_definition = msgdefs.message_definition(msgtype)
         if type_hash is None:
             type_hash = msgdefs.type_hash(msgtype)
-        info = md.TopicInfo(name=topic, type=msgtype, serialization_format=serialization_format,
-                            offered_qos_profiles=qosmod.parse(list(qos_profiles or [])),
-                            type_description_hash=type_hash, message_definition=message_definition)
+        info = md.TopicInfo(
+            name=topic,
+            type=msgtype,
+            serialization_format=serialization_format,
+            offered_qos_profiles=qosmod.parse(list(qos_profiles or [])),
+            type_description_hash=type_hash,
+            message_definition=message_definition,
+        )
         t = _Topic(info=info)
         self.topics[topic] = t
         self._register(t)
@@ -169,8 +203,9 @@ class BagWriter:
             self.split()
             f = self._file
             cid = f.channel_ids[topic]
-        f.writer.add_message(cid, log_time_ns, log_time_ns if publish_time_ns is None else publish_time_ns,
-                             data)
+        f.writer.add_message(
+            cid, log_time_ns, log_time_ns if publish_time_ns is None else publish_time_ns, data
+        )
         if f.start_ns is None or log_time_ns < f.start_ns:
             f.start_ns = log_time_ns
         if log_time_ns > f.end_ns:
@@ -184,6 +219,7 @@ class BagWriter:
     def write_message(self, topic: str, msg, log_time_ns: int, publish_time_ns: int | None = None):
         """Serialize a message object and append it (registers the topic if needed)."""
         from gauge_ros.io.serde import serialize, type_name_of
+
         if topic not in self.topics:
             self.add_topic(topic, type_name_of(msg))
         self.write(topic, serialize(msg), log_time_ns, publish_time_ns)
@@ -192,7 +228,10 @@ class BagWriter:
         f = self._file
         if f.count == 0:
             return False
-        if self.max_bag_duration_ns and log_time_ns - (f.start_ns or log_time_ns) >= self.max_bag_duration_ns:
+        if (
+            self.max_bag_duration_ns
+            and log_time_ns - (f.start_ns or log_time_ns) >= self.max_bag_duration_ns
+        ):
             return True
         if self.max_bag_size and f.writer.position >= self.max_bag_size:
             return True
@@ -221,10 +260,14 @@ class BagWriter:
         ends = [f.starting_time_ns + f.duration_ns for f in files if f.message_count]
         start = min(starts) if starts else 0
         return md.BagMetadata(
-            starting_time_ns=start, duration_ns=(max(ends) - start) if ends else 0,
+            starting_time_ns=start,
+            duration_ns=(max(ends) - start) if ends else 0,
             message_count=sum(f.message_count for f in files),
-            topics=[t.info for t in self.topics.values()], files=files,
-            relative_file_paths=[f.path for f in files], custom_data=self.custom_data)
+            topics=[t.info for t in self.topics.values()],
+            files=files,
+            relative_file_paths=[f.path for f in files],
+            custom_data=self.custom_data,
+        )
 
     @property
     def message_count(self) -> int:

@@ -1,2 +1,3 @@
 """The demo mission (``gauge-ros demo``) and its pictures."""
+
 from gauge_ros.mission.mission import TARGETS, MissionError, MissionResult, run_mission  # noqa: F401

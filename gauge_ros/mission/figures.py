@@ -9,6 +9,7 @@
 * :func:`silhouette_figure` - the robot's bodies before, during and after, seen along the target
   axis in the inertial frame.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -18,8 +19,10 @@ from gauge_ros.gauge import so3
 
 def _plt():
     import matplotlib
+
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
+
     return plt
 
 
@@ -69,7 +72,9 @@ def omega_figure(path, t, Omega, window=None):
         ax.axvspan(window[0], window[1], color='C2', alpha=0.08, label='reorient')
     ax.set_xlabel('time (s)')
     ax.set_ylabel('rad/s')
-    ax.set_title('Gauge potential Omega = (I^S)^-1 L^S = A(q) qdot  (body turns at -Omega when L = 0)')
+    ax.set_title(
+        'Gauge potential Omega = (I^S)^-1 L^S = A(q) qdot  (body turns at -Omega when L = 0)'
+    )
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, ncol=4)
     fig.tight_layout()
@@ -126,10 +131,11 @@ def loop_figure(path, model, q_path, axis, planned=None, grid=31):
 def _geometry(model):
     """(pinocchio GeometryModel or None): primitive collision/visual shapes of the URDF."""
     import pinocchio as pin
+
     for kind in (pin.GeometryType.VISUAL, pin.GeometryType.COLLISION):
         try:
             geom = pin.buildGeomFromUrdfString(model.pin_model, model.urdf_xml, kind)
-        except Exception:  # noqa: BLE001 - meshes that cannot be found: fall back
+        except Exception:
             continue
         if geom.ngeoms and all(_shape_points(g.geometry) is not None for g in geom.geometryObjects):
             return geom
@@ -149,12 +155,19 @@ def _shape_points(shape) -> np.ndarray | None:
         return np.vstack(pts)
     if name == 'Box':
         hx, hy, hz = shape.halfSide
-        return np.array([[sx * hx, sy * hy, sz * hz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        return np.array(
+            [[sx * hx, sy * hy, sz * hz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
+        )
     if name == 'Sphere':
         r = shape.radius
         v = np.linspace(0, np.pi, 9)
-        return np.array([[r * np.sin(b) * np.cos(a), r * np.sin(b) * np.sin(a), r * np.cos(b)]
-                         for a in u for b in v])
+        return np.array(
+            [
+                [r * np.sin(b) * np.cos(a), r * np.sin(b) * np.sin(a), r * np.cos(b)]
+                for a in u
+                for b in v
+            ]
+        )
     return None
 
 
@@ -192,7 +205,7 @@ def silhouette_figure(path, model, frames, axis, labels):
                 try:
                     hull = ConvexHull(xy)
                     polys.append(xy[hull.vertices])
-                except Exception:  # noqa: BLE001 - degenerate (flat) projection
+                except Exception:
                     polys.append(xy)
         else:  # skeleton: joints of the kinematic tree
             for j in range(1, model.pin_model.njoints):
@@ -213,16 +226,22 @@ def silhouette_figure(path, model, frames, axis, labels):
                 ax.fill(poly[:, 0], poly[:, 1], color=f'C{k % 10}', alpha=0.55, lw=0.8, ec='k')
             else:
                 ax.plot(poly[:, 0], poly[:, 1], '-o', color='k', ms=3)
-        ax.annotate('', xy=bx * 0.8 * extent, xytext=(0, 0),
-                    arrowprops=dict(arrowstyle='->', color='C3', lw=1.5))
+        ax.annotate(
+            '',
+            xy=bx * 0.8 * extent,
+            xytext=(0, 0),
+            arrowprops=dict(arrowstyle='->', color='C3', lw=1.5),
+        )
         ax.set_xlim(-1.1 * extent, 1.1 * extent)
         ax.set_ylim(-1.1 * extent, 1.1 * extent)
         ax.set_aspect('equal')
         ax.set_xticks([])
         ax.set_yticks([])
         ax.set_title(label, fontsize=9)
-    fig.suptitle(f'Seen along the target axis (inertial frame); red arrow: base {"xyz"[arrow_axis]} axis',
-                 fontsize=9)
+    fig.suptitle(
+        f'Seen along the target axis (inertial frame); red arrow: base {"xyz"[arrow_axis]} axis',
+        fontsize=9,
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -9,10 +9,10 @@
 6. draw pictures.
 Exit status 0 only when every step worked and the achieved error is within ``tolerance_deg``.
 """
+
 from __future__ import annotations
 
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -83,10 +83,12 @@ class _Client:
         from gauge_ros_interfaces.action import Reorient
         from gauge_ros_interfaces.srv import PlanAttitude
 
-        self.node = rclpy.create_node('gauge_ros_demo', context=context, namespace=namespace or None)
+        self.node = rclpy.create_node(
+            'gauge_ros_demo', context=context, namespace=namespace or None
+        )
         self.lock = threading.Lock()
-        self.truth = None        # latest (stamp_ns, R) of sim/ground_truth
-        self.estimate = None     # latest (stamp_ns, R) of gauge/attitude
+        self.truth = None  # latest (stamp_ns, R) of sim/ground_truth
+        self.estimate = None  # latest (stamp_ns, R) of gauge/attitude
         self.joint_states = 0
         qos = qos_profile_sensor_data
         self.node.create_subscription(Odometry, 'sim/ground_truth', self._on_truth, qos)
@@ -98,7 +100,6 @@ class _Client:
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.spinner = BackgroundSpin(self.executor)
-
 
     @staticmethod
     def _stamp(h):
@@ -136,7 +137,7 @@ class _Client:
             self.executor.remove_node(self.node)
             self.reorient.destroy()
             self.node.destroy_node()
-        except Exception:  # noqa: BLE001
+        except Exception:
             pass
 
 
@@ -153,13 +154,24 @@ class _Launch:
     """``gauge-ros launch sim`` as a child process; its output goes to a log file."""
 
     def __init__(self, robot, bag, log_path, say, extra=()):
-        cmd = [sys.executable, '-m', 'gauge_ros.cli', 'launch', 'sim', '--robot', robot,
-               '--set', f'logger.bag_path={bag}', *extra]
+        cmd = [
+            sys.executable,
+            '-m',
+            'gauge_ros.cli',
+            'launch',
+            'sim',
+            '--robot',
+            robot,
+            '--set',
+            f'logger.bag_path={bag}',
+            *extra,
+        ]
         self.log_path = Path(log_path)
         self.log = open(self.log_path, 'w')
         self.say = say
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     text=True, bufsize=1)
+        self.proc = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1
+        )
         self.lines = []
         self.thread = threading.Thread(target=self._pump, daemon=True)
         self.thread.start()
@@ -169,8 +181,12 @@ class _Launch:
             self.log.write(line)
             self.log.flush()
             self.lines.append(line.rstrip())
-            if line.startswith(('composed', 'gauge_ros')) or 'recording to' in line \
-                    or 'bag closed' in line or 'ERROR' in line:
+            if (
+                line.startswith(('composed', 'gauge_ros'))
+                or 'recording to' in line
+                or 'bag closed' in line
+                or 'ERROR' in line
+            ):
                 self.say('    [launch] ' + line.rstrip())
 
     def alive(self):
@@ -191,6 +207,7 @@ class _Launch:
 
 def _quat_msg(R):
     from geometry_msgs.msg import Quaternion
+
     w, x, y, z = so3.quat_from_matrix(R)
     return Quaternion(w=float(w), x=float(x), y=float(y), z=float(z))
 
@@ -199,9 +216,18 @@ def _trajectory_array(traj):
     return np.array([list(p.positions) for p in traj.points], dtype=float)
 
 
-def run_mission(robot='falling_cat', rotation_rpy=None, duration=None, out_dir='demo_output',
-                tolerance_deg=0.5, say=print, pictures=True, real_time_factor=None,
-                processes=False, sets=()) -> MissionResult:
+def run_mission(
+    robot='falling_cat',
+    rotation_rpy=None,
+    duration=None,
+    out_dir='demo_output',
+    tolerance_deg=0.5,
+    say=print,
+    pictures=True,
+    real_time_factor=None,
+    processes=False,
+    sets=(),
+) -> MissionResult:
     """Run the mission (see module docstring); raises :class:`MissionError` on a failed step."""
     from gauge_ros.rosenv import isolated_env
 
@@ -214,15 +240,20 @@ def run_mission(robot='falling_cat', rotation_rpy=None, duration=None, out_dir='
     bag = out / 'bag'
     if bag.exists():
         import shutil
+
         shutil.rmtree(bag)
     res = MissionResult(robot=robot, target=R_target, bag=str(bag))
 
     with isolated_env(prefix='gauge_ros_demo_') as env:
         say(f'gauge_ros demo: robot {robot}; target roll/pitch/yaw {rpy} deg in {T:g} s')
-        say(f'  ROS: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, '
-            f'ROS_LOG_DIR={env["ROS_LOG_DIR"]}')
-        say('[1/6] start: MuJoCo sim + shape_estimator + gauge + planner + logger '
-            f'({"one process each" if processes else "composed"})')
+        say(
+            f'  ROS: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, '
+            f'ROS_LOG_DIR={env["ROS_LOG_DIR"]}'
+        )
+        say(
+            '[1/6] start: MuJoCo sim + shape_estimator + gauge + planner + logger '
+            f'({"one process each" if processes else "composed"})'
+        )
         extra = ['--real-time-factor', str(real_time_factor)] if real_time_factor else []
         if processes:
             extra.append('--processes')
@@ -231,6 +262,7 @@ def run_mission(robot='falling_cat', rotation_rpy=None, duration=None, out_dir='
         launch = _Launch(robot, bag, out / 'launch.log', say, extra)
         import rclpy
         from rclpy.context import Context
+
         ctx = Context()
         rclpy.init(context=ctx)
         client = None
@@ -239,19 +271,29 @@ def run_mission(robot='falling_cat', rotation_rpy=None, duration=None, out_dir='
             client = _Client(ctx)
             _wait(lambda: not launch.alive() or client.plan.service_is_ready(), 90, 'plan_attitude')
             if not launch.alive():
-                raise MissionError(f'the launcher exited ({launch.proc.returncode}); see {launch.log_path}')
-            _wait(lambda: all(client.snapshot()) and client.joint_states > 10, 60,
-                  'joint_states, sim/ground_truth and gauge/attitude')
-            topics = sorted(n for n, _t in client.node.get_topic_names_and_types()
-                            if not n.startswith(('/rosout', '/parameter_events')))
+                raise MissionError(
+                    f'the launcher exited ({launch.proc.returncode}); see {launch.log_path}'
+                )
+            _wait(
+                lambda: all(client.snapshot()) and client.joint_states > 10,
+                60,
+                'joint_states, sim/ground_truth and gauge/attitude',
+            )
+            topics = sorted(
+                n
+                for n, _t in client.node.get_topic_names_and_types()
+                if not n.startswith(('/rosout', '/parameter_events'))
+            )
             say('    topics: ' + ' '.join(topics))
             say(f'    bag: {bag}')
 
             say('[2/6] call plan_attitude (service, as a client process would)')
             from gauge_ros_interfaces.action import Reorient
             from gauge_ros_interfaces.srv import PlanAttitude
-            req = PlanAttitude.Request(target_rotation=_quat_msg(R_target), duration=T,
-                                       return_to_start=True, execute=False)
+
+            req = PlanAttitude.Request(
+                target_rotation=_quat_msg(R_target), duration=T, return_to_start=True, execute=False
+            )
             fut = client.plan.call_async(req)
             plan = client.wait_future(fut, 120)
             if plan is None:
@@ -262,9 +304,11 @@ def run_mission(robot='falling_cat', rotation_rpy=None, duration=None, out_dir='
             res.planned = so3.matrix_from_quat([pq.w, pq.x, pq.y, pq.z])
             for line in plan.message.splitlines():
                 say('    ' + line)
-            say(f'    predicted rotation {describe(res.planned)}; predicted error '
+            say(
+                f'    predicted rotation {describe(res.planned)}; predicted error '
                 f'{math.degrees(plan.predicted_error):.2e} deg; planning time {plan.planning_time:.3f} s; '
-                f'{len(plan.trajectory.points)} points over {len(plan.trajectory.joint_names)} joints')
+                f'{len(plan.trajectory.points)} points over {len(plan.trajectory.joint_names)} joints'
+            )
             planned_path = _trajectory_array(plan.trajectory)
             planned_names = list(plan.trajectory.joint_names)
 
@@ -273,7 +317,9 @@ def run_mission(robot='falling_cat', rotation_rpy=None, duration=None, out_dir='
                 raise MissionError('the reorient action server is not there')
             truth0, est0 = client.snapshot()
             t_start_truth = truth0[0]
-            goal = Reorient.Goal(target_rotation=_quat_msg(R_target), duration=T, return_to_start=True)
+            goal = Reorient.Goal(
+                target_rotation=_quat_msg(R_target), duration=T, return_to_start=True
+            )
 
             def feedback(fb):
                 f = fb.feedback
@@ -281,9 +327,11 @@ def run_mission(robot='falling_cat', rotation_rpy=None, duration=None, out_dir='
                 R_true = truth0[1].T @ truth[1]
                 q = f.rotation_so_far
                 R_pred = so3.matrix_from_quat([q.w, q.x, q.y, q.z])
-                line = (f'\r    progress {100 * f.progress:5.1f} %  predicted {math.degrees(np.linalg.norm(so3.log(R_pred))):7.2f} deg'
-                        f'  true {math.degrees(np.linalg.norm(so3.log(R_true))):7.2f} deg'
-                        f'  error to target {math.degrees(f.error):7.2f} deg')
+                line = (
+                    f'\r    progress {100 * f.progress:5.1f} %  predicted {math.degrees(np.linalg.norm(so3.log(R_pred))):7.2f} deg'
+                    f'  true {math.degrees(np.linalg.norm(so3.log(R_true))):7.2f} deg'
+                    f'  error to target {math.degrees(f.error):7.2f} deg'
+                )
                 if sys.stdout.isatty():
                     sys.stdout.write(line)
                     sys.stdout.flush()
@@ -305,8 +353,10 @@ def run_mission(robot='falling_cat', rotation_rpy=None, duration=None, out_dir='
             truth1, est1 = client.snapshot()
             res.achieved = truth0[1].T @ truth1[1]
             res.predicted = est0[1].T @ est1[1]
-            say(f'    reorient: success={r.success} "{r.message}"; final error (gauge node) '
-                f'{math.degrees(r.final_error):.3f} deg')
+            say(
+                f'    reorient: success={r.success} "{r.message}"; final error (gauge node) '
+                f'{math.degrees(r.final_error):.3f} deg'
+            )
 
             say('[4/6] result')
             err = lambda A, B: math.degrees(so3.angle_between(A, B))  # noqa: E731
@@ -319,9 +369,11 @@ def run_mission(robot='falling_cat', rotation_rpy=None, duration=None, out_dir='
             say(f'    target    {describe(R_target)}')
             say(f'    achieved  {describe(res.achieved)}   (simulator truth)')
             say(f'    predicted {describe(res.predicted)}   (gauge node, from joint states only)')
-            say(f'    error achieved-target {res.errors["achieved_vs_target_deg"]:.2e} deg, '
+            say(
+                f'    error achieved-target {res.errors["achieved_vs_target_deg"]:.2e} deg, '
                 f'predicted-target {res.errors["predicted_vs_target_deg"]:.2e} deg, '
-                f'predicted-achieved {res.errors["predicted_vs_achieved_deg"]:.2e} deg')
+                f'predicted-achieved {res.errors["predicted_vs_achieved_deg"]:.2e} deg'
+            )
             t_end_truth = truth1[0]
         finally:
             if client is not None:
@@ -336,36 +388,55 @@ def run_mission(robot='falling_cat', rotation_rpy=None, duration=None, out_dir='
         if not (bag / 'metadata.yaml').is_file():
             raise MissionError(f'the bag {bag} was not closed (no metadata.yaml)')
         from gauge_ros.replay import replay
+
         rep = replay(bag, progress=False)
         k0 = min(int(np.searchsorted(rep.stamp_ns, t_start_truth)), rep.n_samples - 1)
         k1 = min(int(np.searchsorted(rep.stamp_ns, t_end_truth)), rep.n_samples - 1)
         res.offline = rep.R[k0].T @ rep.R[k1]
-        res.errors['offline_vs_live_deg'] = math.degrees(so3.angle_between(res.offline, res.predicted))
-        say(f'    replay: {rep.n_samples} joint-state samples; offline rotation {describe(res.offline)}; '
-            f'offline vs live prediction {res.errors["offline_vs_live_deg"]:.2e} deg')
+        res.errors['offline_vs_live_deg'] = math.degrees(
+            so3.angle_between(res.offline, res.predicted)
+        )
+        say(
+            f'    replay: {rep.n_samples} joint-state samples; offline rotation {describe(res.offline)}; '
+            f'offline vs live prediction {res.errors["offline_vs_live_deg"]:.2e} deg'
+        )
 
         if pictures:
             say('[6/6] pictures')
-            res.pictures = _pictures(out, robot, rep, bag, R_target, rpy, planned_path, planned_names,
-                                     (t_start_truth, t_end_truth))
+            res.pictures = _pictures(
+                out,
+                robot,
+                rep,
+                bag,
+                R_target,
+                rpy,
+                planned_path,
+                planned_names,
+                (t_start_truth, t_end_truth),
+            )
             for p in res.pictures:
                 say(f'    {p}')
         mcaps = sorted(bag.glob('*.mcap'))
-        say(f'    open the log in Foxglove: File > Open local file > {mcaps[0] if mcaps else bag} '
-            '(topics /gauge/attitude, /sim/ground_truth, /gauge/omega, /joint_states)')
-        say(f'    or: gauge-ros replay {bag} --csv {out / "replay.csv"} --plot {out / "replay.png"}')
+        say(
+            f'    open the log in Foxglove: File > Open local file > {mcaps[0] if mcaps else bag} '
+            '(topics /gauge/attitude, /sim/ground_truth, /gauge/omega, /joint_states)'
+        )
+        say(
+            f'    or: gauge-ros replay {bag} --csv {out / "replay.csv"} --plot {out / "replay.png"}'
+        )
 
     res.ok = res.errors['achieved_vs_target_deg'] <= tolerance_deg
     verdict = 'PASS' if res.ok else 'FAIL'
-    say(f'gauge_ros demo {verdict}: achieved error {res.errors["achieved_vs_target_deg"]:.2e} deg '
-        f'(tolerance {tolerance_deg} deg)')
+    say(
+        f'gauge_ros demo {verdict}: achieved error {res.errors["achieved_vs_target_deg"]:.2e} deg '
+        f'(tolerance {tolerance_deg} deg)'
+    )
     return res
 
 
 def _pictures(out, robot, rep, bag, R_target, rpy, planned_path, planned_names, window_ns):
     from gauge_ros.io import BagReader
     from gauge_ros.mission import figures
-    from gauge_ros.model import FreeFloatingModel
     from gauge_ros.replay import joint_samples
 
     t = rep.t - rep.t[0]
@@ -379,11 +450,12 @@ def _pictures(out, robot, rep, bag, R_target, rpy, planned_path, planned_names, 
     paths.append(p)
     with BagReader(bag) as reader:
         from gauge_ros.replay import load_model
+
         model, _src = load_model(reader, None, rep.reference_frame)
         s = joint_samples(reader, rep.joint_states_topic, model)
     k0 = int(np.searchsorted(s.stamp_ns, window_ns[0]))
     k1 = int(np.searchsorted(s.stamp_ns, window_ns[1]))
-    q_path = s.q[k0:k1 + 1] if k1 > k0 + 1 else s.q
+    q_path = s.q[k0 : k1 + 1] if k1 > k0 + 1 else s.q
     planned = None
     if planned_names == list(model.joint_names):
         planned = planned_path
@@ -399,10 +471,15 @@ def _pictures(out, robot, rep, bag, R_target, rpy, planned_path, planned_names, 
     if rep.gt_quaternion is not None:
         idx = np.linspace(k0, min(k1, len(s.q) - 1), 5).astype(int)
         R_gt = [so3.matrix_from_quat(rep.gt_quaternion[min(i, rep.n_samples - 1)]) for i in idx]
-        labels = ['before'] + [f't = {(s.stamp_ns[i] - s.stamp_ns[k0]) * 1e-9:.1f} s' for i in idx[1:-1]] + ['after']
+        labels = (
+            ['before']
+            + [f't = {(s.stamp_ns[i] - s.stamp_ns[k0]) * 1e-9:.1f} s' for i in idx[1:-1]]
+            + ['after']
+        )
         p = out / 'silhouettes.png'
         # look along the target axis expressed in the inertial frame at the start
-        figures.silhouette_figure(p, model, [(s.q[i], R) for i, R in zip(idx, R_gt)],
-                                  R_gt[0] @ axis, labels)
+        figures.silhouette_figure(
+            p, model, [(s.q[i], R) for i, R in zip(idx, R_gt)], R_gt[0] @ axis, labels
+        )
         paths.append(p)
     return [str(x) for x in paths]

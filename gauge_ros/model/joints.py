@@ -6,6 +6,7 @@ Pinocchio stores a continuous joint as (cos, sin); :class:`JointMap` hides that.
 are not coordinates (Pinocchio merges their links); joints held fixed by the user are removed
 from the model (their values are baked in) and are ignored when they appear in a message.
 """
+
 from __future__ import annotations
 
 import math
@@ -14,11 +15,26 @@ import numpy as np
 
 from gauge_ros.errors import BadInputError, ModelError, UnknownJointError
 
-_SCALAR = {'JointModelRX', 'JointModelRY', 'JointModelRZ', 'JointModelRevoluteUnaligned',
-           'JointModelPX', 'JointModelPY', 'JointModelPZ', 'JointModelPrismaticUnaligned',
-           'JointModelHelicalUnaligned', 'JointModelHX', 'JointModelHY', 'JointModelHZ'}
-_CONTINUOUS = {'JointModelRUBX', 'JointModelRUBY', 'JointModelRUBZ',
-               'JointModelRevoluteUnboundedUnaligned'}
+_SCALAR = {
+    'JointModelRX',
+    'JointModelRY',
+    'JointModelRZ',
+    'JointModelRevoluteUnaligned',
+    'JointModelPX',
+    'JointModelPY',
+    'JointModelPZ',
+    'JointModelPrismaticUnaligned',
+    'JointModelHelicalUnaligned',
+    'JointModelHX',
+    'JointModelHY',
+    'JointModelHZ',
+}
+_CONTINUOUS = {
+    'JointModelRUBX',
+    'JointModelRUBY',
+    'JointModelRUBZ',
+    'JointModelRevoluteUnboundedUnaligned',
+}
 
 
 def _kind(shortname: str) -> str:
@@ -66,9 +82,11 @@ class JointMap:
             jm = m.joints[j]
             k = _kind(jm.shortname())
             if k == 'unsupported' or jm.nv != 1:
-                raise ModelError(f'joint {m.names[j]!r} has {jm.nv} degrees of freedom '
-                                 f'({jm.shortname()}): only revolute, continuous and prismatic '
-                                 'joints are supported (hold it fixed or edit the URDF)')
+                raise ModelError(
+                    f'joint {m.names[j]!r} has {jm.nv} degrees of freedom '
+                    f'({jm.shortname()}): only revolute, continuous and prismatic '
+                    'joints are supported (hold it fixed or edit the URDF)'
+                )
             names.append(m.names[j])
             kinds.append(k)
             iq.append(jm.idx_q)
@@ -84,10 +102,10 @@ class JointMap:
         cont = np.array([k == 'continuous' for k in kinds], dtype=bool)
         self.continuous = cont
         self.has_continuous = bool(cont.any())
-        self._sc = np.flatnonzero(~cont)          # q indices of scalar joints
-        self._sc_q = iq[~cont]                     # their Pinocchio q index
+        self._sc = np.flatnonzero(~cont)  # q indices of scalar joints
+        self._sc_q = iq[~cont]  # their Pinocchio q index
         self._ct = np.flatnonzero(cont)
-        self._ct_q = iq[cont]                      # cos index; sin is the next one
+        self._ct_q = iq[cont]  # cos index; sin is the next one
         self.nq_pin = m.nq
         self.nv_pin = m.nv
 
@@ -98,7 +116,7 @@ class JointMap:
             lim = (urdf_limits or {}).get(nm, {})
             if kinds[i] != 'continuous':
                 lo, up = lim.get('lower'), lim.get('upper')
-                if lo is None or up is None:   # fall back to Pinocchio's (URDF) limits
+                if lo is None or up is None:  # fall back to Pinocchio's (URDF) limits
                     lo = float(m.lowerPositionLimit[iq[i]])
                     up = float(m.upperPositionLimit[iq[i]])
                 if lo < up:
@@ -139,8 +157,9 @@ class JointMap:
         return np.clip(np.zeros(self.n), self.lower, self.upper)
 
     # -- JointState -> (q, qdot) --------------------------------------------------------------
-    def joint_state_to_q(self, names, positions, velocities=None, q_default=None,
-                         ignore=frozenset()):
+    def joint_state_to_q(
+        self, names, positions, velocities=None, q_default=None, ignore=frozenset()
+    ):
         """Map a JointState (names, positions[, velocities]) onto (q, qdot).
 
         Joints of the model that the message does not name keep ``q_default`` (neutral if None)
@@ -151,20 +170,25 @@ class JointMap:
         names = list(names)
         positions = np.asarray(positions, dtype=float).reshape(-1)
         if len(positions) != len(names):
-            raise BadInputError(f'joint state has {len(names)} names but {len(positions)} positions')
+            raise BadInputError(
+                f'joint state has {len(names)} names but {len(positions)} positions'
+            )
         if velocities is not None:
             velocities = np.asarray(velocities, dtype=float).reshape(-1)
             if velocities.size == 0:
                 velocities = None
             elif len(velocities) != len(names):
-                raise BadInputError(f'joint state has {len(names)} names but '
-                                    f'{len(velocities)} velocities')
+                raise BadInputError(
+                    f'joint state has {len(names)} names but {len(velocities)} velocities'
+                )
         if q_default is None:
             q = self.neutral()
         else:
             q = np.array(q_default, dtype=float).reshape(-1)
             if q.shape != (self.n,):
-                raise BadInputError(f'q_default has {q.size} entries, the model has {self.n} joints')
+                raise BadInputError(
+                    f'q_default has {q.size} entries, the model has {self.n} joints'
+                )
         qdot = np.zeros(self.n)
         seen = set()
         for nm in names:
@@ -175,7 +199,8 @@ class JointMap:
         if unknown:
             raise UnknownJointError(
                 f'unknown joint name(s) {", ".join(map(repr, unknown))}; the model has: '
-                f'{", ".join(self.names)}')
+                f'{", ".join(self.names)}'
+            )
         if idx:
             p = positions[src]
             if not np.all(np.isfinite(p)):

@@ -29,6 +29,7 @@ velocity Jacobian ``J_rel`` (in its own axes), the gauge transformation (paper:
 omega -> U^-1 omega U - U^-1 dU/dt) gives ``A_ref = U^T A_root - J_rel``,
 ``I^S_ref = U^T I^S_root U`` and ``F_ref = U^T F_root`` (curvature is covariant).
 """
+
 from __future__ import annotations
 
 import math
@@ -57,7 +58,9 @@ def _parse_urdf(xml: str, source: str):
     if not isinstance(xml, str) or not xml.strip():
         raise ModelError(f'{source}: empty robot description')
     try:
-        root = ET.fromstring(xml.strip().encode('utf-8') if xml.lstrip().startswith('<?xml') else xml.strip())
+        root = ET.fromstring(
+            xml.strip().encode('utf-8') if xml.lstrip().startswith('<?xml') else xml.strip()
+        )
     except ET.ParseError as exc:
         raise ModelError(f'{source}: not valid XML ({_one_line(exc)})') from None
     if root.tag != 'robot':
@@ -86,13 +89,17 @@ def _parse_urdf(xml: str, source: str):
                     try:
                         d[key] = float(lim.get(key))
                     except ValueError:
-                        raise ModelError(f'{source}: joint {name!r} has a non-numeric limit '
-                                         f'{key}={lim.get(key)!r}') from None
+                        raise ModelError(
+                            f'{source}: joint {name!r} has a non-numeric limit '
+                            f'{key}={lim.get(key)!r}'
+                        ) from None
         limits[name] = d
     roots = [lk for lk in links if lk not in children]
     if len(roots) != 1:
-        raise ModelError(f'{source}: the URDF must have exactly one root link, found {len(roots)} '
-                         f'({", ".join(map(str, roots[:5]))})')
+        raise ModelError(
+            f'{source}: the URDF must have exactly one root link, found {len(roots)} '
+            f'({", ".join(map(str, roots[:5]))})'
+        )
     return ET.tostring(root, encoding='unicode'), roots[0], limits, child_of, types
 
 
@@ -110,17 +117,26 @@ class GaugeTerms:
     access (the 1 kHz estimator mostly needs Omega and I^S only).
     """
 
-    __slots__ = ('locked_inertia', 'shape_momentum', 'Omega', 'total_mass',
-                 '_Ag', '_model', '_connection', '_com', '_ref')
+    __slots__ = (
+        'locked_inertia',
+        'shape_momentum',
+        'Omega',
+        'total_mass',
+        '_Ag',
+        '_model',
+        '_connection',
+        '_com',
+        '_ref',
+    )
 
     def __init__(self, locked_inertia, shape_momentum, Omega, total_mass, Ag, model, ref=None):
         self.locked_inertia = locked_inertia
         self.shape_momentum = shape_momentum
         self.Omega = Omega
         self.total_mass = total_mass
-        self._Ag = Ag            # the centroidal map of this sample (root frame, base at identity)
+        self._Ag = Ag  # the centroidal map of this sample (root frame, base at identity)
         self._model = model
-        self._ref = ref          # (U, p, Jrel) for a reference link other than the root
+        self._ref = ref  # (U, p, Jrel) for a reference link other than the root
         self._connection = None
         self._com = None
 
@@ -128,12 +144,12 @@ class GaugeTerms:
     def connection(self) -> np.ndarray:
         if self._connection is None:
             Ag = self._Ag
-            A = np.linalg.solve(Ag[3:6, 3:6], Ag[3:6, 6:])   # A_root = (I^S)^-1 Ag_ang,joints
+            A = np.linalg.solve(Ag[3:6, 3:6], Ag[3:6, 6:])  # A_root = (I^S)^-1 Ag_ang,joints
             if self._ref is not None:
                 U, _, Jrel = self._ref
                 A = U.T @ A
                 if Jrel is not None:
-                    A = A - Jrel                             # A_ref = U^T A_root - J_rel
+                    A = A - Jrel  # A_ref = U^T A_root - J_rel
             self._connection = A
         return self._connection
 
@@ -152,8 +168,10 @@ class GaugeTerms:
         return self._com
 
     def __repr__(self):
-        return (f'GaugeTerms(Omega={self.Omega}, shape_momentum={self.shape_momentum}, '
-                f'locked_inertia={self.locked_inertia.tolist()}, total_mass={self.total_mass})')
+        return (
+            f'GaugeTerms(Omega={self.Omega}, shape_momentum={self.shape_momentum}, '
+            f'locked_inertia={self.locked_inertia.tolist()}, total_mass={self.total_mass})'
+        )
 
 
 class FreeFloatingModel:
@@ -167,9 +185,17 @@ class FreeFloatingModel:
     :meth:`joint_state_to_q` skips silently, e.g. grippers not in the URDF).
     """
 
-    def __init__(self, urdf_xml: str, reference_frame: str | None = None, *,
-                 locked_joints: dict | None = None, ignore_joints=(), source: str = 'robot_description'):
+    def __init__(
+        self,
+        urdf_xml: str,
+        reference_frame: str | None = None,
+        *,
+        locked_joints: dict | None = None,
+        ignore_joints=(),
+        source: str = 'robot_description',
+    ):
         import pinocchio as pin
+
         self._pin = pin
         clean, root_link, limits, child_of, types = _parse_urdf(urdf_xml, source)
         self.urdf_xml = urdf_xml
@@ -178,12 +204,17 @@ class FreeFloatingModel:
         try:
             model = pin.buildModelFromXML(clean, pin.JointModelFreeFlyer())
         except Exception as exc:  # Pinocchio raises RuntimeError / ValueError with long text
-            raise ModelError(f'{source}: Pinocchio cannot build a model ({_one_line(exc)})') from None
+            raise ModelError(
+                f'{source}: Pinocchio cannot build a model ({_one_line(exc)})'
+            ) from None
         if locked_joints:
             model = self._lock(model, dict(locked_joints), source)
         self.locked_joints = dict(locked_joints or {})
-        self.ignore_joints = frozenset(ignore_joints) | frozenset(self.locked_joints) | frozenset(
-            nm for nm, t in types.items() if t == 'fixed')
+        self.ignore_joints = (
+            frozenset(ignore_joints)
+            | frozenset(self.locked_joints)
+            | frozenset(nm for nm, t in types.items() if t == 'fixed')
+        )
         self.pin_model = model
         self._data = model.createData()
         self._jmap = JointMap(model, limits)
@@ -208,16 +239,17 @@ class FreeFloatingModel:
         self._v = np.zeros(model.nv)
         self._shape = (self.n,)
         # q maps onto Pinocchio's q[7:] directly when there is no continuous joint
-        self._q_tail = (not self._jmap.has_continuous and
-                        np.array_equal(self._jmap._sc_q, 7 + np.arange(self.n)))
+        self._q_tail = not self._jmap.has_continuous and np.array_equal(
+            self._jmap._sc_q, 7 + np.arange(self.n)
+        )
         self._ccrba = pin.ccrba
-        self._Ig = self._data.Ig     # references into Pinocchio's data, updated by ccrba
+        self._Ig = self._data.Ig  # references into Pinocchio's data, updated by ccrba
         self._hg = self._data.hg
         self._set_reference(reference_frame)
 
     # -- construction ---------------------------------------------------------------------------
     @classmethod
-    def from_urdf_file(cls, path, reference_frame: str | None = None, **kw) -> 'FreeFloatingModel':
+    def from_urdf_file(cls, path, reference_frame: str | None = None, **kw) -> FreeFloatingModel:
         p = Path(path)
         try:
             xml = p.read_text(encoding='utf-8')
@@ -228,13 +260,16 @@ class FreeFloatingModel:
         return cls(xml, reference_frame, source=str(p), **kw)
 
     @classmethod
-    def from_urdf_string(cls, xml: str, reference_frame: str | None = None, **kw) -> 'FreeFloatingModel':
+    def from_urdf_string(
+        cls, xml: str, reference_frame: str | None = None, **kw
+    ) -> FreeFloatingModel:
         return cls(xml, reference_frame, **kw)
 
     @classmethod
-    def from_robot(cls, spec, reference_frame: str | None = None, **kw) -> 'FreeFloatingModel':
+    def from_robot(cls, spec, reference_frame: str | None = None, **kw) -> FreeFloatingModel:
         """A file path, a bundled robot name or an example-robot-data name (resolve_robot)."""
         from gauge_ros.model.robots import resolve_robot
+
         return cls.from_urdf_file(resolve_robot(spec), reference_frame, **kw)
 
     def _lock(self, model, locked: dict, source: str):
@@ -248,7 +283,9 @@ class FreeFloatingModel:
             try:
                 val = float(val)
             except (TypeError, ValueError):
-                raise ModelError(f'{source}: held joint {nm!r} needs a number, got {val!r}') from None
+                raise ModelError(
+                    f'{source}: held joint {nm!r} needs a number, got {val!r}'
+                ) from None
             if jm.nq == 2 and jm.nv == 1:
                 qref[jm.idx_q], qref[jm.idx_q + 1] = math.cos(val), math.sin(val)
             elif jm.nq == 1:
@@ -261,6 +298,7 @@ class FreeFloatingModel:
     @staticmethod
     def _body_name(model, j: int) -> str:
         import pinocchio as pin
+
         first = None
         for f in model.frames:
             if f.parentJoint != j or f.type != pin.FrameType.BODY:
@@ -268,7 +306,11 @@ class FreeFloatingModel:
             if first is None:
                 first = f.name
             prev = model.frames[f.parentFrame] if f.parentFrame < len(model.frames) else None
-            if prev is not None and prev.type == pin.FrameType.JOINT and prev.name == model.names[j]:
+            if (
+                prev is not None
+                and prev.type == pin.FrameType.JOINT
+                and prev.name == model.names[j]
+            ):
                 return f.name
         return first or model.names[j]
 
@@ -281,8 +323,10 @@ class FreeFloatingModel:
         if fid is None or fid >= len(model.frames):
             links = [f.name for f in model.frames if f.type == pin.FrameType.BODY]
             more = ', ...' if len(links) > 12 else ''
-            raise ModelError(f'reference frame {name!r} is not a link of the model '
-                             f'(links: {", ".join(links[:12])}{more})')
+            raise ModelError(
+                f'reference frame {name!r} is not a link of the model '
+                f'(links: {", ".join(links[:12])}{more})'
+            )
         self.reference_frame = name
         self._ref_fid = fid
         frame = model.frames[fid]
@@ -297,10 +341,15 @@ class FreeFloatingModel:
             self._ref_p = None
         self._ref_plain = self._ref_on_root and self._ref_U is None
 
-    def with_reference_frame(self, reference_frame: str | None) -> 'FreeFloatingModel':
+    def with_reference_frame(self, reference_frame: str | None) -> FreeFloatingModel:
         """The same robot with another reference link (a new model object)."""
-        return FreeFloatingModel(self.urdf_xml, reference_frame, locked_joints=self.locked_joints,
-                                 ignore_joints=self.ignore_joints, source=self.source)
+        return FreeFloatingModel(
+            self.urdf_xml,
+            reference_frame,
+            locked_joints=self.locked_joints,
+            ignore_joints=self.ignore_joints,
+            source=self.source,
+        )
 
     # -- coordinates ----------------------------------------------------------------------------
     def neutral(self) -> np.ndarray:
@@ -309,8 +358,9 @@ class FreeFloatingModel:
 
     def joint_state_to_q(self, names, positions, velocities=None, q_default=None):
         """JointState -> (q, qdot); see :meth:`gauge_ros.model.joints.JointMap.joint_state_to_q`."""
-        return self._jmap.joint_state_to_q(names, positions, velocities, q_default,
-                                           ignore=self.ignore_joints)
+        return self._jmap.joint_state_to_q(
+            names, positions, velocities, q_default, ignore=self.ignore_joints
+        )
 
     def pin_configuration(self, q, base_pose=None) -> np.ndarray:
         """Pinocchio configuration (nq,) for q, base at the identity pose (or ``base_pose`` =
@@ -321,7 +371,7 @@ class FreeFloatingModel:
             p, quat = base_pose
             qp[0:3] = p
             w, x, y, z = quat
-            qp[3:7] = (x, y, z, w)   # Pinocchio: (qx, qy, qz, qw)
+            qp[3:7] = (x, y, z, w)  # Pinocchio: (qx, qy, qz, qw)
         return qp
 
     def q_from_pin_configuration(self, qp) -> np.ndarray:
@@ -330,8 +380,10 @@ class FreeFloatingModel:
     def _check_q(self, q, what='q') -> np.ndarray:
         q = np.asarray(q, dtype=float)
         if q.shape != (self.n,):
-            raise BadInputError(f'{what} must have {self.n} entries ({", ".join(self.joint_names)}), '
-                                f'got shape {q.shape}')
+            raise BadInputError(
+                f'{what} must have {self.n} entries ({", ".join(self.joint_names)}), '
+                f'got shape {q.shape}'
+            )
         return q
 
     def _joint_index(self, a) -> int:
@@ -343,7 +395,10 @@ class FreeFloatingModel:
             return self.joint_names.index(a)
         except ValueError:
             from gauge_ros.errors import UnknownJointError
-            raise UnknownJointError(f'unknown joint {a!r}; the model has: {", ".join(self.joint_names)}') from None
+
+            raise UnknownJointError(
+                f'unknown joint {a!r}; the model has: {", ".join(self.joint_names)}'
+            ) from None
 
     # -- the hot path ---------------------------------------------------------------------------
     def gauge_terms(self, q, qdot) -> GaugeTerms:
@@ -359,7 +414,9 @@ class FreeFloatingModel:
         q = np.asarray(q, dtype=float)
         qdot = np.asarray(qdot, dtype=float)
         if q.shape != self._shape or qdot.shape != self._shape:
-            raise BadInputError(f'q and qdot must have {self.n} entries, got {q.shape} and {qdot.shape}')
+            raise BadInputError(
+                f'q and qdot must have {self.n} entries, got {q.shape} and {qdot.shape}'
+            )
         qp = self._qp
         if self._q_tail:
             qp[7:] = q
@@ -369,7 +426,7 @@ class FreeFloatingModel:
         v[6:] = qdot
         Ag = self._ccrba(self.pin_model, self._data, qp, v)
         I = self._Ig.inertia
-        L = self._hg.angular.copy()   # a view into data.hg: copy (the next call overwrites it)
+        L = self._hg.angular.copy()  # a view into data.hg: copy (the next call overwrites it)
         (a, b, c), (_, e, f), (_, _, i) = I.tolist()
         Lx, Ly, Lz = L.tolist()
         # Omega = (I^S)^-1 L^S, I^S symmetric: cofactors
@@ -379,10 +436,15 @@ class FreeFloatingModel:
         tr = a + e + i
         if not det > 1e-12 * tr * tr * tr:
             raise DegenerateInertiaError(
-                f'locked inertia I^S is singular (det={det:.3g}): all mass lies on a line')
-        Om = np.array(((A_ * Lx + B_ * Ly + C_ * Lz) / det,
-                       (B_ * Lx + D_ * Ly + E_ * Lz) / det,
-                       (C_ * Lx + E_ * Ly + F_ * Lz) / det))
+                f'locked inertia I^S is singular (det={det:.3g}): all mass lies on a line'
+            )
+        Om = np.array(
+            (
+                (A_ * Lx + B_ * Ly + C_ * Lz) / det,
+                (B_ * Lx + D_ * Ly + E_ * Lz) / det,
+                (C_ * Lx + E_ * Ly + F_ * Lz) / det,
+            )
+        )
         if self._ref_plain:
             return GaugeTerms(I, L, Om, self.total_mass, Ag, self)
         return self._to_reference(qp, I, L, Om, Ag, qdot)
@@ -401,7 +463,9 @@ class FreeFloatingModel:
             Jrel = J[3:6, 6:]
             Om_ref = U.T @ Om - Jrel @ qdot
         I_ref = U.T @ I @ U
-        return GaugeTerms(I_ref, I_ref @ Om_ref, Om_ref, self.total_mass, Ag, self, ref=(U, p, Jrel))
+        return GaugeTerms(
+            I_ref, I_ref @ Om_ref, Om_ref, self.total_mass, Ag, self, ref=(U, p, Jrel)
+        )
 
     # -- convenience forms ---------------------------------------------------------------------
     def connection(self, q) -> np.ndarray:
@@ -460,7 +524,7 @@ class FreeFloatingModel:
             Rj = np.array(M.rotation)
             lever = np.array(Y.lever)
             x = Rj @ lever + np.array(M.translation)
-            vj = data.v[j]                      # LOCAL (joint frame) spatial velocity
+            vj = data.v[j]  # LOCAL (joint frame) spatial velocity
             wj = Rj @ np.array(vj.angular)
             xd = Rj @ (np.array(vj.linear) + np.cross(np.array(vj.angular), lever))
             r = x - p
@@ -474,9 +538,16 @@ class FreeFloatingModel:
     def bodies(self, q, qdot=None):
         """The shape as :class:`gauge_ros.gauge.assembly.RigidBodies` (reference frame)."""
         from gauge_ros.gauge.assembly import RigidBodies
+
         m, s, sd, inert, spin = self.body_arrays(q, qdot)
-        return RigidBodies(m, s, None if qdot is None else sd, inert,
-                           None if qdot is None else spin, list(self.body_names))
+        return RigidBodies(
+            m,
+            s,
+            None if qdot is None else sd,
+            inert,
+            None if qdot is None else spin,
+            list(self.body_names),
+        )
 
     # -- curvature -------------------------------------------------------------------------------
     def connection_derivatives(self, q, coordinates=None) -> np.ndarray:
@@ -490,7 +561,9 @@ class FreeFloatingModel:
         I, Aj = Ag[3:6, 3:6], Ag[3:6, 6:]
         Iinv = np.linalg.inv(I)
         A = Iinv @ Aj
-        coords = range(self.n) if coordinates is None else [self._joint_index(c) for c in coordinates]
+        coords = (
+            range(self.n) if coordinates is None else [self._joint_index(c) for c in coordinates]
+        )
         out = np.empty((len(coords), 3, self.n))
         v = np.zeros(model.nv)
         for k, a in enumerate(coords):
@@ -515,11 +588,11 @@ class FreeFloatingModel:
         root = self if self._ref_plain else self._root_model()
         dA = root.connection_derivatives(q)
         A = root.connection(q)
-        curl = dA.transpose(0, 2, 1)            # [a, b, :] = d_a A_b
+        curl = dA.transpose(0, 2, 1)  # [a, b, :] = d_a A_b
         F = curl - curl.transpose(1, 0, 2) - np.cross(A.T[:, None, :], A.T[None, :, :])
         if root is not self:
             U = self.reference_rotation(q)
-            F = F @ U                            # row vectors: (U^T F)^T = F^T U
+            F = F @ U  # row vectors: (U^T F)^T = F^T U
         return F
 
     def _root_model(self):

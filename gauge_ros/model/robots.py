@@ -8,6 +8,7 @@
     robots/``), by file stem (``solo12``, ``borinot_flying_arm_2``, ``g1_29dof_rev_1_0``) or by
     one of the short aliases in :data:`ERD_ALIASES` (``g1``, ``solo``...).
 """
+
 from __future__ import annotations
 
 import site
@@ -37,8 +38,10 @@ ERD_ALIASES = {
 
 def bundled_dir() -> Path:
     """The directory that holds the bundled URDFs (source tree first, then share/gauge_ros)."""
-    candidates = [_PKG_ROOT / 'config' / 'robots',
-                  Path(sys.prefix) / 'share' / 'gauge_ros' / 'config' / 'robots']
+    candidates = [
+        _PKG_ROOT / 'config' / 'robots',
+        Path(sys.prefix) / 'share' / 'gauge_ros' / 'config' / 'robots',
+    ]
     for c in candidates:
         if c.is_dir():
             return c
@@ -55,7 +58,8 @@ def example_robot_data_dir() -> Path | None:
     """``.../cmeel.prefix/share/example-robot-data/robots`` of the running interpreter, or None."""
     roots = []
     try:
-        import cmeel  # noqa: F401  (cmeel installs its prefix next to its own package)
+        import cmeel
+
         roots.append(Path(cmeel.__file__).resolve().parents[1])
     except Exception:  # pragma: no cover - cmeel missing
         pass
@@ -75,7 +79,7 @@ def example_robot_data_dir() -> Path | None:
 def _erd_index(d: Path) -> dict[str, Path]:
     index: dict[str, Path] = {}
     for p in sorted(d.rglob('*.urdf')):
-        index.setdefault(p.stem, p)   # first in sorted order wins for duplicate stems
+        index.setdefault(p.stem, p)  # first in sorted order wins for duplicate stems
     return index
 
 
@@ -91,8 +95,10 @@ def resolve_robot(spec) -> Path:
     Raises :class:`gauge_ros.errors.ModelError` (one line) when nothing matches.
     """
     if spec is None or str(spec).strip() == '':
-        raise ModelError('no robot given: pass a URDF path or a robot name '
-                         f'(bundled: {", ".join(list_bundled())})')
+        raise ModelError(
+            'no robot given: pass a URDF path or a robot name '
+            f'(bundled: {", ".join(list_bundled())})'
+        )
     s = str(spec).strip()
     p = Path(s).expanduser()
     if p.is_file():

@@ -13,12 +13,13 @@
 
 Nothing here raises out of a callback: nodes never die of a bad message.
 """
+
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import Callable, Dict, Iterable, Optional
 
 import numpy as np
 
@@ -32,13 +33,18 @@ SENSOR_DEPTH = 1000
 def latched_qos(depth: int = 1):
     """Reliable + transient_local, as robot_state_publisher offers ``robot_description``."""
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+    return QoSProfile(
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
 
 
 def sensor_qos(depth: int = SENSOR_DEPTH):
     """Reliable, volatile, deep queue: every joint sample counts for the attitude integral."""
     from rclpy.qos import QoSProfile, ReliabilityPolicy
+
     return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
 
 
@@ -51,8 +57,10 @@ def create_quiet_publisher(node, msg_type, topic: str, qos):
     about incompatible QoS, so our publishers go without.
     """
     from rclpy.event_handler import PublisherEventCallbacks
-    return node.create_publisher(msg_type, topic, qos,
-                                 event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+
+    return node.create_publisher(
+        msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(use_default_callbacks=False)
+    )
 
 
 def declare(node, name: str, default, description: str = ''):
@@ -62,12 +70,14 @@ def declare(node, name: str, default, description: str = ''):
     a value that cannot be converted raises a one-line :class:`GaugeRosError`.
     """
     from rcl_interfaces.msg import ParameterDescriptor
+
     if not node.has_parameter(name):
         dynamic = isinstance(default, (int, float)) and not isinstance(default, bool)
         try:
-            node.declare_parameter(name, default, ParameterDescriptor(description=description,
-                                                                      dynamic_typing=dynamic))
-        except Exception as exc:  # noqa: BLE001 - InvalidParameterTypeException etc.
+            node.declare_parameter(
+                name, default, ParameterDescriptor(description=description, dynamic_typing=dynamic)
+            )
+        except Exception as exc:
             raise GaugeRosError(f'{node.get_name()}: parameter {name}: {one_line(exc)}') from None
     value = node.get_parameter(name).value
     try:
@@ -81,8 +91,9 @@ def declare(node, name: str, default, description: str = ''):
         elif isinstance(default, str):
             value = '' if value is None else str(value)
     except (TypeError, ValueError):
-        raise GaugeRosError(f'{node.get_name()}: parameter {name}={value!r}: expected '
-                            f'{type(default).__name__}') from None
+        raise GaugeRosError(
+            f'{node.get_name()}: parameter {name}={value!r}: expected {type(default).__name__}'
+        ) from None
     return value
 
 
@@ -94,8 +105,13 @@ def declare_list(node, name: str, kind: str = 'string', description: str = '') -
     from rcl_interfaces.msg import ParameterDescriptor
     from rclpy.exceptions import ParameterUninitializedException
     from rclpy.parameter import Parameter
-    ptype = {'string': Parameter.Type.STRING_ARRAY, 'double': Parameter.Type.DOUBLE_ARRAY,
-             'integer': Parameter.Type.INTEGER_ARRAY, 'bool': Parameter.Type.BOOL_ARRAY}[kind]
+
+    ptype = {
+        'string': Parameter.Type.STRING_ARRAY,
+        'double': Parameter.Type.DOUBLE_ARRAY,
+        'integer': Parameter.Type.INTEGER_ARRAY,
+        'bool': Parameter.Type.BOOL_ARRAY,
+    }[kind]
     if not node.has_parameter(name):
         try:
             node.declare_parameter(name, ptype, ParameterDescriptor(description=description))
@@ -125,25 +141,28 @@ class Diagnostics:
     (parameter, default 1.0) and on the first bad message of a new kind.
     """
 
-    def __init__(self, node, name: Optional[str] = None, hardware_id: str = '', log_every: int = 1000):
+    def __init__(self, node, name: str | None = None, hardware_id: str = '', log_every: int = 1000):
         from diagnostic_msgs.msg import DiagnosticArray
 
         self.node = node
         self.name = name or f'gauge_ros: {node.get_fully_qualified_name()}'
         self.hardware_id = hardware_id
         self.log_every = max(1, int(log_every))
-        self.counts: Dict[str, int] = {}
-        self.last_detail: Dict[str, str] = {}
-        self.values: Dict[str, str] = {}
+        self.counts: dict[str, int] = {}
+        self.last_detail: dict[str, str] = {}
+        self.values: dict[str, str] = {}
         self.good = 0
-        self.waiting: Optional[str] = None
+        self.waiting: str | None = None
         self._rate = 0.0
         self._rate_mark = (time.monotonic(), 0)
         self._bad_mark = 0
         self._array_type = DiagnosticArray
         self.pub = create_quiet_publisher(node, DiagnosticArray, '/diagnostics', 10)
-        period = float(declare(node, 'diagnostics_period', 1.0,
-                               'seconds between /diagnostics reports (0 = off)'))
+        period = float(
+            declare(
+                node, 'diagnostics_period', 1.0, 'seconds between /diagnostics reports (0 = off)'
+            )
+        )
         self.timer = node.create_timer(period, self.publish) if period > 0 else None
 
     # counting -------------------------------------------------------------------------------
@@ -157,7 +176,10 @@ class Diagnostics:
             self.last_detail[kind] = detail
         if n == 1 or n % self.log_every == 0:
             self.node.get_logger().warning(
-                f'bad message ({kind}, {n} so far): {detail}' if detail else f'bad message ({kind}, {n} so far)')
+                f'bad message ({kind}, {n} so far): {detail}'
+                if detail
+                else f'bad message ({kind}, {n} so far)'
+            )
         if n == 1:
             self.publish()
 
@@ -192,14 +214,21 @@ class Diagnostics:
             st.level, st.message = DiagnosticStatus.WARN, self.waiting
         elif new_bad:
             kinds = ', '.join(f'{k}={v}' for k, v in sorted(self.counts.items()))
-            st.level, st.message = DiagnosticStatus.WARN, f'{new_bad} bad messages since last report ({kinds})'
+            st.level, st.message = (
+                DiagnosticStatus.WARN,
+                f'{new_bad} bad messages since last report ({kinds})',
+            )
         else:
             st.level, st.message = DiagnosticStatus.OK, 'ok'
-        values = [KeyValue(key='rate_hz', value=f'{self.rate():.1f}'),
-                  KeyValue(key='messages', value=str(self.good)),
-                  KeyValue(key='bad_messages', value=str(bad_now))]
+        values = [
+            KeyValue(key='rate_hz', value=f'{self.rate():.1f}'),
+            KeyValue(key='messages', value=str(self.good)),
+            KeyValue(key='bad_messages', value=str(bad_now)),
+        ]
         values += [KeyValue(key=f'bad.{k}', value=str(v)) for k, v in sorted(self.counts.items())]
-        values += [KeyValue(key=f'last.{k}', value=v[:200]) for k, v in sorted(self.last_detail.items())]
+        values += [
+            KeyValue(key=f'last.{k}', value=v[:200]) for k, v in sorted(self.last_detail.items())
+        ]
         values += [KeyValue(key=k, value=v) for k, v in sorted(self.values.items())]
         st.values = values
         return st
@@ -214,14 +243,16 @@ class Diagnostics:
             pass
 
 
-def parse_diagnostics(msg, name_contains: str = '') -> Dict[str, Dict[str, str]]:
+def parse_diagnostics(msg, name_contains: str = '') -> dict[str, dict[str, str]]:
     """DiagnosticArray -> {status name: {key: value, 'level': .., 'message': ..}} (tests, tools)."""
     out = {}
     for st in msg.status:
         if name_contains and name_contains not in st.name:
             continue
         d = {kv.key: kv.value for kv in st.values}
-        d['level'] = int.from_bytes(st.level, 'little') if isinstance(st.level, bytes) else int(st.level)
+        d['level'] = (
+            int.from_bytes(st.level, 'little') if isinstance(st.level, bytes) else int(st.level)
+        )
         d['message'] = st.message
         out[st.name] = d
     return out
@@ -243,8 +274,14 @@ class RobotModelSource:
     reported, and the previous model stays in use.
     """
 
-    def __init__(self, node, on_model: Callable, diagnostics: Optional[Diagnostics] = None,
-                 topic: str = 'robot_description', model_kwargs: Optional[dict] = None):
+    def __init__(
+        self,
+        node,
+        on_model: Callable,
+        diagnostics: Diagnostics | None = None,
+        topic: str = 'robot_description',
+        model_kwargs: dict | None = None,
+    ):
         self.node = node
         self.model_kwargs = dict(model_kwargs or {})
         self.on_model = on_model
@@ -257,14 +294,21 @@ class RobotModelSource:
         self._waiting_logged = False
         self._rebuild_timer = None
         self._topic_xml = None
-        self._description = declare(node, 'robot_description', '',
-                                    'URDF text; overrides urdf_path and the robot_description topic')
-        self._urdf_path = declare(node, 'urdf_path', '',
-                                  'URDF file, bundled robot name or example-robot-data robot name')
-        self._reference_frame = declare(node, 'reference_frame', '',
-                                        "link whose attitude is tracked ('' = URDF root link)")
+        self._description = declare(
+            node,
+            'robot_description',
+            '',
+            'URDF text; overrides urdf_path and the robot_description topic',
+        )
+        self._urdf_path = declare(
+            node, 'urdf_path', '', 'URDF file, bundled robot name or example-robot-data robot name'
+        )
+        self._reference_frame = declare(
+            node, 'reference_frame', '', "link whose attitude is tracked ('' = URDF root link)"
+        )
         self.sub = None
         from std_msgs.msg import String
+
         self.sub = node.create_subscription(String, topic, self._on_topic, latched_qos())
         node.add_on_set_parameters_callback(self._on_params)
         if not self._from_params():
@@ -278,9 +322,10 @@ class RobotModelSource:
         if self._urdf_path:
             try:
                 from gauge_ros.model.robots import resolve_robot
+
                 path = Path(resolve_robot(self._urdf_path))
                 xml = path.read_text()
-            except Exception as exc:  # noqa: BLE001 - reported, node keeps running
+            except Exception as exc:
                 self._report_bad(f'urdf_path {self._urdf_path!r}: {one_line(exc)}')
                 return True
             self._build(xml, f'urdf_path {path}')
@@ -295,6 +340,7 @@ class RobotModelSource:
 
     def _on_params(self, params):
         from rcl_interfaces.msg import SetParametersResult
+
         changed = False
         for p in params:
             if p.name == 'robot_description':
@@ -321,8 +367,10 @@ class RobotModelSource:
 
     # building --------------------------------------------------------------------------------
     def _wait_note(self):
-        text = ("waiting for the robot model: topic 'robot_description' (transient_local) "
-                "or parameter robot_description / urdf_path")
+        text = (
+            "waiting for the robot model: topic 'robot_description' (transient_local) "
+            "or parameter robot_description / urdf_path"
+        )
         if self.diagnostics is not None:
             self.diagnostics.waiting = text
         if not self._waiting_logged:
@@ -345,17 +393,20 @@ class RobotModelSource:
             return  # same description again (transient_local re-delivery)
         try:
             from gauge_ros.model import FreeFloatingModel
+
             if not xml or not xml.strip():
                 raise GaugeRosError('empty robot_description')
-            model = FreeFloatingModel.from_urdf_string(xml, reference_frame=frame, **self.model_kwargs)
-        except Exception as exc:  # noqa: BLE001 - any failure is reported, never fatal
+            model = FreeFloatingModel.from_urdf_string(
+                xml, reference_frame=frame, **self.model_kwargs
+            )
+        except Exception as exc:
             self._xml, self._frame = xml, frame  # do not retry the same broken text
             self._report_bad(f'{source}: {one_line(exc)}')
             return
         self._xml, self._frame = xml, frame
         try:
             self.on_model(model)
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             self._report_bad(f'{source}: {one_line(exc)}')
             return
         self.model = model
@@ -363,13 +414,17 @@ class RobotModelSource:
         self.builds += 1
         if self.diagnostics is not None:
             self.diagnostics.waiting = None
-            self.diagnostics.set('model', f'{len(model.joint_names)} joints, {model.total_mass:.4g} kg, '
-                                          f'reference frame {model.reference_frame} ({source})')
+            self.diagnostics.set(
+                'model',
+                f'{len(model.joint_names)} joints, {model.total_mass:.4g} kg, '
+                f'reference frame {model.reference_frame} ({source})',
+            )
             self.diagnostics.set('model_builds', self.builds)
         self.node.get_logger().info(
             f'robot model {"re" if self.builds > 1 else ""}built from {source}: '
             f'{len(model.joint_names)} movable joints, total mass {model.total_mass:.4g} kg, '
-            f'reference frame {model.reference_frame}')
+            f'reference frame {model.reference_frame}'
+        )
 
 
 # --------------------------------------------------------------------------------------------
@@ -383,9 +438,9 @@ class BadSample(GaugeRosError):
         self.kind = kind
 
 
-def parse_fixed_joints(items: Iterable[str]) -> Dict[str, float]:
+def parse_fixed_joints(items: Iterable[str]) -> dict[str, float]:
     """``['elbow', 'wrist=0.3']`` -> ``{'elbow': 0.0, 'wrist': 0.3}`` (rad or m)."""
-    out: Dict[str, float] = {}
+    out: dict[str, float] = {}
     for item in items or ():
         item = str(item).strip()
         if not item:
@@ -394,7 +449,9 @@ def parse_fixed_joints(items: Iterable[str]) -> Dict[str, float]:
         try:
             out[name.strip()] = float(value) if value.strip() else 0.0
         except ValueError:
-            raise GaugeRosError(f'fixed_joints entry {item!r}: expected NAME or NAME=VALUE') from None
+            raise GaugeRosError(
+                f'fixed_joints entry {item!r}: expected NAME or NAME=VALUE'
+            ) from None
     return out
 
 
@@ -404,12 +461,22 @@ def declare_shape_params(node):
     Returns the model keyword arguments: ``ignore_joints`` (names skipped in joint_states) and
     ``locked_joints`` ({name: value}: held rigid, removed from the shape space).
     """
-    ignore = declare_list(node, 'ignore_joints', 'string',
-                          'joint names in joint_states to skip (e.g. grippers not in the URDF)')
-    fixed = declare_list(node, 'fixed_joints', 'string',
-                         'joints held rigid: NAME (at 0) or NAME=VALUE; removed from the shape space')
-    return {'ignore_joints': [str(n) for n in ignore if str(n)],
-            'locked_joints': parse_fixed_joints(fixed)}
+    ignore = declare_list(
+        node,
+        'ignore_joints',
+        'string',
+        'joint names in joint_states to skip (e.g. grippers not in the URDF)',
+    )
+    fixed = declare_list(
+        node,
+        'fixed_joints',
+        'string',
+        'joints held rigid: NAME (at 0) or NAME=VALUE; removed from the shape space',
+    )
+    return {
+        'ignore_joints': [str(n) for n in ignore if str(n)],
+        'locked_joints': parse_fixed_joints(fixed),
+    }
 
 
 class JointStateMapper:
@@ -429,7 +496,7 @@ class JointStateMapper:
         self.index = {n: i for i, n in enumerate(self.names)}
         self.ignore = set(ignore_joints or ()) | set(getattr(model, 'ignore_joints', ()) or ())
         self.q = np.array(model.neutral(), dtype=float)
-        self._cache: Dict[tuple, tuple] = {}
+        self._cache: dict[tuple, tuple] = {}
 
     def _plan(self, names: tuple):
         plan = self._cache.get(names)
@@ -445,9 +512,12 @@ class JointStateMapper:
                     msg_idx.append(k)
                     model_idx.append(i)
             if unknown:
-                raise BadSample('unknown_joint', f'joints not in the robot model: {unknown[:5]}'
-                                + (f' (+{len(unknown) - 5} more)' if len(unknown) > 5 else '')
-                                + ' (list them in parameter ignore_joints to skip them)')
+                raise BadSample(
+                    'unknown_joint',
+                    f'joints not in the robot model: {unknown[:5]}'
+                    + (f' (+{len(unknown) - 5} more)' if len(unknown) > 5 else '')
+                    + ' (list them in parameter ignore_joints to skip them)',
+                )
             if len(set(names)) != len(names):
                 raise BadSample('length_mismatch', 'joint names repeat in one message')
             plan = (np.array(msg_idx, dtype=int), np.array(model_idx, dtype=int))
@@ -496,7 +566,7 @@ class StampGuard:
 
     def __init__(self, node):
         self.node = node
-        self.last_ns: Optional[int] = None
+        self.last_ns: int | None = None
 
     def check(self, stamp) -> int:
         t = int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
@@ -505,9 +575,13 @@ class StampGuard:
         last = self.last_ns
         if last is not None and t <= last:
             if t == last:
-                raise BadSample('stamp_repeated', f'stamp {t * 1e-9:.9f} s repeats the previous one')
-            raise BadSample('stamp_backwards',
-                            f'stamp {t * 1e-9:.9f} s is {(last - t) * 1e-9:.6f} s before the previous one')
+                raise BadSample(
+                    'stamp_repeated', f'stamp {t * 1e-9:.9f} s repeats the previous one'
+                )
+            raise BadSample(
+                'stamp_backwards',
+                f'stamp {t * 1e-9:.9f} s is {(last - t) * 1e-9:.6f} s before the previous one',
+            )
         return t
 
     def accept(self, t_ns: int) -> None:
@@ -539,6 +613,7 @@ def error_kind(exc: BaseException) -> str:
     if isinstance(exc, BadSample):
         return exc.kind
     from gauge_ros.errors import BadInputError, DegenerateInertiaError, UnknownJointError
+
     if isinstance(exc, DegenerateInertiaError):
         return 'degenerate_inertia'
     if isinstance(exc, UnknownJointError):
@@ -553,7 +628,7 @@ def condition_number(inertia) -> float:
     try:
         ev = np.linalg.eigvalsh(np.asarray(inertia, dtype=float))
         return float(ev[-1] / ev[0]) if ev[0] > 0 else math.inf
-    except Exception:  # noqa: BLE001
+    except Exception:
         return math.nan
 
 
@@ -563,6 +638,7 @@ def quiet_signals() -> None:
     inside rclpy's message take, where it surfaces as a RuntimeError with a traceback.
     Call before ``rclpy.init(signal_handler_options=SignalHandlerOptions.ALL)``."""
     import signal
+
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, frame: None)
 
@@ -577,6 +653,7 @@ class StopFlag:
     def __init__(self):
         import signal
         import threading
+
         self.event = threading.Event()
         self._old = {}
         self._count = 0
@@ -585,6 +662,7 @@ class StopFlag:
 
     def _on_signal(self, signum, frame):
         import signal
+
         self._count += 1
         self.event.set()
         if self._count >= 2:
@@ -598,6 +676,7 @@ class StopFlag:
 
     def restore(self) -> None:
         import signal
+
         for sig, h in self._old.items():
             try:
                 signal.signal(sig, h)
@@ -613,6 +692,7 @@ class BackgroundSpin:
 
     def __init__(self, executor, timeout_sec: float = 0.05):
         import threading
+
         self.executor = executor
         self._timeout = timeout_sec
         self._stop = False
@@ -623,7 +703,7 @@ class BackgroundSpin:
         while not self._stop:
             try:
                 self.executor.spin_once(timeout_sec=self._timeout)
-            except Exception:  # noqa: BLE001 - context shutting down
+            except Exception:
                 return
 
     def stop(self, join_timeout: float = 2.0) -> None:
@@ -639,21 +719,22 @@ def stop_node_threads(nodes) -> None:
         if callable(st):
             try:
                 st()
-            except Exception:  # noqa: BLE001
+            except Exception:
                 pass
 
 
-def spin_until_stopped(executor, stop: 'StopFlag', timeout_sec: float = 0.1) -> None:
+def spin_until_stopped(executor, stop: StopFlag, timeout_sec: float = 0.1) -> None:
     """Spin ``executor`` until ``stop`` is set or the context goes down.  Exceptions raised by a
     take/publish after the stop was requested (the shutdown race) are swallowed; others propagate."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
+
     while not stop.is_set():
         try:
             executor.spin_once(timeout_sec=timeout_sec)
         except (KeyboardInterrupt, ExternalShutdownException):
             return
-        except Exception:  # noqa: BLE001 - a take interrupted by the shutdown
+        except Exception:
             if stop.is_set() or not rclpy.ok():
                 return
             raise
@@ -671,10 +752,12 @@ def spin_node_main(node_factory, args=None, name: str = 'gauge_ros node') -> int
     from rclpy.signals import SignalHandlerOptions
 
     from gauge_ros.rosenv import ensure_local_discovery
+
     ensure_local_discovery(announce=lambda s: print(s, file=sys.stderr, flush=True))
     stop = StopFlag()
-    rclpy.init(args=args if args is not None else sys.argv,
-               signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(
+        args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO
+    )
     node = None
     executor = None
     rc = 0
@@ -695,16 +778,16 @@ def spin_node_main(node_factory, args=None, name: str = 'gauge_ros node') -> int
             try:
                 if executor is not None:
                     executor.remove_node(node)
-            except Exception:  # noqa: BLE001
+            except Exception:
                 pass
             try:
                 node.destroy_node()
-            except Exception:  # noqa: BLE001
+            except Exception:
                 pass
         if executor is not None:
             try:
                 executor.shutdown(timeout_sec=1.0)
-            except Exception:  # noqa: BLE001
+            except Exception:
                 pass
         rclpy.try_shutdown()
         stop.restore()

@@ -12,6 +12,7 @@ Both modes pass the same files in the same order (the overrides last, as a gener
 a node sees the same parameters either way.  The planner and logger nodes are optional: when
 their module is not importable the plan skips them with a log line.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -19,16 +20,16 @@ import importlib.util
 import os
 import sys
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Dict, List, Optional
 
 import yaml
 
 from gauge_ros.errors import GaugeRosError
 
 #: node key -> (module, class); the key is the node's default name (DESIGN.md, ROS names).
-NODE_CLASSES: Dict[str, tuple] = {
+NODE_CLASSES: dict[str, tuple] = {
     'sim': ('gauge_ros.nodes.sim_node', 'SimNode'),
     'shape_estimator': ('gauge_ros.nodes.shape_estimator', 'ShapeEstimatorNode'),
     'gauge': ('gauge_ros.nodes.gauge_node', 'GaugeNode'),
@@ -53,7 +54,7 @@ def launch_scripts_dir() -> Path:
     return Path(sys.prefix) / 'share' / 'gauge_ros' / 'launch_scripts'
 
 
-def default_params_file(robot: str) -> Optional[Path]:
+def default_params_file(robot: str) -> Path | None:
     """``config/<robot>.yaml`` for a bundled / known robot name or a URDF file's stem."""
     stem = Path(str(robot)).name
     for suffix in ('.urdf', '.xacro', '.xml'):
@@ -75,15 +76,15 @@ class NodeLaunch:
     name: str
     module: str
     cls: str
-    overrides: Dict[str, object] = field(default_factory=dict)
+    overrides: dict[str, object] = field(default_factory=dict)
 
 
 @dataclass
 class LaunchPlan:
-    nodes: List[NodeLaunch]
-    params_files: List[str] = field(default_factory=list)
+    nodes: list[NodeLaunch]
+    params_files: list[str] = field(default_factory=list)
     namespace: str = ''
-    notes: List[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
     parameter_services: bool = True
 
     def node(self, name: str) -> NodeLaunch:
@@ -96,17 +97,20 @@ class LaunchPlan:
         ns = self.namespace.strip('/')
         return f'/{ns}/{name}' if ns else f'/{name}'
 
-    def write_overrides(self, folder: str) -> Optional[str]:
+    def write_overrides(self, folder: str) -> str | None:
         """The per-node overrides as one ROS 2 parameter YAML (fully qualified node names)."""
-        doc = {self.fq_name(n.name): {'ros__parameters': dict(n.overrides)}
-               for n in self.nodes if n.overrides}
+        doc = {
+            self.fq_name(n.name): {'ros__parameters': dict(n.overrides)}
+            for n in self.nodes
+            if n.overrides
+        }
         if not doc:
             return None
         path = Path(folder) / 'gauge_ros_overrides.yaml'
         path.write_text(yaml.safe_dump(doc, sort_keys=False))
         return str(path)
 
-    def ros_args(self, overrides_file: Optional[str]) -> List[str]:
+    def ros_args(self, overrides_file: str | None) -> list[str]:
         args = ['--ros-args']
         if self.namespace.strip('/'):
             args += ['-r', f'__ns:=/{self.namespace.strip("/")}']
@@ -117,9 +121,13 @@ class LaunchPlan:
         return args
 
 
-def make_plan(names: List[str], params_files=(), namespace: str = '',
-              overrides: Optional[Dict[str, Dict[str, object]]] = None,
-              log: Callable[[str], None] = None) -> LaunchPlan:
+def make_plan(
+    names: list[str],
+    params_files=(),
+    namespace: str = '',
+    overrides: dict[str, dict[str, object]] | None = None,
+    log: Callable[[str], None] = None,
+) -> LaunchPlan:
     """A plan for the nodes ``names`` (keys of :data:`NODE_CLASSES`); optional ones are skipped
     with a note when their module is missing."""
     log = log or (lambda s: None)
@@ -135,8 +143,9 @@ def make_plan(names: List[str], params_files=(), namespace: str = '',
         nodes.append(NodeLaunch(name, module, cls, dict(overrides.get(name, {}))))
     for name in overrides:
         if name not in NODE_CLASSES:
-            raise GaugeRosError(f'unknown node {name!r} in parameter overrides '
-                                f'(nodes: {", ".join(NODE_CLASSES)})')
+            raise GaugeRosError(
+                f'unknown node {name!r} in parameter overrides (nodes: {", ".join(NODE_CLASSES)})'
+            )
     files = []
     for f in params_files:
         if f is None:
@@ -164,9 +173,9 @@ def check_params_file(path: Path) -> None:
             raise GaugeRosError(f'{path}: entry {key!r} has no ros__parameters mapping')
 
 
-def parse_set(items) -> Dict[str, Dict[str, object]]:
+def parse_set(items) -> dict[str, dict[str, object]]:
     """``['gauge.diagnostics_period=0.2', 'sim.gravity=[0,0,-9.81]']`` -> overrides per node."""
-    out: Dict[str, Dict[str, object]] = {}
+    out: dict[str, dict[str, object]] = {}
     for item in items or ():
         key, sep, value = item.partition('=')
         node, dot, param = key.partition('.')
@@ -180,8 +189,8 @@ def parse_set(items) -> Dict[str, Dict[str, object]]:
     return out
 
 
-def merge(*dicts) -> Dict[str, Dict[str, object]]:
-    out: Dict[str, Dict[str, object]] = {}
+def merge(*dicts) -> dict[str, dict[str, object]]:
+    out: dict[str, dict[str, object]] = {}
     for d in dicts:
         for node, params in (d or {}).items():
             out.setdefault(node, {}).update(params)
@@ -191,8 +200,12 @@ def merge(*dicts) -> Dict[str, Dict[str, object]]:
 # --------------------------------------------------------------------------------------------
 # composed: all nodes in this process, one executor
 # --------------------------------------------------------------------------------------------
-def create_nodes(plan: LaunchPlan, context=None, overrides_dir: Optional[str] = None,
-                 log: Callable[[str], None] = None) -> list:
+def create_nodes(
+    plan: LaunchPlan,
+    context=None,
+    overrides_dir: str | None = None,
+    log: Callable[[str], None] = None,
+) -> list:
     """Instantiate the plan's nodes in this process (rclpy must be initialised)."""
     log = log or (lambda s: None)
     own_dir = None
@@ -224,7 +237,7 @@ def create_nodes(plan: LaunchPlan, context=None, overrides_dir: Optional[str] = 
 def destroy(node) -> None:
     try:
         node.destroy_node()
-    except Exception:  # noqa: BLE001 - best effort at shutdown
+    except Exception:
         pass
 
 
@@ -237,6 +250,7 @@ def make_executor(kind: str = 'single', context=None):
     (rclpy.experimental.EventsExecutor of kilted 9.1.2 was tried: it stopped delivering
     joint_states after the first few messages here, so it is not offered.)"""
     from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+
     kw = {} if context is None else {'context': context}
     if kind == 'multi':
         return MultiThreadedExecutor(num_threads=2, **kw)
@@ -244,6 +258,7 @@ def make_executor(kind: str = 'single', context=None):
         return SingleThreadedExecutor(**kw)
     if kind == 'events':
         from rclpy.experimental import EventsExecutor
+
         return EventsExecutor(**kw)
     raise GaugeRosError(f'unknown executor {kind!r} (choose from {", ".join(EXECUTORS)})')
 
@@ -261,22 +276,28 @@ def _start_separate(plan: LaunchPlan, names, overrides_dir: str, log):
     each has created its node (its first output line), at most 20 s."""
     import subprocess
     import threading
-    import time as _time
 
     from gauge_ros.nodes.supervisor import _pdeathsig
+
     ovr = plan.write_overrides(overrides_dir)
     args = plan.ros_args(ovr)
     procs = []
     for n in plan.nodes:
         if n.name not in names:
             continue
-        proc = subprocess.Popen([sys.executable, '-m', n.module, *args], stdout=subprocess.PIPE,
-                                stderr=subprocess.STDOUT, text=True, bufsize=1,
-                                preexec_fn=_pdeathsig, env=dict(os.environ))
+        proc = subprocess.Popen(
+            [sys.executable, '-m', n.module, *args],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            bufsize=1,
+            preexec_fn=_pdeathsig,
+            env=dict(os.environ),
+        )
         ready = threading.Event()
 
         def pump(name=n.name, proc=proc, ready=ready):
-            tag = f']: '   # rclpy's log line "[INFO] [...] [<node>]: ...": the node exists
+            tag = ']: '  # rclpy's log line "[INFO] [...] [<node>]: ...": the node exists
             for line in proc.stdout:
                 if tag in line or 'writing' in line:
                     ready.set()
@@ -292,6 +313,7 @@ def _start_separate(plan: LaunchPlan, names, overrides_dir: str, log):
 
 def _wait_separate(procs, timeout: float = 30.0) -> None:
     import time as _time
+
     deadline = _time.monotonic() + timeout
     for _name, proc, _th, ready in procs:
         while not ready.is_set() and _time.monotonic() < deadline and proc.poll() is None:
@@ -301,6 +323,7 @@ def _wait_separate(procs, timeout: float = 30.0) -> None:
 def _stop_separate(procs, log, timeout: float = 20.0) -> bool:
     import signal
     import subprocess
+
     ok = True
     for _name, proc, _th, _ready in procs:
         if proc.poll() is None:
@@ -318,8 +341,12 @@ def _stop_separate(procs, log, timeout: float = 20.0) -> bool:
     return ok
 
 
-def run_composed(plan: LaunchPlan, executor: str = 'single', log: Callable[[str], None] = None,
-                 separate=SEPARATE_BY_DEFAULT) -> int:
+def run_composed(
+    plan: LaunchPlan,
+    executor: str = 'single',
+    log: Callable[[str], None] = None,
+    separate=SEPARATE_BY_DEFAULT,
+) -> int:
     """Compose the plan's nodes in this process on one executor; spin until SIGINT/SIGTERM.
 
     Nodes named in ``separate`` (of :data:`SEPARABLE`; default none) run as their own processes beside it
@@ -330,6 +357,7 @@ def run_composed(plan: LaunchPlan, executor: str = 'single', log: Callable[[str]
     from rclpy.signals import SignalHandlerOptions
 
     from gauge_ros.nodes.common import StopFlag, spin_until_stopped, stop_node_threads
+
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     stop = StopFlag()
     nodes = []
@@ -341,9 +369,13 @@ def run_composed(plan: LaunchPlan, executor: str = 'single', log: Callable[[str]
         with tempfile.TemporaryDirectory(prefix='gauge_ros_launch_') as tmp:
             if separate:
                 procs = _start_separate(plan, separate, tmp, log)
-            in_proc = LaunchPlan([n for n in plan.nodes if n.name not in separate],
-                                 plan.params_files, plan.namespace, plan.notes,
-                                 plan.parameter_services)
+            in_proc = LaunchPlan(
+                [n for n in plan.nodes if n.name not in separate],
+                plan.params_files,
+                plan.namespace,
+                plan.notes,
+                plan.parameter_services,
+            )
             if stop.is_set():
                 return 0
             rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.NO)
@@ -352,9 +384,11 @@ def run_composed(plan: LaunchPlan, executor: str = 'single', log: Callable[[str]
                 ex = make_executor(executor)
                 for node in nodes:
                     ex.add_node(node)
-                _wait_separate(procs)   # the logger records from the first sim sample on
-                log(f'composed {len(nodes)} nodes on a {type(ex).__name__}: '
-                    f'{", ".join(n.get_fully_qualified_name() for n in nodes)}')
+                _wait_separate(procs)  # the logger records from the first sim sample on
+                log(
+                    f'composed {len(nodes)} nodes on a {type(ex).__name__}: '
+                    f'{", ".join(n.get_fully_qualified_name() for n in nodes)}'
+                )
                 spin_until_stopped(ex, stop)
             except KeyboardInterrupt:  # Ctrl-C while the nodes were still being built
                 pass
@@ -366,13 +400,13 @@ def run_composed(plan: LaunchPlan, executor: str = 'single', log: Callable[[str]
                     try:
                         if ex is not None:
                             ex.remove_node(node)
-                    except Exception:  # noqa: BLE001
+                    except Exception:
                         pass
                     destroy(node)
                 if ex is not None:
                     try:
                         ex.shutdown(timeout_sec=2.0)
-                    except Exception:  # noqa: BLE001
+                    except Exception:
                         pass
                 rclpy.try_shutdown()
     finally:
@@ -387,14 +421,20 @@ def run_composed(plan: LaunchPlan, executor: str = 'single', log: Callable[[str]
 # --------------------------------------------------------------------------------------------
 def child_specs(plan: LaunchPlan, overrides_dir: str):
     from gauge_ros.nodes.supervisor import ChildSpec
+
     ovr = plan.write_overrides(overrides_dir)
     args = plan.ros_args(ovr)
-    return [ChildSpec(n.name, [sys.executable, '-m', n.module, *args], env=dict(os.environ))
-            for n in plan.nodes]
+    return [
+        ChildSpec(n.name, [sys.executable, '-m', n.module, *args], env=dict(os.environ))
+        for n in plan.nodes
+    ]
 
 
-def run_processes(plan: LaunchPlan, respawn: bool = False, log: Callable[[str], None] = None) -> int:
+def run_processes(
+    plan: LaunchPlan, respawn: bool = False, log: Callable[[str], None] = None
+) -> int:
     from gauge_ros.nodes.supervisor import Supervisor
+
     with tempfile.TemporaryDirectory(prefix='gauge_ros_launch_') as tmp:
         sup = Supervisor(child_specs(plan, tmp), respawn=respawn, log=log)
         return sup.run()

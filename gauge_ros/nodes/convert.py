@@ -3,6 +3,7 @@
 Inside gauge_ros quaternions are numpy arrays in (w, x, y, z) order; ROS messages store
 (x, y, z, w).  Stamps are integer nanoseconds inside, builtin_interfaces/Time outside.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -14,6 +15,7 @@ def stamp_to_ns(stamp) -> int:
 
 def ns_to_stamp(ns: int, stamp=None):
     from builtin_interfaces.msg import Time
+
     stamp = Time() if stamp is None else stamp
     stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)
     return stamp
@@ -25,6 +27,7 @@ def quat_msg_to_wxyz(q) -> np.ndarray:
 
 def wxyz_to_quat_msg(wxyz, msg=None):
     from geometry_msgs.msg import Quaternion
+
     msg = Quaternion() if msg is None else msg
     msg.w, msg.x, msg.y, msg.z = (float(v) for v in wxyz)
     return msg
@@ -36,6 +39,7 @@ def vector3_to_array(v) -> np.ndarray:
 
 def array_to_vector3(a, msg=None):
     from geometry_msgs.msg import Vector3
+
     msg = Vector3() if msg is None else msg
     msg.x, msg.y, msg.z = (float(v) for v in a)
     return msg
@@ -43,6 +47,7 @@ def array_to_vector3(a, msg=None):
 
 def array_to_point(a, msg=None):
     from geometry_msgs.msg import Point
+
     msg = Point() if msg is None else msg
     msg.x, msg.y, msg.z = (float(v) for v in a)
     return msg

@@ -19,6 +19,7 @@ angular velocity), ``gauge_state`` (GaugeState) and ``/diagnostics``.  Services
 (gauge_ros_interfaces/SetAngularMomentum).  Bad messages are counted per kind on
 ``/diagnostics``; the node never dies of one.
 """
+
 from __future__ import annotations
 
 import math
@@ -27,12 +28,24 @@ import time
 import numpy as np
 from rclpy.node import Node
 
+from gauge_ros.nodes.common import (
+    BadSample,
+    Diagnostics,
+    JointStateMapper,
+    RobotModelSource,
+    StampGuard,
+    VelocityFallback,
+    condition_number,
+    create_quiet_publisher,
+    declare,
+    declare_list,
+    declare_shape_params,
+    error_kind,
+    one_line,
+    sensor_qos,
+    spin_node_main,
+)
 from gauge_ros.nodes.convert import ns_to_stamp
-from gauge_ros.nodes.common import (create_quiet_publisher,
-                                    BadSample, Diagnostics, JointStateMapper, RobotModelSource,
-                                    StampGuard, VelocityFallback, condition_number, declare,
-                                    declare_list, declare_shape_params, error_kind, one_line,
-                                    sensor_qos, spin_node_main)
 
 _POS_VAR = 1e6  # position / linear velocity are not estimated: huge variance in Odometry
 
@@ -53,27 +66,60 @@ class GaugeNode(Node):
         from gauge_ros_interfaces.srv import SetAngularMomentum
 
         self.diag = Diagnostics(self)
-        self.input = str(declare(self, 'input', 'joint_states',
-                                 'joint_states (evaluate the model here) or shape_state (from shape_estimator)'))
+        self.input = str(
+            declare(
+                self,
+                'input',
+                'joint_states',
+                'joint_states (evaluate the model here) or shape_state (from shape_estimator)',
+            )
+        )
         if self.input not in ('joint_states', 'shape_state'):
-            self.get_logger().error(f"parameter input={self.input!r}: use 'joint_states' or 'shape_state'; "
-                                    "using joint_states")
+            self.get_logger().error(
+                f"parameter input={self.input!r}: use 'joint_states' or 'shape_state'; "
+                "using joint_states"
+            )
             self.input = 'joint_states'
-        self.use_imu = bool(declare(self, 'use_imu', True,
-                                    'first imu sample sets the angular momentum L'))
-        self.imu_max_offset_ns = int(1e9 * float(declare(
-            self, 'imu_max_offset', 0.005,
-            's: the imu sample that sets L must lie this close to a joint sample')))
-        L0 = declare_list(self, 'angular_momentum', 'double',
-                          'initial angular momentum L, inertial frame (kg m^2/s); [] = 0')
+        self.use_imu = bool(
+            declare(self, 'use_imu', True, 'first imu sample sets the angular momentum L')
+        )
+        self.imu_max_offset_ns = int(
+            1e9
+            * float(
+                declare(
+                    self,
+                    'imu_max_offset',
+                    0.005,
+                    's: the imu sample that sets L must lie this close to a joint sample',
+                )
+            )
+        )
+        L0 = declare_list(
+            self,
+            'angular_momentum',
+            'double',
+            'initial angular momentum L, inertial frame (kg m^2/s); [] = 0',
+        )
         self.odom_frame = str(declare(self, 'odom_frame', 'world', 'frame_id of gauge/odometry'))
         self.publish_state = bool(declare(self, 'publish_gauge_state', True, 'publish gauge_state'))
-        self.monitor_rate = float(declare(self, 'monitor_rate', 1.0,
-                                          'Hz of the body-sum kinetic energy monitor in gauge_state '
-                                          '(forward kinematics; 0 = off)'))
-        aux_rate = float(declare(self, 'aux_rate', 0.0,
-                                 'most gauge/omega, gauge/odometry, gauge_state messages per second '
-                                 '(by stamp); 0 = every sample. gauge/attitude is always every sample'))
+        self.monitor_rate = float(
+            declare(
+                self,
+                'monitor_rate',
+                1.0,
+                'Hz of the body-sum kinetic energy monitor in gauge_state '
+                '(forward kinematics; 0 = off)',
+            )
+        )
+        aux_rate = float(
+            declare(
+                self,
+                'aux_rate',
+                0.0,
+                'most gauge/omega, gauge/odometry, gauge_state messages per second '
+                '(by stamp); 0 = every sample. gauge/attitude is always every sample',
+            )
+        )
         self.aux_dt_ns = int(1e9 / aux_rate) if aux_rate > 0 else 0
         self._last_aux_ns = None
         model_kwargs = declare_shape_params(self)
@@ -82,16 +128,23 @@ class GaugeNode(Node):
         self.L0 = np.zeros(3)
         if L0:
             if len(L0) != 3 or not all(math.isfinite(v) for v in L0):
-                self.get_logger().error(f'parameter angular_momentum={L0}: need 3 finite numbers; using 0')
+                self.get_logger().error(
+                    f'parameter angular_momentum={L0}: need 3 finite numbers; using 0'
+                )
             else:
                 self.L0 = np.array(L0, dtype=float)
         self.integrator = AttitudeIntegrator(angular_momentum=self.L0)
-        self.imu_omega = None      # latest imu body rate (reference frame)
-        self.imu_samples = []      # recent (stamp ns, body rate) while L is not latched yet
+        self.imu_omega = None  # latest imu body rate (reference frame)
+        self.imu_samples = []  # recent (stamp ns, body rate) while L is not latched yet
         self._imu_waits = 0
-        self.imu_wait = int(declare(self, 'imu_wait', 500,
-                                    'joint samples to wait for a matching imu sample while an imu '
-                                    'publisher exists'))
+        self.imu_wait = int(
+            declare(
+                self,
+                'imu_wait',
+                500,
+                'joint samples to wait for a matching imu sample while an imu publisher exists',
+            )
+        )
         self._imu_topic = self.resolve_topic_name('imu')
         self._imu_pub_checked = -1e9
         self._imu_publishers = 0
@@ -122,7 +175,11 @@ class GaugeNode(Node):
         self.pub_att = create_quiet_publisher(self, QuaternionStamped, 'gauge/attitude', qos)
         self.pub_om = create_quiet_publisher(self, Vector3Stamped, 'gauge/omega', qos)
         self.pub_odom = create_quiet_publisher(self, Odometry, 'gauge/odometry', qos)
-        self.pub_state = create_quiet_publisher(self, GaugeState, 'gauge_state', qos) if self.publish_state else None
+        self.pub_state = (
+            create_quiet_publisher(self, GaugeState, 'gauge_state', qos)
+            if self.publish_state
+            else None
+        )
         self.create_service(Trigger, 'gauge/reset', self._on_reset)
         self.create_service(SetAngularMomentum, 'gauge/set_angular_momentum', self._on_set_L)
         if self.use_imu:
@@ -130,7 +187,9 @@ class GaugeNode(Node):
 
         self.models = None
         if self.input == 'joint_states':
-            self.models = RobotModelSource(self, self._on_model, self.diag, model_kwargs=model_kwargs)
+            self.models = RobotModelSource(
+                self, self._on_model, self.diag, model_kwargs=model_kwargs
+            )
             self.create_subscription(JointState, 'joint_states', self._on_joint_states, qos)
         else:
             self.create_subscription(ShapeState, 'shape_state', self._on_shape_state, qos)
@@ -189,10 +248,21 @@ class GaugeNode(Node):
             q, qdot = self.mapper.map(js.name, js.position, js.velocity)
             qdot = self.velocity(t_ns, q, qdot)
             terms = model.gauge_terms(q, qdot)
-        except Exception as exc:  # noqa: BLE001 - counted, never fatal
-            self.diag.bad(error_kind(exc), str(exc) if isinstance(exc, BadSample) else one_line(exc))
+        except Exception as exc:
+            self.diag.bad(
+                error_kind(exc), str(exc) if isinstance(exc, BadSample) else one_line(exc)
+            )
             return
-        self._step(js.header.stamp, t_ns, terms.Omega, terms.locked_inertia, terms.shape_momentum, terms, q, qdot)
+        self._step(
+            js.header.stamp,
+            t_ns,
+            terms.Omega,
+            terms.locked_inertia,
+            terms.shape_momentum,
+            terms,
+            q,
+            qdot,
+        )
 
     def _on_shape_state(self, msg) -> None:
         self.diag.waiting = None
@@ -206,8 +276,10 @@ class GaugeNode(Node):
             Omega = np.linalg.solve(I, Ls)
             if not np.isfinite(Omega).all() or condition_number(I) > 1e12:
                 raise BadSample('degenerate_inertia', 'locked inertia I^S is singular')
-        except Exception as exc:  # noqa: BLE001
-            self.diag.bad(error_kind(exc), str(exc) if isinstance(exc, BadSample) else one_line(exc))
+        except Exception as exc:
+            self.diag.bad(
+                error_kind(exc), str(exc) if isinstance(exc, BadSample) else one_line(exc)
+            )
             return
         if msg.header.frame_id != self.frame:
             self.frame = msg.header.frame_id
@@ -224,7 +296,7 @@ class GaugeNode(Node):
             if self.imu_latch and not self._latch_from_imu(t_ns, I, Omega):
                 return  # waiting for the imu sample that sets L (see _latch_from_imu)
             integ.push(t_ns * 1e-9, Omega, I if self._use_L else None)
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             self.diag.bad(error_kind(exc), one_line(exc))
             return
         self.guard.accept(t_ns)
@@ -274,7 +346,9 @@ class GaugeNode(Node):
                 self._imu_publishers = self.count_publishers(self._imu_topic)
             if self._imu_waits < self.imu_wait and self._imu_publishers > 0:
                 self._imu_waits += 1
-                self.diag.waiting = 'waiting for the first imu sample (it sets the angular momentum)'
+                self.diag.waiting = (
+                    'waiting for the first imu sample (it sets the angular momentum)'
+                )
                 return False
             return True
         t_imu, w_imu = min(self.imu_samples, key=lambda s: abs(s[0] - t_ns))
@@ -288,8 +362,10 @@ class GaugeNode(Node):
                 self._imu_waits += 1
                 return False
             t_imu, w_imu = self.imu_samples[-1]
-            self.get_logger().warning(f'no imu sample within {self.imu_max_offset_ns * 1e-6:g} ms of the '
-                                      'joint samples: using the latest one for L')
+            self.get_logger().warning(
+                f'no imu sample within {self.imu_max_offset_ns * 1e-6:g} ms of the '
+                'joint samples: using the latest one for L'
+            )
         if integ.n_samples:
             integ.reset(integ.R)  # the integral restarts here, consistent with the new L
         integ.set_angular_momentum_from_body_rate(w_imu, I, Omega)
@@ -300,7 +376,8 @@ class GaugeNode(Node):
         self._update_L_diag()
         self.get_logger().info(
             f'angular momentum from imu (stamp offset {(t_imu - t_ns) * 1e-6:.3f} ms): '
-            f'L = {np.round(integ.angular_momentum, 9).tolist()} (inertial frame, held from now on)')
+            f'L = {np.round(integ.angular_momentum, 9).tolist()} (inertial frame, held from now on)'
+        )
         return True
 
     def _publish_state(self, stamp, Omega, om, quat, I, Ls, terms, q, qdot) -> None:
@@ -324,15 +401,19 @@ class GaugeNode(Node):
         m2 = i20 * w0 + i21 * w1 + i22 * w2
         j0, j1, j2 = m0 + l0, m1 + l1, m2 + l2
         s.conserved_quantity = j0 * j0 + j1 * j1 + j2 * j2
-        s.kinetic_rotational = 0.5 * (w0 * m0 + w1 * m1 + w2 * m2)   # eq. (37): 1/2 omega.I^S omega
-        s.kinetic_cross = w0 * l0 + w1 * l1 + w2 * l2                 # omega . L^S
+        s.kinetic_rotational = 0.5 * (w0 * m0 + w1 * m1 + w2 * m2)  # eq. (37): 1/2 omega.I^S omega
+        s.kinetic_cross = w0 * l0 + w1 * l1 + w2 * l2  # omega . L^S
         now = time.monotonic()
-        if (self.monitor_rate > 0 and terms is not None and self.models is not None
-                and now - self._last_monitor >= 1.0 / self.monitor_rate):
+        if (
+            self.monitor_rate > 0
+            and terms is not None
+            and self.models is not None
+            and now - self._last_monitor >= 1.0 / self.monitor_rate
+        ):
             self._last_monitor = now
             try:
                 self._kin_shape = float(self.models.model.bodies(q, qdot).shape_kinetic_energy())
-            except Exception as exc:  # noqa: BLE001
+            except Exception as exc:
                 self._kin_shape = math.nan
                 self.diag.set('monitor_error', one_line(exc))
         s.kinetic_shape = self._kin_shape
@@ -347,14 +428,18 @@ class GaugeNode(Node):
     def _on_reset(self, request, response):
         self._reset_state()
         response.success = True
-        response.message = ('attitude reset to identity; angular momentum ' +
-                            ('re-latched from the next imu sample' if self.use_imu else
-                             f'kept at {self.integrator.angular_momentum.tolist()}'))
+        response.message = 'attitude reset to identity; angular momentum ' + (
+            're-latched from the next imu sample'
+            if self.use_imu
+            else f'kept at {self.integrator.angular_momentum.tolist()}'
+        )
         self.get_logger().info(response.message)
         return response
 
     def _on_set_L(self, request, response):
-        L = np.array([request.angular_momentum.x, request.angular_momentum.y, request.angular_momentum.z])
+        L = np.array(
+            [request.angular_momentum.x, request.angular_momentum.y, request.angular_momentum.z]
+        )
         if not np.isfinite(L).all():
             response.success, response.message = False, 'angular_momentum must be finite'
             return response
@@ -362,7 +447,7 @@ class GaugeNode(Node):
             L = self.integrator.R @ L
         try:
             self.integrator.set_angular_momentum(L)
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             response.success, response.message = False, one_line(exc)
             return response
         self.imu_latch = False  # an explicit L wins over the imu

@@ -14,6 +14,7 @@ Parameters:
   empty = all but hidden ones), max_bag_size (bytes, 0 = no split), max_bag_duration (s,
   0 = no split), discovery_period (s, 0.5), queue_depth (10000).
 """
+
 from __future__ import annotations
 
 import threading
@@ -39,13 +40,23 @@ class LoggerNode(Node):
         node_kwargs.setdefault('node_name', 'logger')
         super().__init__(**node_kwargs)
         self._lock = threading.RLock()
-        path = str(declare(self, 'bag_path', '', "bag directory ('' = bags/gauge_ros_<timestamp>)")) \
+        path = (
+            str(declare(self, 'bag_path', '', "bag directory ('' = bags/gauge_ros_<timestamp>)"))
             or default_bag_path()
-        self.selected = [self._expand(t) for t in declare_list(self, 'topics', 'string',
-                                                               'topics to record (empty = all)')]
-        max_size = int(declare(self, 'max_bag_size', 0, 'split files above this many bytes (0 = off)'))
-        max_dur = float(declare(self, 'max_bag_duration', 0.0, 'split files after this many seconds (0 = off)'))
-        period = float(declare(self, 'discovery_period', 0.5, 'seconds between topic discovery polls'))
+        )
+        self.selected = [
+            self._expand(t)
+            for t in declare_list(self, 'topics', 'string', 'topics to record (empty = all)')
+        ]
+        max_size = int(
+            declare(self, 'max_bag_size', 0, 'split files above this many bytes (0 = off)')
+        )
+        max_dur = float(
+            declare(self, 'max_bag_duration', 0.0, 'split files after this many seconds (0 = off)')
+        )
+        period = float(
+            declare(self, 'discovery_period', 0.5, 'seconds between topic discovery polls')
+        )
         self.queue_depth = int(declare(self, 'queue_depth', 10000, 'subscription queue depth'))
         # receive time: the node clock (sim time with use_sim_time), the cheap system clock
         # otherwise (rclpy's Clock.now() costs ~10 us a call, a tenth of the budget at 6 kHz)
@@ -53,16 +64,22 @@ class LoggerNode(Node):
             self._now = lambda: self.get_clock().now().nanoseconds
         else:
             self._now = time.time_ns
-        self.writer = BagWriter(path, max_bag_size=max_size, max_bag_duration=max_dur,
-                                custom_data={'recorder': 'gauge_ros logger'})
+        self.writer = BagWriter(
+            path,
+            max_bag_size=max_size,
+            max_bag_duration=max_dur,
+            custom_data={'recorder': 'gauge_ros logger'},
+        )
         self.bag_path = str(self.writer.path)
         self.diagnostics = Diagnostics(self, hardware_id='logger')
         self.diagnostics.set('bag_path', self.bag_path)
         self._subs = {}
         self._skipped: set = set()
         self.closed = False
-        self.get_logger().info(f'recording to {self.bag_path} '
-                               f'({"topics " + ", ".join(self.selected) if self.selected else "all topics"})')
+        self.get_logger().info(
+            f'recording to {self.bag_path} '
+            f'({"topics " + ", ".join(self.selected) if self.selected else "all topics"})'
+        )
         self._discover()
         self.create_timer(max(0.05, period), self._discover)
         self.create_timer(0.25, self._flush)
@@ -70,9 +87,10 @@ class LoggerNode(Node):
     # ------------------------------------------------------------------ discovery
     def _expand(self, name: str) -> str:
         from rclpy.expand_topic_name import expand_topic_name
+
         try:
             return expand_topic_name(name, self.get_name(), self.get_namespace())
-        except Exception:  # noqa: BLE001 - invalid name: keep as given, it will never match
+        except Exception:
             return name
 
     def _wanted(self, name: str) -> bool:
@@ -85,7 +103,7 @@ class LoggerNode(Node):
             return
         try:
             topics = self.get_topic_names_and_types()
-        except Exception:  # noqa: BLE001 - context going down
+        except Exception:
             return
         for name, types in topics:
             if name in self._subs or name in self._skipped or not self._wanted(name):
@@ -94,7 +112,7 @@ class LoggerNode(Node):
                 self._subscribe(name, types)
             except GaugeRosError as exc:
                 self._skip(name, str(exc))
-            except Exception as exc:  # noqa: BLE001 - never die of one topic
+            except Exception as exc:
                 self._skip(name, one_line(exc))
 
     def _skip(self, name, why):
@@ -105,8 +123,11 @@ class LoggerNode(Node):
         from rclpy.qos import HistoryPolicy, QoSProfile
 
         from gauge_ros.io.serde import message_class
+
         if len(types) != 1:
-            raise GaugeRosError(f'{len(types)} types on one topic ({", ".join(types)}); not recorded')
+            raise GaugeRosError(
+                f'{len(types)} types on one topic ({", ".join(types)}); not recorded'
+            )
         msgtype = types[0]
         infos = self.get_publishers_info_by_topic(name)
         if not infos:
@@ -118,24 +139,41 @@ class LoggerNode(Node):
         try:
             msgdef = message_definition(msgtype)
         except GaugeRosError as exc:
-            self.get_logger().warning(f'{name}: no message definition for {msgtype} ({exc}); '
-                                      f'recording with an empty schema')
+            self.get_logger().warning(
+                f'{name}: no message definition for {msgtype} ({exc}); '
+                f'recording with an empty schema'
+            )
             msgdef = ''
         with self._lock:
             if self.closed:
                 return
-            self.writer.add_topic(name, msgtype, qos_profiles=offers, message_definition=msgdef,
-                                  type_hash=type_hash(msgtype))
+            self.writer.add_topic(
+                name,
+                msgtype,
+                qos_profiles=offers,
+                message_definition=msgdef,
+                type_hash=type_hash(msgtype),
+            )
 
         def on_message(data, info=None, _name=name):
             self._record(_name, data, info)
 
-        self._subs[name] = self.create_subscription(cls, name, on_message, QoSProfile(
-            history=request.history, depth=request.depth, reliability=request.reliability,
-            durability=request.durability), raw=True)
+        self._subs[name] = self.create_subscription(
+            cls,
+            name,
+            on_message,
+            QoSProfile(
+                history=request.history,
+                depth=request.depth,
+                reliability=request.reliability,
+                durability=request.durability,
+            ),
+            raw=True,
+        )
         self.diagnostics.set('topics', len(self._subs))
-        self.get_logger().info(f'recording {name} [{msgtype}] '
-                               f'({offers[0]["reliability"]}, {offers[0]["durability"]})')
+        self.get_logger().info(
+            f'recording {name} [{msgtype}] ({offers[0]["reliability"]}, {offers[0]["durability"]})'
+        )
 
     # ------------------------------------------------------------------ recording
     def _record(self, name, data, info):
@@ -161,7 +199,7 @@ class LoggerNode(Node):
             if not self.closed:
                 try:
                     self.writer.maybe_flush()
-                except Exception as exc:  # noqa: BLE001 - disk full etc.: report, keep going
+                except Exception as exc:
                     self.diagnostics.bad('flush_failed', one_line(exc))
         self.diagnostics.set('messages_recorded', self.writer.message_count)
 
@@ -177,9 +215,10 @@ class LoggerNode(Node):
                 self.writer.close()
                 try:
                     if self.context.ok():
-                        self.get_logger().info(f'bag closed: {self.bag_path} '
-                                               f'({self.writer.message_count} messages)')
-                except Exception:  # noqa: BLE001 - logging after shutdown
+                        self.get_logger().info(
+                            f'bag closed: {self.bag_path} ({self.writer.message_count} messages)'
+                        )
+                except Exception:
                     pass
         return self.bag_path
 
@@ -194,9 +233,11 @@ def make_executor(context=None):
     what lets one Python process record 1 kHz joint_states plus every gauge topic."""
     try:
         from rclpy.experimental import EventsExecutor
+
         return EventsExecutor(context=context)
-    except Exception:  # noqa: BLE001 - older rclpy: the standard executor
+    except Exception:
         from rclpy.executors import SingleThreadedExecutor
+
         return SingleThreadedExecutor(context=context)
 
 
@@ -209,6 +250,7 @@ def run_logger(node_kwargs=None, args=None, announce=print) -> int:
     from rclpy.signals import SignalHandlerOptions
 
     from gauge_ros.rosenv import ensure_local_discovery
+
     ensure_local_discovery(announce=announce)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
@@ -237,13 +279,15 @@ def run_logger(node_kwargs=None, args=None, announce=print) -> int:
         if node is not None:
             path = node.close()
             counts = node.message_counts
-            announce(f'gauge-ros record: closed {path}: {sum(counts.values())} messages on '
-                     f'{len(counts)} topics')
+            announce(
+                f'gauge-ros record: closed {path}: {sum(counts.values())} messages on '
+                f'{len(counts)} topics'
+            )
             try:
                 if executor is not None:
                     executor.remove_node(node)
                 node.destroy_node()
-            except Exception:  # noqa: BLE001
+            except Exception:
                 pass
         if rclpy.ok():
             rclpy.try_shutdown()
@@ -252,10 +296,14 @@ def run_logger(node_kwargs=None, args=None, announce=print) -> int:
 
 def main(args=None):
     import sys
-    return run_logger(args=args if args is not None else sys.argv,
-                      announce=lambda s: print(s, file=sys.stderr, flush=True))
+
+    return run_logger(
+        args=args if args is not None else sys.argv,
+        announce=lambda s: print(s, file=sys.stderr, flush=True),
+    )
 
 
 if __name__ == '__main__':
     import sys
+
     sys.exit(main())

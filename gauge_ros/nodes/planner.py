@@ -27,6 +27,7 @@ more than ``angular_momentum_min_drift`` (0.005 rad) over the duration; the targ
 attitude at the end, drift included).  The rotation so far is measured from the gauge estimate
 stamped at the start of the motion (the estimate may lag the clock on a busy machine).
 """
+
 from __future__ import annotations
 
 import math
@@ -44,7 +45,8 @@ from gauge_ros.nodes.convert import quat_msg_to_wxyz, wxyz_to_quat_msg
 def trajectory_to_msg(traj, msg=None):
     """gauge_ros JointTrajectory -> trajectory_msgs/JointTrajectory (stamp 0: start now)."""
     from builtin_interfaces.msg import Duration
-    from trajectory_msgs.msg import JointTrajectory as JT, JointTrajectoryPoint
+    from trajectory_msgs.msg import JointTrajectory as JT
+    from trajectory_msgs.msg import JointTrajectoryPoint
 
     msg = JT() if msg is None else msg
     msg.joint_names = list(traj.joint_names)
@@ -65,38 +67,62 @@ def trajectory_to_msg(traj, msg=None):
 
 def _quat_wxyz(R):
     from gauge_ros.planning._lie import quat_from_matrix
+
     return quat_from_matrix(R)
 
 
 class PlannerNode(Node):
     def __init__(self, **node_kwargs):
         super().__init__('planner', **node_kwargs)
-        from gauge_ros_interfaces.action import Reorient
-        from gauge_ros_interfaces.srv import PlanAttitude
         from geometry_msgs.msg import QuaternionStamped
         from sensor_msgs.msg import JointState
         from trajectory_msgs.msg import JointTrajectory as JT
 
+        from gauge_ros_interfaces.action import Reorient
+        from gauge_ros_interfaces.srv import PlanAttitude
+
         self.rate_hz = float(declare(self, 'trajectory_rate', 50.0, 'trajectory points per second'))
-        self.settle_time = float(declare(self, 'settle_time', 0.5, 's after the motion before the result'))
+        self.settle_time = float(
+            declare(self, 'settle_time', 0.5, 's after the motion before the result')
+        )
         self.feedback_rate = float(declare(self, 'feedback_rate', 10.0, 'Hz of reorient feedback'))
-        self.use_L = bool(declare(self, 'use_angular_momentum', False,
-                                  'plan with the angular momentum L of gauge_state (dynamic start)'))
-        self.min_drift = float(declare(self, 'angular_momentum_min_drift', 0.005,
-                                       'rad: ignore an L that would turn the base by less over the duration'))
-        self.last_L = None           # L in the current base frame (from gauge_state)
+        self.use_L = bool(
+            declare(
+                self,
+                'use_angular_momentum',
+                False,
+                'plan with the angular momentum L of gauge_state (dynamic start)',
+            )
+        )
+        self.min_drift = float(
+            declare(
+                self,
+                'angular_momentum_min_drift',
+                0.005,
+                'rad: ignore an L that would turn the base by less over the duration',
+            )
+        )
+        self.last_L = None  # L in the current base frame (from gauge_state)
         from collections import deque
-        self.att_hist = deque(maxlen=20000)   # (stamp ns, wxyz) of gauge/attitude
+
+        self.att_hist = deque(maxlen=20000)  # (stamp ns, wxyz) of gauge/attitude
         self.diag = Diagnostics(self)
         self.model = None
-        self.last_js = None          # (names, positions)
-        self.last_att = None         # wxyz from gauge/attitude
-        self.last_att_ns = 0         # its header stamp
+        self.last_js = None  # (names, positions)
+        self.last_att = None  # wxyz from gauge/attitude
+        self.last_att_ns = 0  # its header stamp
         self.busy = False
-        self._motion = None          # _MotionMonitor while a reorient goal executes
-        self.rest_velocity = float(declare(self, 'rest_velocity', 1e-3,
-                                           'rad/s (m/s): joints slower than this are at rest (end of a reorient)'))
+        self._motion = None  # _MotionMonitor while a reorient goal executes
+        self.rest_velocity = float(
+            declare(
+                self,
+                'rest_velocity',
+                1e-3,
+                'rad/s (m/s): joints slower than this are at rest (end of a reorient)',
+            )
+        )
         from gauge_ros.nodes.common import RobotModelSource
+
         self.models = RobotModelSource(self, self._on_model, self.diag)
         # joint_states and gauge/attitude arrive at the robot's rate (up to 1 kHz) but are needed
         # only as "the latest" between goals: take them raw (CDR bytes, no Python message) and
@@ -104,20 +130,33 @@ class PlannerNode(Node):
         self._JointState, self._QuaternionStamped = JointState, QuaternionStamped
         self._js_raw = None
         self._att_raw = None
-        self.create_subscription(JointState, 'joint_states', self._on_js_raw, sensor_qos(), raw=True)
-        self.create_subscription(QuaternionStamped, 'gauge/attitude', self._on_att_raw, sensor_qos(), raw=True)
+        self.create_subscription(
+            JointState, 'joint_states', self._on_js_raw, sensor_qos(), raw=True
+        )
+        self.create_subscription(
+            QuaternionStamped, 'gauge/attitude', self._on_att_raw, sensor_qos(), raw=True
+        )
         if self.use_L:
             from gauge_ros_interfaces.msg import GaugeState
+
             self.create_subscription(GaugeState, 'gauge_state', self._on_gauge_state, sensor_qos())
         self.pub_traj = self.create_publisher(JT, 'joint_trajectory', 10)
         self.create_service(PlanAttitude, 'plan_attitude', self._on_plan)
-        self._action = ActionServer(self, Reorient, 'reorient', execute_callback=self._execute,
-                                    goal_callback=self._on_goal, cancel_callback=self._on_cancel)
+        self._action = ActionServer(
+            self,
+            Reorient,
+            'reorient',
+            execute_callback=self._execute,
+            goal_callback=self._on_goal,
+            cancel_callback=self._on_cancel,
+        )
         # import the planner and the core's integrator now, not on the first request
-        import gauge_ros.planning  # noqa: F401
+        import gauge_ros.planning
+
         try:
-            import gauge_ros.gauge.attitude  # noqa: F401
             import scipy.interpolate  # noqa: F401
+
+            import gauge_ros.gauge.attitude  # noqa: F401
         except ImportError:
             pass
 
@@ -132,6 +171,7 @@ class PlannerNode(Node):
             return
         self._js_raw = None
         from rclpy.serialization import deserialize_message
+
         self._on_js(deserialize_message(data, self._JointState))
 
     def _on_att_raw(self, data):
@@ -140,6 +180,7 @@ class PlannerNode(Node):
             return
         self._att_raw = None
         from rclpy.serialization import deserialize_message
+
         self._on_att(deserialize_message(data, self._QuaternionStamped))
 
     def _latest_js(self):
@@ -147,6 +188,7 @@ class PlannerNode(Node):
         data, self._js_raw = self._js_raw, None
         if data is not None:
             from rclpy.serialization import deserialize_message
+
             self._on_js(deserialize_message(data, self._JointState))
         return self.last_js
 
@@ -166,24 +208,29 @@ class PlannerNode(Node):
         q = quat_msg_to_wxyz(msg.quaternion)
         if np.all(np.isfinite(q)) and np.linalg.norm(q) > 0.5:
             self.last_att = q / np.linalg.norm(q)
-            self.last_att_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+            self.last_att_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(
+                msg.header.stamp.nanosec
+            )
             self.att_hist.append((self.last_att_ns, self.last_att))
 
     def _on_gauge_state(self, msg):
         from gauge_ros.nodes.convert import vector3_to_array
         from gauge_ros.planning._lie import matrix_from_quat
+
         L = vector3_to_array(msg.angular_momentum)
         q = quat_msg_to_wxyz(msg.attitude)
         if np.all(np.isfinite(L)) and np.all(np.isfinite(q)) and np.linalg.norm(q) > 0.5:
-            self.last_L = matrix_from_quat(q).T @ L     # inertial -> current base frame
+            self.last_L = matrix_from_quat(q).T @ L  # inertial -> current base frame
 
     def _angular_momentum(self, q0, duration):
         """L for the plan (start base frame), or None when it would not turn the base by 1e-4 rad."""
         if not self.use_L or self.last_L is None:
             return None
         try:
-            drift = float(np.linalg.norm(np.linalg.solve(self.model.locked_inertia(q0), self.last_L))) * float(duration)
-        except Exception:  # noqa: BLE001
+            drift = float(
+                np.linalg.norm(np.linalg.solve(self.model.locked_inertia(q0), self.last_L))
+            ) * float(duration)
+        except Exception:
             return None
         return self.last_L if drift > self.min_drift else None
 
@@ -196,16 +243,23 @@ class PlannerNode(Node):
             q_default, _ = m.joint_state_to_q(js[0], js[1], q_default=q_default)
         if len(start_msg.name) == 0:
             if self.last_js is None:
-                raise GaugeRosError('no start shape: the request has none and no joint_states arrived yet')
+                raise GaugeRosError(
+                    'no start shape: the request has none and no joint_states arrived yet'
+                )
             return q_default
         if len(start_msg.position) != len(start_msg.name):
-            raise GaugeRosError(f'start: {len(start_msg.name)} names but {len(start_msg.position)} positions')
-        q, _ = m.joint_state_to_q(list(start_msg.name), list(start_msg.position), q_default=q_default)
+            raise GaugeRosError(
+                f'start: {len(start_msg.name)} names but {len(start_msg.position)} positions'
+            )
+        q, _ = m.joint_state_to_q(
+            list(start_msg.name), list(start_msg.position), q_default=q_default
+        )
         return q
 
     def plan(self, target_msg, duration, joints, start_msg, return_to_start):
         """-> AttitudePlan; raises GaugeRosError with a one-line reason."""
         from gauge_ros.planning import plan_attitude
+
         if self.model is None:
             raise GaugeRosError('no robot model yet (robot_description / urdf_path)')
         q = quat_msg_to_wxyz(target_msg)
@@ -217,23 +271,34 @@ class PlannerNode(Node):
         except (TypeError, ValueError):
             L = None
         if L is not None:
-            self.get_logger().info(f'planning with angular momentum L = {np.array2string(L, precision=4)} '
-                                   f'(base frame, from gauge_state)')
-        return plan_attitude(self.model, q, duration, start=q0, joints=list(joints) or None,
-                             return_to_start=bool(return_to_start), rate_hz=self.rate_hz,
-                             angular_momentum=L)
+            self.get_logger().info(
+                f'planning with angular momentum L = {np.array2string(L, precision=4)} '
+                f'(base frame, from gauge_state)'
+            )
+        return plan_attitude(
+            self.model,
+            q,
+            duration,
+            start=q0,
+            joints=list(joints) or None,
+            return_to_start=bool(return_to_start),
+            rate_hz=self.rate_hz,
+            angular_momentum=L,
+        )
 
     def _on_plan(self, req, res):
         t0 = time.perf_counter()
         try:
-            plan = self.plan(req.target_rotation, req.duration, req.joints, req.start, req.return_to_start)
+            plan = self.plan(
+                req.target_rotation, req.duration, req.joints, req.start, req.return_to_start
+            )
         except GaugeRosError as exc:
             res.success = False
             res.message = one_line(exc)
             res.planning_time = time.perf_counter() - t0
             self.get_logger().warning(f'plan_attitude: {res.message}')
             return res
-        except Exception as exc:  # noqa: BLE001 - never die of a request
+        except Exception as exc:
             res.success = False
             res.message = f'internal error: {one_line(exc)}'
             self.get_logger().error(f'plan_attitude: {res.message}')
@@ -243,8 +308,10 @@ class PlannerNode(Node):
         res.predicted_error = float(plan.predicted_error)
         res.planning_time = float(plan.planning_time)
         res.success = True
-        res.message = (f'{len(plan.loops)} loop pair(s), predicted error {plan.predicted_error_deg:.2g} deg, '
-                       f'peak speed {100 * plan.peak_velocity_ratio:.0f} % of the limit')
+        res.message = (
+            f'{len(plan.loops)} loop pair(s), predicted error {plan.predicted_error_deg:.2g} deg, '
+            f'peak speed {100 * plan.peak_velocity_ratio:.0f} % of the limit'
+        )
         if req.execute:
             if self.busy:
                 res.success = False
@@ -259,7 +326,7 @@ class PlannerNode(Node):
         if self.busy:
             self.get_logger().warning('reorient: rejected, a goal is executing')
             return GoalResponse.REJECT
-        self.busy = True          # reserved until the goal's execution ends
+        self.busy = True  # reserved until the goal's execution ends
         return GoalResponse.ACCEPT
 
     def _on_cancel(self, goal_handle):
@@ -267,25 +334,31 @@ class PlannerNode(Node):
 
     def _hold_current(self):
         from gauge_ros.trajectory import JointTrajectory
+
         js = self._latest_js()
         if self.model is None or js is None:
             return
         q, _ = self.model.joint_state_to_q(js[0], js[1], q_default=self.model.neutral())
-        self.pub_traj.publish(trajectory_to_msg(JointTrajectory(self.model.joint_names, [0.0], q[None, :])))
+        self.pub_traj.publish(
+            trajectory_to_msg(JointTrajectory(self.model.joint_names, [0.0], q[None, :]))
+        )
 
     def _now(self):
         return self.get_clock().now().nanoseconds * 1e-9
 
     async def _execute(self, goal_handle):
-        from gauge_ros_interfaces.action import Reorient
-        from gauge_ros.planning import _lie
         from rclpy.task import Future
+
+        from gauge_ros.planning import _lie
+        from gauge_ros_interfaces.action import Reorient
 
         g = goal_handle.request
         result = Reorient.Result()
         try:
             try:
-                plan = self.plan(g.target_rotation, g.duration, g.joints, g.start, g.return_to_start)
+                plan = self.plan(
+                    g.target_rotation, g.duration, g.joints, g.start, g.return_to_start
+                )
             except GaugeRosError as exc:
                 result.success = False
                 result.message = one_line(exc)
@@ -306,6 +379,7 @@ class PlannerNode(Node):
                             R0_box.append(_lie.matrix_from_quat(q))
                             break
                 return R0_box[0] if R0_box else None
+
             T = plan.duration
             R_target = plan.target_rotation
             done = Future()
@@ -346,8 +420,10 @@ class PlannerNode(Node):
                     return
                 if el >= T + self.settle_time + 10.0:
                     if not done.done():
-                        self.get_logger().warning('reorient: no settled end of the motion seen in '
-                                                  'joint_states / gauge/attitude within 10 s')
+                        self.get_logger().warning(
+                            'reorient: no settled end of the motion seen in '
+                            'joint_states / gauge/attitude within 10 s'
+                        )
                     done.set_result('done')
                     return
                 end_ns = mon.end_ns(int(T * 1e9))
@@ -374,16 +450,19 @@ class PlannerNode(Node):
                 goal_handle.canceled()
                 return result
             result.success = Rs is not None
-            result.message = (f'done, error {math.degrees(result.final_error):.3g} deg (gauge/attitude estimate)'
-                              if Rs is not None else 'done, but no gauge/attitude arrived: error unknown')
+            result.message = (
+                f'done, error {math.degrees(result.final_error):.3g} deg (gauge/attitude estimate)'
+                if Rs is not None
+                else 'done, but no gauge/attitude arrived: error unknown'
+            )
             goal_handle.succeed()
             return result
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             result.success = False
             result.message = f'internal error: {one_line(exc)}'
             try:
                 goal_handle.abort()
-            except Exception:  # noqa: BLE001
+            except Exception:
                 pass
             return result
         finally:
@@ -438,4 +517,5 @@ def main(args=None):
 
 if __name__ == '__main__':
     import sys
+
     sys.exit(main())

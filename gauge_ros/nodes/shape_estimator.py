@@ -16,16 +16,29 @@ transient_local); pub ``shape_state``, ``/diagnostics``.
 Parameters: ``reference_frame``, ``ignore_joints``, ``fixed_joints``, ``robot_description``,
 ``urdf_path``, ``publish_bodies``, ``max_rate``, ``diagnostics_period``.
 """
+
 from __future__ import annotations
 
 import numpy as np
 from rclpy.node import Node
 
+from gauge_ros.nodes.common import (
+    BadSample,
+    Diagnostics,
+    JointStateMapper,
+    RobotModelSource,
+    StampGuard,
+    VelocityFallback,
+    condition_number,
+    create_quiet_publisher,
+    declare,
+    declare_shape_params,
+    error_kind,
+    one_line,
+    sensor_qos,
+    spin_node_main,
+)
 from gauge_ros.nodes.convert import ns_to_stamp, stamp_to_ns
-from gauge_ros.nodes.common import (create_quiet_publisher,
-                                    BadSample, Diagnostics, JointStateMapper, RobotModelSource,
-                                    StampGuard, VelocityFallback, condition_number, declare, error_kind,
-                                    declare_shape_params, one_line, sensor_qos, spin_node_main)
 
 
 class BodyPositions:
@@ -36,6 +49,7 @@ class BodyPositions:
 
     def __init__(self, model):
         import pinocchio as pin
+
         self.pin = pin
         self.model = model
         pm = model.pin_model
@@ -55,7 +69,7 @@ class BodyPositions:
         ref = pin.updateFramePlacement(pm, d, self.ref_fid)
         oMi = d.oMi
         X = np.array([oMi[j].act(lv) for j, lv in zip(self.joints, self.levers)])
-        S = (X - ref.translation) @ ref.rotation      # reference-frame coordinates
+        S = (X - ref.translation) @ ref.rotation  # reference-frame coordinates
         return S - self.masses @ S / self.masses.sum()  # relative to the total CoM
 
 
@@ -65,15 +79,28 @@ class ShapeEstimatorNode(Node):
     def __init__(self, **node_kwargs):
         node_kwargs.setdefault('node_name', 'shape_estimator')
         super().__init__(**node_kwargs)
-        from gauge_ros_interfaces.msg import ShapeState
         from sensor_msgs.msg import JointState
+
+        from gauge_ros_interfaces.msg import ShapeState
 
         self._ShapeState = ShapeState
         self.diag = Diagnostics(self)
-        self.publish_bodies = bool(declare(self, 'publish_bodies', True,
-                                           'fill ShapeState.bodies (forward kinematics per sample)'))
-        max_rate = float(declare(self, 'max_rate', 0.0,
-                                 'most shape_state messages per second (by stamp); 0 = one per joint_states'))
+        self.publish_bodies = bool(
+            declare(
+                self,
+                'publish_bodies',
+                True,
+                'fill ShapeState.bodies (forward kinematics per sample)',
+            )
+        )
+        max_rate = float(
+            declare(
+                self,
+                'max_rate',
+                0.0,
+                'most shape_state messages per second (by stamp); 0 = one per joint_states',
+            )
+        )
         self.min_dt_ns = int(1e9 / max_rate) if max_rate > 0 else 0
         self._last_pub_ns = None
         model_kwargs = declare_shape_params(self)
@@ -85,11 +112,14 @@ class ShapeEstimatorNode(Node):
         self.msg = None
         self.pub = create_quiet_publisher(self, ShapeState, 'shape_state', sensor_qos())
         self.models = RobotModelSource(self, self._on_model, self.diag, model_kwargs=model_kwargs)
-        self.sub = self.create_subscription(JointState, 'joint_states', self._on_joint_states, sensor_qos())
+        self.sub = self.create_subscription(
+            JointState, 'joint_states', self._on_joint_states, sensor_qos()
+        )
 
     # model -------------------------------------------------------------------------------------
     def _on_model(self, model) -> None:
         from gauge_ros_interfaces.msg import BodyState
+
         self.mapper = JointStateMapper(model, self._ignore)
         self.bodies = BodyPositions(model) if self.publish_bodies else None
         self.guard.reset()
@@ -99,7 +129,10 @@ class ShapeEstimatorNode(Node):
         msg.joint_names = list(model.joint_names)
         msg.total_mass = float(model.total_mass)
         if self.bodies is not None:
-            msg.bodies = [BodyState(name=n, mass=float(m)) for n, m in zip(self.bodies.names, self.bodies.masses)]
+            msg.bodies = [
+                BodyState(name=n, mass=float(m))
+                for n, m in zip(self.bodies.names, self.bodies.masses)
+            ]
         self.msg = msg  # reused: only numbers change from sample to sample
 
     # hot path ----------------------------------------------------------------------------------
@@ -110,7 +143,11 @@ class ShapeEstimatorNode(Node):
             return
         try:
             t_ns = self.guard.check(js.header.stamp)
-            if self.min_dt_ns and self._last_pub_ns is not None and 0 <= t_ns - self._last_pub_ns < self.min_dt_ns:
+            if (
+                self.min_dt_ns
+                and self._last_pub_ns is not None
+                and 0 <= t_ns - self._last_pub_ns < self.min_dt_ns
+            ):
                 self.guard.accept(t_ns)  # rate limit: skip this sample (not a bad message)
                 return
             q, qdot = self.mapper.map(js.name, js.position, js.velocity)
@@ -119,13 +156,15 @@ class ShapeEstimatorNode(Node):
         except BadSample as exc:
             self.diag.bad(exc.kind, str(exc))
             return
-        except Exception as exc:  # noqa: BLE001 - DegenerateInertiaError, BadInputError, ...
+        except Exception as exc:
             self.diag.bad(error_kind(exc), one_line(exc))
             return
         self.guard.accept(t_ns)
         self._last_pub_ns = t_ns
         msg = self.msg
-        msg.header.stamp = js.header.stamp if t_ns == stamp_to_ns(js.header.stamp) else ns_to_stamp(t_ns)
+        msg.header.stamp = (
+            js.header.stamp if t_ns == stamp_to_ns(js.header.stamp) else ns_to_stamp(t_ns)
+        )
         msg.positions = q.tolist()
         msg.velocities = qdot.tolist()
         c = msg.center_of_mass

@@ -18,6 +18,7 @@ their initial positions.
 The simulation runs in its own thread, ``real_time_factor`` times the wall clock (0: as fast
 as possible).
 """
+
 from __future__ import annotations
 
 import math
@@ -28,9 +29,16 @@ import numpy as np
 from rclpy.node import Node
 
 from gauge_ros.errors import GaugeRosError
-from gauge_ros.nodes.common import (create_quiet_publisher,
-                                    Diagnostics, declare, declare_list, latched_qos, one_line,
-                                    sensor_qos, spin_node_main)
+from gauge_ros.nodes.common import (
+    Diagnostics,
+    create_quiet_publisher,
+    declare,
+    declare_list,
+    latched_qos,
+    one_line,
+    sensor_qos,
+    spin_node_main,
+)
 
 
 def trajectory_from_msg(msg, joint_names, current_q):
@@ -60,7 +68,9 @@ def trajectory_from_msg(msg, joint_names, current_q):
     has_v = all(len(p.velocities) == n for p in pts)
     has_a = has_v and all(len(p.accelerations) == n for p in pts)
     if not has_v and any(len(p.velocities) for p in pts):
-        raise BadInputError(f'joint_trajectory: velocities must be given for every point ({n} each) or none')
+        raise BadInputError(
+            f'joint_trajectory: velocities must be given for every point ({n} each) or none'
+        )
     vel = [list(p.velocities) for p in pts] if has_v else None
     acc = [list(p.accelerations) for p in pts] if has_a else None
     if times[0] > 0.0:
@@ -71,9 +81,13 @@ def trajectory_from_msg(msg, joint_names, current_q):
             vel.insert(0, [0.0] * n)
         if acc is not None:
             acc.insert(0, [0.0] * n)
-    traj = JointTrajectory(names, np.array(times), np.array(pos, dtype=float),
-                           None if vel is None else np.array(vel, dtype=float),
-                           None if acc is None else np.array(acc, dtype=float))
+    traj = JointTrajectory(
+        names,
+        np.array(times),
+        np.array(pos, dtype=float),
+        None if vel is None else np.array(vel, dtype=float),
+        None if acc is None else np.array(acc, dtype=float),
+    )
     start_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
     return traj, start_ns
 
@@ -95,37 +109,82 @@ class SimNode(Node):
         from gauge_ros.sim import FreeFloatingSim
 
         self.diag = Diagnostics(self)
-        robot = str(declare(self, 'robot', '', 'URDF file, bundled robot or example-robot-data name'))
+        robot = str(
+            declare(self, 'robot', '', 'URDF file, bundled robot or example-robot-data name')
+        )
         timestep = float(declare(self, 'timestep', 2e-4, 'RK4 step (s)'))
-        gravity = declare_list(self, 'gravity', 'double', 'world gravity (m/s^2), [] = zero') or [0.0, 0.0, 0.0]
-        self.rate = float(declare(self, 'publish_rate', 500.0, 'joint_states / imu / ground truth rate (Hz)'))
-        w0 = declare_list(self, 'base_angular_velocity', 'double', 'initial base angular velocity (rad/s, root link)')
-        q0 = declare_list(self, 'initial_positions', 'double', 'initial joint positions (joint order); [] = neutral')
-        self.rtf = float(declare(self, 'real_time_factor', 1.0, 'sim speed / wall clock; 0 = as fast as possible'))
-        self.publish_clock = bool(declare(self, 'publish_clock', True, 'publish /clock (rosgraph_msgs/Clock)'))
-        clock_rate = float(declare(self, 'clock_rate', 100.0,
-                                   'Hz of /clock (at most publish_rate; 0 = every joint_states sample)'))
-        servo_hz = float(declare(self, 'servo_frequency', 20.0, 'joint servo natural frequency (Hz)'))
-        self.world_frame = str(declare(self, 'world_frame', 'world', 'frame_id of sim/ground_truth'))
+        gravity = declare_list(self, 'gravity', 'double', 'world gravity (m/s^2), [] = zero') or [
+            0.0,
+            0.0,
+            0.0,
+        ]
+        self.rate = float(
+            declare(self, 'publish_rate', 500.0, 'joint_states / imu / ground truth rate (Hz)')
+        )
+        w0 = declare_list(
+            self,
+            'base_angular_velocity',
+            'double',
+            'initial base angular velocity (rad/s, root link)',
+        )
+        q0 = declare_list(
+            self,
+            'initial_positions',
+            'double',
+            'initial joint positions (joint order); [] = neutral',
+        )
+        self.rtf = float(
+            declare(
+                self, 'real_time_factor', 1.0, 'sim speed / wall clock; 0 = as fast as possible'
+            )
+        )
+        self.publish_clock = bool(
+            declare(self, 'publish_clock', True, 'publish /clock (rosgraph_msgs/Clock)')
+        )
+        clock_rate = float(
+            declare(
+                self,
+                'clock_rate',
+                100.0,
+                'Hz of /clock (at most publish_rate; 0 = every joint_states sample)',
+            )
+        )
+        servo_hz = float(
+            declare(self, 'servo_frequency', 20.0, 'joint servo natural frequency (Hz)')
+        )
+        self.world_frame = str(
+            declare(self, 'world_frame', 'world', 'frame_id of sim/ground_truth')
+        )
         if not robot:
-            raise GaugeRosError('sim: parameter robot is not set (URDF file, bundled name or example-robot-data name)')
+            raise GaugeRosError(
+                'sim: parameter robot is not set (URDF file, bundled name or example-robot-data name)'
+            )
         if not (self.rate > 0 and math.isfinite(self.rate)):
             raise GaugeRosError(f'sim: publish_rate must be > 0, got {self.rate}')
         if not (self.rtf >= 0 and math.isfinite(self.rtf)):
             raise GaugeRosError(f'sim: real_time_factor must be >= 0, got {self.rtf}')
         path = resolve_robot(robot)
         self.urdf_xml = path.read_text(encoding='utf-8')
-        self.sim = FreeFloatingSim(self.urdf_xml, timestep=timestep, gravity=tuple(gravity),
-                                   base_angular_velocity=w0 if w0 and any(w0) else None,
-                                   initial_positions=q0 or None, servo_frequency=servo_hz)
+        self.sim = FreeFloatingSim(
+            self.urdf_xml,
+            timestep=timestep,
+            gravity=tuple(gravity),
+            base_angular_velocity=w0 if w0 and any(w0) else None,
+            initial_positions=q0 or None,
+            servo_frequency=servo_hz,
+        )
         self.steps_per_pub = max(1, int(round(1.0 / (self.rate * timestep))))
         self.period = self.steps_per_pub * timestep
         if abs(self.period - 1.0 / self.rate) > 1e-9:
-            self.get_logger().warning(f'publish period rounded to {self.period:g} s '
-                                      f'({self.steps_per_pub} steps of {timestep:g} s)')
+            self.get_logger().warning(
+                f'publish period rounded to {self.period:g} s '
+                f'({self.steps_per_pub} steps of {timestep:g} s)'
+            )
         # /clock costs every use_sim_time node of the graph one callback per message: publish it
         # at clock_rate (every clock_every-th sample), not at the joint_states rate
-        self.clock_every = 1 if not (clock_rate > 0) else max(1, int(round(1.0 / (clock_rate * self.period))))
+        self.clock_every = (
+            1 if not (clock_rate > 0) else max(1, int(round(1.0 / (clock_rate * self.period))))
+        )
         self._n_pub = 0
         self.lock = threading.Lock()
         self.names = list(self.sim.joint_names)
@@ -134,7 +193,9 @@ class SimNode(Node):
         self.pub_imu = create_quiet_publisher(self, Imu, 'imu', sensor_qos())
         self.pub_gt = create_quiet_publisher(self, Odometry, 'sim/ground_truth', sensor_qos())
         self.pub_desc = create_quiet_publisher(self, String, 'robot_description', latched_qos())
-        self.pub_clock = create_quiet_publisher(self, Clock, '/clock', 10) if self.publish_clock else None
+        self.pub_clock = (
+            create_quiet_publisher(self, Clock, '/clock', 10) if self.publish_clock else None
+        )
         self.pub_desc.publish(String(data=self.urdf_xml))
         self.create_subscription(JointTrajectoryMsg, 'joint_trajectory', self._on_trajectory, 10)
         self.create_service(Trigger, 'sim/reset', self._on_reset)
@@ -152,7 +213,8 @@ class SimNode(Node):
         self.get_logger().info(
             f'simulating {path.name}: {len(self.names)} joints, timestep {timestep:g} s, '
             f'publishing at {1.0 / self.period:g} Hz, real time factor '
-            f'{self.rtf:g}' + (' (as fast as possible)' if self.rtf == 0 else ''))
+            f'{self.rtf:g}' + (' (as fast as possible)' if self.rtf == 0 else '')
+        )
         self._running = True
         self.thread = threading.Thread(target=self._loop, name='gauge_ros_sim', daemon=True)
         # start the simulation when an executor first spins this node (a one-shot wall-clock
@@ -180,7 +242,7 @@ class SimNode(Node):
                 with self.lock:
                     self.sim.step(self.steps_per_pub)
                 self._publish()
-            except Exception as exc:  # noqa: BLE001 - context shut down, or the sim diverged
+            except Exception as exc:
                 if self._running and self.context.ok():
                     self.get_logger().error(f'simulation stopped: {one_line(exc)}')
                 self._running = False
@@ -194,7 +256,8 @@ class SimNode(Node):
                     if not behind_logged and time.monotonic() - started > 3.0:
                         behind_logged = True
                         self.get_logger().warning(
-                            f'simulation runs slower than real_time_factor {self.rtf:g}')
+                            f'simulation runs slower than real_time_factor {self.rtf:g}'
+                        )
                     wall0, sim0 = time.monotonic(), self.sim.time
 
     def _publish(self) -> None:
@@ -232,7 +295,7 @@ class SimNode(Node):
         po.w, po.x, po.y, po.z = quat.tolist()
         R = _rot(quat)
         tl, ta = gt.twist.twist.linear, gt.twist.twist.angular
-        tl.x, tl.y, tl.z = (R.T @ v).tolist()   # Odometry twist: child (root link) frame
+        tl.x, tl.y, tl.z = (R.T @ v).tolist()  # Odometry twist: child (root link) frame
         ta.x, ta.y, ta.z = w.tolist()
         self.pub_gt.publish(gt)
         self.diag.tick()
@@ -246,12 +309,14 @@ class SimNode(Node):
                 start = None if start_ns == 0 else start_ns * 1e-9
                 self.sim.set_trajectory(traj, start_time=start)
                 now = self.sim.time
-        except Exception as exc:  # noqa: BLE001 - reported, the sim keeps running
+        except Exception as exc:
             self.diag.bad('bad_trajectory', one_line(exc))
             return
-        self.get_logger().info(f'tracking a trajectory of {len(traj.joint_names)} joints, '
-                               f'{traj.num_points} points, {traj.duration:g} s, from sim time '
-                               f'{now if start is None else start:.3f} s')
+        self.get_logger().info(
+            f'tracking a trajectory of {len(traj.joint_names)} joints, '
+            f'{traj.num_points} points, {traj.duration:g} s, from sim time '
+            f'{now if start is None else start:.3f} s'
+        )
 
     def _on_reset(self, request, response):
         with self.lock:
@@ -274,9 +339,13 @@ class SimNode(Node):
 
 def _rot(q) -> np.ndarray:
     w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def main(args=None) -> int:

@@ -13,6 +13,7 @@ venv's interpreter, so the ROS wheels bootstrap).  The supervisor
 
 Children get ``PR_SET_PDEATHSIG`` (SIGTERM) so they never outlive a killed supervisor.
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -22,33 +23,33 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Dict, List, Optional, Sequence
 
 
 @dataclass
 class ChildSpec:
     name: str
-    argv: List[str]
-    env: Optional[Dict[str, str]] = None
+    argv: list[str]
+    env: dict[str, str] | None = None
     respawn: bool = False
 
 
 @dataclass
 class _Child:
     spec: ChildSpec
-    proc: Optional[subprocess.Popen] = None
+    proc: subprocess.Popen | None = None
     restarts: int = 0
     next_start: float = 0.0
-    exit_codes: List[int] = field(default_factory=list)
-    reader: Optional[threading.Thread] = None
+    exit_codes: list[int] = field(default_factory=list)
+    reader: threading.Thread | None = None
 
 
 def _pdeathsig():  # runs in the child between fork and exec
     try:
         libc = ctypes.CDLL('libc.so.6', use_errno=True)
         libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except Exception:  # noqa: BLE001 - not Linux: the supervisor still forwards signals
+    except Exception:
         pass
 
 
@@ -64,9 +65,16 @@ def describe_exit(code: int) -> str:
 class Supervisor:
     """Start, watch, restart and stop a set of child processes (see module docstring)."""
 
-    def __init__(self, specs: Sequence[ChildSpec], respawn: bool = False, respawn_delay: float = 1.0,
-                 max_restarts: int = 5, grace: float = 10.0, log: Callable[[str], None] = None,
-                 prefix_output: bool = True):
+    def __init__(
+        self,
+        specs: Sequence[ChildSpec],
+        respawn: bool = False,
+        respawn_delay: float = 1.0,
+        max_restarts: int = 5,
+        grace: float = 10.0,
+        log: Callable[[str], None] = None,
+        prefix_output: bool = True,
+    ):
         self.children = [_Child(spec=s) for s in specs]
         self.respawn = respawn
         self.respawn_delay = respawn_delay
@@ -77,7 +85,7 @@ class Supervisor:
         self._stop = threading.Event()
         self._stop_signal = signal.SIGINT
         self._lock = threading.Lock()
-        self.events: List[str] = []  # what happened, for tests and the final summary
+        self.events: list[str] = []  # what happened, for tests and the final summary
 
     def log(self, text: str) -> None:
         self.events.append(text)
@@ -89,14 +97,23 @@ class Supervisor:
         env = dict(os.environ if spec.env is None else spec.env)
         env.setdefault('PYTHONUNBUFFERED', '1')
         pipe = subprocess.PIPE if self.prefix_output else None
-        child.proc = subprocess.Popen(spec.argv, env=env, stdout=pipe,
-                                      stderr=subprocess.STDOUT if self.prefix_output else None,
-                                      stdin=subprocess.DEVNULL, process_group=0,
-                                      preexec_fn=_pdeathsig, text=True, errors='replace', bufsize=1)
+        child.proc = subprocess.Popen(
+            spec.argv,
+            env=env,
+            stdout=pipe,
+            stderr=subprocess.STDOUT if self.prefix_output else None,
+            stdin=subprocess.DEVNULL,
+            process_group=0,
+            preexec_fn=_pdeathsig,
+            text=True,
+            errors='replace',
+            bufsize=1,
+        )
         self.log(f'started {spec.name} (pid {child.proc.pid})')
         if self.prefix_output:
-            child.reader = threading.Thread(target=self._pump, args=(spec.name, child.proc),
-                                            daemon=True)
+            child.reader = threading.Thread(
+                target=self._pump, args=(spec.name, child.proc), daemon=True
+            )
             child.reader.start()
 
     @staticmethod
@@ -105,7 +122,7 @@ class Supervisor:
             sys.stdout.write(f'[{name}] {line}' if line.endswith('\n') else f'[{name}] {line}\n')
             sys.stdout.flush()
 
-    def pid(self, name: str) -> Optional[int]:
+    def pid(self, name: str) -> int | None:
         for c in self.children:
             if c.spec.name == name and c.proc is not None and c.proc.poll() is None:
                 return c.proc.pid
@@ -183,8 +200,10 @@ class Supervisor:
                     if (self.respawn or c.spec.respawn) and c.restarts < self.max_restarts:
                         c.restarts += 1
                         c.next_start = now + self.respawn_delay
-                        self.log(f'restarting {c.spec.name} in {self.respawn_delay:g} s '
-                                 f'(restart {c.restarts} of at most {self.max_restarts})')
+                        self.log(
+                            f'restarting {c.spec.name} in {self.respawn_delay:g} s '
+                            f'(restart {c.restarts} of at most {self.max_restarts})'
+                        )
                         alive += 1
                     elif self.respawn or c.spec.respawn:
                         self.log(f'{c.spec.name}: restart limit reached, not restarting')

@@ -8,20 +8,28 @@
 * :func:`attitude_error_deg`: the largest angle between the predicted and the true base
   rotation since a start stamp, both relative to their value at that stamp.
 """
+
 from __future__ import annotations
 
 import math
 import threading
 import time
-from typing import Dict, Optional
 
 import numpy as np
 
 from gauge_ros.nodes.common import BackgroundSpin, parse_diagnostics, sensor_qos
 
 
-def loop_trajectory(joint_names, a: str, b: str, amplitude: float, duration: float,
-                    dt: float = 0.05, center=None, turns: int = 1):
+def loop_trajectory(
+    joint_names,
+    a: str,
+    b: str,
+    amplitude: float,
+    duration: float,
+    dt: float = 0.05,
+    center=None,
+    turns: int = 1,
+):
     """trajectory_msgs/JointTrajectory: ``q_a = c_a + r (1 - cos phi)``, ``q_b = c_b + r sin phi``,
     ``phi = 2 pi turns t / T``, other joints at ``center`` (default 0); positions + velocities
     (cubic), first point at t = 0 (the loop starts and ends at ``center``)."""
@@ -60,9 +68,13 @@ def _quat_wxyz(q) -> np.ndarray:
 
 def _mat(q) -> np.ndarray:
     w, x, y, z = q / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def angle_deg(R1, R2) -> float:
@@ -70,15 +82,20 @@ def angle_deg(R1, R2) -> float:
     return math.degrees(math.acos(max(-1.0, min(1.0, c))))
 
 
-def attitude_error_deg(predicted: Dict[int, np.ndarray], truth: Dict[int, np.ndarray],
-                       t0_ns: int, t1_ns: Optional[int] = None):
+def attitude_error_deg(
+    predicted: dict[int, np.ndarray],
+    truth: dict[int, np.ndarray],
+    t0_ns: int,
+    t1_ns: int | None = None,
+):
     """(max error deg, matched samples, net true rotation deg) over stamps in [t0, t1].
 
     Both attitudes are taken relative to their value at the first common stamp >= t0, so the
     comparison does not depend on when the gauge node started integrating.
     """
-    common = sorted(s for s in predicted.keys() & truth.keys()
-                    if s >= t0_ns and (t1_ns is None or s <= t1_ns))
+    common = sorted(
+        s for s in predicted.keys() & truth.keys() if s >= t0_ns and (t1_ns is None or s <= t1_ns)
+    )
     if not common:
         return math.inf, 0, 0.0
     P0, T0 = _mat(predicted[common[0]]), _mat(truth[common[0]])
@@ -94,7 +111,13 @@ def attitude_error_deg(predicted: Dict[int, np.ndarray], truth: Dict[int, np.nda
 class Probe:
     """A test-side node: records attitude / ground truth / diagnostics, publishes commands."""
 
-    def __init__(self, context, namespace: str = '', name: str = 'gauge_ros_probe', count_joint_states: bool = False):
+    def __init__(
+        self,
+        context,
+        namespace: str = '',
+        name: str = 'gauge_ros_probe',
+        count_joint_states: bool = False,
+    ):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import QuaternionStamped
@@ -107,9 +130,9 @@ class Probe:
         from gauge_ros.nodes.common import latched_qos
 
         self.node = rclpy.create_node(name, context=context, namespace=namespace or None)
-        self.attitude: Dict[int, np.ndarray] = {}
-        self.truth: Dict[int, np.ndarray] = {}
-        self.diagnostics: Dict[str, Dict[str, str]] = {}
+        self.attitude: dict[int, np.ndarray] = {}
+        self.truth: dict[int, np.ndarray] = {}
+        self.diagnostics: dict[str, dict[str, str]] = {}
         self.n_js = 0
         self.lock = threading.Lock()
         n = self.node
@@ -124,7 +147,6 @@ class Probe:
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(n)
         self.spinner = BackgroundSpin(self.executor)
-
 
     def _on_att(self, m):
         s = int(m.header.stamp.sec) * 1_000_000_000 + int(m.header.stamp.nanosec)
@@ -141,7 +163,7 @@ class Probe:
         with self.lock:
             self.diagnostics.update(parse_diagnostics(m))
 
-    def diag(self, node_name: str) -> Dict[str, str]:
+    def diag(self, node_name: str) -> dict[str, str]:
         with self.lock:
             for k, v in self.diagnostics.items():
                 if k.endswith('/' + node_name) or k.endswith(' ' + node_name):
@@ -155,7 +177,7 @@ class Probe:
             try:
                 if pred():
                     return True
-            except Exception:  # noqa: BLE001 - predicate on data not there yet
+            except Exception:
                 pass
             time.sleep(poll)
         return False
@@ -169,5 +191,5 @@ class Probe:
         try:
             self.executor.remove_node(self.node)
             self.node.destroy_node()
-        except Exception:  # noqa: BLE001
+        except Exception:
             pass

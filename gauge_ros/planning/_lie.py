@@ -7,15 +7,25 @@ names the planner uses and adds the planner-only pieces (the batched right Jacob
 roll-pitch-yaw).  The reported prediction of a plan comes from :mod:`gauge_ros.gauge.attitude`
 (see :mod:`gauge_ros.planning.holonomy`).
 """
+
 from __future__ import annotations
 
 import numpy as np
 
 from gauge_ros.gauge import so3
-from gauge_ros.gauge.so3 import exp, hat, log, matrix_from_quat, quat_from_matrix  # noqa: F401
+from gauge_ros.gauge.so3 import exp, hat, log, matrix_from_quat, quat_from_matrix
 
-__all__ = ["hat", "exp", "log", "quat_from_matrix", "matrix_from_quat", "right_jacobian",
-           "right_jacobian_inv", "angle_between", "rpy_matrix"]
+__all__ = [
+    "hat",
+    "exp",
+    "log",
+    "quat_from_matrix",
+    "matrix_from_quat",
+    "right_jacobian",
+    "right_jacobian_inv",
+    "angle_between",
+    "rpy_matrix",
+]
 
 
 def right_jacobian(w):
@@ -26,7 +36,7 @@ def right_jacobian(w):
     small = th2 < 1e-8
     safe = np.where(small, 1.0, th)
     a = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
-    b = np.where(small, 1.0 / 6.0 - th2 / 120.0, (safe - np.sin(safe)) / (safe ** 3))
+    b = np.where(small, 1.0 / 6.0 - th2 / 120.0, (safe - np.sin(safe)) / (safe**3))
     W = hat(w)
     eye = np.broadcast_to(np.eye(3), W.shape)
     return eye - a * W + b * (W @ W)

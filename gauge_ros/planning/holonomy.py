@@ -19,6 +19,7 @@ The prediction a plan *reports* comes from :func:`predict` which uses the gauge 
 ``integrate_shape_path`` (high-order scheme) along the final trajectory when the core is
 available, and the RKMK4 integrator on a fine grid otherwise.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -29,8 +30,9 @@ from gauge_ros.planning.path import ShapePath, warp
 _GL = np.sqrt(3.0) / 6.0
 
 try:  # the gauge core's high-order integrator (and the scipy module it uses), imported once
-    from gauge_ros.gauge.attitude import integrate_shape_path
     import scipy.interpolate  # noqa: F401
+
+    from gauge_ros.gauge.attitude import integrate_shape_path
 except ImportError:  # pragma: no cover - core not installed
     integrate_shape_path = None
 
@@ -89,11 +91,11 @@ def holonomy_jacobian(model, path: ShapePath, N: int, eps: float = 1e-6):
     h = 1.0 / N
     s = (np.arange(N) + 0.5) * h
     Q = path.full(s)
-    qp = path.allowed(s, 1)                       # (N, nj)
+    qp = path.allowed(s, 1)  # (N, nj)
     idx = path.idx
     nj = len(idx)
-    A = connections(model, Q)[:, :, idx]          # (N, 3, nj)
-    Aq = np.einsum('iaj,ij->ia', A, qp)           # (N, 3)
+    A = connections(model, Q)[:, :, idx]  # (N, 3, nj)
+    Aq = np.einsum('iaj,ij->ia', A, qp)  # (N, 3)
     Vf = _full_velocity(path, qp)
     G = np.empty((N, 3, nj))
     for j in range(nj):
@@ -110,7 +112,7 @@ def holonomy_jacobian(model, path: ShapePath, N: int, eps: float = 1e-6):
         S[i] = acc
         acc = E[i] @ acc
     H = acc
-    M = np.einsum('iba,ibc->iac', S, Jr)           # S_i^T J_r(w_i)
+    M = np.einsum('iba,ibc->iac', S, Jr)  # S_i^T J_r(w_i)
     B = path.basis.eval(s, 0)
     Bp = path.basis.eval(s, 1)
     MG = np.einsum('iab,ibj->iaj', M, G)

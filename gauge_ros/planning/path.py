@@ -13,6 +13,7 @@ at a given final shape.
 With zero angular momentum the base rotation depends on the geometric path only (paper
 eq. (cat_equation) ``omega dt = -Omega dt = -A(q) dq``), so the planner integrates in sigma.
 """
+
 from __future__ import annotations
 
 import numpy as np

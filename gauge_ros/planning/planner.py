@@ -28,6 +28,7 @@ Method
    correction) so that the *reported* error is small.  Limits are checked on a dense grid; a
    violating plan is never returned.
 """
+
 from __future__ import annotations
 
 import math
@@ -38,8 +39,13 @@ import numpy as np
 
 from gauge_ros.errors import BadInputError, PlanningError, UnknownJointError
 from gauge_ros.planning import _lie
-from gauge_ros.planning.holonomy import (attitude_in_time, connections, holonomy_jacobian,
-                                         holonomy_sigma, predict)
+from gauge_ros.planning.holonomy import (
+    attitude_in_time,
+    connections,
+    holonomy_jacobian,
+    holonomy_sigma,
+    predict,
+)
 from gauge_ros.planning.path import TWO_PI, WARP_PEAK_RATE, LoopBasis, ShapePath, warp
 
 #: position margin: min(POSITION_MARGIN rad (or m), 5 % of the joint range)
@@ -71,39 +77,45 @@ def _as_rotation(target) -> np.ndarray:
         if nrm < 1e-6:
             raise BadInputError('target rotation: zero quaternion')
         return _lie.matrix_from_quat(arr / nrm)
-    raise BadInputError(f'target rotation: expected a 3x3 matrix or a (w,x,y,z) quaternion, got shape {arr.shape}')
+    raise BadInputError(
+        f'target rotation: expected a 3x3 matrix or a (w,x,y,z) quaternion, got shape {arr.shape}'
+    )
 
 
 @dataclass
 class LoopSpec:
     """A loop of the curvature guess: pair of joints, how many loops, signed area each."""
+
     joints: tuple
     loops: int
-    area: float                 # signed area per loop in (q_a, q_b), rad^2 (CCW > 0)
-    curvature: tuple            # F_ab at the start shape (3,)
-    achieved_area: float = float('nan')   # signed area enclosed by the final plan (all loops)
+    area: float  # signed area per loop in (q_a, q_b), rad^2 (CCW > 0)
+    curvature: tuple  # F_ab at the start shape (3,)
+    achieved_area: float = float('nan')  # signed area enclosed by the final plan (all loops)
 
     def describe(self) -> str:
         a, b = self.joints
-        return (f'{self.loops} loop(s) in ({a}, {b}), area {self.area:+.4g} rad^2 each '
-                f'(final path {self.achieved_area:+.4g} rad^2 total), |F| = {np.linalg.norm(self.curvature):.3g}')
+        return (
+            f'{self.loops} loop(s) in ({a}, {b}), area {self.area:+.4g} rad^2 each '
+            f'(final path {self.achieved_area:+.4g} rad^2 total), |F| = {np.linalg.norm(self.curvature):.3g}'
+        )
 
 
 @dataclass
 class AttitudePlan:
     """Result of :func:`plan_attitude`."""
-    trajectory: object                  # gauge_ros.trajectory.JointTrajectory (all model joints)
-    target_rotation: np.ndarray         # 3x3
-    predicted_rotation: np.ndarray      # 3x3, gauge core along the trajectory
-    predicted_error: float              # rad
-    planning_time: float                # s
+
+    trajectory: object  # gauge_ros.trajectory.JointTrajectory (all model joints)
+    target_rotation: np.ndarray  # 3x3
+    predicted_rotation: np.ndarray  # 3x3, gauge core along the trajectory
+    predicted_error: float  # rad
+    planning_time: float  # s
     moved_joints: list
     loops: list = field(default_factory=list)
     iterations: int = 0
     integrator: str = ''
     internal_error: float = float('nan')
-    peak_velocity_ratio: float = 0.0    # max |qdot| / velocity limit over moved joints
-    loop_closure: float = 0.0           # max |q(T) - q(0)| (return to start) or |q(T) - q_final|
+    peak_velocity_ratio: float = 0.0  # max |qdot| / velocity limit over moved joints
+    loop_closure: float = 0.0  # max |q(T) - q(0)| (return to start) or |q(T) - q_final|
     path: ShapePath = None
     duration: float = 0.0
 
@@ -127,12 +139,16 @@ class AttitudePlan:
         lines = [f'moved joints: {", ".join(self.moved_joints)}']
         lines += ['  ' + lp.describe() for lp in self.loops]
         rv = _lie.log(self.predicted_rotation)
-        lines.append(f'predicted rotation (wxyz): {np.array2string(self.predicted_quaternion, precision=6)} '
-                     f'= {math.degrees(np.linalg.norm(rv)):.4f} deg about '
-                     f'{np.array2string(rv / max(np.linalg.norm(rv), 1e-300), precision=4)}')
+        lines.append(
+            f'predicted rotation (wxyz): {np.array2string(self.predicted_quaternion, precision=6)} '
+            f'= {math.degrees(np.linalg.norm(rv)):.4f} deg about '
+            f'{np.array2string(rv / max(np.linalg.norm(rv), 1e-300), precision=4)}'
+        )
         lines.append(f'predicted error: {self.predicted_error_deg:.3g} deg ({self.integrator})')
-        lines.append(f'peak joint velocity: {100 * self.peak_velocity_ratio:.1f} % of the limit, '
-                     f'loop closure {self.loop_closure:.1e}')
+        lines.append(
+            f'peak joint velocity: {100 * self.peak_velocity_ratio:.1f} % of the limit, '
+            f'loop closure {self.loop_closure:.1e}'
+        )
         lines.append(f'planning time: {self.planning_time:.3f} s ({self.iterations} iterations)')
         return '\n'.join(lines)
 
@@ -151,12 +167,24 @@ class _Bounds:
 
     def violation(self, C):
         v = self.base + self.Mat @ C
-        return np.maximum(v - self.hi, 0.0) + np.minimum(v - self.lo, 0.0)   # signed (N, nj)
+        return np.maximum(v - self.hi, 0.0) + np.minimum(v - self.lo, 0.0)  # signed (N, nj)
 
 
-def plan_attitude(model, target, duration, start=None, joints=None, final=None,
-                  return_to_start=True, angular_momentum=None, position_margin=POSITION_MARGIN,
-                  tolerance=1e-9, rate_hz=50.0, max_iterations=40, trajectory_times=None):
+def plan_attitude(
+    model,
+    target,
+    duration,
+    start=None,
+    joints=None,
+    final=None,
+    return_to_start=True,
+    angular_momentum=None,
+    position_margin=POSITION_MARGIN,
+    tolerance=1e-9,
+    rate_hz=50.0,
+    max_iterations=40,
+    trajectory_times=None,
+):
     """Plan a torque-free reorientation.
 
     Parameters
@@ -192,15 +220,24 @@ def plan_attitude(model, target, duration, start=None, joints=None, final=None,
     _check_inside(names, q0, lower, upper, 'start')
 
     if joints is None or len(joints) == 0:
-        idx = np.array([i for i in range(n) if upper[i] - lower[i] > 1e-9 or not np.isfinite(upper[i] - lower[i])], dtype=int)
+        idx = np.array(
+            [
+                i
+                for i in range(n)
+                if upper[i] - lower[i] > 1e-9 or not np.isfinite(upper[i] - lower[i])
+            ],
+            dtype=int,
+        )
     else:
         unknown = [j for j in joints if j not in names]
         if unknown:
             raise UnknownJointError(f'unknown joint(s) {unknown}; the model has {names}')
         idx = np.array(sorted({names.index(j) for j in joints}), dtype=int)
     if len(idx) < 2 and return_to_start:
-        raise PlanningError(f'a closed shape loop needs at least 2 movable joints, got {[names[i] for i in idx]} '
-                            f'(one joint alone cannot turn the base and come back: the loop encloses no area)')
+        raise PlanningError(
+            f'a closed shape loop needs at least 2 movable joints, got {[names[i] for i in idx]} '
+            f'(one joint alone cannot turn the base and come back: the loop encloses no area)'
+        )
     if len(idx) == 0:
         raise PlanningError('no joints allowed to move')
 
@@ -212,18 +249,40 @@ def plan_attitude(model, target, duration, start=None, joints=None, final=None,
         else:
             qf = _shape_vector(model, final, 'final', default=q0)
             _check_inside(names, qf, lower, upper, 'final')
-            still = [names[i] for i in range(n) if i not in set(idx.tolist()) and abs(qf[i] - q0[i]) > 1e-12]
+            still = [
+                names[i]
+                for i in range(n)
+                if i not in set(idx.tolist()) and abs(qf[i] - q0[i]) > 1e-12
+            ]
             if still:
-                raise BadInputError(f'final shape moves joint(s) {still} that are not allowed to move')
+                raise BadInputError(
+                    f'final shape moves joint(s) {still} that are not allowed to move'
+                )
             d_fixed = (qf - q0)[idx]
 
-    L = np.zeros(3) if angular_momentum is None else np.asarray(angular_momentum, dtype=float).reshape(3)
+    L = (
+        np.zeros(3)
+        if angular_momentum is None
+        else np.asarray(angular_momentum, dtype=float).reshape(3)
+    )
     if not np.all(np.isfinite(L)):
         raise BadInputError('angular momentum: NaN or infinite')
     spinning = bool(np.any(L))
 
-    prob = _Problem(model, names, idx, q0, T, lower, upper, vlim, position_margin, d_fixed, free_end,
-                    L if spinning else None)
+    prob = _Problem(
+        model,
+        names,
+        idx,
+        q0,
+        T,
+        lower,
+        upper,
+        vlim,
+        position_margin,
+        d_fixed,
+        free_end,
+        L if spinning else None,
+    )
     plan_path, loops, iters, e_int = prob.solve_retrying(R_target, tolerance, max_iterations)
 
     # ---- report: high-order integration of the final trajectory (defect correction if needed)
@@ -235,30 +294,44 @@ def plan_attitude(model, target, duration, start=None, joints=None, final=None,
         # aim the internal integrator at the rotation that makes the reported one exact
         R_int = prob.end_rotation(plan_path)
         R_aim = R_target @ R_pred.T @ R_int
-        plan_path, loops, it2, e_int = prob.solve(R_aim, tolerance, max_iterations, warm=plan_path, loops=loops)
+        plan_path, loops, it2, e_int = prob.solve(
+            R_aim, tolerance, max_iterations, warm=plan_path, loops=loops
+        )
         iters += it2
         R_pred, integrator = predict(model, plan_path, T, L if spinning else None)
         err = _lie.angle_between(R_target, R_pred)
 
-    ratio, closure = prob.verify(plan_path)     # raises PlanningError if a limit is violated
+    ratio, closure = prob.verify(plan_path)  # raises PlanningError if a limit is violated
     for lp in loops:
         lp.achieved_area = prob.enclosed_area(plan_path, lp.joints)
     traj = _make_trajectory(names, plan_path, T, rate_hz, trajectory_times)
-    return AttitudePlan(trajectory=traj, target_rotation=R_target, predicted_rotation=R_pred,
-                        predicted_error=err, planning_time=time.perf_counter() - t_start,
-                        moved_joints=[names[i] for i in idx], loops=loops, iterations=iters,
-                        integrator=integrator, internal_error=e_int, peak_velocity_ratio=ratio,
-                        loop_closure=closure, path=plan_path, duration=T)
+    return AttitudePlan(
+        trajectory=traj,
+        target_rotation=R_target,
+        predicted_rotation=R_pred,
+        predicted_error=err,
+        planning_time=time.perf_counter() - t_start,
+        moved_joints=[names[i] for i in idx],
+        loops=loops,
+        iterations=iters,
+        integrator=integrator,
+        internal_error=e_int,
+        peak_velocity_ratio=ratio,
+        loop_closure=closure,
+        path=plan_path,
+        duration=T,
+    )
 
 
 def _make_trajectory(names, path, T, rate_hz, times=None):
     from gauge_ros.trajectory import JointTrajectory
+
     if times is None:
         K = max(int(math.ceil(T * rate_hz)), 20)
         times = np.linspace(0.0, T, K + 1)
     Q, V, Acc = path.in_time(times, T)
     if path.d is not None and not np.any(path.d) and not path.basis.linear:
-        Q[-1] = Q[0]          # closed loop: identical to the last bit
+        Q[-1] = Q[0]  # closed loop: identical to the last bit
     V[0] = V[-1] = 0.0
     Acc[0] = Acc[-1] = 0.0
     return JointTrajectory(names, times, Q, V, Acc)
@@ -287,8 +360,11 @@ def _shape_vector(model, value, what, default=None):
 
 
 def _check_inside(names, q, lower, upper, what):
-    bad = [f'{names[i]}={q[i]:.4g} not in [{lower[i]:.4g}, {upper[i]:.4g}]'
-           for i in range(len(q)) if q[i] < lower[i] - 1e-9 or q[i] > upper[i] + 1e-9]
+    bad = [
+        f'{names[i]}={q[i]:.4g} not in [{lower[i]:.4g}, {upper[i]:.4g}]'
+        for i in range(len(q))
+        if q[i] < lower[i] - 1e-9 or q[i] > upper[i] + 1e-9
+    ]
     if bad:
         raise BadInputError(f'{what} shape outside the joint limits: ' + '; '.join(bad))
 
@@ -353,9 +429,11 @@ class _Problem:
             Q[2 * j, i] += h
             Q[2 * j + 1, i] -= h
         A_all = connections(model, np.vstack([self.q0[None], Q]))
-        A0 = A_all[0][:, idx]                                      # (3, nj)
-        dA = (A_all[1::2][:, :, idx] - A_all[2::2][:, :, idx]) / (2 * h)   # (nj[a], 3, nj[b]) = d_a A_b
-        F = np.einsum('akb->abk', dA)                              # d_a A_b as [a, b, :]
+        A0 = A_all[0][:, idx]  # (3, nj)
+        dA = (A_all[1::2][:, :, idx] - A_all[2::2][:, :, idx]) / (
+            2 * h
+        )  # (nj[a], 3, nj[b]) = d_a A_b
+        F = np.einsum('akb->abk', dA)  # d_a A_b as [a, b, :]
         F = F - np.einsum('abk->bak', F)
         F = F - np.cross(A0.T[:, None, :], A0.T[None, :, :])
         return F
@@ -367,7 +445,7 @@ class _Problem:
         ``1 - cos`` (room on one side), amplitudes limited by the room and by the speed
         limit at frequency k.  One loop encloses ``pi ax ay``."""
         best = None
-        for (x, y) in ((a, b), (b, a)):
+        for x, y in ((a, b), (b, a)):
             ax = min(min(self.room_up[x], self.room_dn[x]), self.vel_amp[x] / k)
             ay = min(0.5 * max(self.room_up[y], self.room_dn[y]), self.vel_amp[y] / k)
             if best is None or ax * ay > best[2] * best[3]:
@@ -419,7 +497,7 @@ class _Problem:
         u = theta / ang
         F = self.curvature_at_start()
         pairs = [(a, b) for a in range(nj) for b in range(a + 1, nj)]
-        Fp = np.array([F[a, b] for a, b in pairs])                     # (P, 3)
+        Fp = np.array([F[a, b] for a, b in pairs])  # (P, 3)
         nm = lambda j: self.names[self.idx[j]]
 
         def capacity(p, k):
@@ -430,9 +508,11 @@ class _Problem:
 
         cap1 = np.array([capacity(p, 1) for p in range(len(pairs))])
         if not np.any(cap1 > 1e-12 * max(ang, 1.0)):
-            raise PlanningError('the curvature of the allowed joints has no component about the target axis at '
-                                'the start shape: closed loops there cannot turn the base about it; '
-                                'choose another start shape, more joints or another axis')
+            raise PlanningError(
+                'the curvature of the allowed joints has no component about the target axis at '
+                'the start shape: closed loops there cannot turn the base about it; '
+                'choose another start shape, more joints or another axis'
+            )
         # greedy: pairs on disjoint joints, best first, until the loops can carry the rotation
         order = [int(p) for p in np.argsort(-cap1, kind='stable')]
         chosen, used = [], set()
@@ -463,27 +543,34 @@ class _Problem:
             share = ang * cap1[p0] / max(sum(cap1[q] for q in chosen), 1e-300)
             n_loops = int(math.ceil(1.3 * share / max(per_loop, 1e-300)))
             t_need = self._time_needed(chosen, pairs, Fp, u, 1.3 * ang)
-            if n_loops > 10 ** 6:
+            if n_loops > 10**6:
                 raise PlanningError(
                     f'{math.degrees(ang):.1f} deg: the curvature about the target axis is too small at the start shape '
                     f'(one loop of ({nm(a)}, {nm(b)}) at the position limits turns the base by only '
-                    f'{math.degrees(per_loop):.2g} deg); choose another start shape (e.g. away from a straight arm) or axis')
+                    f'{math.degrees(per_loop):.2g} deg); choose another start shape (e.g. away from a straight arm) or axis'
+                )
             raise PlanningError(
                 f'{math.degrees(ang):.1f} deg needs {n_loops} loop(s) of ({nm(a)}, {nm(b)}) at the position limits '
                 f'(with {len(chosen)} joint pair(s) looping together), does not fit in {self.T:.3g} s at the '
-                f'velocity limit (needs about {t_need:.3g} s; at most {math.degrees(tot_best):.1f} deg fit)')
+                f'velocity limit (needs about {t_need:.3g} s; at most {math.degrees(tot_best):.1f} deg fit)'
+            )
         k = k_best
         # signed area multipliers: theta ~= sum_p w_p * (-F_p k pi ax ay), |w_p| = amplitude ratio^2
         geo = [self._loop_geometry(*pairs[p], k) for p in chosen]
-        V = np.array([-Fp[p] * k * math.pi * g[2] * g[3] for p, g in zip(chosen, geo)])   # (m, 3)
+        V = np.array([-Fp[p] * k * math.pi * g[2] * g[3] for p, g in zip(chosen, geo)])  # (m, 3)
         w, *_ = np.linalg.lstsq(V.T, theta, rcond=None)
         res = float(np.linalg.norm(V.T @ w - theta))
         if res > 0.3 * ang:
             # add the pairs best aligned with what is missing (3-axis targets)
-            r = (theta - V.T @ w)
+            r = theta - V.T @ w
             rn = r / np.linalg.norm(r)
-            extra = [int(p) for p in np.argsort(-np.abs(Fp @ rn) * cap1 / np.maximum(np.abs(Fp @ u), 1e-300), kind='stable')
-                     if int(p) not in chosen][:3]
+            extra = [
+                int(p)
+                for p in np.argsort(
+                    -np.abs(Fp @ rn) * cap1 / np.maximum(np.abs(Fp @ u), 1e-300), kind='stable'
+                )
+                if int(p) not in chosen
+            ][:3]
             chosen += extra
             geo += [self._loop_geometry(*pairs[p], k) for p in extra]
             V = np.array([-Fp[p] * k * math.pi * g[2] * g[3] for p, g in zip(chosen, geo)])
@@ -497,12 +584,18 @@ class _Problem:
             if ratio < 1e-9:
                 continue
             beta_sign = 1.0 if self.room_up[y] >= self.room_dn[y] else -1.0
-            want_xy = float(np.sign(wp)) * (1.0 if x == a else -1.0)   # area sign in (x, y)
+            want_xy = float(np.sign(wp)) * (1.0 if x == a else -1.0)  # area sign in (x, y)
             C[2 * (k - 1), x] += want_xy * beta_sign * ax * ratio
             C[2 * (k - 1) + 1, y] += beta_sign * ay * ratio
             area = float(np.sign(wp)) * math.pi * ax * ay * ratio * ratio
-            loops.append(LoopSpec(joints=(nm(a), nm(b)), loops=k, area=area,
-                                  curvature=tuple(float(v) for v in Fp[p])))
+            loops.append(
+                LoopSpec(
+                    joints=(nm(a), nm(b)),
+                    loops=k,
+                    area=area,
+                    curvature=tuple(float(v) for v in Fp[p]),
+                )
+            )
         return basis, C, loops
 
     # ------------------------------------------------------------------ refinement
@@ -514,14 +607,14 @@ class _Problem:
         d = self.d_fixed if self.d_fixed is not None else np.zeros(self.nj)
         base_p = self.q0[self.idx][None, :] + s[:, None] * d[None, :]
         shrink = 0.01 * self.scale
-        pos = _Bounds(Bs, base_p, self.lo_eff + shrink, self.hi_eff - shrink, 1.0 / self.scale ** 2)
+        pos = _Bounds(Bs, base_p, self.lo_eff + shrink, self.hi_eff - shrink, 1.0 / self.scale**2)
         u = (np.arange(Ns) + 0.5) / Ns
         sv, dsv, _ = warp(u)
         dsv = dsv / self.T
         Bv = basis.eval(sv, 1) * dsv[:, None]
         base_v = dsv[:, None] * d[None, :]
         vs = np.where(np.isfinite(self.v_int), self.v_int, 1.0)
-        vel = _Bounds(Bv, base_v, -self.v_int, self.v_int, 1.0 / vs ** 2)
+        vel = _Bounds(Bv, base_v, -self.v_int, self.v_int, 1.0 / vs**2)
         return [pos, vel]
 
     def solve_retrying(self, R_target, tol, max_iter, retries=2):
@@ -551,13 +644,15 @@ class _Problem:
                 # the straight path to the final shape and the drift of the frozen shape (rigid body tumbling, paper: Euler's equations as the
                 # L^S = 0 limit) over T; the loops must supply the rest
                 b0 = LoopBasis(1, self.free_end)
-                R_drift = self.end_rotation(ShapePath(self.q0, self.idx, b0, np.zeros((b0.size, self.nj)), self.d_fixed))
+                R_drift = self.end_rotation(
+                    ShapePath(self.q0, self.idx, b0, np.zeros((b0.size, self.nj)), self.d_fixed)
+                )
                 R_guess = R_drift.T @ R_target
             basis, C, loops = self.initial_guess(R_guess, min_loops)
         else:
             basis, C = warm.basis, warm.C.copy()
         nb, nj = basis.size, self.nj
-        Wd = (np.maximum(basis.freq, 0.5)[:, None] / self.scale[None, :]) ** 2     # (nb, nj)
+        Wd = (np.maximum(basis.freq, 0.5)[:, None] / self.scale[None, :]) ** 2  # (nb, nj)
         reg = 1.0
         bounds = self._bounds(basis)
         rho = 1e4
@@ -597,9 +692,9 @@ class _Problem:
 
         def steps(C_, e_):
             _, Jh = holonomy_jacobian(self.model, mk(C_), N_j)
-            Je = np.einsum('ak,kbj->abj', _lie.right_jacobian_inv(e_), Jh)      # (3, nb, nj)
+            Je = np.einsum('ak,kbj->abj', _lie.right_jacobian_inv(e_), Jh)  # (3, nb, nj)
             val, g, Hb, viol_any = soft(C_)
-            Hinv_Jt = hsolve(Hb, np.moveaxis(Je, 0, -1))                          # (nb, nj, 3)
+            Hinv_Jt = hsolve(Hb, np.moveaxis(Je, 0, -1))  # (nb, nj, 3)
             Hinv_g = hsolve(Hb, g[:, :, None])[:, :, 0]
             Jf = Je.reshape(3, nb * nj)
             Zf = Hinv_Jt.reshape(nb * nj, 3)
@@ -613,7 +708,9 @@ class _Problem:
         iters = 0
 
         def infeasibility(C_):
-            return math.sqrt(sum(float(np.sum(bd.violation(C_) ** 2 * bd.w[None, :])) for bd in bounds))
+            return math.sqrt(
+                sum(float(np.sum(bd.violation(C_) ** 2 * bd.w[None, :])) for bd in bounds)
+            )
 
         def newton(C_, path_, e_, n_max, use_null):
             """Newton on e = 0 (+ null-space steps out of limit violations); merit |e| + P,
@@ -637,10 +734,14 @@ class _Problem:
                     p_new, e_new = residual(C_new)
                     en = float(np.linalg.norm(e_new))
                     Pn = infeasibility(C_new) if use_null else 0.0
-                    if en + 0.1 * Pn < M0 - 1e-4 * lam * err or (en < tol and Pn <= P0 and err < tol):
+                    if en + 0.1 * Pn < M0 - 1e-4 * lam * err or (
+                        en < tol and Pn <= P0 and err < tol
+                    ):
                         break
                     if _DEBUG:
-                        print(f'    backtrack: |e| {err:.3e} -> {en:.3e}, P {P0:.3e} -> {Pn:.3e} at lam={lam:.3g} gam={gam:.3g}')
+                        print(
+                            f'    backtrack: |e| {err:.3e} -> {en:.3e}, P {P0:.3e} -> {Pn:.3e} at lam={lam:.3g} gam={gam:.3g}'
+                        )
                     lam *= 0.5
                     gam *= 0.5
                 else:
@@ -664,7 +765,9 @@ class _Problem:
                 C_try, path_try, e_try, ok2 = newton(C_try, path_try, e_try, 6, use_null=True)
                 val1, _, _, _ = soft(C_try)
                 if _DEBUG:
-                    print(f'  reg step: phi {val0:.4g} -> {val1:.4g}, |e|={np.linalg.norm(e_try):.2e}')
+                    print(
+                        f'  reg step: phi {val0:.4g} -> {val1:.4g}, |e|={np.linalg.norm(e_try):.2e}'
+                    )
                 if ok2 and float(np.linalg.norm(e_try)) < tol and val1 < val0 * (1 - 1e-3):
                     C, path, e = C_try, path_try, e_try
                     if val1 > val0 * 0.98:
@@ -673,8 +776,11 @@ class _Problem:
                     break
         err = float(np.linalg.norm(e))
         if err > 1e-5:
-            raise _NoConvergence(max((lp.loops for lp in loops), default=1), f'refinement did not converge (remaining error {math.degrees(err):.3g} deg '
-                                f'after {iters} iterations); try a longer duration or more joints')
+            raise _NoConvergence(
+                max((lp.loops for lp in loops), default=1),
+                f'refinement did not converge (remaining error {math.degrees(err):.3g} deg '
+                f'after {iters} iterations); try a longer duration or more joints',
+            )
         return path, loops, iters, err
 
     # ------------------------------------------------------------------ verification
@@ -688,17 +794,29 @@ class _Problem:
         tol = 1e-9
         over = np.max(qa - self.hi_eff[None, :], axis=0)
         under = np.max(self.lo_eff[None, :] - qa, axis=0)
-        bad = [f'{self.names[self.idx[j]]} reaches {qa[:, j].max() if over[j] > 0 else qa[:, j].min():.4g}'
-               for j in range(self.nj) if over[j] > tol or under[j] > tol]
+        bad = [
+            f'{self.names[self.idx[j]]} reaches {qa[:, j].max() if over[j] > 0 else qa[:, j].min():.4g}'
+            for j in range(self.nj)
+            if over[j] > tol or under[j] > tol
+        ]
         if bad:
-            raise PlanningError('no plan inside the position limits (with margin) found: ' + '; '.join(bad) +
-                                '; try a longer duration, other joints or a smaller rotation')
+            raise PlanningError(
+                'no plan inside the position limits (with margin) found: '
+                + '; '.join(bad)
+                + '; try a longer duration, other joints or a smaller rotation'
+            )
         ratio_j = np.max(np.abs(va), axis=0) / self.vlim
-        badv = [f'{self.names[self.idx[j]]} at {100 * ratio_j[j]:.0f} % of its velocity limit'
-                for j in range(self.nj) if np.max(np.abs(va[:, j])) > self.v_check[j] + tol]
+        badv = [
+            f'{self.names[self.idx[j]]} at {100 * ratio_j[j]:.0f} % of its velocity limit'
+            for j in range(self.nj)
+            if np.max(np.abs(va[:, j])) > self.v_check[j] + tol
+        ]
         if badv:
-            raise PlanningError('no plan inside the velocity limits found: ' + '; '.join(badv) +
-                                f'; does not fit in {self.T:.3g} s, try a longer duration')
+            raise PlanningError(
+                'no plan inside the velocity limits found: '
+                + '; '.join(badv)
+                + f'; does not fit in {self.T:.3g} s, try a longer duration'
+            )
         qend = path.allowed(np.array([1.0]), 0)[0]
         qaim = self.q0[self.idx] + (self.d_fixed if self.d_fixed is not None else 0.0)
         closure = 0.0 if self.free_end else float(np.max(np.abs(qend - qaim)))

@@ -5,10 +5,11 @@ geometric phase; for a small loop of area a in the (q_a, q_b) plane the rotation
 ``-a F_ab``, docs/DESIGN.md).  These helpers build such loops as
 :class:`gauge_ros.trajectory.JointTrajectory` objects that start and end at rest.
 """
+
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -20,15 +21,24 @@ __all__ = ['circle_loop']
 
 def _min_jerk(u):
     """s(u) = 10u^3 - 15u^4 + 6u^5 and its first two derivatives (rest to rest)."""
-    s = u ** 3 * (10.0 - 15.0 * u + 6.0 * u ** 2)
-    ds = 30.0 * u ** 2 * (1.0 - u) ** 2
+    s = u**3 * (10.0 - 15.0 * u + 6.0 * u**2)
+    ds = 30.0 * u**2 * (1.0 - u) ** 2
     dds = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u)
     return s, ds, dds
 
 
-def circle_loop(joint_names: Sequence[str], joint_a: str, joint_b: str, amplitude: float = 0.5,
-                period: float = 2.0, loops: int = 2, q0=None, rate_hz: float = 50.0,
-                t0: float = 0.0, accelerations: bool = True) -> JointTrajectory:
+def circle_loop(
+    joint_names: Sequence[str],
+    joint_a: str,
+    joint_b: str,
+    amplitude: float = 0.5,
+    period: float = 2.0,
+    loops: int = 2,
+    q0=None,
+    rate_hz: float = 50.0,
+    t0: float = 0.0,
+    accelerations: bool = True,
+) -> JointTrajectory:
     """``loops`` counter-clockwise circles of radius ``amplitude`` in the (q_a, q_b) plane,
     starting and ending at ``q0`` (default zeros) at rest:
 
@@ -54,7 +64,7 @@ def circle_loop(joint_names: Sequence[str], joint_a: str, joint_b: str, amplitud
     t = np.linspace(0.0, T, K)
     s, ds, dds = _min_jerk(t / T)
     c = 2.0 * math.pi * int(loops)
-    th, thd, thdd = c * s, c * ds / T, c * dds / T ** 2
+    th, thd, thdd = c * s, c * ds / T, c * dds / T**2
     a, b = names.index(joint_a), names.index(joint_b)
     A = float(amplitude)
     q = np.tile(q0, (K, 1))
@@ -62,8 +72,8 @@ def circle_loop(joint_names: Sequence[str], joint_a: str, joint_b: str, amplitud
     qdd = np.zeros((K, n))
     q[:, a] += A * (1.0 - np.cos(th))
     qd[:, a] = A * np.sin(th) * thd
-    qdd[:, a] = A * (np.cos(th) * thd ** 2 + np.sin(th) * thdd)
+    qdd[:, a] = A * (np.cos(th) * thd**2 + np.sin(th) * thdd)
     q[:, b] += A * np.sin(th)
     qd[:, b] = A * np.cos(th) * thd
-    qdd[:, b] = A * (-np.sin(th) * thd ** 2 + np.cos(th) * thdd)
+    qdd[:, b] = A * (-np.sin(th) * thd**2 + np.cos(th) * thdd)
     return JointTrajectory(names, t + float(t0), q, qd, qdd if accelerations else None)

@@ -36,16 +36,16 @@ included; this choice bounds every servo mode by ``sqrt(n) wn``),
 ``kp_i = m_i wn^2`` and ``kd_i = 2 zeta m_i wn``, ``wn = 2 pi servo_frequency``; computed at
 the reset configuration and (default) rescheduled at the reference every few steps.
 """
+
 from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Callable, Mapping, Sequence
-
-import numpy as np
 
 import mujoco
+import numpy as np
 
 from gauge_ros.errors import BadInputError, ModelError, UnknownJointError
 from gauge_ros.trajectory import JointTrajectory
@@ -117,8 +117,10 @@ def urdf_joint_order(urdf_xml: str) -> tuple[str, list[str]]:
         if parent not in children or child not in children:
             raise ModelError(f'URDF joint {name!r} refers to an unknown link')
         if jtype in ('floating', 'planar'):
-            raise ModelError(f'URDF joint {name!r} has type {jtype!r}; only revolute, continuous, '
-                             f'prismatic and fixed joints are supported')
+            raise ModelError(
+                f'URDF joint {name!r} has type {jtype!r}; only revolute, continuous, '
+                f'prismatic and fixed joints are supported'
+            )
         if jtype not in MOVABLE + ('fixed',):
             raise ModelError(f'URDF joint {name!r} has unknown type {jtype!r}')
         children[parent].append((name, jtype, child))
@@ -143,11 +145,12 @@ def urdf_joint_order(urdf_xml: str) -> tuple[str, list[str]]:
 @dataclass
 class SimRecord:
     """Samples taken by :meth:`FreeFloatingSim.record` (arrays, first axis = sample)."""
-    t: np.ndarray                 # (N,) s
-    q: np.ndarray                 # (N, n) measured joint positions
-    qdot: np.ndarray              # (N, n) measured joint velocities
-    base_position: np.ndarray     # (N, 3) root link origin, world
-    base_quaternion: np.ndarray   # (N, 4) wxyz, root link -> world
+
+    t: np.ndarray  # (N,) s
+    q: np.ndarray  # (N, n) measured joint positions
+    qdot: np.ndarray  # (N, n) measured joint velocities
+    base_position: np.ndarray  # (N, 3) root link origin, world
+    base_quaternion: np.ndarray  # (N, 4) wxyz, root link -> world
     base_angular_velocity: np.ndarray  # (N, 3) root-link axes
     angular_momentum: np.ndarray  # (N, 3) about the CoM, world axes
     joint_names: list
@@ -194,14 +197,26 @@ class FreeFloatingSim:
         the physics against the URDF; default False, such a URDF raises ModelError).
     """
 
-    def __init__(self, urdf_xml: str, timestep: float = 2e-4, gravity=(0.0, 0.0, 0.0),
-                 base_angular_velocity=None, initial_positions=None, *,
-                 servo_frequency: float = 20.0, servo_damping_ratio: float = 1.0,
-                 joint_limits: bool = True, effort_limits: bool = False,
-                 joint_damping: float = 0.0, integrator: str = 'RK4',
-                 joint_order: Sequence[str] | None = None, balance_inertia: bool = False,
-                 feedforward: str = 'inverse_dynamics', feedforward_every: int = 10,
-                 gain_schedule: bool = True):
+    def __init__(
+        self,
+        urdf_xml: str,
+        timestep: float = 2e-4,
+        gravity=(0.0, 0.0, 0.0),
+        base_angular_velocity=None,
+        initial_positions=None,
+        *,
+        servo_frequency: float = 20.0,
+        servo_damping_ratio: float = 1.0,
+        joint_limits: bool = True,
+        effort_limits: bool = False,
+        joint_damping: float = 0.0,
+        integrator: str = 'RK4',
+        joint_order: Sequence[str] | None = None,
+        balance_inertia: bool = False,
+        feedforward: str = 'inverse_dynamics',
+        feedforward_every: int = 10,
+        gain_schedule: bool = True,
+    ):
         if not (timestep > 0 and math.isfinite(timestep)):
             raise BadInputError(f'timestep must be a positive number, got {timestep!r}')
         if not (servo_frequency > 0 and math.isfinite(servo_frequency)):
@@ -211,15 +226,26 @@ class FreeFloatingSim:
         if joint_order is not None:
             jo = [str(j) for j in joint_order]
             if sorted(jo) != sorted(names):
-                raise BadInputError(f'joint_order {jo} is not a permutation of the URDF movable '
-                                    f'joints {names}')
+                raise BadInputError(
+                    f'joint_order {jo} is not a permutation of the URDF movable joints {names}'
+                )
             names = jo
         self._names = names
         self._index = {j: i for i, j in enumerate(names)}
-        self._build(strip_urdf(urdf_xml), timestep, gravity, joint_limits, effort_limits,
-                    joint_damping, integrator, balance_inertia)
+        self._build(
+            strip_urdf(urdf_xml),
+            timestep,
+            gravity,
+            joint_limits,
+            effort_limits,
+            joint_damping,
+            integrator,
+            balance_inertia,
+        )
         if feedforward not in ('inverse_dynamics', 'none'):
-            raise BadInputError(f"feedforward must be 'inverse_dynamics' or 'none', got {feedforward!r}")
+            raise BadInputError(
+                f"feedforward must be 'inverse_dynamics' or 'none', got {feedforward!r}"
+            )
         self._ff_mode = feedforward
         self._ff_every = max(1, int(feedforward_every))
         self._gain_schedule = bool(gain_schedule)
@@ -235,22 +261,36 @@ class FreeFloatingSim:
         self._hold_q = np.zeros(self.num_joints)
         self._hold_qd = np.zeros(self.num_joints)
         self._init_positions = self._positions_arg(initial_positions, self.neutral())
-        self._init_omega = None if base_angular_velocity is None else \
-            self._vec3(base_angular_velocity, 'base_angular_velocity')
+        self._init_omega = (
+            None
+            if base_angular_velocity is None
+            else self._vec3(base_angular_velocity, 'base_angular_velocity')
+        )
         self.reset(self._init_positions, base_angular_velocity=self._init_omega)
 
     # ------------------------------------------------------------------ construction
-    def _build(self, xml, timestep, gravity, joint_limits, effort_limits, joint_damping,
-               integrator, balance_inertia):
+    def _build(
+        self,
+        xml,
+        timestep,
+        gravity,
+        joint_limits,
+        effort_limits,
+        joint_damping,
+        integrator,
+        balance_inertia,
+    ):
         try:
             spec = mujoco.MjSpec.from_string(xml)
         except Exception as exc:  # mujoco raises ValueError with a multi-line text
-            raise ModelError('MuJoCo cannot parse the URDF: ' + ' '.join(str(exc).split())) from None
+            raise ModelError(
+                'MuJoCo cannot parse the URDF: ' + ' '.join(str(exc).split())
+            ) from None
         c = spec.compiler
-        c.fusestatic = False          # keep every link as its own body (fixed joints = welds)
+        c.fusestatic = False  # keep every link as its own body (fixed joints = welds)
         c.balanceinertia = bool(balance_inertia)
         c.discardvisual = True
-        c.alignfree = False           # body frame of the root = URDF root link frame
+        c.alignfree = False  # body frame of the root = URDF root link frame
         c.boundmass = MIN_MASS
         c.boundinertia = MIN_INERTIA
         c.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
@@ -259,15 +299,23 @@ class FreeFloatingSim:
             raise ModelError(f'MuJoCo has no body for the URDF root link {self._root_link!r}')
         body.add_freejoint(name=FREE_JOINT)
         body.add_site(name=IMU_SITE, pos=[0.0, 0.0, 0.0])
-        spec.add_sensor(name='gyro', type=mujoco.mjtSensor.mjSENS_GYRO,
-                        objtype=mujoco.mjtObj.mjOBJ_SITE, objname=IMU_SITE)
-        spec.add_sensor(name='accelerometer', type=mujoco.mjtSensor.mjSENS_ACCELEROMETER,
-                        objtype=mujoco.mjtObj.mjOBJ_SITE, objname=IMU_SITE)
+        spec.add_sensor(
+            name='gyro',
+            type=mujoco.mjtSensor.mjSENS_GYRO,
+            objtype=mujoco.mjtObj.mjOBJ_SITE,
+            objname=IMU_SITE,
+        )
+        spec.add_sensor(
+            name='accelerometer',
+            type=mujoco.mjtSensor.mjSENS_ACCELEROMETER,
+            objtype=mujoco.mjtObj.mjOBJ_SITE,
+            objname=IMU_SITE,
+        )
         for j in spec.joints:
             if j.name == FREE_JOINT:
                 continue
             j.damping = [float(joint_damping), 0.0, 0.0]
-            j.armature = 0.0          # armature would add rotor inertia the model does not have
+            j.armature = 0.0  # armature would add rotor inertia the model does not have
             j.frictionloss = 0.0
             j.stiffness = [0.0, 0.0, 0.0]
             j.springdamper = [0.0, 0.0]
@@ -277,21 +325,26 @@ class FreeFloatingSim:
                 # MuJoCo's URDF import turns <limit effort> into a joint actuator-force clamp
                 j.actfrclimited = mujoco.mjtLimited.mjLIMITED_FALSE
         for name in self._names:
-            spec.add_actuator(name='servo_' + name, target=name,
-                              trntype=mujoco.mjtTrn.mjTRN_JOINT,
-                              gaintype=mujoco.mjtGain.mjGAIN_FIXED,
-                              biastype=mujoco.mjtBias.mjBIAS_AFFINE,
-                              gainprm=[0.0] * 10, biasprm=[0.0] * 10,
-                              dyntype=mujoco.mjtDyn.mjDYN_INTEGRATOR,
-                              ctrllimited=mujoco.mjtLimited.mjLIMITED_FALSE,
-                              actlimited=mujoco.mjtLimited.mjLIMITED_FALSE,
-                              forcelimited=mujoco.mjtLimited.mjLIMITED_FALSE)
+            spec.add_actuator(
+                name='servo_' + name,
+                target=name,
+                trntype=mujoco.mjtTrn.mjTRN_JOINT,
+                gaintype=mujoco.mjtGain.mjGAIN_FIXED,
+                biastype=mujoco.mjtBias.mjBIAS_AFFINE,
+                gainprm=[0.0] * 10,
+                biasprm=[0.0] * 10,
+                dyntype=mujoco.mjtDyn.mjDYN_INTEGRATOR,
+                ctrllimited=mujoco.mjtLimited.mjLIMITED_FALSE,
+                actlimited=mujoco.mjtLimited.mjLIMITED_FALSE,
+                forcelimited=mujoco.mjtLimited.mjLIMITED_FALSE,
+            )
         opt = spec.option
         try:
             opt.integrator = getattr(mujoco.mjtIntegrator, 'mjINT_' + integrator.upper())
         except AttributeError:
-            raise BadInputError(f'unknown MuJoCo integrator {integrator!r} '
-                                f'(Euler, RK4, implicit, implicitfast)') from None
+            raise BadInputError(
+                f'unknown MuJoCo integrator {integrator!r} (Euler, RK4, implicit, implicitfast)'
+            ) from None
         opt.timestep = float(timestep)
         opt.gravity = self._vec3(gravity, 'gravity')
         opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
@@ -301,8 +354,11 @@ class FreeFloatingSim:
             model = spec.compile()
         except Exception as exc:
             msg = ' '.join(str(exc).split())
-            hint = (' (pass balance_inertia=True to let MuJoCo repair it)'
-                    if 'inertia' in msg.lower() else '')
+            hint = (
+                ' (pass balance_inertia=True to let MuJoCo repair it)'
+                if 'inertia' in msg.lower()
+                else ''
+            )
             raise ModelError(f'MuJoCo cannot compile the robot: {msg}{hint}') from None
         self._spec = spec
         self.model = model
@@ -313,8 +369,9 @@ class FreeFloatingSim:
             raise ModelError('internal: the free joint is not the first MuJoCo joint')
         mj_names = [model.joint(i).name for i in range(1, model.njnt)]
         if sorted(mj_names) != sorted(self._names):
-            raise ModelError(f'MuJoCo joints {mj_names} differ from the URDF movable joints '
-                             f'{self._names}')
+            raise ModelError(
+                f'MuJoCo joints {mj_names} differ from the URDF movable joints {self._names}'
+            )
         jid = [model.joint(j).id for j in self._names]
         self._qadr = np.array([model.jnt_qposadr[i] for i in jid], dtype=int)
         self._vadr = np.array([model.jnt_dofadr[i] for i in jid], dtype=int)
@@ -353,8 +410,9 @@ class FreeFloatingSim:
         if isinstance(q, Mapping):
             for name, val in q.items():
                 if name not in self._index:
-                    raise UnknownJointError(f'{what}: unknown joint {name!r} '
-                                            f'(the robot has {self._names})')
+                    raise UnknownJointError(
+                        f'{what}: unknown joint {name!r} (the robot has {self._names})'
+                    )
                 out[self._index[name]] = float(val)
         else:
             try:
@@ -506,8 +564,9 @@ class FreeFloatingSim:
         their current targets).  Drops any trajectory."""
         q_now, qd_now = self.targets_at(self.time)
         self._hold_q = self._positions_arg(q, q_now, 'joint targets')
-        self._hold_qd = self._positions_arg(qdot, np.zeros(self.num_joints),
-                                            'joint target velocities')
+        self._hold_qd = self._positions_arg(
+            qdot, np.zeros(self.num_joints), 'joint target velocities'
+        )
         self._traj = None
         self._ff_last = None
         self._sync_activation()
@@ -520,8 +579,9 @@ class FreeFloatingSim:
             raise BadInputError('set_trajectory needs a gauge_ros.trajectory.JointTrajectory')
         unknown = [j for j in trajectory.joint_names if j not in self._index]
         if unknown:
-            raise UnknownJointError(f'trajectory joints {unknown} are not joints of the robot '
-                                    f'({self._names})')
+            raise UnknownJointError(
+                f'trajectory joints {unknown} are not joints of the robot ({self._names})'
+            )
         q_now, _ = self.targets_at(self.time)
         self._hold_q = q_now
         self._hold_qd = np.zeros(self.num_joints)
@@ -612,7 +672,7 @@ class FreeFloatingSim:
         but unbounded as M_red nears singularity (a straight arm: aligned joint axes)."""
         Minv = np.linalg.inv(M)
         self._m_app = 1.0 / np.diag(Minv)[self._vadr]
-        self._kp = self._m_app * self._wn ** 2
+        self._kp = self._m_app * self._wn**2
         self._kd = 2.0 * self._zeta * self._m_app * self._wn
 
     # ------------------------------------------------------------------ stepping
@@ -633,7 +693,7 @@ class FreeFloatingSim:
         while done < n:
             k = min(block, n - done)
             base = self._t0_steps + self._nsteps * dt
-            frac = np.arange(k + 1) / k              # step boundaries in the block
+            frac = np.arange(k + 1) / k  # step boundaries in the block
             tau = None
             if ff or sched:
                 last = self._ff_last
@@ -661,15 +721,20 @@ class FreeFloatingSim:
         d.time = self._t0_steps + self._nsteps * dt
         self._fresh = False
         if not np.all(np.isfinite(d.qpos)):
-            raise BadInputError('simulation diverged (NaN state): lower the timestep or the '
-                                'servo frequency')
+            raise BadInputError(
+                'simulation diverged (NaN state): lower the timestep or the servo frequency'
+            )
 
     def steps_until(self, t: float) -> int:
         """Number of steps from now to reach sim time ``t`` (rounded to the step grid)."""
         return max(0, int(round((float(t) - self.time) / self._dt)))
 
-    def run_until(self, t: float, callback: Callable[['FreeFloatingSim'], None] | None = None,
-                  callback_every: float | None = None):
+    def run_until(
+        self,
+        t: float,
+        callback: Callable[[FreeFloatingSim], None] | None = None,
+        callback_every: float | None = None,
+    ):
         """Step until sim time ``t`` as fast as possible; with ``callback_every`` (s) call
         ``callback(self)`` after every such interval (and once at the end if it falls on it)."""
         total = self.steps_until(t)
@@ -692,8 +757,9 @@ class FreeFloatingSim:
         k = interval / self._dt
         kr = int(round(k))
         if kr < 1 or abs(k - kr) > 1e-6 * max(1.0, k):
-            raise BadInputError(f'interval {interval} s is not a whole number of timesteps '
-                                f'({self._dt} s)')
+            raise BadInputError(
+                f'interval {interval} s is not a whole number of timesteps ({self._dt} s)'
+            )
         return kr
 
     def record(self, duration: float, rate_hz: float = 500.0) -> SimRecord:
@@ -788,7 +854,9 @@ class FreeFloatingSim:
             mass = m.body_mass[b]
             Rb = d.ximat[b].reshape(3, 3)
             r = d.xipos[b] - c
-            I += Rb @ np.diag(m.body_inertia[b]) @ Rb.T + mass * (r @ r * np.eye(3) - np.outer(r, r))
+            I += Rb @ np.diag(m.body_inertia[b]) @ Rb.T + mass * (
+                r @ r * np.eye(3) - np.outer(r, r)
+            )
         R = self.base_rotation()
         return R.T @ I @ R
 
@@ -797,8 +865,10 @@ class FreeFloatingSim:
         root-link axes; the acceleration is the specific force (a - g), as a real IMU reads it."""
         self._forward()
         s = self.data.sensordata
-        return (s[self._gyro_adr:self._gyro_adr + 3].copy(),
-                s[self._acc_adr:self._acc_adr + 3].copy())
+        return (
+            s[self._gyro_adr : self._gyro_adr + 3].copy(),
+            s[self._acc_adr : self._acc_adr + 3].copy(),
+        )
 
     def link_pose(self, link: str):
         """``(p, quat_wxyz)`` of any URDF link frame in the world."""
