@@ -36,14 +36,42 @@ def test_package_xml_declares_real_dependencies():
     assert ifc.find('member_of_group').text == 'rosidl_interface_packages'
 
 
-def test_cli_lists_subcommands():
-    out = subprocess.run(
-        [str(Path(sys.executable).with_name('gauge-ros')), '--help'],
+# The subcommands a user is promised (README); a new one is added here with its feature.
+SUBCOMMANDS = ('demo', 'inspect', 'launch', 'play', 'plan', 'record', 'replay')
+
+
+def _gauge_ros(*args):
+    return subprocess.run(
+        [str(Path(sys.executable).with_name('gauge-ros')), *args],
         capture_output=True,
         text=True,
-        check=True,
-    ).stdout
-    assert 'usage: gauge-ros' in out
+        check=False,
+    )
+
+
+def test_cli_lists_subcommands():
+    """`gauge-ros --help` lists every subcommand with its one-line help, and each one answers
+    its own --help with its usage (the installed console script, not the module)."""
+    import importlib
+
+    proc = _gauge_ros('--help')
+    assert proc.returncode == 0, proc.stderr
+    listed = proc.stdout.split('positional arguments:')[1].split('options:')[0]
+    for name in SUBCOMMANDS:
+        mod = importlib.import_module(f'gauge_ros.commands.{name}')
+        assert mod.NAME == name
+        first_words = ' '.join(mod.HELP.split()[:3])
+        assert any(
+            line.split()[:1] == [name] and first_words in ' '.join(line.split())
+            for line in listed.splitlines()
+        ), f'{name!r} with help {mod.HELP!r} not listed in:\n{listed}'
+        sub = _gauge_ros(name, '--help')
+        assert sub.returncode == 0, sub.stderr
+        assert sub.stdout.startswith(f'usage: gauge-ros {name}'), sub.stdout[:200]
+    # an unknown subcommand is refused in one line (argparse), not a traceback
+    bad = _gauge_ros('no-such-command')
+    assert bad.returncode == 2 and 'Traceback' not in bad.stderr
+    assert "invalid choice: 'no-such-command'" in bad.stderr
 
 
 @pytest.mark.slow
@@ -116,10 +144,11 @@ def test_colcon_build_of_both_packages(tmp_path):
         'from gauge_ros_interfaces.srv import PlanAttitude\n'
         'from gauge_ros_interfaces.action import Reorient\n'
         'import gauge_ros_interfaces, rclpy.serialization as s\n'
-        'assert gauge_ros_interfaces.__file__.startswith(%r)\n'
+        f'assert gauge_ros_interfaces.__file__.startswith({str(site)!r})\n'
         'r = PlanAttitude.Request(duration=1.5)\n'
-        'assert s.deserialize_message(s.serialize_message(r), PlanAttitude.Request).duration == 1.5\n'
-        'print("ok")' % str(site)
+        'back = s.deserialize_message(s.serialize_message(r), PlanAttitude.Request)\n'
+        'assert back.duration == 1.5\n'
+        'print("ok")'
     )
     env2 = dict(
         os.environ,
