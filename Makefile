@@ -1,6 +1,7 @@
 # gauge_ros: two commands do everything on a fresh machine.
 #   make demo   - build .venv (once) and run the whole mission on a bundled robot
 #   make test   - build .venv (once) and run the test suite
+#   make lint   - ruff (lint + format check) and mypy, as CI runs them before the tests
 # Every target is idempotent: .venv is rebuilt only when a pinned input changes.
 
 PYTHON ?= python3.11
@@ -14,7 +15,7 @@ INTERFACE_SRC := $(wildcard gauge_ros_interfaces/msg/*.msg gauge_ros_interfaces/
                    gauge_ros_interfaces/action/*.action) gauge_ros_interfaces/CMakeLists.txt \
                    gauge_ros_interfaces/package.xml gauge_ros_interfaces/pyproject.toml
 
-.PHONY: venv test demo bench clean
+.PHONY: venv test lint demo bench clean
 
 venv: $(VENV)/.stamp-gauge-ros
 
@@ -35,6 +36,12 @@ $(VENV)/.stamp-gauge-ros: $(VENV)/.stamp-interfaces setup.py setup.cfg
 
 test: venv
 	$(PY) -m pytest test $(PYTEST_ARGS)
+
+# Configuration: pyproject.toml ([tool.ruff], [tool.mypy]: files and strictness per package).
+lint: venv
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
 
 demo: venv
 	$(VENV)/bin/gauge-ros demo --robot $(ROBOT)
