@@ -29,7 +29,10 @@ def ensure_local_discovery(environ=None, announce=None) -> str:
         line = f'{DISCOVERY_VAR}={env[DISCOVERY_VAR]} (set by you)'
     else:
         env[DISCOVERY_VAR] = 'LOCALHOST'
-        line = f'{DISCOVERY_VAR}=LOCALHOST (DDS stays on this machine; set it to SUBNET to reach the LAN)'
+        line = (
+            f'{DISCOVERY_VAR}=LOCALHOST '
+            '(DDS stays on this machine; set it to SUBNET to reach the LAN)'
+        )
     if announce is not None:
         announce(f'gauge_ros: {line}, ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0")}')
     return line
@@ -37,7 +40,7 @@ def ensure_local_discovery(environ=None, announce=None) -> str:
 
 @contextlib.contextmanager
 def isolated_env(environ=None, prefix='gauge_ros_'):
-    """Context: LOCALHOST discovery, a unique free ``ROS_DOMAIN_ID`` and a temporary ``ROS_LOG_DIR``.
+    """Context: LOCALHOST discovery, a unique free ``ROS_DOMAIN_ID``, a temporary ``ROS_LOG_DIR``.
 
     Modifies ``environ`` (default ``os.environ``) in place and restores it on exit, so child
     processes started inside inherit the isolation.

@@ -71,7 +71,8 @@ class Urdf:
             '    <inertial>',
             f'      <origin xyz="{_v(*com)}" rpy="0 0 0"/>',
             f'      <mass value="{_f(mass)}"/>',
-            f'      <inertia ixx="{_f(ixx)}" ixy="0" ixz="0" iyy="{_f(iyy)}" iyz="0" izz="{_f(izz)}"/>',
+            f'      <inertia ixx="{_f(ixx)}" ixy="0" ixz="0" '
+            f'iyy="{_f(iyy)}" iyz="0" izz="{_f(izz)}"/>',
             '    </inertial>',
             f'    <visual>{origin}<geometry>{g}</geometry>'
             f'<material name="{name}_mat"><color rgba="{color}"/></material></visual>',
