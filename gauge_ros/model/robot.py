@@ -33,78 +33,40 @@ omega -> U^-1 omega U - U^-1 dU/dt) gives ``A_ref = U^T A_root - J_rel``,
 from __future__ import annotations
 
 import math
-import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 
+from gauge_ros import urdf
 from gauge_ros.errors import BadInputError, DegenerateInertiaError, ModelError
+from gauge_ros.gauge import so3
 from gauge_ros.model.joints import JointMap
 
 _EYE3 = np.eye(3)
 
 
-def _one_line(msg) -> str:
-    s = ' '.join(str(msg).split())
-    return s if len(s) <= 300 else s[:297] + '...'
+def _parse_urdf(xml: str, source: str) -> tuple[str, str, dict, dict[str | None, str | None]]:
+    """Parse and clean a URDF (:mod:`gauge_ros.urdf`): drop <visual>/<collision> of the links
+    (meshes are never needed here).
 
-
-def _parse_urdf(xml: str, source: str):
-    """Parse and clean a URDF: drop <visual>/<collision> (meshes are never needed here).
-
-    Returns (clean_xml, root_link, limits{joint: {lower, upper, velocity}}, joint_child{joint: link},
+    Returns (clean_xml, root_link, limits{joint: {lower, upper, velocity}},
     joint_types{joint: type}).
     """
-    if not isinstance(xml, str) or not xml.strip():
-        raise ModelError(f'{source}: empty robot description')
-    try:
-        root = ET.fromstring(
-            xml.strip().encode('utf-8') if xml.lstrip().startswith('<?xml') else xml.strip()
-        )
-    except ET.ParseError as exc:
-        raise ModelError(f'{source}: not valid XML ({_one_line(exc)})') from None
-    if root.tag != 'robot':
-        raise ModelError(f'{source}: not a URDF (root element is <{root.tag}>, expected <robot>)')
-    for link in root.findall('link'):
-        for tag in ('visual', 'collision'):
-            for el in link.findall(tag):
-                link.remove(el)
-    links = [lk.get('name') for lk in root.findall('link')]
+    root = urdf.parse(xml, source)
+    urdf.remove_elements(root, ('visual', 'collision'), parent_tag='link')
+    links = urdf.link_names(root)
     if not links:
         raise ModelError(f'{source}: the URDF has no <link>')
-    limits, child_of, types = {}, {}, {}
-    children = set()
-    for j in root.findall('joint'):
-        name = j.get('name')
-        ch = j.find('child')
-        if ch is not None:
-            children.add(ch.get('link'))
-            child_of[name] = ch.get('link')
-        types[name] = j.get('type')
-        lim = j.find('limit')
-        d = {}
-        if lim is not None:
-            for key in ('lower', 'upper', 'velocity'):
-                if lim.get(key) is not None:
-                    try:
-                        d[key] = float(lim.get(key))
-                    except ValueError:
-                        raise ModelError(
-                            f'{source}: joint {name!r} has a non-numeric limit '
-                            f'{key}={lim.get(key)!r}'
-                        ) from None
-        limits[name] = d
-    roots = [lk for lk in links if lk not in children]
+    joints = urdf.joints(root)
+    limits = urdf.numeric_limits(joints, source)
+    types = {j.name: j.type for j in joints}
+    roots = urdf.root_links(links, joints)
     if len(roots) != 1:
         raise ModelError(
             f'{source}: the URDF must have exactly one root link, found {len(roots)} '
             f'({", ".join(map(str, roots[:5]))})'
         )
-    return ET.tostring(root, encoding='unicode'), roots[0], limits, child_of, types
-
-
-def _hat(w):
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    return urdf.to_string(root), str(roots[0]), limits, types
 
 
 class GaugeTerms:
@@ -197,7 +159,7 @@ class FreeFloatingModel:
         import pinocchio as pin
 
         self._pin = pin
-        clean, root_link, limits, child_of, types = _parse_urdf(urdf_xml, source)
+        clean, root_link, limits, types = _parse_urdf(urdf_xml, source)
         self.urdf_xml = urdf_xml
         self.source = source
         self.root_link = root_link
@@ -205,7 +167,7 @@ class FreeFloatingModel:
             model = pin.buildModelFromXML(clean, pin.JointModelFreeFlyer())
         except Exception as exc:  # Pinocchio raises RuntimeError / ValueError with long text
             raise ModelError(
-                f'{source}: Pinocchio cannot build a model ({_one_line(exc)})'
+                f'{source}: Pinocchio cannot build a model ({urdf.one_line(exc)})'
             ) from None
         if locked_joints:
             model = self._lock(model, dict(locked_joints), source)
@@ -256,7 +218,7 @@ class FreeFloatingModel:
         except FileNotFoundError:
             raise ModelError(f'URDF file not found: {p}') from None
         except (OSError, UnicodeDecodeError) as exc:
-            raise ModelError(f'cannot read URDF {p}: {_one_line(exc)}') from None
+            raise ModelError(f'cannot read URDF {p}: {urdf.one_line(exc)}') from None
         return cls(xml, reference_frame, source=str(p), **kw)
 
     @classmethod
@@ -574,7 +536,7 @@ class FreeFloatingModel:
             # carry an extra +[cdot]x Ag_lin (transport of the moving CoM); remove it to get the
             # partial derivative d_a Ag (checked against finite differences in the tests)
             cdot = Ag[0:3, 6 + a] / self.total_mass
-            dang = dAg[3:6] - _hat(cdot) @ Ag[0:3]
+            dang = dAg[3:6] - so3.hat(cdot) @ Ag[0:3]
             out[k] = Iinv @ (dang[:, 6:] - dang[:, 3:6] @ A)
         return out
 

@@ -40,13 +40,13 @@ the reset configuration and (default) rescheduled at the reference every few ste
 from __future__ import annotations
 
 import math
-import xml.etree.ElementTree as ET
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
+from gauge_ros import urdf
 from gauge_ros.errors import BadInputError, ModelError, UnknownJointError
 from gauge_ros.trajectory import JointTrajectory
 
@@ -62,19 +62,6 @@ MIN_MASS = 1e-9
 MIN_INERTIA = 1e-12
 
 
-def _parse_urdf(urdf_xml: str) -> ET.Element:
-    if not isinstance(urdf_xml, str) or not urdf_xml.strip():
-        raise ModelError('empty robot description (expected URDF XML text)')
-    text = urdf_xml.strip()
-    try:
-        root = ET.fromstring(text.encode('utf-8') if text.startswith('<?xml') else text)
-    except (ET.ParseError, ValueError) as exc:
-        raise ModelError(f'robot description is not valid XML: {exc}') from None
-    if root.tag != 'robot':
-        raise ModelError(f'robot description root element is <{root.tag}>, expected <robot>')
-    return root
-
-
 WORLD_ALIAS = 'gauge_ros_world_link'
 
 
@@ -84,17 +71,14 @@ def strip_urdf(urdf_xml: str) -> str:
     Inertials, links and joints are kept unchanged, so the dynamics are those of the URDF.  A
     link named ``world`` (fixed-base descriptions) is renamed :data:`WORLD_ALIAS`, since MuJoCo
     would take it for its world body; here it is just the (massless) root link that floats."""
-    root = _parse_urdf(urdf_xml)
-    for parent in list(root.iter()):
-        for child in list(parent):
-            if child.tag in _STRIP_TAGS:
-                parent.remove(child)
+    root = urdf.parse(urdf_xml)
+    urdf.remove_elements(root, _STRIP_TAGS)
     for el in root.iter():
         if el.tag == 'link' and el.get('name') == 'world':
             el.set('name', WORLD_ALIAS)
         elif el.tag in ('parent', 'child') and el.get('link') == 'world':
             el.set('link', WORLD_ALIAS)
-    return ET.tostring(root, encoding='unicode')
+    return urdf.to_string(root)
 
 
 def _mj_body_name(link: str) -> str:
@@ -104,17 +88,15 @@ def _mj_body_name(link: str) -> str:
 def urdf_joint_order(urdf_xml: str) -> tuple[str, list[str]]:
     """``(root_link, movable_joint_names)`` in Pinocchio's order (depth first from the root
     link, each link's child joints sorted by name as urdfdom's joint map holds them)."""
-    root = _parse_urdf(urdf_xml)
-    links = [ln.get('name') for ln in root.findall('link')]
-    children: dict[str, list[tuple[str, str, str]]] = {ln: [] for ln in links}
-    child_links = set()
-    for j in root.findall('joint'):
-        name, jtype = j.get('name'), j.get('type')
-        p, c = j.find('parent'), j.find('child')
-        if p is None or c is None:
+    root = urdf.parse(urdf_xml)
+    links = urdf.link_names(root)
+    children: dict[str | None, list[tuple[str, str, str]]] = {ln: [] for ln in links}
+    urdf_joints = urdf.joints(root)
+    for j in urdf_joints:
+        name, jtype = j.name, j.type
+        if not (j.has_parent and j.has_child):
             raise ModelError(f'URDF joint {name!r} lacks <parent> or <child>')
-        parent, child = p.get('link'), c.get('link')
-        if parent not in children or child not in children:
+        if j.parent not in children or j.child not in children:
             raise ModelError(f'URDF joint {name!r} refers to an unknown link')
         if jtype in ('floating', 'planar'):
             raise ModelError(
@@ -123,9 +105,8 @@ def urdf_joint_order(urdf_xml: str) -> tuple[str, list[str]]:
             )
         if jtype not in MOVABLE + ('fixed',):
             raise ModelError(f'URDF joint {name!r} has unknown type {jtype!r}')
-        children[parent].append((name, jtype, child))
-        child_links.add(child)
-    roots = [ln for ln in links if ln not in child_links]
+        children[j.parent].append((str(name), str(jtype), str(j.child)))
+    roots = urdf.root_links(links, urdf_joints)
     if len(roots) != 1:
         raise ModelError(f'URDF must have exactly one root link, found {roots}')
     order: list[str] = []
@@ -139,7 +120,7 @@ def urdf_joint_order(urdf_xml: str) -> tuple[str, list[str]]:
         if jtype in MOVABLE:
             order.append(name)
         stack.append(iter(sorted(children[child])))
-    return roots[0], order
+    return str(roots[0]), order
 
 
 @dataclass
@@ -283,9 +264,7 @@ class FreeFloatingSim:
         try:
             spec = mujoco.MjSpec.from_string(xml)
         except Exception as exc:  # mujoco raises ValueError with a multi-line text
-            raise ModelError(
-                'MuJoCo cannot parse the URDF: ' + ' '.join(str(exc).split())
-            ) from None
+            raise ModelError('MuJoCo cannot parse the URDF: ' + urdf.one_line(exc, None)) from None
         c = spec.compiler
         c.fusestatic = False  # keep every link as its own body (fixed joints = welds)
         c.balanceinertia = bool(balance_inertia)
@@ -353,7 +332,7 @@ class FreeFloatingSim:
         try:
             model = spec.compile()
         except Exception as exc:
-            msg = ' '.join(str(exc).split())
+            msg = urdf.one_line(exc, None)
             hint = (
                 ' (pass balance_inertia=True to let MuJoCo repair it)'
                 if 'inertia' in msg.lower()
@@ -678,9 +657,10 @@ class FreeFloatingSim:
     # ------------------------------------------------------------------ stepping
     def step(self, n: int = 1):
         """Advance ``n`` steps of ``timestep``.  The servo target moves linearly within each step
-        between the reference's values at the step boundaries.  Every ``feedforward_every`` steps the gains (when scheduled) are refreshed
-        and the inverse-dynamics feedforward is evaluated at the block's end; in between it is
-        interpolated linearly (so the joint torques stay continuous in time)."""
+        between the reference's values at the step boundaries.  Every ``feedforward_every``
+        steps the gains (when scheduled) are refreshed and the inverse-dynamics feedforward is
+        evaluated at the block's end; in between it is interpolated linearly (so the joint
+        torques stay continuous in time)."""
         n = int(n)
         if n <= 0:
             return
