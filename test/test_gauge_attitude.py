@@ -11,7 +11,7 @@ from gauge_ros.gauge import (
     integrate_shape_path,
     so3,
 )
-from gauge_ros.gauge.cases import Rotors, Turntable, timed_polygon
+from helpers.cases import Rotors, Turntable, timed_polygon
 
 HZ = 500
 

@@ -5,7 +5,7 @@ import pytest
 
 from gauge_ros.gauge import assembly as asm
 from gauge_ros.gauge import holonomy, integrate_shape_path, so3
-from gauge_ros.gauge.cases import KaneScherCat, smoothstep5
+from helpers.cases import KaneScherCat, smoothstep5
 
 # ------------------------------------------------------------------------------------ C2
 MASSES = np.array([1.0, 2.0, 1.5])

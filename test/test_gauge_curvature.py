@@ -5,7 +5,7 @@ import numpy as np
 
 from gauge_ros.gauge import assembly as asm
 from gauge_ros.gauge import holonomy, so3
-from gauge_ros.gauge.cases import Rotors, Turntable, smoothstep5
+from helpers.cases import Rotors, Turntable, smoothstep5
 from gauge_ros.gauge.curvature import curvature, curvature_matrix
 
 rng = np.random.default_rng(3)

@@ -7,7 +7,7 @@ from scipy.integrate import solve_ivp
 
 from gauge_ros.gauge import AttitudeIntegrator, integrate_shape_path, lie, so3
 from gauge_ros.gauge import assembly as asm
-from gauge_ros.gauge.cases import Turntable
+from helpers.cases import Turntable
 from gauge_ros.gauge.dynamics import (
     dynamical_equation_rhs,
     dynamical_residual,

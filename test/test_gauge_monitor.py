@@ -7,7 +7,7 @@ import pytest
 from gauge_ros.gauge import assembly as asm
 from gauge_ros.gauge import gauge as G
 from gauge_ros.gauge import integrate_attitude, lie, so3
-from gauge_ros.gauge.cases import Turntable
+from helpers.cases import Turntable
 from gauge_ros.gauge.monitor import (
     adiabatic_residual,
     conserved_quantity,

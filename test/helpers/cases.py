@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .assembly import RigidBodies
+from gauge_ros.gauge.assembly import RigidBodies
 
 __all__ = ["Turntable", "Rotors", "timed_polygon", "smoothstep5"]
 
@@ -85,7 +85,7 @@ class Rotors:
 
     def square_rotation(self, eps):
         """Exact rotation of the CCW square of side eps in (phi_1, phi_2) (product of exponentials)."""
-        from .so3 import exp
+        from gauge_ros.gauge.so3 import exp
 
         A1, A2 = self.A[:, 0], self.A[:, 1]
         return exp(-eps * A1) @ exp(-eps * A2) @ exp(eps * A1) @ exp(eps * A2)

@@ -1,6 +1,7 @@
+#!/usr/bin/env python3
 """Accuracy table of the attitude integrators on the closed-form cases (prints; no asserts).
 
-    .venv/bin/python -m gauge_ros.gauge.accuracy [--hz 500 1000]
+    .venv/bin/python bench/accuracy.py [--hz 500 1000]
 
 Columns: batch with velocities, batch positions only, streaming AttitudeIntegrator (no lag),
 streaming with +-10 % stamp jitter, naive (Lie-)Euler; errors in rad (geodesic angle).
@@ -9,12 +10,17 @@ streaming with +-10 % stamp jitter, naive (Lie-)Euler; errors in rad (geodesic a
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
 import numpy as np
 
-from . import so3
-from .attitude import AttitudeIntegrator, integrate_shape_path
-from .cases import KaneScherCat, Rotors, Turntable, smoothstep5, timed_polygon
+from gauge_ros.gauge import so3
+from gauge_ros.gauge.attitude import AttitudeIntegrator, integrate_shape_path
+
+# the closed-form cases are test helpers (test/helpers/cases.py)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))
+from helpers.cases import KaneScherCat, Rotors, Turntable, smoothstep5, timed_polygon  # noqa: E402
 
 
 def _c1_rect(t):
