@@ -186,16 +186,48 @@ def test_out_bag_and_plot(tmp_path):
 def test_progress_bar_on_a_terminal():
     import io
 
+    from gauge_ros.commands._progress import Progress
+
     buf = io.StringIO()
-    bar = rp.Progress(200, 'replay', stream=buf, enabled=True)
+    bar = Progress('replay', stream=buf, enabled=True)
     for k in range(0, 200, 10):
-        bar.update(k)
+        bar(k, 200)
     bar.close()
     text = buf.getvalue()
     assert '\r' in text and '100%' in text and text.endswith('\n')
+    assert text.count('\n') == 1
     silent = io.StringIO()
-    rp.Progress(10, 'x', stream=silent).update(5)  # not a TTY: nothing
+    Progress('x', stream=silent)(5, 10)  # not a TTY: nothing
     assert silent.getvalue() == ''
+    # a pass that reaches its total ends its line; close() then adds nothing, and a second
+    # pass (fewer samples after dropping singular ones) starts a new line
+    two = io.StringIO()
+    bar = Progress('p', stream=two, enabled=True)
+    bar(0, 9)
+    bar(9, 9)
+    bar(0, 7)
+    bar(7, 7)
+    bar.close()
+    assert two.getvalue().count('\n') == 2 and two.getvalue().count('100%') == 2
+    quiet = io.StringIO()
+    Progress('q', stream=quiet, enabled=True).close()  # nothing drawn: nothing to finish
+    assert quiet.getvalue() == ''
+
+
+def test_pipeline_reports_progress_and_prints_nothing(tmp_path, capsys):
+    """replay() calls progress(done, total) with done rising to total = 2N - 1 (samples and
+    mid-steps) and writes nothing itself; the CLI's bar is off when stderr is not a TTY."""
+    bag = tmp_path / 'sim'
+    sim_bag(bag)
+    calls = []
+    res = rp.replay(bag, progress=lambda done, total: calls.append((done, total)))
+    assert capsys.readouterr() == ('', '')
+    total = 2 * res.n_samples - 1
+    assert calls and all(t == total for _, t in calls)
+    done = [d for d, _ in calls]
+    assert done == sorted(done) and done[0] == 0 and done[-1] == total
+    assert rp.replay(bag, progress=None).n_samples == res.n_samples
+    assert capsys.readouterr() == ('', '')
 
 
 def test_batch_fast_path_equals_gauge_terms():
@@ -209,7 +241,7 @@ def test_batch_fast_path_equals_gauge_terms():
     hi = np.where(np.isfinite(model.upper), model.upper, 1.0)
     q = rng.uniform(lo, hi, size=(40, model.n))
     qd = rng.normal(size=(40, model.n))
-    fast = rp._pinocchio_series(model, q, qd)
+    fast = rp.pinocchio_series(model, q, qd)
     assert fast is not None
     Om, I, ok = fast
     assert ok.all()
@@ -218,7 +250,7 @@ def test_batch_fast_path_equals_gauge_terms():
         np.testing.assert_allclose(Om[k], g.Omega, rtol=1e-10, atol=1e-12)
         np.testing.assert_allclose(I[k], g.locked_inertia, rtol=1e-12, atol=1e-14)
     other = model.with_reference_frame('torso_link')
-    assert rp._pinocchio_series(other, q, qd) is None
+    assert rp.pinocchio_series(other, q, qd) is None
     Om2, I2, ok2 = rp.gauge_series(other, q[:3], qd[:3])
     np.testing.assert_allclose(Om2[1], other.gauge_terms(q[1], qd[1]).Omega, rtol=1e-12)
 

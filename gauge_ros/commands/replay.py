@@ -8,13 +8,14 @@ Examples::
 
 from __future__ import annotations
 
+import argparse
 import sys
 
 NAME = 'replay'
 HELP = 'predict attitude offline from a bag (CSV, plot, or a bag with recomputed topics)'
 
 
-def add_arguments(p):
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('bag', metavar='BAG', help='rosbag2 directory or .mcap file')
     p.add_argument(
         '--urdf',
@@ -40,18 +41,25 @@ def add_arguments(p):
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     from gauge_ros import replay as rp
+    from gauge_ros.commands._progress import Progress
 
-    say = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
-    result = rp.replay(
-        args.bag,
-        urdf=args.urdf,
-        joint_states_topic=args.joint_states_topic,
-        imu_topic=args.imu_topic,
-        reference_frame=args.reference_frame,
-        progress=False if args.no_progress else None,
-    )
+    def say(s: str) -> None:
+        print(s, file=sys.stderr, flush=True)
+
+    bar = Progress('gauge-ros replay', enabled=False if args.no_progress else None)
+    try:
+        result = rp.replay(
+            args.bag,
+            urdf=args.urdf,
+            joint_states_topic=args.joint_states_topic,
+            imu_topic=args.imu_topic,
+            reference_frame=args.reference_frame,
+            progress=bar,
+        )
+    finally:
+        bar.close()
     for w in result.warnings:
         say(f'gauge-ros replay: warning: {w}')
     if result.skipped:

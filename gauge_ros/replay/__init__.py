@@ -1,0 +1,60 @@
+"""Offline replay: re-run the gauge estimation on a recorded bag (pure; no ROS node).
+
+``replay(bag, ...) -> ReplayResult`` computes; the writers turn a result into files.
+
+Computation (what is read, then what is computed):
+
+* :mod:`.inputs`        -- topic choice, the robot model (``--urdf`` or ``robot_description``)
+* :mod:`.joint_samples` -- joint states -> cleaned (q, qdot) in model order (:func:`joint_samples`)
+* :mod:`.imu`           -- L from the first IMU sample (paper eq. (31))
+* :mod:`.ground_truth`  -- recorded ``sim/ground_truth`` relative to the first sample
+* :mod:`.shape`         -- (q, qdot) at the RKMK4 mid-steps from the shape interpolant
+* :mod:`.centroidal`    -- Omega = (I^S)^-1 L^S (eq. (15)) and I^S, one evaluation per sample
+* :mod:`.integration`   -- RKMK4 attitude from Omega at the samples and mid-steps
+* :mod:`.quaternions`   -- wxyz rows (continuous sign), angle between attitudes
+* :mod:`.pipeline`      -- :func:`replay`, the entry point
+* :mod:`.result`        -- :class:`ReplayResult`
+
+Outputs: :mod:`.csv_writer` (``write_csv``), :mod:`.bag_writer` (``write_bag``),
+:mod:`.plot` (``write_plot``), :mod:`.summary` (``summary_line``).
+"""
+
+from __future__ import annotations
+
+from .aliases import ProgressCallback
+from .bag_writer import REPLAY_PREFIX, write_bag
+from .centroidal import gauge_series, pinocchio_series
+from .csv_writer import CSV_HEADER, write_csv
+from .inputs import IMU, JOINT_STATE, ODOMETRY, STRING, load_model, pick_topic
+from .joint_samples import JointSamples, joint_samples
+from .pipeline import replay
+from .plot import write_plot
+from .quaternions import continuous_quaternions, quaternion_angle_deg
+from .result import ReplayResult
+from .shape import shape_midpoints
+from .summary import summary_line
+
+__all__ = [
+    'CSV_HEADER',
+    'IMU',
+    'JOINT_STATE',
+    'ODOMETRY',
+    'REPLAY_PREFIX',
+    'STRING',
+    'JointSamples',
+    'ProgressCallback',
+    'ReplayResult',
+    'continuous_quaternions',
+    'gauge_series',
+    'joint_samples',
+    'load_model',
+    'pick_topic',
+    'pinocchio_series',
+    'quaternion_angle_deg',
+    'replay',
+    'shape_midpoints',
+    'summary_line',
+    'write_bag',
+    'write_csv',
+    'write_plot',
+]

@@ -1,0 +1,102 @@
+"""The gauge potential and the locked inertia over a series of shapes: one centroidal
+evaluation per sample (paper eq. (15), Omega = (I^S)^-1 L^S = A(q) qdot)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from gauge_ros.errors import DegenerateInertiaError
+
+from .aliases import BoolArray, FloatArray
+
+if TYPE_CHECKING:
+    from gauge_ros.model import FreeFloatingModel
+
+GaugeSeries = tuple[FloatArray, FloatArray, BoolArray]
+"""(Omega (N, 3), I^S (N, 3, 3), ok (N,)): ``ok`` is False where I^S is singular."""
+
+
+def pinocchio_series(
+    model: FreeFloatingModel,
+    q: FloatArray,
+    qdot: FloatArray,
+    on_sample: Callable[[int], None] | None = None,
+) -> GaugeSeries | None:
+    """The batch fast path when the reference frame is the root link and q maps onto
+    Pinocchio's q[7:] (no continuous joint): one ``pinocchio.ccrba`` per sample with the base
+    held at the identity, I^S = Ig's rotational inertia about the CoM and L^S = hg's angular
+    part, then Omega = (I^S)^-1 L^S solved for all samples at once -- what
+    :meth:`FreeFloatingModel.gauge_terms` does, without its per-call Python.  Checked against
+    ``gauge_terms`` at the first, middle and last sample; None when it does not apply.
+    ``on_sample(k)`` is called every N/50 samples."""
+    import pinocchio as pin
+
+    pm = model.pin_model
+    N, n = q.shape
+    if N == 0 or model.reference_frame != model.root_link or pm.nv != 6 + n or pm.nq != 7 + n:
+        return None
+    qp = np.array(model.pin_configuration(q[0]), dtype=float)
+    if not np.array_equal(qp[7:], q[0]):
+        return None
+    data = pm.createData()
+    v = np.zeros(pm.nv)
+    Is = np.empty((N, 3, 3))
+    Ls = np.empty((N, 3))
+    ccrba, Ig, hg = pin.ccrba, data.Ig, data.hg
+    step = max(1, N // 50)
+    for k in range(N):
+        qp[7:] = q[k]
+        v[6:] = qdot[k]
+        ccrba(pm, data, qp, v)
+        Is[k] = Ig.inertia
+        Ls[k] = hg.angular
+        if on_sample is not None and k % step == 0:
+            on_sample(k)
+    tr = np.trace(Is, axis1=1, axis2=2)
+    ok = np.linalg.det(Is) > 1e-12 * tr**3
+    Om = np.zeros((N, 3))
+    Om[ok] = np.linalg.solve(Is[ok], Ls[ok][..., None])[..., 0]
+    for k in sorted({0, N // 2, N - 1}):
+        if not ok[k]:
+            continue
+        g = model.gauge_terms(q[k], qdot[k])
+        scale = max(1.0, float(np.abs(g.Omega).max()))
+        if np.abs(g.Omega - Om[k]).max() > 1e-9 * scale or np.abs(
+            g.locked_inertia - Is[k]
+        ).max() > 1e-9 * float(np.abs(Is[k]).max()):
+            return None
+    return Om, Is, ok
+
+
+def gauge_series(
+    model: FreeFloatingModel,
+    q: FloatArray,
+    qdot: FloatArray,
+    on_sample: Callable[[int], None] | None = None,
+) -> GaugeSeries:
+    """Omega (N,3), I^S (N,3,3) and a keep-mask, one centroidal evaluation per sample
+    (:func:`pinocchio_series` where it applies, else :meth:`FreeFloatingModel.gauge_terms`).
+    ``on_sample(k)``: called after some samples k (for a progress display)."""
+    fast = pinocchio_series(model, q, qdot, on_sample)
+    if fast is not None:
+        return fast
+    N = q.shape[0]
+    Om = np.empty((N, 3))
+    I = np.empty((N, 3, 3))
+    ok = np.ones(N, dtype=bool)
+    terms = model.gauge_terms
+    step = max(1, N // 100)
+    for k in range(N):
+        try:
+            g = terms(q[k], qdot[k])
+        except DegenerateInertiaError:
+            ok[k] = False
+            continue
+        Om[k] = g.Omega
+        I[k] = g.locked_inertia
+        if on_sample is not None and k % step == 0:
+            on_sample(k)
+    return Om, I, ok

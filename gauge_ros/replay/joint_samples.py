@@ -1,0 +1,261 @@
+"""The joint-state samples of a bag in the model's shape coordinates q (and qdot), cleaned.
+
+:func:`joint_samples` runs four steps, each a function here:
+
+1. :func:`decode` -- the topic's CDR bytes as numpy arrays, one group per message layout
+   (:func:`gauge_ros.io.cdr.decode_joint_states`); unparsable messages are counted;
+2. :func:`match_layouts` -- each layout's names mapped onto the model's joint order
+   (:func:`gauge_ros.model.joints.match_joint_names`), one gather per layout; layouts with
+   repeated names, mismatched array lengths, unknown or no model joints are counted and
+   skipped, and so are samples with a NaN/inf among the values they carry;
+3. :func:`merge_layouts` -- the layouts in arrival order, joints a message does not name filled
+   from the previous messages (robots that split joint states over several publishers), else
+   held at neutral (positions) or zero (velocities);
+4. :func:`clean_stamps` -- unset stamps replaced by the log time, sorted by stamp, repeated
+   stamps reduced to the last message (merged parts are reported, true duplicates counted).
+
+Every skipped sample is counted under its kind in ``skipped``; everything else worth telling
+is one line in ``warnings``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from gauge_ros.errors import BadInputError
+from gauge_ros.io.cdr import JointStateBatch, JointStateGroup, decode_joint_states
+
+from .aliases import FloatArray, IntArray
+
+if TYPE_CHECKING:
+    from gauge_ros.io import BagReader
+    from gauge_ros.model import FreeFloatingModel
+
+
+@dataclass
+class JointSamples:
+    """Joint-state samples in stamp order, model joint order (q (N, n), qdot (N, n) or None
+    when the messages carry no velocities)."""
+
+    stamp_ns: IntArray
+    log_ns: IntArray
+    q: FloatArray
+    qdot: FloatArray | None
+    skipped: dict[str, int]
+    warnings: list[str]
+
+
+@dataclass
+class _Layout:
+    """The usable samples of one message layout, already in the model's joint order (NaN where
+    the layout does not name a joint)."""
+
+    stamp_ns: IntArray
+    log_ns: IntArray
+    q: FloatArray
+    qdot: FloatArray | None
+
+
+@dataclass
+class _Series:
+    """All samples in one time order; ``layout`` = index of the layout each came from."""
+
+    stamp_ns: IntArray
+    log_ns: IntArray
+    q: FloatArray
+    qdot: FloatArray | None
+    layout: IntArray
+
+    def take(self, sel: IntArray | np.ndarray) -> _Series:
+        """The samples at ``sel`` (an index order or a boolean mask)."""
+        return _Series(
+            self.stamp_ns[sel],
+            self.log_ns[sel],
+            self.q[sel],
+            None if self.qdot is None else self.qdot[sel],
+            self.layout[sel],
+        )
+
+
+def count(skipped: dict[str, int], kind: str, n: int = 1) -> None:
+    """Add ``n`` skipped samples of ``kind`` (nothing when n is 0)."""
+    if n:
+        skipped[kind] = skipped.get(kind, 0) + int(n)
+
+
+def _names_line(names: list[str]) -> str:
+    """The first six names, and how many more."""
+    return ', '.join(names[:6]) + (f' (+{len(names) - 6} more)' if len(names) > 6 else '')
+
+
+def forward_fill(a: FloatArray, default: FloatArray) -> FloatArray:
+    """Rows in time order; NaN entries take the last finite value above them (else ``default``)."""
+    bad = ~np.isfinite(a)
+    if not bad.any():
+        return a
+    idx = np.where(bad, 0, np.arange(a.shape[0])[:, None])
+    np.maximum.accumulate(idx, axis=0, out=idx)
+    filled = a[idx, np.arange(a.shape[1])]
+    first_ok = np.isfinite(a).argmax(axis=0)
+    never = ~np.asarray(np.isfinite(a).any(axis=0))
+    rows = np.arange(a.shape[0])[:, None]
+    before = (rows < first_ok[None, :]) | never[None, :]
+    return np.asarray(np.where(before, np.broadcast_to(default, a.shape), filled), dtype=float)
+
+
+def decode(
+    reader: BagReader, topic: str, skipped: dict[str, int]
+) -> tuple[IntArray, JointStateBatch]:
+    """Step 1: log times and the decoded messages of ``topic``; unparsable ones counted."""
+    log_ns, datas = reader.read_topic(topic)
+    batch = decode_joint_states(datas)
+    count(skipped, 'undecodable', len(batch.bad))
+    return log_ns, batch
+
+
+def _gather(
+    g: JointStateGroup, log_ns: IntArray, n: int, src: list[int], dst: list[int]
+) -> tuple[_Layout | None, int]:
+    """One layout's samples in model order, and how many carried a NaN/inf (skipped)."""
+    k = len(g.index)
+    # joints a message does not name stay NaN here (filled in merge_layouts)
+    q = np.full((k, n), np.nan)
+    q[:, dst] = g.position[:, src]
+    qd = None
+    bad = ~np.isfinite(g.position[:, src]).all(axis=1)
+    if g.velocity.shape[1]:
+        qd = np.full((k, n), np.nan)
+        qd[:, dst] = g.velocity[:, src]
+        bad |= ~np.isfinite(g.velocity[:, src]).all(axis=1)
+    good = ~bad
+    if not good.any():
+        return None, int(bad.sum())
+    return (
+        _Layout(g.stamp_ns[good], log_ns[g.index][good], q[good], None if qd is None else qd[good]),
+        int(bad.sum()),
+    )
+
+
+def match_layouts(
+    batch: JointStateBatch,
+    log_ns: IntArray,
+    model: FreeFloatingModel,
+    skipped: dict[str, int],
+) -> tuple[list[_Layout], list[str]]:
+    """Step 2: every usable layout in the model's joint order, and the unknown joint names
+    seen (sorted).  Skipped kinds: duplicate_joint_names, length_mismatch, unknown_joint,
+    no_model_joint (whole layouts), nan (single samples)."""
+    from gauge_ros.model.joints import match_joint_names
+
+    index = {name: i for i, name in enumerate(model.joint_names)}
+    ignore = set(getattr(model, 'ignore_joints', ()) or ())
+    n = len(index)
+    layouts: list[_Layout] = []
+    unknown_seen: set[str] = set()
+    for g in batch.groups:
+        k = len(g.index)
+        names = list(g.names)
+        if len(set(names)) != len(names):
+            count(skipped, 'duplicate_joint_names', k)
+            continue
+        if g.position.shape[1] != len(names) or g.velocity.shape[1] not in (0, len(names)):
+            count(skipped, 'length_mismatch', k)
+            continue
+        src, dst, unknown = match_joint_names(index, names, ignore)
+        if unknown:
+            count(skipped, 'unknown_joint', k)
+            unknown_seen.update(unknown)
+            continue
+        if not dst:
+            count(skipped, 'no_model_joint', k)
+            continue
+        layout, n_nan = _gather(g, log_ns, n, src, dst)
+        count(skipped, 'nan', n_nan)
+        if layout is not None:
+            layouts.append(layout)
+    return layouts, sorted(unknown_seen)
+
+
+def merge_layouts(
+    layouts: list[_Layout], model: FreeFloatingModel, topic: str, warnings: list[str]
+) -> _Series:
+    """Step 3: all layouts in arrival (log time) order; a joint a message does not name takes
+    its value from the last message that did (forward fill), else neutral / zero velocity.
+    Velocities are kept only when every layout has them."""
+    with_vel = all(p.qdot is not None for p in layouts)
+    if not with_vel and any(p.qdot is not None for p in layouts):
+        warnings.append('some joint states carry no velocities: differentiating positions for all')
+    qdots = [p.qdot for p in layouts if p.qdot is not None]
+    s = _Series(
+        np.concatenate([p.stamp_ns for p in layouts]),
+        np.concatenate([p.log_ns for p in layouts]),
+        np.concatenate([p.q for p in layouts]),
+        np.concatenate(qdots) if with_vel else None,
+        np.concatenate([np.full(p.stamp_ns.size, i) for i, p in enumerate(layouts)]),
+    )
+    s = s.take(np.argsort(s.log_ns, kind='stable'))
+    never = ~np.isfinite(s.q).any(axis=0)
+    if never.any():
+        names = [model.joint_names[i] for i in np.flatnonzero(never)]
+        warnings.append(f'model joints never in {topic} (held at neutral): {_names_line(names)}')
+    s.q = forward_fill(s.q, np.asarray(model.neutral(), dtype=float))
+    if s.qdot is not None:
+        s.qdot = forward_fill(s.qdot, np.zeros(s.q.shape[1]))
+    return s
+
+
+def clean_stamps(s: _Series, skipped: dict[str, int], warnings: list[str]) -> _Series:
+    """Step 4: stamp order, one sample per stamp.  Unset stamps (0) take the log time;
+    out-of-order stamps are sorted (counted in a warning); of repeated stamps the last message
+    is kept (with split publishers it carries the joints of all parts, filled in step 3) and
+    the others are counted as ``duplicate_stamp`` (or reported as merged parts)."""
+    zero = s.stamp_ns == 0
+    if zero.any():
+        s.stamp_ns = np.where(zero, s.log_ns, s.stamp_ns)
+        warnings.append(
+            f'{int(zero.sum())} joint states without a header stamp: using their log time'
+        )
+    backwards = int((np.diff(s.stamp_ns) < 0).sum()) if s.stamp_ns.size > 1 else 0
+    s = s.take(np.argsort(s.stamp_ns, kind='stable'))
+    if backwards:
+        warnings.append(f'{backwards} joint states arrived out of stamp order (sorted by stamp)')
+    stamp, layout = s.stamp_ns, s.layout
+    dup = np.zeros(stamp.size, dtype=bool)
+    merged = np.zeros(stamp.size, dtype=bool)
+    if stamp.size > 1:
+        dup[:-1] = stamp[:-1] == stamp[1:]
+        merged[:-1] = dup[:-1] & (layout[:-1] != layout[1:])
+    count(skipped, 'duplicate_stamp', int((dup & ~merged).sum()))
+    if merged.any():
+        warnings.append(
+            f'{int(merged.sum())} partial joint states merged with the next one of '
+            f'the same stamp (joints split over messages)'
+        )
+    return s.take(~dup)
+
+
+def joint_samples(reader: BagReader, topic: str, model: FreeFloatingModel) -> JointSamples:
+    """Decode, map, merge, clean and sort the joint states of ``topic`` for ``model``.
+
+    Raises BadInputError (one line) when no sample is usable or fewer than two remain."""
+    skipped: dict[str, int] = {}
+    warnings: list[str] = []
+    log_ns, batch = decode(reader, topic, skipped)
+    layouts, unknown = match_layouts(batch, log_ns, model, skipped)
+    if unknown:
+        warnings.append(f'joint names not in the model: {_names_line(unknown)}')
+    if not layouts:
+        detail = ', '.join(f'{v} {k}' for k, v in sorted(skipped.items())) or 'no messages'
+        raise BadInputError(
+            f'no usable joint-state sample on {topic} ({detail})'
+            + (f'; unknown joints: {", ".join(unknown[:6])}' if unknown else '')
+        )
+    s = clean_stamps(merge_layouts(layouts, model, topic, warnings), skipped, warnings)
+    if s.stamp_ns.size < 2:
+        raise BadInputError(
+            f'only {s.stamp_ns.size} usable joint-state sample on {topic}: need at least 2'
+        )
+    return JointSamples(s.stamp_ns, s.log_ns, s.q, s.qdot, skipped, warnings)

@@ -1,0 +1,172 @@
+"""The offline pipeline: a recorded bag in, a :class:`ReplayResult` out (pure; no ROS node,
+nothing printed).
+
+From the joint-state samples of a bag and a robot model, predict the attitude ``R(t)`` of the
+reference frame (relative to its attitude at the first sample), the gauge potential
+``Omega = (I^S)^-1 L^S = A(q) qdot`` (paper eq. (15)) and the body angular velocity
+``omega = (I^S)^-1 R^T L - Omega`` (eq. (31); ``omega = -Omega`` at L = 0, eq. (35)), by
+integrating ``dR/dt = R [omega]x`` with the gauge core's RKMK4 scheme (4th order on SO(3),
+:func:`gauge_ros.gauge.attitude.integrate_sampled`), Omega evaluated exactly at every sample
+and every mid-step.
+
+Steps, batched for speed: the joint states are decoded, mapped to the model's joint order and
+cleaned (:mod:`.joint_samples`); the mid-step shapes come from the shape interpolant
+(:mod:`.shape`); one centroidal evaluation per sample and mid-step (:mod:`.centroidal`); the
+first IMU sample, if any, sets the angular momentum ``L = R I^S (omega_imu + Omega)``
+(:mod:`.imu`); one integration (:mod:`.integration`); the ground truth, when the bag has it
+(:mod:`.ground_truth`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Literal
+
+import numpy as np
+
+from gauge_ros.errors import BadInputError
+from gauge_ros.io import BagReader
+
+from .aliases import FloatArray, ProgressCallback
+from .centroidal import gauge_series
+from .ground_truth import ground_truth
+from .imu import imu_angular_momentum
+from .inputs import IMU, JOINT_STATE, ODOMETRY, load_model, pick_topic
+from .integration import SampledGauge
+from .joint_samples import JointSamples, count, joint_samples
+from .quaternions import continuous_quaternions
+from .result import ReplayResult
+from .shape import shape_midpoints
+
+if TYPE_CHECKING:
+    from gauge_ros.model import FreeFloatingModel
+
+MAX_PASSES = 4
+"""Passes over the samples, each dropping those with a singular locked inertia."""
+
+
+def _ticker(
+    progress: ProgressCallback | None, offset: int, total: int
+) -> Callable[[int], None] | None:
+    """``on_sample(k)`` for the k-th evaluation of a series starting at ``offset``."""
+    if progress is None:
+        return None
+    return lambda k: progress(offset + k, total)
+
+
+def sample_gauge(
+    model: FreeFloatingModel,
+    s: JointSamples,
+    progress: ProgressCallback | None = None,
+) -> tuple[SampledGauge, JointSamples]:
+    """Omega and I^S at every sample and RKMK4 mid-step, and the samples they belong to.
+
+    RKMK4 (eq. (31) integrated on SO(3)) needs the body rate at every sample and at every
+    mid-step: Omega is evaluated exactly there (one centroidal map each), with the mid-step
+    (q, qdot) from the shape interpolant, so each step sees the measured joint increment
+    (splining Omega samples instead loses it: ~1e-3 deg worse on MuJoCo data).  A sample with
+    a singular I^S, or the end sample of a step whose mid-step is singular, is dropped
+    (counted in ``s.skipped`` as ``degenerate_inertia``) and the pass repeated on the rest.
+    ``progress(done, total)``: 2N - 1 evaluations per pass.
+    """
+    stamp, log_ns, q, qdot = s.stamp_ns, s.log_ns, s.q, s.qdot
+    for _pass in range(MAX_PASSES):
+        t = (stamp - stamp[0]) * 1e-9
+        qd, qm, qdm = shape_midpoints(t, q, qdot)
+        N = len(t)
+        total = 2 * N - 1
+        Om, I, ok = gauge_series(model, q, qd, _ticker(progress, 0, total))
+        Omm, Im, okm = gauge_series(model, qm, qdm, _ticker(progress, N, total))
+        if progress is not None:
+            progress(total, total)
+        bad = ~ok
+        bad[1:] |= ~okm  # a singular mid-step: drop the step's end sample
+        if not bad.any():
+            kept = JointSamples(stamp, log_ns, q, qdot, s.skipped, s.warnings)
+            return SampledGauge(t, Om, Omm, I, Im), kept
+        count(s.skipped, 'degenerate_inertia', int(bad.sum()))
+        keep = ~bad
+        if keep.sum() < 2:
+            raise BadInputError('the locked inertia is singular at (almost) every sample')
+        stamp, log_ns, q = stamp[keep], log_ns[keep], q[keep]
+        qdot = qdot[keep] if qdot is not None else None
+    raise BadInputError('the locked inertia is singular at too many samples')
+
+
+def _require_finite(name: str, a: FloatArray) -> None:
+    if not np.isfinite(a).all():
+        raise BadInputError(f'non-finite {name} computed; the input is unusable')
+
+
+def replay(
+    bag: str | Path,
+    urdf: str | None = None,
+    joint_states_topic: str | None = None,
+    imu_topic: str | None = None,
+    reference_frame: str | None = None,
+    progress: ProgressCallback | Literal[False] | None = None,
+) -> ReplayResult:
+    """Run the offline pipeline on ``bag`` (directory or .mcap); see the module docstring.
+
+    A pure function of the bag and the options (it opens and closes its own reader, prints
+    nothing, keeps no state), so bags can be replayed in parallel processes.  Options:
+    ``urdf`` (file or robot name; default the bag's robot_description), ``joint_states_topic``
+    (default: the JointState topic, ``*joint_states`` preferred), ``imu_topic`` (default: the
+    Imu topic if any; '' for none, L = 0), ``reference_frame`` (default: the URDF root link),
+    ``progress(done, total)`` called during the centroidal evaluations (None or False: not
+    called).  User-fixable problems raise :class:`gauge_ros.errors.GaugeRosError`.
+    """
+    on_progress = progress if callable(progress) else None
+    with BagReader(bag) as reader:
+        warnings = list(reader.warnings)
+        js_topic = pick_topic(
+            reader, joint_states_topic, JOINT_STATE, 'joint_states', 'joint-state'
+        )
+        model, _source = load_model(reader, urdf, reference_frame)
+        s = joint_samples(reader, js_topic, model)
+        warnings += s.warnings
+        s.skipped = dict(s.skipped)
+        vsrc = 'measured' if s.qdot is not None else 'differentiated positions'
+        gauge, s = sample_gauge(model, s, on_progress)
+        _require_finite('attitude', gauge.Omega)  # what a non-finite Omega would give
+        _require_finite('attitude', gauge.Omega_mid)
+        imu = ''
+        L = np.zeros(3)
+        if imu_topic != '':
+            imu = pick_topic(reader, imu_topic, IMU, 'imu', 'IMU', required=bool(imu_topic))
+            if imu:
+                Lm = imu_angular_momentum(reader, imu, model, s.stamp_ns, s.q, gauge, warnings)
+                if Lm is not None:
+                    L = Lm
+        use_L = bool(np.any(L != 0))
+        R = gauge.attitude(L if use_L else None)
+        omega = gauge.body_rate(R, L if use_L else None)
+        quat = continuous_quaternions(R)
+        gt_topic = pick_topic(
+            reader, None, ODOMETRY, 'ground_truth', 'ground truth', required=False
+        )
+        gt = None
+        if gt_topic and 'ground_truth' in gt_topic:
+            gt = ground_truth(reader, gt_topic, model, s.stamp_ns, s.q)
+        for name, a in (('attitude', quat), ('Omega', gauge.Omega), ('omega', omega)):
+            _require_finite(name, a)
+        return ReplayResult(
+            stamp_ns=s.stamp_ns,
+            log_ns=s.log_ns,
+            quaternion=quat,
+            R=R,
+            Omega=gauge.Omega,
+            omega=omega,
+            locked_inertia=gauge.locked_inertia,
+            angular_momentum=L,
+            joint_names=list(model.joint_names),
+            reference_frame=model.reference_frame,
+            joint_states_topic=js_topic,
+            velocity_source=vsrc,
+            skipped=s.skipped,
+            warnings=warnings,
+            imu_topic=imu,
+            gt_quaternion=gt,
+            gt_topic=gt_topic if gt is not None else '',
+        )

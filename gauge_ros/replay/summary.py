@@ -1,0 +1,27 @@
+"""The one-line summary ``gauge-ros replay`` prints."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .result import ReplayResult
+
+
+def summary_line(result: ReplayResult) -> str:
+    """Samples and topic, velocity source, reference frame, net rotation, |L| (with an IMU)
+    and the largest error against the ground truth (when the bag has it)."""
+    ang = math.degrees(2 * math.acos(min(1.0, abs(float(result.quaternion[-1, 0])))))
+    parts = [
+        f'{result.n_samples} samples from {result.joint_states_topic}',
+        f'{result.velocity_source} velocities',
+        f'reference {result.reference_frame}',
+        f'net rotation {ang:.4f} deg',
+    ]
+    if result.imu_topic:
+        parts.append(f'|L| {np.linalg.norm(result.angular_momentum):.4g} from {result.imu_topic}')
+    err = result.error_deg
+    if err is not None:
+        parts.append(f'max error vs {result.gt_topic} {err.max():.3g} deg')
+    return ', '.join(parts)
