@@ -27,9 +27,10 @@ import time
 import numpy as np
 from scipy.optimize import least_squares
 
+from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import integrate_shape_path
 from gauge_ros.model import FreeFloatingModel, resolve_robot
-from gauge_ros.planning import _lie, plan_attitude, rpy_matrix
+from gauge_ros.planning import plan_attitude, rpy_matrix
 from gauge_ros.planning.path import LoopBasis, ShapePath
 
 CASES = {
@@ -76,8 +77,8 @@ def baseline(model, R_target, T, q0, K=2, N=200):
         dq = p.allowed(s, 1) * h
         H = np.eye(3)
         for qi, dqi in zip(Q, dq):  # midpoint rule
-            H = H @ _lie.exp(-(model.connection(qi) @ dqi))
-        return _lie.log(R_target.T @ H)
+            H = H @ so3.exp(-(model.connection(qi) @ dqi))
+        return so3.log(R_target.T @ H)
 
     j = np.arange(n)
     x0 = np.zeros((basis.size, n))
@@ -112,26 +113,29 @@ def run_case(name, repeat):
         plan = plan_attitude(model, R, T, start=q0)
         times.append(time.perf_counter() - t0)
     ours_t = statistics.median(times)
-    ours_err = math.degrees(_lie.angle_between(reference_rotation(model, plan.path, T), R))
+    ours_err = math.degrees(so3.angle_between(reference_rotation(model, plan.path, T), R))
     ours_v = peak_velocity_ratio(model, plan.path, T)
 
     t0 = time.perf_counter()
     bpath, sol = baseline(model, R, T, q0)
     base_t = time.perf_counter() - t0
-    base_err = math.degrees(_lie.angle_between(reference_rotation(model, bpath, T), R))
+    base_err = math.degrees(so3.angle_between(reference_rotation(model, bpath, T), R))
     base_v = peak_velocity_ratio(model, bpath, T)
     label = f'{c["robot"]} rpy={c["rpy"]} deg, {T:g} s ({len(model.joint_names)} joints)'
     print(f'\n{label}')
     print(f'  {"":10s} {"time [s]":>10s} {"error [deg]":>12s} {"peak |qdot|/limit":>18s}')
     print(
-        f'  {"ours":10s} {ours_t:10.3f} {ours_err:12.2e} {ours_v:18.3f}   ({plan.iterations} iterations, median of {repeat})'
+        f'  {"ours":10s} {ours_t:10.3f} {ours_err:12.2e} {ours_v:18.3f}   '
+        f'({plan.iterations} iterations, median of {repeat})'
     )
     print(
-        f'  {"baseline":10s} {base_t:10.3f} {base_err:12.2e} {base_v:18.3f}   ({sol.nfev} residual evals, '
+        f'  {"baseline":10s} {base_t:10.3f} {base_err:12.2e} {base_v:18.3f}   '
+        f'({sol.nfev} residual evals, '
         f'status {sol.status})'
     )
     print(
-        f'  speed-up {base_t / ours_t:.1f}x; error ratio baseline/ours {base_err / max(ours_err, 1e-12):.3g}'
+        f'  speed-up {base_t / ours_t:.1f}x; '
+        f'error ratio baseline/ours {base_err / max(ours_err, 1e-12):.3g}'
     )
     return dict(
         case=name,
@@ -153,7 +157,8 @@ def main(argv=None):
     print('\nsummary: case, ours s, baseline s, speed-up, ours err deg, baseline err deg')
     for r in rows:
         print(
-            f'  {r["case"]:14s} {r["ours_t"]:.3f} {r["base_t"]:.3f} {r["base_t"] / r["ours_t"]:.1f}x '
+            f'  {r["case"]:14s} {r["ours_t"]:.3f} {r["base_t"]:.3f} '
+            f'{r["base_t"] / r["ours_t"]:.1f}x '
             f'{r["ours_err"]:.2e} {r["base_err"]:.2e}'
         )
     return 0

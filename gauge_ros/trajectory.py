@@ -29,15 +29,30 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from gauge_ros.errors import BadInputError, UnknownJointError
 
-__all__ = ['JointTrajectory']
+__all__ = ['JointTrajectory', 'minimum_jerk']
+
+FloatArray = NDArray[np.float64]
 
 
-def _as_matrix(name: str, value, K: int, n: int) -> np.ndarray:
+def minimum_jerk(u: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Minimum-jerk rest-to-rest profile ``s(u) = 10 u^3 - 15 u^4 + 6 u^5`` and its first two
+    derivatives ``(s, ds/du, d2s/du2)``, u clipped into [0, 1]: s' and s'' vanish at both ends,
+    so a path traversed with it starts and stops at rest with zero acceleration."""
+    x = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
+    s = x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
+    ds = 30.0 * x * x * (1.0 - x) ** 2
+    dds = 60.0 * x * (1.0 - x) * (1.0 - 2.0 * x)
+    return s, ds, dds
+
+
+def _as_matrix(name: str, value: ArrayLike, K: int, n: int) -> FloatArray:
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -69,8 +84,13 @@ class JointTrajectory:
     """
 
     def __init__(
-        self, joint_names: Sequence[str], times, positions, velocities=None, accelerations=None
-    ):
+        self,
+        joint_names: Sequence[str],
+        times: ArrayLike,
+        positions: ArrayLike,
+        velocities: ArrayLike | None = None,
+        accelerations: ArrayLike | None = None,
+    ) -> None:
         if isinstance(joint_names, str):
             raise BadInputError('trajectory joint_names: expected a list of names, got a string')
         names = [str(j) for j in joint_names]
@@ -115,19 +135,19 @@ class JointTrajectory:
         return list(self._names)
 
     @property
-    def times(self) -> np.ndarray:
+    def times(self) -> FloatArray:
         return self._t
 
     @property
-    def positions(self) -> np.ndarray:
+    def positions(self) -> FloatArray:
         return self._q
 
     @property
-    def velocities(self) -> np.ndarray | None:
+    def velocities(self) -> FloatArray | None:
         return self._v
 
     @property
-    def accelerations(self) -> np.ndarray | None:
+    def accelerations(self) -> FloatArray | None:
         return self._a
 
     @property
@@ -168,7 +188,7 @@ class JointTrajectory:
         )
 
     # ------------------------------------------------------------------ interpolation
-    def _coefficients(self) -> np.ndarray | None:
+    def _coefficients(self) -> FloatArray | None:
         """Per-segment polynomial coefficients in u in [0, 1]: (K-1, deg+1, n), low order first."""
         K = self.num_points
         if K < 2:
@@ -190,7 +210,7 @@ class JointTrajectory:
         c5 = 6.0 * dp - 3.0 * v0 - 3.0 * v1 - 0.5 * a0 + 0.5 * a1
         return np.stack([p0, v0, c2, c3, c4, c5], axis=1)
 
-    def evaluate(self, t):
+    def evaluate(self, t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """``(q, qdot, qddot)`` at time(s) ``t``: scalar -> (n,) each, array (M,) -> (M, n).
 
         Outside ``[t_first, t_last]`` the end point is held (qdot = qddot = 0).  The
@@ -231,12 +251,14 @@ class JointTrajectory:
             return q[0], qd[0], qdd[0]
         return q, qd, qdd
 
-    def sample(self, t):
+    def sample(self, t: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """``(q, qdot)`` at time(s) ``t`` (see :meth:`evaluate`)."""
         q, qd, _ = self.evaluate(t)
         return q, qd
 
-    def resample(self, rate_hz: float, t_start: float | None = None, t_end: float | None = None):
+    def resample(
+        self, rate_hz: float, t_start: float | None = None, t_end: float | None = None
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Uniform samples ``(t, q, qdot)`` at ``rate_hz`` from ``t_start`` to ``t_end``
         (defaults: the trajectory's own span, end included when it falls on the grid)."""
         if not (rate_hz > 0 and math.isfinite(rate_hz)):
@@ -263,8 +285,9 @@ class JointTrajectory:
         """The trajectory of the named joints only, in the given order."""
         names = list(joint_names)
         idx = [self.index(j) for j in names]
-        pick = lambda a: None if a is None else a[:, idx]
-        return JointTrajectory(names, self._t, self._q[:, idx], pick(self._v), pick(self._a))
+        v = None if self._v is None else self._v[:, idx]
+        a = None if self._a is None else self._a[:, idx]
+        return JointTrajectory(names, self._t, self._q[:, idx], v, a)
 
     def reorder(self, joint_names: Iterable[str]) -> JointTrajectory:
         """The same joints in another order (e.g. the model's ``joint_names``)."""
@@ -275,7 +298,9 @@ class JointTrajectory:
             raise BadInputError(f'reorder: joint sets differ (missing {missing}, extra {extra})')
         return self.subset(names)
 
-    def expand(self, joint_names: Sequence[str], default_positions=None) -> JointTrajectory:
+    def expand(
+        self, joint_names: Sequence[str], default_positions: ArrayLike | None = None
+    ) -> JointTrajectory:
         """Embed into a larger joint set (e.g. the model's ``joint_names``): joints this
         trajectory lacks hold ``default_positions[i]`` (default 0) with zero velocity.
 
@@ -305,7 +330,7 @@ class JointTrajectory:
         return JointTrajectory(self._names, self._t + float(dt), self._q, self._v, self._a)
 
     # ------------------------------------------------------------------ serialisation
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """plan.json layout (plain Python floats, JSON-serialisable)."""
         points = []
         for k in range(self.num_points):
@@ -318,7 +343,7 @@ class JointTrajectory:
         return {'joint_names': list(self._names), 'points': points}
 
     @classmethod
-    def from_dict(cls, data: Mapping) -> JointTrajectory:
+    def from_dict(cls, data: Mapping[str, Any]) -> JointTrajectory:
         """Inverse of :meth:`to_dict`; raises :class:`BadInputError` on a malformed dict."""
         if not isinstance(data, Mapping):
             raise BadInputError(f'trajectory: expected a mapping, got {type(data).__name__}')
@@ -339,7 +364,7 @@ class JointTrajectory:
             v.append(p.get('velocities'))
             a.append(p.get('accelerations'))
 
-        def column(vals, what):
+        def column(vals: list[Any], what: str) -> list[Any] | None:
             present = [x is not None for x in vals]
             if not any(present):
                 return None
@@ -369,6 +394,12 @@ class JointTrajectory:
         return cls(names, tv, qv, vv, av)
 
     @classmethod
-    def from_samples(cls, joint_names, times, positions, velocities=None) -> JointTrajectory:
+    def from_samples(
+        cls,
+        joint_names: Sequence[str],
+        times: ArrayLike,
+        positions: ArrayLike,
+        velocities: ArrayLike | None = None,
+    ) -> JointTrajectory:
         """Alias of the constructor for sampled (measured) data."""
         return cls(joint_names, times, positions, velocities)

@@ -8,11 +8,13 @@ from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import holonomy as core_holonomy
 from gauge_ros.planning import _lie
 from gauge_ros.planning.holonomy import holonomy_jacobian, holonomy_sigma
-from gauge_ros.planning.path import LoopBasis, ShapePath, warp
+from gauge_ros.planning.path import WARP_PEAK_RATE, LoopBasis, ShapePath, warp
+from gauge_ros.trajectory import minimum_jerk
 
 
 class Rotors:
-    """test-cases C3: two rotors in a rigid body, constant A_i = J_i I^-1 e_i (zero curl, F = -A1 x A2)."""
+    """test-cases C3: two rotors in a rigid body, constant A_i = J_i I^-1 e_i (zero curl,
+    F = -A1 x A2)."""
 
     joint_names = ['r1', 'r2']
     lower = np.array([-np.inf, -np.inf])
@@ -53,7 +55,7 @@ def test_small_loop_rotates_by_minus_area_times_curvature():
     F = -np.cross(m.A[:, 0], m.A[:, 1])  # body convention, constant A
     for eps in (0.02, 0.01):
         H = holonomy_sigma(m, ellipse(m, eps), 64)
-        rv = _lie.log(H)
+        rv = so3.log(H)
         want = -math.pi * eps**2 * F
         assert np.linalg.norm(rv - want) < 3 * eps * np.linalg.norm(want)
     # C3 sign: +z for I = diag(2,3,4), J = (0.1, 0.2)
@@ -71,7 +73,7 @@ def test_magnus_matches_the_gauge_core_holonomy():
         n=4000,
         dloop=lambda s: p.allowed(np.array([s]), 1)[0],
     )
-    assert _lie.angle_between(H, Hc) < 1e-9
+    assert so3.angle_between(H, Hc) < 1e-9
 
 
 def test_jacobian_matches_finite_differences():
@@ -85,7 +87,7 @@ def test_jacobian_matches_finite_differences():
             C2 = p.C.copy()
             C2[b, j] += d
             p2 = ShapePath(p.q0_full, p.idx, p.basis, C2)
-            fd = _lie.log(H.T @ holonomy_jacobian(m, p2, 400)[0]) / d
+            fd = so3.log(H.T @ holonomy_jacobian(m, p2, 400)[0]) / d
             assert np.allclose(J[:, b, j], fd, atol=2e-5 * max(1.0, np.abs(fd).max())), (b, j)
 
 
@@ -100,14 +102,29 @@ def test_path_closes_and_rests_at_both_ends():
     assert s[0] == 0 and s[-1] == 1 and ds[0] == ds[-1] == 0
 
 
+def test_warp_is_the_minimum_jerk_profile():
+    # one minimum-jerk profile for the planner and the simulator's loops (gauge_ros.trajectory)
+    assert warp is minimum_jerk
+    s, ds, dds = warp(np.array([0.5, 0.25, -1.0, 2.0]))
+    assert s[0] == 0.5 and ds[0] == WARP_PEAK_RATE and dds[0] == 0.0
+    u = 0.25
+    assert math.isclose(s[1], 10 * u**3 - 15 * u**4 + 6 * u**5, rel_tol=1e-15)
+    assert math.isclose(dds[1], 60 * u - 180 * u**2 + 120 * u**3, rel_tol=1e-15)
+    assert s[2] == 0.0 and s[3] == 1.0 and ds[2] == ds[3] == 0.0  # clipped outside [0, 1]
+
+
 def test_lie_helpers_are_the_gauge_cores():
     # one implementation of each SO(3) formula: the planner's helpers are the core's
+    for name in ('angle_between', 'matrix_from_quat', 'quat_from_matrix'):
+        assert getattr(_lie, name) is getattr(so3, name)
+    for name in ('hat', 'exp', 'log', 'right_jacobian_inv'):
+        assert not hasattr(_lie, name)
     u = np.array([0.4, -0.9, 1.3])
     v = np.array([0.2, 0.5, -0.7])
-    assert np.allclose(_lie.right_jacobian_inv(u) @ v, so3.dexp_inv(u, v), rtol=0, atol=1e-15)
-    assert np.allclose(_lie.right_jacobian_inv(u) @ _lie.right_jacobian(u), np.eye(3), atol=1e-12)
+    assert np.allclose(so3.dexp_inv_matrix(u) @ v, so3.dexp_inv(u, v), rtol=0, atol=1e-15)
+    assert np.allclose(so3.dexp_inv_matrix(u) @ _lie.right_jacobian(u), np.eye(3), atol=1e-12)
     # log near pi: |log(exp(w))| = |w| (the planner's former own log returned sqrt(2) |w| there)
     w = np.array([0.3, -0.5, 0.8])
     w *= (math.pi - 1e-7) / np.linalg.norm(w)
-    assert np.allclose(_lie.log(_lie.exp(w)), w, atol=1e-6)
-    assert abs(_lie.angle_between(np.eye(3), _lie.exp(w)) - (math.pi - 1e-7)) < 1e-9
+    assert np.allclose(so3.log(so3.exp(w)), w, atol=1e-6)
+    assert abs(so3.angle_between(np.eye(3), so3.exp(w)) - (math.pi - 1e-7)) < 1e-9

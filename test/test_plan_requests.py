@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 from gauge_ros.errors import BadInputError, PlanningError, UnknownJointError
+from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import integrate_shape_path
 from gauge_ros.model import FreeFloatingModel, resolve_robot
-from gauge_ros.planning import _lie, plan_attitude, rpy_matrix
+from gauge_ros.planning import plan_attitude, rpy_matrix
 
 
 @pytest.fixture(scope='module')
@@ -41,8 +42,8 @@ def test_prediction_matches_an_independent_integration_of_the_knots(solo):
     t = np.linspace(0, tr.duration, 2001)
     q, qd = tr.sample(t)
     R_ind = integrate_shape_path(solo.connection, t, q, qd)[-1]
-    assert math.degrees(_lie.angle_between(R_ind, R)) < 1e-3
-    assert math.degrees(_lie.angle_between(R_ind, plan.predicted_rotation)) < 1e-3
+    assert math.degrees(so3.angle_between(R_ind, R)) < 1e-3
+    assert math.degrees(so3.angle_between(R_ind, plan.predicted_rotation)) < 1e-3
 
 
 def test_joint_subset_moves_only_those_joints(solo):
@@ -74,7 +75,7 @@ def test_given_final_shape_is_reached(solo):
 def test_not_quite_unit_quaternion_is_normalised(cat):
     q = np.array([math.cos(0.2), math.sin(0.2), 0, 0]) * 1.01
     plan = plan_attitude(cat, q, 2.0)
-    assert math.degrees(_lie.angle_between(plan.predicted_rotation, _lie.exp([0.4, 0, 0]))) < 1e-3
+    assert math.degrees(so3.angle_between(plan.predicted_rotation, so3.exp([0.4, 0, 0]))) < 1e-3
 
 
 @pytest.mark.parametrize('target', [np.zeros(4), np.array([np.nan, 0, 0, 1.0]), np.ones(3)])

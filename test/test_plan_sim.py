@@ -9,8 +9,9 @@ import math
 import numpy as np
 import pytest
 
+from gauge_ros.gauge import so3
 from gauge_ros.model import FreeFloatingModel, resolve_robot
-from gauge_ros.planning import _lie, plan_attitude, rpy_matrix
+from gauge_ros.planning import plan_attitude, rpy_matrix
 from gauge_ros.sim import FreeFloatingSim
 
 _MODELS = {}
@@ -55,7 +56,7 @@ def run_in_sim(m, plan, settle=0.3, base_angular_velocity=None):
     assert sim.joint_names == m.joint_names
     sim.set_trajectory(traj)
     sim.run_until(traj.duration + settle if base_angular_velocity is None else traj.duration)
-    return _lie.matrix_from_quat(sim.base_pose()[1]), sim
+    return so3.matrix_from_quat(sim.base_pose()[1]), sim
 
 
 # The 2-joint falling cat's curvature at the neutral shape points along its long axis only, so
@@ -82,7 +83,7 @@ def test_plan_executes_in_mujoco(name, rpy, T, start):
     assert plan.predicted_error < math.radians(1e-3)
     check_plan_limits(m, plan)
     R_sim, sim = run_in_sim(m, plan)
-    err_deg = math.degrees(_lie.angle_between(R_sim, R_target))
+    err_deg = math.degrees(so3.angle_between(R_sim, R_target))
     assert err_deg <= 0.5, f'{name} {rpy}: simulator ends {err_deg:.3f} deg from the target'
     # and the joints came back to the start shape
     assert np.max(np.abs(sim.joint_positions() - plan.trajectory.positions[0])) < 2e-3
@@ -103,8 +104,8 @@ def test_dynamic_start_plans_for_the_attitude_at_the_end():
     check_plan_limits(m, plan)
     static = plan_attitude(m, R_target, T, start=q0)
     R_sim, _ = run_in_sim(m, plan, base_angular_velocity=w0)
-    err = math.degrees(_lie.angle_between(R_sim, R_target))
+    err = math.degrees(so3.angle_between(R_sim, R_target))
     assert err <= 0.5, f'dynamic start: simulator ends {err:.3f} deg from the target'
     # the drift matters: the plan made for L = 0 would miss by several degrees
     R_sim0, _ = run_in_sim(m, static, base_angular_velocity=w0)
-    assert math.degrees(_lie.angle_between(R_sim0, R_target)) > 3.0
+    assert math.degrees(so3.angle_between(R_sim0, R_target)) > 3.0

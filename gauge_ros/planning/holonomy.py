@@ -22,22 +22,49 @@ available, and the RKMK4 integrator on a fine grid otherwise.
 
 from __future__ import annotations
 
-import numpy as np
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol
 
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from gauge_ros.gauge import so3
 from gauge_ros.planning import _lie
-from gauge_ros.planning.path import ShapePath, warp
+from gauge_ros.planning.path import ShapePath
+
+FloatArray = NDArray[np.float64]
 
 _GL = np.sqrt(3.0) / 6.0
 
+_integrate_shape_path: Callable[..., Any] | None
 try:  # the gauge core's high-order integrator (and the scipy module it uses), imported once
     import scipy.interpolate  # noqa: F401
 
-    from gauge_ros.gauge.attitude import integrate_shape_path
+    from gauge_ros.gauge.attitude import integrate_shape_path as _integrate_shape_path
 except ImportError:  # pragma: no cover - core not installed
-    integrate_shape_path = None
+    _integrate_shape_path = None
 
 
-def connections(model, Q) -> np.ndarray:
+class ShapeModel(Protocol):
+    """What the planner needs of a robot (:class:`gauge_ros.model.FreeFloatingModel` is one):
+    joint names and limits, the neutral shape, the connection A(q) (3, n) and, for L != 0, the
+    locked inertia I^S(q) (3, 3).  ``connection_batch(Q)`` and ``gauge_terms(q, qdot)`` are
+    used when present (faster)."""
+
+    @property
+    def joint_names(self) -> Sequence[str]: ...
+    @property
+    def lower(self) -> ArrayLike: ...
+    @property
+    def upper(self) -> ArrayLike: ...
+    @property
+    def velocity_limit(self) -> ArrayLike: ...
+    def neutral(self) -> ArrayLike: ...
+    def connection(self, q: FloatArray) -> ArrayLike: ...
+    def locked_inertia(self, q: FloatArray) -> ArrayLike: ...
+
+
+def connections(model: ShapeModel, Q: FloatArray) -> FloatArray:
     """(N, 3, n) connection A(q) at each row of Q (full joint vectors)."""
     batch = getattr(model, 'connection_batch', None)
     if batch is not None:
@@ -45,7 +72,7 @@ def connections(model, Q) -> np.ndarray:
     return np.stack([np.asarray(model.connection(q), dtype=float) for q in Q])
 
 
-def omegas(model, Q, Qdot) -> np.ndarray:
+def omegas(model: ShapeModel, Q: FloatArray, Qdot: FloatArray) -> FloatArray:
     """(N, 3) Omega = A(q) qdot (paper: Omega = (I^S)^-1 L^S), one centroidal pass per sample."""
     gt = getattr(model, 'gauge_terms', None)
     if gt is not None:
@@ -53,24 +80,25 @@ def omegas(model, Q, Qdot) -> np.ndarray:
     return np.stack([np.asarray(model.connection(q), dtype=float) @ v for q, v in zip(Q, Qdot)])
 
 
-def _full_velocity(path, V_allowed):
+def _full_velocity(path: ShapePath, V_allowed: FloatArray) -> FloatArray:
     V = np.zeros((V_allowed.shape[0], path.q0_full.shape[0]))
     V[:, path.idx] = V_allowed
     return V
 
 
-def inertias(model, Q) -> np.ndarray:
+def inertias(model: ShapeModel, Q: FloatArray) -> FloatArray:
+    """(N, 3, 3) locked inertia I^S(q) at each row of Q."""
     return np.stack([np.asarray(model.locked_inertia(q), dtype=float) for q in Q])
 
 
-def _product(E):
+def _product(E: FloatArray) -> FloatArray:
     H = np.eye(3)
     for Ei in E:
         H = H @ Ei
     return H
 
 
-def holonomy_sigma(model, path: ShapePath, N: int) -> np.ndarray:
+def holonomy_sigma(model: ShapeModel, path: ShapePath, N: int) -> FloatArray:
     """Base rotation after the whole path, L = 0: Magnus-4 in sigma with N steps."""
     h = 1.0 / N
     s0 = np.arange(N) * h
@@ -78,10 +106,12 @@ def holonomy_sigma(model, path: ShapePath, N: int) -> np.ndarray:
     w = -omegas(model, path.full(s), _full_velocity(path, path.allowed(s, 1)))
     w1, w2 = w[:N], w[N:]
     theta = 0.5 * h * (w1 + w2) + (np.sqrt(3.0) / 12.0) * h * h * np.cross(w1, w2)
-    return _product(_lie.exp(theta))
+    return _product(so3.exp(theta))
 
 
-def holonomy_jacobian(model, path: ShapePath, N: int, eps: float = 1e-6):
+def holonomy_jacobian(
+    model: ShapeModel, path: ShapePath, N: int, eps: float = 1e-6
+) -> tuple[FloatArray, FloatArray]:
     """Midpoint holonomy H and dH as the body-frame vector H^-1 dH per coefficient.
 
     Returns ``(H, J)`` with J of shape (3, nb, nj): the derivative with respect to
@@ -103,7 +133,7 @@ def holonomy_jacobian(model, path: ShapePath, N: int, eps: float = 1e-6):
         Qe[:, idx[j]] += eps
         G[:, :, j] = (omegas(model, Qe, Vf) - Aq) / eps
     w = -h * Aq
-    E = _lie.exp(w)
+    E = so3.exp(w)
     Jr = _lie.right_jacobian(w)
     # suffix products S_i = E_{i+1} ... E_{N-1}
     S = np.empty((N, 3, 3))
@@ -121,61 +151,64 @@ def holonomy_jacobian(model, path: ShapePath, N: int, eps: float = 1e-6):
     return H, J
 
 
-def attitude_in_time(model, path: ShapePath, T: float, L, N: int) -> np.ndarray:
+def _dexp_inv_rkmk4(u: FloatArray, v: FloatArray) -> FloatArray:
+    """dexp^-1_u(v) to the order RKMK4 needs: ``v + [u, v]/2 + [u, [u, v]]/12`` (the series of
+    :func:`gauge_ros.gauge.so3.dexp_inv` cut after the Bernoulli term B2)."""
+    c = np.cross(u, v)
+    return v + 0.5 * c + np.cross(u, c) / 12.0
+
+
+def attitude_in_time(
+    model: ShapeModel, path: ShapePath, T: float, L: ArrayLike, N: int
+) -> FloatArray:
     """R(T) for angular momentum L (inertial = start base frame): RKMK4 with N steps.
 
     omega(t, R) = (I^S)^-1 R^T L - A(q) qdot   (paper eq. R^-1 L = I^S (omega + Omega)).
     """
-    L = np.asarray(L, dtype=float)
+    Lv = np.asarray(L, dtype=float)
     h = T / N
     t = np.arange(2 * N + 1) * (h / 2)
     Q, V, _ = path.in_time(t, T)
     Om = omegas(model, Q, V)
-    spinning = bool(np.any(L))
+    spinning = bool(np.any(Lv))
     Iinv = np.linalg.inv(inertias(model, Q)) if spinning else None
 
-    def f(k, R):
-        if not spinning:
+    def f(k: int, R: FloatArray) -> FloatArray:
+        if Iinv is None:
             return -Om[k]
-        return Iinv[k] @ (R.T @ L) - Om[k]
-
-    def dexpinv(u, v):
-        c = np.cross(u, v)
-        return v + 0.5 * c + np.cross(u, c) / 12.0
+        return Iinv[k] @ (R.T @ Lv) - Om[k]
 
     R = np.eye(3)
     for n in range(N):
         k0, km, k1 = 2 * n, 2 * n + 1, 2 * n + 2
         k1v = h * f(k0, R)
         u = 0.5 * k1v
-        k2v = h * dexpinv(u, f(km, R @ _lie.exp(u)))
+        k2v = h * _dexp_inv_rkmk4(u, f(km, R @ so3.exp(u)))
         u = 0.5 * k2v
-        k3v = h * dexpinv(u, f(km, R @ _lie.exp(u)))
+        k3v = h * _dexp_inv_rkmk4(u, f(km, R @ so3.exp(u)))
         u = k3v
-        k4v = h * dexpinv(u, f(k1, R @ _lie.exp(u)))
-        R = R @ _lie.exp((k1v + 2 * k2v + 2 * k3v + k4v) / 6.0)
+        k4v = h * _dexp_inv_rkmk4(u, f(k1, R @ so3.exp(u)))
+        R = R @ so3.exp((k1v + 2 * k2v + 2 * k3v + k4v) / 6.0)
     return R
 
 
-def predict(model, path: ShapePath, T: float, L=None, N: int = 600):
+def predict(
+    model: ShapeModel, path: ShapePath, T: float, L: ArrayLike | None = None, N: int = 600
+) -> tuple[FloatArray, str]:
     """Reported prediction: (R_end, integrator name) along the final trajectory q(t), qdot(t).
 
     Uses the gauge core's high-order ``integrate_shape_path`` when it is importable; otherwise
     the RKMK4 integrator above on N steps.
     """
-    L = None if L is None or not np.any(np.asarray(L, dtype=float)) else np.asarray(L, dtype=float)
-    if integrate_shape_path is not None:
+    Lv = None if L is None or not np.any(np.asarray(L, dtype=float)) else np.asarray(L, float)
+    if _integrate_shape_path is not None:
         t = np.linspace(0.0, T, N + 1)
         Q, V, _ = path.in_time(t, T)
-        kw = {}
-        if L is not None:
-            kw = dict(inertia=model.locked_inertia, angular_momentum=L)
-        Rs = integrate_shape_path(model.connection, t, Q, V, **kw)
+        kw: dict[str, Any] = {}
+        if Lv is not None:
+            kw = dict(inertia=model.locked_inertia, angular_momentum=Lv)
+        Rs = _integrate_shape_path(model.connection, t, Q, V, **kw)
         return np.asarray(Rs)[-1], 'gauge.attitude.integrate_shape_path'
-    if L is None:
-        L = np.zeros(3)
-    return attitude_in_time(model, path, T, L, N), 'planning.holonomy.attitude_in_time (RKMK4)'
-
-
-def sigma_of_time(t, T):
-    return warp(np.asarray(t, dtype=float) / T)[0]
+    if Lv is None:
+        Lv = np.zeros(3)
+    return attitude_in_time(model, path, T, Lv, N), 'planning.holonomy.attitude_in_time (RKMK4)'

@@ -4,11 +4,12 @@ A plan is the joint path
 
     q(t) = q0 + d * sigma(t) + sum_b  C[b] * basis_b(sigma(t)),        sigma(t) = s(t / T)
 
-with ``s`` the minimum-jerk warp ``10 u^3 - 15 u^4 + 6 u^5`` (s, s', s'' vanish... s' and s'' are
-zero at both ends), so the joints start and stop at rest with zero acceleration.  The loop basis
-``sin(2 pi k sigma)`` and ``1 - cos(2 pi k sigma)`` (k = 1..K) vanishes at sigma = 0 and 1, so a
-path with ``d = 0`` closes *exactly* (return to the start shape); ``d = q_final - q0`` ends exactly
-at a given final shape.
+with ``s`` the minimum-jerk warp ``10 u^3 - 15 u^4 + 6 u^5``
+(:func:`gauge_ros.trajectory.minimum_jerk`; s' and s'' are zero at both ends), so the joints
+start and stop at rest with zero acceleration.  The loop basis ``sin(2 pi k sigma)`` and
+``1 - cos(2 pi k sigma)`` (k = 1..K) vanishes at sigma = 0 and 1, so a path with ``d = 0``
+closes *exactly* (return to the start shape); ``d = q_final - q0`` ends exactly at a given
+final shape.
 
 With zero angular momentum the base rotation depends on the geometric path only (paper
 eq. (cat_equation) ``omega dt = -Omega dt = -A(q) dq``), so the planner integrates in sigma.
@@ -17,19 +18,18 @@ eq. (cat_equation) ``omega dt = -Omega dt = -A(q) dq``), so the planner integrat
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from gauge_ros.trajectory import minimum_jerk
+
+__all__ = ['TWO_PI', 'WARP_PEAK_RATE', 'LoopBasis', 'ShapePath', 'warp']
 
 TWO_PI = 2.0 * np.pi
 #: peak of d sigma / d u for the minimum-jerk warp (at u = 1/2)
 WARP_PEAK_RATE = 1.875
 
-
-def warp(u):
-    """Minimum-jerk time warp: (sigma, dsigma/du, d2sigma/du2) for u = t/T in [0, 1]."""
-    u = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
-    s = u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
-    ds = 30.0 * u * u * (1.0 - u) ** 2
-    dds = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u)
-    return s, ds, dds
+#: the planner's time warp sigma(u), u = t/T: (sigma, dsigma/du, d2sigma/du2)
+warp = minimum_jerk
 
 
 class LoopBasis:
@@ -39,10 +39,11 @@ class LoopBasis:
     the regulariser (a k-loop term of amplitude c has speed ~ 2 pi k c).
     """
 
-    def __init__(self, K: int, linear: bool = False):
+    def __init__(self, K: int, linear: bool = False) -> None:
         self.K = int(K)
         self.linear = bool(linear)
-        kinds, freq = [], []
+        kinds: list[tuple[str, int]] = []
+        freq: list[int] = []
         for k in range(1, self.K + 1):
             kinds += [('sin', k), ('cos', k)]
             freq += [k, k]
@@ -56,7 +57,7 @@ class LoopBasis:
     def size(self) -> int:
         return len(self.kinds)
 
-    def eval(self, sigma, order: int = 0):
+    def eval(self, sigma: ArrayLike, order: int = 0) -> NDArray[np.float64]:
         """(N, nb) values of d^order basis / d sigma^order at sigma (N,)."""
         s = np.asarray(sigma, dtype=float).reshape(-1)
         out = np.empty((s.shape[0], self.size))
@@ -77,7 +78,14 @@ class LoopBasis:
 class ShapePath:
     """q(sigma) for the allowed joints; other joints are held at their start values."""
 
-    def __init__(self, q0_full, joint_idx, basis: LoopBasis, C, d_fixed=None):
+    def __init__(
+        self,
+        q0_full: ArrayLike,
+        joint_idx: ArrayLike,
+        basis: LoopBasis,
+        C: ArrayLike,
+        d_fixed: ArrayLike | None = None,
+    ) -> None:
         self.q0_full = np.asarray(q0_full, dtype=float)
         self.idx = np.asarray(joint_idx, dtype=int)
         self.basis = basis
@@ -85,7 +93,7 @@ class ShapePath:
         nj = len(self.idx)
         self.d = np.zeros(nj) if d_fixed is None else np.asarray(d_fixed, dtype=float)
 
-    def allowed(self, sigma, order=0):
+    def allowed(self, sigma: ArrayLike, order: int = 0) -> NDArray[np.float64]:
         """(N, nj) d^order q_allowed / d sigma^order."""
         s = np.asarray(sigma, dtype=float).reshape(-1)
         B = self.basis.eval(s, order)
@@ -96,21 +104,24 @@ class ShapePath:
             out = out + self.d
         return out
 
-    def full(self, sigma):
+    def full(self, sigma: ArrayLike) -> NDArray[np.float64]:
+        """(N, n) all joints at sigma (N,)."""
         s = np.asarray(sigma, dtype=float).reshape(-1)
         Q = np.tile(self.q0_full, (s.shape[0], 1))
         Q[:, self.idx] = self.allowed(s, 0)
         return Q
 
-    def in_time(self, t, T):
+    def in_time(
+        self, t: ArrayLike, T: float
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """Full-joint (q, qdot, qddot) at times t (N,) for duration T."""
-        t = np.asarray(t, dtype=float).reshape(-1)
-        s, ds, dds = warp(t / T)
+        tt = np.asarray(t, dtype=float).reshape(-1)
+        s, ds, dds = warp(tt / T)
         ds, dds = ds / T, dds / (T * T)
         n = self.q0_full.shape[0]
-        Q = np.tile(self.q0_full, (t.shape[0], 1))
-        V = np.zeros((t.shape[0], n))
-        Acc = np.zeros((t.shape[0], n))
+        Q = np.tile(self.q0_full, (tt.shape[0], 1))
+        V = np.zeros((tt.shape[0], n))
+        Acc = np.zeros((tt.shape[0], n))
         q1 = self.allowed(s, 1)
         Q[:, self.idx] = self.allowed(s, 0)
         V[:, self.idx] = q1 * ds[:, None]

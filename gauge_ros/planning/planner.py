@@ -32,14 +32,19 @@ Method
 from __future__ import annotations
 
 import math
+import os
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any, NamedTuple, NoReturn
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from gauge_ros.errors import BadInputError, PlanningError, UnknownJointError
-from gauge_ros.planning import _lie
+from gauge_ros.gauge import so3
 from gauge_ros.planning.holonomy import (
+    ShapeModel,
     attitude_in_time,
     connections,
     holonomy_jacobian,
@@ -47,6 +52,10 @@ from gauge_ros.planning.holonomy import (
     predict,
 )
 from gauge_ros.planning.path import TWO_PI, WARP_PEAK_RATE, LoopBasis, ShapePath, warp
+from gauge_ros.trajectory import JointTrajectory
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
 
 #: position margin: min(POSITION_MARGIN rad (or m), 5 % of the joint range)
 POSITION_MARGIN = 0.05
@@ -56,17 +65,17 @@ _VEL_INTERNAL = 0.90
 #: joint scale used when a joint has no finite limit
 _UNBOUNDED_SCALE = math.pi
 MAX_LOOPS = 12
-_DEBUG = bool(__import__('os').environ.get('GAUGE_ROS_PLAN_DEBUG'))
+_DEBUG = bool(os.environ.get('GAUGE_ROS_PLAN_DEBUG'))
 
 
-def _as_rotation(target) -> np.ndarray:
+def _as_rotation(target: ArrayLike) -> FloatArray:
     """3x3 rotation matrix from a 3x3 matrix or a (w, x, y, z) quaternion (normalised)."""
     arr = np.asarray(target, dtype=float)
     if arr.shape == (3, 3):
         if not np.all(np.isfinite(arr)):
             raise BadInputError('target rotation: NaN or infinite entry')
         U, _, Vt = np.linalg.svd(arr)
-        R = U @ Vt
+        R: FloatArray = U @ Vt
         if np.linalg.det(R) < 0 or np.linalg.norm(R - arr) > 1e-3:
             raise BadInputError('target rotation: not a rotation matrix')
         return R
@@ -76,7 +85,7 @@ def _as_rotation(target) -> np.ndarray:
         nrm = float(np.linalg.norm(arr))
         if nrm < 1e-6:
             raise BadInputError('target rotation: zero quaternion')
-        return _lie.matrix_from_quat(arr / nrm)
+        return np.asarray(so3.matrix_from_quat(arr / nrm), dtype=float)
     raise BadInputError(
         f'target rotation: expected a 3x3 matrix or a (w,x,y,z) quaternion, got shape {arr.shape}'
     )
@@ -86,17 +95,18 @@ def _as_rotation(target) -> np.ndarray:
 class LoopSpec:
     """A loop of the curvature guess: pair of joints, how many loops, signed area each."""
 
-    joints: tuple
+    joints: tuple[str, str]
     loops: int
     area: float  # signed area per loop in (q_a, q_b), rad^2 (CCW > 0)
-    curvature: tuple  # F_ab at the start shape (3,)
+    curvature: tuple[float, ...]  # F_ab at the start shape (3,)
     achieved_area: float = float('nan')  # signed area enclosed by the final plan (all loops)
 
     def describe(self) -> str:
         a, b = self.joints
         return (
             f'{self.loops} loop(s) in ({a}, {b}), area {self.area:+.4g} rad^2 each '
-            f'(final path {self.achieved_area:+.4g} rad^2 total), |F| = {np.linalg.norm(self.curvature):.3g}'
+            f'(final path {self.achieved_area:+.4g} rad^2 total), '
+            f'|F| = {np.linalg.norm(self.curvature):.3g}'
         )
 
 
@@ -104,30 +114,30 @@ class LoopSpec:
 class AttitudePlan:
     """Result of :func:`plan_attitude`."""
 
-    trajectory: object  # gauge_ros.trajectory.JointTrajectory (all model joints)
-    target_rotation: np.ndarray  # 3x3
-    predicted_rotation: np.ndarray  # 3x3, gauge core along the trajectory
+    trajectory: JointTrajectory  # all model joints
+    target_rotation: FloatArray  # 3x3
+    predicted_rotation: FloatArray  # 3x3, gauge core along the trajectory
     predicted_error: float  # rad
     planning_time: float  # s
-    moved_joints: list
-    loops: list = field(default_factory=list)
+    moved_joints: list[str]
+    loops: list[LoopSpec] = field(default_factory=list)
     iterations: int = 0
     integrator: str = ''
     internal_error: float = float('nan')
     peak_velocity_ratio: float = 0.0  # max |qdot| / velocity limit over moved joints
     loop_closure: float = 0.0  # max |q(T) - q(0)| (return to start) or |q(T) - q_final|
-    path: ShapePath = None
+    path: ShapePath | None = None
     duration: float = 0.0
 
     @property
-    def predicted_quaternion(self) -> np.ndarray:
-        return _lie.quat_from_matrix(self.predicted_rotation)
+    def predicted_quaternion(self) -> FloatArray:
+        return np.asarray(so3.quat_from_matrix(self.predicted_rotation), dtype=float)
 
     @property
     def predicted_error_deg(self) -> float:
         return math.degrees(self.predicted_error)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """plan.json layout."""
         d = self.trajectory.to_dict()
         d['predicted_rotation_wxyz'] = [float(x) for x in self.predicted_quaternion]
@@ -138,11 +148,11 @@ class AttitudePlan:
     def summary(self) -> str:
         lines = [f'moved joints: {", ".join(self.moved_joints)}']
         lines += ['  ' + lp.describe() for lp in self.loops]
-        rv = _lie.log(self.predicted_rotation)
+        rv = so3.log(self.predicted_rotation)
         lines.append(
             f'predicted rotation (wxyz): {np.array2string(self.predicted_quaternion, precision=6)} '
             f'= {math.degrees(np.linalg.norm(rv)):.4f} deg about '
-            f'{np.array2string(rv / max(np.linalg.norm(rv), 1e-300), precision=4)}'
+            f'{np.array2string(rv / max(float(np.linalg.norm(rv)), 1e-300), precision=4)}'
         )
         lines.append(f'predicted error: {self.predicted_error_deg:.3g} deg ({self.integrator})')
         lines.append(
@@ -154,37 +164,53 @@ class AttitudePlan:
 
 
 class _NoConvergence(PlanningError):
-    def __init__(self, loops, msg):
+    def __init__(self, loops: int, msg: str) -> None:
         super().__init__(msg)
         self.loops = loops
+
+
+class _Solution(NamedTuple):
+    """What one refinement gives: the path, the loops of its guess, the Newton/regulariser
+    iterations spent and the remaining internal holonomy error |e| (rad)."""
+
+    path: ShapePath
+    loops: list[LoopSpec]
+    iterations: int
+    error: float
 
 
 class _Bounds:
     """Linear bounds lo <= base + Mat @ C[:, j] <= hi on sample points (positions or speeds)."""
 
-    def __init__(self, Mat, base, lo, hi, weight):
+    def __init__(
+        self, Mat: FloatArray, base: FloatArray, lo: FloatArray, hi: FloatArray, weight: FloatArray
+    ) -> None:
         self.Mat, self.base, self.lo, self.hi, self.w = Mat, base, lo, hi, weight
 
-    def violation(self, C):
+    def violation(self, C: FloatArray) -> FloatArray:
         v = self.base + self.Mat @ C
-        return np.maximum(v - self.hi, 0.0) + np.minimum(v - self.lo, 0.0)  # signed (N, nj)
+        out: FloatArray = np.maximum(v - self.hi, 0.0) + np.minimum(v - self.lo, 0.0)
+        return out  # signed (N, nj)
+
+
+ShapeSpec = ArrayLike | Mapping[str, float] | None
 
 
 def plan_attitude(
-    model,
-    target,
-    duration,
-    start=None,
-    joints=None,
-    final=None,
-    return_to_start=True,
-    angular_momentum=None,
-    position_margin=POSITION_MARGIN,
-    tolerance=1e-9,
-    rate_hz=50.0,
-    max_iterations=40,
-    trajectory_times=None,
-):
+    model: ShapeModel,
+    target: ArrayLike,
+    duration: float,
+    start: ShapeSpec = None,
+    joints: Sequence[str] | None = None,
+    final: ShapeSpec = None,
+    return_to_start: bool = True,
+    angular_momentum: ArrayLike | None = None,
+    position_margin: float = POSITION_MARGIN,
+    tolerance: float = 1e-9,
+    rate_hz: float = 50.0,
+    max_iterations: int = 40,
+    trajectory_times: ArrayLike | None = None,
+) -> AttitudePlan:
     """Plan a torque-free reorientation.
 
     Parameters
@@ -207,18 +233,62 @@ def plan_attitude(
     names = list(model.joint_names)
     n = len(names)
     R_target = _as_rotation(target)
+    T = _duration(duration)
+    lower = np.asarray(model.lower, dtype=float).reshape(n)
+    upper = np.asarray(model.upper, dtype=float).reshape(n)
+    vlim = np.asarray(model.velocity_limit, dtype=float).reshape(n)
+    q0 = _shape_vector(model, start, 'start')
+    _check_inside(names, q0, lower, upper, 'start')
+    idx = _moving_joints(names, lower, upper, joints, return_to_start)
+    d_fixed, free_end = _end_shape(model, names, idx, q0, lower, upper, final, return_to_start)
+    L = _angular_momentum(angular_momentum)
+    prob = _Problem(
+        model, names, idx, q0, T, lower, upper, vlim, position_margin, d_fixed, free_end, L
+    )
+    sol = prob.solve_retrying(R_target, tolerance, max_iterations)
+    sol, R_pred, integrator, err = prob.report(sol, R_target, tolerance, max_iterations)
+    ratio, closure = prob.verify(sol.path)  # raises PlanningError if a limit is violated
+    for lp in sol.loops:
+        lp.achieved_area = prob.enclosed_area(sol.path, lp.joints)
+    return AttitudePlan(
+        trajectory=_make_trajectory(names, sol.path, T, rate_hz, trajectory_times),
+        target_rotation=R_target,
+        predicted_rotation=R_pred,
+        predicted_error=err,
+        planning_time=time.perf_counter() - t_start,
+        moved_joints=[names[i] for i in idx],
+        loops=sol.loops,
+        iterations=sol.iterations,
+        integrator=integrator,
+        internal_error=sol.error,
+        peak_velocity_ratio=ratio,
+        loop_closure=closure,
+        path=sol.path,
+        duration=T,
+    )
+
+
+# ---------------------------------------------------------------------- request checks
+def _duration(duration: Any) -> float:
+    """The plan duration T in s: a finite number > 0 (anything ``float()`` takes)."""
     try:
         T = float(duration)
     except (TypeError, ValueError):
         raise BadInputError(f'duration: not a number ({duration!r})') from None
     if not math.isfinite(T) or T <= 0:
         raise BadInputError(f'duration must be > 0 s, got {duration!r}')
-    lower = np.asarray(model.lower, dtype=float).reshape(n)
-    upper = np.asarray(model.upper, dtype=float).reshape(n)
-    vlim = np.asarray(model.velocity_limit, dtype=float).reshape(n)
-    q0 = _shape_vector(model, start, 'start')
-    _check_inside(names, q0, lower, upper, 'start')
+    return T
 
+
+def _moving_joints(
+    names: list[str],
+    lower: FloatArray,
+    upper: FloatArray,
+    joints: Sequence[str] | None,
+    return_to_start: bool,
+) -> IntArray:
+    """Indices of the joints allowed to move (default: every joint with a range)."""
+    n = len(names)
     if joints is None or len(joints) == 0:
         idx = np.array(
             [
@@ -240,26 +310,36 @@ def plan_attitude(
         )
     if len(idx) == 0:
         raise PlanningError('no joints allowed to move')
+    return idx
 
-    d_fixed = None
-    free_end = False
-    if not return_to_start:
-        if final is None:
-            free_end = True
-        else:
-            qf = _shape_vector(model, final, 'final', default=q0)
-            _check_inside(names, qf, lower, upper, 'final')
-            still = [
-                names[i]
-                for i in range(n)
-                if i not in set(idx.tolist()) and abs(qf[i] - q0[i]) > 1e-12
-            ]
-            if still:
-                raise BadInputError(
-                    f'final shape moves joint(s) {still} that are not allowed to move'
-                )
-            d_fixed = (qf - q0)[idx]
 
+def _end_shape(
+    model: ShapeModel,
+    names: list[str],
+    idx: IntArray,
+    q0: FloatArray,
+    lower: FloatArray,
+    upper: FloatArray,
+    final: ShapeSpec,
+    return_to_start: bool,
+) -> tuple[FloatArray | None, bool]:
+    """``(d_fixed, free_end)``: the moved joints' displacement q_final - q0 (None: back to the
+    start, or a free end) and whether the final shape is left free."""
+    if return_to_start:
+        return None, False
+    if final is None:
+        return None, True
+    qf = _shape_vector(model, final, 'final', default=q0)
+    _check_inside(names, qf, lower, upper, 'final')
+    moved = set(idx.tolist())
+    still = [names[i] for i in range(len(names)) if i not in moved and abs(qf[i] - q0[i]) > 1e-12]
+    if still:
+        raise BadInputError(f'final shape moves joint(s) {still} that are not allowed to move')
+    return (qf - q0)[idx], False
+
+
+def _angular_momentum(angular_momentum: ArrayLike | None) -> FloatArray | None:
+    """L (3,) in the inertial frame, or None when it is zero (paper: L = R I^S (omega + Omega))."""
     L = (
         np.zeros(3)
         if angular_momentum is None
@@ -267,84 +347,35 @@ def plan_attitude(
     )
     if not np.all(np.isfinite(L)):
         raise BadInputError('angular momentum: NaN or infinite')
-    spinning = bool(np.any(L))
-
-    prob = _Problem(
-        model,
-        names,
-        idx,
-        q0,
-        T,
-        lower,
-        upper,
-        vlim,
-        position_margin,
-        d_fixed,
-        free_end,
-        L if spinning else None,
-    )
-    plan_path, loops, iters, e_int = prob.solve_retrying(R_target, tolerance, max_iterations)
-
-    # ---- report: high-order integration of the final trajectory (defect correction if needed)
-    R_pred, integrator = predict(model, plan_path, T, L if spinning else None)
-    err = _lie.angle_between(R_target, R_pred)
-    for _ in range(2):
-        if err < 1e-7:
-            break
-        # aim the internal integrator at the rotation that makes the reported one exact
-        R_int = prob.end_rotation(plan_path)
-        R_aim = R_target @ R_pred.T @ R_int
-        plan_path, loops, it2, e_int = prob.solve(
-            R_aim, tolerance, max_iterations, warm=plan_path, loops=loops
-        )
-        iters += it2
-        R_pred, integrator = predict(model, plan_path, T, L if spinning else None)
-        err = _lie.angle_between(R_target, R_pred)
-
-    ratio, closure = prob.verify(plan_path)  # raises PlanningError if a limit is violated
-    for lp in loops:
-        lp.achieved_area = prob.enclosed_area(plan_path, lp.joints)
-    traj = _make_trajectory(names, plan_path, T, rate_hz, trajectory_times)
-    return AttitudePlan(
-        trajectory=traj,
-        target_rotation=R_target,
-        predicted_rotation=R_pred,
-        predicted_error=err,
-        planning_time=time.perf_counter() - t_start,
-        moved_joints=[names[i] for i in idx],
-        loops=loops,
-        iterations=iters,
-        integrator=integrator,
-        internal_error=e_int,
-        peak_velocity_ratio=ratio,
-        loop_closure=closure,
-        path=plan_path,
-        duration=T,
-    )
+    return L if np.any(L) else None
 
 
-def _make_trajectory(names, path, T, rate_hz, times=None):
-    from gauge_ros.trajectory import JointTrajectory
-
-    if times is None:
-        K = max(int(math.ceil(T * rate_hz)), 20)
-        times = np.linspace(0.0, T, K + 1)
-    Q, V, Acc = path.in_time(times, T)
+def _make_trajectory(
+    names: list[str],
+    path: ShapePath,
+    T: float,
+    rate_hz: float,
+    times: ArrayLike | None = None,
+) -> JointTrajectory:
+    t = np.linspace(0.0, T, max(int(math.ceil(T * rate_hz)), 20) + 1) if times is None else times
+    Q, V, Acc = path.in_time(t, T)
     if path.d is not None and not np.any(path.d) and not path.basis.linear:
         Q[-1] = Q[0]  # closed loop: identical to the last bit
     V[0] = V[-1] = 0.0
     Acc[0] = Acc[-1] = 0.0
-    return JointTrajectory(names, times, Q, V, Acc)
+    return JointTrajectory(names, t, Q, V, Acc)
 
 
-def _shape_vector(model, value, what, default=None):
+def _shape_vector(
+    model: ShapeModel, value: ShapeSpec, what: str, default: ArrayLike | None = None
+) -> FloatArray:
     names = list(model.joint_names)
     n = len(names)
     if default is None:
         default = np.asarray(model.neutral(), dtype=float).reshape(n)
     if value is None:
         q = np.array(default, dtype=float)
-    elif isinstance(value, dict):
+    elif isinstance(value, Mapping):
         q = np.array(default, dtype=float)
         for k, v in value.items():
             if k not in names:
@@ -359,7 +390,9 @@ def _shape_vector(model, value, what, default=None):
     return q
 
 
-def _check_inside(names, q, lower, upper, what):
+def _check_inside(
+    names: list[str], q: FloatArray, lower: FloatArray, upper: FloatArray, what: str
+) -> None:
     bad = [
         f'{names[i]}={q[i]:.4g} not in [{lower[i]:.4g}, {upper[i]:.4g}]'
         for i in range(len(q))
@@ -370,7 +403,25 @@ def _check_inside(names, q, lower, upper, what):
 
 
 class _Problem:
-    def __init__(self, model, names, idx, q0, T, lower, upper, vlim, margin, d_fixed, free_end, L):
+    """One planning request on the moved joints ``idx``: effective limits (margins, never
+    excluding the start/final shape), joint scales, the curvature guess, the refinement and
+    the dense limit check."""
+
+    def __init__(
+        self,
+        model: ShapeModel,
+        names: list[str],
+        idx: IntArray,
+        q0: FloatArray,
+        T: float,
+        lower: FloatArray,
+        upper: FloatArray,
+        vlim: FloatArray,
+        margin: float,
+        d_fixed: FloatArray | None,
+        free_end: bool,
+        L: FloatArray | None,
+    ) -> None:
         self.model, self.names, self.idx, self.q0, self.T = model, names, idx, q0, T
         self.L = L
         self.free_end = free_end
@@ -398,20 +449,26 @@ class _Problem:
         self.nj = nj
 
     # ------------------------------------------------------------------ helpers
-    def end_rotation(self, path):
+    def end_rotation(self, path: ShapePath) -> FloatArray:
+        """The internal integrators' base rotation at the end of ``path``."""
         if self.L is None:
             return holonomy_sigma(self.model, path, self._n_res(path.basis.K))
         return attitude_in_time(self.model, path, self.T, self.L, max(200, 40 * path.basis.K))
 
     @staticmethod
-    def _n_res(K):
+    def _n_res(K: int) -> int:
         return max(64, 24 * K)
 
     @staticmethod
-    def _n_jac(K):
+    def _n_jac(K: int) -> int:
         return max(40, 14 * K)
 
-    def enclosed_area(self, path, pair):
+    def _joint_name(self, j: int) -> str:
+        """Name of moved joint j (index into ``idx``)."""
+        return self.names[self.idx[j]]
+
+    def enclosed_area(self, path: ShapePath, pair: tuple[str, str]) -> float:
+        """Signed area the path encloses in the plane of the named pair (all loops)."""
         a, b = (self.names.index(j) for j in pair)
         ia, ib = (int(np.where(self.idx == a)[0][0]), int(np.where(self.idx == b)[0][0]))
         s = (np.arange(2000) + 0.5) / 2000
@@ -420,7 +477,7 @@ class _Problem:
         return float(np.mean((q[:, ia] - self.q0[a]) * qp[:, ib]))
 
     # ------------------------------------------------------------------ curvature guess
-    def curvature_at_start(self):
+    def curvature_at_start(self) -> FloatArray:
         """F_ab(q0) for all allowed pairs (DESIGN.md body convention), (nj, nj, 3)."""
         model, idx = self.model, self.idx
         h = 1e-5
@@ -430,47 +487,65 @@ class _Problem:
             Q[2 * j + 1, i] -= h
         A_all = connections(model, np.vstack([self.q0[None], Q]))
         A0 = A_all[0][:, idx]  # (3, nj)
-        dA = (A_all[1::2][:, :, idx] - A_all[2::2][:, :, idx]) / (
-            2 * h
-        )  # (nj[a], 3, nj[b]) = d_a A_b
+        # (nj[a], 3, nj[b]) = d_a A_b
+        dA = (A_all[1::2][:, :, idx] - A_all[2::2][:, :, idx]) / (2 * h)
         F = np.einsum('akb->abk', dA)  # d_a A_b as [a, b, :]
         F = F - np.einsum('abk->bak', F)
         F = F - np.cross(A0.T[:, None, :], A0.T[None, :, :])
         return F
 
-    def _loop_geometry(self, a, b, k):
+    def _loop_geometry(
+        self, a: int, b: int, k: int, vel_amp: FloatArray | None = None
+    ) -> tuple[int, int, float, float]:
         """Best elliptic loop of frequency k for the pair (a, b) inside the limits.
 
         Returns (x, y, ax, ay): joint x carries ``sin`` (needs symmetric room), joint y carries
         ``1 - cos`` (room on one side), amplitudes limited by the room and by the speed
-        limit at frequency k.  One loop encloses ``pi ax ay``."""
-        best = None
+        limit at frequency k (``vel_amp``: the frequency-1 speed amplitudes, default the
+        duration's).  One loop encloses ``pi ax ay``."""
+        amp = self.vel_amp if vel_amp is None else vel_amp
+        best: tuple[int, int, float, float] | None = None
         for x, y in ((a, b), (b, a)):
-            ax = min(min(self.room_up[x], self.room_dn[x]), self.vel_amp[x] / k)
-            ay = min(0.5 * max(self.room_up[y], self.room_dn[y]), self.vel_amp[y] / k)
+            ax = min(min(self.room_up[x], self.room_dn[x]), amp[x] / k)
+            ay = min(0.5 * max(self.room_up[y], self.room_dn[y]), amp[y] / k)
             if best is None or ax * ay > best[2] * best[3]:
                 best = (x, y, ax, ay)
+        assert best is not None
         return best
 
-    def _time_needed(self, chosen, pairs, Fp, u, target):
+    def _capacity(
+        self,
+        pair: tuple[int, int],
+        F_ab: FloatArray,
+        u: FloatArray,
+        k: int,
+        vel_amp: FloatArray | None = None,
+    ) -> float:
+        """|rotation about u| of k loops of ``pair`` at the largest allowed ellipse:
+        ``k pi ax ay |F_ab . u|`` (small-loop holonomy -area F_ab)."""
+        _, _, ax, ay = self._loop_geometry(pair[0], pair[1], k, vel_amp)
+        return k * math.pi * ax * ay * abs(float(F_ab @ u))
+
+    def _time_needed(
+        self,
+        chosen: list[int],
+        pairs: list[tuple[int, int]],
+        Fp: FloatArray,
+        u: FloatArray,
+        target: float,
+    ) -> float:
         """Shortest duration for which the chosen pairs' loops carry ``target`` rad (same guess
         model as :meth:`initial_guess`: speed amplitudes scale with the duration)."""
-        vel_amp0 = self.vel_amp
 
-        def carries(scale):
-            self.vel_amp = vel_amp0 * scale
-            try:
-                for k in range(1, MAX_LOOPS + 1):
-                    tot = 0.0
-                    for p in chosen:
-                        a, b = pairs[p]
-                        _, _, ax, ay = self._loop_geometry(a, b, k)
-                        tot += k * math.pi * ax * ay * abs(float(Fp[p] @ u))
-                    if tot >= target:
-                        return True
-                return False
-            finally:
-                self.vel_amp = vel_amp0
+        def carries(scale: float) -> bool:
+            vel_amp = self.vel_amp * scale
+            for k in range(1, MAX_LOOPS + 1):
+                tot = 0.0
+                for p in chosen:
+                    tot += self._capacity(pairs[p], Fp[p], u, k, vel_amp)
+                if tot >= target:
+                    return True
+            return False
 
         hi = 1.0
         while not carries(hi):
@@ -486,9 +561,11 @@ class _Problem:
                 lo = mid
         return self.T * hi
 
-    def initial_guess(self, R_target, min_loops=1):
+    def initial_guess(
+        self, R_target: FloatArray, min_loops: int = 1
+    ) -> tuple[LoopBasis, FloatArray, list[LoopSpec]]:
         """Curvature guess (module docstring, step 1).  Returns (basis, C, loops)."""
-        theta = _lie.log(R_target)
+        theta = np.asarray(so3.log(R_target), dtype=float)
         ang = float(np.linalg.norm(theta))
         nj = self.nj
         if ang < 1e-12:
@@ -498,85 +575,129 @@ class _Problem:
         F = self.curvature_at_start()
         pairs = [(a, b) for a in range(nj) for b in range(a + 1, nj)]
         Fp = np.array([F[a, b] for a, b in pairs])  # (P, 3)
-        nm = lambda j: self.names[self.idx[j]]
-
-        def capacity(p, k):
-            """|rotation about u| of k loops of pair p at the largest allowed ellipse."""
-            a, b = pairs[p]
-            _, _, ax, ay = self._loop_geometry(a, b, k)
-            return k * math.pi * ax * ay * abs(float(Fp[p] @ u))
-
-        cap1 = np.array([capacity(p, 1) for p in range(len(pairs))])
+        cap1 = np.array([self._capacity(pairs[p], Fp[p], u, 1) for p in range(len(pairs))])
         if not np.any(cap1 > 1e-12 * max(ang, 1.0)):
             raise PlanningError(
                 'the curvature of the allowed joints has no component about the target axis at '
                 'the start shape: closed loops there cannot turn the base about it; '
                 'choose another start shape, more joints or another axis'
             )
-        # greedy: pairs on disjoint joints, best first, until the loops can carry the rotation
-        order = [int(p) for p in np.argsort(-cap1, kind='stable')]
-        chosen, used = [], set()
-        k_best, tot_best = 1, 0.0
-        found = False
-        for p in order:
+        chosen, k = self._choose_pairs(pairs, Fp, u, cap1, ang, min_loops)
+        chosen, geo, w = self._loop_weights(chosen, pairs, Fp, u, cap1, theta, ang, k)
+        return self._guess_coefficients(chosen, geo, w, pairs, Fp, k)
+
+    def _choose_pairs(
+        self,
+        pairs: list[tuple[int, int]],
+        Fp: FloatArray,
+        u: FloatArray,
+        cap1: FloatArray,
+        ang: float,
+        min_loops: int,
+    ) -> tuple[list[int], int]:
+        """Greedy: pairs on disjoint joints, best first, until k loops of them can carry 1.3x
+        the rotation; returns (chosen pair indices, k) or refuses (:meth:`_refuse`)."""
+        chosen: list[int] = []
+        used: set[int] = set()
+        tot_best = 0.0
+        for p in (int(p) for p in np.argsort(-cap1, kind='stable')):
             a, b = pairs[p]
             if a in used or b in used or cap1[p] <= 1e-9 * cap1.max():
                 continue
             chosen.append(p)
             used.update((a, b))
             for k in range(min_loops, MAX_LOOPS + 1):
-                tot = sum(capacity(q, k) for q in chosen)
-                if tot > tot_best:
-                    k_best, tot_best = k, tot
+                tot = sum(self._capacity(pairs[q], Fp[q], u, k) for q in chosen)
+                tot_best = max(tot_best, tot)
                 if tot >= 1.3 * ang:
-                    k_best, tot_best, found = k, tot, True
-                    break
-            if found:
-                break
-        if not found:
-            p0 = chosen[0]
-            a, b = pairs[p0]
-            x, y, _, _ = self._loop_geometry(a, b, 1)
-            pos_x = min(self.room_up[x], self.room_dn[x])
-            pos_y = 0.5 * max(self.room_up[y], self.room_dn[y])
-            per_loop = math.pi * pos_x * pos_y * abs(float(Fp[p0] @ u))
-            share = ang * cap1[p0] / max(sum(cap1[q] for q in chosen), 1e-300)
-            n_loops = int(math.ceil(1.3 * share / max(per_loop, 1e-300)))
-            t_need = self._time_needed(chosen, pairs, Fp, u, 1.3 * ang)
-            if n_loops > 10**6:
-                raise PlanningError(
-                    f'{math.degrees(ang):.1f} deg: the curvature about the target axis is too small at the start shape '
-                    f'(one loop of ({nm(a)}, {nm(b)}) at the position limits turns the base by only '
-                    f'{math.degrees(per_loop):.2g} deg); choose another start shape (e.g. away from a straight arm) or axis'
-                )
+                    return chosen, k
+        self._refuse(chosen, pairs, Fp, u, cap1, ang, tot_best)
+
+    def _refuse(
+        self,
+        chosen: list[int],
+        pairs: list[tuple[int, int]],
+        Fp: FloatArray,
+        u: FloatArray,
+        cap1: FloatArray,
+        ang: float,
+        tot_best: float,
+    ) -> NoReturn:
+        """The target needs more loops than fit in the duration: say how many, and how long."""
+        p0 = chosen[0]
+        a, b = pairs[p0]
+        x, y, _, _ = self._loop_geometry(a, b, 1)
+        pos_x = min(self.room_up[x], self.room_dn[x])
+        pos_y = 0.5 * max(self.room_up[y], self.room_dn[y])
+        per_loop = math.pi * pos_x * pos_y * abs(float(Fp[p0] @ u))
+        share = ang * cap1[p0] / max(sum(cap1[q] for q in chosen), 1e-300)
+        n_loops = int(math.ceil(1.3 * share / max(per_loop, 1e-300)))
+        t_need = self._time_needed(chosen, pairs, Fp, u, 1.3 * ang)
+        na, nb = self._joint_name(a), self._joint_name(b)
+        if n_loops > 10**6:
             raise PlanningError(
-                f'{math.degrees(ang):.1f} deg needs {n_loops} loop(s) of ({nm(a)}, {nm(b)}) at the position limits '
-                f'(with {len(chosen)} joint pair(s) looping together), does not fit in {self.T:.3g} s at the '
-                f'velocity limit (needs about {t_need:.3g} s; at most {math.degrees(tot_best):.1f} deg fit)'
+                f'{math.degrees(ang):.1f} deg: the curvature about the target axis is too small '
+                f'at the start shape (one loop of ({na}, {nb}) at the position limits turns the '
+                f'base by only {math.degrees(per_loop):.2g} deg); choose another start shape '
+                f'(e.g. away from a straight arm) or axis'
             )
-        k = k_best
-        # signed area multipliers: theta ~= sum_p w_p * (-F_p k pi ax ay), |w_p| = amplitude ratio^2
+        raise PlanningError(
+            f'{math.degrees(ang):.1f} deg needs {n_loops} loop(s) of ({na}, {nb}) at the '
+            f'position limits (with {len(chosen)} joint pair(s) looping together), does not '
+            f'fit in {self.T:.3g} s at the velocity limit (needs about {t_need:.3g} s; at most '
+            f'{math.degrees(tot_best):.1f} deg fit)'
+        )
+
+    def _loop_weights(
+        self,
+        chosen: list[int],
+        pairs: list[tuple[int, int]],
+        Fp: FloatArray,
+        u: FloatArray,
+        cap1: FloatArray,
+        theta: FloatArray,
+        ang: float,
+        k: int,
+    ) -> tuple[list[int], list[tuple[int, int, float, float]], FloatArray]:
+        """Signed area multipliers w_p of the chosen loops (least squares on
+        theta ~= sum_p w_p (-F_p k pi ax ay), |w_p| = amplitude ratio^2); for a 3-axis target
+        the pairs best aligned with what is still missing join.  Returns (chosen, geo, w)."""
+
+        def response(
+            chosen: list[int], geo: list[tuple[int, int, float, float]]
+        ) -> FloatArray:  # (m, 3)
+            return np.array([-Fp[p] * k * math.pi * g[2] * g[3] for p, g in zip(chosen, geo)])
+
         geo = [self._loop_geometry(*pairs[p], k) for p in chosen]
-        V = np.array([-Fp[p] * k * math.pi * g[2] * g[3] for p, g in zip(chosen, geo)])  # (m, 3)
+        V = response(chosen, geo)
         w, *_ = np.linalg.lstsq(V.T, theta, rcond=None)
         res = float(np.linalg.norm(V.T @ w - theta))
         if res > 0.3 * ang:
             # add the pairs best aligned with what is missing (3-axis targets)
             r = theta - V.T @ w
             rn = r / np.linalg.norm(r)
-            extra = [
-                int(p)
-                for p in np.argsort(
-                    -np.abs(Fp @ rn) * cap1 / np.maximum(np.abs(Fp @ u), 1e-300), kind='stable'
-                )
-                if int(p) not in chosen
-            ][:3]
-            chosen += extra
+            order = np.argsort(
+                -np.abs(Fp @ rn) * cap1 / np.maximum(np.abs(Fp @ u), 1e-300), kind='stable'
+            )
+            extra = [int(p) for p in order if int(p) not in chosen][:3]
+            chosen = chosen + extra
             geo += [self._loop_geometry(*pairs[p], k) for p in extra]
-            V = np.array([-Fp[p] * k * math.pi * g[2] * g[3] for p, g in zip(chosen, geo)])
-            w, *_ = np.linalg.lstsq(V.T, theta, rcond=None)
+            w, *_ = np.linalg.lstsq(response(chosen, geo).T, theta, rcond=None)
+        return chosen, geo, np.asarray(w, dtype=float)
+
+    def _guess_coefficients(
+        self,
+        chosen: list[int],
+        geo: list[tuple[int, int, float, float]],
+        w: FloatArray,
+        pairs: list[tuple[int, int]],
+        Fp: FloatArray,
+        k: int,
+    ) -> tuple[LoopBasis, FloatArray, list[LoopSpec]]:
+        """Path coefficients of the guess: each pair's ellipse on frequency k, scaled to
+        |w_p|, its sign giving the sense of the loop; and the loops as :class:`LoopSpec`."""
         basis = LoopBasis(min(k + 1, MAX_LOOPS + 1), self.free_end)
-        C = np.zeros((basis.size, nj))
+        C = np.zeros((basis.size, self.nj))
         loops = []
         for p, (x, y, ax, ay), wp in zip(chosen, geo, w):
             a, b = pairs[p]
@@ -590,7 +711,7 @@ class _Problem:
             area = float(np.sign(wp)) * math.pi * ax * ay * ratio * ratio
             loops.append(
                 LoopSpec(
-                    joints=(nm(a), nm(b)),
+                    joints=(self._joint_name(a), self._joint_name(b)),
                     loops=k,
                     area=area,
                     curvature=tuple(float(v) for v in Fp[p]),
@@ -599,7 +720,9 @@ class _Problem:
         return basis, C, loops
 
     # ------------------------------------------------------------------ refinement
-    def _bounds(self, basis):
+    def bounds(self, basis: LoopBasis) -> list[_Bounds]:
+        """Sampled position (with 1 % of the scale inside the effective limits) and velocity
+        bounds of the path coefficients on ``basis``."""
         K = basis.K
         Ns = max(48, 24 * K)
         s = (np.arange(Ns + 1)) / Ns
@@ -617,7 +740,9 @@ class _Problem:
         vel = _Bounds(Bv, base_v, -self.v_int, self.v_int, 1.0 / vs**2)
         return [pos, vel]
 
-    def solve_retrying(self, R_target, tol, max_iter, retries=2):
+    def solve_retrying(
+        self, R_target: FloatArray, tol: float, max_iter: int, retries: int = 2
+    ) -> _Solution:
         """solve(); if the refinement stalls, retry with more (smaller) loops."""
         min_loops, last = 1, None
         for _ in range(retries + 1):
@@ -630,161 +755,74 @@ class _Problem:
                     break
         raise PlanningError(str(last))
 
-    def solve(self, R_target, tol, max_iter, warm=None, loops=None, reg_steps=4, min_loops=1):
-        """SQP on the path coefficients: e(C) = log(R_target^T H(C)) = 0 (hard), soft objective
-        phi(C) = reg * sum_bj (k_b C_bj / scale_j)^2 + rho * (limit violations)^2.
+    def _loop_target(self, R_target: FloatArray) -> FloatArray:
+        """The rotation the loops must supply: with L != 0 or a final shape, what remains after
+        the straight path to the final shape and the drift of the frozen shape (rigid body
+        tumbling, paper: Euler's equations as the L^S = 0 limit) over T."""
+        if self.L is None and not (self.d_fixed is not None and np.any(self.d_fixed)):
+            return R_target
+        b0 = LoopBasis(1, self.free_end)
+        R_drift = self.end_rotation(
+            ShapePath(self.q0, self.idx, b0, np.zeros((b0.size, self.nj)), self.d_fixed)
+        )
+        return R_drift.T @ R_target
 
-        Phase 1: Newton steps on e with the phi-metric minimum-norm correction, plus the
-        null-space descent of the limit penalty (only while a sampled limit is violated).
-        Phase 2: ``reg_steps`` null-space steps on phi (shorter, slower paths), each followed
-        by Newton corrections.  Deterministic."""
+    def solve(
+        self,
+        R_target: FloatArray,
+        tol: float,
+        max_iter: int,
+        warm: ShapePath | None = None,
+        loops: list[LoopSpec] | None = None,
+        reg_steps: int = 4,
+        min_loops: int = 1,
+    ) -> _Solution:
+        """SQP on the path coefficients (:class:`_Refinement`), from the curvature guess or
+        from the ``warm`` path (whose guess gave ``loops``): Newton on the holonomy error
+        with the limit penalty, then ``reg_steps`` steps towards shorter, slower paths.
+        Raises _NoConvergence when the error stays above 1e-5 rad."""
         if warm is None:
-            R_guess = R_target
-            if self.L is not None or (self.d_fixed is not None and np.any(self.d_fixed)):
-                # the straight path to the final shape and the drift of the frozen shape (rigid body tumbling, paper: Euler's equations as the
-                # L^S = 0 limit) over T; the loops must supply the rest
-                b0 = LoopBasis(1, self.free_end)
-                R_drift = self.end_rotation(
-                    ShapePath(self.q0, self.idx, b0, np.zeros((b0.size, self.nj)), self.d_fixed)
-                )
-                R_guess = R_drift.T @ R_target
-            basis, C, loops = self.initial_guess(R_guess, min_loops)
+            basis, C, loops = self.initial_guess(self._loop_target(R_target), min_loops)
         else:
             basis, C = warm.basis, warm.C.copy()
-        nb, nj = basis.size, self.nj
-        Wd = (np.maximum(basis.freq, 0.5)[:, None] / self.scale[None, :]) ** 2  # (nb, nj)
-        reg = 1.0
-        bounds = self._bounds(basis)
-        rho = 1e4
-        mk = lambda C_: ShapePath(self.q0, self.idx, basis, C_, self.d_fixed)
-        N_j = self._n_jac(basis.K)
-
-        def residual(C_):
-            p = mk(C_)
-            return p, _lie.log(R_target.T @ self.end_rotation(p))
-
-        def soft(C_, with_bounds=True):
-            """phi, its gradient (nb, nj) and its Gauss-Newton Hessian as per-joint (nj, nb, nb)
-            blocks (the limits act joint by joint, so the Hessian is block diagonal)."""
-            g = reg * (Wd * C_)
-            Hb = np.zeros((nj, nb, nb))
-            Hb[:, np.arange(nb), np.arange(nb)] = (reg * Wd).T
-            val = 0.5 * reg * float(np.sum(Wd * C_ * C_))
-            viol_any = False
-            if with_bounds:
-                for bd in bounds:
-                    viol = bd.violation(C_)
-                    if not viol.any():
-                        continue
-                    viol_any = True
-                    val += 0.5 * rho * float(np.sum(viol * viol * bd.w[None, :]))
-                    g = g + rho * bd.Mat.T @ (viol * bd.w[None, :])
-                    act = viol != 0.0
-                    for j in range(nj):
-                        if act[:, j].any():
-                            Mj = bd.Mat[act[:, j]]
-                            Hb[j] += rho * bd.w[j] * (Mj.T @ Mj)
-            return val, g, Hb, viol_any
-
-        def hsolve(Hb, X):
-            """Solve H Y = X for X (nb, nj, m) with the block-diagonal H."""
-            return np.einsum('jbc,cjm->bjm', np.linalg.inv(Hb), X)
-
-        def steps(C_, e_):
-            _, Jh = holonomy_jacobian(self.model, mk(C_), N_j)
-            Je = np.einsum('ak,kbj->abj', _lie.right_jacobian_inv(e_), Jh)  # (3, nb, nj)
-            val, g, Hb, viol_any = soft(C_)
-            Hinv_Jt = hsolve(Hb, np.moveaxis(Je, 0, -1))  # (nb, nj, 3)
-            Hinv_g = hsolve(Hb, g[:, :, None])[:, :, 0]
-            Jf = Je.reshape(3, nb * nj)
-            Zf = Hinv_Jt.reshape(nb * nj, 3)
-            S = Jf @ Zf
-            S = S + 1e-13 * np.trace(S) * np.eye(3)
-            dx_e = -Zf @ np.linalg.solve(S, e_)
-            dx_n = -(Hinv_g.ravel() - Zf @ np.linalg.solve(S, Jf @ Hinv_g.ravel()))
-            return dx_e.reshape(nb, nj), dx_n.reshape(nb, nj), viol_any
-
-        path, e = residual(C)
-        iters = 0
-
-        def infeasibility(C_):
-            return math.sqrt(
-                sum(float(np.sum(bd.violation(C_) ** 2 * bd.w[None, :])) for bd in bounds)
-            )
-
-        def newton(C_, path_, e_, n_max, use_null):
-            """Newton on e = 0 (+ null-space steps out of limit violations); merit |e| + P,
-            P = weighted distance of the sampled path from the limits."""
-            nonlocal iters
-            for _ in range(n_max):
-                err = float(np.linalg.norm(e_))
-                P0 = infeasibility(C_) if use_null else 0.0
-                if err < tol and P0 == 0.0:
-                    break
-                iters += 1
-                dx_e, dx_n, viol_any = steps(C_, e_)
-                if not (use_null and viol_any):
-                    dx_n = np.zeros_like(dx_n)
-                cn = max(np.linalg.norm(C_), 0.2 * float(np.mean(self.scale)))
-                lam = min(1.0, 0.5 * cn / max(np.linalg.norm(dx_e), 1e-300))
-                gam = min(1.0, 0.1 * cn / max(np.linalg.norm(dx_n), 1e-300))
-                M0 = err + 0.1 * P0
-                for _ in range(10):
-                    C_new = C_ + lam * dx_e + gam * dx_n
-                    p_new, e_new = residual(C_new)
-                    en = float(np.linalg.norm(e_new))
-                    Pn = infeasibility(C_new) if use_null else 0.0
-                    if en + 0.1 * Pn < M0 - 1e-4 * lam * err or (
-                        en < tol and Pn <= P0 and err < tol
-                    ):
-                        break
-                    if _DEBUG:
-                        print(
-                            f'    backtrack: |e| {err:.3e} -> {en:.3e}, P {P0:.3e} -> {Pn:.3e} at lam={lam:.3g} gam={gam:.3g}'
-                        )
-                    lam *= 0.5
-                    gam *= 0.5
-                else:
-                    # no progress: fine if e is already solved (limits are re-checked on a dense grid)
-                    return C_, path_, e_, err < 1e-5
-                C_, path_, e_ = C_new, p_new, e_new
-                if _DEBUG:
-                    print(f'  newton: |e|={en:.3e} P={Pn:.3e} lam={lam:.3g} gam={gam:.3g}')
-            return C_, path_, e_, True
-
-        C, path, e, ok = newton(C, path, e, max_iter, use_null=True)
+        loops = [] if loops is None else loops
+        sqp = _Refinement(self, basis, R_target, tol)
+        path, e = sqp.residual(C)
+        C, path, e, ok = sqp.newton(C, path, e, max_iter)
         if ok and float(np.linalg.norm(e)) < 1e-6:
-            for _ in range(reg_steps):
-                val0, _, _, _ = soft(C)
-                iters += 1
-                dx_e, dx_n, _ = steps(C, e)
-                cap = 0.2 * max(np.linalg.norm(C), 1e-3)
-                lam = min(1.0, cap / max(np.linalg.norm(dx_n), 1e-300))
-                C_try, path_try, e_try = C + lam * dx_n + dx_e, None, None
-                path_try, e_try = residual(C_try)
-                C_try, path_try, e_try, ok2 = newton(C_try, path_try, e_try, 6, use_null=True)
-                val1, _, _, _ = soft(C_try)
-                if _DEBUG:
-                    print(
-                        f'  reg step: phi {val0:.4g} -> {val1:.4g}, |e|={np.linalg.norm(e_try):.2e}'
-                    )
-                if ok2 and float(np.linalg.norm(e_try)) < tol and val1 < val0 * (1 - 1e-3):
-                    C, path, e = C_try, path_try, e_try
-                    if val1 > val0 * 0.98:
-                        break
-                else:
-                    break
+            C, path, e = sqp.shorten(C, path, e, reg_steps)
         err = float(np.linalg.norm(e))
         if err > 1e-5:
             raise _NoConvergence(
                 max((lp.loops for lp in loops), default=1),
                 f'refinement did not converge (remaining error {math.degrees(err):.3g} deg '
-                f'after {iters} iterations); try a longer duration or more joints',
+                f'after {sqp.iters} iterations); try a longer duration or more joints',
             )
-        return path, loops, iters, err
+        return _Solution(path, loops, sqp.iters, err)
+
+    # ------------------------------------------------------------------ report
+    def report(
+        self, sol: _Solution, R_target: FloatArray, tol: float, max_iter: int
+    ) -> tuple[_Solution, FloatArray, str, float]:
+        """Module docstring, step 3: the gauge core's prediction along the final trajectory
+        and its error; while it misses by 1e-7 rad or more (at most twice), aim the internal
+        integrator at the rotation that makes the reported one exact and re-solve (defect
+        correction).  Returns (solution, R_predicted, integrator name, error rad)."""
+        R_pred, integrator = predict(self.model, sol.path, self.T, self.L)
+        err = float(so3.angle_between(R_target, R_pred))
+        iters = sol.iterations
+        for _ in range(2):
+            if err < 1e-7:
+                break
+            R_aim = R_target @ R_pred.T @ self.end_rotation(sol.path)
+            sol = self.solve(R_aim, tol, max_iter, warm=sol.path, loops=sol.loops)
+            iters += sol.iterations
+            R_pred, integrator = predict(self.model, sol.path, self.T, self.L)
+            err = float(so3.angle_between(R_target, R_pred))
+        return sol._replace(iterations=iters), R_pred, integrator, err
 
     # ------------------------------------------------------------------ verification
-    def verify(self, path):
+    def verify(self, path: ShapePath) -> tuple[float, float]:
         """Dense check of position and velocity limits; returns (peak speed ratio, closure)."""
         M = max(2000, 200 * path.basis.K)
         t = np.linspace(0.0, self.T, M + 1)
@@ -795,7 +833,7 @@ class _Problem:
         over = np.max(qa - self.hi_eff[None, :], axis=0)
         under = np.max(self.lo_eff[None, :] - qa, axis=0)
         bad = [
-            f'{self.names[self.idx[j]]} reaches {qa[:, j].max() if over[j] > 0 else qa[:, j].min():.4g}'
+            f'{self._joint_name(j)} reaches {qa[:, j].max() if over[j] > 0 else qa[:, j].min():.4g}'
             for j in range(self.nj)
             if over[j] > tol or under[j] > tol
         ]
@@ -807,7 +845,7 @@ class _Problem:
             )
         ratio_j = np.max(np.abs(va), axis=0) / self.vlim
         badv = [
-            f'{self.names[self.idx[j]]} at {100 * ratio_j[j]:.0f} % of its velocity limit'
+            f'{self._joint_name(j)} at {100 * ratio_j[j]:.0f} % of its velocity limit'
             for j in range(self.nj)
             if np.max(np.abs(va[:, j])) > self.v_check[j] + tol
         ]
@@ -822,3 +860,162 @@ class _Problem:
         closure = 0.0 if self.free_end else float(np.max(np.abs(qend - qaim)))
         ratio = float(np.max(np.where(np.isfinite(ratio_j), ratio_j, 0.0))) if self.nj else 0.0
         return ratio, closure
+
+
+class _Refinement:
+    """One SQP run on a fixed loop basis (module docstring, step 2).
+
+    Hard constraint ``e(C) = log(R_target^T H(C)) = 0``; soft objective
+    ``phi(C) = reg * sum_bj (k_b C_bj / scale_j)^2 + rho * (limit violations)^2``.
+    Phase 1 (:meth:`newton`): Newton steps on e with the phi-metric minimum-norm correction,
+    plus the null-space descent of the limit penalty (only while a sampled limit is violated).
+    Phase 2 (:meth:`shorten`): null-space steps on phi (shorter, slower paths), each followed
+    by Newton corrections.  Deterministic.  ``iters`` counts the steps of both phases.
+    """
+
+    reg = 1.0
+    rho = 1e4
+
+    def __init__(self, prob: _Problem, basis: LoopBasis, R_target: FloatArray, tol: float) -> None:
+        self.prob, self.basis, self.R_target, self.tol = prob, basis, R_target, tol
+        self.nb, self.nj = basis.size, prob.nj
+        self.Wd = (np.maximum(basis.freq, 0.5)[:, None] / prob.scale[None, :]) ** 2  # (nb, nj)
+        self.bounds = prob.bounds(basis)
+        self.N_j = prob._n_jac(basis.K)
+        self.iters = 0
+
+    def path(self, C: FloatArray) -> ShapePath:
+        p = self.prob
+        return ShapePath(p.q0, p.idx, self.basis, C, p.d_fixed)
+
+    def residual(self, C: FloatArray) -> tuple[ShapePath, FloatArray]:
+        """(path, e): the holonomy error e = log(R_target^T H) of the path with coefficients C."""
+        p = self.path(C)
+        return p, np.asarray(so3.log(self.R_target.T @ self.prob.end_rotation(p)), dtype=float)
+
+    def objective(self, C: FloatArray) -> tuple[float, FloatArray, FloatArray, bool]:
+        """phi, its gradient (nb, nj), its Gauss-Newton Hessian as per-joint (nj, nb, nb)
+        blocks (the limits act joint by joint, so the Hessian is block diagonal) and whether a
+        sampled limit is violated."""
+        reg, rho, Wd, nb, nj = self.reg, self.rho, self.Wd, self.nb, self.nj
+        g = reg * (Wd * C)
+        Hb = np.zeros((nj, nb, nb))
+        Hb[:, np.arange(nb), np.arange(nb)] = (reg * Wd).T
+        val = 0.5 * reg * float(np.sum(Wd * C * C))
+        viol_any = False
+        for bd in self.bounds:
+            viol = bd.violation(C)
+            if not viol.any():
+                continue
+            viol_any = True
+            val += 0.5 * rho * float(np.sum(viol * viol * bd.w[None, :]))
+            g = g + rho * bd.Mat.T @ (viol * bd.w[None, :])
+            act = viol != 0.0
+            for j in range(nj):
+                if act[:, j].any():
+                    Mj = bd.Mat[act[:, j]]
+                    Hb[j] += rho * bd.w[j] * (Mj.T @ Mj)
+        return val, g, Hb, viol_any
+
+    def infeasibility(self, C: FloatArray) -> float:
+        """P: weighted distance of the sampled path from the limits."""
+        return math.sqrt(
+            sum(float(np.sum(bd.violation(C) ** 2 * bd.w[None, :])) for bd in self.bounds)
+        )
+
+    @staticmethod
+    def _hsolve(Hb: FloatArray, X: FloatArray) -> FloatArray:
+        """Solve H Y = X for X (nb, nj, m) with the block-diagonal H."""
+        return np.einsum('jbc,cjm->bjm', np.linalg.inv(Hb), X)
+
+    def steps(self, C: FloatArray, e: FloatArray) -> tuple[FloatArray, FloatArray, bool]:
+        """(dx_e, dx_n, violated): the phi-metric minimum-norm Newton step on e, the
+        null-space descent step of phi, and whether a sampled limit is violated."""
+        nb, nj = self.nb, self.nj
+        _, Jh = holonomy_jacobian(self.prob.model, self.path(C), self.N_j)
+        Je = np.einsum('ak,kbj->abj', so3.dexp_inv_matrix(e), Jh)  # (3, nb, nj)
+        _, g, Hb, viol_any = self.objective(C)
+        Hinv_Jt = self._hsolve(Hb, np.moveaxis(Je, 0, -1))  # (nb, nj, 3)
+        Hinv_g = self._hsolve(Hb, g[:, :, None])[:, :, 0]
+        Jf = Je.reshape(3, nb * nj)
+        Zf = Hinv_Jt.reshape(nb * nj, 3)
+        S = Jf @ Zf
+        S = S + 1e-13 * np.trace(S) * np.eye(3)
+        dx_e = -Zf @ np.linalg.solve(S, e)
+        dx_n = -(Hinv_g.ravel() - Zf @ np.linalg.solve(S, Jf @ Hinv_g.ravel()))
+        return dx_e.reshape(nb, nj), dx_n.reshape(nb, nj), viol_any
+
+    def newton(
+        self, C: FloatArray, path: ShapePath, e: FloatArray, n_max: int
+    ) -> tuple[FloatArray, ShapePath, FloatArray, bool]:
+        """Phase 1: Newton on e = 0 (+ null-space steps out of limit violations), at most
+        ``n_max`` steps, merit |e| + 0.1 P.  Returns (C, path, e, ok); not ok when a step makes
+        no progress while |e| >= 1e-5."""
+        for _ in range(n_max):
+            err = float(np.linalg.norm(e))
+            P0 = self.infeasibility(C)
+            if err < self.tol and P0 == 0.0:
+                break
+            self.iters += 1
+            dx_e, dx_n, viol_any = self.steps(C, e)
+            if not viol_any:
+                dx_n = np.zeros_like(dx_n)
+            step = self._line_search(C, dx_e, dx_n, err, P0)
+            if step is None:
+                # no progress: fine if e is already solved (limits are re-checked on a dense grid)
+                return C, path, e, err < 1e-5
+            C, path, e = step
+        return C, path, e, True
+
+    def _line_search(
+        self, C: FloatArray, dx_e: FloatArray, dx_n: FloatArray, err: float, P0: float
+    ) -> tuple[FloatArray, ShapePath, FloatArray] | None:
+        """Backtracking (10 halvings) from steps capped relative to |C| until the merit
+        |e| + 0.1 P decreases; None when it never does."""
+        cn = max(float(np.linalg.norm(C)), 0.2 * float(np.mean(self.prob.scale)))
+        lam = min(1.0, 0.5 * cn / max(float(np.linalg.norm(dx_e)), 1e-300))
+        gam = min(1.0, 0.1 * cn / max(float(np.linalg.norm(dx_n)), 1e-300))
+        M0 = err + 0.1 * P0
+        tol = self.tol
+        for _ in range(10):
+            C_new = C + lam * dx_e + gam * dx_n
+            p_new, e_new = self.residual(C_new)
+            en = float(np.linalg.norm(e_new))
+            Pn = self.infeasibility(C_new)
+            if en + 0.1 * Pn < M0 - 1e-4 * lam * err or (en < tol and Pn <= P0 and err < tol):
+                if _DEBUG:
+                    print(f'  newton: |e|={en:.3e} P={Pn:.3e} lam={lam:.3g} gam={gam:.3g}')
+                return C_new, p_new, e_new
+            if _DEBUG:
+                print(
+                    f'    backtrack: |e| {err:.3e} -> {en:.3e}, P {P0:.3e} -> {Pn:.3e} '
+                    f'at lam={lam:.3g} gam={gam:.3g}'
+                )
+            lam *= 0.5
+            gam *= 0.5
+        return None
+
+    def shorten(
+        self, C: FloatArray, path: ShapePath, e: FloatArray, reg_steps: int
+    ) -> tuple[FloatArray, ShapePath, FloatArray]:
+        """Phase 2: up to ``reg_steps`` null-space steps on phi, each re-solved by
+        :meth:`newton`; a step is kept while it solves e to ``tol`` and lowers phi by 0.1 %,
+        and the phase ends once phi falls by less than 2 %."""
+        for _ in range(reg_steps):
+            val0 = self.objective(C)[0]
+            self.iters += 1
+            dx_e, dx_n, _ = self.steps(C, e)
+            cap = 0.2 * max(float(np.linalg.norm(C)), 1e-3)
+            lam = min(1.0, cap / max(float(np.linalg.norm(dx_n)), 1e-300))
+            C_try = C + lam * dx_n + dx_e
+            path_try, e_try = self.residual(C_try)
+            C_try, path_try, e_try, ok = self.newton(C_try, path_try, e_try, 6)
+            val1 = self.objective(C_try)[0]
+            if _DEBUG:
+                print(f'  reg step: phi {val0:.4g} -> {val1:.4g}, |e|={np.linalg.norm(e_try):.2e}')
+            if not (ok and float(np.linalg.norm(e_try)) < self.tol and val1 < val0 * (1 - 1e-3)):
+                break
+            C, path, e = C_try, path_try, e_try
+            if val1 > val0 * 0.98:
+                break
+        return C, path, e

@@ -12,19 +12,12 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from gauge_ros.errors import BadInputError, UnknownJointError
-from gauge_ros.trajectory import JointTrajectory
+from gauge_ros.trajectory import JointTrajectory, minimum_jerk
 
 __all__ = ['circle_loop']
-
-
-def _min_jerk(u):
-    """s(u) = 10u^3 - 15u^4 + 6u^5 and its first two derivatives (rest to rest)."""
-    s = u**3 * (10.0 - 15.0 * u + 6.0 * u**2)
-    ds = 30.0 * u**2 * (1.0 - u) ** 2
-    dds = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u)
-    return s, ds, dds
 
 
 def circle_loop(
@@ -34,7 +27,7 @@ def circle_loop(
     amplitude: float = 0.5,
     period: float = 2.0,
     loops: int = 2,
-    q0=None,
+    q0: ArrayLike | None = None,
     rate_hz: float = 50.0,
     t0: float = 0.0,
     accelerations: bool = True,
@@ -43,7 +36,8 @@ def circle_loop(
     starting and ending at ``q0`` (default zeros) at rest:
 
         q_a = q0_a + A (1 - cos th),  q_b = q0_b + A sin th,
-        th(t) = 2 pi loops s((t - t0) / (loops period)),  s = minimum-jerk 10u^3 - 15u^4 + 6u^5,
+        th(t) = 2 pi loops s((t - t0) / (loops period)),  s = minimum-jerk 10u^3 - 15u^4 + 6u^5
+        (:func:`gauge_ros.trajectory.minimum_jerk`),
 
     so the circle is centred at ``q0 + A e_a`` and traversed with zero velocity and acceleration
     at both ends.  Knots at ``rate_hz`` with exact velocities (and accelerations: quintic
@@ -58,16 +52,16 @@ def circle_loop(
     if not (period > 0 and rate_hz > 0 and int(loops) >= 1):
         raise BadInputError('circle_loop: period and rate must be positive, loops >= 1')
     n = len(names)
-    q0 = np.zeros(n) if q0 is None else np.asarray(q0, dtype=float).reshape(n)
+    q_start = np.zeros(n) if q0 is None else np.asarray(q0, dtype=float).reshape(n)
     T = float(period) * int(loops)
     K = max(2, int(math.ceil(T * rate_hz)) + 1)
     t = np.linspace(0.0, T, K)
-    s, ds, dds = _min_jerk(t / T)
+    s, ds, dds = minimum_jerk(t / T)
     c = 2.0 * math.pi * int(loops)
     th, thd, thdd = c * s, c * ds / T, c * dds / T**2
     a, b = names.index(joint_a), names.index(joint_b)
     A = float(amplitude)
-    q = np.tile(q0, (K, 1))
+    q = np.tile(q_start, (K, 1))
     qd = np.zeros((K, n))
     qdd = np.zeros((K, n))
     q[:, a] += A * (1.0 - np.cos(th))
