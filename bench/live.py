@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Load benchmark of the live nodes: G1 (29 joints) joint states at 1 kHz into the composed launcher.
+"""Load benchmark of the live nodes: G1 (29 joints) joint states at 1 kHz, composed launcher.
 
 Starts ``gauge-ros launch estimator --urdf g1 --composed`` (shape_estimator + gauge + planner,
 one process, one executor) as a child process, then publishes sensor_msgs/JointState for the
@@ -99,8 +99,9 @@ def run(args) -> int:
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
 
+    from gauge_ros.io.qos import sensor_qos
     from gauge_ros.model import FreeFloatingModel
-    from gauge_ros.nodes.common import sensor_qos
+    from gauge_ros.nodes.convert import ns_to_stamp, stamp_to_ns
 
     model = FreeFloatingModel.from_robot(args.robot)
     names = list(model.joint_names)
@@ -138,7 +139,8 @@ def run(args) -> int:
     received = {}  # stamp ns -> receipt ns
 
     def on_att(m):
-        received[m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec] = time.time_ns()
+        now = time.time_ns()  # receipt time first: the conversion is not latency
+        received[stamp_to_ns(m.header.stamp)] = now
 
     node.create_subscription(QuaternionStamped, 'gauge/attitude', on_att, sensor_qos())
     ex = SingleThreadedExecutor()
@@ -199,7 +201,7 @@ def run(args) -> int:
             msg.position = (mid + amp * np.sin(ph)).tolist()
             msg.velocity = (amp * 2 * math.pi * freqs * np.cos(ph)).tolist()
             ns = time.time_ns()
-            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+            ns_to_stamp(ns, msg.header.stamp)
             pub.publish(msg)
             if tt >= args.warmup:
                 if cpu0 is None:
@@ -231,13 +233,14 @@ def run(args) -> int:
         print(f'  dropped:               {dropped}  ({100.0 * dropped / max(1, len(sent)):.3f} %)')
         if lat:
             print(
-                f'  latency stamp->receipt: p50 {percentile(lat, 50):.3f} ms, p99 {percentile(lat, 99):.3f} ms, '
-                f'max {lat[-1]:.3f} ms'
+                f'  latency stamp->receipt: p50 {percentile(lat, 50):.3f} ms, '
+                f'p99 {percentile(lat, 99):.3f} ms, max {lat[-1]:.3f} ms'
             )
             over = sum(1 for x in lat if x > 2.0)
             print(f'  samples over 2 ms:      {over} ({100.0 * over / len(lat):.2f} %)')
         print(
-            f'  CPU: launcher {cpu_launch:.1f} % of one core, publisher/receiver {cpu_bench:.1f} %, '
+            f'  CPU: launcher {cpu_launch:.1f} % of one core, '
+            f'publisher/receiver {cpu_bench:.1f} %, '
             f'{os.cpu_count()} cores; load average {os.getloadavg()[0]:.2f}'
         )
         target_ok = dropped == 0 and lat and percentile(lat, 99) < 2.0

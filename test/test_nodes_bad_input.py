@@ -13,10 +13,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.ros import angle_deg
+from helpers.ros import joint_state as js
 
+from gauge_ros.gauge import so3
+from gauge_ros.io.qos import sensor_qos
 from gauge_ros.model.robots import resolve_robot
-from gauge_ros.nodes.common import BackgroundSpin
-from gauge_ros.nodes.testing import Probe
+from gauge_ros.nodes.convert import array_to_vector3, ns_to_stamp, stamp_to_ns
+from gauge_ros.nodes.lifecycle import BackgroundSpin
+from gauge_ros.nodes.observer import Observer
 
 pytestmark = pytest.mark.ros
 
@@ -47,22 +52,12 @@ class Nodes:
             n.destroy_node()
 
 
-def js(names, pos, vel=None, t=0.0):
-    from sensor_msgs.msg import JointState
-
-    m = JointState(name=list(names), position=[float(p) for p in pos])
-    if vel is not None:
-        m.velocity = [float(v) for v in vel]
-    m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(round(t * 1e9)), 1_000_000_000)
-    return m
-
-
 @pytest.fixture
 def gauge_alone(ros_context):
     from gauge_ros.nodes.gauge_node import GaugeNode
 
     nodes = Nodes(ros_context, [GaugeNode], [('use_imu', False)])
-    probe = Probe(ros_context)
+    probe = Observer(ros_context)
     probe.wait(lambda: probe.pub_js.get_subscription_count() > 0, timeout=10)
     yield nodes.nodes[0], probe
     probe.close()
@@ -75,7 +70,7 @@ def _count(probe, kind):
 
 def _attitude_after(probe, msg, timeout=10.0):
     """Publish a good message; True when its attitude comes back (the node is alive)."""
-    stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+    stamp = stamp_to_ns(msg.header.stamp)
     probe.pub_js.publish(msg)
     return probe.wait(lambda: stamp in probe.attitude, timeout=timeout)
 
@@ -96,9 +91,22 @@ def test_gauge_node_counts_each_bad_message_kind_and_keeps_running(gauge_alone):
     probe.pub_desc.publish(String(data=CAT))
     assert probe.wait(lambda: node.models.model is not None, timeout=10)
     assert _attitude_after(probe, js(names, [0.1, 0.2], [0.3, 0.0], t=2.0))
+    # the report names the model it built and, with no new bad message, is back to OK
     assert probe.wait(
-        lambda: probe.diag('gauge').get('level') == 0 or 'model' in probe.diag('gauge')
+        lambda: (
+            probe.diag('gauge').get('level') == 0
+            and probe.diag('gauge')['message'] == 'ok'
+            and probe.diag('gauge').get('model', '').startswith('2 joints, ')
+        )
+    ), probe.diag('gauge')
+    from gauge_ros.model import FreeFloatingModel
+
+    cat = FreeFloatingModel.from_urdf_string(CAT)
+    assert probe.diag('gauge')['model'] == (
+        f'2 joints, {cat.total_mass:.4g} kg, reference frame {cat.reference_frame} '
+        '(topic robot_description)'
     )
+    assert probe.diag('gauge')['model_builds'] == '1'
 
     t = [2.0]
 
@@ -116,7 +124,7 @@ def test_gauge_node_counts_each_bad_message_kind_and_keeps_running(gauge_alone):
     for kind, make in cases:
         before = _count(probe, kind)
         probe.pub_js.publish(make())
-        assert probe.wait(lambda: _count(probe, kind) > before), (
+        assert probe.wait(lambda kind=kind, before=before: _count(probe, kind) > before), (
             f'{kind} not counted: {probe.diag("gauge")}'
         )
         assert _attitude_after(probe, js(names, [0.1, 0.2], [0.3, 0.0], t=nxt())), (
@@ -131,7 +139,20 @@ def test_gauge_node_counts_each_bad_message_kind_and_keeps_running(gauge_alone):
     assert _attitude_after(probe, js(names, [0.1, 0.2], [0.3, 0.0], t=nxt()))
     d = probe.diag('gauge')
     assert int(d['bad_messages']) == 8  # 1 without model + 5 content + 2 stamps
-    assert d['level'] in (0, 1)
+    # the first bad message of a kind is reported at once, as WARN (level 1) naming the kinds
+    warned = [
+        r
+        for r in probe.diag_reports('gauge')
+        if r['level'] == 1 and 'stamp_repeated=1' in r['message']
+    ]
+    assert warned and 'bad messages since last report' in warned[0]['message'], probe.diag_reports(
+        'gauge'
+    )[-5:]
+    # with only good messages since, the next periodic report is OK (level 0) again
+    assert probe.wait(
+        lambda: probe.diag('gauge')['level'] == 0 and probe.diag('gauge')['bad_messages'] == '8'
+    ), probe.diag('gauge')
+    assert probe.diag('gauge')['message'] == 'ok'
 
     # 2. robot_description changes while running: rebuilt, new joints accepted, old rejected
     probe.pub_desc.publish(String(data=PLANAR))
@@ -154,12 +175,11 @@ def test_gauge_node_counts_each_bad_message_kind_and_keeps_running(gauge_alone):
 
 
 def test_shape_estimator_counts_bad_messages(ros_context):
-    from gauge_ros.nodes.common import sensor_qos
     from gauge_ros.nodes.shape_estimator import ShapeEstimatorNode
     from gauge_ros_interfaces.msg import ShapeState
 
     nodes = Nodes(ros_context, [ShapeEstimatorNode], [('robot_description', CAT)])
-    probe = Probe(ros_context)
+    probe = Observer(ros_context)
     got = []
     probe.node.create_subscription(ShapeState, 'shape_state', got.append, sensor_qos())
     try:
@@ -170,14 +190,11 @@ def test_shape_estimator_counts_bad_messages(ros_context):
         probe.pub_js.publish(js(names, [0.0], t=1.2))
         probe.pub_js.publish(js(names, [0.4, 0.1], [0.5, 0.0], t=1.3))
         probe.pub_js.publish(js(names, [0.4, 0.1], [0.5, 0.0], t=1.0))
-        d = lambda: probe.diag('shape_estimator')  # noqa: E731
+        kinds = ('nan', 'unknown_joint', 'length_mismatch', 'stamp_backwards')
         assert probe.wait(
-            lambda: all(
-                int(d().get(f'bad.{k}', 0)) >= 1
-                for k in ('nan', 'unknown_joint', 'length_mismatch', 'stamp_backwards')
-            ),
+            lambda: all(int(probe.diag('shape_estimator').get(f'bad.{k}', 0)) >= 1 for k in kinds),
             timeout=10,
-        ), d()
+        ), probe.diag('shape_estimator')
         assert probe.wait(lambda: len(got) == 1)
         m = got[0]
         # the published shape against the model directly (independent path: Pinocchio FK sum)
@@ -199,6 +216,7 @@ def test_shape_estimator_counts_bad_messages(ros_context):
 
 
 def _expm(w):
+    """exp([w]x), Rodrigues written out here (independent of the gauge core's so3.exp)."""
     th = np.linalg.norm(w)
     if th < 1e-15:
         return np.eye(3)
@@ -207,26 +225,18 @@ def _expm(w):
     return np.eye(3) + math.sin(th) * K + (1 - math.cos(th)) * K @ K
 
 
-def _rot(q):
-    from gauge_ros.nodes.testing import _mat
-
-    return _mat(q)
-
-
 def _rigid_rotation_check(node, probe, t_start, omega_expected, duration=1.0, rate=200.0):
     """Frozen shape, L on a principal axis: R(t) = R(t0) exp(t [omega]x) with omega = I^-1 L."""
     names = ['spine_pitch', 'spine_yaw']
     stamps = []
     for k in range(int(duration * rate) + 1):
         m = js(names, [0.0, 0.0], [0.0, 0.0], t=t_start + k / rate)
-        stamps.append(int(m.header.stamp.sec) * 1_000_000_000 + int(m.header.stamp.nanosec))
+        stamps.append(stamp_to_ns(m.header.stamp))
         probe.pub_js.publish(m)
     assert probe.wait(lambda: stamps[-1] in probe.attitude, timeout=20)
-    R0 = _rot(probe.attitude[stamps[0]])
-    R1 = _rot(probe.attitude[stamps[-1]])
-    expected = R0 @ _expm(np.asarray(omega_expected) * duration)
-    c = (np.trace(R1.T @ expected) - 1) / 2
-    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+    R0 = so3.matrix_from_quat(probe.attitude[stamps[0]])
+    R1 = so3.matrix_from_quat(probe.attitude[stamps[-1]])
+    return angle_deg(R1, R0 @ _expm(np.asarray(omega_expected) * duration))
 
 
 def test_services_and_imu_set_the_angular_momentum(ros_context):
@@ -244,7 +254,7 @@ def test_services_and_imu_set_the_angular_momentum(ros_context):
     axis = evecs[:, 0]  # a principal axis: rotation about it is steady
     nodes = Nodes(ros_context, [GaugeNode], [('robot_description', CAT), ('use_imu', True)])
     node = nodes.nodes[0]
-    probe = Probe(ros_context)
+    probe = Observer(ros_context)
     imu_pub = probe.node.create_publisher(Imu, 'imu', 10)
     try:
         assert probe.wait(
@@ -256,8 +266,9 @@ def test_services_and_imu_set_the_angular_momentum(ros_context):
         # imu: body rate w0 about the principal axis -> L = I w0, then steady rotation at w0
         w0 = 0.8 * axis
         imu = Imu()
-        imu.header.stamp.sec = 1  # = the first joint sample below: the latch pairs them by stamp
-        imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = w0.tolist()
+        # stamped as the first joint sample below: the latch pairs them by stamp
+        ns_to_stamp(1_000_000_000, imu.header.stamp)
+        array_to_vector3(w0, imu.angular_velocity)
         imu_pub.publish(imu)
         assert probe.wait(lambda: node.imu_omega is not None)
         err = _rigid_rotation_check(node, probe, 1.0, w0)
@@ -270,18 +281,16 @@ def test_services_and_imu_set_the_angular_momentum(ros_context):
         assert cli.wait_for_service(timeout_sec=10)
         R_now = node.integrator.R
         L = 0.05 * (R_now @ axis)  # inertial, along the body's principal axis now
-        req = SetAngularMomentum.Request()
-        req.angular_momentum.x, req.angular_momentum.y, req.angular_momentum.z = L.tolist()
+        req = SetAngularMomentum.Request(angular_momentum=array_to_vector3(L))
         fut = cli.call_async(req)
         assert probe.wait(lambda: fut.done(), timeout=10) and fut.result().success
         err = _rigid_rotation_check(node, probe, 3.0, 0.05 * axis / evals[0])
         assert err < 1e-6, err
 
         # body_frame=true: the same vector read in the current reference frame
-        req = SetAngularMomentum.Request(body_frame=True)
-        req.angular_momentum.x, req.angular_momentum.y, req.angular_momentum.z = (
-            -0.03 * axis
-        ).tolist()
+        req = SetAngularMomentum.Request(
+            body_frame=True, angular_momentum=array_to_vector3(-0.03 * axis)
+        )
         fut = cli.call_async(req)
         assert probe.wait(lambda: fut.done(), timeout=10) and fut.result().success
         err = _rigid_rotation_check(node, probe, 5.0, -0.03 * axis / evals[0])
@@ -294,7 +303,7 @@ def test_services_and_imu_set_the_angular_momentum(ros_context):
         assert probe.wait(lambda: fut.done(), timeout=10) and fut.result().success
         # with use_imu the reset re-latches L from the next imu sample (here: at rest)
         imu = Imu()
-        imu.header.stamp.sec = 7
+        ns_to_stamp(7_000_000_000, imu.header.stamp)
         imu_pub.publish(imu)
         assert probe.wait(lambda: node.imu_samples)
         m = js(['spine_pitch', 'spine_yaw'], [0, 0], [0, 0], t=7.0)

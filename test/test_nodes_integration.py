@@ -13,9 +13,11 @@ import sys
 import threading
 
 import pytest
+from helpers.ros import attitude_error_deg
+from helpers.trajectories import loop_trajectory
 
 from gauge_ros.model.robots import resolve_robot
-from gauge_ros.nodes.testing import Probe, attitude_error_deg, loop_trajectory
+from gauge_ros.nodes.observer import Observer
 
 pytestmark = pytest.mark.ros
 
@@ -94,7 +96,7 @@ def test_attitude_matches_ground_truth_over_a_joint_loop(ros_context, robot, mod
             pytest.skip(f'example-robot-data not installed: {exc}')
     a, b, amp = LOOPS[robot]
     launch = Launch(sim_args(robot, mode))
-    probe = Probe(ros_context)
+    probe = Observer(ros_context)
     try:
         assert probe.wait(lambda: len(probe.attitude) > 50 and len(probe.truth) > 50, timeout=60), (
             f'no gauge/attitude or sim/ground_truth:\n{launch.output()}'
@@ -153,7 +155,7 @@ def test_tumbling_robot_angular_momentum_from_the_imu(ros_context):
             ],
         )
     )
-    probe = Probe(ros_context)
+    probe = Observer(ros_context)
     try:
         assert probe.wait(lambda: len(probe.attitude) > 50 and len(probe.truth) > 50, timeout=60), (
             launch.output()

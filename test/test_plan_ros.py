@@ -10,8 +10,11 @@ import threading
 
 import numpy as np
 import pytest
+from helpers.ros import angle_deg
 
-from gauge_ros.nodes.testing import Probe
+from gauge_ros.gauge import so3
+from gauge_ros.nodes.convert import wxyz_to_quat_msg
+from gauge_ros.nodes.observer import Observer
 
 pytestmark = pytest.mark.ros
 
@@ -47,25 +50,12 @@ class Launch:
 
 
 def _R(wxyz):
-    from gauge_ros.planning._lie import matrix_from_quat
-
-    return matrix_from_quat(wxyz)
-
-
-def _angle_deg(R1, R2):
-    from gauge_ros.planning._lie import angle_between
-
-    return math.degrees(angle_between(R1, R2))
+    return so3.matrix_from_quat(wxyz)
 
 
 def _quat_msg(axis, deg):
-    from geometry_msgs.msg import Quaternion
-
-    h = math.radians(deg) / 2
-    a = np.asarray(axis, float) / np.linalg.norm(axis)
-    return Quaternion(
-        x=a[0] * math.sin(h), y=a[1] * math.sin(h), z=a[2] * math.sin(h), w=math.cos(h)
-    )
+    """geometry_msgs/Quaternion of a rotation by ``deg`` about ``axis``."""
+    return wxyz_to_quat_msg(so3.quat_from_matrix(so3.rotation_about(axis, math.radians(deg))))
 
 
 def _truth_at_least(probe, stamp_ns, timeout):
@@ -90,7 +80,7 @@ def solo_launch():
 def test_service_45deg_yaw_executes_on_the_running_sim(ros_context, solo_launch):
     from gauge_ros_interfaces.srv import PlanAttitude
 
-    probe = Probe(ros_context, name='plan_client')
+    probe = Observer(ros_context, name='plan_client')
     try:
         cli = probe.node.create_client(PlanAttitude, 'plan_attitude')
         assert cli.wait_for_service(timeout_sec=60.0), (
@@ -147,7 +137,7 @@ def test_service_45deg_yaw_executes_on_the_running_sim(ros_context, solo_launch)
         # the motion runs on the sim clock; wait until it has ended (+ 1 s)
         end = t_call + int((4.0 + 1.5) * 1e9)
         q_end = _truth_at_least(probe, end, timeout=120)
-        err = _angle_deg(
+        err = angle_deg(
             R_before.T @ _R(q_end),
             _R([math.cos(math.radians(22.5)), 0, 0, math.sin(math.radians(22.5))]),
         )
@@ -163,7 +153,7 @@ def test_reorient_action_feedback_result_reject_and_cancel(ros_context, solo_lau
 
     from gauge_ros_interfaces.action import Reorient
 
-    probe = Probe(ros_context, name='reorient_client')
+    probe = Observer(ros_context, name='reorient_client')
     held = []
     probe.node.create_subscription(
         JointTrajectory, 'joint_trajectory', lambda m: held.append(len(m.points)), 10
@@ -195,12 +185,13 @@ def test_reorient_action_feedback_result_reject_and_cancel(ros_context, solo_lau
         rfut = gh.get_result_async()
         assert probe.wait(rfut.done, timeout=120), solo_launch.output()
         result = rfut.result().result
-        truth_err = _angle_deg(
+        truth_err = angle_deg(
             R_before.T @ _R(probe.truth[probe.latest_stamp('truth')]),
             _R([math.cos(math.radians(10)), math.sin(math.radians(10)), 0, 0]),
         )
         print(
-            f'reorient 20 deg roll: gauge estimate error {math.degrees(result.final_error):.4f} deg, '
+            'reorient 20 deg roll: gauge estimate error '
+            f'{math.degrees(result.final_error):.4f} deg, '
             f'ground truth error {truth_err:.4f} deg; {result.message}'
         )
         assert result.success, result.message

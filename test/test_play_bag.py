@@ -7,8 +7,11 @@ import time
 
 import pytest
 
+from gauge_ros.gauge import so3
 from gauge_ros.io import BagWriter
 from gauge_ros.io import qos as qosmod
+from gauge_ros.io.qos import sensor_qos
+from gauge_ros.nodes.convert import ns_to_stamp, quat_msg_to_wxyz, stamp_to_ns
 
 pytestmark = pytest.mark.ros
 
@@ -165,7 +168,7 @@ def _sim_bag(path, gap_s=1.5):
         js = JointState(name=list(rec.joint_names))
         for k in range(len(rec.t)):
             ns = t0 + int(round(rec.t[k] * 1e9))
-            js.header.stamp.sec, js.header.stamp.nanosec = divmod(ns, 10**9)
+            ns_to_stamp(ns, js.header.stamp)
             js.position, js.velocity = rec.q[k].tolist(), rec.qdot[k].tolist()
             w.write_message('/joint_states', js, ns + 100_000)
     return rec
@@ -190,15 +193,16 @@ def _spin_while(ex, proc, timeout=120):
     assert proc.returncode == 0, err[-3000:]
 
 
-def _quat_rows(msgs):
+def _angle_deg(qa, qb):
+    """Rotation angle (deg) between rows of wxyz quaternions."""
     import numpy as np
 
-    return {
-        m.header.stamp.sec * 10**9 + m.header.stamp.nanosec: np.array(
-            [m.quaternion.w, m.quaternion.x, m.quaternion.y, m.quaternion.z]
-        )
-        for m in msgs
-    }
+    return np.degrees(so3.quat_angle(qa, qb))
+
+
+def _quat_rows(msgs):
+    """{stamp ns: wxyz} of QuaternionStamped messages."""
+    return {stamp_to_ns(m.header.stamp): quat_msg_to_wxyz(m.quaternion) for m in msgs}
 
 
 def test_recorded_run_played_into_a_fresh_gauge_node_matches(ros_context, tmp_path):
@@ -211,7 +215,6 @@ def test_recorded_run_played_into_a_fresh_gauge_node_matches(ros_context, tmp_pa
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
-    from gauge_ros import replay as rp
     from gauge_ros.io import BagReader
     from gauge_ros.io.serde import deserialize
     from gauge_ros.nodes.gauge_node import GaugeNode
@@ -249,8 +252,6 @@ def test_recorded_run_played_into_a_fresh_gauge_node_matches(ros_context, tmp_pa
     gauge2 = GaugeNode(context=ros_context, parameter_overrides=no_imu)
     probe = rclpy.create_node('attitude_probe', context=ros_context)
     got = []
-    from gauge_ros.nodes.common import sensor_qos
-
     probe.create_subscription(QuaternionStamped, 'gauge/attitude', got.append, sensor_qos())
     ex2 = SingleThreadedExecutor(context=ros_context)
     ex2.add_node(gauge2)
@@ -264,11 +265,11 @@ def test_recorded_run_played_into_a_fresh_gauge_node_matches(ros_context, tmp_pa
     stamps = sorted(att1)
     qa = np.array([att1[s] for s in stamps])
     qb = np.array([att2[s] for s in stamps])
-    assert rp.quaternion_angle_deg(qa, qb).max() < 1e-9
+    assert _angle_deg(qa, qb).max() < 1e-9
     # and the live (streaming) estimate follows MuJoCo: the run really rotated the robot
     R = rec.rotations()
     from scipy.spatial.transform import Rotation
 
     ref = Rotation.from_matrix(np.einsum('ji,njk->nik', R[0], R)).as_quat()[:, [3, 0, 1, 2]]
-    assert rp.quaternion_angle_deg(ref[-1:], np.array([[1.0, 0, 0, 0]]))[0] > 10.0
-    assert rp.quaternion_angle_deg(qb, ref).max() < 0.05
+    assert _angle_deg(ref[-1:], np.array([[1.0, 0, 0, 0]]))[0] > 10.0
+    assert _angle_deg(qb, ref).max() < 0.05

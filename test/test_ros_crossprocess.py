@@ -1,87 +1,159 @@
-"""Cross-process ROS 2 with our own interface type: a JointState crosses processes and a
-PlanAttitude service in another process answers with what it received."""
+"""Our nodes across processes: ``python -m gauge_ros.nodes.shape_estimator`` and
+``python -m gauge_ros.nodes.gauge_node`` run as child processes with a bundled URDF; this
+process publishes joint_states (a closed loop in the falling cat's two joints) and checks what
+comes back over DDS against the model evaluated here, in this process:
 
+* shape_state: the locked inertia ``I^S`` and shape angular momentum ``L^S`` (paper
+  ``Omega = (I^S)^-1 L^S``) and the shape coordinates, sample by sample;
+* gauge/attitude: the base attitude integrated from ``omega = -Omega`` (paper eq. (35)),
+  against the gauge core's :class:`AttitudeIntegrator` fed the same samples here;
+* both children stop cleanly (exit status 0) on SIGINT.
+"""
+
+import math
+import signal
 import subprocess
-import textwrap
-import time
+import threading
 
+import numpy as np
 import pytest
+from helpers.ros import joint_state
+
+from gauge_ros.io.qos import sensor_qos
+from gauge_ros.nodes.convert import quat_msg_to_wxyz, stamp_to_ns, vector3_to_array
+from gauge_ros.nodes.lifecycle import BackgroundSpin
+from gauge_ros.nodes.observer import Observer
 
 pytestmark = pytest.mark.ros
 
-SERVER = textwrap.dedent('''
-    import sys, rclpy
-    from rclpy.node import Node
-    from sensor_msgs.msg import JointState
-    from gauge_ros_interfaces.srv import PlanAttitude
-
-    class Server(Node):
-        def __init__(self):
-            super().__init__('xproc_server')
-            self.last = None
-            self.create_subscription(JointState, 'joint_states', self.on_js, 10)
-            self.create_service(PlanAttitude, 'plan_attitude', self.on_plan)
-        def on_js(self, msg):
-            self.last = msg
-        def on_plan(self, req, res):
-            if self.last is None:
-                res.success = False
-                res.message = 'no joint_states yet'
-            else:
-                res.success = True
-                res.message = ','.join(f'{n}={p:g}' for n, p in zip(self.last.name, self.last.position))
-                res.trajectory.joint_names = list(self.last.name)
-                res.predicted_rotation = req.target_rotation
-                res.planning_time = req.duration
-            return res
-
-    rclpy.init()
-    node = Server()
-    print('ready', flush=True)
-    try:
-        rclpy.spin(node)
-    except Exception:
-        pass
-''')
+ROBOT = 'falling_cat'
+RATE_HZ = 200.0
+N_SAMPLES = 200
 
 
-def test_jointstate_and_planattitude_across_processes(ros_context, venv_python):
+class Child:
+    """``python -m MODULE --ros-args -p urdf_path:=ROBOT ...``; output kept for failures."""
+
+    def __init__(self, python, module, *params):
+        args = ['-p', f'urdf_path:={ROBOT}']
+        for p in params:
+            args += ['-p', p]
+        self.proc = subprocess.Popen(
+            [python, '-m', module, '--ros-args', *args],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        self.lines = []
+        self.reader = threading.Thread(target=self._read, daemon=True)
+        self.reader.start()
+
+    def _read(self):
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip('\n'))
+
+    def output(self):
+        return '\n'.join(self.lines[-30:])
+
+    def stop(self, timeout=20.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+        try:
+            rc = self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            rc = self.proc.wait()
+        self.reader.join(2.0)
+        return rc
+
+
+def _loop_samples(names):
+    """(t, q, qdot) of one circle in the (q_0, q_1) plane, N_SAMPLES at RATE_HZ."""
+    t = 1.0 + np.arange(N_SAMPLES) / RATE_HZ
+    w = 2.0 * math.pi / (N_SAMPLES / RATE_HZ)
+    phi = w * (t - t[0])
+    q = np.zeros((N_SAMPLES, len(names)))
+    qd = np.zeros_like(q)
+    q[:, 0], q[:, 1] = 0.4 * (1 - np.cos(phi)), 0.4 * np.sin(phi)
+    qd[:, 0], qd[:, 1] = 0.4 * w * np.sin(phi), 0.4 * w * np.cos(phi)
+    return t, q, qd
+
+
+def test_estimator_and_gauge_node_processes_match_the_model_here(ros_context, venv_python):
     import rclpy
+    from geometry_msgs.msg import QuaternionStamped
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
 
-    from gauge_ros_interfaces.srv import PlanAttitude
+    from gauge_ros.gauge.attitude import AttitudeIntegrator
+    from gauge_ros.model import FreeFloatingModel
+    from gauge_ros_interfaces.msg import ShapeState
 
-    proc = subprocess.Popen([venv_python, '-c', SERVER], stdout=subprocess.PIPE, text=True)
+    model = FreeFloatingModel.from_robot(ROBOT)
+    names = list(model.joint_names)
+    estimator = Child(venv_python, 'gauge_ros.nodes.shape_estimator')
+    gauge = Child(venv_python, 'gauge_ros.nodes.gauge_node', 'use_imu:=false')
+    node = rclpy.create_node('crossprocess_client', context=ros_context)
+    shapes, attitudes, lock = {}, {}, threading.Lock()
+
+    def on_shape(m):
+        with lock:
+            shapes[stamp_to_ns(m.header.stamp)] = m
+
+    def on_attitude(m):
+        with lock:
+            attitudes[stamp_to_ns(m.header.stamp)] = quat_msg_to_wxyz(m.quaternion)
+
+    node.create_subscription(ShapeState, 'shape_state', on_shape, sensor_qos())
+    node.create_subscription(QuaternionStamped, 'gauge/attitude', on_attitude, sensor_qos())
+    pub = node.create_publisher(JointState, 'joint_states', sensor_qos())
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+    spinner = BackgroundSpin(ex)
+    wait = Observer.wait
+    t, q, qd = _loop_samples(names)
+    stamps = [int(round(tk * 1e9)) for tk in t]
     try:
-        assert proc.stdout.readline().strip() == 'ready'
-        node = rclpy.create_node('xproc_client', context=ros_context)
-        ex = SingleThreadedExecutor(context=ros_context)
-        ex.add_node(node)
-        pub = node.create_publisher(JointState, 'joint_states', 10)
-        cli = node.create_client(PlanAttitude, 'plan_attitude')
-        assert cli.wait_for_service(timeout_sec=20.0), 'service never appeared'
-
-        js = JointState(name=['spine', 'tail'], position=[0.25, -1.5])
-        req = PlanAttitude.Request(duration=2.5)
-        req.target_rotation.z = 0.38268343236508984
-        req.target_rotation.w = 0.9238795325112867
-        deadline = time.monotonic() + 20.0
-        res = None
-        while time.monotonic() < deadline:
-            pub.publish(js)
-            fut = cli.call_async(req)
-            ex.spin_until_future_complete(fut, timeout_sec=2.0)
-            res = fut.result()
-            if res is not None and res.success:
-                break
-            time.sleep(0.1)
-        assert res is not None and res.success, res
-        assert res.message == 'spine=0.25,tail=-1.5'
-        assert list(res.trajectory.joint_names) == ['spine', 'tail']
-        assert res.predicted_rotation.z == pytest.approx(0.38268343236508984)
-        assert res.planning_time == 2.5
-        node.destroy_node()
+        # both children subscribe to joint_states (the model is built from urdf_path first)
+        ready = wait(
+            lambda: (
+                pub.get_subscription_count() >= 2
+                and node.count_publishers('shape_state') >= 1
+                and node.count_publishers('gauge/attitude') >= 1
+            ),
+            timeout=60,
+        )
+        assert ready, f'children not up:\n{estimator.output()}\n{gauge.output()}'
+        for k in range(N_SAMPLES):
+            pub.publish(joint_state(names, q[k], qd[k], t=t[k]))
+        got_all = wait(lambda: len(shapes) >= N_SAMPLES and len(attitudes) >= N_SAMPLES, timeout=60)
+        assert got_all, (
+            f'{len(shapes)} shape_state, {len(attitudes)} gauge/attitude of {N_SAMPLES}:\n'
+            f'{estimator.output()}\n{gauge.output()}'
+        )
     finally:
-        proc.terminate()
-        proc.wait(timeout=10)
+        spinner.stop(3.0)
+        ex.remove_node(node)
+        node.destroy_node()
+        rc_estimator, rc_gauge = estimator.stop(), gauge.stop()
+
+    assert sorted(shapes) == stamps and sorted(attitudes) == stamps
+    integ = AttitudeIntegrator(angular_momentum=np.zeros(3))
+    worst = 0.0
+    for k, s in enumerate(stamps):
+        terms = model.gauge_terms(q[k], qd[k])
+        m = shapes[s]
+        assert list(m.joint_names) == names
+        assert np.allclose(m.positions, q[k], rtol=0, atol=1e-15)
+        assert np.allclose(m.velocities, qd[k], rtol=0, atol=1e-15)
+        I = np.array(m.locked_inertia).reshape(3, 3)
+        assert np.allclose(I, terms.locked_inertia, rtol=1e-12, atol=1e-15)
+        Ls = vector3_to_array(m.shape_angular_momentum)
+        assert np.allclose(Ls, terms.shape_momentum, rtol=1e-12, atol=1e-15)
+        integ.push(s * 1e-9, terms.Omega)
+        worst = max(worst, float(np.max(np.abs(attitudes[s] - integ.quaternion))))
+    assert worst < 1e-12, worst
+    # the loop turned the base: the comparison above is not of identities
+    assert abs(integ.quaternion[0]) < math.cos(math.radians(0.5))
+    assert rc_estimator == 0, estimator.output()
+    assert rc_gauge == 0, gauge.output()

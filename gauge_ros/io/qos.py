@@ -1,7 +1,11 @@
-"""QoS profiles in rosbag2's format.
+"""QoS profiles: rosbag2's format, and the profiles the live nodes use.
 
-A profile is a dict ``{history, depth, reliability, durability, deadline{sec,nsec},
-lifespan{sec,nsec}, liveliness, liveliness_lease_duration{sec,nsec},
+The live nodes' profiles (:func:`sensor_qos`, :func:`latched_qos`) and
+:func:`create_quiet_publisher` import rclpy when called, never at import time: this module
+(like all of :mod:`gauge_ros.io`) imports without ROS.
+
+A profile in rosbag2's format is a dict ``{history, depth, reliability, durability,
+deadline{sec,nsec}, lifespan{sec,nsec}, liveliness, liveliness_lease_duration{sec,nsec},
 avoid_ros_namespace_conventions}``.  metadata.yaml version 9 stores a list of them with the
 policies as lower-case names (``reliable``, ``transient_local``...), the MCAP channel metadata
 key ``offered_qos_profiles`` the same list dumped as a YAML string; version <= 8 used the rmw
@@ -219,3 +223,44 @@ def adapt_request(profiles: list[dict]) -> dict:
         else 'volatile'
     )
     return default_profile(reliability=rel, durability=dur)
+
+
+# --------------------------------------------------------------------------------------------
+# the live nodes' profiles
+# --------------------------------------------------------------------------------------------
+#: QoS depth of high-rate subscriptions (joint_states, shape_state, imu): large enough that a
+#: burst (faster than real time simulation, a GC pause) is queued rather than dropped.
+SENSOR_DEPTH = 1000
+
+
+def latched_qos(depth: int = 1):
+    """Reliable + transient_local, as robot_state_publisher offers ``robot_description``."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
+
+
+def sensor_qos(depth: int = SENSOR_DEPTH):
+    """Reliable, volatile, deep queue: every joint sample counts for the attitude integral."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def create_quiet_publisher(node, msg_type, topic: str, qos):
+    """A publisher without rclpy's default QoS-event handlers.
+
+    rclpy adds two event handlers (incompatible QoS, incompatible type) to every publisher and
+    subscription, and the executor rebuilds them into every wait set: with a dozen publishers
+    that is most of the per-message executor cost at 1 kHz.  The subscriber side still warns
+    about incompatible QoS, so our publishers go without.
+    """
+    from rclpy.event_handler import PublisherEventCallbacks
+
+    return node.create_publisher(
+        msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(use_default_callbacks=False)
+    )

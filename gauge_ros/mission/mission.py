@@ -67,89 +67,6 @@ class MissionResult:
     ok: bool = False
 
 
-class _Client:
-    """The mission's own ROS node: a client of the planner, a listener of truth and estimate."""
-
-    def __init__(self, context, namespace=''):
-        import rclpy
-        from geometry_msgs.msg import QuaternionStamped
-        from nav_msgs.msg import Odometry
-        from rclpy.action import ActionClient
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import qos_profile_sensor_data
-        from sensor_msgs.msg import JointState
-
-        from gauge_ros.nodes.common import BackgroundSpin
-        from gauge_ros_interfaces.action import Reorient
-        from gauge_ros_interfaces.srv import PlanAttitude
-
-        self.node = rclpy.create_node(
-            'gauge_ros_demo', context=context, namespace=namespace or None
-        )
-        self.lock = threading.Lock()
-        self.truth = None  # latest (stamp_ns, R) of sim/ground_truth
-        self.estimate = None  # latest (stamp_ns, R) of gauge/attitude
-        self.joint_states = 0
-        qos = qos_profile_sensor_data
-        self.node.create_subscription(Odometry, 'sim/ground_truth', self._on_truth, qos)
-        self.node.create_subscription(QuaternionStamped, 'gauge/attitude', self._on_est, qos)
-        self.node.create_subscription(JointState, 'joint_states', self._on_js, qos)
-        # also take reliable publishers (a sensor-data subscription matches both)
-        self.plan = self.node.create_client(PlanAttitude, 'plan_attitude')
-        self.reorient = ActionClient(self.node, Reorient, 'reorient')
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
-        self.spinner = BackgroundSpin(self.executor)
-
-    @staticmethod
-    def _stamp(h):
-        return int(h.stamp.sec) * 1_000_000_000 + int(h.stamp.nanosec)
-
-    def _on_truth(self, m):
-        q = m.pose.pose.orientation
-        with self.lock:
-            self.truth = (self._stamp(m.header), so3.matrix_from_quat([q.w, q.x, q.y, q.z]))
-
-    def _on_est(self, m):
-        q = m.quaternion
-        with self.lock:
-            self.estimate = (self._stamp(m.header), so3.matrix_from_quat([q.w, q.x, q.y, q.z]))
-
-    def _on_js(self, _m):
-        with self.lock:
-            self.joint_states += 1
-
-    def snapshot(self):
-        with self.lock:
-            return self.truth, self.estimate
-
-    def wait_future(self, fut, timeout):
-        deadline = time.monotonic() + timeout
-        while not fut.done():
-            if time.monotonic() > deadline:
-                return None
-            time.sleep(0.01)
-        return fut.result()
-
-    def close(self):
-        self.spinner.stop(2.0)
-        try:
-            self.executor.remove_node(self.node)
-            self.reorient.destroy()
-            self.node.destroy_node()
-        except Exception:
-            pass
-
-
-def _wait(pred, timeout, what):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return
-        time.sleep(0.05)
-    raise MissionError(f'timed out after {timeout:.0f} s waiting for {what}')
-
-
 class _Launch:
     """``gauge-ros launch sim`` as a child process; its output goes to a log file."""
 
@@ -205,15 +122,296 @@ class _Launch:
         return self.proc.returncode
 
 
-def _quat_msg(R):
-    from geometry_msgs.msg import Quaternion
+def _wait(pred, timeout, what):
+    """Poll ``pred`` until true; :class:`MissionError` after ``timeout`` s."""
+    from gauge_ros.nodes.observer import Observer
 
-    w, x, y, z = so3.quat_from_matrix(R)
-    return Quaternion(w=float(w), x=float(x), y=float(y), z=float(z))
+    if not Observer.wait(pred, timeout, poll=0.05):
+        raise MissionError(f'timed out after {timeout:.0f} s waiting for {what}')
+
+
+def _angle_deg(R1, R2) -> float:
+    """Geodesic distance between two rotations, degrees."""
+    return math.degrees(float(so3.angle_between(R1, R2)))
+
+
+def _quat_msg(R):
+    from gauge_ros.nodes.convert import wxyz_to_quat_msg
+
+    return wxyz_to_quat_msg(so3.quat_from_matrix(R))
 
 
 def _trajectory_array(traj):
     return np.array([list(p.positions) for p in traj.points], dtype=float)
+
+
+def _launch_args(real_time_factor, processes, sets) -> list[str]:
+    extra = ['--real-time-factor', str(real_time_factor)] if real_time_factor else []
+    if processes:
+        extra.append('--processes')
+    for item in sets:
+        extra += ['--set', item]
+    return extra
+
+
+class _Mission:
+    """One run of the mission; each step of the module docstring is one method."""
+
+    def __init__(self, robot, rotation_rpy, duration, out_dir, tolerance_deg, say):
+        rpy, T = TARGETS.get(robot, DEFAULT_TARGET)
+        self.robot = robot
+        self.rpy = tuple(rotation_rpy) if rotation_rpy is not None else rpy
+        self.T = float(duration) if duration is not None else T
+        self.R_target = rpy_to_matrix(self.rpy)
+        self.tolerance_deg = tolerance_deg
+        self.say = say
+        self.out = Path(out_dir) / Path(robot).stem
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.bag = self.out / 'bag'
+        if self.bag.exists():
+            import shutil
+
+            shutil.rmtree(self.bag)
+        self.res = MissionResult(robot=robot, target=self.R_target, bag=str(self.bag))
+        self.launch = None
+        self.context = None
+        self.observer = None
+        self.truth0 = None  # (stamp ns, R) of sim/ground_truth when the motion starts
+        self.t_start_ns = self.t_end_ns = None  # truth stamps around the motion
+        self.planned_path = None
+        self.planned_names = []
+        self.replayed = None
+
+    # 1. start ----------------------------------------------------------------------------------
+    def start(self, env, launch_args, processes) -> None:
+        say = self.say
+        say(
+            f'gauge_ros demo: robot {self.robot}; target roll/pitch/yaw {self.rpy} deg '
+            f'in {self.T:g} s'
+        )
+        say(
+            '  ROS: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, '
+            f'ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, ROS_LOG_DIR={env["ROS_LOG_DIR"]}'
+        )
+        say(
+            '[1/6] start: MuJoCo sim + shape_estimator + gauge + planner + logger '
+            f'({"one process each" if processes else "composed"})'
+        )
+        self.launch = _Launch(self.robot, self.bag, self.out / 'launch.log', say, launch_args)
+
+    def connect(self) -> None:
+        """The mission's own node (the observer) in its own context; wait for the planner
+        and for joint_states, sim/ground_truth and gauge/attitude."""
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.qos import qos_profile_sensor_data
+
+        from gauge_ros.nodes.observer import Observer
+
+        self.context = Context()
+        rclpy.init(context=self.context)
+        # a sensor-data (best effort) subscription also takes reliable publishers
+        self.observer = Observer(
+            self.context,
+            name='gauge_ros_demo',
+            qos=qos_profile_sensor_data,
+            count_joint_states=True,
+            commands=False,
+            diagnostics=False,
+            planner_clients=True,
+        )
+        _wait(self._planner_up, 90, 'plan_attitude')
+        if not self.launch.alive():
+            raise MissionError(
+                f'the launcher exited ({self.launch.proc.returncode}); see {self.launch.log_path}'
+            )
+        _wait(self._streams_up, 60, 'joint_states, sim/ground_truth and gauge/attitude')
+        topics = sorted(
+            n
+            for n, _t in self.observer.node.get_topic_names_and_types()
+            if not n.startswith(('/rosout', '/parameter_events'))
+        )
+        self.say('    topics: ' + ' '.join(topics))
+        self.say(f'    bag: {self.bag}')
+
+    def _planner_up(self) -> bool:
+        return not self.launch.alive() or self.observer.plan.service_is_ready()
+
+    def _streams_up(self) -> bool:
+        return all(self.observer.snapshot()) and self.observer.n_js > 10
+
+    # 2. plan -----------------------------------------------------------------------------------
+    def plan(self) -> None:
+        from gauge_ros.nodes.convert import quat_msg_to_wxyz
+        from gauge_ros_interfaces.srv import PlanAttitude
+
+        say = self.say
+        say('[2/6] call plan_attitude (service, as a client process would)')
+        req = PlanAttitude.Request(
+            target_rotation=_quat_msg(self.R_target),
+            duration=self.T,
+            return_to_start=True,
+            execute=False,
+        )
+        plan = self.observer.wait_future(self.observer.plan.call_async(req), 120)
+        if plan is None:
+            raise MissionError('plan_attitude did not answer within 120 s')
+        if not plan.success:
+            raise MissionError(f'plan_attitude failed: {plan.message}')
+        self.res.planned = so3.matrix_from_quat(quat_msg_to_wxyz(plan.predicted_rotation))
+        for line in plan.message.splitlines():
+            say('    ' + line)
+        say(
+            f'    predicted rotation {describe(self.res.planned)}; predicted error '
+            f'{math.degrees(plan.predicted_error):.2e} deg; '
+            f'planning time {plan.planning_time:.3f} s; '
+            f'{len(plan.trajectory.points)} points over {len(plan.trajectory.joint_names)} joints'
+        )
+        self.planned_path = _trajectory_array(plan.trajectory)
+        self.planned_names = list(plan.trajectory.joint_names)
+
+    # 3. execute --------------------------------------------------------------------------------
+    def execute(self) -> None:
+        from gauge_ros_interfaces.action import Reorient
+
+        obs = self.observer
+        self.say('[3/6] execute through the reorient action')
+        if not obs.reorient.wait_for_server(timeout_sec=30):
+            raise MissionError('the reorient action server is not there')
+        self.truth0, est0 = obs.snapshot()
+        self.t_start_ns = self.truth0[0]
+        goal = Reorient.Goal(
+            target_rotation=_quat_msg(self.R_target), duration=self.T, return_to_start=True
+        )
+        gfut = obs.reorient.send_goal_async(goal, feedback_callback=self._on_feedback)
+        handle = obs.wait_future(gfut, 120)
+        if handle is None or not handle.accepted:
+            raise MissionError('the reorient goal was rejected')
+        result = obs.wait_future(handle.get_result_async(), self.T * 10 + 120)
+        if sys.stdout.isatty():
+            sys.stdout.write('\n')
+        if result is None:
+            raise MissionError('the reorient action did not finish in time')
+        r = result.result
+        time.sleep(0.5)  # let the last truth / estimate samples arrive
+        truth1, est1 = obs.snapshot()
+        self.t_end_ns = truth1[0]
+        self.res.achieved = self.truth0[1].T @ truth1[1]
+        self.res.predicted = est0[1].T @ est1[1]
+        self.say(
+            f'    reorient: success={r.success} "{r.message}"; final error (gauge node) '
+            f'{math.degrees(r.final_error):.3f} deg'
+        )
+
+    def _on_feedback(self, fb) -> None:
+        """Reorient feedback, printed live: predicted (planner) and true rotation so far."""
+        from gauge_ros.nodes.convert import quat_msg_to_wxyz
+
+        f = fb.feedback
+        truth, _ = self.observer.snapshot()
+        R_true = self.truth0[1].T @ truth[1]
+        R_pred = so3.matrix_from_quat(quat_msg_to_wxyz(f.rotation_so_far))
+        eye = np.eye(3)
+        line = (
+            f'\r    progress {100 * f.progress:5.1f} %  '
+            f'predicted {_angle_deg(eye, R_pred):7.2f} deg'
+            f'  true {_angle_deg(eye, R_true):7.2f} deg'
+            f'  error to target {math.degrees(f.error):7.2f} deg'
+        )
+        if sys.stdout.isatty():
+            sys.stdout.write(line)
+            sys.stdout.flush()
+        elif int(f.progress * 100) % 20 == 0:
+            self.say(line.strip())
+
+    # 4. result ---------------------------------------------------------------------------------
+    def report(self) -> None:
+        res, R_target, say = self.res, self.R_target, self.say
+        say('[4/6] result')
+        res.errors = {
+            'achieved_vs_target_deg': _angle_deg(res.achieved, R_target),
+            'predicted_vs_target_deg': _angle_deg(res.predicted, R_target),
+            'predicted_vs_achieved_deg': _angle_deg(res.predicted, res.achieved),
+            'planned_vs_target_deg': _angle_deg(res.planned, R_target),
+        }
+        say(f'    target    {describe(R_target)}')
+        say(f'    achieved  {describe(res.achieved)}   (simulator truth)')
+        say(f'    predicted {describe(res.predicted)}   (gauge node, from joint states only)')
+        say(
+            f'    error achieved-target {res.errors["achieved_vs_target_deg"]:.2e} deg, '
+            f'predicted-target {res.errors["predicted_vs_target_deg"]:.2e} deg, '
+            f'predicted-achieved {res.errors["predicted_vs_achieved_deg"]:.2e} deg'
+        )
+
+    # 5. stop, replay ---------------------------------------------------------------------------
+    def stop(self) -> None:
+        """Close the observer and its context, then SIGINT the launcher (the bag closes)."""
+        import rclpy
+
+        if self.observer is not None:
+            self.observer.close()
+        if self.context is not None and self.context.ok():
+            rclpy.shutdown(context=self.context)
+        self.say('[5/6] stop all nodes (SIGINT), close the bag, replay it offline')
+        rc = self.launch.stop()
+        if rc not in (0, -signal.SIGINT, 130):
+            self.say(f'    launcher exit status {rc} (see {self.launch.log_path})')
+
+    def replay(self) -> None:
+        """Replay the bag offline; compare its rotation over the motion with the live one."""
+        from gauge_ros.replay import replay
+
+        bag, res = self.bag, self.res
+        if not (bag / 'metadata.yaml').is_file():
+            raise MissionError(f'the bag {bag} was not closed (no metadata.yaml)')
+        rep = replay(bag, progress=False)
+        k0 = min(int(np.searchsorted(rep.stamp_ns, self.t_start_ns)), rep.n_samples - 1)
+        k1 = min(int(np.searchsorted(rep.stamp_ns, self.t_end_ns)), rep.n_samples - 1)
+        res.offline = rep.R[k0].T @ rep.R[k1]
+        res.errors['offline_vs_live_deg'] = _angle_deg(res.offline, res.predicted)
+        self.say(
+            f'    replay: {rep.n_samples} joint-state samples; '
+            f'offline rotation {describe(res.offline)}; '
+            f'offline vs live prediction {res.errors["offline_vs_live_deg"]:.2e} deg'
+        )
+        self.replayed = rep
+
+    # 6. pictures -------------------------------------------------------------------------------
+    def draw(self) -> None:
+        self.say('[6/6] pictures')
+        self.res.pictures = _pictures(
+            self.out,
+            self.robot,
+            self.replayed,
+            self.bag,
+            self.R_target,
+            self.rpy,
+            self.planned_path,
+            self.planned_names,
+            (self.t_start_ns, self.t_end_ns),
+        )
+        for p in self.res.pictures:
+            self.say(f'    {p}')
+
+    def hints(self) -> None:
+        bag, out = self.bag, self.out
+        mcaps = sorted(bag.glob('*.mcap'))
+        self.say(
+            f'    open the log in Foxglove: File > Open local file > {mcaps[0] if mcaps else bag} '
+            '(topics /gauge/attitude, /sim/ground_truth, /gauge/omega, /joint_states)'
+        )
+        self.say(
+            f'    or: gauge-ros replay {bag} --csv {out / "replay.csv"} --plot {out / "replay.png"}'
+        )
+
+    def verdict(self) -> MissionResult:
+        res = self.res
+        res.ok = res.errors['achieved_vs_target_deg'] <= self.tolerance_deg
+        self.say(
+            f'gauge_ros demo {"PASS" if res.ok else "FAIL"}: achieved error '
+            f'{res.errors["achieved_vs_target_deg"]:.2e} deg (tolerance {self.tolerance_deg} deg)'
+        )
+        return res
 
 
 def run_mission(
@@ -231,207 +429,21 @@ def run_mission(
     """Run the mission (see module docstring); raises :class:`MissionError` on a failed step."""
     from gauge_ros.rosenv import isolated_env
 
-    rpy, T = TARGETS.get(robot, DEFAULT_TARGET)
-    rpy = tuple(rotation_rpy) if rotation_rpy is not None else rpy
-    T = float(duration) if duration is not None else T
-    R_target = rpy_to_matrix(rpy)
-    out = Path(out_dir) / Path(robot).stem
-    out.mkdir(parents=True, exist_ok=True)
-    bag = out / 'bag'
-    if bag.exists():
-        import shutil
-
-        shutil.rmtree(bag)
-    res = MissionResult(robot=robot, target=R_target, bag=str(bag))
-
+    mission = _Mission(robot, rotation_rpy, duration, out_dir, tolerance_deg, say)
     with isolated_env(prefix='gauge_ros_demo_') as env:
-        say(f'gauge_ros demo: robot {robot}; target roll/pitch/yaw {rpy} deg in {T:g} s')
-        say(
-            f'  ROS: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, '
-            f'ROS_LOG_DIR={env["ROS_LOG_DIR"]}'
-        )
-        say(
-            '[1/6] start: MuJoCo sim + shape_estimator + gauge + planner + logger '
-            f'({"one process each" if processes else "composed"})'
-        )
-        extra = ['--real-time-factor', str(real_time_factor)] if real_time_factor else []
-        if processes:
-            extra.append('--processes')
-        for item in sets:
-            extra += ['--set', item]
-        launch = _Launch(robot, bag, out / 'launch.log', say, extra)
-        import rclpy
-        from rclpy.context import Context
-
-        ctx = Context()
-        rclpy.init(context=ctx)
-        client = None
-        t_start_truth = None
+        mission.start(env, _launch_args(real_time_factor, processes, sets), processes)
         try:
-            client = _Client(ctx)
-            _wait(lambda: not launch.alive() or client.plan.service_is_ready(), 90, 'plan_attitude')
-            if not launch.alive():
-                raise MissionError(
-                    f'the launcher exited ({launch.proc.returncode}); see {launch.log_path}'
-                )
-            _wait(
-                lambda: all(client.snapshot()) and client.joint_states > 10,
-                60,
-                'joint_states, sim/ground_truth and gauge/attitude',
-            )
-            topics = sorted(
-                n
-                for n, _t in client.node.get_topic_names_and_types()
-                if not n.startswith(('/rosout', '/parameter_events'))
-            )
-            say('    topics: ' + ' '.join(topics))
-            say(f'    bag: {bag}')
-
-            say('[2/6] call plan_attitude (service, as a client process would)')
-            from gauge_ros_interfaces.action import Reorient
-            from gauge_ros_interfaces.srv import PlanAttitude
-
-            req = PlanAttitude.Request(
-                target_rotation=_quat_msg(R_target), duration=T, return_to_start=True, execute=False
-            )
-            fut = client.plan.call_async(req)
-            plan = client.wait_future(fut, 120)
-            if plan is None:
-                raise MissionError('plan_attitude did not answer within 120 s')
-            if not plan.success:
-                raise MissionError(f'plan_attitude failed: {plan.message}')
-            pq = plan.predicted_rotation
-            res.planned = so3.matrix_from_quat([pq.w, pq.x, pq.y, pq.z])
-            for line in plan.message.splitlines():
-                say('    ' + line)
-            say(
-                f'    predicted rotation {describe(res.planned)}; predicted error '
-                f'{math.degrees(plan.predicted_error):.2e} deg; planning time {plan.planning_time:.3f} s; '
-                f'{len(plan.trajectory.points)} points over {len(plan.trajectory.joint_names)} joints'
-            )
-            planned_path = _trajectory_array(plan.trajectory)
-            planned_names = list(plan.trajectory.joint_names)
-
-            say('[3/6] execute through the reorient action')
-            if not client.reorient.wait_for_server(timeout_sec=30):
-                raise MissionError('the reorient action server is not there')
-            truth0, est0 = client.snapshot()
-            t_start_truth = truth0[0]
-            goal = Reorient.Goal(
-                target_rotation=_quat_msg(R_target), duration=T, return_to_start=True
-            )
-
-            def feedback(fb):
-                f = fb.feedback
-                truth, _ = client.snapshot()
-                R_true = truth0[1].T @ truth[1]
-                q = f.rotation_so_far
-                R_pred = so3.matrix_from_quat([q.w, q.x, q.y, q.z])
-                line = (
-                    f'\r    progress {100 * f.progress:5.1f} %  predicted {math.degrees(np.linalg.norm(so3.log(R_pred))):7.2f} deg'
-                    f'  true {math.degrees(np.linalg.norm(so3.log(R_true))):7.2f} deg'
-                    f'  error to target {math.degrees(f.error):7.2f} deg'
-                )
-                if sys.stdout.isatty():
-                    sys.stdout.write(line)
-                    sys.stdout.flush()
-                elif int(f.progress * 100) % 20 == 0:
-                    say(line.strip())
-
-            gfut = client.reorient.send_goal_async(goal, feedback_callback=feedback)
-            handle = client.wait_future(gfut, 120)
-            if handle is None or not handle.accepted:
-                raise MissionError('the reorient goal was rejected')
-            rfut = handle.get_result_async()
-            result = client.wait_future(rfut, T * 10 + 120)
-            if sys.stdout.isatty():
-                sys.stdout.write('\n')
-            if result is None:
-                raise MissionError('the reorient action did not finish in time')
-            r = result.result
-            time.sleep(0.5)  # let the last truth / estimate samples arrive
-            truth1, est1 = client.snapshot()
-            res.achieved = truth0[1].T @ truth1[1]
-            res.predicted = est0[1].T @ est1[1]
-            say(
-                f'    reorient: success={r.success} "{r.message}"; final error (gauge node) '
-                f'{math.degrees(r.final_error):.3f} deg'
-            )
-
-            say('[4/6] result')
-            err = lambda A, B: math.degrees(so3.angle_between(A, B))  # noqa: E731
-            res.errors = {
-                'achieved_vs_target_deg': err(res.achieved, R_target),
-                'predicted_vs_target_deg': err(res.predicted, R_target),
-                'predicted_vs_achieved_deg': err(res.predicted, res.achieved),
-                'planned_vs_target_deg': err(res.planned, R_target),
-            }
-            say(f'    target    {describe(R_target)}')
-            say(f'    achieved  {describe(res.achieved)}   (simulator truth)')
-            say(f'    predicted {describe(res.predicted)}   (gauge node, from joint states only)')
-            say(
-                f'    error achieved-target {res.errors["achieved_vs_target_deg"]:.2e} deg, '
-                f'predicted-target {res.errors["predicted_vs_target_deg"]:.2e} deg, '
-                f'predicted-achieved {res.errors["predicted_vs_achieved_deg"]:.2e} deg'
-            )
-            t_end_truth = truth1[0]
+            mission.connect()
+            mission.plan()
+            mission.execute()
+            mission.report()
         finally:
-            if client is not None:
-                client.close()
-            if ctx.ok():
-                rclpy.shutdown(context=ctx)
-            say('[5/6] stop all nodes (SIGINT), close the bag, replay it offline')
-            rc = launch.stop()
-            if rc not in (0, -signal.SIGINT, 130):
-                say(f'    launcher exit status {rc} (see {launch.log_path})')
-
-        if not (bag / 'metadata.yaml').is_file():
-            raise MissionError(f'the bag {bag} was not closed (no metadata.yaml)')
-        from gauge_ros.replay import replay
-
-        rep = replay(bag, progress=False)
-        k0 = min(int(np.searchsorted(rep.stamp_ns, t_start_truth)), rep.n_samples - 1)
-        k1 = min(int(np.searchsorted(rep.stamp_ns, t_end_truth)), rep.n_samples - 1)
-        res.offline = rep.R[k0].T @ rep.R[k1]
-        res.errors['offline_vs_live_deg'] = math.degrees(
-            so3.angle_between(res.offline, res.predicted)
-        )
-        say(
-            f'    replay: {rep.n_samples} joint-state samples; offline rotation {describe(res.offline)}; '
-            f'offline vs live prediction {res.errors["offline_vs_live_deg"]:.2e} deg'
-        )
-
+            mission.stop()
+        mission.replay()
         if pictures:
-            say('[6/6] pictures')
-            res.pictures = _pictures(
-                out,
-                robot,
-                rep,
-                bag,
-                R_target,
-                rpy,
-                planned_path,
-                planned_names,
-                (t_start_truth, t_end_truth),
-            )
-            for p in res.pictures:
-                say(f'    {p}')
-        mcaps = sorted(bag.glob('*.mcap'))
-        say(
-            f'    open the log in Foxglove: File > Open local file > {mcaps[0] if mcaps else bag} '
-            '(topics /gauge/attitude, /sim/ground_truth, /gauge/omega, /joint_states)'
-        )
-        say(
-            f'    or: gauge-ros replay {bag} --csv {out / "replay.csv"} --plot {out / "replay.png"}'
-        )
-
-    res.ok = res.errors['achieved_vs_target_deg'] <= tolerance_deg
-    verdict = 'PASS' if res.ok else 'FAIL'
-    say(
-        f'gauge_ros demo {verdict}: achieved error {res.errors["achieved_vs_target_deg"]:.2e} deg '
-        f'(tolerance {tolerance_deg} deg)'
-    )
-    return res
+            mission.draw()
+        mission.hints()
+    return mission.verdict()
 
 
 def _pictures(out, robot, rep, bag, R_target, rpy, planned_path, planned_names, window_ns):
@@ -440,6 +452,7 @@ def _pictures(out, robot, rep, bag, R_target, rpy, planned_path, planned_names, 
     from gauge_ros.replay import joint_samples
 
     t = rep.t - rep.t[0]
+    # stamps here are numpy int ns arrays from the bag (not messages): plain arithmetic
     w = ((window_ns[0] - rep.stamp_ns[0]) * 1e-9, (window_ns[1] - rep.stamp_ns[0]) * 1e-9)
     paths = []
     p = out / 'attitude.png'

@@ -6,7 +6,8 @@
   (``<node>: ros__parameters:`` and ``/**``) and per-node overrides;
 * :func:`run_composed` builds every node in this process and spins them on one executor;
 * :func:`run_processes` starts each node as ``python -m gauge_ros.nodes.<module> --ros-args
-  --params-file ...`` (this venv's interpreter) under :class:`~gauge_ros.nodes.supervisor.Supervisor`.
+  --params-file ...`` (this venv's interpreter) under
+  :class:`~gauge_ros.nodes.supervisor.Supervisor`.
 
 Both modes pass the same files in the same order (the overrides last, as a generated YAML), so
 a node sees the same parameters either way.  The planner and logger nodes are optional: when
@@ -349,14 +350,15 @@ def run_composed(
 ) -> int:
     """Compose the plan's nodes in this process on one executor; spin until SIGINT/SIGTERM.
 
-    Nodes named in ``separate`` (of :data:`SEPARABLE`; default none) run as their own processes beside it
-    (started first, so the bag has the whole run; stopped last, so it closes with everything).
-    SIGINT/SIGTERM only set a flag (:class:`~gauge_ros.nodes.common.StopFlag`); the spin loop
+    Nodes named in ``separate`` (of :data:`SEPARABLE`; default none) run as their own
+    processes beside it (started first, so the bag has the whole run; stopped last, so it
+    closes with everything).
+    SIGINT/SIGTERM only set a flag (:class:`~gauge_ros.nodes.lifecycle.StopFlag`); the spin loop
     ends, node threads (the sim loop) stop, nodes are destroyed, then rclpy shuts down."""
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    from gauge_ros.nodes.common import StopFlag, spin_until_stopped, stop_node_threads
+    from gauge_ros.nodes.lifecycle import StopFlag, spin_until_stopped, stop_node_threads
 
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     stop = StopFlag()

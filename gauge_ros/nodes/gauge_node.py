@@ -28,24 +28,21 @@ import time
 import numpy as np
 from rclpy.node import Node
 
-from gauge_ros.nodes.common import (
+from gauge_ros.estimation.cleaning import (
     BadSample,
-    Diagnostics,
-    JointStateMapper,
-    RobotModelSource,
     StampGuard,
     VelocityFallback,
-    condition_number,
-    create_quiet_publisher,
-    declare,
-    declare_list,
-    declare_shape_params,
     error_kind,
     one_line,
-    sensor_qos,
-    spin_node_main,
 )
-from gauge_ros.nodes.convert import ns_to_stamp
+from gauge_ros.estimation.joints import JointStateMapper
+from gauge_ros.gauge.monitor import condition_number
+from gauge_ros.io.qos import create_quiet_publisher, sensor_qos
+from gauge_ros.nodes.convert import ns_to_stamp, stamp_to_ns, vector3_to_array
+from gauge_ros.nodes.diagnostics import Diagnostics
+from gauge_ros.nodes.lifecycle import spin_node_main
+from gauge_ros.nodes.model_source import RobotModelSource
+from gauge_ros.nodes.params import declare, declare_list, declare_shape_params
 
 _POS_VAR = 1e6  # position / linear velocity are not estimated: huge variance in Odometry
 
@@ -151,7 +148,7 @@ class GaugeNode(Node):
         self.imu_latch = self.use_imu  # next sample latches L from the imu
         self.imu_latched = False
         self.mapper = None
-        self.guard = StampGuard(self)
+        self.guard = StampGuard(self._clock_ns)
         self.velocity = VelocityFallback()
         self.frame = ''
         self.joint_names = []
@@ -197,6 +194,10 @@ class GaugeNode(Node):
             self.get_logger().info("input: shape_state (run shape_estimator beside this node)")
         self._update_L_diag()
 
+    def _clock_ns(self) -> int:
+        """The node clock: the stamp of a sample that has none."""
+        return self.get_clock().now().nanoseconds
+
     # model -------------------------------------------------------------------------------------
     def _on_model(self, model) -> None:
         self.mapper = JointStateMapper(model, self._ignore)
@@ -227,15 +228,13 @@ class GaugeNode(Node):
 
     # inputs ------------------------------------------------------------------------------------
     def _on_imu(self, msg) -> None:
-        w = msg.angular_velocity
-        v = (w.x, w.y, w.z)
-        if not all(math.isfinite(x) for x in v):
+        w = vector3_to_array(msg.angular_velocity)
+        if not np.isfinite(w).all():
             self.diag.bad('imu_nan', 'non-finite imu angular velocity')
             return
-        self.imu_omega = np.array(v)
+        self.imu_omega = w
         if self.imu_latch:
-            t = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
-            self.imu_samples.append((t, self.imu_omega))
+            self.imu_samples.append((stamp_to_ns(msg.header.stamp), self.imu_omega))
             del self.imu_samples[:-50]
 
     def _on_joint_states(self, js) -> None:
@@ -244,7 +243,7 @@ class GaugeNode(Node):
             self.diag.bad('no_robot_description', 'joint_states before any robot model: dropped')
             return
         try:
-            t_ns = self.guard.check(js.header.stamp)
+            t_ns = self.guard.check(stamp_to_ns(js.header.stamp))
             q, qdot = self.mapper.map(js.name, js.position, js.velocity)
             qdot = self.velocity(t_ns, q, qdot)
             terms = model.gauge_terms(q, qdot)
@@ -267,10 +266,9 @@ class GaugeNode(Node):
     def _on_shape_state(self, msg) -> None:
         self.diag.waiting = None
         try:
-            t_ns = self.guard.check(msg.header.stamp)
+            t_ns = self.guard.check(stamp_to_ns(msg.header.stamp))
             I = np.asarray(msg.locked_inertia, dtype=float).reshape(3, 3)
-            Ls = msg.shape_angular_momentum
-            Ls = np.array((Ls.x, Ls.y, Ls.z))
+            Ls = vector3_to_array(msg.shape_angular_momentum)
             if not (np.isfinite(I).all() and np.isfinite(Ls).all()):
                 raise BadSample('nan', 'non-finite locked_inertia or shape_angular_momentum')
             Omega = np.linalg.solve(I, Ls)
@@ -303,6 +301,8 @@ class GaugeNode(Node):
         w, x, y, z = integ.quaternion.tolist()
         m = self.m_att
         m.header.stamp = stamp if (stamp.sec or stamp.nanosec) else ns_to_stamp(t_ns)
+        # the 1 kHz path writes the wxyz -> message fields inline here, in _step and in
+        # _publish_state (deliberately not convert.wxyz_to_quat_msg: one call per field set)
         qm = m.quaternion
         qm.x, qm.y, qm.z, qm.w = x, y, z, w
         self.pub_att.publish(m)
@@ -437,9 +437,7 @@ class GaugeNode(Node):
         return response
 
     def _on_set_L(self, request, response):
-        L = np.array(
-            [request.angular_momentum.x, request.angular_momentum.y, request.angular_momentum.z]
-        )
+        L = vector3_to_array(request.angular_momentum)
         if not np.isfinite(L).all():
             response.success, response.message = False, 'angular_momentum must be finite'
             return response

@@ -23,10 +23,12 @@ import time
 from rclpy.node import Node
 
 from gauge_ros.errors import GaugeRosError
+from gauge_ros.estimation.cleaning import one_line
 from gauge_ros.io import qos as qosmod
 from gauge_ros.io.msgdefs import message_definition, type_hash
 from gauge_ros.io.writer import BagWriter
-from gauge_ros.nodes.common import Diagnostics, declare, declare_list, one_line
+from gauge_ros.nodes.diagnostics import Diagnostics
+from gauge_ros.nodes.params import declare, declare_list
 
 
 def default_bag_path() -> str:

@@ -19,13 +19,14 @@ Serves ``plan_attitude`` (gauge_ros_interfaces/srv/PlanAttitude) and the ``reori
   running.
 
 Parameters: ``urdf_path`` / ``robot_description`` / ``reference_frame`` (or the
-``robot_description`` topic, see :class:`~gauge_ros.nodes.common.RobotModelSource`),
+``robot_description`` topic, see :class:`~gauge_ros.nodes.model_source.RobotModelSource`),
 ``trajectory_rate`` (points per second, 50), ``settle_time`` (s, 0.5),
-``feedback_rate`` (Hz, 10), ``use_angular_momentum`` (default false = L is zero; true: plan with the angular momentum L of
-the latest ``gauge_state``, expressed in the current base frame, when it would turn the base by
-more than ``angular_momentum_min_drift`` (0.005 rad) over the duration; the target is then the
-attitude at the end, drift included).  The rotation so far is measured from the gauge estimate
-stamped at the start of the motion (the estimate may lag the clock on a busy machine).
+``feedback_rate`` (Hz, 10), ``use_angular_momentum`` (default false = L is zero; true: plan
+with the angular momentum L of the latest ``gauge_state``, expressed in the current base frame,
+when it would turn the base by more than ``angular_momentum_min_drift`` (0.005 rad) over the
+duration; the target is then the attitude at the end, drift included).  The rotation so far
+is measured from the gauge estimate stamped at the start of the motion (the estimate may lag
+the clock on a busy machine).
 """
 
 from __future__ import annotations
@@ -38,37 +39,20 @@ from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.node import Node
 
 from gauge_ros.errors import GaugeRosError
-from gauge_ros.nodes.common import Diagnostics, declare, one_line, sensor_qos, spin_node_main
-from gauge_ros.nodes.convert import quat_msg_to_wxyz, wxyz_to_quat_msg
-
-
-def trajectory_to_msg(traj, msg=None):
-    """gauge_ros JointTrajectory -> trajectory_msgs/JointTrajectory (stamp 0: start now)."""
-    from builtin_interfaces.msg import Duration
-    from trajectory_msgs.msg import JointTrajectory as JT
-    from trajectory_msgs.msg import JointTrajectoryPoint
-
-    msg = JT() if msg is None else msg
-    msg.joint_names = list(traj.joint_names)
-    pts = []
-    for k in range(traj.num_points):
-        p = JointTrajectoryPoint()
-        p.positions = [float(x) for x in traj.positions[k]]
-        if traj.velocities is not None:
-            p.velocities = [float(x) for x in traj.velocities[k]]
-        if traj.accelerations is not None:
-            p.accelerations = [float(x) for x in traj.accelerations[k]]
-        ns = int(round(float(traj.times[k]) * 1e9))
-        p.time_from_start = Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-        pts.append(p)
-    msg.points = pts
-    return msg
-
-
-def _quat_wxyz(R):
-    from gauge_ros.planning._lie import quat_from_matrix
-
-    return quat_from_matrix(R)
+from gauge_ros.estimation.cleaning import one_line
+from gauge_ros.gauge import so3
+from gauge_ros.io.qos import sensor_qos
+from gauge_ros.nodes.convert import (
+    quat_msg_to_wxyz,
+    stamp_to_ns,
+    trajectory_to_msg,
+    vector3_to_array,
+    wxyz_to_quat_msg,
+)
+from gauge_ros.nodes.diagnostics import Diagnostics
+from gauge_ros.nodes.lifecycle import spin_node_main
+from gauge_ros.nodes.model_source import RobotModelSource
+from gauge_ros.nodes.params import declare
 
 
 class PlannerNode(Node):
@@ -121,8 +105,6 @@ class PlannerNode(Node):
                 'rad/s (m/s): joints slower than this are at rest (end of a reorient)',
             )
         )
-        from gauge_ros.nodes.common import RobotModelSource
-
         self.models = RobotModelSource(self, self._on_model, self.diag)
         # joint_states and gauge/attitude arrive at the robot's rate (up to 1 kHz) but are needed
         # only as "the latest" between goals: take them raw (CDR bytes, no Python message) and
@@ -197,7 +179,7 @@ class PlannerNode(Node):
             self.last_js = (list(msg.name), list(msg.position))
             mon = self._motion
             if mon is not None:
-                ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+                ns = stamp_to_ns(msg.header.stamp)
                 if ns == 0:
                     ns = self.get_clock().now().nanoseconds
                 mon.update(ns, msg.position, msg.velocity)
@@ -208,22 +190,18 @@ class PlannerNode(Node):
         q = quat_msg_to_wxyz(msg.quaternion)
         if np.all(np.isfinite(q)) and np.linalg.norm(q) > 0.5:
             self.last_att = q / np.linalg.norm(q)
-            self.last_att_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(
-                msg.header.stamp.nanosec
-            )
+            self.last_att_ns = stamp_to_ns(msg.header.stamp)
             self.att_hist.append((self.last_att_ns, self.last_att))
 
     def _on_gauge_state(self, msg):
-        from gauge_ros.nodes.convert import vector3_to_array
-        from gauge_ros.planning._lie import matrix_from_quat
-
         L = vector3_to_array(msg.angular_momentum)
         q = quat_msg_to_wxyz(msg.attitude)
         if np.all(np.isfinite(L)) and np.all(np.isfinite(q)) and np.linalg.norm(q) > 0.5:
-            self.last_L = matrix_from_quat(q).T @ L  # inertial -> current base frame
+            self.last_L = so3.matrix_from_quat(q).T @ L  # inertial -> current base frame
 
     def _angular_momentum(self, q0, duration):
-        """L for the plan (start base frame), or None when it would not turn the base by 1e-4 rad."""
+        """L for the plan (start base frame), or None when it would turn the base by less than
+        ``angular_momentum_min_drift`` over the duration."""
         if not self.use_L or self.last_L is None:
             return None
         try:
@@ -332,7 +310,7 @@ class PlannerNode(Node):
     def _on_cancel(self, goal_handle):
         return CancelResponse.ACCEPT
 
-    def _hold_current(self):
+    def hold_current_joints(self):
         from gauge_ros.trajectory import JointTrajectory
 
         js = self._latest_js()
@@ -343,13 +321,12 @@ class PlannerNode(Node):
             trajectory_to_msg(JointTrajectory(self.model.joint_names, [0.0], q[None, :]))
         )
 
-    def _now(self):
+    def now_s(self) -> float:
+        """The node clock in seconds."""
         return self.get_clock().now().nanoseconds * 1e-9
 
     async def _execute(self, goal_handle):
-        from rclpy.task import Future
-
-        from gauge_ros.planning import _lie
+        """The ``reorient`` action: plan, publish, follow the motion, report the result."""
         from gauge_ros_interfaces.action import Reorient
 
         g = goal_handle.request
@@ -364,99 +341,16 @@ class PlannerNode(Node):
                 result.message = one_line(exc)
                 goal_handle.abort()
                 return result
-            t_start = self._now()
-            t_start_ns = int(t_start * 1e9)
-            mon = _MotionMonitor(t_start_ns, self.rest_velocity)
-            self._motion = mon
+            run = _ReorientRun(self, goal_handle, plan)
+            self._motion = run.monitor
             self.pub_traj.publish(trajectory_to_msg(plan.trajectory))
-            R0_box = []
-
-            def R0_now():
-                # the gauge estimate at the start of the motion (its stamps may lag the clock)
-                if not R0_box:
-                    for ns, q in self.att_hist:
-                        if ns >= t_start_ns:
-                            R0_box.append(_lie.matrix_from_quat(q))
-                            break
-                return R0_box[0] if R0_box else None
-
-            T = plan.duration
-            R_target = plan.target_rotation
-            done = Future()
-            fb = Reorient.Feedback()
-
-            def rotation_so_far():
-                R0 = R0_now()
-                if R0 is None or self.last_att is None:
-                    return None
-                return R0.T @ _lie.matrix_from_quat(self.last_att)
-
-            def tick():
-                if done.done():
-                    return
-                if goal_handle.is_cancel_requested:
-                    self._hold_current()
-                    done.set_result('canceled')
-                    return
-                el = self._now() - t_start
-                Rs = rotation_so_far()
-                # progress in the simulator's (robot's) time: from the first joint sample that
-                # moves, by the joint_states stamps
-                if mon.first_move_ns is not None:
-                    el_robot = (mon.last_ns - mon.first_move_ns) * 1e-9
-                else:
-                    el_robot = 0.0
-                fb.progress = float(min(max(el_robot / T, 0.0), 1.0))
-                if Rs is not None:
-                    wxyz_to_quat_msg(_quat_wxyz(Rs), fb.rotation_so_far)
-                    fb.error = float(_lie.angle_between(Rs, R_target))
-                goal_handle.publish_feedback(fb)
-                # Done once the robot has executed the trajectory in ITS time (joint_states
-                # stamps: the sim may start late and run slower than the clock we read) and
-                # the joints have been at rest for settle_time, and the gauge node's estimate
-                # covers that instant.  Give up waiting 10 s (node clock) after the nominal end.
-                settle_ns = int(self.settle_time * 1e9)
-                if el < T + self.settle_time:
-                    return
-                if el >= T + self.settle_time + 10.0:
-                    if not done.done():
-                        self.get_logger().warning(
-                            'reorient: no settled end of the motion seen in '
-                            'joint_states / gauge/attitude within 10 s'
-                        )
-                    done.set_result('done')
-                    return
-                end_ns = mon.end_ns(int(T * 1e9))
-                if end_ns is None:
-                    return
-                if mon.last_ns >= end_ns + settle_ns and self.last_att_ns >= end_ns + settle_ns:
-                    done.set_result('done')
-
-            timer = self.create_timer(1.0 / max(self.feedback_rate, 0.1), tick)
+            timer = self.create_timer(1.0 / max(self.feedback_rate, 0.1), run.tick)
             try:
-                outcome = await done
+                outcome = await run.done
             finally:
                 timer.cancel()
                 self.destroy_timer(timer)
-            Rs = rotation_so_far()
-            if Rs is not None:
-                wxyz_to_quat_msg(_quat_wxyz(Rs), result.final_rotation)
-                result.final_error = float(_lie.angle_between(Rs, R_target))
-            else:
-                result.final_error = float('nan')
-            if outcome == 'canceled':
-                result.success = False
-                result.message = 'canceled: holding the current joint positions'
-                goal_handle.canceled()
-                return result
-            result.success = Rs is not None
-            result.message = (
-                f'done, error {math.degrees(result.final_error):.3g} deg (gauge/attitude estimate)'
-                if Rs is not None
-                else 'done, but no gauge/attitude arrived: error unknown'
-            )
-            goal_handle.succeed()
-            return result
+            return run.finish(outcome, result)
         except Exception as exc:
             result.success = False
             result.message = f'internal error: {one_line(exc)}'
@@ -468,6 +362,120 @@ class PlannerNode(Node):
         finally:
             self._motion = None
             self.busy = False
+
+
+class _ReorientRun:
+    """One executing ``reorient`` goal: feedback ticks, the end of the motion, the result.
+
+    The rotation so far is ``R0^T R`` with ``R0`` the gauge estimate stamped at the start of
+    the motion (its stamps may lag the node clock) and ``R`` the latest ``gauge/attitude``;
+    the error is its geodesic distance to the plan's target rotation.
+    """
+
+    def __init__(self, node: PlannerNode, goal_handle, plan):
+        from rclpy.task import Future
+
+        from gauge_ros_interfaces.action import Reorient
+
+        self.node = node
+        self.goal_handle = goal_handle
+        self.duration = plan.duration
+        self.R_target = plan.target_rotation
+        self.t_start = node.now_s()
+        self.t_start_ns = int(self.t_start * 1e9)
+        self.monitor = _MotionMonitor(self.t_start_ns, node.rest_velocity)
+        self.done = Future()
+        self.feedback = Reorient.Feedback()
+        self._R0 = None
+
+    # the attitude ------------------------------------------------------------------------------
+    def reference_attitude(self):
+        """R0: the first gauge estimate stamped at or after the start (None before it came)."""
+        if self._R0 is None:
+            for ns, q in self.node.att_hist:
+                if ns >= self.t_start_ns:
+                    self._R0 = so3.matrix_from_quat(q)
+                    break
+        return self._R0
+
+    def rotation_so_far(self):
+        """R0^T R of the gauge estimate, or None while there is none."""
+        R0 = self.reference_attitude()
+        if R0 is None or self.node.last_att is None:
+            return None
+        return R0.T @ so3.matrix_from_quat(self.node.last_att)
+
+    # feedback ticks ----------------------------------------------------------------------------
+    def tick(self) -> None:
+        """Timer callback (``feedback_rate``): cancel, feedback, and the end of the motion."""
+        if self.done.done():
+            return
+        if self.goal_handle.is_cancel_requested:
+            self.node.hold_current_joints()
+            self.done.set_result('canceled')
+            return
+        self._publish_feedback()
+        if self._motion_finished():
+            self.done.set_result('done')
+
+    def _publish_feedback(self) -> None:
+        # progress in the simulator's (robot's) time: from the first joint sample that moves,
+        # by the joint_states stamps
+        mon, fb = self.monitor, self.feedback
+        if mon.first_move_ns is not None:
+            el_robot = (mon.last_ns - mon.first_move_ns) * 1e-9
+        else:
+            el_robot = 0.0
+        fb.progress = float(min(max(el_robot / self.duration, 0.0), 1.0))
+        Rs = self.rotation_so_far()
+        if Rs is not None:
+            wxyz_to_quat_msg(so3.quat_from_matrix(Rs), fb.rotation_so_far)
+            fb.error = float(so3.angle_between(Rs, self.R_target))
+        self.goal_handle.publish_feedback(fb)
+
+    def _motion_finished(self) -> bool:
+        """Done once the robot has executed the trajectory in ITS time (joint_states stamps:
+        the sim may start late and run slower than the clock we read), the joints have been
+        at rest for settle_time, and the gauge node's estimate covers that instant.  Gives up
+        waiting 10 s (node clock) after the nominal end."""
+        node, T = self.node, self.duration
+        el = node.now_s() - self.t_start
+        if el < T + node.settle_time:
+            return False
+        if el >= T + node.settle_time + 10.0:
+            node.get_logger().warning(
+                'reorient: no settled end of the motion seen in '
+                'joint_states / gauge/attitude within 10 s'
+            )
+            return True
+        end_ns = self.monitor.end_ns(int(T * 1e9))
+        if end_ns is None:
+            return False
+        settle_ns = int(node.settle_time * 1e9)
+        return self.monitor.last_ns >= end_ns + settle_ns and node.last_att_ns >= end_ns + settle_ns
+
+    # the result --------------------------------------------------------------------------------
+    def finish(self, outcome: str, result):
+        """Fill ``result`` (final rotation and error), end the goal as ``outcome`` says."""
+        Rs = self.rotation_so_far()
+        if Rs is not None:
+            wxyz_to_quat_msg(so3.quat_from_matrix(Rs), result.final_rotation)
+            result.final_error = float(so3.angle_between(Rs, self.R_target))
+        else:
+            result.final_error = float('nan')
+        if outcome == 'canceled':
+            result.success = False
+            result.message = 'canceled: holding the current joint positions'
+            self.goal_handle.canceled()
+            return result
+        result.success = Rs is not None
+        result.message = (
+            f'done, error {math.degrees(result.final_error):.3g} deg (gauge/attitude estimate)'
+            if Rs is not None
+            else 'done, but no gauge/attitude arrived: error unknown'
+        )
+        self.goal_handle.succeed()
+        return result
 
 
 class _MotionMonitor:

@@ -22,23 +22,21 @@ from __future__ import annotations
 import numpy as np
 from rclpy.node import Node
 
-from gauge_ros.nodes.common import (
+from gauge_ros.estimation.cleaning import (
     BadSample,
-    Diagnostics,
-    JointStateMapper,
-    RobotModelSource,
     StampGuard,
     VelocityFallback,
-    condition_number,
-    create_quiet_publisher,
-    declare,
-    declare_shape_params,
     error_kind,
     one_line,
-    sensor_qos,
-    spin_node_main,
 )
-from gauge_ros.nodes.convert import ns_to_stamp, stamp_to_ns
+from gauge_ros.estimation.joints import JointStateMapper
+from gauge_ros.gauge.monitor import condition_number
+from gauge_ros.io.qos import create_quiet_publisher, sensor_qos
+from gauge_ros.nodes.convert import array_to_point, array_to_vector3, ns_to_stamp, stamp_to_ns
+from gauge_ros.nodes.diagnostics import Diagnostics
+from gauge_ros.nodes.lifecycle import spin_node_main
+from gauge_ros.nodes.model_source import RobotModelSource
+from gauge_ros.nodes.params import declare, declare_shape_params
 
 
 class BodyPositions:
@@ -107,7 +105,7 @@ class ShapeEstimatorNode(Node):
         self._ignore = model_kwargs['ignore_joints']
         self.mapper = None
         self.bodies = None
-        self.guard = StampGuard(self)
+        self.guard = StampGuard(self._clock_ns)
         self.velocity = VelocityFallback()
         self.msg = None
         self.pub = create_quiet_publisher(self, ShapeState, 'shape_state', sensor_qos())
@@ -115,6 +113,10 @@ class ShapeEstimatorNode(Node):
         self.sub = self.create_subscription(
             JointState, 'joint_states', self._on_joint_states, sensor_qos()
         )
+
+    def _clock_ns(self) -> int:
+        """The node clock: the stamp of a joint sample that has none."""
+        return self.get_clock().now().nanoseconds
 
     # model -------------------------------------------------------------------------------------
     def _on_model(self, model) -> None:
@@ -142,7 +144,8 @@ class ShapeEstimatorNode(Node):
             self.diag.bad('no_robot_description', 'joint_states before any robot model: dropped')
             return
         try:
-            t_ns = self.guard.check(js.header.stamp)
+            stamp_ns = stamp_to_ns(js.header.stamp)
+            t_ns = self.guard.check(stamp_ns)
             if (
                 self.min_dt_ns
                 and self._last_pub_ns is not None
@@ -163,16 +166,15 @@ class ShapeEstimatorNode(Node):
         self._last_pub_ns = t_ns
         msg = self.msg
         msg.header.stamp = (
-            js.header.stamp if t_ns == stamp_to_ns(js.header.stamp) else ns_to_stamp(t_ns)
+            js.header.stamp if t_ns == stamp_ns else ns_to_stamp(t_ns)
         )
         msg.positions = q.tolist()
         msg.velocities = qdot.tolist()
-        c = msg.center_of_mass
-        c.x, c.y, c.z = terms.com.tolist()
+        array_to_point(terms.com, msg.center_of_mass)
         msg.locked_inertia = np.asarray(terms.locked_inertia, dtype=float).ravel().tolist()
-        L = msg.shape_angular_momentum
-        L.x, L.y, L.z = np.asarray(terms.shape_momentum, dtype=float).tolist()
+        array_to_vector3(terms.shape_momentum, msg.shape_angular_momentum)
         if self.bodies is not None:
+            # inline, not convert.array_to_point: up to 30 bodies per sample on the 1 kHz path
             for b, s in zip(msg.bodies, self.bodies(q).tolist()):
                 p = b.position
                 p.x, p.y, p.z = s

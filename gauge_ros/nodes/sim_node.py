@@ -25,71 +25,22 @@ import math
 import threading
 import time
 
-import numpy as np
 from rclpy.node import Node
 
 from gauge_ros.errors import GaugeRosError
-from gauge_ros.nodes.common import (
-    Diagnostics,
-    create_quiet_publisher,
-    declare,
-    declare_list,
-    latched_qos,
-    one_line,
-    sensor_qos,
-    spin_node_main,
+from gauge_ros.estimation.cleaning import one_line
+from gauge_ros.gauge import so3
+from gauge_ros.io.qos import create_quiet_publisher, latched_qos, sensor_qos
+from gauge_ros.nodes.convert import (
+    array_to_point,
+    array_to_vector3,
+    ns_to_stamp,
+    trajectory_from_msg,
+    wxyz_to_quat_msg,
 )
-
-
-def trajectory_from_msg(msg, joint_names, current_q):
-    """trajectory_msgs/JointTrajectory -> (gauge_ros.trajectory.JointTrajectory, start stamp ns).
-
-    Like joint_trajectory_controller: a trajectory whose first point lies after t = 0 starts
-    from the current position (prepended at t = 0 with zero velocity).
-    """
-    from gauge_ros.errors import BadInputError, UnknownJointError
-    from gauge_ros.trajectory import JointTrajectory
-
-    names = list(msg.joint_names)
-    if not names:
-        raise BadInputError('joint_trajectory without joint_names')
-    index = {n: i for i, n in enumerate(joint_names)}
-    unknown = [n for n in names if n not in index]
-    if unknown:
-        raise UnknownJointError(f'joint_trajectory names joints the robot does not have: {unknown}')
-    pts = list(msg.points)
-    if not pts:
-        raise BadInputError('joint_trajectory without points')
-    n = len(names)
-    times = [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in pts]
-    pos = [list(p.positions) for p in pts]
-    if any(len(p) != n for p in pos):
-        raise BadInputError(f'joint_trajectory: every point needs {n} positions')
-    has_v = all(len(p.velocities) == n for p in pts)
-    has_a = has_v and all(len(p.accelerations) == n for p in pts)
-    if not has_v and any(len(p.velocities) for p in pts):
-        raise BadInputError(
-            f'joint_trajectory: velocities must be given for every point ({n} each) or none'
-        )
-    vel = [list(p.velocities) for p in pts] if has_v else None
-    acc = [list(p.accelerations) for p in pts] if has_a else None
-    if times[0] > 0.0:
-        q0 = [float(current_q[index[nm]]) for nm in names]
-        times.insert(0, 0.0)
-        pos.insert(0, q0)
-        if vel is not None:
-            vel.insert(0, [0.0] * n)
-        if acc is not None:
-            acc.insert(0, [0.0] * n)
-    traj = JointTrajectory(
-        names,
-        np.array(times),
-        np.array(pos, dtype=float),
-        None if vel is None else np.array(vel, dtype=float),
-        None if acc is None else np.array(acc, dtype=float),
-    )
-    start_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
-    return traj, start_ns
+from gauge_ros.nodes.diagnostics import Diagnostics
+from gauge_ros.nodes.lifecycle import spin_node_main
+from gauge_ros.nodes.params import declare, declare_list
 
 
 class SimNode(Node):
@@ -157,7 +108,8 @@ class SimNode(Node):
         )
         if not robot:
             raise GaugeRosError(
-                'sim: parameter robot is not set (URDF file, bundled name or example-robot-data name)'
+                'sim: parameter robot is not set '
+                '(URDF file, bundled name or example-robot-data name)'
             )
         if not (self.rate > 0 and math.isfinite(self.rate)):
             raise GaugeRosError(f'sim: publish_rate must be > 0, got {self.rate}')
@@ -271,32 +223,29 @@ class SimNode(Node):
             v = sim.base_linear_velocity()
             gyro, acc = sim.imu()
         ns = int(round(t * 1e9))
-        sec, nsec = divmod(ns, 1_000_000_000)
         self._n_pub += 1
         if self.pub_clock is not None and (self._n_pub - 1) % self.clock_every == 0:
             c = self.m_clock
-            c.clock.sec, c.clock.nanosec = sec, nsec
+            ns_to_stamp(ns, c.clock)
             self.pub_clock.publish(c)
         imu = self.m_imu
-        imu.header.stamp.sec, imu.header.stamp.nanosec = sec, nsec
-        av, la = imu.angular_velocity, imu.linear_acceleration
-        av.x, av.y, av.z = gyro.tolist()
-        la.x, la.y, la.z = acc.tolist()
+        ns_to_stamp(ns, imu.header.stamp)
+        array_to_vector3(gyro, imu.angular_velocity)
+        array_to_vector3(acc, imu.linear_acceleration)
         self.pub_imu.publish(imu)
         js = self.m_js
-        js.header.stamp.sec, js.header.stamp.nanosec = sec, nsec
+        ns_to_stamp(ns, js.header.stamp)
         js.position = q.tolist()
         js.velocity = qd.tolist()
         self.pub_js.publish(js)
         gt = self.m_gt
-        gt.header.stamp.sec, gt.header.stamp.nanosec = sec, nsec
-        pp, po = gt.pose.pose.position, gt.pose.pose.orientation
-        pp.x, pp.y, pp.z = p.tolist()
-        po.w, po.x, po.y, po.z = quat.tolist()
-        R = _rot(quat)
-        tl, ta = gt.twist.twist.linear, gt.twist.twist.angular
-        tl.x, tl.y, tl.z = (R.T @ v).tolist()  # Odometry twist: child (root link) frame
-        ta.x, ta.y, ta.z = w.tolist()
+        ns_to_stamp(ns, gt.header.stamp)
+        array_to_point(p, gt.pose.pose.position)
+        wxyz_to_quat_msg(quat, gt.pose.pose.orientation)
+        R = so3.matrix_from_quat(quat)
+        # Odometry twist: child (root link) frame
+        array_to_vector3(R.T @ v, gt.twist.twist.linear)
+        array_to_vector3(w, gt.twist.twist.angular)
         self.pub_gt.publish(gt)
         self.diag.tick()
 
@@ -335,17 +284,6 @@ class SimNode(Node):
     def destroy_node(self):
         self.stop()
         return super().destroy_node()
-
-
-def _rot(q) -> np.ndarray:
-    w, x, y, z = q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
 
 
 def main(args=None) -> int:

@@ -219,7 +219,9 @@ class Supervisor:
                 signal.signal(s, h)
 
     def shutdown(self) -> int:
-        """Forward the stop signal to every child, wait ``grace`` s, kill the rest. 0 = all clean."""
+        """Forward the stop signal to every child, wait ``grace`` s, kill the rest.
+
+        Returns 0 when every child stopped cleanly."""
         sig = self._stop_signal
         running = [c for c in self.children if c.proc is not None and c.proc.poll() is None]
         if running:

@@ -1,0 +1,166 @@
+"""Process lifecycle of the nodes: signals, spinning, an orderly shutdown.
+
+* :class:`StopFlag` -- SIGINT/SIGTERM set a flag the main loop polls (nothing raised or shut
+  down inside a signal handler);
+* :func:`spin_until_stopped` -- spin an executor until the flag is set or the context goes down;
+* :func:`stop_node_threads` -- stop a node's own threads (the sim loop) before any node is
+  destroyed;
+* :func:`spin_node_main` -- ``main()`` of a single-node process;
+* :class:`BackgroundSpin` -- spin an executor in a daemon thread (the observer node).
+"""
+
+from __future__ import annotations
+
+from gauge_ros.errors import GaugeRosError
+
+
+class StopFlag:
+    """SIGINT/SIGTERM -> a flag the main loop polls; nothing is raised or shut down inside a
+    signal handler.  (rclpy's own handler shuts the context down from its signal thread while
+    the executor may be inside ``take_message``: that race gave ``RuntimeError: Unable to
+    convert call argument '0' to Python object`` tracebacks at shutdown.)  A second signal
+    while stopping restores the default action, so a third Ctrl-C kills."""
+
+    def __init__(self):
+        import signal
+        import threading
+
+        self.event = threading.Event()
+        self._old = {}
+        self._count = 0
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._old[sig] = signal.signal(sig, self._on_signal)
+
+    def _on_signal(self, signum, frame):
+        import signal
+
+        self._count += 1
+        self.event.set()
+        if self._count >= 2:
+            signal.signal(signum, signal.SIG_DFL)
+
+    def is_set(self) -> bool:
+        return self.event.is_set()
+
+    def set(self) -> None:
+        self.event.set()
+
+    def restore(self) -> None:
+        import signal
+
+        for sig, h in self._old.items():
+            try:
+                signal.signal(sig, h)
+            except (TypeError, ValueError):
+                pass
+        self._old = {}
+
+
+class BackgroundSpin:
+    """Spin ``executor`` in a daemon thread until :meth:`stop` (test probes, the demo's client).
+
+    Errors raised while the context goes down end the thread quietly."""
+
+    def __init__(self, executor, timeout_sec: float = 0.05):
+        import threading
+
+        self.executor = executor
+        self._timeout = timeout_sec
+        self._stop = False
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self):
+        while not self._stop:
+            try:
+                self.executor.spin_once(timeout_sec=self._timeout)
+            except Exception:
+                return
+
+    def stop(self, join_timeout: float = 2.0) -> None:
+        self._stop = True
+        self.thread.join(join_timeout)
+
+
+def stop_node_threads(nodes) -> None:
+    """Call ``node.stop()`` where a node has one (its own threads, e.g. the sim loop), so they end
+    before any node is destroyed; errors there never block the shutdown."""
+    for node in nodes:
+        st = getattr(node, 'stop', None)
+        if callable(st):
+            try:
+                st()
+            except Exception:
+                pass
+
+
+def spin_until_stopped(executor, stop: StopFlag, timeout_sec: float = 0.1) -> None:
+    """Spin ``executor`` until ``stop`` is set or the context goes down.  Exceptions raised by a
+    take/publish after the stop was requested (the shutdown race) are swallowed; others
+    propagate."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    while not stop.is_set():
+        try:
+            executor.spin_once(timeout_sec=timeout_sec)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            return
+        except Exception:
+            if stop.is_set() or not rclpy.ok():
+                return
+            raise
+
+
+def spin_node_main(node_factory, args=None, name: str = 'gauge_ros node') -> int:
+    """``main()`` of a node module: LOCALHOST discovery, init, spin until Ctrl-C/SIGTERM, exit.
+
+    The signal only sets a flag (:class:`StopFlag`); the main thread then leaves the spin loop,
+    stops the node's threads, destroys the node and shuts rclpy down, in that order."""
+    import sys
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    from gauge_ros.rosenv import ensure_local_discovery
+
+    ensure_local_discovery(announce=lambda s: print(s, file=sys.stderr, flush=True))
+    stop = StopFlag()
+    rclpy.init(
+        args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO
+    )
+    node = None
+    executor = None
+    rc = 0
+    try:
+        node = node_factory()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        spin_until_stopped(executor, stop)
+    except GaugeRosError as exc:
+        print(f'{name}: error: {exc}', file=sys.stderr)
+        rc = 1
+    except KeyboardInterrupt:
+        pass
+    finally:
+        stop.set()
+        if node is not None:
+            stop_node_threads([node])
+            try:
+                if executor is not None:
+                    executor.remove_node(node)
+            except Exception:
+                pass
+            try:
+                node.destroy_node()
+            except Exception:
+                pass
+        if executor is not None:
+            try:
+                executor.shutdown(timeout_sec=1.0)
+            except Exception:
+                pass
+        rclpy.try_shutdown()
+        stop.restore()
+    return rc

@@ -1,0 +1,186 @@
+"""The robot model of a node: :class:`RobotModelSource`.
+
+It turns a URDF (``robot_description`` topic, transient_local as robot_state_publisher serves
+it, or the ``robot_description`` / ``urdf_path`` parameters) into a
+:class:`gauge_ros.model.FreeFloatingModel` -- the deformable body of paper Sec. 2, whose shape
+``s^j`` (eq. (1) ``x^j = R s^j + c``) the nodes evaluate -- and rebuilds it whenever the
+description changes.  A broken description is counted and reported; the node keeps its
+previous model.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+from gauge_ros.errors import GaugeRosError
+from gauge_ros.estimation.cleaning import one_line
+from gauge_ros.io.qos import latched_qos
+from gauge_ros.nodes.diagnostics import Diagnostics
+from gauge_ros.nodes.params import declare
+
+
+class RobotModelSource:
+    """The free-floating robot model of a node, from a parameter or the ``robot_description`` topic.
+
+    Parameters (declared on ``node``):
+      ``robot_description`` (URDF text), ``urdf_path`` (file path, bundled robot name or
+      example-robot-data name, see :func:`gauge_ros.model.robots.resolve_robot`),
+      ``reference_frame`` (link whose attitude R is tracked; '' = URDF root link).
+    With neither parameter set it subscribes to ``robot_description`` (std_msgs/String,
+    transient_local) and logs once that it waits.  ``on_model(model)`` is called on every
+    (re)build; a description that cannot be built is counted (``bad_robot_description``) and
+    reported, and the previous model stays in use.
+    """
+
+    def __init__(
+        self,
+        node,
+        on_model: Callable,
+        diagnostics: Diagnostics | None = None,
+        topic: str = 'robot_description',
+        model_kwargs: dict | None = None,
+    ):
+        self.node = node
+        self.model_kwargs = dict(model_kwargs or {})
+        self.on_model = on_model
+        self.diagnostics = diagnostics
+        self.model = None
+        self.source = ''
+        self.builds = 0
+        self._xml = None
+        self._frame = None
+        self._waiting_logged = False
+        self._rebuild_timer = None
+        self._topic_xml = None
+        self._description = declare(
+            node,
+            'robot_description',
+            '',
+            'URDF text; overrides urdf_path and the robot_description topic',
+        )
+        self._urdf_path = declare(
+            node, 'urdf_path', '', 'URDF file, bundled robot name or example-robot-data robot name'
+        )
+        self._reference_frame = declare(
+            node, 'reference_frame', '', "link whose attitude is tracked ('' = URDF root link)"
+        )
+        self.sub = None
+        from std_msgs.msg import String
+
+        self.sub = node.create_subscription(String, topic, self._on_topic, latched_qos())
+        node.add_on_set_parameters_callback(self._on_params)
+        if not self._from_params():
+            self._wait_note()
+
+    # sources ---------------------------------------------------------------------------------
+    def _from_params(self) -> bool:
+        if self._description:
+            self._build(self._description, 'parameter robot_description')
+            return True
+        if self._urdf_path:
+            try:
+                from gauge_ros.model.robots import resolve_robot
+
+                path = Path(resolve_robot(self._urdf_path))
+                xml = path.read_text()
+            except Exception as exc:
+                self._report_bad(f'urdf_path {self._urdf_path!r}: {one_line(exc)}')
+                return True
+            self._build(xml, f'urdf_path {path}')
+            return True
+        return False
+
+    def _on_topic(self, msg) -> None:
+        self._topic_xml = msg.data
+        if self._description or self._urdf_path:
+            return  # parameters take precedence
+        self._build(msg.data, 'topic robot_description')
+
+    def _on_params(self, params):
+        from rcl_interfaces.msg import SetParametersResult
+
+        changed = False
+        for p in params:
+            if p.name == 'robot_description':
+                self._description, changed = str(p.value or ''), True
+            elif p.name == 'urdf_path':
+                self._urdf_path, changed = str(p.value or ''), True
+            elif p.name == 'reference_frame':
+                self._reference_frame, changed = str(p.value or ''), True
+        if changed and self._rebuild_timer is None:
+            # rebuild after the parameters are stored (this callback runs before that)
+            self._rebuild_timer = self.node.create_timer(0.0, self._rebuild_once)
+        return SetParametersResult(successful=True)
+
+    def _rebuild_once(self):
+        timer, self._rebuild_timer = self._rebuild_timer, None
+        if timer is not None:
+            timer.cancel()
+            self.node.destroy_timer(timer)
+        if not self._from_params():
+            if self._topic_xml is not None:
+                self._build(self._topic_xml, 'topic robot_description')
+            else:
+                self._wait_note()
+
+    # building --------------------------------------------------------------------------------
+    def _wait_note(self):
+        text = (
+            "waiting for the robot model: topic 'robot_description' (transient_local) "
+            "or parameter robot_description / urdf_path"
+        )
+        if self.diagnostics is not None:
+            self.diagnostics.waiting = text
+        if not self._waiting_logged:
+            self._waiting_logged = True
+            self.node.get_logger().info(text)
+
+    def _report_bad(self, text: str):
+        if self.diagnostics is not None:
+            self.diagnostics.bad('bad_robot_description', text)
+        else:
+            self.node.get_logger().error(f'robot_description: {text}')
+        if self.model is None:
+            self._wait_note()
+        else:
+            self.node.get_logger().warning(f'keeping the previous robot model ({self.source})')
+
+    def _build(self, xml: str, source: str) -> None:
+        frame = self._reference_frame or None
+        if xml == self._xml and frame == self._frame and self.model is not None:
+            return  # same description again (transient_local re-delivery)
+        try:
+            from gauge_ros.model import FreeFloatingModel
+
+            if not xml or not xml.strip():
+                raise GaugeRosError('empty robot_description')
+            model = FreeFloatingModel.from_urdf_string(
+                xml, reference_frame=frame, **self.model_kwargs
+            )
+        except Exception as exc:
+            self._xml, self._frame = xml, frame  # do not retry the same broken text
+            self._report_bad(f'{source}: {one_line(exc)}')
+            return
+        self._xml, self._frame = xml, frame
+        try:
+            self.on_model(model)
+        except Exception as exc:
+            self._report_bad(f'{source}: {one_line(exc)}')
+            return
+        self.model = model
+        self.source = source
+        self.builds += 1
+        if self.diagnostics is not None:
+            self.diagnostics.waiting = None
+            self.diagnostics.set(
+                'model',
+                f'{len(model.joint_names)} joints, {model.total_mass:.4g} kg, '
+                f'reference frame {model.reference_frame} ({source})',
+            )
+            self.diagnostics.set('model_builds', self.builds)
+        self.node.get_logger().info(
+            f'robot model {"re" if self.builds > 1 else ""}built from {source}: '
+            f'{len(model.joint_names)} movable joints, total mass {model.total_mass:.4g} kg, '
+            f'reference frame {model.reference_frame}'
+        )

@@ -1,0 +1,56 @@
+"""Helpers of the ROS tests: message builders and attitude comparisons.
+
+Attitudes are compared as rotations (``so3.angle_between``: the geodesic distance
+``|log(R1^T R2)|``, accurate for tiny angles), quaternions in gauge_ros' (w, x, y, z) order.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from gauge_ros.gauge import so3
+from gauge_ros.nodes.convert import ns_to_stamp
+
+
+def joint_state(names, positions, velocities=None, t: float = 0.0):
+    """sensor_msgs/JointState stamped ``t`` seconds (0: unset, the node takes its clock)."""
+    from sensor_msgs.msg import JointState
+
+    m = JointState(name=list(names), position=[float(p) for p in positions])
+    if velocities is not None:
+        m.velocity = [float(v) for v in velocities]
+    ns_to_stamp(int(round(t * 1e9)), m.header.stamp)
+    return m
+
+
+def angle_deg(R1, R2) -> float:
+    """Angle between two rotations in degrees."""
+    return math.degrees(float(so3.angle_between(R1, R2)))
+
+
+def attitude_error_deg(
+    predicted: dict[int, np.ndarray],
+    truth: dict[int, np.ndarray],
+    t0_ns: int,
+    t1_ns: int | None = None,
+):
+    """(max error deg, matched samples, net true rotation deg) over stamps in [t0, t1].
+
+    ``predicted`` / ``truth``: {stamp ns: quaternion wxyz}.  Both attitudes are taken relative
+    to their value at the first common stamp >= t0, so the comparison does not depend on when
+    the gauge node started integrating.
+    """
+    common = sorted(
+        s for s in predicted.keys() & truth.keys() if s >= t0_ns and (t1_ns is None or s <= t1_ns)
+    )
+    if not common:
+        return math.inf, 0, 0.0
+    P = so3.matrix_from_quat(np.array([predicted[s] for s in common]))
+    T = so3.matrix_from_quat(np.array([truth[s] for s in common]))
+    P_rel = np.swapaxes(P[0], -1, -2) @ P
+    T_rel = np.swapaxes(T[0], -1, -2) @ T
+    worst = math.degrees(float(np.max(so3.angle_between(P_rel, T_rel))))
+    net = math.degrees(float(np.max(so3.angle_between(np.eye(3), T_rel))))
+    return worst, len(common), net
