@@ -36,7 +36,9 @@ PUBLISHER = textwrap.dedent('''
     rd = node.create_publisher(String, 'robot_description', latched)
     rd.publish(String(data='<robot name="test"/>'))
     q = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-    js = JointState(name=[f'joint_{k}' for k in range(29)], position=[0.0] * 29, velocity=[0.0] * 29)
+    js = JointState(
+        name=[f'joint_{k}' for k in range(29)], position=[0.0] * 29, velocity=[0.0] * 29
+    )
     gs = GaugeState(reference_frame='pelvis', joint_names=list(js.name), connection=[0.0] * 87)
     ss = ShapeState(joint_names=list(js.name), positions=[0.0] * 29, velocities=[0.0] * 29)
     streams = {

@@ -1,7 +1,7 @@
 """``gauge-ros launch``: run the simulator and our nodes, or our nodes beside an existing robot.
 
-  gauge-ros launch sim --robot falling_cat            # MuJoCo sim + estimator + gauge + planner + logger
-  gauge-ros launch estimator --urdf robot.urdf        # our nodes only, on the robot's joint_states
+  gauge-ros launch sim --robot falling_cat      # MuJoCo sim + estimator, gauge, planner, logger
+  gauge-ros launch estimator --urdf robot.urdf  # our nodes only, on the robot's joint_states
 
 ``--composed`` (default) runs every node in this process on one executor; ``--processes`` runs
 each node in its own process under a supervisor (``--respawn`` restarts nodes that die).

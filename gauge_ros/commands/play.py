@@ -167,6 +167,10 @@ class Player:
         return n
 
 
+def _say_stderr(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
+
+
 def run(args) -> int:
     import signal
 
@@ -179,7 +183,7 @@ def run(args) -> int:
 
     if not args.rate > 0:
         raise BadInputError('--rate must be > 0')
-    say = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
+    say = _say_stderr
     reader = BagReader(args.bag)
     for w in reader.warnings:
         say(f'gauge-ros play: warning: {w}')

@@ -165,9 +165,7 @@ class ShapeEstimatorNode(Node):
         self.guard.accept(t_ns)
         self._last_pub_ns = t_ns
         msg = self.msg
-        msg.header.stamp = (
-            js.header.stamp if t_ns == stamp_ns else ns_to_stamp(t_ns)
-        )
+        msg.header.stamp = js.header.stamp if t_ns == stamp_ns else ns_to_stamp(t_ns)
         msg.positions = q.tolist()
         msg.velocities = qdot.tolist()
         array_to_point(terms.com, msg.center_of_mass)
