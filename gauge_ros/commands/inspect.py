@@ -11,12 +11,27 @@ sysplotter draws constraint curvature functions.
 
 from __future__ import annotations
 
+import argparse
 import math
+from collections.abc import Iterable
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
-from gauge_ros.commands._common import parse_name_values
+from gauge_ros.commands._common import (
+    add_reference_frame_argument,
+    add_robot_argument,
+    load_model,
+    parse_name_values,
+)
 from gauge_ros.errors import BadInputError
+
+if TYPE_CHECKING:
+    from gauge_ros.model import FreeFloatingModel
+
+FloatArray = NDArray[np.float64]
 
 NAME = 'inspect'
 HELP = 'print mass, CoM, I^S, the connection A(q) and the best joint pairs to loop, per axis'
@@ -24,18 +39,14 @@ HELP = 'print mass, CoM, I^S, the connection A(q) and the best joint pairs to lo
 AXES = ('x', 'y', 'z')
 
 
-def add_arguments(p):
-    p.add_argument(
-        '--urdf',
-        required=True,
-        metavar='FILE|NAME',
-        help='URDF file, bundled robot name (falling_cat, ...) or example-robot-data name (solo12, g1, ...)',
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    add_robot_argument(
+        p,
+        'URDF file, bundled robot name (falling_cat, ...) or example-robot-data name '
+        '(solo12, g1, ...)',
     )
-    p.add_argument(
-        '--reference-frame',
-        metavar='LINK',
-        default=None,
-        help='link whose frame is the reference frame (default: the URDF root link)',
+    add_reference_frame_argument(
+        p, 'link whose frame is the reference frame (default: the URDF root link)'
     )
     p.add_argument(
         '--positions',
@@ -54,13 +65,13 @@ def add_arguments(p):
     p.add_argument('--grid', type=int, default=41, help='plot grid points per joint (default 41)')
 
 
-def parse_positions(model, items):
+def parse_positions(model: FreeFloatingModel, items: list[str]) -> FloatArray:
     pairs = parse_name_values(items, 'positions')
     q, _ = model.joint_state_to_q([nm for nm, _ in pairs], [v for _, v in pairs])
     return q
 
 
-def best_pairs(F, axis, top):
+def best_pairs(F: FloatArray, axis: int, top: int) -> list[tuple[int, int, float]]:
     """Joint pairs (a < b) sorted by |F_ab[axis]|, largest first: [(a, b, F_ab[axis]), ...]."""
     n = F.shape[0]
     pairs = [(a, b, float(F[a, b, axis])) for a in range(n) for b in range(a + 1, n)]
@@ -68,25 +79,27 @@ def best_pairs(F, axis, top):
     return pairs[:top]
 
 
-def _clean(x, rel=1e-13):
+def _clean(x: ArrayLike, rel: float = 1e-13) -> FloatArray:
     """Round-off (|x| < rel * max|x|) printed as 0."""
-    x = np.array(x, dtype=float)
-    x[np.abs(x) < rel * max(float(np.abs(x).max()), 1e-300)] = 0.0
-    return x
+    a = np.array(x, dtype=float)
+    a[np.abs(a) < rel * max(float(np.abs(a).max()), 1e-300)] = 0.0
+    return a
 
 
-def _fmt_row(label, values, width=10):
+def _fmt_row(label: str, values: Iterable[float], width: int = 10) -> str:
     return f'  {label:>4} ' + ' '.join(f'{v + 0.0:>{width}.4g}' for v in values)  # no '-0'
 
 
-def _joint_range(model, k, q):
+def _joint_range(model: FreeFloatingModel, k: int, q: FloatArray) -> tuple[float, float]:
     lo, hi = model.lower[k], model.upper[k]
     if not (math.isfinite(lo) and math.isfinite(hi)):
         lo, hi = q[k] - math.pi, q[k] + math.pi
     return float(lo), float(hi)
 
 
-def curvature_map(model, q, a, b, axis, grid=41):
+def curvature_map(
+    model: FreeFloatingModel, q: FloatArray, a: int, b: int, axis: int, grid: int = 41
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """F_ab[axis] on a grid over joint a's and b's ranges, the other joints at q."""
     ga = np.linspace(*_joint_range(model, a, q), grid)
     gb = np.linspace(*_joint_range(model, b, q), grid)
@@ -99,7 +112,15 @@ def curvature_map(model, q, a, b, axis, grid=41):
     return ga, gb, Z
 
 
-def plot_curvature_map(model, q, a, b, axis, out, grid=41):
+def plot_curvature_map(
+    model: FreeFloatingModel,
+    q: FloatArray,
+    a: int,
+    b: int,
+    axis: int,
+    out: str,
+    grid: int = 41,
+) -> FloatArray:
     import matplotlib
 
     matplotlib.use('Agg')
@@ -128,20 +149,16 @@ def plot_curvature_map(model, q, a, b, axis, out, grid=41):
     return Z
 
 
-def run(args) -> int:
-    from gauge_ros.model import FreeFloatingModel
-
+def run(args: argparse.Namespace) -> int:
     if args.top < 1:
         raise BadInputError('--top must be at least 1')
     if args.grid < 3 or args.grid > 400:
         raise BadInputError('--grid must be between 3 and 400')
     if args.plot:
-        from pathlib import Path
-
         parent = Path(args.plot).expanduser().resolve().parent
         if not parent.is_dir():
             raise BadInputError(f'cannot write {args.plot}: directory {parent} does not exist')
-    model = FreeFloatingModel.from_robot(args.urdf, args.reference_frame)
+    model, _ = load_model(args.urdf, args.reference_frame)
     q = parse_positions(model, args.positions)
     gt = model.gauge_terms(q, np.zeros(model.n))
     I = _clean(gt.locked_inertia)
@@ -149,7 +166,8 @@ def run(args) -> int:
     A = _clean(gt.connection)
     print(f'robot: {model.source}')
     print(
-        f'joints: {model.n}   reference frame: {model.reference_frame}   root link: {model.root_link}'
+        f'joints: {model.n}   reference frame: {model.reference_frame}   '
+        f'root link: {model.root_link}'
     )
     print('shape q: ' + ', '.join(f'{nm}={v:.4g}' for nm, v in zip(model.joint_names, q)))
     print(f'total mass: {model.total_mass:.6g} kg')

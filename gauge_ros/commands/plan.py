@@ -14,25 +14,29 @@ predicted_error_deg, planning_time_s).
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 from pathlib import Path
 
 import numpy as np
 
-from gauge_ros.commands._common import parse_name_values
-from gauge_ros.errors import BadInputError, ModelError
+from gauge_ros.commands._common import (
+    add_reference_frame_argument,
+    add_robot_argument,
+    load_model,
+    parse_name_values,
+)
+from gauge_ros.errors import BadInputError
 
 NAME = 'plan'
 HELP = 'plan a torque-free reorientation (joint loops that turn the base by a rotation)'
 
 
-def add_arguments(p):
-    p.add_argument(
-        '--urdf',
-        required=True,
-        metavar='FILE|NAME',
-        help='URDF file, bundled robot name (falling_cat, satellite_arm, ...) or '
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    add_robot_argument(
+        p,
+        'URDF file, bundled robot name (falling_cat, satellite_arm, ...) or '
         'example-robot-data name (solo12, g1, ...)',
     )
     p.add_argument(
@@ -65,24 +69,18 @@ def add_arguments(p):
         metavar='NAME=VALUE',
         help='end in this shape instead of returning to the start (joints not given: start value)',
     )
-    p.add_argument(
-        '--reference-frame',
-        metavar='LINK',
-        default=None,
-        help='link whose attitude is planned (default: the URDF root link)',
-    )
+    add_reference_frame_argument(p, 'link whose attitude is planned (default: the URDF root link)')
     p.add_argument(
         '--rate', type=float, default=50.0, help='trajectory points per second (default 50)'
     )
     p.add_argument('--out', metavar='plan.json', default=None, help='write the plan as JSON')
 
 
-def _pairs(items, what):
+def _pairs(items: list[str] | None, what: str) -> dict[str, float]:
     return dict(parse_name_values(items, what))
 
 
-def run(args) -> int:
-    from gauge_ros.model import FreeFloatingModel, resolve_robot
+def run(args: argparse.Namespace) -> int:
     from gauge_ros.planning import plan_attitude, rpy_matrix
 
     rpy = np.radians(np.asarray(args.rotation_rpy, dtype=float))
@@ -90,11 +88,7 @@ def run(args) -> int:
         raise BadInputError('--rotation-rpy: angles must be finite')
     if not (args.rate > 0 and math.isfinite(args.rate)):
         raise BadInputError('--rate must be positive')
-    path = resolve_robot(args.urdf)
-    try:
-        model = FreeFloatingModel.from_urdf_file(path, reference_frame=args.reference_frame)
-    except TypeError:
-        raise ModelError(f'{path}: cannot build the model') from None
+    model, path = load_model(args.urdf, args.reference_frame)
     start = _pairs(args.start, 'start')
     final = None
     if args.final is not None:
@@ -114,9 +108,9 @@ def run(args) -> int:
         return_to_start=final is None,
         rate_hz=args.rate,
     )
+    roll, pitch, yaw = args.rotation_rpy
     print(
-        f'robot: {path.name if hasattr(path, "name") else path}  '
-        f'target rpy {args.rotation_rpy[0]:g} {args.rotation_rpy[1]:g} {args.rotation_rpy[2]:g} deg  '
+        f'robot: {path.name}  target rpy {roll:g} {pitch:g} {yaw:g} deg  '
         f'duration {args.duration:g} s'
     )
     print(plan.summary())

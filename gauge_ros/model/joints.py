@@ -10,8 +10,11 @@ from the model (their values are baked in) and are ignored when they appear in a
 from __future__ import annotations
 
 import math
+from collections.abc import Collection, Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from gauge_ros.errors import BadInputError, ModelError, UnknownJointError
 
@@ -47,14 +50,18 @@ def _kind(shortname: str) -> str:
     return 'unsupported'
 
 
-def match_joint_names(index, names, ignore=frozenset()):
+def match_joint_names(
+    index: Mapping[str, int], names: Iterable[str], ignore: Collection[str] = frozenset()
+) -> tuple[list[int], list[int], list[str]]:
     """Gather lists mapping a JointState's ``names`` onto model joints.
 
     ``index`` maps model joint name -> q index.  Returns ``(src, dst, unknown)``: message
     positions ``src[k]`` go to q index ``dst[k]``; names neither in the model nor in ``ignore``
     are listed in ``unknown`` (message order); ignored names are skipped.
     """
-    src, dst, unknown = [], [], []
+    src: list[int] = []
+    dst: list[int] = []
+    unknown: list[str] = []
     for k, nm in enumerate(names):
         i = index.get(nm)
         if i is None:
@@ -73,11 +80,16 @@ class JointMap:
     joint must have one velocity coordinate.
     """
 
-    def __init__(self, pin_model, urdf_limits: dict | None = None):
+    def __init__(
+        self, pin_model: Any, urdf_limits: Mapping[str | None, Mapping[str, float]] | None = None
+    ) -> None:
         m = pin_model
         if m.njoints < 2 or m.joints[1].shortname() != 'JointModelFreeFlyer':
             raise ModelError('internal: the model has no free-flyer root joint')
-        names, kinds, iq, iv = [], [], [], []
+        names: list[str] = []
+        kinds: list[str] = []
+        iq_list: list[int] = []
+        iv_list: list[int] = []
         for j in range(2, m.njoints):
             jm = m.joints[j]
             k = _kind(jm.shortname())
@@ -89,14 +101,14 @@ class JointMap:
                 )
             names.append(m.names[j])
             kinds.append(k)
-            iq.append(jm.idx_q)
-            iv.append(jm.idx_v)
+            iq_list.append(jm.idx_q)
+            iv_list.append(jm.idx_v)
         self.names = names
         self.kinds = kinds
         self.n = len(names)
         self.index = {nm: i for i, nm in enumerate(names)}
-        iq = np.asarray(iq, dtype=np.intp)
-        iv = np.asarray(iv, dtype=np.intp)
+        iq = np.asarray(iq_list, dtype=np.intp)
+        iv = np.asarray(iv_list, dtype=np.intp)
         if not np.array_equal(iv, 6 + np.arange(self.n)):
             raise ModelError('internal: joint velocity indices are not contiguous after the base')
         cont = np.array([k == 'continuous' for k in kinds], dtype=bool)
@@ -158,8 +170,13 @@ class JointMap:
 
     # -- JointState -> (q, qdot) --------------------------------------------------------------
     def joint_state_to_q(
-        self, names, positions, velocities=None, q_default=None, ignore=frozenset()
-    ):
+        self,
+        names: Sequence[str],
+        positions: ArrayLike,
+        velocities: ArrayLike | None = None,
+        q_default: ArrayLike | None = None,
+        ignore: Collection[str] = frozenset(),
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Map a JointState (names, positions[, velocities]) onto (q, qdot).
 
         Joints of the model that the message does not name keep ``q_default`` (neutral if None)
@@ -168,19 +185,15 @@ class JointMap:
         raise BadInputError.  An empty ``velocities`` (as ROS sends it) means "not given".
         """
         names = list(names)
-        positions = np.asarray(positions, dtype=float).reshape(-1)
-        if len(positions) != len(names):
-            raise BadInputError(
-                f'joint state has {len(names)} names but {len(positions)} positions'
-            )
-        if velocities is not None:
-            velocities = np.asarray(velocities, dtype=float).reshape(-1)
-            if velocities.size == 0:
-                velocities = None
-            elif len(velocities) != len(names):
-                raise BadInputError(
-                    f'joint state has {len(names)} names but {len(velocities)} velocities'
-                )
+        pos = np.asarray(positions, dtype=float).reshape(-1)
+        if len(pos) != len(names):
+            raise BadInputError(f'joint state has {len(names)} names but {len(pos)} positions')
+        vel = None if velocities is None else np.asarray(velocities, dtype=float).reshape(-1)
+        if vel is not None:
+            if vel.size == 0:
+                vel = None
+            elif len(vel) != len(names):
+                raise BadInputError(f'joint state has {len(names)} names but {len(vel)} velocities')
         if q_default is None:
             q = self.neutral()
         else:
@@ -190,7 +203,7 @@ class JointMap:
                     f'q_default has {q.size} entries, the model has {self.n} joints'
                 )
         qdot = np.zeros(self.n)
-        seen = set()
+        seen: set[str] = set()
         for nm in names:
             if nm in seen:
                 raise BadInputError(f'joint {nm!r} appears twice in the joint state')
@@ -202,15 +215,15 @@ class JointMap:
                 f'{", ".join(self.names)}'
             )
         if idx:
-            p = positions[src]
+            p = pos[src]
             if not np.all(np.isfinite(p)):
-                bad = [names[k] for k in src if not math.isfinite(positions[k])]
+                bad = [names[k] for k in src if not math.isfinite(pos[k])]
                 raise BadInputError(f'non-finite position for joint(s) {", ".join(bad)}')
             q[idx] = p
-            if velocities is not None:
-                v = velocities[src]
+            if vel is not None:
+                v = vel[src]
                 if not np.all(np.isfinite(v)):
-                    bad = [names[k] for k in src if not math.isfinite(velocities[k])]
+                    bad = [names[k] for k in src if not math.isfinite(vel[k])]
                     raise BadInputError(f'non-finite velocity for joint(s) {", ".join(bad)}')
                 qdot[idx] = v
         return q, qdot

@@ -33,19 +33,29 @@ omega -> U^-1 omega U - U^-1 dU/dt) gives ``A_ref = U^T A_root - J_rel``,
 from __future__ import annotations
 
 import math
+from collections.abc import Collection, Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from gauge_ros import urdf
 from gauge_ros.errors import BadInputError, DegenerateInertiaError, ModelError
 from gauge_ros.gauge import so3
 from gauge_ros.model.joints import JointMap
 
+if TYPE_CHECKING:
+    from gauge_ros.gauge.assembly import RigidBodies
+
+FloatArray = NDArray[np.float64]
+
 _EYE3 = np.eye(3)
 
 
-def _parse_urdf(xml: str, source: str) -> tuple[str, str, dict, dict[str | None, str | None]]:
+def _parse_urdf(
+    xml: str, source: str
+) -> tuple[str, str, dict[str | None, dict[str, float]], dict[str | None, str | None]]:
     """Parse and clean a URDF (:mod:`gauge_ros.urdf`): drop <visual>/<collision> of the links
     (meshes are never needed here).
 
@@ -91,7 +101,16 @@ class GaugeTerms:
         '_ref',
     )
 
-    def __init__(self, locked_inertia, shape_momentum, Omega, total_mass, Ag, model, ref=None):
+    def __init__(
+        self,
+        locked_inertia: FloatArray,
+        shape_momentum: FloatArray,
+        Omega: FloatArray,
+        total_mass: float,
+        Ag: FloatArray,
+        model: FreeFloatingModel,
+        ref: tuple[FloatArray, FloatArray, FloatArray | None] | None = None,
+    ) -> None:
         self.locked_inertia = locked_inertia
         self.shape_momentum = shape_momentum
         self.Omega = Omega
@@ -99,14 +118,15 @@ class GaugeTerms:
         self._Ag = Ag  # the centroidal map of this sample (root frame, base at identity)
         self._model = model
         self._ref = ref  # (U, p, Jrel) for a reference link other than the root
-        self._connection = None
-        self._com = None
+        self._connection: FloatArray | None = None
+        self._com: FloatArray | None = None
 
     @property
-    def connection(self) -> np.ndarray:
+    def connection(self) -> FloatArray:
         if self._connection is None:
             Ag = self._Ag
-            A = np.linalg.solve(Ag[3:6, 3:6], Ag[3:6, 6:])  # A_root = (I^S)^-1 Ag_ang,joints
+            # A_root = (I^S)^-1 Ag_ang,joints
+            A = np.asarray(np.linalg.solve(Ag[3:6, 3:6], Ag[3:6, 6:]), dtype=float)
             if self._ref is not None:
                 U, _, Jrel = self._ref
                 A = U.T @ A
@@ -116,7 +136,7 @@ class GaugeTerms:
         return self._connection
 
     @property
-    def com(self) -> np.ndarray:
+    def com(self) -> FloatArray:
         if self._com is None:
             Ag, m = self._Ag, self.total_mass
             # linear rows of Ag at the base-angular columns: m [c]x^T (base at the origin)
@@ -129,7 +149,7 @@ class GaugeTerms:
             self._com = c
         return self._com
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return (
             f'GaugeTerms(Omega={self.Omega}, shape_momentum={self.shape_momentum}, '
             f'locked_inertia={self.locked_inertia.tolist()}, total_mass={self.total_mass})'
@@ -152,10 +172,10 @@ class FreeFloatingModel:
         urdf_xml: str,
         reference_frame: str | None = None,
         *,
-        locked_joints: dict | None = None,
-        ignore_joints=(),
+        locked_joints: Mapping[str, float] | None = None,
+        ignore_joints: Collection[str] = (),
         source: str = 'robot_description',
-    ):
+    ) -> None:
         import pinocchio as pin
 
         self._pin = pin
@@ -175,7 +195,7 @@ class FreeFloatingModel:
         self.ignore_joints = (
             frozenset(ignore_joints)
             | frozenset(self.locked_joints)
-            | frozenset(nm for nm, t in types.items() if t == 'fixed')
+            | frozenset(nm for nm, t in types.items() if t == 'fixed' and nm is not None)
         )
         self.pin_model = model
         self._data = model.createData()
@@ -190,7 +210,8 @@ class FreeFloatingModel:
         if not self.total_mass > 0:
             raise ModelError(f'{source}: the robot has no mass (no <inertial> with mass > 0)')
         # bodies = Pinocchio joints 1.. (each carries the merged inertia of its fixed links)
-        self._body_joint, names = [], []
+        self._body_joint: list[int] = []
+        names: list[str] = []
         for j in range(1, model.njoints):
             if model.inertias[j].mass <= 0.0:
                 continue
@@ -211,7 +232,9 @@ class FreeFloatingModel:
 
     # -- construction ---------------------------------------------------------------------------
     @classmethod
-    def from_urdf_file(cls, path, reference_frame: str | None = None, **kw) -> FreeFloatingModel:
+    def from_urdf_file(
+        cls, path: str | Path, reference_frame: str | None = None, **kw: Any
+    ) -> FreeFloatingModel:
         p = Path(path)
         try:
             xml = p.read_text(encoding='utf-8')
@@ -223,18 +246,20 @@ class FreeFloatingModel:
 
     @classmethod
     def from_urdf_string(
-        cls, xml: str, reference_frame: str | None = None, **kw
+        cls, xml: str, reference_frame: str | None = None, **kw: Any
     ) -> FreeFloatingModel:
         return cls(xml, reference_frame, **kw)
 
     @classmethod
-    def from_robot(cls, spec, reference_frame: str | None = None, **kw) -> FreeFloatingModel:
+    def from_robot(
+        cls, spec: str | Path, reference_frame: str | None = None, **kw: Any
+    ) -> FreeFloatingModel:
         """A file path, a bundled robot name or an example-robot-data name (resolve_robot)."""
         from gauge_ros.model.robots import resolve_robot
 
         return cls.from_urdf_file(resolve_robot(spec), reference_frame, **kw)
 
-    def _lock(self, model, locked: dict, source: str):
+    def _lock(self, model: Any, locked: dict[str, Any], source: str) -> Any:
         pin = self._pin
         ids, qref = [], pin.neutral(model)
         for nm, val in locked.items():
@@ -258,7 +283,7 @@ class FreeFloatingModel:
         return pin.buildReducedModel(model, sorted(ids), qref)
 
     @staticmethod
-    def _body_name(model, j: int) -> str:
+    def _body_name(model: Any, j: int) -> str:
         import pinocchio as pin
 
         first = None
@@ -276,7 +301,7 @@ class FreeFloatingModel:
                 return f.name
         return first or model.names[j]
 
-    def _set_reference(self, reference_frame):
+    def _set_reference(self, reference_frame: str | None) -> None:
         pin, model = self._pin, self.pin_model
         name = reference_frame or self.root_link
         fid = None
@@ -296,8 +321,10 @@ class FreeFloatingModel:
         if self._ref_on_root:
             # fixed to the root link: constant rotation, no relative angular velocity
             R = np.array(frame.placement.rotation)
-            self._ref_U = None if np.allclose(R, _EYE3, atol=1e-15, rtol=0) else R
-            self._ref_p = np.array(frame.placement.translation)
+            self._ref_U: FloatArray | None = (
+                None if np.allclose(R, _EYE3, atol=1e-15, rtol=0) else R
+            )
+            self._ref_p: FloatArray | None = np.array(frame.placement.translation)
         else:
             self._ref_U = None
             self._ref_p = None
@@ -314,17 +341,25 @@ class FreeFloatingModel:
         )
 
     # -- coordinates ----------------------------------------------------------------------------
-    def neutral(self) -> np.ndarray:
+    def neutral(self) -> FloatArray:
         """All joints at 0, clipped into their position limits."""
         return self._jmap.neutral()
 
-    def joint_state_to_q(self, names, positions, velocities=None, q_default=None):
+    def joint_state_to_q(
+        self,
+        names: Sequence[str],
+        positions: ArrayLike,
+        velocities: ArrayLike | None = None,
+        q_default: ArrayLike | None = None,
+    ) -> tuple[FloatArray, FloatArray]:
         """JointState -> (q, qdot); see :meth:`gauge_ros.model.joints.JointMap.joint_state_to_q`."""
         return self._jmap.joint_state_to_q(
             names, positions, velocities, q_default, ignore=self.ignore_joints
         )
 
-    def pin_configuration(self, q, base_pose=None) -> np.ndarray:
+    def pin_configuration(
+        self, q: ArrayLike, base_pose: tuple[ArrayLike, ArrayLike] | None = None
+    ) -> FloatArray:
         """Pinocchio configuration (nq,) for q, base at the identity pose (or ``base_pose`` =
         (xyz, quaternion wxyz))."""
         q = self._check_q(q)
@@ -332,23 +367,23 @@ class FreeFloatingModel:
         if base_pose is not None:
             p, quat = base_pose
             qp[0:3] = p
-            w, x, y, z = quat
+            w, x, y, z = np.asarray(quat, dtype=float)
             qp[3:7] = (x, y, z, w)  # Pinocchio: (qx, qy, qz, qw)
         return qp
 
-    def q_from_pin_configuration(self, qp) -> np.ndarray:
+    def q_from_pin_configuration(self, qp: ArrayLike) -> FloatArray:
         return self._jmap.from_pin_q(np.asarray(qp, dtype=float))
 
-    def _check_q(self, q, what='q') -> np.ndarray:
-        q = np.asarray(q, dtype=float)
-        if q.shape != (self.n,):
+    def _check_q(self, q: ArrayLike, what: str = 'q') -> FloatArray:
+        qa = np.asarray(q, dtype=float)
+        if qa.shape != (self.n,):
             raise BadInputError(
                 f'{what} must have {self.n} entries ({", ".join(self.joint_names)}), '
-                f'got shape {q.shape}'
+                f'got shape {qa.shape}'
             )
-        return q
+        return qa
 
-    def _joint_index(self, a) -> int:
+    def _joint_index(self, a: int | str) -> int:
         if isinstance(a, (int, np.integer)):
             if not 0 <= int(a) < self.n:
                 raise BadInputError(f'joint index {a} out of range 0..{self.n - 1}')
@@ -363,7 +398,7 @@ class FreeFloatingModel:
             ) from None
 
     # -- the hot path ---------------------------------------------------------------------------
-    def gauge_terms(self, q, qdot) -> GaugeTerms:
+    def gauge_terms(self, q: ArrayLike, qdot: ArrayLike) -> GaugeTerms:
         """I^S, L^S, Omega (A and the CoM on demand) from ONE Pinocchio ``ccrba`` call.
 
         ``ccrba`` computes the centroidal map Ag, the locked composite inertia Ig and the
@@ -411,11 +446,22 @@ class FreeFloatingModel:
             return GaugeTerms(I, L, Om, self.total_mass, Ag, self)
         return self._to_reference(qp, I, L, Om, Ag, qdot)
 
-    def _to_reference(self, qp, I, L, Om, Ag, qdot):
+    def _to_reference(
+        self,
+        qp: FloatArray,
+        I: FloatArray,
+        L: FloatArray,
+        Om: FloatArray,
+        Ag: FloatArray,
+        qdot: FloatArray,
+    ) -> GaugeTerms:
         """Gauge transformation from the root frame to the reference link (module docstring):
         Omega_ref = U^T Omega_root - J_rel qdot, I_ref = U^T I U, L_ref = I_ref Omega_ref."""
         pin, model, data = self._pin, self.pin_model, self._data
+        Jrel: FloatArray | None
         if self._ref_on_root:
+            # not the plain case, so the reference link is turned against the root (U set)
+            assert self._ref_U is not None and self._ref_p is not None
             U, p, Jrel = self._ref_U, self._ref_p, None
             Om_ref = U.T @ Om
         else:
@@ -430,23 +476,23 @@ class FreeFloatingModel:
         )
 
     # -- convenience forms ---------------------------------------------------------------------
-    def connection(self, q) -> np.ndarray:
+    def connection(self, q: ArrayLike) -> FloatArray:
         """A(q), 3 x n, Omega = A qdot (reference-frame axes)."""
         return self.gauge_terms(q, np.zeros(self.n)).connection
 
-    def locked_inertia(self, q) -> np.ndarray:
+    def locked_inertia(self, q: ArrayLike) -> FloatArray:
         """I^S(q) about the total CoM in reference-frame axes (paper: I^S_ab = sum m (s^2 d - s s))
         plus the bodies' own rotational inertias."""
         return self.gauge_terms(q, np.zeros(self.n)).locked_inertia
 
-    def shape_momentum(self, q, qdot) -> np.ndarray:
+    def shape_momentum(self, q: ArrayLike, qdot: ArrayLike) -> FloatArray:
         return self.gauge_terms(q, qdot).shape_momentum
 
-    def com(self, q) -> np.ndarray:
+    def com(self, q: ArrayLike) -> FloatArray:
         """Total CoM in the reference frame (relative to the reference link's origin)."""
         return self.gauge_terms(q, np.zeros(self.n)).com
 
-    def reference_rotation(self, q) -> np.ndarray:
+    def reference_rotation(self, q: ArrayLike) -> FloatArray:
         """U(q): the reference link's rotation relative to the root link."""
         pin = self._pin
         if self._ref_on_root:
@@ -456,7 +502,9 @@ class FreeFloatingModel:
         return np.array(self._data.oMf[self._ref_fid].rotation)
 
     # -- the bodies (the shape) ------------------------------------------------------------------
-    def body_arrays(self, q, qdot=None):
+    def body_arrays(
+        self, q: ArrayLike, qdot: ArrayLike | None = None
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
         """Per body (``body_names`` order), in the reference frame: masses (N,), CoM positions
         (N,3) relative to the reference link origin, CoM velocities (N,3) (reference frame held
         still), inertias about each body's CoM in reference axes (N,3,3), spins (N,3) (angular
@@ -497,7 +545,7 @@ class FreeFloatingModel:
             spin[k] = U.T @ (wj - wref)
         return masses, pos, vel, inert, spin
 
-    def bodies(self, q, qdot=None):
+    def bodies(self, q: ArrayLike, qdot: ArrayLike | None = None) -> RigidBodies:
         """The shape as :class:`gauge_ros.gauge.assembly.RigidBodies` (reference frame)."""
         from gauge_ros.gauge.assembly import RigidBodies
 
@@ -512,7 +560,9 @@ class FreeFloatingModel:
         )
 
     # -- curvature -------------------------------------------------------------------------------
-    def connection_derivatives(self, q, coordinates=None) -> np.ndarray:
+    def connection_derivatives(
+        self, q: ArrayLike, coordinates: Sequence[int | str] | None = None
+    ) -> FloatArray:
         """dA/dq_a for the ROOT reference frame, shape (k, 3, n) [i, :, b] = d_a A_b for
         a = coordinates[i] (default: all n), analytic
         from ``computeCentroidalMapTimeVariation`` (dAg/dt with v = e_a is d_a Ag):
@@ -540,7 +590,7 @@ class FreeFloatingModel:
             out[k] = Iinv @ (dang[:, 6:] - dang[:, 3:6] @ A)
         return out
 
-    def curvature_matrix(self, q) -> np.ndarray:
+    def curvature_matrix(self, q: ArrayLike) -> FloatArray:
         """F (n, n, 3): F[a, b] = d_a A_b - d_b A_a - A_a x A_b (reference frame), analytic.
 
         Root frame from Pinocchio's centroidal map derivative; another reference link by
@@ -557,12 +607,14 @@ class FreeFloatingModel:
             F = F @ U  # row vectors: (U^T F)^T = F^T U
         return F
 
-    def _root_model(self):
+    def _root_model(self) -> FreeFloatingModel:
         if getattr(self, '_root_cache', None) is None:
             self._root_cache = self.with_reference_frame(None)
         return self._root_cache
 
-    def curvature(self, q, a, b, method: str = 'fd', h: float | None = None) -> np.ndarray:
+    def curvature(
+        self, q: ArrayLike, a: int | str, b: int | str, method: str = 'fd', h: float | None = None
+    ) -> FloatArray:
         """F_ab(q) (3,), reference frame, body convention (docs/DESIGN.md).
 
         ``method='fd'``: central finite differences of :meth:`connection` with one Richardson
@@ -586,12 +638,12 @@ class FreeFloatingModel:
             return np.zeros(3)
         h = 2e-3 if h is None else float(h)
 
-        def d(k, col, step):
+        def d(k: int, col: int, step: float) -> FloatArray:
             e = np.zeros(self.n)
             e[k] = step
             return (self.connection(q + e)[:, col] - self.connection(q - e)[:, col]) / (2 * step)
 
-        def curl(step):
+        def curl(step: float) -> FloatArray:
             return d(a, b, step) - d(b, a, step)
 
         c = (4.0 * curl(h / 2) - curl(h)) / 3.0

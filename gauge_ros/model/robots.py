@@ -89,7 +89,7 @@ def list_example_robot_data() -> list[str]:
     return sorted(_erd_index(d)) if d else []
 
 
-def resolve_robot(spec) -> Path:
+def resolve_robot(spec: object) -> Path:
     """Turn a path, a bundled name or an example-robot-data name into an existing URDF path.
 
     Raises :class:`gauge_ros.errors.ModelError` (one line) when nothing matches.

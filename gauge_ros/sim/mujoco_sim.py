@@ -45,12 +45,17 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from gauge_ros import urdf
 from gauge_ros.errors import BadInputError, ModelError, UnknownJointError
 from gauge_ros.trajectory import JointTrajectory
 
 __all__ = ['FreeFloatingSim', 'SimRecord', 'strip_urdf', 'urdf_joint_order']
+
+FloatArray = NDArray[np.float64]
+#: joint values: (n,) in ``joint_names`` order, a mapping name -> value, or None (a default)
+PositionsArg = ArrayLike | Mapping[str, float] | None
 
 FREE_JOINT = 'gauge_ros_base_free'
 IMU_SITE = 'gauge_ros_imu'
@@ -178,13 +183,18 @@ class FreeFloatingSim:
         the physics against the URDF; default False, such a URDF raises ModelError).
     """
 
+    # servo gains (per joint) and the apparent inertia they come from, set at every reset
+    _m_app: FloatArray
+    _kp: FloatArray
+    _kd: FloatArray
+
     def __init__(
         self,
         urdf_xml: str,
         timestep: float = 2e-4,
-        gravity=(0.0, 0.0, 0.0),
-        base_angular_velocity=None,
-        initial_positions=None,
+        gravity: ArrayLike = (0.0, 0.0, 0.0),
+        base_angular_velocity: ArrayLike | None = None,
+        initial_positions: PositionsArg = None,
         *,
         servo_frequency: float = 20.0,
         servo_damping_ratio: float = 1.0,
@@ -197,7 +207,7 @@ class FreeFloatingSim:
         feedforward: str = 'inverse_dynamics',
         feedforward_every: int = 10,
         gain_schedule: bool = True,
-    ):
+    ) -> None:
         if not (timestep > 0 and math.isfinite(timestep)):
             raise BadInputError(f'timestep must be a positive number, got {timestep!r}')
         if not (servo_frequency > 0 and math.isfinite(servo_frequency)):
@@ -230,7 +240,7 @@ class FreeFloatingSim:
         self._ff_mode = feedforward
         self._ff_every = max(1, int(feedforward_every))
         self._gain_schedule = bool(gain_schedule)
-        self._ff_last = None
+        self._ff_last: tuple[float, FloatArray] | None = None
         self._scratch = mujoco.MjData(self.model)
         self._Mbuf = np.zeros((self.model.nv, self.model.nv))
         self._wn = 2.0 * math.pi * float(servo_frequency)
@@ -252,15 +262,15 @@ class FreeFloatingSim:
     # ------------------------------------------------------------------ construction
     def _build(
         self,
-        xml,
-        timestep,
-        gravity,
-        joint_limits,
-        effort_limits,
-        joint_damping,
-        integrator,
-        balance_inertia,
-    ):
+        xml: str,
+        timestep: float,
+        gravity: ArrayLike,
+        joint_limits: bool,
+        effort_limits: bool,
+        joint_damping: float,
+        integrator: str,
+        balance_inertia: bool,
+    ) -> None:
         try:
             spec = mujoco.MjSpec.from_string(xml)
         except Exception as exc:  # mujoco raises ValueError with a multi-line text
@@ -372,7 +382,7 @@ class FreeFloatingSim:
         self._fresh = False
 
     @staticmethod
-    def _vec3(v, what) -> np.ndarray:
+    def _vec3(v: ArrayLike, what: str) -> FloatArray:
         try:
             a = np.asarray(v, dtype=float).reshape(-1)
         except (TypeError, ValueError):
@@ -381,7 +391,9 @@ class FreeFloatingSim:
             raise BadInputError(f'{what}: expected 3 finite numbers, got {v!r}')
         return a
 
-    def _positions_arg(self, q, default: np.ndarray, what='joint positions') -> np.ndarray:
+    def _positions_arg(
+        self, q: PositionsArg, default: FloatArray, what: str = 'joint positions'
+    ) -> FloatArray:
         n = self.num_joints
         if q is None:
             return default.copy()
@@ -454,7 +466,13 @@ class FreeFloatingSim:
         return np.clip(np.zeros(self.num_joints), self.lower, self.upper)
 
     # ------------------------------------------------------------------ state
-    def reset(self, q0=None, qdot0=None, base_angular_velocity=None, time: float = 0.0):
+    def reset(
+        self,
+        q0: PositionsArg = None,
+        qdot0: PositionsArg = None,
+        base_angular_velocity: ArrayLike | None = None,
+        time: float = 0.0,
+    ) -> None:
         """Base at the world origin with identity attitude, joints at ``q0`` (default: the
         constructor's ``initial_positions``) with velocities ``qdot0`` (default 0).
 
@@ -500,16 +518,18 @@ class FreeFloatingSim:
         self._hold_qd = np.zeros(self.num_joints)
         self._sync_activation()
 
-    def _sync_activation(self):
+    def _sync_activation(self) -> None:
         """Activation = the target now (so accessors before the next step see the servo force)."""
         tau = None
         if self._ff_mode == 'inverse_dynamics' and self._servo_on:
-            tau = self._block_dynamics(self.time, False, True)[None, :]
+            tau_now = self._block_dynamics(self.time, False, True)
+            assert tau_now is not None  # asked for the feedforward: it is returned
+            tau = tau_now[None, :]
         self.data.act[self._actadr] = self._targets(np.array([self.time]), tau)[0]
         self.data.ctrl[self._act] = 0.0
         self._fresh = False
 
-    def _apply_gains(self):
+    def _apply_gains(self) -> None:
         on = 1.0 if self._servo_on else 0.0
         self._v_gain[self._act, 0] = on * self._kp
         self._v_bias[self._act, 1] = -on * self._kp
@@ -520,14 +540,14 @@ class FreeFloatingSim:
         self._inv_kp = np.where(pos, 1.0 / safe, 0.0)
         self._fresh = False
 
-    def set_servo_enabled(self, enabled: bool):
+    def set_servo_enabled(self, enabled: bool) -> None:
         """Servos off: the joints move freely (passive dynamics)."""
         self._ff_last = None
         self._servo_on = bool(enabled)
         self._apply_gains()
         self._sync_activation()
 
-    def set_servo_gains(self, kp=None, kd=None):
+    def set_servo_gains(self, kp: PositionsArg = None, kd: PositionsArg = None) -> None:
         """Fixed per-joint gains (N m/rad, N m s/rad), (n,) each; turns gain scheduling off."""
         self._gain_schedule = False
         self._ff_last = None
@@ -538,7 +558,7 @@ class FreeFloatingSim:
         self._apply_gains()
         self._sync_activation()
 
-    def set_joint_targets(self, q, qdot=None):
+    def set_joint_targets(self, q: PositionsArg, qdot: PositionsArg = None) -> None:
         """Hold constant targets (array in ``joint_names`` order or mapping; missing joints keep
         their current targets).  Drops any trajectory."""
         q_now, qd_now = self.targets_at(self.time)
@@ -550,7 +570,7 @@ class FreeFloatingSim:
         self._ff_last = None
         self._sync_activation()
 
-    def set_trajectory(self, trajectory: JointTrajectory, start_time: float | None = None):
+    def set_trajectory(self, trajectory: JointTrajectory, start_time: float | None = None) -> None:
         """Track ``trajectory`` (positions, velocities, and accelerations as feedforward),
         trajectory time ``t`` at sim time ``start_time + t`` (default: now).  Joints the
         trajectory lacks hold their current targets; after the end the last point is held."""
@@ -570,12 +590,12 @@ class FreeFloatingSim:
         self._ff_last = None
         self._sync_activation()
 
-    def targets_at(self, t):
+    def targets_at(self, t: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """``(q_ref, qdot_ref)`` the servos track at sim time(s) ``t``."""
         q, qd, _ = self._reference(np.asarray(t, dtype=float))
         return q, qd
 
-    def _reference(self, t: np.ndarray):
+    def _reference(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         scalar = t.ndim == 0
         tt = t.reshape(-1)
         M, n = tt.shape[0], self.num_joints
@@ -603,7 +623,7 @@ class FreeFloatingSim:
             return q[0], qd[0], qdd[0]
         return q, qd, qdd
 
-    def _targets(self, t: np.ndarray, tau=None) -> np.ndarray:
+    def _targets(self, t: FloatArray, tau: FloatArray | None = None) -> FloatArray:
         """The servo's combined target ``u = q_ref + (kd/kp) qdot_ref (+ tau_ff / kp)`` at
         times ``t`` (k,), so that the actuator force ``kp u - kp q - kd qdot`` is
         ``kp (q_ref - q) + kd (qdot_ref - qdot) + tau_ff``."""
@@ -613,7 +633,7 @@ class FreeFloatingSim:
             u = u + tau * self._inv_kp
         return u
 
-    def _block_dynamics(self, t: float, schedule: bool, ff: bool):
+    def _block_dynamics(self, t: float, schedule: bool, ff: bool) -> FloatArray | None:
         """At the reference configuration of time ``t`` (base: the current pose and twist):
 
         * gain scheduling: ``m_i = 1/(M^-1)_ii``, ``kp = m_i wn^2``, ``kd = 2 zeta m_i wn``;
@@ -655,7 +675,7 @@ class FreeFloatingSim:
         self._kd = 2.0 * self._zeta * self._m_app * self._wn
 
     # ------------------------------------------------------------------ stepping
-    def step(self, n: int = 1):
+    def step(self, n: int = 1) -> None:
         """Advance ``n`` steps of ``timestep``.  The servo target moves linearly within each step
         between the reference's values at the step boundaries.  Every ``feedforward_every``
         steps the gains (when scheduled) are refreshed and the inverse-dynamics feedforward is
@@ -684,6 +704,7 @@ class FreeFloatingSim:
                 t_end = base + k * dt
                 tau1 = self._block_dynamics(t_end, sched, ff)
                 if ff:
+                    assert tau0 is not None and tau1 is not None  # feedforward on: both set
                     tau = tau0[None, :] + frac[:, None] * (tau1 - tau0)[None, :]
                     self._ff_last = (t_end, tau1)
             # the actuator's activation is the target u; within each step it moves linearly
@@ -714,7 +735,7 @@ class FreeFloatingSim:
         t: float,
         callback: Callable[[FreeFloatingSim], None] | None = None,
         callback_every: float | None = None,
-    ):
+    ) -> None:
         """Step until sim time ``t`` as fast as possible; with ``callback_every`` (s) call
         ``callback(self)`` after every such interval (and once at the end if it falls on it)."""
         total = self.steps_until(t)
@@ -766,7 +787,7 @@ class FreeFloatingSim:
         return SimRecord(t, q, qd, p, quat, w, L, self.joint_names)
 
     # ------------------------------------------------------------------ accessors
-    def _forward(self):
+    def _forward(self) -> None:
         if not self._fresh:
             mujoco.mj_forward(self.model, self.data)
             mujoco.mj_subtreeVel(self.model, self.data)
@@ -783,7 +804,7 @@ class FreeFloatingSim:
         self._forward()
         return self.data.actuator_force[self._act].copy()
 
-    def base_pose(self):
+    def base_pose(self) -> tuple[FloatArray, FloatArray]:
         """``(p (3,), quat_wxyz (4,))``: root link origin and attitude in the world."""
         qu = self.data.qpos[3:7].copy()
         return self.data.qpos[0:3].copy(), qu / np.linalg.norm(qu)
@@ -840,7 +861,7 @@ class FreeFloatingSim:
         R = self.base_rotation()
         return R.T @ I @ R
 
-    def imu(self):
+    def imu(self) -> tuple[FloatArray, FloatArray]:
         """``(angular_velocity, linear_acceleration)`` of an ideal IMU at the root-link origin in
         root-link axes; the acceleration is the specific force (a - g), as a real IMU reads it."""
         self._forward()
@@ -850,7 +871,7 @@ class FreeFloatingSim:
             s[self._acc_adr : self._acc_adr + 3].copy(),
         )
 
-    def link_pose(self, link: str):
+    def link_pose(self, link: str) -> tuple[FloatArray, FloatArray]:
         """``(p, quat_wxyz)`` of any URDF link frame in the world."""
         try:
             b = self.model.body(_mj_body_name(link)).id
