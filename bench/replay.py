@@ -49,7 +49,8 @@ BASELINE = textwrap.dedent('''
         def messages():
             for f in sorted(glob.glob(bag + '/*.mcap')):
                 with open(f, 'rb') as fh:
-                    for schema, channel, msg in make_reader(fh).iter_messages(topics=['/joint_states']):
+                    records = make_reader(fh).iter_messages(topics=['/joint_states'])
+                    for schema, channel, msg in records:
                         yield msg.data
     else:
         from gauge_ros.io import BagReader
@@ -151,9 +152,8 @@ def main(argv=None) -> int:
     else:
         N, urdf = build_bag(bag, args.seconds, args.rate)
     size = sum(p.stat().st_size for p in bag.glob('*.mcap'))
-    print(
-        f'bag: {bag} ({N} joint states, {size / 1e6:.1f} MB), built in {time.perf_counter() - t:.1f} s'
-    )
+    built = time.perf_counter() - t
+    print(f'bag: {bag} ({N} joint states, {size / 1e6:.1f} MB), built in {built:.1f} s')
 
     py = sys.executable
     csv_out = work / 'out.csv'

@@ -132,7 +132,7 @@ def replay(
         _require_finite('attitude', gauge.Omega)  # what a non-finite Omega would give
         _require_finite('attitude', gauge.Omega_mid)
         imu = ''
-        L = np.zeros(3)
+        L: FloatArray = np.zeros(3)
         if imu_topic != '':
             imu = pick_topic(reader, imu_topic, IMU, 'imu', 'IMU', required=bool(imu_topic))
             if imu:
