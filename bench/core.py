@@ -29,6 +29,7 @@ def main(argv=None) -> int:
 
     import pinocchio as pin
 
+    from gauge_ros.gauge import so3
     from gauge_ros.gauge.attitude import AttitudeIntegrator
     from gauge_ros.model import FreeFloatingModel
 
@@ -64,7 +65,8 @@ def main(argv=None) -> int:
         for k in range(N):
             gauge_terms(q[k], qd[k])
 
-    def push_only(Om=np.array([0.1, -0.2, 0.3])):
+    def push_only():
+        Om = np.array([0.1, -0.2, 0.3])
         integ = AttitudeIntegrator()
         push = integ.push
         for k in range(N):
@@ -95,7 +97,8 @@ def main(argv=None) -> int:
     R = ours().R
     print(
         f'robot {args.robot}: {n} joints, nv = {pm.nv}, {N} samples x {args.rounds} rounds '
-        f'(reference frame {model.reference_frame}); python {sys.version.split()[0]}, pin {pin.__version__}'
+        f'(reference frame {model.reference_frame}); '
+        f'python {sys.version.split()[0]}, pin {pin.__version__}'
     )
     for name, v in res.items():
         print(f'  {name:28s} min {min(v):7.2f} us   median {statistics.median(v):7.2f} us / sample')
@@ -109,15 +112,10 @@ def main(argv=None) -> int:
         f'{om / bm:.2f}x (median); target <= 1.5x'
     )
     print(
-        f'  final attitude angle after {N / 1000:.1f} s: {np.degrees(np.linalg.norm(_log(R))):.3f} deg'
+        f'  final attitude angle after {N / 1000:.1f} s: '
+        f'{np.degrees(np.linalg.norm(so3.log(R))):.3f} deg'
     )
     return 0
-
-
-def _log(R):
-    from gauge_ros.gauge import so3
-
-    return so3.log(R)
 
 
 if __name__ == '__main__':

@@ -59,11 +59,13 @@ TELESCOPE = '''<robot name="telescope">
   <link name="tip"><inertial><origin xyz="0.1 0.02 0"/><mass value="0.6"/>
     <inertia ixx="0.001" ixy="0.0002" ixz="0" iyy="0.003" iyz="0" izz="0.003"/></inertial></link>
   <joint name="extend" type="prismatic"><parent link="base"/><child link="boom"/>
-    <origin xyz="0.1 0 0.15" rpy="0 0.3 0"/><axis xyz="0 0 1"/><limit lower="0" upper="0.4" velocity="0.5" effort="50"/></joint>
+    <origin xyz="0.1 0 0.15" rpy="0 0.3 0"/><axis xyz="0 0 1"/>
+      <limit lower="0" upper="0.4" velocity="0.5" effort="50"/></joint>
   <joint name="spin" type="continuous"><parent link="boom"/><child link="turret"/>
     <origin xyz="0 0 0.4"/><axis xyz="0 0 1"/><limit velocity="3" effort="5"/></joint>
   <joint name="tilt" type="revolute"><parent link="turret"/><child link="tip"/>
-    <origin xyz="0.1 0 0" rpy="0.4 0 0"/><axis xyz="0.6 0.8 0"/><limit lower="-1.5" upper="1.5" velocity="2" effort="5"/></joint>
+    <origin xyz="0.1 0 0" rpy="0.4 0 0"/><axis xyz="0.6 0.8 0"/>
+      <limit lower="-1.5" upper="1.5" velocity="2" effort="5"/></joint>
 </robot>'''
 
 _CACHE = {}

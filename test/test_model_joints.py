@@ -95,13 +95,18 @@ def test_unknown_robot_and_missing_file():
         ('<robot name="x"><link name="a"/><link name="b"/></robot>', 'exactly one root link'),
         ('<robot name="x"><link name="a"/></robot>', 'no mass'),
         (
-            '<robot name="x"><link name="a"><inertial><mass value="1"/><inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>'
-            '<link name="b"/><joint name="j" type="revolute"><parent link="a"/><child link="zzz"/><limit lower="-1" upper="1" velocity="1" effort="1"/></joint></robot>',
+            '<robot name="x"><link name="a"><inertial><mass value="1"/>'
+            '<inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>'
+            '<link name="b"/><joint name="j" type="revolute"><parent link="a"/>'
+            '<child link="zzz"/><limit lower="-1" upper="1" velocity="1" effort="1"/></joint>'
+            '</robot>',
             'root link|Pinocchio',
         ),
         (
-            '<robot name="x"><link name="a"><inertial><mass value="1"/><inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>'
-            '<link name="b"/><joint name="j" type="revolute"><parent link="a"/><child link="b"/><limit lower="x" upper="1" velocity="1" effort="1"/></joint></robot>',
+            '<robot name="x"><link name="a"><inertial><mass value="1"/>'
+            '<inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>'
+            '<link name="b"/><joint name="j" type="revolute"><parent link="a"/><child link="b"/>'
+            '<limit lower="x" upper="1" velocity="1" effort="1"/></joint></robot>',
             'non-numeric',
         ),
     ],
@@ -270,7 +275,8 @@ def test_degenerate_inertia():
         '<inertia ixx="0" iyy="0" izz="0" ixy="0" ixz="0" iyz="0"/></inertial></link>'
         '<link name="b"><inertial><origin xyz="1 0 0"/><mass value="1"/>'
         '<inertia ixx="0" iyy="0" izz="0" ixy="0" ixz="0" iyz="0"/></inertial></link>'
-        '<joint name="slide" type="prismatic"><parent link="a"/><child link="b"/><axis xyz="1 0 0"/>'
+        '<joint name="slide" type="prismatic"><parent link="a"/><child link="b"/>'
+        '<axis xyz="1 0 0"/>'
         '<limit lower="-0.5" upper="0.5" velocity="1" effort="1"/></joint></robot>'
     )
     m = FreeFloatingModel.from_urdf_string(xml)
@@ -281,7 +287,8 @@ def test_degenerate_inertia():
 
 def test_model_importable_without_ros():
     code = (
-        'import sys; import gauge_ros.model as gm; m = gm.FreeFloatingModel.from_robot("falling_cat");'
+        'import sys; import gauge_ros.model as gm; '
+        'm = gm.FreeFloatingModel.from_robot("falling_cat");'
         'print(m.n); assert "rclpy" not in sys.modules'
     )
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60)
@@ -307,9 +314,12 @@ def test_gauge_terms_results_survive_the_next_call():
 
 def test_multi_dof_urdf_joint_is_refused():
     xml = (
-        '<robot name="p"><link name="a"><inertial><mass value="1"/><inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>'
-        '<link name="b"><inertial><mass value="1"/><inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>'
-        '<joint name="slider" type="planar"><parent link="a"/><child link="b"/><axis xyz="0 0 1"/></joint></robot>'
+        '<robot name="p"><link name="a"><inertial><mass value="1"/>'
+        '<inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>'
+        '<link name="b"><inertial><mass value="1"/>'
+        '<inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>'
+        '<joint name="slider" type="planar"><parent link="a"/><child link="b"/>'
+        '<axis xyz="0 0 1"/></joint></robot>'
     )
     with pytest.raises(ModelError, match="joint 'slider' has 3 degrees of freedom"):
         FreeFloatingModel.from_urdf_string(xml)

@@ -62,15 +62,22 @@ def test_mujoco_model_matches_pinocchio(robot):
 
 def test_joint_order_rule_depth_first_children_sorted():
     xml = """<robot name="t">
-      <link name="b"><inertial><mass value="1"/><inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>
-      <link name="l1"><inertial><mass value="1"/><inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>
-      <link name="l2"><inertial><mass value="1"/><inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>
+      <link name="b"><inertial><mass value="1"/>
+        <inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>
+      <link name="l1"><inertial><mass value="1"/>
+        <inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>
+      <link name="l2"><inertial><mass value="1"/>
+        <inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>
       <link name="l3"/>
-      <link name="l4"><inertial><mass value="1"/><inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>
-      <joint name="z_first_in_file" type="revolute"><parent link="b"/><child link="l1"/><axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
-      <joint name="a_second" type="continuous"><parent link="b"/><child link="l2"/><origin xyz="0.1 0 0"/><axis xyz="0 1 0"/></joint>
+      <link name="l4"><inertial><mass value="1"/>
+        <inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>
+      <joint name="z_first_in_file" type="revolute"><parent link="b"/><child link="l1"/>
+        <axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+      <joint name="a_second" type="continuous"><parent link="b"/><child link="l2"/>
+        <origin xyz="0.1 0 0"/><axis xyz="0 1 0"/></joint>
       <joint name="fix" type="fixed"><parent link="l2"/><child link="l3"/></joint>
-      <joint name="m_prismatic" type="prismatic"><parent link="l3"/><child link="l4"/><axis xyz="1 0 0"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+      <joint name="m_prismatic" type="prismatic"><parent link="l3"/><child link="l4"/>
+        <axis xyz="1 0 0"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
     </robot>"""
     root, order = urdf_joint_order(xml)
     assert root == 'b'
