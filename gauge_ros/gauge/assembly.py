@@ -19,10 +19,14 @@ mass-weighted mean unless ``centered=True``).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
+from typing import overload
+
 import numpy as np
 
 from ..errors import DegenerateInertiaError
 from . import lie
+from ._types import ArrayLike, FloatArray
 
 __all__ = [
     "center",
@@ -45,38 +49,45 @@ __all__ = [
 DEGENERACY_RTOL = 1e-10
 
 
-def _ms(m, s):
-    m = np.asarray(m, dtype=float).reshape(-1)
-    s = np.asarray(s, dtype=float)
-    if s.ndim != 2 or s.shape[0] != m.shape[0]:
+def _ms(m: ArrayLike, s: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    ma = np.asarray(m, dtype=float).reshape(-1)
+    sa = np.asarray(s, dtype=float)
+    if sa.ndim != 2 or sa.shape[0] != ma.shape[0]:
         raise ValueError(
-            f"masses {m.shape} and positions {s.shape} do not match (want (N,), (N, D))"
+            f"masses {ma.shape} and positions {sa.shape} do not match (want (N,), (N, D))"
         )
-    if s.shape[1] < 2:
+    if sa.shape[1] < 2:
         raise ValueError("positions must have D >= 2 columns")
-    return m, s
+    return ma, sa
 
 
-def center(m, s, sdot=None):
+@overload
+def center(m: ArrayLike, s: ArrayLike, sdot: None = None) -> FloatArray: ...
+@overload
+def center(m: ArrayLike, s: ArrayLike, sdot: ArrayLike) -> tuple[FloatArray, FloatArray]: ...
+def center(
+    m: ArrayLike, s: ArrayLike, sdot: ArrayLike | None = None
+) -> FloatArray | tuple[FloatArray, FloatArray]:
     """Subtract the centre of mass (and its velocity): returns s (and sdot) about the CoM."""
-    m, s = _ms(m, s)
-    M = m.sum()
-    c = m @ s / M
+    ma, sa = _ms(m, s)
+    M = ma.sum()
+    c = ma @ sa / M
     if sdot is None:
-        return s - c
-    sdot = np.asarray(sdot, dtype=float)
-    return s - c, sdot - m @ sdot / M
+        return sa - c
+    sd = np.asarray(sdot, dtype=float)
+    return sa - c, sd - ma @ sd / M
 
 
-def locked_inertia_tilde(m, s, centered=False):
+def locked_inertia_tilde(m: ArrayLike, s: ArrayLike, centered: bool = False) -> FloatArray:
     """Itilde^S = sum_j m^j s^j s^j^T, D x D (paper eq. (8))."""
-    m, s = _ms(m, s)
+    ma, sa = _ms(m, s)
     if not centered:
-        s = center(m, s)
-    return (s * m[:, None]).T @ s
+        sa = center(ma, sa)
+    out: FloatArray = (sa * ma[:, None]).T @ sa
+    return out
 
 
-def _pair_form(It):
+def _pair_form(It: FloatArray) -> FloatArray:
     """Pair-form I_{A;B} = 2 I_{ab;ce} from Itilde (see module docstring)."""
     D = It.shape[-1]
     p = lie.pairs(D)
@@ -94,45 +105,54 @@ def _pair_form(It):
     return out
 
 
-def locked_inertia(m, s, centered=False):
+def locked_inertia(m: ArrayLike, s: ArrayLike, centered: bool = False) -> FloatArray:
     """Pair-form locked inertia I^S_{A;B} (P x P) of a point-mass assembly (paper eq. (7), x2)."""
     return _pair_form(locked_inertia_tilde(m, s, centered))
 
 
-def inertia_tensor(m, s, centered=False):
+def inertia_tensor(m: ArrayLike, s: ArrayLike, centered: bool = False) -> FloatArray:
     """3D only: sum m (|s|^2 1 - s s^T) computed directly (paper eq. (27), right-hand side)."""
-    m, s = _ms(m, s)
-    if s.shape[1] != 3:
+    ma, sa = _ms(m, s)
+    if sa.shape[1] != 3:
         raise ValueError("inertia_tensor is the 3D form; use locked_inertia for any D")
     if not centered:
-        s = center(m, s)
-    r2 = np.sum(s * s, axis=1)
-    return np.eye(3) * (m @ r2) - (s * m[:, None]).T @ s
+        sa = center(ma, sa)
+    r2 = np.sum(sa * sa, axis=1)
+    out: FloatArray = np.eye(3) * (ma @ r2) - (sa * ma[:, None]).T @ sa
+    return out
 
 
-def shape_momentum(m, s, sdot, centered=False):
-    """L^S (pair vector) = pair of sum m (s sdot^T - sdot s^T) (paper eq. (4)); 3D: sum m s x sdot."""
-    m, s = _ms(m, s)
-    sdot = np.asarray(sdot, dtype=float)
-    if sdot.shape != s.shape:
-        raise ValueError(f"velocities {sdot.shape} do not match positions {s.shape}")
+def shape_momentum(
+    m: ArrayLike, s: ArrayLike, sdot: ArrayLike, centered: bool = False
+) -> FloatArray:
+    """L^S (pair vector) = pair of sum m (s sdot^T - sdot s^T) (paper eq. (4));
+    3D: sum m s x sdot (eq. (44))."""
+    ma, sa = _ms(m, s)
+    sd = np.asarray(sdot, dtype=float)
+    if sd.shape != sa.shape:
+        raise ValueError(f"velocities {sd.shape} do not match positions {sa.shape}")
     if not centered:
-        s, sdot = center(m, s, sdot)
-    X = (s * m[:, None]).T @ sdot
+        sa, sd = center(ma, sa, sd)
+    X = (sa * ma[:, None]).T @ sd
     return lie.matrix_to_pair(X - X.T)
 
 
-def rotational_momentum(m, s, omega, centered=False):
+def rotational_momentum(
+    m: ArrayLike, s: ArrayLike, omega: ArrayLike, centered: bool = False
+) -> FloatArray:
     """M^S = I^S omega (paper eq. (10)); equals the pair form of sum m (s xdot_rot^T - ...)."""
-    return locked_inertia(m, s, centered) @ np.asarray(omega, dtype=float)
+    out: FloatArray = locked_inertia(m, s, centered) @ np.asarray(omega, dtype=float)
+    return out
 
 
-def check_invertible(I, m=None, s=None, what="I^S"):
+def check_invertible(
+    I_in: ArrayLike, m: ArrayLike | None = None, s: ArrayLike | None = None, what: str = "I^S"
+) -> None:
     """Raise DegenerateInertiaError (one line, with the reason) if the pair-form inertia I is
     singular.  Paper eq. (11): zeta.I.zeta = 2 sum m |zeta s|^2 vanishes exactly for rotations
     zeta that annihilate every s^j, i.e. when the masses span a subspace of dimension
     k <= D - 2 (3D: all on a line through the CoM; 2D: all at the CoM)."""
-    I = np.asarray(I, dtype=float)
+    I = np.asarray(I_in, dtype=float)
     if not np.all(np.isfinite(I)):
         raise DegenerateInertiaError(f"{what} has non-finite entries")
     try:  # fast path: Cholesky pivots bound the smallest eigenvalue from above and below
@@ -174,73 +194,92 @@ def check_invertible(I, m=None, s=None, what="I^S"):
     )
 
 
-def gauge_potential(m, s, sdot, centered=False):
+def gauge_potential(
+    m: ArrayLike, s: ArrayLike, sdot: ArrayLike, centered: bool = False
+) -> FloatArray:
     """Omega = (I^S)^-1 L^S (pair vector; paper eq. (15)).  Raises DegenerateInertiaError."""
-    m, s = _ms(m, s)
+    ma, sa = _ms(m, s)
+    sd = np.asarray(sdot, dtype=float)
     if not centered:
-        s, sdot = center(m, s, sdot)
-    I = locked_inertia(m, s, True)
-    check_invertible(I, m, s)
-    return np.linalg.solve(I, shape_momentum(m, s, sdot, True))
+        sa, sd = center(ma, sa, sd)
+    I = locked_inertia(ma, sa, True)
+    check_invertible(I, ma, sa)
+    out: FloatArray = np.linalg.solve(I, shape_momentum(ma, sa, sd, True))
+    return out
 
 
-def gauge_potential_matrix(m, s, sdot, centered=False):
+def gauge_potential_matrix(
+    m: ArrayLike, s: ArrayLike, sdot: ArrayLike, centered: bool = False
+) -> FloatArray:
     """Omega as an element of so(D) (generator form, D x D antisymmetric): ``lie.hat(Omega)``
     (3D: [Omega]x).  At L = 0 the attitude obeys R^-1 dR/dt = -gauge_potential_matrix (eq. (35))."""
     Om = gauge_potential(m, s, sdot, centered)
     return lie.hat(Om, np.asarray(s).shape[1])
 
 
-def angular_momentum(m, s, sdot, omega, centered=False):
+def angular_momentum(
+    m: ArrayLike, s: ArrayLike, sdot: ArrayLike, omega: ArrayLike, centered: bool = False
+) -> FloatArray:
     """Body-frame angular momentum R^-1 L = I^S (omega + Omega) = M^S + L^S (pair vector, eq. (20))."""
     return rotational_momentum(m, s, omega, centered) + shape_momentum(m, s, sdot, centered)
 
 
-def kinetic_energy(m, s, sdot, omega, centered=False):
+def kinetic_energy(
+    m: ArrayLike, s: ArrayLike, sdot: ArrayLike, omega: ArrayLike, centered: bool = False
+) -> float:
     """1/2 sum m |xdot|^2 with x = R s about the CoM (eq. (37)): |xdot| = |hat(omega) s + sdot|."""
-    m, s = _ms(m, s)
+    ma, sa = _ms(m, s)
+    sd = np.asarray(sdot, dtype=float)
     if not centered:
-        s, sdot = center(m, s, sdot)
-    v = s @ lie.hat(omega, s.shape[1]).T + sdot
-    return 0.5 * float(m @ np.sum(v * v, axis=1))
+        sa, sd = center(ma, sa, sd)
+    v = sa @ lie.hat(omega, sa.shape[1]).T + sd
+    return 0.5 * float(ma @ np.sum(v * v, axis=1))
 
 
-def shape_kinetic_energy(m, s, sdot, centered=False):
+def shape_kinetic_energy(
+    m: ArrayLike, s: ArrayLike, sdot: ArrayLike, centered: bool = False
+) -> float:
     """E^S_kin = 1/2 sum m |sdot|^2 about the CoM (eq. (39))."""
-    m, s = _ms(m, s)
+    ma, sa = _ms(m, s)
+    sd = np.asarray(sdot, dtype=float)
     if not centered:
-        s, sdot = center(m, s, sdot)
-    return 0.5 * float(m @ np.sum(sdot * sdot, axis=1))
+        sa, sd = center(ma, sa, sd)
+    return 0.5 * float(ma @ np.sum(sd * sd, axis=1))
 
 
-def connection_from_shape(m, shape, jacobian=None, h=1e-6):
+def connection_from_shape(
+    m: ArrayLike,
+    shape: Callable[[FloatArray], ArrayLike],
+    jacobian: Callable[[FloatArray], ArrayLike] | None = None,
+    h: float = 1e-6,
+) -> Callable[[ArrayLike], FloatArray]:
     """Build ``connection(q) -> (P, n)`` for a point-mass assembly with shape map
     ``shape(q) -> (N, D)``: column a is Omega for sdot = ds/dq_a (so Omega = A(q) qdot).
     ``jacobian(q) -> (n, N, D)`` if known; else 4th-order central differences with step h."""
-    m = np.asarray(m, dtype=float)
+    ma = np.asarray(m, dtype=float)
 
-    def _jac(q):
+    def sh(q: FloatArray) -> FloatArray:
+        return np.asarray(shape(q), dtype=float)
+
+    def _jac(q: FloatArray) -> FloatArray:
         if jacobian is not None:
             return np.asarray(jacobian(q), dtype=float)
-        q = np.asarray(q, dtype=float)
         out = []
         for a in range(q.size):
             e = np.zeros_like(q)
             e[a] = h
-            out.append(
-                (-shape(q + 2 * e) + 8 * shape(q + e) - 8 * shape(q - e) + shape(q - 2 * e))
-                / (12 * h)
-            )
+            out.append((-sh(q + 2 * e) + 8 * sh(q + e) - 8 * sh(q - e) + sh(q - 2 * e)) / (12 * h))
         return np.array(out)
 
-    def connection(q):
-        s = np.asarray(shape(q), dtype=float)
-        s = center(m, s)
-        I = locked_inertia(m, s, True)
-        check_invertible(I, m, s)
+    def connection(q_in: ArrayLike) -> FloatArray:
+        q = np.asarray(q_in, dtype=float)
+        s = center(ma, sh(q))
+        I = locked_inertia(ma, s, True)
+        check_invertible(I, ma, s)
         J = _jac(q)
-        Ls = np.stack([shape_momentum(m, s, Ja, False) for Ja in J], axis=-1)
-        return np.linalg.solve(I, Ls)
+        Ls = np.stack([shape_momentum(ma, s, Ja, False) for Ja in J], axis=-1)
+        A: FloatArray = np.linalg.solve(I, Ls)
+        return A
 
     return connection
 

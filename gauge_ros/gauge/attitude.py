@@ -19,16 +19,27 @@ smooth interpolant of the samples:
 
 ``method="euler"`` (Lie-Euler, R_{k+1} = R_k exp(h [omega_k]x)) is there only to show what a
 first-order scheme costs (test_gauge_attitude).
+
+Everything here except :func:`holonomy`, :func:`rkmk4_increment`, :func:`path_ordered_rotation`
+and :func:`compose_increments` is the 3-D fast path; SO(D) in any D, L != 0 included, is
+:mod:`.attitude_nd`.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
 from ..errors import BadInputError, DegenerateInertiaError
 from . import lie, so3
+from ._types import ArrayLike, FloatArray
+
+#: body rate (pair vector) at R_k exp(hat u), as a function of the increment u
+RateAt = Callable[[FloatArray], FloatArray]
+Vec3 = tuple[float, float, float]
 
 __all__ = [
     "AttitudeIntegrator",
@@ -37,13 +48,14 @@ __all__ = [
     "integrate_sampled",
     "holonomy",
     "rkmk4_increments",
+    "rkmk4_increment",
     "compose_increments",
     "path_ordered_rotation",
 ]
 
 
 # ----------------------------------------------------------------------------------- helpers
-def _check_times(t):
+def _check_times(t: ArrayLike) -> FloatArray:
     t = np.asarray(t, dtype=float).reshape(-1)
     if t.size < 2:
         raise BadInputError("need at least two samples")
@@ -57,13 +69,20 @@ def _check_times(t):
     return t
 
 
-def _finite(name, a):
+def _finite(name: str, a: FloatArray) -> FloatArray:
     if not np.all(np.isfinite(a)):
         raise BadInputError(f"{name} contains NaN/inf")
     return a
 
 
-def _dexp_inv_batch(u, v):
+def _spline(t: FloatArray, Y: FloatArray) -> Any:
+    """C^2 cubic spline through samples Y (N, ...) at t: not-a-knot, natural for N <= 3."""
+    from scipy.interpolate import CubicSpline
+
+    return CubicSpline(t, Y) if t.size > 3 else CubicSpline(t, Y, bc_type="natural")
+
+
+def _dexp_inv_batch(u: FloatArray, v: FloatArray) -> FloatArray:
     """Right-trivialised dexp^-1 for rows of u, v (see so3.dexp_inv)."""
     th2 = np.sum(u * u, axis=-1)
     small = th2 < 1e-8
@@ -77,7 +96,7 @@ def _dexp_inv_batch(u, v):
     return v + 0.5 * uxv + c[..., None] * np.cross(u, uxv)
 
 
-def rkmk4_increments(h, w0, wm, w1):
+def rkmk4_increments(h: ArrayLike, w0: FloatArray, wm: FloatArray, w1: FloatArray) -> FloatArray:
     """RKMK4 exponential-coordinate increments u_k (R_{k+1} = R_k exp([u_k]x)) for a body rate
     that does not depend on R, given at step start, midpoint and end (rows)."""
     h = np.asarray(h, dtype=float)[..., None]
@@ -88,49 +107,65 @@ def rkmk4_increments(h, w0, wm, w1):
     return (k1 + 2.0 * k2 + 2.0 * k3 + k4) / 6.0
 
 
-def compose_increments(R0, u):
-    """R_k (N+1, 3, 3) from R_0 and exponential-coordinate increments u (N, 3):
-    ``R_{k+1} = R_k exp([u_k]x)`` -- the product of step exponentials that closes every
-    RKMK4 integration at L = 0 (re-projected onto SO(3) every 64 steps against round-off)."""
-    u = np.asarray(u, dtype=float).reshape(-1, 3)
-    steps = so3.exp(u)
-    out = np.empty((u.shape[0] + 1, 3, 3))
+def compose_increments(R0: ArrayLike, u: ArrayLike) -> FloatArray:
+    """R_k (N+1, D, D) from R_0 (D, D) and exponential-coordinate increments u (N, P):
+    ``R_{k+1} = R_k exp(hat u_k)`` -- the product of step exponentials that closes every
+    RKMK4 integration (re-projected onto SO(D) every 64 steps against round-off).  D = 3:
+    Rodrigues (:func:`so3.exp`), else :func:`lie.expm`."""
     R = np.array(R0, dtype=float)
+    D = R.shape[-1]
+    u = np.asarray(u, dtype=float).reshape(-1, lie.n_pairs(D))
+    steps = so3.exp(u) if D == 3 else lie.expm(u, D)
+    out = np.empty((u.shape[0] + 1, D, D))
     out[0] = R
     for k in range(u.shape[0]):
         R = R @ steps[k]
         if k % 64 == 63:
-            R = so3.project_to_so3(R)
+            R = lie.project(R)
         out[k + 1] = R
     return out
 
 
-def _rkmk4_coupled(t, R0, Om0, Omm, Om1, Iinv0, Iinvm, Iinv1, L0, Lm, L1):
+def _rkmk4_coupled(
+    t: FloatArray,
+    R0: FloatArray,
+    Om0: FloatArray,
+    Omm: FloatArray,
+    Om1: FloatArray,
+    Iinv0: FloatArray,
+    Iinvm: FloatArray,
+    Iinv1: FloatArray,
+    L0: FloatArray,
+    Lm: FloatArray,
+    L1: FloatArray,
+) -> FloatArray:
     """RKMK4 with omega = Iinv R^T L - Omega (R-dependent); quaternion state, float arithmetic."""
     N = t.size
     q = tuple(float(x) for x in so3.quat_from_matrix(R0))
     qs = np.empty((N, 4))
     qs[0] = q
     tl = t.tolist()
-    Om0, Omm, Om1 = Om0.tolist(), Omm.tolist(), Om1.tolist()
-    Iinv0, Iinvm, Iinv1 = Iinv0.tolist(), Iinvm.tolist(), Iinv1.tolist()
-    L0, Lm, L1 = L0.tolist(), Lm.tolist(), L1.tolist()
+    om0, omm, om1 = Om0.tolist(), Omm.tolist(), Om1.tolist()
+    iv0, ivm, iv1 = Iinv0.tolist(), Iinvm.tolist(), Iinv1.tolist()
+    l0, lm, l1 = L0.tolist(), Lm.tolist(), L1.tolist()
 
-    def rate(qq, Iv, L, Om):
+    def rate(
+        qq: Sequence[float], Iv: Sequence[Sequence[float]], L: Sequence[float], Om: Sequence[float]
+    ) -> Vec3:
         b = _mv(Iv, _qrot_T(qq, L))
         return (b[0] - Om[0], b[1] - Om[1], b[2] - Om[2])
 
     for k in range(N - 1):
         h = tl[k + 1] - tl[k]
-        f = rate(q, Iinv0[k], L0[k], Om0[k])
+        f = rate(q, iv0[k], l0[k], om0[k])
         k1 = (h * f[0], h * f[1], h * f[2])
         u = (0.5 * k1[0], 0.5 * k1[1], 0.5 * k1[2])
-        f = _dexpinv_f(u, rate(_qmul(q, _qexp(u)), Iinvm[k], Lm[k], Omm[k]))
+        f = _dexpinv_f(u, rate(_qmul(q, _qexp(u)), ivm[k], lm[k], omm[k]))
         k2 = (h * f[0], h * f[1], h * f[2])
         u = (0.5 * k2[0], 0.5 * k2[1], 0.5 * k2[2])
-        f = _dexpinv_f(u, rate(_qmul(q, _qexp(u)), Iinvm[k], Lm[k], Omm[k]))
+        f = _dexpinv_f(u, rate(_qmul(q, _qexp(u)), ivm[k], lm[k], omm[k]))
         k3 = (h * f[0], h * f[1], h * f[2])
-        f = _dexpinv_f(k3, rate(_qmul(q, _qexp(k3)), Iinv1[k], L1[k], Om1[k]))
+        f = _dexpinv_f(k3, rate(_qmul(q, _qexp(k3)), iv1[k], l1[k], om1[k]))
         k4 = (h * f[0], h * f[1], h * f[2])
         du = (
             (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]) / 6.0,
@@ -144,8 +179,9 @@ def _rkmk4_coupled(t, R0, Om0, Omm, Om1, Iinv0, Iinvm, Iinv1, L0, Lm, L1):
     return so3.matrix_from_quat(qs)
 
 
-def _inv_inertia(I, what="locked_inertia"):
-    I = np.asarray(I, dtype=float)
+def _inv_inertia(I_in: ArrayLike, what: str = "locked_inertia") -> FloatArray:
+    """(I^S)^-1 of a batch of pair-form inertias; DegenerateInertiaError unless positive."""
+    I = np.asarray(I_in, dtype=float)
     _finite(what, I)
     ev = np.linalg.eigvalsh(0.5 * (I + np.swapaxes(I, -1, -2)))
     if np.any(ev[..., 0] <= 1e-12 * np.abs(ev[..., -1])):
@@ -156,7 +192,7 @@ def _inv_inertia(I, what="locked_inertia"):
     return np.linalg.inv(I)
 
 
-def _L_series(angular_momentum, N):
+def _L_series(angular_momentum: ArrayLike, N: int) -> FloatArray:
     L = np.asarray(angular_momentum, dtype=float)
     if L.shape == (3,):
         return np.broadcast_to(L, (N, 3)).copy()
@@ -165,21 +201,27 @@ def _L_series(angular_momentum, N):
     return _finite("angular_momentum", L.copy())
 
 
-def _R0(R0):
+def _R0(R0: ArrayLike | None) -> FloatArray:
     if R0 is None:
         return np.eye(3)
-    R0 = np.asarray(R0, dtype=float)
-    if R0.shape == (4,):
-        return so3.matrix_from_quat(R0)
-    if R0.shape != (3, 3):
-        raise BadInputError(f"R0 must be a 3x3 matrix or a wxyz quaternion, got shape {R0.shape}")
-    return so3.project_to_so3(R0)
+    R = np.asarray(R0, dtype=float)
+    if R.shape == (4,):
+        return so3.matrix_from_quat(R)
+    if R.shape != (3, 3):
+        raise BadInputError(f"R0 must be a 3x3 matrix or a wxyz quaternion, got shape {R.shape}")
+    return so3.project_to_so3(R)
 
 
 # ------------------------------------------------------------------------------ batch forms
 def integrate_attitude(
-    t, Omega, locked_inertia=None, angular_momentum=None, R0=None, Omega_dot=None, method="rk4"
-):
+    t: ArrayLike,
+    Omega: ArrayLike,
+    locked_inertia: ArrayLike | None = None,
+    angular_momentum: ArrayLike | None = None,
+    R0: ArrayLike | None = None,
+    Omega_dot: ArrayLike | None = None,
+    method: str = "rk4",
+) -> FloatArray:
     """Attitude R(t_k) (N, 3, 3) from samples of the gauge potential Omega(t_k) (N, 3).
 
     ``angular_momentum``: inertial L, (3,) constant or (N, 3) samples (e.g. L0 + int tau dt);
@@ -188,12 +230,12 @@ def integrate_attitude(
     exact time derivative if known (cubic Hermite), else a not-a-knot cubic spline.
     ``method``: "rk4" (RKMK4, default) or "euler" (first order, for comparison only).
     """
-    from scipy.interpolate import CubicHermiteSpline, CubicSpline
+    from scipy.interpolate import CubicHermiteSpline
 
     t = _check_times(t)
     N = t.size
     Om = _finite("Omega", np.asarray(Omega, dtype=float).reshape(N, 3))
-    R0 = _R0(R0)
+    Rs = _R0(R0)
     use_L = angular_momentum is not None and np.any(np.asarray(angular_momentum) != 0)
     if use_L:
         if locked_inertia is None:
@@ -205,7 +247,7 @@ def integrate_attitude(
             raise BadInputError(f"locked_inertia must be (N, 3, 3), got {I.shape}")
         L = _L_series(angular_momentum, N)
     if method == "euler":
-        R = np.array(R0)
+        R = np.array(Rs)
         out = [R]
         for k in range(N - 1):
             w = -Om[k] if not use_L else np.linalg.solve(I[k], R.T @ L[k]) - Om[k]
@@ -220,25 +262,22 @@ def integrate_attitude(
             t, Om, _finite("Omega_dot", np.asarray(Omega_dot, float).reshape(N, 3))
         )
     else:
-        spl = CubicSpline(t, Om) if N > 3 else CubicSpline(t, Om, bc_type="natural")
+        spl = _spline(t, Om)
     Omm = spl(tm)
     if not use_L:
         u = rkmk4_increments(np.diff(t), -Om[:-1], -Omm, -Om[1:])
-        return compose_increments(R0, u)
+        return compose_increments(Rs, u)
     Iinv = _inv_inertia(I)
-    Ispl = (
-        CubicSpline(t, I.reshape(N, 9))
-        if N > 3
-        else CubicSpline(t, I.reshape(N, 9), bc_type="natural")
-    )
-    Iinvm = _inv_inertia(Ispl(tm).reshape(-1, 3, 3))
-    Lm = (CubicSpline(t, L) if N > 3 else CubicSpline(t, L, bc_type="natural"))(tm)
+    Iinvm = _inv_inertia(_spline(t, I.reshape(N, 9))(tm).reshape(-1, 3, 3))
+    Lm = _spline(t, L)(tm)
     return _rkmk4_coupled(
-        t, R0, Om[:-1], Omm, Om[1:], Iinv[:-1], Iinvm, Iinv[1:], L[:-1], Lm, L[1:]
+        t, Rs, Om[:-1], Omm, Om[1:], Iinv[:-1], Iinvm, Iinv[1:], L[:-1], Lm, L[1:]
     )
 
 
-def _shape_interpolant(t, q, qdot):
+def _shape_interpolant(t: FloatArray, q: FloatArray, qdot: FloatArray | None) -> tuple[Any, Any]:
+    """(position, velocity) interpolants of sampled coordinates q (N, n): cubic Hermite with
+    qdot (mid-step values O(h^4), value and slope), else an interpolating quintic spline."""
     from scipy.interpolate import CubicHermiteSpline, make_interp_spline
 
     if qdot is not None:
@@ -250,22 +289,28 @@ def _shape_interpolant(t, q, qdot):
 
 
 def integrate_shape_path(
-    connection, t, q, qdot=None, inertia=None, angular_momentum=None, R0=None, method="rk4"
-):
+    connection: Callable[[FloatArray], ArrayLike],
+    t: ArrayLike,
+    q: ArrayLike,
+    qdot: ArrayLike | None = None,
+    inertia: Callable[[FloatArray], ArrayLike] | None = None,
+    angular_momentum: ArrayLike | None = None,
+    R0: ArrayLike | None = None,
+    method: str = "rk4",
+) -> FloatArray:
     """Attitude (N, 3, 3) along sampled joint coordinates q (N, n), with ``connection(q) -> (3, n)``
     (Omega = A(q) qdot).  ``qdot`` (N, n) or None (positions only: quintic spline derivative).
     With L != 0 pass ``inertia(q) -> (3, 3)`` and ``angular_momentum`` ((3,) or (N, 3))."""
     t = _check_times(t)
     N = t.size
     q = _finite("q", np.asarray(q, dtype=float).reshape(N, -1))
-    if qdot is not None:
-        qdot = _finite("qdot", np.asarray(qdot, dtype=float).reshape(q.shape))
-    pos, vel = _shape_interpolant(t, q, qdot)
-    qd = qdot if qdot is not None else vel(t)
+    qdv = None if qdot is None else _finite("qdot", np.asarray(qdot, dtype=float).reshape(q.shape))
+    pos, vel = _shape_interpolant(t, q, qdv)
+    qd = qdv if qdv is not None else vel(t)
     tm = 0.5 * (t[1:] + t[:-1])
     qm, qdm = pos(tm), vel(tm)
 
-    def Om_of(qs, qds):
+    def Om_of(qs: FloatArray, qds: FloatArray) -> FloatArray:
         return np.array([np.asarray(connection(a), dtype=float) @ b for a, b in zip(qs, qds)])
 
     Om = Om_of(q, qd)
@@ -273,6 +318,8 @@ def integrate_shape_path(
     use_L = angular_momentum is not None and np.any(np.asarray(angular_momentum) != 0)
     if method == "euler":
         if use_L:
+            if inertia is None:
+                raise BadInputError("angular_momentum != 0 needs inertia(q)")
             I = np.array([inertia(a) for a in q])
             return integrate_attitude(t, Om, I, angular_momentum, R0, method="euler")
         return integrate_attitude(t, Om, R0=R0, method="euler")
@@ -292,14 +339,14 @@ def integrate_shape_path(
 
 
 def integrate_sampled(
-    t,
-    Omega,
-    Omega_mid,
-    locked_inertia=None,
-    locked_inertia_mid=None,
-    angular_momentum=None,
-    R0=None,
-):
+    t: ArrayLike,
+    Omega: ArrayLike,
+    Omega_mid: ArrayLike,
+    locked_inertia: ArrayLike | None = None,
+    locked_inertia_mid: ArrayLike | None = None,
+    angular_momentum: ArrayLike | None = None,
+    R0: ArrayLike | None = None,
+) -> FloatArray:
     """RKMK4 attitude (N, 3, 3) from values already known at the samples and the mid-steps.
 
     ``Omega`` (N, 3) at the sample times t (N,), ``Omega_mid`` (N-1, 3) at
@@ -313,9 +360,9 @@ def integrate_sampled(
     N = t.size
     Om = _finite("Omega", np.asarray(Omega, dtype=float).reshape(N, 3))
     Omm = _finite("Omega_mid", np.asarray(Omega_mid, dtype=float).reshape(N - 1, 3))
-    R0 = _R0(R0)
+    Rs = _R0(R0)
     if angular_momentum is None or not np.any(np.asarray(angular_momentum) != 0):
-        return compose_increments(R0, rkmk4_increments(np.diff(t), -Om[:-1], -Omm, -Om[1:]))
+        return compose_increments(Rs, rkmk4_increments(np.diff(t), -Om[:-1], -Omm, -Om[1:]))
     if locked_inertia is None or locked_inertia_mid is None:
         raise BadInputError("angular_momentum != 0 needs locked_inertia and locked_inertia_mid")
     Iinv = _inv_inertia(np.asarray(locked_inertia, dtype=float).reshape(N, 3, 3))
@@ -324,38 +371,96 @@ def integrate_sampled(
     if np.asarray(angular_momentum).shape == (3,):
         Lm = L[:-1]
     else:
-        from scipy.interpolate import CubicSpline
-
-        Lm = (CubicSpline(t, L) if N > 3 else CubicSpline(t, L, bc_type="natural"))(
-            0.5 * (t[1:] + t[:-1])
-        )
+        Lm = _spline(t, L)(0.5 * (t[1:] + t[:-1]))
     return _rkmk4_coupled(
-        t, R0, Om[:-1], Omm, Om[1:], Iinv[:-1], Iinvm, Iinv[1:], L[:-1], Lm, L[1:]
+        t, Rs, Om[:-1], Omm, Om[1:], Iinv[:-1], Iinvm, Iinv[1:], L[:-1], Lm, L[1:]
     )
 
 
 # ------------------------------------------------------------------------------ any-D loops
-def _dexp_inv_pairs(u, v, D):
-    """Right-trivialised dexp^-1 in so(D) (series to 4th bracket order)."""
-    b1 = lie.bracket(u, v, D)
-    b2 = lie.bracket(u, b1, D)
-    b4 = lie.bracket(u, lie.bracket(u, b2, D), D)
-    return v + 0.5 * b1 + b2 / 12.0 - b4 / 720.0
+def rkmk4_increment(h: float, f0: RateAt, fm: RateAt, f1: RateAt, D: int) -> FloatArray:
+    """One RKMK4 step on SO(D) in exponential coordinates (pair vectors):
+    ``R_{k+1} = R_k exp(hat u)`` with ``u = (k1 + 2 k2 + 2 k3 + k4) / 6``,
+    ``k1 = h f0(0)``, ``k2 = h dexp^-1_{k1/2} fm(k1/2)``, ``k3 = h dexp^-1_{k2/2} fm(k2/2)``,
+    ``k4 = h dexp^-1_{k3} f1(k3)``; ``f(u)`` is the body rate omega at ``R_k exp(hat u)`` at the
+    step's start (f0), midpoint (fm) and end (f1) -- constant functions when omega does not depend
+    on R (L = 0, eq. (35)), ``(I^S)^-1 R^-1 L R^-T - Omega`` otherwise (eq. (31)).
+    ``dexp^-1`` is :func:`lie.dexp_inv` (series to the fourth bracket)."""
+    P = lie.n_pairs(D)
+    k1 = h * np.asarray(f0(np.zeros(P)), dtype=float)
+    k2 = h * lie.dexp_inv(0.5 * k1, fm(0.5 * k1), D)
+    k3 = h * lie.dexp_inv(0.5 * k2, fm(0.5 * k2), D)
+    k4 = h * lie.dexp_inv(k3, f1(k3), D)
+    out: FloatArray = (k1 + 2.0 * k2 + 2.0 * k3 + k4) / 6.0
+    return out
 
 
-def path_ordered_rotation(h, w0, wm, w1, D):
-    """prod_k exp(hat u_k) in SO(D) with RKMK4 increments from body rates (pair vectors)."""
-    R = np.eye(D)
-    for k in range(len(h)):
-        k1 = h[k] * w0[k]
-        k2 = h[k] * _dexp_inv_pairs(0.5 * k1, wm[k], D)
-        k3 = h[k] * _dexp_inv_pairs(0.5 * k2, wm[k], D)
-        k4 = h[k] * _dexp_inv_pairs(k3, w1[k], D)
-        R = R @ lie.expm((k1 + 2 * k2 + 2 * k3 + k4) / 6.0, D)
-    return R
+def _constant(w: FloatArray) -> RateAt:
+    return lambda u: w
 
 
-def holonomy(connection, loop, n=2000, dloop=None):
+def _increments(
+    h: FloatArray, w0: FloatArray, wm: FloatArray, w1: FloatArray, D: int
+) -> FloatArray:
+    """RKMK4 increments u_k (N, P) for body rates that do not depend on R (any D; D = 3: the
+    vectorised closed-form :func:`rkmk4_increments`)."""
+    if D == 3:
+        return rkmk4_increments(h, w0, wm, w1)
+    return np.array(
+        [
+            rkmk4_increment(float(h[k]), _constant(w0[k]), _constant(wm[k]), _constant(w1[k]), D)
+            for k in range(len(h))
+        ]
+    ).reshape(-1, lie.n_pairs(D))
+
+
+def path_ordered_rotation(
+    h: ArrayLike, w0: ArrayLike, wm: ArrayLike, w1: ArrayLike, D: int
+) -> FloatArray:
+    """prod_k exp(hat u_k) in SO(D) with RKMK4 increments from body rates (pair vectors) that do
+    not depend on R, given at the steps' starts, midpoints and ends."""
+    u = _increments(
+        np.asarray(h, dtype=float).reshape(-1),
+        np.asarray(w0, dtype=float),
+        np.asarray(wm, dtype=float),
+        np.asarray(w1, dtype=float),
+        D,
+    )
+    return compose_increments(np.eye(D), u)[-1]
+
+
+#: step of the finite differences of ``loop`` in :func:`holonomy`
+_LOOP_FD_STEP = 1e-4
+
+
+def _loop_derivative(
+    loop: Callable[[float], ArrayLike], x: float, lo: float | None, hi: float | None
+) -> FloatArray:
+    """dq/dtau of ``loop`` at x by 4th-order differences with step 1e-4: central, or, with a
+    piece [lo, hi] given, one-sided where a central stencil would leave the piece."""
+    h = _LOOP_FD_STEP
+
+    def f(y: float) -> FloatArray:
+        return np.asarray(loop(y), dtype=float)
+
+    if lo is not None and x - 2 * h < lo:  # forward
+        return (
+            -25 * f(x) + 48 * f(x + h) - 36 * f(x + 2 * h) + 16 * f(x + 3 * h) - 3 * f(x + 4 * h)
+        ) / (12 * h)
+    if hi is not None and x + 2 * h > hi:  # backward
+        return (
+            25 * f(x) - 48 * f(x - h) + 36 * f(x - 2 * h) - 16 * f(x - 3 * h) + 3 * f(x - 4 * h)
+        ) / (12 * h)
+    return (-f(x + 2 * h) + 8 * f(x + h) - 8 * f(x - h) + f(x - 2 * h)) / (12 * h)
+
+
+def holonomy(
+    connection: Callable[[FloatArray], ArrayLike],
+    loop: Callable[[float], ArrayLike],
+    n: int = 2000,
+    dloop: Callable[[float], ArrayLike] | None = None,
+    corners: Sequence[float] = (),
+) -> FloatArray:
     """Net rotation H = R(0)^-1 R(1) (D x D) of the closed shape loop ``loop(tau) -> q``,
     tau in [0, 1], at zero angular momentum (omega = -A(q) dq/dtau, eq. (35)).
 
@@ -363,34 +468,45 @@ def holonomy(connection, loop, n=2000, dloop=None):
     ``dloop(tau) -> dq/dtau`` if known, else 4th-order central differences of ``loop``.
     RKMK4 with n uniform steps; H is the Wilson loop of the gauge potential Omega dt.
     In 3D, H = exp([-area F]x) + O(eps^3) for a small counter-clockwise loop (C4).
+
+    ``corners``: the tau values (in [0, 1]) where the loop is continuous but not C^1, e.g. the
+    vertices of a polygon traversed at constant speed.  On one uniform grid such a kink costs
+    the scheme its order: the rate jumps inside a step (or, on a node, a central difference
+    averages the two sides), an O(1) error over one step, i.e. H is only O(1/n) accurate.  With
+    ``corners`` the loop is split there (tau = 0 and 1 always bound a piece); each piece gets its
+    own uniform grid (n steps shared in proportion to its length, at least one), dq/dtau is taken
+    from inside the piece (one-sided differences near its ends; ``dloop`` is evaluated a relative
+    1e-12 inside them), and H is the ordered product of the pieces: O(n^-4) again.
     """
-    tau = np.linspace(0.0, 1.0, int(n) + 1)
-    tm = 0.5 * (tau[1:] + tau[:-1])
-    hstep = 1e-4
+    cuts = sorted({0.0, 1.0, *(float(c) for c in corners)})
+    if cuts[0] < 0.0 or cuts[-1] > 1.0 or not all(np.isfinite(cuts)):
+        raise BadInputError(f"holonomy: corners must lie in [0, 1], got {list(corners)}")
+    split = len(corners) > 0
+    n = int(n)
+    if n < 1:
+        raise BadInputError(f"holonomy: n must be >= 1, got {n}")
 
-    def dq(x):
-        if dloop is not None:
-            return np.asarray(dloop(x), dtype=float)
-        return (
-            -np.asarray(loop(x + 2 * hstep), float)
-            + 8 * np.asarray(loop(x + hstep), float)
-            - 8 * np.asarray(loop(x - hstep), float)
-            + np.asarray(loop(x - 2 * hstep), float)
-        ) / (12 * hstep)
+    def w(x: float, lo: float, hi: float) -> FloatArray:
+        q = np.asarray(loop(x), dtype=float)
+        if dloop is None:
+            dq = _loop_derivative(loop, x, lo if split else None, hi if split else None)
+        else:
+            inside = min(max(x, lo + 1e-12 * (hi - lo)), hi - 1e-12 * (hi - lo)) if split else x
+            dq = np.asarray(dloop(inside), dtype=float)
+        A = np.asarray(connection(q), dtype=float)
+        return -(A @ dq)
 
-    def w(x):
-        A = np.asarray(connection(np.asarray(loop(x), dtype=float)), dtype=float)
-        return -(A @ dq(x))
-
-    wn = np.array([w(x) for x in tau])
-    wm = np.array([w(x) for x in tm])
-    P = wn.shape[1]
-    D = lie.dimension_from_pairs(P)
-    h = np.diff(tau)
-    if D == 3:
-        u = rkmk4_increments(h, wn[:-1], wm, wn[1:])
-        return compose_increments(np.eye(3), u)[-1]
-    return path_ordered_rotation(h, wn[:-1], wm, wn[1:], D)
+    us = []
+    D = 0
+    for lo, hi in zip(cuts[:-1], cuts[1:]):
+        steps = max(1, int(round(n * (hi - lo))))
+        tau = np.linspace(lo, hi, steps + 1)
+        tm = 0.5 * (tau[1:] + tau[:-1])
+        wn = np.array([w(x, lo, hi) for x in tau])
+        wm = np.array([w(x, lo, hi) for x in tm])
+        D = lie.dimension_from_pairs(wn.shape[1])
+        us.append(_increments(np.diff(tau), wn[:-1], wm, wn[1:], D))
+    return compose_increments(np.eye(D), np.concatenate(us))[-1]
 
 
 # ------------------------------------------------------------------------------- streaming

@@ -18,6 +18,12 @@ Two matrix maps, both linear and both invertible on antisymmetric matrices:
   ``R^-1 dR/dt = hat(omega)``.  For D == 3 this is the usual ``[w]x`` of :mod:`.so3`.
 
 The bracket ``bracket(u, v) = vee([hat u, hat v])`` is ``u x v`` in 3D.
+
+:func:`hat` is the one implementation of the generator map; :func:`gauge_ros.gauge.so3.hat`
+is the same function for D = 3 (it delegates here).  :func:`dexp_inv` is the any-D inverse
+right-trivialised differential of exp used by every any-D Runge-Kutta-Munthe-Kaas step
+(:mod:`.attitude_nd`, :func:`.attitude.holonomy`); the 3D fast path sums the series in closed
+form (:func:`gauge_ros.gauge.so3.dexp_inv`).
 """
 
 from __future__ import annotations
@@ -25,6 +31,8 @@ from __future__ import annotations
 from functools import cache
 
 import numpy as np
+
+from ._types import ArrayLike, FloatArray
 
 __all__ = [
     "pairs",
@@ -35,6 +43,8 @@ __all__ = [
     "vee",
     "bracket",
     "expm",
+    "dexp_inv",
+    "project",
     "rotate_pair",
     "adjoint",
     "dimension_from_pairs",
@@ -42,7 +52,7 @@ __all__ = [
 
 
 @cache
-def pairs(D: int):
+def pairs(D: int) -> tuple[tuple[int, int], ...]:
     """Antisymmetric pair labels for so(D), see the module docstring for the order."""
     D = int(D)
     if D < 2:
@@ -65,24 +75,29 @@ def dimension_from_pairs(P: int) -> int:
 
 
 @cache
-def _index(D):
+def _index(D: int) -> tuple[np.ndarray, np.ndarray]:
     p = pairs(D)
     return np.array([a for a, _ in p]), np.array([b for _, b in p])
 
 
-def pair_to_matrix(v, D=None):
-    """Pair vector (..., P) -> antisymmetric matrix (..., D, D) with X[a,b] = v_(a,b)."""
+def _antisymmetric(v: ArrayLike, D: int | None, sign: float) -> FloatArray:
+    """X (..., D, D) with X[a, b] = sign v_(a,b), X[b, a] = -sign v_(a,b)."""
     v = np.asarray(v, dtype=float)
     if D is None:
         D = dimension_from_pairs(v.shape[-1])
     ia, ib = _index(D)
     X = np.zeros(v.shape[:-1] + (D, D))
-    X[..., ia, ib] = v
-    X[..., ib, ia] = -v
+    X[..., ia, ib] = sign * v
+    X[..., ib, ia] = -sign * v
     return X
 
 
-def matrix_to_pair(X):
+def pair_to_matrix(v: ArrayLike, D: int | None = None) -> FloatArray:
+    """Pair vector (..., P) -> antisymmetric matrix (..., D, D) with X[a,b] = v_(a,b)."""
+    return _antisymmetric(v, D, 1.0)
+
+
+def matrix_to_pair(X: ArrayLike) -> FloatArray:
     """Antisymmetric part of X (..., D, D) -> pair vector (..., P)."""
     X = np.asarray(X, dtype=float)
     D = X.shape[-1]
@@ -90,24 +105,24 @@ def matrix_to_pair(X):
     return 0.5 * (X[..., ia, ib] - X[..., ib, ia])
 
 
-def hat(v, D=None):
-    """Rotation generator: hat(v) = -pair_to_matrix(v); equals so3.hat in D = 3."""
-    return -pair_to_matrix(v, D)
+def hat(v: ArrayLike, D: int | None = None) -> FloatArray:
+    """Rotation generator: hat(v) = -pair_to_matrix(v) (so3.hat in D = 3: ``[w]x``)."""
+    return _antisymmetric(v, D, -1.0)
 
 
-def vee(W):
-    """Inverse of :func:`hat`."""
+def vee(W: ArrayLike) -> FloatArray:
+    """Inverse of :func:`hat` (antisymmetric part only)."""
     return -matrix_to_pair(W)
 
 
-def bracket(u, v, D=None):
+def bracket(u: ArrayLike, v: ArrayLike, D: int | None = None) -> FloatArray:
     """Lie bracket in pair labels: vee(hat(u) hat(v) - hat(v) hat(u)); u x v in 3D."""
     U = hat(u, D)
     V = hat(v, D)
     return vee(U @ V - V @ U)
 
 
-def expm(v, D=None):
+def expm(v: ArrayLike, D: int | None = None) -> FloatArray:
     """exp(hat(v)) in SO(D): Rodrigues for D = 3, closed form for D = 2, scipy otherwise."""
     v = np.asarray(v, dtype=float)
     if D is None:
@@ -133,7 +148,33 @@ def expm(v, D=None):
     return np.stack([scipy.linalg.expm(h) for h in H.reshape(-1, D, D)]).reshape(H.shape)
 
 
-def rotate_pair(R, v):
+def dexp_inv(u: ArrayLike, v: ArrayLike, D: int | None = None) -> FloatArray:
+    """Inverse right-trivialised dexp in so(D) (pair vectors): if ``R(t) = R0 exp(hat u(t))``
+    and ``R^-1 dR/dt = hat(v)`` then ``du/dt = dexp_inv(u, v)``.
+
+    Bernoulli series ``sum_k B_k/k! ad_{-u}^k v = v + [u, v]/2 + [u, [u, v]]/12 - ad_u^4 v/720
+    + O(|u|^6)``, truncated after the fourth bracket: with |u| = O(h) the dropped terms are
+    O(h^6) per stage, far below the O(h^5) local error of a fourth-order Runge-Kutta-Munthe-Kaas
+    step.  3D: the series summed in closed form is :func:`gauge_ros.gauge.so3.dexp_inv`.
+    """
+    b1 = bracket(u, v, D)
+    b2 = bracket(u, b1, D)
+    b4 = bracket(u, bracket(u, b2, D), D)
+    return np.asarray(v, dtype=float) + 0.5 * b1 + b2 / 12.0 - b4 / 720.0
+
+
+def project(M: ArrayLike) -> FloatArray:
+    """Nearest rotation in SO(D) to M (..., D, D): polar decomposition via SVD with the last
+    singular direction flipped where needed so that det = +1."""
+    U, _, Vt = np.linalg.svd(np.asarray(M, dtype=float))
+    d = np.sign(np.linalg.det(U @ Vt))
+    S = np.ones(U.shape[:-2] + (U.shape[-1],))
+    S[..., -1] = d
+    out: FloatArray = (U * S[..., None, :]) @ Vt
+    return out
+
+
+def rotate_pair(R: ArrayLike, v: ArrayLike) -> FloatArray:
     """Pair vector of R X R^T, X = pair_to_matrix(v): how a pair-form quantity (angular
     momentum, angular velocity) changes frame.  In 3D it is R @ v."""
     R = np.asarray(R, dtype=float)
@@ -141,7 +182,7 @@ def rotate_pair(R, v):
     return matrix_to_pair(R @ X @ np.swapaxes(R, -1, -2))
 
 
-def adjoint(R):
+def adjoint(R: ArrayLike) -> FloatArray:
     """P x P matrix of v -> rotate_pair(R, v) (the adjoint representation; R itself in 3D)."""
     R = np.asarray(R, dtype=float)
     D = R.shape[-1]

@@ -3,11 +3,20 @@
 Convention (stated once in :mod:`gauge_ros.gauge`): ``hat(w) @ v == cross(w, v)``,
 ``dR/dt = R hat(omega)`` for the body angular velocity (paper eq. (52, R_omega)).
 All functions accept a single item or a leading batch axis.
+
+This is the 3D fast path of :mod:`.lie`: :func:`hat` / :func:`vee` *are* ``lie.hat(w, 3)`` /
+``lie.vee`` (one implementation, in :mod:`.lie`); :func:`exp` (Rodrigues) and :func:`dexp_inv`
+(the Bernoulli series summed in closed form) are the 3D closed forms of ``lie.expm`` /
+``lie.dexp_inv``.  The canonical angle functions are :func:`angle_between` (matrices) and
+:func:`quat_angle` (quaternions).
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from . import lie
+from ._types import ArrayLike, FloatArray
 
 __all__ = [
     "hat",
@@ -19,6 +28,7 @@ __all__ = [
     "quat_multiply",
     "quat_conjugate",
     "angle_between",
+    "quat_angle",
     "project_to_so3",
     "dexp_inv",
     "dexp_inv_matrix",
@@ -26,29 +36,18 @@ __all__ = [
 ]
 
 
-def hat(w):
-    """Skew matrix [w]x = [[0,-w3,w2],[w3,0,-w1],[-w2,w1,0]] (so hat(w) @ v = w x v)."""
-    w = np.asarray(w, dtype=float)
-    W = np.zeros(w.shape[:-1] + (3, 3))
-    W[..., 0, 1] = -w[..., 2]
-    W[..., 0, 2] = w[..., 1]
-    W[..., 1, 0] = w[..., 2]
-    W[..., 1, 2] = -w[..., 0]
-    W[..., 2, 0] = -w[..., 1]
-    W[..., 2, 1] = w[..., 0]
-    return W
+def hat(w: ArrayLike) -> FloatArray:
+    """Skew matrix [w]x = [[0,-w3,w2],[w3,0,-w1],[-w2,w1,0]] (so hat(w) @ v = w x v):
+    ``lie.hat(w, 3)`` (Hodge pair order)."""
+    return lie.hat(w, 3)
 
 
-def vee(W):
-    """Inverse of :func:`hat` (antisymmetric part only)."""
-    W = np.asarray(W, dtype=float)
-    return 0.5 * np.stack(
-        [W[..., 2, 1] - W[..., 1, 2], W[..., 0, 2] - W[..., 2, 0], W[..., 1, 0] - W[..., 0, 1]],
-        axis=-1,
-    )
+def vee(W: ArrayLike) -> FloatArray:
+    """Inverse of :func:`hat` (antisymmetric part only): ``lie.vee``."""
+    return lie.vee(W)
 
 
-def exp(w):
+def exp(w: ArrayLike) -> FloatArray:
     """Rodrigues: exp([w]x), Taylor-expanded for |w| < 1e-4 (no 0/0)."""
     w = np.asarray(w, dtype=float)
     th2 = np.sum(w * w, axis=-1)[..., None, None]
@@ -61,7 +60,7 @@ def exp(w):
     return np.eye(3) + a * W + b * (W @ W)
 
 
-def quat_from_matrix(R):
+def quat_from_matrix(R: ArrayLike) -> FloatArray:
     """Rotation matrix -> unit quaternion (w, x, y, z) with w >= 0 (Shepperd's method)."""
     R = np.asarray(R, dtype=float)
     batch = R.shape[:-2]
@@ -110,12 +109,12 @@ def quat_from_matrix(R):
     return q.reshape(batch + (4,))
 
 
-def matrix_from_quat(q):
+def matrix_from_quat(q: ArrayLike) -> FloatArray:
     """Unit quaternion (w, x, y, z) -> rotation matrix (normalises the input)."""
     q = np.asarray(q, dtype=float)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    R = np.empty(q.shape[:-1] + (3, 3))
+    qn: FloatArray = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = qn[..., 0], qn[..., 1], qn[..., 2], qn[..., 3]
+    R = np.empty(qn.shape[:-1] + (3, 3))
     R[..., 0, 0] = 1 - 2 * (y * y + z * z)
     R[..., 0, 1] = 2 * (x * y - w * z)
     R[..., 0, 2] = 2 * (x * z + w * y)
@@ -128,7 +127,7 @@ def matrix_from_quat(q):
     return R
 
 
-def quat_multiply(p, q):
+def quat_multiply(p: ArrayLike, q: ArrayLike) -> FloatArray:
     """Hamilton product p*q (wxyz); matrix_from_quat(p*q) == matrix_from_quat(p) @ matrix_from_quat(q)."""
     p = np.asarray(p, dtype=float)
     q = np.asarray(q, dtype=float)
@@ -145,13 +144,14 @@ def quat_multiply(p, q):
     )
 
 
-def quat_conjugate(q):
+def quat_conjugate(q: ArrayLike) -> FloatArray:
+    """Conjugate (inverse of a unit quaternion), wxyz."""
     q = np.array(q, dtype=float)
     q[..., 1:] *= -1.0
     return q
 
 
-def log(R):
+def log(R: ArrayLike) -> FloatArray:
     """Rotation vector of R (|result| in [0, pi]); robust near 0 and near pi (via the quaternion)."""
     q = quat_from_matrix(R)
     w = q[..., 0]
@@ -165,14 +165,14 @@ def log(R):
     return fac[..., None] * v
 
 
-def angle_between(R1, R2):
+def angle_between(R1: ArrayLike, R2: ArrayLike) -> FloatArray:
     """Geodesic distance |log(R1^T R2)| in rad (accurate for tiny angles, unlike arccos)."""
     R1 = np.asarray(R1, dtype=float)
     R2 = np.asarray(R2, dtype=float)
     return np.linalg.norm(log(np.swapaxes(R1, -1, -2) @ R2), axis=-1)
 
 
-def quat_angle(qa, qb):
+def quat_angle(qa: ArrayLike, qb: ArrayLike) -> FloatArray:
     """Rotation angle (rad) of qb^-1 qa for wxyz quaternions (rows or single), accurate near
     zero: 2 atan2(|vec|, |w|) of the relative quaternion, not arccos of a dot product."""
     qa = np.asarray(qa, dtype=float)
@@ -181,16 +181,12 @@ def quat_angle(qa, qb):
     return 2.0 * np.arctan2(np.linalg.norm(rel[..., 1:], axis=-1), np.abs(rel[..., 0]))
 
 
-def project_to_so3(M):
-    """Nearest rotation matrix (polar decomposition via SVD, det fixed to +1)."""
-    U, _, Vt = np.linalg.svd(np.asarray(M, dtype=float))
-    d = np.sign(np.linalg.det(U @ Vt))
-    D = np.ones(U.shape[:-2] + (3,))
-    D[..., 2] = d
-    return (U * D[..., None, :]) @ Vt
+def project_to_so3(M: ArrayLike) -> FloatArray:
+    """Nearest rotation matrix (polar decomposition via SVD, det fixed to +1): ``lie.project``."""
+    return lie.project(M)
 
 
-def dexp_inv(u, v):
+def dexp_inv(u: ArrayLike, v: ArrayLike) -> FloatArray:
     """Inverse right-trivialised dexp: if R(t) = R0 exp([u(t)]x) and R^-1 dR/dt = [v]x then
     du/dt = dexp_inv(u, v) (exact closed form, Bernoulli series summed)."""
     u = np.asarray(u, dtype=float)
@@ -200,7 +196,7 @@ def dexp_inv(u, v):
     return v + 0.5 * uxv + c * np.cross(u, uxv)
 
 
-def _dexp_inv_coefficient(th2):
+def _dexp_inv_coefficient(th2: float) -> float:
     """c(theta) = (1 - (theta/2) cot(theta/2)) / theta^2 of dexp^-1 = I + [u]x/2 + c [u]x^2
     (Taylor 1/12 + theta^2/720 for theta < 1e-4)."""
     if th2 < 1e-8:
@@ -209,7 +205,7 @@ def _dexp_inv_coefficient(th2):
     return (1.0 - 0.5 * th / np.tan(0.5 * th)) / th2
 
 
-def dexp_inv_matrix(u):
+def dexp_inv_matrix(u: ArrayLike) -> FloatArray:
     """Matrix of :func:`dexp_inv` for one u: ``dexp_inv(u, v) == dexp_inv_matrix(u) @ v``
     (the inverse right Jacobian J_r(u)^-1 = I + [u]x/2 + c(|u|) [u]x^2)."""
     u = np.asarray(u, dtype=float)
@@ -217,7 +213,7 @@ def dexp_inv_matrix(u):
     return np.eye(3) + 0.5 * W + _dexp_inv_coefficient(float(u @ u)) * (W @ W)
 
 
-def rotation_about(axis, angle):
+def rotation_about(axis: ArrayLike, angle: float) -> FloatArray:
     """exp(angle * [axis/|axis|]x)."""
     a = np.asarray(axis, dtype=float)
     return exp(a / np.linalg.norm(a) * angle)
