@@ -7,13 +7,8 @@ Run for a bundled robot and for example-robot-data's Solo12, composed (one proce
 executor) and as processes under the supervisor.
 """
 
-import signal
-import subprocess
-import sys
-import threading
-
 import pytest
-from helpers.ros import attitude_error_deg
+from helpers.ros import attitude_error_deg, launch_sim
 from helpers.trajectories import loop_trajectory
 
 from gauge_ros.model.robots import resolve_robot
@@ -29,41 +24,6 @@ LOOPS = {
     'falling_cat': ('spine_pitch', 'spine_yaw', 0.5),
     'solo12': ('FL_HAA', 'FL_HFE', 0.5),
 }
-
-
-class Launch:
-    """``gauge-ros launch sim`` as a child process; output kept for failure messages."""
-
-    def __init__(self, args):
-        self.cmd = [sys.executable, '-m', 'gauge_ros.cli', 'launch', 'sim', *args]
-        self.proc = subprocess.Popen(
-            self.cmd,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            start_new_session=True,
-        )
-        self.lines = []
-        self.reader = threading.Thread(target=self._read, daemon=True)
-        self.reader.start()
-
-    def _read(self):
-        for line in self.proc.stdout:
-            self.lines.append(line.rstrip('\n'))
-
-    def output(self, n=60):
-        return '\n'.join(self.lines[-n:])
-
-    def stop(self, sig=signal.SIGINT, timeout=30.0):
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-        try:
-            rc = self.proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            rc = self.proc.wait()
-        self.reader.join(2.0)
-        return rc
 
 
 def sim_args(robot, mode, extra=()):
@@ -95,7 +55,7 @@ def test_attitude_matches_ground_truth_over_a_joint_loop(ros_context, robot, mod
         except Exception as exc:
             pytest.skip(f'example-robot-data not installed: {exc}')
     a, b, amp = LOOPS[robot]
-    launch = Launch(sim_args(robot, mode))
+    launch = launch_sim(sim_args(robot, mode))
     probe = Observer(ros_context)
     try:
         assert probe.wait(lambda: len(probe.attitude) > 50 and len(probe.truth) > 50, timeout=60), (
@@ -143,7 +103,7 @@ def test_tumbling_robot_angular_momentum_from_the_imu(ros_context):
     sample (L = R I^S (omega_imu + Omega)) and must still follow the ground truth through a
     joint loop (omega = (I^S)^-1 R^T L - Omega, paper eq. (31))."""
     a, b, amp = LOOPS['falling_cat']
-    launch = Launch(
+    launch = launch_sim(
         sim_args(
             'falling_cat',
             'composed',

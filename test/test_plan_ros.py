@@ -3,50 +3,16 @@ MuJoCo sim, the estimator, the gauge node and the planner in a child process; th
 is the client.  Ground truth: the simulator's ``sim/ground_truth`` base attitude."""
 
 import math
-import signal
-import subprocess
-import sys
-import threading
 
 import numpy as np
 import pytest
-from helpers.ros import angle_deg
+from helpers.ros import angle_deg, launch_sim
 
 from gauge_ros.gauge import so3
 from gauge_ros.nodes.convert import wxyz_to_quat_msg
 from gauge_ros.nodes.observer import Observer
 
 pytestmark = pytest.mark.ros
-
-
-class Launch:
-    def __init__(self, args):
-        self.proc = subprocess.Popen(
-            [sys.executable, '-m', 'gauge_ros.cli', 'launch', 'sim', *args],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            start_new_session=True,
-        )
-        self.lines = []
-        self.reader = threading.Thread(target=self._read, daemon=True)
-        self.reader.start()
-
-    def _read(self):
-        for line in self.proc.stdout:
-            self.lines.append(line.rstrip('\n'))
-
-    def output(self, n=40):
-        return '\n'.join(self.lines[-n:])
-
-    def stop(self, timeout=30.0):
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-        try:
-            return self.proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            return self.proc.wait()
 
 
 def _R(wxyz):
@@ -71,7 +37,7 @@ def solo_launch():
         resolve_robot('solo12')
     except Exception as exc:
         pytest.skip(f'example-robot-data not installed: {exc}')
-    launch = Launch(['--robot', 'solo12', '--no-record', '--set', 'sim.publish_rate=250.0'])
+    launch = launch_sim(['--robot', 'solo12', '--no-record', '--set', 'sim.publish_rate=250.0'])
     yield launch
     rc = launch.stop()
     assert rc == 0, f'launcher exit code {rc}:\n{launch.output(40)}'

@@ -11,13 +11,11 @@ comes back over DDS against the model evaluated here, in this process:
 """
 
 import math
-import signal
-import subprocess
 import threading
 
 import numpy as np
 import pytest
-from helpers.ros import joint_state
+from helpers.ros import ChildProcess, joint_state
 
 from gauge_ros.io.qos import sensor_qos
 from gauge_ros.nodes.convert import quat_msg_to_wxyz, stamp_to_ns, vector3_to_array
@@ -31,40 +29,12 @@ RATE_HZ = 200.0
 N_SAMPLES = 200
 
 
-class Child:
-    """``python -m MODULE --ros-args -p urdf_path:=ROBOT ...``; output kept for failures."""
-
-    def __init__(self, python, module, *params):
-        args = ['-p', f'urdf_path:={ROBOT}']
-        for p in params:
-            args += ['-p', p]
-        self.proc = subprocess.Popen(
-            [python, '-m', module, '--ros-args', *args],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )
-        self.lines = []
-        self.reader = threading.Thread(target=self._read, daemon=True)
-        self.reader.start()
-
-    def _read(self):
-        for line in self.proc.stdout:
-            self.lines.append(line.rstrip('\n'))
-
-    def output(self):
-        return '\n'.join(self.lines[-30:])
-
-    def stop(self, timeout=20.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-        try:
-            rc = self.proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            rc = self.proc.wait()
-        self.reader.join(2.0)
-        return rc
+def _node_process(python, module, *params) -> ChildProcess:
+    """``python -m MODULE --ros-args -p urdf_path:=ROBOT -p PARAM...``."""
+    args = ['-p', f'urdf_path:={ROBOT}']
+    for p in params:
+        args += ['-p', p]
+    return ChildProcess([python, '-m', module, '--ros-args', *args], new_session=False)
 
 
 def _loop_samples(names):
@@ -91,8 +61,8 @@ def test_estimator_and_gauge_node_processes_match_the_model_here(ros_context, ve
 
     model = FreeFloatingModel.from_robot(ROBOT)
     names = list(model.joint_names)
-    estimator = Child(venv_python, 'gauge_ros.nodes.shape_estimator')
-    gauge = Child(venv_python, 'gauge_ros.nodes.gauge_node', 'use_imu:=false')
+    estimator = _node_process(venv_python, 'gauge_ros.nodes.shape_estimator')
+    gauge = _node_process(venv_python, 'gauge_ros.nodes.gauge_node', 'use_imu:=false')
     node = rclpy.create_node('crossprocess_client', context=ros_context)
     shapes, attitudes, lock = {}, {}, threading.Lock()
 
@@ -135,7 +105,7 @@ def test_estimator_and_gauge_node_processes_match_the_model_here(ros_context, ve
         spinner.stop(3.0)
         ex.remove_node(node)
         node.destroy_node()
-        rc_estimator, rc_gauge = estimator.stop(), gauge.stop()
+        rc_estimator, rc_gauge = estimator.stop(timeout=20.0), gauge.stop(timeout=20.0)
 
     assert sorted(shapes) == stamps and sorted(attitudes) == stamps
     integ = AttitudeIntegrator(angular_momentum=np.zeros(3))

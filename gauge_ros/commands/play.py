@@ -129,8 +129,10 @@ class Player:
     def _clock(self, bag_ns):
         from rosgraph_msgs.msg import Clock
 
+        from gauge_ros.nodes.convert import ns_to_stamp
+
         msg = Clock()
-        msg.clock.sec, msg.clock.nanosec = divmod(int(bag_ns), 1_000_000_000)
+        ns_to_stamp(bag_ns, msg.clock)
         self.clock_pub.publish(msg)
 
     def play_once(self, should_stop=lambda: False) -> int:

@@ -63,7 +63,7 @@ class LoggerNode(Node):
         # receive time: the node clock (sim time with use_sim_time), the cheap system clock
         # otherwise (rclpy's Clock.now() costs ~10 us a call, a tenth of the budget at 6 kHz)
         if self.get_parameter('use_sim_time').value:
-            self._now = lambda: self.get_clock().now().nanoseconds
+            self._now = self._node_clock_ns
         else:
             self._now = time.time_ns
         self.writer = BagWriter(
@@ -85,6 +85,9 @@ class LoggerNode(Node):
         self._discover()
         self.create_timer(max(0.05, period), self._discover)
         self.create_timer(0.25, self._flush)
+
+    def _node_clock_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
 
     # ------------------------------------------------------------------ discovery
     def _expand(self, name: str) -> str:

@@ -7,6 +7,10 @@ Attitudes are compared as rotations (``so3.angle_between``: the geodesic distanc
 from __future__ import annotations
 
 import math
+import signal
+import subprocess
+import sys
+import threading
 
 import numpy as np
 
@@ -54,3 +58,46 @@ def attitude_error_deg(
     worst = math.degrees(float(np.max(so3.angle_between(P_rel, T_rel))))
     net = math.degrees(float(np.max(so3.angle_between(np.eye(3), T_rel))))
     return worst, len(common), net
+
+
+class ChildProcess:
+    """A child process (this venv's interpreter) whose output is kept for failure messages.
+
+    ``new_session``: its own process group, so a terminal Ctrl-C does not reach it twice."""
+
+    def __init__(self, argv, new_session: bool = True):
+        self.cmd = list(argv)
+        self.proc = subprocess.Popen(
+            self.cmd,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=new_session,
+        )
+        self.lines: list[str] = []
+        self.reader = threading.Thread(target=self._read, daemon=True)
+        self.reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip('\n'))
+
+    def output(self, n: int = 60) -> str:
+        return '\n'.join(self.lines[-n:])
+
+    def stop(self, sig=signal.SIGINT, timeout: float = 30.0) -> int:
+        """Send ``sig`` (if still running), wait ``timeout`` s, kill; the exit status."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        try:
+            rc = self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            rc = self.proc.wait()
+        self.reader.join(2.0)
+        return rc
+
+
+def launch_sim(args) -> ChildProcess:
+    """``gauge-ros launch sim ARGS`` as a child process."""
+    return ChildProcess([sys.executable, '-m', 'gauge_ros.cli', 'launch', 'sim', *args])
