@@ -11,10 +11,10 @@ model's masses, frames, signs or reference-frame conventions are wrong.
 import numpy as np
 import pytest
 
-mujoco = pytest.importorskip('mujoco')
+from gauge_ros.gauge import attitude, so3
+from gauge_ros.model import FreeFloatingModel
 
-from gauge_ros.gauge import attitude, so3  # noqa: E402
-from gauge_ros.model import FreeFloatingModel  # noqa: E402
+mujoco = pytest.importorskip('mujoco')
 
 
 def mujoco_model(urdf_xml):

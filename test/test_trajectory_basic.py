@@ -31,9 +31,15 @@ def test_linear_interpolation_and_slope():
 
 def test_cubic_reproduces_cubic_polynomial_exactly():
     # A cubic Hermite segment is exact for a cubic with the right end slopes.
-    f = lambda t: 0.3 - 0.5 * t + 0.8 * t**2 - 0.2 * t**3  # noqa: E731
-    df = lambda t: -0.5 + 1.6 * t - 0.6 * t**2  # noqa: E731
-    ddf = lambda t: 1.6 - 1.2 * t  # noqa: E731
+    def f(t):
+        return 0.3 - 0.5 * t + 0.8 * t**2 - 0.2 * t**3
+
+    def df(t):
+        return -0.5 + 1.6 * t - 0.6 * t**2
+
+    def ddf(t):
+        return 1.6 - 1.2 * t
+
     t = np.array([0.0, 0.7, 1.5, 2.2])
     traj = JointTrajectory(['j'], t, f(t)[:, None], df(t)[:, None])
     assert traj.interpolation == 'cubic'

@@ -160,6 +160,25 @@ def run(args: argparse.Namespace) -> int:
             raise BadInputError(f'cannot write {args.plot}: directory {parent} does not exist')
     model, _ = load_model(args.urdf, args.reference_frame)
     q = parse_positions(model, args.positions)
+    _print_gauge_terms(model, q)
+    best = _print_best_pairs(model, q, args.top)
+    if args.plot:
+        if best is None:
+            raise BadInputError('--plot needs at least two joints')
+        a, b, ax_i = best
+        try:
+            plot_curvature_map(model, q, a, b, ax_i, args.plot, args.grid)
+        except OSError as exc:
+            raise BadInputError(f'cannot write {args.plot}: {exc.strerror or exc}') from None
+        print(
+            f'curvature map of ({model.joint_names[a]}, {model.joint_names[b]}) about '
+            f'{AXES[ax_i]} written to {args.plot}'
+        )
+    return 0
+
+
+def _print_gauge_terms(model: FreeFloatingModel, q: FloatArray) -> None:
+    """The robot, the shape, mass, CoM, I^S (principal moments, condition) and A(q)."""
     gt = model.gauge_terms(q, np.zeros(model.n))
     I = _clean(gt.locked_inertia)
     ev = np.linalg.eigvalsh(gt.locked_inertia)
@@ -186,34 +205,27 @@ def run(args: argparse.Namespace) -> int:
         print('       ' + ' '.join(f'{model.joint_names[k]:>{width}}' for k in cols))
         for r in range(3):
             print(_fmt_row(AXES[r], [A[r, k] for k in cols], width))
-    best = None
-    if model.n >= 2:
-        F = _clean(model.curvature_matrix(q))
-        print('curvature F_ab = d_a A_b - d_b A_a - A_a x A_b: best joint pairs per body axis')
-        print(
-            '  (a small counter-clockwise loop of area a in (q_a, q_b) turns the body by -a F_ab)'
-        )
-        for ax_i, ax in enumerate(AXES):
-            pairs = best_pairs(F, ax_i, args.top)
-            txt = ', '.join(
-                f'({model.joint_names[a]}, {model.joint_names[b]}) F={f + 0.0:+.4g}'
-                for a, b, f in pairs
-            )
-            print(f'  about {ax}: {txt}')
-            if pairs and (best is None or abs(pairs[0][2]) > abs(best[3])):
-                best = (pairs[0][0], pairs[0][1], ax_i, pairs[0][2])
-    else:
+
+
+def _print_best_pairs(
+    model: FreeFloatingModel, q: FloatArray, top: int
+) -> tuple[int, int, int] | None:
+    """The ``top`` joint pairs per body axis by |F_ab|; returns (a, b, axis) of the largest
+    component over all axes (None with fewer than two joints)."""
+    if model.n < 2:
         print('curvature: one joint only, the shape space is 1-D (no net rotation from loops)')
-    if args.plot:
-        if best is None:
-            raise BadInputError('--plot needs at least two joints')
-        a, b, ax_i, _ = best
-        try:
-            plot_curvature_map(model, q, a, b, ax_i, args.plot, args.grid)
-        except OSError as exc:
-            raise BadInputError(f'cannot write {args.plot}: {exc.strerror or exc}') from None
-        print(
-            f'curvature map of ({model.joint_names[a]}, {model.joint_names[b]}) about '
-            f'{AXES[ax_i]} written to {args.plot}'
+        return None
+    best: tuple[int, int, int, float] | None = None
+    F = _clean(model.curvature_matrix(q))
+    print('curvature F_ab = d_a A_b - d_b A_a - A_a x A_b: best joint pairs per body axis')
+    print('  (a small counter-clockwise loop of area a in (q_a, q_b) turns the body by -a F_ab)')
+    for ax_i, ax in enumerate(AXES):
+        pairs = best_pairs(F, ax_i, top)
+        txt = ', '.join(
+            f'({model.joint_names[a]}, {model.joint_names[b]}) F={f + 0.0:+.4g}'
+            for a, b, f in pairs
         )
-    return 0
+        print(f'  about {ax}: {txt}')
+        if pairs and (best is None or abs(pairs[0][2]) > abs(best[3])):
+            best = (pairs[0][0], pairs[0][1], ax_i, pairs[0][2])
+    return None if best is None else best[:3]

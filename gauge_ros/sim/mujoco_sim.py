@@ -271,6 +271,19 @@ class FreeFloatingSim:
         integrator: str,
         balance_inertia: bool,
     ) -> None:
+        """The MuJoCo model of the stripped URDF: floating base with an IMU, joints without
+        the extras the gauge model does not have, one servo per movable joint."""
+        spec = self._parse_spec(xml, balance_inertia)
+        self._add_floating_base(spec)
+        self._plain_joints(spec, joint_damping, joint_limits, effort_limits)
+        self._add_servos(spec)
+        self._set_options(spec, integrator, timestep, gravity)
+        self._spec = spec
+        self._address_tables(self._compile(spec), timestep)
+
+    @staticmethod
+    def _parse_spec(xml: str, balance_inertia: bool) -> mujoco.MjSpec:
+        """MuJoCo's URDF import, every link its own body, inertias as in the URDF."""
         try:
             spec = mujoco.MjSpec.from_string(xml)
         except Exception as exc:  # mujoco raises ValueError with a multi-line text
@@ -283,6 +296,10 @@ class FreeFloatingSim:
         c.boundmass = MIN_MASS
         c.boundinertia = MIN_INERTIA
         c.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
+        return spec
+
+    def _add_floating_base(self, spec: mujoco.MjSpec) -> None:
+        """A free joint on the root link, and an IMU (gyro, accelerometer) at its origin."""
         body = spec.body(_mj_body_name(self._root_link))
         if body is None:
             raise ModelError(f'MuJoCo has no body for the URDF root link {self._root_link!r}')
@@ -300,6 +317,13 @@ class FreeFloatingSim:
             objtype=mujoco.mjtObj.mjOBJ_SITE,
             objname=IMU_SITE,
         )
+
+    @staticmethod
+    def _plain_joints(
+        spec: mujoco.MjSpec, joint_damping: float, joint_limits: bool, effort_limits: bool
+    ) -> None:
+        """No armature, friction loss or springs (the model has none); damping and limits as
+        asked."""
         for j in spec.joints:
             if j.name == FREE_JOINT:
                 continue
@@ -313,6 +337,10 @@ class FreeFloatingSim:
             if not effort_limits:
                 # MuJoCo's URDF import turns <limit effort> into a joint actuator-force clamp
                 j.actfrclimited = mujoco.mjtLimited.mjLIMITED_FALSE
+
+    def _add_servos(self, spec: mujoco.MjSpec) -> None:
+        """One affine PD actuator with an integrator activation per joint (module docstring);
+        gains are set later (:meth:`_apply_gains`)."""
         for name in self._names:
             spec.add_actuator(
                 name='servo_' + name,
@@ -327,6 +355,11 @@ class FreeFloatingSim:
                 actlimited=mujoco.mjtLimited.mjLIMITED_FALSE,
                 forcelimited=mujoco.mjtLimited.mjLIMITED_FALSE,
             )
+
+    def _set_options(
+        self, spec: mujoco.MjSpec, integrator: str, timestep: float, gravity: ArrayLike
+    ) -> None:
+        """Integrator, step, gravity; no contacts, no automatic reset."""
         opt = spec.option
         try:
             opt.integrator = getattr(mujoco.mjtIntegrator, 'mjINT_' + integrator.upper())
@@ -339,8 +372,11 @@ class FreeFloatingSim:
         opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
         # an unstable run must show as NaN (BadInputError in step), not silently restart at qpos0
         opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
+
+    @staticmethod
+    def _compile(spec: mujoco.MjSpec) -> mujoco.MjModel:
         try:
-            model = spec.compile()
+            return spec.compile()
         except Exception as exc:
             msg = urdf.one_line(exc, None)
             hint = (
@@ -349,7 +385,10 @@ class FreeFloatingSim:
                 else ''
             )
             raise ModelError(f'MuJoCo cannot compile the robot: {msg}{hint}') from None
-        self._spec = spec
+
+    def _address_tables(self, model: mujoco.MjModel, timestep: float) -> None:
+        """Data, and the addresses of the joints, servos and sensors in ``joint_names`` order;
+        the position limits."""
         self.model = model
         self.data = mujoco.MjData(model)
         self._root_body = model.body(_mj_body_name(self._root_link)).id
