@@ -106,7 +106,7 @@ def holonomy_sigma(model: ShapeModel, path: ShapePath, N: int) -> FloatArray:
     w = -omegas(model, path.full(s), _full_velocity(path, path.allowed(s, 1)))
     w1, w2 = w[:N], w[N:]
     theta = 0.5 * h * (w1 + w2) + (np.sqrt(3.0) / 12.0) * h * h * np.cross(w1, w2)
-    return _product(so3.exp(theta))
+    return _product(np.asarray(so3.exp(theta), dtype=float))
 
 
 def holonomy_jacobian(

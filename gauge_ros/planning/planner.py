@@ -196,6 +196,20 @@ class _Bounds:
 ShapeSpec = ArrayLike | Mapping[str, float] | None
 
 
+@dataclass
+class _PairTable:
+    """The curvature guess's view of the request: the moved-joint pairs (a < b), their
+    curvature F_ab at the start shape (P, 3), the target rotation vector ``theta`` with angle
+    ``ang`` and axis ``u``, and ``cap1``: what one loop of each pair turns about ``u`` at most."""
+
+    pairs: list[tuple[int, int]]
+    F: FloatArray
+    theta: FloatArray
+    ang: float
+    u: FloatArray
+    cap1: FloatArray
+
+
 def plan_attitude(
     model: ShapeModel,
     target: ArrayLike,
@@ -526,14 +540,7 @@ class _Problem:
         _, _, ax, ay = self._loop_geometry(pair[0], pair[1], k, vel_amp)
         return k * math.pi * ax * ay * abs(float(F_ab @ u))
 
-    def _time_needed(
-        self,
-        chosen: list[int],
-        pairs: list[tuple[int, int]],
-        Fp: FloatArray,
-        u: FloatArray,
-        target: float,
-    ) -> float:
+    def _time_needed(self, tab: _PairTable, chosen: list[int], target: float) -> float:
         """Shortest duration for which the chosen pairs' loops carry ``target`` rad (same guess
         model as :meth:`initial_guess`: speed amplitudes scale with the duration)."""
 
@@ -542,7 +549,7 @@ class _Problem:
             for k in range(1, MAX_LOOPS + 1):
                 tot = 0.0
                 for p in chosen:
-                    tot += self._capacity(pairs[p], Fp[p], u, k, vel_amp)
+                    tot += self._capacity(tab.pairs[p], tab.F[p], tab.u, k, vel_amp)
                 if tot >= target:
                     return True
             return False
@@ -576,27 +583,21 @@ class _Problem:
         pairs = [(a, b) for a in range(nj) for b in range(a + 1, nj)]
         Fp = np.array([F[a, b] for a, b in pairs])  # (P, 3)
         cap1 = np.array([self._capacity(pairs[p], Fp[p], u, 1) for p in range(len(pairs))])
+        tab = _PairTable(pairs, Fp, theta, ang, u, cap1)
         if not np.any(cap1 > 1e-12 * max(ang, 1.0)):
             raise PlanningError(
                 'the curvature of the allowed joints has no component about the target axis at '
                 'the start shape: closed loops there cannot turn the base about it; '
                 'choose another start shape, more joints or another axis'
             )
-        chosen, k = self._choose_pairs(pairs, Fp, u, cap1, ang, min_loops)
-        chosen, geo, w = self._loop_weights(chosen, pairs, Fp, u, cap1, theta, ang, k)
-        return self._guess_coefficients(chosen, geo, w, pairs, Fp, k)
+        chosen, k = self._choose_pairs(tab, min_loops)
+        chosen, geo, w = self._loop_weights(tab, chosen, k)
+        return self._guess_coefficients(tab, chosen, geo, w, k)
 
-    def _choose_pairs(
-        self,
-        pairs: list[tuple[int, int]],
-        Fp: FloatArray,
-        u: FloatArray,
-        cap1: FloatArray,
-        ang: float,
-        min_loops: int,
-    ) -> tuple[list[int], int]:
+    def _choose_pairs(self, tab: _PairTable, min_loops: int) -> tuple[list[int], int]:
         """Greedy: pairs on disjoint joints, best first, until k loops of them can carry 1.3x
         the rotation; returns (chosen pair indices, k) or refuses (:meth:`_refuse`)."""
+        pairs, Fp, u, cap1 = tab.pairs, tab.F, tab.u, tab.cap1
         chosen: list[int] = []
         used: set[int] = set()
         tot_best = 0.0
@@ -609,21 +610,13 @@ class _Problem:
             for k in range(min_loops, MAX_LOOPS + 1):
                 tot = sum(self._capacity(pairs[q], Fp[q], u, k) for q in chosen)
                 tot_best = max(tot_best, tot)
-                if tot >= 1.3 * ang:
+                if tot >= 1.3 * tab.ang:
                     return chosen, k
-        self._refuse(chosen, pairs, Fp, u, cap1, ang, tot_best)
+        self._refuse(tab, chosen, tot_best)
 
-    def _refuse(
-        self,
-        chosen: list[int],
-        pairs: list[tuple[int, int]],
-        Fp: FloatArray,
-        u: FloatArray,
-        cap1: FloatArray,
-        ang: float,
-        tot_best: float,
-    ) -> NoReturn:
+    def _refuse(self, tab: _PairTable, chosen: list[int], tot_best: float) -> NoReturn:
         """The target needs more loops than fit in the duration: say how many, and how long."""
+        pairs, Fp, u, cap1, ang = tab.pairs, tab.F, tab.u, tab.cap1, tab.ang
         p0 = chosen[0]
         a, b = pairs[p0]
         x, y, _, _ = self._loop_geometry(a, b, 1)
@@ -632,7 +625,7 @@ class _Problem:
         per_loop = math.pi * pos_x * pos_y * abs(float(Fp[p0] @ u))
         share = ang * cap1[p0] / max(sum(cap1[q] for q in chosen), 1e-300)
         n_loops = int(math.ceil(1.3 * share / max(per_loop, 1e-300)))
-        t_need = self._time_needed(chosen, pairs, Fp, u, 1.3 * ang)
+        t_need = self._time_needed(tab, chosen, 1.3 * ang)
         na, nb = self._joint_name(a), self._joint_name(b)
         if n_loops > 10**6:
             raise PlanningError(
@@ -649,19 +642,12 @@ class _Problem:
         )
 
     def _loop_weights(
-        self,
-        chosen: list[int],
-        pairs: list[tuple[int, int]],
-        Fp: FloatArray,
-        u: FloatArray,
-        cap1: FloatArray,
-        theta: FloatArray,
-        ang: float,
-        k: int,
+        self, tab: _PairTable, chosen: list[int], k: int
     ) -> tuple[list[int], list[tuple[int, int, float, float]], FloatArray]:
         """Signed area multipliers w_p of the chosen loops (least squares on
         theta ~= sum_p w_p (-F_p k pi ax ay), |w_p| = amplitude ratio^2); for a 3-axis target
         the pairs best aligned with what is still missing join.  Returns (chosen, geo, w)."""
+        pairs, Fp, u, cap1, theta = tab.pairs, tab.F, tab.u, tab.cap1, tab.theta
 
         def response(
             chosen: list[int], geo: list[tuple[int, int, float, float]]
@@ -672,7 +658,7 @@ class _Problem:
         V = response(chosen, geo)
         w, *_ = np.linalg.lstsq(V.T, theta, rcond=None)
         res = float(np.linalg.norm(V.T @ w - theta))
-        if res > 0.3 * ang:
+        if res > 0.3 * tab.ang:
             # add the pairs best aligned with what is missing (3-axis targets)
             r = theta - V.T @ w
             rn = r / np.linalg.norm(r)
@@ -687,11 +673,10 @@ class _Problem:
 
     def _guess_coefficients(
         self,
+        tab: _PairTable,
         chosen: list[int],
         geo: list[tuple[int, int, float, float]],
         w: FloatArray,
-        pairs: list[tuple[int, int]],
-        Fp: FloatArray,
         k: int,
     ) -> tuple[LoopBasis, FloatArray, list[LoopSpec]]:
         """Path coefficients of the guess: each pair's ellipse on frequency k, scaled to
@@ -700,7 +685,7 @@ class _Problem:
         C = np.zeros((basis.size, self.nj))
         loops = []
         for p, (x, y, ax, ay), wp in zip(chosen, geo, w):
-            a, b = pairs[p]
+            a, b = tab.pairs[p]
             ratio = min(math.sqrt(abs(wp)), 1.0)
             if ratio < 1e-9:
                 continue
@@ -714,7 +699,7 @@ class _Problem:
                     joints=(self._joint_name(a), self._joint_name(b)),
                     loops=k,
                     area=area,
-                    curvature=tuple(float(v) for v in Fp[p]),
+                    curvature=tuple(float(v) for v in tab.F[p]),
                 )
             )
         return basis, C, loops
