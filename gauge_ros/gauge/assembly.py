@@ -88,20 +88,17 @@ def locked_inertia_tilde(m: ArrayLike, s: ArrayLike, centered: bool = False) -> 
 
 
 def _pair_form(It: FloatArray) -> FloatArray:
-    """Pair-form I_{A;B} = 2 I_{ab;ce} from Itilde (see module docstring)."""
+    """Pair-form I_{A;B} = 2 I_{ab;ce} from Itilde (see module docstring), for A = (a, b),
+    B = (c, e) in lie.pairs(D): Itilde_ac d_be - Itilde_ae d_bc - Itilde_bc d_ae + Itilde_be d_ac."""
     D = It.shape[-1]
     p = lie.pairs(D)
-    P = len(p)
+    a = np.array([x for x, _ in p])[:, None]
+    b = np.array([y for _, y in p])[:, None]
+    c, e = a.T, b.T
     d = np.eye(D)
-    out = np.empty(It.shape[:-2] + (P, P))
-    for i, (a, b) in enumerate(p):
-        for j, (c, e) in enumerate(p):
-            out[..., i, j] = (
-                It[..., a, c] * d[b, e]
-                - It[..., a, e] * d[b, c]
-                - It[..., b, c] * d[a, e]
-                + It[..., b, e] * d[a, c]
-            )
+    out: FloatArray = (
+        It[..., a, c] * d[b, e] - It[..., a, e] * d[b, c] - It[..., b, c] * d[a, e]
+    ) + It[..., b, e] * d[a, c]
     return out
 
 

@@ -123,7 +123,8 @@ def bracket(u: ArrayLike, v: ArrayLike, D: int | None = None) -> FloatArray:
 
 
 def expm(v: ArrayLike, D: int | None = None) -> FloatArray:
-    """exp(hat(v)) in SO(D): Rodrigues for D = 3, closed form for D = 2, scipy otherwise."""
+    """exp(hat(v)) in SO(D): Rodrigues for D = 3, closed form for D = 2, otherwise Taylor
+    series with scaling and squaring (:func:`_expm_generator`)."""
     v = np.asarray(v, dtype=float)
     if D is None:
         D = dimension_from_pairs(v.shape[-1])
@@ -140,12 +141,28 @@ def expm(v: ArrayLike, D: int | None = None) -> FloatArray:
         R[..., 1, 0] = s
         R[..., 1, 1] = c
         return R
-    import scipy.linalg
+    return _expm_generator(hat(v, D))
 
-    H = hat(v, D)
-    if H.ndim == 2:
-        return scipy.linalg.expm(H)
-    return np.stack([scipy.linalg.expm(h) for h in H.reshape(-1, D, D)]).reshape(H.shape)
+
+#: Taylor degree and the norm the argument is scaled to in :func:`_expm_generator`
+_EXPM_DEGREE, _EXPM_NORM = 12, 0.25
+
+
+def _expm_generator(H: FloatArray) -> FloatArray:
+    """exp(H) for (a batch of) D x D matrices H: scale by 2^-k so that ||H||_inf <= 1/4, Taylor
+    to degree 12 (truncation < 0.25^13 / 13! ~ 2e-18 relative), square k times.  numpy only:
+    for the small generators of one integration step this is ~20x faster than scipy's Pade
+    expm."""
+    nrm = float(np.abs(H).sum(axis=-1).max()) if H.size else 0.0
+    k = max(0, int(np.ceil(np.log2(nrm / _EXPM_NORM)))) if nrm > _EXPM_NORM else 0
+    X = H / 2.0**k
+    eye = np.broadcast_to(np.eye(H.shape[-1]), H.shape)
+    E = eye + X / _EXPM_DEGREE
+    for j in range(_EXPM_DEGREE - 1, 0, -1):
+        E = eye + (X @ E) / j
+    for _ in range(k):
+        E = E @ E
+    return E
 
 
 def dexp_inv(u: ArrayLike, v: ArrayLike, D: int | None = None) -> FloatArray:
