@@ -115,10 +115,9 @@ def test_warp_is_the_minimum_jerk_profile():
 
 def test_lie_helpers_are_the_gauge_cores():
     # one implementation of each SO(3) formula: the planner's helpers are the core's
-    for name in ('angle_between', 'matrix_from_quat', 'quat_from_matrix'):
-        assert getattr(_lie, name) is getattr(so3, name)
-    for name in ('hat', 'exp', 'log', 'right_jacobian_inv'):
+    for name in ('hat', 'exp', 'log', 'angle_between', 'matrix_from_quat', 'quat_from_matrix'):
         assert not hasattr(_lie, name)
+    assert not hasattr(_lie, 'right_jacobian_inv')
     u = np.array([0.4, -0.9, 1.3])
     v = np.array([0.2, 0.5, -0.7])
     assert np.allclose(so3.dexp_inv_matrix(u) @ v, so3.dexp_inv(u, v), rtol=0, atol=1e-15)

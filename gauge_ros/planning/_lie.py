@@ -14,18 +14,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from gauge_ros.gauge import so3
 
-# ``angle_between``, ``matrix_from_quat`` and ``quat_from_matrix`` are the gauge core's, named
-# here only for callers outside planning that still import them from this module
-# (gauge_ros/nodes/planner.py, test/test_plan_ros.py); new code imports gauge_ros.gauge.so3.
-from gauge_ros.gauge.so3 import angle_between, matrix_from_quat, quat_from_matrix
-
-__all__ = [
-    "right_jacobian",
-    "rpy_matrix",
-    "angle_between",
-    "matrix_from_quat",
-    "quat_from_matrix",
-]
+__all__ = ["right_jacobian", "rpy_matrix"]
 
 
 def right_jacobian(w: ArrayLike) -> NDArray[np.float64]:
