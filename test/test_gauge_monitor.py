@@ -1,5 +1,6 @@
 """Monitoring: conservation law (eq. (36)) with L != 0, kinetic-energy split (eqs. (37)-(39))
-against 1/2 sum m |xdot|^2 computed directly, adiabatic residual ~ 1/T (eqs. (40), (41))."""
+against 1/2 sum m |xdot|^2 computed directly, adiabatic limit (eqs. (40), (41)): the discrepant
+second-order terms integrate to ~ 1/T, the adiabatic residual (linear in sdot) does not."""
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ from helpers.cases import Turntable
 from gauge_ros.gauge.monitor import (
     adiabatic_residual,
     conserved_quantity,
+    discrepant_action,
     kinetic_energy_split,
     kinetic_energy_split_bodies,
     vibrational_energy,
@@ -103,7 +105,7 @@ def test_kinetic_energy_split_rigid_bodies():
     )
 
 
-def test_adiabatic_residual_scales_as_one_over_T_while_rotation_does_not():
+def test_discrepant_action_scales_as_one_over_T_while_rotation_does_not():
     res, res_s, rot = [], [], []
     for T in (1.0, 2.0, 4.0):
         t = np.linspace(0, T, 801)
@@ -112,8 +114,8 @@ def test_adiabatic_residual_scales_as_one_over_T_while_rotation_does_not():
         Om = np.array([asm.gauge_potential(M, a, b) for a, b in zip(s, sd)])
         I = np.array([asm.locked_inertia(M, a) for a in s])
         Es = np.array([asm.shape_kinetic_energy(M, a, b) for a, b in zip(s, sd)])
-        res.append(adiabatic_residual(t, Es, Om, I))
-        res_s.append(adiabatic_residual(t, Es))
+        res.append(discrepant_action(t, Es, Om, I))
+        res_s.append(discrepant_action(t, Es))
         rot.append(so3.log(integrate_attitude(t, Om)[-1]))
     res, res_s = np.array(res), np.array(res_s)
     assert res[0] > 0
@@ -121,3 +123,36 @@ def test_adiabatic_residual_scales_as_one_over_T_while_rotation_does_not():
     assert np.allclose(res_s * [1, 2, 4], res_s[0], rtol=1e-6)
     assert np.linalg.norm(rot[0]) > 1e-2
     assert np.allclose(rot[1], rot[0], atol=1e-8) and np.allclose(rot[2], rot[0], atol=1e-8)
+
+
+def test_adiabatic_residual_is_the_linear_term_and_survives_slowing_down():
+    """int omega.L^S dt (eq. (40)) for an angular velocity held on the same tau path: equal to
+    the integral computed here from L^S = sum m s x sdot by np.cross (independent of the core),
+    and the same for T = 1, 2, 4, while the discrepant action falls as 1/T (eq. (41))."""
+    res, disc = [], []
+
+    def w_of_tau(tau):
+        return np.array([0.8, -0.3 + np.sin(2 * np.pi * tau), 0.5])
+
+    for T in (1.0, 2.0, 4.0):
+        t = np.linspace(0, T, 801)
+        s = np.array([s_of_tau(x / T) for x in t])
+        sd = np.array([sd_of_tau(x / T) / T for x in t])
+        w = np.array([w_of_tau(x / T) for x in t])
+        Ls = np.array([asm.shape_momentum(M, a, b) for a, b in zip(s, sd)])
+        Ls_cross = np.einsum("j,kja->ka", M, np.cross(s, sd))  # s, sd already about the CoM
+        assert np.allclose(Ls, Ls_cross, atol=1e-12)
+        r = adiabatic_residual(t, w, Ls)
+        from scipy.integrate import simpson
+
+        assert abs(r - simpson(np.sum(w * Ls_cross, axis=1), x=t)) < 1e-12
+        res.append(r)
+        Es = np.array([asm.shape_kinetic_energy(M, a, b) for a, b in zip(s, sd)])
+        Om = np.array([asm.gauge_potential(M, a, b) for a, b in zip(s, sd)])
+        I = np.array([asm.locked_inertia(M, a) for a in s])
+        disc.append(discrepant_action(t, Es, Om, I))
+    assert abs(res[0]) > 1e-2
+    assert np.allclose(res, res[0], rtol=1e-6)
+    assert np.allclose(np.array(disc) * [1, 2, 4], disc[0], rtol=1e-6)
+    with pytest.raises(ValueError, match="differ in shape"):
+        adiabatic_residual(t, w[:, :2], Ls)
