@@ -182,3 +182,52 @@ def test_holonomy_c1_and_c3():
         n=400,
     )
     assert so3.angle_between(H3, rot.square_rotation(0.5)) < 1e-9
+
+
+def _c1_polygon_exact(tt, verts):
+    """theta of a closed polygon in (r, phi) for C1: -sum over sides of int A_phi(r) dphi
+    along the straight side (40-point Gauss-Legendre, spectrally accurate for this smooth
+    rational integrand; the closed form A_phi = 2 m r^2 / (I_b + 2 m r^2))."""
+    x, wx = np.polynomial.legendre.leggauss(40)
+    x, wx = 0.5 * (x + 1), 0.5 * wx
+    total = 0.0
+    for p, q in zip(verts[:-1], verts[1:]):
+        d = q - p
+        total -= float(wx @ tt.A_phi(p[0] + x * d[0])) * d[1]
+    return total
+
+
+def test_holonomy_of_a_polygon_needs_its_corners_and_then_converges_at_fourth_order():
+    """A polygon traversed at constant speed per side is not C^1 at its vertices.  On one
+    uniform grid the error stays ~1e-3 (O(1/n) at best); split at the corners (``corners=``) it
+    is O(n^-4), with finite differences or with the exact dloop."""
+    tt = Turntable()
+    verts = np.array([[0.3, 0.0], [0.9, 0.2], [0.8, 1.5], [0.4, 1.1], [0.3, 0.0]])
+    knots = np.array([0.0, 0.19, 0.47, 0.8, 1.0])  # vertex times, off any uniform grid
+
+    def loop(tau):
+        k = min(int(np.searchsorted(knots, tau, side="right")) - 1, 3)
+        x = (tau - knots[k]) / (knots[k + 1] - knots[k])
+        return verts[k] + x * (verts[k + 1] - verts[k])
+
+    def dloop(tau):
+        k = min(int(np.searchsorted(knots, tau, side="right")) - 1, 3)
+        return (verts[k + 1] - verts[k]) / (knots[k + 1] - knots[k])
+
+    exact = _c1_polygon_exact(tt, verts)
+    assert abs(exact) > 0.1
+    plain, split, split_d = [], [], []
+    for n in (40, 80, 160):
+        plain.append(abs(so3.log(holonomy(tt.connection, loop, n=n))[2] - exact))
+        H = holonomy(tt.connection, loop, n=n, corners=knots[1:-1])
+        split.append(abs(so3.log(H)[2] - exact))
+        Hd = holonomy(tt.connection, loop, n=n, dloop=dloop, corners=knots[1:-1])
+        split_d.append(abs(so3.log(Hd)[2] - exact))
+    print("polygon errors plain / corners / corners+dloop:", plain, split, split_d)
+    # one grid across the kinks: at best first order (irregular, the kinks sit anywhere in a step)
+    assert min(plain) > 1e-4 and plain[-1] > 1e5 * split[-1]
+    assert split[-1] < 1e-9 and split_d[-1] < 1e-9
+    assert split[0] / split[1] > 10 and split[1] / split[2] > 10  # 12, 16: fourth order
+    assert split_d[0] / split_d[1] > 10 and split_d[1] / split_d[2] > 10
+    with pytest.raises(BadInputError, match="corners"):
+        holonomy(tt.connection, loop, n=10, corners=[1.5])
