@@ -81,8 +81,15 @@ def test_c2_three_body_loop_rotates_by_minus_half_solid_angle(axis, half_angle):
     loop = _cap_loop(axis, half_angle, size=lambda tau: 1.0 + 0.3 * np.sin(6 * np.pi * tau))
     H = holonomy(conn, loop, n=300)
     c = np.asarray(axis, float) / np.linalg.norm(axis)
-    solid = 2 * np.pi * (1 - np.cos(half_angle))  # cap, counter-clockwise about c (and about +w3)
-    assert c[2] > 0
+    solid = 2 * np.pi * (1 - np.cos(half_angle))  # cap, counter-clockwise about c
+    # the core's connection on the loop is the closed-form monopole potential of the shape
+    # sphere in the gauge z1 real > 0 (Dirac string along -w1; I^S = |w|, L^S = Im(z2* dz2)):
+    # A(w) dw = (w2 dw3 - w3 dw2) / (2 |w| (|w| + w1))
+    for tau in np.linspace(0, 1, 7):
+        w = loop(tau)
+        r = np.linalg.norm(w)
+        monopole = np.array([0.0, -w[2], w[1]]) / (2 * r * (r + w[0]))
+        assert np.allclose(conn(w)[0], monopole, atol=1e-9)
     assert abs(_wrap(_planar_angle(H) + solid / 2)) < 1e-9
     # fixed size gives the same rotation
     H1 = holonomy(conn, _cap_loop(axis, half_angle), n=300)

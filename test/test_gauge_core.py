@@ -156,16 +156,49 @@ def test_momentum_decomposition_from_x_equals_R_I_omega_plus_Omega(D):
     I = asm.locked_inertia(m, s)
     L_gauge = lie.rotate_pair(R, I @ (w + Om))
     assert np.allclose(L_direct, L_gauge, atol=1e-12)
-    assert np.allclose(asm.angular_momentum(m, s, sd, w), I @ (w + Om), atol=1e-12)
+    # body-frame R^-1 L R^-T of the directly computed L (eq. (4)), not I (w + Om) re-derived
+    assert np.allclose(asm.angular_momentum(m, s, sd, w), lie.rotate_pair(R.T, L_direct), atol=1e-12)
     # kinetic energy 1/2 sum m |xdot|^2 (eq. (37))
     assert abs(asm.kinetic_energy(m, s, sd, w) - 0.5 * np.sum(m * np.sum(xd * xd, axis=1))) < 1e-12
 
 
-def test_zero_L_gives_omega_minus_Omega():
-    m = rng.uniform(0.5, 2, 5)
-    s, sd = asm.center(m, rng.normal(size=(5, 3)), rng.normal(size=(5, 3)))
+@pytest.mark.parametrize("D", [2, 3, 4, 5])
+def test_gauge_potential_closed_forms(D):
+    """Omega = (I^S)^-1 L^S against closed forms: a shape that only turns rigidly,
+    sdot = hat(nu) s (plus a dilation lambda s and a CoM drift, which carry no angular
+    momentum), has Omega = nu exactly; a shape whose pieces only move radially in the plane
+    (D = 2: L^S = sum m (s_0 sdot_1 - s_1 sdot_0), I^S = sum m |s|^2) has the planar formula;
+    and omega = -Omega (eq. (35)) makes L computed directly from x = R s vanish."""
+    N = 6
+    m = rng.uniform(0.5, 2, N)
+    s = rng.normal(size=(N, D))
+    nu = rng.normal(size=lie.n_pairs(D))
+    # hat(nu) written out from the convention (R^-1 dR/dt = hat(omega), hat = -pair_to_matrix)
+    W = np.zeros((D, D))
+    for A, (a, b) in enumerate(lie.pairs(D)):
+        W[a, b], W[b, a] = -nu[A], nu[A]
+    c = m @ s / m.sum()
+    sd = (s - c) @ W.T + 0.7 * (s - c) + rng.normal(size=D)  # rotation + dilation + drift
+    assert np.allclose(asm.gauge_potential(m, s, sd), nu, atol=1e-12)
+    assert np.allclose(asm.gauge_potential(m, s, 0.3 * (s - c)), 0, atol=1e-13)
+    if D == 2:
+        sc, sdc = s - c, rng.normal(size=(N, 2))
+        sdc -= m @ sdc / m.sum()
+        planar = np.sum(m * (sc[:, 0] * sdc[:, 1] - sc[:, 1] * sdc[:, 0])) / np.sum(
+            m[:, None] * sc * sc
+        )
+        assert abs(asm.gauge_potential(m, sc, sdc)[0] - planar) < 1e-13
+    # eq. (35): omega = -Omega gives L = 0, L computed directly from x = R s (eq. (3))
+    sd = rng.normal(size=(N, D))
     w = -asm.gauge_potential(m, s, sd)
-    assert np.allclose(asm.angular_momentum(m, s, sd, w), 0, atol=1e-13)
+    R = lie.expm(rng.normal(size=lie.n_pairs(D)), D)
+    sc, sdc = asm.center(m, s, sd)
+    Wm = np.zeros((D, D))
+    for A, (a, b) in enumerate(lie.pairs(D)):
+        Wm[a, b], Wm[b, a] = -w[A], w[A]
+    x, xd = sc @ R.T, (sc @ Wm.T + sdc) @ R.T
+    X = (m[:, None] * x).T @ xd
+    assert np.abs(X - X.T).max() < 1e-12
 
 
 def test_degenerate_line_raises_with_reason():
