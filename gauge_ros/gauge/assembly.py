@@ -295,7 +295,15 @@ class RigidBodies:
     ``I^S = sum_j [I_j + m_j (|s_j|^2 1 - s_j s_j^T)]``, ``L^S = sum_j [m_j s_j x sdot_j + I_j nu_j]``.
     """
 
-    def __init__(self, masses, positions, velocities=None, inertias=None, spins=None, names=None):
+    def __init__(
+        self,
+        masses: ArrayLike,
+        positions: ArrayLike,
+        velocities: ArrayLike | None = None,
+        inertias: ArrayLike | None = None,
+        spins: ArrayLike | None = None,
+        names: Sequence[str] | None = None,
+    ) -> None:
         self.masses = np.asarray(masses, dtype=float).reshape(-1)
         N = self.masses.size
         self.positions = np.asarray(positions, dtype=float).reshape(N, 3)
@@ -318,7 +326,7 @@ class RigidBodies:
         if np.any(self.masses < 0) or self.masses.sum() <= 0:
             raise ValueError("masses must be non-negative with a positive total")
 
-    def __len__(self):
+    def __len__(self) -> int:
         return self.masses.size
 
     @property
@@ -326,30 +334,30 @@ class RigidBodies:
         return float(self.masses.sum())
 
     @property
-    def com(self):
+    def com(self) -> FloatArray:
         """Total CoM in the reference frame."""
         return self.masses @ self.positions / self.total_mass
 
     @property
-    def com_velocity(self):
+    def com_velocity(self) -> FloatArray:
         return self.masses @ self.velocities / self.total_mass
 
     @property
-    def shape(self):
+    def shape(self) -> FloatArray:
         """s^j: body CoMs relative to the total CoM (paper eq. (1) with c subtracted)."""
         return self.positions - self.com
 
     @property
-    def shape_velocity(self):
+    def shape_velocity(self) -> FloatArray:
         return self.velocities - self.com_velocity
 
-    def locked_inertia(self):
+    def locked_inertia(self) -> FloatArray:
         """I^S about the total CoM, reference-frame axes (3x3)."""
         s = self.shape
         ms = s * self.masses[:, None]
         return np.eye(3) * float(np.sum(ms * s)) - ms.T @ s + self.inertias.sum(axis=0)
 
-    def shape_momentum(self):
+    def shape_momentum(self) -> FloatArray:
         """L^S = sum m s x sdot + sum I_j nu_j (reference frame)."""
         ms = self.shape * self.masses[:, None]
         sd = self.shape_velocity
@@ -358,7 +366,7 @@ class RigidBodies:
         )
         return orbital + (self.inertias @ self.spins[:, :, None]).sum(axis=0)[:, 0]
 
-    def check_invertible(self):
+    def check_invertible(self) -> None:
         I = self.locked_inertia()
         try:
             check_invertible(I, self.masses, self.shape)
@@ -367,17 +375,17 @@ class RigidBodies:
                 check_invertible(I)
             raise
 
-    def gauge_potential(self):
+    def gauge_potential(self) -> FloatArray:
         """Omega = (I^S)^-1 L^S (3,)."""
         I = self.locked_inertia()
         self.check_invertible()
         return np.linalg.solve(I, self.shape_momentum())
 
-    def angular_momentum_body(self, omega):
+    def angular_momentum_body(self, omega: ArrayLike) -> FloatArray:
         """R^-1 L = I^S (omega + Omega) = I^S omega + L^S (paper eq. (31))."""
         return self.locked_inertia() @ np.asarray(omega, dtype=float) + self.shape_momentum()
 
-    def shape_kinetic_energy(self):
+    def shape_kinetic_energy(self) -> float:
         """E^S_kin = 1/2 sum m |sdot|^2 + 1/2 sum nu.I.nu (eq. (39), extended bodies)."""
         sd = self.shape_velocity
         return 0.5 * float(
@@ -385,7 +393,7 @@ class RigidBodies:
             + np.einsum("ja,jab,jb->", self.spins, self.inertias, self.spins)
         )
 
-    def kinetic_energy(self, omega):
+    def kinetic_energy(self, omega: ArrayLike) -> float:
         """Kinetic energy about the CoM for body angular velocity omega of the reference frame:
         1/2 sum m |omega x s + sdot|^2 + 1/2 sum (omega + nu).I_j.(omega + nu)."""
         w = np.asarray(omega, dtype=float)
@@ -395,5 +403,5 @@ class RigidBodies:
             self.masses @ np.sum(v * v, axis=1) + np.einsum("ja,jab,jb->", wj, self.inertias, wj)
         )
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return f"RigidBodies(N={len(self)}, total_mass={self.total_mass:.6g})"

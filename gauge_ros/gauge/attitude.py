@@ -40,6 +40,8 @@ from ._types import ArrayLike, FloatArray
 #: body rate (pair vector) at R_k exp(hat u), as a function of the increment u
 RateAt = Callable[[FloatArray], FloatArray]
 Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
+Mat3 = tuple[Vec3, Vec3, Vec3]
 
 __all__ = [
     "AttitudeIntegrator",
@@ -245,7 +247,7 @@ def integrate_attitude(
             I = np.broadcast_to(I, (N, 3, 3)).copy()
         if I.shape != (N, 3, 3):
             raise BadInputError(f"locked_inertia must be (N, 3, 3), got {I.shape}")
-        L = _L_series(angular_momentum, N)
+        L = _L_series(np.asarray(angular_momentum, dtype=float), N)
     if method == "euler":
         R = np.array(Rs)
         out = [R]
@@ -510,11 +512,11 @@ def holonomy(
 
 
 # ------------------------------------------------------------------------------- streaming
-def _cross(a, b):
+def _cross(a: Sequence[float], b: Sequence[float]) -> Vec3:
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
-def _dexpinv_f(u, v):
+def _dexpinv_f(u: Sequence[float], v: Sequence[float]) -> Vec3:
     th2 = u[0] * u[0] + u[1] * u[1] + u[2] * u[2]
     if th2 < 1e-8:
         c = 1.0 / 12.0 + th2 / 720.0
@@ -530,7 +532,7 @@ def _dexpinv_f(u, v):
     )
 
 
-def _qexp(u):
+def _qexp(u: Sequence[float]) -> Quat:
     """Unit quaternion (w, x, y, z) of exp([u]x)."""
     th2 = u[0] * u[0] + u[1] * u[1] + u[2] * u[2]
     if th2 < 1e-8:
@@ -543,7 +545,7 @@ def _qexp(u):
     return (w, c * u[0], c * u[1], c * u[2])
 
 
-def _qmul(p, q):
+def _qmul(p: Sequence[float], q: Sequence[float]) -> Quat:
     pw, px, py, pz = p
     qw, qx, qy, qz = q
     return (
@@ -554,7 +556,7 @@ def _qmul(p, q):
     )
 
 
-def _qrot_T(q, v):
+def _qrot_T(q: Sequence[float], v: Sequence[float]) -> Vec3:
     """R(q)^T v."""
     w, x, y, z = q
     # rotate by the conjugate: v + 2 r x (r x v + w' v) with r = -(x,y,z), w' = w
@@ -569,7 +571,7 @@ def _qrot_T(q, v):
     )
 
 
-def _inv3(I):
+def _inv3(I: Sequence[Sequence[float]]) -> Mat3:
     a, b, c = I[0]
     d, e, f = I[1]
     g, h, i = I[2]
@@ -589,7 +591,7 @@ def _inv3(I):
     )
 
 
-def _mv(M, v):
+def _mv(M: Sequence[Sequence[float]], v: Sequence[float]) -> Vec3:
     return (
         M[0][0] * v[0] + M[0][1] * v[1] + M[0][2] * v[2],
         M[1][0] * v[0] + M[1][1] * v[1] + M[1][2] * v[2],
@@ -611,29 +613,34 @@ class AttitudeIntegrator:
     (I^S)^-1 R^T L - Omega (eq. (31)) and every push needs ``locked_inertia``.
     """
 
-    def __init__(self, R0=None, angular_momentum=None):
-        self._L = (0.0, 0.0, 0.0)
+    def __init__(
+        self, R0: ArrayLike | None = None, angular_momentum: ArrayLike | None = None
+    ) -> None:
+        self._L: Vec3 = (0.0, 0.0, 0.0)
         self.reset(R0)
         if angular_momentum is not None:
             self.set_angular_momentum(angular_momentum)
 
     # state -------------------------------------------------------------------------------
-    def reset(self, R0=None):
+    def reset(self, R0: ArrayLike | None = None) -> None:
         """Forget the sample history; attitude back to R0 (identity by default).  L is kept."""
         q = so3.quat_from_matrix(_R0(R0))
-        self._q = tuple(float(x) for x in q)
-        self._hist = []  # (t, Omega tuple, I tuple-of-tuples or None)
-        self._omega = (0.0, 0.0, 0.0)
-        self._t = None
+        self._q: Quat = (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+        self._hist: list[tuple[float, Vec3, Any]] = []  # (t, Omega, I rows or None)
+        self._omega: Vec3 = (0.0, 0.0, 0.0)
+        self._t: float | None = None
         self._n = 0
+        self._Iinv_prev: Mat3 | None = None
 
-    def set_angular_momentum(self, L_inertial):
+    def set_angular_momentum(self, L_inertial: ArrayLike) -> None:
         """Set the inertial angular momentum L (conserved without torque)."""
         L = np.asarray(L_inertial, dtype=float).reshape(3)
         _finite("angular momentum", L)
-        self._L = tuple(float(x) for x in L)
+        self._L = (float(L[0]), float(L[1]), float(L[2]))
 
-    def set_angular_momentum_from_body_rate(self, omega_measured, locked_inertia, Omega):
+    def set_angular_momentum_from_body_rate(
+        self, omega_measured: ArrayLike, locked_inertia: ArrayLike, Omega: ArrayLike
+    ) -> FloatArray:
         """IMU: L = R I^S (omega + Omega) with the measured body angular velocity (reference
         frame axes), the current I^S and Omega (eq. (31)).  Returns L."""
         w = _finite("omega_measured", np.asarray(omega_measured, dtype=float).reshape(3))
@@ -644,11 +651,11 @@ class AttitudeIntegrator:
         return L
 
     @property
-    def angular_momentum(self):
+    def angular_momentum(self) -> FloatArray:
         return np.array(self._L)
 
     @property
-    def R(self):
+    def R(self) -> FloatArray:
         w, x, y, z = self._q
         return np.array(
             [
@@ -659,39 +666,42 @@ class AttitudeIntegrator:
         )
 
     @property
-    def quaternion(self):
+    def quaternion(self) -> FloatArray:
         """Attitude as (w, x, y, z)."""
         q = np.array(self._q)
         return q if q[0] >= 0 else -q
 
     @property
-    def omega(self):
+    def omega(self) -> FloatArray:
         """Body angular velocity at the latest sample (reference-frame axes, rad/s)."""
         return np.array(self._omega)
 
     @property
-    def t(self):
+    def t(self) -> float | None:
         return self._t
 
     @property
-    def n_samples(self):
+    def n_samples(self) -> int:
         return self._n
 
     # stepping ----------------------------------------------------------------------------
-    def _rate(self, q, Om, Iinv):
+    def _rate(self, q: Sequence[float], Om: Sequence[float], Iinv: Mat3 | None) -> Vec3:
         if Iinv is None:
             return (-Om[0], -Om[1], -Om[2])
         b = _mv(Iinv, _qrot_T(q, self._L))
         return (b[0] - Om[0], b[1] - Om[1], b[2] - Om[2])
 
-    def push(self, t, Omega, locked_inertia=None):
+    def push(
+        self, t: float, Omega: ArrayLike, locked_inertia: ArrayLike | None = None
+    ) -> FloatArray:
+        """Advance to sample time t with Omega (3,) and, when L != 0, I^S (3, 3); returns R."""
         t = float(t)
-        Om = Omega.tolist() if isinstance(Omega, np.ndarray) else Omega
-        if len(Om) != 3:
+        Oml: Any = Omega.tolist() if isinstance(Omega, np.ndarray) else Omega
+        if len(Oml) != 3:
             raise BadInputError(
-                f"AttitudeIntegrator.push: Omega must have 3 components, got {len(Om)}"
+                f"AttitudeIntegrator.push: Omega must have 3 components, got {len(Oml)}"
             )
-        Om = (float(Om[0]), float(Om[1]), float(Om[2]))
+        Om: Vec3 = (float(Oml[0]), float(Oml[1]), float(Oml[2]))
         if not (math.isfinite(t) and math.isfinite(Om[0] + Om[1] + Om[2])):
             raise BadInputError("AttitudeIntegrator.push: NaN/inf in t or Omega")
         use_L = self._L != (0.0, 0.0, 0.0)
@@ -705,7 +715,7 @@ class AttitudeIntegrator:
                 raise BadInputError(
                     f"AttitudeIntegrator.push: locked_inertia must be 3x3, got {Ia.shape}"
                 )
-            I = Ia.tolist()
+            I: Any = Ia.tolist()
             if not math.isfinite(sum(I[0]) + sum(I[1]) + sum(I[2])):
                 raise BadInputError("AttitudeIntegrator.push: NaN/inf in locked_inertia")
         elif use_L:

@@ -12,30 +12,37 @@ default step ``h = 1e-3 * max(1, |q_a|)``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from . import lie
+from ._types import ArrayLike, FloatArray
+
+Connection = Callable[[FloatArray], ArrayLike]
 
 __all__ = ["connection_derivative", "curvature", "curvature_matrix"]
 
 
-def connection_derivative(connection, q, a, h=None):
+def connection_derivative(
+    connection: Connection, q_in: ArrayLike, a: int, h: float | None = None
+) -> FloatArray:
     """d A / d q_a (P, n) by Richardson-extrapolated central differences."""
-    q = np.asarray(q, dtype=float)
-    if h is None:
-        h = 1e-3 * max(1.0, abs(q[a]))
+    q = np.asarray(q_in, dtype=float)
     e = np.zeros_like(q)
     e[a] = 1.0
 
-    def D(hh):
+    def D(hh: float) -> FloatArray:
         return (
             np.asarray(connection(q + hh * e), float) - np.asarray(connection(q - hh * e), float)
         ) / (2 * hh)
 
-    return (4.0 * D(0.5 * h) - D(h)) / 3.0
+    hh = 1e-3 * max(1.0, abs(q[a])) if h is None else h
+    out: FloatArray = (4.0 * D(0.5 * hh) - D(hh)) / 3.0
+    return out
 
 
-def _bracket(u, v):
+def _bracket(u: FloatArray, v: FloatArray) -> FloatArray:
     if u.shape[-1] == 3:
         return np.cross(u, v)
     if u.shape[-1] == 1:
@@ -43,18 +50,21 @@ def _bracket(u, v):
     return lie.bracket(u, v)
 
 
-def curvature(connection, q, a, b, h=None):
+def curvature(
+    connection: Connection, q_in: ArrayLike, a: int, b: int, h: float | None = None
+) -> FloatArray:
     """F_ab(q) (P,) = d_a A_b - d_b A_a - [A_a, A_b]."""
-    q = np.asarray(q, dtype=float)
+    q = np.asarray(q_in, dtype=float)
     A = np.asarray(connection(q), dtype=float)
     dA_a = connection_derivative(connection, q, a, h)
     dA_b = connection_derivative(connection, q, b, h)
-    return dA_a[:, b] - dA_b[:, a] - _bracket(A[:, a], A[:, b])
+    out: FloatArray = dA_a[:, b] - dA_b[:, a] - _bracket(A[:, a], A[:, b])
+    return out
 
 
-def curvature_matrix(connection, q, h=None):
+def curvature_matrix(connection: Connection, q_in: ArrayLike, h: float | None = None) -> FloatArray:
     """All pairs: F (n, n, P) with F[a, b] = F_ab (antisymmetric in a, b)."""
-    q = np.asarray(q, dtype=float)
+    q = np.asarray(q_in, dtype=float)
     A = np.asarray(connection(q), dtype=float)
     n = A.shape[1]
     dA = [connection_derivative(connection, q, a, h) for a in range(n)]
