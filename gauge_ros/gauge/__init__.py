@@ -12,12 +12,16 @@ is added where the paper has one.  The ones used here:
 (4, shape_angular_momentum) R^-1 L R^-T = M^S + L^S;  (5) omega := R^-1 dR/dt (see sign note);
 (6, momentum_velocity) M^S = I^S omega;  (7) I^S_{ab;ce};  (8) Itilde^S = sum m s s^T;
 (9), (10) M^S_A = I^S_{A;B} omega_B;  (11, positivity);  (12), (13) s -> U^-1 s, R -> R U;
-(14) omega -> U^-1 omega U - U^-1 dU/dt;  (15) Omega = (I^S)^-1 L^S;  (20), (21) L = R I^S (omega+Omega);
-(22, dynamical_equation) dL/dt = R (D/Dt) I^S (omega + Omega);  (23) R^-1 dL/dt = D/Dt I^S(omega+Omega);
-(27) I^S_ab = sum m (|s|^2 d_ab - s_a s_b);  (28), (29) 3D vectors;  (31) R^-1 L = I^S (omega + Omega);
+(14) omega -> U^-1 omega U - U^-1 dU/dt (the law for omega; Omega's law follows from it and is
+not numbered);  (15) Omega = (I^S)^-1 L^S;  (20), (21) L = R I^S (omega+Omega);
+(22, dynamical_equation) dL/dt = R (D/Dt) I^S (omega + Omega);
+(23) R^-1 dL/dt = D/Dt I^S(omega+Omega);  (27) I^S_ab = sum m (|s|^2 d_ab - s_a s_b);
+(28), (29) 3D vectors;  (31) R^-1 L = I^S (omega + Omega);
 (32, 3D_dynamical);  (33) D/Dt = d/dt + omega x;  (35, cat_equation) omega = -Omega;
 (36) conservation law (M^S + L^S).(M^S + L^S) = const;  (37) kinetic energy;
-(38) covariant rigid-body energy;  (39) E^S_kin;  (40), (41) adiabatic scaling;
+(38) covariant rigid-body energy;  (39) E^S_kin;  (40) int dt sdot ~ int ds: a term linear in
+sdot survives the adiabatic limit (the adiabatic residual);  (41) int dt sdot^2 ~ 1/T: the
+discrepant second-order terms drop out;
 (44) L^S = sum m s x sdot;  (52, R_omega) R^-1 dR/dt = -eps omega;  (64, memorable).
 
 Frames and conventions (the only place they are stated)
@@ -57,7 +61,7 @@ Frames and conventions (the only place they are stated)
   ``BadInputError`` (NaN, shapes, stamps going backwards).
 """
 
-from . import assembly, attitude, curvature, dynamics, gauge, lie, monitor, so3
+from . import assembly, attitude, attitude_nd, curvature, dynamics, gauge, lie, monitor, so3
 from .assembly import (
     RigidBodies,
     gauge_potential,
@@ -66,12 +70,14 @@ from .assembly import (
     shape_momentum,
 )
 from .attitude import AttitudeIntegrator, holonomy, integrate_attitude, integrate_shape_path
+from .attitude_nd import integrate_attitude_nd, integrate_point_masses
 
 __all__ = [
     "so3",
     "lie",
     "assembly",
     "attitude",
+    "attitude_nd",
     "gauge",
     "curvature",
     "dynamics",
@@ -80,6 +86,8 @@ __all__ = [
     "AttitudeIntegrator",
     "integrate_attitude",
     "integrate_shape_path",
+    "integrate_attitude_nd",
+    "integrate_point_masses",
     "holonomy",
     "locked_inertia",
     "locked_inertia_tilde",

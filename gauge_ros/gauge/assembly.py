@@ -9,7 +9,8 @@ Paper objects (see :mod:`gauge_ros.gauge` for conventions and equation numbers):
   symmetric P x P matrix with ``M^S_A = I^S_{A;B} omega_B`` (eqs. (9), (10)) is
   ``I^S_{A;B} = 2 I^S_{ab;ce} = Itilde_ac d_be - Itilde_ae d_bc - Itilde_bc d_ae + Itilde_be d_ac``.
   In D = 3 (Hodge pair order) it equals ``sum m (|s|^2 1 - s s^T)`` (eq. (27)).
-* ``shape_momentum``: ``L^S_ab = sum m (s_a sdot_b - s_b sdot_a)`` (eq. (4)); 3D: sum m s x sdot (eq. (44)).
+* ``shape_momentum``: ``L^S_ab = sum m (s_a sdot_b - s_b sdot_a)`` (eq. (4));
+  3D: sum m s x sdot (eq. (44)).
 * ``rotational_momentum``: ``M^S = I^S omega`` (eq. (10)).
 * ``gauge_potential``: ``Omega = (I^S)^-1 L^S`` (eq. (15)).
 
@@ -89,7 +90,8 @@ def locked_inertia_tilde(m: ArrayLike, s: ArrayLike, centered: bool = False) -> 
 
 def _pair_form(It: FloatArray) -> FloatArray:
     """Pair-form I_{A;B} = 2 I_{ab;ce} from Itilde (see module docstring), for A = (a, b),
-    B = (c, e) in lie.pairs(D): Itilde_ac d_be - Itilde_ae d_bc - Itilde_bc d_ae + Itilde_be d_ac."""
+    B = (c, e) in lie.pairs(D):
+    Itilde_ac d_be - Itilde_ae d_bc - Itilde_bc d_ae + Itilde_be d_ac."""
     D = It.shape[-1]
     p = lie.pairs(D)
     a = np.array([x for x, _ in p])[:, None]
@@ -182,7 +184,8 @@ def check_invertible(
             why = "all masses on a line through the centre of mass"
         else:
             why = f"masses span only a {k}-dimensional subspace of R^{D}"
-        why += f"; rank(Itilde^S) = {k}, rank({what}) = {int(np.sum(ev > DEGENERACY_RTOL * top))} of {P}"
+        rank = int(np.sum(ev > DEGENERACY_RTOL * top))
+        why += f"; rank(Itilde^S) = {k}, rank({what}) = {rank} of {P}"
     else:
         why = f"rank {int(np.sum(ev > DEGENERACY_RTOL * top))} of {P}"
     raise DegenerateInertiaError(
@@ -217,7 +220,8 @@ def gauge_potential_matrix(
 def angular_momentum(
     m: ArrayLike, s: ArrayLike, sdot: ArrayLike, omega: ArrayLike, centered: bool = False
 ) -> FloatArray:
-    """Body-frame angular momentum R^-1 L = I^S (omega + Omega) = M^S + L^S (pair vector, eq. (20))."""
+    """Body-frame angular momentum R^-1 L = I^S (omega + Omega) = M^S + L^S
+    (pair vector, eq. (20))."""
     return rotational_momentum(m, s, omega, centered) + shape_momentum(m, s, sdot, centered)
 
 
@@ -292,7 +296,8 @@ class RigidBodies:
 
     Locked inertia and shape momentum about the total CoM (paper eqs. (27), (44), each body's
     own inertia added, as in the continuum limit of Sec. 3.1):
-    ``I^S = sum_j [I_j + m_j (|s_j|^2 1 - s_j s_j^T)]``, ``L^S = sum_j [m_j s_j x sdot_j + I_j nu_j]``.
+    ``I^S = sum_j [I_j + m_j (|s_j|^2 1 - s_j s_j^T)]``,
+    ``L^S = sum_j [m_j s_j x sdot_j + I_j nu_j]``.
     """
 
     def __init__(

@@ -160,7 +160,8 @@ def principal_axes_frame(
 
 
 def principal_axes_path(inertias: ArrayLike) -> tuple[FloatArray, FloatArray]:
-    """Continuous principal-axes frames along a sequence of I^S (N, 3, 3); returns (U (N,3,3), ev (N,3))."""
+    """Continuous principal-axes frames along a sequence of I^S (N, 3, 3);
+    returns (U (N, 3, 3), eigenvalues (N, 3))."""
     Us, evs = [], []
     prev = None
     for I in np.asarray(inertias, dtype=float):

@@ -128,7 +128,8 @@ def matrix_from_quat(q: ArrayLike) -> FloatArray:
 
 
 def quat_multiply(p: ArrayLike, q: ArrayLike) -> FloatArray:
-    """Hamilton product p*q (wxyz); matrix_from_quat(p*q) == matrix_from_quat(p) @ matrix_from_quat(q)."""
+    """Hamilton product p*q (wxyz):
+    matrix_from_quat(p*q) == matrix_from_quat(p) @ matrix_from_quat(q)."""
     p = np.asarray(p, dtype=float)
     q = np.asarray(q, dtype=float)
     pw, px, py, pz = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
@@ -152,7 +153,7 @@ def quat_conjugate(q: ArrayLike) -> FloatArray:
 
 
 def log(R: ArrayLike) -> FloatArray:
-    """Rotation vector of R (|result| in [0, pi]); robust near 0 and near pi (via the quaternion)."""
+    """Rotation vector of R (|result| in [0, pi]); robust near 0 and pi (via the quaternion)."""
     q = quat_from_matrix(R)
     w = q[..., 0]
     v = q[..., 1:]
