@@ -1,22 +1,37 @@
-"""``gauge-ros replay``: re-run the gauge estimation offline on a recorded bag.
+"""``gauge-ros replay``: re-run the gauge estimation offline on a recorded bag, or a fleet.
 
 Examples::
 
     gauge-ros replay bags/run1 --csv attitude.csv --plot attitude.png
     gauge-ros replay robot_log.mcap --urdf g1 --reference-frame pelvis --out bags/run1_replayed
+    gauge-ros replay bags/ --jobs 2 --summary summary.csv --out-dir replayed/
+    gauge-ros replay bags/ --dask tcp://10.0.0.5:8786 --summary summary.csv
+
+One bag (a bag directory or a ``.mcap`` file, or a directory without bags in it, and none of
+the fleet options): the single-bag
+replay (warnings, ``--csv/--out/--plot``, one summary line).  Several bags, a directory that
+holds bags, or any of ``--jobs/--summary/--out-dir/--dask``: a fleet replay
+(:mod:`gauge_ros.replay.fleet`), one summary row per bag.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+from pathlib import Path
 
 NAME = 'replay'
 HELP = 'predict attitude offline from a bag (CSV, plot, or a bag with recomputed topics)'
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument('bag', metavar='BAG', help='rosbag2 directory or .mcap file')
+    p.add_argument(
+        'bag',
+        metavar='BAG',
+        nargs='+',
+        help='rosbag2 directory or .mcap file; several, or a directory searched for bags',
+    )
     p.add_argument(
         '--urdf',
         metavar='FILE',
@@ -39,9 +54,105 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--out', metavar='OUT_BAG', help='write the input plus /replay/gauge/* topics')
     p.add_argument('--plot', metavar='OUT.png', help='plot attitude (and ground truth) and Omega')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
+    fleet = p.add_argument_group('fleet replay (several bags)')
+    fleet.add_argument(
+        '--jobs',
+        metavar='N',
+        type=int,
+        help=f'local worker processes (default: the number of cores, here {os.cpu_count()})',
+    )
+    fleet.add_argument(
+        '--summary',
+        metavar='SUMMARY.csv',
+        help='one row per bag (default: OUT_DIR/summary.csv with --out-dir, else stdout)',
+    )
+    fleet.add_argument('--out-dir', metavar='D', help='write D/<bag name>.csv for every bag')
+    fleet.add_argument(
+        '--dask',
+        metavar='ADDRESS',
+        help='run on this dask.distributed scheduler (tcp://host:8786) instead of locally',
+    )
+
+
+def _is_fleet(args: argparse.Namespace) -> bool:
+    from gauge_ros.replay.fleet import is_bag_dir, search_bags
+
+    if len(args.bag) > 1 or any(
+        getattr(args, k) is not None for k in ('jobs', 'summary', 'out_dir', 'dask')
+    ):
+        return True
+    p = Path(args.bag[0])  # a directory of bags; one without any stays a (bad) single bag
+    return p.is_dir() and not is_bag_dir(p) and next(search_bags(p), None) is not None
 
 
 def run(args: argparse.Namespace) -> int:
+    if _is_fleet(args):
+        return run_fleet(args)
+    return run_single(args, args.bag[0])
+
+
+def run_fleet(args: argparse.Namespace) -> int:
+    """Many bags: one summary row each (exit code 1 when any bag failed)."""
+    from gauge_ros.commands._progress import Progress
+    from gauge_ros.errors import BadInputError
+    from gauge_ros.replay import fleet
+
+    def say(s: str) -> None:
+        print(s, file=sys.stderr, flush=True)
+
+    if args.csv or args.out or args.plot:
+        raise BadInputError('--csv, --out and --plot are for one bag; with several use --out-dir D')
+    if args.jobs is not None and args.jobs < 1:
+        raise BadInputError(f'--jobs must be at least 1, not {args.jobs}')
+    bags = fleet.find_bags(args.bag)
+    summary_path = args.summary
+    if args.out_dir:
+        try:
+            Path(args.out_dir).mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise BadInputError(f'cannot create {args.out_dir}: {exc.strerror}') from None
+        if summary_path is None:
+            summary_path = str(Path(args.out_dir) / 'summary.csv')
+    options = fleet.ReplayOptions(
+        urdf=args.urdf,
+        joint_states_topic=args.joint_states_topic,
+        imu_topic=args.imu_topic,
+        reference_frame=args.reference_frame,
+        out_dir=args.out_dir,
+    )
+    bar = Progress('gauge-ros replay', enabled=False if args.no_progress else None)
+    done = [0, 0]  # bags, samples
+
+    def on_row(i: int, row: fleet.Row) -> None:
+        done[0] += 1
+        done[1] += int(row['samples'] or 0)
+        bar(done[0], len(bags), f'{done[0]}/{len(bags)} bags, {done[1]} samples')
+
+    try:
+        if args.dask:
+            summary = fleet.run_dask(bags, options, args.dask, on_row)
+        else:
+            jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
+            summary = fleet.run_pool(bags, options, jobs, on_row)
+    finally:
+        bar.close()
+    text = fleet.write_summary(summary, summary_path)
+    for row in summary.rows:
+        if row['status'] != 'ok':
+            say(f'gauge-ros replay: error: {row["bag"]}: {row["message"]}')
+    if summary_path is None:
+        sys.stdout.write(text)
+        sys.stdout.flush()
+    where = f'; summary in {summary_path}' if summary_path else ''
+    say(
+        f'gauge-ros replay: {len(summary.rows)} bags, {summary.samples} samples: '
+        f'{len(summary.rows) - summary.failed} ok, {summary.failed} failed{where}'
+    )
+    return 1 if summary.failed else 0
+
+
+def run_single(args: argparse.Namespace, bag: str) -> int:
+    """One bag, as it has always been: warnings, files, one summary line."""
     from gauge_ros import replay as rp
     from gauge_ros.commands._progress import Progress
 
@@ -51,7 +162,7 @@ def run(args: argparse.Namespace) -> int:
     bar = Progress('gauge-ros replay', enabled=False if args.no_progress else None)
     try:
         result = rp.replay(
-            args.bag,
+            bag,
             urdf=args.urdf,
             joint_states_topic=args.joint_states_topic,
             imu_topic=args.imu_topic,
@@ -69,7 +180,7 @@ def run(args: argparse.Namespace) -> int:
     if args.csv:
         rp.write_csv(result, args.csv)
     if args.out:
-        rp.write_bag(result, args.bag, args.out)
+        rp.write_bag(result, bag, args.out)
     if args.plot:
         rp.write_plot(result, args.plot)
     say(f'gauge-ros replay: {rp.summary_line(result)}')

@@ -1,0 +1,347 @@
+"""Fleet replay: many bags, one summary row each, on a local process pool or a Dask cluster.
+
+Each bag is replayed by :func:`gauge_ros.replay.replay` (the same pure function as a single
+replay, so a row equals the single-bag result whatever the pool), and turned into one summary
+row (:func:`summary_row`): sample count, duration, final attitude (paper eq. (1) R, as the
+wxyz quaternion of the reference frame relative to its first-sample attitude and its angle),
+the peak predicted body rate |omega| (eq. (31)), the largest stamp gap and the skipped
+samples.  A bag that fails gives an ``error`` row with its one-line reason; the others go on.
+
+Where the work runs: :func:`run_serial` (this process), :func:`run_pool` (a local process
+pool) or :func:`run_dask` (an existing ``dask.distributed`` scheduler: the workers open the
+bags from a path they share, and only the rows travel back).  Rows come back in bag order.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from gauge_ros.errors import BadInputError, GaugeRosError
+
+from .result import ReplayResult
+
+SUMMARY_HEADER = [
+    'bag',
+    'status',
+    'message',
+    'samples',
+    'duration_s',
+    'final_rotation_deg',
+    'qw',
+    'qx',
+    'qy',
+    'qz',
+    'max_omega',
+    'max_gap_s',
+    'bad_samples',
+]
+"""Columns of the fleet summary (one row per bag; numbers as Python's shortest repr)."""
+
+BAG_SUFFIXES = ('.mcap',)
+"""Loose single-file bags a directory search picks up (more formats join here)."""
+
+Row = dict[str, str]
+RowCallback = Callable[[int, Row], None]
+"""``on_row(index, row)``: called once per bag as its row arrives (any order)."""
+
+
+@dataclass(frozen=True)
+class ReplayOptions:
+    """The options of :func:`gauge_ros.replay.replay` every bag of a fleet shares, and where
+    its per-bag CSV goes (``out_dir``: ``<out_dir>/<name>.csv``; None: no files)."""
+
+    urdf: str | None = None
+    joint_states_topic: str | None = None
+    imu_topic: str | None = None
+    reference_frame: str | None = None
+    out_dir: str | None = None
+
+
+@dataclass(frozen=True)
+class FleetBag:
+    """One bag of a fleet: ``path`` as found (what the row's ``bag`` column shows) and
+    ``name``, unique in the fleet, for its output files."""
+
+    path: str
+    name: str
+
+
+@dataclass
+class FleetSummary:
+    """The rows in bag order and how many failed."""
+
+    rows: list[Row] = field(default_factory=list)
+
+    @property
+    def failed(self) -> int:
+        return sum(r['status'] != 'ok' for r in self.rows)
+
+    @property
+    def samples(self) -> int:
+        return sum(int(r['samples'] or 0) for r in self.rows)
+
+
+# ------------------------------------------------------------------------------- finding bags
+def is_bag_dir(d: Path) -> bool:
+    """A rosbag2 directory: ``metadata.yaml``, or files laid out as ``<dir name>_<i>.mcap``
+    (a bag whose recorder died before writing its metadata)."""
+    if (d / 'metadata.yaml').is_file():
+        return True
+    return any(p.is_file() for s in BAG_SUFFIXES for p in d.glob(f'{d.name}_*{s}'))
+
+
+def search_bags(root: Path) -> Iterator[Path]:
+    """Bags under the directory ``root`` (sorted): rosbag2 directories (not searched further)
+    and loose single-file bags."""
+    for dirpath, dirnames, filenames in os.walk(root):
+        here = Path(dirpath)
+        dirnames.sort()
+        keep = []
+        for name in dirnames:
+            sub = here / name
+            if is_bag_dir(sub):
+                yield sub
+            else:
+                keep.append(name)
+        dirnames[:] = keep
+        for name in sorted(filenames):
+            if name.endswith(BAG_SUFFIXES):
+                yield here / name
+
+
+def _name(path: Path, root: Path) -> str:
+    """Output name of a bag: its path below the search root, parts joined by ``__``, without
+    a file suffix."""
+    try:
+        rel = path.relative_to(root)
+    except ValueError:
+        rel = Path(path.name)
+    parts = list(rel.parts) or [path.name]
+    for s in BAG_SUFFIXES:
+        if parts[-1].endswith(s):
+            parts[-1] = parts[-1][: -len(s)]
+    return '__'.join(p for p in parts if p not in ('', '.', '..')) or 'bag'
+
+
+def find_bags(paths: Sequence[str]) -> list[FleetBag]:
+    """The bags named by ``paths``: a bag (rosbag2 directory or single file) as given, and a
+    directory that is no bag searched for bags (rosbag2 directories and loose ``.mcap``
+    files).  A path that does not exist is kept (its row says so).  Names are made unique
+    (``-2``, ``-3``, ... on a clash).  Raises BadInputError when a directory holds no bag."""
+    found: list[tuple[str, str]] = []
+    for arg in paths:
+        p = Path(arg)
+        if p.is_dir() and not is_bag_dir(p):
+            bags = list(search_bags(p))
+            if not bags:
+                raise BadInputError(f'no bags in {arg} (rosbag2 directories or .mcap files)')
+            found += [(str(b), _name(b, p)) for b in bags]
+        else:
+            found.append((arg, _name(p, p.parent)))
+    seen: dict[str, int] = {}
+    out = []
+    for path, name in found:
+        k = seen.get(name, 0) + 1
+        seen[name] = k
+        out.append(FleetBag(path, name if k == 1 else f'{name}-{k}'))
+    return out
+
+
+# ------------------------------------------------------------------------------- one bag
+def _num(x: float) -> str:
+    return repr(float(x))
+
+
+def summary_row(bag: str, result: ReplayResult) -> Row:
+    """The summary row of one replayed bag (``status`` ok; ``message``: its warnings and the
+    skipped samples, '; '-joined).  ``final_rotation_deg`` = 2 atan2(|q_vec|, |q_w|) of the
+    final attitude (relative to the first sample); ``max_omega`` = max |omega| (rad/s) of the
+    predicted body rate; ``max_gap_s`` = the largest step between consecutive stamps."""
+    q = result.quaternion[-1]
+    stamp = result.stamp_ns
+    notes = list(result.warnings)
+    if result.skipped:
+        kinds = ', '.join(f'{k}={v}' for k, v in sorted(result.skipped.items()))
+        notes.append(f'skipped {sum(result.skipped.values())} joint-state samples ({kinds})')
+    angle = math.degrees(2.0 * math.atan2(float(np.linalg.norm(q[1:])), abs(float(q[0]))))
+    return {
+        'bag': bag,
+        'status': 'ok',
+        'message': '; '.join(notes),
+        'samples': str(result.n_samples),
+        'duration_s': _num((int(stamp[-1]) - int(stamp[0])) * 1e-9),
+        'final_rotation_deg': _num(angle),
+        'qw': _num(q[0]),
+        'qx': _num(q[1]),
+        'qy': _num(q[2]),
+        'qz': _num(q[3]),
+        'max_omega': _num(np.linalg.norm(result.omega, axis=1).max()),
+        'max_gap_s': _num(int(np.diff(stamp).max()) * 1e-9),
+        'bad_samples': str(sum(result.skipped.values())),
+    }
+
+
+def error_row(bag: str, message: str) -> Row:
+    """The row of a bag that could not be replayed: status ``error`` and the one-line reason."""
+    row = dict.fromkeys(SUMMARY_HEADER, '')
+    row.update(bag=bag, status='error', message=' '.join(message.split()))
+    return row
+
+
+def replay_row(bag: str, name: str, options: ReplayOptions, label: str | None = None) -> Row:
+    """Replay one bag and return its summary row (what travels back from a worker); with
+    ``options.out_dir`` the worker also writes ``<out_dir>/<name>.csv``.  Never raises for a
+    bad bag: the row says why (``label`` is the row's ``bag``, default ``bag``)."""
+    from .csv_writer import write_csv
+    from .pipeline import replay
+
+    shown = bag if label is None else label
+    try:
+        result = replay(
+            bag,
+            urdf=options.urdf,
+            joint_states_topic=options.joint_states_topic,
+            imu_topic=options.imu_topic,
+            reference_frame=options.reference_frame,
+        )
+        if options.out_dir:
+            write_csv(result, Path(options.out_dir) / f'{name}.csv')
+        return summary_row(shown, result)
+    except GaugeRosError as exc:
+        return error_row(shown, str(exc))
+    except Exception as exc:  # one bag's fault must not stop the fleet
+        first = (str(exc).splitlines() or [''])[0]
+        return error_row(shown, f'{type(exc).__name__}: {first}')
+
+
+# ------------------------------------------------------------------------------- where it runs
+def _collect(n: int, rows: Iterator[tuple[int, Row]], on_row: RowCallback | None) -> FleetSummary:
+    out: list[Row | None] = [None] * n
+    for i, row in rows:
+        out[i] = row
+        if on_row is not None:
+            on_row(i, row)
+    return FleetSummary([r for r in out if r is not None])
+
+
+def run_serial(
+    bags: Sequence[FleetBag], options: ReplayOptions, on_row: RowCallback | None = None
+) -> FleetSummary:
+    """Every bag in this process, one after the other."""
+    return _collect(
+        len(bags),
+        ((i, replay_row(b.path, b.name, options)) for i, b in enumerate(bags)),
+        on_row,
+    )
+
+
+def run_pool(
+    bags: Sequence[FleetBag],
+    options: ReplayOptions,
+    jobs: int,
+    on_row: RowCallback | None = None,
+) -> FleetSummary:
+    """The bags on a local pool of ``jobs`` worker processes (``jobs`` <= 1: :func:`run_serial`).
+    Workers are fresh interpreters (``spawn``: nothing of this process, e.g. a ROS context, is
+    inherited, and none outlives the pool) and take one bag at a time, in order."""
+    jobs = min(int(jobs), len(bags))
+    if jobs <= 1:
+        return run_serial(bags, options, on_row)
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context('spawn')) as pool:
+        futures = {pool.submit(replay_row, b.path, b.name, options): i for i, b in enumerate(bags)}
+
+        def rows() -> Iterator[tuple[int, Row]]:
+            for fut in as_completed(futures):
+                i = futures[fut]
+                try:
+                    yield i, fut.result()
+                except Exception as exc:  # a dead worker: that bag's row
+                    yield i, error_row(bags[i].path, f'worker failed: {type(exc).__name__}')
+
+        return _collect(len(bags), rows(), on_row)
+
+
+def run_dask(
+    bags: Sequence[FleetBag],
+    options: ReplayOptions,
+    address: str,
+    on_row: RowCallback | None = None,
+    timeout_s: float | None = None,
+) -> FleetSummary:
+    """The bags on the ``dask.distributed`` scheduler at ``address`` (``tcp://host:8786``).
+        Each task replays one bag from its absolute path -- the workers must see the same files
+        (a shared file system) -- and returns only the summary row (and writes its CSV under an
+        ``out_dir`` the workers share).  Raises BadInputError when the scheduler cannot be reached
+    within ``timeout_s`` (None: Dask's ``distributed.comm.timeouts.connect``, 30 s by default)."""
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise BadInputError(
+            '--dask needs dask.distributed (pip install "dask[distributed]")'
+        ) from None
+    opts = ReplayOptions(
+        options.urdf,
+        options.joint_states_topic,
+        options.imu_topic,
+        options.reference_frame,
+        str(Path(options.out_dir).resolve()) if options.out_dir else None,
+    )
+    try:
+        extra = {} if timeout_s is None else {'timeout': timeout_s}
+        client = Client(address, **extra)  # the default client while it is open (as_completed)
+    except (OSError, TimeoutError, ValueError) as exc:
+        detail = ' '.join(str(exc).split()) or type(exc).__name__
+        raise BadInputError(f'cannot reach the Dask scheduler at {address}: {detail}') from None
+    try:
+        futures = [
+            client.submit(
+                replay_row,
+                str(Path(b.path).absolute()),
+                b.name,
+                opts,
+                b.path,
+                key=f'gauge-ros-replay-{i}-{b.name}',
+                pure=False,
+            )
+            for i, b in enumerate(bags)
+        ]
+        index = {f.key: i for i, f in enumerate(futures)}
+
+        def rows() -> Iterator[tuple[int, Row]]:
+            for fut in as_completed(futures):
+                i = index[fut.key]
+                try:
+                    yield i, fut.result()
+                except Exception as exc:  # a lost worker: that bag's row
+                    yield i, error_row(bags[i].path, f'worker failed: {type(exc).__name__}')
+
+        return _collect(len(bags), rows(), on_row)
+    finally:
+        client.close()
+
+
+def write_summary(summary: FleetSummary, path: str | Path | None) -> str:
+    """The summary as CSV text (SUMMARY_HEADER, one row per bag), also written to ``path``."""
+    import csv
+    import io
+
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=SUMMARY_HEADER, lineterminator='\n')
+    w.writeheader()
+    w.writerows(summary.rows)
+    text = buf.getvalue()
+    if path is not None:
+        try:
+            Path(path).write_text(text, encoding='utf-8')
+        except OSError as exc:
+            raise BadInputError(f'cannot write {path}: {exc.strerror}') from None
+    return text
