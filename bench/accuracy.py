@@ -20,7 +20,7 @@ from gauge_ros.gauge.attitude import AttitudeIntegrator, integrate_shape_path
 
 # the closed-form cases are test helpers (test/helpers/cases.py)
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))
-from helpers.cases import KaneScherCat, Rotors, Turntable, smoothstep5, timed_polygon  # noqa: E402
+from helpers.cases import KaneScherCat, Rotors, Turntable, smoothstep5, timed_polygon
 
 
 def _c1_rect(t):
@@ -33,8 +33,13 @@ def _c1_open(t):
     from scipy.integrate import quad
 
     tt = Turntable()
-    r = lambda x: 0.6 + 0.3 * np.sin(1.3 * x)
-    phd = lambda x: 1.08 * np.cos(0.9 * x + 0.4) + 0.5
+
+    def r(x):
+        return 0.6 + 0.3 * np.sin(1.3 * x)
+
+    def phd(x):
+        return 1.08 * np.cos(0.9 * x + 0.4) + 0.5
+
     q = np.stack([r(t), 1.2 * np.sin(0.9 * t + 0.4) + 0.5 * t], 1)
     qd = np.stack([0.39 * np.cos(1.3 * t), phd(t)], 1)
     ex = -quad(lambda x: tt.A_phi(r(x)) * phd(x), t[0], t[-1], epsabs=1e-14, epsrel=1e-14)[0]
@@ -53,7 +58,10 @@ def _c7_flip(t):
     cat = KaneScherCat(J_over_I=JI)
     sg, dsg = smoothstep5(t / t[-1])
     th, thd = 2 * np.pi * sg, 2 * np.pi * dsg / t[-1]
-    f = lambda x: KaneScherCat.shape_of_theta(x, alpha, beta)
+
+    def f(x):
+        return KaneScherCat.shape_of_theta(x, alpha, beta)
+
     h = 1e-5
     dq = (-f(th + 2 * h) + 8 * f(th + h) - 8 * f(th - h) + f(th - 2 * h)) / (12 * h)
     return cat.connection, f(th), dq * thd[:, None], so3.exp([0, np.pi, 0])
@@ -70,7 +78,8 @@ CASES = {
 def run(hz_list=(500,)):
     rng = np.random.default_rng(0)
     print(
-        f"{'case':24s} {'Hz':>5s} {'with qdot':>10s} {'pos only':>10s} {'stream':>10s} {'stream+jit':>10s} {'Euler':>10s}"
+        f"{'case':24s} {'Hz':>5s} {'with qdot':>10s} {'pos only':>10s} {'stream':>10s} "
+        f"{'stream+jit':>10s} {'Euler':>10s}"
     )
     for name, (make, T) in CASES.items():
         for hz in hz_list:

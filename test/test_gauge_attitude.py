@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from helpers.cases import Rotors, Turntable, timed_polygon
 
 from gauge_ros.errors import BadInputError
 from gauge_ros.gauge import (
@@ -11,7 +12,6 @@ from gauge_ros.gauge import (
     integrate_shape_path,
     so3,
 )
-from helpers.cases import Rotors, Turntable, timed_polygon
 
 HZ = 500
 
@@ -63,14 +63,24 @@ def test_c3_nonabelian_exact_product_of_exponentials():
 
 
 def _generic_c1(hz=HZ, T=3.0):
-    """Open, non-periodic path (nonzero rates at both ends): exact theta(T) = -int A_phi(r) phidot dt."""
+    """Open, non-periodic path (nonzero rates at both ends):
+    exact theta(T) = -int A_phi(r) phidot dt."""
     from scipy.integrate import quad
 
     tt = Turntable()
-    r = lambda t: 0.6 + 0.3 * np.sin(1.3 * t)
-    rd = lambda t: 0.39 * np.cos(1.3 * t)
-    ph = lambda t: 1.2 * np.sin(0.9 * t + 0.4) + 0.5 * t
-    phd = lambda t: 1.08 * np.cos(0.9 * t + 0.4) + 0.5
+
+    def r(t):
+        return 0.6 + 0.3 * np.sin(1.3 * t)
+
+    def rd(t):
+        return 0.39 * np.cos(1.3 * t)
+
+    def ph(t):
+        return 1.2 * np.sin(0.9 * t + 0.4) + 0.5 * t
+
+    def phd(t):
+        return 1.08 * np.cos(0.9 * t + 0.4) + 0.5
+
     exact = -quad(lambda t: tt.A_phi(r(t)) * phd(t), 0, T, epsabs=1e-14, epsrel=1e-14)[0]
     t = np.arange(0, int(T * hz) + 1) / hz
     return tt, t, np.stack([r(t), ph(t)], 1), np.stack([rd(t), phd(t)], 1), so3.exp([0, 0, exact])
@@ -81,8 +91,12 @@ def _generic_c3(hz=HZ, T=3.0):
     from scipy.integrate import solve_ivp
 
     rot = Rotors(J=(0.8, 1.1))
-    qf = lambda t: np.stack([1.5 * np.sin(2 * t), 1.2 * np.sin(1.7 * t + 1) + 0.3 * t], -1)
-    qdf = lambda t: np.stack([3 * np.cos(2 * t), 2.04 * np.cos(1.7 * t + 1) + 0.3 + 0 * t], -1)
+
+    def qf(t):
+        return np.stack([1.5 * np.sin(2 * t), 1.2 * np.sin(1.7 * t + 1) + 0.3 * t], -1)
+
+    def qdf(t):
+        return np.stack([3 * np.cos(2 * t), 2.04 * np.cos(1.7 * t + 1) + 0.3 + 0 * t], -1)
 
     def f(t, y):
         w = -rot.A @ qdf(t)

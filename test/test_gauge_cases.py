@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
+from helpers.cases import KaneScherCat, smoothstep5
 
 from gauge_ros.gauge import assembly as asm
 from gauge_ros.gauge import holonomy, integrate_shape_path, so3
-from helpers.cases import KaneScherCat, smoothstep5
 
 # ------------------------------------------------------------------------------------ C2
 MASSES = np.array([1.0, 2.0, 1.5])
@@ -80,7 +80,7 @@ def test_c2_three_body_loop_rotates_by_minus_half_solid_angle(axis, half_angle):
     # the loop on the shape sphere with its overall size changing (must not matter)
     loop = _cap_loop(axis, half_angle, size=lambda tau: 1.0 + 0.3 * np.sin(6 * np.pi * tau))
     H = holonomy(conn, loop, n=300)
-    c = np.asarray(axis, float) / np.linalg.norm(axis)
+    np.asarray(axis, float) / np.linalg.norm(axis)
     solid = 2 * np.pi * (1 - np.cos(half_angle))  # cap, counter-clockwise about c
     # the core's connection on the loop is the closed-form monopole potential of the shape
     # sphere in the gauge z1 real > 0 (Dirac string along -w1; I^S = |w|, L^S = Im(z2* dz2)):
@@ -141,7 +141,10 @@ def test_c7_rigid_body_cat_matches_transcribed_kane_scher_equation():
     """Core (RigidBodies cat, no-twist joint) vs the transcribed eq. (5), several parameters."""
     for alpha, beta, JI in [(0.3, 0.9, 0.25), (0.5, 1.1, 0.6), (np.radians(30), 1.2, 0.25)]:
         cat = KaneScherCat(J_over_I=JI, d=0.4)
-        loop = lambda tau: KaneScherCat.shape_of_theta(2 * np.pi * tau, alpha, beta)[0]
+
+        def loop(tau, alpha=alpha, beta=beta):
+            return KaneScherCat.shape_of_theta(2 * np.pi * tau, alpha, beta)[0]
+
         H = holonomy(cat.connection, loop, n=300)
         w = so3.log(H)
         assert abs(w[0]) + abs(w[2]) < 1e-10  # turns about the spine chord y only

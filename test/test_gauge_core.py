@@ -157,7 +157,9 @@ def test_momentum_decomposition_from_x_equals_R_I_omega_plus_Omega(D):
     L_gauge = lie.rotate_pair(R, I @ (w + Om))
     assert np.allclose(L_direct, L_gauge, atol=1e-12)
     # body-frame R^-1 L R^-T of the directly computed L (eq. (4)), not I (w + Om) re-derived
-    assert np.allclose(asm.angular_momentum(m, s, sd, w), lie.rotate_pair(R.T, L_direct), atol=1e-12)
+    assert np.allclose(
+        asm.angular_momentum(m, s, sd, w), lie.rotate_pair(R.T, L_direct), atol=1e-12
+    )
     # kinetic energy 1/2 sum m |xdot|^2 (eq. (37))
     assert abs(asm.kinetic_energy(m, s, sd, w) - 0.5 * np.sum(m * np.sum(xd * xd, axis=1))) < 1e-12
 
@@ -218,7 +220,8 @@ def test_degenerate_plane_in_4d_and_point_in_2d():
         asm.gauge_potential(m, s, rng.normal(size=(4, 4)))
     with pytest.raises(DegenerateInertiaError, match="centre of mass"):
         asm.gauge_potential([1.0, 1.0], np.zeros((2, 2)), np.ones((2, 2)))
-    # three points in general position in 4D span 2 dims about the CoM -> singular; 4 generic: k=3 ok
+    # three points in general position in 4D span 2 dims about the CoM -> singular;
+    # 4 generic: k = 3, fine
     s4 = rng.normal(size=(4, 4))
     assert np.all(np.isfinite(asm.gauge_potential(m, s4, rng.normal(size=(4, 4)))))
 

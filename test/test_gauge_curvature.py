@@ -2,10 +2,10 @@
 holonomic negatives and Stokes (C5)."""
 
 import numpy as np
+from helpers.cases import Rotors, Turntable, smoothstep5
 
 from gauge_ros.gauge import assembly as asm
 from gauge_ros.gauge import holonomy, so3
-from helpers.cases import Rotors, Turntable, smoothstep5
 from gauge_ros.gauge.curvature import curvature, curvature_matrix
 
 rng = np.random.default_rng(3)
@@ -111,10 +111,13 @@ def test_c5_one_joint_loop_gives_no_rotation_and_rotor_open_path():
 def test_c5_stokes_planar_loop_integral_equals_area_integral_of_curl():
     tt = Turntable()
     c, rad = np.array([0.6, 0.5]), 0.25
-    loop = lambda tau: c + rad * np.array([np.cos(2 * np.pi * tau), np.sin(2 * np.pi * tau)])
-    dloop = lambda tau: (
-        2 * np.pi * rad * np.array([-np.sin(2 * np.pi * tau), np.cos(2 * np.pi * tau)])
-    )
+
+    def loop(tau):
+        return c + rad * np.array([np.cos(2 * np.pi * tau), np.sin(2 * np.pi * tau)])
+
+    def dloop(tau):
+        return 2 * np.pi * rad * np.array([-np.sin(2 * np.pi * tau), np.cos(2 * np.pi * tau)])
+
     theta = so3.log(holonomy(tt.connection, loop, n=400, dloop=dloop))[2]
     # area integral of F_r,phi with F from the finite-difference curvature (not the closed form)
     # (Gauss-Legendre in rho, trapezoid in angle: both spectrally accurate here)

@@ -3,11 +3,11 @@ dynamical equation R^-1 dL/dt = D/Dt I^S (omega + Omega) against brute-force L f
 
 import numpy as np
 import pytest
+from helpers.cases import Turntable
 from scipy.integrate import solve_ivp
 
 from gauge_ros.gauge import AttitudeIntegrator, integrate_shape_path, lie, so3
 from gauge_ros.gauge import assembly as asm
-from helpers.cases import Turntable
 from gauge_ros.gauge.dynamics import (
     dynamical_equation_rhs,
     dynamical_residual,
@@ -111,11 +111,17 @@ def _turntable_I_closed(tt, q):
 
 def _turntable_with_L(T=3.0):
     tt = Turntable()
-    qf = lambda t: np.stack([0.6 + 0.3 * np.sin(1.3 * t), 1.2 * np.sin(0.9 * t + 0.4)], -1)
-    qdf = lambda t: np.stack([0.39 * np.cos(1.3 * t), 1.08 * np.cos(0.9 * t + 0.4)], -1)
+
+    def qf(t):
+        return np.stack([0.6 + 0.3 * np.sin(1.3 * t), 1.2 * np.sin(0.9 * t + 0.4)], -1)
+
+    def qdf(t):
+        return np.stack([0.39 * np.cos(1.3 * t), 1.08 * np.cos(0.9 * t + 0.4)], -1)
+
     L = np.array([0.3, -0.5, 0.8])
 
-    I_closed = lambda q: _turntable_I_closed(tt, q)  # base + two masses at +-r u
+    def I_closed(q):
+        return _turntable_I_closed(tt, q)  # base + two masses at +-r u
 
     def f(x, y):
         q = y / np.linalg.norm(y)
@@ -164,14 +170,23 @@ def _trajectory(D, seed):
     m = rng.uniform(0.5, 2, N)
     a, b, c = rng.normal(size=(3, N, D))
     v1, v2 = rng.normal(size=(2, P))
-    s = lambda t: a + b * np.sin(1.1 * t) + c * t * t * 0.3
-    sd = lambda t: b * 1.1 * np.cos(1.1 * t) + c * t * 0.6
-    sdd = lambda t: -b * 1.21 * np.sin(1.1 * t) + c * 0.6
-    R = lambda t: lie.expm(v1 * t, D) @ lie.expm(v2 * np.sin(t), D)
-    Rd = lambda t: (
-        lie.expm(v1 * t, D) @ lie.hat(v1, D) @ lie.expm(v2 * np.sin(t), D)
-        + R(t) @ lie.hat(v2, D) * np.cos(t)
-    )
+
+    def s(t):
+        return a + b * np.sin(1.1 * t) + c * t * t * 0.3
+
+    def sd(t):
+        return b * 1.1 * np.cos(1.1 * t) + c * t * 0.6
+
+    def sdd(t):
+        return -b * 1.21 * np.sin(1.1 * t) + c * 0.6
+
+    def R(t):
+        return lie.expm(v1 * t, D) @ lie.expm(v2 * np.sin(t), D)
+
+    def Rd(t):
+        return lie.expm(v1 * t, D) @ lie.hat(v1, D) @ lie.expm(v2 * np.sin(t), D) + R(t) @ lie.hat(
+            v2, D
+        ) * np.cos(t)
 
     def omega(t):
         return lie.rotate_pair(lie.expm(v2 * np.sin(t), D).T, v1) + v2 * np.cos(t)

@@ -1,4 +1,5 @@
-"""Gauge covariance (paper eqs. (12)-(14)) and reference-frame choices (body, principal axes, Eckart)."""
+"""Gauge covariance (paper eqs. (12)-(14)) and reference-frame choices (body, principal axes,
+Eckart)."""
 
 import numpy as np
 import pytest
@@ -39,8 +40,12 @@ def Rpath(t):
 
 @pytest.mark.parametrize("t", [0.0, 0.7, 2.1])
 def test_gauge_covariance(t):
-    s = lambda tt: asm.center(M, shape3(qpath(tt)))
-    U = lambda tt: Ufn(qpath(tt))
+    def s(tt):
+        return asm.center(M, shape3(qpath(tt)))
+
+    def U(tt):
+        return Ufn(qpath(tt))
+
     st, sdt = s(t), d_dt(s, t)
     Ut, Udt = U(t), d_dt(U, t)
     R, Rd = Rpath(t), d_dt(Rpath, t)
@@ -48,9 +53,14 @@ def test_gauge_covariance(t):
     Om = asm.gauge_potential(M, st, sdt)
     I = asm.locked_inertia(M, st)
     L = R @ (I @ (w + Om))
+
     # new gauge, everything recomputed directly from s' = U^-1 s and R' = R U
-    s2 = lambda tt: G.transform_shape(s(tt), U(tt))
-    R2 = lambda tt: G.transform_attitude(Rpath(tt), U(tt))
+    def s2(tt):
+        return G.transform_shape(s(tt), U(tt))
+
+    def R2(tt):
+        return G.transform_attitude(Rpath(tt), U(tt))
+
     st2, sdt2 = s2(t), d_dt(s2, t)
     assert np.allclose(sdt2, G.transform_shape_velocity(st, sdt, Ut, Udt), atol=1e-9)
     w2_direct = so3.vee(R2(t).T @ d_dt(R2, t))
@@ -73,12 +83,20 @@ def test_gauge_covariance_4d():
     m = rng.uniform(0.5, 2, 6)
     base = rng.normal(size=(6, D))
     dirs = rng.normal(size=(6, D))
-    s = lambda t: asm.center(m, base + np.sin(t) * dirs)
-    U = lambda t: lie.expm(np.array([0.3, -0.2, 0.5, 0.1, 0.4, -0.6]) * np.sin(0.7 * t + 0.2), D)
+
+    def s(t):
+        return asm.center(m, base + np.sin(t) * dirs)
+
+    def U(t):
+        return lie.expm(np.array([0.3, -0.2, 0.5, 0.1, 0.4, -0.6]) * np.sin(0.7 * t + 0.2), D)
+
     t = 0.4
     st, sdt, Ut, Udt = s(t), d_dt(s, t), U(t), d_dt(U, t)
     Om = asm.gauge_potential(m, st, sdt)
-    s2 = lambda tt: G.transform_shape(s(tt), U(tt))
+
+    def s2(tt):
+        return G.transform_shape(s(tt), U(tt))
+
     Om2 = asm.gauge_potential(m, s2(t), d_dt(s2, t))
     assert np.allclose(Om2, G.transform_gauge_potential(Om, Ut, Udt), atol=1e-8)
     I2 = asm.locked_inertia(m, s2(t))
@@ -111,31 +129,40 @@ def _conn(shape_fn):
 
 
 def test_holonomy_independent_of_reference_frame_up_to_conjugation():
-    loop = lambda tau: np.array(
-        [0.3 + 0.5 * np.cos(2 * np.pi * tau), 0.1 + 0.4 * np.sin(2 * np.pi * tau)]
-    )
+    def loop(tau):
+        return np.array([0.3 + 0.5 * np.cos(2 * np.pi * tau), 0.1 + 0.4 * np.sin(2 * np.pi * tau)])
+
     H = holonomy(_conn(shape3), loop, n=200)
     assert np.linalg.norm(so3.log(H)) > 1e-3
     q0 = loop(0.0)
+
     # (a) an arbitrary shape-dependent gauge
-    sh_a = lambda q: shape3(q) @ Ufn(q)
+    def sh_a(q):
+        return shape3(q) @ Ufn(q)
+
     Ha = holonomy(_conn(sh_a), loop, n=200)
     Ua = Ufn(q0)
     assert np.allclose(Ha, Ua.T @ H @ Ua, atol=1e-9)
     # (b) Eckart frame about the starting shape
     ref = asm.center(M, shape3(q0))
-    Ue = lambda q: G.eckart_frame(M, shape3(q), ref)
+
+    def Ue(q):
+        return G.eckart_frame(M, shape3(q), ref)
+
     He = holonomy(_conn(lambda q: asm.center(M, shape3(q)) @ Ue(q)), loop, n=200)
     assert np.allclose(He, Ue(q0).T @ H @ Ue(q0), atol=1e-9)
     # (c) principal axes (eigenvalues stay separated on this loop)
     # (the canonical sign rule alone can flip an axis where two components tie: follow a fixed
     # nearby frame with `previous` to stay on one continuous branch)
     Uref = G.principal_axes_frame(asm.inertia_tensor(M, shape3(q0)))[0]
-    Up = lambda q: G.principal_axes_frame(asm.inertia_tensor(M, shape3(q)), previous=Uref)[0]
+
+    def Up(q):
+        return G.principal_axes_frame(asm.inertia_tensor(M, shape3(q)), previous=Uref)[0]
+
     # (on a smaller loop: the frame must stay within 90 degrees of Uref for the matching)
-    small = lambda tau: np.array(
-        [0.5 + 0.2 * np.cos(2 * np.pi * tau), 0.1 + 0.2 * np.sin(2 * np.pi * tau)]
-    )
+    def small(tau):
+        return np.array([0.5 + 0.2 * np.cos(2 * np.pi * tau), 0.1 + 0.2 * np.sin(2 * np.pi * tau)])
+
     Hs = holonomy(_conn(shape3), small, n=200)
     Uref = G.principal_axes_frame(asm.inertia_tensor(M, shape3(small(0.0))))[0]
     Hp = holonomy(_conn(lambda q: asm.center(M, shape3(q)) @ Up(q)), small, n=200)
@@ -157,8 +184,11 @@ def test_eckart_frame_condition_and_zero_potential_at_reference():
     assert np.allclose(X - X.T, 0, atol=1e-12)  # Eckart condition sum m r x s' = 0
     assert so3.angle_between(U, Rtrue) < 1e-2
     assert abs(np.linalg.det(U) - 1) < 1e-12
+
     # Omega in the Eckart gauge vanishes at the reference shape (paper Sec. 3.2)
-    sh = lambda q: asm.center(M, shape3(q)) @ G.eckart_frame(M, shape3(q), ref)
+    def sh(q):
+        return asm.center(M, shape3(q)) @ G.eckart_frame(M, shape3(q), ref)
+
     A = _conn(sh)(np.array([0.2, 0.3]))
     assert np.abs(A).max() < 1e-8
     assert np.abs(_conn(shape3)(np.array([0.2, 0.3]))).max() > 1e-2

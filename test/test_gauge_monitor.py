@@ -4,11 +4,11 @@ second-order terms integrate to ~ 1/T, the adiabatic residual (linear in sdot) d
 
 import numpy as np
 import pytest
+from helpers.cases import Turntable
 
 from gauge_ros.gauge import assembly as asm
 from gauge_ros.gauge import gauge as G
 from gauge_ros.gauge import integrate_attitude, lie, so3
-from helpers.cases import Turntable
 from gauge_ros.gauge.monitor import (
     adiabatic_residual,
     conserved_quantity,
@@ -46,8 +46,11 @@ def test_conservation_law_with_L_nonzero_in_two_gauges():
     assert np.abs(c - L @ L).max() < 1e-12 * (L @ L)
     # the paper's left side (all ordered index pairs) is twice the pair-form square
     assert abs(conserved_quantity(I[5], w[5], Om[5], full_index_sum=True) - 2 * L @ L) < 1e-10
+
     # as computed from M^S + L^S directly, in another gauge (time-dependent U)
-    Uf = lambda x: so3.exp([0.5 * np.sin(x), 0.2 * x, -0.4])
+    def Uf(x):
+        return so3.exp([0.5 * np.sin(x), 0.2 * x, -0.4])
+
     for k in (0, 300, 777):
         h = 1e-5
         U, Ud = Uf(t[k]), (Uf(t[k] + h) - Uf(t[k] - h)) / (2 * h)
@@ -64,11 +67,21 @@ def test_kinetic_energy_split_sums_to_direct_energy(D):
     a, b = rng.normal(size=(2, 6, D))
     P = lie.n_pairs(D)
     v = rng.normal(size=P)
-    s = lambda t: asm.center(m, a + np.sin(t) * b)
-    sd = lambda t: asm.center(m, np.cos(t) * b)
-    R = lambda t: lie.expm(v * t, D)
+
+    def s(t):
+        return asm.center(m, a + np.sin(t) * b)
+
+    def sd(t):
+        return asm.center(m, np.cos(t) * b)
+
+    def R(t):
+        return lie.expm(v * t, D)
+
     t, h = 0.3, 1e-4
-    x = lambda tt: s(tt) @ R(tt).T
+
+    def x(tt):
+        return s(tt) @ R(tt).T
+
     xd = (-x(t + 2 * h) + 8 * x(t + h) - 8 * x(t - h) + x(t - 2 * h)) / (12 * h)
     E_direct = 0.5 * np.sum(m * np.sum(xd * xd, axis=1))
     w = v  # R = exp(hat(v) t): R^-1 dR/dt = hat(v)
@@ -77,8 +90,11 @@ def test_kinetic_energy_split_sums_to_direct_energy(D):
     assert abs(sp["rotational"] + sp["cross"] + sp["shape"] - E_direct) < 1e-9 * E_direct
     assert abs(sp["covariant"] + sp["vibrational"] - E_direct) < 1e-9 * E_direct
     assert sp["vibrational"] >= 0 and abs(sp["cross"]) > 1e-3
+
     # the split depends on the gauge, the total and E_vib do not
-    Uf = lambda tt: lie.expm(np.linspace(0.2, 0.9, P) * np.sin(tt), D)
+    def Uf(tt):
+        return lie.expm(np.linspace(0.2, 0.9, P) * np.sin(tt), D)
+
     U, Ud = Uf(t), (-Uf(t + 2 * h) + 8 * Uf(t + h) - 8 * Uf(t - h) + Uf(t - 2 * h)) / (12 * h)
     s2 = G.transform_shape(s(t), U)
     sd2 = G.transform_shape_velocity(s(t), sd(t), U, Ud)

@@ -70,7 +70,8 @@ class Turntable:
 
 
 class Rotors:
-    """C3: rigid body with locked inertia I and rotors J_a about body axes e_a: A = [J_a I^-1 e_a]."""
+    """C3: rigid body with locked inertia I and rotors J_a about body axes e_a:
+    A = [J_a I^-1 e_a]."""
 
     def __init__(self, I=(2.0, 3.0, 4.0), J=(0.1, 0.2), axes=((1, 0, 0), (0, 1, 0))):
         self.I = np.diag(I) if np.ndim(I) == 1 else np.asarray(I, float)
@@ -84,7 +85,8 @@ class Rotors:
         return self.A
 
     def square_rotation(self, eps):
-        """Exact rotation of the CCW square of side eps in (phi_1, phi_2) (product of exponentials)."""
+        """Exact rotation of the CCW square of side eps in (phi_1, phi_2)
+        (product of exponentials)."""
         from gauge_ros.gauge.so3 import exp
 
         A1, A2 = self.A[:, 0], self.A[:, 1]
