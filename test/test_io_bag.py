@@ -131,7 +131,7 @@ def test_rosbags_reads_our_bag(tmp_path):
         for c in r.connections:
             if c.msgtype not in ts.types:  # our own types: from the schema text in the bag
                 ts.register(get_types_from_msg(c.msgdef.data, c.msgtype))
-        for c, t, raw in r.messages():
+        for c, _t, raw in r.messages():
             msg = ts.deserialize_cdr(raw, c.msgtype)
             seen.setdefault(c.topic, []).append(msg)
         qos = {c.topic: c.ext.offered_qos_profiles for c in r.connections}
@@ -156,7 +156,7 @@ def test_mcap_ros2_decodes_every_message(tmp_path):
         assert {c.message_encoding for c in summary.channels.values()} == {'cdr'}
         for c in summary.channels.values():
             assert qosmod.parse(c.metadata['offered_qos_profiles'])
-        for schema, channel, message, decoded in reader.iter_decoded_messages():
+        for _schema, channel, _message, decoded in reader.iter_decoded_messages():
             n += 1
             if channel.topic == '/gauge_state':
                 assert list(decoded.joint_names) == ['a', 'b']

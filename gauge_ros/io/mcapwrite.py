@@ -131,7 +131,7 @@ class McapStream:
         idx_start = self._pos
         for cid, entries in self._chunk_index.items():
             n = len(entries) // 2
-            recs = struct.pack('<%dQ' % len(entries), *entries)
+            recs = struct.pack(f'<{len(entries)}Q', *entries)
             offsets.append((cid, self._pos))
             self._write(_record(0x07, _U16.pack(cid) + _U32.pack(16 * n) + recs))
         idx_len = self._pos - idx_start

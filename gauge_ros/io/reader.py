@@ -222,7 +222,7 @@ class BagReader:
         pending_max = None
         batch: list = []
         seq = 0
-        for i, f in enumerate(self._files):
+        for i, _f in enumerate(self._files):
             for chunk in self._file_chunks(i, wanted):
                 # chunks are normally in time order; merge whatever overlaps the previous ones
                 cmin = min(m[0] for m in chunk)
@@ -267,7 +267,10 @@ class BagReader:
         return out
 
     def messages(self, topics=None) -> Iterator[Record]:
-        """Every :class:`Record` (``topic, msgtype, log_time, data, publish_time``) in time order."""
+        """Every :class:`Record` in time order.
+
+        Fields: ``topic, msgtype, log_time, data, publish_time``.
+        """
         for batch in self.batches(topics):
             yield from batch
 
