@@ -121,11 +121,15 @@ def compose_increments(R0: ArrayLike, u: ArrayLike) -> FloatArray:
     out = np.empty((u.shape[0] + 1, D, D))
     out[0] = R
     for k in range(u.shape[0]):
-        R = R @ steps[k]
-        if k % 64 == 63:
-            R = lie.project(R)
+        R = _advance(R, steps[k], k)
         out[k + 1] = R
     return out
+
+
+def _advance(R: FloatArray, step: FloatArray, k: int) -> FloatArray:
+    """R_{k+1} = R_k step_k, re-projected onto SO(D) every 64th step k against round-off."""
+    Rn: FloatArray = R @ step
+    return lie.project(Rn) if k % 64 == 63 else Rn
 
 
 def _rkmk4_coupled(

@@ -33,6 +33,7 @@ from . import assembly, lie
 from ._types import ArrayLike, FloatArray
 from .attitude import (
     RateAt,
+    _advance,
     _check_times,
     _finite,
     _increments,
@@ -169,9 +170,7 @@ def integrate_attitude_nd(
             rate_at(R, Iinv[k + 1], Ls[k + 1], Om[k + 1]),
             D,
         )
-        R = R @ lie.expm(u, D)
-        if k % 64 == 63:
-            R = lie.project(R)
+        R = _advance(R, lie.expm(u, D), k)
         out[k + 1] = R
     return out
 

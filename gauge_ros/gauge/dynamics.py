@@ -28,7 +28,7 @@ from ..errors import BadInputError
 from . import lie
 from ._types import ArrayLike, FloatArray
 from .assembly import _pair_form, center
-from .attitude import integrate_attitude
+from .attitude import _spline, integrate_attitude
 from .attitude_nd import body_rate as _body_rate_nd
 from .attitude_nd import integrate_attitude_nd
 
@@ -95,7 +95,6 @@ def rigid_body_energy(I: ArrayLike, omega: ArrayLike) -> float:
 def _cumulative_torque(t: FloatArray, torque: Torque, P: int) -> FloatArray:
     """int_0^t tau dt for torque samples (N, P) (cubic spline antiderivative) or a callable."""
     from scipy.integrate import quad_vec
-    from scipy.interpolate import CubicSpline
 
     if callable(torque):
         f = torque
@@ -113,8 +112,7 @@ def _cumulative_torque(t: FloatArray, torque: Torque, P: int) -> FloatArray:
             )
         return out
     tau = np.asarray(torque, dtype=float).reshape(t.size, P)
-    spl = CubicSpline(t, tau) if t.size > 3 else CubicSpline(t, tau, bc_type="natural")
-    cum: FloatArray = spl.antiderivative()(t)
+    cum: FloatArray = _spline(t, tau).antiderivative()(t)
     return cum
 
 
@@ -148,13 +146,10 @@ def integrate_with_torque(
     L = np.broadcast_to(np.asarray(L0, dtype=float), (tt.size, P)).copy()
     if torque is not None:
         L = L + _cumulative_torque(tt, torque, P)
-    if D != 3:
-        if not np.any(L):
-            return integrate_attitude_nd(tt, Om, R0=R0m), L
-        return integrate_attitude_nd(tt, Om, I, L, R0m), L
+    integrate = integrate_attitude if D == 3 else integrate_attitude_nd  # 3D: the fast path
     if not np.any(L):
-        return integrate_attitude(tt, Om, R0=R0m), L
-    return integrate_attitude(tt, Om, I, L, R0m), L
+        return integrate(tt, Om, R0=R0m), L
+    return integrate(tt, Om, I, L, R0m), L
 
 
 def integrate_rigid_body(
