@@ -195,7 +195,7 @@ def test_any_d_dynamics_body_rate_and_torque(D):
     assert np.linalg.norm(R[-1] - Rref[-1]) < 1e-8
 
 
-def test_bad_input_is_one_line():
+def test_bad_input_raises_one_line_errors():
     t = np.linspace(0, 1, 11)
     Om = np.zeros((11, 6))
     with pytest.raises(BadInputError, match="antisymmetric"):
@@ -213,7 +213,6 @@ def test_bad_input_is_one_line():
     # masses on a 2-plane of R^4: I^S singular, said so
     s = np.zeros((11, 4, 4))
     s[:, :, :2] = np.random.default_rng(0).normal(size=(4, 2))
-    with pytest.raises(DegenerateInertiaError, match="2-dimensional subspace"):
+    with pytest.raises(DegenerateInertiaError, match="2-dimensional subspace") as ei:
         integrate_point_masses(np.ones(4), t, s, np.zeros_like(s))
-    for exc in (BadInputError, DegenerateInertiaError):
-        assert issubclass(exc, Exception)
+    assert "\n" not in str(ei.value)

@@ -82,6 +82,31 @@ def test_pair_labels(D):
     assert np.allclose(R.T @ R, np.eye(D)) and abs(np.linalg.det(R) - 1) < 1e-12
 
 
+@pytest.mark.parametrize("D", [4, 5, 6])
+def test_expm_and_dexp_inv_any_d(D):
+    """lie.expm (Taylor + scaling and squaring) against scipy's expm, small to large angles;
+    lie.dexp_inv inverts the derivative of exp (central differences), as so3.dexp_inv in 3D."""
+    import scipy.linalg
+
+    P = lie.n_pairs(D)
+    for scale in (1e-6, 0.05, 1.0, 4.0, 20.0):
+        v = rng.normal(size=P) * scale
+        R = lie.expm(v, D)
+        assert np.abs(R - scipy.linalg.expm(lie.hat(v, D))).max() < 1e-13 * max(1.0, scale)
+        assert np.abs(R.T @ R - np.eye(D)).max() < 1e-13 * max(1.0, scale)
+    V = rng.normal(size=(3, P))
+    assert np.allclose(lie.expm(V, D), [lie.expm(x, D) for x in V], atol=1e-14)
+    u, du = 0.05 * rng.normal(size=P), rng.normal(size=P)
+    h = 1e-5
+    W = lie.expm(u, D).T @ (lie.expm(u + h * du, D) - lie.expm(u - h * du, D)) / (2 * h)
+    # truncated after ad^4: error O(|u|^6) |v|, here ~1e-9
+    assert np.allclose(lie.dexp_inv(u, lie.vee(W), D), du, atol=1e-8)
+    assert np.allclose(lie.dexp_inv(np.zeros(P), du, D), du)
+    # 3D: the series equals the closed form to its truncation order
+    u3, v3 = 0.05 * rng.normal(size=3), rng.normal(size=3)
+    assert np.allclose(lie.dexp_inv(u3, v3, 3), so3.dexp_inv(u3, v3), atol=1e-10)
+
+
 def test_3d_pairs_are_vectors():
     w = rng.normal(size=3)
     assert np.allclose(lie.hat(w), so3.hat(w))
