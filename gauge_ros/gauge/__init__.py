@@ -56,6 +56,10 @@ Frames and conventions (the only place they are stated)
   ``Omega -> U^-1 Omega - vee(U^-1 dU/dt)`` (the inhomogeneous term), ``omega + Omega ->
   U^-1 (omega + Omega)``, ``I^S -> U^-1 I^S U``, L unchanged, and the holonomy of a closed
   loop ``H = R_start^-1 R_end -> U^-1 H U``.
+* Attitude integration: :mod:`.attitude` is the 3-D fast path (quaternions, closed-form
+  dexp^-1, streaming :class:`AttitudeIntegrator`); :mod:`.attitude_nd` integrates
+  ``R^-1 dR/dt = hat(omega)`` on SO(D) in any D, L != 0 included (RKMK4 with
+  :func:`lie.expm` and :func:`lie.dexp_inv`).
 * Quaternions: numpy ``(w, x, y, z)``.  Time: float seconds.
 * User-fixable errors: ``gauge_ros.errors.DegenerateInertiaError`` (singular I^S),
   ``BadInputError`` (NaN, shapes, stamps going backwards).
