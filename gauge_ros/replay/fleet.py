@@ -24,7 +24,8 @@ import numpy as np
 
 from gauge_ros.errors import BadInputError, GaugeRosError
 
-from .result import ReplayResult
+from .aliases import FloatArray
+from .result import ReplayResult, Restart
 
 SUMMARY_HEADER = [
     'bag',
@@ -158,33 +159,73 @@ def _num(x: float) -> str:
     return repr(float(x))
 
 
+class RowStats:
+    """The summary row of a replay fed chunk by chunk (:meth:`add`; a whole-bag result is one
+    chunk): sample count, first and last stamp, largest stamp gap, peak |omega|, final
+    attitude, skipped samples and warnings -- what :func:`summary_row` prints."""
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self.samples = 0
+        self.first_ns = self.last_ns = self.max_gap_ns = 0
+        self.max_omega = 0.0
+        self.quaternion: FloatArray = np.array([1.0, 0.0, 0.0, 0.0])
+        self.skipped: dict[str, int] = {}
+        self.warnings: list[str] = []
+
+    def add(self, chunk: ReplayResult) -> None:
+        stamp = chunk.stamp_ns
+        if stamp.size == 0:
+            return
+        if self.samples == 0:
+            self.first_ns = int(stamp[0])
+            self.warnings = list(chunk.warnings)
+        else:
+            self.max_gap_ns = max(self.max_gap_ns, int(stamp[0]) - self.last_ns)
+        if stamp.size > 1:
+            self.max_gap_ns = max(self.max_gap_ns, int(np.diff(stamp).max()))
+        self.last_ns = int(stamp[-1])
+        self.samples += int(stamp.size)
+        self.max_omega = max(self.max_omega, float(np.linalg.norm(chunk.omega, axis=1).max()))
+        self.quaternion = chunk.quaternion[-1]
+        for k, v in chunk.skipped.items():
+            self.skipped[k] = self.skipped.get(k, 0) + v
+
+    def row(self, bag: str) -> Row:
+        """``status`` ok; ``message``: the warnings and the skipped samples, '; '-joined.
+        ``final_rotation_deg`` = 2 atan2(|q_vec|, |q_w|) of the final attitude (relative to
+        the first sample); ``max_omega`` = max |omega| (rad/s) of the predicted body rate;
+        ``max_gap_s`` = the largest step between consecutive stamps."""
+        q = self.quaternion
+        notes = list(self.warnings)
+        if self.skipped:
+            kinds = ', '.join(f'{k}={v}' for k, v in sorted(self.skipped.items()))
+            notes.append(f'skipped {sum(self.skipped.values())} joint-state samples ({kinds})')
+        angle = math.degrees(2.0 * math.atan2(float(np.linalg.norm(q[1:])), abs(float(q[0]))))
+        return {
+            'bag': bag,
+            'status': 'ok',
+            'message': '; '.join(notes),
+            'samples': str(self.samples),
+            'duration_s': _num((self.last_ns - self.first_ns) * 1e-9),
+            'final_rotation_deg': _num(angle),
+            'qw': _num(q[0]),
+            'qx': _num(q[1]),
+            'qy': _num(q[2]),
+            'qz': _num(q[3]),
+            'max_omega': _num(self.max_omega),
+            'max_gap_s': _num(self.max_gap_ns * 1e-9),
+            'bad_samples': str(sum(self.skipped.values())),
+        }
+
+
 def summary_row(bag: str, result: ReplayResult) -> Row:
-    """The summary row of one replayed bag (``status`` ok; ``message``: its warnings and the
-    skipped samples, '; '-joined).  ``final_rotation_deg`` = 2 atan2(|q_vec|, |q_w|) of the
-    final attitude (relative to the first sample); ``max_omega`` = max |omega| (rad/s) of the
-    predicted body rate; ``max_gap_s`` = the largest step between consecutive stamps."""
-    q = result.quaternion[-1]
-    stamp = result.stamp_ns
-    notes = list(result.warnings)
-    if result.skipped:
-        kinds = ', '.join(f'{k}={v}' for k, v in sorted(result.skipped.items()))
-        notes.append(f'skipped {sum(result.skipped.values())} joint-state samples ({kinds})')
-    angle = math.degrees(2.0 * math.atan2(float(np.linalg.norm(q[1:])), abs(float(q[0]))))
-    return {
-        'bag': bag,
-        'status': 'ok',
-        'message': '; '.join(notes),
-        'samples': str(result.n_samples),
-        'duration_s': _num((int(stamp[-1]) - int(stamp[0])) * 1e-9),
-        'final_rotation_deg': _num(angle),
-        'qw': _num(q[0]),
-        'qx': _num(q[1]),
-        'qy': _num(q[2]),
-        'qz': _num(q[3]),
-        'max_omega': _num(np.linalg.norm(result.omega, axis=1).max()),
-        'max_gap_s': _num(int(np.diff(stamp).max()) * 1e-9),
-        'bad_samples': str(sum(result.skipped.values())),
-    }
+    """The summary row of one replayed bag (:class:`RowStats` of the whole result)."""
+    stats = RowStats()
+    stats.add(result)
+    return stats.row(bag)
 
 
 def error_row(bag: str, message: str) -> Row:
@@ -196,23 +237,37 @@ def error_row(bag: str, message: str) -> Row:
 
 def replay_row(bag: str, name: str, options: ReplayOptions, label: str | None = None) -> Row:
     """Replay one bag and return its summary row (what travels back from a worker); with
-    ``options.out_dir`` the worker also writes ``<out_dir>/<name>.csv``.  Never raises for a
-    bad bag: the row says why (``label`` is the row's ``bag``, default ``bag``)."""
-    from .csv_writer import write_csv
-    from .pipeline import replay
+    ``options.out_dir`` the worker also writes ``<out_dir>/<name>.csv``.  The replay runs in
+    chunks (:func:`gauge_ros.replay.stream.replay_chunks`: bounded memory where the bag allows
+    it, the same numbers as the whole-bag replay) and the CSV is written as they come.  Never
+    raises for a bad bag: the row says why (``label`` is the row's ``bag``, default ``bag``)."""
+    from .csv_writer import write_csv_chunks
+    from .stream import replay_chunks
 
     shown = bag if label is None else label
-    try:
-        result = replay(
+    stats = RowStats()
+
+    def chunks() -> Iterator[ReplayResult | Restart]:
+        for chunk in replay_chunks(
             bag,
             urdf=options.urdf,
             joint_states_topic=options.joint_states_topic,
             imu_topic=options.imu_topic,
             reference_frame=options.reference_frame,
-        )
+        ):
+            if isinstance(chunk, Restart):
+                stats.reset()
+            else:
+                stats.add(chunk)
+            yield chunk
+
+    try:
         if options.out_dir:
-            write_csv(result, Path(options.out_dir) / f'{name}.csv')
-        return summary_row(shown, result)
+            write_csv_chunks(chunks(), Path(options.out_dir) / f'{name}.csv')
+        else:
+            for _chunk in chunks():
+                pass
+        return stats.row(shown)
     except GaugeRosError as exc:
         return error_row(shown, str(exc))
     except Exception as exc:  # one bag's fault must not stop the fleet

@@ -52,3 +52,11 @@ class ReplayResult:
         if self.gt_quaternion is None:
             return None
         return quaternion_angle_deg(self.quaternion, self.gt_quaternion)
+
+
+class Restart:
+    """Marker in a stream of chunk results (:func:`gauge_ros.replay.stream.replay_chunks`):
+    the chunks before it are void, a whole-bag result follows."""
+
+
+RESTART = Restart()

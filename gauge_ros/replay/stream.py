@@ -1,0 +1,214 @@
+"""Replay in chunks of samples, in bounded memory: :func:`replay_chunks`.
+
+The same computation as :func:`gauge_ros.replay.replay` -- the shape interpolant at the RKMK4
+mid-steps, one centroidal evaluation per sample and mid-step (paper eq. (15), Omega =
+(I^S)^-1 L^S), the RKMK4 attitude on SO(3) at L = 0 (eq. (35), omega = -Omega) -- done
+``chunk_steps`` samples at a time, carrying across chunks what a step needs from the one
+before: the previous sample (for the mid-step between chunks), its attitude R (the product
+of step exponentials goes on from it; chunks hold a multiple of 64 steps, so the
+re-projection onto SO(3) falls on the same steps) and its quaternion sign.  Each chunk comes
+out as a :class:`ReplayResult` for its samples, equal, value for value, to those rows of the
+whole-bag result; writers consume chunks (:func:`gauge_ros.replay.csv_writer.write_csv_chunks`,
+the fleet summary row).
+
+What streams: a bag whose joint states need no whole-bag step -- one message layout per
+chunk naming every model joint with positions and velocities, every value finite, header
+stamps set and strictly increasing in arrival order, I^S regular everywhere -- and no IMU
+(L = 0) and no ground truth.  Anything else (skipped samples, out-of-order or repeated stamps,
+positions only: a global spline, an IMU: L couples the whole integration, ground truth: a
+slerp over the whole topic) falls back to the whole-bag :func:`replay`: the generator then
+yields :data:`RESTART` -- forget the chunks so far -- and one whole-bag result.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from gauge_ros.errors import GaugeRosError
+from gauge_ros.gauge.attitude import compose_increments, rkmk4_increments
+from gauge_ros.io import BagReader
+from gauge_ros.io.cdr import decode_joint_states
+
+from .aliases import FloatArray, IntArray
+from .centroidal import gauge_series
+from .inputs import IMU, JOINT_STATE, ODOMETRY, load_model, pick_topic
+from .joint_samples import match_layouts
+from .quaternions import continuous_quaternions
+from .result import RESTART, ReplayResult, Restart
+from .shape import shape_midpoints
+
+if TYPE_CHECKING:
+    from gauge_ros.model import FreeFloatingModel
+
+CHUNK_STEPS = 64 * 256
+"""Samples per chunk (a multiple of 64: the SO(3) re-projection period of the composition)."""
+
+
+class _NotStreamable(Exception):
+    """The bag needs a whole-bag step (see the module docstring)."""
+
+
+@dataclass
+class _Carry:
+    """What the next chunk needs from the last sample of the previous one."""
+
+    t0_ns: int  # first stamp of the bag: t = (stamp - t0) * 1e-9 as in the whole-bag replay
+    stamp_ns: int
+    q: FloatArray
+    qdot: FloatArray
+    Omega: FloatArray
+    R: FloatArray
+    sign: float  # sign the continuous quaternion series gave the last row
+
+
+def _samples(
+    reader: BagReader, topic: str, model: FreeFloatingModel, size: int
+) -> Iterator[tuple[IntArray, IntArray, FloatArray, FloatArray]]:
+    """(stamp_ns, log_ns, q, qdot) of ``size`` samples at a time (the last chunk shorter), in
+    arrival order, checked to need no whole-bag cleaning."""
+    buf: list[tuple[int, bytes]] = []
+
+    def flush(recs: list[tuple[int, bytes]]) -> tuple[IntArray, IntArray, FloatArray, FloatArray]:
+        log_ns = np.fromiter((r[0] for r in recs), dtype=np.int64, count=len(recs))
+        batch = decode_joint_states([r[1] for r in recs])
+        skipped: dict[str, int] = {}
+        if batch.bad:
+            raise _NotStreamable
+        layouts, unknown = match_layouts(batch, log_ns, model, skipped)
+        if skipped or unknown or len(layouts) != 1:
+            raise _NotStreamable
+        lay = layouts[0]
+        if lay.qdot is None or lay.stamp_ns.size != len(recs) or not np.isfinite(lay.q).all():
+            raise _NotStreamable
+        return lay.stamp_ns, lay.log_ns, lay.q, lay.qdot
+
+    first = True
+    for batch in reader.batches(topic, size=size):
+        buf.extend((r.log_time, r.data) for r in batch)
+        while len(buf) >= size + first:  # the first chunk: one sample more (no step before it)
+            n = size + first
+            yield flush(buf[:n])
+            del buf[:n]
+            first = False
+    if buf:
+        yield flush(buf)
+
+
+def _chunk_result(
+    model: FreeFloatingModel,
+    topic: str,
+    warnings: list[str],
+    stamp: IntArray,
+    log_ns: IntArray,
+    q: FloatArray,
+    qdot: FloatArray,
+    carry: _Carry | None,
+) -> tuple[ReplayResult, _Carry]:
+    """One chunk: Omega, I^S at its samples and mid-steps, the RKMK4 attitude from the
+    carried R, quaternions continuing the carried sign."""
+    if stamp.size == 0 or np.any(stamp == 0) or np.any(np.diff(stamp) <= 0):
+        raise _NotStreamable
+    if carry is not None and stamp[0] <= carry.stamp_ns:
+        raise _NotStreamable
+    t0 = int(stamp[0]) if carry is None else carry.t0_ns
+    Om, I, ok = gauge_series(model, q, qdot)
+    if carry is not None:  # the previous sample opens this chunk's first step
+        st_all = np.concatenate([[carry.stamp_ns], stamp])
+        q_all = np.concatenate([carry.q[None], q])
+        qd_all = np.concatenate([carry.qdot[None], qdot])
+        Om_all = np.concatenate([carry.Omega[None], Om])
+        R0, sign = carry.R, carry.sign
+    else:
+        st_all, q_all, qd_all, Om_all = stamp, q, qdot, Om
+        R0, sign = np.eye(3), 1.0
+    t = (st_all - t0) * 1e-9
+    _qd, qm, qdm = shape_midpoints(t, q_all, qd_all)
+    Omm, _Im, okm = gauge_series(model, qm, qdm)
+    if not ok.all() or not okm.all():
+        raise _NotStreamable
+    if not (np.isfinite(Om).all() and np.isfinite(Omm).all()):
+        raise _NotStreamable
+    u = rkmk4_increments(np.diff(t), -Om_all[:-1], -Omm, -Om_all[1:])
+    R_all = compose_increments(R0, u)
+    quat_all = continuous_quaternions(R_all)
+    if carry is not None:  # row 0 is the carried sample: drop it, continue its sign
+        R, quat = R_all[1:], sign * quat_all[1:]
+    else:
+        R, quat = R_all, quat_all
+    if not np.isfinite(quat).all():
+        raise _NotStreamable
+    local_last = float(np.sign(quat_all[-1] @ continuous_quaternions(R_all[-1:])[0]))
+    result = ReplayResult(
+        stamp_ns=stamp,
+        log_ns=log_ns,
+        quaternion=quat,
+        R=R,
+        Omega=Om,
+        omega=-Om,
+        locked_inertia=I,
+        angular_momentum=np.zeros(3),
+        joint_names=list(model.joint_names),
+        reference_frame=model.reference_frame,
+        joint_states_topic=topic,
+        velocity_source='measured',
+        skipped={},
+        warnings=list(warnings),
+    )
+    last = (q[-1].copy(), qdot[-1].copy(), Om[-1].copy(), R[-1].copy())
+    nxt = _Carry(t0, int(stamp[-1]), *last, sign=sign * local_last)
+    return result, nxt
+
+
+def replay_chunks(
+    bag: str | Path,
+    urdf: str | None = None,
+    joint_states_topic: str | None = None,
+    imu_topic: str | None = None,
+    reference_frame: str | None = None,
+    chunk_steps: int = CHUNK_STEPS,
+) -> Iterator[ReplayResult | Restart]:
+    """:func:`gauge_ros.replay.replay` of ``bag`` as a stream of per-chunk results (same
+    options); memory is bounded by the chunk where the bag streams (module docstring), else
+    :data:`RESTART` and the whole-bag result follow.  Raises what :func:`replay` raises."""
+    from .pipeline import replay
+
+    size = max(64, int(chunk_steps) // 64 * 64)
+    streamed = 0
+    try:
+        with BagReader(bag) as reader:
+            warnings = list(reader.warnings)
+            topic = pick_topic(
+                reader, joint_states_topic, JOINT_STATE, 'joint_states', 'joint-state'
+            )
+            model, _source = load_model(reader, urdf, reference_frame)
+            if imu_topic != '' and pick_topic(reader, imu_topic, IMU, 'imu', 'IMU', False):
+                raise _NotStreamable
+            gt = pick_topic(reader, None, ODOMETRY, 'ground_truth', 'ground truth', False)
+            if gt and 'ground_truth' in gt:
+                raise _NotStreamable
+            carry: _Carry | None = None
+            for stamp, log_ns, q, qdot in _samples(reader, topic, model, size):
+                if carry is None and stamp.size < 2:
+                    raise _NotStreamable
+                chunk, carry = _chunk_result(model, topic, warnings, stamp, log_ns, q, qdot, carry)
+                streamed += 1
+                yield chunk
+            if carry is None:
+                raise _NotStreamable
+            return
+    except (_NotStreamable, GaugeRosError):
+        pass  # the whole-bag replay decides (and raises the same one-line error)
+    if streamed:
+        yield RESTART
+    yield replay(
+        bag,
+        urdf=urdf,
+        joint_states_topic=joint_states_topic,
+        imu_topic=imu_topic,
+        reference_frame=reference_frame,
+    )
