@@ -1,0 +1,182 @@
+"""TF of a free-floating robot: robot_state_publisher's transforms from our own kinematics.
+
+Pure (numpy + Pinocchio); the message side (:class:`TFMessages`) imports ROS when used.
+
+* :class:`LinkTree` -- for every URDF joint, the transform parent link -> child link from
+  Pinocchio forward kinematics on ``FreeFloatingModel.pin_model`` (base at the identity):
+  constant for fixed joints (and joints held by ``fixed_joints``: ``/tf_static``), a function
+  of q for movable ones (``/tf``), as robot_state_publisher publishes them; and the root link's
+  placement in the reference frame.
+* :func:`world_to_root` -- the transform world -> root link from the attitude R of the
+  reference frame and its CoM: paper eq. (1) ``x^j = R s^j + c`` with the total CoM c at the
+  world origin, so the reference frame's origin sits at ``-R com_ref``.
+
+A transform is ``(parent, child, translation (3,), quaternion wxyz (4,))``: the child frame's
+pose in the parent frame (TF's convention: ``p_parent = R p_child + t``).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from gauge_ros.gauge import so3
+from gauge_ros.nodes.convert import fill_transform
+
+
+class Transform(NamedTuple):
+    parent: str
+    child: str
+    translation: np.ndarray  # (3,) child origin in the parent frame
+    rotation: np.ndarray  # (4,) wxyz: child axes in the parent frame
+
+
+def urdf_joint_tree(urdf_xml: str) -> list[tuple[str, str, str, str]]:
+    """(joint, type, parent link, child link) of every joint of a URDF, in file order."""
+    import xml.etree.ElementTree as ET
+
+    from gauge_ros.errors import ModelError
+
+    try:
+        root = ET.fromstring(urdf_xml)
+    except ET.ParseError as exc:
+        raise ModelError(f'robot_description is not XML: {exc}') from None
+    out = []
+    for j in root.iter('joint'):
+        parent, child = j.find('parent'), j.find('child')
+        if parent is None or child is None:
+            continue  # a transmission's <joint> or a malformed one: not a tree edge
+        out.append((j.get('name', ''), j.get('type', ''), parent.get('link'), child.get('link')))
+    return out
+
+
+class LinkTree:
+    """The URDF's joint tree of ``model`` (a :class:`gauge_ros.model.FreeFloatingModel`).
+
+    ``fixed``: (joint, parent, child) of the fixed joints; ``movable``: the same for the
+    movable ones, from the URDF's joint elements (a joint held by ``fixed_joints`` is fixed);
+    the link placements from Pinocchio's BODY frames.  The root link has no parent here
+    (world -> root is :func:`world_to_root`'s).
+    """
+
+    def __init__(self, model):
+        import pinocchio as pin
+
+        self.pin = pin
+        self.model = model
+        pm = model.pin_model
+        self.pm = pm
+        self.data = pm.createData()
+        self.root = model.root_link
+        self.reference = model.reference_frame
+        FT = pin.FrameType
+        self.fixed: list[tuple[str, str, str]] = []
+        self.movable: list[tuple[str, str, str]] = []
+        self._fixed_ids: list[tuple[int, int]] = []
+        self._movable_ids: list[tuple[int, int]] = []
+        held = set(model.locked_joints)
+        for name, kind, parent, child in urdf_joint_tree(model.urdf_xml):
+            ids = (pm.getFrameId(parent, FT.BODY), pm.getFrameId(child, FT.BODY))
+            if kind == 'fixed' or name in held:
+                self.fixed.append((name, parent, child))
+                self._fixed_ids.append(ids)
+            else:
+                self.movable.append((name, parent, child))
+                self._movable_ids.append(ids)
+        self._root_id = pm.getFrameId(self.root, FT.BODY)
+        self._ref_id = pm.getFrameId(self.reference, FT.BODY)
+        self._ref_is_root = self._ref_id == self._root_id
+        self._static = self._relative(self._fixed_ids, model.neutral(), self.fixed)
+
+    def _fk(self, q) -> None:
+        self.pin.framesForwardKinematics(self.pm, self.data, self.model.pin_configuration(q))
+
+    def _relative(self, ids, q, edges) -> list[Transform]:
+        self._fk(q)
+        return self._from_fk(ids, edges)
+
+    def _from_fk(self, ids, edges) -> list[Transform]:
+        oMf = self.data.oMf
+        out = []
+        for (pid, cid), (_j, parent, child) in zip(ids, edges):
+            M = oMf[pid].actInv(oMf[cid])
+            out.append(
+                Transform(
+                    parent,
+                    child,
+                    np.array(M.translation),
+                    so3.quat_from_matrix(np.array(M.rotation)),
+                )
+            )
+        return out
+
+    def static_transforms(self) -> list[Transform]:
+        """Fixed joints (``/tf_static``): parent -> child, independent of q."""
+        return list(self._static)
+
+    def moving_transforms(self, q) -> list[Transform]:
+        """Movable joints (``/tf``) at the joint positions q (model order), one FK."""
+        self._fk(q)
+        return self._from_fk(self._movable_ids, self.movable)
+
+    def root_in_reference(self, q=None) -> tuple[np.ndarray, np.ndarray]:
+        """(R, p): the root link's pose in the reference frame at q (identity when the
+        reference frame is the root link).  ``q=None``: from the last :meth:`moving_transforms`
+        call's kinematics."""
+        if self._ref_is_root:
+            return np.eye(3), np.zeros(3)
+        if q is not None:
+            self._fk(q)
+        oMf = self.data.oMf
+        M = oMf[self._ref_id].actInv(oMf[self._root_id])
+        return np.array(M.rotation), np.array(M.translation)
+
+
+def world_to_root(
+    R_ref, com_ref, R_ref_root=None, p_ref_root=None
+) -> tuple[np.ndarray, np.ndarray]:
+    """(R, p) of the root link in the world, CoM at the origin (paper eq. (1) with c = 0).
+
+    ``R_ref``: attitude of the reference frame (gauge estimate), ``com_ref``: total CoM in the
+    reference frame (relative to its origin), ``(R_ref_root, p_ref_root)``: the root link's
+    pose in the reference frame (None: the reference frame is the root link).
+    """
+    R_ref = np.asarray(R_ref, dtype=float)
+    p_ref = -R_ref @ np.asarray(com_ref, dtype=float)
+    if R_ref_root is None:
+        return R_ref, p_ref
+    return R_ref @ R_ref_root, p_ref + R_ref @ np.asarray(p_ref_root, dtype=float)
+
+
+class TFMessages:
+    """tf2_msgs/TFMessage built once and refilled (the nodes' side of :class:`LinkTree`).
+
+    ``frame_prefix`` is put before every link name (robot_state_publisher's ``frame_prefix``);
+    the world frame is not prefixed.
+    """
+
+    def __init__(self, edges, frame_prefix: str = ''):
+        from geometry_msgs.msg import TransformStamped
+        from tf2_msgs.msg import TFMessage
+
+        self.msg = TFMessage()
+        self.msg.transforms = []
+        for parent, child in edges:
+            t = TransformStamped()
+            t.header.frame_id = parent
+            t.child_frame_id = child
+            self.msg.transforms.append(t)
+        self.set_prefix(frame_prefix, edges)
+
+    def set_prefix(self, frame_prefix: str, edges, world: str | None = None) -> None:
+        for t, (parent, child) in zip(self.msg.transforms, edges):
+            t.header.frame_id = parent if parent == world else frame_prefix + parent
+            t.child_frame_id = frame_prefix + child
+
+    def fill(self, stamp, transforms) -> object:
+        """Stamp every transform and copy the numbers of ``transforms`` (same order)."""
+        for t, tr in zip(self.msg.transforms, transforms):
+            t.header.stamp = stamp
+            fill_transform(t.transform, tr.translation, tr.rotation)
+        return self.msg
