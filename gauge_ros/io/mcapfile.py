@@ -292,7 +292,7 @@ class McapFile:
             raise Damage(f'chunk decompressed to {len(data)} bytes, expected {usize}')
         if crc and zlib.crc32(data) != crc:
             raise Damage('chunk CRC mismatch')
-        out = []
+        out: list[tuple[int, int, int, bytes]] = []
         append = out.append
         off, size = 0, len(data)
         unpack_rec, unpack_msg = _REC.unpack_from, _MSG.unpack_from

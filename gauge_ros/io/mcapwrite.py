@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import struct
 import zlib
+from collections.abc import Callable
 
 MAGIC = b'\x89MCAP0\r\n'
 _MSG_HEAD = struct.Struct('<BQHIQQ')  # opcode, record length, channel, sequence, log, publish
@@ -33,6 +34,11 @@ def _record(op: int, body: bytes) -> bytes:
     return _REC_HEAD.pack(op, len(body)) + body
 
 
+def _no_compression(raw: bytes) -> bytes:
+    """Chunk compression '' (none): the bytes as they are."""
+    return raw
+
+
 class McapStream:
     """Write one MCAP file to a binary stream: ``start``, ``add_schema``, ``add_channel``,
     ``add_message``, ``flush`` (close the chunk), ``add_metadata``, ``finish``."""
@@ -40,6 +46,7 @@ class McapStream:
     def __init__(self, stream, chunk_size: int = 768 * 1024, compression: str = 'zstd'):
         self.stream = stream
         self.chunk_size = int(chunk_size)
+        self._compress: Callable[[bytes], bytes]
         if compression == 'zstd':
             import zstandard
 
@@ -50,19 +57,19 @@ class McapStream:
             self._compress = lz4.frame.compress
         else:
             compression = ''
-            self._compress = None
+            self._compress = _no_compression
         self.compression = compression
         self._schemas: dict[int, bytes] = {}
         self._channels: dict[int, bytes] = {}
         self._chunk = bytearray()
         self._chunk_index: dict[int, list] = {}
-        self._chunk_t0 = None
+        self._chunk_t0: int | None = None
         self._chunk_t1 = 0
         self._chunk_msgs = 0
         self._chunk_indexes: list[bytes] = []
         self._metadata_indexes: list[bytes] = []
         self._counts: dict[int, int] = {}
-        self._t0 = None
+        self._t0: int | None = None
         self._t1 = 0
         self._n = 0
         self._pos = 0
@@ -116,8 +123,9 @@ class McapStream:
         if self._chunk_msgs == 0:
             return
         raw = bytes(self._chunk)
-        data = self._compress(raw) if self._compress else raw
+        data = self._compress(raw)
         t0, t1 = self._chunk_t0, self._chunk_t1
+        assert t0 is not None  # set by the chunk's first message
         body = (
             struct.pack('<QQQI', t0, t1, len(raw), zlib.crc32(raw))
             + _s(self.compression)

@@ -255,7 +255,7 @@ class BagReader:
         out = []
         files = self._files
         types = {name: info.type for name, info in self.topics.items()}
-        chan_cache = {}
+        chan_cache: dict[tuple[int, int], str] = {}
         for lt, _s, cid, pt, data, i in pending:
             key = (i, cid)
             topic = chan_cache.get(key)

@@ -15,6 +15,7 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from time import monotonic as _monotonic
+from typing import BinaryIO
 
 from gauge_ros import __version__
 from gauge_ros.errors import BagError
@@ -39,7 +40,7 @@ class _Topic:
 @dataclass
 class _File:
     path: Path
-    stream: object
+    stream: BinaryIO
     writer: McapStream
     schema_ids: dict = field(default_factory=dict)
     channel_ids: dict = field(default_factory=dict)  # topic -> channel id
@@ -107,8 +108,15 @@ class BagWriter:
             self._register(topic)
         stream.flush()
 
+    @property
+    def _current(self) -> _File:
+        """The open file (a closed writer refuses with a one-line error)."""
+        if self._file is None:
+            raise BagError('bag writer is closed')
+        return self._file
+
     def _register(self, topic: _Topic):
-        f = self._file
+        f = self._current
         info = topic.info
         sid = f.schema_ids.get(info.type)
         if sid is None:
@@ -201,7 +209,7 @@ class BagWriter:
             raise BagError(f'topic {topic} was not added to the bag')
         if (self.max_bag_duration_ns or self.max_bag_size) and self._should_split(log_time_ns):
             self.split()
-            f = self._file
+            f = self._current
             cid = f.channel_ids[topic]
         f.writer.add_message(
             cid, log_time_ns, log_time_ns if publish_time_ns is None else publish_time_ns, data
@@ -225,7 +233,7 @@ class BagWriter:
         self.write(topic, serialize(msg), log_time_ns, publish_time_ns)
 
     def _should_split(self, log_time_ns: int) -> bool:
-        f = self._file
+        f = self._current
         if f.count == 0:
             return False
         if (
