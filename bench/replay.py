@@ -11,9 +11,17 @@ fresh ``sys.executable`` process, best of ``--rounds``):
   into a Pinocchio configuration and call ``pinocchio.computeCentroidalMap`` once per sample;
   with the ``mcap`` library's reader and with our reader.
 
-Prints wall-clock seconds, microseconds per sample and the ratios (aim: <= 1.0x).  No asserts.
+Prints wall-clock seconds, microseconds per sample and the ratios (aim: <= 1.0x).
+
+Then, timed inside fresh processes (start-up and imports not counted, best of ``--rounds``),
+the replay against its physical limit -- our reader and batched numpy CDR decoding of every
+JointState plus one ``pinocchio.computeCentroidalMap`` per sample (issue 14: target replay <=
+1.3x that) -- for the whole-bag ``replay()`` and the chunked ``replay_chunks()`` (the fleet
+path), each with its peak RSS; and the peak RSS of a chunked replay of a synthesised
+``--long`` second bag (default one hour at 1 kHz, 3.6 M samples; 0 skips it).  No asserts.
 
     .venv/bin/python bench/replay.py [--seconds 60] [--rate 1000] [--rounds 3] [--keep DIR]
+                                     [--long 3600]
 """
 
 from __future__ import annotations
@@ -68,26 +76,62 @@ BASELINE = textwrap.dedent('''
 ''')
 
 
+def _motion(model, rate: float):
+    """q(t) = mid + amp sin(w t + phase) per joint inside the limits, and the function that
+    gives (positions, velocities) rows at sample indices ``k`` (t = k / rate)."""
+    n = model.n
+    rng = np.random.default_rng(0)
+    lo = np.where(np.isfinite(model.lower), model.lower, -1.0)
+    hi = np.where(np.isfinite(model.upper), model.upper, 1.0)
+    mid, amp = 0.5 * (lo + hi), 0.3 * (hi - lo)
+    w, ph = rng.uniform(1.0, 4.0, n), rng.uniform(0, 2 * np.pi, n)
+
+    def at(k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        tk = (k / rate)[:, None]
+        return mid + amp * np.sin(w * tk + ph), amp * w * np.cos(w * tk + ph)
+
+    return at
+
+
 def build_bag(path: Path, seconds: float, rate: float) -> tuple[int, str]:
+    """The G1 log: robot_description + ``seconds * rate`` JointStates (positions and
+    velocities of the 29 joints, header stamps every 1/rate s, log time 0.1 ms later).
+
+    Fast enough for an hour at 1 kHz (3.6 M messages): one message is serialized by rclpy as
+    a template (checked against rclpy for the first message of every block), the others are
+    that template with the stamp and the two float64 arrays written in place by numpy (the
+    last message of every block is checked by rclpy's deserializer)."""
+    import struct
+
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
     from gauge_ros.io import BagWriter
     from gauge_ros.io import qos as qosmod
-    from gauge_ros.io.serde import serialize
+    from gauge_ros.io.serde import deserialize, serialize
     from gauge_ros.model import FreeFloatingModel, resolve_robot
 
     urdf = resolve_robot('g1')
     xml = Path(urdf).read_text()
     model = FreeFloatingModel.from_urdf_string(xml)
     n, N = model.n, int(round(seconds * rate))
-    rng = np.random.default_rng(0)
-    lo = np.where(np.isfinite(model.lower), model.lower, -1.0)
-    hi = np.where(np.isfinite(model.upper), model.upper, 1.0)
-    mid, amp = 0.5 * (lo + hi), 0.3 * (hi - lo)
-    w, ph = rng.uniform(1.0, 4.0, n), rng.uniform(0, 2 * np.pi, n)
+    at = _motion(model, rate)
     t0 = 1_700_000_000_000_000_000
     dt = int(round(1e9 / rate))
+    m = JointState(name=list(model.joint_names))
+    marker_p, marker_v = np.arange(1.0, n + 1) * 1.25, np.arange(1.0, n + 1) * -2.5
+
+    def message(k: int, pos, vel) -> bytes:
+        m.position, m.velocity = list(map(float, pos)), list(map(float, vel))
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(t0 + k * dt, 1_000_000_000)
+        return serialize(m)
+
+    template = np.frombuffer(message(0, marker_p, marker_v), dtype=np.uint8).copy()
+    raw = template.tobytes()
+    off_p = raw.find(struct.pack(f'<{n}d', *marker_p))
+    off_v = raw.find(struct.pack(f'<{n}d', *marker_v))
+    assert off_p > 0 and off_v > 0 and raw[:4] == b'\x00\x01\x00\x00'  # little-endian CDR
+    block = 20_000
     with BagWriter(path) as bw:
         bw.add_topic(
             '/robot_description',
@@ -98,14 +142,84 @@ def build_bag(path: Path, seconds: float, rate: float) -> tuple[int, str]:
             '/joint_states', 'sensor_msgs/msg/JointState', qos_profiles=[qosmod.default_profile()]
         )
         bw.write_message('/robot_description', String(data=xml), t0 - 1)
-        m = JointState(name=list(model.joint_names))
-        for k in range(N):
-            tk = k / rate
-            m.position = (mid + amp * np.sin(w * tk + ph)).tolist()
-            m.velocity = (amp * w * np.cos(w * tk + ph)).tolist()
-            m.header.stamp.sec, m.header.stamp.nanosec = divmod(t0 + k * dt, 1_000_000_000)
-            bw.write('/joint_states', serialize(m), t0 + k * dt + 100_000)
+        for start in range(0, N, block):
+            k = np.arange(start, min(N, start + block))
+            pos, vel = at(k.astype(float))
+            buf = np.tile(template, (k.size, 1))
+            stamp = t0 + k * dt
+            buf[:, 4:8] = (stamp // 1_000_000_000).astype('<i4').view(np.uint8).reshape(-1, 4)
+            buf[:, 8:12] = (stamp % 1_000_000_000).astype('<u4').view(np.uint8).reshape(-1, 4)
+            buf[:, off_p : off_p + 8 * n] = pos.astype('<f8').view(np.uint8)
+            buf[:, off_v : off_v + 8 * n] = vel.astype('<f8').view(np.uint8)
+            got = deserialize(buf[-1].tobytes(), 'sensor_msgs/msg/JointState')  # rclpy
+            st = got.header.stamp.sec * 1_000_000_000 + got.header.stamp.nanosec
+            if not (
+                np.array_equal(got.position, pos[-1])
+                and np.array_equal(got.velocity, vel[-1])
+                and st == stamp[-1]
+                and list(got.name) == list(model.joint_names)
+            ):
+                raise SystemExit('bench: the patched CDR does not deserialize to the motion')
+            write = bw.write
+            for i, row in enumerate(buf):
+                write('/joint_states', row.tobytes(), int(stamp[i]) + 100_000)
     return N, str(urdf)
+
+
+LIMIT = textwrap.dedent('''
+    import resource, sys, time
+    import numpy as np
+    import pinocchio as pin
+    from gauge_ros.io import BagReader
+    from gauge_ros.io.cdr import decode_joint_states
+    bag, urdf = sys.argv[1], sys.argv[2]
+    model = pin.buildModelFromUrdf(urdf, pin.JointModelFreeFlyer())
+    data = model.createData()
+    index = {model.names[j]: model.idx_qs[j] for j in range(2, model.njoints)}
+    t0 = time.perf_counter()
+    with BagReader(bag) as r:
+        _log, datas = r.read_topic('/joint_states')
+    g = decode_joint_states(datas).groups[0]
+    Q = np.tile(pin.neutral(model), (len(g.index), 1))
+    Q[:, [index[nm] for nm in g.names]] = g.position
+    t1 = time.perf_counter()
+    cmap = pin.computeCentroidalMap
+    for k in range(Q.shape[0]):
+        cmap(model, data, Q[k])
+    t2 = time.perf_counter()
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(Q.shape[0], t2 - t0, t1 - t0, rss)
+''')
+
+INPROCESS = textwrap.dedent('''
+    import resource, sys, time
+    from gauge_ros.replay import replay
+    from gauge_ros.replay.fleet import RowStats
+    from gauge_ros.replay.stream import replay_chunks
+    bag, mode = sys.argv[1], sys.argv[2]
+    t0 = time.perf_counter()
+    if mode == 'whole':
+        n = replay(bag).n_samples
+        extra = ''
+    else:
+        stats, n = RowStats(), 0
+        for c in replay_chunks(bag):
+            stats.add(c)
+        n = stats.samples
+        extra = stats.row(bag)['final_rotation_deg']
+    dt = time.perf_counter() - t0
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(n, dt, 0.0, rss, extra)
+''')
+
+
+def inside(cmd, env) -> tuple[int, float, float, float]:
+    """(samples, seconds, decode seconds, peak RSS MB) a child process reports on stdout."""
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    if r.returncode != 0:
+        raise SystemExit(f'command failed: {" ".join(cmd[:3])}\n{r.stderr[-2000:]}')
+    f = r.stdout.split()
+    return int(f[0]), float(f[1]), float(f[2]), float(f[3])
 
 
 def timed(cmd, env) -> tuple[float, float]:
@@ -128,6 +242,7 @@ def main(argv=None) -> int:
     ap.add_argument('--rate', type=float, default=1000.0)
     ap.add_argument('--rounds', type=int, default=3)
     ap.add_argument('--keep', metavar='DIR', help='build the bag in DIR and keep it')
+    ap.add_argument('--long', type=float, default=3600.0, help='seconds of the RSS bag (0: skip)')
     args = ap.parse_args(argv)
 
     from gauge_ros.rosenv import ensure_local_discovery
@@ -209,6 +324,62 @@ def main(argv=None) -> int:
             f'ratio replay / [{name}]: wall {best[list(runs)[0]] / best[name]:.2f}x, '
             f'CPU {cpu[list(runs)[0]] / cpu[name]:.2f}x'
         )
+    print(f'load average: {" ".join(f"{x:.2f}" for x in os.getloadavg())}')
+
+    inproc = {
+        'limit: our reader + numpy decode + computeCentroidalMap x1': [
+            py,
+            '-c',
+            LIMIT,
+            str(bag),
+            urdf,
+        ],
+        'replay() whole bag (2 centroidal evaluations / sample)': [
+            py,
+            '-c',
+            INPROCESS,
+            str(bag),
+            'whole',
+        ],
+        'replay_chunks() in chunks (fleet path)': [py, '-c', INPROCESS, str(bag), 'chunks'],
+    }
+    got: dict[str, tuple[int, float, float, float]] = {}
+    for _ in range(max(1, args.rounds)):
+        for name, cmd in inproc.items():
+            r = inside(cmd, env)
+            if name not in got or r[1] < got[name][1]:
+                got[name] = r
+    print(
+        f'{"in-process, timed inside (best of " + str(args.rounds) + ")":66s} '
+        f'{"time":>9s}  {"us/sample":>9s}  {"peak RSS":>9s}'
+    )
+    for name, (n, sec, _dec, rss) in got.items():
+        print(f'{name:66s} {sec:7.3f} s  {sec / n * 1e6:9.2f}  {rss:6.0f} MB')
+    lim_name = list(inproc)[0]
+    _n, lim, dec, _rss = got[lim_name]
+    print(f'  of the limit: decoding {dec:.3f} s, computeCentroidalMap {lim - dec:.3f} s')
+    for name in list(inproc)[1:]:
+        print(f'ratio {name.split(" ")[0]} / limit: {got[name][1] / lim:.2f}x (target <= 1.3x)')
+    print(f'load average: {" ".join(f"{x:.2f}" for x in os.getloadavg())}')
+
+    if args.long > 0:
+        long_bag = work / 'g1_long'
+        t = time.perf_counter()
+        NL, _ = build_bag(long_bag, args.long, args.rate)
+        size = sum(p.stat().st_size for p in long_bag.glob('*.mcap'))
+        print(
+            f'long bag: {args.long:g} s, {NL} joint states, {size / 1e6:.0f} MB, '
+            f'built in {time.perf_counter() - t:.0f} s'
+        )
+        n, sec, _dec, rss = inside([py, '-c', INPROCESS, str(long_bag), 'chunks'], env)
+        print(
+            f'replay_chunks() of the long bag: {sec:.1f} s ({sec / n * 1e6:.2f} us/sample), '
+            f'peak RSS {rss:.0f} MB (60 s bag: {got[list(inproc)[2]][3]:.0f} MB chunked, '
+            f'{got[list(inproc)[1]][3]:.0f} MB whole)'
+        )
+        import shutil
+
+        shutil.rmtree(long_bag, ignore_errors=True)
     if not args.keep:
         import shutil
 

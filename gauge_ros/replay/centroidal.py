@@ -41,18 +41,22 @@ def pinocchio_series(
     qp = np.array(model.pin_configuration(q[0]), dtype=float)
     if not np.array_equal(qp[7:], q[0]):
         return None
+    # one tight loop: configurations and velocities laid out beforehand, the results read
+    # through views that stay bound to ``data`` (hg.angular is a view; Ig a live reference)
+    Q = np.empty((N, pm.nq))
+    Q[:] = qp
+    Q[:, 7:] = q
+    V = np.zeros((N, pm.nv))
+    V[:, 6:] = qdot
     data = pm.createData()
-    v = np.zeros(pm.nv)
     Is = np.empty((N, 3, 3))
     Ls = np.empty((N, 3))
-    ccrba, Ig, hg = pin.ccrba, data.Ig, data.hg
+    ccrba, Ig, h_angular = pin.ccrba, data.Ig, data.hg.angular
     step = max(1, N // 50)
-    for k in range(N):
-        qp[7:] = q[k]
-        v[6:] = qdot[k]
-        ccrba(pm, data, qp, v)
+    for k, (qk, vk) in enumerate(zip(Q, V)):
+        ccrba(pm, data, qk, vk)
         Is[k] = Ig.inertia
-        Ls[k] = hg.angular
+        Ls[k] = h_angular
         if on_sample is not None and k % step == 0:
             on_sample(k)
     tr = np.trace(Is, axis1=1, axis2=2)

@@ -2,7 +2,10 @@
 
 ``dR/dt = R [omega]x`` with ``omega = (I^S)^-1 R^T L - Omega`` (paper eq. (31); ``omega =
 -Omega`` at L = 0, eq. (35)), integrated by the gauge core's RKMK4 from values known at every
-sample and mid-step (:func:`gauge_ros.gauge.attitude.integrate_sampled`).
+sample and mid-step.  L = 0: the body rate does not depend on R, so every step's RKMK4
+increment is computed at once (:func:`gauge_ros.gauge.attitude.rkmk4_increments`) and the step
+exponentials are composed block-wise (:func:`compose_blocked`); L != 0 couples R into the
+stages and goes step by step (:func:`gauge_ros.gauge.attitude.integrate_sampled`).
 """
 
 from __future__ import annotations
@@ -11,9 +14,52 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gauge_ros.gauge.attitude import integrate_sampled
+from gauge_ros.gauge import lie, so3
+from gauge_ros.gauge.attitude import integrate_sampled, rkmk4_increments
 
 from .aliases import FloatArray
+
+BLOCK = 64
+"""Steps per block of :func:`compose_blocked` (and the re-projection period onto SO(3))."""
+
+
+def compose_blocked(R0: FloatArray, u: FloatArray) -> FloatArray:
+    """R_k (M+1, 3, 3) from R_0 and the RKMK4 increments u (M, 3): ``R_{k+1} = R_k exp([u_k]x)``
+    (the composition of :func:`gauge_ros.gauge.attitude.compose_increments`, re-projected onto
+    SO(3) every 64 steps), vectorised over samples: within each block of 64 steps the partial
+    products ``exp(u_b0) ... exp(u_bj)`` of all blocks at once (63 batched products), then one
+    product per block from its start attitude, re-projected at the block end.  A replay split
+    at block boundaries gives the same numbers chunk by chunk."""
+    E = so3.exp(np.asarray(u, dtype=float).reshape(-1, 3))
+    M = E.shape[0]
+    R0 = np.asarray(R0, dtype=float)
+    out = np.empty((M + 1, 3, 3))
+    out[0] = R0
+    if M == 0:
+        return out
+    nb = -(-M // BLOCK)
+    Eb = np.broadcast_to(np.eye(3), (nb * BLOCK, 3, 3)).copy()
+    Eb[:M] = E
+    P = Eb.reshape(nb, BLOCK, 3, 3)
+    for j in range(1, BLOCK):
+        P[:, j] = P[:, j - 1] @ P[:, j]
+    S = np.empty((nb + 1, 3, 3))
+    S[0] = R0
+    for b in range(nb):
+        S[b + 1] = lie.project(S[b] @ P[b, -1])
+    R = S[:-1, None] @ P
+    R[:, -1] = S[1:]
+    out[1:] = R.reshape(-1, 3, 3)[:M]
+    return out
+
+
+def free_attitude(
+    t: FloatArray, Omega: FloatArray, Omega_mid: FloatArray, R0: FloatArray
+) -> FloatArray:
+    """R(t_k) (N, 3, 3) at L = 0 (eq. (35), omega = -Omega) from R(t_0) = ``R0``: the RKMK4
+    increments of all steps at once, composed by :func:`compose_blocked`."""
+    u = rkmk4_increments(np.diff(t), -Omega[:-1], -Omega_mid, -Omega[1:])
+    return compose_blocked(R0, u)
 
 
 @dataclass
@@ -39,7 +85,9 @@ class SampledGauge:
 
     def attitude(self, angular_momentum: FloatArray | None = None) -> FloatArray:
         """R(t_k) (N, 3, 3) from R(t_0) = I; ``angular_momentum`` the inertial L (None or 0:
-        L = 0)."""
+        L = 0); L = 0 from ``R0`` (default I) with :func:`compose_blocked`."""
+        if angular_momentum is None or not np.any(angular_momentum != 0):
+            return free_attitude(self.t, self.Omega, self.Omega_mid, np.eye(3))
         R: FloatArray = integrate_sampled(
             self.t,
             self.Omega,

@@ -5,8 +5,9 @@ mid-steps, one centroidal evaluation per sample and mid-step (paper eq. (15), Om
 (I^S)^-1 L^S), the RKMK4 attitude on SO(3) at L = 0 (eq. (35), omega = -Omega) -- done
 ``chunk_steps`` samples at a time, carrying across chunks what a step needs from the one
 before: the previous sample (for the mid-step between chunks), its attitude R (the product
-of step exponentials goes on from it; chunks hold a multiple of 64 steps, so the
-re-projection onto SO(3) falls on the same steps) and its quaternion sign.  Each chunk comes
+of step exponentials goes on from it; chunks hold a multiple of 64 steps, the blocks of
+:func:`gauge_ros.replay.integration.compose_blocked`, so every block and re-projection falls on
+the same steps) and its quaternion sign.  Each chunk comes
 out as a :class:`ReplayResult` for its samples, equal, value for value, to those rows of the
 whole-bag result; writers consume chunks (:func:`gauge_ros.replay.csv_writer.write_csv_chunks`,
 the fleet summary row).
@@ -30,13 +31,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from gauge_ros.errors import GaugeRosError
-from gauge_ros.gauge.attitude import compose_increments, rkmk4_increments
 from gauge_ros.io import BagReader
 from gauge_ros.io.cdr import decode_joint_states
 
 from .aliases import FloatArray, IntArray
 from .centroidal import gauge_series
 from .inputs import IMU, JOINT_STATE, ODOMETRY, load_model, pick_topic
+from .integration import free_attitude
 from .joint_samples import match_layouts
 from .quaternions import continuous_quaternions
 from .result import RESTART, ReplayResult, Restart
@@ -133,8 +134,7 @@ def _chunk_result(
         raise _NotStreamable
     if not (np.isfinite(Om).all() and np.isfinite(Omm).all()):
         raise _NotStreamable
-    u = rkmk4_increments(np.diff(t), -Om_all[:-1], -Omm, -Om_all[1:])
-    R_all = compose_increments(R0, u)
+    R_all = free_attitude(t, Om_all, Omm, R0)
     quat_all = continuous_quaternions(R_all)
     if carry is not None:  # row 0 is the carried sample: drop it, continue its sign
         R, quat = R_all[1:], sign * quat_all[1:]
