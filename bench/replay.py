@@ -188,7 +188,7 @@ LIMIT = textwrap.dedent('''
         cmap(model, data, Q[k])
     t2 = time.perf_counter()
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(Q.shape[0], t2 - t0, t1 - t0, rss)
+    print(Q.shape[0], t2 - t0, t1 - t0, rss, t2 - t1)
 ''')
 
 INPROCESS = textwrap.dedent('''
@@ -213,13 +213,13 @@ INPROCESS = textwrap.dedent('''
 ''')
 
 
-def inside(cmd, env) -> tuple[int, float, float, float]:
-    """(samples, seconds, decode seconds, peak RSS MB) a child process reports on stdout."""
+def inside(cmd, env) -> tuple[int, float, float, float, str]:
+    """(samples, seconds, decode seconds, peak RSS MB, extra) a child reports on stdout."""
     r = subprocess.run(cmd, env=env, capture_output=True, text=True)
     if r.returncode != 0:
         raise SystemExit(f'command failed: {" ".join(cmd[:3])}\n{r.stderr[-2000:]}')
     f = r.stdout.split()
-    return int(f[0]), float(f[1]), float(f[2]), float(f[3])
+    return int(f[0]), float(f[1]), float(f[2]), float(f[3]), (f[4:] or [''])[0]
 
 
 def timed(cmd, env) -> tuple[float, float]:
@@ -343,7 +343,7 @@ def main(argv=None) -> int:
         ],
         'replay_chunks() in chunks (fleet path)': [py, '-c', INPROCESS, str(bag), 'chunks'],
     }
-    got: dict[str, tuple[int, float, float, float]] = {}
+    got: dict[str, tuple[int, float, float, float, str]] = {}
     for _ in range(max(1, args.rounds)):
         for name, cmd in inproc.items():
             r = inside(cmd, env)
@@ -353,13 +353,17 @@ def main(argv=None) -> int:
         f'{"in-process, timed inside (best of " + str(args.rounds) + ")":66s} '
         f'{"time":>9s}  {"us/sample":>9s}  {"peak RSS":>9s}'
     )
-    for name, (n, sec, _dec, rss) in got.items():
+    for name, (n, sec, _dec, rss, _x) in got.items():
         print(f'{name:66s} {sec:7.3f} s  {sec / n * 1e6:9.2f}  {rss:6.0f} MB')
-    lim_name = list(inproc)[0]
-    _n, lim, dec, _rss = got[lim_name]
-    print(f'  of the limit: decoding {dec:.3f} s, computeCentroidalMap {lim - dec:.3f} s')
+    _n, lim, dec, _rss, maps = got[list(inproc)[0]]
+    print(f'  of the limit: decoding {dec:.3f} s, computeCentroidalMap {float(maps):.3f} s')
+    floor = lim + float(maps)  # RKMK4 with exact mid-steps: two maps per sample
     for name in list(inproc)[1:]:
-        print(f'ratio {name.split(" ")[0]} / limit: {got[name][1] / lim:.2f}x (target <= 1.3x)')
+        sec = got[name][1]
+        print(
+            f'ratio {name.split(" ")[0]} / limit: {sec / lim:.2f}x (target <= 1.3x); '
+            f'/ (decode + 2 maps per sample = {floor:.3f} s): {sec / floor:.2f}x'
+        )
     print(f'load average: {" ".join(f"{x:.2f}" for x in os.getloadavg())}')
 
     if args.long > 0:
@@ -371,7 +375,7 @@ def main(argv=None) -> int:
             f'long bag: {args.long:g} s, {NL} joint states, {size / 1e6:.0f} MB, '
             f'built in {time.perf_counter() - t:.0f} s'
         )
-        n, sec, _dec, rss = inside([py, '-c', INPROCESS, str(long_bag), 'chunks'], env)
+        n, sec, _dec, rss, _x = inside([py, '-c', INPROCESS, str(long_bag), 'chunks'], env)
         print(
             f'replay_chunks() of the long bag: {sec:.1f} s ({sec / n * 1e6:.2f} us/sample), '
             f'peak RSS {rss:.0f} MB (60 s bag: {got[list(inproc)[2]][3]:.0f} MB chunked, '

@@ -70,7 +70,10 @@ class _Series:
     layout: IntArray
 
     def take(self, sel: IntArray | np.ndarray) -> _Series:
-        """The samples at ``sel`` (an index order or a boolean mask)."""
+        """The samples at ``sel`` (an index order or a boolean mask); itself for a mask that
+        keeps every sample (no copy of the (N, n) arrays)."""
+        if sel.dtype == bool and sel.all():
+            return self
         return _Series(
             self.stamp_ns[sel],
             self.log_ns[sel],
@@ -121,15 +124,23 @@ def _gather(
 ) -> tuple[_Layout | None, int]:
     """One layout's samples in model order, and how many carried a NaN/inf (skipped)."""
     k = len(g.index)
-    # joints a message does not name stay NaN here (filled in merge_layouts)
-    q = np.full((k, n), np.nan)
-    q[:, dst] = g.position[:, src]
+    identity = src == dst == list(range(n)) and g.position.shape[1] == n
+
+    def in_model_order(a: FloatArray) -> FloatArray:
+        # joints a message does not name stay NaN here (filled in merge_layouts)
+        if identity:
+            return np.array(a, dtype=float)
+        out = np.full((k, n), np.nan)
+        out[:, dst] = a[:, src]
+        return out
+
+    cols = slice(None) if identity else dst
+    q = in_model_order(g.position)
     qd = None
-    bad = ~np.isfinite(g.position[:, src]).all(axis=1)
+    bad = ~np.isfinite(q[:, cols]).all(axis=1)
     if g.velocity.shape[1]:
-        qd = np.full((k, n), np.nan)
-        qd[:, dst] = g.velocity[:, src]
-        bad |= ~np.isfinite(g.velocity[:, src]).all(axis=1)
+        qd = in_model_order(g.velocity)
+        bad |= ~np.isfinite(qd[:, cols]).all(axis=1)
     good = ~bad
     if not good.any():
         return None, int(bad.sum())
@@ -196,7 +207,8 @@ def merge_layouts(
         np.concatenate(qdots) if with_vel else None,
         np.concatenate([np.full(p.stamp_ns.size, i) for i, p in enumerate(layouts)]),
     )
-    s = s.take(np.argsort(s.log_ns, kind='stable'))
+    if s.log_ns.size > 1 and np.any(np.diff(s.log_ns) < 0):
+        s = s.take(np.argsort(s.log_ns, kind='stable'))
     never = ~np.isfinite(s.q).any(axis=0)
     if never.any():
         names = [model.joint_names[i] for i in np.flatnonzero(never)]
@@ -219,8 +231,8 @@ def clean_stamps(s: _Series, skipped: dict[str, int], warnings: list[str]) -> _S
             f'{int(zero.sum())} joint states without a header stamp: using their log time'
         )
     backwards = int((np.diff(s.stamp_ns) < 0).sum()) if s.stamp_ns.size > 1 else 0
-    s = s.take(np.argsort(s.stamp_ns, kind='stable'))
     if backwards:
+        s = s.take(np.argsort(s.stamp_ns, kind='stable'))
         warnings.append(f'{backwards} joint states arrived out of stamp order (sorted by stamp)')
     stamp, layout = s.stamp_ns, s.layout
     dup = np.zeros(stamp.size, dtype=bool)
