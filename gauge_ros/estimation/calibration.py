@@ -1,0 +1,631 @@
+"""Inertial calibration from momentum conservation: an unknown payload, or every link's params.
+
+Without external torque the inertial angular momentum about the CoM is constant (paper eq. (22)
+dL/dt = 0), and in the reference frame it is ``R^-1 L = I^S (omega + Omega)`` (eq. (31)): the
+locked-inertia term plus the shape momentum ``L^S`` (eq. (44)).  With the attitude ``R`` from
+the IMU's body rates and the joint data, this holds at every sample for the *true* inertial
+parameters, so the momentum residual ``R_k k_G,k - L`` measures how wrong the URDF is.
+
+Linear form.  Each body's spatial momentum at its own frame origin is linear in its ten
+dynamic parameters ``pi = (m, m c, I_O)`` (Pinocchio's ``Inertia.toDynamicParameters`` order,
+``I_O = (Ixx, Ixy, Iyy, Ixz, Iyz, Izz)`` about the frame origin): ``h = Y(v) pi`` with
+``p = m v + w x (m c)``, ``k_O = (m c) x v + I_O w`` (:func:`momentum_regressor`).  Summed in
+the root frame (free flyer at the identity, base linear velocity 0, base angular velocity the
+measured ``omega``) this gives the momentum ``(P, k_0)`` about the root origin; about the total
+CoM ``c``, ``k_G = k_0 - c x P`` (a uniform translation of all velocities, i.e. the unknown base
+linear velocity, drops out of ``k_G``).  ``c = (S_nom + m_p x_p) / (M_nom + m_p)`` depends on
+the payload, so the least-squares problem in ``(pi, L)`` is solved with ``c`` from the previous
+solution until it settles (a few rounds; the first uses the nominal CoM).
+
+The parameter covariance is ``s^2 (A^T A)^-1`` with ``s^2`` the residual variance (this assumes
+white residuals; the gyro-integrated attitude drifts, so read it as a lower bound).
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from gauge_ros import urdf
+from gauge_ros.errors import BadInputError, ModelError
+from gauge_ros.gauge import so3
+
+if TYPE_CHECKING:
+    from gauge_ros.model import FreeFloatingModel
+
+FloatArray = NDArray[np.float64]
+
+__all__ = [
+    'CalibrationData',
+    'PayloadFit',
+    'LinkFit',
+    'NotExcitedError',
+    'momentum_regressor',
+    'gyro_attitude',
+    'momentum_residual',
+    'identify_payload',
+    'identify_links',
+    'urdf_with_payload',
+    'urdf_with_link_corrections',
+]
+
+
+class NotExcitedError(BadInputError):
+    """The motion does not determine the parameters asked for."""
+
+
+@dataclass
+class CalibrationData:
+    """One run: stamps ``t`` (N,) s, joint ``q``/``qdot`` (N, n) in the model's order, the gyro
+    ``gyro`` (N, 3) in IMU axes at the same stamps, ``imu_rotation`` (IMU -> reference frame,
+    see :func:`gauge_ros.estimation.fusion.imu_rotation`) and a known ``gyro_bias`` (IMU axes,
+    e.g. :attr:`GyroFusion.bias`)."""
+
+    t: FloatArray
+    q: FloatArray
+    qdot: FloatArray
+    gyro: FloatArray
+    imu_rotation: FloatArray = field(default_factory=lambda: np.eye(3))
+    gyro_bias: FloatArray = field(default_factory=lambda: np.zeros(3))
+
+    def check(self, n: int) -> None:
+        N = np.asarray(self.t).size
+        if N < 20:
+            raise NotExcitedError(f'only {N} samples: need at least 20 for a calibration')
+        for name, a, shape in (
+            ('q', self.q, (N, n)),
+            ('qdot', self.qdot, (N, n)),
+            ('gyro', self.gyro, (N, 3)),
+        ):
+            if np.shape(a) != shape:
+                raise BadInputError(f'{name} must have shape {shape}, got {np.shape(a)}')
+            if not np.isfinite(a).all():
+                raise BadInputError(f'{name} contains NaN/inf')
+        if np.any(np.diff(self.t) <= 0):
+            raise BadInputError('stamps must increase strictly')
+
+    def body_rate(self) -> FloatArray:
+        """omega (N, 3) in the reference frame: ``R_ri (z - b)``."""
+        return np.asarray((self.gyro - self.gyro_bias) @ np.asarray(self.imu_rotation).T)
+
+
+def gyro_attitude(t: FloatArray, omega: FloatArray) -> FloatArray:
+    """R (N, 3, 3) from R_0 = I by integrating ``dR/dt = R [omega]x`` with the trapezoidal
+    body rate per step (second order; L is expressed in this frame, so R_0 does not matter)."""
+    N = t.size
+    R = np.empty((N, 3, 3))
+    R[0] = np.eye(3)
+    steps = so3.exp(0.5 * np.diff(t)[:, None] * (omega[1:] + omega[:-1]))
+    for k in range(N - 1):
+        R[k + 1] = R[k] @ steps[k]
+        if k % 64 == 63:
+            R[k + 1] = so3.project_to_so3(R[k + 1])
+    return R
+
+
+def momentum_regressor(v: ArrayLike, w: ArrayLike) -> FloatArray:
+    """Y (6, 10): spatial momentum ``[p; k_O] = Y(v, w) pi`` of a body whose frame origin moves
+    with ``v`` and turns with ``w`` (both in its own axes), ``pi = (m, mcx, mcy, mcz, Ixx, Ixy,
+    Iyy, Ixz, Iyz, Izz)`` (Pinocchio's dynamic parameters, I about the frame origin):
+    ``p = m v + w x (m c)``, ``k_O = (m c) x v + I_O w``."""
+    vx, vy, vz = np.asarray(v, dtype=float)
+    wx, wy, wz = np.asarray(w, dtype=float)
+    Y = np.zeros((6, 10))
+    Y[0:3, 0] = (vx, vy, vz)
+    Y[0:3, 1:4] = so3.hat((wx, wy, wz))
+    Y[3:6, 1:4] = -so3.hat((vx, vy, vz))
+    Y[3, 4], Y[3, 5], Y[3, 7] = wx, wy, wz
+    Y[4, 5], Y[4, 6], Y[4, 8] = wx, wy, wz
+    Y[5, 7], Y[5, 8], Y[5, 9] = wx, wy, wz
+    return Y
+
+
+@dataclass
+class _Series:
+    """Per sample, root frame: the nominal P, k_0, first moment S = sum m x, and for each
+    parameter group (a Pinocchio joint) the regressors of P, k_0 and S."""
+
+    R: FloatArray  # (N, 3, 3) attitude from the gyro
+    P: FloatArray  # (N, 3)
+    k0: FloatArray  # (N, 3)
+    S: FloatArray  # (N, 3)
+    YP: FloatArray  # (N, G, 3, 10)
+    Yk: FloatArray  # (N, G, 3, 10)
+    YS: FloatArray  # (N, G, 3, 10)
+    mass: float
+
+
+def _series(model: FreeFloatingModel, data: CalibrationData, joints: list[int]) -> _Series:
+    import pinocchio as pin
+
+    pm = model.pin_model
+    pd = pm.createData()
+    data.check(model.n)
+    t = np.asarray(data.t, dtype=float)
+    omega = data.body_rate()
+    R = gyro_attitude(t, omega)
+    N, G = t.size, len(joints)
+    P = np.zeros((N, 3))
+    k0 = np.zeros((N, 3))
+    S = np.zeros((N, 3))
+    YP = np.zeros((N, G, 3, 10))
+    Yk = np.zeros((N, G, 3, 10))
+    YS = np.zeros((N, G, 3, 10))
+    v = np.zeros(pm.nv)
+    for i in range(N):
+        qp = model.pin_configuration(data.q[i])
+        v[:] = 0.0
+        v[3:6] = omega[i]
+        v[6:] = data.qdot[i]
+        pin.forwardKinematics(pm, pd, qp, v)
+        for j in range(1, pm.njoints):
+            M = pd.oMi[j]
+            Rj, pj = np.asarray(M.rotation), np.asarray(M.translation)
+            Yj = pm.inertias[j]
+            if Yj.mass > 0:
+                f = M.act(Yj * pd.v[j])
+                P[i] += np.asarray(f.linear)
+                k0[i] += np.asarray(f.angular)
+                S[i] += Yj.mass * (Rj @ np.asarray(Yj.lever) + pj)
+        for g, j in enumerate(joints):
+            M = pd.oMi[j]
+            Rj, pj = np.asarray(M.rotation), np.asarray(M.translation)
+            vj = pd.v[j]
+            Y = momentum_regressor(np.asarray(vj.linear), np.asarray(vj.angular))
+            Pl = Rj @ Y[0:3]
+            YP[i, g] = Pl
+            Yk[i, g] = Rj @ Y[3:6] + so3.hat(pj) @ Pl
+            YS[i, g, :, 0] = pj
+            YS[i, g, :, 1:4] = Rj
+    return _Series(R, P, k0, S, YP, Yk, YS, float(model.total_mass))
+
+
+def _solve(
+    s: _Series,
+    cols: list[tuple[int, int]],
+    run: NDArray[np.intp] | None = None,
+    prior: FloatArray | None = None,
+    rounds: int = 12,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Least squares for x = (selected params, L per run): R_k (k_0 - c x P) = L_run(k) at every
+    sample, c re-evaluated from the current x.  ``cols``: (group, param index) pairs; ``run``
+    (N,) the run of each sample (default all 0); ``prior`` (p,) Tikhonov sigmas pulling the
+    params to 0.  Returns (x, cov, residuals (N, 3))."""
+    N = s.R.shape[0]
+    p = len(cols)
+    run_ = np.zeros(N, dtype=np.intp) if run is None else run
+    nr = int(run_.max()) + 1
+    gi = np.array([c[0] for c in cols], dtype=int)
+    pi_ = np.array([c[1] for c in cols], dtype=int)
+    if p:
+        YP = s.YP[:, gi, :, pi_].transpose(1, 2, 0)
+        Yk = s.Yk[:, gi, :, pi_].transpose(1, 2, 0)
+        YS = s.YS[:, gi, :, pi_].transpose(1, 2, 0)
+    else:
+        YP = Yk = YS = np.zeros((N, 3, 0))
+    mass_cols = pi_ == 0
+    nx = p + 3 * nr
+    x = np.zeros(nx)
+    A = np.zeros((N, 3, nx))
+    for r in range(nr):
+        A[run_ == r, :, p + 3 * r : p + 3 * r + 3] = -np.eye(3)
+    b = np.zeros((N, 3))
+    scale = np.ones(nx)
+    for _ in range(rounds):
+        th = x[:p]
+        M = s.mass + float(th[mass_cols].sum())
+        c = (s.S + YS @ th) / M
+        C = np.stack([so3.hat(ci) for ci in c])
+        A[:, :, :p] = np.einsum('nij,njk->nik', s.R, Yk - C @ YP)
+        b = -np.einsum('nij,nj->ni', s.R, s.k0 - np.cross(c, s.P))
+        A2, b2 = A.reshape(3 * N, nx), b.reshape(3 * N)
+        scale = np.linalg.norm(A2, axis=0)
+        scale[scale == 0] = 1.0
+        As = A2 / scale
+        if prior is not None:
+            Pr = np.zeros((p, nx))
+            Pr[np.arange(p), np.arange(p)] = 1.0 / prior
+            As = np.vstack([As, Pr / scale])
+            b2 = np.concatenate([b2, np.zeros(p)])
+        xs, *_ = np.linalg.lstsq(As, b2, rcond=None)
+        x_new = xs / scale
+        done = bool(np.allclose(x_new, x, rtol=1e-10, atol=1e-12))
+        x = x_new
+        if done:
+            break
+    A2 = A.reshape(3 * N, nx)
+    res = (A2 @ x - b.reshape(3 * N)).reshape(N, 3)
+    s2 = float((res**2).sum() / max(3 * N - nx, 1))
+    As = A2 / scale
+    H = As.T @ As
+    if prior is not None:
+        H[np.arange(p), np.arange(p)] += (1.0 / prior / scale[:p]) ** 2
+    cov = s2 * np.linalg.pinv(H) / np.outer(scale, scale)
+    return x, cov, res
+
+
+def _rms(res: FloatArray) -> float:
+    return float(np.sqrt((res**2).sum(axis=1).mean()))
+
+
+def momentum_residual(model: FreeFloatingModel, data: CalibrationData) -> float:
+    """RMS (N m s) of ``R_k k_G,k - L`` with the model as it is (L fitted)."""
+    return _rms(_solve(_series(model, data, []), [])[2])
+
+
+# ------------------------------------------------------------------------------ payload
+def _link_placement(model: FreeFloatingModel, link: str) -> tuple[int, FloatArray, FloatArray]:
+    """(Pinocchio joint id, rotation, translation) of ``link``'s frame in its joint's frame."""
+    import pinocchio as pin
+
+    pm = model.pin_model
+    if not pm.existFrame(link, pin.FrameType.BODY):
+        links = [f.name for f in pm.frames if f.type == pin.FrameType.BODY]
+        raise ModelError(f'payload link {link!r} is not a link of the model ({", ".join(links)})')
+    f = pm.frames[pm.getFrameId(link, pin.FrameType.BODY)]
+    return int(f.parentJoint), np.asarray(f.placement.rotation), np.asarray(f.placement.translation)
+
+
+def _to_link(theta: FloatArray, Rf: FloatArray, pf: FloatArray) -> FloatArray:
+    """Dynamic params in the joint frame -> (m, c (3), I_C (6)) in the link frame (c the CoM,
+    I_C about it, link axes, order Ixx Ixy Iyy Ixz Iyz Izz)."""
+    m = theta[0]
+    h = theta[1:4]
+    Ixx, Ixy, Iyy, Ixz, Iyz, Izz = theta[4:10]
+    IO = np.array([[Ixx, Ixy, Ixz], [Ixy, Iyy, Iyz], [Ixz, Iyz, Izz]])
+    c = h / m if m != 0 else np.zeros(3)
+    Ic = IO - m * (c @ c * np.eye(3) - np.outer(c, c))
+    cl = Rf.T @ (c - pf)
+    Il = Rf.T @ Ic @ Rf
+    return np.array([m, *cl, Il[0, 0], Il[0, 1], Il[1, 1], Il[0, 2], Il[1, 2], Il[2, 2]])
+
+
+@dataclass
+class PayloadFit:
+    """A rigid payload on ``link``: ``mass`` (kg), ``com`` (3,, m, link frame), ``inertia``
+    (3x3 about the CoM, link axes), their 1-sigma (``mass_std``, ``com_std``, ``inertia_std``
+    (6,) Ixx Ixy Iyy Ixz Iyz Izz), ``point_mass`` (the inertia was not excited and is 0),
+    ``angular_momentum`` L (fit frame), and the momentum residual RMS (N m s) before
+    (nominal) and after."""
+
+    link: str
+    mass: float
+    com: FloatArray
+    inertia: FloatArray
+    mass_std: float
+    com_std: FloatArray
+    inertia_std: FloatArray
+    point_mass: bool
+    angular_momentum: FloatArray
+    residual_before: float
+    residual_after: float
+    samples: int
+
+    def lines(self) -> list[str]:
+        out = [
+            f'payload on {self.link}: mass {self.mass:.4f} +- {self.mass_std:.4f} kg',
+            'CoM (link frame) [m]: '
+            + ', '.join(f'{c:.4f} +- {s:.4f}' for c, s in zip(self.com, self.com_std)),
+        ]
+        if self.point_mass:
+            out.append('inertia about the CoM: not excited by the motion, taken as 0 (point mass)')
+        else:
+            names = ('Ixx', 'Ixy', 'Iyy', 'Ixz', 'Iyz', 'Izz')
+            I = self.inertia
+            vals = (I[0, 0], I[0, 1], I[1, 1], I[0, 2], I[1, 2], I[2, 2])
+            out.append(
+                'inertia about the CoM [kg m^2]: '
+                + ', '.join(
+                    f'{n} {v:.2e} +- {s:.1e}' for n, v, s in zip(names, vals, self.inertia_std)
+                )
+            )
+        out.append(
+            f'momentum residual RMS: {self.residual_before:.3e} N m s (nominal) -> '
+            f'{self.residual_after:.3e} N m s (calibrated), {self.samples} samples'
+        )
+        return out
+
+
+def _excitation(data: CalibrationData) -> None:
+    if float(np.abs(np.asarray(data.qdot)).max(initial=0.0)) < 1e-3:
+        raise NotExcitedError('the joints do not move: the motion excites no inertial parameter')
+
+
+def identify_payload(
+    model: FreeFloatingModel,
+    runs: list[CalibrationData],
+    link: str,
+    *,
+    max_mass_rel_std: float = 0.1,
+    max_com_std: float = 0.02,
+) -> PayloadFit:
+    """Identify a rigid payload fixed to ``link`` (missing from ``model``) from one or more
+    runs (each with its own L).  Raises :class:`NotExcitedError` (one line) when the mass or
+    CoM stays undetermined (``mass_std > max_mass_rel_std * max(mass, 1 % of the robot)`` or a
+    CoM std > ``max_com_std`` m); the inertia falls back to a point mass when it is not
+    determined (std above its own size)."""
+    if not runs:
+        raise BadInputError('no run to calibrate from')
+    for d in runs:
+        _excitation(d)
+    jp, Rf, pf = _link_placement(model, link)
+    big = _stack([_series(model, d, [jp]) for d in runs])
+    run = np.concatenate(
+        [np.full(np.asarray(d.t).size, i, dtype=np.intp) for i, d in enumerate(runs)]
+    )
+    before = _rms(_solve(big, [], run)[2])
+
+    def fit(nparam: int) -> tuple[FloatArray, FloatArray, float, FloatArray]:
+        x, cov, res = _solve(big, [(0, i) for i in range(nparam)], run)
+        return x[:nparam], cov[:nparam, :nparam], _rms(res), x[nparam:]
+
+    theta, cov, after, Ls = fit(10)
+    point = False
+    J = _jacobian(lambda th: _to_link(th, Rf, pf), theta)
+    covl = J @ cov @ J.T
+    std = np.sqrt(np.clip(np.diag(covl), 0, None))
+    phys = _to_link(theta, Rf, pf)
+    Isize = max(float(np.abs(phys[4:]).max()), 1e-6)
+    if not np.all(std[4:] < Isize) or not _physical(phys):
+        th4, cov4, after, Ls = fit(4)
+        theta = np.concatenate([th4, np.zeros(6)])
+        # point mass: I_O = m (|c|^2 1 - c c^T) in the joint frame
+        m, h = th4[0], th4[1:4]
+        c = h / m if m != 0 else np.zeros(3)
+        IO = m * (c @ c * np.eye(3) - np.outer(c, c))
+        theta[4:10] = (IO[0, 0], IO[0, 1], IO[1, 1], IO[0, 2], IO[1, 2], IO[2, 2])
+        cov = np.zeros((10, 10))
+        cov[:4, :4] = cov4
+        phys = _to_link(theta, Rf, pf)
+        J = _jacobian(lambda th: _to_link(th, Rf, pf), theta)
+        covl = J @ cov @ J.T
+        std = np.sqrt(np.clip(np.diag(covl), 0, None))
+        phys[4:] = 0.0
+        std[4:] = 0.0
+        point = True
+    mass = float(phys[0])
+    robot = float(model.total_mass)
+    if not (std[0] <= max_mass_rel_std * max(abs(mass), 0.01 * robot)) or not np.all(
+        std[1:4] <= max_com_std
+    ):
+        raise NotExcitedError(
+            f'the motion does not excite the payload on {link}: mass {mass:.3g} +- '
+            f'{std[0]:.2g} kg, CoM std {np.array2string(std[1:4], precision=3)} m '
+            '(move the joints between the root and that link more, and faster)'
+        )
+    if mass <= 0:
+        raise NotExcitedError(
+            f'the fitted payload mass on {link} is {mass:.3g} kg (not positive): '
+            'no payload, or the motion does not excite it'
+        )
+    I = phys[4:]
+    Im = np.array([[I[0], I[1], I[3]], [I[1], I[2], I[4]], [I[3], I[4], I[5]]])
+    return PayloadFit(
+        link,
+        mass,
+        phys[1:4].copy(),
+        Im,
+        float(std[0]),
+        std[1:4].copy(),
+        std[4:].copy(),
+        point,
+        Ls.reshape(-1, 3),
+        before,
+        after,
+        int(run.size),
+    )
+
+
+def _physical(p: FloatArray) -> bool:
+    I = p[4:]
+    Im = np.array([[I[0], I[1], I[3]], [I[1], I[2], I[4]], [I[3], I[4], I[5]]])
+    ev = np.linalg.eigvalsh(Im)
+    return bool(p[0] > 0 and ev[0] > 0 and ev[0] + ev[1] >= ev[2])
+
+
+def _jacobian(f: Any, x: FloatArray) -> FloatArray:
+    y0 = f(x)
+    J = np.zeros((y0.size, x.size))
+    for i in range(x.size):
+        h = 1e-7 * max(1.0, abs(x[i]))
+        e = np.zeros_like(x)
+        e[i] = h
+        J[:, i] = (f(x + e) - f(x - e)) / (2 * h)
+    return J
+
+
+def _stack(series: list[_Series]) -> _Series:
+    return _Series(
+        np.concatenate([s.R for s in series]),
+        np.concatenate([s.P for s in series]),
+        np.concatenate([s.k0 for s in series]),
+        np.concatenate([s.S for s in series]),
+        np.concatenate([s.YP for s in series]),
+        np.concatenate([s.Yk for s in series]),
+        np.concatenate([s.YS for s in series]),
+        series[0].mass,
+    )
+
+
+# ------------------------------------------------------------------------------ every link
+@dataclass
+class LinkFit:
+    """Corrections of every body's dynamic parameters (Pinocchio joint frame = the URDF child
+    link frame of that joint), ``delta`` {link: (10,)}, ``std`` {link: (10,)} (1-sigma, with
+    the Tikhonov prior of relative size ``prior``), residual RMS before/after."""
+
+    delta: dict[str, FloatArray]
+    std: dict[str, FloatArray]
+    prior: float
+    residual_before: float
+    residual_after: float
+    samples: int
+
+    def lines(self) -> list[str]:
+        out = []
+        for link, d in self.delta.items():
+            sd = self.std[link]
+            out.append(
+                f'{link}: dm {d[0]:+.4f} +- {sd[0]:.4f} kg, d(m c) '
+                + ', '.join(f'{a:+.4f} +- {b:.4f}' for a, b in zip(d[1:4], sd[1:4]))
+                + ' kg m'
+            )
+        out.append(
+            f'momentum residual RMS: {self.residual_before:.3e} N m s (nominal) -> '
+            f'{self.residual_after:.3e} N m s (calibrated), {self.samples} samples'
+        )
+        return out
+
+
+def identify_links(
+    model: FreeFloatingModel, runs: list[CalibrationData], *, prior: float = 0.2
+) -> LinkFit:
+    """Corrections of every moving body's ten parameters (the root body's too), with a
+    Tikhonov prior of ``prior`` x the nominal size (mass: prior m; m c: prior m 0.1 m;
+    I_O: prior |I_O|): momentum data determine only some combinations (the base parameters),
+    the prior keeps the rest at the URDF's values.  Raises NotExcitedError when no
+    combination is determined better than the prior."""
+    if not runs:
+        raise BadInputError('no run to calibrate from')
+    for d in runs:
+        _excitation(d)
+    pm = model.pin_model
+    joints = [j for j in range(1, pm.njoints) if pm.inertias[j].mass > 0]
+    big = _stack([_series(model, d, joints) for d in runs])
+    run = np.concatenate(
+        [np.full(np.asarray(d.t).size, i, dtype=np.intp) for i, d in enumerate(runs)]
+    )
+    cols = [(g, i) for g in range(len(joints)) for i in range(10)]
+    sig = np.empty(len(cols))
+    for k, (g, i) in enumerate(cols):
+        Y = pm.inertias[joints[g]]
+        m = float(Y.mass)
+        IO = float(np.abs(np.asarray(Y.toDynamicParameters())[4:]).max())
+        sig[k] = prior * (m if i == 0 else 0.1 * m if i < 4 else max(IO, 1e-4))
+    before = _rms(_solve(big, [], run)[2])
+    x, cov, res = _solve(big, cols, run, prior=sig)
+    std = np.sqrt(np.clip(np.diag(cov)[: len(cols)], 0, None))
+    if not np.any(std < 0.5 * sig):
+        raise NotExcitedError(
+            'the motion does not excite any inertial parameter beyond the prior '
+            '(move more joints, faster)'
+        )
+    names = [model._body_name(pm, j) for j in joints]
+    delta = {n: x[10 * g : 10 * g + 10].copy() for g, n in enumerate(names)}
+    stds = {n: std[10 * g : 10 * g + 10].copy() for g, n in enumerate(names)}
+    return LinkFit(delta, stds, prior, before, _rms(res), int(run.size))
+
+
+# ------------------------------------------------------------------------------ URDF
+def _fmt(v: float) -> str:
+    return repr(float(v))
+
+
+def _inertial(parent: ET.Element, mass: float, com: FloatArray, I: FloatArray) -> None:
+    for old in parent.findall('inertial'):
+        parent.remove(old)
+    el = ET.SubElement(parent, 'inertial')
+    ET.SubElement(el, 'origin', xyz=' '.join(_fmt(c) for c in com), rpy='0 0 0')
+    ET.SubElement(el, 'mass', value=_fmt(mass))
+    ET.SubElement(
+        el,
+        'inertia',
+        ixx=_fmt(I[0, 0]),
+        ixy=_fmt(I[0, 1]),
+        ixz=_fmt(I[0, 2]),
+        iyy=_fmt(I[1, 1]),
+        iyz=_fmt(I[1, 2]),
+        izz=_fmt(I[2, 2]),
+    )
+
+
+def _physical_inertia(I: FloatArray, floor: float = 1e-8) -> FloatArray:
+    """Nearest inertia (about the CoM) with positive principal moments that meet the
+    triangle inequality (MuJoCo refuses others)."""
+    Is = 0.5 * (I + I.T)
+    ev, V = np.linalg.eigh(Is)
+    ev = np.maximum(ev, floor)
+    for _ in range(3):
+        s = ev.sum()
+        ev = np.minimum(ev, 0.5 * s)
+    return np.asarray(V @ np.diag(ev) @ V.T)
+
+
+def urdf_with_payload(urdf_xml: str, fit: PayloadFit, name: str | None = None) -> str:
+    """The URDF plus the payload as a new link fixed to ``fit.link`` (so the nominal links
+    stay as they were and the payload can be removed again)."""
+    root = urdf.parse(urdf_xml)
+    link = name or f'{fit.link}_payload'
+    if any(el.get('name') == link for el in root.findall('link')):
+        raise ModelError(f'the URDF already has a link {link!r}')
+    el = ET.SubElement(root, 'link', name=link)
+    _inertial(el, fit.mass, fit.com, _physical_inertia(fit.inertia))
+    j = ET.SubElement(root, 'joint', name=f'{link}_joint', type='fixed')
+    ET.SubElement(j, 'parent', link=fit.link)
+    ET.SubElement(j, 'child', link=link)
+    ET.SubElement(j, 'origin', xyz='0 0 0', rpy='0 0 0')
+    return urdf.to_string(root)
+
+
+def urdf_with_link_corrections(urdf_xml: str, fit: LinkFit) -> str:
+    """The URDF with each link's ``<inertial>`` replaced by nominal + correction (the
+    correction is in that link's frame; mass kept > 0 and the inertia physical)."""
+    root = urdf.parse(urdf_xml)
+    links = {el.get('name'): el for el in root.findall('link')}
+    for name, d in fit.delta.items():
+        el = links.get(name)
+        if el is None:
+            raise ModelError(f'no link {name!r} in the URDF')
+        nom = _link_params(el)
+        m = max(float(nom[0] + d[0]), 1e-6)
+        theta = nom + d
+        theta[0] = m
+        phys = _to_link(theta, np.eye(3), np.zeros(3))
+        I = phys[4:]
+        Im = np.array([[I[0], I[1], I[3]], [I[1], I[2], I[4]], [I[3], I[4], I[5]]])
+        _inertial(el, m, phys[1:4], _physical_inertia(Im))
+    return urdf.to_string(root)
+
+
+def _link_params(el: ET.Element) -> FloatArray:
+    """A URDF link's ``<inertial>`` as dynamic params about the link origin, link axes."""
+    inert = el.find('inertial')
+    if inert is None:
+        return np.zeros(10)
+    org = inert.find('origin')
+    xyz = np.array(
+        [float(v) for v in (org.get('xyz', '0 0 0') if org is not None else '0 0 0').split()]
+    )
+    rpy = [float(v) for v in (org.get('rpy', '0 0 0') if org is not None else '0 0 0').split()]
+    ms = inert.find('mass')
+    m = float(ms.get('value', '0')) if ms is not None else 0.0
+    ie = inert.find('inertia')
+    g = (lambda k: float(ie.get(k, '0'))) if ie is not None else (lambda k: 0.0)
+    Ic = np.array(
+        [
+            [g('ixx'), g('ixy'), g('ixz')],
+            [g('ixy'), g('iyy'), g('iyz')],
+            [g('ixz'), g('iyz'), g('izz')],
+        ]
+    )
+    Rr = _rpy(rpy)
+    Ic = Rr @ Ic @ Rr.T
+    IO = Ic + m * (xyz @ xyz * np.eye(3) - np.outer(xyz, xyz))
+    return np.array([m, *(m * xyz), IO[0, 0], IO[0, 1], IO[1, 1], IO[0, 2], IO[1, 2], IO[2, 2]])
+
+
+def _rpy(rpy: list[float]) -> FloatArray:
+    r, p, y = rpy
+    return np.asarray(so3.exp([0, 0, y]) @ so3.exp([0, p, 0]) @ so3.exp([r, 0, 0]))
+
+
+def mass_change(fit: LinkFit) -> float:
+    return float(sum(d[0] for d in fit.delta.values()))
+
+
+_ = math

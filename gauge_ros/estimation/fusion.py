@@ -1,0 +1,399 @@
+"""IMU fusion: an error-state Kalman filter on SO(3) with the gauge prediction as process model.
+
+State ``x = (R, L, b)``: the attitude ``R`` (reference frame -> world, paper eq. (1) x = R s),
+the inertial angular momentum ``L`` (constant without external torque, paper eq. (22)
+dL/dt = 0; modelled as a slow random walk for robustness) and the gyro bias ``b`` (IMU axes,
+a random walk).
+
+* Process model (paper eq. (31) ``R^-1 L = I^S (omega + Omega)``): the body rate is predicted
+  from the shape motion, ``omega = (I^S)^-1 R^T L - Omega``, and ``dR/dt = R [omega]x``;
+  ``Omega`` and ``I^S`` come from the joint data (``FreeFloatingModel.gauge_terms``).
+* Measurement: the gyro, ``z = R_ri^T omega + b + n``, ``R_ri`` the fixed rotation that maps
+  IMU-frame coordinates into the reference frame (:func:`imu_rotation` reads it from the URDF's
+  fixed-joint chain), ``n`` white with density ``gyro_noise_density``.
+* Error state ``dx = (dtheta, dL, db)`` (9,): ``R = R_hat exp([dtheta]x)`` (right, i.e.
+  reference-frame perturbation), ``L = L_hat + dL``, ``b = b_hat + db``.  Linearised:
+  ``d(dtheta)/dt = (-[omega]x + (I^S)^-1 [R^T L]x) dtheta + (I^S)^-1 R^T dL`` and
+  ``dz = R_ri^T (I^S)^-1 ([R^T L]x dtheta + R^T dL) + db``.
+
+Observability (docs/estimation.md): with ``I^S`` constant and the robot spinning steadily about
+a principal axis, ``R^T L`` is constant in the body and the bias along it cannot be told from
+|L|.  Shape motion changes ``(I^S)^-1 R^T L`` while ``b`` stays, which separates them.  The
+rotation about ``L`` itself (``R -> exp([L]x a) R``) never shows in the gyro: that component of
+the attitude covariance only grows (as for any gyro-only attitude).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from gauge_ros.errors import BadInputError, DegenerateInertiaError, ModelError
+from gauge_ros.gauge import so3
+
+if TYPE_CHECKING:
+    from gauge_ros.model import FreeFloatingModel
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ['GyroFusion', 'imu_rotation']
+
+_I3 = np.eye(3)
+
+
+def _vec3(name: str, v: ArrayLike) -> FloatArray:
+    a = np.asarray(v, dtype=float).reshape(-1)
+    if a.shape != (3,) or not np.isfinite(a).all():
+        raise BadInputError(f'{name} must be 3 finite numbers, got {np.asarray(v).tolist()}')
+    return a
+
+
+def _mat3(name: str, M: ArrayLike) -> FloatArray:
+    a = np.asarray(M, dtype=float)
+    if a.shape != (3, 3) or not np.isfinite(a).all():
+        raise BadInputError(f'{name} must be a finite 3x3 matrix')
+    return a
+
+
+def _rotation(name: str, M: ArrayLike | None) -> FloatArray:
+    if M is None:
+        return _I3.copy()
+    R = _mat3(name, M)
+    if not np.allclose(R.T @ R, _I3, atol=1e-6) or np.linalg.det(R) <= 0:
+        raise BadInputError(f'{name} must be a rotation matrix (orthonormal, det +1)')
+    return R
+
+
+def imu_rotation(model: FreeFloatingModel, imu_link: str) -> FloatArray:
+    """``R_ri`` (3x3): IMU-frame coordinates -> reference-frame coordinates, for an IMU link
+    joined to the model's reference link by fixed joints only (the URDF's fixed-joint chain;
+    Pinocchio merges such links into one body, so both frames hang on the same joint).
+
+    Raises ModelError when ``imu_link`` is not a link or moves relative to the reference frame
+    (a movable joint in between: its rate would add to the gyro's)."""
+    import pinocchio as pin
+
+    pm = model.pin_model
+    if not pm.existFrame(imu_link, pin.FrameType.BODY):
+        raise ModelError(f'IMU link {imu_link!r} is not a link of the robot model')
+    fi = pm.frames[pm.getFrameId(imu_link, pin.FrameType.BODY)]
+    fr = pm.frames[pm.getFrameId(model.reference_frame, pin.FrameType.BODY)]
+    if fi.parentJoint != fr.parentJoint:
+        raise ModelError(
+            f'IMU link {imu_link!r} is not rigidly attached to the reference frame '
+            f'{model.reference_frame!r} (a movable joint lies between them)'
+        )
+    R = np.asarray(fr.placement.rotation).T @ np.asarray(fi.placement.rotation)
+    return np.asarray(R, dtype=float)
+
+
+class GyroFusion:
+    """Error-state Kalman filter on SO(3): attitude, inertial angular momentum and gyro bias
+    from every IMU sample, with the gauge prediction (paper eq. (31)) between samples.
+
+    Parameters
+    ----------
+    gyro_noise_density : white gyro noise, rad/s/sqrt(Hz); the per-sample standard deviation is
+        ``gyro_noise_density * sqrt(imu_rate)``.
+    gyro_bias_random_walk : bias random walk, rad/s/sqrt(s).
+    imu_rate : nominal IMU rate in Hz (per-sample noise above).
+    imu_rotation : ``R_ri``, IMU frame -> reference frame (default identity; see
+        :func:`imu_rotation`).
+    R0 : initial attitude (default identity); ``attitude_std`` its standard deviation (rad).
+    angular_momentum : initial inertial L (default: from the first gyro sample, eq. (31)
+        ``L = R I^S (R_ri (z - b) + Omega)``, with that sample's noise and the bias prior as
+        its covariance); ``momentum_std`` its standard deviation (N m s) when given.
+    bias : initial gyro bias (IMU axes, default 0); ``bias_std`` its standard deviation.
+    momentum_random_walk : N m s/sqrt(s) (small: L is conserved; lets the filter follow slow
+        external torques).
+    gauge_noise : rad/s/sqrt(Hz) on the predicted body rate (errors of Omega from the joint
+        data and the model).
+
+    Streaming use: ``gauge(t, Omega, locked_inertia)`` for each joint sample (propagates),
+    ``gyro(t, z)`` for each IMU sample (propagates with the latest gauge sample held, then
+    corrects).  ``step(t, Omega, I, z)`` does both at one stamp.  Times are float seconds and
+    must not decrease (BadInputError).
+    """
+
+    def __init__(
+        self,
+        gyro_noise_density: float,
+        gyro_bias_random_walk: float,
+        *,
+        imu_rate: float,
+        imu_rotation: ArrayLike | None = None,
+        R0: ArrayLike | None = None,
+        attitude_std: float = 1e-3,
+        angular_momentum: ArrayLike | None = None,
+        momentum_std: float = 1.0,
+        bias: ArrayLike | None = None,
+        bias_std: float = 0.01,
+        momentum_random_walk: float = 1e-5,
+        gauge_noise: float = 1e-5,
+    ) -> None:
+        vals = dict(
+            gyro_noise_density=gyro_noise_density,
+            gyro_bias_random_walk=gyro_bias_random_walk,
+            imu_rate=imu_rate,
+            attitude_std=attitude_std,
+            momentum_std=momentum_std,
+            bias_std=bias_std,
+            momentum_random_walk=momentum_random_walk,
+            gauge_noise=gauge_noise,
+        )
+        for k, v in vals.items():
+            if not (math.isfinite(float(v)) and float(v) >= 0):
+                raise BadInputError(f'{k} must be a finite number >= 0, got {v!r}')
+        if not float(imu_rate) > 0:
+            raise BadInputError(f'imu_rate must be > 0 Hz, got {imu_rate!r}')
+        self.gyro_noise_density = float(gyro_noise_density)
+        self.gyro_bias_random_walk = float(gyro_bias_random_walk)
+        self.imu_rate = float(imu_rate)
+        self.R_ri = _rotation('imu_rotation', imu_rotation)
+        self.momentum_random_walk = float(momentum_random_walk)
+        self.gauge_noise = float(gauge_noise)
+        self._R = _rotation('R0', R0)
+        self._b = np.zeros(3) if bias is None else _vec3('bias', bias)
+        self._L: FloatArray | None = None
+        self.P = np.zeros((9, 9))
+        self.P[0:3, 0:3] = _I3 * float(attitude_std) ** 2
+        self.P[6:9, 6:9] = _I3 * float(bias_std) ** 2
+        if angular_momentum is not None:
+            self._L = _vec3('angular_momentum', angular_momentum)
+            self.P[3:6, 3:6] = _I3 * float(momentum_std) ** 2
+        self._t: float | None = None
+        self._Omega: FloatArray | None = None
+        self._I: FloatArray | None = None
+        self._Iinv: FloatArray | None = None
+        self._omega = np.zeros(3)
+        self.updates = 0
+        #: normalised innovation squared of the latest gyro update (chi^2 with 3 dof)
+        self.nis = 0.0
+
+    # -- state ----------------------------------------------------------------------------
+    @property
+    def t(self) -> float | None:
+        return self._t
+
+    @property
+    def initialized(self) -> bool:
+        """True once L is known (given, or from the first gyro sample with a gauge sample)."""
+        return self._L is not None
+
+    @property
+    def R(self) -> FloatArray:
+        return self._R.copy()
+
+    @property
+    def quaternion(self) -> FloatArray:
+        q = np.asarray(so3.quat_from_matrix(self._R), dtype=float)
+        return q if q[0] >= 0 else -q
+
+    @property
+    def angular_momentum(self) -> FloatArray:
+        """Inertial L (N m s); zeros until initialised."""
+        return np.zeros(3) if self._L is None else self._L.copy()
+
+    @property
+    def bias(self) -> FloatArray:
+        """Gyro bias in IMU axes (rad/s)."""
+        return self._b.copy()
+
+    @property
+    def omega(self) -> FloatArray:
+        """Body angular velocity (reference frame) predicted at the latest sample, eq. (31)."""
+        return self._omega.copy()
+
+    @property
+    def covariance(self) -> FloatArray:
+        """9x9 covariance of the error state (dtheta [rad, reference axes], dL [N m s, world],
+        db [rad/s, IMU axes])."""
+        return self.P.copy()
+
+    @property
+    def attitude_covariance(self) -> FloatArray:
+        """3x3, rad^2, rotation-vector error in reference-frame (body) axes."""
+        return self.P[0:3, 0:3].copy()
+
+    @property
+    def attitude_covariance_world(self) -> FloatArray:
+        """3x3, rad^2, the same error in world axes (``R P R^T``; what nav_msgs/Odometry's pose
+        covariance wants when the pose is given in the world frame)."""
+        return np.asarray(self._R @ self.P[0:3, 0:3] @ self._R.T)
+
+    @property
+    def angular_momentum_covariance(self) -> FloatArray:
+        return self.P[3:6, 3:6].copy()
+
+    @property
+    def bias_covariance(self) -> FloatArray:
+        return self.P[6:9, 6:9].copy()
+
+    @property
+    def omega_covariance(self) -> FloatArray:
+        """3x3 covariance of :attr:`omega` (reference axes): from dtheta and dL through
+        ``omega = (I^S)^-1 R^T L - Omega`` (Odometry twist covariance, angular block)."""
+        if self._Iinv is None or self._L is None:
+            return np.zeros((3, 3))
+        J = np.zeros((3, 9))
+        J[:, 0:3] = self._Iinv @ so3.hat(self._R.T @ self._L)
+        J[:, 3:6] = self._Iinv @ self._R.T
+        return np.asarray(J @ self.P @ J.T)
+
+    # -- filter ---------------------------------------------------------------------------
+    def _rate(self, R: FloatArray, L: FloatArray, Iinv: FloatArray, Om: FloatArray) -> FloatArray:
+        return np.asarray(Iinv @ (R.T @ L) - Om)
+
+    def _check_time(self, t: float) -> float:
+        t = float(t)
+        if not math.isfinite(t):
+            raise BadInputError(f'time must be finite, got {t!r}')
+        if self._t is not None and t < self._t:
+            raise BadInputError(f'time {t:.9f} s is before the previous sample {self._t:.9f} s')
+        return t
+
+    def _propagate(self, t: float, Om1: FloatArray, I1: FloatArray, Iinv1: FloatArray) -> None:
+        """Heun step of dR/dt = R [omega]x from the last gauge sample to (t, Om1, I1) and the
+        covariance with Phi = exp(F h) to second order."""
+        if self._t is None or self._Omega is None or self._Iinv is None:
+            self._t = t
+            return
+        h = t - self._t
+        if h <= 0.0:
+            return
+        L = np.zeros(3) if self._L is None else self._L
+        R0 = self._R
+        w0 = self._rate(R0, L, self._Iinv, self._Omega)
+        Rp = R0 @ so3.exp(h * w0)
+        w1 = self._rate(Rp, L, Iinv1, Om1)
+        wm = 0.5 * (w0 + w1)
+        self._R = so3.project_to_so3(R0 @ so3.exp(h * wm))
+        Iinv_m = 0.5 * (self._Iinv + Iinv1)
+        Rm = R0 @ so3.exp(0.5 * h * wm)
+        F = np.zeros((9, 9))
+        F[0:3, 0:3] = -so3.hat(wm) + Iinv_m @ so3.hat(Rm.T @ L)
+        F[0:3, 3:6] = Iinv_m @ Rm.T
+        Fh = F * h
+        Phi = np.eye(9) + Fh + 0.5 * Fh @ Fh
+        Q = np.zeros((9, 9))
+        Q[0:3, 0:3] = _I3 * (self.gauge_noise**2 * h)
+        Q[3:6, 3:6] = _I3 * (self.momentum_random_walk**2 * h)
+        Q[6:9, 6:9] = _I3 * (self.gyro_bias_random_walk**2 * h)
+        self.P = Phi @ self.P @ Phi.T + Q
+        self._t = t
+
+    def gauge(self, t: float, Omega: ArrayLike, locked_inertia: ArrayLike) -> FloatArray:
+        """A joint sample at ``t``: Omega (3,) and I^S (3x3) in the reference frame (from
+        ``FreeFloatingModel.gauge_terms``).  Propagates to ``t``; returns R."""
+        t = self._check_time(t)
+        Om = _vec3('Omega', Omega)
+        I = _mat3('locked_inertia', locked_inertia)
+        try:
+            Iinv = np.linalg.inv(I)
+        except np.linalg.LinAlgError:
+            raise DegenerateInertiaError('locked inertia I^S is singular') from None
+        self._propagate(t, Om, I, Iinv)
+        self._Omega, self._I, self._Iinv = Om, I, Iinv
+        L = np.zeros(3) if self._L is None else self._L
+        self._omega = self._rate(self._R, L, Iinv, Om)
+        return self.R
+
+    def gyro(self, t: float, angular_velocity: ArrayLike) -> FloatArray:
+        """An IMU sample at ``t``: body rate (rad/s) in IMU axes.  Needs one gauge sample
+        first (BadInputError otherwise).  Propagates to ``t`` with the latest gauge sample
+        held, then corrects R, L and b; returns R."""
+        t = self._check_time(t)
+        z = _vec3('angular_velocity', angular_velocity)
+        if self._Omega is None or self._I is None or self._Iinv is None:
+            raise BadInputError('gyro sample before any joint sample: no gauge prediction yet')
+        var = self.gyro_noise_density**2 * self.imu_rate
+        if self._L is None:
+            self._init_momentum(z, var)
+            self._t = t if self._t is None else max(self._t, t)
+            return self.R
+        self._propagate(t, self._Omega, self._I, self._Iinv)
+        RtL = self._R.T @ self._L
+        w = self._Iinv @ RtL - self._Omega
+        H = np.zeros((3, 9))
+        H[:, 0:3] = self.R_ri.T @ self._Iinv @ so3.hat(RtL)
+        H[:, 3:6] = self.R_ri.T @ self._Iinv @ self._R.T
+        H[:, 6:9] = _I3
+        y = z - (self.R_ri.T @ w + self._b)
+        S = H @ self.P @ H.T + _I3 * var
+        PHt = self.P @ H.T
+        K = np.linalg.solve(S, PHt.T).T
+        dx = K @ y
+        IKH = np.eye(9) - K @ H
+        self.P = IKH @ self.P @ IKH.T + (K * var) @ K.T
+        self.P = 0.5 * (self.P + self.P.T)
+        self.nis = float(y @ np.linalg.solve(S, y))
+        self._R = so3.project_to_so3(self._R @ so3.exp(dx[0:3]))
+        self._L = self._L + dx[3:6]
+        self._b = self._b + dx[6:9]
+        self._omega = self._rate(self._R, self._L, self._Iinv, self._Omega)
+        self.updates += 1
+        return self.R
+
+    def _init_momentum(self, z: FloatArray, var: float) -> None:
+        """L from one gyro sample (eq. (31)); its covariance from the sample's noise and the
+        bias prior, correlated with the bias (dL = R I R_ri (n - db))."""
+        assert self._I is not None and self._Omega is not None
+        G = self._R @ self._I @ self.R_ri
+        self._L = self._R @ self._I @ (self.R_ri @ (z - self._b) + self._Omega)
+        Pb = self.P[6:9, 6:9]
+        self.P[3:6, 3:6] = G @ (Pb + _I3 * var) @ G.T
+        self.P[3:6, 6:9] = -G @ Pb
+        self.P[6:9, 3:6] = self.P[3:6, 6:9].T
+        self.P[0:3, 3:6] = 0.0
+        self.P[3:6, 0:3] = 0.0
+        self._omega = self._rate(
+            self._R, self._L, self._Iinv if self._Iinv is not None else _I3, self._Omega
+        )
+
+    def step(
+        self,
+        t: float,
+        Omega: ArrayLike,
+        locked_inertia: ArrayLike,
+        angular_velocity: ArrayLike | None = None,
+    ) -> FloatArray:
+        """``gauge(t, Omega, I^S)`` then, when given, ``gyro(t, angular_velocity)``."""
+        self.gauge(t, Omega, locked_inertia)
+        if angular_velocity is not None:
+            self.gyro(t, angular_velocity)
+        return self.R
+
+    def state(self) -> dict[str, Any]:
+        """Plain dict for logging: t, quaternion (wxyz), L, bias, omega and 1-sigma of each."""
+        sd = np.sqrt(np.clip(np.diag(self.P), 0.0, None))
+        return {
+            't': self._t,
+            'quaternion': self.quaternion.tolist(),
+            'angular_momentum': self.angular_momentum.tolist(),
+            'bias': self.bias.tolist(),
+            'omega': self.omega.tolist(),
+            'attitude_std': sd[0:3].tolist(),
+            'angular_momentum_std': sd[3:6].tolist(),
+            'bias_std': sd[6:9].tolist(),
+        }
+
+
+def run_fusion(
+    fusion: GyroFusion,
+    t: Sequence[float] | FloatArray,
+    Omega: FloatArray,
+    locked_inertia: FloatArray,
+    gyro: FloatArray | None,
+) -> FloatArray:
+    """Batch helper: ``fusion.step`` at every sample; returns R (N, 3, 3)."""
+    tt = np.asarray(t, dtype=float)
+    out = np.empty((tt.size, 3, 3))
+    for k in range(tt.size):
+        out[k] = fusion.step(
+            float(tt[k]), Omega[k], locked_inertia[k], None if gyro is None else gyro[k]
+        )
+    return out
