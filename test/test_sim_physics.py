@@ -255,7 +255,9 @@ def test_zero_momentum_reset_with_joint_velocities():
 
 # --------------------------------------------------------------------------- servos
 def test_trajectory_tracking_and_hold():
-    sim = FreeFloatingSim(_xml('satellite_arm'))
+    # this loop needs 167 N m at arm_joint2 (URDF limit 100 N m): the servo-tracking test runs
+    # unclamped; test_effort_clamp_and_urdf_friction below runs the same loop clamped
+    sim = FreeFloatingSim(_xml('satellite_arm'), effort_limits=False)
     traj = circle_loop(
         sim.joint_names,
         'arm_joint1',
@@ -270,7 +272,7 @@ def test_trajectory_tracking_and_hold():
     q_ref, _ = traj.sample(rec.t)
     err_ff = np.abs(rec.q - q_ref).max()
     # PD alone (no inverse-dynamics feedforward) lags more; both are bounded
-    sim_pd = FreeFloatingSim(_xml('satellite_arm'), feedforward='none')
+    sim_pd = FreeFloatingSim(_xml('satellite_arm'), feedforward='none', effort_limits=False)
     sim_pd.set_trajectory(traj)
     rec_pd = sim_pd.record(traj.duration, rate_hz=100.0)
     err_pd = np.abs(rec_pd.q - q_ref).max()
@@ -336,7 +338,8 @@ def test_servo_modes_bounded_in_every_configuration(robot):
 
 
 def test_divergence_raises_instead_of_silently_resetting():
-    sim = FreeFloatingSim(_xml('falling_cat'), servo_frequency=5000.0)  # wn dt = 6.3: unstable
+    # wn dt = 6.3: unstable (unclamped: the effort limit would bound the blow-up)
+    sim = FreeFloatingSim(_xml('falling_cat'), servo_frequency=5000.0, effort_limits=False)
     sim.set_joint_targets([0.5, 0.5])
     with pytest.raises(BadInputError, match='diverged'):
         sim.run_until(0.05)

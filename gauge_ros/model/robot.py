@@ -43,6 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 from gauge_ros import urdf
 from gauge_ros.errors import BadInputError, DegenerateInertiaError, ModelError
 from gauge_ros.gauge import so3
+from gauge_ros.model.dynamics import FreeFloatingDynamics, actuator_limits
 from gauge_ros.model.joints import JointMap
 
 if TYPE_CHECKING:
@@ -206,6 +207,7 @@ class FreeFloatingModel:
         self.lower = self._jmap.lower
         self.upper = self._jmap.upper
         self.velocity_limit = self._jmap.velocity_limit
+        self._dynamics: FreeFloatingDynamics | None = None
         self.total_mass = float(pin.computeTotalMass(model))
         if not self.total_mass > 0:
             raise ModelError(f'{source}: the robot has no mass (no <inertial> with mass > 0)')
@@ -229,6 +231,8 @@ class FreeFloatingModel:
         self._Ig = self._data.Ig  # references into Pinocchio's data, updated by ccrba
         self._hg = self._data.hg
         self._set_reference(reference_frame)
+        # URDF <limit effort> (inf where none) and <dynamics damping friction>, per joint
+        self.effort_limit, self.joint_damping, self.joint_friction = actuator_limits(self)
 
     # -- construction ---------------------------------------------------------------------------
     @classmethod
@@ -341,6 +345,20 @@ class FreeFloatingModel:
         )
 
     # -- coordinates ----------------------------------------------------------------------------
+    def inverse_dynamics(
+        self,
+        Q: ArrayLike,
+        V: ArrayLike,
+        A: ArrayLike,
+        body_angular_momentum: ArrayLike | None = None,
+    ) -> FloatArray:
+        """(N, n) joint torques of the free-floating inverse dynamics (base free, zero
+        gravity, zero linear momentum, angular momentum ``R^T L`` in base axes per sample,
+        default zero); :class:`gauge_ros.model.dynamics.FreeFloatingDynamics`."""
+        if self._dynamics is None:
+            self._dynamics = FreeFloatingDynamics(self)
+        return self._dynamics.joint_torques(Q, V, A, body_angular_momentum)
+
     def neutral(self) -> FloatArray:
         """All joints at 0, clipped into their position limits."""
         return self._jmap.neutral()

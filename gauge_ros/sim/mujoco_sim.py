@@ -3,7 +3,9 @@
 A URDF (any ``robot_description``) is loaded with MuJoCo's own URDF parser, with mesh geometry
 and visuals stripped (no ``package://`` files needed; only the ``<inertial>`` elements matter),
 and a free joint is added to the root link through :class:`mujoco.MjSpec`.  No contacts, no
-damping, no armature, no friction loss: the only forces are the joint servos, which are
+armature, no springs.  The hardware is honest by default: the URDF's joint ``<dynamics damping
+friction>`` is kept (viscous damping and Coulomb friction loss) and every servo's torque is
+clamped at the URDF ``<limit effort>``.  All joint forces (servos, damping, friction, limits) are
 *internal* (equal and opposite torques on the two links of a joint), so the total linear and
 angular momentum are conserved, as the paper assumes (L = R I^S (omega + Omega) constant,
 paper eq. for L with ``omega = (I^S)^-1 R^T L - Omega``).
@@ -68,6 +70,7 @@ MIN_INERTIA = 1e-12
 
 
 WORLD_ALIAS = 'gauge_ros_world_link'
+PAYLOAD_BODY = 'gauge_ros_payload'
 
 
 def strip_urdf(urdf_xml: str) -> str:
@@ -167,8 +170,14 @@ class FreeFloatingSim:
     joint_limits : keep the URDF position limits as MuJoCo limit constraints (internal forces;
         default True).
     effort_limits : clamp each joint's total servo torque (PD + feedforward) to the URDF
-        ``<limit effort>`` (default False: unlimited, so fast loops are tracked).
-    joint_damping : viscous joint damping (default 0: none, as the model assumes).
+        ``<limit effort>`` (default True; an effort <= 0 counts as no limit).  False: unlimited.
+    joint_damping : viscous joint damping in N m s/rad for every joint; default None keeps the
+        URDF's ``<dynamics damping>`` (0 where it gives none).
+    joint_friction : Coulomb friction loss in N m for every joint; default None keeps the URDF's
+        ``<dynamics friction>`` (MuJoCo ``frictionloss``).
+    payload : ``(link, mass, (x, y, z))``: a point mass welded to ``link`` at ``(x, y, z)`` in
+        the link frame, in the MuJoCo model only (a mass error against the URDF that a planner
+        or estimator receives).  Default None.
     integrator : MuJoCo integrator name, default 'RK4' (the default Euler does not conserve
         angular momentum well for light links).
     joint_order : optional list of the movable joint names in the order wanted (default
@@ -199,8 +208,10 @@ class FreeFloatingSim:
         servo_frequency: float = 20.0,
         servo_damping_ratio: float = 1.0,
         joint_limits: bool = True,
-        effort_limits: bool = False,
-        joint_damping: float = 0.0,
+        effort_limits: bool = True,
+        joint_damping: float | None = None,
+        joint_friction: float | None = None,
+        payload: tuple[str, float, ArrayLike] | None = None,
         integrator: str = 'RK4',
         joint_order: Sequence[str] | None = None,
         balance_inertia: bool = False,
@@ -229,9 +240,10 @@ class FreeFloatingSim:
             gravity,
             joint_limits,
             effort_limits,
-            joint_damping,
+            (joint_damping, joint_friction),
             integrator,
             balance_inertia,
+            payload,
         )
         if feedforward not in ('inverse_dynamics', 'none'):
             raise BadInputError(
@@ -267,15 +279,19 @@ class FreeFloatingSim:
         gravity: ArrayLike,
         joint_limits: bool,
         effort_limits: bool,
-        joint_damping: float,
+        passive: tuple[float | None, float | None],
         integrator: str,
         balance_inertia: bool,
+        payload: tuple[str, float, ArrayLike] | None,
     ) -> None:
-        """The MuJoCo model of the stripped URDF: floating base with an IMU, joints without
-        the extras the gauge model does not have, one servo per movable joint."""
+        """The MuJoCo model of the stripped URDF: floating base with an IMU, joints with the
+        URDF's damping, friction and effort limits (or the overrides), an optional payload,
+        one servo per movable joint."""
         spec = self._parse_spec(xml, balance_inertia)
         self._add_floating_base(spec)
-        self._plain_joints(spec, joint_damping, joint_limits, effort_limits)
+        if payload is not None:
+            self._add_payload(spec, payload)
+        self._plain_joints(spec, passive, joint_limits, effort_limits)
         self._add_servos(spec)
         self._set_options(spec, integrator, timestep, gravity)
         self._spec = spec
@@ -318,25 +334,61 @@ class FreeFloatingSim:
             objname=IMU_SITE,
         )
 
+    def _add_payload(self, spec: mujoco.MjSpec, payload: tuple[str, float, ArrayLike]) -> None:
+        """A point mass welded to a link (a body without a joint; ``fusestatic`` is off, so
+        it stays a body of its own): a mass error the URDF does not know about."""
+        try:
+            link, mass, xyz = payload
+            m = float(mass)
+        except (TypeError, ValueError):
+            raise BadInputError(
+                f'payload: expected (link, mass, (x, y, z)), got {payload!r}'
+            ) from None
+        if not (m > 0 and math.isfinite(m)):
+            raise BadInputError(f'payload mass must be a positive number, got {mass!r}')
+        pos = self._vec3(xyz, 'payload position')
+        body = spec.body(_mj_body_name(str(link))) if str(link) != FREE_JOINT else None
+        if body is None:
+            raise BadInputError(f'payload: the robot has no link {link!r}')
+        child = body.add_body(name=PAYLOAD_BODY, pos=pos)
+        child.explicitinertial = True
+        child.mass = m
+        child.ipos = [0.0, 0.0, 0.0]
+        child.inertia = [MIN_INERTIA] * 3
+
     @staticmethod
     def _plain_joints(
-        spec: mujoco.MjSpec, joint_damping: float, joint_limits: bool, effort_limits: bool
+        spec: mujoco.MjSpec,
+        passive: tuple[float | None, float | None],
+        joint_limits: bool,
+        effort_limits: bool,
     ) -> None:
-        """No armature, friction loss or springs (the model has none); damping and limits as
-        asked."""
+        """No armature or springs (the model has none); the URDF's damping and friction loss
+        (MuJoCo's URDF import reads ``<dynamics damping friction>``) unless overridden; position
+        and effort limits as asked."""
+        damping, friction = passive
+        for v, what in ((damping, 'joint_damping'), (friction, 'joint_friction')):
+            if v is not None and not (float(v) >= 0 and math.isfinite(float(v))):
+                raise BadInputError(f'{what} must be a number >= 0, got {v!r}')
         for j in spec.joints:
             if j.name == FREE_JOINT:
                 continue
-            j.damping = [float(joint_damping), 0.0, 0.0]
+            if damping is not None:
+                j.damping = [float(damping), 0.0, 0.0]
+            if friction is not None:
+                j.frictionloss = float(friction)
             j.armature = 0.0  # armature would add rotor inertia the model does not have
-            j.frictionloss = 0.0
             j.stiffness = [0.0, 0.0, 0.0]
             j.springdamper = [0.0, 0.0]
             if not joint_limits:
                 j.limited = mujoco.mjtLimited.mjLIMITED_FALSE
-            if not effort_limits:
-                # MuJoCo's URDF import turns <limit effort> into a joint actuator-force clamp
+            # MuJoCo's URDF import turns <limit effort> into a joint actuator-force clamp; an
+            # effort of 0 (or none) is no limit
+            lim = float(np.max(np.abs(np.asarray(j.actfrcrange, dtype=float))))
+            if not effort_limits or not lim > 0:
                 j.actfrclimited = mujoco.mjtLimited.mjLIMITED_FALSE
+            else:
+                j.actfrclimited = mujoco.mjtLimited.mjLIMITED_TRUE
 
     def _add_servos(self, spec: mujoco.MjSpec) -> None:
         """One affine PD actuator with an integrator activation per joint (module docstring);
@@ -414,6 +466,13 @@ class FreeFloatingSim:
             if model.jnt_limited[i]:
                 lo[k], hi[k] = model.jnt_range[i]
         self.lower, self.upper = lo, hi
+        self._damping = np.array(model.dof_damping[self._vadr], dtype=float)
+        self._friction = np.array(model.dof_frictionloss[self._vadr], dtype=float)
+        eff = np.full(len(jid), np.inf)
+        for k, i in enumerate(jid):
+            if model.jnt_actfrclimited[i]:
+                eff[k] = float(np.max(np.abs(model.jnt_actfrcrange[i])))
+        self._effort = eff
         gyro, acc = model.sensor('gyro'), model.sensor('accelerometer')
         self._gyro_adr = int(model.sensor_adr[gyro.id])
         self._acc_adr = int(model.sensor_adr[acc.id])
@@ -485,6 +544,21 @@ class FreeFloatingSim:
     @property
     def time(self) -> float:
         return float(self.data.time)
+
+    @property
+    def effort_limit(self) -> FloatArray:
+        """(n,) servo torque clamp per joint (N m or N; inf: unlimited)."""
+        return self._effort.copy()
+
+    @property
+    def joint_damping(self) -> FloatArray:
+        """(n,) viscous damping per joint in the MuJoCo model (N m s/rad)."""
+        return self._damping.copy()
+
+    @property
+    def joint_friction(self) -> FloatArray:
+        """(n,) Coulomb friction loss per joint in the MuJoCo model (N m)."""
+        return self._friction.copy()
 
     @property
     def kp(self) -> np.ndarray:
@@ -699,7 +773,9 @@ class FreeFloatingSim:
         mujoco.mj_fwdVelocity(m, s)
         c = s.qfrc_bias
         a_b = -np.linalg.solve(M[0:6, 0:6], c[0:6] + M[0:6, j] @ qdd)
-        return M[j, 0:6] @ a_b + M[np.ix_(j, j)] @ qdd + c[j]
+        # plus the URDF viscous damping at the reference speed (a known, linear term; Coulomb
+        # friction is left to the PD part, as on hardware)
+        return M[j, 0:6] @ a_b + M[np.ix_(j, j)] @ qdd + c[j] + self._damping * qd
 
     def _set_gains_from_mass_matrix(self, M: np.ndarray) -> None:
         """``m_i = 1 / (M^-1)_ii``: the inertia joint i sees when it is pushed while the base and
@@ -839,9 +915,9 @@ class FreeFloatingSim:
         return self.data.qvel[self._vadr].copy()
 
     def joint_efforts(self) -> np.ndarray:
-        """Servo torques/forces now (N m or N)."""
+        """Servo torques/forces now (N m or N), after the effort clamp (``effort_limit``)."""
         self._forward()
-        return self.data.actuator_force[self._act].copy()
+        return np.array(self.data.qfrc_actuator[self._vadr], dtype=float)
 
     def base_pose(self) -> tuple[FloatArray, FloatArray]:
         """``(p (3,), quat_wxyz (4,))``: root link origin and attitude in the world."""

@@ -1,0 +1,101 @@
+"""Free-floating inverse dynamics: the joint torques a shape trajectory needs, base free.
+
+With no external wrench (zero gravity, no contacts) the equations of motion of the free-floating
+robot are ``M(q) [a_b; qdd] + h(q, v) = [0; tau]`` (paper Sec. 2: the base is unactuated, only
+the joints are driven).  The first six rows fix the base acceleration,
+``a_b = -M_bb^-1 (h_b + M_bj qdd)``, and the joint rows give ``tau = M_jb a_b + M_jj qdd + h_j``.
+The base twist comes from the momentum (paper eq. ``R^-1 L = I^S (omega + Omega)`` in its
+spatial form): the first six rows of ``M v`` are the spatial momentum about the base origin in
+base axes, ``[0; R^T L]`` with zero linear momentum, so ``v_b = M_bb^-1 ([0; R^T L] - M_bj qd)``.
+With zero gravity ``M`` and ``h`` do not depend on the base pose (Pinocchio's free-flyer twist is
+in the base frame), so the base is put at the identity.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from gauge_ros.errors import BadInputError
+
+if TYPE_CHECKING:
+    from gauge_ros.model.robot import FreeFloatingModel
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ['FreeFloatingDynamics']
+
+
+class FreeFloatingDynamics:
+    """Inverse dynamics of a :class:`~gauge_ros.model.FreeFloatingModel` with the base free and
+    zero gravity (its own Pinocchio model copy and data: the model's are left alone)."""
+
+    def __init__(self, model: FreeFloatingModel) -> None:
+        import pinocchio as pin
+
+        self._pin = pin
+        self._model = model
+        pm = pin.Model(model.pin_model)
+        pm.gravity.linear = np.zeros(3)
+        self._pm = pm
+        self._data = pm.createData()
+        self.n = model.n
+
+    def _configuration(self, q: FloatArray) -> FloatArray:
+        return self._model.pin_configuration(q)
+
+    def joint_torques(
+        self,
+        Q: ArrayLike,
+        V: ArrayLike,
+        A: ArrayLike,
+        body_angular_momentum: ArrayLike | None = None,
+    ) -> FloatArray:
+        """(N, n) joint torques for joint positions, velocities and accelerations (N, n) each.
+
+        ``body_angular_momentum`` (N, 3): ``R^T L`` at each sample (base axes; default zero).
+        The linear momentum is zero (the CoM at rest)."""
+        Qa = np.atleast_2d(np.asarray(Q, dtype=float))
+        Va = np.atleast_2d(np.asarray(V, dtype=float))
+        Aa = np.atleast_2d(np.asarray(A, dtype=float))
+        n = self.n
+        if Qa.shape[1] != n or Va.shape != Qa.shape or Aa.shape != Qa.shape:
+            raise BadInputError(
+                f'inverse dynamics: expected (N, {n}) positions, velocities and accelerations'
+            )
+        Lb = (
+            np.zeros((Qa.shape[0], 3))
+            if body_angular_momentum is None
+            else np.asarray(body_angular_momentum, dtype=float).reshape(Qa.shape[0], 3)
+        )
+        pin, pm, data = self._pin, self._pm, self._data
+        out = np.empty_like(Qa)
+        hb = np.zeros(6)
+        v = np.zeros(6 + n)
+        for k in range(Qa.shape[0]):
+            qp = self._configuration(Qa[k])
+            M: Any = pin.crba(pm, data, qp)
+            M = np.triu(M) + np.triu(M, 1).T
+            Mbb, Mbj = M[:6, :6], M[:6, 6:]
+            hb[3:] = Lb[k]
+            v[6:] = Va[k]
+            v[:6] = np.linalg.solve(Mbb, hb - Mbj @ Va[k])
+            h = np.asarray(pin.nonLinearEffects(pm, data, qp, v))
+            a_b = -np.linalg.solve(Mbb, h[:6] + Mbj @ Aa[k])
+            out[k] = M[6:, :6] @ a_b + M[6:, 6:] @ Aa[k] + h[6:]
+        return out
+
+
+def actuator_limits(model: Any) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(effort limit, viscous damping, Coulomb friction) per joint from the URDF (Pinocchio
+    reads ``<limit effort>`` and ``<dynamics damping friction>``); an effort <= 0 or missing
+    counts as unlimited (inf)."""
+    pm = model.pin_model
+    iv = 6 + np.arange(model.n)
+    eff = np.asarray(pm.effortLimit, dtype=float)[iv]
+    eff = np.where((eff > 0) & (eff < 1e300), eff, np.inf)
+    damp = np.asarray(pm.damping, dtype=float)[iv].copy()
+    fric = np.asarray(pm.friction, dtype=float)[iv].copy()
+    return eff, damp, fric
