@@ -1,0 +1,110 @@
+"""Payload calibration (gauge_ros.estimation.calibration) against MuJoCo, zero gravity.
+
+MuJoCo simulates the Panda with a 1 kg payload fixed to panda_hand (a link the nominal URDF
+lacks).  From one 5 s run (gyro noise 0.002 rad/s per sample at 500 Hz) the payload is
+identified by momentum conservation (paper eqs. (22), (31)); the calibrated URDF then replays a
+different run (L = 0: omega = -Omega, eq. (35)) against MuJoCo's attitude, next to the nominal.
+"""
+
+import numpy as np
+import pytest
+
+from gauge_ros.estimation.calibration import (
+    CalibrationData,
+    NotExcitedError,
+    identify_links,
+    identify_payload,
+    momentum_regressor,
+    urdf_with_payload,
+)
+from gauge_ros.gauge import so3
+from gauge_ros.gauge.attitude import integrate_shape_path
+from gauge_ros.model import FreeFloatingModel
+from gauge_ros.model.robots import resolve_robot
+from gauge_ros.trajectory import JointTrajectory
+
+pytest.importorskip('mujoco')
+
+MASS, COM = 1.0, np.array([0.02, -0.01, 0.08])
+PAYLOAD = f"""<link name="true_payload"><inertial><origin xyz="{COM[0]} {COM[1]} {COM[2]}"
+ rpy="0 0 0"/><mass value="{MASS}"/><inertia ixx="0.002" ixy="0" ixz="0" iyy="0.003" iyz="0"
+ izz="0.0015"/></inertial></link><joint name="true_payload_joint" type="fixed">
+ <parent link="panda_hand"/><child link="true_payload"/><origin xyz="0 0 0"/></joint></robot>"""
+
+
+@pytest.fixture(scope='module')
+def panda():
+    nominal = open(resolve_robot('panda'), encoding='utf-8').read()
+    return (
+        nominal,
+        nominal.replace('</robot>', PAYLOAD),
+        FreeFloatingModel.from_urdf_string(nominal),
+    )
+
+
+def simulate(xml, arm, seed, T, rate=500.0, still=False):
+    from gauge_ros.sim import FreeFloatingSim
+
+    rng = np.random.default_rng(seed)
+    tt = np.linspace(0, T, 121)
+    f, ph, amp = rng.uniform(0.3, 0.8, 7), rng.uniform(0, 2 * np.pi, 7), rng.uniform(0.4, 0.8, 7)
+    c = np.array([0, 0, 0, -1.5, 0, 1.5, 0])
+    env = 0.0 if still else np.sin(np.pi * tt / T)[:, None]  # start and end at rest
+    q = c + amp * env * np.sin(2 * np.pi * f * tt[:, None] + ph)
+    qd = np.gradient(q, tt, axis=0)
+    sim = FreeFloatingSim(xml, timestep=1e-3, initial_positions=dict(zip(arm, q[0])))
+    sim.set_trajectory(JointTrajectory(arm, tt, q, qd))
+    rec = sim.record(T, rate)
+    gyro = rec.base_angular_velocity + 0.002 * rng.standard_normal((len(rec.t), 3))
+    return rec, gyro
+
+
+def test_momentum_regressor_matches_pinocchio():
+    pin = pytest.importorskip('pinocchio')
+    rng = np.random.default_rng(3)
+    Y = pin.Inertia.Random()
+    v, w = rng.standard_normal(3), rng.standard_normal(3)
+    h = Y * pin.Motion(v, w)
+    got = momentum_regressor(v, w) @ np.asarray(Y.toDynamicParameters())
+    assert np.allclose(got, np.concatenate([h.linear, h.angular]), atol=1e-12)
+
+
+def test_payload_identified_and_replay(panda):
+    nominal, true_xml, m = panda
+    arm = m.joint_names[:7]
+    rec, gyro = simulate(true_xml, arm, seed=1, T=5.0)
+    fit = identify_payload(m, [CalibrationData(rec.t, rec.q, rec.qdot, gyro)], 'panda_hand')
+    print('\n' + '\n'.join(fit.lines()))
+    assert abs(fit.mass - MASS) <= 0.05 * MASS
+    assert np.linalg.norm(fit.com - COM) <= 0.01
+    assert fit.residual_after < 0.2 * fit.residual_before
+    calibrated = FreeFloatingModel.from_urdf_string(urdf_with_payload(nominal, fit))
+    assert abs(calibrated.total_mass - m.total_mass - fit.mass) < 1e-9
+    rec2, _ = simulate(true_xml, arm, seed=7, T=3.0)  # a different run
+    Rt = rec2.rotations()
+    err = {}
+    for name, model in (('nominal', m), ('calibrated', calibrated)):
+        R = integrate_shape_path(model.connection, rec2.t, rec2.q, rec2.qdot, R0=Rt[0])
+        err[name] = float(np.degrees(so3.angle_between(R, Rt)).max())
+    turned = np.degrees(so3.angle_between(Rt, Rt[0])).max()
+    print(
+        f'replay of another run (base turned up to {turned:.1f} deg): max error '
+        f'calibrated {err["calibrated"]:.4f} deg, nominal {err["nominal"]:.4f} deg'
+    )
+    assert err['calibrated'] <= 0.05
+    assert err['nominal'] > 10 * err['calibrated']
+    # the calibrated URDF runs in the simulator too
+    from gauge_ros.sim import FreeFloatingSim
+
+    FreeFloatingSim(urdf_with_payload(nominal, fit)).step(5)
+
+
+def test_refuses_without_excitation(panda):
+    nominal, true_xml, m = panda
+    arm = m.joint_names[:7]
+    rec, gyro = simulate(true_xml, arm, seed=1, T=0.5, still=True)
+    data = CalibrationData(rec.t, rec.q, rec.qdot, gyro)
+    with pytest.raises(NotExcitedError, match='do not move'):
+        identify_payload(m, [data], 'panda_hand')
+    with pytest.raises(NotExcitedError):
+        identify_links(m, [data])
