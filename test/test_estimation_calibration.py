@@ -108,3 +108,45 @@ def test_refuses_without_excitation(panda):
         identify_payload(m, [data], 'panda_hand')
     with pytest.raises(NotExcitedError):
         identify_links(m, [data])
+
+
+def _write_bag(path, rec, gyro, imu=True):
+    from sensor_msgs.msg import Imu, JointState
+
+    from gauge_ros.io import BagWriter
+
+    T0 = 1_700_000_000 * 10**9
+    with BagWriter(path) as w:
+        js = JointState(name=list(rec.joint_names))
+        for k in range(len(rec.t)):
+            ns = T0 + int(round(rec.t[k] * 1e9))
+            js.header.stamp.sec, js.header.stamp.nanosec = divmod(ns, 10**9)
+            js.position = rec.q[k].tolist()  # no velocity field: the fit makes qdot
+            w.write_message('/joint_states', js, ns + 200_000)
+            if imu:
+                m = Imu()
+                m.header.stamp = js.header.stamp
+                av = m.angular_velocity
+                av.x, av.y, av.z = map(float, gyro[k])
+                w.write_message('/imu', m, ns + 250_000)
+
+
+def test_calibrate_command(panda, tmp_path, capsys):
+    from gauge_ros.cli import main
+
+    nominal, true_xml, m = panda
+    rec, gyro = simulate(true_xml, m.joint_names[:7], seed=1, T=5.0)
+    _write_bag(tmp_path / 'run', rec, gyro)
+    out = tmp_path / 'cal.urdf'
+    argv = ['calibrate', str(tmp_path / 'run'), '--urdf', 'panda', '--out', str(out)]
+    assert main(argv + ['--payload-link', 'panda_hand']) == 0
+    text = capsys.readouterr().out
+    print(text)
+    assert 'payload on panda_hand: mass' in text and 'momentum residual RMS' in text
+    cal = FreeFloatingModel.from_urdf_file(out)
+    assert abs(cal.total_mass - m.total_mass - MASS) < 0.05 * MASS
+    _write_bag(tmp_path / 'noimu', rec, gyro, imu=False)
+    argv[1] = str(tmp_path / 'noimu')
+    assert main(argv + ['--payload-link', 'panda_hand']) == 1
+    err = capsys.readouterr().err.strip()
+    assert 'no IMU' in err and len(err.splitlines()) == 1

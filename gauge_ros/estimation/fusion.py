@@ -271,7 +271,7 @@ class GyroFusion:
         Rp = R0 @ so3.exp(h * w0)
         w1 = self._rate(Rp, L, Iinv1, Om1)
         wm = 0.5 * (w0 + w1)
-        self._R = so3.project_to_so3(R0 @ so3.exp(h * wm))
+        self._R = np.asarray(so3.project_to_so3(R0 @ so3.exp(h * wm)), dtype=float)
         Iinv_m = 0.5 * (self._Iinv + Iinv1)
         Rm = R0 @ so3.exp(0.5 * h * wm)
         F = np.zeros((9, 9))
@@ -293,7 +293,7 @@ class GyroFusion:
         Om = _vec3('Omega', Omega)
         I = _mat3('locked_inertia', locked_inertia)
         try:
-            Iinv = np.linalg.inv(I)
+            Iinv = np.asarray(np.linalg.inv(I), dtype=float)
         except np.linalg.LinAlgError:
             raise DegenerateInertiaError('locked inertia I^S is singular') from None
         self._propagate(t, Om, I, Iinv)
@@ -331,7 +331,7 @@ class GyroFusion:
         self.P = IKH @ self.P @ IKH.T + (K * var) @ K.T
         self.P = 0.5 * (self.P + self.P.T)
         self.nis = float(y @ np.linalg.solve(S, y))
-        self._R = so3.project_to_so3(self._R @ so3.exp(dx[0:3]))
+        self._R = np.asarray(so3.project_to_so3(self._R @ so3.exp(dx[0:3])), dtype=float)
         self._L = self._L + dx[3:6]
         self._b = self._b + dx[6:9]
         self._omega = self._rate(self._R, self._L, self._Iinv, self._Omega)

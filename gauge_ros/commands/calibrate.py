@@ -1,0 +1,138 @@
+"""``gauge-ros calibrate``: inertial parameters from momentum conservation (recorded bags).
+
+Examples::
+
+    gauge-ros calibrate bags/run1 --urdf panda --payload-link panda_hand --out panda_cal.urdf
+    gauge-ros calibrate bags/run1 bags/run2 --urdf robot.urdf --out robot_cal.urdf
+
+With ``--payload-link`` it identifies an unknown rigid payload on that link (mass, CoM,
+inertia) and writes the URDF with the payload as a new fixed link; without, corrections of
+every link's inertial parameters (Tikhonov prior towards the URDF).  It needs joint states and
+an IMU (sensor_msgs/Imu) in every bag and refuses with one line when the motion does not
+excite the parameters.  See docs/estimation.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from gauge_ros.estimation.calibration import CalibrationData
+    from gauge_ros.io import BagReader
+    from gauge_ros.model import FreeFloatingModel
+
+NAME = 'calibrate'
+HELP = 'identify a payload or link inertial parameters from bags (momentum conservation)'
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument('bags', nargs='+', metavar='BAG', help='bag directories or .mcap files')
+    p.add_argument('--urdf', required=True, metavar='FILE|NAME', help='the nominal robot')
+    p.add_argument('--out', required=True, metavar='FILE', help='calibrated URDF to write')
+    p.add_argument(
+        '--payload-link', metavar='LINK', default=None, help='identify a payload on LINK'
+    )
+    p.add_argument('--joint-topic', default=None, metavar='TOPIC', help='joint states topic')
+    p.add_argument('--imu-topic', default=None, metavar='TOPIC', help='IMU topic')
+    p.add_argument(
+        '--imu-link',
+        default=None,
+        metavar='LINK',
+        help='link the IMU is on (fixed to the root link; default: the root link)',
+    )
+    p.add_argument(
+        '--gyro-bias',
+        nargs=3,
+        type=float,
+        default=(0.0, 0.0, 0.0),
+        metavar=('X', 'Y', 'Z'),
+        help='known gyro bias in IMU axes, rad/s (e.g. the fusion filter estimate)',
+    )
+    p.add_argument(
+        '--prior',
+        type=float,
+        default=0.2,
+        help='relative prior size of the link corrections (without --payload-link)',
+    )
+
+
+def _imu_series(reader: BagReader, topic: str) -> tuple[np.ndarray, np.ndarray]:
+    from gauge_ros.errors import GaugeRosError
+    from gauge_ros.io.serde import deserialize
+
+    ts, ws = [], []
+    for rec in reader.messages(topic):
+        try:
+            m = deserialize(rec.data, rec.msgtype)
+        except GaugeRosError:
+            continue
+        w = (m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z)
+        st = (m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec) or rec.log_time
+        if np.isfinite(w).all():
+            ts.append(int(st))
+            ws.append(w)
+    t = np.asarray(ts, dtype=np.int64)
+    order = np.argsort(t, kind='stable')
+    return t[order], np.asarray(ws, dtype=float).reshape(-1, 3)[order]
+
+
+def _run_data(path: str, args: argparse.Namespace, model: FreeFloatingModel) -> CalibrationData:
+    from gauge_ros.errors import BadInputError
+    from gauge_ros.estimation.calibration import CalibrationData
+    from gauge_ros.estimation.fusion import imu_rotation
+    from gauge_ros.estimation.velocity import polynomial_velocity
+    from gauge_ros.io import BagReader
+    from gauge_ros.replay.inputs import IMU, JOINT_STATE, pick_topic
+    from gauge_ros.replay.joint_samples import joint_samples
+
+    with BagReader(path) as reader:
+        jt = pick_topic(reader, args.joint_topic, JOINT_STATE, 'joint_states', 'joint state')
+        it = pick_topic(reader, args.imu_topic, IMU, 'imu', 'IMU', required=False)
+        if not it:
+            raise BadInputError(f'{path}: no IMU (sensor_msgs/Imu) topic: cannot calibrate')
+        js = joint_samples(reader, jt, model)
+        ti, wi = _imu_series(reader, it)
+    if ti.size < 20:
+        raise BadInputError(f'{path}: only {ti.size} usable IMU samples on {it}')
+    t = (js.stamp_ns - js.stamp_ns[0]) * 1e-9
+    q, qdot = js.q, js.qdot
+    if qdot is None:
+        q, qdot = polynomial_velocity(t, js.q)
+    tim = (ti - js.stamp_ns[0]) * 1e-9
+    inside = (t >= tim[0]) & (t <= tim[-1])
+    if inside.sum() < 20:
+        raise BadInputError(f'{path}: the IMU and joint-state stamps hardly overlap')
+    gyro = np.stack([np.interp(t[inside], tim, wi[:, a]) for a in range(3)], axis=1)
+    R_ri = np.eye(3) if not args.imu_link else imu_rotation(model, args.imu_link)
+    return CalibrationData(
+        t[inside], q[inside], qdot[inside], gyro, R_ri, np.asarray(args.gyro_bias, dtype=float)
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from gauge_ros.commands._common import load_model
+    from gauge_ros.estimation import calibration as cal
+
+    model, path = load_model(args.urdf, None)
+    runs = [_run_data(b, args, model) for b in args.bags]
+    xml = Path(path).read_text(encoding='utf-8')
+    if args.payload_link:
+        fit = cal.identify_payload(model, runs, args.payload_link)
+        out_xml = cal.urdf_with_payload(xml, fit)
+        lines = fit.lines()
+    else:
+        lfit = cal.identify_links(model, runs, prior=args.prior)
+        out_xml = cal.urdf_with_link_corrections(xml, lfit)
+        lines = lfit.lines()
+    from gauge_ros.model import FreeFloatingModel
+
+    FreeFloatingModel.from_urdf_string(out_xml)  # the written URDF must build
+    Path(args.out).write_text(out_xml, encoding='utf-8')
+    for ln in lines:
+        print(ln)
+    print(f'wrote {args.out}')
+    return 0
