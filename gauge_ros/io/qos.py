@@ -264,3 +264,17 @@ def create_quiet_publisher(node, msg_type, topic: str, qos):
     return node.create_publisher(
         msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(use_default_callbacks=False)
     )
+
+
+def tf_qos():
+    """``/tf`` as tf2_ros's TransformBroadcaster offers it: reliable, volatile, depth 100."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(
+        depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE
+    )
+
+
+def tf_static_qos():
+    """``/tf_static`` as tf2_ros's StaticTransformBroadcaster: reliable, transient_local, 1."""
+    return latched_qos(1)

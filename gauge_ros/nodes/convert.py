@@ -55,6 +55,16 @@ def wxyz_to_quat_msg(wxyz, msg=None):
     return msg
 
 
+def fill_transform(msg, translation, rotation_wxyz) -> None:
+    """geometry_msgs/Transform <- translation (3,) and quaternion wxyz (stored x, y, z, w)."""
+    x, y, z = (float(v) for v in translation)
+    tr = msg.translation
+    tr.x, tr.y, tr.z = x, y, z
+    w, qx, qy, qz = (float(v) for v in rotation_wxyz)
+    r = msg.rotation
+    r.x, r.y, r.z, r.w = qx, qy, qz, w
+
+
 def vector3_to_array(v) -> np.ndarray:
     return np.array([v.x, v.y, v.z], dtype=float)
 

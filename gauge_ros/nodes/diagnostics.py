@@ -1,9 +1,22 @@
-"""``/diagnostics`` of a gauge_ros node: bad messages per kind, input rate, named values.
+"""``/diagnostics`` of a gauge_ros node, by diagnostic_updater's conventions.
 
-:class:`Diagnostics` publishes diagnostic_msgs/DiagnosticArray (one DiagnosticStatus per node);
-:func:`parse_diagnostics` reads one back (tests, tools).  Values such as the condition number
-of the locked inertia ``I^S`` (paper: ``Omega = (I^S)^-1 L^S`` is only as good as it) ride
-along as key/value pairs.  Nothing here raises out of a callback.
+:class:`Diagnostics` publishes diagnostic_msgs/DiagnosticArray with one DiagnosticStatus per
+task, named ``<node>: <task>`` (``node.get_name()``, as diagnostic_updater names them) and
+carrying a ``hardware_id`` (the robot's name from its URDF once a model is built):
+
+* ``<node>: status`` -- good messages, bad messages per kind (``bad.<kind>``, ``last.<kind>``),
+  the input rate and named values (the model, the condition number of the locked inertia
+  ``I^S``: ``Omega = (I^S)^-1 L^S`` is only as good as it, paper eq. (15));
+* ``<node>: <input> topic status`` (nodes with a sampled input: shape_estimator, gauge) --
+  diagnostic_updater's TopicDiagnostic: a frequency check (WARN ``Frequency too low.`` when
+  the rate over the last report period is below ``expected_rate * (1 - rate_tolerance)``),
+  a stamp-lag check (WARN ``Timestamps too late.`` when ``now - stamp`` exceeds
+  ``max_stamp_lag``, ``Timestamps too early.`` when a stamp is ahead of the clock by more than
+  that), and a gap check: the attitude integral (eq. (31), ``dR/dt = R [omega]x``) bridges
+  a gap between two samples by interpolation, so a gap above ``max_gap`` is a WARN.
+
+:func:`parse_diagnostics` reads an array back (tests, tools).  Nothing here raises out of a
+callback.
 """
 
 from __future__ import annotations
@@ -13,21 +26,34 @@ import time
 from gauge_ros.io.qos import create_quiet_publisher
 from gauge_ros.nodes.params import declare
 
+OK, WARN, ERROR = 0, 1, 2
+_LAG_EVERY = 8  # the stamp lag is measured on every 8th sample (a clock read costs ~10 us)
+
 
 class Diagnostics:
-    """Bad-message counts, input rate and named values of one node on ``/diagnostics``.
+    """Bad-message counts, input checks and named values of one node on ``/diagnostics``.
 
     ``bad(kind, detail)`` counts a rejected message (and logs the first of each kind, then
-    every ``log_every``-th); ``tick()`` counts a good one; ``set(key, value)`` adds a value to
-    the report.  ``publish()`` runs from a timer every ``diagnostics_period`` seconds
-    (parameter, default 1.0) and on the first bad message of a new kind.
+    every ``log_every``-th); ``tick()`` counts a good one; ``sample(t_ns)`` counts a good
+    input sample stamped ``t_ns`` (rate, lag and gap checks); ``set(key, value)`` adds a value
+    to the report.  ``publish()`` runs from a timer every ``diagnostics_period`` seconds and
+    on the first bad message of a new kind.  ``input_topic``: name of the sampled input (adds
+    its topic status task and the parameters ``expected_rate``, ``rate_tolerance``,
+    ``max_stamp_lag``, ``max_gap``).
     """
 
-    def __init__(self, node, name: str | None = None, hardware_id: str = '', log_every: int = 1000):
+    def __init__(
+        self,
+        node,
+        name: str | None = None,
+        hardware_id: str = '',
+        log_every: int = 1000,
+        input_topic: str | None = None,
+    ):
         from diagnostic_msgs.msg import DiagnosticArray
 
         self.node = node
-        self.name = name or f'gauge_ros: {node.get_fully_qualified_name()}'
+        self.name = name or f'{node.get_name()}: status'
         self.hardware_id = hardware_id
         self.log_every = max(1, int(log_every))
         self.counts: dict[str, int] = {}
@@ -40,16 +66,48 @@ class Diagnostics:
         self._bad_mark = 0
         self._array_type = DiagnosticArray
         self.pub = create_quiet_publisher(node, DiagnosticArray, '/diagnostics', 10)
-        period = float(
+        self.timer = None
+        self._set_period(
             declare(
-                node, 'diagnostics_period', 1.0, 'seconds between /diagnostics reports (0 = off)'
+                node,
+                'diagnostics_period',
+                1.0,
+                'seconds between /diagnostics reports (0 = off)',
+                range=(0.0, 3600.0),
+                on_change=self._set_period,
             )
         )
-        self.timer = node.create_timer(period, self.publish) if period > 0 else None
+        self.input = None if input_topic is None else InputCheck(self, input_topic)
+
+    def _set_period(self, period: float) -> None:
+        if self.timer is not None:
+            self.timer.cancel()
+            self.node.destroy_timer(self.timer)
+            self.timer = None
+        self.period = float(period)
+        if self.period > 0:
+            self.timer = self.node.create_timer(self.period, self.publish)
 
     # counting -------------------------------------------------------------------------------
     def tick(self) -> None:
         self.good += 1
+
+    def sample(self, t_ns: int) -> None:
+        """A good input sample stamped ``t_ns`` (the per-sample path: a few comparisons)."""
+        self.good += 1
+        inp = self.input
+        if inp is None:
+            return
+        last = inp.last_ns
+        inp.last_ns = t_ns
+        if last is not None:
+            gap = t_ns - last
+            if gap > inp.gap_max_ns:
+                inp.gap_max_ns = gap
+            if inp.max_gap_ns and gap > inp.max_gap_ns:
+                inp.gaps += 1
+        if self.good % _LAG_EVERY == 0:
+            inp.lag(t_ns)
 
     def bad(self, kind: str, detail: str = '') -> None:
         n = self.counts.get(kind, 0) + 1
@@ -120,13 +178,166 @@ class Diagnostics:
             arr = self._array_type()
             arr.header.stamp = self.node.get_clock().now().to_msg()
             arr.status = [self.status()]
+            if self.input is not None:
+                arr.status.append(self.input.status())
             self.pub.publish(arr)
         except Exception:  # context shutting down: nothing to report to
             pass
 
 
+class InputCheck:
+    """diagnostic_updater's TopicDiagnostic (FrequencyStatus + TimeStampStatus) for the
+    sampled input of a node, plus a stamp-gap check; reported as ``<node>: <topic> topic
+    status``.  Rates and lags are on the node clock (sim time under ``use_sim_time``)."""
+
+    def __init__(self, diag: Diagnostics, topic: str):
+        node = diag.node
+        self.diag = diag
+        self.node = node
+        self.name = f'{node.get_name()}: {topic} topic status'
+        self.last_ns: int | None = None
+        self.gap_max_ns = 0
+        self.gaps = 0
+        self.gaps_total = 0
+        self.lag_min = None
+        self.lag_max = None
+        self.late = 0
+        self.early = 0
+        self._mark: tuple[int, int] | None = None  # (node clock ns, samples) at the last report
+        self.expected_rate = declare(
+            node,
+            'expected_rate',
+            0.0,
+            f'Hz: {topic} slower than expected_rate * (1 - rate_tolerance) is a WARN (0 = off)',
+            range=(0.0, 1e6),
+            on_change=lambda v: setattr(self, 'expected_rate', v),
+        )
+        self.rate_tolerance = declare(
+            node,
+            'rate_tolerance',
+            0.1,
+            'relative tolerance of the frequency check',
+            range=(0.0, 1.0),
+            on_change=lambda v: setattr(self, 'rate_tolerance', v),
+        )
+        self.max_stamp_lag = declare(
+            node,
+            'max_stamp_lag',
+            0.5,
+            f's: a {topic} stamp further than this behind (or ahead of) the node clock is a '
+            'WARN (0 = off)',
+            range=(0.0, 3600.0),
+            on_change=lambda v: setattr(self, 'max_stamp_lag', v),
+        )
+        self.max_gap_ns = 0
+        self._set_gap(
+            declare(
+                node,
+                'max_gap',
+                0.1,
+                f's: a gap between two {topic} stamps above this is a WARN (the attitude '
+                'integral bridges it by interpolation; 0 = off)',
+                range=(0.0, 3600.0),
+                on_change=self._set_gap,
+            )
+        )
+
+    def _set_gap(self, value: float) -> None:
+        self.max_gap = float(value)
+        self.max_gap_ns = int(round(self.max_gap * 1e9))
+
+    def lag(self, t_ns: int) -> None:
+        lag = (self.node.get_clock().now().nanoseconds - t_ns) * 1e-9
+        if self.lag_min is None or lag < self.lag_min:
+            self.lag_min = lag
+        if self.lag_max is None or lag > self.lag_max:
+            self.lag_max = lag
+
+    def status(self):
+        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+        st = DiagnosticStatus()
+        st.name = self.name
+        st.hardware_id = self.diag.hardware_id
+        now = self.node.get_clock().now().nanoseconds
+        n = self.diag.good
+        level, messages, kv = OK, [], []
+        # frequency (FrequencyStatus)
+        mark, self._mark = self._mark, (now, n)
+        if mark is not None and now > mark[0]:
+            events, window = n - mark[1], (now - mark[0]) * 1e-9
+            freq = events / window
+            kv += [
+                ('Events in window', str(events)),
+                ('Events since startup', str(n)),
+                ('Duration of window (s)', f'{window:.6f}'),
+                ('Actual frequency (Hz)', f'{freq:.6f}'),
+            ]
+            if self.expected_rate > 0:
+                low = self.expected_rate * (1.0 - self.rate_tolerance)
+                kv += [
+                    ('Target frequency (Hz)', f'{self.expected_rate:.6f}'),
+                    ('Minimum acceptable frequency (Hz)', f'{low:.6f}'),
+                ]
+                if events == 0:
+                    level, messages = WARN, ['No events recorded.']
+                elif freq < low:
+                    level, messages = WARN, ['Frequency too low.']
+                else:
+                    messages = ['Desired frequency met']
+            else:
+                messages = [f'{freq:.1f} Hz']
+        # stamp lag (TimeStampStatus)
+        lag_min, lag_max = self.lag_min, self.lag_max
+        self.lag_min = self.lag_max = None
+        if lag_min is not None:
+            kv += [
+                ('Earliest timestamp delay:', f'{lag_min:.6f}'),
+                ('Latest timestamp delay:', f'{lag_max:.6f}'),
+            ]
+            if self.max_stamp_lag > 0:
+                kv += [
+                    ('Earliest acceptable timestamp delay:', f'{-self.max_stamp_lag:.6f}'),
+                    ('Latest acceptable timestamp delay:', f'{self.max_stamp_lag:.6f}'),
+                ]
+                if lag_max > self.max_stamp_lag:
+                    self.late += 1
+                    level = max(level, WARN)
+                    messages.append('Timestamps too late.')
+                elif lag_min < -self.max_stamp_lag:
+                    self.early += 1
+                    level = max(level, WARN)
+                    messages.append('Timestamps too early.')
+                else:
+                    messages.append('Timestamps are reasonable.')
+            kv += [
+                ('Late diagnostic update count:', str(self.late)),
+                ('Early diagnostic update count:', str(self.early)),
+            ]
+        # gaps between stamps: the attitude integral bridges them
+        gaps, gap_max = self.gaps, self.gap_max_ns * 1e-9
+        self.gaps, self.gap_max_ns = 0, 0
+        self.gaps_total += gaps
+        kv += [
+            ('Largest stamp gap (s)', f'{gap_max:.6f}'),
+            ('Gaps over max_gap', str(gaps)),
+            ('Gaps over max_gap since startup', str(self.gaps_total)),
+        ]
+        if gaps:
+            level = max(level, WARN)
+            messages.append(
+                f'{gaps} stamp gaps over {self.max_gap:g} s (largest {gap_max:.3g} s): '
+                'the attitude integral interpolates across them.'
+            )
+        st.level = bytes([level])
+        st.message = ' '.join(messages) or 'No events recorded.'
+        st.values = [KeyValue(key=k, value=v) for k, v in kv]
+        return st
+
+
 def parse_diagnostics(msg, name_contains: str = '') -> dict[str, dict[str, str]]:
-    """DiagnosticArray -> {status name: {key: value, 'level': .., 'message': ..}} (tests, tools)."""
+    """DiagnosticArray -> {status name: {key: value, 'level': .., 'message': ..,
+    'hardware_id': ..}} (tests, tools)."""
     out = {}
     for st in msg.status:
         if name_contains and name_contains not in st.name:
@@ -136,5 +347,6 @@ def parse_diagnostics(msg, name_contains: str = '') -> dict[str, dict[str, str]]
             int.from_bytes(st.level, 'little') if isinstance(st.level, bytes) else int(st.level)
         )
         d['message'] = st.message
+        d['hardware_id'] = st.hardware_id
         out[st.name] = d
     return out

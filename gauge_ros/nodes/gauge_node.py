@@ -42,9 +42,14 @@ from gauge_ros.nodes.convert import ns_to_stamp, stamp_to_ns, vector3_to_array
 from gauge_ros.nodes.diagnostics import Diagnostics
 from gauge_ros.nodes.lifecycle import spin_node_main
 from gauge_ros.nodes.model_source import RobotModelSource
-from gauge_ros.nodes.params import declare, declare_list, declare_shape_params
+from gauge_ros.nodes.params import declare, declare_list, declare_shape_params, finite_vector
+from gauge_ros.nodes.tf import LinkTree, WorldTF, world_to_root
 
 _POS_VAR = 1e6  # position / linear velocity are not estimated: huge variance in Odometry
+
+
+def _frame_name(value: str) -> str | None:
+    return None if value.strip() else 'a frame name cannot be empty'
 
 
 class GaugeNode(Node):
@@ -62,85 +67,92 @@ class GaugeNode(Node):
         from gauge_ros_interfaces.msg import GaugeState, ShapeState
         from gauge_ros_interfaces.srv import SetAngularMomentum
 
-        self.diag = Diagnostics(self)
-        self.input = str(
+        self.input = declare(
+            self,
+            'input',
+            'joint_states',
+            'joint_states (evaluate the model here) or shape_state (from shape_estimator)',
+            choices=('joint_states', 'shape_state'),
+            read_only=True,
+        )
+        self.diag = Diagnostics(self, input_topic=self.input)
+        self.models = None
+        self.integrator = None
+        self.use_imu = declare(
+            self,
+            'use_imu',
+            True,
+            'first imu sample sets the angular momentum L',
+            read_only=True,
+        )
+        self._set_imu_max_offset(
             declare(
                 self,
-                'input',
-                'joint_states',
-                'joint_states (evaluate the model here) or shape_state (from shape_estimator)',
-            )
-        )
-        if self.input not in ('joint_states', 'shape_state'):
-            self.get_logger().error(
-                f"parameter input={self.input!r}: use 'joint_states' or 'shape_state'; "
-                "using joint_states"
-            )
-            self.input = 'joint_states'
-        self.use_imu = bool(
-            declare(self, 'use_imu', True, 'first imu sample sets the angular momentum L')
-        )
-        self.imu_max_offset_ns = int(
-            1e9
-            * float(
-                declare(
-                    self,
-                    'imu_max_offset',
-                    0.005,
-                    's: the imu sample that sets L must lie this close to a joint sample',
-                )
+                'imu_max_offset',
+                0.005,
+                's: the imu sample that sets L must lie this close to a joint sample',
+                range=(0.0, 10.0),
+                on_change=self._set_imu_max_offset,
             )
         )
         L0 = declare_list(
             self,
             'angular_momentum',
             'double',
-            'initial angular momentum L, inertial frame (kg m^2/s); [] = 0',
+            'angular momentum L, inertial frame (kg m^2/s); [] = 0; set at run time: L from now',
+            check=finite_vector(3),
+            on_change=self._set_L_param,
         )
-        self.odom_frame = str(declare(self, 'odom_frame', 'world', 'frame_id of gauge/odometry'))
-        self.publish_state = bool(declare(self, 'publish_gauge_state', True, 'publish gauge_state'))
-        self.monitor_rate = float(
-            declare(
-                self,
-                'monitor_rate',
-                1.0,
-                'Hz of the body-sum kinetic energy monitor in gauge_state '
-                '(forward kinematics; 0 = off)',
-            )
+        self.odom_frame = declare(
+            self,
+            'odom_frame',
+            'world',
+            'frame_id of gauge/attitude, gauge/odometry and the parent of the TF world -> root',
+            check=_frame_name,
+            on_change=self._set_odom_frame,
         )
-        aux_rate = float(
+        self.publish_state = declare(
+            self,
+            'publish_gauge_state',
+            True,
+            'publish gauge_state',
+            on_change=self._set_publish_state,
+        )
+        self.monitor_rate = declare(
+            self,
+            'monitor_rate',
+            1.0,
+            'Hz of the body-sum kinetic energy monitor in gauge_state '
+            '(forward kinematics; 0 = off)',
+            range=(0.0, 1e6),
+            on_change=lambda v: setattr(self, 'monitor_rate', v),
+        )
+        self._set_aux_rate(
             declare(
                 self,
                 'aux_rate',
                 0.0,
                 'most gauge/omega, gauge/odometry, gauge_state messages per second '
                 '(by stamp); 0 = every sample. gauge/attitude is always every sample',
+                range=(0.0, 1e6),
+                on_change=self._set_aux_rate,
             )
         )
-        self.aux_dt_ns = int(1e9 / aux_rate) if aux_rate > 0 else 0
         self._last_aux_ns = None
-        model_kwargs = declare_shape_params(self)
+        model_kwargs = declare_shape_params(self, on_change=self._set_model_kwargs)
         self._ignore = model_kwargs['ignore_joints']
-
-        self.L0 = np.zeros(3)
-        if L0:
-            if len(L0) != 3 or not all(math.isfinite(v) for v in L0):
-                self.get_logger().error(
-                    f'parameter angular_momentum={L0}: need 3 finite numbers; using 0'
-                )
-            else:
-                self.L0 = np.array(L0, dtype=float)
+        self.L0 = np.array(L0, dtype=float) if L0 else np.zeros(3)
         self.integrator = AttitudeIntegrator(angular_momentum=self.L0)
         self.imu_omega = None  # latest imu body rate (reference frame)
         self.imu_samples = []  # recent (stamp ns, body rate) while L is not latched yet
         self._imu_waits = 0
-        self.imu_wait = int(
-            declare(
-                self,
-                'imu_wait',
-                500,
-                'joint samples to wait for a matching imu sample while an imu publisher exists',
-            )
+        self.imu_wait = declare(
+            self,
+            'imu_wait',
+            500,
+            'joint samples to wait for a matching imu sample while an imu publisher exists',
+            range=(0, 10**9),
+            on_change=lambda v: setattr(self, 'imu_wait', v),
         )
         self._imu_topic = self.resolve_topic_name('imu')
         self._imu_pub_checked = -1e9
@@ -172,17 +184,17 @@ class GaugeNode(Node):
         self.pub_att = create_quiet_publisher(self, QuaternionStamped, 'gauge/attitude', qos)
         self.pub_om = create_quiet_publisher(self, Vector3Stamped, 'gauge/omega', qos)
         self.pub_odom = create_quiet_publisher(self, Odometry, 'gauge/odometry', qos)
-        self.pub_state = (
-            create_quiet_publisher(self, GaugeState, 'gauge_state', qos)
-            if self.publish_state
-            else None
-        )
+        self._GaugeState = GaugeState
+        self.pub_state = None
+        self._set_publish_state(self.publish_state)
+        self.tf = WorldTF(self, self.odom_frame)
+        self.tree = None  # the root link's pose in the reference frame (LinkTree), if not it
+        self._shape_com = np.zeros(3)
         self.create_service(Trigger, 'gauge/reset', self._on_reset)
         self.create_service(SetAngularMomentum, 'gauge/set_angular_momentum', self._on_set_L)
         if self.use_imu:
             self.create_subscription(Imu, 'imu', self._on_imu, sensor_qos(10))
 
-        self.models = None
         if self.input == 'joint_states':
             self.models = RobotModelSource(
                 self, self._on_model, self.diag, model_kwargs=model_kwargs
@@ -209,6 +221,41 @@ class GaugeNode(Node):
             self.get_logger().info('robot model changed: attitude and sample history reset')
             self._reset_state()
         self._set_frames(self.frame)
+        self.tree = None if model.reference_frame == model.root_link else LinkTree(model)
+        self.tf.set_frames(self.odom_frame, model.root_link)
+
+    # parameters set at run time ------------------------------------------------------------------
+    def _set_imu_max_offset(self, value: float) -> None:
+        self.imu_max_offset_ns = int(1e9 * value)
+
+    def _set_aux_rate(self, rate: float) -> None:
+        self.aux_dt_ns = int(1e9 / rate) if rate > 0 else 0
+
+    def _set_L_param(self, L) -> None:
+        self.L0 = np.array(L, dtype=float) if L else np.zeros(3)
+        if self.integrator is not None:
+            self.integrator.set_angular_momentum(self.L0)
+            self.imu_latch = False  # an explicit L wins over the imu
+            self._update_L_diag()
+            self.get_logger().info(f'angular momentum L = {self.L0.tolist()} (parameter)')
+
+    def _set_odom_frame(self, frame: str) -> None:
+        self.odom_frame = frame
+        self.m_odom.header.frame_id = frame
+        self.m_att.header.frame_id = frame
+        self.tf.set_frames(frame, self.tf.child)
+
+    def _set_publish_state(self, value: bool) -> None:
+        self.publish_state = bool(value)
+        if self.publish_state and self.pub_state is None:
+            self.pub_state = create_quiet_publisher(
+                self, self._GaugeState, 'gauge_state', sensor_qos()
+            )
+
+    def _set_model_kwargs(self, kwargs: dict) -> None:
+        self._ignore = kwargs['ignore_joints']
+        if self.models is not None:
+            self.models.set_model_kwargs(kwargs)
 
     def _set_frames(self, frame: str) -> None:
         self.m_att.header.frame_id = self.odom_frame
@@ -282,6 +329,10 @@ class GaugeNode(Node):
         if msg.header.frame_id != self.frame:
             self.frame = msg.header.frame_id
             self._set_frames(self.frame)
+            # no model here: world -> the reference frame (the root link unless reference_frame)
+            self.tf.set_frames(self.odom_frame, self.frame)
+        c = msg.center_of_mass
+        self._shape_com = (c.x, c.y, c.z)
         if list(msg.joint_names) != self.joint_names:
             self.joint_names = list(msg.joint_names)
             self.m_state.joint_names = list(msg.joint_names)
@@ -306,7 +357,9 @@ class GaugeNode(Node):
         qm = m.quaternion
         qm.x, qm.y, qm.z, qm.w = x, y, z, w
         self.pub_att.publish(m)
-        self.diag.tick()
+        self.diag.sample(t_ns)
+        if self.tf.due(t_ns):
+            self._publish_tf(m.header.stamp, terms, q)
         if self.diag.good % 200 == 1:
             self.diag.set('inertia_condition', condition_number(I))
             self.diag.set('attitude_wxyz', ' '.join(f'{c:.6f}' for c in (w, x, y, z)))
@@ -330,8 +383,19 @@ class GaugeNode(Node):
         a = m.twist.twist.angular
         a.x, a.y, a.z = om
         self.pub_odom.publish(m)
-        if self.pub_state is not None:
+        if self.publish_state and self.pub_state is not None:
             self._publish_state(stamp, Omega, om, (w, x, y, z), I, Ls, terms, q, qdot)
+
+    def _publish_tf(self, stamp, terms, q) -> None:
+        """world -> root link: the estimated attitude with the CoM at the origin (eq. (1))."""
+        R = self.integrator.R
+        if terms is None:
+            Rw, pw = world_to_root(R, self._shape_com)
+        elif self.tree is None:
+            Rw, pw = world_to_root(R, terms.com)
+        else:
+            Rw, pw = world_to_root(R, terms.com, *self.tree.root_in_reference(q))
+        self.tf.publish(stamp, Rw, pw)
 
     def _latch_from_imu(self, t_ns, I, Omega) -> bool:
         """Set L = R I^S (omega_imu + Omega) (eq. (31)) from the imu sample nearest this joint

@@ -43,23 +43,54 @@ class LoggerNode(Node):
         super().__init__(**node_kwargs)
         self._lock = threading.RLock()
         path = (
-            str(declare(self, 'bag_path', '', "bag directory ('' = bags/gauge_ros_<timestamp>)"))
+            declare(
+                self,
+                'bag_path',
+                '',
+                "bag directory ('' = bags/gauge_ros_<timestamp>)",
+                read_only=True,
+            )
             or default_bag_path()
         )
         self.selected = [
             self._expand(t)
-            for t in declare_list(self, 'topics', 'string', 'topics to record (empty = all)')
+            for t in declare_list(
+                self, 'topics', 'string', 'topics to record (empty = all)', read_only=True
+            )
         ]
-        max_size = int(
-            declare(self, 'max_bag_size', 0, 'split files above this many bytes (0 = off)')
+        max_size = declare(
+            self,
+            'max_bag_size',
+            0,
+            'split files above this many bytes (0 = off)',
+            range=(0, 2**62),
+            read_only=True,
         )
-        max_dur = float(
-            declare(self, 'max_bag_duration', 0.0, 'split files after this many seconds (0 = off)')
+        max_dur = declare(
+            self,
+            'max_bag_duration',
+            0.0,
+            'split files after this many seconds (0 = off)',
+            range=(0.0, 1e9),
+            read_only=True,
         )
-        period = float(
-            declare(self, 'discovery_period', 0.5, 'seconds between topic discovery polls')
+        self.queue_depth = declare(
+            self,
+            'queue_depth',
+            10000,
+            'subscription queue depth',
+            range=(1, 10**7),
+            read_only=True,
         )
-        self.queue_depth = int(declare(self, 'queue_depth', 10000, 'subscription queue depth'))
+        self._discovery_timer = None
+        period = declare(
+            self,
+            'discovery_period',
+            0.5,
+            'seconds between topic discovery polls (at least 0.05)',
+            range=(0.05, 3600.0),
+            on_change=self._set_discovery_period,
+        )
         # receive time: the node clock (sim time with use_sim_time), the cheap system clock
         # otherwise (rclpy's Clock.now() costs ~10 us a call, a tenth of the budget at 6 kHz)
         if self.get_parameter('use_sim_time').value:
@@ -83,8 +114,15 @@ class LoggerNode(Node):
             f'({"topics " + ", ".join(self.selected) if self.selected else "all topics"})'
         )
         self._discover()
-        self.create_timer(max(0.05, period), self._discover)
+        self._set_discovery_period(period)
         self.create_timer(0.25, self._flush)
+
+    def _set_discovery_period(self, period: float) -> None:
+        if self._discovery_timer is not None:
+            self._discovery_timer.cancel()
+            self.destroy_timer(self._discovery_timer)
+        self.discovery_period = max(0.05, float(period))
+        self._discovery_timer = self.create_timer(self.discovery_period, self._discover)
 
     def _node_clock_ns(self) -> int:
         return self.get_clock().now().nanoseconds

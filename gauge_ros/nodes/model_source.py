@@ -53,23 +53,32 @@ class RobotModelSource:
         self._waiting_logged = False
         self._rebuild_timer = None
         self._topic_xml = None
+        self._kwargs_changed = False
         self._description = declare(
             node,
             'robot_description',
             '',
             'URDF text; overrides urdf_path and the robot_description topic',
+            on_change=lambda v: self._changed('_description', v),
         )
         self._urdf_path = declare(
-            node, 'urdf_path', '', 'URDF file, bundled robot name or example-robot-data robot name'
+            node,
+            'urdf_path',
+            '',
+            'URDF file, bundled robot name or example-robot-data robot name',
+            on_change=lambda v: self._changed('_urdf_path', v),
         )
         self._reference_frame = declare(
-            node, 'reference_frame', '', "link whose attitude is tracked ('' = URDF root link)"
+            node,
+            'reference_frame',
+            '',
+            "link whose attitude is tracked ('' = URDF root link)",
+            on_change=lambda v: self._changed('_reference_frame', v),
         )
         self.sub = None
         from std_msgs.msg import String
 
         self.sub = node.create_subscription(String, topic, self._on_topic, latched_qos())
-        node.add_on_set_parameters_callback(self._on_params)
         if not self._from_params():
             self._wait_note()
 
@@ -97,21 +106,20 @@ class RobotModelSource:
             return  # parameters take precedence
         self._build(msg.data, 'topic robot_description')
 
-    def _on_params(self, params):
-        from rcl_interfaces.msg import SetParametersResult
+    def _changed(self, attr: str, value) -> None:
+        """A model parameter changed at run time: rebuild (after rclpy stored the value)."""
+        setattr(self, attr, str(value or ''))
+        self._schedule_rebuild()
 
-        changed = False
-        for p in params:
-            if p.name == 'robot_description':
-                self._description, changed = str(p.value or ''), True
-            elif p.name == 'urdf_path':
-                self._urdf_path, changed = str(p.value or ''), True
-            elif p.name == 'reference_frame':
-                self._reference_frame, changed = str(p.value or ''), True
-        if changed and self._rebuild_timer is None:
-            # rebuild after the parameters are stored (this callback runs before that)
+    def set_model_kwargs(self, model_kwargs: dict) -> None:
+        """New model options (``ignore_joints`` / ``fixed_joints`` changed): rebuild."""
+        self.model_kwargs = dict(model_kwargs)
+        self._kwargs_changed = True
+        self._schedule_rebuild()
+
+    def _schedule_rebuild(self) -> None:
+        if self._rebuild_timer is None:
             self._rebuild_timer = self.node.create_timer(0.0, self._rebuild_once)
-        return SetParametersResult(successful=True)
 
     def _rebuild_once(self):
         timer, self._rebuild_timer = self._rebuild_timer, None
@@ -148,8 +156,10 @@ class RobotModelSource:
 
     def _build(self, xml: str, source: str) -> None:
         frame = self._reference_frame or None
-        if xml == self._xml and frame == self._frame and self.model is not None:
+        same = xml == self._xml and frame == self._frame and not self._kwargs_changed
+        if same and self.model is not None:
             return  # same description again (transient_local re-delivery)
+        self._kwargs_changed = False
         try:
             from gauge_ros.model import FreeFloatingModel
 
@@ -173,6 +183,7 @@ class RobotModelSource:
         self.builds += 1
         if self.diagnostics is not None:
             self.diagnostics.waiting = None
+            self.diagnostics.hardware_id = model.pin_model.name or model.root_link
             self.diagnostics.set(
                 'model',
                 f'{len(model.joint_names)} joints, {model.total_mass:.4g} kg, '

@@ -132,21 +132,25 @@ class Observer:
 
     # queries -----------------------------------------------------------------------------------
     @staticmethod
-    def _is_node(status_name: str, node_name: str) -> bool:
-        return status_name.endswith(('/' + node_name, ' ' + node_name))
+    def _is_node(status_name: str, node_name: str, task: str = 'status') -> bool:
+        """diagnostic_updater's naming: ``<node>: <task>``."""
+        return status_name == f'{node_name}: {task}'
 
-    def diag(self, node_name: str) -> dict[str, str]:
-        """The latest ``/diagnostics`` values of node ``node_name`` ({} before the first)."""
+    def diag(self, node_name: str, task: str = 'status') -> dict[str, str]:
+        """The latest ``/diagnostics`` values of task ``task`` of node ``node_name`` ({} before
+        the first); ``task`` e.g. ``'joint_states topic status'``."""
         with self.lock:
             for k, v in self.diagnostics.items():
-                if self._is_node(k, node_name):
+                if self._is_node(k, node_name, task):
                     return dict(v)
         return {}
 
-    def diag_reports(self, node_name: str) -> list[dict[str, str]]:
-        """Every kept ``/diagnostics`` report of node ``node_name``, oldest first."""
+    def diag_reports(self, node_name: str, task: str = 'status') -> list[dict[str, str]]:
+        """Every kept ``/diagnostics`` report of that task, oldest first."""
         with self.lock:
-            return [dict(v) for k, v in self.diagnostic_reports if self._is_node(k, node_name)]
+            return [
+                dict(v) for k, v in self.diagnostic_reports if self._is_node(k, node_name, task)
+            ]
 
     def snapshot(self):
         """(truth, estimate): the latest ``(stamp ns, R)`` of each, or None before the first."""

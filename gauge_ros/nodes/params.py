@@ -1,80 +1,305 @@
-"""ROS 2 parameters of the gauge_ros nodes: declared once, typed like their defaults.
+"""ROS 2 parameters of the gauge_ros nodes: declared once, typed, ranged, live.
 
-* :func:`declare` -- a scalar parameter, coerced to the default's type (``rate: 100`` where
-  100.0 is expected works); a value that cannot be converted is a one-line error;
+* :func:`declare` -- a scalar parameter typed like its default (an integer given where a
+  float is expected is taken as that float: ``rate: 100``), with an optional ``range``
+  (``(lo, hi)``, inclusive, in the descriptor: rclpy rejects a value outside it with the reason
+  ``Parameter X out of range ...``), ``choices``, a ``check`` (value -> reason or None) and
+  ``read_only``;
 * :func:`declare_list` -- a list parameter that may be empty (ROS YAML ``[]`` has no type);
 * :func:`declare_shape_params` -- ``ignore_joints`` / ``fixed_joints`` of a node that maps
   joint states onto the shape coordinates q (paper eq. (1) ``x = R s``), as model keyword
   arguments; :func:`parse_fixed_joints` reads ``NAME`` / ``NAME=VALUE`` entries.
+
+The contract: a parameter is either ``read_only`` (it is fixed when the node starts) or it has
+an ``on_change(value)`` that applies a new value at run time.  A value that fails the range,
+the choices or the check is rejected (``SetParametersResult.successful = False`` with a
+reason), at start-up as a one-line :class:`GaugeRosError`.  :func:`registry` lists a node's
+parameters (tests check that every live one is exercised).
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import math
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from typing import Any
 
 from gauge_ros.errors import GaugeRosError
 from gauge_ros.estimation.cleaning import one_line
 
 
-def declare(node, name: str, default, description: str = ''):
+@dataclass
+class ParamSpec:
+    """One declared parameter: how it is checked and how a new value is applied."""
+
+    name: str
+    kind: str  # 'bool', 'int', 'float', 'str', 'list'
+    read_only: bool
+    range: tuple | None = None
+    choices: tuple | None = None
+    check: Callable[[Any], str | None] | None = None
+    on_change: Callable[[Any], None] | None = None
+    list_kind: str = ''
+
+
+class ParamRegistry:
+    """The gauge_ros parameters of one node and the three rclpy callbacks that serve them:
+    pre-set (an integer for a float parameter becomes a float), on-set (choices and checks;
+    range and read_only are the descriptor's) and post-set (``on_change``)."""
+
+    def __init__(self, node):
+        self.node = node
+        self.specs: dict[str, ParamSpec] = {}
+        node.add_pre_set_parameters_callback(self._pre_set)
+        node.add_on_set_parameters_callback(self._on_set)
+        node.add_post_set_parameters_callback(self._post_set)
+
+    def _pre_set(self, params):
+        from rclpy.parameter import Parameter
+
+        out = []
+        for p in params:
+            spec = self.specs.get(p.name)
+            if spec is not None:
+                if spec.kind == 'float' and p.type_ == Parameter.Type.INTEGER:
+                    p = Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+                elif (
+                    spec.kind == 'int'
+                    and p.type_ == Parameter.Type.DOUBLE
+                    and float(p.value).is_integer()
+                ):
+                    p = Parameter(p.name, Parameter.Type.INTEGER, int(p.value))
+            out.append(p)
+        return out
+
+    def _on_set(self, params):
+        from rcl_interfaces.msg import SetParametersResult
+
+        for p in params:
+            spec = self.specs.get(p.name)
+            if spec is None:
+                continue
+            reason = reject_reason(spec, p.value)
+            if reason:
+                return SetParametersResult(successful=False, reason=f'{p.name}: {reason}')
+        return SetParametersResult(successful=True)
+
+    def _post_set(self, params) -> None:
+        for p in params:
+            spec = self.specs.get(p.name)
+            if spec is None or spec.on_change is None:
+                continue
+            try:
+                spec.on_change(_coerce(spec, p.value))
+            except Exception as exc:  # never out of the parameter service
+                self.node.get_logger().error(f'parameter {p.name}: {one_line(exc)}')
+
+
+def registry(node) -> ParamRegistry:
+    """The node's :class:`ParamRegistry` (created, and its callbacks installed, on first use)."""
+    reg = getattr(node, '_gauge_ros_params', None)
+    if reg is None:
+        reg = ParamRegistry(node)
+        node._gauge_ros_params = reg
+    return reg
+
+
+def _kind(default) -> str:
+    if isinstance(default, bool):
+        return 'bool'
+    if isinstance(default, int):
+        return 'int'
+    if isinstance(default, float):
+        return 'float'
+    return 'str'
+
+
+def _coerce(spec: ParamSpec, value):
+    if spec.kind == 'float':
+        return float(value)
+    if spec.kind == 'int':
+        return int(value)
+    if spec.kind == 'str':
+        return '' if value is None else str(value)
+    if spec.kind == 'list':
+        return list(value) if value is not None else []
+    return value
+
+
+def reject_reason(spec: ParamSpec, value) -> str | None:
+    """Why ``value`` is not acceptable for ``spec`` (None: it is)."""
+    if spec.kind in ('float', 'int') and value is not None:
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            return f'expected a number, got {value!r}'
+        if math.isnan(v):
+            return 'NaN is not allowed'
+        if spec.range is not None:
+            lo, hi = spec.range
+            if not lo <= v <= hi:
+                return f'{value!r} is outside [{lo:g}, {hi:g}]'
+    if spec.choices is not None and value not in spec.choices:
+        return f'{value!r} is not one of {", ".join(map(repr, spec.choices))}'
+    if spec.check is not None:
+        try:
+            return spec.check(_coerce(spec, value))
+        except Exception as exc:
+            return one_line(exc)
+    return None
+
+
+def _descriptor(description: str, spec: ParamSpec, dynamic_typing: bool = False):
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+
+    d = ParameterDescriptor(
+        description=description, read_only=spec.read_only, dynamic_typing=dynamic_typing
+    )
+    if spec.range is not None:
+        lo, hi = spec.range
+        if spec.kind == 'float':
+            d.floating_point_range = [
+                FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)
+            ]
+        elif spec.kind == 'int':
+            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=0)]
+    if spec.choices is not None:
+        d.additional_constraints = 'one of: ' + ', '.join(map(str, spec.choices))
+    return d
+
+
+def _coerce_override(node, name: str, kind: str) -> None:
+    """An integer override (YAML ``rate: 100``, ``-p rate:=100``) of a float parameter is that
+    float, as at run time (rclpy would refuse the type at declaration)."""
+    from rclpy.parameter import Parameter
+
+    overrides = getattr(node, '_parameter_overrides', None)
+    if not overrides or name not in overrides:
+        return
+    p = overrides[name]
+    if kind == 'float' and p.type_ == Parameter.Type.INTEGER:
+        overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(p.value))
+    elif kind == 'int' and p.type_ == Parameter.Type.DOUBLE and float(p.value).is_integer():
+        overrides[name] = Parameter(name, Parameter.Type.INTEGER, int(p.value))
+
+
+def declare(
+    node,
+    name: str,
+    default,
+    description: str = '',
+    *,
+    range: tuple | None = None,
+    choices: Iterable | None = None,
+    check: Callable[[Any], str | None] | None = None,
+    read_only: bool = False,
+    on_change: Callable[[Any], None] | None = None,
+):
     """Declare a parameter (idempotent) and return its value, coerced to the default's type.
 
-    Numbers are declared with dynamic typing so ``rate: 100`` works where 100.0 is expected;
-    a value that cannot be converted raises a one-line :class:`GaugeRosError`.
+    ``read_only=False`` needs ``on_change`` (the value takes effect at run time); a start-up
+    value that fails the type, ``range``, ``choices`` or ``check`` raises a one-line
+    :class:`GaugeRosError`.
     """
-    from rcl_interfaces.msg import ParameterDescriptor
-
+    if not read_only and on_change is None:
+        raise ValueError(f'parameter {name}: a live parameter needs on_change (or read_only)')
+    kind = _kind(default)
+    spec = ParamSpec(
+        name,
+        kind,
+        read_only,
+        tuple(range) if range is not None else None,
+        tuple(choices) if choices is not None else None,
+        check,
+        on_change,
+    )
+    reg = registry(node)
     if not node.has_parameter(name):
-        dynamic = isinstance(default, (int, float)) and not isinstance(default, bool)
+        _coerce_override(node, name, kind)
         try:
-            node.declare_parameter(
-                name, default, ParameterDescriptor(description=description, dynamic_typing=dynamic)
-            )
+            node.declare_parameter(name, default, _descriptor(description, spec))
         except Exception as exc:
             raise GaugeRosError(f'{node.get_name()}: parameter {name}: {one_line(exc)}') from None
+    reg.specs[name] = spec
     value = node.get_parameter(name).value
     try:
-        if isinstance(default, bool):
-            if not isinstance(value, bool):
-                raise ValueError
-        elif isinstance(default, float):
-            value = float(value)
-        elif isinstance(default, int):
-            value = int(value)
-        elif isinstance(default, str):
-            value = '' if value is None else str(value)
+        if kind == 'bool' and not isinstance(value, bool):
+            raise ValueError
+        value = _coerce(spec, value)
     except (TypeError, ValueError):
         raise GaugeRosError(
             f'{node.get_name()}: parameter {name}={value!r}: expected {type(default).__name__}'
         ) from None
+    reason = reject_reason(spec, value)
+    if reason:
+        raise GaugeRosError(f'{node.get_name()}: parameter {name}: {reason}')
     return value
 
 
-def declare_list(node, name: str, kind: str = 'string', description: str = '') -> list:
+def declare_list(
+    node,
+    name: str,
+    kind: str = 'string',
+    description: str = '',
+    *,
+    check: Callable[[list], str | None] | None = None,
+    read_only: bool = False,
+    on_change: Callable[[list], None] | None = None,
+) -> list:
     """Declare a list parameter that may be empty (ROS YAML ``[]`` has no type) and return it.
 
-    ``kind``: 'string', 'double', 'integer' or 'bool'.  Unset or ``[]`` -> ``[]``.
+    ``kind``: 'string', 'double', 'integer' or 'bool'.  Unset or ``[]`` -> ``[]``.  ``check``
+    and ``read_only`` / ``on_change`` as in :func:`declare`.
     """
     from rcl_interfaces.msg import ParameterDescriptor
     from rclpy.exceptions import ParameterUninitializedException
     from rclpy.parameter import Parameter
 
+    if not read_only and on_change is None:
+        raise ValueError(f'parameter {name}: a live parameter needs on_change (or read_only)')
     ptype = {
         'string': Parameter.Type.STRING_ARRAY,
         'double': Parameter.Type.DOUBLE_ARRAY,
         'integer': Parameter.Type.INTEGER_ARRAY,
         'bool': Parameter.Type.BOOL_ARRAY,
     }[kind]
+    spec = ParamSpec(name, 'list', read_only, check=check, on_change=on_change, list_kind=kind)
+    reg = registry(node)
     if not node.has_parameter(name):
+        if kind == 'double':
+            overrides = getattr(node, '_parameter_overrides', None) or {}
+            p = overrides.get(name)
+            if p is not None and p.type_ == Parameter.Type.INTEGER_ARRAY:
+                overrides[name] = Parameter(name, ptype, [float(v) for v in p.value])
         try:
-            node.declare_parameter(name, ptype, ParameterDescriptor(description=description))
+            node.declare_parameter(
+                name, ptype, ParameterDescriptor(description=description, read_only=read_only)
+            )
         except ParameterUninitializedException:
             pass
+        except Exception as exc:
+            raise GaugeRosError(f'{node.get_name()}: parameter {name}: {one_line(exc)}') from None
+    reg.specs[name] = spec
     try:
         value = node.get_parameter(name).value
     except ParameterUninitializedException:
         return []
-    return list(value) if value is not None else []
+    value = list(value) if value is not None else []
+    reason = reject_reason(spec, value)
+    if reason:
+        raise GaugeRosError(f'{node.get_name()}: parameter {name}: {reason}')
+    return value
+
+
+def finite_vector(n: int) -> Callable[[list], str | None]:
+    """A ``check`` for a list parameter: empty, or ``n`` finite numbers."""
+
+    def check(value: list) -> str | None:
+        if value and (len(value) != n or not all(math.isfinite(float(v)) for v in value)):
+            return f'need {n} finite numbers (or []), got {list(value)}'
+        return None
+
+    return check
 
 
 def parse_fixed_joints(items: Iterable[str]) -> dict[str, float]:
@@ -94,25 +319,56 @@ def parse_fixed_joints(items: Iterable[str]) -> dict[str, float]:
     return out
 
 
-def declare_shape_params(node):
+def _fixed_joints_reason(items: list) -> str | None:
+    try:
+        parse_fixed_joints(items)
+    except GaugeRosError as exc:
+        return str(exc)
+    return None
+
+
+def shape_kwargs(ignore: Iterable, fixed: Iterable) -> dict:
+    """Model keyword arguments from the ``ignore_joints`` / ``fixed_joints`` values."""
+    return {
+        'ignore_joints': [str(n) for n in ignore or () if str(n)],
+        'locked_joints': parse_fixed_joints(fixed),
+    }
+
+
+def declare_shape_params(node, on_change: Callable[[dict], None] | None = None) -> dict:
     """``ignore_joints`` and ``fixed_joints`` of a node that maps joint states to the shape.
 
     Returns the model keyword arguments: ``ignore_joints`` (names skipped in joint_states) and
     ``locked_joints`` ({name: value}: held rigid, removed from the shape space).
+    ``on_change(kwargs)`` is called with the new keyword arguments when either changes at run
+    time (the node rebuilds its model); without it both are read-only.
     """
-    ignore = declare_list(
+    state = {'ignore': [], 'fixed': []}
+
+    def changed(key):
+        def apply(value):
+            state[key] = list(value)
+            if on_change is not None:
+                on_change(shape_kwargs(state['ignore'], state['fixed']))
+
+        return apply
+
+    live = on_change is not None
+    state['ignore'] = declare_list(
         node,
         'ignore_joints',
         'string',
         'joint names in joint_states to skip (e.g. grippers not in the URDF)',
+        read_only=not live,
+        on_change=changed('ignore') if live else None,
     )
-    fixed = declare_list(
+    state['fixed'] = declare_list(
         node,
         'fixed_joints',
         'string',
         'joints held rigid: NAME (at 0) or NAME=VALUE; removed from the shape space',
+        check=_fixed_joints_reason,
+        read_only=not live,
+        on_change=changed('fixed') if live else None,
     )
-    return {
-        'ignore_joints': [str(n) for n in ignore if str(n)],
-        'locked_joints': parse_fixed_joints(fixed),
-    }
+    return shape_kwargs(state['ignore'], state['fixed'])

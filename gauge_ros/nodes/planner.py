@@ -65,26 +65,49 @@ class PlannerNode(Node):
         from gauge_ros_interfaces.action import Reorient
         from gauge_ros_interfaces.srv import PlanAttitude
 
-        self.rate_hz = float(declare(self, 'trajectory_rate', 50.0, 'trajectory points per second'))
-        self.settle_time = float(
-            declare(self, 'settle_time', 0.5, 's after the motion before the result')
+        def live(attr):
+            return lambda v: setattr(self, attr, v)
+
+        self.rate_hz = declare(
+            self,
+            'trajectory_rate',
+            50.0,
+            'trajectory points per second',
+            range=(0.1, 1e4),
+            on_change=live('rate_hz'),
         )
-        self.feedback_rate = float(declare(self, 'feedback_rate', 10.0, 'Hz of reorient feedback'))
-        self.use_L = bool(
-            declare(
-                self,
-                'use_angular_momentum',
-                False,
-                'plan with the angular momentum L of gauge_state (dynamic start)',
-            )
+        self.settle_time = declare(
+            self,
+            'settle_time',
+            0.5,
+            's after the motion before the result',
+            range=(0.0, 3600.0),
+            on_change=live('settle_time'),
         )
-        self.min_drift = float(
-            declare(
-                self,
-                'angular_momentum_min_drift',
-                0.005,
-                'rad: ignore an L that would turn the base by less over the duration',
-            )
+        self.feedback_rate = declare(
+            self,
+            'feedback_rate',
+            10.0,
+            'Hz of reorient feedback (from the next goal on)',
+            range=(0.1, 1e3),
+            on_change=live('feedback_rate'),
+        )
+        self.use_L = False
+        self._gauge_state_sub = None
+        use_L = declare(
+            self,
+            'use_angular_momentum',
+            False,
+            'plan with the angular momentum L of gauge_state (dynamic start)',
+            on_change=self._set_use_L,
+        )
+        self.min_drift = declare(
+            self,
+            'angular_momentum_min_drift',
+            0.005,
+            'rad: ignore an L that would turn the base by less over the duration',
+            range=(0.0, 100.0),
+            on_change=live('min_drift'),
         )
         self.last_L = None  # L in the current base frame (from gauge_state)
         from collections import deque
@@ -97,13 +120,13 @@ class PlannerNode(Node):
         self.last_att_ns = 0  # its header stamp
         self.busy = False
         self._motion = None  # _MotionMonitor while a reorient goal executes
-        self.rest_velocity = float(
-            declare(
-                self,
-                'rest_velocity',
-                1e-3,
-                'rad/s (m/s): joints slower than this are at rest (end of a reorient)',
-            )
+        self.rest_velocity = declare(
+            self,
+            'rest_velocity',
+            1e-3,
+            'rad/s (m/s): joints slower than this are at rest (end of a reorient; next goal on)',
+            range=(0.0, 1e3),
+            on_change=live('rest_velocity'),
         )
         self.models = RobotModelSource(self, self._on_model, self.diag)
         # joint_states and gauge/attitude arrive at the robot's rate (up to 1 kHz) but are needed
@@ -118,10 +141,7 @@ class PlannerNode(Node):
         self.create_subscription(
             QuaternionStamped, 'gauge/attitude', self._on_att_raw, sensor_qos(), raw=True
         )
-        if self.use_L:
-            from gauge_ros_interfaces.msg import GaugeState
-
-            self.create_subscription(GaugeState, 'gauge_state', self._on_gauge_state, sensor_qos())
+        self._set_use_L(use_L)
         self.pub_traj = self.create_publisher(JT, 'joint_trajectory', 10)
         self.create_service(PlanAttitude, 'plan_attitude', self._on_plan)
         self._action = ActionServer(
@@ -141,6 +161,15 @@ class PlannerNode(Node):
             import gauge_ros.gauge.attitude  # noqa: F401
         except ImportError:
             pass
+
+    def _set_use_L(self, value: bool) -> None:
+        self.use_L = bool(value)
+        if self.use_L and self._gauge_state_sub is None:
+            from gauge_ros_interfaces.msg import GaugeState
+
+            self._gauge_state_sub = self.create_subscription(
+                GaugeState, 'gauge_state', self._on_gauge_state, sensor_qos()
+            )
 
     # ------------------------------------------------------------------ inputs
     def _on_model(self, model):

@@ -13,8 +13,13 @@ and publishes them as ``shape_state``.
 
 Topics: sub ``joint_states`` (sensor_msgs/JointState), ``robot_description`` (std_msgs/String,
 transient_local); pub ``shape_state``, ``/diagnostics``.
+It is also the robot's robot_state_publisher (:class:`gauge_ros.nodes.tf.LinkTF`): ``/tf_static``
+for the fixed joints, ``/tf`` for the movable ones at ``tf_rate`` (``publish_tf`` off leaves them
+to an existing robot_state_publisher).
+
 Parameters: ``reference_frame``, ``ignore_joints``, ``fixed_joints``, ``robot_description``,
-``urdf_path``, ``publish_bodies``, ``max_rate``, ``diagnostics_period``.
+``urdf_path``, ``publish_bodies``, ``max_rate``, ``publish_tf``, ``tf_rate``, ``frame_prefix``,
+``diagnostics_period``, ``expected_rate``, ``rate_tolerance``, ``max_stamp_lag``, ``max_gap``.
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ from gauge_ros.nodes.diagnostics import Diagnostics
 from gauge_ros.nodes.lifecycle import spin_node_main
 from gauge_ros.nodes.model_source import RobotModelSource
 from gauge_ros.nodes.params import declare, declare_shape_params
+from gauge_ros.nodes.tf import LinkTF
 
 
 class BodyPositions:
@@ -82,37 +88,53 @@ class ShapeEstimatorNode(Node):
         from gauge_ros_interfaces.msg import ShapeState
 
         self._ShapeState = ShapeState
-        self.diag = Diagnostics(self)
-        self.publish_bodies = bool(
-            declare(
-                self,
-                'publish_bodies',
-                True,
-                'fill ShapeState.bodies (forward kinematics per sample)',
-            )
+        self.diag = Diagnostics(self, input_topic='joint_states')
+        self.models = None
+        self.publish_bodies = declare(
+            self,
+            'publish_bodies',
+            True,
+            'fill ShapeState.bodies (forward kinematics per sample)',
+            on_change=self._set_publish_bodies,
         )
-        max_rate = float(
+        self.min_dt_ns = 0
+        self._set_max_rate(
             declare(
                 self,
                 'max_rate',
                 0.0,
                 'most shape_state messages per second (by stamp); 0 = one per joint_states',
+                range=(0.0, 1e6),
+                on_change=self._set_max_rate,
             )
         )
-        self.min_dt_ns = int(1e9 / max_rate) if max_rate > 0 else 0
         self._last_pub_ns = None
-        model_kwargs = declare_shape_params(self)
+        model_kwargs = declare_shape_params(self, on_change=self._set_model_kwargs)
         self._ignore = model_kwargs['ignore_joints']
         self.mapper = None
         self.bodies = None
         self.guard = StampGuard(self._clock_ns)
         self.velocity = VelocityFallback()
         self.msg = None
+        self.tf = LinkTF(self)
         self.pub = create_quiet_publisher(self, ShapeState, 'shape_state', sensor_qos())
         self.models = RobotModelSource(self, self._on_model, self.diag, model_kwargs=model_kwargs)
         self.sub = self.create_subscription(
             JointState, 'joint_states', self._on_joint_states, sensor_qos()
         )
+
+    def _set_max_rate(self, rate: float) -> None:
+        self.min_dt_ns = int(1e9 / rate) if rate > 0 else 0
+
+    def _set_publish_bodies(self, value: bool) -> None:
+        self.publish_bodies = bool(value)
+        if self.models is not None and self.models.model is not None:
+            self._on_model(self.models.model)
+
+    def _set_model_kwargs(self, kwargs: dict) -> None:
+        self._ignore = kwargs['ignore_joints']
+        if self.models is not None:
+            self.models.set_model_kwargs(kwargs)
 
     def _clock_ns(self) -> int:
         """The node clock: the stamp of a joint sample that has none."""
@@ -136,6 +158,7 @@ class ShapeEstimatorNode(Node):
                 for n, m in zip(self.bodies.names, self.bodies.masses)
             ]
         self.msg = msg  # reused: only numbers change from sample to sample
+        self.tf.set_model(model)
 
     # hot path ----------------------------------------------------------------------------------
     def _on_joint_states(self, js) -> None:
@@ -146,14 +169,23 @@ class ShapeEstimatorNode(Node):
         try:
             stamp_ns = stamp_to_ns(js.header.stamp)
             t_ns = self.guard.check(stamp_ns)
-            if (
+            skip = (
                 self.min_dt_ns
                 and self._last_pub_ns is not None
                 and 0 <= t_ns - self._last_pub_ns < self.min_dt_ns
-            ):
+            )
+            tf_due = self.tf.due(t_ns)
+            if skip and not tf_due:
                 self.guard.accept(t_ns)  # rate limit: skip this sample (not a bad message)
+                self.diag.sample(t_ns)
                 return
             q, qdot = self.mapper.map(js.name, js.position, js.velocity)
+            if tf_due:
+                self.tf.publish(js.header.stamp if t_ns == stamp_ns else ns_to_stamp(t_ns), q)
+            if skip:
+                self.guard.accept(t_ns)
+                self.diag.sample(t_ns)
+                return
             qdot = self.velocity(t_ns, q, qdot)
             terms = model.gauge_terms(q, qdot)
         except BadSample as exc:
@@ -177,7 +209,7 @@ class ShapeEstimatorNode(Node):
                 p = b.position
                 p.x, p.y, p.z = s
         self.pub.publish(msg)
-        self.diag.tick()
+        self.diag.sample(t_ns)
         if self.diag.good % 100 == 1:
             self.diag.set('inertia_condition', condition_number(terms.locked_inertia))
 

@@ -21,7 +21,6 @@ as possible).
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 
@@ -40,7 +39,8 @@ from gauge_ros.nodes.convert import (
 )
 from gauge_ros.nodes.diagnostics import Diagnostics
 from gauge_ros.nodes.lifecycle import spin_node_main
-from gauge_ros.nodes.params import declare, declare_list
+from gauge_ros.nodes.params import declare, declare_list, finite_vector
+from gauge_ros.nodes.tf import LinkTF
 
 
 class SimNode(Node):
@@ -60,61 +60,83 @@ class SimNode(Node):
         from gauge_ros.sim import FreeFloatingSim
 
         self.diag = Diagnostics(self)
-        robot = str(
-            declare(self, 'robot', '', 'URDF file, bundled robot or example-robot-data name')
+        ro = {'read_only': True}
+        robot = declare(
+            self, 'robot', '', 'URDF file, bundled robot or example-robot-data name', **ro
         )
-        timestep = float(declare(self, 'timestep', 2e-4, 'RK4 step (s)'))
-        gravity = declare_list(self, 'gravity', 'double', 'world gravity (m/s^2), [] = zero') or [
-            0.0,
-            0.0,
-            0.0,
-        ]
-        self.rate = float(
-            declare(self, 'publish_rate', 500.0, 'joint_states / imu / ground truth rate (Hz)')
+        timestep = declare(self, 'timestep', 2e-4, 'RK4 step (s)', range=(1e-7, 1.0), **ro)
+        gravity = declare_list(
+            self,
+            'gravity',
+            'double',
+            'world gravity (m/s^2), [] = zero',
+            check=finite_vector(3),
+            **ro,
+        ) or [0.0, 0.0, 0.0]
+        self.rate = declare(
+            self,
+            'publish_rate',
+            500.0,
+            'joint_states / imu / ground truth rate (Hz)',
+            range=(1e-3, 1e6),
+            **ro,
         )
         w0 = declare_list(
             self,
             'base_angular_velocity',
             'double',
             'initial base angular velocity (rad/s, root link)',
+            check=finite_vector(3),
+            **ro,
         )
         q0 = declare_list(
             self,
             'initial_positions',
             'double',
             'initial joint positions (joint order); [] = neutral',
+            **ro,
         )
-        self.rtf = float(
-            declare(
-                self, 'real_time_factor', 1.0, 'sim speed / wall clock; 0 = as fast as possible'
-            )
+        self.rtf = declare(
+            self,
+            'real_time_factor',
+            1.0,
+            'sim speed / wall clock; 0 = as fast as possible',
+            range=(0.0, 1e6),
+            on_change=self._set_rtf,
         )
-        self.publish_clock = bool(
-            declare(self, 'publish_clock', True, 'publish /clock (rosgraph_msgs/Clock)')
+        self._repace = False
+        self.publish_clock = declare(
+            self, 'publish_clock', True, 'publish /clock (rosgraph_msgs/Clock)', **ro
         )
-        clock_rate = float(
-            declare(
-                self,
-                'clock_rate',
-                100.0,
-                'Hz of /clock (at most publish_rate; 0 = every joint_states sample)',
-            )
+        self.clock_rate = declare(
+            self,
+            'clock_rate',
+            100.0,
+            'Hz of /clock (at most publish_rate; 0 = every joint_states sample)',
+            range=(0.0, 1e6),
+            on_change=self._set_clock_rate,
         )
-        servo_hz = float(
-            declare(self, 'servo_frequency', 20.0, 'joint servo natural frequency (Hz)')
+        servo_hz = declare(
+            self,
+            'servo_frequency',
+            20.0,
+            'joint servo natural frequency (Hz)',
+            range=(1e-3, 1e4),
+            **ro,
         )
-        self.world_frame = str(
-            declare(self, 'world_frame', 'world', 'frame_id of sim/ground_truth')
+        self.world_frame = declare(
+            self,
+            'world_frame',
+            'world',
+            'frame_id of sim/ground_truth and the parent of the truth TF',
+            check=lambda v: None if v.strip() else 'a frame name cannot be empty',
+            on_change=self._set_world_frame,
         )
         if not robot:
             raise GaugeRosError(
                 'sim: parameter robot is not set '
                 '(URDF file, bundled name or example-robot-data name)'
             )
-        if not (self.rate > 0 and math.isfinite(self.rate)):
-            raise GaugeRosError(f'sim: publish_rate must be > 0, got {self.rate}')
-        if not (self.rtf >= 0 and math.isfinite(self.rtf)):
-            raise GaugeRosError(f'sim: real_time_factor must be >= 0, got {self.rtf}')
         path = resolve_robot(robot)
         self.urdf_xml = path.read_text(encoding='utf-8')
         self.sim = FreeFloatingSim(
@@ -134,9 +156,7 @@ class SimNode(Node):
             )
         # /clock costs every use_sim_time node of the graph one callback per message: publish it
         # at clock_rate (every clock_every-th sample), not at the joint_states rate
-        self.clock_every = (
-            1 if not (clock_rate > 0) else max(1, int(round(1.0 / (clock_rate * self.period))))
-        )
+        self._set_clock_rate(self.clock_rate)
         self._n_pub = 0
         self.lock = threading.Lock()
         self.names = list(self.sim.joint_names)
@@ -161,6 +181,12 @@ class SimNode(Node):
         self.m_gt.child_frame_id = self.sim.root_link
         self.m_clock = Clock()
         self._Clock = Clock
+        # the truth as TF, under frame_prefix (default truth/): world -> truth/<root>, the links
+        from gauge_ros.model import FreeFloatingModel
+
+        self.tf = LinkTF(self, default_prefix='truth/', world=self.world_frame)
+        self.tf.set_model(FreeFloatingModel.from_urdf_string(self.urdf_xml, source=str(path)))
+        self.diag.hardware_id = self.tf.tree.pm.name or self.sim.root_link
         self.diag.set('robot', f'{path} ({len(self.names)} joints, {self.sim.total_mass:.4g} kg)')
         self.get_logger().info(
             f'simulating {path.name}: {len(self.names)} joints, timestep {timestep:g} s, '
@@ -173,6 +199,20 @@ class SimNode(Node):
         # timer), not in the constructor: composed, the other nodes are still being built
         # (seconds) and would find a backlog of samples they can never catch up with
         self._start_timer = self.create_timer(0.0, self._start_loop)
+
+    # parameters set at run time ------------------------------------------------------------------
+    def _set_rtf(self, value: float) -> None:
+        self.rtf = float(value)
+        self._repace = True  # the loop takes a new (wall, sim) time reference
+
+    def _set_clock_rate(self, rate: float) -> None:
+        self.clock_rate = float(rate)
+        self.clock_every = 1 if not (rate > 0) else max(1, int(round(1.0 / (rate * self.period))))
+
+    def _set_world_frame(self, frame: str) -> None:
+        self.world_frame = frame
+        self.m_gt.header.frame_id = frame
+        self.tf.set_world(frame)
 
     def _start_loop(self) -> None:
         timer, self._start_timer = self._start_timer, None
@@ -199,6 +239,9 @@ class SimNode(Node):
                     self.get_logger().error(f'simulation stopped: {one_line(exc)}')
                 self._running = False
                 return
+            if self._repace:
+                self._repace = False
+                wall0, sim0 = time.monotonic(), self.sim.time
             if self.rtf > 0:
                 target = wall0 + (self.sim.time - sim0) / self.rtf
                 lag = target - time.monotonic()
@@ -247,6 +290,8 @@ class SimNode(Node):
         array_to_vector3(R.T @ v, gt.twist.twist.linear)
         array_to_vector3(w, gt.twist.twist.angular)
         self.pub_gt.publish(gt)
+        if self.tf.due(ns):
+            self.tf.publish(ns_to_stamp(ns), q, (R, p))
         self.diag.tick()
 
     # inputs ------------------------------------------------------------------------------------

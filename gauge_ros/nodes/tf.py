@@ -180,3 +180,167 @@ class TFMessages:
             t.header.stamp = stamp
             fill_transform(t.transform, tr.translation, tr.rotation)
         return self.msg
+
+
+class TFOutput:
+    """``/tf`` (and ``/tf_static``) of a node with tf2_ros's QoS, rate-limited by stamp.
+
+    Parameters (live): ``publish_tf`` (bool), ``tf_rate`` (Hz by stamp, 0 = every sample),
+    ``frame_prefix`` (put before the link frame names).  Subclasses fill the messages."""
+
+    def __init__(self, node, what: str, default_prefix: str = '', static: bool = True):
+        from tf2_msgs.msg import TFMessage
+
+        from gauge_ros.io.qos import create_quiet_publisher, tf_qos, tf_static_qos
+        from gauge_ros.nodes.params import declare
+
+        self.node = node
+        self.msgs: TFMessages | None = None
+        self.last_ns: int | None = None
+        self.dt_ns = 0
+        self.enabled = declare(node, 'publish_tf', True, what, on_change=self._set_enabled)
+        self._set_rate(
+            declare(
+                node,
+                'tf_rate',
+                50.0,
+                'Hz of /tf (by stamp; 0 = every sample)',
+                range=(0.0, 1e6),
+                on_change=self._set_rate,
+            )
+        )
+        self.prefix = declare(
+            node,
+            'frame_prefix',
+            default_prefix,
+            'put before every link frame name (robot_state_publisher frame_prefix)',
+            on_change=self._set_prefix,
+        )
+        self.pub = create_quiet_publisher(node, TFMessage, '/tf', tf_qos())
+        self.pub_static = (
+            create_quiet_publisher(node, TFMessage, '/tf_static', tf_static_qos())
+            if static
+            else None
+        )
+
+    def _set_enabled(self, value: bool) -> None:
+        self.enabled = bool(value)
+        if self.enabled:
+            self.publish_static()
+
+    def _set_rate(self, rate: float) -> None:
+        self.dt_ns = int(1e9 / rate) if rate > 0 else 0
+        self.last_ns = None
+
+    def _set_prefix(self, prefix: str) -> None:
+        self.prefix = str(prefix)
+        self.rename()
+        self.publish_static()
+
+    def due(self, t_ns: int) -> bool:
+        """True (and remembered) when a sample stamped ``t_ns`` is to be published."""
+        if not self.enabled or self.msgs is None:
+            return False
+        last = self.last_ns
+        if self.dt_ns and last is not None and 0 <= t_ns - last < self.dt_ns:
+            return False
+        self.last_ns = t_ns
+        return True
+
+    def rename(self) -> None:  # frame names changed
+        pass
+
+    def publish_static(self) -> None:
+        pass
+
+
+class LinkTF(TFOutput):
+    """robot_state_publisher from our kinematics: ``/tf_static`` for the fixed joints, ``/tf``
+    for the movable ones, and with ``world`` set also world -> root link on ``/tf``."""
+
+    def __init__(self, node, default_prefix: str = '', world: str | None = None):
+        super().__init__(
+            node,
+            'publish the links\' TF (/tf_static: fixed joints, /tf: movable joints); false '
+            'leaves them to an existing robot_state_publisher',
+            default_prefix,
+        )
+        self.world = world
+        self.tree: LinkTree | None = None
+        self.static_msgs: TFMessages | None = None
+
+    def _edges(self):
+        tree = self.tree
+        assert tree is not None
+        moving = [(p, c) for _, p, c in tree.movable]
+        if self.world is not None:
+            moving.insert(0, (self.world, tree.root))
+        return moving, [(p, c) for _, p, c in tree.fixed]
+
+    def set_model(self, model) -> None:
+        self.tree = LinkTree(model)
+        moving, fixed = self._edges()
+        self.msgs = TFMessages(moving, self.prefix)
+        self.static_msgs = TFMessages(fixed, self.prefix)
+        self.rename()
+        self.last_ns = None
+        self.publish_static()
+
+    def set_world(self, world: str) -> None:
+        self.world = world
+        self.rename()
+
+    def rename(self) -> None:
+        if self.tree is None or self.msgs is None or self.static_msgs is None:
+            return
+        moving, fixed = self._edges()
+        self.msgs.set_prefix(self.prefix, moving, world=self.world)
+        self.static_msgs.set_prefix(self.prefix, fixed)
+
+    def publish_static(self) -> None:
+        if not self.enabled or self.static_msgs is None or self.tree is None:
+            return
+        if not self.static_msgs.msg.transforms or self.pub_static is None:
+            return
+        stamp = self.node.get_clock().now().to_msg()
+        self.pub_static.publish(self.static_msgs.fill(stamp, self.tree.static_transforms()))
+
+    def publish(self, stamp, q, world_pose=None) -> None:
+        """/tf at joint positions q; ``world_pose`` (R, p): the root link in the world."""
+        assert self.tree is not None and self.msgs is not None
+        transforms = self.tree.moving_transforms(q)
+        if self.world is not None:
+            R, p = world_pose
+            transforms.insert(0, Transform(self.world, self.tree.root, p, so3.quat_from_matrix(R)))
+        self.pub.publish(self.msgs.fill(stamp, transforms))
+
+
+class WorldTF(TFOutput):
+    """world -> the robot's root link (or reference frame) on ``/tf``: the gauge estimate."""
+
+    def __init__(self, node, world: str):
+        super().__init__(
+            node,
+            'publish world -> root link on /tf (the estimated attitude, CoM at the origin)',
+            static=False,
+        )
+        self.world = world
+        self.child = ''
+        self.tree: LinkTree | None = None
+
+    def set_frames(self, world: str, child: str) -> None:
+        self.world, self.child = world, child
+        if self.msgs is None:
+            self.msgs = TFMessages([(world, child)])
+        self.rename()
+
+    def rename(self) -> None:
+        if self.msgs is not None:
+            self.msgs.set_prefix(self.prefix, [(self.world, self.child)], world=self.world)
+
+    def publish(self, stamp, R, p) -> None:
+        assert self.msgs is not None
+        t = self.msgs.msg.transforms[0]
+        t.header.stamp = stamp
+        fill_transform(t.transform, p, so3.quat_from_matrix(R))
+        self.pub.publish(self.msgs.msg)
