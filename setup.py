@@ -27,6 +27,7 @@ setup(
         ('share/' + PACKAGE, ['package.xml']),
         *tree('config'),
         *tree('launch_scripts'),
+        *tree('launch'),
     ],
     package_data={PACKAGE: ['py.typed']},
     install_requires=['numpy', 'scipy', 'pyyaml', 'matplotlib', 'pin', 'mujoco', 'mcap'],
@@ -39,6 +40,13 @@ setup(
     entry_points={
         'console_scripts': [
             'gauge-ros = gauge_ros.cli:main',
+            # one per node, as `ros2 run gauge_ros <name>` finds them in lib/gauge_ros
+            # (gauge_ros.nodes.launch_table.NODES lists the same names)
+            'gauge_node = gauge_ros.nodes.gauge_node:main',
+            'shape_estimator = gauge_ros.nodes.shape_estimator:main',
+            'planner = gauge_ros.nodes.planner:main',
+            'sim_node = gauge_ros.nodes.sim_node:main',
+            'logger = gauge_ros.nodes.logger:main',
         ],
     },
 )

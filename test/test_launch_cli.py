@@ -15,12 +15,8 @@ import yaml
 
 from gauge_ros.commands import launch as launch_cmd
 from gauge_ros.errors import GaugeRosError
-from gauge_ros.nodes.composition import (
-    config_dir,
-    default_params_file,
-    launch_scripts_dir,
-    parse_set,
-)
+from gauge_ros.nodes.composition import launch_scripts_dir, parse_set
+from gauge_ros.nodes.launch_table import config_dir, default_params_file
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -77,6 +77,15 @@ def _common(p) -> None:
         'message at 1 kHz; parameters then cannot be changed at run time)',
     )
     p.add_argument(
+        '--remap',
+        action='append',
+        default=[],
+        metavar='FROM:=TO',
+        help='ROS remapping rule for every node, repeatable, e.g. '
+        'joint_states:=/robot/joint_states (attach to a Gazebo or Isaac robot whose topics '
+        'have other names)',
+    )
+    p.add_argument(
         '--reference-frame',
         default=None,
         help="link whose attitude is tracked (default: the URDF root link)",
@@ -104,10 +113,16 @@ def add_arguments(parser) -> None:
         default=None,
         help='simulation speed relative to the wall clock (default 1; 0 = as fast as possible)',
     )
-    sim.add_argument(
+    clock = sim.add_mutually_exclusive_group()
+    clock.add_argument(
         '--no-sim-time',
         action='store_true',
         help='do not set use_sim_time on our nodes (the sim still publishes /clock)',
+    )
+    clock.add_argument(
+        '--use-sim-time',
+        action='store_true',
+        help='our nodes follow the simulator /clock (the default)',
     )
     est = sub.add_parser(
         'estimator',
@@ -123,6 +138,11 @@ def add_arguments(parser) -> None:
     )
     _common(est)
     est.add_argument('--record', action='store_true', help='also start the logger node')
+    est.add_argument(
+        '--use-sim-time',
+        action='store_true',
+        help='set use_sim_time on our nodes: they follow /clock (a Gazebo or Isaac robot)',
+    )
     parser.set_defaults(target=None)
 
 
@@ -131,60 +151,51 @@ def _say(text: str) -> None:
 
 
 def build_plan(args, log=_say):
-    """(plan, mode) for parsed ``args`` of ``gauge-ros launch``."""
-    from gauge_ros.nodes.composition import default_params_file, make_plan, merge, parse_set
+    """(plan, mode) for parsed ``args`` of ``gauge-ros launch``: the nodes and parameters of
+    :mod:`gauge_ros.nodes.launch_table` (the same table as the ros2 launch files)."""
+    from gauge_ros.nodes.composition import make_plan, merge, parse_set
+    from gauge_ros.nodes.launch_table import (
+        check_remap,
+        default_params_file,
+        launch_overrides,
+        node_names,
+    )
 
-    overrides = {}
-    files = []
-    if args.target == 'sim':
-        robot = _resolve(args.robot)
-        names = ['sim', 'shape_estimator', 'gauge']
-        if not args.no_planner:
-            names.append('planner')
-        if not args.no_record:
-            names.append('logger')
-        overrides['sim'] = {'robot': robot}
-        if args.real_time_factor is not None:
-            if args.real_time_factor < 0:
-                raise GaugeRosError('--real-time-factor must be >= 0')
-            overrides['sim']['real_time_factor'] = float(args.real_time_factor)
-        for n in names:
-            if n != 'sim' and not args.no_sim_time:
-                overrides.setdefault(n, {})['use_sim_time'] = True
-        files.append(default_params_file(args.robot))
-    elif args.target == 'estimator':
-        names = ['shape_estimator', 'gauge']
-        if not args.no_planner:
-            names.append('planner')
-        if args.record:
-            names.append('logger')
-        if args.urdf:
-            path = _resolve(args.urdf)
-            for n in names:
-                overrides.setdefault(n, {})['urdf_path'] = path
-            files.append(default_params_file(args.urdf))
-    else:
+    if args.target not in ('sim', 'estimator'):
         raise GaugeRosError(
             'launch what? use "gauge-ros launch sim --robot NAME" or '
             '"gauge-ros launch estimator --urdf FILE"'
         )
-    # the gauge node reads joint_states directly when composed with the estimator (one model
-    # evaluation per sample), shape_state from the estimator process otherwise
-    overrides.setdefault('gauge', {})['input'] = (
-        'joint_states' if args.mode == 'composed' else 'shape_state'
+    files = []
+    if args.target == 'sim':
+        spec = args.robot
+        robot = _resolve(spec)
+        names = node_names('sim', planner=not args.no_planner, record=not args.no_record)
+        use_sim_time = not args.no_sim_time
+    else:
+        spec = args.urdf or ''
+        robot = _resolve(spec) if spec else ''
+        names = node_names('estimator', planner=not args.no_planner, record=args.record)
+        use_sim_time = bool(args.use_sim_time)
+    if spec:
+        files.append(default_params_file(spec))
+    overrides = launch_overrides(
+        args.target,
+        names,
+        robot=robot,
+        composed=args.mode == 'composed',
+        use_sim_time=use_sim_time,
+        reference_frame=args.reference_frame or '',
     )
-    if args.mode == 'composed':
-        # composed, the gauge node does not need shape_state: keep the estimator's (costly,
-        # ~0.3 ms for 30 bodies) shape_state at 100 Hz; --set shape_estimator.max_rate=0 for all
-        overrides.setdefault('shape_estimator', {})['max_rate'] = 100.0
-    if args.reference_frame:
-        for n in names:
-            if n != 'sim':
-                overrides.setdefault(n, {})['reference_frame'] = args.reference_frame
+    if args.target == 'sim' and args.real_time_factor is not None:
+        if args.real_time_factor < 0:
+            raise GaugeRosError('--real-time-factor must be >= 0')
+        overrides['sim']['real_time_factor'] = float(args.real_time_factor)
     overrides = merge(overrides, parse_set(args.set))
     files += list(args.params)
     plan = make_plan(names, files, args.namespace, overrides, log=log)
     plan.parameter_services = not args.no_parameter_services
+    plan.remaps = [check_remap(r) for r in args.remap]
     return plan, args.mode
 
 

@@ -28,24 +28,12 @@ from pathlib import Path
 import yaml
 
 from gauge_ros.errors import GaugeRosError
+from gauge_ros.nodes.launch_table import NODES
 
 #: node key -> (module, class); the key is the node's default name (DESIGN.md, ROS names).
-NODE_CLASSES: dict[str, tuple] = {
-    'sim': ('gauge_ros.nodes.sim_node', 'SimNode'),
-    'shape_estimator': ('gauge_ros.nodes.shape_estimator', 'ShapeEstimatorNode'),
-    'gauge': ('gauge_ros.nodes.gauge_node', 'GaugeNode'),
-    'planner': ('gauge_ros.nodes.planner', 'PlannerNode'),
-    'logger': ('gauge_ros.nodes.logger', 'LoggerNode'),
-}
-OPTIONAL_NODES = ('planner', 'logger')
-
-
-def config_dir() -> Path:
-    """``config/`` of the source tree (editable install) or ``share/gauge_ros/config``."""
-    here = Path(__file__).resolve().parents[2] / 'config'
-    if here.is_dir():
-        return here
-    return Path(sys.prefix) / 'share' / 'gauge_ros' / 'config'
+#: From the one table of nodes, :data:`gauge_ros.nodes.launch_table.NODES`.
+NODE_CLASSES: dict[str, tuple] = {e.name: (e.module, e.cls) for e in NODES}
+OPTIONAL_NODES = tuple(e.name for e in NODES if e.optional)
 
 
 def launch_scripts_dir() -> Path:
@@ -53,16 +41,6 @@ def launch_scripts_dir() -> Path:
     if here.is_dir():
         return here
     return Path(sys.prefix) / 'share' / 'gauge_ros' / 'launch_scripts'
-
-
-def default_params_file(robot: str) -> Path | None:
-    """``config/<robot>.yaml`` for a bundled / known robot name or a URDF file's stem."""
-    stem = Path(str(robot)).name
-    for suffix in ('.urdf', '.xacro', '.xml'):
-        if stem.endswith(suffix):
-            stem = stem[: -len(suffix)]
-    path = config_dir() / f'{stem}.yaml'
-    return path if path.is_file() else None
 
 
 def module_available(module: str) -> bool:
@@ -87,6 +65,7 @@ class LaunchPlan:
     namespace: str = ''
     notes: list[str] = field(default_factory=list)
     parameter_services: bool = True
+    remaps: list[str] = field(default_factory=list)  # ROS remapping rules FROM:=TO, every node
 
     def node(self, name: str) -> NodeLaunch:
         for n in self.nodes:
@@ -115,6 +94,8 @@ class LaunchPlan:
         args = ['--ros-args']
         if self.namespace.strip('/'):
             args += ['-r', f'__ns:=/{self.namespace.strip("/")}']
+        for rule in self.remaps:
+            args += ['-r', rule]
         for f in self.params_files:
             args += ['--params-file', str(f)]
         if overrides_file:
@@ -377,6 +358,7 @@ def run_composed(
                 plan.namespace,
                 plan.notes,
                 plan.parameter_services,
+                plan.remaps,
             )
             if stop.is_set():
                 return 0

@@ -1,0 +1,179 @@
+"""The one table of gauge_ros nodes and their launch parameters.
+
+``gauge-ros launch`` (:mod:`gauge_ros.commands.launch`, composed or one process per node) and
+the ``ros2 launch`` files (``launch/{sim,estimator}.launch.py``, through
+:mod:`gauge_ros.nodes.ros2_launch`) are both built from :data:`NODES` and
+:func:`launch_overrides`, so they start the same nodes with the same parameters.  No ROS
+import here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+TARGETS = ('sim', 'estimator')
+
+
+@dataclass(frozen=True)
+class NodeEntry:
+    """A node: its default name (DESIGN.md, ROS names), class, and console script (installed
+    to ``lib/gauge_ros``, so ``ros2 run gauge_ros <executable>`` runs it)."""
+
+    name: str
+    module: str
+    cls: str
+    executable: str
+    optional: bool  # skipped (with a note) when the module is not installed
+    targets: tuple[str, ...]
+
+
+NODES: tuple[NodeEntry, ...] = (
+    NodeEntry('sim', 'gauge_ros.nodes.sim_node', 'SimNode', 'sim_node', False, ('sim',)),
+    NodeEntry(
+        'shape_estimator',
+        'gauge_ros.nodes.shape_estimator',
+        'ShapeEstimatorNode',
+        'shape_estimator',
+        False,
+        TARGETS,
+    ),
+    NodeEntry('gauge', 'gauge_ros.nodes.gauge_node', 'GaugeNode', 'gauge_node', False, TARGETS),
+    NodeEntry('planner', 'gauge_ros.nodes.planner', 'PlannerNode', 'planner', True, TARGETS),
+    NodeEntry('logger', 'gauge_ros.nodes.logger', 'LoggerNode', 'logger', True, TARGETS),
+)
+
+#: launch arguments of the ros2 launch files: target -> ((name, default, description), ...)
+LAUNCH_ARGUMENTS: dict[str, tuple[tuple[str, str, str], ...]] = {
+    'sim': (
+        ('robot', 'falling_cat', 'URDF file, bundled robot or example-robot-data name'),
+        ('namespace', '', 'namespace of every node (one per robot)'),
+        ('use_sim_time', 'true', 'our nodes follow the simulator /clock'),
+        ('record', 'true', 'start the logger node (bags/ under the working directory)'),
+        ('planner', 'true', 'start the planner node'),
+    ),
+    'estimator': (
+        ('robot', '', "the robot's URDF (file, bundled or example-robot-data name); '' = topic"),
+        ('namespace', '', 'namespace of every node (one per robot)'),
+        ('use_sim_time', 'false', 'our nodes follow /clock (a Gazebo or Isaac robot)'),
+        ('record', 'false', 'start the logger node'),
+        ('planner', 'true', 'start the planner node'),
+    ),
+}
+
+
+def entry(name: str) -> NodeEntry:
+    for e in NODES:
+        if e.name == name:
+            return e
+    raise KeyError(name)
+
+
+def node_names(target: str, planner: bool = True, record: bool | None = None) -> list[str]:
+    """The nodes a launch of ``target`` starts (record: default on for sim, off otherwise)."""
+    if target not in TARGETS:
+        raise KeyError(target)
+    record = (target == 'sim') if record is None else record
+    out = []
+    for e in NODES:
+        if target not in e.targets:
+            continue
+        if (e.name == 'planner' and not planner) or (e.name == 'logger' and not record):
+            continue
+        out.append(e.name)
+    return out
+
+
+def launch_overrides(
+    target: str,
+    names: list[str],
+    *,
+    robot: str = '',
+    composed: bool = False,
+    use_sim_time: bool = False,
+    reference_frame: str = '',
+) -> dict[str, dict[str, object]]:
+    """Per-node parameters of a launch, after the parameter files (``robot``: the URDF spec,
+    resolved by the caller; sim: the simulated robot, estimator: '' = robot_description topic).
+
+    * sim: ``sim.robot``;  estimator with a robot: ``urdf_path`` on every node;
+    * ``use_sim_time`` on every node but the sim (the sim publishes /clock);
+    * the gauge node reads ``joint_states`` composed (one model evaluation per sample in the
+      process), ``shape_state`` from the estimator process otherwise; composed, the
+      estimator's shape_state is limited to 100 Hz (nobody in the process reads it);
+    * ``reference_frame`` on every node but the sim.
+    """
+    out: dict[str, dict[str, object]] = {n: {} for n in names}
+    if target == 'sim' and 'sim' in out:
+        out['sim']['robot'] = robot
+    elif target == 'estimator' and robot:
+        for n in names:
+            out[n]['urdf_path'] = robot
+    for n in names:
+        if n != 'sim':
+            if use_sim_time:
+                out[n]['use_sim_time'] = True
+            if reference_frame:
+                out[n]['reference_frame'] = reference_frame
+    if 'gauge' in out:
+        out['gauge']['input'] = 'joint_states' if composed else 'shape_state'
+    if composed and 'shape_estimator' in out:
+        out['shape_estimator']['max_rate'] = 100.0
+    return {n: p for n, p in out.items() if p}
+
+
+def config_dir() -> Path:
+    """``config/`` of the source tree (editable install) or ``share/gauge_ros/config``."""
+    import sys
+
+    here = Path(__file__).resolve().parents[2] / 'config'
+    if here.is_dir():
+        return here
+    share = _share_dir()
+    if share is not None and (share / 'config').is_dir():
+        return share / 'config'
+    return Path(sys.prefix) / 'share' / 'gauge_ros' / 'config'
+
+
+def _share_dir() -> Path | None:
+    """share/gauge_ros of an ament install (colcon), through ament_index when it is there."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        return Path(get_package_share_directory('gauge_ros'))
+    except Exception:
+        return None
+
+
+def default_params_file(robot: str) -> Path | None:
+    """``config/<robot>.yaml`` for a bundled / known robot name or a URDF file's stem."""
+    stem = Path(str(robot)).name
+    for suffix in ('.urdf', '.xacro', '.xml'):
+        if stem.endswith(suffix):
+            stem = stem[: -len(suffix)]
+    if not stem:
+        return None
+    path = config_dir() / f'{stem}.yaml'
+    return path if path.is_file() else None
+
+
+def parse_bool(text: str, what: str) -> bool:
+    """A launch argument's 'true'/'false' (also 1/0, yes/no)."""
+    from gauge_ros.errors import GaugeRosError
+
+    t = str(text).strip().lower()
+    if t in ('true', '1', 'yes', 'on'):
+        return True
+    if t in ('false', '0', 'no', 'off'):
+        return False
+    raise GaugeRosError(f'{what}:={text!r}: expected true or false')
+
+
+def check_remap(rule: str) -> str:
+    """``FROM:=TO`` (ROS remapping rule, optionally ``node:FROM:=TO``) or a one-line error."""
+    from gauge_ros.errors import GaugeRosError
+
+    src, sep, dst = str(rule).partition(':=')
+    if not sep or not src.strip() or not dst.strip() or ' ' in rule:
+        raise GaugeRosError(f'--remap {rule!r}: expected FROM:=TO, e.g. joint_states:=/robot/js')
+    return rule

@@ -1,0 +1,80 @@
+"""``ros2 launch gauge_ros sim.launch.py`` / ``estimator.launch.py``: the launch descriptions.
+
+Built from :mod:`gauge_ros.nodes.launch_table` (the table ``gauge-ros launch`` uses too): one
+``launch_ros.actions.Node`` per node of the target, executable from ``lib/gauge_ros``,
+parameters ``config/<robot>.yaml`` then the table's overrides.  Launch arguments: robot,
+namespace, use_sim_time, record, planner.  Needs the ``launch`` and ``launch_ros`` packages of a
+full ROS 2 install (they are not wheels).
+"""
+
+from __future__ import annotations
+
+from gauge_ros.nodes.launch_table import (
+    LAUNCH_ARGUMENTS,
+    default_params_file,
+    entry,
+    launch_overrides,
+    node_names,
+    parse_bool,
+)
+
+
+def node_specs(target: str, config: dict[str, str]) -> list[dict]:
+    """What each launch_ros Node of ``target`` gets, from the launch arguments ``config``
+    (pure: the test checks it without launch_ros): dicts of ``executable``, ``name``,
+    ``namespace``, ``parameters`` (files, then the overrides dict)."""
+    robot = config.get('robot', '')
+    if target == 'sim' and not robot:
+        from gauge_ros.errors import GaugeRosError
+
+        raise GaugeRosError('sim.launch.py: robot:=NAME is required (e.g. robot:=falling_cat)')
+    names = node_names(
+        target,
+        planner=parse_bool(config.get('planner', 'true'), 'planner'),
+        record=parse_bool(config.get('record', 'false'), 'record'),
+    )
+    resolved = robot
+    if robot:
+        from gauge_ros.model.robots import resolve_robot
+
+        resolved = str(resolve_robot(robot))
+    overrides = launch_overrides(
+        target,
+        names,
+        robot=resolved,
+        composed=False,  # one process per node
+        use_sim_time=parse_bool(config.get('use_sim_time', 'false'), 'use_sim_time'),
+    )
+    files = [str(f) for f in [default_params_file(robot)] if robot and f is not None]
+    return [
+        {
+            'executable': entry(name).executable,
+            'name': name,
+            'namespace': config.get('namespace', ''),
+            'parameters': [*files, overrides.get(name, {})],
+        }
+        for name in names
+    ]
+
+
+def generate(target: str):
+    """The LaunchDescription of ``target`` ('sim' or 'estimator')."""
+    from launch.actions import DeclareLaunchArgument, OpaqueFunction
+    from launch.substitutions import LaunchConfiguration
+    from launch_ros.actions import Node
+
+    from launch import LaunchDescription
+
+    args = LAUNCH_ARGUMENTS[target]
+
+    def nodes(context, *_a, **_k):
+        config = {name: LaunchConfiguration(name).perform(context) for name, _, _ in args}
+        return [
+            Node(package='gauge_ros', output='screen', emulate_tty=True, **spec)
+            for spec in node_specs(target, config)
+        ]
+
+    return LaunchDescription(
+        [DeclareLaunchArgument(n, default_value=d, description=h) for n, d, h in args]
+        + [OpaqueFunction(function=nodes)]
+    )
