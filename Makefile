@@ -15,9 +15,17 @@ INTERFACE_SRC := $(wildcard gauge_ros_interfaces/msg/*.msg gauge_ros_interfaces/
                    gauge_ros_interfaces/action/*.action) gauge_ros_interfaces/CMakeLists.txt \
                    gauge_ros_interfaces/package.xml gauge_ros_interfaces/pyproject.toml
 
+# Upstream interface packages that have no PyPI wheel (interfaces/<pkg>/README.md): built from
+# their exact kilted definitions into .venv only, one stamp each; colcon skips them.
+UPSTREAM_IFACES := tf2_msgs control_msgs
+upstream_iface_src = $(wildcard interfaces/$(1)/msg/*.msg interfaces/$(1)/srv/*.srv \
+                       interfaces/$(1)/action/*.action) interfaces/$(1)/CMakeLists.txt \
+                       interfaces/$(1)/package.xml interfaces/$(1)/pyproject.toml \
+                       interfaces/cmake/ros_wheels.cmake
+
 .PHONY: venv test lint demo bench clean
 
-venv: $(VENV)/.stamp-gauge-ros
+venv: $(VENV)/.stamp-gauge-ros $(UPSTREAM_IFACES:%=$(VENV)/.stamp-iface-%)
 
 $(VENV)/.stamp-deps: requirements.txt requirements-test.txt
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -29,6 +37,15 @@ $(VENV)/.stamp-interfaces: $(VENV)/.stamp-deps $(INTERFACE_SRC)
 	$(PIP) install --quiet --disable-pip-version-check --no-build-isolation --no-deps --force-reinstall ./gauge_ros_interfaces
 	@rm -rf gauge_ros_interfaces/build
 	@touch $@
+
+.SECONDEXPANSION:
+$(VENV)/.stamp-iface-%: $(VENV)/.stamp-deps $$(call upstream_iface_src,$$*)
+	$(PIP) install --quiet --disable-pip-version-check --no-build-isolation --no-deps --force-reinstall ./interfaces/$*
+	@touch $@
+
+# one pip at a time in the venv, also under make -j (order only: no rebuild when another changes)
+$(VENV)/.stamp-iface-tf2_msgs: | $(VENV)/.stamp-gauge-ros
+$(VENV)/.stamp-iface-control_msgs: | $(VENV)/.stamp-iface-tf2_msgs
 
 $(VENV)/.stamp-gauge-ros: $(VENV)/.stamp-interfaces setup.py setup.cfg
 	$(PIP) install --quiet --disable-pip-version-check --no-deps -e .
