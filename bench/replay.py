@@ -192,7 +192,16 @@ LIMIT = textwrap.dedent('''
 ''')
 
 INPROCESS = textwrap.dedent('''
-    import resource, sys, time
+    import resource, sys, threading, time
+    peak = {'RssAnon': 0, 'RssFile': 0}
+    def sample():  # peak anonymous memory: ru_maxrss also counts the mmap'ed bag's pages
+        while True:
+            for line in open('/proc/self/status'):
+                k = line.split(':')[0]
+                if k in peak:
+                    peak[k] = max(peak[k], int(line.split()[1]))
+            time.sleep(0.05)
+    threading.Thread(target=sample, daemon=True).start()
     from gauge_ros.replay import replay
     from gauge_ros.replay.fleet import RowStats
     from gauge_ros.replay.stream import replay_chunks
@@ -206,10 +215,10 @@ INPROCESS = textwrap.dedent('''
         for c in replay_chunks(bag):
             stats.add(c)
         n = stats.samples
-        extra = stats.row(bag)['final_rotation_deg']
+        extra = stats.row(bag)['final_rotation_deg']  # not printed: keeps the work honest
     dt = time.perf_counter() - t0
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(n, dt, 0.0, rss, extra)
+    print(n, dt, 0.0, rss, f"{peak['RssAnon'] / 1024:.0f}/{peak['RssFile'] / 1024:.0f}", extra)
 ''')
 
 
@@ -351,10 +360,10 @@ def main(argv=None) -> int:
                 got[name] = r
     print(
         f'{"in-process, timed inside (best of " + str(args.rounds) + ")":66s} '
-        f'{"time":>9s}  {"us/sample":>9s}  {"peak RSS":>9s}'
+        f'{"time":>9s}  {"us/sample":>9s}  {"peak RSS":>9s}  anon/file MB'
     )
-    for name, (n, sec, _dec, rss, _x) in got.items():
-        print(f'{name:66s} {sec:7.3f} s  {sec / n * 1e6:9.2f}  {rss:6.0f} MB')
+    for name, (n, sec, _dec, rss, x) in got.items():
+        print(f'{name:66s} {sec:7.3f} s  {sec / n * 1e6:9.2f}  {rss:6.0f} MB  {x}')
     _n, lim, dec, _rss, maps = got[list(inproc)[0]]
     print(f'  of the limit: decoding {dec:.3f} s, computeCentroidalMap {float(maps):.3f} s')
     floor = lim + float(maps)  # RKMK4 with exact mid-steps: two maps per sample
@@ -375,12 +384,13 @@ def main(argv=None) -> int:
             f'long bag: {args.long:g} s, {NL} joint states, {size / 1e6:.0f} MB, '
             f'built in {time.perf_counter() - t:.0f} s'
         )
-        n, sec, _dec, rss, _x = inside([py, '-c', INPROCESS, str(long_bag), 'chunks'], env)
+        n, sec, _dec, rss, x = inside([py, '-c', INPROCESS, str(long_bag), 'chunks'], env)
+        ch, wh = got[list(inproc)[2]], got[list(inproc)[1]]
         print(
             f'replay_chunks() of the long bag: {sec:.1f} s ({sec / n * 1e6:.2f} us/sample), '
-            f'peak RSS {rss:.0f} MB (60 s bag: {got[list(inproc)[2]][3]:.0f} MB chunked, '
-            f'{got[list(inproc)[1]][3]:.0f} MB whole)'
+            f'peak RSS {rss:.0f} MB (peak anonymous / file-backed MB: {x}; the bag is mmap\'ed)'
         )
+        print(f'  60 s bag: chunked {ch[3]:.0f} MB ({ch[4]}), whole {wh[3]:.0f} MB ({wh[4]})')
         import shutil
 
         shutil.rmtree(long_bag, ignore_errors=True)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import os
+import uuid
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -356,6 +357,7 @@ def run_dask(
     except (OSError, TimeoutError, ValueError) as exc:
         detail = ' '.join(str(exc).split()) or type(exc).__name__
         raise BadInputError(f'cannot reach the Dask scheduler at {address}: {detail}') from None
+    run = uuid.uuid4().hex[:8]  # keys unique to this run: another client may share the cluster
     try:
         futures = [
             client.submit(
@@ -364,7 +366,7 @@ def run_dask(
                 b.name,
                 opts,
                 b.path,
-                key=f'gauge-ros-replay-{i}-{b.name}',
+                key=f'gauge-ros-replay-{run}-{i}-{b.name}',
                 pure=False,
             )
             for i, b in enumerate(bags)
