@@ -19,7 +19,13 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from gauge_ros.commands._progress import Progress
+    from gauge_ros.replay import ReplayResult
 
 NAME = 'replay'
 HELP = 'predict attitude offline from a bag (CSV, plot, or a bag with recomputed topics)'
@@ -151,24 +157,42 @@ def run_fleet(args: argparse.Namespace) -> int:
     return 1 if summary.failed else 0
 
 
+def _streams(args: argparse.Namespace) -> bool:
+    """Whether the single-bag replay can run in chunks (bounded memory): no --out or --plot
+    (they need the whole result) and a --csv that can be created (so a write error still
+    comes after the warnings, as from the whole-bag replay)."""
+    if args.out or args.plot:
+        return False
+    if not args.csv:
+        return True
+    csv = Path(args.csv)
+    return not csv.is_dir() and os.access(csv.parent, os.W_OK | os.X_OK)
+
+
 def run_single(args: argparse.Namespace, bag: str) -> int:
-    """One bag, as it has always been: warnings, files, one summary line."""
+    """One bag, as it has always been: warnings, files, one summary line.  With at most --csv
+    it runs in chunks (:func:`gauge_ros.replay.stream.replay_chunks`, the same numbers, memory
+    bounded by the chunk where the bag allows it) and writes the CSV as they come."""
     from gauge_ros import replay as rp
     from gauge_ros.commands._progress import Progress
 
     def say(s: str) -> None:
         print(s, file=sys.stderr, flush=True)
 
+    options = dict(
+        urdf=args.urdf,
+        joint_states_topic=args.joint_states_topic,
+        imu_topic=args.imu_topic,
+        reference_frame=args.reference_frame,
+    )
     bar = Progress('gauge-ros replay', enabled=False if args.no_progress else None)
+    streamed = _streams(args)
     try:
-        result = rp.replay(
-            bag,
-            urdf=args.urdf,
-            joint_states_topic=args.joint_states_topic,
-            imu_topic=args.imu_topic,
-            reference_frame=args.reference_frame,
-            progress=bar,
-        )
+        if streamed:
+            result, n = _replay_in_chunks(bag, options, args.csv, bar)
+        else:
+            result = rp.replay(bag, progress=bar, **options)
+            n = result.n_samples
     finally:
         bar.close()
     for w in result.warnings:
@@ -177,13 +201,44 @@ def run_single(args: argparse.Namespace, bag: str) -> int:
         total = sum(result.skipped.values())
         kinds = ', '.join(f'{k}={v}' for k, v in sorted(result.skipped.items()))
         say(f'gauge-ros replay: warning: skipped {total} joint-state samples ({kinds})')
-    if args.csv:
+    if args.csv and not streamed:
         rp.write_csv(result, args.csv)
     if args.out:
         rp.write_bag(result, bag, args.out)
     if args.plot:
         rp.write_plot(result, args.plot)
-    say(f'gauge-ros replay: {rp.summary_line(result)}')
+    say(f'gauge-ros replay: {rp.summary_line(result, n_samples=n)}')
     if not (args.csv or args.out or args.plot):
         say('gauge-ros replay: nothing written (give --csv, --out or --plot)')
     return 0
+
+
+def _replay_in_chunks(
+    bag: str, options: dict[str, Any], csv: str | None, bar: Progress
+) -> tuple[ReplayResult, int]:
+    """The last chunk's result (the whole result after a fallback) and the sample count; the
+    CSV written as the chunks come.  The bar counts samples of the joint-state topic."""
+    from gauge_ros.replay.csv_writer import write_csv_chunks
+    from gauge_ros.replay.result import Restart
+    from gauge_ros.replay.stream import replay_chunks
+
+    last: list[ReplayResult] = []
+    n = 0
+
+    def chunks() -> Iterator[ReplayResult | Restart]:
+        nonlocal n
+        for c in replay_chunks(bag, progress=bar, **options):
+            if isinstance(c, Restart):
+                last.clear()
+                n = 0
+            else:
+                last[:] = [c]
+                n += c.n_samples
+            yield c
+
+    if csv:
+        write_csv_chunks(chunks(), csv)
+    else:
+        for _c in chunks():
+            pass
+    return last[0], n

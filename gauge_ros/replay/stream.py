@@ -26,7 +26,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
@@ -34,7 +34,7 @@ from gauge_ros.errors import GaugeRosError
 from gauge_ros.io import BagReader
 from gauge_ros.io.cdr import decode_joint_states
 
-from .aliases import FloatArray, IntArray
+from .aliases import FloatArray, IntArray, ProgressCallback
 from .centroidal import gauge_series
 from .inputs import IMU, JOINT_STATE, ODOMETRY, load_model, pick_topic
 from .integration import free_attitude
@@ -171,11 +171,16 @@ def replay_chunks(
     imu_topic: str | None = None,
     reference_frame: str | None = None,
     chunk_steps: int = CHUNK_STEPS,
+    progress: ProgressCallback | Literal[False] | None = None,
 ) -> Iterator[ReplayResult | Restart]:
     """:func:`gauge_ros.replay.replay` of ``bag`` as a stream of per-chunk results (same
     options); memory is bounded by the chunk where the bag streams (module docstring), else
-    :data:`RESTART` and the whole-bag result follow.  Raises what :func:`replay` raises."""
+    :data:`RESTART` and the whole-bag result follow.  ``progress(done, total)``: samples done
+    of the topic's message count, after every chunk (the whole-bag replay's own calls after
+    a fallback).  Raises what :func:`replay` raises."""
     from .pipeline import replay
+
+    on_progress = progress if callable(progress) else None
 
     size = max(64, int(chunk_steps) // 64 * 64)
     streamed = 0
@@ -192,12 +197,19 @@ def replay_chunks(
             if gt and 'ground_truth' in gt:
                 raise _NotStreamable
             carry: _Carry | None = None
+            total = max(1, reader.topics[topic].message_count)
+            done = 0
             for stamp, log_ns, q, qdot in _samples(reader, topic, model, size):
                 if carry is None and stamp.size < 2:
                     raise _NotStreamable
                 chunk, carry = _chunk_result(model, topic, warnings, stamp, log_ns, q, qdot, carry)
                 streamed += 1
+                done += chunk.n_samples
+                if on_progress is not None:
+                    on_progress(min(done, total - 1), total)
                 yield chunk
+            if on_progress is not None:
+                on_progress(total, total)
             if carry is None:
                 raise _NotStreamable
             return
@@ -211,4 +223,5 @@ def replay_chunks(
         joint_states_topic=joint_states_topic,
         imu_topic=imu_topic,
         reference_frame=reference_frame,
+        progress=progress,
     )

@@ -9,12 +9,14 @@ import numpy as np
 from .result import ReplayResult
 
 
-def summary_line(result: ReplayResult) -> str:
+def summary_line(result: ReplayResult, n_samples: int | None = None) -> str:
     """Samples and topic, velocity source, reference frame, net rotation, |L| (with an IMU)
-    and the largest error against the ground truth (when the bag has it)."""
+    and the largest error against the ground truth (when the bag has it).  ``n_samples``:
+    the count to print when ``result`` is the last chunk of a chunked replay."""
     ang = math.degrees(2 * math.acos(min(1.0, abs(float(result.quaternion[-1, 0])))))
+    n = result.n_samples if n_samples is None else n_samples
     parts = [
-        f'{result.n_samples} samples from {result.joint_states_topic}',
+        f'{n} samples from {result.joint_states_topic}',
         f'{result.velocity_source} velocities',
         f'reference {result.reference_frame}',
         f'net rotation {ang:.4f} deg',
