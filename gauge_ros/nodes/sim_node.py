@@ -21,6 +21,7 @@ as possible).
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 
@@ -41,6 +42,69 @@ from gauge_ros.nodes.diagnostics import Diagnostics
 from gauge_ros.nodes.lifecycle import spin_node_main
 from gauge_ros.nodes.params import declare, declare_list, finite_vector
 from gauge_ros.nodes.tf import LinkTF
+
+
+class AttitudeError:
+    """``sim/attitude_error`` (geometry_msgs/Vector3Stamped): the rotation vector, in degrees,
+    of the gauge node's ``gauge/attitude`` against the true root-link attitude of the same stamp,
+    both relative to the first stamp they share: ``log((Rt0^T Rt)^T (Re0^T Re))`` (its norm is
+    the error angle; Foxglove plots it).  At most ``tf_rate`` per second of stamps; meaningful
+    when the gauge node tracks the root link (the default reference frame)."""
+
+    def __init__(self, node):
+        from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+
+        self.node = node
+        self.lock = threading.Lock()
+        self.truths: dict[int, object] = {}
+        self.ref = None  # (Rt0, Re0)
+        self.last_ns: int | None = None
+        self.msg = Vector3Stamped()
+        self.msg.header.frame_id = node.sim.root_link
+        self.pub = create_quiet_publisher(node, Vector3Stamped, 'sim/attitude_error', sensor_qos())
+        node.create_subscription(
+            QuaternionStamped, 'gauge/attitude', self._on_estimate, sensor_qos(), raw=True
+        )
+        self._QuaternionStamped = QuaternionStamped
+
+    def restart(self) -> None:
+        with self.lock:
+            self.truths.clear()
+            self.ref = None
+
+    def truth(self, ns: int, quat_wxyz) -> None:
+        """Remember the truth of stamp ``ns`` (the last ~2 s; sim thread)."""
+        with self.lock:
+            self.truths[ns] = quat_wxyz
+            if len(self.truths) > 4096:
+                for k in sorted(self.truths)[:1024]:
+                    del self.truths[k]
+
+    def _on_estimate(self, data) -> None:
+        from rclpy.serialization import deserialize_message
+
+        from gauge_ros.nodes.convert import quat_msg_to_wxyz, stamp_to_ns
+
+        dt = self.node.tf.dt_ns
+        m = deserialize_message(data, self._QuaternionStamped)
+        ns = stamp_to_ns(m.header.stamp)
+        last = self.last_ns
+        if dt and last is not None and 0 <= ns - last < dt:
+            return
+        with self.lock:
+            qt = self.truths.get(ns)
+        if qt is None:
+            return
+        self.last_ns = ns
+        Rt = so3.matrix_from_quat(qt)
+        Re = so3.matrix_from_quat(quat_msg_to_wxyz(m.quaternion))
+        if self.ref is None:
+            self.ref = (Rt, Re)
+        Rt0, Re0 = self.ref
+        err = so3.log((Rt0.T @ Rt).T @ (Re0.T @ Re))
+        self.msg.header.stamp = m.header.stamp
+        array_to_vector3(err * (180.0 / math.pi), self.msg.vector)
+        self.pub.publish(self.msg)
 
 
 class SimNode(Node):
@@ -170,6 +234,7 @@ class SimNode(Node):
         )
         self.pub_desc.publish(String(data=self.urdf_xml))
         self.create_subscription(JointTrajectoryMsg, 'joint_trajectory', self._on_trajectory, 10)
+        self.error = AttitudeError(self)
         self.create_service(Trigger, 'sim/reset', self._on_reset)
 
         self.m_js = JointState(name=self.names)
@@ -290,6 +355,7 @@ class SimNode(Node):
         array_to_vector3(R.T @ v, gt.twist.twist.linear)
         array_to_vector3(w, gt.twist.twist.angular)
         self.pub_gt.publish(gt)
+        self.error.truth(ns, quat)
         if self.tf.due(ns):
             self.tf.publish(ns_to_stamp(ns), q, (R, p))
         self.diag.tick()
@@ -315,6 +381,7 @@ class SimNode(Node):
     def _on_reset(self, request, response):
         with self.lock:
             self.sim.reset()
+        self.error.restart()
         response.success = True
         response.message = 'base at the identity pose, joints at their initial positions'
         return response
