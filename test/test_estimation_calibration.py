@@ -150,3 +150,50 @@ def test_calibrate_command(panda, tmp_path, capsys):
     assert main(argv + ['--payload-link', 'panda_hand']) == 1
     err = capsys.readouterr().err.strip()
     assert 'no IMU' in err and len(err.splitlines()) == 1
+
+
+def _perturbed_links(nominal, seed=5):
+    """The nominal Panda with every link's mass scaled by U(0.85, 1.15) and its CoM moved by
+    up to 2 cm per axis (the 'true' robot of the link-corrections case)."""
+    from gauge_ros import urdf
+
+    root = urdf.parse(nominal)
+    rng = np.random.default_rng(seed)
+    for el in root.findall('link'):
+        ms = el.find('inertial/mass')
+        if ms is None or float(ms.get('value')) == 0:
+            continue
+        ms.set('value', str(float(ms.get('value')) * rng.uniform(0.85, 1.15)))
+        org = el.find('inertial/origin')
+        xyz = np.array([float(v) for v in org.get('xyz').split()]) + rng.uniform(-0.02, 0.02, 3)
+        org.set('xyz', ' '.join(str(float(v)) for v in xyz))
+    return urdf.to_string(root)
+
+
+def test_link_corrections_reduce_residual(panda):
+    from gauge_ros.estimation.calibration import momentum_residual, urdf_with_link_corrections
+    from gauge_ros.sim import FreeFloatingSim
+
+    nominal, _, m = panda
+    true_xml = _perturbed_links(nominal)
+    arm = m.joint_names[:7]
+    rec, gyro = simulate(true_xml, arm, seed=1, T=5.0)
+    data = CalibrationData(rec.t, rec.q, rec.qdot, gyro)
+    fit = identify_links(m, [data])
+    print('\n' + fit.lines()[-1])
+    assert fit.residual_after < fit.residual_before / 3
+    xml = urdf_with_link_corrections(nominal, fit)
+    corrected = FreeFloatingModel.from_urdf_string(xml)
+    assert momentum_residual(corrected, data) < fit.residual_before / 3
+    FreeFloatingSim(xml).step(5)  # physical inertias: MuJoCo compiles it
+    rec2, _ = simulate(true_xml, arm, seed=7, T=3.0)
+    Rt = rec2.rotations()
+    err = {}
+    for name, model in (('nominal', m), ('corrected', corrected)):
+        R = integrate_shape_path(model.connection, rec2.t, rec2.q, rec2.qdot, R0=Rt[0])
+        err[name] = float(np.degrees(so3.angle_between(R, Rt)).max())
+    print(
+        f'replay of another run: corrected {err["corrected"]:.3f} deg, '
+        f'nominal {err["nominal"]:.3f} deg'
+    )
+    assert err['corrected'] < err['nominal']

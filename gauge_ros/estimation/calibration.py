@@ -190,12 +190,15 @@ def _solve(
     cols: list[tuple[int, int]],
     run: NDArray[np.intp] | None = None,
     prior: FloatArray | None = None,
+    equality: tuple[FloatArray, float] | None = None,
     rounds: int = 12,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Least squares for x = (selected params, L per run): R_k (k_0 - c x P) = L_run(k) at every
     sample, c re-evaluated from the current x.  ``cols``: (group, param index) pairs; ``run``
     (N,) the run of each sample (default all 0); ``prior`` (p,) Tikhonov sigmas pulling the
-    params to 0.  Returns (x, cov, residuals (N, 3))."""
+    params to 0; ``equality`` (row (p,), value): one linear constraint on the params, held by
+    a heavily weighted row (the total mass: momentum alone fixes the parameters only up to a
+    common scale).  Returns (x, cov, residuals (N, 3))."""
     N = s.R.shape[0]
     p = len(cols)
     run_ = np.zeros(N, dtype=np.intp) if run is None else run
@@ -232,6 +235,12 @@ def _solve(
             Pr[np.arange(p), np.arange(p)] = 1.0 / prior
             As = np.vstack([As, Pr / scale])
             b2 = np.concatenate([b2, np.zeros(p)])
+        if equality is not None:
+            row = np.zeros(nx)
+            row[:p] = equality[0]
+            W = 1e6 / max(float(np.linalg.norm(row / scale)), 1e-300)
+            As = np.vstack([As, W * row / scale])
+            b2 = np.concatenate([b2, [W * equality[1]]])
         xs, *_ = np.linalg.lstsq(As, b2, rcond=None)
         x_new = xs / scale
         done = bool(np.allclose(x_new, x, rtol=1e-10, atol=1e-12))
@@ -245,7 +254,14 @@ def _solve(
     H = As.T @ As
     if prior is not None:
         H[np.arange(p), np.arange(p)] += (1.0 / prior / scale[:p]) ** 2
-    cov = s2 * np.linalg.pinv(H) / np.outer(scale, scale)
+    Hinv = np.linalg.pinv(H)
+    if equality is not None:  # covariance on the constraint surface
+        g = np.zeros(nx)
+        g[:p] = equality[0]
+        g = g / scale
+        Hg = Hinv @ g
+        Hinv = Hinv - np.outer(Hg, Hg) / float(g @ Hg)
+    cov = s2 * Hinv / np.outer(scale, scale)
     return x, cov, res
 
 
@@ -483,19 +499,31 @@ class LinkFit:
 
 
 def identify_links(
-    model: FreeFloatingModel, runs: list[CalibrationData], *, prior: float = 0.2
+    model: FreeFloatingModel,
+    runs: list[CalibrationData],
+    *,
+    prior: float = 0.5,
+    total_mass: float | None = None,
+    anchor: str | None = None,
 ) -> LinkFit:
-    """Corrections of every moving body's ten parameters (the root body's too), with a
-    Tikhonov prior of ``prior`` x the nominal size (mass: prior m; m c: prior m 0.1 m;
-    I_O: prior |I_O|): momentum data determine only some combinations (the base parameters),
-    the prior keeps the rest at the URDF's values.  Raises NotExcitedError when no
-    combination is determined better than the prior."""
+    """Corrections of the ten parameters of every moving body but ``anchor`` (default: the
+    root link's body), with a Tikhonov prior of ``prior`` x the nominal size (mass: prior m;
+    m c: prior m 0.1 m; I_O: prior |I_O|): momentum data determine only some combinations (the
+    base parameters), the prior keeps the rest at the URDF's values.
+
+    Momentum alone cannot fix a common scale: with L free, "every body's inertia -> 0" fits any
+    data (k_G = 0 = L).  The anchor body's parameters are therefore held at the URDF's, and
+    ``total_mass`` (weigh the robot; default None: free) may hold the sum of the masses.
+    Raises NotExcitedError when no combination is determined better than the prior."""
     if not runs:
         raise BadInputError('no run to calibrate from')
     for d in runs:
         _excitation(d)
     pm = model.pin_model
-    joints = [j for j in range(1, pm.njoints) if pm.inertias[j].mass > 0]
+    anchor_joint = _link_placement(model, anchor or model.root_link)[0]
+    joints = [j for j in range(1, pm.njoints) if pm.inertias[j].mass > 0 and j != anchor_joint]
+    if not joints:
+        raise BadInputError('no body to correct besides the anchor')
     big = _stack([_series(model, d, joints) for d in runs])
     run = np.concatenate(
         [np.full(np.asarray(d.t).size, i, dtype=np.intp) for i, d in enumerate(runs)]
@@ -508,7 +536,13 @@ def identify_links(
         IO = float(np.abs(np.asarray(Y.toDynamicParameters())[4:]).max())
         sig[k] = prior * (m if i == 0 else 0.1 * m if i < 4 else max(IO, 1e-4))
     before = _rms(_solve(big, [], run)[2])
-    x, cov, res = _solve(big, cols, run, prior=sig)
+    equality = None
+    if total_mass is not None:
+        if not (math.isfinite(total_mass) and total_mass > 0):
+            raise BadInputError(f'total mass must be > 0 kg, got {total_mass!r}')
+        mass_row = np.array([1.0 if i == 0 else 0.0 for _, i in cols])
+        equality = (mass_row, float(total_mass) - float(model.total_mass))
+    x, cov, res = _solve(big, cols, run, prior=sig, equality=equality)
     std = np.sqrt(np.clip(np.diag(cov)[: len(cols)], 0, None))
     if not np.any(std < 0.5 * sig):
         raise NotExcitedError(
@@ -550,9 +584,9 @@ def _physical_inertia(I: FloatArray, floor: float = 1e-8) -> FloatArray:
     Is = 0.5 * (I + I.T)
     ev, V = np.linalg.eigh(Is)
     ev = np.maximum(ev, floor)
-    for _ in range(3):
+    for _ in range(3):  # each moment at most 0.98 x the sum of the other two
         s = ev.sum()
-        ev = np.minimum(ev, 0.5 * s)
+        ev = np.minimum(ev, 0.98 / 1.98 * s)
     return np.asarray(V @ np.diag(ev) @ V.T)
 
 
@@ -626,6 +660,3 @@ def _rpy(rpy: list[float]) -> FloatArray:
 
 def mass_change(fit: LinkFit) -> float:
     return float(sum(d[0] for d in fit.delta.values()))
-
-
-_ = math
