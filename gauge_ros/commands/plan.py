@@ -8,8 +8,12 @@ Angles in degrees, ROS fixed-axis convention R = Rz(yaw) Ry(pitch) Rx(roll), rel
 base attitude at the start, in the base frame.  The default start is the model's neutral shape
 clipped into the limits; joints the plan does not move stay there.  Prints the loops, the
 predicted rotation (gauge core, high-order integration of the trajectory), its error and the
-planning time.  ``--out`` writes plan.json (points + predicted_rotation_wxyz,
-predicted_error_deg, planning_time_s).
+planning time, the peak velocity, effort and acceleration ratios (effort: free-floating
+inverse dynamics plus URDF damping and friction, against the URDF effort limits), int tau^2 dt
+and the shortest duration of the path (exact time scaling).  ``--out`` writes plan.json (points
++ predicted_rotation_wxyz, predicted_error_deg, planning_time_s, duration_s,
+peak_velocity_ratio, peak_acceleration_ratio, peak_effort_ratio, peak_effort_joint,
+effort_integral, shortest_duration_s).
 """
 
 from __future__ import annotations
@@ -69,6 +73,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar='NAME=VALUE',
         help='end in this shape instead of returning to the start (joints not given: start value)',
     )
+    p.add_argument(
+        '--acceleration-limit',
+        type=float,
+        default=None,
+        metavar='RAD_S2',
+        help='joint acceleration limit in rad/s^2 (m/s^2), all joints (default: none)',
+    )
     add_reference_frame_argument(p, 'link whose attitude is planned (default: the URDF root link)')
     p.add_argument(
         '--rate', type=float, default=50.0, help='trajectory points per second (default 50)'
@@ -88,6 +99,9 @@ def run(args: argparse.Namespace) -> int:
         raise BadInputError('--rotation-rpy: angles must be finite')
     if not (args.rate > 0 and math.isfinite(args.rate)):
         raise BadInputError('--rate must be positive')
+    acc = args.acceleration_limit
+    if acc is not None and not (acc > 0 and math.isfinite(acc)):
+        raise BadInputError('--acceleration-limit must be a positive number')
     model, path = load_model(args.urdf, args.reference_frame)
     start = _pairs(args.start, 'start')
     final = None
@@ -107,6 +121,7 @@ def run(args: argparse.Namespace) -> int:
         final=final,
         return_to_start=final is None,
         rate_hz=args.rate,
+        acceleration_limit=acc,
     )
     roll, pitch, yaw = args.rotation_rpy
     print(

@@ -212,3 +212,29 @@ def predict(
     if Lv is None:
         Lv = np.zeros(3)
     return attitude_in_time(model, path, T, Lv, N), 'planning.holonomy.attitude_in_time (RKMK4)'
+
+
+def base_rotations(
+    model: ShapeModel, t: FloatArray, Q: FloatArray, V: FloatArray, L: ArrayLike
+) -> FloatArray:
+    """(N, 3, 3) base rotations R(t) along sampled q(t), qdot(t) with angular momentum L
+    (inertial = start base frame): the gauge core's ``integrate_shape_path`` when importable,
+    else RKMK4 on the samples (midpoints interpolated linearly)."""
+    Lv = np.asarray(L, dtype=float)
+    if _integrate_shape_path is not None:
+        Rs = _integrate_shape_path(
+            model.connection, t, Q, V, inertia=model.locked_inertia, angular_momentum=Lv
+        )
+        return np.asarray(Rs, dtype=float)
+    Om = omegas(model, Q, V)
+    Iinv = np.linalg.inv(inertias(model, Q))
+    out = np.empty((len(t), 3, 3))
+    R = np.eye(3)
+    out[0] = R
+    for k in range(len(t) - 1):
+        h = float(t[k + 1] - t[k])
+        w0 = Iinv[k] @ (R.T @ Lv) - Om[k]
+        w1 = Iinv[k + 1] @ (R.T @ Lv) - Om[k + 1]
+        R = R @ so3.exp(0.5 * h * (w0 + w1))
+        out[k + 1] = R
+    return out

@@ -43,9 +43,16 @@ from numpy.typing import ArrayLike, NDArray
 
 from gauge_ros.errors import BadInputError, PlanningError, UnknownJointError
 from gauge_ros.gauge import so3
+from gauge_ros.planning.feasibility import (
+    EFFORT_MARGIN,
+    DynamicLimits,
+    DynamicProfile,
+    acceleration_limits,
+)
 from gauge_ros.planning.holonomy import (
     ShapeModel,
     attitude_in_time,
+    base_rotations,
     connections,
     holonomy_jacobian,
     holonomy_sigma,
@@ -59,8 +66,6 @@ IntArray = NDArray[np.intp]
 
 #: position margin: min(POSITION_MARGIN rad (or m), 5 % of the joint range)
 POSITION_MARGIN = 0.05
-#: the plan keeps |qdot| <= VELOCITY_MARGIN * URDF velocity limit
-VELOCITY_MARGIN = 0.95
 _VEL_INTERNAL = 0.90
 #: joint scale used when a joint has no finite limit
 _UNBOUNDED_SCALE = math.pi
@@ -128,6 +133,14 @@ class AttitudePlan:
     loop_closure: float = 0.0  # max |q(T) - q(0)| (return to start) or |q(T) - q_final|
     path: ShapePath | None = None
     duration: float = 0.0
+    peak_acceleration_ratio: float = 0.0  # max |qddot| / acceleration limit (0: no limit)
+    peak_effort_ratio: float = 0.0  # max servo torque / URDF effort limit over moved joints
+    peak_effort: float = 0.0  # N m (N): the servo torque of that peak
+    peak_effort_joint: str = ''
+    effort_integral: float = 0.0  # int |tau|^2 dt of the servo torques, N^2 m^2 s
+    shortest_duration: float = 0.0  # s: this path meets every limit at any duration >= this
+    design_duration: float = 0.0  # s: the duration the path was refined at (time scaling)
+    limiting: str = ''  # the limit that fixes shortest_duration
 
     @property
     def predicted_quaternion(self) -> FloatArray:
@@ -143,6 +156,13 @@ class AttitudePlan:
         d['predicted_rotation_wxyz'] = [float(x) for x in self.predicted_quaternion]
         d['predicted_error_deg'] = float(self.predicted_error_deg)
         d['planning_time_s'] = float(self.planning_time)
+        d['duration_s'] = float(self.duration)
+        d['peak_velocity_ratio'] = float(self.peak_velocity_ratio)
+        d['peak_acceleration_ratio'] = float(self.peak_acceleration_ratio)
+        d['peak_effort_ratio'] = float(self.peak_effort_ratio)
+        d['peak_effort_joint'] = self.peak_effort_joint
+        d['effort_integral'] = float(self.effort_integral)
+        d['shortest_duration_s'] = float(self.shortest_duration)
         return d
 
     def summary(self) -> str:
@@ -159,6 +179,26 @@ class AttitudePlan:
             f'peak joint velocity: {100 * self.peak_velocity_ratio:.1f} % of the limit, '
             f'loop closure {self.loop_closure:.1e}'
         )
+        if self.peak_effort_joint:
+            lines.append(
+                f'peak effort: {100 * self.peak_effort_ratio:.1f} % of the limit '
+                f'({self.peak_effort_joint}, {self.peak_effort:.3g} N m incl. damping, friction); '
+                f'int tau^2 dt = {self.effort_integral:.4g} N^2 m^2 s'
+            )
+        if self.peak_acceleration_ratio > 0:
+            lines.append(
+                f'peak acceleration: {100 * self.peak_acceleration_ratio:.1f} % of the limit'
+            )
+        if self.shortest_duration > 0 and math.isfinite(self.shortest_duration):
+            scaled = (
+                f'; refined at {self.design_duration:.3g} s and time-scaled'
+                if abs(self.design_duration - self.duration) > 1e-12
+                else ''
+            )
+            lines.append(
+                f'shortest duration of this path: {self.shortest_duration:.3g} s '
+                f'(limit: {self.limiting}){scaled}'
+            )
         lines.append(f'planning time: {self.planning_time:.3f} s ({self.iterations} iterations)')
         return '\n'.join(lines)
 
@@ -224,6 +264,8 @@ def plan_attitude(
     rate_hz: float = 50.0,
     max_iterations: int = 40,
     trajectory_times: ArrayLike | None = None,
+    acceleration_limit: ArrayLike | None = None,
+    effort_margin: float = EFFORT_MARGIN,
 ) -> AttitudePlan:
     """Plan a torque-free reorientation.
 
@@ -240,6 +282,9 @@ def plan_attitude(
         ``return_to_start=False`` leaves the final shape free.
     angular_momentum : (3,) L in the inertial frame = start base frame (default zero).  With L != 0
         the planner aims at the attitude reached at t = duration, drift included.
+    acceleration_limit : joint acceleration limit(s), one number or (n,) (default none).
+    effort_margin : the servo torque a plan needs (free-floating inverse dynamics + URDF damping
+        and friction) stays at or below this share of the URDF effort limit (default 0.9).
     Raises :class:`BadInputError` / :class:`UnknownJointError` for malformed requests and
     :class:`PlanningError` for requests that cannot be met within the limits.
     """
@@ -256,30 +301,154 @@ def plan_attitude(
     idx = _moving_joints(names, lower, upper, joints, return_to_start)
     d_fixed, free_end = _end_shape(model, names, idx, q0, lower, upper, final, return_to_start)
     L = _angular_momentum(angular_momentum)
-    prob = _Problem(
-        model, names, idx, q0, T, lower, upper, vlim, position_margin, d_fixed, free_end, L
+    limits = DynamicLimits(
+        model, names, idx, vlim, acceleration_limits(acceleration_limit, n), effort_margin
     )
-    sol = prob.solve_retrying(R_target, tolerance, max_iterations)
-    sol, R_pred, integrator, err = prob.report(sol, R_target, tolerance, max_iterations)
-    ratio, closure = prob.verify(sol.path)  # raises PlanningError if a limit is violated
+
+    acc_cap = limits.acceleration_capability(q0)
+
+    def problem(T_design: float) -> _Problem:
+        return _Problem(
+            model, names, idx, q0, T_design, lower, upper, vlim, position_margin, d_fixed,
+            free_end, L, acc_cap,
+        )  # fmt: skip
+
+    found = _DurationSearch(problem, limits, T, L, R_target, tolerance, max_iterations).run()
+    sol, prof, prob = found.solution, found.profile, found.problem
+    closure = prob.verify(sol.path)  # positions; raises PlanningError if a limit is violated
     for lp in sol.loops:
         lp.achieved_area = prob.enclosed_area(sol.path, lp.joints)
     return AttitudePlan(
         trajectory=_make_trajectory(names, sol.path, T, rate_hz, trajectory_times),
         target_rotation=R_target,
-        predicted_rotation=R_pred,
-        predicted_error=err,
+        predicted_rotation=found.R_pred,
+        predicted_error=found.error,
         planning_time=time.perf_counter() - t_start,
         moved_joints=[names[i] for i in idx],
         loops=sol.loops,
-        iterations=sol.iterations,
-        integrator=integrator,
+        iterations=found.iterations,
+        integrator=found.integrator,
         internal_error=sol.error,
-        peak_velocity_ratio=ratio,
+        peak_velocity_ratio=prof.peak_velocity_ratio,
         loop_closure=closure,
         path=sol.path,
         duration=T,
+        peak_acceleration_ratio=prof.peak_acceleration_ratio,
+        peak_effort_ratio=prof.peak_effort_ratio,
+        peak_effort=prof.peak_effort,
+        peak_effort_joint=prof.peak_effort_joint,
+        effort_integral=prof.effort_integral,
+        shortest_duration=prof.shortest_duration,
+        design_duration=prob.T,
+        limiting=prof.limiting,
     )
+
+
+#: design durations the search falls back to (s): 1, 1.2, 1.5, 2, 2.5, 3, 4, 5, 6, 8 x 10^k.
+#: Fixed values (not relative to the request), so a path refined at one of them for a request
+#: T is refined identically for every longer request: the planner is monotone in T.
+_LADDER = tuple(
+    round(m * 10.0**e, 10) for e in range(-1, 3) for m in (1, 1.2, 1.5, 2, 2.5, 3, 4, 5, 6, 8)
+)
+
+
+class _Found(NamedTuple):
+    solution: _Solution
+    profile: DynamicProfile
+    problem: _Problem
+    R_pred: FloatArray
+    integrator: str
+    error: float
+    iterations: int
+
+
+class _DurationSearch:
+    """Module docstring, step 4: refine at the requested duration T; if that fails (no
+    convergence, or a dynamic limit at T), refine at the design durations of ``_LADDER`` below
+    T (down to T/2) and then above it (up to 2T), and time-scale the first path that meets
+    every limit at T (:mod:`gauge_ros.planning.feasibility`; exact at L = 0 only, so with
+    angular momentum only T itself is tried).  Refusals name the limit and the shortest
+    duration at which a path found fits."""
+
+    def __init__(
+        self,
+        problem: Any,
+        limits: DynamicLimits,
+        T: float,
+        L: FloatArray | None,
+        R_target: FloatArray,
+        tol: float,
+        max_iter: int,
+    ) -> None:
+        self.problem, self.limits, self.T, self.L = problem, limits, T, L
+        self.R_target, self.tol, self.max_iter = R_target, tol, max_iter
+
+    def designs(self) -> list[float]:
+        T = self.T
+        if self.L is not None:
+            return [T]
+        below = [d for d in reversed(_LADDER) if 0.5 * T <= d < T * (1 - 1e-9)]
+        above = [d for d in _LADDER if T * (1 + 1e-9) < d <= 2.0 * T]
+        return [T] + below + above
+
+    def _rotations(self) -> Any:
+        if self.L is None:
+            return None
+        L = self.L
+        model = self.problem(self.T).model
+
+        def rotations(t: FloatArray, Q: FloatArray, V: FloatArray) -> FloatArray:
+            return base_rotations(model, t, Q, V, L)
+
+        return rotations
+
+    def run(self) -> _Found:
+        first_error: PlanningError | None = None
+        best: tuple[float, DynamicProfile, float] | None = None  # on the ladder (or T)
+        best_any: tuple[float, DynamicProfile, float] | None = None
+        rotations = self._rotations()
+        for Td in self.designs():
+            prob = self.problem(Td)
+            try:
+                sol = prob.solve_retrying(self.R_target, self.tol, self.max_iter)
+                sol, R_pred, integrator, err = prob.report(
+                    sol, self.R_target, self.tol, self.max_iter
+                )
+                prob.verify(sol.path)
+            except PlanningError as exc:
+                if _DEBUG:
+                    print(f'design {Td:g} s: {exc}')
+                if first_error is None:
+                    first_error = exc
+                continue
+            prof = self.limits.profile(sol.path, self.T, self.L, rotations)
+            if _DEBUG:
+                print(f'design {Td:g} s: scale {prof.scale:.3g} ({prof.limiting})')
+            if prof.feasible:
+                return _Found(sol, prof, prob, R_pred, integrator, err, sol.iterations)
+            entry = (prof.shortest_duration, prof, Td)
+            if best_any is None or entry[0] < best_any[0]:
+                best_any = entry
+            on_ladder = any(abs(Td - d) < 1e-9 * d for d in _LADDER)
+            if on_ladder and (best is None or entry[0] < best[0]):
+                best = entry
+        self._refuse(first_error, best if best is not None else best_any)
+
+    def _refuse(
+        self, first_error: PlanningError | None, best: tuple[float, DynamicProfile, float] | None
+    ) -> NoReturn:
+        if best is None:
+            raise first_error if first_error is not None else PlanningError('no plan found')
+        t_fit, prof, _ = best
+        ang = math.degrees(so3.angle_between(np.eye(3), self.R_target))
+        fit = math.ceil(t_fit * 100.0 - 1e-6) / 100.0
+        how = 'exact: the same path time-scaled' if prof.exact else 'approximate with L != 0'
+        raise PlanningError(
+            f'{ang:.1f} deg does not fit in {self.T:.3g} s within the limits: '
+            f'{prof.limiting} (peak effort {100 * prof.peak_effort_ratio:.0f} % of the limit at '
+            f'{prof.peak_effort_joint or "-"}, peak speed {100 * prof.peak_velocity_ratio:.0f} % '
+            f'of the limit); shortest duration that fits: {fit:.2f} s ({how})'
+        )
 
 
 # ---------------------------------------------------------------------- request checks
@@ -416,6 +585,13 @@ def _check_inside(
         raise BadInputError(f'{what} shape outside the joint limits: ' + '; '.join(bad))
 
 
+def _acc_peak(k: int) -> float:
+    """Bound on max |d^2/du^2 sin(2 pi k s(u))| for the minimum-jerk warp s (u = t/T):
+    ``(2 pi k s'_max)^2 + 2 pi k s''_max`` with s'_max = 1.875, s''_max = 10/sqrt(3)."""
+    w = TWO_PI * k
+    return (w * WARP_PEAK_RATE) ** 2 + w * 10.0 / math.sqrt(3.0)
+
+
 class _Problem:
     """One planning request on the moved joints ``idx``: effective limits (margins, never
     excluding the start/final shape), joint scales, the curvature guess, the refinement and
@@ -435,6 +611,7 @@ class _Problem:
         d_fixed: FloatArray | None,
         free_end: bool,
         L: FloatArray | None,
+        acc_capability: FloatArray | None = None,
     ) -> None:
         self.model, self.names, self.idx, self.q0, self.T = model, names, idx, q0, T
         self.L = L
@@ -451,7 +628,6 @@ class _Problem:
         self.hi_eff = np.maximum(hi - m, np.maximum(q0a, qfa))
         v = np.where((vlim[idx] > 0) & np.isfinite(vlim[idx]), vlim[idx], np.inf)
         self.vlim = v
-        self.v_check = VELOCITY_MARGIN * v
         self.v_int = _VEL_INTERNAL * v
         half = 0.5 * (self.hi_eff - self.lo_eff)
         half = np.where(np.isfinite(half), half, _UNBOUNDED_SCALE)
@@ -459,7 +635,11 @@ class _Problem:
         self.room_dn = np.where(np.isfinite(self.lo_eff), q0a - self.lo_eff, _UNBOUNDED_SCALE)
         # amplitude a joint may use at frequency 1 without exceeding the speed limit
         self.vel_amp = self.v_int * T / (TWO_PI * WARP_PEAK_RATE)
-        self.scale = np.maximum(np.minimum(half, self.vel_amp), 1e-6)
+        # amplitude a joint may use at frequency 1 within its acceleration capability (effort
+        # limits through the inverse dynamics at the start shape, and acceleration limits)
+        cap = np.full(nj, np.inf) if acc_capability is None else acc_capability
+        self.acc_amp = cap * T * T / _acc_peak(1)
+        self.scale = np.maximum(np.minimum(np.minimum(half, self.vel_amp), self.acc_amp), 1e-6)
         self.nj = nj
 
     # ------------------------------------------------------------------ helpers
@@ -509,19 +689,20 @@ class _Problem:
         return F
 
     def _loop_geometry(
-        self, a: int, b: int, k: int, vel_amp: FloatArray | None = None
+        self, a: int, b: int, k: int, tscale: float = 1.0
     ) -> tuple[int, int, float, float]:
         """Best elliptic loop of frequency k for the pair (a, b) inside the limits.
 
         Returns (x, y, ax, ay): joint x carries ``sin`` (needs symmetric room), joint y carries
-        ``1 - cos`` (room on one side), amplitudes limited by the room and by the speed
-        limit at frequency k (``vel_amp``: the frequency-1 speed amplitudes, default the
-        duration's).  One loop encloses ``pi ax ay``."""
-        amp = self.vel_amp if vel_amp is None else vel_amp
+        ``1 - cos`` (room on one side), amplitudes limited by the room, by the speed limit at
+        frequency k (amplitude ~ T / k) and by the acceleration capability (amplitude ~ T^2 /
+        k^2), for the duration ``tscale * T``.  One loop encloses ``pi ax ay``."""
+        amp = self.vel_amp * tscale / k
+        amp = np.minimum(amp, self.acc_amp * tscale * tscale * _acc_peak(1) / _acc_peak(k))
         best: tuple[int, int, float, float] | None = None
         for x, y in ((a, b), (b, a)):
-            ax = min(min(self.room_up[x], self.room_dn[x]), amp[x] / k)
-            ay = min(0.5 * max(self.room_up[y], self.room_dn[y]), amp[y] / k)
+            ax = min(min(self.room_up[x], self.room_dn[x]), amp[x])
+            ay = min(0.5 * max(self.room_up[y], self.room_dn[y]), amp[y])
             if best is None or ax * ay > best[2] * best[3]:
                 best = (x, y, ax, ay)
         assert best is not None
@@ -533,11 +714,11 @@ class _Problem:
         F_ab: FloatArray,
         u: FloatArray,
         k: int,
-        vel_amp: FloatArray | None = None,
+        tscale: float = 1.0,
     ) -> float:
         """|rotation about u| of k loops of ``pair`` at the largest allowed ellipse:
         ``k pi ax ay |F_ab . u|`` (small-loop holonomy -area F_ab)."""
-        _, _, ax, ay = self._loop_geometry(pair[0], pair[1], k, vel_amp)
+        _, _, ax, ay = self._loop_geometry(pair[0], pair[1], k, tscale)
         return k * math.pi * ax * ay * abs(float(F_ab @ u))
 
     def _time_needed(self, tab: _PairTable, chosen: list[int], target: float) -> float:
@@ -545,11 +726,10 @@ class _Problem:
         model as :meth:`initial_guess`: speed amplitudes scale with the duration)."""
 
         def carries(scale: float) -> bool:
-            vel_amp = self.vel_amp * scale
             for k in range(1, MAX_LOOPS + 1):
                 tot = 0.0
                 for p in chosen:
-                    tot += self._capacity(tab.pairs[p], tab.F[p], tab.u, k, vel_amp)
+                    tot += self._capacity(tab.pairs[p], tab.F[p], tab.u, k, scale)
                 if tot >= target:
                     return True
             return False
@@ -637,8 +817,8 @@ class _Problem:
         raise PlanningError(
             f'{math.degrees(ang):.1f} deg needs {n_loops} loop(s) of ({na}, {nb}) at the '
             f'position limits (with {len(chosen)} joint pair(s) looping together), does not '
-            f'fit in {self.T:.3g} s at the velocity limit (needs about {t_need:.3g} s; at most '
-            f'{math.degrees(tot_best):.1f} deg fit)'
+            f'fit in {self.T:.3g} s at the velocity limit and the effort limits (needs about '
+            f'{t_need:.3g} s; at most {math.degrees(tot_best):.1f} deg fit)'
         )
 
     def _loop_weights(
@@ -807,13 +987,14 @@ class _Problem:
         return sol._replace(iterations=iters), R_pred, integrator, err
 
     # ------------------------------------------------------------------ verification
-    def verify(self, path: ShapePath) -> tuple[float, float]:
-        """Dense check of position and velocity limits; returns (peak speed ratio, closure)."""
+    def verify(self, path: ShapePath) -> float:
+        """Dense check of the position limits (with margin); returns the loop closure.  Speed,
+        acceleration and effort limits are checked at the requested duration by
+        :class:`~gauge_ros.planning.feasibility.DynamicLimits`."""
         M = max(2000, 200 * path.basis.K)
         t = np.linspace(0.0, self.T, M + 1)
-        Q, V, _ = path.in_time(t, self.T)
+        Q, _, _ = path.in_time(t, self.T)
         qa = Q[:, self.idx]
-        va = V[:, self.idx]
         tol = 1e-9
         over = np.max(qa - self.hi_eff[None, :], axis=0)
         under = np.max(self.lo_eff[None, :] - qa, axis=0)
@@ -828,23 +1009,9 @@ class _Problem:
                 + '; '.join(bad)
                 + '; try a longer duration, other joints or a smaller rotation'
             )
-        ratio_j = np.max(np.abs(va), axis=0) / self.vlim
-        badv = [
-            f'{self._joint_name(j)} at {100 * ratio_j[j]:.0f} % of its velocity limit'
-            for j in range(self.nj)
-            if np.max(np.abs(va[:, j])) > self.v_check[j] + tol
-        ]
-        if badv:
-            raise PlanningError(
-                'no plan inside the velocity limits found: '
-                + '; '.join(badv)
-                + f'; does not fit in {self.T:.3g} s, try a longer duration'
-            )
         qend = path.allowed(np.array([1.0]), 0)[0]
         qaim = self.q0[self.idx] + (self.d_fixed if self.d_fixed is not None else 0.0)
-        closure = 0.0 if self.free_end else float(np.max(np.abs(qend - qaim)))
-        ratio = float(np.max(np.where(np.isfinite(ratio_j), ratio_j, 0.0))) if self.nj else 0.0
-        return ratio, closure
+        return 0.0 if self.free_end else float(np.max(np.abs(qend - qaim)))
 
 
 class _Refinement:
