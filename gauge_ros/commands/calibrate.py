@@ -7,9 +7,9 @@ Examples::
 
 With ``--payload-link`` it identifies an unknown rigid payload on that link (mass, CoM,
 inertia) and writes the URDF with the payload as a new fixed link; without, corrections of
-every link's inertial parameters (Tikhonov prior towards the URDF).  It needs joint states and
-an IMU (sensor_msgs/Imu) in every bag and refuses with one line when the motion does not
-excite the parameters.  See docs/estimation.md.
+every link's inertial parameters but an anchor (Tikhonov prior towards the URDF).  It needs
+joint states and an IMU (sensor_msgs/Imu) in every bag and refuses with one line when the
+motion does not excite the parameters.  See docs/estimation.md.
 """
 
 from __future__ import annotations
@@ -42,7 +42,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         '--imu-link',
         default=None,
         metavar='LINK',
-        help='link the IMU is on (fixed to the root link; default: the root link)',
+        help="link the IMU is on, fixed to the root link (default: the messages' frame_id "
+        'when it names a link, else the root link)',
     )
     p.add_argument(
         '--gyro-bias',
@@ -55,16 +56,30 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         '--prior',
         type=float,
-        default=0.2,
-        help='relative prior size of the link corrections (without --payload-link)',
+        default=0.5,
+        help='without --payload-link: relative prior size of the link corrections (0.5)',
+    )
+    p.add_argument(
+        '--anchor-link',
+        default=None,
+        metavar='LINK',
+        help='without --payload-link: the link held at its URDF values (default: the root)',
+    )
+    p.add_argument(
+        '--total-mass',
+        type=float,
+        default=None,
+        metavar='KG',
+        help='without --payload-link: the weighed total mass to hold (default: free)',
     )
 
 
-def _imu_series(reader: BagReader, topic: str) -> tuple[np.ndarray, np.ndarray]:
+def _imu_series(reader: BagReader, topic: str) -> tuple[np.ndarray, np.ndarray, str]:
     from gauge_ros.errors import GaugeRosError
     from gauge_ros.io.serde import deserialize
 
     ts, ws = [], []
+    frame = ''
     for rec in reader.messages(topic):
         try:
             m = deserialize(rec.data, rec.msgtype)
@@ -73,11 +88,18 @@ def _imu_series(reader: BagReader, topic: str) -> tuple[np.ndarray, np.ndarray]:
         w = (m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z)
         st = (m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec) or rec.log_time
         if np.isfinite(w).all():
+            frame = frame or str(m.header.frame_id)
             ts.append(int(st))
             ws.append(w)
     t = np.asarray(ts, dtype=np.int64)
     order = np.argsort(t, kind='stable')
-    return t[order], np.asarray(ws, dtype=float).reshape(-1, 3)[order]
+    return t[order], np.asarray(ws, dtype=float).reshape(-1, 3)[order], frame
+
+
+def _links(model: FreeFloatingModel) -> set[str]:
+    import pinocchio as pin
+
+    return {f.name for f in model.pin_model.frames if f.type == pin.FrameType.BODY}
 
 
 def _run_data(path: str, args: argparse.Namespace, model: FreeFloatingModel) -> CalibrationData:
@@ -95,7 +117,7 @@ def _run_data(path: str, args: argparse.Namespace, model: FreeFloatingModel) -> 
         if not it:
             raise BadInputError(f'{path}: no IMU (sensor_msgs/Imu) topic: cannot calibrate')
         js = joint_samples(reader, jt, model)
-        ti, wi = _imu_series(reader, it)
+        ti, wi, frame = _imu_series(reader, it)
     if ti.size < 20:
         raise BadInputError(f'{path}: only {ti.size} usable IMU samples on {it}')
     t = (js.stamp_ns - js.stamp_ns[0]) * 1e-9
@@ -107,7 +129,8 @@ def _run_data(path: str, args: argparse.Namespace, model: FreeFloatingModel) -> 
     if inside.sum() < 20:
         raise BadInputError(f'{path}: the IMU and joint-state stamps hardly overlap')
     gyro = np.stack([np.interp(t[inside], tim, wi[:, a]) for a in range(3)], axis=1)
-    R_ri = np.eye(3) if not args.imu_link else imu_rotation(model, args.imu_link)
+    imu_link = args.imu_link or (frame if frame in _links(model) else '')
+    R_ri = imu_rotation(model, imu_link) if imu_link else np.eye(3)
     return CalibrationData(
         t[inside], q[inside], qdot[inside], gyro, R_ri, np.asarray(args.gyro_bias, dtype=float)
     )
@@ -115,6 +138,7 @@ def _run_data(path: str, args: argparse.Namespace, model: FreeFloatingModel) -> 
 
 def run(args: argparse.Namespace) -> int:
     from gauge_ros.commands._common import load_model
+    from gauge_ros.errors import BadInputError
     from gauge_ros.estimation import calibration as cal
 
     model, path = load_model(args.urdf, None)
@@ -125,13 +149,18 @@ def run(args: argparse.Namespace) -> int:
         out_xml = cal.urdf_with_payload(xml, fit)
         lines = fit.lines()
     else:
-        lfit = cal.identify_links(model, runs, prior=args.prior)
+        lfit = cal.identify_links(
+            model, runs, prior=args.prior, total_mass=args.total_mass, anchor=args.anchor_link
+        )
         out_xml = cal.urdf_with_link_corrections(xml, lfit)
         lines = lfit.lines()
     from gauge_ros.model import FreeFloatingModel
 
     FreeFloatingModel.from_urdf_string(out_xml)  # the written URDF must build
-    Path(args.out).write_text(out_xml, encoding='utf-8')
+    try:
+        Path(args.out).write_text(out_xml, encoding='utf-8')
+    except OSError as exc:
+        raise BadInputError(f'cannot write {args.out}: {exc.strerror or exc}') from None
     for ln in lines:
         print(ln)
     print(f'wrote {args.out}')
