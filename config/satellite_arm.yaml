@@ -6,6 +6,8 @@
   ros__parameters:
     reference_frame: "bus"        # link whose attitude is tracked ("" = URDF root link)
     diagnostics_period: 1.0        # s between /diagnostics reports
+    expected_rate: 250.0          # Hz of the input (joint_states): /diagnostics warns below 225 Hz
+    tf_rate: 50.0                  # Hz of /tf (links, world -> root, the sim's truth/ frames)
 
 sim:
   ros__parameters:

@@ -18,6 +18,12 @@ angular velocity), ``gauge_state`` (GaugeState) and ``/diagnostics``.  Services
 ``gauge/reset`` (std_srvs/Trigger) and ``gauge/set_angular_momentum``
 (gauge_ros_interfaces/SetAngularMomentum).  Bad messages are counted per kind on
 ``/diagnostics``; the node never dies of one.
+
+TF (:class:`gauge_ros.nodes.tf.WorldTF`, at ``tf_rate`` by stamp): ``odom_frame`` -> the URDF
+root link on ``/tf``, the estimated attitude with the total CoM at the origin (eq. (1)
+``x^j = R s^j + c`` with c = 0), stamped like ``gauge/attitude``.  The links' transforms are the
+shape estimator's (or an existing robot_state_publisher's).  Every parameter but ``input`` and
+``use_imu`` takes effect when set at run time.
 """
 
 from __future__ import annotations

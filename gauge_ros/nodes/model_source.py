@@ -28,9 +28,11 @@ class RobotModelSource:
       example-robot-data name, see :func:`gauge_ros.model.robots.resolve_robot`),
       ``reference_frame`` (link whose attitude R is tracked; '' = URDF root link).
     With neither parameter set it subscribes to ``robot_description`` (std_msgs/String,
-    transient_local) and logs once that it waits.  ``on_model(model)`` is called on every
-    (re)build; a description that cannot be built is counted (``bad_robot_description``) and
-    reported, and the previous model stays in use.
+    transient_local) and logs once that it waits.  Setting one of the three parameters at run
+    time, or new model options (:meth:`set_model_kwargs`: ``ignore_joints`` /
+    ``fixed_joints``), rebuilds the model.  ``on_model(model)`` is called on every (re)build;
+    a description that cannot be built is counted (``bad_robot_description``) and reported, and
+    the previous model stays in use.
     """
 
     def __init__(

@@ -17,6 +17,13 @@ their initial positions.
 
 The simulation runs in its own thread, ``real_time_factor`` times the wall clock (0: as fast
 as possible).
+
+The truth as TF (:class:`gauge_ros.nodes.tf.LinkTF`, at ``tf_rate``): ``world_frame`` ->
+``<frame_prefix><root>`` from MuJoCo's base pose and the links under ``frame_prefix`` (default
+``truth/``), so Foxglove and RViz show it beside the estimate; ``sim/attitude_error``
+(:class:`AttitudeError`) compares ``gauge/attitude`` with the truth stamp by stamp.
+``real_time_factor``, ``clock_rate``, ``world_frame`` and the TF parameters take effect when set
+at run time; the others are read-only.
 """
 
 from __future__ import annotations
