@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from gauge_ros.errors import BadInputError
-from gauge_ros.estimation.gaps import GapMonitor
+from gauge_ros.estimation.gaps import GapMonitor, ShapePathIntegrator
 from gauge_ros.estimation.velocity import LocalPolynomialVelocity, fit_weights, polynomial_velocity
 from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import integrate_shape_path
@@ -64,6 +64,19 @@ def test_rough_joints_attitude(rough_run):
     )
     assert e.max() < 0.05
     assert missed == dropped == gaps.report().missing
+    # the live form: causal-with-lag fit (4 samples, 13 ms) + streaming shape-path integral
+    fit, integ, e_live = LocalPolynomialVelocity(window=9, order=2), None, []
+    for t, q in zip(ts, qs):
+        out = fit.push(t, q)
+        if out is None:
+            continue
+        t_eval, q_eval, qd_eval = out
+        k = int(np.searchsorted(ts, t_eval))
+        if integ is None:
+            integ = ShapePathIntegrator(m, R0=Rtrue[k])
+        e_live.append(np.degrees(so3.angle_between(integ.push(t_eval, q_eval, qd_eval), Rtrue[k])))
+    print(f'live form (lag {fit.delay_samples} samples): error max {max(e_live):.4f} deg')
+    assert max(e_live) < 0.05
     assert gaps.report().gaps <= dropped  # two drops in a row make one gap
 
 
@@ -104,3 +117,22 @@ def test_fit_is_exact_for_polynomials_and_reports_noise_gain():
     assert np.isclose(np.sqrt(w1 @ w1), np.sqrt(12 / (W * (W * W - 1))) / h)
     with pytest.raises(BadInputError):
         polynomial_velocity(t[:5], q[:5], window=9)
+
+
+def test_shape_path_integrator_matches_batch_with_momentum():
+    m = FreeFloatingModel.from_robot('satellite_arm')
+    rng = np.random.default_rng(4)
+    t = np.cumsum(rng.uniform(0.002, 0.006, 300))
+    w = 2 * np.pi * (0.4 + 0.1 * np.arange(m.n))
+    q = 0.5 * np.sin(w * t[:, None])
+    qd = 0.5 * w * np.cos(w * t[:, None])
+    L = np.array([0.3, -0.2, 0.5])
+    R0 = so3.exp([0.1, 0.2, -0.3])
+    batch = integrate_shape_path(
+        m.connection, t, q, qd, inertia=m.locked_inertia, angular_momentum=L, R0=R0
+    )
+    integ = ShapePathIntegrator(m, R0=R0, angular_momentum=L)
+    live = np.array([integ.push(a, b, c) for a, b, c in zip(t, q, qd)])
+    assert np.degrees(so3.angle_between(live, batch)).max() < 1e-6
+    with pytest.raises(BadInputError):
+        integ.push(t[-1], q[-1], qd[-1])

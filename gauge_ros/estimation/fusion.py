@@ -40,7 +40,7 @@ if TYPE_CHECKING:
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ['GyroFusion', 'imu_rotation']
+__all__ = ['GyroFusion', 'imu_rotation', 'run_fusion']
 
 _I3 = np.eye(3)
 

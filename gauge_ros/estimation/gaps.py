@@ -1,24 +1,126 @@
-"""Dropped joint samples: count the gaps in a stamp stream and warn past a threshold.
+"""Rough joint streams: integrate the attitude across gaps, count the gaps, warn past a threshold.
 
-The attitude integral ``dR/dt = R [omega]x`` (``omega = -Omega`` at L = 0, paper eq. (35)) is
-integrated across a gap with the real stamps (the RKMK4 step of
-:class:`gauge_ros.gauge.attitude.AttitudeIntegrator` takes any step length; the velocity fit of
-:mod:`.velocity` uses the real stamps).  What a gap costs is the shape motion missed inside it,
-so this module only has to count: an interval longer than ``gap_factor`` nominal periods is a
-gap of ``round(dt / period) - 1`` missed samples.  The nominal period is given, or learnt as the
-median of the first intervals.
+* :class:`ShapePathIntegrator` -- the streaming attitude integral ``dR/dt = R [omega]x``
+  (``omega = (I^S)^-1 R^T L - Omega``, paper eq. (31); ``-Omega`` at L = 0, eq. (35)) along
+  the *shape path*: between two joint samples q(t) is the cubic Hermite of (q, qdot) at both
+  ends, and the RKMK4 step evaluates Omega = A(q) qdot at its start, midpoint and end (like
+  the batch :func:`gauge_ros.gauge.attitude.integrate_shape_path`).  The integral of the
+  interpolant's qdot over a step is exactly ``q_{k+1} - q_k`` whatever the step length, so
+  jittered stamps, gaps and velocity noise do not accumulate into the attitude the way they do
+  when only sampled Omega values are integrated: the rotation is a function of the path in
+  shape space (the gauge-potential picture, eq. (15)).
+* :class:`GapMonitor` -- an interval longer than ``gap_factor`` nominal periods is a gap of
+  ``round(dt / period) - 1`` missed samples; counted, and one-line warnings past a threshold.
+  The nominal period is given, or learnt as the median of the first intervals.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any, Protocol
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from gauge_ros.errors import BadInputError
+from gauge_ros.gauge import so3
+from gauge_ros.gauge.attitude import RateAt, rkmk4_increment
 
-__all__ = ['GapMonitor', 'GapReport']
+FloatArray = NDArray[np.float64]
+
+__all__ = ['GapMonitor', 'GapReport', 'ShapePathIntegrator']
+
+
+class GaugeModel(Protocol):
+    """What the integrator needs of :class:`gauge_ros.model.FreeFloatingModel`."""
+
+    def gauge_terms(self, q: ArrayLike, qdot: ArrayLike) -> Any: ...
+
+
+class ShapePathIntegrator:
+    """Streaming attitude along the shape path (see the module docstring).
+
+    ``push(t, q, qdot) -> R``: joint sample at ``t`` (float s, increasing; BadInputError
+    otherwise), ``q``, ``qdot`` (n,) (e.g. from
+    :class:`gauge_ros.estimation.velocity.LocalPolynomialVelocity`).  The first push sets the
+    time (R stays ``R0``).  ``angular_momentum`` (inertial L) may be set at any time
+    (:meth:`set_angular_momentum`); with L != 0 the locked inertia of each evaluation is used.
+    Two ``gauge_terms`` evaluations per sample (midpoint and end)."""
+
+    def __init__(
+        self,
+        model: GaugeModel,
+        R0: ArrayLike | None = None,
+        angular_momentum: ArrayLike | None = None,
+    ) -> None:
+        self.model = model
+        self._R = np.eye(3) if R0 is None else np.asarray(R0, dtype=float).reshape(3, 3)
+        self._L = np.zeros(3)
+        if angular_momentum is not None:
+            self.set_angular_momentum(angular_momentum)
+        self._prev: tuple[float, FloatArray, FloatArray, Any] | None = None
+        self.steps = 0
+
+    @property
+    def R(self) -> FloatArray:
+        return self._R.copy()
+
+    @property
+    def t(self) -> float | None:
+        return None if self._prev is None else self._prev[0]
+
+    def set_angular_momentum(self, L: ArrayLike) -> None:
+        La = np.asarray(L, dtype=float).reshape(-1)
+        if La.shape != (3,) or not np.isfinite(La).all():
+            raise BadInputError('angular momentum must be 3 finite numbers')
+        self._L = La
+
+    def reset(self, R0: ArrayLike | None = None) -> None:
+        self._R = np.eye(3) if R0 is None else np.asarray(R0, dtype=float).reshape(3, 3)
+        self._prev = None
+
+    def _rate(self, g: Any) -> RateAt:
+        Om = np.asarray(g.Omega, dtype=float)
+        if not self._L.any():
+            w = -Om
+            return lambda u: w
+        Iinv = np.linalg.inv(np.asarray(g.locked_inertia, dtype=float))
+        R, L = self._R, self._L
+
+        def f(u: Any) -> Any:
+            Ru = R @ so3.exp(u)
+            return Iinv @ (Ru.T @ L) - Om
+
+        return f
+
+    def push(self, t: float, q: ArrayLike, qdot: ArrayLike) -> FloatArray:
+        t = float(t)
+        q1 = np.asarray(q, dtype=float).reshape(-1)
+        v1 = np.asarray(qdot, dtype=float).reshape(-1)
+        if not (np.isfinite(t) and np.isfinite(q1).all() and np.isfinite(v1).all()):
+            raise BadInputError('joint sample with NaN/inf')
+        prev = self._prev
+        if prev is not None and t <= prev[0]:
+            raise BadInputError(f'stamp {t:.9f} s does not increase (last {prev[0]:.9f} s)')
+        g1 = self.model.gauge_terms(q1, v1)
+        if prev is None or prev[1].shape != q1.shape:
+            self._prev = (t, q1, v1, g1)
+            return self.R
+        t0, q0, v0, g0 = prev
+        h = t - t0
+        # cubic Hermite of (q, qdot) at the step's midpoint
+        qm = 0.5 * (q0 + q1) + 0.125 * h * (v0 - v1)
+        vm = 1.5 * (q1 - q0) / h - 0.25 * (v0 + v1)
+        gm = self.model.gauge_terms(qm, vm)
+        u = rkmk4_increment(h, self._rate(g0), self._rate(gm), self._rate(g1), 3)
+        R = self._R @ so3.exp(u)
+        self.steps += 1
+        if self.steps % 64 == 0:
+            R = np.asarray(so3.project_to_so3(R), dtype=float)
+        self._R = R
+        self._prev = (t, q1, v1, g1)
+        return self.R
 
 
 @dataclass

@@ -9,12 +9,13 @@ slope (``qdot``) at ``t_eval``, the stamp of the sample ``lag`` places before th
 
 Lag / noise trade-off (docs/estimation.md has the table):
 
-* ``lag = (window - 1) // 2`` (centred, the default): delay ``lag`` sample periods, no bias
-  of first order in the timing, the least noise: for uniform spacing ``h`` the velocity noise
-  is ``sigma_q * sqrt(12 / (W (W^2 - 1))) / h`` for order 1 or 2 (W = window), and the bias of
-  an order-2 fit is ``~ q''' h^2 W^2 / 40``;
-* ``lag = 0`` (causal, no delay): several times the noise of the centred fit of the same window
-  (order 2, W = 7: about 3.3x) and a bias ``~ q''' h^2 W^2 / 6``.
+* ``lag = (window - 1) // 2`` (centred, the default): output delayed by ``lag`` sample periods;
+  for uniform spacing ``h`` the velocity noise is ``sigma_q * sqrt(12 / (W (W^2 - 1))) / h``
+  (order 1 or 2, W = window; W = 9: 0.13 sigma_q / h) and the bias of an order-2 fit is
+  ``q''' h^2 (3 W^2 - 7) / 120`` (W = 9: 1.97 q''' h^2);
+* ``lag = 0`` (causal, no delay): order 2 has about 3.7x that noise (W = 9: 0.47 sigma_q / h)
+  and 3x that bias (W = 9: 6.0 q''' h^2); order 1 has the centred noise but a first-order bias
+  (4.0 q'' h at W = 9: the fit lags).
 
 Every fit reports its own ``noise_gain``: ``sigma_qdot = noise_gain * sigma_q`` for white
 position noise, computed from the actual stamps.
