@@ -954,6 +954,10 @@ class _Problem:
         sqp = _Refinement(self, basis, R_target, tol)
         path, e = sqp.residual(C)
         C, path, e, ok = sqp.newton(C, path, e, max_iter)
+        if float(np.linalg.norm(e)) >= 1e-6:
+            # Newton stalled against the limit penalty: restart from there on the holonomy
+            # error alone (the dense limit check still decides), then try the penalty again
+            C, path, e, ok = sqp.polish(C, path, e, 12)
         if ok and float(np.linalg.norm(e)) < 1e-6:
             C, path, e = sqp.shorten(C, path, e, reg_steps)
         err = float(np.linalg.norm(e))
@@ -1118,6 +1122,29 @@ class _Refinement:
                 return C, path, e, err < 1e-5
             C, path, e = step
         return C, path, e, True
+
+    def polish(
+        self, C: FloatArray, path: ShapePath, e: FloatArray, n_max: int
+    ) -> tuple[FloatArray, ShapePath, FloatArray, bool]:
+        """Newton on e = 0 alone (merit |e|, no limit penalty), at most ``n_max`` steps; a
+        restart where :meth:`newton` stalls between the holonomy and the limit penalty."""
+        for _ in range(n_max):
+            err = float(np.linalg.norm(e))
+            if err < self.tol:
+                break
+            self.iters += 1
+            dx_e, _, _ = self.steps(C, e)
+            lam, step = 1.0, None
+            for _ in range(10):
+                p_new, e_new = self.residual(C + lam * dx_e)
+                if float(np.linalg.norm(e_new)) < (1 - 1e-4 * lam) * err:
+                    step = (C + lam * dx_e, p_new, e_new)
+                    break
+                lam *= 0.5
+            if step is None:
+                break
+            C, path, e = step
+        return C, path, e, float(np.linalg.norm(e)) < 1e-5
 
     def _line_search(
         self, C: FloatArray, dx_e: FloatArray, dx_n: FloatArray, err: float, P0: float

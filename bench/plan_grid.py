@@ -1,0 +1,142 @@
+#!/usr/bin/env python3
+"""Attitude planner on a grid of 3-axis targets: success rate, planning time, peak ratios.
+
+For each robot, ``--targets`` (default 30) targets: a random axis (seeded, uniform on the
+sphere), an angle from ``--angles`` (default 10, 20, 30 deg) and a duration from
+``--durations`` (default 6, 9, 12 s), cycling through angle x duration.  Every plan is checked
+by the planner itself (positions, velocities, accelerations, efforts through the free-floating
+inverse dynamics + URDF damping and friction, against the URDF limits); a refusal counts as a
+failure.  Prints, per robot: planned %, median / 90th percentile / max planning time, the
+median and max peak effort and velocity ratios of the plans, and the refusal reasons.
+
+Robots: G1 (29 joints), Solo12, the hextilt drone arm, Panda from its ready pose, and the
+bundled drone_arm and satellite_arm (bent start).  The bundled falling_cat (2 joints) and
+planar_three_link (planar) cannot turn about 3 axes and are left out.
+
+    .venv/bin/python bench/plan_grid.py                    # the whole grid
+    .venv/bin/python bench/plan_grid.py --robots hextilt panda --targets 30
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import sys
+import time
+from collections import Counter
+
+import numpy as np
+
+from gauge_ros.errors import PlanningError
+from gauge_ros.gauge import so3
+from gauge_ros.model import FreeFloatingModel, resolve_robot
+from gauge_ros.planning import plan_attitude
+
+PANDA_READY = {
+    'panda_joint1': 0.0,
+    'panda_joint2': -0.785,
+    'panda_joint3': 0.0,
+    'panda_joint4': -2.356,
+    'panda_joint5': 0.0,
+    'panda_joint6': 1.571,
+    'panda_joint7': 0.785,
+}
+SAT_START = {'arm_joint2': 0.8, 'arm_joint4': 1.2, 'arm_joint6': 0.6}
+ROBOTS = {
+    'g1': None,
+    'solo12': None,
+    'hextilt': None,
+    'panda': PANDA_READY,
+    'drone_arm': None,
+    'satellite_arm': SAT_START,
+}
+
+
+def targets(n: int, angles: list[float], durations: list[float], seed: int) -> list[tuple]:
+    """(axis, angle deg, T) triples: seeded axes, angle x duration cycled."""
+    rng = np.random.default_rng(seed)
+    combos = [(a, T) for a in angles for T in durations]
+    out = []
+    for i in range(n):
+        ax = rng.normal(size=3)
+        ax /= np.linalg.norm(ax)
+        a, T = combos[i % len(combos)]
+        out.append((ax, a, T))
+    return out
+
+
+def reason(msg: str) -> str:
+    for key in ('effort limit', 'velocity limit', 'acceleration limit', 'did not converge',
+                'needs', 'position limits', 'curvature'):  # fmt: skip
+        if key in msg:
+            return key
+    return msg[:40]
+
+
+def run_robot(name: str, start, grid: list[tuple]) -> dict:
+    m = FreeFloatingModel.from_urdf_file(resolve_robot(name))
+    times, eff, vel, ok, why = [], [], [], 0, Counter()
+    for ax, ang, T in grid:
+        R = so3.exp(np.asarray(ax) * math.radians(ang))
+        t0 = time.perf_counter()
+        try:
+            p = plan_attitude(m, R, T, start=start)
+        except PlanningError as exc:
+            times.append(time.perf_counter() - t0)
+            why[reason(str(exc))] += 1
+            continue
+        times.append(time.perf_counter() - t0)
+        ok += 1
+        eff.append(p.peak_effort_ratio)
+        vel.append(p.peak_velocity_ratio)
+    return dict(name=name, n=len(grid), ok=ok, times=times, eff=eff, vel=vel, why=why)
+
+
+def _q(xs: list[float], f: float) -> float:
+    return float(np.quantile(xs, f)) if xs else float('nan')
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--robots', nargs='+', default=list(ROBOTS), choices=list(ROBOTS))
+    ap.add_argument('--targets', type=int, default=30, help='targets per robot (default 30)')
+    ap.add_argument('--angles', nargs='+', type=float, default=[10.0, 20.0, 30.0])
+    ap.add_argument('--durations', nargs='+', type=float, default=[6.0, 9.0, 12.0])
+    ap.add_argument('--seed', type=int, default=11)
+    args = ap.parse_args(argv)
+    grid = targets(args.targets, args.angles, args.durations, args.seed)
+    print(
+        f'{args.targets} targets per robot: random axes (seed {args.seed}), angles '
+        f'{args.angles} deg, durations {args.durations} s'
+    )
+    hdr = (
+        '| robot | planned | time median | time p90 | time max | peak effort ratio '
+        '(median / max) | peak velocity ratio (median / max) | refusals |'
+    )
+    print(hdr)
+    print('|' + '---|' * 8)
+    total, total_ok, all_times = 0, 0, []
+    for name in args.robots:
+        r = run_robot(name, ROBOTS[name], grid)
+        total += r['n']
+        total_ok += r['ok']
+        all_times += r['times']
+        why = ', '.join(f'{k}: {v}' for k, v in r['why'].most_common()) or '-'
+        print(
+            f"| {name} | {r['ok']}/{r['n']} ({100 * r['ok'] / r['n']:.0f} %) | "
+            f"{statistics.median(r['times']):.2f} s | {_q(r['times'], 0.9):.2f} s | "
+            f"{max(r['times']):.2f} s | {_q(r['eff'], 0.5):.2f} / {max(r['eff'], default=0):.2f} | "
+            f"{_q(r['vel'], 0.5):.2f} / {max(r['vel'], default=0):.2f} | {why} |",
+            flush=True,
+        )
+    under_1s = sum(t < 1.0 for t in all_times)
+    print(
+        f'all: {total_ok}/{total} planned ({100 * total_ok / max(total, 1):.1f} %), '
+        f'{under_1s}/{len(all_times)} requests answered in < 1 s'
+    )
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

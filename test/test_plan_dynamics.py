@@ -1,0 +1,144 @@
+"""Dynamically feasible plans: effort limits through the free-floating inverse dynamics, the
+exact shortest duration by time scaling, refusals that name the limit and a duration that then
+plans, monotonicity in the duration, and 3-axis targets executed in the honest simulator
+(servo torques clamped at the URDF effort limits, URDF damping and friction kept)."""
+
+import math
+import re
+
+import numpy as np
+import pytest
+
+from gauge_ros.errors import BadInputError, PlanningError
+from gauge_ros.gauge import so3
+from gauge_ros.model import FreeFloatingModel, resolve_robot
+from gauge_ros.planning import plan_attitude, rpy_matrix
+from gauge_ros.sim import FreeFloatingSim
+
+_MODELS = {}
+
+
+def model(name):
+    if name not in _MODELS:
+        _MODELS[name] = FreeFloatingModel.from_urdf_file(resolve_robot(name))
+    return _MODELS[name]
+
+
+def servo_torque(m, traj):
+    """What the servos must give along the trajectory, computed independently of the planner's
+    time scaling: inverse dynamics at the knots + URDF damping + friction (moving joints)."""
+    t = np.linspace(0.0, traj.duration, 801)
+    Q, V, A = traj.evaluate(t)
+    tau = m.inverse_dynamics(Q, V, A) + m.joint_damping * V
+    moving = np.abs(V).max(axis=0) > 0
+    return np.abs(tau) + np.where(moving, m.joint_friction, 0.0)
+
+
+def run_in_honest_sim(m, plan, settle=0.5):
+    traj = plan.trajectory
+    sim = FreeFloatingSim(m.urdf_xml, initial_positions=traj.positions[0])
+    # the sim is the honest one: clamped servos, URDF damping and friction
+    np.testing.assert_array_equal(
+        sim.effort_limit, np.where(np.isinf(m.effort_limit), np.inf, m.effort_limit)
+    )
+    np.testing.assert_array_equal(sim.joint_friction, m.joint_friction)
+    sim.set_trajectory(traj)
+    sim.run_until(traj.duration + settle)
+    R_sim = so3.matrix_from_quat(sim.base_pose()[1])
+    return math.degrees(so3.angle_between(R_sim, plan.target_rotation))
+
+
+def test_effort_refusal_names_the_limit_and_a_duration_that_plans():
+    """hextilt, 10 deg yaw in 4 s: link_3_link_4 (0.3 N m, friction 0.1 N m) cannot; the
+    refusal says so and gives the shortest duration; planned at that duration, the servo
+    torque stays within 90 % of every limit and the honest sim ends within 0.5 deg."""
+    m = model('hextilt')
+    R = rpy_matrix(0.0, 0.0, math.radians(10))
+    with pytest.raises(PlanningError) as info:
+        plan_attitude(m, R, 4.0)
+    msg = str(info.value)
+    assert 'effort limit 0.3' in msg and 'flying_arm_5__j_link_3_link_4' in msg, msg
+    T_fit = float(re.search(r'shortest duration that fits: ([0-9.]+) s', msg)[1])
+    assert T_fit > 4.0
+    plan = plan_attitude(m, R, T_fit)
+    assert plan.peak_effort_ratio <= 0.9 + 1e-9
+    need = servo_torque(m, plan.trajectory)
+    assert np.all(need <= 0.9 * m.effort_limit + 1e-6)
+    assert run_in_honest_sim(m, plan) <= 0.5
+
+
+def test_shortest_duration_is_exact_by_time_scaling():
+    """The same path at the reported shortest duration touches the effort margin exactly
+    (independent evaluation of the scaled trajectory), and 2 % faster breaks it."""
+    m = model('hextilt')
+    plan = plan_attitude(m, rpy_matrix(0.0, 0.0, math.radians(10)), 8.0)
+    Ts = plan.shortest_duration
+    assert 4.0 < Ts < 8.0
+    from gauge_ros.planning.planner import _make_trajectory
+
+    for T, inside in ((Ts, True), (0.98 * Ts, False)):
+        traj = _make_trajectory(m.joint_names, plan.path, T, 100.0)
+        ratio = float(np.max(servo_torque(m, traj) / m.effort_limit))
+        if inside:
+            assert ratio == pytest.approx(0.9, rel=2e-3)
+        else:
+            assert ratio > 0.9 * 1.01
+
+
+def test_acceleration_limit_is_a_parameter():
+    m = model('falling_cat')
+    R = rpy_matrix(math.radians(15), 0.0, 0.0)
+    free = plan_attitude(m, R, 2.0)
+    a_peak = free.peak_acceleration_ratio  # 0: no limit given
+    assert a_peak == 0.0
+    _, _, A = free.trajectory.evaluate(np.linspace(0, 2.0, 2001))
+    limit = 0.5 * float(np.abs(A).max())
+    with pytest.raises(PlanningError, match='acceleration limit'):
+        plan_attitude(m, R, 2.0, acceleration_limit=limit)
+    slow = plan_attitude(m, R, 4.0, acceleration_limit=limit)
+    _, _, A = slow.trajectory.evaluate(np.linspace(0, 4.0, 4001))
+    assert float(np.abs(A).max()) <= limit * (1 + 1e-3)
+    with pytest.raises(BadInputError, match='acceleration_limit'):
+        plan_attitude(m, R, 2.0, acceleration_limit=-1.0)
+
+
+MONOTONE = [
+    ('hextilt', (0, 0, 10), [4.0, 5.0, 6.0, 7.0, 9.0, 12.0]),
+    ('falling_cat', (90, 0, 0), [0.5, 1.0, 2.0, 3.0, 5.0]),
+    ('drone_arm', (30, 5, 5), [1.0, 2.0, 4.0, 6.0]),
+]
+
+
+@pytest.mark.parametrize('name,rpy,durations', MONOTONE, ids=[c[0] for c in MONOTONE])
+def test_monotone_in_duration(name, rpy, durations):
+    """Whatever plans at T plans at every longer T (and within every limit)."""
+    m = model(name)
+    R = rpy_matrix(*np.radians(rpy))
+    planned = []
+    for T in durations:
+        try:
+            p = plan_attitude(m, R, T)
+        except PlanningError:
+            planned.append(False)
+            continue
+        planned.append(True)
+        assert p.peak_effort_ratio <= 0.9 + 1e-9 and p.peak_velocity_ratio <= 0.95 + 1e-9
+        assert p.predicted_error < math.radians(1e-3)
+    assert any(planned), planned
+    first = planned.index(True)
+    assert all(planned[first:]), f'{name}: planned {planned} at {durations}'
+
+
+THREE_AXIS = [
+    ('hextilt', (0, 5, 5), 9.0),
+    ('g1', (10, 10, 10), 9.0),
+]
+
+
+@pytest.mark.parametrize('name,rpy,T', THREE_AXIS, ids=[c[0] for c in THREE_AXIS])
+def test_three_axis_target_in_the_honest_sim(name, rpy, T):
+    m = model(name)
+    plan = plan_attitude(m, rpy_matrix(*np.radians(rpy)), T)
+    assert plan.peak_effort_ratio <= 0.9 + 1e-9
+    err = run_in_honest_sim(m, plan)
+    assert err <= 0.5, f'{name} {rpy}: honest sim ends {err:.3f} deg from the target'
