@@ -134,3 +134,49 @@ def test_imu_rotation_from_fixed_chain():
         imu_rotation(m, 'arm')
     with pytest.raises(ModelError, match='not a link'):
         imu_rotation(m, 'nope')
+
+
+def _synthetic(inertia_of_t, L, T=20.0, rate=200.0, sub=4):
+    """Truth R(t) of omega = I(t)^-1 R^T L (Omega = 0), fine midpoint steps."""
+    n = int(T * rate)
+    h = 1.0 / rate / sub
+    R = np.eye(3)
+    Rs, ws = [], []
+    for k in range(n + 1):
+        t = k / rate
+        w = np.linalg.solve(inertia_of_t(t), R.T @ L)
+        Rs.append(R.copy())
+        ws.append(w)
+        for j in range(sub):
+            tm = t + (j + 0.5) * h
+            Rm = R @ so3.exp(0.5 * h * np.linalg.solve(inertia_of_t(tm - 0.5 * h), R.T @ L))
+            R = R @ so3.exp(h * np.linalg.solve(inertia_of_t(tm), Rm.T @ L))
+    return np.arange(n + 1) / rate, np.array(Rs), np.array(ws)
+
+
+@pytest.mark.parametrize('shape_motion', [False, True])
+def test_bias_along_L_needs_shape_motion(shape_motion):
+    """Steady spin about a principal axis with a frozen shape: the bias component along the
+    spin axis cannot be told from |L| (its std stays near the prior).  A shape that changes
+    I^S separates them (docs/estimation.md, observability)."""
+
+    def inertia(t):
+        return np.diag([1.0, 2.0, 3.0 + (0.8 * np.sin(1.3 * t) if shape_motion else 0.0)])
+
+    L = np.array([0.0, 0.0, 3.0])  # spin 1 rad/s about the principal z axis
+    t, _, w = _synthetic(inertia, L)
+    rng = np.random.default_rng(0)
+    bias = np.array([0.003, -0.003, 0.003])
+    z = w + bias + 0.002 * rng.standard_normal(w.shape)
+    fu = GyroFusion(0.002 / np.sqrt(200.0), 1e-6, imu_rate=200.0, bias_std=0.01)
+    for k in range(t.size):
+        fu.step(t[k], np.zeros(3), inertia(t[k]), z[k])
+    sd_bz = float(np.sqrt(fu.bias_covariance[2, 2]))
+    print(
+        f'\nshape motion {shape_motion}: bias std along L {sd_bz:.2e} rad/s, err '
+        f'{fu.bias[2] - bias[2]:+.2e}'
+    )
+    if shape_motion:
+        assert sd_bz < 5e-4 and abs(fu.bias[2] - bias[2]) < 4 * sd_bz
+    else:
+        assert sd_bz > 3e-3  # stays near the 0.01 rad/s prior
