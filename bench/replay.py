@@ -362,7 +362,8 @@ def main(argv=None) -> int:
         f'{"in-process, timed inside (best of " + str(args.rounds) + ")":66s} '
         f'{"time":>9s}  {"us/sample":>9s}  {"peak RSS":>9s}  anon/file MB'
     )
-    for name, (n, sec, _dec, rss, x) in got.items():
+    for i, (name, (n, sec, _dec, rss, x)) in enumerate(got.items()):
+        x = x if i else '-'  # the limit's extra field is its map time, printed below
         print(f'{name:66s} {sec:7.3f} s  {sec / n * 1e6:9.2f}  {rss:6.0f} MB  {x}')
     _n, lim, dec, _rss, maps = got[list(inproc)[0]]
     print(f'  of the limit: decoding {dec:.3f} s, computeCentroidalMap {float(maps):.3f} s')
