@@ -135,6 +135,11 @@ def test_cli_writes_plan_json(tmp_path):
     assert d['predicted_error_deg'] < 1e-3 and d['planning_time_s'] > 0
     qw = np.array(d['predicted_rotation_wxyz'])
     assert abs(2 * math.degrees(math.acos(min(1.0, abs(qw[0])))) - 20.0) < 1e-3
+    # dynamic feasibility: the ratios and the shortest duration of the path
+    assert 'peak effort' in r.stdout and 'shortest duration of this path' in r.stdout
+    assert 0 < d['peak_effort_ratio'] <= 0.9 and 0 < d['peak_velocity_ratio'] <= 0.95
+    assert 0 < d['shortest_duration_s'] <= d['duration_s'] == 2.0
+    assert d['effort_integral'] > 0 and d['peak_effort_joint'] in d['joint_names']
 
 
 @pytest.mark.parametrize(
@@ -147,6 +152,7 @@ def test_cli_writes_plan_json(tmp_path):
             'outside the joint limits',
         ),
         (['--rotation-rpy', '170', '0', '0', '--duration', '0.3'], 'does not fit in'),
+        (['--rotation-rpy', '10', '0', '0', '--acceleration-limit', '-1'], 'acceleration-limit'),
     ],
 )
 def test_cli_errors_are_one_line(argv, needle):
