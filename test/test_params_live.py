@@ -3,7 +3,6 @@ rejected with a reason (also through the parameter service, as ``ros2 param set`
 every parameter that is not read-only takes effect when set at run time (one case each; a
 live parameter without a case here fails ``test_every_live_parameter_has_a_case``)."""
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +11,7 @@ import pytest
 from gauge_ros.errors import GaugeRosError
 from gauge_ros.model.robots import resolve_robot
 from gauge_ros.nodes.lifecycle import BackgroundSpin
+from gauge_ros.nodes.observer import Observer
 from gauge_ros.nodes.params import registry
 
 pytestmark = pytest.mark.ros
@@ -191,18 +191,6 @@ def spun(ros_context, tmp_path):
         node.destroy_node()
 
 
-def _wait(pred, timeout=10.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            if pred():
-                return True
-        except Exception:
-            pass
-        time.sleep(0.02)
-    return False
-
-
 @pytest.mark.parametrize('name', list(LIVE))
 def test_every_live_parameter_has_a_case(spun, name):
     node = spun(name)
@@ -225,7 +213,7 @@ def test_live_parameter_takes_effect(spun, name, param):
     assert not took_effect(node), f'{name}.{param}: the check passes before the change'
     (res,) = node.set_parameters([Parameter(param, value=value)])
     assert res.successful, res.reason
-    assert _wait(lambda: took_effect(node)), f'{name}.{param}={value!r} did not take effect'
+    assert Observer.wait(lambda: took_effect(node)), f'{name}.{param}={value!r} did not take effect'
 
 
 @pytest.mark.parametrize(
@@ -267,7 +255,7 @@ def test_out_of_range_is_refused_through_the_parameter_service(spun, ros_context
                 parameters=[Parameter(name, value=value).to_parameter_msg()]
             )
             fut = cli.call_async(req)
-            assert _wait(fut.done, 10)
+            assert Observer.wait(fut.done, 10)
             return fut.result().results[0]
 
         r = call('aux_rate', -5.0)

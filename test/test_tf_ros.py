@@ -19,20 +19,11 @@ from gauge_ros.io.qos import sensor_qos, tf_qos, tf_static_qos
 from gauge_ros.model import FreeFloatingModel
 from gauge_ros.nodes.convert import quat_msg_to_wxyz, stamp_to_ns
 from gauge_ros.nodes.lifecycle import BackgroundSpin
+from gauge_ros.nodes.observer import Observer
+
+wait = Observer.wait
 
 pytestmark = pytest.mark.ros
-
-
-def _wait(pred, timeout=20.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            if pred():
-                return True
-        except Exception:
-            pass
-        time.sleep(0.02)
-    return False
 
 
 class TFProbe:
@@ -113,7 +104,7 @@ def tf_nodes(ros_context):
         made.append((nodes, ex, BackgroundSpin(ex)))
         probe = TFProbe(ros_context)
         made.append(([probe], None, None))
-        assert _wait(lambda: probe.pub_js.get_subscription_count() >= 2)
+        assert wait(lambda: probe.pub_js.get_subscription_count() >= 2)
         return nodes, probe
 
     yield make
@@ -154,7 +145,7 @@ def test_world_to_root_equals_gauge_attitude_and_links_equal_fk(tf_nodes, robot,
         probe.pub_js.publish(msg)
         time.sleep(0.003)
     last = max(sent)
-    assert _wait(lambda: last in probe.attitude and last in probe.tf.get(('world', root), {}))
+    assert wait(lambda: last in probe.attitude and last in probe.tf.get(('world', root), {}))
     world = probe.tf[('world', root)]
     assert set(world) == set(sent)  # tf_rate 0: every sample
     pm = model.pin_model
@@ -194,7 +185,7 @@ def test_tf_static_fixed_joints_late_subscriber_and_tf_rate(tf_nodes, ros_contex
     model = FreeFloatingModel.from_robot('satellite_arm')
     fixed = {(p, c) for _, p, c in est.tf.tree.fixed}
     assert ('bus', 'left_panel') in fixed and ('arm_link7', 'arm_tool') in fixed
-    assert _wait(lambda: set(probe.static) == fixed)  # transient_local: a late joiner gets it
+    assert wait(lambda: set(probe.static) == fixed)  # transient_local: a late joiner gets it
     pm = model.pin_model
     data = pm.createData()
     pin.framesForwardKinematics(pm, data, model.pin_configuration(model.neutral()))
@@ -208,8 +199,8 @@ def test_tf_static_fixed_joints_late_subscriber_and_tf_rate(tf_nodes, ros_contex
         t, q, qd = _loop(model, k, n=100)
         probe.pub_js.publish(js(model.joint_names, q, qd, t=t))
         time.sleep(0.003)
-    assert _wait(lambda: 1_990_000_000 in probe.attitude)
-    assert _wait(lambda: len(probe.tf.get(('world', 'bus'), {})) >= 20)
+    assert wait(lambda: 1_990_000_000 in probe.attitude)
+    assert wait(lambda: len(probe.tf.get(('world', 'bus'), {})) >= 20)
     for key in [('world', 'bus'), ('bus', 'arm_link1')]:
         stamps = sorted(probe.tf[key])
         assert stamps[0] == 1_000_000_000
@@ -228,7 +219,7 @@ def test_links_left_to_robot_state_publisher(tf_nodes):
         t, q, qd = _loop(model, k)
         probe.pub_js.publish(js(model.joint_names, q, qd, t=t))
         time.sleep(0.003)
-    assert _wait(lambda: len(probe.tf.get(('world', 'front'), {})) == 10)
+    assert wait(lambda: len(probe.tf.get(('world', 'front'), {})) == 10)
     time.sleep(0.3)
     assert set(probe.tf) == {('world', 'front')}
 
@@ -253,8 +244,8 @@ def test_logger_bag_has_tf_and_tf_static_and_opens_in_rosbags(tmp_path):
         ]
     )
     try:
-        assert _wait(lambda: any('recording /tf ' in x for x in proc.lines), 90), proc.output()
-        assert _wait(lambda: any('recording /tf_static' in x for x in proc.lines), 30)
+        assert wait(lambda: any('recording /tf ' in x for x in proc.lines), 90), proc.output()
+        assert wait(lambda: any('recording /tf_static' in x for x in proc.lines), 30)
         time.sleep(3.0)
     finally:
         rc = proc.stop(signal.SIGINT, timeout=60)

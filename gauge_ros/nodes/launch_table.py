@@ -129,6 +129,10 @@ def config_dir() -> Path:
     here = Path(__file__).resolve().parents[2] / 'config'
     if here.is_dir():
         return here
+    # an ament install: <prefix>/lib/python3.X/site-packages/gauge_ros/nodes/ -> <prefix>/share
+    parents = Path(__file__).resolve().parents
+    if len(parents) > 5 and (parents[5] / 'share' / 'gauge_ros' / 'config').is_dir():
+        return parents[5] / 'share' / 'gauge_ros' / 'config'
     share = _share_dir()
     if share is not None and (share / 'config').is_dir():
         return share / 'config'
