@@ -3,8 +3,10 @@ ament_python packages install."""
 
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import threading
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -127,7 +129,16 @@ def test_colcon_build_of_both_packages(tmp_path):
         inst / 'gauge_ros' / 'share' / 'ament_index' / 'resource_index' / 'packages' / 'gauge_ros'
     ).is_file()
     assert (inst / 'gauge_ros' / 'lib' / 'gauge_ros' / 'gauge-ros').is_file()
-    for folder in ('config', 'launch_scripts'):
+    # `ros2 run gauge_ros <executable>` looks in lib/gauge_ros; `ros2 launch gauge_ros
+    # sim.launch.py` in share/gauge_ros/launch
+    from gauge_ros.nodes.launch_table import NODES
+
+    lib = inst / 'gauge_ros' / 'lib' / 'gauge_ros'
+    for e in NODES:
+        assert (lib / e.executable).is_file(), e.executable
+    for target in ('sim', 'estimator'):
+        assert (share / 'launch' / f'{target}.launch.py').is_file()
+    for folder in ('config', 'launch_scripts', 'launch'):
         src_files = sorted(
             p.relative_to(ROOT).as_posix()
             for p in (ROOT / folder).rglob('*')
@@ -160,3 +171,41 @@ def test_colcon_build_of_both_packages(tmp_path):
         [sys.executable, '-c', code], env=env2, capture_output=True, text=True, cwd=tmp_path
     )
     assert out.stdout.strip().endswith('ok'), out.stderr[-2000:]
+    # the installed lib/gauge_ros/gauge_node starts the node from the install tree (as
+    # `ros2 run gauge_ros gauge_node` does), with the install's gauge_ros and interfaces
+    ros_site = next((inst / 'gauge_ros').glob('lib/python3*/site-packages'))
+    env3 = dict(env2, PYTHONPATH=f'{ros_site}:{site}')
+    # (a URDF path: resolve_robot does not find bundled names in an ament install yet)
+    urdf = share / 'config' / 'robots' / 'falling_cat.urdf'
+    node = subprocess.Popen(
+        [str(lib / 'gauge_node'), '--ros-args', '-p', f'urdf_path:={urdf}', '-p', 'use_imu:=false'],
+        env=env3,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        cwd=tmp_path,
+    )
+    lines = []
+    built = threading.Event()
+
+    def read():
+        for line in node.stdout:
+            lines.append(line)
+            if 'robot model built' in line:
+                built.set()
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    try:
+        built.wait(60)
+    finally:
+        node.send_signal(signal.SIGINT)
+        try:
+            node.wait(30)
+        except subprocess.TimeoutExpired:
+            node.kill()
+            node.wait()
+        reader.join(5)
+    text = ''.join(lines)
+    assert built.is_set() and node.returncode == 0, text[-3000:]
+    assert 'Traceback' not in text, text[-3000:]
