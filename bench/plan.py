@@ -12,8 +12,22 @@ Both plans are scored with the same reference: the gauge core's RKMK4
 ``integrate_shape_path`` along the final trajectory on 4000 steps.  Prints planning time
 (median of --repeat runs), error, peak joint velocity (fraction of the URDF limit) and ratios.
 
-    .venv/bin/python bench/plan.py            # all cases
+Optimal-control peer (``--peer crocoddyl``, docs/planning.md; ../shared/notes/crocoddyl-peer.md):
+a Crocoddyl free-flyer OCP with zero gravity, ``ActuationModelFloatingBase``,
+``DifferentialActionModelFreeFwdDynamics`` + RK4 at dt = 0.05 s, ``SolverBoxFDDP`` with the URDF
+effort limits as torque bounds, running cost 1/2 |tau|^2 + 1e-3 |qdot|^2 + a quadratic barrier
+at 95 % of the position limits, terminal costs on the base orientation (a state residual on
+the free-flyer rotation: Crocoddyl's frame residuals crash with this Pinocchio) and on the
+return to the start shape at rest, the terminal weight raised x10 until the error is below
+0.01 deg; flush-to-zero / denormals-are-zero in MXCSR for the solve (subnormal floats made it
+5-25x slower).  Both plans are scored the same way: int |tau|^2 dt of the servo torque (our
+free-floating inverse dynamics + URDF damping along the trajectory), the peak effort ratio
+(+ friction, against the URDF effort limit) and the base error executed in the honest
+simulator (servos clamped at the URDF effort limits, URDF damping and friction).
+
+    .venv/bin/python bench/plan.py            # all cases, naive baseline
     .venv/bin/python bench/plan.py --case solo12
+    .venv/bin/python bench/plan.py --peer crocoddyl   # Solo12, G1, hextilt against Crocoddyl
 """
 
 from __future__ import annotations
@@ -98,6 +112,192 @@ def baseline(model, R_target, T, q0, K=2, N=200):
     return path_of(sol.x), sol
 
 
+PEER_CASES = {
+    'solo12': dict(robot='solo12', rpy=(0, 0, 30), T=6.0, start=None),
+    'g1': dict(robot='g1', rpy=(0, 45, 0), T=10.0, start=None),
+    'hextilt': dict(robot='hextilt', rpy=(0, 0, 10), T=8.0, start=None),
+}
+
+
+def _mxcsr():
+    """(get, set) of the SSE control register through a tiny compiled helper, or None."""
+    import ctypes
+    import subprocess
+    import tempfile
+    from pathlib import Path
+
+    d = Path(tempfile.mkdtemp(prefix='gauge_ros_mxcsr_'))
+    (d / 'm.c').write_text(
+        '#include <xmmintrin.h>\nunsigned get(void){return _mm_getcsr();}\n'
+        'void set(unsigned v){_mm_setcsr(v);}\n'
+    )
+    try:
+        subprocess.run(
+            ['gcc', '-shared', '-fPIC', '-O2', str(d / 'm.c'), '-o', str(d / 'm.so')],
+            check=True,
+            capture_output=True,
+        )
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    lib = ctypes.CDLL(str(d / 'm.so'))
+    lib.get.restype = ctypes.c_uint
+    lib.set.argtypes = [ctypes.c_uint]
+    return lib
+
+
+def crocoddyl_plan(m, R_target, T, q0, dt=0.05, w_term=1e3, maxiter=200):
+    """The Crocoddyl OCP of the module docstring; returns (JointTrajectory, base error deg of
+    its own integration, terminal weight)."""
+    import crocoddyl
+    import pinocchio as pin
+
+    from gauge_ros.trajectory import JointTrajectory
+
+    pm = pin.Model(m.pin_model)
+    pm.gravity.linear = np.zeros(3)
+    state = crocoddyl.StateMultibody(pm)
+    act = crocoddyl.ActuationModelFloatingBase(state)
+    nu, nv = act.nu, pm.nv
+    x0 = np.concatenate([m.pin_configuration(q0), np.zeros(nv)])
+    eff = np.where(np.isfinite(m.effort_limit), m.effort_limit, 1e6)
+    res = crocoddyl.CostModelResidual
+
+    def running():
+        costs = crocoddyl.CostModelSum(state, nu)
+        costs.addCost('tau', res(state, crocoddyl.ResidualModelControl(state, nu)), 1.0)
+        wv = np.zeros(2 * nv)
+        wv[nv + 6 :] = 1.0
+        to_x0 = crocoddyl.ResidualModelState(state, x0, nu)
+        costs.addCost('qdot', res(state, crocoddyl.ActivationModelWeightedQuad(wv), to_x0), 1e-3)
+        lo, hi = np.full(2 * nv, -1e20), np.full(2 * nv, 1e20)
+        lo[6:nv] = np.where(np.isfinite(m.lower), m.lower - q0, -1e20)
+        hi[6:nv] = np.where(np.isfinite(m.upper), m.upper - q0, 1e20)
+        barrier = crocoddyl.ActivationModelQuadraticBarrier(
+            crocoddyl.ActivationBounds(lo, hi, 0.95)
+        )
+        costs.addCost('limits', res(state, barrier, to_x0), 1e3)
+        dam = crocoddyl.DifferentialActionModelFreeFwdDynamics(state, act, costs)
+        dam.u_lb, dam.u_ub = -eff, eff
+        return crocoddyl.IntegratedActionModelRK(dam, crocoddyl.RKType.four, dt)
+
+    xT = x0.copy()
+    qw = so3.quat_from_matrix(R_target)
+    xT[3:7] = [qw[1], qw[2], qw[3], qw[0]]
+
+    def terminal(w):
+        costs = crocoddyl.CostModelSum(state, nu)
+        wt = np.zeros(2 * nv)
+        wt[3:6] = 1.0  # the free-flyer rotation part of the state difference
+        att = crocoddyl.ActivationModelWeightedQuad(wt)
+        costs.addCost('att', res(state, att, crocoddyl.ResidualModelState(state, xT, nu)), w)
+        ws = np.zeros(2 * nv)
+        ws[6:nv] = 1.0
+        ws[nv + 6 :] = 1.0
+        back = crocoddyl.ActivationModelWeightedQuad(ws)
+        costs.addCost('shape', res(state, back, crocoddyl.ResidualModelState(state, x0, nu)), w)
+        dam = crocoddyl.DifferentialActionModelFreeFwdDynamics(state, act, costs)
+        return crocoddyl.IntegratedActionModelRK(dam, crocoddyl.RKType.four, 0.0)
+
+    N = int(round(T / dt))
+    run = [running() for _ in range(N)]
+    xs = us = None
+    w = w_term
+    for _ in range(6):
+        solver = crocoddyl.SolverBoxFDDP(crocoddyl.ShootingProblem(x0, run, terminal(w)))
+        if xs is None:
+            solver.solve([x0] * (N + 1), [np.zeros(nu)] * N, maxiter)
+        else:
+            solver.solve(xs, us, maxiter)
+        xs, us = list(solver.xs), list(solver.us)
+        qe = xs[-1][3:7]
+        err = math.degrees(so3.angle_between(so3.matrix_from_quat([qe[3], *qe[:3]]), R_target))
+        if err < 0.01:
+            break
+        w *= 10
+    X = np.array(xs)
+    t = np.arange(N + 1) * dt
+    Q = np.array([m.q_from_pin_configuration(x[: pm.nq]) for x in X])
+    V = X[:, pm.nq + 6 :]
+    Acc = np.gradient(V, dt, axis=0)
+    Acc[0] = Acc[-1] = 0.0
+    return JointTrajectory(m.joint_names, t, Q, V, Acc), err, w
+
+
+def servo_effort(m, traj):
+    """(int |tau|^2 dt, peak effort ratio) of the servo torque along ``traj``: free-floating
+    inverse dynamics + URDF damping (+ friction in the peak), URDF effort limits."""
+    t = np.linspace(0.0, traj.duration, 1601)
+    Q, V, A = traj.evaluate(t)
+    tau = m.inverse_dynamics(Q, V, A) + m.joint_damping * V
+    sq = np.sum(tau * tau, axis=1)
+    integral = float(np.sum(0.5 * (sq[1:] + sq[:-1]) * np.diff(t)))
+    need = np.abs(tau) + np.where(np.abs(V).max(axis=0) > 0, m.joint_friction, 0.0)
+    return integral, float(np.max(need / m.effort_limit))
+
+
+def sim_error(m, traj, R_target, settle=0.5):
+    from gauge_ros.sim import FreeFloatingSim
+
+    sim = FreeFloatingSim(m.urdf_xml, initial_positions=traj.positions[0])
+    sim.set_trajectory(traj)
+    sim.run_until(traj.duration + settle)
+    return math.degrees(so3.angle_between(so3.matrix_from_quat(sim.base_pose()[1]), R_target))
+
+
+def run_peer_case(name, repeat):
+    c = PEER_CASES[name]
+    m = FreeFloatingModel.from_urdf_file(resolve_robot(c['robot']))
+    R = rpy_matrix(*np.radians(c['rpy']))
+    q0 = m.neutral()
+    T = c['T']
+    plan_attitude(m, R, T, start=q0)  # warm-up
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        plan = plan_attitude(m, R, T, start=q0)
+        times.append(time.perf_counter() - t0)
+    ours_t = statistics.median(times)
+    ours_int, ours_peak = servo_effort(m, plan.trajectory)
+    ours_sim = sim_error(m, plan.trajectory, R)
+    lib = _mxcsr()
+    old = lib.get() if lib else None
+    if lib:
+        lib.set(old | 0x8040)  # FTZ | DAZ for the solve only
+    t0 = time.perf_counter()
+    try:
+        traj, croc_err, w = crocoddyl_plan(m, R, T, q0)
+    finally:
+        if lib:
+            lib.set(old)
+    croc_t = time.perf_counter() - t0
+    croc_int, croc_peak = servo_effort(m, traj)
+    croc_sim = sim_error(m, traj, R)
+    print(f'\n{c["robot"]} rpy={c["rpy"]} deg in {T:g} s ({m.n} joints)')
+    print(
+        f'  {"":10s} {"time [s]":>9s} {"int tau^2 dt":>13s} {"peak effort":>12s} {"sim error":>10s}'
+    )
+    print(f'  {"ours":10s} {ours_t:9.3f} {ours_int:13.4g} {ours_peak:12.3f} {ours_sim:9.3f}°')
+    print(
+        f'  {"crocoddyl":10s} {croc_t:9.3f} {croc_int:13.4g} {croc_peak:12.3f} {croc_sim:9.3f}°'
+        f'   (own error {croc_err:.2g}°, terminal weight {w:g}, FTZ {"on" if lib else "off"})'
+    )
+    print(
+        f'  effort ratio ours/crocoddyl {ours_int / max(croc_int, 1e-300):.3g}, '
+        f'planning time crocoddyl/ours {croc_t / ours_t:.1f}x'
+    )
+    return dict(
+        case=name,
+        ours_t=ours_t,
+        croc_t=croc_t,
+        ours_int=ours_int,
+        croc_int=croc_int,
+        ours_peak=ours_peak,
+        croc_peak=croc_peak,
+        ours_sim=ours_sim,
+        croc_sim=croc_sim,
+    )
+
+
 def run_case(name, repeat):
     c = CASES[name]
     model = FreeFloatingModel.from_urdf_file(resolve_robot(c['robot']))
@@ -150,9 +350,31 @@ def run_case(name, repeat):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument('--case', choices=sorted(CASES), action='append')
+    ap.add_argument('--case', choices=sorted(set(CASES) | set(PEER_CASES)), action='append')
     ap.add_argument('--repeat', type=int, default=3)
+    ap.add_argument(
+        '--peer',
+        choices=['baseline', 'crocoddyl'],
+        default='baseline',
+        help='naive least-squares baseline (default) or the Crocoddyl OCP',
+    )
     args = ap.parse_args(argv)
+    if args.peer == 'crocoddyl':
+        cases = [c for c in (args.case or list(PEER_CASES)) if c in PEER_CASES]
+        rows = [run_peer_case(c, args.repeat) for c in cases]
+        print('\n| case | ours: time | ours: int tau^2 dt | ours: peak effort | ours: sim error '
+              '| crocoddyl: time | crocoddyl: int tau^2 dt | crocoddyl: peak effort '
+              '| crocoddyl: sim error | effort ours/croc | time croc/ours |')  # fmt: skip
+        print('|' + '---|' * 11)
+        for r in rows:
+            print(
+                f"| {r['case']} | {r['ours_t']:.3f} s | {r['ours_int']:.4g} | "
+                f"{r['ours_peak']:.3f} | {r['ours_sim']:.3f}° | {r['croc_t']:.2f} s | "
+                f"{r['croc_int']:.4g} | {r['croc_peak']:.3f} | {r['croc_sim']:.3f}° | "
+                f"{r['ours_int'] / max(r['croc_int'], 1e-300):.3g} | "
+                f"{r['croc_t'] / r['ours_t']:.0f}x |"
+            )
+        return 0
     rows = [run_case(c, args.repeat) for c in (args.case or list(CASES))]
     print('\nsummary: case, ours s, baseline s, speed-up, ours err deg, baseline err deg')
     for r in rows:
