@@ -8,5 +8,13 @@ import sys
 
 from gauge_ros.commands.launch import main_script
 
+
+def generate_launch_description():
+    """`ros2 launch gauge_ros estimator.py` finds this file too: as launch/estimator.launch.py."""
+    from gauge_ros.nodes.ros2_launch import generate
+
+    return generate('estimator')
+
+
 if __name__ == '__main__':
     sys.exit(main_script('estimator'))

@@ -8,5 +8,13 @@ import sys
 
 from gauge_ros.commands.launch import main_script
 
+
+def generate_launch_description():
+    """`ros2 launch gauge_ros sim.py` finds this file too: the same as launch/sim.launch.py."""
+    from gauge_ros.nodes.ros2_launch import generate
+
+    return generate('sim')
+
+
 if __name__ == '__main__':
     sys.exit(main_script('sim'))

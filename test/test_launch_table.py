@@ -60,6 +60,9 @@ def test_launch_files_are_built_from_the_table():
         funcs = {n.name for n in tree.body if isinstance(n, ast.FunctionDef)}
         assert 'generate_launch_description' in funcs
         assert f"generate('{target}')" in path.read_text()
+        # `ros2 launch gauge_ros sim.py` finds launch_scripts/sim.py in share/ as well
+        script = (REPO / 'launch_scripts' / f'{target}.py').read_text()
+        assert 'def generate_launch_description' in script and f"generate('{target}')" in script
         names = [a[0] for a in LAUNCH_ARGUMENTS[target]]
         assert {'robot', 'namespace', 'use_sim_time', 'record'} <= set(names)
 
