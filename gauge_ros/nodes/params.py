@@ -138,7 +138,7 @@ def reject_reason(spec: ParamSpec, value) -> str | None:
         if spec.range is not None:
             lo, hi = spec.range
             if not lo <= v <= hi:
-                return f'{value!r} is outside [{lo:g}, {hi:g}]'
+                return f'{value!r} is out of range [{lo:g}, {hi:g}]'
     if spec.choices is not None and value not in spec.choices:
         return f'{value!r} is not one of {", ".join(map(repr, spec.choices))}'
     if spec.check is not None:
@@ -216,6 +216,10 @@ def declare(
     reg = registry(node)
     if not node.has_parameter(name):
         _coerce_override(node, name, kind)
+        override = (getattr(node, '_parameter_overrides', None) or {}).get(name)
+        reason = None if override is None else reject_reason(spec, override.value)
+        if reason:
+            raise GaugeRosError(f'{node.get_name()}: parameter {name}: {reason}')
         try:
             node.declare_parameter(name, default, _descriptor(description, spec))
         except Exception as exc:
