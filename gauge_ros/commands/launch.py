@@ -200,11 +200,9 @@ def build_plan(args, log=_say):
 
 
 def _resolve(spec: str) -> str:
-    try:
-        from gauge_ros.model.robots import resolve_robot
-    except ImportError:  # model layer not installed: pass the spec through, the node resolves it
-        return spec
-    return str(resolve_robot(spec))
+    from gauge_ros.nodes.launch_table import resolve_robot
+
+    return resolve_robot(spec)
 
 
 def run(args) -> int:

@@ -149,6 +149,19 @@ def _share_dir() -> Path | None:
         return None
 
 
+def resolve_robot(spec: str) -> str:
+    """A URDF path for ``spec``: a bundled name in :func:`config_dir` (``robots/<name>.urdf``,
+    also in an ament install), else :func:`gauge_ros.model.robots.resolve_robot`."""
+    bundled = config_dir() / 'robots' / f'{spec}.urdf'
+    if '/' not in str(spec) and bundled.is_file():
+        return str(bundled)
+    try:
+        from gauge_ros.model.robots import resolve_robot as resolve
+    except ImportError:  # model layer not installed: pass the spec through, the node resolves it
+        return str(spec)
+    return str(resolve(spec))
+
+
 def default_params_file(robot: str) -> Path | None:
     """``config/<robot>.yaml`` for a bundled / known robot name or a URDF file's stem."""
     stem = Path(str(robot)).name

@@ -16,6 +16,7 @@ from gauge_ros.nodes.launch_table import (
     launch_overrides,
     node_names,
     parse_bool,
+    resolve_robot,
 )
 
 
@@ -33,11 +34,7 @@ def node_specs(target: str, config: dict[str, str]) -> list[dict]:
         planner=parse_bool(config.get('planner', 'true'), 'planner'),
         record=parse_bool(config.get('record', 'false'), 'record'),
     )
-    resolved = robot
-    if robot:
-        from gauge_ros.model.robots import resolve_robot
-
-        resolved = str(resolve_robot(robot))
+    resolved = resolve_robot(robot) if robot else ''
     overrides = launch_overrides(
         target,
         names,
