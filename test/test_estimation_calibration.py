@@ -1,9 +1,11 @@
 """Payload calibration (gauge_ros.estimation.calibration) against MuJoCo, zero gravity.
 
 MuJoCo simulates the Panda with a 1 kg payload fixed to panda_hand (a link the nominal URDF
-lacks).  From one 5 s run (gyro noise 0.002 rad/s per sample at 500 Hz) the payload is
-identified by momentum conservation (paper eqs. (22), (31)); the calibrated URDF then replays a
-different run (L = 0: omega = -Omega, eq. (35)) against MuJoCo's attitude, next to the nominal.
+lacks).  From one 5 s run (gyro noise 0.002 rad/s per sample at 500 Hz, bias 0.003 rad/s per
+axis, unknown to the calibration) the payload and the bias are identified by momentum
+conservation (paper eqs. (22), (31)); the calibrated URDF then replays a different run
+(L = 0: omega = -Omega, eq. (35)) against MuJoCo's attitude, next to the nominal.  Link
+corrections: the same on a Panda whose links are all a little off.
 """
 
 import numpy as np
@@ -26,6 +28,7 @@ from gauge_ros.trajectory import JointTrajectory
 pytest.importorskip('mujoco')
 
 MASS, COM = 1.0, np.array([0.02, -0.01, 0.08])
+BIAS = np.array([0.003, -0.003, 0.003])  # gyro bias, rad/s per axis
 PAYLOAD = f"""<link name="true_payload"><inertial><origin xyz="{COM[0]} {COM[1]} {COM[2]}"
  rpy="0 0 0"/><mass value="{MASS}"/><inertia ixx="0.002" ixy="0" ixz="0" iyy="0.003" iyz="0"
  izz="0.0015"/></inertial></link><joint name="true_payload_joint" type="fixed">
@@ -55,7 +58,7 @@ def simulate(xml, arm, seed, T, rate=500.0, still=False):
     sim = FreeFloatingSim(xml, timestep=1e-3, initial_positions=dict(zip(arm, q[0])))
     sim.set_trajectory(JointTrajectory(arm, tt, q, qd))
     rec = sim.record(T, rate)
-    gyro = rec.base_angular_velocity + 0.002 * rng.standard_normal((len(rec.t), 3))
+    gyro = rec.base_angular_velocity + BIAS + 0.002 * rng.standard_normal((len(rec.t), 3))
     return rec, gyro
 
 
@@ -78,6 +81,9 @@ def test_payload_identified_and_replay(panda):
     assert abs(fit.mass - MASS) <= 0.05 * MASS
     assert np.linalg.norm(fit.com - COM) <= 0.01
     assert fit.residual_after < 0.2 * fit.residual_before
+    # the gyro bias is identified with the payload (the attitude re-integrated with it)
+    assert np.all(np.abs(fit.gyro_bias[0] - BIAS) < np.maximum(4 * fit.gyro_bias_std[0], 1e-4))
+    assert np.all(np.abs(fit.gyro_bias[0] - BIAS) < 5e-4)
     calibrated = FreeFloatingModel.from_urdf_string(urdf_with_payload(nominal, fit))
     assert abs(calibrated.total_mass - m.total_mass - fit.mass) < 1e-9
     rec2, _ = simulate(true_xml, arm, seed=7, T=3.0)  # a different run

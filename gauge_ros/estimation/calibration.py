@@ -108,6 +108,11 @@ def gyro_attitude(t: FloatArray, omega: FloatArray) -> FloatArray:
     return R
 
 
+def _hat3(v: ArrayLike) -> FloatArray:
+    x, y, z = (float(a) for a in np.asarray(v, dtype=float).reshape(3))
+    return np.array(((0.0, -z, y), (z, 0.0, -x), (-y, x, 0.0)))
+
+
 def momentum_regressor(v: ArrayLike, w: ArrayLike) -> FloatArray:
     """Y (6, 10): spatial momentum ``[p; k_O] = Y(v, w) pi`` of a body whose frame origin moves
     with ``v`` and turns with ``w`` (both in its own axes), ``pi = (m, mcx, mcy, mcz, Ixx, Ixy,
@@ -117,8 +122,8 @@ def momentum_regressor(v: ArrayLike, w: ArrayLike) -> FloatArray:
     wx, wy, wz = np.asarray(w, dtype=float)
     Y = np.zeros((6, 10))
     Y[0:3, 0] = (vx, vy, vz)
-    Y[0:3, 1:4] = so3.hat((wx, wy, wz))
-    Y[3:6, 1:4] = -so3.hat((vx, vy, vz))
+    Y[0:3, 1:4] = _hat3((wx, wy, wz))
+    Y[3:6, 1:4] = _hat3((-vx, -vy, -vz))
     Y[3, 4], Y[3, 5], Y[3, 7] = wx, wy, wz
     Y[4, 5], Y[4, 6], Y[4, 8] = wx, wy, wz
     Y[5, 7], Y[5, 8], Y[5, 9] = wx, wy, wz
@@ -138,6 +143,9 @@ class _Series:
     Yk: FloatArray  # (N, G, 3, 10)
     YS: FloatArray  # (N, G, 3, 10)
     mass: float
+    J: FloatArray  # (N, 3, 3) d(attitude error)/d(body-rate error), accumulated
+    Inom: FloatArray  # (N, 3, 3) nominal I^S (about the nominal CoM)
+    Rri: FloatArray  # (N, 3, 3) IMU -> reference frame
 
 
 def _series(model: FreeFloatingModel, data: CalibrationData, joints: list[int]) -> _Series:
@@ -179,10 +187,17 @@ def _series(model: FreeFloatingModel, data: CalibrationData, joints: list[int]) 
             Y = momentum_regressor(np.asarray(vj.linear), np.asarray(vj.angular))
             Pl = Rj @ Y[0:3]
             YP[i, g] = Pl
-            Yk[i, g] = Rj @ Y[3:6] + so3.hat(pj) @ Pl
+            Yk[i, g] = Rj @ Y[3:6] + _hat3(pj) @ Pl
             YS[i, g, :, 0] = pj
             YS[i, g, :, 1:4] = Rj
-    return _Series(R, P, k0, S, YP, Yk, YS, float(model.total_mass))
+    # R_k exp(dtheta_k) for a body-rate error dw: dtheta_{k+1} = E_k^T dtheta_k + h dw
+    J = np.zeros((N, 3, 3))
+    steps = so3.exp(0.5 * np.diff(t)[:, None] * (omega[1:] + omega[:-1]))
+    for k in range(N - 1):
+        J[k + 1] = steps[k].T @ J[k] + (t[k + 1] - t[k]) * np.eye(3)
+    Inom = np.array([model.gauge_terms(qk, np.zeros(model.n)).locked_inertia for qk in data.q])
+    Rri = np.broadcast_to(np.asarray(data.imu_rotation, dtype=float), (N, 3, 3)).copy()
+    return _Series(R, P, k0, S, YP, Yk, YS, float(model.total_mass), J, Inom, Rri)
 
 
 def _solve(
@@ -191,14 +206,16 @@ def _solve(
     run: NDArray[np.intp] | None = None,
     prior: FloatArray | None = None,
     equality: tuple[FloatArray, float] | None = None,
+    extra: FloatArray | None = None,
     rounds: int = 12,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Least squares for x = (selected params, L per run): R_k (k_0 - c x P) = L_run(k) at every
-    sample, c re-evaluated from the current x.  ``cols``: (group, param index) pairs; ``run``
-    (N,) the run of each sample (default all 0); ``prior`` (p,) Tikhonov sigmas pulling the
+    """Least squares for x = (selected params, extra, L per run): R_k (k_0 - c x P) = L_run(k)
+    at every sample, c re-evaluated from the current x.  ``cols``: (group, param index) pairs;
+    ``run`` (N,) the run of each sample (default all 0); ``prior`` (p,) Tikhonov sigmas pulling the
     params to 0; ``equality`` (row (p,), value): one linear constraint on the params, held by
     a heavily weighted row (the total mass: momentum alone fixes the parameters only up to a
-    common scale).  Returns (x, cov, residuals (N, 3))."""
+    common scale); ``extra`` (N, 3, E): more columns, after the params and before the L's (the
+    gyro-bias corrections).  Returns (x, cov, residuals (N, 3))."""
     N = s.R.shape[0]
     p = len(cols)
     run_ = np.zeros(N, dtype=np.intp) if run is None else run
@@ -212,18 +229,21 @@ def _solve(
     else:
         YP = Yk = YS = np.zeros((N, 3, 0))
     mass_cols = pi_ == 0
-    nx = p + 3 * nr
+    E = 0 if extra is None else extra.shape[2]
+    nx = p + E + 3 * nr
     x = np.zeros(nx)
     A = np.zeros((N, 3, nx))
+    if extra is not None:
+        A[:, :, p : p + E] = extra
     for r in range(nr):
-        A[run_ == r, :, p + 3 * r : p + 3 * r + 3] = -np.eye(3)
+        A[run_ == r, :, p + E + 3 * r : p + E + 3 * r + 3] = -np.eye(3)
     b = np.zeros((N, 3))
     scale = np.ones(nx)
     for _ in range(rounds):
         th = x[:p]
         M = s.mass + float(th[mass_cols].sum())
         c = (s.S + YS @ th) / M
-        C = np.stack([so3.hat(ci) for ci in c])
+        C = _hat_rows(c)
         A[:, :, :p] = np.einsum('nij,njk->nik', s.R, Yk - C @ YP)
         b = -np.einsum('nij,nj->ni', s.R, s.k0 - np.cross(c, s.P))
         A2, b2 = A.reshape(3 * N, nx), b.reshape(3 * N)
@@ -241,9 +261,10 @@ def _solve(
             W = 1e6 / max(float(np.linalg.norm(row / scale)), 1e-300)
             As = np.vstack([As, W * row / scale])
             b2 = np.concatenate([b2, [W * equality[1]]])
-        xs, *_ = np.linalg.lstsq(As, b2, rcond=None)
+        xs = _least_squares(As, b2, normal=equality is None)
         x_new = xs / scale
-        done = bool(np.allclose(x_new, x, rtol=1e-10, atol=1e-12))
+        step = float(np.abs((x_new - x) * scale).max())
+        done = step <= 1e-10 * max(float(np.abs(xs).max()), 1e-300)
         x = x_new
         if done:
             break
@@ -265,6 +286,29 @@ def _solve(
     return x, cov, res
 
 
+def _hat_rows(v: FloatArray) -> FloatArray:
+    """[v_k]x for rows v (N, 3) -> (N, 3, 3)."""
+    out = np.zeros((v.shape[0], 3, 3))
+    out[:, 0, 1], out[:, 0, 2] = -v[:, 2], v[:, 1]
+    out[:, 1, 0], out[:, 1, 2] = v[:, 2], -v[:, 0]
+    out[:, 2, 0], out[:, 2, 1] = -v[:, 1], v[:, 0]
+    return out
+
+
+def _least_squares(A: FloatArray, b: FloatArray, normal: bool) -> FloatArray:
+    """min |A x - b| for column-scaled A: normal equations (fast; fine for unit columns) unless
+    they are singular or ``normal`` is False (a heavily weighted constraint row), then SVD."""
+    if normal:
+        H = A.T @ A
+        try:
+            x = np.linalg.solve(H, A.T @ b)
+            if np.isfinite(x).all() and np.linalg.cond(H) < 1e12:
+                return np.asarray(x, dtype=float)
+        except np.linalg.LinAlgError:
+            pass
+    return np.asarray(np.linalg.lstsq(A, b, rcond=None)[0], dtype=float)
+
+
 def _rms(res: FloatArray) -> float:
     return float(np.sqrt((res**2).sum(axis=1).mean()))
 
@@ -272,6 +316,69 @@ def _rms(res: FloatArray) -> float:
 def momentum_residual(model: FreeFloatingModel, data: CalibrationData) -> float:
     """RMS (N m s) of ``R_k k_G,k - L`` with the model as it is (L fitted)."""
     return _rms(_solve(_series(model, data, []), [])[2])
+
+
+def _bias_columns(s: _Series, run: NDArray[np.intp], L: FloatArray) -> FloatArray:
+    """(N, 3, 3 runs) d(residual)/d(gyro bias) of each run: a bias error db (IMU axes) changes
+    the body rate by -R_ri db, so k_G by -I^S R_ri db and the attitude by
+    R_k exp(-[J_k R_ri db]x); with k_G ~ R_k^T L:  R_k ([R_k^T L]x J_k - I^S) R_ri."""
+    N = s.R.shape[0]
+    nr = int(run.max()) + 1
+    kG = np.einsum('nji,nj->ni', s.R, L[run])
+    C = _hat_rows(kG)
+    B = np.einsum('nij,njk->nik', s.R, np.einsum('nij,njk->nik', C, s.J) - s.Inom)
+    B = np.einsum('nij,njk->nik', B, s.Rri)
+    out = np.zeros((N, 3, 3 * nr))
+    for r in range(nr):
+        sel = run == r
+        out[sel, :, 3 * r : 3 * r + 3] = B[sel]
+    return out
+
+
+@dataclass
+class _BiasFit:
+    series: _Series
+    run: NDArray[np.intp]
+    extra: FloatArray | None
+    bias: FloatArray  # (runs, 3)
+
+
+def _fit_with_bias(
+    model: FreeFloatingModel,
+    runs: list[CalibrationData],
+    joints: list[int],
+    cols: list[tuple[int, int]],
+    estimate_bias: bool,
+    prior: FloatArray | None = None,
+    equality: tuple[FloatArray, float] | None = None,
+    rounds: int = 2,
+) -> _BiasFit:
+    """Series of all runs at the gyro bias that the fit of ``cols`` (plus one bias and one L
+    per run) settles on: the attitude is re-integrated with each new bias (a few rounds)."""
+    from dataclasses import replace
+
+    run = np.concatenate(
+        [np.full(np.asarray(d.t).size, i, dtype=np.intp) for i, d in enumerate(runs)]
+    )
+    bias = np.array([np.asarray(d.gyro_bias, dtype=float).reshape(3) for d in runs])
+    p = len(cols)
+    big = _stack([_series(model, d, joints) for d in runs])
+    if not estimate_bias:
+        return _BiasFit(big, run, None, bias)
+    x = _solve(big, cols, run, prior=prior, equality=equality)[0]
+    L = x[p:].reshape(-1, 3)
+    extra = _bias_columns(big, run, L)
+    for _ in range(rounds):
+        x = _solve(big, cols, run, prior=prior, equality=equality, extra=extra)[0]
+        db = x[p : p + 3 * len(runs)].reshape(-1, 3)
+        L = x[p + 3 * len(runs) :].reshape(-1, 3)
+        bias = bias + db
+        runs = [replace(d, gyro_bias=b) for d, b in zip(runs, bias)]
+        big = _stack([_series(model, d, joints) for d in runs])
+        extra = _bias_columns(big, run, L)
+        if float(np.abs(db).max()) < 1e-5:
+            break
+    return _BiasFit(big, run, extra, bias)
 
 
 # ------------------------------------------------------------------------------ payload
@@ -306,8 +413,9 @@ class PayloadFit:
     """A rigid payload on ``link``: ``mass`` (kg), ``com`` (3,, m, link frame), ``inertia``
     (3x3 about the CoM, link axes), their 1-sigma (``mass_std``, ``com_std``, ``inertia_std``
     (6,) Ixx Ixy Iyy Ixz Iyz Izz), ``point_mass`` (the inertia was not excited and is 0),
-    ``angular_momentum`` L (fit frame), and the momentum residual RMS (N m s) before
-    (nominal) and after."""
+    ``angular_momentum`` L (fit frame, one row per run), the momentum residual RMS (N m s)
+    before (nominal, its own L and bias fitted) and after, and ``gyro_bias`` (runs, 3) with
+    ``gyro_bias_std``."""
 
     link: str
     mass: float
@@ -321,6 +429,8 @@ class PayloadFit:
     residual_before: float
     residual_after: float
     samples: int
+    gyro_bias: FloatArray  # (runs, 3) IMU axes, rad/s
+    gyro_bias_std: FloatArray
 
     def lines(self) -> list[str]:
         out = [
@@ -340,6 +450,12 @@ class PayloadFit:
                     f'{n} {v:.2e} +- {s:.1e}' for n, v, s in zip(names, vals, self.inertia_std)
                 )
             )
+        for k, (b, sb) in enumerate(zip(self.gyro_bias, self.gyro_bias_std)):
+            if sb.any():
+                out.append(
+                    f'gyro bias (run {k + 1}, IMU axes) [rad/s]: '
+                    + ', '.join(f'{v:.2e} +- {e:.1e}' for v, e in zip(b, sb))
+                )
         out.append(
             f'momentum residual RMS: {self.residual_before:.3e} N m s (nominal) -> '
             f'{self.residual_after:.3e} N m s (calibrated), {self.samples} samples'
@@ -359,28 +475,33 @@ def identify_payload(
     *,
     max_mass_rel_std: float = 0.1,
     max_com_std: float = 0.02,
+    estimate_bias: bool = True,
 ) -> PayloadFit:
     """Identify a rigid payload fixed to ``link`` (missing from ``model``) from one or more
     runs (each with its own L).  Raises :class:`NotExcitedError` (one line) when the mass or
     CoM stays undetermined (``mass_std > max_mass_rel_std * max(mass, 1 % of the robot)`` or a
     CoM std > ``max_com_std`` m); the inertia falls back to a point mass when it is not
-    determined (std above its own size)."""
+    determined (std above its own size).  ``estimate_bias``: fit one gyro bias per run too
+    (starting from each run's ``gyro_bias``; the attitude is re-integrated with it), which
+    momentum conservation determines when the base turns or the shape changes."""
     if not runs:
         raise BadInputError('no run to calibrate from')
     for d in runs:
         _excitation(d)
     jp, Rf, pf = _link_placement(model, link)
-    big = _stack([_series(model, d, [jp]) for d in runs])
-    run = np.concatenate(
-        [np.full(np.asarray(d.t).size, i, dtype=np.intp) for i, d in enumerate(runs)]
-    )
-    before = _rms(_solve(big, [], run)[2])
+    full = [(0, i) for i in range(10)]
+    bf = _fit_with_bias(model, runs, [jp], full, estimate_bias)
+    big, run, extra = bf.series, bf.run, bf.extra
+    nb = 0 if extra is None else extra.shape[2]
+    before = _rms(_solve(big, [], run, extra=extra)[2])
 
-    def fit(nparam: int) -> tuple[FloatArray, FloatArray, float, FloatArray]:
-        x, cov, res = _solve(big, [(0, i) for i in range(nparam)], run)
-        return x[:nparam], cov[:nparam, :nparam], _rms(res), x[nparam:]
+    def fit(nparam: int) -> tuple[FloatArray, FloatArray, float, FloatArray, FloatArray]:
+        x, cov, res = _solve(big, full[:nparam], run, extra=extra)
+        db = x[nparam : nparam + nb]
+        sd = np.sqrt(np.clip(np.diag(cov)[nparam : nparam + nb], 0, None))
+        return x[:nparam], cov[:nparam, :nparam], _rms(res), x[nparam + nb :], np.stack([db, sd])
 
-    theta, cov, after, Ls = fit(10)
+    theta, cov, after, Ls, bsd = fit(10)
     point = False
     J = _jacobian(lambda th: _to_link(th, Rf, pf), theta)
     covl = J @ cov @ J.T
@@ -388,7 +509,7 @@ def identify_payload(
     phys = _to_link(theta, Rf, pf)
     Isize = max(float(np.abs(phys[4:]).max()), 1e-6)
     if not np.all(std[4:] < Isize) or not _physical(phys):
-        th4, cov4, after, Ls = fit(4)
+        th4, cov4, after, Ls, bsd = fit(4)
         theta = np.concatenate([th4, np.zeros(6)])
         # point mass: I_O = m (|c|^2 1 - c c^T) in the joint frame
         m, h = th4[0], th4[1:4]
@@ -434,6 +555,8 @@ def identify_payload(
         before,
         after,
         int(run.size),
+        bf.bias + bsd[0].reshape(-1, 3) if nb else bf.bias,
+        bsd[1].reshape(-1, 3) if nb else np.zeros_like(bf.bias),
     )
 
 
@@ -465,6 +588,9 @@ def _stack(series: list[_Series]) -> _Series:
         np.concatenate([s.Yk for s in series]),
         np.concatenate([s.YS for s in series]),
         series[0].mass,
+        np.concatenate([s.J for s in series]),
+        np.concatenate([s.Inom for s in series]),
+        np.concatenate([s.Rri for s in series]),
     )
 
 
@@ -473,7 +599,8 @@ def _stack(series: list[_Series]) -> _Series:
 class LinkFit:
     """Corrections of every body's dynamic parameters (Pinocchio joint frame = the URDF child
     link frame of that joint), ``delta`` {link: (10,)}, ``std`` {link: (10,)} (1-sigma, with
-    the Tikhonov prior of relative size ``prior``), residual RMS before/after."""
+    the Tikhonov prior of relative size ``prior``), residual RMS before/after, the gyro bias of
+    each run (IMU axes)."""
 
     delta: dict[str, FloatArray]
     std: dict[str, FloatArray]
@@ -481,6 +608,7 @@ class LinkFit:
     residual_before: float
     residual_after: float
     samples: int
+    gyro_bias: FloatArray = field(default_factory=lambda: np.zeros((1, 3)))
 
     def lines(self) -> list[str]:
         out = []
@@ -505,6 +633,7 @@ def identify_links(
     prior: float = 0.5,
     total_mass: float | None = None,
     anchor: str | None = None,
+    estimate_bias: bool = True,
 ) -> LinkFit:
     """Corrections of the ten parameters of every moving body but ``anchor`` (default: the
     root link's body), with a Tikhonov prior of ``prior`` x the nominal size (mass: prior m;
@@ -514,7 +643,8 @@ def identify_links(
     Momentum alone cannot fix a common scale: with L free, "every body's inertia -> 0" fits any
     data (k_G = 0 = L).  The anchor body's parameters are therefore held at the URDF's, and
     ``total_mass`` (weigh the robot; default None: free) may hold the sum of the masses.
-    Raises NotExcitedError when no combination is determined better than the prior."""
+    ``estimate_bias`` as in :func:`identify_payload`.  Raises NotExcitedError when no
+    combination is determined better than the prior."""
     if not runs:
         raise BadInputError('no run to calibrate from')
     for d in runs:
@@ -524,10 +654,6 @@ def identify_links(
     joints = [j for j in range(1, pm.njoints) if pm.inertias[j].mass > 0 and j != anchor_joint]
     if not joints:
         raise BadInputError('no body to correct besides the anchor')
-    big = _stack([_series(model, d, joints) for d in runs])
-    run = np.concatenate(
-        [np.full(np.asarray(d.t).size, i, dtype=np.intp) for i, d in enumerate(runs)]
-    )
     cols = [(g, i) for g in range(len(joints)) for i in range(10)]
     sig = np.empty(len(cols))
     for k, (g, i) in enumerate(cols):
@@ -535,14 +661,16 @@ def identify_links(
         m = float(Y.mass)
         IO = float(np.abs(np.asarray(Y.toDynamicParameters())[4:]).max())
         sig[k] = prior * (m if i == 0 else 0.1 * m if i < 4 else max(IO, 1e-4))
-    before = _rms(_solve(big, [], run)[2])
     equality = None
     if total_mass is not None:
         if not (math.isfinite(total_mass) and total_mass > 0):
             raise BadInputError(f'total mass must be > 0 kg, got {total_mass!r}')
         mass_row = np.array([1.0 if i == 0 else 0.0 for _, i in cols])
         equality = (mass_row, float(total_mass) - float(model.total_mass))
-    x, cov, res = _solve(big, cols, run, prior=sig, equality=equality)
+    bf = _fit_with_bias(model, runs, joints, cols, estimate_bias, prior=sig, equality=equality)
+    big, run, extra = bf.series, bf.run, bf.extra
+    before = _rms(_solve(big, [], run, extra=extra)[2])
+    x, cov, res = _solve(big, cols, run, prior=sig, equality=equality, extra=extra)
     std = np.sqrt(np.clip(np.diag(cov)[: len(cols)], 0, None))
     if not np.any(std < 0.5 * sig):
         raise NotExcitedError(
@@ -552,7 +680,9 @@ def identify_links(
     names = [model._body_name(pm, j) for j in joints]
     delta = {n: x[10 * g : 10 * g + 10].copy() for g, n in enumerate(names)}
     stds = {n: std[10 * g : 10 * g + 10].copy() for g, n in enumerate(names)}
-    return LinkFit(delta, stds, prior, before, _rms(res), int(run.size))
+    nb = 0 if extra is None else extra.shape[2]
+    bias = bf.bias + x[len(cols) : len(cols) + nb].reshape(-1, 3) if nb else bf.bias
+    return LinkFit(delta, stds, prior, before, _rms(res), int(run.size), bias)
 
 
 # ------------------------------------------------------------------------------ URDF
