@@ -51,7 +51,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=float,
         default=(0.0, 0.0, 0.0),
         metavar=('X', 'Y', 'Z'),
-        help='known gyro bias in IMU axes, rad/s (e.g. the fusion filter estimate)',
+        help='gyro bias in IMU axes, rad/s, where the fit starts (default 0)',
+    )
+    p.add_argument(
+        '--fixed-bias',
+        action='store_true',
+        help='hold the gyro bias at --gyro-bias instead of fitting one per bag',
     )
     p.add_argument(
         '--prior',
@@ -145,12 +150,19 @@ def run(args: argparse.Namespace) -> int:
     runs = [_run_data(b, args, model) for b in args.bags]
     xml = Path(path).read_text(encoding='utf-8')
     if args.payload_link:
-        fit = cal.identify_payload(model, runs, args.payload_link)
+        fit = cal.identify_payload(
+            model, runs, args.payload_link, estimate_bias=not args.fixed_bias
+        )
         out_xml = cal.urdf_with_payload(xml, fit)
         lines = fit.lines()
     else:
         lfit = cal.identify_links(
-            model, runs, prior=args.prior, total_mass=args.total_mass, anchor=args.anchor_link
+            model,
+            runs,
+            prior=args.prior,
+            total_mass=args.total_mass,
+            anchor=args.anchor_link,
+            estimate_bias=not args.fixed_bias,
         )
         out_xml = cal.urdf_with_link_corrections(xml, lfit)
         lines = lfit.lines()
