@@ -89,6 +89,34 @@ def test_fused_beats_gyro_and_latch(spinning_run):
     assert np.all(np.abs(fu.angular_momentum - L_true) < 4 * sd_L)
     assert fu.omega_covariance.shape == (3, 3)
     assert np.all(np.linalg.eigvalsh(fu.covariance) > 0)
+    pose, twist = fu.odometry_covariance()
+    assert np.allclose(pose[3:, 3:], fu.R @ fu.attitude_covariance @ fu.R.T)
+    assert np.allclose(twist, twist.T) and np.all(np.linalg.eigvalsh(twist[3:, 3:]) >= 0)
+
+
+def test_outliers_rejected(spinning_run):
+    """Gross gyro spikes (1 rad/s on 10 samples) are rejected by the innovation gate."""
+    rec, Om, I, z, R_ri = spinning_run
+    Rtrue = rec.rotations()
+    bad = np.arange(200, 4200, 400)
+    zb = z.copy()
+    zb[bad] += 1.0
+    errs = {}
+    for gate in (None, 30.0):
+        fu = GyroFusion(
+            SIGMA / np.sqrt(RATE),
+            1e-5,
+            imu_rate=RATE,
+            imu_rotation=R_ri,
+            R0=Rtrue[0],
+            outlier_nis=gate,
+        )
+        R = np.array([fu.step(rec.t[k], Om[k], I[k], zb[k]) for k in range(len(rec.t))])
+        errs[gate] = _errors_deg(R, Rtrue)[0]
+        if gate is not None:
+            assert fu.rejected == bad.size
+    print(f'\nrms error with 10 spikes: ungated {errs[None]:.3f} deg, gated {errs[30.0]:.3f} deg')
+    assert errs[30.0] < 0.1 < errs[None]
 
 
 def test_bad_input_and_order():

@@ -112,6 +112,8 @@ class GyroFusion:
         external torques).
     gauge_noise : rad/s/sqrt(Hz) on the predicted body rate (errors of Omega from the joint
         data and the model).
+    outlier_nis : reject a gyro sample whose normalised innovation squared (chi^2, 3 dof)
+        exceeds this (e.g. 30; default None: accept all); counted in ``rejected``.
 
     Streaming use: ``gauge(t, Omega, locked_inertia)`` for each joint sample (propagates),
     ``gyro(t, z)`` for each IMU sample (propagates with the latest gauge sample held, then
@@ -134,6 +136,7 @@ class GyroFusion:
         bias_std: float = 0.01,
         momentum_random_walk: float = 1e-5,
         gauge_noise: float = 1e-5,
+        outlier_nis: float | None = None,
     ) -> None:
         vals = dict(
             gyro_noise_density=gyro_noise_density,
@@ -170,7 +173,9 @@ class GyroFusion:
         self._I: FloatArray | None = None
         self._Iinv: FloatArray | None = None
         self._omega = np.zeros(3)
+        self.outlier_nis = None if outlier_nis is None else float(outlier_nis)
         self.updates = 0
+        self.rejected = 0
         #: normalised innovation squared of the latest gyro update (chi^2 with 3 dof)
         self.nis = 0.0
 
@@ -324,13 +329,16 @@ class GyroFusion:
         H[:, 6:9] = _I3
         y = z - (self.R_ri.T @ w + self._b)
         S = H @ self.P @ H.T + _I3 * var
+        self.nis = float(y @ np.linalg.solve(S, y))
+        if self.outlier_nis is not None and self.nis > self.outlier_nis:
+            self.rejected += 1
+            return self.R
         PHt = self.P @ H.T
         K = np.linalg.solve(S, PHt.T).T
         dx = K @ y
         IKH = np.eye(9) - K @ H
         self.P = IKH @ self.P @ IKH.T + (K * var) @ K.T
         self.P = 0.5 * (self.P + self.P.T)
-        self.nis = float(y @ np.linalg.solve(S, y))
         self._R = np.asarray(so3.project_to_so3(self._R @ so3.exp(dx[0:3])), dtype=float)
         self._L = self._L + dx[3:6]
         self._b = self._b + dx[6:9]
@@ -366,6 +374,19 @@ class GyroFusion:
         if angular_velocity is not None:
             self.gyro(t, angular_velocity)
         return self.R
+
+    def odometry_covariance(self, unknown: float = 1e6) -> tuple[FloatArray, FloatArray]:
+        """``(pose, twist)`` 6x6 covariances in nav_msgs/Odometry order (x, y, z, rotation
+        about X, Y, Z): the pose's rotation block in world axes (:attr:`attitude_covariance_world`,
+        the message's header frame), the twist's angular block in body axes
+        (:attr:`omega_covariance`, the child frame); position and linear velocity are not
+        estimated here and get ``unknown`` on the diagonal.  ``.ravel()`` gives the 36 floats."""
+        pose = np.zeros((6, 6))
+        twist = np.zeros((6, 6))
+        pose[0:3, 0:3] = twist[0:3, 0:3] = np.eye(3) * float(unknown)
+        pose[3:6, 3:6] = self.attitude_covariance_world
+        twist[3:6, 3:6] = self.omega_covariance
+        return pose, twist
 
     def state(self) -> dict[str, Any]:
         """Plain dict for logging: t, quaternion (wxyz), L, bias, omega and 1-sigma of each."""
