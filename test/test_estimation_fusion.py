@@ -126,6 +126,8 @@ def test_bad_input_and_order():
     fu.gauge(0.0, np.zeros(3), np.eye(3))
     with pytest.raises(BadInputError):
         fu.gauge(-1.0, np.zeros(3), np.eye(3))
+    fu.gyro(-0.005, [0, 0, 1])  # 5 ms late (streams interleave): used at the filter time
+    assert fu.late == 1 and fu.t == 0.0 and fu.initialized
     with pytest.raises(BadInputError):
         fu.gyro(0.1, [np.nan, 0, 0])
     with pytest.raises(BadInputError):

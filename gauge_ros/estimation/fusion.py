@@ -114,11 +114,15 @@ class GyroFusion:
         data and the model).
     outlier_nis : reject a gyro sample whose normalised innovation squared (chi^2, 3 dof)
         exceeds this (e.g. 30; default None: accept all); counted in ``rejected``.
+    max_lag : s; a sample stamped up to this much before the filter's time (IMU and joint
+        streams interleave) is used at the filter's time and counted in ``late``; older ones
+        raise BadInputError.
 
     Streaming use: ``gauge(t, Omega, locked_inertia)`` for each joint sample (propagates),
     ``gyro(t, z)`` for each IMU sample (propagates with the latest gauge sample held, then
-    corrects).  ``step(t, Omega, I, z)`` does both at one stamp.  Times are float seconds and
-    must not decrease (BadInputError).
+    corrects).  ``step(t, Omega, I, z)`` does both at one stamp.  Times are float seconds; a
+    sample up to ``max_lag`` late is used at the filter's time, an older one raises
+    BadInputError.
     """
 
     def __init__(
@@ -137,6 +141,7 @@ class GyroFusion:
         momentum_random_walk: float = 1e-5,
         gauge_noise: float = 1e-5,
         outlier_nis: float | None = None,
+        max_lag: float = 0.01,
     ) -> None:
         vals = dict(
             gyro_noise_density=gyro_noise_density,
@@ -147,6 +152,7 @@ class GyroFusion:
             bias_std=bias_std,
             momentum_random_walk=momentum_random_walk,
             gauge_noise=gauge_noise,
+            max_lag=max_lag,
         )
         for k, v in vals.items():
             if not (math.isfinite(float(v)) and float(v) >= 0):
@@ -176,6 +182,8 @@ class GyroFusion:
         self.outlier_nis = None if outlier_nis is None else float(outlier_nis)
         self.updates = 0
         self.rejected = 0
+        self.late = 0
+        self.max_lag = float(max_lag)
         #: normalised innovation squared of the latest gyro update (chi^2 with 3 dof)
         self.nis = 0.0
 
@@ -258,7 +266,13 @@ class GyroFusion:
         if not math.isfinite(t):
             raise BadInputError(f'time must be finite, got {t!r}')
         if self._t is not None and t < self._t:
-            raise BadInputError(f'time {t:.9f} s is before the previous sample {self._t:.9f} s')
+            if self._t - t > self.max_lag:
+                raise BadInputError(
+                    f'time {t:.9f} s is {self._t - t:.6f} s before the filter time '
+                    f'{self._t:.9f} s (more than max_lag {self.max_lag} s)'
+                )
+            self.late += 1
+            return self._t  # a little late (IMU and joints interleave): used at the filter time
         return t
 
     def _propagate(self, t: float, Om1: FloatArray, I1: FloatArray, Iinv1: FloatArray) -> None:
