@@ -137,6 +137,22 @@ def _write_bag(path, rec, gyro, imu=True):
                 w.write_message('/imu', m, ns + 250_000)
 
 
+def _replay_error_deg(main, bag, urdf, rec, tmp_path):
+    """``gauge-ros replay BAG --urdf URDF`` (L = 0, no IMU in the bag): the max angle between
+    its CSV attitude and MuJoCo's, both relative to the first sample."""
+    import csv
+
+    out = tmp_path / 'replay.csv'
+    assert main(['replay', str(bag), '--urdf', str(urdf), '--no-progress', '--csv', str(out)]) == 0
+    rows = list(csv.reader(open(out, encoding='utf-8')))
+    col = {n: i for i, n in enumerate(rows[0])}
+    qs = np.array([[float(r[col[c]]) for c in ('qw', 'qx', 'qy', 'qz')] for r in rows[1:]])
+    R = so3.matrix_from_quat(qs)
+    Rt = rec.rotations()
+    Rt = np.einsum('ji,njk->nik', Rt[0], Rt)
+    return float(np.degrees(so3.angle_between(R, Rt)).max())
+
+
 def test_calibrate_command(panda, tmp_path, capsys):
     from gauge_ros.cli import main
 
@@ -151,6 +167,20 @@ def test_calibrate_command(panda, tmp_path, capsys):
     assert 'payload on panda_hand: mass' in text and 'momentum residual RMS' in text
     cal = FreeFloatingModel.from_urdf_file(out)
     assert abs(cal.total_mass - m.total_mass - MASS) < 0.05 * MASS
+    assert main(['inspect', '--urdf', str(out)]) == 0  # the written URDF works elsewhere
+    assert 'mass' in capsys.readouterr().out
+    # gauge-ros replay of a different run: calibrated vs nominal URDF
+    rec2, gyro2 = simulate(true_xml, m.joint_names[:7], seed=7, T=3.0)
+    _write_bag(tmp_path / 'run2', rec2, gyro2, imu=False)
+    err_cal = _replay_error_deg(main, tmp_path / 'run2', out, rec2, tmp_path)
+    err_nom = _replay_error_deg(main, tmp_path / 'run2', 'panda', rec2, tmp_path)
+    capsys.readouterr()
+    with capsys.disabled():
+        print(
+            f'\ngauge-ros replay of another run: calibrated {err_cal:.4f} deg, '
+            f'nominal {err_nom:.4f} deg'
+        )
+    assert err_cal <= 0.05 < err_nom
     _write_bag(tmp_path / 'noimu', rec, gyro, imu=False)
     argv[1] = str(tmp_path / 'noimu')
     assert main(argv + ['--payload-link', 'panda_hand']) == 1
