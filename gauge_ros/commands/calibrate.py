@@ -107,7 +107,10 @@ def _links(model: FreeFloatingModel) -> set[str]:
     return {f.name for f in model.pin_model.frames if f.type == pin.FrameType.BODY}
 
 
-def _run_data(path: str, args: argparse.Namespace, model: FreeFloatingModel) -> CalibrationData:
+def _run_data(
+    path: str, args: argparse.Namespace, model: FreeFloatingModel
+) -> tuple[CalibrationData, list[str]]:
+    """One bag as a calibration run, and the lines to print about it."""
     from gauge_ros.errors import BadInputError
     from gauge_ros.estimation.calibration import CalibrationData
     from gauge_ros.estimation.fusion import imu_rotation
@@ -136,9 +139,16 @@ def _run_data(path: str, args: argparse.Namespace, model: FreeFloatingModel) -> 
     gyro = np.stack([np.interp(t[inside], tim, wi[:, a]) for a in range(3)], axis=1)
     imu_link = args.imu_link or (frame if frame in _links(model) else '')
     R_ri = imu_rotation(model, imu_link) if imu_link else np.eye(3)
-    return CalibrationData(
+    data = CalibrationData(
         t[inside], q[inside], qdot[inside], gyro, R_ri, np.asarray(args.gyro_bias, dtype=float)
     )
+    vel = 'measured velocities' if js.qdot is not None else 'velocities fitted from positions'
+    lines = [
+        f'{path}: {int(inside.sum())} samples of {jt} ({vel}), IMU {it} '
+        f'(frame {imu_link or model.root_link})'
+    ]
+    lines += [f'{path}: {w}' for w in js.warnings]
+    return data, lines
 
 
 def run(args: argparse.Namespace) -> int:
@@ -147,7 +157,12 @@ def run(args: argparse.Namespace) -> int:
     from gauge_ros.estimation import calibration as cal
 
     model, path = load_model(args.urdf, None)
-    runs = [_run_data(b, args, model) for b in args.bags]
+    runs = []
+    for b in args.bags:
+        data, info = _run_data(b, args, model)
+        runs.append(data)
+        for ln in info:
+            print(ln)
     xml = Path(path).read_text(encoding='utf-8')
     if args.payload_link:
         fit = cal.identify_payload(
