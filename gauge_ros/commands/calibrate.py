@@ -114,6 +114,7 @@ def _run_data(
     from gauge_ros.errors import BadInputError
     from gauge_ros.estimation.calibration import CalibrationData
     from gauge_ros.estimation.fusion import imu_rotation
+    from gauge_ros.estimation.gaps import GapMonitor
     from gauge_ros.estimation.velocity import polynomial_velocity
     from gauge_ros.io import BagReader
     from gauge_ros.replay.inputs import IMU, JOINT_STATE, pick_topic
@@ -148,6 +149,11 @@ def _run_data(
         f'(frame {imu_link or model.root_link})'
     ]
     lines += [f'{path}: {w}' for w in js.warnings]
+    gaps = GapMonitor()
+    for tk in t:
+        gaps.push(float(tk))
+    if gaps.report().gaps:
+        lines.append(f'{path}: {gaps.report().line()} (integrated across)')
     return data, lines
 
 
