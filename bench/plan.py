@@ -15,8 +15,10 @@ Both plans are scored with the same reference: the gauge core's RKMK4
 Optimal-control peer (``--peer crocoddyl``, docs/planning.md; ../shared/notes/crocoddyl-peer.md):
 a Crocoddyl free-flyer OCP with zero gravity, ``ActuationModelFloatingBase``,
 ``DifferentialActionModelFreeFwdDynamics`` + RK4 at dt = 0.05 s, ``SolverBoxFDDP`` with the URDF
-effort limits as torque bounds, running cost 1/2 |tau|^2 + 1e-3 |qdot|^2 + a quadratic barrier
-at 95 % of the position limits, terminal costs on the base orientation (a state residual on
+effort limits as torque bounds, running cost 1/2 |tau|^2 + 0.1 |qdot|^2 + a quadratic barrier
+at 95 % of the position limits (with a joint-velocity weight of 1e-3, Solo12's light legs ran
+at 7 rad/s and the plan exploited the RK4 discretisation: 0.0007 deg in Crocoddyl's own
+integration, 27 deg executed), terminal costs on the base orientation (a state residual on
 the free-flyer rotation: Crocoddyl's frame residuals crash with this Pinocchio) and on the
 return to the start shape at rest, the terminal weight raised x10 until the error is below
 0.01 deg; flush-to-zero / denormals-are-zero in MXCSR for the solve (subnormal floats made it
@@ -145,7 +147,7 @@ def _mxcsr():
     return lib
 
 
-def crocoddyl_plan(m, R_target, T, q0, dt=0.05, w_term=1e3, maxiter=200):
+def crocoddyl_plan(m, R_target, T, q0, dt=0.05, w_term=1e3, maxiter=200, w_qdot=0.1):
     """The Crocoddyl OCP of the module docstring; returns (JointTrajectory, base error deg of
     its own integration, terminal weight)."""
     import crocoddyl
@@ -168,7 +170,7 @@ def crocoddyl_plan(m, R_target, T, q0, dt=0.05, w_term=1e3, maxiter=200):
         wv = np.zeros(2 * nv)
         wv[nv + 6 :] = 1.0
         to_x0 = crocoddyl.ResidualModelState(state, x0, nu)
-        costs.addCost('qdot', res(state, crocoddyl.ActivationModelWeightedQuad(wv), to_x0), 1e-3)
+        costs.addCost('qdot', res(state, crocoddyl.ActivationModelWeightedQuad(wv), to_x0), w_qdot)
         lo, hi = np.full(2 * nv, -1e20), np.full(2 * nv, 1e20)
         lo[6:nv] = np.where(np.isfinite(m.lower), m.lower - q0, -1e20)
         hi[6:nv] = np.where(np.isfinite(m.upper), m.upper - q0, 1e20)
@@ -244,19 +246,24 @@ def sim_error(m, traj, R_target, settle=0.5):
     return math.degrees(so3.angle_between(so3.matrix_from_quat(sim.base_pose()[1]), R_target))
 
 
+def time_ours(model, R, T, q0, repeat):
+    """(plan, median planning time of ``repeat`` warm runs) of :func:`plan_attitude`."""
+    plan_attitude(model, R, T, start=q0)  # warm-up (imports, caches)
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        plan = plan_attitude(model, R, T, start=q0)
+        times.append(time.perf_counter() - t0)
+    return plan, statistics.median(times)
+
+
 def run_peer_case(name, repeat):
     c = PEER_CASES[name]
     m = FreeFloatingModel.from_urdf_file(resolve_robot(c['robot']))
     R = rpy_matrix(*np.radians(c['rpy']))
     q0 = m.neutral()
     T = c['T']
-    plan_attitude(m, R, T, start=q0)  # warm-up
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        plan = plan_attitude(m, R, T, start=q0)
-        times.append(time.perf_counter() - t0)
-    ours_t = statistics.median(times)
+    plan, ours_t = time_ours(m, R, T, q0, repeat)
     ours_int, ours_peak = servo_effort(m, plan.trajectory)
     ours_sim = sim_error(m, plan.trajectory, R)
     lib = _mxcsr()
@@ -306,13 +313,7 @@ def run_case(name, repeat):
     for k, v in (c['start'] or {}).items():
         q0[model.joint_names.index(k)] = v
     T = c['T']
-    plan_attitude(model, R, T, start=q0)  # warm-up (imports, caches)
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        plan = plan_attitude(model, R, T, start=q0)
-        times.append(time.perf_counter() - t0)
-    ours_t = statistics.median(times)
+    plan, ours_t = time_ours(model, R, T, q0, repeat)
     ours_err = math.degrees(so3.angle_between(reference_rotation(model, plan.path, T), R))
     ours_v = peak_velocity_ratio(model, plan.path, T)
 
