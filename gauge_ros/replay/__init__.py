@@ -15,8 +15,11 @@ Computation (what is read, then what is computed):
 * :mod:`.pipeline`      -- :func:`replay`, the entry point
 * :mod:`.result`        -- :class:`ReplayResult`
 
-Outputs: :mod:`.csv_writer` (``write_csv``), :mod:`.bag_writer` (``write_bag``),
-:mod:`.plot` (``write_plot``), :mod:`.summary` (``summary_line``).
+Outputs: :mod:`.csv_writer` (``write_csv``, ``write_csv_chunks``), :mod:`.bag_writer`
+(``write_bag``), :mod:`.plot` (``write_plot``), :mod:`.summary` (``summary_line``).
+
+Many bags: :mod:`.stream` (``replay_chunks``: the same replay in chunks, bounded memory) and
+:mod:`.fleet` (find bags, one summary row each, on a local pool or a Dask cluster).
 """
 
 from __future__ import annotations
