@@ -39,7 +39,7 @@ def test_package_xml_declares_real_dependencies():
 
 
 # The subcommands a user is promised (README); a new one is added here with its feature.
-SUBCOMMANDS = ('demo', 'inspect', 'launch', 'play', 'plan', 'record', 'replay')
+SUBCOMMANDS = ('calibrate', 'demo', 'inspect', 'launch', 'play', 'plan', 'record', 'replay')
 
 
 def _gauge_ros(*args):

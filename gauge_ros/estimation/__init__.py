@@ -7,5 +7,13 @@
 * :mod:`~gauge_ros.estimation.joints` -- :class:`JointStateMapper`: a JointState's names,
   positions and velocities onto the model's shape coordinates ``q`` (paper eq. (1)
   ``x = R s``: q parametrises the shape ``s``), built on
-  :func:`gauge_ros.model.joints.match_joint_names`.
+  :func:`gauge_ros.model.joints.match_joint_names`;
+* :mod:`~gauge_ros.estimation.fusion` -- :class:`GyroFusion`, an error-state Kalman filter on
+  SO(3) (attitude, inertial L, gyro bias) with the gauge prediction of eq. (31) as its process
+  model; :func:`imu_rotation` (IMU mounted on another link, from the URDF's fixed joints);
+* :mod:`~gauge_ros.estimation.velocity` -- local polynomial fit of qdot on non-uniform stamps;
+* :mod:`~gauge_ros.estimation.gaps` -- :class:`ShapePathIntegrator` (attitude along the shape
+  path across gaps), :class:`GapMonitor`;
+* :mod:`~gauge_ros.estimation.calibration` -- payload or link inertial parameters from
+  momentum conservation (momentum is linear in them).
 """
