@@ -62,11 +62,11 @@ def test_cli_lists_subcommands():
     for name in SUBCOMMANDS:
         mod = importlib.import_module(f'gauge_ros.commands.{name}')
         assert mod.NAME == name
-        first_words = ' '.join(mod.HELP.split()[:3])
-        assert any(
-            line.split()[:1] == [name] and first_words in ' '.join(line.split())
-            for line in listed.splitlines()
-        ), f'{name!r} with help {mod.HELP!r} not listed in:\n{listed}'
+        # argparse may wrap a help text onto the next line: compare with whitespace folded
+        entry = ' '.join([name, *mod.HELP.split()[:3]])
+        assert f' {entry}' in ' ' + ' '.join(listed.split()), (
+            f'{name!r} with help {mod.HELP!r} not listed in:\n{listed}'
+        )
         sub = _gauge_ros(name, '--help')
         assert sub.returncode == 0, sub.stderr
         assert sub.stdout.startswith(f'usage: gauge-ros {name}'), sub.stdout[:200]
