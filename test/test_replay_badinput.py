@@ -257,3 +257,42 @@ def test_joints_split_over_two_messages(tmp_path, capsys):
     assert code == 0 and 'skipped' not in err and 'merged' in err
     rows = _rows(tmp_path / 'o.csv')
     np.testing.assert_allclose(rows[:, 1:], clean[:, 1:], atol=1e-12)
+
+
+def _extra_joint(k, m):
+    """Every message also names a joint the URDF lacks (a gripper the model leaves out)."""
+    m.name = list(m.name) + ['no_such_joint']
+    m.position = list(m.position) + [0.7 + 0.01 * k]
+    m.velocity = list(m.velocity) + [1.0]
+    return m
+
+
+def test_extra_unknown_joint_is_ignored_with_a_warning(tmp_path, capsys):
+    """As robot_state_publisher: the extra name is dropped (one warning naming it, with the
+    count), the attitude equals the replay of the same bag without it; --strict-joints
+    refuses the bag as before."""
+    clean = _clean(tmp_path, capsys)
+    bag = make_bag(tmp_path / 'extra', tamper=_extra_joint)
+    code, err = _run(capsys, bag, '--csv', tmp_path / 'o.csv')
+    assert code == 0, err
+    warn = [x for x in err.splitlines() if 'no_such_joint' in x]
+    assert len(warn) == 1 and 'warning:' in warn[0], err
+    assert 'ignoring 1 joint not in the robot model (in 300 samples' in warn[0], warn
+    assert 'skipped' not in err
+    rows = _rows(tmp_path / 'o.csv')
+    assert rows.shape == clean.shape
+    np.testing.assert_array_equal(rows[:, 1:], clean[:, 1:])
+    line = _error_line(capsys, bag, '--strict-joints', '--csv', tmp_path / 's.csv')
+    assert 'no usable joint-state sample on /joint_states (300 unknown_joint)' in line, line
+    assert 'unknown joints: no_such_joint' in line
+
+
+def test_extra_unknown_joint_in_a_fleet_row(tmp_path, capsys):
+    """The fleet row carries the same warning; with --strict-joints the row is an error."""
+    bag = make_bag(tmp_path / 'bags' / 'extra', n=50, tamper=_extra_joint)
+    code = cli.main(['replay', str(bag.parent), '--jobs', '1', '--no-progress'])
+    out = capsys.readouterr().out
+    assert code == 0 and 'ignoring 1 joint not in the robot model' in out, out
+    code = cli.main(['replay', str(bag.parent), '--jobs', '1', '--no-progress', '--strict-joints'])
+    out = capsys.readouterr().out
+    assert code == 1 and 'unknown joints: no_such_joint' in out, out

@@ -56,6 +56,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar='LINK',
         help='link whose attitude is predicted (default: the URDF root link)',
     )
+    p.add_argument(
+        '--strict-joints',
+        action='store_true',
+        help='refuse joint states naming joints not in the model (default: ignore those names '
+        'with a warning, as robot_state_publisher does)',
+    )
     p.add_argument('--csv', metavar='OUT.csv', help='write t,qw,qx,qy,qz,omega_*,w* per sample')
     p.add_argument('--out', metavar='OUT_BAG', help='write the input plus /replay/gauge/* topics')
     p.add_argument('--plot', metavar='OUT.png', help='plot attitude (and ground truth) and Omega')
@@ -125,6 +131,7 @@ def run_fleet(args: argparse.Namespace) -> int:
         imu_topic=args.imu_topic,
         reference_frame=args.reference_frame,
         out_dir=args.out_dir,
+        strict_joints=args.strict_joints,
     )
     bar = Progress('gauge-ros replay', enabled=False if args.no_progress else None)
     done = [0, 0]  # bags, samples
@@ -184,6 +191,7 @@ def run_single(args: argparse.Namespace, bag: str) -> int:
         joint_states_topic=args.joint_states_topic,
         imu_topic=args.imu_topic,
         reference_frame=args.reference_frame,
+        strict_joints=args.strict_joints,
     )
     bar = Progress('gauge-ros replay', enabled=False if args.no_progress else None)
     streamed = _streams(args)

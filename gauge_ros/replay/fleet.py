@@ -18,8 +18,9 @@ import math
 import os
 import uuid
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -63,6 +64,13 @@ class ReplayOptions:
     imu_topic: str | None = None
     reference_frame: str | None = None
     out_dir: str | None = None
+    strict_joints: bool = False
+
+    def replay_kwargs(self) -> dict[str, Any]:
+        """The keyword arguments of :func:`gauge_ros.replay.replay` (all but ``out_dir``)."""
+        kw = {f.name: getattr(self, f.name) for f in fields(self)}
+        del kw['out_dir']
+        return kw
 
 
 @dataclass(frozen=True)
@@ -249,13 +257,7 @@ def replay_row(bag: str, name: str, options: ReplayOptions, label: str | None = 
     stats = RowStats()
 
     def chunks() -> Iterator[ReplayResult | Restart]:
-        for chunk in replay_chunks(
-            bag,
-            urdf=options.urdf,
-            joint_states_topic=options.joint_states_topic,
-            imu_topic=options.imu_topic,
-            reference_frame=options.reference_frame,
-        ):
+        for chunk in replay_chunks(bag, **options.replay_kwargs()):
             if isinstance(chunk, Restart):
                 stats.reset()
             else:
@@ -344,12 +346,8 @@ def run_dask(
         raise BadInputError(
             '--dask needs dask.distributed (pip install "dask[distributed]")'
         ) from None
-    opts = ReplayOptions(
-        options.urdf,
-        options.joint_states_topic,
-        options.imu_topic,
-        options.reference_frame,
-        str(Path(options.out_dir).resolve()) if options.out_dir else None,
+    opts = replace(
+        options, out_dir=str(Path(options.out_dir).resolve()) if options.out_dir else None
     )
     try:
         extra = {} if timeout_s is None else {'timeout': timeout_s}

@@ -5,9 +5,11 @@
 1. :func:`decode` -- the topic's CDR bytes as numpy arrays, one group per message layout
    (:func:`gauge_ros.io.cdr.decode_joint_states`); unparsable messages are counted;
 2. :func:`match_layouts` -- each layout's names mapped onto the model's joint order
-   (:func:`gauge_ros.model.joints.match_joint_names`), one gather per layout; layouts with
-   repeated names, mismatched array lengths, unknown or no model joints are counted and
-   skipped, and so are samples with a NaN/inf among the values they carry;
+   (:func:`gauge_ros.model.joints.match_joint_names`), one gather per layout; joint names not
+   in the model are ignored with a warning (as robot_state_publisher does; refused with
+   ``strict_joints``); layouts with repeated names, mismatched array lengths, no model joints
+   (or a model joint renamed) are counted and skipped, and so are samples with a NaN/inf among
+   the values they carry;
 3. :func:`merge_layouts` -- the layouts in arrival order, joints a message does not name filled
    from the previous messages (robots that split joint states over several publishers), else
    held at neutral (positions) or zero (velocities);
@@ -20,7 +22,7 @@ is one line in ``warnings``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -46,6 +48,7 @@ class JointSamples:
     qdot: FloatArray | None
     skipped: dict[str, int]
     warnings: list[str]
+    ignored_joints: dict[str, int] = field(default_factory=dict)  # name -> samples naming it
 
 
 @dataclass
@@ -150,15 +153,30 @@ def _gather(
     )
 
 
+def _is_renamed(known: frozenset[int], clean: list[frozenset[int]]) -> bool:
+    """Whether a layout naming unknown joints beside the model joints ``known`` looks like a
+    misnamed joint rather than an extra one: some layout without unknown names carries every
+    joint of ``known`` and more (the unknown name stands in place of a model joint)."""
+    return any(known < c for c in clean)
+
+
 def match_layouts(
     batch: JointStateBatch,
     log_ns: IntArray,
     model: FreeFloatingModel,
     skipped: dict[str, int],
+    strict: bool = False,
+    ignored: dict[str, int] | None = None,
 ) -> tuple[list[_Layout], list[str]]:
     """Step 2: every usable layout in the model's joint order, and the unknown joint names
     seen (sorted).  Skipped kinds: duplicate_joint_names, length_mismatch, unknown_joint,
-    no_model_joint (whole layouts), nan (single samples)."""
+    no_model_joint (whole layouts), nan (single samples).
+
+    Joint names not in the model: as robot_state_publisher does, they are ignored and the
+    layout is used for the model joints it names (``ignored[name]`` += its samples), unless
+    ``strict`` (then the layout is skipped as ``unknown_joint``, as it is when it names no model
+    joint, or when the unknown name stands in place of a model joint that another layout of
+    the topic carries: :func:`_is_renamed`)."""
     from gauge_ros.model.joints import match_joint_names
 
     index = {name: i for i, name in enumerate(model.joint_names)}
@@ -166,6 +184,7 @@ def match_layouts(
     n = len(index)
     layouts: list[_Layout] = []
     unknown_seen: set[str] = set()
+    matched: list[tuple[JointStateGroup, list[int], list[int], list[str]]] = []
     for g in batch.groups:
         k = len(g.index)
         names = list(g.names)
@@ -175,8 +194,11 @@ def match_layouts(
         if g.position.shape[1] != len(names) or g.velocity.shape[1] not in (0, len(names)):
             count(skipped, 'length_mismatch', k)
             continue
-        src, dst, unknown = match_joint_names(index, names, ignore)
-        if unknown:
+        matched.append((g, *match_joint_names(index, names, ignore)))
+    clean = [frozenset(dst) for _g, _src, dst, unknown in matched if not unknown]
+    for g, src, dst, unknown in matched:
+        k = len(g.index)
+        if unknown and (strict or not dst or _is_renamed(frozenset(dst), clean)):
             count(skipped, 'unknown_joint', k)
             unknown_seen.update(unknown)
             continue
@@ -187,7 +209,21 @@ def match_layouts(
         count(skipped, 'nan', n_nan)
         if layout is not None:
             layouts.append(layout)
+            if ignored is not None:
+                for name in unknown:
+                    ignored[name] = ignored.get(name, 0) + int(layout.stamp_ns.size)
     return layouts, sorted(unknown_seen)
+
+
+def ignored_joints_line(ignored: dict[str, int]) -> str:
+    """The one-line warning for joints not in the model that were ignored (names, how many
+    joints and samples)."""
+    names = sorted(ignored)
+    samples = max(ignored.values())
+    return (
+        f'ignoring {len(names)} joint{"s" * (len(names) != 1)} not in the robot model '
+        f'(in {samples} samples; --strict-joints refuses them): {_names_line(names)}'
+    )
 
 
 def merge_layouts(
@@ -249,14 +285,21 @@ def clean_stamps(s: _Series, skipped: dict[str, int], warnings: list[str]) -> _S
     return s.take(~dup)
 
 
-def joint_samples(reader: BagReader, topic: str, model: FreeFloatingModel) -> JointSamples:
+def joint_samples(
+    reader: BagReader, topic: str, model: FreeFloatingModel, strict_joints: bool = False
+) -> JointSamples:
     """Decode, map, merge, clean and sort the joint states of ``topic`` for ``model``.
+    Joint names not in the model are ignored with a warning unless ``strict_joints``
+    (:func:`match_layouts`).
 
     Raises BadInputError (one line) when no sample is usable or fewer than two remain."""
     skipped: dict[str, int] = {}
     warnings: list[str] = []
+    ignored: dict[str, int] = {}
     log_ns, batch = decode(reader, topic, skipped)
-    layouts, unknown = match_layouts(batch, log_ns, model, skipped)
+    layouts, unknown = match_layouts(batch, log_ns, model, skipped, strict_joints, ignored)
+    if ignored:
+        warnings.append(ignored_joints_line(ignored))
     if unknown:
         warnings.append(f'joint names not in the model: {_names_line(unknown)}')
     if not layouts:
@@ -270,4 +313,4 @@ def joint_samples(reader: BagReader, topic: str, model: FreeFloatingModel) -> Jo
         raise BadInputError(
             f'only {s.stamp_ns.size} usable joint-state sample on {topic}: need at least 2'
         )
-    return JointSamples(s.stamp_ns, s.log_ns, s.q, s.qdot, skipped, warnings)
+    return JointSamples(s.stamp_ns, s.log_ns, s.q, s.qdot, skipped, warnings, ignored)

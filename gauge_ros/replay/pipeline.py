@@ -83,7 +83,7 @@ def sample_gauge(
         bad = ~ok
         bad[1:] |= ~okm  # a singular mid-step: drop the step's end sample
         if not bad.any():
-            kept = JointSamples(stamp, log_ns, q, qdot, s.skipped, s.warnings)
+            kept = JointSamples(stamp, log_ns, q, qdot, s.skipped, s.warnings, s.ignored_joints)
             return SampledGauge(t, Om, Omm, I, Im), kept
         count(s.skipped, 'degenerate_inertia', int(bad.sum()))
         keep = ~bad
@@ -106,6 +106,7 @@ def replay(
     imu_topic: str | None = None,
     reference_frame: str | None = None,
     progress: ProgressCallback | Literal[False] | None = None,
+    strict_joints: bool = False,
 ) -> ReplayResult:
     """Run the offline pipeline on ``bag`` (directory or .mcap); see the module docstring.
 
@@ -115,7 +116,9 @@ def replay(
     (default: the JointState topic, ``*joint_states`` preferred), ``imu_topic`` (default: the
     Imu topic if any; '' for none, L = 0), ``reference_frame`` (default: the URDF root link),
     ``progress(done, total)`` called during the centroidal evaluations (None or False: not
-    called).  User-fixable problems raise :class:`gauge_ros.errors.GaugeRosError`.
+    called), ``strict_joints`` (refuse joint states naming joints not in the model instead of
+    ignoring those names with a warning).  User-fixable problems raise
+    :class:`gauge_ros.errors.GaugeRosError`.
     """
     on_progress = progress if callable(progress) else None
     with BagReader(bag) as reader:
@@ -124,7 +127,7 @@ def replay(
             reader, joint_states_topic, JOINT_STATE, 'joint_states', 'joint-state'
         )
         model, _source = load_model(reader, urdf, reference_frame)
-        s = joint_samples(reader, js_topic, model)
+        s = joint_samples(reader, js_topic, model, strict_joints)
         warnings += s.warnings
         s.skipped = dict(s.skipped)
         vsrc = 'measured' if s.qdot is not None else 'differentiated positions'
@@ -169,4 +172,5 @@ def replay(
             imu_topic=imu,
             gt_quaternion=gt,
             gt_topic=gt_topic if gt is not None else '',
+            ignored_joints=dict(s.ignored_joints),
         )

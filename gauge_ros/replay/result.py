@@ -36,6 +36,7 @@ class ReplayResult:
     imu_topic: str = ''
     gt_quaternion: FloatArray | None = None  # (N, 4) ground truth, same relative frame
     gt_topic: str = ''
+    ignored_joints: dict[str, int] = field(default_factory=dict)  # not in the model -> samples
 
     @property
     def t(self) -> FloatArray:

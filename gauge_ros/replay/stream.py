@@ -68,7 +68,7 @@ class _Carry:
 
 
 def _samples(
-    reader: BagReader, topic: str, model: FreeFloatingModel, size: int
+    reader: BagReader, topic: str, model: FreeFloatingModel, size: int, strict: bool = False
 ) -> Iterator[tuple[IntArray, IntArray, FloatArray, FloatArray]]:
     """(stamp_ns, log_ns, q, qdot) of ``size`` samples at a time (the last chunk shorter), in
     arrival order, checked to need no whole-bag cleaning."""
@@ -80,8 +80,9 @@ def _samples(
         skipped: dict[str, int] = {}
         if batch.bad:
             raise _NotStreamable
-        layouts, unknown = match_layouts(batch, log_ns, model, skipped)
-        if skipped or unknown or len(layouts) != 1:
+        ignored: dict[str, int] = {}
+        layouts, unknown = match_layouts(batch, log_ns, model, skipped, strict, ignored)
+        if skipped or unknown or ignored or len(layouts) != 1:
             raise _NotStreamable
         lay = layouts[0]
         if lay.qdot is None or lay.stamp_ns.size != len(recs) or not np.isfinite(lay.q).all():
@@ -172,6 +173,7 @@ def replay_chunks(
     reference_frame: str | None = None,
     chunk_steps: int = CHUNK_STEPS,
     progress: ProgressCallback | Literal[False] | None = None,
+    strict_joints: bool = False,
 ) -> Iterator[ReplayResult | Restart]:
     """:func:`gauge_ros.replay.replay` of ``bag`` as a stream of per-chunk results (same
     options); memory is bounded by the chunk where the bag streams (module docstring), else
@@ -199,7 +201,7 @@ def replay_chunks(
             carry: _Carry | None = None
             total = max(1, reader.topics[topic].message_count)
             done = 0
-            for stamp, log_ns, q, qdot in _samples(reader, topic, model, size):
+            for stamp, log_ns, q, qdot in _samples(reader, topic, model, size, strict_joints):
                 if carry is None and stamp.size < 2:
                     raise _NotStreamable
                 chunk, carry = _chunk_result(model, topic, warnings, stamp, log_ns, q, qdot, carry)
@@ -224,4 +226,5 @@ def replay_chunks(
         imu_topic=imu_topic,
         reference_frame=reference_frame,
         progress=progress,
+        strict_joints=strict_joints,
     )
