@@ -156,3 +156,147 @@ def trajectory_from_msg(msg, joint_names, current_q):
         None if acc is None else np.array(acc, dtype=float),
     )
     return traj, stamp_to_ns(msg.header.stamp)
+
+
+# --------------------------------------------------------------------------------------------
+# control_msgs/action/FollowJointTrajectory (ros2_control's joint_trajectory_controller route)
+
+
+class TrajectoryGoalError(ValueError):
+    """A FollowJointTrajectory goal that joint_trajectory_controller would not execute:
+    ``code`` is the FollowJointTrajectory.Result error code (INVALID_JOINTS, INVALID_GOAL,
+    OLD_HEADER_TIMESTAMP), the message the one-line ``error_string``."""
+
+    def __init__(self, code: int, message: str):
+        super().__init__(message)
+        self.code = int(code)
+
+
+def validate_trajectory_goal(msg, controller_joints, now_ns: int, allow_partial: bool = False):
+    """Check a trajectory_msgs/JointTrajectory of a FollowJointTrajectory goal by
+    joint_trajectory_controller's rules (``validate_trajectory_msg``); raise
+    :class:`TrajectoryGoalError` with the JTC error code, else return the start stamp (ns,
+    0 = start now).
+
+    * joint names: not empty, none repeated, all the controller's (INVALID_JOINTS); all of
+      them unless ``allow_partial`` (``allow_partial_joints_goal``, INVALID_JOINTS);
+    * points: at least one, ``time_from_start`` strictly increasing, ``positions`` as many as
+      joints, ``velocities`` / ``accelerations`` empty or as many, ``effort`` empty, all
+      finite (INVALID_GOAL);
+    * a non-zero header stamp whose last point lies before ``now_ns`` (OLD_HEADER_TIMESTAMP).
+    """
+    from control_msgs.action import FollowJointTrajectory as FJT
+
+    bad_joints, bad_goal = FJT.Result.INVALID_JOINTS, FJT.Result.INVALID_GOAL
+    names = list(msg.joint_names)
+    if not names:
+        raise TrajectoryGoalError(bad_joints, 'empty joint_names')
+    known = set(controller_joints)
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise TrajectoryGoalError(
+            bad_joints, f"joints {unknown} are not the controller's {list(controller_joints)}"
+        )
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise TrajectoryGoalError(bad_joints, f'joints {repeated} named more than once')
+    if not allow_partial and len(names) != len(known):
+        missing = [j for j in controller_joints if j not in set(names)]
+        raise TrajectoryGoalError(
+            bad_joints, f'joints {missing} missing (allow_partial_joints_goal is false)'
+        )
+    pts = list(msg.points)
+    if not pts:
+        raise TrajectoryGoalError(bad_goal, 'empty trajectory (no points)')
+    n = len(names)
+    prev = -1.0
+    for i, p in enumerate(pts):
+        t = duration_to_seconds(p.time_from_start)
+        if i > 0 and not t > prev:
+            raise TrajectoryGoalError(
+                bad_goal, f'time_from_start of points {i - 1} and {i} is not strictly increasing'
+            )
+        prev = t
+        if len(p.positions) != n:
+            raise TrajectoryGoalError(
+                bad_goal, f'point {i}: {len(p.positions)} positions for {n} joints'
+            )
+        for field in ('velocities', 'accelerations'):
+            k = len(getattr(p, field))
+            if k not in (0, n):
+                raise TrajectoryGoalError(bad_goal, f'point {i}: {k} {field} for {n} joints')
+        if len(p.effort):
+            raise TrajectoryGoalError(bad_goal, f'point {i}: effort is not a command interface')
+        vals = [*p.positions, *p.velocities, *p.accelerations]
+        if not all(np.isfinite(vals)):
+            raise TrajectoryGoalError(bad_goal, f'point {i}: values not finite')
+    for field in ('velocities', 'accelerations'):
+        given = [len(getattr(p, field)) > 0 for p in pts]
+        if any(given) and not all(given):
+            raise TrajectoryGoalError(bad_goal, f'{field} given for some points but not all')
+    start_ns = stamp_to_ns(msg.header.stamp)
+    end_ns = start_ns + int(round(prev * 1e9))
+    if start_ns != 0 and end_ns < now_ns:
+        raise TrajectoryGoalError(
+            FJT.Result.OLD_HEADER_TIMESTAMP,
+            f'trajectory ends in the past ({(now_ns - end_ns) * 1e-9:.3f} s ago)',
+        )
+    return start_ns
+
+
+def joint_tolerances(entries, joint_names, default: tuple[float, float, float]):
+    """control_msgs/JointTolerance[] -> (n, 3) array (position, velocity, acceleration) per
+    joint of ``joint_names``, JTC's rule: a joint without an entry, or an entry value 0, takes
+    ``default``; a negative value is no tolerance (stored as 0 = not checked).  Raises
+    :class:`TrajectoryGoalError` (INVALID_JOINTS) for an entry naming an unknown joint."""
+    from control_msgs.action import FollowJointTrajectory as FJT
+
+    index = {n: i for i, n in enumerate(joint_names)}
+    tol = np.tile(np.asarray(default, dtype=float), (len(joint_names), 1))
+    for e in entries:
+        if e.name not in index:
+            raise TrajectoryGoalError(
+                FJT.Result.INVALID_JOINTS, f'tolerance for unknown joint {e.name!r}'
+            )
+        for k, v in enumerate((e.position, e.velocity, e.acceleration)):
+            if v < 0:
+                tol[index[e.name], k] = 0.0
+            elif v > 0:
+                tol[index[e.name], k] = float(v)
+    return tol
+
+
+def trajectory_goals(traj, controllers, path_tolerance=0.0, goal_tolerance=0.0, goal_time=0.0):
+    """gauge_ros JointTrajectory -> {controller: FollowJointTrajectory.Goal}, one goal per
+    controller with its joints (as MoveIt splits a plan); ``controllers``: {name: [joints]}.
+    Joints of no controller are left out; a controller with none of the trajectory's joints
+    gets no goal.  Position tolerances (rad or m) on every joint; 0 = the controller's
+    default."""
+    from control_msgs.action import FollowJointTrajectory as FJT
+    from control_msgs.msg import JointTolerance
+
+    from gauge_ros.trajectory import JointTrajectory
+
+    col = {n: i for i, n in enumerate(traj.joint_names)}
+    goals = {}
+    for name, joints in controllers.items():
+        js = [j for j in joints if j in col]
+        if not js:
+            continue
+        c = [col[j] for j in js]
+        part = JointTrajectory(
+            js,
+            traj.times,
+            traj.positions[:, c],
+            None if traj.velocities is None else traj.velocities[:, c],
+            None if traj.accelerations is None else traj.accelerations[:, c],
+        )
+        g = FJT.Goal()
+        trajectory_to_msg(part, g.trajectory)
+        if path_tolerance > 0:
+            g.path_tolerance = [JointTolerance(name=j, position=float(path_tolerance)) for j in js]
+        if goal_tolerance > 0:
+            g.goal_tolerance = [JointTolerance(name=j, position=float(goal_tolerance)) for j in js]
+        seconds_to_duration(goal_time, g.goal_time_tolerance)
+        goals[name] = g
+    return goals

@@ -32,6 +32,7 @@ import math
 import threading
 import time
 
+import numpy as np
 from rclpy.node import Node
 
 from gauge_ros.errors import GaugeRosError
@@ -41,7 +42,9 @@ from gauge_ros.io.qos import create_quiet_publisher, latched_qos, sensor_qos
 from gauge_ros.nodes.convert import (
     array_to_point,
     array_to_vector3,
+    duration_to_seconds,
     ns_to_stamp,
+    seconds_to_duration,
     trajectory_from_msg,
     wxyz_to_quat_msg,
 )
@@ -49,6 +52,30 @@ from gauge_ros.nodes.diagnostics import Diagnostics
 from gauge_ros.nodes.lifecycle import spin_node_main
 from gauge_ros.nodes.params import declare, declare_list, finite_vector
 from gauge_ros.nodes.tf import LinkTF
+
+
+def _parse_payload(text: str):
+    """'LINK,MASS,X,Y,Z' -> (link, mass, (x, y, z)) for FreeFloatingSim, '' -> None."""
+    if not text.strip():
+        return None
+    parts = [p.strip() for p in text.split(',')]
+    if len(parts) != 5:
+        raise GaugeRosError(f"payload: expected 'LINK,MASS,X,Y,Z', got {text!r}")
+    try:
+        mass, *xyz = (float(v) for v in parts[1:])
+    except ValueError:
+        raise GaugeRosError(f'payload: MASS, X, Y, Z must be numbers, got {text!r}') from None
+    if not (mass > 0 and all(math.isfinite(v) for v in xyz)):
+        raise GaugeRosError(f'payload: MASS > 0 and finite X, Y, Z needed, got {text!r}')
+    return parts[0], mass, tuple(xyz)
+
+
+def _payload_error(text: str):
+    try:
+        _parse_payload(text)
+    except GaugeRosError as exc:
+        return str(exc)
+    return None
 
 
 class AttitudeError:
@@ -203,6 +230,15 @@ class SimNode(Node):
             check=lambda v: None if v.strip() else 'a frame name cannot be empty',
             on_change=self._set_world_frame,
         )
+        payload = declare(
+            self,
+            'payload',
+            '',
+            "'LINK,MASS,X,Y,Z': a point mass (kg) welded to LINK at (X, Y, Z) m in its frame, "
+            'unknown to the other nodes ("" = none)',
+            check=_payload_error,
+            **ro,
+        )
         if not robot:
             raise GaugeRosError(
                 'sim: parameter robot is not set '
@@ -217,6 +253,7 @@ class SimNode(Node):
             base_angular_velocity=w0 if w0 and any(w0) else None,
             initial_positions=q0 or None,
             servo_frequency=servo_hz,
+            payload=_parse_payload(payload),
         )
         self.steps_per_pub = max(1, int(round(1.0 / (self.rate * timestep))))
         self.period = self.steps_per_pub * timestep
@@ -243,6 +280,7 @@ class SimNode(Node):
         self.create_subscription(JointTrajectoryMsg, 'joint_trajectory', self._on_trajectory, 10)
         self.error = AttitudeError(self)
         self.create_service(Trigger, 'sim/reset', self._on_reset)
+        self.fjt = FollowJointTrajectoryServer(self)
 
         self.m_js = JointState(name=self.names)
         self.m_imu = Imu()
@@ -374,6 +412,7 @@ class SimNode(Node):
                 q_now, _ = self.sim.targets_at(self.sim.time)
                 traj, start_ns = trajectory_from_msg(msg, self.names, q_now)
                 start = None if start_ns == 0 else start_ns * 1e-9
+                self.fjt.preempt()
                 self.sim.set_trajectory(traj, start_time=start)
                 now = self.sim.time
         except Exception as exc:
@@ -403,6 +442,272 @@ class SimNode(Node):
     def destroy_node(self):
         self.stop()
         return super().destroy_node()
+
+
+class FollowJointTrajectoryServer:
+    """``<controller_name>/follow_joint_trajectory`` (control_msgs/action/FollowJointTrajectory)
+    served the way ros2_control's joint_trajectory_controller (JTC) does, on the sim's servos.
+
+    * Validation (:func:`~gauge_ros.nodes.convert.validate_trajectory_goal`): a bad goal is
+      accepted and aborted at once with the JTC error code (INVALID_JOINTS, INVALID_GOAL,
+      OLD_HEADER_TIMESTAMP) and a one-line ``error_string``, so the client learns why (ROS 2's
+      JTC rejects it at the goal response, where no result can carry a code).
+    * Timing: header stamp 0 starts now, otherwise at that simulation time (a start in the past
+      that still ends in the future is joined mid-way, as JTC samples it); a first point after
+      0 is reached from the current position.  Interpolation from the fields given: linear
+      (positions), cubic (+ velocities), quintic (+ accelerations).
+    * Feedback at ``action_monitor_rate``: desired, actual and error (desired - actual).
+    * Path tolerance (goal entries, else ``constraints.trajectory``; 0 = not checked) on the
+      tracking error while moving: PATH_TOLERANCE_VIOLATED, the joints hold where they are.
+      Goal tolerance after the last point (goal entries, else ``constraints.goal``; velocity:
+      ``constraints.stopped_velocity_tolerance``): success once within; past
+      ``goal_time_tolerance`` (the goal's, else ``constraints.goal_time``; 0 = wait) without:
+      GOAL_TOLERANCE_VIOLATED, holding.
+    * Cancel: the joints hold at their measured positions.  A new goal (or a
+      ``joint_trajectory`` message) preempts the active one: aborted with INVALID_GOAL,
+      'Current goal cancelled due to new incoming action.' (JTC's words).
+    """
+
+    PREEMPTED = 'Current goal cancelled due to new incoming action.'
+
+    def __init__(self, node: SimNode):
+        from control_msgs.action import FollowJointTrajectory
+        from rclpy.action import ActionServer, CancelResponse, GoalResponse
+
+        self.node = node
+        self.FJT = FollowJointTrajectory
+        ro = {'read_only': True}
+        name = declare(
+            node,
+            'controller_name',
+            'joint_trajectory_controller',
+            'serves <controller_name>/follow_joint_trajectory ("" = no action server)',
+            **ro,
+        )
+        joints = declare_list(
+            node,
+            'controller_joints',
+            'string',
+            "the controller's joints ([] = all joints of the robot)",
+            **ro,
+        )
+        unknown = [j for j in joints if j not in node.names]
+        if unknown:
+            raise GaugeRosError(f'sim: controller_joints {unknown} are not joints of the robot')
+        self.joints = list(joints) or list(node.names)
+
+        def live(attr):
+            return lambda v: setattr(self, attr, float(v) if not isinstance(v, bool) else v)
+
+        self.allow_partial = declare(
+            node,
+            'allow_partial_joints_goal',
+            False,
+            "accept goals naming only some of the controller's joints",
+            on_change=live('allow_partial'),
+        )
+        self.monitor_rate = declare(
+            node,
+            'action_monitor_rate',
+            20.0,
+            'Hz of feedback and tolerance checks (from the next goal on)',
+            range=(0.1, 1e4),
+            on_change=live('monitor_rate'),
+        )
+        tol = {'range': (0.0, 1e6)}
+        self.path_tol = declare(
+            node,
+            'constraints.trajectory',
+            0.0,
+            'default path tolerance, |position error| while moving (rad or m, 0 = none)',
+            on_change=live('path_tol'),
+            **tol,
+        )
+        self.goal_tol = declare(
+            node,
+            'constraints.goal',
+            0.0,
+            'default goal tolerance, |position error| at the end (rad or m, 0 = none)',
+            on_change=live('goal_tol'),
+            **tol,
+        )
+        self.stopped_vel = declare(
+            node,
+            'constraints.stopped_velocity_tolerance',
+            0.01,
+            'default goal velocity tolerance (rad/s or m/s, 0 = none)',
+            on_change=live('stopped_vel'),
+            **tol,
+        )
+        self.goal_time = declare(
+            node,
+            'constraints.goal_time',
+            0.0,
+            's after the last point to reach the goal tolerance (0 = wait)',
+            on_change=live('goal_time'),
+            **tol,
+        )
+        self.active = None  # the executing _TrajectoryGoal
+        self.cols = np.array([node.names.index(j) for j in self.joints], dtype=int)
+        self.server = None
+        if name:
+            self.server = ActionServer(
+                node,
+                FollowJointTrajectory,
+                f'{name}/follow_joint_trajectory',
+                execute_callback=self._execute,
+                goal_callback=lambda goal: GoalResponse.ACCEPT,
+                cancel_callback=lambda gh: CancelResponse.ACCEPT,
+            )
+
+    def preempt(self) -> None:
+        """The active goal ends (a new goal or a joint_trajectory message took the servos)."""
+        run, self.active = self.active, None
+        if run is not None:
+            run.end('preempted', self.FJT.Result.INVALID_GOAL, self.PREEMPTED)
+
+    def hold(self, joints, q_all) -> None:
+        """Hold ``joints`` at the positions ``q_all`` (robot joint order) has for them."""
+        idx = [self.node.names.index(j) for j in joints]
+        self.node.sim.set_joint_targets({j: float(q_all[i]) for j, i in zip(joints, idx)})
+
+    async def _execute(self, goal_handle):
+        from gauge_ros.nodes.convert import (
+            TrajectoryGoalError,
+            joint_tolerances,
+            trajectory_from_msg,
+            validate_trajectory_goal,
+        )
+
+        node, R = self.node, self.FJT.Result
+        g = goal_handle.request
+        result = R()
+        try:
+            with node.lock:
+                now_ns = int(round(node.sim.time * 1e9))
+                start_ns = validate_trajectory_goal(
+                    g.trajectory, self.joints, now_ns, self.allow_partial
+                )
+                names = list(g.trajectory.joint_names)
+                path = joint_tolerances(g.path_tolerance, names, (self.path_tol, 0.0, 0.0))
+                goal = joint_tolerances(
+                    g.goal_tolerance, names, (self.goal_tol, self.stopped_vel, 0.0)
+                )
+                q_now, _ = node.sim.targets_at(node.sim.time)
+                traj, _ = trajectory_from_msg(g.trajectory, node.names, q_now)
+                self.preempt()
+                start = node.sim.time if start_ns == 0 else start_ns * 1e-9
+                node.sim.set_trajectory(traj, start_time=start)
+        except TrajectoryGoalError as exc:
+            result.error_code, result.error_string = exc.code, one_line(exc)
+            node.get_logger().warning(f'follow_joint_trajectory: {result.error_string}')
+            goal_handle.abort()
+            return result
+        except Exception as exc:
+            result.error_code = R.INVALID_GOAL
+            result.error_string = one_line(exc)
+            goal_handle.abort()
+            return result
+        gtt = duration_to_seconds(g.goal_time_tolerance)
+        run = _TrajectoryGoal(self, goal_handle, traj, start, path, goal, gtt or self.goal_time)
+        self.active = run
+        node.get_logger().info(
+            f'follow_joint_trajectory: {len(names)} joints, {traj.num_points} points, '
+            f'{traj.duration:g} s from sim time {start:.3f} s'
+        )
+        timer = node.create_timer(1.0 / self.monitor_rate, run.tick)
+        try:
+            outcome, code, text = await run.done
+        finally:
+            timer.cancel()
+            node.destroy_timer(timer)
+            if self.active is run:
+                self.active = None
+        result.error_code, result.error_string = code, text
+        if outcome == 'succeeded':
+            goal_handle.succeed()
+        elif outcome == 'canceled':
+            goal_handle.canceled()
+        else:
+            goal_handle.abort()
+        return result
+
+
+class _TrajectoryGoal:
+    """One executing FollowJointTrajectory goal: feedback and the tolerance checks (sim time)."""
+
+    def __init__(self, server, goal_handle, traj, start, path_tol, goal_tol, goal_time):
+        from rclpy.task import Future
+
+        self.server, self.goal_handle, self.traj = server, goal_handle, traj
+        self.start, self.path_tol, self.goal_tol = float(start), path_tol, goal_tol
+        self.goal_time = float(goal_time)
+        node = server.node
+        self.cols = np.array([node.names.index(j) for j in traj.joint_names], dtype=int)
+        self.done = Future()
+        fb = server.FJT.Feedback()
+        fb.header.frame_id = ''
+        fb.joint_names = list(traj.joint_names)
+        self.feedback = fb
+
+    def end(self, outcome: str, code: int, text: str) -> None:
+        if not self.done.done():
+            self.done.set_result((outcome, int(code), text))
+
+    def tick(self) -> None:
+        if self.done.done():
+            return
+        node, R = self.server.node, self.server.FJT.Result
+        with node.lock:
+            t = node.sim.time
+            q = node.sim.joint_positions()
+            qd = node.sim.joint_velocities()
+            if self.goal_handle.is_cancel_requested:
+                self.server.hold(self.traj.joint_names, q)
+                self.end('canceled', R.SUCCESSFUL, 'canceled: holding the measured positions')
+                return
+        rel = t - self.start
+        qa, qda = q[self.cols], qd[self.cols]
+        qr, qdr, qddr = self.traj.evaluate(max(rel, 0.0))
+        fb = self.feedback
+        ns_to_stamp(int(round(t * 1e9)), fb.header.stamp)
+        fb.desired.positions, fb.desired.velocities = qr.tolist(), qdr.tolist()
+        fb.desired.accelerations = qddr.tolist()
+        fb.actual.positions, fb.actual.velocities = qa.tolist(), qda.tolist()
+        fb.error.positions, fb.error.velocities = (qr - qa).tolist(), (qdr - qda).tolist()
+        fb.index = int(np.searchsorted(self.traj.times, rel, side='right')) - 1
+        seconds_to_duration(max(rel, 0.0), fb.desired.time_from_start)
+        self.goal_handle.publish_feedback(fb)
+        err = np.abs(np.stack([qr - qa, qdr - qda]))  # (2, n)
+        names = self.traj.joint_names
+        if rel < self.traj.times[-1]:
+            if rel < 0.0:
+                return
+            bad = _violations(err, self.path_tol, names)
+            if bad:
+                with node.lock:
+                    self.server.hold(names, node.sim.joint_positions())
+                self.end('aborted', R.PATH_TOLERANCE_VIOLATED, f'path tolerance violated: {bad}')
+            return
+        end_err = np.abs(np.stack([qr - qa, qda]))  # at the goal: the velocity itself
+        bad = _violations(end_err, self.goal_tol, names)
+        if not bad:
+            self.end('succeeded', R.SUCCESSFUL, '')
+        elif self.goal_time > 0 and rel > self.traj.times[-1] + self.goal_time:
+            with node.lock:
+                self.server.hold(names, node.sim.joint_positions())
+            self.end('aborted', R.GOAL_TOLERANCE_VIOLATED, f'goal tolerance violated: {bad}')
+
+
+def _violations(err, tol, names) -> str:
+    """'joint: position err > tol, ...' where |error| exceeds a checked (> 0) tolerance;
+    ``err`` (2, n) position and velocity errors, ``tol`` (n, 3)."""
+    out = []
+    for k, what in enumerate(('position', 'velocity')):
+        for i, name in enumerate(names):
+            if tol[i, k] > 0 and err[k, i] > tol[i, k]:
+                out.append(f'{name} {what} error {err[k, i]:.3g} > {tol[i, k]:.3g}')
+    return ', '.join(out[:4]) + (f' (+{len(out) - 4} more)' if len(out) > 4 else '')
 
 
 def main(args=None) -> int:

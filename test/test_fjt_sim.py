@@ -1,0 +1,162 @@
+"""The sim node's ``joint_trajectory_controller/follow_joint_trajectory`` action
+(control_msgs/action/FollowJointTrajectory), in process: validation with
+joint_trajectory_controller's error codes, execution checked against the sim's measured
+``joint_states``, path / goal tolerances, cancel holding the joints."""
+
+import math
+
+import numpy as np
+import pytest
+
+from gauge_ros.nodes.convert import seconds_to_duration
+from gauge_ros.nodes.observer import Observer
+
+pytestmark = pytest.mark.ros
+
+JOINTS = ['spine_pitch', 'spine_yaw']
+
+
+def _goal(points, names=JOINTS, velocities=True, **tol):
+    """FollowJointTrajectory.Goal through ``points`` [(t, [q...])], velocities zero or none."""
+    from control_msgs.action import FollowJointTrajectory
+    from trajectory_msgs.msg import JointTrajectoryPoint
+
+    g = FollowJointTrajectory.Goal()
+    g.trajectory.joint_names = list(names)
+    for t, q in points:
+        p = JointTrajectoryPoint(positions=[float(v) for v in q])
+        if velocities:
+            p.velocities = [0.0] * len(q)
+        seconds_to_duration(t, p.time_from_start)
+        g.trajectory.points.append(p)
+    for k, v in tol.items():
+        setattr(g, k, v)
+    return g
+
+
+@pytest.fixture
+def sim(ros_context):
+    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+
+    from gauge_ros.io.qos import sensor_qos
+    from gauge_ros.nodes.lifecycle import BackgroundSpin
+    from gauge_ros.nodes.sim_node import SimNode
+
+    node = SimNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter('robot', value='falling_cat'),
+            Parameter('publish_rate', value=200.0),
+            Parameter('timestep', value=5e-4),
+            Parameter('real_time_factor', value=2.0),
+            Parameter('tf_rate', value=5.0),
+        ],
+    )
+    ex = MultiThreadedExecutor(num_threads=2, context=ros_context)
+    ex.add_node(node)
+    probe = Observer(ros_context, name='fjt_client', diagnostics=False)
+    js = []
+    probe.node.create_subscription(
+        JointState, 'joint_states', lambda m: js.append(np.array(m.position)), sensor_qos()
+    )
+    probe.js = js
+    spin = BackgroundSpin(ex)
+    try:
+        assert probe.wait(lambda: len(js) > 5, timeout=20)
+        yield node, probe
+    finally:
+        spin.stop(3.0)
+        node.stop()
+        probe.close()
+
+
+def _run(probe, ac, goal, feedback=None, timeout=40.0, cancel_after=None):
+    fut = ac.send_goal_async(goal, feedback_callback=feedback)
+    assert probe.wait(fut.done, timeout=20)
+    gh = fut.result()
+    assert gh.accepted
+    if cancel_after is not None:
+        assert probe.wait(lambda: False, timeout=cancel_after) is False
+        cf = gh.cancel_goal_async()
+        assert probe.wait(cf.done, timeout=20)
+    rf = gh.get_result_async()
+    assert probe.wait(rf.done, timeout=timeout)
+    return rf.result()
+
+
+def test_follow_joint_trajectory_validates_executes_tolerances_and_cancel(sim):
+    from action_msgs.msg import GoalStatus
+    from builtin_interfaces.msg import Time
+    from control_msgs.action import FollowJointTrajectory as FJT
+    from control_msgs.msg import JointTolerance
+    from rclpy.action import ActionClient
+
+    node, probe = sim
+    R = FJT.Result
+    ac = ActionClient(probe.node, FJT, 'joint_trajectory_controller/follow_joint_trajectory')
+    assert ac.wait_for_server(timeout_sec=20)
+
+    # bad goals: aborted at once with joint_trajectory_controller's code and a reason
+    late = _goal([(0.5, [0.1, 0.1])])
+    late.trajectory.header.stamp = Time(sec=0, nanosec=1000)  # ends long before now
+    bad = {
+        'not the controller': (R.INVALID_JOINTS, _goal([(1.0, [0.1])], names=['tail'])),
+        'more than once': (R.INVALID_JOINTS, _goal([(1.0, [0.1, 0.2])], names=JOINTS[:1] * 2)),
+        'missing': (R.INVALID_JOINTS, _goal([(1.0, [0.1])], names=JOINTS[:1])),
+        'strictly increasing': (R.INVALID_GOAL, _goal([(1.0, [0.1, 0.1]), (1.0, [0.2, 0.2])])),
+        'positions': (R.INVALID_GOAL, _goal([(1.0, [0.1, 0.1, 0.1])], names=JOINTS)),
+        'empty trajectory': (R.INVALID_GOAL, _goal([])),
+        'in the past': (R.OLD_HEADER_TIMESTAMP, late),
+    }
+    for needle, (code, goal) in bad.items():
+        res = _run(probe, ac, goal)
+        assert res.status == GoalStatus.STATUS_ABORTED, needle
+        assert res.result.error_code == code, (needle, res.result.error_string)
+        assert needle in res.result.error_string and '\n' not in res.result.error_string
+
+    # a cubic goal (positions + zero velocities) executes; the sim's joints end at its last
+    # point (measured joint_states); feedback carries desired/actual/error
+    feedback = []
+    target = [0.5, -0.4]
+    tol = [JointTolerance(name=j, position=0.02, velocity=0.05) for j in JOINTS]
+    goal = _goal([(0.8, [0.25, -0.2]), (1.6, target)], goal_tolerance=tol)
+    goal.goal_time_tolerance = seconds_to_duration(2.0)
+    res = _run(probe, ac, goal, feedback=lambda f: feedback.append(f.feedback))
+    assert res.status == GoalStatus.STATUS_SUCCEEDED, res.result.error_string
+    assert res.result.error_code == R.SUCCESSFUL
+    q_end = probe.js[-1]
+    print(f'follow_joint_trajectory: measured end {q_end}, goal {target}')
+    assert np.max(np.abs(q_end - target)) < 0.02
+    assert len(feedback) >= 5
+    f = feedback[len(feedback) // 2]
+    assert list(f.joint_names) == JOINTS
+    err = np.array(f.desired.positions) - np.array(f.actual.positions)
+    assert np.allclose(err, f.error.positions)
+    assert 0 < np.max(np.abs(f.desired.velocities))
+
+    # a path through 1.7 rad, beyond the joint limit (1.4 rad) where the sim's joint stops,
+    # with a path tolerance of 0.05 rad: PATH_TOLERANCE_VIOLATED
+    tight = [JointTolerance(name=j, position=0.05) for j in JOINTS]
+    res = _run(probe, ac, _goal([(1.0, [1.7, 0.0]), (2.0, [0.0, 0.0])], path_tolerance=tight))
+    assert res.status == GoalStatus.STATUS_ABORTED
+    assert res.result.error_code == R.PATH_TOLERANCE_VIOLATED, res.result.error_string
+
+    # a goal beyond the joint limit (1.4 rad): the sim's joint stops it short of the goal
+    # tolerance, GOAL_TOLERANCE_VIOLATED once goal_time_tolerance has passed
+    far = [JointTolerance(name=j, position=0.01) for j in JOINTS]
+    goal = _goal([(1.0, [1.6, 0.0])], goal_tolerance=far)
+    goal.goal_time_tolerance = seconds_to_duration(0.5)
+    res = _run(probe, ac, goal)
+    assert res.result.error_code == R.GOAL_TOLERANCE_VIOLATED, res.result.error_string
+
+    # cancel mid-way: the joints hold near where they were, short of the goal
+    res = _run(probe, ac, _goal([(4.0, [-1.0, 1.0])]), cancel_after=1.0)
+    assert res.status == GoalStatus.STATUS_CANCELED
+    q_cancel = probe.js[-1]
+    probe.wait(lambda: False, timeout=1.0)
+    q_later = probe.js[-1]
+    print(f'cancel: at {q_cancel}, 1 s later {q_later}')
+    assert np.max(np.abs(q_later - q_cancel)) < 0.02
+    assert math.dist(q_later, [-1.0, 1.0]) > 0.3
