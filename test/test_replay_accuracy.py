@@ -130,7 +130,7 @@ def test_imu_sets_angular_momentum_and_matches_mujoco(tmp_path):
     bag = tmp_path / 'sim_imu'
     rec = sim_bag(bag, omega0=[0.05, -0.1, 0.2], imu=True)
     out = tmp_path / 'b.csv'
-    result = rp.replay(bag, progress=False)
+    result = rp.replay(bag, imu='latch', progress=False)  # L from the first IMU sample
     assert result.imu_topic == '/imu' and np.linalg.norm(result.angular_momentum) > 1e-3
     rp.write_csv(result, out)
     data, err, turned = _check(out, rec)

@@ -32,6 +32,8 @@ HELP = 'predict attitude offline from a bag (CSV, plot, or a bag with recomputed
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    from gauge_ros.replay.imu import GYRO_BIAS_RANDOM_WALK, GYRO_NOISE_DENSITY
+
     p.add_argument(
         'bag',
         metavar='BAG',
@@ -55,6 +57,34 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         '--reference-frame',
         metavar='LINK',
         help='link whose attitude is predicted (default: the URDF root link)',
+    )
+    p.add_argument(
+        '--imu',
+        choices=('fuse', 'latch', 'off'),
+        help='fuse: every gyro sample corrects attitude, L and gyro bias (Kalman filter); '
+        'latch: L from the first IMU sample; off: L = 0 (default: fuse when the bag has an '
+        'IMU topic)',
+    )
+    p.add_argument(
+        '--gyro-noise-density',
+        metavar='RAD_S_RTHZ',
+        type=float,
+        default=GYRO_NOISE_DENSITY,
+        help=f'--imu fuse: white gyro noise, rad/s/sqrt(Hz) (default {GYRO_NOISE_DENSITY:g})',
+    )
+    p.add_argument(
+        '--gyro-bias-random-walk',
+        metavar='RAD_S_RTS',
+        type=float,
+        default=GYRO_BIAS_RANDOM_WALK,
+        help='--imu fuse: gyro bias random walk, rad/s/sqrt(s) '
+        f'(default {GYRO_BIAS_RANDOM_WALK:g})',
+    )
+    p.add_argument(
+        '--imu-link',
+        metavar='LINK',
+        help="--imu fuse: the IMU's link, rigidly attached to the reference frame (default: "
+        "the Imu frame_id if it is a link, else the reference frame's axes)",
     )
     p.add_argument(
         '--strict-joints',
@@ -83,6 +113,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         '--dask',
         metavar='ADDRESS',
         help='run on this dask.distributed scheduler (tcp://host:8786) instead of locally',
+    )
+
+
+def _imu_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``--imu`` options as keyword arguments of :func:`gauge_ros.replay.replay`."""
+    return dict(
+        imu=args.imu,
+        gyro_noise_density=args.gyro_noise_density,
+        gyro_bias_random_walk=args.gyro_bias_random_walk,
+        imu_link=args.imu_link,
     )
 
 
@@ -132,6 +172,7 @@ def run_fleet(args: argparse.Namespace) -> int:
         reference_frame=args.reference_frame,
         out_dir=args.out_dir,
         strict_joints=args.strict_joints,
+        **_imu_options(args),
     )
     bar = Progress('gauge-ros replay', enabled=False if args.no_progress else None)
     done = [0, 0]  # bags, samples
@@ -192,6 +233,7 @@ def run_single(args: argparse.Namespace, bag: str) -> int:
         imu_topic=args.imu_topic,
         reference_frame=args.reference_frame,
         strict_joints=args.strict_joints,
+        **_imu_options(args),
     )
     bar = Progress('gauge-ros replay', enabled=False if args.no_progress else None)
     streamed = _streams(args)

@@ -14,12 +14,17 @@ from .result import ReplayResult, Restart
 
 CSV_HEADER = ['t', 'qw', 'qx', 'qy', 'qz', 'omega_x', 'omega_y', 'omega_z', 'wx', 'wy', 'wz']
 GROUND_TRUTH_HEADER = ['gt_qw', 'gt_qx', 'gt_qy', 'gt_qz', 'err_deg']
+FUSION_HEADER = ['bias_x', 'bias_y', 'bias_z', 'L_x', 'L_y', 'L_z']
+"""``--imu fuse``: the filter's gyro bias (rad/s, IMU axes) and inertial L (N m s) per row."""
 
 
 def _header(result: ReplayResult) -> list[str]:
+    head = list(CSV_HEADER)
     if result.gt_quaternion is not None and result.error_deg is not None:
-        return CSV_HEADER + GROUND_TRUTH_HEADER
-    return list(CSV_HEADER)
+        head += GROUND_TRUTH_HEADER
+    if result.fusion is not None:
+        head += FUSION_HEADER
+    return head
 
 
 def _rows(result: ReplayResult) -> str:
@@ -28,6 +33,8 @@ def _rows(result: ReplayResult) -> str:
     err = result.error_deg
     if result.gt_quaternion is not None and err is not None:
         cols += [result.gt_quaternion, err[:, None]]
+    if result.fusion is not None:
+        cols += [result.fusion.bias, result.fusion.angular_momentum]
     data = np.concatenate(cols, axis=1) + 0.0  # + 0.0: no '-0' in the file
     sec = result.stamp_ns // 1_000_000_000
     nsec = result.stamp_ns % 1_000_000_000
@@ -41,8 +48,9 @@ def _rows(result: ReplayResult) -> str:
 
 
 def write_csv(result: ReplayResult, path: str | Path) -> int:
-    """One row per sample in stamp order: CSV_HEADER, then gt_q*/err_deg with ground truth
-    (``t`` exact to the nanosecond, the rest ``%.12g``).  Returns the number of rows."""
+    """One row per sample in stamp order: CSV_HEADER, then gt_q*/err_deg with ground truth,
+    then bias_*/L_* with ``--imu fuse`` (``t`` exact to the nanosecond, the rest ``%.12g``).
+    Returns the number of rows."""
     return write_csv_chunks([result], path)
 
 

@@ -27,6 +27,7 @@ import numpy as np
 from gauge_ros.errors import BadInputError, GaugeRosError
 
 from .aliases import FloatArray
+from .imu import GYRO_BIAS_RANDOM_WALK, GYRO_NOISE_DENSITY
 from .result import ReplayResult, Restart
 
 SUMMARY_HEADER = [
@@ -43,11 +44,22 @@ SUMMARY_HEADER = [
     'max_omega',
     'max_gap_s',
     'bad_samples',
+    'imu',
+    'L_norm',
+    'bias_x',
+    'bias_y',
+    'bias_z',
+    'gyro_rejected',
 ]
-"""Columns of the fleet summary (one row per bag; numbers as Python's shortest repr)."""
+"""Columns of the fleet summary (one row per bag; numbers as Python's shortest repr).  The
+IMU figures: ``imu`` the mode used (fuse, latch, off), ``L_norm`` |L| (N m s; the filter's
+final L with fuse), and with fuse the final gyro bias (rad/s, IMU axes) and the gyro samples
+rejected by the innovation gate (empty otherwise)."""
 
 BAG_SUFFIXES = ('.mcap',)
 """Loose single-file bags a directory search picks up (more formats join here)."""
+
+_FUSION_COLUMNS = ('bias_x', 'bias_y', 'bias_z')
 
 Row = dict[str, str]
 RowCallback = Callable[[int, Row], None]
@@ -65,6 +77,10 @@ class ReplayOptions:
     reference_frame: str | None = None
     out_dir: str | None = None
     strict_joints: bool = False
+    imu: str | None = None
+    gyro_noise_density: float = GYRO_NOISE_DENSITY
+    gyro_bias_random_walk: float = GYRO_BIAS_RANDOM_WALK
+    imu_link: str | None = None
 
     def replay_kwargs(self) -> dict[str, Any]:
         """The keyword arguments of :func:`gauge_ros.replay.replay` (all but ``out_dir``)."""
@@ -183,6 +199,9 @@ class RowStats:
         self.quaternion: FloatArray = np.array([1.0, 0.0, 0.0, 0.0])
         self.skipped: dict[str, int] = {}
         self.warnings: list[str] = []
+        self.imu_mode = 'off'
+        self.L_norm = 0.0
+        self.fusion: dict[str, float] = {}
 
     def add(self, chunk: ReplayResult) -> None:
         stamp = chunk.stamp_ns
@@ -199,6 +218,9 @@ class RowStats:
         self.samples += int(stamp.size)
         self.max_omega = max(self.max_omega, float(np.linalg.norm(chunk.omega, axis=1).max()))
         self.quaternion = chunk.quaternion[-1]
+        self.imu_mode = chunk.imu_mode
+        self.L_norm = float(np.linalg.norm(chunk.angular_momentum))
+        self.fusion = chunk.fusion.final if chunk.fusion is not None else {}
         for k, v in chunk.skipped.items():
             self.skipped[k] = self.skipped.get(k, 0) + v
 
@@ -227,6 +249,10 @@ class RowStats:
             'max_omega': _num(self.max_omega),
             'max_gap_s': _num(self.max_gap_ns * 1e-9),
             'bad_samples': str(sum(self.skipped.values())),
+            'imu': self.imu_mode,
+            'L_norm': _num(self.L_norm),
+            **{k: _num(self.fusion[k]) if self.fusion else '' for k in _FUSION_COLUMNS},
+            'gyro_rejected': str(int(self.fusion['gyro_rejected'])) if self.fusion else '',
         }
 
 

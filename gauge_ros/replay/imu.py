@@ -82,3 +82,177 @@ def imu_angular_momentum(
     for _ in range(4):  # R(t_k) depends on L: fixed point, converges fast for small t_k - t_0
         L = head.attitude(L)[-1] @ body_L
     return L
+
+
+# ------------------------------------------------------------------------------ --imu fuse
+IMU_MODES = ('fuse', 'latch', 'off')
+"""``--imu``: fuse every gyro sample (:func:`fuse_imu`), latch L from the first one
+(:func:`imu_angular_momentum`), or off (L = 0)."""
+
+GYRO_NOISE_DENSITY = 9e-5
+"""Default white gyro noise, rad/s/sqrt(Hz) (0.002 rad/s per sample at 500 Hz)."""
+
+GYRO_BIAS_RANDOM_WALK = 1e-5
+"""Default gyro bias random walk, rad/s/sqrt(s)."""
+
+OUTLIER_NIS = 30.0
+"""Gyro samples whose normalised innovation squared (chi^2, 3 dof) exceeds this are rejected."""
+
+
+@dataclass
+class ImuSeries:
+    """Every usable IMU sample of a topic in stamp order: stamps (int ns; log time when unset),
+    body rates (M, 3) in the axes of ``frame_id`` (the first sample's), and how many messages
+    were unusable (undeserialisable or non-finite)."""
+
+    stamp_ns: IntArray
+    omega: FloatArray
+    frame_id: str
+    bad: int
+
+
+def read_imu(reader: BagReader, topic: str) -> ImuSeries:
+    """All IMU samples of ``topic`` with a finite angular velocity, sorted by stamp."""
+    from gauge_ros.io.serde import deserialize
+
+    stamps: list[int] = []
+    rates: list[list[float]] = []
+    frame = ''
+    bad = 0
+    for rec in reader.messages(topic):
+        try:
+            m = deserialize(rec.data, rec.msgtype)
+        except GaugeRosError:
+            bad += 1
+            continue
+        av = m.angular_velocity
+        w = [av.x, av.y, av.z]
+        if not np.isfinite(w).all():
+            bad += 1
+            continue
+        st = (m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec) or rec.log_time
+        if not stamps:
+            frame = m.header.frame_id
+        stamps.append(int(st))
+        rates.append(w)
+    stamp = np.asarray(stamps, dtype=np.int64)
+    omega = np.asarray(rates, dtype=float).reshape(-1, 3)
+    order = np.argsort(stamp, kind='stable')
+    return ImuSeries(stamp[order], omega[order], frame, bad)
+
+
+@dataclass
+class FusedImu:
+    """What :func:`fuse_imu` gives: R (N, 3, 3), omega (N, 3), the filter's L (N, 3, inertial)
+    and gyro bias (N, 3, IMU axes) at every joint sample, and the counts: gyro samples used
+    (``updates``), rejected by the innovation gate (``rejected``), used a little late
+    (``late``), dropped (before the first joint sample, or unusable: ``dropped``)."""
+
+    R: FloatArray
+    omega: FloatArray
+    angular_momentum: FloatArray
+    bias: FloatArray
+    updates: int
+    rejected: int
+    late: int
+    dropped: int
+    imu_link: str
+
+    @property
+    def final(self) -> dict[str, float]:
+        """The figures of a summary: |L|, final bias (x, y, z), rejected and used counts."""
+        b = self.bias[-1]
+        return {
+            'L_norm': float(np.linalg.norm(self.angular_momentum[-1])),
+            'bias_x': float(b[0]),
+            'bias_y': float(b[1]),
+            'bias_z': float(b[2]),
+            'gyro_used': float(self.updates),
+            'gyro_rejected': float(self.rejected),
+        }
+
+
+def imu_link_rotation(
+    model: FreeFloatingModel, imu_link: str | None, frame_id: str
+) -> tuple[FloatArray, str]:
+    """``R_ri`` (IMU axes -> reference axes) and the link it is for: ``imu_link`` if given,
+    else the IMU's ``frame_id`` when that is a link, else identity ('' : the reference
+    frame).  Raises ModelError when the link is not rigidly attached to the reference frame
+    (:func:`gauge_ros.estimation.fusion.imu_rotation`)."""
+    from gauge_ros.estimation.fusion import imu_rotation
+
+    link = imu_link or (frame_id if frame_id in getattr(model, 'body_names', ()) else '')
+    if not link or link == model.reference_frame:
+        return np.eye(3), link
+    return imu_rotation(model, link), link
+
+
+def fuse_imu(
+    imu: ImuSeries,
+    t0_ns: int,
+    stamp_ns: IntArray,
+    gauge: SampledGauge,
+    R_ri: FloatArray,
+    imu_link: str,
+    gyro_noise_density: float = GYRO_NOISE_DENSITY,
+    gyro_bias_random_walk: float = GYRO_BIAS_RANDOM_WALK,
+    outlier_nis: float | None = OUTLIER_NIS,
+) -> FusedImu:
+    """The error-state Kalman filter :class:`gauge_ros.estimation.fusion.GyroFusion` over the
+    bag: every joint sample is a gauge prediction (Omega, I^S, paper eq. (31)), every gyro
+    sample a correction of R, L and the bias, in stamp order (a gyro sample at the stamp of a
+    joint sample comes after it).  R starts at I at the first joint sample; L comes from the
+    first gyro sample (eq. (31)).  The IMU rate for the per-sample noise is the median of the
+    stamp steps.  Gyro samples before the first joint sample are dropped (counted)."""
+    from gauge_ros.estimation.fusion import GyroFusion
+
+    t_js = (stamp_ns - t0_ns) * 1e-9
+    keep = imu.stamp_ns >= stamp_ns[0]
+    t_imu = (imu.stamp_ns[keep] - t0_ns) * 1e-9
+    z = imu.omega[keep]
+    steps = np.diff(imu.stamp_ns)
+    steps = steps[steps > 0]
+    rate = 1e9 / float(np.median(steps)) if steps.size else 1.0
+    fu = GyroFusion(
+        gyro_noise_density,
+        gyro_bias_random_walk,
+        imu_rate=rate,
+        imu_rotation=R_ri,
+        outlier_nis=outlier_nis,
+    )
+    N = t_js.size
+    R = np.empty((N, 3, 3))
+    omega = np.empty((N, 3))
+    L = np.zeros((N, 3))
+    b = np.zeros((N, 3))
+    # time order: the gyro samples before t_k, the joint sample at t_k, those at t_k
+    before = np.searchsorted(t_imu, t_js, side='left')
+    upto = np.searchsorted(t_imu, t_js, side='right')
+    used = 0  # gyro samples applied so far
+
+    def gyro_until(stop: int) -> None:
+        nonlocal used
+        for i in range(used, stop):
+            fu.gyro(float(t_imu[i]), z[i])
+        used = max(used, stop)
+
+    Om, I = gauge.Omega, gauge.locked_inertia
+    for k in range(N):
+        gyro_until(int(before[k]))
+        fu.gauge(float(t_js[k]), Om[k], I[k])
+        gyro_until(int(upto[k]))
+        R[k] = fu.R
+        omega[k] = fu.omega
+        L[k] = fu.angular_momentum
+        b[k] = fu.bias
+    return FusedImu(
+        R,
+        omega,
+        L,
+        b,
+        fu.updates,
+        fu.rejected,
+        fu.late,
+        int((~keep).sum()) + imu.bad + (t_imu.size - used),
+        imu_link,
+    )

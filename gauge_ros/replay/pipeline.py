@@ -25,13 +25,22 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
-from gauge_ros.errors import BadInputError
+from gauge_ros.errors import BadInputError, ModelError
 from gauge_ros.io import BagReader
 
 from .aliases import FloatArray, ProgressCallback
 from .centroidal import gauge_series
 from .ground_truth import ground_truth
-from .imu import imu_angular_momentum
+from .imu import (
+    GYRO_BIAS_RANDOM_WALK,
+    GYRO_NOISE_DENSITY,
+    IMU_MODES,
+    FusedImu,
+    fuse_imu,
+    imu_angular_momentum,
+    imu_link_rotation,
+    read_imu,
+)
 from .inputs import IMU, JOINT_STATE, ODOMETRY, load_model, pick_topic
 from .integration import SampledGauge
 from .joint_samples import JointSamples, count, joint_samples
@@ -107,6 +116,10 @@ def replay(
     reference_frame: str | None = None,
     progress: ProgressCallback | Literal[False] | None = None,
     strict_joints: bool = False,
+    imu: str | None = None,
+    gyro_noise_density: float = GYRO_NOISE_DENSITY,
+    gyro_bias_random_walk: float = GYRO_BIAS_RANDOM_WALK,
+    imu_link: str | None = None,
 ) -> ReplayResult:
     """Run the offline pipeline on ``bag`` (directory or .mcap); see the module docstring.
 
@@ -117,7 +130,11 @@ def replay(
     Imu topic if any; '' for none, L = 0), ``reference_frame`` (default: the URDF root link),
     ``progress(done, total)`` called during the centroidal evaluations (None or False: not
     called), ``strict_joints`` (refuse joint states naming joints not in the model instead of
-    ignoring those names with a warning).  User-fixable problems raise
+    ignoring those names with a warning), ``imu`` ('fuse': every gyro sample corrects R, L
+    and the gyro bias (:func:`.imu.fuse_imu`, with ``gyro_noise_density``,
+    ``gyro_bias_random_walk`` and ``imu_link``); 'latch': L from the first IMU sample; 'off':
+    L = 0; None: 'fuse' when the bag has an IMU topic, 'latch' when its IMU link is not rigidly
+    attached to the reference frame, else off).  User-fixable problems raise
     :class:`gauge_ros.errors.GaugeRosError`.
     """
     on_progress = progress if callable(progress) else None
@@ -134,17 +151,50 @@ def replay(
         gauge, s = sample_gauge(model, s, on_progress)
         _require_finite('attitude', gauge.Omega)  # what a non-finite Omega would give
         _require_finite('attitude', gauge.Omega_mid)
-        imu = ''
+        if imu is not None and imu not in IMU_MODES:
+            raise BadInputError(f'--imu must be one of {", ".join(IMU_MODES)}, not {imu!r}')
+        topic = ''
+        if imu != 'off' and imu_topic != '':
+            required = bool(imu_topic) or imu == 'fuse'
+            topic = pick_topic(reader, imu_topic, IMU, 'imu', 'IMU', required=required)
+        if imu == 'fuse' and not topic:
+            raise BadInputError("--imu fuse needs an IMU topic (--imu-topic '' turns it off)")
+        mode = 'off' if not topic else (imu or 'fuse')
         L: FloatArray = np.zeros(3)
-        if imu_topic != '':
-            imu = pick_topic(reader, imu_topic, IMU, 'imu', 'IMU', required=bool(imu_topic))
-            if imu:
-                Lm = imu_angular_momentum(reader, imu, model, s.stamp_ns, s.q, gauge, warnings)
-                if Lm is not None:
-                    L = Lm
-        use_L = bool(np.any(L != 0))
-        R = gauge.attitude(L if use_L else None)
-        omega = gauge.body_rate(R, L if use_L else None)
+        fused: FusedImu | None = None
+        if mode == 'fuse':
+            series = read_imu(reader, topic)
+            if series.stamp_ns.size == 0:
+                raise BadInputError(f'{topic}: no usable IMU sample to fuse')
+            try:
+                R_ri, link = imu_link_rotation(model, imu_link, series.frame_id)
+            except ModelError as exc:
+                if imu == 'fuse' or imu_link:
+                    raise
+                warnings.append(f'{topic}: cannot fuse ({exc}); latching L from the first sample')
+                mode = 'latch'
+            else:
+                fused = fuse_imu(
+                    series,
+                    int(s.stamp_ns[0]),
+                    s.stamp_ns,
+                    gauge,
+                    R_ri,
+                    link,
+                    gyro_noise_density,
+                    gyro_bias_random_walk,
+                )
+                L = fused.angular_momentum[-1]
+        if mode == 'latch':
+            Lm = imu_angular_momentum(reader, topic, model, s.stamp_ns, s.q, gauge, warnings)
+            if Lm is not None:
+                L = Lm
+        if fused is not None:
+            R, omega = fused.R, fused.omega
+        else:
+            use_L = bool(np.any(L != 0))
+            R = gauge.attitude(L if use_L else None)
+            omega = gauge.body_rate(R, L if use_L else None)
         quat = continuous_quaternions(R)
         gt_topic = pick_topic(
             reader, None, ODOMETRY, 'ground_truth', 'ground truth', required=False
@@ -169,8 +219,10 @@ def replay(
             velocity_source=vsrc,
             skipped=s.skipped,
             warnings=warnings,
-            imu_topic=imu,
+            imu_topic=topic,
             gt_quaternion=gt,
             gt_topic=gt_topic if gt is not None else '',
             ignored_joints=dict(s.ignored_joints),
+            imu_mode=mode,
+            fusion=fused,
         )

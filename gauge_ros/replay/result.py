@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .aliases import FloatArray, IntArray
 from .quaternions import quaternion_angle_deg
+
+if TYPE_CHECKING:
+    from .imu import FusedImu
 
 
 @dataclass
@@ -37,6 +41,8 @@ class ReplayResult:
     gt_quaternion: FloatArray | None = None  # (N, 4) ground truth, same relative frame
     gt_topic: str = ''
     ignored_joints: dict[str, int] = field(default_factory=dict)  # not in the model -> samples
+    imu_mode: str = 'off'  # 'fuse', 'latch' or 'off' (L = 0)
+    fusion: FusedImu | None = None  # --imu fuse: the filter's L and bias per sample, counts
 
     @property
     def t(self) -> FloatArray:

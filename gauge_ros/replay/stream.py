@@ -12,12 +12,12 @@ out as a :class:`ReplayResult` for its samples, equal, value for value, to those
 whole-bag result; writers consume chunks (:func:`gauge_ros.replay.csv_writer.write_csv_chunks`,
 the fleet summary row).
 
-What streams: a bag whose joint states need no whole-bag step -- one message layout per
-chunk naming every model joint with positions and velocities, every value finite, header
-stamps set and strictly increasing in arrival order, I^S regular everywhere -- and no IMU
-(L = 0) and no ground truth.  Anything else (skipped samples, out-of-order or repeated stamps,
-positions only: a global spline, an IMU: L couples the whole integration, ground truth: a
-slerp over the whole topic) falls back to the whole-bag :func:`replay`: the generator then
+What streams: a bag whose joint states need no whole-bag step -- one message layout per chunk
+naming every model joint with positions and velocities, every value finite, header stamps set
+and strictly increasing in arrival order, I^S regular everywhere -- and no IMU (L = 0; or
+``imu='off'``) and no ground truth. Anything else (skipped samples, out-of-order or repeated
+stamps, positions only: a global spline, an IMU: L couples the whole integration, ground truth:
+a slerp over the whole topic) falls back to the whole-bag :func:`replay`: the generator then
 yields :data:`RESTART` -- forget the chunks so far -- and one whole-bag result.
 """
 
@@ -36,6 +36,7 @@ from gauge_ros.io.cdr import decode_joint_states
 
 from .aliases import FloatArray, IntArray, ProgressCallback
 from .centroidal import gauge_series
+from .imu import GYRO_BIAS_RANDOM_WALK, GYRO_NOISE_DENSITY
 from .inputs import IMU, JOINT_STATE, ODOMETRY, load_model, pick_topic
 from .integration import free_attitude
 from .joint_samples import match_layouts
@@ -174,6 +175,10 @@ def replay_chunks(
     chunk_steps: int = CHUNK_STEPS,
     progress: ProgressCallback | Literal[False] | None = None,
     strict_joints: bool = False,
+    imu: str | None = None,
+    gyro_noise_density: float = GYRO_NOISE_DENSITY,
+    gyro_bias_random_walk: float = GYRO_BIAS_RANDOM_WALK,
+    imu_link: str | None = None,
 ) -> Iterator[ReplayResult | Restart]:
     """:func:`gauge_ros.replay.replay` of ``bag`` as a stream of per-chunk results (same
     options); memory is bounded by the chunk where the bag streams (module docstring), else
@@ -193,7 +198,11 @@ def replay_chunks(
                 reader, joint_states_topic, JOINT_STATE, 'joint_states', 'joint-state'
             )
             model, _source = load_model(reader, urdf, reference_frame)
-            if imu_topic != '' and pick_topic(reader, imu_topic, IMU, 'imu', 'IMU', False):
+            if (
+                imu != 'off'
+                and imu_topic != ''
+                and pick_topic(reader, imu_topic, IMU, 'imu', 'IMU', False)
+            ):
                 raise _NotStreamable
             gt = pick_topic(reader, None, ODOMETRY, 'ground_truth', 'ground truth', False)
             if gt and 'ground_truth' in gt:
@@ -227,4 +236,8 @@ def replay_chunks(
         reference_frame=reference_frame,
         progress=progress,
         strict_joints=strict_joints,
+        imu=imu,
+        gyro_noise_density=gyro_noise_density,
+        gyro_bias_random_walk=gyro_bias_random_walk,
+        imu_link=imu_link,
     )
