@@ -56,7 +56,9 @@ class Nodes:
 def gauge_alone(ros_context):
     from gauge_ros.nodes.gauge_node import GaugeNode
 
-    nodes = Nodes(ros_context, [GaugeNode], [('use_imu', False)])
+    # strict_joints: a name the URDF lacks is a bad message (the default skips it, see
+    # test_nodes_unknown_joints.py)
+    nodes = Nodes(ros_context, [GaugeNode], [('use_imu', False), ('strict_joints', True)])
     probe = Observer(ros_context)
     probe.wait(lambda: probe.pub_js.get_subscription_count() > 0, timeout=10)
     yield nodes.nodes[0], probe
@@ -252,7 +254,11 @@ def test_services_and_imu_set_the_angular_momentum(ros_context):
     I = model.locked_inertia(np.zeros(2))
     evals, evecs = np.linalg.eigh(I)
     axis = evecs[:, 0]  # a principal axis: rotation about it is steady
-    nodes = Nodes(ros_context, [GaugeNode], [('robot_description', CAT), ('use_imu', True)])
+    nodes = Nodes(
+        ros_context,
+        [GaugeNode],
+        [('robot_description', CAT), ('use_imu', True), ('imu_mode', 'latch')],
+    )
     node = nodes.nodes[0]
     probe = Observer(ros_context)
     imu_pub = probe.node.create_publisher(Imu, 'imu', 10)

@@ -71,13 +71,47 @@ def test_mapper_keeps_the_last_value_of_joints_left_out(solo):
     ],
 )
 def test_mapper_names_each_bad_sample_kind(solo, names, pos, vel, kind, needle):
-    mapper = JointStateMapper(solo)
+    mapper = JointStateMapper(solo, strict=True)
     q_before = mapper.q.copy()
     with pytest.raises(BadSample) as info:
         mapper.map(names, pos, vel)
     assert info.value.kind == kind and needle in str(info.value), str(info.value)
     assert error_kind(info.value) == kind
     assert np.array_equal(mapper.q, q_before)  # a bad sample changes nothing
+
+
+def test_mapper_ignores_unknown_joints_unless_strict(solo):
+    """Names the URDF lacks: skipped and the sample used (robot_state_publisher's policy), one
+    warning per new name; strict=True refuses the message; no model joint at all is bad."""
+    from gauge_ros.estimation.joints import unknown_joint_warning
+
+    warned = []
+    mapper = JointStateMapper(solo, on_unknown=warned.append)
+    names = list(solo.joint_names)
+    pos = np.linspace(-0.3, 0.3, len(names))
+    layout = names[:6] + ['wheel'] + names[6:] + ['lidar_spin']
+    values = np.concatenate([pos[:6], [7.0], pos[6:], [8.0]])
+    for _ in range(3):
+        q, qdot = mapper.map(layout, values, values * 2)
+        assert np.array_equal(q, pos) and np.array_equal(qdot, 2 * pos)
+    assert warned == ['wheel', 'lidar_spin']  # once per new name, message order
+    assert mapper.ignored == 3 and mapper.last_ignored == 2
+    mapper.map(names, pos)
+    assert mapper.last_ignored == 0 and mapper.ignored == 3
+    mapper.map(['wheel', names[0]], [1.0, 0.5])  # a new layout with a known name: no new warning
+    assert warned == ['wheel', 'lidar_spin'] and mapper.q[0] == 0.5
+    with pytest.raises(BadSample) as info:  # nothing of the model in it: nothing to use
+        mapper.map(['wheel', 'other'], [1.0, 2.0])
+    assert info.value.kind == 'unknown_joint' and 'no joint of the model' in str(info.value)
+    assert "joint 'wheel' in joint_states is not in the robot model: ignored" in (
+        unknown_joint_warning('wheel')
+    )
+    assert '\n' not in unknown_joint_warning('wheel')
+
+    strict = JointStateMapper(solo, strict=True)
+    with pytest.raises(BadSample) as info:
+        strict.map(layout, values)
+    assert info.value.kind == 'unknown_joint' and "['wheel', 'lidar_spin']" in str(info.value)
 
 
 def test_stamp_guard_and_velocity_fallback():

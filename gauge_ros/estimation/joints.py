@@ -7,11 +7,16 @@ model's own (:func:`gauge_ros.model.joints.match_joint_names`, also behind
 the same way; this class adds what a 1 kHz stream needs: the gather plan of a message layout is
 computed once and cached, joints a message leaves out keep their last value, and every problem
 is a :class:`~gauge_ros.estimation.cleaning.BadSample` of a named kind.
+
+Joint names the model lacks (a gripper, a wheel the URDF leaves out) are, by default, skipped
+and the rest of the message is used, as robot_state_publisher does; each new such name is
+reported once (:func:`unknown_joint_warning`, one line, the same words live and in replay).
+``strict=True`` refuses such a message (``BadSample`` kind ``unknown_joint``) instead.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import Protocol
 
 import numpy as np
@@ -22,7 +27,15 @@ from gauge_ros.model.joints import match_joint_names
 
 FloatArray = NDArray[np.float64]
 IndexArray = NDArray[np.intp]
-_Plan = tuple[IndexArray, IndexArray]
+_Plan = tuple[IndexArray, IndexArray, int]
+
+
+def unknown_joint_warning(name: str) -> str:
+    """The one-line warning for a joint name the robot model lacks (logged once per name)."""
+    return (
+        f"joint '{name}' in joint_states is not in the robot model: ignored "
+        '(list it in ignore_joints to silence this, or set strict_joints to refuse such messages)'
+    )
 
 
 class ShapeModel(Protocol):
@@ -42,6 +55,11 @@ class JointStateMapper:
       as in ``FreeFloatingModel.joint_state_to_q``);
     * joints missing from a message keep their last value (robots that split joint_states),
       velocity 0;
+    * names the model lacks: skipped, the sample used (``ignored`` counts such samples,
+      ``last_ignored`` is the number of names skipped in the latest one, ``unknown_names`` the
+      names seen so far); ``on_unknown(name)`` is called once per new name (e.g. to log
+      :func:`unknown_joint_warning`).  A message with no model joint at all, or with ``strict``
+      any unknown name, is a :class:`BadSample` of kind ``unknown_joint``;
     * raises :class:`BadSample` with kind ``length_mismatch``, ``nan`` or ``unknown_joint``.
     ``qdot`` is None when the message carries no velocities.  The name -> index plan of a
     message layout is computed once and cached (the hot path is two numpy gathers).
@@ -50,7 +68,18 @@ class JointStateMapper:
     #: message layouts remembered (a robot sends one or a few)
     MAX_LAYOUTS = 64
 
-    def __init__(self, model: ShapeModel, ignore_joints: Iterable[str] = ()) -> None:
+    def __init__(
+        self,
+        model: ShapeModel,
+        ignore_joints: Iterable[str] = (),
+        strict: bool = False,
+        on_unknown: Callable[[str], None] | None = None,
+    ) -> None:
+        self.strict = bool(strict)
+        self.on_unknown = on_unknown
+        self.unknown_names: set[str] = set()
+        self.ignored = 0
+        self.last_ignored = 0
         self.names = list(model.joint_names)
         self.index = {n: i for i, n in enumerate(self.names)}
         model_ignore: Iterable[str] = getattr(model, 'ignore_joints', ()) or ()
@@ -62,16 +91,25 @@ class JointStateMapper:
         plan = self._cache.get(names)
         if plan is None:
             src, dst, unknown = match_joint_names(self.index, names, self.ignore)
-            if unknown:
+            if unknown and (self.strict or not src):
                 raise BadSample(
                     'unknown_joint',
                     f'joints not in the robot model: {unknown[:5]}'
                     + (f' (+{len(unknown) - 5} more)' if len(unknown) > 5 else '')
-                    + ' (list them in parameter ignore_joints to skip them)',
+                    + (
+                        ' (list them in parameter ignore_joints to skip them)'
+                        if self.strict
+                        else ' and no joint of the model in the message'
+                    ),
                 )
             if len(set(names)) != len(names):
                 raise BadSample('length_mismatch', 'joint names repeat in one message')
-            plan = (np.array(src, dtype=np.intp), np.array(dst, dtype=np.intp))
+            for nm in unknown:
+                if nm not in self.unknown_names:
+                    self.unknown_names.add(nm)
+                    if self.on_unknown is not None:
+                        self.on_unknown(nm)
+            plan = (np.array(src, dtype=np.intp), np.array(dst, dtype=np.intp), len(unknown))
             if len(self._cache) > self.MAX_LAYOUTS:
                 self._cache.clear()
             self._cache[names] = plan
@@ -96,7 +134,7 @@ class JointStateMapper:
                 vel = None  # ROS sends an empty list for "no velocities"
             elif vel.shape != (n,):
                 raise BadSample('length_mismatch', f'{n} names but {vel.size} velocities')
-        msg_idx, model_idx = self._plan(layout)
+        msg_idx, model_idx, n_unknown = self._plan(layout)
         p = pos[msg_idx]
         if not np.isfinite(p).all():
             bad = [layout[k] for k in msg_idx[~np.isfinite(p)]]
@@ -112,4 +150,7 @@ class JointStateMapper:
             qdot = np.zeros_like(q)
             qdot[model_idx] = v
         self.q = q
+        self.last_ignored = n_unknown
+        if n_unknown:
+            self.ignored += 1
         return q, qdot

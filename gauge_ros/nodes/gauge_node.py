@@ -9,8 +9,16 @@ Input (parameter ``input``):
   ``joint_states`` (default): sensor_msgs/JointState; the node evaluates the robot model itself
   (one centroidal map per sample, the cheapest path; what the composed launcher uses);
   ``shape_state``: gauge_ros_interfaces/ShapeState from shape_estimator (I^S, L^S).
-Optional ``imu`` (sensor_msgs/Imu, angular velocity in the reference frame): its first sample
-sets ``L = R I^S (omega_imu + Omega)`` (eq. (31)), then L is held in the inertial frame.
+Optional ``imu`` (sensor_msgs/Imu), parameter ``imu_mode``:
+  ``fuse`` (default): :class:`gauge_ros.estimation.fusion.GyroFusion`, an error-state Kalman
+  filter on (R, L, gyro bias) with the gauge prediction (eq. (31)) fed by every joint sample
+  and the gyro by every IMU sample (IMU axes: ``imu_link``, else the message's ``frame_id``
+  when it names a link, else the reference frame); ``gauge/odometry`` then carries the
+  filter's covariance and ``gauge_state`` the bias and the covariance of L;
+  ``latch``: the first sample sets ``L = R I^S (omega_imu + Omega)`` (eq. (31)), then L is held
+  in the inertial frame; ``off``: no IMU.  ``use_imu: false`` is ``off``.
+Subscriptions to ``joint_states`` and ``imu`` are best-effort: reliable and best-effort
+(SensorDataQoS, REP 2003) publishers both match.
 
 Publishes ``gauge/attitude`` (QuaternionStamped, first, for latency), ``gauge/omega``
 (Vector3Stamped: Omega), ``gauge/odometry`` (nav_msgs/Odometry: orientation and predicted body
@@ -41,7 +49,6 @@ from gauge_ros.estimation.cleaning import (
     error_kind,
     one_line,
 )
-from gauge_ros.estimation.joints import JointStateMapper
 from gauge_ros.gauge.monitor import condition_number
 from gauge_ros.io.qos import create_quiet_publisher, sensor_qos
 from gauge_ros.nodes.convert import ns_to_stamp, stamp_to_ns, vector3_to_array
@@ -49,8 +56,16 @@ from gauge_ros.nodes.diagnostics import Diagnostics
 from gauge_ros.nodes.lifecycle import spin_node_main
 from gauge_ros.nodes.model_source import RobotModelSource
 from gauge_ros.nodes.params import declare, declare_list, declare_shape_params, finite_vector
+from gauge_ros.nodes.shape_estimator import (
+    declare_strict_joints,
+    make_mapper,
+    report_ignored,
+    sensor_subscription_qos,
+)
 from gauge_ros.nodes.tf import LinkTree, WorldTF, world_to_root
 
+#: imu samples held for the next joint sample at most (then fused with the held gauge sample)
+_MAX_PENDING_IMU = 50
 _POS_VAR = 1e6  # position / linear velocity are not estimated: huge variance in Odometry
 
 
@@ -88,9 +103,67 @@ class GaugeNode(Node):
             self,
             'use_imu',
             True,
-            'first imu sample sets the angular momentum L',
+            'use the imu (see imu_mode); false = imu_mode off',
             read_only=True,
         )
+        mode = declare(
+            self,
+            'imu_mode',
+            'fuse',
+            'fuse (Kalman filter on attitude, L and gyro bias), latch (first imu sample sets L) '
+            'or off',
+            choices=('fuse', 'latch', 'off'),
+            read_only=True,
+        )
+        self.imu_mode = mode if self.use_imu else 'off'
+        self.use_imu = self.imu_mode != 'off'
+        ro = dict(read_only=True)
+        self.gyro_noise_density = declare(
+            self,
+            'gyro_noise_density',
+            1e-4,
+            'fuse: white gyro noise (rad/s/sqrt(Hz))',
+            range=(0.0, 10.0),
+            **ro,
+        )
+        self.gyro_bias_random_walk = declare(
+            self,
+            'gyro_bias_random_walk',
+            1e-5,
+            'fuse: gyro bias random walk (rad/s/sqrt(s))',
+            range=(0.0, 10.0),
+            **ro,
+        )
+        self.imu_rate = declare(
+            self,
+            'imu_rate',
+            500.0,
+            'fuse: nominal imu rate (Hz; per-sample gyro noise)',
+            range=(1e-3, 1e6),
+            **ro,
+        )
+        self.imu_link = declare(
+            self,
+            'imu_link',
+            '',
+            "fuse: link the imu is fixed to ('' = the imu frame_id if it is a link, else the "
+            'reference frame)',
+            **ro,
+        )
+        self.imu_outlier_nis = declare(
+            self,
+            'imu_outlier_nis',
+            0.0,
+            'fuse: reject gyro samples with normalised innovation squared above this '
+            '(chi^2, 3 dof, e.g. 30; 0 = accept all)',
+            range=(0.0, 1e12),
+            **ro,
+        )
+        self.fusion = None  # GyroFusion (imu_mode fuse), made at the first joint sample
+        self._pending_imu = []  # (stamp ns, gyro) newer than the latest joint sample
+        self._last_gauge = None  # (stamp ns, Omega, I^S) of the latest joint sample fused
+        self._R_ri = None  # imu axes -> reference frame, once known
+        self._imu_frame = ''
         self._set_imu_max_offset(
             declare(
                 self,
@@ -163,8 +236,9 @@ class GaugeNode(Node):
         self._imu_topic = self.resolve_topic_name('imu')
         self._imu_pub_checked = -1e9
         self._imu_publishers = 0
-        self.imu_latch = self.use_imu  # next sample latches L from the imu
+        self.imu_latch = self.imu_mode == 'latch'  # next sample latches L from the imu
         self.imu_latched = False
+        self.strict_joints = declare_strict_joints(self)
         self.mapper = None
         self.guard = StampGuard(self._clock_ns)
         self.velocity = VelocityFallback()
@@ -199,13 +273,15 @@ class GaugeNode(Node):
         self.create_service(Trigger, 'gauge/reset', self._on_reset)
         self.create_service(SetAngularMomentum, 'gauge/set_angular_momentum', self._on_set_L)
         if self.use_imu:
-            self.create_subscription(Imu, 'imu', self._on_imu, sensor_qos(10))
+            self.create_subscription(Imu, 'imu', self._on_imu, sensor_subscription_qos())
 
         if self.input == 'joint_states':
             self.models = RobotModelSource(
                 self, self._on_model, self.diag, model_kwargs=model_kwargs
             )
-            self.create_subscription(JointState, 'joint_states', self._on_joint_states, qos)
+            self.create_subscription(
+                JointState, 'joint_states', self._on_joint_states, sensor_subscription_qos()
+            )
         else:
             self.create_subscription(ShapeState, 'shape_state', self._on_shape_state, qos)
             self.diag.waiting = 'waiting for shape_state (from shape_estimator)'
@@ -218,7 +294,7 @@ class GaugeNode(Node):
 
     # model -------------------------------------------------------------------------------------
     def _on_model(self, model) -> None:
-        self.mapper = JointStateMapper(model, self._ignore)
+        self.mapper = make_mapper(self, model, self._ignore, self.strict_joints, self.mapper)
         self.frame = model.reference_frame
         self.joint_names = list(model.joint_names)
         self.m_state.joint_names = list(model.joint_names)
@@ -229,6 +305,9 @@ class GaugeNode(Node):
         self._set_frames(self.frame)
         self.tree = None if model.reference_frame == model.root_link else LinkTree(model)
         self.tf.set_frames(self.odom_frame, model.root_link)
+        self._R_ri = None
+        if self.imu_mode == 'fuse':
+            self._imu_axes(model)
 
     # parameters set at run time ------------------------------------------------------------------
     def _set_imu_max_offset(self, value: float) -> None:
@@ -239,6 +318,12 @@ class GaugeNode(Node):
 
     def _set_L_param(self, L) -> None:
         self.L0 = np.array(L, dtype=float) if L else np.zeros(3)
+        if self.imu_mode == 'fuse':
+            if self.fusion is not None:  # L from now, attitude and bias kept
+                self.fusion = self._new_fusion(self.fusion, self.L0 if L else None)
+            self._update_L_diag()
+            self.get_logger().info(f'angular momentum L = {self.L0.tolist()} (parameter)')
+            return
         if self.integrator is not None:
             self.integrator.set_angular_momentum(self.L0)
             self.imu_latch = False  # an explicit L wins over the imu
@@ -270,6 +355,7 @@ class GaugeNode(Node):
         self.m_state.reference_frame = frame
 
     def _reset_state(self) -> None:
+        self.fusion = None  # a new filter at the next joint sample
         self.integrator.reset()
         self.guard.reset()
         self.velocity = VelocityFallback()
@@ -279,6 +365,126 @@ class GaugeNode(Node):
             self.imu_samples = []
             self._imu_waits = 0
 
+    # imu fusion ----------------------------------------------------------------------------------
+    def _imu_axes(self, model, frame_id: str = '') -> None:
+        """``R_ri`` (imu axes -> reference frame) from ``imu_link`` or the imu ``frame_id``."""
+        from gauge_ros.errors import ModelError
+        from gauge_ros.estimation.fusion import imu_rotation
+
+        link = self.imu_link or frame_id
+        if not link:
+            return  # not known yet: the reference frame until an imu message names its frame
+        try:
+            self._R_ri = imu_rotation(model, link)
+        except ModelError as exc:
+            if self.imu_link:
+                self.diag.bad('bad_imu_link', f'{exc}: imu axes taken as the reference frame')
+            self._R_ri = np.eye(3)
+        if self.fusion is not None and not self.fusion.initialized:
+            self.fusion.R_ri = self._R_ri
+
+    def _new_fusion(self, previous=None, angular_momentum=None):
+        """A :class:`GyroFusion` from the parameters; ``previous``: keep its attitude, bias and
+        counts (a new L at run time)."""
+        from gauge_ros.estimation.fusion import GyroFusion
+
+        kw = {}
+        if previous is not None:
+            kw.update(R0=previous.R, bias=previous.bias)
+        if angular_momentum is not None:
+            kw.update(angular_momentum=angular_momentum, momentum_std=1e-3)
+        fu = GyroFusion(
+            self.gyro_noise_density,
+            self.gyro_bias_random_walk,
+            imu_rate=self.imu_rate,
+            imu_rotation=self._R_ri,
+            outlier_nis=self.imu_outlier_nis or None,
+            **kw,
+        )
+        if previous is not None:
+            fu.rejected, fu.late, fu.updates = previous.rejected, previous.late, previous.updates
+        self._pending_imu = []
+        self._last_gauge = None
+        return fu
+
+    def _on_fused_imu(self, msg, w) -> None:
+        """An imu sample in ``fuse`` mode: into the filter now if a joint sample at or after its
+        stamp has been seen, else held until the next joint sample (see :meth:`_fuse_joint`)."""
+        model = self.models.model if self.models is not None else None
+        if self._R_ri is None and model is not None and msg.header.frame_id:
+            self._imu_axes(model, msg.header.frame_id)
+        if self.fusion is None or self._last_gauge is None:
+            return  # no joint sample yet: nothing to correct (not a bad sample)
+        t_ns = stamp_to_ns(msg.header.stamp) or self._clock_ns()
+        if t_ns <= self._last_gauge[0]:
+            self._fuse_gyro(t_ns, w)
+            return
+        pending = self._pending_imu
+        pending.append((t_ns, w))
+        if len(pending) > _MAX_PENDING_IMU:  # joint samples stopped: the gyro alone goes on
+            self._fuse_gyro(*pending.pop(0))
+
+    def _fuse_joint(self, fu, t_ns: int, Omega, I) -> None:
+        """A joint sample into the filter, with the imu samples held before it in stamp order.
+
+        The gyro is compared with the gauge prediction at its own stamp (eq. (31)); an imu
+        sample between two joint samples gets Omega and I^S interpolated linearly between them
+        (a held Omega would lag the prediction by up to a sample period and bias the filter)."""
+        pending = self._pending_imu
+        last = self._last_gauge
+        if pending:
+            later = []
+            for t_i, w_i in pending:
+                if t_i >= t_ns:
+                    later.append((t_i, w_i))
+                    continue
+                if last is not None and last[0] < t_i:
+                    a = (t_i - last[0]) / (t_ns - last[0])
+                    fu.gauge(
+                        t_i * 1e-9, (1.0 - a) * last[1] + a * Omega, (1.0 - a) * last[2] + a * I
+                    )
+                self._fuse_gyro(t_i, w_i)
+            pending[:] = later
+        fu.gauge(t_ns * 1e-9, Omega, I)
+        self._last_gauge = (t_ns, np.array(Omega, dtype=float), np.array(I, dtype=float))
+        while pending and pending[0][0] == t_ns:
+            self._fuse_gyro(*pending.pop(0))
+
+    def _fuse_gyro(self, t_ns: int, w) -> None:
+        """One imu sample into the filter (propagate with the held gauge sample, correct)."""
+        fu = self.fusion
+        was = fu.initialized
+        try:
+            fu.gyro(t_ns * 1e-9, w)
+        except Exception as exc:
+            self.diag.bad('imu_' + error_kind(exc), one_line(exc))
+            return
+        if not was and fu.initialized:
+            self.diag.waiting = None
+            self._update_L_diag()
+            self.get_logger().info(
+                f'angular momentum from imu: L = {np.round(fu.angular_momentum, 9).tolist()} '
+                '(inertial frame; fused with every imu sample from now on)'
+            )
+
+    def _imu_expected(self) -> bool:
+        """True (and counts a wait) while an imu publisher exists and its first sample has
+        not come, for at most ``imu_wait`` joint samples."""
+        now = time.monotonic()
+        if now - self._imu_pub_checked > 1.0:  # graph query: at most once a second
+            self._imu_pub_checked = now
+            self._imu_publishers = self.count_publishers(self._imu_topic)
+        if self._imu_waits < self.imu_wait and self._imu_publishers > 0:
+            self._imu_waits += 1
+            self.diag.waiting = 'waiting for the first imu sample (it sets the angular momentum)'
+            return True
+        return False
+
+    @property
+    def attitude(self) -> np.ndarray:
+        """The current attitude R (3x3): the filter's (fuse) or the integrator's."""
+        return self.fusion.R if self.fusion is not None else self.integrator.R
+
     # inputs ------------------------------------------------------------------------------------
     def _on_imu(self, msg) -> None:
         w = vector3_to_array(msg.angular_velocity)
@@ -286,6 +492,9 @@ class GaugeNode(Node):
             self.diag.bad('imu_nan', 'non-finite imu angular velocity')
             return
         self.imu_omega = w
+        if self.imu_mode == 'fuse':
+            self._on_fused_imu(msg, w)
+            return
         if self.imu_latch:
             self.imu_samples.append((stamp_to_ns(msg.header.stamp), self.imu_omega))
             del self.imu_samples[:-50]
@@ -346,16 +555,31 @@ class GaugeNode(Node):
 
     # the hot path ------------------------------------------------------------------------------
     def _step(self, stamp, t_ns, Omega, I, Ls, terms, q, qdot) -> None:
-        integ = self.integrator
+        if self.mapper is not None and self.mapper.last_ignored:
+            report_ignored(self.diag, self.mapper)
+        fu = self.fusion
         try:
-            if self.imu_latch and not self._latch_from_imu(t_ns, I, Omega):
-                return  # waiting for the imu sample that sets L (see _latch_from_imu)
-            integ.push(t_ns * 1e-9, Omega, I if self._use_L else None)
+            if self.imu_mode == 'fuse':
+                if fu is None:
+                    L0 = self.L0 if np.any(self.L0 != 0.0) else None
+                    fu = self.fusion = self._new_fusion(None, L0)
+                self._fuse_joint(fu, t_ns, Omega, I)
+            else:
+                if self.imu_latch and not self._latch_from_imu(t_ns, I, Omega):
+                    return  # waiting for the imu sample that sets L (see _latch_from_imu)
+                self.integrator.push(t_ns * 1e-9, Omega, I if self._use_L else None)
         except Exception as exc:
             self.diag.bad(error_kind(exc), one_line(exc))
             return
         self.guard.accept(t_ns)
-        w, x, y, z = integ.quaternion.tolist()
+        if fu is not None:
+            if not fu.initialized and self._imu_expected():
+                return  # the filter has the sample; nothing to publish before L is known
+            w, x, y, z = fu.quaternion.tolist()
+            om = fu.omega.tolist()
+        else:
+            w, x, y, z = self.integrator.quaternion.tolist()
+            om = self.integrator.omega.tolist()
         m = self.m_att
         m.header.stamp = stamp if (stamp.sec or stamp.nanosec) else ns_to_stamp(t_ns)
         # the 1 kHz path writes the wxyz -> message fields inline here, in _step and in
@@ -369,6 +593,8 @@ class GaugeNode(Node):
         if self.diag.good % 200 == 1:
             self.diag.set('inertia_condition', condition_number(I))
             self.diag.set('attitude_wxyz', ' '.join(f'{c:.6f}' for c in (w, x, y, z)))
+            if fu is not None:
+                self._fusion_diag(fu)
         if self.aux_dt_ns:
             last = self._last_aux_ns
             if last is not None and 0 <= t_ns - last < self.aux_dt_ns:
@@ -381,20 +607,23 @@ class GaugeNode(Node):
         v = m.vector
         v.x, v.y, v.z = Ox, Oy, Oz
         self.pub_om.publish(m)
-        om = integ.omega.tolist()
         m = self.m_odom
         m.header.stamp = stamp
         qo = m.pose.pose.orientation
         qo.x, qo.y, qo.z, qo.w = x, y, z, w
         a = m.twist.twist.angular
         a.x, a.y, a.z = om
+        if fu is not None:  # the filter's covariance (rotation: world axes; rate: body axes)
+            pose, twist = fu.odometry_covariance(_POS_VAR)
+            m.pose.covariance = pose.ravel().tolist()
+            m.twist.covariance = twist.ravel().tolist()
         self.pub_odom.publish(m)
         if self.publish_state and self.pub_state is not None:
             self._publish_state(stamp, Omega, om, (w, x, y, z), I, Ls, terms, q, qdot)
 
     def _publish_tf(self, stamp, terms, q) -> None:
         """world -> root link: the estimated attitude with the CoM at the origin (eq. (1))."""
-        R = self.integrator.R
+        R = self.attitude
         if terms is None:
             Rw, pw = world_to_root(R, self._shape_com)
         elif self.tree is None:
@@ -410,17 +639,7 @@ class GaugeNode(Node):
         sample is used).  Without an imu publisher the node integrates with the current L."""
         integ = self.integrator
         if not self.imu_samples:
-            now = time.monotonic()
-            if now - self._imu_pub_checked > 1.0:  # graph query: at most once a second
-                self._imu_pub_checked = now
-                self._imu_publishers = self.count_publishers(self._imu_topic)
-            if self._imu_waits < self.imu_wait and self._imu_publishers > 0:
-                self._imu_waits += 1
-                self.diag.waiting = (
-                    'waiting for the first imu sample (it sets the angular momentum)'
-                )
-                return False
-            return True
+            return not self._imu_expected()
         t_imu, w_imu = min(self.imu_samples, key=lambda s: abs(s[0] - t_ns))
         if t_imu != t_ns and self._imu_waits < min(20, self.imu_wait):
             # prefer an imu sample stamped like a joint sample (the sim stamps both alike): a
@@ -460,7 +679,13 @@ class GaugeNode(Node):
         at = s.attitude
         at.w, at.x, at.y, at.z = quat
         Lm = s.angular_momentum
-        Lm.x, Lm.y, Lm.z = self._L_list
+        fu = self.fusion
+        if fu is not None:
+            Lm.x, Lm.y, Lm.z = fu.angular_momentum.tolist()
+            s.gyro_bias = fu.bias.tolist()
+            s.angular_momentum_covariance = fu.angular_momentum_covariance.ravel().tolist()
+        else:
+            Lm.x, Lm.y, Lm.z = self._L_list
         # eq. (36): (M^S + L^S).(M^S + L^S) with M^S = I^S omega (= |L|^2 without torque);
         # 3-vectors as Python floats (numpy costs more than the arithmetic at this size)
         (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = I.tolist()
@@ -499,7 +724,9 @@ class GaugeNode(Node):
         self._reset_state()
         response.success = True
         response.message = 'attitude reset to identity; angular momentum ' + (
-            're-latched from the next imu sample'
+            'estimated again from the imu'
+            if self.imu_mode == 'fuse'
+            else 're-latched from the next imu sample'
             if self.use_imu
             else f'kept at {self.integrator.angular_momentum.tolist()}'
         )
@@ -512,9 +739,13 @@ class GaugeNode(Node):
             response.success, response.message = False, 'angular_momentum must be finite'
             return response
         if request.body_frame:
-            L = self.integrator.R @ L
+            L = self.attitude @ L
         try:
-            self.integrator.set_angular_momentum(L)
+            if self.imu_mode == 'fuse':
+                # L from now, attitude and bias kept; the filter still corrects L from the gyro
+                self.fusion = self._new_fusion(self.fusion, L)
+            else:
+                self.integrator.set_angular_momentum(L)
         except Exception as exc:
             response.success, response.message = False, one_line(exc)
             return response
@@ -525,7 +756,25 @@ class GaugeNode(Node):
         self.get_logger().info(response.message)
         return response
 
+    def _fusion_diag(self, fu) -> None:
+        """The filter's state and counts on /diagnostics."""
+        d = self.diag
+        d.set('imu_mode', 'fuse')
+        d.set('imu_latched', fu.initialized)  # L known from the imu (as with latch)
+        d.set('imu_updates', fu.updates)
+        d.set('imu_rejected', fu.rejected)
+        d.set('imu_late', fu.late)
+        d.set('angular_momentum', ' '.join(f'{v:.6g}' for v in fu.angular_momentum))
+        d.set('gyro_bias', ' '.join(f'{v:.3g}' for v in fu.bias))
+        sd = np.sqrt(np.clip(np.diag(fu.covariance), 0.0, None))
+        d.set('attitude_std_deg', ' '.join(f'{v:.3g}' for v in np.degrees(sd[0:3])))
+
     def _update_L_diag(self) -> None:
+        if self.fusion is not None:
+            self._fusion_diag(self.fusion)
+            self._use_L = True
+            self._L_list = self.fusion.angular_momentum.tolist()
+            return
         L = self.integrator.angular_momentum
         self._use_L = bool(np.any(L != 0.0))
         self._L_list = [float(v) for v in L]

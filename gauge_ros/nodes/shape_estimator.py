@@ -17,7 +17,13 @@ It is also the robot's robot_state_publisher (:class:`gauge_ros.nodes.tf.LinkTF`
 for the fixed joints, ``/tf`` for the movable ones at ``tf_rate`` (``publish_tf`` off leaves them
 to an existing robot_state_publisher).
 
-Parameters: ``reference_frame``, ``ignore_joints``, ``fixed_joints``, ``robot_description``,
+Joint names the URDF lacks are skipped with one warning per name (robot_state_publisher's
+policy) and counted as ``ignored.unknown_joint`` on ``/diagnostics``; ``strict_joints`` refuses
+such messages instead (``bad.unknown_joint``).  ``joint_states`` is subscribed best-effort, so
+both reliable and best-effort (SensorDataQoS, REP 2003) publishers are heard.
+
+Parameters: ``reference_frame``, ``ignore_joints``, ``fixed_joints``, ``strict_joints``,
+``robot_description``,
 ``urdf_path``, ``publish_bodies``, ``max_rate``, ``publish_tf``, ``tf_rate``, ``frame_prefix``,
 ``diagnostics_period``, ``expected_rate``, ``rate_tolerance``, ``max_stamp_lag``, ``max_gap``.
 """
@@ -34,9 +40,9 @@ from gauge_ros.estimation.cleaning import (
     error_kind,
     one_line,
 )
-from gauge_ros.estimation.joints import JointStateMapper
+from gauge_ros.estimation.joints import JointStateMapper, unknown_joint_warning
 from gauge_ros.gauge.monitor import condition_number
-from gauge_ros.io.qos import create_quiet_publisher, sensor_qos
+from gauge_ros.io.qos import SENSOR_DEPTH, create_quiet_publisher, sensor_qos
 from gauge_ros.nodes.convert import array_to_point, array_to_vector3, ns_to_stamp, stamp_to_ns
 from gauge_ros.nodes.diagnostics import Diagnostics
 from gauge_ros.nodes.lifecycle import spin_node_main
@@ -77,6 +83,49 @@ class BodyPositions:
         return S - self.masses @ S / self.masses.sum()  # relative to the total CoM
 
 
+def sensor_subscription_qos(depth: int = SENSOR_DEPTH):
+    """Best-effort, volatile, deep queue: matches reliable publishers and best-effort ones
+    (SensorDataQoS, REP 2003) alike."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+def declare_strict_joints(node) -> bool:
+    """Parameter ``strict_joints`` (read-only): refuse joint_states naming joints the URDF
+    lacks (``bad.unknown_joint``) instead of skipping those names."""
+    return declare(
+        node,
+        'strict_joints',
+        False,
+        'refuse joint_states with joints not in the robot model (default: skip those names, '
+        'warn once per name)',
+        read_only=True,
+    )
+
+
+def make_mapper(node, model, ignore_joints, strict: bool, previous=None) -> JointStateMapper:
+    """The node's :class:`JointStateMapper`: unknown names warned once each on the node's log;
+    the count of samples with ignored names carries over from ``previous`` (a model rebuild)."""
+    log = node.get_logger()
+    mapper = JointStateMapper(
+        model,
+        ignore_joints,
+        strict=strict,
+        on_unknown=lambda name: log.warning(unknown_joint_warning(name)),
+    )
+    if previous is not None:
+        mapper.ignored = previous.ignored
+        mapper.unknown_names = set(previous.unknown_names)
+    return mapper
+
+
+def report_ignored(diag, mapper: JointStateMapper) -> None:
+    """``ignored.unknown_joint`` on /diagnostics: samples used with unknown names skipped."""
+    diag.set('ignored.unknown_joint', mapper.ignored)
+    diag.set('ignored_joints', ' '.join(sorted(mapper.unknown_names)))
+
+
 class ShapeEstimatorNode(Node):
     """joint_states -> shape_state; see the module docstring."""
 
@@ -111,6 +160,7 @@ class ShapeEstimatorNode(Node):
         self._last_pub_ns = None
         model_kwargs = declare_shape_params(self, on_change=self._set_model_kwargs)
         self._ignore = model_kwargs['ignore_joints']
+        self.strict_joints = declare_strict_joints(self)
         self.mapper = None
         self.bodies = None
         self.guard = StampGuard(self._clock_ns)
@@ -120,7 +170,7 @@ class ShapeEstimatorNode(Node):
         self.pub = create_quiet_publisher(self, ShapeState, 'shape_state', sensor_qos())
         self.models = RobotModelSource(self, self._on_model, self.diag, model_kwargs=model_kwargs)
         self.sub = self.create_subscription(
-            JointState, 'joint_states', self._on_joint_states, sensor_qos()
+            JointState, 'joint_states', self._on_joint_states, sensor_subscription_qos()
         )
 
     def _set_max_rate(self, rate: float) -> None:
@@ -144,7 +194,7 @@ class ShapeEstimatorNode(Node):
     def _on_model(self, model) -> None:
         from gauge_ros_interfaces.msg import BodyState
 
-        self.mapper = JointStateMapper(model, self._ignore)
+        self.mapper = make_mapper(self, model, self._ignore, self.strict_joints, self.mapper)
         self.bodies = BodyPositions(model) if self.publish_bodies else None
         self.guard.reset()
         self.velocity = VelocityFallback()
@@ -180,6 +230,8 @@ class ShapeEstimatorNode(Node):
                 self.diag.sample(t_ns)
                 return
             q, qdot = self.mapper.map(js.name, js.position, js.velocity)
+            if self.mapper.last_ignored:
+                report_ignored(self.diag, self.mapper)
             if tf_due:
                 self.tf.publish(js.header.stamp if t_ns == stamp_ns else ns_to_stamp(t_ns), q)
             if skip:

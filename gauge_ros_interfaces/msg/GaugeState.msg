@@ -20,3 +20,7 @@ float64 inertia_condition      # condition number of I^S
 
 string[] joint_names           # columns of the connection
 float64[] connection           # A(q), 3 x n, row-major: Omega = A qdot
+
+# IMU fusion (gauge parameter imu_mode: fuse); zeros with latch / off
+float64[3] gyro_bias                       # estimated gyro bias, IMU axes (rad/s)
+float64[9] angular_momentum_covariance     # covariance of L, inertial frame, row-major ((kg m^2/s)^2)

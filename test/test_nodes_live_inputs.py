@@ -1,0 +1,157 @@
+"""What a real robot stack sends the live nodes: extra joints and best-effort sensor topics.
+
+* joint names the URDF lacks (a gripper, a lidar spinner) are skipped with one warning per
+  name, as robot_state_publisher does, counted as ``ignored.unknown_joint``, and the sample is
+  used; ``strict_joints`` refuses the message (``bad.unknown_joint``);
+* ``joint_states`` / ``imu`` publishers with SensorDataQoS (best effort, REP 2003) and with
+  reliable QoS are both answered (the subscriptions are best effort).
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from helpers.ros import joint_state as js
+from test_nodes_bad_input import Nodes
+
+from gauge_ros.io.qos import sensor_qos
+from gauge_ros.model.robots import resolve_robot
+from gauge_ros.nodes.convert import stamp_to_ns
+from gauge_ros.nodes.observer import Observer
+
+pytestmark = pytest.mark.ros
+
+CAT = Path(resolve_robot('falling_cat')).read_text()
+NAMES = ['spine_pitch', 'spine_yaw']
+
+
+def _shape_states(probe):
+    from gauge_ros_interfaces.msg import ShapeState
+
+    got = []
+    probe.node.create_subscription(ShapeState, 'shape_state', got.append, sensor_qos())
+    return got
+
+
+def test_unknown_joints_are_ignored_counted_and_the_sample_used(ros_context):
+    from gauge_ros.model import FreeFloatingModel
+    from gauge_ros.nodes.gauge_node import GaugeNode
+    from gauge_ros.nodes.shape_estimator import ShapeEstimatorNode
+
+    nodes = Nodes(
+        ros_context,
+        [GaugeNode, ShapeEstimatorNode],
+        [('robot_description', CAT), ('use_imu', False)],
+    )
+    gauge, est = nodes.nodes
+    probe = Observer(ros_context)
+    got = _shape_states(probe)
+    try:
+        assert probe.wait(lambda: probe.pub_js.get_subscription_count() >= 2, timeout=10)
+        assert probe.wait(lambda: gauge.models.model is not None and est.models.model is not None)
+        layout = ['gripper', NAMES[0], 'lidar_spin', NAMES[1]]
+        stamps = []
+        for k in range(5):
+            t = 1.0 + 0.01 * k
+            q = [0.1 + 0.02 * k, -0.2]
+            probe.pub_js.publish(js(layout, [9.0, q[0], 8.0, q[1]], [5.0, 2.0, 5.0, 0.0], t=t))
+            stamps.append(int(round(t * 1e9)))
+        assert probe.wait(lambda: all(s in probe.attitude for s in stamps)), probe.diag('gauge')
+        assert probe.wait(lambda: len(got) == 5), probe.diag('shape_estimator')
+        # the known joints were read at their places (the extra names did not shift them)
+        assert got[-1].positions.tolist() == pytest.approx([0.18, -0.2])
+        assert got[-1].velocities.tolist() == pytest.approx([2.0, 0.0])
+        model = FreeFloatingModel.from_urdf_string(CAT)
+        ref = model.gauge_terms(np.array([0.18, -0.2]), np.array([2.0, 0.0]))
+        Ls = got[-1].shape_angular_momentum
+        assert [Ls.x, Ls.y, Ls.z] == pytest.approx(ref.shape_momentum.tolist(), abs=1e-12)
+        for name in ('gauge', 'shape_estimator'):
+            assert probe.wait(
+                lambda name=name: probe.diag(name).get('ignored.unknown_joint') == '5'
+            ), probe.diag(name)
+            d = probe.diag(name)
+            assert 'bad.unknown_joint' not in d and d['ignored_joints'] == 'gripper lidar_spin'
+        assert gauge.mapper.unknown_names == est.mapper.unknown_names == {'gripper', 'lidar_spin'}
+        # a message with no joint of the model at all has nothing to use: bad
+        probe.pub_js.publish(js(['gripper'], [1.0], t=2.0))
+        assert probe.wait(lambda: probe.diag('gauge').get('bad.unknown_joint') == '1')
+    finally:
+        probe.close()
+        nodes.close()
+
+
+def test_strict_joints_refuses_unknown_names(ros_context):
+    from gauge_ros.nodes.shape_estimator import ShapeEstimatorNode
+
+    nodes = Nodes(
+        ros_context, [ShapeEstimatorNode], [('robot_description', CAT), ('strict_joints', True)]
+    )
+    probe = Observer(ros_context)
+    got = _shape_states(probe)
+    try:
+        assert probe.wait(lambda: probe.pub_js.get_subscription_count() > 0, timeout=10)
+        assert probe.wait(lambda: nodes.nodes[0].models.model is not None)
+        probe.pub_js.publish(js(NAMES + ['gripper'], [0.1, 0.2, 0.0], t=1.0))
+        probe.pub_js.publish(js(NAMES, [0.1, 0.2], t=1.1))
+        assert probe.wait(lambda: probe.diag('shape_estimator').get('bad.unknown_joint') == '1')
+        assert probe.wait(lambda: len(got) == 1)
+        assert stamp_to_ns(got[0].header.stamp) == 1_100_000_000
+        assert "['gripper']" in probe.diag('shape_estimator')['last.unknown_joint']
+    finally:
+        probe.close()
+        nodes.close()
+
+
+@pytest.mark.parametrize('reliability', ['best_effort', 'reliable'])
+def test_best_effort_and_reliable_publishers_are_answered(ros_context, reliability):
+    """A driver publishing SensorDataQoS (best effort) is heard: a reliable subscription would
+    not match it at all (get_subscription_count stays 0)."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import Imu, JointState
+
+    from gauge_ros.nodes.gauge_node import GaugeNode
+    from gauge_ros.nodes.shape_estimator import ShapeEstimatorNode
+
+    qos = QoSProfile(
+        depth=1000,
+        reliability=ReliabilityPolicy.BEST_EFFORT
+        if reliability == 'best_effort'
+        else ReliabilityPolicy.RELIABLE,
+    )
+    nodes = Nodes(
+        ros_context,
+        [GaugeNode, ShapeEstimatorNode],
+        [('robot_description', CAT), ('imu_mode', 'fuse')],
+    )
+    probe = Observer(ros_context, commands=False)
+    got = _shape_states(probe)
+    pub_js = probe.node.create_publisher(JointState, 'joint_states', qos)
+    pub_imu = probe.node.create_publisher(Imu, 'imu', qos)
+    try:
+        assert probe.wait(
+            lambda: pub_js.get_subscription_count() == 2 and pub_imu.get_subscription_count() == 1,
+            timeout=10,
+        ), (pub_js.get_subscription_count(), pub_imu.get_subscription_count())
+        assert probe.wait(lambda: all(n.models.model is not None for n in nodes.nodes))
+        from gauge_ros.nodes.convert import ns_to_stamp
+
+        stamps = []
+        for k in range(20):
+            t_ns = 1_000_000_000 + 10_000_000 * k
+            msg = js(NAMES, [0.1 + 0.01 * k, 0.0], [1.0, 0.0], t=t_ns * 1e-9)
+            imu = Imu()
+            ns_to_stamp(t_ns, imu.header.stamp)
+            imu.header.frame_id = 'front'
+            pub_imu.publish(imu)
+            pub_js.publish(msg)
+            stamps.append(t_ns)
+            probe.wait(lambda t_ns=t_ns: t_ns in probe.attitude, timeout=0.5)
+        # best effort may drop a sample under load; most arrive, and the filter got the imu
+        assert probe.wait(lambda: len(set(stamps) & probe.attitude.keys()) >= 10), len(
+            probe.attitude
+        )
+        assert probe.wait(lambda: len(got) >= 10)
+        assert nodes.nodes[0].fusion is not None and nodes.nodes[0].fusion.updates >= 5
+    finally:
+        probe.close()
+        nodes.close()
