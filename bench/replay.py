@@ -207,8 +207,8 @@ INPROCESS = textwrap.dedent('''
     from gauge_ros.replay.stream import replay_chunks
     bag, mode = sys.argv[1], sys.argv[2]
     t0 = time.perf_counter()
-    if mode == 'whole':
-        n = replay(bag).n_samples
+    if mode in ('exact', 'spline'):
+        n = replay(bag, midpoints=mode).n_samples
         extra = ''
     else:
         stats, n = RowStats(), 0
@@ -252,6 +252,9 @@ def main(argv=None) -> int:
     ap.add_argument('--rounds', type=int, default=3)
     ap.add_argument('--keep', metavar='DIR', help='build the bag in DIR and keep it')
     ap.add_argument('--long', type=float, default=3600.0, help='seconds of the RSS bag (0: skip)')
+    ap.add_argument(
+        '--no-cli', action='store_true', help='skip the CLI-vs-minimal timings (only the limit)'
+    )
     args = ap.parse_args(argv)
 
     from gauge_ros.rosenv import ensure_local_discovery
@@ -314,15 +317,18 @@ def main(argv=None) -> int:
             'import numpy, pinocchio, rclpy, gauge_ros.replay, sensor_msgs.msg',
         ],
     }
+    if args.no_cli:
+        runs = {}
     best = {k: float('inf') for k in runs}
     cpu = {k: float('inf') for k in runs}
-    for _ in range(max(1, args.rounds)):
+    for _ in range(max(1, args.rounds) if runs else 0):
         for name, cmd in runs.items():  # interleaved: the same machine load for all
             wall, c = timed(cmd, env)
             best[name] = min(best[name], wall)
             cpu[name] = min(cpu[name], c)
-    rows = list(csv_out.read_text().splitlines())
-    print(f'CSV: {len(rows) - 1} rows, header {rows[0]}')
+    if runs:
+        rows = list(csv_out.read_text().splitlines())
+        print(f'CSV: {len(rows) - 1} rows, header {rows[0]}')
     print(
         f'{"(best of " + str(args.rounds) + ")":66s} {"wall":>9s}  {"us/sample":>9s}  {"CPU":>8s}'
     )
@@ -343,12 +349,19 @@ def main(argv=None) -> int:
             str(bag),
             urdf,
         ],
-        'replay() whole bag (2 centroidal evaluations / sample)': [
+        'replay() whole bag, --midpoints exact (2 centroidal maps / sample)': [
             py,
             '-c',
             INPROCESS,
             str(bag),
-            'whole',
+            'exact',
+        ],
+        'replay() whole bag, --midpoints spline (1 centroidal map / sample)': [
+            py,
+            '-c',
+            INPROCESS,
+            str(bag),
+            'spline',
         ],
         'replay_chunks() in chunks (fleet path)': [py, '-c', INPROCESS, str(bag), 'chunks'],
     }
@@ -370,8 +383,9 @@ def main(argv=None) -> int:
     floor = lim + float(maps)  # RKMK4 with exact mid-steps: two maps per sample
     for name in list(inproc)[1:]:
         sec = got[name][1]
+        label = name.split(' (')[0]
         print(
-            f'ratio {name.split(" ")[0]} / limit: {sec / lim:.2f}x (target <= 1.3x); '
+            f'ratio {label} / limit: {sec / lim:.2f}x (target <= 1.3x); '
             f'/ (decode + 2 maps per sample = {floor:.3f} s): {sec / floor:.2f}x'
         )
     print(f'load average: {" ".join(f"{x:.2f}" for x in os.getloadavg())}')
@@ -386,7 +400,7 @@ def main(argv=None) -> int:
             f'built in {time.perf_counter() - t:.0f} s'
         )
         n, sec, _dec, rss, x = inside([py, '-c', INPROCESS, str(long_bag), 'chunks'], env)
-        ch, wh = got[list(inproc)[2]], got[list(inproc)[1]]
+        ch, wh = got[list(inproc)[3]], got[list(inproc)[1]]
         print(
             f'replay_chunks() of the long bag: {sec:.1f} s ({sec / n * 1e6:.2f} us/sample), '
             f'peak RSS {rss:.0f} MB (peak anonymous / file-backed MB: {x}; the bag is mmap\'ed)'

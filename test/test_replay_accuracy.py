@@ -275,3 +275,49 @@ def test_other_reference_link_with_imu(tmp_path, capsys):
     )
     err = capsys.readouterr().err
     assert "reference frame 'tail' is not a link" in err and 'Traceback' not in err
+
+
+SPLINE_TOL_DEG = 1e-4
+
+
+@pytest.mark.parametrize(
+    'setting',
+    [
+        dict(velocities=True),
+        dict(velocities=False),
+        dict(omega0=[0.05, -0.1, 0.2], imu=True),
+    ],
+    ids=['measured', 'positions_only', 'imu_latch'],
+)
+def test_spline_midpoints_match_mujoco(tmp_path, setting):
+    """--midpoints spline: the RKMK4 mid-step Omega (and I^S) from the not-a-knot cubic
+    spline of the sample values, one centroidal map per sample instead of two: still within
+    1e-4 deg of MuJoCo at 500 Hz; the exact mode is what the default gives, bit for bit."""
+    bag = tmp_path / 'sim'
+    rec = sim_bag(bag, **setting)
+    imu = 'latch' if setting.get('imu') else None
+    exact = rp.replay(bag, imu=imu, progress=False)
+    again = rp.replay(bag, imu=imu, midpoints='exact', progress=False)
+    np.testing.assert_array_equal(exact.quaternion, again.quaternion)
+    spline = rp.replay(bag, imu=imu, midpoints='spline', progress=False)
+    ref = _reference(rec)
+    e_exact = rp.quaternion_angle_deg(exact.quaternion, ref).max()
+    e_spline = rp.quaternion_angle_deg(spline.quaternion, ref).max()
+    print(f'\nmax error vs MuJoCo: exact {e_exact:.2e} deg, spline {e_spline:.2e} deg')
+    assert e_exact <= TOL_DEG and e_spline <= SPLINE_TOL_DEG
+    np.testing.assert_array_equal(spline.Omega, exact.Omega)  # the samples are not splined
+    assert not np.array_equal(spline.quaternion, exact.quaternion)  # the option does something
+
+
+def test_spline_midpoints_cli(tmp_path, capsys):
+    bag = tmp_path / 'sim'
+    rec = sim_bag(bag)
+    out = tmp_path / 's.csv'
+    assert cli.main(['replay', str(bag), '--midpoints', 'spline', '--csv', str(out)]) == 0
+    _data, err, _turned = _check(out, rec)
+    assert err <= SPLINE_TOL_DEG
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:
+        cli.main(['replay', str(bag), '--midpoints', 'cubic', '--csv', str(out)])
+    assert exc.value.code == 2
+    assert "invalid choice: 'cubic'" in capsys.readouterr().err

@@ -87,6 +87,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "the Imu frame_id if it is a link, else the reference frame's axes)",
     )
     p.add_argument(
+        '--midpoints',
+        choices=('exact', 'spline'),
+        default='exact',
+        help='RKMK4 mid-step gauge potential: exact (a centroidal map at the interpolated '
+        'mid-step shape; default) or spline (cubic spline of the sample values: half the '
+        'centroidal maps)',
+    )
+    p.add_argument(
         '--strict-joints',
         action='store_true',
         help='refuse joint states naming joints not in the model (default: ignore those names '
@@ -117,12 +125,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _imu_options(args: argparse.Namespace) -> dict[str, Any]:
-    """The ``--imu`` options as keyword arguments of :func:`gauge_ros.replay.replay`."""
+    """The ``--imu`` and ``--midpoints`` options, keyword arguments of ``replay()``."""
     return dict(
         imu=args.imu,
         gyro_noise_density=args.gyro_noise_density,
         gyro_bias_random_walk=args.gyro_bias_random_walk,
         imu_link=args.imu_link,
+        midpoints=args.midpoints,
     )
 
 

@@ -62,6 +62,30 @@ def free_attitude(
     return compose_blocked(R0, u)
 
 
+MIDPOINTS = ('exact', 'spline')
+"""How the RKMK4 mid-step values are had: ``exact`` -- one more centroidal map at the shape
+interpolant's mid-step (:func:`gauge_ros.replay.pipeline.sample_gauge`); ``spline`` -- from the
+not-a-knot cubic spline in time of the sample values (:func:`spline_midpoints`)."""
+
+
+def spline_midpoints(
+    t: FloatArray, Omega: FloatArray, locked_inertia: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Omega and I^S at the mid-steps (t_k + t_{k+1}) / 2 from the not-a-knot cubic spline in
+    time through their sample values (natural below 4 samples), as
+    :func:`gauge_ros.gauge.attitude.integrate_attitude` does without ``Omega_dot``: O(h^4) on
+    smooth motion, no centroidal evaluation.  It sees the samples, not the measured joint
+    increment in between (the ``exact`` mid-step does)."""
+    from scipy.interpolate import CubicSpline
+
+    N = t.size
+    tm = 0.5 * (t[1:] + t[:-1])
+    bc = 'not-a-knot' if N > 3 else 'natural'
+    Y = np.concatenate([Omega, locked_inertia.reshape(N, 9)], axis=1)
+    Ym = np.asarray(CubicSpline(t, Y, bc_type=bc)(tm), dtype=float)
+    return Ym[:, :3], Ym[:, 3:].reshape(-1, 3, 3)
+
+
 @dataclass
 class SampledGauge:
     """Omega (N, 3) and I^S (N, 3, 3) at the sample times t (N,, s), and both at the

@@ -42,7 +42,7 @@ from .imu import (
     read_imu,
 )
 from .inputs import IMU, JOINT_STATE, ODOMETRY, load_model, pick_topic
-from .integration import SampledGauge
+from .integration import MIDPOINTS, SampledGauge, spline_midpoints
 from .joint_samples import JointSamples, count, joint_samples
 from .quaternions import continuous_quaternions
 from .result import ReplayResult
@@ -68,6 +68,7 @@ def sample_gauge(
     model: FreeFloatingModel,
     s: JointSamples,
     progress: ProgressCallback | None = None,
+    midpoints: str = 'exact',
 ) -> tuple[SampledGauge, JointSamples]:
     """Omega and I^S at every sample and RKMK4 mid-step, and the samples they belong to.
 
@@ -78,15 +79,31 @@ def sample_gauge(
     a singular I^S, or the end sample of a step whose mid-step is singular, is dropped
     (counted in ``s.skipped`` as ``degenerate_inertia``) and the pass repeated on the rest.
     ``progress(done, total)``: 2N - 1 evaluations per pass.
+
+    ``midpoints='spline'``: the mid-step Omega and I^S from the cubic spline in time of the
+    sample values instead (:func:`.integration.spline_midpoints`): one centroidal map per
+    sample (N evaluations per pass), O(h^4), but blind to the joint increment between samples.
     """
+    if midpoints not in MIDPOINTS:
+        raise BadInputError(f'--midpoints must be one of {", ".join(MIDPOINTS)}, not {midpoints!r}')
+    spline = midpoints == 'spline'
     stamp, log_ns, q, qdot = s.stamp_ns, s.log_ns, s.q, s.qdot
     for _pass in range(MAX_PASSES):
         t = (stamp - stamp[0]) * 1e-9
-        qd, qm, qdm = shape_midpoints(t, q, qdot)
         N = len(t)
-        total = 2 * N - 1
+        if spline:
+            qd = shape_midpoints(t, q, qdot)[0] if qdot is None else qdot
+            total = N
+        else:
+            qd, qm, qdm = shape_midpoints(t, q, qdot)
+            total = 2 * N - 1
         Om, I, ok = gauge_series(model, q, qd, _ticker(progress, 0, total))
-        Omm, Im, okm = gauge_series(model, qm, qdm, _ticker(progress, N, total))
+        if spline:
+            okm = np.ones(N - 1, dtype=bool)
+            if ok.all():
+                Omm, Im = spline_midpoints(t, Om, I)
+        else:
+            Omm, Im, okm = gauge_series(model, qm, qdm, _ticker(progress, N, total))
         if progress is not None:
             progress(total, total)
         bad = ~ok
@@ -120,6 +137,7 @@ def replay(
     gyro_noise_density: float = GYRO_NOISE_DENSITY,
     gyro_bias_random_walk: float = GYRO_BIAS_RANDOM_WALK,
     imu_link: str | None = None,
+    midpoints: str = 'exact',
 ) -> ReplayResult:
     """Run the offline pipeline on ``bag`` (directory or .mcap); see the module docstring.
 
@@ -134,7 +152,9 @@ def replay(
     and the gyro bias (:func:`.imu.fuse_imu`, with ``gyro_noise_density``,
     ``gyro_bias_random_walk`` and ``imu_link``); 'latch': L from the first IMU sample; 'off':
     L = 0; None: 'fuse' when the bag has an IMU topic, 'latch' when its IMU link is not rigidly
-    attached to the reference frame, else off).  User-fixable problems raise
+    attached to the reference frame, else off), ``midpoints`` ('exact': one more centroidal
+    map per RKMK4 mid-step; 'spline': the mid-step values from the cubic spline of the sample
+    values, :func:`sample_gauge`).  User-fixable problems raise
     :class:`gauge_ros.errors.GaugeRosError`.
     """
     on_progress = progress if callable(progress) else None
@@ -148,7 +168,7 @@ def replay(
         warnings += s.warnings
         s.skipped = dict(s.skipped)
         vsrc = 'measured' if s.qdot is not None else 'differentiated positions'
-        gauge, s = sample_gauge(model, s, on_progress)
+        gauge, s = sample_gauge(model, s, on_progress, midpoints)
         _require_finite('attitude', gauge.Omega)  # what a non-finite Omega would give
         _require_finite('attitude', gauge.Omega_mid)
         if imu is not None and imu not in IMU_MODES:

@@ -15,10 +15,11 @@ the fleet summary row).
 What streams: a bag whose joint states need no whole-bag step -- one message layout per chunk
 naming every model joint with positions and velocities, every value finite, header stamps set
 and strictly increasing in arrival order, I^S regular everywhere -- and no IMU (L = 0; or
-``imu='off'``) and no ground truth. Anything else (skipped samples, out-of-order or repeated
-stamps, positions only: a global spline, an IMU: L couples the whole integration, ground truth:
-a slerp over the whole topic) falls back to the whole-bag :func:`replay`: the generator then
-yields :data:`RESTART` -- forget the chunks so far -- and one whole-bag result.
+``imu='off'``), no ground truth and ``midpoints='exact'``. Anything else (skipped samples, the
+spline mid-steps, out-of-order or repeated stamps, positions only: a global spline, an IMU: L
+couples the whole integration, ground truth: a slerp over the whole topic) falls back to the
+whole-bag :func:`replay`: the generator then yields :data:`RESTART` -- forget the chunks so far
+-- and one whole-bag result.
 """
 
 from __future__ import annotations
@@ -179,6 +180,7 @@ def replay_chunks(
     gyro_noise_density: float = GYRO_NOISE_DENSITY,
     gyro_bias_random_walk: float = GYRO_BIAS_RANDOM_WALK,
     imu_link: str | None = None,
+    midpoints: str = 'exact',
 ) -> Iterator[ReplayResult | Restart]:
     """:func:`gauge_ros.replay.replay` of ``bag`` as a stream of per-chunk results (same
     options); memory is bounded by the chunk where the bag streams (module docstring), else
@@ -240,4 +242,5 @@ def replay_chunks(
         gyro_noise_density=gyro_noise_density,
         gyro_bias_random_walk=gyro_bias_random_walk,
         imu_link=imu_link,
+        midpoints=midpoints,
     )
