@@ -182,3 +182,83 @@ def test_reorient_action_feedback_result_reject_and_cancel(ros_context, solo_lau
         assert probe.wait(lambda: held and held[-1] == 1, timeout=10), held
     finally:
         probe.close()
+
+
+def _set_planner_params(probe, **values):
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    cli = probe.node.create_client(SetParameters, 'planner/set_parameters')
+    assert cli.wait_for_service(timeout_sec=30.0)
+    req = SetParameters.Request(
+        parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+    )
+    fut = cli.call_async(req)
+    assert probe.wait(fut.done, timeout=30)
+    assert all(r.successful for r in fut.result().results), fut.result().results
+
+
+def test_reorient_execution_action_follow_joint_trajectory(ros_context, solo_launch):
+    """execution=action: the planner sends the plan as a FollowJointTrajectory goal to the
+    sim's joint_trajectory_controller (nothing on joint_trajectory) and forwards a cancel
+    (the joints hold).  The controller's error code: test_fjt_planner.py."""
+    from control_msgs.action import FollowJointTrajectory as FJT
+    from rclpy.action import ActionClient
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory
+
+    from gauge_ros.io.qos import sensor_qos
+    from gauge_ros_interfaces.action import Reorient
+
+    probe = Observer(ros_context, name='reorient_action_client')
+    topic = []
+    js = []
+    probe.node.create_subscription(JointTrajectory, 'joint_trajectory', topic.append, 10)
+    probe.node.create_subscription(
+        JointState, 'joint_states', lambda m: js.append(np.array(m.position)), sensor_qos()
+    )
+    try:
+        ac = ActionClient(probe.node, Reorient, 'reorient')
+        assert ac.wait_for_server(timeout_sec=60.0), solo_launch.output()
+        assert probe.wait(lambda: len(probe.truth) > 20 and len(probe.attitude) > 20, timeout=60)
+        _set_planner_params(probe, execution='action')
+
+        def run(goal, cancel_after=None):
+            fut = ac.send_goal_async(goal)
+            assert probe.wait(fut.done, timeout=60)
+            gh = fut.result()
+            assert gh.accepted
+            if cancel_after is not None:
+                probe.wait(lambda: False, timeout=cancel_after)
+                cf = gh.cancel_goal_async()
+                assert probe.wait(cf.done, timeout=30)
+            rf = gh.get_result_async()
+            assert probe.wait(rf.done, timeout=120), solo_launch.output()
+            return rf.result().result
+
+        goal = Reorient.Goal(duration=3.0, return_to_start=True)
+        goal.target_rotation = _quat_msg([0, 1, 0], 20.0)
+        R_before = _R(probe.truth[probe.latest_stamp('truth')])
+        n_topic = len(topic)
+        result = run(goal)
+        truth_err = angle_deg(
+            R_before.T @ _R(probe.truth[probe.latest_stamp('truth')]),
+            _R([math.cos(math.radians(10)), 0, math.sin(math.radians(10)), 0]),
+        )
+        print(f'execution=action 20 deg pitch: ground truth error {truth_err:.4f} deg')
+        assert result.success, result.message
+        assert result.error_code == FJT.Result.SUCCESSFUL
+        assert len(topic) == n_topic  # the trajectory went through the action only
+        assert truth_err < 0.5
+
+        # cancel is forwarded to the controller: the joints hold short of the plan's end
+        result = run(goal, cancel_after=1.0)
+        assert 'canceled' in result.message
+        probe.wait(lambda: False, timeout=0.3)  # the servos' transient (20 Hz)
+        q0 = js[-1]
+        probe.wait(lambda: False, timeout=1.0)
+        assert np.max(np.abs(js[-1] - q0)) < 0.01
+        assert len(topic) == n_topic
+    finally:
+        _set_planner_params(probe, execution='topic')
+        probe.close()

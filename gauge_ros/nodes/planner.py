@@ -52,7 +52,7 @@ from gauge_ros.nodes.convert import (
 from gauge_ros.nodes.diagnostics import Diagnostics
 from gauge_ros.nodes.lifecycle import spin_node_main
 from gauge_ros.nodes.model_source import RobotModelSource
-from gauge_ros.nodes.params import declare
+from gauge_ros.nodes.params import declare, declare_list
 
 
 class PlannerNode(Node):
@@ -128,6 +128,7 @@ class PlannerNode(Node):
             range=(0.0, 1e3),
             on_change=live('rest_velocity'),
         )
+        self._declare_execution()
         self.models = RobotModelSource(self, self._on_model, self.diag)
         # joint_states and gauge/attitude arrive at the robot's rate (up to 1 kHz) but are needed
         # only as "the latest" between goals: take them raw (CDR bytes, no Python message) and
@@ -161,6 +162,102 @@ class PlannerNode(Node):
             import gauge_ros.gauge.attitude  # noqa: F401
         except ImportError:
             pass
+
+    def _declare_execution(self) -> None:
+        """``execution`` (topic | action), the controllers and their joints, the tolerances
+        sent with FollowJointTrajectory goals, and the closed-loop corrections."""
+
+        def live(attr):
+            return lambda v: setattr(self, attr, v)
+
+        self.execution = declare(
+            self,
+            'execution',
+            'topic',
+            'topic: publish joint_trajectory; action: one FollowJointTrajectory goal per '
+            'controller (<controller>/follow_joint_trajectory)',
+            choices=('topic', 'action'),
+            on_change=live('execution'),
+        )
+        names = declare_list(
+            self,
+            'controllers',
+            'string',
+            'joint_trajectory_controller names (execution=action)',
+            read_only=True,
+        ) or ['joint_trajectory_controller']
+        if len(set(names)) != len(names) or not all(n.strip() for n in names):
+            raise GaugeRosError(f'controllers: names must be distinct and non-empty: {names}')
+        self.controllers = {}
+        for n in names:
+            self.controllers[n] = declare_list(
+                self,
+                f'controller_joints.{n}',
+                'string',
+                f'joints of controller {n} ([] = the joints no other controller lists)',
+                read_only=True,
+            )
+        if sum(1 for j in self.controllers.values() if not j) > 1:
+            raise GaugeRosError('controller_joints: at most one controller may leave them empty')
+        tol = {'range': (0.0, 1e6)}
+        self.path_tolerance = declare(
+            self,
+            'path_tolerance',
+            0.0,
+            'FollowJointTrajectory path tolerance per joint (rad or m; 0 = the controller default)',
+            on_change=live('path_tolerance'),
+            **tol,
+        )
+        self.goal_tolerance = declare(
+            self,
+            'goal_tolerance',
+            0.0,
+            'FollowJointTrajectory goal tolerance per joint (rad or m; 0 = the controller default)',
+            on_change=live('goal_tolerance'),
+            **tol,
+        )
+        self.goal_time_tolerance = declare(
+            self,
+            'goal_time_tolerance',
+            0.0,
+            's after the end to reach the goal tolerance (0 = the controller default)',
+            on_change=live('goal_time_tolerance'),
+            **tol,
+        )
+        self.server_timeout = declare(
+            self,
+            'server_timeout',
+            5.0,
+            's to wait for a follow_joint_trajectory server before failing a goal',
+            on_change=live('server_timeout'),
+            **tol,
+        )
+        self._fjt_clients = {}
+
+    def controller_map(self):
+        """{controller: [joints]} with the model's joints (an empty list: the joints no other
+        controller lists)."""
+        listed = {j for js in self.controllers.values() for j in js}
+        rest = [j for j in self.model.joint_names if j not in listed]
+        return {c: (list(js) if js else rest) for c, js in self.controllers.items()}
+
+    def fjt_client(self, controller: str):
+        from control_msgs.action import FollowJointTrajectory
+        from rclpy.action import ActionClient
+
+        cli = self._fjt_clients.get(controller)
+        if cli is None:
+            cli = ActionClient(self, FollowJointTrajectory, f'{controller}/follow_joint_trajectory')
+            self._fjt_clients[controller] = cli
+        return cli
+
+    def send_trajectory(self, traj):
+        """Execute ``traj`` as ``execution`` says: publish it (-> None) or send one
+        FollowJointTrajectory goal per controller (-> :class:`_ControllerGoals`)."""
+        if self.execution != 'action':
+            self.pub_traj.publish(trajectory_to_msg(traj))
+            return None
+        return _ControllerGoals(self, traj)
 
     def _set_use_L(self, value: bool) -> None:
         self.use_L = bool(value)
@@ -324,7 +421,13 @@ class PlannerNode(Node):
                 res.success = False
                 res.message = 'a reorient goal is executing; not executing this plan'
                 return res
-            self.pub_traj.publish(trajectory_to_msg(plan.trajectory))
+            if self.execution == 'action':
+                for c in self.controller_map():
+                    if not self.fjt_client(c).server_is_ready():
+                        res.success = False
+                        res.message = f'no action server {c}/follow_joint_trajectory'
+                        return res
+            self.send_trajectory(plan.trajectory)
             res.message += '; executing'
         return res
 
@@ -350,6 +453,24 @@ class PlannerNode(Node):
             trajectory_to_msg(JointTrajectory(self.model.joint_names, [0.0], q[None, :]))
         )
 
+    async def _wait_for_controllers(self):
+        """Wait (``server_timeout``) for every controller's action server; the first missing
+        controller's name, or None."""
+        from rclpy.task import Future
+
+        t_end = time.monotonic() + self.server_timeout
+        while True:
+            missing = [c for c in self.controller_map() if not self.fjt_client(c).server_is_ready()]
+            if not missing or time.monotonic() > t_end:
+                return missing[0] if missing else None
+            fut = Future()
+            timer = self.create_timer(0.1, lambda f=fut: f.done() or f.set_result(True))
+            try:
+                await fut
+            finally:
+                timer.cancel()
+                self.destroy_timer(timer)
+
     def now_s(self) -> float:
         """The node clock in seconds."""
         return self.get_clock().now().nanoseconds * 1e-9
@@ -370,9 +491,16 @@ class PlannerNode(Node):
                 result.message = one_line(exc)
                 goal_handle.abort()
                 return result
+            if self.execution == 'action':
+                missing = await self._wait_for_controllers()
+                if missing:
+                    result.success = False
+                    result.message = f'no action server {missing}/follow_joint_trajectory'
+                    goal_handle.abort()
+                    return result
             run = _ReorientRun(self, goal_handle, plan)
             self._motion = run.monitor
-            self.pub_traj.publish(trajectory_to_msg(plan.trajectory))
+            run.controller_goals = self.send_trajectory(plan.trajectory)
             timer = self.create_timer(1.0 / max(self.feedback_rate, 0.1), run.tick)
             try:
                 outcome = await run.done
@@ -416,6 +544,8 @@ class _ReorientRun:
         self.done = Future()
         self.feedback = Reorient.Feedback()
         self._R0 = None
+        self.controller_goals = None  # _ControllerGoals with execution=action
+        self._cancel_t = None  # monotonic time the cancel was forwarded to the controllers
 
     # the attitude ------------------------------------------------------------------------------
     def reference_attitude(self):
@@ -439,11 +569,21 @@ class _ReorientRun:
         """Timer callback (``feedback_rate``): cancel, feedback, and the end of the motion."""
         if self.done.done():
             return
+        cg = self.controller_goals
         if self.goal_handle.is_cancel_requested:
-            self.node.hold_current_joints()
-            self.done.set_result('canceled')
+            if cg is None:
+                self.node.hold_current_joints()
+                self.done.set_result('canceled')
+            elif self._cancel_t is None:
+                cg.cancel()  # forwarded: the controllers hold where the joints are
+                self._cancel_t = time.monotonic()
+            elif cg.settled() or time.monotonic() - self._cancel_t > 5.0:
+                self.done.set_result('canceled')
             return
         self._publish_feedback()
+        if cg is not None and cg.failure() is not None:
+            self.done.set_result('controller')
+            return
         if self._motion_finished():
             self.done.set_result('done')
 
@@ -481,6 +621,9 @@ class _ReorientRun:
         if end_ns is None:
             return False
         settle_ns = int(node.settle_time * 1e9)
+        cg = self.controller_goals
+        if cg is not None and not cg.settled():
+            return False  # execution=action: the controllers' results too
         return self.monitor.last_ns >= end_ns + settle_ns and node.last_att_ns >= end_ns + settle_ns
 
     # the result --------------------------------------------------------------------------------
@@ -497,6 +640,13 @@ class _ReorientRun:
             result.message = 'canceled: holding the current joint positions'
             self.goal_handle.canceled()
             return result
+        cg = self.controller_goals
+        failure = None if cg is None else cg.failure()
+        if failure is not None:
+            result.success = False
+            result.error_code, result.message = failure
+            self.goal_handle.abort()
+            return result
         result.success = Rs is not None
         result.message = (
             f'done, error {math.degrees(result.final_error):.3g} deg (gauge/attitude estimate)'
@@ -505,6 +655,73 @@ class _ReorientRun:
         )
         self.goal_handle.succeed()
         return result
+
+
+class _ControllerGoals:
+    """One FollowJointTrajectory goal per controller for one trajectory (as MoveIt sends a
+    plan): sent at once, results collected by callback.  ``failure()``: (error_code, one-line
+    message) of the first controller that rejected or failed its goal, else None."""
+
+    def __init__(self, node: PlannerNode, traj):
+        from gauge_ros.nodes.convert import trajectory_goals
+
+        self.node = node
+        self.handles = {}
+        self.results = {}
+        self._failure = None
+        goals = trajectory_goals(
+            traj,
+            node.controller_map(),
+            node.path_tolerance,
+            node.goal_tolerance,
+            node.goal_time_tolerance,
+        )
+        self.n_goals = len(goals)
+        for c, g in goals.items():
+            fut = node.fjt_client(c).send_goal_async(g)
+            fut.add_done_callback(lambda f, c=c: self._on_response(c, f))
+
+    def _on_response(self, controller, fut) -> None:
+        from control_msgs.action import FollowJointTrajectory as FJT
+
+        gh = fut.result()
+        if gh is None or not gh.accepted:
+            self._fail(FJT.Result.INVALID_GOAL, f'controller {controller} rejected the goal')
+            return
+        self.handles[controller] = gh
+        gh.get_result_async().add_done_callback(lambda f: self._on_result(controller, f))
+
+    def _on_result(self, controller, fut) -> None:
+        from action_msgs.msg import GoalStatus
+
+        res = fut.result()
+        self.results[controller] = res
+        if res.status == GoalStatus.STATUS_CANCELED:
+            return
+        code = int(res.result.error_code)
+        if code != 0 or res.status != GoalStatus.STATUS_SUCCEEDED:
+            text = ' '.join(str(res.result.error_string).split()) or f'status {res.status}'
+            self._fail(code, f'controller {controller}: error_code {code}: {text}')
+
+    def _fail(self, code: int, message: str) -> None:
+        if self._failure is None:
+            self._failure = (int(code), message)
+            self.node.get_logger().warning(f'reorient: {message}')
+            self.cancel()  # as MoveIt: one controller failed, the others stop too
+
+    def failure(self):
+        return self._failure
+
+    def settled(self) -> bool:
+        """Every goal was answered and every accepted one has its result."""
+        return len(self.handles) + (self._failure is not None) >= self.n_goals and all(
+            c in self.results for c in self.handles
+        )
+
+    def cancel(self) -> None:
+        """Forward a cancel to every controller's goal."""
+        for gh in self.handles.values():
+            gh.cancel_goal_async()
 
 
 class _MotionMonitor:

@@ -599,7 +599,7 @@ class FollowJointTrajectoryServer:
                 start = node.sim.time if start_ns == 0 else start_ns * 1e-9
                 node.sim.set_trajectory(traj, start_time=start)
         except TrajectoryGoalError as exc:
-            result.error_code, result.error_string = exc.code, one_line(exc)
+            result.error_code, result.error_string = exc.code, ' '.join(str(exc).split())
             node.get_logger().warning(f'follow_joint_trajectory: {result.error_string}')
             goal_handle.abort()
             return result
