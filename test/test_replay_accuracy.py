@@ -290,8 +290,8 @@ SPLINE_TOL_DEG = 1e-4
     ids=['measured', 'positions_only', 'imu_latch'],
 )
 def test_spline_midpoints_match_mujoco(tmp_path, setting):
-    """--midpoints spline: the RKMK4 mid-step Omega (and I^S) from the not-a-knot cubic
-    spline of the sample values, one centroidal map per sample instead of two: still within
+    """--midpoints spline: the RKMK4 mid-step Omega (and I^S) from the local cubic through
+    the sample values, one centroidal map per sample instead of two: still within
     1e-4 deg of MuJoCo at 500 Hz; the exact mode is what the default gives, bit for bit."""
     bag = tmp_path / 'sim'
     rec = sim_bag(bag, **setting)
@@ -321,3 +321,27 @@ def test_spline_midpoints_cli(tmp_path, capsys):
         cli.main(['replay', str(bag), '--midpoints', 'cubic', '--csv', str(out)])
     assert exc.value.code == 2
     assert "invalid choice: 'cubic'" in capsys.readouterr().err
+
+
+def test_spline_midpoints_reproduce_cubics():
+    """The mid-step interpolant is exact for cubics in time (any steps), and 4th order."""
+    from gauge_ros.replay.integration import spline_midpoints
+
+    rng = np.random.default_rng(3)
+    t = np.cumsum(rng.uniform(0.5e-3, 1.5e-3, 40))
+    c = rng.standard_normal((4, 12))
+
+    def f(x):
+        return c[0] + c[1] * x[:, None] + c[2] * x[:, None] ** 2 + c[3] * x[:, None] ** 3
+
+    tm = 0.5 * (t[1:] + t[:-1])
+    Y, Ym = f(t), f(tm)
+    Om, I = spline_midpoints(t, Y[:, :3], Y[:, 3:].reshape(-1, 3, 3))
+    np.testing.assert_allclose(Om, Ym[:, :3], atol=1e-12)
+    np.testing.assert_allclose(I.reshape(-1, 9), Ym[:, 3:], atol=1e-12)
+    errs = []
+    for h in (1e-2, 5e-3):  # sin: error ~ h^4 -> halving h divides it by ~16
+        t = np.arange(0, 1, h)
+        Om, _I = spline_midpoints(t, np.sin(t)[:, None] * np.ones(3), np.ones((t.size, 3, 3)))
+        errs.append(np.abs(Om[:, 0] - np.sin(0.5 * (t[1:] + t[:-1]))).max())
+    assert 12 < errs[0] / errs[1] < 20

@@ -91,8 +91,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         choices=('exact', 'spline'),
         default='exact',
         help='RKMK4 mid-step gauge potential: exact (a centroidal map at the interpolated '
-        'mid-step shape; default) or spline (cubic spline of the sample values: half the '
-        'centroidal maps)',
+        'mid-step shape; default) or spline (local cubic through the sample values: half '
+        'the centroidal maps)',
     )
     p.add_argument(
         '--strict-joints',

@@ -6,11 +6,13 @@ Computation (what is read, then what is computed):
 
 * :mod:`.inputs`        -- topic choice, the robot model (``--urdf`` or ``robot_description``)
 * :mod:`.joint_samples` -- joint states -> cleaned (q, qdot) in model order (:func:`joint_samples`)
-* :mod:`.imu`           -- L from the first IMU sample (paper eq. (31))
+* :mod:`.imu`           -- ``--imu latch``: L from the first IMU sample (paper eq. (31));
+  ``--imu fuse``: every gyro sample through :class:`gauge_ros.estimation.fusion.GyroFusion`
 * :mod:`.ground_truth`  -- recorded ``sim/ground_truth`` relative to the first sample
 * :mod:`.shape`         -- (q, qdot) at the RKMK4 mid-steps from the shape interpolant
 * :mod:`.centroidal`    -- Omega = (I^S)^-1 L^S (eq. (15)) and I^S, one evaluation per sample
-* :mod:`.integration`   -- RKMK4 attitude from Omega at the samples and mid-steps
+* :mod:`.integration`   -- RKMK4 attitude from Omega at the samples and mid-steps (the
+  mid-steps exact or from a local cubic of the samples: ``--midpoints``)
 * :mod:`.quaternions`   -- wxyz rows (continuous sign), angle between attitudes
 * :mod:`.pipeline`      -- :func:`replay`, the entry point
 * :mod:`.result`        -- :class:`ReplayResult`

@@ -65,24 +65,31 @@ def free_attitude(
 MIDPOINTS = ('exact', 'spline')
 """How the RKMK4 mid-step values are had: ``exact`` -- one more centroidal map at the shape
 interpolant's mid-step (:func:`gauge_ros.replay.pipeline.sample_gauge`); ``spline`` -- from the
-not-a-knot cubic spline in time of the sample values (:func:`spline_midpoints`)."""
+piecewise cubic through the sample values (:func:`spline_midpoints`)."""
 
 
 def spline_midpoints(
     t: FloatArray, Omega: FloatArray, locked_inertia: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
-    """Omega and I^S at the mid-steps (t_k + t_{k+1}) / 2 from the not-a-knot cubic spline in
-    time through their sample values (natural below 4 samples), as
-    :func:`gauge_ros.gauge.attitude.integrate_attitude` does without ``Omega_dot``: O(h^4) on
-    smooth motion, no centroidal evaluation.  It sees the samples, not the measured joint
-    increment in between (the ``exact`` mid-step does)."""
-    from scipy.interpolate import CubicSpline
-
+    """Omega and I^S at the mid-steps (t_k + t_{k+1}) / 2 from the local cubic through the four
+    samples around each step (k-1 .. k+2; the first and last step use the four at their end;
+    fewer samples: the polynomial through all): O(h^4) on smooth motion like the not-a-knot
+    spline of :func:`gauge_ros.gauge.attitude.integrate_attitude` (weights (-1, 9, 9, -1)/16 at
+    uniform steps), with no centroidal evaluation and no global solve (plain numpy, one pass).
+    It sees the samples, not the measured joint increment in between (``exact`` does)."""
     N = t.size
+    m = min(4, N)
+    start = np.clip(np.arange(N - 1) - 1, 0, N - m)
+    pts = start[:, None] + np.arange(m)  # (N-1, m) sample indices of each step's cubic
     tm = 0.5 * (t[1:] + t[:-1])
-    bc = 'not-a-knot' if N > 3 else 'natural'
+    tp = t[pts]
+    w = np.ones(pts.shape)
+    for j in range(m):  # Lagrange weights at the mid-step
+        for i in range(m):
+            if i != j:
+                w[:, j] *= (tm - tp[:, i]) / (tp[:, j] - tp[:, i])
     Y = np.concatenate([Omega, locked_inertia.reshape(N, 9)], axis=1)
-    Ym = np.asarray(CubicSpline(t, Y, bc_type=bc)(tm), dtype=float)
+    Ym = np.einsum('kj,kjc->kc', w, Y[pts])
     return Ym[:, :3], Ym[:, 3:].reshape(-1, 3, 3)
 
 

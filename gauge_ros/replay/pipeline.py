@@ -7,7 +7,9 @@ reference frame (relative to its attitude at the first sample), the gauge potent
 ``omega = (I^S)^-1 R^T L - Omega`` (eq. (31); ``omega = -Omega`` at L = 0, eq. (35)), by
 integrating ``dR/dt = R [omega]x`` with the gauge core's RKMK4 scheme (4th order on SO(3),
 :func:`gauge_ros.gauge.attitude.integrate_sampled`), Omega evaluated exactly at every sample
-and every mid-step.
+and every mid-step (``midpoints='spline'``: the mid-steps from a local cubic of the samples).
+With ``imu='fuse'`` the attitude, L and gyro bias come from the Kalman filter of
+:mod:`gauge_ros.estimation.fusion` run over every gyro sample instead (:mod:`.imu`).
 
 Steps, batched for speed: the joint states are decoded, mapped to the model's joint order and
 cleaned (:mod:`.joint_samples`); the mid-step shapes come from the shape interpolant
@@ -75,12 +77,13 @@ def sample_gauge(
     RKMK4 (eq. (31) integrated on SO(3)) needs the body rate at every sample and at every
     mid-step: Omega is evaluated exactly there (one centroidal map each), with the mid-step
     (q, qdot) from the shape interpolant, so each step sees the measured joint increment
-    (splining Omega samples instead loses it: ~1e-3 deg worse on MuJoCo data).  A sample with
+    (interpolating the Omega samples instead, ``midpoints='spline'``, loses it: 2e-6 .. 6e-6
+    deg against ~1e-8 deg on the 500 Hz MuJoCo runs of test_replay_accuracy).  A sample with
     a singular I^S, or the end sample of a step whose mid-step is singular, is dropped
     (counted in ``s.skipped`` as ``degenerate_inertia``) and the pass repeated on the rest.
     ``progress(done, total)``: 2N - 1 evaluations per pass.
 
-    ``midpoints='spline'``: the mid-step Omega and I^S from the cubic spline in time of the
+    ``midpoints='spline'``: the mid-step Omega and I^S from the local cubic in time through the
     sample values instead (:func:`.integration.spline_midpoints`): one centroidal map per
     sample (N evaluations per pass), O(h^4), but blind to the joint increment between samples.
     """
@@ -153,8 +156,8 @@ def replay(
     ``gyro_bias_random_walk`` and ``imu_link``); 'latch': L from the first IMU sample; 'off':
     L = 0; None: 'fuse' when the bag has an IMU topic, 'latch' when its IMU link is not rigidly
     attached to the reference frame, else off), ``midpoints`` ('exact': one more centroidal
-    map per RKMK4 mid-step; 'spline': the mid-step values from the cubic spline of the sample
-    values, :func:`sample_gauge`).  User-fixable problems raise
+    map per RKMK4 mid-step; 'spline': the mid-step values from the local cubic through the sample
+    values around the step, :func:`sample_gauge`).  User-fixable problems raise
     :class:`gauge_ros.errors.GaugeRosError`.
     """
     on_progress = progress if callable(progress) else None
