@@ -175,10 +175,16 @@ def test_colcon_build_of_both_packages(tmp_path):
     # `ros2 run gauge_ros gauge_node` does), with the install's gauge_ros and interfaces
     ros_site = next((inst / 'gauge_ros').glob('lib/python3*/site-packages'))
     env3 = dict(env2, PYTHONPATH=f'{ros_site}:{site}')
-    # (a URDF path: resolve_robot does not find bundled names in an ament install yet)
-    urdf = share / 'config' / 'robots' / 'falling_cat.urdf'
+    # a bundled robot by name, as a colcon user types it: found in the install's share/
     node = subprocess.Popen(
-        [str(lib / 'gauge_node'), '--ros-args', '-p', f'urdf_path:={urdf}', '-p', 'use_imu:=false'],
+        [
+            str(lib / 'gauge_node'),
+            '--ros-args',
+            '-p',
+            'urdf_path:=falling_cat',
+            '-p',
+            'use_imu:=false',
+        ],
         env=env3,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -209,3 +215,16 @@ def test_colcon_build_of_both_packages(tmp_path):
     text = ''.join(lines)
     assert built.is_set() and node.returncode == 0, text[-3000:]
     assert 'Traceback' not in text, text[-3000:]
+    # ... and from the install's share/gauge_ros/config, not from this source tree
+    where = subprocess.run(
+        [
+            sys.executable,
+            '-c',
+            'from gauge_ros.model.robots import bundled_dir; print(bundled_dir())',
+        ],
+        env=env3,
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
+    assert where.stdout.strip() == str(share / 'config' / 'robots'), where.stdout + where.stderr

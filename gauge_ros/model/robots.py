@@ -17,10 +17,7 @@ import sysconfig
 from pathlib import Path
 
 from gauge_ros.errors import ModelError
-
-#: the bundled URDFs (this package's ``config/robots``), found from the source tree or the
-#: installed share directory.
-_PKG_ROOT = Path(__file__).resolve().parents[2]
+from gauge_ros.paths import config_dir
 
 #: short names for example-robot-data robots whose file stem is long
 ERD_ALIASES = {
@@ -37,15 +34,9 @@ ERD_ALIASES = {
 
 
 def bundled_dir() -> Path:
-    """The directory that holds the bundled URDFs (source tree first, then share/gauge_ros)."""
-    candidates = [
-        _PKG_ROOT / 'config' / 'robots',
-        Path(sys.prefix) / 'share' / 'gauge_ros' / 'config' / 'robots',
-    ]
-    for c in candidates:
-        if c.is_dir():
-            return c
-    return candidates[0]
+    """The directory that holds the bundled URDFs: ``robots/`` of :func:`gauge_ros.paths.config_dir`
+    (source tree, ament install, ament index, then the interpreter's share/gauge_ros)."""
+    return config_dir() / 'robots'
 
 
 def list_bundled() -> list[str]:

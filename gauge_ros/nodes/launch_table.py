@@ -12,6 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from gauge_ros.paths import config_dir
+
 TARGETS = ('sim', 'estimator')
 
 
@@ -120,33 +122,6 @@ def launch_overrides(
     if composed and 'shape_estimator' in out:
         out['shape_estimator']['max_rate'] = 100.0
     return {n: p for n, p in out.items() if p}
-
-
-def config_dir() -> Path:
-    """``config/`` of the source tree (editable install) or ``share/gauge_ros/config``."""
-    import sys
-
-    here = Path(__file__).resolve().parents[2] / 'config'
-    if here.is_dir():
-        return here
-    # an ament install: <prefix>/lib/python3.X/site-packages/gauge_ros/nodes/ -> <prefix>/share
-    parents = Path(__file__).resolve().parents
-    if len(parents) > 5 and (parents[5] / 'share' / 'gauge_ros' / 'config').is_dir():
-        return parents[5] / 'share' / 'gauge_ros' / 'config'
-    share = _share_dir()
-    if share is not None and (share / 'config').is_dir():
-        return share / 'config'
-    return Path(sys.prefix) / 'share' / 'gauge_ros' / 'config'
-
-
-def _share_dir() -> Path | None:
-    """share/gauge_ros of an ament install (colcon), through ament_index when it is there."""
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        return Path(get_package_share_directory('gauge_ros'))
-    except Exception:
-        return None
 
 
 def resolve_robot(spec: str) -> str:
