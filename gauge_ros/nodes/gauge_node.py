@@ -64,8 +64,8 @@ from gauge_ros.nodes.shape_estimator import (
 )
 from gauge_ros.nodes.tf import LinkTree, WorldTF, world_to_root
 
-#: imu samples held for the next joint sample at most (then fused with the held gauge sample)
-_MAX_PENDING_IMU = 50
+#: imu samples held for the next joint sample at most (older ones are dropped and counted)
+_MAX_PENDING_IMU = 1000
 _POS_VAR = 1e6  # position / linear velocity are not estimated: huge variance in Odometry
 
 
@@ -162,6 +162,8 @@ class GaugeNode(Node):
         self.fusion = None  # GyroFusion (imu_mode fuse), made at the first joint sample
         self._pending_imu = []  # (stamp ns, gyro) newer than the latest joint sample
         self._last_gauge = None  # (stamp ns, Omega, I^S) of the latest joint sample fused
+        self._joint_dt = None  # nominal joint period (ns): the smallest recent interval
+        self._imu_skipped = 0  # imu samples not fused: in a joint gap, or no joint samples
         self._R_ri = None  # imu axes -> reference frame, once known
         self._imu_frame = ''
         self._set_imu_max_offset(
@@ -421,22 +423,34 @@ class GaugeNode(Node):
             return
         pending = self._pending_imu
         pending.append((t_ns, w))
-        if len(pending) > _MAX_PENDING_IMU:  # joint samples stopped: the gyro alone goes on
-            self._fuse_gyro(*pending.pop(0))
+        if len(pending) > _MAX_PENDING_IMU:  # no joint samples: no prediction to compare with
+            pending.pop(0)
+            self._imu_skipped += 1
 
     def _fuse_joint(self, fu, t_ns: int, Omega, I) -> None:
         """A joint sample into the filter, with the imu samples held before it in stamp order.
 
         The gyro is compared with the gauge prediction at its own stamp (eq. (31)); an imu
         sample between two joint samples gets Omega and I^S interpolated linearly between them
-        (a held Omega would lag the prediction by up to a sample period and bias the filter)."""
+        (a held Omega would lag the prediction by up to a sample period and bias the filter).
+        Inside a gap of the joint stream (an interval over 1.5 nominal periods: samples lost)
+        the interpolated prediction is not trusted: those imu samples are skipped (counted)."""
         pending = self._pending_imu
         last = self._last_gauge
+        gap = False
+        if last is not None:
+            dt = t_ns - last[0]
+            ref = self._joint_dt
+            self._joint_dt = dt if ref is None else min(dt, ref + (ref >> 10) + 1)
+            gap = dt > 1.5 * self._joint_dt
         if pending:
             later = []
             for t_i, w_i in pending:
                 if t_i >= t_ns:
                     later.append((t_i, w_i))
+                    continue
+                if gap and t_i > last[0]:
+                    self._imu_skipped += 1
                     continue
                 if last is not None and last[0] < t_i:
                     a = (t_i - last[0]) / (t_ns - last[0])
@@ -764,6 +778,7 @@ class GaugeNode(Node):
         d.set('imu_updates', fu.updates)
         d.set('imu_rejected', fu.rejected)
         d.set('imu_late', fu.late)
+        d.set('imu_skipped', self._imu_skipped)
         d.set('angular_momentum', ' '.join(f'{v:.6g}' for v in fu.angular_momentum))
         d.set('gyro_bias', ' '.join(f'{v:.3g}' for v in fu.bias))
         sd = np.sqrt(np.clip(np.diag(fu.covariance), 0.0, None))
