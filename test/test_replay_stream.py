@@ -87,3 +87,21 @@ def test_errors_are_the_whole_bag_errors(tmp_path):
     with pytest.raises(GaugeRosError):
         write_csv_chunks(replay_chunks(bad), out)
     assert not out.exists()
+
+
+@pytest.mark.parametrize('n', [1500, 1474, 1473, 66, 3])
+def test_spline_midpoints_stream_identically(tmp_path, n):
+    """--midpoints spline in chunks: the local cubic of each chunk's last step reads one
+    sample ahead and its first steps use the carried samples, so every row equals the
+    whole-bag row bit for bit -- also with a last chunk of 1 or 2 samples (1473 = 65 + 22 * 64
+    + 0 ... 1474: one sample in the last chunk) and bags shorter than the cubic's four rows."""
+    bag = make_bag(tmp_path / 'clean', n=n)
+    whole = replay(bag, midpoints='spline')
+    exact = replay(bag)
+    chunks = list(replay_chunks(bag, chunk_steps=64, midpoints='spline'))
+    assert not any(isinstance(c, Restart) for c in chunks)
+    got = _concat(chunks)
+    for f in FIELDS:
+        assert np.array_equal(got[f], getattr(whole, f)), f
+    if n > 3:
+        assert not np.array_equal(whole.quaternion, exact.quaternion)  # spline really ran

@@ -68,29 +68,44 @@ interpolant's mid-step (:func:`gauge_ros.replay.pipeline.sample_gauge`); ``splin
 piecewise cubic through the sample values (:func:`spline_midpoints`)."""
 
 
+def cubic_midpoints(
+    t: FloatArray, Y: FloatArray, first: int = 0, last: int | None = None
+) -> FloatArray:
+    """Y (rows, ...) at the mid-steps (t_j + t_{j+1}) / 2 of the steps j = ``first`` ..
+    ``last`` - 1 (default all) from the local cubic through the four rows j-1 .. j+2, the
+    window clipped to the array (fewer than four rows: the polynomial through all).  Each
+    mid-step value depends only on its four rows and is summed term by term, so a window of
+    rows gives the same bits as the whole series (the chunked replay relies on it)."""
+    N = t.size
+    last = N - 1 if last is None else last
+    m = min(4, N)
+    start = np.clip(np.arange(first, last) - 1, 0, N - m)
+    pts = start[:, None] + np.arange(m)  # (steps, m) rows of each step's cubic
+    j = np.arange(first, last)
+    tm = 0.5 * (t[j + 1] + t[j])
+    tp = t[pts]
+    Yf = Y.reshape(N, -1)
+    out = np.zeros((j.size, Yf.shape[1]))
+    for a in range(m):  # Lagrange weight of row a at the mid-step
+        w = np.ones(j.size)
+        for b in range(m):
+            if b != a:
+                w = w * ((tm - tp[:, b]) / (tp[:, a] - tp[:, b]))
+        out += w[:, None] * Yf[pts[:, a]]
+    return out.reshape((j.size,) + Y.shape[1:])
+
+
 def spline_midpoints(
     t: FloatArray, Omega: FloatArray, locked_inertia: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
     """Omega and I^S at the mid-steps (t_k + t_{k+1}) / 2 from the local cubic through the four
     samples around each step (k-1 .. k+2; the first and last step use the four at their end;
-    fewer samples: the polynomial through all): O(h^4) on smooth motion like the not-a-knot
-    spline of :func:`gauge_ros.gauge.attitude.integrate_attitude` (weights (-1, 9, 9, -1)/16 at
-    uniform steps), with no centroidal evaluation and no global solve (plain numpy, one pass).
-    It sees the samples, not the measured joint increment in between (``exact`` does)."""
-    N = t.size
-    m = min(4, N)
-    start = np.clip(np.arange(N - 1) - 1, 0, N - m)
-    pts = start[:, None] + np.arange(m)  # (N-1, m) sample indices of each step's cubic
-    tm = 0.5 * (t[1:] + t[:-1])
-    tp = t[pts]
-    w = np.ones(pts.shape)
-    for j in range(m):  # Lagrange weights at the mid-step
-        for i in range(m):
-            if i != j:
-                w[:, j] *= (tm - tp[:, i]) / (tp[:, j] - tp[:, i])
-    Y = np.concatenate([Omega, locked_inertia.reshape(N, 9)], axis=1)
-    Ym = np.einsum('kj,kjc->kc', w, Y[pts])
-    return Ym[:, :3], Ym[:, 3:].reshape(-1, 3, 3)
+    fewer samples: the polynomial through all; :func:`cubic_midpoints`): O(h^4) on smooth
+    motion like the not-a-knot spline of :func:`gauge_ros.gauge.attitude.integrate_attitude`
+    (weights (-1, 9, 9, -1)/16 at uniform steps), with no centroidal evaluation and no global
+    solve.  It sees the samples, not the measured joint increment in between (``exact``
+    does)."""
+    return cubic_midpoints(t, Omega), cubic_midpoints(t, locked_inertia)
 
 
 @dataclass

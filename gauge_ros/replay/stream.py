@@ -15,11 +15,11 @@ the fleet summary row).
 What streams: a bag whose joint states need no whole-bag step -- one message layout per chunk
 naming every model joint with positions and velocities, every value finite, header stamps set
 and strictly increasing in arrival order, I^S regular everywhere -- and no IMU (L = 0; or
-``imu='off'``), no ground truth and ``midpoints='exact'``. Anything else (skipped samples, the
-spline mid-steps, out-of-order or repeated stamps, positions only: a global spline, an IMU: L
-couples the whole integration, ground truth: a slerp over the whole topic) falls back to the
-whole-bag :func:`replay`: the generator then yields :data:`RESTART` -- forget the chunks so far
--- and one whole-bag result.
+``imu='off'``) and no ground truth; ``midpoints='spline'`` streams too (its local cubic reaches
+one sample into the next chunk, read ahead). Anything else (skipped samples, out-of-order or
+repeated stamps, positions only: a global spline, an IMU: L couples the whole integration,
+ground truth: a slerp over the whole topic) falls back to the whole-bag :func:`replay`: the
+generator then yields :data:`RESTART` -- forget the chunks so far -- and one whole-bag result.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ from .aliases import FloatArray, IntArray, ProgressCallback
 from .centroidal import gauge_series
 from .imu import GYRO_BIAS_RANDOM_WALK, GYRO_NOISE_DENSITY
 from .inputs import IMU, JOINT_STATE, ODOMETRY, load_model, pick_topic
-from .integration import free_attitude
+from .integration import MIDPOINTS, cubic_midpoints, free_attitude
 from .joint_samples import match_layouts
 from .quaternions import continuous_quaternions
 from .result import RESTART, ReplayResult, Restart
@@ -67,6 +67,24 @@ class _Carry:
     Omega: FloatArray
     R: FloatArray
     sign: float  # sign the continuous quaternion series gave the last row
+    hist_ns: IntArray  # the last (up to 3) stamps so far, ending with stamp_ns ...
+    hist_Omega: FloatArray  # ... and their Omega: the local cubic of --midpoints spline
+
+
+Sample = tuple[IntArray, IntArray, FloatArray, FloatArray]
+"""(stamp_ns, log_ns, q, qdot) of consecutive samples."""
+
+
+def _with_next(chunks: Iterator[Sample]) -> Iterator[tuple[Sample, Sample | None]]:
+    """Each chunk with the one after it (None for the last): the mid-step cubic of a chunk's
+    last step reaches one sample into the next chunk."""
+    prev: Sample | None = None
+    for c in chunks:
+        if prev is not None:
+            yield prev, c
+        prev = c
+    if prev is not None:
+        yield prev, None
 
 
 def _samples(
@@ -103,6 +121,35 @@ def _samples(
         yield flush(buf)
 
 
+def _spline_mid(
+    model: FreeFloatingModel,
+    t0: int,
+    stamp: IntArray,
+    Om: FloatArray,
+    carry: _Carry | None,
+    lookahead: Sample | None,
+) -> FloatArray:
+    """The chunk's mid-step Omega from the local cubic (:func:`.integration.cubic_midpoints`)
+    over the carried last samples, the chunk and the next chunk's first sample: the rows the
+    whole-bag series has around these steps, so the same bits."""
+    rows_ns, rows_Om = [stamp], [Om]
+    first = 0
+    if carry is not None:
+        rows_ns.insert(0, carry.hist_ns)
+        rows_Om.insert(0, carry.hist_Omega)
+        first = carry.hist_ns.size - 1  # the step from the carried sample
+    if lookahead is not None:
+        la_stamp, _la_log, la_q, la_qd = lookahead
+        la_Om, _la_I, la_ok = gauge_series(model, la_q[:1], la_qd[:1])
+        if not la_ok.all() or la_stamp[0] <= stamp[-1]:
+            raise _NotStreamable
+        rows_ns.append(la_stamp[:1])
+        rows_Om.append(la_Om)
+    T = np.concatenate(rows_ns)
+    last = first + stamp.size - (carry is None)
+    return cubic_midpoints((T - t0) * 1e-9, np.concatenate(rows_Om), first, last)
+
+
 def _chunk_result(
     model: FreeFloatingModel,
     topic: str,
@@ -112,9 +159,12 @@ def _chunk_result(
     q: FloatArray,
     qdot: FloatArray,
     carry: _Carry | None,
+    lookahead: Sample | None = None,
+    midpoints: str = 'exact',
 ) -> tuple[ReplayResult, _Carry]:
-    """One chunk: Omega, I^S at its samples and mid-steps, the RKMK4 attitude from the
-    carried R, quaternions continuing the carried sign."""
+    """One chunk: Omega, I^S at its samples and mid-steps (exact, or with ``midpoints=
+    'spline'`` from the local cubic, which reaches into ``lookahead``, the next chunk), the
+    RKMK4 attitude from the carried R, quaternions continuing the carried sign."""
     if stamp.size == 0 or np.any(stamp == 0) or np.any(np.diff(stamp) <= 0):
         raise _NotStreamable
     if carry is not None and stamp[0] <= carry.stamp_ns:
@@ -131,8 +181,14 @@ def _chunk_result(
         st_all, q_all, qd_all, Om_all = stamp, q, qdot, Om
         R0, sign = np.eye(3), 1.0
     t = (st_all - t0) * 1e-9
-    _qd, qm, qdm = shape_midpoints(t, q_all, qd_all)
-    Omm, _Im, okm = gauge_series(model, qm, qdm)
+    if midpoints == 'spline':
+        if not ok.all():
+            raise _NotStreamable
+        Omm = _spline_mid(model, t0, stamp, Om, carry, lookahead)
+        okm = np.ones(Omm.shape[0], dtype=bool)
+    else:
+        _qd, qm, qdm = shape_midpoints(t, q_all, qd_all)
+        Omm, _Im, okm = gauge_series(model, qm, qdm)
     if not ok.all() or not okm.all():
         raise _NotStreamable
     if not (np.isfinite(Om).all() and np.isfinite(Omm).all()):
@@ -163,7 +219,9 @@ def _chunk_result(
         warnings=list(warnings),
     )
     last = (q[-1].copy(), qdot[-1].copy(), Om[-1].copy(), R[-1].copy())
-    nxt = _Carry(t0, int(stamp[-1]), *last, sign=sign * local_last)
+    hist_ns = stamp[-3:] if carry is None else np.concatenate([carry.hist_ns, stamp])[-3:]
+    hist_Om = Om[-3:] if carry is None else np.concatenate([carry.hist_Omega, Om])[-3:]
+    nxt = _Carry(t0, int(stamp[-1]), *last, sign * local_last, hist_ns.copy(), hist_Om.copy())
     return result, nxt
 
 
@@ -200,6 +258,8 @@ def replay_chunks(
                 reader, joint_states_topic, JOINT_STATE, 'joint_states', 'joint-state'
             )
             model, _source = load_model(reader, urdf, reference_frame)
+            if midpoints not in MIDPOINTS:
+                raise _NotStreamable  # the whole-bag replay names the choices
             if (
                 imu != 'off'
                 and imu_topic != ''
@@ -212,10 +272,14 @@ def replay_chunks(
             carry: _Carry | None = None
             total = max(1, reader.topics[topic].message_count)
             done = 0
-            for stamp, log_ns, q, qdot in _samples(reader, topic, model, size, strict_joints):
+            for (stamp, log_ns, q, qdot), nxt in _with_next(
+                _samples(reader, topic, model, size, strict_joints)
+            ):
                 if carry is None and stamp.size < 2:
                     raise _NotStreamable
-                chunk, carry = _chunk_result(model, topic, warnings, stamp, log_ns, q, qdot, carry)
+                chunk, carry = _chunk_result(
+                    model, topic, warnings, stamp, log_ns, q, qdot, carry, nxt, midpoints
+                )
                 streamed += 1
                 done += chunk.n_samples
                 if on_progress is not None:
