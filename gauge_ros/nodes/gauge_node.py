@@ -321,6 +321,8 @@ class GaugeNode(Node):
     def _set_L_param(self, L) -> None:
         self.L0 = np.array(L, dtype=float) if L else np.zeros(3)
         if self.imu_mode == 'fuse':
+            if self.integrator is not None:  # the L in force (diagnostics) until a filter exists
+                self.integrator.set_angular_momentum(self.L0)
             if self.fusion is not None:  # L from now, attitude and bias kept
                 self.fusion = self._new_fusion(self.fusion, self.L0 if L else None)
             self._update_L_diag()
