@@ -233,6 +233,32 @@ class PlannerNode(Node):
             **tol,
         )
         self._fjt_clients = {}
+        self.tolerance_rad = math.radians(
+            declare(
+                self,
+                'tolerance',
+                0.2,
+                'deg: reorient corrects while the estimated error exceeds this',
+                range=(0.0, 180.0),
+                on_change=lambda v: setattr(self, 'tolerance_rad', math.radians(v)),
+            )
+        )
+        self.max_corrections = declare(
+            self,
+            'max_corrections',
+            0,
+            'closed loop: correction plans after the first (0 = open loop)',
+            range=(0, 100),
+            on_change=live('max_corrections'),
+        )
+        self.correction_duration = declare(
+            self,
+            'correction_duration',
+            2.0,
+            's of each correction plan',
+            range=(1e-3, 3600.0),
+            on_change=live('correction_duration'),
+        )
 
     def controller_map(self):
         """{controller: [joints]} with the model's joints (an empty list: the joints no other
@@ -453,6 +479,15 @@ class PlannerNode(Node):
             trajectory_to_msg(JointTrajectory(self.model.joint_names, [0.0], q[None, :]))
         )
 
+    async def _follow(self, run):
+        """Feedback ticks until ``run`` ends; its outcome."""
+        timer = self.create_timer(1.0 / max(self.feedback_rate, 0.1), run.tick)
+        try:
+            return await run.done
+        finally:
+            timer.cancel()
+            self.destroy_timer(timer)
+
     async def _wait_for_controllers(self):
         """Wait (``server_timeout``) for every controller's action server; the first missing
         controller's name, or None."""
@@ -501,12 +536,30 @@ class PlannerNode(Node):
             run = _ReorientRun(self, goal_handle, plan)
             self._motion = run.monitor
             run.controller_goals = self.send_trajectory(plan.trajectory)
-            timer = self.create_timer(1.0 / max(self.feedback_rate, 0.1), run.tick)
-            try:
-                outcome = await run.done
-            finally:
-                timer.cancel()
-                self.destroy_timer(timer)
+            outcome = await self._follow(run)
+            # closed loop: from rest, correct the residual rotation R_s^T R_target the gauge
+            # estimate measures with a loop plan from the current shape, back to it
+            while outcome == 'done' and run.corrections < self.max_corrections:
+                Rs = run.rotation_so_far()
+                if Rs is None or so3.angle_between(Rs, run.R_target) <= self.tolerance_rad:
+                    break
+                residual = wxyz_to_quat_msg(so3.quat_from_matrix(Rs.T @ run.R_target))
+                try:
+                    fix = self.plan(
+                        residual, self.correction_duration, g.joints, _empty_joint_state(), True
+                    )
+                except GaugeRosError as exc:
+                    self.get_logger().warning(f'reorient: no correction plan: {one_line(exc)}')
+                    break
+                run = run.correction(fix)
+                self.get_logger().info(
+                    f'reorient: correction {run.corrections}: residual '
+                    f'{math.degrees(so3.angle_between(Rs, run.R_target)):.3g} deg'
+                )
+                self._motion = run.monitor
+                run.controller_goals = self.send_trajectory(fix.trajectory)
+                outcome = await self._follow(run)
+            result.corrections = run.corrections
             return run.finish(outcome, result)
         except Exception as exc:
             result.success = False
@@ -546,6 +599,14 @@ class _ReorientRun:
         self._R0 = None
         self.controller_goals = None  # _ControllerGoals with execution=action
         self._cancel_t = None  # monotonic time the cancel was forwarded to the controllers
+        self.corrections = 0
+
+    def correction(self, plan):
+        """The run of correction ``plan``: same goal, reference attitude R0 and target."""
+        nxt = _ReorientRun(self.node, self.goal_handle, plan)
+        nxt._R0, nxt.R_target = self.reference_attitude(), self.R_target
+        nxt.feedback, nxt.corrections = self.feedback, self.corrections + 1
+        return nxt
 
     # the attitude ------------------------------------------------------------------------------
     def reference_attitude(self):
@@ -596,6 +657,7 @@ class _ReorientRun:
         else:
             el_robot = 0.0
         fb.progress = float(min(max(el_robot / self.duration, 0.0), 1.0))
+        fb.corrections = self.corrections
         Rs = self.rotation_so_far()
         if Rs is not None:
             wxyz_to_quat_msg(so3.quat_from_matrix(Rs), fb.rotation_so_far)
@@ -648,13 +710,24 @@ class _ReorientRun:
             self.goal_handle.abort()
             return result
         result.success = Rs is not None
+        result.tolerance_met = bool(
+            Rs is not None and result.final_error <= self.node.tolerance_rad
+        )
         result.message = (
             f'done, error {math.degrees(result.final_error):.3g} deg (gauge/attitude estimate)'
+            + (f' after {self.corrections} correction(s)' if self.corrections else '')
             if Rs is not None
             else 'done, but no gauge/attitude arrived: error unknown'
         )
         self.goal_handle.succeed()
         return result
+
+
+def _empty_joint_state():
+    """An empty sensor_msgs/JointState: start from the latest measured shape."""
+    from sensor_msgs.msg import JointState
+
+    return JointState()
 
 
 class _ControllerGoals:

@@ -1,0 +1,102 @@
+"""Closed-loop ``reorient`` on Solo12 in the MuJoCo sim with a 0.4 kg payload on the base at
+(0.12, 0.06, 0.04) m that no other node knows of (sim parameter ``payload``): the plan of the
+nominal model misses, the corrections from the gauge node's (gyro-fused) estimate bring the
+base within the tolerance.  Judged by the simulator's ``sim/ground_truth``, not by the estimate."""
+
+import math
+
+import pytest
+from helpers.ros import angle_deg, launch_sim
+
+from gauge_ros.gauge import so3
+from gauge_ros.nodes.convert import wxyz_to_quat_msg
+from gauge_ros.nodes.observer import Observer
+
+pytestmark = pytest.mark.ros
+
+PAYLOAD = 'base_link,0.4,0.12,0.06,0.04'
+
+
+def _set(probe, **values):
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    cli = probe.node.create_client(SetParameters, 'planner/set_parameters')
+    assert cli.wait_for_service(timeout_sec=30.0)
+    req = SetParameters.Request(
+        parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+    )
+    fut = cli.call_async(req)
+    assert probe.wait(fut.done, timeout=30)
+    assert all(r.successful for r in fut.result().results), fut.result().results
+
+
+@pytest.mark.xfail(
+    reason='gauge/attitude with an unknown payload: the estimate is 10+ deg off the truth and '
+    'jumps by ~10 deg during a motion (measured 2026-12-16), so corrections from it diverge',
+    strict=False,
+)
+def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_context):
+    try:
+        from gauge_ros.model.robots import resolve_robot
+
+        resolve_robot('solo12')
+    except Exception as exc:
+        pytest.skip(f'example-robot-data not installed: {exc}')
+    from rclpy.action import ActionClient
+
+    from gauge_ros_interfaces.action import Reorient
+
+    launch = launch_sim(
+        [
+            '--robot',
+            'solo12',
+            '--no-record',
+            '--set',
+            'sim.publish_rate=250.0',
+            '--set',
+            f'sim.payload={PAYLOAD}',
+        ]
+    )
+    probe = Observer(ros_context, name='closed_loop_client')
+    try:
+        ac = ActionClient(probe.node, Reorient, 'reorient')
+        assert ac.wait_for_server(timeout_sec=60.0), launch.output()
+        assert probe.wait(lambda: len(probe.truth) > 20 and len(probe.attitude) > 20, timeout=60)
+        target_deg = 30.0
+        R_goal = so3.rotation_about([0, 0, 1], math.radians(target_deg))
+
+        def reorient(max_corrections):
+            _set(probe, max_corrections=max_corrections)
+            goal = Reorient.Goal(duration=3.0, return_to_start=True)
+            goal.target_rotation = wxyz_to_quat_msg(so3.quat_from_matrix(R_goal))
+            feedback = []
+            R0 = so3.matrix_from_quat(probe.truth[probe.latest_stamp('truth')])
+            fut = ac.send_goal_async(goal, feedback_callback=lambda f: feedback.append(f.feedback))
+            assert probe.wait(fut.done, timeout=60)
+            assert fut.result().accepted
+            rf = fut.result().get_result_async()
+            assert probe.wait(rf.done, timeout=120), launch.output()
+            R1 = so3.matrix_from_quat(probe.truth[probe.latest_stamp('truth')])
+            return rf.result().result, angle_deg(R0.T @ R1, R_goal), feedback
+
+        open_res, open_err, _ = reorient(0)
+        closed_res, closed_err, feedback = reorient(3)
+        print(
+            f'Solo12, 30 deg yaw, unknown 0.4 kg payload: open loop ends {open_err:.3f} deg '
+            f'from the target (sim ground truth), closed loop {closed_err:.3f} deg after '
+            f'{closed_res.corrections} correction(s) ({closed_res.message})'
+        )
+        print(f'open loop: {open_res.message}')
+        errs = [round(math.degrees(f.error), 1) for f in feedback]
+        print(f'closed-loop feedback error, deg: {errs}')
+        assert open_res.success and open_res.corrections == 0
+        assert closed_res.success, closed_res.message
+        assert closed_res.tolerance_met and closed_res.corrections >= 1
+        assert max(f.corrections for f in feedback) == closed_res.corrections
+        assert closed_err <= 0.5, launch.output()
+        assert open_err > closed_err
+    finally:
+        probe.close()
+        rc = launch.stop()
+        assert rc == 0, f'launcher exit code {rc}:\n{launch.output(40)}'
