@@ -66,8 +66,16 @@ def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_contex
         target_deg = 30.0
         R_goal = so3.rotation_about([0, 0, 1], math.radians(target_deg))
 
+        from gauge_ros_interfaces.srv import SetAngularMomentum
+
+        set_L = probe.node.create_client(SetAngularMomentum, 'gauge/set_angular_momentum')
+        assert set_L.wait_for_service(timeout_sec=30.0)
+
         def reorient(max_corrections):
             _set(probe, max_corrections=max_corrections)
+            # the sim robot is at rest with L = 0 (as test_plan_ros tells the gauge node)
+            f = set_L.call_async(SetAngularMomentum.Request())
+            assert probe.wait(f.done, timeout=30) and f.result().success
             goal = Reorient.Goal(duration=3.0, return_to_start=True)
             goal.target_rotation = wxyz_to_quat_msg(so3.quat_from_matrix(R_goal))
             feedback = []
