@@ -214,15 +214,19 @@ def test_progress_bar_on_a_terminal():
     assert quiet.getvalue() == ''
 
 
-def test_pipeline_reports_progress_and_prints_nothing(tmp_path, capsys):
+@pytest.mark.parametrize('midpoints', ['exact', 'spline'])
+def test_pipeline_reports_progress_and_prints_nothing(tmp_path, capsys, midpoints):
     """replay() calls progress(done, total) with done rising to total = 2N - 1 (samples and
-    mid-steps) and writes nothing itself; the CLI's bar is off when stderr is not a TTY."""
+    mid-steps; N with --midpoints spline, the default) and writes nothing itself; the CLI's
+    bar is off when stderr is not a TTY."""
     bag = tmp_path / 'sim'
     sim_bag(bag)
     calls = []
-    res = rp.replay(bag, progress=lambda done, total: calls.append((done, total)))
+    res = rp.replay(
+        bag, midpoints=midpoints, progress=lambda done, total: calls.append((done, total))
+    )
     assert capsys.readouterr() == ('', '')
-    total = 2 * res.n_samples - 1
+    total = 2 * res.n_samples - 1 if midpoints == 'exact' else res.n_samples
     assert calls and all(t == total for _, t in calls)
     done = [d for d, _ in calls]
     assert done == sorted(done) and done[0] == 0 and done[-1] == total
@@ -290,16 +294,16 @@ SPLINE_TOL_DEG = 1e-4
     ids=['measured', 'positions_only', 'imu_latch'],
 )
 def test_spline_midpoints_match_mujoco(tmp_path, setting):
-    """--midpoints spline: the RKMK4 mid-step Omega (and I^S) from the local cubic through
-    the sample values, one centroidal map per sample instead of two: still within
-    1e-4 deg of MuJoCo at 500 Hz; the exact mode is what the default gives, bit for bit."""
+    """--midpoints spline (the default): the RKMK4 mid-step Omega (and I^S) from the local
+    cubic through the sample values, one centroidal map per sample instead of two: still
+    within 1e-4 deg of MuJoCo at 500 Hz; the default is the spline, bit for bit."""
     bag = tmp_path / 'sim'
     rec = sim_bag(bag, **setting)
     imu = 'latch' if setting.get('imu') else None
-    exact = rp.replay(bag, imu=imu, progress=False)
-    again = rp.replay(bag, imu=imu, midpoints='exact', progress=False)
-    np.testing.assert_array_equal(exact.quaternion, again.quaternion)
+    exact = rp.replay(bag, imu=imu, midpoints='exact', progress=False)
     spline = rp.replay(bag, imu=imu, midpoints='spline', progress=False)
+    default = rp.replay(bag, imu=imu, progress=False)
+    np.testing.assert_array_equal(default.quaternion, spline.quaternion)
     ref = _reference(rec)
     e_exact = rp.quaternion_angle_deg(exact.quaternion, ref).max()
     e_spline = rp.quaternion_angle_deg(spline.quaternion, ref).max()

@@ -22,10 +22,11 @@ def _concat(chunks):
     return {f: np.concatenate([getattr(c, f) for c in chunks]) for f in FIELDS}
 
 
-def test_clean_bag_streams_identically(tmp_path):
+@pytest.mark.parametrize('midpoints', ['spline', 'exact'])
+def test_clean_bag_streams_identically(tmp_path, midpoints):
     bag = make_bag(tmp_path / 'clean', n=1500)
-    whole = replay(bag)
-    chunks = list(replay_chunks(bag, chunk_steps=64))
+    whole = replay(bag, midpoints=midpoints)
+    chunks = list(replay_chunks(bag, chunk_steps=64, midpoints=midpoints))
     assert not any(isinstance(c, Restart) for c in chunks)
     assert len(chunks) == 1500 // 64 + 1
     assert [c.n_samples for c in chunks[:2]] == [65, 64]  # the first: one sample more
@@ -38,7 +39,9 @@ def test_clean_bag_streams_identically(tmp_path):
         stats.add(c)
     assert stats.row('b') == summary_row('b', whole)
     write_csv(whole, tmp_path / 'whole.csv')
-    write_csv_chunks(replay_chunks(bag, chunk_steps=128), tmp_path / 'chunks.csv')
+    write_csv_chunks(
+        replay_chunks(bag, chunk_steps=128, midpoints=midpoints), tmp_path / 'chunks.csv'
+    )
     assert (tmp_path / 'chunks.csv').read_text() == (tmp_path / 'whole.csv').read_text()
 
 
@@ -91,14 +94,14 @@ def test_errors_are_the_whole_bag_errors(tmp_path):
 
 @pytest.mark.parametrize('n', [1500, 1474, 1473, 66, 3])
 def test_spline_midpoints_stream_identically(tmp_path, n):
-    """--midpoints spline in chunks: the local cubic of each chunk's last step reads one
-    sample ahead and its first steps use the carried samples, so every row equals the
-    whole-bag row bit for bit -- also with a last chunk of 1 or 2 samples (1473 = 65 + 22 * 64
-    + 0 ... 1474: one sample in the last chunk) and bags shorter than the cubic's four rows."""
+    """--midpoints spline (the default) in chunks: the local cubic of each chunk's last step
+    reads one sample ahead and its first steps use the carried samples, so every row equals
+    the whole-bag row bit for bit -- with full chunks only (1473 = 65 + 22 * 64), a last chunk
+    of one sample (1474, 66) and a bag shorter than the cubic's four rows (3)."""
     bag = make_bag(tmp_path / 'clean', n=n)
     whole = replay(bag, midpoints='spline')
-    exact = replay(bag)
-    chunks = list(replay_chunks(bag, chunk_steps=64, midpoints='spline'))
+    exact = replay(bag, midpoints='exact')
+    chunks = list(replay_chunks(bag, chunk_steps=64))  # spline: the default
     assert not any(isinstance(c, Restart) for c in chunks)
     got = _concat(chunks)
     for f in FIELDS:

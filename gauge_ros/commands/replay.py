@@ -89,10 +89,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         '--midpoints',
         choices=('exact', 'spline'),
-        default='exact',
-        help='RKMK4 mid-step gauge potential: exact (a centroidal map at the interpolated '
-        'mid-step shape; default) or spline (local cubic through the sample values: half '
-        'the centroidal maps)',
+        default='spline',
+        help='RKMK4 mid-step gauge potential: spline (the local cubic through the sample '
+        'values; default: one centroidal map per sample) or exact (one more map at the '
+        'interpolated mid-step shape)',
     )
     p.add_argument(
         '--strict-joints',

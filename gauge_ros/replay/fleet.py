@@ -81,7 +81,7 @@ class ReplayOptions:
     gyro_noise_density: float = GYRO_NOISE_DENSITY
     gyro_bias_random_walk: float = GYRO_BIAS_RANDOM_WALK
     imu_link: str | None = None
-    midpoints: str = 'exact'
+    midpoints: str = 'spline'
 
     def replay_kwargs(self) -> dict[str, Any]:
         """The keyword arguments of :func:`gauge_ros.replay.replay` (all but ``out_dir``)."""

@@ -7,7 +7,8 @@ reference frame (relative to its attitude at the first sample), the gauge potent
 ``omega = (I^S)^-1 R^T L - Omega`` (eq. (31); ``omega = -Omega`` at L = 0, eq. (35)), by
 integrating ``dR/dt = R [omega]x`` with the gauge core's RKMK4 scheme (4th order on SO(3),
 :func:`gauge_ros.gauge.attitude.integrate_sampled`), Omega evaluated exactly at every sample
-and every mid-step (``midpoints='spline'``: the mid-steps from a local cubic of the samples).
+and every mid-step with ``midpoints='exact'``; by default (``'spline'``) at every sample, the
+mid-steps from the local cubic through the sample values (:mod:`.integration`).
 With ``imu='fuse'`` the attitude, L and gyro bias come from the Kalman filter of
 :mod:`gauge_ros.estimation.fusion` run over every gyro sample instead (:mod:`.imu`).
 
@@ -70,7 +71,7 @@ def sample_gauge(
     model: FreeFloatingModel,
     s: JointSamples,
     progress: ProgressCallback | None = None,
-    midpoints: str = 'exact',
+    midpoints: str = 'spline',
 ) -> tuple[SampledGauge, JointSamples]:
     """Omega and I^S at every sample and RKMK4 mid-step, and the samples they belong to.
 
@@ -81,7 +82,7 @@ def sample_gauge(
     deg against ~1e-8 deg on the 500 Hz MuJoCo runs of test_replay_accuracy).  A sample with
     a singular I^S, or the end sample of a step whose mid-step is singular, is dropped
     (counted in ``s.skipped`` as ``degenerate_inertia``) and the pass repeated on the rest.
-    ``progress(done, total)``: 2N - 1 evaluations per pass.
+    ``progress(done, total)``: 2N - 1 evaluations per pass (N with ``spline``).
 
     ``midpoints='spline'``: the mid-step Omega and I^S from the local cubic in time through the
     sample values instead (:func:`.integration.spline_midpoints`): one centroidal map per
@@ -140,7 +141,7 @@ def replay(
     gyro_noise_density: float = GYRO_NOISE_DENSITY,
     gyro_bias_random_walk: float = GYRO_BIAS_RANDOM_WALK,
     imu_link: str | None = None,
-    midpoints: str = 'exact',
+    midpoints: str = 'spline',
 ) -> ReplayResult:
     """Run the offline pipeline on ``bag`` (directory or .mcap); see the module docstring.
 
@@ -155,10 +156,10 @@ def replay(
     and the gyro bias (:func:`.imu.fuse_imu`, with ``gyro_noise_density``,
     ``gyro_bias_random_walk`` and ``imu_link``); 'latch': L from the first IMU sample; 'off':
     L = 0; None: 'fuse' when the bag has an IMU topic, 'latch' when its IMU link is not rigidly
-    attached to the reference frame, else off), ``midpoints`` ('exact': one more centroidal
-    map per RKMK4 mid-step; 'spline': the mid-step values from the local cubic through the sample
-    values around the step, :func:`sample_gauge`).  User-fixable problems raise
-    :class:`gauge_ros.errors.GaugeRosError`.
+    attached to the reference frame, else off), ``midpoints`` ('spline', the default: the
+    RKMK4 mid-step values from the local cubic through the sample values around the step;
+    'exact': one more centroidal map per mid-step; :func:`sample_gauge`).  User-fixable
+    problems raise :class:`gauge_ros.errors.GaugeRosError`.
     """
     on_progress = progress if callable(progress) else None
     with BagReader(bag) as reader:

@@ -160,7 +160,7 @@ def _chunk_result(
     qdot: FloatArray,
     carry: _Carry | None,
     lookahead: Sample | None = None,
-    midpoints: str = 'exact',
+    midpoints: str = 'spline',
 ) -> tuple[ReplayResult, _Carry]:
     """One chunk: Omega, I^S at its samples and mid-steps (exact, or with ``midpoints=
     'spline'`` from the local cubic, which reaches into ``lookahead``, the next chunk), the
@@ -238,7 +238,7 @@ def replay_chunks(
     gyro_noise_density: float = GYRO_NOISE_DENSITY,
     gyro_bias_random_walk: float = GYRO_BIAS_RANDOM_WALK,
     imu_link: str | None = None,
-    midpoints: str = 'exact',
+    midpoints: str = 'spline',
 ) -> Iterator[ReplayResult | Restart]:
     """:func:`gauge_ros.replay.replay` of ``bag`` as a stream of per-chunk results (same
     options); memory is bounded by the chunk where the bag streams (module docstring), else
