@@ -19,6 +19,8 @@ sim:
     real_time_factor: 1.0          # >1 faster than real time, 0 as fast as possible
     publish_clock: true
     servo_frequency: 20.0          # joint servo natural frequency (Hz)
+    controller_name: joint_trajectory_controller   # serves <name>/follow_joint_trajectory
+    payload: ""                    # 'LINK,MASS,X,Y,Z': a point mass only the sim knows of
 
 shape_estimator:
   ros__parameters:
@@ -33,3 +35,10 @@ gauge:
     odom_frame: world
     publish_gauge_state: true
     monitor_rate: 1.0              # Hz of the body-sum kinetic energy in gauge_state
+
+planner:
+  ros__parameters:
+    execution: topic               # topic (joint_trajectory) | action (FollowJointTrajectory)
+    controllers: [joint_trajectory_controller]   # controller_joints.<name>: unset = all joints
+    max_corrections: 0             # closed-loop reorient: corrections after the plan (0 = open loop)
+    tolerance: 0.2                 # deg: corrections stop within this (estimated) error
