@@ -27,6 +27,15 @@ when it would turn the base by more than ``angular_momentum_min_drift`` (0.005 r
 duration; the target is then the attitude at the end, drift included).  The rotation so far
 is measured from the gauge estimate stamped at the start of the motion (the estimate may lag
 the clock on a busy machine).
+
+Execution (``execution``): ``topic`` publishes ``joint_trajectory``; ``action`` sends one
+control_msgs/action/FollowJointTrajectory goal per controller (``controllers``,
+``controller_joints.<name>``) to ``<name>/follow_joint_trajectory`` with ``path_tolerance`` /
+``goal_tolerance`` / ``goal_time_tolerance``, as MoveIt does; a controller's error code ends the
+``reorient`` goal (``error_code``, ``success=false``) and a cancel is forwarded to the
+controllers.  Closed loop (``max_corrections`` > 0): at rest after the plan, the residual
+``R_s^T R_target`` of the gauge estimate is corrected by a loop plan from the current shape
+back to it (``correction_duration``), until the error is within ``tolerance`` (deg).
 """
 
 from __future__ import annotations

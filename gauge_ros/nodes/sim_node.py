@@ -12,8 +12,10 @@ Subscribes ``joint_trajectory`` (trajectory_msgs/JointTrajectory) the way ros2_c
 joint_trajectory_controller does: cubic where velocities are given (quintic with
 accelerations, linear with positions only), the last point held; a header stamp of 0 starts
 now, otherwise at that (simulation) time; a first point after 0 is reached from the current
-position.  Service ``sim/reset`` (std_srvs/Trigger): base back to the identity pose, joints to
-their initial positions.
+position.  The same as an action: ``<controller_name>/follow_joint_trajectory``
+(control_msgs/action/FollowJointTrajectory, :class:`FollowJointTrajectoryServer`).  ``payload``
+welds a point mass to a link that only the sim knows of.  Service ``sim/reset``
+(std_srvs/Trigger): base back to the identity pose, joints to their initial positions.
 
 The simulation runs in its own thread, ``real_time_factor`` times the wall clock (0: as fast
 as possible).
