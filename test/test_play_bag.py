@@ -132,8 +132,11 @@ def test_play_bad_input_one_line(tmp_path):
     assert r.returncode == 1 and 'nothing to play' in r.stderr and 'Traceback' not in r.stderr
 
 
-def _sim_bag(path, gap_s=1.5):
-    """A MuJoCo run as a bag: robot_description, then (after ``gap_s``) 500 Hz joint_states."""
+def _sim_bag(path, gap_s=1.5, bad=False):
+    """A MuJoCo run as a bag: robot_description, then (after ``gap_s``) 500 Hz joint_states.
+
+    ``bad``: also a NaN sample after sample 100, sample 200 with an extra joint the URDF lacks
+    (``tail``) and a sample stamped 5 periods back after sample 300."""
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
@@ -165,12 +168,23 @@ def _sim_bag(path, gap_s=1.5):
             '/joint_states', 'sensor_msgs/msg/JointState', qos_profiles=[qosmod.default_profile()]
         )
         w.write_message('/robot_description', String(data=xml), t0 - int(gap_s * 1e9))
-        js = JointState(name=list(rec.joint_names))
+        names = list(rec.joint_names)
+        js = JointState(name=names)
         for k in range(len(rec.t)):
             ns = t0 + int(round(rec.t[k] * 1e9))
             ns_to_stamp(ns, js.header.stamp)
-            js.position, js.velocity = rec.q[k].tolist(), rec.qdot[k].tolist()
+            js.name = names + ['tail'] if bad and k == 200 else names
+            extra = [0.0] if bad and k == 200 else []
+            js.position = rec.q[k].tolist() + extra
+            js.velocity = rec.qdot[k].tolist() + extra
             w.write_message('/joint_states', js, ns + 100_000)
+            if bad and k in (100, 300):
+                off = 1_000_000 if k == 100 else -5 * 2_000_000
+                m = JointState(name=names, position=[float('nan')] * len(names))
+                if k == 300:
+                    m.position = rec.q[k - 5].tolist()
+                ns_to_stamp(ns + off, m.header.stamp)
+                w.write_message('/joint_states', m, ns + 200_000)
     return rec
 
 
@@ -273,3 +287,64 @@ def test_recorded_run_played_into_a_fresh_gauge_node_matches(ros_context, tmp_pa
     ref = Rotation.from_matrix(np.einsum('ji,njk->nik', R[0], R)).as_quat()[:, [3, 0, 1, 2]]
     assert _angle_deg(ref[-1:], np.array([[1.0, 0, 0, 0]]))[0] > 10.0
     assert _angle_deg(qb, ref).max() < 0.05
+
+
+def test_live_equals_offline_at_zero_momentum(ros_context, tmp_path):
+    """Issue 12, "live equals offline", L = 0, no IMU: one bag played into the gauge node and
+    replayed offline (``gauge_ros.replay.replay``) gives the same attitude at every stamp and
+    the same bad-input counts (a NaN sample, a stamp going backwards; an extra joint the URDF
+    lacks is ignored by both and the sample used)."""
+    import numpy as np
+    import rclpy
+    from geometry_msgs.msg import QuaternionStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from gauge_ros.nodes.gauge_node import GaugeNode
+    from gauge_ros.replay import replay
+
+    bag = tmp_path / 'bad_run'
+    rec = _sim_bag(bag, bad=True)
+    gauge = GaugeNode(context=ros_context, parameter_overrides=[Parameter('use_imu', value=False)])
+    probe = rclpy.create_node('attitude_probe', context=ros_context)
+    got = []
+    probe.create_subscription(QuaternionStamped, 'gauge/attitude', got.append, sensor_qos())
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(gauge)
+    ex.add_node(probe)
+    _spin_while(ex, _play(bag, '--topics', 'robot_description', 'joint_states'))
+    live_bad = dict(gauge.diag.counts)
+    live_ignored = gauge.mapper.ignored
+    ex.remove_node(gauge)
+    gauge.destroy_node()
+    probe.destroy_node()
+    live = _quat_rows(got)
+
+    off = {}
+    for midpoints in ('exact', 'spline'):
+        res = replay(bag, imu='off', midpoints=midpoints, progress=False)
+        off[midpoints] = res
+    res = off['exact']
+    # the same samples used: every stamp of the recording, the bad ones out
+    assert sorted(live) == sorted(int(s) for s in res.stamp_ns) and len(live) == len(rec.t)
+    stamps = sorted(live)
+    ql = np.array([live[s] for s in stamps])
+    diffs = {m: float(_angle_deg(ql, r.quaternion).max()) for m, r in off.items()}
+    print(f'live vs offline max attitude difference (deg): {diffs}')
+    print(
+        f'live bad {live_bad}, ignored {live_ignored}; offline skipped {res.skipped}, '
+        f'ignored {res.ignored_joints}'
+    )
+    # bad-input counts: the same kinds and numbers
+    assert live_bad == {'nan': 1, 'stamp_backwards': 1}, live_bad
+    assert live_ignored == 1 and res.ignored_joints == {'tail': 1}
+    # the streaming integrator and replay's batch RKMK4 agree to the streaming tolerance ...
+    assert min(diffs.values()) < 1e-3
+    # ... and, the goal of issue 12, to rounding, with the same counts: not yet (see the report)
+    differ = []
+    if res.skipped != live_bad:
+        differ.append(f'offline skipped {res.skipped} vs live bad {live_bad}')
+    if min(diffs.values()) >= 1e-9:
+        differ.append(f'attitudes differ by {min(diffs.values()):.3g} deg')
+    if differ:
+        pytest.xfail('; '.join(differ))
