@@ -155,3 +155,82 @@ def test_best_effort_and_reliable_publishers_are_answered(ros_context, reliabili
     finally:
         probe.close()
         nodes.close()
+
+
+def test_fuse_mode_services_and_covariance(ros_context):
+    """imu_mode fuse: the first gyro sample sets L = R I^S (omega + Omega) (eq. (31)); a frozen
+    shape then turns rigidly, R(t) = R(t0) exp(t [I^-1 L]x); set_angular_momentum restarts the
+    filter with that L, reset with a new filter; the odometry carries the filter's covariance;
+    an imu_link the model lacks is counted (bad_imu_link)."""
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import Imu
+    from std_srvs.srv import Trigger
+    from test_nodes_bad_input import _rigid_rotation_check
+
+    from gauge_ros.model import FreeFloatingModel
+    from gauge_ros.nodes.convert import array_to_vector3, ns_to_stamp
+    from gauge_ros.nodes.gauge_node import GaugeNode
+    from gauge_ros_interfaces.srv import SetAngularMomentum
+
+    model = FreeFloatingModel.from_urdf_string(CAT)
+    I = model.locked_inertia(np.zeros(2))
+    evals, evecs = np.linalg.eigh(I)
+    axis = evecs[:, 0]
+    nodes = Nodes(
+        ros_context,
+        [GaugeNode],
+        [('robot_description', CAT), ('imu_mode', 'fuse'), ('imu_link', 'no_such_link')],
+    )
+    node = nodes.nodes[0]
+    probe = Observer(ros_context)
+    odom = []
+    probe.node.create_subscription(Odometry, 'gauge/odometry', odom.append, sensor_qos())
+    imu_pub = probe.node.create_publisher(Imu, 'imu', 10)
+    try:
+        assert probe.wait(
+            lambda: (
+                probe.pub_js.get_subscription_count() > 0 and imu_pub.get_subscription_count() > 0
+            ),
+            timeout=10,
+        )
+        assert probe.wait(lambda: node.models.model is not None)
+        w0 = 0.8 * axis
+        imu = Imu()
+        ns_to_stamp(1_000_000_000, imu.header.stamp)
+        array_to_vector3(w0, imu.angular_velocity)
+        # the joint sample first (the filter needs a gauge prediction), then the gyro
+        probe.pub_js.publish(js(NAMES, [0.0, 0.0], [0.0, 0.0], t=0.995))
+        assert probe.wait(lambda: node.fusion is not None and node.fusion.t is not None)
+        assert not probe.attitude  # an imu publisher exists: nothing before L is known
+        imu_pub.publish(imu)  # newer than the joint sample: held for the one stamped like it
+        assert probe.wait(lambda: len(node._pending_imu) == 1)
+        assert not node.fusion.initialized
+        err = _rigid_rotation_check(node, probe, 1.0, w0)
+        assert err < 1e-6, err
+        assert np.allclose(node.fusion.angular_momentum, I @ w0, rtol=1e-9)
+        assert probe.wait(lambda: probe.diag('gauge').get('bad.bad_imu_link') == '1')
+        assert probe.wait(lambda: probe.diag('gauge').get('imu_latched') == 'True')
+        pose = np.array(odom[-1].pose.covariance).reshape(6, 6)
+        twist = np.array(odom[-1].twist.covariance).reshape(6, 6)
+        P_pose, P_twist = node.fusion.odometry_covariance(1e6)
+        assert np.allclose(pose, P_pose, rtol=0.2) and np.allclose(twist, P_twist, rtol=0.2)
+        assert np.all(np.linalg.eigvalsh(pose[3:, 3:]) > 0)
+
+        cli = probe.node.create_client(SetAngularMomentum, 'gauge/set_angular_momentum')
+        assert cli.wait_for_service(timeout_sec=10)
+        L = 0.05 * (node.attitude @ axis)
+        fut = cli.call_async(SetAngularMomentum.Request(angular_momentum=array_to_vector3(L)))
+        assert probe.wait(lambda: fut.done(), timeout=10) and fut.result().success
+        assert np.allclose(node.fusion.angular_momentum, L, rtol=1e-12)
+        err = _rigid_rotation_check(node, probe, 3.0, 0.05 * axis / evals[0])
+        assert err < 1e-6, err
+
+        rcli = probe.node.create_client(Trigger, 'gauge/reset')
+        assert rcli.wait_for_service(timeout_sec=10)
+        fut = rcli.call_async(Trigger.Request())
+        assert probe.wait(lambda: fut.done(), timeout=10) and fut.result().success
+        assert 'estimated again from the imu' in fut.result().message
+        assert node.fusion is None
+    finally:
+        probe.close()
+        nodes.close()
