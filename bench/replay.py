@@ -5,8 +5,9 @@ Builds the bag (robot_description + joint_states with positions and velocities, 
 inside the joint limits) with our writer, then times, in the same run and the same way (each a
 fresh ``sys.executable`` process, best of ``--rounds``):
 
-* ``gauge-ros replay BAG --csv OUT`` -- the whole offline pipeline (read, decode, two exact
-  centroidal evaluations per sample for the RKMK4 mid-steps, integration, CSV);
+* ``gauge-ros replay BAG --csv OUT`` -- the whole offline pipeline (read, decode, one
+  centroidal evaluation per sample, the RKMK4 mid-steps from the local cubic (the default
+  ``--midpoints spline``), integration, CSV);
 * the minimal pipeline: read the bag, deserialize each JointState (rclpy), put the positions
   into a Pinocchio configuration and call ``pinocchio.computeCentroidalMap`` once per sample;
   with the ``mcap`` library's reader and with our reader.
@@ -17,11 +18,12 @@ Then, timed inside fresh processes (start-up and imports not counted, best of ``
 the replay against its physical limit -- our reader and batched numpy CDR decoding of every
 JointState plus one ``pinocchio.computeCentroidalMap`` per sample (issue 14: target replay <=
 1.3x that) -- for the whole-bag ``replay()`` and the chunked ``replay_chunks()`` (the fleet
-path), each with its peak RSS; and the peak RSS of a chunked replay of a synthesised
+path), each with ``--midpoints exact`` (two maps per sample) and ``spline`` (one), each with
+its peak RSS; and the peak RSS of a chunked replay of a synthesised
 ``--long`` second bag (default one hour at 1 kHz, 3.6 M samples; 0 skips it).  No asserts.
 
     .venv/bin/python bench/replay.py [--seconds 60] [--rate 1000] [--rounds 3] [--keep DIR]
-                                     [--long 3600]
+                                     [--long 3600] [--no-cli]
 """
 
 from __future__ import annotations
@@ -212,7 +214,7 @@ INPROCESS = textwrap.dedent('''
         extra = ''
     else:
         stats, n = RowStats(), 0
-        for c in replay_chunks(bag):
+        for c in replay_chunks(bag, midpoints='exact' if mode == 'chunks-exact' else 'spline'):
             stats.add(c)
         n = stats.samples
         extra = stats.row(bag)['final_rotation_deg']  # not printed: keeps the work honest
@@ -363,7 +365,20 @@ def main(argv=None) -> int:
             str(bag),
             'spline',
         ],
-        'replay_chunks() in chunks (fleet path)': [py, '-c', INPROCESS, str(bag), 'chunks'],
+        'replay_chunks() in chunks, --midpoints exact': [
+            py,
+            '-c',
+            INPROCESS,
+            str(bag),
+            'chunks-exact',
+        ],
+        'replay_chunks() in chunks, --midpoints spline (fleet path, default)': [
+            py,
+            '-c',
+            INPROCESS,
+            str(bag),
+            'chunks',
+        ],
     }
     got: dict[str, tuple[int, float, float, float, str]] = {}
     for _ in range(max(1, args.rounds)):
@@ -380,7 +395,7 @@ def main(argv=None) -> int:
         print(f'{name:66s} {sec:7.3f} s  {sec / n * 1e6:9.2f}  {rss:6.0f} MB  {x}')
     _n, lim, dec, _rss, maps = got[list(inproc)[0]]
     print(f'  of the limit: decoding {dec:.3f} s, computeCentroidalMap {float(maps):.3f} s')
-    floor = lim + float(maps)  # RKMK4 with exact mid-steps: two maps per sample
+    floor = lim + float(maps)  # RKMK4 with exact mid-steps: two maps per sample (spline: one)
     for name in list(inproc)[1:]:
         sec = got[name][1]
         label = name.split(' (')[0]
@@ -400,7 +415,7 @@ def main(argv=None) -> int:
             f'built in {time.perf_counter() - t:.0f} s'
         )
         n, sec, _dec, rss, x = inside([py, '-c', INPROCESS, str(long_bag), 'chunks'], env)
-        ch, wh = got[list(inproc)[3]], got[list(inproc)[1]]
+        ch, wh = got[list(inproc)[4]], got[list(inproc)[2]]
         print(
             f'replay_chunks() of the long bag: {sec:.1f} s ({sec / n * 1e6:.2f} us/sample), '
             f'peak RSS {rss:.0f} MB (peak anonymous / file-backed MB: {x}; the bag is mmap\'ed)'
