@@ -184,6 +184,12 @@ def test_reorient_action_feedback_result_reject_and_cancel(ros_context, solo_lau
         probe.close()
 
 
+def _truth_after_rest(probe, seconds=1.0):
+    """The true attitude ``seconds`` of sim time after the latest one received now (the robot
+    is at rest by then, and a probe lagging behind the sim has caught up past the result)."""
+    return _truth_at_least(probe, probe.latest_stamp('truth') + int(seconds * 1e9), timeout=60)
+
+
 def _set_planner_params(probe, **values):
     from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter
@@ -242,7 +248,7 @@ def test_reorient_execution_action_follow_joint_trajectory(ros_context, solo_lau
         n_topic = len(topic)
         result = run(goal)
         truth_err = angle_deg(
-            R_before.T @ _R(probe.truth[probe.latest_stamp('truth')]),
+            R_before.T @ _R(_truth_after_rest(probe)),
             _R([math.cos(math.radians(10)), 0, math.sin(math.radians(10)), 0]),
         )
         print(f'execution=action 20 deg pitch: ground truth error {truth_err:.4f} deg')

@@ -7,6 +7,7 @@ import math
 
 import pytest
 from helpers.ros import angle_deg, launch_sim
+from test_plan_ros import _set_planner_params, _truth_after_rest
 
 from gauge_ros.gauge import so3
 from gauge_ros.nodes.convert import wxyz_to_quat_msg
@@ -15,20 +16,6 @@ from gauge_ros.nodes.observer import Observer
 pytestmark = pytest.mark.ros
 
 PAYLOAD = 'base_link,0.4,0.12,0.06,0.04'
-
-
-def _set(probe, **values):
-    from rcl_interfaces.srv import SetParameters
-    from rclpy.parameter import Parameter
-
-    cli = probe.node.create_client(SetParameters, 'planner/set_parameters')
-    assert cli.wait_for_service(timeout_sec=30.0)
-    req = SetParameters.Request(
-        parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
-    )
-    fut = cli.call_async(req)
-    assert probe.wait(fut.done, timeout=30)
-    assert all(r.successful for r in fut.result().results), fut.result().results
 
 
 @pytest.mark.xfail(
@@ -72,7 +59,7 @@ def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_contex
         assert set_L.wait_for_service(timeout_sec=30.0)
 
         def reorient(max_corrections):
-            _set(probe, max_corrections=max_corrections)
+            _set_planner_params(probe, max_corrections=max_corrections)
             # the sim robot is at rest with L = 0 (as test_plan_ros tells the gauge node)
             f = set_L.call_async(SetAngularMomentum.Request())
             assert probe.wait(f.done, timeout=30) and f.result().success
@@ -85,7 +72,7 @@ def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_contex
             assert fut.result().accepted
             rf = fut.result().get_result_async()
             assert probe.wait(rf.done, timeout=120), launch.output()
-            R1 = so3.matrix_from_quat(probe.truth[probe.latest_stamp('truth')])
+            R1 = so3.matrix_from_quat(_truth_after_rest(probe))
             return rf.result().result, angle_deg(R0.T @ R1, R_goal), feedback
 
         open_res, open_err, _ = reorient(0)
