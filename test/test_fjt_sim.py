@@ -160,3 +160,40 @@ def test_follow_joint_trajectory_validates_executes_tolerances_and_cancel(sim):
     print(f'cancel: at {q_cancel}, 1 s later {q_later}')
     assert np.max(np.abs(q_later - q_cancel)) < 0.02
     assert math.dist(q_later, [-1.0, 1.0]) > 0.3
+
+
+def test_trajectory_goals_split_per_controller_and_tolerance_rules():
+    """One goal per controller with its joints' columns (as MoveIt splits a plan); each passes
+    its controller's validation; JTC's tolerance rule: 0 = default, negative = not checked."""
+    from control_msgs.msg import JointTolerance
+
+    from gauge_ros.nodes.convert import (
+        joint_tolerances,
+        trajectory_from_msg,
+        trajectory_goals,
+        validate_trajectory_goal,
+    )
+    from gauge_ros.trajectory import JointTrajectory
+
+    t = np.array([0.0, 0.5, 1.0])
+    q = np.array([[0.0, 1.0, 2.0], [0.1, 1.1, 2.1], [0.2, 1.2, 2.2]])
+    traj = JointTrajectory(['a', 'b', 'c'], t, q, np.zeros_like(q))
+    ctrl = {'arm': ['c', 'a'], 'wrist': ['b'], 'idle': ['z']}
+    goals = trajectory_goals(traj, ctrl, path_tolerance=0.1, goal_tolerance=0.01, goal_time=0.5)
+    assert sorted(goals) == ['arm', 'wrist']  # no goal for a controller without joints of it
+    arm = goals['arm'].trajectory
+    assert list(arm.joint_names) == ['c', 'a']
+    assert [list(p.positions) for p in arm.points] == [[2.0, 0.0], [2.1, 0.1], [2.2, 0.2]]
+    assert [e.position for e in goals['wrist'].path_tolerance] == [0.1]
+    assert goals['arm'].goal_time_tolerance.nanosec == 500_000_000
+    for name, g in goals.items():
+        assert validate_trajectory_goal(g.trajectory, ctrl[name], now_ns=10**9) == 0
+        back, _ = trajectory_from_msg(g.trajectory, ['a', 'b', 'c'], np.zeros(3))
+        cols = [['a', 'b', 'c'].index(j) for j in ctrl[name] if j in 'abc']
+        assert np.allclose(back.positions, q[:, cols])
+    tol = joint_tolerances(
+        [JointTolerance(name='a', position=-1.0, velocity=0.3), JointTolerance(name='b')],
+        ['a', 'b'],
+        (0.05, 0.01, 0.0),
+    )
+    assert np.allclose(tol, [[0.0, 0.3, 0.0], [0.05, 0.01, 0.0]])
