@@ -19,8 +19,11 @@ PAYLOAD = 'base_link,0.4,0.12,0.06,0.04'
 
 
 @pytest.mark.xfail(
-    reason='gauge/attitude with an unknown payload: the estimate is 10+ deg off the truth and '
-    'jumps by ~10 deg during a motion (measured 2026-12-16), so corrections from it diverge',
+    reason='imu_mode fuse (the default, config/solo12.yaml) does not follow the gyro at L = 0: '
+    'the gyro observes the attitude only through [R^T L]x (zero at rest) and the L '
+    'cross-covariance, pinned by set_angular_momentum (std 1e-3) and the fixed '
+    'momentum_random_walk / gauge_noise 1e-5; measured 2026-12-16: open loop 3.3 deg by the '
+    'truth, the fused estimate 11.9 deg (8-15 deg off), closed loop 19.3 deg after 3',
     strict=False,
 )
 def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_context):
