@@ -1,12 +1,16 @@
 """Closed-loop ``reorient`` on Solo12 in the MuJoCo sim with a 0.4 kg payload on the base at
 (0.12, 0.06, 0.04) m that no other node knows of (sim parameter ``payload``): the plan of the
-nominal model misses, the corrections from the gauge node's (gyro-fused) estimate bring the
-base within the tolerance.  Judged by the simulator's ``sim/ground_truth``, not by the estimate."""
+nominal model misses, the corrections measured from the ``imu`` gyro (planner ``measure: imu``)
+bring the base within the tolerance.  Judged by the simulator's ``sim/ground_truth``, not by
+the estimate.  The gauge node runs ``imu_mode: fuse`` (``imu_rate`` = the sim's 250 Hz); its
+fused ``gauge/attitude`` with the wrong model stays 20+ deg off the truth during the motion (at
+L = 0 the gyro observes the attitude only through ``[R^T L]x``), which the test prints: a
+closed loop on it diverges."""
 
 import math
 
 import pytest
-from helpers.ros import angle_deg, launch_sim
+from helpers.ros import angle_deg, attitude_error_deg, launch_sim
 from test_plan_ros import _set_planner_params, _truth_after_rest
 
 from gauge_ros.gauge import so3
@@ -18,14 +22,6 @@ pytestmark = pytest.mark.ros
 PAYLOAD = 'base_link,0.4,0.12,0.06,0.04'
 
 
-@pytest.mark.xfail(
-    reason='imu_mode fuse (the default, config/solo12.yaml) does not follow the gyro at L = 0: '
-    'the gyro observes the attitude only through [R^T L]x (zero at rest) and the L '
-    'cross-covariance, pinned by set_angular_momentum (std 1e-3) and the fixed '
-    'momentum_random_walk / gauge_noise 1e-5; measured 2026-12-16: open loop 3.3 deg by the '
-    'truth, the fused estimate 11.9 deg (8-15 deg off), closed loop 19.3 deg after 3',
-    strict=False,
-)
 def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_context):
     try:
         from gauge_ros.model.robots import resolve_robot
@@ -46,6 +42,8 @@ def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_contex
             'sim.publish_rate=250.0',
             '--set',
             f'sim.payload={PAYLOAD}',
+            '--set',
+            'gauge.imu_rate=250.0',
         ]
     )
     probe = Observer(ros_context, name='closed_loop_client')
@@ -61,25 +59,33 @@ def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_contex
         set_L = probe.node.create_client(SetAngularMomentum, 'gauge/set_angular_momentum')
         assert set_L.wait_for_service(timeout_sec=30.0)
 
-        def reorient(max_corrections):
-            _set_planner_params(probe, max_corrections=max_corrections)
+        def reorient(max_corrections, measure='attitude'):
+            _set_planner_params(probe, max_corrections=max_corrections, measure=measure)
             # the sim robot is at rest with L = 0 (as test_plan_ros tells the gauge node)
             f = set_L.call_async(SetAngularMomentum.Request())
             assert probe.wait(f.done, timeout=30) and f.result().success
             goal = Reorient.Goal(duration=3.0, return_to_start=True)
             goal.target_rotation = wxyz_to_quat_msg(so3.quat_from_matrix(R_goal))
             feedback = []
-            R0 = so3.matrix_from_quat(probe.truth[probe.latest_stamp('truth')])
+            t0 = probe.latest_stamp('truth')
+            R0 = so3.matrix_from_quat(probe.truth[t0])
             fut = ac.send_goal_async(goal, feedback_callback=lambda f: feedback.append(f.feedback))
             assert probe.wait(fut.done, timeout=60)
             assert fut.result().accepted
             rf = fut.result().get_result_async()
             assert probe.wait(rf.done, timeout=120), launch.output()
             R1 = so3.matrix_from_quat(_truth_after_rest(probe))
+            # the gauge node's (fused) estimate against the truth over the goal, both from t0
+            est_err, n, _ = attitude_error_deg(probe.attitude, probe.truth, t0)
+            print(
+                f'gauge/attitude (imu_mode fuse) vs sim/ground_truth over the goal '
+                f'(max_corrections={max_corrections}, measure={measure}): max {est_err:.2f} deg '
+                f'({n} samples)'
+            )
             return rf.result().result, angle_deg(R0.T @ R1, R_goal), feedback
 
         open_res, open_err, _ = reorient(0)
-        closed_res, closed_err, feedback = reorient(3)
+        closed_res, closed_err, feedback = reorient(3, measure='imu')
         print(
             f'Solo12, 30 deg yaw, unknown 0.4 kg payload: open loop ends {open_err:.3f} deg '
             f'from the target (sim ground truth), closed loop {closed_err:.3f} deg after '

@@ -36,6 +36,10 @@ control_msgs/action/FollowJointTrajectory goal per controller (``controllers``,
 controllers.  Closed loop (``max_corrections`` > 0): at rest after the plan, the residual
 ``R_s^T R_target`` of the gauge estimate is corrected by a loop plan from the current shape
 back to it (``correction_duration``), until the error is within ``tolerance`` (deg).
+``measure: imu`` measures the rotation so far (feedback, corrections, result) from the ``imu``
+gyro integrated since the goal started instead (its axes taken as the reference frame's, as
+the sim's): with a model that misses a payload the gauge estimate is off by about as much as
+the plan, the gyro is not.
 """
 
 from __future__ import annotations
@@ -151,6 +155,11 @@ class PlannerNode(Node):
         self.create_subscription(
             QuaternionStamped, 'gauge/attitude', self._on_att_raw, sensor_qos(), raw=True
         )
+        from sensor_msgs.msg import Imu
+
+        self._Imu = Imu
+        self.gyro = None  # _GyroRotation while a reorient goal executes (measure: imu)
+        self.create_subscription(Imu, 'imu', self._on_imu_raw, sensor_qos(), raw=True)
         self._set_use_L(use_L)
         self.pub_traj = self.create_publisher(JT, 'joint_trajectory', 10)
         self.create_service(PlanAttitude, 'plan_attitude', self._on_plan)
@@ -268,6 +277,15 @@ class PlannerNode(Node):
             range=(1e-3, 3600.0),
             on_change=live('correction_duration'),
         )
+        self.measure = declare(
+            self,
+            'measure',
+            'attitude',
+            'reorient: rotation so far from gauge/attitude (attitude) or the imu gyro '
+            'integrated from the start of the goal (imu; its axes: the reference frame)',
+            choices=('attitude', 'imu'),
+            on_change=live('measure'),
+        )
 
     def controller_map(self):
         """{controller: [joints]} with the model's joints (an empty list: the joints no other
@@ -325,6 +343,15 @@ class PlannerNode(Node):
         from rclpy.serialization import deserialize_message
 
         self._on_att(deserialize_message(data, self._QuaternionStamped))
+
+    def _on_imu_raw(self, data):
+        gyro = self.gyro
+        if gyro is None:
+            return
+        from rclpy.serialization import deserialize_message
+
+        msg = deserialize_message(data, self._Imu)
+        gyro.update(stamp_to_ns(msg.header.stamp), vector3_to_array(msg.angular_velocity))
 
     def _latest_js(self):
         """(names, positions) of the latest joint_states, or None."""
@@ -543,6 +570,8 @@ class PlannerNode(Node):
                     goal_handle.abort()
                     return result
             run = _ReorientRun(self, goal_handle, plan)
+            if self.measure == 'imu':
+                self.gyro = _GyroRotation(run.t_start_ns)
             self._motion = run.monitor
             run.controller_goals = self.send_trajectory(plan.trajectory)
             outcome = await self._follow(run)
@@ -580,6 +609,7 @@ class PlannerNode(Node):
             return result
         finally:
             self._motion = None
+            self.gyro = None
             self.busy = False
 
 
@@ -628,7 +658,11 @@ class _ReorientRun:
         return self._R0
 
     def rotation_so_far(self):
-        """R0^T R of the gauge estimate, or None while there is none."""
+        """R0^T R of the gauge estimate (``measure: imu``: of the integrated gyro), or None
+        while there is none."""
+        gyro = self.node.gyro
+        if gyro is not None:
+            return gyro.rotation()
         R0 = self.reference_attitude()
         if R0 is None or self.node.last_att is None:
             return None
@@ -723,13 +757,42 @@ class _ReorientRun:
             Rs is not None and result.final_error <= self.node.tolerance_rad
         )
         result.message = (
-            f'done, error {math.degrees(result.final_error):.3g} deg (gauge/attitude estimate)'
+            f'done, error {math.degrees(result.final_error):.3g} deg '
+            + ('(imu gyro)' if self.node.gyro is not None else '(gauge/attitude estimate)')
             + (f' after {self.corrections} correction(s)' if self.corrections else '')
             if Rs is not None
             else 'done, but no gauge/attitude arrived: error unknown'
         )
         self.goal_handle.succeed()
         return result
+
+
+class _GyroRotation:
+    """The base rotation since ``t_start_ns`` from the gyro (``measure: imu``): body rates in
+    the reference frame integrated on SO(3), ``R0^T R = prod exp([omega_k dt_k]x)`` (paper eq.
+    (31) with omega measured instead of predicted from the shape; midpoint of each pair of
+    samples).  Samples stamped before the start are dropped."""
+
+    def __init__(self, t_start_ns: int):
+        self.t_start_ns = t_start_ns
+        self.R = np.eye(3)
+        self.last = None  # (stamp ns, omega) of the previous sample
+        self.samples = 0
+
+    def update(self, ns: int, omega) -> None:
+        if ns < self.t_start_ns or not np.all(np.isfinite(omega)):
+            return
+        if self.last is not None:
+            ns0, w0 = self.last
+            if ns <= ns0:
+                return
+            self.R = self.R @ so3.exp(0.5 * (w0 + omega) * ((ns - ns0) * 1e-9))
+        self.last = (ns, np.asarray(omega, dtype=float))
+        self.samples += 1
+
+    def rotation(self):
+        """R0^T R, or None before the first sample."""
+        return self.R.copy() if self.samples else None
 
 
 def _empty_joint_state():
