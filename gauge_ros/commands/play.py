@@ -180,13 +180,13 @@ def run(args) -> int:
     from rclpy.signals import SignalHandlerOptions
 
     from gauge_ros.errors import BadInputError, BagError
-    from gauge_ros.io import BagReader
+    from gauge_ros.io import open_bag
     from gauge_ros.rosenv import ensure_local_discovery
 
     if not args.rate > 0:
         raise BadInputError('--rate must be > 0')
     say = _say_stderr
-    reader = BagReader(args.bag)
+    reader = open_bag(args.bag)
     for w in reader.warnings:
         say(f'gauge-ros play: warning: {w}')
     topics = _topic_filter(reader, args.topics)

@@ -7,9 +7,11 @@
 * :mod:`~gauge_ros.io.mcapwrite`-- lean MCAP record writer (the recorder's hot path)
 * :mod:`~gauge_ros.io.mcapfile` -- robust record-level MCAP reading (recovers torn files)
 * :mod:`~gauge_ros.io.reader`   -- :class:`BagReader` (directory or .mcap, time ordered)
+* :mod:`~gauge_ros.io.anyreader`-- :func:`open_bag`; .db3, compressed, ROS 1 .bag via rosbags
 * :mod:`~gauge_ros.io.serde`    -- rclpy (de)serialization, message classes by name
 * :mod:`~gauge_ros.io.cdr`      -- batch numpy decoding of JointState / Imu CDR
 """
 
+from gauge_ros.io.anyreader import RosbagsReader, open_bag  # noqa: F401
 from gauge_ros.io.reader import BagReader, Record  # noqa: F401
 from gauge_ros.io.writer import BagWriter  # noqa: F401

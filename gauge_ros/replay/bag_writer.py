@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from gauge_ros.io import BagReader
+from gauge_ros.io import open_bag
 
 from .result import ReplayResult
 
@@ -74,7 +74,7 @@ def write_bag(
     from gauge_ros.io import BagWriter
     from gauge_ros.io import qos as qosmod
 
-    reader = BagReader(bag)
+    reader = open_bag(bag)
     n = 0
     try:
         with BagWriter(out) as w:

@@ -56,7 +56,7 @@ IMU figures: ``imu`` the mode used (fuse, latch, off), ``L_norm`` |L| (N m s; th
 final L with fuse), and with fuse the final gyro bias (rad/s, IMU axes) and the gyro samples
 rejected by the innovation gate (empty otherwise)."""
 
-BAG_SUFFIXES = ('.mcap',)
+BAG_SUFFIXES = ('.mcap', '.bag')
 """Loose single-file bags a directory search picks up (more formats join here)."""
 
 _FUSION_COLUMNS = ('bias_x', 'bias_y', 'bias_z')
@@ -120,7 +120,7 @@ def is_bag_dir(d: Path) -> bool:
     (a bag whose recorder died before writing its metadata)."""
     if (d / 'metadata.yaml').is_file():
         return True
-    return any(p.is_file() for s in BAG_SUFFIXES for p in d.glob(f'{d.name}_*{s}'))
+    return any(p.is_file() for p in d.glob(f'{d.name}_*.mcap'))
 
 
 def search_bags(root: Path) -> Iterator[Path]:
@@ -167,7 +167,7 @@ def find_bags(paths: Sequence[str]) -> list[FleetBag]:
         if p.is_dir() and not is_bag_dir(p):
             bags = list(search_bags(p))
             if not bags:
-                raise BadInputError(f'no bags in {arg} (rosbag2 directories or .mcap files)')
+                raise BadInputError(f'no bags in {arg} (rosbag2 directories, .mcap or .bag files)')
             found += [(str(b), _name(b, p)) for b in bags]
         else:
             found.append((arg, _name(p, p.parent)))

@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from gauge_ros.errors import BadInputError, ModelError
-from gauge_ros.io import BagReader
+from gauge_ros.io import open_bag
 
 from .aliases import FloatArray, ProgressCallback
 from .centroidal import gauge_series
@@ -162,7 +162,7 @@ def replay(
     problems raise :class:`gauge_ros.errors.GaugeRosError`.
     """
     on_progress = progress if callable(progress) else None
-    with BagReader(bag) as reader:
+    with open_bag(bag) as reader:
         warnings = list(reader.warnings)
         js_topic = pick_topic(
             reader, joint_states_topic, JOINT_STATE, 'joint_states', 'joint-state'

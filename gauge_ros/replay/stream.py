@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from gauge_ros.errors import GaugeRosError
-from gauge_ros.io import BagReader
+from gauge_ros.io import BagReader, open_bag
 from gauge_ros.io.cdr import decode_joint_states
 
 from .aliases import FloatArray, IntArray, ProgressCallback
@@ -252,7 +252,7 @@ def replay_chunks(
     size = max(64, int(chunk_steps) // 64 * 64)
     streamed = 0
     try:
-        with BagReader(bag) as reader:
+        with open_bag(bag) as reader:
             warnings = list(reader.warnings)
             topic = pick_topic(
                 reader, joint_states_topic, JOINT_STATE, 'joint_states', 'joint-state'

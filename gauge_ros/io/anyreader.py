@@ -1,0 +1,213 @@
+"""Bags in other formats, through ``rosbags``: rosbag2 sqlite3 (``.db3``, Humble's default),
+compressed rosbag2 (zstd, file or message mode; sqlite3 or MCAP storage) and ROS 1 ``.bag``.
+
+:class:`RosbagsReader` gives the same interface the replay uses from
+:class:`~gauge_ros.io.reader.BagReader` -- ``topics`` (name -> :class:`TopicInfo`),
+``warnings``, ``start_ns``/``end_ns``/``message_count``, :meth:`~RosbagsReader.batches`,
+:meth:`~RosbagsReader.messages`, :meth:`~RosbagsReader.read_topic` -- with CDR bytes as data
+(a ROS 1 message is converted to CDR, ``rosbags``' ``ros1_to_cdr``, so the CDR decoders and
+rclpy read it unchanged).  :func:`open_bag` picks the reader: our fast MCAP reader for MCAP
+bags, this one otherwise.  Any failure of ``rosbags`` (a truncated or corrupt ``.db3`` or
+``.bag``, an unknown type) is a one-line :class:`~gauge_ros.errors.BagError`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gauge_ros.errors import BagError
+from gauge_ros.io import metadata as md
+from gauge_ros.io import qos as qosmod
+from gauge_ros.io.metadata import TopicInfo
+from gauge_ros.io.reader import BagReader, Record
+
+ROSBAGS_SUFFIXES = ('.db3', '.bag')
+"""Single files :func:`open_bag` gives to :class:`RosbagsReader` (a ``.db3`` through its bag
+directory's metadata.yaml)."""
+
+_BATCH = 4096  # records per batch when batches() is asked for size 0
+
+
+def _one_line(exc: BaseException) -> str:
+    text = ' '.join(str(exc).split()) or type(exc).__name__
+    return text[:300]
+
+
+def _offers(qos_list: Any) -> list[dict]:
+    """rosbags' ``Qos`` tuples -> version-9 profile dicts (enum values are the rmw ones)."""
+    out = []
+    for q in qos_list or ():
+        out.append(
+            qosmod.normalize(
+                {
+                    'history': q.history.value,
+                    'depth': q.depth,
+                    'reliability': q.reliability.value,
+                    'durability': q.durability.value,
+                    'deadline': {'sec': q.deadline.sec, 'nsec': q.deadline.nsec},
+                    'lifespan': {'sec': q.lifespan.sec, 'nsec': q.lifespan.nsec},
+                    'liveliness': q.liveliness.value,
+                    'liveliness_lease_duration': {
+                        'sec': q.liveliness_lease_duration.sec,
+                        'nsec': q.liveliness_lease_duration.nsec,
+                    },
+                    'avoid_ros_namespace_conventions': q.avoid_ros_namespace_conventions,
+                }
+            )
+        )
+    return out
+
+
+class RosbagsReader(BagReader):
+    """A rosbag2 directory (any storage or compression ``rosbags`` reads) or ROS 1 ``.bag``
+    file, read through ``rosbags.highlevel.AnyReader`` (see module doc).  Bags without message
+    definitions are read with the Humble (rosbag2) or Noetic (ROS 1) typestore."""
+
+    def __init__(self, path):
+        from rosbags.highlevel import AnyReader
+        from rosbags.interfaces import ConnectionExtRosbag2
+        from rosbags.typesys import Stores, get_typestore
+
+        self.path = Path(path)
+        self.warnings: list[str] = []
+        self.metadata: md.BagMetadata | None = None
+        self._files = []
+        self._cache = {}
+        if not self.path.exists():
+            raise BagError(f'{self.path}: no such file or directory')
+        src = self.path
+        if src.is_file() and src.suffix == '.db3':
+            if not (src.parent / md.METADATA_FILE).is_file():
+                raise BagError(
+                    f'{src}: a loose .db3 file needs its bag directory (metadata.yaml); '
+                    f'open the directory {src.parent}'
+                )
+            src = src.parent
+        self._ros1 = src.is_file() and src.suffix == '.bag'
+        store = get_typestore(Stores.ROS1_NOETIC if self._ros1 else Stores.ROS2_HUMBLE)
+        self._any: Any = None
+        try:
+            reader = AnyReader([src], default_typestore=store)
+            reader.open()
+        except Exception as exc:  # rosbags, sqlite3, lz4/zstd: all one line
+            raise BagError(f'{self.path}: cannot read the bag ({_one_line(exc)})') from None
+        self._any = reader
+        topics: dict[str, TopicInfo] = {}
+        self._conns: dict[str, list] = {}
+        for c in reader.connections:
+            self._conns.setdefault(c.topic, []).append(c)
+            info = topics.get(c.topic)
+            if info is None:
+                offers: list[dict] = []
+                fmt = 'cdr'
+                ext = c.ext
+                if isinstance(ext, ConnectionExtRosbag2):
+                    fmt = ext.serialization_format or 'cdr'
+                    try:
+                        offers = _offers(ext.offered_qos_profiles)
+                    except (BagError, AttributeError) as exc:
+                        self.warnings.append(f'{self.path}: topic {c.topic}: {exc}')
+                elif getattr(ext, 'latching', 0):  # ROS 1 latched topic: transient_local
+                    offers = [qosmod.default_profile(durability='transient_local')]
+                info = topics[c.topic] = TopicInfo(
+                    name=c.topic,
+                    type=c.msgtype,
+                    serialization_format=fmt,
+                    offered_qos_profiles=offers,
+                    type_description_hash='' if self._ros1 else (c.digest or ''),
+                    message_definition='' if self._ros1 else (c.msgdef.data or ''),
+                )
+            info.message_count += int(c.msgcount)
+        self.topics = topics
+        self.message_count = sum(t.message_count for t in topics.values())
+        self.start_ns = int(reader.start_time) if self.message_count else 0
+        self.end_ns = int(reader.end_time) if self.message_count else 0
+
+    def close(self):
+        reader, self._any = getattr(self, '_any', None), None
+        if reader is not None and reader.stack is not None:
+            reader.close()
+
+    # ------------------------------------------------------------------ reading
+    def _raw(self, topics) -> Iterator[tuple[str, str, int, bytes]]:
+        """``(topic, type, log time ns, CDR bytes)`` in log-time order."""
+        if self._any is None:
+            raise BagError(f'{self.path}: the bag is closed')
+        wanted = self._select(topics)
+        conns = [
+            c for name, cs in self._conns.items() if wanted is None or name in wanted for c in cs
+        ]
+        if not conns:
+            return
+        typestore = self._any.typestore
+        try:
+            for c, t, raw in self._any.messages(connections=conns):
+                data = bytes(typestore.ros1_to_cdr(raw, c.msgtype) if self._ros1 else raw)
+                yield c.topic, c.msgtype, int(t), data
+        except BagError:
+            raise
+        except Exception as exc:  # a torn .db3/.bag shows here, mid-iteration
+            raise BagError(f'{self.path}: cannot read the bag ({_one_line(exc)})') from None
+
+    def batches(self, topics=None, size: int = 0) -> Iterator[list]:
+        """Lists of about ``size`` :class:`Record` (``_BATCH`` when 0) in log-time order."""
+        n = size if size > 0 else _BATCH
+        batch: list = []
+        for topic, msgtype, t, data in self._raw(topics):
+            batch.append(Record(topic, msgtype, t, data, t))
+            if len(batch) >= n:
+                yield batch
+                batch = []
+        if batch:
+            yield batch
+
+    def messages(self, topics=None) -> Iterator[Record]:
+        """Every :class:`Record` in time order (publish time = log time)."""
+        for batch in self.batches(topics):
+            yield from batch
+
+    def read_topic(self, topic: str) -> tuple[np.ndarray, list]:
+        """All messages of one topic: (log times ns as int64 array, list of CDR bytes)."""
+        times, datas = [], []
+        for _topic, _type, t, data in self._raw(topic):
+            times.append(t)
+            datas.append(data)
+        return np.asarray(times, dtype=np.int64), datas
+
+    def summary(self) -> str:
+        """A few lines like ``ros2 bag info``."""
+        kind = 'ROS 1 bag' if self._ros1 else 'rosbag2 (rosbags)'
+        lines = [
+            f'Bag: {self.path} [{kind}]',
+            f'Duration: {self.duration_ns / 1e9:.3f} s',
+            f'Messages: {self.message_count}',
+        ]
+        for name, t in sorted(self.topics.items()):
+            lines.append(f'  {name} [{t.type}] {t.message_count}')
+        return '\n'.join(lines)
+
+
+def _needs_rosbags(path: Path) -> bool:
+    if path.is_file():
+        return path.suffix in ROSBAGS_SUFFIXES
+    if path.is_dir() and (path / md.METADATA_FILE).is_file():
+        try:
+            meta = md.read_metadata(path)
+        except BagError:
+            return False  # BagReader says what is wrong with it
+        compressed = meta.compression_mode.lower() not in ('', 'none')
+        return compressed or meta.storage_identifier not in ('mcap', '')
+    return False
+
+
+def open_bag(path) -> BagReader:
+    """The reader for the bag at ``path``: :class:`~gauge_ros.io.reader.BagReader` (MCAP, our
+    fast reader) or :class:`RosbagsReader` (sqlite3 / compressed rosbag2, ROS 1 ``.bag``)."""
+    p = Path(path)
+    if _needs_rosbags(p):
+        return RosbagsReader(p)
+    return BagReader(p)

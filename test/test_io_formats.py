@@ -1,0 +1,245 @@
+"""Replay reads every bag format: the same messages -- robot_description (the falling cat's
+MJCF), measured joint_states of a synthetic spine motion and sim/ground_truth -- written to
+MCAP with our writer, then copied with rosbags' own writers (a third-party implementation) to
+rosbag2 sqlite3 (version 8, no message definitions, as Humble writes it; and version 9),
+compressed rosbag2 (zstd, file and message mode) and a ROS 1 bag (ROS 1 serialization); the
+replay of each must equal the MCAP replay exactly.  Broken .db3 / .bag files give one line."""
+
+import numpy as np
+import pytest
+
+from gauge_ros import cli
+from gauge_ros import replay as rp
+from gauge_ros.errors import BagError
+from gauge_ros.io import BagReader, BagWriter, RosbagsReader, open_bag
+from gauge_ros.io import qos as qosmod
+
+T0 = 1_700_000_000_000_000_000
+N = 120
+
+
+@pytest.fixture(scope='module')
+def mcap_bag(tmp_path_factory):
+    """Our MCAP bag (the reference)."""
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+
+    from gauge_ros.model import resolve_robot
+    from gauge_ros.sim import FreeFloatingSim
+
+    xml = resolve_robot('falling_cat').read_text()
+    sim = FreeFloatingSim(xml, timestep=2e-4, gravity=(0, 0, 0))
+    names = list(sim.joint_names)
+    q0 = np.asarray(sim.joint_positions(), dtype=float)
+    path = tmp_path_factory.mktemp('fmt') / 'ref'
+    with BagWriter(path) as w:
+        w.add_topic(
+            '/robot_description',
+            'std_msgs/msg/String',
+            qos_profiles=[qosmod.default_profile(durability='transient_local')],
+        )
+        w.write_message('/robot_description', String(data=xml), T0 - 10**8)
+        js = JointState(name=names)
+        gt = Odometry()
+        gt.header.frame_id, gt.child_frame_id = 'world', sim.root_link
+        for k in range(N):
+            t = k / 100.0
+            ns = T0 + k * 10_000_000
+            phase = 2 * np.pi * t + np.arange(len(names))
+            js.header.stamp.sec, js.header.stamp.nanosec = divmod(ns, 10**9)
+            js.position = (q0 + 0.4 * np.sin(phase)).tolist()
+            js.velocity = (0.8 * np.pi * np.cos(phase)).tolist()
+            w.write_message('/joint_states', js, ns + 200_000)
+            gt.header.stamp = js.header.stamp
+            o = gt.pose.pose.orientation
+            o.w, o.x, o.y, o.z = np.cos(0.1 * t), 0.0, 0.0, np.sin(0.1 * t)
+            w.write_message('/sim/ground_truth', gt, ns + 300_000)
+    return path
+
+
+def _records(bag):
+    with BagReader(bag) as r:
+        return dict(r.topics), list(r.messages())
+
+
+def _write_rosbag2(src, dst, version, storage='sqlite3', compression=None, defs=True):
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    topics, records = _records(src)
+    plugin = StoragePlugin.SQLITE3 if storage == 'sqlite3' else StoragePlugin.MCAP
+    w = Writer(dst, version=version, storage_plugin=plugin)
+    if compression:
+        w.set_compression(getattr(CompressionMode, compression), CompressionFormat.ZSTD)
+    with w:
+        conns = {n: w.add_connection(n, t.type, typestore=store) for n, t in topics.items()}
+        for r in records:
+            w.write(conns[r.topic], r.log_time, r.data)
+    if not defs:  # as Humble writes it: no message definitions in the .db3
+        import sqlite3
+
+        (db3,) = dst.glob('*.db3')
+        with sqlite3.connect(db3) as db:
+            db.execute('DELETE FROM message_definitions')
+        db.close()
+    return dst
+
+
+def _write_ros1(src, dst):
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)  # ROS 1 wire format from the same field defs
+    topics, records = _records(src)
+    with Writer(dst) as w:
+        conns = {
+            n: w.add_connection(n, t.type, typestore=store, latching=int(n == '/robot_description'))
+            for n, t in topics.items()
+        }
+        for r in records:
+            w.write(conns[r.topic], r.log_time, bytes(store.cdr_to_ros1(r.data, r.msgtype)))
+    return dst
+
+
+@pytest.fixture(scope='module')
+def reference(mcap_bag):
+    return rp.replay(mcap_bag, progress=False)
+
+
+@pytest.fixture(scope='module')
+def bags(mcap_bag):
+    d = mcap_bag.parent
+    return {
+        'db3-v8-humble': _write_rosbag2(mcap_bag, d / 'db3v8', 8, defs=False),
+        'db3-v9': _write_rosbag2(mcap_bag, d / 'db3v9', 9),
+        'zstd-file': _write_rosbag2(mcap_bag, d / 'zfile', 9, compression='FILE'),
+        'zstd-message': _write_rosbag2(mcap_bag, d / 'zmsg', 9, compression='MESSAGE'),
+        'mcap-zstd-file': _write_rosbag2(
+            mcap_bag, d / 'mzfile', 9, storage='mcap', compression='FILE'
+        ),
+        'ros1': _write_ros1(mcap_bag, d / 'cat.bag'),
+    }
+
+
+FORMATS = ['db3-v8-humble', 'db3-v9', 'zstd-file', 'zstd-message', 'mcap-zstd-file', 'ros1']
+
+
+def test_ros1_latched_topic_offers_transient_local(bags):
+    with open_bag(bags['ros1']) as r:
+        (offer,) = r.topics['/robot_description'].offered_qos_profiles
+        assert offer['durability'] == 'transient_local'
+        assert r.topics['/joint_states'].offered_qos_profiles == []
+
+
+def test_open_bag_picks_the_reader(mcap_bag, bags):
+    assert type(open_bag(mcap_bag)) is BagReader
+    assert type(open_bag(next(mcap_bag.glob('*.mcap')))) is BagReader
+    for name in FORMATS:
+        with open_bag(bags[name]) as r:
+            assert isinstance(r, RosbagsReader), name
+
+
+@pytest.mark.parametrize('fmt', FORMATS)
+def test_same_messages(mcap_bag, bags, fmt):
+    """Every topic, type, count, log time and CDR payload as in the MCAP bag (the ROS 1 bag's
+    messages converted back to CDR)."""
+    topics, ref = _records(mcap_bag)
+    with open_bag(bags[fmt]) as r:
+        assert {n: (t.type, t.message_count) for n, t in r.topics.items()} == {
+            n: (t.type, t.message_count) for n, t in topics.items()
+        }
+        got = list(r.messages())
+        t, datas = r.read_topic('/joint_states')
+    assert [(g.topic, g.msgtype, g.log_time) for g in got] == [
+        (m.topic, m.msgtype, m.log_time) for m in ref
+    ]
+    js = [m for m in ref if m.topic == '/joint_states']
+    assert t.tolist() == [m.log_time for m in js]
+    if fmt != 'ros1':
+        assert [g.data for g in got] == [m.data for m in ref]
+        assert datas == [m.data for m in js]
+    else:  # rclpy leaves CDR padding bytes undefined, rosbags writes zeros: compare messages
+        from gauge_ros.io.serde import deserialize
+
+        for g, m in zip(got, ref, strict=True):
+            assert deserialize(g.data, g.msgtype) == deserialize(m.data, m.msgtype)
+        assert len(datas) == len(js)
+
+
+@pytest.mark.parametrize('fmt', FORMATS)
+def test_replay_equals_mcap_replay(reference, bags, fmt):
+    res = rp.replay(bags[fmt], progress=False)
+    np.testing.assert_array_equal(res.quaternion, reference.quaternion)
+    np.testing.assert_array_equal(res.stamp_ns, reference.stamp_ns)
+    np.testing.assert_array_equal(res.log_ns, reference.log_ns)
+    assert res.joint_names == reference.joint_names
+    assert N == res.quaternion.shape[0]
+    assert abs(np.linalg.norm(res.quaternion[-1]) - 1) < 1e-12
+
+
+@pytest.mark.parametrize('fmt', ['db3-v8-humble', 'ros1'])
+def test_cli_csv_equals_mcap_csv(mcap_bag, bags, tmp_path, fmt):
+    """``gauge-ros replay --csv`` (the chunked, streamed path) writes the same file."""
+    ref, out = tmp_path / 'ref.csv', tmp_path / 'out.csv'
+    assert cli.main(['replay', str(mcap_bag), '--csv', str(ref)]) == 0
+    assert cli.main(['replay', str(bags[fmt]), '--csv', str(out)]) == 0
+    assert out.read_text() == ref.read_text()
+
+
+def _truncate(path, keep):
+    data = path.read_bytes()
+    path.write_bytes(data[: int(len(data) * keep)])
+
+
+@pytest.mark.parametrize('keep', [0.5, 0.02])
+def test_truncated_db3_is_one_line(bags, tmp_path, capsys, keep):
+    import shutil
+
+    bag = tmp_path / 'torn'
+    shutil.copytree(bags['db3-v9'], bag)
+    (db3,) = bag.glob('*.db3')
+    _truncate(db3, keep)
+    with pytest.raises(BagError) as exc:
+        rp.replay(bag, progress=False)
+    assert '\n' not in str(exc.value) and str(bag) in str(exc.value)
+    rc = cli.main(['replay', str(bag), '--csv', str(tmp_path / 'out.csv')])
+    err = capsys.readouterr().err
+    assert rc != 0
+    assert len(err.strip().splitlines()) == 1, err
+    assert 'Traceback' not in err
+
+
+def test_truncated_ros1_bag_is_one_line(bags, tmp_path, capsys):
+    bag = tmp_path / 'torn.bag'
+    bag.write_bytes(bags['ros1'].read_bytes())
+    _truncate(bag, 0.5)
+    rc = cli.main(['replay', str(bag), '--csv', str(tmp_path / 'out.csv')])
+    err = capsys.readouterr().err
+    assert rc != 0
+    assert len(err.strip().splitlines()) == 1, err
+    assert 'Traceback' not in err
+
+
+def test_loose_db3_without_metadata_is_one_line(bags, tmp_path):
+    (db3,) = bags['db3-v9'].glob('*.db3')
+    loose = tmp_path / 'loose.db3'
+    loose.write_bytes(db3.read_bytes())
+    with pytest.raises(BagError, match='needs its bag directory'):
+        open_bag(loose)
+    with open_bag(db3) as r:  # inside its bag directory: read through metadata.yaml
+        assert isinstance(r, RosbagsReader) and r.message_count == 2 * N + 1
+
+
+def test_fleet_finds_db3_dirs_and_bag_files(bags, tmp_path):
+    import shutil
+
+    from gauge_ros.replay.fleet import find_bags
+
+    root = tmp_path / 'fleet'
+    root.mkdir()
+    shutil.copytree(bags['db3-v8-humble'], root / 'a_db3')
+    shutil.copy(bags['ros1'], root / 'b.bag')
+    found = find_bags([str(root)])
+    assert [b.name for b in found] == ['a_db3', 'b']
