@@ -1,5 +1,5 @@
 """Replay reads every bag format: the same messages -- robot_description (the falling cat's
-MJCF), measured joint_states of a synthetic spine motion and sim/ground_truth -- written to
+URDF), measured joint_states of a synthetic spine motion and sim/ground_truth -- written to
 MCAP with our writer, then copied with rosbags' own writers (a third-party implementation) to
 rosbag2 sqlite3 (version 8, no message definitions, as Humble writes it; and version 9),
 compressed rosbag2 (zstd, file and message mode) and a ROS 1 bag (ROS 1 serialization); the
@@ -63,6 +63,18 @@ def _records(bag):
         return dict(r.topics), list(r.messages())
 
 
+def _latched_qos(topic):
+    """rosbags' QoS offer for the latched robot_description (others: none recorded)."""
+    from rosbags import interfaces as ri
+
+    if topic != '/robot_description':
+        return []
+    zero = ri.QosTime(0, 0)
+    keep, reliable = ri.QosHistory.KEEP_LAST, ri.QosReliability.RELIABLE
+    latched, auto = ri.QosDurability.TRANSIENT_LOCAL, ri.QosLiveliness.AUTOMATIC
+    return [ri.Qos(keep, 1, reliable, latched, zero, zero, auto, zero, False)]
+
+
 def _write_rosbag2(src, dst, version, storage='sqlite3', compression=None, defs=True):
     from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
@@ -74,7 +86,10 @@ def _write_rosbag2(src, dst, version, storage='sqlite3', compression=None, defs=
     if compression:
         w.set_compression(getattr(CompressionMode, compression), CompressionFormat.ZSTD)
     with w:
-        conns = {n: w.add_connection(n, t.type, typestore=store) for n, t in topics.items()}
+        conns = {
+            n: w.add_connection(n, t.type, typestore=store, offered_qos_profiles=_latched_qos(n))
+            for n, t in topics.items()
+        }
         for r in records:
             w.write(conns[r.topic], r.log_time, r.data)
     if not defs:  # as Humble writes it: no message definitions in the .db3
@@ -105,7 +120,10 @@ def _write_ros1(src, dst):
 
 @pytest.fixture(scope='module')
 def reference(mcap_bag):
-    return rp.replay(mcap_bag, progress=False)
+    res = rp.replay(mcap_bag, progress=False)
+    angle = np.degrees(2 * np.arccos(np.clip(np.abs(res.quaternion[:, 0]), 0, 1)))
+    assert angle.max() > 1.0  # the spine motion turns the body: a comparison that can fail
+    return res
 
 
 @pytest.fixture(scope='module')
@@ -126,8 +144,9 @@ def bags(mcap_bag):
 FORMATS = ['db3-v8-humble', 'db3-v9', 'zstd-file', 'zstd-message', 'mcap-zstd-file', 'ros1']
 
 
-def test_ros1_latched_topic_offers_transient_local(bags):
-    with open_bag(bags['ros1']) as r:
+@pytest.mark.parametrize('fmt', FORMATS)
+def test_latched_topic_offers_transient_local(bags, fmt):
+    with open_bag(bags[fmt]) as r:
         (offer,) = r.topics['/robot_description'].offered_qos_profiles
         assert offer['durability'] == 'transient_local'
         assert r.topics['/joint_states'].offered_qos_profiles == []
@@ -243,3 +262,78 @@ def test_fleet_finds_db3_dirs_and_bag_files(bags, tmp_path):
     shutil.copy(bags['ros1'], root / 'b.bag')
     found = find_bags([str(root)])
     assert [b.name for b in found] == ['a_db3', 'b']
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('fmt', ['db3-v8-humble', 'ros1'])
+def test_play_publishes_every_joint_state_in_order(ros_context, bags, fmt):
+    """``gauge-ros play`` of a .db3 / ROS 1 bag: every joint state arrives, in order, equal to
+    the recorded message; the latched robot_description reaches a late subscriber."""
+    import subprocess
+    import sys
+    import time
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+
+    with open_bag(bags[fmt]) as r:
+        _t, datas = r.read_topic('/joint_states')
+        _t, (desc,) = r.read_topic('/robot_description')
+    from gauge_ros.io.serde import deserialize
+
+    want = [deserialize(d, 'sensor_msgs/msg/JointState') for d in datas]
+    node = rclpy.create_node('io_formats_listener', context=ros_context)
+    got, latched, late = [], [], None
+    reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    node.create_subscription(JointState, 'joint_states', got.append, reliable)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+    cmd = [sys.executable, '-m', 'gauge_ros.cli', 'play', str(bags[fmt]), '--rate', '2']
+    proc = subprocess.Popen(
+        [*cmd, '--wait-for-subscribers', '--topics', '/joint_states', '/robot_description'],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 60
+    while proc.poll() is None and time.monotonic() < deadline:
+        ex.spin_once(timeout_sec=0.02)
+        if late is None and len(got) > N // 2:
+            latched_qos = QoSProfile(
+                depth=1,
+                reliability=ReliabilityPolicy.RELIABLE,
+                durability=DurabilityPolicy.TRANSIENT_LOCAL,
+            )
+            late = node.create_subscription(
+                String, 'robot_description', latched.append, latched_qos
+            )
+    for _ in range(20):
+        ex.spin_once(timeout_sec=0.02)
+    _out, err = proc.communicate(timeout=30)
+    node.destroy_node()
+    assert proc.returncode == 0, err
+    assert got == want
+    assert latched == [deserialize(desc, 'std_msgs/msg/String')]
+    assert latched[0].data.startswith('<?xml') and '</robot>' in latched[0].data
+
+
+def test_play_torn_db3_is_one_line(bags, tmp_path):
+    import shutil
+    import subprocess
+    import sys
+
+    bag = tmp_path / 'torn'
+    shutil.copytree(bags['db3-v9'], bag)
+    (db3,) = bag.glob('*.db3')
+    _truncate(db3, 0.5)
+    r = subprocess.run(
+        [sys.executable, '-m', 'gauge_ros.cli', 'play', str(bag)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 1 and 'Traceback' not in r.stderr
+    assert r.stderr.strip().count('\n') == 0 and 'cannot read the bag' in r.stderr
