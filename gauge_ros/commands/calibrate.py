@@ -116,11 +116,11 @@ def _run_data(
     from gauge_ros.estimation.fusion import imu_rotation
     from gauge_ros.estimation.gaps import GapMonitor
     from gauge_ros.estimation.velocity import polynomial_velocity
-    from gauge_ros.io import BagReader
+    from gauge_ros.io import open_bag
     from gauge_ros.replay.inputs import IMU, JOINT_STATE, pick_topic
     from gauge_ros.replay.joint_samples import joint_samples
 
-    with BagReader(path) as reader:
+    with open_bag(path) as reader:
         jt = pick_topic(reader, args.joint_topic, JOINT_STATE, 'joint_states', 'joint state')
         it = pick_topic(reader, args.imu_topic, IMU, 'imu', 'IMU', required=False)
         if not it:

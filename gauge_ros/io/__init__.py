@@ -12,6 +12,8 @@
 * :mod:`~gauge_ros.io.cdr`      -- batch numpy decoding of JointState / Imu CDR
 """
 
-from gauge_ros.io.anyreader import RosbagsReader, open_bag  # noqa: F401
-from gauge_ros.io.reader import BagReader, Record  # noqa: F401
-from gauge_ros.io.writer import BagWriter  # noqa: F401
+from gauge_ros.io.anyreader import RosbagsReader, open_bag
+from gauge_ros.io.reader import BagReader, Record
+from gauge_ros.io.writer import BagWriter
+
+__all__ = ['BagReader', 'BagWriter', 'Record', 'RosbagsReader', 'open_bag']

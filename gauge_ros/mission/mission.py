@@ -447,7 +447,7 @@ def run_mission(
 
 
 def _pictures(out, robot, rep, bag, R_target, rpy, planned_path, planned_names, window_ns):
-    from gauge_ros.io import BagReader
+    from gauge_ros.io import open_bag
     from gauge_ros.mission import figures
     from gauge_ros.replay import joint_samples
 
@@ -461,7 +461,7 @@ def _pictures(out, robot, rep, bag, R_target, rpy, planned_path, planned_names, 
     p = out / 'omega.png'
     figures.omega_figure(p, t, rep.Omega, window=w)
     paths.append(p)
-    with BagReader(bag) as reader:
+    with open_bag(bag) as reader:
         from gauge_ros.replay import load_model
 
         model, _src = load_model(reader, None, rep.reference_frame)
