@@ -364,7 +364,7 @@ class GaugeNode(Node):
         self.guard.reset()
         self.velocity = VelocityFallback()
         if self.use_imu:
-            self.imu_latch = True
+            self.imu_latch = self.imu_mode == 'latch'
             self.imu_latched = False
             self.imu_samples = []
             self._imu_waits = 0
@@ -387,12 +387,15 @@ class GaugeNode(Node):
         if self.fusion is not None and not self.fusion.initialized:
             self.fusion.R_ri = self._R_ri
 
-    def _new_fusion(self, previous=None, angular_momentum=None):
+    def _new_fusion(self, previous=None, angular_momentum=None, R0=None):
         """A :class:`GyroFusion` from the parameters; ``previous``: keep its attitude, bias and
-        counts (a new L at run time)."""
+        counts (a new L at run time); ``R0``: start from this attitude (the integrator's, when
+        an imu appears after joint samples were integrated without one)."""
         from gauge_ros.estimation.fusion import GyroFusion
 
         kw = {}
+        if R0 is not None:
+            kw.update(R0=R0)
         if previous is not None:
             kw.update(R0=previous.R, bias=previous.bias)
         if angular_momentum is not None:
@@ -483,14 +486,18 @@ class GaugeNode(Node):
                 '(inertial frame; fused with every imu sample from now on)'
             )
 
+    def _imu_publisher_count(self) -> int:
+        """Publishers of the imu topic (a graph query at most once a second)."""
+        now = time.monotonic()
+        if now - self._imu_pub_checked > 1.0:
+            self._imu_pub_checked = now
+            self._imu_publishers = self.count_publishers(self._imu_topic)
+        return self._imu_publishers
+
     def _imu_expected(self) -> bool:
         """True (and counts a wait) while an imu publisher exists and its first sample has
         not come, for at most ``imu_wait`` joint samples."""
-        now = time.monotonic()
-        if now - self._imu_pub_checked > 1.0:  # graph query: at most once a second
-            self._imu_pub_checked = now
-            self._imu_publishers = self.count_publishers(self._imu_topic)
-        if self._imu_waits < self.imu_wait and self._imu_publishers > 0:
+        if self._imu_waits < self.imu_wait and self._imu_publisher_count() > 0:
             self._imu_waits += 1
             self.diag.waiting = 'waiting for the first imu sample (it sets the angular momentum)'
             return True
@@ -575,10 +582,13 @@ class GaugeNode(Node):
             report_ignored(self.diag, self.mapper)
         fu = self.fusion
         try:
-            if self.imu_mode == 'fuse':
+            # fuse: the filter once an imu publishes; until then (a robot without an imu) the
+            # plain integrator, which costs a sixth of a filter step on the 1 kHz path
+            if self.imu_mode == 'fuse' and (fu is not None or self._imu_publisher_count() > 0):
                 if fu is None:
                     L0 = self.L0 if np.any(self.L0 != 0.0) else None
-                    fu = self.fusion = self._new_fusion(None, L0)
+                    R0 = self.integrator.R if self.integrator.n_samples else None
+                    fu = self.fusion = self._new_fusion(None, L0, R0=R0)
                 self._fuse_joint(fu, t_ns, Omega, I)
             else:
                 if self.imu_latch and not self._latch_from_imu(t_ns, I, Omega):
