@@ -255,15 +255,16 @@ def test_zero_momentum_reset_with_joint_velocities():
 
 # --------------------------------------------------------------------------- servos
 def test_trajectory_tracking_and_hold():
-    # this loop needs 167 N m at arm_joint2 (URDF limit 100 N m): the servo-tracking test runs
-    # unclamped; test_effort_clamp_and_urdf_friction below runs the same loop clamped
-    sim = FreeFloatingSim(_xml('satellite_arm'), effort_limits=False)
+    # the honest sim (servos clamped at the URDF effort, damping and friction kept): at a 4 s
+    # period the loop needs about a quarter of the 167 N m the 2 s loop needs at arm_joint2
+    # (URDF limit 100 N m); test_effort_clamp_bounds_the_servo_torque runs the 2 s loop clamped
+    sim = FreeFloatingSim(_xml('satellite_arm'))
     traj = circle_loop(
         sim.joint_names,
         'arm_joint1',
         'arm_joint2',
         amplitude=0.8,
-        period=2.0,
+        period=4.0,
         loops=1,
         q0=sim.joint_positions(),
     )
@@ -272,7 +273,7 @@ def test_trajectory_tracking_and_hold():
     q_ref, _ = traj.sample(rec.t)
     err_ff = np.abs(rec.q - q_ref).max()
     # PD alone (no inverse-dynamics feedforward) lags more; both are bounded
-    sim_pd = FreeFloatingSim(_xml('satellite_arm'), feedforward='none', effort_limits=False)
+    sim_pd = FreeFloatingSim(_xml('satellite_arm'), feedforward='none')
     sim_pd.set_trajectory(traj)
     rec_pd = sim_pd.record(traj.duration, rate_hz=100.0)
     err_pd = np.abs(rec_pd.q - q_ref).max()
