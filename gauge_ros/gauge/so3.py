@@ -24,6 +24,7 @@ __all__ = [
     "exp",
     "log",
     "quat_from_matrix",
+    "quat_from_matrix_batch",
     "matrix_from_quat",
     "quat_multiply",
     "quat_conjugate",
@@ -104,6 +105,41 @@ def quat_from_matrix(R: ArrayLike) -> FloatArray:
                 (m[1, 2] + m[2, 1]) / s,
                 0.25 * s,
             ]
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q[q[:, 0] < 0] *= -1.0
+    return q.reshape(batch + (4,))
+
+
+def quat_from_matrix_batch(R: ArrayLike) -> FloatArray:
+    """:func:`quat_from_matrix` vectorised over the rows (the same bits): Shepperd's method,
+    each row's branch (the largest of trace, R00, R11, R22) evaluated for all rows at once
+    with the same floating-point operations in the same order.  For series of attitudes
+    (a replay's N rotations); one matrix is cheaper through :func:`quat_from_matrix`."""
+    R = np.asarray(R, dtype=float)
+    batch = R.shape[:-2]
+    Rf = R.reshape(-1, 3, 3)
+    m00, m01, m02 = Rf[:, 0, 0], Rf[:, 0, 1], Rf[:, 0, 2]
+    m10, m11, m12 = Rf[:, 1, 0], Rf[:, 1, 1], Rf[:, 1, 2]
+    m20, m21, m22 = Rf[:, 2, 0], Rf[:, 2, 1], Rf[:, 2, 2]
+    tr = m00 + m11 + m22
+    choice = np.argmax(np.stack([tr, m00, m11, m22], axis=1), axis=1)
+    q = np.empty((Rf.shape[0], 4))
+    # branch c: s = 2 sqrt(radicand), component c = s / 4, the other three (a -/+ b) / s
+    radicands = (1.0 + tr, 1.0 + m00 - m11 - m22, 1.0 - m00 + m11 - m22, 1.0 - m00 - m11 + m22)
+    others = (
+        ((1, m21, m12, -1), (2, m02, m20, -1), (3, m10, m01, -1)),
+        ((0, m21, m12, -1), (2, m01, m10, 1), (3, m02, m20, 1)),
+        ((0, m02, m20, -1), (1, m01, m10, 1), (3, m12, m21, 1)),
+        ((0, m10, m01, -1), (1, m02, m20, 1), (2, m12, m21, 1)),
+    )
+    for c in range(4):
+        rows = np.flatnonzero(choice == c)
+        if rows.size == 0:
+            continue
+        s = 2.0 * np.sqrt(np.maximum(radicands[c][rows], 0.0))
+        q[rows, c] = 0.25 * s
+        for col, a, b, sign in others[c]:
+            q[rows, col] = ((a[rows] - b[rows]) if sign < 0 else (a[rows] + b[rows])) / s
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     q[q[:, 0] < 0] *= -1.0
     return q.reshape(batch + (4,))

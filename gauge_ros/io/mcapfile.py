@@ -101,6 +101,21 @@ def _parse_channel(buf) -> Channel:
     return Channel(cid, sid, topic, enc, meta)
 
 
+def _parse_chunk_index(buf) -> tuple[int, frozenset[int]]:
+    """(chunk record offset, ids of the channels with message indexes) of a ChunkIndex record:
+    start/end time, chunk start offset, chunk length (u64 each), then the map of message index
+    offsets (u32 byte length, entries of u16 channel id + u64 offset); no ids when the record
+    is malformed (the chunk is then read, as without an index)."""
+    if len(buf) < 36:
+        return 0, frozenset()
+    (start,) = _U64.unpack_from(buf, 16)
+    (n,) = _U32.unpack_from(buf, 32)
+    if 36 + n > len(buf):
+        return start, frozenset()
+    ids = frozenset(_U16.unpack_from(buf, 36 + 10 * i)[0] for i in range(n // 10))
+    return start, ids
+
+
 def _decompress(compression: str, data, size: int) -> bytes:
     if compression == '':
         return bytes(data)
@@ -139,6 +154,8 @@ class McapFile:
         self.metadata: dict[str, dict] = {}
         self.stats_counts: dict[int, int] | None = None  # per channel, from the summary
         self.stats_range: tuple[int, int] | None = None
+        # chunk record offset -> ids of the channels with messages in it (summary chunk index)
+        self.chunk_channels: dict[int, frozenset[int]] = {}
         self.damage: str | None = None  # one line, when the data section is torn
         self.damage_offset: int | None = None
         self.recovered = 0
@@ -185,6 +202,7 @@ class McapFile:
             off = summary_start
             schemas, channels = {}, {}
             counts, rng = None, None
+            chunk_channels: dict[int, frozenset[int]] = {}
             while off < foot:
                 op, n = _REC.unpack_from(buf, off)
                 body = buf[off + 9 : off + 9 + n]
@@ -208,6 +226,10 @@ class McapFile:
                         cid, cnt = struct.unpack_from('<HQ', body, o + 10 * i)
                         counts[cid] = cnt
                     rng = (t0, t1) if msg_count else None
+                elif op == OP_CHUNK_INDEX:
+                    start, ids = _parse_chunk_index(body)
+                    if ids:  # no message index offsets: the chunk's channels are unknown
+                        chunk_channels[start] = ids
                 off += 9 + n
         except (struct.error, Damage):
             return False
@@ -217,6 +239,7 @@ class McapFile:
         self.channels.update(channels)
         self.stats_counts = counts
         self.stats_range = rng
+        self.chunk_channels = chunk_channels
         self.intact = True
         return True
 
@@ -224,12 +247,15 @@ class McapFile:
     def chunks(self, channel_ids=None):
         """Yield lists of ``(log_time, channel_id, publish_time, data)``, one list per chunk
         (or per loose message), in file order.  Schemas/channels met on the way are recorded.
-        Stops at DataEnd, the footer, or the first damage (then ``damage`` is set)."""
+        Stops at DataEnd, the footer, or the first damage (then ``damage`` is set).  With
+        ``channel_ids`` and an intact summary, a chunk whose index lists none of them is
+        skipped without decompressing it (its schemas and channels are in the summary)."""
         buf, size = self.buf, self.size
         off = self._data_start
         self.recovered = 0
         self.damage = None
         want = None if channel_ids is None else set(channel_ids)
+        skip = self.chunk_channels if self.intact else {}
         while True:
             if off == size:
                 self._set_damage('file ends without a data-end record', off)
@@ -245,6 +271,10 @@ class McapFile:
             body = buf[off + 9 : end]
             try:
                 if op == OP_CHUNK:
+                    ids = skip.get(off)
+                    if want is not None and ids is not None and ids.isdisjoint(want):
+                        off = end  # none of the wanted channels in this chunk
+                        continue
                     out = self._chunk(body, want)
                     if out:
                         self.recovered += len(out)

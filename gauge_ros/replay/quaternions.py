@@ -16,12 +16,13 @@ from .aliases import FloatArray
 def continuous_quaternions(R: FloatArray) -> FloatArray:
     """Rotation matrices (N, 3, 3) -> wxyz quaternions (N, 4) on one continuous hemisphere.
 
-    :func:`so3.quat_from_matrix` gives each row with w >= 0; a series that turns by more than
-    180 deg would then jump from q to -q where w crosses 0.  Here the first row keeps w >= 0
+    :func:`so3.quat_from_matrix_batch` (Shepperd's method, vectorised over the rows) gives
+    each row with w >= 0; a series that turns by more than 180 deg would then jump from q to
+    -q where w crosses 0.  Here the first row keeps w >= 0
     and every later row takes the sign closer to its predecessor (q and -q are the same
     rotation), so plots and CSV columns stay continuous.
     """
-    q: FloatArray = so3.quat_from_matrix(np.asarray(R, dtype=float).reshape(-1, 3, 3))
+    q: FloatArray = so3.quat_from_matrix_batch(np.asarray(R, dtype=float).reshape(-1, 3, 3))
     if len(q) > 1:
         flip = np.sum(q[1:] * q[:-1], axis=1) < 0
         sign = np.cumprod(np.where(flip, -1.0, 1.0))

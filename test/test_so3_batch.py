@@ -1,0 +1,54 @@
+"""so3.quat_from_matrix_batch: the vectorised Shepperd conversion gives the scalar one's bits."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from gauge_ros.gauge import so3
+
+
+def _rotations(n: int, seed: int = 0) -> np.ndarray:
+    """Random rotations plus rotations by almost pi about each axis (the x, y and z branches of
+    Shepperd's method) and slightly non-orthogonal matrices (the normalisation matters)."""
+    rng = np.random.default_rng(seed)
+    R = so3.exp(rng.normal(size=(n, 3)) * 2.0)
+    axes = np.eye(3)[np.arange(30) % 3]
+    R[:30] = so3.exp(np.pi * axes * (1.0 - 1e-9 * rng.random((30, 1))))
+    R[30:60] += 0.05 * rng.normal(size=(30, 3, 3))
+    R[60] = np.eye(3)
+    return R
+
+
+def _branches(R: np.ndarray) -> np.ndarray:
+    """Which of trace, R00, R11, R22 is largest (the branch Shepperd's method takes)."""
+    d = np.stack([np.trace(R, axis1=1, axis2=2), R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]], axis=1)
+    return np.bincount(np.argmax(d, axis=1), minlength=4)
+
+
+def test_batch_equals_scalar_bit_for_bit_in_every_branch():
+    R = _rotations(2000)
+    assert (_branches(R) > 100).all()  # every branch is exercised
+    a = so3.quat_from_matrix(R)
+    b = so3.quat_from_matrix_batch(R)
+    assert a.shape == b.shape == (2000, 4)
+    assert np.array_equal(a.view(np.int64), b.view(np.int64))
+
+
+def test_batch_against_scipy_and_shapes():
+    R = _rotations(500, seed=3)[60:]  # orthogonal rows only
+    q = so3.quat_from_matrix_batch(R)
+    ref = Rotation.from_matrix(R).as_quat()[:, [3, 0, 1, 2]]  # xyzw -> wxyz
+    ref[ref[:, 0] < 0] *= -1.0
+    assert np.abs(q - ref).max() < 1e-12
+    assert (q[:, 0] >= 0).all()
+    one = so3.quat_from_matrix_batch(R[0])
+    assert one.shape == (4,) and np.array_equal(one, so3.quat_from_matrix(R[0]))
+    grid = so3.quat_from_matrix_batch(R[:12].reshape(3, 4, 3, 3))
+    assert grid.shape == (3, 4, 4) and np.array_equal(grid.reshape(12, 4), q[:12])
+    assert so3.quat_from_matrix_batch(np.empty((0, 3, 3))).shape == (0, 4)
+
+
+@pytest.mark.parametrize('axis', [0, 1, 2])
+def test_batch_at_exactly_pi(axis):
+    R = so3.exp(np.pi * np.eye(3)[axis])[None].repeat(3, axis=0)
+    assert np.array_equal(so3.quat_from_matrix_batch(R), so3.quat_from_matrix(R))
