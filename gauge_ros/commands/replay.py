@@ -88,11 +88,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         '--midpoints',
-        choices=('exact', 'spline'),
+        choices=('exact', 'spline', 'causal'),
         default='spline',
         help='RKMK4 mid-step gauge potential: spline (the local cubic through the sample '
-        'values; default: one centroidal map per sample) or exact (one more map at the '
-        'interpolated mid-step shape)',
+        'values; default: one centroidal map per sample), exact (one more map at the '
+        'interpolated mid-step shape) or causal (what the live gauge node computes: the '
+        'messages in log order through its streaming joint path, the cubic through the '
+        'last four samples, out-of-order samples dropped and counted as the node does; '
+        'with --imu off)',
     )
     p.add_argument(
         '--strict-joints',

@@ -11,6 +11,9 @@ and every mid-step with ``midpoints='exact'``; by default (``'spline'``) at ever
 mid-steps from the local cubic through the sample values (:mod:`.integration`).
 With ``imu='fuse'`` the attitude, L and gyro bias come from the Kalman filter of
 :mod:`gauge_ros.estimation.fusion` run over every gyro sample instead (:mod:`.imu`).
+``midpoints='causal'`` is what the live gauge node computes: the bag's joint-state messages in
+log order through the node's own streaming joint path (:mod:`.causal`,
+:class:`gauge_ros.estimation.stream.JointStateStream`), at L = 0.
 
 Steps, batched for speed: the joint states are decoded, mapped to the model's joint order and
 cleaned (:mod:`.joint_samples`); the mid-step shapes come from the shape interpolant
@@ -31,7 +34,8 @@ import numpy as np
 from gauge_ros.errors import BadInputError, ModelError
 from gauge_ros.io import open_bag
 
-from .aliases import FloatArray, ProgressCallback
+from .aliases import FloatArray, IntArray, ProgressCallback
+from .causal import causal_replay
 from .centroidal import gauge_series
 from .ground_truth import ground_truth
 from .imu import (
@@ -52,7 +56,12 @@ from .result import ReplayResult
 from .shape import shape_midpoints
 
 if TYPE_CHECKING:
+    from gauge_ros.io import BagReader
     from gauge_ros.model import FreeFloatingModel
+
+REPLAY_MIDPOINTS = (*MIDPOINTS, 'causal')
+"""``midpoints`` of :func:`replay`: the whole-bag modes of :data:`.integration.MIDPOINTS` and
+``causal``, the live node's streaming estimate (:mod:`.causal`)."""
 
 MAX_PASSES = 4
 """Passes over the samples, each dropping those with a singular locked inertia."""
@@ -158,16 +167,28 @@ def replay(
     L = 0; None: 'fuse' when the bag has an IMU topic, 'latch' when its IMU link is not rigidly
     attached to the reference frame, else off), ``midpoints`` ('spline', the default: the
     RKMK4 mid-step values from the local cubic through the sample values around the step;
-    'exact': one more centroidal map per mid-step; :func:`sample_gauge`).  User-fixable
+    'exact': one more centroidal map per mid-step; :func:`sample_gauge`; 'causal': what the
+    live gauge node computes -- the messages in log order through its streaming joint path,
+    the mid-step from the last four samples, out-of-order samples dropped and counted as the
+    node counts them, L = 0 (:mod:`.causal`)).  User-fixable
     problems raise :class:`gauge_ros.errors.GaugeRosError`.
     """
     on_progress = progress if callable(progress) else None
+    if midpoints not in REPLAY_MIDPOINTS:
+        choices = ', '.join(REPLAY_MIDPOINTS)
+        raise BadInputError(f'--midpoints must be one of {choices}, not {midpoints!r}')
+    if imu is not None and imu not in IMU_MODES:
+        raise BadInputError(f'--imu must be one of {", ".join(IMU_MODES)}, not {imu!r}')
     with open_bag(bag) as reader:
         warnings = list(reader.warnings)
         js_topic = pick_topic(
             reader, joint_states_topic, JOINT_STATE, 'joint_states', 'joint-state'
         )
         model, _source = load_model(reader, urdf, reference_frame)
+        if midpoints == 'causal':
+            return _causal(
+                reader, model, js_topic, strict_joints, imu, imu_topic, warnings, on_progress
+            )
         s = joint_samples(reader, js_topic, model, strict_joints)
         warnings += s.warnings
         s.skipped = dict(s.skipped)
@@ -175,8 +196,6 @@ def replay(
         gauge, s = sample_gauge(model, s, on_progress, midpoints)
         _require_finite('attitude', gauge.Omega)  # what a non-finite Omega would give
         _require_finite('attitude', gauge.Omega_mid)
-        if imu is not None and imu not in IMU_MODES:
-            raise BadInputError(f'--imu must be one of {", ".join(IMU_MODES)}, not {imu!r}')
         topic = ''
         if imu != 'off' and imu_topic != '':
             required = bool(imu_topic) or imu == 'fuse'
@@ -219,34 +238,120 @@ def replay(
             use_L = bool(np.any(L != 0))
             R = gauge.attitude(L if use_L else None)
             omega = gauge.body_rate(R, L if use_L else None)
-        quat = continuous_quaternions(R)
-        gt_topic = pick_topic(
-            reader, None, ODOMETRY, 'ground_truth', 'ground truth', required=False
+        return _result(
+            reader,
+            model,
+            js_topic,
+            s.stamp_ns,
+            s.log_ns,
+            s.q,
+            continuous_quaternions(R),
+            R,
+            gauge.Omega,
+            omega,
+            gauge.locked_inertia,
+            L,
+            vsrc,
+            s.skipped,
+            warnings,
+            topic,
+            dict(s.ignored_joints),
+            mode,
+            fused,
         )
-        gt = None
-        if gt_topic and 'ground_truth' in gt_topic:
-            gt = ground_truth(reader, gt_topic, model, s.stamp_ns, s.q)
-        for name, a in (('attitude', quat), ('Omega', gauge.Omega), ('omega', omega)):
-            _require_finite(name, a)
-        return ReplayResult(
-            stamp_ns=s.stamp_ns,
-            log_ns=s.log_ns,
-            quaternion=quat,
-            R=R,
-            Omega=gauge.Omega,
-            omega=omega,
-            locked_inertia=gauge.locked_inertia,
-            angular_momentum=L,
-            joint_names=list(model.joint_names),
-            reference_frame=model.reference_frame,
-            joint_states_topic=js_topic,
-            velocity_source=vsrc,
-            skipped=s.skipped,
-            warnings=warnings,
-            imu_topic=topic,
-            gt_quaternion=gt,
-            gt_topic=gt_topic if gt is not None else '',
-            ignored_joints=dict(s.ignored_joints),
-            imu_mode=mode,
-            fusion=fused,
+
+
+def _causal(
+    reader: BagReader,
+    model: FreeFloatingModel,
+    js_topic: str,
+    strict_joints: bool,
+    imu: str | None,
+    imu_topic: str | None,
+    warnings: list[str],
+    progress: ProgressCallback | None,
+) -> ReplayResult:
+    """``midpoints='causal'``: the live node's streaming estimate (:mod:`.causal`), L = 0."""
+    has_imu = imu is None and imu_topic != ''
+    if has_imu:  # the default --imu: fuse or latch when the bag has an IMU topic
+        has_imu = bool(pick_topic(reader, imu_topic, IMU, 'imu', 'IMU', required=bool(imu_topic)))
+    if imu in ('fuse', 'latch') or has_imu:
+        raise BadInputError(
+            '--midpoints causal runs the live joint path at L = 0: give --imu off '
+            "(or --imu-topic ''); the node's imu latch and fusion are not streamed offline"
         )
+    run = causal_replay(reader, js_topic, model, strict_joints, progress)
+    return _result(
+        reader,
+        model,
+        js_topic,
+        run.stamp_ns,
+        run.log_ns,
+        run.q,
+        run.quaternion,
+        run.R,
+        run.Omega,
+        run.omega,
+        run.locked_inertia,
+        np.zeros(3),
+        run.velocity_source,
+        run.skipped,
+        warnings + run.warnings,
+        '',
+        run.ignored_joints,
+        'off',
+        None,
+    )
+
+
+def _result(
+    reader: BagReader,
+    model: FreeFloatingModel,
+    js_topic: str,
+    stamp_ns: IntArray,
+    log_ns: IntArray,
+    q: FloatArray,
+    quat: FloatArray,
+    R: FloatArray,
+    Omega: FloatArray,
+    omega: FloatArray,
+    locked_inertia: FloatArray,
+    L: FloatArray,
+    vsrc: str,
+    skipped: dict[str, int],
+    warnings: list[str],
+    imu_topic: str,
+    ignored: dict[str, int],
+    mode: str,
+    fused: FusedImu | None,
+) -> ReplayResult:
+    """The :class:`ReplayResult`, with the bag's ground truth (when it has one) at the stamps;
+    a non-finite attitude, Omega or omega is refused."""
+    gt_topic = pick_topic(reader, None, ODOMETRY, 'ground_truth', 'ground truth', required=False)
+    gt = None
+    if gt_topic and 'ground_truth' in gt_topic:
+        gt = ground_truth(reader, gt_topic, model, stamp_ns, q)
+    for name, a in (('attitude', quat), ('Omega', Omega), ('omega', omega)):
+        _require_finite(name, a)
+    return ReplayResult(
+        stamp_ns=stamp_ns,
+        log_ns=log_ns,
+        quaternion=quat,
+        R=R,
+        Omega=Omega,
+        omega=omega,
+        locked_inertia=locked_inertia,
+        angular_momentum=L,
+        joint_names=list(model.joint_names),
+        reference_frame=model.reference_frame,
+        joint_states_topic=js_topic,
+        velocity_source=vsrc,
+        skipped=skipped,
+        warnings=warnings,
+        imu_topic=imu_topic,
+        gt_quaternion=gt,
+        gt_topic=gt_topic if gt is not None else '',
+        ignored_joints=ignored,
+        imu_mode=mode,
+        fusion=fused,
+    )

@@ -1,0 +1,154 @@
+"""The live gauge node's joint_states path, one message at a time (pure: numpy, no rclpy).
+
+:class:`JointStateStream` is what :class:`gauge_ros.nodes.gauge_node.GaugeNode` does with a
+sensor_msgs/JointState, in its order, so that offline replay can run the very same steps over
+a bag's joint states in log order (``gauge-ros replay --midpoints causal``) and get the live
+node's numbers bit for bit:
+
+1. :class:`~gauge_ros.estimation.cleaning.StampGuard` -- the stamp must increase
+   (``stamp_backwards``, ``stamp_repeated``; a zero stamp takes ``clock_ns()``);
+2. :class:`~gauge_ros.estimation.joints.JointStateMapper` -- names, positions, velocities onto
+   the model's shape coordinates q (paper eq. (1), ``x^j = R s^j + c``: q parametrises the
+   shape ``s``); ``length_mismatch``, ``nan``, ``unknown_joint``;
+3. :class:`~gauge_ros.estimation.cleaning.VelocityFallback` -- qdot by backward difference
+   when the message has no velocities (causal: no look-ahead);
+4. ``model.gauge_terms(q, qdot)`` -- one centroidal map: I^S, L^S and the gauge potential
+   ``Omega = (I^S)^-1 L^S = A(q) qdot`` (eq. (15)); ``degenerate_inertia``;
+5. :meth:`gauge_ros.gauge.attitude.AttitudeIntegrator.push` -- one RKMK4 step of
+   ``dR/dt = R [omega]x``, ``omega = (I^S)^-1 R^T L - Omega`` (eq. (31); ``-Omega`` at L = 0,
+   eq. (35)), its mid-step Omega from the cubic through the last four samples (causal);
+   then the stamp is accepted.
+
+A message that fails a step is counted under its kind (:func:`error_kind`) in ``counts`` --
+the same kinds and numbers as the node's ``/diagnostics`` ``bad.*`` -- and changes nothing
+after that step (steps 2 and 3 keep the message's q as the latest, as the node does).  The
+node runs steps 1-4 with :meth:`JointStateStream.sample` and step 5 in its ``_step``
+(with the imu latch or fusion in between); :meth:`JointStateStream.push` runs all five.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from gauge_ros.estimation.cleaning import (
+    BadSample,
+    StampGuard,
+    VelocityFallback,
+    error_kind,
+    one_line,
+)
+from gauge_ros.gauge.attitude import AttitudeIntegrator
+
+if TYPE_CHECKING:
+    from gauge_ros.estimation.joints import JointStateMapper
+    from gauge_ros.model import FreeFloatingModel
+    from gauge_ros.model.robot import GaugeTerms
+
+FloatArray = NDArray[np.float64]
+
+NO_MODEL = 'joint_states before any robot model: dropped'
+"""Detail of the ``no_robot_description`` kind (a message before the model is known)."""
+
+
+def describe(exc: BaseException) -> tuple[str, str]:
+    """``(kind, detail)`` of an exception met on a message: the counter (:func:`error_kind`)
+    and one line (a :class:`BadSample`'s own text, else :func:`one_line`)."""
+    return error_kind(exc), str(exc) if isinstance(exc, BadSample) else one_line(exc)
+
+
+@dataclass
+class JointSample:
+    """One usable joint-state message: its stamp ``t_ns`` (int ns, after the guard), the shape
+    ``q``, ``qdot`` (measured or differentiated) and the centroidal ``terms`` (I^S, L^S,
+    Omega)."""
+
+    t_ns: int
+    q: FloatArray
+    qdot: FloatArray
+    terms: GaugeTerms
+
+
+class JointStateStream:
+    """joint_states -> attitude, message by message, as the live gauge node (module docstring).
+
+    ``clock_ns()``: the stamp of a message stamped 0 (the node's clock; replay: the log time).
+    ``angular_momentum``: the inertial L of the integrator (default 0).  :meth:`set_model`
+    gives the model and its mapper; ``guard``, ``velocity``, ``integrator`` are the state.
+    ``counts``: bad messages per kind; ``last_error``: the latest one's one-line detail.
+    """
+
+    def __init__(
+        self, clock_ns: Callable[[], int], angular_momentum: ArrayLike | None = None
+    ) -> None:
+        self.guard = StampGuard(clock_ns)
+        self.velocity = VelocityFallback()
+        self.integrator = AttitudeIntegrator(angular_momentum=angular_momentum)
+        self.model: FreeFloatingModel | None = None
+        self.mapper: JointStateMapper | None = None
+        self.counts: dict[str, int] = {}
+        self.last_error = ''
+
+    def set_model(self, model: FreeFloatingModel, mapper: JointStateMapper) -> None:
+        """The robot model and the mapper of its joint names (the history is kept)."""
+        self.model, self.mapper = model, mapper
+
+    def reset(self) -> None:
+        """Forget the sample history (attitude back to identity; L, model and mapper kept)."""
+        self.integrator.reset()
+        self.guard.reset()
+        self.velocity = VelocityFallback()
+
+    def sample(
+        self,
+        stamp_ns: int,
+        names: Sequence[str],
+        positions: ArrayLike,
+        velocities: ArrayLike | None = None,
+    ) -> JointSample:
+        """Steps 1-4 on one message; raises (a :class:`BadSample` or the model's error) for a
+        message that cannot be used -- :func:`error_kind` names its counter."""
+        model, mapper = self.model, self.mapper
+        if model is None or mapper is None:
+            raise BadSample('no_robot_description', NO_MODEL)
+        t_ns = self.guard.check(stamp_ns)
+        q, qdot = mapper.map(names, positions, velocities)
+        qdot = self.velocity(t_ns, q, qdot)
+        return JointSample(t_ns, q, qdot, model.gauge_terms(q, qdot))
+
+    def integrate(self, t_ns: int, Omega: ArrayLike, locked_inertia: ArrayLike) -> None:
+        """Step 5: the integrator to ``t_ns`` (I^S passed only while L != 0, as the node does),
+        then the stamp accepted by the guard."""
+        integ = self.integrator
+        use_L = bool(np.any(integ.angular_momentum != 0.0))
+        integ.push(t_ns * 1e-9, Omega, locked_inertia if use_L else None)
+        self.guard.accept(t_ns)
+
+    def bad(self, exc: BaseException) -> None:
+        """Count a message that failed (:func:`describe`)."""
+        kind, self.last_error = describe(exc)
+        self.counts[kind] = self.counts.get(kind, 0) + 1
+
+    def push(
+        self,
+        stamp_ns: int,
+        names: Sequence[str],
+        positions: ArrayLike,
+        velocities: ArrayLike | None = None,
+    ) -> JointSample | None:
+        """All five steps on one message: the sample, or None when it was bad (counted)."""
+        try:
+            s = self.sample(stamp_ns, names, positions, velocities)
+        except Exception as exc:
+            self.bad(exc)
+            return None
+        try:
+            self.integrate(s.t_ns, s.terms.Omega, s.terms.locked_inertia)
+        except Exception as exc:
+            self.bad(exc)
+            return None
+        return s
