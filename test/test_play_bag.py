@@ -6,12 +6,13 @@ import sys
 import time
 
 import pytest
+from helpers.sim_bags import sim_joint_bag as _sim_bag
 
 from gauge_ros.gauge import so3
 from gauge_ros.io import BagWriter
 from gauge_ros.io import qos as qosmod
 from gauge_ros.io.qos import sensor_qos
-from gauge_ros.nodes.convert import ns_to_stamp, quat_msg_to_wxyz, stamp_to_ns
+from gauge_ros.nodes.convert import quat_msg_to_wxyz, stamp_to_ns
 
 pytestmark = pytest.mark.ros
 
@@ -132,62 +133,6 @@ def test_play_bad_input_one_line(tmp_path):
     assert r.returncode == 1 and 'nothing to play' in r.stderr and 'Traceback' not in r.stderr
 
 
-def _sim_bag(path, gap_s=1.5, bad=False):
-    """A MuJoCo run as a bag: robot_description, then (after ``gap_s``) 500 Hz joint_states.
-
-    ``bad``: also a NaN sample after sample 100, sample 200 with an extra joint the URDF lacks
-    (``tail``) and a sample stamped 5 periods back after sample 300."""
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import String
-
-    from gauge_ros.model import resolve_robot
-    from gauge_ros.sim import FreeFloatingSim, circle_loop
-
-    xml = resolve_robot('falling_cat').read_text()
-    sim = FreeFloatingSim(xml, timestep=2e-4, gravity=(0, 0, 0))
-    traj = circle_loop(
-        sim.joint_names,
-        'spine_pitch',
-        'spine_yaw',
-        amplitude=0.6,
-        period=1.0,
-        loops=1,
-        q0=sim.joint_positions(),
-        rate_hz=50.0,
-    )
-    sim.set_trajectory(traj)
-    rec = sim.record(traj.duration + 0.1, rate_hz=500.0)
-    t0 = 1_700_000_000_000_000_000
-    with BagWriter(path) as w:
-        w.add_topic(
-            '/robot_description',
-            'std_msgs/msg/String',
-            qos_profiles=[qosmod.default_profile(durability='transient_local')],
-        )
-        w.add_topic(
-            '/joint_states', 'sensor_msgs/msg/JointState', qos_profiles=[qosmod.default_profile()]
-        )
-        w.write_message('/robot_description', String(data=xml), t0 - int(gap_s * 1e9))
-        names = list(rec.joint_names)
-        js = JointState(name=names)
-        for k in range(len(rec.t)):
-            ns = t0 + int(round(rec.t[k] * 1e9))
-            ns_to_stamp(ns, js.header.stamp)
-            js.name = names + ['tail'] if bad and k == 200 else names
-            extra = [0.0] if bad and k == 200 else []
-            js.position = rec.q[k].tolist() + extra
-            js.velocity = rec.qdot[k].tolist() + extra
-            w.write_message('/joint_states', js, ns + 100_000)
-            if bad and k in (100, 300):
-                off = 1_000_000 if k == 100 else -5 * 2_000_000
-                m = JointState(name=names, position=[float('nan')] * len(names))
-                if k == 300:
-                    m.position = rec.q[k - 5].tolist()
-                ns_to_stamp(ns + off, m.header.stamp)
-                w.write_message('/joint_states', m, ns + 200_000)
-    return rec
-
-
 def _play(bag, *extra):
     return subprocess.Popen(
         [sys.executable, '-m', 'gauge_ros.cli', 'play', str(bag), '--wait-for-subscribers', *extra],
@@ -289,23 +234,17 @@ def test_recorded_run_played_into_a_fresh_gauge_node_matches(ros_context, tmp_pa
     assert _angle_deg(qb, ref).max() < 0.05
 
 
-def test_live_equals_offline_at_zero_momentum(ros_context, tmp_path):
-    """Issue 12, "live equals offline", L = 0, no IMU: one bag played into the gauge node and
-    replayed offline (``gauge_ros.replay.replay``) gives the same attitude at every stamp and
-    the same bad-input counts (a NaN sample, a stamp going backwards; an extra joint the URDF
-    lacks is ignored by both and the sample used)."""
-    import numpy as np
+def _play_into_gauge_node(ros_context, bag, *params):
+    """``bag`` (robot_description, joint_states) played into a fresh gauge node with
+    ``params``: its gauge/attitude {stamp ns: wxyz}, bad-input counts and the count of samples
+    with ignored joints."""
     import rclpy
     from geometry_msgs.msg import QuaternionStamped
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.parameter import Parameter
 
     from gauge_ros.nodes.gauge_node import GaugeNode
-    from gauge_ros.replay import replay
 
-    bag = tmp_path / 'bad_run'
-    rec = _sim_bag(bag, bad=True)
-    gauge = GaugeNode(context=ros_context, parameter_overrides=[Parameter('use_imu', value=False)])
+    gauge = GaugeNode(context=ros_context, parameter_overrides=list(params))
     probe = rclpy.create_node('attitude_probe', context=ros_context)
     got = []
     probe.create_subscription(QuaternionStamped, 'gauge/attitude', got.append, sensor_qos())
@@ -313,38 +252,87 @@ def test_live_equals_offline_at_zero_momentum(ros_context, tmp_path):
     ex.add_node(gauge)
     ex.add_node(probe)
     _spin_while(ex, _play(bag, '--topics', 'robot_description', 'joint_states'))
-    live_bad = dict(gauge.diag.counts)
-    live_ignored = gauge.mapper.ignored
+    bad, ignored = dict(gauge.diag.counts), gauge.mapper.ignored
     ex.remove_node(gauge)
     gauge.destroy_node()
     probe.destroy_node()
-    live = _quat_rows(got)
+    return _quat_rows(got), bad, ignored
 
+
+def test_live_equals_offline_at_zero_momentum(ros_context, tmp_path):
+    """Issue 12, "live equals offline", L = 0, no IMU: one bag played into the gauge node and
+    replayed offline with ``midpoints='causal'`` (the node's own streaming joint path,
+    :class:`gauge_ros.estimation.stream.JointStateStream`, over the messages in log order)
+    gives the same attitude at every stamp (1e-9 deg) and the same bad-input counts (a NaN
+    sample, a stamp going backwards; an extra joint the URDF lacks is ignored by both and the
+    sample used).  The whole-bag modes (exact, spline) agree to the streaming tolerance."""
+    import numpy as np
+    from rclpy.parameter import Parameter
+
+    from gauge_ros.replay import replay
+
+    bag = tmp_path / 'bad_run'
+    rec = _sim_bag(bag, bad=True)
+    live, live_bad, live_ignored = _play_into_gauge_node(
+        ros_context, bag, Parameter('use_imu', value=False)
+    )
     off = {}
-    for midpoints in ('exact', 'spline'):
-        res = replay(bag, imu='off', midpoints=midpoints, progress=False)
-        off[midpoints] = res
-    res = off['exact']
+    for midpoints in ('exact', 'spline', 'causal'):
+        off[midpoints] = replay(bag, imu='off', midpoints=midpoints, progress=False)
+    causal = off['causal']
     # the same samples used: every stamp of the recording, the bad ones out
-    assert sorted(live) == sorted(int(s) for s in res.stamp_ns) and len(live) == len(rec.t)
     stamps = sorted(live)
+    assert len(live) == len(rec.t)
+    for r in off.values():
+        assert [int(s) for s in r.stamp_ns] == stamps
     ql = np.array([live[s] for s in stamps])
     diffs = {m: float(_angle_deg(ql, r.quaternion).max()) for m, r in off.items()}
     print(f'live vs offline max attitude difference (deg): {diffs}')
     print(
-        f'live bad {live_bad}, ignored {live_ignored}; offline skipped {res.skipped}, '
-        f'ignored {res.ignored_joints}'
+        f'live bad {live_bad}, ignored {live_ignored}; offline skipped '
+        f'{ {m: r.skipped for m, r in off.items()} }, ignored {causal.ignored_joints}'
     )
     # bad-input counts: the same kinds and numbers
     assert live_bad == {'nan': 1, 'stamp_backwards': 1}, live_bad
-    assert live_ignored == 1 and res.ignored_joints == {'tail': 1}
+    assert causal.skipped == live_bad
+    assert live_ignored == 1 and causal.ignored_joints == off['exact'].ignored_joints == {'tail': 1}
     # the streaming integrator and replay's batch RKMK4 agree to the streaming tolerance ...
-    assert min(diffs.values()) < 1e-3
-    # ... and, the goal of issue 12, to rounding, with the same counts: not yet (see the report)
-    differ = []
-    if res.skipped != live_bad:
-        differ.append(f'offline skipped {res.skipped} vs live bad {live_bad}')
-    if min(diffs.values()) >= 1e-9:
-        differ.append(f'attitudes differ by {min(diffs.values()):.3g} deg')
-    if differ:
-        pytest.xfail('; '.join(differ))
+    assert max(diffs['exact'], diffs['spline']) < 1e-3
+    # ... and the causal replay is the live node's computation, to rounding
+    assert diffs['causal'] < 1e-9
+
+
+def test_live_equals_offline_at_a_known_momentum(ros_context, tmp_path):
+    """L != 0 given to both (the node's ``angular_momentum`` parameter, no IMU):
+    ``omega = (I^S)^-1 R^T L - Omega`` (eq. (31)) couples R into every RKMK4 stage; the causal
+    replay (:func:`gauge_ros.replay.causal.causal_replay`) still equals the node to rounding,
+    with the same counts, and L really turns the result away from the L = 0 one."""
+    import numpy as np
+    from rclpy.parameter import Parameter
+
+    from gauge_ros.io import open_bag
+    from gauge_ros.replay import load_model
+    from gauge_ros.replay.causal import causal_replay
+
+    bag = tmp_path / 'bad_run'
+    _sim_bag(bag, bad=True)
+    L = [0.002, -0.001, 0.0015]
+    live, live_bad, _ignored = _play_into_gauge_node(
+        ros_context,
+        bag,
+        Parameter('use_imu', value=False),
+        Parameter('angular_momentum', value=L),
+    )
+    with open_bag(bag) as reader:
+        model, _src = load_model(reader)
+        run = causal_replay(reader, '/joint_states', model, angular_momentum=L)
+        free = causal_replay(reader, '/joint_states', model)
+    stamps = sorted(live)
+    assert run.stamp_ns.tolist() == stamps
+    ql = np.array([live[s] for s in stamps])
+    diff = float(_angle_deg(ql, run.quaternion).max())
+    turn = float(_angle_deg(run.quaternion, free.quaternion).max())
+    print(f'L = {L}: live vs causal replay {diff:.3g} deg; L turns it by {turn:.3g} deg')
+    assert live_bad == run.skipped == {'nan': 1, 'stamp_backwards': 1}
+    assert turn > 1.0
+    assert diff < 1e-9

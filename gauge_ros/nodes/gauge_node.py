@@ -17,8 +17,8 @@ Optional ``imu`` (sensor_msgs/Imu), parameter ``imu_mode``:
   filter's covariance and ``gauge_state`` the bias and the covariance of L;
   ``latch``: the first sample sets ``L = R I^S (omega_imu + Omega)`` (eq. (31)), then L is held
   in the inertial frame; ``off``: no IMU.  ``use_imu: false`` is ``off``.
-Subscriptions to ``joint_states`` and ``imu`` are best-effort: reliable and best-effort
-(SensorDataQoS, REP 2003) publishers both match.
+Subscriptions to ``joint_states`` and ``imu`` are :class:`gauge_ros.io.qos.SensorSubscription`:
+reliable, made best-effort when a best-effort (SensorDataQoS, REP 2003) publisher appears.
 
 Publishes ``gauge/attitude`` (QuaternionStamped, first, for latency), ``gauge/omega``
 (Vector3Stamped: Omega), ``gauge/odometry`` (nav_msgs/Odometry: orientation and predicted body
@@ -44,13 +44,13 @@ from rclpy.node import Node
 
 from gauge_ros.estimation.cleaning import (
     BadSample,
-    StampGuard,
     VelocityFallback,
     error_kind,
     one_line,
 )
+from gauge_ros.estimation.stream import JointStateStream, describe
 from gauge_ros.gauge.monitor import condition_number
-from gauge_ros.io.qos import create_quiet_publisher, sensor_qos
+from gauge_ros.io.qos import SensorSubscription, create_quiet_publisher, sensor_qos
 from gauge_ros.nodes.convert import ns_to_stamp, stamp_to_ns, vector3_to_array
 from gauge_ros.nodes.diagnostics import Diagnostics
 from gauge_ros.nodes.lifecycle import spin_node_main
@@ -60,7 +60,6 @@ from gauge_ros.nodes.shape_estimator import (
     declare_strict_joints,
     make_mapper,
     report_ignored,
-    sensor_subscription_qos,
 )
 from gauge_ros.nodes.tf import LinkTree, WorldTF, world_to_root
 
@@ -84,7 +83,6 @@ class GaugeNode(Node):
         from sensor_msgs.msg import Imu, JointState
         from std_srvs.srv import Trigger
 
-        from gauge_ros.gauge.attitude import AttitudeIntegrator
         from gauge_ros_interfaces.msg import GaugeState, ShapeState
         from gauge_ros_interfaces.srv import SetAngularMomentum
 
@@ -223,7 +221,10 @@ class GaugeNode(Node):
         model_kwargs = declare_shape_params(self, on_change=self._set_model_kwargs)
         self._ignore = model_kwargs['ignore_joints']
         self.L0 = np.array(L0, dtype=float) if L0 else np.zeros(3)
-        self.integrator = AttitudeIntegrator(angular_momentum=self.L0)
+        # the joint_states path is estimation.stream's (what replay --midpoints causal runs); its
+        # integrator, stamp guard and velocity fallback are the node's (shape_state too)
+        self.joints = JointStateStream(self._clock_ns, angular_momentum=self.L0)
+        self.integrator = self.joints.integrator
         self.imu_omega = None  # latest imu body rate (reference frame)
         self.imu_samples = []  # recent (stamp ns, body rate) while L is not latched yet
         self._imu_waits = 0
@@ -242,8 +243,8 @@ class GaugeNode(Node):
         self.imu_latched = False
         self.strict_joints = declare_strict_joints(self)
         self.mapper = None
-        self.guard = StampGuard(self._clock_ns)
-        self.velocity = VelocityFallback()
+        self.guard = self.joints.guard
+        self.velocity = self.joints.velocity
         self.frame = ''
         self.joint_names = []
         self._last_monitor = 0.0
@@ -275,14 +276,14 @@ class GaugeNode(Node):
         self.create_service(Trigger, 'gauge/reset', self._on_reset)
         self.create_service(SetAngularMomentum, 'gauge/set_angular_momentum', self._on_set_L)
         if self.use_imu:
-            self.create_subscription(Imu, 'imu', self._on_imu, sensor_subscription_qos())
+            self.sub_imu = SensorSubscription(self, Imu, 'imu', self._on_imu)
 
         if self.input == 'joint_states':
             self.models = RobotModelSource(
                 self, self._on_model, self.diag, model_kwargs=model_kwargs
             )
-            self.create_subscription(
-                JointState, 'joint_states', self._on_joint_states, sensor_subscription_qos()
+            self.sub_js = SensorSubscription(
+                self, JointState, 'joint_states', self._on_joint_states
             )
         else:
             self.create_subscription(ShapeState, 'shape_state', self._on_shape_state, qos)
@@ -523,29 +524,24 @@ class GaugeNode(Node):
             del self.imu_samples[:-50]
 
     def _on_joint_states(self, js) -> None:
-        model = self.models.model
-        if model is None:
-            self.diag.bad('no_robot_description', 'joint_states before any robot model: dropped')
-            return
-        try:
-            t_ns = self.guard.check(stamp_to_ns(js.header.stamp))
-            q, qdot = self.mapper.map(js.name, js.position, js.velocity)
-            qdot = self.velocity(t_ns, q, qdot)
-            terms = model.gauge_terms(q, qdot)
+        joints = self.joints
+        # the model's mapper and the velocity fallback are replaced by _on_model / _reset_state
+        joints.model, joints.mapper, joints.velocity = self.models.model, self.mapper, self.velocity
+        try:  # guard, mapper, velocity, centroidal map (JointStateStream.sample)
+            s = joints.sample(stamp_to_ns(js.header.stamp), js.name, js.position, js.velocity)
         except Exception as exc:
-            self.diag.bad(
-                error_kind(exc), str(exc) if isinstance(exc, BadSample) else one_line(exc)
-            )
+            self.diag.bad(*describe(exc))
             return
+        terms = s.terms
         self._step(
             js.header.stamp,
-            t_ns,
+            s.t_ns,
             terms.Omega,
             terms.locked_inertia,
             terms.shape_momentum,
             terms,
-            q,
-            qdot,
+            s.q,
+            s.qdot,
         )
 
     def _on_shape_state(self, msg) -> None:

@@ -15,7 +15,8 @@ never receives).  A message stamped 0 takes its log time (the node: its clock at
 Unlike the whole-bag modes (``spline``, ``exact``) nothing is sorted, merged or interpolated:
 an out-of-order sample is dropped (``stamp_backwards``), not sorted in, and a repeated stamp is
 ``stamp_repeated``.  The node's imu latch and fusion are not part of the stream, so this mode
-runs at L = 0 (``--imu off``).
+runs at L = 0 (``--imu off``), or at a known inertial L given to :func:`causal_replay` (the
+node's ``angular_momentum`` parameter).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from gauge_ros.errors import BadInputError
 from gauge_ros.estimation.joints import JointStateMapper
@@ -75,10 +77,12 @@ def causal_replay(
     model: FreeFloatingModel,
     strict_joints: bool = False,
     progress: ProgressCallback | None = None,
+    angular_momentum: ArrayLike | None = None,
 ) -> CausalRun:
     """The joint-state messages of ``topic`` through :class:`JointStateStream`, in log order
-    (module docstring).  ``progress(done, total)`` counts messages.  Raises BadInputError (one
-    line) when fewer than two messages are usable."""
+    (module docstring).  ``progress(done, total)`` counts messages.  ``angular_momentum``: a
+    known inertial L (the node's parameter ``angular_momentum``; default 0).  Raises
+    BadInputError (one line) when fewer than two messages are usable."""
     log_ns, datas = reader.read_topic(topic)
     batch = decode_joint_states(datas)
     n_msg = len(datas)
@@ -92,7 +96,7 @@ def causal_replay(
     def log_time() -> int:  # the stream's clock (for a message stamped 0): its log time
         return now[0]
 
-    stream = JointStateStream(log_time)
+    stream = JointStateStream(log_time, angular_momentum)
     mapper = JointStateMapper(model, strict=strict_joints)
     stream.set_model(model, mapper)
     integ = stream.integrator
