@@ -11,6 +11,8 @@ bad-input counts, kind by kind (the node's ``bad.*`` on ``/diagnostics``): ``nan
 ``stamp_backwards``, ``stamp_repeated``, ``length_mismatch``, ``unknown_joint``,
 ``degenerate_inertia``, ... (``undecodable``: bytes no JointState parser reads, which the node
 never receives).  A message stamped 0 takes its log time (the node: its clock at arrival).
+The model is known from the start (``--urdf`` or the bag's last robot_description); a node
+that gets joint states before its robot model drops them as ``no_robot_description``.
 
 Unlike the whole-bag modes (``spline``, ``exact``) nothing is sorted, merged or interpolated:
 an out-of-order sample is dropped (``stamp_backwards``), not sorted in, and a repeated stamp is
