@@ -1,0 +1,777 @@
+"""Least-effort attitude plans: among the exact plans, the one with the smallest servo effort.
+
+The default planner (:func:`gauge_ros.planning.planner.plan_attitude`) returns an *exact* shape
+loop (holonomy = target, paper eq. (cat_equation) ``omega dt = -A(q) dq`` integrated around the
+loop) that is short and slow.  Slow is not cheap: the servo torque of a free-floating robot
+(:mod:`gauge_ros.model.dynamics`, ``M [a_b; qdd] + h = [0; tau]`` with the base free and the
+momentum zero) depends on which joints move, and a light arm turning the base is far cheaper
+than a heavy waist doing the same.  This module takes the default plan and minimises
+
+    E(C) = int_0^T |tau(t) + b qdot(t)|^2 dt          (servo torque: inverse dynamics + damping)
+
+over the coefficients ``C`` of the same path family (:class:`~gauge_ros.planning.path.ShapePath`,
+loops ``sin / 1 - cos (2 pi k sigma)`` on the minimum-jerk clock sigma(t/T), every moved joint,
+``K + extra_harmonics`` harmonics), subject to
+
+* the holonomy constraint ``e(C) = log(R_aim^T H(C)) = 0`` (paper eq. (cat_equation); H the
+  base rotation after the loop: :func:`~gauge_ros.planning.holonomy.holonomy_sigma`, its exact
+  discrete derivative :func:`~gauge_ros.planning.holonomy.holonomy_jacobian`), kept exact after
+  every step by Newton corrections in the effort metric, so every accepted iterate is an exact
+  plan;
+* the position (with the planner's margin), velocity and effort limits, as quadratic penalties
+  on the samples, and checked at the end on a dense grid
+  (:class:`~gauge_ros.planning.feasibility.DynamicLimits`): a plan over a limit is never
+  returned (the best exact iterate within the limits is, the default plan at worst).
+
+Method: Gauss-Newton SQP.  The residual is ``r_i = sqrt(w_i) tau_i`` on Gauss-Legendre nodes
+in time; its Jacobian is exact: Pinocchio's RNEA derivatives ``dF/dq, dF/dv`` of the whole
+free-floating system, with the base twist from momentum conservation (``M_bb v_b = -M_bj qdot``,
+its q-derivative from ``d(M v)/dq``, which is the RNEA derivative at zero velocity and
+acceleration ``v``) and the base acceleration eliminated by the unactuated rows
+(``dtau = dF_j - M_jb M_bb^-1 dF_b``).  Each step solves the KKT system of
+``min |r + J dC|^2 + lm |dC|_D^2`` under ``Je dC = -e``; the step is kept when the effort of
+the Newton-corrected (exact) path decreases.  After the last step the reported prediction
+(the gauge core's ``integrate_shape_path``, :func:`~gauge_ros.planning.holonomy.predict`) is
+made exact by defect correction, as the default planner does.
+
+Only zero angular momentum: with L != 0 the holonomy depends on the timing and the time
+scaling that the limits rely on is not exact.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import time
+from collections.abc import Sequence
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from gauge_ros.errors import BadInputError
+from gauge_ros.gauge import so3
+from gauge_ros.planning.feasibility import (
+    EFFORT_MARGIN,
+    VELOCITY_MARGIN,
+    DynamicLimits,
+    DynamicProfile,
+    acceleration_limits,
+)
+from gauge_ros.planning.holonomy import holonomy_jacobian, holonomy_sigma, predict
+from gauge_ros.planning.path import LoopBasis, ShapePath, warp
+from gauge_ros.planning.planner import (
+    POSITION_MARGIN,
+    AttitudePlan,
+    _as_rotation,
+    _check_inside,
+    _duration,
+    _end_shape,
+    _make_trajectory,
+    _moving_joints,
+    _shape_vector,
+)
+from gauge_ros.planning.planner import plan_attitude as plan_attitude_velocity
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ['OBJECTIVES', 'EffortResult', 'minimise_effort', 'plan_attitude', 'servo_effort']
+
+#: the objectives :func:`plan_attitude` knows
+OBJECTIVES = ('velocity', 'effort')
+#: limits are kept inside this share of the (already margined) limit on the samples
+_INSIDE = 0.97
+_DEBUG = bool(os.environ.get('GAUGE_ROS_PLAN_DEBUG'))
+
+
+@dataclasses.dataclass
+class EffortResult:
+    """What :func:`minimise_effort` did: effort of the start and final path (int |tau|^2 dt,
+    internal quadrature), steps taken and accepted, and the final path."""
+
+    path: ShapePath
+    effort_start: float
+    effort_final: float
+    steps: int
+    accepted: int
+
+
+class _ServoDynamics:
+    """Servo torque ``tau + b qdot`` of the free-floating robot (base free, zero momentum, zero
+    gravity) and its exact derivatives with respect to the joint positions, velocities and
+    accelerations (module docstring)."""
+
+    def __init__(self, model: Any) -> None:
+        import pinocchio as pin
+
+        self._pin = pin
+        self.model = model
+        pm = pin.Model(model.pin_model)
+        pm.gravity.linear = np.zeros(3)
+        self.pm, self.data = pm, pm.createData()
+        self.n = int(model.n)
+        self.damping = np.asarray(model.joint_damping, dtype=float).reshape(self.n)
+
+    def torque(self, q: FloatArray, qd: FloatArray, qdd: FloatArray) -> FloatArray:
+        """(n,) servo torque only (no derivatives)."""
+        pin, pm, d = self._pin, self.pm, self.data
+        qp = self.model.pin_configuration(q)
+        M = np.asarray(pin.crba(pm, d, qp))
+        M = np.triu(M) + np.triu(M, 1).T
+        v = np.concatenate([np.linalg.solve(M[:6, :6], -M[:6, 6:] @ qd), qd])
+        h = np.asarray(pin.nonLinearEffects(pm, d, qp, v))
+        a_b = -np.linalg.solve(M[:6, :6], h[:6] + M[:6, 6:] @ qdd)
+        out: FloatArray = M[6:, :6] @ a_b + M[6:, 6:] @ qdd + h[6:] + self.damping * qd
+        return out
+
+    def linearise(
+        self, q: FloatArray, qd: FloatArray, qdd: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """(tau, dtau/dq, dtau/dqdot, dtau/dqddot), each derivative (n, n)."""
+        pin, pm, d = self._pin, self.pm, self.data
+        qp = self.model.pin_configuration(q)
+        M = np.asarray(pin.crba(pm, d, qp))
+        M = np.triu(M) + np.triu(M, 1).T
+        Mbb_inv = np.linalg.inv(M[:6, :6])
+        Mbj, Mjb = M[:6, 6:], M[6:, :6]
+        v = np.concatenate([-Mbb_inv @ (Mbj @ qd), qd])  # zero momentum: the first rows of M v
+        h = np.asarray(pin.nonLinearEffects(pm, d, qp, v))
+        a = np.concatenate([-Mbb_inv @ (h[:6] + Mbj @ qdd), qdd])  # unactuated base rows
+        # d(M v)/dq at fixed v = RNEA derivative at zero velocity, acceleration v (no gravity)
+        pin.computeRNEADerivatives(pm, d, qp, np.zeros(pm.nv), v)
+        dMv_dq = np.array(d.dtau_dq[:6, 6:])
+        pin.computeRNEADerivatives(pm, d, qp, v, a)
+        Fq, Fv = np.asarray(d.dtau_dq), np.asarray(d.dtau_dv)
+        tau_full = np.asarray(d.tau)
+        dvb_dq = -Mbb_inv @ dMv_dq
+        dvb_dqd = -Mbb_inv @ Mbj
+        Xq = Fq[:, 6:] + Fv[:, :6] @ dvb_dq
+        Xqd = Fv[:, 6:] + Fv[:, :6] @ dvb_dqd
+        elim = Mjb @ Mbb_inv  # the base acceleration absorbs the base rows
+
+        def red(X: FloatArray) -> FloatArray:
+            out: FloatArray = X[6:] - elim @ X[:6]
+            return out
+
+        tau = tau_full[6:] - elim @ tau_full[:6] + self.damping * qd
+        Dqd = red(Xqd) + np.diag(self.damping)
+        return tau, red(Xq), Dqd, red(M[:, 6:])
+
+
+class _Quadrature:
+    """Gauss-Legendre nodes in time over [0, T] and the clock sigma(t/T) with its derivatives."""
+
+    def __init__(self, T: float, N: int) -> None:
+        x, w = np.polynomial.legendre.leggauss(N)
+        u = 0.5 * (x + 1.0)
+        self.t = u * T
+        self.w = 0.5 * w * T
+        s, ds, dds = warp(u)
+        self.s, self.ds, self.dds = s, ds / T, dds / (T * T)
+
+
+def _effort_limits(model: Any, n: int) -> tuple[FloatArray, FloatArray]:
+    eff = np.asarray(getattr(model, 'effort_limit', np.full(n, np.inf)), dtype=float).reshape(n)
+    fric = np.asarray(getattr(model, 'joint_friction', np.zeros(n)), dtype=float).reshape(n)
+    return eff, fric
+
+
+class _EffortProblem:
+    """The least-effort problem on one basis (module docstring)."""
+
+    def __init__(
+        self,
+        model: Any,
+        start: ShapePath,
+        basis: LoopBasis,
+        T: float,
+        R_aim: FloatArray,
+        position_margin: float,
+        effort_margin: float,
+        acc_limit: FloatArray,
+    ) -> None:
+        self.model, self.T, self.basis = model, T, basis
+        self.q0, self.idx, self.d = start.q0_full, start.idx, start.d
+        self.nb, self.nj = basis.size, len(start.idx)
+        n = len(self.q0)
+        self.dyn = _ServoDynamics(model)
+        self.quad = _Quadrature(T, 16 + 16 * basis.K)
+        qz = self.quad
+        self.B0, self.B1, self.B2 = (basis.eval(qz.s, k) for k in range(3))
+        self.R_aim = R_aim
+        self.N_res, self.N_jac = max(64, 24 * basis.K), max(40, 14 * basis.K)
+        # limits of the moved joints (position with the planner's margin, never excluding q0)
+        lo = np.asarray(model.lower, dtype=float).reshape(n)[self.idx]
+        hi = np.asarray(model.upper, dtype=float).reshape(n)[self.idx]
+        q0a = self.q0[self.idx]
+        qfa = q0a + self.d
+        m = np.where(np.isfinite(hi - lo), np.minimum(position_margin, 0.05 * (hi - lo)), 0.0)
+        self.lo = np.minimum(lo + m, np.minimum(q0a, qfa))
+        self.hi = np.maximum(hi - m, np.maximum(q0a, qfa))
+        half = 0.5 * (self.hi - self.lo)
+        self.pscale = np.where(np.isfinite(half), half, math.pi)
+        # the samples stay 1 % of the half range inside (never excluding q0 and the end)
+        self.lo_in = np.minimum(self.lo + 0.01 * self.pscale, np.minimum(q0a, qfa))
+        self.hi_in = np.maximum(self.hi - 0.01 * self.pscale, np.maximum(q0a, qfa))
+        vl = np.asarray(model.velocity_limit, dtype=float).reshape(n)[self.idx]
+        self.vmax = np.where((vl > 0) & np.isfinite(vl), _INSIDE * VELOCITY_MARGIN * vl, np.inf)
+        self.amax = _INSIDE * acc_limit[self.idx]
+        eff, fric = _effort_limits(model, n)
+        self.tmax = _INSIDE * (effort_margin * eff - fric)  # all joints (held ones react too)
+        self.eff_scale = np.where(np.isfinite(eff), eff, 1.0)
+        self.rho = 1e3
+        self.E0 = 1.0  # effort scale of the penalty (set from the start path)
+
+    def path(self, C: FloatArray) -> ShapePath:
+        return ShapePath(self.q0, self.idx, self.basis, C, self.d)
+
+    def kinematics(self, C: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Full joint (q, qdot, qddot) at the nodes."""
+        qz = self.quad
+        n, N = len(self.q0), len(qz.t)
+        qs = self.B0 @ C + self.q0[self.idx] + qz.s[:, None] * self.d
+        q1 = self.B1 @ C + self.d
+        q2 = self.B2 @ C
+        Q = np.tile(self.q0, (N, 1))
+        V, A = np.zeros((N, n)), np.zeros((N, n))
+        Q[:, self.idx] = qs
+        V[:, self.idx] = q1 * qz.ds[:, None]
+        A[:, self.idx] = q2 * (qz.ds * qz.ds)[:, None] + q1 * qz.dds[:, None]
+        return Q, V, A
+
+    def _violations(
+        self, Q: FloatArray, V: FloatArray, A: FloatArray, tau: FloatArray
+    ) -> list[tuple[FloatArray, FloatArray, str]]:
+        """Signed violations (N, k) of the sampled limits, their normalisation, and which."""
+        out = []
+        for X, lo, hi, sc, what in (
+            (Q[:, self.idx], self.lo_in, self.hi_in, self.pscale, 'q'),
+            (V[:, self.idx], -self.vmax, self.vmax, self.vmax, 'v'),
+            (A[:, self.idx], -self.amax, self.amax, self.amax, 'a'),
+            (tau, -self.tmax, self.tmax, self.eff_scale, 't'),
+        ):
+            viol = np.maximum(X - hi, 0.0) + np.minimum(X - lo, 0.0)
+            out.append((viol, np.where(np.isfinite(sc), sc, 1.0), what))
+        return out
+
+    def value(self, C: FloatArray) -> tuple[float, float]:
+        """(objective with penalties, effort int |tau|^2 dt) of path C (no derivatives)."""
+        Q, V, A = self.kinematics(C)
+        tau = np.stack([self.dyn.torque(q, v, a) for q, v, a in zip(Q, V, A)])
+        E = float(np.sum(self.quad.w * np.sum(tau * tau, axis=1)))
+        pen = 0.0
+        for viol, sc, _ in self._violations(Q, V, A, tau):
+            pen += float(np.sum((viol / sc) ** 2))
+        return E + self.rho * self.E0 * pen, E
+
+    def linearised(self, C: FloatArray) -> tuple[FloatArray, FloatArray, float]:
+        """(r, Jr, effort): the stacked residual (effort rows sqrt(w) tau, penalty rows), its
+        exact Jacobian with respect to C (flattened (nb, nj)) and the effort."""
+        qz = self.quad
+        Q, V, A = self.kinematics(C)
+        N, nb, nj, idx = len(qz.t), self.nb, self.nj, self.idx
+        n = len(self.q0)
+        tau = np.empty((N, n))
+        Jt = np.empty((N, n, nb, nj))
+        for i in range(N):
+            tau[i], Dq, Dqd, Dqdd = self.dyn.linearise(Q[i], V[i], A[i])
+            dq = self.B0[i]  # d q_j / d C[b, j] = B0[i, b]
+            dqd = self.B1[i] * qz.ds[i]
+            dqdd = self.B2[i] * qz.ds[i] ** 2 + self.B1[i] * qz.dds[i]
+            Jt[i] = (
+                Dq[:, None, idx] * dq[None, :, None]
+                + Dqd[:, None, idx] * dqd[None, :, None]
+                + Dqdd[:, None, idx] * dqdd[None, :, None]
+            )
+        sw = np.sqrt(qz.w)
+        rows = [(sw[:, None] * tau).ravel()]
+        jac = [(sw[:, None, None, None] * Jt).reshape(N * n, nb * nj)]
+        E = float(np.sum(qz.w * np.sum(tau * tau, axis=1)))
+        pw = math.sqrt(self.rho * self.E0)
+        dX = {
+            'q': np.einsum('ib,jk->ijbk', self.B0, np.eye(nj)),
+            'v': np.einsum('ib,jk->ijbk', self.B1 * qz.ds[:, None], np.eye(nj)),
+            'a': np.einsum(
+                'ib,jk->ijbk',
+                self.B2 * (qz.ds**2)[:, None] + self.B1 * qz.dds[:, None],
+                np.eye(nj),
+            ),
+            't': Jt,
+        }
+        for viol, sc, what in self._violations(Q, V, A, tau):
+            act = viol != 0.0
+            if not act.any():
+                continue
+            ii, jj = np.nonzero(act)
+            rows.append(pw * viol[ii, jj] / sc[jj])
+            jac.append(pw * dX[what][ii, jj].reshape(len(ii), nb * nj) / sc[jj, None])
+        return np.concatenate(rows), np.vstack(jac), E
+
+    def holonomy_error(self, C: FloatArray) -> FloatArray:
+        H = holonomy_sigma(self.model, self.path(C), self.N_res)
+        return np.asarray(so3.log(self.R_aim.T @ H), dtype=float)
+
+    def holonomy_jac(self, C: FloatArray, e: FloatArray) -> FloatArray:
+        """(3, nb * nj) de/dC (body-frame holonomy derivative through dexp^-1)."""
+        _, Jh = holonomy_jacobian(self.model, self.path(C), self.N_jac)
+        Je = np.einsum('ak,kbj->abj', so3.dexp_inv_matrix(e), Jh)
+        return Je.reshape(3, self.nb * self.nj)
+
+
+def _kkt_step(Hm: FloatArray, g: FloatArray, Je: FloatArray, e: FloatArray) -> FloatArray:
+    """argmin 1/2 dx^T Hm dx + g^T dx subject to Je dx = -e (Hm positive definite)."""
+    L = np.linalg.cholesky(Hm)
+
+    def solve(b: FloatArray) -> FloatArray:
+        y: FloatArray = np.linalg.solve(L.T, np.linalg.solve(L, b))
+        return y
+
+    Hg = solve(g)
+    HJ = solve(Je.T)
+    S = Je @ HJ
+    mu = np.linalg.solve(S, e - Je @ Hg)
+    out: FloatArray = -Hg - HJ @ mu
+    return out
+
+
+def _correct(
+    prob: _EffortProblem,
+    C: FloatArray,
+    Hm: FloatArray,
+    Je: FloatArray | None,
+    tol: float,
+    n_max: int = 12,
+) -> tuple[FloatArray, FloatArray, bool]:
+    """Newton corrections of the holonomy constraint, minimum-norm in the Hm metric (chord:
+    ``Je`` is refreshed only when a step contracts |e| by less than 10x; None: fresh), with
+    backtracking on |e|; returns (C, e, converged to tol)."""
+    e = prob.holonomy_error(C)
+    zero = np.zeros(Hm.shape[0])
+    err = float(np.linalg.norm(e))
+    for _ in range(n_max):
+        if err < tol:
+            return C, e, True
+        if Je is None:
+            Je = prob.holonomy_jac(C, e)
+        dx = _kkt_step(Hm, zero, Je, e).reshape(C.shape)
+        lam = 1.0
+        for _ in range(6):
+            C_new = C + lam * dx
+            e_new = prob.holonomy_error(C_new)
+            err_new = float(np.linalg.norm(e_new))
+            if err_new < err:
+                break
+            lam *= 0.5
+        else:
+            return C, e, False
+        if err_new > 0.1 * err:  # the chord Jacobian is too far off: a fresh one
+            Je = None
+        C, e, err = C_new, e_new, err_new
+    return C, e, err < tol
+
+
+def _descend(
+    prob: _EffortProblem, C: FloatArray, tol: float, max_steps: int
+) -> tuple[FloatArray, float, int]:
+    """Gauss-Newton SQP with a trust region on |dC| from the exact path C (module docstring);
+    returns (C, objective, steps).  Every accepted C is exact to ``tol``."""
+    f = prob.value(C)[0]
+    radius = 0.3 * max(float(np.linalg.norm(C)), 1e-3)
+    steps = 0
+    for _ in range(max_steps):
+        steps += 1
+        r, Jr, _ = prob.linearised(C)
+        e = prob.holonomy_error(C)
+        Je = prob.holonomy_jac(C, e)
+        G = Jr.T @ Jr
+        Hm = G + 1e-6 * np.diag(np.maximum(np.diag(G), 1e-12 * max(float(np.trace(G)), 1e-300)))
+        dx_full = _kkt_step(Hm, Jr.T @ r, Je, e).reshape(C.shape)
+        improved, rel = False, 0.0
+        for _ in range(8):
+            nrm = float(np.linalg.norm(dx_full))
+            dx = dx_full * min(1.0, radius / max(nrm, 1e-300))
+            C_try, e_try, ok = _correct(prob, C + dx, Hm, Je, tol)
+            f_try = prob.value(C_try)[0] if ok else math.inf
+            if _DEBUG:
+                print(
+                    f'  effort step: radius {radius:.3g} |dx| {nrm:.3g} exact {ok} '
+                    f'|e| {np.linalg.norm(e_try):.2e} f {f:.6g} -> {f_try:.6g}'
+                )
+            if f_try < f:
+                rel = (f - f_try) / f
+                C, f = C_try, f_try
+                improved = True
+                if nrm > radius:
+                    radius *= 2.0
+                break
+            radius = 0.3 * min(radius, nrm)
+        if not improved or rel < 1e-3:
+            break
+    return C, f, steps
+
+
+def minimise_effort(
+    model: Any,
+    start: ShapePath,
+    T: float,
+    R_aim: FloatArray,
+    extra_harmonics: int = 1,
+    max_steps: int = 25,
+    tol: float = 1e-10,
+    position_margin: float = POSITION_MARGIN,
+    effort_margin: float = EFFORT_MARGIN,
+    acceleration_limit: ArrayLike | None = None,
+) -> EffortResult:
+    """Least-effort path near the exact path ``start`` (internal holonomy ``R_aim``; module
+    docstring), its loops embedded in a basis with ``extra_harmonics`` more harmonics.
+    Every accepted step is an exact path; the sampled limits are penalties (check the result
+    with :class:`~gauge_ros.planning.feasibility.DynamicLimits`)."""
+    prob, C = _embedded(model, start, T, R_aim, extra_harmonics, position_margin, effort_margin,
+                        acceleration_limit)  # fmt: skip
+    E0 = prob.value(C)[1]
+    prob.E0 = max(E0, 1e-300)
+    C, _, steps = _descend(prob, C, tol, max_steps)
+    return EffortResult(prob.path(C), E0, prob.value(C)[1], steps, steps)
+
+
+def _embedded(
+    model: Any,
+    start: ShapePath,
+    T: float,
+    R_aim: FloatArray,
+    extra_harmonics: int,
+    position_margin: float,
+    effort_margin: float,
+    acceleration_limit: ArrayLike | None,
+) -> tuple[_EffortProblem, FloatArray]:
+    """The problem on ``start``'s basis with ``extra_harmonics`` more harmonics, and start's
+    coefficients in it."""
+    basis = LoopBasis(start.basis.K + max(int(extra_harmonics), 0), start.basis.linear)
+    C = np.zeros((basis.size, len(start.idx)))
+    old = {kind: b for b, kind in enumerate(start.basis.kinds)}
+    for b, kind in enumerate(basis.kinds):
+        if kind in old:
+            C[b] = start.C[old[kind]]
+    acc = acceleration_limits(acceleration_limit, len(start.q0_full))
+    prob = _EffortProblem(model, start, basis, T, R_aim, position_margin, effort_margin, acc)
+    return prob, C
+
+
+def servo_effort(model: Any, path: ShapePath, T: float, N: int = 64) -> float:
+    """int |tau + b qdot|^2 dt of ``path`` at duration T (Gauss-Legendre, N nodes)."""
+    qz = _Quadrature(T, N)
+    Q, V, A = path.in_time(qz.t, T)
+    dyn = _ServoDynamics(model)
+    tau = np.stack([dyn.torque(q, v, a) for q, v, a in zip(Q, V, A)])
+    return float(np.sum(qz.w * np.sum(tau * tau, axis=1)))
+
+
+def _dense_positions_ok(prob: _EffortProblem, path: ShapePath) -> bool:
+    M = max(2000, 200 * path.basis.K)
+    Q = path.allowed((np.arange(M + 1)) / M, 0)
+    return bool(np.all(Q >= prob.lo - 1e-9) and np.all(Q <= prob.hi + 1e-9))
+
+
+def effort_guess(
+    prob: _EffortProblem, theta: FloatArray, rounds: int = 30
+) -> tuple[FloatArray, FloatArray]:
+    """Least-effort loops in the small-amplitude limit (the start of the effort-objective plan).
+
+    With ``q_j = q0_j + sum_k x_jk sin(2 pi k sigma) + y_jk (1 - cos(2 pi k sigma))`` the
+    harmonic k encloses the areas ``pi k (x_ak y_bk - y_ak x_bk)`` and the base turns by
+    ``-sum_{a<b} area_ab F_ab(q0)`` (small-loop holonomy, DESIGN.md body convention,
+    test-cases C4), about the target axis u: ``-pi sum_k k x_k^T S y_k``, ``S = sum_i u_i F^i``
+    antisymmetric.  The effort is the quadratic form ``z^T W z`` of the servo torque
+    linearised at rest (``W = Jr^T Jr`` at C = 0), so the cheapest loops turning the base by
+    ``theta`` are the generalised eigenvector of ``(Q, W)`` with the most negative eigenvalue,
+    scaled to the angle.  Joint amplitudes beyond the position or speed room are priced in
+    (a diagonal weight grows on those joints, ``rounds`` times at most), which moves the loops
+    to other joints and to higher harmonics; the aim axis is corrected so that the whole
+    small-loop rotation points at theta.  The result is a direction for the continuation in
+    the angle (:func:`_refine`), not an exact path.  Returns (C, price): ``price`` (nb * nj,)
+    the diagonal weight that priced the amplitudes, for the Newton corrections' metric."""
+    from scipy.linalg import eigh
+
+    nj, nb = prob.nj, prob.nb
+    K = prob.basis.K
+    C = np.zeros((nb, nj))
+    ang = float(np.linalg.norm(theta))
+    if ang < 1e-12:
+        return C, np.zeros(C.size)
+    sin_rows = [b for b, kind in enumerate(prob.basis.kinds) if kind[0] == 'sin']
+    _, Jr, _ = prob.linearised(C)
+    m = 2 * K * nj  # variables: the (sin, 1 - cos) coefficients of every harmonic
+    W = (Jr.T @ Jr)[:m, :m]
+    W = 0.5 * (W + W.T) + 1e-12 * np.trace(W) / m * np.eye(m)
+    wdiag = np.diag(W).reshape(2 * K, nj).mean(axis=0)
+    F = np.asarray(prob.model.curvature_matrix(prob.q0), dtype=float)[np.ix_(prob.idx, prob.idx)]
+    q0a = prob.q0[prob.idx]
+    up, dn = prob.hi_in - q0a, q0a - prob.lo_in
+    amp_v = prob.vmax * prob.T / (2.0 * math.pi * 1.875)  # speed room of a 1-loop amplitude
+    k_of = np.repeat(np.arange(1, K + 1), 2)  # harmonic of each basis row (sin, cos, ...)
+
+    def rotation(Z: FloatArray) -> FloatArray:
+        """Small-loop rotation (3,) of coefficients Z (2K, nj)."""
+        return -math.pi * sum(
+            k * np.einsum('a,abi,b->i', Z[2 * k - 2], F, Z[2 * k - 1]) for k in range(1, K + 1)
+        )
+
+    def use(Z: FloatArray) -> FloatArray:
+        """Per joint: the share of the position / speed room the loops take (<= 1 fits)."""
+        r = np.hypot(Z[0::2], Z[1::2])  # (K, nj)
+        y = np.sum(Z[1::2], axis=0)
+        rs = np.sum(r, axis=0)
+        speed = np.sum(r * np.arange(1, K + 1)[:, None], axis=0)
+        return np.maximum.reduce(
+            [
+                (rs + y) / np.maximum(up, 1e-12),
+                (rs - y) / np.maximum(dn, 1e-12),
+                speed / np.maximum(amp_v, 1e-300),
+            ]
+        )
+
+    u = theta / ang
+    aim = u.copy()
+    extra = np.zeros(nj)
+    Z = np.zeros((2 * K, nj))
+    for _ in range(rounds):
+        S = np.einsum('abi,i->ab', F, aim)
+        Q = np.zeros((2 * K, nj, 2 * K, nj))
+        for k in range(1, K + 1):
+            Q[2 * k - 2, :, 2 * k - 1, :] = 0.5 * k * S
+            Q[2 * k - 1, :, 2 * k - 2, :] = 0.5 * k * S.T
+        Wx = W + np.diag(np.tile(extra * wdiag, 2 * K))
+        mu, vec = eigh(Q.reshape(m, m), Wx)
+        V = vec[:, 0].reshape(2 * K, nj)
+        rot = rotation(V)
+        along = float(rot @ u)
+        if mu[0] >= 0.0 or along <= 0.0:
+            break
+        Z = V * math.sqrt(ang / along)
+        miss = theta - rot * (ang / along)
+        need = use(Z)
+        if _DEBUG:
+            print(f'  guess: max use {np.max(need):.3g} miss {np.linalg.norm(miss) / ang:.3g} '
+                  f'effort {ang / -mu[0] / math.pi:.3g}')  # fmt: skip
+        if np.max(need) <= 1.0:
+            break
+        extra = np.where(need > 1.0, (1.0 + extra) * need**2 - 1.0, extra)
+    del sin_rows, k_of
+    C[: 2 * K] = Z
+    return C, np.tile(extra * wdiag, nb)
+
+
+class _Options:
+    """The planner keyword arguments the effort stage uses, and its own."""
+
+    def __init__(self, kwargs: dict[str, Any], harmonics: int, max_steps: int) -> None:
+        self.tol = 1e-2 * float(kwargs.get('tolerance', 1e-9))
+        self.position_margin = float(kwargs.get('position_margin', POSITION_MARGIN))
+        self.effort_margin = float(kwargs.get('effort_margin', EFFORT_MARGIN))
+        self.acceleration_limit = kwargs.get('acceleration_limit')
+        self.harmonics = max(int(harmonics), 1)
+        self.max_steps = int(max_steps)
+        self.rounds = 30
+        self.homotopy = (1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0)
+        self.homotopy_steps = 3
+
+
+class _Refined(NamedTuple):
+    path: ShapePath
+    profile: DynamicProfile
+    R_pred: FloatArray
+    error: float
+    integrator: str
+    steps: int
+    internal_error: float
+
+
+def _refine(
+    model: Any, start: ShapePath, T: float, R_target: FloatArray, opts: _Options, guess: bool
+) -> _Refined | None:
+    """Least-effort exact path from the small-amplitude guess (``guess``; ``start`` gives the
+    request and the basis) or from the exact path ``start`` (one more harmonic), then the
+    reported prediction made exact (defect correction, as the default planner does) and every
+    limit checked densely.  None when that gives no exact plan within the limits (or, from a
+    given path, none with less effort)."""
+    if guess:
+        prob, C = _embedded(model, start, T, R_target, 0, opts.position_margin,
+                            opts.effort_margin, opts.acceleration_limit)  # fmt: skip
+        H0 = holonomy_sigma(model, start, prob.N_res)  # the straight path to a final shape
+        theta = np.asarray(so3.log(H0.T @ R_target), dtype=float)
+        C_full, price = effort_guess(prob, theta, rounds=opts.rounds)
+        prob.E0 = max(prob.value(C_full)[1], 1e-300)
+        alpha_prev = 0.0
+        C = C_full
+        for alpha in opts.homotopy:  # continuation on the angle from the small-loop regime
+            prob.R_aim = H0 @ so3.exp(alpha * theta)
+            C = (
+                C_full * math.sqrt(alpha)
+                if alpha_prev == 0.0
+                else C * math.sqrt(alpha / alpha_prev)
+            )
+            alpha_prev = alpha
+            _, Jr, _ = prob.linearised(C)
+            G = Jr.T @ Jr
+            metric = (
+                G + np.diag(price) + 1e-9 * float(np.trace(G)) / G.shape[0] * np.eye(G.shape[0])
+            )
+            C, e, ok = _correct(prob, C, metric, None, opts.tol, n_max=30)
+            if _DEBUG:
+                Q, V, A = prob.kinematics(C)
+                tau = np.stack([prob.dyn.torque(q, v, a) for q, v, a in zip(Q, V, A)])
+                worst = {
+                    w: float(np.max(np.abs(vi) / sc))
+                    for vi, sc, w in prob._violations(Q, V, A, tau)
+                }
+                print(f'effort homotopy {alpha:.3g}: exact {ok} |e| {np.linalg.norm(e):.2e} '
+                      f'f {prob.value(C)[0]:.4g} E0 {prob.E0:.3g} {worst}')  # fmt: skip
+            if not ok:
+                return None
+            if alpha < 1.0:
+                C, _, _ = _descend(prob, C, opts.tol, opts.homotopy_steps)
+        E_start = math.inf
+    else:
+        prob, C = _embedded(model, start, T, R_target, 1, opts.position_margin,
+                            opts.effort_margin, opts.acceleration_limit)  # fmt: skip
+        E_start = prob.value(C)[1]
+        prob.R_aim = holonomy_sigma(model, start, prob.N_res)  # start is exact: keep it so
+    prob.E0 = max(prob.value(C)[1], 1e-300)
+    C, _, steps = _descend(prob, C, opts.tol, opts.max_steps)
+    path = prob.path(C)
+    R_pred, integrator = predict(model, path, T)
+    err = float(so3.angle_between(R_target, R_pred))
+    for _ in range(2):  # defect correction of the reported prediction
+        if err < 1e-8:
+            break
+        prob.R_aim = R_target @ R_pred.T @ holonomy_sigma(model, path, prob.N_res)
+        C, _, _ = _correct(prob, C, _guess_metric(prob), None, opts.tol)
+        path = prob.path(C)
+        R_pred, integrator = predict(model, path, T)
+        err = float(so3.angle_between(R_target, R_pred))
+    names = list(model.joint_names)
+    n = len(names)
+    vlim = np.asarray(model.velocity_limit, dtype=float).reshape(n)
+    acc = acceleration_limits(opts.acceleration_limit, n)
+    prof = DynamicLimits(model, names, path.idx, vlim, acc, opts.effort_margin).profile(path, T)
+    E = prob.value(C)[1]
+    if _DEBUG:
+        print(f'effort {"guess" if guess else "from the default plan"}: int tau^2 dt {E:.4g} '
+              f'(start {E_start:.4g}), error {err:.2e} rad, scale {prof.scale:.3g} '
+              f'({prof.limiting}), positions {_dense_positions_ok(prob, path)}')  # fmt: skip
+    if not (err < 1e-7 and prof.feasible and _dense_positions_ok(prob, path) and E < E_start):
+        return None
+    internal = float(np.linalg.norm(prob.holonomy_error(C)))
+    return _Refined(path, prof, R_pred, err, integrator, steps, internal)
+
+
+def _guess_metric(prob: _EffortProblem) -> FloatArray:
+    """The effort metric at rest (Gauss-Newton matrix of the servo torque at C = 0), for the
+    minimum-effort Newton corrections."""
+    _, Jr, _ = prob.linearised(np.zeros((prob.nb, prob.nj)))
+    G = Jr.T @ Jr
+    out: FloatArray = G + 1e-9 * float(np.trace(G)) / G.shape[0] * np.eye(G.shape[0])
+    return out
+
+
+def _request(
+    model: Any,
+    target: ArrayLike,
+    duration: float,
+    start: Any = None,
+    joints: Sequence[str] | None = None,
+    final: Any = None,
+    return_to_start: bool = True,
+) -> tuple[FloatArray, float, FloatArray, NDArray[np.intp], FloatArray | None, bool]:
+    """The request as the default planner reads it (its checks, its one-line errors):
+    (R_target, T, q0, moved joint indices, d_fixed, free_end)."""
+    names = list(model.joint_names)
+    n = len(names)
+    R_target = _as_rotation(target)
+    T = _duration(duration)
+    lower = np.asarray(model.lower, dtype=float).reshape(n)
+    upper = np.asarray(model.upper, dtype=float).reshape(n)
+    q0 = _shape_vector(model, start, 'start')
+    _check_inside(names, q0, lower, upper, 'start')
+    idx = _moving_joints(names, lower, upper, joints, return_to_start)
+    d_fixed, free_end = _end_shape(model, names, idx, q0, lower, upper, final, return_to_start)
+    return R_target, T, q0, idx, d_fixed, free_end
+
+
+def plan_attitude(
+    model: Any,
+    target: ArrayLike,
+    duration: float,
+    start: Any = None,
+    joints: Sequence[str] | None = None,
+    final: Any = None,
+    return_to_start: bool = True,
+    *,
+    objective: str = 'velocity',
+    harmonics: int = 2,
+    max_effort_steps: int = 25,
+    **kwargs: Any,
+) -> AttitudePlan:
+    """:func:`gauge_ros.planning.planner.plan_attitude` with a choice of objective.
+
+    ``objective='velocity'`` (default): the planner's plan (short, slow loops), unchanged.
+    ``objective='effort'``: the least int |tau|^2 dt plan among exact plans within the limits
+    (module docstring): the small-amplitude least-effort loop (:func:`effort_guess`) on
+    ``harmonics`` harmonics, made exact and refined by :func:`minimise_effort`; where that
+    does not give an exact plan within every limit, the default plan refined the same way
+    (never worse than the default plan).  Other keyword arguments are the planner's.  Raises
+    :class:`BadInputError` for an unknown objective or for the effort objective with angular
+    momentum."""
+    if objective not in OBJECTIVES:
+        raise BadInputError(f'objective must be one of {", ".join(OBJECTIVES)}, got {objective!r}')
+    req = dict(start=start, joints=joints, final=final, return_to_start=return_to_start)
+    if objective == 'velocity':
+        return plan_attitude_velocity(model, target, duration, **req, **kwargs)
+    t0 = time.perf_counter()
+    L = kwargs.get('angular_momentum')
+    if L is not None and np.any(np.asarray(L, dtype=float)):
+        raise BadInputError(
+            "objective 'effort' needs zero angular momentum (with L != 0 the holonomy "
+            'depends on the timing); use the velocity objective'
+        )
+    if not callable(getattr(model, 'inverse_dynamics', None)):
+        raise BadInputError("objective 'effort' needs a robot model with inverse dynamics")
+    R_target, T, q0, idx, d_fixed, free_end = _request(model, target, duration, **req)
+    opts = _Options(kwargs, harmonics, max_effort_steps)
+    basis = LoopBasis(max(int(harmonics), 1), free_end)
+    start_path = ShapePath(q0, idx, basis, np.zeros((basis.size, len(idx))), d_fixed)
+    found = _refine(model, start_path, T, R_target, opts, guess=True)
+    if found is None:
+        base = plan_attitude_velocity(model, target, duration, **req, **kwargs)
+        assert base.path is not None
+        found = _refine(model, base.path, T, R_target, opts, guess=False)
+        if found is None:
+            return dataclasses.replace(base, planning_time=time.perf_counter() - t0)
+    path, prof, R_pred, err, integrator, steps, internal = found
+    names = list(model.joint_names)
+    times = kwargs.get('trajectory_times')
+    return AttitudePlan(
+        trajectory=_make_trajectory(names, path, T, float(kwargs.get('rate_hz', 50.0)), times),
+        target_rotation=R_target,
+        predicted_rotation=R_pred,
+        predicted_error=err,
+        planning_time=time.perf_counter() - t0,
+        moved_joints=[names[i] for i in idx],
+        loops=[],
+        iterations=steps,
+        integrator=integrator,
+        internal_error=internal,
+        peak_velocity_ratio=prof.peak_velocity_ratio,
+        loop_closure=0.0,
+        path=path,
+        duration=T,
+        peak_acceleration_ratio=prof.peak_acceleration_ratio,
+        peak_effort_ratio=prof.peak_effort_ratio,
+        peak_effort=prof.peak_effort,
+        peak_effort_joint=prof.peak_effort_joint,
+        effort_integral=prof.effort_integral,
+        shortest_duration=prof.shortest_duration,
+        design_duration=T,
+        limiting=prof.limiting,
+    )
