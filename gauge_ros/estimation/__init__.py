@@ -8,6 +8,9 @@
   positions and velocities onto the model's shape coordinates ``q`` (paper eq. (1)
   ``x = R s``: q parametrises the shape ``s``), built on
   :func:`gauge_ros.model.joints.match_joint_names`;
+* :mod:`~gauge_ros.estimation.stream` -- :class:`JointStateStream`: the gauge node's joint_states
+  path (stamp guard, mapper, velocity fallback, centroidal map, ``AttitudeIntegrator.push``),
+  shared with ``replay --midpoints causal`` so live and offline agree to rounding;
 * :mod:`~gauge_ros.estimation.fusion` -- :class:`GyroFusion`, an error-state Kalman filter on
   SO(3) (attitude, inertial L, gyro bias) with the gauge prediction of eq. (31) as its process
   model; :func:`imu_rotation` (IMU mounted on another link, from the URDF's fixed joints);

@@ -13,6 +13,8 @@ Computation (what is read, then what is computed):
 * :mod:`.centroidal`    -- Omega = (I^S)^-1 L^S (eq. (15)) and I^S, one evaluation per sample
 * :mod:`.integration`   -- RKMK4 attitude from Omega at the samples and mid-steps (the
   mid-steps exact or from a local cubic of the samples: ``--midpoints``)
+* :mod:`.causal`        -- ``--midpoints causal``: the live node's streaming estimate over the bag
+  in log order (:class:`gauge_ros.estimation.stream.JointStateStream`)
 * :mod:`.quaternions`   -- wxyz rows (continuous sign), angle between attitudes
 * :mod:`.pipeline`      -- :func:`replay`, the entry point
 * :mod:`.result`        -- :class:`ReplayResult`
