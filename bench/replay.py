@@ -14,13 +14,16 @@ fresh ``sys.executable`` process, best of ``--rounds``):
 
 Prints wall-clock seconds, microseconds per sample and the ratios (aim: <= 1.0x).
 
-Then, timed inside fresh processes (start-up and imports not counted, best of ``--rounds``),
-the replay against its physical limit -- our reader and batched numpy CDR decoding of every
-JointState plus one ``pinocchio.computeCentroidalMap`` per sample (issue 14: target replay <=
-1.3x that) -- for the whole-bag ``replay()`` and the chunked ``replay_chunks()`` (the fleet
-path), each with ``--midpoints exact`` (two maps per sample) and ``spline`` (one), each with
-its peak RSS; and the peak RSS of a chunked replay of a synthesised
-``--long`` second bag (default one hour at 1 kHz, 3.6 M samples; 0 skips it).  No asserts.
+Then, timed inside fresh processes (start-up and imports not counted, best of ``--rounds``;
+the modules replay() imports lazily -- pinocchio, gauge_ros.model, rclpy's serialization and
+std_msgs -- are imported before the clock starts, as the limit's are), the replay against its
+physical limit -- our reader and batched numpy CDR decoding of every JointState plus one
+``pinocchio.computeCentroidalMap`` per sample (issue 14: target replay <= 1.3x that) -- for the
+whole-bag ``replay()`` and the chunked ``replay_chunks()`` (the fleet path), each with
+``--midpoints exact`` (two maps per sample) and ``spline`` (one): wall and CPU time (user +
+system of the child: less sensitive to the load of a shared machine) and peak RSS; and the peak
+RSS of a chunked replay of a synthesised ``--long`` second bag (default one hour at 1 kHz,
+3.6 M samples; 0 skips it).  No asserts.
 
     .venv/bin/python bench/replay.py [--seconds 60] [--rate 1000] [--rounds 3] [--keep DIR]
                                      [--long 3600] [--no-cli]
@@ -169,7 +172,7 @@ def build_bag(path: Path, seconds: float, rate: float) -> tuple[int, str]:
 
 
 LIMIT = textwrap.dedent('''
-    import resource, sys, time
+    import json, resource, sys, time
     import numpy as np
     import pinocchio as pin
     from gauge_ros.io import BagReader
@@ -178,23 +181,24 @@ LIMIT = textwrap.dedent('''
     model = pin.buildModelFromUrdf(urdf, pin.JointModelFreeFlyer())
     data = model.createData()
     index = {model.names[j]: model.idx_qs[j] for j in range(2, model.njoints)}
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     with BagReader(bag) as r:
         _log, datas = r.read_topic('/joint_states')
     g = decode_joint_states(datas).groups[0]
     Q = np.tile(pin.neutral(model), (len(g.index), 1))
     Q[:, [index[nm] for nm in g.names]] = g.position
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     cmap = pin.computeCentroidalMap
     for k in range(Q.shape[0]):
         cmap(model, data, Q[k])
-    t2 = time.perf_counter()
+    t2, c2 = time.perf_counter(), time.process_time()
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(Q.shape[0], t2 - t0, t1 - t0, rss, t2 - t1)
+    print(json.dumps(dict(n=Q.shape[0], wall=t2 - t0, cpu=c2 - c0, decode_wall=t1 - t0,
+                          decode_cpu=c1 - c0, maps_wall=t2 - t1, maps_cpu=c2 - c1, rss=rss)))
 ''')
 
 INPROCESS = textwrap.dedent('''
-    import resource, sys, threading, time
+    import json, resource, sys, threading, time
     peak = {'RssAnon': 0, 'RssFile': 0}
     def sample():  # peak anonymous memory: ru_maxrss also counts the mmap'ed bag's pages
         while True:
@@ -207,8 +211,11 @@ INPROCESS = textwrap.dedent('''
     from gauge_ros.replay import replay
     from gauge_ros.replay.fleet import RowStats
     from gauge_ros.replay.stream import replay_chunks
+    # modules replay() imports lazily: not timed, as the limit imports pinocchio before its
+    # clock starts
+    import pinocchio, rclpy.serialization, std_msgs.msg, gauge_ros.io.serde, gauge_ros.model
     bag, mode = sys.argv[1], sys.argv[2]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     if mode in ('exact', 'spline'):
         n = replay(bag, midpoints=mode).n_samples
         extra = ''
@@ -218,19 +225,23 @@ INPROCESS = textwrap.dedent('''
             stats.add(c)
         n = stats.samples
         extra = stats.row(bag)['final_rotation_deg']  # not printed: keeps the work honest
-    dt = time.perf_counter() - t0
+    dt, cpu = time.perf_counter() - t0, time.process_time() - c0
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(n, dt, 0.0, rss, f"{peak['RssAnon'] / 1024:.0f}/{peak['RssFile'] / 1024:.0f}", extra)
+    anon = f"{peak['RssAnon'] / 1024:.0f}/{peak['RssFile'] / 1024:.0f}"
+    print(json.dumps(dict(n=n, wall=dt, cpu=cpu, rss=rss, anon_file=anon)))
 ''')
 
 
-def inside(cmd, env) -> tuple[int, float, float, float, str]:
-    """(samples, seconds, decode seconds, peak RSS MB, extra) a child reports on stdout."""
+def inside(cmd, env) -> dict:
+    """What a child reports on its last stdout line (JSON): samples ``n``, ``wall`` and
+    ``cpu`` seconds (process time: user + system of the child, less sensitive to the load of
+    a shared machine than wall time), peak ``rss`` MB, and child-specific fields."""
+    import json
+
     r = subprocess.run(cmd, env=env, capture_output=True, text=True)
     if r.returncode != 0:
         raise SystemExit(f'command failed: {" ".join(cmd[:3])}\n{r.stderr[-2000:]}')
-    f = r.stdout.split()
-    return int(f[0]), float(f[1]), float(f[2]), float(f[3]), (f[4:] or [''])[0]
+    return json.loads(r.stdout.strip().splitlines()[-1])
 
 
 def timed(cmd, env) -> tuple[float, float]:
@@ -380,28 +391,38 @@ def main(argv=None) -> int:
             'chunks',
         ],
     }
-    got: dict[str, tuple[int, float, float, float, str]] = {}
+    got: dict[str, dict] = {}
     for _ in range(max(1, args.rounds)):
-        for name, cmd in inproc.items():
+        for name, cmd in inproc.items():  # interleaved: the same machine load for all
             r = inside(cmd, env)
-            if name not in got or r[1] < got[name][1]:
-                got[name] = r
+            best_r = got.setdefault(name, r)
+            for k, v in r.items():  # best of the rounds, each time separately
+                if isinstance(v, float) and k != 'rss':
+                    best_r[k] = min(best_r[k], v)
+            best_r['rss'] = max(best_r['rss'], r['rss'])
     print(
         f'{"in-process, timed inside (best of " + str(args.rounds) + ")":66s} '
-        f'{"time":>9s}  {"us/sample":>9s}  {"peak RSS":>9s}  anon/file MB'
+        f'{"wall":>9s}  {"us/sample":>9s}  {"CPU":>8s}  {"peak RSS":>9s}  anon/file MB'
     )
-    for i, (name, (n, sec, _dec, rss, x)) in enumerate(got.items()):
-        x = x if i else '-'  # the limit's extra field is its map time, printed below
-        print(f'{name:66s} {sec:7.3f} s  {sec / n * 1e6:9.2f}  {rss:6.0f} MB  {x}')
-    _n, lim, dec, _rss, maps = got[list(inproc)[0]]
-    print(f'  of the limit: decoding {dec:.3f} s, computeCentroidalMap {float(maps):.3f} s')
-    floor = lim + float(maps)  # RKMK4 with exact mid-steps: two maps per sample (spline: one)
+    for name, r in got.items():
+        print(
+            f'{name:66s} {r["wall"]:7.3f} s  {r["wall"] / r["n"] * 1e6:9.2f}  '
+            f'{r["cpu"]:6.3f} s  {r["rss"]:6.0f} MB  {r.get("anon_file", "-")}'
+        )
+    lim = got[list(inproc)[0]]
+    print(
+        f'  of the limit: decoding {lim["decode_wall"]:.3f} s (CPU {lim["decode_cpu"]:.3f} s), '
+        f'computeCentroidalMap {lim["maps_wall"]:.3f} s (CPU {lim["maps_cpu"]:.3f} s)'
+    )
+    # RKMK4 with exact mid-steps: two maps per sample (spline: one)
+    floor = {k: lim[k] + lim[f'maps_{k}'] for k in ('wall', 'cpu')}
     for name in list(inproc)[1:]:
-        sec = got[name][1]
+        r = got[name]
         label = name.split(' (')[0]
         print(
-            f'ratio {label} / limit: {sec / lim:.2f}x (target <= 1.3x); '
-            f'/ (decode + 2 maps per sample = {floor:.3f} s): {sec / floor:.2f}x'
+            f'ratio {label} / limit: wall {r["wall"] / lim["wall"]:.2f}x, '
+            f'CPU {r["cpu"] / lim["cpu"]:.2f}x (target <= 1.3x); / (decode + 2 maps per '
+            f'sample): wall {r["wall"] / floor["wall"]:.2f}x, CPU {r["cpu"] / floor["cpu"]:.2f}x'
         )
     print(f'load average: {" ".join(f"{x:.2f}" for x in os.getloadavg())}')
 
@@ -414,13 +435,18 @@ def main(argv=None) -> int:
             f'long bag: {args.long:g} s, {NL} joint states, {size / 1e6:.0f} MB, '
             f'built in {time.perf_counter() - t:.0f} s'
         )
-        n, sec, _dec, rss, x = inside([py, '-c', INPROCESS, str(long_bag), 'chunks'], env)
+        r = inside([py, '-c', INPROCESS, str(long_bag), 'chunks'], env)
         ch, wh = got[list(inproc)[4]], got[list(inproc)[2]]
         print(
-            f'replay_chunks() of the long bag: {sec:.1f} s ({sec / n * 1e6:.2f} us/sample), '
-            f'peak RSS {rss:.0f} MB (peak anonymous / file-backed MB: {x}; the bag is mmap\'ed)'
+            f'replay_chunks() of the long bag: {r["wall"]:.1f} s '
+            f'({r["wall"] / r["n"] * 1e6:.2f} us/sample, CPU {r["cpu"]:.1f} s), peak RSS '
+            f'{r["rss"]:.0f} MB (peak anonymous / file-backed MB: {r["anon_file"]}; the bag is '
+            "mmap'ed)"
         )
-        print(f'  60 s bag: chunked {ch[3]:.0f} MB ({ch[4]}), whole {wh[3]:.0f} MB ({wh[4]})')
+        print(
+            f'  60 s bag: chunked {ch["rss"]:.0f} MB ({ch["anon_file"]}), '
+            f'whole {wh["rss"]:.0f} MB ({wh["anon_file"]})'
+        )
         import shutil
 
         shutil.rmtree(long_bag, ignore_errors=True)

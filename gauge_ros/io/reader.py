@@ -289,6 +289,32 @@ class BagReader:
             datas = [datas[k] for k in order]
         return t, datas
 
+    def topic_batches(self, topic: str) -> Iterator[tuple[np.ndarray, list]]:
+        """The messages of one topic as :meth:`batches` orders them -- log-time order, equal
+        times in file order, one batch per MCAP chunk (chunks that overlap in time merged) --
+        as (log times ns int64 array, list of CDR bytes) pairs: no :class:`Record` per message
+        (the chunked replay's reader).  Readers that override :meth:`batches` get it from
+        theirs."""
+        if type(self).batches is not BagReader.batches:
+            for batch in self.batches(topic):
+                times = np.fromiter((r.log_time for r in batch), dtype=np.int64, count=len(batch))
+                yield times, [r.data for r in batch]
+            return
+        pend_t: list[np.ndarray] = []
+        pend_d: list = []
+        pend_max = 0
+        for i in range(len(self._files)):
+            for chunk in self._file_chunks(i, {topic}):
+                t = np.fromiter((m[0] for m in chunk), dtype=np.int64, count=len(chunk))
+                if pend_d and int(t.min()) >= pend_max:
+                    yield _in_time_order(pend_t, pend_d)
+                    pend_t, pend_d = [], []
+                pend_max = int(t.max()) if not pend_d else max(pend_max, int(t.max()))
+                pend_t.append(t)
+                pend_d.extend([m[3] for m in chunk])
+        if pend_d:
+            yield _in_time_order(pend_t, pend_d)
+
     def deserialized(self, topics=None):
         """``(topic, message object, log_time_ns)`` in time order (rclpy deserializer)."""
         from gauge_ros.io.serde import deserialize
@@ -307,6 +333,16 @@ class BagReader:
         for name, t in sorted(self.topics.items()):
             lines.append(f'  {name} [{t.type}] {t.message_count}')
         return '\n'.join(lines)
+
+
+def _in_time_order(times: list[np.ndarray], datas: list) -> tuple[np.ndarray, list]:
+    """Chunks' (times, datas) joined, stably sorted by time (arrival order among equal times)."""
+    t = times[0] if len(times) == 1 else np.concatenate(times)
+    if t.size > 1 and np.any(np.diff(t) < 0):
+        order = np.argsort(t, kind='stable')
+        t = t[order]
+        datas = [datas[k] for k in order]
+    return t, datas
 
 
 def _split_index(p: Path):

@@ -31,7 +31,7 @@ def pinocchio_series(
     part, then Omega = (I^S)^-1 L^S solved for all samples at once -- what
     :meth:`FreeFloatingModel.gauge_terms` does, without its per-call Python.  Checked against
     ``gauge_terms`` at the first, middle and last sample; None when it does not apply.
-    ``on_sample(k)`` is called every N/50 samples."""
+    ``on_sample(k)`` is called after samples k = 0, N/50, 2N/50, ... (after each block)."""
     import pinocchio as pin
 
     pm = model.pin_model
@@ -41,10 +41,11 @@ def pinocchio_series(
     qp = np.array(model.pin_configuration(q[0]), dtype=float)
     if not np.array_equal(qp[7:], q[0]):
         return None
-    # one tight loop: configurations and velocities laid out beforehand, the results read
-    # through views that stay bound to ``data`` (hg.angular is a view; Ig a live reference)
+    # one tight loop: configurations and velocities laid out beforehand, the results written
+    # into preallocated rows through views that stay bound to ``data`` (hg.angular is a view;
+    # Ig a live reference); the progress call between blocks of N/50 samples
     Q = np.empty((N, pm.nq))
-    Q[:] = qp
+    Q[:, :7] = qp[:7]
     Q[:, 7:] = q
     V = np.zeros((N, pm.nv))
     V[:, 6:] = qdot
@@ -53,16 +54,21 @@ def pinocchio_series(
     Ls = np.empty((N, 3))
     ccrba, Ig, h_angular = pin.ccrba, data.Ig, data.hg.angular
     step = max(1, N // 50)
-    for k, (qk, vk) in enumerate(zip(Q, V)):
-        ccrba(pm, data, qk, vk)
-        Is[k] = Ig.inertia
-        Ls[k] = h_angular
-        if on_sample is not None and k % step == 0:
-            on_sample(k)
+    for a in range(0, N, step):
+        b = a + step
+        for qk, vk, Ik, Lk in zip(Q[a:b], V[a:b], Is[a:b], Ls[a:b]):
+            ccrba(pm, data, qk, vk)
+            Ik[...] = Ig.inertia
+            Lk[...] = h_angular
+        if on_sample is not None:
+            on_sample(a)
     tr = np.trace(Is, axis1=1, axis2=2)
     ok = np.linalg.det(Is) > 1e-12 * tr**3
-    Om = np.zeros((N, 3))
-    Om[ok] = np.linalg.solve(Is[ok], Ls[ok][..., None])[..., 0]
+    if ok.all():
+        Om = np.linalg.solve(Is, Ls[..., None])[..., 0]
+    else:
+        Om = np.zeros((N, 3))
+        Om[ok] = np.linalg.solve(Is[ok], Ls[ok][..., None])[..., 0]
     for k in sorted({0, N // 2, N - 1}):
         if not ok[k]:
             continue

@@ -17,7 +17,7 @@ import numpy as np
 from gauge_ros.gauge import lie, so3
 from gauge_ros.gauge.attitude import integrate_sampled, rkmk4_increments
 
-from .aliases import FloatArray
+from .aliases import FloatArray, IntArray
 
 BLOCK = 64
 """Steps per block of :func:`compose_blocked` (and the re-projection period onto SO(3))."""
@@ -68,6 +68,36 @@ interpolant's mid-step (:func:`gauge_ros.replay.pipeline.sample_gauge`); ``splin
 piecewise cubic through the sample values (:func:`spline_midpoints`)."""
 
 
+def _cubic_weights(t: FloatArray, first: int, last: int) -> tuple[IntArray, list[FloatArray]]:
+    """The local cubic of :func:`cubic_midpoints` for the steps j = ``first`` .. ``last`` - 1:
+    the first of each step's rows (j - 1 clipped to the array) and the Lagrange weight of each
+    of its rows at the mid-step, a product of (tm - t_b) / (t_a - t_b) over the other rows b."""
+    N = t.size
+    m = min(4, N)
+    j = np.arange(first, last)
+    start = np.clip(j - 1, 0, N - m)
+    tm = 0.5 * (t[j + 1] + t[j])
+    tp = [t[start + a] for a in range(m)]  # the time of each step's row a
+    weights = []
+    for a in range(m):
+        w: FloatArray | None = None
+        for b in range(m):
+            if b != a:
+                f = (tm - tp[b]) / (tp[a] - tp[b])
+                w = f if w is None else w * f
+        weights.append(np.ones(j.size) if w is None else w)
+    return start, weights
+
+
+def _weighted_rows(Y: FloatArray, start: IntArray, weights: list[FloatArray]) -> FloatArray:
+    """Sum over a of weights[a] * Y[start + a], term by term in the order of a."""
+    Yf = Y.reshape(Y.shape[0], -1)
+    out = np.zeros((start.size, Yf.shape[1]))
+    for a, w in enumerate(weights):
+        out += w[:, None] * np.take(Yf, start + a, axis=0)
+    return out.reshape((start.size,) + Y.shape[1:])
+
+
 def cubic_midpoints(
     t: FloatArray, Y: FloatArray, first: int = 0, last: int | None = None
 ) -> FloatArray:
@@ -76,23 +106,8 @@ def cubic_midpoints(
     window clipped to the array (fewer than four rows: the polynomial through all).  Each
     mid-step value depends only on its four rows and is summed term by term, so a window of
     rows gives the same bits as the whole series (the chunked replay relies on it)."""
-    N = t.size
-    last = N - 1 if last is None else last
-    m = min(4, N)
-    start = np.clip(np.arange(first, last) - 1, 0, N - m)
-    pts = start[:, None] + np.arange(m)  # (steps, m) rows of each step's cubic
-    j = np.arange(first, last)
-    tm = 0.5 * (t[j + 1] + t[j])
-    tp = t[pts]
-    Yf = Y.reshape(N, -1)
-    out = np.zeros((j.size, Yf.shape[1]))
-    for a in range(m):  # Lagrange weight of row a at the mid-step
-        w = np.ones(j.size)
-        for b in range(m):
-            if b != a:
-                w = w * ((tm - tp[:, b]) / (tp[:, a] - tp[:, b]))
-        out += w[:, None] * Yf[pts[:, a]]
-    return out.reshape((j.size,) + Y.shape[1:])
+    start, weights = _cubic_weights(t, first, t.size - 1 if last is None else last)
+    return _weighted_rows(Y, start, weights)
 
 
 def spline_midpoints(
@@ -100,12 +115,13 @@ def spline_midpoints(
 ) -> tuple[FloatArray, FloatArray]:
     """Omega and I^S at the mid-steps (t_k + t_{k+1}) / 2 from the local cubic through the four
     samples around each step (k-1 .. k+2; the first and last step use the four at their end;
-    fewer samples: the polynomial through all; :func:`cubic_midpoints`): O(h^4) on smooth
-    motion like the not-a-knot spline of :func:`gauge_ros.gauge.attitude.integrate_attitude`
-    (weights (-1, 9, 9, -1)/16 at uniform steps), with no centroidal evaluation and no global
-    solve.  It sees the samples, not the measured joint increment in between (``exact``
-    does)."""
-    return cubic_midpoints(t, Omega), cubic_midpoints(t, locked_inertia)
+    fewer samples: the polynomial through all; :func:`cubic_midpoints`, its weights computed
+    once for both): O(h^4) on smooth motion like the not-a-knot spline of
+    :func:`gauge_ros.gauge.attitude.integrate_attitude` (weights (-1, 9, 9, -1)/16 at uniform
+    steps), with no centroidal evaluation and no global solve.  It sees the samples, not the
+    measured joint increment in between (``exact`` does)."""
+    start, weights = _cubic_weights(t, 0, t.size - 1)
+    return _weighted_rows(Omega, start, weights), _weighted_rows(locked_inertia, start, weights)
 
 
 @dataclass

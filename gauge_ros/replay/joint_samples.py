@@ -130,9 +130,10 @@ def _gather(
     identity = src == dst == list(range(n)) and g.position.shape[1] == n
 
     def in_model_order(a: FloatArray) -> FloatArray:
-        # joints a message does not name stay NaN here (filled in merge_layouts)
+        # joints a message does not name stay NaN here (filled in merge_layouts); in model
+        # order already: the decoded array itself (nothing below writes into it)
         if identity:
-            return np.array(a, dtype=float)
+            return np.asarray(a, dtype=float)
         out = np.full((k, n), np.nan)
         out[:, dst] = a[:, src]
         return out
@@ -144,12 +145,15 @@ def _gather(
     if g.velocity.shape[1]:
         qd = in_model_order(g.velocity)
         bad |= ~np.isfinite(qd[:, cols]).all(axis=1)
+    n_bad = int(bad.sum())
+    if n_bad == k:
+        return None, n_bad
+    if n_bad == 0:  # every sample usable: no copy of the (k, n) arrays
+        return _Layout(g.stamp_ns, log_ns[g.index], q, qd), 0
     good = ~bad
-    if not good.any():
-        return None, int(bad.sum())
     return (
         _Layout(g.stamp_ns[good], log_ns[g.index][good], q[good], None if qd is None else qd[good]),
-        int(bad.sum()),
+        n_bad,
     )
 
 
@@ -236,11 +240,15 @@ def merge_layouts(
     if not with_vel and any(p.qdot is not None for p in layouts):
         warnings.append('some joint states carry no velocities: differentiating positions for all')
     qdots = [p.qdot for p in layouts if p.qdot is not None]
+
+    def joined(parts: list[np.ndarray]) -> np.ndarray:
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)  # one layout: no copy
+
     s = _Series(
-        np.concatenate([p.stamp_ns for p in layouts]),
-        np.concatenate([p.log_ns for p in layouts]),
-        np.concatenate([p.q for p in layouts]),
-        np.concatenate(qdots) if with_vel else None,
+        joined([p.stamp_ns for p in layouts]),
+        joined([p.log_ns for p in layouts]),
+        joined([p.q for p in layouts]),
+        joined(qdots) if with_vel else None,
         np.concatenate([np.full(p.stamp_ns.size, i) for i, p in enumerate(layouts)]),
     )
     if s.log_ns.size > 1 and np.any(np.diff(s.log_ns) < 0):

@@ -91,12 +91,11 @@ def _samples(
     reader: BagReader, topic: str, model: FreeFloatingModel, size: int, strict: bool = False
 ) -> Iterator[tuple[IntArray, IntArray, FloatArray, FloatArray]]:
     """(stamp_ns, log_ns, q, qdot) of ``size`` samples at a time (the last chunk shorter), in
-    arrival order, checked to need no whole-bag cleaning."""
-    buf: list[tuple[int, bytes]] = []
+    arrival order, checked to need no whole-bag cleaning.  The messages come from
+    :meth:`gauge_ros.io.BagReader.topic_batches` (no Python object per message)."""
 
-    def flush(recs: list[tuple[int, bytes]]) -> tuple[IntArray, IntArray, FloatArray, FloatArray]:
-        log_ns = np.fromiter((r[0] for r in recs), dtype=np.int64, count=len(recs))
-        batch = decode_joint_states([r[1] for r in recs])
+    def flush(log_ns: IntArray, datas: list[bytes]) -> Sample:
+        batch = decode_joint_states(datas)
         skipped: dict[str, int] = {}
         if batch.bad:
             raise _NotStreamable
@@ -105,20 +104,25 @@ def _samples(
         if skipped or unknown or ignored or len(layouts) != 1:
             raise _NotStreamable
         lay = layouts[0]
-        if lay.qdot is None or lay.stamp_ns.size != len(recs) or not np.isfinite(lay.q).all():
+        if lay.qdot is None or lay.stamp_ns.size != len(datas) or not np.isfinite(lay.q).all():
             raise _NotStreamable
         return lay.stamp_ns, lay.log_ns, lay.q, lay.qdot
 
+    times: list[IntArray] = []
+    datas: list[bytes] = []
     first = True
-    for batch in reader.batches(topic, size=size):
-        buf.extend((r.log_time, r.data) for r in batch)
-        while len(buf) >= size + first:  # the first chunk: one sample more (no step before it)
+    for t, d in reader.topic_batches(topic):
+        times.append(t)
+        datas.extend(d)
+        while len(datas) >= size + first:  # the first chunk: one sample more (no step before it)
             n = size + first
-            yield flush(buf[:n])
-            del buf[:n]
+            log_ns = times[0] if len(times) == 1 else np.concatenate(times)
+            yield flush(log_ns[:n], datas[:n])
+            times = [log_ns[n:]]
+            del datas[:n]
             first = False
-    if buf:
-        yield flush(buf)
+    if datas:
+        yield flush(times[0] if len(times) == 1 else np.concatenate(times), datas)
 
 
 def _spline_mid(
