@@ -22,7 +22,9 @@ integration, 27 deg executed), terminal costs on the base orientation (a state r
 the free-flyer rotation: Crocoddyl's frame residuals crash with this Pinocchio) and on the
 return to the start shape at rest, the terminal weight raised x10 until the error is below
 0.01 deg; flush-to-zero / denormals-are-zero in MXCSR for the solve (subnormal floats made it
-5-25x slower).  Both plans are scored the same way: int |tau|^2 dt of the servo torque (our
+5-25x slower).  Ours runs twice, with the default (velocity) objective and with
+``objective='effort'`` (:mod:`gauge_ros.planning.effort`: least int |tau|^2 dt among exact
+plans).  All plans are scored the same way: int |tau|^2 dt of the servo torque (our
 free-floating inverse dynamics + URDF damping along the trajectory), the peak effort ratio
 (+ friction, against the URDF effort limit) and the base error executed in the honest
 simulator (servos clamped at the URDF effort limits, URDF damping and friction).
@@ -46,7 +48,8 @@ from scipy.optimize import least_squares
 from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import integrate_shape_path
 from gauge_ros.model import FreeFloatingModel, resolve_robot
-from gauge_ros.planning import plan_attitude, rpy_matrix
+from gauge_ros.planning import rpy_matrix
+from gauge_ros.planning.effort import plan_attitude
 from gauge_ros.planning.path import LoopBasis, ShapePath
 
 CASES = {
@@ -246,13 +249,14 @@ def sim_error(m, traj, R_target, settle=0.5):
     return math.degrees(so3.angle_between(so3.matrix_from_quat(sim.base_pose()[1]), R_target))
 
 
-def time_ours(model, R, T, q0, repeat):
-    """(plan, median planning time of ``repeat`` warm runs) of :func:`plan_attitude`."""
-    plan_attitude(model, R, T, start=q0)  # warm-up (imports, caches)
+def time_ours(model, R, T, q0, repeat, objective='velocity'):
+    """(plan, median planning time of ``repeat`` warm runs) of :func:`plan_attitude` with
+    ``objective`` (velocity: the default planner; effort: :mod:`gauge_ros.planning.effort`)."""
+    plan_attitude(model, R, T, start=q0, objective=objective)  # warm-up (imports, caches)
     times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
-        plan = plan_attitude(model, R, T, start=q0)
+        plan = plan_attitude(model, R, T, start=q0, objective=objective)
         times.append(time.perf_counter() - t0)
     return plan, statistics.median(times)
 
@@ -263,9 +267,11 @@ def run_peer_case(name, repeat):
     R = rpy_matrix(*np.radians(c['rpy']))
     q0 = m.neutral()
     T = c['T']
-    plan, ours_t = time_ours(m, R, T, q0, repeat)
-    ours_int, ours_peak = servo_effort(m, plan.trajectory)
-    ours_sim = sim_error(m, plan.trajectory, R)
+    rows = {}
+    for objective in ('velocity', 'effort'):
+        plan, t_plan = time_ours(m, R, T, q0, repeat, objective)
+        integral, peak = servo_effort(m, plan.trajectory)
+        rows[objective] = (t_plan, integral, peak, sim_error(m, plan.trajectory, R))
     lib = _mxcsr()
     old = lib.get() if lib else None
     if lib:
@@ -278,31 +284,25 @@ def run_peer_case(name, repeat):
             lib.set(old)
     croc_t = time.perf_counter() - t0
     croc_int, croc_peak = servo_effort(m, traj)
-    croc_sim = sim_error(m, traj, R)
+    rows['crocoddyl'] = (croc_t, croc_int, croc_peak, sim_error(m, traj, R))
     print(f'\n{c["robot"]} rpy={c["rpy"]} deg in {T:g} s ({m.n} joints)')
     print(
-        f'  {"":10s} {"time [s]":>9s} {"int tau^2 dt":>13s} {"peak effort":>12s} {"sim error":>10s}'
+        f'  {"":16s} {"time [s]":>9s} {"int tau^2 dt":>13s} {"peak effort":>12s} '
+        f'{"sim error":>10s} {"effort/croc":>12s} {"croc time/ours":>15s}'
     )
-    print(f'  {"ours":10s} {ours_t:9.3f} {ours_int:13.4g} {ours_peak:12.3f} {ours_sim:9.3f}°')
-    print(
-        f'  {"crocoddyl":10s} {croc_t:9.3f} {croc_int:13.4g} {croc_peak:12.3f} {croc_sim:9.3f}°'
-        f'   (own error {croc_err:.2g}°, terminal weight {w:g}, FTZ {"on" if lib else "off"})'
-    )
-    print(
-        f'  effort ratio ours/crocoddyl {ours_int / max(croc_int, 1e-300):.3g}, '
-        f'planning time crocoddyl/ours {croc_t / ours_t:.1f}x'
-    )
-    return dict(
-        case=name,
-        ours_t=ours_t,
-        croc_t=croc_t,
-        ours_int=ours_int,
-        croc_int=croc_int,
-        ours_peak=ours_peak,
-        croc_peak=croc_peak,
-        ours_sim=ours_sim,
-        croc_sim=croc_sim,
-    )
+    labels = {'velocity': 'ours (velocity)', 'effort': 'ours (effort)', 'crocoddyl': 'crocoddyl'}
+    for key, (t_plan, integral, peak, err) in rows.items():
+        line = (
+            f'  {labels[key]:16s} {t_plan:9.3f} {integral:13.4g} {peak:12.3f} {err:9.3f}° '
+            f'{integral / max(croc_int, 1e-300):12.3g} {croc_t / t_plan:14.1f}x'
+        )
+        if key == 'crocoddyl':
+            line += (
+                f'   (own error {croc_err:.2g}°, terminal weight {w:g}, '
+                f'FTZ {"on" if lib else "off"})'
+            )
+        print(line)
+    return dict(case=name, rows=rows, croc_int=croc_int, croc_t=croc_t)
 
 
 def run_case(name, repeat):
@@ -363,18 +363,18 @@ def main(argv=None):
     if args.peer == 'crocoddyl':
         cases = [c for c in (args.case or list(PEER_CASES)) if c in PEER_CASES]
         rows = [run_peer_case(c, args.repeat) for c in cases]
-        print('\n| case | ours: time | ours: int tau^2 dt | ours: peak effort | ours: sim error '
-              '| crocoddyl: time | crocoddyl: int tau^2 dt | crocoddyl: peak effort '
-              '| crocoddyl: sim error | effort ours/croc | time croc/ours |')  # fmt: skip
-        print('|' + '---|' * 11)
+        print(
+            '\n| case | planner | time | int tau^2 dt | peak effort | sim error '
+            '| effort / crocoddyl | crocoddyl time / time |'
+        )
+        print('|' + '---|' * 8)
         for r in rows:
-            print(
-                f"| {r['case']} | {r['ours_t']:.3f} s | {r['ours_int']:.4g} | "
-                f"{r['ours_peak']:.3f} | {r['ours_sim']:.3f}° | {r['croc_t']:.2f} s | "
-                f"{r['croc_int']:.4g} | {r['croc_peak']:.3f} | {r['croc_sim']:.3f}° | "
-                f"{r['ours_int'] / max(r['croc_int'], 1e-300):.3g} | "
-                f"{r['croc_t'] / r['ours_t']:.0f}x |"
-            )
+            for key, (t_plan, integral, peak, err) in r['rows'].items():
+                print(
+                    f"| {r['case']} | {key} | {t_plan:.3f} s | {integral:.4g} | {peak:.3f} | "
+                    f"{err:.3f}° | {integral / max(r['croc_int'], 1e-300):.3g} | "
+                    f"{r['croc_t'] / t_plan:.1f}x |"
+                )
         return 0
     rows = [run_case(c, args.repeat) for c in (args.case or list(CASES))]
     print('\nsummary: case, ours s, baseline s, speed-up, ours err deg, baseline err deg')

@@ -10,7 +10,10 @@ clipped into the limits; joints the plan does not move stay there.  Prints the l
 predicted rotation (gauge core, high-order integration of the trajectory), its error and the
 planning time, the peak velocity, effort and acceleration ratios (effort: free-floating
 inverse dynamics plus URDF damping and friction, against the URDF effort limits), int tau^2 dt
-and the shortest duration of the path (exact time scaling).  ``--out`` writes plan.json (points
+and the shortest duration of the path (exact time scaling).  ``--objective effort`` picks,
+among exact plans within the limits, one with the least servo effort int tau^2 dt
+(:mod:`gauge_ros.planning.effort`) instead of the short, slow default.  ``--out`` writes
+plan.json (points
 + predicted_rotation_wxyz, predicted_error_deg, planning_time_s, duration_s,
 peak_velocity_ratio, peak_acceleration_ratio, peak_effort_ratio, peak_effort_joint,
 effort_integral, shortest_duration_s).
@@ -80,6 +83,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar='RAD_S2',
         help='joint acceleration limit in rad/s^2 (m/s^2), all joints (default: none)',
     )
+    p.add_argument(
+        '--objective',
+        choices=['velocity', 'effort'],
+        default='velocity',
+        help='among exact plans prefer short, slow loops (velocity, default) or the least '
+        'servo effort int tau^2 dt (effort; zero angular momentum)',
+    )
     add_reference_frame_argument(p, 'link whose attitude is planned (default: the URDF root link)')
     p.add_argument(
         '--rate', type=float, default=50.0, help='trajectory points per second (default 50)'
@@ -92,7 +102,8 @@ def _pairs(items: list[str] | None, what: str) -> dict[str, float]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gauge_ros.planning import plan_attitude, rpy_matrix
+    from gauge_ros.planning import rpy_matrix
+    from gauge_ros.planning.effort import plan_attitude
 
     rpy = np.radians(np.asarray(args.rotation_rpy, dtype=float))
     if not np.all(np.isfinite(rpy)):
@@ -122,11 +133,13 @@ def run(args: argparse.Namespace) -> int:
         return_to_start=final is None,
         rate_hz=args.rate,
         acceleration_limit=acc,
+        objective=args.objective,
     )
     roll, pitch, yaw = args.rotation_rpy
     print(
         f'robot: {path.name}  target rpy {roll:g} {pitch:g} {yaw:g} deg  '
         f'duration {args.duration:g} s'
+        + ('' if args.objective == 'velocity' else f'  objective {args.objective}')
     )
     print(plan.summary())
     if args.out:
