@@ -43,6 +43,27 @@ FloatArray = NDArray[np.float64]
 __all__ = ['GyroFusion', 'imu_rotation', 'run_fusion']
 
 _I3 = np.eye(3)
+_LOG_2PI = math.log(2.0 * math.pi)
+
+SHAPE_RATE_NOISE = 0.3
+"""Default relative model error of the gauge prediction's shape term under the hypothesis
+"the URDF is off" (``GyroFusion(shape_rate_noise=...)``)."""
+
+MODEL_ERROR_TIME = 0.2
+"""Default correlation time (s) of that model-error rate."""
+
+MODEL_NIS_WINDOW = 0.1
+"""s: the window of the URDF hypothesis' mean NIS (an exponential average)."""
+
+MODEL_NIS_LIMIT = 6.0
+"""That mean NIS (3 expected: chi^2 with 3 dof) above which the URDF is taken to be off."""
+
+MODEL_NIS_CAP = 100.0
+"""Each sample's NIS is capped at this in the mean (a lone outlier is not a model error)."""
+
+MODEL_HOLD_ANGLE = 0.2
+"""rad: the shape-driven rotation (integral of ``|Omega|``) over which the URDF hypothesis
+must pass again before it is reported again."""
 
 
 def _vec3(name: str, v: ArrayLike) -> FloatArray:
@@ -91,9 +112,139 @@ def imu_rotation(model: FreeFloatingModel, imu_link: str) -> FloatArray:
     return np.asarray(R, dtype=float)
 
 
+class _Hypothesis:
+    """One hypothesis about the gauge prediction and its error-state Kalman filter.
+
+    ``rel = 0``: the URDF is right; the error state is ``(dtheta, dL, db)`` (9,).  ``rel > 0``:
+    the prediction is off by a model-error rate ``d`` (reference axes, rad/s), ``omega =
+    (I^S)^-1 R^T L - Omega + d``, a first-order Gauss-Markov process with correlation time
+    ``tau`` and stationary standard deviation ``rel |Omega|``; the error state is
+    ``(dtheta, dL, db, dd)`` (12,)."""
+
+    def __init__(self, rel: float, tau: float, R: FloatArray, b: FloatArray, P9: FloatArray):
+        self.rel = rel
+        self.tau = tau
+        n = 12 if rel > 0 else 9
+        self.R = R.copy()
+        self.b = b.copy()
+        self.L: FloatArray | None = None
+        self.d = np.zeros(3)
+        self.P = np.zeros((n, n))
+        self.P[0:9, 0:9] = P9
+        self.omega = np.zeros(3)
+        self.nis = 0.0
+        self.log_likelihood = 0.0  # of the latest innovation (Gaussian, natural log)
+
+    @property
+    def n(self) -> int:
+        return int(self.P.shape[0])
+
+    def rate(self, R: FloatArray, Iinv: FloatArray, Om: FloatArray) -> FloatArray:
+        """eq. (31): ``omega = (I^S)^-1 R^T L - Omega`` (+ ``d``)."""
+        L = np.zeros(3) if self.L is None else self.L
+        w = Iinv @ (R.T @ L) - Om
+        return np.asarray(w + self.d) if self.n == 12 else np.asarray(w)
+
+    def propagate(
+        self,
+        h: float,
+        Om0: FloatArray,
+        Iinv0: FloatArray,
+        Om1: FloatArray,
+        Iinv1: FloatArray,
+        Q9: FloatArray,
+    ) -> None:
+        """Heun step of dR/dt = R [omega]x over ``h`` s; covariance with Phi = exp(F h) to
+        second order."""
+        L = np.zeros(3) if self.L is None else self.L
+        R0 = self.R
+        w0 = self.rate(R0, Iinv0, Om0)
+        Rp = R0 @ so3.exp(h * w0)
+        w1 = self.rate(Rp, Iinv1, Om1)
+        wm = 0.5 * (w0 + w1)
+        self.R = np.asarray(so3.project_to_so3(R0 @ so3.exp(h * wm)), dtype=float)
+        Iinv_m = 0.5 * (Iinv0 + Iinv1)
+        Rm = R0 @ so3.exp(0.5 * h * wm)
+        n = self.n
+        F = np.zeros((n, n))
+        F[0:3, 0:3] = -so3.hat(wm) + Iinv_m @ so3.hat(Rm.T @ L)
+        F[0:3, 3:6] = Iinv_m @ Rm.T
+        Q = np.zeros((n, n))
+        Q[0:9, 0:9] = Q9
+        if n == 12:
+            F[0:3, 9:12] = _I3
+            F[9:12, 9:12] = _I3 * (-1.0 / self.tau)
+            a = math.exp(-h / self.tau)
+            sd = self.rel * float(np.linalg.norm(0.5 * (Om0 + Om1)))
+            Q[9:12, 9:12] = _I3 * (sd * sd * (1.0 - a * a))
+            self.d = a * self.d
+        Fh = F * h
+        Phi = np.eye(n) + Fh + 0.5 * Fh @ Fh
+        self.P = Phi @ self.P @ Phi.T + Q
+
+    def innovation(
+        self, z: FloatArray, R_ri: FloatArray, Iinv: FloatArray, Om: FloatArray, var: float
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(y, H, S)`` of a gyro sample ``z = R_ri^T omega + b + n``; sets :attr:`nis` and
+        :attr:`log_likelihood`."""
+        assert self.L is not None
+        RtL = self.R.T @ self.L
+        H = np.zeros((3, self.n))
+        H[:, 0:3] = R_ri.T @ Iinv @ so3.hat(RtL)
+        H[:, 3:6] = R_ri.T @ Iinv @ self.R.T
+        H[:, 6:9] = _I3
+        if self.n == 12:
+            H[:, 9:12] = R_ri.T
+        y = z - (R_ri.T @ self.rate(self.R, Iinv, Om) + self.b)
+        S = H @ self.P @ H.T + _I3 * var
+        self.nis = float(y @ np.linalg.solve(S, y))
+        _sign, logdet = np.linalg.slogdet(S)
+        self.log_likelihood = -0.5 * (self.nis + float(logdet) + 3.0 * _LOG_2PI)
+        return np.asarray(y), H, np.asarray(S)
+
+    def correct(
+        self,
+        y: FloatArray,
+        H: FloatArray,
+        S: FloatArray,
+        var: float,
+        Iinv: FloatArray,
+        Om: FloatArray,
+    ) -> None:
+        """Joseph-form Kalman update; the error injected into R (right), L, b and d."""
+        assert self.L is not None
+        PHt = self.P @ H.T
+        K = np.linalg.solve(S, PHt.T).T
+        dx = K @ y
+        IKH = np.eye(self.n) - K @ H
+        P = IKH @ self.P @ IKH.T + (K * var) @ K.T
+        self.P = 0.5 * (P + P.T)
+        self.R = np.asarray(so3.project_to_so3(self.R @ so3.exp(dx[0:3])), dtype=float)
+        self.L = self.L + dx[3:6]
+        self.b = self.b + dx[6:9]
+        if self.n == 12:
+            self.d = self.d + dx[9:12]
+        self.omega = self.rate(self.R, Iinv, Om)
+
+    def init_momentum(
+        self, z: FloatArray, var: float, R_ri: FloatArray, I: FloatArray, Om: FloatArray
+    ) -> None:
+        """L from one gyro sample (eq. (31)); its covariance from the sample's noise and the
+        bias prior, correlated with the bias (dL = R I R_ri (n - db))."""
+        G = self.R @ I @ R_ri
+        self.L = self.R @ I @ (R_ri @ (z - self.b) + Om)
+        Pb = self.P[6:9, 6:9]
+        self.P[3:6, 3:6] = G @ (Pb + _I3 * var) @ G.T
+        self.P[3:6, 6:9] = -G @ Pb
+        self.P[6:9, 3:6] = self.P[3:6, 6:9].T
+        self.P[0:3, 3:6] = 0.0
+        self.P[3:6, 0:3] = 0.0
+
+
 class GyroFusion:
     """Error-state Kalman filter on SO(3): attitude, inertial angular momentum and gyro bias
-    from every IMU sample, with the gauge prediction (paper eq. (31)) between samples.
+    from every IMU sample, with the gauge prediction (paper eq. (31)) between samples, and a
+    second hypothesis for a URDF that is wrong (see the module docstring, *Model error*).
 
     Parameters
     ----------
@@ -112,8 +263,16 @@ class GyroFusion:
         external torques).
     gauge_noise : rad/s/sqrt(Hz) on the predicted body rate (errors of Omega from the joint
         data and the model).
+    shape_rate_noise : relative model error of the gauge prediction's shape term: under the
+        second hypothesis the predicted body rate is off by a rate ``d`` of standard deviation
+        ``shape_rate_noise * |Omega|`` (default 0.3: a URDF off by tens of per cent, e.g. a
+        payload it does not know).  0: one hypothesis, the URDF is right (the filter before
+        this parameter existed; half the cost per sample).
+    model_error_time : s, correlation time of ``d`` (default 0.2 s: it follows the shape
+        motion).
     outlier_nis : reject a gyro sample whose normalised innovation squared (chi^2, 3 dof)
-        exceeds this (e.g. 30; default None: accept all); counted in ``rejected``.
+        exceeds this under every hypothesis (e.g. 30; default None: accept all); counted in
+        ``rejected``.
     max_lag : s; a sample stamped up to this much before the filter's time (IMU and joint
         streams interleave) is used at the filter's time and counted in ``late``; older ones
         raise BadInputError.
@@ -140,6 +299,8 @@ class GyroFusion:
         bias_std: float = 0.01,
         momentum_random_walk: float = 1e-5,
         gauge_noise: float = 1e-5,
+        shape_rate_noise: float = SHAPE_RATE_NOISE,
+        model_error_time: float = MODEL_ERROR_TIME,
         outlier_nis: float | None = None,
         max_lag: float = 0.01,
     ) -> None:
@@ -152,6 +313,8 @@ class GyroFusion:
             bias_std=bias_std,
             momentum_random_walk=momentum_random_walk,
             gauge_noise=gauge_noise,
+            shape_rate_noise=shape_rate_noise,
+            model_error_time=model_error_time,
             max_lag=max_lag,
         )
         for k, v in vals.items():
@@ -159,33 +322,43 @@ class GyroFusion:
                 raise BadInputError(f'{k} must be a finite number >= 0, got {v!r}')
         if not float(imu_rate) > 0:
             raise BadInputError(f'imu_rate must be > 0 Hz, got {imu_rate!r}')
+        if float(shape_rate_noise) > 0 and not float(model_error_time) > 0:
+            raise BadInputError(f'model_error_time must be > 0 s, got {model_error_time!r}')
         self.gyro_noise_density = float(gyro_noise_density)
         self.gyro_bias_random_walk = float(gyro_bias_random_walk)
         self.imu_rate = float(imu_rate)
         self.R_ri = _rotation('imu_rotation', imu_rotation)
         self.momentum_random_walk = float(momentum_random_walk)
         self.gauge_noise = float(gauge_noise)
-        self._R = _rotation('R0', R0)
-        self._b = np.zeros(3) if bias is None else _vec3('bias', bias)
-        self._L: FloatArray | None = None
-        self.P = np.zeros((9, 9))
-        self.P[0:3, 0:3] = _I3 * float(attitude_std) ** 2
-        self.P[6:9, 6:9] = _I3 * float(bias_std) ** 2
+        self.shape_rate_noise = float(shape_rate_noise)
+        self.model_error_time = float(model_error_time)
+        R = _rotation('R0', R0)
+        b = np.zeros(3) if bias is None else _vec3('bias', bias)
+        P9 = np.zeros((9, 9))
+        P9[0:3, 0:3] = _I3 * float(attitude_std) ** 2
+        P9[6:9, 6:9] = _I3 * float(bias_std) ** 2
+        L = None
         if angular_momentum is not None:
-            self._L = _vec3('angular_momentum', angular_momentum)
-            self.P[3:6, 3:6] = _I3 * float(momentum_std) ** 2
+            L = _vec3('angular_momentum', angular_momentum)
+            P9[3:6, 3:6] = _I3 * float(momentum_std) ** 2
+        rels = [0.0] + ([self.shape_rate_noise] if self.shape_rate_noise > 0 else [])
+        self._hyp = [_Hypothesis(r, self.model_error_time, R, b, P9) for r in rels]
+        for hy in self._hyp:
+            hy.L = None if L is None else L.copy()
+        self._sel = self._hyp[0]
+        #: mean NIS of the hypothesis "the URDF is right" over the last MODEL_NIS_WINDOW s
+        self.model_nis = 3.0
+        self._passed_angle = 0.0
+        self._t_gyro: float | None = None
         self._t: float | None = None
         self._Omega: FloatArray | None = None
         self._I: FloatArray | None = None
         self._Iinv: FloatArray | None = None
-        self._omega = np.zeros(3)
         self.outlier_nis = None if outlier_nis is None else float(outlier_nis)
         self.updates = 0
         self.rejected = 0
         self.late = 0
         self.max_lag = float(max_lag)
-        #: normalised innovation squared of the latest gyro update (chi^2 with 3 dof)
-        self.nis = 0.0
 
     # -- state ----------------------------------------------------------------------------
     @property
@@ -195,72 +368,99 @@ class GyroFusion:
     @property
     def initialized(self) -> bool:
         """True once L is known (given, or from the first gyro sample with a gauge sample)."""
-        return self._L is not None
+        return self._sel.L is not None
+
+    @property
+    def model_error(self) -> bool:
+        """True while the hypothesis "the URDF is off" (``shape_rate_noise``) is the one
+        reported: the gyro has refused the URDF's prediction (:meth:`_weigh`)."""
+        return self._sel is not self._hyp[0]
+
+    @property
+    def model_error_rate(self) -> FloatArray:
+        """``d`` (rad/s, reference axes): the reported hypothesis' estimate of how far the
+        gauge prediction is off (zeros when that is "the URDF is right")."""
+        return self._sel.d.copy()
+
+    @property
+    def P(self) -> FloatArray:
+        """The reported hypothesis' error-state covariance (9x9 or 12x12 with ``dd``)."""
+        return self._sel.P
+
+    @property
+    def nis(self) -> float:
+        """Normalised innovation squared of the latest gyro update (chi^2 with 3 dof), of the
+        reported hypothesis."""
+        return self._sel.nis
 
     @property
     def R(self) -> FloatArray:
-        return self._R.copy()
+        return self._sel.R.copy()
 
     @property
     def quaternion(self) -> FloatArray:
-        q = np.asarray(so3.quat_from_matrix(self._R), dtype=float)
+        q = np.asarray(so3.quat_from_matrix(self._sel.R), dtype=float)
         return q if q[0] >= 0 else -q
 
     @property
     def angular_momentum(self) -> FloatArray:
         """Inertial L (N m s); zeros until initialised."""
-        return np.zeros(3) if self._L is None else self._L.copy()
+        L = self._sel.L
+        return np.zeros(3) if L is None else L.copy()
 
     @property
     def bias(self) -> FloatArray:
         """Gyro bias in IMU axes (rad/s)."""
-        return self._b.copy()
+        return self._sel.b.copy()
 
     @property
     def omega(self) -> FloatArray:
-        """Body angular velocity (reference frame) predicted at the latest sample, eq. (31)."""
-        return self._omega.copy()
+        """Body angular velocity (reference frame) predicted at the latest sample, eq. (31)
+        (plus ``d`` under the model-error hypothesis)."""
+        return self._sel.omega.copy()
 
     @property
     def covariance(self) -> FloatArray:
         """9x9 covariance of the error state (dtheta [rad, reference axes], dL [N m s, world],
         db [rad/s, IMU axes])."""
-        return self.P.copy()
+        return self._sel.P[0:9, 0:9].copy()
 
     @property
     def attitude_covariance(self) -> FloatArray:
         """3x3, rad^2, rotation-vector error in reference-frame (body) axes."""
-        return self.P[0:3, 0:3].copy()
+        return self._sel.P[0:3, 0:3].copy()
 
     @property
     def attitude_covariance_world(self) -> FloatArray:
         """3x3, rad^2, the same error in world axes (``R P R^T``; what nav_msgs/Odometry's pose
         covariance wants when the pose is given in the world frame)."""
-        return np.asarray(self._R @ self.P[0:3, 0:3] @ self._R.T)
+        R = self._sel.R
+        return np.asarray(R @ self._sel.P[0:3, 0:3] @ R.T)
 
     @property
     def angular_momentum_covariance(self) -> FloatArray:
-        return self.P[3:6, 3:6].copy()
+        return self._sel.P[3:6, 3:6].copy()
 
     @property
     def bias_covariance(self) -> FloatArray:
-        return self.P[6:9, 6:9].copy()
+        return self._sel.P[6:9, 6:9].copy()
 
     @property
     def omega_covariance(self) -> FloatArray:
-        """3x3 covariance of :attr:`omega` (reference axes): from dtheta and dL through
-        ``omega = (I^S)^-1 R^T L - Omega`` (Odometry twist covariance, angular block)."""
-        if self._Iinv is None or self._L is None:
+        """3x3 covariance of :attr:`omega` (reference axes): from dtheta and dL (and dd)
+        through ``omega = (I^S)^-1 R^T L - Omega (+ d)`` (Odometry twist covariance, angular
+        block)."""
+        hy = self._sel
+        if self._Iinv is None or hy.L is None:
             return np.zeros((3, 3))
-        J = np.zeros((3, 9))
-        J[:, 0:3] = self._Iinv @ so3.hat(self._R.T @ self._L)
-        J[:, 3:6] = self._Iinv @ self._R.T
-        return np.asarray(J @ self.P @ J.T)
+        J = np.zeros((3, hy.n))
+        J[:, 0:3] = self._Iinv @ so3.hat(hy.R.T @ hy.L)
+        J[:, 3:6] = self._Iinv @ hy.R.T
+        if hy.n == 12:
+            J[:, 9:12] = _I3
+        return np.asarray(J @ hy.P @ J.T)
 
     # -- filter ---------------------------------------------------------------------------
-    def _rate(self, R: FloatArray, L: FloatArray, Iinv: FloatArray, Om: FloatArray) -> FloatArray:
-        return np.asarray(Iinv @ (R.T @ L) - Om)
-
     def _check_time(self, t: float) -> float:
         t = float(t)
         if not math.isfinite(t):
@@ -275,34 +475,20 @@ class GyroFusion:
             return self._t  # a little late (IMU and joints interleave): used at the filter time
         return t
 
-    def _propagate(self, t: float, Om1: FloatArray, I1: FloatArray, Iinv1: FloatArray) -> None:
-        """Heun step of dR/dt = R [omega]x from the last gauge sample to (t, Om1, I1) and the
-        covariance with Phi = exp(F h) to second order."""
+    def _propagate(self, t: float, Om1: FloatArray, Iinv1: FloatArray) -> None:
+        """Every hypothesis from the last gauge sample to (t, Om1, I1)."""
         if self._t is None or self._Omega is None or self._Iinv is None:
             self._t = t
             return
         h = t - self._t
         if h <= 0.0:
             return
-        L = np.zeros(3) if self._L is None else self._L
-        R0 = self._R
-        w0 = self._rate(R0, L, self._Iinv, self._Omega)
-        Rp = R0 @ so3.exp(h * w0)
-        w1 = self._rate(Rp, L, Iinv1, Om1)
-        wm = 0.5 * (w0 + w1)
-        self._R = np.asarray(so3.project_to_so3(R0 @ so3.exp(h * wm)), dtype=float)
-        Iinv_m = 0.5 * (self._Iinv + Iinv1)
-        Rm = R0 @ so3.exp(0.5 * h * wm)
-        F = np.zeros((9, 9))
-        F[0:3, 0:3] = -so3.hat(wm) + Iinv_m @ so3.hat(Rm.T @ L)
-        F[0:3, 3:6] = Iinv_m @ Rm.T
-        Fh = F * h
-        Phi = np.eye(9) + Fh + 0.5 * Fh @ Fh
-        Q = np.zeros((9, 9))
-        Q[0:3, 0:3] = _I3 * (self.gauge_noise**2 * h)
-        Q[3:6, 3:6] = _I3 * (self.momentum_random_walk**2 * h)
-        Q[6:9, 6:9] = _I3 * (self.gyro_bias_random_walk**2 * h)
-        self.P = Phi @ self.P @ Phi.T + Q
+        Q9 = np.zeros((9, 9))
+        Q9[0:3, 0:3] = _I3 * (self.gauge_noise**2 * h)
+        Q9[3:6, 3:6] = _I3 * (self.momentum_random_walk**2 * h)
+        Q9[6:9, 6:9] = _I3 * (self.gyro_bias_random_walk**2 * h)
+        for hy in self._hyp:
+            hy.propagate(h, self._Omega, self._Iinv, Om1, Iinv1, Q9)
         self._t = t
 
     def gauge(self, t: float, Omega: ArrayLike, locked_inertia: ArrayLike) -> FloatArray:
@@ -315,66 +501,61 @@ class GyroFusion:
             Iinv = np.asarray(np.linalg.inv(I), dtype=float)
         except np.linalg.LinAlgError:
             raise DegenerateInertiaError('locked inertia I^S is singular') from None
-        self._propagate(t, Om, I, Iinv)
+        self._propagate(t, Om, Iinv)
         self._Omega, self._I, self._Iinv = Om, I, Iinv
-        L = np.zeros(3) if self._L is None else self._L
-        self._omega = self._rate(self._R, L, Iinv, Om)
+        for hy in self._hyp:
+            hy.omega = hy.rate(hy.R, Iinv, Om)
         return self.R
 
     def gyro(self, t: float, angular_velocity: ArrayLike) -> FloatArray:
         """An IMU sample at ``t``: body rate (rad/s) in IMU axes.  Needs one gauge sample
         first (BadInputError otherwise).  Propagates to ``t`` with the latest gauge sample
-        held, then corrects R, L and b; returns R."""
+        held, then corrects R, L and b under every hypothesis and weighs them; returns R."""
         t = self._check_time(t)
         z = _vec3('angular_velocity', angular_velocity)
         if self._Omega is None or self._I is None or self._Iinv is None:
             raise BadInputError('gyro sample before any joint sample: no gauge prediction yet')
         var = self.gyro_noise_density**2 * self.imu_rate
-        if self._L is None:
-            self._init_momentum(z, var)
+        Om, Iinv = self._Omega, self._Iinv
+        if self._sel.L is None:
+            for hy in self._hyp:
+                hy.init_momentum(z, var, self.R_ri, self._I, Om)
+                hy.omega = hy.rate(hy.R, Iinv, Om)
             self._t = t if self._t is None else max(self._t, t)
             return self.R
-        self._propagate(t, self._Omega, self._I, self._Iinv)
-        RtL = self._R.T @ self._L
-        w = self._Iinv @ RtL - self._Omega
-        H = np.zeros((3, 9))
-        H[:, 0:3] = self.R_ri.T @ self._Iinv @ so3.hat(RtL)
-        H[:, 3:6] = self.R_ri.T @ self._Iinv @ self._R.T
-        H[:, 6:9] = _I3
-        y = z - (self.R_ri.T @ w + self._b)
-        S = H @ self.P @ H.T + _I3 * var
-        self.nis = float(y @ np.linalg.solve(S, y))
-        if self.outlier_nis is not None and self.nis > self.outlier_nis:
+        h = 0.0 if self._t_gyro is None else max(0.0, t - self._t_gyro)
+        self._t_gyro = t
+        self._propagate(t, Om, Iinv)
+        inn = [hy.innovation(z, self.R_ri, Iinv, Om, var) for hy in self._hyp]
+        if self.outlier_nis is not None and min(hy.nis for hy in self._hyp) > self.outlier_nis:
             self.rejected += 1
             return self.R
-        PHt = self.P @ H.T
-        K = np.linalg.solve(S, PHt.T).T
-        dx = K @ y
-        IKH = np.eye(9) - K @ H
-        self.P = IKH @ self.P @ IKH.T + (K * var) @ K.T
-        self.P = 0.5 * (self.P + self.P.T)
-        self._R = np.asarray(so3.project_to_so3(self._R @ so3.exp(dx[0:3])), dtype=float)
-        self._L = self._L + dx[3:6]
-        self._b = self._b + dx[6:9]
-        self._omega = self._rate(self._R, self._L, self._Iinv, self._Omega)
+        for hy, (y, H, S) in zip(self._hyp, inn):
+            hy.correct(y, H, S, var, Iinv, Om)
+        if len(self._hyp) == 2:
+            self._weigh(h)
         self.updates += 1
         return self.R
 
-    def _init_momentum(self, z: FloatArray, var: float) -> None:
-        """L from one gyro sample (eq. (31)); its covariance from the sample's noise and the
-        bias prior, correlated with the bias (dL = R I R_ri (n - db))."""
-        assert self._I is not None and self._Omega is not None
-        G = self._R @ self._I @ self.R_ri
-        self._L = self._R @ self._I @ (self.R_ri @ (z - self._b) + self._Omega)
-        Pb = self.P[6:9, 6:9]
-        self.P[3:6, 3:6] = G @ (Pb + _I3 * var) @ G.T
-        self.P[3:6, 6:9] = -G @ Pb
-        self.P[6:9, 3:6] = self.P[3:6, 6:9].T
-        self.P[0:3, 3:6] = 0.0
-        self.P[3:6, 0:3] = 0.0
-        self._omega = self._rate(
-            self._R, self._L, self._Iinv if self._Iinv is not None else _I3, self._Omega
-        )
+    def _weigh(self, h: float) -> None:
+        """The URDF hypothesis on trial (a NIS consistency test, Bar-Shalom et al. 2001,
+        5.4): the mean normalised innovation squared of the hypothesis "the URDF is right"
+        (each sample capped at ``MODEL_NIS_CAP`` so that a lone outlier is not a model
+        error), averaged over ``MODEL_NIS_WINDOW`` s, must stay below ``MODEL_NIS_LIMIT``
+        (3 expected).  Above it the other hypothesis is reported, until the URDF hypothesis
+        has passed again while the shape turned the body by ``MODEL_HOLD_ANGLE`` (the
+        integral of ``|Omega|``: at rest the test says nothing about the URDF)."""
+        tight, loose = self._hyp
+        g = min(1.0, 1.0 / (self.imu_rate * MODEL_NIS_WINDOW))
+        self.model_nis += g * (min(tight.nis, MODEL_NIS_CAP) - self.model_nis)
+        if self.model_nis > MODEL_NIS_LIMIT:
+            self._sel = loose
+            self._passed_angle = 0.0
+        elif self._sel is loose:
+            assert self._Omega is not None
+            self._passed_angle += h * float(np.linalg.norm(self._Omega))
+            if self._passed_angle >= MODEL_HOLD_ANGLE:
+                self._sel = tight
 
     def step(
         self,
@@ -403,8 +584,9 @@ class GyroFusion:
         return pose, twist
 
     def state(self) -> dict[str, Any]:
-        """Plain dict for logging: t, quaternion (wxyz), L, bias, omega and 1-sigma of each."""
-        sd = np.sqrt(np.clip(np.diag(self.P), 0.0, None))
+        """Plain dict for logging: t, quaternion (wxyz), L, bias, omega and 1-sigma of each,
+        and which hypothesis is reported (``model_error``, ``model_nis``)."""
+        sd = np.sqrt(np.clip(np.diag(self._sel.P), 0.0, None))
         return {
             't': self._t,
             'quaternion': self.quaternion.tolist(),
@@ -414,6 +596,8 @@ class GyroFusion:
             'attitude_std': sd[0:3].tolist(),
             'angular_momentum_std': sd[3:6].tolist(),
             'bias_std': sd[6:9].tolist(),
+            'model_error': self.model_error,
+            'model_nis': self.model_nis,
         }
 
 
