@@ -7,7 +7,19 @@ sphere), an angle from ``--angles`` (default 10, 20, 30 deg) and a duration from
 by the planner itself (positions, velocities, accelerations, efforts through the free-floating
 inverse dynamics + URDF damping and friction, against the URDF limits); a refusal counts as a
 failure.  Prints, per robot: planned %, median / 90th percentile / max planning time, the
-median and max peak effort and velocity ratios of the plans, and the refusal reasons.
+median and max peak effort and velocity ratios of the plans, and the refusals in two kinds:
+
+* **over limits**: the planner found an exact path, and the same path time-scaled (exact at
+  zero momentum) fits only at a longer duration, which it reports; the median of those
+  durations is printed;
+* **no exact path**: the curvature guess says the target needs more than fits, or the
+  refinement did not converge: a solver failure or an infeasible target, it cannot tell.
+
+``--exhaustive`` then re-plans every refused target with every subset of at least 3 moved
+joints (robots with at most 7 joints): a subset that plans at the duration makes the refusal
+a **solver failure**; otherwise it is counted **infeasible within limits (by exhaustive
+attempts)**, with the shortest duration any attempt found.  That is evidence, not a proof: the
+planner's path family (loops on a minimum-jerk clock) is not every path.
 
 Robots: G1 (29 joints), Solo12, the hextilt drone arm, Panda from its ready pose, and the
 bundled drone_arm and satellite_arm (bent start).  The bundled falling_cat (2 joints) and
@@ -15,12 +27,15 @@ planar_three_link (planar) cannot turn about 3 axes and are left out.
 
     .venv/bin/python bench/plan_grid.py                    # the whole grid
     .venv/bin/python bench/plan_grid.py --robots hextilt panda --targets 30
+    .venv/bin/python bench/plan_grid.py --robots hextilt --exhaustive
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
+import re
 import statistics
 import sys
 import time
@@ -74,9 +89,38 @@ def reason(msg: str) -> str:
     return msg[:40]
 
 
-def run_robot(name: str, start, grid: list[tuple]) -> dict:
+_FITS = re.compile(r'shortest duration that fits: ([0-9.]+) s')
+
+
+def fit_duration(msg: str) -> float | None:
+    """The exact shortest duration a refusal reports for the path it found (None: no path)."""
+    m = _FITS.search(msg)
+    return float(m[1]) if m else None
+
+
+def exhaustive(m, R, T: float, start) -> tuple[bool, float]:
+    """Re-plan with every subset of >= 3 moved joints: (some subset plans at T, shortest exact
+    duration any attempt found)."""
+    names = [nm for i, nm in enumerate(m.joint_names) if m.upper[i] - m.lower[i] > 1e-9]
+    best = math.inf
+    for r in range(len(names), 2, -1):
+        for sub in itertools.combinations(names, r):
+            try:
+                plan_attitude(m, R, T, start=start, joints=list(sub))
+            except PlanningError as exc:
+                t_fit = fit_duration(str(exc))
+                if t_fit is not None:
+                    best = min(best, t_fit)
+                continue
+            return True, T
+    return False, best
+
+
+def run_robot(name: str, start, grid: list[tuple], deep: bool = False) -> dict:
     m = FreeFloatingModel.from_urdf_file(resolve_robot(name))
     times, eff, vel, ok, why = [], [], [], 0, Counter()
+    over, nopath, fits = 0, 0, []
+    infeasible, solver, deep_fits = 0, 0, []
     for ax, ang, T in grid:
         R = so3.exp(np.asarray(ax) * math.radians(ang))
         t0 = time.perf_counter()
@@ -85,12 +129,28 @@ def run_robot(name: str, start, grid: list[tuple]) -> dict:
         except PlanningError as exc:
             times.append(time.perf_counter() - t0)
             why[reason(str(exc))] += 1
+            t_fit = fit_duration(str(exc))
+            if t_fit is None:
+                nopath += 1
+            else:
+                over += 1
+                fits.append(t_fit)
+            if deep and len(m.joint_names) <= 7:
+                planned, t_best = exhaustive(m, R, T, start)
+                if planned:
+                    solver += 1
+                else:
+                    infeasible += 1
+                    if math.isfinite(t_best):
+                        deep_fits.append(t_best)
             continue
         times.append(time.perf_counter() - t0)
         ok += 1
         eff.append(p.peak_effort_ratio)
         vel.append(p.peak_velocity_ratio)
-    return dict(name=name, n=len(grid), ok=ok, times=times, eff=eff, vel=vel, why=why)
+    return dict(name=name, n=len(grid), ok=ok, times=times, eff=eff, vel=vel, why=why, over=over,
+                nopath=nopath, fits=fits, infeasible=infeasible, solver=solver,
+                deep_fits=deep_fits, deep=deep and len(m.joint_names) <= 7)  # fmt: skip
 
 
 def _q(xs: list[float], f: float) -> float:
@@ -104,6 +164,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--angles', nargs='+', type=float, default=[10.0, 20.0, 30.0])
     ap.add_argument('--durations', nargs='+', type=float, default=[6.0, 9.0, 12.0])
     ap.add_argument('--seed', type=int, default=11)
+    ap.add_argument(
+        '--exhaustive',
+        action='store_true',
+        help='re-plan refused targets with every subset of >= 3 joints (robots with <= 7 joints)',
+    )
     args = ap.parse_args(argv)
     grid = targets(args.targets, args.angles, args.durations, args.seed)
     print(
@@ -112,23 +177,36 @@ def main(argv: list[str] | None = None) -> int:
     )
     hdr = (
         '| robot | planned | time median | time p90 | time max | peak effort ratio '
-        '(median / max) | peak velocity ratio (median / max) | refusals |'
+        '(median / max) | peak velocity ratio (median / max) | refused: over limits (median '
+        'duration that fits) / no exact path | refusal reasons |'
     )
     print(hdr)
-    print('|' + '---|' * 8)
-    total, total_ok, all_times = 0, 0, []
+    print('|' + '---|' * 9)
+    total, total_ok, all_times, deep_rows = 0, 0, [], []
     for name in args.robots:
-        r = run_robot(name, ROBOTS[name], grid)
+        r = run_robot(name, ROBOTS[name], grid, args.exhaustive)
         total += r['n']
         total_ok += r['ok']
         all_times += r['times']
         why = ', '.join(f'{k}: {v}' for k, v in r['why'].most_common()) or '-'
+        fits = f" ({_q(r['fits'], 0.5):.1f} s)" if r['fits'] else ''
         print(
             f"| {name} | {r['ok']}/{r['n']} ({100 * r['ok'] / r['n']:.0f} %) | "
             f"{statistics.median(r['times']):.2f} s | {_q(r['times'], 0.9):.2f} s | "
             f"{max(r['times']):.2f} s | {_q(r['eff'], 0.5):.2f} / {max(r['eff'], default=0):.2f} | "
-            f"{_q(r['vel'], 0.5):.2f} / {max(r['vel'], default=0):.2f} | {why} |",
+            f"{_q(r['vel'], 0.5):.2f} / {max(r['vel'], default=0):.2f} | "
+            f"{r['over']}{fits} / {r['nopath']} | {why} |",
             flush=True,
+        )
+        if r['deep']:
+            deep_rows.append(r)
+    for r in deep_rows:
+        best = f", best exact duration found: median {_q(r['deep_fits'], 0.5):.1f} s" if r[
+            'deep_fits'] else ''  # fmt: skip
+        print(
+            f"{r['name']} refusals re-planned on every joint subset: {r['solver']} solver "
+            f"failure(s) (a subset plans), {r['infeasible']} infeasible within limits by "
+            f"exhaustive attempts{best}"
         )
     under_1s = sum(t < 1.0 for t in all_times)
     print(

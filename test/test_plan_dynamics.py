@@ -49,17 +49,18 @@ def run_in_honest_sim(m, plan, settle=0.5):
 
 
 def test_effort_refusal_names_the_limit_and_a_duration_that_plans():
-    """hextilt, 10 deg yaw in 4 s: link_3_link_4 (0.3 N m, friction 0.1 N m) cannot; the
+    """hextilt, 10 deg yaw in 2.5 s: link_3_link_4 (0.3 N m, friction 0.1 N m) cannot; the
     refusal says so and gives the shortest duration; planned at that duration, the servo
-    torque stays within 90 % of every limit and the honest sim ends within 0.5 deg."""
+    torque stays within 90 % of every limit and the honest sim ends within 0.5 deg.  (The
+    planner used to refuse this target at 4 s; the effort-aware loops fit it in under 3 s.)"""
     m = model('hextilt')
     R = rpy_matrix(0.0, 0.0, math.radians(10))
     with pytest.raises(PlanningError) as info:
-        plan_attitude(m, R, 4.0)
+        plan_attitude(m, R, 2.5)
     msg = str(info.value)
     assert 'effort limit 0.3' in msg and 'flying_arm_5__j_link_3_link_4' in msg, msg
     T_fit = float(re.search(r'shortest duration that fits: ([0-9.]+) s', msg)[1])
-    assert T_fit > 4.0
+    assert T_fit > 2.5
     plan = plan_attitude(m, R, T_fit)
     assert plan.peak_effort_ratio <= 0.9 + 1e-9
     need = servo_torque(m, plan.trajectory)
@@ -73,7 +74,9 @@ def test_shortest_duration_is_exact_by_time_scaling():
     m = model('hextilt')
     plan = plan_attitude(m, rpy_matrix(0.0, 0.0, math.radians(10)), 8.0)
     Ts = plan.shortest_duration
-    assert 4.0 < Ts < 8.0
+    # 2.5 s does not fit this target (the refusal test above); the path found at 8 s fits at
+    # every duration from Ts on (5.92 s before the effort-aware guesses, 3.98 s now)
+    assert 2.5 < Ts < 8.0
     from gauge_ros.planning.planner import _make_trajectory
 
     for T, inside in ((Ts, True), (0.98 * Ts, False)):

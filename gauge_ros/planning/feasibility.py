@@ -56,6 +56,9 @@ class DynamicProfile:
     peak_effort_joint: str
     effort_integral: float
     exact: bool = True
+    #: (n,) per joint: the largest r with that joint's limits met at every duration >= T / r
+    #: (velocity, acceleration and effort; ``inf``: no finite limit binds)
+    joint_scale: FloatArray | None = None
 
     @property
     def shortest_duration(self) -> float:
@@ -158,6 +161,24 @@ class DynamicLimits:
         out: FloatArray = np.minimum(cap, np.min(per, axis=1))
         return out
 
+    def servo_model(self, q0: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(room, damping, inertia)`` of the moved joints at the start shape: the torque a
+        servo has left for the motion (``effort_margin * effort - friction``, ``inf`` without a
+        limit), the URDF damping ``b`` and the diagonal of the free-floating (base free) joint
+        inertia ``M_red[j, j]``.  Joint j alone then needs about ``|M_red[j, j] qddot_j + b_j
+        qdot_j| <= room_j``: the planner's cheap proxy of the inverse-dynamics torque."""
+        nj = len(self.idx)
+        room = np.maximum(self.effort_margin * self.effort - self.friction, 0.0)[self.idx]
+        damping = self.damping[self.idx].copy()
+        inertia = np.zeros(nj)
+        if self.has_dynamics and nj:
+            n = len(self.names)
+            A = np.zeros((nj, n))
+            A[np.arange(nj), self.idx] = 1.0
+            Mred = self.model.inverse_dynamics(np.tile(q0, (nj, 1)), np.zeros((nj, n)), A)
+            inertia = np.abs(np.asarray(Mred, dtype=float)[np.arange(nj), self.idx])
+        return room, damping, inertia
+
     def profile(
         self,
         path: ShapePath,
@@ -178,6 +199,8 @@ class DynamicLimits:
         with np.errstate(divide='ignore'):
             r_v = VELOCITY_MARGIN / ratio_v
             r_a = np.sqrt(1.0 / ratio_a)
+        joint_scale = np.full(len(self.names), np.inf)
+        joint_scale[self.idx] = np.minimum(r_v, r_a)
         for j in range(len(self.idx)):
             r_cands.append(
                 (float(r_v[j]), f'{self._name(j)}: velocity limit {self.vlim[j]:g} (URDF)')
@@ -207,6 +230,7 @@ class DynamicLimits:
             c = self.effort_margin * self.effort - f
             r_e = np.min(_first_crossing(G, D, np.broadcast_to(c, G.shape)), axis=0)
             r_e = np.where(np.isfinite(self.effort) & moving & (c <= 0), 0.0, r_e)
+            joint_scale = np.minimum(joint_scale, r_e)
             for j in range(len(self.names)):
                 r_cands.append(
                     (
@@ -231,4 +255,5 @@ class DynamicLimits:
             peak_effort_joint=peak_joint,
             effort_integral=integral,
             exact=exact,
+            joint_scale=joint_scale,
         )

@@ -70,6 +70,11 @@ _VEL_INTERNAL = 0.90
 #: joint scale used when a joint has no finite limit
 _UNBOUNDED_SCALE = math.pi
 MAX_LOOPS = 12
+#: the all-joint guess refines on at most this many joints (those that carry most of the
+#: rotation); the pair guess on every joint follows if that fails
+SUBSET = 8
+#: retries of the all-joint guess with smaller loops on the joints that bind an effort limit
+EFFORT_RETRIES = 2
 _DEBUG = bool(os.environ.get('GAUGE_ROS_PLAN_DEBUG'))
 
 
@@ -220,7 +225,9 @@ class _Solution(NamedTuple):
 
 
 class _Bounds:
-    """Linear bounds lo <= base + Mat @ C[:, j] <= hi on sample points (positions or speeds)."""
+    """Linear bounds lo <= base + Mat @ C[:, j] <= hi on sample points (positions, speeds or
+    the servo-torque proxy).  ``Mat`` is (N, nb), shared by the joints, or (N, nb, nj), one
+    matrix per joint."""
 
     def __init__(
         self, Mat: FloatArray, base: FloatArray, lo: FloatArray, hi: FloatArray, weight: FloatArray
@@ -228,9 +235,25 @@ class _Bounds:
         self.Mat, self.base, self.lo, self.hi, self.w = Mat, base, lo, hi, weight
 
     def violation(self, C: FloatArray) -> FloatArray:
-        v = self.base + self.Mat @ C
+        if self.Mat.ndim == 3:
+            v = self.base + np.einsum('sbj,bj->sj', self.Mat, C)
+        else:
+            v = self.base + self.Mat @ C
         out: FloatArray = np.maximum(v - self.hi, 0.0) + np.minimum(v - self.lo, 0.0)
         return out  # signed (N, nj)
+
+    def gradient(self, viol_w: FloatArray) -> FloatArray:
+        """Mat^T (weighted violation), (nb, nj)."""
+        if self.Mat.ndim == 3:
+            out: FloatArray = np.einsum('sbj,sj->bj', self.Mat, viol_w)
+            return out
+        out = self.Mat.T @ viol_w
+        return out
+
+    def rows(self, j: int, active: NDArray[np.bool_]) -> FloatArray:
+        """The active rows of joint j's matrix, (m, nb)."""
+        out: FloatArray = self.Mat[active, :, j] if self.Mat.ndim == 3 else self.Mat[active]
+        return out
 
 
 ShapeSpec = ArrayLike | Mapping[str, float] | None
@@ -306,11 +329,17 @@ def plan_attitude(
     )
 
     acc_cap = limits.acceleration_capability(q0)
+    servo = limits.servo_model(q0)
 
-    def problem(T_design: float) -> _Problem:
+    def problem(
+        T_design: float, sel: IntArray | None = None, tighten: FloatArray | None = None
+    ) -> _Problem:
+        """The request at design duration T_design, on the moved joints ``idx[sel]``."""
+        s = np.arange(len(idx)) if sel is None else sel
         return _Problem(
-            model, names, idx, q0, T_design, lower, upper, vlim, position_margin, d_fixed,
-            free_end, L, acc_cap,
+            model, names, idx[s], q0, T_design, lower, upper, vlim, position_margin,
+            None if d_fixed is None else d_fixed[s], free_end, L, acc_cap[s],
+            (servo[0][s], servo[1][s], servo[2][s]), tighten,
         )  # fmt: skip
 
     found = _DurationSearch(problem, limits, T, L, R_target, tolerance, max_iterations).run()
@@ -324,7 +353,7 @@ def plan_attitude(
         predicted_rotation=found.R_pred,
         predicted_error=found.error,
         planning_time=time.perf_counter() - t_start,
-        moved_joints=[names[i] for i in idx],
+        moved_joints=[names[i] for i in prob.idx],
         loops=sol.loops,
         iterations=found.iterations,
         integrator=found.integrator,
@@ -402,36 +431,72 @@ class _DurationSearch:
 
         return rotations
 
+    def attempts(self, prob: _Problem) -> list[tuple[IntArray | None, str]]:
+        """What to try at one design duration, in order.  More than ``SUBSET`` moved joints:
+        the all-joint guess (:meth:`_Problem.bilinear_guess`) on the ``SUBSET`` joints that
+        carry most of its rotation (fast), then the pair guess on all joints.  Otherwise: the
+        pair guess, then the all-joint guess and the all-joint guess on a bent shape
+        (:meth:`_Problem.bent_guess`).  The all-joint guesses are for return-to-start loops
+        at zero momentum."""
+        plain = self.L is None and prob.d_fixed is None and not prob.free_end and prob.nj >= 3
+        if not plain:
+            return [(None, 'pairs')]
+        if prob.nj <= SUBSET:
+            return [(None, 'pairs'), (None, 'all'), (None, 'bent')]
+        try:
+            prob.bilinear_guess(self.R_target)
+        except PlanningError:
+            return [(None, 'pairs')]
+        order = np.argsort(-prob.guess_weight, kind='stable')
+        return [(np.sort(order[:SUBSET]), 'all'), (None, 'pairs')]
+
+    def _attempt(
+        self, prob: _Problem, guess: str, rotations: Any
+    ) -> tuple[_Solution, FloatArray, str, float, DynamicProfile]:
+        sol = prob.solve_retrying(self.R_target, self.tol, self.max_iter, guess=guess)
+        sol, R_pred, integrator, err = prob.report(sol, self.R_target, self.tol, self.max_iter)
+        prob.verify(sol.path)
+        prof = self.limits.profile(sol.path, self.T, self.L, rotations)
+        return sol, R_pred, integrator, err, prof
+
     def run(self) -> _Found:
-        first_error: PlanningError | None = None
+        errors: dict[str, PlanningError] = {}  # the first refusal of each guess
         best: tuple[float, DynamicProfile, float] | None = None  # on the ladder (or T)
         best_any: tuple[float, DynamicProfile, float] | None = None
         rotations = self._rotations()
         for Td in self.designs():
-            prob = self.problem(Td)
-            try:
-                sol = prob.solve_retrying(self.R_target, self.tol, self.max_iter)
-                sol, R_pred, integrator, err = prob.report(
-                    sol, self.R_target, self.tol, self.max_iter
-                )
-                prob.verify(sol.path)
-            except PlanningError as exc:
-                if _DEBUG:
-                    print(f'design {Td:g} s: {exc}')
-                if first_error is None:
-                    first_error = exc
-                continue
-            prof = self.limits.profile(sol.path, self.T, self.L, rotations)
-            if _DEBUG:
-                print(f'design {Td:g} s: scale {prof.scale:.3g} ({prof.limiting})')
-            if prof.feasible:
-                return _Found(sol, prof, prob, R_pred, integrator, err, sol.iterations)
-            entry = (prof.shortest_duration, prof, Td)
-            if best_any is None or entry[0] < best_any[0]:
-                best_any = entry
-            on_ladder = any(abs(Td - d) < 1e-9 * d for d in _LADDER)
-            if on_ladder and (best is None or entry[0] < best[0]):
-                best = entry
+            full = self.problem(Td)
+            for sel, guess in self.attempts(full):
+                tighten = None
+                for _ in range(1 + EFFORT_RETRIES * (guess != 'pairs')):
+                    plain = sel is None and tighten is None
+                    prob = full if plain else self.problem(Td, sel, tighten)
+                    try:
+                        sol, R_pred, integrator, err, prof = self._attempt(prob, guess, rotations)
+                    except PlanningError as exc:
+                        if _DEBUG:
+                            print(f'design {Td:g} s, {guess} guess: {exc}')
+                        errors.setdefault(guess, exc)
+                        break
+                    if _DEBUG:
+                        print(f'design {Td:g} s, {guess}: scale {prof.scale:.3g} ({prof.limiting})')
+                    if prof.feasible:
+                        return _Found(sol, prof, prob, R_pred, integrator, err, sol.iterations)
+                    entry = (prof.shortest_duration, prof, Td)
+                    if best_any is None or entry[0] < best_any[0]:
+                        best_any = entry
+                    on_ladder = any(abs(Td - d) < 1e-9 * d for d in _LADDER)
+                    if on_ladder and (best is None or entry[0] < best[0]):
+                        best = entry
+                    # effort retry: shrink the loops of the joints that bind, the others take over
+                    js = prof.joint_scale
+                    if js is None:
+                        break
+                    r = np.asarray(js, dtype=float)[prob.idx]
+                    if not np.any(r < 1.0):
+                        break
+                    tighten = prob.tighten * np.where(r < 1.0, np.maximum(r, 0.2), 1.0)
+        first_error = errors.get('pairs', errors.get('all'))
         self._refuse(first_error, best if best is not None else best_any)
 
     def _refuse(
@@ -585,6 +650,48 @@ def _check_inside(
         raise BadInputError(f'{what} shape outside the joint limits: ' + '; '.join(bad))
 
 
+def _min_norm_bilinear(G: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatArray, float]:
+    """The smallest ``(a, b)`` (|a|^2 + |b|^2) with ``a^T G_i b = t_i`` (i = 0..2; G (3, m, m),
+    each G_i antisymmetric): the loop ``a sin + b (1 - cos)`` of all joints at once whose
+    small-loop holonomy is t.  Starts from the top singular pair of ``G . t/|t|`` (the best
+    single plane for the axis) and iterates the minimum-norm Gauss-Newton step
+    ``x <- J^+ (J x - g(x))``.  Returns (a, b, |g| / |t|)."""
+    tn = float(np.linalg.norm(t))
+    m = G.shape[1]
+    Gu = np.einsum('i,iab->ab', t / tn, G)
+    U, sig, Vt = np.linalg.svd(Gu)
+    if sig[0] <= 0.0:
+        return np.zeros(m), np.zeros(m), 1.0
+    c = math.sqrt(tn / sig[0])
+    a, b = c * U[:, 0], c * Vt[0]
+
+    def resid(a: FloatArray, b: FloatArray) -> FloatArray:
+        out: FloatArray = np.einsum('a,iab,b->i', a, G, b) - t
+        return out
+
+    g = resid(a, b)
+    for _ in range(40):
+        gn = float(np.linalg.norm(g))
+        if gn < 1e-10 * tn:
+            break
+        J = np.concatenate([np.einsum('iab,b->ia', G, b), np.einsum('iab,a->ib', G, a)], axis=1)
+        x = np.concatenate([a, b])
+        JJ = J @ J.T
+        JJ = JJ + 1e-12 * max(float(np.trace(JJ)), 1e-300) * np.eye(3)
+        x_new = J.T @ np.linalg.solve(JJ, J @ x - g)
+        lam, ok = 1.0, False
+        for _ in range(8):
+            xt = x + lam * (x_new - x)
+            gt = resid(xt[:m], xt[m:])
+            if float(np.linalg.norm(gt)) < gn or float(np.linalg.norm(gt)) < 1e-10 * tn:
+                a, b, g, ok = xt[:m], xt[m:], gt, True
+                break
+            lam *= 0.5
+        if not ok:
+            break
+    return a, b, float(np.linalg.norm(g)) / tn
+
+
 def _acc_peak(k: int) -> float:
     """Bound on max |d^2/du^2 sin(2 pi k s(u))| for the minimum-jerk warp s (u = t/T):
     ``(2 pi k s'_max)^2 + 2 pi k s''_max`` with s'_max = 1.875, s''_max = 10/sqrt(3)."""
@@ -612,6 +719,8 @@ class _Problem:
         free_end: bool,
         L: FloatArray | None,
         acc_capability: FloatArray | None = None,
+        servo: tuple[FloatArray, FloatArray, FloatArray] | None = None,
+        tighten: FloatArray | None = None,
     ) -> None:
         self.model, self.names, self.idx, self.q0, self.T = model, names, idx, q0, T
         self.L = L
@@ -629,6 +738,16 @@ class _Problem:
         v = np.where((vlim[idx] > 0) & np.isfinite(vlim[idx]), vlim[idx], np.inf)
         self.vlim = v
         self.v_int = _VEL_INTERNAL * v
+        # servo-torque proxy |I_j qddot_j + b_j qdot_j| <= room_j (feasibility.servo_model);
+        # the damping alone caps the speed at room_j / b_j
+        none = (np.full(nj, np.inf), np.zeros(nj), np.zeros(nj))
+        self.servo = servo if servo is not None else none
+        room, damp, _ = self.servo
+        with np.errstate(divide='ignore', invalid='ignore'):
+            v_damp = np.where(damp > 0, room / np.where(damp > 0, damp, 1.0), np.inf)
+        self.v_int = np.minimum(self.v_int, _VEL_INTERNAL * v_damp)
+        #: per-joint factor (<= 1) on the loop amplitudes: a retry after an effort refusal
+        self.tighten = np.ones(nj) if tighten is None else np.asarray(tighten, dtype=float)
         half = 0.5 * (self.hi_eff - self.lo_eff)
         half = np.where(np.isfinite(half), half, _UNBOUNDED_SCALE)
         self.room_up = np.where(np.isfinite(self.hi_eff), self.hi_eff - q0a, _UNBOUNDED_SCALE)
@@ -640,7 +759,12 @@ class _Problem:
         cap = np.full(nj, np.inf) if acc_capability is None else acc_capability
         self.acc_amp = cap * T * T / _acc_peak(1)
         self.scale = np.maximum(np.minimum(np.minimum(half, self.vel_amp), self.acc_amp), 1e-6)
+        self.scale = np.maximum(self.scale * self.tighten, 1e-6)
         self.nj = nj
+        #: (nj,) what each joint carries of the rotation in the last all-joint guess, and the
+        #: largest loop amplitude of that guess in units of the joint scales
+        self.guess_weight = np.zeros(nj)
+        self.guess_fit = math.inf
 
     # ------------------------------------------------------------------ helpers
     def end_rotation(self, path: ShapePath) -> FloatArray:
@@ -673,13 +797,18 @@ class _Problem:
     # ------------------------------------------------------------------ curvature guess
     def curvature_at_start(self) -> FloatArray:
         """F_ab(q0) for all allowed pairs (DESIGN.md body convention), (nj, nj, 3)."""
+        return self.curvature_at(self.q0)
+
+    def curvature_at(self, q: FloatArray) -> FloatArray:
+        """F_ab(q) for all allowed pairs (DESIGN.md body convention), (nj, nj, 3): central
+        differences of A(q)."""
         model, idx = self.model, self.idx
         h = 1e-5
-        Q = np.tile(self.q0, (2 * len(idx), 1))
+        Q = np.tile(q, (2 * len(idx), 1))
         for j, i in enumerate(idx):
             Q[2 * j, i] += h
             Q[2 * j + 1, i] -= h
-        A_all = connections(model, np.vstack([self.q0[None], Q]))
+        A_all = connections(model, np.vstack([q[None], Q]))
         A0 = A_all[0][:, idx]  # (3, nj)
         # (nj[a], 3, nj[b]) = d_a A_b
         dA = (A_all[1::2][:, :, idx] - A_all[2::2][:, :, idx]) / (2 * h)
@@ -747,6 +876,110 @@ class _Problem:
             else:
                 lo = mid
         return self.T * hi
+
+    def bilinear_guess(
+        self, R_target: FloatArray, min_loops: int = 1, bend: FloatArray | None = None
+    ) -> tuple[LoopBasis, FloatArray, list[LoopSpec]]:
+        """All-joint curvature guess: one loop ``q = q0 + alpha sin(2 pi k s) + beta (1 - cos(2
+        pi k s))`` of every moved joint at once.  It encloses ``k pi (alpha_a beta_b - alpha_b
+        beta_a)`` in each plane (a, b), so the small-loop holonomy is ``theta_i ~= -k pi
+        alpha^T F^(i) beta`` (F_ab(q0), DESIGN.md body convention, test-cases C4).  In units of
+        each joint's scale (position room, speed and effort headroom at frequency k: strong
+        joints get large scales, weak ones small) the smallest such loop is
+        :func:`_min_norm_bilinear`; k is the smallest number of loops (>= ``min_loops``) that
+        keeps every joint inside its scale.
+
+        ``bend`` (nj,): the loops ride on the excursion ``bend (1 - cos(2 pi s)) / 2`` (out to
+        ``q0 + bend`` and back, no area of its own), k >= 2, and F is taken at ``q0 + bend/2``:
+        for start shapes where the curvature is weak (a straight arm).  Raises PlanningError
+        when no k fits."""
+        theta = np.asarray(so3.log(R_target), dtype=float)
+        ang = float(np.linalg.norm(theta))
+        nj = self.nj
+        if ang < 1e-12:
+            basis = LoopBasis(1, self.free_end)
+            return basis, np.zeros((basis.size, nj)), []
+        if bend is None:
+            D = np.zeros(nj)
+            F = self.curvature_at_start()  # (nj, nj, 3)
+        else:
+            D = np.asarray(bend, dtype=float)
+            qc = self.q0.copy()
+            qc[self.idx] += 0.5 * D
+            F = self.curvature_at(qc)
+            min_loops = max(min_loops, 2)
+        Fi = np.moveaxis(F, 2, 0)  # (3, nj, nj)
+        pos = 0.6 * np.minimum(self.room_up - np.maximum(D, 0), self.room_dn - np.maximum(-D, 0))
+        best: tuple[float, int, FloatArray, FloatArray] | None = None
+        for k in range(min_loops, MAX_LOOPS + 1):
+            amp = np.minimum(self.vel_amp / k, self.acc_amp * _acc_peak(1) / _acc_peak(k))
+            sc = np.maximum(np.minimum(pos, amp) * self.tighten, 0.0)
+            if not np.any(sc > 1e-9):
+                continue
+            G = Fi * sc[None, :, None] * sc[None, None, :]
+            a, b, res = _min_norm_bilinear(G, -theta / (math.pi * k))
+            if res > 0.05:
+                continue
+            r_max = float(np.max(np.hypot(a, b)))
+            if best is None or r_max < best[0]:
+                best = (r_max, k, a * sc, b * sc)
+            if r_max <= 0.8:
+                break
+        self.guess_fit = math.inf if best is None else best[0]
+        if best is None or best[0] > 1.5:
+            raise PlanningError(
+                f'{math.degrees(ang):.1f} deg: no loop of all joints fits the limits in '
+                f'{self.T:.3g} s (curvature guess)'
+            )
+        _, k, alpha, beta = best
+        basis = LoopBasis(min(k + 1, MAX_LOOPS + 1), self.free_end)
+        C = np.zeros((basis.size, nj))
+        C[2 * (k - 1)] = alpha
+        C[2 * (k - 1) + 1] = beta
+        C[1] += 0.5 * D
+        # report the planes that carry most of the rotation
+        area = math.pi * (np.outer(alpha, beta) - np.outer(beta, alpha))  # per loop
+        share = np.abs(np.einsum('abi,i->ab', F, theta / ang) * area)
+        loops = []
+        for flat in np.argsort(-np.triu(share, 1), axis=None, kind='stable')[:3]:
+            ia, ib = divmod(int(flat), nj)
+            if ib <= ia or share[ia, ib] < 0.05 * share.max():
+                continue
+            loops.append(
+                LoopSpec(
+                    joints=(self._joint_name(ia), self._joint_name(ib)),
+                    loops=k,
+                    area=float(area[ia, ib]),
+                    curvature=tuple(float(v) for v in F[ia, ib]),
+                )
+            )
+        self.guess_weight = share.sum(axis=1)
+        return basis, C, loops
+
+    def bent_guess(
+        self, R_target: FloatArray, min_loops: int = 1
+    ) -> tuple[LoopBasis, FloatArray, list[LoopSpec]]:
+        """:meth:`bilinear_guess` riding on the best excursion of one joint (each joint, either
+        way, to 50 % or 90 % of its room): where the curvature at the start shape is too weak
+        about the target axis, the loops go where it is strong.  The excursion whose loops fit
+        with the most headroom wins (deterministic order)."""
+        best: tuple[float, FloatArray] | None = None
+        for j in range(self.nj):
+            for frac in (0.5, 0.9):
+                for room, sgn in ((self.room_up[j], 1.0), (self.room_dn[j], -1.0)):
+                    D = np.zeros(self.nj)
+                    D[j] = sgn * frac * min(float(room), _UNBOUNDED_SCALE)
+                    if abs(D[j]) < 1e-6:
+                        continue
+                    try:
+                        self.bilinear_guess(R_target, min_loops, bend=D)
+                    except PlanningError:
+                        continue
+                    if best is None or self.guess_fit < best[0]:
+                        best = (self.guess_fit, D)
+        if best is None:
+            raise PlanningError('no bent loop of all joints fits the limits (curvature guess)')
+        return self.bilinear_guess(R_target, min_loops, bend=best[1])
 
     def initial_guess(
         self, R_target: FloatArray, min_loops: int = 1
@@ -897,22 +1130,53 @@ class _Problem:
         shrink = 0.01 * self.scale
         pos = _Bounds(Bs, base_p, self.lo_eff + shrink, self.hi_eff - shrink, 1.0 / self.scale**2)
         u = (np.arange(Ns) + 0.5) / Ns
-        sv, dsv, _ = warp(u)
-        dsv = dsv / self.T
-        Bv = basis.eval(sv, 1) * dsv[:, None]
-        base_v = dsv[:, None] * d[None, :]
+        sv, dsv, ddsv = warp(u)
+        rate = dsv / self.T
+        Bv = basis.eval(sv, 1) * rate[:, None]
+        base_v = rate[:, None] * d[None, :]
         vs = np.where(np.isfinite(self.v_int), self.v_int, 1.0)
         vel = _Bounds(Bv, base_v, -self.v_int, self.v_int, 1.0 / vs**2)
-        return [pos, vel]
+        return [pos, vel] + self._servo_bounds(basis, sv, dsv, ddsv, d)
+
+    def _servo_bounds(
+        self, basis: LoopBasis, sv: FloatArray, dsv: FloatArray, ddsv: FloatArray, d: FloatArray
+    ) -> list[_Bounds]:
+        """The servo-torque proxy ``|I_j qddot_j| + |b_j qdot_j| <= room_j`` at the velocity
+        samples (``|x| + |y| <= c`` is ``|x + y| <= c`` and ``|x - y| <= c``): keeps the weak
+        joints (low effort limit, friction, damping) inside what their servos can give."""
+        room, damp, inertia = self.servo
+        if not np.any(np.isfinite(room) & ((damp > 0) | (inertia > 0))):
+            return []
+        T = self.T
+        rate, rate2 = dsv / T, ddsv / (T * T)
+        B1 = basis.eval(sv, 1)
+        Bv = B1 * rate[:, None]
+        Ba = basis.eval(sv, 2) * (rate * rate)[:, None] + B1 * rate2[:, None]
+        base_v, base_a = rate[:, None] * d[None, :], rate2[:, None] * d[None, :]
+        lim = np.where(np.isfinite(room), _VEL_INTERNAL * room, np.inf)
+        w = 1.0 / np.where(np.isfinite(room) & (room > 0), room, 1.0) ** 2
+        out = []
+        for sgn in (1.0, -1.0):
+            Mat = damp * Bv[:, :, None] + sgn * inertia * Ba[:, :, None]
+            base = damp[None, :] * base_v + sgn * inertia[None, :] * base_a
+            out.append(_Bounds(Mat, base, -lim, lim, w))
+        return out
 
     def solve_retrying(
-        self, R_target: FloatArray, tol: float, max_iter: int, retries: int = 2
+        self,
+        R_target: FloatArray,
+        tol: float,
+        max_iter: int,
+        retries: int = 2,
+        guess: str = 'pairs',
     ) -> _Solution:
-        """solve(); if the refinement stalls, retry with more (smaller) loops."""
+        """solve(); if the refinement stalls, retry with more (smaller) loops.  ``guess``:
+        'pairs' (:meth:`initial_guess`), 'all' (:meth:`bilinear_guess`) or 'bent'
+        (:meth:`bent_guess`)."""
         min_loops, last = 1, None
         for _ in range(retries + 1):
             try:
-                return self.solve(R_target, tol, max_iter, min_loops=min_loops)
+                return self.solve(R_target, tol, max_iter, min_loops=min_loops, guess=guess)
             except _NoConvergence as exc:
                 last = exc
                 min_loops = exc.loops + 1
@@ -941,13 +1205,17 @@ class _Problem:
         loops: list[LoopSpec] | None = None,
         reg_steps: int = 4,
         min_loops: int = 1,
+        guess: str = 'pairs',
     ) -> _Solution:
         """SQP on the path coefficients (:class:`_Refinement`), from the curvature guess or
         from the ``warm`` path (whose guess gave ``loops``): Newton on the holonomy error
         with the limit penalty, then ``reg_steps`` steps towards shorter, slower paths.
         Raises _NoConvergence when the error stays above 1e-5 rad."""
         if warm is None:
-            basis, C, loops = self.initial_guess(self._loop_target(R_target), min_loops)
+            make = {'all': self.bilinear_guess, 'bent': self.bent_guess}.get(
+                guess, self.initial_guess
+            )
+            basis, C, loops = make(self._loop_target(R_target), min_loops)
         else:
             basis, C = warm.basis, warm.C.copy()
         loops = [] if loops is None else loops
@@ -1065,11 +1333,11 @@ class _Refinement:
                 continue
             viol_any = True
             val += 0.5 * rho * float(np.sum(viol * viol * bd.w[None, :]))
-            g = g + rho * bd.Mat.T @ (viol * bd.w[None, :])
+            g = g + rho * bd.gradient(viol * bd.w[None, :])
             act = viol != 0.0
             for j in range(nj):
                 if act[:, j].any():
-                    Mj = bd.Mat[act[:, j]]
+                    Mj = bd.rows(j, act[:, j])
                     Hb[j] += rho * bd.w[j] * (Mj.T @ Mj)
         return val, g, Hb, viol_any
 
