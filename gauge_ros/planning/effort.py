@@ -59,7 +59,7 @@ from gauge_ros.planning.feasibility import (
     DynamicProfile,
     acceleration_limits,
 )
-from gauge_ros.planning.holonomy import holonomy_jacobian, holonomy_sigma, predict
+from gauge_ros.planning.holonomy import holonomy_jacobian, omegas, predict
 from gauge_ros.planning.path import LoopBasis, ShapePath, warp
 from gauge_ros.planning.planner import (
     POSITION_MARGIN,
@@ -82,6 +82,9 @@ __all__ = ['OBJECTIVES', 'EffortResult', 'minimise_effort', 'plan_attitude', 'se
 OBJECTIVES = ('velocity', 'effort')
 #: limits are kept inside this share of the (already margined) limit on the samples
 _INSIDE = 0.97
+#: a descent step whose holonomy misses by more than this (rad) before the Newton correction
+#: is shortened at once
+_STEP_MISS = 0.03
 _DEBUG = bool(os.environ.get('GAUGE_ROS_PLAN_DEBUG'))
 
 
@@ -200,7 +203,7 @@ class _EffortProblem:
         qz = self.quad
         self.B0, self.B1, self.B2 = (basis.eval(qz.s, k) for k in range(3))
         self.R_aim = R_aim
-        self.N_res, self.N_jac = max(64, 24 * basis.K), max(40, 14 * basis.K)
+        self.N_jac = max(40, 14 * basis.K)
         # limits of the moved joints (position with the planner's margin, never excluding q0)
         lo = np.asarray(model.lower, dtype=float).reshape(n)[self.idx]
         hi = np.asarray(model.upper, dtype=float).reshape(n)[self.idx]
@@ -211,9 +214,9 @@ class _EffortProblem:
         self.hi = np.maximum(hi - m, np.maximum(q0a, qfa))
         half = 0.5 * (self.hi - self.lo)
         self.pscale = np.where(np.isfinite(half), half, math.pi)
-        # the samples stay 1 % of the half range inside (never excluding q0 and the end)
-        self.lo_in = np.minimum(self.lo + 0.01 * self.pscale, np.minimum(q0a, qfa))
-        self.hi_in = np.maximum(self.hi - 0.01 * self.pscale, np.maximum(q0a, qfa))
+        # the samples stay 3 % of the half range inside (never excluding q0 and the end)
+        self.lo_in = np.minimum(self.lo + 0.03 * self.pscale, np.minimum(q0a, qfa))
+        self.hi_in = np.maximum(self.hi - 0.03 * self.pscale, np.maximum(q0a, qfa))
         vl = np.asarray(model.velocity_limit, dtype=float).reshape(n)[self.idx]
         self.vmax = np.where((vl > 0) & np.isfinite(vl), _INSIDE * VELOCITY_MARGIN * vl, np.inf)
         self.amax = _INSIDE * acc_limit[self.idx]
@@ -221,6 +224,17 @@ class _EffortProblem:
         self.tmax = _INSIDE * (effort_margin * eff - fric)  # all joints (held ones react too)
         self.eff_scale = np.where(np.isfinite(eff), eff, 1.0)
         self.rho = 1e3
+        # dense grid in time for the position, speed and acceleration limits (linear in C)
+        ud = np.linspace(0.0, 1.0, 40 * basis.K + 41)
+        sd, dsd, ddsd = warp(ud)
+        dsd, ddsd = dsd / T, ddsd / (T * T)
+        B1d = basis.eval(sd, 1)
+        self.Pq = basis.eval(sd, 0)
+        self.Pv = B1d * dsd[:, None]
+        self.Pa = basis.eval(sd, 2) * (dsd**2)[:, None] + B1d * ddsd[:, None]
+        self.off_q = q0a[None, :] + sd[:, None] * self.d[None, :]
+        self.off_v = dsd[:, None] * self.d[None, :]
+        self.off_a = ddsd[:, None] * self.d[None, :]
         self.E0 = 1.0  # effort scale of the penalty (set from the start path)
 
     def path(self, C: FloatArray) -> ShapePath:
@@ -241,14 +255,16 @@ class _EffortProblem:
         return Q, V, A
 
     def _violations(
-        self, Q: FloatArray, V: FloatArray, A: FloatArray, tau: FloatArray
+        self, C: FloatArray, tau: FloatArray
     ) -> list[tuple[FloatArray, FloatArray, str]]:
-        """Signed violations (N, k) of the sampled limits, their normalisation, and which."""
+        """Signed violations (N, k) of the sampled limits, their normalisation, and which:
+        positions, speeds and accelerations on the dense grid (linear in C), servo torques on
+        the quadrature nodes."""
         out = []
         for X, lo, hi, sc, what in (
-            (Q[:, self.idx], self.lo_in, self.hi_in, self.pscale, 'q'),
-            (V[:, self.idx], -self.vmax, self.vmax, self.vmax, 'v'),
-            (A[:, self.idx], -self.amax, self.amax, self.amax, 'a'),
+            (self.Pq @ C + self.off_q, self.lo_in, self.hi_in, self.pscale, 'q'),
+            (self.Pv @ C + self.off_v, -self.vmax, self.vmax, self.vmax, 'v'),
+            (self.Pa @ C + self.off_a, -self.amax, self.amax, self.amax, 'a'),
             (tau, -self.tmax, self.tmax, self.eff_scale, 't'),
         ):
             viol = np.maximum(X - hi, 0.0) + np.minimum(X - lo, 0.0)
@@ -261,7 +277,7 @@ class _EffortProblem:
         tau = np.stack([self.dyn.torque(q, v, a) for q, v, a in zip(Q, V, A)])
         E = float(np.sum(self.quad.w * np.sum(tau * tau, axis=1)))
         pen = 0.0
-        for viol, sc, _ in self._violations(Q, V, A, tau):
+        for viol, sc, _ in self._violations(C, tau):
             pen += float(np.sum((viol / sc) ** 2))
         return E + self.rho * self.E0 * pen, E
 
@@ -289,17 +305,14 @@ class _EffortProblem:
         jac = [(sw[:, None, None, None] * Jt).reshape(N * n, nb * nj)]
         E = float(np.sum(qz.w * np.sum(tau * tau, axis=1)))
         pw = math.sqrt(self.rho * self.E0)
+        eye = np.eye(nj)
         dX = {
-            'q': np.einsum('ib,jk->ijbk', self.B0, np.eye(nj)),
-            'v': np.einsum('ib,jk->ijbk', self.B1 * qz.ds[:, None], np.eye(nj)),
-            'a': np.einsum(
-                'ib,jk->ijbk',
-                self.B2 * (qz.ds**2)[:, None] + self.B1 * qz.dds[:, None],
-                np.eye(nj),
-            ),
+            'q': np.einsum('ib,jk->ijbk', self.Pq, eye),
+            'v': np.einsum('ib,jk->ijbk', self.Pv, eye),
+            'a': np.einsum('ib,jk->ijbk', self.Pa, eye),
             't': Jt,
         }
-        for viol, sc, what in self._violations(Q, V, A, tau):
+        for viol, sc, what in self._violations(C, tau):
             act = viol != 0.0
             if not act.any():
                 continue
@@ -308,9 +321,37 @@ class _EffortProblem:
             jac.append(pw * dX[what][ii, jj].reshape(len(ii), nb * nj) / sc[jj, None])
         return np.concatenate(rows), np.vstack(jac), E
 
+    def limit_weights(self, C: FloatArray, G: FloatArray) -> FloatArray:
+        """(nb * nj,) diagonal weights that grow as a joint nears its position limit
+        (``1 / (1 - p)^2 - 1`` times the joint's mean effort weight, p the share of the room
+        to the limit it uses): added to the metric of the Newton corrections, which then move
+        the joints that have room."""
+        q = self.B0 @ C  # offsets from q0 at the nodes (closed loops; + s d for a final shape)
+        q = q + self.quad.s[:, None] * self.d
+        q0a = self.q0[self.idx]
+        up = np.max(q, axis=0) / np.maximum(self.hi_in - q0a, 1e-12)
+        dn = np.max(-q, axis=0) / np.maximum(q0a - self.lo_in, 1e-12)
+        p = np.clip(np.maximum(up, dn), 0.0, 0.95)
+        wj = np.diag(G).reshape(self.nb, self.nj).mean(axis=0)
+        return np.tile((1.0 / (1.0 - p) ** 2 - 1.0) * wj, self.nb)
+
+    def holonomy(self, path: ShapePath) -> FloatArray:
+        """The internal holonomy: the midpoint rule on N_jac steps in sigma, the discrete map
+        whose exact derivative :func:`~gauge_ros.planning.holonomy.holonomy_jacobian` gives
+        (so Newton converges quadratically; the reported prediction is made exact at the end
+        by defect correction).  Paper eq. (cat_equation): omega dt = -A(q) dq."""
+        N = self.N_jac
+        s = (np.arange(N) + 0.5) / N
+        V = np.zeros((N, len(self.q0)))
+        V[:, self.idx] = path.allowed(s, 1)
+        w = -omegas(self.model, path.full(s), V) / N
+        H = np.eye(3)
+        for Ei in so3.exp(w):
+            H = H @ Ei
+        return H
+
     def holonomy_error(self, C: FloatArray) -> FloatArray:
-        H = holonomy_sigma(self.model, self.path(C), self.N_res)
-        return np.asarray(so3.log(self.R_aim.T @ H), dtype=float)
+        return np.asarray(so3.log(self.R_aim.T @ self.holonomy(self.path(C))), dtype=float)
 
     def holonomy_jac(self, C: FloatArray, e: FloatArray) -> FloatArray:
         """(3, nb * nj) de/dC (body-frame holonomy derivative through dexp^-1)."""
@@ -386,12 +427,17 @@ def _descend(
         Je = prob.holonomy_jac(C, e)
         G = Jr.T @ Jr
         Hm = G + 1e-6 * np.diag(np.maximum(np.diag(G), 1e-12 * max(float(np.trace(G)), 1e-300)))
+        Hc = Hm + np.diag(prob.limit_weights(C, G))  # corrections: move joints with room
         dx_full = _kkt_step(Hm, Jr.T @ r, Je, e).reshape(C.shape)
         improved, rel = False, 0.0
         for _ in range(8):
             nrm = float(np.linalg.norm(dx_full))
             dx = dx_full * min(1.0, radius / max(nrm, 1e-300))
-            C_try, e_try, ok = _correct(prob, C + dx, Hm, Je, tol)
+            e_lin = float(np.linalg.norm(prob.holonomy_error(C + dx)))
+            if e_lin > _STEP_MISS:  # the linearised constraint is far off: a smaller step
+                radius = 0.3 * min(radius, nrm)
+                continue
+            C_try, e_try, ok = _correct(prob, C + dx, Hc, Je, tol)
             f_try = prob.value(C_try)[0] if ok else math.inf
             if _DEBUG:
                 print(
@@ -567,6 +613,7 @@ class _Options:
 
     def __init__(self, kwargs: dict[str, Any], harmonics: int, max_steps: int) -> None:
         self.tol = 1e-2 * float(kwargs.get('tolerance', 1e-9))
+        self.step_tol = 1e-9  # the holonomy of the accepted descent steps (rad)
         self.position_margin = float(kwargs.get('position_margin', POSITION_MARGIN))
         self.effort_margin = float(kwargs.get('effort_margin', EFFORT_MARGIN))
         self.acceleration_limit = kwargs.get('acceleration_limit')
@@ -596,57 +643,86 @@ def _refine(
     limit checked densely.  None when that gives no exact plan within the limits (or, from a
     given path, none with less effort)."""
     if guess:
-        prob, C = _embedded(model, start, T, R_target, 0, opts.position_margin,
+        prob, _ = _embedded(model, start, T, R_target, 0, opts.position_margin,
                             opts.effort_margin, opts.acceleration_limit)  # fmt: skip
-        H0 = holonomy_sigma(model, start, prob.N_res)  # the straight path to a final shape
-        theta = np.asarray(so3.log(H0.T @ R_target), dtype=float)
-        C_full, price = effort_guess(prob, theta, rounds=opts.rounds)
-        prob.E0 = max(prob.value(C_full)[1], 1e-300)
-        alpha_prev = 0.0
-        C = C_full
-        for alpha in opts.homotopy:  # continuation on the angle from the small-loop regime
-            prob.R_aim = H0 @ so3.exp(alpha * theta)
-            C = (
-                C_full * math.sqrt(alpha)
-                if alpha_prev == 0.0
-                else C * math.sqrt(alpha / alpha_prev)
-            )
-            alpha_prev = alpha
-            _, Jr, _ = prob.linearised(C)
-            G = Jr.T @ Jr
-            metric = (
-                G + np.diag(price) + 1e-9 * float(np.trace(G)) / G.shape[0] * np.eye(G.shape[0])
-            )
-            C, e, ok = _correct(prob, C, metric, None, opts.tol, n_max=30)
-            if _DEBUG:
-                Q, V, A = prob.kinematics(C)
-                tau = np.stack([prob.dyn.torque(q, v, a) for q, v, a in zip(Q, V, A)])
-                worst = {
-                    w: float(np.max(np.abs(vi) / sc))
-                    for vi, sc, w in prob._violations(Q, V, A, tau)
-                }
-                print(f'effort homotopy {alpha:.3g}: exact {ok} |e| {np.linalg.norm(e):.2e} '
-                      f'f {prob.value(C)[0]:.4g} E0 {prob.E0:.3g} {worst}')  # fmt: skip
-            if not ok:
-                return None
-            if alpha < 1.0:
-                C, _, _ = _descend(prob, C, opts.tol, opts.homotopy_steps)
+        C = _continuation(prob, start, R_target, opts)
+        if C is None:
+            return None
         E_start = math.inf
     else:
         prob, C = _embedded(model, start, T, R_target, 1, opts.position_margin,
                             opts.effort_margin, opts.acceleration_limit)  # fmt: skip
         E_start = prob.value(C)[1]
-        prob.R_aim = holonomy_sigma(model, start, prob.N_res)  # start is exact: keep it so
+        prob.R_aim = prob.holonomy(start)  # start is exact: keep it so
     prob.E0 = max(prob.value(C)[1], 1e-300)
-    C, _, steps = _descend(prob, C, opts.tol, opts.max_steps)
+    C, _, steps = _descend(prob, C, opts.step_tol, opts.max_steps)
+    for _ in range(3):  # penalty continuation while a sampled limit is still violated
+        if (
+            not _dense_positions_ok(prob, prob.path(C))
+            or prob.value(C)[0] > 1.001 * prob.value(C)[1]
+        ):
+            prob.rho *= 30.0
+            C, _, more = _descend(prob, C, opts.step_tol, opts.max_steps // 2)
+            steps += more
+    return _finish(prob, C, R_target, opts, E_start, steps)
+
+
+def _continuation(
+    prob: _EffortProblem, start: ShapePath, R_target: FloatArray, opts: _Options
+) -> FloatArray | None:
+    """The guess (:func:`effort_guess`) followed in the angle: at each ``alpha`` of
+    ``opts.homotopy`` the loops are scaled by sqrt (areas ~ angle), made exact for the rotation
+    ``alpha theta`` (Newton in the effort metric with the guess's amplitude prices) and, below
+    the full angle, improved by a few descent steps.  None when a level does not converge."""
+    H0 = prob.holonomy(start)  # the straight path to a final shape
+    theta = np.asarray(so3.log(H0.T @ R_target), dtype=float)
+    C_full, price = effort_guess(prob, theta, rounds=opts.rounds)
+    prob.E0 = max(prob.value(C_full)[1], 1e-300)
+    C, alpha_prev = C_full, 0.0
+    for alpha in opts.homotopy:
+        prob.R_aim = H0 @ so3.exp(alpha * theta)
+        scale = alpha if alpha_prev == 0.0 else alpha / alpha_prev
+        C, alpha_prev = C * math.sqrt(scale), alpha
+        _, Jr, _ = prob.linearised(C)
+        G = Jr.T @ Jr
+        metric = G + np.diag(price + prob.limit_weights(C, G))
+        metric = metric + 1e-9 * float(np.trace(G)) / G.shape[0] * np.eye(len(G))
+        last = alpha >= 1.0
+        C, e, ok = _correct(prob, C, metric, None, opts.step_tol if last else 1e-7, n_max=30)
+        if _DEBUG:
+            print(f'effort continuation {alpha:.3g}: exact {ok} |e| {np.linalg.norm(e):.2e} '
+                  f'objective {prob.value(C)[0]:.4g}')  # fmt: skip
+        if not ok:
+            return None
+        if not last:
+            C, _, _ = _descend(prob, C, 1e-7, opts.homotopy_steps)
+    return C
+
+
+def _finish(
+    prob: _EffortProblem,
+    C: FloatArray,
+    R_target: FloatArray,
+    opts: _Options,
+    E_start: float,
+    steps: int,
+) -> _Refined | None:
+    """Defect correction of the reported prediction (the gauge core's integrator, as the
+    default planner does), then the dense checks; None when the path misses or is over a
+    limit, or does not beat ``E_start``."""
+    model, T = prob.model, prob.T
+    _, Jr, _ = prob.linearised(C)
+    G = Jr.T @ Jr
+    metric = G + 1e-9 * float(np.trace(G)) / G.shape[0] * np.eye(len(G))
+    C, _, _ = _correct(prob, C, metric, None, opts.tol)
     path = prob.path(C)
     R_pred, integrator = predict(model, path, T)
     err = float(so3.angle_between(R_target, R_pred))
-    for _ in range(2):  # defect correction of the reported prediction
+    for _ in range(2):
         if err < 1e-8:
             break
-        prob.R_aim = R_target @ R_pred.T @ holonomy_sigma(model, path, prob.N_res)
-        C, _, _ = _correct(prob, C, _guess_metric(prob), None, opts.tol)
+        prob.R_aim = R_target @ R_pred.T @ prob.holonomy(path)
+        C, _, _ = _correct(prob, C, metric, None, opts.tol)
         path = prob.path(C)
         R_pred, integrator = predict(model, path, T)
         err = float(so3.angle_between(R_target, R_pred))
@@ -656,23 +732,19 @@ def _refine(
     acc = acceleration_limits(opts.acceleration_limit, n)
     prof = DynamicLimits(model, names, path.idx, vlim, acc, opts.effort_margin).profile(path, T)
     E = prob.value(C)[1]
+    inside = _dense_positions_ok(prob, path)
     if _DEBUG:
-        print(f'effort {"guess" if guess else "from the default plan"}: int tau^2 dt {E:.4g} '
-              f'(start {E_start:.4g}), error {err:.2e} rad, scale {prof.scale:.3g} '
-              f'({prof.limiting}), positions {_dense_positions_ok(prob, path)}')  # fmt: skip
-    if not (err < 1e-7 and prof.feasible and _dense_positions_ok(prob, path) and E < E_start):
+        Qd = path.allowed(np.linspace(0.0, 1.0, 2001), 0)
+        over = np.maximum(np.max(Qd - prob.hi, axis=0), np.max(prob.lo - Qd, axis=0))
+        worst = [(prob.model.joint_names[prob.idx[j]], round(float(over[j]), 4))
+                 for j in np.argsort(-over)[:3]]  # fmt: skip
+        print(f'  worst position overshoot (rad) {worst}')
+        print(f'effort: int tau^2 dt {E:.4g} (start {E_start:.4g}), error {err:.2e} rad, '
+              f'scale {prof.scale:.3g} ({prof.limiting}), positions inside {inside}')  # fmt: skip
+    if not (err < 1e-7 and prof.feasible and inside and E < E_start):
         return None
     internal = float(np.linalg.norm(prob.holonomy_error(C)))
     return _Refined(path, prof, R_pred, err, integrator, steps, internal)
-
-
-def _guess_metric(prob: _EffortProblem) -> FloatArray:
-    """The effort metric at rest (Gauss-Newton matrix of the servo torque at C = 0), for the
-    minimum-effort Newton corrections."""
-    _, Jr, _ = prob.linearised(np.zeros((prob.nb, prob.nj)))
-    G = Jr.T @ Jr
-    out: FloatArray = G + 1e-9 * float(np.trace(G)) / G.shape[0] * np.eye(G.shape[0])
-    return out
 
 
 def _request(
