@@ -15,7 +15,8 @@ median and max peak effort and velocity ratios of the plans, and the refusals in
 * **no exact path**: the curvature guess says the target needs more than fits, or the
   refinement did not converge: a solver failure or an infeasible target, it cannot tell.
 
-``--exhaustive`` then re-plans every refused target with every subset of at least 3 moved
+``--longer`` re-plans every refused target at longer durations and prints the shortest that
+plans.  ``--exhaustive`` then re-plans every refused target with every subset of at least 3 moved
 joints (robots with at most 7 joints): a subset that plans at the duration makes the refusal
 a **solver failure**; otherwise it is counted **infeasible within limits (by exhaustive
 attempts)**, with the shortest duration any attempt found.  That is evidence, not a proof: the
@@ -82,8 +83,10 @@ def targets(n: int, angles: list[float], durations: list[float], seed: int) -> l
 
 
 def reason(msg: str) -> str:
+    if re.search(r'needs \d+ loop\(s\)', msg):
+        return 'guess: needs more loops than fit'
     for key in ('effort limit', 'velocity limit', 'acceleration limit', 'did not converge',
-                'needs', 'position limits', 'curvature'):  # fmt: skip
+                'position limits', 'curvature'):  # fmt: skip
         if key in msg:
             return key
     return msg[:40]
@@ -96,6 +99,20 @@ def fit_duration(msg: str) -> float | None:
     """The exact shortest duration a refusal reports for the path it found (None: no path)."""
     m = _FITS.search(msg)
     return float(m[1]) if m else None
+
+
+def plans_at(m, R, T: float, start, exact_fit: float | None) -> float:
+    """The shortest duration, of T * 1.25^i (i = 1..9, up to 7.5 T) or the exact duration a
+    refusal reported, at which the planner plans (inf: none).  The planner is monotone in the
+    duration, so the first success is the answer on that grid."""
+    tries = sorted({round(T * 1.25**i, 2) for i in range(1, 10)} | ({exact_fit} - {None}))
+    for Tl in tries:
+        try:
+            plan_attitude(m, R, Tl, start=start)
+        except PlanningError:
+            continue
+        return Tl
+    return math.inf
 
 
 def exhaustive(m, R, T: float, start) -> tuple[bool, float]:
@@ -116,11 +133,13 @@ def exhaustive(m, R, T: float, start) -> tuple[bool, float]:
     return False, best
 
 
-def run_robot(name: str, start, grid: list[tuple], deep: bool = False) -> dict:
+def run_robot(
+    name: str, start, grid: list[tuple], deep: bool = False, longer: bool = False
+) -> dict:
     m = FreeFloatingModel.from_urdf_file(resolve_robot(name))
     times, eff, vel, ok, why = [], [], [], 0, Counter()
     over, nopath, fits = 0, 0, []
-    infeasible, solver, deep_fits = 0, 0, []
+    infeasible, solver, deep_fits, later = 0, 0, [], []
     for ax, ang, T in grid:
         R = so3.exp(np.asarray(ax) * math.radians(ang))
         t0 = time.perf_counter()
@@ -135,6 +154,8 @@ def run_robot(name: str, start, grid: list[tuple], deep: bool = False) -> dict:
             else:
                 over += 1
                 fits.append(t_fit)
+            if longer:
+                later.append((ang, T, plans_at(m, R, T, start, t_fit)))
             if deep and len(m.joint_names) <= 7:
                 planned, t_best = exhaustive(m, R, T, start)
                 if planned:
@@ -150,7 +171,8 @@ def run_robot(name: str, start, grid: list[tuple], deep: bool = False) -> dict:
         vel.append(p.peak_velocity_ratio)
     return dict(name=name, n=len(grid), ok=ok, times=times, eff=eff, vel=vel, why=why, over=over,
                 nopath=nopath, fits=fits, infeasible=infeasible, solver=solver,
-                deep_fits=deep_fits, deep=deep and len(m.joint_names) <= 7)  # fmt: skip
+                deep_fits=deep_fits, deep=deep and len(m.joint_names) <= 7,
+                later=later)  # fmt: skip
 
 
 def _q(xs: list[float], f: float) -> float:
@@ -164,6 +186,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--angles', nargs='+', type=float, default=[10.0, 20.0, 30.0])
     ap.add_argument('--durations', nargs='+', type=float, default=[6.0, 9.0, 12.0])
     ap.add_argument('--seed', type=int, default=11)
+    ap.add_argument(
+        '--longer',
+        action='store_true',
+        help='re-plan refused targets at longer durations: the shortest that plans',
+    )
     ap.add_argument(
         '--exhaustive',
         action='store_true',
@@ -184,7 +211,7 @@ def main(argv: list[str] | None = None) -> int:
     print('|' + '---|' * 9)
     total, total_ok, all_times, deep_rows = 0, 0, [], []
     for name in args.robots:
-        r = run_robot(name, ROBOTS[name], grid, args.exhaustive)
+        r = run_robot(name, ROBOTS[name], grid, args.exhaustive, args.longer)
         total += r['n']
         total_ok += r['ok']
         all_times += r['times']
@@ -198,9 +225,14 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['over']}{fits} / {r['nopath']} | {why} |",
             flush=True,
         )
-        if r['deep']:
+        if r['deep'] or r['later']:
             deep_rows.append(r)
     for r in deep_rows:
+        if r['later']:
+            print(f"{r['name']} refusals: the shortest duration that plans (deg, asked s -> s):")
+            print('  ' + ', '.join(f'{a:g} deg {T:g} -> {Tl:g} s' for a, T, Tl in r['later']))
+        if not r['deep']:
+            continue
         best = f", best exact duration found: median {_q(r['deep_fits'], 0.5):.1f} s" if r[
             'deep_fits'] else ''  # fmt: skip
         print(

@@ -145,3 +145,26 @@ def test_three_axis_target_in_the_honest_sim(name, rpy, T):
     assert plan.peak_effort_ratio <= 0.9 + 1e-9
     err = run_in_honest_sim(m, plan)
     assert err <= 0.5, f'{name} {rpy}: honest sim ends {err:.3f} deg from the target'
+
+
+def test_g1_three_axis_target_on_the_joints_that_carry_it():
+    """G1 (29 joints), 25 deg about a skew axis in 6 s: the all-joint curvature guess refines
+    on the SUBSET joints that carry the rotation (the holonomy Jacobian then has 8 joint
+    columns, not 29: the fast path), the other joints stay still, the plan is exact and
+    within every limit, and the honest sim ends within 0.5 deg."""
+    from gauge_ros.planning.planner import SUBSET
+
+    m = model('g1')
+    axis = np.array([0.5, -0.7, 0.5]) / np.linalg.norm([0.5, -0.7, 0.5])
+    R = so3.exp(axis * math.radians(25.0))
+    plan = plan_attitude(m, R, 6.0)
+    assert len(plan.moved_joints) == SUBSET < len(m.joint_names)
+    P = plan.trajectory.positions
+    for i, nm in enumerate(m.joint_names):
+        if nm not in plan.moved_joints:
+            assert np.all(P[:, i] == P[0, i]), nm
+    assert plan.predicted_error < math.radians(1e-3)
+    assert plan.peak_effort_ratio <= 0.9 + 1e-9 and plan.peak_velocity_ratio <= 0.95 + 1e-9
+    assert np.all(servo_torque(m, plan.trajectory) <= 0.9 * m.effort_limit + 1e-6)
+    err = run_in_honest_sim(m, plan)
+    assert err <= 0.5, f'G1 25 deg: honest sim ends {err:.3f} deg from the target'

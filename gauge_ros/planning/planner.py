@@ -1252,7 +1252,8 @@ class _Problem:
             if err < 1e-7:
                 break
             R_aim = R_target @ R_pred.T @ self.end_rotation(sol.path)
-            sol = self.solve(R_aim, tol, max_iter, warm=sol.path, loops=sol.loops)
+            # a tiny change of aim: Newton only (the path was shortened already)
+            sol = self.solve(R_aim, tol, max_iter, warm=sol.path, loops=sol.loops, reg_steps=0)
             iters += sol.iterations
             R_pred, integrator = predict(self.model, sol.path, self.T, self.L)
             err = float(so3.angle_between(R_target, R_pred))
