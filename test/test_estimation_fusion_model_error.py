@@ -12,7 +12,8 @@ rest), the single-sample latch (L from the first gyro sample, then the gauge pre
 (31)), the filter with one hypothesis (``shape_rate_noise=0``, the filter before the model-error
 hypothesis: it absorbs the model error into L and the bias and then turns the attitude with the
 wrong L, 20-40 deg, both with L known and with L from the first gyro sample) and the filter with
-its defaults.  With the right URDF the defaults give exactly the one-hypothesis filter.
+its defaults.  With the right URDF the defaults give the one-hypothesis filter, bit for bit,
+once its URDF hypothesis has passed its test (a third of a second into the motion).
 """
 
 import numpy as np
@@ -155,20 +156,27 @@ def test_fused_no_worse_than_gyro_with_an_unknown_payload(robot):
 
 
 def test_right_urdf_keeps_the_one_hypothesis_filter():
-    """Without the payload the default filter never takes the URDF for wrong: its attitude is
-    the one-hypothesis filter's, bit for bit."""
+    """Without the payload the URDF hypothesis passes its test early in the motion and is
+    reported from then on: the attitude is the one-hypothesis filter's, bit for bit.  Before
+    (at rest and the first tenths of a second of motion) the fallback is reported."""
     try:
         resolve_robot('panda')
     except Exception as exc:
         pytest.skip(f'example-robot-data not installed: {exc}')
     _, rec, z, Om, I = _run('panda', payload=False)
     Rt = rec.rotations()
-    fu, R = _fuse(rec, z, Om, I, **AT_REST)
+    fu = GyroFusion(SIGMA / np.sqrt(RATE), 1e-5, imu_rate=RATE, R0=Rt[0], **AT_REST)
+    R, off = np.empty_like(Rt), np.empty(len(rec.t), dtype=bool)
+    for k in range(len(rec.t)):
+        R[k] = fu.step(rec.t[k], Om[k], I[k], z[k])
+        off[k] = fu.model_error
     _, R1 = _fuse(rec, z, Om, I, shape_rate_noise=0.0, **AT_REST)
+    k_on = int(np.argmin(off))  # the first sample of the URDF hypothesis
     print(
-        f'\npanda, right URDF: fused {_errors_deg(R, Rt)[0]:.4f} deg rms, one hypothesis '
-        f'{_errors_deg(R1, Rt)[0]:.4f} deg rms, mean NIS {fu.model_nis:.2f}'
+        f'\npanda, right URDF: the URDF hypothesis reported from {rec.t[k_on]:.3f} s (motion '
+        f'from {REST} s); rms error fused {_errors_deg(R, Rt)[0]:.5f} deg, one hypothesis '
+        f'{_errors_deg(R1, Rt)[0]:.5f} deg; mean NIS {fu.model_nis:.2f}'
     )
-    assert not fu.model_error
-    assert np.array_equal(R, R1)
-    assert _errors_deg(R, Rt)[1] < 0.05
+    assert REST < rec.t[k_on] < REST + 1.0 and not off[k_on:].any()
+    assert np.array_equal(R[k_on:], R1[k_on:])
+    assert _errors_deg(R, Rt)[2] < 0.01

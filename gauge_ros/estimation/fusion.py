@@ -21,6 +21,36 @@ a principal axis, ``R^T L`` is constant in the body and the bias along it cannot
 |L|.  Shape motion changes ``(I^S)^-1 R^T L`` while ``b`` stays, which separates them.  The
 rotation about ``L`` itself (``R -> exp([L]x a) R``) never shows in the gyro: that component of
 the attitude covariance only grows (as for any gyro-only attitude).
+
+Model error (a URDF that is off, e.g. a payload it does not know).  With one hypothesis, "the
+URDF is right", such a filter fails far worse than the gyro alone (20-40 deg after a few
+seconds of motion, test/test_estimation_fusion_model_error.py).  The mechanism: at rest with a
+frozen shape the bias and L are not separable (above); the first shape motion separates them,
+with the wrong model wrongly and confidently (within a tenth of a second), and from then on
+the wrong L turns the predicted attitude (eq. (31): omega = (I^S)^-1 R^T L - Omega) while the
+wrong bias hides that from the gyro.  So the filter carries a second hypothesis, "the URDF is
+off": the predicted body rate is off by a model-error rate ``d = |Omega| e`` (reference axes),
+``omega = (I^S)^-1 R^T L - Omega + |Omega| e``, the relative error ``e`` a first-order
+Gauss-Markov process (correlation time ``model_error_time``, standard deviation
+``shape_rate_noise``): an error of the shape term, zero at rest (the model cannot be wrong
+about a shape that does not move) and back to zero the moment the shape stops.  Under it the
+gyro sets the rate during shape motion, and the bias is learnt at rest.
+
+Both hypotheses run on every sample.  The URDF hypothesis is on trial: while the mean
+normalised innovation squared of its gyro updates (chi^2 with 3 dof, 3 expected; Bar-Shalom,
+Li and Kirubarajan 2001, sec. 5.4) over ``MODEL_NIS_WINDOW`` stays under ``MODEL_NIS_LIMIT``
+after it has passed over ``MODEL_HOLD_ANGLE`` of shape-driven rotation (the integral of
+``|Omega|``), its estimate is reported, bit for bit that of the one-hypothesis filter;
+before that, and once it fails, the other hypothesis' is.  :attr:`GyroFusion.model_error`
+says which is reported.  The second hypothesis doubles the cost per sample;
+``shape_rate_noise=0`` drops it.
+
+What the fallback can promise depends on L.  With L known (a robot at rest has L = 0: the
+``angular_momentum`` argument with a small ``momentum_std`` and ``momentum_random_walk``) the
+bias is learnt at rest and the fused attitude is at least as good as gyro integration
+corrected by the bias measured at rest.  With L from the first gyro sample and the URDF off,
+bias and L stay entangled and the estimate is about as good as raw gyro integration (2.2x
+worse for the Panda in the tests), not better.
 """
 
 from __future__ import annotations
@@ -43,7 +73,6 @@ FloatArray = NDArray[np.float64]
 __all__ = ['GyroFusion', 'imu_rotation', 'run_fusion']
 
 _I3 = np.eye(3)
-_LOG_2PI = math.log(2.0 * math.pi)
 
 SHAPE_RATE_NOISE = 0.3
 """Default relative model error of the gauge prediction's shape term under the hypothesis
@@ -116,10 +145,10 @@ class _Hypothesis:
     """One hypothesis about the gauge prediction and its error-state Kalman filter.
 
     ``rel = 0``: the URDF is right; the error state is ``(dtheta, dL, db)`` (9,).  ``rel > 0``:
-    the prediction is off by a model-error rate ``d`` (reference axes, rad/s), ``omega =
-    (I^S)^-1 R^T L - Omega + d``, a first-order Gauss-Markov process with correlation time
-    ``tau`` and stationary standard deviation ``rel |Omega|``; the error state is
-    ``(dtheta, dL, db, dd)`` (12,)."""
+    the prediction is off by a model-error rate ``d = |Omega| e`` (reference axes, rad/s),
+    ``omega = (I^S)^-1 R^T L - Omega + |Omega| e``, with the relative error ``e`` (3,) a
+    first-order Gauss-Markov process of correlation time ``tau`` and stationary standard
+    deviation ``rel``; the error state is ``(dtheta, dL, db, de)`` (12,)."""
 
     def __init__(self, rel: float, tau: float, R: FloatArray, b: FloatArray, P9: FloatArray):
         self.rel = rel
@@ -128,22 +157,25 @@ class _Hypothesis:
         self.R = R.copy()
         self.b = b.copy()
         self.L: FloatArray | None = None
-        self.d = np.zeros(3)
+        self.e = np.zeros(3)
         self.P = np.zeros((n, n))
         self.P[0:9, 0:9] = P9
+        if n == 12:
+            self.P[9:12, 9:12] = _I3 * rel * rel  # stationary
         self.omega = np.zeros(3)
         self.nis = 0.0
-        self.log_likelihood = 0.0  # of the latest innovation (Gaussian, natural log)
 
     @property
     def n(self) -> int:
         return int(self.P.shape[0])
 
     def rate(self, R: FloatArray, Iinv: FloatArray, Om: FloatArray) -> FloatArray:
-        """eq. (31): ``omega = (I^S)^-1 R^T L - Omega`` (+ ``d``)."""
+        """eq. (31): ``omega = (I^S)^-1 R^T L - Omega`` (+ ``|Omega| e``)."""
         L = np.zeros(3) if self.L is None else self.L
         w = Iinv @ (R.T @ L) - Om
-        return np.asarray(w + self.d) if self.n == 12 else np.asarray(w)
+        if self.n == 12:
+            return np.asarray(w + math.sqrt(float(Om @ Om)) * self.e)
+        return np.asarray(w)
 
     def propagate(
         self,
@@ -172,12 +204,11 @@ class _Hypothesis:
         Q = np.zeros((n, n))
         Q[0:9, 0:9] = Q9
         if n == 12:
-            F[0:3, 9:12] = _I3
+            F[0:3, 9:12] = _I3 * (0.5 * (np.linalg.norm(Om0) + np.linalg.norm(Om1)))
             F[9:12, 9:12] = _I3 * (-1.0 / self.tau)
             a = math.exp(-h / self.tau)
-            sd = self.rel * float(np.linalg.norm(0.5 * (Om0 + Om1)))
-            Q[9:12, 9:12] = _I3 * (sd * sd * (1.0 - a * a))
-            self.d = a * self.d
+            Q[9:12, 9:12] = _I3 * (self.rel * self.rel * (1.0 - a * a))
+            self.e = a * self.e
         Fh = F * h
         Phi = np.eye(n) + Fh + 0.5 * Fh @ Fh
         self.P = Phi @ self.P @ Phi.T + Q
@@ -185,8 +216,7 @@ class _Hypothesis:
     def innovation(
         self, z: FloatArray, R_ri: FloatArray, Iinv: FloatArray, Om: FloatArray, var: float
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """``(y, H, S)`` of a gyro sample ``z = R_ri^T omega + b + n``; sets :attr:`nis` and
-        :attr:`log_likelihood`."""
+        """``(y, H, S)`` of a gyro sample ``z = R_ri^T omega + b + n``; sets :attr:`nis`."""
         assert self.L is not None
         RtL = self.R.T @ self.L
         H = np.zeros((3, self.n))
@@ -194,12 +224,10 @@ class _Hypothesis:
         H[:, 3:6] = R_ri.T @ Iinv @ self.R.T
         H[:, 6:9] = _I3
         if self.n == 12:
-            H[:, 9:12] = R_ri.T
+            H[:, 9:12] = R_ri.T * math.sqrt(float(Om @ Om))
         y = z - (R_ri.T @ self.rate(self.R, Iinv, Om) + self.b)
         S = H @ self.P @ H.T + _I3 * var
         self.nis = float(y @ np.linalg.solve(S, y))
-        _sign, logdet = np.linalg.slogdet(S)
-        self.log_likelihood = -0.5 * (self.nis + float(logdet) + 3.0 * _LOG_2PI)
         return np.asarray(y), H, np.asarray(S)
 
     def correct(
@@ -211,7 +239,7 @@ class _Hypothesis:
         Iinv: FloatArray,
         Om: FloatArray,
     ) -> None:
-        """Joseph-form Kalman update; the error injected into R (right), L, b and d."""
+        """Joseph-form Kalman update; the error injected into R (right), L, b and e."""
         assert self.L is not None
         PHt = self.P @ H.T
         K = np.linalg.solve(S, PHt.T).T
@@ -223,7 +251,7 @@ class _Hypothesis:
         self.L = self.L + dx[3:6]
         self.b = self.b + dx[6:9]
         if self.n == 12:
-            self.d = self.d + dx[9:12]
+            self.e = self.e + dx[9:12]
         self.omega = self.rate(self.R, Iinv, Om)
 
     def init_momentum(
@@ -264,11 +292,11 @@ class GyroFusion:
     gauge_noise : rad/s/sqrt(Hz) on the predicted body rate (errors of Omega from the joint
         data and the model).
     shape_rate_noise : relative model error of the gauge prediction's shape term: under the
-        second hypothesis the predicted body rate is off by a rate ``d`` of standard deviation
-        ``shape_rate_noise * |Omega|`` (default 0.3: a URDF off by tens of per cent, e.g. a
-        payload it does not know).  0: one hypothesis, the URDF is right (the filter before
+        second hypothesis the predicted body rate is off by a rate ``d = |Omega| e``, ``e`` of
+        standard deviation ``shape_rate_noise`` (default 0.3: a URDF off by tens of per cent,
+        e.g. a payload it does not know).  0: one hypothesis, the URDF is right (the filter before
         this parameter existed; half the cost per sample).
-    model_error_time : s, correlation time of ``d`` (default 0.2 s: it follows the shape
+    model_error_time : s, correlation time of ``e`` (default 0.2 s: it follows the shape
         motion).
     outlier_nis : reject a gyro sample whose normalised innovation squared (chi^2, 3 dof)
         exceeds this under every hypothesis (e.g. 30; default None: accept all); counted in
@@ -345,7 +373,8 @@ class GyroFusion:
         self._hyp = [_Hypothesis(r, self.model_error_time, R, b, P9) for r in rels]
         for hy in self._hyp:
             hy.L = None if L is None else L.copy()
-        self._sel = self._hyp[0]
+        # the URDF hypothesis is reported once it has passed its test (see _weigh)
+        self._sel = self._hyp[-1]
         #: mean NIS of the hypothesis "the URDF is right" over the last MODEL_NIS_WINDOW s
         self.model_nis = 3.0
         self._passed_angle = 0.0
@@ -380,7 +409,10 @@ class GyroFusion:
     def model_error_rate(self) -> FloatArray:
         """``d`` (rad/s, reference axes): the reported hypothesis' estimate of how far the
         gauge prediction is off (zeros when that is "the URDF is right")."""
-        return self._sel.d.copy()
+        hy = self._sel
+        if hy.n == 9 or self._Omega is None:
+            return np.zeros(3)
+        return np.asarray(np.linalg.norm(self._Omega) * hy.e)
 
     @property
     def P(self) -> FloatArray:
@@ -447,17 +479,17 @@ class GyroFusion:
 
     @property
     def omega_covariance(self) -> FloatArray:
-        """3x3 covariance of :attr:`omega` (reference axes): from dtheta and dL (and dd)
-        through ``omega = (I^S)^-1 R^T L - Omega (+ d)`` (Odometry twist covariance, angular
-        block)."""
+        """3x3 covariance of :attr:`omega` (reference axes): from dtheta and dL (and de)
+        through ``omega = (I^S)^-1 R^T L - Omega (+ |Omega| e)`` (Odometry twist covariance,
+        angular block)."""
         hy = self._sel
-        if self._Iinv is None or hy.L is None:
+        if self._Iinv is None or self._Omega is None or hy.L is None:
             return np.zeros((3, 3))
         J = np.zeros((3, hy.n))
         J[:, 0:3] = self._Iinv @ so3.hat(hy.R.T @ hy.L)
         J[:, 3:6] = self._Iinv @ hy.R.T
         if hy.n == 12:
-            J[:, 9:12] = _I3
+            J[:, 9:12] = _I3 * np.linalg.norm(self._Omega)
         return np.asarray(J @ hy.P @ J.T)
 
     # -- filter ---------------------------------------------------------------------------
@@ -544,7 +576,10 @@ class GyroFusion:
         error), averaged over ``MODEL_NIS_WINDOW`` s, must stay below ``MODEL_NIS_LIMIT``
         (3 expected).  Above it the other hypothesis is reported, until the URDF hypothesis
         has passed again while the shape turned the body by ``MODEL_HOLD_ANGLE`` (the
-        integral of ``|Omega|``: at rest the test says nothing about the URDF)."""
+        integral of ``|Omega|``: at rest the test says nothing about the URDF).  A new filter
+        starts on the other hypothesis too: the URDF's is reported once it has passed (with a
+        wrong URDF it drifts within a tenth of a second of the first motion, before its test
+        fails)."""
         tight, loose = self._hyp
         g = min(1.0, 1.0 / (self.imu_rate * MODEL_NIS_WINDOW))
         self.model_nis += g * (min(tight.nis, MODEL_NIS_CAP) - self.model_nis)
