@@ -32,12 +32,15 @@ simulator (servos clamped at the URDF effort limits, URDF damping and friction).
     .venv/bin/python bench/plan.py            # all cases, naive baseline
     .venv/bin/python bench/plan.py --case solo12
     .venv/bin/python bench/plan.py --peer crocoddyl   # Solo12, G1, hextilt against Crocoddyl
+
+Runs with one BLAS thread (OPENBLAS_NUM_THREADS=1, unless set): see ``_single_blas_thread``.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import statistics
 import sys
 import time
@@ -349,7 +352,17 @@ def run_case(name, repeat):
     )
 
 
+def _single_blas_thread():
+    """Re-run this script with one BLAS thread unless OPENBLAS_NUM_THREADS is set: the
+    planners' matrices are small, and on a loaded machine BLAS threads only contend (the
+    effort objective ran 8x slower with them on 2 shared cores)."""
+    if 'OPENBLAS_NUM_THREADS' not in os.environ and __name__ == '__main__':
+        os.environ['OPENBLAS_NUM_THREADS'] = '1'
+        os.execv(sys.executable, [sys.executable, *sys.argv])
+
+
 def main(argv=None):
+    _single_blas_thread()
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--case', choices=sorted(set(CASES) | set(PEER_CASES)), action='append')
     ap.add_argument('--repeat', type=int, default=3)

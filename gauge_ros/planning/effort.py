@@ -781,7 +781,7 @@ def plan_attitude(
     return_to_start: bool = True,
     *,
     objective: str = 'velocity',
-    harmonics: int = 2,
+    harmonics: int = 3,
     max_effort_steps: int = 25,
     **kwargs: Any,
 ) -> AttitudePlan:
