@@ -1,4 +1,5 @@
-"""so3.quat_from_matrix_batch: the vectorised Shepperd conversion gives the scalar one's bits."""
+"""so3 batch paths: quat_from_matrix_batch (the vectorised Shepperd conversion) gives the scalar
+one's bits; exp (Rodrigues, summed in place) gives the bits of its closed form."""
 
 import numpy as np
 import pytest
@@ -52,3 +53,22 @@ def test_batch_against_scipy_and_shapes():
 def test_batch_at_exactly_pi(axis):
     R = so3.exp(np.pi * np.eye(3)[axis])[None].repeat(3, axis=0)
     assert np.array_equal(so3.quat_from_matrix_batch(R), so3.quat_from_matrix(R))
+
+
+def test_exp_equals_its_closed_form_bit_for_bit():
+    rng = np.random.default_rng(5)
+    w = rng.normal(size=(3000, 3)) * np.array([1e-6, 1.0, 10.0])[rng.integers(0, 3, 3000)][:, None]
+    w[:3] = 0.0
+    for x in (w, w[7], w.reshape(30, 100, 3)):
+        th2 = np.sum(x * x, axis=-1)[..., None, None]
+        small = th2 < 1e-8
+        ths = np.where(small, 1.0, np.sqrt(th2))
+        a = np.where(small, 1.0 - th2 / 6.0 + th2 * th2 / 120.0, np.sin(ths) / ths)
+        b = np.where(small, 0.5 - th2 / 24.0 + th2 * th2 / 720.0, (1.0 - np.cos(ths)) / ths**2)
+        W = so3.hat(x)
+        ref = np.eye(3) + a * W + b * (W @ W)
+        got = so3.exp(x)
+        assert got.shape == ref.shape and np.array_equal(got.view(np.int64), ref.view(np.int64))
+    R = so3.exp(w)
+    assert np.abs(R @ np.swapaxes(R, -1, -2) - np.eye(3)).max() < 1e-13  # a rotation
+    assert np.allclose(so3.exp([0.0, 0.0, np.pi / 2]) @ [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])

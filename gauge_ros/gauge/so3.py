@@ -58,7 +58,13 @@ def exp(w: ArrayLike) -> FloatArray:
     a = np.where(small, 1.0 - th2 / 6.0 + th2 * th2 / 120.0, np.sin(ths) / ths)
     b = np.where(small, 0.5 - th2 / 24.0 + th2 * th2 / 720.0, (1.0 - np.cos(ths)) / (ths * ths))
     W = hat(w)
-    return np.eye(3) + a * W + b * (W @ W)
+    # I + a W + b W^2 summed in place (fewer temporaries; the same sums: addition commutes)
+    R: FloatArray = a * W
+    R += np.eye(3)
+    W2 = W @ W
+    W2 *= b
+    R += W2
+    return R
 
 
 def quat_from_matrix(R: ArrayLike) -> FloatArray:

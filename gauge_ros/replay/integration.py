@@ -3,7 +3,8 @@
 ``dR/dt = R [omega]x`` with ``omega = (I^S)^-1 R^T L - Omega`` (paper eq. (31); ``omega =
 -Omega`` at L = 0, eq. (35)), integrated by the gauge core's RKMK4 from values known at every
 sample and mid-step.  L = 0: the body rate does not depend on R, so every step's RKMK4
-increment is computed at once (:func:`gauge_ros.gauge.attitude.rkmk4_increments`) and the step
+increment is computed at once (:func:`free_increments`, the numbers of
+:func:`gauge_ros.gauge.attitude.rkmk4_increments` on component arrays) and the step
 exponentials are composed block-wise (:func:`compose_blocked`); L != 0 couples R into the
 stages and goes step by step (:func:`gauge_ros.gauge.attitude.integrate_sampled`).
 """
@@ -15,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gauge_ros.gauge import lie, so3
-from gauge_ros.gauge.attitude import integrate_sampled, rkmk4_increments
+from gauge_ros.gauge.attitude import integrate_sampled
 
 from .aliases import FloatArray, IntArray
 
@@ -33,33 +34,69 @@ def compose_blocked(R0: FloatArray, u: FloatArray) -> FloatArray:
     E = so3.exp(np.asarray(u, dtype=float).reshape(-1, 3))
     M = E.shape[0]
     R0 = np.asarray(R0, dtype=float)
-    out = np.empty((M + 1, 3, 3))
+    nb = -(-M // BLOCK)
+    out = np.empty((nb * BLOCK + 1, 3, 3))  # the last block padded with identity steps
     out[0] = R0
     if M == 0:
-        return out
-    nb = -(-M // BLOCK)
-    Eb = np.broadcast_to(np.eye(3), (nb * BLOCK, 3, 3)).copy()
-    Eb[:M] = E
-    P = Eb.reshape(nb, BLOCK, 3, 3)
+        return out[:1]
+    if M < nb * BLOCK:
+        E = np.concatenate([E, np.broadcast_to(np.eye(3), (nb * BLOCK - M, 3, 3))])
+    P = E.reshape(nb, BLOCK, 3, 3)
     for j in range(1, BLOCK):
         P[:, j] = P[:, j - 1] @ P[:, j]
     S = np.empty((nb + 1, 3, 3))
     S[0] = R0
     for b in range(nb):
         S[b + 1] = lie.project(S[b] @ P[b, -1])
-    R = S[:-1, None] @ P
+    R = out[1:].reshape(nb, BLOCK, 3, 3)
+    np.matmul(S[:-1, None], P, out=R)
     R[:, -1] = S[1:]
-    out[1:] = R.reshape(-1, 3, 3)[:M]
-    return out
+    return out[: M + 1]
+
+
+def _dexp_inv_columns(u: FloatArray, v: FloatArray) -> FloatArray:
+    """dexp^-1_u(v) = v + [u]x v / 2 + c(|u|) [u]x^2 v (:func:`gauge_ros.gauge.so3.dexp_inv`,
+    c = (1 - (theta/2) cot(theta/2)) / theta^2, Taylor 1/12 + theta^2/720 below theta = 1e-4)
+    for the columns of u, v (3, M): the operations of the gauge core's batch version on rows,
+    on contiguous component arrays."""
+    u0, u1, u2 = u
+    v0, v1, v2 = v
+    th2 = u0 * u0 + u1 * u1 + u2 * u2
+    small = th2 < 1e-8
+    th = np.sqrt(np.where(small, 1.0, th2))
+    c = np.where(
+        small,
+        1.0 / 12.0 + th2 / 720.0,
+        (1.0 - 0.5 * th / np.tan(0.5 * np.where(small, 1.0, th))) / np.where(small, 1.0, th2),
+    )
+    x0, x1, x2 = u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0  # u x v
+    y0, y1, y2 = u1 * x2 - u2 * x1, u2 * x0 - u0 * x2, u0 * x1 - u1 * x0  # u x (u x v)
+    return np.stack([v0 + 0.5 * x0 + c * y0, v1 + 0.5 * x1 + c * y1, v2 + 0.5 * x2 + c * y2])
+
+
+def free_increments(h: FloatArray, Omega: FloatArray, Omega_mid: FloatArray) -> FloatArray:
+    """The RKMK4 increments u_k (M, 3) of the M = N - 1 steps at L = 0 (eq. (35), omega =
+    -Omega; R_{k+1} = R_k exp([u_k]x)) from Omega at the samples (N, 3) and mid-steps (M, 3),
+    step lengths h (M,): k1 = h w_k, k2 = h dexp^-1_{k1/2}(w_m), k3 = h dexp^-1_{k2/2}(w_m),
+    k4 = h dexp^-1_{k3}(w_{k+1}), u = (k1 + 2 k2 + 2 k3 + k4) / 6 -- the numbers of
+    :func:`gauge_ros.gauge.attitude.rkmk4_increments`, bit for bit, computed on (3, M)
+    component arrays (contiguous, about twice as fast as on rows)."""
+    W = -np.ascontiguousarray(np.asarray(Omega, dtype=float).T)  # omega at the samples
+    Wm = -np.ascontiguousarray(np.asarray(Omega_mid, dtype=float).T)
+    k1 = h * W[:, :-1]
+    k2 = h * _dexp_inv_columns(0.5 * k1, Wm)
+    k3 = h * _dexp_inv_columns(0.5 * k2, Wm)
+    k4 = h * _dexp_inv_columns(k3, W[:, 1:])
+    return np.ascontiguousarray(((k1 + 2.0 * k2 + 2.0 * k3 + k4) / 6.0).T)
 
 
 def free_attitude(
     t: FloatArray, Omega: FloatArray, Omega_mid: FloatArray, R0: FloatArray
 ) -> FloatArray:
     """R(t_k) (N, 3, 3) at L = 0 (eq. (35), omega = -Omega) from R(t_0) = ``R0``: the RKMK4
-    increments of all steps at once, composed by :func:`compose_blocked`."""
-    u = rkmk4_increments(np.diff(t), -Omega[:-1], -Omega_mid, -Omega[1:])
-    return compose_blocked(R0, u)
+    increments of all steps at once (:func:`free_increments`), composed by
+    :func:`compose_blocked`."""
+    return compose_blocked(R0, free_increments(np.diff(t), Omega, Omega_mid))
 
 
 MIDPOINTS = ('exact', 'spline')
