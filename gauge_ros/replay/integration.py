@@ -130,8 +130,11 @@ def _weighted_rows(Y: FloatArray, start: IntArray, weights: list[FloatArray]) ->
     """Sum over a of weights[a] * Y[start + a], term by term in the order of a."""
     Yf = Y.reshape(Y.shape[0], -1)
     out = np.zeros((start.size, Yf.shape[1]))
+    term = np.empty_like(out)
     for a, w in enumerate(weights):
-        out += w[:, None] * np.take(Yf, start + a, axis=0)
+        np.take(Yf, start + a, axis=0, out=term, mode='clip')  # indices in range: unbuffered
+        term *= w[:, None]
+        out += term
     return out.reshape((start.size,) + Y.shape[1:])
 
 
