@@ -44,7 +44,7 @@ import dataclasses
 import math
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -85,6 +85,8 @@ _INSIDE = 0.97
 #: a descent step whose holonomy misses by more than this (rad) before the Newton correction
 #: is shortened at once
 _STEP_MISS = 0.03
+#: the descent stops once a step lowers the objective by less than this share
+_REL_STOP = 3e-3
 _DEBUG = bool(os.environ.get('GAUGE_ROS_PLAN_DEBUG'))
 
 
@@ -162,15 +164,45 @@ class _ServoDynamics:
         return tau, red(Xq), Dqd, red(M[:, 6:])
 
 
+Clock = Callable[[FloatArray], tuple[FloatArray, FloatArray, FloatArray]]
+
+
+def uniform_clock(u: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """sigma(u) = u: the loop runs at a constant rate (sigma, dsigma/du, d2sigma/du2)."""
+    uu = np.asarray(u, dtype=float)
+    return uu, np.ones_like(uu), np.zeros_like(uu)
+
+
+class UniformClockPath(ShapePath):
+    """A closed :class:`~gauge_ros.planning.path.ShapePath` run on the clock sigma = t/T.
+
+    The minimum-jerk clock of the default planner brings every joint to rest at the ends by
+    slowing the clock (its peak rate is 1.875 times the mean, which costs torque); here the
+    loop's own coefficients do it: ``q'(0) = q''(0) = 0`` per joint, linear constraints that
+    :func:`minimise_effort` keeps (the derivatives at sigma = 1 equal those at 0)."""
+
+    def in_time(
+        self, t: ArrayLike, T: float
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        tt = np.asarray(t, dtype=float).reshape(-1)
+        s = np.clip(tt / T, 0.0, 1.0)
+        Q = np.tile(self.q0_full, (tt.shape[0], 1))
+        V, A = np.zeros_like(Q), np.zeros_like(Q)
+        Q[:, self.idx] = self.allowed(s, 0)
+        V[:, self.idx] = self.allowed(s, 1) / T
+        A[:, self.idx] = self.allowed(s, 2) / (T * T)
+        return Q, V, A
+
+
 class _Quadrature:
     """Gauss-Legendre nodes in time over [0, T] and the clock sigma(t/T) with its derivatives."""
 
-    def __init__(self, T: float, N: int) -> None:
+    def __init__(self, T: float, N: int, clock: Clock) -> None:
         x, w = np.polynomial.legendre.leggauss(N)
         u = 0.5 * (x + 1.0)
         self.t = u * T
         self.w = 0.5 * w * T
-        s, ds, dds = warp(u)
+        s, ds, dds = clock(u)
         self.s, self.ds, self.dds = s, ds / T, dds / (T * T)
 
 
@@ -193,13 +225,17 @@ class _EffortProblem:
         position_margin: float,
         effort_margin: float,
         acc_limit: FloatArray,
+        uniform: bool = False,
     ) -> None:
         self.model, self.T, self.basis = model, T, basis
         self.q0, self.idx, self.d = start.q0_full, start.idx, start.d
         self.nb, self.nj = basis.size, len(start.idx)
         n = len(self.q0)
         self.dyn = _ServoDynamics(model)
-        self.quad = _Quadrature(T, 16 + 16 * basis.K)
+        # the uniform clock only for closed loops (rest at the ends from the coefficients)
+        self.uniform = bool(uniform) and not basis.linear and not np.any(self.d)
+        clock: Clock = uniform_clock if self.uniform else warp
+        self.quad = _Quadrature(T, 16 + 16 * basis.K, clock)
         qz = self.quad
         self.B0, self.B1, self.B2 = (basis.eval(qz.s, k) for k in range(3))
         self.R_aim = R_aim
@@ -226,7 +262,7 @@ class _EffortProblem:
         self.rho = 1e3
         # dense grid in time for the position, speed and acceleration limits (linear in C)
         ud = np.linspace(0.0, 1.0, 40 * basis.K + 41)
-        sd, dsd, ddsd = warp(ud)
+        sd, dsd, ddsd = clock(ud)
         dsd, ddsd = dsd / T, ddsd / (T * T)
         B1d = basis.eval(sd, 1)
         self.Pq = basis.eval(sd, 0)
@@ -236,8 +272,14 @@ class _EffortProblem:
         self.off_v = dsd[:, None] * self.d[None, :]
         self.off_a = ddsd[:, None] * self.d[None, :]
         self.E0 = 1.0  # effort scale of the penalty (set from the start path)
+        # rest at the ends on the uniform clock: q'(0) = q''(0) = 0 for every moved joint
+        rest = np.vstack([basis.eval(np.zeros(1), 1), basis.eval(np.zeros(1), 2)])  # (2, nb)
+        self.rest = rest if self.uniform else np.zeros((0, self.nb))
+        self.A_rest = np.kron(self.rest, np.eye(self.nj))  # (2 nj, nb nj) on C.ravel()
 
     def path(self, C: FloatArray) -> ShapePath:
+        if self.uniform:
+            return UniformClockPath(self.q0, self.idx, self.basis, C, self.d)
         return ShapePath(self.q0, self.idx, self.basis, C, self.d)
 
     def kinematics(self, C: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -351,13 +393,20 @@ class _EffortProblem:
         return H
 
     def holonomy_error(self, C: FloatArray) -> FloatArray:
-        return np.asarray(so3.log(self.R_aim.T @ self.holonomy(self.path(C))), dtype=float)
+        """The equality constraints: the holonomy error log(R_aim^T H) (3,), then (uniform
+        clock) the rest conditions q'(0), q''(0) of every moved joint."""
+        e = np.asarray(so3.log(self.R_aim.T @ self.holonomy(self.path(C))), dtype=float)
+        if not self.uniform:
+            return e
+        return np.concatenate([e, self.A_rest @ C.ravel()])
 
     def holonomy_jac(self, C: FloatArray, e: FloatArray) -> FloatArray:
-        """(3, nb * nj) de/dC (body-frame holonomy derivative through dexp^-1)."""
+        """(k, nb * nj) derivative of :meth:`holonomy_error` (the holonomy rows in the body
+        frame through dexp^-1)."""
         _, Jh = holonomy_jacobian(self.model, self.path(C), self.N_jac)
-        Je = np.einsum('ak,kbj->abj', so3.dexp_inv_matrix(e), Jh)
-        return Je.reshape(3, self.nb * self.nj)
+        Je = np.einsum('ak,kbj->abj', so3.dexp_inv_matrix(e[:3]), Jh)
+        Je = Je.reshape(3, self.nb * self.nj)
+        return np.vstack([Je, self.A_rest]) if self.uniform else Je
 
 
 def _kkt_step(Hm: FloatArray, g: FloatArray, Je: FloatArray, e: FloatArray) -> FloatArray:
@@ -452,7 +501,7 @@ def _descend(
                     radius *= 2.0
                 break
             radius = 0.3 * min(radius, nrm)
-        if not improved or rel < 1e-3:
+        if not improved or rel < _REL_STOP:
             break
     return C, f, steps
 
@@ -490,6 +539,7 @@ def _embedded(
     position_margin: float,
     effort_margin: float,
     acceleration_limit: ArrayLike | None,
+    uniform: bool = False,
 ) -> tuple[_EffortProblem, FloatArray]:
     """The problem on ``start``'s basis with ``extra_harmonics`` more harmonics, and start's
     coefficients in it."""
@@ -500,13 +550,15 @@ def _embedded(
         if kind in old:
             C[b] = start.C[old[kind]]
     acc = acceleration_limits(acceleration_limit, len(start.q0_full))
-    prob = _EffortProblem(model, start, basis, T, R_aim, position_margin, effort_margin, acc)
+    prob = _EffortProblem(
+        model, start, basis, T, R_aim, position_margin, effort_margin, acc, uniform
+    )
     return prob, C
 
 
 def servo_effort(model: Any, path: ShapePath, T: float, N: int = 64) -> float:
     """int |tau + b qdot|^2 dt of ``path`` at duration T (Gauss-Legendre, N nodes)."""
-    qz = _Quadrature(T, N)
+    qz = _Quadrature(T, N, uniform_clock)  # nodes and weights in t only: path.in_time clocks
     Q, V, A = path.in_time(qz.t, T)
     dyn = _ServoDynamics(model)
     tau = np.stack([dyn.torque(q, v, a) for q, v, a in zip(Q, V, A)])
@@ -537,7 +589,7 @@ def effort_guess(
     small-loop rotation points at theta.  The result is a direction for the continuation in
     the angle (:func:`_refine`), not an exact path.  Returns (C, price): ``price`` (nb * nj,)
     the diagonal weight that priced the amplitudes, for the Newton corrections' metric."""
-    from scipy.linalg import eigh
+    from scipy.linalg import eigh, null_space
 
     nj, nb = prob.nj, prob.nb
     K = prob.basis.K
@@ -577,6 +629,10 @@ def effort_guess(
             ]
         )
 
+    # on the uniform clock the loops keep q'(0) = q''(0) = 0: their null space
+    rest = prob.rest[:, : 2 * K]
+    N1 = null_space(rest) if rest.shape[0] else np.eye(2 * K)
+    P = np.kron(N1, np.eye(nj))  # Z.ravel() = P y
     u = theta / ang
     aim = u.copy()
     extra = np.zeros(nj)
@@ -587,9 +643,9 @@ def effort_guess(
         for k in range(1, K + 1):
             Q[2 * k - 2, :, 2 * k - 1, :] = 0.5 * k * S
             Q[2 * k - 1, :, 2 * k - 2, :] = 0.5 * k * S.T
-        Wx = W + np.diag(np.tile(extra * wdiag, 2 * K))
-        mu, vec = eigh(Q.reshape(m, m), Wx)
-        V = vec[:, 0].reshape(2 * K, nj)
+        Wx = P.T @ (W + np.diag(np.tile(extra * wdiag, 2 * K))) @ P
+        mu, vec = eigh(P.T @ Q.reshape(m, m) @ P, Wx)
+        V = (P @ vec[:, 0]).reshape(2 * K, nj)
         rot = rotation(V)
         along = float(rot @ u)
         if mu[0] >= 0.0 or along <= 0.0:
@@ -622,6 +678,7 @@ class _Options:
         self.rounds = 30
         self.homotopy = (1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0)
         self.homotopy_steps = 3
+        self.uniform = True  # closed loops on the uniform clock (UniformClockPath)
 
 
 class _Refined(NamedTuple):
@@ -644,7 +701,7 @@ def _refine(
     given path, none with less effort)."""
     if guess:
         prob, _ = _embedded(model, start, T, R_target, 0, opts.position_margin,
-                            opts.effort_margin, opts.acceleration_limit)  # fmt: skip
+                            opts.effort_margin, opts.acceleration_limit, opts.uniform)  # fmt: skip
         C = _continuation(prob, start, R_target, opts)
         if C is None:
             return None
@@ -781,7 +838,7 @@ def plan_attitude(
     return_to_start: bool = True,
     *,
     objective: str = 'velocity',
-    harmonics: int = 3,
+    harmonics: int = 4,
     max_effort_steps: int = 25,
     **kwargs: Any,
 ) -> AttitudePlan:
