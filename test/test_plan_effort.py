@@ -88,8 +88,10 @@ def test_effort_plan_is_exact_within_limits_and_cheaper(name, rpy, T):
     e_plan, peak_plan = servo_load(m, traj)
     e_base, _ = servo_load(m, base.trajectory)
     assert peak_plan <= EFFORT_MARGIN * 1.01, f'peak effort {peak_plan:.3f} of the limit'
-    # at rest at both ends, back at the start shape
+    # at rest at both ends (the path itself, not only the knots sent), back at the start shape
     assert np.all(traj.velocities[0] == 0) and np.all(traj.velocities[-1] == 0)
+    _, V_end, A_end = plan.path.in_time(np.array([0.0, T]), T)
+    assert np.abs(V_end).max() < 1e-9 and np.abs(A_end).max() < 1e-7
     assert np.max(np.abs(traj.positions[-1] - traj.positions[0])) < 1e-9
     # cheaper than the default plan (by the model's inverse dynamics, not the optimiser's)
     assert e_plan < 0.95 * e_base, f'int tau^2 dt {e_plan:.4g} vs default {e_base:.4g}'
