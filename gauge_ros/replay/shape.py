@@ -21,8 +21,18 @@ def shape_midpoints(
     if qdot is not None:
         h = np.diff(t)[:, None]
         q0, q1, v0, v1 = q[:-1], q[1:], qdot[:-1], qdot[1:]
-        qm = 0.5 * (q0 + q1) + 0.125 * h * (v0 - v1)
-        qdm = 1.5 * (q1 - q0) / h - 0.25 * (v0 + v1)
+        # the two formulas evaluated in place, operation by operation (the same bits)
+        qm = np.add(q0, q1)
+        qm *= 0.5
+        dv = np.subtract(v0, v1)
+        dv *= 0.125 * h
+        qm += dv  # 0.5 (q0 + q1) + 0.125 h (v0 - v1)
+        qdm = np.subtract(q1, q0)
+        qdm *= 1.5
+        qdm /= h
+        sv = np.add(v0, v1, out=dv)
+        sv *= 0.25
+        qdm -= sv  # 1.5 (q1 - q0) / h - 0.25 (v0 + v1)
         return qdot, qm, qdm
     from scipy.interpolate import make_interp_spline
 
