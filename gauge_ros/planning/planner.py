@@ -432,17 +432,18 @@ class _DurationSearch:
         return rotations
 
     def attempts(self, prob: _Problem) -> list[tuple[IntArray | None, str]]:
-        """What to try at one design duration, in order.  More than ``SUBSET`` moved joints:
-        the all-joint guess (:meth:`_Problem.bilinear_guess`) on the ``SUBSET`` joints that
-        carry most of its rotation (fast), then the pair guess on all joints.  Otherwise: the
-        pair guess, then the all-joint guess and the all-joint guess on a bent shape
+        """What to try at one design duration, in order: the all-joint guess
+        (:meth:`_Problem.bilinear_guess`; with more than ``SUBSET`` moved joints on the
+        ``SUBSET`` joints that carry most of its rotation: the holonomy Jacobian then costs
+        ``SUBSET`` columns), the pair guess on all joints (:meth:`_Problem.initial_guess`)
+        and, with at most ``SUBSET`` joints, the all-joint guess on a bent shape
         (:meth:`_Problem.bent_guess`).  The all-joint guesses are for return-to-start loops
-        at zero momentum."""
+        at zero momentum with at least 3 joints."""
         plain = self.L is None and prob.d_fixed is None and not prob.free_end and prob.nj >= 3
         if not plain:
             return [(None, 'pairs')]
         if prob.nj <= SUBSET:
-            return [(None, 'pairs'), (None, 'all'), (None, 'bent')]
+            return [(None, 'all'), (None, 'pairs'), (None, 'bent')]
         try:
             prob.bilinear_guess(self.R_target)
         except PlanningError:
