@@ -233,6 +233,23 @@ def decode_joint_states(datas) -> JointStateBatch:
     return JointStateBatch(groups=groups, bad=bad)
 
 
+def decode_string(buf) -> str:
+    """``std_msgs/msg/String`` CDR bytes -> its ``data`` (a robot_description without rclpy's
+    type support): the encapsulation header, then ``uint32 length (with NUL)`` + UTF-8 bytes.
+    CdrError if it does not parse."""
+    c = _Cursor(buf)
+    n = c.u32()
+    if n == 0 or n > c.end - c.off:
+        raise CdrError('string runs past the message')
+    raw = bytes(buf[c.off : c.off + n])
+    if raw[-1:] != b'\x00':
+        raise CdrError('string without its terminating NUL')
+    try:
+        return raw[:-1].decode('utf-8')
+    except UnicodeDecodeError as exc:
+        raise CdrError(f'string is not UTF-8 ({exc.reason})') from None
+
+
 def decode_header_stamp(buf) -> int:
     """Header stamp (ns) of any message that starts with ``std_msgs/Header``."""
     c = _Cursor(buf)
