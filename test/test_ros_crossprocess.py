@@ -49,9 +49,6 @@ def _loop_samples(names):
     return t, q, qd
 
 
-# intermittent (about 1 run in 3 here): the estimator child publishes no shape_state though it
-# built its model and the gauge child answered every sample; cause not found yet (closing note)
-@pytest.mark.flaky(reruns=3)
 def test_estimator_and_gauge_node_processes_match_the_model_here(ros_context, venv_python):
     import rclpy
     from geometry_msgs.msg import QuaternionStamped

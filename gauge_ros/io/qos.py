@@ -278,3 +278,106 @@ def tf_qos():
 def tf_static_qos():
     """``/tf_static`` as tf2_ros's StaticTransformBroadcaster: reliable, transient_local, 1."""
     return latched_qos(1)
+
+
+class SensorSubscription:
+    """A high-rate input (``joint_states``, ``imu``) that hears reliable and best-effort
+    publishers (REP 2003: drivers often publish SensorDataQoS) and loses nothing from a
+    reliable one.
+
+    A best-effort subscription matches both kinds of publisher, but then every pair is best
+    effort: nothing is retransmitted, and a DDS reader drops the samples of a writer it has not
+    matched yet.  Matching is discovered by each side separately, so a publisher that sees the
+    subscription (``get_subscription_count() > 0``) and publishes at once can lose its first
+    samples, or a whole short burst (the intermittent cross-process test: 0 of 200 arrived).
+    A reliable pair has no such window: the writer keeps its samples and resends them when the
+    reader's acknowledgement comes.
+
+    So the subscription is reliable, as rosbag2's ``adapt_request_to_offers`` would choose,
+    unless a publisher on the topic offers best effort: then (at start, or when one appears,
+    through the ``incompatible_qos`` event) it is made again best-effort, logged once.  It never
+    goes back to reliable.  Only that one event handler is attached (no default ones: they are
+    part of the executor's per-message cost at 1 kHz).
+    """
+
+    def __init__(self, node, msg_type, topic: str, callback, depth: int = SENSOR_DEPTH):
+        self.node = node
+        self.msg_type = msg_type
+        self.topic = topic
+        self.callback = callback
+        self.depth = depth
+        self.best_effort = any(_offers_best_effort(i.qos_profile) for i in self._offers())
+        self.sub = self._create()
+        self._switch_timer = None
+        if self.best_effort:
+            self._announce()
+
+    def _offers(self):
+        node = self.node
+        return node.get_publishers_info_by_topic(node.resolve_topic_name(self.topic))
+
+    def _create(self):
+        from rclpy.event_handler import SubscriptionEventCallbacks
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        reliability = (
+            ReliabilityPolicy.BEST_EFFORT if self.best_effort else ReliabilityPolicy.RELIABLE
+        )
+        events = SubscriptionEventCallbacks(
+            incompatible_qos=self._on_incompatible, use_default_callbacks=False
+        )
+        return self.node.create_subscription(
+            self.msg_type,
+            self.topic,
+            self.callback,
+            QoSProfile(depth=self.depth, reliability=reliability),
+            event_callbacks=events,
+        )
+
+    @property
+    def reliability(self) -> str:
+        """'reliable' or 'best_effort': what the subscription requests now."""
+        return 'best_effort' if self.best_effort else 'reliable'
+
+    def get_publisher_count(self) -> int:
+        return self.sub.get_publisher_count()
+
+    def _on_incompatible(self, info) -> None:
+        from rclpy.qos import QoSPolicyKind
+
+        if self.best_effort or info.last_policy_kind != QoSPolicyKind.RELIABILITY:
+            self.node.get_logger().warning(
+                f"a publisher on '{self.topic}' offers incompatible QoS "
+                f'({info.last_policy_kind.name.lower()}): no messages from it'
+            )
+            return
+        # not inside the subscription's own event callback: a one-shot timer switches it
+        if self._switch_timer is None:
+            self._switch_timer = self.node.create_timer(0.0, self._switch_to_best_effort)
+
+    def _switch_to_best_effort(self) -> None:
+        timer, self._switch_timer = self._switch_timer, None
+        if timer is not None:
+            timer.cancel()
+            self.node.destroy_timer(timer)
+        if self.best_effort:
+            return
+        self.best_effort = True
+        self.node.destroy_subscription(self.sub)
+        self.sub = self._create()
+        self._announce()
+
+    def _announce(self) -> None:
+        self.node.get_logger().info(
+            f"a best-effort publisher on '{self.topic}' (REP 2003 SensorDataQoS): subscribed "
+            'best effort (reliable publishers are still heard, without retransmission)'
+        )
+
+    def destroy(self) -> None:
+        self.node.destroy_subscription(self.sub)
+
+
+def _offers_best_effort(qos) -> bool:
+    from rclpy.qos import ReliabilityPolicy
+
+    return qos.reliability == ReliabilityPolicy.BEST_EFFORT

@@ -19,8 +19,9 @@ to an existing robot_state_publisher).
 
 Joint names the URDF lacks are skipped with one warning per name (robot_state_publisher's
 policy) and counted as ``ignored.unknown_joint`` on ``/diagnostics``; ``strict_joints`` refuses
-such messages instead (``bad.unknown_joint``).  ``joint_states`` is subscribed best-effort, so
-both reliable and best-effort (SensorDataQoS, REP 2003) publishers are heard.
+such messages instead (``bad.unknown_joint``).  ``joint_states`` is a
+:class:`gauge_ros.io.qos.SensorSubscription`: reliable, made best-effort when a best-effort
+(SensorDataQoS, REP 2003) publisher appears, so both kinds of publisher are heard.
 
 Parameters: ``reference_frame``, ``ignore_joints``, ``fixed_joints``, ``strict_joints``,
 ``robot_description``,
@@ -42,7 +43,7 @@ from gauge_ros.estimation.cleaning import (
 )
 from gauge_ros.estimation.joints import JointStateMapper, unknown_joint_warning
 from gauge_ros.gauge.monitor import condition_number
-from gauge_ros.io.qos import SENSOR_DEPTH, create_quiet_publisher, sensor_qos
+from gauge_ros.io.qos import SensorSubscription, create_quiet_publisher, sensor_qos
 from gauge_ros.nodes.convert import array_to_point, array_to_vector3, ns_to_stamp, stamp_to_ns
 from gauge_ros.nodes.diagnostics import Diagnostics
 from gauge_ros.nodes.lifecycle import spin_node_main
@@ -81,14 +82,6 @@ class BodyPositions:
         X = np.array([oMi[j].act(lv) for j, lv in zip(self.joints, self.levers)])
         S = (X - ref.translation) @ ref.rotation  # reference-frame coordinates
         return S - self.masses @ S / self.masses.sum()  # relative to the total CoM
-
-
-def sensor_subscription_qos(depth: int = SENSOR_DEPTH):
-    """Best-effort, volatile, deep queue: matches reliable publishers and best-effort ones
-    (SensorDataQoS, REP 2003) alike."""
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-
-    return QoSProfile(depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 def declare_strict_joints(node) -> bool:
@@ -169,9 +162,7 @@ class ShapeEstimatorNode(Node):
         self.tf = LinkTF(self)
         self.pub = create_quiet_publisher(self, ShapeState, 'shape_state', sensor_qos())
         self.models = RobotModelSource(self, self._on_model, self.diag, model_kwargs=model_kwargs)
-        self.sub = self.create_subscription(
-            JointState, 'joint_states', self._on_joint_states, sensor_subscription_qos()
-        )
+        self.sub = SensorSubscription(self, JointState, 'joint_states', self._on_joint_states)
 
     def _set_max_rate(self, rate: float) -> None:
         self.min_dt_ns = int(1e9 / rate) if rate > 0 else 0
