@@ -12,11 +12,17 @@ one process, one executor) as a child process, then publishes sensor_msgs/JointS
 * CPU use of the launcher process and of this publisher process (% of one core);
 * the publisher's own timing (late ticks), so a slow publisher is not blamed on the nodes.
 
-Target (issue 4): zero dropped messages and p99 < 2 ms on a 2-core machine.  Everything runs in
-an isolated ROS environment (LOCALHOST discovery, own domain id, temporary log dir).
+Target (issue 12 item 5): zero dropped messages and p99 < 2 ms on a 2-core machine.  Everything
+runs in an isolated ROS environment (LOCALHOST discovery, own domain id, temporary log dir).
 
-  .venv/bin/python bench/live.py                 # 60 s
-  .venv/bin/python bench/live.py --duration 10   # shorter
+``--runs N --busy both`` runs N times idle and N times with one core kept busy (a spinning child
+process), a fresh launcher each run, and ends with a table of p50/p99/max per run.
+``--profile gc`` logs the launcher's garbage-collector pauses (gc.callbacks) and counts the
+latency outliers that follow one; ``--profile cprofile`` prints the launcher's top functions.
+
+  .venv/bin/python bench/live.py                             # 60 s
+  .venv/bin/python bench/live.py --duration 15               # shorter
+  .venv/bin/python bench/live.py --runs 3 --busy both        # the issue's table (6 x 60 s)
 """
 
 from __future__ import annotations
@@ -50,6 +56,42 @@ def percentile(sorted_vals, p):
     return sorted_vals[lo] + (sorted_vals[hi] - sorted_vals[lo]) * (k - lo)
 
 
+#: written into a temporary directory put first on the launcher's PYTHONPATH by ``--profile``:
+#: Python imports ``sitecustomize`` at start-up, so the launcher is measured as it is, unchanged.
+_PROFILE_HOOK = """
+import atexit, gc, json, os, sys, time
+_out = os.environ.get('GAUGE_ROS_BENCH_PROFILE_OUT')
+_mode = os.environ.get('GAUGE_ROS_BENCH_PROFILE')
+with open('/proc/self/cmdline', 'rb') as _f:
+    _launcher = b'\\0launch\\0' in _f.read()
+if _out and _launcher:
+    if _mode == 'gc':
+        _t = {}
+        _pauses = []  # (end time_ns, duration ns, generation, collected)
+        def _cb(phase, info):
+            if phase == 'start':
+                _t['s'] = time.perf_counter_ns()
+            else:
+                d = time.perf_counter_ns() - _t.get('s', time.perf_counter_ns())
+                _pauses.append((time.time_ns(), d, info['generation'], info['collected']))
+        gc.callbacks.append(_cb)
+        def _dump():
+            with open(_out, 'w') as f:
+                json.dump({'pauses': _pauses, 'threshold': gc.get_threshold(),
+                           'frozen': gc.get_freeze_count()}, f)
+        atexit.register(_dump)
+    elif _mode == 'cprofile':
+        import cProfile, pstats
+        _prof = cProfile.Profile()
+        _prof.enable()
+        def _dump():
+            _prof.disable()
+            with open(_out, 'w') as f:
+                pstats.Stats(_prof, stream=f).sort_stats('tottime').print_stats(25)
+        atexit.register(_dump)
+"""
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
@@ -79,20 +121,146 @@ def main(argv=None) -> int:
         metavar='NODE.PARAM=VALUE',
         help='passed to the launcher, e.g. gauge.aux_rate=100 (repeatable)',
     )
+    ap.add_argument('--runs', type=int, default=1, help='runs per condition (default 1)')
+    ap.add_argument(
+        '--busy',
+        choices=('off', 'on', 'both'),
+        default='off',
+        help='keep one core busy with a spinning process: off (default), on, or both '
+        '(--runs idle, then --runs busy)',
+    )
+    ap.add_argument(
+        '--pacing',
+        choices=('sleep', 'spin'),
+        default='sleep',
+        help='publisher timing: sleep to each tick (default) or sleep then spin the last 0.2 ms '
+        '(holds the GIL, delaying the receiver thread)',
+    )
+    ap.add_argument(
+        '--profile',
+        choices=('off', 'gc', 'cprofile'),
+        default='off',
+        help="instrument the launcher: gc pauses (gc.callbacks) or cProfile's top functions",
+    )
     args = ap.parse_args(argv)
+    if args.runs < 1 or args.duration <= 0 or args.rate <= 0:
+        print(
+            'bench/live.py: error: --runs, --duration and --rate must be positive', file=sys.stderr
+        )
+        return 2
 
     from gauge_ros.rosenv import isolated_env
 
+    conditions = {'off': [False], 'on': [True], 'both': [False, True]}[args.busy]
+    results = []
+    rc = 0
     with isolated_env(prefix='gauge_ros_bench_') as env:
         print(
             f'bench/live.py: ROS_AUTOMATIC_DISCOVERY_RANGE={env["ROS_AUTOMATIC_DISCOVERY_RANGE"]} '
             f'ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}',
             flush=True,
         )
-        return run(args)
+        for busy in conditions:
+            for k in range(args.runs):
+                print(f'--- run {k + 1}/{args.runs}, {"one core busy" if busy else "idle"}')
+                res = run(args, busy)
+                rc = rc or res.pop('rc')
+                results.append(res)
+    if len(results) > 1:
+        print_table(args, results)
+    return rc
 
 
-def run(args) -> int:
+def busy_core():
+    """A child process that spins (one core kept busy) until killed."""
+    return subprocess.Popen([sys.executable, '-c', 'while True: pass'], start_new_session=True)
+
+
+def print_table(args, results) -> None:
+    print(
+        f'\nrobot {args.robot}, {args.rate:g} Hz, {args.duration:g} s per run, '
+        f'{os.cpu_count()} cores ({", ".join(args.set) or "defaults"})'
+    )
+    print('| load | run | dropped | p50 ms | p99 ms | max ms | > 2 ms | launcher CPU | load avg |')
+    print('|---|---|---|---|---|---|---|---|---|')
+    for i, r in enumerate(results):
+        print(
+            f'| {"1 core busy" if r["busy"] else "idle"} | {i % args.runs + 1} | {r["dropped"]} | '
+            f'{r["p50"]:.3f} | {r["p99"]:.3f} | {r["max"]:.3f} | {r["over"]} | '
+            f'{r["cpu_launcher"]:.0f} % | {r["load"]:.2f} |'
+        )
+    met = all(r['dropped'] == 0 and r['p99'] < 2.0 for r in results)
+    print(f'target (0 dropped, p99 < 2 ms) in every run: {"met" if met else "NOT met"}')
+
+
+def _profile_env(args, tmp: str) -> dict:
+    env = dict(os.environ)
+    if args.profile == 'off':
+        return env
+    with open(os.path.join(tmp, 'sitecustomize.py'), 'w') as f:
+        f.write(_PROFILE_HOOK)
+    env['PYTHONPATH'] = tmp + os.pathsep + env.get('PYTHONPATH', '')
+    env['GAUGE_ROS_BENCH_PROFILE'] = args.profile
+    env['GAUGE_ROS_BENCH_PROFILE_OUT'] = os.path.join(tmp, 'profile.out')
+    return env
+
+
+def _report_profile(args, tmp: str, sent, received) -> None:
+    out = os.path.join(tmp, 'profile.out')
+    if args.profile == 'off':
+        return
+    if not os.path.exists(out):
+        print('  profile: the launcher wrote no profile (did it exit cleanly?)')
+        return
+    if args.profile == 'cprofile':
+        print('  launcher cProfile (main thread, by own time):')
+        with open(out) as f:
+            print('    ' + '\n    '.join(f.read().splitlines()[:45]))
+        return
+    import json
+
+    with open(out) as f:
+        data = json.load(f)
+    t0, t1 = sent[0], sent[-1]
+    pauses = [p for p in data['pauses'] if t0 <= p[0] <= t1 + 50_000_000]
+    span = (t1 - t0) * 1e-9
+    for gen in (0, 1, 2):
+        d = sorted(p[1] * 1e-6 for p in pauses if p[2] == gen)
+        if d:
+            print(
+                f'  gc gen {gen}: {len(d)} pauses ({len(d) / span:.1f}/s), '
+                f'median {percentile(d, 50):.3f} ms, max {d[-1]:.3f} ms'
+            )
+        else:
+            print(f'  gc gen {gen}: no pauses')
+    # outliers (> 2 ms) whose latency window [stamp, receipt] contains the end of a gc pause
+    ends = sorted(p[0] for p in pauses if p[1] > 200_000)
+    import bisect
+
+    outliers = [(s, received[s]) for s in sent if s in received and received[s] - s > 2_000_000]
+    hit = sum(1 for s, r in outliers if bisect.bisect_left(ends, s) < bisect.bisect_right(ends, r))
+    print(
+        f'  gc: threshold {tuple(data["threshold"])}, {data["frozen"]} objects frozen; '
+        f'{hit} of {len(outliers)} samples over 2 ms overlap a gc pause > 0.2 ms'
+    )
+
+
+def run(args, busy: bool) -> dict:
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix='gauge_ros_bench_prof_') as tmp:
+        hog = busy_core() if busy else None
+        try:
+            return _run(args, busy, tmp)
+        finally:
+            if hog is not None:
+                hog.kill()
+                hog.wait()
+
+
+def _run(args, busy: bool, tmp: str) -> dict:
+    import gc
+
     import numpy as np
     import rclpy
     from geometry_msgs.msg import QuaternionStamped
@@ -126,7 +294,12 @@ def run(args) -> int:
         cmd.append('--no-parameter-services')
     log = []
     launcher = subprocess.Popen(
-        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+        env=_profile_env(args, tmp),
     )
     reader = threading.Thread(
         target=lambda: [log.append(ln.rstrip()) for ln in launcher.stdout], daemon=True
@@ -143,6 +316,8 @@ def run(args) -> int:
         received[stamp_to_ns(m.header.stamp)] = now
 
     node.create_subscription(QuaternionStamped, 'gauge/attitude', on_att, sensor_qos())
+    # (rclpy.experimental.EventsExecutor spinning in this thread delivered no gauge/attitude
+    # here, kilted, and its shutdown then hung: the receiver stays on SingleThreadedExecutor)
     ex = SingleThreadedExecutor()
     ex.add_node(node)
 
@@ -154,7 +329,9 @@ def run(args) -> int:
 
     spin = threading.Thread(target=_spin, daemon=True)
     spin.start()
-    rc = 0
+    res = {'rc': 0, 'busy': busy, 'dropped': -1, 'p50': math.nan, 'p99': math.nan}
+    res.update({'max': math.nan, 'over': -1, 'cpu_launcher': math.nan, 'load': math.nan})
+    sent = []  # stamps of the measured window
     try:
         # wait for the launcher: subscription matched and a first attitude back
         deadline = time.monotonic() + 60
@@ -167,7 +344,8 @@ def run(args) -> int:
             time.sleep(0.1)
         if not received:
             print('launcher did not answer:\n' + '\n'.join(log[-30:]), file=sys.stderr)
-            return 1
+            res['rc'] = 1
+            return res
         time.sleep(0.5)
         received.clear()
 
@@ -178,22 +356,27 @@ def run(args) -> int:
         lo, hi = model.lower, model.upper
         mid = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), 0.0)
         total = args.warmup + args.duration
-        sent = []  # stamps of the measured window
         late = 0
         msg = JointState(name=names)
+        gc.collect()
+        gc.freeze()  # this process's start-up objects: no gc pause of the receiver scans them
         t_start = time.monotonic()
         k = 0
         cpu0 = cpu1 = None
         wall0 = wall1 = None
+        spin_wait = args.pacing == 'spin'
         while True:
             target = t_start + k * period
             now = time.monotonic()
             if now >= t_start + total:
                 break
             if target > now:
-                time.sleep(max(0.0, target - now - 0.0002))
-                while time.monotonic() < target:
-                    pass
+                if spin_wait:
+                    time.sleep(max(0.0, target - now - 0.0002))
+                    while time.monotonic() < target:
+                        pass
+                else:
+                    time.sleep(target - now)
             elif now - target > period:
                 late += 1
             tt = k * period
@@ -224,28 +407,34 @@ def run(args) -> int:
             + (', planner off' if args.no_planner else '')
             + (', no parameter services' if args.no_parameter_services else '')
             + ''.join(f', {x}' for x in args.set)
+            + (', one core kept busy' if busy else '')
         )
         print(
             f'  joint_states sent:     {len(sent)}  (publisher late ticks > 1 period: {late}; '
-            f'achieved {len(sent) / span:.1f} Hz)'
+            f'achieved {len(sent) / span:.1f} Hz; pacing {args.pacing})'
         )
         print(f'  gauge/attitude back:   {len(lat)}')
         print(f'  dropped:               {dropped}  ({100.0 * dropped / max(1, len(sent)):.3f} %)')
+        over = sum(1 for x in lat if x > 2.0)
         if lat:
             print(
                 f'  latency stamp->receipt: p50 {percentile(lat, 50):.3f} ms, '
                 f'p99 {percentile(lat, 99):.3f} ms, max {lat[-1]:.3f} ms'
             )
-            over = sum(1 for x in lat if x > 2.0)
             print(f'  samples over 2 ms:      {over} ({100.0 * over / len(lat):.2f} %)')
+        load = os.getloadavg()[0]
         print(
             f'  CPU: launcher {cpu_launch:.1f} % of one core, '
             f'publisher/receiver {cpu_bench:.1f} %, '
-            f'{os.cpu_count()} cores; load average {os.getloadavg()[0]:.2f}'
+            f'{os.cpu_count()} cores; load average {load:.2f}'
         )
-        target_ok = dropped == 0 and lat and percentile(lat, 99) < 2.0
+        target_ok = bool(dropped == 0 and lat and percentile(lat, 99) < 2.0)
         print(f'  target (0 dropped, p99 < 2 ms): {"met" if target_ok else "NOT met"}')
+        res.update(dropped=dropped, over=over, cpu_launcher=cpu_launch, load=load)
+        if lat:
+            res.update(p50=percentile(lat, 50), p99=percentile(lat, 99), max=lat[-1])
     finally:
+        gc.unfreeze()
         ex.shutdown()
         spin.join(2.0)
         node.destroy_node()
@@ -259,8 +448,10 @@ def run(args) -> int:
             lrc = launcher.wait()
         if lrc not in (0, -signal.SIGINT):
             print(f'launcher exit code {lrc}:\n' + '\n'.join(log[-20:]), file=sys.stderr)
-            rc = 1
-    return rc
+            res['rc'] = 1
+    if sent:
+        _report_profile(args, tmp, sent, received)
+    return res
 
 
 if __name__ == '__main__':
