@@ -34,23 +34,25 @@ off": the predicted body rate is off by a model-error rate ``d = |Omega| e`` (re
 Gauss-Markov process (correlation time ``model_error_time``, standard deviation
 ``shape_rate_noise``): an error of the shape term, zero at rest (the model cannot be wrong
 about a shape that does not move) and back to zero the moment the shape stops.  Under it the
-gyro sets the rate during shape motion, and the bias is learnt at rest.
+gyro sets the rate during shape motion, the bias is learnt at rest, and L is a consider state
+(Schmidt-Kalman: in the covariance, never corrected), since the gyro's word on L comes
+through the URDF's I^S.
 
 Both hypotheses run on every sample.  The URDF hypothesis is on trial: while the mean
 normalised innovation squared of its gyro updates (chi^2 with 3 dof, 3 expected; Bar-Shalom,
 Li and Kirubarajan 2001, sec. 5.4) over ``MODEL_NIS_WINDOW`` stays under ``MODEL_NIS_LIMIT``
-after it has passed over ``MODEL_HOLD_ANGLE`` of shape-driven rotation (the integral of
-``|Omega|``), its estimate is reported, bit for bit that of the one-hypothesis filter;
-before that, and once it fails, the other hypothesis' is.  :attr:`GyroFusion.model_error`
-says which is reported.  The second hypothesis doubles the cost per sample;
-``shape_rate_noise=0`` drops it.
+after it has passed over ``MODEL_HOLD_ANGLE`` of shape motion (the integral of ``|Omega|``
+plus the relative change of I^S), its estimate is reported, bit for bit that of the
+one-hypothesis filter; before that, and once it fails, the other hypothesis' is.
+:attr:`GyroFusion.model_error` says which is reported.  The second hypothesis doubles the
+cost per sample; ``shape_rate_noise=0`` drops it.
 
 What the fallback can promise depends on L.  With L known (a robot at rest has L = 0: the
 ``angular_momentum`` argument with a small ``momentum_std`` and ``momentum_random_walk``) the
 bias is learnt at rest and the fused attitude is at least as good as gyro integration
 corrected by the bias measured at rest.  With L from the first gyro sample and the URDF off,
-bias and L stay entangled and the estimate is about as good as raw gyro integration (2.2x
-worse for the Panda in the tests), not better.
+bias and L stay entangled and the estimate is about as good as raw gyro integration (0.95x
+to 1.2x its final error in the tests), not better.
 """
 
 from __future__ import annotations
@@ -91,8 +93,8 @@ MODEL_NIS_CAP = 100.0
 """Each sample's NIS is capped at this in the mean (a lone outlier is not a model error)."""
 
 MODEL_HOLD_ANGLE = 0.2
-"""rad: the shape-driven rotation (integral of ``|Omega|``) over which the URDF hypothesis
-must pass again before it is reported again."""
+"""The shape motion (the integral of ``|Omega|``, rad, plus the relative change of I^S) over
+which the URDF hypothesis must pass before it is reported (again)."""
 
 
 def _vec3(name: str, v: ArrayLike) -> FloatArray:
@@ -148,7 +150,9 @@ class _Hypothesis:
     the prediction is off by a model-error rate ``d = |Omega| e`` (reference axes, rad/s),
     ``omega = (I^S)^-1 R^T L - Omega + |Omega| e``, with the relative error ``e`` (3,) a
     first-order Gauss-Markov process of correlation time ``tau`` and stationary standard
-    deviation ``rel``; the error state is ``(dtheta, dL, db, de)`` (12,)."""
+    deviation ``rel``; the error state is ``(dtheta, dL, db, de)`` (12,).  L is then a
+    consider state (Schmidt-Kalman: kept in the covariance, never corrected): the gyro's word
+    on L comes through the URDF's I^S, which this hypothesis does not trust."""
 
     def __init__(self, rel: float, tau: float, R: FloatArray, b: FloatArray, P9: FloatArray):
         self.rel = rel
@@ -243,6 +247,8 @@ class _Hypothesis:
         assert self.L is not None
         PHt = self.P @ H.T
         K = np.linalg.solve(S, PHt.T).T
+        if self.n == 12:
+            K[3:6] = 0.0  # L is a consider state here (Schmidt-Kalman): see the class docstring
         dx = K @ y
         IKH = np.eye(self.n) - K @ H
         P = IKH @ self.P @ IKH.T + (K * var) @ K.T
@@ -378,6 +384,7 @@ class GyroFusion:
         #: mean NIS of the hypothesis "the URDF is right" over the last MODEL_NIS_WINDOW s
         self.model_nis = 3.0
         self._passed_angle = 0.0
+        self._I_trial: FloatArray | None = None
         self._t_gyro: float | None = None
         self._t: float | None = None
         self._Omega: FloatArray | None = None
@@ -571,12 +578,12 @@ class GyroFusion:
 
     def _weigh(self, h: float) -> None:
         """The URDF hypothesis on trial (a NIS consistency test, Bar-Shalom et al. 2001,
-        5.4): the mean normalised innovation squared of the hypothesis "the URDF is right"
-        (each sample capped at ``MODEL_NIS_CAP`` so that a lone outlier is not a model
-        error), averaged over ``MODEL_NIS_WINDOW`` s, must stay below ``MODEL_NIS_LIMIT``
-        (3 expected).  Above it the other hypothesis is reported, until the URDF hypothesis
-        has passed again while the shape turned the body by ``MODEL_HOLD_ANGLE`` (the
-        integral of ``|Omega|``: at rest the test says nothing about the URDF).  A new filter
+        5.4): the mean normalised innovation squared of its gyro updates (each sample capped
+        at ``MODEL_NIS_CAP``, so that a lone outlier is not a model error) over
+        ``MODEL_NIS_WINDOW`` s must stay below ``MODEL_NIS_LIMIT`` (3 expected).  When it
+        fails, the other hypothesis is reported, until the URDF hypothesis has passed again
+        over ``MODEL_HOLD_ANGLE`` of shape motion (the integral of ``|Omega|`` plus the
+        relative change of I^S: at rest the test says nothing about the URDF).  A new filter
         starts on the other hypothesis too: the URDF's is reported once it has passed (with a
         wrong URDF it drifts within a tenth of a second of the first motion, before its test
         fails)."""
@@ -587,10 +594,14 @@ class GyroFusion:
             self._sel = loose
             self._passed_angle = 0.0
         elif self._sel is loose:
-            assert self._Omega is not None
+            assert self._Omega is not None and self._I is not None
             self._passed_angle += h * float(np.linalg.norm(self._Omega))
+            if self._I_trial is not None:  # the relative change of I^S counts too
+                dI = float(np.linalg.norm(self._I - self._I_trial))
+                self._passed_angle += dI / float(np.linalg.norm(self._I))
             if self._passed_angle >= MODEL_HOLD_ANGLE:
                 self._sel = tight
+        self._I_trial = self._I
 
     def step(
         self,
