@@ -102,10 +102,10 @@ def fit_duration(msg: str) -> float | None:
 
 
 def plans_at(m, R, T: float, start, exact_fit: float | None) -> float:
-    """The shortest duration, of T * 1.25^i (i = 1..9, up to 7.5 T) or the exact duration a
+    """The shortest duration, of T * 1.5^i (i = 1..5, up to 7.6 T) or the exact duration a
     refusal reported, at which the planner plans (inf: none).  The planner is monotone in the
     duration, so the first success is the answer on that grid."""
-    tries = sorted({round(T * 1.25**i, 2) for i in range(1, 10)} | ({exact_fit} - {None}))
+    tries = sorted({round(T * 1.5**i, 2) for i in range(1, 6)} | ({exact_fit} - {None}))
     for Tl in tries:
         try:
             plan_attitude(m, R, Tl, start=start)
