@@ -15,18 +15,33 @@ Method
    vanish; k (the number of loops) is the smallest that fits the joint ranges, and amplitudes
    respect the velocity limits.  A target that needs more than the limits allow is refused
    here with "needs N loops ...".
+   **All-joint guess** (:meth:`_Problem.bilinear_guess`, tried first with >= 3 joints): one
+   loop ``alpha sin + beta (1 - cos)`` of every joint at once turns the base by
+   ``theta_i ~= -k pi alpha^T F^(i) beta``; the smallest such loop in units of each joint's
+   scale (position room, speed limit, and the servo headroom: effort limit minus friction
+   over the damping and the free-floating joint inertia, so weak joints get small scales) is
+   a small bilinear problem (:func:`_min_norm_bilinear`).  With more than ``SUBSET`` joints
+   the refinement runs on the ``SUBSET`` joints that carry most of that rotation (G1: 8 of
+   29).  Where the curvature at the start shape is weak about the target axis (a straight
+   arm), :meth:`_Problem.bent_guess` lets the loops ride on an excursion of one joint.
 2. **Refinement.**  Sequential quadratic programming on the coefficients of
    :class:`~gauge_ros.planning.path.ShapePath`: the holonomy error ``e = log(R_target^T H)`` is
    an equality constraint (driven to ~1e-12 rad, Newton steps with the exact derivative of the
    discrete holonomy, :func:`~gauge_ros.planning.holonomy.holonomy_jacobian`), and among the
    exact solutions the planner decreases ``sum (k_b c_bj / scale_j)^2`` (short paths, low
-   speed) plus penalties that keep sampled positions and velocities inside the limits.
+   speed) plus penalties that keep sampled positions, velocities and a servo-torque proxy
+   (``|M_red[j, j] qddot_j| + |b_j qdot_j| <= effort margin - friction``) inside the limits.
    Everything is deterministic (no random starts).
 3. **Report.**  The final trajectory is integrated with the gauge core's high-order scheme
    (:func:`~gauge_ros.planning.holonomy.predict`); that prediction and its error are reported.
    If it disagrees with the internal integrator the target is corrected and re-solved (defect
    correction) so that the *reported* error is small.  Limits are checked on a dense grid; a
    violating plan is never returned.
+4. **Duration search** (:class:`_DurationSearch`): at each design duration the guesses are
+   tried in a fixed order (:meth:`_DurationSearch.attempts`); a path that the exact effort
+   check (:mod:`gauge_ros.planning.feasibility`) finds over a limit is re-planned up to
+   ``EFFORT_RETRIES`` times with smaller loops on the joints that bind, so the others take
+   over; the first path that fits at the requested duration is returned.
 """
 
 from __future__ import annotations
