@@ -1,41 +1,50 @@
-"""Least-effort attitude plans: among the exact plans, the one with the smallest servo effort.
+"""Least-effort attitude plans: among the exact plans, one with a small servo effort.
 
 The default planner (:func:`gauge_ros.planning.planner.plan_attitude`) returns an *exact* shape
-loop (holonomy = target, paper eq. (cat_equation) ``omega dt = -A(q) dq`` integrated around the
-loop) that is short and slow.  Slow is not cheap: the servo torque of a free-floating robot
-(:mod:`gauge_ros.model.dynamics`, ``M [a_b; qdd] + h = [0; tau]`` with the base free and the
-momentum zero) depends on which joints move, and a light arm turning the base is far cheaper
-than a heavy waist doing the same.  This module takes the default plan and minimises
+loop (its holonomy is the target: paper eq. (cat_equation) ``omega dt = -A(q) dq`` integrated
+around the loop) that is short and slow.  Slow is not cheap: the servo torque of a free-floating
+robot (:mod:`gauge_ros.model.dynamics`: ``M [a_b; qdd] + h = [0; tau]``, base free, zero
+momentum, zero gravity) depends on which joints move and how, and a coordinated motion of many
+joints can turn the base for far less torque than two heavy joints looping.  This module
+minimises the servo effort
 
-    E(C) = int_0^T |tau(t) + b qdot(t)|^2 dt          (servo torque: inverse dynamics + damping)
+    E(C) = int_0^T |tau(t) + b qdot(t)|^2 dt          (inverse dynamics + URDF damping)
 
-over the coefficients ``C`` of the same path family (:class:`~gauge_ros.planning.path.ShapePath`,
-loops ``sin / 1 - cos (2 pi k sigma)`` on the minimum-jerk clock sigma(t/T), every moved joint,
-``K + extra_harmonics`` harmonics), subject to
+over the coefficients C of the loop family of :mod:`gauge_ros.planning.path` (per moved joint
+``sum_k x_k sin(2 pi k sigma) + y_k (1 - cos(2 pi k sigma))``, ``harmonics`` harmonics; closed
+loops run on the uniform clock sigma = t/T, :class:`UniformClockPath`, a final shape on the
+planner's minimum-jerk clock), subject to
 
-* the holonomy constraint ``e(C) = log(R_aim^T H(C)) = 0`` (paper eq. (cat_equation); H the
-  base rotation after the loop: :func:`~gauge_ros.planning.holonomy.holonomy_sigma`, its exact
-  discrete derivative :func:`~gauge_ros.planning.holonomy.holonomy_jacobian`), kept exact after
-  every step by Newton corrections in the effort metric, so every accepted iterate is an exact
-  plan;
-* the position (with the planner's margin), velocity and effort limits, as quadratic penalties
-  on the samples, and checked at the end on a dense grid
-  (:class:`~gauge_ros.planning.feasibility.DynamicLimits`): a plan over a limit is never
-  returned (the best exact iterate within the limits is, the default plan at worst).
+* the holonomy ``e(C) = log(R_aim^T H(C)) = 0`` (H: midpoint rule in sigma, whose exact
+  derivative is :func:`~gauge_ros.planning.holonomy.holonomy_jacobian`), and on the uniform
+  clock rest at the ends, ``q'(0) = q''(0) = 0``; both are kept by Newton corrections after
+  every step, so every accepted iterate is an exact plan;
+* the position (the planner's margin), velocity, acceleration and effort limits, as quadratic
+  penalties (positions, speeds, accelerations on a dense grid; torques on the quadrature
+  nodes), then checked on a dense grid by the planner's
+  :class:`~gauge_ros.planning.feasibility.DynamicLimits`: a plan over a limit is never returned.
 
-Method: Gauss-Newton SQP.  The residual is ``r_i = sqrt(w_i) tau_i`` on Gauss-Legendre nodes
-in time; its Jacobian is exact: Pinocchio's RNEA derivatives ``dF/dq, dF/dv`` of the whole
-free-floating system, with the base twist from momentum conservation (``M_bb v_b = -M_bj qdot``,
-its q-derivative from ``d(M v)/dq``, which is the RNEA derivative at zero velocity and
-acceleration ``v``) and the base acceleration eliminated by the unactuated rows
-(``dtau = dF_j - M_jb M_bb^-1 dF_b``).  Each step solves the KKT system of
-``min |r + J dC|^2 + lm |dC|_D^2`` under ``Je dC = -e``; the step is kept when the effort of
-the Newton-corrected (exact) path decreases.  After the last step the reported prediction
-(the gauge core's ``integrate_shape_path``, :func:`~gauge_ros.planning.holonomy.predict`) is
+Start (:func:`effort_guess`): in the small-loop limit the rotation is a quadratic form of the
+coefficients (areas times the curvature F(q0), DESIGN.md body convention) and the effort is a
+quadratic form too (the servo torque linearised at rest), so the cheapest loops are a
+generalised eigenvector; amplitudes beyond the joint room are priced in.  That direction is
+followed in the angle (continuation: alpha theta for alpha = 1/16 ... 1, loops scaled by
+sqrt(alpha), each level made exact and improved).  Where this fails, the default plan is the
+start (one more harmonic, its clock), and where that does not improve, the default plan is
+returned.
+
+Descent: Gauss-Newton SQP.  The residual is ``r_i = sqrt(w_i) (tau_i + b qdot_i)`` on
+Gauss-Legendre nodes in time; its Jacobian is exact: Pinocchio's RNEA derivatives
+``dF/dq, dF/dv`` of the whole free-floating system, with the base twist from momentum
+conservation (``M_bb v_b = -M_bj qdot``; its q-derivative from ``d(M v)/dq``, the RNEA
+derivative at zero velocity and acceleration v) and the base acceleration eliminated by the
+unactuated rows (``dtau = dF_j - M_jb M_bb^-1 dF_b``).  Each step solves the KKT system of
+``min |r + J dC|^2`` under the linearised constraints, within a trust region; it is kept when
+the objective of the Newton-corrected (exact) path decreases.  The reported prediction (the
+gauge core's ``integrate_shape_path``, :func:`~gauge_ros.planning.holonomy.predict`) is then
 made exact by defect correction, as the default planner does.
 
-Only zero angular momentum: with L != 0 the holonomy depends on the timing and the time
-scaling that the limits rely on is not exact.
+Only zero angular momentum: with L != 0 the holonomy depends on the timing.
 """
 
 from __future__ import annotations
@@ -76,7 +85,16 @@ from gauge_ros.planning.planner import plan_attitude as plan_attitude_velocity
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ['OBJECTIVES', 'EffortResult', 'minimise_effort', 'plan_attitude', 'servo_effort']
+__all__ = [
+    'OBJECTIVES',
+    'EffortResult',
+    'UniformClockPath',
+    'effort_guess',
+    'minimise_effort',
+    'plan_attitude',
+    'servo_effort',
+    'uniform_clock',
+]
 
 #: the objectives :func:`plan_attitude` knows
 OBJECTIVES = ('velocity', 'effort')
@@ -92,14 +110,13 @@ _DEBUG = bool(os.environ.get('GAUGE_ROS_PLAN_DEBUG'))
 
 @dataclasses.dataclass
 class EffortResult:
-    """What :func:`minimise_effort` did: effort of the start and final path (int |tau|^2 dt,
-    internal quadrature), steps taken and accepted, and the final path."""
+    """What :func:`minimise_effort` did: the final path, the effort of the start and final
+    path (int |tau|^2 dt, internal quadrature) and the descent steps taken."""
 
     path: ShapePath
     effort_start: float
     effort_final: float
     steps: int
-    accepted: int
 
 
 class _ServoDynamics:
@@ -347,20 +364,20 @@ class _EffortProblem:
         jac = [(sw[:, None, None, None] * Jt).reshape(N * n, nb * nj)]
         E = float(np.sum(qz.w * np.sum(tau * tau, axis=1)))
         pw = math.sqrt(self.rho * self.E0)
-        eye = np.eye(nj)
-        dX = {
-            'q': np.einsum('ib,jk->ijbk', self.Pq, eye),
-            'v': np.einsum('ib,jk->ijbk', self.Pv, eye),
-            'a': np.einsum('ib,jk->ijbk', self.Pa, eye),
-            't': Jt,
-        }
+        dense = {'q': self.Pq, 'v': self.Pv, 'a': self.Pa}  # linear in C, joint by joint
         for viol, sc, what in self._violations(C, tau):
             act = viol != 0.0
             if not act.any():
                 continue
             ii, jj = np.nonzero(act)
             rows.append(pw * viol[ii, jj] / sc[jj])
-            jac.append(pw * dX[what][ii, jj].reshape(len(ii), nb * nj) / sc[jj, None])
+            if what == 't':
+                Jv = Jt[ii, jj].reshape(len(ii), nb * nj)
+            else:
+                Jv3 = np.zeros((len(ii), nb, nj))
+                Jv3[np.arange(len(ii)), :, jj] = dense[what][ii]
+                Jv = Jv3.reshape(len(ii), nb * nj)
+            jac.append(pw * Jv / sc[jj, None])
         return np.concatenate(rows), np.vstack(jac), E
 
     def limit_weights(self, C: FloatArray, G: FloatArray) -> FloatArray:
@@ -527,7 +544,7 @@ def minimise_effort(
     E0 = prob.value(C)[1]
     prob.E0 = max(E0, 1e-300)
     C, _, steps = _descend(prob, C, tol, max_steps)
-    return EffortResult(prob.path(C), E0, prob.value(C)[1], steps, steps)
+    return EffortResult(prob.path(C), E0, prob.value(C)[1], steps)
 
 
 def _embedded(
@@ -597,7 +614,6 @@ def effort_guess(
     ang = float(np.linalg.norm(theta))
     if ang < 1e-12:
         return C, np.zeros(C.size)
-    sin_rows = [b for b, kind in enumerate(prob.basis.kinds) if kind[0] == 'sin']
     _, Jr, _ = prob.linearised(C)
     m = 2 * K * nj  # variables: the (sin, 1 - cos) coefficients of every harmonic
     W = (Jr.T @ Jr)[:m, :m]
@@ -607,7 +623,6 @@ def effort_guess(
     q0a = prob.q0[prob.idx]
     up, dn = prob.hi_in - q0a, q0a - prob.lo_in
     amp_v = prob.vmax * prob.T / (2.0 * math.pi * 1.875)  # speed room of a 1-loop amplitude
-    k_of = np.repeat(np.arange(1, K + 1), 2)  # harmonic of each basis row (sin, cos, ...)
 
     def rotation(Z: FloatArray) -> FloatArray:
         """Small-loop rotation (3,) of coefficients Z (2K, nj)."""
@@ -659,7 +674,6 @@ def effort_guess(
         if np.max(need) <= 1.0:
             break
         extra = np.where(need > 1.0, (1.0 + extra) * need**2 - 1.0, extra)
-    del sin_rows, k_of
     C[: 2 * K] = Z
     return C, np.tile(extra * wdiag, nb)
 
