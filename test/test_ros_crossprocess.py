@@ -37,6 +37,42 @@ def _node_process(python, module, *params) -> ChildProcess:
     return ChildProcess([python, '-m', module, '--ros-args', *args], new_session=False)
 
 
+def _handshake(node, pub, names, q0, shapes, attitudes, lock, timeout: float = 30.0) -> bool:
+    """Publish probes (``q0`` at rest, stamps 0.5 s + k ms) until a shape_state and a
+    gauge/attitude answer one; then reset the gauge node and forget the probes' answers."""
+    import time
+
+    from std_srvs.srv import Trigger
+
+    deadline = time.monotonic() + timeout
+    k = 0
+    while time.monotonic() < deadline:
+        with lock:
+            if shapes and attitudes:
+                break
+        pub.publish(joint_state(names, q0, np.zeros(len(names)), t=0.5 + 1e-3 * k))
+        k += 1
+        time.sleep(0.05)
+    else:
+        return False
+    reset = node.create_client(Trigger, 'gauge/reset')
+    try:
+        if not reset.wait_for_service(timeout_sec=timeout):
+            return False
+        future = reset.call_async(Trigger.Request())
+        while not future.done() and time.monotonic() < deadline + timeout:
+            time.sleep(0.01)
+        if not (future.done() and future.result().success):
+            return False
+    finally:
+        node.destroy_client(reset)
+    time.sleep(0.2)  # any probe answer still in flight
+    with lock:
+        shapes.clear()
+        attitudes.clear()
+    return True
+
+
 def _loop_samples(names):
     """(t, q, qdot) of one circle in the (q_0, q_1) plane, N_SAMPLES at RATE_HZ."""
     t = 1.0 + np.arange(N_SAMPLES) / RATE_HZ
@@ -94,6 +130,13 @@ def test_estimator_and_gauge_node_processes_match_the_model_here(ros_context, ve
             timeout=60,
         )
         assert ready, f'children not up:\n{estimator.output()}\n{gauge.output()}'
+        # ... and their publishers reach our subscriptions: DDS matching is found by each side
+        # separately, so the graph (count_publishers) may show a child's publisher before that
+        # publisher has matched our subscription, and what it publishes until then is lost
+        # (volatile).  Probes at rest (qdot = 0), stamped before the loop, until one comes back
+        # on both topics; then gauge/reset, so the loop starts from the identity as here.
+        answered = _handshake(node, pub, names, q[0], shapes, attitudes, lock)
+        assert answered, f'no answer to the probes:\n{estimator.output()}\n{gauge.output()}'
         for k in range(N_SAMPLES):
             pub.publish(joint_state(names, q[k], qd[k], t=t[k]))
         got_all = wait(lambda: len(shapes) >= N_SAMPLES and len(attitudes) >= N_SAMPLES, timeout=60)

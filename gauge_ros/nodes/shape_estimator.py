@@ -215,7 +215,9 @@ class ShapeEstimatorNode(Node):
                 and self._last_pub_ns is not None
                 and 0 <= t_ns - self._last_pub_ns < self.min_dt_ns
             )
-            tf_due = self.tf.due(t_ns)
+            # /tf only when someone listens: the links' FK and one quaternion per link cost
+            # ~2 ms a message for a 30-link robot, a pause of the 1 kHz path at every tf tick
+            tf_due = self.tf.due(t_ns) and self.tf.pub.get_subscription_count() > 0
             if skip and not tf_due:
                 self.guard.accept(t_ns)  # rate limit: skip this sample (not a bad message)
                 self.diag.sample(t_ns)
@@ -239,8 +241,20 @@ class ShapeEstimatorNode(Node):
             return
         self.guard.accept(t_ns)
         self._last_pub_ns = t_ns
+        if self.pub.get_subscription_count() > 0:
+            self._publish(
+                js.header.stamp if t_ns == stamp_ns else ns_to_stamp(t_ns), q, qdot, terms
+            )
+        self.diag.sample(t_ns)
+        if self.diag.good % 100 == 1:
+            self.diag.set('inertia_condition', condition_number(terms.locked_inertia))
+
+    def _publish(self, stamp, q, qdot, terms) -> None:
+        """shape_state of one sample.  Only when someone subscribes (composed, nobody in the
+        process reads it): the body positions (FK of every body) and the message's 30 nested
+        bodies are most of this node's cost per sample, and an unheard message changes nothing."""
         msg = self.msg
-        msg.header.stamp = js.header.stamp if t_ns == stamp_ns else ns_to_stamp(t_ns)
+        msg.header.stamp = stamp
         msg.positions = q.tolist()
         msg.velocities = qdot.tolist()
         array_to_point(terms.com, msg.center_of_mass)
@@ -252,9 +266,6 @@ class ShapeEstimatorNode(Node):
                 p = b.position
                 p.x, p.y, p.z = s
         self.pub.publish(msg)
-        self.diag.sample(t_ns)
-        if self.diag.good % 100 == 1:
-            self.diag.set('inertia_condition', condition_number(terms.locked_inertia))
 
 
 def main(args=None) -> int:
