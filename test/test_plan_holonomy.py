@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 
 from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import holonomy as core_holonomy
@@ -127,3 +128,65 @@ def test_lie_helpers_are_the_gauge_cores():
     w *= (math.pi - 1e-7) / np.linalg.norm(w)
     assert np.allclose(so3.log(so3.exp(w)), w, atol=1e-6)
     assert abs(so3.angle_between(np.eye(3), so3.exp(w)) - (math.pi - 1e-7)) < 1e-9
+
+
+def test_min_norm_bilinear_loop_closed_form():
+    """One constraint a^T G b = tau: the smallest |a|^2 + |b|^2 is 2 tau / sigma_1 (the top
+    singular value of G) with |a| = |b|; three constraints are met to 1e-6 (the guess needs
+    1e-2), with a norm within 2 % of the smallest scipy's SLSQP finds from 10 starts."""
+    from scipy.optimize import minimize
+
+    from gauge_ros.planning.planner import _min_norm_bilinear
+
+    rng = np.random.default_rng(3)
+    m = 6
+    G = rng.normal(size=(3, m, m))
+    G = G - np.transpose(G, (0, 2, 1))  # each G_i antisymmetric, like F^(i)_ab
+    u = np.array([0.0, 0.0, 1.0])
+    G1 = np.stack([G[2] * 0, G[2] * 0, G[2]])  # only the u component constrains
+    a, b, res = _min_norm_bilinear(G1, 0.7 * u)
+    sigma1 = np.linalg.svd(G[2], compute_uv=False)[0]
+    assert res < 1e-10
+    assert float(a @ a + b @ b) == pytest.approx(2 * 0.7 / sigma1, rel=1e-9)
+    t = np.array([0.3, -0.5, 0.2])
+    a, b, res = _min_norm_bilinear(G, t)
+    assert res < 1e-6
+    np.testing.assert_allclose(np.einsum('a,iab,b->i', a, G, b), t, atol=1e-6)
+    cons = {'type': 'eq', 'fun': lambda x: np.einsum('a,iab,b->i', x[:m], G, x[m:]) - t}
+    best = min(
+        float(r.fun)
+        for r in (
+            minimize(lambda x: x @ x, rng.normal(size=2 * m), constraints=[cons], method='SLSQP')
+            for _ in range(10)
+        )
+        if r.success
+    )
+    assert float(a @ a + b @ b) <= 1.02 * best
+
+
+def test_all_joint_guess_turns_the_base_by_the_small_loop_holonomy():
+    """Solo12 (bent knees), a 3-axis target: the all-joint loop of the guess, integrated by
+    the gauge core along the path (not the small-loop formula), turns the base by the target
+    up to the next order: the relative miss is under 1 % at 0.005 deg and grows like the loop
+    amplitude, sqrt(angle) (x 10 for 100 x the angle; 8 % at 0.5 deg)."""
+    from gauge_ros.gauge.attitude import integrate_shape_path
+    from gauge_ros.model import FreeFloatingModel, resolve_robot
+    from gauge_ros.planning.planner import _Problem
+
+    m = FreeFloatingModel.from_urdf_file(resolve_robot('solo12'))
+    n = len(m.joint_names)
+    q0 = np.array(m.neutral(), dtype=float)
+    q0[[2, 5, 8, 11]] = [0.8, -0.8, 0.8, -0.8]  # bent knees
+    prob = _Problem(m, list(m.joint_names), np.arange(n), q0, 6.0, np.asarray(m.lower),
+                    np.asarray(m.upper), np.asarray(m.velocity_limit), 0.05, None, False,
+                    None)  # fmt: skip
+    miss = {}
+    for deg in (0.5, 0.005):
+        theta = np.radians(deg) * np.array([0.6, -0.48, 0.64])
+        basis, C, _ = prob.bilinear_guess(so3.exp(theta))
+        path = ShapePath(q0, np.arange(n), basis, C)
+        t = np.linspace(0.0, 1.0, 4001)
+        R = integrate_shape_path(m.connection, t, path.full(t), path.allowed(t, 1))[-1]
+        miss[deg] = np.linalg.norm(so3.log(R) - theta) / np.linalg.norm(theta)
+    assert miss[0.005] < 0.01, miss
+    assert 5.0 < miss[0.5] / miss[0.005] < 20.0, miss

@@ -686,15 +686,20 @@ def _min_norm_bilinear(G: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatA
         return out
 
     g = resid(a, b)
-    for _ in range(40):
+    polish = 0  # after the minimum-norm steps stall: plain corrections x - J^+ g (quadratic)
+    for it in range(50):
         gn = float(np.linalg.norm(g))
-        if gn < 1e-10 * tn:
+        if gn < 1e-10 * tn or polish > 10:
             break
         J = np.concatenate([np.einsum('iab,b->ia', G, b), np.einsum('iab,a->ib', G, a)], axis=1)
         x = np.concatenate([a, b])
         JJ = J @ J.T
         JJ = JJ + 1e-12 * max(float(np.trace(JJ)), 1e-300) * np.eye(3)
-        x_new = J.T @ np.linalg.solve(JJ, J @ x - g)
+        if polish or it >= 39:
+            polish += 1
+            x_new = x - J.T @ np.linalg.solve(JJ, g)
+        else:
+            x_new = J.T @ np.linalg.solve(JJ, J @ x - g)
         lam, ok = 1.0, False
         for _ in range(8):
             xt = x + lam * (x_new - x)
@@ -704,7 +709,9 @@ def _min_norm_bilinear(G: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatA
                 break
             lam *= 0.5
         if not ok:
-            break
+            if polish:
+                break
+            polish = 1
     return a, b, float(np.linalg.norm(g)) / tn
 
 
