@@ -60,6 +60,7 @@ class _Layout:
     log_ns: IntArray
     q: FloatArray
     qdot: FloatArray | None
+    complete: bool = False  # every model joint named, every value finite: nothing to fill
 
 
 @dataclass
@@ -149,7 +150,7 @@ def _gather(
     if n_bad == k:
         return None, n_bad
     if n_bad == 0:  # every sample usable: no copy of the (k, n) arrays
-        return _Layout(g.stamp_ns, log_ns[g.index], q, qd), 0
+        return _Layout(g.stamp_ns, log_ns[g.index], q, qd, complete=identity), 0
     good = ~bad
     return (
         _Layout(g.stamp_ns[good], log_ns[g.index][good], q[good], None if qd is None else qd[good]),
@@ -253,6 +254,8 @@ def merge_layouts(
     )
     if s.log_ns.size > 1 and np.any(np.diff(s.log_ns) < 0):
         s = s.take(np.argsort(s.log_ns, kind='stable'))
+    if len(layouts) == 1 and layouts[0].complete:
+        return s  # no joint to fill (the checks below would find nothing)
     never = ~np.isfinite(s.q).any(axis=0)
     if never.any():
         names = [model.joint_names[i] for i in np.flatnonzero(never)]
