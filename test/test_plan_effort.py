@@ -22,12 +22,23 @@ from gauge_ros.planning.feasibility import EFFORT_MARGIN, VELOCITY_MARGIN
 from gauge_ros.sim import FreeFloatingSim
 
 _MODELS: dict = {}
+_PLANS: dict = {}
 
 
 def model(name):
     if name not in _MODELS:
         _MODELS[name] = FreeFloatingModel.from_urdf_file(resolve_robot(name))
     return _MODELS[name]
+
+
+def effort_plan(name, rpy, T):
+    """The effort-objective plan of a case (shared by the tests of this file)."""
+    key = (name, rpy, T)
+    if key not in _PLANS:
+        _PLANS[key] = plan_attitude(
+            model(name), rpy_matrix(*np.radians(rpy)), T, objective='effort'
+        )
+    return _PLANS[key]
 
 
 def servo_load(m, traj, N=1601):
@@ -66,6 +77,7 @@ CASES = [
     # robot, roll/pitch/yaw deg, duration s (the Crocoddyl peer cases of bench/plan.py)
     ('hextilt', (0, 0, 10), 8.0),
     ('solo12', (0, 0, 30), 6.0),
+    ('g1', (0, 45, 0), 10.0),
 ]
 
 
@@ -74,7 +86,7 @@ def test_effort_plan_is_exact_within_limits_and_cheaper(name, rpy, T):
     m = model(name)
     R = rpy_matrix(*np.radians(rpy))
     base = plan_attitude(m, R, T)  # the default (velocity) objective
-    plan = plan_attitude(m, R, T, objective='effort')
+    plan = effort_plan(name, rpy, T)
     assert plan.path is not base.path
     # exact: the gauge core's holonomy of the path hits the target to the planner's tolerance
     assert holonomy_error(m, plan) < 1e-7
@@ -102,7 +114,7 @@ def test_effort_plan_is_exact_within_limits_and_cheaper(name, rpy, T):
 @pytest.mark.parametrize('name,rpy,T', CASES)
 def test_effort_plan_executes_in_the_honest_sim(name, rpy, T):
     m = model(name)
-    plan = plan_attitude(m, rpy_matrix(*np.radians(rpy)), T, objective='effort')
+    plan = effort_plan(name, rpy, T)
     err = sim_error_deg(m, plan)
     print(f'{name}: executed error {err:.3f} deg')
     assert err < 0.5

@@ -104,7 +104,7 @@ _INSIDE = 0.97
 #: is shortened at once
 _STEP_MISS = 0.03
 #: the descent stops once a step lowers the objective by less than this share
-_REL_STOP = 3e-3
+_REL_STOP = 1e-2
 _DEBUG = bool(os.environ.get('GAUGE_ROS_PLAN_DEBUG'))
 
 
@@ -691,7 +691,7 @@ class _Options:
         self.max_steps = int(max_steps)
         self.rounds = 30
         self.homotopy = (1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0)
-        self.homotopy_steps = 3
+        self.homotopy_steps = 2
         self.uniform = True  # closed loops on the uniform clock (UniformClockPath)
 
 
