@@ -1,11 +1,12 @@
 """Closed-loop ``reorient`` on Solo12 in the MuJoCo sim with a 0.4 kg payload on the base at
 (0.12, 0.06, 0.04) m that no other node knows of (sim parameter ``payload``): the plan of the
-nominal model misses, the corrections measured from the ``imu`` gyro (planner ``measure: imu``)
-bring the base within the tolerance.  Judged by the simulator's ``sim/ground_truth``, not by
-the estimate.  The gauge node runs ``imu_mode: fuse`` (``imu_rate`` = the sim's 250 Hz); its
-fused ``gauge/attitude`` with the wrong model stays 20+ deg off the truth during the motion (at
-L = 0 the gyro observes the attitude only through ``[R^T L]x``), which the test prints: a
-closed loop on it diverges."""
+nominal model misses, the corrections bring the base within the tolerance.  Judged by the
+simulator's ``sim/ground_truth``, not by the estimate.  Two closed loops: on the gauge node's
+fused estimate (planner ``measure: attitude``; the gauge node runs ``imu_mode: fuse`` with
+``imu_rate`` = the sim's 250 Hz, and its filter falls back from the URDF's gauge prediction to
+the gyro when the URDF is off, gauge_ros.estimation.fusion) and on the planner's own
+integration of the ``imu`` gyro (``measure: imu``).  The fused estimate's error against the
+truth over each goal is printed (20+ deg before the fallback existed)."""
 
 import math
 
@@ -20,6 +21,23 @@ from gauge_ros.nodes.observer import Observer
 pytestmark = pytest.mark.ros
 
 PAYLOAD = 'base_link,0.4,0.12,0.06,0.04'
+
+
+def _error_profile(predicted, truth, t0_ns, every_ns=500_000_000):
+    """The angle (deg, 2 decimals) between the estimate and the truth, both relative to their
+    value at the first common stamp >= t0, every ``every_ns``."""
+    common = sorted(s for s in predicted.keys() & truth.keys() if s >= t0_ns)
+    if not common:
+        return []
+    P0, T0 = (so3.matrix_from_quat(d[common[0]]) for d in (predicted, truth))
+    out, next_ns = [], common[0]
+    for s in common:
+        if s >= next_ns:
+            P = P0.T @ so3.matrix_from_quat(predicted[s])
+            T = T0.T @ so3.matrix_from_quat(truth[s])
+            out.append(round(angle_deg(P, T), 2))
+            next_ns = s + every_ns
+    return out
 
 
 def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_context):
@@ -77,6 +95,8 @@ def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_contex
             R1 = so3.matrix_from_quat(_truth_after_rest(probe))
             # the gauge node's (fused) estimate against the truth over the goal, both from t0
             est_err, n, _ = attitude_error_deg(probe.attitude, probe.truth, t0)
+            profile = _error_profile(probe.attitude, probe.truth, t0)
+            print(f'estimate error every 0.5 s from the goal start, deg: {profile}')
             print(
                 f'gauge/attitude (imu_mode fuse) vs sim/ground_truth over the goal '
                 f'(max_corrections={max_corrections}, measure={measure}): max {est_err:.2f} deg '
@@ -85,21 +105,26 @@ def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_contex
             return rf.result().result, angle_deg(R0.T @ R1, R_goal), feedback
 
         open_res, open_err, _ = reorient(0)
-        closed_res, closed_err, feedback = reorient(3, measure='imu')
-        print(
-            f'Solo12, 30 deg yaw, unknown 0.4 kg payload: open loop ends {open_err:.3f} deg '
-            f'from the target (sim ground truth), closed loop {closed_err:.3f} deg after '
-            f'{closed_res.corrections} correction(s) ({closed_res.message})'
-        )
         print(f'open loop: {open_res.message}')
-        errs = [round(math.degrees(f.error), 1) for f in feedback]
-        print(f'closed-loop feedback error, deg: {errs}')
         assert open_res.success and open_res.corrections == 0
-        assert closed_res.success, closed_res.message
-        assert closed_res.tolerance_met and closed_res.corrections >= 1
-        assert max(f.corrections for f in feedback) == closed_res.corrections
-        assert closed_err <= 0.5, launch.output()
-        assert open_err > closed_err
+        for measure in ('attitude', 'imu'):
+            closed_res, closed_err, feedback = reorient(3, measure=measure)
+            print(
+                f'Solo12, 30 deg yaw, unknown 0.4 kg payload: open loop ends {open_err:.3f} deg '
+                f'from the target (sim ground truth), closed loop (measure={measure}) '
+                f'{closed_err:.3f} deg after {closed_res.corrections} correction(s) '
+                f'({closed_res.message})'
+            )
+            errs = [round(math.degrees(f.error), 1) for f in feedback]
+            print(f'closed-loop feedback error, deg: {errs}')
+            assert closed_res.success, closed_res.message
+            assert closed_res.tolerance_met and closed_res.corrections >= 1
+            # feedback and result travel apart: the last correction's feedback may come after
+            n = closed_res.corrections
+            probe.wait(lambda fb=feedback, n=n: max(f.corrections for f in fb) >= n, 5)
+            assert max(f.corrections for f in feedback) == closed_res.corrections
+            assert closed_err <= 0.5, launch.output()
+            assert open_err > closed_err
     finally:
         probe.close()
         rc = launch.stop()

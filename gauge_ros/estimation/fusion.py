@@ -34,9 +34,9 @@ off": the predicted body rate is off by a model-error rate ``d = |Omega| e`` (re
 Gauss-Markov process (correlation time ``model_error_time``, standard deviation
 ``shape_rate_noise``): an error of the shape term, zero at rest (the model cannot be wrong
 about a shape that does not move) and back to zero the moment the shape stops.  Under it the
-gyro sets the rate during shape motion, the bias is learnt at rest, and L is a consider state
-(Schmidt-Kalman: in the covariance, never corrected), since the gyro's word on L comes
-through the URDF's I^S.
+gyro sets the rate during shape motion and L is a consider state (Schmidt-Kalman: in the
+covariance, never corrected), since the gyro's word on L comes through the URDF's I^S; so is
+the bias while the model error may exceed the gyro noise: it is learnt at rest.
 
 Both hypotheses run on every sample.  The URDF hypothesis is on trial: while the mean
 normalised innovation squared of its gyro updates (chi^2 with 3 dof, 3 expected; Bar-Shalom,
@@ -152,7 +152,9 @@ class _Hypothesis:
     first-order Gauss-Markov process of correlation time ``tau`` and stationary standard
     deviation ``rel``; the error state is ``(dtheta, dL, db, de)`` (12,).  L is then a
     consider state (Schmidt-Kalman: kept in the covariance, never corrected): the gyro's word
-    on L comes through the URDF's I^S, which this hypothesis does not trust."""
+    on L comes through the URDF's I^S, which this hypothesis does not trust.  So is b while
+    the model error ``rel |Omega|`` may exceed the gyro's per-sample noise: the bias is learnt
+    when the shape (nearly) rests."""
 
     def __init__(self, rel: float, tau: float, R: FloatArray, b: FloatArray, P9: FloatArray):
         self.rel = rel
@@ -249,6 +251,8 @@ class _Hypothesis:
         K = np.linalg.solve(S, PHt.T).T
         if self.n == 12:
             K[3:6] = 0.0  # L is a consider state here (Schmidt-Kalman): see the class docstring
+            if self.rel * self.rel * float(Om @ Om) > var:
+                K[6:9] = 0.0  # so is b while the model error may exceed the gyro noise
         dx = K @ y
         IKH = np.eye(self.n) - K @ H
         P = IKH @ self.P @ IKH.T + (K * var) @ K.T
