@@ -36,10 +36,14 @@ control_msgs/action/FollowJointTrajectory goal per controller (``controllers``,
 controllers.  Closed loop (``max_corrections`` > 0): at rest after the plan, the residual
 ``R_s^T R_target`` of the gauge estimate is corrected by a loop plan from the current shape
 back to it (``correction_duration``), until the error is within ``tolerance`` (deg).
-``measure: imu`` measures the rotation so far (feedback, corrections, result) from the ``imu``
-gyro integrated since the goal started instead (its axes taken as the reference frame's, as
-the sim's): with a model that misses a payload the gauge estimate is off by about as much as
-the plan, the gyro is not.
+``measure: attitude`` (default) measures the rotation so far (feedback, corrections, result)
+from ``gauge/attitude``: with the gauge node's ``imu_mode: fuse`` that is the IMU-fused
+estimate, which falls back from the URDF's gauge prediction to the gyro where the URDF is off
+(a payload it lacks; :mod:`gauge_ros.estimation.fusion`), so the loop closes on it
+(test/test_reorient_closed_loop.py: Solo12 with an unknown 0.4 kg payload ends 0.08-0.18 deg
+from a 30 deg target by the sim's truth, open loop 3.25 deg).  ``measure: imu`` integrates the
+``imu`` gyro since the goal started instead (its axes taken as the reference frame's, as the
+sim's; no bias correction): for a gauge node that does not fuse the imu.
 """
 
 from __future__ import annotations
@@ -281,8 +285,9 @@ class PlannerNode(Node):
             self,
             'measure',
             'attitude',
-            'reorient: rotation so far from gauge/attitude (attitude) or the imu gyro '
-            'integrated from the start of the goal (imu; its axes: the reference frame)',
+            'reorient: rotation so far from gauge/attitude (attitude: the gauge estimate, '
+            'imu-fused with imu_mode fuse) or the imu gyro integrated from the start of the '
+            'goal (imu; its axes: the reference frame)',
             choices=('attitude', 'imu'),
             on_change=live('measure'),
         )
