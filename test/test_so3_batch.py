@@ -72,3 +72,15 @@ def test_exp_equals_its_closed_form_bit_for_bit():
     R = so3.exp(w)
     assert np.abs(R @ np.swapaxes(R, -1, -2) - np.eye(3)).max() < 1e-13  # a rotation
     assert np.allclose(so3.exp([0.0, 0.0, np.pi / 2]) @ [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+
+
+def test_dexp_inv_coefficients_match_the_scalar_and_the_series():
+    th2 = np.concatenate([[0.0, 1e-12, 0.99e-8, 1.01e-8], np.geomspace(1e-6, 9.0, 200)])
+    c = so3.dexp_inv_coefficients(th2)
+    ref = np.array([so3._dexp_inv_coefficient(float(x)) for x in th2])
+    assert c.shape == th2.shape and np.abs(c - ref).max() <= 1e-15
+    th = np.sqrt(th2[4:])  # closed form against cot from numpy's tan in longdouble
+    half = (0.5 * th).astype(np.longdouble)
+    exact = (1 - half * np.cos(half) / np.sin(half)) / half**2 / 4
+    assert np.abs(c[4:] - exact.astype(float)).max() < 1e-9  # cancellation near 0 bounds it
+    assert abs(c[0] - 1.0 / 12.0) == 0.0

@@ -32,6 +32,7 @@ __all__ = [
     "quat_angle",
     "project_to_so3",
     "dexp_inv",
+    "dexp_inv_coefficients",
     "dexp_inv_matrix",
     "rotation_about",
 ]
@@ -246,6 +247,21 @@ def _dexp_inv_coefficient(th2: float) -> float:
         return 1.0 / 12.0 + th2 / 720.0
     th = np.sqrt(th2)
     return (1.0 - 0.5 * th / np.tan(0.5 * th)) / th2
+
+
+def dexp_inv_coefficients(th2: ArrayLike) -> FloatArray:
+    """c(theta) of :func:`dexp_inv` for an array of theta^2 (the batch RKMK4 stages): the
+    closed form (1 - (theta/2) cot(theta/2)) / theta^2, or its Taylor series 1/12 +
+    theta^2/720 where theta < 1e-4, chosen elementwise."""
+    th2 = np.asarray(th2, dtype=float)
+    small = th2 < 1e-8
+    th = np.sqrt(np.where(small, 1.0, th2))
+    c: FloatArray = np.where(
+        small,
+        1.0 / 12.0 + th2 / 720.0,
+        (1.0 - 0.5 * th / np.tan(0.5 * th)) / np.where(small, 1.0, th2),
+    )
+    return c
 
 
 def dexp_inv_matrix(u: ArrayLike) -> FloatArray:

@@ -61,14 +61,7 @@ def _dexp_inv_columns(u: FloatArray, v: FloatArray) -> FloatArray:
     on contiguous component arrays."""
     u0, u1, u2 = u
     v0, v1, v2 = v
-    th2 = u0 * u0 + u1 * u1 + u2 * u2
-    small = th2 < 1e-8
-    th = np.sqrt(np.where(small, 1.0, th2))
-    c = np.where(
-        small,
-        1.0 / 12.0 + th2 / 720.0,
-        (1.0 - 0.5 * th / np.tan(0.5 * np.where(small, 1.0, th))) / np.where(small, 1.0, th2),
-    )
+    c = so3.dexp_inv_coefficients(u0 * u0 + u1 * u1 + u2 * u2)
     x0, x1, x2 = u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0  # u x v
     y0, y1, y2 = u1 * x2 - u2 * x1, u2 * x0 - u0 * x2, u0 * x1 - u1 * x0  # u x (u x v)
     return np.stack([v0 + 0.5 * x0 + c * y0, v1 + 0.5 * x1 + c * y1, v2 + 0.5 * x2 + c * y2])
