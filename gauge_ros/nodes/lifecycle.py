@@ -5,6 +5,7 @@
 * :func:`spin_until_stopped` -- spin an executor until the flag is set or the context goes down;
 * :func:`stop_node_threads` -- stop a node's own threads (the sim loop) before any node is
   destroyed;
+* :func:`node_executor` -- the executor of a single-node process (EventsExecutor);
 * :func:`spin_node_main` -- ``main()`` of a single-node process;
 * :class:`BackgroundSpin` -- spin an executor in a daemon thread (the observer node).
 """
@@ -112,6 +113,23 @@ def spin_until_stopped(executor, stop: StopFlag, timeout_sec: float = 0.1) -> No
             raise
 
 
+def node_executor(context=None):
+    """The executor of a single-node process: rclpy's EventsExecutor (``rclpy.experimental``),
+    as the composed launcher uses; SingleThreadedExecutor where this rclpy has none.
+
+    SingleThreadedExecutor rebuilds its wait set (every subscription, timer, service and QoS
+    event handler of the node) for every callback it runs: ~150 us of the 1 kHz path, against
+    ~10 us for EventsExecutor."""
+    kw = {} if context is None else {'context': context}
+    try:
+        from rclpy.experimental import EventsExecutor
+    except ImportError:
+        from rclpy.executors import SingleThreadedExecutor
+
+        return SingleThreadedExecutor(**kw)
+    return EventsExecutor(**kw)
+
+
 def spin_node_main(node_factory, args=None, name: str = 'gauge_ros node') -> int:
     """``main()`` of a node module: LOCALHOST discovery, init, spin until Ctrl-C/SIGTERM, exit.
 
@@ -120,7 +138,6 @@ def spin_node_main(node_factory, args=None, name: str = 'gauge_ros node') -> int
     import sys
 
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
     from gauge_ros.rosenv import ensure_local_discovery
@@ -135,7 +152,7 @@ def spin_node_main(node_factory, args=None, name: str = 'gauge_ros node') -> int
     rc = 0
     try:
         node = node_factory()
-        executor = SingleThreadedExecutor()
+        executor = node_executor()
         executor.add_node(node)
         spin_until_stopped(executor, stop)
     except GaugeRosError as exc:
