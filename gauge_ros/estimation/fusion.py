@@ -90,7 +90,10 @@ MODEL_NIS_LIMIT = 6.0
 """That mean NIS (3 expected: chi^2 with 3 dof) above which the URDF is taken to be off."""
 
 MODEL_NIS_CAP = 100.0
-"""Each sample's NIS is capped at this in the mean (a lone outlier is not a model error)."""
+"""Each sample's NIS is capped at this in the mean (a lone outlier is not a model error), and
+the model-error hypothesis skips a sample whose NIS exceeds it: that hypothesis fits any
+smooth rate, so such a sample is a gyro outlier (it would turn its attitude, which only the
+gyro observes, for good)."""
 
 MODEL_HOLD_ANGLE = 0.2
 """The shape motion (the integral of ``|Omega|``, rad, plus the relative change of I^S) over
@@ -574,6 +577,8 @@ class GyroFusion:
             self.rejected += 1
             return self.R
         for hy, (y, H, S) in zip(self._hyp, inn):
+            if hy.n == 12 and hy.nis > MODEL_NIS_CAP:
+                continue  # an outlier to the model-error hypothesis, which fits any smooth rate
             hy.correct(y, H, S, var, Iinv, Om)
         if len(self._hyp) == 2:
             self._weigh(h)

@@ -146,7 +146,9 @@ class FusedImu:
     """What :func:`fuse_imu` gives: R (N, 3, 3), omega (N, 3), the filter's L (N, 3, inertial)
     and gyro bias (N, 3, IMU axes) at every joint sample, and the counts: gyro samples used
     (``updates``), rejected by the innovation gate (``rejected``), used a little late
-    (``late``), dropped (before the first joint sample, or unusable: ``dropped``)."""
+    (``late``), dropped (before the first joint sample, or unusable: ``dropped``); and whether
+    the filter ended on its fallback for a URDF that is off (``model_error``, see
+    :attr:`gauge_ros.estimation.fusion.GyroFusion.model_error`)."""
 
     R: FloatArray
     omega: FloatArray
@@ -157,6 +159,7 @@ class FusedImu:
     late: int
     dropped: int
     imu_link: str
+    model_error: bool = False
 
     @property
     def final(self) -> dict[str, float]:
@@ -197,14 +200,16 @@ def fuse_imu(
     gyro_noise_density: float = GYRO_NOISE_DENSITY,
     gyro_bias_random_walk: float = GYRO_BIAS_RANDOM_WALK,
     outlier_nis: float | None = OUTLIER_NIS,
+    shape_rate_noise: float | None = None,
 ) -> FusedImu:
     """The error-state Kalman filter :class:`gauge_ros.estimation.fusion.GyroFusion` over the
     bag: every joint sample is a gauge prediction (Omega, I^S, paper eq. (31)), every gyro
     sample a correction of R, L and the bias, in stamp order (a gyro sample at the stamp of a
     joint sample comes after it).  R starts at I at the first joint sample; L comes from the
     first gyro sample (eq. (31)).  The IMU rate for the per-sample noise is the median of the
-    stamp steps.  Gyro samples before the first joint sample are dropped (counted)."""
-    from gauge_ros.estimation.fusion import GyroFusion
+    stamp steps.  Gyro samples before the first joint sample are dropped (counted).
+    ``shape_rate_noise``: the filter's model-error hypothesis (None: its default; 0: none)."""
+    from gauge_ros.estimation.fusion import SHAPE_RATE_NOISE, GyroFusion
 
     t_js = (stamp_ns - t0_ns) * 1e-9
     keep = imu.stamp_ns >= stamp_ns[0]
@@ -219,6 +224,7 @@ def fuse_imu(
         imu_rate=rate,
         imu_rotation=R_ri,
         outlier_nis=outlier_nis,
+        shape_rate_noise=SHAPE_RATE_NOISE if shape_rate_noise is None else shape_rate_noise,
     )
     N = t_js.size
     R = np.empty((N, 3, 3))
@@ -255,4 +261,5 @@ def fuse_imu(
         fu.late,
         int((~keep).sum()) + imu.bad + (t_imu.size - used),
         imu_link,
+        fu.model_error,
     )
