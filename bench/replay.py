@@ -16,10 +16,11 @@ Prints wall-clock seconds, microseconds per sample and the ratios (aim: <= 1.0x)
 
 Then, timed inside fresh processes (start-up and imports not counted, best of ``--rounds``;
 the modules replay() imports lazily -- pinocchio, gauge_ros.model, rclpy's serialization and
-std_msgs -- are imported before the clock starts, as the limit's are), the replay against its
-physical limit -- our reader and batched numpy CDR decoding of every JointState plus one
-``pinocchio.computeCentroidalMap`` per sample (issue 14: target replay <= 1.3x that) -- for the
-whole-bag ``replay()`` and the chunked ``replay_chunks()`` (the fleet path), each with
+std_msgs with its type support -- are imported before the clock starts, as the limit's are),
+the replay against its physical limit -- our reader and batched numpy CDR decoding of every
+JointState plus one ``pinocchio.computeCentroidalMap`` per sample (issue 14: target replay <=
+1.3x that) -- for the whole-bag ``replay()`` and the chunked ``replay_chunks()`` (the fleet
+path), each with
 ``--midpoints exact`` (two maps per sample) and ``spline`` (one): wall and CPU time (user +
 system of the child: less sensitive to the load of a shared machine) and peak RSS; and the peak
 RSS of a chunked replay of a synthesised ``--long`` second bag (default one hour at 1 kHz,
@@ -212,8 +213,9 @@ INPROCESS = textwrap.dedent('''
     from gauge_ros.replay.fleet import RowStats
     from gauge_ros.replay.stream import replay_chunks
     # modules replay() imports lazily: not timed, as the limit imports pinocchio before its
-    # clock starts
+    # clock starts (std_msgs' type support: rclpy imports it at the first robot_description)
     import pinocchio, rclpy.serialization, std_msgs.msg, gauge_ros.io.serde, gauge_ros.model
+    std_msgs.msg.String.__class__.__import_type_support__()
     bag, mode = sys.argv[1], sys.argv[2]
     t0, c0 = time.perf_counter(), time.process_time()
     if mode in ('exact', 'spline'):
