@@ -82,7 +82,7 @@ if _out and _launcher:
         atexit.register(_dump)
     elif _mode == 'cprofile':
         import cProfile, pstats
-        _prof = cProfile.Profile()
+        _prof = cProfile.Profile(time.thread_time)  # CPU time: preemption is not cost
         _prof.enable()
         def _dump():
             _prof.disable()
@@ -213,7 +213,7 @@ def _report_profile(args, tmp: str, sent, received) -> None:
         print('  profile: the launcher wrote no profile (did it exit cleanly?)')
         return
     if args.profile == 'cprofile':
-        print('  launcher cProfile (main thread, by own time):')
+        print('  launcher cProfile (main thread CPU time, by own time):')
         with open(out) as f:
             print('    ' + '\n    '.join(f.read().splitlines()[:45]))
         return
