@@ -137,6 +137,12 @@ def main(argv=None) -> int:
         '(holds the GIL, delaying the receiver thread)',
     )
     ap.add_argument(
+        '--floor',
+        action='store_true',
+        help='also subscribe this process to its own joint_states: the latency of the '
+        "publish/receive path without the launcher (the measurement's floor)",
+    )
+    ap.add_argument(
         '--profile',
         choices=('off', 'gc', 'cprofile'),
         default='off',
@@ -316,6 +322,14 @@ def _run(args, busy: bool, tmp: str) -> dict:
         received[stamp_to_ns(m.header.stamp)] = now
 
     node.create_subscription(QuaternionStamped, 'gauge/attitude', on_att, sensor_qos())
+    echoed = {}  # --floor: stamp ns -> receipt ns of our own joint_states
+
+    def on_js(m):
+        now = time.time_ns()
+        echoed[stamp_to_ns(m.header.stamp)] = now
+
+    if args.floor:
+        node.create_subscription(JointState, 'joint_states', on_js, sensor_qos())
     # (rclpy.experimental.EventsExecutor spinning in this thread delivered no gauge/attitude
     # here, kilted, and its shutdown then hung: the receiver stays on SingleThreadedExecutor)
     ex = SingleThreadedExecutor()
@@ -335,7 +349,8 @@ def _run(args, busy: bool, tmp: str) -> dict:
     try:
         # wait for the launcher: subscription matched and a first attitude back
         deadline = time.monotonic() + 60
-        while pub.get_subscription_count() < 2 and time.monotonic() < deadline:  # estimator + gauge
+        readers = 2 + bool(args.floor)  # estimator + gauge (+ this process)
+        while pub.get_subscription_count() < readers and time.monotonic() < deadline:
             time.sleep(0.05)
         probe = JointState(name=names, position=model.neutral().tolist(), velocity=[0.0] * n)
         while not received and time.monotonic() < deadline:
@@ -348,6 +363,7 @@ def _run(args, busy: bool, tmp: str) -> dict:
             return res
         time.sleep(0.5)
         received.clear()
+        echoed.clear()
 
         # the load: every joint on its own sinusoid (positions + velocities), at args.rate Hz
         period = 1.0 / args.rate
@@ -422,6 +438,14 @@ def _run(args, busy: bool, tmp: str) -> dict:
                 f'p99 {percentile(lat, 99):.3f} ms, max {lat[-1]:.3f} ms'
             )
             print(f'  samples over 2 ms:      {over} ({100.0 * over / len(lat):.2f} %)')
+        if args.floor:
+            floor = sorted((echoed[s] - s) * 1e-6 for s in sent if s in echoed)
+            if floor:
+                print(
+                    f'  floor (own joint_states back): p50 {percentile(floor, 50):.3f} ms, '
+                    f'p99 {percentile(floor, 99):.3f} ms, max {floor[-1]:.3f} ms, '
+                    f'{len(sent) - len(floor)} missing'
+                )
         load = os.getloadavg()[0]
         print(
             f'  CPU: launcher {cpu_launch:.1f} % of one core, '
