@@ -900,6 +900,17 @@ class _Problem:
                 lo = mid
         return self.T * hi
 
+    def _rotation_vector(
+        self, R_target: FloatArray
+    ) -> tuple[FloatArray, float, tuple[LoopBasis, FloatArray, list[LoopSpec]] | None]:
+        """(theta = log R_target, |theta|, the guess that stands still when theta ~ 0)."""
+        theta = np.asarray(so3.log(R_target), dtype=float)
+        ang = float(np.linalg.norm(theta))
+        if ang >= 1e-12:
+            return theta, ang, None
+        basis = LoopBasis(1, self.free_end)
+        return theta, ang, (basis, np.zeros((basis.size, self.nj)), [])
+
     def bilinear_guess(
         self, R_target: FloatArray, min_loops: int = 1, bend: FloatArray | None = None
     ) -> tuple[LoopBasis, FloatArray, list[LoopSpec]]:
@@ -916,12 +927,10 @@ class _Problem:
         ``q0 + bend`` and back, no area of its own), k >= 2, and F is taken at ``q0 + bend/2``:
         for start shapes where the curvature is weak (a straight arm).  Raises PlanningError
         when no k fits."""
-        theta = np.asarray(so3.log(R_target), dtype=float)
-        ang = float(np.linalg.norm(theta))
+        theta, ang, still = self._rotation_vector(R_target)
+        if still is not None:
+            return still
         nj = self.nj
-        if ang < 1e-12:
-            basis = LoopBasis(1, self.free_end)
-            return basis, np.zeros((basis.size, nj)), []
         if bend is None:
             D = np.zeros(nj)
             F = self.curvature_at_start()  # (nj, nj, 3)
@@ -933,21 +942,46 @@ class _Problem:
             min_loops = max(min_loops, 2)
         Fi = np.moveaxis(F, 2, 0)  # (3, nj, nj)
         pos = 0.6 * np.minimum(self.room_up - np.maximum(D, 0), self.room_dn - np.maximum(-D, 0))
-        best: tuple[float, int, FloatArray, FloatArray] | None = None
-        for k in range(min_loops, MAX_LOOPS + 1):
+        qc0 = self.q0.copy()
+        qc0[self.idx] += 0.5 * D
+
+        def solve_at(Fi: FloatArray, k: int) -> tuple[float, float, FloatArray, FloatArray]:
+            """(largest scaled amplitude, relative residual, alpha, beta) of k loops."""
             amp = np.minimum(self.vel_amp / k, self.acc_amp * _acc_peak(1) / _acc_peak(k))
             sc = np.maximum(np.minimum(pos, amp) * self.tighten, 0.0)
             if not np.any(sc > 1e-9):
-                continue
+                return math.inf, math.inf, np.zeros(nj), np.zeros(nj)
             G = Fi * sc[None, :, None] * sc[None, None, :]
             a, b, res = _min_norm_bilinear(G, -theta / (math.pi * k))
-            if res > 0.05:
-                continue
-            r_max = float(np.max(np.hypot(a, b)))
-            if best is None or r_max < best[0]:
-                best = (r_max, k, a * sc, b * sc)
-            if r_max <= 0.8:
+            return float(np.max(np.hypot(a, b))), res, a * sc, b * sc
+
+        def rank(c: tuple[float, float, FloatArray, FloatArray]) -> tuple[bool, float]:
+            return (c[1] > 0.05, c[0] if c[1] <= 0.05 else c[1])
+
+        best: tuple[float, int, FloatArray, FloatArray] | None = None
+        cand: tuple[int, tuple[float, float, FloatArray, FloatArray]] | None = None
+        for k in range(min_loops, MAX_LOOPS + 1):
+            c = solve_at(Fi, k)
+            if cand is None or rank(c) < rank(cand[1]):
+                cand = (k, c)
+            if c[1] <= 0.05 and c[0] <= 0.8:
                 break
+        if cand is not None and (cand[1][1] > 0.05 or cand[1][0] > 0.8):
+            # the loops do not fit (or cannot turn about every axis) with F at their start:
+            # take F at the centre of the loops found (q0 + beta, the mean of beta (1 - cos)),
+            # where the curvature may be stronger, and solve again (up to 3 times)
+            k = cand[0]
+            for _ in range(3):
+                qc = qc0.copy()
+                qc[self.idx] += cand[1][3]
+                F_c = self.curvature_at(qc)
+                c = solve_at(np.moveaxis(F_c, 2, 0), k)
+                if not rank(c) < rank(cand[1]):
+                    break
+                cand, F = (k, c), F_c
+        if cand is not None and cand[1][1] <= 0.05 and math.isfinite(cand[1][0]):
+            k, (r_max, _, alpha, beta) = cand
+            best = (r_max, k, alpha, beta)
         self.guess_fit = math.inf if best is None else best[0]
         if best is None or best[0] > 1.5:
             raise PlanningError(
@@ -1000,7 +1034,8 @@ class _Problem:
                         continue
                     if best is None or self.guess_fit < best[0]:
                         best = (self.guess_fit, D)
-        if best is None:
+        if best is None or best[0] > 1.0:
+            # a bent shape is the last resort: refine it only when its loops fit the scales
             raise PlanningError('no bent loop of all joints fits the limits (curvature guess)')
         return self.bilinear_guess(R_target, min_loops, bend=best[1])
 
@@ -1008,12 +1043,10 @@ class _Problem:
         self, R_target: FloatArray, min_loops: int = 1
     ) -> tuple[LoopBasis, FloatArray, list[LoopSpec]]:
         """Curvature guess (module docstring, step 1).  Returns (basis, C, loops)."""
-        theta = np.asarray(so3.log(R_target), dtype=float)
-        ang = float(np.linalg.norm(theta))
+        theta, ang, still = self._rotation_vector(R_target)
+        if still is not None:
+            return still
         nj = self.nj
-        if ang < 1e-12:
-            basis = LoopBasis(1, self.free_end)
-            return basis, np.zeros((basis.size, nj)), []
         u = theta / ang
         F = self.curvature_at_start()
         pairs = [(a, b) for a in range(nj) for b in range(a + 1, nj)]
