@@ -9,13 +9,15 @@ sensor_msgs/JointState this node evaluates, with Pinocchio,
   ``Omega = (I^S)^-1 L^S`` (paper: ``Omega = A(q) qdot``);
 * the body masses and positions ``s^j`` (forward kinematics), unless ``publish_bodies`` is off,
 
-and publishes them as ``shape_state``.
+and publishes them as ``shape_state``: only while someone subscribes (the message, with the
+forward kinematics of every body, is most of the node's cost per sample; composed, nobody in the
+process reads it).  The samples are checked, mapped and counted on ``/diagnostics`` either way.
 
 Topics: sub ``joint_states`` (sensor_msgs/JointState), ``robot_description`` (std_msgs/String,
 transient_local); pub ``shape_state``, ``/diagnostics``.
 It is also the robot's robot_state_publisher (:class:`gauge_ros.nodes.tf.LinkTF`): ``/tf_static``
-for the fixed joints, ``/tf`` for the movable ones at ``tf_rate`` (``publish_tf`` off leaves them
-to an existing robot_state_publisher).
+for the fixed joints, ``/tf`` for the movable ones at ``tf_rate`` while ``/tf`` has a subscriber
+(``publish_tf`` off leaves them to an existing robot_state_publisher).
 
 Joint names the URDF lacks are skipped with one warning per name (robot_state_publisher's
 policy) and counted as ``ignored.unknown_joint`` on ``/diagnostics``; ``strict_joints`` refuses
