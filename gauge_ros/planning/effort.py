@@ -716,17 +716,20 @@ def _refine(
     if guess:
         prob, _ = _embedded(model, start, T, R_target, 0, opts.position_margin,
                             opts.effort_margin, opts.acceleration_limit, opts.uniform)  # fmt: skip
-        C = _continuation(prob, start, R_target, opts)
-        if C is None:
+        found = _continuation(prob, start, R_target, opts)
+        if found is None:
             return None
+        C, level_steps = found
         E_start = math.inf
     else:
         prob, C = _embedded(model, start, T, R_target, 1, opts.position_margin,
                             opts.effort_margin, opts.acceleration_limit)  # fmt: skip
         E_start = prob.value(C)[1]
         prob.R_aim = prob.holonomy(start)  # start is exact: keep it so
+        level_steps = 0
     prob.E0 = max(prob.value(C)[1], 1e-300)
     C, _, steps = _descend(prob, C, opts.step_tol, opts.max_steps)
+    steps += level_steps
     for _ in range(3):  # penalty continuation while a sampled limit is still violated
         if (
             not _dense_positions_ok(prob, prob.path(C))
@@ -740,16 +743,17 @@ def _refine(
 
 def _continuation(
     prob: _EffortProblem, start: ShapePath, R_target: FloatArray, opts: _Options
-) -> FloatArray | None:
+) -> tuple[FloatArray, int] | None:
     """The guess (:func:`effort_guess`) followed in the angle: at each ``alpha`` of
     ``opts.homotopy`` the loops are scaled by sqrt (areas ~ angle), made exact for the rotation
     ``alpha theta`` (Newton in the effort metric with the guess's amplitude prices) and, below
-    the full angle, improved by a few descent steps.  None when a level does not converge."""
+    the full angle, improved by a few descent steps.  Returns (C, descent steps), or None when
+    a level does not converge."""
     H0 = prob.holonomy(start)  # the straight path to a final shape
     theta = np.asarray(so3.log(H0.T @ R_target), dtype=float)
     C_full, price = effort_guess(prob, theta, rounds=opts.rounds)
     prob.E0 = max(prob.value(C_full)[1], 1e-300)
-    C, alpha_prev = C_full, 0.0
+    C, alpha_prev, steps = C_full, 0.0, 0
     for alpha in opts.homotopy:
         prob.R_aim = H0 @ so3.exp(alpha * theta)
         scale = alpha if alpha_prev == 0.0 else alpha / alpha_prev
@@ -766,8 +770,9 @@ def _continuation(
         if not ok:
             return None
         if not last:
-            C, _, _ = _descend(prob, C, 1e-7, opts.homotopy_steps)
-    return C
+            C, _, more = _descend(prob, C, 1e-7, opts.homotopy_steps)
+            steps += more
+    return C, steps
 
 
 def _finish(
@@ -906,7 +911,7 @@ def plan_attitude(
         integrator=integrator,
         internal_error=internal,
         peak_velocity_ratio=prof.peak_velocity_ratio,
-        loop_closure=0.0,
+        loop_closure=float(np.max(np.abs(path.allowed(np.ones(1), 0)[0] - q0[idx] - path.d))),
         path=path,
         duration=T,
         peak_acceleration_ratio=prof.peak_acceleration_ratio,
