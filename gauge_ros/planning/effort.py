@@ -105,6 +105,10 @@ _INSIDE = 0.97
 _STEP_MISS = 0.03
 #: the descent stops once a step lowers the objective by less than this share
 _REL_STOP = 1e-2
+#: Gauss-Legendre nodes of the effort integral: _NODES_0 + _NODES_K * harmonics
+_NODES_0, _NODES_K = 16, 16
+#: midpoint steps of the internal holonomy: max(_HOL_MIN, _HOL_K * harmonics)
+_HOL_MIN, _HOL_K = 40, 14
 _DEBUG = bool(os.environ.get('GAUGE_ROS_PLAN_DEBUG'))
 
 
@@ -252,11 +256,11 @@ class _EffortProblem:
         # the uniform clock only for closed loops (rest at the ends from the coefficients)
         self.uniform = bool(uniform) and not basis.linear and not np.any(self.d)
         clock: Clock = uniform_clock if self.uniform else warp
-        self.quad = _Quadrature(T, 16 + 16 * basis.K, clock)
+        self.quad = _Quadrature(T, _NODES_0 + _NODES_K * basis.K, clock)
         qz = self.quad
         self.B0, self.B1, self.B2 = (basis.eval(qz.s, k) for k in range(3))
         self.R_aim = R_aim
-        self.N_jac = max(40, 14 * basis.K)
+        self.N_jac = max(_HOL_MIN, _HOL_K * basis.K)
         # limits of the moved joints (position with the planner's margin, never excluding q0)
         lo = np.asarray(model.lower, dtype=float).reshape(n)[self.idx]
         hi = np.asarray(model.upper, dtype=float).reshape(n)[self.idx]
