@@ -1356,6 +1356,8 @@ class _Refinement:
 
     reg = 1.0
     rho = 1e4
+    #: Newton steps over which the merit must fall by 5 %
+    STALL = 6
 
     def __init__(self, prob: _Problem, basis: LoopBasis, R_target: FloatArray, tol: float) -> None:
         self.prob, self.basis, self.R_target, self.tol = prob, basis, R_target, tol
@@ -1431,12 +1433,18 @@ class _Refinement:
     ) -> tuple[FloatArray, ShapePath, FloatArray, bool]:
         """Phase 1: Newton on e = 0 (+ null-space steps out of limit violations), at most
         ``n_max`` steps, merit |e| + 0.1 P.  Returns (C, path, e, ok); not ok when a step makes
-        no progress while |e| >= 1e-5."""
+        no progress while |e| >= 1e-5, and it stops early when the merit falls by less than
+        5 % in ``STALL`` steps (grinding against the limit penalty: :meth:`polish` and the
+        dense limit checks take over)."""
+        merits: list[float] = []
         for _ in range(n_max):
             err = float(np.linalg.norm(e))
             P0 = self.infeasibility(C)
             if err < self.tol and P0 == 0.0:
                 break
+            merits.append(err + 0.1 * P0)
+            if len(merits) > self.STALL and merits[-1] > 0.95 * merits[-1 - self.STALL]:
+                return C, path, e, err < 1e-5
             self.iters += 1
             dx_e, dx_n, viol_any = self.steps(C, e)
             if not viol_any:
