@@ -23,6 +23,7 @@ latency outliers that follow one; ``--profile cprofile`` prints the launcher's t
   .venv/bin/python bench/live.py                             # 60 s
   .venv/bin/python bench/live.py --duration 15               # shorter
   .venv/bin/python bench/live.py --runs 3 --busy both        # the issue's table (6 x 60 s)
+  .venv/bin/python bench/live.py --callbacks                 # the callbacks' CPU per sample
 """
 
 from __future__ import annotations
@@ -143,6 +144,13 @@ def main(argv=None) -> int:
         "publish/receive path without the launcher (the measurement's floor)",
     )
     ap.add_argument(
+        '--callbacks',
+        action='store_true',
+        help="instead of the launcher: the CPU time (thread_time) of the shape estimator's and "
+        "the gauge node's joint_states callbacks in this process, with and without subscribers "
+        'to their outputs (no executor, no other process: steady on a loaded machine too)',
+    )
+    ap.add_argument(
         '--profile',
         choices=('off', 'gc', 'cprofile'),
         default='off',
@@ -157,6 +165,9 @@ def main(argv=None) -> int:
 
     from gauge_ros.rosenv import isolated_env
 
+    if args.callbacks:
+        with isolated_env(prefix='gauge_ros_bench_'):
+            return callback_cpu(args)
     conditions = {'off': [False], 'on': [True], 'both': [False, True]}[args.busy]
     results = []
     rc = 0
@@ -175,6 +186,86 @@ def main(argv=None) -> int:
     if len(results) > 1:
         print_table(args, results)
     return rc
+
+
+def callback_cpu(args, n_samples: int = 3000, warmup: int = 300) -> int:
+    """CPU per joint sample of the nodes' callbacks, called directly (no executor) on the same
+    sinusoids as the live load; once with nobody subscribed to their outputs, once with a
+    subscriber to shape_state, /tf and gauge/attitude (what a consumer of each pays for)."""
+    import numpy as np
+    import rclpy
+    from geometry_msgs.msg import QuaternionStamped
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+    from tf2_msgs.msg import TFMessage
+
+    from gauge_ros.io.qos import sensor_qos, tf_qos
+    from gauge_ros.model import FreeFloatingModel
+    from gauge_ros.nodes.convert import ns_to_stamp
+    from gauge_ros.nodes.gauge_node import GaugeNode
+    from gauge_ros.nodes.shape_estimator import ShapeEstimatorNode
+    from gauge_ros_interfaces.msg import ShapeState
+
+    model = FreeFloatingModel.from_robot(args.robot)
+    names = list(model.joint_names)
+    n = len(names)
+    freqs = 0.2 + 0.8 * np.arange(n) / n
+    period_ns = int(round(1e9 / args.rate))
+    msgs = []
+    for k in range(n_samples):
+        ph = 2 * math.pi * freqs * k * period_ns * 1e-9
+        m = JointState(name=names, position=(0.2 * np.sin(ph)).tolist())
+        m.velocity = (0.2 * 2 * math.pi * freqs * np.cos(ph)).tolist()
+        ns_to_stamp(1_000_000_000 + k * period_ns, m.header.stamp)
+        msgs.append(m)
+    print(
+        f'robot {args.robot}: {n} joints, {n_samples - warmup} samples at {args.rate:g} Hz '
+        f'stamps, callbacks called directly (CPU time per sample)'
+    )
+    rclpy.init()
+    try:
+        for listened in (False, True):
+            robot = [Parameter('urdf_path', value=args.robot)]
+            est = ShapeEstimatorNode(parameter_overrides=robot)
+            gauge = GaugeNode(parameter_overrides=robot + [Parameter('aux_rate', value=100.0)])
+            other = rclpy.create_node('gauge_ros_bench_listener')
+            if listened:
+                other.create_subscription(ShapeState, 'shape_state', lambda m: None, sensor_qos())
+                other.create_subscription(TFMessage, '/tf', lambda m: None, tf_qos())
+                other.create_subscription(
+                    QuaternionStamped, 'gauge/attitude', lambda m: None, sensor_qos()
+                )
+                deadline = time.monotonic() + 20
+                while (
+                    time.monotonic() < deadline
+                    and min(
+                        est.pub.get_subscription_count(),
+                        est.tf.pub.get_subscription_count(),
+                        gauge.pub_att.get_subscription_count(),
+                    )
+                    < 1
+                ):
+                    time.sleep(0.05)
+            for node in (est, gauge):
+                cb = node._on_joint_states
+                for m in msgs[:warmup]:
+                    cb(m)
+                ts = []
+                for m in msgs[warmup:]:
+                    t = time.thread_time_ns()
+                    cb(m)
+                    ts.append((time.thread_time_ns() - t) * 1e-3)
+                ts.sort()
+                print(
+                    f'  {type(node).__name__:20s} {"subscribed" if listened else "unheard":10s} '
+                    f'mean {sum(ts) / len(ts):7.1f} us, p50 {percentile(ts, 50):7.1f}, '
+                    f'p99 {percentile(ts, 99):7.1f}, max {ts[-1]:7.1f} us'
+                )
+            for node in (other, gauge, est):
+                node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+    return 0
 
 
 def busy_core():
