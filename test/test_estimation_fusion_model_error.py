@@ -13,7 +13,7 @@ rest), the single-sample latch (L from the first gyro sample, then the gauge pre
 hypothesis: it absorbs the model error into L and the bias and then turns the attitude with the
 wrong L, 20-40 deg, both with L known and with L from the first gyro sample) and the filter with
 its defaults.  With the right URDF the defaults give the one-hypothesis filter, bit for bit,
-once its URDF hypothesis has passed its test (a third of a second into the motion).
+once its URDF hypothesis has passed its test (a quarter of a second into the motion).
 """
 
 import numpy as np
@@ -157,8 +157,8 @@ def test_fused_no_worse_than_gyro_with_an_unknown_payload(robot):
 
 def test_right_urdf_keeps_the_one_hypothesis_filter():
     """Without the payload the URDF hypothesis passes its test early in the motion and is
-    reported from then on: the attitude is the one-hypothesis filter's, bit for bit.  Before
-    (at rest and the first tenths of a second of motion) the fallback is reported."""
+    reported from then on: the attitude is the one-hypothesis filter's, bit for bit.  The
+    fallback is reported only from the first shape motion until that test is passed."""
     try:
         resolve_robot('panda')
     except Exception as exc:
@@ -171,12 +171,15 @@ def test_right_urdf_keeps_the_one_hypothesis_filter():
         R[k] = fu.step(rec.t[k], Om[k], I[k], z[k])
         off[k] = fu.model_error
     _, R1 = _fuse(rec, z, Om, I, shape_rate_noise=0.0, **AT_REST)
-    k_on = int(np.argmin(off))  # the first sample of the URDF hypothesis
+    fallback = np.flatnonzero(off)
+    assert fallback.size and fallback[-1] - fallback[0] + 1 == fallback.size  # one stretch
+    t_on, t_off = rec.t[fallback[0]], rec.t[fallback[-1]]
     print(
-        f'\npanda, right URDF: the URDF hypothesis reported from {rec.t[k_on]:.3f} s (motion '
-        f'from {REST} s); rms error fused {_errors_deg(R, Rt)[0]:.5f} deg, one hypothesis '
+        f'\npanda, right URDF: the fallback reported {t_on:.3f}-{t_off:.3f} s (motion from '
+        f'{REST} s); rms error fused {_errors_deg(R, Rt)[0]:.5f} deg, one hypothesis '
         f'{_errors_deg(R1, Rt)[0]:.5f} deg; mean NIS {fu.model_nis:.2f}'
     )
-    assert REST < rec.t[k_on] < REST + 1.0 and not off[k_on:].any()
-    assert np.array_equal(R[k_on:], R1[k_on:])
+    assert t_off < REST + 1.0
+    k = fallback[-1] + 1
+    assert np.array_equal(R[k:], R1[k:])
     assert _errors_deg(R, Rt)[2] < 0.01

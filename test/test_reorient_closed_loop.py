@@ -1,12 +1,13 @@
-"""Closed-loop ``reorient`` on Solo12 in the MuJoCo sim with a 0.4 kg payload on the base at
-(0.12, 0.06, 0.04) m that no other node knows of (sim parameter ``payload``): the plan of the
-nominal model misses, the corrections bring the base within the tolerance.  Judged by the
-simulator's ``sim/ground_truth``, not by the estimate.  Two closed loops: on the gauge node's
-fused estimate (planner ``measure: attitude``; the gauge node runs ``imu_mode: fuse`` with
-``imu_rate`` = the sim's 250 Hz, and its filter falls back from the URDF's gauge prediction to
-the gyro when the URDF is off, gauge_ros.estimation.fusion) and on the planner's own
-integration of the ``imu`` gyro (``measure: imu``).  The fused estimate's error against the
-truth over each goal is printed (20+ deg before the fallback existed)."""
+"""Closed-loop ``reorient`` in the MuJoCo sim with a 0.4 kg payload on the base at (0.12, 0.06,
+0.04) m that no other node knows of (sim parameter ``payload``), on Solo12 (30 deg of yaw) and on
+the hextilt drone arm (10 deg of yaw, with its URDF joint friction and effort limits kept by the
+honest sim): the plan of the nominal model misses, the corrections bring the base within the
+tolerance.  Judged by the simulator's ``sim/ground_truth``, not by the estimate.  Two closed
+loops: on the gauge node's fused estimate (planner ``measure: attitude``; the gauge node runs
+``imu_mode: fuse`` with ``imu_rate`` = the sim's 250 Hz, and its filter falls back from the
+URDF's gauge prediction to the gyro where the URDF is off, gauge_ros.estimation.fusion) and on
+the planner's own integration of the ``imu`` gyro (``measure: imu``).  The fused estimate's
+error against the truth over each goal is printed (20+ deg before the fallback existed)."""
 
 import math
 
@@ -20,7 +21,12 @@ from gauge_ros.nodes.observer import Observer
 
 pytestmark = pytest.mark.ros
 
-PAYLOAD = 'base_link,0.4,0.12,0.06,0.04'
+# robot: (sim payload the nodes do not know, yaw target deg, duration s, correction duration s)
+CASES = {
+    'solo12': ('base_link,0.4,0.12,0.06,0.04', 30.0, 3.0, 2.0),
+    # the hextilt's URDF joint friction (0.1 N m) and effort limits (0.3-1 N m) are kept
+    'hextilt': ('hextilt__base_link,0.4,0.12,0.06,0.04', 10.0, 6.0, 4.0),
+}
 
 
 def _error_profile(predicted, truth, t0_ns, every_ns=500_000_000):
@@ -40,13 +46,15 @@ def _error_profile(predicted, truth, t0_ns, every_ns=500_000_000):
     return out
 
 
-def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_context):
+@pytest.mark.parametrize('robot', sorted(CASES))
+def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_context, robot):
     try:
         from gauge_ros.model.robots import resolve_robot
 
-        resolve_robot('solo12')
+        resolve_robot(robot)
     except Exception as exc:
-        pytest.skip(f'example-robot-data not installed: {exc}')
+        pytest.skip(f'robot {robot} not installed: {exc}')
+    payload, target_deg, duration, correction_duration = CASES[robot]
     from rclpy.action import ActionClient
 
     from gauge_ros_interfaces.action import Reorient
@@ -54,12 +62,12 @@ def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_contex
     launch = launch_sim(
         [
             '--robot',
-            'solo12',
+            robot,
             '--no-record',
             '--set',
             'sim.publish_rate=250.0',
             '--set',
-            f'sim.payload={PAYLOAD}',
+            f'sim.payload={payload}',
             '--set',
             'gauge.imu_rate=250.0',
         ]
@@ -69,7 +77,6 @@ def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_contex
         ac = ActionClient(probe.node, Reorient, 'reorient')
         assert ac.wait_for_server(timeout_sec=60.0), launch.output()
         assert probe.wait(lambda: len(probe.truth) > 20 and len(probe.attitude) > 20, timeout=60)
-        target_deg = 30.0
         R_goal = so3.rotation_about([0, 0, 1], math.radians(target_deg))
 
         from gauge_ros_interfaces.srv import SetAngularMomentum
@@ -78,11 +85,16 @@ def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_contex
         assert set_L.wait_for_service(timeout_sec=30.0)
 
         def reorient(max_corrections, measure='attitude'):
-            _set_planner_params(probe, max_corrections=max_corrections, measure=measure)
+            _set_planner_params(
+                probe,
+                max_corrections=max_corrections,
+                measure=measure,
+                correction_duration=correction_duration,
+            )
             # the sim robot is at rest with L = 0 (as test_plan_ros tells the gauge node)
             f = set_L.call_async(SetAngularMomentum.Request())
             assert probe.wait(f.done, timeout=30) and f.result().success
-            goal = Reorient.Goal(duration=3.0, return_to_start=True)
+            goal = Reorient.Goal(duration=duration, return_to_start=True)
             goal.target_rotation = wxyz_to_quat_msg(so3.quat_from_matrix(R_goal))
             feedback = []
             t0 = probe.latest_stamp('truth')
@@ -110,7 +122,8 @@ def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_contex
         for measure in ('attitude', 'imu'):
             closed_res, closed_err, feedback = reorient(3, measure=measure)
             print(
-                f'Solo12, 30 deg yaw, unknown 0.4 kg payload: open loop ends {open_err:.3f} deg '
+                f'{robot}, {target_deg:g} deg yaw, unknown 0.4 kg payload: open loop ends '
+                f'{open_err:.3f} deg '
                 f'from the target (sim ground truth), closed loop (measure={measure}) '
                 f'{closed_err:.3f} deg after {closed_res.corrections} correction(s) '
                 f'({closed_res.message})'

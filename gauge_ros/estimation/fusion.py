@@ -34,25 +34,24 @@ off": the predicted body rate is off by a model-error rate ``d = |Omega| e`` (re
 Gauss-Markov process (correlation time ``model_error_time``, standard deviation
 ``shape_rate_noise``): an error of the shape term, zero at rest (the model cannot be wrong
 about a shape that does not move) and back to zero the moment the shape stops.  Under it the
-gyro sets the rate during shape motion and L is a consider state (Schmidt-Kalman: in the
-covariance, never corrected), since the gyro's word on L comes through the URDF's I^S; so is
-the bias while the model error may exceed the gyro noise: it is learnt at rest.
+gyro sets the rate: L is taken as given (the gyro's word on L comes through the URDF's I^S),
+``|Omega| e`` takes up the difference while the shape moves and the bias at rest (the bias is
+a consider state, Schmidt-Kalman, while the model error may exceed the gyro noise).
 
 Both hypotheses run on every sample.  The URDF hypothesis is on trial: while the mean
 normalised innovation squared of its gyro updates (chi^2 with 3 dof, 3 expected; Bar-Shalom,
 Li and Kirubarajan 2001, sec. 5.4) over ``MODEL_NIS_WINDOW`` stays under ``MODEL_NIS_LIMIT``
 after it has passed over ``MODEL_HOLD_ANGLE`` of shape motion (the integral of ``|Omega|``
 plus the relative change of I^S), its estimate is reported, bit for bit that of the
-one-hypothesis filter; before that, and once it fails, the other hypothesis' is.
+one-hypothesis filter; from the first shape motion until then, and once it fails, the other
+hypothesis' is (before any shape motion the two predict alike and the URDF's is reported).
 :attr:`GyroFusion.model_error` says which is reported.  The second hypothesis doubles the
 cost per sample; ``shape_rate_noise=0`` drops it.
 
-What the fallback can promise depends on L.  With L known (a robot at rest has L = 0: the
-``angular_momentum`` argument with a small ``momentum_std`` and ``momentum_random_walk``) the
-bias is learnt at rest and the fused attitude is at least as good as gyro integration
-corrected by the bias measured at rest.  With L from the first gyro sample and the URDF off,
-bias and L stay entangled and the estimate is about as good as raw gyro integration (0.95x
-to 1.2x its final error in the tests), not better.
+What the fallback can promise: the gyro's rate with the bias it learnt at rest, i.e. gyro
+integration corrected by the bias of the rests; with L given as known (a robot at rest has
+L = 0), or from the first gyro sample (then about raw gyro integration when that sample's L
+is off by the bias, 1.0-1.2x its final error in the tests).
 """
 
 from __future__ import annotations
@@ -91,9 +90,9 @@ MODEL_NIS_LIMIT = 6.0
 
 MODEL_NIS_CAP = 100.0
 """Each sample's NIS is capped at this in the mean (a lone outlier is not a model error), and
-the model-error hypothesis skips a sample whose NIS exceeds it: that hypothesis fits any
-smooth rate, so such a sample is a gyro outlier (it would turn its attitude, which only the
-gyro observes, for good)."""
+the model-error hypothesis skips a sample whose NIS exceeds it (but not two in a row): that
+hypothesis fits any smooth rate, so such a lone sample is a gyro outlier (it would turn its
+attitude, which only the gyro observes, for good)."""
 
 MODEL_HOLD_ANGLE = 0.2
 """The shape motion (the integral of ``|Omega|``, rad, plus the relative change of I^S) over
@@ -153,11 +152,14 @@ class _Hypothesis:
     the prediction is off by a model-error rate ``d = |Omega| e`` (reference axes, rad/s),
     ``omega = (I^S)^-1 R^T L - Omega + |Omega| e``, with the relative error ``e`` (3,) a
     first-order Gauss-Markov process of correlation time ``tau`` and stationary standard
-    deviation ``rel``; the error state is ``(dtheta, dL, db, de)`` (12,).  L is then a
-    consider state (Schmidt-Kalman: kept in the covariance, never corrected): the gyro's word
-    on L comes through the URDF's I^S, which this hypothesis does not trust.  So is b while
-    the model error ``rel |Omega|`` may exceed the gyro's per-sample noise: the bias is learnt
-    when the shape (nearly) rests."""
+    deviation ``rel``; the error state is ``(dtheta, dL, db, de)`` (12,).  L is then taken as
+    given (given, or from the first gyro sample; no variance, never corrected): the gyro's
+    word on L comes through the URDF's I^S, which this hypothesis does not trust, and an
+    uncertain L that the gyro may not resolve would keep it from pinning the rate.  So the
+    gyro sets the rate, ``|Omega| e`` taking up the difference while the shape moves and the
+    bias at rest.  The bias is a consider state (Schmidt-Kalman: in the covariance, not
+    corrected) while the model error ``rel |Omega|`` may exceed the gyro's per-sample
+    noise."""
 
     def __init__(self, rel: float, tau: float, R: FloatArray, b: FloatArray, P9: FloatArray):
         self.rel = rel
@@ -171,8 +173,10 @@ class _Hypothesis:
         self.P[0:9, 0:9] = P9
         if n == 12:
             self.P[9:12, 9:12] = _I3 * rel * rel  # stationary
+            self._given_momentum()
         self.omega = np.zeros(3)
         self.nis = 0.0
+        self.skipped = False  # the latest gyro sample was skipped as an outlier
 
     @property
     def n(self) -> int:
@@ -201,6 +205,8 @@ class _Hypothesis:
         R0 = self.R
         w0 = self.rate(R0, Iinv0, Om0)
         Rp = R0 @ so3.exp(h * w0)
+        if self.n == 12:  # e decays over the step (Gauss-Markov): its value at the end
+            self.e = math.exp(-h / self.tau) * self.e
         w1 = self.rate(Rp, Iinv1, Om1)
         wm = 0.5 * (w0 + w1)
         self.R = np.asarray(so3.project_to_so3(R0 @ so3.exp(h * wm)), dtype=float)
@@ -213,11 +219,18 @@ class _Hypothesis:
         Q = np.zeros((n, n))
         Q[0:9, 0:9] = Q9
         if n == 12:
-            F[0:3, 9:12] = _I3 * (0.5 * (np.linalg.norm(Om0) + np.linalg.norm(Om1)))
+            Q[3:6, 3:6] = 0.0  # L as given (see the class docstring)
+        if n == 12:
+            om = 0.5 * (np.linalg.norm(Om0) + np.linalg.norm(Om1))
+            F[0:3, 9:12] = _I3 * om
             F[9:12, 9:12] = _I3 * (-1.0 / self.tau)
             a = math.exp(-h / self.tau)
-            Q[9:12, 9:12] = _I3 * (self.rel * self.rel * (1.0 - a * a))
-            self.e = a * self.e
+            qe = self.rel * self.rel * (1.0 - a * a)
+            # the noise enters e during the step, not at its end: its share of the attitude
+            # (Van Loan's discretisation to first order in h: h om / 2 and h^2 om^2 / 3)
+            Q[9:12, 9:12] = _I3 * qe
+            Q[0:3, 9:12] = Q[9:12, 0:3] = _I3 * (0.5 * h * om * qe)
+            Q[0:3, 0:3] += _I3 * (h * h * om * om * qe / 3.0)
         Fh = F * h
         Phi = np.eye(n) + Fh + 0.5 * Fh @ Fh
         self.P = Phi @ self.P @ Phi.T + Q
@@ -253,7 +266,6 @@ class _Hypothesis:
         PHt = self.P @ H.T
         K = np.linalg.solve(S, PHt.T).T
         if self.n == 12:
-            K[3:6] = 0.0  # L is a consider state here (Schmidt-Kalman): see the class docstring
             if self.rel * self.rel * float(Om @ Om) > var:
                 K[6:9] = 0.0  # so is b while the model error may exceed the gyro noise
         dx = K @ y
@@ -280,6 +292,13 @@ class _Hypothesis:
         self.P[6:9, 3:6] = self.P[3:6, 6:9].T
         self.P[0:3, 3:6] = 0.0
         self.P[3:6, 0:3] = 0.0
+        if self.n == 12:
+            self._given_momentum()
+
+    def _given_momentum(self) -> None:
+        """Under the model-error hypothesis L is taken as given: no variance, no correlation."""
+        self.P[3:6, :] = 0.0
+        self.P[:, 3:6] = 0.0
 
 
 class GyroFusion:
@@ -386,8 +405,8 @@ class GyroFusion:
         self._hyp = [_Hypothesis(r, self.model_error_time, R, b, P9) for r in rels]
         for hy in self._hyp:
             hy.L = None if L is None else L.copy()
-        # the URDF hypothesis is reported once it has passed its test (see _weigh)
-        self._sel = self._hyp[-1]
+        self._sel = self._hyp[0]  # the other from the first shape motion on (see _weigh)
+        self._moved = False
         #: mean NIS of the hypothesis "the URDF is right" over the last MODEL_NIS_WINDOW s
         self.model_nis = 3.0
         self._passed_angle = 0.0
@@ -577,8 +596,12 @@ class GyroFusion:
             self.rejected += 1
             return self.R
         for hy, (y, H, S) in zip(self._hyp, inn):
-            if hy.n == 12 and hy.nis > MODEL_NIS_CAP:
-                continue  # an outlier to the model-error hypothesis, which fits any smooth rate
+            if hy.n == 12:
+                # an outlier to the model-error hypothesis, which fits any smooth rate: one
+                # sample is skipped, not two in a row (a model error that outruns e)
+                hy.skipped = hy.nis > MODEL_NIS_CAP and not hy.skipped
+                if hy.skipped:
+                    continue
             hy.correct(y, H, S, var, Iinv, Om)
         if len(self._hyp) == 2:
             self._weigh(h)
@@ -592,25 +615,33 @@ class GyroFusion:
         ``MODEL_NIS_WINDOW`` s must stay below ``MODEL_NIS_LIMIT`` (3 expected).  When it
         fails, the other hypothesis is reported, until the URDF hypothesis has passed again
         over ``MODEL_HOLD_ANGLE`` of shape motion (the integral of ``|Omega|`` plus the
-        relative change of I^S: at rest the test says nothing about the URDF).  A new filter
-        starts on the other hypothesis too: the URDF's is reported once it has passed (with a
-        wrong URDF it drifts within a tenth of a second of the first motion, before its test
-        fails)."""
+        relative change of I^S: at rest the test says nothing about the URDF).  The trial
+        opens at the first shape motion: the other hypothesis is reported from then until the
+        URDF's has passed (with a wrong URDF it drifts within a tenth of a second of the first
+        motion, before its test fails); before any shape motion the two predict alike and
+        the URDF's is reported."""
         tight, loose = self._hyp
         g = min(1.0, 1.0 / (self.imu_rate * MODEL_NIS_WINDOW))
         self.model_nis += g * (min(tight.nis, MODEL_NIS_CAP) - self.model_nis)
+        assert self._Omega is not None and self._I is not None
+        motion = h * float(np.linalg.norm(self._Omega))
+        if self._I_trial is not None:  # the relative change of I^S counts too
+            dI = float(np.linalg.norm(self._I - self._I_trial))
+            motion += dI / float(np.linalg.norm(self._I))
+        self._I_trial = self._I
+        if not self._moved:
+            if motion == 0.0:
+                return
+            self._moved = True  # the trial opens
+            self._sel = loose
+            self._passed_angle = 0.0
         if self.model_nis > MODEL_NIS_LIMIT:
             self._sel = loose
             self._passed_angle = 0.0
         elif self._sel is loose:
-            assert self._Omega is not None and self._I is not None
-            self._passed_angle += h * float(np.linalg.norm(self._Omega))
-            if self._I_trial is not None:  # the relative change of I^S counts too
-                dI = float(np.linalg.norm(self._I - self._I_trial))
-                self._passed_angle += dI / float(np.linalg.norm(self._I))
+            self._passed_angle += motion
             if self._passed_angle >= MODEL_HOLD_ANGLE:
                 self._sel = tight
-        self._I_trial = self._I
 
     def step(
         self,
