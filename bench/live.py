@@ -17,8 +17,11 @@ runs in an isolated ROS environment (LOCALHOST discovery, own domain id, tempora
 
 ``--runs N --busy both`` runs N times idle and N times with one core kept busy (a spinning child
 process), a fresh launcher each run, and ends with a table of p50/p99/max per run.
-``--profile gc`` logs the launcher's garbage-collector pauses (gc.callbacks) and counts the
-latency outliers that follow one; ``--profile cprofile`` prints the launcher's top functions.
+``--floor`` also times this process's own joint_states coming back (the measurement's floor:
+on a loaded machine it alone can miss the target).  ``--callbacks`` times the nodes' callbacks
+in this process instead (CPU time per sample).  ``--profile gc`` logs the launcher's
+garbage-collector pauses (gc.callbacks) and counts the latency outliers that overlap one;
+``--profile cprofile`` prints the launcher's top functions (main-thread CPU time).
 
   .venv/bin/python bench/live.py                             # 60 s
   .venv/bin/python bench/live.py --duration 15               # shorter
@@ -278,13 +281,18 @@ def print_table(args, results) -> None:
         f'\nrobot {args.robot}, {args.rate:g} Hz, {args.duration:g} s per run, '
         f'{os.cpu_count()} cores ({", ".join(args.set) or "defaults"})'
     )
-    print('| load | run | dropped | p50 ms | p99 ms | max ms | > 2 ms | launcher CPU | load avg |')
-    print('|---|---|---|---|---|---|---|---|---|')
+    floor = ' floor p99 ms |' if args.floor else ''
+    print(
+        '| load | run | dropped | p50 ms | p99 ms | max ms | > 2 ms | launcher CPU | load avg |'
+        + floor
+    )
+    print('|---|---|---|---|---|---|---|---|---|' + ('---|' if floor else ''))
     for i, r in enumerate(results):
         print(
             f'| {"1 core busy" if r["busy"] else "idle"} | {i % args.runs + 1} | {r["dropped"]} | '
             f'{r["p50"]:.3f} | {r["p99"]:.3f} | {r["max"]:.3f} | {r["over"]} | '
             f'{r["cpu_launcher"]:.0f} % | {r["load"]:.2f} |'
+            + (f' {r.get("floor_p99", math.nan):.3f} |' if floor else '')
         )
     met = all(r['dropped'] == 0 and r['p99'] < 2.0 for r in results)
     print(f'target (0 dropped, p99 < 2 ms) in every run: {"met" if met else "NOT met"}')
@@ -537,6 +545,7 @@ def _run(args, busy: bool, tmp: str) -> dict:
                     f'p99 {percentile(floor, 99):.3f} ms, max {floor[-1]:.3f} ms, '
                     f'{len(sent) - len(floor)} missing'
                 )
+                res['floor_p99'] = percentile(floor, 99)
         load = os.getloadavg()[0]
         print(
             f'  CPU: launcher {cpu_launch:.1f} % of one core, '
