@@ -39,22 +39,35 @@ def _node_process(python, module, *params) -> ChildProcess:
 
 def _handshake(node, pub, names, q0, shapes, attitudes, lock, timeout: float = 30.0) -> bool:
     """Publish probes (``q0`` at rest, stamps 0.5 s + k ms) until a shape_state and a
-    gauge/attitude answer one; then reset the gauge node and forget the probes' answers."""
+    gauge/attitude answer one; wait for the answers to the last probe (each child takes its
+    joint_states in order: none is left in its queue then); reset the gauge node and forget
+    the probes' answers."""
     import time
 
     from std_srvs.srv import Trigger
 
     deadline = time.monotonic() + timeout
-    k = 0
-    while time.monotonic() < deadline:
+
+    def answered(stamp_ns=None) -> bool:
         with lock:
-            if shapes and attitudes:
-                break
-        pub.publish(joint_state(names, q0, np.zeros(len(names)), t=0.5 + 1e-3 * k))
+            if stamp_ns is None:
+                return bool(shapes and attitudes)
+            return stamp_ns in shapes and stamp_ns in attitudes
+
+    last_ns = None
+    k = 0
+    while not answered():
+        if time.monotonic() > deadline:
+            return False
+        t = 0.5 + 1e-3 * k
+        pub.publish(joint_state(names, q0, np.zeros(len(names)), t=t))
+        last_ns = int(round(t * 1e9))
         k += 1
         time.sleep(0.05)
-    else:
-        return False
+    while not answered(last_ns):
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
     reset = node.create_client(Trigger, 'gauge/reset')
     try:
         if not reset.wait_for_service(timeout_sec=timeout):
@@ -66,7 +79,6 @@ def _handshake(node, pub, names, q0, shapes, attitudes, lock, timeout: float = 3
             return False
     finally:
         node.destroy_client(reset)
-    time.sleep(0.2)  # any probe answer still in flight
     with lock:
         shapes.clear()
         attitudes.clear()
