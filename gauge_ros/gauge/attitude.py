@@ -86,14 +86,7 @@ def _spline(t: FloatArray, Y: FloatArray) -> Any:
 
 def _dexp_inv_batch(u: FloatArray, v: FloatArray) -> FloatArray:
     """Right-trivialised dexp^-1 for rows of u, v (see so3.dexp_inv)."""
-    th2 = np.sum(u * u, axis=-1)
-    small = th2 < 1e-8
-    th = np.sqrt(np.where(small, 1.0, th2))
-    c = np.where(
-        small,
-        1.0 / 12.0 + th2 / 720.0,
-        (1.0 - 0.5 * th / np.tan(0.5 * np.where(small, 1.0, th))) / np.where(small, 1.0, th2),
-    )
+    c = so3.dexp_inv_coefficients(np.sum(u * u, axis=-1))
     uxv = np.cross(u, v)
     return v + 0.5 * uxv + c[..., None] * np.cross(u, uxv)
 

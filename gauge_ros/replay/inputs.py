@@ -67,11 +67,16 @@ def load_model(
             break
     if not topic:
         raise BadInputError('the bag has no robot_description; pass the model with --urdf FILE')
-    from gauge_ros.io.serde import deserialize
+    from gauge_ros.io.cdr import CdrError, decode_string
 
     xml: str | None = None
     for rec in reader.messages(topic):
-        xml = deserialize(rec.data, rec.msgtype).data
+        try:  # std_msgs/String without rclpy (its import and type support: ~0.1 s at start-up)
+            xml = decode_string(rec.data)
+        except CdrError:
+            from gauge_ros.io.serde import deserialize
+
+            xml = deserialize(rec.data, rec.msgtype).data
     if xml is None:  # counted in the summary, but none of its messages could be read
         raise ModelError(
             f'robot_description in the bag is not readable ({topic}); pass --urdf FILE'
