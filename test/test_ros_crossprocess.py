@@ -164,7 +164,7 @@ def test_estimator_and_gauge_node_processes_match_the_model_here(ros_context, ve
 
     assert sorted(shapes) == stamps and sorted(attitudes) == stamps
     integ = AttitudeIntegrator(angular_momentum=np.zeros(3))
-    worst = 0.0
+    worst, first_off = 0.0, None
     for k, s in enumerate(stamps):
         terms = model.gauge_terms(q[k], qd[k])
         m = shapes[s]
@@ -176,8 +176,11 @@ def test_estimator_and_gauge_node_processes_match_the_model_here(ros_context, ve
         Ls = vector3_to_array(m.shape_angular_momentum)
         assert np.allclose(Ls, terms.shape_momentum, rtol=1e-12, atol=1e-15)
         integ.push(s * 1e-9, terms.Omega)
-        worst = max(worst, float(np.max(np.abs(attitudes[s] - integ.quaternion))))
-    assert worst < 1e-12, worst
+        err = float(np.max(np.abs(attitudes[s] - integ.quaternion)))
+        if err >= 1e-12 and first_off is None:
+            first_off = (k, err, attitudes[s].tolist(), integ.quaternion.tolist())
+        worst = max(worst, err)
+    assert worst < 1e-12, (worst, 'first sample off (k, error, node, here):', first_off)
     # the loop turned the base: the comparison above is not of identities
     assert abs(integ.quaternion[0]) < math.cos(math.radians(0.5))
     assert rc_estimator == 0, estimator.output()
