@@ -273,7 +273,11 @@ def callback_cpu(args, n_samples: int = 3000, warmup: int = 300) -> int:
 
 def busy_core():
     """A child process that spins (one core kept busy) until killed."""
-    return subprocess.Popen([sys.executable, '-c', 'while True: pass'], start_new_session=True)
+    from gauge_ros.nodes.supervisor import _pdeathsig
+
+    return subprocess.Popen(
+        [sys.executable, '-c', 'while True: pass'], start_new_session=True, preexec_fn=_pdeathsig
+    )
 
 
 def print_table(args, results) -> None:
@@ -398,6 +402,10 @@ def _run(args, busy: bool, tmp: str) -> dict:
     if args.no_parameter_services:
         cmd.append('--no-parameter-services')
     log = []
+    from gauge_ros.nodes.supervisor import _pdeathsig
+
+    # SIGTERM to the launcher when this process dies (a bench killed with SIGKILL left its
+    # launcher running on the domain id it had released, where the next test session met it)
     launcher = subprocess.Popen(
         cmd,
         stdout=subprocess.PIPE,
@@ -405,6 +413,7 @@ def _run(args, busy: bool, tmp: str) -> dict:
         text=True,
         start_new_session=True,
         env=_profile_env(args, tmp),
+        preexec_fn=_pdeathsig,
     )
     reader = threading.Thread(
         target=lambda: [log.append(ln.rstrip()) for ln in launcher.stdout], daemon=True
