@@ -45,13 +45,13 @@ after it has passed over ``MODEL_HOLD_ANGLE`` of shape motion (the integral of `
 plus the relative change of I^S), its estimate is reported, bit for bit that of the
 one-hypothesis filter; from the first shape motion until then, and once it fails, the other
 hypothesis' is (before any shape motion the two predict alike and the URDF's is reported).
-:attr:`GyroFusion.model_error` says which is reported.  The second hypothesis doubles the
-cost per sample; ``shape_rate_noise=0`` drops it.
+:attr:`GyroFusion.model_error` says which is reported.  The second hypothesis costs 2.3x per
+sample (0.52 against 0.23 ms per joint and gyro sample here); ``shape_rate_noise=0`` drops it.
 
 What the fallback can promise: the gyro's rate with the bias it learnt at rest, i.e. gyro
 integration corrected by the bias of the rests; with L given as known (a robot at rest has
 L = 0), or from the first gyro sample (then about raw gyro integration when that sample's L
-is off by the bias, 1.0-1.2x its final error in the tests).
+is off by the bias, 1.1-1.2x its final error in the tests).
 """
 
 from __future__ import annotations
