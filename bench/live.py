@@ -7,7 +7,8 @@ one process, one executor) as a child process, then publishes sensor_msgs/JointS
 (default 60), stamped with the system clock just before publishing, and records every
 ``gauge/attitude`` that comes back.  Prints
 
-* dropped messages: joint states sent minus attitudes received (after the warm-up);
+* dropped messages: joint states sent minus attitudes received (after the warm-up; the bench
+  waits for a backlog to drain, so late is not counted as dropped);
 * latency from the joint_states stamp to the gauge/attitude receipt: p50, p99, max;
 * CPU use of the launcher process and of this publisher process (% of one core);
 * the publisher's own timing (late ticks), so a slow publisher is not blamed on the nodes.
@@ -518,7 +519,13 @@ def _run(args, busy: bool, tmp: str) -> dict:
             k += 1
         cpu1 = (cpu_seconds(launcher.pid), time.process_time())
         wall1 = time.monotonic()
-        time.sleep(1.0)  # let the last attitudes arrive
+        # let the last attitudes arrive: a backlog is late, not dropped (until 0.5 s without a
+        # new one, at most 10 s)
+        t_quiet, n_seen, t_end = time.monotonic(), -1, time.monotonic() + 10.0
+        while time.monotonic() < t_end and time.monotonic() - t_quiet < 0.5:
+            if len(received) != n_seen:
+                n_seen, t_quiet = len(received), time.monotonic()
+            time.sleep(0.05)
 
         lat = sorted((received[s] - s) * 1e-6 for s in sent if s in received)
         dropped = len(sent) - len(lat)
