@@ -148,6 +148,15 @@ class GaugeNode(Node):
             'reference frame)',
             **ro,
         )
+        self.shape_rate_noise = declare(
+            self,
+            'shape_rate_noise',
+            0.3,
+            'fuse: relative error of the gauge prediction under the filter\'s "URDF is off" '
+            'hypothesis (a payload the URDF lacks; 0 = trust the URDF, half the cost)',
+            range=(0.0, 10.0),
+            **ro,
+        )
         self.imu_outlier_nis = declare(
             self,
             'imu_outlier_nis',
@@ -407,6 +416,7 @@ class GaugeNode(Node):
             imu_rate=self.imu_rate,
             imu_rotation=self._R_ri,
             outlier_nis=self.imu_outlier_nis or None,
+            shape_rate_noise=self.shape_rate_noise,
             **kw,
         )
         if previous is not None:
@@ -789,6 +799,7 @@ class GaugeNode(Node):
         d.set('imu_skipped', self._imu_skipped)
         d.set('angular_momentum', ' '.join(f'{v:.6g}' for v in fu.angular_momentum))
         d.set('gyro_bias', ' '.join(f'{v:.3g}' for v in fu.bias))
+        d.set('imu_model_error', fu.model_error)  # the gyro refused the URDF's prediction
         sd = np.sqrt(np.clip(np.diag(fu.covariance), 0.0, None))
         d.set('attitude_std_deg', ' '.join(f'{v:.3g}' for v in np.degrees(sd[0:3])))
 
