@@ -162,6 +162,7 @@ LIVE = {
         'max_corrections': (3, lambda n: n.max_corrections == 3),
         'correction_duration': (4.0, lambda n: n.correction_duration == 4.0),
         'measure': ('imu', lambda n: n.measure == 'imu'),
+        'objective': ('effort', lambda n: n.objective == 'effort'),
         **_model_cases(),
         **_diag_cases(inputs=False),
     },

@@ -183,3 +183,35 @@ def test_cli_objective_effort(tmp_path, capsys):
     assert d['predicted_error_deg'] < 1e-5
     base = plan_attitude(model('hextilt'), rpy_matrix(0, 0, math.radians(10)), 8.0)
     assert d['effort_integral'] < base.effort_integral
+
+
+def test_planner_node_objective_effort(ros_context):
+    """The planner node's ``objective`` parameter: the service's plans come from the effort
+    objective (the same plan as the Python call), and back to the default when set to
+    velocity."""
+    from geometry_msgs.msg import Quaternion
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+
+    from gauge_ros.nodes.planner import PlannerNode
+
+    m = model('hextilt')
+    node = PlannerNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter('urdf_path', value='hextilt'),
+            Parameter('objective', value='effort'),
+        ],
+    )
+    try:
+        w, x, y, z = so3.quat_from_matrix(rpy_matrix(0, 0, math.radians(10)))
+        target = Quaternion(w=float(w), x=float(x), y=float(y), z=float(z))
+        start = JointState(name=list(m.joint_names), position=[float(v) for v in m.neutral()])
+        got = node.plan(target, 8.0, [], start, True)
+        want = effort_plan('hextilt', (0, 0, 10), 8.0)
+        assert got.effort_integral == pytest.approx(want.effort_integral, rel=1e-9)
+        node.set_parameters([Parameter('objective', value='velocity')])
+        base = node.plan(target, 8.0, [], start, True)
+        assert base.effort_integral > 1.5 * got.effort_integral
+    finally:
+        node.destroy_node()

@@ -291,6 +291,16 @@ class PlannerNode(Node):
             choices=('attitude', 'imu'),
             on_change=live('measure'),
         )
+        self.objective = declare(
+            self,
+            'objective',
+            'velocity',
+            'plans: velocity (short, slow loops; tenths of a second) or effort (the least '
+            'int tau^2 dt among exact plans within the limits; seconds; zero angular momentum '
+            'only, velocity otherwise)',
+            choices=('velocity', 'effort'),
+            on_change=live('objective'),
+        )
 
     def controller_map(self):
         """{controller: [joints]} with the model's joints (an empty list: the joints no other
@@ -429,7 +439,7 @@ class PlannerNode(Node):
 
     def plan(self, target_msg, duration, joints, start_msg, return_to_start):
         """-> AttitudePlan; raises GaugeRosError with a one-line reason."""
-        from gauge_ros.planning import plan_attitude
+        from gauge_ros.planning.effort import plan_attitude
 
         if self.model is None:
             raise GaugeRosError('no robot model yet (robot_description / urdf_path)')
@@ -455,6 +465,7 @@ class PlannerNode(Node):
             return_to_start=bool(return_to_start),
             rate_hz=self.rate_hz,
             angular_momentum=L,
+            objective=self.objective if L is None else 'velocity',
         )
 
     def _on_plan(self, req, res):
