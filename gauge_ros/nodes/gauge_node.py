@@ -44,7 +44,6 @@ from rclpy.node import Node
 
 from gauge_ros.estimation.cleaning import (
     BadSample,
-    VelocityFallback,
     error_kind,
     one_line,
 )
@@ -253,7 +252,6 @@ class GaugeNode(Node):
         self.strict_joints = declare_strict_joints(self)
         self.mapper = None
         self.guard = self.joints.guard
-        self.velocity = self.joints.velocity
         self.frame = ''
         self.joint_names = []
         self._last_monitor = 0.0
@@ -307,6 +305,7 @@ class GaugeNode(Node):
     # model -------------------------------------------------------------------------------------
     def _on_model(self, model) -> None:
         self.mapper = make_mapper(self, model, self._ignore, self.strict_joints, self.mapper)
+        self.joints.set_model(model, self.mapper)
         self.frame = model.reference_frame
         self.joint_names = list(model.joint_names)
         self.m_state.joint_names = list(model.joint_names)
@@ -370,9 +369,7 @@ class GaugeNode(Node):
 
     def _reset_state(self) -> None:
         self.fusion = None  # a new filter at the next joint sample
-        self.integrator.reset()
-        self.guard.reset()
-        self.velocity = VelocityFallback()
+        self.joints.reset()  # attitude, stamp guard and velocity history
         if self.use_imu:
             self.imu_latch = self.imu_mode == 'latch'
             self.imu_latched = False
@@ -534,11 +531,8 @@ class GaugeNode(Node):
             del self.imu_samples[:-50]
 
     def _on_joint_states(self, js) -> None:
-        joints = self.joints
-        # the model's mapper and the velocity fallback are replaced by _on_model / _reset_state
-        joints.model, joints.mapper, joints.velocity = self.models.model, self.mapper, self.velocity
         try:  # guard, mapper, velocity, centroidal map (JointStateStream.sample)
-            s = joints.sample(stamp_to_ns(js.header.stamp), js.name, js.position, js.velocity)
+            s = self.joints.sample(stamp_to_ns(js.header.stamp), js.name, js.position, js.velocity)
         except Exception as exc:
             self.diag.bad(*describe(exc))
             return
