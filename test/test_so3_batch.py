@@ -49,6 +49,16 @@ def test_batch_against_scipy_and_shapes():
     assert so3.quat_from_matrix_batch(np.empty((0, 3, 3))).shape == (0, 4)
 
 
+def test_one_matrix_path_equals_the_batch_bit_for_bit():
+    """quat_from_matrix of a single 3x3 (Python floats, the TF and hot paths) gives the bits of
+    the array path, in every branch, on non-orthogonal input and at exactly pi."""
+    R = np.concatenate([_rotations(2000, seed=5), so3.exp(np.pi * np.eye(3))])
+    ref = so3.quat_from_matrix(R)  # the array path (shape (N, 3, 3))
+    one = np.array([so3.quat_from_matrix(r) for r in R])
+    assert one.shape == ref.shape
+    assert np.array_equal(one.view(np.int64), ref.view(np.int64))
+
+
 @pytest.mark.parametrize('axis', [0, 1, 2])
 def test_batch_at_exactly_pi(axis):
     R = so3.exp(np.pi * np.eye(3)[axis])[None].repeat(3, axis=0)

@@ -13,6 +13,8 @@ This is the 3D fast path of :mod:`.lie`: :func:`hat` / :func:`vee` *are* ``lie.h
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import lie
@@ -71,6 +73,8 @@ def exp(w: ArrayLike) -> FloatArray:
 def quat_from_matrix(R: ArrayLike) -> FloatArray:
     """Rotation matrix -> unit quaternion (w, x, y, z) with w >= 0 (Shepperd's method)."""
     R = np.asarray(R, dtype=float)
+    if R.shape == (3, 3):
+        return np.array(_quat_from_matrix_one(R.tolist()))
     batch = R.shape[:-2]
     Rf = R.reshape(-1, 3, 3)
     q = np.empty((Rf.shape[0], 4))
@@ -115,6 +119,30 @@ def quat_from_matrix(R: ArrayLike) -> FloatArray:
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     q[q[:, 0] < 0] *= -1.0
     return q.reshape(batch + (4,))
+
+
+def _quat_from_matrix_one(m: list[list[float]]) -> list[float]:
+    """:func:`quat_from_matrix` of one matrix on Python floats (the same operations in the same
+    order, so the same bits, at a tenth of the cost: the TF and hot paths)."""
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = m
+    tr = m00 + m11 + m22
+    c = max(range(4), key=(tr, m00, m11, m22).__getitem__)  # the first largest, as argmax
+    if c == 0:
+        s = 2.0 * math.sqrt(max(1.0 + tr, 0.0))
+        q = [0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s]
+    elif c == 1:
+        s = 2.0 * math.sqrt(max(1.0 + m00 - m11 - m22, 0.0))
+        q = [(m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s]
+    elif c == 2:
+        s = 2.0 * math.sqrt(max(1.0 - m00 + m11 - m22, 0.0))
+        q = [(m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s]
+    else:
+        s = 2.0 * math.sqrt(max(1.0 - m00 - m11 + m22, 0.0))
+        q = [(m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s]
+    w, x, y, z = q
+    n = math.sqrt(((w * w + x * x) + y * y) + z * z)
+    q = [w / n, x / n, y / n, z / n]
+    return [-v for v in q] if q[0] < 0 else q
 
 
 def quat_from_matrix_batch(R: ArrayLike) -> FloatArray:
