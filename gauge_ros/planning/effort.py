@@ -139,50 +139,86 @@ class _ServoDynamics:
         self.n = int(model.n)
         self.damping = np.asarray(model.joint_damping, dtype=float).reshape(self.n)
 
+    def _mass_matrices(self, Q: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Pinocchio configurations (N, nq) and joint-space inertia M (N, nv, nv) at the rows
+        of Q (one ``crba`` per row; the batch algebra afterwards is numpy's)."""
+        pin, pm, d = self._pin, self.pm, self.data
+        QP = np.stack([self.model.pin_configuration(q) for q in Q])
+        M = np.empty((len(Q), pm.nv, pm.nv))
+        for i, qp in enumerate(QP):
+            M[i] = pin.crba(pm, d, qp)
+        iu = np.triu_indices(pm.nv, 1)
+        M[:, iu[1], iu[0]] = M[:, iu[0], iu[1]]
+        return QP, M
+
+    def torques(self, Q: FloatArray, Qd: FloatArray, Qdd: FloatArray) -> FloatArray:
+        """(N, n) servo torque at the rows of (Q, Qd, Qdd), no derivatives."""
+        pin, pm, d = self._pin, self.pm, self.data
+        QP, M = self._mass_matrices(Q)
+        Mbb, Mbj, Mjb, Mjj = M[:, :6, :6], M[:, :6, 6:], M[:, 6:, :6], M[:, 6:, 6:]
+        V = np.concatenate([-np.linalg.solve(Mbb, (Mbj @ Qd[:, :, None]))[..., 0], Qd], axis=1)
+        h = np.empty((len(Q), pm.nv))
+        for i in range(len(Q)):
+            h[i] = pin.nonLinearEffects(pm, d, QP[i], V[i])
+        rhs = h[:, :6] + (Mbj @ Qdd[:, :, None])[..., 0]
+        a_b = -np.linalg.solve(Mbb, rhs[:, :, None])
+        out: FloatArray = (
+            (Mjb @ a_b)[..., 0] + (Mjj @ Qdd[:, :, None])[..., 0] + h[:, 6:] + self.damping * Qd
+        )
+        return out
+
     def torque(self, q: FloatArray, qd: FloatArray, qdd: FloatArray) -> FloatArray:
         """(n,) servo torque only (no derivatives)."""
-        pin, pm, d = self._pin, self.pm, self.data
-        qp = self.model.pin_configuration(q)
-        M = np.asarray(pin.crba(pm, d, qp))
-        M = np.triu(M) + np.triu(M, 1).T
-        v = np.concatenate([np.linalg.solve(M[:6, :6], -M[:6, 6:] @ qd), qd])
-        h = np.asarray(pin.nonLinearEffects(pm, d, qp, v))
-        a_b = -np.linalg.solve(M[:6, :6], h[:6] + M[:6, 6:] @ qdd)
-        out: FloatArray = M[6:, :6] @ a_b + M[6:, 6:] @ qdd + h[6:] + self.damping * qd
+        out: FloatArray = self.torques(q[None], qd[None], qdd[None])[0]
         return out
+
+    def linearise_batch(
+        self, Q: FloatArray, Qd: FloatArray, Qdd: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """At the rows of (Q, Qd, Qdd): (tau (N, n), dtau/dq, dtau/dqdot, dtau/dqddot, each
+        (N, n, n)): the Pinocchio calls per row, the elimination of the base in one batch."""
+        pin, pm, d = self._pin, self.pm, self.data
+        N, nv = len(Q), pm.nv
+        QP, M = self._mass_matrices(Q)
+        Mbb_inv = np.linalg.inv(M[:, :6, :6])
+        Mbj, Mjb = M[:, :6, 6:], M[:, 6:, :6]
+        vb = -(Mbb_inv @ (Mbj @ Qd[:, :, None]))[..., 0]  # zero momentum: the base rows of M v
+        V = np.concatenate([vb, Qd], axis=1)
+        h = np.empty((N, nv))
+        for i in range(N):
+            h[i] = pin.nonLinearEffects(pm, d, QP[i], V[i])
+        ab = -(Mbb_inv @ (h[:, :6] + (Mbj @ Qdd[:, :, None])[..., 0])[:, :, None])[..., 0]
+        Acc = np.concatenate([ab, Qdd], axis=1)  # unactuated base rows
+        dMv_dq = np.empty((N, 6, self.n))
+        Fq, Fv = np.empty((N, nv, nv)), np.empty((N, nv, nv))
+        tau_full = np.empty((N, nv))
+        zero = np.zeros(nv)
+        for i in range(N):
+            # d(M v)/dq at fixed v = RNEA derivative at zero velocity, acceleration v (no gravity)
+            pin.computeRNEADerivatives(pm, d, QP[i], zero, V[i])
+            dMv_dq[i] = d.dtau_dq[:6, 6:]
+            pin.computeRNEADerivatives(pm, d, QP[i], V[i], Acc[i])
+            Fq[i], Fv[i], tau_full[i] = d.dtau_dq, d.dtau_dv, d.tau
+        dvb_dq = -Mbb_inv @ dMv_dq
+        dvb_dqd = -Mbb_inv @ Mbj
+        Xq = Fq[:, :, 6:] + Fv[:, :, :6] @ dvb_dq
+        Xqd = Fv[:, :, 6:] + Fv[:, :, :6] @ dvb_dqd
+        elim = Mjb @ Mbb_inv  # the base acceleration absorbs the base rows
+
+        def red(X: FloatArray) -> FloatArray:
+            out: FloatArray = X[:, 6:] - elim @ X[:, :6]
+            return out
+
+        tau = tau_full[:, 6:] - (elim @ tau_full[:, :6, None])[..., 0] + self.damping * Qd
+        Dqd = red(Xqd) + np.diag(self.damping)
+        return tau, red(Xq), Dqd, red(M[:, :, 6:])
 
     def linearise(
         self, q: FloatArray, qd: FloatArray, qdd: FloatArray
     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """(tau, dtau/dq, dtau/dqdot, dtau/dqddot), each derivative (n, n)."""
-        pin, pm, d = self._pin, self.pm, self.data
-        qp = self.model.pin_configuration(q)
-        M = np.asarray(pin.crba(pm, d, qp))
-        M = np.triu(M) + np.triu(M, 1).T
-        Mbb_inv = np.linalg.inv(M[:6, :6])
-        Mbj, Mjb = M[:6, 6:], M[6:, :6]
-        v = np.concatenate([-Mbb_inv @ (Mbj @ qd), qd])  # zero momentum: the first rows of M v
-        h = np.asarray(pin.nonLinearEffects(pm, d, qp, v))
-        a = np.concatenate([-Mbb_inv @ (h[:6] + Mbj @ qdd), qdd])  # unactuated base rows
-        # d(M v)/dq at fixed v = RNEA derivative at zero velocity, acceleration v (no gravity)
-        pin.computeRNEADerivatives(pm, d, qp, np.zeros(pm.nv), v)
-        dMv_dq = np.array(d.dtau_dq[:6, 6:])
-        pin.computeRNEADerivatives(pm, d, qp, v, a)
-        Fq, Fv = np.asarray(d.dtau_dq), np.asarray(d.dtau_dv)
-        tau_full = np.asarray(d.tau)
-        dvb_dq = -Mbb_inv @ dMv_dq
-        dvb_dqd = -Mbb_inv @ Mbj
-        Xq = Fq[:, 6:] + Fv[:, :6] @ dvb_dq
-        Xqd = Fv[:, 6:] + Fv[:, :6] @ dvb_dqd
-        elim = Mjb @ Mbb_inv  # the base acceleration absorbs the base rows
-
-        def red(X: FloatArray) -> FloatArray:
-            out: FloatArray = X[6:] - elim @ X[:6]
-            return out
-
-        tau = tau_full[6:] - elim @ tau_full[:6] + self.damping * qd
-        Dqd = red(Xqd) + np.diag(self.damping)
-        return tau, red(Xq), Dqd, red(M[:, 6:])
+        tau, Dq, Dqd, Dqdd = self.linearise_batch(q[None], qd[None], qdd[None])
+        return tau[0], Dq[0], Dqd[0], Dqdd[0]
 
 
 Clock = Callable[[FloatArray], tuple[FloatArray, FloatArray, FloatArray]]
@@ -337,7 +373,7 @@ class _EffortProblem:
     def value(self, C: FloatArray) -> tuple[float, float]:
         """(objective with penalties, effort int |tau|^2 dt) of path C (no derivatives)."""
         Q, V, A = self.kinematics(C)
-        tau = np.stack([self.dyn.torque(q, v, a) for q, v, a in zip(Q, V, A)])
+        tau = self.dyn.torques(Q, V, A)
         E = float(np.sum(self.quad.w * np.sum(tau * tau, axis=1)))
         pen = 0.0
         for viol, sc, _ in self._violations(C, tau):
@@ -351,18 +387,15 @@ class _EffortProblem:
         Q, V, A = self.kinematics(C)
         N, nb, nj, idx = len(qz.t), self.nb, self.nj, self.idx
         n = len(self.q0)
-        tau = np.empty((N, n))
-        Jt = np.empty((N, n, nb, nj))
-        for i in range(N):
-            tau[i], Dq, Dqd, Dqdd = self.dyn.linearise(Q[i], V[i], A[i])
-            dq = self.B0[i]  # d q_j / d C[b, j] = B0[i, b]
-            dqd = self.B1[i] * qz.ds[i]
-            dqdd = self.B2[i] * qz.ds[i] ** 2 + self.B1[i] * qz.dds[i]
-            Jt[i] = (
-                Dq[:, None, idx] * dq[None, :, None]
-                + Dqd[:, None, idx] * dqd[None, :, None]
-                + Dqdd[:, None, idx] * dqdd[None, :, None]
-            )
+        tau, Dq, Dqd, Dqdd = self.dyn.linearise_batch(Q, V, A)
+        # d q_j / d C[b, j] = B0[i, b], and so on for the speeds and accelerations
+        dqd = self.B1 * qz.ds[:, None]
+        dqdd = self.B2 * (qz.ds**2)[:, None] + self.B1 * qz.dds[:, None]
+        Jt = (
+            np.einsum('irj,ib->irbj', Dq[:, :, idx], self.B0)
+            + np.einsum('irj,ib->irbj', Dqd[:, :, idx], dqd)
+            + np.einsum('irj,ib->irbj', Dqdd[:, :, idx], dqdd)
+        )
         sw = np.sqrt(qz.w)
         rows = [(sw[:, None] * tau).ravel()]
         jac = [(sw[:, None, None, None] * Jt).reshape(N * n, nb * nj)]
@@ -582,7 +615,7 @@ def servo_effort(model: Any, path: ShapePath, T: float, N: int = 64) -> float:
     qz = _Quadrature(T, N, uniform_clock)  # nodes and weights in t only: path.in_time clocks
     Q, V, A = path.in_time(qz.t, T)
     dyn = _ServoDynamics(model)
-    tau = np.stack([dyn.torque(q, v, a) for q, v, a in zip(Q, V, A)])
+    tau = dyn.torques(Q, V, A)
     return float(np.sum(qz.w * np.sum(tau * tau, axis=1)))
 
 
