@@ -42,11 +42,13 @@ import time
 import numpy as np
 from rclpy.node import Node
 
+from gauge_ros.estimation import imu_stream
 from gauge_ros.estimation.cleaning import (
     BadSample,
     error_kind,
     one_line,
 )
+from gauge_ros.estimation.imu_stream import HOLD, SKIP, ImuEvents, ImuStage
 from gauge_ros.estimation.stream import JointStateStream, describe
 from gauge_ros.gauge.monitor import condition_number
 from gauge_ros.io.qos import SensorSubscription, create_quiet_publisher, sensor_qos
@@ -62,13 +64,34 @@ from gauge_ros.nodes.shape_estimator import (
 )
 from gauge_ros.nodes.tf import LinkTree, WorldTF, world_to_root
 
-#: imu samples held for the next joint sample at most (older ones are dropped and counted)
-_MAX_PENDING_IMU = 1000
 _POS_VAR = 1e6  # position / linear velocity are not estimated: huge variance in Odometry
 
 
 def _frame_name(value: str) -> str | None:
     return None if value.strip() else 'a frame name cannot be empty'
+
+
+class _NodeImuEvents(ImuEvents):
+    """The imu stage's reports onto the node: /diagnostics counts and waiting, the log."""
+
+    def __init__(self, node: GaugeNode) -> None:
+        super().__init__()
+        self.node = node
+
+    def bad(self, kind: str, detail: str) -> None:
+        self.node.diag.bad(kind, detail)
+
+    def info(self, text: str) -> None:
+        self.node.get_logger().info(text)
+
+    def warning(self, text: str) -> None:
+        self.node.get_logger().warning(text)
+
+    def waiting(self, text: str | None) -> None:
+        self.node.diag.waiting = text
+
+    def momentum(self) -> None:
+        self.node._update_L_diag()
 
 
 class GaugeNode(Node):
@@ -118,7 +141,7 @@ class GaugeNode(Node):
         self.gyro_noise_density = declare(
             self,
             'gyro_noise_density',
-            1e-4,
+            imu_stream.GYRO_NOISE_DENSITY,
             'fuse: white gyro noise (rad/s/sqrt(Hz))',
             range=(0.0, 10.0),
             **ro,
@@ -126,7 +149,7 @@ class GaugeNode(Node):
         self.gyro_bias_random_walk = declare(
             self,
             'gyro_bias_random_walk',
-            1e-5,
+            imu_stream.GYRO_BIAS_RANDOM_WALK,
             'fuse: gyro bias random walk (rad/s/sqrt(s))',
             range=(0.0, 10.0),
             **ro,
@@ -134,7 +157,7 @@ class GaugeNode(Node):
         self.imu_rate = declare(
             self,
             'imu_rate',
-            500.0,
+            imu_stream.IMU_RATE,
             'fuse: nominal imu rate (Hz; per-sample gyro noise)',
             range=(1e-3, 1e6),
             **ro,
@@ -150,7 +173,7 @@ class GaugeNode(Node):
         self.shape_rate_noise = declare(
             self,
             'shape_rate_noise',
-            0.3,
+            imu_stream.SHAPE_RATE_NOISE,
             'fuse: relative error of the gauge prediction under the filter\'s "URDF is off" '
             'hypothesis (a payload the URDF lacks; 0 = trust the URDF, half the cost)',
             range=(0.0, 10.0),
@@ -165,22 +188,13 @@ class GaugeNode(Node):
             range=(0.0, 1e12),
             **ro,
         )
-        self.fusion = None  # GyroFusion (imu_mode fuse), made at the first joint sample
-        self._pending_imu = []  # (stamp ns, gyro) newer than the latest joint sample
-        self._last_gauge = None  # (stamp ns, Omega, I^S) of the latest joint sample fused
-        self._joint_dt = None  # nominal joint period (ns): the smallest recent interval
-        self._imu_skipped = 0  # imu samples not fused: in a joint gap, or no joint samples
-        self._R_ri = None  # imu axes -> reference frame, once known
-        self._imu_frame = ''
-        self._set_imu_max_offset(
-            declare(
-                self,
-                'imu_max_offset',
-                0.005,
-                's: the imu sample that sets L must lie this close to a joint sample',
-                range=(0.0, 10.0),
-                on_change=self._set_imu_max_offset,
-            )
+        imu_max_offset = declare(
+            self,
+            'imu_max_offset',
+            imu_stream.IMU_MAX_OFFSET,
+            's: the imu sample that sets L must lie this close to a joint sample',
+            range=(0.0, 10.0),
+            on_change=self._set_imu_max_offset,
         )
         L0 = declare_list(
             self,
@@ -233,22 +247,34 @@ class GaugeNode(Node):
         # integrator, stamp guard and velocity fallback are the node's (shape_state too)
         self.joints = JointStateStream(self._clock_ns, angular_momentum=self.L0)
         self.integrator = self.joints.integrator
-        self.imu_omega = None  # latest imu body rate (reference frame)
-        self.imu_samples = []  # recent (stamp ns, body rate) while L is not latched yet
-        self._imu_waits = 0
-        self.imu_wait = declare(
+        imu_wait = declare(
             self,
             'imu_wait',
-            500,
+            imu_stream.IMU_WAIT,
             'joint samples to wait for a matching imu sample while an imu publisher exists',
             range=(0, 10**9),
-            on_change=lambda v: setattr(self, 'imu_wait', v),
+            on_change=lambda v: setattr(self.imu, 'wait', v),
         )
         self._imu_topic = self.resolve_topic_name('imu')
         self._imu_pub_checked = -1e9
         self._imu_publishers = 0
-        self.imu_latch = self.imu_mode == 'latch'  # next sample latches L from the imu
-        self.imu_latched = False
+        # the imu latch / fusion is estimation.imu_stream's (what replay --midpoints causal
+        # --imu fuse|latch runs); the node gives it the messages and "an imu publisher exists"
+        self.imu = ImuStage(
+            self.integrator,
+            self.imu_mode,
+            lambda: self._imu_publisher_count() > 0,
+            _NodeImuEvents(self),
+            angular_momentum=self.L0,
+            gyro_noise_density=self.gyro_noise_density,
+            gyro_bias_random_walk=self.gyro_bias_random_walk,
+            imu_rate=self.imu_rate,
+            imu_link=self.imu_link,
+            shape_rate_noise=self.shape_rate_noise,
+            outlier_nis=self.imu_outlier_nis,
+            max_offset_ns=int(1e9 * imu_max_offset),
+            wait=imu_wait,
+        )
         self.strict_joints = declare_strict_joints(self)
         self.mapper = None
         self.guard = self.joints.guard
@@ -316,32 +342,19 @@ class GaugeNode(Node):
         self._set_frames(self.frame)
         self.tree = None if model.reference_frame == model.root_link else LinkTree(model)
         self.tf.set_frames(self.odom_frame, model.root_link)
-        self._R_ri = None
-        if self.imu_mode == 'fuse':
-            self._imu_axes(model)
+        self.imu.set_model(model)
 
     # parameters set at run time ------------------------------------------------------------------
     def _set_imu_max_offset(self, value: float) -> None:
-        self.imu_max_offset_ns = int(1e9 * value)
+        if hasattr(self, 'imu'):  # at run time (at start the stage takes the declared value)
+            self.imu.max_offset_ns = int(1e9 * value)
 
     def _set_aux_rate(self, rate: float) -> None:
         self.aux_dt_ns = int(1e9 / rate) if rate > 0 else 0
 
     def _set_L_param(self, L) -> None:
         self.L0 = np.array(L, dtype=float) if L else np.zeros(3)
-        if self.imu_mode == 'fuse':
-            if self.integrator is not None:  # the L in force (diagnostics) until a filter exists
-                self.integrator.set_angular_momentum(self.L0)
-            if self.fusion is not None:  # L from now, attitude and bias kept
-                self.fusion = self._new_fusion(self.fusion, self.L0 if L else None)
-            self._update_L_diag()
-            self.get_logger().info(f'angular momentum L = {self.L0.tolist()} (parameter)')
-            return
-        if self.integrator is not None:
-            self.integrator.set_angular_momentum(self.L0)
-            self.imu_latch = False  # an explicit L wins over the imu
-            self._update_L_diag()
-            self.get_logger().info(f'angular momentum L = {self.L0.tolist()} (parameter)')
+        self.imu.set_parameter_momentum(L)
 
     def _set_odom_frame(self, frame: str) -> None:
         self.odom_frame = frame
@@ -368,131 +381,20 @@ class GaugeNode(Node):
         self.m_state.reference_frame = frame
 
     def _reset_state(self) -> None:
-        self.fusion = None  # a new filter at the next joint sample
+        self.imu.reset()  # a new filter at the next joint sample, or latch again
         self.joints.reset()  # attitude, stamp guard and velocity history
-        if self.use_imu:
-            self.imu_latch = self.imu_mode == 'latch'
-            self.imu_latched = False
-            self.imu_samples = []
-            self._imu_waits = 0
 
-    # imu fusion ----------------------------------------------------------------------------------
-    def _imu_axes(self, model, frame_id: str = '') -> None:
-        """``R_ri`` (imu axes -> reference frame) from ``imu_link`` or the imu ``frame_id``."""
-        from gauge_ros.errors import ModelError
-        from gauge_ros.estimation.fusion import imu_rotation
-
-        link = self.imu_link or frame_id
-        if not link:
-            return  # not known yet: the reference frame until an imu message names its frame
-        try:
-            self._R_ri = imu_rotation(model, link)
-        except ModelError as exc:
-            if self.imu_link:
-                self.diag.bad('bad_imu_link', f'{exc}: imu axes taken as the reference frame')
-            self._R_ri = np.eye(3)
-        if self.fusion is not None and not self.fusion.initialized:
-            self.fusion.R_ri = self._R_ri
-
-    def _new_fusion(self, previous=None, angular_momentum=None, R0=None):
-        """A :class:`GyroFusion` from the parameters; ``previous``: keep its attitude, bias and
-        counts (a new L at run time); ``R0``: start from this attitude (the integrator's, when
-        an imu appears after joint samples were integrated without one)."""
-        from gauge_ros.estimation.fusion import GyroFusion
-
-        kw = {}
-        if R0 is not None:
-            kw.update(R0=R0)
-        if previous is not None:
-            kw.update(R0=previous.R, bias=previous.bias)
-        if angular_momentum is not None:
-            kw.update(angular_momentum=angular_momentum, momentum_std=1e-3)
-        fu = GyroFusion(
-            self.gyro_noise_density,
-            self.gyro_bias_random_walk,
-            imu_rate=self.imu_rate,
-            imu_rotation=self._R_ri,
-            outlier_nis=self.imu_outlier_nis or None,
-            shape_rate_noise=self.shape_rate_noise,
-            **kw,
-        )
-        if previous is not None:
-            fu.rejected, fu.late, fu.updates = previous.rejected, previous.late, previous.updates
-        self._pending_imu = []
-        self._last_gauge = None
-        return fu
-
-    def _on_fused_imu(self, msg, w) -> None:
-        """An imu sample in ``fuse`` mode: into the filter now if a joint sample at or after its
-        stamp has been seen, else held until the next joint sample (see :meth:`_fuse_joint`)."""
-        model = self.models.model if self.models is not None else None
-        if self._R_ri is None and model is not None and msg.header.frame_id:
-            self._imu_axes(model, msg.header.frame_id)
-        if self.fusion is None or self._last_gauge is None:
-            return  # no joint sample yet: nothing to correct (not a bad sample)
-        t_ns = stamp_to_ns(msg.header.stamp) or self._clock_ns()
-        if t_ns <= self._last_gauge[0]:
-            self._fuse_gyro(t_ns, w)
-            return
-        pending = self._pending_imu
-        pending.append((t_ns, w))
-        if len(pending) > _MAX_PENDING_IMU:  # no joint samples: no prediction to compare with
-            pending.pop(0)
-            self._imu_skipped += 1
-
-    def _fuse_joint(self, fu, t_ns: int, Omega, I) -> None:
-        """A joint sample into the filter, with the imu samples held before it in stamp order.
-
-        The gyro is compared with the gauge prediction at its own stamp (eq. (31)); an imu
-        sample between two joint samples gets Omega and I^S interpolated linearly between them
-        (a held Omega would lag the prediction by up to a sample period and bias the filter).
-        Inside a gap of the joint stream (an interval over 1.5 nominal periods: samples lost)
-        the interpolated prediction is not trusted: those imu samples are skipped (counted)."""
-        pending = self._pending_imu
-        last = self._last_gauge
-        gap = False
-        if last is not None:
-            dt = t_ns - last[0]
-            ref = self._joint_dt
-            self._joint_dt = dt if ref is None else min(dt, ref + (ref >> 10) + 1)
-            gap = dt > 1.5 * self._joint_dt
-        if pending:
-            later = []
-            for t_i, w_i in pending:
-                if t_i >= t_ns:
-                    later.append((t_i, w_i))
-                    continue
-                if gap and t_i > last[0]:
-                    self._imu_skipped += 1
-                    continue
-                if last is not None and last[0] < t_i:
-                    a = (t_i - last[0]) / (t_ns - last[0])
-                    fu.gauge(
-                        t_i * 1e-9, (1.0 - a) * last[1] + a * Omega, (1.0 - a) * last[2] + a * I
-                    )
-                self._fuse_gyro(t_i, w_i)
-            pending[:] = later
-        fu.gauge(t_ns * 1e-9, Omega, I)
-        self._last_gauge = (t_ns, np.array(Omega, dtype=float), np.array(I, dtype=float))
-        while pending and pending[0][0] == t_ns:
-            self._fuse_gyro(*pending.pop(0))
-
-    def _fuse_gyro(self, t_ns: int, w) -> None:
-        """One imu sample into the filter (propagate with the held gauge sample, correct)."""
-        fu = self.fusion
-        was = fu.initialized
-        try:
-            fu.gyro(t_ns * 1e-9, w)
-        except Exception as exc:
-            self.diag.bad('imu_' + error_kind(exc), one_line(exc))
-            return
-        if not was and fu.initialized:
-            self.diag.waiting = None
-            self._update_L_diag()
-            self.get_logger().info(
-                f'angular momentum from imu: L = {np.round(fu.angular_momentum, 9).tolist()} '
-                '(inertial frame; fused with every imu sample from now on)'
-            )
+    # the imu stage's state, by the names the node had (tests and tools read them) ----------
+    fusion = property(lambda self: self.imu.fusion, doc='GyroFusion (fuse), or None')
+    imu_omega = property(lambda self: self.imu.omega, doc='latest imu body rate')
+    imu_samples = property(lambda self: self.imu.samples, doc='latch: recent (ns, rate)')
+    imu_latch = property(lambda self: self.imu.latch, doc='the next imu sample latches L')
+    imu_latched = property(lambda self: self.imu.latched, doc='L latched from the imu')
+    imu_wait = property(lambda self: self.imu.wait, doc='joint samples to wait for the imu')
+    imu_max_offset_ns = property(lambda self: self.imu.max_offset_ns, doc='latch offset (ns)')
+    _pending_imu = property(lambda self: self.imu.pending, doc='imu held for a joint sample')
+    _imu_skipped = property(lambda self: self.imu.skipped, doc='imu samples not fused')
+    _use_L = property(lambda self: self.imu.use_L, doc='I^S passed to the integrator')
 
     def _imu_publisher_count(self) -> int:
         """Publishers of the imu topic (a graph query at most once a second)."""
@@ -502,33 +404,19 @@ class GaugeNode(Node):
             self._imu_publishers = self.count_publishers(self._imu_topic)
         return self._imu_publishers
 
-    def _imu_expected(self) -> bool:
-        """True (and counts a wait) while an imu publisher exists and its first sample has
-        not come, for at most ``imu_wait`` joint samples."""
-        if self._imu_waits < self.imu_wait and self._imu_publisher_count() > 0:
-            self._imu_waits += 1
-            self.diag.waiting = 'waiting for the first imu sample (it sets the angular momentum)'
-            return True
-        return False
-
     @property
     def attitude(self) -> np.ndarray:
         """The current attitude R (3x3): the filter's (fuse) or the integrator's."""
-        return self.fusion.R if self.fusion is not None else self.integrator.R
+        return self.imu.attitude
 
     # inputs ------------------------------------------------------------------------------------
     def _on_imu(self, msg) -> None:
-        w = vector3_to_array(msg.angular_velocity)
-        if not np.isfinite(w).all():
-            self.diag.bad('imu_nan', 'non-finite imu angular velocity')
-            return
-        self.imu_omega = w
-        if self.imu_mode == 'fuse':
-            self._on_fused_imu(msg, w)
-            return
-        if self.imu_latch:
-            self.imu_samples.append((stamp_to_ns(msg.header.stamp), self.imu_omega))
-            del self.imu_samples[:-50]
+        self.imu.imu(
+            stamp_to_ns(msg.header.stamp),
+            vector3_to_array(msg.angular_velocity),
+            msg.header.frame_id,
+            self._clock_ns,
+        )
 
     def _on_joint_states(self, js) -> None:
         try:  # guard, mapper, velocity, centroidal map (JointStateStream.sample)
@@ -580,27 +468,18 @@ class GaugeNode(Node):
     def _step(self, stamp, t_ns, Omega, I, Ls, terms, q, qdot) -> None:
         if self.mapper is not None and self.mapper.last_ignored:
             report_ignored(self.diag, self.mapper)
-        fu = self.fusion
-        try:
-            # fuse: the filter once an imu publishes; until then (a robot without an imu) the
-            # plain integrator, which costs a sixth of a filter step on the 1 kHz path
-            if self.imu_mode == 'fuse' and (fu is not None or self._imu_publisher_count() > 0):
-                if fu is None:
-                    L0 = self.L0 if np.any(self.L0 != 0.0) else None
-                    R0 = self.integrator.R if self.integrator.n_samples else None
-                    fu = self.fusion = self._new_fusion(None, L0, R0=R0)
-                self._fuse_joint(fu, t_ns, Omega, I)
-            else:
-                if self.imu_latch and not self._latch_from_imu(t_ns, I, Omega):
-                    return  # waiting for the imu sample that sets L (see _latch_from_imu)
-                self.integrator.push(t_ns * 1e-9, Omega, I if self._use_L else None)
+        try:  # the imu latch / fusion or the plain integrator (estimation.imu_stream)
+            outcome = self.imu.joint(t_ns, Omega, I)
         except Exception as exc:
             self.diag.bad(error_kind(exc), one_line(exc))
             return
+        if outcome == SKIP:
+            return  # waiting for the imu sample that sets L (latch)
         self.guard.accept(t_ns)
+        if outcome == HOLD:
+            return  # the filter has the sample; nothing to publish before L is known
+        fu = self.imu.fusion
         if fu is not None:
-            if not fu.initialized and self._imu_expected():
-                return  # the filter has the sample; nothing to publish before L is known
             w, x, y, z = fu.quaternion.tolist()
             om = fu.omega.tolist()
         else:
@@ -657,43 +536,6 @@ class GaugeNode(Node):
         else:
             Rw, pw = world_to_root(R, terms.com, *self.tree.root_in_reference(q))
         self.tf.publish(stamp, Rw, pw)
-
-    def _latch_from_imu(self, t_ns, I, Omega) -> bool:
-        """Set L = R I^S (omega_imu + Omega) (eq. (31)) from the imu sample nearest this joint
-        sample.  Returns False to skip this sample: an imu publisher exists but no imu sample
-        lies within ``imu_max_offset`` yet (at most ``imu_wait`` samples, then the latest imu
-        sample is used).  Without an imu publisher the node integrates with the current L."""
-        integ = self.integrator
-        if not self.imu_samples:
-            return not self._imu_expected()
-        t_imu, w_imu = min(self.imu_samples, key=lambda s: abs(s[0] - t_ns))
-        if t_imu != t_ns and self._imu_waits < min(20, self.imu_wait):
-            # prefer an imu sample stamped like a joint sample (the sim stamps both alike): a
-            # tumbling body's rate changes within one period, and L must match I^S and Omega
-            self._imu_waits += 1
-            return False
-        if abs(t_imu - t_ns) > self.imu_max_offset_ns:
-            if self._imu_waits < self.imu_wait:
-                self._imu_waits += 1
-                return False
-            t_imu, w_imu = self.imu_samples[-1]
-            self.get_logger().warning(
-                f'no imu sample within {self.imu_max_offset_ns * 1e-6:g} ms of the '
-                'joint samples: using the latest one for L'
-            )
-        if integ.n_samples:
-            integ.reset(integ.R)  # the integral restarts here, consistent with the new L
-        integ.set_angular_momentum_from_body_rate(w_imu, I, Omega)
-        self.imu_latch = False
-        self.imu_latched = True
-        self.imu_samples = []
-        self.diag.waiting = None
-        self._update_L_diag()
-        self.get_logger().info(
-            f'angular momentum from imu (stamp offset {(t_imu - t_ns) * 1e-6:.3f} ms): '
-            f'L = {np.round(integ.angular_momentum, 9).tolist()} (inertial frame, held from now on)'
-        )
-        return True
 
     def _publish_state(self, stamp, Omega, om, quat, I, Ls, terms, q, qdot) -> None:
         s = self.m_state
@@ -766,17 +608,11 @@ class GaugeNode(Node):
             return response
         if request.body_frame:
             L = self.attitude @ L
-        try:
-            if self.imu_mode == 'fuse':
-                # L from now, attitude and bias kept; the filter still corrects L from the gyro
-                self.fusion = self._new_fusion(self.fusion, L)
-            else:
-                self.integrator.set_angular_momentum(L)
+        try:  # fuse: L from now, attitude and bias kept; the gyro still corrects L
+            self.imu.set_angular_momentum(L)  # an explicit L wins over the imu latch
         except Exception as exc:
             response.success, response.message = False, one_line(exc)
             return response
-        self.imu_latch = False  # an explicit L wins over the imu
-        self._update_L_diag()
         response.success = True
         response.message = f'angular momentum L = {L.tolist()} (inertial frame)'
         self.get_logger().info(response.message)
@@ -800,11 +636,9 @@ class GaugeNode(Node):
     def _update_L_diag(self) -> None:
         if self.fusion is not None:
             self._fusion_diag(self.fusion)
-            self._use_L = True
             self._L_list = self.fusion.angular_momentum.tolist()
             return
         L = self.integrator.angular_momentum
-        self._use_L = bool(np.any(L != 0.0))
         self._L_list = [float(v) for v in L]
         self.diag.set('angular_momentum', ' '.join(f'{v:.6g}' for v in L))
         self.diag.set('imu_latched', self.imu_latched)
