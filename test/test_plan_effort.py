@@ -215,3 +215,24 @@ def test_planner_node_objective_effort(ros_context):
         assert base.effort_integral > 1.5 * got.effort_integral
     finally:
         node.destroy_node()
+
+
+@pytest.mark.parametrize('name', ['hextilt', 'g1'])
+def test_analytic_holonomy_jacobian_matches_the_planners_differences(name):
+    """The effort stage's midpoint-holonomy Jacobian (connection derivative from Pinocchio's
+    centroidal momentum derivative) against the planner's (A differenced joint by joint)."""
+    from gauge_ros.planning.effort import _EffortProblem
+    from gauge_ros.planning.feasibility import acceleration_limits
+    from gauge_ros.planning.holonomy import holonomy_jacobian
+    from gauge_ros.planning.path import LoopBasis, ShapePath
+
+    m = model(name)
+    basis = LoopBasis(3)
+    C = 0.05 * np.random.default_rng(1).standard_normal((basis.size, m.n))
+    path = ShapePath(m.neutral(), np.arange(m.n), basis, C)
+    acc = acceleration_limits(None, m.n)
+    prob = _EffortProblem(m, path, basis, 8.0, np.eye(3), 0.05, EFFORT_MARGIN, acc, True)
+    assert prob.dyn.analytic_connection
+    J = prob._midpoint_holonomy_jacobian(path)
+    _, J_fd = holonomy_jacobian(m, path, prob.N_jac)
+    np.testing.assert_allclose(J, J_fd, atol=1e-5 * np.abs(J_fd).max())

@@ -61,6 +61,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from gauge_ros.errors import BadInputError
 from gauge_ros.gauge import so3
+from gauge_ros.planning._lie import right_jacobian
 from gauge_ros.planning.feasibility import (
     EFFORT_MARGIN,
     VELOCITY_MARGIN,
@@ -138,6 +139,35 @@ class _ServoDynamics:
         self.pm, self.data = pm, pm.createData()
         self.n = int(model.n)
         self.damping = np.asarray(model.joint_damping, dtype=float).reshape(self.n)
+        # joint j is the velocity coordinate 6 + j and Omega is the root's (FreeFloatingModel)
+        self.analytic_connection = bool(
+            getattr(model, '_ref_plain', False) and getattr(model, '_q_tail', False)
+        )
+
+    def connection_and_derivative(
+        self, Q: FloatArray, V: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """At the rows of (Q, V) (joint velocities V, base held still): the connection
+        A(q) (N, 3, n) and ``G = d(A(q) v)/dq`` (N, 3, n) at fixed v, analytic: with the base
+        at the identity, ``Omega = (I^S)^-1 L^S`` (:meth:`FreeFloatingModel.gauge_terms`), so
+        ``d_j Omega = (I^S)^-1 (d_j L^S - d_j(I^S) Omega)``, both from Pinocchio's centroidal
+        momentum derivative (the second with the base spinning at Omega, joints still)."""
+        pin, pm, d = self._pin, self.pm, self.data
+        N, n, nv = len(Q), self.n, pm.nv
+        A, G = np.empty((N, 3, n)), np.empty((N, 3, n))
+        v, w = np.zeros(nv), np.zeros(nv)
+        zero = np.zeros(nv)
+        for i in range(N):
+            qp = self.model.pin_configuration(Q[i])
+            v[6:] = V[i]
+            Ag = pin.ccrba(pm, d, qp, v)
+            Iinv = np.linalg.inv(Ag[3:6, 3:6])
+            A[i] = Iinv @ Ag[3:6, 6:]
+            w[3:6] = A[i] @ V[i]
+            dL = pin.computeCentroidalDynamicsDerivatives(pm, d, qp, v, zero)[0][3:6, 6:]
+            dI = pin.computeCentroidalDynamicsDerivatives(pm, d, qp, w, zero)[0][3:6, 6:]
+            G[i] = Iinv @ (dL - dI)
+        return A, G
 
     def _mass_matrices(self, Q: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Pinocchio configurations (N, nq) and joint-space inertia M (N, nv, nv) at the rows
@@ -457,10 +487,41 @@ class _EffortProblem:
     def holonomy_jac(self, C: FloatArray, e: FloatArray) -> FloatArray:
         """(k, nb * nj) derivative of :meth:`holonomy_error` (the holonomy rows in the body
         frame through dexp^-1)."""
-        _, Jh = holonomy_jacobian(self.model, self.path(C), self.N_jac)
+        path = self.path(C)
+        if self.dyn.analytic_connection:
+            Jh = self._midpoint_holonomy_jacobian(path)
+        else:
+            _, Jh = holonomy_jacobian(self.model, path, self.N_jac)
         Je = np.einsum('ak,kbj->abj', so3.dexp_inv_matrix(e[:3]), Jh)
         Je = Je.reshape(3, self.nb * self.nj)
         return np.vstack([Je, self.A_rest]) if self.uniform else Je
+
+    def _midpoint_holonomy_jacobian(self, path: ShapePath) -> FloatArray:
+        """(3, nb, nj): the exact derivative of the midpoint holonomy :meth:`holonomy`
+        ``H = prod_i exp(w_i)``, ``w_i = -A(q_i) q'_i / N`` (paper eq. (cat_equation)), as the
+        body-frame vector H^-1 dH, with the connection derivative analytic
+        (:meth:`_ServoDynamics.connection_and_derivative`) where
+        :func:`~gauge_ros.planning.holonomy.holonomy_jacobian` differences A joint by joint:
+        ``H^-1 dH = sum_i S_i^T J_r(w_i) dw_i``, S_i the product of the factors after i."""
+        N = self.N_jac
+        s = (np.arange(N) + 0.5) / N
+        qs = path.allowed(s, 1)  # q' (N, nj)
+        V = np.zeros((N, len(self.q0)))
+        V[:, self.idx] = qs
+        A, G = self.dyn.connection_and_derivative(path.full(s), V)
+        A, G = A[:, :, self.idx], G[:, :, self.idx]
+        w = -np.einsum('iaj,ij->ia', A, qs) / N
+        E = so3.exp(w)
+        after = np.empty((N, 3, 3))  # S_i = E_{i+1} ... E_{N-1}
+        after[-1] = np.eye(3)
+        for i in range(N - 1, 0, -1):
+            after[i - 1] = E[i] @ after[i]
+        Mi = np.einsum('iba,ibc->iac', after, right_jacobian(w)) / N
+        B0, B1 = path.basis.eval(s, 0), path.basis.eval(s, 1)
+        out: FloatArray = -(
+            np.einsum('iaj,ib->abj', Mi @ G, B0) + np.einsum('iaj,ib->abj', Mi @ A, B1)
+        )
+        return out
 
 
 def _kkt_step(Hm: FloatArray, g: FloatArray, Je: FloatArray, e: FloatArray) -> FloatArray:
