@@ -129,14 +129,16 @@ def test_causal_cli_writes_the_csv_and_reports_the_counts(bad_run, tmp_path):
     assert 'causal (what the live gauge node computes' in ' '.join(h.stdout.split())
 
 
-def test_causal_refuses_imu_modes_in_one_line(bad_run, tmp_path):
+def test_causal_imu_modes_need_an_imu_topic_and_use_it_by_default(bad_run, tmp_path):
+    """Without an IMU topic --imu fuse|latch is refused in one line; with one, the default
+    --imu is fuse (the node's imu stage, test_replay_causal_imu) and --imu off is L = 0."""
     bag, _rec = bad_run
     for imu in ('latch', 'fuse'):
-        with pytest.raises(BadInputError, match='--midpoints causal runs the live joint path'):
+        with pytest.raises(BadInputError, match='IMU'):
             replay(bag, imu=imu, midpoints='causal', progress=False)
     with pytest.raises(BadInputError, match='--midpoints must be one of exact, spline, causal'):
         replay(bag, midpoints='live', progress=False)
-    # a bag with an IMU topic: the default --imu would use it
+    # a bag with an IMU topic: the default --imu uses it
     from sensor_msgs.msg import Imu, JointState
     from std_msgs.msg import String
 
@@ -162,10 +164,17 @@ def test_causal_refuses_imu_modes_in_one_line(bad_run, tmp_path):
         text=True,
         timeout=120,
     )
-    assert r.returncode == 1 and 'Traceback' not in r.stderr
-    assert r.stderr.strip().count('\n') == 0 and 'give --imu off' in r.stderr
+    assert r.returncode == 0 and 'Traceback' not in r.stderr, r.stderr
+    # fuse: the first joint sample comes before any gyro sample (held, not published); the
+    # gyro (stamp 0: its log time, 1 s) then sets L = I^S omega = 0 at rest
+    fused = replay(imu_bag, midpoints='causal', progress=False)
+    assert fused.imu_mode == 'fuse' and fused.stamp_ns.tolist() == [2 * 10**9, 3 * 10**9]
+    # three gyro samples: the first sets L, the other two update the filter
+    assert fused.fusion is not None and fused.fusion.updates == 2
+    assert np.allclose(fused.angular_momentum, 0.0, atol=1e-12)
     ok = replay(imu_bag, imu='off', midpoints='causal', progress=False)
     assert ok.n_samples == 3 and ok.velocity_source == 'differentiated positions'
+    assert ok.imu_mode == 'off'
 
 
 class _ConstantGauge:

@@ -23,7 +23,9 @@ A message that fails a step is counted under its kind (:func:`error_kind`) in ``
 the same kinds and numbers as the node's ``/diagnostics`` ``bad.*`` -- and changes nothing
 after that step (steps 2 and 3 keep the message's q as the latest, as the node does).  The
 node runs steps 1-4 with :meth:`JointStateStream.sample` and step 5 in its ``_step``
-(with the imu latch or fusion in between); :meth:`JointStateStream.push` runs all five.
+through the imu stage (:class:`gauge_ros.estimation.imu_stream.ImuStage`: the latch or the
+fusion, or the plain step 5); :meth:`JointStateStream.push` runs all five,
+:meth:`JointStateStream.push_imu_stage` steps 1-4 and the stage, as the node.
 """
 
 from __future__ import annotations
@@ -42,6 +44,7 @@ from gauge_ros.estimation.cleaning import (
     error_kind,
     one_line,
 )
+from gauge_ros.estimation.imu_stream import SKIP, ImuStage
 from gauge_ros.gauge.attitude import AttitudeIntegrator
 
 if TYPE_CHECKING:
@@ -132,6 +135,29 @@ class JointStateStream:
         """Count a message that failed (:func:`describe`)."""
         kind, self.last_error = describe(exc)
         self.counts[kind] = self.counts.get(kind, 0) + 1
+
+    def push_imu_stage(
+        self,
+        stage: ImuStage,
+        stamp_ns: int,
+        names: Sequence[str],
+        positions: ArrayLike,
+        velocities: ArrayLike | None = None,
+    ) -> tuple[JointSample, int] | None:
+        """Steps 1-4, then the imu stage in place of step 5 (:meth:`ImuStage.joint`: the latch
+        or the filter, on this stream's integrator), the stamp accepted unless the stage
+        skipped the sample -- the gauge node's ``_on_joint_states``.  Returns the sample and
+        the stage's outcome (``SKIP``, ``HOLD``, ``PUBLISH``), or None when it was bad
+        (counted)."""
+        try:
+            s = self.sample(stamp_ns, names, positions, velocities)
+            outcome = stage.joint(s.t_ns, s.terms.Omega, s.terms.locked_inertia)
+        except Exception as exc:
+            self.bad(exc)
+            return None
+        if outcome != SKIP:
+            self.guard.accept(s.t_ns)
+        return s, outcome
 
     def push(
         self,

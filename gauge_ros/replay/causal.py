@@ -16,20 +16,34 @@ that gets joint states before its robot model drops them as ``no_robot_descripti
 
 Unlike the whole-bag modes (``spline``, ``exact``) nothing is sorted, merged or interpolated:
 an out-of-order sample is dropped (``stamp_backwards``), not sorted in, and a repeated stamp is
-``stamp_repeated``.  The node's imu latch and fusion are not part of the stream, so this mode
-runs at L = 0 (``--imu off``), or at a known inertial L given to :func:`causal_replay` (the
-node's ``angular_momentum`` parameter).
+``stamp_repeated``.
+
+With an imu topic (``imu='fuse'`` or ``'latch'``) the joint_states and imu messages are merged
+in log order (at one log time: joint_states first) and run through the node's imu stage,
+:class:`gauge_ros.estimation.imu_stream.ImuStage`, with "an imu publisher exists" true from
+the start (a player makes its publishers before the first message) and the node's parameter
+defaults (``gyro_noise_density`` 1e-4, ``imu_rate`` 500, ``imu_outlier_nis`` 0,
+``shape_rate_noise`` 0.3, ``imu_max_offset`` 5 ms, ``imu_wait`` 500): fuse, the error-state
+Kalman filter with the gauge prediction of eq. (31) as process model; latch, L = R I^S
+(omega_imu + Omega) from the imu sample nearest a joint sample.  The samples kept are those the
+node publishes (the latch skips, the filter holds, joint samples while it waits for the first
+imu sample); a non-finite gyro counts as ``imu_nan``, an imu message no Imu parser reads as
+``imu_undecodable``.  It equals the node given the messages in the same order -- what a node
+that keeps up with the player gets.  ``imu='off'`` runs at L = 0, or at a known inertial L
+given to :func:`causal_replay` (the node's ``angular_momentum`` parameter).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from gauge_ros.errors import BadInputError
+from gauge_ros.errors import BadInputError, GaugeRosError
+from gauge_ros.estimation.imu_stream import PUBLISH, ImuStage
 from gauge_ros.estimation.joints import JointStateMapper
 from gauge_ros.estimation.stream import JointStateStream
 from gauge_ros.io.cdr import decode_joint_states
@@ -63,6 +77,10 @@ class CausalRun:
     warnings: list[str]
     ignored_joints: dict[str, int]
     velocity_source: str  # 'measured', or 'differentiated positions' (any sample without)
+    imu_mode: str = 'off'
+    angular_momentum: FloatArray | None = None  # (N, 3) inertial L at each sample (imu on)
+    gyro_bias: FloatArray | None = None  # (N, 3) fuse: the filter's bias (imu axes)
+    stage: ImuStage | None = None  # the imu stage at the end (counts, filter, latch)
 
 
 def _sign_continuous(quat: FloatArray) -> FloatArray:
@@ -80,14 +98,22 @@ def causal_replay(
     strict_joints: bool = False,
     progress: ProgressCallback | None = None,
     angular_momentum: ArrayLike | None = None,
+    imu_topic: str = '',
+    imu_mode: str = 'off',
 ) -> CausalRun:
-    """The joint-state messages of ``topic`` through :class:`JointStateStream`, in log order
-    (module docstring).  ``progress(done, total)`` counts messages.  ``angular_momentum``: a
-    known inertial L (the node's parameter ``angular_momentum``; default 0).  Raises
-    BadInputError (one line) when fewer than two messages are usable."""
+    """The joint-state messages of ``topic`` through :class:`JointStateStream`, in log order,
+    with those of ``imu_topic`` merged in when ``imu_mode`` is 'fuse' or 'latch' (module
+    docstring).  ``progress(done, total)`` counts messages.  ``angular_momentum``: a known
+    inertial L (the node's parameter ``angular_momentum``; default 0).  Raises BadInputError
+    (one line) when fewer than two messages are usable."""
     log_ns, datas = reader.read_topic(topic)
     batch = decode_joint_states(datas)
     n_msg = len(datas)
+    if imu_mode == 'off':
+        imu_topic = ''
+    imu_log, imu_datas = reader.read_topic(imu_topic) if imu_topic else (log_ns[:0], [])
+    # merged log order, joint_states first at one log time: index < n_msg a joint message
+    order = np.lexsort((np.r_[np.zeros(n_msg), np.ones(len(imu_datas))], np.r_[log_ns, imu_log]))
     group = np.full(n_msg, -1, dtype=np.intp)
     row = np.zeros(n_msg, dtype=np.intp)
     for gi, g in enumerate(batch.groups):
@@ -101,7 +127,13 @@ def causal_replay(
     stream = JointStateStream(log_time, angular_momentum)
     mapper = JointStateMapper(model, strict=strict_joints)
     stream.set_model(model, mapper)
-    integ = stream.integrator
+    mode = imu_mode if imu_topic else 'off'
+    stage = ImuStage(
+        stream.integrator, mode, lambda: bool(imu_topic), angular_momentum=angular_momentum
+    )
+    stage.set_model(model)
+    Ls: list[FloatArray] = []
+    biases: list[FloatArray] = []
     skipped: dict[str, int] = {}
     if batch.bad:
         skipped['undecodable'] = len(batch.bad)
@@ -115,35 +147,48 @@ def causal_replay(
     omegas: list[FloatArray] = []
     Rs: list[FloatArray] = []
     measured = True
-    for k in range(n_msg):
-        if progress is not None and k % PROGRESS_EVERY == 0:
-            progress(k, n_msg)
+    n_all = len(order)
+    for done, j in enumerate(order.tolist()):
+        if progress is not None and done % PROGRESS_EVERY == 0:
+            progress(done, n_all)
+        if j >= n_msg:
+            now[0] = int(imu_log[j - n_msg])
+            _imu_message(stage, imu_datas[j - n_msg], log_time)
+            continue
+        k = j
         gi = int(group[k])
         if gi < 0:
             continue  # undecodable, counted above
         g, r = batch.groups[gi], int(row[k])
         now[0] = int(log_ns[k])
         n_ignored = mapper.ignored
-        s = stream.push(int(g.stamp_ns[r]), g.names, g.position[r], g.velocity[r])
+        out = stream.push_imu_stage(
+            stage, int(g.stamp_ns[r]), g.names, g.position[r], g.velocity[r]
+        )
         if mapper.ignored != n_ignored:  # mapped with names the model lacks (as the node counts)
             for name in g.names:
                 if name not in mapper.index and name not in mapper.ignore:
                     ignored[name] = ignored.get(name, 0) + 1
-        if s is None:
-            continue
+        if out is None or out[1] != PUBLISH:
+            continue  # bad (counted), or not published (the latch or the filter waits)
+        s = out[0]
         measured = measured and g.velocity.shape[1] > 0
         stamps.append(s.t_ns)
         logs.append(now[0])
         qs.append(s.q)
         Oms.append(s.terms.Omega)
         Is.append(s.terms.locked_inertia)
-        quats.append(integ.quaternion)
-        omegas.append(integ.omega)
-        Rs.append(integ.R)
+        quats.append(stage.quaternion)
+        omegas.append(stage.body_rate)
+        Rs.append(stage.attitude)
+        Ls.append(np.array(stage.angular_momentum, dtype=float))
+        if stage.fusion is not None:
+            biases.append(stage.fusion.bias)
     if progress is not None:
-        progress(n_msg, n_msg)
-    for kind, c in stream.counts.items():
-        skipped[kind] = skipped.get(kind, 0) + c
+        progress(n_all, n_all)
+    for counts in (stream.counts, stage.events.counts):
+        for kind, c in counts.items():
+            skipped[kind] = skipped.get(kind, 0) + c
     if len(stamps) < 2:
         detail = ', '.join(f'{v} {k}' for k, v in sorted(skipped.items())) or 'no messages'
         raise BadInputError(
@@ -163,4 +208,23 @@ def causal_replay(
         warnings=warnings,
         ignored_joints=ignored,
         velocity_source='measured' if measured else 'differentiated positions',
+        imu_mode=mode,
+        angular_momentum=np.array(Ls) if mode != 'off' else None,
+        gyro_bias=np.array(biases) if biases and len(biases) == len(stamps) else None,
+        stage=stage if mode != 'off' else None,
     )
+
+
+def _imu_message(stage: ImuStage, data: bytes, clock_ns: Callable[[], int]) -> None:
+    """One imu message into the stage, as the node's ``_on_imu`` (stamp 0: ``clock_ns()``);
+    bytes no Imu parser reads are counted (``imu_undecodable``)."""
+    from gauge_ros.io.serde import deserialize
+
+    try:
+        m = deserialize(data, 'sensor_msgs/msg/Imu')
+    except GaugeRosError:
+        stage.events.bad('imu_undecodable', 'an imu message no Imu parser reads')
+        return
+    st, av = m.header.stamp, m.angular_velocity
+    stamp = int(st.sec) * 1_000_000_000 + int(st.nanosec)
+    stage.imu(stamp, [av.x, av.y, av.z], m.header.frame_id, clock_ns)

@@ -13,7 +13,9 @@ With ``imu='fuse'`` the attitude, L and gyro bias come from the Kalman filter of
 :mod:`gauge_ros.estimation.fusion` run over every gyro sample instead (:mod:`.imu`).
 ``midpoints='causal'`` is what the live gauge node computes: the bag's joint-state messages in
 log order through the node's own streaming joint path (:mod:`.causal`,
-:class:`gauge_ros.estimation.stream.JointStateStream`), at L = 0.
+:class:`gauge_ros.estimation.stream.JointStateStream`), at L = 0, or with the imu messages
+merged in log order through the node's imu stage
+(:class:`gauge_ros.estimation.imu_stream.ImuStage`, ``imu='fuse'`` or ``'latch'``).
 
 Steps, batched for speed: the joint states are decoded, mapped to the model's joint order and
 cleaned (:mod:`.joint_samples`); the mid-step shapes come from the shape interpolant
@@ -170,7 +172,8 @@ def replay(
     'exact': one more centroidal map per mid-step; :func:`sample_gauge`; 'causal': what the
     live gauge node computes -- the messages in log order through its streaming joint path,
     the mid-step from the last four samples, out-of-order samples dropped and counted as the
-    node counts them, L = 0 (:mod:`.causal`)).  User-fixable
+    node counts them; with an IMU topic the node's imu latch or filter over the joint and imu
+    messages in log order, with the node's parameter defaults (:mod:`.causal`)).  User-fixable
     problems raise :class:`gauge_ros.errors.GaugeRosError`.
     """
     on_progress = progress if callable(progress) else None
@@ -271,16 +274,33 @@ def _causal(
     warnings: list[str],
     progress: ProgressCallback | None,
 ) -> ReplayResult:
-    """``midpoints='causal'``: the live node's streaming estimate (:mod:`.causal`), L = 0."""
-    has_imu = imu is None and imu_topic != ''
-    if has_imu:  # the default --imu: fuse or latch when the bag has an IMU topic
-        has_imu = bool(pick_topic(reader, imu_topic, IMU, 'imu', 'IMU', required=bool(imu_topic)))
-    if imu in ('fuse', 'latch') or has_imu:
-        raise BadInputError(
-            '--midpoints causal runs the live joint path at L = 0: give --imu off '
-            "(or --imu-topic ''); the node's imu latch and fusion are not streamed offline"
+    """``midpoints='causal'``: the live node's streaming estimate (:mod:`.causal`): L = 0
+    (``imu`` 'off', or no IMU topic), or the node's imu stage over joint_states and imu in log
+    order (``imu`` 'fuse' or 'latch'; None: 'fuse' when the bag has an IMU topic)."""
+    topic = ''
+    if imu != 'off' and imu_topic != '':
+        required = bool(imu_topic) or imu in ('fuse', 'latch')
+        topic = pick_topic(reader, imu_topic, IMU, 'imu', 'IMU', required=required) or ''
+    mode = (imu or 'fuse') if topic else 'off'
+    run = causal_replay(reader, js_topic, model, strict_joints, progress, None, topic, mode)
+    L = np.zeros(3) if run.angular_momentum is None else run.angular_momentum[-1]
+    fused = None
+    stage = run.stage
+    if mode == 'fuse' and stage is not None and stage.fusion is not None:
+        fu = stage.fusion
+        assert run.angular_momentum is not None and run.gyro_bias is not None
+        fused = FusedImu(
+            run.R,
+            run.omega,
+            run.angular_momentum,
+            run.gyro_bias,
+            fu.updates,
+            fu.rejected,
+            fu.late,
+            stage.skipped,
+            stage.imu_link,
+            fu.model_error,
         )
-    run = causal_replay(reader, js_topic, model, strict_joints, progress)
     return _result(
         reader,
         model,
@@ -293,14 +313,14 @@ def _causal(
         run.Omega,
         run.omega,
         run.locked_inertia,
-        np.zeros(3),
+        L,
         run.velocity_source,
         run.skipped,
         warnings + run.warnings,
-        '',
+        topic,
         run.ignored_joints,
-        'off',
-        None,
+        mode,
+        fused,
     )
 
 

@@ -1,0 +1,205 @@
+"""``replay --midpoints causal --imu fuse|latch``: the live gauge node's imu stage
+(:class:`gauge_ros.estimation.imu_stream.ImuStage`) over a bag's joint_states and imu in log
+order, against MuJoCo (zero gravity, a tumbling base, a noisy biased gyro), a third-party
+reader (rosbags) driving the stage by hand, and the gauge node itself with the bag played
+into it (issue 12, "live equals offline" with an IMU)."""
+
+import numpy as np
+import pytest
+from helpers.imu_bags import T0_NS, sim_imu_bag
+
+from gauge_ros.gauge import so3
+from gauge_ros.replay import replay
+
+#: what sim_imu_bag(bad=True) puts in, kind by kind (as the node counts)
+BAD = {'imu_nan': 1, 'stamp_repeated': 1}
+
+
+@pytest.fixture(scope='module')
+def imu_run(tmp_path_factory):
+    bag = tmp_path_factory.mktemp('causal_imu') / 'imu_run'
+    stamps, R = sim_imu_bag(bag, bad=True)
+    return bag, stamps, R
+
+
+def _truth_error_deg(res, stamps, R):
+    """Largest angle (deg) between the replayed attitude and MuJoCo's, both relative to the
+    first replayed sample."""
+    index = {int(s): k for k, s in enumerate(stamps)}
+    ks = [index[int(s)] for s in res.stamp_ns]
+    Rt = np.einsum('ji,njk->nik', R[ks[0]], R[ks])
+    Re = np.einsum('ji,njk->nik', res.R[0], res.R)
+    return max(np.degrees(so3.angle_between(a, b)) for a, b in zip(Rt, Re))
+
+
+def test_causal_fuse_and_latch_follow_mujoco_and_count_like_the_node(imu_run):
+    bag, stamps, R = imu_run
+    res = {m: replay(bag, imu=m, midpoints='causal', progress=False) for m in ('fuse', 'latch')}
+    res['off'] = replay(bag, imu='off', midpoints='causal', progress=False)
+    err = {m: _truth_error_deg(r, stamps, R) for m, r in res.items()}
+    print(f'causal replay vs MuJoCo, max attitude error (deg): {err}')
+    for m, r in res.items():
+        assert r.imu_mode == m
+        want = dict(BAD) if m != 'off' else {'stamp_repeated': 1}
+        assert r.skipped == want, (m, r.skipped)
+    # fuse: every joint sample but the first (held until the first gyro sample sets L)
+    assert res['fuse'].stamp_ns.tolist() == stamps[1:].tolist()
+    # latch: 20 joint samples wait for an imu sample stamped like one (the imu lies 1 ms off),
+    # then the nearest within 5 ms sets L; the waiting samples are not integrated
+    assert res['latch'].stamp_ns.tolist() == stamps[20:].tolist()
+    assert res['off'].stamp_ns.tolist() == stamps.tolist()
+    fu = res['fuse'].fusion
+    assert fu is not None and fu.updates >= len(stamps) - 3 and fu.dropped == 0
+    assert res['fuse'].imu_topic == '/imu' and res['latch'].fusion is None
+    # L != 0: off is far off; the filter beats the one-sample latch (noise and bias in L)
+    assert err['off'] > 10.0
+    assert err['fuse'] < 0.5 * err['latch'], err
+    assert err['fuse'] < 0.3, err
+
+
+def test_causal_imu_is_the_stage_over_a_third_party_reader(imu_run):
+    """rosbags reads the bag (its own decoder and log order); the joint path and the imu stage
+    driven by hand over those messages give the causal replay's numbers bit for bit."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    from gauge_ros.estimation.imu_stream import PUBLISH, ImuStage
+    from gauge_ros.estimation.joints import JointStateMapper
+    from gauge_ros.estimation.stream import JointStateStream
+    from gauge_ros.model import FreeFloatingModel, resolve_robot
+
+    bag, _stamps, _R = imu_run
+    res = replay(bag, imu='fuse', midpoints='causal', progress=False)
+    model = FreeFloatingModel.from_urdf_string(resolve_robot('falling_cat').read_text())
+    now = [0]
+    stream = JointStateStream(lambda: now[0])
+    stream.set_model(model, JointStateMapper(model))
+    stage = ImuStage(stream.integrator, 'fuse', lambda: True)
+    stage.set_model(model)
+    got = {}
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        conns = [c for c in reader.connections if c.topic in ('/joint_states', '/imu')]
+        for conn, log_ns, raw in reader.messages(connections=conns):
+            now[0] = log_ns
+            m = reader.deserialize(raw, conn.msgtype)
+            st = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+            if conn.topic == '/imu':
+                av = m.angular_velocity
+                stage.imu(st, [av.x, av.y, av.z], m.header.frame_id, lambda: now[0])
+                continue
+            out = stream.push_imu_stage(stage, st, list(m.name), m.position, m.velocity)
+            if out is not None and out[1] == PUBLISH:
+                got[out[0].t_ns] = stage.quaternion.copy()
+    assert sorted(got) == res.stamp_ns.tolist()
+    q = np.array([got[s] for s in sorted(got)])
+    assert np.degrees(so3.quat_angle(q, res.quaternion)).max() < 1e-12
+    counts = {**stream.counts, **stage.events.counts}
+    assert counts == res.skipped == BAD
+
+
+def test_causal_imu_refusals_are_one_line(imu_run, tmp_path):
+    """--imu fuse|latch on a bag without an IMU topic: one line, no traceback."""
+    import subprocess
+    import sys
+
+    from helpers.sim_bags import sim_joint_bag
+
+    bag = tmp_path / 'no_imu'
+    sim_joint_bag(bag)
+    for imu in ('fuse', 'latch'):
+        r = subprocess.run(
+            [sys.executable, '-m', 'gauge_ros.cli', 'replay', str(bag), '--midpoints', 'causal']
+            + ['--imu', imu],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert r.returncode == 1 and 'Traceback' not in r.stderr, r.stderr
+        assert r.stderr.strip().count('\n') == 0 and 'IMU' in r.stderr, r.stderr
+
+
+class _ArrivalGauge:
+    """A GaugeNode that records the order its joint_states and imu callbacks run in."""
+
+    @staticmethod
+    def make(ros_context, params):
+        from gauge_ros.nodes.convert import stamp_to_ns
+        from gauge_ros.nodes.gauge_node import GaugeNode
+
+        class Recording(GaugeNode):
+            def __init__(self, **kw):
+                self.arrivals = []
+                super().__init__(**kw)
+
+            def _on_imu(self, msg):
+                self.arrivals.append(('/imu', stamp_to_ns(msg.header.stamp)))
+                super()._on_imu(msg)
+
+            def _on_joint_states(self, js):
+                self.arrivals.append(('/joint_states', stamp_to_ns(js.header.stamp)))
+                super()._on_joint_states(js)
+
+        return Recording(context=ros_context, parameter_overrides=params)
+
+
+PLAY_RATE = '0.25'
+"""Play speed of the live test: 250 messages/s, which the node keeps up with here (a node
+behind the player takes ready subscriptions in creation order, imu first, and may process an
+imu message before an older joint message; the test checks the arrival order)."""
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('mode', ['fuse', 'latch'])
+def test_live_equals_offline_with_an_imu(ros_context, tmp_path, mode):
+    """Issue 12, "live equals offline" with an IMU: the bag played into the gauge node
+    (imu_mode ``mode``) and replayed with ``--midpoints causal --imu mode`` give the same
+    attitude at every stamp (1e-9 deg), the same published stamps and the same bad-input
+    counts, the node having received the messages in log order (checked)."""
+    import rclpy
+    from geometry_msgs.msg import QuaternionStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+    from test_play_bag import _play, _quat_rows, _spin_while
+
+    from gauge_ros.io.qos import sensor_qos
+
+    bag = tmp_path / 'imu_run'
+    stamps, _R = sim_imu_bag(bag, gap_s=0.3, bad=True)
+    gauge = _ArrivalGauge.make(ros_context, [Parameter('imu_mode', value=mode)])
+    probe = rclpy.create_node('attitude_probe', context=ros_context)
+    got = []
+    probe.create_subscription(QuaternionStamped, 'gauge/attitude', got.append, sensor_qos())
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(gauge)
+    ex.add_node(probe)
+    try:
+        _spin_while(ex, _play(bag, '--rate', PLAY_RATE))
+        live_bad = dict(gauge.diag.counts)
+        arrivals = list(gauge.arrivals)
+        fu = gauge.fusion
+        live_bias = None if fu is None else fu.bias.copy()
+    finally:
+        ex.remove_node(gauge)
+        ex.remove_node(probe)
+        gauge.destroy_node()
+        probe.destroy_node()
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        conns = [c for c in reader.connections if c.topic in ('/joint_states', '/imu')]
+        log_order = []
+        for conn, _t, raw in reader.messages(connections=conns):
+            st = reader.deserialize(raw, conn.msgtype).header.stamp
+            log_order.append((conn.topic, st.sec * 1_000_000_000 + st.nanosec))
+    assert arrivals == log_order, 'the node did not get the messages in log order'
+    live = _quat_rows(got)
+    res = replay(bag, imu=mode, midpoints='causal', progress=False)
+    assert sorted(live) == res.stamp_ns.tolist()
+    ql = np.array([live[s] for s in res.stamp_ns.tolist()])
+    diff = float(np.degrees(so3.quat_angle(ql, res.quaternion)).max())
+    print(f'{mode}: live vs causal replay {diff:.3g} deg over {len(live)} samples; bad {live_bad}')
+    assert live_bad == res.skipped == BAD
+    assert diff < 1e-9
+    assert res.stamp_ns[0] - T0_NS == (2_000_000 if mode == 'fuse' else 40_000_000)
+    if mode == 'fuse':
+        assert np.array_equal(live_bias, res.fusion.bias[-1])
