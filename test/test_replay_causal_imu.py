@@ -203,3 +203,38 @@ def test_live_equals_offline_with_an_imu(ros_context, tmp_path, mode):
     assert res.stamp_ns[0] - T0_NS == (2_000_000 if mode == 'fuse' else 40_000_000)
     if mode == 'fuse':
         assert np.array_equal(live_bias, res.fusion.bias[-1])
+
+
+@pytest.mark.parametrize('mode', ['latch', 'fuse'])
+def test_stage_outcomes_and_a_frozen_shape_in_closed_form(mode):
+    """A frozen shape (Omega = 0, I^S constant) with an ideal gyro w0 along a principal axis:
+    L = R I^S w0 (eq. (31)) from the gyro, then the body turns rigidly about that axis,
+    R(t) = R(t_1) exp((t - t_1) [w0]x) from the first published sample t_1.  The outcomes
+    follow the module's rules: before any gyro sample the stage waits (latch: skip, fuse:
+    hold), a gyro sample 1 ms off a joint sample is used after 20 joint samples (latch) or at
+    once, between two joint samples (fuse)."""
+    from gauge_ros.estimation.imu_stream import HOLD, PUBLISH, SKIP, ImuStage
+    from gauge_ros.gauge.attitude import AttitudeIntegrator
+
+    I = np.diag([0.2, 0.3, 0.4])
+    w0 = np.array([0.0, 0.0, 0.5])  # a principal axis of I: omega stays w0
+    stage = ImuStage(AttitudeIntegrator(), mode, lambda: True)
+    dt = 2_000_000
+    outcomes, first, R1, err = [], None, np.eye(3), 0.0
+    for k in range(60):
+        t = k * dt
+        out = stage.joint(t, np.zeros(3), I)
+        outcomes.append(out)
+        if out == PUBLISH:
+            if first is None:
+                first, R1 = t, stage.attitude.copy()
+            R = so3.exp((t - first) * 1e-9 * w0)
+            err = max(err, so3.angle_between(R1.T @ stage.attitude, R))
+        stage.imu(t + 1_000_000, w0, '', lambda: 0)
+    wait = SKIP if mode == 'latch' else HOLD
+    n_wait = 20 if mode == 'latch' else 1
+    assert outcomes == [wait] * n_wait + [PUBLISH] * (60 - n_wait)
+    assert np.allclose(stage.attitude.T @ stage.angular_momentum, I @ w0, rtol=1e-9)
+    assert np.degrees(err) < 1e-9, np.degrees(err)
+    assert np.degrees(so3.angle_between(R1, stage.attitude)) > 1.0  # it really turned
+    assert stage.events.counts == {}

@@ -17,6 +17,9 @@ Optional ``imu`` (sensor_msgs/Imu), parameter ``imu_mode``:
   filter's covariance and ``gauge_state`` the bias and the covariance of L;
   ``latch``: the first sample sets ``L = R I^S (omega_imu + Omega)`` (eq. (31)), then L is held
   in the inertial frame; ``off``: no IMU.  ``use_imu: false`` is ``off``.
+These rules are :class:`gauge_ros.estimation.imu_stream.ImuStage` (pure), which the callbacks
+feed in arrival order with "an imu publisher exists" (a graph query, at most once a second);
+``gauge-ros replay --midpoints causal --imu fuse|latch`` runs the same stage over a bag.
 Subscriptions to ``joint_states`` and ``imu`` are :class:`gauge_ros.io.qos.SensorSubscription`:
 reliable, made best-effort when a best-effort (SensorDataQoS, REP 2003) publisher appears.
 
