@@ -8,8 +8,11 @@ loops: on the gauge node's fused estimate (planner ``measure: attitude``; the ga
 URDF's gauge prediction to the gyro where the URDF is off, gauge_ros.estimation.fusion) and on
 the planner's own integration of the ``imu`` gyro (``measure: imu``).  The fused estimate's
 error against the truth over each goal is printed and must stay within 0.1 deg (20+ deg before
-the fallback existed).  The hextilt's corrections do not close its residual against the joint
-friction (planning, not estimation): that case is an xfail with its numbers."""
+the fallback existed).  The corrections are least-effort loops (planner
+``correction_objective: effort``, the default), whose area shrinks with the residual, so each
+leaves a fixed fraction of it on the hextilt (its URDF friction and effort limits cost 0.13 deg
+of the 3.89 deg open-loop miss; the payload the rest); the velocity objective's loops stalled
+there near 1 deg (2.67 deg after 3 corrections)."""
 
 import math
 
@@ -27,8 +30,9 @@ pytestmark = pytest.mark.ros
 #         max corrections)
 CASES = {
     'solo12': ('base_link,0.4,0.12,0.06,0.04', 30.0, 3.0, 2.0, 3),
-    # the hextilt's URDF joint friction (0.1 N m) and effort limits (0.3-1 N m) are kept
-    'hextilt': ('hextilt__base_link,0.4,0.12,0.06,0.04', 10.0, 6.0, 4.0, 3),
+    # the hextilt's URDF joint friction (0.1 N m) and effort limits (0.3-1 N m) are kept; each
+    # correction leaves about 0.7 of the residual (offline 3.89 deg -> 0.16 deg after 8)
+    'hextilt': ('hextilt__base_link,0.4,0.12,0.06,0.04', 10.0, 6.0, 4.0, 10),
 }
 
 
@@ -107,7 +111,9 @@ def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_contex
             assert probe.wait(fut.done, timeout=60)
             assert fut.result().accepted
             rf = fut.result().get_result_async()
-            assert probe.wait(rf.done, timeout=120), launch.output()
+            # the sim runs in real time: the plan, then each correction and its settling
+            wait_s = 120.0 + max_corrections * (correction_duration + 10.0)
+            assert probe.wait(rf.done, timeout=wait_s), launch.output()
             R1 = so3.matrix_from_quat(_truth_after_rest(probe))
             # the gauge node's (fused) estimate against the truth over the goal, both from t0
             est_err, n, _ = attitude_error_deg(probe.attitude, probe.truth, t0)
@@ -137,14 +143,6 @@ def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_contex
             errs = [round(math.degrees(f.error), 1) for f in feedback]
             print(f'closed-loop feedback error, deg: {errs}')
             assert closed_res.success, closed_res.message
-            if robot == 'hextilt' and not closed_res.tolerance_met:
-                # the estimate agrees with the truth (asserted above); the corrections do not
-                # close the residual against the joint friction (planning, not estimation)
-                pytest.xfail(
-                    f'hextilt: closed loop ends {closed_err:.2f} deg from the target after '
-                    f'{closed_res.corrections} corrections (open loop {open_err:.2f} deg); the '
-                    f'fused estimate agrees with the truth, the correction loops do not fix it'
-                )
             assert closed_res.tolerance_met and closed_res.corrections >= 1
             # feedback and result travel apart: the last correction's feedback may come after
             n = closed_res.corrections

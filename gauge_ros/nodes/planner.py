@@ -301,6 +301,15 @@ class PlannerNode(Node):
             choices=('velocity', 'effort'),
             on_change=live('objective'),
         )
+        self.correction_objective = declare(
+            self,
+            'correction_objective',
+            'effort',
+            'closed-loop corrections: effort (least-effort loops, whose area shrinks with the '
+            'residual; the velocity objective where that does not plan) or velocity',
+            choices=('velocity', 'effort'),
+            on_change=live('correction_objective'),
+        )
 
     def controller_map(self):
         """{controller: [joints]} with the model's joints (an empty list: the joints no other
@@ -437,8 +446,9 @@ class PlannerNode(Node):
         )
         return q
 
-    def plan(self, target_msg, duration, joints, start_msg, return_to_start):
-        """-> AttitudePlan; raises GaugeRosError with a one-line reason."""
+    def plan(self, target_msg, duration, joints, start_msg, return_to_start, objective=None):
+        """-> AttitudePlan with ``objective`` (default: the ``objective`` parameter; velocity
+        whenever the plan has angular momentum); raises GaugeRosError with a one-line reason."""
         from gauge_ros.planning.effort import plan_attitude
 
         if self.model is None:
@@ -465,8 +475,36 @@ class PlannerNode(Node):
             return_to_start=bool(return_to_start),
             rate_hz=self.rate_hz,
             angular_momentum=L,
-            objective=self.objective if L is None else 'velocity',
+            objective=(objective or self.objective) if L is None else 'velocity',
         )
+
+    def plan_correction(self, residual_msg, joints):
+        """The correction loop for the residual rotation, from the current shape back to it,
+        over ``correction_duration``, with ``correction_objective`` (effort: where no least-
+        effort plan is found, the velocity objective's).
+
+        Why least effort: the residual comes from a model error (a payload the URDF lacks), and
+        a correction executes with the same relative error of its loops' holonomy.  The
+        least-effort loop is small and its area shrinks with the residual (the holonomy of a
+        small loop is the field strength of Omega times its area, paper Sec. "Gauge Symmetry
+        and Gauge Field"), so each correction leaves a fixed fraction of the residual: the
+        hextilt with an unknown 0.4 kg payload, 10 deg of yaw, 4 s corrections, offline in
+        the honest sim: 3.89 -> 2.65 -> 1.53 -> 1.04 -> 0.76 -> 0.45 -> 0.33 -> 0.22 -> 0.16
+        deg.  The velocity objective's loops are as large for a 1 deg residual as for 10 deg
+        (about 100 deg of joint travel), their URDF error does not shrink with the residual and
+        the loop stalls near 1 deg (3.89, 2.45, 2.94, 0.71, 0.81, 0.99, 0.70, 0.97, 1.11 deg).
+        Friction and tracking are not the cause: the same plan misses by 0.13 deg without the
+        payload, 3.82 deg with it and ideal servos (no friction, no clamp), 3.89 deg honest."""
+        args = (residual_msg, self.correction_duration, joints, _empty_joint_state(), True)
+        if self.correction_objective != 'effort':
+            return self.plan(*args, objective='velocity')
+        try:
+            return self.plan(*args, objective='effort')
+        except GaugeRosError as exc:
+            self.get_logger().info(
+                f'reorient: no least-effort correction ({one_line(exc)}); velocity objective'
+            )
+            return self.plan(*args, objective='velocity')
 
     def _on_plan(self, req, res):
         t0 = time.perf_counter()
@@ -599,9 +637,7 @@ class PlannerNode(Node):
                     break
                 residual = wxyz_to_quat_msg(so3.quat_from_matrix(Rs.T @ run.R_target))
                 try:
-                    fix = self.plan(
-                        residual, self.correction_duration, g.joints, _empty_joint_state(), True
-                    )
+                    fix = self.plan_correction(residual, g.joints)
                 except GaugeRosError as exc:
                     self.get_logger().warning(f'reorient: no correction plan: {one_line(exc)}')
                     break
