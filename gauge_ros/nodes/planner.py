@@ -35,15 +35,20 @@ control_msgs/action/FollowJointTrajectory goal per controller (``controllers``,
 ``reorient`` goal (``error_code``, ``success=false``) and a cancel is forwarded to the
 controllers.  Closed loop (``max_corrections`` > 0): at rest after the plan, the residual
 ``R_s^T R_target`` of the gauge estimate is corrected by a loop plan from the current shape
-back to it (``correction_duration``), until the error is within ``tolerance`` (deg).
+back to it (``correction_duration``), until the error is within ``tolerance`` (deg); the
+corrections are least-effort loops (``correction_objective: effort``, the default; velocity
+where none plans), whose area shrinks with the residual, so an unknown model error leaves a
+fixed share of each residual (:meth:`PlannerNode.plan_correction`).
 ``measure: attitude`` (default) measures the rotation so far (feedback, corrections, result)
 from ``gauge/attitude``: with the gauge node's ``imu_mode: fuse`` that is the IMU-fused
 estimate, which falls back from the URDF's gauge prediction to the gyro where the URDF is off
 (a payload it lacks; :mod:`gauge_ros.estimation.fusion`), so the loop closes on it
-(test/test_reorient_closed_loop.py: Solo12 with an unknown 0.4 kg payload ends 0.08-0.18 deg
-from a 30 deg target by the sim's truth, open loop 3.25 deg).  ``measure: imu`` integrates the
-``imu`` gyro since the goal started instead (its axes taken as the reference frame's, as the
-sim's; no bias correction): for a gauge node that does not fuse the imu.
+(test/test_reorient_closed_loop.py: Solo12 with an unknown 0.4 kg payload ends 0.03 deg
+from a 30 deg target by the sim's truth, open loop 3.25 deg; the hextilt with its URDF
+friction and effort limits 0.195 deg from 10 deg after 8 corrections, open loop 3.89 deg).
+``measure: imu`` integrates the ``imu`` gyro since the goal started instead (its axes taken
+as the reference frame's, as the sim's; no bias correction): for a gauge node that does not
+fuse the imu.
 """
 
 from __future__ import annotations
