@@ -153,27 +153,39 @@ class _ServoDynamics:
         ``d_j Omega = (I^S)^-1 (d_j L^S - d_j(I^S) Omega)``, both from Pinocchio's centroidal
         momentum derivative (the second with the base spinning at Omega, joints still)."""
         pin, pm, d = self._pin, self.pm, self.data
-        N, n, nv = len(Q), self.n, pm.nv
-        A, G = np.empty((N, 3, n)), np.empty((N, 3, n))
-        v, w = np.zeros(nv), np.zeros(nv)
+        N, nv = len(Q), pm.nv
+        QP = self.configurations(Q)
+        v, w = np.zeros((N, nv)), np.zeros((N, nv))
+        v[:, 6:] = V
         zero = np.zeros(nv)
+        Ag = np.empty((N, 6, nv))
+        dL = np.empty((N, 3, self.n))
         for i in range(N):
-            qp = self.model.pin_configuration(Q[i])
-            v[6:] = V[i]
-            Ag = pin.ccrba(pm, d, qp, v)
-            Iinv = np.linalg.inv(Ag[3:6, 3:6])
-            A[i] = Iinv @ Ag[3:6, 6:]
-            w[3:6] = A[i] @ V[i]
-            dL = pin.computeCentroidalDynamicsDerivatives(pm, d, qp, v, zero)[0][3:6, 6:]
-            dI = pin.computeCentroidalDynamicsDerivatives(pm, d, qp, w, zero)[0][3:6, 6:]
-            G[i] = Iinv @ (dL - dI)
+            Ag[i] = pin.ccrba(pm, d, QP[i], v[i])
+            dL[i] = pin.computeCentroidalDynamicsDerivatives(pm, d, QP[i], v[i], zero)[0][3:6, 6:]
+        Iinv = np.linalg.inv(Ag[:, 3:6, 3:6])
+        A = Iinv @ Ag[:, 3:6, 6:]
+        w[:, 3:6] = (A @ V[:, :, None])[..., 0]  # Omega
+        dI = np.empty((N, 3, self.n))
+        for i in range(N):
+            dI[i] = pin.computeCentroidalDynamicsDerivatives(pm, d, QP[i], w[i], zero)[0][3:6, 6:]
+        G: FloatArray = Iinv @ (dL - dI)
         return A, G
+
+    def configurations(self, Q: FloatArray) -> FloatArray:
+        """Pinocchio configurations (N, nq) of the rows of Q, base at the identity."""
+        if self.analytic_connection:  # joint j is configuration 7 + j
+            QP = np.zeros((len(Q), 7 + self.n))
+            QP[:, 6] = 1.0
+            QP[:, 7:] = Q
+            return QP
+        return np.stack([self.model.pin_configuration(q) for q in Q])
 
     def _mass_matrices(self, Q: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Pinocchio configurations (N, nq) and joint-space inertia M (N, nv, nv) at the rows
         of Q (one ``crba`` per row; the batch algebra afterwards is numpy's)."""
         pin, pm, d = self._pin, self.pm, self.data
-        QP = np.stack([self.model.pin_configuration(q) for q in Q])
+        QP = self.configurations(Q)
         M = np.empty((len(Q), pm.nv, pm.nv))
         for i, qp in enumerate(QP):
             M[i] = pin.crba(pm, d, qp)
@@ -547,11 +559,14 @@ def _correct(
     Je: FloatArray | None,
     tol: float,
     n_max: int = 12,
+    e: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray, bool]:
     """Newton corrections of the holonomy constraint, minimum-norm in the Hm metric (chord:
     ``Je`` is refreshed only when a step contracts |e| by less than 10x; None: fresh), with
-    backtracking on |e|; returns (C, e, converged to tol)."""
-    e = prob.holonomy_error(C)
+    backtracking on |e|; ``e``: the constraint at C where known; returns (C, e, converged to
+    tol)."""
+    if e is None:
+        e = prob.holonomy_error(C)
     zero = np.zeros(Hm.shape[0])
     err = float(np.linalg.norm(e))
     for _ in range(n_max):
@@ -584,10 +599,10 @@ def _descend(
     f = prob.value(C)[0]
     radius = 0.3 * max(float(np.linalg.norm(C)), 1e-3)
     steps = 0
+    e = prob.holonomy_error(C)  # then carried from the accepted corrections
     for _ in range(max_steps):
         steps += 1
         r, Jr, _ = prob.linearised(C)
-        e = prob.holonomy_error(C)
         Je = prob.holonomy_jac(C, e)
         G = Jr.T @ Jr
         Hm = G + 1e-6 * np.diag(np.maximum(np.diag(G), 1e-12 * max(float(np.trace(G)), 1e-300)))
@@ -597,11 +612,12 @@ def _descend(
         for _ in range(8):
             nrm = float(np.linalg.norm(dx_full))
             dx = dx_full * min(1.0, radius / max(nrm, 1e-300))
-            e_lin = float(np.linalg.norm(prob.holonomy_error(C + dx)))
+            e_dx = prob.holonomy_error(C + dx)
+            e_lin = float(np.linalg.norm(e_dx))
             if e_lin > _STEP_MISS:  # the linearised constraint is far off: a smaller step
                 radius = 0.3 * min(radius, nrm)
                 continue
-            C_try, e_try, ok = _correct(prob, C + dx, Hc, Je, tol)
+            C_try, e_try, ok = _correct(prob, C + dx, Hc, Je, tol, e=e_dx)
             f_try = prob.value(C_try)[0] if ok else math.inf
             if _DEBUG:
                 print(
@@ -610,7 +626,7 @@ def _descend(
                 )
             if f_try < f:
                 rel = (f - f_try) / f
-                C, f = C_try, f_try
+                C, f, e = C_try, f_try, e_try
                 improved = True
                 if nrm > radius:
                     radius *= 2.0
@@ -829,10 +845,8 @@ def _refine(
     C, _, steps = _descend(prob, C, opts.step_tol, opts.max_steps)
     steps += level_steps
     for _ in range(3):  # penalty continuation while a sampled limit is still violated
-        if (
-            not _dense_positions_ok(prob, prob.path(C))
-            or prob.value(C)[0] > 1.001 * prob.value(C)[1]
-        ):
+        f_pen, E_now = prob.value(C)
+        if not _dense_positions_ok(prob, prob.path(C)) or f_pen > 1.001 * E_now:
             prob.rho *= 30.0
             C, _, more = _descend(prob, C, opts.step_tol, opts.max_steps // 2)
             steps += more
@@ -956,7 +970,7 @@ def plan_attitude(
     *,
     objective: str = 'velocity',
     harmonics: int = 4,
-    max_effort_steps: int = 25,
+    max_effort_steps: int = 50,
     **kwargs: Any,
 ) -> AttitudePlan:
     """:func:`gauge_ros.planning.planner.plan_attitude` with a choice of objective.
@@ -966,8 +980,10 @@ def plan_attitude(
     (module docstring): the small-amplitude least-effort loop (:func:`effort_guess`) on
     ``harmonics`` harmonics, made exact and refined by :func:`minimise_effort`; where that
     does not give an exact plan within every limit, the default plan refined the same way
-    (never worse than the default plan).  Other keyword arguments are the planner's.  Raises
-    :class:`BadInputError` for an unknown objective or for the effort objective with angular
+    (never worse than the default plan).  ``max_effort_steps``: descent steps at the full
+    angle (the descent stops earlier below 1 % per step; G1 45 deg of pitch in 10 s takes 45:
+    int tau^2 dt 0.43, at 25 it stopped at 0.55).  Other keyword arguments are the planner's.
+    Raises :class:`BadInputError` for an unknown objective or for the effort objective with angular
     momentum."""
     if objective not in OBJECTIVES:
         raise BadInputError(f'objective must be one of {", ".join(OBJECTIVES)}, got {objective!r}')
