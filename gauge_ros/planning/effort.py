@@ -536,26 +536,43 @@ class _EffortProblem:
         return out
 
 
-def _kkt_step(Hm: FloatArray, g: FloatArray, Je: FloatArray, e: FloatArray) -> FloatArray:
-    """argmin 1/2 dx^T Hm dx + g^T dx subject to Je dx = -e (Hm positive definite)."""
-    L = np.linalg.cholesky(Hm)
+class _Metric:
+    """A positive definite metric Hm, factored once (Cholesky), for the KKT steps
+    ``argmin 1/2 dx^T Hm dx + g^T dx subject to Je dx = -e``; the last constraint Jacobian's
+    ``Hm^-1 Je^T`` and Schur complement are kept (the Newton corrections reuse a chord
+    Jacobian)."""
 
-    def solve(b: FloatArray) -> FloatArray:
-        y: FloatArray = np.linalg.solve(L.T, np.linalg.solve(L, b))
-        return y
+    def __init__(self, Hm: FloatArray) -> None:
+        from scipy.linalg import cho_factor
 
-    Hg = solve(g)
-    HJ = solve(Je.T)
-    S = Je @ HJ
-    mu = np.linalg.solve(S, e - Je @ Hg)
-    out: FloatArray = -Hg - HJ @ mu
-    return out
+        self.factor = cho_factor(Hm, lower=True, check_finite=False)
+        self._je: FloatArray | None = None
+        self._hj = self._schur = np.zeros((0, 0))
+
+    def solve(self, b: FloatArray) -> FloatArray:
+        from scipy.linalg import cho_solve
+
+        out: FloatArray = cho_solve(self.factor, b, check_finite=False)
+        return out
+
+    def step(self, g: FloatArray | None, Je: FloatArray, e: FloatArray) -> FloatArray:
+        """The KKT step; ``g`` None: zero (the minimum-norm correction)."""
+        if Je is not self._je:
+            self._je, self._hj = Je, self.solve(Je.T)
+            self._schur = Je @ self._hj
+        if g is None:
+            out: FloatArray = -self._hj @ np.linalg.solve(self._schur, e)
+            return out
+        Hg = self.solve(g)
+        mu = np.linalg.solve(self._schur, e - Je @ Hg)
+        out = -Hg - self._hj @ mu
+        return out
 
 
 def _correct(
     prob: _EffortProblem,
     C: FloatArray,
-    Hm: FloatArray,
+    Hm: FloatArray | _Metric,
     Je: FloatArray | None,
     tol: float,
     n_max: int = 12,
@@ -567,14 +584,14 @@ def _correct(
     tol)."""
     if e is None:
         e = prob.holonomy_error(C)
-    zero = np.zeros(Hm.shape[0])
+    metric = Hm if isinstance(Hm, _Metric) else _Metric(Hm)
     err = float(np.linalg.norm(e))
     for _ in range(n_max):
         if err < tol:
             return C, e, True
         if Je is None:
             Je = prob.holonomy_jac(C, e)
-        dx = _kkt_step(Hm, zero, Je, e).reshape(C.shape)
+        dx = metric.step(None, Je, e).reshape(C.shape)
         lam = 1.0
         for _ in range(6):
             C_new = C + lam * dx
@@ -606,8 +623,9 @@ def _descend(
         Je = prob.holonomy_jac(C, e)
         G = Jr.T @ Jr
         Hm = G + 1e-6 * np.diag(np.maximum(np.diag(G), 1e-12 * max(float(np.trace(G)), 1e-300)))
-        Hc = Hm + np.diag(prob.limit_weights(C, G))  # corrections: move joints with room
-        dx_full = _kkt_step(Hm, Jr.T @ r, Je, e).reshape(C.shape)
+        # corrections: move joints with room
+        Hc = _Metric(Hm + np.diag(prob.limit_weights(C, G)))
+        dx_full = _Metric(Hm).step(Jr.T @ r, Je, e).reshape(C.shape)
         improved, rel = False, 0.0
         for _ in range(8):
             nrm = float(np.linalg.norm(dx_full))
@@ -901,7 +919,7 @@ def _finish(
     model, T = prob.model, prob.T
     _, Jr, _ = prob.linearised(C)
     G = Jr.T @ Jr
-    metric = G + 1e-9 * float(np.trace(G)) / G.shape[0] * np.eye(len(G))
+    metric = _Metric(G + 1e-9 * float(np.trace(G)) / G.shape[0] * np.eye(len(G)))
     C, _, _ = _correct(prob, C, metric, None, opts.tol)
     path = prob.path(C)
     R_pred, integrator = predict(model, path, T)
