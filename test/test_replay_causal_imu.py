@@ -57,44 +57,60 @@ def test_causal_fuse_and_latch_follow_mujoco_and_count_like_the_node(imu_run):
     assert err['fuse'] < 0.3, err
 
 
-def test_causal_imu_is_the_stage_over_a_third_party_reader(imu_run):
-    """rosbags reads the bag (its own decoder and log order); the joint path and the imu stage
-    driven by hand over those messages give the causal replay's numbers bit for bit."""
+def _rosbags_messages(bag):
+    """The bag's joint_states and imu as rosbags reads them (its own decoder), in its log
+    order: (topic, log ns, header stamp ns, message)."""
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
+    out = []
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        conns = [c for c in reader.connections if c.topic in ('/joint_states', '/imu')]
+        for conn, log_ns, raw in reader.messages(connections=conns):
+            m = reader.deserialize(raw, conn.msgtype)
+            st = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+            out.append((conn.topic, log_ns, st, m))
+    return out
+
+
+def _stage_by_hand(messages, mode):
+    """The joint path and the imu stage driven by hand over ``messages`` in the given order:
+    ({published stamp: wxyz}, counts per kind, the stage)."""
     from gauge_ros.estimation.imu_stream import PUBLISH, ImuStage
     from gauge_ros.estimation.joints import JointStateMapper
     from gauge_ros.estimation.stream import JointStateStream
     from gauge_ros.model import FreeFloatingModel, resolve_robot
 
-    bag, _stamps, _R = imu_run
-    res = replay(bag, imu='fuse', midpoints='causal', progress=False)
     model = FreeFloatingModel.from_urdf_string(resolve_robot('falling_cat').read_text())
     now = [0]
     stream = JointStateStream(lambda: now[0])
     stream.set_model(model, JointStateMapper(model))
-    stage = ImuStage(stream.integrator, 'fuse', lambda: True)
+    stage = ImuStage(stream.integrator, mode, lambda: True)
     stage.set_model(model)
     got = {}
-    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
-        conns = [c for c in reader.connections if c.topic in ('/joint_states', '/imu')]
-        for conn, log_ns, raw in reader.messages(connections=conns):
-            now[0] = log_ns
-            m = reader.deserialize(raw, conn.msgtype)
-            st = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
-            if conn.topic == '/imu':
-                av = m.angular_velocity
-                stage.imu(st, [av.x, av.y, av.z], m.header.frame_id, lambda: now[0])
-                continue
-            out = stream.push_imu_stage(stage, st, list(m.name), m.position, m.velocity)
-            if out is not None and out[1] == PUBLISH:
-                got[out[0].t_ns] = stage.quaternion.copy()
-    assert sorted(got) == res.stamp_ns.tolist()
-    q = np.array([got[s] for s in sorted(got)])
-    assert np.degrees(so3.quat_angle(q, res.quaternion)).max() < 1e-12
-    counts = {**stream.counts, **stage.events.counts}
-    assert counts == res.skipped == BAD
+    for topic, log_ns, st, m in messages:
+        now[0] = log_ns
+        if topic == '/imu':
+            av = m.angular_velocity
+            stage.imu(st, [av.x, av.y, av.z], m.header.frame_id, lambda: now[0])
+            continue
+        out = stream.push_imu_stage(stage, st, list(m.name), m.position, m.velocity)
+        if out is not None and out[1] == PUBLISH:
+            got[out[0].t_ns] = stage.quaternion.copy()
+    return got, {**stream.counts, **stage.events.counts}, stage
+
+
+def test_causal_imu_is_the_stage_over_a_third_party_reader(imu_run):
+    """rosbags reads the bag (its own decoder and log order); the joint path and the imu stage
+    driven by hand over those messages give the causal replay's numbers bit for bit."""
+    bag, _stamps, _R = imu_run
+    for mode in ('fuse', 'latch'):
+        res = replay(bag, imu=mode, midpoints='causal', progress=False)
+        got, counts, _stage = _stage_by_hand(_rosbags_messages(bag), mode)
+        assert sorted(got) == res.stamp_ns.tolist()
+        q = np.array([got[s] for s in sorted(got)])
+        assert np.degrees(so3.quat_angle(q, res.quaternion)).max() < 1e-12
+        assert counts == res.skipped == BAD
 
 
 def test_causal_imu_refusals_are_one_line(imu_run, tmp_path):
@@ -142,10 +158,14 @@ class _ArrivalGauge:
         return Recording(context=ros_context, parameter_overrides=params)
 
 
-PLAY_RATE = '0.25'
-"""Play speed of the live test: 250 messages/s, which the node keeps up with here (a node
-behind the player takes ready subscriptions in creation order, imu first, and may process an
-imu message before an older joint message; the test checks the arrival order)."""
+PLAY_RATE = '0.2'
+"""Play speed of the live test: 200 messages/s (a message every 5 ms), which the node keeps
+up with unless it is kept off the CPU for longer than that.  A node behind the player takes
+the ready subscriptions in creation order (imu first) and so can process an imu message
+before an older joint message.  Seen on this 2-core machine: order kept for both modes at 0.25
+once, lost for both at 0.25 with a load average of 8.7, and for latch only at 0.2 with 5.2.
+The test records the arrival order; the causal replay comparison needs log order (xfail
+otherwise), the comparison with the stage driven in arrival order always runs."""
 
 
 @pytest.mark.ros
@@ -154,13 +174,13 @@ def test_live_equals_offline_with_an_imu(ros_context, tmp_path, mode):
     """Issue 12, "live equals offline" with an IMU: the bag played into the gauge node
     (imu_mode ``mode``) and replayed with ``--midpoints causal --imu mode`` give the same
     attitude at every stamp (1e-9 deg), the same published stamps and the same bad-input
-    counts, the node having received the messages in log order (checked)."""
+    counts, provided the node received the messages in log order (recorded; see PLAY_RATE).
+    Whatever the order, the node equals the imu stage driven by hand over the messages in
+    the order the node got them."""
     import rclpy
     from geometry_msgs.msg import QuaternionStamped
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
-    from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
     from test_play_bag import _play, _quat_rows, _spin_while
 
     from gauge_ros.io.qos import sensor_qos
@@ -185,14 +205,25 @@ def test_live_equals_offline_with_an_imu(ros_context, tmp_path, mode):
         ex.remove_node(probe)
         gauge.destroy_node()
         probe.destroy_node()
-    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
-        conns = [c for c in reader.connections if c.topic in ('/joint_states', '/imu')]
-        log_order = []
-        for conn, _t, raw in reader.messages(connections=conns):
-            st = reader.deserialize(raw, conn.msgtype).header.stamp
-            log_order.append((conn.topic, st.sec * 1_000_000_000 + st.nanosec))
-    assert arrivals == log_order, 'the node did not get the messages in log order'
+    messages = _rosbags_messages(bag)
+    log_order = [(topic, st) for topic, _t, st, _m in messages]
     live = _quat_rows(got)
+    # the node is the stage over what it got, in the order it got it (bit for bit here) ...
+    by_key = {}
+    for item in messages:
+        by_key.setdefault((item[0], item[2]), []).append(item)
+    arrived = [by_key[key].pop(0) for key in arrivals]
+    hand, hand_counts, _stage = _stage_by_hand(arrived, mode)
+    assert sorted(live) == sorted(hand) and live_bad == hand_counts
+    qh = np.array([hand[s] for s in sorted(hand)])
+    ql = np.array([live[s] for s in sorted(hand)])
+    assert float(np.degrees(so3.quat_angle(ql, qh)).max()) < 1e-9
+    # ... and, given the messages in log order, the causal replay of the bag
+    in_order = arrivals == log_order
+    print(f'{mode}: the node got the messages in log order: {in_order}')
+    assert sorted(arrivals) == sorted(log_order)  # every message came
+    if not in_order:
+        pytest.xfail('the node fell behind the player and took imu before older joint samples')
     res = replay(bag, imu=mode, midpoints='causal', progress=False)
     assert sorted(live) == res.stamp_ns.tolist()
     ql = np.array([live[s] for s in res.stamp_ns.tolist()])
