@@ -472,13 +472,15 @@ class _DurationSearch:
         sol = prob.solve_retrying(self.R_target, self.tol, self.max_iter, guess=guess)
         sol, R_pred, integrator, err = prob.report(sol, self.R_target, self.tol, self.max_iter)
         prob.verify(sol.path)
-        prof = self.limits.profile(sol.path, self.T, self.L, rotations)
+        # the profile at the design duration: what follows from it (retries, the refusal's
+        # duration) is then the same for every request T, to the last bit
+        prof = self.limits.profile(sol.path, prob.T, self.L, rotations)
         return sol, R_pred, integrator, err, prof
 
     def run(self) -> _Found:
         errors: dict[str, PlanningError] = {}  # the first refusal of each guess
-        best: tuple[float, DynamicProfile, float] | None = None  # on the ladder (or T)
-        best_any: tuple[float, DynamicProfile, float] | None = None
+        best: tuple[float, DynamicProfile, float, Any] | None = None  # on the ladder (or T)
+        best_any: tuple[float, DynamicProfile, float, Any] | None = None
         rotations = self._rotations()
         for Td in self.designs():
             full = self.problem(Td)
@@ -496,15 +498,25 @@ class _DurationSearch:
                         break
                     if _DEBUG:
                         print(f'design {Td:g} s, {guess}: scale {prof.scale:.3g} ({prof.limiting})')
-                    if prof.feasible:
-                        return _Found(sol, prof, prob, R_pred, integrator, err, sol.iterations)
-                    entry = (prof.shortest_duration, prof, Td)
+                    if prof.scale * (self.T / Td) >= 1.0 - 1e-9:  # fits at T: check there
+                        prof_T = self.limits.profile(sol.path, self.T, self.L, rotations)
+                        if prof_T.feasible:
+                            return _Found(
+                                sol, prof_T, prob, R_pred, integrator, err, sol.iterations
+                            )
+                    entry = (prof.shortest_duration, prof, Td, sol.path)
                     if best_any is None or entry[0] < best_any[0]:
                         best_any = entry
+                    # a refusal reports a ladder path whose design the search at the reported
+                    # duration tries too (designs down to half the request)
                     on_ladder = any(abs(Td - d) < 1e-9 * d for d in _LADDER)
-                    if on_ladder and (best is None or entry[0] < best[0]):
+                    tried_there = Td >= 0.5 * _round_up(entry[0]) * (1 - 1e-9)
+                    if on_ladder and tried_there and (best is None or entry[0] < best[0]):
                         best = entry
-                    # effort retry: shrink the loops of the joints that bind, the others take over
+                    # effort retry: shrink the loops of the joints that bind, the others take
+                    # over.  r: each joint's scale at the design duration Td (the profile's), so
+                    # the retries at Td are the same for every request T, and a refusal's
+                    # duration then plans
                     js = prof.joint_scale
                     if js is None:
                         break
@@ -516,20 +528,29 @@ class _DurationSearch:
         self._refuse(first_error, best if best is not None else best_any)
 
     def _refuse(
-        self, first_error: PlanningError | None, best: tuple[float, DynamicProfile, float] | None
+        self,
+        first_error: PlanningError | None,
+        best: tuple[float, DynamicProfile, float, Any] | None,
     ) -> NoReturn:
         if best is None:
             raise first_error if first_error is not None else PlanningError('no plan found')
-        t_fit, prof, _ = best
+        t_fit, prof, _, path = best
+        prof_T = self.limits.profile(path, self.T, self.L, self._rotations())  # the peaks at T
         ang = math.degrees(so3.angle_between(np.eye(3), self.R_target))
-        fit = math.ceil(t_fit * 100.0 - 1e-6) / 100.0
+        fit = _round_up(t_fit)
         how = 'exact: the same path time-scaled' if prof.exact else 'approximate with L != 0'
         raise PlanningError(
             f'{ang:.1f} deg does not fit in {self.T:.3g} s within the limits: '
-            f'{prof.limiting} (peak effort {100 * prof.peak_effort_ratio:.0f} % of the limit at '
-            f'{prof.peak_effort_joint or "-"}, peak speed {100 * prof.peak_velocity_ratio:.0f} % '
-            f'of the limit); shortest duration that fits: {fit:.2f} s ({how})'
+            f'{prof.limiting} (peak effort {100 * prof_T.peak_effort_ratio:.0f} % of the limit '
+            f'at {prof_T.peak_effort_joint or "-"}, peak speed '
+            f'{100 * prof_T.peak_velocity_ratio:.0f} % of the limit); shortest duration that '
+            f'fits: {fit:.2f} s ({how})'
         )
+
+
+def _round_up(t: float) -> float:
+    """A shortest duration as a refusal states it: rounded up to 0.01 s."""
+    return math.ceil(t * 100.0 - 1e-6) / 100.0
 
 
 # ---------------------------------------------------------------------- request checks
