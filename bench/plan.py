@@ -27,7 +27,10 @@ return to the start shape at rest, the terminal weight raised x10 until the erro
 plans).  All plans are scored the same way: int |tau|^2 dt of the servo torque (our
 free-floating inverse dynamics + URDF damping along the trajectory), the peak effort ratio
 (+ friction, against the URDF effort limit) and the base error executed in the honest
-simulator (servos clamped at the URDF effort limits, URDF damping and friction).
+simulator (servos clamped at the URDF effort limits, URDF damping and friction).  Planning
+times are wall time (ours: median of --repeat) and process CPU time, which a machine loaded by
+other work spoils less; the last lines say whether the effort objective's goal (issue 11: within
+1.2x of Crocoddyl's int tau^2 dt at >= 50x less planning time, wall and CPU) is met.
 
     .venv/bin/python bench/plan.py            # all cases, naive baseline
     .venv/bin/python bench/plan.py --case solo12
@@ -252,15 +255,19 @@ def sim_error(m, traj, R_target, settle=0.5):
     return math.degrees(so3.angle_between(so3.matrix_from_quat(sim.base_pose()[1]), R_target))
 
 
-def time_ours(model, R, T, q0, repeat, objective='velocity'):
+def time_ours(model, R, T, q0, repeat, objective='velocity', cpu=False):
     """(plan, median planning time of ``repeat`` warm runs) of :func:`plan_attitude` with
-    ``objective`` (velocity: the default planner; effort: :mod:`gauge_ros.planning.effort`)."""
+    ``objective`` (velocity: the default planner; effort: :mod:`gauge_ros.planning.effort`);
+    with ``cpu``: (plan, median wall time, median process CPU time)."""
     plan_attitude(model, R, T, start=q0, objective=objective)  # warm-up (imports, caches)
-    times = []
+    times, cpus = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         plan = plan_attitude(model, R, T, start=q0, objective=objective)
         times.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    if cpu:
+        return plan, statistics.median(times), statistics.median(cpus)
     return plan, statistics.median(times)
 
 
@@ -270,34 +277,37 @@ def run_peer_case(name, repeat):
     R = rpy_matrix(*np.radians(c['rpy']))
     q0 = m.neutral()
     T = c['T']
-    rows = {}
+    rows, cpu = {}, {}
     for objective in ('velocity', 'effort'):
-        plan, t_plan = time_ours(m, R, T, q0, repeat, objective)
+        plan, t_plan, cpu[objective] = time_ours(m, R, T, q0, repeat, objective, cpu=True)
         integral, peak = servo_effort(m, plan.trajectory)
         rows[objective] = (t_plan, integral, peak, sim_error(m, plan.trajectory, R))
     lib = _mxcsr()
     old = lib.get() if lib else None
     if lib:
         lib.set(old | 0x8040)  # FTZ | DAZ for the solve only
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         traj, croc_err, w = crocoddyl_plan(m, R, T, q0)
     finally:
         if lib:
             lib.set(old)
     croc_t = time.perf_counter() - t0
+    cpu['crocoddyl'] = time.process_time() - c0
     croc_int, croc_peak = servo_effort(m, traj)
     rows['crocoddyl'] = (croc_t, croc_int, croc_peak, sim_error(m, traj, R))
     print(f'\n{c["robot"]} rpy={c["rpy"]} deg in {T:g} s ({m.n} joints)')
     print(
         f'  {"":16s} {"time [s]":>9s} {"int tau^2 dt":>13s} {"peak effort":>12s} '
-        f'{"sim error":>10s} {"effort/croc":>12s} {"croc time/ours":>15s}'
+        f'{"sim error":>10s} {"effort/croc":>12s} {"croc time/ours":>15s} {"cpu [s]":>8s} '
+        f'{"croc cpu/ours":>14s}'
     )
     labels = {'velocity': 'ours (velocity)', 'effort': 'ours (effort)', 'crocoddyl': 'crocoddyl'}
     for key, (t_plan, integral, peak, err) in rows.items():
         line = (
             f'  {labels[key]:16s} {t_plan:9.3f} {integral:13.4g} {peak:12.3f} {err:9.3f}° '
-            f'{integral / max(croc_int, 1e-300):12.3g} {croc_t / t_plan:14.1f}x'
+            f'{integral / max(croc_int, 1e-300):12.3g} {croc_t / t_plan:14.1f}x '
+            f'{cpu[key]:8.3f} {cpu["crocoddyl"] / max(cpu[key], 1e-9):13.1f}x'
         )
         if key == 'crocoddyl':
             line += (
@@ -305,7 +315,7 @@ def run_peer_case(name, repeat):
                 f'FTZ {"on" if lib else "off"})'
             )
         print(line)
-    return dict(case=name, rows=rows, croc_int=croc_int, croc_t=croc_t)
+    return dict(case=name, rows=rows, croc_int=croc_int, croc_t=croc_t, cpu=cpu)
 
 
 def run_case(name, repeat):
@@ -378,16 +388,26 @@ def main(argv=None):
         rows = [run_peer_case(c, args.repeat) for c in cases]
         print(
             '\n| case | planner | time | int tau^2 dt | peak effort | sim error '
-            '| effort / crocoddyl | crocoddyl time / time |'
+            '| effort / crocoddyl | crocoddyl time / time | cpu | crocoddyl cpu / cpu |'
         )
-        print('|' + '---|' * 8)
+        print('|' + '---|' * 10)
         for r in rows:
             for key, (t_plan, integral, peak, err) in r['rows'].items():
                 print(
                     f"| {r['case']} | {key} | {t_plan:.3f} s | {integral:.4g} | {peak:.3f} | "
                     f"{err:.3f}° | {integral / max(r['croc_int'], 1e-300):.3g} | "
-                    f"{r['croc_t'] / t_plan:.1f}x |"
+                    f"{r['croc_t'] / t_plan:.1f}x | {r['cpu'][key]:.3f} s | "
+                    f"{r['cpu']['crocoddyl'] / max(r['cpu'][key], 1e-9):.1f}x |"
                 )
+        for r in rows:  # the goal of the effort objective (issue 11): <= 1.2x, >= 50x
+            t_e, int_e = r['rows']['effort'][:2]
+            ratio, speed = int_e / max(r['croc_int'], 1e-300), r['croc_t'] / t_e
+            speed_cpu = r['cpu']['crocoddyl'] / max(r['cpu']['effort'], 1e-9)
+            met = ratio <= 1.2 and min(speed, speed_cpu) >= 50.0
+            print(
+                f"{r['case']}: effort {ratio:.3g}x Crocoddyl's in {speed:.1f}x less wall time "
+                f"({speed_cpu:.1f}x less CPU): goal (<= 1.2x, >= 50x) {'met' if met else 'not met'}"
+            )
         return 0
     rows = [run_case(c, args.repeat) for c in (args.case or list(CASES))]
     print('\nsummary: case, ours s, baseline s, speed-up, ours err deg, baseline err deg')
