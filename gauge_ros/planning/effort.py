@@ -38,7 +38,11 @@ Gauss-Legendre nodes in time; its Jacobian is exact: Pinocchio's RNEA derivative
 ``dF/dq, dF/dv`` of the whole free-floating system, with the base twist from momentum
 conservation (``M_bb v_b = -M_bj qdot``; its q-derivative from ``d(M v)/dq``, the RNEA
 derivative at zero velocity and acceleration v) and the base acceleration eliminated by the
-unactuated rows (``dtau = dF_j - M_jb M_bb^-1 dF_b``).  Each step solves the KKT system of
+unactuated rows (``dtau = dF_j - M_jb M_bb^-1 dF_b``); Pinocchio is called node by node, the
+elimination runs on all nodes in one numpy batch.  The holonomy's Jacobian is exact for the
+midpoint map, with the connection derivative analytic (``d_j Omega = (I^S)^-1 (d_j L^S -
+d_j(I^S) Omega)`` from Pinocchio's centroidal momentum derivative: three calls per node where
+differences take one per moved joint).  Each step solves the KKT system of
 ``min |r + J dC|^2`` under the linearised constraints, within a trust region; it is kept when
 the objective of the Newton-corrected (exact) path decreases.  The reported prediction (the
 gauge core's ``integrate_shape_path``, :func:`~gauge_ros.planning.holonomy.predict`) is then
