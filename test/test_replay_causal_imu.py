@@ -163,7 +163,8 @@ PLAY_RATE = '0.2'
 up with unless it is kept off the CPU for longer than that.  A node behind the player takes
 the ready subscriptions in creation order (imu first) and so can process an imu message
 before an older joint message.  Seen on this 2-core machine: order kept for both modes at 0.25
-once, lost for both at 0.25 with a load average of 8.7, and for latch only at 0.2 with 5.2.
+once, lost for both at 0.25 with a load average of 8.7, at 0.2 with 5 (one or both modes)
+and even at 0.1 with 5 (messages 10 ms apart: the node was kept off the CPU for longer).
 The test records the arrival order; the causal replay comparison needs log order (xfail
 otherwise), the comparison with the stage driven in arrival order always runs."""
 
