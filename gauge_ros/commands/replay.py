@@ -95,7 +95,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         'interpolated mid-step shape) or causal (what the live gauge node computes: the '
         'messages in log order through its streaming joint path, the cubic through the '
         'last four samples, out-of-order samples dropped and counted as the node does; '
-        'with --imu off)',
+        'with an IMU topic also the node\'s imu latch or filter over joint_states and imu in '
+        'log order, with the node\'s parameter defaults)',
     )
     p.add_argument(
         '--strict-joints',

@@ -11,6 +11,9 @@
 * :mod:`~gauge_ros.estimation.stream` -- :class:`JointStateStream`: the gauge node's joint_states
   path (stamp guard, mapper, velocity fallback, centroidal map, ``AttitudeIntegrator.push``),
   shared with ``replay --midpoints causal`` so live and offline agree to rounding;
+* :mod:`~gauge_ros.estimation.imu_stream` -- :class:`ImuStage`: the gauge node's imu latch and
+  fusion rules over joint and imu samples in arrival order, shared with
+  ``replay --midpoints causal --imu fuse|latch``;
 * :mod:`~gauge_ros.estimation.fusion` -- :class:`GyroFusion`, an error-state Kalman filter on
   SO(3) (attitude, inertial L, gyro bias) with the gauge prediction of eq. (31) as its process
   model; :func:`imu_rotation` (IMU mounted on another link, from the URDF's fixed joints);
