@@ -73,9 +73,9 @@ def _rosbags_messages(bag):
     return out
 
 
-def _stage_by_hand(messages, mode):
+def _stage_by_hand(messages, mode, **options):
     """The joint path and the imu stage driven by hand over ``messages`` in the given order:
-    ({published stamp: wxyz}, counts per kind, the stage)."""
+    ({published stamp: wxyz}, counts per kind, the stage); ``options``: ImuStage's."""
     from gauge_ros.estimation.imu_stream import PUBLISH, ImuStage
     from gauge_ros.estimation.joints import JointStateMapper
     from gauge_ros.estimation.stream import JointStateStream
@@ -85,7 +85,7 @@ def _stage_by_hand(messages, mode):
     now = [0]
     stream = JointStateStream(lambda: now[0])
     stream.set_model(model, JointStateMapper(model))
-    stage = ImuStage(stream.integrator, mode, lambda: True)
+    stage = ImuStage(stream.integrator, mode, lambda: True, **options)
     stage.set_model(model)
     got = {}
     for topic, log_ns, st, m in messages:
@@ -111,6 +111,20 @@ def test_causal_imu_is_the_stage_over_a_third_party_reader(imu_run):
         q = np.array([got[s] for s in sorted(got)])
         assert np.degrees(so3.quat_angle(q, res.quaternion)).max() < 1e-12
         assert counts == res.skipped == BAD
+
+
+def test_causal_fuse_takes_the_filter_options(imu_run):
+    """``gyro_noise_density`` / ``gyro_bias_random_walk`` given to a causal replay reach the
+    node's filter (the stage by hand with the same options gives the same bits); not given,
+    the node's defaults (the test above)."""
+    bag, _stamps, _R = imu_run
+    opts = dict(gyro_noise_density=4e-4, gyro_bias_random_walk=1e-4)
+    res = replay(bag, imu='fuse', midpoints='causal', progress=False, **opts)
+    base = replay(bag, imu='fuse', midpoints='causal', progress=False)
+    got, _counts, _stage = _stage_by_hand(_rosbags_messages(bag), 'fuse', **opts)
+    q = np.array([got[s] for s in sorted(got)])
+    assert np.degrees(so3.quat_angle(q, res.quaternion)).max() < 1e-12
+    assert np.degrees(so3.quat_angle(base.quaternion, res.quaternion)).max() > 1e-6
 
 
 def test_causal_imu_refusals_are_one_line(imu_run, tmp_path):

@@ -22,7 +22,8 @@ With an imu topic (``imu='fuse'`` or ``'latch'``) the joint_states and imu messa
 in log order (at one log time: joint_states first) and run through the node's imu stage,
 :class:`gauge_ros.estimation.imu_stream.ImuStage`, with "an imu publisher exists" true from
 the start (a player makes its publishers before the first message) and the node's parameter
-defaults (``gyro_noise_density`` 1e-4, ``imu_rate`` 500, ``imu_outlier_nis`` 0,
+defaults unless ``--gyro-noise-density``, ``--gyro-bias-random-walk`` or ``--imu-link`` is
+given (``gyro_noise_density`` 1e-4, ``imu_rate`` 500, ``imu_outlier_nis`` 0,
 ``shape_rate_noise`` 0.3, ``imu_max_offset`` 5 ms, ``imu_wait`` 500): fuse, the error-state
 Kalman filter with the gauge prediction of eq. (31) as process model; latch, L = R I^S
 (omega_imu + Omega) from the imu sample nearest a joint sample.  The samples kept are those the
@@ -37,7 +38,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -100,12 +101,15 @@ def causal_replay(
     angular_momentum: ArrayLike | None = None,
     imu_topic: str = '',
     imu_mode: str = 'off',
+    fusion: dict[str, Any] | None = None,
 ) -> CausalRun:
     """The joint-state messages of ``topic`` through :class:`JointStateStream`, in log order,
     with those of ``imu_topic`` merged in when ``imu_mode`` is 'fuse' or 'latch' (module
     docstring).  ``progress(done, total)`` counts messages.  ``angular_momentum``: a known
-    inertial L (the node's parameter ``angular_momentum``; default 0).  Raises BadInputError
-    (one line) when fewer than two messages are usable."""
+    inertial L (the node's parameter ``angular_momentum``; default 0).  ``fusion``: keyword
+    arguments of :class:`ImuStage` (the node's parameters: ``gyro_noise_density``,
+    ``gyro_bias_random_walk``, ``imu_link``, ...; default the node's defaults).  Raises
+    BadInputError (one line) when fewer than two messages are usable."""
     log_ns, datas = reader.read_topic(topic)
     batch = decode_joint_states(datas)
     n_msg = len(datas)
@@ -129,7 +133,11 @@ def causal_replay(
     stream.set_model(model, mapper)
     mode = imu_mode if imu_topic else 'off'
     stage = ImuStage(
-        stream.integrator, mode, lambda: bool(imu_topic), angular_momentum=angular_momentum
+        stream.integrator,
+        mode,
+        lambda: bool(imu_topic),
+        angular_momentum=angular_momentum,
+        **(fusion or {}),
     )
     stage.set_model(model)
     Ls: list[FloatArray] = []

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -189,9 +189,18 @@ def replay(
         )
         model, _source = load_model(reader, urdf, reference_frame)
         if midpoints == 'causal':
-            return _causal(
-                reader, model, js_topic, strict_joints, imu, imu_topic, warnings, on_progress
+            # the node's filter defaults unless an option was given (replay's fuse defaults
+            # differ: 9e-5 against the node's 1e-4 gyro noise density)
+            given = (
+                ('gyro_noise_density', gyro_noise_density, GYRO_NOISE_DENSITY),
+                ('gyro_bias_random_walk', gyro_bias_random_walk, GYRO_BIAS_RANDOM_WALK),
+                ('imu_link', imu_link or '', ''),
             )
+            fusion = {k: v for k, v, default in given if v != default}
+            return _causal(
+                reader, model, js_topic, strict_joints, imu, imu_topic, warnings, on_progress,
+                fusion,
+            )  # fmt: skip
         s = joint_samples(reader, js_topic, model, strict_joints)
         warnings += s.warnings
         s.skipped = dict(s.skipped)
@@ -273,16 +282,20 @@ def _causal(
     imu_topic: str | None,
     warnings: list[str],
     progress: ProgressCallback | None,
+    fusion: dict[str, Any] | None = None,
 ) -> ReplayResult:
     """``midpoints='causal'``: the live node's streaming estimate (:mod:`.causal`): L = 0
     (``imu`` 'off', or no IMU topic), or the node's imu stage over joint_states and imu in log
-    order (``imu`` 'fuse' or 'latch'; None: 'fuse' when the bag has an IMU topic)."""
+    order (``imu`` 'fuse' or 'latch'; None: 'fuse' when the bag has an IMU topic), with the
+    filter options ``fusion`` (the node's parameters of the same names)."""
     topic = ''
     if imu != 'off' and imu_topic != '':
         required = bool(imu_topic) or imu in ('fuse', 'latch')
         topic = pick_topic(reader, imu_topic, IMU, 'imu', 'IMU', required=required) or ''
     mode = (imu or 'fuse') if topic else 'off'
-    run = causal_replay(reader, js_topic, model, strict_joints, progress, None, topic, mode)
+    run = causal_replay(
+        reader, js_topic, model, strict_joints, progress, None, topic, mode, fusion
+    )
     L = np.zeros(3) if run.angular_momentum is None else run.angular_momentum[-1]
     fused = None
     stage = run.stage
