@@ -163,6 +163,7 @@ LIVE = {
         'correction_duration': (4.0, lambda n: n.correction_duration == 4.0),
         'measure': ('imu', lambda n: n.measure == 'imu'),
         'objective': ('effort', lambda n: n.objective == 'effort'),
+        'correction_objective': ('velocity', lambda n: n.correction_objective == 'velocity'),
         **_model_cases(),
         **_diag_cases(inputs=False),
     },

@@ -261,3 +261,52 @@ def test_hextilt_effort_within_1_2x_of_crocoddyl():
     e_ours, _ = servo_load(m, effort_plan('hextilt', (0, 0, 10), 8.0).trajectory)
     print(f'hextilt: int tau^2 dt {e_ours:.4g}, Crocoddyl {e_croc:.4g} ({e_ours / e_croc:.3g}x)')
     assert e_ours <= 1.2 * e_croc
+
+
+def test_planner_node_correction_objective_and_its_fallback(ros_context):
+    """Closed-loop corrections (``correction_objective``): effort gives the least-effort loop
+    for the residual from the current shape; velocity the default planner's; and where no
+    least-effort plan exists (here: the effort stage made to refuse) the velocity plan."""
+    from geometry_msgs.msg import Quaternion
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+
+    from gauge_ros.errors import PlanningError
+    from gauge_ros.nodes.planner import PlannerNode
+    from gauge_ros.planning import effort
+
+    m = model('hextilt')
+    node = PlannerNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter('urdf_path', value='hextilt'),
+            Parameter('correction_duration', value=8.0),
+        ],
+    )
+    try:
+        node._on_js(JointState(name=list(m.joint_names), position=[float(v) for v in m.neutral()]))
+        w, x, y, z = so3.quat_from_matrix(rpy_matrix(0, 0, math.radians(10)))
+        residual = Quaternion(w=float(w), x=float(x), y=float(y), z=float(z))
+        least = node.plan_correction(residual, [])
+        assert least.effort_integral == pytest.approx(
+            effort_plan('hextilt', (0, 0, 10), 8.0).effort_integral, rel=1e-9
+        )
+        node.set_parameters([Parameter('correction_objective', value='velocity')])
+        fast = node.plan_correction(residual, [])
+        assert fast.effort_integral > 1.5 * least.effort_integral
+        node.set_parameters([Parameter('correction_objective', value='effort')])
+        real = effort.plan_attitude
+
+        def refuse_effort(*args, objective='velocity', **kwargs):
+            if objective == 'effort':
+                raise PlanningError('no least-effort plan (test)')
+            return real(*args, objective=objective, **kwargs)
+
+        effort.plan_attitude = refuse_effort
+        try:
+            fallback = node.plan_correction(residual, [])
+        finally:
+            effort.plan_attitude = real
+        assert fallback.effort_integral == pytest.approx(fast.effort_integral, rel=1e-12)
+    finally:
+        node.destroy_node()
