@@ -293,9 +293,7 @@ def _causal(
         required = bool(imu_topic) or imu in ('fuse', 'latch')
         topic = pick_topic(reader, imu_topic, IMU, 'imu', 'IMU', required=required) or ''
     mode = (imu or 'fuse') if topic else 'off'
-    run = causal_replay(
-        reader, js_topic, model, strict_joints, progress, None, topic, mode, fusion
-    )
+    run = causal_replay(reader, js_topic, model, strict_joints, progress, None, topic, mode, fusion)
     L = np.zeros(3) if run.angular_momentum is None else run.angular_momentum[-1]
     fused = None
     stage = run.stage
