@@ -78,13 +78,8 @@ from gauge_ros.planning.path import LoopBasis, ShapePath, warp
 from gauge_ros.planning.planner import (
     POSITION_MARGIN,
     AttitudePlan,
-    _as_rotation,
-    _check_inside,
-    _duration,
-    _end_shape,
     _make_trajectory,
-    _moving_joints,
-    _shape_vector,
+    read_request,
 )
 from gauge_ros.planning.planner import plan_attitude as plan_attitude_velocity
 
@@ -957,30 +952,6 @@ def _finish(
     return _Refined(path, prof, R_pred, err, integrator, steps, internal)
 
 
-def _request(
-    model: Any,
-    target: ArrayLike,
-    duration: float,
-    start: Any = None,
-    joints: Sequence[str] | None = None,
-    final: Any = None,
-    return_to_start: bool = True,
-) -> tuple[FloatArray, float, FloatArray, NDArray[np.intp], FloatArray | None, bool]:
-    """The request as the default planner reads it (its checks, its one-line errors):
-    (R_target, T, q0, moved joint indices, d_fixed, free_end)."""
-    names = list(model.joint_names)
-    n = len(names)
-    R_target = _as_rotation(target)
-    T = _duration(duration)
-    lower = np.asarray(model.lower, dtype=float).reshape(n)
-    upper = np.asarray(model.upper, dtype=float).reshape(n)
-    q0 = _shape_vector(model, start, 'start')
-    _check_inside(names, q0, lower, upper, 'start')
-    idx = _moving_joints(names, lower, upper, joints, return_to_start)
-    d_fixed, free_end = _end_shape(model, names, idx, q0, lower, upper, final, return_to_start)
-    return R_target, T, q0, idx, d_fixed, free_end
-
-
 def plan_attitude(
     model: Any,
     target: ArrayLike,
@@ -1021,7 +992,7 @@ def plan_attitude(
         )
     if not callable(getattr(model, 'inverse_dynamics', None)):
         raise BadInputError("objective 'effort' needs a robot model with inverse dynamics")
-    R_target, T, q0, idx, d_fixed, free_end = _request(model, target, duration, **req)
+    R_target, T, q0, idx, d_fixed, free_end = read_request(model, target, duration, **req)
     opts = _Options(kwargs, harmonics, max_effort_steps)
     basis = LoopBasis(max(int(harmonics), 1), free_end)
     start_path = ShapePath(q0, idx, basis, np.zeros((basis.size, len(idx))), d_fixed)

@@ -329,15 +329,11 @@ def plan_attitude(
     t_start = time.perf_counter()
     names = list(model.joint_names)
     n = len(names)
-    R_target = _as_rotation(target)
-    T = _duration(duration)
+    req = read_request(model, target, duration, start, joints, final, return_to_start)
+    R_target, T, q0, idx, d_fixed, free_end = req
     lower = np.asarray(model.lower, dtype=float).reshape(n)
     upper = np.asarray(model.upper, dtype=float).reshape(n)
     vlim = np.asarray(model.velocity_limit, dtype=float).reshape(n)
-    q0 = _shape_vector(model, start, 'start')
-    _check_inside(names, q0, lower, upper, 'start')
-    idx = _moving_joints(names, lower, upper, joints, return_to_start)
-    d_fixed, free_end = _end_shape(model, names, idx, q0, lower, upper, final, return_to_start)
     L = _angular_momentum(angular_momentum)
     limits = DynamicLimits(
         model, names, idx, vlim, acceleration_limits(acceleration_limit, n), effort_margin
@@ -386,6 +382,41 @@ def plan_attitude(
         design_duration=prob.T,
         limiting=prof.limiting,
     )
+
+
+class Request(NamedTuple):
+    """A plan request as the planner reads it (:func:`read_request`)."""
+
+    R_target: FloatArray  # the target rotation (base frame at the start)
+    T: float  # the duration (s)
+    q0: FloatArray  # the start shape
+    idx: IntArray  # the moved joints (model indices)
+    d_fixed: FloatArray | None  # a given final shape's offset from the start, or None
+    free_end: bool  # the final shape is free (return_to_start false, no final)
+
+
+def read_request(
+    model: Any,
+    target: ArrayLike,
+    duration: Any,
+    start: Any = None,
+    joints: Sequence[str] | None = None,
+    final: Any = None,
+    return_to_start: bool = True,
+) -> Request:
+    """The request of :func:`plan_attitude` checked and read (its one-line errors: a bad
+    rotation, duration, start or final shape, unknown or fixed joints)."""
+    names = list(model.joint_names)
+    n = len(names)
+    R_target = _as_rotation(target)
+    T = _duration(duration)
+    lower = np.asarray(model.lower, dtype=float).reshape(n)
+    upper = np.asarray(model.upper, dtype=float).reshape(n)
+    q0 = _shape_vector(model, start, 'start')
+    _check_inside(names, q0, lower, upper, 'start')
+    idx = _moving_joints(names, lower, upper, joints, return_to_start)
+    d_fixed, free_end = _end_shape(model, names, idx, q0, lower, upper, final, return_to_start)
+    return Request(R_target, T, q0, idx, d_fixed, free_end)
 
 
 #: design durations the search falls back to (s): 1, 1.2, 1.5, 2, 2.5, 3, 4, 5, 6, 8 x 10^k.
