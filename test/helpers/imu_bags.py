@@ -26,23 +26,9 @@ def sim_imu_bag(path, seed=3, spin=(0.3, -0.2, 0.15), gap_s=1.5, bad=False):
     from sensor_msgs.msg import Imu, JointState
     from std_msgs.msg import String
 
-    from gauge_ros.model import resolve_robot
-    from gauge_ros.sim import FreeFloatingSim, circle_loop
+    from .sim_bags import cat_circle_record
 
-    xml = resolve_robot('falling_cat').read_text()
-    sim = FreeFloatingSim(xml, timestep=2e-4, gravity=(0, 0, 0), base_angular_velocity=spin)
-    traj = circle_loop(
-        sim.joint_names,
-        'spine_pitch',
-        'spine_yaw',
-        amplitude=0.6,
-        period=1.0,
-        loops=1,
-        q0=sim.joint_positions(),
-        rate_hz=50.0,
-    )
-    sim.set_trajectory(traj)
-    rec = sim.record(traj.duration + 0.1, rate_hz=1000.0)
+    xml, rec = cat_circle_record(1000.0, spin=spin)
     rng = np.random.default_rng(seed)
     from gauge_ros.model import FreeFloatingModel
 

@@ -10,6 +10,29 @@ T0_NS = 1_700_000_000_000_000_000
 """First joint-state stamp of :func:`sim_joint_bag`."""
 
 
+def cat_circle_record(rate_hz, spin=None):
+    """The falling cat in MuJoCo (zero gravity, 0.2 ms steps; ``spin``: initial base rate,
+    root-link axes) running one circle of the spine (pitch/yaw, 0.6 rad, 1 s), recorded at
+    ``rate_hz`` until 0.1 s after it ends: (URDF text, the :class:`gauge_ros.sim.SimRecord`)."""
+    from gauge_ros.model import resolve_robot
+    from gauge_ros.sim import FreeFloatingSim, circle_loop
+
+    xml = resolve_robot('falling_cat').read_text()
+    sim = FreeFloatingSim(xml, timestep=2e-4, gravity=(0, 0, 0), base_angular_velocity=spin)
+    traj = circle_loop(
+        sim.joint_names,
+        'spine_pitch',
+        'spine_yaw',
+        amplitude=0.6,
+        period=1.0,
+        loops=1,
+        q0=sim.joint_positions(),
+        rate_hz=50.0,
+    )
+    sim.set_trajectory(traj)
+    return xml, sim.record(traj.duration + 0.1, rate_hz=rate_hz)
+
+
 def sim_joint_bag(path, gap_s=1.5, bad=False, more_bad=False):
     """A MuJoCo run as a bag: robot_description, then (after ``gap_s``) 500 Hz joint_states
     (falling cat, zero gravity, one circle of the spine; header stamp = sim time, log time
@@ -23,23 +46,7 @@ def sim_joint_bag(path, gap_s=1.5, bad=False, more_bad=False):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
-    from gauge_ros.model import resolve_robot
-    from gauge_ros.sim import FreeFloatingSim, circle_loop
-
-    xml = resolve_robot('falling_cat').read_text()
-    sim = FreeFloatingSim(xml, timestep=2e-4, gravity=(0, 0, 0))
-    traj = circle_loop(
-        sim.joint_names,
-        'spine_pitch',
-        'spine_yaw',
-        amplitude=0.6,
-        period=1.0,
-        loops=1,
-        q0=sim.joint_positions(),
-        rate_hz=50.0,
-    )
-    sim.set_trajectory(traj)
-    rec = sim.record(traj.duration + 0.1, rate_hz=500.0)
+    xml, rec = cat_circle_record(500.0)
     t0 = T0_NS
     with BagWriter(path) as w:
         w.add_topic(
