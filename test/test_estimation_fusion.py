@@ -94,29 +94,6 @@ def test_fused_beats_gyro_and_latch(spinning_run):
     assert np.allclose(twist, twist.T) and np.all(np.linalg.eigvalsh(twist[3:, 3:]) >= 0)
 
 
-def test_gyro_one_joint_sample_late_learns_the_same_bias(spinning_run):
-    """Every gyro sample arriving after the next joint sample (an IMU behind a slower path, a
-    loaded machine): each is used at the filter time with its rate moved there along the
-    predicted change of the joint step, so the bias and the attitude are learnt as in order
-    (without the move the bias was off by d(omega)/dt times the lag: 4e-3 rad/s in the live
-    test)."""
-    rec, Om, I, z, R_ri = spinning_run
-    Rtrue = rec.rotations()
-    N = len(rec.t)
-    fu = GyroFusion(SIGMA / np.sqrt(RATE), 1e-5, imu_rate=RATE, imu_rotation=R_ri, R0=Rtrue[0])
-    fu.step(rec.t[0], Om[0], I[0], z[0])  # L from the first sample, in order
-    R = [fu.R]
-    for k in range(1, N):
-        R.append(fu.gauge(rec.t[k], Om[k], I[k]))
-        if k > 1:
-            fu.gyro(rec.t[k - 1], z[k - 1])  # one joint sample late
-    assert fu.late == N - 2
-    rms, final, _ = _errors_deg(np.array(R), Rtrue)
-    print(f'gyro one sample late: bias {fu.bias} (true {BIAS}), rms {rms:.4f} final {final:.4f}')
-    assert np.allclose(fu.bias, BIAS, atol=5e-4)
-    assert rms < 0.2
-
-
 def test_outliers_rejected(spinning_run):
     """Gross gyro spikes (1 rad/s on 10 samples) are rejected by the innovation gate."""
     rec, Om, I, z, R_ri = spinning_run

@@ -416,11 +416,6 @@ class GyroFusion:
         self._Omega: FloatArray | None = None
         self._I: FloatArray | None = None
         self._Iinv: FloatArray | None = None
-        #: the last joint sample's step (s) and, per hypothesis, its change of the predicted
-        #: body rate: a late gyro sample is compared at the filter time, its measurement moved
-        #: there along that change (first order; see gyro)
-        self._gauge_step = 0.0
-        self._rate_steps: list[FloatArray] | None = None
         self.outlier_nis = None if outlier_nis is None else float(outlier_nis)
         self.updates = 0
         self.rejected = 0
@@ -571,28 +566,20 @@ class GyroFusion:
             Iinv = np.asarray(np.linalg.inv(I), dtype=float)
         except np.linalg.LinAlgError:
             raise DegenerateInertiaError('locked inertia I^S is singular') from None
-        t_last = self._t
         self._propagate(t, Om, Iinv)
-        had = self._Omega is not None
         self._Omega, self._I, self._Iinv = Om, I, Iinv
-        before = [hy.omega for hy in self._hyp]
         for hy in self._hyp:
             hy.omega = hy.rate(hy.R, Iinv, Om)
-        if had and t_last is not None and t > t_last:
-            self._gauge_step = t - t_last
-            self._rate_steps = [hy.omega - w0 for hy, w0 in zip(self._hyp, before)]
         return self.R
 
     def gyro(self, t: float, angular_velocity: ArrayLike) -> FloatArray:
         """An IMU sample at ``t``: body rate (rad/s) in IMU axes.  Needs one gauge sample
         first (BadInputError otherwise).  Propagates to ``t`` with the latest gauge sample
         held, then corrects R, L and b under every hypothesis and weighs them; returns R."""
-        t_meas = t
         t = self._check_time(t)
         z = _vec3('angular_velocity', angular_velocity)
         if self._Omega is None or self._I is None or self._Iinv is None:
             raise BadInputError('gyro sample before any joint sample: no gauge prediction yet')
-        lag = t - float(t_meas)  # > 0: a late sample, used at the filter time t
         var = self.gyro_noise_density**2 * self.imu_rate
         Om, Iinv = self._Omega, self._Iinv
         if self._sel.L is None:
@@ -604,14 +591,7 @@ class GyroFusion:
         h = 0.0 if self._t_gyro is None else max(0.0, t - self._t_gyro)
         self._t_gyro = t
         self._propagate(t, Om, Iinv)
-        zs = [z] * len(self._hyp)
-        if lag > 0.0 and self._rate_steps is not None and self._gauge_step > 0.0:
-            # the rate it measured, moved to t along the predicted change of the last joint
-            # step (without this a gyro that always arrives after the next joint sample, e.g.
-            # on a loaded machine, biases the filter by d(omega)/dt times the lag)
-            f = lag / self._gauge_step
-            zs = [z + f * (self.R_ri.T @ dw) for dw in self._rate_steps]
-        inn = [hy.innovation(zh, self.R_ri, Iinv, Om, var) for hy, zh in zip(self._hyp, zs)]
+        inn = [hy.innovation(z, self.R_ri, Iinv, Om, var) for hy in self._hyp]
         if self.outlier_nis is not None and min(hy.nis for hy in self._hyp) > self.outlier_nis:
             self.rejected += 1
             return self.R
