@@ -215,6 +215,7 @@ def test_live_equals_offline_with_an_imu(ros_context, tmp_path, mode):
         arrivals = list(gauge.arrivals)
         fu = gauge.fusion
         live_bias = None if fu is None else fu.bias.copy()
+        live_final = None if fu is None else (fu.R, fu.bias, fu.angular_momentum, fu.P)
     finally:
         ex.remove_node(gauge)
         ex.remove_node(probe)
@@ -233,8 +234,19 @@ def test_live_equals_offline_with_an_imu(ros_context, tmp_path, mode):
     qh = np.array([hand[s] for s in sorted(hand)])
     ql = np.array([live[s] for s in sorted(hand)])
     assert float(np.degrees(so3.quat_angle(ql, qh)).max()) < 1e-9
-    # ... and, given the messages in log order, the causal replay of the bag
     in_order = arrivals == log_order
+    if mode == 'fuse':
+        # the filter fuses in stamp order whatever the arrival order (ImuStage, late imu
+        # samples): the node's filter ends where the stage over the log order (the causal
+        # replay, test above) ends, bit for bit, even when the node fell behind the player
+        _, _, logged = _stage_by_hand(messages, mode)
+        lf = logged.fusion
+        assert live_final is not None and lf is not None
+        assert all(
+            np.array_equal(a, b)
+            for a, b in zip(live_final, (lf.R, lf.bias, lf.angular_momentum, lf.P))
+        )
+    # ... and, given the messages in log order, the causal replay of the bag
     print(f'{mode}: the node got the messages in log order: {in_order}')
     assert sorted(arrivals) == sorted(log_order)  # every message came
     if not in_order:

@@ -295,6 +295,15 @@ class _Hypothesis:
         if self.n == 12:
             self._given_momentum()
 
+    def snapshot(self) -> tuple[Any, ...]:
+        """Everything a sample changes (``P`` copied: some steps change it in place)."""
+        return (self.R, self.b, self.L, self.e, self.P.copy(), self.omega, self.nis, self.skipped)
+
+    def restore(self, snap: tuple[Any, ...]) -> None:
+        """Back to a :meth:`snapshot` (which stays usable: ``P`` is copied again)."""
+        self.R, self.b, self.L, self.e, P, self.omega, self.nis, self.skipped = snap
+        self.P = P.copy()
+
     def _given_momentum(self) -> None:
         """Under the model-error hypothesis L is taken as given: no variance, no correlation."""
         self.P[3:6, :] = 0.0
@@ -526,6 +535,49 @@ class GyroFusion:
         return np.asarray(J @ hy.P @ J.T)
 
     # -- filter ---------------------------------------------------------------------------
+    def snapshot(self) -> tuple[Any, ...]:
+        """The filter's state as it is now, for :meth:`restore` (e.g. to fuse a sample that
+        arrives late in stamp order: restore the state before it, then run the samples again;
+        :class:`gauge_ros.estimation.imu_stream.ImuStage` does).  The same samples from a
+        restored state give the same numbers bit for bit."""
+        return (
+            tuple(hy.snapshot() for hy in self._hyp),
+            self._hyp.index(self._sel),
+            self._moved,
+            self.model_nis,
+            self._passed_angle,
+            self._I_trial,
+            self._t_gyro,
+            self._t,
+            self._Omega,
+            self._I,
+            self._Iinv,
+            self.updates,
+            self.rejected,
+            self.late,
+        )
+
+    def restore(self, snap: tuple[Any, ...]) -> None:
+        """Back to the state of a :meth:`snapshot` of this filter (parameters unchanged)."""
+        hyps, sel = snap[0], snap[1]
+        for hy, hs in zip(self._hyp, hyps):
+            hy.restore(hs)
+        self._sel = self._hyp[sel]
+        (
+            self._moved,
+            self.model_nis,
+            self._passed_angle,
+            self._I_trial,
+            self._t_gyro,
+            self._t,
+            self._Omega,
+            self._I,
+            self._Iinv,
+            self.updates,
+            self.rejected,
+            self.late,
+        ) = snap[2:]
+
     def _check_time(self, t: float) -> float:
         t = float(t)
         if not math.isfinite(t):

@@ -11,10 +11,19 @@ topic).  Modes:
 
 ``fuse``: :class:`gauge_ros.estimation.fusion.GyroFusion`, the error-state Kalman filter on
   (R, L, gyro bias) with the gauge prediction of paper eq. (31), ``omega = (I^S)^-1 R^T L -
-  Omega``, fed by every joint sample and the gyro by every imu sample.  An imu sample newer
-  than the latest joint sample is held until the joint sample after it; one between two joint
-  samples is compared with Omega and I^S interpolated linearly to its stamp (inside a gap of
-  the joint stream, over 1.5 nominal periods, it is skipped and counted).  The filter exists
+  Omega``, fed by every joint sample and the gyro by every imu sample, in stamp order
+  whatever the arrival order.  An imu sample newer than the latest joint sample is held until
+  the joint sample after it; one between two joint samples is compared with Omega and I^S
+  interpolated linearly to its stamp (inside a gap of the joint stream, over 1.5 nominal
+  periods, it is skipped and counted).  An imu sample that arrives after joint samples stamped
+  later (a loaded machine, a relay, another transport) is fused where its stamp puts it: the
+  stage keeps the filter's state before each joint sample of the last ``reorder_window_ns``
+  (:meth:`GyroFusion.snapshot`), goes back to the one before the late sample and runs the
+  joint and imu samples from there again in stamp order, before the next joint sample or
+  state read (lazily: a burst of late samples costs one pass).  So the filter's state depends
+  on the stamps, not on the arrival order, bit for bit; what was published meanwhile stays as
+  it was.  An imu sample older than the window is counted (``imu_too_late``), not fused.
+  The filter exists
   from the first joint sample once an imu publisher exists; until then (a robot without an
   imu) the plain integrator runs.  While L is not known from the gyro, and an imu publisher
   exists, nothing is published, for at most ``wait`` joint samples.
@@ -32,6 +41,7 @@ diagnostic, a new L) go through :class:`ImuEvents`.
 
 from __future__ import annotations
 
+import bisect
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
@@ -56,6 +66,8 @@ SKIP, HOLD, PUBLISH = 0, 1, 2
 
 MAX_PENDING_IMU = 1000
 """imu samples held for the next joint sample at most (older ones are dropped and counted)."""
+MAX_HISTORY = 2000
+"""fuse: joint steps kept for late imu samples at most (besides ``reorder_window_ns``)."""
 
 # the gauge node's parameter defaults (``GaugeNode`` declares its parameters with these)
 GYRO_NOISE_DENSITY = 1e-4
@@ -70,8 +82,35 @@ IMU_MAX_OFFSET = 0.005
 """latch: s, the imu sample that sets L lies this close to a joint sample."""
 IMU_WAIT = 500
 """joint samples to wait for a matching imu sample while an imu publisher exists."""
+IMU_REORDER_WINDOW = 0.1
+"""fuse: s; an imu sample up to this much older than the latest joint sample is fused in
+stamp order (the filter goes back to it); an older one is counted and not fused."""
 
 WAITING = 'waiting for the first imu sample (it sets the angular momentum)'
+
+
+_Saved = tuple[Any, ...]  # (GyroFusion.snapshot(), last_gauge, joint_dt, gap skips)
+
+
+class _JointStep:
+    """One joint sample in the filter: stamp, Omega, I^S, the imu samples of its interval
+    (previous joint stamp, this stamp] in stamp order, and the state before it."""
+
+    __slots__ = ('t_ns', 'Omega', 'I', 'imus', 'before')
+
+    def __init__(
+        self,
+        t_ns: int,
+        Omega: FloatArray,
+        I: FloatArray,
+        imus: list[tuple[int, FloatArray]],
+        before: _Saved,
+    ) -> None:
+        self.t_ns = t_ns
+        self.Omega = Omega
+        self.I = I
+        self.imus = imus
+        self.before = before
 
 
 class ImuEvents:
@@ -125,6 +164,7 @@ class ImuStage:
         outlier_nis: float = 0.0,
         max_offset_ns: int = int(1e9 * IMU_MAX_OFFSET),
         wait: int = IMU_WAIT,
+        reorder_window_ns: int = int(1e9 * IMU_REORDER_WINDOW),
     ) -> None:
         if mode not in IMU_MODES:
             raise ValueError(f'imu mode must be one of {", ".join(IMU_MODES)}, not {mode!r}')
@@ -140,12 +180,20 @@ class ImuStage:
         self.outlier_nis = outlier_nis
         self.max_offset_ns = max_offset_ns
         self.wait = wait
+        self.reorder_window_ns = int(reorder_window_ns)
         self.model: FreeFloatingModel | None = None
-        self.fusion: GyroFusion | None = None  # fuse: made at the first joint sample
+        self._fusion: GyroFusion | None = None  # fuse: made at the first joint sample
         self.pending: list[tuple[int, FloatArray]] = []  # imu newer than the latest joint sample
         self.last_gauge: tuple[int, FloatArray, FloatArray] | None = None  # (ns, Omega, I^S)
         self.joint_dt: int | None = None  # nominal joint period (ns): smallest recent interval
-        self.skipped = 0  # imu samples not fused: in a joint gap, or no joint samples
+        self._gap_skipped = 0  # imu samples not fused: in a gap of the joint stream
+        self._overflow = 0  # imu samples dropped: held too long without joint samples
+        # fuse: the joint samples of the last reorder_window_ns, each with the imu samples of
+        # its interval (previous stamp, its stamp] and the state before it (_JointStep)
+        self.history: list[_JointStep] = []
+        self.dirty: int | None = None  # the first step of history to run again (late imu)
+        self.reordered = 0  # imu samples fused in stamp order after later joint samples
+        self._replaying = False
         self.R_ri: FloatArray | None = None  # imu axes -> reference frame, once known
         self.omega: FloatArray | None = None  # latest imu body rate
         self.samples: list[tuple[int, FloatArray]] = []  # latch: recent (ns, rate)
@@ -155,6 +203,26 @@ class ImuStage:
         given = angular_momentum is not None and np.size(angular_momentum) > 0
         self.L0 = np.array(angular_momentum, dtype=float) if given else np.zeros(3)
         self.use_L = bool(np.any(integrator.angular_momentum != 0.0))
+
+    @property
+    def skipped(self) -> int:
+        """imu samples not fused: in a gap of the joint stream, or held too long without
+        joint samples."""
+        return self._gap_skipped + self._overflow
+
+    @property
+    def fusion(self) -> GyroFusion | None:
+        """fuse: the filter (None before the first joint sample with an imu publisher), with
+        every imu sample received so far fused in stamp order."""
+        if self.dirty is not None:
+            self._catch_up()
+        return self._fusion
+
+    @fusion.setter
+    def fusion(self, fu: GyroFusion | None) -> None:
+        self._fusion = fu
+        self.history = []
+        self.dirty = None
 
     # model, parameters, services ---------------------------------------------------------------
     def set_model(self, model: FreeFloatingModel) -> None:
@@ -319,6 +387,8 @@ class ImuStage:
             fu.rejected, fu.late, fu.updates = previous.rejected, previous.late, previous.updates
         self.pending = []
         self.last_gauge = None
+        self.history = []
+        self.dirty = None
         return fu
 
     def _on_fused_imu(
@@ -328,27 +398,111 @@ class ImuStage:
         stamp has been seen, else held until the next joint sample (see :meth:`_fuse_joint`)."""
         if self.R_ri is None and self.model is not None and frame_id:
             self._imu_axes(self.model, frame_id)
-        if self.fusion is None or self.last_gauge is None:
+        if self._fusion is None or self.last_gauge is None:
             return  # no joint sample yet: nothing to correct (not a bad sample)
         t_ns = stamp_ns or clock_ns()
         if t_ns <= self.last_gauge[0]:
-            self._fuse_gyro(t_ns, w)
+            self._late_imu(t_ns, w)
             return
         pending = self.pending
         pending.append((t_ns, w))
         if len(pending) > MAX_PENDING_IMU:  # no joint samples: no prediction to compare with
             pending.pop(0)
-            self.skipped += 1
+            self._overflow += 1
+
+    def _late_imu(self, t_ns: int, w: FloatArray) -> None:
+        """An imu sample stamped at or before the latest joint sample: into the interval of the
+        joint step it belongs to, (previous stamp, step stamp], and that step and the ones
+        after it run again from the state before it at the next joint sample or state read
+        (:meth:`_catch_up`).  At the latest joint stamp with nothing to redo: fused now."""
+        h = self.history
+        if not h:  # no steps kept (only right after a new filter): as the filter takes it
+            self._fuse_gyro(t_ns, w)
+            return
+        k = bisect.bisect_left([st.t_ns for st in h], t_ns)  # first step stamped >= t_ns
+        if k == 0:
+            first = h[0].before[1]  # last_gauge before the oldest step kept
+            if first is None:
+                if t_ns < h[0].t_ns:
+                    return  # before the filter's first joint sample: nothing to compare with
+            elif t_ns <= first[0]:
+                self.events.bad(
+                    'imu_too_late',
+                    f'imu sample stamped {t_ns * 1e-9:.9f} s arrived '
+                    f'{(h[-1].t_ns - t_ns) * 1e-9:.6f} s behind the joint samples (more than '
+                    f'the reorder window, {self.reorder_window_ns * 1e-9:g} s): not fused',
+                )
+                return
+        step = h[k]
+        imus = step.imus
+        at = bisect.bisect_right([s[0] for s in imus], t_ns)
+        imus.insert(at, (t_ns, w))
+        if self.dirty is None and k == len(h) - 1 and at == len(imus) - 1 and t_ns == step.t_ns:
+            self._fuse_gyro(t_ns, w)  # in stamp order after all: what running again would do
+            return
+        self.reordered += 1
+        self.dirty = k if self.dirty is None else min(self.dirty, k)
+
+    def _state(self, fu: GyroFusion) -> _Saved:
+        return fu.snapshot(), self.last_gauge, self.joint_dt, self._gap_skipped
+
+    def _catch_up(self) -> None:
+        """Run the joint steps from the first one a late imu sample went into (:attr:`dirty`)
+        again, from the state saved before it, in stamp order (module docstring)."""
+        k, self.dirty = self.dirty, None
+        fu = self._fusion
+        if k is None or fu is None:
+            return
+        was = fu.initialized
+        snap, self.last_gauge, self.joint_dt, self._gap_skipped = self.history[k].before
+        fu.restore(snap)
+        self._replaying = was  # L was known: the "L from imu" events happened already
+        try:
+            for step in self.history[k:]:
+                step.before = self._state(fu)
+                self._run_step(fu, step)
+        finally:
+            self._replaying = False
 
     def _fuse_joint(self, fu: GyroFusion, t_ns: int, Omega: FloatArray, I: FloatArray) -> None:
-        """A joint sample into the filter, with the imu samples held before it in stamp order.
+        """A joint sample into the filter, with the imu samples held before it (at or before
+        its stamp) in stamp order (:meth:`_run_step`); the step is kept for
+        ``reorder_window_ns`` with the state before it, for imu samples that come late.  When
+        the filter refuses the joint sample, its imu samples stay held for the next one."""
+        pending = self.pending
+        mine = [p for p in pending if p[0] <= t_ns]
+        if mine:
+            pending[:] = [p for p in pending if p[0] > t_ns]
+            mine.sort(key=lambda p: p[0])  # stable: equal stamps keep their arrival order
+        step = _JointStep(
+            t_ns, np.array(Omega, dtype=float), np.array(I, dtype=float), mine, self._state(fu)
+        )
+        try:
+            self._run_step(fu, step)
+        except Exception:
+            snap, self.last_gauge, self.joint_dt, self._gap_skipped = step.before
+            fu.restore(snap)
+            pending[:0] = mine
+            raise
+        h = self.history
+        h.append(step)
+        oldest = t_ns - self.reorder_window_ns
+        n = 0
+        while n < len(h) - 1 and (h[n].t_ns < oldest or len(h) - n > MAX_HISTORY):
+            n += 1
+        if n:
+            del h[:n]
+
+    def _run_step(self, fu: GyroFusion, step: _JointStep) -> None:
+        """One joint step: its imu samples before its stamp, then the joint sample, then its
+        imu samples at its stamp.
 
         The gyro is compared with the gauge prediction at its own stamp (eq. (31)); an imu
         sample between two joint samples gets Omega and I^S interpolated linearly between them
         (a held Omega would lag the prediction by up to a sample period and bias the filter).
         Inside a gap of the joint stream (an interval over 1.5 nominal periods: samples lost)
         the interpolated prediction is not trusted: those imu samples are skipped (counted)."""
-        pending = self.pending
+        t_ns, Omega, I = step.t_ns, step.Omega, step.I
         last = self.last_gauge
         gap = False
         if last is not None:
@@ -356,30 +510,26 @@ class ImuStage:
             ref = self.joint_dt
             self.joint_dt = dt if ref is None else min(dt, ref + (ref >> 10) + 1)
             gap = dt > 1.5 * self.joint_dt
-        if pending:
-            later = []
-            for t_i, w_i in pending:
-                if t_i >= t_ns:
-                    later.append((t_i, w_i))
-                    continue
-                if last is not None and gap and t_i > last[0]:
-                    self.skipped += 1
-                    continue
-                if last is not None and last[0] < t_i:
-                    a = (t_i - last[0]) / (t_ns - last[0])
-                    fu.gauge(
-                        t_i * 1e-9, (1.0 - a) * last[1] + a * Omega, (1.0 - a) * last[2] + a * I
-                    )
-                self._fuse_gyro(t_i, w_i)
-            pending[:] = later
+        at_stamp = []
+        for t_i, w_i in step.imus:
+            if t_i == t_ns:
+                at_stamp.append((t_i, w_i))
+                continue
+            if last is not None and gap and t_i > last[0]:
+                self._gap_skipped += 1
+                continue
+            if last is not None and last[0] < t_i:
+                a = (t_i - last[0]) / (t_ns - last[0])
+                fu.gauge(t_i * 1e-9, (1.0 - a) * last[1] + a * Omega, (1.0 - a) * last[2] + a * I)
+            self._fuse_gyro(t_i, w_i)
         fu.gauge(t_ns * 1e-9, Omega, I)
-        self.last_gauge = (t_ns, np.array(Omega, dtype=float), np.array(I, dtype=float))
-        while pending and pending[0][0] == t_ns:
-            self._fuse_gyro(*pending.pop(0))
+        self.last_gauge = (t_ns, Omega, I)
+        for t_i, w_i in at_stamp:
+            self._fuse_gyro(t_i, w_i)
 
     def _fuse_gyro(self, t_ns: int, w: FloatArray) -> None:
         """One imu sample into the filter (propagate with the held gauge sample, correct)."""
-        fu = self.fusion
+        fu = self._fusion
         assert fu is not None
         was = fu.initialized
         try:
@@ -387,7 +537,7 @@ class ImuStage:
         except Exception as exc:
             self.events.bad('imu_' + error_kind(exc), one_line(exc))
             return
-        if not was and fu.initialized:
+        if not was and fu.initialized and not self._replaying:
             self.events.waiting(None)
             self._momentum_changed()
             self.events.info(

@@ -258,6 +258,15 @@ class GaugeNode(Node):
             range=(0, 10**9),
             on_change=lambda v: setattr(self.imu, 'wait', v),
         )
+        imu_reorder_window = declare(
+            self,
+            'imu_reorder_window',
+            imu_stream.IMU_REORDER_WINDOW,
+            'fuse: s; an imu sample up to this much older than the latest joint sample is '
+            'fused in stamp order (the filter goes back to it); older ones are counted',
+            range=(0.0, 10.0),
+            on_change=lambda v: setattr(self.imu, 'reorder_window_ns', int(1e9 * v)),
+        )
         self._imu_topic = self.resolve_topic_name('imu')
         self._imu_pub_checked = -1e9
         self._imu_publishers = 0
@@ -277,6 +286,7 @@ class GaugeNode(Node):
             outlier_nis=self.imu_outlier_nis,
             max_offset_ns=int(1e9 * imu_max_offset),
             wait=imu_wait,
+            reorder_window_ns=int(1e9 * imu_reorder_window),
         )
         self.strict_joints = declare_strict_joints(self)
         self.mapper = None
@@ -629,6 +639,7 @@ class GaugeNode(Node):
         d.set('imu_updates', fu.updates)
         d.set('imu_rejected', fu.rejected)
         d.set('imu_late', fu.late)
+        d.set('imu_reordered', self.imu.reordered)  # fused in stamp order after later joints
         d.set('imu_skipped', self._imu_skipped)
         d.set('angular_momentum', ' '.join(f'{v:.6g}' for v in fu.angular_momentum))
         d.set('gyro_bias', ' '.join(f'{v:.3g}' for v in fu.bias))
