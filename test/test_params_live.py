@@ -108,6 +108,7 @@ LIVE = {
     'gauge': {
         'imu_max_offset': (0.02, lambda n: n.imu_max_offset_ns == 20_000_000),
         'imu_wait': (7, lambda n: n.imu_wait == 7),
+        'imu_reorder_window': (0.03, lambda n: n.imu.reorder_window_ns == 30_000_000),
         'angular_momentum': (
             [0.0, 0.0, 0.25],
             lambda n: np.allclose(n.integrator.angular_momentum, [0, 0, 0.25]) and n._use_L,
