@@ -53,16 +53,7 @@ def _error_profile(predicted, truth, t0_ns, every_ns=500_000_000):
     return out
 
 
-# the hextilt's fused estimate spiked to 43 / 92 deg off the truth in single samples during its
-# 8-10 corrections in two clean-clone runs (passing in the tree before): an open defect
-_HEXTILT_SPIKE = pytest.mark.xfail(
-    reason='fused estimate spikes off the truth during the long hextilt closed loop', strict=False
-)
-
-
-@pytest.mark.parametrize(
-    'robot', [pytest.param(r, marks=_HEXTILT_SPIKE) if r == 'hextilt' else r for r in sorted(CASES)]
-)
+@pytest.mark.parametrize('robot', sorted(CASES))
 def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_context, robot):
     try:
         from gauge_ros.model.robots import resolve_robot

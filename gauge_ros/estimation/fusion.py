@@ -40,11 +40,13 @@ a consider state, Schmidt-Kalman, while the model error may exceed the gyro nois
 
 Both hypotheses run on every sample.  The URDF hypothesis is on trial: while the mean
 normalised innovation squared of its gyro updates (chi^2 with 3 dof, 3 expected; Bar-Shalom,
-Li and Kirubarajan 2001, sec. 5.4) over ``MODEL_NIS_WINDOW`` stays under ``MODEL_NIS_LIMIT``
-after it has passed over ``MODEL_HOLD_ANGLE`` of shape motion (the integral of ``|Omega|``
-plus the relative change of I^S), its estimate is reported, bit for bit that of the
-one-hypothesis filter; from the first shape motion until then, and once it fails, the other
-hypothesis' is (before any shape motion the two predict alike and the URDF's is reported).
+Li and Kirubarajan 2001, sec. 5.4) over ``MODEL_NIS_WINDOW`` stays under ``MODEL_NIS_LIMIT``,
+and its gyro bias within the bias prior (``MODEL_BIAS_LIMIT``: a URDF that is off can fit the
+gyro with a bias no gyro has, which hides its drift), after it has passed over
+``MODEL_HOLD_ANGLE`` of shape motion (the integral of ``|Omega|`` plus the relative change of
+I^S), its estimate is reported, bit for bit that of the one-hypothesis filter; from the first
+shape motion until then, and once it fails, the other hypothesis' is (before any shape motion
+the two predict alike and the URDF's is reported).
 :attr:`GyroFusion.model_error` says which is reported.  The second hypothesis costs 2.3x per
 sample (0.52 against 0.23 ms per joint and gyro sample here); ``shape_rate_noise=0`` drops it.
 
@@ -97,6 +99,15 @@ attitude, which only the gyro observes, for good)."""
 MODEL_HOLD_ANGLE = 0.2
 """The shape motion (the integral of ``|Omega|``, rad, plus the relative change of I^S) over
 which the URDF hypothesis must pass before it is reported (again)."""
+
+MODEL_BIAS_LIMIT = 16.27
+"""chi^2 (3 dof, 0.999 quantile) of the URDF hypothesis' gyro bias against the bias prior
+(``bias`` and ``bias_std``; the random walk, 1e-5 rad/s/sqrt(s), adds 3e-3 rad/s in a day)
+above which that hypothesis is not reported, whatever its NIS.  With a wrong URDF it learns,
+at the first shape motion, a bias no gyro has (0.1-0.3 rad/s against the 0.01 prior on the
+hextilt with an unknown payload) and a wrong L; at rest that bias hides from the gyro the rate
+at which the wrong L turns its attitude (its NIS stays near 3), so its NIS test alone passed
+it again, 100-160 deg off, after a later shape motion it happened to fit."""
 
 
 def _vec3(name: str, v: ArrayLike) -> FloatArray:
@@ -415,6 +426,8 @@ class GyroFusion:
         for hy in self._hyp:
             hy.L = None if L is None else L.copy()
         self._sel = self._hyp[0]  # the other from the first shape motion on (see _weigh)
+        self._bias0 = b.copy()  # the bias prior (see _bias_implausible)
+        self._bias_var0 = float(bias_std) ** 2
         self._moved = False
         #: mean NIS of the hypothesis "the URDF is right" over the last MODEL_NIS_WINDOW s
         self.model_nis = 3.0
@@ -664,14 +677,15 @@ class GyroFusion:
         """The URDF hypothesis on trial (a NIS consistency test, Bar-Shalom et al. 2001,
         5.4): the mean normalised innovation squared of its gyro updates (each sample capped
         at ``MODEL_NIS_CAP``, so that a lone outlier is not a model error) over
-        ``MODEL_NIS_WINDOW`` s must stay below ``MODEL_NIS_LIMIT`` (3 expected).  When it
-        fails, the other hypothesis is reported, until the URDF hypothesis has passed again
-        over ``MODEL_HOLD_ANGLE`` of shape motion (the integral of ``|Omega|`` plus the
-        relative change of I^S: at rest the test says nothing about the URDF).  The trial
-        opens at the first shape motion: the other hypothesis is reported from then until the
-        URDF's has passed (with a wrong URDF it drifts within a tenth of a second of the first
-        motion, before its test fails); before any shape motion the two predict alike and
-        the URDF's is reported."""
+        ``MODEL_NIS_WINDOW`` s must stay below ``MODEL_NIS_LIMIT`` (3 expected), and its
+        gyro bias within the prior (:meth:`_bias_implausible`).  When it fails, the other
+        hypothesis is reported, until the URDF hypothesis has passed again over
+        ``MODEL_HOLD_ANGLE`` of shape motion (the integral of ``|Omega|`` plus the relative
+        change of I^S: at rest the test says nothing about the URDF).  The trial opens at the
+        first shape motion: the other hypothesis is reported from then until the URDF's has
+        passed (with a wrong URDF it drifts within a tenth of a second of the first motion,
+        before its test fails); before any shape motion the two predict alike and the URDF's
+        is reported."""
         tight, loose = self._hyp
         g = min(1.0, 1.0 / (self.imu_rate * MODEL_NIS_WINDOW))
         self.model_nis += g * (min(tight.nis, MODEL_NIS_CAP) - self.model_nis)
@@ -687,13 +701,19 @@ class GyroFusion:
             self._moved = True  # the trial opens
             self._sel = loose
             self._passed_angle = 0.0
-        if self.model_nis > MODEL_NIS_LIMIT:
+        if self.model_nis > MODEL_NIS_LIMIT or self._bias_implausible(tight):
             self._sel = loose
             self._passed_angle = 0.0
         elif self._sel is loose:
             self._passed_angle += motion
             if self._passed_angle >= MODEL_HOLD_ANGLE:
                 self._sel = tight
+
+    def _bias_implausible(self, hy: _Hypothesis) -> bool:
+        """``hy``'s gyro bias lies outside the prior: ``|b - b0|^2 / bias_std^2 >
+        MODEL_BIAS_LIMIT`` (never with ``bias_std = 0``, a bias given as known)."""
+        d = hy.b - self._bias0
+        return self._bias_var0 > 0.0 and float(d @ d) > MODEL_BIAS_LIMIT * self._bias_var0
 
     def step(
         self,

@@ -74,6 +74,8 @@ GYRO_NOISE_DENSITY = 1e-4
 """fuse: white gyro noise, rad/s/sqrt(Hz)."""
 GYRO_BIAS_RANDOM_WALK = 1e-5
 """fuse: gyro bias random walk, rad/s/sqrt(s)."""
+GYRO_BIAS_STD = 0.01
+"""fuse: standard deviation of the gyro bias prior, rad/s (GyroFusion ``bias_std``)."""
 IMU_RATE = 500.0
 """fuse: nominal imu rate, Hz (per-sample gyro noise)."""
 SHAPE_RATE_NOISE = 0.3
@@ -158,6 +160,7 @@ class ImuStage:
         angular_momentum: ArrayLike | None = None,
         gyro_noise_density: float = GYRO_NOISE_DENSITY,
         gyro_bias_random_walk: float = GYRO_BIAS_RANDOM_WALK,
+        gyro_bias_std: float = GYRO_BIAS_STD,
         imu_rate: float = IMU_RATE,
         imu_link: str = '',
         shape_rate_noise: float = SHAPE_RATE_NOISE,
@@ -174,6 +177,7 @@ class ImuStage:
         self.events = events if events is not None else ImuEvents()
         self.gyro_noise_density = gyro_noise_density
         self.gyro_bias_random_walk = gyro_bias_random_walk
+        self.gyro_bias_std = gyro_bias_std
         self.imu_rate = imu_rate
         self.imu_link = imu_link
         self.shape_rate_noise = shape_rate_noise
@@ -377,6 +381,7 @@ class ImuStage:
         fu = GyroFusion(
             self.gyro_noise_density,
             self.gyro_bias_random_walk,
+            bias_std=self.gyro_bias_std,
             imu_rate=self.imu_rate,
             imu_rotation=self.R_ri,
             outlier_nis=self.outlier_nis or None,

@@ -157,6 +157,15 @@ class GaugeNode(Node):
             range=(0.0, 10.0),
             **ro,
         )
+        self.gyro_bias_std = declare(
+            self,
+            'gyro_bias_std',
+            imu_stream.GYRO_BIAS_STD,
+            'fuse: standard deviation of the gyro bias prior (rad/s; the URDF hypothesis is '
+            'not reported while its bias is far outside it)',
+            range=(0.0, 10.0),
+            **ro,
+        )
         self.imu_rate = declare(
             self,
             'imu_rate',
@@ -280,6 +289,7 @@ class GaugeNode(Node):
             angular_momentum=self.L0,
             gyro_noise_density=self.gyro_noise_density,
             gyro_bias_random_walk=self.gyro_bias_random_walk,
+            gyro_bias_std=self.gyro_bias_std,
             imu_rate=self.imu_rate,
             imu_link=self.imu_link,
             shape_rate_noise=self.shape_rate_noise,
