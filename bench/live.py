@@ -19,9 +19,11 @@ runs in an isolated ROS environment (LOCALHOST discovery, own domain id, tempora
 ``--runs N --busy both`` runs N times idle and N times with one core kept busy (a spinning child
 process), a fresh launcher each run, and ends with a table of p50/p99/max per run.
 ``--floor`` also times this process's own joint_states coming back (the measurement's floor:
-on a loaded machine it alone can miss the target).  ``--callbacks`` times the nodes' callbacks
-in this process instead (CPU time per sample).  ``--profile gc`` logs the launcher's
-garbage-collector pauses (gc.callbacks) and counts the latency outliers that overlap one;
+on a loaded machine it alone can miss the target; the extra receive costs this process about
+20 % of a core, which on 2 cores raises the measured tail too: leave it off for the table).
+``--callbacks`` times the nodes' callbacks in this process instead (CPU time per sample).
+``--profile gc`` logs the launcher's garbage-collector pauses (gc.callbacks) and counts the
+latency outliers that overlap one;
 ``--profile cprofile`` prints the launcher's top functions (main-thread CPU time).
 
   .venv/bin/python bench/live.py                             # 60 s
