@@ -548,48 +548,37 @@ class GyroFusion:
         return np.asarray(J @ hy.P @ J.T)
 
     # -- filter ---------------------------------------------------------------------------
+    _STATE = (
+        '_moved',
+        'model_nis',
+        '_passed_angle',
+        '_I_trial',
+        '_t_gyro',
+        '_t',
+        '_Omega',
+        '_I',
+        '_Iinv',
+        'updates',
+        'rejected',
+        'late',
+    )
+    """What a sample changes besides the hypotheses (all replaced, never changed in place)."""
+
     def snapshot(self) -> tuple[Any, ...]:
         """The filter's state as it is now, for :meth:`restore` (e.g. to fuse a sample that
         arrives late in stamp order: restore the state before it, then run the samples again;
         :class:`gauge_ros.estimation.imu_stream.ImuStage` does).  The same samples from a
         restored state give the same numbers bit for bit."""
-        return (
-            tuple(hy.snapshot() for hy in self._hyp),
-            self._hyp.index(self._sel),
-            self._moved,
-            self.model_nis,
-            self._passed_angle,
-            self._I_trial,
-            self._t_gyro,
-            self._t,
-            self._Omega,
-            self._I,
-            self._Iinv,
-            self.updates,
-            self.rejected,
-            self.late,
-        )
+        hyps = tuple(hy.snapshot() for hy in self._hyp)
+        return (hyps, self._hyp.index(self._sel), *(getattr(self, k) for k in self._STATE))
 
     def restore(self, snap: tuple[Any, ...]) -> None:
         """Back to the state of a :meth:`snapshot` of this filter (parameters unchanged)."""
-        hyps, sel = snap[0], snap[1]
-        for hy, hs in zip(self._hyp, hyps):
+        for hy, hs in zip(self._hyp, snap[0]):
             hy.restore(hs)
-        self._sel = self._hyp[sel]
-        (
-            self._moved,
-            self.model_nis,
-            self._passed_angle,
-            self._I_trial,
-            self._t_gyro,
-            self._t,
-            self._Omega,
-            self._I,
-            self._Iinv,
-            self.updates,
-            self.rejected,
-            self.late,
-        ) = snap[2:]
+        self._sel = self._hyp[snap[1]]
+        for k, v in zip(self._STATE, snap[2:]):
+            setattr(self, k, v)
 
     def _check_time(self, t: float) -> float:
         t = float(t)
