@@ -53,6 +53,23 @@ def _error_profile(predicted, truth, t0_ns, every_ns=500_000_000):
     return out
 
 
+def _samples_off(predicted, truth, t0_ns, limit_deg):
+    """[(stamp s, error deg)] of the samples whose estimate is more than ``limit_deg`` off the
+    truth, both relative to their value at the first common stamp >= t0."""
+    common = sorted(s for s in predicted.keys() & truth.keys() if s >= t0_ns)
+    if not common:
+        return []
+    P0, T0 = (so3.matrix_from_quat(d[common[0]]) for d in (predicted, truth))
+    out = []
+    for s in common:
+        err = angle_deg(
+            P0.T @ so3.matrix_from_quat(predicted[s]), T0.T @ so3.matrix_from_quat(truth[s])
+        )
+        if err > limit_deg:
+            out.append((round(s * 1e-9, 3), round(err, 1)))
+    return out
+
+
 @pytest.mark.parametrize('robot', sorted(CASES))
 def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_context, robot):
     try:
@@ -119,6 +136,9 @@ def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_contex
             est_err, n, _ = attitude_error_deg(probe.attitude, probe.truth, t0)
             profile = _error_profile(probe.attitude, probe.truth, t0)
             print(f'estimate error every 0.5 s from the goal start, deg: {profile}')
+            # a burst of a few samples falls between the profile's points: count them all
+            off = _samples_off(probe.attitude, probe.truth, t0, 1.0)
+            print(f'samples more than 1 deg off the truth: {len(off)} {off[:10]}')
             print(
                 f'gauge/attitude (imu_mode fuse) vs sim/ground_truth over the goal '
                 f'(max_corrections={max_corrections}, measure={measure}): max {est_err:.2f} deg '
