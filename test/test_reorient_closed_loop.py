@@ -36,38 +36,38 @@ CASES = {
 }
 
 
-def _error_profile(predicted, truth, t0_ns, every_ns=500_000_000):
-    """The angle (deg, 2 decimals) between the estimate and the truth, both relative to their
-    value at the first common stamp >= t0, every ``every_ns``."""
+def _errors(predicted, truth, t0_ns):
+    """[(stamp ns, deg)]: the angle between the estimate and the truth at every common stamp
+    >= t0, both relative to their value at the first of them."""
     common = sorted(s for s in predicted.keys() & truth.keys() if s >= t0_ns)
     if not common:
         return []
     P0, T0 = (so3.matrix_from_quat(d[common[0]]) for d in (predicted, truth))
-    out, next_ns = [], common[0]
-    for s in common:
-        if s >= next_ns:
-            P = P0.T @ so3.matrix_from_quat(predicted[s])
-            T = T0.T @ so3.matrix_from_quat(truth[s])
-            out.append(round(angle_deg(P, T), 2))
+    return [
+        (
+            s,
+            angle_deg(
+                P0.T @ so3.matrix_from_quat(predicted[s]), T0.T @ so3.matrix_from_quat(truth[s])
+            ),
+        )
+        for s in common
+    ]
+
+
+def _error_profile(predicted, truth, t0_ns, every_ns=500_000_000):
+    """The error (deg, 2 decimals) every ``every_ns`` (:func:`_errors`)."""
+    out, next_ns = [], None
+    for s, err in _errors(predicted, truth, t0_ns):
+        if next_ns is None or s >= next_ns:
+            out.append(round(err, 2))
             next_ns = s + every_ns
     return out
 
 
 def _samples_off(predicted, truth, t0_ns, limit_deg):
-    """[(stamp s, error deg)] of the samples whose estimate is more than ``limit_deg`` off the
-    truth, both relative to their value at the first common stamp >= t0."""
-    common = sorted(s for s in predicted.keys() & truth.keys() if s >= t0_ns)
-    if not common:
-        return []
-    P0, T0 = (so3.matrix_from_quat(d[common[0]]) for d in (predicted, truth))
-    out = []
-    for s in common:
-        err = angle_deg(
-            P0.T @ so3.matrix_from_quat(predicted[s]), T0.T @ so3.matrix_from_quat(truth[s])
-        )
-        if err > limit_deg:
-            out.append((round(s * 1e-9, 3), round(err, 1)))
-    return out
+    """[(stamp s, deg)] of the samples more than ``limit_deg`` off the truth (:func:`_errors`)."""
+    errors = _errors(predicted, truth, t0_ns)
+    return [(round(s * 1e-9, 3), round(e, 1)) for s, e in errors if e > limit_deg]
 
 
 @pytest.mark.parametrize('robot', sorted(CASES))
