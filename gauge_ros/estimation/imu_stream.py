@@ -392,8 +392,6 @@ class ImuStage:
             fu.rejected, fu.late, fu.updates = previous.rejected, previous.late, previous.updates
         self.pending = []
         self.last_gauge = None
-        self.history = []
-        self.dirty = None
         return fu
 
     def _on_fused_imu(
@@ -451,6 +449,10 @@ class ImuStage:
     def _state(self, fu: GyroFusion) -> _Saved:
         return fu.snapshot(), self.last_gauge, self.joint_dt, self._gap_skipped
 
+    def _restore(self, fu: GyroFusion, saved: _Saved) -> None:
+        snap, self.last_gauge, self.joint_dt, self._gap_skipped = saved
+        fu.restore(snap)
+
     def _catch_up(self) -> None:
         """Run the joint steps from the first one a late imu sample went into (:attr:`dirty`)
         again, from the state saved before it, in stamp order (module docstring)."""
@@ -459,8 +461,7 @@ class ImuStage:
         if k is None or fu is None:
             return
         was = fu.initialized
-        snap, self.last_gauge, self.joint_dt, self._gap_skipped = self.history[k].before
-        fu.restore(snap)
+        self._restore(fu, self.history[k].before)
         self._replaying = was  # L was known: the "L from imu" events happened already
         try:
             for step in self.history[k:]:
@@ -485,8 +486,7 @@ class ImuStage:
         try:
             self._run_step(fu, step)
         except Exception:
-            snap, self.last_gauge, self.joint_dt, self._gap_skipped = step.before
-            fu.restore(snap)
+            self._restore(fu, step.before)
             pending[:0] = mine
             raise
         h = self.history
