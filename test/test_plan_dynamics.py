@@ -49,18 +49,19 @@ def run_in_honest_sim(m, plan, settle=0.5):
 
 
 def test_effort_refusal_names_the_limit_and_a_duration_that_plans():
-    """hextilt, 10 deg yaw in 2.5 s: link_3_link_4 (0.3 N m, friction 0.1 N m) cannot; the
+    """hextilt, 10 deg yaw in 2 s: a wrist servo (0.3 N m, friction 0.1 N m) cannot; the
     refusal says so and gives the shortest duration; planned at that duration, the servo
     torque stays within 90 % of every limit and the honest sim ends within 0.5 deg.  (The
-    planner used to refuse this target at 4 s; the effort-aware loops fit it in under 3 s.)"""
+    planner used to refuse this target at 4 s; the effort-aware loops fit it in 2.90 s, and
+    re-timed on a plateau clock in 2.69 s.)"""
     m = model('hextilt')
     R = rpy_matrix(0.0, 0.0, math.radians(10))
     with pytest.raises(PlanningError) as info:
-        plan_attitude(m, R, 2.5)
+        plan_attitude(m, R, 2.0)
     msg = str(info.value)
-    assert 'effort limit 0.3' in msg and 'flying_arm_5__j_link_3_link_4' in msg, msg
+    assert re.search(r'flying_arm_5__j_link_\d_link_\d: effort limit 0.3', msg), msg
     T_fit = float(re.search(r'shortest duration that fits: ([0-9.]+) s', msg)[1])
-    assert T_fit > 2.5
+    assert T_fit > 2.0
     plan = plan_attitude(m, R, T_fit)
     assert plan.peak_effort_ratio <= 0.9 + 1e-9
     need = servo_torque(m, plan.trajectory)
@@ -69,20 +70,21 @@ def test_effort_refusal_names_the_limit_and_a_duration_that_plans():
 
 
 def test_g1_refusal_duration_plans_and_is_the_same_path():
-    """G1, 45 deg of pitch in 1.5 s (the issue's case, which once needed 3.9x the waist effort
-    at 4 s): refused on a waist effort limit; the stated shortest duration then plans, with the
+    """G1, 45 deg of pitch in 1 s (the issue's case, which once needed 3.9x the waist effort
+    at 4 s): refused on a waist effort limit; the stated shortest duration then plans, with a
     path the refusal measured (the retries and the profile are taken at the design duration,
-    not the request's, so they do not change with T), within every limit."""
+    not the request's, so they do not change with T), within every limit.  (Refused at 1.5 s
+    with 1.61 s before re-timing; 1.20 s on a plateau clock now.)"""
     m = model('g1')
     R = rpy_matrix(0.0, math.radians(45), 0.0)
     with pytest.raises(PlanningError) as info:
-        plan_attitude(m, R, 1.5)
+        plan_attitude(m, R, 1.0)
     msg = str(info.value)
     assert 'effort limit 35' in msg and 'waist_' in msg, msg
     T_fit = float(re.search(r'shortest duration that fits: ([0-9.]+) s', msg)[1])
-    assert T_fit > 1.5
+    assert T_fit > 1.0
     plan = plan_attitude(m, R, T_fit)
-    assert plan.shortest_duration <= T_fit and plan.design_duration == 1.5
+    assert plan.shortest_duration <= T_fit and plan.design_duration <= T_fit
     assert plan.peak_effort_ratio <= 0.9 + 1e-9
     need = servo_torque(m, plan.trajectory)
     assert np.all(need <= 0.9 * m.effort_limit + 1e-6)
@@ -115,7 +117,8 @@ def test_acceleration_limit_is_a_parameter():
     a_peak = free.peak_acceleration_ratio  # 0: no limit given
     assert a_peak == 0.0
     _, _, A = free.trajectory.evaluate(np.linspace(0, 2.0, 2001))
-    limit = 0.5 * float(np.abs(A).max())
+    # (half the peak would fit: re-timed on a plateau clock, whose rate peaks lower)
+    limit = 0.3 * float(np.abs(A).max())
     with pytest.raises(PlanningError, match='acceleration limit'):
         plan_attitude(m, R, 2.0, acceleration_limit=limit)
     slow = plan_attitude(m, R, 4.0, acceleration_limit=limit)

@@ -6,10 +6,12 @@ A plan is the joint path
 
 with ``s`` the minimum-jerk warp ``10 u^3 - 15 u^4 + 6 u^5``
 (:func:`gauge_ros.trajectory.minimum_jerk`; s' and s'' are zero at both ends), so the joints
-start and stop at rest with zero acceleration.  The loop basis ``sin(2 pi k sigma)`` and
-``1 - cos(2 pi k sigma)`` (k = 1..K) vanishes at sigma = 0 and 1, so a path with ``d = 0``
-closes *exactly* (return to the start shape); ``d = q_final - q0`` ends exactly at a given
-final shape.
+start and stop at rest with zero acceleration.  Its peak rate is 1.875 times the mean: a path
+held back by its speed (a velocity limit, or damping against a weak servo) fits in a shorter
+time on a :class:`PlateauClock`, which runs most of the way at a constant rate.  The loop
+basis ``sin(2 pi k sigma)`` and ``1 - cos(2 pi k sigma)`` (k = 1..K) vanishes at sigma = 0
+and 1, so a path with ``d = 0`` closes *exactly* (return to the start shape); ``d = q_final -
+q0`` ends exactly at a given final shape.
 
 With zero angular momentum the base rotation depends on the geometric path only (paper
 eq. (cat_equation) ``omega dt = -Omega dt = -A(q) dq``), so the planner integrates in sigma.
@@ -17,19 +19,74 @@ eq. (cat_equation) ``omega dt = -Omega dt = -A(q) dq``), so the planner integrat
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gauge_ros.trajectory import minimum_jerk
 
-__all__ = ['TWO_PI', 'WARP_PEAK_RATE', 'LoopBasis', 'ShapePath', 'warp']
+__all__ = ['TWO_PI', 'WARP_PEAK_RATE', 'Clock', 'LoopBasis', 'PlateauClock', 'ShapePath', 'warp']
 
 TWO_PI = 2.0 * np.pi
 #: peak of d sigma / d u for the minimum-jerk warp (at u = 1/2)
 WARP_PEAK_RATE = 1.875
 
+#: a clock sigma(u), u = t/T in [0, 1]: (sigma, dsigma/du, d2sigma/du2), sigma(0) = 0, sigma(1) = 1
+Clock = Callable[[ArrayLike], tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]]
+
 #: the planner's time warp sigma(u), u = t/T: (sigma, dsigma/du, d2sigma/du2)
 warp = minimum_jerk
+
+
+class PlateauClock:
+    """A rest-to-rest clock that runs most of the way at a constant rate.
+
+    The rate ``dsigma/du`` rises from 0 to ``c = 1 / (1 - ramp)`` over the first ``ramp`` of
+    the time along the quintic smoothstep ``S(x) = 10 x^3 - 15 x^4 + 6 x^5`` (x = u / ramp),
+    stays at c, and falls back symmetrically over the last ``ramp``:
+
+        sigma(u) = c ramp (5/2 x^4 - 3 x^5 + x^6)      u <= ramp
+                 = c (u - ramp / 2)                    ramp <= u <= 1 - ramp
+                 = 1 - sigma(1 - u)                    u >= 1 - ramp
+
+    (each ramp covers c ramp / 2 of sigma, so sigma(1) = 1).  The rate and its derivative
+    vanish at both ends (rest and zero acceleration, as with minimum jerk) and the third
+    derivative of sigma is continuous.  Peak rate ``1 / (1 - ramp)`` (minimum jerk: 1.875), so
+    a speed-bound path fits in ``1.875 (1 - ramp)`` times less time; the price is the peak of
+    d2sigma/du2, ``1.875 c / ramp`` (minimum jerk: 5.77), spent at low speed near the ends."""
+
+    def __init__(self, ramp: float) -> None:
+        if not 0.0 < ramp <= 0.5:
+            raise ValueError(f'PlateauClock: ramp must be in (0, 0.5], got {ramp!r}')
+        self.ramp = float(ramp)
+        self.rate = 1.0 / (1.0 - self.ramp)
+        self.name = f'plateau (ramp {self.ramp:g})'
+
+    @staticmethod
+    def _rise(x: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
+        """(integral of S from 0, S, dS/dx) at x in [0, 1]."""
+        x2 = x * x
+        return (
+            x2 * x2 * (2.5 + x * (-3.0 + x)),
+            x2 * x * (10.0 + x * (-15.0 + 6.0 * x)),
+            30.0 * x2 * (1.0 - x) ** 2,
+        )
+
+    def __call__(
+        self, u: ArrayLike
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        uu = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
+        e, c = self.ramp, self.rate
+        s = c * (uu - 0.5 * e)
+        ds = np.full_like(uu, c)
+        dds = np.zeros_like(uu)
+        head, tail = uu < e, uu > 1.0 - e
+        i0, r0, d0 = self._rise(uu[head] / e)
+        s[head], ds[head], dds[head] = c * e * i0, c * r0, c * d0 / e
+        i1, r1, d1 = self._rise((1.0 - uu[tail]) / e)
+        s[tail], ds[tail], dds[tail] = 1.0 - c * e * i1, c * r1, -c * d1 / e
+        return s, ds, dds
 
 
 class LoopBasis:
@@ -76,7 +133,8 @@ class LoopBasis:
 
 
 class ShapePath:
-    """q(sigma) for the allowed joints; other joints are held at their start values."""
+    """q(sigma) for the allowed joints; other joints are held at their start values.  In time
+    (:meth:`in_time`) the path runs on ``clock`` (default: the minimum-jerk :data:`warp`)."""
 
     def __init__(
         self,
@@ -85,13 +143,24 @@ class ShapePath:
         basis: LoopBasis,
         C: ArrayLike,
         d_fixed: ArrayLike | None = None,
+        clock: Clock | None = None,
     ) -> None:
+        self.clock: Clock = warp if clock is None else clock
         self.q0_full = np.asarray(q0_full, dtype=float)
         self.idx = np.asarray(joint_idx, dtype=int)
         self.basis = basis
         self.C = np.asarray(C, dtype=float).reshape(basis.size, len(self.idx))
         nj = len(self.idx)
         self.d = np.zeros(nj) if d_fixed is None else np.asarray(d_fixed, dtype=float)
+
+    @property
+    def clock_name(self) -> str:
+        """The clock's name (``minimum jerk`` for the default)."""
+        return str(getattr(self.clock, 'name', 'minimum jerk'))
+
+    def with_clock(self, clock: Clock) -> ShapePath:
+        """The same geometric path on another clock (at zero momentum: the same holonomy)."""
+        return ShapePath(self.q0_full, self.idx, self.basis, self.C, self.d, clock)
 
     def allowed(self, sigma: ArrayLike, order: int = 0) -> NDArray[np.float64]:
         """(N, nj) d^order q_allowed / d sigma^order."""
@@ -116,7 +185,7 @@ class ShapePath:
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """Full-joint (q, qdot, qddot) at times t (N,) for duration T."""
         tt = np.asarray(t, dtype=float).reshape(-1)
-        s, ds, dds = warp(tt / T)
+        s, ds, dds = self.clock(tt / T)
         ds, dds = ds / T, dds / (T * T)
         n = self.q0_full.shape[0]
         Q = np.tile(self.q0_full, (tt.shape[0], 1))

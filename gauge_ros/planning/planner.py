@@ -42,6 +42,14 @@ Method
    check (:mod:`gauge_ros.planning.feasibility`) finds over a limit is re-planned up to
    ``EFFORT_RETRIES`` times with smaller loops on the joints that bind, so the others take
    over; the first path that fits at the requested duration is returned.
+5. **Re-timing** (:meth:`_DurationSearch.retime`): where no path fits on the minimum-jerk
+   clock, whose peak rate is 1.875 times the mean, the paths found are run on
+   :data:`RETIME_CLOCKS` (constant rate between short ramps,
+   :class:`~gauge_ros.planning.path.PlateauClock`; zero momentum only, where the holonomy is
+   the path's alone).  A path held back by its speed (a velocity limit, or URDF damping
+   against a weak servo) then fits in up to 1.7x less time; the first that fits at the
+   requested duration is returned, and a refusal states the shortest duration over all
+   clocks.
 """
 
 from __future__ import annotations
@@ -73,7 +81,14 @@ from gauge_ros.planning.holonomy import (
     holonomy_sigma,
     predict,
 )
-from gauge_ros.planning.path import TWO_PI, WARP_PEAK_RATE, LoopBasis, ShapePath, warp
+from gauge_ros.planning.path import (
+    TWO_PI,
+    WARP_PEAK_RATE,
+    LoopBasis,
+    PlateauClock,
+    ShapePath,
+    warp,
+)
 from gauge_ros.trajectory import JointTrajectory
 
 FloatArray = NDArray[np.float64]
@@ -90,6 +105,10 @@ MAX_LOOPS = 12
 SUBSET = 8
 #: retries of the all-joint guess with smaller loops on the joints that bind an effort limit
 EFFORT_RETRIES = 2
+#: clocks a path found over a limit is re-timed on (:meth:`_DurationSearch.retime`), in order
+RETIME_CLOCKS = (PlateauClock(0.25), PlateauClock(0.15), PlateauClock(0.1))
+#: paths re-timed: those whose minimum-jerk duration is at most this times the request
+_RETIME_REACH = 2.5
 _DEBUG = bool(os.environ.get('GAUGE_ROS_PLAN_DEBUG'))
 
 
@@ -183,7 +202,14 @@ class AttitudePlan:
         d['peak_effort_joint'] = self.peak_effort_joint
         d['effort_integral'] = float(self.effort_integral)
         d['shortest_duration_s'] = float(self.shortest_duration)
+        d['clock'] = self.clock
         return d
+
+    @property
+    def clock(self) -> str:
+        """The clock the path runs on: ``minimum jerk``, or ``plateau (ramp r)`` where the
+        planner re-timed it (module docstring, step 5)."""
+        return self.path.clock_name if self.path is not None else 'minimum jerk'
 
     def summary(self) -> str:
         lines = [f'moved joints: {", ".join(self.moved_joints)}']
@@ -217,7 +243,7 @@ class AttitudePlan:
             )
             lines.append(
                 f'shortest duration of this path: {self.shortest_duration:.3g} s '
-                f'(limit: {self.limiting}){scaled}'
+                f'(limit: {self.limiting}){scaled}; clock: {self.clock}'
             )
         lines.append(f'planning time: {self.planning_time:.3f} s ({self.iterations} iterations)')
         return '\n'.join(lines)
@@ -513,6 +539,7 @@ class _DurationSearch:
         best: tuple[float, DynamicProfile, float, Any] | None = None  # on the ladder (or T)
         best_any: tuple[float, DynamicProfile, float, Any] | None = None
         rotations = self._rotations()
+        paths: list[tuple[_Solution, FloatArray, str, float, _Problem, DynamicProfile]] = []
         for Td in self.designs():
             full = self.problem(Td)
             for sel, guess in self.attempts(full):
@@ -535,6 +562,7 @@ class _DurationSearch:
                             return _Found(
                                 sol, prof_T, prob, R_pred, integrator, err, sol.iterations
                             )
+                    paths.append((sol, R_pred, integrator, err, prob, prof))
                     entry = (prof.shortest_duration, prof, Td, sol.path)
                     if best_any is None or entry[0] < best_any[0]:
                         best_any = entry
@@ -556,7 +584,49 @@ class _DurationSearch:
                         break
                     tighten = prob.tighten * np.where(r < 1.0, np.maximum(r, 0.2), 1.0)
         first_error = errors.get('pairs', errors.get('all'))
-        self._refuse(first_error, best if best is not None else best_any)
+        found, best_retimed = self.retime(paths)
+        if found is not None:
+            return found
+        pick = best if best is not None else best_any
+        if best_retimed is not None and (pick is None or best_retimed[0] < pick[0]):
+            pick = best_retimed
+        self._refuse(first_error, pick)
+
+    def retime(
+        self, paths: list[tuple[_Solution, FloatArray, str, float, _Problem, DynamicProfile]]
+    ) -> tuple[_Found | None, tuple[float, DynamicProfile, float, Any] | None]:
+        """Module docstring, step 5: the first of ``paths`` (in the order found) that fits at
+        T on one of :data:`RETIME_CLOCKS`, as a :class:`_Found` with its prediction re-taken
+        along the re-timed trajectory; else the re-timed path with the shortest duration (for
+        the refusal).  Only at zero momentum, and only paths that the best clock could bring
+        within reach (minimum-jerk duration <= ``_RETIME_REACH`` T).  The refusal's path is
+        one whose design duration the search at its stated duration tries again (as in
+        :meth:`run`), so that duration plans."""
+        if self.L is not None:
+            return None, None
+        best: tuple[float, DynamicProfile, float, Any] | None = None
+        for sol, _, _, _, prob, prof in paths:
+            if not prof.shortest_duration <= _RETIME_REACH * self.T * (1 + 1e-9):
+                continue
+            on_ladder = any(abs(prob.T - d) < 1e-9 * d for d in _LADDER)
+            for clock in RETIME_CLOCKS:
+                path = sol.path.with_clock(clock)
+                prof_c = self.limits.profile(path, prob.T)
+                t_fit = prof_c.shortest_duration
+                reach = prof.shortest_duration <= _RETIME_REACH * _round_up(t_fit)
+                tried_there = prob.T >= 0.5 * _round_up(t_fit) * (1 - 1e-9)
+                if on_ladder and reach and tried_there and (best is None or t_fit < best[0]):
+                    best = (t_fit, prof_c, prob.T, path)
+                if prof_c.scale * (self.T / prob.T) < 1.0 - 1e-9:
+                    continue
+                prof_T = self.limits.profile(path, self.T)
+                if not prof_T.feasible:
+                    continue
+                R_pred, integrator = predict(prob.model, path, self.T)
+                err = float(so3.angle_between(R_pred, self.R_target))
+                retimed = sol._replace(path=path)
+                return _Found(retimed, prof_T, prob, R_pred, integrator, err, sol.iterations), best
+        return None, best
 
     def _refuse(
         self,
@@ -570,6 +640,8 @@ class _DurationSearch:
         ang = math.degrees(so3.angle_between(np.eye(3), self.R_target))
         fit = _round_up(t_fit)
         how = 'exact: the same path time-scaled' if prof.exact else 'approximate with L != 0'
+        if path.clock is not warp:
+            how += f', on the {path.clock_name} clock'
         raise PlanningError(
             f'{ang:.1f} deg does not fit in {self.T:.3g} s within the limits: '
             f'{prof.limiting} (peak effort {100 * prof_T.peak_effort_ratio:.0f} % of the limit '

@@ -1,0 +1,112 @@
+"""Re-timing a speed-bound path on the plateau clock (planner step 5).
+
+The minimum-jerk clock peaks at 1.875 times its mean rate, so a path held back by a velocity
+limit wastes almost half its time.  Where no path fits on it, the planner runs the paths it
+found on a clock with a constant rate between short ramps.  Checked here: the clock itself
+(rest to rest, its derivatives against finite differences), a Panda target that the
+minimum-jerk clock cannot fit within the URDF velocity limits and the re-timed plan can
+(velocities evaluated independently on the trajectory, the honest sim's attitude at the end),
+and monotonicity across the switch of clocks."""
+
+import math
+import re
+
+import numpy as np
+import pytest
+
+from gauge_ros.errors import PlanningError
+from gauge_ros.gauge import so3
+from gauge_ros.model import FreeFloatingModel, resolve_robot
+from gauge_ros.planning import plan_attitude, rpy_matrix
+from gauge_ros.planning.path import PlateauClock, warp
+from gauge_ros.planning.planner import _make_trajectory
+from gauge_ros.sim import FreeFloatingSim
+
+PANDA_READY = {
+    'panda_joint1': 0.0,
+    'panda_joint2': -0.785,
+    'panda_joint3': 0.0,
+    'panda_joint4': -2.356,
+    'panda_joint5': 0.0,
+    'panda_joint6': 1.571,
+    'panda_joint7': 0.785,
+}
+
+
+@pytest.fixture(scope='module')
+def panda():
+    return FreeFloatingModel.from_urdf_file(resolve_robot('panda'))
+
+
+@pytest.mark.parametrize('ramp', [0.1, 0.25, 0.5])
+def test_plateau_clock_is_rest_to_rest(ramp):
+    clock = PlateauClock(ramp)
+    u = np.linspace(0.0, 1.0, 400001)
+    s, ds, dds = clock(u)
+    assert s[0] == 0.0 and s[-1] == pytest.approx(1.0, abs=1e-15)
+    assert ds[0] == ds[-1] == 0.0 and dds[0] == 0.0 and abs(dds[-1]) == 0.0
+    assert np.all(np.diff(s) >= 0.0)
+    assert float(ds.max()) == pytest.approx(1.0 / (1.0 - ramp), rel=1e-12)
+    h = u[1] - u[0]
+    np.testing.assert_allclose(np.gradient(s, h)[1:-1], ds[1:-1], atol=1e-8)
+    np.testing.assert_allclose(np.gradient(ds, h)[1:-1], dds[1:-1], atol=1e-6 / ramp)
+    # the third derivative is continuous: its steps between samples stay O(h), far below the
+    # jump 6 c / ramp^2 that a cubic smoothstep would make at the junctions
+    d3 = np.gradient(dds, h)
+    c = 1.0 / (1.0 - ramp)
+    assert float(np.max(np.abs(np.diff(d3[2:-2])))) < 1e-2 * 6.0 * c / ramp**2
+    with pytest.raises(ValueError):
+        PlateauClock(0.0)
+
+
+def _velocity_ratio(m, traj):
+    """max |qdot| / URDF velocity limit, evaluated on the trajectory itself."""
+    t = np.linspace(0.0, traj.duration, 4001)
+    _, V, _ = traj.evaluate(t)
+    return float(np.max(np.abs(V) / m.velocity_limit))
+
+
+def test_speed_bound_target_is_retimed_and_the_stated_duration_plans(panda):
+    """Panda from its ready pose, 20 deg of yaw: panda_joint2's velocity limit binds.  At
+    1.5 s the refusal names the plateau clock and a duration; at that duration the planner
+    returns the re-timed path, within 95 % of every velocity limit on the trajectory itself,
+    while the same path on the minimum-jerk clock would need 1.5x the limit.  Executed in the
+    honest sim (servos clamped at the URDF effort, damping, friction), the base ends within
+    0.5 deg of the target."""
+    m = panda
+    R = rpy_matrix(0.0, 0.0, math.radians(20.0))
+    with pytest.raises(PlanningError) as info:
+        plan_attitude(m, R, 1.5, start=PANDA_READY)
+    msg = str(info.value)
+    assert 'velocity limit' in msg and 'plateau' in msg, msg
+    T_fit = float(re.search(r'shortest duration that fits: ([0-9.]+) s', msg)[1])
+    assert 1.5 < T_fit < 2.0
+    plan = plan_attitude(m, R, T_fit, start=PANDA_READY)
+    assert isinstance(plan.path.clock, PlateauClock)
+    assert plan.predicted_error < math.radians(1e-5)
+    assert _velocity_ratio(m, plan.trajectory) <= 0.95 * (1 + 1e-3)
+    assert plan.peak_velocity_ratio <= 0.95 + 1e-9 and plan.peak_effort_ratio <= 0.9 + 1e-9
+    slow_clock = _make_trajectory(m.joint_names, plan.path.with_clock(warp), T_fit, 200.0)
+    assert _velocity_ratio(m, slow_clock) > 1.2
+    traj = plan.trajectory
+    sim = FreeFloatingSim(m.urdf_xml, initial_positions=traj.positions[0])
+    sim.set_trajectory(traj)
+    sim.run_until(traj.duration + 0.5)
+    err = math.degrees(so3.angle_between(so3.matrix_from_quat(sim.base_pose()[1]), R))
+    assert err <= 0.5, f'honest sim ends {err:.3f} deg from the target'
+
+
+def test_monotone_across_the_switch_of_clocks(panda):
+    """Whatever plans at T plans at every longer T, whichever clock each plan runs on."""
+    R = rpy_matrix(0.0, 0.0, math.radians(20.0))
+    clocks = []
+    for T in (1.3, 1.58, 1.6, 1.7, 2.0, 3.0):
+        try:
+            p = plan_attitude(panda, R, T, start=PANDA_READY)
+        except PlanningError:
+            clocks.append(None)
+            continue
+        assert p.peak_velocity_ratio <= 0.95 + 1e-9 and p.peak_effort_ratio <= 0.9 + 1e-9
+        clocks.append(p.path.clock_name)
+    assert clocks[0] is None and all(c is not None for c in clocks[1:]), clocks
+    assert any(c.startswith('plateau') for c in clocks[1:]), clocks
