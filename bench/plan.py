@@ -29,8 +29,8 @@ free-floating inverse dynamics + URDF damping along the trajectory), the peak ef
 (+ friction, against the URDF effort limit) and the base error executed in the honest
 simulator (servos clamped at the URDF effort limits, URDF damping and friction).  Planning
 times are wall time (ours: median of --repeat) and process CPU time, which a machine loaded by
-other work spoils less; the last lines say whether the effort objective's goal (issue 11: within
-1.2x of Crocoddyl's int tau^2 dt at >= 50x less planning time, wall and CPU) is met.
+other work spoils less; the last lines say, for each objective, whether the goal (issue 11:
+within 1.2x of Crocoddyl's int tau^2 dt at >= 50x less planning time, wall and CPU) is met.
 
     .venv/bin/python bench/plan.py            # all cases, naive baseline
     .venv/bin/python bench/plan.py --case solo12
@@ -399,15 +399,17 @@ def main(argv=None):
                     f"{r['croc_t'] / t_plan:.1f}x | {r['cpu'][key]:.3f} s | "
                     f"{r['cpu']['crocoddyl'] / max(r['cpu'][key], 1e-9):.1f}x |"
                 )
-        for r in rows:  # the goal of the effort objective (issue 11): <= 1.2x, >= 50x
-            t_e, int_e = r['rows']['effort'][:2]
-            ratio, speed = int_e / max(r['croc_int'], 1e-300), r['croc_t'] / t_e
-            speed_cpu = r['cpu']['crocoddyl'] / max(r['cpu']['effort'], 1e-9)
-            met = ratio <= 1.2 and min(speed, speed_cpu) >= 50.0
-            print(
-                f"{r['case']}: effort {ratio:.3g}x Crocoddyl's in {speed:.1f}x less wall time "
-                f"({speed_cpu:.1f}x less CPU): goal (<= 1.2x, >= 50x) {'met' if met else 'not met'}"
-            )
+        for r in rows:  # the goal (issue 11): <= 1.2x Crocoddyl's effort, >= 50x less time
+            for key in ('velocity', 'effort'):
+                t_e, int_e = r['rows'][key][:2]
+                ratio, speed = int_e / max(r['croc_int'], 1e-300), r['croc_t'] / t_e
+                speed_cpu = r['cpu']['crocoddyl'] / max(r['cpu'][key], 1e-9)
+                met = ratio <= 1.2 and min(speed, speed_cpu) >= 50.0
+                print(
+                    f"{r['case']}, {key} objective: effort {ratio:.3g}x Crocoddyl's in "
+                    f"{speed:.1f}x less wall time ({speed_cpu:.1f}x less CPU): goal (<= 1.2x, "
+                    f">= 50x) {'met' if met else 'not met'}"
+                )
         return 0
     rows = [run_case(c, args.repeat) for c in (args.case or list(CASES))]
     print('\nsummary: case, ours s, baseline s, speed-up, ours err deg, baseline err deg')
