@@ -49,19 +49,19 @@ def run_in_honest_sim(m, plan, settle=0.5):
 
 
 def test_effort_refusal_names_the_limit_and_a_duration_that_plans():
-    """hextilt, 10 deg yaw in 2 s: a wrist servo (0.3 N m, friction 0.1 N m) cannot; the
+    """hextilt, 10 deg yaw in 1.5 s: a wrist servo (0.3 N m, friction 0.1 N m) cannot; the
     refusal says so and gives the shortest duration; planned at that duration, the servo
     torque stays within 90 % of every limit and the honest sim ends within 0.5 deg.  (The
     planner used to refuse this target at 4 s; the effort-aware loops fit it in 2.90 s, and
-    re-timed on a plateau clock in 2.69 s.)"""
+    loops refined for a plateau clock in 1.99 s.)"""
     m = model('hextilt')
     R = rpy_matrix(0.0, 0.0, math.radians(10))
     with pytest.raises(PlanningError) as info:
-        plan_attitude(m, R, 2.0)
+        plan_attitude(m, R, 1.5)
     msg = str(info.value)
     assert re.search(r'flying_arm_5__j_link_\d_link_\d: effort limit 0.3', msg), msg
     T_fit = float(re.search(r'shortest duration that fits: ([0-9.]+) s', msg)[1])
-    assert T_fit > 2.0
+    assert T_fit > 1.5
     plan = plan_attitude(m, R, T_fit)
     assert plan.peak_effort_ratio <= 0.9 + 1e-9
     need = servo_torque(m, plan.trajectory)

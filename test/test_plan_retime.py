@@ -1,12 +1,13 @@
-"""Re-timing a speed-bound path on the plateau clock (planner step 5).
+"""Plans on the plateau clock (planner step 7): re-timed paths, and a search refined for it.
 
 The minimum-jerk clock peaks at 1.875 times its mean rate, so a path held back by a velocity
 limit wastes almost half its time.  Where no path fits on it, the planner runs the paths it
-found on a clock with a constant rate between short ramps.  Checked here: the clock itself
-(rest to rest, its derivatives against finite differences), a Panda target that the
-minimum-jerk clock cannot fit within the URDF velocity limits and the re-timed plan can
-(velocities evaluated independently on the trajectory, the honest sim's attitude at the end),
-and monotonicity across the switch of clocks."""
+found on a clock with a constant rate between short ramps, then searches again with loops
+sized and refined for that clock.  Checked here: the clock itself (rest to rest, its
+derivatives against finite differences), a Panda target that the minimum-jerk clock cannot
+fit within the URDF velocity limits and the plateau clock can (velocities evaluated
+independently on the trajectory, the honest sim's attitude at the end), monotonicity across
+the switch of clocks, and a weak-servo hextilt target that only the second search plans."""
 
 import math
 import re
@@ -66,21 +67,22 @@ def _velocity_ratio(m, traj):
     return float(np.max(np.abs(V) / m.velocity_limit))
 
 
-def test_speed_bound_target_is_retimed_and_the_stated_duration_plans(panda):
-    """Panda from its ready pose, 20 deg of yaw: panda_joint2's velocity limit binds.  At
-    1.5 s the refusal names the plateau clock and a duration; at that duration the planner
-    returns the re-timed path, within 95 % of every velocity limit on the trajectory itself,
-    while the same path on the minimum-jerk clock would need 1.5x the limit.  Executed in the
-    honest sim (servos clamped at the URDF effort, damping, friction), the base ends within
-    0.5 deg of the target."""
+def test_speed_bound_target_on_the_plateau_clock_and_the_stated_duration_plans(panda):
+    """Panda from its ready pose, 20 deg of yaw: panda_joint2's velocity limit binds (the
+    minimum-jerk clock alone needed 1.90 s).  At 1 s the refusal names the limit, the plateau
+    clock and a duration; at that duration the planner returns a plateau-clock path within
+    95 % of every velocity limit on the trajectory itself, while the same path on the
+    minimum-jerk clock would need over 1.2x the limit.  Executed in the honest sim (servos
+    clamped at the URDF effort, damping, friction), the base ends within 0.5 deg of the
+    target."""
     m = panda
     R = rpy_matrix(0.0, 0.0, math.radians(20.0))
     with pytest.raises(PlanningError) as info:
-        plan_attitude(m, R, 1.5, start=PANDA_READY)
+        plan_attitude(m, R, 1.0, start=PANDA_READY)
     msg = str(info.value)
-    assert 'velocity limit' in msg and 'plateau' in msg, msg
+    assert 'panda_joint2: velocity limit' in msg and 'plateau' in msg, msg
     T_fit = float(re.search(r'shortest duration that fits: ([0-9.]+) s', msg)[1])
-    assert 1.5 < T_fit < 2.0
+    assert 1.0 < T_fit < 1.9
     plan = plan_attitude(m, R, T_fit, start=PANDA_READY)
     assert isinstance(plan.path.clock, PlateauClock)
     assert plan.predicted_error < math.radians(1e-5)
@@ -97,10 +99,11 @@ def test_speed_bound_target_is_retimed_and_the_stated_duration_plans(panda):
 
 
 def test_monotone_across_the_switch_of_clocks(panda):
-    """Whatever plans at T plans at every longer T, whichever clock each plan runs on."""
+    """Whatever plans at T plans at every longer T, whichever clock each plan runs on (here:
+    refined on the plateau clock, re-timed onto one, and minimum jerk)."""
     R = rpy_matrix(0.0, 0.0, math.radians(20.0))
     clocks = []
-    for T in (1.3, 1.58, 1.6, 1.7, 2.0, 3.0):
+    for T in (1.0, 1.19, 1.3, 1.58, 1.6, 1.7, 2.0, 3.0):
         try:
             p = plan_attitude(panda, R, T, start=PANDA_READY)
         except PlanningError:
@@ -109,4 +112,33 @@ def test_monotone_across_the_switch_of_clocks(panda):
         assert p.peak_velocity_ratio <= 0.95 + 1e-9 and p.peak_effort_ratio <= 0.9 + 1e-9
         clocks.append(p.path.clock_name)
     assert clocks[0] is None and all(c is not None for c in clocks[1:]), clocks
-    assert any(c.startswith('plateau') for c in clocks[1:]), clocks
+    assert {'plateau (ramp 0.15)', 'plateau (ramp 0.1)', 'minimum jerk'} <= set(clocks[1:]), clocks
+
+
+def test_search_refined_on_the_plateau_clock_plans_a_weak_servo_target(monkeypatch):
+    """hextilt (0.3 N m wrist servos, 0.1 N m friction), 20 deg about a skew axis in 6 s (a
+    target of bench/plan_grid.py): the minimum-jerk search and the re-timing of its paths
+    refuse it; the second search, whose loops are sized and refined for the plateau clock
+    (REPLAN_CLOCK), plans it.  The servo torque, evaluated independently on the trajectory,
+    stays within 90 % of every limit, and the honest sim ends within 0.5 deg."""
+    from gauge_ros.planning import planner
+
+    m = FreeFloatingModel.from_urdf_file(resolve_robot('hextilt'))
+    axis = np.array([0.4559393266627619, 0.8729870494850291, -0.17324243658448926])
+    R = so3.exp(axis / np.linalg.norm(axis) * math.radians(20.0))
+    plan = plan_attitude(m, R, 6.0)
+    assert plan.clock == planner.REPLAN_CLOCK.name
+    assert plan.predicted_error < math.radians(1e-5)
+    t = np.linspace(0.0, 6.0, 2401)
+    Q, V, A = plan.trajectory.evaluate(t)
+    need = np.abs(m.inverse_dynamics(Q, V, A) + m.joint_damping * V) + m.joint_friction
+    assert np.all(need <= 0.9 * m.effort_limit * (1 + 1e-3))
+    traj = plan.trajectory
+    sim = FreeFloatingSim(m.urdf_xml, initial_positions=traj.positions[0])
+    sim.set_trajectory(traj)
+    sim.run_until(traj.duration + 0.5)
+    err = math.degrees(so3.angle_between(so3.matrix_from_quat(sim.base_pose()[1]), R))
+    assert err <= 0.5, f'honest sim ends {err:.3f} deg from the target'
+    monkeypatch.setattr(planner, 'REPLAN_CLOCK', None)
+    with pytest.raises(PlanningError):
+        plan_attitude(m, R, 6.0)

@@ -26,7 +26,16 @@ from numpy.typing import ArrayLike, NDArray
 
 from gauge_ros.trajectory import minimum_jerk
 
-__all__ = ['TWO_PI', 'WARP_PEAK_RATE', 'Clock', 'LoopBasis', 'PlateauClock', 'ShapePath', 'warp']
+__all__ = [
+    'TWO_PI',
+    'WARP_PEAK_RATE',
+    'Clock',
+    'LoopBasis',
+    'PlateauClock',
+    'ShapePath',
+    'clock_peaks',
+    'warp',
+]
 
 TWO_PI = 2.0 * np.pi
 #: peak of d sigma / d u for the minimum-jerk warp (at u = 1/2)
@@ -62,6 +71,8 @@ class PlateauClock:
         self.ramp = float(ramp)
         self.rate = 1.0 / (1.0 - self.ramp)
         self.name = f'plateau (ramp {self.ramp:g})'
+        #: (max dsigma/du, max |d2sigma/du2|): S' peaks at 15/8
+        self.peaks = (self.rate, 1.875 * self.rate / self.ramp)
 
     @staticmethod
     def _rise(x: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
@@ -87,6 +98,18 @@ class PlateauClock:
         i1, r1, d1 = self._rise((1.0 - uu[tail]) / e)
         s[tail], ds[tail], dds[tail] = 1.0 - c * e * i1, c * r1, -c * d1 / e
         return s, ds, dds
+
+
+def clock_peaks(clock: Clock) -> tuple[float, float]:
+    """(max dsigma/du, max |d2sigma/du2|) of a clock: 1.875 and 10/sqrt(3) for minimum jerk,
+    :attr:`PlateauClock.peaks`, else sampled."""
+    if clock is warp:
+        return WARP_PEAK_RATE, 10.0 / float(np.sqrt(3.0))
+    peaks = getattr(clock, 'peaks', None)
+    if peaks is not None:
+        return float(peaks[0]), float(peaks[1])
+    _, ds, dds = clock(np.linspace(0.0, 1.0, 20001))
+    return float(np.max(np.abs(ds))), float(np.max(np.abs(dds)))
 
 
 class LoopBasis:

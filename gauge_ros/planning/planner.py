@@ -48,8 +48,11 @@ Method
    :class:`~gauge_ros.planning.path.PlateauClock`; zero momentum only, where the holonomy is
    the path's alone).  A path held back by its speed (a velocity limit, or URDF damping
    against a weak servo) then fits in up to 1.7x less time; the first that fits at the
-   requested duration is returned, and a refusal states the shortest duration over all
-   clocks.
+   requested duration is returned.  Where none does, step 4 runs again on
+   :data:`REPLAN_CLOCK`: the guesses' loop amplitudes are sized by its peak rate and
+   acceleration (:func:`~gauge_ros.planning.path.clock_peaks`) and the refinement samples its
+   speed and servo-torque penalties on it.  A refusal states the shortest duration over all
+   clocks and names the clock.
 """
 
 from __future__ import annotations
@@ -84,9 +87,11 @@ from gauge_ros.planning.holonomy import (
 from gauge_ros.planning.path import (
     TWO_PI,
     WARP_PEAK_RATE,
+    Clock,
     LoopBasis,
     PlateauClock,
     ShapePath,
+    clock_peaks,
     warp,
 )
 from gauge_ros.trajectory import JointTrajectory
@@ -107,6 +112,9 @@ SUBSET = 8
 EFFORT_RETRIES = 2
 #: clocks a path found over a limit is re-timed on (:meth:`_DurationSearch.retime`), in order
 RETIME_CLOCKS = (PlateauClock(0.25), PlateauClock(0.15), PlateauClock(0.1))
+#: the clock of the second search (paths refined for it), where nothing else fits (None: no
+#: second search)
+REPLAN_CLOCK: Clock | None = PlateauClock(0.15)
 #: paths re-timed: those whose minimum-jerk duration is at most this times the request
 _RETIME_REACH = 2.5
 _DEBUG = bool(os.environ.get('GAUGE_ROS_PLAN_DEBUG'))
@@ -369,14 +377,18 @@ def plan_attitude(
     servo = limits.servo_model(q0)
 
     def problem(
-        T_design: float, sel: IntArray | None = None, tighten: FloatArray | None = None
+        T_design: float,
+        sel: IntArray | None = None,
+        tighten: FloatArray | None = None,
+        clock: Clock | None = None,
     ) -> _Problem:
-        """The request at design duration T_design, on the moved joints ``idx[sel]``."""
+        """The request at design duration T_design, on the moved joints ``idx[sel]``, its
+        paths on ``clock`` (None: minimum jerk)."""
         s = np.arange(len(idx)) if sel is None else sel
         return _Problem(
             model, names, idx[s], q0, T_design, lower, upper, vlim, position_margin,
             None if d_fixed is None else d_fixed[s], free_end, L, acc_cap[s],
-            (servo[0][s], servo[1][s], servo[2][s]), tighten,
+            (servo[0][s], servo[1][s], servo[2][s]), tighten, clock,
         )  # fmt: skip
 
     found = _DurationSearch(problem, limits, T, L, R_target, tolerance, max_iterations).run()
@@ -451,6 +463,18 @@ def read_request(
 _LADDER = tuple(
     round(m * 10.0**e, 10) for e in range(-1, 3) for m in (1, 1.2, 1.5, 2, 2.5, 3, 4, 5, 6, 8)
 )
+
+
+class _Search(NamedTuple):
+    """What one pass of :meth:`_DurationSearch._search` gives: the plan that fits (or None),
+    the shortest-duration refusal candidates (on the ladder, any), every path found with
+    its profile at its design duration, and the first refusal of each guess."""
+
+    found: _Found | None
+    best: tuple[float, DynamicProfile, float, Any] | None
+    best_any: tuple[float, DynamicProfile, float, Any] | None
+    paths: list[tuple[_Solution, FloatArray, str, float, _Problem, DynamicProfile]]
+    errors: dict[str, PlanningError]
 
 
 class _Found(NamedTuple):
@@ -535,18 +559,41 @@ class _DurationSearch:
         return sol, R_pred, integrator, err, prof
 
     def run(self) -> _Found:
+        """Steps 4-6 of the module docstring: the search on the minimum-jerk clock, then the
+        re-timing of its paths, then (zero momentum) the search refined on
+        :data:`REPLAN_CLOCK`; the first plan that fits at T, else the refusal with the
+        shortest duration any of them found."""
+        first = self._search(None)
+        if first.found is not None:
+            return first.found
+        found, best_retimed = self.retime(first.paths)
+        if found is not None:
+            return found
+        picks = [first.best if first.best is not None else first.best_any, best_retimed]
+        if self.L is None and REPLAN_CLOCK is not None:
+            second = self._search(REPLAN_CLOCK)
+            if second.found is not None:
+                return second.found
+            picks.append(second.best)
+        pick = min((p for p in picks if p is not None), key=lambda p: p[0], default=None)
+        errors = first.errors
+        self._refuse(errors.get('pairs', errors.get('all')), pick)
+
+    def _search(self, clock: Clock | None) -> _Search:
+        """Step 4 on ``clock`` (None: minimum jerk): the design durations, the guesses in
+        order and the effort retries; stops at the first path that fits at T."""
         errors: dict[str, PlanningError] = {}  # the first refusal of each guess
         best: tuple[float, DynamicProfile, float, Any] | None = None  # on the ladder (or T)
         best_any: tuple[float, DynamicProfile, float, Any] | None = None
         rotations = self._rotations()
         paths: list[tuple[_Solution, FloatArray, str, float, _Problem, DynamicProfile]] = []
         for Td in self.designs():
-            full = self.problem(Td)
+            full = self.problem(Td, None, None, clock)
             for sel, guess in self.attempts(full):
                 tighten = None
                 for _ in range(1 + EFFORT_RETRIES * (guess != 'pairs')):
                     plain = sel is None and tighten is None
-                    prob = full if plain else self.problem(Td, sel, tighten)
+                    prob = full if plain else self.problem(Td, sel, tighten, clock)
                     try:
                         sol, R_pred, integrator, err, prof = self._attempt(prob, guess, rotations)
                     except PlanningError as exc:
@@ -559,9 +606,10 @@ class _DurationSearch:
                     if prof.scale * (self.T / Td) >= 1.0 - 1e-9:  # fits at T: check there
                         prof_T = self.limits.profile(sol.path, self.T, self.L, rotations)
                         if prof_T.feasible:
-                            return _Found(
+                            found = _Found(
                                 sol, prof_T, prob, R_pred, integrator, err, sol.iterations
                             )
+                            return _Search(found, best, best_any, paths, errors)
                     paths.append((sol, R_pred, integrator, err, prob, prof))
                     entry = (prof.shortest_duration, prof, Td, sol.path)
                     if best_any is None or entry[0] < best_any[0]:
@@ -583,14 +631,7 @@ class _DurationSearch:
                     if not np.any(r < 1.0):
                         break
                     tighten = prob.tighten * np.where(r < 1.0, np.maximum(r, 0.2), 1.0)
-        first_error = errors.get('pairs', errors.get('all'))
-        found, best_retimed = self.retime(paths)
-        if found is not None:
-            return found
-        pick = best if best is not None else best_any
-        if best_retimed is not None and (pick is None or best_retimed[0] < pick[0]):
-            pick = best_retimed
-        self._refuse(first_error, pick)
+        return _Search(None, best, best_any, paths, errors)
 
     def retime(
         self, paths: list[tuple[_Solution, FloatArray, str, float, _Problem, DynamicProfile]]
@@ -839,11 +880,14 @@ def _min_norm_bilinear(G: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatA
     return a, b, float(np.linalg.norm(g)) / tn
 
 
-def _acc_peak(k: int) -> float:
-    """Bound on max |d^2/du^2 sin(2 pi k s(u))| for the minimum-jerk warp s (u = t/T):
-    ``(2 pi k s'_max)^2 + 2 pi k s''_max`` with s'_max = 1.875, s''_max = 10/sqrt(3)."""
+def _acc_peak(
+    k: int, peaks: tuple[float, float] = (WARP_PEAK_RATE, 10.0 / math.sqrt(3.0))
+) -> float:
+    """Bound on max |d^2/du^2 sin(2 pi k s(u))| for a clock s (u = t/T) with the peaks
+    ``(s'_max, s''_max)`` (default: the minimum-jerk warp, 1.875 and 10/sqrt(3)):
+    ``(2 pi k s'_max)^2 + 2 pi k s''_max``."""
     w = TWO_PI * k
-    return (w * WARP_PEAK_RATE) ** 2 + w * 10.0 / math.sqrt(3.0)
+    return (w * peaks[0]) ** 2 + w * peaks[1]
 
 
 class _Problem:
@@ -868,8 +912,11 @@ class _Problem:
         acc_capability: FloatArray | None = None,
         servo: tuple[FloatArray, FloatArray, FloatArray] | None = None,
         tighten: FloatArray | None = None,
+        clock: Clock | None = None,
     ) -> None:
         self.model, self.names, self.idx, self.q0, self.T = model, names, idx, q0, T
+        self.clock: Clock = warp if clock is None else clock
+        self.peaks = clock_peaks(self.clock)
         self.L = L
         self.free_end = free_end
         self.d_fixed = d_fixed
@@ -900,11 +947,11 @@ class _Problem:
         self.room_up = np.where(np.isfinite(self.hi_eff), self.hi_eff - q0a, _UNBOUNDED_SCALE)
         self.room_dn = np.where(np.isfinite(self.lo_eff), q0a - self.lo_eff, _UNBOUNDED_SCALE)
         # amplitude a joint may use at frequency 1 without exceeding the speed limit
-        self.vel_amp = self.v_int * T / (TWO_PI * WARP_PEAK_RATE)
+        self.vel_amp = self.v_int * T / (TWO_PI * self.peaks[0])
         # amplitude a joint may use at frequency 1 within its acceleration capability (effort
         # limits through the inverse dynamics at the start shape, and acceleration limits)
         cap = np.full(nj, np.inf) if acc_capability is None else acc_capability
-        self.acc_amp = cap * T * T / _acc_peak(1)
+        self.acc_amp = cap * T * T / _acc_peak(1, self.peaks)
         self.scale = np.maximum(np.minimum(np.minimum(half, self.vel_amp), self.acc_amp), 1e-6)
         self.scale = np.maximum(self.scale * self.tighten, 1e-6)
         self.nj = nj
@@ -974,7 +1021,10 @@ class _Problem:
         frequency k (amplitude ~ T / k) and by the acceleration capability (amplitude ~ T^2 /
         k^2), for the duration ``tscale * T``.  One loop encloses ``pi ax ay``."""
         amp = self.vel_amp * tscale / k
-        amp = np.minimum(amp, self.acc_amp * tscale * tscale * _acc_peak(1) / _acc_peak(k))
+        amp = np.minimum(
+            amp,
+            self.acc_amp * tscale * tscale * _acc_peak(1, self.peaks) / _acc_peak(k, self.peaks),
+        )
         best: tuple[int, int, float, float] | None = None
         for x, y in ((a, b), (b, a)):
             ax = min(min(self.room_up[x], self.room_dn[x]), amp[x])
@@ -1071,7 +1121,9 @@ class _Problem:
 
         def solve_at(Fi: FloatArray, k: int) -> tuple[float, float, FloatArray, FloatArray]:
             """(largest scaled amplitude, relative residual, alpha, beta) of k loops."""
-            amp = np.minimum(self.vel_amp / k, self.acc_amp * _acc_peak(1) / _acc_peak(k))
+            amp = np.minimum(
+                self.vel_amp / k, self.acc_amp * _acc_peak(1, self.peaks) / _acc_peak(k, self.peaks)
+            )
             sc = np.maximum(np.minimum(pos, amp) * self.tighten, 0.0)
             if not np.any(sc > 1e-9):
                 return math.inf, math.inf, np.zeros(nj), np.zeros(nj)
@@ -1310,7 +1362,7 @@ class _Problem:
         shrink = 0.01 * self.scale
         pos = _Bounds(Bs, base_p, self.lo_eff + shrink, self.hi_eff - shrink, 1.0 / self.scale**2)
         u = (np.arange(Ns) + 0.5) / Ns
-        sv, dsv, ddsv = warp(u)
+        sv, dsv, ddsv = self.clock(u)
         rate = dsv / self.T
         Bv = basis.eval(sv, 1) * rate[:, None]
         base_v = rate[:, None] * d[None, :]
@@ -1372,7 +1424,7 @@ class _Problem:
             return R_target
         b0 = LoopBasis(1, self.free_end)
         R_drift = self.end_rotation(
-            ShapePath(self.q0, self.idx, b0, np.zeros((b0.size, self.nj)), self.d_fixed)
+            ShapePath(self.q0, self.idx, b0, np.zeros((b0.size, self.nj)), self.d_fixed, self.clock)
         )
         return R_drift.T @ R_target
 
@@ -1493,7 +1545,7 @@ class _Refinement:
 
     def path(self, C: FloatArray) -> ShapePath:
         p = self.prob
-        return ShapePath(p.q0, p.idx, self.basis, C, p.d_fixed)
+        return ShapePath(p.q0, p.idx, self.basis, C, p.d_fixed, p.clock)
 
     def residual(self, C: FloatArray) -> tuple[ShapePath, FloatArray]:
         """(path, e): the holonomy error e = log(R_target^T H) of the path with coefficients C."""
