@@ -15,6 +15,12 @@ median and max peak effort and velocity ratios of the plans, and the refusals in
 * **no exact path**: the curvature guess says the target needs more than fits, or the
   refinement did not converge: a solver failure or an infeasible target, it cannot tell.
 
+``--sim`` executes every plan open loop in the honest simulator (:class:`~gauge_ros.sim.
+FreeFloatingSim`: PD servos with inverse-dynamics feed-forward, clamped at the URDF effort
+limits, URDF damping and friction; 0.5 s to settle) and prints the base's error at the end, as
+a share of the target angle (median / max), and how many plans run on a plateau clock (planner
+step 7).
+
 ``--longer`` re-plans every refused target at longer durations and prints the shortest that
 plans.  ``--exhaustive`` then re-plans every refused target with every subset of at least 3 moved
 joints (robots with at most 7 joints): a subset that plans at the duration makes the refusal
@@ -29,6 +35,7 @@ planar_three_link (planar) cannot turn about 3 axes and are left out.
     .venv/bin/python bench/plan_grid.py                    # the whole grid
     .venv/bin/python bench/plan_grid.py --robots hextilt panda --targets 30
     .venv/bin/python bench/plan_grid.py --robots hextilt --exhaustive
+    .venv/bin/python bench/plan_grid.py --sim              # + open-loop error in the sim
 """
 
 from __future__ import annotations
@@ -133,11 +140,29 @@ def exhaustive(m, R, T: float, start) -> tuple[bool, float]:
     return False, best
 
 
+def sim_error_share(m, plan, angle_deg: float) -> float:
+    """The honest sim's base error at the end of ``plan`` (0.5 s to settle), as a share of the
+    target angle."""
+    from gauge_ros.sim import FreeFloatingSim
+
+    traj = plan.trajectory
+    sim = FreeFloatingSim(m.urdf_xml, initial_positions=traj.positions[0])
+    sim.set_trajectory(traj)
+    sim.run_until(traj.duration + 0.5)
+    err = so3.angle_between(so3.matrix_from_quat(sim.base_pose()[1]), plan.target_rotation)
+    return math.degrees(err) / angle_deg
+
+
 def run_robot(
-    name: str, start, grid: list[tuple], deep: bool = False, longer: bool = False
+    name: str,
+    start,
+    grid: list[tuple],
+    deep: bool = False,
+    longer: bool = False,
+    sim: bool = False,
 ) -> dict:
     m = FreeFloatingModel.from_urdf_file(resolve_robot(name))
-    times, eff, vel, ok, why = [], [], [], 0, Counter()
+    times, eff, vel, ok, why, sim_err, plateau = [], [], [], 0, Counter(), [], 0
     over, nopath, fits = 0, 0, []
     infeasible, solver, deep_fits, later = 0, 0, [], []
     for ax, ang, T in grid:
@@ -169,8 +194,12 @@ def run_robot(
         ok += 1
         eff.append(p.peak_effort_ratio)
         vel.append(p.peak_velocity_ratio)
+        plateau += p.clock != 'minimum jerk'
+        if sim:
+            sim_err.append(sim_error_share(m, p, ang))
     return dict(name=name, n=len(grid), ok=ok, times=times, eff=eff, vel=vel, why=why, over=over,
-                nopath=nopath, fits=fits, infeasible=infeasible, solver=solver,
+                sim_err=sim_err, plateau=plateau, nopath=nopath, fits=fits,
+                infeasible=infeasible, solver=solver,
                 deep_fits=deep_fits, deep=deep and len(m.joint_names) <= 7,
                 later=later)  # fmt: skip
 
@@ -192,6 +221,11 @@ def main(argv: list[str] | None = None) -> int:
         help='re-plan refused targets at longer durations: the shortest that plans',
     )
     ap.add_argument(
+        '--sim',
+        action='store_true',
+        help='execute every plan open loop in the honest sim and print its error',
+    )
+    ap.add_argument(
         '--exhaustive',
         action='store_true',
         help='re-plan refused targets with every subset of >= 3 joints (robots with <= 7 joints)',
@@ -211,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
     print('|' + '---|' * 9)
     total, total_ok, all_times, deep_rows = 0, 0, [], []
     for name in args.robots:
-        r = run_robot(name, ROBOTS[name], grid, args.exhaustive, args.longer)
+        r = run_robot(name, ROBOTS[name], grid, args.exhaustive, args.longer, args.sim)
         total += r['n']
         total_ok += r['ok']
         all_times += r['times']
@@ -225,9 +259,16 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['over']}{fits} / {r['nopath']} | {why} |",
             flush=True,
         )
-        if r['deep'] or r['later']:
+        if r['deep'] or r['later'] or args.sim:
             deep_rows.append(r)
     for r in deep_rows:
+        if r['sim_err']:
+            se = 100 * np.asarray(r['sim_err'])
+            print(
+                f"{r['name']}: {r['plateau']}/{r['ok']} plans on a plateau clock; executed open "
+                f"loop in the honest sim, error {np.median(se):.2f} % (median) / {se.max():.2f} % "
+                f"(max) of the target angle"
+            )
         if r['later']:
             print(f"{r['name']} refusals: the shortest duration that plans (deg, asked s -> s):")
             print('  ' + ', '.join(f'{a:g} deg {T:g} -> {Tl:g} s' for a, T, Tl in r['later']))
