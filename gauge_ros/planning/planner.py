@@ -216,7 +216,7 @@ class AttitudePlan:
     @property
     def clock(self) -> str:
         """The clock the path runs on: ``minimum jerk``, or ``plateau (ramp r)`` where the
-        planner re-timed it (module docstring, step 5)."""
+        planner re-timed the path or refined it for that clock (module docstring, step 5)."""
         return self.path.clock_name if self.path is not None else 'minimum jerk'
 
     def summary(self) -> str:
@@ -559,8 +559,8 @@ class _DurationSearch:
         return sol, R_pred, integrator, err, prof
 
     def run(self) -> _Found:
-        """Steps 4-6 of the module docstring: the search on the minimum-jerk clock, then the
-        re-timing of its paths, then (zero momentum) the search refined on
+        """Steps 4 and 5 of the module docstring: the search on the minimum-jerk clock, then
+        the re-timing of its paths, then (zero momentum) the search refined on
         :data:`REPLAN_CLOCK`; the first plan that fits at T, else the refusal with the
         shortest duration any of them found."""
         first = self._search(None)
