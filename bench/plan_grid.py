@@ -141,16 +141,11 @@ def exhaustive(m, R, T: float, start) -> tuple[bool, float]:
 
 
 def sim_error_share(m, plan, angle_deg: float) -> float:
-    """The honest sim's base error at the end of ``plan`` (0.5 s to settle), as a share of the
-    target angle."""
-    from gauge_ros.sim import FreeFloatingSim
+    """The honest sim's base error at the end of ``plan`` (0.5 s to settle; bench/plan.py's
+    ``sim_error``), as a share of the target angle."""
+    from plan import sim_error
 
-    traj = plan.trajectory
-    sim = FreeFloatingSim(m.urdf_xml, initial_positions=traj.positions[0])
-    sim.set_trajectory(traj)
-    sim.run_until(traj.duration + 0.5)
-    err = so3.angle_between(so3.matrix_from_quat(sim.base_pose()[1]), plan.target_rotation)
-    return math.degrees(err) / angle_deg
+    return sim_error(m, plan.trajectory, plan.target_rotation) / angle_deg
 
 
 def run_robot(

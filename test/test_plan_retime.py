@@ -14,6 +14,7 @@ import re
 
 import numpy as np
 import pytest
+from test_plan_dynamics import run_in_honest_sim
 
 from gauge_ros.errors import PlanningError
 from gauge_ros.gauge import so3
@@ -21,7 +22,6 @@ from gauge_ros.model import FreeFloatingModel, resolve_robot
 from gauge_ros.planning import plan_attitude, rpy_matrix
 from gauge_ros.planning.path import PlateauClock, warp
 from gauge_ros.planning.planner import _make_trajectory
-from gauge_ros.sim import FreeFloatingSim
 
 PANDA_READY = {
     'panda_joint1': 0.0,
@@ -90,11 +90,7 @@ def test_speed_bound_target_on_the_plateau_clock_and_the_stated_duration_plans(p
     assert plan.peak_velocity_ratio <= 0.95 + 1e-9 and plan.peak_effort_ratio <= 0.9 + 1e-9
     slow_clock = _make_trajectory(m.joint_names, plan.path.with_clock(warp), T_fit, 200.0)
     assert _velocity_ratio(m, slow_clock) > 1.2
-    traj = plan.trajectory
-    sim = FreeFloatingSim(m.urdf_xml, initial_positions=traj.positions[0])
-    sim.set_trajectory(traj)
-    sim.run_until(traj.duration + 0.5)
-    err = math.degrees(so3.angle_between(so3.matrix_from_quat(sim.base_pose()[1]), R))
+    err = run_in_honest_sim(m, plan)
     assert err <= 0.5, f'honest sim ends {err:.3f} deg from the target'
 
 
@@ -133,11 +129,7 @@ def test_search_refined_on_the_plateau_clock_plans_a_weak_servo_target(monkeypat
     Q, V, A = plan.trajectory.evaluate(t)
     need = np.abs(m.inverse_dynamics(Q, V, A) + m.joint_damping * V) + m.joint_friction
     assert np.all(need <= 0.9 * m.effort_limit * (1 + 1e-3))
-    traj = plan.trajectory
-    sim = FreeFloatingSim(m.urdf_xml, initial_positions=traj.positions[0])
-    sim.set_trajectory(traj)
-    sim.run_until(traj.duration + 0.5)
-    err = math.degrees(so3.angle_between(so3.matrix_from_quat(sim.base_pose()[1]), R))
+    err = run_in_honest_sim(m, plan)
     assert err <= 0.5, f'honest sim ends {err:.3f} deg from the target'
     monkeypatch.setattr(planner, 'REPLAN_CLOCK', None)
     with pytest.raises(PlanningError):

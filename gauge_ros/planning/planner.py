@@ -614,11 +614,7 @@ class _DurationSearch:
                     entry = (prof.shortest_duration, prof, Td, sol.path)
                     if best_any is None or entry[0] < best_any[0]:
                         best_any = entry
-                    # a refusal reports a ladder path whose design the search at the reported
-                    # duration tries too (designs down to half the request)
-                    on_ladder = any(abs(Td - d) < 1e-9 * d for d in _LADDER)
-                    tried_there = Td >= 0.5 * _round_up(entry[0]) * (1 - 1e-9)
-                    if on_ladder and tried_there and (best is None or entry[0] < best[0]):
+                    if _retried_at(Td, entry[0]) and (best is None or entry[0] < best[0]):
                         best = entry
                     # effort retry: shrink the loops of the joints that bind, the others take
                     # over.  r: each joint's scale at the design duration Td (the profile's), so
@@ -641,22 +637,20 @@ class _DurationSearch:
         along the re-timed trajectory; else the re-timed path with the shortest duration (for
         the refusal).  Only at zero momentum, and only paths that the best clock could bring
         within reach (minimum-jerk duration <= ``_RETIME_REACH`` T).  The refusal's path is
-        one whose design duration the search at its stated duration tries again (as in
-        :meth:`run`), so that duration plans."""
+        one whose design duration the search at its stated duration tries again
+        (:func:`_retried_at`), so that duration plans."""
         if self.L is not None:
             return None, None
         best: tuple[float, DynamicProfile, float, Any] | None = None
         for sol, _, _, _, prob, prof in paths:
             if not prof.shortest_duration <= _RETIME_REACH * self.T * (1 + 1e-9):
                 continue
-            on_ladder = any(abs(prob.T - d) < 1e-9 * d for d in _LADDER)
             for clock in RETIME_CLOCKS:
                 path = sol.path.with_clock(clock)
                 prof_c = self.limits.profile(path, prob.T)
                 t_fit = prof_c.shortest_duration
                 reach = prof.shortest_duration <= _RETIME_REACH * _round_up(t_fit)
-                tried_there = prob.T >= 0.5 * _round_up(t_fit) * (1 - 1e-9)
-                if on_ladder and reach and tried_there and (best is None or t_fit < best[0]):
+                if reach and _retried_at(prob.T, t_fit) and (best is None or t_fit < best[0]):
                     best = (t_fit, prof_c, prob.T, path)
                 if prof_c.scale * (self.T / prob.T) < 1.0 - 1e-9:
                     continue
@@ -690,6 +684,15 @@ class _DurationSearch:
             f'{100 * prof_T.peak_velocity_ratio:.0f} % of the limit); shortest duration that '
             f'fits: {fit:.2f} s ({how})'
         )
+
+
+def _retried_at(T_design: float, t_fit: float) -> bool:
+    """Whether a refusal may report a path refined at ``T_design`` that fits from ``t_fit``
+    on: the search at the duration it states (``t_fit`` rounded up) must refine at that
+    design again, so it must be on the ladder and at least half the stated duration (the
+    designs go down to half the request)."""
+    on_ladder = any(abs(T_design - d) < 1e-9 * d for d in _LADDER)
+    return on_ladder and T_design >= 0.5 * _round_up(t_fit) * (1 - 1e-9)
 
 
 def _round_up(t: float) -> float:
