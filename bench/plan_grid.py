@@ -53,18 +53,9 @@ import numpy as np
 
 from gauge_ros.errors import PlanningError
 from gauge_ros.gauge import so3
-from gauge_ros.model import FreeFloatingModel, resolve_robot
+from gauge_ros.model import PANDA_READY, FreeFloatingModel, resolve_robot
 from gauge_ros.planning import plan_attitude
 
-PANDA_READY = {
-    'panda_joint1': 0.0,
-    'panda_joint2': -0.785,
-    'panda_joint3': 0.0,
-    'panda_joint4': -2.356,
-    'panda_joint5': 0.0,
-    'panda_joint6': 1.571,
-    'panda_joint7': 0.785,
-}
 SAT_START = {'arm_joint2': 0.8, 'arm_joint4': 1.2, 'arm_joint6': 0.6}
 ROBOTS = {
     'g1': None,

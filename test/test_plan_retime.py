@@ -18,20 +18,10 @@ from test_plan_dynamics import run_in_honest_sim
 
 from gauge_ros.errors import PlanningError
 from gauge_ros.gauge import so3
-from gauge_ros.model import FreeFloatingModel, resolve_robot
+from gauge_ros.model import PANDA_READY, FreeFloatingModel, resolve_robot
 from gauge_ros.planning import plan_attitude, rpy_matrix
 from gauge_ros.planning.path import PlateauClock, warp
 from gauge_ros.planning.planner import _make_trajectory
-
-PANDA_READY = {
-    'panda_joint1': 0.0,
-    'panda_joint2': -0.785,
-    'panda_joint3': 0.0,
-    'panda_joint4': -2.356,
-    'panda_joint5': 0.0,
-    'panda_joint6': 1.571,
-    'panda_joint7': 0.785,
-}
 
 
 @pytest.fixture(scope='module')

@@ -32,6 +32,18 @@ ERD_ALIASES = {
     'ur3': 'ur3_robot',
 }
 
+#: the Franka Panda's "ready" pose (the named state of franka_ros / MoveIt's panda config,
+#: rad): the arm folded up, clear of its limits; the usual start for planning on a Panda
+PANDA_READY = {
+    'panda_joint1': 0.0,
+    'panda_joint2': -0.785,
+    'panda_joint3': 0.0,
+    'panda_joint4': -2.356,
+    'panda_joint5': 0.0,
+    'panda_joint6': 1.571,
+    'panda_joint7': 0.785,
+}
+
 
 def bundled_dir() -> Path:
     """The directory that holds the bundled URDFs: ``robots/`` of :func:`gauge_ros.paths.config_dir`
