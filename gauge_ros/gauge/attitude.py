@@ -296,10 +296,13 @@ def integrate_shape_path(
     angular_momentum: ArrayLike | None = None,
     R0: ArrayLike | None = None,
     method: str = "rk4",
+    connection_batch: Callable[[FloatArray], ArrayLike] | None = None,
 ) -> FloatArray:
     """Attitude (N, 3, 3) along sampled joint coordinates q (N, n), with ``connection(q) -> (3, n)``
     (Omega = A(q) qdot).  ``qdot`` (N, n) or None (positions only: quintic spline derivative).
-    With L != 0 pass ``inertia(q) -> (3, 3)`` and ``angular_momentum`` ((3,) or (N, 3))."""
+    With L != 0 pass ``inertia(q) -> (3, 3)`` and ``angular_momentum`` ((3,) or (N, 3)).
+    ``connection_batch(Q) -> (N, 3, n)``, where given, must equal ``connection`` row by row;
+    it is used instead (fewer calls, the same result)."""
     t = _check_times(t)
     N = t.size
     q = _finite("q", np.asarray(q, dtype=float).reshape(N, -1))
@@ -310,6 +313,9 @@ def integrate_shape_path(
     qm, qdm = pos(tm), vel(tm)
 
     def Om_of(qs: FloatArray, qds: FloatArray) -> FloatArray:
+        if connection_batch is not None:
+            As = np.asarray(connection_batch(qs), dtype=float)
+            return np.array([A @ b for A, b in zip(As, qds)])
         return np.array([np.asarray(connection(a), dtype=float) @ b for a, b in zip(qs, qds)])
 
     Om = Om_of(q, qd)

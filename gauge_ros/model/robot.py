@@ -464,6 +464,77 @@ class FreeFloatingModel:
             return GaugeTerms(I, L, Om, self.total_mass, Ag, self)
         return self._to_reference(qp, I, L, Om, Ag, qdot)
 
+    def omega_batch(self, Q: ArrayLike, Qdot: ArrayLike) -> FloatArray:
+        """(N, 3) Omega = (I^S)^-1 L^S at the rows of (Q, Qdot): :meth:`gauge_terms`' Omega,
+        bit for bit, with one ``ccrba`` per row and the 3x3 cofactor solve in one numpy batch
+        (the planner's holonomies evaluate Omega at thousands of samples per plan; this costs
+        about half of a :meth:`gauge_terms` call per row).  Same errors as :meth:`gauge_terms`."""
+        Q, Qd = self._rows(Q, Qdot)
+        if not self._ref_plain:
+            return np.array([self.gauge_terms(q, v).Omega for q, v in zip(Q, Qd)]).reshape(-1, 3)
+        I, L, _ = self._ccrba_rows(Q, Qd, False)
+        a, b, c = I[:, 0, 0], I[:, 0, 1], I[:, 0, 2]
+        e, f, i = I[:, 1, 1], I[:, 1, 2], I[:, 2, 2]
+        Lx, Ly, Lz = L[:, 0], L[:, 1], L[:, 2]
+        # the cofactors of gauge_terms, the same operations in the same order
+        A_, B_, C_ = e * i - f * f, c * f - b * i, b * f - c * e
+        D_, E_, F_ = a * i - c * c, b * c - a * f, a * e - b * b
+        det = a * A_ + b * B_ + c * C_
+        _check_locked_inertias(det, a + e + i)
+        out: FloatArray = np.stack(
+            (
+                (A_ * Lx + B_ * Ly + C_ * Lz) / det,
+                (B_ * Lx + D_ * Ly + E_ * Lz) / det,
+                (C_ * Lx + E_ * Ly + F_ * Lz) / det,
+            ),
+            axis=1,
+        )
+        return out
+
+    def connection_batch(self, Q: ArrayLike) -> FloatArray:
+        """(N, 3, n) connection A(q) at the rows of Q: :meth:`connection`, bit for bit, with
+        one ``ccrba`` per row and the solves in one numpy batch."""
+        Q, Qd = self._rows(Q, np.zeros_like(np.asarray(Q, dtype=float)))
+        if not self._ref_plain:
+            return np.array([self.connection(q) for q in Q]).reshape(-1, 3, self.n)
+        I, _, Ag = self._ccrba_rows(Q, Qd, True)
+        assert Ag is not None
+        _check_locked_inertias(np.linalg.det(I), np.trace(I, axis1=1, axis2=2))
+        out: FloatArray = np.asarray(np.linalg.solve(Ag[:, :, 3:6], Ag[:, :, 6:]), dtype=float)
+        return out
+
+    def _rows(self, Q: ArrayLike, Qdot: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        Qa = np.asarray(Q, dtype=float)
+        Qd = np.asarray(Qdot, dtype=float)
+        N = Qa.shape[0] if Qa.ndim == 2 else -1
+        if Qa.shape != (N, self.n) or Qd.shape != (N, self.n):
+            raise BadInputError(f'Q and Qdot must be (N, {self.n}), got {Qa.shape} and {Qd.shape}')
+        return Qa, Qd
+
+    def _ccrba_rows(
+        self, Q: FloatArray, Qd: FloatArray, angular_map: bool
+    ) -> tuple[FloatArray, FloatArray, FloatArray | None]:
+        """One ``ccrba`` per row (base at the identity, held still): I^S (N, 3, 3), L^S (N, 3)
+        and, if ``angular_map``, the angular rows of the centroidal map (N, 3, nv)."""
+        pm, data, ccrba, qp, v = self.pin_model, self._data, self._ccrba, self._qp, self._v
+        Ig, hg = self._Ig, self._hg
+        N = len(Q)
+        I = np.empty((N, 3, 3))
+        L = np.empty((N, 3))
+        Ag = np.empty((N, 3, pm.nv)) if angular_map else None
+        for k in range(N):
+            if self._q_tail:
+                qp[7:] = Q[k]
+            else:
+                self._jmap.fill_pin_q(Q[k], qp)
+            v[6:] = Qd[k]
+            Agk = ccrba(pm, data, qp, v)
+            I[k] = Ig.inertia
+            L[k] = hg.angular
+            if Ag is not None:
+                Ag[k] = Agk[3:6]
+        return I, L, Ag
+
     def _to_reference(
         self,
         qp: FloatArray,
@@ -667,3 +738,13 @@ class FreeFloatingModel:
         c = (4.0 * curl(h / 2) - curl(h)) / 3.0
         A = self.connection(q)
         return c - np.cross(A[:, a], A[:, b])
+
+
+def _check_locked_inertias(det: FloatArray, tr: FloatArray) -> None:
+    """:meth:`FreeFloatingModel.gauge_terms`' test of I^S, on a batch of determinants and
+    traces: DegenerateInertiaError where I^S is singular."""
+    bad = ~(det > 1e-12 * tr * tr * tr)
+    if bad.any():
+        raise DegenerateInertiaError(
+            f'locked inertia I^S is singular (det={det[bad][0]:.3g}): all mass lies on a line'
+        )

@@ -48,8 +48,8 @@ except ImportError:  # pragma: no cover - core not installed
 class ShapeModel(Protocol):
     """What the planner needs of a robot (:class:`gauge_ros.model.FreeFloatingModel` is one):
     joint names and limits, the neutral shape, the connection A(q) (3, n) and, for L != 0, the
-    locked inertia I^S(q) (3, 3).  ``connection_batch(Q)`` and ``gauge_terms(q, qdot)`` are
-    used when present (faster)."""
+    locked inertia I^S(q) (3, 3).  ``connection_batch(Q)``, ``omega_batch(Q, Qdot)`` and
+    ``gauge_terms(q, qdot)`` are used when present (faster)."""
 
     @property
     def joint_names(self) -> Sequence[str]: ...
@@ -74,6 +74,9 @@ def connections(model: ShapeModel, Q: FloatArray) -> FloatArray:
 
 def omegas(model: ShapeModel, Q: FloatArray, Qdot: FloatArray) -> FloatArray:
     """(N, 3) Omega = A(q) qdot (paper: Omega = (I^S)^-1 L^S), one centroidal pass per sample."""
+    batch = getattr(model, 'omega_batch', None)
+    if batch is not None:
+        return np.asarray(batch(Q, Qdot), dtype=float)
     gt = getattr(model, 'gauge_terms', None)
     if gt is not None:
         return np.stack([np.asarray(gt(q, v).Omega, dtype=float) for q, v in zip(Q, Qdot)])
@@ -207,6 +210,7 @@ def predict(
         kw: dict[str, Any] = {}
         if Lv is not None:
             kw = dict(inertia=model.locked_inertia, angular_momentum=Lv)
+        kw['connection_batch'] = getattr(model, 'connection_batch', None)
         Rs = _integrate_shape_path(model.connection, t, Q, V, **kw)
         return np.asarray(Rs)[-1], 'gauge.attitude.integrate_shape_path'
     if Lv is None:
@@ -223,7 +227,13 @@ def base_rotations(
     Lv = np.asarray(L, dtype=float)
     if _integrate_shape_path is not None:
         Rs = _integrate_shape_path(
-            model.connection, t, Q, V, inertia=model.locked_inertia, angular_momentum=Lv
+            model.connection,
+            t,
+            Q,
+            V,
+            inertia=model.locked_inertia,
+            angular_momentum=Lv,
+            connection_batch=getattr(model, 'connection_batch', None),
         )
         return np.asarray(Rs, dtype=float)
     Om = omegas(model, Q, V)

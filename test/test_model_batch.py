@@ -1,0 +1,99 @@
+"""FreeFloatingModel.omega_batch and connection_batch: the planner's batched forms of
+gauge_terms(q, qdot).Omega and connection(q) must equal them bit for bit (plans are then the
+same to the last digit, only faster), on every bundled robot, with a continuous joint (the
+(cos, sin) configuration path), with a reference link other than the root (the per-row
+fallback), and through the gauge core's integrate_shape_path."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gauge_ros.errors import BadInputError, DegenerateInertiaError
+from gauge_ros.gauge import so3
+from gauge_ros.gauge.attitude import integrate_shape_path
+from gauge_ros.model import FreeFloatingModel, resolve_robot
+
+BUNDLED = ['falling_cat', 'planar_three_link', 'satellite_arm', 'drone_arm']
+
+CONTINUOUS = """<robot name="spinner">
+  <link name="base"><inertial><mass value="2"/><origin xyz="0 0 0"/>
+    <inertia ixx="0.1" iyy="0.2" izz="0.15" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="rotor"><inertial><mass value="0.5"/><origin xyz="0.1 0 0"/>
+    <inertia ixx="0.01" iyy="0.02" izz="0.02" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="arm"><inertial><mass value="0.7"/><origin xyz="0 0.2 0"/>
+    <inertia ixx="0.03" iyy="0.01" izz="0.03" ixy="0.001" ixz="0" iyz="0"/></inertial></link>
+  <joint name="spin" type="continuous"><parent link="base"/><child link="rotor"/>
+    <origin xyz="0.3 0 0"/><axis xyz="0 0 1"/></joint>
+  <joint name="lift" type="revolute"><parent link="rotor"/><child link="arm"/>
+    <origin xyz="0.1 0 0.05"/><axis xyz="1 0 0"/>
+    <limit lower="-2" upper="2" effort="5" velocity="3"/></joint>
+</robot>"""
+
+
+def _samples(m: FreeFloatingModel, N: int = 40, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    Q = np.asarray(m.neutral(), dtype=float)[None, :] + 0.4 * rng.normal(size=(N, m.n))
+    return Q, rng.normal(size=(N, m.n))
+
+
+def _check(m: FreeFloatingModel) -> None:
+    Q, V = _samples(m)
+    Om = m.omega_batch(Q, V)
+    assert Om.shape == (len(Q), 3)
+    ref = np.stack([m.gauge_terms(q, v).Omega for q, v in zip(Q, V)])
+    np.testing.assert_array_equal(Om, ref)
+    A = m.connection_batch(Q)
+    np.testing.assert_array_equal(A, np.stack([m.connection(q) for q in Q]))
+    # Omega = A qdot: the two batched forms agree with each other too (to rounding)
+    np.testing.assert_allclose(np.einsum('iaj,ij->ia', A, V), Om, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize('name', BUNDLED)
+def test_batches_equal_the_single_calls_bit_for_bit(name: str) -> None:
+    _check(FreeFloatingModel.from_urdf_file(resolve_robot(name)))
+
+
+def test_continuous_joint_and_another_reference_link() -> None:
+    m = FreeFloatingModel.from_urdf_string(CONTINUOUS)
+    assert not m._q_tail  # the (cos, sin) configuration path
+    _check(m)
+    ref = FreeFloatingModel.from_urdf_file(resolve_robot('satellite_arm'), 'arm_link5')
+    assert not ref._ref_plain  # the per-row fallback
+    _check(ref)
+
+
+def test_integrate_shape_path_with_the_batch_is_the_same_to_the_last_bit() -> None:
+    m = FreeFloatingModel.from_urdf_file(resolve_robot('drone_arm'))
+    t = np.linspace(0.0, 2.0, 201)
+    q0 = np.asarray(m.neutral(), dtype=float)
+    w = np.pi  # one loop in 2 s: joint j runs 0.3 (cos(j) sin + sin(j) (1 - cos))
+    c1, c2 = 0.3 * np.cos(np.arange(m.n)), 0.3 * np.sin(np.arange(m.n))
+    Q = q0 + np.outer(np.sin(w * t), c1) + np.outer(1 - np.cos(w * t), c2)
+    V = w * (np.outer(np.cos(w * t), c1) + np.outer(np.sin(w * t), c2))
+    plain = integrate_shape_path(m.connection, t, Q, V)
+    batched = integrate_shape_path(m.connection, t, Q, V, connection_batch=m.connection_batch)
+    np.testing.assert_array_equal(plain, batched)
+    assert so3.angle_between(np.eye(3), plain[-1]) > 1e-3  # the loop does turn the base
+
+
+def test_bad_shapes_and_a_degenerate_inertia_are_one_line_errors() -> None:
+    m = FreeFloatingModel.from_urdf_file(resolve_robot('falling_cat'))
+    with pytest.raises(BadInputError, match=r'must be \(N, 2\)'):
+        m.omega_batch(np.zeros((3, 2)), np.zeros((2, 2)))
+    with pytest.raises(BadInputError, match=r'must be \(N, 2\)'):
+        m.connection_batch(np.zeros(2))
+    line = FreeFloatingModel.from_urdf_string(
+        """<robot name="rod">
+  <link name="a"><inertial><mass value="1"/><inertia ixx="0" iyy="0" izz="0" ixy="0" ixz="0"
+    iyz="0"/></inertial></link>
+  <link name="b"><inertial><mass value="1"/><inertia ixx="0" iyy="0" izz="0" ixy="0" ixz="0"
+    iyz="0"/></inertial></link>
+  <joint name="j" type="revolute"><parent link="a"/><child link="b"/><origin xyz="1 0 0"/>
+    <axis xyz="1 0 0"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+</robot>"""
+    )
+    with pytest.raises(DegenerateInertiaError, match='singular'):
+        line.omega_batch(np.zeros((2, 1)), np.ones((2, 1)))
+    with pytest.raises(DegenerateInertiaError, match='singular'):
+        line.gauge_terms(np.zeros(1), np.ones(1))
