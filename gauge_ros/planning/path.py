@@ -139,6 +139,8 @@ class LoopBasis:
 
     def eval(self, sigma: ArrayLike, order: int = 0) -> NDArray[np.float64]:
         """(N, nb) values of d^order basis / d sigma^order at sigma (N,)."""
+        if order not in (0, 1, 2):
+            raise ValueError(f'basis derivative order must be 0, 1 or 2, got {order!r}')
         s = np.asarray(sigma, dtype=float).reshape(-1)
         out = np.empty((s.shape[0], self.size))
         for b, (kind, k) in enumerate(self.kinds):
@@ -147,11 +149,19 @@ class LoopBasis:
                 continue
             w = TWO_PI * k
             ph = w * s
-            if kind == 'sin':
-                vals = (np.sin(ph), w * np.cos(ph), -w * w * np.sin(ph))
+            if kind == 'sin':  # sin, w cos, -w^2 sin
+                if order == 0:
+                    out[:, b] = np.sin(ph)
+                elif order == 1:
+                    out[:, b] = w * np.cos(ph)
+                else:
+                    out[:, b] = -w * w * np.sin(ph)
+            elif order == 0:  # 1 - cos, w sin, w^2 cos
+                out[:, b] = 1.0 - np.cos(ph)
+            elif order == 1:
+                out[:, b] = w * np.sin(ph)
             else:
-                vals = (1.0 - np.cos(ph), w * np.sin(ph), w * w * np.cos(ph))
-            out[:, b] = vals[order]
+                out[:, b] = w * w * np.cos(ph)
         return out
 
 
