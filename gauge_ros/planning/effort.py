@@ -432,11 +432,10 @@ class _EffortProblem:
         # d q_j / d C[b, j] = B0[i, b], and so on for the speeds and accelerations
         dqd = self.B1 * qz.ds[:, None]
         dqdd = self.B2 * (qz.ds**2)[:, None] + self.B1 * qz.dds[:, None]
-        Jt = (
-            np.einsum('irj,ib->irbj', Dq[:, :, idx], self.B0)
-            + np.einsum('irj,ib->irbj', Dqd[:, :, idx], dqd)
-            + np.einsum('irj,ib->irbj', Dqdd[:, :, idx], dqdd)
-        )
+        # Jt[i, r, b, j] = Dq[i, r, j] B0[i, b] + ... (outer products: no sum, broadcast)
+        Jt = Dq[:, :, None, idx] * self.B0[:, None, :, None]
+        Jt += Dqd[:, :, None, idx] * dqd[:, None, :, None]
+        Jt += Dqdd[:, :, None, idx] * dqdd[:, None, :, None]
         sw = np.sqrt(qz.w)
         rows = [(sw[:, None] * tau).ravel()]
         jac = [(sw[:, None, None, None] * Jt).reshape(N * n, nb * nj)]
