@@ -834,13 +834,19 @@ def _check_inside(
         raise BadInputError(f'{what} shape outside the joint limits: ' + '; '.join(bad))
 
 
+def _norm(x: FloatArray) -> float:
+    """|x| of a 1-D array, as ``np.linalg.norm`` computes it (sqrt of x.x), without its
+    overhead (the bilinear guess takes it tens of thousands of times per plan)."""
+    return math.sqrt(float(x.dot(x)))
+
+
 def _min_norm_bilinear(G: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatArray, float]:
     """The smallest ``(a, b)`` (|a|^2 + |b|^2) with ``a^T G_i b = t_i`` (i = 0..2; G (3, m, m),
     each G_i antisymmetric): the loop ``a sin + b (1 - cos)`` of all joints at once whose
     small-loop holonomy is t.  Starts from the top singular pair of ``G . t/|t|`` (the best
     single plane for the axis) and iterates the minimum-norm Gauss-Newton step
     ``x <- J^+ (J x - g(x))``.  Returns (a, b, |g| / |t|)."""
-    tn = float(np.linalg.norm(t))
+    tn = _norm(t)
     m = G.shape[1]
     Gu = np.einsum('i,iab->ab', t / tn, G)
     U, sig, Vt = np.linalg.svd(Gu)
@@ -856,7 +862,7 @@ def _min_norm_bilinear(G: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatA
     g = resid(a, b)
     polish = 0  # after the minimum-norm steps stall: plain corrections x - J^+ g (quadratic)
     for it in range(50):
-        gn = float(np.linalg.norm(g))
+        gn = _norm(g)
         if gn < 1e-10 * tn or polish > 10:
             break
         J = np.concatenate([np.einsum('iab,b->ia', G, b), np.einsum('iab,a->ib', G, a)], axis=1)
@@ -872,7 +878,7 @@ def _min_norm_bilinear(G: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatA
         for _ in range(8):
             xt = x + lam * (x_new - x)
             gt = resid(xt[:m], xt[m:])
-            if float(np.linalg.norm(gt)) < gn or float(np.linalg.norm(gt)) < 1e-10 * tn:
+            if _norm(gt) < gn or _norm(gt) < 1e-10 * tn:
                 a, b, g, ok = xt[:m], xt[m:], gt, True
                 break
             lam *= 0.5
@@ -880,7 +886,7 @@ def _min_norm_bilinear(G: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatA
             if polish:
                 break
             polish = 1
-    return a, b, float(np.linalg.norm(g)) / tn
+    return a, b, _norm(g) / tn
 
 
 def _acc_peak(
