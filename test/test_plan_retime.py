@@ -84,12 +84,12 @@ def test_speed_bound_target_on_the_plateau_clock_and_the_stated_duration_plans(p
     assert err <= 0.5, f'honest sim ends {err:.3f} deg from the target'
 
 
-def test_monotone_across_the_switch_of_clocks(panda):
-    """Whatever plans at T plans at every longer T, whichever clock each plan runs on (here:
-    refined on the plateau clock, re-timed onto one, and minimum jerk)."""
+def _clocks_over_durations(panda, durations):
+    """The clock of each plan of Panda's 20 deg yaw from the ready pose (None: refused); every
+    plan is checked against the velocity and effort margins."""
     R = rpy_matrix(0.0, 0.0, math.radians(20.0))
     clocks = []
-    for T in (1.0, 1.19, 1.3, 1.58, 1.6, 1.7, 2.0, 3.0):
+    for T in durations:
         try:
             p = plan_attitude(panda, R, T, start=PANDA_READY)
         except PlanningError:
@@ -97,8 +97,25 @@ def test_monotone_across_the_switch_of_clocks(panda):
             continue
         assert p.peak_velocity_ratio <= 0.95 + 1e-9 and p.peak_effort_ratio <= 0.9 + 1e-9
         clocks.append(p.path.clock_name)
+    return clocks
+
+
+def test_monotone_across_the_switch_of_clocks(panda, monkeypatch):
+    """Whatever plans at T plans at every longer T, whichever clock each plan runs on: refined
+    on the plateau clock (REPLAN_CLOCK) and minimum jerk; and, with the plateau refinement
+    switched off, paths found on minimum jerk and re-timed onto a plateau clock (step 5)."""
+    from gauge_ros.planning import planner
+
+    durations = (1.0, 1.19, 1.3, 1.58, 1.6, 1.7, 2.0, 3.0)
+    clocks = _clocks_over_durations(panda, durations)
     assert clocks[0] is None and all(c is not None for c in clocks[1:]), clocks
-    assert {'plateau (ramp 0.15)', 'plateau (ramp 0.1)', 'minimum jerk'} <= set(clocks[1:]), clocks
+    assert {'plateau (ramp 0.15)', 'minimum jerk'} <= set(clocks[1:]), clocks
+    monkeypatch.setattr(planner, 'REPLAN_CLOCK', None)
+    retimed = _clocks_over_durations(panda, durations)
+    first = next(i for i, c in enumerate(retimed) if c is not None)
+    assert durations[first] > 1.19, retimed  # the plateau refinement is what plans 1.19 s
+    assert all(c is not None for c in retimed[first:]), retimed
+    assert {'plateau (ramp 0.1)', 'minimum jerk'} <= set(retimed[first:]), retimed
 
 
 def test_search_refined_on_the_plateau_clock_plans_a_weak_servo_target(monkeypatch):

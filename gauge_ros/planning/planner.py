@@ -42,17 +42,18 @@ Method
    check (:mod:`gauge_ros.planning.feasibility`) finds over a limit is re-planned up to
    ``EFFORT_RETRIES`` times with smaller loops on the joints that bind, so the others take
    over; the first path that fits at the requested duration is returned.
-5. **Re-timing** (:meth:`_DurationSearch.retime`): where no path fits on the minimum-jerk
-   clock, whose peak rate is 1.875 times the mean, the paths found are run on
-   :data:`RETIME_CLOCKS` (constant rate between short ramps,
+5. **Re-timing** (:meth:`_DurationSearch.retime`): at each design duration, where no path
+   fits on the minimum-jerk clock (peak rate 1.875 times the mean), the paths found there
+   are run on :data:`RETIME_CLOCKS` (constant rate between short ramps,
    :class:`~gauge_ros.planning.path.PlateauClock`; zero momentum only, where the holonomy is
    the path's alone).  A path held back by its speed (a velocity limit, or URDF damping
    against a weak servo) then fits in up to 1.7x less time; the first that fits at the
-   requested duration is returned.  Where none does, step 4 runs again on
+   requested duration is returned.  Where none does, step 4 runs again at that design on
    :data:`REPLAN_CLOCK`: the guesses' loop amplitudes are sized by its peak rate and
    acceleration (:func:`~gauge_ros.planning.path.clock_peaks`) and the refinement samples its
-   speed and servo-torque penalties on it.  A refusal states the shortest duration over all
-   clocks and names the clock.
+   speed and servo-torque penalties on it; then the next design duration.  Every design and
+   clock is tried before a refusal, so whether a request plans does not depend on the order.
+   A refusal states the shortest duration over all clocks and names the clock.
 """
 
 from __future__ import annotations
@@ -465,16 +466,18 @@ _LADDER = tuple(
 )
 
 
-class _Search(NamedTuple):
-    """What one pass of :meth:`_DurationSearch._search` gives: the plan that fits (or None),
-    the shortest-duration refusal candidates (on the ladder, any), every path found with
-    its profile at its design duration, and the first refusal of each guess."""
+@dataclass
+class _Tried:
+    """What the duration search has found on one clock so far (:meth:`_DurationSearch.
+    _at_design`): the shortest-duration refusal candidates (on the ladder, any), every path
+    found with its profile at its design duration, and the first refusal of each guess."""
 
-    found: _Found | None
-    best: tuple[float, DynamicProfile, float, Any] | None
-    best_any: tuple[float, DynamicProfile, float, Any] | None
-    paths: list[tuple[_Solution, FloatArray, str, float, _Problem, DynamicProfile]]
-    errors: dict[str, PlanningError]
+    best: tuple[float, DynamicProfile, float, Any] | None = None
+    best_any: tuple[float, DynamicProfile, float, Any] | None = None
+    paths: list[tuple[_Solution, FloatArray, str, float, _Problem, DynamicProfile]] = field(
+        default_factory=list
+    )
+    errors: dict[str, PlanningError] = field(default_factory=dict)
 
 
 class _Found(NamedTuple):
@@ -559,75 +562,86 @@ class _DurationSearch:
         return sol, R_pred, integrator, err, prof
 
     def run(self) -> _Found:
-        """Steps 4 and 5 of the module docstring: the search on the minimum-jerk clock, then
-        the re-timing of its paths, then (zero momentum) the search refined on
-        :data:`REPLAN_CLOCK`; the first plan that fits at T, else the refusal with the
-        shortest duration any of them found."""
-        first = self._search(None)
-        if first.found is not None:
-            return first.found
-        found, best_retimed = self.retime(first.paths)
-        if found is not None:
-            return found
-        picks = [first.best if first.best is not None else first.best_any, best_retimed]
+        """Steps 4 and 5 of the module docstring, design duration by design duration: the
+        attempts on the minimum-jerk clock, the re-timing of the paths they found, then (zero
+        momentum) the attempts refined on :data:`REPLAN_CLOCK`; the first plan that fits at T,
+        else the refusal with the shortest duration any of them found.  Every design and clock
+        is tried before a refusal, so what plans does not depend on the order; the order only
+        decides which plan comes first (and how soon)."""
+        clocks: list[Clock | None] = [None]
         if self.L is None and REPLAN_CLOCK is not None:
-            second = self._search(REPLAN_CLOCK)
-            if second.found is not None:
-                return second.found
-            picks.append(second.best)
+            clocks.append(REPLAN_CLOCK)
+        tried = {id(c): _Tried() for c in clocks}
+        best_retimed: tuple[float, DynamicProfile, float, Any] | None = None
+        rotations = self._rotations()
+        for Td in self.designs():
+            for clock in clocks:
+                acc = tried[id(clock)]
+                n_before = len(acc.paths)
+                found = self._at_design(Td, clock, acc, rotations)
+                if found is not None:
+                    return found
+                if clock is None:
+                    found, retimed = self.retime(acc.paths[n_before:])
+                    if found is not None:
+                        return found
+                    if retimed is not None and (
+                        best_retimed is None or retimed[0] < best_retimed[0]
+                    ):
+                        best_retimed = retimed
+        first = tried[id(None)]
+        picks = [first.best if first.best is not None else first.best_any, best_retimed]
+        picks += [tried[id(c)].best for c in clocks[1:]]
         pick = min((p for p in picks if p is not None), key=lambda p: p[0], default=None)
         errors = first.errors
         self._refuse(errors.get('pairs', errors.get('all')), pick)
 
-    def _search(self, clock: Clock | None) -> _Search:
-        """Step 4 on ``clock`` (None: minimum jerk): the design durations, the guesses in
-        order and the effort retries; stops at the first path that fits at T."""
-        errors: dict[str, PlanningError] = {}  # the first refusal of each guess
-        best: tuple[float, DynamicProfile, float, Any] | None = None  # on the ladder (or T)
-        best_any: tuple[float, DynamicProfile, float, Any] | None = None
-        rotations = self._rotations()
-        paths: list[tuple[_Solution, FloatArray, str, float, _Problem, DynamicProfile]] = []
-        for Td in self.designs():
-            full = self.problem(Td, None, None, clock)
-            for sel, guess in self.attempts(full):
-                tighten = None
-                for _ in range(1 + EFFORT_RETRIES * (guess != 'pairs')):
-                    plain = sel is None and tighten is None
-                    prob = full if plain else self.problem(Td, sel, tighten, clock)
-                    try:
-                        sol, R_pred, integrator, err, prof = self._attempt(prob, guess, rotations)
-                    except PlanningError as exc:
-                        if _DEBUG:
-                            print(f'design {Td:g} s, {guess} guess: {exc}')
-                        errors.setdefault(guess, exc)
-                        break
+    def _at_design(
+        self, Td: float, clock: Clock | None, acc: _Tried, rotations: Any
+    ) -> _Found | None:
+        """Step 4 at the design duration ``Td`` on ``clock`` (None: minimum jerk): the guesses
+        in order and the effort retries; the first path that fits at T, else None (what was
+        found is added to ``acc``; ``rotations``: :meth:`_rotations`)."""
+        full = self.problem(Td, None, None, clock)
+        for sel, guess in self.attempts(full):
+            tighten = None
+            for _ in range(1 + EFFORT_RETRIES * (guess != 'pairs')):
+                plain = sel is None and tighten is None
+                prob = full if plain else self.problem(Td, sel, tighten, clock)
+                try:
+                    sol, R_pred, integrator, err, prof = self._attempt(prob, guess, rotations)
+                except PlanningError as exc:
                     if _DEBUG:
-                        print(f'design {Td:g} s, {guess}: scale {prof.scale:.3g} ({prof.limiting})')
-                    if prof.scale * (self.T / Td) >= 1.0 - 1e-9:  # fits at T: check there
-                        prof_T = self.limits.profile(sol.path, self.T, self.L, rotations)
-                        if prof_T.feasible:
-                            found = _Found(
-                                sol, prof_T, prob, R_pred, integrator, err, sol.iterations
-                            )
-                            return _Search(found, best, best_any, paths, errors)
-                    paths.append((sol, R_pred, integrator, err, prob, prof))
-                    entry = (prof.shortest_duration, prof, Td, sol.path)
-                    if best_any is None or entry[0] < best_any[0]:
-                        best_any = entry
-                    if _retried_at(Td, entry[0]) and (best is None or entry[0] < best[0]):
-                        best = entry
-                    # effort retry: shrink the loops of the joints that bind, the others take
-                    # over.  r: each joint's scale at the design duration Td (the profile's), so
-                    # the retries at Td are the same for every request T, and a refusal's
-                    # duration then plans
-                    js = prof.joint_scale
-                    if js is None:
-                        break
-                    r = np.asarray(js, dtype=float)[prob.idx]
-                    if not np.any(r < 1.0):
-                        break
-                    tighten = prob.tighten * np.where(r < 1.0, np.maximum(r, 0.2), 1.0)
-        return _Search(None, best, best_any, paths, errors)
+                        print(f'design {Td:g} s, {guess} guess: {exc}')
+                    acc.errors.setdefault(guess, exc)
+                    break
+                if _DEBUG:
+                    print(f'design {Td:g} s, {guess}: scale {prof.scale:.3g} ({prof.limiting})')
+                if prof.scale * (self.T / Td) >= 1.0 - 1e-9:  # fits at T: check there
+                    same = Td == self.T  # the profile at Td is the one at T
+                    prof_T = (
+                        prof if same else self.limits.profile(sol.path, self.T, self.L, rotations)
+                    )
+                    if prof_T.feasible:
+                        return _Found(sol, prof_T, prob, R_pred, integrator, err, sol.iterations)
+                acc.paths.append((sol, R_pred, integrator, err, prob, prof))
+                entry = (prof.shortest_duration, prof, Td, sol.path)
+                if acc.best_any is None or entry[0] < acc.best_any[0]:
+                    acc.best_any = entry
+                if _retried_at(Td, entry[0]) and (acc.best is None or entry[0] < acc.best[0]):
+                    acc.best = entry
+                # effort retry: shrink the loops of the joints that bind, the others take
+                # over.  r: each joint's scale at the design duration Td (the profile's), so
+                # the retries at Td are the same for every request T, and a refusal's
+                # duration then plans
+                js = prof.joint_scale
+                if js is None:
+                    break
+                r = np.asarray(js, dtype=float)[prob.idx]
+                if not np.any(r < 1.0):
+                    break
+                tighten = prob.tighten * np.where(r < 1.0, np.maximum(r, 0.2), 1.0)
+        return None
 
     def retime(
         self, paths: list[tuple[_Solution, FloatArray, str, float, _Problem, DynamicProfile]]
