@@ -71,21 +71,39 @@ class FreeFloatingDynamics:
             else np.asarray(body_angular_momentum, dtype=float).reshape(Qa.shape[0], 3)
         )
         pin, pm, data = self._pin, self._pm, self._data
-        out = np.empty_like(Qa)
-        hb = np.zeros(6)
-        v = np.zeros(6 + n)
-        for k in range(Qa.shape[0]):
-            qp = self._configuration(Qa[k])
-            M: Any = pin.crba(pm, data, qp)
-            M = np.triu(M) + np.triu(M, 1).T
-            Mbb, Mbj = M[:6, :6], M[:6, 6:]
-            hb[3:] = Lb[k]
-            v[6:] = Va[k]
-            v[:6] = np.linalg.solve(Mbb, hb - Mbj @ Va[k])
-            h = np.asarray(pin.nonLinearEffects(pm, data, qp, v))
-            a_b = -np.linalg.solve(Mbb, h[:6] + Mbj @ Aa[k])
-            out[k] = M[6:, :6] @ a_b + M[6:, 6:] @ Aa[k] + h[6:]
+        N, nv = Qa.shape[0], 6 + n
+        # Pinocchio per sample (crba, then nonLinearEffects at the base twist), the small
+        # solves and products in numpy batches (the same operations per sample)
+        QP = [self._configuration(q) for q in Qa]
+        M = np.empty((N, nv, nv))
+        for k in range(N):
+            M[k] = pin.crba(pm, data, QP[k])
+        iu = np.triu_indices(nv, 1)
+        M[:, iu[1], iu[0]] = M[:, iu[0], iu[1]]  # crba fills the upper triangle
+        Mbb, Mbj = M[:, :6, :6], M[:, :6, 6:]
+        hb = np.zeros((N, 6))
+        hb[:, 3:] = Lb
+        v = np.empty((N, nv))
+        v[:, 6:] = Va
+        v[:, :6] = _solve(Mbb, hb - _mv(Mbj, Va))
+        h = np.empty((N, nv))
+        for k in range(N):
+            h[k] = pin.nonLinearEffects(pm, data, QP[k], v[k])
+        a_b = -_solve(Mbb, h[:, :6] + _mv(Mbj, Aa))
+        out: FloatArray = _mv(M[:, 6:, :6], a_b) + _mv(M[:, 6:, 6:], Aa) + h[:, 6:]
         return out
+
+
+def _mv(M: FloatArray, x: FloatArray) -> FloatArray:
+    """Row-wise matrix-vector products: (N, a, b) @ (N, b) -> (N, a)."""
+    out: FloatArray = (M @ x[:, :, None])[..., 0]
+    return out
+
+
+def _solve(M: FloatArray, b: FloatArray) -> FloatArray:
+    """Row-wise solves: M (N, a, a) x = b (N, a)."""
+    out: FloatArray = np.asarray(np.linalg.solve(M, b[:, :, None]), dtype=float)[..., 0]
+    return out
 
 
 def actuator_limits(model: Any) -> tuple[FloatArray, FloatArray, FloatArray]:
