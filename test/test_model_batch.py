@@ -97,3 +97,27 @@ def test_bad_shapes_and_a_degenerate_inertia_are_one_line_errors() -> None:
         line.omega_batch(np.zeros((2, 1)), np.ones((2, 1)))
     with pytest.raises(DegenerateInertiaError, match='singular'):
         line.gauge_terms(np.zeros(1), np.ones(1))
+
+
+@pytest.mark.parametrize('name', ['satellite_arm', 'falling_cat', 'planar_three_link'])
+def test_omega_derivative_is_the_derivative_of_omega(name: str) -> None:
+    """omega_derivative_batch: A equals connection_batch bit for bit, and G = d(A(q) qdot)/dq
+    at fixed qdot agrees with central differences of omega_batch (O(h^2), h = 1e-5) to 1e-8
+    of its size; None where the reference link is not the root."""
+    m = FreeFloatingModel.from_urdf_file(resolve_robot(name))
+    Q, V = _samples(m, N=12, seed=3)
+    out = m.omega_derivative_batch(Q, V)
+    assert out is not None
+    A, G = out
+    np.testing.assert_array_equal(A, m.connection_batch(Q))
+    h = 1e-5
+    Gc = np.empty_like(G)
+    for j in range(m.n):
+        Qp, Qm = Q.copy(), Q.copy()
+        Qp[:, j] += h
+        Qm[:, j] -= h
+        Gc[:, :, j] = (m.omega_batch(Qp, V) - m.omega_batch(Qm, V)) / (2 * h)
+    assert np.max(np.abs(G - Gc)) <= 1e-8 * np.max(np.abs(Gc))
+    assert np.max(np.abs(Gc)) > 1e-3  # the connection does vary with the shape
+    other = FreeFloatingModel.from_urdf_file(resolve_robot('satellite_arm'), 'arm_link5')
+    assert other.omega_derivative_batch(*_samples(other, N=2)) is None

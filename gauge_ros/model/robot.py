@@ -503,6 +503,40 @@ class FreeFloatingModel:
         out: FloatArray = np.asarray(np.linalg.solve(Ag[:, :, 3:6], Ag[:, :, 6:]), dtype=float)
         return out
 
+    def omega_derivative_batch(
+        self, Q: ArrayLike, Qdot: ArrayLike
+    ) -> tuple[FloatArray, FloatArray] | None:
+        """At the rows of (Q, Qdot): the connection A(q) (N, 3, n) and ``G = d(A(q) qdot)/dq``
+        at fixed qdot (N, 3, n), analytic; None for a reference link other than the root or
+        a continuous joint (differences of :meth:`omega_batch` serve there).
+
+        ``Omega = (I^S)^-1 L^S`` with ``I^S Omega`` and ``L^S`` the angular rows of the
+        centroidal momentum ``h = Ag(q) u`` (base at the identity) for ``u = [0; Omega; 0]``
+        and ``[0; 0; qdot]``, so ``d_j Omega = (I^S)^-1 d_j (Ag(q) u)`` with ``u = [0; -Omega;
+        qdot]`` held fixed: one ``ccrba`` and one ``computeCentroidalDynamicsDerivatives`` (its
+        momentum derivative ``dh/dq``) per row, where differences take one centroidal pass
+        per joint."""
+        Q, Qd = self._rows(Q, Qdot)
+        if not (self._ref_plain and self._q_tail):
+            return None
+        pin, pm, data, qp = self._pin, self.pin_model, self._data, self._qp
+        N, n = len(Q), self.n
+        _, _, Ag = self._ccrba_rows(Q, np.zeros_like(Q), True)
+        assert Ag is not None
+        I = Ag[:, :, 3:6]
+        A: FloatArray = np.asarray(np.linalg.solve(I, Ag[:, :, 6:]), dtype=float)
+        Om = (A @ Qd[:, :, None])[..., 0]
+        u = np.zeros(pm.nv)
+        a0 = np.zeros(pm.nv)
+        D = np.empty((N, 3, n))
+        for k in range(N):
+            qp[7:] = Q[k]
+            u[3:6] = -Om[k]
+            u[6:] = Qd[k]
+            D[k] = pin.computeCentroidalDynamicsDerivatives(pm, data, qp, u, a0)[0][3:6, 6:]
+        G: FloatArray = np.asarray(np.linalg.solve(I, D), dtype=float)
+        return A, G
+
     def _rows(self, Q: ArrayLike, Qdot: ArrayLike) -> tuple[FloatArray, FloatArray]:
         Qa = np.asarray(Q, dtype=float)
         Qd = np.asarray(Qdot, dtype=float)
@@ -516,23 +550,31 @@ class FreeFloatingModel:
     ) -> tuple[FloatArray, FloatArray, FloatArray | None]:
         """One ``ccrba`` per row (base at the identity, held still): I^S (N, 3, 3), L^S (N, 3)
         and, if ``angular_map``, the angular rows of the centroidal map (N, 3, nv)."""
-        pm, data, ccrba, qp, v = self.pin_model, self._data, self._ccrba, self._qp, self._v
+        pm, data, ccrba = self.pin_model, self._data, self._ccrba
         Ig, hg = self._Ig, self._hg
         N = len(Q)
+        QP = np.empty((N, pm.nq))
+        if self._q_tail:
+            QP[:] = self._qp
+            QP[:, 7:] = Q
+        else:
+            for k in range(N):
+                QP[k] = self._jmap.fill_pin_q(Q[k], self._qp.copy())
+        V = np.zeros((N, pm.nv))
+        V[:, 6:] = Qd
         I = np.empty((N, 3, 3))
         L = np.empty((N, 3))
-        Ag = np.empty((N, 3, pm.nv)) if angular_map else None
-        for k in range(N):
-            if self._q_tail:
-                qp[7:] = Q[k]
-            else:
-                self._jmap.fill_pin_q(Q[k], qp)
-            v[6:] = Qd[k]
-            Agk = ccrba(pm, data, qp, v)
-            I[k] = Ig.inertia
-            L[k] = hg.angular
-            if Ag is not None:
-                Ag[k] = Agk[3:6]
+        if not angular_map:
+            for q, v, Ik, Lk in zip(QP, V, I, L):
+                ccrba(pm, data, q, v)
+                Ik[...] = Ig.inertia
+                Lk[...] = hg.angular
+            return I, L, None
+        Ag = np.empty((N, 3, pm.nv))
+        for q, v, Ik, Lk, Agk in zip(QP, V, I, L, Ag):
+            Agk[...] = ccrba(pm, data, q, v)[3:6]
+            Ik[...] = Ig.inertia
+            Lk[...] = hg.angular
         return I, L, Ag
 
     def _to_reference(

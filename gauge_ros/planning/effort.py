@@ -147,28 +147,13 @@ class _ServoDynamics:
         self, Q: FloatArray, V: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
         """At the rows of (Q, V) (joint velocities V, base held still): the connection
-        A(q) (N, 3, n) and ``G = d(A(q) v)/dq`` (N, 3, n) at fixed v, analytic: with the base
-        at the identity, ``Omega = (I^S)^-1 L^S`` (:meth:`FreeFloatingModel.gauge_terms`), so
-        ``d_j Omega = (I^S)^-1 (d_j L^S - d_j(I^S) Omega)``, both from Pinocchio's centroidal
-        momentum derivative (the second with the base spinning at Omega, joints still)."""
-        pin, pm, d = self._pin, self.pm, self.data
-        N, nv = len(Q), pm.nv
-        QP = self.configurations(Q)
-        v, w = np.zeros((N, nv)), np.zeros((N, nv))
-        v[:, 6:] = V
-        zero = np.zeros(nv)
-        Ag = np.empty((N, 6, nv))
-        dL = np.empty((N, 3, self.n))
-        for i in range(N):
-            Ag[i] = pin.ccrba(pm, d, QP[i], v[i])
-            dL[i] = pin.computeCentroidalDynamicsDerivatives(pm, d, QP[i], v[i], zero)[0][3:6, 6:]
-        Iinv = np.linalg.inv(Ag[:, 3:6, 3:6])
-        A = Iinv @ Ag[:, 3:6, 6:]
-        w[:, 3:6] = (A @ V[:, :, None])[..., 0]  # Omega
-        dI = np.empty((N, 3, self.n))
-        for i in range(N):
-            dI[i] = pin.computeCentroidalDynamicsDerivatives(pm, d, QP[i], w[i], zero)[0][3:6, 6:]
-        G: FloatArray = Iinv @ (dL - dI)
+        A(q) (N, 3, n) and ``G = d(A(q) v)/dq`` (N, 3, n) at fixed v, analytic
+        (:meth:`FreeFloatingModel.omega_derivative_batch`: ``d_j Omega = (I^S)^-1 d_j(Ag
+        u)``, ``u = [0; -Omega; v]``, from Pinocchio's centroidal momentum derivative)."""
+        out = self.model.omega_derivative_batch(Q, V)
+        assert out is not None  # analytic_connection: plain root reference, no continuous joint
+        A: FloatArray = out[0]
+        G: FloatArray = out[1]
         return A, G
 
     def configurations(self, Q: FloatArray) -> FloatArray:
