@@ -130,11 +130,12 @@ def holonomy_jacobian(
     A = connections(model, Q)[:, :, idx]  # (N, 3, nj)
     Aq = np.einsum('iaj,ij->ia', A, qp)  # (N, 3)
     Vf = _full_velocity(path, qp)
-    G = np.empty((N, 3, nj))
+    # every joint's perturbed samples in one batch (one call, the same values per row)
+    Qe = np.repeat(Q[None], nj, axis=0)  # (nj, N, n)
     for j in range(nj):
-        Qe = Q.copy()
-        Qe[:, idx[j]] += eps
-        G[:, :, j] = (omegas(model, Qe, Vf) - Aq) / eps
+        Qe[j, :, idx[j]] += eps
+    Om = omegas(model, Qe.reshape(nj * N, -1), np.tile(Vf, (nj, 1))).reshape(nj, N, 3)
+    G = np.ascontiguousarray(((Om - Aq[None]) / eps).transpose(1, 2, 0))  # (N, 3, nj)
     w = -h * Aq
     E = so3.exp(w)
     Jr = _lie.right_jacobian(w)
