@@ -106,6 +106,10 @@ _VEL_INTERNAL = 0.90
 #: joint scale used when a joint has no finite limit
 _UNBOUNDED_SCALE = math.pi
 MAX_LOOPS = 12
+#: the all-joint guess stops raising the number of loops k after this many k in a row that
+#: rank worse than the k before (past the joints' peak scale sqrt(k) * min(room, speed or
+#: acceleration amplitude at k), larger k only needs larger loops)
+K_STOP = 2
 #: the all-joint guess refines on at most this many joints (those that carry most of the
 #: rotation); the pair guess on every joint follows if that fails
 SUBSET = 8
@@ -1118,7 +1122,8 @@ class _Problem:
         each joint's scale (position room, speed and effort headroom at frequency k: strong
         joints get large scales, weak ones small) the smallest such loop is
         :func:`_min_norm_bilinear`; k is the smallest number of loops (>= ``min_loops``) that
-        keeps every joint inside its scale.
+        keeps every joint inside its scale, else the best k seen (the scan stops after
+        :data:`K_STOP` k in a row that rank worse than the one before).
 
         ``bend`` (nj,): the loops ride on the excursion ``bend (1 - cos(2 pi s)) / 2`` (out to
         ``q0 + bend`` and back, no area of its own), k >= 2, and F is taken at ``q0 + bend/2``:
@@ -1159,11 +1164,16 @@ class _Problem:
 
         best: tuple[float, int, FloatArray, FloatArray] | None = None
         cand: tuple[int, tuple[float, float, FloatArray, FloatArray]] | None = None
+        worse, prev = 0, None
         for k in range(min_loops, MAX_LOOPS + 1):
             c = solve_at(Fi, k)
             if cand is None or rank(c) < rank(cand[1]):
                 cand = (k, c)
             if c[1] <= 0.05 and c[0] <= 0.8:
+                break
+            worse = worse + 1 if prev is not None and rank(c) > rank(prev) else 0
+            prev = c
+            if worse >= K_STOP:
                 break
         if cand is not None and (cand[1][1] > 0.05 or cand[1][0] > 0.8):
             # the loops do not fit (or cannot turn about every axis) with F at their start:
