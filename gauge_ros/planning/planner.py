@@ -42,18 +42,19 @@ Method
    check (:mod:`gauge_ros.planning.feasibility`) finds over a limit is re-planned up to
    ``EFFORT_RETRIES`` times with smaller loops on the joints that bind, so the others take
    over; the first path that fits at the requested duration is returned.
-5. **Re-timing** (:meth:`_DurationSearch.retime`): at each design duration, where no path
-   fits on the minimum-jerk clock (peak rate 1.875 times the mean), the paths found there
-   are run on :data:`RETIME_CLOCKS` (constant rate between short ramps,
+5. **Re-timing** (:meth:`_DurationSearch.retime`): the design durations are searched in
+   two groups, T and those below it first (slower at T, so less effort), then those above.
+   In a group where no path fits on the minimum-jerk clock (peak rate 1.875 times the mean),
+   the paths found are run on :data:`RETIME_CLOCKS` (constant rate between short ramps,
    :class:`~gauge_ros.planning.path.PlateauClock`; zero momentum only, where the holonomy is
    the path's alone).  A path held back by its speed (a velocity limit, or URDF damping
    against a weak servo) then fits in up to 1.7x less time; the first that fits at the
-   requested duration is returned.  Where none does, step 4 runs again at that design on
-   :data:`REPLAN_CLOCK`: the guesses' loop amplitudes are sized by its peak rate and
-   acceleration (:func:`~gauge_ros.planning.path.clock_peaks`) and the refinement samples its
-   speed and servo-torque penalties on it; then the next design duration.  Every design and
-   clock is tried before a refusal, so whether a request plans does not depend on the order.
-   A refusal states the shortest duration over all clocks and names the clock.
+   requested duration is returned.  Where none does, step 4 runs again on the group's
+   designs on :data:`REPLAN_CLOCK`: the guesses' loop amplitudes are sized by its peak rate
+   and acceleration (:func:`~gauge_ros.planning.path.clock_peaks`) and the refinement
+   samples its speed and servo-torque penalties on it.  Every design and clock is tried
+   before a refusal, so whether a request plans does not depend on the order.  A refusal
+   states the shortest duration over all clocks and names the clock.
 """
 
 from __future__ import annotations
@@ -566,25 +567,30 @@ class _DurationSearch:
         return sol, R_pred, integrator, err, prof
 
     def run(self) -> _Found:
-        """Steps 4 and 5 of the module docstring, design duration by design duration: the
-        attempts on the minimum-jerk clock, the re-timing of the paths they found, then (zero
-        momentum) the attempts refined on :data:`REPLAN_CLOCK`; the first plan that fits at T,
-        else the refusal with the shortest duration any of them found.  Every design and clock
-        is tried before a refusal, so what plans does not depend on the order; the order only
-        decides which plan comes first (and how soon)."""
+        """Steps 4 and 5 of the module docstring, in two groups of design durations: first T
+        and the designs below it (their paths run slower at T, so with less effort), then
+        the designs above it.  In each group: the attempts on the minimum-jerk clock, the
+        re-timing of the paths they found, then (zero momentum) the attempts refined on
+        :data:`REPLAN_CLOCK`.  The first plan that fits at T is returned, else the refusal
+        with the shortest duration any of them found.  Every design and clock is tried
+        before a refusal, so what plans does not depend on the order; the order decides
+        which plan comes first (and how soon)."""
         clocks: list[Clock | None] = [None]
         if self.L is None and REPLAN_CLOCK is not None:
             clocks.append(REPLAN_CLOCK)
         tried = {id(c): _Tried() for c in clocks}
         best_retimed: tuple[float, DynamicProfile, float, Any] | None = None
         rotations = self._rotations()
-        for Td in self.designs():
+        designs = self.designs()
+        above = [d for d in designs if d > self.T * (1 + 1e-9)]
+        for group in ([d for d in designs if d not in above], above):
             for clock in clocks:
                 acc = tried[id(clock)]
                 n_before = len(acc.paths)
-                found = self._at_design(Td, clock, acc, rotations)
-                if found is not None:
-                    return found
+                for Td in group:
+                    found = self._at_design(Td, clock, acc, rotations)
+                    if found is not None:
+                        return found
                 if clock is None:
                     found, retimed = self.retime(acc.paths[n_before:])
                     if found is not None:
