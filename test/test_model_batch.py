@@ -1,13 +1,15 @@
 """FreeFloatingModel.omega_batch and connection_batch: the planner's batched forms of
 gauge_terms(q, qdot).Omega and connection(q) must equal them bit for bit (plans are then the
 same to the last digit, only faster), on every bundled robot, with a continuous joint (the
-(cos, sin) configuration path), with a reference link other than the root (the per-row
-fallback), and through the gauge core's integrate_shape_path."""
+(cos, sin) configuration path: test_model_crosscheck's telescope), with a reference link
+other than the root (the per-row fallback), and through the gauge core's
+integrate_shape_path."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_model_crosscheck import TELESCOPE
 
 from gauge_ros.errors import BadInputError, DegenerateInertiaError
 from gauge_ros.gauge import so3
@@ -15,20 +17,6 @@ from gauge_ros.gauge.attitude import integrate_shape_path
 from gauge_ros.model import FreeFloatingModel, resolve_robot
 
 BUNDLED = ['falling_cat', 'planar_three_link', 'satellite_arm', 'drone_arm']
-
-CONTINUOUS = """<robot name="spinner">
-  <link name="base"><inertial><mass value="2"/><origin xyz="0 0 0"/>
-    <inertia ixx="0.1" iyy="0.2" izz="0.15" ixy="0" ixz="0" iyz="0"/></inertial></link>
-  <link name="rotor"><inertial><mass value="0.5"/><origin xyz="0.1 0 0"/>
-    <inertia ixx="0.01" iyy="0.02" izz="0.02" ixy="0" ixz="0" iyz="0"/></inertial></link>
-  <link name="arm"><inertial><mass value="0.7"/><origin xyz="0 0.2 0"/>
-    <inertia ixx="0.03" iyy="0.01" izz="0.03" ixy="0.001" ixz="0" iyz="0"/></inertial></link>
-  <joint name="spin" type="continuous"><parent link="base"/><child link="rotor"/>
-    <origin xyz="0.3 0 0"/><axis xyz="0 0 1"/></joint>
-  <joint name="lift" type="revolute"><parent link="rotor"/><child link="arm"/>
-    <origin xyz="0.1 0 0.05"/><axis xyz="1 0 0"/>
-    <limit lower="-2" upper="2" effort="5" velocity="3"/></joint>
-</robot>"""
 
 
 def _samples(m: FreeFloatingModel, N: int = 40, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -55,7 +43,7 @@ def test_batches_equal_the_single_calls_bit_for_bit(name: str) -> None:
 
 
 def test_continuous_joint_and_another_reference_link() -> None:
-    m = FreeFloatingModel.from_urdf_string(CONTINUOUS)
+    m = FreeFloatingModel.from_urdf_string(TELESCOPE)  # prismatic, continuous, revolute
     assert not m._q_tail  # the (cos, sin) configuration path
     _check(m)
     ref = FreeFloatingModel.from_urdf_file(resolve_robot('satellite_arm'), 'arm_link5')
