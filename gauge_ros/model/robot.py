@@ -494,14 +494,10 @@ class FreeFloatingModel:
     def connection_batch(self, Q: ArrayLike) -> FloatArray:
         """(N, 3, n) connection A(q) at the rows of Q: :meth:`connection`, bit for bit, with
         one ``ccrba`` per row and the solves in one numpy batch."""
-        Q, Qd = self._rows(Q, np.zeros_like(np.asarray(Q, dtype=float)))
+        Q, _ = self._rows(Q, np.zeros_like(np.asarray(Q, dtype=float)))
         if not self._ref_plain:
             return np.array([self.connection(q) for q in Q]).reshape(-1, 3, self.n)
-        I, _, Ag = self._ccrba_rows(Q, Qd, True)
-        assert Ag is not None
-        _check_locked_inertias(np.linalg.det(I), np.trace(I, axis1=1, axis2=2))
-        out: FloatArray = np.asarray(np.linalg.solve(Ag[:, :, 3:6], Ag[:, :, 6:]), dtype=float)
-        return out
+        return self._connection_rows(Q)[1]
 
     def omega_derivative_batch(
         self, Q: ArrayLike, Qdot: ArrayLike
@@ -521,10 +517,7 @@ class FreeFloatingModel:
             return None
         pin, pm, data, qp = self._pin, self.pin_model, self._data, self._qp
         N, n = len(Q), self.n
-        _, _, Ag = self._ccrba_rows(Q, np.zeros_like(Q), True)
-        assert Ag is not None
-        I = Ag[:, :, 3:6]
-        A: FloatArray = np.asarray(np.linalg.solve(I, Ag[:, :, 6:]), dtype=float)
+        I, A = self._connection_rows(Q)
         Om = (A @ Qd[:, :, None])[..., 0]
         u = np.zeros(pm.nv)
         a0 = np.zeros(pm.nv)
@@ -536,6 +529,16 @@ class FreeFloatingModel:
             D[k] = pin.computeCentroidalDynamicsDerivatives(pm, data, qp, u, a0)[0][3:6, 6:]
         G: FloatArray = np.asarray(np.linalg.solve(I, D), dtype=float)
         return A, G
+
+    def _connection_rows(self, Q: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(I^S (N, 3, 3) as the angular block of the centroidal map, A(q) (N, 3, n)) at the
+        rows of Q, root reference: :meth:`connection`'s solve, in one batch; raises
+        DegenerateInertiaError where I^S is singular."""
+        I, _, Ag = self._ccrba_rows(Q, np.zeros_like(Q), True)
+        assert Ag is not None
+        _check_locked_inertias(np.linalg.det(I), np.trace(I, axis1=1, axis2=2))
+        A: FloatArray = np.asarray(np.linalg.solve(Ag[:, :, 3:6], Ag[:, :, 6:]), dtype=float)
+        return Ag[:, :, 3:6], A
 
     def _rows(self, Q: ArrayLike, Qdot: ArrayLike) -> tuple[FloatArray, FloatArray]:
         Qa = np.asarray(Q, dtype=float)
@@ -564,17 +567,13 @@ class FreeFloatingModel:
         V[:, 6:] = Qd
         I = np.empty((N, 3, 3))
         L = np.empty((N, 3))
-        if not angular_map:
-            for q, v, Ik, Lk in zip(QP, V, I, L):
-                ccrba(pm, data, q, v)
-                Ik[...] = Ig.inertia
-                Lk[...] = hg.angular
-            return I, L, None
-        Ag = np.empty((N, 3, pm.nv))
-        for q, v, Ik, Lk, Agk in zip(QP, V, I, L, Ag):
-            Agk[...] = ccrba(pm, data, q, v)[3:6]
-            Ik[...] = Ig.inertia
-            Lk[...] = hg.angular
+        Ag = np.empty((N, 3, pm.nv)) if angular_map else None
+        for k, (q, v) in enumerate(zip(QP, V)):
+            Agk = ccrba(pm, data, q, v)
+            I[k] = Ig.inertia
+            L[k] = hg.angular
+            if Ag is not None:
+                Ag[k] = Agk[3:6]
         return I, L, Ag
 
     def _to_reference(

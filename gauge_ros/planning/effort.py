@@ -143,19 +143,6 @@ class _ServoDynamics:
             getattr(model, '_ref_plain', False) and getattr(model, '_q_tail', False)
         )
 
-    def connection_and_derivative(
-        self, Q: FloatArray, V: FloatArray
-    ) -> tuple[FloatArray, FloatArray]:
-        """At the rows of (Q, V) (joint velocities V, base held still): the connection
-        A(q) (N, 3, n) and ``G = d(A(q) v)/dq`` (N, 3, n) at fixed v, analytic
-        (:meth:`FreeFloatingModel.omega_derivative_batch`: ``d_j Omega = (I^S)^-1 d_j(Ag
-        u)``, ``u = [0; -Omega; v]``, from Pinocchio's centroidal momentum derivative)."""
-        out = self.model.omega_derivative_batch(Q, V)
-        assert out is not None  # analytic_connection: plain root reference, no continuous joint
-        A: FloatArray = out[0]
-        G: FloatArray = out[1]
-        return A, G
-
     def configurations(self, Q: FloatArray) -> FloatArray:
         """Pinocchio configurations (N, nq) of the rows of Q, base at the identity."""
         if self.analytic_connection:  # joint j is configuration 7 + j
@@ -495,7 +482,7 @@ class _EffortProblem:
         """(3, nb, nj): the exact derivative of the midpoint holonomy :meth:`holonomy`
         ``H = prod_i exp(w_i)``, ``w_i = -A(q_i) q'_i / N`` (paper eq. (cat_equation)), as the
         body-frame vector H^-1 dH, with the connection derivative analytic
-        (:meth:`_ServoDynamics.connection_and_derivative`) where
+        (:meth:`FreeFloatingModel.omega_derivative_batch`) where
         :func:`~gauge_ros.planning.holonomy.holonomy_jacobian` differences A joint by joint:
         ``H^-1 dH = sum_i S_i^T J_r(w_i) dw_i``, S_i the product of the factors after i."""
         N = self.N_jac
@@ -503,8 +490,9 @@ class _EffortProblem:
         qs = path.allowed(s, 1)  # q' (N, nj)
         V = np.zeros((N, len(self.q0)))
         V[:, self.idx] = qs
-        A, G = self.dyn.connection_and_derivative(path.full(s), V)
-        A, G = A[:, :, self.idx], G[:, :, self.idx]
+        AG = self.model.omega_derivative_batch(path.full(s), V)
+        assert AG is not None  # dyn.analytic_connection: root reference, no continuous joint
+        A, G = AG[0][:, :, self.idx], AG[1][:, :, self.idx]
         w = -np.einsum('iaj,ij->ia', A, qs) / N
         E = so3.exp(w)
         after = np.empty((N, 3, 3))  # S_i = E_{i+1} ... E_{N-1}

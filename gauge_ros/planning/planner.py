@@ -1053,11 +1053,7 @@ class _Problem:
         ``1 - cos`` (room on one side), amplitudes limited by the room, by the speed limit at
         frequency k (amplitude ~ T / k) and by the acceleration capability (amplitude ~ T^2 /
         k^2), for the duration ``tscale * T``.  One loop encloses ``pi ax ay``."""
-        amp = self.vel_amp * tscale / k
-        amp = np.minimum(
-            amp,
-            self.acc_amp * tscale * tscale * _acc_peak(1, self.peaks) / _acc_peak(k, self.peaks),
-        )
+        amp = self.loop_amplitude(k, tscale)
         best: tuple[int, int, float, float] | None = None
         for x, y in ((a, b), (b, a)):
             ax = min(min(self.room_up[x], self.room_dn[x]), amp[x])
@@ -1066,6 +1062,15 @@ class _Problem:
                 best = (x, y, ax, ay)
         assert best is not None
         return best
+
+    def loop_amplitude(self, k: int, tscale: float = 1.0) -> FloatArray:
+        """(nj,) the amplitude each joint may use in k loops of ``tscale * T`` on this clock:
+        its speed limit (amplitude ~ T / k) and its acceleration capability (~ T^2 / k^2)."""
+        out: FloatArray = np.minimum(
+            self.vel_amp * tscale / k,
+            self.acc_amp * tscale * tscale * _acc_peak(1, self.peaks) / _acc_peak(k, self.peaks),
+        )
+        return out
 
     def _capacity(
         self,
@@ -1155,9 +1160,7 @@ class _Problem:
 
         def solve_at(Fi: FloatArray, k: int) -> tuple[float, float, FloatArray, FloatArray]:
             """(largest scaled amplitude, relative residual, alpha, beta) of k loops."""
-            amp = np.minimum(
-                self.vel_amp / k, self.acc_amp * _acc_peak(1, self.peaks) / _acc_peak(k, self.peaks)
-            )
+            amp = self.loop_amplitude(k)
             sc = np.maximum(np.minimum(pos, amp) * self.tighten, 0.0)
             if not np.any(sc > 1e-9):
                 return math.inf, math.inf, np.zeros(nj), np.zeros(nj)
