@@ -70,21 +70,23 @@ def test_effort_refusal_names_the_limit_and_a_duration_that_plans():
 
 
 def test_g1_refusal_duration_plans_and_is_the_same_path():
-    """G1, 45 deg of pitch in 1 s (the issue's case, which once needed 3.9x the waist effort
-    at 4 s): refused on a waist effort limit; the stated shortest duration then plans, with a
-    path the refusal measured (the retries and the profile are taken at the design duration,
-    not the request's, so they do not change with T), within every limit.  (Refused at 1.5 s
-    with 1.61 s before re-timing; 1.20 s on a plateau clock now.)"""
+    """G1, 45 deg of pitch in 0.6 s (the issue's case, which once needed 3.9x the waist
+    effort at 4 s): refused on a waist effort limit; the stated shortest duration then plans,
+    with a path the refusal measured (the retries and the profile are taken at the design
+    duration, not the request's, so they do not change with T; here designed at 1 s and
+    run faster), within every limit.
+    (Refused at 1.5 s with 1.61 s before re-timing; 1.20 s on a plateau clock; 0.82 s since
+    the guess's start no longer depends on rounding.)"""
     m = model('g1')
     R = rpy_matrix(0.0, math.radians(45), 0.0)
     with pytest.raises(PlanningError) as info:
-        plan_attitude(m, R, 1.0)
+        plan_attitude(m, R, 0.6)
     msg = str(info.value)
     assert 'effort limit 35' in msg and 'waist_' in msg, msg
     T_fit = float(re.search(r'shortest duration that fits: ([0-9.]+) s', msg)[1])
-    assert T_fit > 1.0
+    assert 0.6 < T_fit < 1.5
     plan = plan_attitude(m, R, T_fit)
-    assert plan.shortest_duration <= T_fit and plan.design_duration <= T_fit
+    assert plan.shortest_duration <= T_fit
     assert plan.peak_effort_ratio <= 0.9 + 1e-9
     need = servo_torque(m, plan.trajectory)
     assert np.all(need <= 0.9 * m.effort_limit + 1e-6)

@@ -164,6 +164,35 @@ def test_min_norm_bilinear_loop_closed_form():
     assert float(a @ a + b @ b) <= 1.02 * best
 
 
+def test_the_guess_start_does_not_depend_on_rounding():
+    """The top singular pair of an antisymmetric matrix is a plane of pairs (equal singular
+    values): LAPACK's pick within it moves by O(1) when the matrix moves by 1e-14, and the
+    guess (and what plans) moved with it.  _top_plane_pair is a top pair (x^T G y = sigma_1,
+    unit x, y) that moves by O(1e-14), and so does the bilinear loop built on it."""
+    from gauge_ros.planning.planner import _min_norm_bilinear, _top_plane_pair
+
+    rng = np.random.default_rng(5)
+    m = 6
+    G = rng.normal(size=(3, m, m))
+    G = G - np.transpose(G, (0, 2, 1))
+    E = rng.normal(size=(3, m, m))
+    G2 = G + 1e-14 * (E - np.transpose(E, (0, 2, 1)))
+    t = np.array([0.3, -0.5, 0.2])
+    Gu = np.einsum('i,iab->ab', t / np.linalg.norm(t), G)
+    Gu2 = np.einsum('i,iab->ab', t / np.linalg.norm(t), G2)
+    sig = np.linalg.svd(Gu, compute_uv=False)
+    assert sig[1] == pytest.approx(sig[0], rel=1e-12)  # the pair: the pick is not unique
+    x, y, s = _top_plane_pair(Gu)
+    assert s == pytest.approx(sig[0], rel=1e-14)
+    assert float(x @ Gu @ y) == pytest.approx(sig[0], rel=1e-12)
+    assert np.linalg.norm(x) == pytest.approx(1.0) and np.linalg.norm(y) == pytest.approx(1.0)
+    x2, y2, _ = _top_plane_pair(Gu2)
+    assert np.abs(x2 - x).max() < 1e-12 and np.abs(y2 - y).max() < 1e-12
+    a, b, _ = _min_norm_bilinear(G, t)
+    a2, b2, _ = _min_norm_bilinear(G2, t)
+    assert np.abs(a2 - a).max() < 1e-9 and np.abs(b2 - b).max() < 1e-9
+
+
 def test_all_joint_guess_turns_the_base_by_the_small_loop_holonomy():
     """Solo12 (bent knees), a 3-axis target: the all-joint loop of the guess, integrated by
     the gauge core along the path (not the small-loop formula), turns the base by the target

@@ -864,20 +864,43 @@ def _norm(x: FloatArray) -> float:
     return math.sqrt(float(x.dot(x)))
 
 
+def _top_plane_pair(Gu: FloatArray) -> tuple[FloatArray, FloatArray, float]:
+    """Unit ``(x, y)`` with ``x^T Gu y = sigma``, the largest singular value of the
+    antisymmetric ``Gu``, chosen independently of rounding.
+
+    An antisymmetric matrix has its singular values in equal pairs: the top pair spans a plane
+    P that ``Gu`` turns by 90 degrees, and every unit ``x`` in P with ``y = Gu^T x / sigma``
+    is a top singular pair (the loop ``x sin + y (1 - cos)`` turned about q0 within P).  The
+    SVD returns one of them, picked by rounding, and so from one BLAS (or one model
+    evaluation) to the next the guess, and what plans, changed.  Here ``x`` is the unit
+    projection onto P of the joint axis that lies most in P (ties, within 1e-9, go to the
+    lowest joint index)."""
+    U, sig, _ = np.linalg.svd(Gu)
+    if sig[0] <= 0.0:
+        return U[:, 0], U[:, 0], 0.0
+    P = U[:, :2]  # P's basis (sig[1] == sig[0] up to rounding)
+    w = np.einsum('ja,ja->j', P, P)  # |projection of e_j onto P|^2
+    j = int(np.flatnonzero(w >= w.max() * (1.0 - 1e-9))[0])
+    x = P @ P[j]
+    x = x / _norm(x)
+    y = Gu.T @ x / sig[0]
+    return x, y, float(sig[0])
+
+
 def _min_norm_bilinear(G: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatArray, float]:
     """The smallest ``(a, b)`` (|a|^2 + |b|^2) with ``a^T G_i b = t_i`` (i = 0..2; G (3, m, m),
     each G_i antisymmetric): the loop ``a sin + b (1 - cos)`` of all joints at once whose
     small-loop holonomy is t.  Starts from the top singular pair of ``G . t/|t|`` (the best
-    single plane for the axis) and iterates the minimum-norm Gauss-Newton step
-    ``x <- J^+ (J x - g(x))``.  Returns (a, b, |g| / |t|)."""
+    single plane for the axis; :func:`_top_plane_pair`) and iterates the minimum-norm
+    Gauss-Newton step ``x <- J^+ (J x - g(x))``.  Returns (a, b, |g| / |t|)."""
     tn = _norm(t)
     m = G.shape[1]
     Gu = np.einsum('i,iab->ab', t / tn, G)
-    U, sig, Vt = np.linalg.svd(Gu)
-    if sig[0] <= 0.0:
+    a, b, sig = _top_plane_pair(Gu)
+    if sig <= 0.0:
         return np.zeros(m), np.zeros(m), 1.0
-    c = math.sqrt(tn / sig[0])
-    a, b = c * U[:, 0], c * Vt[0]
+    c = math.sqrt(tn / sig)
+    a, b = c * a, c * b
 
     def resid(a: FloatArray, b: FloatArray) -> FloatArray:
         out: FloatArray = np.einsum('a,iab,b->i', a, G, b) - t
