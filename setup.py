@@ -30,7 +30,7 @@ setup(
         *tree('launch'),
     ],
     package_data={PACKAGE: ['py.typed']},
-    install_requires=['numpy', 'scipy', 'pyyaml', 'matplotlib', 'pin', 'mujoco', 'mcap'],
+    install_requires=['numpy', 'scipy', 'pyyaml', 'matplotlib', 'pin', 'numba', 'mujoco', 'mcap'],
     zip_safe=True,
     maintainer='gauge_ros developers',
     maintainer_email='dev@gauge-ros.invalid',

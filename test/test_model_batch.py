@@ -1,9 +1,10 @@
-"""FreeFloatingModel.omega_batch and connection_batch: the planner's batched forms of
-gauge_terms(q, qdot).Omega and connection(q) must equal them bit for bit (plans are then the
-same to the last digit, only faster), on every bundled robot, with a continuous joint (the
-(cos, sin) configuration path: test_model_crosscheck's telescope), with a reference link
-other than the root (the per-row fallback), and through the gauge core's
-integrate_shape_path."""
+"""FreeFloatingModel.omega_batch and connection_batch, the planner's batched forms of
+gauge_terms(q, qdot).Omega and connection(q): on robots whose joints the compiled kernel
+takes (gauge_ros.model.composite) they agree with the single calls to rounding (1e-12); with
+the per-row Pinocchio path (a continuous joint, a reference link other than the root, or the
+kernel switched off) they equal them bit for bit.  On every bundled robot, with a
+continuous joint (test_model_crosscheck's telescope), with another reference link, and
+through the gauge core's integrate_shape_path."""
 
 from __future__ import annotations
 
@@ -30,15 +31,23 @@ def _check(m: FreeFloatingModel) -> None:
     Om = m.omega_batch(Q, V)
     assert Om.shape == (len(Q), 3)
     ref = np.stack([m.gauge_terms(q, v).Omega for q, v in zip(Q, V)])
-    np.testing.assert_array_equal(Om, ref)
     A = m.connection_batch(Q)
-    np.testing.assert_array_equal(A, np.stack([m.connection(q) for q in Q]))
+    Aref = np.stack([m.connection(q) for q in Q])
+    if m._composite() is None or not m._ref_plain:
+        np.testing.assert_array_equal(Om, ref)
+        np.testing.assert_array_equal(A, Aref)
+    else:
+        np.testing.assert_allclose(Om, ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+        np.testing.assert_allclose(A, Aref, rtol=1e-12, atol=1e-12 * np.abs(Aref).max())
+        m._composite_kernel, m._composite_built = None, True  # the per-row Pinocchio path
+        np.testing.assert_array_equal(m.omega_batch(Q, V), ref)
+        np.testing.assert_array_equal(m.connection_batch(Q), Aref)
     # Omega = A qdot: the two batched forms agree with each other too (to rounding)
     np.testing.assert_allclose(np.einsum('iaj,ij->ia', A, V), Om, rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.parametrize('name', BUNDLED)
-def test_batches_equal_the_single_calls_bit_for_bit(name: str) -> None:
+def test_batches_equal_the_single_calls(name: str) -> None:
     _check(FreeFloatingModel.from_urdf_file(resolve_robot(name)))
 
 

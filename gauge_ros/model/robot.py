@@ -43,6 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 from gauge_ros import urdf
 from gauge_ros.errors import BadInputError, DegenerateInertiaError, ModelError
 from gauge_ros.gauge import so3
+from gauge_ros.model.composite import CompositeKernel
 from gauge_ros.model.dynamics import FreeFloatingDynamics, actuator_limits
 from gauge_ros.model.joints import JointMap
 
@@ -230,6 +231,8 @@ class FreeFloatingModel:
         self._ccrba = pin.ccrba
         self._Ig = self._data.Ig  # references into Pinocchio's data, updated by ccrba
         self._hg = self._data.hg
+        self._composite_kernel: CompositeKernel | None = None
+        self._composite_built = False
         self._set_reference(reference_frame)
         # URDF <limit effort> (inf where none) and <dynamics damping friction>, per joint
         self.effort_limit, self.joint_damping, self.joint_friction = actuator_limits(self)
@@ -472,7 +475,8 @@ class FreeFloatingModel:
         Q, Qd = self._rows(Q, Qdot)
         if not self._ref_plain:
             return np.array([self.gauge_terms(q, v).Omega for q, v in zip(Q, Qd)]).reshape(-1, 3)
-        I, L, _ = self._ccrba_rows(Q, Qd, False)
+        K = self._composite()
+        I, L = K.inertia_momentum(Q, Qd) if K is not None else self._ccrba_rows(Q, Qd, False)[:2]
         a, b, c = I[:, 0, 0], I[:, 0, 1], I[:, 0, 2]
         e, f, i = I[:, 1, 1], I[:, 1, 2], I[:, 2, 2]
         Lx, Ly, Lz = L[:, 0], L[:, 1], L[:, 2]
@@ -534,11 +538,35 @@ class FreeFloatingModel:
         """(I^S (N, 3, 3) as the angular block of the centroidal map, A(q) (N, 3, n)) at the
         rows of Q, root reference: :meth:`connection`'s solve, in one batch; raises
         DegenerateInertiaError where I^S is singular."""
-        I, _, Ag = self._ccrba_rows(Q, np.zeros_like(Q), True)
-        assert Ag is not None
+        K = self._composite()
+        if K is not None:
+            I, M = K.inertia_map(Q)
+        else:
+            _, _, Ag = self._ccrba_rows(Q, np.zeros_like(Q), True)
+            assert Ag is not None
+            I, M = Ag[:, :, 3:6], Ag[:, :, 6:]
         _check_locked_inertias(np.linalg.det(I), np.trace(I, axis1=1, axis2=2))
-        A: FloatArray = np.asarray(np.linalg.solve(Ag[:, :, 3:6], Ag[:, :, 6:]), dtype=float)
-        return Ag[:, :, 3:6], A
+        A: FloatArray = np.asarray(np.linalg.solve(I, M), dtype=float)
+        return I, A
+
+    def warm_up(self) -> None:
+        """Build (and load, or on the first run on a machine compile) the batch forms'
+        kernel now, so that the first plan does not pay for it (a planning node calls this
+        when its model arrives)."""
+        if self._ref_plain:
+            try:
+                self.connection_batch(np.asarray(self.neutral(), dtype=float)[None, :])
+            except DegenerateInertiaError:
+                pass  # the kernel is built; this shape is simply singular
+
+    def _composite(self) -> CompositeKernel | None:
+        """The compiled tree (:mod:`gauge_ros.model.composite`) for the batch forms, built
+        on first use (numba is imported then); None where the joints are not compiled."""
+        if not self._composite_built:
+            self._composite_built = True
+            if self._q_tail:
+                self._composite_kernel = CompositeKernel.from_pinocchio(self.pin_model)
+        return self._composite_kernel
 
     def _rows(self, Q: ArrayLike, Qdot: ArrayLike) -> tuple[FloatArray, FloatArray]:
         Qa = np.asarray(Q, dtype=float)

@@ -353,6 +353,7 @@ class PlannerNode(Node):
     # ------------------------------------------------------------------ inputs
     def _on_model(self, model):
         self.model = model
+        model.warm_up()  # the compiled batch kernel loads now, not on the first request
         self.get_logger().info(f'planner: model with {len(model.joint_names)} joints')
 
     def _on_js_raw(self, data):
