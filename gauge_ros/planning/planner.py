@@ -1539,13 +1539,13 @@ class _Problem:
         self, sol: _Solution, R_target: FloatArray, tol: float, max_iter: int
     ) -> tuple[_Solution, FloatArray, str, float]:
         """Module docstring, step 3: the gauge core's prediction along the final trajectory
-        and its error; while it misses by 1e-7 rad or more (at most twice), aim the internal
+        and its error; while it misses by 1e-7 rad or more (at most 3 times), aim the internal
         integrator at the rotation that makes the reported one exact and re-solve (defect
         correction).  Returns (solution, R_predicted, integrator name, error rad)."""
         R_pred, integrator = predict(self.model, sol.path, self.T, self.L)
         err = float(so3.angle_between(R_target, R_pred))
         iters = sol.iterations
-        for _ in range(2):
+        for _ in range(3):  # aim corrections, each ~10x: 4.5e-6 -> 5e-7 -> 7e-10 rad
             if err < 1e-7:
                 break
             R_aim = R_target @ R_pred.T @ self.end_rotation(sol.path)
