@@ -148,7 +148,9 @@ def run_robot(
     sim: bool = False,
 ) -> dict:
     m = FreeFloatingModel.from_urdf_file(resolve_robot(name))
+    m.warm_up()  # the compiled kernel loads before the clock runs, as in the planner node
     times, eff, vel, ok, why, sim_err, plateau = [], [], [], 0, Counter(), [], 0
+    plan_times: list[float] = []
     over, nopath, fits = 0, 0, []
     infeasible, solver, deep_fits, later = 0, 0, [], []
     for ax, ang, T in grid:
@@ -177,13 +179,15 @@ def run_robot(
                         deep_fits.append(t_best)
             continue
         times.append(time.perf_counter() - t0)
+        plan_times.append(times[-1])
         ok += 1
         eff.append(p.peak_effort_ratio)
         vel.append(p.peak_velocity_ratio)
         plateau += p.clock != 'minimum jerk'
         if sim:
             sim_err.append(sim_error_share(m, p, ang))
-    return dict(name=name, n=len(grid), ok=ok, times=times, eff=eff, vel=vel, why=why, over=over,
+    return dict(name=name, n=len(grid), ok=ok, times=times, plan_times=plan_times, eff=eff,
+                vel=vel, why=why, over=over,
                 sim_err=sim_err, plateau=plateau, nopath=nopath, fits=fits,
                 infeasible=infeasible, solver=solver,
                 deep_fits=deep_fits, deep=deep and len(m.joint_names) <= 7,
@@ -229,12 +233,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(hdr)
     print('|' + '---|' * 9)
-    total, total_ok, all_times, deep_rows = 0, 0, [], []
+    total, total_ok, all_times, deep_rows, fast = 0, 0, [], [], []
     for name in args.robots:
         r = run_robot(name, ROBOTS[name], grid, args.exhaustive, args.longer, args.sim)
         total += r['n']
         total_ok += r['ok']
         all_times += r['times']
+        fast.append(f"{name} {sum(t < 1.0 for t in r['plan_times'])}/{r['ok']}")
         why = ', '.join(f'{k}: {v}' for k, v in r['why'].most_common()) or '-'
         fits = f" ({_q(r['fits'], 0.5):.1f} s)" if r['fits'] else ''
         print(
@@ -268,6 +273,7 @@ def main(argv: list[str] | None = None) -> int:
             f"exhaustive attempts{best}"
         )
     under_1s = sum(t < 1.0 for t in all_times)
+    print('plans answered in < 1 s: ' + ', '.join(fast))
     print(
         f'all: {total_ok}/{total} planned ({100 * total_ok / max(total, 1):.1f} %), '
         f'{under_1s}/{len(all_times)} requests answered in < 1 s'
