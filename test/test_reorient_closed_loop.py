@@ -10,8 +10,8 @@ the planner's own integration of the ``imu`` gyro (``measure: imu``).  The fused
 error against the truth over each goal is printed and must stay within 0.1 deg (20+ deg before
 the fallback existed).  The corrections are least-effort loops (planner
 ``correction_objective: effort``, the default), whose area shrinks with the residual, so each
-leaves a fixed fraction of it on the hextilt (its URDF friction and effort limits cost 0.13 deg
-of the 3.89 deg open-loop miss; the payload the rest); the velocity objective's loops stalled
+leaves a fixed fraction of it on the hextilt (its URDF friction and effort limits cost 0.36 deg
+of the 6.58 deg open-loop miss; the payload the rest); the velocity objective's loops stalled
 there near 1 deg (2.67 deg after 3 corrections)."""
 
 import math
@@ -31,7 +31,7 @@ pytestmark = pytest.mark.ros
 CASES = {
     'solo12': ('base_link,0.4,0.12,0.06,0.04', 30.0, 3.0, 2.0, 3),
     # the hextilt's URDF joint friction (0.1 N m) and effort limits (0.3-1 N m) are kept; each
-    # correction leaves about 0.7 of the residual (offline 3.89 deg -> 0.16 deg after 8)
+    # correction leaves a share of the residual (6.58 deg open loop -> 0.19 deg after 9)
     'hextilt': ('hextilt__base_link,0.4,0.12,0.06,0.04', 10.0, 6.0, 4.0, 10),
 }
 
