@@ -78,7 +78,6 @@ def _rows(  # pragma: no cover - runs compiled; the test compares it with Pinocc
     into M_out[k] (3 x n).  Tree index 0 is the root body; body b > 0 has parent[b] < b and
     coordinate b - 1 of Q."""
     nb = parent.shape[0]
-    n = nb - 1
     R = np.empty((nb, 3, 3))
     p = np.empty((nb, 3))
     w = np.empty((nb, 3))
@@ -250,7 +249,6 @@ def _rows(  # pragma: no cover - runs compiled; the test compares it with Pinocc
             M_out[k, 0, b - 1] += h1 * c2 - h2 * c1
             M_out[k, 1, b - 1] += h2 * c0 - h0 * c2
             M_out[k, 2, b - 1] += h0 * c1 - h1 * c0
-    _ = n
 
 
 @dataclass(frozen=True)
