@@ -193,6 +193,29 @@ def test_the_guess_start_does_not_depend_on_rounding():
     assert np.abs(a2 - a).max() < 1e-9 and np.abs(b2 - b).max() < 1e-9
 
 
+@pytest.mark.parametrize(
+    'name, rpy, T',
+    [('solo12', (0, 0, 30), 6.0), ('g1', (0, 45, 0), 10.0), ('hextilt', (0, 0, 10), 8.0)],
+)
+def test_plans_do_not_depend_on_how_the_model_is_evaluated(name, rpy, T):
+    """The same request planned with the compiled kernel and with Pinocchio's per-row ccrba
+    (values equal to 1e-15) gives the same path to 1e-7 (measured 1e-10 to 4e-9); with
+    LAPACK's own pick of the guess's start the paths differed by 1.1-1.4 here."""
+    from gauge_ros.model import FreeFloatingModel, resolve_robot
+    from gauge_ros.planning import plan_attitude, rpy_matrix
+
+    paths = []
+    for compiled in (True, False):
+        m = FreeFloatingModel.from_urdf_file(resolve_robot(name))
+        if not compiled:
+            m._composite_kernel, m._composite_built = None, True
+        else:
+            assert m._composite() is not None
+        paths.append(plan_attitude(m, rpy_matrix(*np.radians(rpy)), T).path.C)
+    assert paths[0].shape == paths[1].shape
+    assert np.abs(paths[0] - paths[1]).max() < 1e-7
+
+
 def test_all_joint_guess_turns_the_base_by_the_small_loop_holonomy():
     """Solo12 (bent knees), a 3-axis target: the all-joint loop of the guess, integrated by
     the gauge core along the path (not the small-loop formula), turns the base by the target
