@@ -33,13 +33,13 @@ def _check(m: FreeFloatingModel) -> None:
     ref = np.stack([m.gauge_terms(q, v).Omega for q, v in zip(Q, V)])
     A = m.connection_batch(Q)
     Aref = np.stack([m.connection(q) for q in Q])
-    if m._composite() is None or not m._ref_plain:
+    if m._composite is None or not m._ref_plain:
         np.testing.assert_array_equal(Om, ref)
         np.testing.assert_array_equal(A, Aref)
     else:
         np.testing.assert_allclose(Om, ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
         np.testing.assert_allclose(A, Aref, rtol=1e-12, atol=1e-12 * np.abs(Aref).max())
-        m._composite_kernel, m._composite_built = None, True  # the per-row Pinocchio path
+        m._composite = None  # the per-row Pinocchio path
         np.testing.assert_array_equal(m.omega_batch(Q, V), ref)
         np.testing.assert_array_equal(m.connection_batch(Q), Aref)
     # Omega = A qdot: the two batched forms agree with each other too (to rounding)

@@ -20,7 +20,7 @@ COMPILED = ['g1', 'solo12', 'panda', 'hextilt', 'satellite_arm', 'falling_cat',
 @pytest.mark.parametrize('name', COMPILED)
 def test_kernel_is_pinocchios_ccrba(name: str) -> None:
     m = FreeFloatingModel.from_urdf_file(resolve_robot(name))
-    K = m._composite()
+    K = m._composite
     assert K is not None and K.n == m.n
     rng = np.random.default_rng(7)
     N = 64
@@ -47,7 +47,7 @@ def test_panda_has_the_prismatic_kinds() -> None:
     m = FreeFloatingModel.from_urdf_file(resolve_robot('panda'))
     kinds = {j.shortname() for j in m.pin_model.joints}
     assert {'JointModelPY', 'JointModelPrismaticUnaligned'} <= kinds
-    K = m._composite()
+    K = m._composite
     assert K is not None and int(K.prismatic.sum()) == 2
 
 
@@ -56,7 +56,7 @@ def test_trees_it_does_not_compile_fall_back() -> None:
         FreeFloatingModel.from_urdf_file(resolve_robot('drone_arm')),  # continuous joints
         FreeFloatingModel.from_urdf_string(TELESCOPE),
     ):
-        assert m._composite() is None
+        assert m._composite is None
         assert CompositeKernel.from_pinocchio(m.pin_model) is None
         Q = np.zeros((3, m.n))
         assert m.omega_batch(Q, np.ones((3, m.n))).shape == (3, 3)

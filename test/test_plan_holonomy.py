@@ -208,9 +208,9 @@ def test_plans_do_not_depend_on_how_the_model_is_evaluated(name, rpy, T):
     for compiled in (True, False):
         m = FreeFloatingModel.from_urdf_file(resolve_robot(name))
         if not compiled:
-            m._composite_kernel, m._composite_built = None, True
+            m._composite = None
         else:
-            assert m._composite() is not None
+            assert m._composite is not None
         paths.append(plan_attitude(m, rpy_matrix(*np.radians(rpy)), T).path.C)
     assert paths[0].shape == paths[1].shape
     assert np.abs(paths[0] - paths[1]).max() < 1e-7

@@ -32,6 +32,7 @@ omega -> U^-1 omega U - U^-1 dU/dt) gives ``A_ref = U^T A_root - J_rel``,
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Collection, Mapping, Sequence
 from pathlib import Path
@@ -231,8 +232,6 @@ class FreeFloatingModel:
         self._ccrba = pin.ccrba
         self._Ig = self._data.Ig  # references into Pinocchio's data, updated by ccrba
         self._hg = self._data.hg
-        self._composite_kernel: CompositeKernel | None = None
-        self._composite_built = False
         self._set_reference(reference_frame)
         # URDF <limit effort> (inf where none) and <dynamics damping friction>, per joint
         self.effort_limit, self.joint_damping, self.joint_friction = actuator_limits(self)
@@ -475,7 +474,7 @@ class FreeFloatingModel:
         Q, Qd = self._rows(Q, Qdot)
         if not self._ref_plain:
             return np.array([self.gauge_terms(q, v).Omega for q, v in zip(Q, Qd)]).reshape(-1, 3)
-        K = self._composite()
+        K = self._composite
         I, L = K.inertia_momentum(Q, Qd) if K is not None else self._ccrba_rows(Q, Qd, False)[:2]
         a, b, c = I[:, 0, 0], I[:, 0, 1], I[:, 0, 2]
         e, f, i = I[:, 1, 1], I[:, 1, 2], I[:, 2, 2]
@@ -538,7 +537,7 @@ class FreeFloatingModel:
         """(I^S (N, 3, 3) as the angular block of the centroidal map, A(q) (N, 3, n)) at the
         rows of Q, root reference: :meth:`connection`'s solve, in one batch; raises
         DegenerateInertiaError where I^S is singular."""
-        K = self._composite()
+        K = self._composite
         if K is not None:
             I, M = K.inertia_map(Q)
         else:
@@ -559,14 +558,12 @@ class FreeFloatingModel:
             except DegenerateInertiaError:
                 pass  # the kernel is built; this shape is simply singular
 
+    @functools.cached_property
     def _composite(self) -> CompositeKernel | None:
         """The compiled tree (:mod:`gauge_ros.model.composite`) for the batch forms, built
-        on first use (numba is imported then); None where the joints are not compiled."""
-        if not self._composite_built:
-            self._composite_built = True
-            if self._q_tail:
-                self._composite_kernel = CompositeKernel.from_pinocchio(self.pin_model)
-        return self._composite_kernel
+        on first use (numba is imported then); None where the joints are not compiled (set
+        it to None to use Pinocchio's per-row path)."""
+        return CompositeKernel.from_pinocchio(self.pin_model) if self._q_tail else None
 
     def _rows(self, Q: ArrayLike, Qdot: ArrayLike) -> tuple[FloatArray, FloatArray]:
         Qa = np.asarray(Q, dtype=float)
