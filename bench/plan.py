@@ -54,8 +54,7 @@ from scipy.optimize import least_squares
 from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import integrate_shape_path
 from gauge_ros.model import FreeFloatingModel, resolve_robot
-from gauge_ros.planning import rpy_matrix
-from gauge_ros.planning.effort import plan_attitude
+from gauge_ros.planning import plan_attitude
 from gauge_ros.planning.path import LoopBasis, ShapePath
 
 CASES = {
@@ -274,7 +273,7 @@ def time_ours(model, R, T, q0, repeat, objective='velocity', cpu=False):
 def run_peer_case(name, repeat):
     c = PEER_CASES[name]
     m = FreeFloatingModel.from_urdf_file(resolve_robot(c['robot']))
-    R = rpy_matrix(*np.radians(c['rpy']))
+    R = so3.from_rpy(*np.radians(c['rpy']))
     q0 = m.neutral()
     T = c['T']
     rows, cpu = {}, {}
@@ -321,7 +320,7 @@ def run_peer_case(name, repeat):
 def run_case(name, repeat):
     c = CASES[name]
     model = FreeFloatingModel.from_urdf_file(resolve_robot(c['robot']))
-    R = rpy_matrix(*np.radians(c['rpy']))
+    R = so3.from_rpy(*np.radians(c['rpy']))
     q0 = model.neutral()
     for k, v in (c['start'] or {}).items():
         q0[model.joint_names.index(k)] = v

@@ -12,7 +12,7 @@ import pytest
 from gauge_ros.errors import BadInputError, PlanningError
 from gauge_ros.gauge import so3
 from gauge_ros.model import FreeFloatingModel, resolve_robot
-from gauge_ros.planning import plan_attitude, rpy_matrix
+from gauge_ros.planning import plan_attitude
 from gauge_ros.sim import FreeFloatingSim
 
 _MODELS = {}
@@ -55,7 +55,7 @@ def test_effort_refusal_names_the_limit_and_a_duration_that_plans():
     planner used to refuse this target at 4 s; the effort-aware loops fit it in 2.90 s, and
     loops refined for a plateau clock in 1.99 s.)"""
     m = model('hextilt')
-    R = rpy_matrix(0.0, 0.0, math.radians(10))
+    R = so3.from_rpy(0.0, 0.0, math.radians(10))
     with pytest.raises(PlanningError) as info:
         plan_attitude(m, R, 1.5)
     msg = str(info.value)
@@ -78,7 +78,7 @@ def test_g1_refusal_duration_plans_and_is_the_same_path():
     (Refused at 1.5 s with 1.61 s before re-timing; 1.20 s on a plateau clock; 0.82 s since
     the guess's start no longer depends on rounding.)"""
     m = model('g1')
-    R = rpy_matrix(0.0, math.radians(45), 0.0)
+    R = so3.from_rpy(0.0, math.radians(45), 0.0)
     with pytest.raises(PlanningError) as info:
         plan_attitude(m, R, 0.6)
     msg = str(info.value)
@@ -96,15 +96,15 @@ def test_shortest_duration_is_exact_by_time_scaling():
     """The same path at the reported shortest duration touches the effort margin exactly
     (independent evaluation of the scaled trajectory), and 2 % faster breaks it."""
     m = model('hextilt')
-    plan = plan_attitude(m, rpy_matrix(0.0, 0.0, math.radians(10)), 8.0)
+    plan = plan_attitude(m, so3.from_rpy(0.0, 0.0, math.radians(10)), 8.0)
     Ts = plan.shortest_duration
     # 2.5 s does not fit this target (the refusal test above); the path found at 8 s fits at
     # every duration from Ts on (5.92 s before the effort-aware guesses, 3.98 s now)
     assert 2.5 < Ts < 8.0
-    from gauge_ros.planning.planner import _make_trajectory
+    from gauge_ros.planning.request import make_trajectory
 
     for T, inside in ((Ts, True), (0.98 * Ts, False)):
-        traj = _make_trajectory(m.joint_names, plan.path, T, 100.0)
+        traj = make_trajectory(m.joint_names, plan.path, T, 100.0)
         ratio = float(np.max(servo_torque(m, traj) / m.effort_limit))
         if inside:
             assert ratio == pytest.approx(0.9, rel=2e-3)
@@ -114,7 +114,7 @@ def test_shortest_duration_is_exact_by_time_scaling():
 
 def test_acceleration_limit_is_a_parameter():
     m = model('falling_cat')
-    R = rpy_matrix(math.radians(15), 0.0, 0.0)
+    R = so3.from_rpy(math.radians(15), 0.0, 0.0)
     free = plan_attitude(m, R, 2.0)
     a_peak = free.peak_acceleration_ratio  # 0: no limit given
     assert a_peak == 0.0
@@ -141,7 +141,7 @@ MONOTONE = [
 def test_monotone_in_duration(name, rpy, durations):
     """Whatever plans at T plans at every longer T (and within every limit)."""
     m = model(name)
-    R = rpy_matrix(*np.radians(rpy))
+    R = so3.from_rpy(*np.radians(rpy))
     planned = []
     for T in durations:
         try:
@@ -166,7 +166,7 @@ THREE_AXIS = [
 @pytest.mark.parametrize('name,rpy,T', THREE_AXIS, ids=[c[0] for c in THREE_AXIS])
 def test_three_axis_target_in_the_honest_sim(name, rpy, T):
     m = model(name)
-    plan = plan_attitude(m, rpy_matrix(*np.radians(rpy)), T)
+    plan = plan_attitude(m, so3.from_rpy(*np.radians(rpy)), T)
     assert plan.peak_effort_ratio <= 0.9 + 1e-9
     err = run_in_honest_sim(m, plan)
     assert err <= 0.5, f'{name} {rpy}: honest sim ends {err:.3f} deg from the target'
@@ -177,7 +177,7 @@ def test_g1_three_axis_target_on_the_joints_that_carry_it():
     on the SUBSET joints that carry the rotation (the holonomy Jacobian then has 8 joint
     columns, not 29: the fast path), the other joints stay still, the plan is exact and
     within every limit, and the honest sim ends within 0.5 deg."""
-    from gauge_ros.planning.planner import SUBSET
+    from gauge_ros.planning.search import SUBSET
 
     m = model('g1')
     axis = np.array([0.5, -0.7, 0.5]) / np.linalg.norm([0.5, -0.7, 0.5])

@@ -16,9 +16,9 @@ from gauge_ros.errors import BadInputError
 from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import integrate_shape_path
 from gauge_ros.model import FreeFloatingModel, resolve_robot
-from gauge_ros.planning import rpy_matrix
-from gauge_ros.planning.effort import _ServoDynamics, plan_attitude
+from gauge_ros.planning import plan_attitude
 from gauge_ros.planning.feasibility import EFFORT_MARGIN, VELOCITY_MARGIN
+from gauge_ros.planning.servo import ServoDynamics
 from gauge_ros.sim import FreeFloatingSim
 
 _MODELS: dict = {}
@@ -36,7 +36,7 @@ def effort_plan(name, rpy, T):
     key = (name, rpy, T)
     if key not in _PLANS:
         _PLANS[key] = plan_attitude(
-            model(name), rpy_matrix(*np.radians(rpy)), T, objective='effort'
+            model(name), so3.from_rpy(*np.radians(rpy)), T, objective='effort'
         )
     return _PLANS[key]
 
@@ -84,7 +84,7 @@ CASES = [
 @pytest.mark.parametrize('name,rpy,T', CASES)
 def test_effort_plan_is_exact_within_limits_and_cheaper(name, rpy, T):
     m = model(name)
-    R = rpy_matrix(*np.radians(rpy))
+    R = so3.from_rpy(*np.radians(rpy))
     base = plan_attitude(m, R, T)  # the default (velocity) objective
     plan = effort_plan(name, rpy, T)
     assert plan.path is not base.path
@@ -123,7 +123,7 @@ def test_effort_plan_executes_in_the_honest_sim(name, rpy, T):
 @pytest.mark.parametrize('name', ['hextilt', 'g1'])
 def test_servo_torque_derivatives_match_finite_differences(name):
     m = model(name)
-    dyn = _ServoDynamics(m)
+    dyn = ServoDynamics(m)
     rng = np.random.default_rng(3)
     n = m.n
     q = np.clip(m.neutral() + 0.2 * rng.standard_normal(n), m.lower, m.upper)
@@ -149,7 +149,7 @@ def test_velocity_objective_is_the_default_planner():
     from gauge_ros.planning import plan_attitude as plan_default
 
     m = model('hextilt')
-    R = rpy_matrix(0, 0, math.radians(10))
+    R = so3.from_rpy(0, 0, math.radians(10))
     a = plan_attitude(m, R, 8.0, objective='velocity')
     b = plan_default(m, R, 8.0)
     np.testing.assert_array_equal(a.trajectory.positions, b.trajectory.positions)
@@ -157,7 +157,7 @@ def test_velocity_objective_is_the_default_planner():
 
 def test_bad_objective_and_angular_momentum_are_one_line_errors():
     m = model('hextilt')
-    R = rpy_matrix(0, 0, math.radians(10))
+    R = so3.from_rpy(0, 0, math.radians(10))
     with pytest.raises(BadInputError, match='objective must be one of velocity, effort'):
         plan_attitude(m, R, 8.0, objective='fast')
     with pytest.raises(BadInputError, match='zero angular momentum'):
@@ -181,7 +181,7 @@ def test_cli_objective_effort(tmp_path, capsys):
     assert 'objective effort' in text
     d = json.loads(out.read_text())
     assert d['predicted_error_deg'] < 1e-5
-    base = plan_attitude(model('hextilt'), rpy_matrix(0, 0, math.radians(10)), 8.0)
+    base = plan_attitude(model('hextilt'), so3.from_rpy(0, 0, math.radians(10)), 8.0)
     assert d['effort_integral'] < base.effort_integral
 
 
@@ -204,7 +204,7 @@ def test_planner_node_objective_effort(ros_context):
         ],
     )
     try:
-        w, x, y, z = so3.quat_from_matrix(rpy_matrix(0, 0, math.radians(10)))
+        w, x, y, z = so3.quat_from_matrix(so3.from_rpy(0, 0, math.radians(10)))
         target = Quaternion(w=float(w), x=float(x), y=float(y), z=float(z))
         start = JointState(name=list(m.joint_names), position=[float(v) for v in m.neutral()])
         got = node.plan(target, 8.0, [], start, True)
@@ -221,7 +221,7 @@ def test_planner_node_objective_effort(ros_context):
 def test_analytic_holonomy_jacobian_matches_the_planners_differences(name):
     """The effort stage's midpoint-holonomy Jacobian (connection derivative from Pinocchio's
     centroidal momentum derivative) against the planner's (A differenced joint by joint)."""
-    from gauge_ros.planning.effort import _EffortProblem
+    from gauge_ros.planning.effort_problem import EffortProblem
     from gauge_ros.planning.feasibility import acceleration_limits
     from gauge_ros.planning.holonomy import holonomy_jacobian
     from gauge_ros.planning.path import LoopBasis, ShapePath
@@ -231,7 +231,7 @@ def test_analytic_holonomy_jacobian_matches_the_planners_differences(name):
     C = 0.05 * np.random.default_rng(1).standard_normal((basis.size, m.n))
     path = ShapePath(m.neutral(), np.arange(m.n), basis, C)
     acc = acceleration_limits(None, m.n)
-    prob = _EffortProblem(m, path, basis, 8.0, np.eye(3), 0.05, EFFORT_MARGIN, acc, True)
+    prob = EffortProblem(m, path, basis, 8.0, np.eye(3), 0.05, EFFORT_MARGIN, acc, True)
     assert prob.dyn.analytic_connection
     J = prob._midpoint_holonomy_jacobian(path)
     _, J_fd = holonomy_jacobian(m, path, prob.N_jac)
@@ -254,7 +254,7 @@ def test_hextilt_effort_within_1_2x_of_crocoddyl():
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
     m = model('hextilt')
-    R = rpy_matrix(0, 0, math.radians(10))
+    R = so3.from_rpy(0, 0, math.radians(10))
     traj, croc_err_deg, _ = bench.crocoddyl_plan(m, R, 8.0, m.neutral())
     assert croc_err_deg < 0.01  # the peer's own plan reaches the target
     e_croc, _ = servo_load(m, traj)
@@ -273,7 +273,7 @@ def test_planner_node_correction_objective_and_its_fallback(ros_context):
 
     from gauge_ros.errors import PlanningError
     from gauge_ros.nodes.planner import PlannerNode
-    from gauge_ros.planning import effort
+    from gauge_ros.planning import api
 
     m = model('hextilt')
     node = PlannerNode(
@@ -285,7 +285,7 @@ def test_planner_node_correction_objective_and_its_fallback(ros_context):
     )
     try:
         node._on_js(JointState(name=list(m.joint_names), position=[float(v) for v in m.neutral()]))
-        w, x, y, z = so3.quat_from_matrix(rpy_matrix(0, 0, math.radians(10)))
+        w, x, y, z = so3.quat_from_matrix(so3.from_rpy(0, 0, math.radians(10)))
         residual = Quaternion(w=float(w), x=float(x), y=float(y), z=float(z))
         least = node.plan_correction(residual, [])
         assert least.effort_integral == pytest.approx(
@@ -295,18 +295,16 @@ def test_planner_node_correction_objective_and_its_fallback(ros_context):
         fast = node.plan_correction(residual, [])
         assert fast.effort_integral > 1.5 * least.effort_integral
         node.set_parameters([Parameter('correction_objective', value='effort')])
-        real = effort.plan_attitude
+        real = api.plan_least_effort
 
-        def refuse_effort(*args, objective='velocity', **kwargs):
-            if objective == 'effort':
-                raise PlanningError('no least-effort plan (test)')
-            return real(*args, objective=objective, **kwargs)
+        def refuse_effort(*args, **kwargs):
+            raise PlanningError('no least-effort plan (test)')
 
-        effort.plan_attitude = refuse_effort
+        api.plan_least_effort = refuse_effort
         try:
             fallback = node.plan_correction(residual, [])
         finally:
-            effort.plan_attitude = real
+            api.plan_least_effort = real
         assert fallback.effort_integral == pytest.approx(fast.effort_integral, rel=1e-12)
     finally:
         node.destroy_node()

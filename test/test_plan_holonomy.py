@@ -7,7 +7,6 @@ import pytest
 
 from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import holonomy as core_holonomy
-from gauge_ros.planning import _lie
 from gauge_ros.planning.holonomy import holonomy_jacobian, holonomy_sigma
 from gauge_ros.planning.path import WARP_PEAK_RATE, LoopBasis, ShapePath, warp
 from gauge_ros.trajectory import minimum_jerk
@@ -115,14 +114,14 @@ def test_warp_is_the_minimum_jerk_profile():
 
 
 def test_lie_helpers_are_the_gauge_cores():
-    # one implementation of each SO(3) formula: the planner's helpers are the core's
-    for name in ('hat', 'exp', 'log', 'angle_between', 'matrix_from_quat', 'quat_from_matrix'):
-        assert not hasattr(_lie, name)
-    assert not hasattr(_lie, 'right_jacobian_inv')
+    # one implementation of each SO(3) formula: the planner has no SO(3) module of its own
+    import importlib.util
+
+    assert importlib.util.find_spec('gauge_ros.planning._lie') is None
     u = np.array([0.4, -0.9, 1.3])
     v = np.array([0.2, 0.5, -0.7])
     assert np.allclose(so3.dexp_inv_matrix(u) @ v, so3.dexp_inv(u, v), rtol=0, atol=1e-15)
-    assert np.allclose(so3.dexp_inv_matrix(u) @ _lie.right_jacobian(u), np.eye(3), atol=1e-12)
+    assert np.allclose(so3.dexp_inv_matrix(u) @ so3.right_jacobian(u), np.eye(3), atol=1e-12)
     # log near pi: |log(exp(w))| = |w| (the planner's former own log returned sqrt(2) |w| there)
     w = np.array([0.3, -0.5, 0.8])
     w *= (math.pi - 1e-7) / np.linalg.norm(w)
@@ -130,13 +129,13 @@ def test_lie_helpers_are_the_gauge_cores():
     assert abs(so3.angle_between(np.eye(3), so3.exp(w)) - (math.pi - 1e-7)) < 1e-9
 
 
-def test_min_norm_bilinear_loop_closed_form():
+def testmin_norm_bilinear_loop_closed_form():
     """One constraint a^T G b = tau: the smallest |a|^2 + |b|^2 is 2 tau / sigma_1 (the top
     singular value of G) with |a| = |b|; three constraints are met to 1e-6 (the guess needs
     1e-2), with a norm within 2 % of the smallest scipy's SLSQP finds from 10 starts."""
     from scipy.optimize import minimize
 
-    from gauge_ros.planning.planner import _min_norm_bilinear
+    from gauge_ros.planning.guess import min_norm_bilinear
 
     rng = np.random.default_rng(3)
     m = 6
@@ -144,12 +143,12 @@ def test_min_norm_bilinear_loop_closed_form():
     G = G - np.transpose(G, (0, 2, 1))  # each G_i antisymmetric, like F^(i)_ab
     u = np.array([0.0, 0.0, 1.0])
     G1 = np.stack([G[2] * 0, G[2] * 0, G[2]])  # only the u component constrains
-    a, b, res = _min_norm_bilinear(G1, 0.7 * u)
+    a, b, res = min_norm_bilinear(G1, 0.7 * u)
     sigma1 = np.linalg.svd(G[2], compute_uv=False)[0]
     assert res < 1e-10
     assert float(a @ a + b @ b) == pytest.approx(2 * 0.7 / sigma1, rel=1e-9)
     t = np.array([0.3, -0.5, 0.2])
-    a, b, res = _min_norm_bilinear(G, t)
+    a, b, res = min_norm_bilinear(G, t)
     assert res < 1e-6
     np.testing.assert_allclose(np.einsum('a,iab,b->i', a, G, b), t, atol=1e-6)
     cons = {'type': 'eq', 'fun': lambda x: np.einsum('a,iab,b->i', x[:m], G, x[m:]) - t}
@@ -167,9 +166,9 @@ def test_min_norm_bilinear_loop_closed_form():
 def test_the_guess_start_does_not_depend_on_rounding():
     """The top singular pair of an antisymmetric matrix is a plane of pairs (equal singular
     values): LAPACK's pick within it moves by O(1) when the matrix moves by 1e-14, and the
-    guess (and what plans) moved with it.  _top_plane_pair is a top pair (x^T G y = sigma_1,
+    guess (and what plans) moved with it.  top_plane_pair is a top pair (x^T G y = sigma_1,
     unit x, y) that moves by O(1e-14), and so does the bilinear loop built on it."""
-    from gauge_ros.planning.planner import _min_norm_bilinear, _top_plane_pair
+    from gauge_ros.planning.guess import min_norm_bilinear, top_plane_pair
 
     rng = np.random.default_rng(5)
     m = 6
@@ -182,14 +181,14 @@ def test_the_guess_start_does_not_depend_on_rounding():
     Gu2 = np.einsum('i,iab->ab', t / np.linalg.norm(t), G2)
     sig = np.linalg.svd(Gu, compute_uv=False)
     assert sig[1] == pytest.approx(sig[0], rel=1e-12)  # the pair: the pick is not unique
-    x, y, s = _top_plane_pair(Gu)
+    x, y, s = top_plane_pair(Gu)
     assert s == pytest.approx(sig[0], rel=1e-14)
     assert float(x @ Gu @ y) == pytest.approx(sig[0], rel=1e-12)
     assert np.linalg.norm(x) == pytest.approx(1.0) and np.linalg.norm(y) == pytest.approx(1.0)
-    x2, y2, _ = _top_plane_pair(Gu2)
+    x2, y2, _ = top_plane_pair(Gu2)
     assert np.abs(x2 - x).max() < 1e-12 and np.abs(y2 - y).max() < 1e-12
-    a, b, _ = _min_norm_bilinear(G, t)
-    a2, b2, _ = _min_norm_bilinear(G2, t)
+    a, b, _ = min_norm_bilinear(G, t)
+    a2, b2, _ = min_norm_bilinear(G2, t)
     assert np.abs(a2 - a).max() < 1e-9 and np.abs(b2 - b).max() < 1e-9
 
 
@@ -202,7 +201,7 @@ def test_plans_do_not_depend_on_how_the_model_is_evaluated(name, rpy, T):
     (values equal to 1e-15) gives the same path to 1e-7 (measured 1e-10 to 4e-9); with
     LAPACK's own pick of the guess's start the paths differed by 1.1-1.4 here."""
     from gauge_ros.model import FreeFloatingModel, resolve_robot
-    from gauge_ros.planning import plan_attitude, rpy_matrix
+    from gauge_ros.planning import plan_attitude
 
     paths = []
     for compiled in (True, False):
@@ -211,7 +210,7 @@ def test_plans_do_not_depend_on_how_the_model_is_evaluated(name, rpy, T):
             m._composite = None
         else:
             assert m._composite is not None
-        paths.append(plan_attitude(m, rpy_matrix(*np.radians(rpy)), T).path.C)
+        paths.append(plan_attitude(m, so3.from_rpy(*np.radians(rpy)), T).path.C)
     assert paths[0].shape == paths[1].shape
     assert np.abs(paths[0] - paths[1]).max() < 1e-7
 
@@ -223,19 +222,20 @@ def test_all_joint_guess_turns_the_base_by_the_small_loop_holonomy():
     amplitude, sqrt(angle) (x 10 for 100 x the angle; 8 % at 0.5 deg)."""
     from gauge_ros.gauge.attitude import integrate_shape_path
     from gauge_ros.model import FreeFloatingModel, resolve_robot
-    from gauge_ros.planning.planner import _Problem
+    from gauge_ros.planning.guess import bilinear_guess
+    from gauge_ros.planning.problem import Problem
 
     m = FreeFloatingModel.from_urdf_file(resolve_robot('solo12'))
     n = len(m.joint_names)
     q0 = np.array(m.neutral(), dtype=float)
     q0[[2, 5, 8, 11]] = [0.8, -0.8, 0.8, -0.8]  # bent knees
-    prob = _Problem(m, list(m.joint_names), np.arange(n), q0, 6.0, np.asarray(m.lower),
+    prob = Problem(m, list(m.joint_names), np.arange(n), q0, 6.0, np.asarray(m.lower),
                     np.asarray(m.upper), np.asarray(m.velocity_limit), 0.05, None, False,
                     None)  # fmt: skip
     miss = {}
     for deg in (0.5, 0.005):
         theta = np.radians(deg) * np.array([0.6, -0.48, 0.64])
-        basis, C, _ = prob.bilinear_guess(so3.exp(theta))
+        basis, C = bilinear_guess(prob, so3.exp(theta))[:2]
         path = ShapePath(q0, np.arange(n), basis, C)
         t = np.linspace(0.0, 1.0, 4001)
         R = integrate_shape_path(m.connection, t, path.full(t), path.allowed(t, 1))[-1]

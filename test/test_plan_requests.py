@@ -12,7 +12,7 @@ from gauge_ros.errors import BadInputError, PlanningError, UnknownJointError
 from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import integrate_shape_path
 from gauge_ros.model import FreeFloatingModel, resolve_robot
-from gauge_ros.planning import plan_attitude, rpy_matrix
+from gauge_ros.planning import plan_attitude
 
 
 @pytest.fixture(scope='module')
@@ -26,7 +26,7 @@ def solo():
 
 
 def test_deterministic(cat):
-    R = rpy_matrix(math.radians(40), 0, 0)
+    R = so3.from_rpy(math.radians(40), 0, 0)
     a = plan_attitude(cat, R, 2.0)
     b = plan_attitude(cat, R, 2.0)
     assert np.array_equal(a.trajectory.positions, b.trajectory.positions)
@@ -36,7 +36,7 @@ def test_deterministic(cat):
 
 def test_prediction_matches_an_independent_integration_of_the_knots(solo):
     """The reported prediction equals the gauge core integrated along the emitted knots."""
-    R = rpy_matrix(0, 0, math.radians(30))
+    R = so3.from_rpy(0, 0, math.radians(30))
     plan = plan_attitude(solo, R, 6.0)
     tr = plan.trajectory
     t = np.linspace(0, tr.duration, 2001)
@@ -49,7 +49,9 @@ def test_prediction_matches_an_independent_integration_of_the_knots(solo):
 def test_joint_subset_moves_only_those_joints(solo):
     joints = ['FL_HAA', 'FL_HFE', 'FR_HAA', 'FR_HFE']
     start = {'FL_KFE': 0.4, 'HR_KFE': -0.3}
-    plan = plan_attitude(solo, rpy_matrix(0, 0, math.radians(15)), 4.0, joints=joints, start=start)
+    plan = plan_attitude(
+        solo, so3.from_rpy(0, 0, math.radians(15)), 4.0, joints=joints, start=start
+    )
     P = plan.trajectory.positions
     for i, nm in enumerate(solo.joint_names):
         if nm not in joints:
@@ -62,7 +64,7 @@ def test_joint_subset_moves_only_those_joints(solo):
 def test_given_final_shape_is_reached(solo):
     final = {'FL_KFE': 0.3, 'HR_HFE': -0.2}
     plan = plan_attitude(
-        solo, rpy_matrix(0, 0, math.radians(20)), 4.0, final=final, return_to_start=False
+        solo, so3.from_rpy(0, 0, math.radians(20)), 4.0, final=final, return_to_start=False
     )
     qf = np.zeros(12)
     qf[solo.joint_names.index('FL_KFE')] = 0.3
@@ -85,7 +87,7 @@ def test_bad_target(cat, target):
 
 
 def test_bad_duration_joints_start(cat):
-    R = rpy_matrix(0.3, 0, 0)
+    R = so3.from_rpy(0.3, 0, 0)
     for T in (0.0, -1.0, float('nan')):
         with pytest.raises(BadInputError, match='duration'):
             plan_attitude(cat, R, T)
@@ -101,7 +103,7 @@ def test_unreachable_in_time_says_why(cat):
     with pytest.raises(
         PlanningError, match=r'needs \d+ loop\(s\).*does not fit in 0.3 s at the velocity limit'
     ):
-        plan_attitude(cat, rpy_matrix(math.radians(170), 0, 0), 0.3)
+        plan_attitude(cat, so3.from_rpy(math.radians(170), 0, 0), 0.3)
 
 
 def test_cli_writes_plan_json(tmp_path):

@@ -19,9 +19,9 @@ from test_plan_dynamics import run_in_honest_sim
 from gauge_ros.errors import PlanningError
 from gauge_ros.gauge import so3
 from gauge_ros.model import PANDA_READY, FreeFloatingModel, resolve_robot
-from gauge_ros.planning import plan_attitude, rpy_matrix
+from gauge_ros.planning import plan_attitude
 from gauge_ros.planning.path import PlateauClock, warp
-from gauge_ros.planning.planner import _make_trajectory
+from gauge_ros.planning.request import make_trajectory
 
 
 @pytest.fixture(scope='module')
@@ -66,7 +66,7 @@ def test_speed_bound_target_on_the_plateau_clock_and_the_stated_duration_plans(p
     clamped at the URDF effort, damping, friction), the base ends within 0.5 deg of the
     target."""
     m = panda
-    R = rpy_matrix(0.0, 0.0, math.radians(20.0))
+    R = so3.from_rpy(0.0, 0.0, math.radians(20.0))
     with pytest.raises(PlanningError) as info:
         plan_attitude(m, R, 1.0, start=PANDA_READY)
     msg = str(info.value)
@@ -78,7 +78,7 @@ def test_speed_bound_target_on_the_plateau_clock_and_the_stated_duration_plans(p
     assert plan.predicted_error < math.radians(1e-5)
     assert _velocity_ratio(m, plan.trajectory) <= 0.95 * (1 + 1e-3)
     assert plan.peak_velocity_ratio <= 0.95 + 1e-9 and plan.peak_effort_ratio <= 0.9 + 1e-9
-    slow_clock = _make_trajectory(m.joint_names, plan.path.with_clock(warp), T_fit, 200.0)
+    slow_clock = make_trajectory(m.joint_names, plan.path.with_clock(warp), T_fit, 200.0)
     assert _velocity_ratio(m, slow_clock) > 1.2
     err = run_in_honest_sim(m, plan)
     assert err <= 0.5, f'honest sim ends {err:.3f} deg from the target'
@@ -87,7 +87,7 @@ def test_speed_bound_target_on_the_plateau_clock_and_the_stated_duration_plans(p
 def _clocks_over_durations(panda, durations):
     """The clock of each plan of Panda's 20 deg yaw from the ready pose (None: refused); every
     plan is checked against the velocity and effort margins."""
-    R = rpy_matrix(0.0, 0.0, math.radians(20.0))
+    R = so3.from_rpy(0.0, 0.0, math.radians(20.0))
     clocks = []
     for T in durations:
         try:
@@ -104,13 +104,13 @@ def test_monotone_across_the_switch_of_clocks(panda, monkeypatch):
     """Whatever plans at T plans at every longer T, whichever clock each plan runs on: refined
     on the plateau clock (REPLAN_CLOCK) and minimum jerk; and, with the plateau refinement
     switched off, paths found on minimum jerk and re-timed onto a plateau clock (step 5)."""
-    from gauge_ros.planning import planner
+    from gauge_ros.planning import search
 
     durations = (1.0, 1.45, 1.5, 1.58, 1.6, 1.7, 2.0, 3.0)
     clocks = _clocks_over_durations(panda, durations)
     assert clocks[0] is None and all(c is not None for c in clocks[1:]), clocks
     assert {'plateau (ramp 0.15)', 'minimum jerk'} <= set(clocks[1:]), clocks
-    monkeypatch.setattr(planner, 'REPLAN_CLOCK', None)
+    monkeypatch.setattr(search, 'REPLAN_CLOCK', None)
     retimed = _clocks_over_durations(panda, durations)
     first = next(i for i, c in enumerate(retimed) if c is not None)
     assert durations[first] > 1.45, retimed  # the plateau refinement is what plans 1.45 s
@@ -128,13 +128,13 @@ def test_search_refined_on_the_plateau_clock_plans_a_weak_servo_target(monkeypat
     across bench/plan_grid.py's targets (median 3.5 %; this plan 4.9 %, the path planned
     before the guess's start stopped depending on rounding 1.4 %), which closed-loop
     reorient corrects (test_reorient_closed_loop.py)."""
-    from gauge_ros.planning import planner
+    from gauge_ros.planning import search
 
     m = FreeFloatingModel.from_urdf_file(resolve_robot('hextilt'))
     axis = np.array([0.4559393266627619, 0.8729870494850291, -0.17324243658448926])
     R = so3.exp(axis / np.linalg.norm(axis) * math.radians(20.0))
     plan = plan_attitude(m, R, 6.0)
-    assert plan.clock == planner.REPLAN_CLOCK.name
+    assert plan.clock == search.REPLAN_CLOCK.name
     assert plan.predicted_error < math.radians(1e-5)
     t = np.linspace(0.0, 6.0, 2401)
     Q, V, A = plan.trajectory.evaluate(t)
@@ -142,6 +142,6 @@ def test_search_refined_on_the_plateau_clock_plans_a_weak_servo_target(monkeypat
     assert np.all(need <= 0.9 * m.effort_limit * (1 + 1e-3))
     err = run_in_honest_sim(m, plan)
     assert err <= 0.06 * 20.0, f'honest sim ends {err:.3f} deg from the target'
-    monkeypatch.setattr(planner, 'REPLAN_CLOCK', None)
+    monkeypatch.setattr(search, 'REPLAN_CLOCK', None)
     with pytest.raises(PlanningError):
         plan_attitude(m, R, 6.0)

@@ -11,7 +11,7 @@ import pytest
 
 from gauge_ros.gauge import so3
 from gauge_ros.model import FreeFloatingModel, resolve_robot
-from gauge_ros.planning import plan_attitude, rpy_matrix
+from gauge_ros.planning import plan_attitude
 from gauge_ros.sim import FreeFloatingSim
 
 _MODELS = {}
@@ -78,7 +78,7 @@ CASES = [
 @pytest.mark.parametrize('name,rpy,T,start', CASES, ids=[f'{c[0]}-{c[1]}' for c in CASES])
 def test_plan_executes_in_mujoco(name, rpy, T, start):
     m = model(name)
-    R_target = rpy_matrix(*np.radians(rpy))
+    R_target = so3.from_rpy(*np.radians(rpy))
     plan = plan_attitude(m, R_target, T, start=start)
     assert plan.predicted_error < math.radians(1e-3)
     check_plan_limits(m, plan)
@@ -98,7 +98,7 @@ def test_dynamic_start_plans_for_the_attitude_at_the_end():
     w0 = np.array([0.0, 0.005, 0.01])
     sim0 = FreeFloatingSim(m.urdf_xml, initial_positions=q0, base_angular_velocity=w0)
     L = sim0.angular_momentum()  # world = start base frame (identity attitude)
-    R_target = rpy_matrix(0.0, 0.0, math.radians(30))
+    R_target = so3.from_rpy(0.0, 0.0, math.radians(30))
     T = 12.0
     plan = plan_attitude(m, R_target, T, start=q0, angular_momentum=L)
     check_plan_limits(m, plan)

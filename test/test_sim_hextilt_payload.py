@@ -30,7 +30,7 @@ def hextilt():
         xml = resolve_robot('hextilt').read_text(encoding='utf-8')
     except Exception as exc:
         pytest.skip(f'hextilt not installed: {exc}')
-    from gauge_ros.planning.effort import plan_attitude
+    from gauge_ros.planning import plan_attitude
 
     model = FreeFloatingModel.from_urdf_string(xml)
     R_goal = so3.rotation_about([0, 0, 1], math.radians(10.0))

@@ -102,8 +102,8 @@ def _pairs(items: list[str] | None, what: str) -> dict[str, float]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gauge_ros.planning import rpy_matrix
-    from gauge_ros.planning.effort import plan_attitude
+    from gauge_ros.gauge import so3
+    from gauge_ros.planning import plan_attitude
 
     rpy = np.radians(np.asarray(args.rotation_rpy, dtype=float))
     if not np.all(np.isfinite(rpy)):
@@ -125,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
         final.update(_pairs(args.final, 'final'))
     plan = plan_attitude(
         model,
-        rpy_matrix(*rpy),
+        so3.from_rpy(*rpy),
         args.duration,
         start=start or None,
         joints=args.joints,

@@ -36,7 +36,9 @@ __all__ = [
     "dexp_inv",
     "dexp_inv_coefficients",
     "dexp_inv_matrix",
+    "right_jacobian",
     "rotation_about",
+    "from_rpy",
 ]
 
 
@@ -300,7 +302,39 @@ def dexp_inv_matrix(u: ArrayLike) -> FloatArray:
     return np.eye(3) + 0.5 * W + _dexp_inv_coefficient(float(u @ u)) * (W @ W)
 
 
+def right_jacobian(w: ArrayLike) -> FloatArray:
+    """The right Jacobian J_r(w): ``exp(w + d) ~= exp(w) exp(J_r(w) d)``, batched over leading
+    axes; ``J_r(w) = I - a [w]x + b [w]x^2`` with ``a = (1 - cos|w|) / |w|^2`` and
+    ``b = (|w| - sin|w|) / |w|^3`` (their series below |w|^2 = 1e-8).  The inverse of one is
+    :func:`dexp_inv_matrix`.
+
+    Args:
+        w: rotation vector(s), shape (..., 3).
+
+    Returns:
+        J_r(w), shape (..., 3, 3).
+    """
+    v = np.asarray(w, dtype=float)
+    th2 = np.sum(v * v, axis=-1)[..., None, None]
+    th = np.sqrt(th2)
+    small = th2 < 1e-8
+    safe = np.where(small, 1.0, th)
+    a = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
+    b = np.where(small, 1.0 / 6.0 - th2 / 120.0, (safe - np.sin(safe)) / (safe**3))
+    W = hat(v)
+    eye = np.broadcast_to(np.eye(3), W.shape)
+    result: FloatArray = eye - a * W + b * (W @ W)
+    return result
+
+
 def rotation_about(axis: ArrayLike, angle: float) -> FloatArray:
     """exp(angle * [axis/|axis|]x)."""
     a = np.asarray(axis, dtype=float)
     return exp(a / np.linalg.norm(a) * angle)
+
+
+def from_rpy(roll: float, pitch: float, yaw: float) -> FloatArray:
+    """Rotation from roll, pitch, yaw in radians, ROS fixed-axis convention
+    ``R = Rz(yaw) Ry(pitch) Rx(roll)``."""
+    result: FloatArray = exp([0, 0, yaw]) @ exp([0, pitch, 0]) @ exp([roll, 0, 0])
+    return result

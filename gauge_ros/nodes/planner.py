@@ -455,7 +455,7 @@ class PlannerNode(Node):
     def plan(self, target_msg, duration, joints, start_msg, return_to_start, objective=None):
         """-> AttitudePlan with ``objective`` (default: the ``objective`` parameter; velocity
         whenever the plan has angular momentum); raises GaugeRosError with a one-line reason."""
-        from gauge_ros.planning.effort import plan_attitude
+        from gauge_ros.planning import plan_attitude
 
         if self.model is None:
             raise GaugeRosError('no robot model yet (robot_description / urdf_path)')

@@ -29,7 +29,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gauge_ros.gauge import so3
-from gauge_ros.planning import _lie
 from gauge_ros.planning.path import ShapePath
 
 FloatArray = NDArray[np.float64]
@@ -138,7 +137,7 @@ def holonomy_jacobian(
     G = np.ascontiguousarray(((Om - Aq[None]) / eps).transpose(1, 2, 0))  # (N, 3, nj)
     w = -h * Aq
     E = so3.exp(w)
-    Jr = _lie.right_jacobian(w)
+    Jr = so3.right_jacobian(w)
     # suffix products S_i = E_{i+1} ... E_{N-1}
     S = np.empty((N, 3, 3))
     acc = np.eye(3)

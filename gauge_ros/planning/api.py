@@ -1,0 +1,83 @@
+"""The planner's one entry point: :func:`plan_attitude` with a choice of objective.
+
+* ``objective='velocity'`` (default): among the exact shape loops a short, slow one
+  (:func:`~gauge_ros.planning.planner.plan_least_speed`; method in
+  :mod:`gauge_ros.planning.planner`);
+* ``objective='effort'``: the least servo effort int |tau|^2 dt among exact plans within the
+  limits (:func:`~gauge_ros.planning.effort.plan_least_effort`; zero angular momentum).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from typing import Any
+
+from numpy.typing import ArrayLike
+
+from gauge_ros.errors import BadInputError
+from gauge_ros.planning.effort import check_effort_request, plan_least_effort
+from gauge_ros.planning.planner import plan_least_speed
+from gauge_ros.planning.request import PlanOptions, ShapeSpec, read_request
+from gauge_ros.planning.result import AttitudePlan
+
+#: the objectives :func:`plan_attitude` knows
+OBJECTIVES = ('velocity', 'effort')
+
+
+def plan_attitude(
+    model: Any,
+    target: ArrayLike,
+    duration: float,
+    start: ShapeSpec = None,
+    joints: Sequence[str] | None = None,
+    final: ShapeSpec = None,
+    return_to_start: bool = True,
+    angular_momentum: ArrayLike | None = None,
+    trajectory_times: ArrayLike | None = None,
+    *,
+    objective: str = 'velocity',
+    options: PlanOptions | None = None,
+    **overrides: Any,
+) -> AttitudePlan:
+    """Plan a torque-free reorientation: a joint trajectory that turns the base by ``target``.
+
+    Args:
+        model: FreeFloatingModel (or, for the velocity objective, any object with
+            ``joint_names, lower, upper, velocity_limit, neutral(), connection(q)`` and, for
+            L != 0, ``locked_inertia(q)``).
+        target: 3x3 rotation or (w, x, y, z) quaternion: base attitude at the end relative to
+            the base attitude at the start, in the start base frame (R_end = R_start @ target).
+        duration: s, > 0.
+        start: (n,) start shape, or {joint: value} (missing joints: neutral); None: neutral.
+        joints: names of the joints allowed to move (default: all).
+        final: (n,) or {joint: value} final shape (only with ``return_to_start=False``); None
+            with ``return_to_start=False`` leaves the final shape free.
+        return_to_start: the joints end where they started (a closed loop).
+        angular_momentum: (3,) L in the inertial frame = start base frame (default zero).
+            With L != 0 the planner aims at the attitude reached at t = duration, drift
+            included (velocity objective only).
+        trajectory_times: the times of the returned trajectory (default: ``rate_hz``).
+        objective: ``'velocity'`` or ``'effort'`` (module docstring).
+        options: the planner's tuning (default :class:`PlanOptions`).
+        **overrides: fields of :class:`PlanOptions` to replace (``rate_hz=20.0``,
+            ``acceleration_limit=2.0``, ...).
+
+    Returns:
+        The plan: trajectory, predicted rotation and its error, limits used.
+
+    Raises:
+        BadInputError: a malformed request, or an unknown objective (UnknownJointError for an
+            unknown joint).
+        PlanningError: the request cannot be met within the limits.
+    """
+    if objective not in OBJECTIVES:
+        raise BadInputError(f'objective must be one of {", ".join(OBJECTIVES)}, got {objective!r}')
+    opts = options if options is not None else PlanOptions()
+    if overrides:
+        opts = dataclasses.replace(opts, **overrides)
+    if objective == 'effort':
+        check_effort_request(model, angular_momentum)
+    req = read_request(model, target, duration, start, joints, final, return_to_start)
+    solver = plan_least_effort if objective == 'effort' else plan_least_speed
+    return solver(model, req, opts, angular_momentum, trajectory_times)
