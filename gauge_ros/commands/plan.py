@@ -12,11 +12,10 @@ planning time, the peak velocity, effort and acceleration ratios (effort: free-f
 inverse dynamics plus URDF damping and friction, against the URDF effort limits), int tau^2 dt
 and the shortest duration of the path (exact time scaling).  ``--objective effort`` picks,
 among exact plans within the limits, one with the least servo effort int tau^2 dt
-(:mod:`gauge_ros.planning.effort`) instead of the short, slow default.  ``--out`` writes
-plan.json (points
-+ predicted_rotation_wxyz, predicted_error_deg, planning_time_s, duration_s,
-peak_velocity_ratio, peak_acceleration_ratio, peak_effort_ratio, peak_effort_joint,
-effort_integral, shortest_duration_s).
+(:mod:`gauge_ros.planning.effort`, through :func:`gauge_ros.planning.plan_attitude`) instead
+of the short, slow default.  ``--out`` writes plan.json (points + predicted_rotation_wxyz,
+predicted_error_deg, planning_time_s, duration_s, peak_velocity_ratio, peak_acceleration_ratio,
+peak_effort_ratio, peak_effort_joint, effort_integral, shortest_duration_s).
 """
 
 from __future__ import annotations
@@ -35,12 +34,14 @@ from gauge_ros.commands._common import (
     parse_name_values,
 )
 from gauge_ros.errors import BadInputError
+from gauge_ros.gauge import so3
 
 NAME = 'plan'
 HELP = 'plan a torque-free reorientation (joint loops that turn the base by a rotation)'
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The subcommand's arguments (module docstring)."""
     add_robot_argument(
         p,
         'URDF file, bundled robot name (falling_cat, satellite_arm, ...) or '
@@ -102,8 +103,8 @@ def _pairs(items: list[str] | None, what: str) -> dict[str, float]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gauge_ros.gauge import so3
-    from gauge_ros.planning import plan_attitude
+    """Plan the request, print the plan's summary and write plan.json; returns 0."""
+    from gauge_ros.planning import plan_attitude  # noqa: PLC0415 - CLI subcommand: loaded when run
 
     rpy = np.radians(np.asarray(args.rotation_rpy, dtype=float))
     if not np.all(np.isfinite(rpy)):

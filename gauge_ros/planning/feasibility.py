@@ -67,6 +67,7 @@ class DynamicProfile:
 
     @property
     def feasible(self) -> bool:
+        """Whether the path meets every limit at this duration (scale >= 1)."""
         return self.scale >= 1.0 - 1e-12
 
 

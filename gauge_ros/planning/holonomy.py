@@ -51,16 +51,29 @@ class ShapeModel(Protocol):
     ``gauge_terms(q, qdot)`` are used when present (faster)."""
 
     @property
-    def joint_names(self) -> Sequence[str]: ...
+    def joint_names(self) -> Sequence[str]:
+        """The n joint names, in the order of the shape vectors."""
+
     @property
-    def lower(self) -> ArrayLike: ...
+    def lower(self) -> ArrayLike:
+        """(n,) lower position limits."""
+
     @property
-    def upper(self) -> ArrayLike: ...
+    def upper(self) -> ArrayLike:
+        """(n,) upper position limits."""
+
     @property
-    def velocity_limit(self) -> ArrayLike: ...
-    def neutral(self) -> ArrayLike: ...
-    def connection(self, q: FloatArray) -> ArrayLike: ...
-    def locked_inertia(self, q: FloatArray) -> ArrayLike: ...
+    def velocity_limit(self) -> ArrayLike:
+        """(n,) velocity limits (0 or inf: none)."""
+
+    def neutral(self) -> ArrayLike:
+        """(n,) the neutral shape."""
+
+    def connection(self, q: FloatArray) -> ArrayLike:
+        """(3, n) the connection A(q): omega = -A(q) qdot (paper eq. (cat_equation))."""
+
+    def locked_inertia(self, q: FloatArray) -> ArrayLike:
+        """(3, 3) the locked inertia I^S(q)."""
 
 
 def connections(model: ShapeModel, Q: FloatArray) -> FloatArray:

@@ -87,6 +87,7 @@ class PlateauClock:
     def __call__(
         self, u: ArrayLike
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """(s, ds/du, d2s/du2) at the times u = t/T (clipped to [0, 1])."""
         uu = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
         e, c = self.ramp, self.rate
         s = c * (uu - 0.5 * e)
@@ -135,6 +136,7 @@ class LoopBasis:
 
     @property
     def size(self) -> int:
+        """The number of basis functions."""
         return len(self.kinds)
 
     def eval(self, sigma: ArrayLike, order: int = 0) -> NDArray[np.float64]:

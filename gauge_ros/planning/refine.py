@@ -60,6 +60,7 @@ class Bounds:
         self.Mat, self.base, self.lo, self.hi, self.w = Mat, base, lo, hi, weight
 
     def violation(self, C: FloatArray) -> FloatArray:
+        """Signed violations (N, nj) of the bounds by the coefficients C (0 inside)."""
         if self.Mat.ndim == 3:
             v = self.base + np.einsum('sbj,bj->sj', self.Mat, C)
         else:
@@ -257,6 +258,7 @@ class Refinement:
         self.iters = 0
 
     def path(self, C: FloatArray) -> ShapePath:
+        """The path with coefficients C on this basis."""
         p = self.prob
         return ShapePath(p.q0, p.idx, self.basis, C, p.d_fixed, p.clock)
 

@@ -26,7 +26,7 @@ class ServoDynamics:
     accelerations (:mod:`gauge_ros.planning.effort`, module docstring)."""
 
     def __init__(self, model: Any) -> None:
-        import pinocchio as pin
+        import pinocchio as pin  # noqa: PLC0415 - heavy; loaded by the effort objective only
 
         self._pin = pin
         self.model = model
@@ -182,7 +182,8 @@ def effort_limits(model: Any, n: int) -> tuple[FloatArray, FloatArray]:
 
 
 def servo_effort(model: Any, path: ShapePath, T: float, N: int = 64) -> float:
-    """int |tau + b qdot|^2 dt of ``path`` at duration T (Gauss-Legendre, N nodes)."""
+    """The servo effort int |tau + b qdot|^2 dt of ``path`` at duration T (Gauss-Legendre, N
+    nodes)."""
     qz = Quadrature(T, N, uniform_clock)  # nodes and weights in t only: path.in_time clocks
     Q, V, A = path.in_time(qz.t, T)
     dyn = ServoDynamics(model)
