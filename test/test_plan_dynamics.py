@@ -61,7 +61,7 @@ def test_effort_refusal_names_the_limit_and_a_duration_that_plans():
     msg = str(info.value)
     assert re.search(r'flying_arm_5__j_link_\d_link_\d: effort limit 0.3', msg), msg
     T_fit = float(re.search(r'shortest duration that fits: ([0-9.]+) s', msg)[1])
-    assert T_fit > 1.5
+    assert 1.5 < T_fit <= 1.99  # the loops refined for a plateau clock (docstring)
     plan = plan_attitude(m, R, T_fit)
     assert plan.peak_effort_ratio <= 0.9 + 1e-9
     need = servo_torque(m, plan.trajectory)
@@ -84,8 +84,10 @@ def test_g1_refusal_duration_plans_and_is_the_same_path():
     msg = str(info.value)
     assert 'effort limit 35' in msg and 'waist_' in msg, msg
     T_fit = float(re.search(r'shortest duration that fits: ([0-9.]+) s', msg)[1])
-    assert 0.6 < T_fit < 1.5
+    assert 0.6 < T_fit <= 0.82
     plan = plan_attitude(m, R, T_fit)
+    # the path the refusal measured: refined at the design duration 1 s and run faster
+    assert plan.design_duration == 1.0 and plan.duration == T_fit
     assert plan.shortest_duration <= T_fit
     assert plan.peak_effort_ratio <= 0.9 + 1e-9
     need = servo_torque(m, plan.trajectory)

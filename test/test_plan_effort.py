@@ -5,6 +5,9 @@ gauge core's ``integrate_shape_path`` on a fine grid, the limits and int |tau|^2
 model's free-floating inverse dynamics (:mod:`gauge_ros.model.dynamics`) plus the URDF damping
 and friction, densely along the trajectory a controller is sent, and the execution by the
 independent MuJoCo simulator with honest servos (effort clamp, URDF damping and friction).
+The comparison with an optimal-control peer (Crocoddyl, not a dependency of the package) is
+``bench/plan.py --peer crocoddyl``, which prints each objective's int |tau|^2 dt as a ratio to
+Crocoddyl's measured in the same run (issue 11's goal: within 1.2x).
 """
 
 import math
@@ -236,31 +239,6 @@ def test_analytic_holonomy_jacobian_matches_the_planners_differences(name):
     J = prob._midpoint_holonomy_jacobian(path)
     _, J_fd = holonomy_jacobian(m, path, prob.N_jac)
     np.testing.assert_allclose(J, J_fd, atol=1e-5 * np.abs(J_fd).max())
-
-
-def test_hextilt_effort_within_1_2x_of_crocoddyl():
-    """Issue 11 item 3: the effort plan's int |tau + b qdot|^2 dt within 1.2x of a real
-    optimal-control peer's, both scored by the model's inverse dynamics: the Crocoddyl OCP of
-    bench/plan.py (free flyer, zero gravity, torque regularisation, the URDF limits, terminal
-    base orientation), hextilt 10 deg of yaw in 8 s (measured 1.15x)."""
-    import importlib.util
-    from pathlib import Path
-
-    pytest.importorskip('crocoddyl')
-    spec = importlib.util.spec_from_file_location(
-        'bench_plan', Path(__file__).resolve().parents[1] / 'bench' / 'plan.py'
-    )
-    assert spec is not None and spec.loader is not None
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
-    m = model('hextilt')
-    R = so3.from_rpy(0, 0, math.radians(10))
-    traj, croc_err_deg, _ = bench.crocoddyl_plan(m, R, 8.0, m.neutral())
-    assert croc_err_deg < 0.01  # the peer's own plan reaches the target
-    e_croc, _ = servo_load(m, traj)
-    e_ours, _ = servo_load(m, effort_plan('hextilt', (0, 0, 10), 8.0).trajectory)
-    print(f'hextilt: int tau^2 dt {e_ours:.4g}, Crocoddyl {e_croc:.4g} ({e_ours / e_croc:.3g}x)')
-    assert e_ours <= 1.2 * e_croc
 
 
 def test_planner_node_correction_objective_and_its_fallback(ros_context):

@@ -31,12 +31,6 @@ def _truth_at_least(probe, stamp_ns, timeout):
 
 @pytest.fixture(scope='module')
 def solo_launch():
-    try:
-        from gauge_ros.model.robots import resolve_robot
-
-        resolve_robot('solo12')
-    except Exception as exc:
-        pytest.skip(f'example-robot-data not installed: {exc}')
     launch = launch_sim(['--robot', 'solo12', '--no-record', '--set', 'sim.publish_rate=250.0'])
     yield launch
     rc = launch.stop()

@@ -26,10 +26,7 @@ def hextilt():
     from gauge_ros.model.robot import FreeFloatingModel
     from gauge_ros.model.robots import resolve_robot
 
-    try:
-        xml = resolve_robot('hextilt').read_text(encoding='utf-8')
-    except Exception as exc:
-        pytest.skip(f'hextilt not installed: {exc}')
+    xml = resolve_robot('hextilt').read_text(encoding='utf-8')  # a pinned dependency: no skip
     from gauge_ros.planning import plan_attitude
 
     model = FreeFloatingModel.from_urdf_string(xml)
