@@ -101,8 +101,9 @@ def test_shortest_duration_is_exact_by_time_scaling():
     plan = plan_attitude(m, so3.from_rpy(0.0, 0.0, math.radians(10)), 8.0)
     Ts = plan.shortest_duration
     # 2.5 s does not fit this target (the refusal test above); the path found at 8 s fits at
-    # every duration from Ts on (5.92 s before the effort-aware guesses, 3.98 s now)
-    assert 2.5 < Ts < 8.0
+    # every duration from Ts on (5.92 s before the effort-aware guesses, 3.98 s now; 6.53 s and
+    # 7.37 s while the search returned the all-joint plan without comparing the pair guess's)
+    assert 2.5 < Ts < 4.0
     from gauge_ros.planning.request import make_trajectory
 
     for T, inside in ((Ts, True), (0.98 * Ts, False)):

@@ -1,15 +1,15 @@
 """Why the hextilt's open-loop reorient misses (test_reorient_closed_loop.py): its URDF joint
 friction (0.1 N m) and effort limits (0.3-1 N m) against a 0.4 kg payload the URDF lacks.
 
-The planner's 10 deg yaw plan (least effort, nominal URDF, 6 s) executed in the honest MuJoCo
-sim (effort clamp, URDF damping and friction kept): without the payload it ends 0.36 deg from
-the target (friction and servo lag cost that little; the servo torques stay below the clamp),
-with it 6.58 deg, and 6.27 deg with the payload and ideal servos (no friction, no clamp,
-100 Hz).  So the miss is the model error in the holonomy (paper Sec. "Gauge Symmetry and Gauge
-Field": the payload changes I^S and the gauge potential Omega), which only measuring closes;
-friction compensation in the servos could win at most the 0.31 deg between the last two.
-(The plan before the guess's start stopped depending on rounding: 0.13, 3.89 and 3.82 deg.)
-The test asserts the ratios: friction and servo lag cost under a tenth of the payload's miss."""
+The planner's 10 deg yaw plan (default objective, nominal URDF, 6 s) executed in the honest
+MuJoCo sim (effort clamp, URDF damping and friction kept): without the payload it ends 0.13 deg
+from the target (friction and servo lag cost that little; the servo torques stay below the
+clamp), with it 4.17 deg, and 4.08 deg with the payload and ideal servos (no friction, no
+clamp, 100 Hz).  So the miss is the model error in the holonomy (paper Sec. "Gauge Symmetry
+and Gauge Field": the payload changes I^S and the gauge potential Omega), which only measuring
+closes; friction compensation in the servos could win at most the 0.09 deg between the last
+two.  (While the search returned the all-joint plan whenever it fitted, without comparing the
+pair guess's: 0.36, 6.58 and 6.27 deg.)  The test asserts 0.3 deg for each of those two."""
 
 import math
 
@@ -71,6 +71,6 @@ def test_hextilt_open_loop_miss_is_the_payload_not_the_friction(hextilt):
     # the clamp is not reached: the friction is overcome by the PD servo
     assert peak < 1.0
     assert err_payload > 3.0
-    assert err_nominal < 0.1 * err_payload
+    assert err_nominal < 0.3
     # friction, damping, clamp and servo lag together change the payload case by little
-    assert abs(err_payload - err_ideal) < 0.1 * err_payload
+    assert abs(err_payload - err_ideal) < 0.3

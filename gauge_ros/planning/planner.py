@@ -45,7 +45,9 @@ Method
    DurationSearch.attempts`); a path that the exact effort check
    (:mod:`gauge_ros.planning.feasibility`) finds over a limit is re-planned up to
    ``EFFORT_RETRIES`` times with smaller loops on the joints that bind, so the others take
-   over; the first path that fits at the requested duration is returned.
+   over; the first path that fits at the requested duration is returned, except that where
+   the all-joint guess's plan (on every moved joint) fits, the pair guess's is refined too
+   and the one further inside its limits at T (the larger time-scaling factor) is returned.
 5. **Re-timing** (:meth:`~gauge_ros.planning.search.DurationSearch.retime`): the design
    durations are searched in two groups, T and those below it first (slower at T, so less
    effort), then those above.
