@@ -42,11 +42,15 @@ Runs with one BLAS thread (OPENBLAS_NUM_THREADS=1, unless set): see ``_single_bl
 from __future__ import annotations
 
 import argparse
+import ctypes
 import math
 import os
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -56,6 +60,7 @@ from gauge_ros.gauge.attitude import integrate_shape_path
 from gauge_ros.model import FreeFloatingModel, resolve_robot
 from gauge_ros.planning import plan_attitude
 from gauge_ros.planning.path import LoopBasis, ShapePath
+from gauge_ros.trajectory import JointTrajectory
 
 CASES = {
     'solo12': dict(robot='solo12', rpy=(0, 0, 30), T=6.0, start=None),
@@ -70,18 +75,21 @@ CASES = {
 
 
 def reference_rotation(model, path, T, N=4000):
+    """The base rotation along ``path`` by the gauge core's integrator on N steps."""
     t = np.linspace(0.0, T, N + 1)
     Q, V, _ = path.in_time(t, T)
     return integrate_shape_path(model.connection, t, Q, V)[-1]
 
 
 def peak_velocity_ratio(model, path, T):
+    """The peak |qdot| / velocity limit along ``path`` at duration T (4001 samples)."""
     t = np.linspace(0.0, T, 4001)
     _, V, _ = path.in_time(t, T)
     return float(np.max(np.abs(V) / np.asarray(model.velocity_limit)[None, :]))
 
 
 def baseline(model, R_target, T, q0, K=2, N=200):
+    """The naive baseline of the module docstring: (its path, the least-squares result)."""
     n = len(model.joint_names)
     idx = np.arange(n)
     basis = LoopBasis(K)
@@ -131,11 +139,6 @@ PEER_CASES = {
 
 def _mxcsr():
     """(get, set) of the SSE control register through a tiny compiled helper, or None."""
-    import ctypes
-    import subprocess
-    import tempfile
-    from pathlib import Path
-
     d = Path(tempfile.mkdtemp(prefix='gauge_ros_mxcsr_'))
     (d / 'm.c').write_text(
         '#include <xmmintrin.h>\nunsigned get(void){return _mm_getcsr();}\n'
@@ -158,10 +161,8 @@ def _mxcsr():
 def crocoddyl_plan(m, R_target, T, q0, dt=0.05, w_term=1e3, maxiter=200, w_qdot=0.1):
     """The Crocoddyl OCP of the module docstring; returns (JointTrajectory, base error deg of
     its own integration, terminal weight)."""
-    import crocoddyl
-    import pinocchio as pin
-
-    from gauge_ros.trajectory import JointTrajectory
+    import crocoddyl  # noqa: PLC0415 - optional peer, installed for --peer crocoddyl only
+    import pinocchio as pin  # noqa: PLC0415 - heavy, loaded with the peer
 
     pm = pin.Model(m.pin_model)
     pm.gravity.linear = np.zeros(3)
@@ -246,7 +247,8 @@ def servo_effort(m, traj):
 
 
 def sim_error(m, traj, R_target, settle=0.5):
-    from gauge_ros.sim import FreeFloatingSim
+    """The base's error (deg) at rest after ``traj`` in the honest sim (``settle`` s more)."""
+    from gauge_ros.sim import FreeFloatingSim  # noqa: PLC0415 - mujoco, loaded where run
 
     sim = FreeFloatingSim(m.urdf_xml, initial_positions=traj.positions[0])
     sim.set_trajectory(traj)
@@ -271,6 +273,7 @@ def time_ours(model, R, T, q0, repeat, objective='velocity', cpu=False):
 
 
 def run_peer_case(name, repeat):
+    """Ours (both objectives) and Crocoddyl on one case of ``PEER_CASES``; prints the rows."""
     c = PEER_CASES[name]
     m = FreeFloatingModel.from_urdf_file(resolve_robot(c['robot']))
     R = so3.from_rpy(*np.radians(c['rpy']))
@@ -318,6 +321,7 @@ def run_peer_case(name, repeat):
 
 
 def run_case(name, repeat):
+    """Ours and the naive baseline on one case of ``CASES``; prints the row."""
     c = CASES[name]
     model = FreeFloatingModel.from_urdf_file(resolve_robot(c['robot']))
     R = so3.from_rpy(*np.radians(c['rpy']))
@@ -371,6 +375,7 @@ def _single_blas_thread():
 
 
 def main(argv=None):
+    """The command line (module docstring)."""
     _single_blas_thread()
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--case', choices=sorted(set(CASES) | set(PEER_CASES)), action='append')

@@ -81,6 +81,7 @@ def targets(n: int, angles: list[float], durations: list[float], seed: int) -> l
 
 
 def reason(msg: str) -> str:
+    """The kind of a refusal, from its message."""
     if re.search(r'needs \d+ loop\(s\)', msg):
         return 'guess: needs more loops than fit'
     for key in ('effort limit', 'velocity limit', 'acceleration limit', 'did not converge',
@@ -134,7 +135,7 @@ def exhaustive(m, R, T: float, start) -> tuple[bool, float]:
 def sim_error_share(m, plan, angle_deg: float) -> float:
     """The honest sim's base error at the end of ``plan`` (0.5 s to settle; bench/plan.py's
     ``sim_error``), as a share of the target angle."""
-    from plan import sim_error
+    from plan import sim_error  # noqa: PLC0415 - bench/plan.py (mujoco) only with --sim
 
     return sim_error(m, plan.trajectory, plan.target_rotation) / angle_deg
 
@@ -147,6 +148,7 @@ def run_robot(
     longer: bool = False,
     sim: bool = False,
 ) -> dict:
+    """Plan every target of ``grid`` on robot ``name`` from ``start``; the statistics."""
     m = FreeFloatingModel.from_urdf_file(resolve_robot(name))
     m.warm_up()  # the compiled kernel loads before the clock runs, as in the planner node
     times, eff, vel, ok, why, sim_err, plateau = [], [], [], 0, Counter(), [], 0
@@ -199,6 +201,7 @@ def _q(xs: list[float], f: float) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The command line (module docstring)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--robots', nargs='+', default=list(ROBOTS), choices=list(ROBOTS))
     ap.add_argument('--targets', type=int, default=30, help='targets per robot (default 30)')
