@@ -211,6 +211,7 @@ INPROCESS = textwrap.dedent('''
     threading.Thread(target=sample, daemon=True).start()
     from gauge_ros.replay import replay
     from gauge_ros.replay.fleet import RowStats
+    from gauge_ros.replay.options import ReplayOptions
     from gauge_ros.replay.stream import replay_chunks
     # modules replay() imports lazily: not timed, as the limit imports pinocchio before its
     # clock starts (std_msgs' type support: rclpy imports it at the first robot_description)
@@ -219,11 +220,12 @@ INPROCESS = textwrap.dedent('''
     bag, mode = sys.argv[1], sys.argv[2]
     t0, c0 = time.perf_counter(), time.process_time()
     if mode in ('exact', 'spline'):
-        n = replay(bag, midpoints=mode).n_samples
+        n = replay(bag, ReplayOptions(midpoints=mode)).n_samples
         extra = ''
     else:
         stats, n = RowStats(), 0
-        for c in replay_chunks(bag, midpoints='exact' if mode == 'chunks-exact' else 'spline'):
+        mp = 'exact' if mode == 'chunks-exact' else 'spline'
+        for c in replay_chunks(bag, ReplayOptions(midpoints=mp)):
             stats.add(c)
         n = stats.samples
         extra = stats.row(bag)['final_rotation_deg']  # not printed: keeps the work honest

@@ -269,7 +269,7 @@ def test_live_equals_offline_at_zero_momentum(ros_context, tmp_path):
     import numpy as np
     from rclpy.parameter import Parameter
 
-    from gauge_ros.replay import replay
+    from gauge_ros.replay import ReplayOptions, replay
 
     bag = tmp_path / 'bad_run'
     rec = _sim_bag(bag, bad=True)
@@ -278,7 +278,7 @@ def test_live_equals_offline_at_zero_momentum(ros_context, tmp_path):
     )
     off = {}
     for midpoints in ('exact', 'spline', 'causal'):
-        off[midpoints] = replay(bag, imu='off', midpoints=midpoints, progress=False)
+        off[midpoints] = replay(bag, ReplayOptions(imu='off', midpoints=midpoints), progress=False)
     causal = off['causal']
     # the same samples used: every stamp of the recording, the bad ones out
     stamps = sorted(live)

@@ -12,6 +12,7 @@ from gauge_ros import cli
 from gauge_ros import replay as rp
 from gauge_ros.io import BagReader, BagWriter
 from gauge_ros.io import qos as qosmod
+from gauge_ros.replay import ReplayOptions
 
 TOL_DEG = 1e-3
 T0 = 1_700_000_000_000_000_000
@@ -130,7 +131,9 @@ def test_imu_sets_angular_momentum_and_matches_mujoco(tmp_path):
     bag = tmp_path / 'sim_imu'
     rec = sim_bag(bag, omega0=[0.05, -0.1, 0.2], imu=True)
     out = tmp_path / 'b.csv'
-    result = rp.replay(bag, imu='latch', progress=False)  # L from the first IMU sample
+    result = rp.replay(
+        bag, ReplayOptions(imu='latch'), progress=False
+    )  # L from the first IMU sample
     assert result.imu_topic == '/imu' and np.linalg.norm(result.angular_momentum) > 1e-3
     rp.write_csv(result, out)
     data, err, turned = _check(out, rec)
@@ -139,7 +142,7 @@ def test_imu_sets_angular_momentum_and_matches_mujoco(tmp_path):
     # with L != 0 the predicted body rate is the measured one (IMU) at every sample
     np.testing.assert_allclose(data[:, 8:11], rec.base_angular_velocity, atol=2e-3)
     # ignoring the IMU (L = 0) is visibly wrong: the IMU really matters here
-    wrong = rp.replay(bag, imu_topic='', progress=False)
+    wrong = rp.replay(bag, ReplayOptions(imu_topic=''), progress=False)
     assert rp.quaternion_angle_deg(wrong.quaternion, _reference(rec)).max() > 1.0
 
 
@@ -223,7 +226,9 @@ def test_pipeline_reports_progress_and_prints_nothing(tmp_path, capsys, midpoint
     sim_bag(bag)
     calls = []
     res = rp.replay(
-        bag, midpoints=midpoints, progress=lambda done, total: calls.append((done, total))
+        bag,
+        ReplayOptions(midpoints=midpoints),
+        progress=lambda done, total: calls.append((done, total)),
     )
     assert capsys.readouterr() == ('', '')
     total = 2 * res.n_samples - 1 if midpoints == 'exact' else res.n_samples
@@ -265,7 +270,7 @@ def test_other_reference_link_with_imu(tmp_path, capsys):
     still matches to <= 1e-3 deg, and a bad link name is a one-line error."""
     bag = tmp_path / 'sim_imu'
     sim_bag(bag, omega0=[0.05, -0.1, 0.2], imu=True)
-    res = rp.replay(bag, reference_frame='rear', progress=False)
+    res = rp.replay(bag, ReplayOptions(reference_frame='rear'), progress=False)
     assert res.reference_frame == 'rear' and res.error_deg.max() <= TOL_DEG
     front = rp.replay(bag, progress=False)
     assert (
@@ -300,9 +305,9 @@ def test_spline_midpoints_match_mujoco(tmp_path, setting):
     bag = tmp_path / 'sim'
     rec = sim_bag(bag, **setting)
     imu = 'latch' if setting.get('imu') else None
-    exact = rp.replay(bag, imu=imu, midpoints='exact', progress=False)
-    spline = rp.replay(bag, imu=imu, midpoints='spline', progress=False)
-    default = rp.replay(bag, imu=imu, progress=False)
+    exact = rp.replay(bag, ReplayOptions(imu=imu, midpoints='exact'), progress=False)
+    spline = rp.replay(bag, ReplayOptions(imu=imu, midpoints='spline'), progress=False)
+    default = rp.replay(bag, ReplayOptions(imu=imu), progress=False)
     np.testing.assert_array_equal(default.quaternion, spline.quaternion)
     ref = _reference(rec)
     e_exact = rp.quaternion_angle_deg(exact.quaternion, ref).max()

@@ -18,7 +18,7 @@ from gauge_ros.errors import BadInputError
 from gauge_ros.estimation.cleaning import BadSample
 from gauge_ros.estimation.stream import JointStateStream
 from gauge_ros.gauge import so3
-from gauge_ros.replay import replay
+from gauge_ros.replay import ReplayOptions, replay
 
 #: what sim_joint_bag(bad=True, more_bad=True) puts in, kind by kind (as the node counts)
 BAD = {
@@ -45,7 +45,7 @@ def test_causal_counts_and_samples_follow_the_bag_and_the_attitude_follows_mujoc
     from scipy.spatial.transform import Rotation
 
     bag, rec = bad_run
-    res = replay(bag, imu='off', midpoints='causal', progress=False)
+    res = replay(bag, ReplayOptions(imu='off', midpoints='causal'), progress=False)
     assert res.skipped == BAD
     assert res.ignored_joints == {'tail': 1}
     assert res.velocity_source == 'measured' and res.imu_mode == 'off'
@@ -79,7 +79,7 @@ def test_causal_equals_the_stream_run_by_hand_on_messages_read_by_rosbags(bad_ru
     from gauge_ros.model import FreeFloatingModel
 
     bag, _rec = bad_run
-    res = replay(bag, imu='off', midpoints='causal', progress=False)
+    res = replay(bag, ReplayOptions(imu='off', midpoints='causal'), progress=False)
     with AnyReader([bag]) as reader:
         msgs = [
             (c.topic, t, reader.deserialize(raw, c.msgtype))
@@ -122,7 +122,7 @@ def test_causal_cli_writes_the_csv_and_reports_the_counts(bad_run, tmp_path):
     kinds = ', '.join(f'{k}={v}' for k, v in sorted(BAD.items()))
     assert f'skipped 5 joint-state samples ({kinds})' in r.stderr
     rows = np.loadtxt(out, delimiter=',', skiprows=1)
-    res = replay(bag, imu='off', midpoints='causal', progress=False)
+    res = replay(bag, ReplayOptions(imu='off', midpoints='causal'), progress=False)
     assert rows.shape[0] == res.n_samples == len(rec.t)
     assert np.allclose(rows[:, 1:5], res.quaternion, atol=1e-9)
     h = subprocess.run([*cmd, '--help'], capture_output=True, text=True, timeout=120)
@@ -135,9 +135,9 @@ def test_causal_imu_modes_need_an_imu_topic_and_use_it_by_default(bad_run, tmp_p
     bag, _rec = bad_run
     for imu in ('latch', 'fuse'):
         with pytest.raises(BadInputError, match='IMU'):
-            replay(bag, imu=imu, midpoints='causal', progress=False)
+            replay(bag, ReplayOptions(imu=imu, midpoints='causal'), progress=False)
     with pytest.raises(BadInputError, match='--midpoints must be one of exact, spline, causal'):
-        replay(bag, midpoints='live', progress=False)
+        replay(bag, ReplayOptions(midpoints='live'), progress=False)
     # a bag with an IMU topic: the default --imu uses it
     from sensor_msgs.msg import Imu, JointState
     from std_msgs.msg import String
@@ -167,12 +167,12 @@ def test_causal_imu_modes_need_an_imu_topic_and_use_it_by_default(bad_run, tmp_p
     assert r.returncode == 0 and 'Traceback' not in r.stderr, r.stderr
     # fuse: the first joint sample comes before any gyro sample (held, not published); the
     # gyro (stamp 0: its log time, 1 s) then sets L = I^S omega = 0 at rest
-    fused = replay(imu_bag, midpoints='causal', progress=False)
+    fused = replay(imu_bag, ReplayOptions(midpoints='causal'), progress=False)
     assert fused.imu_mode == 'fuse' and fused.stamp_ns.tolist() == [2 * 10**9, 3 * 10**9]
     # three gyro samples: the first sets L, the other two update the filter
     assert fused.fusion is not None and fused.fusion.updates == 2
     assert np.allclose(fused.angular_momentum, 0.0, atol=1e-12)
-    ok = replay(imu_bag, imu='off', midpoints='causal', progress=False)
+    ok = replay(imu_bag, ReplayOptions(imu='off', midpoints='causal'), progress=False)
     assert ok.n_samples == 3 and ok.velocity_source == 'differentiated positions'
     assert ok.imu_mode == 'off'
 

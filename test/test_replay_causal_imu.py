@@ -9,7 +9,7 @@ import pytest
 from helpers.imu_bags import T0_NS, sim_imu_bag
 
 from gauge_ros.gauge import so3
-from gauge_ros.replay import replay
+from gauge_ros.replay import ReplayOptions, replay
 
 #: what sim_imu_bag(bad=True) puts in, kind by kind (as the node counts)
 BAD = {'imu_nan': 1, 'stamp_repeated': 1}
@@ -34,8 +34,11 @@ def _truth_error_deg(res, stamps, R):
 
 def test_causal_fuse_and_latch_follow_mujoco_and_count_like_the_node(imu_run):
     bag, stamps, R = imu_run
-    res = {m: replay(bag, imu=m, midpoints='causal', progress=False) for m in ('fuse', 'latch')}
-    res['off'] = replay(bag, imu='off', midpoints='causal', progress=False)
+    res = {
+        m: replay(bag, ReplayOptions(imu=m, midpoints='causal'), progress=False)
+        for m in ('fuse', 'latch')
+    }
+    res['off'] = replay(bag, ReplayOptions(imu='off', midpoints='causal'), progress=False)
     err = {m: _truth_error_deg(r, stamps, R) for m, r in res.items()}
     print(f'causal replay vs MuJoCo, max attitude error (deg): {err}')
     for m, r in res.items():
@@ -105,7 +108,7 @@ def test_causal_imu_is_the_stage_over_a_third_party_reader(imu_run):
     driven by hand over those messages give the causal replay's numbers bit for bit."""
     bag, _stamps, _R = imu_run
     for mode in ('fuse', 'latch'):
-        res = replay(bag, imu=mode, midpoints='causal', progress=False)
+        res = replay(bag, ReplayOptions(imu=mode, midpoints='causal'), progress=False)
         got, counts, _stage = _stage_by_hand(_rosbags_messages(bag), mode)
         assert sorted(got) == res.stamp_ns.tolist()
         q = np.array([got[s] for s in sorted(got)])
@@ -119,8 +122,8 @@ def test_causal_fuse_takes_the_filter_options(imu_run):
     the node's defaults (the test above)."""
     bag, _stamps, _R = imu_run
     opts = dict(gyro_noise_density=4e-4, gyro_bias_random_walk=1e-4)
-    res = replay(bag, imu='fuse', midpoints='causal', progress=False, **opts)
-    base = replay(bag, imu='fuse', midpoints='causal', progress=False)
+    res = replay(bag, ReplayOptions(imu='fuse', midpoints='causal', **opts), progress=False)
+    base = replay(bag, ReplayOptions(imu='fuse', midpoints='causal'), progress=False)
     got, _counts, _stage = _stage_by_hand(_rosbags_messages(bag), 'fuse', **opts)
     q = np.array([got[s] for s in sorted(got)])
     assert np.degrees(so3.quat_angle(q, res.quaternion)).max() < 1e-12
@@ -251,7 +254,7 @@ def test_live_equals_offline_with_an_imu(ros_context, tmp_path, mode):
     assert sorted(arrivals) == sorted(log_order)  # every message came
     if not in_order:
         pytest.xfail('the node fell behind the player and took imu before older joint samples')
-    res = replay(bag, imu=mode, midpoints='causal', progress=False)
+    res = replay(bag, ReplayOptions(imu=mode, midpoints='causal'), progress=False)
     assert sorted(live) == res.stamp_ns.tolist()
     ql = np.array([live[s] for s in res.stamp_ns.tolist()])
     diff = float(np.degrees(so3.quat_angle(ql, res.quaternion)).max())

@@ -16,6 +16,7 @@ from gauge_ros import cli
 from gauge_ros import replay as rp
 from gauge_ros.io import BagWriter
 from gauge_ros.io import qos as qosmod
+from gauge_ros.replay import ReplayOptions
 
 pytest.importorskip('mujoco')
 
@@ -107,7 +108,7 @@ def _errors(result, rec):
 def test_fuse_beats_latch_by_the_truth(bag):
     path, rec, _z = bag
     fused = rp.replay(path, progress=False)  # the default with an IMU topic
-    latch = rp.replay(path, imu='latch', progress=False)
+    latch = rp.replay(path, ReplayOptions(imu='latch'), progress=False)
     assert fused.imu_mode == 'fuse' and latch.imu_mode == 'latch'
     f, lat = _errors(fused, rec), _errors(latch, rec)
     turned = rp.quaternion_angle_deg(_truth(rec)[-1:], np.array([[1.0, 0, 0, 0]]))[0]
@@ -138,7 +139,7 @@ def test_latch_and_off_give_the_previous_numbers(bag):
     from gauge_ros.replay.pipeline import sample_gauge
 
     path, _rec, _z = bag
-    latch = rp.replay(path, imu='latch', progress=False)
+    latch = rp.replay(path, ReplayOptions(imu='latch'), progress=False)
     with BagReader(path) as reader:
         model, _ = rp.load_model(reader)
         s = rp.joint_samples(reader, '/joint_states', model)
@@ -149,8 +150,8 @@ def test_latch_and_off_give_the_previous_numbers(bag):
     np.testing.assert_array_equal(latch.R, R)
     np.testing.assert_array_equal(latch.omega, gauge.body_rate(R, L))
     assert latch.fusion is None
-    off = rp.replay(path, imu='off', progress=False)
-    none = rp.replay(path, imu_topic='', progress=False)
+    off = rp.replay(path, ReplayOptions(imu='off'), progress=False)
+    none = rp.replay(path, ReplayOptions(imu_topic=''), progress=False)
     assert off.imu_mode == none.imu_mode == 'off' and off.imu_topic == ''
     np.testing.assert_array_equal(off.quaternion, none.quaternion)
     np.testing.assert_array_equal(off.R, gauge.attitude(None))

@@ -9,7 +9,7 @@ import pytest
 from test_replay_badinput import make_bag
 
 from gauge_ros.errors import GaugeRosError
-from gauge_ros.replay import replay, write_csv
+from gauge_ros.replay import ReplayOptions, replay, write_csv
 from gauge_ros.replay.csv_writer import write_csv_chunks
 from gauge_ros.replay.fleet import RowStats, summary_row
 from gauge_ros.replay.result import Restart
@@ -25,8 +25,8 @@ def _concat(chunks):
 @pytest.mark.parametrize('midpoints', ['spline', 'exact'])
 def test_clean_bag_streams_identically(tmp_path, midpoints):
     bag = make_bag(tmp_path / 'clean', n=1500)
-    whole = replay(bag, midpoints=midpoints)
-    chunks = list(replay_chunks(bag, chunk_steps=64, midpoints=midpoints))
+    whole = replay(bag, ReplayOptions(midpoints=midpoints))
+    chunks = list(replay_chunks(bag, ReplayOptions(midpoints=midpoints), chunk_steps=64))
     assert not any(isinstance(c, Restart) for c in chunks)
     assert len(chunks) == 1500 // 64 + 1
     assert [c.n_samples for c in chunks[:2]] == [65, 64]  # the first: one sample more
@@ -40,7 +40,8 @@ def test_clean_bag_streams_identically(tmp_path, midpoints):
     assert stats.row('b') == summary_row('b', whole)
     write_csv(whole, tmp_path / 'whole.csv')
     write_csv_chunks(
-        replay_chunks(bag, chunk_steps=128, midpoints=midpoints), tmp_path / 'chunks.csv'
+        replay_chunks(bag, ReplayOptions(midpoints=midpoints), chunk_steps=128),
+        tmp_path / 'chunks.csv',
     )
     assert (tmp_path / 'chunks.csv').read_text() == (tmp_path / 'whole.csv').read_text()
 
@@ -99,8 +100,8 @@ def test_spline_midpoints_stream_identically(tmp_path, n):
     the whole-bag row bit for bit -- with full chunks only (1473 = 65 + 22 * 64), a last chunk
     of one sample (1474, 66) and a bag shorter than the cubic's four rows (3)."""
     bag = make_bag(tmp_path / 'clean', n=n)
-    whole = replay(bag, midpoints='spline')
-    exact = replay(bag, midpoints='exact')
+    whole = replay(bag, ReplayOptions(midpoints='spline'))
+    exact = replay(bag, ReplayOptions(midpoints='exact'))
     chunks = list(replay_chunks(bag, chunk_steps=64))  # spline: the default
     assert not any(isinstance(c, Restart) for c in chunks)
     got = _concat(chunks)

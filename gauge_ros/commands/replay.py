@@ -21,11 +21,12 @@ import os
 import sys
 from collections.abc import Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from gauge_ros.commands._progress import Progress
     from gauge_ros.replay import ReplayResult
+    from gauge_ros.replay.options import ReplayOptions
 
 NAME = 'replay'
 HELP = 'predict attitude offline from a bag (CSV, plot, or a bag with recomputed topics)'
@@ -128,9 +129,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _imu_options(args: argparse.Namespace) -> dict[str, Any]:
-    """The ``--imu`` and ``--midpoints`` options, keyword arguments of ``replay()``."""
-    return dict(
+def _options(args: argparse.Namespace) -> ReplayOptions:
+    """The replay options the command line gives (the same for every bag of a fleet)."""
+    from gauge_ros.replay.options import ReplayOptions  # noqa: PLC0415 - CLI start-up time
+
+    return ReplayOptions(
+        urdf=args.urdf,
+        joint_states_topic=args.joint_states_topic,
+        imu_topic=args.imu_topic,
+        reference_frame=args.reference_frame,
+        strict_joints=args.strict_joints,
         imu=args.imu,
         gyro_noise_density=args.gyro_noise_density,
         gyro_bias_random_walk=args.gyro_bias_random_walk,
@@ -178,15 +186,7 @@ def run_fleet(args: argparse.Namespace) -> int:
             raise BadInputError(f'cannot create {args.out_dir}: {exc.strerror}') from None
         if summary_path is None:
             summary_path = str(Path(args.out_dir) / 'summary.csv')
-    options = fleet.ReplayOptions(
-        urdf=args.urdf,
-        joint_states_topic=args.joint_states_topic,
-        imu_topic=args.imu_topic,
-        reference_frame=args.reference_frame,
-        out_dir=args.out_dir,
-        strict_joints=args.strict_joints,
-        **_imu_options(args),
-    )
+    options = _options(args)
     bar = Progress('gauge-ros replay', enabled=False if args.no_progress else None)
     done = [0, 0]  # bags, samples
 
@@ -197,10 +197,10 @@ def run_fleet(args: argparse.Namespace) -> int:
 
     try:
         if args.dask:
-            summary = fleet.run_dask(bags, options, args.dask, on_row)
+            summary = fleet.run_dask(bags, options, args.dask, on_row, out_dir=args.out_dir)
         else:
             jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
-            summary = fleet.run_pool(bags, options, jobs, on_row)
+            summary = fleet.run_pool(bags, options, jobs, on_row, out_dir=args.out_dir)
     finally:
         bar.close()
     text = fleet.write_summary(summary, summary_path)
@@ -240,21 +240,14 @@ def run_single(args: argparse.Namespace, bag: str) -> int:
     def say(s: str) -> None:
         print(s, file=sys.stderr, flush=True)
 
-    options = dict(
-        urdf=args.urdf,
-        joint_states_topic=args.joint_states_topic,
-        imu_topic=args.imu_topic,
-        reference_frame=args.reference_frame,
-        strict_joints=args.strict_joints,
-        **_imu_options(args),
-    )
+    options = _options(args)
     bar = Progress('gauge-ros replay', enabled=False if args.no_progress else None)
     streamed = _streams(args)
     try:
         if streamed:
             result, n = _replay_in_chunks(bag, options, args.csv, bar)
         else:
-            result = rp.replay(bag, progress=bar, **options)
+            result = rp.replay(bag, options, progress=bar)
             n = result.n_samples
     finally:
         bar.close()
@@ -277,7 +270,7 @@ def run_single(args: argparse.Namespace, bag: str) -> int:
 
 
 def _replay_in_chunks(
-    bag: str, options: dict[str, Any], csv: str | None, bar: Progress
+    bag: str, options: ReplayOptions, csv: str | None, bar: Progress
 ) -> tuple[ReplayResult, int]:
     """The last chunk's result (the whole result after a fallback) and the sample count; the
     CSV written as the chunks come.  The bar counts samples of the joint-state topic."""
@@ -290,7 +283,7 @@ def _replay_in_chunks(
 
     def chunks() -> Iterator[ReplayResult | Restart]:
         nonlocal n
-        for c in replay_chunks(bag, progress=bar, **options):
+        for c in replay_chunks(bag, options, progress=bar):
             if isinstance(c, Restart):
                 last.clear()
                 n = 0

@@ -1,6 +1,6 @@
 """Offline replay: re-run the gauge estimation on a recorded bag (pure; no ROS node).
 
-``replay(bag, ...) -> ReplayResult`` computes; the writers turn a result into files.
+``replay(bag, options) -> ReplayResult`` computes; the writers turn a result into files.
 
 Computation (what is read, then what is computed):
 
@@ -17,6 +17,7 @@ Computation (what is read, then what is computed):
   in log order (:class:`gauge_ros.estimation.stream.JointStateStream`)
 * :mod:`.quaternions`   -- wxyz rows (continuous sign), angle between attitudes
 * :mod:`.pipeline`      -- :func:`replay`, the entry point
+* :mod:`.options`       -- :class:`ReplayOptions`, what :func:`replay` reads and how
 * :mod:`.result`        -- :class:`ReplayResult`
 
 Outputs: :mod:`.csv_writer` (``write_csv``, ``write_csv_chunks``), :mod:`.bag_writer`
@@ -34,6 +35,7 @@ from .centroidal import gauge_series, pinocchio_series
 from .csv_writer import CSV_HEADER, write_csv
 from .inputs import IMU, JOINT_STATE, ODOMETRY, STRING, load_model, pick_topic
 from .joint_samples import JointSamples, joint_samples
+from .options import ReplayOptions
 from .pipeline import replay
 from .plot import write_plot
 from .quaternions import continuous_quaternions, quaternion_angle_deg
@@ -50,6 +52,7 @@ __all__ = [
     'STRING',
     'JointSamples',
     'ProgressCallback',
+    'ReplayOptions',
     'ReplayResult',
     'continuous_quaternions',
     'gauge_series',

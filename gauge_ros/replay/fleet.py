@@ -14,21 +14,26 @@ bags from a path they share, and only the rows travel back).  Rows come back in 
 
 from __future__ import annotations
 
+import concurrent.futures as cf
+import csv
+import io
 import math
+import multiprocessing as mp
 import os
 import uuid
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from gauge_ros.errors import BadInputError, GaugeRosError
 
 from .aliases import FloatArray
-from .imu import GYRO_BIAS_RANDOM_WALK, GYRO_NOISE_DENSITY
+from .csv_writer import write_csv_chunks
+from .options import ReplayOptions
 from .result import ReplayResult, Restart
+from .stream import replay_chunks
 
 SUMMARY_HEADER = [
     'bag',
@@ -64,30 +69,6 @@ _FUSION_COLUMNS = ('bias_x', 'bias_y', 'bias_z')
 Row = dict[str, str]
 RowCallback = Callable[[int, Row], None]
 """``on_row(index, row)``: called once per bag as its row arrives (any order)."""
-
-
-@dataclass(frozen=True)
-class ReplayOptions:
-    """The options of :func:`gauge_ros.replay.replay` every bag of a fleet shares, and where
-    its per-bag CSV goes (``out_dir``: ``<out_dir>/<name>.csv``; None: no files)."""
-
-    urdf: str | None = None
-    joint_states_topic: str | None = None
-    imu_topic: str | None = None
-    reference_frame: str | None = None
-    out_dir: str | None = None
-    strict_joints: bool = False
-    imu: str | None = None
-    gyro_noise_density: float = GYRO_NOISE_DENSITY
-    gyro_bias_random_walk: float = GYRO_BIAS_RANDOM_WALK
-    imu_link: str | None = None
-    midpoints: str = 'spline'
-
-    def replay_kwargs(self) -> dict[str, Any]:
-        """The keyword arguments of :func:`gauge_ros.replay.replay` (all but ``out_dir``)."""
-        kw = {f.name: getattr(self, f.name) for f in fields(self)}
-        del kw['out_dir']
-        return kw
 
 
 @dataclass(frozen=True)
@@ -271,20 +252,34 @@ def error_row(bag: str, message: str) -> Row:
     return row
 
 
-def replay_row(bag: str, name: str, options: ReplayOptions, label: str | None = None) -> Row:
-    """Replay one bag and return its summary row (what travels back from a worker); with
-    ``options.out_dir`` the worker also writes ``<out_dir>/<name>.csv``.  The replay runs in
-    chunks (:func:`gauge_ros.replay.stream.replay_chunks`: bounded memory where the bag allows
-    it, the same numbers as the whole-bag replay) and the CSV is written as they come.  Never
-    raises for a bad bag: the row says why (``label`` is the row's ``bag``, default ``bag``)."""
-    from .csv_writer import write_csv_chunks
-    from .stream import replay_chunks
+def replay_row(
+    bag: str,
+    name: str,
+    options: ReplayOptions,
+    label: str | None = None,
+    out_dir: str | None = None,
+) -> Row:
+    """Replay one bag and return its summary row (what travels back from a worker).
 
+    The replay runs in chunks (:func:`gauge_ros.replay.stream.replay_chunks`: bounded memory
+    where the bag allows it, the same numbers as the whole-bag replay) and the CSV is written
+    as they come.  Never raises for a bad bag: the row says why.
+
+    Args:
+        bag: the bag's path.
+        name: the bag's output name, unique in the fleet.
+        options: the replay's options.
+        label: the row's ``bag`` column (default ``bag``).
+        out_dir: where the worker writes ``<out_dir>/<name>.csv``; None: no file.
+
+    Returns:
+        The summary row (:func:`summary_row`), or an :func:`error_row`.
+    """
     shown = bag if label is None else label
     stats = RowStats()
 
     def chunks() -> Iterator[ReplayResult | Restart]:
-        for chunk in replay_chunks(bag, **options.replay_kwargs()):
+        for chunk in replay_chunks(bag, options):
             if isinstance(chunk, Restart):
                 stats.reset()
             else:
@@ -292,8 +287,8 @@ def replay_row(bag: str, name: str, options: ReplayOptions, label: str | None = 
             yield chunk
 
     try:
-        if options.out_dir:
-            write_csv_chunks(chunks(), Path(options.out_dir) / f'{name}.csv')
+        if out_dir:
+            write_csv_chunks(chunks(), Path(out_dir) / f'{name}.csv')
         else:
             for _chunk in chunks():
                 pass
@@ -316,12 +311,16 @@ def _collect(n: int, rows: Iterator[tuple[int, Row]], on_row: RowCallback | None
 
 
 def run_serial(
-    bags: Sequence[FleetBag], options: ReplayOptions, on_row: RowCallback | None = None
+    bags: Sequence[FleetBag],
+    options: ReplayOptions,
+    on_row: RowCallback | None = None,
+    *,
+    out_dir: str | None = None,
 ) -> FleetSummary:
-    """Every bag in this process, one after the other."""
+    """Every bag in this process, one after the other (``out_dir``: as :func:`replay_row`)."""
     return _collect(
         len(bags),
-        ((i, replay_row(b.path, b.name, options)) for i, b in enumerate(bags)),
+        ((i, replay_row(b.path, b.name, options, None, out_dir)) for i, b in enumerate(bags)),
         on_row,
     )
 
@@ -331,21 +330,35 @@ def run_pool(
     options: ReplayOptions,
     jobs: int,
     on_row: RowCallback | None = None,
+    *,
+    out_dir: str | None = None,
 ) -> FleetSummary:
     """The bags on a local pool of ``jobs`` worker processes (``jobs`` <= 1: :func:`run_serial`).
+
     Workers are fresh interpreters (``spawn``: nothing of this process, e.g. a ROS context, is
-    inherited, and none outlives the pool) and take one bag at a time, in order."""
+    inherited, and none outlives the pool) and take one bag at a time, in order.
+
+    Args:
+        bags: the bags (:func:`find_bags`).
+        options: the replay's options, the same for every bag.
+        jobs: worker processes (at most one per bag).
+        on_row: ``on_row(index, row)`` as each row arrives.
+        out_dir: where each worker writes ``<out_dir>/<name>.csv``; None: no files.
+
+    Returns:
+        The rows in bag order.
+    """
     jobs = min(int(jobs), len(bags))
     if jobs <= 1:
-        return run_serial(bags, options, on_row)
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context('spawn')) as pool:
-        futures = {pool.submit(replay_row, b.path, b.name, options): i for i, b in enumerate(bags)}
+        return run_serial(bags, options, on_row, out_dir=out_dir)
+    with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context('spawn')) as pool:
+        futures = {
+            pool.submit(replay_row, b.path, b.name, options, None, out_dir): i
+            for i, b in enumerate(bags)
+        }
 
         def rows() -> Iterator[tuple[int, Row]]:
-            for fut in as_completed(futures):
+            for fut in cf.as_completed(futures):
                 i = futures[fut]
                 try:
                     yield i, fut.result()
@@ -361,21 +374,37 @@ def run_dask(
     address: str,
     on_row: RowCallback | None = None,
     timeout_s: float | None = None,
+    *,
+    out_dir: str | None = None,
 ) -> FleetSummary:
-    """The bags on the ``dask.distributed`` scheduler at ``address`` (``tcp://host:8786``).
-        Each task replays one bag from its absolute path -- the workers must see the same files
-        (a shared file system) -- and returns only the summary row (and writes its CSV under an
-        ``out_dir`` the workers share).  Raises BadInputError when the scheduler cannot be reached
-    within ``timeout_s`` (None: Dask's ``distributed.comm.timeouts.connect``, 30 s by default)."""
+    """The bags on the ``dask.distributed`` scheduler at ``address``.
+
+    Each task replays one bag from its absolute path -- the workers must see the same files
+    (a shared file system) -- and returns only the summary row (and writes its CSV under an
+    ``out_dir`` the workers share).
+
+    Args:
+        bags: the bags (:func:`find_bags`).
+        options: the replay's options, the same for every bag.
+        address: the scheduler, ``tcp://host:8786``.
+        on_row: ``on_row(index, row)`` as each row arrives.
+        timeout_s: how long to try to reach the scheduler (None: Dask's
+            ``distributed.comm.timeouts.connect``, 30 s by default).
+        out_dir: where each worker writes ``<out_dir>/<name>.csv``; None: no files.
+
+    Returns:
+        The rows in bag order.
+
+    Raises:
+        BadInputError: dask.distributed is not installed, or the scheduler cannot be reached.
+    """
     try:
         from distributed import Client, as_completed
     except ImportError:
         raise BadInputError(
             '--dask needs dask.distributed (pip install "dask[distributed]")'
         ) from None
-    opts = replace(
-        options, out_dir=str(Path(options.out_dir).resolve()) if options.out_dir else None
-    )
+    shared_out = str(Path(out_dir).resolve()) if out_dir else None
     try:
         extra = {} if timeout_s is None else {'timeout': timeout_s}
         client = Client(address, **extra)  # the default client while it is open (as_completed)
@@ -389,8 +418,9 @@ def run_dask(
                 replay_row,
                 str(Path(b.path).absolute()),
                 b.name,
-                opts,
+                options,
                 b.path,
+                shared_out,
                 key=f'gauge-ros-replay-{run}-{i}-{b.name}',
                 pure=False,
             )
@@ -413,9 +443,6 @@ def run_dask(
 
 def write_summary(summary: FleetSummary, path: str | Path | None) -> str:
     """The summary as CSV text (SUMMARY_HEADER, one row per bag), also written to ``path``."""
-    import csv
-    import io
-
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=SUMMARY_HEADER, lineterminator='\n')
     w.writeheader()

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
@@ -41,9 +41,6 @@ from .causal import causal_replay
 from .centroidal import gauge_series
 from .ground_truth import ground_truth
 from .imu import (
-    GYRO_BIAS_RANDOM_WALK,
-    GYRO_NOISE_DENSITY,
-    IMU_MODES,
     FusedImu,
     fuse_imu,
     imu_angular_momentum,
@@ -53,6 +50,7 @@ from .imu import (
 from .inputs import IMU, JOINT_STATE, ODOMETRY, load_model, pick_topic
 from .integration import MIDPOINTS, SampledGauge, spline_midpoints
 from .joint_samples import JointSamples, count, joint_samples
+from .options import ReplayOptions
 from .quaternions import continuous_quaternions
 from .result import ReplayResult
 from .shape import shape_midpoints
@@ -60,10 +58,6 @@ from .shape import shape_midpoints
 if TYPE_CHECKING:
     from gauge_ros.io import BagReader
     from gauge_ros.model import FreeFloatingModel
-
-REPLAY_MIDPOINTS = (*MIDPOINTS, 'causal')
-"""``midpoints`` of :func:`replay`: the whole-bag modes of :data:`.integration.MIDPOINTS` and
-``causal``, the live node's streaming estimate (:mod:`.causal`)."""
 
 MAX_PASSES = 4
 """Passes over the samples, each dropping those with a singular locked inertia."""
@@ -142,158 +136,163 @@ def _require_finite(name: str, a: FloatArray) -> None:
 
 def replay(
     bag: str | Path,
-    urdf: str | None = None,
-    joint_states_topic: str | None = None,
-    imu_topic: str | None = None,
-    reference_frame: str | None = None,
+    options: ReplayOptions | None = None,
+    *,
     progress: ProgressCallback | Literal[False] | None = None,
-    strict_joints: bool = False,
-    imu: str | None = None,
-    gyro_noise_density: float = GYRO_NOISE_DENSITY,
-    gyro_bias_random_walk: float = GYRO_BIAS_RANDOM_WALK,
-    imu_link: str | None = None,
-    midpoints: str = 'spline',
 ) -> ReplayResult:
     """Run the offline pipeline on ``bag`` (directory or .mcap); see the module docstring.
 
     A pure function of the bag and the options (it opens and closes its own reader, prints
-    nothing, keeps no state), so bags can be replayed in parallel processes.  Options:
-    ``urdf`` (file or robot name; default the bag's robot_description), ``joint_states_topic``
-    (default: the JointState topic, ``*joint_states`` preferred), ``imu_topic`` (default: the
-    Imu topic if any; '' for none, L = 0), ``reference_frame`` (default: the URDF root link),
-    ``progress(done, total)`` called during the centroidal evaluations (None or False: not
-    called), ``strict_joints`` (refuse joint states naming joints not in the model instead of
-    ignoring those names with a warning), ``imu`` ('fuse': every gyro sample corrects R, L
-    and the gyro bias (:func:`.imu.fuse_imu`, with ``gyro_noise_density``,
-    ``gyro_bias_random_walk`` and ``imu_link``); 'latch': L from the first IMU sample; 'off':
-    L = 0; None: 'fuse' when the bag has an IMU topic, 'latch' when its IMU link is not rigidly
-    attached to the reference frame, else off), ``midpoints`` ('spline', the default: the
-    RKMK4 mid-step values from the local cubic through the sample values around the step;
-    'exact': one more centroidal map per mid-step; :func:`sample_gauge`; 'causal': what the
-    live gauge node computes -- the messages in log order through its streaming joint path,
-    the mid-step from the last four samples, out-of-order samples dropped and counted as the
-    node counts them; with an IMU topic the node's imu latch or filter over the joint and imu
-    messages in log order, with the node's parameter defaults (:mod:`.causal`)).  User-fixable
-    problems raise :class:`gauge_ros.errors.GaugeRosError`.
+    nothing, keeps no state), so bags can be replayed in parallel processes.
+
+    Args:
+        bag: a rosbag2 directory or a single .mcap file.
+        options: what to read and how (:class:`.options.ReplayOptions`; None: the defaults).
+        progress: ``progress(done, total)`` called during the centroidal evaluations (the
+            joint-state messages with ``midpoints='causal'``); None or False: not called.
+
+    Returns:
+        The :class:`ReplayResult`, with the ground truth when the bag has one.
+
+    Raises:
+        GaugeRosError: a user-fixable problem (one line).
     """
+    opts = ReplayOptions() if options is None else options
+    opts.check()
     on_progress = progress if callable(progress) else None
-    if midpoints not in REPLAY_MIDPOINTS:
-        choices = ', '.join(REPLAY_MIDPOINTS)
-        raise BadInputError(f'--midpoints must be one of {choices}, not {midpoints!r}')
-    if imu is not None and imu not in IMU_MODES:
-        raise BadInputError(f'--imu must be one of {", ".join(IMU_MODES)}, not {imu!r}')
     with open_bag(bag) as reader:
         warnings = list(reader.warnings)
         js_topic = pick_topic(
-            reader, joint_states_topic, JOINT_STATE, 'joint_states', 'joint-state'
+            reader, opts.joint_states_topic, JOINT_STATE, 'joint_states', 'joint-state'
         )
-        model, _source = load_model(reader, urdf, reference_frame)
-        if midpoints == 'causal':
-            # the node's filter defaults unless an option was given (replay's fuse defaults
-            # differ: 9e-5 against the node's 1e-4 gyro noise density)
-            given = (
-                ('gyro_noise_density', gyro_noise_density, GYRO_NOISE_DENSITY),
-                ('gyro_bias_random_walk', gyro_bias_random_walk, GYRO_BIAS_RANDOM_WALK),
-                ('imu_link', imu_link or '', ''),
-            )
-            fusion = {k: v for k, v, default in given if v != default}
-            return _causal(
-                reader, model, js_topic, strict_joints, imu, imu_topic, warnings, on_progress,
-                fusion,
-            )  # fmt: skip
-        s = joint_samples(reader, js_topic, model, strict_joints)
-        warnings += s.warnings
-        s.skipped = dict(s.skipped)
-        vsrc = 'measured' if s.qdot is not None else 'differentiated positions'
-        gauge, s = sample_gauge(model, s, on_progress, midpoints)
-        _require_finite('attitude', gauge.Omega)  # what a non-finite Omega would give
-        _require_finite('attitude', gauge.Omega_mid)
-        topic = ''
-        if imu != 'off' and imu_topic != '':
-            required = bool(imu_topic) or imu == 'fuse'
-            topic = pick_topic(reader, imu_topic, IMU, 'imu', 'IMU', required=required)
-        if imu == 'fuse' and not topic:
-            raise BadInputError("--imu fuse needs an IMU topic (--imu-topic '' turns it off)")
-        mode = 'off' if not topic else (imu or 'fuse')
-        L: FloatArray = np.zeros(3)
-        fused: FusedImu | None = None
-        if mode == 'fuse':
-            series = read_imu(reader, topic)
-            if series.stamp_ns.size == 0:
-                raise BadInputError(f'{topic}: no usable IMU sample to fuse')
-            try:
-                R_ri, link = imu_link_rotation(model, imu_link, series.frame_id)
-            except ModelError as exc:
-                if imu == 'fuse' or imu_link:
-                    raise
-                warnings.append(f'{topic}: cannot fuse ({exc}); latching L from the first sample')
-                mode = 'latch'
-            else:
-                fused = fuse_imu(
-                    series,
-                    int(s.stamp_ns[0]),
-                    s.stamp_ns,
-                    gauge,
-                    R_ri,
-                    link,
-                    gyro_noise_density,
-                    gyro_bias_random_walk,
-                )
-                L = fused.angular_momentum[-1]
-        if mode == 'latch':
-            Lm = imu_angular_momentum(reader, topic, model, s.stamp_ns, s.q, gauge, warnings)
-            if Lm is not None:
-                L = Lm
-        if fused is not None:
-            R, omega = fused.R, fused.omega
+        model, _source = load_model(reader, opts.urdf, opts.reference_frame)
+        if opts.midpoints == 'causal':
+            return _causal(reader, model, js_topic, opts, warnings, on_progress)
+        return _whole_bag(reader, model, js_topic, opts, warnings, on_progress)
+
+
+def _whole_bag(
+    reader: BagReader,
+    model: FreeFloatingModel,
+    js_topic: str,
+    opts: ReplayOptions,
+    warnings: list[str],
+    progress: ProgressCallback | None,
+) -> ReplayResult:
+    """``midpoints`` 'spline' or 'exact': the cleaned samples, Omega and I^S at the samples
+    and mid-steps (:func:`sample_gauge`), L from the IMU (:func:`_imu_momentum`), then the
+    RKMK4 attitude and the body rate (eq. (31)), or the filter's with ``imu='fuse'``."""
+    s = joint_samples(reader, js_topic, model, opts.strict_joints)
+    warnings += s.warnings
+    s.skipped = dict(s.skipped)
+    vsrc = 'measured' if s.qdot is not None else 'differentiated positions'
+    gauge, s = sample_gauge(model, s, progress, opts.midpoints)
+    _require_finite('attitude', gauge.Omega)  # what a non-finite Omega would give
+    _require_finite('attitude', gauge.Omega_mid)
+    topic, mode, L, fused = _imu_momentum(reader, model, opts, s, gauge, warnings)
+    if fused is not None:
+        R, omega = fused.R, fused.omega
+    else:
+        use_L = bool(np.any(L != 0))
+        R = gauge.attitude(L if use_L else None)
+        omega = gauge.body_rate(R, L if use_L else None)
+    return _result(
+        reader,
+        model,
+        js_topic,
+        s.stamp_ns,
+        s.log_ns,
+        s.q,
+        continuous_quaternions(R),
+        R,
+        gauge.Omega,
+        omega,
+        gauge.locked_inertia,
+        L,
+        vsrc,
+        s.skipped,
+        warnings,
+        topic,
+        dict(s.ignored_joints),
+        mode,
+        fused,
+    )
+
+
+def _imu_momentum(
+    reader: BagReader,
+    model: FreeFloatingModel,
+    opts: ReplayOptions,
+    s: JointSamples,
+    gauge: SampledGauge,
+    warnings: list[str],
+) -> tuple[str, str, FloatArray, FusedImu | None]:
+    """The IMU topic, the mode used ('fuse', 'latch' or 'off'), the inertial L and, with
+    fuse, the filter's run (:func:`.imu.fuse_imu`) over the whole-bag samples.  A fuse that
+    was not asked for falls back to the latch when the IMU link is unknown (a warning)."""
+    topic = ''
+    imu = opts.imu
+    if imu != 'off' and opts.imu_topic != '':
+        required = bool(opts.imu_topic) or imu == 'fuse'
+        topic = pick_topic(reader, opts.imu_topic, IMU, 'imu', 'IMU', required=required)
+    if imu == 'fuse' and not topic:
+        raise BadInputError("--imu fuse needs an IMU topic (--imu-topic '' turns it off)")
+    mode = 'off' if not topic else (imu or 'fuse')
+    L: FloatArray = np.zeros(3)
+    fused: FusedImu | None = None
+    if mode == 'fuse':
+        series = read_imu(reader, topic)
+        if series.stamp_ns.size == 0:
+            raise BadInputError(f'{topic}: no usable IMU sample to fuse')
+        try:
+            R_ri, link = imu_link_rotation(model, opts.imu_link, series.frame_id)
+        except ModelError as exc:
+            if imu == 'fuse' or opts.imu_link:
+                raise
+            warnings.append(f'{topic}: cannot fuse ({exc}); latching L from the first sample')
+            mode = 'latch'
         else:
-            use_L = bool(np.any(L != 0))
-            R = gauge.attitude(L if use_L else None)
-            omega = gauge.body_rate(R, L if use_L else None)
-        return _result(
-            reader,
-            model,
-            js_topic,
-            s.stamp_ns,
-            s.log_ns,
-            s.q,
-            continuous_quaternions(R),
-            R,
-            gauge.Omega,
-            omega,
-            gauge.locked_inertia,
-            L,
-            vsrc,
-            s.skipped,
-            warnings,
-            topic,
-            dict(s.ignored_joints),
-            mode,
-            fused,
-        )
+            fused = fuse_imu(
+                series,
+                int(s.stamp_ns[0]),
+                s.stamp_ns,
+                gauge,
+                R_ri,
+                link,
+                opts.gyro_noise_density,
+                opts.gyro_bias_random_walk,
+            )
+            L = fused.angular_momentum[-1]
+    if mode == 'latch':
+        Lm = imu_angular_momentum(reader, topic, model, s.stamp_ns, s.q, gauge, warnings)
+        if Lm is not None:
+            L = Lm
+    return topic, mode, L, fused
 
 
 def _causal(
     reader: BagReader,
     model: FreeFloatingModel,
     js_topic: str,
-    strict_joints: bool,
-    imu: str | None,
-    imu_topic: str | None,
+    opts: ReplayOptions,
     warnings: list[str],
     progress: ProgressCallback | None,
-    fusion: dict[str, Any] | None = None,
 ) -> ReplayResult:
     """``midpoints='causal'``: the live node's streaming estimate (:mod:`.causal`): L = 0
     (``imu`` 'off', or no IMU topic), or the node's imu stage over joint_states and imu in log
     order (``imu`` 'fuse' or 'latch'; None: 'fuse' when the bag has an IMU topic), with the
-    filter options ``fusion`` (the node's parameters of the same names)."""
+    filter options given (:meth:`.options.ReplayOptions.node_fusion`; the node's parameters
+    of the same names)."""
+    imu, imu_topic = opts.imu, opts.imu_topic
     topic = ''
     if imu != 'off' and imu_topic != '':
         required = bool(imu_topic) or imu in ('fuse', 'latch')
         topic = pick_topic(reader, imu_topic, IMU, 'imu', 'IMU', required=required) or ''
     mode = (imu or 'fuse') if topic else 'off'
-    run = causal_replay(reader, js_topic, model, strict_joints, progress, None, topic, mode, fusion)
+    run = causal_replay(
+        reader, js_topic, model, opts.strict_joints, progress, None, topic, mode,
+        opts.node_fusion(),
+    )  # fmt: skip
     L = np.zeros(3) if run.angular_momentum is None else run.angular_momentum[-1]
     fused = None
     stage = run.stage

@@ -37,10 +37,11 @@ from gauge_ros.io.cdr import decode_joint_states
 
 from .aliases import FloatArray, IntArray, ProgressCallback
 from .centroidal import gauge_series
-from .imu import GYRO_BIAS_RANDOM_WALK, GYRO_NOISE_DENSITY
 from .inputs import IMU, JOINT_STATE, ODOMETRY, load_model, pick_topic
 from .integration import MIDPOINTS, cubic_midpoints, free_attitude
 from .joint_samples import match_layouts
+from .options import ReplayOptions
+from .pipeline import replay
 from .quaternions import continuous_quaternions
 from .result import RESTART, ReplayResult, Restart
 from .shape import shape_midpoints
@@ -231,84 +232,85 @@ def _chunk_result(
 
 def replay_chunks(
     bag: str | Path,
-    urdf: str | None = None,
-    joint_states_topic: str | None = None,
-    imu_topic: str | None = None,
-    reference_frame: str | None = None,
+    options: ReplayOptions | None = None,
+    *,
     chunk_steps: int = CHUNK_STEPS,
     progress: ProgressCallback | Literal[False] | None = None,
-    strict_joints: bool = False,
-    imu: str | None = None,
-    gyro_noise_density: float = GYRO_NOISE_DENSITY,
-    gyro_bias_random_walk: float = GYRO_BIAS_RANDOM_WALK,
-    imu_link: str | None = None,
-    midpoints: str = 'spline',
 ) -> Iterator[ReplayResult | Restart]:
-    """:func:`gauge_ros.replay.replay` of ``bag`` as a stream of per-chunk results (same
-    options); memory is bounded by the chunk where the bag streams (module docstring), else
-    :data:`RESTART` and the whole-bag result follow.  ``progress(done, total)``: samples done
-    of the topic's message count, after every chunk (the whole-bag replay's own calls after
-    a fallback).  Raises what :func:`replay` raises."""
-    from .pipeline import replay
+    """:func:`gauge_ros.replay.replay` of ``bag`` as a stream of per-chunk results.
 
+    Memory is bounded by the chunk where the bag streams (module docstring), else
+    :data:`RESTART` and the whole-bag result follow.
+
+    Args:
+        bag: a rosbag2 directory or a single .mcap file.
+        options: the replay's options (:class:`.options.ReplayOptions`; None: the defaults).
+        chunk_steps: samples per chunk (rounded down to a multiple of 64, at least 64).
+        progress: ``progress(done, total)``: samples done of the topic's message count, after
+            every chunk (the whole-bag replay's own calls after a fallback); None or False:
+            not called.
+
+    Yields:
+        One :class:`ReplayResult` per chunk, or :data:`RESTART` and the whole-bag result.
+
+    Raises:
+        GaugeRosError: what :func:`gauge_ros.replay.replay` raises.
+    """
+    opts = ReplayOptions() if options is None else options
     on_progress = progress if callable(progress) else None
-
     size = max(64, int(chunk_steps) // 64 * 64)
     streamed = 0
     try:
         with open_bag(bag) as reader:
-            warnings = list(reader.warnings)
-            topic = pick_topic(
-                reader, joint_states_topic, JOINT_STATE, 'joint_states', 'joint-state'
-            )
-            model, _source = load_model(reader, urdf, reference_frame)
-            if midpoints not in MIDPOINTS:
-                raise _NotStreamable  # the whole-bag replay names the choices
-            if (
-                imu != 'off'
-                and imu_topic != ''
-                and pick_topic(reader, imu_topic, IMU, 'imu', 'IMU', False)
-            ):
-                raise _NotStreamable
-            gt = pick_topic(reader, None, ODOMETRY, 'ground_truth', 'ground truth', False)
-            if gt and 'ground_truth' in gt:
-                raise _NotStreamable
-            carry: _Carry | None = None
-            total = max(1, reader.topics[topic].message_count)
-            done = 0
-            for (stamp, log_ns, q, qdot), nxt in _with_next(
-                _samples(reader, topic, model, size, strict_joints)
-            ):
-                if carry is None and stamp.size < 2:
-                    raise _NotStreamable
-                chunk, carry = _chunk_result(
-                    model, topic, warnings, stamp, log_ns, q, qdot, carry, nxt, midpoints
-                )
+            for chunk in _stream(reader, opts, size, on_progress):
                 streamed += 1
-                done += chunk.n_samples
-                if on_progress is not None:
-                    on_progress(min(done, total - 1), total)
                 yield chunk
-            if on_progress is not None:
-                on_progress(total, total)
-            if carry is None:
-                raise _NotStreamable
             return
     except (_NotStreamable, GaugeRosError):
         pass  # the whole-bag replay decides (and raises the same one-line error)
     if streamed:
         yield RESTART
-    yield replay(
-        bag,
-        urdf=urdf,
-        joint_states_topic=joint_states_topic,
-        imu_topic=imu_topic,
-        reference_frame=reference_frame,
-        progress=progress,
-        strict_joints=strict_joints,
-        imu=imu,
-        gyro_noise_density=gyro_noise_density,
-        gyro_bias_random_walk=gyro_bias_random_walk,
-        imu_link=imu_link,
-        midpoints=midpoints,
-    )
+    yield replay(bag, opts, progress=progress)
+
+
+def _stream(
+    reader: BagReader,
+    opts: ReplayOptions,
+    size: int,
+    on_progress: ProgressCallback | None,
+) -> Iterator[ReplayResult]:
+    """The chunks of :func:`replay_chunks` while the bag streams; raises _NotStreamable
+    where it needs a whole-bag step."""
+    warnings = list(reader.warnings)
+    topic = pick_topic(reader, opts.joint_states_topic, JOINT_STATE, 'joint_states', 'joint-state')
+    model, _source = load_model(reader, opts.urdf, opts.reference_frame)
+    if opts.midpoints not in MIDPOINTS:
+        raise _NotStreamable  # the whole-bag replay names the choices
+    if (
+        opts.imu != 'off'
+        and opts.imu_topic != ''
+        and pick_topic(reader, opts.imu_topic, IMU, 'imu', 'IMU', False)
+    ):
+        raise _NotStreamable
+    gt = pick_topic(reader, None, ODOMETRY, 'ground_truth', 'ground truth', False)
+    if gt and 'ground_truth' in gt:
+        raise _NotStreamable
+    carry: _Carry | None = None
+    total = max(1, reader.topics[topic].message_count)
+    done = 0
+    for (stamp, log_ns, q, qdot), nxt in _with_next(
+        _samples(reader, topic, model, size, opts.strict_joints)
+    ):
+        if carry is None and stamp.size < 2:
+            raise _NotStreamable
+        chunk, carry = _chunk_result(
+            model, topic, warnings, stamp, log_ns, q, qdot, carry, nxt, opts.midpoints
+        )
+        done += chunk.n_samples
+        if on_progress is not None:
+            on_progress(min(done, total - 1), total)
+        yield chunk
+    if on_progress is not None:
+        on_progress(total, total)
+    if carry is None:
+        raise _NotStreamable
