@@ -37,7 +37,7 @@ given to :func:`causal_replay` (the node's ``angular_momentum`` parameter).
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -46,8 +46,9 @@ from numpy.typing import ArrayLike
 from gauge_ros.errors import BadInputError, GaugeRosError
 from gauge_ros.estimation.imu_stream import PUBLISH, ImuStage
 from gauge_ros.estimation.joints import JointStateMapper
-from gauge_ros.estimation.stream import JointStateStream
-from gauge_ros.io.cdr import decode_joint_states
+from gauge_ros.estimation.stream import JointSample, JointStateStream
+from gauge_ros.io.cdr import JointStateBatch, decode_joint_states
+from gauge_ros.io.serde import deserialize
 
 from .aliases import FloatArray, IntArray, ProgressCallback
 from .joint_samples import ignored_joints_line
@@ -92,6 +93,72 @@ def _sign_continuous(quat: FloatArray) -> FloatArray:
     return quat
 
 
+@dataclass
+class _Messages:
+    """A bag's joint-state (and imu) messages in the order the node gets them."""
+
+    log_ns: IntArray  # (n_msg,) joint-state log times
+    batch: JointStateBatch  # the joint states, decoded in groups of one layout
+    imu_log: IntArray  # imu log times
+    imu_datas: list[bytes]  # imu CDR bytes
+    order: IntArray  # merged log order: index < n_msg a joint message, else imu j - n_msg
+    group: IntArray  # (n_msg,) the batch group of each joint message (-1: undecodable)
+    row: IntArray  # (n_msg,) its row in that group
+
+    @property
+    def n_msg(self) -> int:
+        """The number of joint-state messages."""
+        return len(self.group)
+
+
+def _messages(reader: BagReader, topic: str, imu_topic: str) -> _Messages:
+    """The joint states of ``topic`` decoded, merged with those of ``imu_topic`` ('' for none)
+    in log order (at one log time: joint_states first)."""
+    log_ns, datas = reader.read_topic(topic)
+    batch = decode_joint_states(datas)
+    n_msg = len(datas)
+    imu_log, imu_datas = reader.read_topic(imu_topic) if imu_topic else (log_ns[:0], [])
+    order = np.lexsort((np.r_[np.zeros(n_msg), np.ones(len(imu_datas))], np.r_[log_ns, imu_log]))
+    group = np.full(n_msg, -1, dtype=np.intp)
+    row = np.zeros(n_msg, dtype=np.intp)
+    for gi, g in enumerate(batch.groups):
+        group[g.index] = gi
+        row[g.index] = np.arange(len(g.index))
+    return _Messages(log_ns, batch, imu_log, imu_datas, order, group, row)
+
+
+@dataclass
+class _Published:
+    """What the node publishes, sample by sample (the rows of :class:`CausalRun`)."""
+
+    stamps: list[int] = field(default_factory=list)
+    logs: list[int] = field(default_factory=list)
+    qs: list[FloatArray] = field(default_factory=list)
+    Oms: list[FloatArray] = field(default_factory=list)
+    Is: list[FloatArray] = field(default_factory=list)
+    quats: list[FloatArray] = field(default_factory=list)
+    omegas: list[FloatArray] = field(default_factory=list)
+    Rs: list[FloatArray] = field(default_factory=list)
+    Ls: list[FloatArray] = field(default_factory=list)
+    biases: list[FloatArray] = field(default_factory=list)
+    measured: bool = True
+
+    def add(self, s: JointSample, stage: ImuStage, log_ns: int, has_velocity: bool) -> None:
+        """One published sample ``s`` (the stream's) and the stage's attitude after it."""
+        self.measured = self.measured and has_velocity
+        self.stamps.append(s.t_ns)
+        self.logs.append(log_ns)
+        self.qs.append(s.q)
+        self.Oms.append(s.terms.Omega)
+        self.Is.append(s.terms.locked_inertia)
+        self.quats.append(stage.quaternion)
+        self.omegas.append(stage.body_rate)
+        self.Rs.append(stage.attitude)
+        self.Ls.append(np.array(stage.angular_momentum, dtype=float))
+        if stage.fusion is not None:
+            self.biases.append(stage.fusion.bias)
+
+
 def causal_replay(
     reader: BagReader,
     topic: str,
@@ -105,24 +172,32 @@ def causal_replay(
 ) -> CausalRun:
     """The joint-state messages of ``topic`` through :class:`JointStateStream`, in log order,
     with those of ``imu_topic`` merged in when ``imu_mode`` is 'fuse' or 'latch' (module
-    docstring).  ``progress(done, total)`` counts messages.  ``angular_momentum``: a known
-    inertial L (the node's parameter ``angular_momentum``; default 0).  ``fusion``: keyword
-    arguments of :class:`ImuStage` (the node's parameters: ``gyro_noise_density``,
-    ``gyro_bias_random_walk``, ``imu_link``, ...; default the node's defaults).  Raises
-    BadInputError (one line) when fewer than two messages are usable."""
-    log_ns, datas = reader.read_topic(topic)
-    batch = decode_joint_states(datas)
-    n_msg = len(datas)
+    docstring).
+
+    Args:
+        reader: the open bag.
+        topic: the JointState topic.
+        model: the robot model (known from the start).
+        strict_joints: refuse joint states naming joints the model lacks.
+        progress: ``progress(done, total)``, counting messages.
+        angular_momentum: a known inertial L (the node's parameter ``angular_momentum``;
+            default 0).
+        imu_topic: the Imu topic ('' for none).
+        imu_mode: 'fuse', 'latch' or 'off'.
+        fusion: keyword arguments of :class:`ImuStage` (the node's parameters:
+            ``gyro_noise_density``, ``gyro_bias_random_walk``, ``imu_link``, ...; default the
+            node's defaults).
+
+    Returns:
+        The samples the node publishes and what it made of them.
+
+    Raises:
+        BadInputError: fewer than two messages are usable (one line).
+    """
     if imu_mode == 'off':
         imu_topic = ''
-    imu_log, imu_datas = reader.read_topic(imu_topic) if imu_topic else (log_ns[:0], [])
-    # merged log order, joint_states first at one log time: index < n_msg a joint message
-    order = np.lexsort((np.r_[np.zeros(n_msg), np.ones(len(imu_datas))], np.r_[log_ns, imu_log]))
-    group = np.full(n_msg, -1, dtype=np.intp)
-    row = np.zeros(n_msg, dtype=np.intp)
-    for gi, g in enumerate(batch.groups):
-        group[g.index] = gi
-        row[g.index] = np.arange(len(g.index))
+    msgs = _messages(reader, topic, imu_topic)
+    batch, log_ns = msgs.batch, msgs.log_ns
     now = [0]
 
     def log_time() -> int:  # the stream's clock (for a message stamped 0): its log time
@@ -140,85 +215,76 @@ def causal_replay(
         **(fusion or {}),
     )
     stage.set_model(model)
-    Ls: list[FloatArray] = []
-    biases: list[FloatArray] = []
     skipped: dict[str, int] = {}
     if batch.bad:
         skipped['undecodable'] = len(batch.bad)
     ignored: dict[str, int] = {}
-    stamps: list[int] = []
-    logs: list[int] = []
-    qs: list[FloatArray] = []
-    Oms: list[FloatArray] = []
-    Is: list[FloatArray] = []
-    quats: list[FloatArray] = []
-    omegas: list[FloatArray] = []
-    Rs: list[FloatArray] = []
-    measured = True
-    n_all = len(order)
-    for done, j in enumerate(order.tolist()):
+    out = _Published()
+    n_all = len(msgs.order)
+    for done, j in enumerate(msgs.order.tolist()):
         if progress is not None and done % PROGRESS_EVERY == 0:
             progress(done, n_all)
-        if j >= n_msg:
-            now[0] = int(imu_log[j - n_msg])
-            _imu_message(stage, imu_datas[j - n_msg], log_time)
+        if j >= msgs.n_msg:
+            now[0] = int(msgs.imu_log[j - msgs.n_msg])
+            _imu_message(stage, msgs.imu_datas[j - msgs.n_msg], log_time)
             continue
-        k = j
-        gi = int(group[k])
+        gi = int(msgs.group[j])
         if gi < 0:
             continue  # undecodable, counted above
-        g, r = batch.groups[gi], int(row[k])
-        now[0] = int(log_ns[k])
+        g, r = batch.groups[gi], int(msgs.row[j])
+        now[0] = int(log_ns[j])
         n_ignored = mapper.ignored
-        out = stream.push_imu_stage(
+        pushed = stream.push_imu_stage(
             stage, int(g.stamp_ns[r]), g.names, g.position[r], g.velocity[r]
         )
         if mapper.ignored != n_ignored:  # mapped with names the model lacks (as the node counts)
             for name in g.names:
                 if name not in mapper.index and name not in mapper.ignore:
                     ignored[name] = ignored.get(name, 0) + 1
-        if out is None or out[1] != PUBLISH:
+        if pushed is None or pushed[1] != PUBLISH:
             continue  # bad (counted), or not published (the latch or the filter waits)
-        s = out[0]
-        measured = measured and g.velocity.shape[1] > 0
-        stamps.append(s.t_ns)
-        logs.append(now[0])
-        qs.append(s.q)
-        Oms.append(s.terms.Omega)
-        Is.append(s.terms.locked_inertia)
-        quats.append(stage.quaternion)
-        omegas.append(stage.body_rate)
-        Rs.append(stage.attitude)
-        Ls.append(np.array(stage.angular_momentum, dtype=float))
-        if stage.fusion is not None:
-            biases.append(stage.fusion.bias)
+        out.add(pushed[0], stage, now[0], g.velocity.shape[1] > 0)
     if progress is not None:
         progress(n_all, n_all)
     for counts in (stream.counts, stage.events.counts):
         for kind, c in counts.items():
             skipped[kind] = skipped.get(kind, 0) + c
-    if len(stamps) < 2:
+    return _run(out, topic, skipped, ignored, mode, stage)
+
+
+def _run(
+    out: _Published,
+    topic: str,
+    skipped: dict[str, int],
+    ignored: dict[str, int],
+    mode: str,
+    stage: ImuStage,
+) -> CausalRun:
+    """The :class:`CausalRun` of the published samples; BadInputError for fewer than two."""
+    if len(out.stamps) < 2:
         detail = ', '.join(f'{v} {k}' for k, v in sorted(skipped.items())) or 'no messages'
         raise BadInputError(
-            f'only {len(stamps)} usable joint-state sample on {topic} ({detail}): need at least 2'
+            f'only {len(out.stamps)} usable joint-state sample on {topic} ({detail}): '
+            'need at least 2'
         )
     warnings = [ignored_joints_line(ignored)] if ignored else []
+    biases = out.biases
     return CausalRun(
-        stamp_ns=np.array(stamps, dtype=np.int64),
-        log_ns=np.array(logs, dtype=np.int64),
-        q=np.array(qs),
-        quaternion=_sign_continuous(np.array(quats)),
-        R=np.array(Rs),
-        Omega=np.array(Oms),
-        omega=np.array(omegas),
-        locked_inertia=np.array(Is),
+        stamp_ns=np.array(out.stamps, dtype=np.int64),
+        log_ns=np.array(out.logs, dtype=np.int64),
+        q=np.array(out.qs),
+        quaternion=_sign_continuous(np.array(out.quats)),
+        R=np.array(out.Rs),
+        Omega=np.array(out.Oms),
+        omega=np.array(out.omegas),
+        locked_inertia=np.array(out.Is),
         skipped=skipped,
         warnings=warnings,
         ignored_joints=ignored,
-        velocity_source='measured' if measured else 'differentiated positions',
+        velocity_source='measured' if out.measured else 'differentiated positions',
         imu_mode=mode,
-        angular_momentum=np.array(Ls) if mode != 'off' else None,
-        gyro_bias=np.array(biases) if biases and len(biases) == len(stamps) else None,
+        angular_momentum=np.array(out.Ls) if mode != 'off' else None,
+        gyro_bias=np.array(biases) if biases and len(biases) == len(out.stamps) else None,
         stage=stage if mode != 'off' else None,
     )
 
@@ -226,8 +292,6 @@ def causal_replay(
 def _imu_message(stage: ImuStage, data: bytes, clock_ns: Callable[[], int]) -> None:
     """One imu message into the stage, as the node's ``_on_imu`` (stamp 0: ``clock_ns()``);
     bytes no Imu parser reads are counted (``imu_undecodable``)."""
-    from gauge_ros.io.serde import deserialize
-
     try:
         m = deserialize(data, 'sensor_msgs/msg/Imu')
     except GaugeRosError:
