@@ -13,7 +13,7 @@ bags, this one otherwise.  Any failure of ``rosbags`` (a truncated or corrupt ``
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +37,7 @@ def _one_line(exc: BaseException) -> str:
     return text[:300]
 
 
-def _offers(qos_list: Any) -> list[dict]:
+def _offers(qos_list: Any) -> list[qosmod.Profile]:
     """rosbags' ``Qos`` tuples -> version-9 profile dicts (enum values are the rmw ones)."""
     out = []
     for q in qos_list or ():
@@ -67,10 +67,10 @@ class RosbagsReader(BagReader):
     file, read through ``rosbags.highlevel.AnyReader`` (see module doc).  Bags without message
     definitions are read with the Humble (rosbag2) or Noetic (ROS 1) typestore."""
 
-    def __init__(self, path):
-        from rosbags.highlevel import AnyReader
-        from rosbags.interfaces import ConnectionExtRosbag2
-        from rosbags.typesys import Stores, get_typestore
+    def __init__(self, path: str | Path) -> None:
+        from rosbags.highlevel import AnyReader  # noqa: PLC0415 - rosbags: only for .db3/.bag
+        from rosbags.interfaces import ConnectionExtRosbag2  # noqa: PLC0415 - rosbags: only for .db3/.bag
+        from rosbags.typesys import Stores, get_typestore  # noqa: PLC0415 - rosbags: only for .db3/.bag
 
         self.path = Path(path)
         self.warnings: list[str] = []
@@ -127,13 +127,14 @@ class RosbagsReader(BagReader):
         self.start_ns = int(reader.start_time) if self.message_count else 0
         self.end_ns = int(reader.end_time) if self.message_count else 0
 
-    def close(self):
+    def close(self) -> None:
+        """Close the rosbags reader."""
         reader, self._any = getattr(self, '_any', None), None
         if reader is not None and reader.stack is not None:
             reader.close()
 
     # ------------------------------------------------------------------ reading
-    def _raw(self, topics) -> Iterator[tuple[str, str, int, bytes]]:
+    def _raw(self, topics: str | Iterable[str] | None) -> Iterator[tuple[str, str, int, bytes]]:
         """``(topic, type, log time ns, CDR bytes)`` in log-time order."""
         if self._any is None:
             raise BagError(f'{self.path}: the bag is closed')
@@ -153,10 +154,12 @@ class RosbagsReader(BagReader):
         except Exception as exc:  # a torn .db3/.bag shows here, mid-iteration
             raise BagError(f'{self.path}: cannot read the bag ({_one_line(exc)})') from None
 
-    def batches(self, topics=None, size: int = 0) -> Iterator[list]:
+    def batches(
+        self, topics: str | Iterable[str] | None = None, size: int = 0
+    ) -> Iterator[list[Record]]:
         """Lists of about ``size`` :class:`Record` (``_BATCH`` when 0) in log-time order."""
         n = size if size > 0 else _BATCH
-        batch: list = []
+        batch: list[Record] = []
         for topic, msgtype, t, data in self._raw(topics):
             batch.append(Record(topic, msgtype, t, data, t))
             if len(batch) >= n:
@@ -165,14 +168,15 @@ class RosbagsReader(BagReader):
         if batch:
             yield batch
 
-    def messages(self, topics=None) -> Iterator[Record]:
+    def messages(self, topics: str | Iterable[str] | None = None) -> Iterator[Record]:
         """Every :class:`Record` in time order (publish time = log time)."""
         for batch in self.batches(topics):
             yield from batch
 
-    def read_topic(self, topic: str) -> tuple[np.ndarray, list]:
+    def read_topic(self, topic: str) -> tuple[np.ndarray, list[Any]]:
         """All messages of one topic: (log times ns as int64 array, list of CDR bytes)."""
-        times, datas = [], []
+        times: list[int] = []
+        datas: list[Any] = []
         for _topic, _type, t, data in self._raw(topic):
             times.append(t)
             datas.append(data)
@@ -204,7 +208,7 @@ def _needs_rosbags(path: Path) -> bool:
     return False
 
 
-def open_bag(path) -> BagReader:
+def open_bag(path: str | Path) -> BagReader:
     """The reader for the bag at ``path``: :class:`~gauge_ros.io.reader.BagReader` (MCAP, our
     fast reader) or :class:`RosbagsReader` (sqlite3 / compressed rosbag2, ROS 1 ``.bag``)."""
     p = Path(path)

@@ -14,12 +14,19 @@ is checked against rclpy's deserializer in ``test/test_io_cdr.py``.
 
 from __future__ import annotations
 
+import json
 import struct
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any, TypeAlias
 
 import numpy as np
 
 from gauge_ros.errors import BagError
+from gauge_ros.io import msgdefs
+
+BytesLike: TypeAlias = bytes | bytearray | memoryview
+"""The bytes of one serialized message (a slice of a mapped file, or a copy)."""
 
 
 class CdrError(BagError):
@@ -29,7 +36,7 @@ class CdrError(BagError):
 class _Cursor:
     __slots__ = ('buf', 'off', 'end', 'fmt', 'spans')
 
-    def __init__(self, buf):
+    def __init__(self, buf: BytesLike) -> None:
         if len(buf) < 4:
             raise CdrError('message shorter than its CDR header')
         kind = buf[1]
@@ -39,14 +46,14 @@ class _Cursor:
         self.buf = buf
         self.off = 4
         self.end = len(buf)
-        self.spans = []  # byte ranges holding data (not alignment padding)
+        self.spans: list[tuple[int, int]] = []  # byte ranges holding data (not alignment padding)
 
-    def align(self, n):
+    def align(self, n: int) -> None:
         r = (self.off - 4) % n
         if r:
             self.off += n - r
 
-    def take(self, code, size):
+    def take(self, code: str, size: int) -> Any:
         self.align(size)
         if self.off + size > self.end:
             raise CdrError('message truncated')
@@ -55,10 +62,10 @@ class _Cursor:
         self.off += size
         return v
 
-    def u32(self):
-        return self.take('I', 4)
+    def u32(self) -> int:
+        return int(self.take('I', 4))
 
-    def string(self):
+    def string(self) -> str:
         n = self.u32()
         if n > self.end - self.off:
             raise CdrError('string runs past the message')
@@ -67,7 +74,7 @@ class _Cursor:
         self.off += n
         return s
 
-    def f64_seq(self):
+    def f64_seq(self) -> tuple[int, int]:
         n = self.u32()
         if n == 0:
             return self.off, 0
@@ -85,17 +92,17 @@ class JointStateLayout:
 
     length: int
     stamp_off: int
-    names: tuple
-    names_span: tuple  # (start, end) byte range of frame_id + names
+    names: tuple[str, ...]
+    names_span: tuple[int, int]  # (start, end) byte range of frame_id + names
     key_columns: np.ndarray  # data bytes (no padding) from the header to the last count
     frame_id: str
-    position: tuple  # (offset, count)
-    velocity: tuple
-    effort: tuple
+    position: tuple[int, int]  # (offset, count)
+    velocity: tuple[int, int]
+    effort: tuple[int, int]
     little_endian: bool
 
 
-def jointstate_layout(buf) -> JointStateLayout:
+def jointstate_layout(buf: BytesLike) -> JointStateLayout:
     """Parse one JointState CDR message (CdrError if it does not parse)."""
     c = _Cursor(buf)
     stamp_off = c.off
@@ -134,7 +141,7 @@ def jointstate_layout(buf) -> JointStateLayout:
 class JointStateGroup:
     """Messages that share joint names and array lengths (one row each)."""
 
-    names: tuple
+    names: tuple[str, ...]
     index: np.ndarray  # positions of these messages in the input list
     stamp_ns: np.ndarray  # header stamps (int64 ns)
     position: np.ndarray  # (N, len(position))
@@ -144,11 +151,11 @@ class JointStateGroup:
 
 @dataclass
 class JointStateBatch:
-    groups: list  # [JointStateGroup]
-    bad: list  # [(index, reason)] messages that did not parse
+    groups: list[JointStateGroup]
+    bad: list[tuple[int, str]]  # (index, reason) of the messages that did not parse
 
 
-def _f64_block(mat, off, n, le):
+def _f64_block(mat: np.ndarray, off: int, n: int, le: bool) -> np.ndarray:
     if n == 0:
         return np.zeros((mat.shape[0], 0))
     block = np.ascontiguousarray(mat[:, off : off + 8 * n])
@@ -157,7 +164,11 @@ def _f64_block(mat, off, n, le):
     )
 
 
-def _extract(lay, mat):
+def _extract(
+    lay: JointStateLayout, mat: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Stamps (ns), positions, velocities and efforts of messages of one layout (the rows
+    of ``mat``, one message each)."""
     le = lay.little_endian
     so = lay.stamp_off
     sec = (
@@ -180,14 +191,14 @@ def _extract(lay, mat):
     )
 
 
-def decode_joint_states(datas) -> JointStateBatch:
+def decode_joint_states(datas: Sequence[BytesLike]) -> JointStateBatch:
     """CDR bytes of many JointState messages -> groups of numpy arrays (see module doc)."""
     bad = []
     lengths = np.fromiter((len(d) for d in datas), dtype=np.int64, count=len(datas))
     parts: dict = {}  # (names, npos, nvel, neff) -> [(index array, stamps, pos, vel, eff)]
     for length in np.unique(lengths):
         idx = np.flatnonzero(lengths == length)
-        mat = np.frombuffer(b''.join([datas[i] for i in idx]), dtype=np.uint8).reshape(
+        mat = np.frombuffer(b''.join([datas[i] for i in idx.tolist()]), dtype=np.uint8).reshape(
             len(idx), int(length)
         )
         rows = np.arange(len(idx))
@@ -233,7 +244,7 @@ def decode_joint_states(datas) -> JointStateBatch:
     return JointStateBatch(groups=groups, bad=bad)
 
 
-def decode_string(buf) -> str:
+def decode_string(buf: BytesLike) -> str:
     """``std_msgs/msg/String`` CDR bytes -> its ``data`` (a robot_description without rclpy's
     type support): the encapsulation header, then ``uint32 length (with NUL)`` + UTF-8 bytes.
     CdrError if it does not parse."""
@@ -250,15 +261,15 @@ def decode_string(buf) -> str:
         raise CdrError(f'string is not UTF-8 ({exc.reason})') from None
 
 
-def decode_header_stamp(buf) -> int:
+def decode_header_stamp(buf: BytesLike) -> int:
     """Header stamp (ns) of any message that starts with ``std_msgs/Header``."""
     c = _Cursor(buf)
     sec = c.take('i', 4)
     nsec = c.take('I', 4)
-    return sec * 1_000_000_000 + nsec
+    return int(sec) * 1_000_000_000 + int(nsec)
 
 
-def decode_odometry_orientation(datas):
+def decode_odometry_orientation(datas: Sequence[BytesLike]) -> tuple[np.ndarray, np.ndarray]:
     """nav_msgs/Odometry: (stamp_ns (N,), quaternion wxyz (N,4)) from CDR bytes.
 
     Layout: Header, string child_frame_id, PoseWithCovariance{Pose{Point, Quaternion}, ...}.
@@ -297,11 +308,7 @@ _STRINGS = {17, 19, 21}
 _WSTRINGS = {18, 20, 22}
 
 
-def _load_descriptions(msgtype: str) -> dict:
-    import json
-
-    from gauge_ros.io import msgdefs
-
+def _load_descriptions(msgtype: str) -> dict[str, Any]:
     pkg, name = msgdefs.split_type(msgtype)
     path = msgdefs._find(pkg, name, '.json')
     doc = json.loads(path.read_text(encoding='utf-8'))['type_description_msg']
@@ -311,25 +318,23 @@ def _load_descriptions(msgtype: str) -> dict:
     return out
 
 
-_DESC_CACHE: dict = {}
+_DESC_CACHE: dict[str, dict[str, Any]] = {}
 
 
-def _type_descriptions_cached(msgtype: str) -> dict:
+def _type_descriptions_cached(msgtype: str) -> dict[str, Any]:
     d = _DESC_CACHE.get(msgtype)
     if d is None:
         d = _DESC_CACHE[msgtype] = _load_descriptions(msgtype)
     return d
 
 
-def cdr_size(buf, msgtype: str) -> int:
+def cdr_size(buf: BytesLike, msgtype: str) -> int:
     """Exact length of the CDR data (header included) of one ``msgtype`` message in ``buf``."""
-    from gauge_ros.io import msgdefs
-
     msgtype = msgdefs.normalize_type(msgtype)
     descs = _type_descriptions_cached(msgtype)
     c = _Cursor(buf)
 
-    def walk(typename):
+    def walk(typename: str) -> None:
         for f in descs[typename]:
             t = f['type']
             tid = t['type_id']

@@ -15,9 +15,20 @@ import mmap
 import os
 import struct
 import zlib
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TypeAlias
+
+import lz4.frame
+import zstandard
 
 from gauge_ros.errors import BagError
+
+Buffer: TypeAlias = bytes | bytearray | memoryview | mmap.mmap
+"""Bytes of the file (a slice of the map, or a decompressed chunk)."""
+ChunkRow: TypeAlias = tuple[int, int, int, bytes | memoryview]
+"""One message of a chunk: ``(log_time, channel_id, publish_time, data)``."""
 
 MAGIC = b'\x89MCAP0\r\n'
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = (
@@ -62,10 +73,10 @@ class Channel:
     schema_id: int
     topic: str
     message_encoding: str
-    metadata: dict = field(default_factory=dict)
+    metadata: dict[str, str] = field(default_factory=dict)
 
 
-def _string(buf, off):
+def _string(buf: Buffer, off: int) -> tuple[str, int]:
     (n,) = _U32.unpack_from(buf, off)
     off += 4
     if off + n > len(buf):
@@ -73,11 +84,11 @@ def _string(buf, off):
     return bytes(buf[off : off + n]).decode('utf-8', errors='replace'), off + n
 
 
-def _map(buf, off):
+def _map(buf: Buffer, off: int) -> tuple[dict[str, str], int]:
     (n,) = _U32.unpack_from(buf, off)
     off += 4
     end = off + n
-    out = {}
+    out: dict[str, str] = {}
     while off < end:
         k, off = _string(buf, off)
         v, off = _string(buf, off)
@@ -85,7 +96,7 @@ def _map(buf, off):
     return out, end
 
 
-def _parse_schema(buf) -> Schema:
+def _parse_schema(buf: Buffer) -> Schema:
     (sid,) = _U16.unpack_from(buf, 0)
     name, off = _string(buf, 2)
     enc, off = _string(buf, off)
@@ -93,7 +104,7 @@ def _parse_schema(buf) -> Schema:
     return Schema(sid, name, enc, bytes(buf[off + 4 : off + 4 + n]))
 
 
-def _parse_channel(buf) -> Channel:
+def _parse_channel(buf: Buffer) -> Channel:
     cid, sid = struct.unpack_from('<HH', buf, 0)
     topic, off = _string(buf, 4)
     enc, off = _string(buf, off)
@@ -101,7 +112,7 @@ def _parse_channel(buf) -> Channel:
     return Channel(cid, sid, topic, enc, meta)
 
 
-def _parse_chunk_index(buf) -> tuple[int, frozenset[int]]:
+def _parse_chunk_index(buf: Buffer) -> tuple[int, frozenset[int]]:
     """(chunk record offset, ids of the channels with message indexes) of a ChunkIndex record:
     start/end time, chunk start offset, chunk length (u64 each), then the map of message index
     offsets (u32 byte length, entries of u16 channel id + u64 offset); no ids when the record
@@ -116,16 +127,12 @@ def _parse_chunk_index(buf) -> tuple[int, frozenset[int]]:
     return start, ids
 
 
-def _decompress(compression: str, data, size: int) -> bytes:
+def _decompress(compression: str, data: Buffer, size: int) -> bytes:
     if compression == '':
         return bytes(data)
     if compression == 'zstd':
-        import zstandard
-
         return zstandard.ZstdDecompressor().decompress(bytes(data), max_output_size=size)
     if compression == 'lz4':
-        import lz4.frame
-
         return lz4.frame.decompress(bytes(data))
     raise Damage(f'unsupported chunk compression {compression!r}')
 
@@ -133,7 +140,7 @@ def _decompress(compression: str, data, size: int) -> bytes:
 class McapFile:
     """One MCAP file, memory-mapped.  BagError (one line) when it is not an MCAP at all."""
 
-    def __init__(self, path):
+    def __init__(self, path: str | Path) -> None:
         self.path = str(path)
         try:
             fd = os.open(self.path, os.O_RDONLY)
@@ -162,7 +169,8 @@ class McapFile:
         self.intact = False
         self._read_header()
 
-    def close(self):
+    def close(self) -> None:
+        """Unmap the file."""
         try:
             self.buf.release()
             self._mm.close()
@@ -170,7 +178,7 @@ class McapFile:
             pass
 
     # ------------------------------------------------------------------ header / summary
-    def _read_header(self):
+    def _read_header(self) -> None:
         off = len(MAGIC)
         if off + 9 > self.size:
             self.damage, self.damage_offset = 'no header record', off
@@ -244,7 +252,7 @@ class McapFile:
         return True
 
     # ------------------------------------------------------------------ data section
-    def chunks(self, channel_ids=None):
+    def chunks(self, channel_ids: Iterable[int] | None = None) -> Iterator[list[ChunkRow]]:
         """Yield lists of ``(log_time, channel_id, publish_time, data)``, one list per chunk
         (or per loose message), in file order.  Schemas/channels met on the way are recorded.
         Stops at DataEnd, the footer, or the first damage (then ``damage`` is set).  With
@@ -306,11 +314,11 @@ class McapFile:
                 return
             off = end
 
-    def _set_damage(self, why: str, off: int):
+    def _set_damage(self, why: str, off: int) -> None:
         self.damage = why
         self.damage_offset = off
 
-    def _chunk(self, body, want):
+    def _chunk(self, body: Buffer, want: set[int] | None) -> list[ChunkRow]:
         t0, t1, usize, crc = _CHUNK_HEAD.unpack_from(body, 0)
         comp, o = _string(body, 28)
         (clen,) = _U64.unpack_from(body, o)
@@ -322,7 +330,7 @@ class McapFile:
             raise Damage(f'chunk decompressed to {len(data)} bytes, expected {usize}')
         if crc and zlib.crc32(data) != crc:
             raise Damage('chunk CRC mismatch')
-        out: list[tuple[int, int, int, bytes]] = []
+        out: list[ChunkRow] = []
         append = out.append
         off, size = 0, len(data)
         unpack_rec, unpack_msg = _REC.unpack_from, _MSG.unpack_from

@@ -12,7 +12,11 @@ from __future__ import annotations
 
 import struct
 import zlib
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from typing import BinaryIO
+
+import lz4.frame
+import zstandard
 
 MAGIC = b'\x89MCAP0\r\n'
 _MSG_HEAD = struct.Struct('<BQHIQQ')  # opcode, record length, channel, sequence, log, publish
@@ -25,7 +29,7 @@ def _s(text: str) -> bytes:
     return _U32.pack(len(b)) + b
 
 
-def _map_ss(d: dict) -> bytes:
+def _map_ss(d: dict[str, str]) -> bytes:
     body = b''.join(_s(k) + _s(v) for k, v in d.items())
     return _U32.pack(len(body)) + body
 
@@ -43,17 +47,15 @@ class McapStream:
     """Write one MCAP file to a binary stream: ``start``, ``add_schema``, ``add_channel``,
     ``add_message``, ``flush`` (close the chunk), ``add_metadata``, ``finish``."""
 
-    def __init__(self, stream, chunk_size: int = 768 * 1024, compression: str = 'zstd'):
+    def __init__(
+        self, stream: BinaryIO, chunk_size: int = 768 * 1024, compression: str = 'zstd'
+    ) -> None:
         self.stream = stream
         self.chunk_size = int(chunk_size)
         self._compress: Callable[[bytes], bytes]
         if compression == 'zstd':
-            import zstandard
-
             self._compress = zstandard.ZstdCompressor().compress
         elif compression == 'lz4':
-            import lz4.frame
-
             self._compress = lz4.frame.compress
         else:
             compression = ''
@@ -62,7 +64,7 @@ class McapStream:
         self._schemas: dict[int, bytes] = {}
         self._channels: dict[int, bytes] = {}
         self._chunk = bytearray()
-        self._chunk_index: dict[int, list] = {}
+        self._chunk_index: dict[int, list[int]] = {}
         self._chunk_t0: int | None = None
         self._chunk_t1 = 0
         self._chunk_msgs = 0
@@ -74,20 +76,25 @@ class McapStream:
         self._n = 0
         self._pos = 0
 
-    def _write(self, b: bytes):
+    def _write(self, b: bytes) -> None:
         self.stream.write(b)
         self._pos += len(b)
 
-    def start(self, profile: str, library: str):
+    def start(self, profile: str, library: str) -> None:
+        """The magic and the header record."""
         self._write(MAGIC)
         self._write(_record(0x01, _s(profile) + _s(library)))
 
-    def add_schema(self, sid: int, name: str, encoding: str, data: bytes):
+    def add_schema(self, sid: int, name: str, encoding: str, data: bytes) -> None:
+        """A schema record (into the chunk; repeated in the summary)."""
         rec = _record(0x03, _U16.pack(sid) + _s(name) + _s(encoding) + _U32.pack(len(data)) + data)
         self._schemas[sid] = rec
         self._chunk += rec
 
-    def add_channel(self, cid: int, schema_id: int, topic: str, encoding: str, metadata: dict):
+    def add_channel(
+        self, cid: int, schema_id: int, topic: str, encoding: str, metadata: dict[str, str]
+    ) -> None:
+        """A channel record (into the chunk; repeated in the summary)."""
         rec = _record(
             0x04, struct.pack('<HH', cid, schema_id) + _s(topic) + _s(encoding) + _map_ss(metadata)
         )
@@ -95,7 +102,10 @@ class McapStream:
         self._counts.setdefault(cid, 0)
         self._chunk += rec
 
-    def add_message(self, cid: int, log_time: int, publish_time: int, data) -> None:
+    def add_message(
+        self, cid: int, log_time: int, publish_time: int, data: bytes | bytearray | memoryview
+    ) -> None:
+        """A message record into the open chunk (closed when it reaches ``chunk_size``)."""
         chunk = self._chunk
         idx = self._chunk_index.get(cid)
         if idx is None:
@@ -162,7 +172,7 @@ class McapStream:
         self._chunk_index = {}
         self._chunk_t0, self._chunk_t1, self._chunk_msgs = None, 0, 0
 
-    def add_metadata(self, name: str, data: dict) -> None:
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
         self.flush_chunk()
         rec = _record(0x0C, _s(name) + _map_ss(data))
         start = self._pos
@@ -176,7 +186,7 @@ class McapStream:
         parts, offsets = [], []
         pos = summary_start
 
-        def group(op, recs):
+        def group(op: int, recs: Sequence[bytes]) -> None:
             nonlocal pos
             if not recs:
                 return

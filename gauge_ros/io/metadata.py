@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import yaml
 
@@ -104,7 +105,7 @@ class BagMetadata:
         return yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=False)
 
 
-def write_metadata(bag_dir, metadata: BagMetadata) -> Path:
+def write_metadata(bag_dir: str | Path, metadata: BagMetadata) -> Path:
     """Write ``bag_dir/metadata.yaml`` atomically (temp file + rename)."""
     path = Path(bag_dir) / METADATA_FILE
     tmp = path.with_suffix('.yaml.tmp')
@@ -116,7 +117,7 @@ def write_metadata(bag_dir, metadata: BagMetadata) -> Path:
     return path
 
 
-def _ns(node, key, sub) -> int:
+def _ns(node: dict[str, Any] | None, key: str, sub: str) -> int:
     v = (node or {}).get(key) or {}
     return int(v.get(sub, 0)) if isinstance(v, dict) else 0
 
@@ -175,7 +176,8 @@ def parse_metadata(text: str, where: str = METADATA_FILE) -> BagMetadata:
         raise BagError(f'{where}: malformed ({type(exc).__name__}: {exc})') from None
 
 
-def read_metadata(bag_dir) -> BagMetadata:
+def read_metadata(bag_dir: str | Path) -> BagMetadata:
+    """``bag_dir/metadata.yaml`` -> BagMetadata (BagError, one line, when unreadable)."""
     path = Path(bag_dir) / METADATA_FILE
     try:
         text = path.read_text(encoding='utf-8')

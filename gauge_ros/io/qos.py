@@ -14,9 +14,21 @@ enum integers.  Both are read here.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, TypeAlias
+
 import yaml
 
 from gauge_ros.errors import BagError
+
+if TYPE_CHECKING:
+    from rclpy.node import Node
+    from rclpy.publisher import Publisher
+    from rclpy.qos import QoSProfile
+    from rclpy.subscription import Subscription
+
+Profile: TypeAlias = dict[str, Any]
+"""A QoS profile in rosbag2's format (module docstring)."""
 
 INFINITE = {'sec': 9223372036, 'nsec': 854775807}  # RMW_DURATION_INFINITE as rosbag2 writes it
 _FASTDDS_INFINITE = {(0x7FFFFFFF, 0xFFFFFFFF), (0x7FFFFFFF, 0x7FFFFFFF), (9223372036, 854775807)}
@@ -54,8 +66,11 @@ _POLICIES = {
 
 
 def default_profile(
-    reliability='reliable', durability='volatile', depth=0, history='unknown'
-) -> dict:
+    reliability: str = 'reliable',
+    durability: str = 'volatile',
+    depth: int = 0,
+    history: str = 'unknown',
+) -> Profile:
     """A profile as rosbag2 records a publisher discovered through DDS (history not sent)."""
     return {
         'history': history,
@@ -70,7 +85,7 @@ def default_profile(
     }
 
 
-def _policy_name(kind: str, value) -> str:
+def _policy_name(kind: str, value: Any) -> str:
     table = _POLICIES[kind]
     if isinstance(value, bool):
         raise BagError(f'bad QoS {kind} {value!r}')
@@ -80,7 +95,7 @@ def _policy_name(kind: str, value) -> str:
     return name if name in table.values() else 'unknown'
 
 
-def _time(value) -> dict:
+def _time(value: Any) -> dict[str, int]:
     if isinstance(value, dict):
         sec, nsec = int(value.get('sec', 0)), int(value.get('nsec', 0))
     elif hasattr(value, 'nanoseconds'):  # rclpy Duration
@@ -93,7 +108,7 @@ def _time(value) -> dict:
     return {'sec': sec, 'nsec': nsec}
 
 
-def normalize(profile: dict) -> dict:
+def normalize(profile: Profile) -> Profile:
     """Any version's dict -> the version-9 dict (names, normalized infinities)."""
     try:
         out = {
@@ -114,7 +129,7 @@ def normalize(profile: dict) -> dict:
     return out
 
 
-def from_rclpy(qos) -> dict:
+def from_rclpy(qos: QoSProfile) -> Profile:
     """An rclpy ``QoSProfile`` (e.g. ``TopicEndpointInfo.qos_profile``) -> profile dict."""
     return normalize(
         {
@@ -131,14 +146,14 @@ def from_rclpy(qos) -> dict:
     )
 
 
-def to_rclpy(profile: dict, depth: int | None = None):
+def to_rclpy(profile: Profile, depth: int | None = None) -> QoSProfile:
     """Profile dict -> rclpy ``QoSProfile`` for a publisher replaying the recorded offer.
 
     As ``ros2 bag play`` does, history is keep_last (depth ``depth`` or the recorded one, at
     least 1); reliability/durability/liveliness/deadline/lifespan as offered.
     """
-    from rclpy.duration import Duration
-    from rclpy.qos import (
+    from rclpy.duration import Duration  # noqa: PLC0415 - rclpy: gauge_ros.io imports without ROS
+    from rclpy.qos import (  # noqa: PLC0415 - rclpy: gauge_ros.io imports without ROS
         DurabilityPolicy,
         HistoryPolicy,
         LivelinessPolicy,
@@ -148,10 +163,10 @@ def to_rclpy(profile: dict, depth: int | None = None):
 
     p = normalize(profile)
 
-    def dur(t):
+    def dur(t: dict[str, int]) -> Duration:
         return Duration() if t == INFINITE else Duration(seconds=t['sec'], nanoseconds=t['nsec'])
 
-    def pol(enum, name, fallback):
+    def pol(enum: Any, name: str, fallback: Any) -> Any:
         try:
             return enum[name.upper()]
         except KeyError:
@@ -182,7 +197,7 @@ def to_rclpy(profile: dict, depth: int | None = None):
     return qos
 
 
-def dump_yaml(profiles: list[dict]) -> str:
+def dump_yaml(profiles: list[Profile]) -> str:
     """Profiles -> the YAML string of the MCAP channel metadata ``offered_qos_profiles``."""
     if not profiles:
         return ''
@@ -191,7 +206,7 @@ def dump_yaml(profiles: list[dict]) -> str:
     ).strip()
 
 
-def parse(value) -> list[dict]:
+def parse(value: Any) -> list[Profile]:
     """A YAML string (any version), a list of dicts, or None -> list of version-9 dicts."""
     if value is None or value == '':
         return []
@@ -211,7 +226,7 @@ def parse(value) -> list[dict]:
     return [normalize(v) for v in value]
 
 
-def adapt_request(profiles: list[dict]) -> dict:
+def adapt_request(profiles: list[Profile]) -> Profile:
     """rosbag2's ``adapt_request_to_offers``: reliable only if every publisher offers it,
     transient_local only if every publisher offers it."""
     if not profiles:
@@ -233,9 +248,9 @@ def adapt_request(profiles: list[dict]) -> dict:
 SENSOR_DEPTH = 1000
 
 
-def latched_qos(depth: int = 1):
+def latched_qos(depth: int = 1) -> QoSProfile:
     """Reliable + transient_local, as robot_state_publisher offers ``robot_description``."""
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: PLC0415 - rclpy: gauge_ros.io imports without ROS
 
     return QoSProfile(
         depth=depth,
@@ -244,14 +259,14 @@ def latched_qos(depth: int = 1):
     )
 
 
-def sensor_qos(depth: int = SENSOR_DEPTH):
+def sensor_qos(depth: int = SENSOR_DEPTH) -> QoSProfile:
     """Reliable, volatile, deep queue: every joint sample counts for the attitude integral."""
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415 - rclpy: gauge_ros.io imports without ROS
 
     return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
 
 
-def create_quiet_publisher(node, msg_type, topic: str, qos):
+def create_quiet_publisher(node: Node, msg_type: Any, topic: str, qos: QoSProfile) -> Publisher:
     """A publisher without rclpy's default QoS-event handlers.
 
     rclpy adds two event handlers (incompatible QoS, incompatible type) to every publisher and
@@ -259,23 +274,23 @@ def create_quiet_publisher(node, msg_type, topic: str, qos):
     that is most of the per-message executor cost at 1 kHz.  The subscriber side still warns
     about incompatible QoS, so our publishers go without.
     """
-    from rclpy.event_handler import PublisherEventCallbacks
+    from rclpy.event_handler import PublisherEventCallbacks  # noqa: PLC0415 - rclpy: gauge_ros.io imports without ROS
 
     return node.create_publisher(
         msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(use_default_callbacks=False)
     )
 
 
-def tf_qos():
+def tf_qos() -> QoSProfile:
     """``/tf`` as tf2_ros's TransformBroadcaster offers it: reliable, volatile, depth 100."""
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: PLC0415 - rclpy: gauge_ros.io imports without ROS
 
     return QoSProfile(
         depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE
     )
 
 
-def tf_static_qos():
+def tf_static_qos() -> QoSProfile:
     """``/tf_static`` as tf2_ros's StaticTransformBroadcaster: reliable, transient_local, 1."""
     return latched_qos(1)
 
@@ -300,7 +315,14 @@ class SensorSubscription:
     part of the executor's per-message cost at 1 kHz).
     """
 
-    def __init__(self, node, msg_type, topic: str, callback, depth: int = SENSOR_DEPTH):
+    def __init__(
+        self,
+        node: Node,
+        msg_type: Any,
+        topic: str,
+        callback: Callable[[Any], None],
+        depth: int = SENSOR_DEPTH,
+    ) -> None:
         self.node = node
         self.msg_type = msg_type
         self.topic = topic
@@ -308,17 +330,17 @@ class SensorSubscription:
         self.depth = depth
         self.best_effort = any(_offers_best_effort(i.qos_profile) for i in self._offers())
         self.sub = self._create()
-        self._switch_timer = None
+        self._switch_timer: Any = None
         if self.best_effort:
             self._announce()
 
-    def _offers(self):
+    def _offers(self) -> list[Any]:
         node = self.node
         return node.get_publishers_info_by_topic(node.resolve_topic_name(self.topic))
 
-    def _create(self):
-        from rclpy.event_handler import SubscriptionEventCallbacks
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
+    def _create(self) -> Subscription:
+        from rclpy.event_handler import SubscriptionEventCallbacks  # noqa: PLC0415 - rclpy: gauge_ros.io imports without ROS
+        from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415 - rclpy: gauge_ros.io imports without ROS
 
         reliability = (
             ReliabilityPolicy.BEST_EFFORT if self.best_effort else ReliabilityPolicy.RELIABLE
@@ -340,10 +362,11 @@ class SensorSubscription:
         return 'best_effort' if self.best_effort else 'reliable'
 
     def get_publisher_count(self) -> int:
+        """Publishers matched by the subscription now."""
         return self.sub.get_publisher_count()
 
-    def _on_incompatible(self, info) -> None:
-        from rclpy.qos import QoSPolicyKind
+    def _on_incompatible(self, info: Any) -> None:
+        from rclpy.qos import QoSPolicyKind  # noqa: PLC0415 - rclpy: gauge_ros.io imports without ROS
 
         if self.best_effort or info.last_policy_kind != QoSPolicyKind.RELIABILITY:
             self.node.get_logger().warning(
@@ -374,10 +397,11 @@ class SensorSubscription:
         )
 
     def destroy(self) -> None:
+        """Destroy the subscription."""
         self.node.destroy_subscription(self.sub)
 
 
-def _offers_best_effort(qos) -> bool:
-    from rclpy.qos import ReliabilityPolicy
+def _offers_best_effort(qos: QoSProfile) -> bool:
+    from rclpy.qos import ReliabilityPolicy  # noqa: PLC0415 - rclpy: gauge_ros.io imports without ROS
 
     return qos.reliability == ReliabilityPolicy.BEST_EFFORT

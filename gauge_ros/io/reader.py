@@ -11,17 +11,18 @@ raises :class:`~gauge_ros.errors.BagError` with a one-line message.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
 from gauge_ros.errors import BagError
 from gauge_ros.io import metadata as md
 from gauge_ros.io import qos as qosmod
-from gauge_ros.io.mcapfile import McapFile
+from gauge_ros.io.mcapfile import ChunkRow, McapFile
 from gauge_ros.io.metadata import TopicInfo
+from gauge_ros.io.serde import deserialize
 
 
 class Record(NamedTuple):
@@ -37,10 +38,14 @@ def _norm_type(name: str) -> str:
     return f'{parts[0]}/msg/{parts[1]}' if len(parts) == 2 else name
 
 
+_Pending = tuple[int, int, int, int, Any, int]
+"""A record waiting to be ordered: (log_time, seq, channel id, publish time, data, file)."""
+
+
 class BagReader:
     """Read a bag directory or one MCAP file (see module doc)."""
 
-    def __init__(self, path):
+    def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self.warnings: list[str] = []
         self.metadata: md.BagMetadata | None = None
@@ -51,7 +56,7 @@ class BagReader:
         else:
             files = [self.path]
         self._files: list[McapFile] = []
-        self._cache: dict[int, list] = {}
+        self._cache: dict[int, list[list[ChunkRow]]] = {}
         try:
             for p in files:
                 self._files.append(McapFile(p))
@@ -98,7 +103,7 @@ class BagReader:
         )
         return files
 
-    def _index(self):
+    def _index(self) -> None:
         topics: dict[str, TopicInfo] = {}
         counts: dict[str, int] = {}
         t0, t1 = None, None
@@ -161,44 +166,47 @@ class BagReader:
         self.end_ns = int(t1 or 0)
         self.message_count = sum(counts.values())
 
-    def _scan_counts(self, i):
+    def _scan_counts(self, i: int) -> tuple[dict[int, int], tuple[int, int] | None]:
         f = self._files[i]
         chunks = list(f.chunks())
         self._cache[i] = chunks
         counts: dict[int, int] = {}
-        t0 = t1 = None
+        t0: int | None = None
+        t1: int | None = None
         for ch in chunks:
             for lt, cid, _pt, _d in ch:
                 counts[cid] = counts.get(cid, 0) + 1
                 t0 = lt if t0 is None or lt < t0 else t0
                 t1 = lt if t1 is None or lt > t1 else t1
-        return counts, (None if t0 is None else (t0, t1))
+        return counts, (None if t0 is None or t1 is None else (t0, t1))
 
-    def close(self):
+    def close(self) -> None:
+        """Close every file (also when the reader was not fully opened)."""
         for f in getattr(self, '_files', []):
             f.close()
         self._files = []
         self._cache = {}
 
-    def __enter__(self):
+    def __enter__(self) -> BagReader:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> Literal[False]:
         self.close()
         return False
 
     # ------------------------------------------------------------------ reading
     @property
     def duration_ns(self) -> int:
+        """Last minus first log time (ns)."""
         return max(0, self.end_ns - self.start_ns)
 
-    def _select(self, topics):
+    def _select(self, topics: str | Iterable[str] | None) -> set[str] | None:
         if topics is None:
             return None
         topics = [topics] if isinstance(topics, str) else list(topics)
         return set(topics)
 
-    def _file_chunks(self, i, wanted):
+    def _file_chunks(self, i: int, wanted: set[str] | None) -> Iterator[list[ChunkRow]]:
         f = self._files[i]
         ids = None
         if wanted is not None:
@@ -214,19 +222,21 @@ class BagReader:
             return
         yield from f.chunks(ids)
 
-    def batches(self, topics=None, size: int = 0) -> Iterator[list]:
+    def batches(
+        self, topics: str | Iterable[str] | None = None, size: int = 0
+    ) -> Iterator[list[Record]]:
         """Lists of :class:`Record` in log-time order (one list per MCAP chunk when ``size`` is
         0; about ``size`` records otherwise).  ``topics``: a name or names; None = all."""
         wanted = self._select(topics)
-        pending: list = []  # (log_time, seq, cid, pt, data, file index)
-        pending_max = None
-        batch: list = []
+        pending: list[_Pending] = []
+        pending_max: int | None = None
+        batch: list[Record] = []
         seq = 0
         for i, _f in enumerate(self._files):
             for chunk in self._file_chunks(i, wanted):
                 # chunks are normally in time order; merge whatever overlaps the previous ones
                 cmin = min(m[0] for m in chunk)
-                if pending and cmin >= pending_max:
+                if pending and pending_max is not None and cmin >= pending_max:
                     out = self._emit(pending)
                     pending, pending_max = [], None
                     if size <= 0:
@@ -250,7 +260,7 @@ class BagReader:
         if size > 0 and batch:
             yield batch
 
-    def _emit(self, pending):
+    def _emit(self, pending: list[_Pending]) -> list[Record]:
         pending.sort(key=lambda r: (r[0], r[1]))
         out = []
         files = self._files
@@ -266,7 +276,7 @@ class BagReader:
             out.append(Record(topic, types.get(topic, ''), lt, data, pt))
         return out
 
-    def messages(self, topics=None) -> Iterator[Record]:
+    def messages(self, topics: str | Iterable[str] | None = None) -> Iterator[Record]:
         """Every :class:`Record` in time order.
 
         Fields: ``topic, msgtype, log_time, data, publish_time``.
@@ -274,10 +284,11 @@ class BagReader:
         for batch in self.batches(topics):
             yield from batch
 
-    def read_topic(self, topic: str) -> tuple[np.ndarray, list]:
+    def read_topic(self, topic: str) -> tuple[np.ndarray, list[Any]]:
         """All messages of one topic: (log times ns as int64 array, list of CDR bytes), in
         log-time order (the fast path: no Record per message)."""
-        times, datas = [], []
+        times: list[int] = []
+        datas: list[Any] = []
         for i in range(len(self._files)):
             for chunk in self._file_chunks(i, {topic}):
                 times.extend([m[0] for m in chunk])
@@ -289,7 +300,7 @@ class BagReader:
             datas = [datas[k] for k in order]
         return t, datas
 
-    def topic_batches(self, topic: str) -> Iterator[tuple[np.ndarray, list]]:
+    def topic_batches(self, topic: str) -> Iterator[tuple[np.ndarray, list[Any]]]:
         """The messages of one topic as :meth:`batches` orders them -- log-time order, equal
         times in file order, one batch per MCAP chunk (chunks that overlap in time merged) --
         as (log times ns int64 array, list of CDR bytes) pairs: no :class:`Record` per message
@@ -301,7 +312,7 @@ class BagReader:
                 yield times, [r.data for r in batch]
             return
         pend_t: list[np.ndarray] = []
-        pend_d: list = []
+        pend_d: list[Any] = []
         pend_max = 0
         for i in range(len(self._files)):
             for chunk in self._file_chunks(i, {topic}):
@@ -315,10 +326,10 @@ class BagReader:
         if pend_d:
             yield _in_time_order(pend_t, pend_d)
 
-    def deserialized(self, topics=None):
+    def deserialized(
+        self, topics: str | Iterable[str] | None = None
+    ) -> Iterator[tuple[str, Any, int]]:
         """``(topic, message object, log_time_ns)`` in time order (rclpy deserializer)."""
-        from gauge_ros.io.serde import deserialize
-
         for r in self.messages(topics):
             yield r.topic, deserialize(r.data, r.msgtype), r.log_time
 
@@ -335,7 +346,7 @@ class BagReader:
         return '\n'.join(lines)
 
 
-def _in_time_order(times: list[np.ndarray], datas: list) -> tuple[np.ndarray, list]:
+def _in_time_order(times: list[np.ndarray], datas: list[Any]) -> tuple[np.ndarray, list[Any]]:
     """Chunks' (times, datas) joined, stably sorted by time (arrival order among equal times)."""
     t = times[0] if len(times) == 1 else np.concatenate(times)
     if t.size > 1 and np.any(np.diff(t) < 0):
@@ -345,7 +356,7 @@ def _in_time_order(times: list[np.ndarray], datas: list) -> tuple[np.ndarray, li
     return t, datas
 
 
-def _split_index(p: Path):
+def _split_index(p: Path) -> tuple[int, str]:
     stem = p.stem
     tail = stem.rsplit('_', 1)[-1]
     return (int(tail) if tail.isdigit() else 0, stem)

@@ -15,7 +15,7 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from time import monotonic as _monotonic
-from typing import BinaryIO
+from typing import Any, BinaryIO, Literal
 
 from gauge_ros import __version__
 from gauge_ros.errors import BagError
@@ -23,6 +23,7 @@ from gauge_ros.io import metadata as md
 from gauge_ros.io import msgdefs
 from gauge_ros.io import qos as qosmod
 from gauge_ros.io.mcapwrite import McapStream
+from gauge_ros.io.serde import serialize, type_name_of
 
 PROFILE = 'ros2'
 SCHEMA_ENCODING = 'ros2msg'
@@ -59,14 +60,14 @@ class BagWriter:
 
     def __init__(
         self,
-        path,
+        path: str | Path,
         *,
         max_bag_size: int = 0,
         max_bag_duration: float = 0.0,
         chunk_size: int = DEFAULT_CHUNK_SIZE,
         compression: str = 'zstd',
         flush_interval: float = 0.5,
-        custom_data: dict | None = None,
+        custom_data: dict[str, Any] | None = None,
         storage_name: str | None = None,
     ):
         self.path = Path(path)
@@ -94,7 +95,7 @@ class BagWriter:
         self._open_file()
 
     # ---------------------------------------------------------------- files
-    def _open_file(self):
+    def _open_file(self) -> None:
         index = len(self.files)
         path = self.path / f'{self.name}_{index}.mcap'
         try:
@@ -115,7 +116,7 @@ class BagWriter:
             raise BagError('bag writer is closed')
         return self._file
 
-    def _register(self, topic: _Topic):
+    def _register(self, topic: _Topic) -> None:
         f = self._current
         info = topic.info
         sid = f.schema_ids.get(info.type)
@@ -138,7 +139,7 @@ class BagWriter:
         )
         f.channel_ids[info.name] = cid
 
-    def _finish_file(self):
+    def _finish_file(self) -> None:
         f, self._file = self._file, None
         if f is None:
             return
@@ -159,7 +160,7 @@ class BagWriter:
             f.stream.close()
         self.files.append(info)
 
-    def split(self):
+    def split(self) -> None:
         """Close the current file and continue in the next ``<name>_<i>.mcap``."""
         self._finish_file()
         self._open_file()
@@ -170,7 +171,7 @@ class BagWriter:
         topic: str,
         msgtype: str,
         *,
-        qos_profiles=None,
+        qos_profiles: list[dict[str, Any]] | None = None,
         message_definition: str | None = None,
         type_hash: str | None = None,
         serialization_format: str = MESSAGE_ENCODING,
@@ -199,7 +200,13 @@ class BagWriter:
         self._register(t)
 
     # ---------------------------------------------------------------- messages
-    def write(self, topic: str, data, log_time_ns: int, publish_time_ns: int | None = None) -> None:
+    def write(
+        self,
+        topic: str,
+        data: bytes | bytearray | memoryview,
+        log_time_ns: int,
+        publish_time_ns: int | None = None,
+    ) -> None:
         """Append one serialized message (bytes as received) with its receive time."""
         f = self._file
         if f is None:
@@ -224,10 +231,10 @@ class BagWriter:
         if now - self._last_flush >= self.flush_interval:
             self.flush()
 
-    def write_message(self, topic: str, msg, log_time_ns: int, publish_time_ns: int | None = None):
+    def write_message(
+        self, topic: str, msg: Any, log_time_ns: int, publish_time_ns: int | None = None
+    ) -> None:
         """Serialize a message object and append it (registers the topic if needed)."""
-        from gauge_ros.io.serde import serialize, type_name_of
-
         if topic not in self.topics:
             self.add_topic(topic, type_name_of(msg))
         self.write(topic, serialize(msg), log_time_ns, publish_time_ns)
@@ -293,9 +300,9 @@ class BagWriter:
         md.write_metadata(self.path, self._metadata())
         return self.path
 
-    def __enter__(self):
+    def __enter__(self) -> BagWriter:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> Literal[False]:
         self.close()
         return False
