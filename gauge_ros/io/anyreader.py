@@ -38,7 +38,7 @@ def _one_line(exc: BaseException) -> str:
 
 
 def _offers(qos_list: Any) -> list[qosmod.Profile]:
-    """rosbags' ``Qos`` tuples -> version-9 profile dicts (enum values are the rmw ones)."""
+    """The ``Qos`` tuples of rosbags -> version-9 profile dicts (enum values are the rmw ones)."""
     out = []
     for q in qos_list or ():
         out.append(

@@ -151,6 +151,8 @@ class JointStateGroup:
 
 @dataclass
 class JointStateBatch:
+    """Many JointState messages decoded: groups of one layout each, and the bad ones."""
+
     groups: list[JointStateGroup]
     bad: list[tuple[int, str]]  # (index, reason) of the messages that did not parse
 

@@ -61,6 +61,8 @@ class Damage(Exception):
 
 @dataclass
 class Schema:
+    """An MCAP Schema record: id, name, encoding and the schema text."""
+
     id: int
     name: str
     encoding: str
@@ -69,6 +71,8 @@ class Schema:
 
 @dataclass
 class Channel:
+    """An MCAP Channel record: id, its schema, topic, message encoding and metadata."""
+
     id: int
     schema_id: int
     topic: str

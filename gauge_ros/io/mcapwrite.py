@@ -173,6 +173,7 @@ class McapStream:
         self._chunk_t0, self._chunk_t1, self._chunk_msgs = None, 0, 0
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        """A metadata record (after closing the open chunk), indexed in the summary."""
         self.flush_chunk()
         rec = _record(0x0C, _s(name) + _map_ss(data))
         start = self._pos
@@ -180,6 +181,7 @@ class McapStream:
         self._metadata_indexes.append(_record(0x0D, struct.pack('<QQ', start, len(rec)) + _s(name)))
 
     def finish(self) -> None:
+        """Close the chunk, then DataEnd, the summary section, the footer and the magic."""
         self.flush_chunk()
         self._write(_record(0x0F, _U32.pack(0)))
         summary_start = self._pos

@@ -40,6 +40,8 @@ class TopicInfo:
 
 @dataclass
 class FileInfo:
+    """One storage file of the bag, as ``metadata.yaml`` lists it."""
+
     path: str
     starting_time_ns: int = 0
     duration_ns: int = 0
@@ -48,6 +50,8 @@ class FileInfo:
 
 @dataclass
 class BagMetadata:
+    """The ``rosbag2_bagfile_information`` of ``metadata.yaml`` (version 9)."""
+
     version: int = VERSION
     storage_identifier: str = 'mcap'
     starting_time_ns: int = 0
@@ -62,6 +66,7 @@ class BagMetadata:
     ros_distro: str = ROS_DISTRO
 
     def to_dict(self) -> dict:
+        """The YAML document as rosbag2 writes it (version 9 field names)."""
         return {
             'rosbag2_bagfile_information': {
                 'version': int(self.version),
@@ -102,6 +107,7 @@ class BagMetadata:
         }
 
     def to_yaml(self) -> str:
+        """The ``metadata.yaml`` text."""
         return yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=False)
 
 

@@ -26,6 +26,8 @@ from gauge_ros.io.serde import deserialize
 
 
 class Record(NamedTuple):
+    """One message as recorded: topic, type, log time, CDR bytes, publish time."""
+
     topic: str
     msgtype: str
     log_time: int  # ns (receive time)

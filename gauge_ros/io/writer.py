@@ -286,9 +286,11 @@ class BagWriter:
 
     @property
     def message_count(self) -> int:
+        """Messages written so far, over all files and topics."""
         return sum(self._counts.values())
 
     def topic_count(self, topic: str) -> int:
+        """Messages written so far on ``topic``."""
         return self._counts.get(topic, 0)
 
     def close(self) -> Path:

@@ -9,7 +9,9 @@ from typing import Any
 
 import numpy as np
 
-from gauge_ros.io import open_bag
+from gauge_ros.io import BagWriter, open_bag
+from gauge_ros.io import qos as qosmod
+from gauge_ros.io.serde import message_class, serialize
 
 from .result import ReplayResult
 
@@ -33,8 +35,6 @@ class _StateWriter:
     """GaugeState CDR per sample: attitude, Omega, omega, L, kinetic terms, I^S condition."""
 
     def __init__(self, result: ReplayResult) -> None:
-        from gauge_ros.io.serde import message_class
-
         self.r = result
         self.msg: Any = message_class(GAUGE_STATE)()
         self.msg.reference_frame = result.reference_frame
@@ -47,8 +47,6 @@ class _StateWriter:
         self.cond = np.linalg.cond(result.locked_inertia)
 
     def cdr(self, k: int) -> bytes:
-        from gauge_ros.io.serde import serialize
-
         m, r = self.msg, self.r
         m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(r.stamp_ns[k]), 1_000_000_000)
         m.omega_gauge.x, m.omega_gauge.y, m.omega_gauge.z = map(float, r.Omega[k])
@@ -71,9 +69,6 @@ def write_bag(
     ``/replay/gauge/attitude`` (QuaternionStamped), ``/replay/gauge/omega`` (Vector3Stamped:
     Omega) and ``/replay/gauge_state`` (GaugeState: attitude, Omega, omega, L, I^S condition),
     each at the log time of its joint-state message.  Returns the number of messages written."""
-    from gauge_ros.io import BagWriter
-    from gauge_ros.io import qos as qosmod
-
     reader = open_bag(bag)
     n = 0
     try:

@@ -88,10 +88,12 @@ class FleetSummary:
 
     @property
     def failed(self) -> int:
+        """The bags whose row is not ``ok``."""
         return sum(r['status'] != 'ok' for r in self.rows)
 
     @property
     def samples(self) -> int:
+        """Joint-state samples replayed, over all bags."""
         return sum(int(r['samples'] or 0) for r in self.rows)
 
 
@@ -175,6 +177,7 @@ class RowStats:
         self.reset()
 
     def reset(self) -> None:
+        """Forget every chunk so far (a RESTART of the chunked replay)."""
         self.samples = 0
         self.first_ns = self.last_ns = self.max_gap_ns = 0
         self.max_omega = 0.0
@@ -186,6 +189,7 @@ class RowStats:
         self.fusion: dict[str, float] = {}
 
     def add(self, chunk: ReplayResult) -> None:
+        """Take in the next chunk's samples (a whole-bag result is one chunk)."""
         stamp = chunk.stamp_ns
         if stamp.size == 0:
             return
@@ -399,7 +403,7 @@ def run_dask(
         BadInputError: dask.distributed is not installed, or the scheduler cannot be reached.
     """
     try:
-        from distributed import Client, as_completed
+        from distributed import Client, as_completed  # noqa: PLC0415 - optional heavy dependency
     except ImportError:
         raise BadInputError(
             '--dask needs dask.distributed (pip install "dask[distributed]")'

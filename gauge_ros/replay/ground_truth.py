@@ -20,10 +20,11 @@ if TYPE_CHECKING:
 def ground_truth(
     reader: BagReader, topic: str, model: FreeFloatingModel, stamp_ns: IntArray, q: FloatArray
 ) -> FloatArray | None:
-    """wxyz (N, 4) at the joint stamps: the root link's recorded orientation, slerped to the
-    stamps (held at the ends), composed with the root -> reference-frame rotation at q, then
-    taken relative to the first sample.  None when fewer than two usable poses."""
-    from scipy.spatial.transform import Rotation, Slerp
+    """Quaternions wxyz (N, 4) at the joint stamps: the root link's recorded orientation,
+    slerped to the stamps (held at the ends), composed with the root -> reference-frame
+    rotation at q, then taken relative to the first sample.  None when fewer than two usable
+    poses."""
+    from scipy.spatial.transform import Rotation, Slerp  # noqa: PLC0415 - scipy: start-up time
 
     _, datas = reader.read_topic(topic)
     gst, gq = decode_odometry_orientation(datas)

@@ -8,6 +8,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from gauge_ros.errors import GaugeRosError
+from gauge_ros.estimation.fusion import SHAPE_RATE_NOISE, GyroFusion, imu_rotation
+from gauge_ros.io.serde import deserialize
 
 from .aliases import FloatArray, IntArray
 from .integration import SampledGauge
@@ -29,8 +31,6 @@ class ImuSample:
 
 def first_imu_sample(reader: BagReader, topic: str) -> ImuSample | None:
     """The first message of ``topic`` that deserializes and has a finite angular velocity."""
-    from gauge_ros.io.serde import deserialize
-
     for rec in reader.messages(topic):
         try:
             m = deserialize(rec.data, rec.msgtype)
@@ -113,8 +113,6 @@ class ImuSeries:
 
 def read_imu(reader: BagReader, topic: str) -> ImuSeries:
     """All IMU samples of ``topic`` with a finite angular velocity, sorted by stamp."""
-    from gauge_ros.io.serde import deserialize
-
     stamps: list[int] = []
     rates: list[list[float]] = []
     frame = ''
@@ -182,8 +180,6 @@ def imu_link_rotation(
     else the IMU's ``frame_id`` when that is a link, else identity ('' : the reference
     frame).  Raises ModelError when the link is not rigidly attached to the reference frame
     (:func:`gauge_ros.estimation.fusion.imu_rotation`)."""
-    from gauge_ros.estimation.fusion import imu_rotation
-
     link = imu_link or (frame_id if frame_id in getattr(model, 'body_names', ()) else '')
     if not link or link == model.reference_frame:
         return np.eye(3), link
@@ -209,8 +205,6 @@ def fuse_imu(
     first gyro sample (eq. (31)).  The IMU rate for the per-sample noise is the median of the
     stamp steps.  Gyro samples before the first joint sample are dropped (counted).
     ``shape_rate_noise``: the filter's model-error hypothesis (None: its default; 0: none)."""
-    from gauge_ros.estimation.fusion import SHAPE_RATE_NOISE, GyroFusion
-
     t_js = (stamp_ns - t0_ns) * 1e-9
     keep = imu.stamp_ns >= stamp_ns[0]
     t_imu = (imu.stamp_ns[keep] - t0_ns) * 1e-9

@@ -6,10 +6,13 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from gauge_ros.errors import BadInputError, ModelError
+from gauge_ros.io.cdr import CdrError, decode_string
+from gauge_ros.io.serde import deserialize
+from gauge_ros.model import FreeFloatingModel  # pinocchio: imported when a model is built
+from gauge_ros.model.robots import resolve_robot
 
-if TYPE_CHECKING:  # pinocchio is imported when a model is built, not with this module
+if TYPE_CHECKING:
     from gauge_ros.io import BagReader
-    from gauge_ros.model import FreeFloatingModel
 
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 IMU = 'sensor_msgs/msg/Imu'
@@ -53,11 +56,7 @@ def load_model(
 ) -> tuple[FreeFloatingModel, str]:
     """The robot model and where it came from: ``urdf`` (file or robot name) or the bag's
     robot_description (the last one recorded wins, as it would live)."""
-    from gauge_ros.model import FreeFloatingModel
-
     if urdf:
-        from gauge_ros.model.robots import resolve_robot
-
         path = resolve_robot(urdf)
         return FreeFloatingModel.from_urdf_file(path, reference_frame), f'{path}'
     topic = ''
@@ -67,15 +66,11 @@ def load_model(
             break
     if not topic:
         raise BadInputError('the bag has no robot_description; pass the model with --urdf FILE')
-    from gauge_ros.io.cdr import CdrError, decode_string
-
     xml: str | None = None
     for rec in reader.messages(topic):
         try:  # std_msgs/String without rclpy (its import and type support: ~0.1 s at start-up)
             xml = decode_string(rec.data)
         except CdrError:
-            from gauge_ros.io.serde import deserialize
-
             xml = deserialize(rec.data, rec.msgtype).data
     if xml is None:  # counted in the summary, but none of its messages could be read
         raise ModelError(

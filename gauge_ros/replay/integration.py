@@ -194,7 +194,8 @@ class SampledGauge:
         return R
 
     def body_rate(self, R: FloatArray, angular_momentum: FloatArray | None = None) -> FloatArray:
-        """omega (N, 3) = (I^S)^-1 R^T L - Omega at the samples (eq. (31)); -Omega at L = 0."""
+        """The body rate omega (N, 3) = (I^S)^-1 R^T L - Omega at the samples (eq. (31));
+        -Omega at L = 0."""
         if angular_momentum is None or not np.any(angular_momentum != 0):
             return -self.Omega
         RtL = np.einsum('nji,j->ni', R, angular_momentum)

@@ -29,6 +29,7 @@ import numpy as np
 
 from gauge_ros.errors import BadInputError
 from gauge_ros.io.cdr import JointStateBatch, JointStateGroup, decode_joint_states
+from gauge_ros.model.joints import match_joint_names
 
 from .aliases import FloatArray, IntArray
 
@@ -182,8 +183,6 @@ def match_layouts(
     ``strict`` (then the layout is skipped as ``unknown_joint``, as it is when it names no model
     joint, or when the unknown name stands in place of a model joint that another layout of
     the topic carries: :func:`_is_renamed`)."""
-    from gauge_ros.model.joints import match_joint_names
-
     index = {name: i for i, name in enumerate(model.joint_names)}
     ignore = set(getattr(model, 'ignore_joints', ()) or ())
     n = len(index)

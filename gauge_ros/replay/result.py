@@ -51,6 +51,7 @@ class ReplayResult:
 
     @property
     def n_samples(self) -> int:
+        """N, the number of joint-state samples."""
         return int(self.stamp_ns.size)
 
     @property

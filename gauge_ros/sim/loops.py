@@ -32,7 +32,9 @@ def circle_loop(
     t0: float = 0.0,
     accelerations: bool = True,
 ) -> JointTrajectory:
-    """``loops`` counter-clockwise circles of radius ``amplitude`` in the (q_a, q_b) plane,
+    """Circles of two joints, from rest to rest.
+
+    ``loops`` counter-clockwise circles of radius ``amplitude`` in the (q_a, q_b) plane,
     starting and ending at ``q0`` (default zeros) at rest:
 
         q_a = q0_a + A (1 - cos th),  q_b = q0_b + A sin th,

@@ -311,31 +311,38 @@ class FreeFloatingSim:
     # ------------------------------------------------------------------ properties
     @property
     def joint_names(self) -> list[str]:
+        """The movable joints, one coordinate each, in the simulator's order."""
         return list(self._names)
 
     @property
     def num_joints(self) -> int:
+        """n, the number of movable joints."""
         return len(self._names)
 
     @property
     def root_link(self) -> str:
+        """The URDF root link (the floating base)."""
         return self._root_link
 
     @property
     def body_names(self) -> list[str]:
+        """The MuJoCo bodies (URDF links and the payload; ``world`` by its URDF name)."""
         names = [self.model.body(i).name for i in range(1, self.model.nbody)]
         return ['world' if b == WORLD_ALIAS else b for b in names]
 
     @property
     def total_mass(self) -> float:
+        """Mass of the whole robot (kg), payload included."""
         return float(self.model.body_subtreemass[self._root_body])
 
     @property
     def timestep(self) -> float:
+        """The integrator step (s)."""
         return self._dt
 
     @property
     def time(self) -> float:
+        """Simulated time (s)."""
         return float(self.data.time)
 
     @property
@@ -355,10 +362,12 @@ class FreeFloatingSim:
 
     @property
     def kp(self) -> np.ndarray:
+        """(n,) servo stiffness ``kp_i = m_i wn^2`` now."""
         return self._kp.copy()
 
     @property
     def kd(self) -> np.ndarray:
+        """(n,) servo damping ``kd_i = 2 zeta m_i wn`` now."""
         return self._kd.copy()
 
     @property
@@ -540,7 +549,9 @@ class FreeFloatingSim:
         return u
 
     def _block_dynamics(self, t: float, schedule: bool, ff: bool) -> FloatArray | None:
-        """At the reference configuration of time ``t`` (base: the current pose and twist):
+        """Gains and feedforward at the reference of time ``t``.
+
+        At the reference configuration of time ``t`` (base: the current pose and twist):
 
         * gain scheduling: ``m_i = 1/(M^-1)_ii``, ``kp = m_i wn^2``, ``kd = 2 zeta m_i wn``;
         * feedforward (returned): the free-floating inverse dynamics, the joint torques that
@@ -702,9 +713,11 @@ class FreeFloatingSim:
             self._fresh = True
 
     def joint_positions(self) -> np.ndarray:
+        """(n,) joint positions now."""
         return self.data.qpos[self._qadr].copy()
 
     def joint_velocities(self) -> np.ndarray:
+        """(n,) joint velocities now."""
         return self.data.qvel[self._vadr].copy()
 
     def joint_efforts(self) -> np.ndarray:
@@ -724,7 +737,7 @@ class FreeFloatingSim:
         return m.reshape(3, 3)
 
     def base_angular_velocity(self) -> np.ndarray:
-        """omega in root-link axes (``dR/dt = R [omega]x``)."""
+        """The base angular velocity omega in root-link axes (``dR/dt = R [omega]x``)."""
         return self.data.qvel[3:6].copy()
 
     def base_linear_velocity(self) -> np.ndarray:
@@ -737,6 +750,7 @@ class FreeFloatingSim:
         return self.data.subtree_com[self._root_body].copy()
 
     def linear_momentum(self) -> np.ndarray:
+        """Total linear momentum, world axes (CoM velocity times the total mass)."""
         self._forward()
         return self.data.subtree_linvel[self._root_body] * self.total_mass
 
