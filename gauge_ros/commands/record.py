@@ -10,11 +10,14 @@ from __future__ import annotations
 
 import sys
 
+from gauge_ros.errors import BadInputError
+
 NAME = 'record'
 HELP = 'record topics into a rosbag2 MCAP bag (like ros2 bag record -s mcap)'
 
 
 def add_arguments(p):
+    """The subcommand's arguments on ``p``."""
     p.add_argument(
         '-o',
         '--output',
@@ -50,10 +53,10 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from rclpy.parameter import Parameter
+    """Run the subcommand; returns the exit code."""
+    from rclpy.parameter import Parameter  # noqa: PLC0415 - rclpy: CLI start-up time
 
-    from gauge_ros.errors import BadInputError
-    from gauge_ros.nodes.logger import run_logger
+    from gauge_ros.nodes.logger import run_logger  # noqa: PLC0415 - CLI start-up time
 
     if args.all and args.topics:
         raise BadInputError('give either --all or --topics, not both')
