@@ -182,19 +182,49 @@ the ready subscriptions in creation order (imu first) and so can process an imu 
 before an older joint message.  Seen on this 2-core machine: order kept for both modes at 0.25
 once, lost for both at 0.25 with a load average of 8.7, at 0.2 with 5 (one or both modes)
 and even at 0.1 with 5 (messages 10 ms apart: the node was kept off the CPU for longer).
-The test records the arrival order; the causal replay comparison needs log order (xfail
-otherwise), the comparison with the stage driven in arrival order always runs."""
+The test records the arrival order and replays the bag rewritten in that order (log times
+1 ns apart in arrival order, stamps and bytes as recorded: :func:`_in_arrival_order`), so the
+live-vs-causal-replay comparison runs whatever the order."""
+
+
+def _in_arrival_order(bag, out, arrivals):
+    """``bag`` rewritten to ``out`` with its joint_states and imu messages in the order
+    ``arrivals`` lists them ((topic, header stamp ns), as the node recorded them): the same
+    bytes and stamps, log times 1 ns apart from the first original one, so the causal replay
+    (log order) gets them in the order the node got them.  Other topics keep their times."""
+    from gauge_ros.io import BagWriter, open_bag
+    from gauge_ros.io.cdr import decode_header_stamp
+
+    queued, others, first = {}, [], None
+    with open_bag(bag) as reader:
+        topics = {n: (t.type, t.offered_qos_profiles) for n, t in reader.topics.items()}
+        for r in reader.messages():
+            if r.topic in ('/joint_states', '/imu'):
+                key = (r.topic, decode_header_stamp(r.data))
+                queued.setdefault(key, []).append(r)
+                first = r.log_time if first is None else min(first, r.log_time)
+            else:
+                others.append(r)
+    assert all(r.log_time < first for r in others)
+    with BagWriter(out) as w:
+        for name, (msgtype, qos) in topics.items():
+            w.add_topic(name, msgtype, qos_profiles=qos)
+        for r in others:
+            w.write(r.topic, r.data, r.log_time)
+        for i, key in enumerate(arrivals):
+            w.write(key[0], queued[key].pop(0).data, first + i)
+    assert not any(queued.values())  # every message written once
 
 
 @pytest.mark.ros
 @pytest.mark.parametrize('mode', ['fuse', 'latch'])
 def test_live_equals_offline_with_an_imu(ros_context, tmp_path, mode):
     """Issue 12, "live equals offline" with an IMU: the bag played into the gauge node
-    (imu_mode ``mode``) and replayed with ``--midpoints causal --imu mode`` give the same
-    attitude at every stamp (1e-9 deg), the same published stamps and the same bad-input
-    counts, provided the node received the messages in log order (recorded; see PLAY_RATE).
-    Whatever the order, the node equals the imu stage driven by hand over the messages in
-    the order the node got them."""
+    (imu_mode ``mode``) and replayed with ``--midpoints causal --imu mode`` in the order the
+    node received the messages (recorded; see PLAY_RATE) give the same attitude at every
+    stamp (1e-9 deg), the same published stamps and the same bad-input counts; so does the
+    imu stage driven by hand over the messages in that order.  The causal replay of the bag
+    as recorded (log order) counts the bad inputs put in (BAD)."""
     import rclpy
     from geometry_msgs.msg import QuaternionStamped
     from rclpy.executors import SingleThreadedExecutor
@@ -249,21 +279,24 @@ def test_live_equals_offline_with_an_imu(ros_context, tmp_path, mode):
             np.array_equal(a, b)
             for a, b in zip(live_final, (lf.R, lf.bias, lf.angular_momentum, lf.P))
         )
-    # ... and, given the messages in log order, the causal replay of the bag
+    # ... and the causal replay of the bag as the node got it
     print(f'{mode}: the node got the messages in log order: {in_order}')
     assert sorted(arrivals) == sorted(log_order)  # every message came
-    if not in_order:
-        pytest.xfail('the node fell behind the player and took imu before older joint samples')
-    res = replay(bag, ReplayOptions(imu=mode, midpoints='causal'), progress=False)
+    arrival_bag = tmp_path / 'imu_run_as_received'
+    _in_arrival_order(bag, arrival_bag, arrivals)
+    res = replay(arrival_bag, ReplayOptions(imu=mode, midpoints='causal'), progress=False)
     assert sorted(live) == res.stamp_ns.tolist()
     ql = np.array([live[s] for s in res.stamp_ns.tolist()])
     diff = float(np.degrees(so3.quat_angle(ql, res.quaternion)).max())
     print(f'{mode}: live vs causal replay {diff:.3g} deg over {len(live)} samples; bad {live_bad}')
-    assert live_bad == res.skipped == BAD
+    assert live_bad == res.skipped
     assert diff < 1e-9
-    assert res.stamp_ns[0] - T0_NS == (2_000_000 if mode == 'fuse' else 40_000_000)
     if mode == 'fuse':
         assert np.array_equal(live_bias, res.fusion.bias[-1])
+    # the bag as recorded, in log order: the bad inputs put in, counted as the node counts them
+    logged = replay(bag, ReplayOptions(imu=mode, midpoints='causal'), progress=False)
+    assert logged.skipped == BAD
+    assert logged.stamp_ns[0] - T0_NS == (2_000_000 if mode == 'fuse' else 40_000_000)
 
 
 @pytest.mark.parametrize('mode', ['latch', 'fuse'])
