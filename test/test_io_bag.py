@@ -5,7 +5,6 @@ import os
 import subprocess
 import sys
 import textwrap
-import time
 
 import numpy as np
 import pytest
@@ -226,16 +225,28 @@ def test_single_mcap_file_and_no_metadata(tmp_path):
 
 @pytest.mark.parametrize('cut', [0.999, 0.7, 0.35])
 def test_truncated_mcap_recovers_prefix(tmp_path, cut):
+    """A file cut at ``cut`` of its bytes gives back every joint state of the chunks that lie
+    wholly before the cut -- counted from the intact file's chunk index as the ``mcap``
+    library reads it -- and no other: a prefix in order, about ``cut`` of the 3000 (at most
+    two chunks of about 31 samples fewer; more, as the summary section at the end goes
+    first)."""
+    from mcap.reader import make_reader
+
     bag = _make_bag(tmp_path / 'b', n=3000, chunk_size=16 * 1024)
     data = (bag / 'b_0.mcap').read_bytes()
+    n_bytes = int(len(data) * cut)
+    with open(bag / 'b_0.mcap', 'rb') as fh:
+        chunks = make_reader(fh).get_summary().chunk_indexes
+    whole = [c for c in chunks if c.chunk_start_offset + c.chunk_length <= n_bytes]
+    last = max((c.message_end_time for c in whole), default=-1)
+    expected = sum(1_000_000_000 + i * 1_000_000 <= last for i in range(3000))
     torn = tmp_path / 'torn.mcap'
-    torn.write_bytes(data[: int(len(data) * cut)])
+    torn.write_bytes(data[:n_bytes])
     with BagReader(torn) as r:
         assert len(r.warnings) == 1 and 'recovered' in r.warnings[0] and '\n' not in r.warnings[0]
         recs = list(r.messages('/joint_states'))
-        assert 0 < len(recs) <= 3000
-        if cut < 0.9:
-            assert len(recs) < 3000
+        assert len(recs) == expected
+        assert 3000 * cut - 62 <= len(recs) <= 3000
         # a prefix, intact and in order
         for k, rec in enumerate(recs):
             assert rec.log_time == 1_000_000_000 + k * 1_000_000
@@ -296,45 +307,51 @@ def test_split_by_size_and_duration(tmp_path):
         assert r.message_count == 2001
 
 
+WRITER_N = 2500
+"""Messages the child writes, one per millisecond of the writer's (driven) clock."""
+
 WRITER_CHILD = textwrap.dedent('''
-    import sys, time
-    from gauge_ros.io import BagWriter
+    import sys
+    from gauge_ros.io import BagWriter, writer
     from std_msgs.msg import String
+    clock = [0.0]
+    writer._monotonic = lambda: clock[0]  # the periodic flush's clock, driven by the messages
     w = BagWriter(sys.argv[1], flush_interval=0.2)
     w.add_topic('/chatter', 'std_msgs/msg/String')
-    i = 0
-    t0 = time.time()
-    while True:
-        now = time.time_ns()
-        w.write_message('/chatter', String(data=str(i)), now)
-        if i % 100 == 0:
-            print(i, now, flush=True)
-        i += 1
-        time.sleep(0.001)
+    n = int(sys.argv[2])
+    for i in range(n):
+        clock[0] = i * 0.001
+        w.write_message('/chatter', String(data=str(i)), 1_000_000_000 + i * 1_000_000)
+    print(n, flush=True)
+    sys.stdin.readline()  # SIGKILLed here: no close, no metadata.yaml
 ''')
 
 
-def test_sigkill_leaves_everything_older_than_a_second(tmp_path):
+def test_sigkill_leaves_everything_older_than_the_flush_interval(tmp_path):
+    """A writer SIGKILLed after WRITER_N messages (1 ms apart on its flush clock, 0.2 s flush
+    interval) leaves a gap-free prefix with every message older than 0.2 s -- at least
+    WRITER_N - 201 (one message of rounding) -- and loses the unflushed rest (fewer than
+    WRITER_N).  The writer's clock is driven by the messages, so the count does not depend on
+    the machine's speed."""
     bag = tmp_path / 'k'
     proc = subprocess.Popen(
-        [sys.executable, '-c', WRITER_CHILD, str(bag)], stdout=subprocess.PIPE, text=True
+        [sys.executable, '-c', WRITER_CHILD, str(bag), str(WRITER_N)],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
     )
-    lines = []
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < 2.5:
-        lines.append(proc.stdout.readline().split())
-    kill_ns = time.time_ns()
-    proc.kill()
-    proc.wait()
+    try:
+        assert proc.stdout.readline().split() == [str(WRITER_N)]
+    finally:
+        proc.kill()
+        proc.wait()
     assert not (bag / 'metadata.yaml').exists()
     with BagReader(bag) as r:
         assert any('recovered' in w or 'no metadata' in w for w in r.warnings)
         recs = list(r.messages())
     got = [int(deserialize(x.data, x.msgtype).data) for x in recs]
     assert got == list(range(len(got)))  # a gap-free prefix
-    last_logged = [(int(i), int(t)) for i, t in lines if int(t) < kill_ns - 1_000_000_000]
-    assert last_logged, 'child printed nothing old enough'
-    assert len(got) > last_logged[-1][0]
+    assert WRITER_N - 201 <= len(got) < WRITER_N, len(got)
 
 
 def test_joint_state_batch_decoder_matches_rclpy():
