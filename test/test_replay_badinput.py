@@ -2,6 +2,8 @@
 samples; never a traceback, never NaN in the output (checked against a clean replay)."""
 
 import csv
+import errno
+import os
 
 import numpy as np
 import pytest
@@ -83,7 +85,7 @@ def _rows(path):
     return data
 
 
-def test_missing_unreadable_and_random(tmp_path, capsys):
+def test_missing_unreadable_and_random(tmp_path, capsys, monkeypatch):
     assert 'no such file' in _error_line(capsys, tmp_path / 'nope', '--csv', tmp_path / 'o.csv')
     rnd = tmp_path / 'random.mcap'
     rnd.write_bytes(np.random.default_rng(5).bytes(20000))
@@ -92,27 +94,44 @@ def test_missing_unreadable_and_random(tmp_path, capsys):
     d.mkdir()
     (d / 'notes.txt').write_text('hello')
     assert 'not a bag' in _error_line(capsys, d, '--csv', tmp_path / 'o.csv')
+    # an unreadable file: the PermissionError the OS gives a user without read permission
+    # (monkeypatched: CI runs as root, where file permissions do not bite)
     locked = make_bag(tmp_path / 'locked', n=20) / 'locked_0.mcap'
-    locked.chmod(0)
-    try:
-        import os
+    real_open = os.open
 
-        if os.access(locked, os.R_OK):  # running as root: permissions do not bite
-            pytest.skip('cannot make a file unreadable as root')
-        assert 'cannot open' in _error_line(capsys, locked, '--csv', tmp_path / 'o.csv')
-    finally:
-        locked.chmod(0o644)
+    def deny(path, flags, *args, **kw):
+        if os.fspath(path) == str(locked):
+            raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(path))
+        return real_open(path, flags, *args, **kw)
+
+    monkeypatch.setattr(os, 'open', deny)
+    line = _error_line(capsys, locked, '--csv', tmp_path / 'o.csv')
+    assert f'cannot open {locked}: Permission denied' in line
 
 
 def test_truncated_mcap_recovers_with_warning(tmp_path, capsys):
+    """A bag cut in half replays (with a warning) every joint state of the chunks wholly
+    before the cut -- counted from the intact file's chunk index as the ``mcap`` library reads
+    it -- about half of the 3000 (at most two chunks fewer, a little more as the summary
+    section at the end goes first)."""
+    from mcap.reader import make_reader
+
     bag = make_bag(tmp_path / 'b', n=3000, chunk_size=16 * 1024)
     data = (bag / 'b_0.mcap').read_bytes()
+    n_bytes = len(data) // 2
+    with open(bag / 'b_0.mcap', 'rb') as fh:
+        chunks = make_reader(fh).get_summary().chunk_indexes
+    whole = [c for c in chunks if c.chunk_start_offset + c.chunk_length <= n_bytes]
+    last = max(c.message_end_time for c in whole)
+    expected = sum(T0 + k * DT + 1000 <= last for k in range(3000))
+    per_chunk = max((c.message_end_time - c.message_start_time) // DT + 1 for c in whole[1:])
     torn = tmp_path / 'torn.mcap'
-    torn.write_bytes(data[: len(data) // 2])
+    torn.write_bytes(data[:n_bytes])
     code, err = _run(capsys, torn, '--csv', tmp_path / 'o.csv')
     assert code == 0 and 'recovered' in err
     rows = _rows(tmp_path / 'o.csv')
-    assert 100 < len(rows) < 3000
+    assert len(rows) == expected
+    assert 1500 - 2 * per_chunk <= len(rows) < 1500 * 1.1, (len(rows), per_chunk)
 
 
 def test_no_joint_states_and_broken_description(tmp_path, capsys):
