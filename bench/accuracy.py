@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from scipy.integrate import quad
 
 from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import AttitudeIntegrator, integrate_shape_path
@@ -30,8 +31,6 @@ def _c1_rect(t):
 
 
 def _c1_open(t):
-    from scipy.integrate import quad
-
     tt = Turntable()
 
     def r(x):
@@ -76,6 +75,7 @@ CASES = {
 
 
 def run(hz_list=(500,)):
+    """Print the attitude error of every case at every rate in ``hz_list`` (Hz)."""
     rng = np.random.default_rng(0)
     print(
         f"{'case':24s} {'Hz':>5s} {'with qdot':>10s} {'pos only':>10s} {'stream':>10s} "
@@ -106,6 +106,7 @@ def run(hz_list=(500,)):
 
 
 def main(argv=None):
+    """The command line: ``--hz`` rates; returns 0."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--hz", type=int, nargs="+", default=[500])
     a = p.parse_args(argv)

@@ -23,11 +23,13 @@ import tempfile
 import time
 from pathlib import Path
 
+from gauge_ros.rosenv import ensure_local_discovery
+
 
 def build_fleet(work: Path, n_bags: int, seconds: float, rate: float) -> tuple[Path, int]:
     """``work/fleet`` with ``n_bags`` copies of one G1 bag; returns it and samples per bag."""
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from replay import build_bag  # bench/replay.py
+    from replay import build_bag  # noqa: PLC0415 - bench/replay.py, once sys.path has it
 
     one = work / 'one'
     N, _ = build_bag(one, seconds, rate)
@@ -39,6 +41,7 @@ def build_fleet(work: Path, n_bags: int, seconds: float, rate: float) -> tuple[P
 
 
 def timed(cmd: list[str], env: dict[str, str]) -> float:
+    """Wall seconds of one child process (SystemExit with its stderr when it fails)."""
     t0 = time.perf_counter()
     r = subprocess.run(cmd, env=env, capture_output=True, text=True)
     dt = time.perf_counter() - t0
@@ -48,6 +51,7 @@ def timed(cmd: list[str], env: dict[str, str]) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Build the fleet, time each way of running it, print the table; returns 0."""
     ap = argparse.ArgumentParser(description=(__doc__ or '').splitlines()[0])
     ap.add_argument('--bags', type=int, default=16)
     ap.add_argument('--seconds', type=float, default=30.0)
@@ -55,8 +59,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--rounds', type=int, default=2)
     ap.add_argument('--no-dask', action='store_true')
     args = ap.parse_args(argv)
-
-    from gauge_ros.rosenv import ensure_local_discovery
 
     ensure_local_discovery()
     env = dict(os.environ)
@@ -78,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
         best = {k: float('inf') for k in runs}
         cluster = None
         if not args.no_dask:
-            from distributed import LocalCluster
+            from distributed import LocalCluster  # noqa: PLC0415 - optional heavy dependency
 
             t = time.perf_counter()
             cluster = LocalCluster(

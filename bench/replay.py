@@ -33,7 +33,11 @@ RSS of a chunked replay of a synthesised ``--long`` second bag (default one hour
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import resource
+import shutil
+import struct
 import subprocess
 import sys
 import tempfile
@@ -42,6 +46,14 @@ import time
 from pathlib import Path
 
 import numpy as np
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from gauge_ros.io import BagReader, BagWriter
+from gauge_ros.io import qos as qosmod
+from gauge_ros.io.serde import deserialize, serialize
+from gauge_ros.model import FreeFloatingModel, resolve_robot
+from gauge_ros.rosenv import ensure_local_discovery
 
 BASELINE = textwrap.dedent('''
     import sys, time
@@ -107,16 +119,6 @@ def build_bag(path: Path, seconds: float, rate: float) -> tuple[int, str]:
     a template (checked against rclpy for the first message of every block), the others are
     that template with the stamp and the two float64 arrays written in place by numpy (the
     last message of every block is checked by rclpy's deserializer)."""
-    import struct
-
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import String
-
-    from gauge_ros.io import BagWriter
-    from gauge_ros.io import qos as qosmod
-    from gauge_ros.io.serde import deserialize, serialize
-    from gauge_ros.model import FreeFloatingModel, resolve_robot
-
     urdf = resolve_robot('g1')
     xml = Path(urdf).read_text()
     model = FreeFloatingModel.from_urdf_string(xml)
@@ -240,8 +242,6 @@ def inside(cmd, env) -> dict:
     """What a child reports on its last stdout line (JSON): samples ``n``, ``wall`` and
     ``cpu`` seconds (process time: user + system of the child, less sensitive to the load of
     a shared machine than wall time), peak ``rss`` MB, and child-specific fields."""
-    import json
-
     r = subprocess.run(cmd, env=env, capture_output=True, text=True)
     if r.returncode != 0:
         raise SystemExit(f'command failed: {" ".join(cmd[:3])}\n{r.stderr[-2000:]}')
@@ -250,8 +250,6 @@ def inside(cmd, env) -> dict:
 
 def timed(cmd, env) -> tuple[float, float]:
     """(wall seconds, CPU seconds user+sys) of one child process."""
-    import resource
-
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     r = subprocess.run(cmd, env=env, capture_output=True, text=True)
@@ -262,43 +260,26 @@ def timed(cmd, env) -> tuple[float, float]:
     return dt, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument('--seconds', type=float, default=60.0)
-    ap.add_argument('--rate', type=float, default=1000.0)
-    ap.add_argument('--rounds', type=int, default=3)
-    ap.add_argument('--keep', metavar='DIR', help='build the bag in DIR and keep it')
-    ap.add_argument('--long', type=float, default=3600.0, help='seconds of the RSS bag (0: skip)')
-    ap.add_argument(
-        '--no-cli', action='store_true', help='skip the CLI-vs-minimal timings (only the limit)'
-    )
-    args = ap.parse_args(argv)
-
-    from gauge_ros.rosenv import ensure_local_discovery
-
-    ensure_local_discovery()
-    env = dict(os.environ)
-    env.setdefault('ROS_LOG_DIR', tempfile.mkdtemp(prefix='gauge_ros_bench_log_'))
-    work = (
-        Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix='gauge_ros_bench_replay_'))
-    )
-    work.mkdir(parents=True, exist_ok=True)
+def _bag(args: argparse.Namespace, work: Path) -> tuple[Path, int, str]:
+    """The G1 log (built, or the one kept in ``--keep``): path, joint states, URDF path."""
     bag = work / 'g1_log'
     t = time.perf_counter()
     if bag.exists():
-        from gauge_ros.io import BagReader
-
         with BagReader(bag) as r:
             N = r.topics['/joint_states'].message_count
-        from gauge_ros.model import resolve_robot
-
         urdf = str(resolve_robot('g1'))
     else:
         N, urdf = build_bag(bag, args.seconds, args.rate)
     size = sum(p.stat().st_size for p in bag.glob('*.mcap'))
     built = time.perf_counter() - t
     print(f'bag: {bag} ({N} joint states, {size / 1e6:.1f} MB), built in {built:.1f} s')
+    return bag, N, urdf
 
+
+def _cli_timings(
+    args: argparse.Namespace, env: dict[str, str], work: Path, bag: Path, N: int, urdf: str
+) -> None:
+    """``gauge-ros replay --csv`` against the minimal pipelines, in fresh processes."""
     py = sys.executable
     csv_out = work / 'out.csv'
     runs = {
@@ -358,6 +339,13 @@ def main(argv=None) -> int:
         )
     print(f'load average: {" ".join(f"{x:.2f}" for x in os.getloadavg())}')
 
+
+def _inproc_timings(
+    args: argparse.Namespace, env: dict[str, str], bag: Path, urdf: str
+) -> tuple[dict[str, dict], list[str]]:
+    """replay() and replay_chunks() against the limit, timed inside fresh processes: the
+    results by name, and the names in order."""
+    py = sys.executable
     inproc = {
         'limit: our reader + numpy decode + computeCentroidalMap x1': [
             py,
@@ -429,34 +417,67 @@ def main(argv=None) -> int:
             f'sample): wall {r["wall"] / floor["wall"]:.2f}x, CPU {r["cpu"] / floor["cpu"]:.2f}x'
         )
     print(f'load average: {" ".join(f"{x:.2f}" for x in os.getloadavg())}')
+    return got, list(inproc)
 
+
+def _long_rss(
+    args: argparse.Namespace,
+    env: dict[str, str],
+    work: Path,
+    got: dict[str, dict],
+    names: list[str],
+) -> None:
+    """Peak RSS of a chunked replay of the ``--long`` bag, beside the 60 s bag's."""
+    py = sys.executable
+    long_bag = work / 'g1_long'
+    t = time.perf_counter()
+    NL, _ = build_bag(long_bag, args.long, args.rate)
+    size = sum(p.stat().st_size for p in long_bag.glob('*.mcap'))
+    print(
+        f'long bag: {args.long:g} s, {NL} joint states, {size / 1e6:.0f} MB, '
+        f'built in {time.perf_counter() - t:.0f} s'
+    )
+    r = inside([py, '-c', INPROCESS, str(long_bag), 'chunks'], env)
+    ch, wh = got[names[4]], got[names[2]]
+    print(
+        f'replay_chunks() of the long bag: {r["wall"]:.1f} s '
+        f'({r["wall"] / r["n"] * 1e6:.2f} us/sample, CPU {r["cpu"]:.1f} s), peak RSS '
+        f'{r["rss"]:.0f} MB (peak anonymous / file-backed MB: {r["anon_file"]}; the bag is '
+        "mmap'ed)"
+    )
+    print(
+        f'  60 s bag: chunked {ch["rss"]:.0f} MB ({ch["anon_file"]}), '
+        f'whole {wh["rss"]:.0f} MB ({wh["anon_file"]})'
+    )
+    shutil.rmtree(long_bag, ignore_errors=True)
+
+
+def main(argv=None) -> int:
+    """Build the bag, time the runs, print the table (no asserts); returns 0."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--seconds', type=float, default=60.0)
+    ap.add_argument('--rate', type=float, default=1000.0)
+    ap.add_argument('--rounds', type=int, default=3)
+    ap.add_argument('--keep', metavar='DIR', help='build the bag in DIR and keep it')
+    ap.add_argument('--long', type=float, default=3600.0, help='seconds of the RSS bag (0: skip)')
+    ap.add_argument(
+        '--no-cli', action='store_true', help='skip the CLI-vs-minimal timings (only the limit)'
+    )
+    args = ap.parse_args(argv)
+
+    ensure_local_discovery()
+    env = dict(os.environ)
+    env.setdefault('ROS_LOG_DIR', tempfile.mkdtemp(prefix='gauge_ros_bench_log_'))
+    work = (
+        Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix='gauge_ros_bench_replay_'))
+    )
+    work.mkdir(parents=True, exist_ok=True)
+    bag, N, urdf = _bag(args, work)
+    _cli_timings(args, env, work, bag, N, urdf)
+    got, names = _inproc_timings(args, env, bag, urdf)
     if args.long > 0:
-        long_bag = work / 'g1_long'
-        t = time.perf_counter()
-        NL, _ = build_bag(long_bag, args.long, args.rate)
-        size = sum(p.stat().st_size for p in long_bag.glob('*.mcap'))
-        print(
-            f'long bag: {args.long:g} s, {NL} joint states, {size / 1e6:.0f} MB, '
-            f'built in {time.perf_counter() - t:.0f} s'
-        )
-        r = inside([py, '-c', INPROCESS, str(long_bag), 'chunks'], env)
-        ch, wh = got[list(inproc)[4]], got[list(inproc)[2]]
-        print(
-            f'replay_chunks() of the long bag: {r["wall"]:.1f} s '
-            f'({r["wall"] / r["n"] * 1e6:.2f} us/sample, CPU {r["cpu"]:.1f} s), peak RSS '
-            f'{r["rss"]:.0f} MB (peak anonymous / file-backed MB: {r["anon_file"]}; the bag is '
-            "mmap'ed)"
-        )
-        print(
-            f'  60 s bag: chunked {ch["rss"]:.0f} MB ({ch["anon_file"]}), '
-            f'whole {wh["rss"]:.0f} MB ({wh["anon_file"]})'
-        )
-        import shutil
-
-        shutil.rmtree(long_bag, ignore_errors=True)
+        _long_rss(args, env, work, got, names)
     if not args.keep:
-        import shutil
-
         shutil.rmtree(work, ignore_errors=True)
     return 0
 
