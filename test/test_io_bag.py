@@ -9,17 +9,32 @@ import textwrap
 import numpy as np
 import pytest
 import yaml
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rclpy.serialization import deserialize_message, serialize_message
+from rosbags.interfaces import (
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
 from gauge_ros.errors import BagError
 from gauge_ros.io import BagReader, BagWriter
 from gauge_ros.io import qos as qosmod
+from gauge_ros.io.cdr import cdr_size, decode_joint_states
 from gauge_ros.io.msgdefs import message_definition, type_hash
 from gauge_ros.io.serde import deserialize, serialize
+from gauge_ros_interfaces.msg import BodyState, GaugeState, ShapeState
 
 
 def _js(i, n=3, names=None):
-    from sensor_msgs.msg import JointState
-
     m = JointState(
         name=names or [f'joint_{k}' for k in range(n)],
         position=[0.001 * i + k for k in range(n)],
@@ -33,8 +48,6 @@ def _js(i, n=3, names=None):
 
 
 def _gauge_state(i):
-    from gauge_ros_interfaces.msg import GaugeState
-
     g = GaugeState(reference_frame='torso', joint_names=['a', 'b'], connection=[float(i)] * 6)
     g.omega_gauge.x = 0.1 * i
     g.attitude.w = 1.0
@@ -56,7 +69,6 @@ def _make_bag(path, n=200, **kw):
             'gauge_ros_interfaces/msg/GaugeState',
             qos_profiles=[qosmod.default_profile()],
         )
-        from std_msgs.msg import String
 
         w.write_message('/robot_description', String(data='<robot name="r"/>'), 999_000_000)
         for i in range(n):
@@ -119,9 +131,6 @@ def test_roundtrip_layout_and_metadata(tmp_path):
 
 
 def test_rosbags_reads_our_bag(tmp_path):
-    from rosbags.rosbag2 import Reader
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-
     bag = _make_bag(tmp_path / 'b', n=50)
     ts = get_typestore(Stores.ROS2_KILTED)
     seen = {}
@@ -142,9 +151,6 @@ def test_rosbags_reads_our_bag(tmp_path):
 
 
 def test_mcap_ros2_decodes_every_message(tmp_path):
-    from mcap.reader import make_reader
-    from mcap_ros2.decoder import DecoderFactory
-
     bag = _make_bag(tmp_path / 'b', n=50)
     n = 0
     with open(bag / 'b_0.mcap', 'rb') as fh:
@@ -163,17 +169,6 @@ def test_mcap_ros2_decodes_every_message(tmp_path):
 
 
 def test_our_reader_reads_rosbags_bag(tmp_path):
-    from rosbags.interfaces import (
-        Qos,
-        QosDurability,
-        QosHistory,
-        QosLiveliness,
-        QosReliability,
-        QosTime,
-    )
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.typesys import Stores, get_typestore
-
     ts = get_typestore(Stores.ROS2_KILTED)
     JS = ts.types['sensor_msgs/msg/JointState']
     Header = ts.types['std_msgs/msg/Header']
@@ -230,8 +225,6 @@ def test_truncated_mcap_recovers_prefix(tmp_path, cut):
     library reads it -- and no other: a prefix in order, about ``cut`` of the 3000 (at most
     two chunks of about 31 samples fewer; more, as the summary section at the end goes
     first)."""
-    from mcap.reader import make_reader
-
     bag = _make_bag(tmp_path / 'b', n=3000, chunk_size=16 * 1024)
     data = (bag / 'b_0.mcap').read_bytes()
     n_bytes = int(len(data) * cut)
@@ -294,7 +287,6 @@ def test_split_by_size_and_duration(tmp_path):
     with BagReader(bag) as r:
         recs = list(r.messages('/joint_states'))
         assert [x.log_time for x in recs] == [1_000_000_000 + k * 1_000_000 for k in range(2000)]
-    from rosbags.rosbag2 import Reader
 
     with Reader(bag) as r:
         assert sum(1 for _ in r.messages()) == 4001
@@ -355,9 +347,6 @@ def test_sigkill_leaves_everything_older_than_the_flush_interval(tmp_path):
 
 
 def test_joint_state_batch_decoder_matches_rclpy():
-    from rclpy.serialization import deserialize_message, serialize_message
-    from sensor_msgs.msg import JointState
-
     rng = np.random.default_rng(3)
     msgs = [_js(i, n=29) for i in range(300)]
     msgs += [_js(i, n=2, names=['x', 'yy']) for i in range(5)]  # other names/length
@@ -367,7 +356,6 @@ def test_joint_state_batch_decoder_matches_rclpy():
     for m in msgs[:300]:
         m.position = list(rng.normal(size=29))
     datas = [serialize_message(m) for m in msgs] + [b'\x00\x01\x00\x00\xff']
-    from gauge_ros.io.cdr import decode_joint_states
 
     batch = decode_joint_states(datas)
     assert [i for i, _ in batch.bad] == [len(datas) - 1]
@@ -384,11 +372,6 @@ def test_joint_state_batch_decoder_matches_rclpy():
 
 
 def test_exact_serialize_matches_wire_length():
-    from rclpy.serialization import deserialize_message, serialize_message
-
-    from gauge_ros.io.cdr import cdr_size
-    from gauge_ros_interfaces.msg import BodyState, ShapeState
-
     m = ShapeState(
         joint_names=['a', 'bb'], positions=[1.0, 2.0], bodies=[BodyState(name='x', mass=2.0)]
     )
@@ -408,7 +391,6 @@ def test_empty_bag_reads_clean(tmp_path):
     BagWriter(tmp_path / 'e').close()
     with BagReader(tmp_path / 'e') as r:
         assert r.warnings == [] and r.message_count == 0 and list(r.messages()) == []
-    from rosbags.rosbag2 import Reader
 
     with Reader(tmp_path / 'e') as r:
         assert r.message_count == 0

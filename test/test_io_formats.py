@@ -5,14 +5,35 @@ rosbag2 sqlite3 (version 8, no message definitions, as Humble writes it; and ver
 compressed rosbag2 (zstd, file and message mode) and a ROS 1 bag (ROS 1 serialization); the
 replay of each must equal the MCAP replay exactly.  Broken .db3 / .bag files give one line."""
 
+import shutil
+import sqlite3
+import subprocess
+import sys
+import time
+
 import numpy as np
 import pytest
+import rclpy
+from nav_msgs.msg import Odometry
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosbags import interfaces as ri
+from rosbags.rosbag1 import Writer as Ros1Writer
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin
+from rosbags.rosbag2 import Writer as Rosbag2Writer
+from rosbags.typesys import Stores, get_typestore
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
 from gauge_ros import cli
 from gauge_ros import replay as rp
 from gauge_ros.errors import BagError
 from gauge_ros.io import BagReader, BagWriter, RosbagsReader, open_bag
 from gauge_ros.io import qos as qosmod
+from gauge_ros.io.serde import deserialize
+from gauge_ros.model import resolve_robot
+from gauge_ros.replay.fleet import find_bags
+from gauge_ros.sim import FreeFloatingSim
 
 T0 = 1_700_000_000_000_000_000
 N = 120
@@ -21,13 +42,6 @@ N = 120
 @pytest.fixture(scope='module')
 def mcap_bag(tmp_path_factory):
     """Our MCAP bag (the reference)."""
-    from nav_msgs.msg import Odometry
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import String
-
-    from gauge_ros.model import resolve_robot
-    from gauge_ros.sim import FreeFloatingSim
-
     xml = resolve_robot('falling_cat').read_text()
     sim = FreeFloatingSim(xml, timestep=2e-4, gravity=(0, 0, 0))
     names = list(sim.joint_names)
@@ -65,8 +79,6 @@ def _records(bag):
 
 def _latched_qos(topic):
     """rosbags' QoS offer for the latched robot_description (others: none recorded)."""
-    from rosbags import interfaces as ri
-
     if topic != '/robot_description':
         return []
     zero = ri.QosTime(0, 0)
@@ -76,13 +88,10 @@ def _latched_qos(topic):
 
 
 def _write_rosbag2(src, dst, version, storage='sqlite3', compression=None, defs=True):
-    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
-    from rosbags.typesys import Stores, get_typestore
-
     store = get_typestore(Stores.ROS2_HUMBLE)
     topics, records = _records(src)
     plugin = StoragePlugin.SQLITE3 if storage == 'sqlite3' else StoragePlugin.MCAP
-    w = Writer(dst, version=version, storage_plugin=plugin)
+    w = Rosbag2Writer(dst, version=version, storage_plugin=plugin)
     if compression:
         w.set_compression(getattr(CompressionMode, compression), CompressionFormat.ZSTD)
     with w:
@@ -93,8 +102,6 @@ def _write_rosbag2(src, dst, version, storage='sqlite3', compression=None, defs=
         for r in records:
             w.write(conns[r.topic], r.log_time, r.data)
     if not defs:  # as Humble writes it: no message definitions in the .db3
-        import sqlite3
-
         (db3,) = dst.glob('*.db3')
         with sqlite3.connect(db3) as db:
             db.execute('DELETE FROM message_definitions')
@@ -103,12 +110,9 @@ def _write_rosbag2(src, dst, version, storage='sqlite3', compression=None, defs=
 
 
 def _write_ros1(src, dst):
-    from rosbags.rosbag1 import Writer
-    from rosbags.typesys import Stores, get_typestore
-
     store = get_typestore(Stores.ROS2_HUMBLE)  # ROS 1 wire format from the same field defs
     topics, records = _records(src)
-    with Writer(dst) as w:
+    with Ros1Writer(dst) as w:
         conns = {
             n: w.add_connection(n, t.type, typestore=store, latching=int(n == '/robot_description'))
             for n, t in topics.items()
@@ -180,8 +184,6 @@ def test_same_messages(mcap_bag, bags, fmt):
         assert [g.data for g in got] == [m.data for m in ref]
         assert datas == [m.data for m in js]
     else:  # rclpy leaves CDR padding bytes undefined, rosbags writes zeros: compare messages
-        from gauge_ros.io.serde import deserialize
-
         for g, m in zip(got, ref, strict=True):
             assert deserialize(g.data, g.msgtype) == deserialize(m.data, m.msgtype)
         assert len(datas) == len(js)
@@ -214,8 +216,6 @@ def _truncate(path, keep):
 
 @pytest.mark.parametrize('keep', [0.5, 0.02])
 def test_truncated_db3_is_one_line(bags, tmp_path, capsys, keep):
-    import shutil
-
     bag = tmp_path / 'torn'
     shutil.copytree(bags['db3-v9'], bag)
     (db3,) = bag.glob('*.db3')
@@ -252,10 +252,6 @@ def test_loose_db3_without_metadata_is_one_line(bags, tmp_path):
 
 
 def test_fleet_finds_db3_dirs_and_bag_files(bags, tmp_path):
-    import shutil
-
-    from gauge_ros.replay.fleet import find_bags
-
     root = tmp_path / 'fleet'
     root.mkdir()
     shutil.copytree(bags['db3-v8-humble'], root / 'a_db3')
@@ -269,20 +265,9 @@ def test_fleet_finds_db3_dirs_and_bag_files(bags, tmp_path):
 def test_play_publishes_every_joint_state_in_order(ros_context, bags, fmt):
     """``gauge-ros play`` of a .db3 / ROS 1 bag: every joint state arrives, in order, equal to
     the recorded message; the latched robot_description reaches a late subscriber."""
-    import subprocess
-    import sys
-    import time
-
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import String
-
     with open_bag(bags[fmt]) as r:
         _t, datas = r.read_topic('/joint_states')
         _t, (desc,) = r.read_topic('/robot_description')
-    from gauge_ros.io.serde import deserialize
 
     want = [deserialize(d, 'sensor_msgs/msg/JointState') for d in datas]
     node = rclpy.create_node('io_formats_listener', context=ros_context)
@@ -321,10 +306,6 @@ def test_play_publishes_every_joint_state_in_order(ros_context, bags, fmt):
 
 
 def test_play_torn_db3_is_one_line(bags, tmp_path):
-    import shutil
-    import subprocess
-    import sys
-
     bag = tmp_path / 'torn'
     shutil.copytree(bags['db3-v9'], bag)
     (db3,) = bag.glob('*.db3')

@@ -2,6 +2,7 @@
 serializer and deserializer; broken bytes give a one-line CdrError."""
 
 import pytest
+from std_msgs.msg import String
 
 from gauge_ros.io.cdr import CdrError, decode_string
 from gauge_ros.io.serde import deserialize, serialize
@@ -9,8 +10,6 @@ from gauge_ros.io.serde import deserialize, serialize
 
 @pytest.mark.parametrize('text', ['', 'x', 'robot <urdf/> ü ∮ 🤖', '<robot>' + 'a' * 100_003])
 def test_decode_string_equals_rclpy(text):
-    from std_msgs.msg import String
-
     raw = serialize(String(data=text))
     assert decode_string(raw) == deserialize(raw, 'std_msgs/msg/String').data == text
     assert decode_string(memoryview(raw)) == text

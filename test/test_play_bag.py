@@ -5,22 +5,35 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
+import rclpy
+from geometry_msgs.msg import QuaternionStamped
 from helpers.sim_bags import sim_joint_bag as _sim_bag
+from rcl_interfaces.msg import Log
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from scipy.spatial.transform import Rotation
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
 from gauge_ros.gauge import so3
-from gauge_ros.io import BagWriter
+from gauge_ros.io import BagReader, BagWriter, open_bag
 from gauge_ros.io import qos as qosmod
 from gauge_ros.io.qos import sensor_qos
+from gauge_ros.io.serde import deserialize
 from gauge_ros.nodes.convert import quat_msg_to_wxyz, stamp_to_ns
+from gauge_ros.nodes.gauge_node import GaugeNode
+from gauge_ros.nodes.logger import LoggerNode
+from gauge_ros.replay import ReplayOptions, load_model, replay
+from gauge_ros.replay.causal import causal_replay
 
 pytestmark = pytest.mark.ros
 
 
 def _bag(path, n=200, dt_ns=5_000_000):
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import String
-
     t0 = 1_700_000_000_000_000_000
     with BagWriter(path) as w:
         w.add_topic(
@@ -31,7 +44,6 @@ def _bag(path, n=200, dt_ns=5_000_000):
         w.add_topic(
             '/joint_states', 'sensor_msgs/msg/JointState', qos_profiles=[qosmod.default_profile()]
         )
-        from rcl_interfaces.msg import Log
 
         w.add_topic('/rosout', 'rcl_interfaces/msg/Log', qos_profiles=[qosmod.default_profile()])
         w.write_message('/robot_description', String(data='<robot name="played"/>'), t0)
@@ -44,13 +56,6 @@ def _bag(path, n=200, dt_ns=5_000_000):
 
 
 def test_play_publishes_everything_in_order_with_qos(ros_context, tmp_path):
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    from rosgraph_msgs.msg import Clock
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import String
-
     bag = tmp_path / 'b'
     t0, t1 = _bag(bag)
     node = rclpy.create_node('play_listener', context=ros_context)
@@ -62,7 +67,6 @@ def test_play_publishes_everything_in_order_with_qos(ros_context, tmp_path):
         QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE),
     )
     node.create_subscription(Clock, '/clock', clocks.append, 10)
-    from rcl_interfaces.msg import Log
 
     node.create_subscription(Log, '/rosout', rosout.append, 10)
     ex = SingleThreadedExecutor(context=ros_context)
@@ -154,8 +158,6 @@ def _spin_while(ex, proc, timeout=120):
 
 def _angle_deg(qa, qb):
     """Rotation angle (deg) between rows of wxyz quaternions."""
-    import numpy as np
-
     return np.degrees(so3.quat_angle(qa, qb))
 
 
@@ -168,17 +170,6 @@ def test_recorded_run_played_into_a_fresh_gauge_node_matches(ros_context, tmp_pa
     """Run 1: a sim log played into a gauge node while the logger records joint_states and the
     node's gauge/attitude.  Run 2: that recording played into a fresh gauge node: its attitude
     equals the recorded one, stamp by stamp (and MuJoCo's within the streaming tolerance)."""
-    import numpy as np
-    import rclpy
-    from geometry_msgs.msg import QuaternionStamped
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.parameter import Parameter
-
-    from gauge_ros.io import BagReader
-    from gauge_ros.io.serde import deserialize
-    from gauge_ros.nodes.gauge_node import GaugeNode
-    from gauge_ros.nodes.logger import LoggerNode
-
     sim_log, recorded = tmp_path / 'sim_log', tmp_path / 'recorded_run'
     rec = _sim_bag(sim_log)
     no_imu = [Parameter('use_imu', value=False)]
@@ -227,7 +218,6 @@ def test_recorded_run_played_into_a_fresh_gauge_node_matches(ros_context, tmp_pa
     assert _angle_deg(qa, qb).max() < 1e-9
     # and the live (streaming) estimate follows MuJoCo: the run really rotated the robot
     R = rec.rotations()
-    from scipy.spatial.transform import Rotation
 
     ref = Rotation.from_matrix(np.einsum('ji,njk->nik', R[0], R)).as_quat()[:, [3, 0, 1, 2]]
     assert _angle_deg(ref[-1:], np.array([[1.0, 0, 0, 0]]))[0] > 10.0
@@ -238,12 +228,6 @@ def _play_into_gauge_node(ros_context, bag, *params):
     """``bag`` (robot_description, joint_states) played into a fresh gauge node with
     ``params``: its gauge/attitude {stamp ns: wxyz}, bad-input counts and the count of samples
     with ignored joints."""
-    import rclpy
-    from geometry_msgs.msg import QuaternionStamped
-    from rclpy.executors import SingleThreadedExecutor
-
-    from gauge_ros.nodes.gauge_node import GaugeNode
-
     gauge = GaugeNode(context=ros_context, parameter_overrides=list(params))
     probe = rclpy.create_node('attitude_probe', context=ros_context)
     got = []
@@ -266,11 +250,6 @@ def test_live_equals_offline_at_zero_momentum(ros_context, tmp_path):
     gives the same attitude at every stamp (1e-9 deg) and the same bad-input counts (a NaN
     sample, a stamp going backwards; an extra joint the URDF lacks is ignored by both and the
     sample used).  The whole-bag modes (exact, spline) agree to the streaming tolerance."""
-    import numpy as np
-    from rclpy.parameter import Parameter
-
-    from gauge_ros.replay import ReplayOptions, replay
-
     bag = tmp_path / 'bad_run'
     rec = _sim_bag(bag, bad=True)
     live, live_bad, live_ignored = _play_into_gauge_node(
@@ -307,13 +286,6 @@ def test_live_equals_offline_at_a_known_momentum(ros_context, tmp_path):
     ``omega = (I^S)^-1 R^T L - Omega`` (eq. (31)) couples R into every RKMK4 stage; the causal
     replay (:func:`gauge_ros.replay.causal.causal_replay`) still equals the node to rounding,
     with the same counts, and L really turns the result away from the L = 0 one."""
-    import numpy as np
-    from rclpy.parameter import Parameter
-
-    from gauge_ros.io import open_bag
-    from gauge_ros.replay import load_model
-    from gauge_ros.replay.causal import causal_replay
-
     bag = tmp_path / 'bad_run'
     _sim_bag(bag, bad=True)
     L = [0.002, -0.001, 0.0015]

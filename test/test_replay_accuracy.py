@@ -4,15 +4,26 @@ sim/ground_truth -- then ``gauge-ros replay``; the predicted attitude must match
 attitude to <= 1e-3 degrees (velocities measured or positions only; L = 0 or set by the IMU)."""
 
 import csv
+import io
 
 import numpy as np
 import pytest
+from nav_msgs.msg import Odometry
+from rosbags.rosbag2 import Reader
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from scipy.spatial.transform import Rotation
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import String
 
 from gauge_ros import cli
 from gauge_ros import replay as rp
+from gauge_ros.commands._progress import Progress
 from gauge_ros.io import BagReader, BagWriter
 from gauge_ros.io import qos as qosmod
+from gauge_ros.model import FreeFloatingModel, resolve_robot
 from gauge_ros.replay import ReplayOptions
+from gauge_ros.replay.integration import spline_midpoints
+from gauge_ros.sim import FreeFloatingSim, circle_loop
 
 TOL_DEG = 1e-3
 T0 = 1_700_000_000_000_000_000
@@ -22,9 +33,6 @@ _cache = {}
 def _sim(omega0):
     key = omega0 is not None
     if key not in _cache:
-        from gauge_ros.model import resolve_robot
-        from gauge_ros.sim import FreeFloatingSim, circle_loop
-
         xml = resolve_robot('falling_cat').read_text()
         sim = FreeFloatingSim(
             xml,
@@ -49,10 +57,6 @@ def _sim(omega0):
 
 def sim_bag(path, omega0=None, velocities=True, imu=False, ground_truth=True):
     """Bag of a MuJoCo run; returns the SimRecord (the independent reference)."""
-    from nav_msgs.msg import Odometry
-    from sensor_msgs.msg import Imu, JointState
-    from std_msgs.msg import String
-
     xml, root, rec = _sim(omega0)
     with BagWriter(path) as w:
         w.add_topic(
@@ -88,7 +92,6 @@ def _reference(rec):
     """MuJoCo's base attitude relative to the first sample, as wxyz quaternions."""
     R = rec.rotations()
     Rrel = np.einsum('ji,njk->nik', R[0], R)
-    from scipy.spatial.transform import Rotation
 
     q = Rotation.from_matrix(Rrel).as_quat()[:, [3, 0, 1, 2]]
     return q
@@ -161,9 +164,6 @@ def test_out_bag_and_plot(tmp_path):
         times = [r.log_time for r in b.messages()]
         assert times == sorted(times)
     # an independent reader decodes the recomputed topics
-    from rosbags.rosbag2 import Reader
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-
     ts = get_typestore(Stores.ROS2_KILTED)
     res = rp.replay(bag, progress=False)
     with Reader(out) as r:
@@ -187,10 +187,6 @@ def test_out_bag_and_plot(tmp_path):
 
 
 def test_progress_bar_on_a_terminal():
-    import io
-
-    from gauge_ros.commands._progress import Progress
-
     buf = io.StringIO()
     bar = Progress('replay', stream=buf, enabled=True)
     for k in range(0, 200, 10):
@@ -242,8 +238,6 @@ def test_pipeline_reports_progress_and_prints_nothing(tmp_path, capsys, midpoint
 def test_batch_fast_path_equals_gauge_terms():
     """The replay's batch ccrba loop gives what FreeFloatingModel.gauge_terms gives (G1, 29
     joints), and steps aside for a reference link other than the root."""
-    from gauge_ros.model import FreeFloatingModel
-
     model = FreeFloatingModel.from_robot('g1')
     rng = np.random.default_rng(2)
     lo = np.where(np.isfinite(model.lower), model.lower, -1.0)
@@ -334,8 +328,6 @@ def test_spline_midpoints_cli(tmp_path, capsys):
 
 def test_spline_midpoints_reproduce_cubics():
     """The mid-step interpolant is exact for cubics in time (any steps), and 4th order."""
-    from gauge_ros.replay.integration import spline_midpoints
-
     rng = np.random.default_rng(3)
     t = np.cumsum(rng.uniform(0.5e-3, 1.5e-3, 40))
     c = rng.standard_normal((4, 12))

@@ -7,18 +7,20 @@ import os
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
 from gauge_ros import cli
 from gauge_ros.io import BagWriter
 from gauge_ros.io import qos as qosmod
+from gauge_ros.model import FreeFloatingModel, resolve_robot
 
 T0 = 1_700_000_000_000_000_000
 DT = 2_000_000
 
 
 def _model():
-    from gauge_ros.model import FreeFloatingModel, resolve_robot
-
     xml = resolve_robot('falling_cat').read_text()
     return xml, FreeFloatingModel.from_urdf_string(xml)
 
@@ -35,9 +37,6 @@ def make_bag(
     path, n=300, description='good', tamper=None, topic='/joint_states', chunk_size=768 * 1024
 ):
     """A synthetic log; ``tamper(k, msg) -> msg | None`` edits or drops message k."""
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import String
-
     xml, model = _model()
     with BagWriter(path, chunk_size=chunk_size) as w:
         if description is not None:
@@ -114,8 +113,6 @@ def test_truncated_mcap_recovers_with_warning(tmp_path, capsys):
     before the cut -- counted from the intact file's chunk index as the ``mcap`` library reads
     it -- about half of the 3000 (at most two chunks fewer, a little more as the summary
     section at the end goes first)."""
-    from mcap.reader import make_reader
-
     bag = make_bag(tmp_path / 'b', n=3000, chunk_size=16 * 1024)
     data = (bag / 'b_0.mcap').read_bytes()
     n_bytes = len(data) // 2
@@ -140,7 +137,6 @@ def test_no_joint_states_and_broken_description(tmp_path, capsys):
     code, _ = _run(capsys, bag, '--csv', tmp_path / 'o.csv')
     assert code == 0
     # a bag with no JointState at all
-    from std_msgs.msg import String
 
     empty = tmp_path / 'nojs'
     with BagWriter(empty) as w:
@@ -233,9 +229,6 @@ def test_duplicate_and_out_of_order_stamps(tmp_path, capsys):
     assert len(rows) == 288 and np.all(np.diff(rows[:, 0]) > 0)
 
     # messages logged out of stamp order: sorted by stamp, counted in a warning
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import String
-
     xml, model = _model()
     swapped = tmp_path / 'swap'
     with BagWriter(swapped) as w:
@@ -256,9 +249,6 @@ def test_duplicate_and_out_of_order_stamps(tmp_path, capsys):
 def test_joints_split_over_two_messages(tmp_path, capsys):
     """A robot that publishes its joints in two messages per stamp gives the clean answer."""
     clean = _clean(tmp_path, capsys)
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import String
-
     xml, model = _model()
     names = list(model.joint_names)
     bag = tmp_path / 'split'

@@ -9,15 +9,23 @@ gauge potential.  That it is the live node's computation is test_play_bag's
 
 import subprocess
 import sys
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from helpers.sim_bags import sim_joint_bag
+from rosbags.highlevel import AnyReader
+from scipy.spatial.transform import Rotation
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import String
 
 from gauge_ros.errors import BadInputError
 from gauge_ros.estimation.cleaning import BadSample
+from gauge_ros.estimation.joints import JointStateMapper
 from gauge_ros.estimation.stream import JointStateStream
 from gauge_ros.gauge import so3
+from gauge_ros.io import BagWriter
+from gauge_ros.model import FreeFloatingModel, resolve_robot
 from gauge_ros.replay import ReplayOptions, replay
 
 #: what sim_joint_bag(bad=True, more_bad=True) puts in, kind by kind (as the node counts)
@@ -42,8 +50,6 @@ def _angle_deg(qa, qb):
 
 
 def test_causal_counts_and_samples_follow_the_bag_and_the_attitude_follows_mujoco(bad_run):
-    from scipy.spatial.transform import Rotation
-
     bag, rec = bad_run
     res = replay(bag, ReplayOptions(imu='off', midpoints='causal'), progress=False)
     assert res.skipped == BAD
@@ -73,11 +79,6 @@ def test_causal_counts_and_samples_follow_the_bag_and_the_attitude_follows_mujoc
 def test_causal_equals_the_stream_run_by_hand_on_messages_read_by_rosbags(bad_run):
     """rosbags (a third-party reader) decodes the messages, in its log order; a fresh
     JointStateStream is driven by hand: the same attitudes, bit for bit, and counts."""
-    from rosbags.highlevel import AnyReader
-
-    from gauge_ros.estimation.joints import JointStateMapper
-    from gauge_ros.model import FreeFloatingModel
-
     bag, _rec = bad_run
     res = replay(bag, ReplayOptions(imu='off', midpoints='causal'), progress=False)
     with AnyReader([bag]) as reader:
@@ -139,12 +140,6 @@ def test_causal_imu_modes_need_an_imu_topic_and_use_it_by_default(bad_run, tmp_p
     with pytest.raises(BadInputError, match='--midpoints must be one of exact, spline, causal'):
         replay(bag, ReplayOptions(midpoints='live'), progress=False)
     # a bag with an IMU topic: the default --imu uses it
-    from sensor_msgs.msg import Imu, JointState
-    from std_msgs.msg import String
-
-    from gauge_ros.io import BagWriter
-    from gauge_ros.model import resolve_robot
-
     imu_bag = tmp_path / 'with_imu'
     with BagWriter(imu_bag) as w:
         w.add_topic('/robot_description', 'std_msgs/msg/String')
@@ -190,8 +185,6 @@ class _ConstantGauge:
         return np.zeros(1)
 
     def gauge_terms(self, q, qdot):
-        from types import SimpleNamespace
-
         if not np.isfinite(q).all():
             raise AssertionError('the mapper lets no NaN through')
         return SimpleNamespace(Omega=self.w, locked_inertia=np.diag([1.0, 2.0, 3.0]))
@@ -200,8 +193,6 @@ class _ConstantGauge:
 def test_stream_at_constant_omega_is_the_closed_form_and_counts_each_kind():
     """omega = -Omega (eq. (35)) constant: R(t) = exp(-[Omega]x t), which RKMK4 gets to
     rounding; the bad kinds land in ``counts`` and leave the integral untouched."""
-    from gauge_ros.estimation.joints import JointStateMapper
-
     w = np.array([0.3, -0.2, 0.5])
     model = _ConstantGauge(w)
     clock = [0]

@@ -4,11 +4,32 @@ order, against MuJoCo (zero gravity, a tumbling base, a noisy biased gyro), a th
 reader (rosbags) driving the stage by hand, and the gauge node itself with the bag played
 into it (issue 12, "live equals offline" with an IMU)."""
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
+import rclpy
+from geometry_msgs.msg import QuaternionStamped
 from helpers.imu_bags import T0_NS, sim_imu_bag
+from helpers.sim_bags import sim_joint_bag
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+from test_play_bag import _play, _quat_rows, _spin_while
 
+from gauge_ros.estimation.imu_stream import HOLD, PUBLISH, SKIP, ImuStage
+from gauge_ros.estimation.joints import JointStateMapper
+from gauge_ros.estimation.stream import JointStateStream
 from gauge_ros.gauge import so3
+from gauge_ros.gauge.attitude import AttitudeIntegrator
+from gauge_ros.io import BagWriter, open_bag
+from gauge_ros.io.cdr import decode_header_stamp
+from gauge_ros.io.qos import sensor_qos
+from gauge_ros.model import FreeFloatingModel, resolve_robot
+from gauge_ros.nodes.convert import stamp_to_ns
+from gauge_ros.nodes.gauge_node import GaugeNode
 from gauge_ros.replay import ReplayOptions, replay
 
 #: what sim_imu_bag(bad=True) puts in, kind by kind (as the node counts)
@@ -63,9 +84,6 @@ def test_causal_fuse_and_latch_follow_mujoco_and_count_like_the_node(imu_run):
 def _rosbags_messages(bag):
     """The bag's joint_states and imu as rosbags reads them (its own decoder), in its log
     order: (topic, log ns, header stamp ns, message)."""
-    from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
-
     out = []
     with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
         conns = [c for c in reader.connections if c.topic in ('/joint_states', '/imu')]
@@ -79,11 +97,6 @@ def _rosbags_messages(bag):
 def _stage_by_hand(messages, mode, **options):
     """The joint path and the imu stage driven by hand over ``messages`` in the given order:
     ({published stamp: wxyz}, counts per kind, the stage); ``options``: ImuStage's."""
-    from gauge_ros.estimation.imu_stream import PUBLISH, ImuStage
-    from gauge_ros.estimation.joints import JointStateMapper
-    from gauge_ros.estimation.stream import JointStateStream
-    from gauge_ros.model import FreeFloatingModel, resolve_robot
-
     model = FreeFloatingModel.from_urdf_string(resolve_robot('falling_cat').read_text())
     now = [0]
     stream = JointStateStream(lambda: now[0])
@@ -132,11 +145,6 @@ def test_causal_fuse_takes_the_filter_options(imu_run):
 
 def test_causal_imu_refusals_are_one_line(imu_run, tmp_path):
     """--imu fuse|latch on a bag without an IMU topic: one line, no traceback."""
-    import subprocess
-    import sys
-
-    from helpers.sim_bags import sim_joint_bag
-
     bag = tmp_path / 'no_imu'
     sim_joint_bag(bag)
     for imu in ('fuse', 'latch'):
@@ -156,9 +164,6 @@ class _ArrivalGauge:
 
     @staticmethod
     def make(ros_context, params):
-        from gauge_ros.nodes.convert import stamp_to_ns
-        from gauge_ros.nodes.gauge_node import GaugeNode
-
         class Recording(GaugeNode):
             def __init__(self, **kw):
                 self.arrivals = []
@@ -192,9 +197,6 @@ def _in_arrival_order(bag, out, arrivals):
     ``arrivals`` lists them ((topic, header stamp ns), as the node recorded them): the same
     bytes and stamps, log times 1 ns apart from the first original one, so the causal replay
     (log order) gets them in the order the node got them.  Other topics keep their times."""
-    from gauge_ros.io import BagWriter, open_bag
-    from gauge_ros.io.cdr import decode_header_stamp
-
     queued, others, first = {}, [], None
     with open_bag(bag) as reader:
         topics = {n: (t.type, t.offered_qos_profiles) for n, t in reader.topics.items()}
@@ -225,14 +227,6 @@ def test_live_equals_offline_with_an_imu(ros_context, tmp_path, mode):
     stamp (1e-9 deg), the same published stamps and the same bad-input counts; so does the
     imu stage driven by hand over the messages in that order.  The causal replay of the bag
     as recorded (log order) counts the bad inputs put in (BAD)."""
-    import rclpy
-    from geometry_msgs.msg import QuaternionStamped
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.parameter import Parameter
-    from test_play_bag import _play, _quat_rows, _spin_while
-
-    from gauge_ros.io.qos import sensor_qos
-
     bag = tmp_path / 'imu_run'
     stamps, _R = sim_imu_bag(bag, gap_s=0.3, bad=True)
     gauge = _ArrivalGauge.make(ros_context, [Parameter('imu_mode', value=mode)])
@@ -307,9 +301,6 @@ def test_stage_outcomes_and_a_frozen_shape_in_closed_form(mode):
     follow the module's rules: before any gyro sample the stage waits (latch: skip, fuse:
     hold), a gyro sample 1 ms off a joint sample is used after 20 joint samples (latch) or at
     once, between two joint samples (fuse)."""
-    from gauge_ros.estimation.imu_stream import HOLD, PUBLISH, SKIP, ImuStage
-    from gauge_ros.gauge.attitude import AttitudeIntegrator
-
     I = np.diag([0.2, 0.3, 0.4])
     w0 = np.array([0.0, 0.0, 0.5])  # a principal axis of I: omega stays w0
     stage = ImuStage(AttitudeIntegrator(), mode, lambda: True)

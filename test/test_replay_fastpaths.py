@@ -12,11 +12,14 @@
 """
 
 import numpy as np
+from mcap.reader import make_reader
 from test_replay_badinput import make_bag
 
 from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import compose_increments, rkmk4_increments
 from gauge_ros.io import BagReader, mcapfile
+from gauge_ros.model import FreeFloatingModel
+from gauge_ros.replay.centroidal import pinocchio_series
 from gauge_ros.replay.integration import cubic_midpoints, free_attitude, free_increments
 
 
@@ -80,8 +83,6 @@ def test_cubic_midpoints_window_bits_and_polyfit():
 
 
 def test_topic_batches_and_chunk_skipping(tmp_path, monkeypatch):
-    from mcap.reader import make_reader
-
     bag = make_bag(tmp_path / 'many_chunks', n=2000, chunk_size=8192)
     files = sorted(bag.glob('*.mcap'))
     with BagReader(bag) as r:
@@ -113,9 +114,6 @@ def test_topic_batches_and_chunk_skipping(tmp_path, monkeypatch):
 
 
 def test_pinocchio_series_progress_per_block():
-    from gauge_ros.model import FreeFloatingModel
-    from gauge_ros.replay.centroidal import pinocchio_series
-
     model = FreeFloatingModel.from_robot('g1')
     rng = np.random.default_rng(4)
     N = 230

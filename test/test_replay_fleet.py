@@ -144,7 +144,7 @@ def test_jobs_1_2_and_dask_agree(capsys, fleet, expected, tmp_path):
     one = _check(capsys, fleet, expected, tmp_path / 'j1', '--jobs', '1')
     two = _check(capsys, fleet, expected, tmp_path / 'j2', '--jobs', '2')
     assert one == two
-    from distributed import LocalCluster
+    from distributed import LocalCluster  # noqa: PLC0415 - optional heavy dependency
 
     with LocalCluster(
         host='127.0.0.1',
@@ -169,7 +169,7 @@ def test_summary_to_stdout_and_all_ok(capsys, fleet, tmp_path):
 
 
 def test_fleet_bad_options(capsys, fleet, tmp_path):
-    import dask
+    import dask  # noqa: PLC0415 - optional heavy dependency
 
     for args, want in (
         ([str(fleet), '--csv', str(tmp_path / 'x.csv')], 'use --out-dir'),

@@ -11,12 +11,21 @@ import csv
 
 import numpy as np
 import pytest
+from nav_msgs.msg import Odometry
+from scipy.spatial.transform import Rotation
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import String
 
 from gauge_ros import cli
 from gauge_ros import replay as rp
-from gauge_ros.io import BagWriter
+from gauge_ros.io import BagReader, BagWriter
 from gauge_ros.io import qos as qosmod
+from gauge_ros.model import FreeFloatingModel
 from gauge_ros.replay import ReplayOptions
+from gauge_ros.replay.imu import imu_angular_momentum
+from gauge_ros.replay.pipeline import sample_gauge
+from gauge_ros.sim import FreeFloatingSim
+from gauge_ros.trajectory import JointTrajectory
 
 pytest.importorskip('mujoco')
 
@@ -29,10 +38,6 @@ _cache = {}
 
 def _run():
     if 'run' not in _cache:
-        from gauge_ros.model import FreeFloatingModel
-        from gauge_ros.sim import FreeFloatingSim
-        from gauge_ros.trajectory import JointTrajectory
-
         m = FreeFloatingModel.from_robot('falling_cat')
         T = 8.0
         tt = np.linspace(0, T, 161)
@@ -51,10 +56,6 @@ def _run():
 
 def imu_bag(path):
     """The bag of the run; returns (SimRecord, gyro samples)."""
-    from nav_msgs.msg import Odometry
-    from sensor_msgs.msg import Imu, JointState
-    from std_msgs.msg import String
-
     xml, root, rec, z = _run()
     with BagWriter(path) as w:
         w.add_topic(
@@ -93,8 +94,6 @@ def bag(tmp_path_factory):
 
 def _truth(rec):
     """MuJoCo's base attitude relative to the first sample, wxyz."""
-    from scipy.spatial.transform import Rotation
-
     R = rec.rotations()
     Rrel = np.einsum('ji,njk->nik', R[0], R)
     return Rotation.from_matrix(Rrel).as_quat()[:, [3, 0, 1, 2]]
@@ -134,10 +133,6 @@ def test_latch_and_off_give_the_previous_numbers(bag):
     """latch: L from the first IMU sample (imu_angular_momentum), then the RKMK4 gauge
     attitude -- computed here from those pieces, as the replay did before --imu; off: the
     replay without the IMU topic."""
-    from gauge_ros.io import BagReader
-    from gauge_ros.replay.imu import imu_angular_momentum
-    from gauge_ros.replay.pipeline import sample_gauge
-
     path, _rec, _z = bag
     latch = rp.replay(path, ReplayOptions(imu='latch'), progress=False)
     with BagReader(path) as reader:

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from gauge_ros.errors import BadInputError
+from gauge_ros.gauge import so3
 from gauge_ros.model import FreeFloatingModel, resolve_robot
 from gauge_ros.sim import FreeFloatingSim, circle_loop
 
@@ -83,7 +84,6 @@ def test_payload_adds_mass_at_the_point():
     loaded = FreeFloatingSim(xml, payload=(link, 0.2, (0.0, 0.0, 0.1)))
     assert loaded.total_mass == pytest.approx(plain.total_mass + 0.2, abs=1e-12)
     p_link, q_link = plain.link_pose(link)
-    from gauge_ros.gauge import so3
 
     x_p = p_link + so3.matrix_from_quat(q_link) @ np.array([0.0, 0.0, 0.1])
     M = plain.total_mass

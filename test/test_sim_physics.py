@@ -1,6 +1,7 @@
 """FreeFloatingSim physics: the MuJoCo model equals the URDF (against Pinocchio and closed
 forms), momentum is conserved, energy too when passive, servos track, IMU reads what it should."""
 
+import mujoco
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -54,7 +55,6 @@ def test_mujoco_model_matches_pinocchio(robot):
             M = pd.oMf[fid]
             np.testing.assert_allclose(p, M.translation, atol=1e-12)
             R = np.empty(9)
-            import mujoco
 
             mujoco.mju_quat2Mat(R, quat)
             np.testing.assert_allclose(R.reshape(3, 3), M.rotation, atol=1e-12)
@@ -99,7 +99,6 @@ def test_joint_order_rule_depth_first_children_sorted():
 def test_physics_options_are_what_the_model_assumes():
     sim = FreeFloatingSim(_xml('satellite_arm'))
     m = sim.model
-    import mujoco
 
     assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
     assert m.opt.timestep == 2e-4
@@ -190,8 +189,6 @@ def sim_locked0(sim, omega0):
 def test_angular_momentum_accessor_against_independent_sum():
     """subtree_angmom vs sum over bodies of m (x-c) x v + R_b I_b R_b^T w_b (MuJoCo's body
     velocities) and vs the base rows of M qvel (momentum conjugate to the base rotation)."""
-    import mujoco
-
     sim = FreeFloatingSim(_xml('satellite_arm'))
     rng = np.random.default_rng(3)
     sim.reset(
@@ -294,7 +291,6 @@ def test_trajectory_tracking_and_hold():
 
 def test_servo_gains_from_apparent_inertia():
     sim = FreeFloatingSim(_xml('falling_cat'), servo_frequency=10.0, servo_damping_ratio=0.7)
-    import mujoco
 
     M = np.zeros((sim.model.nv, sim.model.nv))
     mujoco.mj_fullM(sim.model, sim.data, M)
@@ -320,8 +316,6 @@ def test_servo_gains_from_apparent_inertia():
 def test_servo_modes_bounded_in_every_configuration(robot):
     """With kp_i = wn^2 / (M^-1)_ii the fastest servo mode is <= sqrt(n) wn, also where the
     joint-space inertia is near singular (straight arm: aligned joint axes)."""
-    import mujoco
-
     sim = FreeFloatingSim(_xml(robot))
     n, wn = sim.num_joints, 2 * np.pi * 20.0
     rng = np.random.default_rng(5)
