@@ -115,6 +115,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--out', metavar='OUT_BAG', help='write the input plus /replay/gauge/* topics')
     p.add_argument('--plot', metavar='OUT.png', help='plot attitude (and ground truth) and Omega')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
+    _add_fleet_arguments(p)
+
+
+def _add_fleet_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of a fleet replay (several bags), in their own group."""
     fleet = p.add_argument_group('fleet replay (several bags)')
     fleet.add_argument(
         '--jobs',
