@@ -20,10 +20,11 @@ Two matrix maps, both linear and both invertible on antisymmetric matrices:
 The bracket ``bracket(u, v) = vee([hat u, hat v])`` is ``u x v`` in 3D.
 
 :func:`hat` is the one implementation of the generator map; :func:`gauge_ros.gauge.so3.hat`
-is the same function for D = 3 (it delegates here).  :func:`dexp_inv` is the any-D inverse
-right-trivialised differential of exp used by every any-D Runge-Kutta-Munthe-Kaas step
-(:mod:`.attitude_nd`, :func:`.attitude.holonomy`); the 3D fast path sums the series in closed
-form (:func:`gauge_ros.gauge.so3.dexp_inv`).
+is the same function for D = 3 (it delegates here), and so is :func:`rodrigues` for
+:func:`gauge_ros.gauge.so3.exp`: :mod:`.so3` builds on this module, never the other way.
+:func:`dexp_inv` is the any-D inverse right-trivialised differential of exp used by every any-D
+Runge-Kutta-Munthe-Kaas step (:mod:`.attitude_nd`, :func:`.attitude.holonomy`); the 3D fast
+path sums the series in closed form (:func:`gauge_ros.gauge.so3.dexp_inv`).
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ __all__ = [
     "vee",
     "bracket",
     "expm",
+    "rodrigues",
     "dexp_inv",
     "project",
     "rotate_pair",
@@ -129,9 +131,7 @@ def expm(v: ArrayLike, D: int | None = None) -> FloatArray:
     if D is None:
         D = dimension_from_pairs(v.shape[-1])
     if D == 3:
-        from . import so3
-
-        return so3.exp(v)
+        return rodrigues(v)
     if D == 2:
         c, s = np.cos(v[..., 0]), np.sin(v[..., 0])
         # hat((t,)) = -[[0, t], [-t, 0]] = [[0, -t], [t, 0]]: rotation by +t
@@ -142,6 +142,28 @@ def expm(v: ArrayLike, D: int | None = None) -> FloatArray:
         R[..., 1, 1] = c
         return R
     return _expm_generator(hat(v, D))
+
+
+def rodrigues(w: ArrayLike) -> FloatArray:
+    """exp(hat(w)) in SO(3) in closed form (Rodrigues): ``I + a W + b W^2`` with ``W =
+    hat(w)``, ``a = sin(t)/t``, ``b = (1 - cos t)/t^2``, ``t = |w|``, Taylor-expanded for
+    ``t < 1e-4`` (no 0/0).  Rows of w (..., 3) give (..., 3, 3); :func:`gauge_ros.gauge.so3.exp`
+    is this function."""
+    w = np.asarray(w, dtype=float)
+    th2 = np.sum(w * w, axis=-1)[..., None, None]
+    th = np.sqrt(th2)
+    small = th2 < 1e-8
+    ths = np.where(small, 1.0, th)
+    a = np.where(small, 1.0 - th2 / 6.0 + th2 * th2 / 120.0, np.sin(ths) / ths)
+    b = np.where(small, 0.5 - th2 / 24.0 + th2 * th2 / 720.0, (1.0 - np.cos(ths)) / (ths * ths))
+    W = hat(w, 3)
+    # I + a W + b W^2 summed in place (fewer temporaries; the same sums: addition commutes)
+    R: FloatArray = a * W
+    R += np.eye(3)
+    W2 = W @ W
+    W2 *= b
+    R += W2
+    return R
 
 
 #: Taylor degree and the norm the argument is scaled to in :func:`_expm_generator`

@@ -5,10 +5,10 @@ Convention (stated once in :mod:`gauge_ros.gauge`): ``hat(w) @ v == cross(w, v)`
 All functions accept a single item or a leading batch axis.
 
 This is the 3D fast path of :mod:`.lie`: :func:`hat` / :func:`vee` *are* ``lie.hat(w, 3)`` /
-``lie.vee`` (one implementation, in :mod:`.lie`); :func:`exp` (Rodrigues) and :func:`dexp_inv`
-(the Bernoulli series summed in closed form) are the 3D closed forms of ``lie.expm`` /
-``lie.dexp_inv``.  The canonical angle functions are :func:`angle_between` (matrices) and
-:func:`quat_angle` (quaternions).
+``lie.vee`` and :func:`exp` (Rodrigues) *is* ``lie.rodrigues`` (one implementation each, in
+:mod:`.lie`, which does not import this module); :func:`dexp_inv` (the Bernoulli series summed
+in closed form) is the 3D closed form of ``lie.dexp_inv``.  The canonical angle functions are
+:func:`angle_between` (matrices) and :func:`quat_angle` (quaternions).
 """
 
 from __future__ import annotations
@@ -52,22 +52,8 @@ def vee(W: ArrayLike) -> FloatArray:
 
 
 def exp(w: ArrayLike) -> FloatArray:
-    """Rodrigues: exp([w]x), Taylor-expanded for |w| < 1e-4 (no 0/0)."""
-    w = np.asarray(w, dtype=float)
-    th2 = np.sum(w * w, axis=-1)[..., None, None]
-    th = np.sqrt(th2)
-    small = th2 < 1e-8
-    ths = np.where(small, 1.0, th)
-    a = np.where(small, 1.0 - th2 / 6.0 + th2 * th2 / 120.0, np.sin(ths) / ths)
-    b = np.where(small, 0.5 - th2 / 24.0 + th2 * th2 / 720.0, (1.0 - np.cos(ths)) / (ths * ths))
-    W = hat(w)
-    # I + a W + b W^2 summed in place (fewer temporaries; the same sums: addition commutes)
-    R: FloatArray = a * W
-    R += np.eye(3)
-    W2 = W @ W
-    W2 *= b
-    R += W2
-    return R
+    """Rodrigues: exp([w]x), Taylor-expanded for |w| < 1e-4 (no 0/0): ``lie.rodrigues``."""
+    return lie.rodrigues(w)
 
 
 def quat_from_matrix(R: ArrayLike) -> FloatArray:

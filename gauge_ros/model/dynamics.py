@@ -13,26 +13,37 @@ in the base frame), so the base is put at the identity.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gauge_ros.errors import BadInputError
 
-if TYPE_CHECKING:
-    from gauge_ros.model.robot import FreeFloatingModel
-
 FloatArray = NDArray[np.float64]
 
-__all__ = ['FreeFloatingDynamics']
+__all__ = ['FreeFloatingDynamics', 'PinocchioRobot', 'actuator_limits']
+
+
+class PinocchioRobot(Protocol):
+    """What the dynamics reads of a robot (a :class:`~gauge_ros.model.FreeFloatingModel`,
+    which builds on this module: the dependency goes one way)."""
+
+    #: Pinocchio model with a free-flyer root joint
+    pin_model: Any
+    #: number of shape coordinates (movable joints)
+    n: int
+
+    def pin_configuration(self, q: ArrayLike) -> FloatArray:
+        """Pinocchio configuration (nq,) for the shape q (n,), base at the identity."""
+        ...
 
 
 class FreeFloatingDynamics:
     """Inverse dynamics of a :class:`~gauge_ros.model.FreeFloatingModel` with the base free and
     zero gravity (its own Pinocchio model copy and data: the model's are left alone)."""
 
-    def __init__(self, model: FreeFloatingModel) -> None:
+    def __init__(self, model: PinocchioRobot) -> None:
         import pinocchio as pin
 
         self._pin = pin
@@ -106,7 +117,7 @@ def _solve(M: FloatArray, b: FloatArray) -> FloatArray:
     return out
 
 
-def actuator_limits(model: Any) -> tuple[FloatArray, FloatArray, FloatArray]:
+def actuator_limits(model: PinocchioRobot) -> tuple[FloatArray, FloatArray, FloatArray]:
     """(effort limit, viscous damping, Coulomb friction) per joint from the URDF (Pinocchio
     reads ``<limit effort>`` and ``<dynamics damping friction>``); an effort <= 0 or missing
     counts as unlimited (inf)."""
