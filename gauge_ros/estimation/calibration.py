@@ -108,11 +108,6 @@ def gyro_attitude(t: FloatArray, omega: FloatArray) -> FloatArray:
     return R
 
 
-def _hat3(v: ArrayLike) -> FloatArray:
-    x, y, z = (float(a) for a in np.asarray(v, dtype=float).reshape(3))
-    return np.array(((0.0, -z, y), (z, 0.0, -x), (-y, x, 0.0)))
-
-
 def momentum_regressor(v: ArrayLike, w: ArrayLike) -> FloatArray:
     """Y (6, 10): spatial momentum ``[p; k_O] = Y(v, w) pi`` of a body whose frame origin moves
     with ``v`` and turns with ``w`` (both in its own axes), ``pi = (m, mcx, mcy, mcz, Ixx, Ixy,
@@ -122,8 +117,8 @@ def momentum_regressor(v: ArrayLike, w: ArrayLike) -> FloatArray:
     wx, wy, wz = np.asarray(w, dtype=float)
     Y = np.zeros((6, 10))
     Y[0:3, 0] = (vx, vy, vz)
-    Y[0:3, 1:4] = _hat3((wx, wy, wz))
-    Y[3:6, 1:4] = _hat3((-vx, -vy, -vz))
+    Y[0:3, 1:4] = so3.hat((wx, wy, wz))
+    Y[3:6, 1:4] = so3.hat((-vx, -vy, -vz))
     Y[3, 4], Y[3, 5], Y[3, 7] = wx, wy, wz
     Y[4, 5], Y[4, 6], Y[4, 8] = wx, wy, wz
     Y[5, 7], Y[5, 8], Y[5, 9] = wx, wy, wz
@@ -187,7 +182,7 @@ def _series(model: FreeFloatingModel, data: CalibrationData, joints: list[int]) 
             Y = momentum_regressor(np.asarray(vj.linear), np.asarray(vj.angular))
             Pl = Rj @ Y[0:3]
             YP[i, g] = Pl
-            Yk[i, g] = Rj @ Y[3:6] + _hat3(pj) @ Pl
+            Yk[i, g] = Rj @ Y[3:6] + so3.hat(pj) @ Pl
             YS[i, g, :, 0] = pj
             YS[i, g, :, 1:4] = Rj
     # R_k exp(dtheta_k) for a body-rate error dw: dtheta_{k+1} = E_k^T dtheta_k + h dw
@@ -243,7 +238,7 @@ def _solve(
         th = x[:p]
         M = s.mass + float(th[mass_cols].sum())
         c = (s.S + YS @ th) / M
-        C = _hat_rows(c)
+        C = so3.hat(c)
         A[:, :, :p] = np.einsum('nij,njk->nik', s.R, Yk - C @ YP)
         b = -np.einsum('nij,nj->ni', s.R, s.k0 - np.cross(c, s.P))
         A2, b2 = A.reshape(3 * N, nx), b.reshape(3 * N)
@@ -286,15 +281,6 @@ def _solve(
     return x, cov, res
 
 
-def _hat_rows(v: FloatArray) -> FloatArray:
-    """[v_k]x for rows v (N, 3) -> (N, 3, 3)."""
-    out = np.zeros((v.shape[0], 3, 3))
-    out[:, 0, 1], out[:, 0, 2] = -v[:, 2], v[:, 1]
-    out[:, 1, 0], out[:, 1, 2] = v[:, 2], -v[:, 0]
-    out[:, 2, 0], out[:, 2, 1] = -v[:, 1], v[:, 0]
-    return out
-
-
 def _least_squares(A: FloatArray, b: FloatArray, normal: bool) -> FloatArray:
     """min |A x - b| for column-scaled A: normal equations (fast; fine for unit columns) unless
     they are singular or ``normal`` is False (a heavily weighted constraint row), then SVD."""
@@ -325,7 +311,7 @@ def _bias_columns(s: _Series, run: NDArray[np.intp], L: FloatArray) -> FloatArra
     N = s.R.shape[0]
     nr = int(run.max()) + 1
     kG = np.einsum('nji,nj->ni', s.R, L[run])
-    C = _hat_rows(kG)
+    C = so3.hat(kG)
     B = np.einsum('nij,njk->nik', s.R, np.einsum('nij,njk->nik', C, s.J) - s.Inom)
     B = np.einsum('nij,njk->nik', B, s.Rri)
     out = np.zeros((N, 3, 3 * nr))
