@@ -137,7 +137,27 @@ def gauge_cases() -> dict[str, Callable[[], Any]]:
         out.append(_run(lambda: integ.push(t[0], Om[0], Is[0] if with_I else None)))
         integ2 = attitude.AttitudeIntegrator()
         integ2.set_angular_momentum_from_body_rate(w, I, Om[0])
-        return out, integ.quaternion, integ.omega, integ.angular_momentum, integ2.angular_momentum
+        # L set after samples without I^S: the midpoint inertia from the two newest samples
+        integ3 = attitude.AttitudeIntegrator()
+        mixed = [integ3.push(t[0], Om[0]), integ3.push(t[1], Om[1], Is[1])]
+        integ3.set_angular_momentum(L)
+        mixed += [integ3.push(t[k], Om[k], Is[k]) for k in range(2, 8)]
+        integ4 = attitude.AttitudeIntegrator()
+        integ4.push(t[0], Om[0])
+        integ4.set_angular_momentum(L)
+        mixed.append(_run(lambda: integ4.push(t[1], Om[1], Is[1])))
+        mixed.append(_run(lambda: integ4.push(t[2], Om[2])))
+        mixed.append(_run(lambda: integ4.push(t[2], [np.nan, 0, 0], Is[2])))
+        mixed.append(_run(lambda: integ4.push(t[2], Om[2], Is[2][:2])))
+        return (
+            out,
+            integ.quaternion,
+            integ.omega,
+            integ.angular_momentum,
+            integ2.angular_momentum,
+            mixed,
+            integ3.n_samples,
+        )
 
     def nd(D: int) -> Any:
         rng = np.random.default_rng(D)

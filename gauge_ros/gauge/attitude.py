@@ -698,35 +698,7 @@ class AttitudeIntegrator:
         self, t: float, Omega: ArrayLike, locked_inertia: ArrayLike | None = None
     ) -> FloatArray:
         """Advance to sample time t with Omega (3,) and, when L != 0, I^S (3, 3); returns R."""
-        t = float(t)
-        Oml: Any = Omega.tolist() if isinstance(Omega, np.ndarray) else Omega
-        if len(Oml) != 3:
-            raise BadInputError(
-                f"AttitudeIntegrator.push: Omega must have 3 components, got {len(Oml)}"
-            )
-        Om: Vec3 = (float(Oml[0]), float(Oml[1]), float(Oml[2]))
-        if not (math.isfinite(t) and math.isfinite(Om[0] + Om[1] + Om[2])):
-            raise BadInputError("AttitudeIntegrator.push: NaN/inf in t or Omega")
-        use_L = self._L != (0.0, 0.0, 0.0)
-        if locked_inertia is not None:
-            Ia = (
-                locked_inertia
-                if isinstance(locked_inertia, np.ndarray)
-                else np.asarray(locked_inertia, dtype=float)
-            )
-            if Ia.shape != (3, 3):
-                raise BadInputError(
-                    f"AttitudeIntegrator.push: locked_inertia must be 3x3, got {Ia.shape}"
-                )
-            I: Any = Ia.tolist()
-            if not math.isfinite(sum(I[0]) + sum(I[1]) + sum(I[2])):
-                raise BadInputError("AttitudeIntegrator.push: NaN/inf in locked_inertia")
-        elif use_L:
-            raise BadInputError(
-                "AttitudeIntegrator.push: angular momentum is set, locked_inertia is required"
-            )
-        else:
-            I = None
+        t, Om, I = self._inputs(t, Omega, locked_inertia)
         if self._t is not None:
             if t == self._t:
                 return self.R
@@ -734,8 +706,7 @@ class AttitudeIntegrator:
                 raise BadInputError(
                     f"AttitudeIntegrator.push: time went backwards ({t!r} < {self._t!r})"
                 )
-        if use_L and I is None:
-            raise BadInputError("locked_inertia required")
+        use_L = I is not None and self._L != (0.0, 0.0, 0.0)
         Iinv1 = _inv3(I) if use_L else None
         hist = self._hist
         hist.append((t, Om, I))
@@ -749,42 +720,80 @@ class AttitudeIntegrator:
             return self.R
         t0 = self._t
         h = t - t0
-        tm = t0 + 0.5 * h
-        # Lagrange weights at tm through the stored samples (<= 4)
-        ts = [s[0] for s in hist]
-        wts = []
-        for i, ti in enumerate(ts):
-            w = 1.0
-            for j, tj in enumerate(ts):
-                if j != i:
-                    w *= (tm - tj) / (ti - tj)
-            wts.append(w)
-        Omm = [0.0, 0.0, 0.0]
-        for i, smp in enumerate(hist):
-            wi, o = wts[i], smp[1]
-            Omm[0] += wi * o[0]
-            Omm[1] += wi * o[1]
-            Omm[2] += wi * o[2]
-        Om0 = hist[-2][1]
-        if use_L:
-            Iprev = self._Iinv_prev
-            if Iprev is None:
-                if hist[-2][2] is None:
-                    raise BadInputError("locked_inertia required for every sample while L != 0")
-                Iprev = _inv3(hist[-2][2])
-            if any(s[2] is None for s in hist):
-                Im = hist[-2][2] if hist[-2][2] is not None else I
-                Im = tuple(tuple(0.5 * (Im[r][c] + I[r][c]) for c in range(3)) for r in range(3))
-            else:
-                Im = tuple(
-                    tuple(
-                        sum(wts[i] * hist[i][2][r][c] for i in range(len(hist))) for c in range(3)
-                    )
-                    for r in range(3)
+        wts, Omm = _lagrange_midpoint(hist, t0 + 0.5 * h)
+        Iprev, Iinvm = self._mid_inverses(wts, I) if use_L else (None, None)
+        self._q = self._rkmk4_step(h, hist[-2][1], Omm, Om, Iprev, Iinvm, Iinv1)
+        self._t = t
+        self._Iinv_prev = Iinv1
+        self._omega = self._rate(self._q, Om, Iinv1)
+        return self.R
+
+    def _inputs(
+        self, t: float, Omega: ArrayLike, locked_inertia: ArrayLike | None
+    ) -> tuple[float, Vec3, Any]:
+        """:meth:`push`'s checked inputs: (t, Omega, I^S rows or None); I^S is required
+        while L != 0.  BadInputError (state untouched) on a bad shape or NaN/inf."""
+        t = float(t)
+        Oml: Any = Omega.tolist() if isinstance(Omega, np.ndarray) else Omega
+        if len(Oml) != 3:
+            raise BadInputError(
+                f"AttitudeIntegrator.push: Omega must have 3 components, got {len(Oml)}"
+            )
+        Om: Vec3 = (float(Oml[0]), float(Oml[1]), float(Oml[2]))
+        if not (math.isfinite(t) and math.isfinite(Om[0] + Om[1] + Om[2])):
+            raise BadInputError("AttitudeIntegrator.push: NaN/inf in t or Omega")
+        if locked_inertia is None:
+            if self._L != (0.0, 0.0, 0.0):
+                raise BadInputError(
+                    "AttitudeIntegrator.push: angular momentum is set, locked_inertia is required"
                 )
-            Iinvm = _inv3(Im)
+            return t, Om, None
+        Ia = (
+            locked_inertia
+            if isinstance(locked_inertia, np.ndarray)
+            else np.asarray(locked_inertia, dtype=float)
+        )
+        if Ia.shape != (3, 3):
+            raise BadInputError(
+                f"AttitudeIntegrator.push: locked_inertia must be 3x3, got {Ia.shape}"
+            )
+        I: Any = Ia.tolist()
+        if not math.isfinite(sum(I[0]) + sum(I[1]) + sum(I[2])):
+            raise BadInputError("AttitudeIntegrator.push: NaN/inf in locked_inertia")
+        return t, Om, I
+
+    def _mid_inverses(self, wts: list[float], I: Any) -> tuple[Mat3, Mat3]:
+        """L != 0: ((I^S)^-1 at the step's start, at its midpoint): the start's from the
+        previous push, the midpoint's from the Lagrange weights ``wts`` of the stored samples
+        (the mean of the two newest where a stored sample has no I^S)."""
+        hist = self._hist
+        Iprev = self._Iinv_prev
+        if Iprev is None:
+            if hist[-2][2] is None:
+                raise BadInputError("locked_inertia required for every sample while L != 0")
+            Iprev = _inv3(hist[-2][2])
+        if any(s[2] is None for s in hist):
+            Im = hist[-2][2] if hist[-2][2] is not None else I
+            Im = tuple(tuple(0.5 * (Im[r][c] + I[r][c]) for c in range(3)) for r in range(3))
         else:
-            Iprev = Iinvm = None
+            Im = tuple(
+                tuple(sum(wts[i] * hist[i][2][r][c] for i in range(len(hist))) for c in range(3))
+                for r in range(3)
+            )
+        return Iprev, _inv3(Im)
+
+    def _rkmk4_step(
+        self,
+        h: float,
+        Om0: Sequence[float],
+        Omm: Sequence[float],
+        Om1: Sequence[float],
+        Iprev: Mat3 | None,
+        Iinvm: Mat3 | None,
+        Iinv1: Mat3 | None,
+    ) -> Quat:
+        """The attitude quaternion after one RKMK4 step of length h from the current one, with
+        Omega (and (I^S)^-1 where L != 0) at the step's start, midpoint and end."""
         q = self._q
         f0 = self._rate(q, Om0, Iprev)
         k1 = (h * f0[0], h * f0[1], h * f0[2])
@@ -794,13 +803,30 @@ class AttitudeIntegrator:
         u = (0.5 * k2[0], 0.5 * k2[1], 0.5 * k2[2])
         f = _dexpinv_f(u, self._rate(_qmul(q, _qexp(u)), Omm, Iinvm))
         k3 = (h * f[0], h * f[1], h * f[2])
-        f = _dexpinv_f(k3, self._rate(_qmul(q, _qexp(k3)), Om, Iinv1))
+        f = _dexpinv_f(k3, self._rate(_qmul(q, _qexp(k3)), Om1, Iinv1))
         k4 = (h * f[0], h * f[1], h * f[2])
         du = tuple((k1[c] + 2.0 * k2[c] + 2.0 * k3[c] + k4[c]) / 6.0 for c in range(3))
         qn = _qmul(q, _qexp(du))
         nrm = math.sqrt(qn[0] ** 2 + qn[1] ** 2 + qn[2] ** 2 + qn[3] ** 2)
-        self._q = (qn[0] / nrm, qn[1] / nrm, qn[2] / nrm, qn[3] / nrm)
-        self._t = t
-        self._Iinv_prev = Iinv1
-        self._omega = self._rate(self._q, Om, Iinv1)
-        return self.R
+        return (qn[0] / nrm, qn[1] / nrm, qn[2] / nrm, qn[3] / nrm)
+
+
+def _lagrange_midpoint(
+    hist: Sequence[tuple[float, Vec3, Any]], tm: float
+) -> tuple[list[float], list[float]]:
+    """(Lagrange weights at ``tm`` through the stored samples' times (<= 4), Omega there)."""
+    ts = [s[0] for s in hist]
+    wts = []
+    for i, ti in enumerate(ts):
+        w = 1.0
+        for j, tj in enumerate(ts):
+            if j != i:
+                w *= (tm - tj) / (ti - tj)
+        wts.append(w)
+    Omm = [0.0, 0.0, 0.0]
+    for i, smp in enumerate(hist):
+        wi, o = wts[i], smp[1]
+        Omm[0] += wi * o[0]
+        Omm[1] += wi * o[1]
+        Omm[2] += wi * o[2]
+    return wts, Omm
