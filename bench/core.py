@@ -17,6 +17,11 @@ import sys
 import time
 
 import numpy as np
+import pinocchio as pin
+
+from gauge_ros.gauge import so3
+from gauge_ros.gauge.attitude import AttitudeIntegrator
+from gauge_ros.model import FreeFloatingModel
 
 
 def main(argv=None) -> int:
@@ -26,13 +31,6 @@ def main(argv=None) -> int:
     ap.add_argument('--rounds', type=int, default=7)
     ap.add_argument('--reference-frame', default=None)
     args = ap.parse_args(argv)
-
-    import pinocchio as pin
-
-    from gauge_ros.gauge import so3
-    from gauge_ros.gauge.attitude import AttitudeIntegrator
-    from gauge_ros.model import FreeFloatingModel
-
     model = FreeFloatingModel.from_robot(args.robot, args.reference_frame)
     n, N = model.n, args.samples
     rng = np.random.default_rng(0)

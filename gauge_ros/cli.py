@@ -14,13 +14,13 @@ import importlib
 import pkgutil
 import sys
 
+import gauge_ros.commands
 from gauge_ros import __version__
 from gauge_ros.errors import GaugeRosError
 
 
 def _commands():
-    import gauge_ros.commands as pkg
-
+    pkg = gauge_ros.commands
     mods = []
     for info in sorted(pkgutil.iter_modules(pkg.__path__), key=lambda i: i.name):
         if info.name.startswith('_'):

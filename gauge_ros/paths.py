@@ -17,7 +17,9 @@ _HERE = Path(__file__).resolve()
 
 def _ament_index_share() -> Path | None:
     try:
-        from ament_index_python.packages import get_package_share_directory
+        from ament_index_python.packages import (  # noqa: PLC0415 - optional: a ROS install
+            get_package_share_directory,
+        )
 
         return Path(get_package_share_directory('gauge_ros'))
     except Exception:  # not installed, or gauge_ros not in the index: try the next place

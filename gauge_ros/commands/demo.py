@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import time
+
+from gauge_ros.mission.targets import TARGETS
+
 NAME = 'demo'
 HELP = (
     'the whole mission: sim + nodes, plan_attitude service, reorient action, '
@@ -10,8 +14,6 @@ HELP = (
 
 
 def add_arguments(p) -> None:
-    from gauge_ros.mission.mission import TARGETS
-
     p.add_argument(
         '--robot',
         default='falling_cat',
@@ -58,9 +60,9 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    import time
-
-    from gauge_ros.mission.mission import run_mission
+    from gauge_ros.mission.mission import (  # noqa: PLC0415 - CLI start-up: loads rclpy and the nodes
+        run_mission,
+    )
 
     t0 = time.monotonic()
     res = run_mission(

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -144,7 +144,7 @@ class _Series:
 
 
 def _series(model: FreeFloatingModel, data: CalibrationData, joints: list[int]) -> _Series:
-    import pinocchio as pin
+    import pinocchio as pin  # noqa: PLC0415 - pinocchio: ~0.5 s import, paid when a model is built
 
     pm = model.pin_model
     pd = pm.createData()
@@ -341,8 +341,6 @@ def _fit_with_bias(
 ) -> _BiasFit:
     """Series of all runs at the gyro bias that the fit of ``cols`` (plus one bias and one L
     per run) settles on: the attitude is re-integrated with each new bias (a few rounds)."""
-    from dataclasses import replace
-
     run = np.concatenate(
         [np.full(np.asarray(d.t).size, i, dtype=np.intp) for i, d in enumerate(runs)]
     )
@@ -370,7 +368,7 @@ def _fit_with_bias(
 # ------------------------------------------------------------------------------ payload
 def _link_placement(model: FreeFloatingModel, link: str) -> tuple[int, FloatArray, FloatArray]:
     """(Pinocchio joint id, rotation, translation) of ``link``'s frame in its joint's frame."""
-    import pinocchio as pin
+    import pinocchio as pin  # noqa: PLC0415 - pinocchio: ~0.5 s import, paid when a model is built
 
     pm = model.pin_model
     if not pm.existFrame(link, pin.FrameType.BODY):

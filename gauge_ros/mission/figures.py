@@ -13,15 +13,17 @@
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
+from scipy.spatial import ConvexHull
 
 from gauge_ros.gauge import so3
 
 
 def _plt():
-    import matplotlib
+    import matplotlib  # noqa: PLC0415 - matplotlib: ~2 s import, the Agg backend set first
 
     matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415 - matplotlib: after the backend
 
     return plt
 
@@ -130,8 +132,6 @@ def loop_figure(path, model, q_path, axis, planned=None, grid=31):
 
 def _geometry(model):
     """(pinocchio GeometryModel or None): primitive collision/visual shapes of the URDF."""
-    import pinocchio as pin
-
     for kind in (pin.GeometryType.VISUAL, pin.GeometryType.COLLISION):
         try:
             geom = pin.buildGeomFromUrdfString(model.pin_model, model.urdf_xml, kind)
@@ -173,9 +173,6 @@ def _shape_points(shape) -> np.ndarray | None:
 
 def silhouette_figure(path, model, frames, axis, labels):
     """frames: list of (q (n,), R_base (3,3)) snapshots; seen along ``axis`` (inertial)."""
-    import pinocchio as pin
-    from scipy.spatial import ConvexHull
-
     plt = _plt()
     axis = np.asarray(axis, float) / (np.linalg.norm(axis) or 1.0)
     helper = np.array([1.0, 0, 0]) if abs(axis[0]) < 0.9 else np.array([0, 1.0, 0])

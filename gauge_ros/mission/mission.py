@@ -13,6 +13,7 @@ Exit status 0 only when every step worked and the achieved error is within ``tol
 from __future__ import annotations
 
 import math
+import shutil
 import signal
 import subprocess
 import sys
@@ -22,18 +23,23 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import rclpy
+from rclpy.context import Context
+from rclpy.qos import qos_profile_sensor_data
 
 from gauge_ros.errors import GaugeRosError
 from gauge_ros.gauge import so3
+from gauge_ros.io import open_bag
+from gauge_ros.mission import figures
+from gauge_ros.mission.targets import DEFAULT_TARGET, TARGETS
+from gauge_ros.nodes.convert import quat_msg_to_wxyz, wxyz_to_quat_msg
+from gauge_ros.nodes.observer import Observer
+from gauge_ros.replay import joint_samples, load_model, replay
+from gauge_ros.rosenv import isolated_env
+from gauge_ros_interfaces.action import Reorient
+from gauge_ros_interfaces.srv import PlanAttitude
 
-#: default reorientation per bundled robot: (roll, pitch, yaw) in degrees, duration in s
-TARGETS = {
-    'falling_cat': ((90.0, 0.0, 0.0), 6.0),
-    'satellite_arm': ((0.0, 0.0, 20.0), 8.0),
-    'drone_arm': ((15.0, 0.0, 0.0), 8.0),
-    'planar_three_link': ((0.0, 0.0, 30.0), 6.0),
-}
-DEFAULT_TARGET = ((0.0, 0.0, 20.0), 6.0)
+__all__ = ['DEFAULT_TARGET', 'TARGETS', 'MissionError', 'MissionResult', 'run_mission']
 
 
 class MissionError(GaugeRosError):
@@ -124,8 +130,6 @@ class _Launch:
 
 def _wait(pred, timeout, what):
     """Poll ``pred`` until true; :class:`MissionError` after ``timeout`` s."""
-    from gauge_ros.nodes.observer import Observer
-
     if not Observer.wait(pred, timeout, poll=0.05):
         raise MissionError(f'timed out after {timeout:.0f} s waiting for {what}')
 
@@ -136,8 +140,6 @@ def _angle_deg(R1, R2) -> float:
 
 
 def _quat_msg(R):
-    from gauge_ros.nodes.convert import wxyz_to_quat_msg
-
     return wxyz_to_quat_msg(so3.quat_from_matrix(R))
 
 
@@ -169,8 +171,6 @@ class _Mission:
         self.out.mkdir(parents=True, exist_ok=True)
         self.bag = self.out / 'bag'
         if self.bag.exists():
-            import shutil
-
             shutil.rmtree(self.bag)
         self.res = MissionResult(robot=robot, target=self.R_target, bag=str(self.bag))
         self.launch = None
@@ -202,12 +202,6 @@ class _Mission:
     def connect(self) -> None:
         """The mission's own node (the observer) in its own context; wait for the planner
         and for joint_states, sim/ground_truth and gauge/attitude."""
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.qos import qos_profile_sensor_data
-
-        from gauge_ros.nodes.observer import Observer
-
         self.context = Context()
         rclpy.init(context=self.context)
         # a sensor-data (best effort) subscription also takes reliable publishers
@@ -242,9 +236,6 @@ class _Mission:
 
     # 2. plan -----------------------------------------------------------------------------------
     def plan(self) -> None:
-        from gauge_ros.nodes.convert import quat_msg_to_wxyz
-        from gauge_ros_interfaces.srv import PlanAttitude
-
         say = self.say
         say('[2/6] call plan_attitude (service, as a client process would)')
         req = PlanAttitude.Request(
@@ -272,8 +263,6 @@ class _Mission:
 
     # 3. execute --------------------------------------------------------------------------------
     def execute(self) -> None:
-        from gauge_ros_interfaces.action import Reorient
-
         obs = self.observer
         self.say('[3/6] execute through the reorient action')
         if not obs.reorient.wait_for_server(timeout_sec=30):
@@ -305,7 +294,6 @@ class _Mission:
 
     def _on_feedback(self, fb) -> None:
         """Reorient feedback, printed live: predicted (planner) and true rotation so far."""
-        from gauge_ros.nodes.convert import quat_msg_to_wxyz
 
         f = fb.feedback
         truth, _ = self.observer.snapshot()
@@ -346,8 +334,6 @@ class _Mission:
     # 5. stop, replay ---------------------------------------------------------------------------
     def stop(self) -> None:
         """Close the observer and its context, then SIGINT the launcher (the bag closes)."""
-        import rclpy
-
         if self.observer is not None:
             self.observer.close()
         if self.context is not None and self.context.ok():
@@ -359,8 +345,6 @@ class _Mission:
 
     def replay(self) -> None:
         """Replay the bag offline; compare its rotation over the motion with the live one."""
-        from gauge_ros.replay import replay
-
         bag, res = self.bag, self.res
         if not (bag / 'metadata.yaml').is_file():
             raise MissionError(f'the bag {bag} was not closed (no metadata.yaml)')
@@ -427,8 +411,6 @@ def run_mission(
     sets=(),
 ) -> MissionResult:
     """Run the mission (see module docstring); raises :class:`MissionError` on a failed step."""
-    from gauge_ros.rosenv import isolated_env
-
     mission = _Mission(robot, rotation_rpy, duration, out_dir, tolerance_deg, say)
     with isolated_env(prefix='gauge_ros_demo_') as env:
         mission.start(env, _launch_args(real_time_factor, processes, sets), processes)
@@ -447,10 +429,6 @@ def run_mission(
 
 
 def _pictures(out, robot, rep, bag, R_target, rpy, planned_path, planned_names, window_ns):
-    from gauge_ros.io import open_bag
-    from gauge_ros.mission import figures
-    from gauge_ros.replay import joint_samples
-
     t = rep.t - rep.t[0]
     # stamps here are numpy int ns arrays from the bag (not messages): plain arithmetic
     w = ((window_ns[0] - rep.stamp_ns[0]) * 1e-9, (window_ns[1] - rep.stamp_ns[0]) * 1e-9)
@@ -462,8 +440,6 @@ def _pictures(out, robot, rep, bag, R_target, rpy, planned_path, planned_names, 
     figures.omega_figure(p, t, rep.Omega, window=w)
     paths.append(p)
     with open_bag(bag) as reader:
-        from gauge_ros.replay import load_model
-
         model, _src = load_model(reader, None, rep.reference_frame)
         s = joint_samples(reader, rep.joint_states_topic, model)
     k0 = int(np.searchsorted(s.stamp_ns, window_ns[0]))

@@ -47,6 +47,7 @@ _REVOLUTE['JointModelRZ'] = (0.0, 0.0, 1.0)
 _PRISMATIC = {'JointModelPX': (1.0, 0.0, 0.0), 'JointModelPY': (0.0, 1.0, 0.0)}
 _PRISMATIC['JointModelPZ'] = (0.0, 0.0, 1.0)
 
+
 def _kernel() -> Callable[..., Any]:
     """The compiled row loop (:func:`gauge_ros.model._composite_rows.rows`; numba, cached on
     disk after the first compilation)."""
@@ -76,7 +77,7 @@ class CompositeKernel:
         """The tree of ``pm`` (joint 1 a free flyer), or None if a joint kind is not compiled
         or numba is missing."""
         try:
-            import numba  # noqa: F401
+            import numba  # noqa: F401, PLC0415 - numba: optional, ~1 s import
         except ImportError:
             return None
         nb = pm.njoints - 1

@@ -36,20 +36,19 @@ import functools
 import math
 from collections.abc import Collection, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gauge_ros import urdf
-from gauge_ros.errors import BadInputError, DegenerateInertiaError, ModelError
+from gauge_ros.errors import BadInputError, DegenerateInertiaError, ModelError, UnknownJointError
 from gauge_ros.gauge import so3
+from gauge_ros.gauge.assembly import RigidBodies
 from gauge_ros.model.composite import CompositeKernel
 from gauge_ros.model.dynamics import FreeFloatingDynamics, actuator_limits
 from gauge_ros.model.joints import JointMap
-
-if TYPE_CHECKING:
-    from gauge_ros.gauge.assembly import RigidBodies
+from gauge_ros.model.robots import resolve_robot
 
 FloatArray = NDArray[np.float64]
 
@@ -179,7 +178,7 @@ class FreeFloatingModel:
         ignore_joints: Collection[str] = (),
         source: str = 'robot_description',
     ) -> None:
-        import pinocchio as pin
+        import pinocchio as pin  # noqa: PLC0415 - pinocchio: ~0.5 s import, paid when a model is built
 
         self._pin = pin
         clean, root_link, limits, types = _parse_urdf(urdf_xml, source)
@@ -261,8 +260,6 @@ class FreeFloatingModel:
         cls, spec: str | Path, reference_frame: str | None = None, **kw: Any
     ) -> FreeFloatingModel:
         """A file path, a bundled robot name or an example-robot-data name (resolve_robot)."""
-        from gauge_ros.model.robots import resolve_robot
-
         return cls.from_urdf_file(resolve_robot(spec), reference_frame, **kw)
 
     def _lock(self, model: Any, locked: dict[str, Any], source: str) -> Any:
@@ -290,7 +287,7 @@ class FreeFloatingModel:
 
     @staticmethod
     def _body_name(model: Any, j: int) -> str:
-        import pinocchio as pin
+        import pinocchio as pin  # noqa: PLC0415 - pinocchio: ~0.5 s import, paid when a model is built
 
         first = None
         for f in model.frames:
@@ -411,8 +408,6 @@ class FreeFloatingModel:
         try:
             return self.joint_names.index(a)
         except ValueError:
-            from gauge_ros.errors import UnknownJointError
-
             raise UnknownJointError(
                 f'unknown joint {a!r}; the model has: {", ".join(self.joint_names)}'
             ) from None
@@ -702,8 +697,6 @@ class FreeFloatingModel:
 
     def bodies(self, q: ArrayLike, qdot: ArrayLike | None = None) -> RigidBodies:
         """The shape as :class:`gauge_ros.gauge.assembly.RigidBodies` (reference frame)."""
-        from gauge_ros.gauge.assembly import RigidBodies
-
         m, s, sd, inert, spin = self.body_arrays(q, qdot)
         return RigidBodies(
             m,
