@@ -25,6 +25,7 @@ from gauge_ros.model import FreeFloatingModel
 
 
 def main(argv=None) -> int:
+    """Run the benchmark (``argv``: the command line, default ``sys.argv[1:]``); returns 0."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--robot', default='g1')
     ap.add_argument('--samples', type=int, default=5000)

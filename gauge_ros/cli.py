@@ -30,6 +30,7 @@ def _commands():
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``gauge-ros`` argument parser, one subparser per discovered subcommand."""
     parser = argparse.ArgumentParser(
         prog='gauge-ros',
         description='Gauge theory of shape dynamics for free-floating robots (ROS 2).',
@@ -44,6 +45,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """Run ``gauge-ros`` with ``argv`` (default ``sys.argv[1:]``).
+
+    Returns:
+        The exit status: the subcommand's, 2 without a subcommand, 1 after a
+        :class:`~gauge_ros.errors.GaugeRosError` (printed as one line), 130 on Ctrl-C."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, '_run', None):

@@ -132,38 +132,47 @@ class JointTrajectory:
     # ------------------------------------------------------------------ properties
     @property
     def joint_names(self) -> list[str]:
+        """The joint names, in column order (a copy)."""
         return list(self._names)
 
     @property
     def times(self) -> FloatArray:
+        """Point times (K,), s, increasing."""
         return self._t
 
     @property
     def positions(self) -> FloatArray:
+        """Positions (K, n) at the points."""
         return self._q
 
     @property
     def velocities(self) -> FloatArray | None:
+        """Velocities (K, n) at the points, or None."""
         return self._v
 
     @property
     def accelerations(self) -> FloatArray | None:
+        """Accelerations (K, n) at the points, or None."""
         return self._a
 
     @property
     def num_points(self) -> int:
+        """K, the number of points."""
         return self._t.shape[0]
 
     @property
     def num_joints(self) -> int:
+        """n, the number of joints."""
         return len(self._names)
 
     @property
     def start_time(self) -> float:
+        """Time of the first point, s."""
         return float(self._t[0])
 
     @property
     def end_time(self) -> float:
+        """Time of the last point, s."""
         return float(self._t[-1])
 
     @property
@@ -274,6 +283,7 @@ class JointTrajectory:
 
     # ------------------------------------------------------------------ joint selection
     def index(self, joint_name: str) -> int:
+        """Column of ``joint_name``; UnknownJointError (one line) if it has none."""
         try:
             return self._index[joint_name]
         except KeyError:

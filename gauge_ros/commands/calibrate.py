@@ -33,6 +33,7 @@ HELP = 'identify a payload or link inertial parameters from bags (momentum conse
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Add ``gauge-ros calibrate``'s arguments to ``p``."""
     p.add_argument('bags', nargs='+', metavar='BAG', help='bag directories or .mcap files')
     p.add_argument('--urdf', required=True, metavar='FILE|NAME', help='the nominal robot')
     p.add_argument('--out', required=True, metavar='FILE', help='calibrated URDF to write')
@@ -159,6 +160,7 @@ def _run_data(
 
 
 def run(args: argparse.Namespace) -> int:
+    """Calibrate from the bags of ``args``, write the URDF, print the fit; returns 0."""
     from gauge_ros.estimation import calibration as cal  # noqa: PLC0415 - CLI start-up: loaded when run
 
     model, path = load_model(args.urdf, None)

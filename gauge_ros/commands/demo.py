@@ -14,6 +14,7 @@ HELP = (
 
 
 def add_arguments(p) -> None:
+    """Add ``gauge-ros demo``'s arguments to ``p``."""
     p.add_argument(
         '--robot',
         default='falling_cat',
@@ -60,6 +61,8 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
+    """Run the mission of ``args``; returns 0 when every step worked and the error is within the
+    tolerance, else 1."""
     from gauge_ros.mission.mission import (  # noqa: PLC0415 - CLI start-up: loads rclpy and the nodes
         run_mission,
     )

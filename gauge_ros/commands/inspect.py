@@ -40,6 +40,7 @@ AXES = ('x', 'y', 'z')
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Add ``gauge-ros inspect``'s arguments to ``p``."""
     add_robot_argument(
         p,
         'URDF file, bundled robot name (falling_cat, ...) or example-robot-data name '
@@ -66,6 +67,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def parse_positions(model: FreeFloatingModel, items: list[str]) -> FloatArray:
+    """The shape q (n,) of ``NAME=VALUE`` items (joints not given at their neutral value)."""
     pairs = parse_name_values(items, 'positions')
     q, _ = model.joint_state_to_q([nm for nm, _ in pairs], [v for _, v in pairs])
     return q
@@ -121,6 +123,7 @@ def plot_curvature_map(
     out: str,
     grid: int = 41,
 ) -> FloatArray:
+    """Draw :func:`curvature_map` of (a, b) about ``axis`` into the PNG ``out``; returns the map."""
     import matplotlib  # noqa: PLC0415 - matplotlib: ~2 s import, only for --plot
 
     matplotlib.use('Agg')
@@ -150,6 +153,8 @@ def plot_curvature_map(
 
 
 def run(args: argparse.Namespace) -> int:
+    """Print the gauge structure of ``args``' robot at its shape (and plot it with ``--plot``);
+    returns 0."""
     if args.top < 1:
         raise BadInputError('--top must be at least 1')
     if args.grid < 3 or args.grid > 400:

@@ -74,6 +74,12 @@ class CalibrationData:
     gyro_bias: FloatArray = field(default_factory=lambda: np.zeros(3))
 
     def check(self, n: int) -> None:
+        """Raise unless the run has at least 20 samples of ``n`` joints, finite, with increasing
+        stamps.
+
+        Raises:
+            NotExcitedError: fewer than 20 samples.
+            BadInputError: a wrong shape, NaN/inf, or stamps that do not increase."""
         N = np.asarray(self.t).size
         if N < 20:
             raise NotExcitedError(f'only {N} samples: need at least 20 for a calibration')
@@ -90,7 +96,7 @@ class CalibrationData:
             raise BadInputError('stamps must increase strictly')
 
     def body_rate(self) -> FloatArray:
-        """omega (N, 3) in the reference frame: ``R_ri (z - b)``."""
+        """Body rate omega (N, 3) in the reference frame: ``R_ri (z - b)``."""
         return np.asarray((self.gyro - self.gyro_bias) @ np.asarray(self.imu_rotation).T)
 
 
@@ -282,7 +288,7 @@ def _solve(
 
 
 def _least_squares(A: FloatArray, b: FloatArray, normal: bool) -> FloatArray:
-    """min |A x - b| for column-scaled A: normal equations (fast; fine for unit columns) unless
+    """Minimise |A x - b| for column-scaled A: normal equations (fast; fine for unit columns) unless
     they are singular or ``normal`` is False (a heavily weighted constraint row), then SVD."""
     if normal:
         H = A.T @ A
@@ -417,6 +423,8 @@ class PayloadFit:
     gyro_bias_std: FloatArray
 
     def lines(self) -> list[str]:
+        """The fit as printable lines (mass, CoM, inertia with their 1-sigma, gyro bias,
+        residuals)."""
         out = [
             f'payload on {self.link}: mass {self.mass:.4f} +- {self.mass_std:.4f} kg',
             'CoM (link frame) [m]: '
@@ -595,6 +603,7 @@ class LinkFit:
     gyro_bias: FloatArray = field(default_factory=lambda: np.zeros((1, 3)))
 
     def lines(self) -> list[str]:
+        """The corrections as printable lines (per link, with their 1-sigma, and the residuals)."""
         out = []
         for link, d in self.delta.items():
             sd = self.std[link]

@@ -64,6 +64,8 @@ class StampGuard:
         self.last_ns: int | None = None
 
     def check(self, t_ns: int) -> int:
+        """The sample's stamp (``clock_ns()`` for 0); raises :class:`BadSample` unless it is after
+        the last accepted one."""
         t = int(t_ns)
         if t == 0:
             t = int(self.clock_ns())
@@ -80,9 +82,11 @@ class StampGuard:
         return t
 
     def accept(self, t_ns: int) -> None:
+        """Record ``t_ns`` as the last accepted stamp (the sample was used)."""
         self.last_ns = t_ns
 
     def reset(self) -> None:
+        """Forget the last accepted stamp (any stamp is accepted next)."""
         self.last_ns = None
 
 
@@ -94,6 +98,8 @@ class VelocityFallback:
         self.t: int | None = None
 
     def __call__(self, t_ns: int, q: FloatArray, qdot: FloatArray | None) -> FloatArray:
+        """``qdot`` if given, else the backward difference to the previous sample (zeros for the
+        first)."""
         if qdot is None:
             if self.q is None or self.t is None or t_ns <= self.t or self.q.shape != q.shape:
                 qdot = np.zeros_like(q)

@@ -194,7 +194,7 @@ class _Hypothesis:
         return int(self.P.shape[0])
 
     def rate(self, R: FloatArray, Iinv: FloatArray, Om: FloatArray) -> FloatArray:
-        """eq. (31): ``omega = (I^S)^-1 R^T L - Omega`` (+ ``|Omega| e``)."""
+        """Body rate of eq. (31): ``omega = (I^S)^-1 R^T L - Omega`` (+ ``|Omega| e``)."""
         L = np.zeros(3) if self.L is None else self.L
         w = Iinv @ (R.T @ L) - Om
         if self.n == 12:
@@ -447,6 +447,7 @@ class GyroFusion:
     # -- state ----------------------------------------------------------------------------
     @property
     def t(self) -> float | None:
+        """Filter time (s) of the latest sample; None before the first."""
         return self._t
 
     @property
@@ -482,10 +483,12 @@ class GyroFusion:
 
     @property
     def R(self) -> FloatArray:
+        """Attitude R (3x3) of the reported hypothesis (reference frame -> inertial)."""
         return self._sel.R.copy()
 
     @property
     def quaternion(self) -> FloatArray:
+        """Attitude as a unit quaternion (w, x, y, z), w >= 0."""
         q = np.asarray(so3.quat_from_matrix(self._sel.R), dtype=float)
         return q if q[0] >= 0 else -q
 
@@ -526,10 +529,12 @@ class GyroFusion:
 
     @property
     def angular_momentum_covariance(self) -> FloatArray:
+        """3x3 covariance of the inertial angular momentum L (N^2 m^2 s^2)."""
         return self._sel.P[3:6, 3:6].copy()
 
     @property
     def bias_covariance(self) -> FloatArray:
+        """3x3 covariance of the gyro bias (IMU axes, rad^2/s^2)."""
         return self._sel.P[6:9, 6:9].copy()
 
     @property

@@ -64,19 +64,24 @@ class ShapePathIntegrator:
 
     @property
     def R(self) -> FloatArray:
+        """Attitude after the latest sample (a copy)."""
         return self._R.copy()
 
     @property
     def t(self) -> float | None:
+        """Stamp (s) of the latest sample; None before the first."""
         return None if self._prev is None else self._prev[0]
 
     def set_angular_momentum(self, L: ArrayLike) -> None:
+        """Set the inertial angular momentum L (3,) from now; BadInputError unless 3 finite
+        numbers."""
         La = np.asarray(L, dtype=float).reshape(-1)
         if La.shape != (3,) or not np.isfinite(La).all():
             raise BadInputError('angular momentum must be 3 finite numbers')
         self._L = La
 
     def reset(self, R0: ArrayLike | None = None) -> None:
+        """Forget the samples; attitude back to ``R0`` (identity by default).  L is kept."""
         self._R = np.eye(3) if R0 is None else np.asarray(R0, dtype=float).reshape(3, 3)
         self._prev = None
 
@@ -95,6 +100,10 @@ class ShapePathIntegrator:
         return f
 
     def push(self, t: float, q: ArrayLike, qdot: ArrayLike) -> FloatArray:
+        """Advance to the joint sample (t, q, qdot) with one RKMK4 step; returns R.
+
+        Raises:
+            BadInputError: NaN/inf, or a stamp that does not increase."""
         t = float(t)
         q1 = np.asarray(q, dtype=float).reshape(-1)
         v1 = np.asarray(qdot, dtype=float).reshape(-1)
@@ -136,10 +145,12 @@ class GapReport:
 
     @property
     def missing_fraction(self) -> float:
+        """Samples judged lost over the samples expected (received + lost); 0 with none."""
         total = self.samples + self.missing
         return self.missing / total if total else 0.0
 
     def line(self) -> str:
+        """The report as one line (missing samples, gaps, longest gap, nominal period)."""
         return (
             f'{self.missing} joint samples missing in {self.gaps} gaps '
             f'({100.0 * self.missing_fraction:.1f} %, longest {1e3 * self.longest:.1f} ms, '
@@ -184,6 +195,10 @@ class GapMonitor:
         self._warned_at = 0
 
     def push(self, t: float) -> int:
+        """The stamp ``t`` (s) of the next sample; returns the samples judged lost before it.
+
+        Raises:
+            BadInputError: a stamp that is not finite or does not increase."""
         t = float(t)
         if not math.isfinite(t):
             raise BadInputError('stamp is not finite')
@@ -210,11 +225,14 @@ class GapMonitor:
         return 0
 
     def report(self) -> GapReport:
+        """The totals so far."""
         return GapReport(
             self.samples, self.gaps, self.missing, self.longest, self.period or math.nan
         )
 
     def warning(self) -> str | None:
+        """A one-line warning when the gaps are many or long (see the class docstring), else
+        None."""
         r = self.report()
         bad = r.missing_fraction > self.warn_fraction or r.longest > self.warn_gap
         if not bad or r.missing <= self._warned_at:

@@ -124,12 +124,15 @@ class ImuEvents:
         self.lines: list[str] = []
 
     def bad(self, kind: str, detail: str) -> None:
+        """A bad input of ``kind`` (counted in ``counts``; ``detail`` for a log)."""
         self.counts[kind] = self.counts.get(kind, 0) + 1
 
     def info(self, text: str) -> None:
+        """An informational log line (kept in ``lines``)."""
         self.lines.append(text)
 
     def warning(self, text: str) -> None:
+        """A warning log line (kept in ``lines``)."""
         self.lines.append(text)
 
     def waiting(self, text: str | None) -> None:
@@ -210,7 +213,7 @@ class ImuStage:
 
     @property
     def skipped(self) -> int:
-        """imu samples not fused: in a gap of the joint stream, or held too long without
+        """Imu samples not fused: in a gap of the joint stream, or held too long without
         joint samples."""
         return self._gap_skipped + self._overflow
 

@@ -42,9 +42,13 @@ class ShapeModel(Protocol):
     """What the mapper needs of :class:`gauge_ros.model.FreeFloatingModel`."""
 
     @property
-    def joint_names(self) -> Sequence[str]: ...
+    def joint_names(self) -> Sequence[str]:
+        """The model's joints, in the order of q."""
+        ...
 
-    def neutral(self) -> ArrayLike: ...
+    def neutral(self) -> ArrayLike:
+        """The q of joints that no message has given yet."""
+        ...
 
 
 class JointStateMapper:

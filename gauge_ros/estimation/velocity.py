@@ -85,10 +85,16 @@ class LocalPolynomialVelocity:
         return self.lag
 
     def reset(self) -> None:
+        """Forget the window of samples."""
         self._t.clear()
         self._q.clear()
 
     def push(self, t: float, q: ArrayLike) -> tuple[float, FloatArray, FloatArray] | None:
+        """Add the sample (t, q); once the window is full, the fit at its evaluation point.
+
+        Returns:
+            ``(t_eval, q, qdot)`` at ``t_eval``, ``delay_samples`` behind the newest sample; None
+            while the window fills."""
         t = float(t)
         qa = np.asarray(q, dtype=float).reshape(-1)
         if not math.isfinite(t) or not np.isfinite(qa).all():

@@ -1,4 +1,4 @@
-"""gauge_ros.gauge -- the gauge core: Wilczek, "Gauge Symmetry in Shape Dynamics" as a library.
+r"""gauge_ros.gauge -- the gauge core: Wilczek, "Gauge Symmetry in Shape Dynamics" as a library.
 
 Pure numpy/scipy, any dimension D >= 2 where the paper is (3D vector forms where it is not).
 No ROS, no Pinocchio.
@@ -6,7 +6,7 @@ No ROS, no Pinocchio.
 Paper equation numbers
 ----------------------
 "eq. (N)" is the N-th numbered display of ../shared/paper/gauge-symmetry-in-shape-dynamics.tex
-in order (equation: one number; eqnarray: one per line without \\nonumber); the LaTeX label
+in order (equation: one number; eqnarray: one per line without \nonumber); the LaTeX label
 is added where the paper has one.  The ones used here:
 (1, shape_to_space) x = R s;  (2, torque_equation);  (3) L_ab = sum m (x_a xdot_b - x_b xdot_a);
 (4, shape_angular_momentum) R^-1 L R^-T = M^S + L^S;  (5) omega := R^-1 dR/dt (see sign note);

@@ -336,6 +336,7 @@ class RigidBodies:
 
     @property
     def total_mass(self) -> float:
+        """Sum of the masses."""
         return float(self.masses.sum())
 
     @property
@@ -345,6 +346,7 @@ class RigidBodies:
 
     @property
     def com_velocity(self) -> FloatArray:
+        """Velocity of the total CoM (mass-weighted mean of the CoM velocities)."""
         return self.masses @ self.velocities / self.total_mass
 
     @property
@@ -354,6 +356,7 @@ class RigidBodies:
 
     @property
     def shape_velocity(self) -> FloatArray:
+        """sdot: the CoM velocities relative to the total CoM's."""
         return self.velocities - self.com_velocity
 
     def locked_inertia(self) -> FloatArray:
@@ -372,6 +375,8 @@ class RigidBodies:
         return orbital + (self.inertias @ self.spins[:, :, None]).sum(axis=0)[:, 0]
 
     def check_invertible(self) -> None:
+        """DegenerateInertiaError (one line) where I^S is singular (see
+        :func:`check_invertible`)."""
         I = self.locked_inertia()
         try:
             check_invertible(I, self.masses, self.shape)

@@ -658,10 +658,12 @@ class AttitudeIntegrator:
 
     @property
     def angular_momentum(self) -> FloatArray:
+        """Inertial angular momentum L (3,)."""
         return np.array(self._L)
 
     @property
     def R(self) -> FloatArray:
+        """Attitude R (3x3): reference-frame coordinates -> inertial ones (eq. (1))."""
         w, x, y, z = self._q
         return np.array(
             [
@@ -684,10 +686,12 @@ class AttitudeIntegrator:
 
     @property
     def t(self) -> float | None:
+        """Time (s) of the latest sample; None before the first."""
         return self._t
 
     @property
     def n_samples(self) -> int:
+        """Samples pushed since the last reset (repeated stamps not counted)."""
         return self._n
 
     # stepping ----------------------------------------------------------------------------

@@ -67,7 +67,8 @@ def pair_momentum(L: ArrayLike, D: int) -> FloatArray:
 def body_rate(
     R: ArrayLike, locked_inertia: ArrayLike, L: ArrayLike, Omega: ArrayLike
 ) -> FloatArray:
-    """omega = (I^S)^-1 pair(R^T L R) - Omega (eq. (31), any D; pair vectors, I^S P x P).
+    """Body rate omega = (I^S)^-1 pair(R^T L R) - Omega (eq. (31), any D; pair vectors,
+    I^S P x P).
 
     ``L`` inertial, a pair vector or an antisymmetric D x D matrix."""
     Rm = np.asarray(R, dtype=float)

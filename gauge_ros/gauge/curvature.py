@@ -1,4 +1,4 @@
-"""Curvature of the shape-space connection (body convention, stated in :mod:`gauge_ros.gauge`):
+"""Curvature of the shape-space connection (body convention, stated in :mod:`gauge_ros.gauge`).
 
     F_ab(q) = d_a A_b - d_b A_a - [A_a, A_b]      (3D: - A_a x A_b)
 
@@ -27,7 +27,7 @@ __all__ = ["connection_derivative", "curvature", "curvature_matrix"]
 def connection_derivative(
     connection: Connection, q_in: ArrayLike, a: int, h: float | None = None
 ) -> FloatArray:
-    """d A / d q_a (P, n) by Richardson-extrapolated central differences."""
+    """Derivative d A / d q_a (P, n) by Richardson-extrapolated central differences."""
     q = np.asarray(q_in, dtype=float)
     e = np.zeros_like(q)
     e[a] = 1.0

@@ -50,7 +50,8 @@ Torque = ArrayLike | Callable[[float], ArrayLike]
 def body_rate(
     R: ArrayLike, locked_inertia: ArrayLike, L: ArrayLike, Omega: ArrayLike
 ) -> FloatArray:
-    """omega = (I^S)^-1 R^-1 L R^-T - Omega (eq. (31)); any D (pair vectors), 3D: R^T L."""
+    """Body rate omega = (I^S)^-1 R^-1 L R^-T - Omega (eq. (31)); any D (pair vectors), 3D:
+    R^T L."""
     Rm = np.asarray(R, dtype=float)
     if Rm.shape != (3, 3):
         return _body_rate_nd(Rm, locked_inertia, L, Omega)

@@ -41,7 +41,7 @@ __all__ = [
 
 
 def frame_rate(U: ArrayLike, Udot: ArrayLike) -> FloatArray:
-    """k = vee(U^-1 dU/dt) (pair vector): angular velocity of the new frame in its own axes."""
+    """Angular velocity k = vee(U^-1 dU/dt) (pair vector) of the new frame in its own axes."""
     Um = np.asarray(U, dtype=float)
     return lie.vee(Um.T @ np.asarray(Udot, dtype=float))
 
@@ -69,7 +69,8 @@ def transform_attitude(R: ArrayLike, U: ArrayLike) -> FloatArray:
 
 
 def transform_omega(omega: ArrayLike, U: ArrayLike, Udot: ArrayLike) -> FloatArray:
-    """omega -> Ad(U^-1) omega + vee(U^-1 dU/dt) (eq. (14) in our sign, see module docstring)."""
+    """Body rate in the new frame: omega -> Ad(U^-1) omega + vee(U^-1 dU/dt) (eq. (14) in our
+    sign, see module docstring)."""
     Um = np.asarray(U, dtype=float)
     return lie.rotate_pair(Um.T, omega) + frame_rate(Um, Udot)
 

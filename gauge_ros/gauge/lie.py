@@ -65,6 +65,7 @@ def pairs(D: int) -> tuple[tuple[int, int], ...]:
 
 
 def n_pairs(D: int) -> int:
+    """P = D(D-1)/2, the dimension of so(D)."""
     return D * (D - 1) // 2
 
 
@@ -108,7 +109,8 @@ def matrix_to_pair(X: ArrayLike) -> FloatArray:
 
 
 def hat(v: ArrayLike, D: int | None = None) -> FloatArray:
-    """Rotation generator: hat(v) = -pair_to_matrix(v) (so3.hat in D = 3: ``[w]x``)."""
+    """Rotation generator of the pair vector v: minus :func:`pair_to_matrix` (so3.hat in D = 3:
+    ``[w]x``)."""
     return _antisymmetric(v, D, -1.0)
 
 

@@ -123,9 +123,10 @@ def discrepant_action(
     Omega: ArrayLike | None = None,
     locked_inertia: ArrayLike | None = None,
 ) -> float:
-    """int E_vib dt (Simpson) of the discrepant, second-order terms (eqs. (37)-(39), (41)):
-    shape_energy E^S_kin (N,), Omega (N, P), I^S (N, P, P) at times t (N,).  Without Omega/I^S
-    returns int E^S_kin dt.  Scales as 1/T for a path slowed by T (eq. (41))."""
+    """The integral int E_vib dt (Simpson) of the discrepant, second-order terms (eqs.
+    (37)-(39), (41)): shape_energy E^S_kin (N,), Omega (N, P), I^S (N, P, P) at times t (N,).
+    Without Omega/I^S returns int E^S_kin dt.  Scales as 1/T for a path slowed by T (eq.
+    (41))."""
     from scipy.integrate import simpson  # noqa: PLC0415 - scipy.integrate: ~0.9 s import, kept off the live path
 
     tt = np.asarray(t, dtype=float)

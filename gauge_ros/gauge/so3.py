@@ -41,7 +41,7 @@ __all__ = [
 
 
 def hat(w: ArrayLike) -> FloatArray:
-    """Skew matrix [w]x = [[0,-w3,w2],[w3,0,-w1],[-w2,w1,0]] (so hat(w) @ v = w x v):
+    """Skew matrix [w]x = [[0,-w3,w2],[w3,0,-w1],[-w2,w1,0]], so that [w]x v = w x v:
     ``lie.hat(w, 3)`` (Hodge pair order)."""
     return lie.hat(w, 3)
 
@@ -52,7 +52,8 @@ def vee(W: ArrayLike) -> FloatArray:
 
 
 def exp(w: ArrayLike) -> FloatArray:
-    """Rodrigues: exp([w]x), Taylor-expanded for |w| < 1e-4 (no 0/0): ``lie.rodrigues``."""
+    """Rodrigues: the matrix exponential of [w]x, Taylor-expanded for |w| < 1e-4 (no 0/0):
+    ``lie.rodrigues``."""
     return lie.rodrigues(w)
 
 
@@ -279,7 +280,7 @@ def dexp_inv_coefficients(th2: ArrayLike) -> FloatArray:
 
 
 def dexp_inv_matrix(u: ArrayLike) -> FloatArray:
-    """Matrix of :func:`dexp_inv` for one u: ``dexp_inv(u, v) == dexp_inv_matrix(u) @ v``
+    """Matrix of :func:`dexp_inv` for one u: ``dexp_inv(u, v)`` is this matrix times ``v``
     (the inverse right Jacobian J_r(u)^-1 = I + [u]x/2 + c(|u|) [u]x^2)."""
     u = np.asarray(u, dtype=float)
     W = hat(u)

@@ -42,6 +42,8 @@ def _matrices(quats) -> np.ndarray:
 
 
 def attitude_figure(path, t, pred_quat, true_quat=None, target_rpy=None, window=None):
+    """Write ``path``: roll, pitch, yaw (deg) of the predicted attitude over ``t``, with the truth,
+    the target and the motion's ``window`` where given."""
     plt = _plt()
     fig, axes = plt.subplots(3, 1, figsize=(8, 6.5), sharex=True)
     P = rpy_deg(_matrices(pred_quat))
@@ -66,6 +68,7 @@ def attitude_figure(path, t, pred_quat, true_quat=None, target_rpy=None, window=
 
 
 def omega_figure(path, t, Omega, window=None):
+    """Write ``path``: the gauge potential Omega (N, 3) over ``t``, with the motion's ``window``."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(8, 3.4))
     for i, c in enumerate('xyz'):

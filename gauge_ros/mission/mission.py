@@ -61,6 +61,10 @@ def describe(R) -> str:
 
 @dataclass
 class MissionResult:
+    """What one run measured: the target and the achieved (simulator truth), predicted (gauge node),
+    planned and offline (replay) rotations, the errors in degrees, and whether every step worked
+    (``ok``)."""
+
     robot: str
     target: np.ndarray
     achieved: np.ndarray | None = None
@@ -294,7 +298,6 @@ class _Mission:
 
     def _on_feedback(self, fb) -> None:
         """Reorient feedback, printed live: predicted (planner) and true rotation so far."""
-
         f = fb.feedback
         truth, _ = self.observer.snapshot()
         R_true = self.truth0[1].T @ truth[1]

@@ -119,6 +119,7 @@ class CompositeKernel:
 
     @property
     def n(self) -> int:
+        """Number of shape coordinates (the bodies after the root)."""
         return len(self.parent) - 1
 
     def inertia_momentum(self, Q: FloatArray, Qd: FloatArray) -> tuple[FloatArray, FloatArray]:

@@ -159,6 +159,8 @@ class JointMap:
         return out
 
     def from_pin_q(self, qp: np.ndarray) -> np.ndarray:
+        """The shape q (n,) of a Pinocchio configuration (nq,) (continuous joints: the angle
+        of (cos, sin))."""
         q = np.zeros(self.n)
         q[self._sc] = qp[self._sc_q]
         if self.has_continuous:
@@ -166,6 +168,7 @@ class JointMap:
         return q
 
     def neutral(self) -> np.ndarray:
+        """All joints at 0, clipped into their position limits."""
         return np.clip(np.zeros(self.n), self.lower, self.upper)
 
     # -- JointState -> (q, qdot) --------------------------------------------------------------

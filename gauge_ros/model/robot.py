@@ -125,6 +125,7 @@ class GaugeTerms:
 
     @property
     def connection(self) -> FloatArray:
+        """A (3 x n), Omega = A qdot, reference frame (computed on first access)."""
         if self._connection is None:
             Ag = self._Ag
             # A_root = (I^S)^-1 Ag_ang,joints
@@ -139,6 +140,7 @@ class GaugeTerms:
 
     @property
     def com(self) -> FloatArray:
+        """Total CoM (3,) in the reference frame, relative to the reference link's origin."""
         if self._com is None:
             Ag, m = self._Ag, self.total_mass
             # linear rows of Ag at the base-angular columns: m [c]x^T (base at the origin)
@@ -240,6 +242,8 @@ class FreeFloatingModel:
     def from_urdf_file(
         cls, path: str | Path, reference_frame: str | None = None, **kw: Any
     ) -> FreeFloatingModel:
+        """The model of the URDF at ``path`` (ModelError if it cannot be read); ``kw`` as the
+        constructor's."""
         p = Path(path)
         try:
             xml = p.read_text(encoding='utf-8')
@@ -253,6 +257,7 @@ class FreeFloatingModel:
     def from_urdf_string(
         cls, xml: str, reference_frame: str | None = None, **kw: Any
     ) -> FreeFloatingModel:
+        """The model of a URDF given as text; ``kw`` as the constructor's."""
         return cls(xml, reference_frame, **kw)
 
     @classmethod
@@ -389,6 +394,7 @@ class FreeFloatingModel:
         return qp
 
     def q_from_pin_configuration(self, qp: ArrayLike) -> FloatArray:
+        """The shape q (n,) of a Pinocchio configuration (nq,) (the base part is ignored)."""
         return self._jmap.from_pin_q(np.asarray(qp, dtype=float))
 
     def _check_q(self, q: ArrayLike, what: str = 'q') -> FloatArray:
@@ -636,6 +642,7 @@ class FreeFloatingModel:
         return self.gauge_terms(q, np.zeros(self.n)).locked_inertia
 
     def shape_momentum(self, q: ArrayLike, qdot: ArrayLike) -> FloatArray:
+        """L^S(q, qdot) (3,) about the CoM, reference axes (paper eq. (44))."""
         return self.gauge_terms(q, qdot).shape_momentum
 
     def com(self, q: ArrayLike) -> FloatArray:
