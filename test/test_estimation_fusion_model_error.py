@@ -108,10 +108,6 @@ def _fuse(rec, z, Om, I, **kw):
 
 @pytest.mark.parametrize('robot', sorted(CASES))
 def test_fused_no_worse_than_gyro_with_an_unknown_payload(robot):
-    try:
-        resolve_robot(robot)
-    except Exception as exc:
-        pytest.skip(f'example-robot-data not installed: {exc}')
     _, rec, z, Om, I = _run(robot)
     Rt = rec.rotations()
     rest = rec.t < REST
@@ -159,10 +155,6 @@ def test_right_urdf_keeps_the_one_hypothesis_filter():
     """Without the payload the URDF hypothesis passes its test early in the motion and is
     reported from then on: the attitude is the one-hypothesis filter's, bit for bit.  The
     fallback is reported only from the first shape motion until that test is passed."""
-    try:
-        resolve_robot('panda')
-    except Exception as exc:
-        pytest.skip(f'example-robot-data not installed: {exc}')
     _, rec, z, Om, I = _run('panda', payload=False)
     Rt = rec.rotations()
     fu = GyroFusion(SIGMA / np.sqrt(RATE), 1e-5, imu_rate=RATE, R0=Rt[0], **AT_REST)
@@ -174,11 +166,16 @@ def test_right_urdf_keeps_the_one_hypothesis_filter():
     fallback = np.flatnonzero(off)
     assert fallback.size and fallback[-1] - fallback[0] + 1 == fallback.size  # one stretch
     t_on, t_off = rec.t[fallback[0]], rec.t[fallback[-1]]
+    # the first shape motion: the sampled joints leave the rest pose (MuJoCo's joint rates at
+    # rest are round-off, 1e-16 rad/s, and are not a motion)
+    t_move = rec.t[np.argmax(np.abs(rec.q - rec.q[0]).max(axis=1) > 1e-9)]
     print(
-        f'\npanda, right URDF: the fallback reported {t_on:.3f}-{t_off:.3f} s (motion from '
-        f'{REST} s); rms error fused {_errors_deg(R, Rt)[0]:.5f} deg, one hypothesis '
-        f'{_errors_deg(R1, Rt)[0]:.5f} deg; mean NIS {fu.model_nis:.2f}'
+        f'\npanda, right URDF: the fallback reported {t_on:.3f}-{t_off:.3f} s (shape motion '
+        f'from {t_move:.3f} s); rms error fused {_errors_deg(R, Rt)[0]:.5f} deg, one '
+        f'hypothesis {_errors_deg(R1, Rt)[0]:.5f} deg; mean NIS {fu.model_nis:.2f}'
     )
+    assert REST - 0.1 < t_move <= REST  # the recorded motion starts where the plan puts it
+    assert t_move <= t_on < t_move + 0.05  # from the first shape motion, not before
     assert t_off < REST + 1.0
     k = fallback[-1] + 1
     assert np.array_equal(R[k:], R1[k:])

@@ -100,6 +100,12 @@ MODEL_HOLD_ANGLE = 0.2
 """The shape motion (the integral of ``|Omega|``, rad, plus the relative change of I^S) over
 which the URDF hypothesis must pass before it is reported (again)."""
 
+MODEL_MOTION_ONSET = 1e-6
+"""rad: the shape motion (as for ``MODEL_HOLD_ANGLE``) after which the shape counts as moving
+and the trial of the URDF hypothesis opens.  A robot at rest still reports joint rates of
+round-off size (1e-16 rad/s in MuJoCo), a motion of 1e-19 rad per sample; 1e-6 rad is passed
+within a few milliseconds of a real motion and never by round-off (1e10 samples at rest)."""
+
 MODEL_BIAS_LIMIT = 16.27
 """chi^2 (3 dof, 0.999 quantile) of the URDF hypothesis' gyro bias against the bias prior
 (``bias`` and ``bias_std``; the random walk, 1e-5 rad/s/sqrt(s), adds 3e-3 rad/s in a day)
@@ -429,6 +435,7 @@ class GyroFusion:
         self._bias0 = b.copy()  # the bias prior (see _bias_implausible)
         self._bias_var0 = float(bias_std) ** 2
         self._moved = False
+        self._rest_motion = 0.0  # shape motion before the trial opens (MODEL_MOTION_ONSET)
         #: mean NIS of the hypothesis "the URDF is right" over the last MODEL_NIS_WINDOW s
         self.model_nis = 3.0
         self._passed_angle = 0.0
@@ -555,6 +562,7 @@ class GyroFusion:
     # -- filter ---------------------------------------------------------------------------
     _STATE = (
         '_moved',
+        '_rest_motion',
         'model_nis',
         '_passed_angle',
         '_I_trial',
@@ -676,10 +684,10 @@ class GyroFusion:
         hypothesis is reported, until the URDF hypothesis has passed again over
         ``MODEL_HOLD_ANGLE`` of shape motion (the integral of ``|Omega|`` plus the relative
         change of I^S: at rest the test says nothing about the URDF).  The trial opens at the
-        first shape motion: the other hypothesis is reported from then until the URDF's has
-        passed (with a wrong URDF it drifts within a tenth of a second of the first motion,
-        before its test fails); before any shape motion the two predict alike and the URDF's
-        is reported."""
+        first shape motion (``MODEL_MOTION_ONSET`` of it: round-off at rest does not count):
+        the other hypothesis is reported from then until the URDF's has passed (with a wrong
+        URDF it drifts within a tenth of a second of the first motion, before its test
+        fails); before any shape motion the two predict alike and the URDF's is reported."""
         tight, loose = self._hyp
         g = min(1.0, 1.0 / (self.imu_rate * MODEL_NIS_WINDOW))
         self.model_nis += g * (min(tight.nis, MODEL_NIS_CAP) - self.model_nis)
@@ -690,8 +698,9 @@ class GyroFusion:
             motion += dI / float(np.linalg.norm(self._I))
         self._I_trial = self._I
         if not self._moved:
-            if motion == 0.0:
-                return
+            self._rest_motion += motion
+            if self._rest_motion < MODEL_MOTION_ONSET:
+                return  # at rest (round-off is not a shape motion)
             self._moved = True  # the trial opens
             self._sel = loose
             self._passed_angle = 0.0
