@@ -142,9 +142,10 @@ def test_discrepant_action_scales_as_one_over_T_while_rotation_does_not():
 
 
 def test_adiabatic_residual_is_the_linear_term_and_survives_slowing_down():
-    """int omega.L^S dt (eq. (40)) for an angular velocity held on the same tau path: equal to
-    the integral computed here from L^S = sum m s x sdot by np.cross (independent of the core),
-    and the same for T = 1, 2, 4, while the discrepant action falls as 1/T (eq. (41))."""
+    """int omega.L^S dt (eq. (40)) for an angular velocity held on the same tau path: L^S equal
+    to sum m s x sdot by np.cross (independent of the core), the residual the same for T = 1,
+    2, 4, while the discrepant action falls as 1/T (eq. (41)).  Its value against a closed
+    form: :func:`test_adiabatic_residual_closed_form`."""
     res, disc = [], []
 
     def w_of_tau(tau):
@@ -158,11 +159,7 @@ def test_adiabatic_residual_is_the_linear_term_and_survives_slowing_down():
         Ls = np.array([asm.shape_momentum(M, a, b) for a, b in zip(s, sd)])
         Ls_cross = np.einsum("j,kja->ka", M, np.cross(s, sd))  # s, sd already about the CoM
         assert np.allclose(Ls, Ls_cross, atol=1e-12)
-        r = adiabatic_residual(t, w, Ls)
-        from scipy.integrate import simpson
-
-        assert abs(r - simpson(np.sum(w * Ls_cross, axis=1), x=t)) < 1e-12
-        res.append(r)
+        res.append(adiabatic_residual(t, w, Ls))
         Es = np.array([asm.shape_kinetic_energy(M, a, b) for a, b in zip(s, sd)])
         Om = np.array([asm.gauge_potential(M, a, b) for a, b in zip(s, sd)])
         I = np.array([asm.locked_inertia(M, a) for a in s])
@@ -172,3 +169,30 @@ def test_adiabatic_residual_is_the_linear_term_and_survives_slowing_down():
     assert np.allclose(np.array(disc) * [1, 2, 4], disc[0], rtol=1e-6)
     with pytest.raises(ValueError, match="differ in shape"):
         adiabatic_residual(t, w[:, :2], Ls)
+
+
+def test_adiabatic_residual_closed_form():
+    """Two pairs of point masses, each pair symmetric about the CoM: pair 1 (m1 each, radius
+    r1) turns in the xy plane by phi = a sin(2 pi t/T), pair 2 (m2, r2) in the yz plane by
+    psi = b (1 - cos(2 pi t/T)).  Then L^S = (2 m2 r2^2 psi', 0, 2 m1 r1^2 phi') and, with
+    omega = (d sin(2 pi t/T), 0, c cos(2 pi t/T)), int_0^T omega.L^S dt = 2 pi (m1 r1^2 a c
+    + m2 r2^2 b d) for every T (eq. (40): the term linear in sdot survives slowing down)."""
+    m1, r1, a, c = 1.3, 0.4, 0.7, 0.9
+    m2, r2, b, d = 0.8, 0.25, 0.5, -1.4
+    closed = 2 * np.pi * (m1 * r1**2 * a * c + m2 * r2**2 * b * d)
+    m = np.array([m1, m1, m2, m2])
+    for T in (1.0, 3.0):
+        t = np.linspace(0, T, 801)
+        x = 2 * np.pi * t / T
+        phi, phid = a * np.sin(x), a * (2 * np.pi / T) * np.cos(x)
+        psi, psid = b * (1 - np.cos(x)), b * (2 * np.pi / T) * np.sin(x)
+        e1 = np.stack([np.cos(phi), np.sin(phi), 0 * t], axis=1)  # pair 1 direction
+        e1d = np.stack([-np.sin(phi), np.cos(phi), 0 * t], axis=1) * phid[:, None]
+        e2 = np.stack([0 * t, np.cos(psi), np.sin(psi)], axis=1)  # pair 2 direction
+        e2d = np.stack([0 * t, -np.sin(psi), np.cos(psi)], axis=1) * psid[:, None]
+        s = np.stack([r1 * e1, -r1 * e1, r2 * e2, -r2 * e2], axis=1)
+        sd = np.stack([r1 * e1d, -r1 * e1d, r2 * e2d, -r2 * e2d], axis=1)
+        w = np.stack([d * np.sin(x), 0 * t, c * np.cos(x)], axis=1)
+        Ls = np.array([asm.shape_momentum(m, p, v) for p, v in zip(s, sd)])
+        r = adiabatic_residual(t, w, Ls)
+        assert abs(r - closed) < 1e-9 * abs(closed), (T, r, closed)
