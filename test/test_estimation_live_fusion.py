@@ -16,6 +16,7 @@ import pytest
 from helpers.ros import attitude_error_deg
 from helpers.trajectories import loop_trajectory
 
+from gauge_ros.gauge import so3
 from gauge_ros.io.qos import sensor_qos
 from gauge_ros.nodes.convert import quat_msg_to_wxyz, stamp_to_ns
 from gauge_ros.nodes.lifecycle import BackgroundSpin
@@ -148,17 +149,38 @@ def test_fused_gyro_beats_the_latch_by_the_sim_truth(ros_context):
             f'rejected {fu.rejected}, late {fu.late}, skipped {gauges["fuse"]._imu_skipped}'
         )
         assert err['fuse'] < 0.5 * err['latch'], err
-        # the bias is learnt while the shape moves (docs/estimation.md, observability)
-        assert np.all(np.abs(fu.bias - BIAS) < 1e-3), fu.bias
-        # the covariance is published: Odometry rotation block and GaugeState L covariance
-        m = odom[-1]
-        pose = np.array(m.pose.covariance).reshape(6, 6)
-        assert np.all(np.linalg.eigvalsh(pose[3:, 3:]) > 0) and pose[0, 0] == 1e6
-        assert np.allclose(pose[3:, 3:], fu.attitude_covariance_world, rtol=0.5, atol=1e-8)
+        # and absolutely: no more than a bias error of 1e-3 rad/s per axis (the bound below)
+        # turns the attitude by over the window
+        assert err['fuse'] < math.degrees(math.sqrt(3) * 1e-3 * WINDOW_S), err
+        # the bias is learnt while the shape moves (docs/estimation.md, observability): the
+        # published estimate (gauge_state) against the relay's
         s = states[-1]
-        assert np.allclose(s.gyro_bias, fu.bias, atol=2e-4)
+        assert np.all(np.abs(np.array(s.gyro_bias) - BIAS) < 1e-3), s.gyro_bias
         Pl = np.array(s.angular_momentum_covariance).reshape(3, 3)
         assert np.all(np.linalg.eigvalsh(Pl) > 0)
+        # the published covariance is honest: each Odometry's attitude, relative to the first
+        # of the window, against the truth's, within 3 sigma of what its own covariance and
+        # the first one's allow (for any correlation, std(e - e0) <= sigma + sigma0)
+        win = []
+        for m in odom:
+            ns = stamp_to_ns(m.header.stamp)
+            if t0 <= ns <= t1 and ns in probe.truth:
+                o = m.pose.pose.orientation
+                pose = np.array(m.pose.covariance).reshape(6, 6)
+                win.append((ns, (o.w, o.x, o.y, o.z), pose))
+        assert len(win) > 0.5 * WINDOW_S * RATE, len(win)
+        pose = win[-1][2]
+        assert np.all(np.linalg.eigvalsh(pose[3:, 3:]) > 0) and pose[0, 0] == 1e6
+        Rp = so3.matrix_from_quat(np.array([w[1] for w in win]))
+        Rt = so3.matrix_from_quat(np.array([probe.truth[w[0]] for w in win]))
+        e = so3.angle_between(Rp[0].T @ Rp, Rt[0].T @ Rt)
+        sd = np.sqrt([np.trace(w[2][3:, 3:]) for w in win])
+        ratio = e / (sd + sd[0])
+        print(
+            f'published attitude sigma {np.degrees(sd[0]):.3f} -> {np.degrees(sd[-1]):.3f} deg; '
+            f'error / (sigma + sigma0) at most {ratio.max():.2f} over {len(win)} odometry messages'
+        )
+        assert ratio.max() < 3.0, (float(ratio.max()), float(np.degrees(sd[-1])))
     finally:
         sim.stop()
         spin.stop(3.0)
