@@ -216,8 +216,14 @@ def test_link_corrections_reduce_residual(panda):
     rec, gyro = simulate(true_xml, arm, seed=1, T=5.0)
     data = CalibrationData(rec.t, rec.q, rec.qdot, gyro)
     fit = identify_links(m, [data])
-    print('\n' + fit.lines()[-1])
+    # the noise floor: the true URDF (the one MuJoCo ran) with the true gyro bias
+    floor = momentum_residual(
+        FreeFloatingModel.from_urdf_string(true_xml),
+        CalibrationData(rec.t, rec.q, rec.qdot, gyro, gyro_bias=BIAS),
+    )
+    print('\n' + fit.lines()[-1] + f' (true URDF: {floor:.3e} N m s)')
     assert fit.residual_after < fit.residual_before / 3
+    assert fit.residual_after < 1.5 * floor  # the corrections explain the data to the noise
     xml = urdf_with_link_corrections(nominal, fit)
     corrected = FreeFloatingModel.from_urdf_string(xml)
     assert momentum_residual(corrected, data) < fit.residual_before / 3
