@@ -469,13 +469,30 @@ def identify_payload(
     max_com_std: float = 0.02,
     estimate_bias: bool = True,
 ) -> PayloadFit:
-    """Identify a rigid payload fixed to ``link`` (missing from ``model``) from one or more
-    runs (each with its own L).  Raises :class:`NotExcitedError` (one line) when the mass or
-    CoM stays undetermined (``mass_std > max_mass_rel_std * max(mass, 1 % of the robot)`` or a
-    CoM std > ``max_com_std`` m); the inertia falls back to a point mass when it is not
-    determined (std above its own size).  ``estimate_bias``: fit one gyro bias per run too
-    (starting from each run's ``gyro_bias``; the attitude is re-integrated with it), which
-    momentum conservation determines when the base turns or the shape changes."""
+    """Identify a rigid payload fixed to ``link`` (missing from ``model``) from one or more runs.
+
+    Momentum conservation (eqs. (22), (31)), each run with its own L.  The inertia falls back to
+    a point mass when it is not determined (std above its own size).
+
+    Args:
+        model: the nominal robot (without the payload).
+        runs: the recorded runs.
+        link: the link the payload is fixed to.
+        max_mass_rel_std: the largest mass std accepted, relative to max(mass, 1 % of the
+            robot's).
+        max_com_std: the largest CoM std accepted per axis, m.
+        estimate_bias: fit one gyro bias per run too (starting from each run's ``gyro_bias``; the
+            attitude is re-integrated with it), which momentum conservation determines when the
+            base turns or the shape changes.
+
+    Returns:
+        The fit (mass, CoM and inertia in the link frame, their 1-sigma, biases, residuals).
+
+    Raises:
+        NotExcitedError: (one line) the joints do not move, or the mass or CoM stays
+            undetermined, or the fitted mass is not positive.
+        BadInputError: no run.
+    """
     if not runs:
         raise BadInputError('no run to calibrate from')
     for d in runs:
@@ -628,16 +645,29 @@ def identify_links(
     anchor: str | None = None,
     estimate_bias: bool = True,
 ) -> LinkFit:
-    """Corrections of the ten parameters of every moving body but ``anchor`` (default: the
-    root link's body), with a Tikhonov prior of ``prior`` x the nominal size (mass: prior m;
-    m c: prior m 0.1 m; I_O: prior |I_O|): momentum data determine only some combinations (the
-    base parameters), the prior keeps the rest at the URDF's values.
+    """Corrections of the ten inertial parameters of every moving body but ``anchor``.
 
-    Momentum alone cannot fix a common scale: with L free, "every body's inertia -> 0" fits any
-    data (k_G = 0 = L).  The anchor body's parameters are therefore held at the URDF's, and
-    ``total_mass`` (weigh the robot; default None: free) may hold the sum of the masses.
-    ``estimate_bias`` as in :func:`identify_payload`.  Raises NotExcitedError when no
-    combination is determined better than the prior."""
+    A Tikhonov prior of ``prior`` x the nominal size (mass: prior m; m c: prior m 0.1 m; I_O:
+    prior |I_O|): momentum data determine only some combinations (the base parameters), the
+    prior keeps the rest at the URDF's values.  Momentum alone cannot fix a common scale: with L
+    free, "every body's inertia -> 0" fits any data (k_G = 0 = L).  The anchor body's parameters
+    are therefore held at the URDF's, and ``total_mass`` may hold the sum of the masses.
+
+    Args:
+        model: the nominal robot.
+        runs: the recorded runs.
+        prior: the prior's size relative to the nominal parameters.
+        total_mass: the weighed total mass to hold, kg (default None: free).
+        anchor: the link whose body is held (default: the root link's body).
+        estimate_bias: as in :func:`identify_payload`.
+
+    Returns:
+        The corrections per link, their 1-sigma, biases and residuals.
+
+    Raises:
+        NotExcitedError: no combination is determined better than the prior.
+        BadInputError: no run, no body besides the anchor, or a total mass <= 0.
+    """
     if not runs:
         raise BadInputError('no run to calibrate from')
     for d in runs:

@@ -769,7 +769,18 @@ def run_fusion(
     locked_inertia: FloatArray,
     gyro: FloatArray | None,
 ) -> FloatArray:
-    """Batch helper: ``fusion.step`` at every sample; returns R (N, 3, 3)."""
+    """Batch helper: ``fusion.step`` at every sample.
+
+    Args:
+        fusion: the filter (its state advances).
+        t: sample times (N,), s.
+        Omega: Omega at the samples (N, 3), reference frame.
+        locked_inertia: I^S at the samples (N, 3, 3).
+        gyro: gyro samples (N, 3), IMU axes, at the same stamps; None: the gauge prediction only.
+
+    Returns:
+        R (N, 3, 3), the filter's attitude after each sample.
+    """
     tt = np.asarray(t, dtype=float)
     out = np.empty((tt.size, 3, 3))
     for k in range(tt.size):

@@ -49,10 +49,18 @@ def _check(window: int, order: int, lag: int | None) -> tuple[int, int, int]:
 
 
 def fit_weights(t: ArrayLike, t_eval: float, order: int) -> tuple[FloatArray, FloatArray]:
-    """Rows ``(w0, w1)`` (each (W,)) with ``q(t_eval) ~ w0 @ q_i`` and ``qdot(t_eval) ~ w1 @ q_i``
-    for the least-squares polynomial of degree ``order`` through samples at stamps ``t``.
+    """Weights of the least-squares polynomial's value and slope at ``t_eval``.
 
-    Time is scaled by the window's span, so the solve stays well conditioned."""
+    Time is scaled by the window's span, so the solve stays well conditioned.
+
+    Args:
+        t: the window's stamps (W,).
+        t_eval: where to evaluate.
+        order: the polynomial's degree.
+
+    Returns:
+        ``(w0, w1)``, each (W,), with ``q(t_eval) ~ w0 @ q_i`` and ``qdot(t_eval) ~ w1 @ q_i``.
+    """
     tt = np.asarray(t, dtype=float)
     span = float(tt[-1] - tt[0])
     if not span > 0:
@@ -118,9 +126,23 @@ class LocalPolynomialVelocity:
 def polynomial_velocity(
     t: ArrayLike, q: ArrayLike, window: int = 9, order: int = 2
 ) -> tuple[FloatArray, FloatArray]:
-    """Offline (replay) form: smoothed ``q`` and ``qdot`` (N, n) at every stamp ``t`` (N,),
-    from the window centred on each sample (shifted inwards at the two ends, so no sample is
-    lost and there is no delay).  Needs at least ``window`` samples."""
+    """Offline (replay) form of the velocity fit: smoothed ``q`` and ``qdot`` at every stamp.
+
+    Each sample's fit uses the window centred on it (shifted inwards at the two ends, so no
+    sample is lost and there is no delay).
+
+    Args:
+        t: stamps (N,), s, strictly increasing.
+        q: positions (N, n) or (N,).
+        window: samples per fit (more than ``order``, at most N).
+        order: degree of the least-squares polynomial.
+
+    Returns:
+        (q, qdot), each (N, n).
+
+    Raises:
+        BadInputError: fewer than ``window`` samples, NaN/inf, stamps not increasing.
+    """
     tt = np.asarray(t, dtype=float).reshape(-1)
     Q = np.asarray(q, dtype=float)
     if Q.ndim == 1:

@@ -223,11 +223,25 @@ def integrate_attitude(
 ) -> FloatArray:
     """Attitude R(t_k) (N, 3, 3) from samples of the gauge potential Omega(t_k) (N, 3).
 
-    ``angular_momentum``: inertial L, (3,) constant or (N, 3) samples (e.g. L0 + int tau dt);
-    None or zero means L = 0 (omega = -Omega, eq. (35)).  ``locked_inertia`` (N, 3, 3) is
-    needed when L != 0 (omega = (I^S)^-1 R^T L - Omega, eq. (31)).  ``Omega_dot`` (N, 3):
-    exact time derivative if known (cubic Hermite), else a not-a-knot cubic spline.
-    ``method``: "rk4" (RKMK4, default) or "euler" (first order, for comparison only).
+    L = 0 (None or zero): omega = -Omega (eq. (35)); else omega = (I^S)^-1 R^T L - Omega
+    (eq. (31)).  Mid-step values: cubic Hermite with ``Omega_dot``, else a not-a-knot cubic
+    spline through the samples.
+
+    Args:
+        t: sample times (N,), s, strictly increasing.
+        Omega: Omega at the samples (N, 3), reference frame.
+        locked_inertia: I^S (N, 3, 3) or (3, 3); needed when L != 0.
+        angular_momentum: inertial L, (3,) constant or (N, 3) samples (e.g. L0 + int tau dt).
+        R0: attitude at t[0] (3x3 or wxyz quaternion; identity by default).
+        Omega_dot: exact time derivative of Omega (N, 3), if known.
+        method: "rk4" (RKMK4, default) or "euler" (first order, for comparison only).
+
+    Returns:
+        R (N, 3, 3), reference frame -> inertial.
+
+    Raises:
+        BadInputError: stamps not increasing, NaN/inf, wrong shapes, L != 0 without I^S.
+        DegenerateInertiaError: I^S singular at a sample (L != 0).
     """
     from scipy.interpolate import CubicHermiteSpline  # noqa: PLC0415 - scipy.interpolate: ~0.6 s import; the live path never interpolates
 
@@ -301,11 +315,27 @@ def integrate_shape_path(
     method: str = "rk4",
     connection_batch: Callable[[FloatArray], ArrayLike] | None = None,
 ) -> FloatArray:
-    """Attitude (N, 3, 3) along sampled joint coordinates q (N, n), with ``connection(q) -> (3, n)``
-    (Omega = A(q) qdot).  ``qdot`` (N, n) or None (positions only: quintic spline derivative).
-    With L != 0 pass ``inertia(q) -> (3, 3)`` and ``angular_momentum`` ((3,) or (N, 3)).
-    ``connection_batch(Q) -> (N, 3, n)``, where given, must equal ``connection`` row by row;
-    it is used instead (fewer calls, the same result)."""
+    """Attitude (N, 3, 3) along sampled joint coordinates, Omega = A(q) qdot.
+
+    Omega is evaluated exactly at every sample and mid-step, on a cubic Hermite interpolant of
+    (q, qdot), or, with positions only, on a quintic interpolating spline; then RKMK4
+    (:func:`integrate_sampled`).
+
+    Args:
+        connection: ``A(q) -> (3, n)``.
+        t: sample times (N,), s, strictly increasing.
+        q: joint coordinates (N, n).
+        qdot: their rates (N, n), or None (positions only: the spline's derivative).
+        inertia: ``I^S(q) -> (3, 3)``; needed when L != 0.
+        angular_momentum: inertial L, (3,) or (N, 3); None or 0: L = 0 (eq. (35)).
+        R0: attitude at t[0] (identity by default).
+        method: "rk4" (default) or "euler" (first order, for comparison only).
+        connection_batch: ``A`` at many rows, ``(N, n) -> (N, 3, n)``, equal to ``connection``
+            row by row; used instead where given (fewer calls, the same result).
+
+    Returns:
+        R (N, 3, 3), reference frame -> inertial.
+    """
     t = _check_times(t)
     N = t.size
     q = _finite("q", np.asarray(q, dtype=float).reshape(N, -1))
@@ -357,12 +387,22 @@ def integrate_sampled(
 ) -> FloatArray:
     """RKMK4 attitude (N, 3, 3) from values already known at the samples and the mid-steps.
 
-    ``Omega`` (N, 3) at the sample times t (N,), ``Omega_mid`` (N-1, 3) at
-    ``(t_k + t_{k+1}) / 2``; with L != 0 (eq. (31), omega = (I^S)^-1 R^T L - Omega) also
-    ``locked_inertia`` (N, 3, 3) and ``locked_inertia_mid`` (N-1, 3, 3) and the inertial
-    ``angular_momentum`` ((3,) or (N, 3): a series is interpolated to the mid-steps by a cubic
-    spline).  L = 0 (eq. (35)): omega = -Omega does not depend on R, so the increments are
-    computed for all steps at once (:func:`rkmk4_increments`) and composed.
+    L = 0 (eq. (35)): omega = -Omega does not depend on R, so the increments are computed for all
+    steps at once (:func:`rkmk4_increments`) and composed; else omega = (I^S)^-1 R^T L - Omega
+    (eq. (31)), stepped in quaternions.
+
+    Args:
+        t: sample times (N,), s, strictly increasing.
+        Omega: Omega at the samples (N, 3).
+        Omega_mid: Omega at the mid-steps ``(t_k + t_{k+1}) / 2`` (N-1, 3).
+        locked_inertia: I^S at the samples (N, 3, 3); needed when L != 0.
+        locked_inertia_mid: I^S at the mid-steps (N-1, 3, 3); needed when L != 0.
+        angular_momentum: inertial L, (3,) or (N, 3) (a series is interpolated to the mid-steps
+            by a cubic spline); None or 0: L = 0.
+        R0: attitude at t[0] (identity by default).
+
+    Returns:
+        R (N, 3, 3), reference frame -> inertial.
     """
     t = _check_times(t)
     N = t.size
@@ -469,22 +509,33 @@ def holonomy(
     dloop: Callable[[float], ArrayLike] | None = None,
     corners: Sequence[float] = (),
 ) -> FloatArray:
-    """Net rotation H = R(0)^-1 R(1) (D x D) of the closed shape loop ``loop(tau) -> q``,
-    tau in [0, 1], at zero angular momentum (omega = -A(q) dq/dtau, eq. (35)).
+    """Net rotation H = R(0)^-1 R(1) (D x D) of a closed shape loop at zero angular momentum.
 
-    ``connection(q) -> (P, n)`` (P = 3 for 3D, 1 for planar, D(D-1)/2 in general).
-    ``dloop(tau) -> dq/dtau`` if known, else 4th-order central differences of ``loop``.
-    RKMK4 with n uniform steps; H is the Wilson loop of the gauge potential Omega dt.
-    In 3D, H = exp([-area F]x) + O(eps^3) for a small counter-clockwise loop (C4).
+    omega = -A(q) dq/dtau (eq. (35)), RKMK4 with n uniform steps in tau in [0, 1]: H is the Wilson
+    loop of the gauge potential Omega dt.  In 3D, H = exp([-area F]x) + O(eps^3) for a small
+    counter-clockwise loop (C4).
 
-    ``corners``: the tau values (in [0, 1]) where the loop is continuous but not C^1, e.g. the
-    vertices of a polygon traversed at constant speed.  On one uniform grid such a kink costs
-    the scheme its order: the rate jumps inside a step (or, on a node, a central difference
-    averages the two sides), an O(1) error over one step, i.e. H is only O(1/n) accurate.  With
-    ``corners`` the loop is split there (tau = 0 and 1 always bound a piece); each piece gets its
-    own uniform grid (n steps shared in proportion to its length, at least one), dq/dtau is taken
-    from inside the piece (one-sided differences near its ends; ``dloop`` is evaluated a relative
-    1e-12 inside them), and H is the ordered product of the pieces: O(n^-4) again.
+    A corner (the loop continuous but not C^1, e.g. a polygon's vertex traversed at constant
+    speed) costs one uniform grid its order: the rate jumps inside a step (or, on a node, a
+    central difference averages the two sides), an O(1) error over one step, i.e. H is only
+    O(1/n) accurate.  With ``corners`` the loop is split there (tau = 0 and 1 always bound a
+    piece); each piece gets its own uniform grid (n steps shared in proportion to its length, at
+    least one), dq/dtau is taken from inside the piece (one-sided differences near its ends;
+    ``dloop`` is evaluated a relative 1e-12 inside them), and H is the ordered product of the
+    pieces: O(n^-4) again.
+
+    Args:
+        connection: ``A(q) -> (P, n)`` (P = 3 for 3D, 1 for planar, D(D-1)/2 in general).
+        loop: ``tau -> q`` (n,), closed: loop(0) = loop(1).
+        n: number of RKMK4 steps (>= 1).
+        dloop: ``tau -> dq/dtau`` if known, else 4th-order differences of ``loop``.
+        corners: the tau values in [0, 1] where the loop is not C^1.
+
+    Returns:
+        H (D, D).
+
+    Raises:
+        BadInputError: n < 1 or a corner outside [0, 1].
     """
     cuts = sorted({0.0, 1.0, *(float(c) for c in corners)})
     if cuts[0] < 0.0 or cuts[-1] > 1.0 or not all(np.isfinite(cuts)):

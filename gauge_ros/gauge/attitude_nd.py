@@ -100,15 +100,26 @@ def integrate_attitude_nd(
 ) -> FloatArray:
     """Attitude R(t_k) (N, D, D) in SO(D) from samples of the gauge potential (RKMK4).
 
-    ``t`` (N,) strictly increasing; ``Omega`` (N, P) pair vectors, P = D(D-1)/2 (D from P);
-    ``locked_inertia`` (N, P, P) or (P, P): the pair-form I^S, needed when L != 0;
-    ``angular_momentum``: inertial L, constant ((D, D) antisymmetric or (P,) pair vector) or a
-    series (N, P) (e.g. L_0 + int tau dt, eq. (2)); None or 0: L = 0, omega = -Omega (eq. (35)),
-    else omega = (I^S)^-1 pair(R^T L R) - Omega (eq. (31));
-    ``R0`` (D, D) the attitude at t[0] (identity by default);
-    ``Omega_mid`` (N-1, P) / ``locked_inertia_mid`` (N-1, P, P): exact values at the mid-steps
-    (t_k + t_{k+1})/2 if known, else a cubic spline through the samples (a sampled L always).
-    Raises BadInputError (shapes, NaN, times) and DegenerateInertiaError (I^S not positive).
+    L = 0 (None or 0): omega = -Omega (eq. (35)); else omega = (I^S)^-1 pair(R^T L R) - Omega
+    (eq. (31)).  D follows from P = D(D-1)/2.
+
+    Args:
+        t: sample times (N,), strictly increasing.
+        Omega: Omega at the samples (N, P), pair vectors.
+        locked_inertia: the pair-form I^S, (N, P, P) or (P, P); needed when L != 0.
+        angular_momentum: inertial L, constant ((D, D) antisymmetric or (P,) pair vector) or a
+            series (N, P) (e.g. L_0 + int tau dt, eq. (2)).
+        R0: the attitude at t[0] (D, D), identity by default.
+        Omega_mid: exact Omega at the mid-steps (t_k + t_{k+1})/2 (N-1, P) if known, else a
+            cubic spline through the samples.
+        locked_inertia_mid: the same for I^S (N-1, P, P) (a sampled L: always the spline).
+
+    Returns:
+        R (N, D, D).
+
+    Raises:
+        BadInputError: shapes, NaN, times.
+        DegenerateInertiaError: I^S not positive.
     """
     tt = _check_times(t)
     N = tt.size
@@ -186,15 +197,27 @@ def integrate_point_masses(
 ) -> FloatArray:
     """Attitude R(t_k) (N, D, D) of a free point-mass assembly whose shape is prescribed.
 
-    ``m`` (k,) masses; ``s`` (N, k, D) positions in the reference frame at the times t (N,)
-    (any origin: the CoM is subtracted, eq. (1)); ``sdot`` (N, k, D) their time derivatives,
-    or None (derivative of an interpolating quintic spline of s).  ``angular_momentum``:
-    inertial L ((D, D) antisymmetric, (P,) pair vector or (N, P) series), None = 0.
-
     I^S (eq. (7), pair form) and Omega = (I^S)^-1 L^S (eqs. (4), (15)) are evaluated at every
     sample and, from the cubic Hermite interpolant of (s, sdot), at every mid-step; then
-    :func:`integrate_attitude_nd`.  Raises DegenerateInertiaError where I^S is singular
-    (masses spanning k <= D - 2 dimensions about the CoM).
+    :func:`integrate_attitude_nd`.
+
+    Args:
+        m: masses (k,).
+        t: sample times (N,), strictly increasing.
+        s: positions (N, k, D) in the reference frame (any origin: the CoM is subtracted,
+            eq. (1)).
+        sdot: their time derivatives (N, k, D), or None (derivative of an interpolating quintic
+            spline of s).
+        angular_momentum: inertial L ((D, D) antisymmetric, (P,) pair vector or (N, P) series);
+            None = 0.
+        R0: the attitude at t[0] (D, D), identity by default.
+
+    Returns:
+        R (N, D, D).
+
+    Raises:
+        DegenerateInertiaError: I^S singular (masses spanning k <= D - 2 dimensions about the
+            CoM).
     """
     tt = _check_times(t)
     N = tt.size

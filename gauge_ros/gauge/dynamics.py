@@ -126,11 +126,25 @@ def integrate_with_torque(
     R0: ArrayLike | None = None,
     omega0: ArrayLike | None = None,
 ) -> tuple[FloatArray, FloatArray]:
-    """Attitude and inertial angular momentum under an inertial torque: dL/dt = tau (eq. (2)),
-    omega = (I^S)^-1 R^-1 L R^-T - Omega (eq. (31)).  L0 (inertial) or ``omega0`` (measured
-    body rate at t[0], IMU) sets the momentum.  ``torque``: (N, P) samples, callable
-    tau(t) -> (P,), or None.  Any D: ``Omega`` (N, P), ``locked_inertia`` (N, P, P) or (P, P),
-    pair vectors throughout.  Returns (R (N, D, D), L (N, P))."""
+    """Attitude and inertial angular momentum under an inertial torque, any D (pair vectors).
+
+    dL/dt = tau (eq. (2)), omega = (I^S)^-1 R^-1 L R^-T - Omega (eq. (31)).
+
+    Args:
+        t: sample times (N,).
+        Omega: Omega at the samples (N, P).
+        locked_inertia: I^S (N, P, P) or (P, P).
+        L0: inertial L at t[0]; give exactly one of ``L0`` and ``omega0``.
+        torque: inertial torque, (N, P) samples or a callable ``tau(t) -> (P,)``; None: none.
+        R0: attitude at t[0] (identity by default).
+        omega0: measured body rate at t[0] (an IMU), which sets L0 by eq. (31).
+
+    Returns:
+        (R (N, D, D), L (N, P)).
+
+    Raises:
+        BadInputError: neither or both of ``L0`` and ``omega0``.
+    """
     tt = np.asarray(t, dtype=float)
     Om = np.asarray(Omega, dtype=float).reshape(tt.size, -1)
     P = Om.shape[1]
@@ -161,8 +175,19 @@ def integrate_rigid_body(
     omega0: ArrayLike | None = None,
     torque: Torque | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Rigid body (L^S = 0, Omega = 0): torque-free tumbling (C6) or with inertial torque, any D
-    (``inertia`` P x P).  Returns (R (N, D, D), L_inertial (N, P), omega_body (N, P))."""
+    """Rigid body (L^S = 0, Omega = 0): torque-free tumbling (C6) or with inertial torque, any D.
+
+    Args:
+        t: sample times (N,).
+        inertia: the body's inertia, P x P (pair form).
+        R0: attitude at t[0] (identity by default).
+        L0: inertial L at t[0]; give exactly one of ``L0`` and ``omega0``.
+        omega0: body rate at t[0].
+        torque: inertial torque, (N, P) samples or a callable ``tau(t) -> (P,)``; None: none.
+
+    Returns:
+        (R (N, D, D), L_inertial (N, P), omega_body (N, P)).
+    """
     tt = np.asarray(t, dtype=float)
     I = np.asarray(inertia, dtype=float)
     P = I.shape[-1]

@@ -64,10 +64,22 @@ class FreeFloatingDynamics:
         A: ArrayLike,
         body_angular_momentum: ArrayLike | None = None,
     ) -> FloatArray:
-        """(N, n) joint torques for joint positions, velocities and accelerations (N, n) each.
+        """(N, n) joint torques for the joint motion at N samples, base free, zero gravity.
 
-        ``body_angular_momentum`` (N, 3): ``R^T L`` at each sample (base axes; default zero).
-        The linear momentum is zero (the CoM at rest)."""
+        The linear momentum is zero (the CoM at rest); the angular momentum is given in base axes.
+
+        Args:
+            Q: joint positions (N, n).
+            V: joint velocities (N, n).
+            A: joint accelerations (N, n).
+            body_angular_momentum: ``R^T L`` at each sample (N, 3), base axes; default zero.
+
+        Returns:
+            tau (N, n).
+
+        Raises:
+            BadInputError: shapes other than (N, n).
+        """
         Qa = np.atleast_2d(np.asarray(Q, dtype=float))
         Va = np.atleast_2d(np.asarray(V, dtype=float))
         Aa = np.atleast_2d(np.asarray(A, dtype=float))

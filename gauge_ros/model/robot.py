@@ -356,9 +356,20 @@ class FreeFloatingModel:
         A: ArrayLike,
         body_angular_momentum: ArrayLike | None = None,
     ) -> FloatArray:
-        """(N, n) joint torques of the free-floating inverse dynamics (base free, zero
-        gravity, zero linear momentum, angular momentum ``R^T L`` in base axes per sample,
-        default zero); :class:`gauge_ros.model.dynamics.FreeFloatingDynamics`."""
+        """(N, n) joint torques of the free-floating inverse dynamics (base free, zero gravity).
+
+        :class:`gauge_ros.model.dynamics.FreeFloatingDynamics` (built on first use), with zero
+        linear momentum.
+
+        Args:
+            Q: joint positions (N, n).
+            V: joint velocities (N, n).
+            A: joint accelerations (N, n).
+            body_angular_momentum: ``R^T L`` per sample (N, 3), base axes; default zero.
+
+        Returns:
+            tau (N, n).
+        """
         if self._dynamics is None:
             self._dynamics = FreeFloatingDynamics(self)
         return self._dynamics.joint_torques(Q, V, A, body_angular_momentum)
@@ -772,10 +783,21 @@ class FreeFloatingModel:
     ) -> FloatArray:
         """F_ab(q) (3,), reference frame, body convention (docs/DESIGN.md).
 
-        ``method='fd'``: central finite differences of :meth:`connection` with one Richardson
-        step (error O(h^4); h defaults to 2e-3 rad), valid for any reference frame.
-        ``method='analytic'``: from Pinocchio's ``computeCentroidalMapTimeVariation``
-        (:meth:`curvature_matrix`).  ``a``, ``b``: joint indices or names.
+        Args:
+            q: the shape (n,).
+            a: first joint, an index or a name.
+            b: second joint, an index or a name.
+            method: ``'fd'``: central finite differences of :meth:`connection` with one Richardson
+                step (error O(h^4)), valid for any reference frame; ``'analytic'``: from Pinocchio's
+                ``computeCentroidalMapTimeVariation`` (:meth:`curvature_matrix`).
+            h: the finite-difference step (rad or m; default 2e-3).
+
+        Returns:
+            F_ab (3,); zero for a == b.
+
+        Raises:
+            BadInputError: an unknown method, or q of the wrong shape.
+            UnknownJointError: a joint name the model lacks.
         """
         q = self._check_q(q)
         a, b = self._joint_index(a), self._joint_index(b)
