@@ -15,8 +15,6 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
-
 _jit = numba.njit(cache=True, nogil=True)
 
 
@@ -24,18 +22,18 @@ _jit = numba.njit(cache=True, nogil=True)
 def rows(  # pragma: no cover - runs compiled; the test compares it with Pinocchio
     parent: NDArray[np.int64],
     prismatic: NDArray[np.bool_],
-    axis: FloatArray,
-    R0: FloatArray,
-    p0: FloatArray,
-    mass: FloatArray,
-    lever: FloatArray,
-    J: FloatArray,
-    Q: FloatArray,
-    Qd: FloatArray,
+    axis: NDArray[np.float64],
+    R0: NDArray[np.float64],
+    p0: NDArray[np.float64],
+    mass: NDArray[np.float64],
+    lever: NDArray[np.float64],
+    J: NDArray[np.float64],
+    Q: NDArray[np.float64],
+    Qd: NDArray[np.float64],
     want_map: bool,
-    I_out: FloatArray,
-    L_out: FloatArray,
-    M_out: FloatArray,
+    I_out: NDArray[np.float64],
+    L_out: NDArray[np.float64],
+    M_out: NDArray[np.float64],
 ) -> None:
     """Every row k of (Q, Qd): I^S into I_out[k], L^S into L_out[k] and, if want_map,
     dL^S/dqdot into M_out[k] (3 x n)."""
@@ -75,18 +73,18 @@ def rows(  # pragma: no cover - runs compiled; the test compares it with Pinocch
 def _kinematics(  # pragma: no cover - runs compiled
     parent: NDArray[np.int64],
     prismatic: NDArray[np.bool_],
-    axis: FloatArray,
-    R0: FloatArray,
-    p0: FloatArray,
-    q: FloatArray,
-    qd: FloatArray,
-    R: FloatArray,
-    p: FloatArray,
-    w: FloatArray,
-    pd: FloatArray,
-    aw: FloatArray,
-    Rpl: FloatArray,
-    Rj: FloatArray,
+    axis: NDArray[np.float64],
+    R0: NDArray[np.float64],
+    p0: NDArray[np.float64],
+    q: NDArray[np.float64],
+    qd: NDArray[np.float64],
+    R: NDArray[np.float64],
+    p: NDArray[np.float64],
+    w: NDArray[np.float64],
+    pd: NDArray[np.float64],
+    aw: NDArray[np.float64],
+    Rpl: NDArray[np.float64],
+    Rj: NDArray[np.float64],
 ) -> None:
     """Placements (R, p), angular velocities w, origin velocities pd and joint axes aw of all
     bodies, world axes, at the shape q with rates qd (the root at R0[0], p0[0], held still);
@@ -122,14 +120,14 @@ def _place(  # pragma: no cover - runs compiled
     a: int,
     qb: float,
     prismatic: bool,
-    axis: FloatArray,
-    R0: FloatArray,
-    p0: FloatArray,
-    R: FloatArray,
-    p: FloatArray,
-    aw: FloatArray,
-    Rpl: FloatArray,
-    Rj: FloatArray,
+    axis: NDArray[np.float64],
+    R0: NDArray[np.float64],
+    p0: NDArray[np.float64],
+    R: NDArray[np.float64],
+    p: NDArray[np.float64],
+    aw: NDArray[np.float64],
+    Rpl: NDArray[np.float64],
+    Rj: NDArray[np.float64],
 ) -> None:
     """Body b's placement (R[b], p[b]) and world joint axis aw[b] from its parent a's and the
     joint coordinate qb: the fixed placement (R0[b], p0[b]), then the joint's rotation about
@@ -176,18 +174,18 @@ def _place(  # pragma: no cover - runs compiled
 
 @_jit
 def _world_bodies(  # pragma: no cover - runs compiled
-    R: FloatArray,
-    p: FloatArray,
-    w: FloatArray,
-    pd: FloatArray,
-    mass: FloatArray,
-    lever: FloatArray,
-    J: FloatArray,
+    R: NDArray[np.float64],
+    p: NDArray[np.float64],
+    w: NDArray[np.float64],
+    pd: NDArray[np.float64],
+    mass: NDArray[np.float64],
+    lever: NDArray[np.float64],
+    J: NDArray[np.float64],
     mtot: float,
-    x: FloatArray,
-    xd: FloatArray,
-    Iw: FloatArray,
-    RJ: FloatArray,
+    x: NDArray[np.float64],
+    xd: NDArray[np.float64],
+    Iw: NDArray[np.float64],
+    RJ: NDArray[np.float64],
 ) -> tuple[float, float, float]:
     """The bodies' CoMs x, their velocities xd and inertias Iw = R J R^T (world axes);
     returns the total CoM.  RJ: 3 x 3 scratch."""
@@ -227,16 +225,16 @@ def _world_bodies(  # pragma: no cover - runs compiled
 
 @_jit
 def _shares(  # pragma: no cover - runs compiled
-    mass: FloatArray,
-    x: FloatArray,
-    xd: FloatArray,
-    w: FloatArray,
-    Iw: FloatArray,
+    mass: NDArray[np.float64],
+    x: NDArray[np.float64],
+    xd: NDArray[np.float64],
+    w: NDArray[np.float64],
+    Iw: NDArray[np.float64],
     com0: float,
     com1: float,
     com2: float,
-    SI: FloatArray,
-    Sh: FloatArray,
+    SI: NDArray[np.float64],
+    Sh: NDArray[np.float64],
 ) -> tuple[float, float, float]:
     """Each body's share of I^S about the CoM into SI and its first moment m r into Sh;
     returns L^S about the CoM."""
@@ -268,7 +266,7 @@ def _shares(  # pragma: no cover - runs compiled
 
 @_jit
 def _subtree_sums(  # pragma: no cover - runs compiled
-    parent: NDArray[np.int64], SI: FloatArray, Sh: FloatArray
+    parent: NDArray[np.int64], SI: NDArray[np.float64], Sh: NDArray[np.float64]
 ) -> None:
     """SI, Sh of each body -> the sums over its subtree, leaves first (parent[b] < b)."""
     for b in range(parent.shape[0] - 1, 0, -1):
@@ -282,14 +280,14 @@ def _subtree_sums(  # pragma: no cover - runs compiled
 @_jit
 def _momentum_map(  # pragma: no cover - runs compiled
     prismatic: NDArray[np.bool_],
-    aw: FloatArray,
-    p: FloatArray,
-    SI: FloatArray,
-    Sh: FloatArray,
+    aw: NDArray[np.float64],
+    p: NDArray[np.float64],
+    SI: NDArray[np.float64],
+    Sh: NDArray[np.float64],
     com0: float,
     com1: float,
     com2: float,
-    M: FloatArray,
+    M: NDArray[np.float64],
 ) -> None:
     """dL^S/dqdot (3 x n) into M: ``I_j a + h_j x (a x (x_com - p_j))`` for a revolute joint,
     ``h_j x a`` for a prismatic one (subtree sums I_j, h_j; world axis a)."""
