@@ -11,15 +11,18 @@ generated case, the momentum regressor) and the ``gauge-ros inspect`` output.  A
 hashed as dtype + shape + ``tobytes()``, floats as ``repr``, errors as class name and message,
 so two runs agree only if every bit does.  No tolerances.
 
-Run it against the starting commit and against a work tree, and compare (no line may differ)::
+Run this one script (it is new in this tree) against the starting commit and against a work
+tree, each first on ``PYTHONPATH``, and compare (no line may differ)::
 
-    cd /work/base && PYTHONPATH=/work/base .venv/bin/python bench/fingerprint_core.py > base.txt
-    cd WT && PYTHONPATH=WT .venv/bin/python bench/fingerprint_core.py > wt.txt
+    PY=/work/main/.venv/bin/python  # any interpreter with the project's requirements
+    cd /work/base && PYTHONPATH=/work/base $PY WT/bench/fingerprint_core.py > base.txt
+    cd WT && PYTHONPATH=WT $PY bench/fingerprint_core.py > wt.txt
     diff base.txt wt.txt && echo identical
 
-(``python`` is any interpreter with the project's requirements; the script needs only the
-public API that both trees share.)  ``--only SUBSTRING`` runs the cases whose name contains it.
-The last line is the sha256 over all cases.
+It uses the API both trees share (and ``model._composite = None`` for Pinocchio's per-row
+path).  ``--only SUBSTRING`` runs the cases whose name contains it, ``-v`` prints the errors
+that cases catch on purpose (they are hashed too); a case that raises as a whole is named on
+stderr.  The last line is the sha256 over all cases.
 """
 
 from __future__ import annotations
