@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from rosbags.highlevel import AnyReader
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -45,8 +46,6 @@ def test_demo_falling_cat_lands_on_its_feet(tmp_path):
         assert p.is_file() and p.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n', name
     assert (out_dir / 'bag' / 'metadata.yaml').is_file()
     # the bag is a real rosbag2 MCAP bag: a third-party reader opens it
-    from rosbags.highlevel import AnyReader
-
     with AnyReader([out_dir / 'bag']) as reader:
         topics = {c.topic for c in reader.connections}
     assert {'/joint_states', '/gauge/attitude', '/sim/ground_truth'} <= topics

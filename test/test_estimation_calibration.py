@@ -8,24 +8,32 @@ conservation (paper eqs. (22), (31)); the calibrated URDF then replays a differe
 corrections: the same on a Panda whose links are all a little off.
 """
 
-import numpy as np
-import pytest
+import csv
 
+import numpy as np
+import pinocchio as pin
+import pytest
+from sensor_msgs.msg import Imu, JointState
+
+from gauge_ros import urdf
+from gauge_ros.cli import main
 from gauge_ros.estimation.calibration import (
     CalibrationData,
     NotExcitedError,
     identify_links,
     identify_payload,
     momentum_regressor,
+    momentum_residual,
+    urdf_with_link_corrections,
     urdf_with_payload,
 )
 from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import integrate_shape_path
+from gauge_ros.io import BagWriter
 from gauge_ros.model import FreeFloatingModel
 from gauge_ros.model.robots import resolve_robot
+from gauge_ros.sim import FreeFloatingSim
 from gauge_ros.trajectory import JointTrajectory
-
-pytest.importorskip('mujoco')
 
 MASS, COM = 1.0, np.array([0.02, -0.01, 0.08])
 BIAS = np.array([0.003, -0.003, 0.003])  # gyro bias, rad/s per axis
@@ -46,8 +54,6 @@ def panda():
 
 
 def simulate(xml, arm, seed, T, rate=500.0, still=False):
-    from gauge_ros.sim import FreeFloatingSim
-
     rng = np.random.default_rng(seed)
     tt = np.linspace(0, T, 121)
     f, ph, amp = rng.uniform(0.3, 0.8, 7), rng.uniform(0, 2 * np.pi, 7), rng.uniform(0.4, 0.8, 7)
@@ -63,7 +69,6 @@ def simulate(xml, arm, seed, T, rate=500.0, still=False):
 
 
 def test_momentum_regressor_matches_pinocchio():
-    pin = pytest.importorskip('pinocchio')
     rng = np.random.default_rng(3)
     Y = pin.Inertia.Random()
     v, w = rng.standard_normal(3), rng.standard_normal(3)
@@ -100,8 +105,6 @@ def test_payload_identified_and_replay(panda):
     assert err['calibrated'] <= 0.05
     assert err['nominal'] > 10 * err['calibrated']
     # the calibrated URDF runs in the simulator too
-    from gauge_ros.sim import FreeFloatingSim
-
     FreeFloatingSim(urdf_with_payload(nominal, fit)).step(5)
 
 
@@ -117,10 +120,6 @@ def test_refuses_without_excitation(panda):
 
 
 def _write_bag(path, rec, gyro, imu=True):
-    from sensor_msgs.msg import Imu, JointState
-
-    from gauge_ros.io import BagWriter
-
     T0 = 1_700_000_000 * 10**9
     with BagWriter(path) as w:
         js = JointState(name=list(rec.joint_names))
@@ -140,8 +139,6 @@ def _write_bag(path, rec, gyro, imu=True):
 def _replay_error_deg(main, bag, urdf, rec, tmp_path):
     """``gauge-ros replay BAG --urdf URDF`` (L = 0, no IMU in the bag): the max angle between
     its CSV attitude and MuJoCo's, both relative to the first sample."""
-    import csv
-
     out = tmp_path / 'replay.csv'
     assert main(['replay', str(bag), '--urdf', str(urdf), '--no-progress', '--csv', str(out)]) == 0
     rows = list(csv.reader(open(out, encoding='utf-8')))
@@ -154,8 +151,6 @@ def _replay_error_deg(main, bag, urdf, rec, tmp_path):
 
 
 def test_calibrate_command(panda, tmp_path, capsys):
-    from gauge_ros.cli import main
-
     nominal, true_xml, m = panda
     rec, gyro = simulate(true_xml, m.joint_names[:7], seed=1, T=5.0)
     _write_bag(tmp_path / 'run', rec, gyro)
@@ -191,8 +186,6 @@ def test_calibrate_command(panda, tmp_path, capsys):
 def _perturbed_links(nominal, seed=5):
     """The nominal Panda with every link's mass scaled by U(0.85, 1.15) and its CoM moved by
     up to 2 cm per axis (the 'true' robot of the link-corrections case)."""
-    from gauge_ros import urdf
-
     root = urdf.parse(nominal)
     rng = np.random.default_rng(seed)
     for el in root.findall('link'):
@@ -207,9 +200,6 @@ def _perturbed_links(nominal, seed=5):
 
 
 def test_link_corrections_reduce_residual(panda):
-    from gauge_ros.estimation.calibration import momentum_residual, urdf_with_link_corrections
-    from gauge_ros.sim import FreeFloatingSim
-
     nominal, _, m = panda
     true_xml = _perturbed_links(nominal)
     arm = m.joint_names[:7]

@@ -15,9 +15,8 @@ from gauge_ros.estimation.fusion import GyroFusion, imu_rotation
 from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import AttitudeIntegrator
 from gauge_ros.model import FreeFloatingModel
+from gauge_ros.sim import FreeFloatingSim
 from gauge_ros.trajectory import JointTrajectory
-
-pytest.importorskip('mujoco')
 
 RATE = 500.0
 SIGMA = 0.002  # rad/s per sample
@@ -26,8 +25,6 @@ BIAS = np.array([0.003, -0.003, 0.003])
 
 @pytest.fixture(scope='module')
 def spinning_run():
-    from gauge_ros.sim import FreeFloatingSim
-
     m = FreeFloatingModel.from_robot('falling_cat')
     T = 10.0
     tt = np.linspace(0, T, 201)

@@ -24,9 +24,8 @@ from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import AttitudeIntegrator
 from gauge_ros.model import FreeFloatingModel
 from gauge_ros.model.robots import resolve_robot
+from gauge_ros.sim import FreeFloatingSim
 from gauge_ros.trajectory import JointTrajectory
-
-pytest.importorskip('mujoco')
 
 RATE = 500.0
 SIGMA = 0.002  # rad/s per sample
@@ -50,7 +49,6 @@ def _run(robot, payload=True):
     key = (robot, payload)
     if key in _runs:
         return _runs[key]
-    from gauge_ros.sim import FreeFloatingSim
 
     edit, sim_payload, n, centre, T = CASES[robot]
     nominal = open(resolve_robot(robot), encoding='utf-8').read()

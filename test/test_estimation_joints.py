@@ -16,15 +16,12 @@ from gauge_ros.estimation.velocity import LocalPolynomialVelocity, fit_weights, 
 from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import integrate_shape_path
 from gauge_ros.model import FreeFloatingModel
+from gauge_ros.sim import FreeFloatingSim
 from gauge_ros.trajectory import JointTrajectory
-
-pytest.importorskip('mujoco')
 
 
 @pytest.fixture(scope='module')
 def rough_run():
-    from gauge_ros.sim import FreeFloatingSim
-
     m = FreeFloatingModel.from_robot('satellite_arm')
     T = 4.0
     tt = np.linspace(0, T, 161)

@@ -13,14 +13,22 @@ import math
 
 import numpy as np
 import pytest
+from geometry_msgs.msg import QuaternionStamped
 from helpers.ros import attitude_error_deg
 from helpers.trajectories import loop_trajectory
+from nav_msgs.msg import Odometry
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Imu
 
 from gauge_ros.gauge import so3
 from gauge_ros.io.qos import sensor_qos
 from gauge_ros.nodes.convert import quat_msg_to_wxyz, stamp_to_ns
+from gauge_ros.nodes.gauge_node import GaugeNode
 from gauge_ros.nodes.lifecycle import BackgroundSpin
 from gauge_ros.nodes.observer import Observer
+from gauge_ros.nodes.sim_node import SimNode
+from gauge_ros_interfaces.msg import GaugeState
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -34,8 +42,6 @@ class NoisyGyro:
     """Relay ``imu`` -> ``imu_noisy`` with white noise and a constant bias on the gyro."""
 
     def __init__(self, node, seed=7):
-        from sensor_msgs.msg import Imu
-
         self.rng = np.random.default_rng(seed)
         self.pub = node.create_publisher(Imu, 'imu_noisy', sensor_qos())
         node.create_subscription(Imu, 'imu', self._relay, sensor_qos())
@@ -48,15 +54,6 @@ class NoisyGyro:
 
 
 def test_fused_gyro_beats_the_latch_by_the_sim_truth(ros_context):
-    from geometry_msgs.msg import QuaternionStamped
-    from nav_msgs.msg import Odometry
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.parameter import Parameter
-
-    from gauge_ros.nodes.gauge_node import GaugeNode
-    from gauge_ros.nodes.sim_node import SimNode
-    from gauge_ros_interfaces.msg import GaugeState
-
     sim = SimNode(
         context=ros_context,
         parameter_overrides=[

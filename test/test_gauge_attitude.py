@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 from helpers.cases import Rotors, Turntable, timed_polygon
+from scipy.integrate import quad, solve_ivp
 
 from gauge_ros.errors import BadInputError
 from gauge_ros.gauge import (
@@ -65,8 +66,6 @@ def test_c3_nonabelian_exact_product_of_exponentials():
 def _generic_c1(hz=HZ, T=3.0):
     """Open, non-periodic path (nonzero rates at both ends):
     exact theta(T) = -int A_phi(r) phidot dt."""
-    from scipy.integrate import quad
-
     tt = Turntable()
 
     def r(t):
@@ -88,8 +87,6 @@ def _generic_c1(hz=HZ, T=3.0):
 
 def _generic_c3(hz=HZ, T=3.0):
     """Non-abelian rotors, generic path; reference: quaternion ODE by scipy DOP853 (rtol 1e-13)."""
-    from scipy.integrate import solve_ivp
-
     rot = Rotors(J=(0.8, 1.1))
 
     def qf(t):

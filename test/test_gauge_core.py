@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import scipy.linalg
 
 from gauge_ros.errors import DegenerateInertiaError, GaugeRosError
 from gauge_ros.gauge import RigidBodies, lie, so3
@@ -25,8 +26,6 @@ def test_exp_log_roundtrip_near_0_and_pi(theta):
 
 
 def test_exp_matches_scipy_expm_and_hat_is_cross():
-    import scipy.linalg
-
     w = rng.normal(size=3)
     v = rng.normal(size=3)
     assert np.allclose(so3.hat(w) @ v, np.cross(w, v))
@@ -86,8 +85,6 @@ def test_pair_labels(D):
 def test_expm_and_dexp_inv_any_d(D):
     """lie.expm (Taylor + scaling and squaring) against scipy's expm, small to large angles;
     lie.dexp_inv inverts the derivative of exp (central differences), as so3.dexp_inv in 3D."""
-    import scipy.linalg
-
     P = lie.n_pairs(D)
     for scale in (1e-6, 0.05, 1.0, 4.0, 20.0):
         v = rng.normal(size=P) * scale

@@ -4,6 +4,7 @@ import re
 import subprocess
 import sys
 
+import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
@@ -97,7 +98,6 @@ def test_plot_writes_a_curvature_map(tmp_path, capsys):
     assert 'written to' in out
     data = out_png.read_bytes()
     assert data[:8] == b'\x89PNG\r\n\x1a\n' and len(data) > 10_000
-    import matplotlib.image as mpimg
 
     img = mpimg.imread(out_png)
     assert img.shape[0] > 300 and img.shape[1] > 300 and img.std() > 0.05
