@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import time
+
+from gauge_ros.mission.targets import TARGETS
+
 NAME = 'demo'
 HELP = (
     'the whole mission: sim + nodes, plan_attitude service, reorient action, '
@@ -10,8 +14,7 @@ HELP = (
 
 
 def add_arguments(p) -> None:
-    from gauge_ros.mission.mission import TARGETS
-
+    """Add ``gauge-ros demo``'s arguments to ``p``."""
     p.add_argument(
         '--robot',
         default='falling_cat',
@@ -58,9 +61,11 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    import time
-
-    from gauge_ros.mission.mission import run_mission
+    """Run the mission of ``args``; returns 0 when every step worked and the error is within the
+    tolerance, else 1."""
+    from gauge_ros.mission.mission import (  # noqa: PLC0415 - CLI start-up: loads rclpy and the nodes
+        run_mission,
+    )
 
     t0 = time.monotonic()
     res = run_mission(

@@ -100,6 +100,12 @@ MODEL_HOLD_ANGLE = 0.2
 """The shape motion (the integral of ``|Omega|``, rad, plus the relative change of I^S) over
 which the URDF hypothesis must pass before it is reported (again)."""
 
+MODEL_MOTION_ONSET = 1e-6
+"""rad: the shape motion (as for ``MODEL_HOLD_ANGLE``) after which the shape counts as moving
+and the trial of the URDF hypothesis opens.  A robot at rest still reports joint rates of
+round-off size (1e-16 rad/s in MuJoCo), a motion of 1e-19 rad per sample; 1e-6 rad is passed
+within a few milliseconds of a real motion and never by round-off (1e10 samples at rest)."""
+
 MODEL_BIAS_LIMIT = 16.27
 """chi^2 (3 dof, 0.999 quantile) of the URDF hypothesis' gyro bias against the bias prior
 (``bias`` and ``bias_std``; the random walk, 1e-5 rad/s/sqrt(s), adds 3e-3 rad/s in a day)
@@ -140,7 +146,7 @@ def imu_rotation(model: FreeFloatingModel, imu_link: str) -> FloatArray:
 
     Raises ModelError when ``imu_link`` is not a link or moves relative to the reference frame
     (a movable joint in between: its rate would add to the gyro's)."""
-    import pinocchio as pin
+    import pinocchio as pin  # noqa: PLC0415 - pinocchio: ~0.5 s import, paid when a model is built
 
     pm = model.pin_model
     if not pm.existFrame(imu_link, pin.FrameType.BODY):
@@ -194,7 +200,7 @@ class _Hypothesis:
         return int(self.P.shape[0])
 
     def rate(self, R: FloatArray, Iinv: FloatArray, Om: FloatArray) -> FloatArray:
-        """eq. (31): ``omega = (I^S)^-1 R^T L - Omega`` (+ ``|Omega| e``)."""
+        """Body rate of eq. (31): ``omega = (I^S)^-1 R^T L - Omega`` (+ ``|Omega| e``)."""
         L = np.zeros(3) if self.L is None else self.L
         w = Iinv @ (R.T @ L) - Om
         if self.n == 12:
@@ -429,6 +435,7 @@ class GyroFusion:
         self._bias0 = b.copy()  # the bias prior (see _bias_implausible)
         self._bias_var0 = float(bias_std) ** 2
         self._moved = False
+        self._rest_motion = 0.0  # shape motion before the trial opens (MODEL_MOTION_ONSET)
         #: mean NIS of the hypothesis "the URDF is right" over the last MODEL_NIS_WINDOW s
         self.model_nis = 3.0
         self._passed_angle = 0.0
@@ -447,6 +454,7 @@ class GyroFusion:
     # -- state ----------------------------------------------------------------------------
     @property
     def t(self) -> float | None:
+        """Filter time (s) of the latest sample; None before the first."""
         return self._t
 
     @property
@@ -482,10 +490,12 @@ class GyroFusion:
 
     @property
     def R(self) -> FloatArray:
+        """Attitude R (3x3) of the reported hypothesis (reference frame -> inertial)."""
         return self._sel.R.copy()
 
     @property
     def quaternion(self) -> FloatArray:
+        """Attitude as a unit quaternion (w, x, y, z), w >= 0."""
         q = np.asarray(so3.quat_from_matrix(self._sel.R), dtype=float)
         return q if q[0] >= 0 else -q
 
@@ -526,10 +536,12 @@ class GyroFusion:
 
     @property
     def angular_momentum_covariance(self) -> FloatArray:
+        """3x3 covariance of the inertial angular momentum L (N^2 m^2 s^2)."""
         return self._sel.P[3:6, 3:6].copy()
 
     @property
     def bias_covariance(self) -> FloatArray:
+        """3x3 covariance of the gyro bias (IMU axes, rad^2/s^2)."""
         return self._sel.P[6:9, 6:9].copy()
 
     @property
@@ -550,6 +562,7 @@ class GyroFusion:
     # -- filter ---------------------------------------------------------------------------
     _STATE = (
         '_moved',
+        '_rest_motion',
         'model_nis',
         '_passed_angle',
         '_I_trial',
@@ -671,10 +684,10 @@ class GyroFusion:
         hypothesis is reported, until the URDF hypothesis has passed again over
         ``MODEL_HOLD_ANGLE`` of shape motion (the integral of ``|Omega|`` plus the relative
         change of I^S: at rest the test says nothing about the URDF).  The trial opens at the
-        first shape motion: the other hypothesis is reported from then until the URDF's has
-        passed (with a wrong URDF it drifts within a tenth of a second of the first motion,
-        before its test fails); before any shape motion the two predict alike and the URDF's
-        is reported."""
+        first shape motion (``MODEL_MOTION_ONSET`` of it: round-off at rest does not count):
+        the other hypothesis is reported from then until the URDF's has passed (with a wrong
+        URDF it drifts within a tenth of a second of the first motion, before its test
+        fails); before any shape motion the two predict alike and the URDF's is reported."""
         tight, loose = self._hyp
         g = min(1.0, 1.0 / (self.imu_rate * MODEL_NIS_WINDOW))
         self.model_nis += g * (min(tight.nis, MODEL_NIS_CAP) - self.model_nis)
@@ -685,8 +698,9 @@ class GyroFusion:
             motion += dI / float(np.linalg.norm(self._I))
         self._I_trial = self._I
         if not self._moved:
-            if motion == 0.0:
-                return
+            self._rest_motion += motion
+            if self._rest_motion < MODEL_MOTION_ONSET:
+                return  # at rest (round-off is not a shape motion)
             self._moved = True  # the trial opens
             self._sel = loose
             self._passed_angle = 0.0
@@ -755,7 +769,18 @@ def run_fusion(
     locked_inertia: FloatArray,
     gyro: FloatArray | None,
 ) -> FloatArray:
-    """Batch helper: ``fusion.step`` at every sample; returns R (N, 3, 3)."""
+    """Batch helper: ``fusion.step`` at every sample.
+
+    Args:
+        fusion: the filter (its state advances).
+        t: sample times (N,), s.
+        Omega: Omega at the samples (N, 3), reference frame.
+        locked_inertia: I^S at the samples (N, 3, 3).
+        gyro: gyro samples (N, 3), IMU axes, at the same stamps; None: the gauge prediction only.
+
+    Returns:
+        R (N, 3, 3), the filter's attitude after each sample.
+    """
     tt = np.asarray(t, dtype=float)
     out = np.empty((tt.size, 3, 3))
     for k in range(tt.size):

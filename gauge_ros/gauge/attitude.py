@@ -79,7 +79,7 @@ def _finite(name: str, a: FloatArray) -> FloatArray:
 
 def _spline(t: FloatArray, Y: FloatArray) -> Any:
     """C^2 cubic spline through samples Y (N, ...) at t: not-a-knot, natural for N <= 3."""
-    from scipy.interpolate import CubicSpline
+    from scipy.interpolate import CubicSpline  # noqa: PLC0415 - scipy.interpolate: ~0.6 s import; the live path never interpolates
 
     return CubicSpline(t, Y) if t.size > 3 else CubicSpline(t, Y, bc_type="natural")
 
@@ -223,13 +223,27 @@ def integrate_attitude(
 ) -> FloatArray:
     """Attitude R(t_k) (N, 3, 3) from samples of the gauge potential Omega(t_k) (N, 3).
 
-    ``angular_momentum``: inertial L, (3,) constant or (N, 3) samples (e.g. L0 + int tau dt);
-    None or zero means L = 0 (omega = -Omega, eq. (35)).  ``locked_inertia`` (N, 3, 3) is
-    needed when L != 0 (omega = (I^S)^-1 R^T L - Omega, eq. (31)).  ``Omega_dot`` (N, 3):
-    exact time derivative if known (cubic Hermite), else a not-a-knot cubic spline.
-    ``method``: "rk4" (RKMK4, default) or "euler" (first order, for comparison only).
+    L = 0 (None or zero): omega = -Omega (eq. (35)); else omega = (I^S)^-1 R^T L - Omega
+    (eq. (31)).  Mid-step values: cubic Hermite with ``Omega_dot``, else a not-a-knot cubic
+    spline through the samples.
+
+    Args:
+        t: sample times (N,), s, strictly increasing.
+        Omega: Omega at the samples (N, 3), reference frame.
+        locked_inertia: I^S (N, 3, 3) or (3, 3); needed when L != 0.
+        angular_momentum: inertial L, (3,) constant or (N, 3) samples (e.g. L0 + int tau dt).
+        R0: attitude at t[0] (3x3 or wxyz quaternion; identity by default).
+        Omega_dot: exact time derivative of Omega (N, 3), if known.
+        method: "rk4" (RKMK4, default) or "euler" (first order, for comparison only).
+
+    Returns:
+        R (N, 3, 3), reference frame -> inertial.
+
+    Raises:
+        BadInputError: stamps not increasing, NaN/inf, wrong shapes, L != 0 without I^S.
+        DegenerateInertiaError: I^S singular at a sample (L != 0).
     """
-    from scipy.interpolate import CubicHermiteSpline
+    from scipy.interpolate import CubicHermiteSpline  # noqa: PLC0415 - scipy.interpolate: ~0.6 s import; the live path never interpolates
 
     t = _check_times(t)
     N = t.size
@@ -277,7 +291,10 @@ def integrate_attitude(
 def _shape_interpolant(t: FloatArray, q: FloatArray, qdot: FloatArray | None) -> tuple[Any, Any]:
     """(position, velocity) interpolants of sampled coordinates q (N, n): cubic Hermite with
     qdot (mid-step values O(h^4), value and slope), else an interpolating quintic spline."""
-    from scipy.interpolate import CubicHermiteSpline, make_interp_spline
+    from scipy.interpolate import (  # noqa: PLC0415 - scipy.interpolate: ~0.6 s import; the live path never interpolates
+        CubicHermiteSpline,
+        make_interp_spline,
+    )
 
     if qdot is not None:
         spl = CubicHermiteSpline(t, q, qdot)
@@ -298,11 +315,27 @@ def integrate_shape_path(
     method: str = "rk4",
     connection_batch: Callable[[FloatArray], ArrayLike] | None = None,
 ) -> FloatArray:
-    """Attitude (N, 3, 3) along sampled joint coordinates q (N, n), with ``connection(q) -> (3, n)``
-    (Omega = A(q) qdot).  ``qdot`` (N, n) or None (positions only: quintic spline derivative).
-    With L != 0 pass ``inertia(q) -> (3, 3)`` and ``angular_momentum`` ((3,) or (N, 3)).
-    ``connection_batch(Q) -> (N, 3, n)``, where given, must equal ``connection`` row by row;
-    it is used instead (fewer calls, the same result)."""
+    """Attitude (N, 3, 3) along sampled joint coordinates, Omega = A(q) qdot.
+
+    Omega is evaluated exactly at every sample and mid-step, on a cubic Hermite interpolant of
+    (q, qdot), or, with positions only, on a quintic interpolating spline; then RKMK4
+    (:func:`integrate_sampled`).
+
+    Args:
+        connection: ``A(q) -> (3, n)``.
+        t: sample times (N,), s, strictly increasing.
+        q: joint coordinates (N, n).
+        qdot: their rates (N, n), or None (positions only: the spline's derivative).
+        inertia: ``I^S(q) -> (3, 3)``; needed when L != 0.
+        angular_momentum: inertial L, (3,) or (N, 3); None or 0: L = 0 (eq. (35)).
+        R0: attitude at t[0] (identity by default).
+        method: "rk4" (default) or "euler" (first order, for comparison only).
+        connection_batch: ``A`` at many rows, ``(N, n) -> (N, 3, n)``, equal to ``connection``
+            row by row; used instead where given (fewer calls, the same result).
+
+    Returns:
+        R (N, 3, 3), reference frame -> inertial.
+    """
     t = _check_times(t)
     N = t.size
     q = _finite("q", np.asarray(q, dtype=float).reshape(N, -1))
@@ -354,12 +387,22 @@ def integrate_sampled(
 ) -> FloatArray:
     """RKMK4 attitude (N, 3, 3) from values already known at the samples and the mid-steps.
 
-    ``Omega`` (N, 3) at the sample times t (N,), ``Omega_mid`` (N-1, 3) at
-    ``(t_k + t_{k+1}) / 2``; with L != 0 (eq. (31), omega = (I^S)^-1 R^T L - Omega) also
-    ``locked_inertia`` (N, 3, 3) and ``locked_inertia_mid`` (N-1, 3, 3) and the inertial
-    ``angular_momentum`` ((3,) or (N, 3): a series is interpolated to the mid-steps by a cubic
-    spline).  L = 0 (eq. (35)): omega = -Omega does not depend on R, so the increments are
-    computed for all steps at once (:func:`rkmk4_increments`) and composed.
+    L = 0 (eq. (35)): omega = -Omega does not depend on R, so the increments are computed for all
+    steps at once (:func:`rkmk4_increments`) and composed; else omega = (I^S)^-1 R^T L - Omega
+    (eq. (31)), stepped in quaternions.
+
+    Args:
+        t: sample times (N,), s, strictly increasing.
+        Omega: Omega at the samples (N, 3).
+        Omega_mid: Omega at the mid-steps ``(t_k + t_{k+1}) / 2`` (N-1, 3).
+        locked_inertia: I^S at the samples (N, 3, 3); needed when L != 0.
+        locked_inertia_mid: I^S at the mid-steps (N-1, 3, 3); needed when L != 0.
+        angular_momentum: inertial L, (3,) or (N, 3) (a series is interpolated to the mid-steps
+            by a cubic spline); None or 0: L = 0.
+        R0: attitude at t[0] (identity by default).
+
+    Returns:
+        R (N, 3, 3), reference frame -> inertial.
     """
     t = _check_times(t)
     N = t.size
@@ -466,22 +509,33 @@ def holonomy(
     dloop: Callable[[float], ArrayLike] | None = None,
     corners: Sequence[float] = (),
 ) -> FloatArray:
-    """Net rotation H = R(0)^-1 R(1) (D x D) of the closed shape loop ``loop(tau) -> q``,
-    tau in [0, 1], at zero angular momentum (omega = -A(q) dq/dtau, eq. (35)).
+    """Net rotation H = R(0)^-1 R(1) (D x D) of a closed shape loop at zero angular momentum.
 
-    ``connection(q) -> (P, n)`` (P = 3 for 3D, 1 for planar, D(D-1)/2 in general).
-    ``dloop(tau) -> dq/dtau`` if known, else 4th-order central differences of ``loop``.
-    RKMK4 with n uniform steps; H is the Wilson loop of the gauge potential Omega dt.
-    In 3D, H = exp([-area F]x) + O(eps^3) for a small counter-clockwise loop (C4).
+    omega = -A(q) dq/dtau (eq. (35)), RKMK4 with n uniform steps in tau in [0, 1]: H is the Wilson
+    loop of the gauge potential Omega dt.  In 3D, H = exp([-area F]x) + O(eps^3) for a small
+    counter-clockwise loop (C4).
 
-    ``corners``: the tau values (in [0, 1]) where the loop is continuous but not C^1, e.g. the
-    vertices of a polygon traversed at constant speed.  On one uniform grid such a kink costs
-    the scheme its order: the rate jumps inside a step (or, on a node, a central difference
-    averages the two sides), an O(1) error over one step, i.e. H is only O(1/n) accurate.  With
-    ``corners`` the loop is split there (tau = 0 and 1 always bound a piece); each piece gets its
-    own uniform grid (n steps shared in proportion to its length, at least one), dq/dtau is taken
-    from inside the piece (one-sided differences near its ends; ``dloop`` is evaluated a relative
-    1e-12 inside them), and H is the ordered product of the pieces: O(n^-4) again.
+    A corner (the loop continuous but not C^1, e.g. a polygon's vertex traversed at constant
+    speed) costs one uniform grid its order: the rate jumps inside a step (or, on a node, a
+    central difference averages the two sides), an O(1) error over one step, i.e. H is only
+    O(1/n) accurate.  With ``corners`` the loop is split there (tau = 0 and 1 always bound a
+    piece); each piece gets its own uniform grid (n steps shared in proportion to its length, at
+    least one), dq/dtau is taken from inside the piece (one-sided differences near its ends;
+    ``dloop`` is evaluated a relative 1e-12 inside them), and H is the ordered product of the
+    pieces: O(n^-4) again.
+
+    Args:
+        connection: ``A(q) -> (P, n)`` (P = 3 for 3D, 1 for planar, D(D-1)/2 in general).
+        loop: ``tau -> q`` (n,), closed: loop(0) = loop(1).
+        n: number of RKMK4 steps (>= 1).
+        dloop: ``tau -> dq/dtau`` if known, else 4th-order differences of ``loop``.
+        corners: the tau values in [0, 1] where the loop is not C^1.
+
+    Returns:
+        H (D, D).
+
+    Raises:
+        BadInputError: n < 1 or a corner outside [0, 1].
     """
     cuts = sorted({0.0, 1.0, *(float(c) for c in corners)})
     if cuts[0] < 0.0 or cuts[-1] > 1.0 or not all(np.isfinite(cuts)):
@@ -655,10 +709,12 @@ class AttitudeIntegrator:
 
     @property
     def angular_momentum(self) -> FloatArray:
+        """Inertial angular momentum L (3,)."""
         return np.array(self._L)
 
     @property
     def R(self) -> FloatArray:
+        """Attitude R (3x3): reference-frame coordinates -> inertial ones (eq. (1))."""
         w, x, y, z = self._q
         return np.array(
             [
@@ -681,10 +737,12 @@ class AttitudeIntegrator:
 
     @property
     def t(self) -> float | None:
+        """Time (s) of the latest sample; None before the first."""
         return self._t
 
     @property
     def n_samples(self) -> int:
+        """Samples pushed since the last reset (repeated stamps not counted)."""
         return self._n
 
     # stepping ----------------------------------------------------------------------------
@@ -698,35 +756,7 @@ class AttitudeIntegrator:
         self, t: float, Omega: ArrayLike, locked_inertia: ArrayLike | None = None
     ) -> FloatArray:
         """Advance to sample time t with Omega (3,) and, when L != 0, I^S (3, 3); returns R."""
-        t = float(t)
-        Oml: Any = Omega.tolist() if isinstance(Omega, np.ndarray) else Omega
-        if len(Oml) != 3:
-            raise BadInputError(
-                f"AttitudeIntegrator.push: Omega must have 3 components, got {len(Oml)}"
-            )
-        Om: Vec3 = (float(Oml[0]), float(Oml[1]), float(Oml[2]))
-        if not (math.isfinite(t) and math.isfinite(Om[0] + Om[1] + Om[2])):
-            raise BadInputError("AttitudeIntegrator.push: NaN/inf in t or Omega")
-        use_L = self._L != (0.0, 0.0, 0.0)
-        if locked_inertia is not None:
-            Ia = (
-                locked_inertia
-                if isinstance(locked_inertia, np.ndarray)
-                else np.asarray(locked_inertia, dtype=float)
-            )
-            if Ia.shape != (3, 3):
-                raise BadInputError(
-                    f"AttitudeIntegrator.push: locked_inertia must be 3x3, got {Ia.shape}"
-                )
-            I: Any = Ia.tolist()
-            if not math.isfinite(sum(I[0]) + sum(I[1]) + sum(I[2])):
-                raise BadInputError("AttitudeIntegrator.push: NaN/inf in locked_inertia")
-        elif use_L:
-            raise BadInputError(
-                "AttitudeIntegrator.push: angular momentum is set, locked_inertia is required"
-            )
-        else:
-            I = None
+        t, Om, I = self._inputs(t, Omega, locked_inertia)
         if self._t is not None:
             if t == self._t:
                 return self.R
@@ -734,8 +764,7 @@ class AttitudeIntegrator:
                 raise BadInputError(
                     f"AttitudeIntegrator.push: time went backwards ({t!r} < {self._t!r})"
                 )
-        if use_L and I is None:
-            raise BadInputError("locked_inertia required")
+        use_L = I is not None and self._L != (0.0, 0.0, 0.0)
         Iinv1 = _inv3(I) if use_L else None
         hist = self._hist
         hist.append((t, Om, I))
@@ -749,42 +778,80 @@ class AttitudeIntegrator:
             return self.R
         t0 = self._t
         h = t - t0
-        tm = t0 + 0.5 * h
-        # Lagrange weights at tm through the stored samples (<= 4)
-        ts = [s[0] for s in hist]
-        wts = []
-        for i, ti in enumerate(ts):
-            w = 1.0
-            for j, tj in enumerate(ts):
-                if j != i:
-                    w *= (tm - tj) / (ti - tj)
-            wts.append(w)
-        Omm = [0.0, 0.0, 0.0]
-        for i, smp in enumerate(hist):
-            wi, o = wts[i], smp[1]
-            Omm[0] += wi * o[0]
-            Omm[1] += wi * o[1]
-            Omm[2] += wi * o[2]
-        Om0 = hist[-2][1]
-        if use_L:
-            Iprev = self._Iinv_prev
-            if Iprev is None:
-                if hist[-2][2] is None:
-                    raise BadInputError("locked_inertia required for every sample while L != 0")
-                Iprev = _inv3(hist[-2][2])
-            if any(s[2] is None for s in hist):
-                Im = hist[-2][2] if hist[-2][2] is not None else I
-                Im = tuple(tuple(0.5 * (Im[r][c] + I[r][c]) for c in range(3)) for r in range(3))
-            else:
-                Im = tuple(
-                    tuple(
-                        sum(wts[i] * hist[i][2][r][c] for i in range(len(hist))) for c in range(3)
-                    )
-                    for r in range(3)
+        wts, Omm = _lagrange_midpoint(hist, t0 + 0.5 * h)
+        Iprev, Iinvm = self._mid_inverses(wts, I) if use_L else (None, None)
+        self._q = self._rkmk4_step(h, hist[-2][1], Omm, Om, Iprev, Iinvm, Iinv1)
+        self._t = t
+        self._Iinv_prev = Iinv1
+        self._omega = self._rate(self._q, Om, Iinv1)
+        return self.R
+
+    def _inputs(
+        self, t: float, Omega: ArrayLike, locked_inertia: ArrayLike | None
+    ) -> tuple[float, Vec3, Any]:
+        """:meth:`push`'s checked inputs: (t, Omega, I^S rows or None); I^S is required
+        while L != 0.  BadInputError (state untouched) on a bad shape or NaN/inf."""
+        t = float(t)
+        Oml: Any = Omega.tolist() if isinstance(Omega, np.ndarray) else Omega
+        if len(Oml) != 3:
+            raise BadInputError(
+                f"AttitudeIntegrator.push: Omega must have 3 components, got {len(Oml)}"
+            )
+        Om: Vec3 = (float(Oml[0]), float(Oml[1]), float(Oml[2]))
+        if not (math.isfinite(t) and math.isfinite(Om[0] + Om[1] + Om[2])):
+            raise BadInputError("AttitudeIntegrator.push: NaN/inf in t or Omega")
+        if locked_inertia is None:
+            if self._L != (0.0, 0.0, 0.0):
+                raise BadInputError(
+                    "AttitudeIntegrator.push: angular momentum is set, locked_inertia is required"
                 )
-            Iinvm = _inv3(Im)
+            return t, Om, None
+        Ia = (
+            locked_inertia
+            if isinstance(locked_inertia, np.ndarray)
+            else np.asarray(locked_inertia, dtype=float)
+        )
+        if Ia.shape != (3, 3):
+            raise BadInputError(
+                f"AttitudeIntegrator.push: locked_inertia must be 3x3, got {Ia.shape}"
+            )
+        I: Any = Ia.tolist()
+        if not math.isfinite(sum(I[0]) + sum(I[1]) + sum(I[2])):
+            raise BadInputError("AttitudeIntegrator.push: NaN/inf in locked_inertia")
+        return t, Om, I
+
+    def _mid_inverses(self, wts: list[float], I: Any) -> tuple[Mat3, Mat3]:
+        """L != 0: ((I^S)^-1 at the step's start, at its midpoint): the start's from the
+        previous push, the midpoint's from the Lagrange weights ``wts`` of the stored samples
+        (the mean of the two newest where a stored sample has no I^S)."""
+        hist = self._hist
+        Iprev = self._Iinv_prev
+        if Iprev is None:
+            if hist[-2][2] is None:
+                raise BadInputError("locked_inertia required for every sample while L != 0")
+            Iprev = _inv3(hist[-2][2])
+        if any(s[2] is None for s in hist):
+            Im = hist[-2][2] if hist[-2][2] is not None else I
+            Im = tuple(tuple(0.5 * (Im[r][c] + I[r][c]) for c in range(3)) for r in range(3))
         else:
-            Iprev = Iinvm = None
+            Im = tuple(
+                tuple(sum(wts[i] * hist[i][2][r][c] for i in range(len(hist))) for c in range(3))
+                for r in range(3)
+            )
+        return Iprev, _inv3(Im)
+
+    def _rkmk4_step(
+        self,
+        h: float,
+        Om0: Sequence[float],
+        Omm: Sequence[float],
+        Om1: Sequence[float],
+        Iprev: Mat3 | None,
+        Iinvm: Mat3 | None,
+        Iinv1: Mat3 | None,
+    ) -> Quat:
+        """The attitude quaternion after one RKMK4 step of length h from the current one, with
+        Omega (and (I^S)^-1 where L != 0) at the step's start, midpoint and end."""
         q = self._q
         f0 = self._rate(q, Om0, Iprev)
         k1 = (h * f0[0], h * f0[1], h * f0[2])
@@ -794,13 +861,30 @@ class AttitudeIntegrator:
         u = (0.5 * k2[0], 0.5 * k2[1], 0.5 * k2[2])
         f = _dexpinv_f(u, self._rate(_qmul(q, _qexp(u)), Omm, Iinvm))
         k3 = (h * f[0], h * f[1], h * f[2])
-        f = _dexpinv_f(k3, self._rate(_qmul(q, _qexp(k3)), Om, Iinv1))
+        f = _dexpinv_f(k3, self._rate(_qmul(q, _qexp(k3)), Om1, Iinv1))
         k4 = (h * f[0], h * f[1], h * f[2])
         du = tuple((k1[c] + 2.0 * k2[c] + 2.0 * k3[c] + k4[c]) / 6.0 for c in range(3))
         qn = _qmul(q, _qexp(du))
         nrm = math.sqrt(qn[0] ** 2 + qn[1] ** 2 + qn[2] ** 2 + qn[3] ** 2)
-        self._q = (qn[0] / nrm, qn[1] / nrm, qn[2] / nrm, qn[3] / nrm)
-        self._t = t
-        self._Iinv_prev = Iinv1
-        self._omega = self._rate(self._q, Om, Iinv1)
-        return self.R
+        return (qn[0] / nrm, qn[1] / nrm, qn[2] / nrm, qn[3] / nrm)
+
+
+def _lagrange_midpoint(
+    hist: Sequence[tuple[float, Vec3, Any]], tm: float
+) -> tuple[list[float], list[float]]:
+    """(Lagrange weights at ``tm`` through the stored samples' times (<= 4), Omega there)."""
+    ts = [s[0] for s in hist]
+    wts = []
+    for i, ti in enumerate(ts):
+        w = 1.0
+        for j, tj in enumerate(ts):
+            if j != i:
+                w *= (tm - tj) / (ti - tj)
+        wts.append(w)
+    Omm = [0.0, 0.0, 0.0]
+    for i, smp in enumerate(hist):
+        wi, o = wts[i], smp[1]
+        Omm[0] += wi * o[0]
+        Omm[1] += wi * o[1]
+        Omm[2] += wi * o[2]
+    return wts, Omm

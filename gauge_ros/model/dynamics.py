@@ -13,27 +13,38 @@ in the base frame), so the base is put at the identity.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gauge_ros.errors import BadInputError
 
-if TYPE_CHECKING:
-    from gauge_ros.model.robot import FreeFloatingModel
-
 FloatArray = NDArray[np.float64]
 
-__all__ = ['FreeFloatingDynamics']
+__all__ = ['FreeFloatingDynamics', 'PinocchioRobot', 'actuator_limits']
+
+
+class PinocchioRobot(Protocol):
+    """What the dynamics reads of a robot (a :class:`~gauge_ros.model.FreeFloatingModel`,
+    which builds on this module: the dependency goes one way)."""
+
+    #: Pinocchio model with a free-flyer root joint
+    pin_model: Any
+    #: number of shape coordinates (movable joints)
+    n: int
+
+    def pin_configuration(self, q: ArrayLike) -> FloatArray:
+        """Pinocchio configuration (nq,) for the shape q (n,), base at the identity."""
+        ...
 
 
 class FreeFloatingDynamics:
     """Inverse dynamics of a :class:`~gauge_ros.model.FreeFloatingModel` with the base free and
     zero gravity (its own Pinocchio model copy and data: the model's are left alone)."""
 
-    def __init__(self, model: FreeFloatingModel) -> None:
-        import pinocchio as pin
+    def __init__(self, model: PinocchioRobot) -> None:
+        import pinocchio as pin  # noqa: PLC0415 - pinocchio: ~0.5 s import, paid when a model is built
 
         self._pin = pin
         self._model = model
@@ -53,10 +64,22 @@ class FreeFloatingDynamics:
         A: ArrayLike,
         body_angular_momentum: ArrayLike | None = None,
     ) -> FloatArray:
-        """(N, n) joint torques for joint positions, velocities and accelerations (N, n) each.
+        """(N, n) joint torques for the joint motion at N samples, base free, zero gravity.
 
-        ``body_angular_momentum`` (N, 3): ``R^T L`` at each sample (base axes; default zero).
-        The linear momentum is zero (the CoM at rest)."""
+        The linear momentum is zero (the CoM at rest); the angular momentum is given in base axes.
+
+        Args:
+            Q: joint positions (N, n).
+            V: joint velocities (N, n).
+            A: joint accelerations (N, n).
+            body_angular_momentum: ``R^T L`` at each sample (N, 3), base axes; default zero.
+
+        Returns:
+            tau (N, n).
+
+        Raises:
+            BadInputError: shapes other than (N, n).
+        """
         Qa = np.atleast_2d(np.asarray(Q, dtype=float))
         Va = np.atleast_2d(np.asarray(V, dtype=float))
         Aa = np.atleast_2d(np.asarray(A, dtype=float))
@@ -106,7 +129,7 @@ def _solve(M: FloatArray, b: FloatArray) -> FloatArray:
     return out
 
 
-def actuator_limits(model: Any) -> tuple[FloatArray, FloatArray, FloatArray]:
+def actuator_limits(model: PinocchioRobot) -> tuple[FloatArray, FloatArray, FloatArray]:
     """(effort limit, viscous damping, Coulomb friction) per joint from the URDF (Pinocchio
     reads ``<limit effort>`` and ``<dynamics damping friction>``); an effort <= 0 or missing
     counts as unlimited (inf)."""
