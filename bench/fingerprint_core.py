@@ -693,7 +693,11 @@ def cli_cases() -> dict[str, Callable[[], Any]]:
                 rc = cli.main(['inspect', *argv])
             except SystemExit as exc:  # argparse
                 rc = exc.code
-        return rc, out.getvalue().replace(ROOT, '<root>'), err.getvalue().replace(ROOT, '<root>')
+        # the venv first: it may lie inside the source tree (bundled robots vs example-robot-data)
+        def clean(text: str) -> str:
+            return text.replace(sys.prefix, '<prefix>').replace(ROOT, '<root>')
+
+        return rc, clean(out.getvalue()), clean(err.getvalue())
 
     return {
         'inspect_falling_cat': lambda: inspect(['--urdf', 'falling_cat']),

@@ -32,13 +32,12 @@ from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from gauge_ros._typing import FloatArray
 from gauge_ros.errors import BadInputError, UnknownJointError
 
 __all__ = ['JointTrajectory', 'minimum_jerk']
-
-FloatArray = NDArray[np.float64]
 
 
 def minimum_jerk(u: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:

@@ -18,8 +18,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from gauge_ros._typing import FloatArray
 from gauge_ros.commands._common import (
     add_reference_frame_argument,
     add_robot_argument,
@@ -31,7 +32,6 @@ from gauge_ros.errors import BadInputError
 if TYPE_CHECKING:
     from gauge_ros.model import FreeFloatingModel
 
-FloatArray = NDArray[np.float64]
 
 NAME = 'inspect'
 HELP = 'print mass, CoM, I^S, the connection A(q) and the best joint pairs to loop, per axis'
@@ -124,10 +124,10 @@ def plot_curvature_map(
     grid: int = 41,
 ) -> FloatArray:
     """Draw :func:`curvature_map` of (a, b) about ``axis`` into the PNG ``out``; returns the map."""
-    import matplotlib  # noqa: PLC0415 - matplotlib: ~2 s import, only for --plot
+    import matplotlib
 
     matplotlib.use('Agg')
-    import matplotlib.pyplot as plt  # noqa: PLC0415 - matplotlib: ~2 s import, only for --plot
+    import matplotlib.pyplot as plt
 
     ga, gb, Z = curvature_map(model, q, a, b, axis, grid)
     lim = float(np.abs(Z).max()) or 1.0

@@ -12,16 +12,14 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from numpy.typing import NDArray
 
+from gauge_ros._typing import FloatArray
 from gauge_ros.errors import (
     BadInputError,
     DegenerateInertiaError,
     GaugeRosError,
     UnknownJointError,
 )
-
-FloatArray = NDArray[np.float64]
 
 
 class BadSample(GaugeRosError):

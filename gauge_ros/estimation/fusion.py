@@ -63,15 +63,15 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from gauge_ros._typing import FloatArray
 from gauge_ros.errors import BadInputError, DegenerateInertiaError, ModelError
 from gauge_ros.gauge import so3
 
 if TYPE_CHECKING:
     from gauge_ros.model import FreeFloatingModel
 
-FloatArray = NDArray[np.float64]
 
 __all__ = ['GyroFusion', 'imu_rotation', 'run_fusion']
 
@@ -146,7 +146,7 @@ def imu_rotation(model: FreeFloatingModel, imu_link: str) -> FloatArray:
 
     Raises ModelError when ``imu_link`` is not a link or moves relative to the reference frame
     (a movable joint in between: its rate would add to the gyro's)."""
-    import pinocchio as pin  # noqa: PLC0415 - pinocchio: ~0.5 s import, paid when a model is built
+    import pinocchio as pin
 
     pm = model.pin_model
     if not pm.existFrame(imu_link, pin.FrameType.BODY):

@@ -21,13 +21,12 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from gauge_ros._typing import FloatArray
 from gauge_ros.errors import BadInputError
 from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import RateAt, rkmk4_increment
-
-FloatArray = NDArray[np.float64]
 
 __all__ = ['GapMonitor', 'GapReport', 'ShapePathIntegrator']
 

@@ -46,8 +46,9 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from gauge_ros._typing import FloatArray
 from gauge_ros.errors import ModelError
 from gauge_ros.estimation.cleaning import error_kind, one_line
 from gauge_ros.estimation.fusion import GyroFusion, imu_rotation
@@ -56,8 +57,6 @@ if TYPE_CHECKING:
     from gauge_ros.gauge.attitude import AttitudeIntegrator
     from gauge_ros.model import FreeFloatingModel
 
-FloatArray = NDArray[np.float64]
-RealArray = NDArray[np.floating[Any]]  # the integrator's and the filter's arrays
 
 IMU_MODES = ('fuse', 'latch', 'off')
 
@@ -275,24 +274,24 @@ class ImuStage:
             self.waits = 0
 
     @property
-    def attitude(self) -> RealArray:
+    def attitude(self) -> FloatArray:
         """The current attitude R (3x3): the filter's (fuse) or the integrator's."""
         return self.fusion.R if self.fusion is not None else self.integrator.R
 
     @property
-    def quaternion(self) -> RealArray:
+    def quaternion(self) -> FloatArray:
         """The current attitude (wxyz): the filter's or the integrator's."""
         fu = self.fusion
         return fu.quaternion if fu is not None else self.integrator.quaternion
 
     @property
-    def body_rate(self) -> RealArray:
+    def body_rate(self) -> FloatArray:
         """The current body angular velocity: the filter's or the integrator's."""
         fu = self.fusion
         return fu.omega if fu is not None else self.integrator.omega
 
     @property
-    def angular_momentum(self) -> RealArray:
+    def angular_momentum(self) -> FloatArray:
         """The inertial L in force: the filter's or the integrator's."""
         fu = self.fusion
         return fu.angular_momentum if fu is not None else self.integrator.angular_momentum
@@ -369,7 +368,7 @@ class ImuStage:
         self,
         previous: GyroFusion | None = None,
         angular_momentum: ArrayLike | None = None,
-        R0: RealArray | None = None,
+        R0: FloatArray | None = None,
     ) -> GyroFusion:
         """A :class:`GyroFusion` from the parameters; ``previous``: keep its attitude, bias and
         counts (a new L at run time); ``R0``: start from this attitude (the integrator's, when

@@ -20,13 +20,12 @@ from collections.abc import Callable, Iterable, Sequence
 from typing import Protocol
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from gauge_ros._typing import FloatArray, IndexArray
 from gauge_ros.estimation.cleaning import BadSample
 from gauge_ros.model.joints import match_joint_names
 
-FloatArray = NDArray[np.float64]
-IndexArray = NDArray[np.intp]
 _Plan = tuple[IndexArray, IndexArray, int]
 
 

@@ -35,8 +35,9 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from gauge_ros._typing import FloatArray
 from gauge_ros.estimation.cleaning import (
     BadSample,
     StampGuard,
@@ -52,7 +53,6 @@ if TYPE_CHECKING:
     from gauge_ros.model import FreeFloatingModel
     from gauge_ros.model.robot import GaugeTerms
 
-FloatArray = NDArray[np.float64]
 
 NO_MODEL = 'joint_states before any robot model: dropped'
 """Detail of the ``no_robot_description`` kind (a message before the model is known)."""

@@ -27,11 +27,10 @@ import math
 from collections import deque
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from gauge_ros._typing import FloatArray
 from gauge_ros.errors import BadInputError
-
-FloatArray = NDArray[np.float64]
 
 __all__ = ['LocalPolynomialVelocity', 'polynomial_velocity', 'fit_weights']
 

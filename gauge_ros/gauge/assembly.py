@@ -25,9 +25,10 @@ from typing import overload
 
 import numpy as np
 
+from gauge_ros._typing import ArrayLike, FloatArray
+
 from ..errors import DegenerateInertiaError
 from . import lie
-from ._types import ArrayLike, FloatArray
 
 __all__ = [
     "center",
@@ -204,7 +205,7 @@ def gauge_potential(
         sa, sd = center(ma, sa, sd)
     I = locked_inertia(ma, sa, True)
     check_invertible(I, ma, sa)
-    out: FloatArray = np.linalg.solve(I, shape_momentum(ma, sa, sd, True))
+    out: FloatArray = np.asarray(np.linalg.solve(I, shape_momentum(ma, sa, sd, True)), float)
     return out
 
 
@@ -279,7 +280,7 @@ def connection_from_shape(
         check_invertible(I, ma, s)
         J = _jac(q)
         Ls = np.stack([shape_momentum(ma, s, Ja, False) for Ja in J], axis=-1)
-        A: FloatArray = np.linalg.solve(I, Ls)
+        A: FloatArray = np.asarray(np.linalg.solve(I, Ls), float)
         return A
 
     return connection
@@ -389,7 +390,7 @@ class RigidBodies:
         """Omega = (I^S)^-1 L^S (3,)."""
         I = self.locked_inertia()
         self.check_invertible()
-        return np.linalg.solve(I, self.shape_momentum())
+        return np.asarray(np.linalg.solve(I, self.shape_momentum()), float)
 
     def angular_momentum_body(self, omega: ArrayLike) -> FloatArray:
         """R^-1 L = I^S (omega + Omega) = I^S omega + L^S (paper eq. (31))."""

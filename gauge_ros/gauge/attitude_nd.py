@@ -28,9 +28,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from gauge_ros._typing import ArrayLike, FloatArray
+
 from ..errors import BadInputError
 from . import assembly, lie
-from ._types import ArrayLike, FloatArray
 from .attitude import (
     RateAt,
     _advance,

@@ -16,8 +16,9 @@ from collections.abc import Callable
 
 import numpy as np
 
+from gauge_ros._typing import ArrayLike, FloatArray
+
 from . import lie
-from ._types import ArrayLike, FloatArray
 
 Connection = Callable[[FloatArray], ArrayLike]
 

@@ -24,9 +24,10 @@ from collections.abc import Callable
 
 import numpy as np
 
+from gauge_ros._typing import ArrayLike, FloatArray
+
 from ..errors import BadInputError
 from . import lie
-from ._types import ArrayLike, FloatArray
 from .assembly import _pair_form, center
 from .attitude import _spline, integrate_attitude
 from .attitude_nd import body_rate as _body_rate_nd
@@ -95,7 +96,7 @@ def rigid_body_energy(I: ArrayLike, omega: ArrayLike) -> float:
 
 def _cumulative_torque(t: FloatArray, torque: Torque, P: int) -> FloatArray:
     """int_0^t tau dt for torque samples (N, P) (cubic spline antiderivative) or a callable."""
-    from scipy.integrate import quad_vec  # noqa: PLC0415 - scipy.integrate: ~0.9 s import, kept off the live path
+    from scipy.integrate import quad_vec
 
     if callable(torque):
         f = torque

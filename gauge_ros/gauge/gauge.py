@@ -20,8 +20,9 @@ import itertools
 
 import numpy as np
 
+from gauge_ros._typing import ArrayLike, FloatArray
+
 from . import lie
-from ._types import ArrayLike, FloatArray
 from .assembly import RigidBodies
 
 __all__ = [

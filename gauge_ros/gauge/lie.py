@@ -33,7 +33,7 @@ from functools import cache
 
 import numpy as np
 
-from ._types import ArrayLike, FloatArray
+from gauge_ros._typing import ArrayLike, FloatArray
 
 __all__ = [
     "pairs",

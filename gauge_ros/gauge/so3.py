@@ -17,8 +17,9 @@ import math
 
 import numpy as np
 
+from gauge_ros._typing import ArrayLike, FloatArray
+
 from . import lie
-from ._types import ArrayLike, FloatArray
 
 __all__ = [
     "hat",

@@ -20,10 +20,10 @@ from gauge_ros.gauge import so3
 
 
 def _plt():
-    import matplotlib  # noqa: PLC0415 - matplotlib: ~2 s import, the Agg backend set first
+    import matplotlib
 
     matplotlib.use('Agg')
-    import matplotlib.pyplot as plt  # noqa: PLC0415 - matplotlib: after the backend
+    import matplotlib.pyplot as plt
 
     return plt
 

@@ -16,11 +16,10 @@ from __future__ import annotations
 from typing import Any, Protocol
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from gauge_ros._typing import FloatArray
 from gauge_ros.errors import BadInputError
-
-FloatArray = NDArray[np.float64]
 
 __all__ = ['FreeFloatingDynamics', 'PinocchioRobot', 'actuator_limits']
 
@@ -44,7 +43,7 @@ class FreeFloatingDynamics:
     zero gravity (its own Pinocchio model copy and data: the model's are left alone)."""
 
     def __init__(self, model: PinocchioRobot) -> None:
-        import pinocchio as pin  # noqa: PLC0415 - pinocchio: ~0.5 s import, paid when a model is built
+        import pinocchio as pin
 
         self._pin = pin
         self._model = model

@@ -39,9 +39,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from gauge_ros import urdf
+from gauge_ros._typing import FloatArray
 from gauge_ros.errors import BadInputError, DegenerateInertiaError, ModelError, UnknownJointError
 from gauge_ros.gauge import so3
 from gauge_ros.gauge.assembly import RigidBodies
@@ -49,8 +50,6 @@ from gauge_ros.model.composite import CompositeKernel
 from gauge_ros.model.dynamics import FreeFloatingDynamics, actuator_limits
 from gauge_ros.model.joints import JointMap
 from gauge_ros.model.robots import resolve_robot
-
-FloatArray = NDArray[np.float64]
 
 _EYE3 = np.eye(3)
 
@@ -180,7 +179,7 @@ class FreeFloatingModel:
         ignore_joints: Collection[str] = (),
         source: str = 'robot_description',
     ) -> None:
-        import pinocchio as pin  # noqa: PLC0415 - pinocchio: ~0.5 s import, paid when a model is built
+        import pinocchio as pin
 
         self._pin = pin
         clean, root_link, limits, types = _parse_urdf(urdf_xml, source)
@@ -292,7 +291,7 @@ class FreeFloatingModel:
 
     @staticmethod
     def _body_name(model: Any, j: int) -> str:
-        import pinocchio as pin  # noqa: PLC0415 - pinocchio: ~0.5 s import, paid when a model is built
+        import pinocchio as pin
 
         first = None
         for f in model.frames:

@@ -43,6 +43,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from gauge_ros._typing import FloatArray, StampArray
 from gauge_ros.errors import BadInputError, GaugeRosError
 from gauge_ros.estimation.imu_stream import PUBLISH, ImuStage
 from gauge_ros.estimation.joints import JointStateMapper
@@ -50,7 +51,7 @@ from gauge_ros.estimation.stream import JointSample, JointStateStream
 from gauge_ros.io.cdr import JointStateBatch, decode_joint_states
 from gauge_ros.io.serde import deserialize
 
-from .aliases import FloatArray, IntArray, ProgressCallback
+from .aliases import ProgressCallback
 from .joint_samples import ignored_joints_line
 
 if TYPE_CHECKING:
@@ -67,8 +68,8 @@ class CausalRun:
     of them: attitude ``quaternion`` (wxyz, the integrator's own, continuous sign) and ``R``,
     Omega, I^S and the body rate ``omega`` at each; bad messages per kind (``skipped``)."""
 
-    stamp_ns: IntArray
-    log_ns: IntArray
+    stamp_ns: StampArray
+    log_ns: StampArray
     q: FloatArray
     quaternion: FloatArray
     R: FloatArray
@@ -97,13 +98,13 @@ def _sign_continuous(quat: FloatArray) -> FloatArray:
 class _Messages:
     """A bag's joint-state (and imu) messages in the order the node gets them."""
 
-    log_ns: IntArray  # (n_msg,) joint-state log times
+    log_ns: StampArray  # (n_msg,) joint-state log times
     batch: JointStateBatch  # the joint states, decoded in groups of one layout
-    imu_log: IntArray  # imu log times
+    imu_log: StampArray  # imu log times
     imu_datas: list[bytes]  # imu CDR bytes
-    order: IntArray  # merged log order: index < n_msg a joint message, else imu j - n_msg
-    group: IntArray  # (n_msg,) the batch group of each joint message (-1: undecodable)
-    row: IntArray  # (n_msg,) its row in that group
+    order: StampArray  # merged log order: index < n_msg a joint message, else imu j - n_msg
+    group: StampArray  # (n_msg,) the batch group of each joint message (-1: undecodable)
+    row: StampArray  # (n_msg,) its row in that group
 
     @property
     def n_msg(self) -> int:

@@ -8,9 +8,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from gauge_ros._typing import BoolArray, FloatArray
 from gauge_ros.errors import DegenerateInertiaError
-
-from .aliases import BoolArray, FloatArray
 
 if TYPE_CHECKING:
     from gauge_ros.model import FreeFloatingModel
@@ -32,7 +31,7 @@ def pinocchio_series(
     :meth:`FreeFloatingModel.gauge_terms` does, without its per-call Python.  Checked against
     ``gauge_terms`` at the first, middle and last sample; None when it does not apply.
     ``on_sample(k)`` is called after samples k = 0, N/50, 2N/50, ... (after each block)."""
-    import pinocchio as pin  # noqa: PLC0415 - pinocchio in a leaf path
+    import pinocchio as pin
 
     pm = model.pin_model
     N, n = q.shape
@@ -65,7 +64,7 @@ def pinocchio_series(
     tr = np.trace(Is, axis1=1, axis2=2)
     ok = np.linalg.det(Is) > 1e-12 * tr**3
     if ok.all():
-        Om = np.linalg.solve(Is, Ls[..., None])[..., 0]
+        Om = np.asarray(np.linalg.solve(Is, Ls[..., None])[..., 0], float)
     else:
         Om = np.zeros((N, 3))
         Om[ok] = np.linalg.solve(Is[ok], Ls[ok][..., None])[..., 0]

@@ -27,9 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
+from gauge_ros._typing import FloatArray
 from gauge_ros.errors import BadInputError, GaugeRosError
 
-from .aliases import FloatArray
 from .csv_writer import write_csv_chunks
 from .options import ReplayOptions
 from .result import ReplayResult, Restart
@@ -403,7 +403,7 @@ def run_dask(
         BadInputError: dask.distributed is not installed, or the scheduler cannot be reached.
     """
     try:
-        from distributed import Client, as_completed  # noqa: PLC0415 - optional heavy dependency
+        from distributed import Client, as_completed
     except ImportError:
         raise BadInputError(
             '--dask needs dask.distributed (pip install "dask[distributed]")'

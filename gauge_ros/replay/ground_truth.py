@@ -7,9 +7,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from gauge_ros._typing import FloatArray, StampArray
 from gauge_ros.io.cdr import decode_odometry_orientation
 
-from .aliases import FloatArray, IntArray
 from .quaternions import continuous_quaternions
 
 if TYPE_CHECKING:
@@ -18,13 +18,13 @@ if TYPE_CHECKING:
 
 
 def ground_truth(
-    reader: BagReader, topic: str, model: FreeFloatingModel, stamp_ns: IntArray, q: FloatArray
+    reader: BagReader, topic: str, model: FreeFloatingModel, stamp_ns: StampArray, q: FloatArray
 ) -> FloatArray | None:
     """Quaternions wxyz (N, 4) at the joint stamps: the root link's recorded orientation,
     slerped to the stamps (held at the ends), composed with the root -> reference-frame
     rotation at q, then taken relative to the first sample.  None when fewer than two usable
     poses."""
-    from scipy.spatial.transform import Rotation, Slerp  # noqa: PLC0415 - scipy: start-up time
+    from scipy.spatial.transform import Rotation, Slerp
 
     _, datas = reader.read_topic(topic)
     gst, gq = decode_odometry_orientation(datas)

@@ -7,11 +7,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from gauge_ros._typing import FloatArray, StampArray
 from gauge_ros.errors import GaugeRosError
 from gauge_ros.estimation.fusion import SHAPE_RATE_NOISE, GyroFusion, imu_rotation
 from gauge_ros.io.serde import deserialize
 
-from .aliases import FloatArray, IntArray
 from .integration import SampledGauge
 
 if TYPE_CHECKING:
@@ -47,7 +47,7 @@ def imu_angular_momentum(
     reader: BagReader,
     topic: str,
     model: FreeFloatingModel,
-    stamp_ns: IntArray,
+    stamp_ns: StampArray,
     q: FloatArray,
     gauge: SampledGauge,
     warnings: list[str],
@@ -105,7 +105,7 @@ class ImuSeries:
     body rates (M, 3) in the axes of ``frame_id`` (the first sample's), and how many messages
     were unusable (undeserialisable or non-finite)."""
 
-    stamp_ns: IntArray
+    stamp_ns: StampArray
     omega: FloatArray
     frame_id: str
     bad: int
@@ -189,7 +189,7 @@ def imu_link_rotation(
 def fuse_imu(
     imu: ImuSeries,
     t0_ns: int,
-    stamp_ns: IntArray,
+    stamp_ns: StampArray,
     gauge: SampledGauge,
     R_ri: FloatArray,
     imu_link: str,

@@ -15,10 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gauge_ros._typing import FloatArray, StampArray
 from gauge_ros.gauge import lie, so3
 from gauge_ros.gauge.attitude import integrate_sampled
-
-from .aliases import FloatArray, IntArray
 
 BLOCK = 64
 """Steps per block of :func:`compose_blocked` (and the re-projection period onto SO(3))."""
@@ -98,7 +97,7 @@ interpolant's mid-step (:func:`gauge_ros.replay.pipeline.sample_gauge`); ``splin
 piecewise cubic through the sample values (:func:`spline_midpoints`)."""
 
 
-def _cubic_weights(t: FloatArray, first: int, last: int) -> tuple[IntArray, list[FloatArray]]:
+def _cubic_weights(t: FloatArray, first: int, last: int) -> tuple[StampArray, list[FloatArray]]:
     """The local cubic of :func:`cubic_midpoints` for the steps j = ``first`` .. ``last`` - 1:
     the first of each step's rows (j - 1 clipped to the array) and the Lagrange weight of each
     of its rows at the mid-step, a product of (tm - t_b) / (t_a - t_b) over the other rows b."""
@@ -119,7 +118,7 @@ def _cubic_weights(t: FloatArray, first: int, last: int) -> tuple[IntArray, list
     return start, weights
 
 
-def _weighted_rows(Y: FloatArray, start: IntArray, weights: list[FloatArray]) -> FloatArray:
+def _weighted_rows(Y: FloatArray, start: StampArray, weights: list[FloatArray]) -> FloatArray:
     """Sum over a of weights[a] * Y[start + a], term by term in the order of a."""
     Yf = Y.reshape(Y.shape[0], -1)
     out = np.zeros((start.size, Yf.shape[1]))

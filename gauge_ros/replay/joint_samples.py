@@ -27,11 +27,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from gauge_ros._typing import FloatArray, StampArray
 from gauge_ros.errors import BadInputError
 from gauge_ros.io.cdr import JointStateBatch, JointStateGroup, decode_joint_states
 from gauge_ros.model.joints import match_joint_names
-
-from .aliases import FloatArray, IntArray
 
 if TYPE_CHECKING:
     from gauge_ros.io import BagReader
@@ -43,8 +42,8 @@ class JointSamples:
     """Joint-state samples in stamp order, model joint order (q (N, n), qdot (N, n) or None
     when the messages carry no velocities)."""
 
-    stamp_ns: IntArray
-    log_ns: IntArray
+    stamp_ns: StampArray
+    log_ns: StampArray
     q: FloatArray
     qdot: FloatArray | None
     skipped: dict[str, int]
@@ -57,8 +56,8 @@ class _Layout:
     """The usable samples of one message layout, already in the model's joint order (NaN where
     the layout does not name a joint)."""
 
-    stamp_ns: IntArray
-    log_ns: IntArray
+    stamp_ns: StampArray
+    log_ns: StampArray
     q: FloatArray
     qdot: FloatArray | None
     complete: bool = False  # every model joint named, every value finite: nothing to fill
@@ -68,13 +67,13 @@ class _Layout:
 class _Series:
     """All samples in one time order; ``layout`` = index of the layout each came from."""
 
-    stamp_ns: IntArray
-    log_ns: IntArray
+    stamp_ns: StampArray
+    log_ns: StampArray
     q: FloatArray
     qdot: FloatArray | None
-    layout: IntArray
+    layout: StampArray
 
-    def take(self, sel: IntArray | np.ndarray) -> _Series:
+    def take(self, sel: StampArray | np.ndarray) -> _Series:
         """The samples at ``sel`` (an index order or a boolean mask); itself for a mask that
         keeps every sample (no copy of the (N, n) arrays)."""
         if sel.dtype == bool and sel.all():
@@ -116,7 +115,7 @@ def forward_fill(a: FloatArray, default: FloatArray) -> FloatArray:
 
 def decode(
     reader: BagReader, topic: str, skipped: dict[str, int]
-) -> tuple[IntArray, JointStateBatch]:
+) -> tuple[StampArray, JointStateBatch]:
     """Step 1: log times and the decoded messages of ``topic``; unparsable ones counted."""
     log_ns, datas = reader.read_topic(topic)
     batch = decode_joint_states(datas)
@@ -125,7 +124,7 @@ def decode(
 
 
 def _gather(
-    g: JointStateGroup, log_ns: IntArray, n: int, src: list[int], dst: list[int]
+    g: JointStateGroup, log_ns: StampArray, n: int, src: list[int], dst: list[int]
 ) -> tuple[_Layout | None, int]:
     """One layout's samples in model order, and how many carried a NaN/inf (skipped)."""
     k = len(g.index)
@@ -168,7 +167,7 @@ def _is_renamed(known: frozenset[int], clean: list[frozenset[int]]) -> bool:
 
 def match_layouts(
     batch: JointStateBatch,
-    log_ns: IntArray,
+    log_ns: StampArray,
     model: FreeFloatingModel,
     skipped: dict[str, int],
     strict: bool = False,

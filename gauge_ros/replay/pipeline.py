@@ -33,10 +33,11 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
+from gauge_ros._typing import FloatArray, StampArray
 from gauge_ros.errors import BadInputError, ModelError
 from gauge_ros.io import open_bag
 
-from .aliases import FloatArray, IntArray, ProgressCallback
+from .aliases import ProgressCallback
 from .causal import causal_replay
 from .centroidal import gauge_series
 from .ground_truth import ground_truth
@@ -338,8 +339,8 @@ def _result(
     reader: BagReader,
     model: FreeFloatingModel,
     js_topic: str,
-    stamp_ns: IntArray,
-    log_ns: IntArray,
+    stamp_ns: StampArray,
+    log_ns: StampArray,
     q: FloatArray,
     quat: FloatArray,
     R: FloatArray,

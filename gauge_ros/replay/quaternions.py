@@ -8,9 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from gauge_ros._typing import FloatArray
 from gauge_ros.gauge import so3
-
-from .aliases import FloatArray
 
 
 def continuous_quaternions(R: FloatArray) -> FloatArray:

@@ -7,7 +7,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .aliases import FloatArray, IntArray
+from gauge_ros._typing import FloatArray, StampArray
+
 from .quaternions import quaternion_angle_deg
 
 if TYPE_CHECKING:
@@ -23,8 +24,8 @@ class ReplayResult:
     derived from these fields.
     """
 
-    stamp_ns: IntArray  # (N,) header stamps, int ns
-    log_ns: IntArray  # (N,) log (receive) times of the same messages
+    stamp_ns: StampArray  # (N,) header stamps, int ns
+    log_ns: StampArray  # (N,) log (receive) times of the same messages
     quaternion: FloatArray  # (N, 4) wxyz: reference frame relative to the first sample
     R: FloatArray  # (N, 3, 3)
     Omega: FloatArray  # (N, 3) gauge potential, reference frame

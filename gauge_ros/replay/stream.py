@@ -31,11 +31,12 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
+from gauge_ros._typing import FloatArray, StampArray
 from gauge_ros.errors import GaugeRosError
 from gauge_ros.io import BagReader, open_bag
 from gauge_ros.io.cdr import decode_joint_states
 
-from .aliases import FloatArray, IntArray, ProgressCallback
+from .aliases import ProgressCallback
 from .centroidal import gauge_series
 from .inputs import IMU, JOINT_STATE, ODOMETRY, load_model, pick_topic
 from .integration import MIDPOINTS, cubic_midpoints, free_attitude
@@ -68,11 +69,11 @@ class _Carry:
     Omega: FloatArray
     R: FloatArray
     sign: float  # sign the continuous quaternion series gave the last row
-    hist_ns: IntArray  # the last (up to 3) stamps so far, ending with stamp_ns ...
+    hist_ns: StampArray  # the last (up to 3) stamps so far, ending with stamp_ns ...
     hist_Omega: FloatArray  # ... and their Omega: the local cubic of --midpoints spline
 
 
-Sample = tuple[IntArray, IntArray, FloatArray, FloatArray]
+Sample = tuple[StampArray, StampArray, FloatArray, FloatArray]
 """(stamp_ns, log_ns, q, qdot) of consecutive samples."""
 
 
@@ -90,12 +91,12 @@ def _with_next(chunks: Iterator[Sample]) -> Iterator[tuple[Sample, Sample | None
 
 def _samples(
     reader: BagReader, topic: str, model: FreeFloatingModel, size: int, strict: bool = False
-) -> Iterator[tuple[IntArray, IntArray, FloatArray, FloatArray]]:
+) -> Iterator[tuple[StampArray, StampArray, FloatArray, FloatArray]]:
     """(stamp_ns, log_ns, q, qdot) of ``size`` samples at a time (the last chunk shorter), in
     arrival order, checked to need no whole-bag cleaning.  The messages come from
     :meth:`gauge_ros.io.BagReader.topic_batches` (no Python object per message)."""
 
-    def flush(log_ns: IntArray, datas: list[bytes]) -> Sample:
+    def flush(log_ns: StampArray, datas: list[bytes]) -> Sample:
         batch = decode_joint_states(datas)
         skipped: dict[str, int] = {}
         if batch.bad:
@@ -109,7 +110,7 @@ def _samples(
             raise _NotStreamable
         return lay.stamp_ns, lay.log_ns, lay.q, lay.qdot
 
-    times: list[IntArray] = []
+    times: list[StampArray] = []
     datas: list[bytes] = []
     first = True
     for t, d in reader.topic_batches(topic):
@@ -129,7 +130,7 @@ def _samples(
 def _spline_mid(
     model: FreeFloatingModel,
     t0: int,
-    stamp: IntArray,
+    stamp: StampArray,
     Om: FloatArray,
     carry: _Carry | None,
     lookahead: Sample | None,
@@ -152,15 +153,15 @@ def _spline_mid(
         rows_Om.append(la_Om)
     T = np.concatenate(rows_ns)
     last = first + stamp.size - (carry is None)
-    return cubic_midpoints((T - t0) * 1e-9, np.concatenate(rows_Om), first, last)
+    return cubic_midpoints(np.asarray((T - t0) * 1e-9, float), np.concatenate(rows_Om), first, last)
 
 
 def _chunk_result(
     model: FreeFloatingModel,
     topic: str,
     warnings: list[str],
-    stamp: IntArray,
-    log_ns: IntArray,
+    stamp: StampArray,
+    log_ns: StampArray,
     q: FloatArray,
     qdot: FloatArray,
     carry: _Carry | None,

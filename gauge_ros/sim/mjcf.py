@@ -16,12 +16,11 @@ from collections.abc import Sequence
 
 import mujoco
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from gauge_ros import urdf
+from gauge_ros._typing import FloatArray
 from gauge_ros.errors import BadInputError, ModelError
-
-FloatArray = NDArray[np.float64]
 
 FREE_JOINT = 'gauge_ros_base_free'
 IMU_SITE = 'gauge_ros_imu'

@@ -47,8 +47,9 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from gauge_ros._typing import FloatArray
 from gauge_ros.errors import BadInputError, ModelError, UnknownJointError
 from gauge_ros.trajectory import JointTrajectory
 
@@ -65,7 +66,6 @@ from .mjcf import (
 
 __all__ = ['FreeFloatingSim', 'SimRecord', 'strip_urdf', 'urdf_joint_order']
 
-FloatArray = NDArray[np.float64]
 #: joint values: (n,) in ``joint_names`` order, a mapping name -> value, or None (a default)
 PositionsArg = ArrayLike | Mapping[str, float] | None
 
