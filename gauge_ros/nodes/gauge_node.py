@@ -41,31 +41,33 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Any
 
 import numpy as np
+from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+from nav_msgs.msg import Odometry
 from rclpy.node import Node
+from rclpy.publisher import Publisher
+from sensor_msgs.msg import Imu, JointState
+from std_srvs.srv import Trigger
 
 from gauge_ros.estimation import imu_stream
-from gauge_ros.estimation.cleaning import (
-    BadSample,
-    error_kind,
-    one_line,
-)
+from gauge_ros.estimation.cleaning import BadSample, error_kind, one_line
 from gauge_ros.estimation.imu_stream import HOLD, SKIP, ImuEvents, ImuStage
+from gauge_ros.estimation.joints import JointStateMapper
 from gauge_ros.estimation.stream import JointStateStream, describe
+from gauge_ros.gauge.attitude import AttitudeIntegrator
 from gauge_ros.gauge.monitor import condition_number
 from gauge_ros.io.qos import SensorSubscription, create_quiet_publisher, sensor_qos
 from gauge_ros.nodes.convert import ns_to_stamp, stamp_to_ns, vector3_to_array
 from gauge_ros.nodes.diagnostics import Diagnostics
 from gauge_ros.nodes.lifecycle import spin_node_main
 from gauge_ros.nodes.model_source import RobotModelSource
-from gauge_ros.nodes.params import declare, declare_list, declare_shape_params, finite_vector
-from gauge_ros.nodes.shape_estimator import (
-    declare_strict_joints,
-    make_mapper,
-    report_ignored,
-)
+from gauge_ros.nodes.params import ParamSpec, declare_shape_params, declare_table, finite_vector
+from gauge_ros.nodes.shape_estimator import STRICT_JOINTS, make_mapper, report_ignored
 from gauge_ros.nodes.tf import LinkTree, WorldTF, world_to_root
+from gauge_ros_interfaces.msg import GaugeState, ShapeState
+from gauge_ros_interfaces.srv import SetAngularMomentum
 
 _POS_VAR = 1e6  # position / linear velocity are not estimated: huge variance in Odometry
 
@@ -97,191 +99,202 @@ class _NodeImuEvents(ImuEvents):
         self.node._update_L_diag()
 
 
+#: ``input``: declared first (the diagnostics name the input topic after it)
+INPUT = ParamSpec(
+    'input',
+    'joint_states',
+    'joint_states (evaluate the model here) or shape_state (from shape_estimator)',
+    choices=('joint_states', 'shape_state'),
+    read_only=True,
+    attr='input',
+)
+
+#: the gauge node's own parameters, declared in this order after ``diagnostics_*``
+PARAMS = (
+    ParamSpec(
+        'use_imu',
+        True,
+        'use the imu (see imu_mode); false = imu_mode off',
+        read_only=True,
+        attr='use_imu',
+    ),
+    ParamSpec(
+        'imu_mode',
+        'fuse',
+        'fuse (Kalman filter on attitude, L and gyro bias), latch (first imu sample sets L) or off',
+        choices=('fuse', 'latch', 'off'),
+        read_only=True,
+    ),
+    ParamSpec(
+        'gyro_noise_density',
+        imu_stream.GYRO_NOISE_DENSITY,
+        'fuse: white gyro noise (rad/s/sqrt(Hz))',
+        range=(0.0, 10.0),
+        read_only=True,
+        attr='gyro_noise_density',
+    ),
+    ParamSpec(
+        'gyro_bias_random_walk',
+        imu_stream.GYRO_BIAS_RANDOM_WALK,
+        'fuse: gyro bias random walk (rad/s/sqrt(s))',
+        range=(0.0, 10.0),
+        read_only=True,
+        attr='gyro_bias_random_walk',
+    ),
+    ParamSpec(
+        'gyro_bias_std',
+        imu_stream.GYRO_BIAS_STD,
+        'fuse: standard deviation of the gyro bias prior (rad/s; the URDF hypothesis is '
+        'not reported while its bias is far outside it)',
+        range=(0.0, 10.0),
+        read_only=True,
+        attr='gyro_bias_std',
+    ),
+    ParamSpec(
+        'imu_rate',
+        imu_stream.IMU_RATE,
+        'fuse: nominal imu rate (Hz; per-sample gyro noise)',
+        range=(1e-3, 1e6),
+        read_only=True,
+        attr='imu_rate',
+    ),
+    ParamSpec(
+        'imu_link',
+        '',
+        "fuse: link the imu is fixed to ('' = the imu frame_id if it is a link, else the "
+        'reference frame)',
+        read_only=True,
+        attr='imu_link',
+    ),
+    ParamSpec(
+        'shape_rate_noise',
+        imu_stream.SHAPE_RATE_NOISE,
+        'fuse: relative error of the gauge prediction under the filter\'s "URDF is off" '
+        'hypothesis (a payload the URDF lacks; 0 = trust the URDF, half the cost)',
+        range=(0.0, 10.0),
+        read_only=True,
+        attr='shape_rate_noise',
+    ),
+    ParamSpec(
+        'imu_outlier_nis',
+        0.0,
+        'fuse: reject gyro samples with normalised innovation squared above this '
+        '(chi^2, 3 dof, e.g. 30; 0 = accept all)',
+        range=(0.0, 1e12),
+        read_only=True,
+        attr='imu_outlier_nis',
+    ),
+    ParamSpec(
+        'imu_max_offset',
+        imu_stream.IMU_MAX_OFFSET,
+        's: the imu sample that sets L must lie this close to a joint sample',
+        range=(0.0, 10.0),
+        on_change='_set_imu_max_offset',
+    ),
+    ParamSpec(
+        'angular_momentum',
+        description='angular momentum L, inertial frame (kg m^2/s); [] = 0; set at run time: '
+        'L from now',
+        check=finite_vector(3),
+        on_change='_set_L_param',
+        list_kind='double',
+    ),
+    ParamSpec(
+        'odom_frame',
+        'world',
+        'frame_id of gauge/attitude, gauge/odometry and the parent of the TF world -> root',
+        check=_frame_name,
+        attr='odom_frame',
+        on_change='_set_odom_frame',
+    ),
+    ParamSpec(
+        'publish_gauge_state',
+        True,
+        'publish gauge_state',
+        attr='publish_state',
+        on_change='_set_publish_state',
+    ),
+    ParamSpec(
+        'monitor_rate',
+        1.0,
+        'Hz of the body-sum kinetic energy monitor in gauge_state (forward kinematics; 0 = off)',
+        range=(0.0, 1e6),
+        attr='monitor_rate',
+    ),
+    ParamSpec(
+        'aux_rate',
+        0.0,
+        'most gauge/omega, gauge/odometry, gauge_state messages per second '
+        '(by stamp); 0 = every sample. gauge/attitude is always every sample',
+        range=(0.0, 1e6),
+        on_change='_set_aux_rate',
+    ),
+)
+
+#: declared after ``ignore_joints`` / ``fixed_joints``
+IMU_STAGE_PARAMS = (
+    ParamSpec(
+        'imu_wait',
+        imu_stream.IMU_WAIT,
+        'joint samples to wait for a matching imu sample while an imu publisher exists',
+        range=(0, 10**9),
+        on_change='_set_imu_wait',
+    ),
+    ParamSpec(
+        'imu_reorder_window',
+        imu_stream.IMU_REORDER_WINDOW,
+        'fuse: s; an imu sample up to this much older than the latest joint sample is '
+        'fused in stamp order (the filter goes back to it); older ones are counted',
+        range=(0.0, 10.0),
+        on_change='_set_imu_reorder_window',
+    ),
+    STRICT_JOINTS,
+)
+
+
 class GaugeNode(Node):
     """Predicted attitude from the shape motion; see the module docstring."""
 
-    def __init__(self, **node_kwargs):
+    def __init__(self, **node_kwargs: Any) -> None:
         node_kwargs.setdefault('node_name', 'gauge')
         super().__init__(**node_kwargs)
-        from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
-        from nav_msgs.msg import Odometry
-        from sensor_msgs.msg import Imu, JointState
-        from std_srvs.srv import Trigger
-
-        from gauge_ros_interfaces.msg import GaugeState, ShapeState
-        from gauge_ros_interfaces.srv import SetAngularMomentum
-
-        self.input = declare(
-            self,
-            'input',
-            'joint_states',
-            'joint_states (evaluate the model here) or shape_state (from shape_estimator)',
-            choices=('joint_states', 'shape_state'),
-            read_only=True,
-        )
+        declare_table(self, (INPUT,))
         self.diag = Diagnostics(self, input_topic=self.input)
-        self.models = None
-        self.integrator = None
-        self.use_imu = declare(
-            self,
-            'use_imu',
-            True,
-            'use the imu (see imu_mode); false = imu_mode off',
-            read_only=True,
-        )
-        mode = declare(
-            self,
-            'imu_mode',
-            'fuse',
-            'fuse (Kalman filter on attitude, L and gyro bias), latch (first imu sample sets L) '
-            'or off',
-            choices=('fuse', 'latch', 'off'),
-            read_only=True,
-        )
-        self.imu_mode = mode if self.use_imu else 'off'
+        self.models: RobotModelSource | None = None
+        self.integrator: AttitudeIntegrator | None = None
+        self.pub_state: Publisher | None = None
+        p = declare_table(self, PARAMS)
+        self.imu_mode = p['imu_mode'] if self.use_imu else 'off'
         self.use_imu = self.imu_mode != 'off'
-        ro = dict(read_only=True)
-        self.gyro_noise_density = declare(
-            self,
-            'gyro_noise_density',
-            imu_stream.GYRO_NOISE_DENSITY,
-            'fuse: white gyro noise (rad/s/sqrt(Hz))',
-            range=(0.0, 10.0),
-            **ro,
-        )
-        self.gyro_bias_random_walk = declare(
-            self,
-            'gyro_bias_random_walk',
-            imu_stream.GYRO_BIAS_RANDOM_WALK,
-            'fuse: gyro bias random walk (rad/s/sqrt(s))',
-            range=(0.0, 10.0),
-            **ro,
-        )
-        self.gyro_bias_std = declare(
-            self,
-            'gyro_bias_std',
-            imu_stream.GYRO_BIAS_STD,
-            'fuse: standard deviation of the gyro bias prior (rad/s; the URDF hypothesis is '
-            'not reported while its bias is far outside it)',
-            range=(0.0, 10.0),
-            **ro,
-        )
-        self.imu_rate = declare(
-            self,
-            'imu_rate',
-            imu_stream.IMU_RATE,
-            'fuse: nominal imu rate (Hz; per-sample gyro noise)',
-            range=(1e-3, 1e6),
-            **ro,
-        )
-        self.imu_link = declare(
-            self,
-            'imu_link',
-            '',
-            "fuse: link the imu is fixed to ('' = the imu frame_id if it is a link, else the "
-            'reference frame)',
-            **ro,
-        )
-        self.shape_rate_noise = declare(
-            self,
-            'shape_rate_noise',
-            imu_stream.SHAPE_RATE_NOISE,
-            'fuse: relative error of the gauge prediction under the filter\'s "URDF is off" '
-            'hypothesis (a payload the URDF lacks; 0 = trust the URDF, half the cost)',
-            range=(0.0, 10.0),
-            **ro,
-        )
-        self.imu_outlier_nis = declare(
-            self,
-            'imu_outlier_nis',
-            0.0,
-            'fuse: reject gyro samples with normalised innovation squared above this '
-            '(chi^2, 3 dof, e.g. 30; 0 = accept all)',
-            range=(0.0, 1e12),
-            **ro,
-        )
-        imu_max_offset = declare(
-            self,
-            'imu_max_offset',
-            imu_stream.IMU_MAX_OFFSET,
-            's: the imu sample that sets L must lie this close to a joint sample',
-            range=(0.0, 10.0),
-            on_change=self._set_imu_max_offset,
-        )
-        L0 = declare_list(
-            self,
-            'angular_momentum',
-            'double',
-            'angular momentum L, inertial frame (kg m^2/s); [] = 0; set at run time: L from now',
-            check=finite_vector(3),
-            on_change=self._set_L_param,
-        )
-        self.odom_frame = declare(
-            self,
-            'odom_frame',
-            'world',
-            'frame_id of gauge/attitude, gauge/odometry and the parent of the TF world -> root',
-            check=_frame_name,
-            on_change=self._set_odom_frame,
-        )
-        self.publish_state = declare(
-            self,
-            'publish_gauge_state',
-            True,
-            'publish gauge_state',
-            on_change=self._set_publish_state,
-        )
-        self.monitor_rate = declare(
-            self,
-            'monitor_rate',
-            1.0,
-            'Hz of the body-sum kinetic energy monitor in gauge_state '
-            '(forward kinematics; 0 = off)',
-            range=(0.0, 1e6),
-            on_change=lambda v: setattr(self, 'monitor_rate', v),
-        )
-        self._set_aux_rate(
-            declare(
-                self,
-                'aux_rate',
-                0.0,
-                'most gauge/omega, gauge/odometry, gauge_state messages per second '
-                '(by stamp); 0 = every sample. gauge/attitude is always every sample',
-                range=(0.0, 1e6),
-                on_change=self._set_aux_rate,
-            )
-        )
-        self._last_aux_ns = None
-        model_kwargs = declare_shape_params(self, on_change=self._set_model_kwargs)
-        self._ignore = model_kwargs['ignore_joints']
+        self._set_aux_rate(p['aux_rate'])
+        self._last_aux_ns: int | None = None
+        model_kwargs = declare_shape_params(self)
+        L0 = p['angular_momentum']
         self.L0 = np.array(L0, dtype=float) if L0 else np.zeros(3)
         # the joint_states path is estimation.stream's (what replay --midpoints causal runs); its
         # integrator, stamp guard and velocity fallback are the node's (shape_state too)
         self.joints = JointStateStream(self._clock_ns, angular_momentum=self.L0)
         self.integrator = self.joints.integrator
-        imu_wait = declare(
-            self,
-            'imu_wait',
-            imu_stream.IMU_WAIT,
-            'joint samples to wait for a matching imu sample while an imu publisher exists',
-            range=(0, 10**9),
-            on_change=lambda v: setattr(self.imu, 'wait', v),
-        )
-        imu_reorder_window = declare(
-            self,
-            'imu_reorder_window',
-            imu_stream.IMU_REORDER_WINDOW,
-            'fuse: s; an imu sample up to this much older than the latest joint sample is '
-            'fused in stamp order (the filter goes back to it); older ones are counted',
-            range=(0.0, 10.0),
-            on_change=lambda v: setattr(self.imu, 'reorder_window_ns', int(1e9 * v)),
-        )
+        p.update(declare_table(self, IMU_STAGE_PARAMS))
         self._imu_topic = self.resolve_topic_name('imu')
         self._imu_pub_checked = -1e9
         self._imu_publishers = 0
-        # the imu latch / fusion is estimation.imu_stream's (what replay --midpoints causal
-        # --imu fuse|latch runs); the node gives it the messages and "an imu publisher exists"
-        self.imu = ImuStage(
+        self.imu = self._imu_stage(p)
+        self.mapper: JointStateMapper | None = None
+        self.guard = self.joints.guard
+        self.frame = ''
+        self.joint_names: list[str] = []
+        self._last_monitor = 0.0
+        self._kin_shape = math.nan
+        self._last_terms = None
+        self._make_messages()
+        self._make_io(model_kwargs)
+        self._update_L_diag()
+
+    def _imu_stage(self, p: dict[str, Any]) -> ImuStage:
+        """The imu latch / fusion: estimation.imu_stream's (what replay --midpoints causal
+        --imu fuse|latch runs); the node gives it the messages and "an imu publisher exists"."""
+        return ImuStage(
             self.integrator,
             self.imu_mode,
             lambda: self._imu_publisher_count() > 0,
@@ -294,20 +307,13 @@ class GaugeNode(Node):
             imu_link=self.imu_link,
             shape_rate_noise=self.shape_rate_noise,
             outlier_nis=self.imu_outlier_nis,
-            max_offset_ns=int(1e9 * imu_max_offset),
-            wait=imu_wait,
-            reorder_window_ns=int(1e9 * imu_reorder_window),
+            max_offset_ns=int(1e9 * p['imu_max_offset']),
+            wait=p['imu_wait'],
+            reorder_window_ns=int(1e9 * p['imu_reorder_window']),
         )
-        self.strict_joints = declare_strict_joints(self)
-        self.mapper = None
-        self.guard = self.joints.guard
-        self.frame = ''
-        self.joint_names = []
-        self._last_monitor = 0.0
-        self._kin_shape = math.nan
-        self._last_terms = None
 
-        # messages reused sample to sample
+    def _make_messages(self) -> None:
+        """The output messages, reused sample to sample."""
         self.m_att = QuaternionStamped()
         self.m_om = Vector3Stamped()
         self.m_odom = Odometry()
@@ -319,21 +325,20 @@ class GaugeNode(Node):
         self.m_odom.twist.covariance = list(cov)
         self.m_state = GaugeState()
 
+    def _make_io(self, model_kwargs: dict) -> None:
+        """Publishers, TF, services, the subscriptions and the robot model source."""
         qos = sensor_qos()
         self.pub_att = create_quiet_publisher(self, QuaternionStamped, 'gauge/attitude', qos)
         self.pub_om = create_quiet_publisher(self, Vector3Stamped, 'gauge/omega', qos)
         self.pub_odom = create_quiet_publisher(self, Odometry, 'gauge/odometry', qos)
-        self._GaugeState = GaugeState
-        self.pub_state = None
         self._set_publish_state(self.publish_state)
         self.tf = WorldTF(self, self.odom_frame)
-        self.tree = None  # the root link's pose in the reference frame (LinkTree), if not it
-        self._shape_com = np.zeros(3)
+        self.tree: LinkTree | None = None  # the root link's pose in the reference frame, if not it
+        self._shape_com: Any = np.zeros(3)
         self.create_service(Trigger, 'gauge/reset', self._on_reset)
         self.create_service(SetAngularMomentum, 'gauge/set_angular_momentum', self._on_set_L)
         if self.use_imu:
             self.sub_imu = SensorSubscription(self, Imu, 'imu', self._on_imu)
-
         if self.input == 'joint_states':
             self.models = RobotModelSource(
                 self, self._on_model, self.diag, model_kwargs=model_kwargs
@@ -345,7 +350,6 @@ class GaugeNode(Node):
             self.create_subscription(ShapeState, 'shape_state', self._on_shape_state, qos)
             self.diag.waiting = 'waiting for shape_state (from shape_estimator)'
             self.get_logger().info("input: shape_state (run shape_estimator beside this node)")
-        self._update_L_diag()
 
     def _clock_ns(self) -> int:
         """The node clock: the stamp of a sample that has none."""
@@ -353,7 +357,7 @@ class GaugeNode(Node):
 
     # model -------------------------------------------------------------------------------------
     def _on_model(self, model) -> None:
-        self.mapper = make_mapper(self, model, self._ignore, self.strict_joints, self.mapper)
+        self.mapper = make_mapper(self, model, self.strict_joints, self.mapper)
         self.joints.set_model(model, self.mapper)
         self.frame = model.reference_frame
         self.joint_names = list(model.joint_names)
@@ -372,6 +376,12 @@ class GaugeNode(Node):
         if hasattr(self, 'imu'):  # at run time (at start the stage takes the declared value)
             self.imu.max_offset_ns = int(1e9 * value)
 
+    def _set_imu_wait(self, value: int) -> None:
+        self.imu.wait = value
+
+    def _set_imu_reorder_window(self, value: float) -> None:
+        self.imu.reorder_window_ns = int(1e9 * value)
+
     def _set_aux_rate(self, rate: float) -> None:
         self.aux_dt_ns = int(1e9 / rate) if rate > 0 else 0
 
@@ -388,14 +398,7 @@ class GaugeNode(Node):
     def _set_publish_state(self, value: bool) -> None:
         self.publish_state = bool(value)
         if self.publish_state and self.pub_state is None:
-            self.pub_state = create_quiet_publisher(
-                self, self._GaugeState, 'gauge_state', sensor_qos()
-            )
-
-    def _set_model_kwargs(self, kwargs: dict) -> None:
-        self._ignore = kwargs['ignore_joints']
-        if self.models is not None:
-            self.models.set_model_kwargs(kwargs)
+            self.pub_state = create_quiet_publisher(self, GaugeState, 'gauge_state', sensor_qos())
 
     def _set_frames(self, frame: str) -> None:
         self.m_att.header.frame_id = self.odom_frame

@@ -6,6 +6,9 @@
   ``Parameter X out of range ...``), ``choices``, a ``check`` (value -> reason or None) and
   ``read_only``;
 * :func:`declare_list` -- a list parameter that may be empty (ROS YAML ``[]`` has no type);
+* :func:`declare_table` -- a node's parameters from a module-level table of
+  :class:`ParamSpec` (name, default, description, range or choices, read-only, and the
+  attribute or method that takes a new value at run time);
 * :func:`declare_shape_params` -- ``ignore_joints`` / ``fixed_joints`` of a node that maps
   joint states onto the shape coordinates q (paper eq. (1) ``x = R s``), as model keyword
   arguments; :func:`parse_fixed_joints` reads ``NAME`` / ``NAME=VALUE`` entries.
@@ -30,16 +33,28 @@ from gauge_ros.estimation.cleaning import one_line
 
 @dataclass
 class ParamSpec:
-    """One declared parameter: how it is checked and how a new value is applied."""
+    """One parameter: how it is declared, checked, kept and applied at run time.
+
+    A node's parameters are a module-level table of these, declared by :func:`declare_table`:
+    ``default`` (its type is the parameter's; ``list_kind`` instead for a list parameter),
+    ``description``, ``range`` (inclusive) or ``choices``, ``check`` (value -> reason or None),
+    ``read_only``; ``attr`` names the target's attribute (dotted: ``'imu.wait'``) that holds
+    the value from the start; ``on_change`` applies a new value at run time: the name of a
+    method of the target, else the value is written to ``attr``.  In a node's registry
+    (:func:`registry`) ``kind`` is the value type and ``on_change`` the bound callable.
+    """
 
     name: str
-    kind: str  # 'bool', 'int', 'float', 'str', 'list'
-    read_only: bool
+    default: Any = None
+    description: str = ''
     range: tuple | None = None
     choices: tuple | None = None
     check: Callable[[Any], str | None] | None = None
-    on_change: Callable[[Any], None] | None = None
-    list_kind: str = ''
+    read_only: bool = False
+    attr: str = ''
+    on_change: Callable[[Any], None] | str | None = None
+    list_kind: str = ''  # 'string', 'double', 'integer', 'bool': a list parameter
+    kind: str = ''  # 'bool', 'int', 'float', 'str', 'list' (set when declared)
 
 
 class ParamRegistry:
@@ -87,10 +102,11 @@ class ParamRegistry:
     def _post_set(self, params) -> None:
         for p in params:
             spec = self.specs.get(p.name)
-            if spec is None or spec.on_change is None:
+            apply = None if spec is None else spec.on_change
+            if spec is None or apply is None or isinstance(apply, str):
                 continue
             try:
-                spec.on_change(_coerce(spec, p.value))
+                apply(_coerce(spec, p.value))
             except Exception as exc:  # never out of the parameter service
                 self.node.get_logger().error(f'parameter {p.name}: {one_line(exc)}')
 
@@ -206,12 +222,14 @@ def declare(
     kind = _kind(default)
     spec = ParamSpec(
         name,
-        kind,
-        read_only,
-        tuple(range) if range is not None else None,
-        tuple(choices) if choices is not None else None,
-        check,
-        on_change,
+        default,
+        description,
+        range=tuple(range) if range is not None else None,
+        choices=tuple(choices) if choices is not None else None,
+        check=check,
+        read_only=read_only,
+        on_change=on_change,
+        kind=kind,
     )
     reg = registry(node)
     if not node.has_parameter(name):
@@ -267,7 +285,15 @@ def declare_list(
         'integer': Parameter.Type.INTEGER_ARRAY,
         'bool': Parameter.Type.BOOL_ARRAY,
     }[kind]
-    spec = ParamSpec(name, 'list', read_only, check=check, on_change=on_change, list_kind=kind)
+    spec = ParamSpec(
+        name,
+        description=description,
+        check=check,
+        read_only=read_only,
+        on_change=on_change,
+        list_kind=kind,
+        kind='list',
+    )
     reg = registry(node)
     if not node.has_parameter(name):
         if kind == 'double':
@@ -293,6 +319,71 @@ def declare_list(
     if reason:
         raise GaugeRosError(f'{node.get_name()}: parameter {name}: {reason}')
     return value
+
+
+def _set_path(target: object, path: str, value: Any) -> None:
+    """``target.a.b = value`` for ``path`` 'a.b'."""
+    *head, last = path.split('.')
+    for part in head:
+        target = getattr(target, part)
+    setattr(target, last, value)
+
+
+def _live_setter(spec: ParamSpec, target: object) -> Callable[[Any], None] | None:
+    """What applies a new value of ``spec`` on ``target`` (None: read-only)."""
+    if spec.read_only:
+        return None
+    if isinstance(spec.on_change, str):
+        return getattr(target, spec.on_change)
+    if spec.on_change is not None:
+        return spec.on_change
+    if not spec.attr:
+        raise ValueError(f'parameter {spec.name}: a live parameter needs attr or on_change')
+    attr = spec.attr
+    return lambda value: _set_path(target, attr, value)
+
+
+def declare_table(node: Any, table: Iterable[ParamSpec], target: object = None) -> dict[str, Any]:
+    """Declare every parameter of ``table`` on ``node`` (:func:`declare`, :func:`declare_list`).
+
+    Args:
+        node: the rclpy node the parameters belong to.
+        table: the parameters, declared in this order.
+        target: the object whose ``attr`` / ``on_change`` the specs name (default: ``node``).
+
+    Returns:
+        {name: start-up value}; each spec's ``attr`` is also set to it.
+    """
+    target = node if target is None else target
+    values: dict[str, Any] = {}
+    for spec in table:
+        on_change = _live_setter(spec, target)
+        if spec.list_kind:
+            value: Any = declare_list(
+                node,
+                spec.name,
+                spec.list_kind,
+                spec.description,
+                check=spec.check,
+                read_only=spec.read_only,
+                on_change=on_change,
+            )
+        else:
+            value = declare(
+                node,
+                spec.name,
+                spec.default,
+                spec.description,
+                range=spec.range,
+                choices=spec.choices,
+                check=spec.check,
+                read_only=spec.read_only,
+                on_change=on_change,
+            )
+        if spec.attr:
+            _set_path(target, spec.attr, value)
+        values[spec.name] = value
+    return values
 
 
 def finite_vector(n: int) -> Callable[[list], str | None]:
@@ -339,25 +430,26 @@ def shape_kwargs(ignore: Iterable, fixed: Iterable) -> dict:
     }
 
 
-def declare_shape_params(node, on_change: Callable[[dict], None] | None = None) -> dict:
+def declare_shape_params(node: Any, live: bool = True) -> dict:
     """``ignore_joints`` and ``fixed_joints`` of a node that maps joint states to the shape.
 
     Returns the model keyword arguments: ``ignore_joints`` (names skipped in joint_states) and
-    ``locked_joints`` ({name: value}: held rigid, removed from the shape space).
-    ``on_change(kwargs)`` is called with the new keyword arguments when either changes at run
-    time (the node rebuilds its model); without it both are read-only.
+    ``locked_joints`` ({name: value}: held rigid, removed from the shape space).  ``live``:
+    when either changes at run time the node's model source (``node.models``, a
+    :class:`~gauge_ros.nodes.model_source.RobotModelSource`, if it has one) rebuilds the model
+    with the new keyword arguments; else both are read-only.
     """
-    state = {'ignore': [], 'fixed': []}
+    state: dict[str, list] = {'ignore': [], 'fixed': []}
 
-    def changed(key):
-        def apply(value):
+    def changed(key: str) -> Callable[[list], None]:
+        def apply(value: list) -> None:
             state[key] = list(value)
-            if on_change is not None:
-                on_change(shape_kwargs(state['ignore'], state['fixed']))
+            models = getattr(node, 'models', None)
+            if models is not None:
+                models.set_model_kwargs(shape_kwargs(state['ignore'], state['fixed']))
 
         return apply
 
-    live = on_change is not None
     state['ignore'] = declare_list(
         node,
         'ignore_joints',

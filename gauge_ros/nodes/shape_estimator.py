@@ -33,8 +33,11 @@ Parameters: ``reference_frame``, ``ignore_joints``, ``fixed_joints``, ``strict_j
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from rclpy.node import Node
+from sensor_msgs.msg import JointState
 
 from gauge_ros.estimation.cleaning import (
     BadSample,
@@ -46,12 +49,14 @@ from gauge_ros.estimation.cleaning import (
 from gauge_ros.estimation.joints import JointStateMapper, unknown_joint_warning
 from gauge_ros.gauge.monitor import condition_number
 from gauge_ros.io.qos import SensorSubscription, create_quiet_publisher, sensor_qos
+from gauge_ros.model import FreeFloatingModel
 from gauge_ros.nodes.convert import array_to_point, array_to_vector3, ns_to_stamp, stamp_to_ns
 from gauge_ros.nodes.diagnostics import Diagnostics
 from gauge_ros.nodes.lifecycle import spin_node_main
 from gauge_ros.nodes.model_source import RobotModelSource
-from gauge_ros.nodes.params import declare, declare_shape_params
+from gauge_ros.nodes.params import ParamSpec, declare_shape_params, declare_table
 from gauge_ros.nodes.tf import LinkTF
+from gauge_ros_interfaces.msg import BodyState, ShapeState
 
 
 class BodyPositions:
@@ -60,8 +65,8 @@ class BodyPositions:
     Pinocchio forward kinematics with the base at the identity; about 80 us for a 30-body robot.
     """
 
-    def __init__(self, model):
-        import pinocchio as pin
+    def __init__(self, model: FreeFloatingModel) -> None:
+        import pinocchio as pin  # noqa: PLC0415 - pinocchio in the leaf path (publish_bodies)
 
         self.pin = pin
         self.model = model
@@ -86,26 +91,49 @@ class BodyPositions:
         return S - self.masses @ S / self.masses.sum()  # relative to the total CoM
 
 
-def declare_strict_joints(node) -> bool:
-    """Parameter ``strict_joints`` (read-only): refuse joint_states naming joints the URDF
-    lacks (``bad.unknown_joint``) instead of skipping those names."""
-    return declare(
-        node,
-        'strict_joints',
-        False,
-        'refuse joint_states with joints not in the robot model (default: skip those names, '
-        'warn once per name)',
-        read_only=True,
-    )
+#: ``strict_joints`` (read-only): refuse joint_states naming joints the URDF lacks
+#: (``bad.unknown_joint``) instead of skipping those names
+STRICT_JOINTS = ParamSpec(
+    'strict_joints',
+    False,
+    'refuse joint_states with joints not in the robot model (default: skip those names, '
+    'warn once per name)',
+    read_only=True,
+    attr='strict_joints',
+)
+
+#: the shape estimator's own parameters (``ignore_joints`` / ``fixed_joints`` follow them)
+PARAMS = (
+    ParamSpec(
+        'publish_bodies',
+        True,
+        'fill ShapeState.bodies (forward kinematics per sample)',
+        attr='publish_bodies',
+        on_change='_set_publish_bodies',
+    ),
+    ParamSpec(
+        'max_rate',
+        0.0,
+        'most shape_state messages per second (by stamp); 0 = one per joint_states',
+        range=(0.0, 1e6),
+        on_change='_set_max_rate',
+    ),
+)
 
 
-def make_mapper(node, model, ignore_joints, strict: bool, previous=None) -> JointStateMapper:
+def make_mapper(
+    node: Node,
+    model: FreeFloatingModel,
+    strict: bool,
+    previous: JointStateMapper | None = None,
+) -> JointStateMapper:
     """The node's :class:`JointStateMapper`: unknown names warned once each on the node's log;
-    the count of samples with ignored names carries over from ``previous`` (a model rebuild)."""
+    the count of samples with ignored names carries over from ``previous`` (a model rebuild).
+    The names skipped are the model's ``ignore_joints`` (built with the node's
+    ``ignore_joints`` / ``fixed_joints``)."""
     log = node.get_logger()
     mapper = JointStateMapper(
         model,
-        ignore_joints,
         strict=strict,
         on_unknown=lambda name: log.warning(unknown_joint_warning(name)),
     )
@@ -124,43 +152,22 @@ def report_ignored(diag, mapper: JointStateMapper) -> None:
 class ShapeEstimatorNode(Node):
     """joint_states -> shape_state; see the module docstring."""
 
-    def __init__(self, **node_kwargs):
+    def __init__(self, **node_kwargs: Any) -> None:
         node_kwargs.setdefault('node_name', 'shape_estimator')
         super().__init__(**node_kwargs)
-        from sensor_msgs.msg import JointState
-
-        from gauge_ros_interfaces.msg import ShapeState
-
-        self._ShapeState = ShapeState
         self.diag = Diagnostics(self, input_topic='joint_states')
-        self.models = None
-        self.publish_bodies = declare(
-            self,
-            'publish_bodies',
-            True,
-            'fill ShapeState.bodies (forward kinematics per sample)',
-            on_change=self._set_publish_bodies,
-        )
+        self.models: RobotModelSource | None = None
         self.min_dt_ns = 0
-        self._set_max_rate(
-            declare(
-                self,
-                'max_rate',
-                0.0,
-                'most shape_state messages per second (by stamp); 0 = one per joint_states',
-                range=(0.0, 1e6),
-                on_change=self._set_max_rate,
-            )
-        )
-        self._last_pub_ns = None
-        model_kwargs = declare_shape_params(self, on_change=self._set_model_kwargs)
-        self._ignore = model_kwargs['ignore_joints']
-        self.strict_joints = declare_strict_joints(self)
-        self.mapper = None
-        self.bodies = None
+        p = declare_table(self, PARAMS)
+        self._set_max_rate(p['max_rate'])
+        self._last_pub_ns: int | None = None
+        model_kwargs = declare_shape_params(self)
+        declare_table(self, (STRICT_JOINTS,))
+        self.mapper: JointStateMapper | None = None
+        self.bodies: BodyPositions | None = None
         self.guard = StampGuard(self._clock_ns)
         self.velocity = VelocityFallback()
-        self.msg = None
+        self.msg: ShapeState | None = None
         self.tf = LinkTF(self)
         self.pub = create_quiet_publisher(self, ShapeState, 'shape_state', sensor_qos())
         self.models = RobotModelSource(self, self._on_model, self.diag, model_kwargs=model_kwargs)
@@ -174,24 +181,17 @@ class ShapeEstimatorNode(Node):
         if self.models is not None and self.models.model is not None:
             self._on_model(self.models.model)
 
-    def _set_model_kwargs(self, kwargs: dict) -> None:
-        self._ignore = kwargs['ignore_joints']
-        if self.models is not None:
-            self.models.set_model_kwargs(kwargs)
-
     def _clock_ns(self) -> int:
         """The node clock: the stamp of a joint sample that has none."""
         return self.get_clock().now().nanoseconds
 
     # model -------------------------------------------------------------------------------------
-    def _on_model(self, model) -> None:
-        from gauge_ros_interfaces.msg import BodyState
-
-        self.mapper = make_mapper(self, model, self._ignore, self.strict_joints, self.mapper)
+    def _on_model(self, model: FreeFloatingModel) -> None:
+        self.mapper = make_mapper(self, model, self.strict_joints, self.mapper)
         self.bodies = BodyPositions(model) if self.publish_bodies else None
         self.guard.reset()
         self.velocity = VelocityFallback()
-        msg = self._ShapeState()
+        msg = ShapeState()
         msg.header.frame_id = model.reference_frame
         msg.joint_names = list(model.joint_names)
         msg.total_mass = float(model.total_mass)
