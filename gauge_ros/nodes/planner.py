@@ -54,16 +54,27 @@ fuse the imu.
 from __future__ import annotations
 
 import math
+import sys
 import time
+from collections import deque
+from typing import Any
 
 import numpy as np
-from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from control_msgs.action import FollowJointTrajectory
+from geometry_msgs.msg import QuaternionStamped
+from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+from rclpy.subscription import Subscription
+from rclpy.task import Future
+from sensor_msgs.msg import Imu, JointState
+from trajectory_msgs.msg import JointTrajectory as JT
 
 from gauge_ros.errors import GaugeRosError
 from gauge_ros.estimation.cleaning import one_line
 from gauge_ros.gauge import so3
 from gauge_ros.io.qos import sensor_qos
+from gauge_ros.model import FreeFloatingModel
 from gauge_ros.nodes.convert import (
     quat_msg_to_wxyz,
     stamp_to_ns,
@@ -74,102 +85,191 @@ from gauge_ros.nodes.convert import (
 from gauge_ros.nodes.diagnostics import Diagnostics
 from gauge_ros.nodes.lifecycle import spin_node_main
 from gauge_ros.nodes.model_source import RobotModelSource
-from gauge_ros.nodes.params import declare, declare_list
+from gauge_ros.nodes.params import ParamSpec, declare_list, declare_table
+from gauge_ros.nodes.reorient import ControllerGoals, GyroRotation, MotionMonitor, ReorientRun
+from gauge_ros.planning.effort import plan_attitude  # loads the planner (scipy) at start
+from gauge_ros.trajectory import JointTrajectory
+from gauge_ros_interfaces.action import Reorient
+from gauge_ros_interfaces.msg import GaugeState
+from gauge_ros_interfaces.srv import PlanAttitude
+
+#: the planner's parameters before ``diagnostics_period``
+PARAMS = (
+    ParamSpec(
+        'trajectory_rate',
+        50.0,
+        'trajectory points per second',
+        range=(0.1, 1e4),
+        attr='rate_hz',
+    ),
+    ParamSpec(
+        'settle_time',
+        0.5,
+        's after the motion before the result',
+        range=(0.0, 3600.0),
+        attr='settle_time',
+    ),
+    ParamSpec(
+        'feedback_rate',
+        10.0,
+        'Hz of reorient feedback (from the next goal on)',
+        range=(0.1, 1e3),
+        attr='feedback_rate',
+    ),
+    ParamSpec(
+        'use_angular_momentum',
+        False,
+        'plan with the angular momentum L of gauge_state (dynamic start)',
+        on_change='_set_use_L',
+    ),
+    ParamSpec(
+        'angular_momentum_min_drift',
+        0.005,
+        'rad: ignore an L that would turn the base by less over the duration',
+        range=(0.0, 100.0),
+        attr='min_drift',
+    ),
+)
+
+#: execution: the motion's end, ``execution`` and the controllers (``controller_joints.<name>``
+#: follow, one per controller)
+EXECUTION_PARAMS = (
+    ParamSpec(
+        'rest_velocity',
+        1e-3,
+        'rad/s (m/s): joints slower than this are at rest (end of a reorient; next goal on)',
+        range=(0.0, 1e3),
+        attr='rest_velocity',
+    ),
+    ParamSpec(
+        'execution',
+        'topic',
+        'topic: publish joint_trajectory; action: one FollowJointTrajectory goal per '
+        'controller (<controller>/follow_joint_trajectory)',
+        choices=('topic', 'action'),
+        attr='execution',
+    ),
+    ParamSpec(
+        'controllers',
+        description='joint_trajectory_controller names (execution=action)',
+        read_only=True,
+        list_kind='string',
+    ),
+)
+
+#: the tolerances sent with FollowJointTrajectory goals and the closed-loop corrections
+CORRECTION_PARAMS = (
+    ParamSpec(
+        'path_tolerance',
+        0.0,
+        'FollowJointTrajectory path tolerance per joint (rad or m; 0 = the controller default)',
+        range=(0.0, 1e6),
+        attr='path_tolerance',
+    ),
+    ParamSpec(
+        'goal_tolerance',
+        0.0,
+        'FollowJointTrajectory goal tolerance per joint (rad or m; 0 = the controller default)',
+        range=(0.0, 1e6),
+        attr='goal_tolerance',
+    ),
+    ParamSpec(
+        'goal_time_tolerance',
+        0.0,
+        's after the end to reach the goal tolerance (0 = the controller default)',
+        range=(0.0, 1e6),
+        attr='goal_time_tolerance',
+    ),
+    ParamSpec(
+        'server_timeout',
+        5.0,
+        's to wait for a follow_joint_trajectory server before failing a goal',
+        range=(0.0, 1e6),
+        attr='server_timeout',
+    ),
+    ParamSpec(
+        'tolerance',
+        0.2,
+        'deg: reorient corrects while the estimated error exceeds this',
+        range=(0.0, 180.0),
+        on_change='_set_tolerance',
+    ),
+    ParamSpec(
+        'max_corrections',
+        0,
+        'closed loop: correction plans after the first (0 = open loop)',
+        range=(0, 100),
+        attr='max_corrections',
+    ),
+    ParamSpec(
+        'correction_duration',
+        2.0,
+        's of each correction plan',
+        range=(1e-3, 3600.0),
+        attr='correction_duration',
+    ),
+    ParamSpec(
+        'measure',
+        'attitude',
+        'reorient: rotation so far from gauge/attitude (attitude: the gauge estimate, '
+        'imu-fused with imu_mode fuse) or the imu gyro integrated from the start of the '
+        'goal (imu; its axes: the reference frame)',
+        choices=('attitude', 'imu'),
+        attr='measure',
+    ),
+    ParamSpec(
+        'objective',
+        'velocity',
+        'plans: velocity (short, slow loops; tenths of a second) or effort (the least '
+        'int tau^2 dt among exact plans within the limits; seconds; zero angular momentum '
+        'only, velocity otherwise)',
+        choices=('velocity', 'effort'),
+        attr='objective',
+    ),
+    ParamSpec(
+        'correction_objective',
+        'effort',
+        'closed-loop corrections: effort (least-effort loops, whose area shrinks with the '
+        'residual; the velocity objective where that does not plan) or velocity',
+        choices=('velocity', 'effort'),
+        attr='correction_objective',
+    ),
+)
 
 
 class PlannerNode(Node):
-    def __init__(self, **node_kwargs):
+    """Torque-free reorientation planning as a service and an action; see the module docstring."""
+
+    def __init__(self, **node_kwargs: Any) -> None:
         super().__init__('planner', **node_kwargs)
-        from geometry_msgs.msg import QuaternionStamped
-        from sensor_msgs.msg import JointState
-        from trajectory_msgs.msg import JointTrajectory as JT
-
-        from gauge_ros_interfaces.action import Reorient
-        from gauge_ros_interfaces.srv import PlanAttitude
-
-        def live(attr):
-            return lambda v: setattr(self, attr, v)
-
-        self.rate_hz = declare(
-            self,
-            'trajectory_rate',
-            50.0,
-            'trajectory points per second',
-            range=(0.1, 1e4),
-            on_change=live('rate_hz'),
-        )
-        self.settle_time = declare(
-            self,
-            'settle_time',
-            0.5,
-            's after the motion before the result',
-            range=(0.0, 3600.0),
-            on_change=live('settle_time'),
-        )
-        self.feedback_rate = declare(
-            self,
-            'feedback_rate',
-            10.0,
-            'Hz of reorient feedback (from the next goal on)',
-            range=(0.1, 1e3),
-            on_change=live('feedback_rate'),
-        )
         self.use_L = False
-        self._gauge_state_sub = None
-        use_L = declare(
-            self,
-            'use_angular_momentum',
-            False,
-            'plan with the angular momentum L of gauge_state (dynamic start)',
-            on_change=self._set_use_L,
-        )
-        self.min_drift = declare(
-            self,
-            'angular_momentum_min_drift',
-            0.005,
-            'rad: ignore an L that would turn the base by less over the duration',
-            range=(0.0, 100.0),
-            on_change=live('min_drift'),
-        )
-        self.last_L = None  # L in the current base frame (from gauge_state)
-        from collections import deque
-
-        self.att_hist = deque(maxlen=20000)  # (stamp ns, wxyz) of gauge/attitude
+        self._gauge_state_sub: Subscription | None = None
+        p = declare_table(self, PARAMS)
+        self.last_L: np.ndarray | None = None  # L in the current base frame (from gauge_state)
+        self.att_hist: deque = deque(maxlen=20000)  # (stamp ns, wxyz) of gauge/attitude
         self.diag = Diagnostics(self)
-        self.model = None
-        self.last_js = None  # (names, positions)
-        self.last_att = None  # wxyz from gauge/attitude
+        self.model: FreeFloatingModel | None = None
+        self.last_js: tuple[list[str], list[float]] | None = None  # (names, positions)
+        self.last_att: np.ndarray | None = None  # wxyz from gauge/attitude
         self.last_att_ns = 0  # its header stamp
         self.busy = False
-        self._motion = None  # _MotionMonitor while a reorient goal executes
-        self.rest_velocity = declare(
-            self,
-            'rest_velocity',
-            1e-3,
-            'rad/s (m/s): joints slower than this are at rest (end of a reorient; next goal on)',
-            range=(0.0, 1e3),
-            on_change=live('rest_velocity'),
-        )
+        self._motion: MotionMonitor | None = None  # while a reorient goal executes
         self._declare_execution()
         self.models = RobotModelSource(self, self._on_model, self.diag)
         # joint_states and gauge/attitude arrive at the robot's rate (up to 1 kHz) but are needed
         # only as "the latest" between goals: take them raw (CDR bytes, no Python message) and
         # deserialise the latest one on demand; every sample only while a reorient executes
-        self._JointState, self._QuaternionStamped = JointState, QuaternionStamped
-        self._js_raw = None
-        self._att_raw = None
+        self._js_raw: bytes | None = None
+        self._att_raw: bytes | None = None
         self.create_subscription(
             JointState, 'joint_states', self._on_js_raw, sensor_qos(), raw=True
         )
         self.create_subscription(
             QuaternionStamped, 'gauge/attitude', self._on_att_raw, sensor_qos(), raw=True
         )
-        from sensor_msgs.msg import Imu
-
-        self._Imu = Imu
-        self.gyro = None  # _GyroRotation while a reorient goal executes (measure: imu)
+        self.gyro: GyroRotation | None = None  # while a reorient goal executes (measure: imu)
         self.create_subscription(Imu, 'imu', self._on_imu_raw, sensor_qos(), raw=True)
-        self._set_use_L(use_L)
+        self._set_use_L(p['use_angular_momentum'])
         self.pub_traj = self.create_publisher(JT, 'joint_trajectory', 10)
         self.create_service(PlanAttitude, 'plan_attitude', self._on_plan)
         self._action = ActionServer(
@@ -180,42 +280,16 @@ class PlannerNode(Node):
             goal_callback=self._on_goal,
             cancel_callback=self._on_cancel,
         )
-        # import the planner and the core's integrator now, not on the first request
-        import gauge_ros.planning
-
-        try:
-            import scipy.interpolate  # noqa: F401
-
-            import gauge_ros.gauge.attitude  # noqa: F401
-        except ImportError:
-            pass
 
     def _declare_execution(self) -> None:
         """``execution`` (topic | action), the controllers and their joints, the tolerances
         sent with FollowJointTrajectory goals, and the closed-loop corrections."""
-
-        def live(attr):
-            return lambda v: setattr(self, attr, v)
-
-        self.execution = declare(
-            self,
-            'execution',
-            'topic',
-            'topic: publish joint_trajectory; action: one FollowJointTrajectory goal per '
-            'controller (<controller>/follow_joint_trajectory)',
-            choices=('topic', 'action'),
-            on_change=live('execution'),
-        )
-        names = declare_list(
-            self,
-            'controllers',
-            'string',
-            'joint_trajectory_controller names (execution=action)',
-            read_only=True,
-        ) or ['joint_trajectory_controller']
+        names = declare_table(self, EXECUTION_PARAMS)['controllers'] or [
+            'joint_trajectory_controller'
+        ]
         if len(set(names)) != len(names) or not all(n.strip() for n in names):
             raise GaugeRosError(f'controllers: names must be distinct and non-empty: {names}')
-        self.controllers = {}
+        self.controllers: dict[str, list[str]] = {}
         for n in names:
             self.controllers[n] = declare_list(
                 self,
@@ -226,95 +300,12 @@ class PlannerNode(Node):
             )
         if sum(1 for j in self.controllers.values() if not j) > 1:
             raise GaugeRosError('controller_joints: at most one controller may leave them empty')
-        tol = {'range': (0.0, 1e6)}
-        self.path_tolerance = declare(
-            self,
-            'path_tolerance',
-            0.0,
-            'FollowJointTrajectory path tolerance per joint (rad or m; 0 = the controller default)',
-            on_change=live('path_tolerance'),
-            **tol,
-        )
-        self.goal_tolerance = declare(
-            self,
-            'goal_tolerance',
-            0.0,
-            'FollowJointTrajectory goal tolerance per joint (rad or m; 0 = the controller default)',
-            on_change=live('goal_tolerance'),
-            **tol,
-        )
-        self.goal_time_tolerance = declare(
-            self,
-            'goal_time_tolerance',
-            0.0,
-            's after the end to reach the goal tolerance (0 = the controller default)',
-            on_change=live('goal_time_tolerance'),
-            **tol,
-        )
-        self.server_timeout = declare(
-            self,
-            'server_timeout',
-            5.0,
-            's to wait for a follow_joint_trajectory server before failing a goal',
-            on_change=live('server_timeout'),
-            **tol,
-        )
-        self._fjt_clients = {}
-        self.tolerance_rad = math.radians(
-            declare(
-                self,
-                'tolerance',
-                0.2,
-                'deg: reorient corrects while the estimated error exceeds this',
-                range=(0.0, 180.0),
-                on_change=lambda v: setattr(self, 'tolerance_rad', math.radians(v)),
-            )
-        )
-        self.max_corrections = declare(
-            self,
-            'max_corrections',
-            0,
-            'closed loop: correction plans after the first (0 = open loop)',
-            range=(0, 100),
-            on_change=live('max_corrections'),
-        )
-        self.correction_duration = declare(
-            self,
-            'correction_duration',
-            2.0,
-            's of each correction plan',
-            range=(1e-3, 3600.0),
-            on_change=live('correction_duration'),
-        )
-        self.measure = declare(
-            self,
-            'measure',
-            'attitude',
-            'reorient: rotation so far from gauge/attitude (attitude: the gauge estimate, '
-            'imu-fused with imu_mode fuse) or the imu gyro integrated from the start of the '
-            'goal (imu; its axes: the reference frame)',
-            choices=('attitude', 'imu'),
-            on_change=live('measure'),
-        )
-        self.objective = declare(
-            self,
-            'objective',
-            'velocity',
-            'plans: velocity (short, slow loops; tenths of a second) or effort (the least '
-            'int tau^2 dt among exact plans within the limits; seconds; zero angular momentum '
-            'only, velocity otherwise)',
-            choices=('velocity', 'effort'),
-            on_change=live('objective'),
-        )
-        self.correction_objective = declare(
-            self,
-            'correction_objective',
-            'effort',
-            'closed-loop corrections: effort (least-effort loops, whose area shrinks with the '
-            'residual; the velocity objective where that does not plan) or velocity',
-            choices=('velocity', 'effort'),
-            on_change=live('correction_objective'),
-        )
+        self._fjt_clients: dict[str, ActionClient] = {}
+        p = declare_table(self, CORRECTION_PARAMS)
+        self._set_tolerance(p['tolerance'])
+
+    def _set_tolerance(self, deg: float) -> None:
+        self.tolerance_rad = math.radians(deg)
 
     def controller_map(self):
         """{controller: [joints]} with the model's joints (an empty list: the joints no other
@@ -324,9 +315,6 @@ class PlannerNode(Node):
         return {c: (list(js) if js else rest) for c, js in self.controllers.items()}
 
     def fjt_client(self, controller: str):
-        from control_msgs.action import FollowJointTrajectory
-        from rclpy.action import ActionClient
-
         cli = self._fjt_clients.get(controller)
         if cli is None:
             cli = ActionClient(self, FollowJointTrajectory, f'{controller}/follow_joint_trajectory')
@@ -335,17 +323,15 @@ class PlannerNode(Node):
 
     def send_trajectory(self, traj):
         """Execute ``traj`` as ``execution`` says: publish it (-> None) or send one
-        FollowJointTrajectory goal per controller (-> :class:`_ControllerGoals`)."""
+        FollowJointTrajectory goal per controller (-> :class:`ControllerGoals`)."""
         if self.execution != 'action':
             self.pub_traj.publish(trajectory_to_msg(traj))
             return None
-        return _ControllerGoals(self, traj)
+        return ControllerGoals(self, traj)
 
     def _set_use_L(self, value: bool) -> None:
         self.use_L = bool(value)
         if self.use_L and self._gauge_state_sub is None:
-            from gauge_ros_interfaces.msg import GaugeState
-
             self._gauge_state_sub = self.create_subscription(
                 GaugeState, 'gauge_state', self._on_gauge_state, sensor_qos()
             )
@@ -361,35 +347,27 @@ class PlannerNode(Node):
             self._js_raw = data
             return
         self._js_raw = None
-        from rclpy.serialization import deserialize_message
-
-        self._on_js(deserialize_message(data, self._JointState))
+        self._on_js(deserialize_message(data, JointState))
 
     def _on_att_raw(self, data):
         if self._motion is None:
             self._att_raw = data
             return
         self._att_raw = None
-        from rclpy.serialization import deserialize_message
-
-        self._on_att(deserialize_message(data, self._QuaternionStamped))
+        self._on_att(deserialize_message(data, QuaternionStamped))
 
     def _on_imu_raw(self, data):
         gyro = self.gyro
         if gyro is None:
             return
-        from rclpy.serialization import deserialize_message
-
-        msg = deserialize_message(data, self._Imu)
+        msg = deserialize_message(data, Imu)
         gyro.update(stamp_to_ns(msg.header.stamp), vector3_to_array(msg.angular_velocity))
 
     def _latest_js(self):
         """(names, positions) of the latest joint_states, or None."""
         data, self._js_raw = self._js_raw, None
         if data is not None:
-            from rclpy.serialization import deserialize_message
-
-            self._on_js(deserialize_message(data, self._JointState))
+            self._on_js(deserialize_message(data, JointState))
         return self.last_js
 
     def _on_js(self, msg):
@@ -455,8 +433,6 @@ class PlannerNode(Node):
     def plan(self, target_msg, duration, joints, start_msg, return_to_start, objective=None):
         """-> AttitudePlan with ``objective`` (default: the ``objective`` parameter; velocity
         whenever the plan has angular momentum); raises GaugeRosError with a one-line reason."""
-        from gauge_ros.planning.effort import plan_attitude
-
         if self.model is None:
             raise GaugeRosError('no robot model yet (robot_description / urdf_path)')
         q = quat_msg_to_wxyz(target_msg)
@@ -565,8 +541,6 @@ class PlannerNode(Node):
         return CancelResponse.ACCEPT
 
     def hold_current_joints(self):
-        from gauge_ros.trajectory import JointTrajectory
-
         js = self._latest_js()
         if self.model is None or js is None:
             return
@@ -587,8 +561,6 @@ class PlannerNode(Node):
     async def _wait_for_controllers(self):
         """Wait (``server_timeout``) for every controller's action server; the first missing
         controller's name, or None."""
-        from rclpy.task import Future
-
         t_end = time.monotonic() + self.server_timeout
         while True:
             missing = [c for c in self.controller_map() if not self.fjt_client(c).server_is_ready()]
@@ -608,8 +580,6 @@ class PlannerNode(Node):
 
     async def _execute(self, goal_handle):
         """The ``reorient`` action: plan, publish, follow the motion, report the result."""
-        from gauge_ros_interfaces.action import Reorient
-
         g = goal_handle.request
         result = Reorient.Result()
         try:
@@ -629,9 +599,9 @@ class PlannerNode(Node):
                     result.message = f'no action server {missing}/follow_joint_trajectory'
                     goal_handle.abort()
                     return result
-            run = _ReorientRun(self, goal_handle, plan)
+            run = ReorientRun(self, goal_handle, plan)
             if self.measure == 'imu':
-                self.gyro = _GyroRotation(run.t_start_ns)
+                self.gyro = GyroRotation(run.t_start_ns)
             self._motion = run.monitor
             run.controller_goals = self.send_trajectory(plan.trajectory)
             outcome = await self._follow(run)
@@ -671,301 +641,9 @@ class PlannerNode(Node):
             self.busy = False
 
 
-class _ReorientRun:
-    """One executing ``reorient`` goal: feedback ticks, the end of the motion, the result.
-
-    The rotation so far is ``R0^T R`` with ``R0`` the gauge estimate stamped at the start of
-    the motion (its stamps may lag the node clock) and ``R`` the latest ``gauge/attitude``;
-    the error is its geodesic distance to the plan's target rotation.
-    """
-
-    def __init__(self, node: PlannerNode, goal_handle, plan):
-        from rclpy.task import Future
-
-        from gauge_ros_interfaces.action import Reorient
-
-        self.node = node
-        self.goal_handle = goal_handle
-        self.duration = plan.duration
-        self.R_target = plan.target_rotation
-        self.t_start = node.now_s()
-        self.t_start_ns = int(self.t_start * 1e9)
-        self.monitor = _MotionMonitor(self.t_start_ns, node.rest_velocity)
-        self.done = Future()
-        self.feedback = Reorient.Feedback()
-        self._R0 = None
-        self.controller_goals = None  # _ControllerGoals with execution=action
-        self._cancel_t = None  # monotonic time the cancel was forwarded to the controllers
-        self.corrections = 0
-
-    def correction(self, plan):
-        """The run of correction ``plan``: same goal, reference attitude R0 and target."""
-        nxt = _ReorientRun(self.node, self.goal_handle, plan)
-        nxt._R0, nxt.R_target = self.reference_attitude(), self.R_target
-        nxt.feedback, nxt.corrections = self.feedback, self.corrections + 1
-        return nxt
-
-    # the attitude ------------------------------------------------------------------------------
-    def reference_attitude(self):
-        """R0: the first gauge estimate stamped at or after the start (None before it came)."""
-        if self._R0 is None:
-            for ns, q in self.node.att_hist:
-                if ns >= self.t_start_ns:
-                    self._R0 = so3.matrix_from_quat(q)
-                    break
-        return self._R0
-
-    def rotation_so_far(self):
-        """R0^T R of the gauge estimate (``measure: imu``: of the integrated gyro), or None
-        while there is none."""
-        gyro = self.node.gyro
-        if gyro is not None:
-            return gyro.rotation()
-        R0 = self.reference_attitude()
-        if R0 is None or self.node.last_att is None:
-            return None
-        return R0.T @ so3.matrix_from_quat(self.node.last_att)
-
-    # feedback ticks ----------------------------------------------------------------------------
-    def tick(self) -> None:
-        """Timer callback (``feedback_rate``): cancel, feedback, and the end of the motion."""
-        if self.done.done():
-            return
-        cg = self.controller_goals
-        if self.goal_handle.is_cancel_requested:
-            if cg is None:
-                self.node.hold_current_joints()
-                self.done.set_result('canceled')
-            elif self._cancel_t is None:
-                cg.cancel()  # forwarded: the controllers hold where the joints are
-                self._cancel_t = time.monotonic()
-            elif cg.settled() or time.monotonic() - self._cancel_t > 5.0:
-                self.done.set_result('canceled')
-            return
-        self._publish_feedback()
-        if cg is not None and cg.failure() is not None:
-            self.done.set_result('controller')
-            return
-        if self._motion_finished():
-            self.done.set_result('done')
-
-    def _publish_feedback(self) -> None:
-        # progress in the simulator's (robot's) time: from the first joint sample that moves,
-        # by the joint_states stamps
-        mon, fb = self.monitor, self.feedback
-        if mon.first_move_ns is not None:
-            el_robot = (mon.last_ns - mon.first_move_ns) * 1e-9
-        else:
-            el_robot = 0.0
-        fb.progress = float(min(max(el_robot / self.duration, 0.0), 1.0))
-        fb.corrections = self.corrections
-        Rs = self.rotation_so_far()
-        if Rs is not None:
-            wxyz_to_quat_msg(so3.quat_from_matrix(Rs), fb.rotation_so_far)
-            fb.error = float(so3.angle_between(Rs, self.R_target))
-        self.goal_handle.publish_feedback(fb)
-
-    def _motion_finished(self) -> bool:
-        """Done once the robot has executed the trajectory in ITS time (joint_states stamps:
-        the sim may start late and run slower than the clock we read), the joints have been
-        at rest for settle_time, and the gauge node's estimate covers that instant.  Gives up
-        waiting 10 s (node clock) after the nominal end."""
-        node, T = self.node, self.duration
-        el = node.now_s() - self.t_start
-        if el < T + node.settle_time:
-            return False
-        if el >= T + node.settle_time + 10.0:
-            node.get_logger().warning(
-                'reorient: no settled end of the motion seen in '
-                'joint_states / gauge/attitude within 10 s'
-            )
-            return True
-        end_ns = self.monitor.end_ns(int(T * 1e9))
-        if end_ns is None:
-            return False
-        settle_ns = int(node.settle_time * 1e9)
-        cg = self.controller_goals
-        if cg is not None and not cg.settled():
-            return False  # execution=action: the controllers' results too
-        return self.monitor.last_ns >= end_ns + settle_ns and node.last_att_ns >= end_ns + settle_ns
-
-    # the result --------------------------------------------------------------------------------
-    def finish(self, outcome: str, result):
-        """Fill ``result`` (final rotation and error), end the goal as ``outcome`` says."""
-        Rs = self.rotation_so_far()
-        if Rs is not None:
-            wxyz_to_quat_msg(so3.quat_from_matrix(Rs), result.final_rotation)
-            result.final_error = float(so3.angle_between(Rs, self.R_target))
-        else:
-            result.final_error = float('nan')
-        if outcome == 'canceled':
-            result.success = False
-            result.message = 'canceled: holding the current joint positions'
-            self.goal_handle.canceled()
-            return result
-        cg = self.controller_goals
-        failure = None if cg is None else cg.failure()
-        if failure is not None:
-            result.success = False
-            result.error_code, result.message = failure
-            self.goal_handle.abort()
-            return result
-        result.success = Rs is not None
-        result.tolerance_met = bool(
-            Rs is not None and result.final_error <= self.node.tolerance_rad
-        )
-        result.message = (
-            f'done, error {math.degrees(result.final_error):.3g} deg '
-            + ('(imu gyro)' if self.node.gyro is not None else '(gauge/attitude estimate)')
-            + (f' after {self.corrections} correction(s)' if self.corrections else '')
-            if Rs is not None
-            else 'done, but no gauge/attitude arrived: error unknown'
-        )
-        self.goal_handle.succeed()
-        return result
-
-
-class _GyroRotation:
-    """The base rotation since ``t_start_ns`` from the gyro (``measure: imu``): body rates in
-    the reference frame integrated on SO(3), ``R0^T R = prod exp([omega_k dt_k]x)`` (paper eq.
-    (31) with omega measured instead of predicted from the shape; midpoint of each pair of
-    samples).  Samples stamped before the start are dropped."""
-
-    def __init__(self, t_start_ns: int):
-        self.t_start_ns = t_start_ns
-        self.R = np.eye(3)
-        self.last = None  # (stamp ns, omega) of the previous sample
-        self.samples = 0
-
-    def update(self, ns: int, omega) -> None:
-        if ns < self.t_start_ns or not np.all(np.isfinite(omega)):
-            return
-        if self.last is not None:
-            ns0, w0 = self.last
-            if ns <= ns0:
-                return
-            self.R = self.R @ so3.exp(0.5 * (w0 + omega) * ((ns - ns0) * 1e-9))
-        self.last = (ns, np.asarray(omega, dtype=float))
-        self.samples += 1
-
-    def rotation(self):
-        """R0^T R, or None before the first sample."""
-        return self.R.copy() if self.samples else None
-
-
-def _empty_joint_state():
+def _empty_joint_state() -> JointState:
     """An empty sensor_msgs/JointState: start from the latest measured shape."""
-    from sensor_msgs.msg import JointState
-
     return JointState()
-
-
-class _ControllerGoals:
-    """One FollowJointTrajectory goal per controller for one trajectory (as MoveIt sends a
-    plan): sent at once, results collected by callback.  ``failure()``: (error_code, one-line
-    message) of the first controller that rejected or failed its goal, else None."""
-
-    def __init__(self, node: PlannerNode, traj):
-        from gauge_ros.nodes.convert import trajectory_goals
-
-        self.node = node
-        self.handles = {}
-        self.results = {}
-        self._failure = None
-        goals = trajectory_goals(
-            traj,
-            node.controller_map(),
-            node.path_tolerance,
-            node.goal_tolerance,
-            node.goal_time_tolerance,
-        )
-        self.n_goals = len(goals)
-        for c, g in goals.items():
-            fut = node.fjt_client(c).send_goal_async(g)
-            fut.add_done_callback(lambda f, c=c: self._on_response(c, f))
-
-    def _on_response(self, controller, fut) -> None:
-        from control_msgs.action import FollowJointTrajectory as FJT
-
-        gh = fut.result()
-        if gh is None or not gh.accepted:
-            self._fail(FJT.Result.INVALID_GOAL, f'controller {controller} rejected the goal')
-            return
-        self.handles[controller] = gh
-        gh.get_result_async().add_done_callback(lambda f: self._on_result(controller, f))
-
-    def _on_result(self, controller, fut) -> None:
-        from action_msgs.msg import GoalStatus
-
-        res = fut.result()
-        self.results[controller] = res
-        if res.status == GoalStatus.STATUS_CANCELED:
-            return
-        code = int(res.result.error_code)
-        if code != 0 or res.status != GoalStatus.STATUS_SUCCEEDED:
-            text = ' '.join(str(res.result.error_string).split()) or f'status {res.status}'
-            self._fail(code, f'controller {controller}: error_code {code}: {text}')
-
-    def _fail(self, code: int, message: str) -> None:
-        if self._failure is None:
-            self._failure = (int(code), message)
-            self.node.get_logger().warning(f'reorient: {message}')
-            self.cancel()  # as MoveIt: one controller failed, the others stop too
-
-    def failure(self):
-        return self._failure
-
-    def settled(self) -> bool:
-        """Every goal was answered and every accepted one has its result."""
-        return len(self.handles) + (self._failure is not None) >= self.n_goals and all(
-            c in self.results for c in self.handles
-        )
-
-    def cancel(self) -> None:
-        """Forward a cancel to every controller's goal."""
-        for gh in self.handles.values():
-            gh.cancel_goal_async()
-
-
-class _MotionMonitor:
-    """Watches joint_states during a reorient goal (stamps: the robot's time).
-
-    ``first_move_ns``: the first sample after the goal started with a joint faster than
-    ``rest_velocity``; ``last_move_ns``: the latest such sample; ``last_ns``: the latest sample.
-    The motion has ended (``end_ns``) once it started, the nominal duration has passed since,
-    and the joints are at rest: ``max(first_move + T, last_move)``."""
-
-    def __init__(self, t_start_ns: int, rest_velocity: float):
-        self.t_start_ns = int(t_start_ns)
-        self.rest = float(rest_velocity)
-        self.first_move_ns = None
-        self.last_move_ns = None
-        self.last_ns = 0
-        self._prev = None
-
-    def update(self, ns: int, positions, velocities) -> None:
-        if ns < self.t_start_ns:
-            return
-        if len(velocities) == len(positions) and len(velocities):
-            speed = max(abs(v) for v in velocities)
-        elif self._prev is not None and ns > self._prev[0]:
-            dt = (ns - self._prev[0]) * 1e-9
-            speed = max(abs(a - b) for a, b in zip(positions, self._prev[1])) / dt
-        else:
-            speed = 0.0
-        self._prev = (ns, list(positions))
-        if not math.isfinite(speed):
-            return
-        self.last_ns = max(self.last_ns, ns)
-        if speed > self.rest:
-            if self.first_move_ns is None:
-                self.first_move_ns = ns
-            self.last_move_ns = ns
-
-    def end_ns(self, duration_ns: int):
-        if self.first_move_ns is None:
-            return None
-        return max(self.first_move_ns + duration_ns, self.last_move_ns)
 
 
 def main(args=None):
@@ -973,6 +651,4 @@ def main(args=None):
 
 
 if __name__ == '__main__':
-    import sys
-
     sys.exit(main())

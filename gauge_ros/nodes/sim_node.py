@@ -33,27 +33,50 @@ from __future__ import annotations
 import math
 import threading
 import time
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from control_msgs.action import FollowJointTrajectory
+from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+from nav_msgs.msg import Odometry
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+from rclpy.task import Future
+from rclpy.timer import Timer
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 
 from gauge_ros.errors import GaugeRosError
 from gauge_ros.estimation.cleaning import one_line
 from gauge_ros.gauge import so3
 from gauge_ros.io.qos import create_quiet_publisher, latched_qos, sensor_qos
+from gauge_ros.model import FreeFloatingModel
+from gauge_ros.model.robots import resolve_robot
 from gauge_ros.nodes.convert import (
+    TrajectoryGoalError,
     array_to_point,
     array_to_vector3,
     duration_to_seconds,
+    joint_tolerances,
     ns_to_stamp,
+    quat_msg_to_wxyz,
     seconds_to_duration,
+    stamp_to_ns,
     trajectory_from_msg,
+    validate_trajectory_goal,
     wxyz_to_quat_msg,
 )
 from gauge_ros.nodes.diagnostics import Diagnostics
 from gauge_ros.nodes.lifecycle import spin_node_main
-from gauge_ros.nodes.params import declare, declare_list, finite_vector
+from gauge_ros.nodes.params import ParamSpec, declare_table, finite_vector
 from gauge_ros.nodes.tf import LinkTF
+
+if TYPE_CHECKING:
+    from gauge_ros.sim import FreeFloatingSim
 
 
 def _parse_payload(text: str):
@@ -87,9 +110,7 @@ class AttitudeError:
     the error angle; Foxglove plots it).  At most ``tf_rate`` per second of stamps; meaningful
     when the gauge node tracks the root link (the default reference frame)."""
 
-    def __init__(self, node):
-        from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
-
+    def __init__(self, node: SimNode) -> None:
         self.node = node
         self.lock = threading.Lock()
         self.truths: dict[int, object] = {}
@@ -101,7 +122,6 @@ class AttitudeError:
         node.create_subscription(
             QuaternionStamped, 'gauge/attitude', self._on_estimate, sensor_qos(), raw=True
         )
-        self._QuaternionStamped = QuaternionStamped
 
     def restart(self) -> None:
         with self.lock:
@@ -117,12 +137,8 @@ class AttitudeError:
                     del self.truths[k]
 
     def _on_estimate(self, data) -> None:
-        from rclpy.serialization import deserialize_message
-
-        from gauge_ros.nodes.convert import quat_msg_to_wxyz, stamp_to_ns
-
         dt = self.node.tf.dt_ns
-        m = deserialize_message(data, self._QuaternionStamped)
+        m = deserialize_message(data, QuaternionStamped)
         ns = stamp_to_ns(m.header.stamp)
         last = self.last_ns
         if dt and last is not None and 0 <= ns - last < dt:
@@ -143,120 +159,109 @@ class AttitudeError:
         self.pub.publish(self.msg)
 
 
+def _frame_name(value: str) -> str | None:
+    return None if value.strip() else 'a frame name cannot be empty'
+
+
+#: the sim's parameters, in declaration order (after ``diagnostics_period``)
+PARAMS = (
+    ParamSpec('robot', '', 'URDF file, bundled robot or example-robot-data name', read_only=True),
+    ParamSpec('timestep', 2e-4, 'RK4 step (s)', range=(1e-7, 1.0), read_only=True),
+    ParamSpec(
+        'gravity',
+        description='world gravity (m/s^2), [] = zero',
+        check=finite_vector(3),
+        read_only=True,
+        list_kind='double',
+    ),
+    ParamSpec(
+        'publish_rate',
+        500.0,
+        'joint_states / imu / ground truth rate (Hz)',
+        range=(1e-3, 1e6),
+        read_only=True,
+        attr='rate',
+    ),
+    ParamSpec(
+        'base_angular_velocity',
+        description='initial base angular velocity (rad/s, root link)',
+        check=finite_vector(3),
+        read_only=True,
+        list_kind='double',
+    ),
+    ParamSpec(
+        'initial_positions',
+        description='initial joint positions (joint order); [] = neutral',
+        read_only=True,
+        list_kind='double',
+    ),
+    ParamSpec(
+        'real_time_factor',
+        1.0,
+        'sim speed / wall clock; 0 = as fast as possible',
+        range=(0.0, 1e6),
+        attr='rtf',
+        on_change='_set_rtf',
+    ),
+    ParamSpec(
+        'publish_clock',
+        True,
+        'publish /clock (rosgraph_msgs/Clock)',
+        read_only=True,
+        attr='publish_clock',
+    ),
+    ParamSpec(
+        'clock_rate',
+        100.0,
+        'Hz of /clock (at most publish_rate; 0 = every joint_states sample)',
+        range=(0.0, 1e6),
+        attr='clock_rate',
+        on_change='_set_clock_rate',
+    ),
+    ParamSpec(
+        'servo_frequency',
+        20.0,
+        'joint servo natural frequency (Hz)',
+        range=(1e-3, 1e4),
+        read_only=True,
+    ),
+    ParamSpec(
+        'world_frame',
+        'world',
+        'frame_id of sim/ground_truth and the parent of the truth TF',
+        check=_frame_name,
+        attr='world_frame',
+        on_change='_set_world_frame',
+    ),
+    ParamSpec(
+        'payload',
+        '',
+        "'LINK,MASS,X,Y,Z': a point mass (kg) welded to LINK at (X, Y, Z) m in its frame, "
+        'unknown to the other nodes ("" = none)',
+        check=_payload_error,
+        read_only=True,
+    ),
+)
+
+
 class SimNode(Node):
     """MuJoCo free-floating robot; see the module docstring."""
 
-    def __init__(self, **node_kwargs):
+    def __init__(self, **node_kwargs: Any) -> None:
         node_kwargs.setdefault('node_name', 'sim')
         super().__init__(**node_kwargs)
-        from nav_msgs.msg import Odometry
-        from rosgraph_msgs.msg import Clock
-        from sensor_msgs.msg import Imu, JointState
-        from std_msgs.msg import String
-        from std_srvs.srv import Trigger
-        from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
-
-        from gauge_ros.model.robots import resolve_robot
-        from gauge_ros.sim import FreeFloatingSim
-
         self.diag = Diagnostics(self)
-        ro = {'read_only': True}
-        robot = declare(
-            self, 'robot', '', 'URDF file, bundled robot or example-robot-data name', **ro
-        )
-        timestep = declare(self, 'timestep', 2e-4, 'RK4 step (s)', range=(1e-7, 1.0), **ro)
-        gravity = declare_list(
-            self,
-            'gravity',
-            'double',
-            'world gravity (m/s^2), [] = zero',
-            check=finite_vector(3),
-            **ro,
-        ) or [0.0, 0.0, 0.0]
-        self.rate = declare(
-            self,
-            'publish_rate',
-            500.0,
-            'joint_states / imu / ground truth rate (Hz)',
-            range=(1e-3, 1e6),
-            **ro,
-        )
-        w0 = declare_list(
-            self,
-            'base_angular_velocity',
-            'double',
-            'initial base angular velocity (rad/s, root link)',
-            check=finite_vector(3),
-            **ro,
-        )
-        q0 = declare_list(
-            self,
-            'initial_positions',
-            'double',
-            'initial joint positions (joint order); [] = neutral',
-            **ro,
-        )
-        self.rtf = declare(
-            self,
-            'real_time_factor',
-            1.0,
-            'sim speed / wall clock; 0 = as fast as possible',
-            range=(0.0, 1e6),
-            on_change=self._set_rtf,
-        )
         self._repace = False
-        self.publish_clock = declare(
-            self, 'publish_clock', True, 'publish /clock (rosgraph_msgs/Clock)', **ro
-        )
-        self.clock_rate = declare(
-            self,
-            'clock_rate',
-            100.0,
-            'Hz of /clock (at most publish_rate; 0 = every joint_states sample)',
-            range=(0.0, 1e6),
-            on_change=self._set_clock_rate,
-        )
-        servo_hz = declare(
-            self,
-            'servo_frequency',
-            20.0,
-            'joint servo natural frequency (Hz)',
-            range=(1e-3, 1e4),
-            **ro,
-        )
-        self.world_frame = declare(
-            self,
-            'world_frame',
-            'world',
-            'frame_id of sim/ground_truth and the parent of the truth TF',
-            check=lambda v: None if v.strip() else 'a frame name cannot be empty',
-            on_change=self._set_world_frame,
-        )
-        payload = declare(
-            self,
-            'payload',
-            '',
-            "'LINK,MASS,X,Y,Z': a point mass (kg) welded to LINK at (X, Y, Z) m in its frame, "
-            'unknown to the other nodes ("" = none)',
-            check=_payload_error,
-            **ro,
-        )
-        if not robot:
+        p = declare_table(self, PARAMS)
+        if not p['robot']:
             raise GaugeRosError(
                 'sim: parameter robot is not set '
                 '(URDF file, bundled name or example-robot-data name)'
             )
-        path = resolve_robot(robot)
+        path = resolve_robot(p['robot'])
         self.urdf_xml = path.read_text(encoding='utf-8')
-        self.sim = FreeFloatingSim(
-            self.urdf_xml,
-            timestep=timestep,
-            gravity=tuple(gravity),
-            base_angular_velocity=w0 if w0 and any(w0) else None,
-            initial_positions=q0 or None,
-            servo_frequency=servo_hz,
-            payload=_parse_payload(payload),
-        )
+        self.sim = self._make_sim(p)
+        timestep = p['timestep']
         self.steps_per_pub = max(1, int(round(1.0 / (self.rate * timestep))))
         self.period = self.steps_per_pub * timestep
         if abs(self.period - 1.0 / self.rate) > 1e-9:
@@ -270,32 +275,9 @@ class SimNode(Node):
         self._n_pub = 0
         self.lock = threading.Lock()
         self.names = list(self.sim.joint_names)
-
-        self.pub_js = create_quiet_publisher(self, JointState, 'joint_states', sensor_qos())
-        self.pub_imu = create_quiet_publisher(self, Imu, 'imu', sensor_qos())
-        self.pub_gt = create_quiet_publisher(self, Odometry, 'sim/ground_truth', sensor_qos())
-        self.pub_desc = create_quiet_publisher(self, String, 'robot_description', latched_qos())
-        self.pub_clock = (
-            create_quiet_publisher(self, Clock, '/clock', 10) if self.publish_clock else None
-        )
-        self.pub_desc.publish(String(data=self.urdf_xml))
-        self.create_subscription(JointTrajectoryMsg, 'joint_trajectory', self._on_trajectory, 10)
-        self.error = AttitudeError(self)
-        self.create_service(Trigger, 'sim/reset', self._on_reset)
-        self.fjt = FollowJointTrajectoryServer(self)
-
-        self.m_js = JointState(name=self.names)
-        self.m_imu = Imu()
-        self.m_imu.header.frame_id = self.sim.root_link
-        self.m_imu.orientation_covariance[0] = -1.0  # no orientation estimate
-        self.m_gt = Odometry()
-        self.m_gt.header.frame_id = self.world_frame
-        self.m_gt.child_frame_id = self.sim.root_link
-        self.m_clock = Clock()
-        self._Clock = Clock
+        self._make_io()
+        self._make_messages()
         # the truth as TF, under frame_prefix (default truth/): world -> truth/<root>, the links
-        from gauge_ros.model import FreeFloatingModel
-
         self.tf = LinkTF(self, default_prefix='truth/', world=self.world_frame)
         self.tf.set_model(FreeFloatingModel.from_urdf_string(self.urdf_xml, source=str(path)))
         self.diag.hardware_id = self.tf.tree.pm.name or self.sim.root_link
@@ -310,7 +292,48 @@ class SimNode(Node):
         # start the simulation when an executor first spins this node (a one-shot wall-clock
         # timer), not in the constructor: composed, the other nodes are still being built
         # (seconds) and would find a backlog of samples they can never catch up with
-        self._start_timer = self.create_timer(0.0, self._start_loop)
+        self._start_timer: Timer | None = self.create_timer(0.0, self._start_loop)
+
+    def _make_sim(self, p: dict[str, Any]) -> FreeFloatingSim:
+        """The MuJoCo model of ``urdf_xml`` with the parameters' start state and payload."""
+        from gauge_ros.sim import FreeFloatingSim  # noqa: PLC0415 - mujoco: only the sim needs it
+
+        w0, q0 = p['base_angular_velocity'], p['initial_positions']
+        return FreeFloatingSim(
+            self.urdf_xml,
+            timestep=p['timestep'],
+            gravity=tuple(p['gravity'] or [0.0, 0.0, 0.0]),
+            base_angular_velocity=w0 if w0 and any(w0) else None,
+            initial_positions=q0 or None,
+            servo_frequency=p['servo_frequency'],
+            payload=_parse_payload(p['payload']),
+        )
+
+    def _make_io(self) -> None:
+        """Publishers (robot_description sent at once), trajectory input, services, action."""
+        self.pub_js = create_quiet_publisher(self, JointState, 'joint_states', sensor_qos())
+        self.pub_imu = create_quiet_publisher(self, Imu, 'imu', sensor_qos())
+        self.pub_gt = create_quiet_publisher(self, Odometry, 'sim/ground_truth', sensor_qos())
+        self.pub_desc = create_quiet_publisher(self, String, 'robot_description', latched_qos())
+        self.pub_clock = (
+            create_quiet_publisher(self, Clock, '/clock', 10) if self.publish_clock else None
+        )
+        self.pub_desc.publish(String(data=self.urdf_xml))
+        self.create_subscription(JointTrajectoryMsg, 'joint_trajectory', self._on_trajectory, 10)
+        self.error = AttitudeError(self)
+        self.create_service(Trigger, 'sim/reset', self._on_reset)
+        self.fjt = FollowJointTrajectoryServer(self)
+
+    def _make_messages(self) -> None:
+        """The output messages, reused sample to sample."""
+        self.m_js = JointState(name=self.names)
+        self.m_imu = Imu()
+        self.m_imu.header.frame_id = self.sim.root_link
+        self.m_imu.orientation_covariance[0] = -1.0  # no orientation estimate
+        self.m_gt = Odometry()
+        self.m_gt.header.frame_id = self.world_frame
+        self.m_gt.child_frame_id = self.sim.root_link
+        self.m_clock = Clock()
 
     # parameters set at run time ------------------------------------------------------------------
     def _set_rtf(self, value: float) -> None:
@@ -446,6 +469,64 @@ class SimNode(Node):
         return super().destroy_node()
 
 
+#: the action server's parameters (declared on the sim node, live ones set on the server)
+FJT_PARAMS = (
+    ParamSpec(
+        'controller_name',
+        'joint_trajectory_controller',
+        'serves <controller_name>/follow_joint_trajectory ("" = no action server)',
+        read_only=True,
+    ),
+    ParamSpec(
+        'controller_joints',
+        description="the controller's joints ([] = all joints of the robot)",
+        read_only=True,
+        list_kind='string',
+    ),
+    ParamSpec(
+        'allow_partial_joints_goal',
+        False,
+        "accept goals naming only some of the controller's joints",
+        attr='allow_partial',
+    ),
+    ParamSpec(
+        'action_monitor_rate',
+        20.0,
+        'Hz of feedback and tolerance checks (from the next goal on)',
+        range=(0.1, 1e4),
+        attr='monitor_rate',
+    ),
+    ParamSpec(
+        'constraints.trajectory',
+        0.0,
+        'default path tolerance, |position error| while moving (rad or m, 0 = none)',
+        range=(0.0, 1e6),
+        attr='path_tol',
+    ),
+    ParamSpec(
+        'constraints.goal',
+        0.0,
+        'default goal tolerance, |position error| at the end (rad or m, 0 = none)',
+        range=(0.0, 1e6),
+        attr='goal_tol',
+    ),
+    ParamSpec(
+        'constraints.stopped_velocity_tolerance',
+        0.01,
+        'default goal velocity tolerance (rad/s or m/s, 0 = none)',
+        range=(0.0, 1e6),
+        attr='stopped_vel',
+    ),
+    ParamSpec(
+        'constraints.goal_time',
+        0.0,
+        's after the last point to reach the goal tolerance (0 = wait)',
+        range=(0.0, 1e6),
+        attr='goal_time',
+    ),
+)
+
+
 class FollowJointTrajectoryServer:
     """``<controller_name>/follow_joint_trajectory`` (control_msgs/action/FollowJointTrajectory)
     served the way ros2_control's joint_trajectory_controller (JTC) does, on the sim's servos.
@@ -472,91 +553,23 @@ class FollowJointTrajectoryServer:
 
     PREEMPTED = 'Current goal cancelled due to new incoming action.'
 
-    def __init__(self, node: SimNode):
-        from control_msgs.action import FollowJointTrajectory
-        from rclpy.action import ActionServer, CancelResponse, GoalResponse
-
+    def __init__(self, node: SimNode) -> None:
         self.node = node
         self.FJT = FollowJointTrajectory
-        ro = {'read_only': True}
-        name = declare(
-            node,
-            'controller_name',
-            'joint_trajectory_controller',
-            'serves <controller_name>/follow_joint_trajectory ("" = no action server)',
-            **ro,
-        )
-        joints = declare_list(
-            node,
-            'controller_joints',
-            'string',
-            "the controller's joints ([] = all joints of the robot)",
-            **ro,
-        )
+        p = declare_table(node, FJT_PARAMS, target=self)
+        joints = p['controller_joints']
         unknown = [j for j in joints if j not in node.names]
         if unknown:
             raise GaugeRosError(f'sim: controller_joints {unknown} are not joints of the robot')
         self.joints = list(joints) or list(node.names)
-
-        def live(attr):
-            return lambda v: setattr(self, attr, float(v) if not isinstance(v, bool) else v)
-
-        self.allow_partial = declare(
-            node,
-            'allow_partial_joints_goal',
-            False,
-            "accept goals naming only some of the controller's joints",
-            on_change=live('allow_partial'),
-        )
-        self.monitor_rate = declare(
-            node,
-            'action_monitor_rate',
-            20.0,
-            'Hz of feedback and tolerance checks (from the next goal on)',
-            range=(0.1, 1e4),
-            on_change=live('monitor_rate'),
-        )
-        tol = {'range': (0.0, 1e6)}
-        self.path_tol = declare(
-            node,
-            'constraints.trajectory',
-            0.0,
-            'default path tolerance, |position error| while moving (rad or m, 0 = none)',
-            on_change=live('path_tol'),
-            **tol,
-        )
-        self.goal_tol = declare(
-            node,
-            'constraints.goal',
-            0.0,
-            'default goal tolerance, |position error| at the end (rad or m, 0 = none)',
-            on_change=live('goal_tol'),
-            **tol,
-        )
-        self.stopped_vel = declare(
-            node,
-            'constraints.stopped_velocity_tolerance',
-            0.01,
-            'default goal velocity tolerance (rad/s or m/s, 0 = none)',
-            on_change=live('stopped_vel'),
-            **tol,
-        )
-        self.goal_time = declare(
-            node,
-            'constraints.goal_time',
-            0.0,
-            's after the last point to reach the goal tolerance (0 = wait)',
-            on_change=live('goal_time'),
-            **tol,
-        )
-        self.active = None  # the executing _TrajectoryGoal
+        self.active: _TrajectoryGoal | None = None  # the executing goal
         self.cols = np.array([node.names.index(j) for j in self.joints], dtype=int)
         self.server = None
-        if name:
+        if p['controller_name']:
             self.server = ActionServer(
                 node,
                 FollowJointTrajectory,
-                f'{name}/follow_joint_trajectory',
+                f'{p["controller_name"]}/follow_joint_trajectory',
                 execute_callback=self._execute,
                 goal_callback=lambda goal: GoalResponse.ACCEPT,
                 cancel_callback=lambda gh: CancelResponse.ACCEPT,
@@ -574,13 +587,6 @@ class FollowJointTrajectoryServer:
         self.node.sim.set_joint_targets({j: float(q_all[i]) for j, i in zip(joints, idx)})
 
     async def _execute(self, goal_handle):
-        from gauge_ros.nodes.convert import (
-            TrajectoryGoalError,
-            joint_tolerances,
-            trajectory_from_msg,
-            validate_trajectory_goal,
-        )
-
         node, R = self.node, self.FJT.Result
         g = goal_handle.request
         result = R()
@@ -639,8 +645,6 @@ class _TrajectoryGoal:
     """One executing FollowJointTrajectory goal: feedback and the tolerance checks (sim time)."""
 
     def __init__(self, server, goal_handle, traj, start, path_tol, goal_tol, goal_time):
-        from rclpy.task import Future
-
         self.server, self.goal_handle, self.traj = server, goal_handle, traj
         self.start, self.path_tol, self.goal_tol = float(start), path_tol, goal_tol
         self.goal_time = float(goal_time)

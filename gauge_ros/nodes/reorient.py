@@ -1,0 +1,311 @@
+"""The execution of a ``reorient`` goal of the planner node (:mod:`gauge_ros.nodes.planner`).
+
+* :class:`ReorientRun` -- one executing goal: feedback ticks, the end of the motion (joint_states
+  stamps, settle time), the result; the rotation so far ``R0^T R`` from the gauge estimate;
+* :class:`MotionMonitor` -- when the joints started moving and came to rest;
+* :class:`GyroRotation` -- ``measure: imu``: the gyro integrated on SO(3) (paper eq. (31) with
+  omega measured);
+* :class:`ControllerGoals` -- ``execution: action``: one FollowJointTrajectory goal per
+  controller, as MoveIt sends a plan.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import TYPE_CHECKING
+
+import numpy as np
+from action_msgs.msg import GoalStatus
+from control_msgs.action import FollowJointTrajectory
+from rclpy.task import Future
+
+from gauge_ros.gauge import so3
+from gauge_ros.nodes.convert import trajectory_goals, wxyz_to_quat_msg
+from gauge_ros_interfaces.action import Reorient
+
+if TYPE_CHECKING:
+    from gauge_ros.nodes.planner import PlannerNode
+
+
+class ReorientRun:
+    """One executing ``reorient`` goal: feedback ticks, the end of the motion, the result.
+
+    The rotation so far is ``R0^T R`` with ``R0`` the gauge estimate stamped at the start of
+    the motion (its stamps may lag the node clock) and ``R`` the latest ``gauge/attitude``;
+    the error is its geodesic distance to the plan's target rotation.
+    """
+
+    def __init__(self, node: PlannerNode, goal_handle, plan):
+        self.node = node
+        self.goal_handle = goal_handle
+        self.duration = plan.duration
+        self.R_target = plan.target_rotation
+        self.t_start = node.now_s()
+        self.t_start_ns = int(self.t_start * 1e9)
+        self.monitor = MotionMonitor(self.t_start_ns, node.rest_velocity)
+        self.done = Future()
+        self.feedback = Reorient.Feedback()
+        self._R0 = None
+        self.controller_goals = None  # ControllerGoals with execution=action
+        self._cancel_t = None  # monotonic time the cancel was forwarded to the controllers
+        self.corrections = 0
+
+    def correction(self, plan):
+        """The run of correction ``plan``: same goal, reference attitude R0 and target."""
+        nxt = ReorientRun(self.node, self.goal_handle, plan)
+        nxt._R0, nxt.R_target = self.reference_attitude(), self.R_target
+        nxt.feedback, nxt.corrections = self.feedback, self.corrections + 1
+        return nxt
+
+    # the attitude ------------------------------------------------------------------------------
+    def reference_attitude(self):
+        """R0: the first gauge estimate stamped at or after the start (None before it came)."""
+        if self._R0 is None:
+            for ns, q in self.node.att_hist:
+                if ns >= self.t_start_ns:
+                    self._R0 = so3.matrix_from_quat(q)
+                    break
+        return self._R0
+
+    def rotation_so_far(self):
+        """R0^T R of the gauge estimate (``measure: imu``: of the integrated gyro), or None
+        while there is none."""
+        gyro = self.node.gyro
+        if gyro is not None:
+            return gyro.rotation()
+        R0 = self.reference_attitude()
+        if R0 is None or self.node.last_att is None:
+            return None
+        return R0.T @ so3.matrix_from_quat(self.node.last_att)
+
+    # feedback ticks ----------------------------------------------------------------------------
+    def tick(self) -> None:
+        """Timer callback (``feedback_rate``): cancel, feedback, and the end of the motion."""
+        if self.done.done():
+            return
+        cg = self.controller_goals
+        if self.goal_handle.is_cancel_requested:
+            if cg is None:
+                self.node.hold_current_joints()
+                self.done.set_result('canceled')
+            elif self._cancel_t is None:
+                cg.cancel()  # forwarded: the controllers hold where the joints are
+                self._cancel_t = time.monotonic()
+            elif cg.settled() or time.monotonic() - self._cancel_t > 5.0:
+                self.done.set_result('canceled')
+            return
+        self._publish_feedback()
+        if cg is not None and cg.failure() is not None:
+            self.done.set_result('controller')
+            return
+        if self._motion_finished():
+            self.done.set_result('done')
+
+    def _publish_feedback(self) -> None:
+        # progress in the simulator's (robot's) time: from the first joint sample that moves,
+        # by the joint_states stamps
+        mon, fb = self.monitor, self.feedback
+        if mon.first_move_ns is not None:
+            el_robot = (mon.last_ns - mon.first_move_ns) * 1e-9
+        else:
+            el_robot = 0.0
+        fb.progress = float(min(max(el_robot / self.duration, 0.0), 1.0))
+        fb.corrections = self.corrections
+        Rs = self.rotation_so_far()
+        if Rs is not None:
+            wxyz_to_quat_msg(so3.quat_from_matrix(Rs), fb.rotation_so_far)
+            fb.error = float(so3.angle_between(Rs, self.R_target))
+        self.goal_handle.publish_feedback(fb)
+
+    def _motion_finished(self) -> bool:
+        """Done once the robot has executed the trajectory in ITS time (joint_states stamps:
+        the sim may start late and run slower than the clock we read), the joints have been
+        at rest for settle_time, and the gauge node's estimate covers that instant.  Gives up
+        waiting 10 s (node clock) after the nominal end."""
+        node, T = self.node, self.duration
+        el = node.now_s() - self.t_start
+        if el < T + node.settle_time:
+            return False
+        if el >= T + node.settle_time + 10.0:
+            node.get_logger().warning(
+                'reorient: no settled end of the motion seen in '
+                'joint_states / gauge/attitude within 10 s'
+            )
+            return True
+        end_ns = self.monitor.end_ns(int(T * 1e9))
+        if end_ns is None:
+            return False
+        settle_ns = int(node.settle_time * 1e9)
+        cg = self.controller_goals
+        if cg is not None and not cg.settled():
+            return False  # execution=action: the controllers' results too
+        return self.monitor.last_ns >= end_ns + settle_ns and node.last_att_ns >= end_ns + settle_ns
+
+    # the result --------------------------------------------------------------------------------
+    def finish(self, outcome: str, result):
+        """Fill ``result`` (final rotation and error), end the goal as ``outcome`` says."""
+        Rs = self.rotation_so_far()
+        if Rs is not None:
+            wxyz_to_quat_msg(so3.quat_from_matrix(Rs), result.final_rotation)
+            result.final_error = float(so3.angle_between(Rs, self.R_target))
+        else:
+            result.final_error = float('nan')
+        if outcome == 'canceled':
+            result.success = False
+            result.message = 'canceled: holding the current joint positions'
+            self.goal_handle.canceled()
+            return result
+        cg = self.controller_goals
+        failure = None if cg is None else cg.failure()
+        if failure is not None:
+            result.success = False
+            result.error_code, result.message = failure
+            self.goal_handle.abort()
+            return result
+        result.success = Rs is not None
+        result.tolerance_met = bool(
+            Rs is not None and result.final_error <= self.node.tolerance_rad
+        )
+        result.message = (
+            f'done, error {math.degrees(result.final_error):.3g} deg '
+            + ('(imu gyro)' if self.node.gyro is not None else '(gauge/attitude estimate)')
+            + (f' after {self.corrections} correction(s)' if self.corrections else '')
+            if Rs is not None
+            else 'done, but no gauge/attitude arrived: error unknown'
+        )
+        self.goal_handle.succeed()
+        return result
+
+
+class GyroRotation:
+    """The base rotation since ``t_start_ns`` from the gyro (``measure: imu``): body rates in
+    the reference frame integrated on SO(3), ``R0^T R = prod exp([omega_k dt_k]x)`` (paper eq.
+    (31) with omega measured instead of predicted from the shape; midpoint of each pair of
+    samples).  Samples stamped before the start are dropped."""
+
+    def __init__(self, t_start_ns: int):
+        self.t_start_ns = t_start_ns
+        self.R = np.eye(3)
+        self.last = None  # (stamp ns, omega) of the previous sample
+        self.samples = 0
+
+    def update(self, ns: int, omega) -> None:
+        if ns < self.t_start_ns or not np.all(np.isfinite(omega)):
+            return
+        if self.last is not None:
+            ns0, w0 = self.last
+            if ns <= ns0:
+                return
+            self.R = self.R @ so3.exp(0.5 * (w0 + omega) * ((ns - ns0) * 1e-9))
+        self.last = (ns, np.asarray(omega, dtype=float))
+        self.samples += 1
+
+    def rotation(self):
+        """R0^T R, or None before the first sample."""
+        return self.R.copy() if self.samples else None
+
+
+class ControllerGoals:
+    """One FollowJointTrajectory goal per controller for one trajectory (as MoveIt sends a
+    plan): sent at once, results collected by callback.  ``failure()``: (error_code, one-line
+    message) of the first controller that rejected or failed its goal, else None."""
+
+    def __init__(self, node: PlannerNode, traj):
+        self.node = node
+        self.handles = {}
+        self.results = {}
+        self._failure = None
+        goals = trajectory_goals(
+            traj,
+            node.controller_map(),
+            node.path_tolerance,
+            node.goal_tolerance,
+            node.goal_time_tolerance,
+        )
+        self.n_goals = len(goals)
+        for c, g in goals.items():
+            fut = node.fjt_client(c).send_goal_async(g)
+            fut.add_done_callback(lambda f, c=c: self._on_response(c, f))
+
+    def _on_response(self, controller, fut) -> None:
+        gh = fut.result()
+        if gh is None or not gh.accepted:
+            self._fail(
+                FollowJointTrajectory.Result.INVALID_GOAL,
+                f'controller {controller} rejected the goal',
+            )
+            return
+        self.handles[controller] = gh
+        gh.get_result_async().add_done_callback(lambda f: self._on_result(controller, f))
+
+    def _on_result(self, controller, fut) -> None:
+        res = fut.result()
+        self.results[controller] = res
+        if res.status == GoalStatus.STATUS_CANCELED:
+            return
+        code = int(res.result.error_code)
+        if code != 0 or res.status != GoalStatus.STATUS_SUCCEEDED:
+            text = ' '.join(str(res.result.error_string).split()) or f'status {res.status}'
+            self._fail(code, f'controller {controller}: error_code {code}: {text}')
+
+    def _fail(self, code: int, message: str) -> None:
+        if self._failure is None:
+            self._failure = (int(code), message)
+            self.node.get_logger().warning(f'reorient: {message}')
+            self.cancel()  # as MoveIt: one controller failed, the others stop too
+
+    def failure(self):
+        return self._failure
+
+    def settled(self) -> bool:
+        """Every goal was answered and every accepted one has its result."""
+        return len(self.handles) + (self._failure is not None) >= self.n_goals and all(
+            c in self.results for c in self.handles
+        )
+
+    def cancel(self) -> None:
+        """Forward a cancel to every controller's goal."""
+        for gh in self.handles.values():
+            gh.cancel_goal_async()
+
+
+class MotionMonitor:
+    """Watches joint_states during a reorient goal (stamps: the robot's time).
+
+    ``first_move_ns``: the first sample after the goal started with a joint faster than
+    ``rest_velocity``; ``last_move_ns``: the latest such sample; ``last_ns``: the latest sample.
+    The motion has ended (``end_ns``) once it started, the nominal duration has passed since,
+    and the joints are at rest: ``max(first_move + T, last_move)``."""
+
+    def __init__(self, t_start_ns: int, rest_velocity: float):
+        self.t_start_ns = int(t_start_ns)
+        self.rest = float(rest_velocity)
+        self.first_move_ns = None
+        self.last_move_ns = None
+        self.last_ns = 0
+        self._prev = None
+
+    def update(self, ns: int, positions, velocities) -> None:
+        if ns < self.t_start_ns:
+            return
+        if len(velocities) == len(positions) and len(velocities):
+            speed = max(abs(v) for v in velocities)
+        elif self._prev is not None and ns > self._prev[0]:
+            dt = (ns - self._prev[0]) * 1e-9
+            speed = max(abs(a - b) for a, b in zip(positions, self._prev[1])) / dt
+        else:
+            speed = 0.0
+        self._prev = (ns, list(positions))
+        if not math.isfinite(speed):
+            return
+        self.last_ns = max(self.last_ns, ns)
+        if speed > self.rest:
+            if self.first_move_ns is None:
+                self.first_move_ns = ns
+            self.last_move_ns = ns
+
+    def end_ns(self, duration_ns: int):
+        if self.first_move_ns is None:
+            return None
+        return max(self.first_move_ns + duration_ns, self.last_move_ns)
