@@ -7,11 +7,11 @@ Run with the venv interpreter: python share/gauge_ros/launch_scripts/estimator.p
 import sys
 
 from gauge_ros.commands.launch import main_script
+from gauge_ros.nodes.ros2_launch import generate
 
 
 def generate_launch_description():
     """`ros2 launch gauge_ros estimator.py` finds this file too: as launch/estimator.launch.py."""
-    from gauge_ros.nodes.ros2_launch import generate
 
     return generate('estimator')
 

@@ -7,11 +7,11 @@ Run with the venv interpreter: python share/gauge_ros/launch_scripts/sim.py --he
 import sys
 
 from gauge_ros.commands.launch import main_script
+from gauge_ros.nodes.ros2_launch import generate
 
 
 def generate_launch_description():
     """`ros2 launch gauge_ros sim.py` finds this file too: the same as launch/sim.launch.py."""
-    from gauge_ros.nodes.ros2_launch import generate
 
     return generate('sim')
 

@@ -12,6 +12,7 @@ parameter YAML), then ``--set NODE.PARAM=VALUE``.  DDS discovery is kept on this
 
 from __future__ import annotations
 
+import argparse
 import sys
 
 from gauge_ros.errors import GaugeRosError
@@ -153,8 +154,9 @@ def _say(text: str) -> None:
 def build_plan(args, log=_say):
     """(plan, mode) for parsed ``args`` of ``gauge-ros launch``: the nodes and parameters of
     :mod:`gauge_ros.nodes.launch_table` (the same table as the ros2 launch files)."""
-    from gauge_ros.nodes.composition import make_plan, merge, parse_set
-    from gauge_ros.nodes.launch_table import (
+    # CLI subcommand: the launcher's modules load when it runs, not for every gauge-ros command
+    from gauge_ros.nodes.composition import make_plan, merge, parse_set  # noqa: PLC0415 - CLI
+    from gauge_ros.nodes.launch_table import (  # noqa: PLC0415 - CLI subcommand
         check_remap,
         default_params_file,
         launch_overrides,
@@ -200,14 +202,14 @@ def build_plan(args, log=_say):
 
 
 def _resolve(spec: str) -> str:
-    from gauge_ros.nodes.launch_table import resolve_robot
+    from gauge_ros.nodes.launch_table import resolve_robot  # noqa: PLC0415 - CLI subcommand
 
     return resolve_robot(spec)
 
 
 def run(args) -> int:
-    from gauge_ros.nodes.composition import run_composed, run_processes
-    from gauge_ros.rosenv import ensure_local_discovery
+    from gauge_ros.nodes.composition import run_composed, run_processes  # noqa: PLC0415 - CLI
+    from gauge_ros.rosenv import ensure_local_discovery  # noqa: PLC0415 - CLI subcommand
 
     ensure_local_discovery(announce=_say)
     plan, mode = build_plan(args)
@@ -225,8 +227,6 @@ def run(args) -> int:
 
 def main_script(target: str, argv=None) -> int:
     """Entry of ``launch_scripts/<target>.py``: same options as ``gauge-ros launch <target>``."""
-    import argparse
-
     parser = argparse.ArgumentParser(prog=f'{target}.py', description=HELP)
     add_arguments(parser)
     args = parser.parse_args([target, *(sys.argv[1:] if argv is None else argv)])

@@ -19,8 +19,12 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import os
+import signal
+import subprocess
 import sys
 import tempfile
+import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +33,7 @@ import yaml
 
 from gauge_ros.errors import GaugeRosError
 from gauge_ros.nodes.launch_table import NODES
+from gauge_ros.nodes.supervisor import ChildSpec, Supervisor, _pdeathsig
 
 #: node key -> (module, class); the key is the node's default name (DESIGN.md, ROS names).
 #: From the one table of nodes, :data:`gauge_ros.nodes.launch_table.NODES`.
@@ -231,7 +236,10 @@ def make_executor(kind: str = 'single', context=None):
 
     (rclpy.experimental.EventsExecutor of kilted 9.1.2 was tried: it stopped delivering
     joint_states after the first few messages here, so it is not offered.)"""
-    from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+    from rclpy.executors import (  # noqa: PLC0415 - rclpy only when composing
+        MultiThreadedExecutor,
+        SingleThreadedExecutor,
+    )
 
     kw = {} if context is None else {'context': context}
     if kind == 'multi':
@@ -239,7 +247,7 @@ def make_executor(kind: str = 'single', context=None):
     if kind == 'single':
         return SingleThreadedExecutor(**kw)
     if kind == 'events':
-        from rclpy.experimental import EventsExecutor
+        from rclpy.experimental import EventsExecutor  # noqa: PLC0415 - rclpy only when composing
 
         return EventsExecutor(**kw)
     raise GaugeRosError(f'unknown executor {kind!r} (choose from {", ".join(EXECUTORS)})')
@@ -256,11 +264,6 @@ SEPARATE_BY_DEFAULT = ()
 def _start_separate(plan: LaunchPlan, names, overrides_dir: str, log):
     """Start the plan's nodes ``names`` as child processes (same parameter files); wait until
     each has created its node (its first output line), at most 20 s."""
-    import subprocess
-    import threading
-
-    from gauge_ros.nodes.supervisor import _pdeathsig
-
     ovr = plan.write_overrides(overrides_dir)
     args = plan.ros_args(ovr)
     procs = []
@@ -294,18 +297,13 @@ def _start_separate(plan: LaunchPlan, names, overrides_dir: str, log):
 
 
 def _wait_separate(procs, timeout: float = 30.0) -> None:
-    import time as _time
-
-    deadline = _time.monotonic() + timeout
+    deadline = time.monotonic() + timeout
     for _name, proc, _th, ready in procs:
-        while not ready.is_set() and _time.monotonic() < deadline and proc.poll() is None:
+        while not ready.is_set() and time.monotonic() < deadline and proc.poll() is None:
             ready.wait(0.05)
 
 
 def _stop_separate(procs, log, timeout: float = 20.0) -> bool:
-    import signal
-    import subprocess
-
     ok = True
     for _name, proc, _th, _ready in procs:
         if proc.poll() is None:
@@ -336,10 +334,15 @@ def run_composed(
     closes with everything).
     SIGINT/SIGTERM only set a flag (:class:`~gauge_ros.nodes.lifecycle.StopFlag`); the spin loop
     ends, node threads (the sim loop) stop, nodes are destroyed, then rclpy shuts down."""
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
+    # rclpy (about 1 s) only when composing: the CLI builds and prints plans without it
+    import rclpy  # noqa: PLC0415 - rclpy only when composing
+    from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415 - rclpy only when composing
 
-    from gauge_ros.nodes.lifecycle import StopFlag, spin_until_stopped, stop_node_threads
+    from gauge_ros.nodes.lifecycle import (  # noqa: PLC0415 - imports rclpy
+        StopFlag,
+        spin_until_stopped,
+        stop_node_threads,
+    )
 
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     stop = StopFlag()
@@ -404,8 +407,6 @@ def run_composed(
 # processes: one node per process under the supervisor
 # --------------------------------------------------------------------------------------------
 def child_specs(plan: LaunchPlan, overrides_dir: str):
-    from gauge_ros.nodes.supervisor import ChildSpec
-
     ovr = plan.write_overrides(overrides_dir)
     args = plan.ros_args(ovr)
     return [
@@ -417,8 +418,6 @@ def child_specs(plan: LaunchPlan, overrides_dir: str):
 def run_processes(
     plan: LaunchPlan, respawn: bool = False, log: Callable[[str], None] = None
 ) -> int:
-    from gauge_ros.nodes.supervisor import Supervisor
-
     with tempfile.TemporaryDirectory(prefix='gauge_ros_launch_') as tmp:
         sup = Supervisor(child_specs(plan, tmp), respawn=respawn, log=log)
         return sup.run()

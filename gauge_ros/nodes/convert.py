@@ -11,6 +11,15 @@ per-sample paths); without one it builds a new message.
 from __future__ import annotations
 
 import numpy as np
+from builtin_interfaces.msg import Duration, Time
+from control_msgs.action import FollowJointTrajectory as FJT
+from control_msgs.msg import JointTolerance
+from geometry_msgs.msg import Point, Quaternion, Vector3
+from trajectory_msgs.msg import JointTrajectory as JT
+from trajectory_msgs.msg import JointTrajectoryPoint
+
+from gauge_ros.errors import BadInputError, UnknownJointError
+from gauge_ros.trajectory import JointTrajectory
 
 
 def stamp_to_ns(stamp) -> int:
@@ -21,8 +30,6 @@ def stamp_to_ns(stamp) -> int:
 def ns_to_stamp(ns: int, stamp=None):
     """int nanoseconds -> builtin_interfaces/Time (written into ``stamp`` when given)."""
     if stamp is None:
-        from builtin_interfaces.msg import Time
-
         stamp = Time()
     stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)
     return stamp
@@ -36,8 +43,6 @@ def duration_to_seconds(d) -> float:
 def seconds_to_duration(t: float, msg=None):
     """float seconds -> builtin_interfaces/Duration (rounded to the nanosecond)."""
     if msg is None:
-        from builtin_interfaces.msg import Duration
-
         msg = Duration()
     msg.sec, msg.nanosec = divmod(int(round(float(t) * 1e9)), 1_000_000_000)
     return msg
@@ -48,7 +53,6 @@ def quat_msg_to_wxyz(q) -> np.ndarray:
 
 
 def wxyz_to_quat_msg(wxyz, msg=None):
-    from geometry_msgs.msg import Quaternion
 
     msg = Quaternion() if msg is None else msg
     msg.w, msg.x, msg.y, msg.z = (float(v) for v in wxyz)
@@ -70,7 +74,6 @@ def vector3_to_array(v) -> np.ndarray:
 
 
 def array_to_vector3(a, msg=None):
-    from geometry_msgs.msg import Vector3
 
     msg = Vector3() if msg is None else msg
     msg.x, msg.y, msg.z = (float(v) for v in a)
@@ -78,7 +81,6 @@ def array_to_vector3(a, msg=None):
 
 
 def array_to_point(a, msg=None):
-    from geometry_msgs.msg import Point
 
     msg = Point() if msg is None else msg
     msg.x, msg.y, msg.z = (float(v) for v in a)
@@ -87,8 +89,6 @@ def array_to_point(a, msg=None):
 
 def trajectory_to_msg(traj, msg=None):
     """gauge_ros JointTrajectory -> trajectory_msgs/JointTrajectory (stamp 0: start now)."""
-    from trajectory_msgs.msg import JointTrajectory as JT
-    from trajectory_msgs.msg import JointTrajectoryPoint
 
     msg = JT() if msg is None else msg
     msg.joint_names = list(traj.joint_names)
@@ -114,8 +114,6 @@ def trajectory_from_msg(msg, joint_names, current_q):
     the current position (prepended at t = 0 with zero velocity).  Raises
     :class:`~gauge_ros.errors.BadInputError` / :class:`~gauge_ros.errors.UnknownJointError`.
     """
-    from gauge_ros.errors import BadInputError, UnknownJointError
-    from gauge_ros.trajectory import JointTrajectory
 
     names = list(msg.joint_names)
     if not names:
@@ -185,7 +183,6 @@ def validate_trajectory_goal(msg, controller_joints, now_ns: int, allow_partial:
       finite (INVALID_GOAL);
     * a non-zero header stamp whose last point lies before ``now_ns`` (OLD_HEADER_TIMESTAMP).
     """
-    from control_msgs.action import FollowJointTrajectory as FJT
 
     bad_joints, bad_goal = FJT.Result.INVALID_JOINTS, FJT.Result.INVALID_GOAL
     names = list(msg.joint_names)
@@ -249,7 +246,6 @@ def joint_tolerances(entries, joint_names, default: tuple[float, float, float]):
     joint of ``joint_names``, JTC's rule: a joint without an entry, or an entry value 0, takes
     ``default``; a negative value is no tolerance (stored as 0 = not checked).  Raises
     :class:`TrajectoryGoalError` (INVALID_JOINTS) for an entry naming an unknown joint."""
-    from control_msgs.action import FollowJointTrajectory as FJT
 
     index = {n: i for i, n in enumerate(joint_names)}
     tol = np.tile(np.asarray(default, dtype=float), (len(joint_names), 1))
@@ -272,10 +268,6 @@ def trajectory_goals(traj, controllers, path_tolerance=0.0, goal_tolerance=0.0, 
     Joints of no controller are left out; a controller with none of the trajectory's joints
     gets no goal.  Position tolerances (rad or m) on every joint; 0 = the controller's
     default."""
-    from control_msgs.action import FollowJointTrajectory as FJT
-    from control_msgs.msg import JointTolerance
-
-    from gauge_ros.trajectory import JointTrajectory
 
     col = {n: i for i, n in enumerate(traj.joint_names)}
     goals = {}

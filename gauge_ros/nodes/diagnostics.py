@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
 from gauge_ros.io.qos import create_quiet_publisher
 from gauge_ros.nodes.params import declare
 
@@ -50,7 +52,6 @@ class Diagnostics:
         log_every: int = 1000,
         input_topic: str | None = None,
     ):
-        from diagnostic_msgs.msg import DiagnosticArray
 
         self.node = node
         self.name = name or f'{node.get_name()}: status'
@@ -142,7 +143,6 @@ class Diagnostics:
 
     # report -----------------------------------------------------------------------------------
     def status(self):
-        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
         st = DiagnosticStatus()
         st.name = self.name
@@ -254,7 +254,6 @@ class InputCheck:
             self.lag_max = lag
 
     def status(self):
-        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
         st = DiagnosticStatus()
         st.name = self.name

@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from gauge_ros.errors import GaugeRosError
 from gauge_ros.paths import config_dir
 
 TARGETS = ('sim', 'estimator')
@@ -131,7 +132,9 @@ def resolve_robot(spec: str) -> str:
     if '/' not in str(spec) and bundled.is_file():
         return str(bundled)
     try:
-        from gauge_ros.model.robots import resolve_robot as resolve
+        from gauge_ros.model.robots import (  # noqa: PLC0415 - numpy, 0.2 s: only to resolve
+            resolve_robot as resolve,
+        )
     except ImportError:  # model layer not installed: pass the spec through, the node resolves it
         return str(spec)
     return str(resolve(spec))
@@ -151,8 +154,6 @@ def default_params_file(robot: str) -> Path | None:
 
 def parse_bool(text: str, what: str) -> bool:
     """A launch argument's 'true'/'false' (also 1/0, yes/no)."""
-    from gauge_ros.errors import GaugeRosError
-
     t = str(text).strip().lower()
     if t in ('true', '1', 'yes', 'on'):
         return True
@@ -163,8 +164,6 @@ def parse_bool(text: str, what: str) -> bool:
 
 def check_remap(rule: str) -> str:
     """``FROM:=TO`` (ROS remapping rule, optionally ``node:FROM:=TO``) or a one-line error."""
-    from gauge_ros.errors import GaugeRosError
-
     src, sep, dst = str(rule).partition(':=')
     if not sep or not src.strip() or not dst.strip() or ' ' in rule:
         raise GaugeRosError(f'--remap {rule!r}: expected FROM:=TO, e.g. joint_states:=/robot/js')

@@ -12,7 +12,16 @@
 
 from __future__ import annotations
 
+import signal
+import sys
+import threading
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+
 from gauge_ros.errors import GaugeRosError
+from gauge_ros.rosenv import ensure_local_discovery
 
 
 class StopFlag:
@@ -23,8 +32,6 @@ class StopFlag:
     while stopping restores the default action, so a third Ctrl-C kills."""
 
     def __init__(self):
-        import signal
-        import threading
 
         self.event = threading.Event()
         self._old = {}
@@ -33,7 +40,6 @@ class StopFlag:
             self._old[sig] = signal.signal(sig, self._on_signal)
 
     def _on_signal(self, signum, frame):
-        import signal
 
         self._count += 1
         self.event.set()
@@ -47,7 +53,6 @@ class StopFlag:
         self.event.set()
 
     def restore(self) -> None:
-        import signal
 
         for sig, h in self._old.items():
             try:
@@ -63,7 +68,6 @@ class BackgroundSpin:
     Errors raised while the context goes down end the thread quietly."""
 
     def __init__(self, executor, timeout_sec: float = 0.05):
-        import threading
 
         self.executor = executor
         self._timeout = timeout_sec
@@ -99,8 +103,6 @@ def spin_until_stopped(executor, stop: StopFlag, timeout_sec: float = 0.1) -> No
     """Spin ``executor`` until ``stop`` is set or the context goes down.  Exceptions raised by a
     take/publish after the stop was requested (the shutdown race) are swallowed; others
     propagate."""
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
 
     while not stop.is_set():
         try:
@@ -122,10 +124,8 @@ def node_executor(context=None):
     ~10 us for EventsExecutor."""
     kw = {} if context is None else {'context': context}
     try:
-        from rclpy.experimental import EventsExecutor
+        from rclpy.experimental import EventsExecutor  # noqa: PLC0415 - optional in rclpy
     except ImportError:
-        from rclpy.executors import SingleThreadedExecutor
-
         return SingleThreadedExecutor(**kw)
     return EventsExecutor(**kw)
 
@@ -135,12 +135,6 @@ def spin_node_main(node_factory, args=None, name: str = 'gauge_ros node') -> int
 
     The signal only sets a flag (:class:`StopFlag`); the main thread then leaves the spin loop,
     stops the node's threads, destroys the node and shuts rclpy down, in that order."""
-    import sys
-
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
-
-    from gauge_ros.rosenv import ensure_local_discovery
 
     ensure_local_discovery(announce=lambda s: print(s, file=sys.stderr, flush=True))
     stop = StopFlag()

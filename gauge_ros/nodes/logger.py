@@ -17,18 +17,27 @@ Parameters:
 
 from __future__ import annotations
 
+import signal
+import sys
 import threading
 import time
 
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.expand_topic_name import expand_topic_name
 from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile
+from rclpy.signals import SignalHandlerOptions
 
 from gauge_ros.errors import GaugeRosError
 from gauge_ros.estimation.cleaning import one_line
 from gauge_ros.io import qos as qosmod
 from gauge_ros.io.msgdefs import message_definition, type_hash
+from gauge_ros.io.serde import message_class
 from gauge_ros.io.writer import BagWriter
 from gauge_ros.nodes.diagnostics import Diagnostics
 from gauge_ros.nodes.params import declare, declare_list
+from gauge_ros.rosenv import ensure_local_discovery
 
 
 def default_bag_path() -> str:
@@ -129,7 +138,6 @@ class LoggerNode(Node):
 
     # ------------------------------------------------------------------ discovery
     def _expand(self, name: str) -> str:
-        from rclpy.expand_topic_name import expand_topic_name
 
         try:
             return expand_topic_name(name, self.get_name(), self.get_namespace())
@@ -163,9 +171,6 @@ class LoggerNode(Node):
         self.diagnostics.bad('topic_skipped', f'{name}: {why}')
 
     def _subscribe(self, name: str, types):
-        from rclpy.qos import HistoryPolicy, QoSProfile
-
-        from gauge_ros.io.serde import message_class
 
         if len(types) != 1:
             raise GaugeRosError(
@@ -275,24 +280,15 @@ def make_executor(context=None):
     ~150 us for the SingleThreadedExecutor (measured here on a 29-joint JointState), which is
     what lets one Python process record 1 kHz joint_states plus every gauge topic."""
     try:
-        from rclpy.experimental import EventsExecutor
+        from rclpy.experimental import EventsExecutor  # noqa: PLC0415 - optional in rclpy
 
         return EventsExecutor(context=context)
     except Exception:
-        from rclpy.executors import SingleThreadedExecutor
-
         return SingleThreadedExecutor(context=context)
 
 
 def run_logger(node_kwargs=None, args=None, announce=print) -> int:
     """Run a LoggerNode until SIGINT/SIGTERM and close its bag cleanly (``gauge-ros record``)."""
-    import signal
-
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-    from rclpy.signals import SignalHandlerOptions
-
-    from gauge_ros.rosenv import ensure_local_discovery
 
     ensure_local_discovery(announce=announce)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -338,7 +334,6 @@ def run_logger(node_kwargs=None, args=None, announce=print) -> int:
 
 
 def main(args=None):
-    import sys
 
     return run_logger(
         args=args if args is not None else sys.argv,

@@ -13,9 +13,13 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
+from std_msgs.msg import String
+
 from gauge_ros.errors import GaugeRosError
 from gauge_ros.estimation.cleaning import one_line
 from gauge_ros.io.qos import latched_qos
+from gauge_ros.model import FreeFloatingModel
+from gauge_ros.model.robots import resolve_robot
 from gauge_ros.nodes.diagnostics import Diagnostics
 from gauge_ros.nodes.params import declare
 
@@ -78,7 +82,6 @@ class RobotModelSource:
             on_change=lambda v: self._changed('_reference_frame', v),
         )
         self.sub = None
-        from std_msgs.msg import String
 
         self.sub = node.create_subscription(String, topic, self._on_topic, latched_qos())
         if not self._from_params():
@@ -91,8 +94,6 @@ class RobotModelSource:
             return True
         if self._urdf_path:
             try:
-                from gauge_ros.model.robots import resolve_robot
-
                 path = Path(resolve_robot(self._urdf_path))
                 xml = path.read_text()
             except Exception as exc:
@@ -163,8 +164,6 @@ class RobotModelSource:
             return  # same description again (transient_local re-delivery)
         self._kwargs_changed = False
         try:
-            from gauge_ros.model import FreeFloatingModel
-
             if not xml or not xml.strip():
                 raise GaugeRosError('empty robot_description')
             model = FreeFloatingModel.from_urdf_string(

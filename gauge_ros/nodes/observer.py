@@ -18,12 +18,23 @@ import time
 from collections import deque
 
 import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import QuaternionStamped
+from nav_msgs.msg import Odometry
+from rclpy.action import ActionClient
+from rclpy.executors import SingleThreadedExecutor
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory
 
 from gauge_ros.gauge import so3
 from gauge_ros.io.qos import latched_qos, sensor_qos
 from gauge_ros.nodes.convert import quat_msg_to_wxyz, stamp_to_ns
 from gauge_ros.nodes.diagnostics import parse_diagnostics
 from gauge_ros.nodes.lifecycle import BackgroundSpin
+from gauge_ros_interfaces.action import Reorient
+from gauge_ros_interfaces.srv import PlanAttitude
 
 
 class Observer:
@@ -53,10 +64,6 @@ class Observer:
         diagnostics: bool = True,
         planner_clients: bool = False,
     ):
-        import rclpy
-        from geometry_msgs.msg import QuaternionStamped
-        from nav_msgs.msg import Odometry
-        from rclpy.executors import SingleThreadedExecutor
 
         self.node = rclpy.create_node(name, context=context, namespace=namespace or None)
         self.lock = threading.Lock()
@@ -72,12 +79,8 @@ class Observer:
         n.create_subscription(QuaternionStamped, 'gauge/attitude', self._on_attitude, qos)
         n.create_subscription(Odometry, 'sim/ground_truth', self._on_truth, qos)
         if diagnostics:
-            from diagnostic_msgs.msg import DiagnosticArray
-
             n.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 50)
         if count_joint_states:
-            from sensor_msgs.msg import JointState
-
             n.create_subscription(JointState, 'joint_states', self._on_joint_states, qos)
         if commands:
             self._create_command_publishers()
@@ -89,9 +92,6 @@ class Observer:
         self.spinner = BackgroundSpin(self.executor)
 
     def _create_command_publishers(self) -> None:
-        from sensor_msgs.msg import JointState
-        from std_msgs.msg import String
-        from trajectory_msgs.msg import JointTrajectory
 
         n = self.node
         self.pub_traj = n.create_publisher(JointTrajectory, 'joint_trajectory', 10)
@@ -99,10 +99,6 @@ class Observer:
         self.pub_desc = n.create_publisher(String, 'robot_description', latched_qos())
 
     def _create_planner_clients(self) -> None:
-        from rclpy.action import ActionClient
-
-        from gauge_ros_interfaces.action import Reorient
-        from gauge_ros_interfaces.srv import PlanAttitude
 
         self.plan = self.node.create_client(PlanAttitude, 'plan_attitude')
         self.reorient = ActionClient(self.node, Reorient, 'reorient')

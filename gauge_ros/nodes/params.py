@@ -27,6 +27,15 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.exceptions import ParameterUninitializedException
+from rclpy.parameter import Parameter
+
 from gauge_ros.errors import GaugeRosError
 from gauge_ros.estimation.cleaning import one_line
 
@@ -70,7 +79,6 @@ class ParamRegistry:
         node.add_post_set_parameters_callback(self._post_set)
 
     def _pre_set(self, params):
-        from rclpy.parameter import Parameter
 
         out = []
         for p in params:
@@ -88,7 +96,6 @@ class ParamRegistry:
         return out
 
     def _on_set(self, params):
-        from rcl_interfaces.msg import SetParametersResult
 
         for p in params:
             spec = self.specs.get(p.name)
@@ -166,7 +173,6 @@ def reject_reason(spec: ParamSpec, value) -> str | None:
 
 
 def _descriptor(description: str, spec: ParamSpec, dynamic_typing: bool = False):
-    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
     d = ParameterDescriptor(
         description=description, read_only=spec.read_only, dynamic_typing=dynamic_typing
@@ -187,7 +193,6 @@ def _descriptor(description: str, spec: ParamSpec, dynamic_typing: bool = False)
 def _coerce_override(node, name: str, kind: str) -> None:
     """An integer override (YAML ``rate: 100``, ``-p rate:=100``) of a float parameter is that
     float, as at run time (rclpy would refuse the type at declaration)."""
-    from rclpy.parameter import Parameter
 
     overrides = getattr(node, '_parameter_overrides', None)
     if not overrides or name not in overrides:
@@ -273,9 +278,6 @@ def declare_list(
     ``kind``: 'string', 'double', 'integer' or 'bool'.  Unset or ``[]`` -> ``[]``.  ``check``
     and ``read_only`` / ``on_change`` as in :func:`declare`.
     """
-    from rcl_interfaces.msg import ParameterDescriptor
-    from rclpy.exceptions import ParameterUninitializedException
-    from rclpy.parameter import Parameter
 
     if not read_only and on_change is None:
         raise ValueError(f'parameter {name}: a live parameter needs on_change (or read_only)')

@@ -9,6 +9,7 @@ full ROS 2 install (they are not wheels).
 
 from __future__ import annotations
 
+from gauge_ros.errors import GaugeRosError
 from gauge_ros.nodes.launch_table import (
     LAUNCH_ARGUMENTS,
     default_params_file,
@@ -26,8 +27,6 @@ def node_specs(target: str, config: dict[str, str]) -> list[dict]:
     ``namespace``, ``parameters`` (files, then the overrides dict)."""
     robot = config.get('robot', '')
     if target == 'sim' and not robot:
-        from gauge_ros.errors import GaugeRosError
-
         raise GaugeRosError('sim.launch.py: robot:=NAME is required (e.g. robot:=falling_cat)')
     names = node_names(
         target,
@@ -56,11 +55,12 @@ def node_specs(target: str, config: dict[str, str]) -> list[dict]:
 
 def generate(target: str):
     """The LaunchDescription of ``target`` ('sim' or 'estimator')."""
-    from launch.actions import DeclareLaunchArgument, OpaqueFunction
-    from launch.substitutions import LaunchConfiguration
-    from launch_ros.actions import Node
+    # launch / launch_ros: only under ros2 launch (not in the wheels' venv)
+    from launch.actions import DeclareLaunchArgument, OpaqueFunction  # noqa: PLC0415 - ros2 launch only
+    from launch.substitutions import LaunchConfiguration  # noqa: PLC0415 - ros2 launch only
+    from launch_ros.actions import Node  # noqa: PLC0415 - ros2 launch only
 
-    from launch import LaunchDescription
+    from launch import LaunchDescription  # noqa: PLC0415 - ros2 launch only
 
     args = LAUNCH_ARGUMENTS[target]
 

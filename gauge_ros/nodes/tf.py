@@ -17,12 +17,18 @@ pose in the parent frame (TF's convention: ``p_parent = R p_child + t``).
 
 from __future__ import annotations
 
+import xml.etree.ElementTree as ET
 from typing import NamedTuple
 
 import numpy as np
+from geometry_msgs.msg import TransformStamped
+from tf2_msgs.msg import TFMessage
 
+from gauge_ros.errors import ModelError
 from gauge_ros.gauge import so3
+from gauge_ros.io.qos import create_quiet_publisher, tf_qos, tf_static_qos
 from gauge_ros.nodes.convert import fill_transform
+from gauge_ros.nodes.params import declare
 
 
 class Transform(NamedTuple):
@@ -34,9 +40,6 @@ class Transform(NamedTuple):
 
 def urdf_joint_tree(urdf_xml: str) -> list[tuple[str, str, str, str]]:
     """(joint, type, parent link, child link) of every joint of a URDF, in file order."""
-    import xml.etree.ElementTree as ET
-
-    from gauge_ros.errors import ModelError
 
     try:
         root = ET.fromstring(urdf_xml)
@@ -61,7 +64,7 @@ class LinkTree:
     """
 
     def __init__(self, model):
-        import pinocchio as pin
+        import pinocchio as pin  # noqa: PLC0415 - pinocchio in the leaf path (link FK)
 
         self.pin = pin
         self.model = model
@@ -157,8 +160,6 @@ class TFMessages:
     """
 
     def __init__(self, edges, frame_prefix: str = ''):
-        from geometry_msgs.msg import TransformStamped
-        from tf2_msgs.msg import TFMessage
 
         self.msg = TFMessage()
         self.msg.transforms = []
@@ -189,10 +190,6 @@ class TFOutput:
     ``frame_prefix`` (put before the link frame names).  Subclasses fill the messages."""
 
     def __init__(self, node, what: str, default_prefix: str = '', static: bool = True):
-        from tf2_msgs.msg import TFMessage
-
-        from gauge_ros.io.qos import create_quiet_publisher, tf_qos, tf_static_qos
-        from gauge_ros.nodes.params import declare
 
         self.node = node
         self.msgs: TFMessages | None = None
