@@ -56,7 +56,10 @@ def node_specs(target: str, config: dict[str, str]) -> list[dict]:
 def generate(target: str):
     """The LaunchDescription of ``target`` ('sim' or 'estimator')."""
     # launch / launch_ros: only under ros2 launch (not in the wheels' venv)
-    from launch.actions import DeclareLaunchArgument, OpaqueFunction  # noqa: PLC0415 - ros2 launch only
+    from launch.actions import (  # noqa: PLC0415 - ros2 launch only
+        DeclareLaunchArgument,
+        OpaqueFunction,
+    )
     from launch.substitutions import LaunchConfiguration  # noqa: PLC0415 - ros2 launch only
     from launch_ros.actions import Node  # noqa: PLC0415 - ros2 launch only
 
