@@ -12,7 +12,6 @@ from gauge_ros.nodes.ros2_launch import generate
 
 def generate_launch_description():
     """`ros2 launch gauge_ros estimator.py` finds this file too: as launch/estimator.launch.py."""
-
     return generate('estimator')
 
 

@@ -12,7 +12,6 @@ from gauge_ros.nodes.ros2_launch import generate
 
 def generate_launch_description():
     """`ros2 launch gauge_ros sim.py` finds this file too: the same as launch/sim.launch.py."""
-
     return generate('sim')
 
 

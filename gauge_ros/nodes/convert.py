@@ -10,6 +10,9 @@ per-sample paths); without one it builds a new message.
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
 from control_msgs.action import FollowJointTrajectory as FJT
@@ -22,44 +25,46 @@ from gauge_ros.errors import BadInputError, UnknownJointError
 from gauge_ros.trajectory import JointTrajectory
 
 
-def stamp_to_ns(stamp) -> int:
+def stamp_to_ns(stamp: Time) -> int:
     """builtin_interfaces/Time -> int nanoseconds."""
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
-def ns_to_stamp(ns: int, stamp=None):
-    """int nanoseconds -> builtin_interfaces/Time (written into ``stamp`` when given)."""
+def ns_to_stamp(ns: int, stamp: Time | None = None) -> Time:
+    """Integer nanoseconds -> builtin_interfaces/Time (written into ``stamp`` when given)."""
     if stamp is None:
         stamp = Time()
     stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)
     return stamp
 
 
-def duration_to_seconds(d) -> float:
+def duration_to_seconds(d: Duration) -> float:
     """builtin_interfaces/Duration -> float seconds."""
     return d.sec + d.nanosec * 1e-9
 
 
-def seconds_to_duration(t: float, msg=None):
-    """float seconds -> builtin_interfaces/Duration (rounded to the nanosecond)."""
+def seconds_to_duration(t: float, msg: Duration | None = None) -> Duration:
+    """Seconds -> builtin_interfaces/Duration (rounded to the nanosecond)."""
     if msg is None:
         msg = Duration()
     msg.sec, msg.nanosec = divmod(int(round(float(t) * 1e9)), 1_000_000_000)
     return msg
 
 
-def quat_msg_to_wxyz(q) -> np.ndarray:
+def quat_msg_to_wxyz(q: Quaternion) -> np.ndarray:
+    """geometry_msgs/Quaternion (x, y, z, w) -> array (w, x, y, z)."""
     return np.array([q.w, q.x, q.y, q.z], dtype=float)
 
 
-def wxyz_to_quat_msg(wxyz, msg=None):
+def wxyz_to_quat_msg(wxyz: Iterable[float], msg: Quaternion | None = None) -> Quaternion:
+    """Quaternion (w, x, y, z) -> geometry_msgs/Quaternion (written into ``msg`` when given)."""
 
     msg = Quaternion() if msg is None else msg
     msg.w, msg.x, msg.y, msg.z = (float(v) for v in wxyz)
     return msg
 
 
-def fill_transform(msg, translation, rotation_wxyz) -> None:
+def fill_transform(msg: Any, translation: Iterable[float], rotation_wxyz: Iterable[float]) -> None:
     """geometry_msgs/Transform <- translation (3,) and quaternion wxyz (stored x, y, z, w)."""
     x, y, z = (float(v) for v in translation)
     tr = msg.translation
@@ -69,27 +74,29 @@ def fill_transform(msg, translation, rotation_wxyz) -> None:
     r.x, r.y, r.z, r.w = qx, qy, qz, w
 
 
-def vector3_to_array(v) -> np.ndarray:
+def vector3_to_array(v: Vector3) -> np.ndarray:
+    """geometry_msgs/Vector3 -> array (3,)."""
     return np.array([v.x, v.y, v.z], dtype=float)
 
 
-def array_to_vector3(a, msg=None):
+def array_to_vector3(a: Iterable[float], msg: Vector3 | None = None) -> Vector3:
+    """Array (3,) -> geometry_msgs/Vector3 (written into ``msg`` when given)."""
 
     msg = Vector3() if msg is None else msg
     msg.x, msg.y, msg.z = (float(v) for v in a)
     return msg
 
 
-def array_to_point(a, msg=None):
+def array_to_point(a: Iterable[float], msg: Point | None = None) -> Point:
+    """Array (3,) -> geometry_msgs/Point (written into ``msg`` when given)."""
 
     msg = Point() if msg is None else msg
     msg.x, msg.y, msg.z = (float(v) for v in a)
     return msg
 
 
-def trajectory_to_msg(traj, msg=None):
+def trajectory_to_msg(traj: JointTrajectory, msg: JT | None = None) -> JT:
     """gauge_ros JointTrajectory -> trajectory_msgs/JointTrajectory (stamp 0: start now)."""
-
     msg = JT() if msg is None else msg
     msg.joint_names = list(traj.joint_names)
     pts = []
@@ -106,7 +113,9 @@ def trajectory_to_msg(traj, msg=None):
     return msg
 
 
-def trajectory_from_msg(msg, joint_names, current_q):
+def trajectory_from_msg(
+    msg: JT, joint_names: Sequence[str], current_q: Sequence[float] | np.ndarray
+) -> tuple[JointTrajectory, int]:
     """trajectory_msgs/JointTrajectory -> (gauge_ros.trajectory.JointTrajectory, start stamp ns).
 
     ``joint_names``: the robot's joints (``current_q`` in that order).  Like
@@ -114,7 +123,6 @@ def trajectory_from_msg(msg, joint_names, current_q):
     the current position (prepended at t = 0 with zero velocity).  Raises
     :class:`~gauge_ros.errors.BadInputError` / :class:`~gauge_ros.errors.UnknownJointError`.
     """
-
     names = list(msg.joint_names)
     if not names:
         raise BadInputError('joint_trajectory without joint_names')
@@ -165,12 +173,14 @@ class TrajectoryGoalError(ValueError):
     ``code`` is the FollowJointTrajectory.Result error code (INVALID_JOINTS, INVALID_GOAL,
     OLD_HEADER_TIMESTAMP), the message the one-line ``error_string``."""
 
-    def __init__(self, code: int, message: str):
+    def __init__(self, code: int, message: str) -> None:
         super().__init__(message)
         self.code = int(code)
 
 
-def validate_trajectory_goal(msg, controller_joints, now_ns: int, allow_partial: bool = False):
+def validate_trajectory_goal(
+    msg: JT, controller_joints: Sequence[str], now_ns: int, allow_partial: bool = False
+) -> int:
     """Check a trajectory_msgs/JointTrajectory of a FollowJointTrajectory goal by
     joint_trajectory_controller's rules (``validate_trajectory_msg``); raise
     :class:`TrajectoryGoalError` with the JTC error code, else return the start stamp (ns,
@@ -183,7 +193,6 @@ def validate_trajectory_goal(msg, controller_joints, now_ns: int, allow_partial:
       finite (INVALID_GOAL);
     * a non-zero header stamp whose last point lies before ``now_ns`` (OLD_HEADER_TIMESTAMP).
     """
-
     bad_joints, bad_goal = FJT.Result.INVALID_JOINTS, FJT.Result.INVALID_GOAL
     names = list(msg.joint_names)
     if not names:
@@ -241,12 +250,15 @@ def validate_trajectory_goal(msg, controller_joints, now_ns: int, allow_partial:
     return start_ns
 
 
-def joint_tolerances(entries, joint_names, default: tuple[float, float, float]):
+def joint_tolerances(
+    entries: Iterable[JointTolerance],
+    joint_names: Sequence[str],
+    default: tuple[float, float, float],
+) -> np.ndarray:
     """control_msgs/JointTolerance[] -> (n, 3) array (position, velocity, acceleration) per
     joint of ``joint_names``, JTC's rule: a joint without an entry, or an entry value 0, takes
     ``default``; a negative value is no tolerance (stored as 0 = not checked).  Raises
     :class:`TrajectoryGoalError` (INVALID_JOINTS) for an entry naming an unknown joint."""
-
     index = {n: i for i, n in enumerate(joint_names)}
     tol = np.tile(np.asarray(default, dtype=float), (len(joint_names), 1))
     for e in entries:
@@ -262,13 +274,18 @@ def joint_tolerances(entries, joint_names, default: tuple[float, float, float]):
     return tol
 
 
-def trajectory_goals(traj, controllers, path_tolerance=0.0, goal_tolerance=0.0, goal_time=0.0):
+def trajectory_goals(
+    traj: JointTrajectory,
+    controllers: Mapping[str, Sequence[str]],
+    path_tolerance: float = 0.0,
+    goal_tolerance: float = 0.0,
+    goal_time: float = 0.0,
+) -> dict[str, Any]:
     """gauge_ros JointTrajectory -> {controller: FollowJointTrajectory.Goal}, one goal per
     controller with its joints (as MoveIt splits a plan); ``controllers``: {name: [joints]}.
     Joints of no controller are left out; a controller with none of the trajectory's joints
     gets no goal.  Position tolerances (rad or m) on every joint; 0 = the controller's
     default."""
-
     col = {n: i for i, n in enumerate(traj.joint_names)}
     goals = {}
     for name, joints in controllers.items():

@@ -22,8 +22,11 @@ callback.
 from __future__ import annotations
 
 import time
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+from rclpy.timer import Timer
 
 from gauge_ros.io.qos import create_quiet_publisher
 from gauge_ros.nodes.params import declare
@@ -46,13 +49,12 @@ class Diagnostics:
 
     def __init__(
         self,
-        node,
+        node: Node,
         name: str | None = None,
         hardware_id: str = '',
         log_every: int = 1000,
         input_topic: str | None = None,
     ):
-
         self.node = node
         self.name = name or f'{node.get_name()}: status'
         self.hardware_id = hardware_id
@@ -67,7 +69,7 @@ class Diagnostics:
         self._bad_mark = 0
         self._array_type = DiagnosticArray
         self.pub = create_quiet_publisher(node, DiagnosticArray, '/diagnostics', 10)
-        self.timer = None
+        self.timer: Timer | None = None
         self._set_period(
             declare(
                 node,
@@ -91,6 +93,7 @@ class Diagnostics:
 
     # counting -------------------------------------------------------------------------------
     def tick(self) -> None:
+        """Count a good message (no input checks)."""
         self.good += 1
 
     def sample(self, t_ns: int) -> None:
@@ -111,6 +114,8 @@ class Diagnostics:
             inp.lag(t_ns)
 
     def bad(self, kind: str, detail: str = '') -> None:
+        """Count a rejected message of ``kind``; log the first and every ``log_every``-th;
+        the first of a new kind is reported at once."""
         n = self.counts.get(kind, 0) + 1
         self.counts[kind] = n
         if detail:
@@ -124,16 +129,19 @@ class Diagnostics:
         if n == 1:
             self.publish()
 
-    def set(self, key: str, value) -> None:
+    def set(self, key: str, value: Any) -> None:
+        """A named value of the report (a float with 6 significant digits)."""
         if isinstance(value, float):
             value = f'{value:.6g}'
         self.values[key] = str(value)
 
     @property
     def total_bad(self) -> int:
+        """Bad messages of every kind."""
         return sum(self.counts.values())
 
     def rate(self) -> float:
+        """Good messages per second (wall clock) since the previous call."""
         now, n = time.monotonic(), self.good
         t0, n0 = self._rate_mark
         if now - t0 > 1e-3:
@@ -142,8 +150,8 @@ class Diagnostics:
         return self._rate
 
     # report -----------------------------------------------------------------------------------
-    def status(self):
-
+    def status(self) -> DiagnosticStatus:
+        """The ``<node>: status`` task: WARN while waiting or after new bad messages."""
         st = DiagnosticStatus()
         st.name = self.name
         st.hardware_id = self.hardware_id
@@ -174,6 +182,7 @@ class Diagnostics:
         return st
 
     def publish(self) -> None:
+        """Publish the report on /diagnostics (nothing when the context is shutting down)."""
         try:
             arr = self._array_type()
             arr.header.stamp = self.node.get_clock().now().to_msg()
@@ -190,7 +199,7 @@ class InputCheck:
     sampled input of a node, plus a stamp-gap check; reported as ``<node>: <topic> topic
     status``.  Rates and lags are on the node clock (sim time under ``use_sim_time``)."""
 
-    def __init__(self, diag: Diagnostics, topic: str):
+    def __init__(self, diag: Diagnostics, topic: str) -> None:
         node = diag.node
         self.diag = diag
         self.node = node
@@ -199,8 +208,8 @@ class InputCheck:
         self.gap_max_ns = 0
         self.gaps = 0
         self.gaps_total = 0
-        self.lag_min = None
-        self.lag_max = None
+        self.lag_min: float | None = None
+        self.lag_max: float | None = None
         self.late = 0
         self.early = 0
         self._mark: tuple[int, int] | None = None  # (node clock ns, samples) at the last report
@@ -247,14 +256,15 @@ class InputCheck:
         self.max_gap_ns = int(round(self.max_gap * 1e9))
 
     def lag(self, t_ns: int) -> None:
+        """Record the stamp lag ``now - t_ns`` (node clock) for the next report."""
         lag = (self.node.get_clock().now().nanoseconds - t_ns) * 1e-9
         if self.lag_min is None or lag < self.lag_min:
             self.lag_min = lag
         if self.lag_max is None or lag > self.lag_max:
             self.lag_max = lag
 
-    def status(self):
-
+    def status(self) -> DiagnosticStatus:
+        """The ``<node>: <topic> topic status`` task (frequency, stamp lag, gaps)."""
         st = DiagnosticStatus()
         st.name = self.name
         st.hardware_id = self.diag.hardware_id
@@ -334,7 +344,7 @@ class InputCheck:
         return st
 
 
-def parse_diagnostics(msg, name_contains: str = '') -> dict[str, dict[str, str]]:
+def parse_diagnostics(msg: DiagnosticArray, name_contains: str = '') -> dict[str, dict[str, str]]:
     """DiagnosticArray -> {status name: {key: value, 'level': .., 'message': ..,
     'hardware_id': ..}} (tests, tools)."""
     out = {}

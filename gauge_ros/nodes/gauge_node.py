@@ -41,11 +41,13 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
+from numpy.typing import ArrayLike
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from sensor_msgs.msg import Imu, JointState
@@ -68,6 +70,11 @@ from gauge_ros.nodes.shape_estimator import STRICT_JOINTS, make_mapper, report_i
 from gauge_ros.nodes.tf import LinkTree, WorldTF, world_to_root
 from gauge_ros_interfaces.msg import GaugeState, ShapeState
 from gauge_ros_interfaces.srv import SetAngularMomentum
+
+if TYPE_CHECKING:
+    from gauge_ros.estimation.fusion import GyroFusion
+    from gauge_ros.model import FreeFloatingModel
+    from gauge_ros.model.robot import GaugeTerms
 
 _POS_VAR = 1e6  # position / linear velocity are not estimated: huge variance in Odometry
 
@@ -255,13 +262,27 @@ IMU_STAGE_PARAMS = (
 class GaugeNode(Node):
     """Predicted attitude from the shape motion; see the module docstring."""
 
+    # set from the parameter tables (INPUT, PARAMS, IMU_STAGE_PARAMS)
+    input: str
+    use_imu: bool
+    gyro_noise_density: float
+    gyro_bias_random_walk: float
+    gyro_bias_std: float
+    imu_rate: float
+    imu_link: str
+    shape_rate_noise: float
+    imu_outlier_nis: float
+    odom_frame: str
+    publish_state: bool
+    monitor_rate: float
+    strict_joints: bool
+
     def __init__(self, **node_kwargs: Any) -> None:
         node_kwargs.setdefault('node_name', 'gauge')
         super().__init__(**node_kwargs)
         declare_table(self, (INPUT,))
         self.diag = Diagnostics(self, input_topic=self.input)
         self.models: RobotModelSource | None = None
-        self.integrator: AttitudeIntegrator | None = None
         self.pub_state: Publisher | None = None
         p = declare_table(self, PARAMS)
         self.imu_mode = p['imu_mode'] if self.use_imu else 'off'
@@ -274,7 +295,7 @@ class GaugeNode(Node):
         # the joint_states path is estimation.stream's (what replay --midpoints causal runs); its
         # integrator, stamp guard and velocity fallback are the node's (shape_state too)
         self.joints = JointStateStream(self._clock_ns, angular_momentum=self.L0)
-        self.integrator = self.joints.integrator
+        self.integrator: AttitudeIntegrator = self.joints.integrator
         p.update(declare_table(self, IMU_STAGE_PARAMS))
         self._imu_topic = self.resolve_topic_name('imu')
         self._imu_pub_checked = -1e9
@@ -356,7 +377,7 @@ class GaugeNode(Node):
         return self.get_clock().now().nanoseconds
 
     # model -------------------------------------------------------------------------------------
-    def _on_model(self, model) -> None:
+    def _on_model(self, model: FreeFloatingModel) -> None:
         self.mapper = make_mapper(self, model, self.strict_joints, self.mapper)
         self.joints.set_model(model, self.mapper)
         self.frame = model.reference_frame
@@ -385,7 +406,7 @@ class GaugeNode(Node):
     def _set_aux_rate(self, rate: float) -> None:
         self.aux_dt_ns = int(1e9 / rate) if rate > 0 else 0
 
-    def _set_L_param(self, L) -> None:
+    def _set_L_param(self, L: list[float]) -> None:
         self.L0 = np.array(L, dtype=float) if L else np.zeros(3)
         self.imu.set_parameter_momentum(L)
 
@@ -436,7 +457,7 @@ class GaugeNode(Node):
         return self.imu.attitude
 
     # inputs ------------------------------------------------------------------------------------
-    def _on_imu(self, msg) -> None:
+    def _on_imu(self, msg: Imu) -> None:
         self.imu.imu(
             stamp_to_ns(msg.header.stamp),
             vector3_to_array(msg.angular_velocity),
@@ -444,7 +465,7 @@ class GaugeNode(Node):
             self._clock_ns,
         )
 
-    def _on_joint_states(self, js) -> None:
+    def _on_joint_states(self, js: JointState) -> None:
         try:  # guard, mapper, velocity, centroidal map (JointStateStream.sample)
             s = self.joints.sample(stamp_to_ns(js.header.stamp), js.name, js.position, js.velocity)
         except Exception as exc:
@@ -462,7 +483,7 @@ class GaugeNode(Node):
             s.qdot,
         )
 
-    def _on_shape_state(self, msg) -> None:
+    def _on_shape_state(self, msg: ShapeState) -> None:
         self.diag.waiting = None
         try:
             t_ns = self.guard.check(stamp_to_ns(msg.header.stamp))
@@ -491,7 +512,17 @@ class GaugeNode(Node):
         self._step(msg.header.stamp, t_ns, Omega, I, Ls, None, msg.positions, msg.velocities)
 
     # the hot path ------------------------------------------------------------------------------
-    def _step(self, stamp, t_ns, Omega, I, Ls, terms, q, qdot) -> None:
+    def _step(
+        self,
+        stamp: Time,
+        t_ns: int,
+        Omega: np.ndarray,
+        I: np.ndarray,
+        Ls: np.ndarray,
+        terms: GaugeTerms | None,
+        q: ArrayLike,
+        qdot: ArrayLike | None,
+    ) -> None:
         if self.mapper is not None and self.mapper.last_ignored:
             report_ignored(self.diag, self.mapper)
         try:  # the imu latch / fusion or the plain integrator (estimation.imu_stream)
@@ -552,8 +583,8 @@ class GaugeNode(Node):
         if self.publish_state and self.pub_state is not None:
             self._publish_state(stamp, Omega, om, (w, x, y, z), I, Ls, terms, q, qdot)
 
-    def _publish_tf(self, stamp, terms, q) -> None:
-        """world -> root link: the estimated attitude with the CoM at the origin (eq. (1))."""
+    def _publish_tf(self, stamp: Time, terms: GaugeTerms | None, q: ArrayLike) -> None:
+        """Publish world -> root link: the estimated attitude, CoM at the origin (eq. (1))."""
         R = self.attitude
         if terms is None:
             Rw, pw = world_to_root(R, self._shape_com)
@@ -563,7 +594,18 @@ class GaugeNode(Node):
             Rw, pw = world_to_root(R, terms.com, *self.tree.root_in_reference(q))
         self.tf.publish(stamp, Rw, pw)
 
-    def _publish_state(self, stamp, Omega, om, quat, I, Ls, terms, q, qdot) -> None:
+    def _publish_state(
+        self,
+        stamp: Time,
+        Omega: np.ndarray,
+        om: list[float],
+        quat: tuple[float, float, float, float],
+        I: np.ndarray,
+        Ls: np.ndarray,
+        terms: GaugeTerms | None,
+        q: ArrayLike,
+        qdot: ArrayLike | None,
+    ) -> None:
         s = self.m_state
         s.header.stamp = stamp
         o = s.omega_gauge
@@ -601,7 +643,9 @@ class GaugeNode(Node):
         ):
             self._last_monitor = now
             try:
-                self._kin_shape = float(self.models.model.bodies(q, qdot).shape_kinetic_energy())
+                model = self.models.model
+                assert model is not None  # terms come from it
+                self._kin_shape = float(model.bodies(q, qdot).shape_kinetic_energy())
             except Exception as exc:
                 self._kin_shape = math.nan
                 self.diag.set('monitor_error', one_line(exc))
@@ -611,10 +655,11 @@ class GaugeNode(Node):
             s.inertia_condition = condition_number(I)
         if terms is not None:
             s.connection = terms.connection.ravel().tolist()
-        self.pub_state.publish(s)
+        if self.pub_state is not None:  # checked by the caller
+            self.pub_state.publish(s)
 
     # services ----------------------------------------------------------------------------------
-    def _on_reset(self, request, response):
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Any:
         self._reset_state()
         response.success = True
         response.message = 'attitude reset to identity; angular momentum ' + (
@@ -627,7 +672,9 @@ class GaugeNode(Node):
         self.get_logger().info(response.message)
         return response
 
-    def _on_set_L(self, request, response):
+    def _on_set_L(
+        self, request: SetAngularMomentum.Request, response: SetAngularMomentum.Response
+    ) -> Any:
         L = vector3_to_array(request.angular_momentum)
         if not np.isfinite(L).all():
             response.success, response.message = False, 'angular_momentum must be finite'
@@ -644,7 +691,7 @@ class GaugeNode(Node):
         self.get_logger().info(response.message)
         return response
 
-    def _fusion_diag(self, fu) -> None:
+    def _fusion_diag(self, fu: GyroFusion) -> None:
         """The filter's state and counts on /diagnostics."""
         d = self.diag
         d.set('imu_mode', 'fuse')
@@ -671,7 +718,8 @@ class GaugeNode(Node):
         self.diag.set('imu_latched', self.imu_latched)
 
 
-def main(args=None) -> int:
+def main(args: list[str] | None = None) -> int:
+    """``gauge`` executable: spin a GaugeNode until Ctrl-C / SIGTERM."""
     return spin_node_main(GaugeNode, args, 'gauge')
 
 

@@ -15,9 +15,14 @@ from __future__ import annotations
 import signal
 import sys
 import threading
+from collections.abc import Callable, Iterable
+from types import FrameType
+from typing import Any
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.context import Context
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from gauge_ros.errors import GaugeRosError
@@ -31,29 +36,29 @@ class StopFlag:
     convert call argument '0' to Python object`` tracebacks at shutdown.)  A second signal
     while stopping restores the default action, so a third Ctrl-C kills."""
 
-    def __init__(self):
-
+    def __init__(self) -> None:
         self.event = threading.Event()
-        self._old = {}
+        self._old: dict[int, Any] = {}
         self._count = 0
         for sig in (signal.SIGINT, signal.SIGTERM):
             self._old[sig] = signal.signal(sig, self._on_signal)
 
-    def _on_signal(self, signum, frame):
-
+    def _on_signal(self, signum: int, frame: FrameType | None) -> None:
         self._count += 1
         self.event.set()
         if self._count >= 2:
             signal.signal(signum, signal.SIG_DFL)
 
     def is_set(self) -> bool:
+        """A stop was requested."""
         return self.event.is_set()
 
     def set(self) -> None:
+        """Request the stop (as a signal does)."""
         self.event.set()
 
     def restore(self) -> None:
-
+        """Put the previous SIGINT/SIGTERM handlers back."""
         for sig, h in self._old.items():
             try:
                 signal.signal(sig, h)
@@ -67,15 +72,14 @@ class BackgroundSpin:
 
     Errors raised while the context goes down end the thread quietly."""
 
-    def __init__(self, executor, timeout_sec: float = 0.05):
-
+    def __init__(self, executor: Executor, timeout_sec: float = 0.05) -> None:
         self.executor = executor
         self._timeout = timeout_sec
         self._stop = False
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
 
-    def _run(self):
+    def _run(self) -> None:
         while not self._stop:
             try:
                 self.executor.spin_once(timeout_sec=self._timeout)
@@ -83,11 +87,12 @@ class BackgroundSpin:
                 return
 
     def stop(self, join_timeout: float = 2.0) -> None:
+        """End the spin loop and join the thread (at most ``join_timeout`` s)."""
         self._stop = True
         self.thread.join(join_timeout)
 
 
-def stop_node_threads(nodes) -> None:
+def stop_node_threads(nodes: Iterable[Node]) -> None:
     """Call ``node.stop()`` where a node has one (its own threads, e.g. the sim loop), so they end
     before any node is destroyed; errors there never block the shutdown."""
     for node in nodes:
@@ -99,11 +104,10 @@ def stop_node_threads(nodes) -> None:
                 pass
 
 
-def spin_until_stopped(executor, stop: StopFlag, timeout_sec: float = 0.1) -> None:
+def spin_until_stopped(executor: Executor, stop: StopFlag, timeout_sec: float = 0.1) -> None:
     """Spin ``executor`` until ``stop`` is set or the context goes down.  Exceptions raised by a
     take/publish after the stop was requested (the shutdown race) are swallowed; others
     propagate."""
-
     while not stop.is_set():
         try:
             executor.spin_once(timeout_sec=timeout_sec)
@@ -115,14 +119,14 @@ def spin_until_stopped(executor, stop: StopFlag, timeout_sec: float = 0.1) -> No
             raise
 
 
-def node_executor(context=None):
+def node_executor(context: Context | None = None) -> Executor:
     """The executor of a single-node process: rclpy's EventsExecutor (``rclpy.experimental``),
     as the composed launcher uses; SingleThreadedExecutor where this rclpy has none.
 
     SingleThreadedExecutor rebuilds its wait set (every subscription, timer, service and QoS
     event handler of the node) for every callback it runs: ~150 us of the 1 kHz path, against
     ~10 us for EventsExecutor."""
-    kw = {} if context is None else {'context': context}
+    kw: dict[str, Any] = {} if context is None else {'context': context}
     try:
         from rclpy.experimental import EventsExecutor  # noqa: PLC0415 - optional in rclpy
     except ImportError:
@@ -130,12 +134,13 @@ def node_executor(context=None):
     return EventsExecutor(**kw)
 
 
-def spin_node_main(node_factory, args=None, name: str = 'gauge_ros node') -> int:
+def spin_node_main(
+    node_factory: Callable[[], Node], args: list[str] | None = None, name: str = 'gauge_ros node'
+) -> int:
     """``main()`` of a node module: LOCALHOST discovery, init, spin until Ctrl-C/SIGTERM, exit.
 
     The signal only sets a flag (:class:`StopFlag`); the main thread then leaves the spin loop,
     stops the node's threads, destroys the node and shuts rclpy down, in that order."""
-
     ensure_local_discovery(announce=lambda s: print(s, file=sys.stderr, flush=True))
     stop = StopFlag()
     rclpy.init(

@@ -138,7 +138,6 @@ class LoggerNode(Node):
 
     # ------------------------------------------------------------------ discovery
     def _expand(self, name: str) -> str:
-
         try:
             return expand_topic_name(name, self.get_name(), self.get_namespace())
         except Exception:
@@ -171,7 +170,6 @@ class LoggerNode(Node):
         self.diagnostics.bad('topic_skipped', f'{name}: {why}')
 
     def _subscribe(self, name: str, types):
-
         if len(types) != 1:
             raise GaugeRosError(
                 f'{len(types)} types on one topic ({", ".join(types)}); not recorded'
@@ -289,7 +287,6 @@ def make_executor(context=None):
 
 def run_logger(node_kwargs=None, args=None, announce=print) -> int:
     """Run a LoggerNode until SIGINT/SIGTERM and close its bag cleanly (``gauge-ros record``)."""
-
     ensure_local_discovery(announce=announce)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
@@ -334,7 +331,6 @@ def run_logger(node_kwargs=None, args=None, announce=print) -> int:
 
 
 def main(args=None):
-
     return run_logger(
         args=args if args is not None else sys.argv,
         announce=lambda s: print(s, file=sys.stderr, flush=True),

@@ -12,7 +12,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
+from rclpy.node import Node
+from rclpy.timer import Timer
 from std_msgs.msg import String
 
 from gauge_ros.errors import GaugeRosError
@@ -41,24 +44,24 @@ class RobotModelSource:
 
     def __init__(
         self,
-        node,
-        on_model: Callable,
+        node: Node,
+        on_model: Callable[[FreeFloatingModel], None],
         diagnostics: Diagnostics | None = None,
         topic: str = 'robot_description',
         model_kwargs: dict | None = None,
-    ):
+    ) -> None:
         self.node = node
         self.model_kwargs = dict(model_kwargs or {})
         self.on_model = on_model
         self.diagnostics = diagnostics
-        self.model = None
+        self.model: FreeFloatingModel | None = None
         self.source = ''
         self.builds = 0
-        self._xml = None
-        self._frame = None
+        self._xml: str | None = None
+        self._frame: str | None = None
         self._waiting_logged = False
-        self._rebuild_timer = None
-        self._topic_xml = None
+        self._rebuild_timer: Timer | None = None
+        self._topic_xml: str | None = None
         self._kwargs_changed = False
         self._description = declare(
             node,
@@ -103,13 +106,13 @@ class RobotModelSource:
             return True
         return False
 
-    def _on_topic(self, msg) -> None:
+    def _on_topic(self, msg: String) -> None:
         self._topic_xml = msg.data
         if self._description or self._urdf_path:
             return  # parameters take precedence
         self._build(msg.data, 'topic robot_description')
 
-    def _changed(self, attr: str, value) -> None:
+    def _changed(self, attr: str, value: Any) -> None:
         """A model parameter changed at run time: rebuild (after rclpy stored the value)."""
         setattr(self, attr, str(value or ''))
         self._schedule_rebuild()
@@ -124,7 +127,7 @@ class RobotModelSource:
         if self._rebuild_timer is None:
             self._rebuild_timer = self.node.create_timer(0.0, self._rebuild_once)
 
-    def _rebuild_once(self):
+    def _rebuild_once(self) -> None:
         timer, self._rebuild_timer = self._rebuild_timer, None
         if timer is not None:
             timer.cancel()
@@ -136,7 +139,7 @@ class RobotModelSource:
                 self._wait_note()
 
     # building --------------------------------------------------------------------------------
-    def _wait_note(self):
+    def _wait_note(self) -> None:
         text = (
             "waiting for the robot model: topic 'robot_description' (transient_local) "
             "or parameter robot_description / urdf_path"
@@ -147,7 +150,7 @@ class RobotModelSource:
             self._waiting_logged = True
             self.node.get_logger().info(text)
 
-    def _report_bad(self, text: str):
+    def _report_bad(self, text: str) -> None:
         if self.diagnostics is not None:
             self.diagnostics.bad('bad_robot_description', text)
         else:

@@ -64,7 +64,6 @@ class Observer:
         diagnostics: bool = True,
         planner_clients: bool = False,
     ):
-
         self.node = rclpy.create_node(name, context=context, namespace=namespace or None)
         self.lock = threading.Lock()
         self.attitude: dict[int, np.ndarray] = {}
@@ -92,14 +91,12 @@ class Observer:
         self.spinner = BackgroundSpin(self.executor)
 
     def _create_command_publishers(self) -> None:
-
         n = self.node
         self.pub_traj = n.create_publisher(JointTrajectory, 'joint_trajectory', 10)
         self.pub_js = n.create_publisher(JointState, 'joint_states', sensor_qos())
         self.pub_desc = n.create_publisher(String, 'robot_description', latched_qos())
 
     def _create_planner_clients(self) -> None:
-
         self.plan = self.node.create_client(PlanAttitude, 'plan_attitude')
         self.reorient = ActionClient(self.node, Reorient, 'reorient')
 

@@ -34,6 +34,7 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.exceptions import ParameterUninitializedException
+from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from gauge_ros.errors import GaugeRosError
@@ -71,15 +72,14 @@ class ParamRegistry:
     pre-set (an integer for a float parameter becomes a float), on-set (choices and checks;
     range and read_only are the descriptor's) and post-set (``on_change``)."""
 
-    def __init__(self, node):
+    def __init__(self, node: Node) -> None:
         self.node = node
         self.specs: dict[str, ParamSpec] = {}
         node.add_pre_set_parameters_callback(self._pre_set)
         node.add_on_set_parameters_callback(self._on_set)
         node.add_post_set_parameters_callback(self._post_set)
 
-    def _pre_set(self, params):
-
+    def _pre_set(self, params: list[Parameter]) -> list[Parameter]:
         out = []
         for p in params:
             spec = self.specs.get(p.name)
@@ -95,8 +95,7 @@ class ParamRegistry:
             out.append(p)
         return out
 
-    def _on_set(self, params):
-
+    def _on_set(self, params: list[Parameter]) -> SetParametersResult:
         for p in params:
             spec = self.specs.get(p.name)
             if spec is None:
@@ -106,7 +105,7 @@ class ParamRegistry:
                 return SetParametersResult(successful=False, reason=f'{p.name}: {reason}')
         return SetParametersResult(successful=True)
 
-    def _post_set(self, params) -> None:
+    def _post_set(self, params: list[Parameter]) -> None:
         for p in params:
             spec = self.specs.get(p.name)
             apply = None if spec is None else spec.on_change
@@ -118,16 +117,16 @@ class ParamRegistry:
                 self.node.get_logger().error(f'parameter {p.name}: {one_line(exc)}')
 
 
-def registry(node) -> ParamRegistry:
+def registry(node: Node) -> ParamRegistry:
     """The node's :class:`ParamRegistry` (created, and its callbacks installed, on first use)."""
     reg = getattr(node, '_gauge_ros_params', None)
     if reg is None:
         reg = ParamRegistry(node)
-        node._gauge_ros_params = reg
+        setattr(node, '_gauge_ros_params', reg)  # noqa: B010 - an attribute rclpy does not have
     return reg
 
 
-def _kind(default) -> str:
+def _kind(default: Any) -> str:
     if isinstance(default, bool):
         return 'bool'
     if isinstance(default, int):
@@ -137,7 +136,7 @@ def _kind(default) -> str:
     return 'str'
 
 
-def _coerce(spec: ParamSpec, value):
+def _coerce(spec: ParamSpec, value: Any) -> Any:
     if spec.kind == 'float':
         return float(value)
     if spec.kind == 'int':
@@ -149,7 +148,7 @@ def _coerce(spec: ParamSpec, value):
     return value
 
 
-def reject_reason(spec: ParamSpec, value) -> str | None:
+def reject_reason(spec: ParamSpec, value: Any) -> str | None:
     """Why ``value`` is not acceptable for ``spec`` (None: it is)."""
     if spec.kind in ('float', 'int') and value is not None:
         try:
@@ -172,8 +171,9 @@ def reject_reason(spec: ParamSpec, value) -> str | None:
     return None
 
 
-def _descriptor(description: str, spec: ParamSpec, dynamic_typing: bool = False):
-
+def _descriptor(
+    description: str, spec: ParamSpec, dynamic_typing: bool = False
+) -> ParameterDescriptor:
     d = ParameterDescriptor(
         description=description, read_only=spec.read_only, dynamic_typing=dynamic_typing
     )
@@ -190,10 +190,9 @@ def _descriptor(description: str, spec: ParamSpec, dynamic_typing: bool = False)
     return d
 
 
-def _coerce_override(node, name: str, kind: str) -> None:
+def _coerce_override(node: Node, name: str, kind: str) -> None:
     """An integer override (YAML ``rate: 100``, ``-p rate:=100``) of a float parameter is that
     float, as at run time (rclpy would refuse the type at declaration)."""
-
     overrides = getattr(node, '_parameter_overrides', None)
     if not overrides or name not in overrides:
         return
@@ -205,9 +204,9 @@ def _coerce_override(node, name: str, kind: str) -> None:
 
 
 def declare(
-    node,
+    node: Node,
     name: str,
-    default,
+    default: Any,
     description: str = '',
     *,
     range: tuple | None = None,
@@ -215,7 +214,7 @@ def declare(
     check: Callable[[Any], str | None] | None = None,
     read_only: bool = False,
     on_change: Callable[[Any], None] | None = None,
-):
+) -> Any:
     """Declare a parameter (idempotent) and return its value, coerced to the default's type.
 
     ``read_only=False`` needs ``on_change`` (the value takes effect at run time); a start-up
@@ -264,7 +263,7 @@ def declare(
 
 
 def declare_list(
-    node,
+    node: Node,
     name: str,
     kind: str = 'string',
     description: str = '',
@@ -278,7 +277,6 @@ def declare_list(
     ``kind``: 'string', 'double', 'integer' or 'bool'.  Unset or ``[]`` -> ``[]``.  ``check``
     and ``read_only`` / ``on_change`` as in :func:`declare`.
     """
-
     if not read_only and on_change is None:
         raise ValueError(f'parameter {name}: a live parameter needs on_change (or read_only)')
     ptype = {
@@ -345,7 +343,7 @@ def _live_setter(spec: ParamSpec, target: object) -> Callable[[Any], None] | Non
     return lambda value: _set_path(target, attr, value)
 
 
-def declare_table(node: Any, table: Iterable[ParamSpec], target: object = None) -> dict[str, Any]:
+def declare_table(node: Node, table: Iterable[ParamSpec], target: object = None) -> dict[str, Any]:
     """Declare every parameter of ``table`` on ``node`` (:func:`declare`, :func:`declare_list`).
 
     Args:
@@ -432,7 +430,7 @@ def shape_kwargs(ignore: Iterable, fixed: Iterable) -> dict:
     }
 
 
-def declare_shape_params(node: Any, live: bool = True) -> dict:
+def declare_shape_params(node: Node, live: bool = True) -> dict:
     """``ignore_joints`` and ``fixed_joints`` of a node that maps joint states to the shape.
 
     Returns the model keyword arguments: ``ignore_joints`` (names skipped in joint_states) and

@@ -33,9 +33,11 @@ Parameters: ``reference_frame``, ``ignore_joints``, ``fixed_joints``, ``strict_j
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from builtin_interfaces.msg import Time
+from numpy.typing import ArrayLike
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -57,6 +59,9 @@ from gauge_ros.nodes.model_source import RobotModelSource
 from gauge_ros.nodes.params import ParamSpec, declare_shape_params, declare_table
 from gauge_ros.nodes.tf import LinkTF
 from gauge_ros_interfaces.msg import BodyState, ShapeState
+
+if TYPE_CHECKING:
+    from gauge_ros.model.robot import GaugeTerms
 
 
 class BodyPositions:
@@ -81,7 +86,8 @@ class BodyPositions:
             self.names = [pm.names[j] for j in self.joints]
         self.ref_fid = pm.getFrameId(model.reference_frame, pin.FrameType.BODY)
 
-    def __call__(self, q) -> np.ndarray:
+    def __call__(self, q: ArrayLike) -> np.ndarray:
+        """The body CoMs s^j (n_bodies, 3) at joint positions q."""
         pin, pm, d = self.pin, self.pm, self.data
         pin.forwardKinematics(pm, d, self.model.pin_configuration(q))
         ref = pin.updateFramePlacement(pm, d, self.ref_fid)
@@ -132,18 +138,18 @@ def make_mapper(
     The names skipped are the model's ``ignore_joints`` (built with the node's
     ``ignore_joints`` / ``fixed_joints``)."""
     log = node.get_logger()
-    mapper = JointStateMapper(
-        model,
-        strict=strict,
-        on_unknown=lambda name: log.warning(unknown_joint_warning(name)),
-    )
+
+    def warn(name: str) -> None:
+        log.warning(unknown_joint_warning(name))
+
+    mapper = JointStateMapper(model, strict=strict, on_unknown=warn)
     if previous is not None:
         mapper.ignored = previous.ignored
         mapper.unknown_names = set(previous.unknown_names)
     return mapper
 
 
-def report_ignored(diag, mapper: JointStateMapper) -> None:
+def report_ignored(diag: Diagnostics, mapper: JointStateMapper) -> None:
     """``ignored.unknown_joint`` on /diagnostics: samples used with unknown names skipped."""
     diag.set('ignored.unknown_joint', mapper.ignored)
     diag.set('ignored_joints', ' '.join(sorted(mapper.unknown_names)))
@@ -151,6 +157,9 @@ def report_ignored(diag, mapper: JointStateMapper) -> None:
 
 class ShapeEstimatorNode(Node):
     """joint_states -> shape_state; see the module docstring."""
+
+    publish_bodies: bool  # set from PARAMS
+    strict_joints: bool  # set from STRICT_JOINTS
 
     def __init__(self, **node_kwargs: Any) -> None:
         node_kwargs.setdefault('node_name', 'shape_estimator')
@@ -204,8 +213,8 @@ class ShapeEstimatorNode(Node):
         self.tf.set_model(model)
 
     # hot path ----------------------------------------------------------------------------------
-    def _on_joint_states(self, js) -> None:
-        model = self.models.model
+    def _on_joint_states(self, js: JointState) -> None:
+        model = None if self.models is None else self.models.model
         if model is None:
             self.diag.bad('no_robot_description', 'joint_states before any robot model: dropped')
             return
@@ -224,9 +233,11 @@ class ShapeEstimatorNode(Node):
                 self.guard.accept(t_ns)  # rate limit: skip this sample (not a bad message)
                 self.diag.sample(t_ns)
                 return
-            q, qdot = self.mapper.map(js.name, js.position, js.velocity)
-            if self.mapper.last_ignored:
-                report_ignored(self.diag, self.mapper)
+            mapper = self.mapper
+            assert mapper is not None  # made with the model
+            q, qdot = mapper.map(js.name, js.position, js.velocity)
+            if mapper.last_ignored:
+                report_ignored(self.diag, mapper)
             if tf_due:
                 self.tf.publish(js.header.stamp if t_ns == stamp_ns else ns_to_stamp(t_ns), q)
             if skip:
@@ -251,11 +262,12 @@ class ShapeEstimatorNode(Node):
         if self.diag.good % 100 == 1:
             self.diag.set('inertia_condition', condition_number(terms.locked_inertia))
 
-    def _publish(self, stamp, q, qdot, terms) -> None:
+    def _publish(self, stamp: Time, q: np.ndarray, qdot: np.ndarray, terms: GaugeTerms) -> None:
         """shape_state of one sample.  Only when someone subscribes (composed, nobody in the
         process reads it): the body positions (FK of every body) and the message's 30 nested
         bodies are most of this node's cost per sample, and an unheard message changes nothing."""
         msg = self.msg
+        assert msg is not None  # made with the model
         msg.header.stamp = stamp
         msg.positions = q.tolist()
         msg.velocities = qdot.tolist()
@@ -270,7 +282,8 @@ class ShapeEstimatorNode(Node):
         self.pub.publish(msg)
 
 
-def main(args=None) -> int:
+def main(args: list[str] | None = None) -> int:
+    """``shape_estimator`` executable: spin a ShapeEstimatorNode until Ctrl-C / SIGTERM."""
     return spin_node_main(ShapeEstimatorNode, args, 'shape_estimator')
 
 

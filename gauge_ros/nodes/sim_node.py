@@ -33,6 +33,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -40,6 +41,7 @@ from control_msgs.action import FollowJointTrajectory
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.action.server import ServerGoalHandle
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rclpy.task import Future
@@ -77,9 +79,10 @@ from gauge_ros.nodes.tf import LinkTF
 
 if TYPE_CHECKING:
     from gauge_ros.sim import FreeFloatingSim
+    from gauge_ros.trajectory import JointTrajectory
 
 
-def _parse_payload(text: str):
+def _parse_payload(text: str) -> tuple[str, float, tuple[float, ...]] | None:
     """'LINK,MASS,X,Y,Z' -> (link, mass, (x, y, z)) for FreeFloatingSim, '' -> None."""
     if not text.strip():
         return None
@@ -95,7 +98,7 @@ def _parse_payload(text: str):
     return parts[0], mass, tuple(xyz)
 
 
-def _payload_error(text: str):
+def _payload_error(text: str) -> str | None:
     try:
         _parse_payload(text)
     except GaugeRosError as exc:
@@ -113,8 +116,8 @@ class AttitudeError:
     def __init__(self, node: SimNode) -> None:
         self.node = node
         self.lock = threading.Lock()
-        self.truths: dict[int, object] = {}
-        self.ref = None  # (Rt0, Re0)
+        self.truths: dict[int, np.ndarray] = {}
+        self.ref: tuple[np.ndarray, np.ndarray] | None = None  # (Rt0, Re0)
         self.last_ns: int | None = None
         self.msg = Vector3Stamped()
         self.msg.header.frame_id = node.sim.root_link
@@ -124,11 +127,12 @@ class AttitudeError:
         )
 
     def restart(self) -> None:
+        """Forget the truths and the reference pair (``sim/reset``)."""
         with self.lock:
             self.truths.clear()
             self.ref = None
 
-    def truth(self, ns: int, quat_wxyz) -> None:
+    def truth(self, ns: int, quat_wxyz: np.ndarray) -> None:
         """Remember the truth of stamp ``ns`` (the last ~2 s; sim thread)."""
         with self.lock:
             self.truths[ns] = quat_wxyz
@@ -136,7 +140,7 @@ class AttitudeError:
                 for k in sorted(self.truths)[:1024]:
                     del self.truths[k]
 
-    def _on_estimate(self, data) -> None:
+    def _on_estimate(self, data: bytes) -> None:
         dt = self.node.tf.dt_ns
         m = deserialize_message(data, QuaternionStamped)
         ns = stamp_to_ns(m.header.stamp)
@@ -247,6 +251,13 @@ PARAMS = (
 class SimNode(Node):
     """MuJoCo free-floating robot; see the module docstring."""
 
+    # set from PARAMS
+    rate: float
+    rtf: float
+    publish_clock: bool
+    clock_rate: float
+    world_frame: str
+
     def __init__(self, **node_kwargs: Any) -> None:
         node_kwargs.setdefault('node_name', 'sim')
         super().__init__(**node_kwargs)
@@ -280,7 +291,9 @@ class SimNode(Node):
         # the truth as TF, under frame_prefix (default truth/): world -> truth/<root>, the links
         self.tf = LinkTF(self, default_prefix='truth/', world=self.world_frame)
         self.tf.set_model(FreeFloatingModel.from_urdf_string(self.urdf_xml, source=str(path)))
-        self.diag.hardware_id = self.tf.tree.pm.name or self.sim.root_link
+        tree = self.tf.tree
+        assert tree is not None  # set_model made it
+        self.diag.hardware_id = tree.pm.name or self.sim.root_link
         self.diag.set('robot', f'{path} ({len(self.names)} joints, {self.sim.total_mass:.4g} kg)')
         self.get_logger().info(
             f'simulating {path.name}: {len(self.names)} joints, timestep {timestep:g} s, '
@@ -431,7 +444,7 @@ class SimNode(Node):
         self.diag.tick()
 
     # inputs ------------------------------------------------------------------------------------
-    def _on_trajectory(self, msg) -> None:
+    def _on_trajectory(self, msg: JointTrajectoryMsg) -> None:
         try:
             with self.lock:
                 q_now, _ = self.sim.targets_at(self.sim.time)
@@ -449,7 +462,7 @@ class SimNode(Node):
             f'{now if start is None else start:.3f} s'
         )
 
-    def _on_reset(self, request, response):
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Any:
         with self.lock:
             self.sim.reset()
         self.error.restart()
@@ -464,7 +477,8 @@ class SimNode(Node):
         if th is not None and th.is_alive() and th is not threading.current_thread():
             th.join(5.0)
 
-    def destroy_node(self):
+    def destroy_node(self) -> None:
+        """Stop the simulation thread, then destroy the node."""
         self.stop()
         return super().destroy_node()
 
@@ -553,6 +567,14 @@ class FollowJointTrajectoryServer:
 
     PREEMPTED = 'Current goal cancelled due to new incoming action.'
 
+    # set from FJT_PARAMS
+    allow_partial: bool
+    monitor_rate: float
+    path_tol: float
+    goal_tol: float
+    stopped_vel: float
+    goal_time: float
+
     def __init__(self, node: SimNode) -> None:
         self.node = node
         self.FJT = FollowJointTrajectory
@@ -581,12 +603,12 @@ class FollowJointTrajectoryServer:
         if run is not None:
             run.end('preempted', self.FJT.Result.INVALID_GOAL, self.PREEMPTED)
 
-    def hold(self, joints, q_all) -> None:
+    def hold(self, joints: Sequence[str], q_all: np.ndarray) -> None:
         """Hold ``joints`` at the positions ``q_all`` (robot joint order) has for them."""
         idx = [self.node.names.index(j) for j in joints]
         self.node.sim.set_joint_targets({j: float(q_all[i]) for j, i in zip(joints, idx)})
 
-    async def _execute(self, goal_handle):
+    async def _execute(self, goal_handle: ServerGoalHandle) -> Any:
         node, R = self.node, self.FJT.Result
         g = goal_handle.request
         result = R()
@@ -625,7 +647,9 @@ class FollowJointTrajectoryServer:
         )
         timer = node.create_timer(1.0 / self.monitor_rate, run.tick)
         try:
-            outcome, code, text = await run.done
+            done = await run.done
+            assert done is not None  # end() sets a result
+            outcome, code, text = done
         finally:
             timer.cancel()
             node.destroy_timer(timer)
@@ -644,23 +668,34 @@ class FollowJointTrajectoryServer:
 class _TrajectoryGoal:
     """One executing FollowJointTrajectory goal: feedback and the tolerance checks (sim time)."""
 
-    def __init__(self, server, goal_handle, traj, start, path_tol, goal_tol, goal_time):
+    def __init__(
+        self,
+        server: FollowJointTrajectoryServer,
+        goal_handle: ServerGoalHandle,
+        traj: JointTrajectory,
+        start: float,
+        path_tol: np.ndarray,
+        goal_tol: np.ndarray,
+        goal_time: float,
+    ) -> None:
         self.server, self.goal_handle, self.traj = server, goal_handle, traj
         self.start, self.path_tol, self.goal_tol = float(start), path_tol, goal_tol
         self.goal_time = float(goal_time)
         node = server.node
         self.cols = np.array([node.names.index(j) for j in traj.joint_names], dtype=int)
-        self.done = Future()
+        self.done: Future[tuple[str, int, str]] = Future()
         fb = server.FJT.Feedback()
         fb.header.frame_id = ''
         fb.joint_names = list(traj.joint_names)
         self.feedback = fb
 
     def end(self, outcome: str, code: int, text: str) -> None:
+        """End the goal (once): ``outcome`` 'succeeded', 'canceled', 'aborted' or 'preempted'."""
         if not self.done.done():
             self.done.set_result((outcome, int(code), text))
 
     def tick(self) -> None:
+        """Timer callback (``action_monitor_rate``): cancel, feedback and the tolerances."""
         if self.done.done():
             return
         node, R = self.server.node, self.server.FJT.Result
@@ -705,7 +740,7 @@ class _TrajectoryGoal:
             self.end('aborted', R.GOAL_TOLERANCE_VIOLATED, f'goal tolerance violated: {bad}')
 
 
-def _violations(err, tol, names) -> str:
+def _violations(err: np.ndarray, tol: np.ndarray, names: Sequence[str]) -> str:
     """'joint: position err > tol, ...' where |error| exceeds a checked (> 0) tolerance;
     ``err`` (2, n) position and velocity errors, ``tol`` (n, 3)."""
     out = []
@@ -716,7 +751,8 @@ def _violations(err, tol, names) -> str:
     return ', '.join(out[:4]) + (f' (+{len(out) - 4} more)' if len(out) > 4 else '')
 
 
-def main(args=None) -> int:
+def main(args: list[str] | None = None) -> int:
+    """``sim`` executable: spin a SimNode until Ctrl-C / SIGTERM."""
     return spin_node_main(SimNode, args, 'sim')
 
 

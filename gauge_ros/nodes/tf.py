@@ -18,10 +18,13 @@ pose in the parent frame (TF's convention: ``p_parent = R p_child + t``).
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import TransformStamped
+from numpy.typing import ArrayLike
+from rclpy.node import Node
 from tf2_msgs.msg import TFMessage
 
 from gauge_ros.errors import ModelError
@@ -30,17 +33,21 @@ from gauge_ros.io.qos import create_quiet_publisher, tf_qos, tf_static_qos
 from gauge_ros.nodes.convert import fill_transform
 from gauge_ros.nodes.params import declare
 
+if TYPE_CHECKING:
+    from gauge_ros.model import FreeFloatingModel
+
 
 class Transform(NamedTuple):
+    """One parent -> child transform of the link tree."""
+
     parent: str
     child: str
     translation: np.ndarray  # (3,) child origin in the parent frame
     rotation: np.ndarray  # (4,) wxyz: child axes in the parent frame
 
 
-def urdf_joint_tree(urdf_xml: str) -> list[tuple[str, str, str, str]]:
+def urdf_joint_tree(urdf_xml: str) -> list[tuple[str, str, str | None, str | None]]:
     """(joint, type, parent link, child link) of every joint of a URDF, in file order."""
-
     try:
         root = ET.fromstring(urdf_xml)
     except ET.ParseError as exc:
@@ -63,7 +70,7 @@ class LinkTree:
     (world -> root is :func:`world_to_root`'s).
     """
 
-    def __init__(self, model):
+    def __init__(self, model: FreeFloatingModel) -> None:
         import pinocchio as pin  # noqa: PLC0415 - pinocchio in the leaf path (link FK)
 
         self.pin = pin
@@ -80,6 +87,7 @@ class LinkTree:
         self._movable_ids: list[tuple[int, int]] = []
         held = set(model.locked_joints)
         for name, kind, parent, child in urdf_joint_tree(model.urdf_xml):
+            assert parent is not None and child is not None  # urdf_joint_tree skips them
             ids = (pm.getFrameId(parent, FT.BODY), pm.getFrameId(child, FT.BODY))
             if kind == 'fixed' or name in held:
                 self.fixed.append((name, parent, child))
@@ -92,14 +100,18 @@ class LinkTree:
         self._ref_is_root = self._ref_id == self._root_id
         self._static = self._relative(self._fixed_ids, model.neutral(), self.fixed)
 
-    def _fk(self, q) -> None:
+    def _fk(self, q: ArrayLike) -> None:
         self.pin.framesForwardKinematics(self.pm, self.data, self.model.pin_configuration(q))
 
-    def _relative(self, ids, q, edges) -> list[Transform]:
+    def _relative(
+        self, ids: list[tuple[int, int]], q: ArrayLike, edges: list[tuple[str, str, str]]
+    ) -> list[Transform]:
         self._fk(q)
         return self._from_fk(ids, edges)
 
-    def _from_fk(self, ids, edges) -> list[Transform]:
+    def _from_fk(
+        self, ids: list[tuple[int, int]], edges: list[tuple[str, str, str]]
+    ) -> list[Transform]:
         oMf = self.data.oMf
         out = []
         for (pid, cid), (_j, parent, child) in zip(ids, edges):
@@ -118,12 +130,12 @@ class LinkTree:
         """Fixed joints (``/tf_static``): parent -> child, independent of q."""
         return list(self._static)
 
-    def moving_transforms(self, q) -> list[Transform]:
+    def moving_transforms(self, q: ArrayLike) -> list[Transform]:
         """Movable joints (``/tf``) at the joint positions q (model order), one FK."""
         self._fk(q)
         return self._from_fk(self._movable_ids, self.movable)
 
-    def root_in_reference(self, q=None) -> tuple[np.ndarray, np.ndarray]:
+    def root_in_reference(self, q: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(R, p): the root link's pose in the reference frame at q (identity when the
         reference frame is the root link).  ``q=None``: from the last :meth:`moving_transforms`
         call's kinematics."""
@@ -137,7 +149,10 @@ class LinkTree:
 
 
 def world_to_root(
-    R_ref, com_ref, R_ref_root=None, p_ref_root=None
+    R_ref: ArrayLike,
+    com_ref: ArrayLike,
+    R_ref_root: np.ndarray | None = None,
+    p_ref_root: ArrayLike | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(R, p) of the root link in the world, CoM at the origin (paper eq. (1) with c = 0).
 
@@ -159,8 +174,7 @@ class TFMessages:
     the world frame is not prefixed.
     """
 
-    def __init__(self, edges, frame_prefix: str = ''):
-
+    def __init__(self, edges: list[tuple[str, str]], frame_prefix: str = '') -> None:
         self.msg = TFMessage()
         self.msg.transforms = []
         for parent, child in edges:
@@ -170,12 +184,15 @@ class TFMessages:
             self.msg.transforms.append(t)
         self.set_prefix(frame_prefix, edges)
 
-    def set_prefix(self, frame_prefix: str, edges, world: str | None = None) -> None:
+    def set_prefix(
+        self, frame_prefix: str, edges: list[tuple[str, str]], world: str | None = None
+    ) -> None:
+        """Name the frames ``frame_prefix + link`` (the ``world`` frame keeps its name)."""
         for t, (parent, child) in zip(self.msg.transforms, edges):
             t.header.frame_id = parent if parent == world else frame_prefix + parent
             t.child_frame_id = frame_prefix + child
 
-    def fill(self, stamp, transforms) -> object:
+    def fill(self, stamp: Time, transforms: list[Transform]) -> TFMessage:
         """Stamp every transform and copy the numbers of ``transforms`` (same order)."""
         for t, tr in zip(self.msg.transforms, transforms):
             t.header.stamp = stamp
@@ -189,8 +206,9 @@ class TFOutput:
     Parameters (live): ``publish_tf`` (bool), ``tf_rate`` (Hz by stamp, 0 = every sample),
     ``frame_prefix`` (put before the link frame names).  Subclasses fill the messages."""
 
-    def __init__(self, node, what: str, default_prefix: str = '', static: bool = True):
-
+    def __init__(
+        self, node: Node, what: str, default_prefix: str = '', static: bool = True
+    ) -> None:
         self.node = node
         self.msgs: TFMessages | None = None
         self.last_ns: int | None = None
@@ -244,18 +262,18 @@ class TFOutput:
         self.last_ns = t_ns
         return True
 
-    def rename(self) -> None:  # frame names changed
-        pass
+    def rename(self) -> None:
+        """The frame names changed (subclasses rename their messages)."""
 
     def publish_static(self) -> None:
-        pass
+        """Publish ``/tf_static`` (subclasses with fixed joints)."""
 
 
 class LinkTF(TFOutput):
     """robot_state_publisher from our kinematics: ``/tf_static`` for the fixed joints, ``/tf``
     for the movable ones, and with ``world`` set also world -> root link on ``/tf``."""
 
-    def __init__(self, node, default_prefix: str = '', world: str | None = None):
+    def __init__(self, node: Node, default_prefix: str = '', world: str | None = None) -> None:
         super().__init__(
             node,
             'publish the links\' TF (/tf_static: fixed joints, /tf: movable joints); false '
@@ -266,7 +284,7 @@ class LinkTF(TFOutput):
         self.tree: LinkTree | None = None
         self.static_msgs: TFMessages | None = None
 
-    def _edges(self):
+    def _edges(self) -> tuple[list[tuple[str, str]], list[tuple[str, str]]]:
         tree = self.tree
         assert tree is not None
         moving = [(p, c) for _, p, c in tree.movable]
@@ -274,7 +292,8 @@ class LinkTF(TFOutput):
             moving.insert(0, (self.world, tree.root))
         return moving, [(p, c) for _, p, c in tree.fixed]
 
-    def set_model(self, model) -> None:
+    def set_model(self, model: FreeFloatingModel) -> None:
+        """A new robot model: its link tree, messages and ``/tf_static``."""
         self.tree = LinkTree(model)
         moving, fixed = self._edges()
         self.msgs = TFMessages(moving, self.prefix)
@@ -284,10 +303,12 @@ class LinkTF(TFOutput):
         self.publish_static()
 
     def set_world(self, world: str) -> None:
+        """The parent frame of the root link (``world_frame``)."""
         self.world = world
         self.rename()
 
     def rename(self) -> None:
+        """Apply ``frame_prefix`` and ``world`` to both messages."""
         if self.tree is None or self.msgs is None or self.static_msgs is None:
             return
         moving, fixed = self._edges()
@@ -295,6 +316,7 @@ class LinkTF(TFOutput):
         self.static_msgs.set_prefix(self.prefix, fixed)
 
     def publish_static(self) -> None:
+        """``/tf_static``: the fixed joints, stamped now."""
         if not self.enabled or self.static_msgs is None or self.tree is None:
             return
         if not self.static_msgs.msg.transforms or self.pub_static is None:
@@ -302,11 +324,17 @@ class LinkTF(TFOutput):
         stamp = self.node.get_clock().now().to_msg()
         self.pub_static.publish(self.static_msgs.fill(stamp, self.tree.static_transforms()))
 
-    def publish(self, stamp, q, world_pose=None) -> None:
+    def publish(
+        self,
+        stamp: Time,
+        q: ArrayLike,
+        world_pose: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> None:
         """/tf at joint positions q; ``world_pose`` (R, p): the root link in the world."""
         assert self.tree is not None and self.msgs is not None
         transforms = self.tree.moving_transforms(q)
         if self.world is not None:
+            assert world_pose is not None
             R, p = world_pose
             transforms.insert(0, Transform(self.world, self.tree.root, p, so3.quat_from_matrix(R)))
         self.pub.publish(self.msgs.fill(stamp, transforms))
@@ -315,7 +343,7 @@ class LinkTF(TFOutput):
 class WorldTF(TFOutput):
     """world -> the robot's root link (or reference frame) on ``/tf``: the gauge estimate."""
 
-    def __init__(self, node, world: str):
+    def __init__(self, node: Node, world: str) -> None:
         super().__init__(
             node,
             'publish world -> root link on /tf (the estimated attitude, CoM at the origin)',
@@ -326,16 +354,19 @@ class WorldTF(TFOutput):
         self.tree: LinkTree | None = None
 
     def set_frames(self, world: str, child: str) -> None:
+        """Parent (``odom_frame``) and child (root link or reference frame) of the transform."""
         self.world, self.child = world, child
         if self.msgs is None:
             self.msgs = TFMessages([(world, child)])
         self.rename()
 
     def rename(self) -> None:
+        """Apply ``frame_prefix`` to the child frame."""
         if self.msgs is not None:
             self.msgs.set_prefix(self.prefix, [(self.world, self.child)], world=self.world)
 
-    def publish(self, stamp, R, p) -> None:
+    def publish(self, stamp: Time, R: np.ndarray, p: np.ndarray) -> None:
+        """``/tf``: world -> root with attitude ``R`` and position ``p``."""
         assert self.msgs is not None
         t = self.msgs.msg.transforms[0]
         t.header.stamp = stamp
