@@ -1,4 +1,6 @@
-"""ros2 launch gauge_ros estimator.launch.py [robot:=R] [namespace:=NS] [use_sim_time:=B] ...
+"""The gauge nodes beside a robot under ros2 launch.
+
+ros2 launch gauge_ros estimator.launch.py [robot:=R] [namespace:=NS] [use_sim_time:=B] ...
 
 Also record:=B and planner:=B.
 
@@ -10,4 +12,5 @@ from gauge_ros.nodes.ros2_launch import generate
 
 
 def generate_launch_description():
+    """The LaunchDescription of ``estimator`` (:func:`gauge_ros.nodes.ros2_launch.generate`)."""
     return generate('estimator')

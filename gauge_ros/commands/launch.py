@@ -14,14 +14,19 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from gauge_ros.errors import GaugeRosError
+
+if TYPE_CHECKING:
+    from gauge_ros.nodes.composition import LaunchPlan
 
 NAME = 'launch'
 HELP = 'run the simulator and the gauge nodes (sim), or the gauge nodes beside a robot (estimator)'
 
 
-def _common(p) -> None:
+def _common(p: argparse.ArgumentParser) -> None:
     mode = p.add_mutually_exclusive_group()
     mode.add_argument(
         '--composed',
@@ -93,7 +98,8 @@ def _common(p) -> None:
     )
 
 
-def add_arguments(parser) -> None:
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The ``sim`` and ``estimator`` subcommands and their options."""
     sub = parser.add_subparsers(dest='target', metavar='TARGET')
     sim = sub.add_parser(
         'sim',
@@ -151,7 +157,9 @@ def _say(text: str) -> None:
     print(text, file=sys.stderr, flush=True)
 
 
-def build_plan(args, log=_say):
+def build_plan(
+    args: argparse.Namespace, log: Callable[[str], None] = _say
+) -> tuple[LaunchPlan, str]:
     """(plan, mode) for parsed ``args`` of ``gauge-ros launch``: the nodes and parameters of
     :mod:`gauge_ros.nodes.launch_table` (the same table as the ros2 launch files)."""
     # CLI subcommand: the launcher's modules load when it runs, not for every gauge-ros command
@@ -207,7 +215,8 @@ def _resolve(spec: str) -> str:
     return resolve_robot(spec)
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
+    """``gauge-ros launch``: build the plan, run it composed or as processes; the exit code."""
     from gauge_ros.nodes.composition import run_composed, run_processes  # noqa: PLC0415 - CLI
     from gauge_ros.rosenv import ensure_local_discovery  # noqa: PLC0415 - CLI subcommand
 
@@ -225,7 +234,7 @@ def run(args) -> int:
     return run_composed(plan, executor=args.executor, separate=tuple(args.separate))
 
 
-def main_script(target: str, argv=None) -> int:
+def main_script(target: str, argv: list[str] | None = None) -> int:
     """Entry of ``launch_scripts/<target>.py``: same options as ``gauge-ros launch <target>``."""
     parser = argparse.ArgumentParser(prog=f'{target}.py', description=HELP)
     add_arguments(parser)

@@ -25,15 +25,21 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import yaml
 
 from gauge_ros.errors import GaugeRosError
 from gauge_ros.nodes.launch_table import NODES
 from gauge_ros.nodes.supervisor import ChildSpec, Supervisor, _pdeathsig
+
+if TYPE_CHECKING:
+    from rclpy.context import Context
+    from rclpy.executors import Executor
+    from rclpy.node import Node
 
 #: node key -> (module, class); the key is the node's default name (DESIGN.md, ROS names).
 #: From the one table of nodes, :data:`gauge_ros.nodes.launch_table.NODES`.
@@ -42,6 +48,7 @@ OPTIONAL_NODES = tuple(e.name for e in NODES if e.optional)
 
 
 def launch_scripts_dir() -> Path:
+    """``launch_scripts/`` of this checkout, else of the install (``share/gauge_ros``)."""
     here = Path(__file__).resolve().parents[2] / 'launch_scripts'
     if here.is_dir():
         return here
@@ -49,6 +56,7 @@ def launch_scripts_dir() -> Path:
 
 
 def module_available(module: str) -> bool:
+    """``module`` can be imported (found, not imported)."""
     try:
         return importlib.util.find_spec(module) is not None
     except (ImportError, ValueError):
@@ -57,6 +65,8 @@ def module_available(module: str) -> bool:
 
 @dataclass
 class NodeLaunch:
+    """One node of a plan: its name, module, class and parameter overrides."""
+
     name: str
     module: str
     cls: str
@@ -65,6 +75,8 @@ class NodeLaunch:
 
 @dataclass
 class LaunchPlan:
+    """The nodes to start, their parameter files, namespace, remappings and notes."""
+
     nodes: list[NodeLaunch]
     params_files: list[str] = field(default_factory=list)
     namespace: str = ''
@@ -73,12 +85,14 @@ class LaunchPlan:
     remaps: list[str] = field(default_factory=list)  # ROS remapping rules FROM:=TO, every node
 
     def node(self, name: str) -> NodeLaunch:
+        """The plan's node ``name`` (KeyError if it has none)."""
         for n in self.nodes:
             if n.name == name:
                 return n
         raise KeyError(name)
 
     def fq_name(self, name: str) -> str:
+        """``/<namespace>/<name>``."""
         ns = self.namespace.strip('/')
         return f'/{ns}/{name}' if ns else f'/{name}'
 
@@ -96,6 +110,7 @@ class LaunchPlan:
         return str(path)
 
     def ros_args(self, overrides_file: str | None) -> list[str]:
+        """``--ros-args`` of every node: namespace, remappings, parameter files, overrides."""
         args = ['--ros-args']
         if self.namespace.strip('/'):
             args += ['-r', f'__ns:=/{self.namespace.strip("/")}']
@@ -110,16 +125,17 @@ class LaunchPlan:
 
 def make_plan(
     names: list[str],
-    params_files=(),
+    params_files: Iterable[str | Path | None] = (),
     namespace: str = '',
     overrides: dict[str, dict[str, object]] | None = None,
-    log: Callable[[str], None] = None,
+    log: Callable[[str], None] | None = None,
 ) -> LaunchPlan:
     """A plan for the nodes ``names`` (keys of :data:`NODE_CLASSES`); optional ones are skipped
     with a note when their module is missing."""
     log = log or (lambda s: None)
     overrides = overrides or {}
-    nodes, notes = [], []
+    nodes: list[NodeLaunch] = []
+    notes: list[str] = []
     for name in names:
         module, cls = NODE_CLASSES[name]
         if name in OPTIONAL_NODES and not module_available(module):
@@ -160,7 +176,7 @@ def check_params_file(path: Path) -> None:
             raise GaugeRosError(f'{path}: entry {key!r} has no ros__parameters mapping')
 
 
-def parse_set(items) -> dict[str, dict[str, object]]:
+def parse_set(items: Iterable[str] | None) -> dict[str, dict[str, object]]:
     """``['gauge.diagnostics_period=0.2', 'sim.gravity=[0,0,-9.81]']`` -> overrides per node."""
     out: dict[str, dict[str, object]] = {}
     for item in items or ():
@@ -176,7 +192,8 @@ def parse_set(items) -> dict[str, dict[str, object]]:
     return out
 
 
-def merge(*dicts) -> dict[str, dict[str, object]]:
+def merge(*dicts: dict[str, dict[str, object]] | None) -> dict[str, dict[str, object]]:
+    """Per-node overrides merged in order (a later value wins)."""
     out: dict[str, dict[str, object]] = {}
     for d in dicts:
         for node, params in (d or {}).items():
@@ -189,10 +206,10 @@ def merge(*dicts) -> dict[str, dict[str, object]]:
 # --------------------------------------------------------------------------------------------
 def create_nodes(
     plan: LaunchPlan,
-    context=None,
+    context: Context | None = None,
     overrides_dir: str | None = None,
-    log: Callable[[str], None] = None,
-) -> list:
+    log: Callable[[str], None] | None = None,
+) -> list[Node]:
     """Instantiate the plan's nodes in this process (rclpy must be initialised)."""
     log = log or (lambda s: None)
     own_dir = None
@@ -205,7 +222,7 @@ def create_nodes(
     try:
         for n in plan.nodes:
             cls = getattr(importlib.import_module(n.module), n.cls)
-            kwargs = {'cli_args': cli_args}
+            kwargs: dict[str, Any] = {'cli_args': cli_args}
             if not plan.parameter_services:
                 kwargs['start_parameter_services'] = False
             if context is not None:
@@ -221,7 +238,8 @@ def create_nodes(
     return nodes
 
 
-def destroy(node) -> None:
+def destroy(node: Node) -> None:
+    """``node.destroy_node()``; errors (the context going down) are ignored."""
     try:
         node.destroy_node()
     except Exception:
@@ -231,7 +249,7 @@ def destroy(node) -> None:
 EXECUTORS = ('single', 'multi', 'events')
 
 
-def make_executor(kind: str = 'single', context=None):
+def make_executor(kind: str = 'single', context: Context | None = None) -> Executor:
     """'single': SingleThreadedExecutor, 'multi': MultiThreadedExecutor (2 threads).
 
     (rclpy.experimental.EventsExecutor of kilted 9.1.2 was tried: it stopped delivering
@@ -241,7 +259,7 @@ def make_executor(kind: str = 'single', context=None):
         SingleThreadedExecutor,
     )
 
-    kw = {} if context is None else {'context': context}
+    kw: dict[str, Any] = {} if context is None else {'context': context}
     if kind == 'multi':
         return MultiThreadedExecutor(num_threads=2, **kw)
     if kind == 'single':
@@ -258,15 +276,20 @@ def make_executor(kind: str = 'single', context=None):
 #: composed, nobody in the process reads the shape estimator's shape_state (the gauge node
 #: evaluates the model itself), so either can move to the second core.
 SEPARABLE = ('logger', 'shape_estimator')
-SEPARATE_BY_DEFAULT = ()
+SEPARATE_BY_DEFAULT: tuple[str, ...] = ()
+
+#: a node started on its own by run_composed: (name, process, output pump, ready)
+_Separate = tuple[str, subprocess.Popen, threading.Thread, threading.Event]
 
 
-def _start_separate(plan: LaunchPlan, names, overrides_dir: str, log):
+def _start_separate(
+    plan: LaunchPlan, names: Iterable[str], overrides_dir: str, log: Callable[[str], None]
+) -> list[_Separate]:
     """Start the plan's nodes ``names`` as child processes (same parameter files); wait until
     each has created its node (its first output line), at most 20 s."""
     ovr = plan.write_overrides(overrides_dir)
     args = plan.ros_args(ovr)
-    procs = []
+    procs: list[_Separate] = []
     for n in plan.nodes:
         if n.name not in names:
             continue
@@ -281,7 +304,10 @@ def _start_separate(plan: LaunchPlan, names, overrides_dir: str, log):
         )
         ready = threading.Event()
 
-        def pump(name=n.name, proc=proc, ready=ready):
+        def pump(
+            name: str = n.name, proc: subprocess.Popen = proc, ready: threading.Event = ready
+        ) -> None:
+            assert proc.stdout is not None  # stdout=PIPE
             tag = ']: '  # rclpy's log line "[INFO] [...] [<node>]: ...": the node exists
             for line in proc.stdout:
                 if tag in line or 'writing' in line:
@@ -296,14 +322,16 @@ def _start_separate(plan: LaunchPlan, names, overrides_dir: str, log):
     return procs
 
 
-def _wait_separate(procs, timeout: float = 30.0) -> None:
+def _wait_separate(procs: list[_Separate], timeout: float = 30.0) -> None:
     deadline = time.monotonic() + timeout
     for _name, proc, _th, ready in procs:
         while not ready.is_set() and time.monotonic() < deadline and proc.poll() is None:
             ready.wait(0.05)
 
 
-def _stop_separate(procs, log, timeout: float = 20.0) -> bool:
+def _stop_separate(
+    procs: list[_Separate], log: Callable[[str], None], timeout: float = 20.0
+) -> bool:
     ok = True
     for _name, proc, _th, _ready in procs:
         if proc.poll() is None:
@@ -324,8 +352,8 @@ def _stop_separate(procs, log, timeout: float = 20.0) -> bool:
 def run_composed(
     plan: LaunchPlan,
     executor: str = 'single',
-    log: Callable[[str], None] = None,
-    separate=SEPARATE_BY_DEFAULT,
+    log: Callable[[str], None] | None = None,
+    separate: Iterable[str] = SEPARATE_BY_DEFAULT,
 ) -> int:
     """Compose the plan's nodes in this process on one executor; spin until SIGINT/SIGTERM.
 
@@ -406,7 +434,8 @@ def run_composed(
 # --------------------------------------------------------------------------------------------
 # processes: one node per process under the supervisor
 # --------------------------------------------------------------------------------------------
-def child_specs(plan: LaunchPlan, overrides_dir: str):
+def child_specs(plan: LaunchPlan, overrides_dir: str) -> list[ChildSpec]:
+    """One supervisor child per node of ``plan``: ``python -m <module> --ros-args ...``."""
     ovr = plan.write_overrides(overrides_dir)
     args = plan.ros_args(ovr)
     return [
@@ -416,8 +445,9 @@ def child_specs(plan: LaunchPlan, overrides_dir: str):
 
 
 def run_processes(
-    plan: LaunchPlan, respawn: bool = False, log: Callable[[str], None] = None
+    plan: LaunchPlan, respawn: bool = False, log: Callable[[str], None] | None = None
 ) -> int:
+    """Run every node of ``plan`` as its own process under a :class:`Supervisor`; its code."""
     with tempfile.TemporaryDirectory(prefix='gauge_ros_launch_') as tmp:
         sup = Supervisor(child_specs(plan, tmp), respawn=respawn, log=log)
         return sup.run()

@@ -58,7 +58,6 @@ def quat_msg_to_wxyz(q: Quaternion) -> np.ndarray:
 
 def wxyz_to_quat_msg(wxyz: Iterable[float], msg: Quaternion | None = None) -> Quaternion:
     """Quaternion (w, x, y, z) -> geometry_msgs/Quaternion (written into ``msg`` when given)."""
-
     msg = Quaternion() if msg is None else msg
     msg.w, msg.x, msg.y, msg.z = (float(v) for v in wxyz)
     return msg
@@ -81,7 +80,6 @@ def vector3_to_array(v: Vector3) -> np.ndarray:
 
 def array_to_vector3(a: Iterable[float], msg: Vector3 | None = None) -> Vector3:
     """Array (3,) -> geometry_msgs/Vector3 (written into ``msg`` when given)."""
-
     msg = Vector3() if msg is None else msg
     msg.x, msg.y, msg.z = (float(v) for v in a)
     return msg
@@ -89,7 +87,6 @@ def array_to_vector3(a: Iterable[float], msg: Vector3 | None = None) -> Vector3:
 
 def array_to_point(a: Iterable[float], msg: Point | None = None) -> Point:
     """Array (3,) -> geometry_msgs/Point (written into ``msg`` when given)."""
-
     msg = Point() if msg is None else msg
     msg.x, msg.y, msg.z = (float(v) for v in a)
     return msg

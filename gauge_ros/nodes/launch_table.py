@@ -66,6 +66,7 @@ LAUNCH_ARGUMENTS: dict[str, tuple[tuple[str, str, str], ...]] = {
 
 
 def entry(name: str) -> NodeEntry:
+    """The table's node ``name`` (KeyError if there is none)."""
     for e in NODES:
         if e.name == name:
             return e

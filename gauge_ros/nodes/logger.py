@@ -21,13 +21,19 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
+from types import FrameType
+from typing import Any
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.context import Context
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.expand_topic_name import expand_topic_name
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile
 from rclpy.signals import SignalHandlerOptions
+from rclpy.subscription import Subscription
+from rclpy.timer import Timer
 
 from gauge_ros.errors import GaugeRosError
 from gauge_ros.estimation.cleaning import one_line
@@ -36,70 +42,66 @@ from gauge_ros.io.msgdefs import message_definition, type_hash
 from gauge_ros.io.serde import message_class
 from gauge_ros.io.writer import BagWriter
 from gauge_ros.nodes.diagnostics import Diagnostics
-from gauge_ros.nodes.params import declare, declare_list
+from gauge_ros.nodes.params import ParamSpec, declare_table
 from gauge_ros.rosenv import ensure_local_discovery
 
 
 def default_bag_path() -> str:
+    """``bags/gauge_ros_<local time>`` (rosbag2's default naming)."""
     return time.strftime('bags/gauge_ros_%Y_%m_%d-%H_%M_%S')
+
+
+#: the logger's parameters, in declaration order
+PARAMS = (
+    ParamSpec('bag_path', '', "bag directory ('' = bags/gauge_ros_<timestamp>)", read_only=True),
+    ParamSpec(
+        'topics', description='topics to record (empty = all)', read_only=True, list_kind='string'
+    ),
+    ParamSpec(
+        'max_bag_size',
+        0,
+        'split files above this many bytes (0 = off)',
+        range=(0, 2**62),
+        read_only=True,
+    ),
+    ParamSpec(
+        'max_bag_duration',
+        0.0,
+        'split files after this many seconds (0 = off)',
+        range=(0.0, 1e9),
+        read_only=True,
+    ),
+    ParamSpec(
+        'queue_depth',
+        10000,
+        'subscription queue depth',
+        range=(1, 10**7),
+        read_only=True,
+        attr='queue_depth',
+    ),
+    ParamSpec(
+        'discovery_period',
+        0.5,
+        'seconds between topic discovery polls (at least 0.05)',
+        range=(0.05, 3600.0),
+        on_change='_set_discovery_period',
+    ),
+)
 
 
 class LoggerNode(Node):
     """Record topics (all or chosen) into a bag directory; see the module docstring."""
 
-    def __init__(self, **node_kwargs):
+    queue_depth: int  # set from PARAMS
+
+    def __init__(self, **node_kwargs: Any) -> None:
         node_kwargs.setdefault('node_name', 'logger')
         super().__init__(**node_kwargs)
         self._lock = threading.RLock()
-        path = (
-            declare(
-                self,
-                'bag_path',
-                '',
-                "bag directory ('' = bags/gauge_ros_<timestamp>)",
-                read_only=True,
-            )
-            or default_bag_path()
-        )
-        self.selected = [
-            self._expand(t)
-            for t in declare_list(
-                self, 'topics', 'string', 'topics to record (empty = all)', read_only=True
-            )
-        ]
-        max_size = declare(
-            self,
-            'max_bag_size',
-            0,
-            'split files above this many bytes (0 = off)',
-            range=(0, 2**62),
-            read_only=True,
-        )
-        max_dur = declare(
-            self,
-            'max_bag_duration',
-            0.0,
-            'split files after this many seconds (0 = off)',
-            range=(0.0, 1e9),
-            read_only=True,
-        )
-        self.queue_depth = declare(
-            self,
-            'queue_depth',
-            10000,
-            'subscription queue depth',
-            range=(1, 10**7),
-            read_only=True,
-        )
-        self._discovery_timer = None
-        period = declare(
-            self,
-            'discovery_period',
-            0.5,
-            'seconds between topic discovery polls (at least 0.05)',
-            range=(0.05, 3600.0),
-            on_change=self._set_discovery_period,
-        )
+        self._discovery_timer: Timer | None = None
+        p = declare_table(self, PARAMS)
+        path = p['bag_path'] or default_bag_path()
+        self.selected = [self._expand(t) for t in p['topics']]
         # receive time: the node clock (sim time with use_sim_time), the cheap system clock
         # otherwise (rclpy's Clock.now() costs ~10 us a call, a tenth of the budget at 6 kHz)
         if self.get_parameter('use_sim_time').value:
@@ -108,14 +110,14 @@ class LoggerNode(Node):
             self._now = time.time_ns
         self.writer = BagWriter(
             path,
-            max_bag_size=max_size,
-            max_bag_duration=max_dur,
+            max_bag_size=p['max_bag_size'],
+            max_bag_duration=p['max_bag_duration'],
             custom_data={'recorder': 'gauge_ros logger'},
         )
         self.bag_path = str(self.writer.path)
         self.diagnostics = Diagnostics(self, hardware_id='logger')
         self.diagnostics.set('bag_path', self.bag_path)
-        self._subs = {}
+        self._subs: dict[str, Subscription] = {}
         self._skipped: set = set()
         self.closed = False
         self.get_logger().info(
@@ -123,7 +125,7 @@ class LoggerNode(Node):
             f'({"topics " + ", ".join(self.selected) if self.selected else "all topics"})'
         )
         self._discover()
-        self._set_discovery_period(period)
+        self._set_discovery_period(p['discovery_period'])
         self.create_timer(0.25, self._flush)
 
     def _set_discovery_period(self, period: float) -> None:
@@ -148,7 +150,7 @@ class LoggerNode(Node):
             return name in self.selected
         return not any(part.startswith('_') for part in name.split('/'))
 
-    def _discover(self):
+    def _discover(self) -> None:
         if self.closed:
             return
         try:
@@ -165,11 +167,11 @@ class LoggerNode(Node):
             except Exception as exc:
                 self._skip(name, one_line(exc))
 
-    def _skip(self, name, why):
+    def _skip(self, name: str, why: str) -> None:
         self._skipped.add(name)
         self.diagnostics.bad('topic_skipped', f'{name}: {why}')
 
-    def _subscribe(self, name: str, types):
+    def _subscribe(self, name: str, types: list[str]) -> None:
         if len(types) != 1:
             raise GaugeRosError(
                 f'{len(types)} types on one topic ({", ".join(types)}); not recorded'
@@ -201,7 +203,7 @@ class LoggerNode(Node):
                 type_hash=type_hash(msgtype),
             )
 
-        def on_message(data, info=None, _name=name):
+        def on_message(data: bytes, info: Any = None, _name: str = name) -> None:
             self._record(_name, data, info)
 
         self._subs[name] = self.create_subscription(
@@ -222,9 +224,9 @@ class LoggerNode(Node):
         )
 
     # ------------------------------------------------------------------ recording
-    def _record(self, name, data, info):
+    def _record(self, name: str, data: bytes, info: Any) -> None:
         now = self._now()
-        pub = None
+        pub: int | None = None
         if info is not None:
             try:
                 pub = int(info['source_timestamp']) or None
@@ -240,7 +242,7 @@ class LoggerNode(Node):
                 return
         self.diagnostics.tick()
 
-    def _flush(self):
+    def _flush(self) -> None:
         with self._lock:
             if not self.closed:
                 try:
@@ -250,7 +252,8 @@ class LoggerNode(Node):
         self.diagnostics.set('messages_recorded', self.writer.message_count)
 
     @property
-    def message_counts(self) -> dict:
+    def message_counts(self) -> dict[str, int]:
+        """Messages recorded per topic."""
         return {n: self.writer.topic_count(n) for n in self.writer.topics}
 
     def close(self) -> str:
@@ -268,15 +271,18 @@ class LoggerNode(Node):
                     pass
         return self.bag_path
 
-    def destroy_node(self):
+    def destroy_node(self) -> None:
+        """Close the bag, then destroy the node."""
         self.close()
         return super().destroy_node()
 
 
-def make_executor(context=None):
-    """rclpy's EventsExecutor when available: ~10 us of CPU per recorded message against
-    ~150 us for the SingleThreadedExecutor (measured here on a 29-joint JointState), which is
-    what lets one Python process record 1 kHz joint_states plus every gauge topic."""
+def make_executor(context: Context | None = None) -> Executor:
+    """The recording executor: rclpy's EventsExecutor when available.
+
+    ~10 us of CPU per recorded message against ~150 us for the SingleThreadedExecutor
+    (measured here on a 29-joint JointState), which is what lets one Python process record
+    1 kHz joint_states plus every gauge topic."""
     try:
         from rclpy.experimental import EventsExecutor  # noqa: PLC0415 - optional in rclpy
 
@@ -285,15 +291,19 @@ def make_executor(context=None):
         return SingleThreadedExecutor(context=context)
 
 
-def run_logger(node_kwargs=None, args=None, announce=print) -> int:
+def run_logger(
+    node_kwargs: dict[str, Any] | None = None,
+    args: list[str] | None = None,
+    announce: Callable[[str], None] = print,
+) -> int:
     """Run a LoggerNode until SIGINT/SIGTERM and close its bag cleanly (``gauge-ros record``)."""
     ensure_local_discovery(announce=announce)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
+    node: LoggerNode | None = None
     stop = threading.Event()
-    executor = None
+    executor: Executor | None = None
 
-    def _stop(signum, frame):
+    def _stop(signum: int, frame: FrameType | None) -> None:
         stop.set()
         if executor is not None:
             executor.wake() if hasattr(executor, 'wake') else None
@@ -330,7 +340,8 @@ def run_logger(node_kwargs=None, args=None, announce=print) -> int:
     return 0
 
 
-def main(args=None):
+def main(args: list[str] | None = None) -> int:
+    """``logger`` executable: record until Ctrl-C / SIGTERM (``gauge-ros record``'s node)."""
     return run_logger(
         args=args if args is not None else sys.argv,
         announce=lambda s: print(s, file=sys.stderr, flush=True),
@@ -338,6 +349,4 @@ def main(args=None):
 
 
 if __name__ == '__main__':
-    import sys
-
     sys.exit(main())

@@ -16,6 +16,8 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import rclpy
@@ -23,7 +25,11 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import QuaternionStamped
 from nav_msgs.msg import Odometry
 from rclpy.action import ActionClient
+from rclpy.client import Client
+from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile
+from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
@@ -54,16 +60,16 @@ class Observer:
 
     def __init__(
         self,
-        context,
+        context: Context | None,
         namespace: str = '',
         name: str = 'gauge_ros_observer',
         *,
-        qos=None,
+        qos: QoSProfile | None = None,
         count_joint_states: bool = False,
         commands: bool = True,
         diagnostics: bool = True,
         planner_clients: bool = False,
-    ):
+    ) -> None:
         self.node = rclpy.create_node(name, context=context, namespace=namespace or None)
         self.lock = threading.Lock()
         self.attitude: dict[int, np.ndarray] = {}
@@ -83,7 +89,8 @@ class Observer:
             n.create_subscription(JointState, 'joint_states', self._on_joint_states, qos)
         if commands:
             self._create_command_publishers()
-        self.plan = self.reorient = None
+        self.plan: Client | None = None
+        self.reorient: ActionClient | None = None
         if planner_clients:
             self._create_planner_clients()
         self.executor = SingleThreadedExecutor(context=context)
@@ -101,23 +108,23 @@ class Observer:
         self.reorient = ActionClient(self.node, Reorient, 'reorient')
 
     # callbacks ---------------------------------------------------------------------------------
-    def _on_attitude(self, m) -> None:
+    def _on_attitude(self, m: QuaternionStamped) -> None:
         s, q = stamp_to_ns(m.header.stamp), quat_msg_to_wxyz(m.quaternion)
         with self.lock:
             self.attitude[s] = q
             self.latest_estimate = (s, q)
 
-    def _on_truth(self, m) -> None:
+    def _on_truth(self, m: Odometry) -> None:
         s, q = stamp_to_ns(m.header.stamp), quat_msg_to_wxyz(m.pose.pose.orientation)
         with self.lock:
             self.truth[s] = q
             self.latest_truth = (s, q)
 
-    def _on_joint_states(self, _m) -> None:
+    def _on_joint_states(self, _m: JointState) -> None:
         with self.lock:
             self.n_js += 1
 
-    def _on_diagnostics(self, m) -> None:
+    def _on_diagnostics(self, m: DiagnosticArray) -> None:
         parsed = parse_diagnostics(m)
         with self.lock:
             self.diagnostics.update(parsed)
@@ -145,7 +152,9 @@ class Observer:
                 dict(v) for k, v in self.diagnostic_reports if self._is_node(k, node_name, task)
             ]
 
-    def snapshot(self):
+    def snapshot(
+        self,
+    ) -> tuple[tuple[int, np.ndarray] | None, tuple[int, np.ndarray] | None]:
         """(truth, estimate): the latest ``(stamp ns, R)`` of each, or None before the first."""
         with self.lock:
             truth, est = self.latest_truth, self.latest_estimate
@@ -161,7 +170,7 @@ class Observer:
             return max(d) if d else 0
 
     @staticmethod
-    def wait(pred, timeout: float = 20.0, poll: float = 0.02) -> bool:
+    def wait(pred: Callable[[], Any], timeout: float = 20.0, poll: float = 0.02) -> bool:
         """Poll ``pred()`` until it is true (True) or ``timeout`` s passed (False); an exception
         in ``pred`` counts as false."""
         deadline = time.monotonic() + timeout
@@ -175,7 +184,7 @@ class Observer:
         return False
 
     @staticmethod
-    def wait_future(fut, timeout: float):
+    def wait_future(fut: Future, timeout: float) -> Any:
         """``fut.result()`` once done, or None after ``timeout`` s."""
         deadline = time.monotonic() + timeout
         while not fut.done():
@@ -185,6 +194,7 @@ class Observer:
         return fut.result()
 
     def close(self) -> None:
+        """Stop spinning and destroy the node (and the reorient client)."""
         self.spinner.stop(2.0)
         try:
             self.executor.remove_node(self.node)

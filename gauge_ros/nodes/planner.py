@@ -57,12 +57,14 @@ import math
 import sys
 import time
 from collections import deque
-from typing import Any
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from control_msgs.action import FollowJointTrajectory
-from geometry_msgs.msg import QuaternionStamped
+from geometry_msgs.msg import Quaternion, QuaternionStamped
 from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
+from rclpy.action.server import ServerGoalHandle
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
@@ -92,6 +94,9 @@ from gauge_ros.trajectory import JointTrajectory
 from gauge_ros_interfaces.action import Reorient
 from gauge_ros_interfaces.msg import GaugeState
 from gauge_ros_interfaces.srv import PlanAttitude
+
+if TYPE_CHECKING:
+    from gauge_ros.planning import AttitudePlan
 
 #: the planner's parameters before ``diagnostics_period``
 PARAMS = (
@@ -240,6 +245,23 @@ CORRECTION_PARAMS = (
 class PlannerNode(Node):
     """Torque-free reorientation planning as a service and an action; see the module docstring."""
 
+    # set from PARAMS, EXECUTION_PARAMS and CORRECTION_PARAMS
+    rate_hz: float
+    settle_time: float
+    feedback_rate: float
+    min_drift: float
+    rest_velocity: float
+    execution: str
+    path_tolerance: float
+    goal_tolerance: float
+    goal_time_tolerance: float
+    server_timeout: float
+    max_corrections: int
+    correction_duration: float
+    measure: str
+    objective: str
+    correction_objective: str
+
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__('planner', **node_kwargs)
         self.use_L = False
@@ -307,21 +329,24 @@ class PlannerNode(Node):
     def _set_tolerance(self, deg: float) -> None:
         self.tolerance_rad = math.radians(deg)
 
-    def controller_map(self):
+    def controller_map(self) -> dict[str, list[str]]:
         """{controller: [joints]} with the model's joints (an empty list: the joints no other
         controller lists)."""
+        model = self.model
+        assert model is not None  # called with a plan, made from the model
         listed = {j for js in self.controllers.values() for j in js}
-        rest = [j for j in self.model.joint_names if j not in listed]
+        rest = [j for j in model.joint_names if j not in listed]
         return {c: (list(js) if js else rest) for c, js in self.controllers.items()}
 
-    def fjt_client(self, controller: str):
+    def fjt_client(self, controller: str) -> ActionClient:
+        """The FollowJointTrajectory client of ``controller`` (made on first use)."""
         cli = self._fjt_clients.get(controller)
         if cli is None:
             cli = ActionClient(self, FollowJointTrajectory, f'{controller}/follow_joint_trajectory')
             self._fjt_clients[controller] = cli
         return cli
 
-    def send_trajectory(self, traj):
+    def send_trajectory(self, traj: JointTrajectory) -> ControllerGoals | None:
         """Execute ``traj`` as ``execution`` says: publish it (-> None) or send one
         FollowJointTrajectory goal per controller (-> :class:`ControllerGoals`)."""
         if self.execution != 'action':
@@ -337,40 +362,40 @@ class PlannerNode(Node):
             )
 
     # ------------------------------------------------------------------ inputs
-    def _on_model(self, model):
+    def _on_model(self, model: FreeFloatingModel) -> None:
         self.model = model
         model.warm_up()  # the compiled batch kernel loads now, not on the first request
         self.get_logger().info(f'planner: model with {len(model.joint_names)} joints')
 
-    def _on_js_raw(self, data):
+    def _on_js_raw(self, data: bytes) -> None:
         if self._motion is None:
             self._js_raw = data
             return
         self._js_raw = None
         self._on_js(deserialize_message(data, JointState))
 
-    def _on_att_raw(self, data):
+    def _on_att_raw(self, data: bytes) -> None:
         if self._motion is None:
             self._att_raw = data
             return
         self._att_raw = None
         self._on_att(deserialize_message(data, QuaternionStamped))
 
-    def _on_imu_raw(self, data):
+    def _on_imu_raw(self, data: bytes) -> None:
         gyro = self.gyro
         if gyro is None:
             return
         msg = deserialize_message(data, Imu)
         gyro.update(stamp_to_ns(msg.header.stamp), vector3_to_array(msg.angular_velocity))
 
-    def _latest_js(self):
+    def _latest_js(self) -> tuple[list[str], list[float]] | None:
         """(names, positions) of the latest joint_states, or None."""
         data, self._js_raw = self._js_raw, None
         if data is not None:
             self._on_js(deserialize_message(data, JointState))
         return self.last_js
 
-    def _on_js(self, msg):
+    def _on_js(self, msg: JointState) -> None:
         if len(msg.name) == len(msg.position) and all(math.isfinite(p) for p in msg.position):
             self.last_js = (list(msg.name), list(msg.position))
             mon = self._motion
@@ -382,35 +407,37 @@ class PlannerNode(Node):
         else:
             self.diag.bad('bad_joint_state', 'names/positions mismatch or NaN')
 
-    def _on_att(self, msg):
+    def _on_att(self, msg: QuaternionStamped) -> None:
         q = quat_msg_to_wxyz(msg.quaternion)
         if np.all(np.isfinite(q)) and np.linalg.norm(q) > 0.5:
             self.last_att = q / np.linalg.norm(q)
             self.last_att_ns = stamp_to_ns(msg.header.stamp)
             self.att_hist.append((self.last_att_ns, self.last_att))
 
-    def _on_gauge_state(self, msg):
+    def _on_gauge_state(self, msg: GaugeState) -> None:
         L = vector3_to_array(msg.angular_momentum)
         q = quat_msg_to_wxyz(msg.attitude)
         if np.all(np.isfinite(L)) and np.all(np.isfinite(q)) and np.linalg.norm(q) > 0.5:
             self.last_L = so3.matrix_from_quat(q).T @ L  # inertial -> current base frame
 
-    def _angular_momentum(self, q0, duration):
+    def _angular_momentum(self, q0: np.ndarray, duration: float) -> np.ndarray | None:
         """L for the plan (start base frame), or None when it would turn the base by less than
         ``angular_momentum_min_drift`` over the duration."""
-        if not self.use_L or self.last_L is None:
+        model = self.model
+        if not self.use_L or self.last_L is None or model is None:
             return None
         try:
             drift = float(
-                np.linalg.norm(np.linalg.solve(self.model.locked_inertia(q0), self.last_L))
+                np.linalg.norm(np.linalg.solve(model.locked_inertia(q0), self.last_L))
             ) * float(duration)
         except Exception:
             return None
         return self.last_L if drift > self.min_drift else None
 
     # ------------------------------------------------------------------ planning
-    def _start_shape(self, start_msg):
+    def _start_shape(self, start_msg: JointState) -> np.ndarray:
         m = self.model
+        assert m is not None  # plan() checked
         q_default = m.neutral()
         js = self._latest_js()
         if js is not None:
@@ -430,7 +457,15 @@ class PlannerNode(Node):
         )
         return q
 
-    def plan(self, target_msg, duration, joints, start_msg, return_to_start, objective=None):
+    def plan(
+        self,
+        target_msg: Quaternion,
+        duration: float,
+        joints: Sequence[str],
+        start_msg: JointState,
+        return_to_start: bool,
+        objective: str | None = None,
+    ) -> AttitudePlan:
         """-> AttitudePlan with ``objective`` (default: the ``objective`` parameter; velocity
         whenever the plan has angular momentum); raises GaugeRosError with a one-line reason."""
         if self.model is None:
@@ -460,7 +495,7 @@ class PlannerNode(Node):
             objective=(objective or self.objective) if L is None else 'velocity',
         )
 
-    def plan_correction(self, residual_msg, joints):
+    def plan_correction(self, residual_msg: Quaternion, joints: Sequence[str]) -> AttitudePlan:
         """The correction loop for the residual rotation, from the current shape back to it,
         over ``correction_duration``, with ``correction_objective`` (effort: where no least-
         effort plan is found, the velocity objective's).
@@ -488,7 +523,7 @@ class PlannerNode(Node):
             )
             return self.plan(*args, objective='velocity')
 
-    def _on_plan(self, req, res):
+    def _on_plan(self, req: PlanAttitude.Request, res: PlanAttitude.Response) -> Any:
         t0 = time.perf_counter()
         try:
             plan = self.plan(
@@ -530,17 +565,18 @@ class PlannerNode(Node):
         return res
 
     # ------------------------------------------------------------------ action
-    def _on_goal(self, goal):
+    def _on_goal(self, goal: Reorient.Goal) -> GoalResponse:
         if self.busy:
             self.get_logger().warning('reorient: rejected, a goal is executing')
             return GoalResponse.REJECT
         self.busy = True  # reserved until the goal's execution ends
         return GoalResponse.ACCEPT
 
-    def _on_cancel(self, goal_handle):
+    def _on_cancel(self, goal_handle: ServerGoalHandle) -> CancelResponse:
         return CancelResponse.ACCEPT
 
-    def hold_current_joints(self):
+    def hold_current_joints(self) -> None:
+        """Publish a one-point trajectory at the latest measured joint positions."""
         js = self._latest_js()
         if self.model is None or js is None:
             return
@@ -549,7 +585,7 @@ class PlannerNode(Node):
             trajectory_to_msg(JointTrajectory(self.model.joint_names, [0.0], q[None, :]))
         )
 
-    async def _follow(self, run):
+    async def _follow(self, run: ReorientRun) -> str | None:
         """Feedback ticks until ``run`` ends; its outcome."""
         timer = self.create_timer(1.0 / max(self.feedback_rate, 0.1), run.tick)
         try:
@@ -558,7 +594,7 @@ class PlannerNode(Node):
             timer.cancel()
             self.destroy_timer(timer)
 
-    async def _wait_for_controllers(self):
+    async def _wait_for_controllers(self) -> str | None:
         """Wait (``server_timeout``) for every controller's action server; the first missing
         controller's name, or None."""
         t_end = time.monotonic() + self.server_timeout
@@ -566,7 +602,7 @@ class PlannerNode(Node):
             missing = [c for c in self.controller_map() if not self.fjt_client(c).server_is_ready()]
             if not missing or time.monotonic() > t_end:
                 return missing[0] if missing else None
-            fut = Future()
+            fut: Future[bool] = Future()
             timer = self.create_timer(0.1, lambda f=fut: f.done() or f.set_result(True))
             try:
                 await fut
@@ -578,7 +614,7 @@ class PlannerNode(Node):
         """The node clock in seconds."""
         return self.get_clock().now().nanoseconds * 1e-9
 
-    async def _execute(self, goal_handle):
+    async def _execute(self, goal_handle: ServerGoalHandle) -> Any:
         """The ``reorient`` action: plan, publish, follow the motion, report the result."""
         g = goal_handle.request
         result = Reorient.Result()
@@ -646,7 +682,8 @@ def _empty_joint_state() -> JointState:
     return JointState()
 
 
-def main(args=None):
+def main(args: list[str] | None = None) -> int:
+    """``planner`` executable: spin a PlannerNode until Ctrl-C / SIGTERM."""
     return spin_node_main(PlannerNode, args, name='planner')
 
 

@@ -11,13 +11,17 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import time
-from typing import TYPE_CHECKING
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from action_msgs.msg import GoalStatus
 from control_msgs.action import FollowJointTrajectory
+from rclpy.action.client import ClientGoalHandle
+from rclpy.action.server import ServerGoalHandle
 from rclpy.task import Future
 
 from gauge_ros.gauge import so3
@@ -26,6 +30,8 @@ from gauge_ros_interfaces.action import Reorient
 
 if TYPE_CHECKING:
     from gauge_ros.nodes.planner import PlannerNode
+    from gauge_ros.planning import AttitudePlan
+    from gauge_ros.trajectory import JointTrajectory
 
 
 class ReorientRun:
@@ -36,7 +42,9 @@ class ReorientRun:
     the error is its geodesic distance to the plan's target rotation.
     """
 
-    def __init__(self, node: PlannerNode, goal_handle, plan):
+    def __init__(
+        self, node: PlannerNode, goal_handle: ServerGoalHandle, plan: AttitudePlan
+    ) -> None:
         self.node = node
         self.goal_handle = goal_handle
         self.duration = plan.duration
@@ -44,14 +52,16 @@ class ReorientRun:
         self.t_start = node.now_s()
         self.t_start_ns = int(self.t_start * 1e9)
         self.monitor = MotionMonitor(self.t_start_ns, node.rest_velocity)
-        self.done = Future()
+        self.done: Future[str] = Future()
         self.feedback = Reorient.Feedback()
-        self._R0 = None
-        self.controller_goals = None  # ControllerGoals with execution=action
-        self._cancel_t = None  # monotonic time the cancel was forwarded to the controllers
+        self._R0: np.ndarray | None = None
+        self.controller_goals: ControllerGoals | None = None  # with execution=action
+        self._cancel_t: float | None = (
+            None  # monotonic time the cancel was forwarded to the controllers
+        )
         self.corrections = 0
 
-    def correction(self, plan):
+    def correction(self, plan: AttitudePlan) -> ReorientRun:
         """The run of correction ``plan``: same goal, reference attitude R0 and target."""
         nxt = ReorientRun(self.node, self.goal_handle, plan)
         nxt._R0, nxt.R_target = self.reference_attitude(), self.R_target
@@ -59,7 +69,7 @@ class ReorientRun:
         return nxt
 
     # the attitude ------------------------------------------------------------------------------
-    def reference_attitude(self):
+    def reference_attitude(self) -> np.ndarray | None:
         """R0: the first gauge estimate stamped at or after the start (None before it came)."""
         if self._R0 is None:
             for ns, q in self.node.att_hist:
@@ -68,7 +78,7 @@ class ReorientRun:
                     break
         return self._R0
 
-    def rotation_so_far(self):
+    def rotation_so_far(self) -> np.ndarray | None:
         """R0^T R of the gauge estimate (``measure: imu``: of the integrated gyro), or None
         while there is none."""
         gyro = self.node.gyro
@@ -143,7 +153,7 @@ class ReorientRun:
         return self.monitor.last_ns >= end_ns + settle_ns and node.last_att_ns >= end_ns + settle_ns
 
     # the result --------------------------------------------------------------------------------
-    def finish(self, outcome: str, result):
+    def finish(self, outcome: str | None, result: Any) -> Any:
         """Fill ``result`` (final rotation and error), end the goal as ``outcome`` says."""
         Rs = self.rotation_so_far()
         if Rs is not None:
@@ -184,13 +194,14 @@ class GyroRotation:
     (31) with omega measured instead of predicted from the shape; midpoint of each pair of
     samples).  Samples stamped before the start are dropped."""
 
-    def __init__(self, t_start_ns: int):
+    def __init__(self, t_start_ns: int) -> None:
         self.t_start_ns = t_start_ns
         self.R = np.eye(3)
-        self.last = None  # (stamp ns, omega) of the previous sample
+        self.last: tuple[int, np.ndarray] | None = None  # (stamp ns, omega) of the previous
         self.samples = 0
 
-    def update(self, ns: int, omega) -> None:
+    def update(self, ns: int, omega: np.ndarray) -> None:
+        """Integrate the gyro sample ``omega`` stamped ``ns`` (midpoint rule)."""
         if ns < self.t_start_ns or not np.all(np.isfinite(omega)):
             return
         if self.last is not None:
@@ -201,7 +212,7 @@ class GyroRotation:
         self.last = (ns, np.asarray(omega, dtype=float))
         self.samples += 1
 
-    def rotation(self):
+    def rotation(self) -> np.ndarray | None:
         """R0^T R, or None before the first sample."""
         return self.R.copy() if self.samples else None
 
@@ -211,11 +222,11 @@ class ControllerGoals:
     plan): sent at once, results collected by callback.  ``failure()``: (error_code, one-line
     message) of the first controller that rejected or failed its goal, else None."""
 
-    def __init__(self, node: PlannerNode, traj):
+    def __init__(self, node: PlannerNode, traj: JointTrajectory) -> None:
         self.node = node
-        self.handles = {}
-        self.results = {}
-        self._failure = None
+        self.handles: dict[str, ClientGoalHandle] = {}
+        self.results: dict[str, Any] = {}
+        self._failure: tuple[int, str] | None = None
         goals = trajectory_goals(
             traj,
             node.controller_map(),
@@ -226,9 +237,9 @@ class ControllerGoals:
         self.n_goals = len(goals)
         for c, g in goals.items():
             fut = node.fjt_client(c).send_goal_async(g)
-            fut.add_done_callback(lambda f, c=c: self._on_response(c, f))
+            fut.add_done_callback(functools.partial(self._on_response, c))
 
-    def _on_response(self, controller, fut) -> None:
+    def _on_response(self, controller: str, fut: Future) -> None:
         gh = fut.result()
         if gh is None or not gh.accepted:
             self._fail(
@@ -239,8 +250,8 @@ class ControllerGoals:
         self.handles[controller] = gh
         gh.get_result_async().add_done_callback(lambda f: self._on_result(controller, f))
 
-    def _on_result(self, controller, fut) -> None:
-        res = fut.result()
+    def _on_result(self, controller: str, fut: Future) -> None:
+        res: Any = fut.result()
         self.results[controller] = res
         if res.status == GoalStatus.STATUS_CANCELED:
             return
@@ -255,7 +266,8 @@ class ControllerGoals:
             self.node.get_logger().warning(f'reorient: {message}')
             self.cancel()  # as MoveIt: one controller failed, the others stop too
 
-    def failure(self):
+    def failure(self) -> tuple[int, str] | None:
+        """(error_code, message) of the first controller that failed, else None."""
         return self._failure
 
     def settled(self) -> bool:
@@ -278,15 +290,17 @@ class MotionMonitor:
     The motion has ended (``end_ns``) once it started, the nominal duration has passed since,
     and the joints are at rest: ``max(first_move + T, last_move)``."""
 
-    def __init__(self, t_start_ns: int, rest_velocity: float):
+    def __init__(self, t_start_ns: int, rest_velocity: float) -> None:
         self.t_start_ns = int(t_start_ns)
         self.rest = float(rest_velocity)
-        self.first_move_ns = None
-        self.last_move_ns = None
+        self.first_move_ns: int | None = None
+        self.last_move_ns: int | None = None
         self.last_ns = 0
-        self._prev = None
+        self._prev: tuple[int, list[float]] | None = None
 
-    def update(self, ns: int, positions, velocities) -> None:
+    def update(self, ns: int, positions: Sequence[float], velocities: Sequence[float]) -> None:
+        """A joint_states sample stamped ``ns``: speed from the velocities, else from the
+        positions' difference to the previous sample."""
         if ns < self.t_start_ns:
             return
         if len(velocities) == len(positions) and len(velocities):
@@ -305,7 +319,8 @@ class MotionMonitor:
                 self.first_move_ns = ns
             self.last_move_ns = ns
 
-    def end_ns(self, duration_ns: int):
-        if self.first_move_ns is None:
+    def end_ns(self, duration_ns: int) -> int | None:
+        """The stamp the motion ended at (None before it started)."""
+        if self.first_move_ns is None or self.last_move_ns is None:  # both set at once
             return None
         return max(self.first_move_ns + duration_ns, self.last_move_ns)

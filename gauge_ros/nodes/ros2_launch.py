@@ -9,6 +9,8 @@ full ROS 2 install (they are not wheels).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 from gauge_ros.errors import GaugeRosError
 from gauge_ros.nodes.launch_table import (
     LAUNCH_ARGUMENTS,
@@ -19,6 +21,11 @@ from gauge_ros.nodes.launch_table import (
     parse_bool,
     resolve_robot,
 )
+
+if TYPE_CHECKING:
+    from launch_ros.actions import Node
+
+    from launch import LaunchContext, LaunchDescription
 
 
 def node_specs(target: str, config: dict[str, str]) -> list[dict]:
@@ -53,7 +60,7 @@ def node_specs(target: str, config: dict[str, str]) -> list[dict]:
     ]
 
 
-def generate(target: str):
+def generate(target: str) -> LaunchDescription:
     """The LaunchDescription of ``target`` ('sim' or 'estimator')."""
     # launch / launch_ros: only under ros2 launch (not in the wheels' venv)
     from launch.actions import (  # noqa: PLC0415 - ros2 launch only
@@ -67,7 +74,7 @@ def generate(target: str):
 
     args = LAUNCH_ARGUMENTS[target]
 
-    def nodes(context, *_a, **_k):
+    def nodes(context: LaunchContext, *_a: Any, **_k: Any) -> list[Node]:
         config = {name: LaunchConfiguration(name).perform(context) for name, _, _ in args}
         return [
             Node(package='gauge_ros', output='screen', emulate_tty=True, **spec)

@@ -25,10 +25,14 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from types import FrameType
+from typing import Any
 
 
 @dataclass
 class ChildSpec:
+    """One child process: its name, command line, environment (None: ours) and respawn."""
+
     name: str
     argv: list[str]
     env: dict[str, str] | None = None
@@ -45,7 +49,7 @@ class _Child:
     reader: threading.Thread | None = None
 
 
-def _pdeathsig():  # runs in the child between fork and exec
+def _pdeathsig() -> None:  # runs in the child between fork and exec
     try:
         libc = ctypes.CDLL('libc.so.6', use_errno=True)
         libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
@@ -54,6 +58,7 @@ def _pdeathsig():  # runs in the child between fork and exec
 
 
 def describe_exit(code: int) -> str:
+    """'exited with code N' or 'killed by signal NAME' for a Popen return code."""
     if code < 0:
         try:
             return f'killed by signal {signal.Signals(-code).name}'
@@ -72,9 +77,9 @@ class Supervisor:
         respawn_delay: float = 1.0,
         max_restarts: int = 5,
         grace: float = 10.0,
-        log: Callable[[str], None] = None,
+        log: Callable[[str], None] | None = None,
         prefix_output: bool = True,
-    ):
+    ) -> None:
         self.children = [_Child(spec=s) for s in specs]
         self.respawn = respawn
         self.respawn_delay = respawn_delay
@@ -83,11 +88,12 @@ class Supervisor:
         self.prefix_output = prefix_output
         self._log = log or (lambda s: print(s, file=sys.stderr, flush=True))
         self._stop = threading.Event()
-        self._stop_signal = signal.SIGINT
+        self._stop_signal: int = signal.SIGINT
         self._lock = threading.Lock()
         self.events: list[str] = []  # what happened, for tests and the final summary
 
     def log(self, text: str) -> None:
+        """Record ``text`` in :attr:`events` and print it as ``[supervisor] text``."""
         self.events.append(text)
         self._log(f'[supervisor] {text}')
 
@@ -118,11 +124,13 @@ class Supervisor:
 
     @staticmethod
     def _pump(name: str, proc: subprocess.Popen) -> None:
+        assert proc.stdout is not None  # started with stdout=PIPE
         for line in proc.stdout:
             sys.stdout.write(f'[{name}] {line}' if line.endswith('\n') else f'[{name}] {line}\n')
             sys.stdout.flush()
 
     def pid(self, name: str) -> int | None:
+        """The pid of child ``name`` while it runs, else None."""
         for c in self.children:
             if c.spec.name == name and c.proc is not None and c.proc.poll() is None:
                 return c.proc.pid
@@ -133,7 +141,7 @@ class Supervisor:
         for c in self.children:
             if c.spec.name == name:
                 if c.proc is not None and c.proc.poll() is None:
-                    self._signal(c, signal.SIGINT)
+                    self._signal(c.proc, signal.SIGINT)
                     try:
                         c.proc.wait(self.grace)
                     except subprocess.TimeoutExpired:
@@ -144,32 +152,36 @@ class Supervisor:
         raise KeyError(name)
 
     @staticmethod
-    def _signal(child: _Child, sig) -> None:
+    def _signal(proc: subprocess.Popen, sig: int) -> None:
         try:
-            os.killpg(child.proc.pid, sig)
+            os.killpg(proc.pid, sig)
         except ProcessLookupError:
             pass
         except PermissionError:  # pragma: no cover
-            child.proc.send_signal(sig)
+            proc.send_signal(sig)
 
     # main loop -------------------------------------------------------------------------------
-    def request_stop(self, sig=signal.SIGINT) -> None:
+    def request_stop(self, sig: int = signal.SIGINT) -> None:
+        """Stop the children with ``sig`` (the main loop forwards it; SIGINT by default)."""
         self._stop_signal = sig
         self._stop.set()
 
-    def _on_signal(self, signum, frame):
+    def _on_signal(self, signum: int, frame: FrameType | None) -> None:
         if self._stop.is_set():  # second Ctrl-C: kill now
             for c in self.children:
                 if c.proc is not None and c.proc.poll() is None:
-                    self._signal(c, signal.SIGKILL)
+                    self._signal(c.proc, signal.SIGKILL)
             return
         self.request_stop(signum)
 
     def run(self, install_signal_handlers: bool = True, poll: float = 0.1) -> int:
+        """Start every child, restart those that exit (``respawn``), stop on a signal.
+
+        Returns 0 when every child ended cleanly, else 1.
+        """
+        old: dict[int, Any] = {}
         if install_signal_handlers and threading.current_thread() is threading.main_thread():
             old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-        else:
-            old = {}
         failed = False
         try:
             for c in self.children:
@@ -227,17 +239,18 @@ class Supervisor:
         if running:
             name = signal.Signals(sig).name if isinstance(sig, int) else str(sig)
             self.log(f'forwarding {name} to {", ".join(c.spec.name for c in running)}')
-        for c in running:
-            self._signal(c, sig)
+        procs = [(c, c.proc) for c in running if c.proc is not None]
+        for _c, proc in procs:
+            self._signal(proc, sig)
         deadline = time.monotonic() + self.grace
         rc = 0
-        for c in running:
+        for c, proc in procs:
             try:
-                code = c.proc.wait(max(0.0, deadline - time.monotonic()))
+                code = proc.wait(max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
                 self.log(f'{c.spec.name} did not stop within {self.grace:g} s: killing it')
-                self._signal(c, signal.SIGKILL)
-                code = c.proc.wait()
+                self._signal(proc, signal.SIGKILL)
+                code = proc.wait()
                 rc = 1
             c.exit_codes.append(code)
             if code not in (0, -signal.SIGINT, -signal.SIGTERM, 130, 143):
