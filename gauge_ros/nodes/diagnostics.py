@@ -29,7 +29,7 @@ from rclpy.node import Node
 from rclpy.timer import Timer
 
 from gauge_ros.io.qos import create_quiet_publisher
-from gauge_ros.nodes.params import declare
+from gauge_ros.nodes.params import ParamSpec, declare, declare_table
 
 OK, WARN, ERROR = 0, 1, 2
 _LAG_EVERY = 8  # the stamp lag is measured on every 8th sample (a clock read costs ~10 us)
@@ -194,10 +194,50 @@ class Diagnostics:
             pass
 
 
+def input_check_params(topic: str) -> tuple[ParamSpec, ...]:
+    """The parameters of the input checks of ``topic`` (live, set on the :class:`InputCheck`)."""
+    return (
+        ParamSpec(
+            'expected_rate',
+            0.0,
+            f'Hz: {topic} slower than expected_rate * (1 - rate_tolerance) is a WARN (0 = off)',
+            range=(0.0, 1e6),
+            attr='expected_rate',
+        ),
+        ParamSpec(
+            'rate_tolerance',
+            0.1,
+            'relative tolerance of the frequency check',
+            range=(0.0, 1.0),
+            attr='rate_tolerance',
+        ),
+        ParamSpec(
+            'max_stamp_lag',
+            0.5,
+            f's: a {topic} stamp further than this behind (or ahead of) the node clock is a '
+            'WARN (0 = off)',
+            range=(0.0, 3600.0),
+            attr='max_stamp_lag',
+        ),
+        ParamSpec(
+            'max_gap',
+            0.1,
+            f's: a gap between two {topic} stamps above this is a WARN (the attitude '
+            'integral bridges it by interpolation; 0 = off)',
+            range=(0.0, 3600.0),
+            on_change='_set_gap',
+        ),
+    )
+
+
 class InputCheck:
     """diagnostic_updater's TopicDiagnostic (FrequencyStatus + TimeStampStatus) for the
     sampled input of a node, plus a stamp-gap check; reported as ``<node>: <topic> topic
     status``.  Rates and lags are on the node clock (sim time under ``use_sim_time``)."""
+
+    expected_rate: float  # set from input_check_params
+    rate_tolerance: float
+    max_stamp_lag: float
 
     def __init__(self, diag: Diagnostics, topic: str) -> None:
         node = diag.node
@@ -213,43 +253,9 @@ class InputCheck:
         self.late = 0
         self.early = 0
         self._mark: tuple[int, int] | None = None  # (node clock ns, samples) at the last report
-        self.expected_rate = declare(
-            node,
-            'expected_rate',
-            0.0,
-            f'Hz: {topic} slower than expected_rate * (1 - rate_tolerance) is a WARN (0 = off)',
-            range=(0.0, 1e6),
-            on_change=lambda v: setattr(self, 'expected_rate', v),
-        )
-        self.rate_tolerance = declare(
-            node,
-            'rate_tolerance',
-            0.1,
-            'relative tolerance of the frequency check',
-            range=(0.0, 1.0),
-            on_change=lambda v: setattr(self, 'rate_tolerance', v),
-        )
-        self.max_stamp_lag = declare(
-            node,
-            'max_stamp_lag',
-            0.5,
-            f's: a {topic} stamp further than this behind (or ahead of) the node clock is a '
-            'WARN (0 = off)',
-            range=(0.0, 3600.0),
-            on_change=lambda v: setattr(self, 'max_stamp_lag', v),
-        )
         self.max_gap_ns = 0
-        self._set_gap(
-            declare(
-                node,
-                'max_gap',
-                0.1,
-                f's: a gap between two {topic} stamps above this is a WARN (the attitude '
-                'integral bridges it by interpolation; 0 = off)',
-                range=(0.0, 3600.0),
-                on_change=self._set_gap,
-            )
-        )
+        p = declare_table(node, input_check_params(topic), target=self)
+        self._set_gap(p['max_gap'])
 
     def _set_gap(self, value: float) -> None:
         self.max_gap = float(value)
@@ -299,7 +305,7 @@ class InputCheck:
         # stamp lag (TimeStampStatus)
         lag_min, lag_max = self.lag_min, self.lag_max
         self.lag_min = self.lag_max = None
-        if lag_min is not None:
+        if lag_min is not None and lag_max is not None:  # set together
             kv += [
                 ('Earliest timestamp delay:', f'{lag_min:.6f}'),
                 ('Latest timestamp delay:', f'{lag_max:.6f}'),

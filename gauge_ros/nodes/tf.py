@@ -31,7 +31,7 @@ from gauge_ros.errors import ModelError
 from gauge_ros.gauge import so3
 from gauge_ros.io.qos import create_quiet_publisher, tf_qos, tf_static_qos
 from gauge_ros.nodes.convert import fill_transform
-from gauge_ros.nodes.params import declare
+from gauge_ros.nodes.params import ParamSpec, declare_table
 
 if TYPE_CHECKING:
     from gauge_ros.model import FreeFloatingModel
@@ -200,11 +200,35 @@ class TFMessages:
         return self.msg
 
 
+def tf_params(what: str, default_prefix: str = '') -> tuple[ParamSpec, ...]:
+    """``publish_tf`` (described by ``what``), ``tf_rate`` and ``frame_prefix`` (live)."""
+    return (
+        ParamSpec('publish_tf', True, what, attr='enabled', on_change='_set_enabled'),
+        ParamSpec(
+            'tf_rate',
+            50.0,
+            'Hz of /tf (by stamp; 0 = every sample)',
+            range=(0.0, 1e6),
+            on_change='_set_rate',
+        ),
+        ParamSpec(
+            'frame_prefix',
+            default_prefix,
+            'put before every link frame name (robot_state_publisher frame_prefix)',
+            attr='prefix',
+            on_change='_set_prefix',
+        ),
+    )
+
+
 class TFOutput:
     """``/tf`` (and ``/tf_static``) of a node with tf2_ros's QoS, rate-limited by stamp.
 
     Parameters (live): ``publish_tf`` (bool), ``tf_rate`` (Hz by stamp, 0 = every sample),
     ``frame_prefix`` (put before the link frame names).  Subclasses fill the messages."""
+
+    enabled: bool  # set from tf_params
+    prefix: str
 
     def __init__(
         self, node: Node, what: str, default_prefix: str = '', static: bool = True
@@ -213,24 +237,8 @@ class TFOutput:
         self.msgs: TFMessages | None = None
         self.last_ns: int | None = None
         self.dt_ns = 0
-        self.enabled = declare(node, 'publish_tf', True, what, on_change=self._set_enabled)
-        self._set_rate(
-            declare(
-                node,
-                'tf_rate',
-                50.0,
-                'Hz of /tf (by stamp; 0 = every sample)',
-                range=(0.0, 1e6),
-                on_change=self._set_rate,
-            )
-        )
-        self.prefix = declare(
-            node,
-            'frame_prefix',
-            default_prefix,
-            'put before every link frame name (robot_state_publisher frame_prefix)',
-            on_change=self._set_prefix,
-        )
+        p = declare_table(node, tf_params(what, default_prefix), target=self)
+        self._set_rate(p['tf_rate'])
         self.pub = create_quiet_publisher(node, TFMessage, '/tf', tf_qos())
         self.pub_static = (
             create_quiet_publisher(node, TFMessage, '/tf_static', tf_static_qos())
