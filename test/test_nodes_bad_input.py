@@ -11,6 +11,7 @@ closed form of a torque-free rigid rotation about a principal axis.
 import math
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pytest
 from helpers.ros import angle_deg
@@ -199,15 +200,13 @@ def test_shape_estimator_counts_bad_messages(ros_context):
         ), probe.diag('shape_estimator')
         assert probe.wait(lambda: len(got) == 1)
         m = got[0]
-        # the published shape against the model directly (independent path: Pinocchio FK sum)
-        from gauge_ros.model import FreeFloatingModel
-
-        model = FreeFloatingModel.from_urdf_string(CAT)
-        I = model.locked_inertia(np.array([0.4, 0.1]))
+        # the published I^S against MuJoCo's own reading of the URDF (an independent parser and
+        # inertia handling): sum over bodies of R_b I_b R_b^T + m_b (|r|^2 1 - r r^T), r = x_b - c
+        I, total_mass = _mujoco_locked_inertia(CAT, names, [0.4, 0.1])
         assert np.allclose(np.array(m.locked_inertia).reshape(3, 3), I, rtol=1e-9, atol=1e-12)
         mass = np.array([b.mass for b in m.bodies])
         s = np.array([[b.position.x, b.position.y, b.position.z] for b in m.bodies])
-        assert mass.sum() == pytest.approx(model.total_mass)
+        assert mass.sum() == pytest.approx(total_mass, rel=1e-12)
         assert np.allclose(mass @ s, 0.0, atol=1e-12)  # s^j relative to the total CoM
         # I^S >= the point-mass part sum m (|s|^2 1 - s s^T) (eq. (27)); the rest is body inertia
         Ipm = sum(mi * (si @ si * np.eye(3) - np.outer(si, si)) for mi, si in zip(mass, s))
@@ -215,6 +214,27 @@ def test_shape_estimator_counts_bad_messages(ros_context):
     finally:
         probe.close()
         nodes.close()
+
+
+def _mujoco_locked_inertia(urdf_xml, names, q):
+    """(I^S about the total CoM in the root-link axes, total mass) by MuJoCo at joints ``q``
+    (paper eq. (27): the bodies' inertias plus their point-mass parts about the CoM)."""
+    spec = mujoco.MjSpec.from_string(urdf_xml)
+    spec.worldbody.first_body().add_freejoint()
+    mj = spec.compile()
+    d = mujoco.MjData(mj)
+    d.qpos[:] = 0.0
+    d.qpos[3] = 1.0  # base at the identity: world axes are the root link's
+    for name, v in zip(names, q):
+        d.qpos[mj.joint(name).qposadr[0]] = v
+    mujoco.mj_forward(mj, d)
+    mass, x = mj.body_mass[1:], d.xipos[1:]
+    c = mass @ x / mass.sum()
+    I = np.zeros((3, 3))
+    for mb, xb, Rb, Ib in zip(mass, x, d.ximat[1:], mj.body_inertia[1:]):
+        R, r = Rb.reshape(3, 3), xb - c
+        I += R @ np.diag(Ib) @ R.T + mb * (r @ r * np.eye(3) - np.outer(r, r))
+    return I, float(mass.sum())
 
 
 def _expm(w):

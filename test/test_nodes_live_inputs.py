@@ -157,6 +157,29 @@ def test_best_effort_and_reliable_publishers_are_answered(ros_context, reliabili
         nodes.close()
 
 
+def _offline_fusion(model, samples, imu_link):
+    """The filter fed ``samples`` (('js', stamp ns) at the frozen zero shape, ('imu', stamp ns,
+    omega)) offline, as ``gauge-ros replay --imu fuse`` runs it: JointStateStream and ImuStage
+    of gauge_ros.estimation with the node's defaults; its GyroFusion."""
+    from gauge_ros.estimation.imu_stream import ImuStage
+    from gauge_ros.estimation.joints import JointStateMapper
+    from gauge_ros.estimation.stream import JointStateStream
+
+    L0 = np.zeros(3)
+    stream = JointStateStream(lambda: 0, angular_momentum=L0)
+    stream.set_model(model, JointStateMapper(model))
+    stage = ImuStage(
+        stream.integrator, 'fuse', lambda: True, angular_momentum=L0, imu_link=imu_link
+    )
+    stage.set_model(model)
+    for item in samples:
+        if item[0] == 'imu':
+            stage.imu(item[1], np.asarray(item[2], dtype=float), '', lambda: 0)
+        else:
+            stream.push_imu_stage(stage, item[1], NAMES, [0.0, 0.0], [0.0, 0.0])
+    return stage.fusion
+
+
 def test_fuse_mode_services_and_covariance(ros_context):
     """imu_mode fuse: the first gyro sample sets L = R I^S (omega + Omega) (eq. (31)); a frozen
     shape then turns rigidly, R(t) = R(t0) exp(t [I^-1 L]x); set_angular_momentum restarts the
@@ -210,10 +233,16 @@ def test_fuse_mode_services_and_covariance(ros_context):
         assert np.allclose(node.fusion.angular_momentum, I @ w0, rtol=1e-9)
         assert probe.wait(lambda: probe.diag('gauge').get('bad.bad_imu_link') == '1')
         assert probe.wait(lambda: probe.diag('gauge').get('imu_latched') == 'True')
+        # the published covariance of the last sample (t = 2 s) is the filter's for exactly the
+        # samples the node was sent: the same samples through estimation's pure stages offline
+        last_ns = 2_000_000_000
+        assert probe.wait(lambda: odom and stamp_to_ns(odom[-1].header.stamp) == last_ns)
+        samples = [('js', 995_000_000), ('imu', 1_000_000_000, w0)]
+        samples += [('js', 1_000_000_000 + k * 5_000_000) for k in range(201)]
+        P_pose, P_twist = _offline_fusion(model, samples, 'no_such_link').odometry_covariance(1e6)
+        assert odom[-1].pose.covariance.tolist() == P_pose.ravel().tolist()
+        assert odom[-1].twist.covariance.tolist() == P_twist.ravel().tolist()
         pose = np.array(odom[-1].pose.covariance).reshape(6, 6)
-        twist = np.array(odom[-1].twist.covariance).reshape(6, 6)
-        P_pose, P_twist = node.fusion.odometry_covariance(1e6)
-        assert np.allclose(pose, P_pose, rtol=0.2) and np.allclose(twist, P_twist, rtol=0.2)
         assert np.all(np.linalg.eigvalsh(pose[3:, 3:]) > 0)
 
         cli = probe.node.create_client(SetAngularMomentum, 'gauge/set_angular_momentum')
