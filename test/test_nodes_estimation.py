@@ -26,10 +26,8 @@ from gauge_ros.model import FreeFloatingModel
 
 @pytest.fixture(scope='module')
 def solo():
-    try:
-        return FreeFloatingModel.from_robot('solo12', ignore_joints=['gripper'])
-    except Exception as exc:
-        pytest.skip(f'example-robot-data not installed: {exc}')
+    # example-robot-data is pinned (requirements-test.txt): a failure to load is a failure
+    return FreeFloatingModel.from_robot('solo12', ignore_joints=['gripper'])
 
 
 def test_mapper_agrees_with_the_model_on_any_layout(solo):

@@ -11,7 +11,6 @@ import pytest
 from helpers.ros import attitude_error_deg, launch_sim
 from helpers.trajectories import loop_trajectory
 
-from gauge_ros.model.robots import resolve_robot
 from gauge_ros.nodes.observer import Observer
 
 pytestmark = pytest.mark.ros
@@ -49,11 +48,6 @@ def sim_args(robot, mode, extra=()):
 @pytest.mark.parametrize('mode', ['composed', 'processes'])
 @pytest.mark.parametrize('robot', ['falling_cat', 'solo12'])
 def test_attitude_matches_ground_truth_over_a_joint_loop(ros_context, robot, mode):
-    if robot == 'solo12':
-        try:
-            resolve_robot('solo12')
-        except Exception as exc:
-            pytest.skip(f'example-robot-data not installed: {exc}')
     a, b, amp = LOOPS[robot]
     launch = launch_sim(sim_args(robot, mode))
     probe = Observer(ros_context)
