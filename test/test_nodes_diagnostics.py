@@ -7,6 +7,7 @@ import time
 
 import pytest
 from helpers.ros import joint_state as js
+from rosgraph_msgs.msg import Clock
 
 from gauge_ros.nodes.lifecycle import BackgroundSpin
 from gauge_ros.nodes.observer import Observer
@@ -31,13 +32,23 @@ def gauge(ros_context):
         Parameter('expected_rate', value=40.0),
         Parameter('max_gap', value=0.2),
         Parameter('max_stamp_lag', value=1.0),
+        Parameter('use_sim_time', value=True),  # the test drives the clock: rates by stamps
     ]
     node = GaugeNode(context=ros_context, parameter_overrides=params)
     ex = SingleThreadedExecutor(context=ros_context)
     ex.add_node(node)
     spin = BackgroundSpin(ex)
     probe = Observer(ros_context)
-    assert probe.wait(lambda: probe.pub_js.get_subscription_count() > 0, timeout=10)
+    probe.pub_clock = probe.node.create_publisher(Clock, '/clock', 10)
+    probe.sim_ns = 10_000_000_000  # stamps of 10 s on (3 s lagging ones stay positive)
+    assert probe.wait(
+        lambda: (
+            probe.pub_js.get_subscription_count() > 0
+            and probe.pub_clock.get_subscription_count() > 0
+        ),
+        timeout=10,
+    )
+    _advance(probe, 1.2)  # the first reports (the diagnostics timer runs on this clock)
     yield node, probe
     probe.close()
     spin.stop(3.0)
@@ -46,14 +57,31 @@ def gauge(ros_context):
 
 
 def _publish(node, probe, rate, seconds, lag=0.0, jump_at=None):
-    """joint_states at ``rate`` Hz (wall clock) for ``seconds``, stamped now - ``lag``."""
-    n = int(rate * seconds)
+    """joint_states at ``rate`` Hz of the node's (simulated) clock for ``seconds``, stamped
+    now - ``lag``: the test advances /clock by 1/rate before each sample, so the rates the
+    node measures are the stamps' and do not depend on how fast this machine runs."""
+    n = int(rate * (seconds + 0.6))  # 0.6 s more: a diagnostics period reports the last window
+    dt_ns = int(round(1e9 / rate))
     for k in range(n):
-        t = node.get_clock().now().nanoseconds * 1e-9 - lag
+        probe.sim_ns += dt_ns
+        clock = Clock()
+        clock.clock.sec, clock.clock.nanosec = divmod(probe.sim_ns, 1_000_000_000)
+        probe.pub_clock.publish(clock)
+        t = probe.sim_ns * 1e-9 - lag
         if jump_at is not None and k >= jump_at:
             t += 1.0
         probe.pub_js.publish(js(NAMES, [0.01 * k, 0.0], [0.0, 0.0], t=t))
-        time.sleep(1.0 / rate)
+        time.sleep(0.002)  # let the node keep up (the checks do not depend on it)
+
+
+def _advance(probe, seconds, step=0.3):
+    """Advance the simulated clock by ``seconds`` without samples (reports come by it)."""
+    for _ in range(int(round(seconds / step))):
+        probe.sim_ns += int(step * 1e9)
+        clock = Clock()
+        clock.clock.sec, clock.clock.nanosec = divmod(probe.sim_ns, 1_000_000_000)
+        probe.pub_clock.publish(clock)
+        time.sleep(0.2)
 
 
 def _reports_since(probe, count):
