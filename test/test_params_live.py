@@ -20,6 +20,166 @@ CAT = Path(resolve_robot('falling_cat')).read_text()
 PLANAR = Path(resolve_robot('planar_three_link')).read_text()
 
 
+# --- observing the behaviour: the messages a node publishes for samples fed to it ---------------
+_OUT: dict = {}  # id(node) -> _Outputs
+_NEXT_S: dict = {}  # id(node) -> the next block of stamps (s)
+
+
+class _Outputs:
+    """A probe node in the node's context recording what it publishes, by topic."""
+
+    def __init__(self, node):
+        import rclpy
+        from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+        from nav_msgs.msg import Odometry
+        from rclpy.executors import SingleThreadedExecutor
+        from rosgraph_msgs.msg import Clock
+        from tf2_msgs.msg import TFMessage
+
+        from gauge_ros.io.qos import sensor_qos, tf_qos
+        from gauge_ros_interfaces.msg import GaugeState, ShapeState
+
+        self.node = rclpy.create_node(f'probe_{id(node)}', context=node.context)
+        self.msgs: dict[str, list] = {}
+        topics = [
+            ('gauge/attitude', QuaternionStamped, sensor_qos()),
+            ('gauge/omega', Vector3Stamped, sensor_qos()),
+            ('gauge_state', GaugeState, sensor_qos()),
+            ('shape_state', ShapeState, sensor_qos()),
+            ('sim/ground_truth', Odometry, sensor_qos()),
+            ('/tf', TFMessage, tf_qos()),
+            ('/clock', Clock, 10),
+        ]
+        for topic, cls, qos in topics:
+            self.msgs[topic] = []
+            self.node.create_subscription(cls, topic, self.msgs[topic].append, qos)
+        self.ex = SingleThreadedExecutor(context=node.context)
+        self.ex.add_node(self.node)
+        self.spin = BackgroundSpin(self.ex)
+
+    def close(self):
+        self.spin.stop(3.0)
+        self.ex.remove_node(self.node)
+        self.node.destroy_node()
+
+
+def _outputs(node):
+    out = _OUT.get(id(node))
+    if out is None:
+        out = _OUT[id(node)] = _Outputs(node)
+        topics = {'gauge/attitude', 'shape_state', '/tf', 'sim/ground_truth', '/clock'}
+        pubs = [
+            p
+            for p in node.publishers
+            if p.topic_name.lstrip('/') in {t.lstrip('/') for t in topics}
+        ]
+        assert Observer.wait(lambda: all(p.get_subscription_count() > 0 for p in pubs), 10)
+    return out
+
+
+def _stamp_ns(m):
+    if hasattr(m, 'clock'):
+        st = m.clock
+    else:
+        st = m.header.stamp if hasattr(m, 'header') else m.transforms[0].header.stamp
+    return st.sec * 1_000_000_000 + st.nanosec
+
+
+def _feed(node, n, dt, topic, moving=True):
+    """Feed ``n`` joint samples ``dt`` s apart (a fresh block of stamps) to the node's
+    joint_states callback; wait until ``topic`` has the last one; the messages of ``topic``
+    stamped in the block."""
+    from helpers.ros import joint_state
+
+    out = _outputs(node)
+    t0 = _NEXT_S.get(id(node), 10.0)
+    _NEXT_S[id(node)] = t0 + 10.0
+    names = list(node.models.model.joint_names)
+    stamps = [int(round((t0 + k * dt) * 1e9)) for k in range(n)]
+    for k, ns in enumerate(stamps):
+        q = [0.01 * k if moving else 0.0] * len(names)
+        node._on_joint_states(joint_state(names, q, [0.0] * len(names), t=ns * 1e-9))
+    got = out.msgs[topic]
+    Observer.wait(lambda: any(_stamp_ns(m) == stamps[-1] for m in list(got)), 5.0)
+    return [m for m in list(got) if stamps[0] <= _stamp_ns(m) <= stamps[-1]]
+
+
+def _count(node, n, dt, topic):
+    return len(_feed(node, n, dt, topic))
+
+
+def _sim_publish(node, n, topic):
+    """``n`` publish periods of the sim (one step and one publish each, as its loop); the
+    messages of ``topic`` stamped in them."""
+    out = _outputs(node)
+    first = int(round((node.sim.time + node.period) * 1e9))
+    for _ in range(n):
+        with node.lock:
+            node.sim.step(node.steps_per_pub)
+        node._publish()
+    last = int(round(node.sim.time * 1e9))
+    truth = out.msgs['sim/ground_truth']
+    Observer.wait(lambda: any(_stamp_ns(m) == last for m in list(truth)), 5.0)
+    return [m for m in list(out.msgs[topic]) if first - 1000 <= _stamp_ns(m) <= last]
+
+
+def _with(node, **params):
+    """Set parameters of ``node`` (True when all were accepted)."""
+    from rclpy.parameter import Parameter
+
+    res = node.set_parameters([Parameter(k, value=v) for k, v in params.items()])
+    return all(r.successful for r in res)
+
+
+def _in_block(node, topic):
+    """Messages of ``topic`` stamped in the block :func:`_feed` fed last."""
+    t0 = _NEXT_S[id(node)] - 10.0
+    lo, hi = int(t0 * 1e9), int((t0 + 10.0) * 1e9)
+    return [m for m in list(_outputs(node).msgs[topic]) if lo <= _stamp_ns(m) < hi]
+
+
+def _turns_with(node, L):
+    """A frozen shape turns the base at omega = (I^S)^-1 L (eq. (31) with zero shape rate):
+    the published attitudes of two samples 10 ms apart are about |omega| 10 ms apart."""
+    from gauge_ros.gauge import so3
+    from gauge_ros.nodes.convert import quat_msg_to_wxyz
+
+    got = _feed(node, 2, 0.01, 'gauge/attitude', moving=False)
+    R0, R1 = (so3.matrix_from_quat(quat_msg_to_wxyz(m.quaternion)) for m in got[-2:])
+    model = node.models.model
+    w = np.linalg.solve(model.locked_inertia(np.zeros(len(model.joint_names))), L)
+    return (
+        abs(so3.angle_between(R0, R1) - np.linalg.norm(w) * 0.01) < 0.01 * np.linalg.norm(w) * 0.01
+    )
+
+
+def _point_spacing(node):
+    """Seconds between the points of a plan the node makes (PlanAttitude's planner call)."""
+    import math
+
+    from geometry_msgs.msg import Quaternion
+    from sensor_msgs.msg import JointState
+
+    c, s = math.cos(0.1), math.sin(0.1)
+    names = list(node.model.joint_names)
+    start = JointState(name=names, position=[0.0] * len(names))
+    plan = node.plan(Quaternion(w=c, x=s, y=0.0, z=0.0), 3.0, [], start, True, 'velocity')
+    return float(np.median(np.diff(plan.trajectory.times)))
+
+
+def _report(node, **feed):
+    """The input topic status report after samples: ``gaps`` (s between two samples) and a
+    stamp ``lag`` (s behind the node clock)."""
+    inp = node.diag.input
+    now = node.get_clock().now().nanoseconds
+    if 'lag' in feed:
+        inp.lag(now - int(feed['lag'] * 1e9))
+    for k, gap in enumerate(feed.get('gaps', ())):
+        node.diag.sample(now + k * int(gap * 1e9))
+        node.diag.sample(now + (k + 1) * int(gap * 1e9))
+    return {kv.key: kv.value for kv in inp.status().values}
+
+
 def _classes():
     from gauge_ros.nodes.gauge_node import GaugeNode
     from gauge_ros.nodes.logger import LoggerNode
@@ -78,64 +238,107 @@ def _diag_cases(inputs=True):
     if inputs:
         out.update(
             {
-                'expected_rate': (123.0, lambda n: n.diag.input.expected_rate == 123.0),
-                'rate_tolerance': (0.3, lambda n: n.diag.input.rate_tolerance == 0.3),
-                'max_stamp_lag': (2.5, lambda n: n.diag.input.max_stamp_lag == 2.5),
-                'max_gap': (0.02, lambda n: n.diag.input.max_gap_ns == 20_000_000),
+                # observed in the topic status report (diagnostic_updater's keys)
+                'expected_rate': (
+                    123.0,
+                    lambda n: _report(n).get('Target frequency (Hz)') == '123.000000',
+                ),
+                'rate_tolerance': (
+                    0.3,
+                    lambda n: (
+                        _with(n, expected_rate=100.0)
+                        and _report(n).get('Minimum acceptable frequency (Hz)') == '70.000000'
+                    ),
+                ),
+                'max_stamp_lag': (
+                    2.5,
+                    lambda n: (
+                        _report(n, lag=1.0).get('Latest acceptable timestamp delay:') == '2.500000'
+                    ),
+                ),
+                'max_gap': (
+                    0.02,
+                    lambda n: int(_report(n, gaps=[0.05]).get('Gaps over max_gap', 0)) >= 1,
+                ),
             }
         )
     return out
 
 
 def _tf_cases(prefix_check):
+    """Observed on the node's /tf for joint samples fed to it (``prefix_check``: on the last
+    published TFMessage)."""
+    return {
+        'publish_tf': (
+            False,
+            lambda n: (
+                _feed(n, 3, 0.02, 'gauge/attitude' if hasattr(n, 'pub_att') else 'shape_state')
+                is not None
+                and not _in_block(n, '/tf')
+            ),
+        ),
+        'tf_rate': (10.0, lambda n: _count(n, 11, 0.02, '/tf') == 3),  # 0, 0.1, 0.2 s
+        'frame_prefix': ('x/', lambda n: prefix_check(_feed(n, 1, 0.02, '/tf')[-1])),
+    }
+
+
+def _sim_tf_cases():
+    """The sim's truth TF (its stamps continue from call to call: the checks read the state
+    its publishing reads)."""
     return {
         'publish_tf': (False, lambda n: n.tf.enabled is False and not n.tf.due(10**12)),
         'tf_rate': (10.0, lambda n: n.tf.dt_ns == 100_000_000),
-        'frame_prefix': ('x/', prefix_check),
+        'frame_prefix': ('x/', lambda n: _frames(n.tf)[0] == ('world', 'x/front')),
     }
 
 
 #: node -> parameter -> (value set at run time, check on the node that it took effect)
 LIVE = {
     'shape_estimator': {
-        'publish_bodies': (False, lambda n: n.bodies is None and n.msg.bodies == []),
-        'max_rate': (20.0, lambda n: n.min_dt_ns == 50_000_000),
+        'publish_bodies': (
+            False,
+            lambda n: list(_feed(n, 1, 0.01, 'shape_state')[-1].bodies) == [],
+        ),
+        'max_rate': (20.0, lambda n: _count(n, 11, 0.01, 'shape_state') == 3),  # 0, 50, 100 ms
         **_model_cases(),
         **_shape_cases(),
         **_diag_cases(),
-        **_tf_cases(lambda n: all(c.startswith('x/') for _, c in _frames(n.tf))),
+        **_tf_cases(lambda m: all(t.child_frame_id.startswith('x/') for t in m.transforms)),
     },
     'gauge': {
         'imu_max_offset': (0.02, lambda n: n.imu_max_offset_ns == 20_000_000),
         'imu_wait': (7, lambda n: n.imu_wait == 7),
         'imu_reorder_window': (0.03, lambda n: n.imu.reorder_window_ns == 30_000_000),
-        'angular_momentum': (
-            [0.0, 0.0, 0.25],
-            lambda n: np.allclose(n.integrator.angular_momentum, [0, 0, 0.25]) and n._use_L,
-        ),
+        'angular_momentum': ([0.0, 0.0, 0.25], lambda n: _turns_with(n, [0.0, 0.0, 0.25])),
         'odom_frame': (
             'odom',
             lambda n: (
-                n.m_att.header.frame_id == 'odom'
-                and n.m_odom.header.frame_id == 'odom'
-                and _frames(n.tf)[0][0] == 'odom'
+                _feed(n, 1, 0.01, 'gauge/attitude')[-1].header.frame_id == 'odom'
+                and _feed(n, 1, 0.01, '/tf')[-1].transforms[0].header.frame_id == 'odom'
             ),
         ),
-        'publish_gauge_state': (False, lambda n: n.publish_state is False),
+        'publish_gauge_state': (
+            False,
+            lambda n: (
+                _feed(n, 3, 0.01, 'gauge/attitude') is not None and not _in_block(n, 'gauge_state')
+            ),
+        ),
         'monitor_rate': (5.0, lambda n: n.monitor_rate == 5.0),
-        'aux_rate': (25.0, lambda n: n.aux_dt_ns == 40_000_000),
+        'aux_rate': (25.0, lambda n: _count(n, 9, 0.01, 'gauge/omega') == 3),  # 0, 40, 80 ms
         **_model_cases(),
         **_shape_cases(),
         **_diag_cases(),
-        **_tf_cases(lambda n: _frames(n.tf)[0] == ('world', 'x/front')),
+        **_tf_cases(lambda m: m.transforms[0].child_frame_id == 'x/front'),
     },
     'sim': {
         'real_time_factor': (3.0, lambda n: n.rtf == 3.0 and n._repace),
-        'clock_rate': (10.0, lambda n: n.clock_every == round(1 / (10.0 * n.period))),
+        # 500 Hz publishing: /clock at 10 Hz is every 50th sample, 2 of 100 (100 Hz: 20)
+        'clock_rate': (10.0, lambda n: len(_sim_publish(n, 100, '/clock')) == 2),
         'world_frame': (
             'map',
             lambda n: (
-                n.m_gt.header.frame_id == 'map' and _frames(n.tf)[0] == ('map', 'truth/front')
+                _sim_publish(n, 1, 'sim/ground_truth')[-1].header.frame_id == 'map'
+                and _frames(n.tf)[0] == ('map', 'truth/front')
             ),
         ),
         'allow_partial_joints_goal': (True, lambda n: n.fjt.allow_partial is True),
@@ -145,10 +348,10 @@ LIVE = {
         'constraints.stopped_velocity_tolerance': (0.5, lambda n: n.fjt.stopped_vel == 0.5),
         'constraints.goal_time': (1.5, lambda n: n.fjt.goal_time == 1.5),
         **_diag_cases(inputs=False),
-        **_tf_cases(lambda n: _frames(n.tf)[0] == ('world', 'x/front')),
+        **_sim_tf_cases(),
     },
     'planner': {
-        'trajectory_rate': (20.0, lambda n: n.rate_hz == 20.0),
+        'trajectory_rate': (20.0, lambda n: _point_spacing(n) == pytest.approx(0.05, abs=1e-12)),
         'settle_time': (1.5, lambda n: n.settle_time == 1.5),
         'feedback_rate': (4.0, lambda n: n.feedback_rate == 4.0),
         'use_angular_momentum': (True, lambda n: n.use_L and n._gauge_state_sub is not None),
@@ -200,6 +403,11 @@ def spun(ros_context, tmp_path):
         return node
 
     yield make
+    for node, _ex, _spin in made:
+        out = _OUT.pop(id(node), None)
+        if out is not None:
+            out.close()
+        _NEXT_S.pop(id(node), None)
     for node, ex, spin in made:
         spin.stop(3.0)
         try:
