@@ -7,9 +7,29 @@ import math
 
 import numpy as np
 import pytest
+from action_msgs.msg import GoalStatus
+from builtin_interfaces.msg import Time
+from control_msgs.action import FollowJointTrajectory
+from control_msgs.action import FollowJointTrajectory as FJT
+from control_msgs.msg import JointTolerance
+from rclpy.action import ActionClient
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectoryPoint
 
-from gauge_ros.nodes.convert import seconds_to_duration
+from gauge_ros.io.qos import sensor_qos
+from gauge_ros.nodes.convert import (
+    joint_tolerances,
+    seconds_to_duration,
+    trajectory_from_msg,
+    trajectory_goals,
+    validate_trajectory_goal,
+)
+from gauge_ros.nodes.lifecycle import BackgroundSpin
 from gauge_ros.nodes.observer import Observer
+from gauge_ros.nodes.sim_node import SimNode
+from gauge_ros.trajectory import JointTrajectory
 
 pytestmark = pytest.mark.ros
 
@@ -18,8 +38,6 @@ JOINTS = ['spine_pitch', 'spine_yaw']
 
 def _goal(points, names=JOINTS, velocities=True, **tol):
     """FollowJointTrajectory.Goal through ``points`` [(t, [q...])], velocities zero or none."""
-    from control_msgs.action import FollowJointTrajectory
-    from trajectory_msgs.msg import JointTrajectoryPoint
 
     g = FollowJointTrajectory.Goal()
     g.trajectory.joint_names = list(names)
@@ -36,14 +54,6 @@ def _goal(points, names=JOINTS, velocities=True, **tol):
 
 @pytest.fixture
 def sim(ros_context):
-    from rclpy.executors import MultiThreadedExecutor
-    from rclpy.parameter import Parameter
-    from sensor_msgs.msg import JointState
-
-    from gauge_ros.io.qos import sensor_qos
-    from gauge_ros.nodes.lifecycle import BackgroundSpin
-    from gauge_ros.nodes.sim_node import SimNode
-
     node = SimNode(
         context=ros_context,
         parameter_overrides=[
@@ -87,12 +97,6 @@ def _run(probe, ac, goal, feedback=None, timeout=40.0, cancel_after=None):
 
 
 def test_follow_joint_trajectory_validates_executes_tolerances_and_cancel(sim):
-    from action_msgs.msg import GoalStatus
-    from builtin_interfaces.msg import Time
-    from control_msgs.action import FollowJointTrajectory as FJT
-    from control_msgs.msg import JointTolerance
-    from rclpy.action import ActionClient
-
     node, probe = sim
     R = FJT.Result
     ac = ActionClient(probe.node, FJT, 'joint_trajectory_controller/follow_joint_trajectory')
@@ -165,15 +169,6 @@ def test_follow_joint_trajectory_validates_executes_tolerances_and_cancel(sim):
 def test_trajectory_goals_split_per_controller_and_tolerance_rules():
     """One goal per controller with its joints' columns (as MoveIt splits a plan); each passes
     its controller's validation; JTC's tolerance rule: 0 = default, negative = not checked."""
-    from control_msgs.msg import JointTolerance
-
-    from gauge_ros.nodes.convert import (
-        joint_tolerances,
-        trajectory_from_msg,
-        trajectory_goals,
-        validate_trajectory_goal,
-    )
-    from gauge_ros.trajectory import JointTrajectory
 
     t = np.array([0.0, 0.5, 1.0])
     q = np.array([[0.0, 1.0, 2.0], [0.1, 1.1, 2.1], [0.2, 1.2, 2.2]])

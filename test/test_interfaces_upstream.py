@@ -14,7 +14,9 @@ ros-controls/control_msgs 6.10.0; see their README.md):
 * colcon does not pick the packages up (COLCON_IGNORE), and would without it.
 """
 
+import argparse
 import hashlib
+import importlib
 import json
 import math
 import re
@@ -22,10 +24,24 @@ import shutil
 import sys
 import threading
 import time
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
+import rclpy
+from colcon_core.package_discovery import add_package_discovery_arguments, discover_packages
+from colcon_core.package_identification import get_package_identification_extensions
+from control_msgs.action import FollowJointTrajectory
+from control_msgs.msg import JointComponentTolerance, JointTolerance
+from geometry_msgs.msg import TransformStamped
 from helpers.ros import ChildProcess
+from rclpy.action import ActionClient
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import DurabilityPolicy, QoSProfile
+from rclpy.serialization import deserialize_message, serialize_message
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from tf2_msgs.msg import TF2Error, TFMessage
+from trajectory_msgs.msg import JointTrajectoryPoint
 
 ROOT = Path(__file__).resolve().parents[1]
 IFACES = ROOT / 'interfaces'
@@ -105,8 +121,6 @@ def test_every_upstream_interface_is_generated_and_installed_unchanged(pkg):
 
 @pytest.mark.parametrize('pkg', PACKAGES)
 def test_package_xml_is_upstreams_name_and_version(pkg):
-    import xml.etree.ElementTree as ET
-
     root = ET.parse(IFACES / pkg / 'package.xml').getroot()
     version = {'tf2_msgs': '0.41.7', 'control_msgs': '6.10.0'}[pkg]
     assert root.findtext('name') == pkg
@@ -120,7 +134,6 @@ def test_package_xml_is_upstreams_name_and_version(pkg):
 
 # ---------------------------------------------------------------------------------------------
 # An independent reader: rosbags, given the upstream text
-
 
 _PRIMITIVES = {
     'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16',
@@ -143,7 +156,6 @@ def _qualified(text: str, pkg: str) -> str:
 def _upstream_typestore(pkg: str):
     """A rosbags kilted typestore with every type of ``interfaces/<pkg>`` registered from the
     copied upstream text (services and actions split as rosidl splits them), and the names."""
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     folder = IFACES / pkg
     suffixes = {'msg': [''], 'srv': ['_Request', '_Response'], 'action': ACTION_PARTS}
@@ -180,8 +192,6 @@ def test_type_hashes_equal_an_independent_rihs01_of_the_upstream_text(pkg):
 
 
 def test_tf_message_hash_is_the_one_ros_reports():
-    from rosbags.typesys import Stores, get_typestore
-
     assert _type_hashes('tf2_msgs', 'msg', 'TFMessage')['tf2_msgs/msg/TFMessage'] == TF_MESSAGE_HASH
     # rosbags ships its own kilted tf2_msgs definitions
     builtin = get_typestore(Stores.ROS2_KILTED)
@@ -199,9 +209,6 @@ def test_tf_message_hash_is_the_one_ros_reports():
 
 
 def _tf_message():
-    from geometry_msgs.msg import TransformStamped
-    from tf2_msgs.msg import TFMessage
-
     msg = TFMessage()
     for i, (child, yaw) in enumerate((('shoulder', 0.3), ('elbow', -1.1))):
         t = TransformStamped()
@@ -215,10 +222,6 @@ def _tf_message():
 
 
 def _follow_joint_trajectory_goal():
-    from control_msgs.action import FollowJointTrajectory
-    from control_msgs.msg import JointComponentTolerance, JointTolerance
-    from trajectory_msgs.msg import JointTrajectoryPoint
-
     goal = FollowJointTrajectory.Goal()
     goal.trajectory.joint_names = ['hip', 'knee']
     for k in range(3):
@@ -245,9 +248,6 @@ def _follow_joint_trajectory_goal():
 
 
 def test_tf_message_round_trip_and_third_party_reader():
-    from rclpy.serialization import deserialize_message, serialize_message
-    from tf2_msgs.msg import TF2Error, TFMessage
-
     msg = _tf_message()
     raw = serialize_message(msg)
     assert deserialize_message(raw, TFMessage) == msg
@@ -260,9 +260,6 @@ def test_tf_message_round_trip_and_third_party_reader():
 
 
 def test_follow_joint_trajectory_goal_round_trip_and_third_party_reader():
-    from control_msgs.action import FollowJointTrajectory
-    from rclpy.serialization import deserialize_message, serialize_message
-
     goal = _follow_joint_trajectory_goal()
     raw = serialize_message(goal)
     assert deserialize_message(raw, FollowJointTrajectory.Goal) == goal
@@ -285,9 +282,6 @@ def test_follow_joint_trajectory_goal_round_trip_and_third_party_reader():
 @pytest.mark.parametrize('pkg', PACKAGES)
 def test_every_type_imports_and_round_trips(pkg):
     """Every generated Python type (default-constructed) serializes and comes back equal."""
-    import importlib
-
-    from rclpy.serialization import deserialize_message, serialize_message
 
     parts = {'msg': [''], 'srv': ['Request', 'Response'], 'action': ['Goal', 'Result', 'Feedback']}
     checked = 0
@@ -304,7 +298,6 @@ def test_every_type_imports_and_round_trips(pkg):
 
 # ---------------------------------------------------------------------------------------------
 # Across processes
-
 
 CHILD = '''
 import sys, time
@@ -330,7 +323,6 @@ for i, child in enumerate(sys.argv[1:]):
     msg.transforms.append(t)
 pub.publish(msg)
 
-
 def execute(goal_handle):
     goal = goal_handle.request
     feedback = FollowJointTrajectory.Feedback(joint_names=list(goal.trajectory.joint_names))
@@ -346,7 +338,6 @@ def execute(goal_handle):
         error_code=FollowJointTrajectory.Result.SUCCESSFUL,
         error_string=f'{len(goal.trajectory.points)} points; goal tolerance {tol}',
     )
-
 
 server = ActionServer(node, FollowJointTrajectory, 'upstream_fjt', execute)
 print('ready', flush=True)
@@ -385,13 +376,6 @@ def _remote_hashes(node, executor, topic: str) -> set[str]:
 
 @pytest.mark.ros
 def test_tf_message_and_follow_joint_trajectory_cross_processes(ros_context, venv_python, tmp_path):
-    import rclpy
-    from control_msgs.action import FollowJointTrajectory
-    from rclpy.action import ActionClient
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import DurabilityPolicy, QoSProfile
-    from tf2_msgs.msg import TFMessage
-
     script = tmp_path / 'gauge_ros_upstream_ifaces_child.py'
     script.write_text(CHILD)
     frames = ['upper_arm', 'forearm', 'wrist']
@@ -456,10 +440,6 @@ def test_tf_message_and_follow_joint_trajectory_cross_processes(ros_context, ven
 def _colcon_names(*base_paths: Path) -> list[str]:
     """The packages colcon finds under ``--base-paths`` (the discovery `colcon build` runs;
     `colcon list` would print the same but needs colcon-package-information)."""
-    import argparse
-
-    from colcon_core.package_discovery import add_package_discovery_arguments, discover_packages
-    from colcon_core.package_identification import get_package_identification_extensions
 
     parser = argparse.ArgumentParser()
     add_package_discovery_arguments(parser)

@@ -1,6 +1,7 @@
 """``gauge-ros launch``: plans, parameter files, discovery range, launch_scripts, and a node
 process that dies under ``--processes --respawn`` being reported and restarted."""
 
+import argparse
 import os
 import re
 import signal
@@ -15,23 +16,21 @@ import yaml
 
 from gauge_ros.commands import launch as launch_cmd
 from gauge_ros.errors import GaugeRosError
+from gauge_ros.model.robots import list_bundled
 from gauge_ros.nodes.composition import launch_scripts_dir, parse_set
 from gauge_ros.nodes.launch_table import config_dir, default_params_file
+from gauge_ros.rosenv import ensure_local_discovery
 
 REPO = Path(__file__).resolve().parents[1]
 
 
 def _args(argv):
-    import argparse
-
     p = argparse.ArgumentParser()
     launch_cmd.add_arguments(p)
     return p.parse_args(argv)
 
 
 def test_every_bundled_robot_and_solo12_has_a_parameter_file():
-    from gauge_ros.model.robots import list_bundled
-
     for robot in list_bundled() + ['solo12']:
         path = default_params_file(robot)
         assert path is not None, robot
@@ -144,8 +143,6 @@ def test_launch_scripts_exist_and_parse(tmp_path):
 
 
 def test_discovery_range_kept_when_user_set_it():
-    from gauge_ros.rosenv import ensure_local_discovery
-
     env = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'}
     line = ensure_local_discovery(env)
     assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SUBNET' and 'set by you' in line

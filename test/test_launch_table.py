@@ -3,6 +3,7 @@
 with it; each console script starts its node; ``--remap`` and ``--use-sim-time`` reach every
 node, and a remapped joint_states works."""
 
+import argparse
 import ast
 import importlib
 import importlib.metadata
@@ -14,19 +15,21 @@ from pathlib import Path
 import pytest
 from helpers.ros import ChildProcess
 from helpers.ros import joint_state as js
+from sensor_msgs.msg import JointState
 
 from gauge_ros.commands import launch as launch_cmd
 from gauge_ros.errors import GaugeRosError
+from gauge_ros.io.qos import sensor_qos
+from gauge_ros.nodes.convert import stamp_to_ns
 from gauge_ros.nodes.launch_table import LAUNCH_ARGUMENTS, NODES, TARGETS, check_remap
-from gauge_ros.nodes.ros2_launch import node_specs
+from gauge_ros.nodes.observer import Observer
+from gauge_ros.nodes.ros2_launch import generate, node_specs
 
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 
 
 def _args(argv):
-    import argparse
-
     p = argparse.ArgumentParser()
     launch_cmd.add_arguments(p)
     return p.parse_args(argv)
@@ -121,11 +124,14 @@ def test_ros2_launch_nodes_equal_gauge_ros_launch_processes(config, argv):
 def test_generated_launch_description():
     """Only where launch_ros is importable (a full ROS 2 install; it is not a wheel)."""
     pytest.importorskip('launch_ros')
-    from launch.actions import DeclareLaunchArgument, OpaqueFunction
-    from launch_ros.actions import Node
+    # launch / launch_ros: only in a full ROS 2 install (the skip above)
+    from launch.actions import (  # noqa: PLC0415 - ros2 launch only
+        DeclareLaunchArgument,
+        OpaqueFunction,
+    )
+    from launch_ros.actions import Node  # noqa: PLC0415 - ros2 launch only
 
-    from gauge_ros.nodes.ros2_launch import generate
-    from launch import LaunchContext, LaunchDescription
+    from launch import LaunchContext, LaunchDescription  # noqa: PLC0415 - ros2 launch only
 
     for target in TARGETS:
         ld = generate(target)
@@ -208,11 +214,6 @@ def test_console_script_starts_its_node(exe, tmp_path):
 def test_remapped_joint_states_work(ros_context):
     """``gauge-ros launch estimator --remap joint_states:=/robot/joint_states``: the nodes read
     the robot's topic (a Gazebo or Isaac robot) and the attitude comes back."""
-    from sensor_msgs.msg import JointState
-
-    from gauge_ros.io.qos import sensor_qos
-    from gauge_ros.nodes.convert import stamp_to_ns
-    from gauge_ros.nodes.observer import Observer
 
     proc = ChildProcess(
         [

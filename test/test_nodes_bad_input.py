@@ -16,13 +16,23 @@ import numpy as np
 import pytest
 from helpers.ros import angle_deg
 from helpers.ros import joint_state as js
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Imu
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
 
 from gauge_ros.gauge import so3
 from gauge_ros.io.qos import sensor_qos
+from gauge_ros.model import FreeFloatingModel
 from gauge_ros.model.robots import resolve_robot
 from gauge_ros.nodes.convert import array_to_vector3, ns_to_stamp, stamp_to_ns
+from gauge_ros.nodes.gauge_node import GaugeNode
 from gauge_ros.nodes.lifecycle import BackgroundSpin
 from gauge_ros.nodes.observer import Observer
+from gauge_ros.nodes.shape_estimator import ShapeEstimatorNode
+from gauge_ros_interfaces.msg import ShapeState
+from gauge_ros_interfaces.srv import SetAngularMomentum
 
 pytestmark = pytest.mark.ros
 
@@ -34,9 +44,6 @@ class Nodes:
     """Our nodes composed in this process on one executor spun in a thread."""
 
     def __init__(self, ctx, classes, overrides=()):
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.parameter import Parameter
-
         params = [Parameter('diagnostics_period', value=0.1)] + [
             Parameter(k, value=v) for k, v in overrides
         ]
@@ -55,7 +62,6 @@ class Nodes:
 
 @pytest.fixture
 def gauge_alone(ros_context):
-    from gauge_ros.nodes.gauge_node import GaugeNode
 
     # strict_joints: a name the URDF lacks is a bad message (the default skips it, see
     # test_nodes_unknown_joints.py)
@@ -89,7 +95,6 @@ def test_gauge_node_counts_each_bad_message_kind_and_keeps_running(gauge_alone):
     assert probe.wait(lambda: _count(probe, 'no_robot_description') >= 1)
     assert not probe.attitude
     # robot_description arrives (transient_local topic): model built, good samples flow
-    from std_msgs.msg import String
 
     probe.pub_desc.publish(String(data=CAT))
     assert probe.wait(lambda: node.models.model is not None, timeout=10)
@@ -102,7 +107,6 @@ def test_gauge_node_counts_each_bad_message_kind_and_keeps_running(gauge_alone):
             and probe.diag('gauge').get('model', '').startswith('2 joints, ')
         )
     ), probe.diag('gauge')
-    from gauge_ros.model import FreeFloatingModel
 
     cat = FreeFloatingModel.from_urdf_string(CAT)
     assert probe.diag('gauge')['model'] == (
@@ -178,9 +182,6 @@ def test_gauge_node_counts_each_bad_message_kind_and_keeps_running(gauge_alone):
 
 
 def test_shape_estimator_counts_bad_messages(ros_context):
-    from gauge_ros.nodes.shape_estimator import ShapeEstimatorNode
-    from gauge_ros_interfaces.msg import ShapeState
-
     nodes = Nodes(ros_context, [ShapeEstimatorNode], [('robot_description', CAT)])
     probe = Observer(ros_context)
     got = []
@@ -263,12 +264,6 @@ def _rigid_rotation_check(node, probe, t_start, omega_expected, duration=1.0, ra
 
 def test_services_and_imu_set_the_angular_momentum(ros_context):
     """set_angular_momentum / imu latch / reset, checked against a steady rigid rotation."""
-    from sensor_msgs.msg import Imu
-    from std_srvs.srv import Trigger
-
-    from gauge_ros.model import FreeFloatingModel
-    from gauge_ros.nodes.gauge_node import GaugeNode
-    from gauge_ros_interfaces.srv import SetAngularMomentum
 
     model = FreeFloatingModel.from_urdf_string(CAT)
     I = model.locked_inertia(np.zeros(2))

@@ -7,8 +7,11 @@ import time
 
 import pytest
 from helpers.ros import joint_state as js
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 
+from gauge_ros.nodes.gauge_node import GaugeNode
 from gauge_ros.nodes.lifecycle import BackgroundSpin
 from gauge_ros.nodes.observer import Observer
 
@@ -20,11 +23,6 @@ NAMES = ['spine_pitch', 'spine_yaw']
 
 @pytest.fixture
 def gauge(ros_context):
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.parameter import Parameter
-
-    from gauge_ros.nodes.gauge_node import GaugeNode
-
     params = [
         Parameter('urdf_path', value='falling_cat'),
         Parameter('use_imu', value=False),

@@ -11,6 +11,7 @@ import pytest
 from helpers.ros import attitude_error_deg, launch_sim
 from helpers.trajectories import loop_trajectory
 
+from gauge_ros.model import FreeFloatingModel
 from gauge_ros.nodes.observer import Observer
 
 pytestmark = pytest.mark.ros
@@ -58,8 +59,6 @@ def test_attitude_matches_ground_truth_over_a_joint_loop(ros_context, robot, mod
         assert probe.wait(lambda: probe.pub_traj.get_subscription_count() > 0, timeout=20), (
             'the sim does not subscribe to joint_trajectory'
         )
-        from gauge_ros.model import FreeFloatingModel
-
         names = FreeFloatingModel.from_robot(robot).joint_names
         # header stamp 0: the sim starts the loop when it receives it (the loop starts at the
         # current joint positions); the window starts at the last sample seen before that

@@ -12,6 +12,12 @@ import threading
 import time
 
 import pytest
+import rclpy
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Int32
+from std_srvs.srv import Trigger
 
 from gauge_ros.io.qos import SensorSubscription
 from gauge_ros.nodes.lifecycle import StopFlag, node_executor, spin_until_stopped
@@ -51,11 +57,6 @@ class _Spin:
 
 
 def test_events_executor_runs_timers_services_parameters_and_stops(ros_context):
-    import rclpy
-    from rcl_interfaces.msg import SetParametersResult
-    from rclpy.parameter import Parameter
-    from std_srvs.srv import Trigger
-
     node = rclpy.create_node('lifecycle_node', context=ros_context)
     ticks, calls, params = [], [], []
     node.create_timer(0.01, lambda: ticks.append(1))
@@ -96,10 +97,6 @@ def test_events_executor_runs_timers_services_parameters_and_stops(ros_context):
 
 
 def test_sensor_subscription_hears_reliable_bursts_and_switches_for_best_effort(ros_context):
-    import rclpy
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from std_msgs.msg import Int32
-
     node = rclpy.create_node('sensor_sub', context=ros_context)
     other = rclpy.create_node('sensor_pub', context=ros_context)
     got = []

@@ -12,12 +12,24 @@ from pathlib import Path
 import numpy as np
 import pytest
 from helpers.ros import joint_state as js
-from test_nodes_bad_input import Nodes
+from nav_msgs.msg import Odometry
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Imu, JointState
+from std_srvs.srv import Trigger
+from test_nodes_bad_input import Nodes, _rigid_rotation_check
 
+from gauge_ros.estimation.imu_stream import ImuStage
+from gauge_ros.estimation.joints import JointStateMapper
+from gauge_ros.estimation.stream import JointStateStream
 from gauge_ros.io.qos import sensor_qos
+from gauge_ros.model import FreeFloatingModel
 from gauge_ros.model.robots import resolve_robot
-from gauge_ros.nodes.convert import stamp_to_ns
+from gauge_ros.nodes.convert import array_to_vector3, ns_to_stamp, stamp_to_ns
+from gauge_ros.nodes.gauge_node import GaugeNode
 from gauge_ros.nodes.observer import Observer
+from gauge_ros.nodes.shape_estimator import ShapeEstimatorNode
+from gauge_ros_interfaces.msg import ShapeState
+from gauge_ros_interfaces.srv import SetAngularMomentum
 
 pytestmark = pytest.mark.ros
 
@@ -26,18 +38,12 @@ NAMES = ['spine_pitch', 'spine_yaw']
 
 
 def _shape_states(probe):
-    from gauge_ros_interfaces.msg import ShapeState
-
     got = []
     probe.node.create_subscription(ShapeState, 'shape_state', got.append, sensor_qos())
     return got
 
 
 def test_unknown_joints_are_ignored_counted_and_the_sample_used(ros_context):
-    from gauge_ros.model import FreeFloatingModel
-    from gauge_ros.nodes.gauge_node import GaugeNode
-    from gauge_ros.nodes.shape_estimator import ShapeEstimatorNode
-
     nodes = Nodes(
         ros_context,
         [GaugeNode, ShapeEstimatorNode],
@@ -81,8 +87,6 @@ def test_unknown_joints_are_ignored_counted_and_the_sample_used(ros_context):
 
 
 def test_strict_joints_refuses_unknown_names(ros_context):
-    from gauge_ros.nodes.shape_estimator import ShapeEstimatorNode
-
     nodes = Nodes(
         ros_context, [ShapeEstimatorNode], [('robot_description', CAT), ('strict_joints', True)]
     )
@@ -106,11 +110,6 @@ def test_strict_joints_refuses_unknown_names(ros_context):
 def test_best_effort_and_reliable_publishers_are_answered(ros_context, reliability):
     """A driver publishing SensorDataQoS (best effort) is heard: a reliable subscription would
     not match it at all (get_subscription_count stays 0)."""
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import Imu, JointState
-
-    from gauge_ros.nodes.gauge_node import GaugeNode
-    from gauge_ros.nodes.shape_estimator import ShapeEstimatorNode
 
     qos = QoSProfile(
         depth=1000,
@@ -133,8 +132,6 @@ def test_best_effort_and_reliable_publishers_are_answered(ros_context, reliabili
             timeout=10,
         ), (pub_js.get_subscription_count(), pub_imu.get_subscription_count())
         assert probe.wait(lambda: all(n.models.model is not None for n in nodes.nodes))
-        from gauge_ros.nodes.convert import ns_to_stamp
-
         stamps = []
         for k in range(20):
             t_ns = 1_000_000_000 + 10_000_000 * k
@@ -161,9 +158,6 @@ def _offline_fusion(model, samples, imu_link):
     """The filter fed ``samples`` (('js', stamp ns) at the frozen zero shape, ('imu', stamp ns,
     omega)) offline, as ``gauge-ros replay --imu fuse`` runs it: JointStateStream and ImuStage
     of gauge_ros.estimation with the node's defaults; its GyroFusion."""
-    from gauge_ros.estimation.imu_stream import ImuStage
-    from gauge_ros.estimation.joints import JointStateMapper
-    from gauge_ros.estimation.stream import JointStateStream
 
     L0 = np.zeros(3)
     stream = JointStateStream(lambda: 0, angular_momentum=L0)
@@ -185,15 +179,6 @@ def test_fuse_mode_services_and_covariance(ros_context):
     shape then turns rigidly, R(t) = R(t0) exp(t [I^-1 L]x); set_angular_momentum restarts the
     filter with that L, reset with a new filter; the odometry carries the filter's covariance;
     an imu_link the model lacks is counted (bad_imu_link)."""
-    from nav_msgs.msg import Odometry
-    from sensor_msgs.msg import Imu
-    from std_srvs.srv import Trigger
-    from test_nodes_bad_input import _rigid_rotation_check
-
-    from gauge_ros.model import FreeFloatingModel
-    from gauge_ros.nodes.convert import array_to_vector3, ns_to_stamp
-    from gauge_ros.nodes.gauge_node import GaugeNode
-    from gauge_ros_interfaces.srv import SetAngularMomentum
 
     model = FreeFloatingModel.from_urdf_string(CAT)
     I = model.locked_inertia(np.zeros(2))

@@ -3,22 +3,41 @@ rejected with a reason (also through the parameter service, as ``ros2 param set`
 every parameter that is not read-only takes effect when set at run time (one case each; a
 live parameter without a case here fails ``test_every_live_parameter_has_a_case``)."""
 
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
+import rclpy
+from geometry_msgs.msg import Quaternion, QuaternionStamped, Vector3Stamped
+from helpers.ros import joint_state
+from nav_msgs.msg import Odometry
+from rcl_interfaces.srv import SetParameters
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from tf2_msgs.msg import TFMessage
 
 from gauge_ros.errors import GaugeRosError
+from gauge_ros.gauge import so3
+from gauge_ros.io.qos import sensor_qos, tf_qos
 from gauge_ros.model.robots import resolve_robot
+from gauge_ros.nodes.convert import quat_msg_to_wxyz
+from gauge_ros.nodes.gauge_node import GaugeNode
 from gauge_ros.nodes.lifecycle import BackgroundSpin
+from gauge_ros.nodes.logger import LoggerNode
 from gauge_ros.nodes.observer import Observer
 from gauge_ros.nodes.params import registry
+from gauge_ros.nodes.planner import PlannerNode
+from gauge_ros.nodes.shape_estimator import ShapeEstimatorNode
+from gauge_ros.nodes.sim_node import SimNode
+from gauge_ros_interfaces.msg import GaugeState, ShapeState
 
 pytestmark = pytest.mark.ros
 
 CAT = Path(resolve_robot('falling_cat')).read_text()
 PLANAR = Path(resolve_robot('planar_three_link')).read_text()
-
 
 # --- observing the behaviour: the messages a node publishes for samples fed to it ---------------
 _OUT: dict = {}  # id(node) -> _Outputs
@@ -29,16 +48,6 @@ class _Outputs:
     """A probe node in the node's context recording what it publishes, by topic."""
 
     def __init__(self, node):
-        import rclpy
-        from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
-        from nav_msgs.msg import Odometry
-        from rclpy.executors import SingleThreadedExecutor
-        from rosgraph_msgs.msg import Clock
-        from tf2_msgs.msg import TFMessage
-
-        from gauge_ros.io.qos import sensor_qos, tf_qos
-        from gauge_ros_interfaces.msg import GaugeState, ShapeState
-
         self.node = rclpy.create_node(f'probe_{id(node)}', context=node.context)
         self.msgs: dict[str, list] = {}
         topics = [
@@ -89,7 +98,6 @@ def _feed(node, n, dt, topic, moving=True):
     """Feed ``n`` joint samples ``dt`` s apart (a fresh block of stamps) to the node's
     joint_states callback; wait until ``topic`` has the last one; the messages of ``topic``
     stamped in the block."""
-    from helpers.ros import joint_state
 
     out = _outputs(node)
     t0 = _NEXT_S.get(id(node), 10.0)
@@ -125,7 +133,6 @@ def _sim_publish(node, n, topic):
 
 def _with(node, **params):
     """Set parameters of ``node`` (True when all were accepted)."""
-    from rclpy.parameter import Parameter
 
     res = node.set_parameters([Parameter(k, value=v) for k, v in params.items()])
     return all(r.successful for r in res)
@@ -141,8 +148,6 @@ def _in_block(node, topic):
 def _turns_with(node, L):
     """A frozen shape turns the base at omega = (I^S)^-1 L (eq. (31) with zero shape rate):
     the published attitudes of two samples 10 ms apart are about |omega| 10 ms apart."""
-    from gauge_ros.gauge import so3
-    from gauge_ros.nodes.convert import quat_msg_to_wxyz
 
     got = _feed(node, 2, 0.01, 'gauge/attitude', moving=False)
     R0, R1 = (so3.matrix_from_quat(quat_msg_to_wxyz(m.quaternion)) for m in got[-2:])
@@ -155,10 +160,6 @@ def _turns_with(node, L):
 
 def _point_spacing(node):
     """Seconds between the points of a plan the node makes (PlanAttitude's planner call)."""
-    import math
-
-    from geometry_msgs.msg import Quaternion
-    from sensor_msgs.msg import JointState
 
     c, s = math.cos(0.1), math.sin(0.1)
     names = list(node.model.joint_names)
@@ -181,12 +182,6 @@ def _report(node, **feed):
 
 
 def _classes():
-    from gauge_ros.nodes.gauge_node import GaugeNode
-    from gauge_ros.nodes.logger import LoggerNode
-    from gauge_ros.nodes.planner import PlannerNode
-    from gauge_ros.nodes.shape_estimator import ShapeEstimatorNode
-    from gauge_ros.nodes.sim_node import SimNode
-
     return {
         'shape_estimator': ShapeEstimatorNode,
         'gauge': GaugeNode,
@@ -197,8 +192,6 @@ def _classes():
 
 
 def _overrides(name, tmp_path):
-    from rclpy.parameter import Parameter
-
     if name == 'sim':
         return [Parameter('robot', value='falling_cat')]
     if name == 'logger':
@@ -387,13 +380,10 @@ LIVE = {
 @pytest.fixture
 def spun(ros_context, tmp_path):
     """Build a node of a kind with its start-up parameters, spun in a thread."""
-    from rclpy.executors import SingleThreadedExecutor
 
     made = []
 
     def make(name, extra=()):
-        from rclpy.parameter import Parameter
-
         params = _overrides(name, tmp_path) + [Parameter(k, value=v) for k, v in extra]
         node = _classes()[name](context=ros_context, parameter_overrides=params)
         ex = SingleThreadedExecutor(context=ros_context)
@@ -432,8 +422,6 @@ def test_every_live_parameter_has_a_case(spun, name):
     'name,param', [(n, p) for n, params in LIVE.items() for p in params], ids=lambda x: str(x)
 )
 def test_live_parameter_takes_effect(spun, name, param):
-    from rclpy.parameter import Parameter
-
     node = spun(name)
     value, took_effect = LIVE[name][param]
     assert not took_effect(node), f'{name}.{param}: the check passes before the change'
@@ -451,8 +439,6 @@ def test_live_parameter_takes_effect(spun, name, param):
     ],
 )
 def test_read_only_parameters_are_refused(spun, name, param, value, reason):
-    from rclpy.parameter import Parameter
-
     node = spun(name)
     before = node.get_parameter(param).value
     (res,) = node.set_parameters([Parameter(param, value=value)])
@@ -462,10 +448,6 @@ def test_read_only_parameters_are_refused(spun, name, param, value, reason):
 
 def test_out_of_range_is_refused_through_the_parameter_service(spun, ros_context):
     """As ``ros2 param set /gauge aux_rate -- -5.0``: rcl_interfaces/srv/SetParameters."""
-    import rclpy
-    from rcl_interfaces.srv import SetParameters
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.parameter import Parameter
 
     gauge = spun('gauge')
     client_node = rclpy.create_node('param_client', context=ros_context)
@@ -516,8 +498,6 @@ def test_out_of_range_is_refused_through_the_parameter_service(spun, ros_context
     ],
 )
 def test_bad_start_up_value_is_one_line_error(ros_context, tmp_path, name, param, value, words):
-    from rclpy.parameter import Parameter
-
     params = _overrides(name, tmp_path) + [Parameter(param, value=value)]
     with pytest.raises(GaugeRosError) as err:
         _classes()[name](context=ros_context, parameter_overrides=params)

@@ -11,10 +11,16 @@ import textwrap
 import time
 
 import pytest
+import rclpy
 import yaml
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rosbags.rosbag2 import Reader
+from std_msgs.msg import String
 
 from gauge_ros.io import BagReader
 from gauge_ros.io.serde import deserialize
+from gauge_ros.nodes.logger import LoggerNode
 
 pytestmark = pytest.mark.ros
 
@@ -84,7 +90,6 @@ PUBLISHER = textwrap.dedent('''
         rclpy.spin_once(node, timeout_sec=0.05)
     print(json.dumps({'counts': counts}), flush=True)
 ''')
-
 
 _CHILDREN = []
 
@@ -197,8 +202,6 @@ def test_zero_loss_at_1khz_sigint_latched_and_late_topics(tmp_path):
         ]
     assert positions == [float(i) for i in range(counts['joint_states'])]
 
-    from rosbags.rosbag2 import Reader
-
     with Reader(bag) as rb:  # the independent reader agrees
         per = {}
         for c in rb.connections:
@@ -261,13 +264,6 @@ def test_sigkill_keeps_everything_flushed(tmp_path):
 
 
 def test_logger_node_in_process_contract(ros_context, tmp_path):
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.parameter import Parameter
-    from std_msgs.msg import String
-
-    from gauge_ros.nodes.logger import LoggerNode
-
     bag = tmp_path / 'inproc'
     node = LoggerNode(
         context=ros_context,

@@ -12,15 +12,24 @@ comes back over DDS against the model evaluated here, in this process:
 
 import math
 import threading
+import time
 
 import numpy as np
 import pytest
+import rclpy
+from geometry_msgs.msg import QuaternionStamped
 from helpers.ros import ChildProcess, joint_state
+from rclpy.executors import SingleThreadedExecutor
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 
+from gauge_ros.gauge.attitude import AttitudeIntegrator
 from gauge_ros.io.qos import sensor_qos
+from gauge_ros.model import FreeFloatingModel
 from gauge_ros.nodes.convert import quat_msg_to_wxyz, stamp_to_ns, vector3_to_array
 from gauge_ros.nodes.lifecycle import BackgroundSpin
 from gauge_ros.nodes.observer import Observer
+from gauge_ros_interfaces.msg import ShapeState
 
 pytestmark = pytest.mark.ros
 
@@ -42,9 +51,6 @@ def _handshake(node, pub, names, q0, shapes, attitudes, lock, timeout: float = 3
     gauge/attitude answer one; wait for the answers to the last probe (each child takes its
     joint_states in order: none is left in its queue then); reset the gauge node and forget
     the probes' answers."""
-    import time
-
-    from std_srvs.srv import Trigger
 
     deadline = time.monotonic() + timeout
 
@@ -98,15 +104,6 @@ def _loop_samples(names):
 
 
 def test_estimator_and_gauge_node_processes_match_the_model_here(ros_context, venv_python):
-    import rclpy
-    from geometry_msgs.msg import QuaternionStamped
-    from rclpy.executors import SingleThreadedExecutor
-    from sensor_msgs.msg import JointState
-
-    from gauge_ros.gauge.attitude import AttitudeIntegrator
-    from gauge_ros.model import FreeFloatingModel
-    from gauge_ros_interfaces.msg import ShapeState
-
     model = FreeFloatingModel.from_robot(ROBOT)
     names = list(model.joint_names)
     estimator = _node_process(venv_python, 'gauge_ros.nodes.shape_estimator')

@@ -6,6 +6,7 @@ import math
 import xml.etree.ElementTree as ET
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from gauge_ros.gauge import so3
@@ -57,8 +58,6 @@ def test_tree_is_the_urdf_joint_tree(robot):
 
 @pytest.mark.parametrize('robot', ROBOTS)
 def test_link_transforms_equal_pinocchio_forward_kinematics(robot):
-    import pinocchio as pin
-
     model = FreeFloatingModel.from_robot(robot)
     tree = LinkTree(model)
     rng = np.random.default_rng(3)
@@ -122,7 +121,6 @@ def test_world_to_root_puts_the_com_at_the_origin(robot, reference):
     R_link, p_link = poses[model.reference_frame]
     np.testing.assert_allclose(R_root @ R_link, R_ref, atol=1e-12)
     # the total CoM (Pinocchio, root frame, base at identity) lands at the world origin
-    import pinocchio as pin
 
     pm = model.pin_model
     com_root = pin.centerOfMass(pm, pm.createData(), model.pin_configuration(q))

@@ -10,13 +10,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from geometry_msgs.msg import Vector3Stamped
 from helpers.trajectories import loop_trajectory
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
 
 from gauge_ros.gauge import so3
 from gauge_ros.io.qos import sensor_qos
 from gauge_ros.nodes.convert import stamp_to_ns, vector3_to_array
+from gauge_ros.nodes.gauge_node import GaugeNode
 from gauge_ros.nodes.lifecycle import BackgroundSpin
 from gauge_ros.nodes.observer import Observer
+from gauge_ros.nodes.sim_node import SimNode
 
 LAYOUT = Path(__file__).resolve().parents[1] / 'config' / 'foxglove' / 'gauge_ros_layout.json'
 PUBLISHED = {'/gauge/omega', '/gauge/attitude', '/sim/ground_truth', '/sim/attitude_error'}
@@ -44,13 +49,6 @@ def test_layout_panels_and_topics():
 
 @pytest.mark.ros
 def test_sim_attitude_error_matches_estimate_against_truth(ros_context):
-    from geometry_msgs.msg import Vector3Stamped
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.parameter import Parameter
-
-    from gauge_ros.nodes.gauge_node import GaugeNode
-    from gauge_ros.nodes.sim_node import SimNode
-
     sim = SimNode(
         context=ros_context,
         parameter_overrides=[

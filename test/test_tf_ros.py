@@ -10,16 +10,26 @@ import threading
 import time
 
 import numpy as np
+import pinocchio as pin
 import pytest
+import rclpy
+from geometry_msgs.msg import QuaternionStamped
 from helpers.ros import ChildProcess
 from helpers.ros import joint_state as js
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rosbags.highlevel import AnyReader
+from sensor_msgs.msg import JointState
+from tf2_msgs.msg import TFMessage
 
 from gauge_ros.gauge import so3
 from gauge_ros.io.qos import sensor_qos, tf_qos, tf_static_qos
 from gauge_ros.model import FreeFloatingModel
 from gauge_ros.nodes.convert import quat_msg_to_wxyz, stamp_to_ns
+from gauge_ros.nodes.gauge_node import GaugeNode
 from gauge_ros.nodes.lifecycle import BackgroundSpin
 from gauge_ros.nodes.observer import Observer
+from gauge_ros.nodes.shape_estimator import ShapeEstimatorNode
 
 wait = Observer.wait
 
@@ -30,12 +40,6 @@ class TFProbe:
     """/tf (by (parent, child) and stamp), /tf_static, gauge/attitude (by stamp)."""
 
     def __init__(self, ctx):
-        import rclpy
-        from geometry_msgs.msg import QuaternionStamped
-        from rclpy.executors import SingleThreadedExecutor
-        from sensor_msgs.msg import JointState
-        from tf2_msgs.msg import TFMessage
-
         self.node = rclpy.create_node('tf_probe', context=ctx)
         self.lock = threading.Lock()
         self.tf: dict[tuple[str, str], dict[int, object]] = {}
@@ -79,12 +83,6 @@ def _pose(tr):
 
 @pytest.fixture
 def tf_nodes(ros_context):
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.parameter import Parameter
-
-    from gauge_ros.nodes.gauge_node import GaugeNode
-    from gauge_ros.nodes.shape_estimator import ShapeEstimatorNode
-
     made = []
 
     def make(robot, tf_rate=0.0, extra=()):
@@ -131,8 +129,6 @@ def _loop(model, k, n=60):
 
 @pytest.mark.parametrize('robot,reference', [('falling_cat', ''), ('satellite_arm', 'arm_link3')])
 def test_world_to_root_equals_gauge_attitude_and_links_equal_fk(tf_nodes, robot, reference):
-    import pinocchio as pin
-
     extra = [('reference_frame', reference)] if reference else []
     (gauge, est), probe = tf_nodes(robot, extra=extra)
     model = FreeFloatingModel.from_robot(robot, reference_frame=reference or None)
@@ -179,8 +175,6 @@ def test_world_to_root_equals_gauge_attitude_and_links_equal_fk(tf_nodes, robot,
 
 
 def test_tf_static_fixed_joints_late_subscriber_and_tf_rate(tf_nodes, ros_context):
-    import pinocchio as pin
-
     (gauge, est), probe = tf_nodes('satellite_arm', tf_rate=20.0)
     model = FreeFloatingModel.from_robot('satellite_arm')
     fixed = {(p, c) for _, p, c in est.tf.tree.fixed}
@@ -211,7 +205,6 @@ def test_tf_static_fixed_joints_late_subscriber_and_tf_rate(tf_nodes, ros_contex
 def test_links_left_to_robot_state_publisher(tf_nodes):
     """publish_tf false on the estimator: no link TF; the gauge node still gives world -> root."""
     (gauge, est), probe = tf_nodes('falling_cat')
-    from rclpy.parameter import Parameter
 
     est.set_parameters([Parameter('publish_tf', value=False)])
     model = FreeFloatingModel.from_robot('falling_cat')
@@ -226,8 +219,6 @@ def test_links_left_to_robot_state_publisher(tf_nodes):
 
 @pytest.mark.slow
 def test_logger_bag_has_tf_and_tf_static_and_opens_in_rosbags(tmp_path):
-    from rosbags.highlevel import AnyReader
-
     bag = tmp_path / 'tfbag'
     proc = ChildProcess(
         [
