@@ -89,7 +89,7 @@ from gauge_ros.nodes.lifecycle import spin_node_main
 from gauge_ros.nodes.model_source import RobotModelSource
 from gauge_ros.nodes.params import ParamSpec, declare_list, declare_table
 from gauge_ros.nodes.reorient import ControllerGoals, GyroRotation, MotionMonitor, ReorientRun
-from gauge_ros.planning.effort import plan_attitude  # loads the planner (scipy) at start
+from gauge_ros.planning import effort  # the planner (scipy) loads with the node
 from gauge_ros.trajectory import JointTrajectory
 from gauge_ros_interfaces.action import Reorient
 from gauge_ros_interfaces.msg import GaugeState
@@ -483,7 +483,7 @@ class PlannerNode(Node):
                 f'planning with angular momentum L = {np.array2string(L, precision=4)} '
                 f'(base frame, from gauge_state)'
             )
-        return plan_attitude(
+        return effort.plan_attitude(  # looked up per call (tests replace it)
             self.model,
             q,
             duration,
