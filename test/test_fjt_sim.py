@@ -38,7 +38,6 @@ JOINTS = ['spine_pitch', 'spine_yaw']
 
 def _goal(points, names=JOINTS, velocities=True, **tol):
     """FollowJointTrajectory.Goal through ``points`` [(t, [q...])], velocities zero or none."""
-
     g = FollowJointTrajectory.Goal()
     g.trajectory.joint_names = list(names)
     for t, q in points:
@@ -169,7 +168,6 @@ def test_follow_joint_trajectory_validates_executes_tolerances_and_cancel(sim):
 def test_trajectory_goals_split_per_controller_and_tolerance_rules():
     """One goal per controller with its joints' columns (as MoveIt splits a plan); each passes
     its controller's validation; JTC's tolerance rule: 0 = default, negative = not checked."""
-
     t = np.array([0.0, 0.5, 1.0])
     q = np.array([[0.0, 1.0, 2.0], [0.1, 1.1, 2.1], [0.2, 1.2, 2.2]])
     traj = JointTrajectory(['a', 'b', 'c'], t, q, np.zeros_like(q))

@@ -1,6 +1,6 @@
 """Upstream interface packages without a PyPI wheel, built into the venv from their exact
 ROS 2 kilted definitions (interfaces/tf2_msgs: ros2/geometry2 0.41.7; interfaces/control_msgs:
-ros-controls/control_msgs 6.10.0; see their README.md):
+ros-controls/control_msgs 6.10.0; see their README.md), checked as follows.
 
 * the copies are the upstream files, byte for byte (git blob SHA-1 of upstream's tree), all of
   them are generated, and the generated share/ copies are the same bytes;
@@ -156,7 +156,6 @@ def _qualified(text: str, pkg: str) -> str:
 def _upstream_typestore(pkg: str):
     """A rosbags kilted typestore with every type of ``interfaces/<pkg>`` registered from the
     copied upstream text (services and actions split as rosidl splits them), and the names."""
-
     folder = IFACES / pkg
     suffixes = {'msg': [''], 'srv': ['_Request', '_Response'], 'action': ACTION_PARTS}
     types = {}
@@ -282,7 +281,6 @@ def test_follow_joint_trajectory_goal_round_trip_and_third_party_reader():
 @pytest.mark.parametrize('pkg', PACKAGES)
 def test_every_type_imports_and_round_trips(pkg):
     """Every generated Python type (default-constructed) serializes and comes back equal."""
-
     parts = {'msg': [''], 'srv': ['Request', 'Response'], 'action': ['Goal', 'Result', 'Feedback']}
     checked = 0
     for rel in sorted(_interface_files(IFACES / pkg)):
@@ -440,7 +438,6 @@ def test_tf_message_and_follow_joint_trajectory_cross_processes(ros_context, ven
 def _colcon_names(*base_paths: Path) -> list[str]:
     """The packages colcon finds under ``--base-paths`` (the discovery `colcon build` runs;
     `colcon list` would print the same but needs colcon-package-information)."""
-
     parser = argparse.ArgumentParser()
     add_package_discovery_arguments(parser)
     args = parser.parse_args(['--base-paths', *map(str, base_paths)])

@@ -214,7 +214,6 @@ def test_console_script_starts_its_node(exe, tmp_path):
 def test_remapped_joint_states_work(ros_context):
     """``gauge-ros launch estimator --remap joint_states:=/robot/joint_states``: the nodes read
     the robot's topic (a Gazebo or Isaac robot) and the attitude comes back."""
-
     proc = ChildProcess(
         [
             sys.executable,

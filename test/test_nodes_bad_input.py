@@ -54,6 +54,7 @@ class Nodes:
         self.spinner = BackgroundSpin(self.ex)
 
     def close(self):
+        """Stop spinning and destroy the nodes."""
         self.spinner.stop(3.0)
         for n in self.nodes:
             self.ex.remove_node(n)
@@ -264,7 +265,6 @@ def _rigid_rotation_check(node, probe, t_start, omega_expected, duration=1.0, ra
 
 def test_services_and_imu_set_the_angular_momentum(ros_context):
     """set_angular_momentum / imu latch / reset, checked against a steady rigid rotation."""
-
     model = FreeFloatingModel.from_urdf_string(CAT)
     I = model.locked_inertia(np.zeros(2))
     evals, evecs = np.linalg.eigh(I)

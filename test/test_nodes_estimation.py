@@ -81,7 +81,6 @@ def test_mapper_names_each_bad_sample_kind(solo, names, pos, vel, kind, needle):
 def test_mapper_ignores_unknown_joints_unless_strict(solo):
     """Names the URDF lacks: skipped and the sample used (robot_state_publisher's policy), one
     warning per new name; strict=True refuses the message; no model joint at all is bad."""
-
     warned = []
     mapper = JointStateMapper(solo, on_unknown=warned.append)
     names = list(solo.joint_names)

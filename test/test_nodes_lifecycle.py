@@ -1,5 +1,5 @@
 """Process lifecycle of the nodes (gauge_ros.nodes.lifecycle) and the sensor subscriptions
-(gauge_ros.io.qos.SensorSubscription), on the executor a single-node process uses:
+(gauge_ros.io.qos.SensorSubscription), on the executor a single-node process uses.
 
 * :func:`node_executor` is rclpy's EventsExecutor, and :func:`spin_until_stopped` on it runs a
   node's timers, services and parameter callbacks, and returns when the StopFlag is set;

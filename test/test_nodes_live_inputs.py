@@ -110,7 +110,6 @@ def test_strict_joints_refuses_unknown_names(ros_context):
 def test_best_effort_and_reliable_publishers_are_answered(ros_context, reliability):
     """A driver publishing SensorDataQoS (best effort) is heard: a reliable subscription would
     not match it at all (get_subscription_count stays 0)."""
-
     qos = QoSProfile(
         depth=1000,
         reliability=ReliabilityPolicy.BEST_EFFORT
@@ -158,7 +157,6 @@ def _offline_fusion(model, samples, imu_link):
     """The filter fed ``samples`` (('js', stamp ns) at the frozen zero shape, ('imu', stamp ns,
     omega)) offline, as ``gauge-ros replay --imu fuse`` runs it: JointStateStream and ImuStage
     of gauge_ros.estimation with the node's defaults; its GyroFusion."""
-
     L0 = np.zeros(3)
     stream = JointStateStream(lambda: 0, angular_momentum=L0)
     stream.set_model(model, JointStateMapper(model))
@@ -179,7 +177,6 @@ def test_fuse_mode_services_and_covariance(ros_context):
     shape then turns rigidly, R(t) = R(t0) exp(t [I^-1 L]x); set_angular_momentum restarts the
     filter with that L, reset with a new filter; the odometry carries the filter's covariance;
     an imu_link the model lacks is counted (bad_imu_link)."""
-
     model = FreeFloatingModel.from_urdf_string(CAT)
     I = model.locked_inertia(np.zeros(2))
     evals, evecs = np.linalg.eigh(I)

@@ -98,7 +98,6 @@ def _feed(node, n, dt, topic, moving=True):
     """Feed ``n`` joint samples ``dt`` s apart (a fresh block of stamps) to the node's
     joint_states callback; wait until ``topic`` has the last one; the messages of ``topic``
     stamped in the block."""
-
     out = _outputs(node)
     t0 = _NEXT_S.get(id(node), 10.0)
     _NEXT_S[id(node)] = t0 + 10.0
@@ -133,7 +132,6 @@ def _sim_publish(node, n, topic):
 
 def _with(node, **params):
     """Set parameters of ``node`` (True when all were accepted)."""
-
     res = node.set_parameters([Parameter(k, value=v) for k, v in params.items()])
     return all(r.successful for r in res)
 
@@ -148,7 +146,6 @@ def _in_block(node, topic):
 def _turns_with(node, L):
     """A frozen shape turns the base at omega = (I^S)^-1 L (eq. (31) with zero shape rate):
     the published attitudes of two samples 10 ms apart are about |omega| 10 ms apart."""
-
     got = _feed(node, 2, 0.01, 'gauge/attitude', moving=False)
     R0, R1 = (so3.matrix_from_quat(quat_msg_to_wxyz(m.quaternion)) for m in got[-2:])
     model = node.models.model
@@ -160,7 +157,6 @@ def _turns_with(node, L):
 
 def _point_spacing(node):
     """Seconds between the points of a plan the node makes (PlanAttitude's planner call)."""
-
     c, s = math.cos(0.1), math.sin(0.1)
     names = list(node.model.joint_names)
     start = JointState(name=names, position=[0.0] * len(names))
@@ -380,7 +376,6 @@ LIVE = {
 @pytest.fixture
 def spun(ros_context, tmp_path):
     """Build a node of a kind with its start-up parameters, spun in a thread."""
-
     made = []
 
     def make(name, extra=()):
@@ -448,7 +443,6 @@ def test_read_only_parameters_are_refused(spun, name, param, value, reason):
 
 def test_out_of_range_is_refused_through_the_parameter_service(spun, ros_context):
     """As ``ros2 param set /gauge aux_rate -- -5.0``: rcl_interfaces/srv/SetParameters."""
-
     gauge = spun('gauge')
     client_node = rclpy.create_node('param_client', context=ros_context)
     ex = SingleThreadedExecutor(context=ros_context)

@@ -1,7 +1,7 @@
 """Our nodes across processes: ``python -m gauge_ros.nodes.shape_estimator`` and
 ``python -m gauge_ros.nodes.gauge_node`` run as child processes with a bundled URDF; this
 process publishes joint_states (a closed loop in the falling cat's two joints) and checks what
-comes back over DDS against the model evaluated here, in this process:
+comes back over DDS against the model evaluated here, in this process.
 
 * shape_state: the locked inertia ``I^S`` and shape angular momentum ``L^S`` (paper
   ``Omega = (I^S)^-1 L^S``) and the shape coordinates, sample by sample;
@@ -51,7 +51,6 @@ def _handshake(node, pub, names, q0, shapes, attitudes, lock, timeout: float = 3
     gauge/attitude answer one; wait for the answers to the last probe (each child takes its
     joint_states in order: none is left in its queue then); reset the gauge node and forget
     the probes' answers."""
-
     deadline = time.monotonic() + timeout
 
     def answered(stamp_ns=None) -> bool:

@@ -78,7 +78,7 @@ def test_link_transforms_equal_pinocchio_forward_kinematics(robot):
 
 
 def test_falling_cat_closed_form():
-    """front -> waist at (-0.11, 0, 0) turned about y by spine_pitch; waist -> rear about z."""
+    """The links front -> waist at (-0.11, 0, 0) about y by spine_pitch; waist -> rear about z."""
     model = FreeFloatingModel.from_robot('falling_cat')
     tree = LinkTree(model)
     a, b = 0.4, -0.7

@@ -70,6 +70,7 @@ class TFProbe:
             self.attitude[stamp_to_ns(m.header.stamp)] = quat_msg_to_wxyz(m.quaternion)
 
     def close(self):
+        """Stop spinning and destroy the probe node."""
         self.spin.stop(3.0)
         self.ex.remove_node(self.node)
         self.node.destroy_node()
