@@ -242,6 +242,9 @@ def main() -> int:
                 log += _set(gauge_latch, publish_gauge_state=True, publish_tf=True)
                 log += _set(est, publish_bodies=True, max_rate=0.0)
                 log += _set(gauge, aux_rate=0.0, angular_momentum=[])
+                # a model rebuild with a joint held: the latch node's mapper skips spine_yaw
+                log += _set(gauge_latch, ignore_joints=['gripper'], fixed_joints=['spine_yaw=0.1'])
+                gauge_latch.models._rebuild_once()
             with sim.lock:
                 sim.sim.step(sim.steps_per_pub)
             sim._publish()
