@@ -24,7 +24,32 @@ from gauge_ros.io.qos import latched_qos
 from gauge_ros.model import FreeFloatingModel
 from gauge_ros.model.robots import resolve_robot
 from gauge_ros.nodes.diagnostics import Diagnostics
-from gauge_ros.nodes.params import declare
+from gauge_ros.nodes.params import ParamSpec, declare_table
+
+#: the model parameters (declared on the node, applied by the model source)
+PARAMS = (
+    ParamSpec(
+        'robot_description',
+        '',
+        'URDF text; overrides urdf_path and the robot_description topic',
+        attr='_description',
+        on_change='_set_description',
+    ),
+    ParamSpec(
+        'urdf_path',
+        '',
+        'URDF file, bundled robot name or example-robot-data robot name',
+        attr='_urdf_path',
+        on_change='_set_urdf_path',
+    ),
+    ParamSpec(
+        'reference_frame',
+        '',
+        "link whose attitude is tracked ('' = URDF root link)",
+        attr='_reference_frame',
+        on_change='_set_reference_frame',
+    ),
+)
 
 
 class RobotModelSource:
@@ -41,6 +66,10 @@ class RobotModelSource:
     a description that cannot be built is counted (``bad_robot_description``) and reported, and
     the previous model stays in use.
     """
+
+    _description: str  # set from PARAMS
+    _urdf_path: str
+    _reference_frame: str
 
     def __init__(
         self,
@@ -63,29 +92,7 @@ class RobotModelSource:
         self._rebuild_timer: Timer | None = None
         self._topic_xml: str | None = None
         self._kwargs_changed = False
-        self._description = declare(
-            node,
-            'robot_description',
-            '',
-            'URDF text; overrides urdf_path and the robot_description topic',
-            on_change=lambda v: self._changed('_description', v),
-        )
-        self._urdf_path = declare(
-            node,
-            'urdf_path',
-            '',
-            'URDF file, bundled robot name or example-robot-data robot name',
-            on_change=lambda v: self._changed('_urdf_path', v),
-        )
-        self._reference_frame = declare(
-            node,
-            'reference_frame',
-            '',
-            "link whose attitude is tracked ('' = URDF root link)",
-            on_change=lambda v: self._changed('_reference_frame', v),
-        )
-        self.sub = None
-
+        declare_table(node, PARAMS, target=self)
         self.sub = node.create_subscription(String, topic, self._on_topic, latched_qos())
         if not self._from_params():
             self._wait_note()
@@ -116,6 +123,15 @@ class RobotModelSource:
         """A model parameter changed at run time: rebuild (after rclpy stored the value)."""
         setattr(self, attr, str(value or ''))
         self._schedule_rebuild()
+
+    def _set_description(self, value: str) -> None:
+        self._changed('_description', value)
+
+    def _set_urdf_path(self, value: str) -> None:
+        self._changed('_urdf_path', value)
+
+    def _set_reference_frame(self, value: str) -> None:
+        self._changed('_reference_frame', value)
 
     def set_model_kwargs(self, model_kwargs: dict) -> None:
         """New model options (``ignore_joints`` / ``fixed_joints`` changed): rebuild."""
