@@ -12,12 +12,44 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
+
+from rclpy.node import Node
+from rclpy.timer import Timer
+from std_msgs.msg import String
 
 from gauge_ros.errors import GaugeRosError
 from gauge_ros.estimation.cleaning import one_line
 from gauge_ros.io.qos import latched_qos
+from gauge_ros.model import FreeFloatingModel
+from gauge_ros.model.robots import resolve_robot
 from gauge_ros.nodes.diagnostics import Diagnostics
-from gauge_ros.nodes.params import declare
+from gauge_ros.nodes.params import ParamSpec, declare_table
+
+#: the model parameters (declared on the node, applied by the model source)
+PARAMS = (
+    ParamSpec(
+        'robot_description',
+        '',
+        'URDF text; overrides urdf_path and the robot_description topic',
+        attr='_description',
+        on_change='_set_description',
+    ),
+    ParamSpec(
+        'urdf_path',
+        '',
+        'URDF file, bundled robot name or example-robot-data robot name',
+        attr='_urdf_path',
+        on_change='_set_urdf_path',
+    ),
+    ParamSpec(
+        'reference_frame',
+        '',
+        "link whose attitude is tracked ('' = URDF root link)",
+        attr='_reference_frame',
+        on_change='_set_reference_frame',
+    ),
+)
 
 
 class RobotModelSource:
@@ -35,51 +67,32 @@ class RobotModelSource:
     the previous model stays in use.
     """
 
+    _description: str  # set from PARAMS
+    _urdf_path: str
+    _reference_frame: str
+
     def __init__(
         self,
-        node,
-        on_model: Callable,
+        node: Node,
+        on_model: Callable[[FreeFloatingModel], None],
         diagnostics: Diagnostics | None = None,
         topic: str = 'robot_description',
         model_kwargs: dict | None = None,
-    ):
+    ) -> None:
         self.node = node
         self.model_kwargs = dict(model_kwargs or {})
         self.on_model = on_model
         self.diagnostics = diagnostics
-        self.model = None
+        self.model: FreeFloatingModel | None = None
         self.source = ''
         self.builds = 0
-        self._xml = None
-        self._frame = None
+        self._xml: str | None = None
+        self._frame: str | None = None
         self._waiting_logged = False
-        self._rebuild_timer = None
-        self._topic_xml = None
+        self._rebuild_timer: Timer | None = None
+        self._topic_xml: str | None = None
         self._kwargs_changed = False
-        self._description = declare(
-            node,
-            'robot_description',
-            '',
-            'URDF text; overrides urdf_path and the robot_description topic',
-            on_change=lambda v: self._changed('_description', v),
-        )
-        self._urdf_path = declare(
-            node,
-            'urdf_path',
-            '',
-            'URDF file, bundled robot name or example-robot-data robot name',
-            on_change=lambda v: self._changed('_urdf_path', v),
-        )
-        self._reference_frame = declare(
-            node,
-            'reference_frame',
-            '',
-            "link whose attitude is tracked ('' = URDF root link)",
-            on_change=lambda v: self._changed('_reference_frame', v),
-        )
-        self.sub = None
-        from std_msgs.msg import String
-
+        declare_table(node, PARAMS, target=self)
         self.sub = node.create_subscription(String, topic, self._on_topic, latched_qos())
         if not self._from_params():
             self._wait_note()
@@ -91,8 +104,6 @@ class RobotModelSource:
             return True
         if self._urdf_path:
             try:
-                from gauge_ros.model.robots import resolve_robot
-
                 path = Path(resolve_robot(self._urdf_path))
                 xml = path.read_text()
             except Exception as exc:
@@ -102,16 +113,25 @@ class RobotModelSource:
             return True
         return False
 
-    def _on_topic(self, msg) -> None:
+    def _on_topic(self, msg: String) -> None:
         self._topic_xml = msg.data
         if self._description or self._urdf_path:
             return  # parameters take precedence
         self._build(msg.data, 'topic robot_description')
 
-    def _changed(self, attr: str, value) -> None:
+    def _changed(self, attr: str, value: Any) -> None:
         """A model parameter changed at run time: rebuild (after rclpy stored the value)."""
         setattr(self, attr, str(value or ''))
         self._schedule_rebuild()
+
+    def _set_description(self, value: str) -> None:
+        self._changed('_description', value)
+
+    def _set_urdf_path(self, value: str) -> None:
+        self._changed('_urdf_path', value)
+
+    def _set_reference_frame(self, value: str) -> None:
+        self._changed('_reference_frame', value)
 
     def set_model_kwargs(self, model_kwargs: dict) -> None:
         """New model options (``ignore_joints`` / ``fixed_joints`` changed): rebuild."""
@@ -123,7 +143,7 @@ class RobotModelSource:
         if self._rebuild_timer is None:
             self._rebuild_timer = self.node.create_timer(0.0, self._rebuild_once)
 
-    def _rebuild_once(self):
+    def _rebuild_once(self) -> None:
         timer, self._rebuild_timer = self._rebuild_timer, None
         if timer is not None:
             timer.cancel()
@@ -135,7 +155,7 @@ class RobotModelSource:
                 self._wait_note()
 
     # building --------------------------------------------------------------------------------
-    def _wait_note(self):
+    def _wait_note(self) -> None:
         text = (
             "waiting for the robot model: topic 'robot_description' (transient_local) "
             "or parameter robot_description / urdf_path"
@@ -146,7 +166,7 @@ class RobotModelSource:
             self._waiting_logged = True
             self.node.get_logger().info(text)
 
-    def _report_bad(self, text: str):
+    def _report_bad(self, text: str) -> None:
         if self.diagnostics is not None:
             self.diagnostics.bad('bad_robot_description', text)
         else:
@@ -163,8 +183,6 @@ class RobotModelSource:
             return  # same description again (transient_local re-delivery)
         self._kwargs_changed = False
         try:
-            from gauge_ros.model import FreeFloatingModel
-
             if not xml or not xml.strip():
                 raise GaugeRosError('empty robot_description')
             model = FreeFloatingModel.from_urdf_string(
