@@ -17,7 +17,7 @@ _HERE = Path(__file__).resolve()
 
 def _ament_index_share() -> Path | None:
     try:
-        from ament_index_python.packages import (
+        from ament_index_python.packages import (  # noqa: PLC0415 - optional: a ROS install
             get_package_share_directory,
         )
 

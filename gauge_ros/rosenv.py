@@ -45,7 +45,7 @@ def isolated_env(environ=None, prefix='gauge_ros_'):
     Modifies ``environ`` (default ``os.environ``) in place and restores it on exit, so child
     processes started inside inherit the isolation.
     """
-    from domain_coordinator import domain_id
+    from domain_coordinator import domain_id  # noqa: PLC0415 - optional: ROS test tooling
 
     env = os.environ if environ is None else environ
     saved = {

@@ -23,6 +23,7 @@ def _v(*xs: float) -> str:
 
 
 def box_inertia(m, x, y, z):
+    """Uniform box of mass m and edges x, y, z about its centre -> (Ixx, Iyy, Izz)."""
     return (m * (y * y + z * z) / 12, m * (x * x + z * z) / 12, m * (x * x + y * y) / 12)
 
 
@@ -39,11 +40,14 @@ def cyl_inertia_x(m, r, length):
 
 
 def sphere_inertia(m, r):
+    """Uniform solid sphere of mass m and radius r about its centre -> (Ixx, Iyy, Izz)."""
     i = 2 * m * r * r / 5
     return (i, i, i)
 
 
 class Urdf:
+    """A URDF document built line by line: links, joints, then :meth:`write`."""
+
     def __init__(self, name: str, comment: str):
         self.lines = [
             '<?xml version="1.0"?>',
@@ -94,6 +98,8 @@ class Urdf:
         velocity=None,
         effort=None,
     ):
+        """A joint element; the arguments are the URDF attributes of the same names (``kind``:
+        revolute, continuous, prismatic or fixed)."""
         self.lines.append(f'  <joint name="{name}" type="{kind}">')
         self.lines.append(f'    <parent link="{parent}"/>')
         self.lines.append(f'    <child link="{child}"/>')
@@ -110,6 +116,7 @@ class Urdf:
         self.lines.append('  </joint>')
 
     def write(self, filename):
+        """Close the robot element and write the file next to this script."""
         self.lines.append('</robot>')
         (HERE / filename).write_text('\n'.join(self.lines) + '\n')
 

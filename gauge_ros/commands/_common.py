@@ -49,7 +49,7 @@ def add_reference_frame_argument(p: argparse.ArgumentParser, frame_help: str) ->
 def load_model(spec: str, reference_frame: str | None) -> tuple[FreeFloatingModel, Path]:
     """The robot of ``--urdf`` (a URDF path, a bundled name or an example-robot-data name,
     :func:`gauge_ros.model.resolve_robot`) with ``--reference-frame``, and its URDF path."""
-    from gauge_ros.model import FreeFloatingModel, resolve_robot
+    from gauge_ros.model import FreeFloatingModel, resolve_robot  # noqa: PLC0415 - CLI start-up: loaded when run
 
     path = resolve_robot(spec)
     try:

@@ -84,7 +84,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _imu_series(reader: BagReader, topic: str) -> tuple[np.ndarray, np.ndarray, str]:
-    from gauge_ros.io.serde import deserialize
+    from gauge_ros.io.serde import deserialize  # noqa: PLC0415 - CLI start-up: loaded when run
 
     ts, ws = [], []
     frame = ''
@@ -105,7 +105,7 @@ def _imu_series(reader: BagReader, topic: str) -> tuple[np.ndarray, np.ndarray, 
 
 
 def _links(model: FreeFloatingModel) -> set[str]:
-    import pinocchio as pin
+    import pinocchio as pin  # noqa: PLC0415 - pinocchio: ~0.5 s import, paid when a model is built
 
     return {f.name for f in model.pin_model.frames if f.type == pin.FrameType.BODY}
 
@@ -114,13 +114,13 @@ def _run_data(
     path: str, args: argparse.Namespace, model: FreeFloatingModel
 ) -> tuple[CalibrationData, list[str]]:
     """One bag as a calibration run, and the lines to print about it."""
-    from gauge_ros.estimation.calibration import CalibrationData
-    from gauge_ros.estimation.fusion import imu_rotation
-    from gauge_ros.estimation.gaps import GapMonitor
-    from gauge_ros.estimation.velocity import polynomial_velocity
-    from gauge_ros.io import open_bag
-    from gauge_ros.replay.inputs import IMU, JOINT_STATE, pick_topic
-    from gauge_ros.replay.joint_samples import joint_samples
+    from gauge_ros.estimation.calibration import CalibrationData  # noqa: PLC0415 - CLI start-up: loaded when run
+    from gauge_ros.estimation.fusion import imu_rotation  # noqa: PLC0415 - CLI start-up: loaded when run
+    from gauge_ros.estimation.gaps import GapMonitor  # noqa: PLC0415 - CLI start-up: loaded when run
+    from gauge_ros.estimation.velocity import polynomial_velocity  # noqa: PLC0415 - CLI start-up: loaded when run
+    from gauge_ros.io import open_bag  # noqa: PLC0415 - CLI start-up: loaded when run
+    from gauge_ros.replay.inputs import IMU, JOINT_STATE, pick_topic  # noqa: PLC0415 - CLI start-up: loaded when run
+    from gauge_ros.replay.joint_samples import joint_samples  # noqa: PLC0415 - CLI start-up: loaded when run
 
     with open_bag(path) as reader:
         jt = pick_topic(reader, args.joint_topic, JOINT_STATE, 'joint_states', 'joint state')
@@ -161,7 +161,7 @@ def _run_data(
 
 def run(args: argparse.Namespace) -> int:
     """Calibrate from the bags of ``args``, write the URDF, print the fit; returns 0."""
-    from gauge_ros.estimation import calibration as cal
+    from gauge_ros.estimation import calibration as cal  # noqa: PLC0415 - CLI start-up: loaded when run
 
     model, path = load_model(args.urdf, None)
     runs = []
@@ -188,7 +188,7 @@ def run(args: argparse.Namespace) -> int:
         )
         out_xml = cal.urdf_with_link_corrections(xml, lfit)
         lines = lfit.lines()
-    from gauge_ros.model import FreeFloatingModel
+    from gauge_ros.model import FreeFloatingModel  # noqa: PLC0415 - CLI start-up: loaded when run
 
     FreeFloatingModel.from_urdf_string(out_xml)  # the written URDF must build
     try:

@@ -124,10 +124,10 @@ def plot_curvature_map(
     grid: int = 41,
 ) -> FloatArray:
     """Draw :func:`curvature_map` of (a, b) about ``axis`` into the PNG ``out``; returns the map."""
-    import matplotlib
+    import matplotlib  # noqa: PLC0415 - matplotlib: ~2 s import, only for --plot
 
     matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415 - matplotlib: ~2 s import, only for --plot
 
     ga, gb, Z = curvature_map(model, q, a, b, axis, grid)
     lim = float(np.abs(Z).max()) or 1.0

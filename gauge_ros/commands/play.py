@@ -76,8 +76,8 @@ class Player:
     """Publishes a :class:`~gauge_ros.io.BagReader`'s messages on ``node`` (see module doc)."""
 
     def __init__(self, node, reader, topics, rate=1.0, clock_hz=0.0, queue_depth=1000, log=print):
-        from gauge_ros.io import qos as qosmod
-        from gauge_ros.io.serde import message_class
+        from gauge_ros.io import qos as qosmod  # noqa: PLC0415 - CLI start-up time
+        from gauge_ros.io.serde import message_class  # noqa: PLC0415 - CLI start-up time
 
         self.node, self.reader, self.rate = node, reader, float(rate)
         self.log = log
@@ -105,8 +105,8 @@ class Player:
         self.clock_pub = None
         self.clock_period = 0.0
         if clock_hz and clock_hz > 0:
-            from rclpy.qos import QoSProfile
-            from rosgraph_msgs.msg import Clock
+            from rclpy.qos import QoSProfile  # noqa: PLC0415 - rclpy: CLI start-up time
+            from rosgraph_msgs.msg import Clock  # noqa: PLC0415 - rclpy: CLI start-up time
 
             self.clock_pub = node.create_publisher(Clock, '/clock', QoSProfile(depth=10))
             self.clock_period = 1.0 / clock_hz
@@ -114,7 +114,7 @@ class Player:
 
     def wait_for_subscribers(self, timeout: float, should_stop=lambda: False) -> bool:
         """Wait until every volatile publisher has a subscriber (latched ones need none)."""
-        from rclpy.qos import DurabilityPolicy
+        from rclpy.qos import DurabilityPolicy  # noqa: PLC0415 - rclpy: CLI start-up time
 
         volatile = [
             p
@@ -130,9 +130,9 @@ class Player:
         return False
 
     def _clock(self, bag_ns):
-        from rosgraph_msgs.msg import Clock
+        from rosgraph_msgs.msg import Clock  # noqa: PLC0415 - rclpy: CLI start-up time
 
-        from gauge_ros.nodes.convert import ns_to_stamp
+        from gauge_ros.nodes.convert import ns_to_stamp  # noqa: PLC0415 - CLI start-up time
 
         msg = Clock()
         ns_to_stamp(bag_ns, msg.clock)
@@ -178,11 +178,11 @@ def _say_stderr(text: str) -> None:
 
 def run(args) -> int:
     """Run the subcommand; returns the exit code."""
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
+    import rclpy  # noqa: PLC0415 - rclpy: CLI start-up time
+    from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415 - rclpy: CLI start-up time
 
-    from gauge_ros.io import open_bag
-    from gauge_ros.rosenv import ensure_local_discovery
+    from gauge_ros.io import open_bag  # noqa: PLC0415 - CLI start-up time
+    from gauge_ros.rosenv import ensure_local_discovery  # noqa: PLC0415 - CLI start-up time
 
     if not args.rate > 0:
         raise BadInputError('--rate must be > 0')

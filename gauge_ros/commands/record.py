@@ -54,9 +54,9 @@ def add_arguments(p):
 
 def run(args) -> int:
     """Run the subcommand; returns the exit code."""
-    from rclpy.parameter import Parameter
+    from rclpy.parameter import Parameter  # noqa: PLC0415 - rclpy: CLI start-up time
 
-    from gauge_ros.nodes.logger import run_logger
+    from gauge_ros.nodes.logger import run_logger  # noqa: PLC0415 - CLI start-up time
 
     if args.all and args.topics:
         raise BadInputError('give either --all or --topics, not both')

@@ -36,7 +36,7 @@ HELP = 'predict attitude offline from a bag (CSV, plot, or a bag with recomputed
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The subcommand's arguments on ``p``."""
-    from gauge_ros.replay.imu import (
+    from gauge_ros.replay.imu import (  # noqa: PLC0415 - CLI start-up time
         GYRO_BIAS_RANDOM_WALK,
         GYRO_NOISE_DENSITY,
     )
@@ -142,7 +142,7 @@ def _add_fleet_arguments(p: argparse.ArgumentParser) -> None:
 
 def _options(args: argparse.Namespace) -> ReplayOptions:
     """The replay options the command line gives (the same for every bag of a fleet)."""
-    from gauge_ros.replay.options import ReplayOptions
+    from gauge_ros.replay.options import ReplayOptions  # noqa: PLC0415 - CLI start-up time
 
     return ReplayOptions(
         urdf=args.urdf,
@@ -159,7 +159,7 @@ def _options(args: argparse.Namespace) -> ReplayOptions:
 
 
 def _is_fleet(args: argparse.Namespace) -> bool:
-    from gauge_ros.replay.fleet import is_bag_dir, search_bags
+    from gauge_ros.replay.fleet import is_bag_dir, search_bags  # noqa: PLC0415 - CLI start-up time
 
     if len(args.bag) > 1 or any(
         getattr(args, k) is not None for k in ('jobs', 'summary', 'out_dir', 'dask')
@@ -178,7 +178,7 @@ def run(args: argparse.Namespace) -> int:
 
 def run_fleet(args: argparse.Namespace) -> int:
     """Many bags: one summary row each (exit code 1 when any bag failed)."""
-    from gauge_ros.replay import fleet
+    from gauge_ros.replay import fleet  # noqa: PLC0415 - CLI start-up time
 
     def say(s: str) -> None:
         print(s, file=sys.stderr, flush=True)
@@ -244,7 +244,7 @@ def run_single(args: argparse.Namespace, bag: str) -> int:
     """One bag, as it has always been: warnings, files, one summary line.  With at most --csv
     it runs in chunks (:func:`gauge_ros.replay.stream.replay_chunks`, the same numbers, memory
     bounded by the chunk where the bag allows it) and writes the CSV as they come."""
-    from gauge_ros import replay as rp
+    from gauge_ros import replay as rp  # noqa: PLC0415 - CLI start-up time
 
     def say(s: str) -> None:
         print(s, file=sys.stderr, flush=True)
@@ -283,9 +283,9 @@ def _replay_in_chunks(
 ) -> tuple[ReplayResult, int]:
     """The last chunk's result (the whole result after a fallback) and the sample count; the
     CSV written as the chunks come.  The bar counts samples of the joint-state topic."""
-    from gauge_ros.replay.csv_writer import write_csv_chunks
-    from gauge_ros.replay.result import Restart
-    from gauge_ros.replay.stream import replay_chunks
+    from gauge_ros.replay.csv_writer import write_csv_chunks  # noqa: PLC0415 - CLI start-up time
+    from gauge_ros.replay.result import Restart  # noqa: PLC0415 - CLI start-up time
+    from gauge_ros.replay.stream import replay_chunks  # noqa: PLC0415 - CLI start-up time
 
     last: list[ReplayResult] = []
     n = 0

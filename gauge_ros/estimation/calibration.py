@@ -150,7 +150,7 @@ class _Series:
 
 
 def _series(model: FreeFloatingModel, data: CalibrationData, joints: list[int]) -> _Series:
-    import pinocchio as pin
+    import pinocchio as pin  # noqa: PLC0415 - pinocchio: ~0.5 s import, paid when a model is built
 
     pm = model.pin_model
     pd = pm.createData()
@@ -374,7 +374,7 @@ def _fit_with_bias(
 # ------------------------------------------------------------------------------ payload
 def _link_placement(model: FreeFloatingModel, link: str) -> tuple[int, FloatArray, FloatArray]:
     """(Pinocchio joint id, rotation, translation) of ``link``'s frame in its joint's frame."""
-    import pinocchio as pin
+    import pinocchio as pin  # noqa: PLC0415 - pinocchio: ~0.5 s import, paid when a model is built
 
     pm = model.pin_model
     if not pm.existFrame(link, pin.FrameType.BODY):

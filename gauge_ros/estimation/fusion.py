@@ -146,7 +146,7 @@ def imu_rotation(model: FreeFloatingModel, imu_link: str) -> FloatArray:
 
     Raises ModelError when ``imu_link`` is not a link or moves relative to the reference frame
     (a movable joint in between: its rate would add to the gyro's)."""
-    import pinocchio as pin
+    import pinocchio as pin  # noqa: PLC0415 - pinocchio: ~0.5 s import, paid when a model is built
 
     pm = model.pin_model
     if not pm.existFrame(imu_link, pin.FrameType.BODY):

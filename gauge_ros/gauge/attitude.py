@@ -80,7 +80,7 @@ def _finite(name: str, a: FloatArray) -> FloatArray:
 
 def _spline(t: FloatArray, Y: FloatArray) -> Any:
     """C^2 cubic spline through samples Y (N, ...) at t: not-a-knot, natural for N <= 3."""
-    from scipy.interpolate import CubicSpline
+    from scipy.interpolate import CubicSpline  # noqa: PLC0415 - scipy.interpolate: ~0.6 s import; the live path never interpolates
 
     return CubicSpline(t, Y) if t.size > 3 else CubicSpline(t, Y, bc_type="natural")
 
@@ -244,7 +244,7 @@ def integrate_attitude(
         BadInputError: stamps not increasing, NaN/inf, wrong shapes, L != 0 without I^S.
         DegenerateInertiaError: I^S singular at a sample (L != 0).
     """
-    from scipy.interpolate import CubicHermiteSpline
+    from scipy.interpolate import CubicHermiteSpline  # noqa: PLC0415 - scipy.interpolate: ~0.6 s import; the live path never interpolates
 
     t = _check_times(t)
     N = t.size
@@ -292,7 +292,7 @@ def integrate_attitude(
 def _shape_interpolant(t: FloatArray, q: FloatArray, qdot: FloatArray | None) -> tuple[Any, Any]:
     """(position, velocity) interpolants of sampled coordinates q (N, n): cubic Hermite with
     qdot (mid-step values O(h^4), value and slope), else an interpolating quintic spline."""
-    from scipy.interpolate import (
+    from scipy.interpolate import (  # noqa: PLC0415 - scipy.interpolate: ~0.6 s import; the live path never interpolates
         CubicHermiteSpline,
         make_interp_spline,
     )

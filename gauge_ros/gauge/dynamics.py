@@ -96,7 +96,7 @@ def rigid_body_energy(I: ArrayLike, omega: ArrayLike) -> float:
 
 def _cumulative_torque(t: FloatArray, torque: Torque, P: int) -> FloatArray:
     """int_0^t tau dt for torque samples (N, P) (cubic spline antiderivative) or a callable."""
-    from scipy.integrate import quad_vec
+    from scipy.integrate import quad_vec  # noqa: PLC0415 - scipy.integrate: ~0.9 s import, kept off the live path
 
     if callable(torque):
         f = torque

@@ -109,7 +109,7 @@ def adiabatic_residual(t: ArrayLike, omega: ArrayLike, shape_momentum: ArrayLike
     (Simpson) along samples ``omega`` (N, P), ``shape_momentum`` L^S (N, P) at times t (N,):
     the integral of the one kinetic-energy term linear in sdot (eq. (37), middle term of
     eq. (38)).  For the same omega path run T times slower it does not change with T."""
-    from scipy.integrate import simpson
+    from scipy.integrate import simpson  # noqa: PLC0415 - scipy.integrate: ~0.9 s import, kept off the live path
 
     w = np.asarray(omega, dtype=float)
     Ls = np.asarray(shape_momentum, dtype=float)
@@ -128,7 +128,7 @@ def discrepant_action(
     (37)-(39), (41)): shape_energy E^S_kin (N,), Omega (N, P), I^S (N, P, P) at times t (N,).
     Without Omega/I^S returns int E^S_kin dt.  Scales as 1/T for a path slowed by T (eq.
     (41))."""
-    from scipy.integrate import simpson
+    from scipy.integrate import simpson  # noqa: PLC0415 - scipy.integrate: ~0.9 s import, kept off the live path
 
     tt = np.asarray(t, dtype=float)
     e = np.asarray(shape_energy, dtype=float).copy()

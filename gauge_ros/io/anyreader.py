@@ -68,9 +68,9 @@ class RosbagsReader(BagReader):
     definitions are read with the Humble (rosbag2) or Noetic (ROS 1) typestore."""
 
     def __init__(self, path: str | Path) -> None:
-        from rosbags.highlevel import AnyReader
-        from rosbags.interfaces import ConnectionExtRosbag2
-        from rosbags.typesys import Stores, get_typestore
+        from rosbags.highlevel import AnyReader  # noqa: PLC0415 - rosbags: only for .db3/.bag
+        from rosbags.interfaces import ConnectionExtRosbag2  # noqa: PLC0415 - rosbags: only for .db3/.bag
+        from rosbags.typesys import Stores, get_typestore  # noqa: PLC0415 - rosbags: only for .db3/.bag
 
         self.path = Path(path)
         self.warnings: list[str] = []

@@ -152,8 +152,8 @@ def to_rclpy(profile: Profile, depth: int | None = None) -> QoSProfile:
     As ``ros2 bag play`` does, history is keep_last (depth ``depth`` or the recorded one, at
     least 1); reliability/durability/liveliness/deadline/lifespan as offered.
     """
-    from rclpy.duration import Duration
-    from rclpy.qos import (
+    from rclpy.duration import Duration  # noqa: PLC0415 - rclpy: gauge_ros.io imports without ROS
+    from rclpy.qos import (  # noqa: PLC0415 - rclpy: gauge_ros.io imports without ROS
         DurabilityPolicy,
         HistoryPolicy,
         LivelinessPolicy,
@@ -250,7 +250,7 @@ SENSOR_DEPTH = 1000
 
 def latched_qos(depth: int = 1) -> QoSProfile:
     """Reliable + transient_local, as robot_state_publisher offers ``robot_description``."""
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: PLC0415 - rclpy: gauge_ros.io imports without ROS
 
     return QoSProfile(
         depth=depth,
@@ -261,12 +261,14 @@ def latched_qos(depth: int = 1) -> QoSProfile:
 
 def sensor_qos(depth: int = SENSOR_DEPTH) -> QoSProfile:
     """Reliable, volatile, deep queue: every joint sample counts for the attitude integral."""
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415 - rclpy: gauge_ros.io imports without ROS
 
     return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
 
 
-def create_quiet_publisher(node: Node, msg_type: Any, topic: str, qos: QoSProfile) -> Publisher:
+def create_quiet_publisher(
+    node: Node, msg_type: Any, topic: str, qos: QoSProfile | int
+) -> Publisher:
     """A publisher without rclpy's default QoS-event handlers.
 
     rclpy adds two event handlers (incompatible QoS, incompatible type) to every publisher and
@@ -274,7 +276,7 @@ def create_quiet_publisher(node: Node, msg_type: Any, topic: str, qos: QoSProfil
     that is most of the per-message executor cost at 1 kHz.  The subscriber side still warns
     about incompatible QoS, so our publishers go without.
     """
-    from rclpy.event_handler import PublisherEventCallbacks
+    from rclpy.event_handler import PublisherEventCallbacks  # noqa: PLC0415 - rclpy: gauge_ros.io imports without ROS
 
     return node.create_publisher(
         msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(use_default_callbacks=False)
@@ -283,7 +285,7 @@ def create_quiet_publisher(node: Node, msg_type: Any, topic: str, qos: QoSProfil
 
 def tf_qos() -> QoSProfile:
     """``/tf`` as tf2_ros's TransformBroadcaster offers it: reliable, volatile, depth 100."""
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: PLC0415 - rclpy: gauge_ros.io imports without ROS
 
     return QoSProfile(
         depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE
@@ -339,8 +341,8 @@ class SensorSubscription:
         return node.get_publishers_info_by_topic(node.resolve_topic_name(self.topic))
 
     def _create(self) -> Subscription:
-        from rclpy.event_handler import SubscriptionEventCallbacks
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rclpy.event_handler import SubscriptionEventCallbacks  # noqa: PLC0415 - rclpy: gauge_ros.io imports without ROS
+        from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415 - rclpy: gauge_ros.io imports without ROS
 
         reliability = (
             ReliabilityPolicy.BEST_EFFORT if self.best_effort else ReliabilityPolicy.RELIABLE
@@ -366,7 +368,7 @@ class SensorSubscription:
         return self.sub.get_publisher_count()
 
     def _on_incompatible(self, info: Any) -> None:
-        from rclpy.qos import QoSPolicyKind
+        from rclpy.qos import QoSPolicyKind  # noqa: PLC0415 - rclpy: gauge_ros.io imports without ROS
 
         if self.best_effort or info.last_policy_kind != QoSPolicyKind.RELIABILITY:
             self.node.get_logger().warning(
@@ -402,6 +404,6 @@ class SensorSubscription:
 
 
 def _offers_best_effort(qos: QoSProfile) -> bool:
-    from rclpy.qos import ReliabilityPolicy
+    from rclpy.qos import ReliabilityPolicy  # noqa: PLC0415 - rclpy: gauge_ros.io imports without ROS
 
     return qos.reliability == ReliabilityPolicy.BEST_EFFORT

@@ -33,7 +33,7 @@ def type_name_of(msg_or_cls: Any) -> str:
 
 def deserialize(data: bytes, msgtype: str) -> Any:
     """CDR bytes -> message object (BagError on bytes that do not decode)."""
-    from rclpy.serialization import deserialize_message
+    from rclpy.serialization import deserialize_message  # noqa: PLC0415 - io imports without ROS
 
     try:
         return deserialize_message(bytes(data), message_class(msgtype))
@@ -50,7 +50,7 @@ def serialize(msg: Any, exact: bool = True) -> bytes:
     ``exact`` the bytes are cut to the data, as a subscriber would receive them (strict readers
     such as ``rosbags`` reject the longer form).
     """
-    from rclpy.serialization import serialize_message
+    from rclpy.serialization import serialize_message  # noqa: PLC0415 - io imports without ROS
 
     data = serialize_message(msg)
     if exact:

@@ -20,10 +20,10 @@ from gauge_ros.gauge import so3
 
 
 def _plt():
-    import matplotlib
+    import matplotlib  # noqa: PLC0415 - matplotlib: ~2 s import, the Agg backend set first
 
     matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415 - matplotlib: after the backend
 
     return plt
 

@@ -51,7 +51,7 @@ _PRISMATIC['JointModelPZ'] = (0.0, 0.0, 1.0)
 def _kernel() -> Callable[..., Any]:
     """The compiled row loop (:func:`gauge_ros.model._composite_rows.rows`; numba, cached on
     disk after the first compilation)."""
-    from gauge_ros.model import _composite_rows
+    from gauge_ros.model import _composite_rows  # noqa: PLC0415 - numba: optional, slow import
 
     return _composite_rows.rows
 
@@ -77,7 +77,7 @@ class CompositeKernel:
         """The tree of ``pm`` (joint 1 a free flyer), or None if a joint kind is not compiled
         or numba is missing."""
         try:
-            import numba  # noqa: F401 - numba: optional, ~1 s import
+            import numba  # noqa: F401, PLC0415 - numba: optional, ~1 s import
         except ImportError:
             return None
         nb = pm.njoints - 1

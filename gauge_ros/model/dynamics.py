@@ -43,7 +43,7 @@ class FreeFloatingDynamics:
     zero gravity (its own Pinocchio model copy and data: the model's are left alone)."""
 
     def __init__(self, model: PinocchioRobot) -> None:
-        import pinocchio as pin
+        import pinocchio as pin  # noqa: PLC0415 - pinocchio: ~0.5 s import, paid when a model is built
 
         self._pin = pin
         self._model = model

@@ -179,7 +179,7 @@ class FreeFloatingModel:
         ignore_joints: Collection[str] = (),
         source: str = 'robot_description',
     ) -> None:
-        import pinocchio as pin
+        import pinocchio as pin  # noqa: PLC0415 - pinocchio: ~0.5 s import, paid when a model is built
 
         self._pin = pin
         clean, root_link, limits, types = _parse_urdf(urdf_xml, source)
@@ -291,7 +291,7 @@ class FreeFloatingModel:
 
     @staticmethod
     def _body_name(model: Any, j: int) -> str:
-        import pinocchio as pin
+        import pinocchio as pin  # noqa: PLC0415 - pinocchio: ~0.5 s import, paid when a model is built
 
         first = None
         for f in model.frames:

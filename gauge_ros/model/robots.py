@@ -61,7 +61,7 @@ def example_robot_data_dir() -> Path | None:
     """``.../cmeel.prefix/share/example-robot-data/robots`` of the running interpreter, or None."""
     roots = []
     try:
-        import cmeel
+        import cmeel  # noqa: PLC0415 - optional: where example-robot-data is installed
 
         roots.append(Path(cmeel.__file__).resolve().parents[1])
     except Exception:  # pragma: no cover - cmeel missing

@@ -312,7 +312,7 @@ def _start_separate(
             for line in proc.stdout:
                 if tag in line or 'writing' in line:
                     ready.set()
-                print(f'[{name}] {line.rstrip()}', file=sys.stderr, flush=True)
+                print(f'[{name}] {line.rstrip()}', file=sys.stderr, flush=True)  # noqa: T201 - the launcher's output on stderr
             ready.set()
 
         th = threading.Thread(target=pump, daemon=True)
@@ -372,7 +372,7 @@ def run_composed(
         stop_node_threads,
     )
 
-    log = log or (lambda s: print(s, file=sys.stderr, flush=True))
+    log = log or (lambda s: print(s, file=sys.stderr, flush=True))  # noqa: T201 - the launcher's output on stderr
     stop = StopFlag()
     nodes = []
     ex = None

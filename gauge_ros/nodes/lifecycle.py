@@ -141,7 +141,7 @@ def spin_node_main(
 
     The signal only sets a flag (:class:`StopFlag`); the main thread then leaves the spin loop,
     stops the node's threads, destroys the node and shuts rclpy down, in that order."""
-    ensure_local_discovery(announce=lambda s: print(s, file=sys.stderr, flush=True))
+    ensure_local_discovery(announce=lambda s: print(s, file=sys.stderr, flush=True))  # noqa: T201 - the launcher's output on stderr
     stop = StopFlag()
     rclpy.init(
         args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO
@@ -155,7 +155,7 @@ def spin_node_main(
         executor.add_node(node)
         spin_until_stopped(executor, stop)
     except GaugeRosError as exc:
-        print(f'{name}: error: {exc}', file=sys.stderr)
+        print(f'{name}: error: {exc}', file=sys.stderr)  # noqa: T201 - the launcher's output on stderr
         rc = 1
     except KeyboardInterrupt:
         pass

@@ -344,7 +344,7 @@ def main(args: list[str] | None = None) -> int:
     """``logger`` executable: record until Ctrl-C / SIGTERM (``gauge-ros record``'s node)."""
     return run_logger(
         args=args if args is not None else sys.argv,
-        announce=lambda s: print(s, file=sys.stderr, flush=True),
+        announce=lambda s: print(s, file=sys.stderr, flush=True),  # noqa: T201 - the launcher's output on stderr
     )
 
 

@@ -86,7 +86,7 @@ class Supervisor:
         self.max_restarts = max_restarts
         self.grace = grace
         self.prefix_output = prefix_output
-        self._log = log or (lambda s: print(s, file=sys.stderr, flush=True))
+        self._log = log or (lambda s: print(s, file=sys.stderr, flush=True))  # noqa: T201 - the launcher's output on stderr
         self._stop = threading.Event()
         self._stop_signal: int = signal.SIGINT
         self._lock = threading.Lock()

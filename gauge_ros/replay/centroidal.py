@@ -31,7 +31,7 @@ def pinocchio_series(
     :meth:`FreeFloatingModel.gauge_terms` does, without its per-call Python.  Checked against
     ``gauge_terms`` at the first, middle and last sample; None when it does not apply.
     ``on_sample(k)`` is called after samples k = 0, N/50, 2N/50, ... (after each block)."""
-    import pinocchio as pin
+    import pinocchio as pin  # noqa: PLC0415 - pinocchio in a leaf path
 
     pm = model.pin_model
     N, n = q.shape

@@ -403,7 +403,7 @@ def run_dask(
         BadInputError: dask.distributed is not installed, or the scheduler cannot be reached.
     """
     try:
-        from distributed import Client, as_completed
+        from distributed import Client, as_completed  # noqa: PLC0415 - optional heavy dependency
     except ImportError:
         raise BadInputError(
             '--dask needs dask.distributed (pip install "dask[distributed]")'

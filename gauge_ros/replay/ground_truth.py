@@ -24,7 +24,7 @@ def ground_truth(
     slerped to the stamps (held at the ends), composed with the root -> reference-frame
     rotation at q, then taken relative to the first sample.  None when fewer than two usable
     poses."""
-    from scipy.spatial.transform import Rotation, Slerp
+    from scipy.spatial.transform import Rotation, Slerp  # noqa: PLC0415 - scipy: start-up time
 
     _, datas = reader.read_topic(topic)
     gst, gq = decode_odometry_orientation(datas)

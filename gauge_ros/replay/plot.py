@@ -11,10 +11,10 @@ from .result import ReplayResult
 
 def write_plot(result: ReplayResult, path: str | Path) -> None:
     """Predicted attitude (and ground truth when the bag has it) plus Omega over time."""
-    import matplotlib
+    import matplotlib  # noqa: PLC0415 - matplotlib in a leaf path
 
     matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415 - matplotlib in a leaf path
 
     t = (result.stamp_ns - result.stamp_ns[0]) * 1e-9
     step = max(1, len(t) // 4000)

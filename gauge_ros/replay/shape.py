@@ -34,7 +34,7 @@ def shape_midpoints(
         sv *= 0.25
         qdm -= sv  # 1.5 (q1 - q0) / h - 0.25 (v0 + v1)
         return qdot, qm, qdm
-    from scipy.interpolate import make_interp_spline
+    from scipy.interpolate import make_interp_spline  # noqa: PLC0415 - scipy: start-up time
 
     k = 5 if t.size >= 6 else (3 if t.size >= 4 else 1)
     spl = make_interp_spline(t, q, k=k)
