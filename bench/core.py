@@ -17,22 +17,21 @@ import sys
 import time
 
 import numpy as np
+import pinocchio as pin
+
+from gauge_ros.gauge import so3
+from gauge_ros.gauge.attitude import AttitudeIntegrator
+from gauge_ros.model import FreeFloatingModel
 
 
 def main(argv=None) -> int:
+    """Run the benchmark (``argv``: the command line, default ``sys.argv[1:]``); returns 0."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--robot', default='g1')
     ap.add_argument('--samples', type=int, default=5000)
     ap.add_argument('--rounds', type=int, default=7)
     ap.add_argument('--reference-frame', default=None)
     args = ap.parse_args(argv)
-
-    import pinocchio as pin
-
-    from gauge_ros.gauge import so3
-    from gauge_ros.gauge.attitude import AttitudeIntegrator
-    from gauge_ros.model import FreeFloatingModel
-
     model = FreeFloatingModel.from_robot(args.robot, args.reference_frame)
     n, N = model.n, args.samples
     rng = np.random.default_rng(0)

@@ -11,17 +11,28 @@ closed form of a torque-free rigid rotation about a principal axis.
 import math
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pytest
 from helpers.ros import angle_deg
 from helpers.ros import joint_state as js
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Imu
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
 
 from gauge_ros.gauge import so3
 from gauge_ros.io.qos import sensor_qos
+from gauge_ros.model import FreeFloatingModel
 from gauge_ros.model.robots import resolve_robot
 from gauge_ros.nodes.convert import array_to_vector3, ns_to_stamp, stamp_to_ns
+from gauge_ros.nodes.gauge_node import GaugeNode
 from gauge_ros.nodes.lifecycle import BackgroundSpin
 from gauge_ros.nodes.observer import Observer
+from gauge_ros.nodes.shape_estimator import ShapeEstimatorNode
+from gauge_ros_interfaces.msg import ShapeState
+from gauge_ros_interfaces.srv import SetAngularMomentum
 
 pytestmark = pytest.mark.ros
 
@@ -33,9 +44,6 @@ class Nodes:
     """Our nodes composed in this process on one executor spun in a thread."""
 
     def __init__(self, ctx, classes, overrides=()):
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.parameter import Parameter
-
         params = [Parameter('diagnostics_period', value=0.1)] + [
             Parameter(k, value=v) for k, v in overrides
         ]
@@ -46,6 +54,7 @@ class Nodes:
         self.spinner = BackgroundSpin(self.ex)
 
     def close(self):
+        """Stop spinning and destroy the nodes."""
         self.spinner.stop(3.0)
         for n in self.nodes:
             self.ex.remove_node(n)
@@ -54,7 +63,6 @@ class Nodes:
 
 @pytest.fixture
 def gauge_alone(ros_context):
-    from gauge_ros.nodes.gauge_node import GaugeNode
 
     # strict_joints: a name the URDF lacks is a bad message (the default skips it, see
     # test_nodes_unknown_joints.py)
@@ -88,7 +96,6 @@ def test_gauge_node_counts_each_bad_message_kind_and_keeps_running(gauge_alone):
     assert probe.wait(lambda: _count(probe, 'no_robot_description') >= 1)
     assert not probe.attitude
     # robot_description arrives (transient_local topic): model built, good samples flow
-    from std_msgs.msg import String
 
     probe.pub_desc.publish(String(data=CAT))
     assert probe.wait(lambda: node.models.model is not None, timeout=10)
@@ -101,7 +108,6 @@ def test_gauge_node_counts_each_bad_message_kind_and_keeps_running(gauge_alone):
             and probe.diag('gauge').get('model', '').startswith('2 joints, ')
         )
     ), probe.diag('gauge')
-    from gauge_ros.model import FreeFloatingModel
 
     cat = FreeFloatingModel.from_urdf_string(CAT)
     assert probe.diag('gauge')['model'] == (
@@ -177,9 +183,6 @@ def test_gauge_node_counts_each_bad_message_kind_and_keeps_running(gauge_alone):
 
 
 def test_shape_estimator_counts_bad_messages(ros_context):
-    from gauge_ros.nodes.shape_estimator import ShapeEstimatorNode
-    from gauge_ros_interfaces.msg import ShapeState
-
     nodes = Nodes(ros_context, [ShapeEstimatorNode], [('robot_description', CAT)])
     probe = Observer(ros_context)
     got = []
@@ -199,15 +202,13 @@ def test_shape_estimator_counts_bad_messages(ros_context):
         ), probe.diag('shape_estimator')
         assert probe.wait(lambda: len(got) == 1)
         m = got[0]
-        # the published shape against the model directly (independent path: Pinocchio FK sum)
-        from gauge_ros.model import FreeFloatingModel
-
-        model = FreeFloatingModel.from_urdf_string(CAT)
-        I = model.locked_inertia(np.array([0.4, 0.1]))
+        # the published I^S against MuJoCo's own reading of the URDF (an independent parser and
+        # inertia handling): sum over bodies of R_b I_b R_b^T + m_b (|r|^2 1 - r r^T), r = x_b - c
+        I, total_mass = _mujoco_locked_inertia(CAT, names, [0.4, 0.1])
         assert np.allclose(np.array(m.locked_inertia).reshape(3, 3), I, rtol=1e-9, atol=1e-12)
         mass = np.array([b.mass for b in m.bodies])
         s = np.array([[b.position.x, b.position.y, b.position.z] for b in m.bodies])
-        assert mass.sum() == pytest.approx(model.total_mass)
+        assert mass.sum() == pytest.approx(total_mass, rel=1e-12)
         assert np.allclose(mass @ s, 0.0, atol=1e-12)  # s^j relative to the total CoM
         # I^S >= the point-mass part sum m (|s|^2 1 - s s^T) (eq. (27)); the rest is body inertia
         Ipm = sum(mi * (si @ si * np.eye(3) - np.outer(si, si)) for mi, si in zip(mass, s))
@@ -215,6 +216,27 @@ def test_shape_estimator_counts_bad_messages(ros_context):
     finally:
         probe.close()
         nodes.close()
+
+
+def _mujoco_locked_inertia(urdf_xml, names, q):
+    """(I^S about the total CoM in the root-link axes, total mass) by MuJoCo at joints ``q``
+    (paper eq. (27): the bodies' inertias plus their point-mass parts about the CoM)."""
+    spec = mujoco.MjSpec.from_string(urdf_xml)
+    spec.worldbody.first_body().add_freejoint()
+    mj = spec.compile()
+    d = mujoco.MjData(mj)
+    d.qpos[:] = 0.0
+    d.qpos[3] = 1.0  # base at the identity: world axes are the root link's
+    for name, v in zip(names, q):
+        d.qpos[mj.joint(name).qposadr[0]] = v
+    mujoco.mj_forward(mj, d)
+    mass, x = mj.body_mass[1:], d.xipos[1:]
+    c = mass @ x / mass.sum()
+    I = np.zeros((3, 3))
+    for mb, xb, Rb, Ib in zip(mass, x, d.ximat[1:], mj.body_inertia[1:]):
+        R, r = Rb.reshape(3, 3), xb - c
+        I += R @ np.diag(Ib) @ R.T + mb * (r @ r * np.eye(3) - np.outer(r, r))
+    return I, float(mass.sum())
 
 
 def _expm(w):
@@ -243,13 +265,6 @@ def _rigid_rotation_check(node, probe, t_start, omega_expected, duration=1.0, ra
 
 def test_services_and_imu_set_the_angular_momentum(ros_context):
     """set_angular_momentum / imu latch / reset, checked against a steady rigid rotation."""
-    from sensor_msgs.msg import Imu
-    from std_srvs.srv import Trigger
-
-    from gauge_ros.model import FreeFloatingModel
-    from gauge_ros.nodes.gauge_node import GaugeNode
-    from gauge_ros_interfaces.srv import SetAngularMomentum
-
     model = FreeFloatingModel.from_urdf_string(CAT)
     I = model.locked_inertia(np.zeros(2))
     evals, evecs = np.linalg.eigh(I)

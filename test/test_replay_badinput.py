@@ -2,21 +2,25 @@
 samples; never a traceback, never NaN in the output (checked against a clean replay)."""
 
 import csv
+import errno
+import os
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
 from gauge_ros import cli
 from gauge_ros.io import BagWriter
 from gauge_ros.io import qos as qosmod
+from gauge_ros.model import FreeFloatingModel, resolve_robot
 
 T0 = 1_700_000_000_000_000_000
 DT = 2_000_000
 
 
 def _model():
-    from gauge_ros.model import FreeFloatingModel, resolve_robot
-
     xml = resolve_robot('falling_cat').read_text()
     return xml, FreeFloatingModel.from_urdf_string(xml)
 
@@ -33,9 +37,6 @@ def make_bag(
     path, n=300, description='good', tamper=None, topic='/joint_states', chunk_size=768 * 1024
 ):
     """A synthetic log; ``tamper(k, msg) -> msg | None`` edits or drops message k."""
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import String
-
     xml, model = _model()
     with BagWriter(path, chunk_size=chunk_size) as w:
         if description is not None:
@@ -83,7 +84,7 @@ def _rows(path):
     return data
 
 
-def test_missing_unreadable_and_random(tmp_path, capsys):
+def test_missing_unreadable_and_random(tmp_path, capsys, monkeypatch):
     assert 'no such file' in _error_line(capsys, tmp_path / 'nope', '--csv', tmp_path / 'o.csv')
     rnd = tmp_path / 'random.mcap'
     rnd.write_bytes(np.random.default_rng(5).bytes(20000))
@@ -92,27 +93,42 @@ def test_missing_unreadable_and_random(tmp_path, capsys):
     d.mkdir()
     (d / 'notes.txt').write_text('hello')
     assert 'not a bag' in _error_line(capsys, d, '--csv', tmp_path / 'o.csv')
+    # an unreadable file: the PermissionError the OS gives a user without read permission
+    # (monkeypatched: CI runs as root, where file permissions do not bite)
     locked = make_bag(tmp_path / 'locked', n=20) / 'locked_0.mcap'
-    locked.chmod(0)
-    try:
-        import os
+    real_open = os.open
 
-        if os.access(locked, os.R_OK):  # running as root: permissions do not bite
-            pytest.skip('cannot make a file unreadable as root')
-        assert 'cannot open' in _error_line(capsys, locked, '--csv', tmp_path / 'o.csv')
-    finally:
-        locked.chmod(0o644)
+    def deny(path, flags, *args, **kw):
+        if os.fspath(path) == str(locked):
+            raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(path))
+        return real_open(path, flags, *args, **kw)
+
+    monkeypatch.setattr(os, 'open', deny)
+    line = _error_line(capsys, locked, '--csv', tmp_path / 'o.csv')
+    assert f'cannot open {locked}: Permission denied' in line
 
 
 def test_truncated_mcap_recovers_with_warning(tmp_path, capsys):
+    """A bag cut in half replays (with a warning) every joint state of the chunks wholly
+    before the cut -- counted from the intact file's chunk index as the ``mcap`` library reads
+    it -- about half of the 3000 (at most two chunks fewer, a little more as the summary
+    section at the end goes first)."""
     bag = make_bag(tmp_path / 'b', n=3000, chunk_size=16 * 1024)
     data = (bag / 'b_0.mcap').read_bytes()
+    n_bytes = len(data) // 2
+    with open(bag / 'b_0.mcap', 'rb') as fh:
+        chunks = make_reader(fh).get_summary().chunk_indexes
+    whole = [c for c in chunks if c.chunk_start_offset + c.chunk_length <= n_bytes]
+    last = max(c.message_end_time for c in whole)
+    expected = sum(T0 + k * DT + 1000 <= last for k in range(3000))
+    per_chunk = max((c.message_end_time - c.message_start_time) // DT + 1 for c in whole[1:])
     torn = tmp_path / 'torn.mcap'
-    torn.write_bytes(data[: len(data) // 2])
+    torn.write_bytes(data[:n_bytes])
     code, err = _run(capsys, torn, '--csv', tmp_path / 'o.csv')
     assert code == 0 and 'recovered' in err
     rows = _rows(tmp_path / 'o.csv')
-    assert 100 < len(rows) < 3000
+    assert len(rows) == expected
+    assert 1500 - 2 * per_chunk <= len(rows) < 1500 * 1.1, (len(rows), per_chunk)
 
 
 def test_no_joint_states_and_broken_description(tmp_path, capsys):
@@ -121,7 +137,6 @@ def test_no_joint_states_and_broken_description(tmp_path, capsys):
     code, _ = _run(capsys, bag, '--csv', tmp_path / 'o.csv')
     assert code == 0
     # a bag with no JointState at all
-    from std_msgs.msg import String
 
     empty = tmp_path / 'nojs'
     with BagWriter(empty) as w:
@@ -214,9 +229,6 @@ def test_duplicate_and_out_of_order_stamps(tmp_path, capsys):
     assert len(rows) == 288 and np.all(np.diff(rows[:, 0]) > 0)
 
     # messages logged out of stamp order: sorted by stamp, counted in a warning
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import String
-
     xml, model = _model()
     swapped = tmp_path / 'swap'
     with BagWriter(swapped) as w:
@@ -237,9 +249,6 @@ def test_duplicate_and_out_of_order_stamps(tmp_path, capsys):
 def test_joints_split_over_two_messages(tmp_path, capsys):
     """A robot that publishes its joints in two messages per stamp gives the clean answer."""
     clean = _clean(tmp_path, capsys)
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import String
-
     xml, model = _model()
     names = list(model.joint_names)
     bag = tmp_path / 'split'

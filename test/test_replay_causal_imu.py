@@ -4,12 +4,33 @@ order, against MuJoCo (zero gravity, a tumbling base, a noisy biased gyro), a th
 reader (rosbags) driving the stage by hand, and the gauge node itself with the bag played
 into it (issue 12, "live equals offline" with an IMU)."""
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
+import rclpy
+from geometry_msgs.msg import QuaternionStamped
 from helpers.imu_bags import T0_NS, sim_imu_bag
+from helpers.sim_bags import sim_joint_bag
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+from test_play_bag import _play, _quat_rows, _spin_while
 
+from gauge_ros.estimation.imu_stream import HOLD, PUBLISH, SKIP, ImuStage
+from gauge_ros.estimation.joints import JointStateMapper
+from gauge_ros.estimation.stream import JointStateStream
 from gauge_ros.gauge import so3
-from gauge_ros.replay import replay
+from gauge_ros.gauge.attitude import AttitudeIntegrator
+from gauge_ros.io import BagWriter, open_bag
+from gauge_ros.io.cdr import decode_header_stamp
+from gauge_ros.io.qos import sensor_qos
+from gauge_ros.model import FreeFloatingModel, resolve_robot
+from gauge_ros.nodes.convert import stamp_to_ns
+from gauge_ros.nodes.gauge_node import GaugeNode
+from gauge_ros.replay import ReplayOptions, replay
 
 #: what sim_imu_bag(bad=True) puts in, kind by kind (as the node counts)
 BAD = {'imu_nan': 1, 'stamp_repeated': 1}
@@ -34,8 +55,11 @@ def _truth_error_deg(res, stamps, R):
 
 def test_causal_fuse_and_latch_follow_mujoco_and_count_like_the_node(imu_run):
     bag, stamps, R = imu_run
-    res = {m: replay(bag, imu=m, midpoints='causal', progress=False) for m in ('fuse', 'latch')}
-    res['off'] = replay(bag, imu='off', midpoints='causal', progress=False)
+    res = {
+        m: replay(bag, ReplayOptions(imu=m, midpoints='causal'), progress=False)
+        for m in ('fuse', 'latch')
+    }
+    res['off'] = replay(bag, ReplayOptions(imu='off', midpoints='causal'), progress=False)
     err = {m: _truth_error_deg(r, stamps, R) for m, r in res.items()}
     print(f'causal replay vs MuJoCo, max attitude error (deg): {err}')
     for m, r in res.items():
@@ -60,9 +84,6 @@ def test_causal_fuse_and_latch_follow_mujoco_and_count_like_the_node(imu_run):
 def _rosbags_messages(bag):
     """The bag's joint_states and imu as rosbags reads them (its own decoder), in its log
     order: (topic, log ns, header stamp ns, message)."""
-    from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
-
     out = []
     with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
         conns = [c for c in reader.connections if c.topic in ('/joint_states', '/imu')]
@@ -76,11 +97,6 @@ def _rosbags_messages(bag):
 def _stage_by_hand(messages, mode, **options):
     """The joint path and the imu stage driven by hand over ``messages`` in the given order:
     ({published stamp: wxyz}, counts per kind, the stage); ``options``: ImuStage's."""
-    from gauge_ros.estimation.imu_stream import PUBLISH, ImuStage
-    from gauge_ros.estimation.joints import JointStateMapper
-    from gauge_ros.estimation.stream import JointStateStream
-    from gauge_ros.model import FreeFloatingModel, resolve_robot
-
     model = FreeFloatingModel.from_urdf_string(resolve_robot('falling_cat').read_text())
     now = [0]
     stream = JointStateStream(lambda: now[0])
@@ -105,7 +121,7 @@ def test_causal_imu_is_the_stage_over_a_third_party_reader(imu_run):
     driven by hand over those messages give the causal replay's numbers bit for bit."""
     bag, _stamps, _R = imu_run
     for mode in ('fuse', 'latch'):
-        res = replay(bag, imu=mode, midpoints='causal', progress=False)
+        res = replay(bag, ReplayOptions(imu=mode, midpoints='causal'), progress=False)
         got, counts, _stage = _stage_by_hand(_rosbags_messages(bag), mode)
         assert sorted(got) == res.stamp_ns.tolist()
         q = np.array([got[s] for s in sorted(got)])
@@ -119,8 +135,8 @@ def test_causal_fuse_takes_the_filter_options(imu_run):
     the node's defaults (the test above)."""
     bag, _stamps, _R = imu_run
     opts = dict(gyro_noise_density=4e-4, gyro_bias_random_walk=1e-4)
-    res = replay(bag, imu='fuse', midpoints='causal', progress=False, **opts)
-    base = replay(bag, imu='fuse', midpoints='causal', progress=False)
+    res = replay(bag, ReplayOptions(imu='fuse', midpoints='causal', **opts), progress=False)
+    base = replay(bag, ReplayOptions(imu='fuse', midpoints='causal'), progress=False)
     got, _counts, _stage = _stage_by_hand(_rosbags_messages(bag), 'fuse', **opts)
     q = np.array([got[s] for s in sorted(got)])
     assert np.degrees(so3.quat_angle(q, res.quaternion)).max() < 1e-12
@@ -129,11 +145,6 @@ def test_causal_fuse_takes_the_filter_options(imu_run):
 
 def test_causal_imu_refusals_are_one_line(imu_run, tmp_path):
     """--imu fuse|latch on a bag without an IMU topic: one line, no traceback."""
-    import subprocess
-    import sys
-
-    from helpers.sim_bags import sim_joint_bag
-
     bag = tmp_path / 'no_imu'
     sim_joint_bag(bag)
     for imu in ('fuse', 'latch'):
@@ -153,9 +164,6 @@ class _ArrivalGauge:
 
     @staticmethod
     def make(ros_context, params):
-        from gauge_ros.nodes.convert import stamp_to_ns
-        from gauge_ros.nodes.gauge_node import GaugeNode
-
         class Recording(GaugeNode):
             def __init__(self, **kw):
                 self.arrivals = []
@@ -179,27 +187,46 @@ the ready subscriptions in creation order (imu first) and so can process an imu 
 before an older joint message.  Seen on this 2-core machine: order kept for both modes at 0.25
 once, lost for both at 0.25 with a load average of 8.7, at 0.2 with 5 (one or both modes)
 and even at 0.1 with 5 (messages 10 ms apart: the node was kept off the CPU for longer).
-The test records the arrival order; the causal replay comparison needs log order (xfail
-otherwise), the comparison with the stage driven in arrival order always runs."""
+The test records the arrival order and replays the bag rewritten in that order (log times
+1 ns apart in arrival order, stamps and bytes as recorded: :func:`_in_arrival_order`), so the
+live-vs-causal-replay comparison runs whatever the order."""
+
+
+def _in_arrival_order(bag, out, arrivals):
+    """``bag`` rewritten to ``out`` with its joint_states and imu messages in the order
+    ``arrivals`` lists them ((topic, header stamp ns), as the node recorded them): the same
+    bytes and stamps, log times 1 ns apart from the first original one, so the causal replay
+    (log order) gets them in the order the node got them.  Other topics keep their times."""
+    queued, others, first = {}, [], None
+    with open_bag(bag) as reader:
+        topics = {n: (t.type, t.offered_qos_profiles) for n, t in reader.topics.items()}
+        for r in reader.messages():
+            if r.topic in ('/joint_states', '/imu'):
+                key = (r.topic, decode_header_stamp(r.data))
+                queued.setdefault(key, []).append(r)
+                first = r.log_time if first is None else min(first, r.log_time)
+            else:
+                others.append(r)
+    assert all(r.log_time < first for r in others)
+    with BagWriter(out) as w:
+        for name, (msgtype, qos) in topics.items():
+            w.add_topic(name, msgtype, qos_profiles=qos)
+        for r in others:
+            w.write(r.topic, r.data, r.log_time)
+        for i, key in enumerate(arrivals):
+            w.write(key[0], queued[key].pop(0).data, first + i)
+    assert not any(queued.values())  # every message written once
 
 
 @pytest.mark.ros
 @pytest.mark.parametrize('mode', ['fuse', 'latch'])
 def test_live_equals_offline_with_an_imu(ros_context, tmp_path, mode):
     """Issue 12, "live equals offline" with an IMU: the bag played into the gauge node
-    (imu_mode ``mode``) and replayed with ``--midpoints causal --imu mode`` give the same
-    attitude at every stamp (1e-9 deg), the same published stamps and the same bad-input
-    counts, provided the node received the messages in log order (recorded; see PLAY_RATE).
-    Whatever the order, the node equals the imu stage driven by hand over the messages in
-    the order the node got them."""
-    import rclpy
-    from geometry_msgs.msg import QuaternionStamped
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.parameter import Parameter
-    from test_play_bag import _play, _quat_rows, _spin_while
-
-    from gauge_ros.io.qos import sensor_qos
-
+    (imu_mode ``mode``) and replayed with ``--midpoints causal --imu mode`` in the order the
+    node received the messages (recorded; see PLAY_RATE) give the same attitude at every
+    stamp (1e-9 deg), the same published stamps and the same bad-input counts; so does the
+    imu stage driven by hand over the messages in that order.  The causal replay of the bag
+    as recorded (log order) counts the bad inputs put in (BAD)."""
     bag = tmp_path / 'imu_run'
     stamps, _R = sim_imu_bag(bag, gap_s=0.3, bad=True)
     gauge = _ArrivalGauge.make(ros_context, [Parameter('imu_mode', value=mode)])
@@ -246,21 +273,24 @@ def test_live_equals_offline_with_an_imu(ros_context, tmp_path, mode):
             np.array_equal(a, b)
             for a, b in zip(live_final, (lf.R, lf.bias, lf.angular_momentum, lf.P))
         )
-    # ... and, given the messages in log order, the causal replay of the bag
+    # ... and the causal replay of the bag as the node got it
     print(f'{mode}: the node got the messages in log order: {in_order}')
     assert sorted(arrivals) == sorted(log_order)  # every message came
-    if not in_order:
-        pytest.xfail('the node fell behind the player and took imu before older joint samples')
-    res = replay(bag, imu=mode, midpoints='causal', progress=False)
+    arrival_bag = tmp_path / 'imu_run_as_received'
+    _in_arrival_order(bag, arrival_bag, arrivals)
+    res = replay(arrival_bag, ReplayOptions(imu=mode, midpoints='causal'), progress=False)
     assert sorted(live) == res.stamp_ns.tolist()
     ql = np.array([live[s] for s in res.stamp_ns.tolist()])
     diff = float(np.degrees(so3.quat_angle(ql, res.quaternion)).max())
     print(f'{mode}: live vs causal replay {diff:.3g} deg over {len(live)} samples; bad {live_bad}')
-    assert live_bad == res.skipped == BAD
+    assert live_bad == res.skipped
     assert diff < 1e-9
-    assert res.stamp_ns[0] - T0_NS == (2_000_000 if mode == 'fuse' else 40_000_000)
     if mode == 'fuse':
         assert np.array_equal(live_bias, res.fusion.bias[-1])
+    # the bag as recorded, in log order: the bad inputs put in, counted as the node counts them
+    logged = replay(bag, ReplayOptions(imu=mode, midpoints='causal'), progress=False)
+    assert logged.skipped == BAD
+    assert logged.stamp_ns[0] - T0_NS == (2_000_000 if mode == 'fuse' else 40_000_000)
 
 
 @pytest.mark.parametrize('mode', ['latch', 'fuse'])
@@ -271,9 +301,6 @@ def test_stage_outcomes_and_a_frozen_shape_in_closed_form(mode):
     follow the module's rules: before any gyro sample the stage waits (latch: skip, fuse:
     hold), a gyro sample 1 ms off a joint sample is used after 20 joint samples (latch) or at
     once, between two joint samples (fuse)."""
-    from gauge_ros.estimation.imu_stream import HOLD, PUBLISH, SKIP, ImuStage
-    from gauge_ros.gauge.attitude import AttitudeIntegrator
-
     I = np.diag([0.2, 0.3, 0.4])
     w0 = np.array([0.0, 0.0, 0.5])  # a principal axis of I: omega stays w0
     stage = ImuStage(AttitudeIntegrator(), mode, lambda: True)

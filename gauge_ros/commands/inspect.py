@@ -18,8 +18,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from gauge_ros._typing import FloatArray
 from gauge_ros.commands._common import (
     add_reference_frame_argument,
     add_robot_argument,
@@ -31,7 +32,6 @@ from gauge_ros.errors import BadInputError
 if TYPE_CHECKING:
     from gauge_ros.model import FreeFloatingModel
 
-FloatArray = NDArray[np.float64]
 
 NAME = 'inspect'
 HELP = 'print mass, CoM, I^S, the connection A(q) and the best joint pairs to loop, per axis'
@@ -40,6 +40,7 @@ AXES = ('x', 'y', 'z')
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Add ``gauge-ros inspect``'s arguments to ``p``."""
     add_robot_argument(
         p,
         'URDF file, bundled robot name (falling_cat, ...) or example-robot-data name '
@@ -66,6 +67,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def parse_positions(model: FreeFloatingModel, items: list[str]) -> FloatArray:
+    """The shape q (n,) of ``NAME=VALUE`` items (joints not given at their neutral value)."""
     pairs = parse_name_values(items, 'positions')
     q, _ = model.joint_state_to_q([nm for nm, _ in pairs], [v for _, v in pairs])
     return q
@@ -121,10 +123,11 @@ def plot_curvature_map(
     out: str,
     grid: int = 41,
 ) -> FloatArray:
-    import matplotlib
+    """Draw :func:`curvature_map` of (a, b) about ``axis`` into the PNG ``out``; returns the map."""
+    import matplotlib  # noqa: PLC0415 - matplotlib: ~2 s import, only for --plot
 
     matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415 - matplotlib: ~2 s import, only for --plot
 
     ga, gb, Z = curvature_map(model, q, a, b, axis, grid)
     lim = float(np.abs(Z).max()) or 1.0
@@ -150,6 +153,8 @@ def plot_curvature_map(
 
 
 def run(args: argparse.Namespace) -> int:
+    """Print the gauge structure of ``args``' robot at its shape (and plot it with ``--plot``);
+    returns 0."""
     if args.top < 1:
         raise BadInputError('--top must be at least 1')
     if args.grid < 3 or args.grid > 400:

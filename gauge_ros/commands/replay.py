@@ -21,18 +21,25 @@ import os
 import sys
 from collections.abc import Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from gauge_ros.commands._progress import Progress
+from gauge_ros.errors import BadInputError
 
 if TYPE_CHECKING:
-    from gauge_ros.commands._progress import Progress
     from gauge_ros.replay import ReplayResult
+    from gauge_ros.replay.options import ReplayOptions
 
 NAME = 'replay'
 HELP = 'predict attitude offline from a bag (CSV, plot, or a bag with recomputed topics)'
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from gauge_ros.replay.imu import GYRO_BIAS_RANDOM_WALK, GYRO_NOISE_DENSITY
+    """The subcommand's arguments on ``p``."""
+    from gauge_ros.replay.imu import (  # noqa: PLC0415 - CLI start-up time
+        GYRO_BIAS_RANDOM_WALK,
+        GYRO_NOISE_DENSITY,
+    )
 
     p.add_argument(
         'bag',
@@ -108,6 +115,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--out', metavar='OUT_BAG', help='write the input plus /replay/gauge/* topics')
     p.add_argument('--plot', metavar='OUT.png', help='plot attitude (and ground truth) and Omega')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
+    _add_fleet_arguments(p)
+
+
+def _add_fleet_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of a fleet replay (several bags), in their own group."""
     fleet = p.add_argument_group('fleet replay (several bags)')
     fleet.add_argument(
         '--jobs',
@@ -128,9 +140,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _imu_options(args: argparse.Namespace) -> dict[str, Any]:
-    """The ``--imu`` and ``--midpoints`` options, keyword arguments of ``replay()``."""
-    return dict(
+def _options(args: argparse.Namespace) -> ReplayOptions:
+    """The replay options the command line gives (the same for every bag of a fleet)."""
+    from gauge_ros.replay.options import ReplayOptions  # noqa: PLC0415 - CLI start-up time
+
+    return ReplayOptions(
+        urdf=args.urdf,
+        joint_states_topic=args.joint_states_topic,
+        imu_topic=args.imu_topic,
+        reference_frame=args.reference_frame,
+        strict_joints=args.strict_joints,
         imu=args.imu,
         gyro_noise_density=args.gyro_noise_density,
         gyro_bias_random_walk=args.gyro_bias_random_walk,
@@ -140,7 +159,7 @@ def _imu_options(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _is_fleet(args: argparse.Namespace) -> bool:
-    from gauge_ros.replay.fleet import is_bag_dir, search_bags
+    from gauge_ros.replay.fleet import is_bag_dir, search_bags  # noqa: PLC0415 - CLI start-up time
 
     if len(args.bag) > 1 or any(
         getattr(args, k) is not None for k in ('jobs', 'summary', 'out_dir', 'dask')
@@ -151,6 +170,7 @@ def _is_fleet(args: argparse.Namespace) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run the subcommand; returns the exit code."""
     if _is_fleet(args):
         return run_fleet(args)
     return run_single(args, args.bag[0])
@@ -158,9 +178,7 @@ def run(args: argparse.Namespace) -> int:
 
 def run_fleet(args: argparse.Namespace) -> int:
     """Many bags: one summary row each (exit code 1 when any bag failed)."""
-    from gauge_ros.commands._progress import Progress
-    from gauge_ros.errors import BadInputError
-    from gauge_ros.replay import fleet
+    from gauge_ros.replay import fleet  # noqa: PLC0415 - CLI start-up time
 
     def say(s: str) -> None:
         print(s, file=sys.stderr, flush=True)
@@ -178,15 +196,7 @@ def run_fleet(args: argparse.Namespace) -> int:
             raise BadInputError(f'cannot create {args.out_dir}: {exc.strerror}') from None
         if summary_path is None:
             summary_path = str(Path(args.out_dir) / 'summary.csv')
-    options = fleet.ReplayOptions(
-        urdf=args.urdf,
-        joint_states_topic=args.joint_states_topic,
-        imu_topic=args.imu_topic,
-        reference_frame=args.reference_frame,
-        out_dir=args.out_dir,
-        strict_joints=args.strict_joints,
-        **_imu_options(args),
-    )
+    options = _options(args)
     bar = Progress('gauge-ros replay', enabled=False if args.no_progress else None)
     done = [0, 0]  # bags, samples
 
@@ -197,10 +207,10 @@ def run_fleet(args: argparse.Namespace) -> int:
 
     try:
         if args.dask:
-            summary = fleet.run_dask(bags, options, args.dask, on_row)
+            summary = fleet.run_dask(bags, options, args.dask, on_row, out_dir=args.out_dir)
         else:
             jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
-            summary = fleet.run_pool(bags, options, jobs, on_row)
+            summary = fleet.run_pool(bags, options, jobs, on_row, out_dir=args.out_dir)
     finally:
         bar.close()
     text = fleet.write_summary(summary, summary_path)
@@ -234,27 +244,19 @@ def run_single(args: argparse.Namespace, bag: str) -> int:
     """One bag, as it has always been: warnings, files, one summary line.  With at most --csv
     it runs in chunks (:func:`gauge_ros.replay.stream.replay_chunks`, the same numbers, memory
     bounded by the chunk where the bag allows it) and writes the CSV as they come."""
-    from gauge_ros import replay as rp
-    from gauge_ros.commands._progress import Progress
+    from gauge_ros import replay as rp  # noqa: PLC0415 - CLI start-up time
 
     def say(s: str) -> None:
         print(s, file=sys.stderr, flush=True)
 
-    options = dict(
-        urdf=args.urdf,
-        joint_states_topic=args.joint_states_topic,
-        imu_topic=args.imu_topic,
-        reference_frame=args.reference_frame,
-        strict_joints=args.strict_joints,
-        **_imu_options(args),
-    )
+    options = _options(args)
     bar = Progress('gauge-ros replay', enabled=False if args.no_progress else None)
     streamed = _streams(args)
     try:
         if streamed:
             result, n = _replay_in_chunks(bag, options, args.csv, bar)
         else:
-            result = rp.replay(bag, progress=bar, **options)
+            result = rp.replay(bag, options, progress=bar)
             n = result.n_samples
     finally:
         bar.close()
@@ -277,20 +279,20 @@ def run_single(args: argparse.Namespace, bag: str) -> int:
 
 
 def _replay_in_chunks(
-    bag: str, options: dict[str, Any], csv: str | None, bar: Progress
+    bag: str, options: ReplayOptions, csv: str | None, bar: Progress
 ) -> tuple[ReplayResult, int]:
     """The last chunk's result (the whole result after a fallback) and the sample count; the
     CSV written as the chunks come.  The bar counts samples of the joint-state topic."""
-    from gauge_ros.replay.csv_writer import write_csv_chunks
-    from gauge_ros.replay.result import Restart
-    from gauge_ros.replay.stream import replay_chunks
+    from gauge_ros.replay.csv_writer import write_csv_chunks  # noqa: PLC0415 - CLI start-up time
+    from gauge_ros.replay.result import Restart  # noqa: PLC0415 - CLI start-up time
+    from gauge_ros.replay.stream import replay_chunks  # noqa: PLC0415 - CLI start-up time
 
     last: list[ReplayResult] = []
     n = 0
 
     def chunks() -> Iterator[ReplayResult | Restart]:
         nonlocal n
-        for c in replay_chunks(bag, progress=bar, **options):
+        for c in replay_chunks(bag, options, progress=bar):
             if isinstance(c, Restart):
                 last.clear()
                 n = 0

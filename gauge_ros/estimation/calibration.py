@@ -25,20 +25,20 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gauge_ros import urdf
+from gauge_ros._typing import FloatArray
 from gauge_ros.errors import BadInputError, ModelError
 from gauge_ros.gauge import so3
 
 if TYPE_CHECKING:
     from gauge_ros.model import FreeFloatingModel
 
-FloatArray = NDArray[np.float64]
 
 __all__ = [
     'CalibrationData',
@@ -74,6 +74,12 @@ class CalibrationData:
     gyro_bias: FloatArray = field(default_factory=lambda: np.zeros(3))
 
     def check(self, n: int) -> None:
+        """Raise unless the run has at least 20 samples of ``n`` joints, finite, with increasing
+        stamps.
+
+        Raises:
+            NotExcitedError: fewer than 20 samples.
+            BadInputError: a wrong shape, NaN/inf, or stamps that do not increase."""
         N = np.asarray(self.t).size
         if N < 20:
             raise NotExcitedError(f'only {N} samples: need at least 20 for a calibration')
@@ -90,7 +96,7 @@ class CalibrationData:
             raise BadInputError('stamps must increase strictly')
 
     def body_rate(self) -> FloatArray:
-        """omega (N, 3) in the reference frame: ``R_ri (z - b)``."""
+        """Body rate omega (N, 3) in the reference frame: ``R_ri (z - b)``."""
         return np.asarray((self.gyro - self.gyro_bias) @ np.asarray(self.imu_rotation).T)
 
 
@@ -108,11 +114,6 @@ def gyro_attitude(t: FloatArray, omega: FloatArray) -> FloatArray:
     return R
 
 
-def _hat3(v: ArrayLike) -> FloatArray:
-    x, y, z = (float(a) for a in np.asarray(v, dtype=float).reshape(3))
-    return np.array(((0.0, -z, y), (z, 0.0, -x), (-y, x, 0.0)))
-
-
 def momentum_regressor(v: ArrayLike, w: ArrayLike) -> FloatArray:
     """Y (6, 10): spatial momentum ``[p; k_O] = Y(v, w) pi`` of a body whose frame origin moves
     with ``v`` and turns with ``w`` (both in its own axes), ``pi = (m, mcx, mcy, mcz, Ixx, Ixy,
@@ -122,8 +123,8 @@ def momentum_regressor(v: ArrayLike, w: ArrayLike) -> FloatArray:
     wx, wy, wz = np.asarray(w, dtype=float)
     Y = np.zeros((6, 10))
     Y[0:3, 0] = (vx, vy, vz)
-    Y[0:3, 1:4] = _hat3((wx, wy, wz))
-    Y[3:6, 1:4] = _hat3((-vx, -vy, -vz))
+    Y[0:3, 1:4] = so3.hat((wx, wy, wz))
+    Y[3:6, 1:4] = so3.hat((-vx, -vy, -vz))
     Y[3, 4], Y[3, 5], Y[3, 7] = wx, wy, wz
     Y[4, 5], Y[4, 6], Y[4, 8] = wx, wy, wz
     Y[5, 7], Y[5, 8], Y[5, 9] = wx, wy, wz
@@ -149,7 +150,7 @@ class _Series:
 
 
 def _series(model: FreeFloatingModel, data: CalibrationData, joints: list[int]) -> _Series:
-    import pinocchio as pin
+    import pinocchio as pin  # noqa: PLC0415 - pinocchio: ~0.5 s import, paid when a model is built
 
     pm = model.pin_model
     pd = pm.createData()
@@ -187,7 +188,7 @@ def _series(model: FreeFloatingModel, data: CalibrationData, joints: list[int]) 
             Y = momentum_regressor(np.asarray(vj.linear), np.asarray(vj.angular))
             Pl = Rj @ Y[0:3]
             YP[i, g] = Pl
-            Yk[i, g] = Rj @ Y[3:6] + _hat3(pj) @ Pl
+            Yk[i, g] = Rj @ Y[3:6] + so3.hat(pj) @ Pl
             YS[i, g, :, 0] = pj
             YS[i, g, :, 1:4] = Rj
     # R_k exp(dtheta_k) for a body-rate error dw: dtheta_{k+1} = E_k^T dtheta_k + h dw
@@ -243,7 +244,7 @@ def _solve(
         th = x[:p]
         M = s.mass + float(th[mass_cols].sum())
         c = (s.S + YS @ th) / M
-        C = _hat_rows(c)
+        C = so3.hat(c)
         A[:, :, :p] = np.einsum('nij,njk->nik', s.R, Yk - C @ YP)
         b = -np.einsum('nij,nj->ni', s.R, s.k0 - np.cross(c, s.P))
         A2, b2 = A.reshape(3 * N, nx), b.reshape(3 * N)
@@ -286,17 +287,8 @@ def _solve(
     return x, cov, res
 
 
-def _hat_rows(v: FloatArray) -> FloatArray:
-    """[v_k]x for rows v (N, 3) -> (N, 3, 3)."""
-    out = np.zeros((v.shape[0], 3, 3))
-    out[:, 0, 1], out[:, 0, 2] = -v[:, 2], v[:, 1]
-    out[:, 1, 0], out[:, 1, 2] = v[:, 2], -v[:, 0]
-    out[:, 2, 0], out[:, 2, 1] = -v[:, 1], v[:, 0]
-    return out
-
-
 def _least_squares(A: FloatArray, b: FloatArray, normal: bool) -> FloatArray:
-    """min |A x - b| for column-scaled A: normal equations (fast; fine for unit columns) unless
+    """Minimise |A x - b| for column-scaled A: normal equations (fast; fine for unit columns) unless
     they are singular or ``normal`` is False (a heavily weighted constraint row), then SVD."""
     if normal:
         H = A.T @ A
@@ -325,7 +317,7 @@ def _bias_columns(s: _Series, run: NDArray[np.intp], L: FloatArray) -> FloatArra
     N = s.R.shape[0]
     nr = int(run.max()) + 1
     kG = np.einsum('nji,nj->ni', s.R, L[run])
-    C = _hat_rows(kG)
+    C = so3.hat(kG)
     B = np.einsum('nij,njk->nik', s.R, np.einsum('nij,njk->nik', C, s.J) - s.Inom)
     B = np.einsum('nij,njk->nik', B, s.Rri)
     out = np.zeros((N, 3, 3 * nr))
@@ -355,8 +347,6 @@ def _fit_with_bias(
 ) -> _BiasFit:
     """Series of all runs at the gyro bias that the fit of ``cols`` (plus one bias and one L
     per run) settles on: the attitude is re-integrated with each new bias (a few rounds)."""
-    from dataclasses import replace
-
     run = np.concatenate(
         [np.full(np.asarray(d.t).size, i, dtype=np.intp) for i, d in enumerate(runs)]
     )
@@ -384,7 +374,7 @@ def _fit_with_bias(
 # ------------------------------------------------------------------------------ payload
 def _link_placement(model: FreeFloatingModel, link: str) -> tuple[int, FloatArray, FloatArray]:
     """(Pinocchio joint id, rotation, translation) of ``link``'s frame in its joint's frame."""
-    import pinocchio as pin
+    import pinocchio as pin  # noqa: PLC0415 - pinocchio: ~0.5 s import, paid when a model is built
 
     pm = model.pin_model
     if not pm.existFrame(link, pin.FrameType.BODY):
@@ -433,6 +423,8 @@ class PayloadFit:
     gyro_bias_std: FloatArray
 
     def lines(self) -> list[str]:
+        """The fit as printable lines (mass, CoM, inertia with their 1-sigma, gyro bias,
+        residuals)."""
         out = [
             f'payload on {self.link}: mass {self.mass:.4f} +- {self.mass_std:.4f} kg',
             'CoM (link frame) [m]: '
@@ -477,13 +469,30 @@ def identify_payload(
     max_com_std: float = 0.02,
     estimate_bias: bool = True,
 ) -> PayloadFit:
-    """Identify a rigid payload fixed to ``link`` (missing from ``model``) from one or more
-    runs (each with its own L).  Raises :class:`NotExcitedError` (one line) when the mass or
-    CoM stays undetermined (``mass_std > max_mass_rel_std * max(mass, 1 % of the robot)`` or a
-    CoM std > ``max_com_std`` m); the inertia falls back to a point mass when it is not
-    determined (std above its own size).  ``estimate_bias``: fit one gyro bias per run too
-    (starting from each run's ``gyro_bias``; the attitude is re-integrated with it), which
-    momentum conservation determines when the base turns or the shape changes."""
+    """Identify a rigid payload fixed to ``link`` (missing from ``model``) from one or more runs.
+
+    Momentum conservation (eqs. (22), (31)), each run with its own L.  The inertia falls back to
+    a point mass when it is not determined (std above its own size).
+
+    Args:
+        model: the nominal robot (without the payload).
+        runs: the recorded runs.
+        link: the link the payload is fixed to.
+        max_mass_rel_std: the largest mass std accepted, relative to max(mass, 1 % of the
+            robot's).
+        max_com_std: the largest CoM std accepted per axis, m.
+        estimate_bias: fit one gyro bias per run too (starting from each run's ``gyro_bias``; the
+            attitude is re-integrated with it), which momentum conservation determines when the
+            base turns or the shape changes.
+
+    Returns:
+        The fit (mass, CoM and inertia in the link frame, their 1-sigma, biases, residuals).
+
+    Raises:
+        NotExcitedError: (one line) the joints do not move, or the mass or CoM stays
+            undetermined, or the fitted mass is not positive.
+        BadInputError: no run.
+    """
     if not runs:
         raise BadInputError('no run to calibrate from')
     for d in runs:
@@ -611,6 +620,7 @@ class LinkFit:
     gyro_bias: FloatArray = field(default_factory=lambda: np.zeros((1, 3)))
 
     def lines(self) -> list[str]:
+        """The corrections as printable lines (per link, with their 1-sigma, and the residuals)."""
         out = []
         for link, d in self.delta.items():
             sd = self.std[link]
@@ -635,16 +645,29 @@ def identify_links(
     anchor: str | None = None,
     estimate_bias: bool = True,
 ) -> LinkFit:
-    """Corrections of the ten parameters of every moving body but ``anchor`` (default: the
-    root link's body), with a Tikhonov prior of ``prior`` x the nominal size (mass: prior m;
-    m c: prior m 0.1 m; I_O: prior |I_O|): momentum data determine only some combinations (the
-    base parameters), the prior keeps the rest at the URDF's values.
+    """Corrections of the ten inertial parameters of every moving body but ``anchor``.
 
-    Momentum alone cannot fix a common scale: with L free, "every body's inertia -> 0" fits any
-    data (k_G = 0 = L).  The anchor body's parameters are therefore held at the URDF's, and
-    ``total_mass`` (weigh the robot; default None: free) may hold the sum of the masses.
-    ``estimate_bias`` as in :func:`identify_payload`.  Raises NotExcitedError when no
-    combination is determined better than the prior."""
+    A Tikhonov prior of ``prior`` x the nominal size (mass: prior m; m c: prior m 0.1 m; I_O:
+    prior |I_O|): momentum data determine only some combinations (the base parameters), the
+    prior keeps the rest at the URDF's values.  Momentum alone cannot fix a common scale: with L
+    free, "every body's inertia -> 0" fits any data (k_G = 0 = L).  The anchor body's parameters
+    are therefore held at the URDF's, and ``total_mass`` may hold the sum of the masses.
+
+    Args:
+        model: the nominal robot.
+        runs: the recorded runs.
+        prior: the prior's size relative to the nominal parameters.
+        total_mass: the weighed total mass to hold, kg (default None: free).
+        anchor: the link whose body is held (default: the root link's body).
+        estimate_bias: as in :func:`identify_payload`.
+
+    Returns:
+        The corrections per link, their 1-sigma, biases and residuals.
+
+    Raises:
+        NotExcitedError: no combination is determined better than the prior.
+        BadInputError: no run, no body besides the anchor, or a total mass <= 0.
+    """
     if not runs:
         raise BadInputError('no run to calibrate from')
     for d in runs:

@@ -12,16 +12,14 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from numpy.typing import NDArray
 
+from gauge_ros._typing import FloatArray
 from gauge_ros.errors import (
     BadInputError,
     DegenerateInertiaError,
     GaugeRosError,
     UnknownJointError,
 )
-
-FloatArray = NDArray[np.float64]
 
 
 class BadSample(GaugeRosError):
@@ -64,6 +62,8 @@ class StampGuard:
         self.last_ns: int | None = None
 
     def check(self, t_ns: int) -> int:
+        """The sample's stamp (``clock_ns()`` for 0); raises :class:`BadSample` unless it is after
+        the last accepted one."""
         t = int(t_ns)
         if t == 0:
             t = int(self.clock_ns())
@@ -80,9 +80,11 @@ class StampGuard:
         return t
 
     def accept(self, t_ns: int) -> None:
+        """Record ``t_ns`` as the last accepted stamp (the sample was used)."""
         self.last_ns = t_ns
 
     def reset(self) -> None:
+        """Forget the last accepted stamp (any stamp is accepted next)."""
         self.last_ns = None
 
 
@@ -94,6 +96,8 @@ class VelocityFallback:
         self.t: int | None = None
 
     def __call__(self, t_ns: int, q: FloatArray, qdot: FloatArray | None) -> FloatArray:
+        """``qdot`` if given, else the backward difference to the previous sample (zeros for the
+        first)."""
         if qdot is None:
             if self.q is None or self.t is None or t_ns <= self.t or self.q.shape != q.shape:
                 qdot = np.zeros_like(q)

@@ -20,13 +20,12 @@ from collections.abc import Callable, Iterable, Sequence
 from typing import Protocol
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from gauge_ros._typing import FloatArray, IndexArray
 from gauge_ros.estimation.cleaning import BadSample
 from gauge_ros.model.joints import match_joint_names
 
-FloatArray = NDArray[np.float64]
-IndexArray = NDArray[np.intp]
 _Plan = tuple[IndexArray, IndexArray, int]
 
 
@@ -42,9 +41,13 @@ class ShapeModel(Protocol):
     """What the mapper needs of :class:`gauge_ros.model.FreeFloatingModel`."""
 
     @property
-    def joint_names(self) -> Sequence[str]: ...
+    def joint_names(self) -> Sequence[str]:
+        """The model's joints, in the order of q."""
+        ...
 
-    def neutral(self) -> ArrayLike: ...
+    def neutral(self) -> ArrayLike:
+        """The q of joints that no message has given yet."""
+        ...
 
 
 class JointStateMapper:

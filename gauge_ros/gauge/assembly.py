@@ -25,9 +25,10 @@ from typing import overload
 
 import numpy as np
 
+from gauge_ros._typing import ArrayLike, FloatArray
+
 from ..errors import DegenerateInertiaError
 from . import lie
-from ._types import ArrayLike, FloatArray
 
 __all__ = [
     "center",
@@ -204,7 +205,7 @@ def gauge_potential(
         sa, sd = center(ma, sa, sd)
     I = locked_inertia(ma, sa, True)
     check_invertible(I, ma, sa)
-    out: FloatArray = np.linalg.solve(I, shape_momentum(ma, sa, sd, True))
+    out: FloatArray = np.asarray(np.linalg.solve(I, shape_momentum(ma, sa, sd, True)), float)
     return out
 
 
@@ -279,7 +280,7 @@ def connection_from_shape(
         check_invertible(I, ma, s)
         J = _jac(q)
         Ls = np.stack([shape_momentum(ma, s, Ja, False) for Ja in J], axis=-1)
-        A: FloatArray = np.linalg.solve(I, Ls)
+        A: FloatArray = np.asarray(np.linalg.solve(I, Ls), float)
         return A
 
     return connection
@@ -336,6 +337,7 @@ class RigidBodies:
 
     @property
     def total_mass(self) -> float:
+        """Sum of the masses."""
         return float(self.masses.sum())
 
     @property
@@ -345,6 +347,7 @@ class RigidBodies:
 
     @property
     def com_velocity(self) -> FloatArray:
+        """Velocity of the total CoM (mass-weighted mean of the CoM velocities)."""
         return self.masses @ self.velocities / self.total_mass
 
     @property
@@ -354,6 +357,7 @@ class RigidBodies:
 
     @property
     def shape_velocity(self) -> FloatArray:
+        """sdot: the CoM velocities relative to the total CoM's."""
         return self.velocities - self.com_velocity
 
     def locked_inertia(self) -> FloatArray:
@@ -372,6 +376,8 @@ class RigidBodies:
         return orbital + (self.inertias @ self.spins[:, :, None]).sum(axis=0)[:, 0]
 
     def check_invertible(self) -> None:
+        """DegenerateInertiaError (one line) where I^S is singular (see
+        :func:`check_invertible`)."""
         I = self.locked_inertia()
         try:
             check_invertible(I, self.masses, self.shape)
@@ -384,7 +390,7 @@ class RigidBodies:
         """Omega = (I^S)^-1 L^S (3,)."""
         I = self.locked_inertia()
         self.check_invertible()
-        return np.linalg.solve(I, self.shape_momentum())
+        return np.asarray(np.linalg.solve(I, self.shape_momentum()), float)
 
     def angular_momentum_body(self, omega: ArrayLike) -> FloatArray:
         """R^-1 L = I^S (omega + Omega) = I^S omega + L^S (paper eq. (31))."""

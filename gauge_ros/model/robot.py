@@ -36,22 +36,20 @@ import functools
 import math
 from collections.abc import Collection, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from gauge_ros import urdf
-from gauge_ros.errors import BadInputError, DegenerateInertiaError, ModelError
+from gauge_ros._typing import FloatArray
+from gauge_ros.errors import BadInputError, DegenerateInertiaError, ModelError, UnknownJointError
 from gauge_ros.gauge import so3
+from gauge_ros.gauge.assembly import RigidBodies
 from gauge_ros.model.composite import CompositeKernel
 from gauge_ros.model.dynamics import FreeFloatingDynamics, actuator_limits
 from gauge_ros.model.joints import JointMap
-
-if TYPE_CHECKING:
-    from gauge_ros.gauge.assembly import RigidBodies
-
-FloatArray = NDArray[np.float64]
+from gauge_ros.model.robots import resolve_robot
 
 _EYE3 = np.eye(3)
 
@@ -126,6 +124,7 @@ class GaugeTerms:
 
     @property
     def connection(self) -> FloatArray:
+        """A (3 x n), Omega = A qdot, reference frame (computed on first access)."""
         if self._connection is None:
             Ag = self._Ag
             # A_root = (I^S)^-1 Ag_ang,joints
@@ -140,6 +139,7 @@ class GaugeTerms:
 
     @property
     def com(self) -> FloatArray:
+        """Total CoM (3,) in the reference frame, relative to the reference link's origin."""
         if self._com is None:
             Ag, m = self._Ag, self.total_mass
             # linear rows of Ag at the base-angular columns: m [c]x^T (base at the origin)
@@ -179,7 +179,7 @@ class FreeFloatingModel:
         ignore_joints: Collection[str] = (),
         source: str = 'robot_description',
     ) -> None:
-        import pinocchio as pin
+        import pinocchio as pin  # noqa: PLC0415 - pinocchio: ~0.5 s import, paid when a model is built
 
         self._pin = pin
         clean, root_link, limits, types = _parse_urdf(urdf_xml, source)
@@ -241,6 +241,8 @@ class FreeFloatingModel:
     def from_urdf_file(
         cls, path: str | Path, reference_frame: str | None = None, **kw: Any
     ) -> FreeFloatingModel:
+        """The model of the URDF at ``path`` (ModelError if it cannot be read); ``kw`` as the
+        constructor's."""
         p = Path(path)
         try:
             xml = p.read_text(encoding='utf-8')
@@ -254,6 +256,7 @@ class FreeFloatingModel:
     def from_urdf_string(
         cls, xml: str, reference_frame: str | None = None, **kw: Any
     ) -> FreeFloatingModel:
+        """The model of a URDF given as text; ``kw`` as the constructor's."""
         return cls(xml, reference_frame, **kw)
 
     @classmethod
@@ -261,8 +264,6 @@ class FreeFloatingModel:
         cls, spec: str | Path, reference_frame: str | None = None, **kw: Any
     ) -> FreeFloatingModel:
         """A file path, a bundled robot name or an example-robot-data name (resolve_robot)."""
-        from gauge_ros.model.robots import resolve_robot
-
         return cls.from_urdf_file(resolve_robot(spec), reference_frame, **kw)
 
     def _lock(self, model: Any, locked: dict[str, Any], source: str) -> Any:
@@ -290,7 +291,7 @@ class FreeFloatingModel:
 
     @staticmethod
     def _body_name(model: Any, j: int) -> str:
-        import pinocchio as pin
+        import pinocchio as pin  # noqa: PLC0415 - pinocchio: ~0.5 s import, paid when a model is built
 
         first = None
         for f in model.frames:
@@ -354,9 +355,20 @@ class FreeFloatingModel:
         A: ArrayLike,
         body_angular_momentum: ArrayLike | None = None,
     ) -> FloatArray:
-        """(N, n) joint torques of the free-floating inverse dynamics (base free, zero
-        gravity, zero linear momentum, angular momentum ``R^T L`` in base axes per sample,
-        default zero); :class:`gauge_ros.model.dynamics.FreeFloatingDynamics`."""
+        """(N, n) joint torques of the free-floating inverse dynamics (base free, zero gravity).
+
+        :class:`gauge_ros.model.dynamics.FreeFloatingDynamics` (built on first use), with zero
+        linear momentum.
+
+        Args:
+            Q: joint positions (N, n).
+            V: joint velocities (N, n).
+            A: joint accelerations (N, n).
+            body_angular_momentum: ``R^T L`` per sample (N, 3), base axes; default zero.
+
+        Returns:
+            tau (N, n).
+        """
         if self._dynamics is None:
             self._dynamics = FreeFloatingDynamics(self)
         return self._dynamics.joint_torques(Q, V, A, body_angular_momentum)
@@ -392,6 +404,7 @@ class FreeFloatingModel:
         return qp
 
     def q_from_pin_configuration(self, qp: ArrayLike) -> FloatArray:
+        """The shape q (n,) of a Pinocchio configuration (nq,) (the base part is ignored)."""
         return self._jmap.from_pin_q(np.asarray(qp, dtype=float))
 
     def _check_q(self, q: ArrayLike, what: str = 'q') -> FloatArray:
@@ -411,8 +424,6 @@ class FreeFloatingModel:
         try:
             return self.joint_names.index(a)
         except ValueError:
-            from gauge_ros.errors import UnknownJointError
-
             raise UnknownJointError(
                 f'unknown joint {a!r}; the model has: {", ".join(self.joint_names)}'
             ) from None
@@ -641,6 +652,7 @@ class FreeFloatingModel:
         return self.gauge_terms(q, np.zeros(self.n)).locked_inertia
 
     def shape_momentum(self, q: ArrayLike, qdot: ArrayLike) -> FloatArray:
+        """L^S(q, qdot) (3,) about the CoM, reference axes (paper eq. (44))."""
         return self.gauge_terms(q, qdot).shape_momentum
 
     def com(self, q: ArrayLike) -> FloatArray:
@@ -702,8 +714,6 @@ class FreeFloatingModel:
 
     def bodies(self, q: ArrayLike, qdot: ArrayLike | None = None) -> RigidBodies:
         """The shape as :class:`gauge_ros.gauge.assembly.RigidBodies` (reference frame)."""
-        from gauge_ros.gauge.assembly import RigidBodies
-
         m, s, sd, inert, spin = self.body_arrays(q, qdot)
         return RigidBodies(
             m,
@@ -772,10 +782,21 @@ class FreeFloatingModel:
     ) -> FloatArray:
         """F_ab(q) (3,), reference frame, body convention (docs/DESIGN.md).
 
-        ``method='fd'``: central finite differences of :meth:`connection` with one Richardson
-        step (error O(h^4); h defaults to 2e-3 rad), valid for any reference frame.
-        ``method='analytic'``: from Pinocchio's ``computeCentroidalMapTimeVariation``
-        (:meth:`curvature_matrix`).  ``a``, ``b``: joint indices or names.
+        Args:
+            q: the shape (n,).
+            a: first joint, an index or a name.
+            b: second joint, an index or a name.
+            method: ``'fd'``: central finite differences of :meth:`connection` with one Richardson
+                step (error O(h^4)), valid for any reference frame; ``'analytic'``: from Pinocchio's
+                ``computeCentroidalMapTimeVariation`` (:meth:`curvature_matrix`).
+            h: the finite-difference step (rad or m; default 2e-3).
+
+        Returns:
+            F_ab (3,); zero for a == b.
+
+        Raises:
+            BadInputError: an unknown method, or q of the wrong shape.
+            UnknownJointError: a joint name the model lacks.
         """
         q = self._check_q(q)
         a, b = self._joint_index(a), self._joint_index(b)

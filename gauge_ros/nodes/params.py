@@ -6,6 +6,9 @@
   ``Parameter X out of range ...``), ``choices``, a ``check`` (value -> reason or None) and
   ``read_only``;
 * :func:`declare_list` -- a list parameter that may be empty (ROS YAML ``[]`` has no type);
+* :func:`declare_table` -- a node's parameters from a module-level table of
+  :class:`ParamSpec` (name, default, description, range or choices, read-only, and the
+  attribute or method that takes a new value at run time);
 * :func:`declare_shape_params` -- ``ignore_joints`` / ``fixed_joints`` of a node that maps
   joint states onto the shape coordinates q (paper eq. (1) ``x = R s``), as model keyword
   arguments; :func:`parse_fixed_joints` reads ``NAME`` / ``NAME=VALUE`` entries.
@@ -24,22 +27,44 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.exceptions import ParameterUninitializedException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
 from gauge_ros.errors import GaugeRosError
 from gauge_ros.estimation.cleaning import one_line
 
 
 @dataclass
 class ParamSpec:
-    """One declared parameter: how it is checked and how a new value is applied."""
+    """One parameter: how it is declared, checked, kept and applied at run time.
+
+    A node's parameters are a module-level table of these, declared by :func:`declare_table`:
+    ``default`` (its type is the parameter's; ``list_kind`` instead for a list parameter),
+    ``description``, ``range`` (inclusive) or ``choices``, ``check`` (value -> reason or None),
+    ``read_only``; ``attr`` names the target's attribute (dotted: ``'imu.wait'``) that holds
+    the value from the start; ``on_change`` applies a new value at run time: the name of a
+    method of the target, else the value is written to ``attr``.  In a node's registry
+    (:func:`registry`) ``kind`` is the value type and ``on_change`` the bound callable.
+    """
 
     name: str
-    kind: str  # 'bool', 'int', 'float', 'str', 'list'
-    read_only: bool
+    default: Any = None
+    description: str = ''
     range: tuple | None = None
     choices: tuple | None = None
     check: Callable[[Any], str | None] | None = None
-    on_change: Callable[[Any], None] | None = None
-    list_kind: str = ''
+    read_only: bool = False
+    attr: str = ''
+    on_change: Callable[[Any], None] | str | None = None
+    list_kind: str = ''  # 'string', 'double', 'integer', 'bool': a list parameter
+    kind: str = ''  # 'bool', 'int', 'float', 'str', 'list' (set when declared)
 
 
 class ParamRegistry:
@@ -47,16 +72,14 @@ class ParamRegistry:
     pre-set (an integer for a float parameter becomes a float), on-set (choices and checks;
     range and read_only are the descriptor's) and post-set (``on_change``)."""
 
-    def __init__(self, node):
+    def __init__(self, node: Node) -> None:
         self.node = node
         self.specs: dict[str, ParamSpec] = {}
         node.add_pre_set_parameters_callback(self._pre_set)
         node.add_on_set_parameters_callback(self._on_set)
         node.add_post_set_parameters_callback(self._post_set)
 
-    def _pre_set(self, params):
-        from rclpy.parameter import Parameter
-
+    def _pre_set(self, params: list[Parameter]) -> list[Parameter]:
         out = []
         for p in params:
             spec = self.specs.get(p.name)
@@ -72,9 +95,7 @@ class ParamRegistry:
             out.append(p)
         return out
 
-    def _on_set(self, params):
-        from rcl_interfaces.msg import SetParametersResult
-
+    def _on_set(self, params: list[Parameter]) -> SetParametersResult:
         for p in params:
             spec = self.specs.get(p.name)
             if spec is None:
@@ -84,27 +105,28 @@ class ParamRegistry:
                 return SetParametersResult(successful=False, reason=f'{p.name}: {reason}')
         return SetParametersResult(successful=True)
 
-    def _post_set(self, params) -> None:
+    def _post_set(self, params: list[Parameter]) -> None:
         for p in params:
             spec = self.specs.get(p.name)
-            if spec is None or spec.on_change is None:
+            apply = None if spec is None else spec.on_change
+            if spec is None or apply is None or isinstance(apply, str):
                 continue
             try:
-                spec.on_change(_coerce(spec, p.value))
+                apply(_coerce(spec, p.value))
             except Exception as exc:  # never out of the parameter service
                 self.node.get_logger().error(f'parameter {p.name}: {one_line(exc)}')
 
 
-def registry(node) -> ParamRegistry:
+def registry(node: Node) -> ParamRegistry:
     """The node's :class:`ParamRegistry` (created, and its callbacks installed, on first use)."""
     reg = getattr(node, '_gauge_ros_params', None)
     if reg is None:
         reg = ParamRegistry(node)
-        node._gauge_ros_params = reg
+        setattr(node, '_gauge_ros_params', reg)  # noqa: B010 - an attribute rclpy does not have
     return reg
 
 
-def _kind(default) -> str:
+def _kind(default: Any) -> str:
     if isinstance(default, bool):
         return 'bool'
     if isinstance(default, int):
@@ -114,7 +136,7 @@ def _kind(default) -> str:
     return 'str'
 
 
-def _coerce(spec: ParamSpec, value):
+def _coerce(spec: ParamSpec, value: Any) -> Any:
     if spec.kind == 'float':
         return float(value)
     if spec.kind == 'int':
@@ -126,7 +148,7 @@ def _coerce(spec: ParamSpec, value):
     return value
 
 
-def reject_reason(spec: ParamSpec, value) -> str | None:
+def reject_reason(spec: ParamSpec, value: Any) -> str | None:
     """Why ``value`` is not acceptable for ``spec`` (None: it is)."""
     if spec.kind in ('float', 'int') and value is not None:
         try:
@@ -149,9 +171,9 @@ def reject_reason(spec: ParamSpec, value) -> str | None:
     return None
 
 
-def _descriptor(description: str, spec: ParamSpec, dynamic_typing: bool = False):
-    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-
+def _descriptor(
+    description: str, spec: ParamSpec, dynamic_typing: bool = False
+) -> ParameterDescriptor:
     d = ParameterDescriptor(
         description=description, read_only=spec.read_only, dynamic_typing=dynamic_typing
     )
@@ -168,11 +190,9 @@ def _descriptor(description: str, spec: ParamSpec, dynamic_typing: bool = False)
     return d
 
 
-def _coerce_override(node, name: str, kind: str) -> None:
+def _coerce_override(node: Node, name: str, kind: str) -> None:
     """An integer override (YAML ``rate: 100``, ``-p rate:=100``) of a float parameter is that
     float, as at run time (rclpy would refuse the type at declaration)."""
-    from rclpy.parameter import Parameter
-
     overrides = getattr(node, '_parameter_overrides', None)
     if not overrides or name not in overrides:
         return
@@ -184,9 +204,9 @@ def _coerce_override(node, name: str, kind: str) -> None:
 
 
 def declare(
-    node,
+    node: Node,
     name: str,
-    default,
+    default: Any,
     description: str = '',
     *,
     range: tuple | None = None,
@@ -194,7 +214,7 @@ def declare(
     check: Callable[[Any], str | None] | None = None,
     read_only: bool = False,
     on_change: Callable[[Any], None] | None = None,
-):
+) -> Any:
     """Declare a parameter (idempotent) and return its value, coerced to the default's type.
 
     ``read_only=False`` needs ``on_change`` (the value takes effect at run time); a start-up
@@ -206,12 +226,14 @@ def declare(
     kind = _kind(default)
     spec = ParamSpec(
         name,
-        kind,
-        read_only,
-        tuple(range) if range is not None else None,
-        tuple(choices) if choices is not None else None,
-        check,
-        on_change,
+        default,
+        description,
+        range=tuple(range) if range is not None else None,
+        choices=tuple(choices) if choices is not None else None,
+        check=check,
+        read_only=read_only,
+        on_change=on_change,
+        kind=kind,
     )
     reg = registry(node)
     if not node.has_parameter(name):
@@ -241,7 +263,7 @@ def declare(
 
 
 def declare_list(
-    node,
+    node: Node,
     name: str,
     kind: str = 'string',
     description: str = '',
@@ -255,10 +277,6 @@ def declare_list(
     ``kind``: 'string', 'double', 'integer' or 'bool'.  Unset or ``[]`` -> ``[]``.  ``check``
     and ``read_only`` / ``on_change`` as in :func:`declare`.
     """
-    from rcl_interfaces.msg import ParameterDescriptor
-    from rclpy.exceptions import ParameterUninitializedException
-    from rclpy.parameter import Parameter
-
     if not read_only and on_change is None:
         raise ValueError(f'parameter {name}: a live parameter needs on_change (or read_only)')
     ptype = {
@@ -267,7 +285,15 @@ def declare_list(
         'integer': Parameter.Type.INTEGER_ARRAY,
         'bool': Parameter.Type.BOOL_ARRAY,
     }[kind]
-    spec = ParamSpec(name, 'list', read_only, check=check, on_change=on_change, list_kind=kind)
+    spec = ParamSpec(
+        name,
+        description=description,
+        check=check,
+        read_only=read_only,
+        on_change=on_change,
+        list_kind=kind,
+        kind='list',
+    )
     reg = registry(node)
     if not node.has_parameter(name):
         if kind == 'double':
@@ -293,6 +319,71 @@ def declare_list(
     if reason:
         raise GaugeRosError(f'{node.get_name()}: parameter {name}: {reason}')
     return value
+
+
+def _set_path(target: object, path: str, value: Any) -> None:
+    """``target.a.b = value`` for ``path`` 'a.b'."""
+    *head, last = path.split('.')
+    for part in head:
+        target = getattr(target, part)
+    setattr(target, last, value)
+
+
+def _live_setter(spec: ParamSpec, target: object) -> Callable[[Any], None] | None:
+    """What applies a new value of ``spec`` on ``target`` (None: read-only)."""
+    if spec.read_only:
+        return None
+    if isinstance(spec.on_change, str):
+        return getattr(target, spec.on_change)
+    if spec.on_change is not None:
+        return spec.on_change
+    if not spec.attr:
+        raise ValueError(f'parameter {spec.name}: a live parameter needs attr or on_change')
+    attr = spec.attr
+    return lambda value: _set_path(target, attr, value)
+
+
+def declare_table(node: Node, table: Iterable[ParamSpec], target: object = None) -> dict[str, Any]:
+    """Declare every parameter of ``table`` on ``node`` (:func:`declare`, :func:`declare_list`).
+
+    Args:
+        node: the rclpy node the parameters belong to.
+        table: the parameters, declared in this order.
+        target: the object whose ``attr`` / ``on_change`` the specs name (default: ``node``).
+
+    Returns:
+        {name: start-up value}; each spec's ``attr`` is also set to it.
+    """
+    target = node if target is None else target
+    values: dict[str, Any] = {}
+    for spec in table:
+        on_change = _live_setter(spec, target)
+        if spec.list_kind:
+            value: Any = declare_list(
+                node,
+                spec.name,
+                spec.list_kind,
+                spec.description,
+                check=spec.check,
+                read_only=spec.read_only,
+                on_change=on_change,
+            )
+        else:
+            value = declare(
+                node,
+                spec.name,
+                spec.default,
+                spec.description,
+                range=spec.range,
+                choices=spec.choices,
+                check=spec.check,
+                read_only=spec.read_only,
+                on_change=on_change,
+            )
+        if spec.attr:
+            _set_path(target, spec.attr, value)
+        values[spec.name] = value
+    return values
 
 
 def finite_vector(n: int) -> Callable[[list], str | None]:
@@ -339,25 +430,26 @@ def shape_kwargs(ignore: Iterable, fixed: Iterable) -> dict:
     }
 
 
-def declare_shape_params(node, on_change: Callable[[dict], None] | None = None) -> dict:
+def declare_shape_params(node: Node, live: bool = True) -> dict:
     """``ignore_joints`` and ``fixed_joints`` of a node that maps joint states to the shape.
 
     Returns the model keyword arguments: ``ignore_joints`` (names skipped in joint_states) and
-    ``locked_joints`` ({name: value}: held rigid, removed from the shape space).
-    ``on_change(kwargs)`` is called with the new keyword arguments when either changes at run
-    time (the node rebuilds its model); without it both are read-only.
+    ``locked_joints`` ({name: value}: held rigid, removed from the shape space).  ``live``:
+    when either changes at run time the node's model source (``node.models``, a
+    :class:`~gauge_ros.nodes.model_source.RobotModelSource`, if it has one) rebuilds the model
+    with the new keyword arguments; else both are read-only.
     """
-    state = {'ignore': [], 'fixed': []}
+    state: dict[str, list] = {'ignore': [], 'fixed': []}
 
-    def changed(key):
-        def apply(value):
+    def changed(key: str) -> Callable[[list], None]:
+        def apply(value: list) -> None:
             state[key] = list(value)
-            if on_change is not None:
-                on_change(shape_kwargs(state['ignore'], state['fixed']))
+            models = getattr(node, 'models', None)
+            if models is not None:
+                models.set_model_kwargs(shape_kwargs(state['ignore'], state['fixed']))
 
         return apply
 
-    live = on_change is not None
     state['ignore'] = declare_list(
         node,
         'ignore_joints',

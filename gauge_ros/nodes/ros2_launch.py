@@ -9,6 +9,9 @@ full ROS 2 install (they are not wheels).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
+from gauge_ros.errors import GaugeRosError
 from gauge_ros.nodes.launch_table import (
     LAUNCH_ARGUMENTS,
     default_params_file,
@@ -19,6 +22,11 @@ from gauge_ros.nodes.launch_table import (
     resolve_robot,
 )
 
+if TYPE_CHECKING:
+    from launch_ros.actions import Node
+
+    from launch import LaunchContext, LaunchDescription
+
 
 def node_specs(target: str, config: dict[str, str]) -> list[dict]:
     """What each launch_ros Node of ``target`` gets, from the launch arguments ``config``
@@ -26,8 +34,6 @@ def node_specs(target: str, config: dict[str, str]) -> list[dict]:
     ``namespace``, ``parameters`` (files, then the overrides dict)."""
     robot = config.get('robot', '')
     if target == 'sim' and not robot:
-        from gauge_ros.errors import GaugeRosError
-
         raise GaugeRosError('sim.launch.py: robot:=NAME is required (e.g. robot:=falling_cat)')
     names = node_names(
         target,
@@ -54,17 +60,21 @@ def node_specs(target: str, config: dict[str, str]) -> list[dict]:
     ]
 
 
-def generate(target: str):
+def generate(target: str) -> LaunchDescription:
     """The LaunchDescription of ``target`` ('sim' or 'estimator')."""
-    from launch.actions import DeclareLaunchArgument, OpaqueFunction
-    from launch.substitutions import LaunchConfiguration
-    from launch_ros.actions import Node
+    # launch / launch_ros: only under ros2 launch (not in the wheels' venv)
+    from launch.actions import (  # noqa: PLC0415 - ros2 launch only
+        DeclareLaunchArgument,
+        OpaqueFunction,
+    )
+    from launch.substitutions import LaunchConfiguration  # noqa: PLC0415 - ros2 launch only
+    from launch_ros.actions import Node  # noqa: PLC0415 - ros2 launch only
 
-    from launch import LaunchDescription
+    from launch import LaunchDescription  # noqa: PLC0415 - ros2 launch only
 
     args = LAUNCH_ARGUMENTS[target]
 
-    def nodes(context, *_a, **_k):
+    def nodes(context: LaunchContext, *_a: Any, **_k: Any) -> list[Node]:
         config = {name: LaunchConfiguration(name).perform(context) for name, _, _ in args}
         return [
             Node(package='gauge_ros', output='screen', emulate_tty=True, **spec)

@@ -31,16 +31,18 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
+from gauge_ros._typing import FloatArray, StampArray
 from gauge_ros.errors import GaugeRosError
 from gauge_ros.io import BagReader, open_bag
 from gauge_ros.io.cdr import decode_joint_states
 
-from .aliases import FloatArray, IntArray, ProgressCallback
+from .aliases import ProgressCallback
 from .centroidal import gauge_series
-from .imu import GYRO_BIAS_RANDOM_WALK, GYRO_NOISE_DENSITY
 from .inputs import IMU, JOINT_STATE, ODOMETRY, load_model, pick_topic
 from .integration import MIDPOINTS, cubic_midpoints, free_attitude
 from .joint_samples import match_layouts
+from .options import ReplayOptions
+from .pipeline import replay
 from .quaternions import continuous_quaternions
 from .result import RESTART, ReplayResult, Restart
 from .shape import shape_midpoints
@@ -67,11 +69,11 @@ class _Carry:
     Omega: FloatArray
     R: FloatArray
     sign: float  # sign the continuous quaternion series gave the last row
-    hist_ns: IntArray  # the last (up to 3) stamps so far, ending with stamp_ns ...
+    hist_ns: StampArray  # the last (up to 3) stamps so far, ending with stamp_ns ...
     hist_Omega: FloatArray  # ... and their Omega: the local cubic of --midpoints spline
 
 
-Sample = tuple[IntArray, IntArray, FloatArray, FloatArray]
+Sample = tuple[StampArray, StampArray, FloatArray, FloatArray]
 """(stamp_ns, log_ns, q, qdot) of consecutive samples."""
 
 
@@ -89,12 +91,12 @@ def _with_next(chunks: Iterator[Sample]) -> Iterator[tuple[Sample, Sample | None
 
 def _samples(
     reader: BagReader, topic: str, model: FreeFloatingModel, size: int, strict: bool = False
-) -> Iterator[tuple[IntArray, IntArray, FloatArray, FloatArray]]:
+) -> Iterator[tuple[StampArray, StampArray, FloatArray, FloatArray]]:
     """(stamp_ns, log_ns, q, qdot) of ``size`` samples at a time (the last chunk shorter), in
     arrival order, checked to need no whole-bag cleaning.  The messages come from
     :meth:`gauge_ros.io.BagReader.topic_batches` (no Python object per message)."""
 
-    def flush(log_ns: IntArray, datas: list[bytes]) -> Sample:
+    def flush(log_ns: StampArray, datas: list[bytes]) -> Sample:
         batch = decode_joint_states(datas)
         skipped: dict[str, int] = {}
         if batch.bad:
@@ -108,7 +110,7 @@ def _samples(
             raise _NotStreamable
         return lay.stamp_ns, lay.log_ns, lay.q, lay.qdot
 
-    times: list[IntArray] = []
+    times: list[StampArray] = []
     datas: list[bytes] = []
     first = True
     for t, d in reader.topic_batches(topic):
@@ -128,7 +130,7 @@ def _samples(
 def _spline_mid(
     model: FreeFloatingModel,
     t0: int,
-    stamp: IntArray,
+    stamp: StampArray,
     Om: FloatArray,
     carry: _Carry | None,
     lookahead: Sample | None,
@@ -151,15 +153,15 @@ def _spline_mid(
         rows_Om.append(la_Om)
     T = np.concatenate(rows_ns)
     last = first + stamp.size - (carry is None)
-    return cubic_midpoints((T - t0) * 1e-9, np.concatenate(rows_Om), first, last)
+    return cubic_midpoints(np.asarray((T - t0) * 1e-9, float), np.concatenate(rows_Om), first, last)
 
 
 def _chunk_result(
     model: FreeFloatingModel,
     topic: str,
     warnings: list[str],
-    stamp: IntArray,
-    log_ns: IntArray,
+    stamp: StampArray,
+    log_ns: StampArray,
     q: FloatArray,
     qdot: FloatArray,
     carry: _Carry | None,
@@ -231,84 +233,85 @@ def _chunk_result(
 
 def replay_chunks(
     bag: str | Path,
-    urdf: str | None = None,
-    joint_states_topic: str | None = None,
-    imu_topic: str | None = None,
-    reference_frame: str | None = None,
+    options: ReplayOptions | None = None,
+    *,
     chunk_steps: int = CHUNK_STEPS,
     progress: ProgressCallback | Literal[False] | None = None,
-    strict_joints: bool = False,
-    imu: str | None = None,
-    gyro_noise_density: float = GYRO_NOISE_DENSITY,
-    gyro_bias_random_walk: float = GYRO_BIAS_RANDOM_WALK,
-    imu_link: str | None = None,
-    midpoints: str = 'spline',
 ) -> Iterator[ReplayResult | Restart]:
-    """:func:`gauge_ros.replay.replay` of ``bag`` as a stream of per-chunk results (same
-    options); memory is bounded by the chunk where the bag streams (module docstring), else
-    :data:`RESTART` and the whole-bag result follow.  ``progress(done, total)``: samples done
-    of the topic's message count, after every chunk (the whole-bag replay's own calls after
-    a fallback).  Raises what :func:`replay` raises."""
-    from .pipeline import replay
+    """:func:`gauge_ros.replay.replay` of ``bag`` as a stream of per-chunk results.
 
+    Memory is bounded by the chunk where the bag streams (module docstring), else
+    :data:`RESTART` and the whole-bag result follow.
+
+    Args:
+        bag: a rosbag2 directory or a single .mcap file.
+        options: the replay's options (:class:`.options.ReplayOptions`; None: the defaults).
+        chunk_steps: samples per chunk (rounded down to a multiple of 64, at least 64).
+        progress: ``progress(done, total)``: samples done of the topic's message count, after
+            every chunk (the whole-bag replay's own calls after a fallback); None or False:
+            not called.
+
+    Yields:
+        One :class:`ReplayResult` per chunk, or :data:`RESTART` and the whole-bag result.
+
+    Raises:
+        GaugeRosError: what :func:`gauge_ros.replay.replay` raises.
+    """
+    opts = ReplayOptions() if options is None else options
     on_progress = progress if callable(progress) else None
-
     size = max(64, int(chunk_steps) // 64 * 64)
     streamed = 0
     try:
         with open_bag(bag) as reader:
-            warnings = list(reader.warnings)
-            topic = pick_topic(
-                reader, joint_states_topic, JOINT_STATE, 'joint_states', 'joint-state'
-            )
-            model, _source = load_model(reader, urdf, reference_frame)
-            if midpoints not in MIDPOINTS:
-                raise _NotStreamable  # the whole-bag replay names the choices
-            if (
-                imu != 'off'
-                and imu_topic != ''
-                and pick_topic(reader, imu_topic, IMU, 'imu', 'IMU', False)
-            ):
-                raise _NotStreamable
-            gt = pick_topic(reader, None, ODOMETRY, 'ground_truth', 'ground truth', False)
-            if gt and 'ground_truth' in gt:
-                raise _NotStreamable
-            carry: _Carry | None = None
-            total = max(1, reader.topics[topic].message_count)
-            done = 0
-            for (stamp, log_ns, q, qdot), nxt in _with_next(
-                _samples(reader, topic, model, size, strict_joints)
-            ):
-                if carry is None and stamp.size < 2:
-                    raise _NotStreamable
-                chunk, carry = _chunk_result(
-                    model, topic, warnings, stamp, log_ns, q, qdot, carry, nxt, midpoints
-                )
+            for chunk in _stream(reader, opts, size, on_progress):
                 streamed += 1
-                done += chunk.n_samples
-                if on_progress is not None:
-                    on_progress(min(done, total - 1), total)
                 yield chunk
-            if on_progress is not None:
-                on_progress(total, total)
-            if carry is None:
-                raise _NotStreamable
             return
     except (_NotStreamable, GaugeRosError):
         pass  # the whole-bag replay decides (and raises the same one-line error)
     if streamed:
         yield RESTART
-    yield replay(
-        bag,
-        urdf=urdf,
-        joint_states_topic=joint_states_topic,
-        imu_topic=imu_topic,
-        reference_frame=reference_frame,
-        progress=progress,
-        strict_joints=strict_joints,
-        imu=imu,
-        gyro_noise_density=gyro_noise_density,
-        gyro_bias_random_walk=gyro_bias_random_walk,
-        imu_link=imu_link,
-        midpoints=midpoints,
-    )
+    yield replay(bag, opts, progress=progress)
+
+
+def _stream(
+    reader: BagReader,
+    opts: ReplayOptions,
+    size: int,
+    on_progress: ProgressCallback | None,
+) -> Iterator[ReplayResult]:
+    """The chunks of :func:`replay_chunks` while the bag streams; raises _NotStreamable
+    where it needs a whole-bag step."""
+    warnings = list(reader.warnings)
+    topic = pick_topic(reader, opts.joint_states_topic, JOINT_STATE, 'joint_states', 'joint-state')
+    model, _source = load_model(reader, opts.urdf, opts.reference_frame)
+    if opts.midpoints not in MIDPOINTS:
+        raise _NotStreamable  # the whole-bag replay names the choices
+    if (
+        opts.imu != 'off'
+        and opts.imu_topic != ''
+        and pick_topic(reader, opts.imu_topic, IMU, 'imu', 'IMU', False)
+    ):
+        raise _NotStreamable
+    gt = pick_topic(reader, None, ODOMETRY, 'ground_truth', 'ground truth', False)
+    if gt and 'ground_truth' in gt:
+        raise _NotStreamable
+    carry: _Carry | None = None
+    total = max(1, reader.topics[topic].message_count)
+    done = 0
+    for (stamp, log_ns, q, qdot), nxt in _with_next(
+        _samples(reader, topic, model, size, opts.strict_joints)
+    ):
+        if carry is None and stamp.size < 2:
+            raise _NotStreamable
+        chunk, carry = _chunk_result(
+            model, topic, warnings, stamp, log_ns, q, qdot, carry, nxt, opts.midpoints
+        )
+        done += chunk.n_samples
+        if on_progress is not None:
+            on_progress(min(done, total - 1), total)
+        yield chunk
+    if on_progress is not None:
+        on_progress(total, total)
+    if carry is None:
+        raise _NotStreamable
