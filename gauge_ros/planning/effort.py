@@ -60,9 +60,10 @@ import time
 from typing import Any, NamedTuple
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 from scipy.linalg import cho_factor, cho_solve, eigh, null_space
 
+from gauge_ros._typing import FloatArray
 from gauge_ros.errors import BadInputError
 from gauge_ros.gauge import so3
 from gauge_ros.planning.effort_problem import EffortProblem, dense_positions_ok
@@ -83,8 +84,6 @@ from gauge_ros.planning.request import (
 )
 from gauge_ros.planning.result import AttitudePlan
 from gauge_ros.planning.servo import UniformClockPath, servo_effort, uniform_clock
-
-FloatArray = NDArray[np.float64]
 
 __all__ = [
     'EffortResult',

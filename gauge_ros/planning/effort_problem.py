@@ -15,8 +15,9 @@ from typing import Any
 
 import numpy as np
 
+from gauge_ros._typing import FloatArray
 from gauge_ros.gauge import so3
-from gauge_ros.planning.feasibility import VELOCITY_MARGIN, FloatArray
+from gauge_ros.planning.feasibility import VELOCITY_MARGIN
 from gauge_ros.planning.holonomy import holonomy_jacobian, omegas
 from gauge_ros.planning.path import LoopBasis, ShapePath, warp
 from gauge_ros.planning.servo import (

@@ -22,13 +22,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from gauge_ros._typing import FloatArray, IndexArray
 from gauge_ros.errors import BadInputError
 from gauge_ros.planning.path import ShapePath
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.intp]
 
 #: the plan keeps |qdot| <= VELOCITY_MARGIN * URDF velocity limit
 VELOCITY_MARGIN = 0.95
@@ -117,7 +115,7 @@ class DynamicLimits:
         self,
         model: Any,
         names: list[str],
-        idx: IntArray,
+        idx: IndexArray,
         vlim: FloatArray,
         acc_limit: FloatArray,
         effort_margin: float = EFFORT_MARGIN,

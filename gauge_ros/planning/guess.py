@@ -23,9 +23,9 @@ from typing import NamedTuple, NoReturn
 
 import numpy as np
 
+from gauge_ros._typing import FloatArray
 from gauge_ros.errors import PlanningError
 from gauge_ros.gauge import so3
-from gauge_ros.planning.feasibility import FloatArray
 from gauge_ros.planning.holonomy import connections
 from gauge_ros.planning.path import LoopBasis
 from gauge_ros.planning.problem import MAX_LOOPS, UNBOUNDED_SCALE, Problem

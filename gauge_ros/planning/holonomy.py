@@ -26,12 +26,11 @@ from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from gauge_ros._typing import FloatArray
 from gauge_ros.gauge import so3
 from gauge_ros.planning.path import ShapePath
-
-FloatArray = NDArray[np.float64]
 
 _GL = np.sqrt(3.0) / 6.0
 

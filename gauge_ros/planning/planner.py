@@ -69,8 +69,9 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from gauge_ros._typing import FloatArray, IndexArray
 from gauge_ros.planning.feasibility import DynamicLimits, acceleration_limits
 from gauge_ros.planning.holonomy import ShapeModel
 from gauge_ros.planning.path import Clock
@@ -83,9 +84,6 @@ from gauge_ros.planning.request import (
 )
 from gauge_ros.planning.result import AttitudePlan
 from gauge_ros.planning.search import DurationSearch
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.intp]
 
 
 def plan_least_speed(
@@ -132,7 +130,7 @@ def plan_least_speed(
 
     def problem(
         T_design: float,
-        sel: IntArray | None = None,
+        sel: IndexArray | None = None,
         tighten: FloatArray | None = None,
         clock: Clock | None = None,
     ) -> Problem:

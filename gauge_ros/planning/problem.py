@@ -13,8 +13,8 @@ import math
 
 import numpy as np
 
+from gauge_ros._typing import FloatArray, IndexArray
 from gauge_ros.errors import PlanningError
-from gauge_ros.planning.feasibility import FloatArray, IntArray
 from gauge_ros.planning.holonomy import ShapeModel, attitude_in_time, holonomy_sigma
 from gauge_ros.planning.path import TWO_PI, WARP_PEAK_RATE, Clock, ShapePath, clock_peaks, warp
 
@@ -45,7 +45,7 @@ class Problem:
         self,
         model: ShapeModel,
         names: list[str],
-        idx: IntArray,
+        idx: IndexArray,
         q0: FloatArray,
         T: float,
         lower: FloatArray,

@@ -19,9 +19,9 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from gauge_ros._typing import FloatArray
 from gauge_ros.errors import PlanningError
 from gauge_ros.gauge import so3
-from gauge_ros.planning.feasibility import FloatArray
 from gauge_ros.planning.guess import Guess, bent_guess, bilinear_guess, pair_guess
 from gauge_ros.planning.holonomy import holonomy_jacobian, predict
 from gauge_ros.planning.path import LoopBasis, ShapePath

@@ -18,9 +18,10 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
+from gauge_ros._typing import FloatArray, IndexArray
 from gauge_ros.errors import BadInputError, PlanningError, UnknownJointError
 from gauge_ros.gauge import so3
-from gauge_ros.planning.feasibility import EFFORT_MARGIN, FloatArray, IntArray
+from gauge_ros.planning.feasibility import EFFORT_MARGIN
 from gauge_ros.planning.holonomy import ShapeModel
 from gauge_ros.planning.path import ShapePath
 from gauge_ros.trajectory import JointTrajectory
@@ -67,7 +68,7 @@ class Request(NamedTuple):
     R_target: FloatArray  # the target rotation (base frame at the start)
     T: float  # the duration (s)
     q0: FloatArray  # the start shape
-    idx: IntArray  # the moved joints (model indices)
+    idx: IndexArray  # the moved joints (model indices)
     d_fixed: FloatArray | None  # a given final shape's offset from the start, or None
     free_end: bool  # the final shape is free (return_to_start false, no final)
 
@@ -139,7 +140,7 @@ def _moving_joints(
     upper: FloatArray,
     joints: Sequence[str] | None,
     return_to_start: bool,
-) -> IntArray:
+) -> IndexArray:
     """Indices of the joints allowed to move (default: every joint with a range)."""
     n = len(names)
     if joints is None or len(joints) == 0:
@@ -169,7 +170,7 @@ def _moving_joints(
 def _end_shape(
     model: ShapeModel,
     names: list[str],
-    idx: IntArray,
+    idx: IndexArray,
     q0: FloatArray,
     lower: FloatArray,
     upper: FloatArray,

@@ -8,8 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from gauge_ros._typing import FloatArray
 from gauge_ros.gauge import so3
-from gauge_ros.planning.feasibility import FloatArray
 from gauge_ros.planning.path import ShapePath
 from gauge_ros.trajectory import JointTrajectory
 

@@ -19,9 +19,10 @@ from typing import Any, NamedTuple, NoReturn
 
 import numpy as np
 
+from gauge_ros._typing import FloatArray, IndexArray
 from gauge_ros.errors import PlanningError
 from gauge_ros.gauge import so3
-from gauge_ros.planning.feasibility import DynamicLimits, DynamicProfile, FloatArray, IntArray
+from gauge_ros.planning.feasibility import DynamicLimits, DynamicProfile
 from gauge_ros.planning.guess import bilinear_guess
 from gauge_ros.planning.holonomy import base_rotations, predict
 from gauge_ros.planning.path import Clock, PlateauClock, warp
@@ -120,7 +121,7 @@ class DurationSearch:
 
         return rotations
 
-    def attempts(self, prob: Problem) -> list[tuple[IntArray | None, str]]:
+    def attempts(self, prob: Problem) -> list[tuple[IndexArray | None, str]]:
         """What to try at one design duration, in order: the all-joint guess
         (:func:`~gauge_ros.planning.guess.bilinear_guess`; with more than ``SUBSET`` moved
         joints on the ``SUBSET`` joints that carry most of its rotation: the holonomy Jacobian

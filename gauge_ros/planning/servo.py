@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gauge_ros.planning.feasibility import FloatArray
+from gauge_ros._typing import FloatArray
 from gauge_ros.planning.path import ShapePath
 
 
