@@ -800,15 +800,10 @@ def _link_params(el: ET.Element) -> FloatArray:
             [g('ixz'), g('iyz'), g('izz')],
         ]
     )
-    Rr = _rpy(rpy)
+    Rr = so3.from_rpy(*rpy)
     Ic = Rr @ Ic @ Rr.T
     IO = Ic + m * (xyz @ xyz * np.eye(3) - np.outer(xyz, xyz))
     return np.array([m, *(m * xyz), IO[0, 0], IO[0, 1], IO[1, 1], IO[0, 2], IO[1, 2], IO[2, 2]])
-
-
-def _rpy(rpy: list[float]) -> FloatArray:
-    r, p, y = rpy
-    return np.asarray(so3.exp([0, 0, y]) @ so3.exp([0, p, 0]) @ so3.exp([r, 0, 0]))
 
 
 def mass_change(fit: LinkFit) -> float:

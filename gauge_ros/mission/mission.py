@@ -46,12 +46,6 @@ class MissionError(GaugeRosError):
     """A step of the mission failed (the message says which and why)."""
 
 
-def rpy_to_matrix(rpy_deg) -> np.ndarray:
-    """ROS fixed-axis convention R = Rz(yaw) Ry(pitch) Rx(roll), angles in degrees."""
-    r, p, y = np.radians(rpy_deg)
-    return so3.exp([0, 0, y]) @ so3.exp([0, p, 0]) @ so3.exp([r, 0, 0])
-
-
 def describe(R) -> str:
     v = so3.log(R)
     ang = float(np.linalg.norm(v))
@@ -168,7 +162,7 @@ class _Mission:
         self.robot = robot
         self.rpy = tuple(rotation_rpy) if rotation_rpy is not None else rpy
         self.T = float(duration) if duration is not None else T
-        self.R_target = rpy_to_matrix(self.rpy)
+        self.R_target = so3.from_rpy(*np.radians(self.rpy))
         self.tolerance_deg = tolerance_deg
         self.say = say
         self.out = Path(out_dir) / Path(robot).stem
