@@ -9,13 +9,22 @@ compressed rosbag2 (zstd, file or message mode; sqlite3 or MCAP storage) and ROS
 rclpy read it unchanged).  :func:`open_bag` picks the reader: our fast MCAP reader for MCAP
 bags, this one otherwise.  Any failure of ``rosbags`` (a truncated or corrupt ``.db3`` or
 ``.bag``, an unknown type) is a one-line :class:`~gauge_ros.errors.BagError`.
+
+A ROS 1 bag is read with the message definitions of its connection headers, as Noetic's
+``rosbag`` writes them: there ``std_msgs/Header`` starts with ``uint32 seq``, which ROS 2's
+Header lacks.  ``rosbags`` 0.11.9's ``ros1_to_cdr`` skips the 4 ``seq`` bytes of every Header
+itself and then converts the Header's fields, ``seq`` among them, so with the ROS 1 definition
+it skips them twice and misreads what follows ("Invalid sequence length ..."), where its
+``deserialize_ros1`` reads the same bytes.  :func:`ros1_conversion_typestore` works around it:
+the conversion uses the bag's definitions with ``seq`` taken out of the Header
+(``test/test_io_ros1_rosbags.py`` pins the upstream behaviour, so a change there shows).
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -25,11 +34,41 @@ from gauge_ros.io import qos as qosmod
 from gauge_ros.io.metadata import TopicInfo
 from gauge_ros.io.reader import BagReader, Record
 
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Typestore
+
 ROSBAGS_SUFFIXES = ('.db3', '.bag')
 """Single files :func:`open_bag` gives to :class:`RosbagsReader` (a ``.db3`` through its bag
 directory's metadata.yaml)."""
 
+HEADER = 'std_msgs/msg/Header'
 _BATCH = 4096  # records per batch when batches() is asked for size 0
+
+
+def ros1_conversion_typestore(store: Typestore) -> Typestore:
+    """The typestore to convert ROS 1 messages to CDR with (see module doc).
+
+    Args:
+        store: the types of a ROS 1 bag (its connection headers' definitions, as
+            ``rosbags.highlevel.AnyReader`` registers them).
+
+    Returns:
+        ``store`` itself when its ``std_msgs/msg/Header`` has no ``seq`` field (a bag written
+        with ROS 2 field layouts), else a new typestore with the same types and the Header
+        without ``seq`` (whose 4 bytes ``ros1_to_cdr`` skips by itself).
+    """
+    from rosbags.interfaces import Nodetype  # noqa: PLC0415 - rosbags: only for .db3/.bag
+    from rosbags.typesys import Stores, get_typestore  # noqa: PLC0415 - rosbags: only for .db3/.bag
+
+    seq = ('seq', (Nodetype.BASE, ('uint32', 0)))  # ROS 1 Header's first field, as parsed
+    header = store.fielddefs.get(HEADER)
+    if header is None or not header[1] or tuple(header[1][0]) != seq:
+        return store
+    fielddefs = dict(store.fielddefs)
+    fielddefs[HEADER] = (header[0], header[1][1:])
+    out = get_typestore(Stores.EMPTY)
+    out.register(fielddefs)
+    return out
 
 
 def _one_line(exc: BaseException) -> str:
@@ -96,6 +135,9 @@ class RosbagsReader(BagReader):
         except Exception as exc:  # rosbags, sqlite3, lz4/zstd: all one line
             raise BagError(f'{self.path}: cannot read the bag ({_one_line(exc)})') from None
         self._any = reader
+        self._convert: Typestore = (
+            ros1_conversion_typestore(reader.typestore) if self._ros1 else reader.typestore
+        )
         topics: dict[str, TopicInfo] = {}
         self._conns: dict[str, list] = {}
         for c in reader.connections:
@@ -144,7 +186,7 @@ class RosbagsReader(BagReader):
         ]
         if not conns:
             return
-        typestore = self._any.typestore
+        typestore = self._convert
         try:
             for c, t, raw in self._any.messages(connections=conns):
                 data = bytes(typestore.ros1_to_cdr(raw, c.msgtype) if self._ros1 else raw)
