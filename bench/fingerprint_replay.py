@@ -18,12 +18,19 @@ fingerprinted too).
 Cases: ``replay()`` with default options, each ``--midpoints`` rule (spline, exact, causal),
 ``--imu`` fuse / latch / off (whole-bag and causal), a non-default gyro noise density,
 ``replay_chunks()`` (64-sample chunks, spline and exact; streaming and fallback bags), the fleet
-replay with jobs 1 (summary text and every per-bag CSV), and the bytes of ``write_csv`` and
-``write_bag``.  A hash covers the exact bytes (``ndarray.tobytes()``, ``repr`` of floats and
-dicts), never a tolerance.
+replay with jobs 1 (summary text and every per-bag CSV), the bytes of ``write_csv`` and
+``write_bag``, and the other formats: the shared cat, cat_bad and imu bags copied with
+``rosbags``' writers to rosbag2 sqlite3 (``.db3``, Humble typestore) and to a ROS 1 bag with
+ROS 2 field layouts (no ``Header.seq``, the formats test's old fixture), each read back
+(every record's CDR bytes) and replayed.  A hash covers the exact bytes
+(``ndarray.tobytes()``, ``repr`` of floats and dicts), never a tolerance.
 
     cd /work/base && PYTHONPATH=/work/base .venv/bin/python \
         /work/wt/replay/bench/fingerprint_replay.py > /work/fp/replay_base.txt
+    # or an older commit of this tree, checked out beside it:
+    git worktree add --detach /work/wt/ros1-base START_COMMIT
+    cd /work/wt/ros1-base && PYTHONPATH=/work/wt/ros1-base .venv/bin/python \
+        /work/wt/ros1/bench/fingerprint_replay.py > /work/fp/ros1_base.txt
     cd WT && PYTHONPATH=WT .venv/bin/python bench/fingerprint_replay.py > /tmp/new.txt
     diff /work/fp/replay_base.txt /tmp/new.txt && echo identical
 
@@ -193,6 +200,47 @@ def make_bags(root: Path) -> dict[str, Any]:
     }
 
 
+def _copy_bag(src: Path, dst: Path, fmt: str) -> Path:
+    """``src`` (MCAP) copied by ``rosbags``: ``fmt`` 'db3' (rosbag2 version 9, sqlite3) or
+    'ros1-ros2-layout' (a ``.bag`` with the Humble field layouts, no ``Header.seq``)."""
+    from rosbags.rosbag1 import Writer as Ros1Writer  # noqa: PLC0415 - only this section
+    from rosbags.rosbag2 import Writer as Rosbag2Writer  # noqa: PLC0415 - only this section
+    from rosbags.typesys import Stores, get_typestore  # noqa: PLC0415 - only this section
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    with open_bag(src) as reader:
+        topics = dict(reader.topics)
+        records = list(reader.messages())
+    if fmt == 'db3':
+        with Rosbag2Writer(dst, version=9) as w:
+            conns = {n: w.add_connection(n, t.type, typestore=store) for n, t in topics.items()}
+            for r in records:
+                w.write(conns[r.topic], r.log_time, r.data)
+        return dst
+    with Ros1Writer(dst) as w1:
+        conns = {n: w1.add_connection(n, t.type, typestore=store) for n, t in topics.items()}
+        for r in records:
+            w1.write(conns[r.topic], r.log_time, bytes(store.cdr_to_ros1(r.data, r.msgtype)))
+    return dst
+
+
+def _format_cases(bags: Path, tmpd: Path) -> list[tuple[str, str]]:
+    """The cat, cat_bad and imu bags as .db3 and ROS 1 (ROS 2 layouts): records and replays."""
+    out: list[tuple[str, str]] = []
+    for name in ('cat', 'cat_bad', 'imu'):
+        for fmt, suffix in (('db3', ''), ('ros1-ros2-layout', '.bag')):
+            bag = _copy_bag(bags / name, tmpd / f'{name}-{fmt}{suffix}', fmt)
+            with open_bag(bag) as reader:
+                recs = [(r.topic, r.msgtype, r.log_time, r.data) for r in reader.messages()]
+            out.append((f'format/{fmt}/{name}/records', _h(*recs)))
+            kws: list[tuple[str, dict[str, Any]]] = [('default', {})]
+            kws += [('midpoints=exact', {'midpoints': 'exact'})]
+            kws += [('imu=fuse', {'imu': 'fuse'})] if name == 'imu' else []
+            for label, kw in kws:
+                out.append((f'format/{fmt}/{name}/{label}', _result_hash(_replay(bag, **kw))))
+    return out
+
+
 def _fleet(bags: list[Path], out: Path) -> str:
     out.mkdir()
     fb = fleet.find_bags([str(b) for b in bags])
@@ -266,6 +314,7 @@ def main() -> None:
         # fleet, jobs 1
         names = ['cat', 'cat_bad', 'imu', 'imu_bad', 'solo12']
         out.append(('fleet/jobs1', _fleet([bags / n for n in names], tmpd / 'fleet')))
+        out += _format_cases(bags, tmpd)
     for k, v in out:
         print(k, v)  # noqa: T201 - the fingerprint is this script's output
 
