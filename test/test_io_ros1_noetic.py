@@ -1,0 +1,162 @@
+"""ROS 1 bags as Noetic's ``rosbag`` writes them replay like the same run as MCAP.
+
+Each case is drawn from a seed (:func:`helpers.ros1_bags.scenario`: robot and joints, rate,
+loop, an ideal gyro or none, L = 0 or a spin, chunk compression), simulated in MuJoCo and
+written as MCAP by ``rosbags``; :func:`helpers.ros1_bags.write_noetic_bag` copies it to a ROS 1
+bag with the Noetic typestore (``Header.seq``, definitions and md5sums in the connection
+headers).  Both are replayed with the defaults: they agree within 1e-3 deg (issue 22; in fact
+bit for bit) and both follow MuJoCo.  Torn and corrupt ROS 1 bags give one line.
+"""
+
+import numpy as np
+import pytest
+from helpers.ros1_bags import NOETIC, ROBOTS, scenario, sim_case_bag, write_noetic_bag
+from rosbags.rosbag1 import Reader as Ros1Reader
+from scipy.spatial.transform import Rotation
+
+from gauge_ros import cli
+from gauge_ros import replay as rp
+from gauge_ros.errors import BagError
+from gauge_ros.io import RosbagsReader, open_bag
+from gauge_ros.io.serde import deserialize
+
+SEEDS = range(12)
+CASES = {s: scenario(s) for s in SEEDS}
+SAME_RUN_DEG = 1e-3  # issue 22: the ROS 1 bag replays within this of the MCAP one
+TRUTH_DEG = 0.05  # both against MuJoCo (the causal replay test's bound)
+JOINT_STATE_MD5 = '3066dcd76a6cfaef579bd0f34173e9fd'  # sensor_msgs/JointState in ROS 1
+
+
+@pytest.fixture(scope='module')
+def runs(tmp_path_factory):
+    """A function: seed -> (MCAP bag, Noetic bag, SimRecord), each made on first use."""
+    root = tmp_path_factory.mktemp('ros1')
+    made = {}
+
+    def get(seed):
+        if seed not in made:
+            case = CASES[seed]
+            mcap = root / f'case{seed}'
+            rec, _xml = sim_case_bag(case, mcap)
+            made[seed] = (
+                mcap,
+                write_noetic_bag(mcap, root / f'case{seed}.bag', case.compression),
+                rec,
+            )
+        return made[seed]
+
+    return get
+
+
+def _truth(rec):
+    """MuJoCo's base attitude relative to the first sample, wxyz."""
+    R = rec.rotations()
+    return Rotation.from_matrix(np.einsum('ji,njk->nik', R[0], R)).as_quat()[:, [3, 0, 1, 2]]
+
+
+def test_the_seeds_cover_the_matrix():
+    """Every robot, at least three rates, gyro and none, a spin, each chunk compression."""
+    cases = CASES.values()
+    assert {c.robot for c in cases} == set(ROBOTS)
+    assert len({c.rate_hz for c in cases}) >= 3
+    assert {c.imu for c in cases} == {True, False}
+    assert any(c.spin for c in cases) and any(c.spin is None for c in cases)
+    assert {c.compression for c in cases} == {'none', 'bz2', 'lz4'}
+
+
+def test_the_bag_is_as_noetic_writes_it(runs):
+    """Connection headers with the ROS 1 definitions (Header.seq) and md5sums, callerid and
+    latching; every Header's seq counts per connection."""
+    seed = next(s for s, c in CASES.items() if c.imu)
+    _mcap, bag, rec = runs(seed)
+    with Ros1Reader(bag) as r:
+        conns = {c.topic: c for c in r.connections}
+        js = conns['/joint_states']
+        assert 'MSG: std_msgs/Header\nuint32 seq\ntime stamp\nstring frame_id' in js.msgdef.data
+        assert js.digest == JOINT_STATE_MD5
+        assert js.ext.callerid and conns['/robot_description'].ext.latching == 1
+        assert js.ext.latching == 0 and conns['/imu'].ext.latching == 0
+        for topic in ('/joint_states', '/imu'):
+            seqs = [
+                NOETIC.deserialize_ros1(raw, c.msgtype).header.seq
+                for c, _t, raw in r.messages(connections=[conns[topic]])
+            ]
+            assert seqs == list(range(len(rec.t)))
+
+
+@pytest.mark.parametrize('seed', SEEDS, ids=[CASES[s].label for s in SEEDS])
+def test_noetic_bag_replays_as_the_mcap_run_and_follows_mujoco(runs, seed):
+    """The default replay of the ROS 1 bag equals the MCAP one (within 1e-3 deg, in fact bit
+    for bit); both follow MuJoCo within 0.05 deg; every joint state and gyro sample reads
+    back as in the MCAP bag."""
+    mcap, bag, rec = runs(seed)
+    with open_bag(mcap) as a, open_bag(bag) as b:
+        assert isinstance(b, RosbagsReader)
+        assert {n: (t.type, t.message_count) for n, t in a.topics.items()} == {
+            n: (t.type, t.message_count) for n, t in b.topics.items()
+        }
+        for topic in a.topics:
+            ta, da = a.read_topic(topic)
+            tb, db = b.read_topic(topic)
+            assert ta.tolist() == tb.tolist()
+            msgtype = a.topics[topic].type
+            assert [deserialize(x, msgtype) for x in da] == [deserialize(x, msgtype) for x in db]
+    ref = rp.replay(mcap, progress=False)
+    res = rp.replay(bag, progress=False)
+    assert res.imu_mode == ref.imu_mode == ('fuse' if CASES[seed].imu else 'off')
+    assert res.stamp_ns.tolist() == ref.stamp_ns.tolist()
+    assert len(res.stamp_ns) == len(rec.t)
+    assert rp.quaternion_angle_deg(res.quaternion, ref.quaternion).max() < SAME_RUN_DEG
+    np.testing.assert_array_equal(res.quaternion, ref.quaternion)
+    truth = _truth(rec)
+    assert rp.quaternion_angle_deg(truth, truth[:1]).max() > 0.5  # it really turned
+    for r in (ref, res):
+        assert rp.quaternion_angle_deg(r.quaternion, truth).max() < TRUTH_DEG
+
+
+def test_cli_replays_the_noetic_bag_as_the_mcap_bag(runs, tmp_path):
+    """``gauge-ros replay BAG.bag --csv`` writes the MCAP run's file."""
+    seed = next(s for s, c in CASES.items() if c.imu and c.spin)
+    mcap, bag, _rec = runs(seed)
+    ref, out = tmp_path / 'ref.csv', tmp_path / 'out.csv'
+    assert cli.main(['replay', str(mcap), '--csv', str(ref)]) == 0
+    assert cli.main(['replay', str(bag), '--csv', str(out)]) == 0
+    assert out.read_text() == ref.read_text()
+
+
+@pytest.mark.parametrize('keep', [0.6, 0.05])
+def test_torn_noetic_bag_is_one_line(runs, tmp_path, capsys, keep):
+    """A ROS 1 bag cut short (no index: a recorder that died) is one line, no traceback."""
+    _mcap, bag, _rec = runs(1)
+    torn = tmp_path / 'torn.bag'
+    data = bag.read_bytes()
+    torn.write_bytes(data[: int(len(data) * keep)])
+    with pytest.raises(BagError) as exc:
+        rp.replay(torn, progress=False)
+    assert '\n' not in str(exc.value) and str(torn) in str(exc.value)
+    rc = cli.main(['replay', str(torn), '--csv', str(tmp_path / 'out.csv')])
+    err = capsys.readouterr().err
+    assert rc != 0 and 'Traceback' not in err
+    assert len(err.strip().splitlines()) == 1, err
+
+
+def test_corrupt_message_in_a_noetic_bag_is_one_line(runs, tmp_path, capsys):
+    """A joint state whose name count is garbage (an uncompressed chunk edited in place)."""
+    seed = next(s for s, c in CASES.items() if c.compression == 'none')
+    _mcap, bag, _rec = runs(seed)
+    data = bytearray(bag.read_bytes())
+    # the first joint state: frame_id '' (4 zero bytes), then the uint32 count of names
+    with Ros1Reader(bag) as r:
+        conn = next(c for c in r.connections if c.topic == '/joint_states')
+        _c, _t, raw = next(iter(r.messages(connections=[conn])))
+    at = bytes(data).index(bytes(raw))
+    data[at + 16 : at + 20] = (0x7FFFFFFF).to_bytes(4, 'little')
+    bad = tmp_path / 'bad.bag'
+    bad.write_bytes(bytes(data))
+    with pytest.raises(BagError, match='cannot read the bag') as exc:
+        rp.replay(bad, progress=False)
+    assert '\n' not in str(exc.value)
+    rc = cli.main(['replay', str(bad), '--csv', str(tmp_path / 'out.csv')])
+    err = capsys.readouterr().err
+    assert rc != 0 and 'Traceback' not in err
+    assert len(err.strip().splitlines()) == 1, err
