@@ -1,9 +1,12 @@
 """Replay reads every bag format: the same messages -- robot_description (the falling cat's
 URDF), measured joint_states of a synthetic spine motion and sim/ground_truth -- written to
-MCAP with our writer, then copied with rosbags' own writers (a third-party implementation) to
-rosbag2 sqlite3 (version 8, no message definitions, as Humble writes it; and version 9),
-compressed rosbag2 (zstd, file and message mode) and a ROS 1 bag (ROS 1 serialization); the
-replay of each must equal the MCAP replay exactly.  Broken .db3 / .bag files give one line."""
+MCAP with our writer, then copied with rosbags' own writers (a third-party implementation),
+each with its distribution's typestore: rosbag2 sqlite3 (version 8, no message definitions, as
+Humble writes it; version 9 with Humble's and with Kilted's definitions), compressed rosbag2
+(zstd, file and message mode; Humble), MCAP storage zstd-compressed with Kilted's definitions,
+and a ROS 1 bag as Noetic's rosbag writes it (Noetic typestore: Header.seq, the ROS 1
+definitions in the connection headers; :mod:`helpers.ros1_bags`); the replay of each must
+equal the MCAP replay exactly.  Broken .db3 / .bag files give one line."""
 
 import shutil
 import sqlite3
@@ -14,11 +17,11 @@ import time
 import numpy as np
 import pytest
 import rclpy
+from helpers.ros1_bags import write_noetic_bag
 from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosbags import interfaces as ri
-from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin
 from rosbags.rosbag2 import Writer as Rosbag2Writer
 from rosbags.typesys import Stores, get_typestore
@@ -87,8 +90,10 @@ def _latched_qos(topic):
     return [ri.Qos(keep, 1, reliable, latched, zero, zero, auto, zero, False)]
 
 
-def _write_rosbag2(src, dst, version, storage='sqlite3', compression=None, defs=True):
-    store = get_typestore(Stores.ROS2_HUMBLE)
+def _write_rosbag2(
+    src, dst, version, storage='sqlite3', compression=None, defs=True, distro='HUMBLE'
+):
+    store = get_typestore(getattr(Stores, f'ROS2_{distro}'))
     topics, records = _records(src)
     plugin = StoragePlugin.SQLITE3 if storage == 'sqlite3' else StoragePlugin.MCAP
     w = Rosbag2Writer(dst, version=version, storage_plugin=plugin)
@@ -109,19 +114,6 @@ def _write_rosbag2(src, dst, version, storage='sqlite3', compression=None, defs=
     return dst
 
 
-def _write_ros1(src, dst):
-    store = get_typestore(Stores.ROS2_HUMBLE)  # ROS 1 wire format from the same field defs
-    topics, records = _records(src)
-    with Ros1Writer(dst) as w:
-        conns = {
-            n: w.add_connection(n, t.type, typestore=store, latching=int(n == '/robot_description'))
-            for n, t in topics.items()
-        }
-        for r in records:
-            w.write(conns[r.topic], r.log_time, bytes(store.cdr_to_ros1(r.data, r.msgtype)))
-    return dst
-
-
 @pytest.fixture(scope='module')
 def reference(mcap_bag):
     res = rp.replay(mcap_bag, progress=False)
@@ -136,16 +128,27 @@ def bags(mcap_bag):
     return {
         'db3-v8-humble': _write_rosbag2(mcap_bag, d / 'db3v8', 8, defs=False),
         'db3-v9': _write_rosbag2(mcap_bag, d / 'db3v9', 9),
+        'db3-v9-kilted': _write_rosbag2(mcap_bag, d / 'db3v9k', 9, distro='KILTED'),
         'zstd-file': _write_rosbag2(mcap_bag, d / 'zfile', 9, compression='FILE'),
         'zstd-message': _write_rosbag2(mcap_bag, d / 'zmsg', 9, compression='MESSAGE'),
-        'mcap-zstd-file': _write_rosbag2(
-            mcap_bag, d / 'mzfile', 9, storage='mcap', compression='FILE'
+        'mcap-zstd-file-kilted': _write_rosbag2(
+            mcap_bag, d / 'mzfile', 9, storage='mcap', compression='FILE', distro='KILTED'
         ),
-        'ros1': _write_ros1(mcap_bag, d / 'cat.bag'),
+        'ros1': write_noetic_bag(mcap_bag, d / 'cat.bag'),
+        'ros1-bz2': write_noetic_bag(mcap_bag, d / 'cat_bz2.bag', compression='bz2'),
     }
 
 
-FORMATS = ['db3-v8-humble', 'db3-v9', 'zstd-file', 'zstd-message', 'mcap-zstd-file', 'ros1']
+FORMATS = [
+    'db3-v8-humble',
+    'db3-v9',
+    'db3-v9-kilted',
+    'zstd-file',
+    'zstd-message',
+    'mcap-zstd-file-kilted',
+    'ros1',
+    'ros1-bz2',
+]
 
 
 @pytest.mark.parametrize('fmt', FORMATS)
@@ -180,10 +183,11 @@ def test_same_messages(mcap_bag, bags, fmt):
     ]
     js = [m for m in ref if m.topic == '/joint_states']
     assert t.tolist() == [m.log_time for m in js]
-    if fmt != 'ros1':
+    if not fmt.startswith('ros1'):
         assert [g.data for g in got] == [m.data for m in ref]
         assert datas == [m.data for m in js]
-    else:  # rclpy leaves CDR padding bytes undefined, rosbags writes zeros: compare messages
+    else:  # rclpy leaves CDR padding bytes undefined, rosbags writes zeros (and the ROS 1
+        # bag has Header.seq, which its CDR lacks): compare messages
         for g, m in zip(got, ref, strict=True):
             assert deserialize(g.data, g.msgtype) == deserialize(m.data, m.msgtype)
         assert len(datas) == len(js)
