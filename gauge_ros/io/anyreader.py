@@ -31,6 +31,7 @@ import numpy as np
 from gauge_ros.errors import BagError
 from gauge_ros.io import metadata as md
 from gauge_ros.io import qos as qosmod
+from gauge_ros.io import ros1scan
 from gauge_ros.io.metadata import TopicInfo
 from gauge_ros.io.reader import BagReader, Record
 
@@ -108,7 +109,6 @@ class RosbagsReader(BagReader):
 
     def __init__(self, path: str | Path) -> None:
         from rosbags.highlevel import AnyReader  # noqa: PLC0415 - rosbags: only for .db3/.bag
-        from rosbags.interfaces import ConnectionExtRosbag2  # noqa: PLC0415 - rosbags: only for .db3/.bag
         from rosbags.typesys import Stores, get_typestore  # noqa: PLC0415 - rosbags: only for .db3/.bag
 
         self.path = Path(path)
@@ -116,6 +116,9 @@ class RosbagsReader(BagReader):
         self.metadata: md.BagMetadata | None = None
         self._files = []
         self._cache = {}
+        self._any: Any = None
+        self._scanned: list[tuple[str, str, int, bytes]] | None = None
+        self._closed = False
         if not self.path.exists():
             raise BagError(f'{self.path}: no such file or directory')
         src = self.path
@@ -126,18 +129,26 @@ class RosbagsReader(BagReader):
                     f'open the directory {src.parent}'
                 )
             src = src.parent
-        self._ros1 = src.is_file() and src.suffix == '.bag'
+        self._ros1 = src.is_file() and is_ros1_name(src)
         store = get_typestore(Stores.ROS1_NOETIC if self._ros1 else Stores.ROS2_HUMBLE)
-        self._any: Any = None
         try:
             reader = AnyReader([src], default_typestore=store)
             reader.open()
         except Exception as exc:  # rosbags, sqlite3, lz4/zstd: all one line
+            if self._ros1:
+                self._open_scan(_one_line(exc))
+                return
             raise BagError(f'{self.path}: cannot read the bag ({_one_line(exc)})') from None
         self._any = reader
         self._convert: Typestore = (
             ros1_conversion_typestore(reader.typestore) if self._ros1 else reader.typestore
         )
+        self._index_connections(reader)
+
+    def _index_connections(self, reader: Any) -> None:
+        """``topics``, counts and times from the connections of the open ``reader``."""
+        from rosbags.interfaces import ConnectionExtRosbag2  # noqa: PLC0415 - rosbags: only for .db3/.bag
+
         topics: dict[str, TopicInfo] = {}
         self._conns: dict[str, list] = {}
         for c in reader.connections:
@@ -169,8 +180,67 @@ class RosbagsReader(BagReader):
         self.start_ns = int(reader.start_time) if self.message_count else 0
         self.end_ns = int(reader.end_time) if self.message_count else 0
 
+    def _open_scan(self, why: str) -> None:
+        """A ROS 1 bag ``rosbags`` cannot open (no index, cut short): every whole message,
+        read from the front (:mod:`~gauge_ros.io.ros1scan`), with a warning; BagError (one
+        line) when there is none."""
+        from rosbags.typesys import Stores, get_types_from_msg, get_typestore  # noqa: PLC0415 - rosbags: only for .db3/.bag
+
+        cannot = f'{self.path}: cannot read the bag ({why})'
+        try:
+            found = ros1scan.scan(self.path)
+        except (BagError, OSError):
+            raise BagError(cannot) from None
+        typs: dict[str, Any] = {}
+        try:
+            for c in found.connections.values():
+                typs.update(get_types_from_msg(c.msgdef, c.msgtype))
+            store = get_typestore(Stores.EMPTY)
+            store.register(typs)
+        except Exception as exc:  # rosbags' message-definition parser
+            raise BagError(
+                f'{cannot[:-1]}; a definition does not parse: {_one_line(exc)})'
+            ) from None
+        conns = found.connections
+        records = sorted(
+            (
+                (conns[c].topic, conns[c].msgtype, t, raw)
+                for c, t, raw in found.messages
+                if c in conns
+            ),
+            key=lambda r: r[2],
+        )
+        if not records:
+            raise BagError(f'{cannot[:-1]}; no whole message in it)')
+        self._convert = ros1_conversion_typestore(store)
+        self._scanned = records
+        topics: dict[str, TopicInfo] = {}
+        for c in conns.values():
+            if c.topic not in topics:
+                latched = [qosmod.default_profile(durability='transient_local')]
+                topics[c.topic] = TopicInfo(
+                    name=c.topic,
+                    type=c.msgtype,
+                    serialization_format='cdr',
+                    offered_qos_profiles=latched if c.latching else [],
+                )
+        for topic, _type, _t, _raw in records:
+            topics[topic].message_count += 1
+        self.topics = topics
+        self.message_count = len(records)
+        self.start_ns, self.end_ns = records[0][2], records[-1][2]
+        lost = len(found.messages) - len(records)
+        self.warnings.append(
+            f'{self.path}: ROS 1 bag without a usable index ({why}); read {len(records)} '
+            f'messages of {found.chunks} whole chunk(s) from the front'
+            + (f'; {found.stopped}' if found.stopped else '')
+            + (f'; {lost} message(s) of unknown connections dropped' if lost else '')
+            + (f'; {found.skipped} damaged record(s) skipped' if found.skipped else '')
+        )
+
     def close(self) -> None:
         """Close the rosbags reader."""
+        self._closed = True
         reader, self._any = getattr(self, '_any', None), None
         if reader is not None and reader.stack is not None:
             reader.close()
@@ -178,9 +248,12 @@ class RosbagsReader(BagReader):
     # ------------------------------------------------------------------ reading
     def _raw(self, topics: str | Iterable[str] | None) -> Iterator[tuple[str, str, int, bytes]]:
         """``(topic, type, log time ns, CDR bytes)`` in log-time order."""
-        if self._any is None:
+        if self._closed:
             raise BagError(f'{self.path}: the bag is closed')
         wanted = self._select(topics)
+        if self._scanned is not None:
+            yield from self._raw_scanned(wanted)
+            return
         conns = [
             c for name, cs in self._conns.items() if wanted is None or name in wanted for c in cs
         ]
@@ -195,6 +268,17 @@ class RosbagsReader(BagReader):
             raise
         except Exception as exc:  # a torn .db3/.bag shows here, mid-iteration
             raise BagError(f'{self.path}: cannot read the bag ({_one_line(exc)})') from None
+
+    def _raw_scanned(self, wanted: set[str] | None) -> Iterator[tuple[str, str, int, bytes]]:
+        """:meth:`_raw` of a bag read by :meth:`_open_scan`."""
+        typestore = self._convert
+        for topic, msgtype, t, raw in self._scanned or ():
+            if wanted is None or topic in wanted:
+                try:
+                    data = bytes(typestore.ros1_to_cdr(raw, msgtype))
+                except Exception as exc:  # rosbags' SerdeError, struct.error
+                    raise BagError(f'{self.path}: cannot read the bag ({_one_line(exc)})') from None
+                yield topic, msgtype, t, data
 
     def batches(
         self, topics: str | Iterable[str] | None = None, size: int = 0
@@ -237,9 +321,15 @@ class RosbagsReader(BagReader):
         return '\n'.join(lines)
 
 
+def is_ros1_name(path: Path) -> bool:
+    """``path`` is named as a ROS 1 bag: ``.bag``, or ``.bag.active`` (a recording in progress
+    or a recorder that died, which ``rosbag reindex`` would repair)."""
+    return path.suffix == '.bag' or path.name.endswith('.bag.active')
+
+
 def _needs_rosbags(path: Path) -> bool:
     if path.is_file():
-        return path.suffix in ROSBAGS_SUFFIXES
+        return path.suffix in ROSBAGS_SUFFIXES or is_ros1_name(path)
     if path.is_dir() and (path / md.METADATA_FILE).is_file():
         try:
             meta = md.read_metadata(path)
