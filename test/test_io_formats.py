@@ -234,15 +234,32 @@ def test_truncated_db3_is_one_line(bags, tmp_path, capsys, keep):
     assert 'Traceback' not in err
 
 
-def test_truncated_ros1_bag_is_one_line(bags, tmp_path, capsys):
+@pytest.mark.parametrize('fmt', ['ros1', 'ros1-bz2'])
+def test_truncated_ros1_bag_replays_what_is_there_or_is_one_line(bags, tmp_path, capsys, fmt):
+    """Cut at 50 %: the joint states that are whole replay, with the warning in one line (the
+    cat's bag is one chunk, whose bz2 block does not decompress cut off: one line, rc 1);
+    cut at 2 %: no whole message, one line."""
     bag = tmp_path / 'torn.bag'
-    bag.write_bytes(bags['ros1'].read_bytes())
+    bag.write_bytes(bags[fmt].read_bytes())
     _truncate(bag, 0.5)
-    rc = cli.main(['replay', str(bag), '--csv', str(tmp_path / 'out.csv')])
+    out = tmp_path / 'out.csv'
+    rc = cli.main(['replay', str(bag), '--csv', str(out)])
+    err = capsys.readouterr().err
+    assert 'Traceback' not in err
+    if fmt == 'ros1':
+        assert rc == 0, err
+        assert any('without a usable index' in line for line in err.splitlines()), err
+        rows = out.read_text().splitlines()
+        assert N // 4 < len(rows) - 1 < N
+    else:
+        assert rc != 0
+        assert len(err.strip().splitlines()) == 1, err
+    _truncate(bag, 0.04)
+    rc = cli.main(['replay', str(bag), '--csv', str(out)])
     err = capsys.readouterr().err
     assert rc != 0
     assert len(err.strip().splitlines()) == 1, err
-    assert 'Traceback' not in err
+    assert 'Traceback' not in err and 'cannot read the bag' in err
 
 
 def test_loose_db3_without_metadata_is_one_line(bags, tmp_path):

@@ -5,12 +5,20 @@ loop, an ideal gyro or none, L = 0 or a spin, chunk compression), simulated in M
 written as MCAP by ``rosbags``; :func:`helpers.ros1_bags.write_noetic_bag` copies it to a ROS 1
 bag with the Noetic typestore (``Header.seq``, definitions and md5sums in the connection
 headers).  Both are replayed with the defaults: they agree within 1e-3 deg (issue 22; in fact
-bit for bit) and both follow MuJoCo.  Torn and corrupt ROS 1 bags give one line.
+bit for bit) and both follow MuJoCo.  A bag cut short or never indexed gives every whole
+message with a warning; one with none, or a corrupt message, gives one line.
 """
 
 import numpy as np
 import pytest
-from helpers.ros1_bags import NOETIC, ROBOTS, scenario, sim_case_bag, write_noetic_bag
+from helpers.ros1_bags import (
+    NOETIC,
+    ROBOTS,
+    scenario,
+    sim_case_bag,
+    unindex,
+    write_noetic_bag,
+)
 from rosbags.rosbag1 import Reader as Ros1Reader
 from scipy.spatial.transform import Rotation
 
@@ -19,6 +27,7 @@ from gauge_ros import replay as rp
 from gauge_ros.errors import BagError
 from gauge_ros.io import RosbagsReader, open_bag
 from gauge_ros.io.serde import deserialize
+from gauge_ros.replay.options import ReplayOptions
 
 SEEDS = range(12)
 CASES = {s: scenario(s) for s in SEEDS}
@@ -124,13 +133,72 @@ def test_cli_replays_the_noetic_bag_as_the_mcap_bag(runs, tmp_path):
     assert out.read_text() == ref.read_text()
 
 
-@pytest.mark.parametrize('keep', [0.6, 0.05])
-def test_torn_noetic_bag_is_one_line(runs, tmp_path, capsys, keep):
-    """A ROS 1 bag cut short (no index: a recorder that died) is one line, no traceback."""
-    _mcap, bag, _rec = runs(1)
-    torn = tmp_path / 'torn.bag'
+def _cut(bag, path, keep):
     data = bag.read_bytes()
-    torn.write_bytes(data[: int(len(data) * keep)])
+    path.write_bytes(data[: int(len(data) * keep)])
+    return path
+
+
+@pytest.fixture(scope='module')
+def small_chunks(runs, tmp_path_factory):
+    """An imu case: (its MCAP bag, {compression: its Noetic bag in 16 KiB chunks}, the MCAP
+    bag's causal replay)."""
+    seed = next(s for s, c in CASES.items() if c.imu and c.rate_hz >= 500)
+    mcap, _bag, _rec = runs(seed)
+    root = tmp_path_factory.mktemp('chunks')
+    bags = {
+        comp: write_noetic_bag(mcap, root / f'{comp}.bag', comp, chunk_bytes=16 * 1024)
+        for comp in ('none', 'bz2', 'lz4')
+    }
+    return mcap, bags, rp.replay(mcap, ReplayOptions(midpoints='causal'), progress=False)
+
+
+@pytest.mark.parametrize('compression', ['none', 'bz2', 'lz4'])
+def test_torn_noetic_bag_keeps_every_whole_message(small_chunks, tmp_path, compression):
+    """A bag cut at 60 % (no index): every message of the whole chunks (and, uncompressed or
+    lz4, of the chunk cut off) is read, with a one-line warning; the causal replay is the
+    whole run's up to there, bit for bit."""
+    mcap, bags, full = small_chunks
+    torn = _cut(bags[compression], tmp_path / 'torn.bag', 0.6)
+    with open_bag(mcap) as a:
+        want_t, want = a.read_topic('/joint_states')
+        n_all = len(want_t)
+    with open_bag(torn) as b:
+        (warning,) = b.warnings
+        got_t, got = b.read_topic('/joint_states')
+    assert 'without a usable index' in warning and '\n' not in warning
+    n = len(got_t)
+    assert 0.4 * n_all < n < 0.7 * n_all
+    assert got_t.tolist() == want_t[:n].tolist()
+    msgtype = 'sensor_msgs/msg/JointState'
+    assert [deserialize(x, msgtype) for x in got] == [deserialize(x, msgtype) for x in want[:n]]
+    res = rp.replay(torn, ReplayOptions(midpoints='causal'), progress=False)
+    assert any('without a usable index' in w for w in res.warnings)
+    m = len(res.stamp_ns)
+    assert m >= n - 2  # the last joint state may wait for its gyro sample
+    np.testing.assert_array_equal(res.quaternion, full.quaternion[:m])
+
+
+def test_unindexed_noetic_bag_reads_whole(small_chunks, tmp_path):
+    """index_pos 0 (a recorder killed before it closed the bag): every message, one warning,
+    the same replay as the MCAP bag."""
+    mcap, bags, _full = small_chunks
+    bag = tmp_path / 'killed.bag'
+    bag.write_bytes(bags['lz4'].read_bytes())
+    unindex(bag)
+    with open_bag(bag) as b:
+        (warning,) = b.warnings
+        assert 'not indexed' in warning and 'no whole record' not in warning
+    np.testing.assert_array_equal(
+        rp.replay(bag, progress=False).quaternion, rp.replay(mcap, progress=False).quaternion
+    )
+
+
+@pytest.mark.parametrize('keep', [0.01, 0.0])
+def test_torn_noetic_bag_without_a_message_is_one_line(runs, tmp_path, capsys, keep):
+    """Cut before its first whole message: one line, no traceback."""
+    _mcap, bag, _rec = runs(1)
+    torn = _cut(bag, tmp_path / 'torn.bag', keep)
     with pytest.raises(BagError) as exc:
         rp.replay(torn, progress=False)
     assert '\n' not in str(exc.value) and str(torn) in str(exc.value)

@@ -44,6 +44,15 @@ ROBOTS = {  # robot -> the pairs of joints a case may circle
 }
 
 
+def unindex(bag: Path) -> None:
+    """Set the bag header's ``index_pos`` to 0, as a ``rosbag record`` killed before it closed
+    the bag leaves it (the chunks are all there; ``rosbag reindex`` would repair it)."""
+    data = bytearray(bag.read_bytes())
+    at = data.index(b'index_pos=', 0, 4096) + len(b'index_pos=')
+    data[at : at + 8] = bytes(8)
+    bag.write_bytes(bytes(data))
+
+
 def _to_noetic(msg: Any, msgtype: str, seq: int) -> Any:
     """A ``rosbags`` message of the Humble typestore -> the Noetic one (Header gets ``seq``)."""
     cls = NOETIC.types[msgtype]
@@ -63,13 +72,17 @@ def _to_noetic(msg: Any, msgtype: str, seq: int) -> Any:
     return cls(**kwargs)
 
 
-def write_noetic_bag(src: Path, dst: Path, compression: str = 'none') -> Path:
+def write_noetic_bag(
+    src: Path, dst: Path, compression: str = 'none', chunk_bytes: int = 768 * 1024
+) -> Path:
     """``src`` copied to the ROS 1 bag ``dst`` as Noetic's ``rosbag record`` writes it (see
-    module doc); ``compression``: 'none', 'bz2' or 'lz4'.  Returns ``dst``."""
+    module doc); ``compression``: 'none', 'bz2' or 'lz4'; a chunk is closed once it holds
+    ``chunk_bytes`` (``rosbag record``'s default 768 KiB).  Returns ``dst``."""
     with open_bag(src) as reader:
         topics = dict(reader.topics)
         records = list(reader.messages())
     w = Ros1Writer(dst)
+    w.chunk_threshold = chunk_bytes
     if compression != 'none':
         w.set_compression(getattr(Ros1Writer.CompressionFormat, compression.upper()))
     seqs: dict[str, int] = {}
