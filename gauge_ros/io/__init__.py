@@ -8,6 +8,7 @@
 * :mod:`~gauge_ros.io.mcapfile` -- robust record-level MCAP reading (recovers torn files)
 * :mod:`~gauge_ros.io.reader`   -- :class:`BagReader` (directory or .mcap, time ordered)
 * :mod:`~gauge_ros.io.anyreader`-- :func:`open_bag`; .db3, compressed, ROS 1 .bag via rosbags
+* :mod:`~gauge_ros.io.ros1scan` -- ROS 1 bags without their index (cut short), from the front
 * :mod:`~gauge_ros.io.serde`    -- rclpy (de)serialization, message classes by name
 * :mod:`~gauge_ros.io.cdr`      -- batch numpy decoding of JointState / Imu CDR
 """
