@@ -12,6 +12,7 @@ message with a warning; one with none, or a corrupt message, gives one line.
 import numpy as np
 import pytest
 from helpers.ros1_bags import (
+    JOINT_STATE_FULL_TEXT,
     NOETIC,
     ROBOTS,
     scenario,
@@ -34,6 +35,7 @@ CASES = {s: scenario(s) for s in SEEDS}
 SAME_RUN_DEG = 1e-3  # issue 22: the ROS 1 bag replays within this of the MCAP one
 TRUTH_DEG = 0.05  # both against MuJoCo (the causal replay test's bound)
 JOINT_STATE_MD5 = '3066dcd76a6cfaef579bd0f34173e9fd'  # sensor_msgs/JointState in ROS 1
+IMU_MD5 = '6a62c6daae103f4ff57a132d6f95cec2'  # sensor_msgs/Imu in ROS 1
 
 
 @pytest.fixture(scope='module')
@@ -81,8 +83,12 @@ def test_the_bag_is_as_noetic_writes_it(runs):
     with Ros1Reader(bag) as r:
         conns = {c.topic: c for c in r.connections}
         js = conns['/joint_states']
-        assert 'MSG: std_msgs/Header\nuint32 seq\ntime stamp\nstring frame_id' in js.msgdef.data
+        assert js.msgdef.data == JOINT_STATE_FULL_TEXT  # with comments, 'Header header'
         assert js.digest == JOINT_STATE_MD5
+        assert conns['/imu'].digest == IMU_MD5
+        assert 'MSG: std_msgs/Header\nuint32 seq\ntime stamp\nstring frame_id' in (
+            conns['/imu'].msgdef.data
+        )
         assert js.ext.callerid and conns['/robot_description'].ext.latching == 1
         assert js.ext.latching == 0 and conns['/imu'].ext.latching == 0
         for topic in ('/joint_states', '/imu'):

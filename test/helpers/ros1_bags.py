@@ -2,7 +2,8 @@
 
 :func:`write_noetic_bag` copies a bag (any format :func:`gauge_ros.io.open_bag` reads) to a
 ROS 1 ``.bag`` with ``rosbags``' ROS 1 writer and its **Noetic** typestore: every connection
-header carries the ROS 1 message definition (``std_msgs/Header`` with ``uint32 seq``) and its
+header carries the ROS 1 message definition (``std_msgs/Header`` with ``uint32 seq``; for
+JointState with the comments of its .msg files, as genpy gives it to ``rosbag``) and its
 md5sum, the callerid and ``latching``; every Header gets ``seq`` counting from 0 per
 connection, as ``rospy`` fills it; the chunks are uncompressed, bz2 or lz4 (``rosbag record``,
 ``--bz2``, ``--lz4``).  The messages are decoded by ``rosbags`` from CDR (Humble typestore) and
@@ -36,6 +37,45 @@ T0_NS = 1_700_000_000_000_000_000
 NOETIC = get_typestore(Stores.ROS1_NOETIC)
 HUMBLE = get_typestore(Stores.ROS2_HUMBLE)
 LATCHED = ('/robot_description',)
+
+_SEP = '=' * 80
+JOINT_STATE_FULL_TEXT = f"""\
+# This is a message that holds data to describe the state of a set of torque controlled joints.
+#
+# The state of each joint (revolute or prismatic) is defined by:
+#  * the position of the joint (rad or m),
+#  * the velocity of the joint (rad/s or m/s) and
+#  * the effort that is applied in the joint (Nm or N).
+#
+# Each joint is uniquely identified by its name
+# The header specifies the time at which the joint states were recorded. All the joint states
+# in one message have to be recorded at the same time.
+
+Header header
+
+string[] name
+float64[] position
+float64[] velocity
+float64[] effort
+
+{_SEP}
+MSG: std_msgs/Header
+# Standard metadata for higher-level stamped data types.
+# This is generally used to communicate timestamped data
+# in a particular coordinate frame.
+#
+# sequence ID: consecutively increasing ID
+uint32 seq
+#Two-integer timestamp that is expressed as:
+# * stamp.sec: seconds (stamp_secs) since epoch (in Python the variable is called 'secs')
+# * stamp.nsec: nanoseconds since stamp_secs (in Python the variable is called 'nsecs')
+# time-handling sugar is provided by the client library
+time stamp
+#Frame this data is associated with
+string frame_id
+"""
+"""``sensor_msgs/JointState``'s definition as ``rosbag`` writes it (genpy's ``_full_text``:
+the .msg files with their comments, ``Header`` unqualified), not ``rosbags``' bare one."""
 
 ROBOTS = {  # robot -> the pairs of joints a case may circle
     'falling_cat': [('spine_pitch', 'spine_yaw')],
@@ -72,6 +112,13 @@ def _to_noetic(msg: Any, msgtype: str, seq: int) -> Any:
     return cls(**kwargs)
 
 
+def _full_text(msgtype: str) -> dict[str, str]:
+    """``add_connection`` keywords: JointState with its commented definition and md5sum."""
+    if msgtype != 'sensor_msgs/msg/JointState':
+        return {}
+    return {'msgdef': JOINT_STATE_FULL_TEXT, 'md5sum': NOETIC.generate_msgdef(msgtype)[1]}
+
+
 def write_noetic_bag(
     src: Path, dst: Path, compression: str = 'none', chunk_bytes: int = 768 * 1024
 ) -> Path:
@@ -92,6 +139,7 @@ def write_noetic_bag(
                 name,
                 t.type,
                 typestore=NOETIC,
+                **_full_text(t.type),
                 callerid='/record_1700000000',
                 latching=int(name in LATCHED),
             )
