@@ -234,3 +234,25 @@ def test_corrupt_message_in_a_noetic_bag_is_one_line(runs, tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc != 0 and 'Traceback' not in err
     assert len(err.strip().splitlines()) == 1, err
+
+
+@pytest.mark.parametrize('content', [b'', b'#ROSBAG V2.0\n', b'not a bag at all\n' * 100])
+def test_empty_or_foreign_bag_file_is_one_line(tmp_path, content):
+    """An empty file, a bare magic line, or text named .bag / .bag.active: one line."""
+    for name in ('x.bag', 'x.bag.active'):
+        bag = tmp_path / name
+        bag.write_bytes(content)
+        with pytest.raises(BagError, match='cannot read the bag') as exc:
+            open_bag(bag)
+        assert '\n' not in str(exc.value) and str(bag) in str(exc.value)
+
+
+def test_active_bag_of_a_killed_recorder_reads_whole(small_chunks, tmp_path):
+    """``rosbag record`` names the bag .bag.active until it closes it: read from the front."""
+    mcap, bags, _full = small_chunks
+    bag = tmp_path / 'run.bag.active'
+    bag.write_bytes(bags['bz2'].read_bytes())
+    unindex(bag)
+    with open_bag(bag) as b, open_bag(mcap) as a:
+        assert isinstance(b, RosbagsReader) and len(b.warnings) == 1
+        assert b.read_topic('/imu')[0].tolist() == a.read_topic('/imu')[0].tolist()

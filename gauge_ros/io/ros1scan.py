@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import bz2
 import dataclasses
+import mmap
 import struct
 from collections.abc import Iterator
 from pathlib import Path
@@ -27,6 +28,7 @@ from gauge_ros.errors import BagError
 MAGIC = b'#ROSBAG V2.0\n'
 OP_MSG, OP_BAG_HEADER, OP_INDEX, OP_CHUNK, OP_CHUNK_INFO, OP_CONNECTION = 2, 3, 4, 5, 6, 7
 _U32 = struct.Struct('<I')
+Buffer = bytes | mmap.mmap  # the bag's bytes: a mapped file, or a decompressed chunk
 
 
 @dataclasses.dataclass
@@ -71,7 +73,7 @@ def _fields(header: bytes) -> dict[str, bytes]:
     return out
 
 
-def _records(buf: bytes, pos: int) -> Iterator[tuple[dict[str, bytes], int, int]]:
+def _records(buf: Buffer, pos: int) -> Iterator[tuple[dict[str, bytes], int, int]]:
     """``(header fields, data start, data end)`` of each whole record of ``buf`` from
     ``pos``; stops at the first one that is cut short or does not parse."""
     n = len(buf)
@@ -136,13 +138,22 @@ def _inner(scan_: Scan, buf: bytes) -> None:
 
 
 def scan(path: Path) -> Scan:
-    """Read ``path`` from the front (see module doc).
+    """Read ``path`` from the front (see module doc); the file is mapped, not read whole.
 
     Raises:
         BagError: not a ROS 1 bag of format 2.0 (one line).
     """
-    buf = path.read_bytes()
-    if not buf.startswith(MAGIC):
+    with path.open('rb') as f:
+        try:
+            buf = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+        except ValueError:  # an empty file
+            raise BagError(f'{path}: not a ROS 1 bag of format 2.0') from None
+        with buf:
+            return _scan(path, buf)
+
+
+def _scan(path: Path, buf: Buffer) -> Scan:
+    if buf[: len(MAGIC)] != MAGIC:
         raise BagError(f'{path}: not a ROS 1 bag of format 2.0')
     out = Scan({}, [])
     pos = len(MAGIC)
@@ -169,7 +180,7 @@ def scan(path: Path) -> Scan:
     return out
 
 
-def _tail(out: Scan, buf: bytes, pos: int) -> None:
+def _tail(out: Scan, buf: Buffer, pos: int) -> None:
     """The whole records in a chunk cut off at the end of the file."""
     if pos + 4 > len(buf):
         return
