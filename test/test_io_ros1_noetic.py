@@ -6,7 +6,7 @@ written as MCAP by ``rosbags``; :func:`helpers.ros1_bags.write_noetic_bag` copie
 bag with the Noetic typestore (``Header.seq``, definitions and md5sums in the connection
 headers).  Both are replayed with the defaults: they agree within 1e-3 deg (issue 22; in fact
 bit for bit) and both follow MuJoCo.  A bag cut short or never indexed gives every whole
-message with a warning; one with none, or a corrupt message, gives one line.
+message with a warning, one with none is one line; a damaged message is lost alone.
 """
 
 import numpy as np
@@ -214,19 +214,25 @@ def test_torn_noetic_bag_without_a_message_is_one_line(runs, tmp_path, capsys, k
     assert len(err.strip().splitlines()) == 1, err
 
 
-def test_corrupt_message_in_a_noetic_bag_is_one_line(runs, tmp_path, capsys):
-    """A joint state whose name count is garbage (an uncompressed chunk edited in place)."""
-    seed = next(s for s, c in CASES.items() if c.compression == 'none')
-    _mcap, bag, _rec = runs(seed)
+def _corrupt_joint_state(bag, path, k):
+    """``bag`` (uncompressed chunks) with joint state ``k``'s name count set to 2^31 - 1 (the
+    uint32 after seq, stamp and the empty frame_id), edited in place."""
     data = bytearray(bag.read_bytes())
-    # the first joint state: frame_id '' (4 zero bytes), then the uint32 count of names
     with Ros1Reader(bag) as r:
         conn = next(c for c in r.connections if c.topic == '/joint_states')
-        _c, _t, raw = next(iter(r.messages(connections=[conn])))
-    at = bytes(data).index(bytes(raw))
+        raws = [raw for _c, _t, raw in r.messages(connections=[conn])]
+    at = bytes(data).index(bytes(raws[k]))
     data[at + 16 : at + 20] = (0x7FFFFFFF).to_bytes(4, 'little')
-    bad = tmp_path / 'bad.bag'
-    bad.write_bytes(bytes(data))
+    path.write_bytes(bytes(data))
+    return path
+
+
+def test_corrupt_first_message_in_a_noetic_bag_is_one_line(runs, tmp_path, capsys):
+    """The first joint state does not convert (as with a definition rosbags cannot convert):
+    one line, no traceback."""
+    seed = next(s for s, c in CASES.items() if c.compression == 'none')
+    _mcap, bag, _rec = runs(seed)
+    bad = _corrupt_joint_state(bag, tmp_path / 'bad.bag', 0)
     with pytest.raises(BagError, match='cannot read the bag') as exc:
         rp.replay(bad, progress=False)
     assert '\n' not in str(exc.value)
@@ -234,6 +240,25 @@ def test_corrupt_message_in_a_noetic_bag_is_one_line(runs, tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc != 0 and 'Traceback' not in err
     assert len(err.strip().splitlines()) == 1, err
+
+
+def test_corrupt_message_in_a_noetic_bag_loses_only_itself(runs, tmp_path):
+    """Joint state 40 damaged: it is counted undecodable, the others replay and follow MuJoCo;
+    the reader warns once."""
+    seed = next(s for s, c in CASES.items() if c.compression == 'none' and not c.imu)
+    mcap, bag, rec = runs(seed)
+    bad = _corrupt_joint_state(bag, tmp_path / 'bad.bag', 40)
+    with open_bag(bad) as r:
+        _t, datas = r.read_topic('/joint_states')
+        assert [i for i, d in enumerate(datas) if d == b''] == [40]
+        (warning,) = r.warnings
+        assert 'topic /joint_states' in warning and '\n' not in warning
+    res = rp.replay(bad, progress=False)
+    ref = rp.replay(mcap, progress=False)
+    assert res.skipped.get('undecodable') == 1
+    assert res.stamp_ns.tolist() == [s for i, s in enumerate(ref.stamp_ns) if i != 40]
+    keep = np.arange(len(rec.t)) != 40
+    assert rp.quaternion_angle_deg(res.quaternion, _truth(rec)[keep]).max() < TRUTH_DEG
 
 
 @pytest.mark.parametrize('content', [b'', b'#ROSBAG V2.0\n', b'not a bag at all\n' * 100])

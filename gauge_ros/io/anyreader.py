@@ -119,6 +119,8 @@ class RosbagsReader(BagReader):
         self._any: Any = None
         self._scanned: list[tuple[str, str, int, bytes]] | None = None
         self._closed = False
+        self._converted: set[str] = set()  # ROS 1 topics with a message converted to CDR
+        self._damaged: dict[str, int] = {}  # ROS 1 topic -> messages that did not convert
         if not self.path.exists():
             raise BagError(f'{self.path}: no such file or directory')
         src = self.path
@@ -259,10 +261,9 @@ class RosbagsReader(BagReader):
         ]
         if not conns:
             return
-        typestore = self._convert
         try:
             for c, t, raw in self._any.messages(connections=conns):
-                data = bytes(typestore.ros1_to_cdr(raw, c.msgtype) if self._ros1 else raw)
+                data = self._to_cdr(c.topic, c.msgtype, raw) if self._ros1 else bytes(raw)
                 yield c.topic, c.msgtype, int(t), data
         except BagError:
             raise
@@ -271,14 +272,29 @@ class RosbagsReader(BagReader):
 
     def _raw_scanned(self, wanted: set[str] | None) -> Iterator[tuple[str, str, int, bytes]]:
         """:meth:`_raw` of a bag read by :meth:`_open_scan`."""
-        typestore = self._convert
         for topic, msgtype, t, raw in self._scanned or ():
             if wanted is None or topic in wanted:
-                try:
-                    data = bytes(typestore.ros1_to_cdr(raw, msgtype))
-                except Exception as exc:  # rosbags' SerdeError, struct.error
-                    raise BagError(f'{self.path}: cannot read the bag ({_one_line(exc)})') from None
-                yield topic, msgtype, t, data
+                yield topic, msgtype, t, self._to_cdr(topic, msgtype, raw)
+
+    def _to_cdr(self, topic: str, msgtype: str, raw: Any) -> bytes:
+        """One ROS 1 message as CDR.  One that does not convert after others of its topic did
+        (a damaged message) is passed on as empty bytes, which no CDR parser reads (the
+        replay counts it ``undecodable``), with one warning per topic; one that fails before
+        any of its topic converted (a definition ``rosbags`` cannot convert) is a BagError."""
+        try:
+            data = bytes(self._convert.ros1_to_cdr(raw, msgtype))
+        except Exception as exc:  # rosbags' SerdeError, struct.error
+            if topic not in self._converted:
+                raise BagError(f'{self.path}: cannot read the bag ({_one_line(exc)})') from None
+            if topic not in self._damaged:
+                self.warnings.append(
+                    f'{self.path}: topic {topic}: a message does not convert from ROS 1 '
+                    f'({_one_line(exc)}); passed on as empty bytes'
+                )
+            self._damaged[topic] = self._damaged.get(topic, 0) + 1
+            return b''
+        self._converted.add(topic)
+        return data
 
     def batches(
         self, topics: str | Iterable[str] | None = None, size: int = 0
