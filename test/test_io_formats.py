@@ -81,7 +81,7 @@ def _records(bag):
 
 
 def _latched_qos(topic):
-    """rosbags' QoS offer for the latched robot_description (others: none recorded)."""
+    """The QoS offer, as rosbags takes it, of the latched robot_description (others: none)."""
     if topic != '/robot_description':
         return []
     zero = ri.QosTime(0, 0)
@@ -116,6 +116,7 @@ def _write_rosbag2(
 
 @pytest.fixture(scope='module')
 def reference(mcap_bag):
+    """The MCAP bag's default replay (the spine motion turns the body)."""
     res = rp.replay(mcap_bag, progress=False)
     angle = np.degrees(2 * np.arccos(np.clip(np.abs(res.quaternion[:, 0]), 0, 1)))
     assert angle.max() > 1.0  # the spine motion turns the body: a comparison that can fail
@@ -124,6 +125,7 @@ def reference(mcap_bag):
 
 @pytest.fixture(scope='module')
 def bags(mcap_bag):
+    """Format name -> the MCAP bag copied by rosbags into that format."""
     d = mcap_bag.parent
     return {
         'db3-v8-humble': _write_rosbag2(mcap_bag, d / 'db3v8', 8, defs=False),
@@ -153,6 +155,7 @@ FORMATS = [
 
 @pytest.mark.parametrize('fmt', FORMATS)
 def test_latched_topic_offers_transient_local(bags, fmt):
+    """The latched robot_description offers transient_local; joint_states offers none."""
     with open_bag(bags[fmt]) as r:
         (offer,) = r.topics['/robot_description'].offered_qos_profiles
         assert offer['durability'] == 'transient_local'
@@ -160,6 +163,7 @@ def test_latched_topic_offers_transient_local(bags, fmt):
 
 
 def test_open_bag_picks_the_reader(mcap_bag, bags):
+    """MCAP: our reader (directory or file); every other format: RosbagsReader."""
     assert type(open_bag(mcap_bag)) is BagReader
     assert type(open_bag(next(mcap_bag.glob('*.mcap')))) is BagReader
     for name in FORMATS:
@@ -195,6 +199,7 @@ def test_same_messages(mcap_bag, bags, fmt):
 
 @pytest.mark.parametrize('fmt', FORMATS)
 def test_replay_equals_mcap_replay(reference, bags, fmt):
+    """The default replay of each format equals the MCAP bag's, bit for bit."""
     res = rp.replay(bags[fmt], progress=False)
     np.testing.assert_array_equal(res.quaternion, reference.quaternion)
     np.testing.assert_array_equal(res.stamp_ns, reference.stamp_ns)
@@ -220,6 +225,7 @@ def _truncate(path, keep):
 
 @pytest.mark.parametrize('keep', [0.5, 0.02])
 def test_truncated_db3_is_one_line(bags, tmp_path, capsys, keep):
+    """A .db3 cut short: BagError naming the bag, and one line from the CLI."""
     bag = tmp_path / 'torn'
     shutil.copytree(bags['db3-v9'], bag)
     (db3,) = bag.glob('*.db3')
@@ -263,6 +269,7 @@ def test_truncated_ros1_bag_replays_what_is_there_or_is_one_line(bags, tmp_path,
 
 
 def test_loose_db3_without_metadata_is_one_line(bags, tmp_path):
+    """A .db3 away from its metadata.yaml is one line; inside its directory it reads."""
     (db3,) = bags['db3-v9'].glob('*.db3')
     loose = tmp_path / 'loose.db3'
     loose.write_bytes(db3.read_bytes())
@@ -273,6 +280,7 @@ def test_loose_db3_without_metadata_is_one_line(bags, tmp_path):
 
 
 def test_fleet_finds_db3_dirs_and_bag_files(bags, tmp_path):
+    """The fleet replay finds .db3 bag directories and ROS 1 .bag files."""
     root = tmp_path / 'fleet'
     root.mkdir()
     shutil.copytree(bags['db3-v8-humble'], root / 'a_db3')
@@ -327,6 +335,7 @@ def test_play_publishes_every_joint_state_in_order(ros_context, bags, fmt):
 
 
 def test_play_torn_db3_is_one_line(bags, tmp_path):
+    """``gauge-ros play`` of a torn .db3: exit 1 and one line, no traceback."""
     bag = tmp_path / 'torn'
     shutil.copytree(bags['db3-v9'], bag)
     (db3,) = bag.glob('*.db3')
