@@ -1,9 +1,12 @@
 """Replay reads every bag format: the same messages -- robot_description (the falling cat's
 URDF), measured joint_states of a synthetic spine motion and sim/ground_truth -- written to
-MCAP with our writer, then copied with rosbags' own writers (a third-party implementation) to
-rosbag2 sqlite3 (version 8, no message definitions, as Humble writes it; and version 9),
-compressed rosbag2 (zstd, file and message mode) and a ROS 1 bag (ROS 1 serialization); the
-replay of each must equal the MCAP replay exactly.  Broken .db3 / .bag files give one line."""
+MCAP with our writer, then copied with rosbags' own writers (a third-party implementation),
+each with its distribution's typestore: rosbag2 sqlite3 (version 8, no message definitions, as
+Humble writes it; version 9 with Humble's and with Kilted's definitions), compressed rosbag2
+(zstd, file and message mode; Humble), MCAP storage zstd-compressed with Kilted's definitions,
+and a ROS 1 bag as Noetic's rosbag writes it (Noetic typestore: Header.seq, the ROS 1
+definitions in the connection headers; :mod:`helpers.ros1_bags`); the replay of each must
+equal the MCAP replay exactly.  Broken .db3 / .bag files give one line."""
 
 import shutil
 import sqlite3
@@ -14,11 +17,11 @@ import time
 import numpy as np
 import pytest
 import rclpy
+from helpers.ros1_bags import write_noetic_bag
 from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosbags import interfaces as ri
-from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin
 from rosbags.rosbag2 import Writer as Rosbag2Writer
 from rosbags.typesys import Stores, get_typestore
@@ -78,7 +81,7 @@ def _records(bag):
 
 
 def _latched_qos(topic):
-    """rosbags' QoS offer for the latched robot_description (others: none recorded)."""
+    """The QoS offer, as rosbags takes it, of the latched robot_description (others: none)."""
     if topic != '/robot_description':
         return []
     zero = ri.QosTime(0, 0)
@@ -87,8 +90,10 @@ def _latched_qos(topic):
     return [ri.Qos(keep, 1, reliable, latched, zero, zero, auto, zero, False)]
 
 
-def _write_rosbag2(src, dst, version, storage='sqlite3', compression=None, defs=True):
-    store = get_typestore(Stores.ROS2_HUMBLE)
+def _write_rosbag2(
+    src, dst, version, storage='sqlite3', compression=None, defs=True, distro='HUMBLE'
+):
+    store = get_typestore(getattr(Stores, f'ROS2_{distro}'))
     topics, records = _records(src)
     plugin = StoragePlugin.SQLITE3 if storage == 'sqlite3' else StoragePlugin.MCAP
     w = Rosbag2Writer(dst, version=version, storage_plugin=plugin)
@@ -109,21 +114,9 @@ def _write_rosbag2(src, dst, version, storage='sqlite3', compression=None, defs=
     return dst
 
 
-def _write_ros1(src, dst):
-    store = get_typestore(Stores.ROS2_HUMBLE)  # ROS 1 wire format from the same field defs
-    topics, records = _records(src)
-    with Ros1Writer(dst) as w:
-        conns = {
-            n: w.add_connection(n, t.type, typestore=store, latching=int(n == '/robot_description'))
-            for n, t in topics.items()
-        }
-        for r in records:
-            w.write(conns[r.topic], r.log_time, bytes(store.cdr_to_ros1(r.data, r.msgtype)))
-    return dst
-
-
 @pytest.fixture(scope='module')
 def reference(mcap_bag):
+    """The MCAP bag's default replay (the spine motion turns the body)."""
     res = rp.replay(mcap_bag, progress=False)
     angle = np.degrees(2 * np.arccos(np.clip(np.abs(res.quaternion[:, 0]), 0, 1)))
     assert angle.max() > 1.0  # the spine motion turns the body: a comparison that can fail
@@ -132,24 +125,37 @@ def reference(mcap_bag):
 
 @pytest.fixture(scope='module')
 def bags(mcap_bag):
+    """Format name -> the MCAP bag copied by rosbags into that format."""
     d = mcap_bag.parent
     return {
         'db3-v8-humble': _write_rosbag2(mcap_bag, d / 'db3v8', 8, defs=False),
         'db3-v9': _write_rosbag2(mcap_bag, d / 'db3v9', 9),
+        'db3-v9-kilted': _write_rosbag2(mcap_bag, d / 'db3v9k', 9, distro='KILTED'),
         'zstd-file': _write_rosbag2(mcap_bag, d / 'zfile', 9, compression='FILE'),
         'zstd-message': _write_rosbag2(mcap_bag, d / 'zmsg', 9, compression='MESSAGE'),
-        'mcap-zstd-file': _write_rosbag2(
-            mcap_bag, d / 'mzfile', 9, storage='mcap', compression='FILE'
+        'mcap-zstd-file-kilted': _write_rosbag2(
+            mcap_bag, d / 'mzfile', 9, storage='mcap', compression='FILE', distro='KILTED'
         ),
-        'ros1': _write_ros1(mcap_bag, d / 'cat.bag'),
+        'ros1': write_noetic_bag(mcap_bag, d / 'cat.bag'),
+        'ros1-bz2': write_noetic_bag(mcap_bag, d / 'cat_bz2.bag', compression='bz2'),
     }
 
 
-FORMATS = ['db3-v8-humble', 'db3-v9', 'zstd-file', 'zstd-message', 'mcap-zstd-file', 'ros1']
+FORMATS = [
+    'db3-v8-humble',
+    'db3-v9',
+    'db3-v9-kilted',
+    'zstd-file',
+    'zstd-message',
+    'mcap-zstd-file-kilted',
+    'ros1',
+    'ros1-bz2',
+]
 
 
 @pytest.mark.parametrize('fmt', FORMATS)
 def test_latched_topic_offers_transient_local(bags, fmt):
+    """The latched robot_description offers transient_local; joint_states offers none."""
     with open_bag(bags[fmt]) as r:
         (offer,) = r.topics['/robot_description'].offered_qos_profiles
         assert offer['durability'] == 'transient_local'
@@ -157,6 +163,7 @@ def test_latched_topic_offers_transient_local(bags, fmt):
 
 
 def test_open_bag_picks_the_reader(mcap_bag, bags):
+    """MCAP: our reader (directory or file); every other format: RosbagsReader."""
     assert type(open_bag(mcap_bag)) is BagReader
     assert type(open_bag(next(mcap_bag.glob('*.mcap')))) is BagReader
     for name in FORMATS:
@@ -180,10 +187,11 @@ def test_same_messages(mcap_bag, bags, fmt):
     ]
     js = [m for m in ref if m.topic == '/joint_states']
     assert t.tolist() == [m.log_time for m in js]
-    if fmt != 'ros1':
+    if not fmt.startswith('ros1'):
         assert [g.data for g in got] == [m.data for m in ref]
         assert datas == [m.data for m in js]
-    else:  # rclpy leaves CDR padding bytes undefined, rosbags writes zeros: compare messages
+    else:  # rclpy leaves CDR padding bytes undefined, rosbags writes zeros (and the ROS 1
+        # bag has Header.seq, which its CDR lacks): compare messages
         for g, m in zip(got, ref, strict=True):
             assert deserialize(g.data, g.msgtype) == deserialize(m.data, m.msgtype)
         assert len(datas) == len(js)
@@ -191,6 +199,7 @@ def test_same_messages(mcap_bag, bags, fmt):
 
 @pytest.mark.parametrize('fmt', FORMATS)
 def test_replay_equals_mcap_replay(reference, bags, fmt):
+    """The default replay of each format equals the MCAP bag's, bit for bit."""
     res = rp.replay(bags[fmt], progress=False)
     np.testing.assert_array_equal(res.quaternion, reference.quaternion)
     np.testing.assert_array_equal(res.stamp_ns, reference.stamp_ns)
@@ -216,6 +225,7 @@ def _truncate(path, keep):
 
 @pytest.mark.parametrize('keep', [0.5, 0.02])
 def test_truncated_db3_is_one_line(bags, tmp_path, capsys, keep):
+    """A .db3 cut short: BagError naming the bag, and one line from the CLI."""
     bag = tmp_path / 'torn'
     shutil.copytree(bags['db3-v9'], bag)
     (db3,) = bag.glob('*.db3')
@@ -230,18 +240,36 @@ def test_truncated_db3_is_one_line(bags, tmp_path, capsys, keep):
     assert 'Traceback' not in err
 
 
-def test_truncated_ros1_bag_is_one_line(bags, tmp_path, capsys):
+@pytest.mark.parametrize('fmt', ['ros1', 'ros1-bz2'])
+def test_truncated_ros1_bag_replays_what_is_there_or_is_one_line(bags, tmp_path, capsys, fmt):
+    """Cut at 50 %: the joint states that are whole replay, with the warning in one line (the
+    cat's bag is one chunk, whose bz2 block does not decompress cut off: one line, rc 1);
+    cut at 2 %: no whole message, one line."""
     bag = tmp_path / 'torn.bag'
-    bag.write_bytes(bags['ros1'].read_bytes())
+    bag.write_bytes(bags[fmt].read_bytes())
     _truncate(bag, 0.5)
-    rc = cli.main(['replay', str(bag), '--csv', str(tmp_path / 'out.csv')])
+    out = tmp_path / 'out.csv'
+    rc = cli.main(['replay', str(bag), '--csv', str(out)])
+    err = capsys.readouterr().err
+    assert 'Traceback' not in err
+    if fmt == 'ros1':
+        assert rc == 0, err
+        assert any('without a usable index' in line for line in err.splitlines()), err
+        rows = out.read_text().splitlines()
+        assert N // 4 < len(rows) - 1 < N
+    else:
+        assert rc != 0
+        assert len(err.strip().splitlines()) == 1, err
+    _truncate(bag, 0.04)
+    rc = cli.main(['replay', str(bag), '--csv', str(out)])
     err = capsys.readouterr().err
     assert rc != 0
     assert len(err.strip().splitlines()) == 1, err
-    assert 'Traceback' not in err
+    assert 'Traceback' not in err and 'cannot read the bag' in err
 
 
 def test_loose_db3_without_metadata_is_one_line(bags, tmp_path):
+    """A .db3 away from its metadata.yaml is one line; inside its directory it reads."""
     (db3,) = bags['db3-v9'].glob('*.db3')
     loose = tmp_path / 'loose.db3'
     loose.write_bytes(db3.read_bytes())
@@ -252,6 +280,7 @@ def test_loose_db3_without_metadata_is_one_line(bags, tmp_path):
 
 
 def test_fleet_finds_db3_dirs_and_bag_files(bags, tmp_path):
+    """The fleet replay finds .db3 bag directories and ROS 1 .bag files."""
     root = tmp_path / 'fleet'
     root.mkdir()
     shutil.copytree(bags['db3-v8-humble'], root / 'a_db3')
@@ -306,6 +335,7 @@ def test_play_publishes_every_joint_state_in_order(ros_context, bags, fmt):
 
 
 def test_play_torn_db3_is_one_line(bags, tmp_path):
+    """``gauge-ros play`` of a torn .db3: exit 1 and one line, no traceback."""
     bag = tmp_path / 'torn'
     shutil.copytree(bags['db3-v9'], bag)
     (db3,) = bag.glob('*.db3')
