@@ -316,7 +316,7 @@ def main() -> None:
         out.append(('fleet/jobs1', _fleet([bags / n for n in names], tmpd / 'fleet')))
         out += _format_cases(bags, tmpd)
     for k, v in out:
-        print(k, v)  # noqa: T201 - the fingerprint is this script's output
+        print(k, v)  # the fingerprint is this script's output
 
 
 if __name__ == '__main__':
