@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_model_crosscheck import TELESCOPE
+from helpers.robots import TELESCOPE
 
 from gauge_ros.errors import BadInputError, DegenerateInertiaError
 from gauge_ros.gauge import so3

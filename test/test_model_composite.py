@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_model_crosscheck import TELESCOPE
+from helpers.robots import TELESCOPE
 
 from gauge_ros.model import FreeFloatingModel, resolve_robot
 from gauge_ros.model.composite import CompositeKernel

@@ -4,6 +4,7 @@ against the URDF text, Pinocchio's reading of it and closed forms (momentum, mas
 
 import numpy as np
 import pytest
+from helpers.robots import urdf_text
 
 from gauge_ros.errors import BadInputError
 from gauge_ros.gauge import so3
@@ -11,14 +12,10 @@ from gauge_ros.model import FreeFloatingModel, resolve_robot
 from gauge_ros.sim import FreeFloatingSim, circle_loop
 
 
-def _xml(name):
-    return resolve_robot(name).read_text()
-
-
 def test_urdf_effort_damping_friction_are_kept():
     """hextilt: <limit effort> 1, 1, 0.3, 0.3, 0.3 N m and <dynamics damping=0.1 friction=0.1>
     (URDF text), as Pinocchio reads them too."""
-    sim = FreeFloatingSim(_xml('hextilt'))
+    sim = FreeFloatingSim(urdf_text('hextilt'))
     m = FreeFloatingModel.from_urdf_file(resolve_robot('hextilt'))
     np.testing.assert_array_equal(sim.effort_limit, [1.0, 1.0, 0.3, 0.3, 0.3])
     np.testing.assert_array_equal(sim.joint_damping, 0.1)
@@ -26,11 +23,13 @@ def test_urdf_effort_damping_friction_are_kept():
     np.testing.assert_array_equal(m.effort_limit, sim.effort_limit)
     np.testing.assert_array_equal(m.joint_damping, sim.joint_damping)
     np.testing.assert_array_equal(m.joint_friction, sim.joint_friction)
-    ideal = FreeFloatingSim(_xml('hextilt'), effort_limits=False, joint_damping=0, joint_friction=0)
+    ideal = FreeFloatingSim(
+        urdf_text('hextilt'), effort_limits=False, joint_damping=0, joint_friction=0
+    )
     assert np.all(np.isinf(ideal.effort_limit))
     assert not ideal.joint_damping.any() and not ideal.joint_friction.any()
     with pytest.raises(BadInputError, match='joint_damping'):
-        FreeFloatingSim(_xml('hextilt'), joint_damping=-1.0)
+        FreeFloatingSim(urdf_text('hextilt'), joint_damping=-1.0)
 
 
 def test_effort_clamp_bounds_the_servo_torque():
@@ -40,7 +39,7 @@ def test_effort_clamp_bounds_the_servo_torque():
     traj_args = dict(amplitude=0.8, period=2.0, loops=1)
     peak = {}
     for clamp in (False, True):
-        sim = FreeFloatingSim(_xml('satellite_arm'), effort_limits=clamp)
+        sim = FreeFloatingSim(urdf_text('satellite_arm'), effort_limits=clamp)
         traj = circle_loop(
             sim.joint_names, 'arm_joint1', 'arm_joint2', q0=sim.joint_positions(), **traj_args
         )
@@ -65,7 +64,7 @@ def test_friction_holds_a_joint_against_small_torques():
     """Coulomb friction 0.1 N m (URDF): with the servos off, a joint spun up slowly stops
     (frictionloss), while without friction and damping it keeps its speed."""
     for friction, stops in ((None, True), (0.0, False)):
-        sim = FreeFloatingSim(_xml('hextilt'), joint_friction=friction, joint_damping=0.0)
+        sim = FreeFloatingSim(urdf_text('hextilt'), joint_friction=friction, joint_damping=0.0)
         qd = np.zeros(sim.num_joints)
         qd[0] = 0.05
         sim.reset(sim.joint_positions(), qd)
@@ -78,7 +77,7 @@ def test_friction_holds_a_joint_against_small_torques():
 def test_payload_adds_mass_at_the_point():
     """payload=(link, m, p): total mass +m, CoM moves by m (x_p - c) / (M + m) (closed form
     from the link pose), the URDF text is unchanged, bad payloads are one-line errors."""
-    xml = _xml('hextilt')
+    xml = urdf_text('hextilt')
     link = 'flying_arm_5__link_5'
     plain = FreeFloatingSim(xml)
     loaded = FreeFloatingSim(xml, payload=(link, 0.2, (0.0, 0.0, 0.1)))

@@ -5,17 +5,14 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 import pytest
+from helpers.robots import urdf_text
 
 from gauge_ros.errors import BadInputError, GaugeRosError, ModelError, UnknownJointError
-from gauge_ros.model import FreeFloatingModel, resolve_robot
+from gauge_ros.model import FreeFloatingModel
 from gauge_ros.sim import FreeFloatingSim, circle_loop, strip_urdf, urdf_joint_order
 from gauge_ros.trajectory import JointTrajectory
 
 ROBOTS = ['falling_cat', 'planar_three_link', 'satellite_arm', 'drone_arm', 'solo12']
-
-
-def _xml(name):
-    return resolve_robot(name).read_text()
 
 
 def _random_q(sim, rng):
@@ -29,7 +26,7 @@ def _random_q(sim, rng):
 def test_mujoco_model_matches_pinocchio(robot):
     """Joint order, total mass, CoM, I^S and every link frame agree with Pinocchio's reading of
     the same URDF (two independent URDF parsers and rigid-body libraries)."""
-    xml = _xml(robot)
+    xml = urdf_text(robot)
     sim = FreeFloatingSim(xml)
     model = FreeFloatingModel.from_urdf_string(xml)
     assert sim.joint_names == model.joint_names
@@ -97,7 +94,7 @@ def test_joint_order_rule_depth_first_children_sorted():
 
 
 def test_physics_options_are_what_the_model_assumes():
-    sim = FreeFloatingSim(_xml('satellite_arm'))
+    sim = FreeFloatingSim(urdf_text('satellite_arm'))
     m = sim.model
 
     assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
@@ -148,7 +145,7 @@ def test_reaction_wheel_closed_form():
 # --------------------------------------------------------------------------- conservation
 @pytest.mark.parametrize('omega0', [None, (0.3, -0.2, 0.5)])
 def test_momentum_conserved_while_servos_drive_a_loop(omega0):
-    sim = FreeFloatingSim(_xml('drone_arm'), base_angular_velocity=omega0)
+    sim = FreeFloatingSim(urdf_text('drone_arm'), base_angular_velocity=omega0)
     a, b = sim.joint_names[:2]
     traj = circle_loop(
         sim.joint_names, a, b, amplitude=0.5, period=1.0, loops=2, q0=sim.joint_positions()
@@ -189,7 +186,7 @@ def sim_locked0(sim, omega0):
 def test_angular_momentum_accessor_against_independent_sum():
     """subtree_angmom vs sum over bodies of m (x-c) x v + R_b I_b R_b^T w_b (MuJoCo's body
     velocities) and vs the base rows of M qvel (momentum conjugate to the base rotation)."""
-    sim = FreeFloatingSim(_xml('satellite_arm'))
+    sim = FreeFloatingSim(urdf_text('satellite_arm'))
     rng = np.random.default_rng(3)
     sim.reset(
         _random_q(sim, rng),
@@ -226,7 +223,7 @@ def test_angular_momentum_accessor_against_independent_sum():
 def test_passive_energy_and_momentum_conserved():
     """Servos off, joints thrown with random velocities, no limits: RK4 keeps the kinetic energy
     and the momentum (both exact invariants of the free system)."""
-    sim = FreeFloatingSim(_xml('satellite_arm'), joint_limits=False)
+    sim = FreeFloatingSim(urdf_text('satellite_arm'), joint_limits=False)
     rng = np.random.default_rng(11)
     sim.reset(
         _random_q(sim, rng),
@@ -243,7 +240,7 @@ def test_passive_energy_and_momentum_conserved():
 
 
 def test_zero_momentum_reset_with_joint_velocities():
-    sim = FreeFloatingSim(_xml('falling_cat'))
+    sim = FreeFloatingSim(urdf_text('falling_cat'))
     sim.reset(qdot0=[1.0, -2.0])
     assert np.abs(sim.angular_momentum()).max() < 1e-12
     assert np.abs(sim.linear_momentum()).max() < 1e-12
@@ -255,7 +252,7 @@ def test_trajectory_tracking_and_hold():
     # the honest sim (servos clamped at the URDF effort, damping and friction kept): at a 4 s
     # period the loop needs about a quarter of the 167 N m the 2 s loop needs at arm_joint2
     # (URDF limit 100 N m); test_effort_clamp_bounds_the_servo_torque runs the 2 s loop clamped
-    sim = FreeFloatingSim(_xml('satellite_arm'))
+    sim = FreeFloatingSim(urdf_text('satellite_arm'))
     traj = circle_loop(
         sim.joint_names,
         'arm_joint1',
@@ -270,7 +267,7 @@ def test_trajectory_tracking_and_hold():
     q_ref, _ = traj.sample(rec.t)
     err_ff = np.abs(rec.q - q_ref).max()
     # PD alone (no inverse-dynamics feedforward) lags more; both are bounded
-    sim_pd = FreeFloatingSim(_xml('satellite_arm'), feedforward='none')
+    sim_pd = FreeFloatingSim(urdf_text('satellite_arm'), feedforward='none')
     sim_pd.set_trajectory(traj)
     rec_pd = sim_pd.record(traj.duration, rate_hz=100.0)
     err_pd = np.abs(rec_pd.q - q_ref).max()
@@ -290,7 +287,7 @@ def test_trajectory_tracking_and_hold():
 
 
 def test_servo_gains_from_apparent_inertia():
-    sim = FreeFloatingSim(_xml('falling_cat'), servo_frequency=10.0, servo_damping_ratio=0.7)
+    sim = FreeFloatingSim(urdf_text('falling_cat'), servo_frequency=10.0, servo_damping_ratio=0.7)
 
     M = np.zeros((sim.model.nv, sim.model.nv))
     mujoco.mj_fullM(sim.model, sim.data, M)
@@ -301,7 +298,7 @@ def test_servo_gains_from_apparent_inertia():
     np.testing.assert_allclose(sim.kp, m_app * wn**2)
     np.testing.assert_allclose(sim.kd, 2 * 0.7 * m_app * wn)
     # step response of the PD alone has the designed natural frequency: settle time ~ 4/(zeta wn)
-    sim2 = FreeFloatingSim(_xml('falling_cat'), servo_frequency=10.0, feedforward='none')
+    sim2 = FreeFloatingSim(urdf_text('falling_cat'), servo_frequency=10.0, feedforward='none')
     sim2.set_joint_targets([0.01, 0.0])
     sim2.run_until(0.1)
     x1 = sim2.joint_positions()[0]
@@ -316,7 +313,7 @@ def test_servo_gains_from_apparent_inertia():
 def test_servo_modes_bounded_in_every_configuration(robot):
     """With kp_i = wn^2 / (M^-1)_ii the fastest servo mode is <= sqrt(n) wn, also where the
     joint-space inertia is near singular (straight arm: aligned joint axes)."""
-    sim = FreeFloatingSim(_xml(robot))
+    sim = FreeFloatingSim(urdf_text(robot))
     n, wn = sim.num_joints, 2 * np.pi * 20.0
     rng = np.random.default_rng(5)
     configs = [np.zeros(n), np.full(n, 1e-3)] + [_random_q(sim, rng) for _ in range(4)]
@@ -334,7 +331,7 @@ def test_servo_modes_bounded_in_every_configuration(robot):
 
 def test_divergence_raises_instead_of_silently_resetting():
     # wn dt = 6.3: unstable (unclamped: the effort limit would bound the blow-up)
-    sim = FreeFloatingSim(_xml('falling_cat'), servo_frequency=5000.0, effort_limits=False)
+    sim = FreeFloatingSim(urdf_text('falling_cat'), servo_frequency=5000.0, effort_limits=False)
     sim.set_joint_targets([0.5, 0.5])
     with pytest.raises(BadInputError, match='diverged'):
         sim.run_until(0.05)
@@ -344,7 +341,7 @@ def test_divergence_raises_instead_of_silently_resetting():
 @pytest.mark.parametrize('gravity', [(0.0, 0.0, 0.0), (0.0, 0.0, -9.81)])
 def test_imu_reads_body_rate_and_specific_force(gravity):
     sim = FreeFloatingSim(
-        _xml('drone_arm'), gravity=gravity, base_angular_velocity=[0.4, -0.3, 0.6]
+        urdf_text('drone_arm'), gravity=gravity, base_angular_velocity=[0.4, -0.3, 0.6]
     )
     a, b = sim.joint_names[:2]
     sim.set_trajectory(circle_loop(sim.joint_names, a, b, amplitude=0.4, period=1.0, loops=1))
@@ -367,7 +364,7 @@ def test_imu_reads_body_rate_and_specific_force(gravity):
 
 # --------------------------------------------------------------------------- other robots, input
 def test_solo12_loads_without_meshes_and_runs():
-    xml = _xml('solo12')
+    xml = urdf_text('solo12')
     assert 'package://' in xml and '.stl' in xml.lower()  # the original refers to meshes
     sim = FreeFloatingSim(xml)
     assert sim.num_joints == 12 and sim.model.nmesh == 0
@@ -384,7 +381,7 @@ def test_solo12_loads_without_meshes_and_runs():
 
 def test_world_root_link_urdf_floats():
     """Fixed-base descriptions (root link named 'world', as ur5's) float too."""
-    xml = _xml('ur5')
+    xml = urdf_text('ur5')
     sim = FreeFloatingSim(xml)
     model = FreeFloatingModel.from_urdf_string(xml)
     assert sim.root_link == 'world' and 'world' in sim.body_names
@@ -427,13 +424,13 @@ def test_bad_urdf_is_one_line_model_error(xml, err, needle):
 
 
 def test_xml_declaration_and_leading_whitespace_accepted():
-    xml = _xml('falling_cat')
+    xml = urdf_text('falling_cat')
     assert xml.lstrip().startswith('<?xml')
     assert FreeFloatingSim('\n  ' + xml + '\n').joint_names == ['spine_pitch', 'spine_yaw']
 
 
 def test_bad_inputs():
-    sim = FreeFloatingSim(_xml('falling_cat'))
+    sim = FreeFloatingSim(urdf_text('falling_cat'))
     with pytest.raises(UnknownJointError):
         sim.set_trajectory(JointTrajectory(['nope'], [0.0], [[0.0]]))
     with pytest.raises(UnknownJointError):
@@ -445,17 +442,17 @@ def test_bad_inputs():
     with pytest.raises(BadInputError):
         sim.record(0.1, rate_hz=3000.0)  # 1/3000 s is not a whole number of steps
     with pytest.raises(BadInputError):
-        FreeFloatingSim(_xml('falling_cat'), timestep=0.0)
+        FreeFloatingSim(urdf_text('falling_cat'), timestep=0.0)
     with pytest.raises(BadInputError):
-        FreeFloatingSim(_xml('falling_cat'), gravity=(0, 0))
+        FreeFloatingSim(urdf_text('falling_cat'), gravity=(0, 0))
     with pytest.raises(BadInputError):
-        FreeFloatingSim(_xml('falling_cat'), integrator='leapfrog')
+        FreeFloatingSim(urdf_text('falling_cat'), integrator='leapfrog')
     with pytest.raises(GaugeRosError):
         sim.set_trajectory('not a trajectory')
 
 
 def test_run_until_callbacks_and_time_grid():
-    sim = FreeFloatingSim(_xml('falling_cat'))
+    sim = FreeFloatingSim(urdf_text('falling_cat'))
     seen = []
     sim.run_until(0.1, callback=lambda s: seen.append(s.time), callback_every=0.002)
     assert len(seen) == 50
