@@ -7,60 +7,13 @@ import os
 
 import numpy as np
 import pytest
+from helpers.joint_bags import DT, T0, falling_cat, make_bag, motion
 from mcap.reader import make_reader
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from gauge_ros import cli
 from gauge_ros.io import BagWriter
-from gauge_ros.io import qos as qosmod
-from gauge_ros.model import FreeFloatingModel, resolve_robot
-
-T0 = 1_700_000_000_000_000_000
-DT = 2_000_000
-
-
-def _model():
-    xml = resolve_robot('falling_cat').read_text()
-    return xml, FreeFloatingModel.from_urdf_string(xml)
-
-
-def _motion(model, k):
-    t = k * DT * 1e-9
-    n = model.n
-    q = model.neutral() + 0.3 * np.sin(2 * np.pi * 0.8 * t + np.arange(n))
-    qd = 0.3 * 2 * np.pi * 0.8 * np.cos(2 * np.pi * 0.8 * t + np.arange(n))
-    return q, qd
-
-
-def make_bag(
-    path, n=300, description='good', tamper=None, topic='/joint_states', chunk_size=768 * 1024
-):
-    """A synthetic log; ``tamper(k, msg) -> msg | None`` edits or drops message k."""
-    xml, model = _model()
-    with BagWriter(path, chunk_size=chunk_size) as w:
-        if description is not None:
-            w.add_topic(
-                '/robot_description',
-                'std_msgs/msg/String',
-                qos_profiles=[qosmod.default_profile(durability='transient_local')],
-            )
-            w.write_message(
-                '/robot_description',
-                String(data=xml if description == 'good' else description),
-                T0 - 1,
-            )
-        w.add_topic(topic, 'sensor_msgs/msg/JointState')
-        for k in range(n):
-            q, qd = _motion(model, k)
-            m = JointState(name=list(model.joint_names), position=q.tolist(), velocity=qd.tolist())
-            m.header.stamp.sec, m.header.stamp.nanosec = divmod(T0 + k * DT, 10**9)
-            if tamper is not None:
-                m = tamper(k, m)
-                if m is None:
-                    continue
-            w.write_message(topic, m, T0 + k * DT + 1000)
-    return path
 
 
 def _run(capsys, *args):
@@ -229,13 +182,13 @@ def test_duplicate_and_out_of_order_stamps(tmp_path, capsys):
     assert len(rows) == 288 and np.all(np.diff(rows[:, 0]) > 0)
 
     # messages logged out of stamp order: sorted by stamp, counted in a warning
-    xml, model = _model()
+    xml, model = falling_cat()
     swapped = tmp_path / 'swap'
     with BagWriter(swapped) as w:
         w.write_message('/robot_description', String(data=xml), T0 - 1)
         for k in range(300):
             j = k + 1 if k % 20 == 5 else (k - 1 if k % 20 == 6 else k)
-            q, qd = _motion(model, j)
+            q, qd = motion(model, j)
             m = JointState(name=list(model.joint_names), position=q.tolist(), velocity=qd.tolist())
             m.header.stamp.sec, m.header.stamp.nanosec = divmod(T0 + j * DT, 10**9)
             w.write_message('/joint_states', m, T0 + k * DT + 1000)
@@ -249,13 +202,13 @@ def test_duplicate_and_out_of_order_stamps(tmp_path, capsys):
 def test_joints_split_over_two_messages(tmp_path, capsys):
     """A robot that publishes its joints in two messages per stamp gives the clean answer."""
     clean = _clean(tmp_path, capsys)
-    xml, model = _model()
+    xml, model = falling_cat()
     names = list(model.joint_names)
     bag = tmp_path / 'split'
     with BagWriter(bag) as w:
         w.write_message('/robot_description', String(data=xml), T0 - 1)
         for k in range(300):
-            q, qd = _motion(model, k)
+            q, qd = motion(model, k)
             for part in (slice(0, 1), slice(1, None)):
                 m = JointState(
                     name=names[part], position=q[part].tolist(), velocity=qd[part].tolist()

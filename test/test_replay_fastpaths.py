@@ -12,8 +12,8 @@
 """
 
 import numpy as np
+from helpers.joint_bags import make_bag
 from mcap.reader import make_reader
-from test_replay_badinput import make_bag
 
 from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import compose_increments, rkmk4_increments

@@ -10,7 +10,7 @@ import shutil
 
 import numpy as np
 import pytest
-from test_replay_badinput import make_bag
+from helpers.joint_bags import make_bag
 
 from gauge_ros import cli
 from gauge_ros.replay import replay, write_csv

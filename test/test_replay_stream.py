@@ -6,7 +6,7 @@ the whole-bag result); errors are the whole-bag errors."""
 
 import numpy as np
 import pytest
-from test_replay_badinput import make_bag
+from helpers.joint_bags import make_bag
 
 from gauge_ros.errors import GaugeRosError
 from gauge_ros.replay import ReplayOptions, replay, write_csv
