@@ -13,7 +13,7 @@ import csv
 import numpy as np
 import pinocchio as pin
 import pytest
-from sensor_msgs.msg import Imu, JointState
+from helpers.sim_truth import relative_truth, write_sim_bag
 
 from gauge_ros import urdf
 from gauge_ros.cli import main
@@ -29,7 +29,6 @@ from gauge_ros.estimation.calibration import (
 )
 from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import integrate_shape_path
-from gauge_ros.io import BagWriter
 from gauge_ros.model import FreeFloatingModel
 from gauge_ros.model.robots import resolve_robot
 from gauge_ros.sim import FreeFloatingSim
@@ -120,20 +119,8 @@ def test_refuses_without_excitation(panda):
 
 
 def _write_bag(path, rec, gyro, imu=True):
-    T0 = 1_700_000_000 * 10**9
-    with BagWriter(path) as w:
-        js = JointState(name=list(rec.joint_names))
-        for k in range(len(rec.t)):
-            ns = T0 + int(round(rec.t[k] * 1e9))
-            js.header.stamp.sec, js.header.stamp.nanosec = divmod(ns, 10**9)
-            js.position = rec.q[k].tolist()  # no velocity field: the fit makes qdot
-            w.write_message('/joint_states', js, ns + 200_000)
-            if imu:
-                m = Imu()
-                m.header.stamp = js.header.stamp
-                av = m.angular_velocity
-                av.x, av.y, av.z = map(float, gyro[k])
-                w.write_message('/imu', m, ns + 250_000)
+    """joint_states (no velocity field: the fit makes qdot) and, with ``imu``, the gyro."""
+    write_sim_bag(path, rec, velocities=False, ground_truth=False, gyro=gyro if imu else None)
 
 
 def _replay_error_deg(main, bag, urdf, rec, tmp_path):
@@ -145,8 +132,7 @@ def _replay_error_deg(main, bag, urdf, rec, tmp_path):
     col = {n: i for i, n in enumerate(rows[0])}
     qs = np.array([[float(r[col[c]]) for c in ('qw', 'qx', 'qy', 'qz')] for r in rows[1:]])
     R = so3.matrix_from_quat(qs)
-    Rt = rec.rotations()
-    Rt = np.einsum('ji,njk->nik', Rt[0], Rt)
+    Rt = relative_truth(rec)
     return float(np.degrees(so3.angle_between(R, Rt)).max())
 
 

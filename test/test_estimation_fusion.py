@@ -9,14 +9,14 @@ latch (L from the first IMU sample, then the gauge prediction, eq. (31)) and the
 
 import numpy as np
 import pytest
+from helpers.attitude_errors import errors_deg, gyro_integration
+from helpers.spinning_cat import spinning_cat_run
 
 from gauge_ros.errors import BadInputError, ModelError
 from gauge_ros.estimation.fusion import GyroFusion, imu_rotation
 from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import AttitudeIntegrator
 from gauge_ros.model import FreeFloatingModel
-from gauge_ros.sim import FreeFloatingSim
-from gauge_ros.trajectory import JointTrajectory
 
 RATE = 500.0
 SIGMA = 0.002  # rad/s per sample
@@ -25,16 +25,7 @@ BIAS = np.array([0.003, -0.003, 0.003])
 
 @pytest.fixture(scope='module')
 def spinning_run():
-    m = FreeFloatingModel.from_robot('falling_cat')
-    T = 10.0
-    tt = np.linspace(0, T, 201)
-    amp = 0.6 * np.ones(m.n)
-    f = 0.3 + 0.07 * np.arange(m.n)
-    q = amp * np.sin(2 * np.pi * f * tt[:, None])
-    qd = amp * 2 * np.pi * f * np.cos(2 * np.pi * f * tt[:, None])
-    sim = FreeFloatingSim(m.urdf_xml, timestep=1e-3, base_angular_velocity=(0.4, -0.3, 1.0))
-    sim.set_trajectory(JointTrajectory(m.joint_names, tt, q, qd))
-    rec = sim.record(T, RATE)
+    m, _sim, rec = spinning_cat_run(10.0, 201, RATE)
     N = len(rec.t)
     Om = np.empty((N, 3))
     I = np.empty((N, 3, 3))
@@ -47,26 +38,18 @@ def spinning_run():
     return rec, Om, I, z, R_ri
 
 
-def _errors_deg(R, Rtrue):
-    e = np.degrees(so3.angle_between(R, Rtrue))
-    return float(np.sqrt(np.mean(e**2))), float(e[-1]), float(e.max())
-
-
 def test_fused_beats_gyro_and_latch(spinning_run):
     rec, Om, I, z, R_ri = spinning_run
     Rtrue = rec.rotations()
     R0, N = Rtrue[0], len(rec.t)
     w = z @ R_ri.T  # body rate in the reference frame
-    Rg = np.empty_like(Rtrue)
-    Rg[0] = R0
-    for k in range(N - 1):
-        Rg[k + 1] = Rg[k] @ so3.exp((rec.t[k + 1] - rec.t[k]) * 0.5 * (w[k] + w[k + 1]))
+    Rg = gyro_integration(rec.t, w, R0)
     latch = AttitudeIntegrator(R0)
     latch.set_angular_momentum_from_body_rate(w[0], I[0], Om[0])
     Rl = np.array([latch.push(rec.t[k], Om[k], I[k]) for k in range(N)])
     fu = GyroFusion(SIGMA / np.sqrt(RATE), 1e-5, imu_rate=RATE, imu_rotation=R_ri, R0=R0)
     Rf = np.array([fu.step(rec.t[k], Om[k], I[k], z[k]) for k in range(N)])
-    gyro, lat, fused = (_errors_deg(R, Rtrue) for R in (Rg, Rl, Rf))
+    gyro, lat, fused = (errors_deg(R, Rtrue) for R in (Rg, Rl, Rf))
     print(
         '\nattitude error [deg] rms / final / max over 10 s:'
         f'\n  gyro integration {gyro[0]:.4f} / {gyro[1]:.4f} / {gyro[2]:.4f}'
@@ -109,7 +92,7 @@ def test_outliers_rejected(spinning_run):
             outlier_nis=gate,
         )
         R = np.array([fu.step(rec.t[k], Om[k], I[k], zb[k]) for k in range(len(rec.t))])
-        errs[gate] = _errors_deg(R, Rtrue)[0]
+        errs[gate] = errors_deg(R, Rtrue)[0]
         if gate is not None:
             assert fu.rejected == bad.size
     print(f'\nrms error with 10 spikes: ungated {errs[None]:.3f} deg, gated {errs[30.0]:.3f} deg')

@@ -18,6 +18,7 @@ once its URDF hypothesis has passed its test (a quarter of a second into the mot
 
 import numpy as np
 import pytest
+from helpers.attitude_errors import errors_deg, gyro_integration
 
 from gauge_ros.estimation.fusion import GyroFusion
 from gauge_ros.gauge import so3
@@ -81,19 +82,6 @@ def _run(robot, payload=True):
     return _runs[key]
 
 
-def _errors_deg(R, Rtrue):
-    e = np.degrees(so3.angle_between(R, Rtrue))
-    return float(np.sqrt(np.mean(e**2))), float(e[-1]), float(e.max())
-
-
-def _gyro_integration(rec, w, R0):
-    R = np.empty((len(rec.t), 3, 3))
-    R[0] = R0
-    for k in range(len(rec.t) - 1):
-        R[k + 1] = R[k] @ so3.exp((rec.t[k + 1] - rec.t[k]) * 0.5 * (w[k] + w[k + 1]))
-    return R
-
-
 # the robot is at rest at the start: L = 0, known (the closed loop tells the gauge node so)
 AT_REST = dict(angular_momentum=np.zeros(3), momentum_std=1e-6, momentum_random_walk=1e-7)
 
@@ -118,15 +106,15 @@ def test_fused_no_worse_than_gyro_with_an_unknown_payload(robot):
     _, R_one_first = _fuse(rec, z, Om, I, shape_rate_noise=0.0)
     _, R_fused_first = _fuse(rec, z, Om, I)
     e = {
-        'gyro integration': _errors_deg(_gyro_integration(rec, z, Rt[0]), Rt),
-        'gyro integration, bias from the rest': _errors_deg(
-            _gyro_integration(rec, z - b_rest, Rt[0]), Rt
+        'gyro integration': errors_deg(gyro_integration(rec.t, z, Rt[0]), Rt),
+        'gyro integration, bias from the rest': errors_deg(
+            gyro_integration(rec.t, z - b_rest, Rt[0]), Rt
         ),
-        'single-sample latch': _errors_deg(R_latch, Rt),
-        'one hypothesis (before), L known': _errors_deg(R_one, Rt),
-        'one hypothesis (before), L from the 1st gyro sample': _errors_deg(R_one_first, Rt),
-        'fused, L known': _errors_deg(R_fused, Rt),
-        'fused, L from the 1st gyro sample': _errors_deg(R_fused_first, Rt),
+        'single-sample latch': errors_deg(R_latch, Rt),
+        'one hypothesis (before), L known': errors_deg(R_one, Rt),
+        'one hypothesis (before), L from the 1st gyro sample': errors_deg(R_one_first, Rt),
+        'fused, L known': errors_deg(R_fused, Rt),
+        'fused, L from the 1st gyro sample': errors_deg(R_fused_first, Rt),
     }
     turned = float(np.degrees(so3.angle_between(Rt, Rt[0])).max())
     print(f'\n{robot}, unknown payload, base turned up to {turned:.1f} deg; attitude error [deg]')
@@ -169,12 +157,12 @@ def test_right_urdf_keeps_the_one_hypothesis_filter():
     t_move = rec.t[np.argmax(np.abs(rec.q - rec.q[0]).max(axis=1) > 1e-9)]
     print(
         f'\npanda, right URDF: the fallback reported {t_on:.3f}-{t_off:.3f} s (shape motion '
-        f'from {t_move:.3f} s); rms error fused {_errors_deg(R, Rt)[0]:.5f} deg, one '
-        f'hypothesis {_errors_deg(R1, Rt)[0]:.5f} deg; mean NIS {fu.model_nis:.2f}'
+        f'from {t_move:.3f} s); rms error fused {errors_deg(R, Rt)[0]:.5f} deg, one '
+        f'hypothesis {errors_deg(R1, Rt)[0]:.5f} deg; mean NIS {fu.model_nis:.2f}'
     )
     assert REST - 0.1 < t_move <= REST  # the recorded motion starts where the plan puts it
     assert t_move <= t_on < t_move + 0.05  # from the first shape motion, not before
     assert t_off < REST + 1.0
     k = fallback[-1] + 1
     assert np.array_equal(R[k:], R1[k:])
-    assert _errors_deg(R, Rt)[2] < 0.01
+    assert errors_deg(R, Rt)[2] < 0.01

@@ -8,13 +8,13 @@ straight from the URDF (its own parser and its own inertia handling), so the tes
 model's masses, frames, signs or reference-frame conventions are wrong.
 """
 
+import mujoco
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from gauge_ros.gauge import attitude, so3
 from gauge_ros.model import FreeFloatingModel
-
-mujoco = pytest.importorskip('mujoco')
 
 
 def mujoco_model(urdf_xml):
@@ -45,8 +45,6 @@ def test_free_floating_attitude_matches_mujoco(name, qdot0, ref):
     qd0 = np.array(qdot0, dtype=float)
     w0 = -m.connection(q0) @ qd0
     # base linear velocity (root axes = world axes at t = 0) for zero linear momentum
-    import pinocchio as pin
-
     Ag = pin.computeCentroidalMap(m.pin_model, m.pin_model.createData(), m.pin_configuration(q0))
     vlin = -(Ag[0:3, 3:6] @ w0 + Ag[0:3, 6:] @ qd0) / m.total_mass
     d.qpos[:] = 0

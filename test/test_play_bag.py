@@ -9,13 +9,14 @@ import numpy as np
 import pytest
 import rclpy
 from geometry_msgs.msg import QuaternionStamped
+from helpers.play import play, quat_rows, spin_while
 from helpers.sim_bags import sim_joint_bag as _sim_bag
+from helpers.sim_truth import relative_truth_quat
 from rcl_interfaces.msg import Log
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
-from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
@@ -24,7 +25,6 @@ from gauge_ros.io import BagReader, BagWriter, open_bag
 from gauge_ros.io import qos as qosmod
 from gauge_ros.io.qos import sensor_qos
 from gauge_ros.io.serde import deserialize
-from gauge_ros.nodes.convert import quat_msg_to_wxyz, stamp_to_ns
 from gauge_ros.nodes.gauge_node import GaugeNode
 from gauge_ros.nodes.logger import LoggerNode
 from gauge_ros.replay import ReplayOptions, load_model, replay
@@ -137,33 +137,9 @@ def test_play_bad_input_one_line(tmp_path):
     assert r.returncode == 1 and 'nothing to play' in r.stderr and 'Traceback' not in r.stderr
 
 
-def _play(bag, *extra):
-    return subprocess.Popen(
-        [sys.executable, '-m', 'gauge_ros.cli', 'play', str(bag), '--wait-for-subscribers', *extra],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-
-
-def _spin_while(ex, proc, timeout=120):
-    deadline = time.monotonic() + timeout
-    while proc.poll() is None and time.monotonic() < deadline:
-        ex.spin_once(timeout_sec=0.01)
-    for _ in range(50):
-        ex.spin_once(timeout_sec=0.01)
-    out, err = proc.communicate(timeout=30)
-    assert proc.returncode == 0, err[-3000:]
-
-
 def _angle_deg(qa, qb):
     """Rotation angle (deg) between rows of wxyz quaternions."""
     return np.degrees(so3.quat_angle(qa, qb))
-
-
-def _quat_rows(msgs):
-    """{stamp ns: wxyz} of QuaternionStamped messages."""
-    return {stamp_to_ns(m.header.stamp): quat_msg_to_wxyz(m.quaternion) for m in msgs}
 
 
 def test_recorded_run_played_into_a_fresh_gauge_node_matches(ros_context, tmp_path):
@@ -187,7 +163,7 @@ def test_recorded_run_played_into_a_fresh_gauge_node_matches(ros_context, tmp_pa
     )
     ex.add_node(gauge1)
     ex.add_node(logger)
-    _spin_while(ex, _play(sim_log))
+    spin_while(ex, play(sim_log))
     ex.remove_node(gauge1)
     ex.remove_node(logger)
     logger.destroy_node()
@@ -195,7 +171,7 @@ def test_recorded_run_played_into_a_fresh_gauge_node_matches(ros_context, tmp_pa
     with BagReader(recorded) as r:
         assert r.warnings == []
         assert r.topics['/joint_states'].message_count == len(rec.t)
-        att1 = _quat_rows(deserialize(x.data, x.msgtype) for x in r.messages('/gauge/attitude'))
+        att1 = quat_rows(deserialize(x.data, x.msgtype) for x in r.messages('/gauge/attitude'))
     assert len(att1) == len(rec.t)
 
     # run 2: the recording into a fresh gauge node
@@ -206,20 +182,18 @@ def test_recorded_run_played_into_a_fresh_gauge_node_matches(ros_context, tmp_pa
     ex2 = SingleThreadedExecutor(context=ros_context)
     ex2.add_node(gauge2)
     ex2.add_node(probe)
-    _spin_while(ex2, _play(recorded, '--topics', 'robot_description', 'joint_states'))
+    spin_while(ex2, play(recorded, '--topics', 'robot_description', 'joint_states'))
     ex2.remove_node(gauge2)
     gauge2.destroy_node()
     probe.destroy_node()
-    att2 = _quat_rows(got)
+    att2 = quat_rows(got)
     assert sorted(att2) == sorted(att1)
     stamps = sorted(att1)
     qa = np.array([att1[s] for s in stamps])
     qb = np.array([att2[s] for s in stamps])
     assert _angle_deg(qa, qb).max() < 1e-9
     # and the live (streaming) estimate follows MuJoCo: the run really rotated the robot
-    R = rec.rotations()
-
-    ref = Rotation.from_matrix(np.einsum('ji,njk->nik', R[0], R)).as_quat()[:, [3, 0, 1, 2]]
+    ref = relative_truth_quat(rec)
     assert _angle_deg(ref[-1:], np.array([[1.0, 0, 0, 0]]))[0] > 10.0
     assert _angle_deg(qb, ref).max() < 0.05
 
@@ -235,12 +209,12 @@ def _play_into_gauge_node(ros_context, bag, *params):
     ex = SingleThreadedExecutor(context=ros_context)
     ex.add_node(gauge)
     ex.add_node(probe)
-    _spin_while(ex, _play(bag, '--topics', 'robot_description', 'joint_states'))
+    spin_while(ex, play(bag, '--topics', 'robot_description', 'joint_states'))
     bad, ignored = dict(gauge.diag.counts), gauge.mapper.ignored
     ex.remove_node(gauge)
     gauge.destroy_node()
     probe.destroy_node()
-    return _quat_rows(got), bad, ignored
+    return quat_rows(got), bad, ignored
 
 
 def test_live_equals_offline_at_zero_momentum(ros_context, tmp_path):

@@ -8,25 +8,20 @@ import io
 
 import numpy as np
 import pytest
-from nav_msgs.msg import Odometry
+from helpers.sim_truth import relative_truth_quat, write_sim_bag
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-from scipy.spatial.transform import Rotation
-from sensor_msgs.msg import Imu, JointState
-from std_msgs.msg import String
 
 from gauge_ros import cli
 from gauge_ros import replay as rp
 from gauge_ros.commands._progress import Progress
-from gauge_ros.io import BagReader, BagWriter
-from gauge_ros.io import qos as qosmod
+from gauge_ros.io import BagReader
 from gauge_ros.model import FreeFloatingModel, resolve_robot
 from gauge_ros.replay import ReplayOptions
 from gauge_ros.replay.integration import spline_midpoints
 from gauge_ros.sim import FreeFloatingSim, circle_loop
 
 TOL_DEG = 1e-3
-T0 = 1_700_000_000_000_000_000
 _cache = {}
 
 
@@ -58,43 +53,16 @@ def _sim(omega0):
 def sim_bag(path, omega0=None, velocities=True, imu=False, ground_truth=True):
     """Bag of a MuJoCo run; returns the SimRecord (the independent reference)."""
     xml, root, rec = _sim(omega0)
-    with BagWriter(path) as w:
-        w.add_topic(
-            '/robot_description',
-            'std_msgs/msg/String',
-            qos_profiles=[qosmod.default_profile(durability='transient_local')],
-        )
-        w.write_message('/robot_description', String(data=xml), T0 - 10**8)
-        js = JointState(name=list(rec.joint_names))
-        gt = Odometry()
-        gt.header.frame_id, gt.child_frame_id = 'world', root
-        for k in range(len(rec.t)):
-            ns = T0 + int(round(rec.t[k] * 1e9))
-            js.header.stamp.sec, js.header.stamp.nanosec = divmod(ns, 10**9)
-            js.position = rec.q[k].tolist()
-            js.velocity = rec.qdot[k].tolist() if velocities else []
-            w.write_message('/joint_states', js, ns + 200_000)
-            if ground_truth:
-                gt.header.stamp = js.header.stamp
-                o = gt.pose.pose.orientation
-                o.w, o.x, o.y, o.z = map(float, rec.base_quaternion[k])
-                w.write_message('/sim/ground_truth', gt, ns + 300_000)
-            if imu:
-                m = Imu()
-                m.header.stamp, m.header.frame_id = js.header.stamp, root
-                av = m.angular_velocity
-                av.x, av.y, av.z = map(float, rec.base_angular_velocity[k])
-                w.write_message('/imu', m, ns + 250_000)
+    write_sim_bag(
+        path,
+        rec,
+        xml=xml,
+        root=root,
+        velocities=velocities,
+        ground_truth=ground_truth,
+        gyro=rec.base_angular_velocity if imu else None,
+    )
     return rec
-
-
-def _reference(rec):
-    """MuJoCo's base attitude relative to the first sample, as wxyz quaternions."""
-    R = rec.rotations()
-    Rrel = np.einsum('ji,njk->nik', R[0], R)
-
-    q = Rotation.from_matrix(Rrel).as_quat()[:, [3, 0, 1, 2]]
-    return q
 
 
 def _check(csv_path, rec):
@@ -105,8 +73,8 @@ def _check(csv_path, rec):
     assert data.shape[0] == len(rec.t)
     assert np.all(np.diff(data[:, 0]) > 0)
     np.testing.assert_allclose(data[:, 0] - data[0, 0], rec.t - rec.t[0], atol=2e-6)
-    err = rp.quaternion_angle_deg(data[:, 1:5], _reference(rec))
-    turned = rp.quaternion_angle_deg(_reference(rec)[-1:], np.array([[1.0, 0, 0, 0]]))[0]
+    err = rp.quaternion_angle_deg(data[:, 1:5], relative_truth_quat(rec))
+    turned = rp.quaternion_angle_deg(relative_truth_quat(rec)[-1:], np.array([[1.0, 0, 0, 0]]))[0]
     return data, float(err.max()), float(turned)
 
 
@@ -146,7 +114,7 @@ def test_imu_sets_angular_momentum_and_matches_mujoco(tmp_path):
     np.testing.assert_allclose(data[:, 8:11], rec.base_angular_velocity, atol=2e-3)
     # ignoring the IMU (L = 0) is visibly wrong: the IMU really matters here
     wrong = rp.replay(bag, ReplayOptions(imu_topic=''), progress=False)
-    assert rp.quaternion_angle_deg(wrong.quaternion, _reference(rec)).max() > 1.0
+    assert rp.quaternion_angle_deg(wrong.quaternion, relative_truth_quat(rec)).max() > 1.0
 
 
 def test_out_bag_and_plot(tmp_path):
@@ -303,7 +271,7 @@ def test_spline_midpoints_match_mujoco(tmp_path, setting):
     spline = rp.replay(bag, ReplayOptions(imu=imu, midpoints='spline'), progress=False)
     default = rp.replay(bag, ReplayOptions(imu=imu), progress=False)
     np.testing.assert_array_equal(default.quaternion, spline.quaternion)
-    ref = _reference(rec)
+    ref = relative_truth_quat(rec)
     e_exact = rp.quaternion_angle_deg(exact.quaternion, ref).max()
     e_spline = rp.quaternion_angle_deg(spline.quaternion, ref).max()
     print(f'\nmax error vs MuJoCo: exact {e_exact:.2e} deg, spline {e_spline:.2e} deg')

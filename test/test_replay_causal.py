@@ -14,8 +14,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 from helpers.sim_bags import sim_joint_bag
+from helpers.sim_truth import relative_truth_quat
 from rosbags.highlevel import AnyReader
-from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 
@@ -63,8 +63,7 @@ def test_causal_counts_and_samples_follow_the_bag_and_the_attitude_follows_mujoc
     assert res.stamp_ns.tolist() == want.tolist()
     assert np.array_equal(res.log_ns, t0 + np.round(rec.t * 1e9).astype(np.int64) + 100_000)
     # the attitude the robot had (MuJoCo), relative to the first sample
-    R = rec.rotations()
-    ref = Rotation.from_matrix(np.einsum('ji,njk->nik', R[0], R)).as_quat()[:, [3, 0, 1, 2]]
+    ref = relative_truth_quat(rec)
     assert _angle_deg(ref[-1:], np.array([[1.0, 0, 0, 0]]))[0] > 10.0  # it really turned
     err = _angle_deg(res.quaternion, ref)
     print(f'causal replay vs MuJoCo: max {err.max():.3g} deg')
@@ -77,7 +76,7 @@ def test_causal_counts_and_samples_follow_the_bag_and_the_attitude_follows_mujoc
 
 
 def test_causal_equals_the_stream_run_by_hand_on_messages_read_by_rosbags(bad_run):
-    """rosbags (a third-party reader) decodes the messages, in its log order; a fresh
+    """Rosbags (a third-party reader) decodes the messages, in its log order; a fresh
     JointStateStream is driven by hand: the same attitudes, bit for bit, and counts."""
     bag, _rec = bad_run
     res = replay(bag, ReplayOptions(imu='off', midpoints='causal'), progress=False)
@@ -191,7 +190,7 @@ class _ConstantGauge:
 
 
 def test_stream_at_constant_omega_is_the_closed_form_and_counts_each_kind():
-    """omega = -Omega (eq. (35)) constant: R(t) = exp(-[Omega]x t), which RKMK4 gets to
+    """Omega = -Omega (eq. (35)) constant: R(t) = exp(-[Omega]x t), which RKMK4 gets to
     rounding; the bad kinds land in ``counts`` and leave the integral untouched."""
     w = np.array([0.3, -0.2, 0.5])
     model = _ConstantGauge(w)

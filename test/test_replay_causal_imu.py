@@ -12,12 +12,12 @@ import pytest
 import rclpy
 from geometry_msgs.msg import QuaternionStamped
 from helpers.imu_bags import T0_NS, sim_imu_bag
+from helpers.play import play, quat_rows, spin_while
 from helpers.sim_bags import sim_joint_bag
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
-from test_play_bag import _play, _quat_rows, _spin_while
 
 from gauge_ros.estimation.imu_stream import HOLD, PUBLISH, SKIP, ImuStage
 from gauge_ros.estimation.joints import JointStateMapper
@@ -117,7 +117,7 @@ def _stage_by_hand(messages, mode, **options):
 
 
 def test_causal_imu_is_the_stage_over_a_third_party_reader(imu_run):
-    """rosbags reads the bag (its own decoder and log order); the joint path and the imu stage
+    """Rosbags reads the bag (its own decoder and log order); the joint path and the imu stage
     driven by hand over those messages give the causal replay's numbers bit for bit."""
     bag, _stamps, _R = imu_run
     for mode in ('fuse', 'latch'):
@@ -237,7 +237,7 @@ def test_live_equals_offline_with_an_imu(ros_context, tmp_path, mode):
     ex.add_node(gauge)
     ex.add_node(probe)
     try:
-        _spin_while(ex, _play(bag, '--rate', PLAY_RATE))
+        spin_while(ex, play(bag, '--rate', PLAY_RATE))
         live_bad = dict(gauge.diag.counts)
         arrivals = list(gauge.arrivals)
         fu = gauge.fusion
@@ -250,7 +250,7 @@ def test_live_equals_offline_with_an_imu(ros_context, tmp_path, mode):
         probe.destroy_node()
     messages = _rosbags_messages(bag)
     log_order = [(topic, st) for topic, _t, st, _m in messages]
-    live = _quat_rows(got)
+    live = quat_rows(got)
     # the node is the stage over what it got, in the order it got it (bit for bit here) ...
     by_key = {}
     for item in messages:

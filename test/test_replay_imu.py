@@ -11,25 +11,16 @@ import csv
 
 import numpy as np
 import pytest
-from nav_msgs.msg import Odometry
-from scipy.spatial.transform import Rotation
-from sensor_msgs.msg import Imu, JointState
-from std_msgs.msg import String
+from helpers.sim_truth import relative_truth_quat, write_sim_bag
+from helpers.spinning_cat import spinning_cat_run
 
 from gauge_ros import cli
 from gauge_ros import replay as rp
-from gauge_ros.io import BagReader, BagWriter
-from gauge_ros.io import qos as qosmod
-from gauge_ros.model import FreeFloatingModel
+from gauge_ros.io import BagReader
 from gauge_ros.replay import ReplayOptions
 from gauge_ros.replay.imu import imu_angular_momentum
 from gauge_ros.replay.pipeline import sample_gauge
-from gauge_ros.sim import FreeFloatingSim
-from gauge_ros.trajectory import JointTrajectory
 
-pytest.importorskip('mujoco')
-
-T0 = 1_700_000_000_000_000_000
 RATE = 500.0
 SIGMA = 0.002  # rad/s per sample
 BIAS = np.array([0.003, -0.003, 0.003])
@@ -38,16 +29,7 @@ _cache = {}
 
 def _run():
     if 'run' not in _cache:
-        m = FreeFloatingModel.from_robot('falling_cat')
-        T = 8.0
-        tt = np.linspace(0, T, 161)
-        amp = 0.6 * np.ones(m.n)
-        f = 0.3 + 0.07 * np.arange(m.n)
-        q = amp * np.sin(2 * np.pi * f * tt[:, None])
-        qd = amp * 2 * np.pi * f * np.cos(2 * np.pi * f * tt[:, None])
-        sim = FreeFloatingSim(m.urdf_xml, timestep=1e-3, base_angular_velocity=(0.4, -0.3, 1.0))
-        sim.set_trajectory(JointTrajectory(m.joint_names, tt, q, qd))
-        rec = sim.record(T, RATE)
+        m, sim, rec = spinning_cat_run(8.0, 161, RATE)
         rng = np.random.default_rng(7)
         z = rec.base_angular_velocity + BIAS + SIGMA * rng.standard_normal((len(rec.t), 3))
         _cache['run'] = (m.urdf_xml, sim.root_link, rec, z)
@@ -57,31 +39,7 @@ def _run():
 def imu_bag(path):
     """The bag of the run; returns (SimRecord, gyro samples)."""
     xml, root, rec, z = _run()
-    with BagWriter(path) as w:
-        w.add_topic(
-            '/robot_description',
-            'std_msgs/msg/String',
-            qos_profiles=[qosmod.default_profile(durability='transient_local')],
-        )
-        w.write_message('/robot_description', String(data=xml), T0 - 10**8)
-        js = JointState(name=list(rec.joint_names))
-        gt = Odometry()
-        gt.header.frame_id, gt.child_frame_id = 'world', root
-        imu = Imu()
-        imu.header.frame_id = root
-        for k in range(len(rec.t)):
-            ns = T0 + int(round(rec.t[k] * 1e9))
-            js.header.stamp.sec, js.header.stamp.nanosec = divmod(ns, 10**9)
-            js.position, js.velocity = rec.q[k].tolist(), rec.qdot[k].tolist()
-            w.write_message('/joint_states', js, ns + 200_000)
-            gt.header.stamp = js.header.stamp
-            o = gt.pose.pose.orientation
-            o.w, o.x, o.y, o.z = map(float, rec.base_quaternion[k])
-            w.write_message('/sim/ground_truth', gt, ns + 300_000)
-            imu.header.stamp = js.header.stamp
-            av = imu.angular_velocity
-            av.x, av.y, av.z = map(float, z[k])
-            w.write_message('/imu', imu, ns + 250_000)
+    write_sim_bag(path, rec, xml=xml, root=root, gyro=z)
     return rec, z
 
 
@@ -92,15 +50,8 @@ def bag(tmp_path_factory):
     return path, rec, z
 
 
-def _truth(rec):
-    """MuJoCo's base attitude relative to the first sample, wxyz."""
-    R = rec.rotations()
-    Rrel = np.einsum('ji,njk->nik', R[0], R)
-    return Rotation.from_matrix(Rrel).as_quat()[:, [3, 0, 1, 2]]
-
-
 def _errors(result, rec):
-    e = rp.quaternion_angle_deg(result.quaternion, _truth(rec))
+    e = rp.quaternion_angle_deg(result.quaternion, relative_truth_quat(rec))
     return float(np.sqrt(np.mean(e**2))), float(e[-1])
 
 
@@ -110,7 +61,7 @@ def test_fuse_beats_latch_by_the_truth(bag):
     latch = rp.replay(path, ReplayOptions(imu='latch'), progress=False)
     assert fused.imu_mode == 'fuse' and latch.imu_mode == 'latch'
     f, lat = _errors(fused, rec), _errors(latch, rec)
-    turned = rp.quaternion_angle_deg(_truth(rec)[-1:], np.array([[1.0, 0, 0, 0]]))[0]
+    turned = rp.quaternion_angle_deg(relative_truth_quat(rec)[-1:], np.array([[1.0, 0, 0, 0]]))[0]
     print(
         f'\nturned {turned:.1f} deg; attitude error rms / final [deg]: '
         f'latch {lat[0]:.4f} / {lat[1]:.4f}, fuse {f[0]:.4f} / {f[1]:.4f}; '

@@ -4,8 +4,11 @@ plus timed loop helpers.  Used by the tests and benchmarks; handy for examples."
 from __future__ import annotations
 
 import numpy as np
+from scipy.integrate import quad
+from scipy.optimize import brentq
 
 from gauge_ros.gauge.assembly import RigidBodies
+from gauge_ros.gauge.so3 import exp
 
 __all__ = ["Turntable", "Rotors", "timed_polygon", "smoothstep5"]
 
@@ -87,8 +90,6 @@ class Rotors:
     def square_rotation(self, eps):
         """Exact rotation of the CCW square of side eps in (phi_1, phi_2)
         (product of exponentials)."""
-        from gauge_ros.gauge.so3 import exp
-
         A1, A2 = self.A[:, 0], self.A[:, 1]
         return exp(-eps * A1) @ exp(-eps * A2) @ exp(eps * A1) @ exp(eps * A2)
 
@@ -192,8 +193,6 @@ class KaneScherCat:
 
     @classmethod
     def ks_turn(cls, alpha, beta, JI):
-        from scipy.integrate import quad
-
         return quad(
             cls.ks_rate,
             0.0,
@@ -206,8 +205,6 @@ class KaneScherCat:
 
     @classmethod
     def beta_for_flip(cls, alpha, JI, bracket=None):
-        """beta for which the transcribed eq. (5) gives psi(2 pi) = pi (KS's boundary condition)."""
-        from scipy.optimize import brentq
-
+        """Beta for which the transcribed eq. (5) gives psi(2 pi) = pi (KS's boundary condition)."""
         lo, hi = bracket if bracket is not None else (alpha + 0.05, 1.55)
         return brentq(lambda b: cls.ks_turn(alpha, b, JI) - np.pi, lo, hi, xtol=1e-14)

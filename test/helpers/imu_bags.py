@@ -3,10 +3,15 @@
 from __future__ import annotations
 
 import numpy as np
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import String
 
 from gauge_ros.io import BagWriter
 from gauge_ros.io import qos as qosmod
+from gauge_ros.model import FreeFloatingModel
 from gauge_ros.nodes.convert import ns_to_stamp
+
+from .sim_bags import cat_circle_record
 
 T0_NS = 1_700_000_000_000_000_000
 """First joint-state stamp of :func:`sim_imu_bag`."""
@@ -23,15 +28,8 @@ def sim_imu_bag(path, seed=3, spin=(0.3, -0.2, 0.15), gap_s=1.5, bad=False):
     between two joint samples.  Log time = stamp + 0.1 ms; robot_description 1.5 s before.
     Returns (the :class:`gauge_ros.sim.SimRecord` of the joint samples' times, and the
     record's rotations at those samples)."""
-    from sensor_msgs.msg import Imu, JointState
-    from std_msgs.msg import String
-
-    from .sim_bags import cat_circle_record
-
     xml, rec = cat_circle_record(1000.0, spin=spin)
     rng = np.random.default_rng(seed)
-    from gauge_ros.model import FreeFloatingModel
-
     root = FreeFloatingModel.from_urdf_string(xml).root_link
     with BagWriter(path) as w:
         w.add_topic(

@@ -13,6 +13,7 @@ import sys
 import threading
 
 import numpy as np
+from sensor_msgs.msg import JointState
 
 from gauge_ros.gauge import so3
 from gauge_ros.nodes.convert import ns_to_stamp
@@ -20,8 +21,6 @@ from gauge_ros.nodes.convert import ns_to_stamp
 
 def joint_state(names, positions, velocities=None, t: float = 0.0):
     """sensor_msgs/JointState stamped ``t`` seconds (0: unset, the node takes its clock)."""
-    from sensor_msgs.msg import JointState
-
     m = JointState(name=list(names), position=[float(p) for p in positions])
     if velocities is not None:
         m.velocity = [float(v) for v in velocities]

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
 from gauge_ros.io import BagWriter
 from gauge_ros.io import qos as qosmod
+from gauge_ros.model import resolve_robot
 from gauge_ros.nodes.convert import ns_to_stamp
+from gauge_ros.sim import FreeFloatingSim, circle_loop
 
 T0_NS = 1_700_000_000_000_000_000
 """First joint-state stamp of :func:`sim_joint_bag`."""
@@ -14,9 +19,6 @@ def cat_circle_record(rate_hz, spin=None):
     """The falling cat in MuJoCo (zero gravity, 0.2 ms steps; ``spin``: initial base rate,
     root-link axes) running one circle of the spine (pitch/yaw, 0.6 rad, 1 s), recorded at
     ``rate_hz`` until 0.1 s after it ends: (URDF text, the :class:`gauge_ros.sim.SimRecord`)."""
-    from gauge_ros.model import resolve_robot
-    from gauge_ros.sim import FreeFloatingSim, circle_loop
-
     xml = resolve_robot('falling_cat').read_text()
     sim = FreeFloatingSim(xml, timestep=2e-4, gravity=(0, 0, 0), base_angular_velocity=spin)
     traj = circle_loop(
@@ -43,9 +45,6 @@ def sim_joint_bag(path, gap_s=1.5, bad=False, more_bad=False):
     ``more_bad``: also a repeat of sample 150's stamp after it, a message after sample 250 with
     one position fewer than names, a message after sample 260 with no joint of the model, and
     sample 350 with no header stamp (its log time is its stamp offline)."""
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import String
-
     xml, rec = cat_circle_record(500.0)
     t0 = T0_NS
     with BagWriter(path) as w:
