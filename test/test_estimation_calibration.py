@@ -52,7 +52,19 @@ def panda():
     )
 
 
+_RUNS = {}
+
+
 def simulate(xml, arm, seed, T, rate=500.0, still=False):
+    """(SimRecord, gyro samples) of the Panda arm ``arm`` moving (or ``still``) for ``T`` s;
+    one MuJoCo run per set of arguments in this module (the callers only read it)."""
+    key = (xml, tuple(arm), seed, T, rate, still)
+    if key not in _RUNS:
+        _RUNS[key] = _simulate(xml, arm, seed, T, rate, still)
+    return _RUNS[key]
+
+
+def _simulate(xml, arm, seed, T, rate, still):
     rng = np.random.default_rng(seed)
     tt = np.linspace(0, T, 121)
     f, ph, amp = rng.uniform(0.3, 0.8, 7), rng.uniform(0, 2 * np.pi, 7), rng.uniform(0.4, 0.8, 7)

@@ -175,18 +175,7 @@ def test_recorded_run_played_into_a_fresh_gauge_node_matches(ros_context, tmp_pa
     assert len(att1) == len(rec.t)
 
     # run 2: the recording into a fresh gauge node
-    gauge2 = GaugeNode(context=ros_context, parameter_overrides=no_imu)
-    probe = rclpy.create_node('attitude_probe', context=ros_context)
-    got = []
-    probe.create_subscription(QuaternionStamped, 'gauge/attitude', got.append, sensor_qos())
-    ex2 = SingleThreadedExecutor(context=ros_context)
-    ex2.add_node(gauge2)
-    ex2.add_node(probe)
-    spin_while(ex2, play(recorded, '--topics', 'robot_description', 'joint_states'))
-    ex2.remove_node(gauge2)
-    gauge2.destroy_node()
-    probe.destroy_node()
-    att2 = quat_rows(got)
+    att2, _bad, _ignored = _play_into_gauge_node(ros_context, recorded, *no_imu)
     assert sorted(att2) == sorted(att1)
     stamps = sorted(att1)
     qa = np.array([att1[s] for s in stamps])
@@ -217,15 +206,22 @@ def _play_into_gauge_node(ros_context, bag, *params):
     return quat_rows(got), bad, ignored
 
 
-def test_live_equals_offline_at_zero_momentum(ros_context, tmp_path):
+@pytest.fixture(scope='module')
+def bad_run(tmp_path_factory):
+    """A sim log with bad samples (``sim_joint_bag(bad=True)``), written once for the module
+    (the tests only play and replay it): (bag path, SimRecord)."""
+    bag = tmp_path_factory.mktemp('play') / 'bad_run'
+    return bag, _sim_bag(bag, bad=True)
+
+
+def test_live_equals_offline_at_zero_momentum(ros_context, bad_run):
     """Issue 12, "live equals offline", L = 0, no IMU: one bag played into the gauge node and
     replayed offline with ``midpoints='causal'`` (the node's own streaming joint path,
     :class:`gauge_ros.estimation.stream.JointStateStream`, over the messages in log order)
     gives the same attitude at every stamp (1e-9 deg) and the same bad-input counts (a NaN
     sample, a stamp going backwards; an extra joint the URDF lacks is ignored by both and the
     sample used).  The whole-bag modes (exact, spline) agree to the streaming tolerance."""
-    bag = tmp_path / 'bad_run'
-    rec = _sim_bag(bag, bad=True)
+    bag, rec = bad_run
     live, live_bad, live_ignored = _play_into_gauge_node(
         ros_context, bag, Parameter('use_imu', value=False)
     )
@@ -255,13 +251,12 @@ def test_live_equals_offline_at_zero_momentum(ros_context, tmp_path):
     assert diffs['causal'] < 1e-9
 
 
-def test_live_equals_offline_at_a_known_momentum(ros_context, tmp_path):
+def test_live_equals_offline_at_a_known_momentum(ros_context, bad_run):
     """L != 0 given to both (the node's ``angular_momentum`` parameter, no IMU):
     ``omega = (I^S)^-1 R^T L - Omega`` (eq. (31)) couples R into every RKMK4 stage; the causal
     replay (:func:`gauge_ros.replay.causal.causal_replay`) still equals the node to rounding,
     with the same counts, and L really turns the result away from the L = 0 one."""
-    bag = tmp_path / 'bad_run'
-    _sim_bag(bag, bad=True)
+    bag, _rec = bad_run
     L = [0.002, -0.001, 0.0015]
     live, live_bad, _ignored = _play_into_gauge_node(
         ros_context,

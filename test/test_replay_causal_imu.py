@@ -218,17 +218,24 @@ def _in_arrival_order(bag, out, arrivals):
     assert not any(queued.values())  # every message written once
 
 
+@pytest.fixture(scope='module')
+def live_run(tmp_path_factory):
+    """``sim_imu_bag(gap_s=0.3, bad=True)``, written once for both modes (only read)."""
+    bag = tmp_path_factory.mktemp('causal_imu_live') / 'imu_run'
+    sim_imu_bag(bag, gap_s=0.3, bad=True)
+    return bag
+
+
 @pytest.mark.ros
 @pytest.mark.parametrize('mode', ['fuse', 'latch'])
-def test_live_equals_offline_with_an_imu(ros_context, tmp_path, mode):
+def test_live_equals_offline_with_an_imu(ros_context, tmp_path, live_run, mode):
     """Issue 12, "live equals offline" with an IMU: the bag played into the gauge node
     (imu_mode ``mode``) and replayed with ``--midpoints causal --imu mode`` in the order the
     node received the messages (recorded; see PLAY_RATE) give the same attitude at every
     stamp (1e-9 deg), the same published stamps and the same bad-input counts; so does the
     imu stage driven by hand over the messages in that order.  The causal replay of the bag
     as recorded (log order) counts the bad inputs put in (BAD)."""
-    bag = tmp_path / 'imu_run'
-    stamps, _R = sim_imu_bag(bag, gap_s=0.3, bad=True)
+    bag = live_run
     gauge = _ArrivalGauge.make(ros_context, [Parameter('imu_mode', value=mode)])
     probe = rclpy.create_node('attitude_probe', context=ros_context)
     got = []
