@@ -8,8 +8,7 @@ import time
 import numpy as np
 import pytest
 import rclpy
-from geometry_msgs.msg import QuaternionStamped
-from helpers.play import play, quat_rows, spin_while
+from helpers.play import attitude_probe, play, quat_rows, spin_while
 from helpers.sim_bags import sim_joint_bag as _sim_bag
 from helpers.sim_truth import relative_truth_quat
 from rcl_interfaces.msg import Log
@@ -23,7 +22,6 @@ from std_msgs.msg import String
 from gauge_ros.gauge import so3
 from gauge_ros.io import BagReader, BagWriter, open_bag
 from gauge_ros.io import qos as qosmod
-from gauge_ros.io.qos import sensor_qos
 from gauge_ros.io.serde import deserialize
 from gauge_ros.nodes.gauge_node import GaugeNode
 from gauge_ros.nodes.logger import LoggerNode
@@ -192,17 +190,9 @@ def _play_into_gauge_node(ros_context, bag, *params):
     ``params``: its gauge/attitude {stamp ns: wxyz}, bad-input counts and the count of samples
     with ignored joints."""
     gauge = GaugeNode(context=ros_context, parameter_overrides=list(params))
-    probe = rclpy.create_node('attitude_probe', context=ros_context)
-    got = []
-    probe.create_subscription(QuaternionStamped, 'gauge/attitude', got.append, sensor_qos())
-    ex = SingleThreadedExecutor(context=ros_context)
-    ex.add_node(gauge)
-    ex.add_node(probe)
-    spin_while(ex, play(bag, '--topics', 'robot_description', 'joint_states'))
-    bad, ignored = dict(gauge.diag.counts), gauge.mapper.ignored
-    ex.remove_node(gauge)
-    gauge.destroy_node()
-    probe.destroy_node()
+    with attitude_probe(ros_context, gauge) as (ex, got):
+        spin_while(ex, play(bag, '--topics', 'robot_description', 'joint_states'))
+        bad, ignored = dict(gauge.diag.counts), gauge.mapper.ignored
     return quat_rows(got), bad, ignored
 
 

@@ -8,6 +8,7 @@ import io
 
 import numpy as np
 import pytest
+from helpers.sim_bags import cat_circle_sim
 from helpers.sim_truth import relative_truth_quat, write_sim_bag
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
@@ -16,10 +17,9 @@ from gauge_ros import cli
 from gauge_ros import replay as rp
 from gauge_ros.commands._progress import Progress
 from gauge_ros.io import BagReader
-from gauge_ros.model import FreeFloatingModel, resolve_robot
+from gauge_ros.model import FreeFloatingModel
 from gauge_ros.replay import ReplayOptions
 from gauge_ros.replay.integration import spline_midpoints
-from gauge_ros.sim import FreeFloatingSim, circle_loop
 
 TOL_DEG = 1e-3
 _cache = {}
@@ -28,25 +28,9 @@ _cache = {}
 def _sim(omega0):
     key = omega0 is not None
     if key not in _cache:
-        xml = resolve_robot('falling_cat').read_text()
-        sim = FreeFloatingSim(
-            xml,
-            timestep=2e-4,
-            gravity=(0, 0, 0),
-            base_angular_velocity=None if omega0 is None else np.asarray(omega0),
-        )
-        traj = circle_loop(
-            sim.joint_names,
-            'spine_pitch',
-            'spine_yaw',
-            amplitude=0.6,
-            period=1.0,
-            loops=2,
-            q0=sim.joint_positions(),
-            rate_hz=50.0,
-        )
-        sim.set_trajectory(traj)
-        _cache[key] = (xml, sim.root_link, sim.record(traj.duration + 0.2, rate_hz=500.0))
+        spin = None if omega0 is None else np.asarray(omega0)
+        xml, sim, rec = cat_circle_sim(500.0, spin, loops=2, tail_s=0.2)
+        _cache[key] = (xml, sim.root_link, rec)
     return _cache[key]
 
 

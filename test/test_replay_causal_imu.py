@@ -9,12 +9,9 @@ import sys
 
 import numpy as np
 import pytest
-import rclpy
-from geometry_msgs.msg import QuaternionStamped
 from helpers.imu_bags import T0_NS, sim_imu_bag
-from helpers.play import play, quat_rows, spin_while
+from helpers.play import attitude_probe, play, quat_rows, spin_while
 from helpers.sim_bags import sim_joint_bag
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
@@ -26,7 +23,6 @@ from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import AttitudeIntegrator
 from gauge_ros.io import BagWriter, open_bag
 from gauge_ros.io.cdr import decode_header_stamp
-from gauge_ros.io.qos import sensor_qos
 from gauge_ros.model import FreeFloatingModel, resolve_robot
 from gauge_ros.nodes.convert import stamp_to_ns
 from gauge_ros.nodes.gauge_node import GaugeNode
@@ -237,24 +233,13 @@ def test_live_equals_offline_with_an_imu(ros_context, tmp_path, live_run, mode):
     as recorded (log order) counts the bad inputs put in (BAD)."""
     bag = live_run
     gauge = _ArrivalGauge.make(ros_context, [Parameter('imu_mode', value=mode)])
-    probe = rclpy.create_node('attitude_probe', context=ros_context)
-    got = []
-    probe.create_subscription(QuaternionStamped, 'gauge/attitude', got.append, sensor_qos())
-    ex = SingleThreadedExecutor(context=ros_context)
-    ex.add_node(gauge)
-    ex.add_node(probe)
-    try:
+    with attitude_probe(ros_context, gauge) as (ex, got):
         spin_while(ex, play(bag, '--rate', PLAY_RATE))
         live_bad = dict(gauge.diag.counts)
         arrivals = list(gauge.arrivals)
         fu = gauge.fusion
         live_bias = None if fu is None else fu.bias.copy()
         live_final = None if fu is None else (fu.R, fu.bias, fu.angular_momentum, fu.P)
-    finally:
-        ex.remove_node(gauge)
-        ex.remove_node(probe)
-        gauge.destroy_node()
-        probe.destroy_node()
     messages = _rosbags_messages(bag)
     log_order = [(topic, st) for topic, _t, st, _m in messages]
     live = quat_rows(got)

@@ -40,6 +40,7 @@ class Turntable:
         self.m, self.I_b, self.M_b, self.I_bxy = m, I_b, M_b, I_bxy
 
     def bodies(self, q, qdot=None):
+        """The three bodies at shape ``q`` moving with ``qdot`` (None: at rest)."""
         r, phi = q
         rd, phid = (0.0, 0.0) if qdot is None else qdot
         u = np.array([np.cos(phi), np.sin(phi), 0.0])
@@ -51,6 +52,7 @@ class Turntable:
         return RigidBodies([self.M_b, self.m, self.m], p, pd, inert, None, ["base", "m1", "m2"])
 
     def connection(self, q):
+        """A(q) (3, 2) from the core's formula, column k for qdot = e_k."""
         b0, b1 = self.bodies(q, (1.0, 0.0)), self.bodies(q, (0.0, 1.0))
         b0.check_invertible()
         return np.linalg.solve(
@@ -58,6 +60,7 @@ class Turntable:
         )
 
     def locked_inertia(self, q):
+        """I^S(q)."""
         return self.bodies(q).locked_inertia()
 
     def A_phi(self, r):
@@ -65,6 +68,7 @@ class Turntable:
         return 2 * self.m * r * r / (self.I_b + 2 * self.m * r * r)
 
     def F_rphi(self, r):
+        """Closed form curvature F_rphi = d A_phi / dr (z component)."""
         return 4 * self.m * r * self.I_b / (self.I_b + 2 * self.m * r * r) ** 2
 
     def rectangle_rotation(self, r1, r2, Phi):
@@ -85,6 +89,7 @@ class Rotors:
         )
 
     def connection(self, q):
+        """The constant A = [J_a I^-1 e_a]."""
         return self.A
 
     def square_rotation(self, eps):

@@ -1,15 +1,21 @@
 """``gauge-ros play`` driven from a test: the player as a child process, an executor spun until
-it ends, and the received attitudes by stamp."""
+it ends, a probe collecting the gauge node's attitude, and the received attitudes by stamp."""
 
 from __future__ import annotations
 
+import contextlib
 import subprocess
 import sys
 import time
 
+import rclpy
+from geometry_msgs.msg import QuaternionStamped
+from rclpy.executors import SingleThreadedExecutor
+
+from gauge_ros.io.qos import sensor_qos
 from gauge_ros.nodes.convert import quat_msg_to_wxyz, stamp_to_ns
 
-__all__ = ['play', 'quat_rows', 'spin_while']
+__all__ = ['attitude_probe', 'play', 'quat_rows', 'spin_while']
 
 
 def play(bag, *extra):
@@ -37,3 +43,26 @@ def spin_while(ex, proc, timeout=120):
 def quat_rows(msgs):
     """{stamp ns: wxyz} of QuaternionStamped messages."""
     return {stamp_to_ns(m.header.stamp): quat_msg_to_wxyz(m.quaternion) for m in msgs}
+
+
+@contextlib.contextmanager
+def attitude_probe(ros_context, gauge):
+    """An executor with ``gauge`` and a probe node subscribed to ``gauge/attitude``.
+
+    Yields:
+        (the executor, the list the probe appends each QuaternionStamped to); on exit both
+        nodes are removed from the executor and destroyed.
+    """
+    probe = rclpy.create_node('attitude_probe', context=ros_context)
+    got = []
+    probe.create_subscription(QuaternionStamped, 'gauge/attitude', got.append, sensor_qos())
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(gauge)
+    ex.add_node(probe)
+    try:
+        yield ex, got
+    finally:
+        ex.remove_node(gauge)
+        ex.remove_node(probe)
+        gauge.destroy_node()
+        probe.destroy_node()

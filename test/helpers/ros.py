@@ -82,6 +82,7 @@ class ChildProcess:
             self.lines.append(line.rstrip('\n'))
 
     def output(self, n: int = 60) -> str:
+        """The last ``n`` lines of the child's output."""
         return '\n'.join(self.lines[-n:])
 
     def stop(self, sig=signal.SIGINT, timeout: float = 30.0) -> int:

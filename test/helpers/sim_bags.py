@@ -15,10 +15,11 @@ T0_NS = 1_700_000_000_000_000_000
 """First joint-state stamp of :func:`sim_joint_bag`."""
 
 
-def cat_circle_record(rate_hz, spin=None):
+def cat_circle_sim(rate_hz, spin=None, loops=1, tail_s=0.1):
     """The falling cat in MuJoCo (zero gravity, 0.2 ms steps; ``spin``: initial base rate,
-    root-link axes) running one circle of the spine (pitch/yaw, 0.6 rad, 1 s), recorded at
-    ``rate_hz`` until 0.1 s after it ends: (URDF text, the :class:`gauge_ros.sim.SimRecord`)."""
+    root-link axes) running ``loops`` circles of the spine (pitch/yaw, 0.6 rad, 1 s each),
+    recorded at ``rate_hz`` until ``tail_s`` after they end: (URDF text, the
+    :class:`gauge_ros.sim.FreeFloatingSim`, its :class:`gauge_ros.sim.SimRecord`)."""
     xml = resolve_robot('falling_cat').read_text()
     sim = FreeFloatingSim(xml, timestep=2e-4, gravity=(0, 0, 0), base_angular_velocity=spin)
     traj = circle_loop(
@@ -27,12 +28,19 @@ def cat_circle_record(rate_hz, spin=None):
         'spine_yaw',
         amplitude=0.6,
         period=1.0,
-        loops=1,
+        loops=loops,
         q0=sim.joint_positions(),
         rate_hz=50.0,
     )
     sim.set_trajectory(traj)
-    return xml, sim.record(traj.duration + 0.1, rate_hz=rate_hz)
+    return xml, sim, sim.record(traj.duration + tail_s, rate_hz=rate_hz)
+
+
+def cat_circle_record(rate_hz, spin=None):
+    """One circle of :func:`cat_circle_sim`, recorded until 0.1 s after it ends: (URDF text,
+    the :class:`gauge_ros.sim.SimRecord`)."""
+    xml, _sim, rec = cat_circle_sim(rate_hz, spin)
+    return xml, rec
 
 
 def sim_joint_bag(path, gap_s=1.5, bad=False, more_bad=False):
