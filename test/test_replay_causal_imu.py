@@ -9,15 +9,12 @@ import sys
 
 import numpy as np
 import pytest
-import rclpy
-from geometry_msgs.msg import QuaternionStamped
 from helpers.imu_bags import T0_NS, sim_imu_bag
+from helpers.play import attitude_probe, play, quat_rows, spin_while
 from helpers.sim_bags import sim_joint_bag
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
-from test_play_bag import _play, _quat_rows, _spin_while
 
 from gauge_ros.estimation.imu_stream import HOLD, PUBLISH, SKIP, ImuStage
 from gauge_ros.estimation.joints import JointStateMapper
@@ -26,7 +23,6 @@ from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import AttitudeIntegrator
 from gauge_ros.io import BagWriter, open_bag
 from gauge_ros.io.cdr import decode_header_stamp
-from gauge_ros.io.qos import sensor_qos
 from gauge_ros.model import FreeFloatingModel, resolve_robot
 from gauge_ros.nodes.convert import stamp_to_ns
 from gauge_ros.nodes.gauge_node import GaugeNode
@@ -117,7 +113,7 @@ def _stage_by_hand(messages, mode, **options):
 
 
 def test_causal_imu_is_the_stage_over_a_third_party_reader(imu_run):
-    """rosbags reads the bag (its own decoder and log order); the joint path and the imu stage
+    """Rosbags reads the bag (its own decoder and log order); the joint path and the imu stage
     driven by hand over those messages give the causal replay's numbers bit for bit."""
     bag, _stamps, _R = imu_run
     for mode in ('fuse', 'latch'):
@@ -218,39 +214,35 @@ def _in_arrival_order(bag, out, arrivals):
     assert not any(queued.values())  # every message written once
 
 
+@pytest.fixture(scope='module')
+def live_run(tmp_path_factory):
+    """``sim_imu_bag(gap_s=0.3, bad=True)``, written once for both modes (only read)."""
+    bag = tmp_path_factory.mktemp('causal_imu_live') / 'imu_run'
+    sim_imu_bag(bag, gap_s=0.3, bad=True)
+    return bag
+
+
 @pytest.mark.ros
 @pytest.mark.parametrize('mode', ['fuse', 'latch'])
-def test_live_equals_offline_with_an_imu(ros_context, tmp_path, mode):
+def test_live_equals_offline_with_an_imu(ros_context, tmp_path, live_run, mode):
     """Issue 12, "live equals offline" with an IMU: the bag played into the gauge node
     (imu_mode ``mode``) and replayed with ``--midpoints causal --imu mode`` in the order the
     node received the messages (recorded; see PLAY_RATE) give the same attitude at every
     stamp (1e-9 deg), the same published stamps and the same bad-input counts; so does the
     imu stage driven by hand over the messages in that order.  The causal replay of the bag
     as recorded (log order) counts the bad inputs put in (BAD)."""
-    bag = tmp_path / 'imu_run'
-    stamps, _R = sim_imu_bag(bag, gap_s=0.3, bad=True)
+    bag = live_run
     gauge = _ArrivalGauge.make(ros_context, [Parameter('imu_mode', value=mode)])
-    probe = rclpy.create_node('attitude_probe', context=ros_context)
-    got = []
-    probe.create_subscription(QuaternionStamped, 'gauge/attitude', got.append, sensor_qos())
-    ex = SingleThreadedExecutor(context=ros_context)
-    ex.add_node(gauge)
-    ex.add_node(probe)
-    try:
-        _spin_while(ex, _play(bag, '--rate', PLAY_RATE))
+    with attitude_probe(ros_context, gauge) as (ex, got):
+        spin_while(ex, play(bag, '--rate', PLAY_RATE))
         live_bad = dict(gauge.diag.counts)
         arrivals = list(gauge.arrivals)
         fu = gauge.fusion
         live_bias = None if fu is None else fu.bias.copy()
         live_final = None if fu is None else (fu.R, fu.bias, fu.angular_momentum, fu.P)
-    finally:
-        ex.remove_node(gauge)
-        ex.remove_node(probe)
-        gauge.destroy_node()
-        probe.destroy_node()
     messages = _rosbags_messages(bag)
     log_order = [(topic, st) for topic, _t, st, _m in messages]
-    live = _quat_rows(got)
+    live = quat_rows(got)
     # the node is the stage over what it got, in the order it got it (bit for bit here) ...
     by_key = {}
     for item in messages:

@@ -4,8 +4,11 @@ plus timed loop helpers.  Used by the tests and benchmarks; handy for examples."
 from __future__ import annotations
 
 import numpy as np
+from scipy.integrate import quad
+from scipy.optimize import brentq
 
 from gauge_ros.gauge.assembly import RigidBodies
+from gauge_ros.gauge.so3 import exp
 
 __all__ = ["Turntable", "Rotors", "timed_polygon", "smoothstep5"]
 
@@ -37,6 +40,7 @@ class Turntable:
         self.m, self.I_b, self.M_b, self.I_bxy = m, I_b, M_b, I_bxy
 
     def bodies(self, q, qdot=None):
+        """The three bodies at shape ``q`` moving with ``qdot`` (None: at rest)."""
         r, phi = q
         rd, phid = (0.0, 0.0) if qdot is None else qdot
         u = np.array([np.cos(phi), np.sin(phi), 0.0])
@@ -48,6 +52,7 @@ class Turntable:
         return RigidBodies([self.M_b, self.m, self.m], p, pd, inert, None, ["base", "m1", "m2"])
 
     def connection(self, q):
+        """A(q) (3, 2) from the core's formula, column k for qdot = e_k."""
         b0, b1 = self.bodies(q, (1.0, 0.0)), self.bodies(q, (0.0, 1.0))
         b0.check_invertible()
         return np.linalg.solve(
@@ -55,6 +60,7 @@ class Turntable:
         )
 
     def locked_inertia(self, q):
+        """I^S(q)."""
         return self.bodies(q).locked_inertia()
 
     def A_phi(self, r):
@@ -62,6 +68,7 @@ class Turntable:
         return 2 * self.m * r * r / (self.I_b + 2 * self.m * r * r)
 
     def F_rphi(self, r):
+        """Closed form curvature F_rphi = d A_phi / dr (z component)."""
         return 4 * self.m * r * self.I_b / (self.I_b + 2 * self.m * r * r) ** 2
 
     def rectangle_rotation(self, r1, r2, Phi):
@@ -82,13 +89,12 @@ class Rotors:
         )
 
     def connection(self, q):
+        """The constant A = [J_a I^-1 e_a]."""
         return self.A
 
     def square_rotation(self, eps):
         """Exact rotation of the CCW square of side eps in (phi_1, phi_2)
         (product of exponentials)."""
-        from gauge_ros.gauge.so3 import exp
-
         A1, A2 = self.A[:, 0], self.A[:, 1]
         return exp(-eps * A1) @ exp(-eps * A2) @ exp(eps * A1) @ exp(eps * A2)
 
@@ -192,8 +198,6 @@ class KaneScherCat:
 
     @classmethod
     def ks_turn(cls, alpha, beta, JI):
-        from scipy.integrate import quad
-
         return quad(
             cls.ks_rate,
             0.0,
@@ -206,8 +210,6 @@ class KaneScherCat:
 
     @classmethod
     def beta_for_flip(cls, alpha, JI, bracket=None):
-        """beta for which the transcribed eq. (5) gives psi(2 pi) = pi (KS's boundary condition)."""
-        from scipy.optimize import brentq
-
+        """Beta for which the transcribed eq. (5) gives psi(2 pi) = pi (KS's boundary condition)."""
         lo, hi = bracket if bracket is not None else (alpha + 0.05, 1.55)
         return brentq(lambda b: cls.ks_turn(alpha, b, JI) - np.pi, lo, hi, xtol=1e-14)
