@@ -10,6 +10,8 @@ PY     := $(VENV)/bin/python
 PIP    := $(VENV)/bin/pip
 ROBOT  ?= falling_cat
 PYTEST_ARGS ?=
+# make test: pytest-xdist workers (each its own ROS domain, test/conftest.py); 0 = one process
+TEST_WORKERS ?= 2
 
 INTERFACE_SRC := $(wildcard gauge_ros_interfaces/msg/*.msg gauge_ros_interfaces/srv/*.srv \
                    gauge_ros_interfaces/action/*.action) gauge_ros_interfaces/CMakeLists.txt \
@@ -52,7 +54,7 @@ $(VENV)/.stamp-gauge-ros: $(VENV)/.stamp-interfaces setup.py setup.cfg
 	@touch $@
 
 test: venv
-	$(PY) -m pytest test $(PYTEST_ARGS)
+	$(PY) -m pytest test -n $(TEST_WORKERS) --dist worksteal $(PYTEST_ARGS)
 
 # Configuration: pyproject.toml ([tool.ruff], [tool.mypy]: files and strictness per package).
 lint: venv

@@ -69,6 +69,13 @@ def pytest_unconfigure(config):
         pass
 
 
+def pytest_collection_modifyitems(session, config, items):
+    """Run the tests marked ``slow`` first (stable order otherwise): under pytest-xdist
+    (``make test`` runs two workers) the long real-time ROS tests then start at once, side by
+    side, instead of ending the run alone on one worker."""
+    items.sort(key=lambda item: item.get_closest_marker('slow') is None)
+
+
 def pytest_report_header(config):
     return (
         'ROS isolation: '
