@@ -1,7 +1,6 @@
 """``gauge-ros launch``: plans, parameter files, discovery range, launch_scripts, and a node
 process that dies under ``--processes --respawn`` being reported and restarted."""
 
-import argparse
 import os
 import re
 import signal
@@ -13,6 +12,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from helpers.launch_args import launch_args
 
 from gauge_ros.commands import launch as launch_cmd
 from gauge_ros.errors import GaugeRosError
@@ -22,12 +22,6 @@ from gauge_ros.nodes.launch_table import config_dir, default_params_file
 from gauge_ros.rosenv import ensure_local_discovery
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def _args(argv):
-    p = argparse.ArgumentParser()
-    launch_cmd.add_arguments(p)
-    return p.parse_args(argv)
 
 
 def test_every_bundled_robot_and_solo12_has_a_parameter_file():
@@ -43,7 +37,9 @@ def test_every_bundled_robot_and_solo12_has_a_parameter_file():
 
 def test_sim_plan_composed_and_processes():
     plan, mode = launch_cmd.build_plan(
-        _args(['sim', '--robot', 'falling_cat', '--no-record', '--set', 'gauge.use_imu=false']),
+        launch_args(
+            ['sim', '--robot', 'falling_cat', '--no-record', '--set', 'gauge.use_imu=false']
+        ),
         log=lambda s: None,
     )
     assert mode == 'composed'
@@ -59,7 +55,7 @@ def test_sim_plan_composed_and_processes():
     }
     assert plan.parameter_services
     plan, mode = launch_cmd.build_plan(
-        _args(['sim', '--robot', 'solo12', '--processes', '--no-parameter-services']),
+        launch_args(['sim', '--robot', 'solo12', '--processes', '--no-parameter-services']),
         log=lambda s: None,
     )
     assert mode == 'processes' and not plan.parameter_services
@@ -70,19 +66,19 @@ def test_estimator_plan_points_every_node_at_the_urdf(tmp_path):
     urdf = tmp_path / 'my_robot.urdf'
     urdf.write_text((config_dir() / 'robots' / 'falling_cat.urdf').read_text())
     plan, _ = launch_cmd.build_plan(
-        _args(['estimator', '--urdf', str(urdf), '--no-planner']), log=lambda s: None
+        launch_args(['estimator', '--urdf', str(urdf), '--no-planner']), log=lambda s: None
     )
     assert [n.name for n in plan.nodes] == ['shape_estimator', 'gauge']
     assert all(n.overrides['urdf_path'] == str(urdf) for n in plan.nodes)
     assert plan.params_files == []  # no config/my_robot.yaml
     # no --urdf: the nodes listen to the robot's robot_description topic
-    plan, _ = launch_cmd.build_plan(_args(['estimator']), log=lambda s: None)
+    plan, _ = launch_cmd.build_plan(launch_args(['estimator']), log=lambda s: None)
     assert all('urdf_path' not in n.overrides for n in plan.nodes)
 
 
 def test_overrides_file_and_ros_args(tmp_path):
     plan, _ = launch_cmd.build_plan(
-        _args(
+        launch_args(
             ['sim', '--robot', 'falling_cat', '--namespace', 'cat1', '--no-record', '--no-planner']
         ),
         log=lambda s: None,
@@ -120,7 +116,7 @@ def test_bad_inputs_are_one_line_errors(tmp_path):
         (['sim', '--robot', 'falling_cat', '--set', 'nonode.x=1'], 'unknown node'),
     ]:
         with pytest.raises(GaugeRosError, match=match):
-            launch_cmd.build_plan(_args(argv), log=lambda s: None)
+            launch_cmd.build_plan(launch_args(argv), log=lambda s: None)
     r = subprocess.run(
         [sys.executable, '-m', 'gauge_ros.cli', 'launch', 'sim', '--robot', 'no_such_robot_xyz'],
         capture_output=True,

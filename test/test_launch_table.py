@@ -3,7 +3,6 @@
 with it; each console script starts its node; ``--remap`` and ``--use-sim-time`` reach every
 node, and a remapped joint_states works."""
 
-import argparse
 import ast
 import importlib
 import importlib.metadata
@@ -13,6 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers.launch_args import launch_args
 from helpers.ros import ChildProcess
 from helpers.ros import joint_state as js
 from sensor_msgs.msg import JointState
@@ -27,12 +27,6 @@ from gauge_ros.nodes.ros2_launch import generate, node_specs
 
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
-
-
-def _args(argv):
-    p = argparse.ArgumentParser()
-    launch_cmd.add_arguments(p)
-    return p.parse_args(argv)
 
 
 def _console_scripts():
@@ -110,7 +104,7 @@ def test_ros2_launch_nodes_equal_gauge_ros_launch_processes(config, argv):
     target = argv[0]
     defaults = {n: d for n, d, _ in LAUNCH_ARGUMENTS[target]}
     specs = node_specs(target, {**defaults, **config})
-    plan, mode = launch_cmd.build_plan(_args(argv), log=lambda s: None)
+    plan, mode = launch_cmd.build_plan(launch_args(argv), log=lambda s: None)
     assert mode == 'processes'
     assert [s['name'] for s in specs] == [n.name for n in plan.nodes]
     for spec, n in zip(specs, plan.nodes):
@@ -148,7 +142,7 @@ def test_generated_launch_description():
 
 def test_remap_and_use_sim_time_reach_every_node():
     plan, _ = launch_cmd.build_plan(
-        _args(
+        launch_args(
             [
                 'estimator',
                 '--urdf',
@@ -166,7 +160,7 @@ def test_remap_and_use_sim_time_reach_every_node():
     args = plan.ros_args(None)
     assert args[args.index('joint_states:=/robot/joint_states') - 1] == '-r'
     assert args[args.index('imu:=/robot/imu') - 1] == '-r'
-    plan, _ = launch_cmd.build_plan(_args(['estimator']), log=lambda s: None)
+    plan, _ = launch_cmd.build_plan(launch_args(['estimator']), log=lambda s: None)
     assert all('use_sim_time' not in n.overrides for n in plan.nodes)
     for bad in ('joint_states', 'joint_states:=', ':=x', 'a b:=c'):
         with pytest.raises(GaugeRosError, match='expected FROM:=TO'):

@@ -11,24 +11,19 @@ closed form of a torque-free rigid rotation about a principal axis.
 import math
 from pathlib import Path
 
-import mujoco
 import numpy as np
 import pytest
-from helpers.ros import angle_deg
+from helpers.node_inputs import Nodes, mujoco_locked_inertia, rigid_rotation_check
 from helpers.ros import joint_state as js
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from gauge_ros.gauge import so3
 from gauge_ros.io.qos import sensor_qos
 from gauge_ros.model import FreeFloatingModel
 from gauge_ros.model.robots import resolve_robot
 from gauge_ros.nodes.convert import array_to_vector3, ns_to_stamp, stamp_to_ns
 from gauge_ros.nodes.gauge_node import GaugeNode
-from gauge_ros.nodes.lifecycle import BackgroundSpin
 from gauge_ros.nodes.observer import Observer
 from gauge_ros.nodes.shape_estimator import ShapeEstimatorNode
 from gauge_ros_interfaces.msg import ShapeState
@@ -38,27 +33,6 @@ pytestmark = pytest.mark.ros
 
 CAT = Path(resolve_robot('falling_cat')).read_text()
 PLANAR = Path(resolve_robot('planar_three_link')).read_text()
-
-
-class Nodes:
-    """Our nodes composed in this process on one executor spun in a thread."""
-
-    def __init__(self, ctx, classes, overrides=()):
-        params = [Parameter('diagnostics_period', value=0.1)] + [
-            Parameter(k, value=v) for k, v in overrides
-        ]
-        self.nodes = [cls(context=ctx, parameter_overrides=params) for cls in classes]
-        self.ex = SingleThreadedExecutor(context=ctx)
-        for n in self.nodes:
-            self.ex.add_node(n)
-        self.spinner = BackgroundSpin(self.ex)
-
-    def close(self):
-        """Stop spinning and destroy the nodes."""
-        self.spinner.stop(3.0)
-        for n in self.nodes:
-            self.ex.remove_node(n)
-            n.destroy_node()
 
 
 @pytest.fixture
@@ -204,7 +178,7 @@ def test_shape_estimator_counts_bad_messages(ros_context):
         m = got[0]
         # the published I^S against MuJoCo's own reading of the URDF (an independent parser and
         # inertia handling): sum over bodies of R_b I_b R_b^T + m_b (|r|^2 1 - r r^T), r = x_b - c
-        I, total_mass = _mujoco_locked_inertia(CAT, names, [0.4, 0.1])
+        I, total_mass = mujoco_locked_inertia(CAT, names, [0.4, 0.1])
         assert np.allclose(np.array(m.locked_inertia).reshape(3, 3), I, rtol=1e-9, atol=1e-12)
         mass = np.array([b.mass for b in m.bodies])
         s = np.array([[b.position.x, b.position.y, b.position.z] for b in m.bodies])
@@ -216,51 +190,6 @@ def test_shape_estimator_counts_bad_messages(ros_context):
     finally:
         probe.close()
         nodes.close()
-
-
-def _mujoco_locked_inertia(urdf_xml, names, q):
-    """(I^S about the total CoM in the root-link axes, total mass) by MuJoCo at joints ``q``
-    (paper eq. (27): the bodies' inertias plus their point-mass parts about the CoM)."""
-    spec = mujoco.MjSpec.from_string(urdf_xml)
-    spec.worldbody.first_body().add_freejoint()
-    mj = spec.compile()
-    d = mujoco.MjData(mj)
-    d.qpos[:] = 0.0
-    d.qpos[3] = 1.0  # base at the identity: world axes are the root link's
-    for name, v in zip(names, q):
-        d.qpos[mj.joint(name).qposadr[0]] = v
-    mujoco.mj_forward(mj, d)
-    mass, x = mj.body_mass[1:], d.xipos[1:]
-    c = mass @ x / mass.sum()
-    I = np.zeros((3, 3))
-    for mb, xb, Rb, Ib in zip(mass, x, d.ximat[1:], mj.body_inertia[1:]):
-        R, r = Rb.reshape(3, 3), xb - c
-        I += R @ np.diag(Ib) @ R.T + mb * (r @ r * np.eye(3) - np.outer(r, r))
-    return I, float(mass.sum())
-
-
-def _expm(w):
-    """exp([w]x), Rodrigues written out here (independent of the gauge core's so3.exp)."""
-    th = np.linalg.norm(w)
-    if th < 1e-15:
-        return np.eye(3)
-    k = w / th
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(th) * K + (1 - math.cos(th)) * K @ K
-
-
-def _rigid_rotation_check(node, probe, t_start, omega_expected, duration=1.0, rate=200.0):
-    """Frozen shape, L on a principal axis: R(t) = R(t0) exp(t [omega]x) with omega = I^-1 L."""
-    names = ['spine_pitch', 'spine_yaw']
-    stamps = []
-    for k in range(int(duration * rate) + 1):
-        m = js(names, [0.0, 0.0], [0.0, 0.0], t=t_start + k / rate)
-        stamps.append(stamp_to_ns(m.header.stamp))
-        probe.pub_js.publish(m)
-    assert probe.wait(lambda: stamps[-1] in probe.attitude, timeout=20)
-    R0 = so3.matrix_from_quat(probe.attitude[stamps[0]])
-    R1 = so3.matrix_from_quat(probe.attitude[stamps[-1]])
-    return angle_deg(R1, R0 @ _expm(np.asarray(omega_expected) * duration))
 
 
 def test_services_and_imu_set_the_angular_momentum(ros_context):
@@ -292,7 +221,7 @@ def test_services_and_imu_set_the_angular_momentum(ros_context):
         array_to_vector3(w0, imu.angular_velocity)
         imu_pub.publish(imu)
         assert probe.wait(lambda: node.imu_omega is not None)
-        err = _rigid_rotation_check(node, probe, 1.0, w0)
+        err = rigid_rotation_check(node, probe, 1.0, w0)
         assert err < 1e-6, err
         assert np.allclose(node.integrator.angular_momentum, I @ w0, rtol=1e-9)
         assert probe.wait(lambda: probe.diag('gauge').get('imu_latched') == 'True')
@@ -305,7 +234,7 @@ def test_services_and_imu_set_the_angular_momentum(ros_context):
         req = SetAngularMomentum.Request(angular_momentum=array_to_vector3(L))
         fut = cli.call_async(req)
         assert probe.wait(lambda: fut.done(), timeout=10) and fut.result().success
-        err = _rigid_rotation_check(node, probe, 3.0, 0.05 * axis / evals[0])
+        err = rigid_rotation_check(node, probe, 3.0, 0.05 * axis / evals[0])
         assert err < 1e-6, err
 
         # body_frame=true: the same vector read in the current reference frame
@@ -314,7 +243,7 @@ def test_services_and_imu_set_the_angular_momentum(ros_context):
         )
         fut = cli.call_async(req)
         assert probe.wait(lambda: fut.done(), timeout=10) and fut.result().success
-        err = _rigid_rotation_check(node, probe, 5.0, -0.03 * axis / evals[0])
+        err = rigid_rotation_check(node, probe, 5.0, -0.03 * axis / evals[0])
         assert err < 1e-6, err
 
         # reset: attitude back to the identity at the next sample

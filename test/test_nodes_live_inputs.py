@@ -11,12 +11,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.node_inputs import Nodes, rigid_rotation_check
 from helpers.ros import joint_state as js
 from nav_msgs.msg import Odometry
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
-from test_nodes_bad_input import Nodes, _rigid_rotation_check
 
 from gauge_ros.estimation.imu_stream import ImuStage
 from gauge_ros.estimation.joints import JointStateMapper
@@ -210,7 +210,7 @@ def test_fuse_mode_services_and_covariance(ros_context):
         imu_pub.publish(imu)  # newer than the joint sample: held for the one stamped like it
         assert probe.wait(lambda: len(node._pending_imu) == 1)
         assert not node.fusion.initialized
-        err = _rigid_rotation_check(node, probe, 1.0, w0)
+        err = rigid_rotation_check(node, probe, 1.0, w0)
         assert err < 1e-6, err
         assert np.allclose(node.fusion.angular_momentum, I @ w0, rtol=1e-9)
         assert probe.wait(lambda: probe.diag('gauge').get('bad.bad_imu_link') == '1')
@@ -233,7 +233,7 @@ def test_fuse_mode_services_and_covariance(ros_context):
         fut = cli.call_async(SetAngularMomentum.Request(angular_momentum=array_to_vector3(L)))
         assert probe.wait(lambda: fut.done(), timeout=10) and fut.result().success
         assert np.allclose(node.fusion.angular_momentum, L, rtol=1e-12)
-        err = _rigid_rotation_check(node, probe, 3.0, 0.05 * axis / evals[0])
+        err = rigid_rotation_check(node, probe, 3.0, 0.05 * axis / evals[0])
         assert err < 1e-6, err
 
         rcli = probe.node.create_client(Trigger, 'gauge/reset')

@@ -8,20 +8,11 @@ import re
 
 import numpy as np
 import pytest
+from helpers.honest_sim import model, run_in_honest_sim
 
 from gauge_ros.errors import BadInputError, PlanningError
 from gauge_ros.gauge import so3
-from gauge_ros.model import FreeFloatingModel, resolve_robot
 from gauge_ros.planning import plan_attitude
-from gauge_ros.sim import FreeFloatingSim
-
-_MODELS = {}
-
-
-def model(name):
-    if name not in _MODELS:
-        _MODELS[name] = FreeFloatingModel.from_urdf_file(resolve_robot(name))
-    return _MODELS[name]
 
 
 def servo_torque(m, traj):
@@ -32,20 +23,6 @@ def servo_torque(m, traj):
     tau = m.inverse_dynamics(Q, V, A) + m.joint_damping * V
     moving = np.abs(V).max(axis=0) > 0
     return np.abs(tau) + np.where(moving, m.joint_friction, 0.0)
-
-
-def run_in_honest_sim(m, plan, settle=0.5):
-    traj = plan.trajectory
-    sim = FreeFloatingSim(m.urdf_xml, initial_positions=traj.positions[0])
-    # the sim is the honest one: clamped servos, URDF damping and friction
-    np.testing.assert_array_equal(
-        sim.effort_limit, np.where(np.isinf(m.effort_limit), np.inf, m.effort_limit)
-    )
-    np.testing.assert_array_equal(sim.joint_friction, m.joint_friction)
-    sim.set_trajectory(traj)
-    sim.run_until(traj.duration + settle)
-    R_sim = so3.matrix_from_quat(sim.base_pose()[1])
-    return math.degrees(so3.angle_between(R_sim, plan.target_rotation))
 
 
 def test_effort_refusal_names_the_limit_and_a_duration_that_plans():

@@ -14,24 +14,17 @@ import math
 
 import numpy as np
 import pytest
+from helpers.honest_sim import model
 
 from gauge_ros.errors import BadInputError
 from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import integrate_shape_path
-from gauge_ros.model import FreeFloatingModel, resolve_robot
 from gauge_ros.planning import plan_attitude
 from gauge_ros.planning.feasibility import EFFORT_MARGIN, VELOCITY_MARGIN
 from gauge_ros.planning.servo import ServoDynamics
 from gauge_ros.sim import FreeFloatingSim
 
-_MODELS: dict = {}
 _PLANS: dict = {}
-
-
-def model(name):
-    if name not in _MODELS:
-        _MODELS[name] = FreeFloatingModel.from_urdf_file(resolve_robot(name))
-    return _MODELS[name]
 
 
 def effort_plan(name, rpy, T):

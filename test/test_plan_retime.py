@@ -14,7 +14,7 @@ import re
 
 import numpy as np
 import pytest
-from test_plan_dynamics import run_in_honest_sim
+from helpers.honest_sim import run_in_honest_sim
 
 from gauge_ros.errors import PlanningError
 from gauge_ros.gauge import so3

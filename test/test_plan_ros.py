@@ -6,11 +6,21 @@ import math
 
 import numpy as np
 import pytest
+from control_msgs.action import FollowJointTrajectory as FJT
+from geometry_msgs.msg import Quaternion
+from helpers.planner_client import set_planner_params, truth_after_rest, truth_at_least
 from helpers.ros import angle_deg, launch_sim
+from rclpy.action import ActionClient
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
 
 from gauge_ros.gauge import so3
+from gauge_ros.io.qos import sensor_qos
+from gauge_ros.model import FreeFloatingModel
 from gauge_ros.nodes.convert import wxyz_to_quat_msg
 from gauge_ros.nodes.observer import Observer
+from gauge_ros_interfaces.action import Reorient
+from gauge_ros_interfaces.srv import PlanAttitude, SetAngularMomentum
 
 pytestmark = pytest.mark.ros
 
@@ -24,11 +34,6 @@ def _quat_msg(axis, deg):
     return wxyz_to_quat_msg(so3.quat_from_matrix(so3.rotation_about(axis, math.radians(deg))))
 
 
-def _truth_at_least(probe, stamp_ns, timeout):
-    assert probe.wait(lambda: probe.latest_stamp('truth') >= stamp_ns, timeout=timeout)
-    return probe.truth[probe.latest_stamp('truth')]
-
-
 @pytest.fixture(scope='module')
 def solo_launch():
     launch = launch_sim(['--robot', 'solo12', '--no-record', '--set', 'sim.publish_rate=250.0'])
@@ -38,8 +43,6 @@ def solo_launch():
 
 
 def test_service_45deg_yaw_executes_on_the_running_sim(ros_context, solo_launch):
-    from gauge_ros_interfaces.srv import PlanAttitude
-
     probe = Observer(ros_context, name='plan_client')
     try:
         cli = probe.node.create_client(PlanAttitude, 'plan_attitude')
@@ -49,9 +52,6 @@ def test_service_45deg_yaw_executes_on_the_running_sim(ros_context, solo_launch)
         assert probe.wait(lambda: len(probe.truth) > 20, timeout=60), solo_launch.output()
 
         # bad requests first: success=false with a reason, the node keeps serving
-        from geometry_msgs.msg import Quaternion
-        from sensor_msgs.msg import JointState
-
         def call(req):
             fut = cli.call_async(req)
             assert probe.wait(fut.done, timeout=60)
@@ -85,8 +85,6 @@ def test_service_45deg_yaw_executes_on_the_running_sim(ros_context, solo_launch)
         assert res.success, res.message
         assert res.predicted_error < math.radians(0.01)
         assert len(res.trajectory.points) > 10 and len(res.trajectory.joint_names) == 12
-        from gauge_ros.model import FreeFloatingModel
-
         m = FreeFloatingModel.from_robot('solo12')
         assert list(res.trajectory.joint_names) == m.joint_names
         P = np.array([p.positions for p in res.trajectory.points])
@@ -96,7 +94,7 @@ def test_service_45deg_yaw_executes_on_the_running_sim(ros_context, solo_launch)
         assert np.max(np.abs(P[-1] - P[0])) < 1e-6
         # the motion runs on the sim clock; wait until it has ended (+ 1 s)
         end = t_call + int((4.0 + 1.5) * 1e9)
-        q_end = _truth_at_least(probe, end, timeout=120)
+        q_end = truth_at_least(probe, end, timeout=120)
         err = angle_deg(
             R_before.T @ _R(q_end),
             _R([math.cos(math.radians(22.5)), 0, 0, math.sin(math.radians(22.5))]),
@@ -108,11 +106,6 @@ def test_service_45deg_yaw_executes_on_the_running_sim(ros_context, solo_launch)
 
 
 def test_reorient_action_feedback_result_reject_and_cancel(ros_context, solo_launch):
-    from rclpy.action import ActionClient
-    from trajectory_msgs.msg import JointTrajectory
-
-    from gauge_ros_interfaces.action import Reorient
-
     probe = Observer(ros_context, name='reorient_client')
     held = []
     probe.node.create_subscription(
@@ -124,8 +117,6 @@ def test_reorient_action_feedback_result_reject_and_cancel(ros_context, solo_lau
         assert probe.wait(lambda: len(probe.truth) > 20 and len(probe.attitude) > 20, timeout=60)
         # the sim robot is at rest with L = 0: tell the gauge node (it latches L from one imu
         # sample, which on a loaded machine can come from inside the previous motion)
-        from gauge_ros_interfaces.srv import SetAngularMomentum
-
         setL = probe.node.create_client(SetAngularMomentum, 'gauge/set_angular_momentum')
         assert setL.wait_for_service(timeout_sec=30.0)
         f = setL.call_async(SetAngularMomentum.Request())
@@ -178,38 +169,10 @@ def test_reorient_action_feedback_result_reject_and_cancel(ros_context, solo_lau
         probe.close()
 
 
-def _truth_after_rest(probe, seconds=1.0):
-    """The true attitude ``seconds`` of sim time after the latest one received now (the robot
-    is at rest by then, and a probe lagging behind the sim has caught up past the result)."""
-    return _truth_at_least(probe, probe.latest_stamp('truth') + int(seconds * 1e9), timeout=60)
-
-
-def _set_planner_params(probe, **values):
-    from rcl_interfaces.srv import SetParameters
-    from rclpy.parameter import Parameter
-
-    cli = probe.node.create_client(SetParameters, 'planner/set_parameters')
-    assert cli.wait_for_service(timeout_sec=30.0)
-    req = SetParameters.Request(
-        parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
-    )
-    fut = cli.call_async(req)
-    assert probe.wait(fut.done, timeout=30)
-    assert all(r.successful for r in fut.result().results), fut.result().results
-
-
 def test_reorient_execution_action_follow_joint_trajectory(ros_context, solo_launch):
     """execution=action: the planner sends the plan as a FollowJointTrajectory goal to the
     sim's joint_trajectory_controller (nothing on joint_trajectory) and forwards a cancel
     (the joints hold).  The controller's error code: test_fjt_planner.py."""
-    from control_msgs.action import FollowJointTrajectory as FJT
-    from rclpy.action import ActionClient
-    from sensor_msgs.msg import JointState
-    from trajectory_msgs.msg import JointTrajectory
-
-    from gauge_ros.io.qos import sensor_qos
-    from gauge_ros_interfaces.action import Reorient
-
     probe = Observer(ros_context, name='reorient_action_client')
     topic = []
     js = []
@@ -221,7 +184,7 @@ def test_reorient_execution_action_follow_joint_trajectory(ros_context, solo_lau
         ac = ActionClient(probe.node, Reorient, 'reorient')
         assert ac.wait_for_server(timeout_sec=60.0), solo_launch.output()
         assert probe.wait(lambda: len(probe.truth) > 20 and len(probe.attitude) > 20, timeout=60)
-        _set_planner_params(probe, execution='action')
+        set_planner_params(probe, execution='action')
 
         def run(goal, cancel_after=None):
             fut = ac.send_goal_async(goal)
@@ -242,7 +205,7 @@ def test_reorient_execution_action_follow_joint_trajectory(ros_context, solo_lau
         n_topic = len(topic)
         result = run(goal)
         truth_err = angle_deg(
-            R_before.T @ _R(_truth_after_rest(probe)),
+            R_before.T @ _R(truth_after_rest(probe)),
             _R([math.cos(math.radians(10)), 0, math.sin(math.radians(10)), 0]),
         )
         print(f'execution=action 20 deg pitch: ground truth error {truth_err:.4f} deg')
@@ -260,5 +223,5 @@ def test_reorient_execution_action_follow_joint_trajectory(ros_context, solo_lau
         assert np.max(np.abs(js[-1] - q0)) < 0.01
         assert len(topic) == n_topic
     finally:
-        _set_planner_params(probe, execution='topic')
+        set_planner_params(probe, execution='topic')
         probe.close()

@@ -8,25 +8,17 @@ import math
 
 import numpy as np
 import pytest
+from helpers.honest_sim import model
 
 from gauge_ros.gauge import so3
-from gauge_ros.model import FreeFloatingModel, resolve_robot
 from gauge_ros.planning import plan_attitude
 from gauge_ros.sim import FreeFloatingSim
-
-_MODELS = {}
 
 SAT_START = {
     'arm_joint2': 0.8,
     'arm_joint4': 1.2,
     'arm_joint6': 0.6,
 }  # bent arm (straight = no curvature)
-
-
-def model(name):
-    if name not in _MODELS:
-        _MODELS[name] = FreeFloatingModel.from_urdf_file(resolve_robot(name))
-    return _MODELS[name]
 
 
 def check_plan_limits(m, plan):

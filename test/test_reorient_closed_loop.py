@@ -17,12 +17,16 @@ there near 1 deg (2.67 deg after 3 corrections)."""
 import math
 
 import pytest
+from helpers.planner_client import set_planner_params, truth_after_rest
 from helpers.ros import angle_deg, attitude_error_deg, launch_sim
-from test_plan_ros import _set_planner_params, _truth_after_rest
+from rclpy.action import ActionClient
 
 from gauge_ros.gauge import so3
+from gauge_ros.model.robots import resolve_robot
 from gauge_ros.nodes.convert import wxyz_to_quat_msg
 from gauge_ros.nodes.observer import Observer
+from gauge_ros_interfaces.action import Reorient
+from gauge_ros_interfaces.srv import SetAngularMomentum
 
 pytestmark = pytest.mark.ros
 
@@ -73,17 +77,11 @@ def _samples_off(predicted, truth, t0_ns, limit_deg):
 @pytest.mark.parametrize('robot', sorted(CASES))
 def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_context, robot):
     try:
-        from gauge_ros.model.robots import resolve_robot
-
         resolve_robot(robot)
     except Exception as exc:
         pytest.skip(f'robot {robot} not installed: {exc}')
     payload, target_deg, duration, correction_duration, max_corrections = CASES[robot]
     measures = ('attitude', 'imu') if robot == 'solo12' else ('attitude',)
-    from rclpy.action import ActionClient
-
-    from gauge_ros_interfaces.action import Reorient
-
     launch = launch_sim(
         [
             '--robot',
@@ -104,13 +102,11 @@ def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_contex
         assert probe.wait(lambda: len(probe.truth) > 20 and len(probe.attitude) > 20, timeout=60)
         R_goal = so3.rotation_about([0, 0, 1], math.radians(target_deg))
 
-        from gauge_ros_interfaces.srv import SetAngularMomentum
-
         set_L = probe.node.create_client(SetAngularMomentum, 'gauge/set_angular_momentum')
         assert set_L.wait_for_service(timeout_sec=30.0)
 
         def reorient(max_corrections, measure='attitude'):
-            _set_planner_params(
+            set_planner_params(
                 probe,
                 max_corrections=max_corrections,
                 measure=measure,
@@ -131,7 +127,7 @@ def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_contex
             # the sim runs in real time: the plan, then each correction and its settling
             wait_s = 120.0 + max_corrections * (correction_duration + 10.0)
             assert probe.wait(rf.done, timeout=wait_s), launch.output()
-            R1 = so3.matrix_from_quat(_truth_after_rest(probe))
+            R1 = so3.matrix_from_quat(truth_after_rest(probe))
             # the gauge node's (fused) estimate against the truth over the goal, both from t0
             est_err, n, _ = attitude_error_deg(probe.attitude, probe.truth, t0)
             profile = _error_profile(probe.attitude, probe.truth, t0)

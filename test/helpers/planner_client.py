@@ -1,0 +1,34 @@
+"""A test process as the client of a running planner node: its parameters set over the
+``planner/set_parameters`` service, and the simulator's true attitude once the robot rests."""
+
+from __future__ import annotations
+
+from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
+
+__all__ = ["set_planner_params", "truth_after_rest", "truth_at_least"]
+
+
+def truth_at_least(probe, stamp_ns, timeout):
+    """The first ``sim/ground_truth`` attitude (w, x, y, z) the probe holds at or after
+    ``stamp_ns`` (waits up to ``timeout`` s, asserts it came)."""
+    assert probe.wait(lambda: probe.latest_stamp('truth') >= stamp_ns, timeout=timeout)
+    return probe.truth[probe.latest_stamp('truth')]
+
+
+def truth_after_rest(probe, seconds=1.0):
+    """The true attitude ``seconds`` of sim time after the latest one received now (the robot
+    is at rest by then, and a probe lagging behind the sim has caught up past the result)."""
+    return truth_at_least(probe, probe.latest_stamp('truth') + int(seconds * 1e9), timeout=60)
+
+
+def set_planner_params(probe, **values):
+    """Set the planner node's parameters ``values`` (name=value) and assert each succeeded."""
+    cli = probe.node.create_client(SetParameters, 'planner/set_parameters')
+    assert cli.wait_for_service(timeout_sec=30.0)
+    req = SetParameters.Request(
+        parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+    )
+    fut = cli.call_async(req)
+    assert probe.wait(fut.done, timeout=30)
+    assert all(r.successful for r in fut.result().results), fut.result().results
