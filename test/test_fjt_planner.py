@@ -6,25 +6,23 @@ joints of the falling cat, the sim's controller only one, so the sim answers INV
 import math
 
 import pytest
+from control_msgs.action import FollowJointTrajectory as FJT
+from rclpy.action import ActionClient
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.parameter import Parameter
 
 from gauge_ros.gauge import so3
 from gauge_ros.nodes.convert import wxyz_to_quat_msg
+from gauge_ros.nodes.lifecycle import BackgroundSpin
 from gauge_ros.nodes.observer import Observer
+from gauge_ros.nodes.planner import PlannerNode
+from gauge_ros.nodes.sim_node import SimNode
+from gauge_ros_interfaces.action import Reorient
 
 pytestmark = pytest.mark.ros
 
 
 def test_controller_error_code_reaches_the_reorient_result(ros_context):
-    from control_msgs.action import FollowJointTrajectory as FJT
-    from rclpy.action import ActionClient
-    from rclpy.executors import MultiThreadedExecutor
-    from rclpy.parameter import Parameter
-
-    from gauge_ros.nodes.lifecycle import BackgroundSpin
-    from gauge_ros.nodes.planner import PlannerNode
-    from gauge_ros.nodes.sim_node import SimNode
-    from gauge_ros_interfaces.action import Reorient
-
     sim = SimNode(
         context=ros_context,
         parameter_overrides=[

@@ -1,6 +1,7 @@
 """The two packages build the way a ROS 2 user builds them (colcon), and install what
 ament_python packages install."""
 
+import importlib
 import os
 import shutil
 import signal
@@ -11,6 +12,8 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
+
+from gauge_ros.nodes.launch_table import NODES
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -54,8 +57,6 @@ def _gauge_ros(*args):
 def test_cli_lists_subcommands():
     """`gauge-ros --help` lists every subcommand with its one-line help, and each one answers
     its own --help with its usage (the installed console script, not the module)."""
-    import importlib
-
     proc = _gauge_ros('--help')
     assert proc.returncode == 0, proc.stderr
     listed = proc.stdout.split('positional arguments:')[1].split('options:')[0]
@@ -131,8 +132,6 @@ def test_colcon_build_of_both_packages(tmp_path):
     assert (inst / 'gauge_ros' / 'lib' / 'gauge_ros' / 'gauge-ros').is_file()
     # `ros2 run gauge_ros <executable>` looks in lib/gauge_ros; `ros2 launch gauge_ros
     # sim.launch.py` in share/gauge_ros/launch
-    from gauge_ros.nodes.launch_table import NODES
-
     lib = inst / 'gauge_ros' / 'lib' / 'gauge_ros'
     for e in NODES:
         assert (lib / e.executable).is_file(), e.executable

@@ -13,6 +13,8 @@ from helpers.honest_sim import model, run_in_honest_sim
 from gauge_ros.errors import BadInputError, PlanningError
 from gauge_ros.gauge import so3
 from gauge_ros.planning import plan_attitude
+from gauge_ros.planning.request import make_trajectory
+from gauge_ros.planning.search import SUBSET
 
 
 def servo_torque(m, traj):
@@ -81,7 +83,6 @@ def test_shortest_duration_is_exact_by_time_scaling():
     # every duration from Ts on (5.92 s before the effort-aware guesses, 3.98 s now; 6.53 s and
     # 7.37 s while the search returned the all-joint plan without comparing the pair guess's)
     assert 2.5 < Ts < 4.0
-    from gauge_ros.planning.request import make_trajectory
 
     for T, inside in ((Ts, True), (0.98 * Ts, False)):
         traj = make_trajectory(m.joint_names, plan.path, T, 100.0)
@@ -157,8 +158,6 @@ def test_g1_three_axis_target_on_the_joints_that_carry_it():
     on the SUBSET joints that carry the rotation (the holonomy Jacobian then has 8 joint
     columns, not 29: the fast path), the other joints stay still, the plan is exact and
     within every limit, and the honest sim ends within 0.5 deg."""
-    from gauge_ros.planning.search import SUBSET
-
     m = model('g1')
     axis = np.array([0.5, -0.7, 0.5]) / np.linalg.norm([0.5, -0.7, 0.5])
     R = so3.exp(axis * math.radians(25.0))

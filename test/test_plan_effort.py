@@ -10,17 +10,27 @@ The comparison with an optimal-control peer (Crocoddyl, not a dependency of the 
 Crocoddyl's measured in the same run (issue 11's goal: within 1.2x).
 """
 
+import json
 import math
 
 import numpy as np
 import pytest
+from geometry_msgs.msg import Quaternion
 from helpers.honest_sim import model
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
 
-from gauge_ros.errors import BadInputError
+from gauge_ros.cli import main
+from gauge_ros.errors import BadInputError, PlanningError
 from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import integrate_shape_path
-from gauge_ros.planning import plan_attitude
-from gauge_ros.planning.feasibility import EFFORT_MARGIN, VELOCITY_MARGIN
+from gauge_ros.nodes.planner import PlannerNode
+from gauge_ros.planning import api, plan_attitude
+from gauge_ros.planning import plan_attitude as plan_default
+from gauge_ros.planning.effort_problem import EffortProblem
+from gauge_ros.planning.feasibility import EFFORT_MARGIN, VELOCITY_MARGIN, acceleration_limits
+from gauge_ros.planning.holonomy import holonomy_jacobian
+from gauge_ros.planning.path import LoopBasis, ShapePath
 from gauge_ros.planning.servo import ServoDynamics
 from gauge_ros.sim import FreeFloatingSim
 
@@ -142,8 +152,6 @@ def test_servo_torque_derivatives_match_finite_differences(name):
 
 
 def test_velocity_objective_is_the_default_planner():
-    from gauge_ros.planning import plan_attitude as plan_default
-
     m = model('hextilt')
     R = so3.from_rpy(0, 0, math.radians(10))
     a = plan_attitude(m, R, 8.0, objective='velocity')
@@ -161,10 +169,6 @@ def test_bad_objective_and_angular_momentum_are_one_line_errors():
 
 
 def test_cli_objective_effort(tmp_path, capsys):
-    import json
-
-    from gauge_ros.cli import main
-
     out = tmp_path / 'plan.json'
     rc = main(
         [
@@ -185,12 +189,6 @@ def test_planner_node_objective_effort(ros_context):
     """The planner node's ``objective`` parameter: the service's plans come from the effort
     objective (the same plan as the Python call), and back to the default when set to
     velocity."""
-    from geometry_msgs.msg import Quaternion
-    from rclpy.parameter import Parameter
-    from sensor_msgs.msg import JointState
-
-    from gauge_ros.nodes.planner import PlannerNode
-
     m = model('hextilt')
     node = PlannerNode(
         context=ros_context,
@@ -217,11 +215,6 @@ def test_planner_node_objective_effort(ros_context):
 def test_analytic_holonomy_jacobian_matches_the_planners_differences(name):
     """The effort stage's midpoint-holonomy Jacobian (connection derivative from Pinocchio's
     centroidal momentum derivative) against the planner's (A differenced joint by joint)."""
-    from gauge_ros.planning.effort_problem import EffortProblem
-    from gauge_ros.planning.feasibility import acceleration_limits
-    from gauge_ros.planning.holonomy import holonomy_jacobian
-    from gauge_ros.planning.path import LoopBasis, ShapePath
-
     m = model(name)
     basis = LoopBasis(3)
     C = 0.05 * np.random.default_rng(1).standard_normal((basis.size, m.n))
@@ -238,14 +231,6 @@ def test_planner_node_correction_objective_and_its_fallback(ros_context):
     """Closed-loop corrections (``correction_objective``): effort gives the least-effort loop
     for the residual from the current shape; velocity the default planner's; and where no
     least-effort plan exists (here: the effort stage made to refuse) the velocity plan."""
-    from geometry_msgs.msg import Quaternion
-    from rclpy.parameter import Parameter
-    from sensor_msgs.msg import JointState
-
-    from gauge_ros.errors import PlanningError
-    from gauge_ros.nodes.planner import PlannerNode
-    from gauge_ros.planning import api
-
     m = model('hextilt')
     node = PlannerNode(
         context=ros_context,

@@ -1,14 +1,21 @@
 """The planner's internal integrators and Jacobian against closed forms and the gauge core."""
 
+import importlib.util
 import math
 
 import numpy as np
 import pytest
+from scipy.optimize import minimize
 
 from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import holonomy as core_holonomy
+from gauge_ros.gauge.attitude import integrate_shape_path
+from gauge_ros.model import FreeFloatingModel, resolve_robot
+from gauge_ros.planning import plan_attitude
+from gauge_ros.planning.guess import bilinear_guess, min_norm_bilinear, top_plane_pair
 from gauge_ros.planning.holonomy import holonomy_jacobian, holonomy_sigma
 from gauge_ros.planning.path import WARP_PEAK_RATE, LoopBasis, ShapePath, warp
+from gauge_ros.planning.problem import Problem
 from gauge_ros.trajectory import minimum_jerk
 
 
@@ -115,8 +122,6 @@ def test_warp_is_the_minimum_jerk_profile():
 
 def test_lie_helpers_are_the_gauge_cores():
     # one implementation of each SO(3) formula: the planner has no SO(3) module of its own
-    import importlib.util
-
     assert importlib.util.find_spec('gauge_ros.planning._lie') is None
     u = np.array([0.4, -0.9, 1.3])
     v = np.array([0.2, 0.5, -0.7])
@@ -133,10 +138,6 @@ def testmin_norm_bilinear_loop_closed_form():
     """One constraint a^T G b = tau: the smallest |a|^2 + |b|^2 is 2 tau / sigma_1 (the top
     singular value of G) with |a| = |b|; three constraints are met to 1e-6 (the guess needs
     1e-2), with a norm within 2 % of the smallest scipy's SLSQP finds from 10 starts."""
-    from scipy.optimize import minimize
-
-    from gauge_ros.planning.guess import min_norm_bilinear
-
     rng = np.random.default_rng(3)
     m = 6
     G = rng.normal(size=(3, m, m))
@@ -168,8 +169,6 @@ def test_the_guess_start_does_not_depend_on_rounding():
     values): LAPACK's pick within it moves by O(1) when the matrix moves by 1e-14, and the
     guess (and what plans) moved with it.  top_plane_pair is a top pair (x^T G y = sigma_1,
     unit x, y) that moves by O(1e-14), and so does the bilinear loop built on it."""
-    from gauge_ros.planning.guess import min_norm_bilinear, top_plane_pair
-
     rng = np.random.default_rng(5)
     m = 6
     G = rng.normal(size=(3, m, m))
@@ -200,9 +199,6 @@ def test_plans_do_not_depend_on_how_the_model_is_evaluated(name, rpy, T):
     """The same request planned with the compiled kernel and with Pinocchio's per-row ccrba
     (values equal to 1e-15) gives the same path to 1e-7 (measured 1e-10 to 4e-9); with
     LAPACK's own pick of the guess's start the paths differed by 1.1-1.4 here."""
-    from gauge_ros.model import FreeFloatingModel, resolve_robot
-    from gauge_ros.planning import plan_attitude
-
     paths = []
     for compiled in (True, False):
         m = FreeFloatingModel.from_urdf_file(resolve_robot(name))
@@ -220,11 +216,6 @@ def test_all_joint_guess_turns_the_base_by_the_small_loop_holonomy():
     the gauge core along the path (not the small-loop formula), turns the base by the target
     up to the next order: the relative miss is under 1 % at 0.005 deg and grows like the loop
     amplitude, sqrt(angle) (x 10 for 100 x the angle; 8 % at 0.5 deg)."""
-    from gauge_ros.gauge.attitude import integrate_shape_path
-    from gauge_ros.model import FreeFloatingModel, resolve_robot
-    from gauge_ros.planning.guess import bilinear_guess
-    from gauge_ros.planning.problem import Problem
-
     m = FreeFloatingModel.from_urdf_file(resolve_robot('solo12'))
     n = len(m.joint_names)
     q0 = np.array(m.neutral(), dtype=float)

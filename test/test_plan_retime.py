@@ -19,7 +19,7 @@ from helpers.honest_sim import run_in_honest_sim
 from gauge_ros.errors import PlanningError
 from gauge_ros.gauge import so3
 from gauge_ros.model import PANDA_READY, FreeFloatingModel, resolve_robot
-from gauge_ros.planning import plan_attitude
+from gauge_ros.planning import plan_attitude, search
 from gauge_ros.planning.path import PlateauClock, warp
 from gauge_ros.planning.request import make_trajectory
 
@@ -104,8 +104,6 @@ def test_monotone_across_the_switch_of_clocks(panda, monkeypatch):
     """Whatever plans at T plans at every longer T, whichever clock each plan runs on: refined
     on the plateau clock (REPLAN_CLOCK) and minimum jerk; and, with the plateau refinement
     switched off, paths found on minimum jerk and re-timed onto a plateau clock (step 5)."""
-    from gauge_ros.planning import search
-
     durations = (1.0, 1.45, 1.5, 1.58, 1.6, 1.7, 2.0, 3.0)
     clocks = _clocks_over_durations(panda, durations)
     assert clocks[0] is None and all(c is not None for c in clocks[1:]), clocks
@@ -128,8 +126,6 @@ def test_search_refined_on_the_plateau_clock_plans_a_weak_servo_target(monkeypat
     across bench/plan_grid.py's targets (median 3.5 %; this plan 4.9 %, the path planned
     before the guess's start stopped depending on rounding 1.4 %), which closed-loop
     reorient corrects (test_reorient_closed_loop.py)."""
-    from gauge_ros.planning import search
-
     m = FreeFloatingModel.from_urdf_file(resolve_robot('hextilt'))
     axis = np.array([0.4559393266627619, 0.8729870494850291, -0.17324243658448926])
     R = so3.exp(axis / np.linalg.norm(axis) * math.radians(20.0))

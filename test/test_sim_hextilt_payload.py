@@ -17,17 +17,17 @@ import numpy as np
 import pytest
 
 from gauge_ros.gauge import so3
+from gauge_ros.model.robot import FreeFloatingModel
+from gauge_ros.model.robots import resolve_robot
+from gauge_ros.planning import plan_attitude
+from gauge_ros.sim import FreeFloatingSim
 
 PAYLOAD = ('hextilt__base_link', 0.4, (0.12, 0.06, 0.04))
 
 
 @pytest.fixture(scope='module')
 def hextilt():
-    from gauge_ros.model.robot import FreeFloatingModel
-    from gauge_ros.model.robots import resolve_robot
-
     xml = resolve_robot('hextilt').read_text(encoding='utf-8')  # a pinned dependency: no skip
-    from gauge_ros.planning import plan_attitude
 
     model = FreeFloatingModel.from_urdf_string(xml)
     R_goal = so3.rotation_about([0, 0, 1], math.radians(10.0))
@@ -37,8 +37,6 @@ def hextilt():
 
 def _execute(xml, plan, R_goal, **sim_kwargs):
     """(error deg from the goal at rest, peak |servo torque| / URDF effort) of the plan."""
-    from gauge_ros.sim import FreeFloatingSim
-
     sim = FreeFloatingSim(xml, **sim_kwargs)
     R0 = sim.base_rotation()
     sim.set_trajectory(plan.trajectory)
