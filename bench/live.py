@@ -35,14 +35,23 @@ latency outliers that overlap one;
 from __future__ import annotations
 
 import argparse
+import bisect
+import gc
+import json
 import math
 import os
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 import warnings
+
+import numpy as np
+
+from gauge_ros.nodes.supervisor import _pdeathsig
+from gauge_ros.rosenv import isolated_env
 
 warnings.filterwarnings('ignore', category=DeprecationWarning)
 
@@ -169,8 +178,6 @@ def main(argv=None) -> int:
         )
         return 2
 
-    from gauge_ros.rosenv import isolated_env
-
     if args.callbacks:
         with isolated_env(prefix='gauge_ros_bench_'):
             return callback_cpu(args)
@@ -198,19 +205,18 @@ def callback_cpu(args, n_samples: int = 3000, warmup: int = 300) -> int:
     """CPU per joint sample of the nodes' callbacks, called directly (no executor) on the same
     sinusoids as the live load; once with nobody subscribed to their outputs, once with a
     subscriber to shape_state, /tf and gauge/attitude (what a consumer of each pays for)."""
-    import numpy as np
-    import rclpy
-    from geometry_msgs.msg import QuaternionStamped
-    from rclpy.parameter import Parameter
-    from sensor_msgs.msg import JointState
-    from tf2_msgs.msg import TFMessage
+    import rclpy  # noqa: PLC0415 - start-up: ROS, model after the args
+    from geometry_msgs.msg import QuaternionStamped  # noqa: PLC0415 - start-up: ROS, model after the args
+    from rclpy.parameter import Parameter  # noqa: PLC0415 - start-up: ROS, model after the args
+    from sensor_msgs.msg import JointState  # noqa: PLC0415 - start-up: ROS, model after the args
+    from tf2_msgs.msg import TFMessage  # noqa: PLC0415 - start-up: ROS, model after the args
 
-    from gauge_ros.io.qos import sensor_qos, tf_qos
-    from gauge_ros.model import FreeFloatingModel
-    from gauge_ros.nodes.convert import ns_to_stamp
-    from gauge_ros.nodes.gauge_node import GaugeNode
-    from gauge_ros.nodes.shape_estimator import ShapeEstimatorNode
-    from gauge_ros_interfaces.msg import ShapeState
+    from gauge_ros.io.qos import sensor_qos, tf_qos  # noqa: PLC0415 - start-up: ROS, model after the args
+    from gauge_ros.model import FreeFloatingModel  # noqa: PLC0415 - start-up: ROS, model after the args
+    from gauge_ros.nodes.convert import ns_to_stamp  # noqa: PLC0415 - start-up: ROS, model after the args
+    from gauge_ros.nodes.gauge_node import GaugeNode  # noqa: PLC0415 - start-up: ROS, model after the args
+    from gauge_ros.nodes.shape_estimator import ShapeEstimatorNode  # noqa: PLC0415 - start-up: ROS, model after the args
+    from gauge_ros_interfaces.msg import ShapeState  # noqa: PLC0415 - start-up: ROS, model after the args
 
     model = FreeFloatingModel.from_robot(args.robot)
     names = list(model.joint_names)
@@ -276,8 +282,6 @@ def callback_cpu(args, n_samples: int = 3000, warmup: int = 300) -> int:
 
 def busy_core():
     """A child process that spins (one core kept busy) until killed."""
-    from gauge_ros.nodes.supervisor import _pdeathsig
-
     return subprocess.Popen(
         [sys.executable, '-c', 'while True: pass'], start_new_session=True, preexec_fn=_pdeathsig
     )
@@ -329,7 +333,6 @@ def _report_profile(args, tmp: str, sent, received) -> None:
         with open(out) as f:
             print('    ' + '\n    '.join(f.read().splitlines()[:45]))
         return
-    import json
 
     with open(out) as f:
         data = json.load(f)
@@ -347,7 +350,6 @@ def _report_profile(args, tmp: str, sent, received) -> None:
             print(f'  gc gen {gen}: no pauses')
     # outliers (> 2 ms) whose latency window [stamp, receipt] contains the end of a gc pause
     ends = sorted(p[0] for p in pauses if p[1] > 200_000)
-    import bisect
 
     outliers = [(s, received[s]) for s in sent if s in received and received[s] - s > 2_000_000]
     hit = sum(1 for s, r in outliers if bisect.bisect_left(ends, s) < bisect.bisect_right(ends, r))
@@ -358,8 +360,6 @@ def _report_profile(args, tmp: str, sent, received) -> None:
 
 
 def run(args, busy: bool) -> dict:
-    import tempfile
-
     with tempfile.TemporaryDirectory(prefix='gauge_ros_bench_prof_') as tmp:
         hog = busy_core() if busy else None
         try:
@@ -371,17 +371,14 @@ def run(args, busy: bool) -> dict:
 
 
 def _run(args, busy: bool, tmp: str) -> dict:
-    import gc
+    import rclpy  # noqa: PLC0415 - start-up: ROS, model after the args
+    from geometry_msgs.msg import QuaternionStamped  # noqa: PLC0415 - start-up: ROS, model after the args
+    from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415 - start-up: ROS, model after the args
+    from sensor_msgs.msg import JointState  # noqa: PLC0415 - start-up: ROS, model after the args
 
-    import numpy as np
-    import rclpy
-    from geometry_msgs.msg import QuaternionStamped
-    from rclpy.executors import SingleThreadedExecutor
-    from sensor_msgs.msg import JointState
-
-    from gauge_ros.io.qos import sensor_qos
-    from gauge_ros.model import FreeFloatingModel
-    from gauge_ros.nodes.convert import ns_to_stamp, stamp_to_ns
+    from gauge_ros.io.qos import sensor_qos  # noqa: PLC0415 - start-up: ROS, model after the args
+    from gauge_ros.model import FreeFloatingModel  # noqa: PLC0415 - start-up: ROS, model after the args
+    from gauge_ros.nodes.convert import ns_to_stamp, stamp_to_ns  # noqa: PLC0415 - start-up: ROS, model after the args
 
     model = FreeFloatingModel.from_robot(args.robot)
     names = list(model.joint_names)
@@ -405,7 +402,6 @@ def _run(args, busy: bool, tmp: str) -> dict:
     if args.no_parameter_services:
         cmd.append('--no-parameter-services')
     log = []
-    from gauge_ros.nodes.supervisor import _pdeathsig
 
     # SIGTERM to the launcher when this process dies (a bench killed with SIGKILL left its
     # launcher running on the domain id it had released, where the next test session met it)
