@@ -10,8 +10,8 @@ the planner's own integration of the ``imu`` gyro (``measure: imu``).  The fused
 error against the truth over each goal is printed and must stay within 0.1 deg (20+ deg before
 the fallback existed).  The corrections are least-effort loops (planner
 ``correction_objective: effort``, the default), whose area shrinks with the residual, so each
-leaves a fixed fraction of it on the hextilt (its URDF friction and effort limits cost 0.36 deg
-of the 6.58 deg open-loop miss; the payload the rest); the velocity objective's loops stalled
+leaves a fixed fraction of it on the hextilt (its URDF friction and effort limits cost 0.13 deg
+of the 4.17 deg open-loop miss; the payload the rest); the velocity objective's loops stalled
 there near 1 deg (2.67 deg after 3 corrections)."""
 
 import math
@@ -35,7 +35,7 @@ pytestmark = pytest.mark.ros
 CASES = {
     'solo12': ('base_link,0.4,0.12,0.06,0.04', 30.0, 3.0, 2.0, 3),
     # the hextilt's URDF joint friction (0.1 N m) and effort limits (0.3-1 N m) are kept; each
-    # correction leaves a share of the residual (6.58 deg open loop -> 0.19 deg after 9)
+    # correction leaves a share of the residual (4.17 deg open loop)
     'hextilt': ('hextilt__base_link,0.4,0.12,0.06,0.04', 10.0, 6.0, 4.0, 10),
 }
 
@@ -76,10 +76,7 @@ def _samples_off(predicted, truth, t0_ns, limit_deg):
 
 @pytest.mark.parametrize('robot', sorted(CASES))
 def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_context, robot):
-    try:
-        resolve_robot(robot)
-    except Exception as exc:
-        pytest.skip(f'robot {robot} not installed: {exc}')
+    resolve_robot(robot)  # solo12 is example-robot-data's (pinned): missing, this fails
     payload, target_deg, duration, correction_duration, max_corrections = CASES[robot]
     measures = ('attitude', 'imu') if robot == 'solo12' else ('attitude',)
     launch = launch_sim(
@@ -121,7 +118,7 @@ def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_contex
             t0 = probe.latest_stamp('truth')
             R0 = so3.matrix_from_quat(probe.truth[t0])
             fut = ac.send_goal_async(goal, feedback_callback=lambda f: feedback.append(f.feedback))
-            assert probe.wait(fut.done, timeout=60)
+            assert probe.wait(fut.done, timeout=60), launch.output()
             assert fut.result().accepted
             rf = fut.result().get_result_async()
             # the sim runs in real time: the plan, then each correction and its settling
