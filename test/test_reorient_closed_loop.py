@@ -10,19 +10,23 @@ the planner's own integration of the ``imu`` gyro (``measure: imu``).  The fused
 error against the truth over each goal is printed and must stay within 0.1 deg (20+ deg before
 the fallback existed).  The corrections are least-effort loops (planner
 ``correction_objective: effort``, the default), whose area shrinks with the residual, so each
-leaves a fixed fraction of it on the hextilt (its URDF friction and effort limits cost 0.36 deg
-of the 6.58 deg open-loop miss; the payload the rest); the velocity objective's loops stalled
+leaves a fixed fraction of it on the hextilt (its URDF friction and effort limits cost 0.13 deg
+of the 4.17 deg open-loop miss; the payload the rest); the velocity objective's loops stalled
 there near 1 deg (2.67 deg after 3 corrections)."""
 
 import math
 
 import pytest
+from helpers.planner_client import set_planner_params, truth_after_rest
 from helpers.ros import angle_deg, attitude_error_deg, launch_sim
-from test_plan_ros import _set_planner_params, _truth_after_rest
+from rclpy.action import ActionClient
 
 from gauge_ros.gauge import so3
+from gauge_ros.model.robots import resolve_robot
 from gauge_ros.nodes.convert import wxyz_to_quat_msg
 from gauge_ros.nodes.observer import Observer
+from gauge_ros_interfaces.action import Reorient
+from gauge_ros_interfaces.srv import SetAngularMomentum
 
 pytestmark = pytest.mark.ros
 
@@ -31,7 +35,7 @@ pytestmark = pytest.mark.ros
 CASES = {
     'solo12': ('base_link,0.4,0.12,0.06,0.04', 30.0, 3.0, 2.0, 3),
     # the hextilt's URDF joint friction (0.1 N m) and effort limits (0.3-1 N m) are kept; each
-    # correction leaves a share of the residual (6.58 deg open loop -> 0.19 deg after 9)
+    # correction leaves a share of the residual (4.17 deg open loop)
     'hextilt': ('hextilt__base_link,0.4,0.12,0.06,0.04', 10.0, 6.0, 4.0, 10),
 }
 
@@ -72,18 +76,9 @@ def _samples_off(predicted, truth, t0_ns, limit_deg):
 
 @pytest.mark.parametrize('robot', sorted(CASES))
 def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_context, robot):
-    try:
-        from gauge_ros.model.robots import resolve_robot
-
-        resolve_robot(robot)
-    except Exception as exc:
-        pytest.skip(f'robot {robot} not installed: {exc}')
+    resolve_robot(robot)  # solo12 is example-robot-data's (pinned): missing, this fails
     payload, target_deg, duration, correction_duration, max_corrections = CASES[robot]
     measures = ('attitude', 'imu') if robot == 'solo12' else ('attitude',)
-    from rclpy.action import ActionClient
-
-    from gauge_ros_interfaces.action import Reorient
-
     launch = launch_sim(
         [
             '--robot',
@@ -104,13 +99,11 @@ def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_contex
         assert probe.wait(lambda: len(probe.truth) > 20 and len(probe.attitude) > 20, timeout=60)
         R_goal = so3.rotation_about([0, 0, 1], math.radians(target_deg))
 
-        from gauge_ros_interfaces.srv import SetAngularMomentum
-
         set_L = probe.node.create_client(SetAngularMomentum, 'gauge/set_angular_momentum')
         assert set_L.wait_for_service(timeout_sec=30.0)
 
         def reorient(max_corrections, measure='attitude'):
-            _set_planner_params(
+            set_planner_params(
                 probe,
                 max_corrections=max_corrections,
                 measure=measure,
@@ -125,13 +118,13 @@ def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_contex
             t0 = probe.latest_stamp('truth')
             R0 = so3.matrix_from_quat(probe.truth[t0])
             fut = ac.send_goal_async(goal, feedback_callback=lambda f: feedback.append(f.feedback))
-            assert probe.wait(fut.done, timeout=60)
+            assert probe.wait(fut.done, timeout=60), launch.output()
             assert fut.result().accepted
             rf = fut.result().get_result_async()
             # the sim runs in real time: the plan, then each correction and its settling
             wait_s = 120.0 + max_corrections * (correction_duration + 10.0)
             assert probe.wait(rf.done, timeout=wait_s), launch.output()
-            R1 = so3.matrix_from_quat(_truth_after_rest(probe))
+            R1 = so3.matrix_from_quat(truth_after_rest(probe))
             # the gauge node's (fused) estimate against the truth over the goal, both from t0
             est_err, n, _ = attitude_error_deg(probe.attitude, probe.truth, t0)
             profile = _error_profile(probe.attitude, probe.truth, t0)
