@@ -693,6 +693,7 @@ def cli_cases() -> dict[str, Callable[[], Any]]:
                 rc = cli.main(['inspect', *argv])
             except SystemExit as exc:  # argparse
                 rc = exc.code
+
         # the venv first: it may lie inside the source tree (bundled robots vs example-robot-data)
         def clean(text: str) -> str:
             return text.replace(sys.prefix, '<prefix>').replace(ROOT, '<root>')

@@ -53,7 +53,7 @@ def rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
 
 
 def skew(deg: float) -> np.ndarray:
-    """``deg`` about the skew axis of test_plan_retime's weak-servo target."""
+    """``deg`` about the skew axis of test_planning_retime's weak-servo target."""
     axis = np.array([0.4559393266627619, 0.8729870494850291, -0.17324243658448926])
     return so3.exp(axis / np.linalg.norm(axis) * math.radians(deg))
 

@@ -9,6 +9,7 @@ Fixtures: ``ros_context`` gives an initialised rclpy context and shuts it down c
 """
 
 import os
+import signal
 import sys
 import warnings
 
@@ -41,8 +42,6 @@ def _children(pid):
 def pytest_sessionfinish(session, exitstatus):
     """Safety net: a test that failed before stopping its launcher must not leave it running
     (it would keep publishing on this domain id, which the next session may be handed)."""
-    import signal
-
     for pid in _children(os.getpid()):
         try:
             with open(f'/proc/{pid}/cmdline', 'rb') as f:
@@ -87,8 +86,8 @@ def pytest_report_header(config):
 @pytest.fixture
 def ros_context():
     """An initialised rclpy Context; shut down (with its nodes) after the test."""
-    import rclpy
-    from rclpy.context import Context
+    import rclpy  # noqa: PLC0415 - only ROS tests load rclpy (and after the isolation above)
+    from rclpy.context import Context  # noqa: PLC0415 - as rclpy
 
     ctx = Context()
     rclpy.init(context=ctx)

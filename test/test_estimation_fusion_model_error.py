@@ -1,11 +1,11 @@
 """IMU fusion (gauge_ros.estimation.fusion.GyroFusion) when the URDF is wrong, against MuJoCo.
 
 MuJoCo simulates a payload that the URDF given to the filter does not have: 1 kg on the Panda
-hand (the payload of test_estimation_calibration.py) and 0.4 kg on the Solo12 base at (0.12,
-0.06, 0.04) m (the payload of test_reorient_closed_loop.py).  Zero gravity; the robot rests for
-2 s (L = 0, known: the filter is given it), then its joints move for 4-5 s and it ends at rest.
-The gyro is MuJoCo's body rate plus white noise 0.002 rad/s per sample at 500 Hz and a bias of
-0.003 rad/s per axis.  Truth: MuJoCo's base attitude.
+hand (the payload of test_estimation_calibration.py) and 0.4 kg on the Solo12 base at
+(0.12, 0.06, 0.04) m (the payload of test_nodes_reorient_closed_loop.py).  Zero gravity; the robot
+rests for 2 s (L = 0, known: the filter is given it), then its joints move for 4-5 s and it
+ends at rest.  The gyro is MuJoCo's body rate plus white noise 0.002 rad/s per sample at 500 Hz
+and a bias of 0.003 rad/s per axis.  Truth: MuJoCo's base attitude.
 
 Compared, by the truth: gyro integration (raw, and bias-corrected with the mean gyro of the
 rest), the single-sample latch (L from the first gyro sample, then the gauge prediction, eq.

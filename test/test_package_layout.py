@@ -1,6 +1,7 @@
 """The two packages build the way a ROS 2 user builds them (colcon), and install what
 ament_python packages install."""
 
+import ast
 import importlib
 import os
 import shutil
@@ -227,3 +228,29 @@ def test_colcon_build_of_both_packages(tmp_path):
         cwd=tmp_path,
     )
     assert where.stdout.strip() == str(share / 'config' / 'robots'), where.stdout + where.stderr
+
+
+def test_test_files_are_named_after_what_they_test_and_import_no_other_test():
+    """Each ``test/test_<prefix>_*.py`` names a subpackage or a top-level module of gauge_ros,
+    ``interfaces`` (gauge_ros_interfaces and the upstream ones) or ``package`` (this repository
+    as a whole); a shared helper lives in ``test/helpers/``, so no test module imports another."""
+    pkg = ROOT / 'gauge_ros'
+    allowed = {p.name for p in pkg.iterdir() if (p / '__init__.py').is_file()}
+    allowed |= {p.stem for p in pkg.glob('*.py') if not p.stem.startswith('_')}
+    allowed |= {'interfaces', 'package'}
+    files = sorted((ROOT / 'test').glob('test_*.py'))
+    assert len(files) > 50
+    misnamed = [f.name for f in files if f.stem.split('_')[1] not in allowed]
+    assert not misnamed, f'prefix not in {sorted(allowed)}: {misnamed}'
+    cross = []
+    for f in [*files, *sorted((ROOT / 'test' / 'helpers').glob('*.py'))]:
+        for node in ast.walk(ast.parse(f.read_text())):
+            names = (
+                [a.name for a in node.names]
+                if isinstance(node, ast.Import)
+                else [node.module or '']
+                if isinstance(node, ast.ImportFrom)
+                else []
+            )
+            cross += [f'{f.name}: {n}' for n in names if n.split('.')[0].startswith('test_')]
+    assert not cross, cross

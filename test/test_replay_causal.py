@@ -4,7 +4,7 @@
 Checked against the construction of the bag (which message is bad, and how), a third-party
 reader (rosbags decodes the messages, in its own log order, for a hand-driven stream), MuJoCo
 (the attitude the run really had) and, for the stream itself, the closed form of a constant
-gauge potential.  That it is the live node's computation is test_play_bag's
+gauge potential.  That it is the live node's computation is test_commands_play's
 ``test_live_equals_offline_*``."""
 
 import subprocess

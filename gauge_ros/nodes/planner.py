@@ -43,7 +43,7 @@ fixed share of each residual (:meth:`PlannerNode.plan_correction`).
 from ``gauge/attitude``: with the gauge node's ``imu_mode: fuse`` that is the IMU-fused
 estimate, which falls back from the URDF's gauge prediction to the gyro where the URDF is off
 (a payload it lacks; :mod:`gauge_ros.estimation.fusion`), so the loop closes on it
-(test/test_reorient_closed_loop.py: Solo12 with an unknown 0.4 kg payload ends 0.03 deg
+(test/test_nodes_reorient_closed_loop.py: Solo12 with an unknown 0.4 kg payload ends 0.03 deg
 from a 30 deg target by the sim's truth, open loop 3.25 deg; the hextilt with its URDF
 friction and effort limits 0.195 deg from 10 deg after 8 corrections, open loop 3.89 deg).
 ``measure: imu`` integrates the ``imu`` gyro since the goal started instead (its axes taken

@@ -1,4 +1,4 @@
-"""Why the hextilt's open-loop reorient misses (test_reorient_closed_loop.py): its URDF joint
+"""Why the hextilt's open-loop reorient misses (test_nodes_reorient_closed_loop.py): its URDF joint
 friction (0.1 N m) and effort limits (0.3-1 N m) against a 0.4 kg payload the URDF lacks.
 
 The planner's 10 deg yaw plan (default objective, nominal URDF, 6 s) executed in the honest

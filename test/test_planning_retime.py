@@ -125,7 +125,7 @@ def test_search_refined_on_the_plateau_clock_plans_a_weak_servo_target(monkeypat
     loop, the hextilt's PD servos against 0.1 N m of friction miss by 1-15 % of the angle
     across bench/plan_grid.py's targets (median 3.5 %; this plan 4.9 %, the path planned
     before the guess's start stopped depending on rounding 1.4 %), which closed-loop
-    reorient corrects (test_reorient_closed_loop.py)."""
+    reorient corrects (test_nodes_reorient_closed_loop.py)."""
     m = FreeFloatingModel.from_urdf_file(resolve_robot('hextilt'))
     axis = np.array([0.4559393266627619, 0.8729870494850291, -0.17324243658448926])
     R = so3.exp(axis / np.linalg.norm(axis) * math.radians(20.0))

@@ -172,7 +172,7 @@ def test_reorient_action_feedback_result_reject_and_cancel(ros_context, solo_lau
 def test_reorient_execution_action_follow_joint_trajectory(ros_context, solo_launch):
     """execution=action: the planner sends the plan as a FollowJointTrajectory goal to the
     sim's joint_trajectory_controller (nothing on joint_trajectory) and forwards a cancel
-    (the joints hold).  The controller's error code: test_fjt_planner.py."""
+    (the joints hold).  The controller's error code: test_nodes_fjt_planner.py."""
     probe = Observer(ros_context, name='reorient_action_client')
     topic = []
     js = []

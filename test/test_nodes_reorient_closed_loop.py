@@ -109,7 +109,7 @@ def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_contex
                 measure=measure,
                 correction_duration=correction_duration,
             )
-            # the sim robot is at rest with L = 0 (as test_plan_ros tells the gauge node)
+            # the sim robot is at rest with L = 0 (as test_nodes_planner tells the gauge node)
             f = set_L.call_async(SetAngularMomentum.Request())
             assert probe.wait(f.done, timeout=30) and f.result().success
             goal = Reorient.Goal(duration=duration, return_to_start=True)
