@@ -28,7 +28,7 @@ from gauge_ros.nodes.observer import Observer
 from gauge_ros_interfaces.action import Reorient
 from gauge_ros_interfaces.srv import SetAngularMomentum
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 # robot: (sim payload the nodes do not know, yaw target deg, duration s, correction duration s,
 #         max corrections)
