@@ -460,6 +460,43 @@ def _excitation(data: CalibrationData) -> None:
         raise NotExcitedError('the joints do not move: the motion excites no inertial parameter')
 
 
+def _point_mass(th4: FloatArray, cov4: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The 10 parameters and their covariance of a point mass from the first four (m, m c):
+    I_O = m (|c|^2 1 - c c^T) in the joint frame, the inertia's covariance zero."""
+    theta = np.concatenate([th4, np.zeros(6)])
+    m, h = th4[0], th4[1:4]
+    c = h / m if m != 0 else np.zeros(3)
+    IO = m * (c @ c * np.eye(3) - np.outer(c, c))
+    theta[4:10] = (IO[0, 0], IO[0, 1], IO[1, 1], IO[0, 2], IO[1, 2], IO[2, 2])
+    cov = np.zeros((10, 10))
+    cov[:4, :4] = cov4
+    return theta, cov
+
+
+def _check_payload_fit(
+    link: str,
+    mass: float,
+    std: FloatArray,
+    robot_mass: float,
+    max_mass_rel_std: float,
+    max_com_std: float,
+) -> None:
+    """Raise NotExcitedError (one line) unless the mass and CoM are determined and m > 0."""
+    if not (std[0] <= max_mass_rel_std * max(abs(mass), 0.01 * robot_mass)) or not np.all(
+        std[1:4] <= max_com_std
+    ):
+        raise NotExcitedError(
+            f'the motion does not excite the payload on {link}: mass {mass:.3g} +- '
+            f'{std[0]:.2g} kg, CoM std {np.array2string(std[1:4], precision=3)} m '
+            '(move the joints between the root and that link more, and faster)'
+        )
+    if mass <= 0:
+        raise NotExcitedError(
+            f'the fitted payload mass on {link} is {mass:.3g} kg (not positive): '
+            'no payload, or the motion does not excite it'
+        )
+
+
 def identify_payload(
     model: FreeFloatingModel,
     runs: list[CalibrationData],
@@ -519,14 +556,7 @@ def identify_payload(
     Isize = max(float(np.abs(phys[4:]).max()), 1e-6)
     if not np.all(std[4:] < Isize) or not _physical(phys):
         th4, cov4, after, Ls, bsd = fit(4)
-        theta = np.concatenate([th4, np.zeros(6)])
-        # point mass: I_O = m (|c|^2 1 - c c^T) in the joint frame
-        m, h = th4[0], th4[1:4]
-        c = h / m if m != 0 else np.zeros(3)
-        IO = m * (c @ c * np.eye(3) - np.outer(c, c))
-        theta[4:10] = (IO[0, 0], IO[0, 1], IO[1, 1], IO[0, 2], IO[1, 2], IO[2, 2])
-        cov = np.zeros((10, 10))
-        cov[:4, :4] = cov4
+        theta, cov = _point_mass(th4, cov4)
         phys = _to_link(theta, Rf, pf)
         J = _jacobian(lambda th: _to_link(th, Rf, pf), theta)
         covl = J @ cov @ J.T
@@ -535,20 +565,7 @@ def identify_payload(
         std[4:] = 0.0
         point = True
     mass = float(phys[0])
-    robot = float(model.total_mass)
-    if not (std[0] <= max_mass_rel_std * max(abs(mass), 0.01 * robot)) or not np.all(
-        std[1:4] <= max_com_std
-    ):
-        raise NotExcitedError(
-            f'the motion does not excite the payload on {link}: mass {mass:.3g} +- '
-            f'{std[0]:.2g} kg, CoM std {np.array2string(std[1:4], precision=3)} m '
-            '(move the joints between the root and that link more, and faster)'
-        )
-    if mass <= 0:
-        raise NotExcitedError(
-            f'the fitted payload mass on {link} is {mass:.3g} kg (not positive): '
-            'no payload, or the motion does not excite it'
-        )
+    _check_payload_fit(link, mass, std, float(model.total_mass), max_mass_rel_std, max_com_std)
     I = phys[4:]
     Im = np.array([[I[0], I[1], I[3]], [I[1], I[2], I[4]], [I[3], I[4], I[5]]])
     return PayloadFit(
