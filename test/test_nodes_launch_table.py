@@ -229,7 +229,10 @@ def test_remapped_joint_states_work(ros_context):
         pub = probe.node.create_publisher(JointState, '/robot/joint_states', sensor_qos())
         node = probe.node
         assert probe.wait(lambda: pub.get_subscription_count() >= 2, timeout=60), proc.output()
-        assert node.count_subscribers('/joint_states') == 0
+        # no launched node reads /joint_states (by node name: a participant an earlier test
+        # killed on this domain stays listed until its lease ends)
+        readers = {i.node_name for i in node.get_subscriptions_info_by_topic('/joint_states')}
+        assert not readers & {'gauge', 'shape_estimator'}, readers
         stamps = []
         for k in range(20):
             m = js(['spine_pitch', 'spine_yaw'], [0.02 * k, 0.0], [0.2, 0.0], t=1.0 + 0.01 * k)

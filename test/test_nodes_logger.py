@@ -13,6 +13,7 @@ import time
 import pytest
 import rclpy
 import yaml
+from domain_coordinator import domain_id
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rosbags.rosbag2 import Reader
@@ -241,10 +242,21 @@ def test_sigkill_keeps_everything_flushed(tmp_path):
     """SIGKILL leaves a readable bag with every message the recorder flushed (it flushes every
     0.25 s): a counted stream, all of it on disk before the kill, all of it read back after."""
     bag = tmp_path / 'killed'
-    rec = _record(bag, '--topics', 'joint_states')
-    _wait_ready(rec)
-    pub = _publish(duration=2.0, rate=500.0, wait_for=('joint_states',))
-    counts, _ = _finish_publisher(pub)
+    # a domain of its own: a killed participant stays in the graph until its lease ends, and
+    # would count as a matched subscriber of the next test's publisher (and this test's
+    # publisher must not match one left by an earlier test)
+    with domain_id() as did:
+        env = dict(os.environ, ROS_DOMAIN_ID=str(did))
+        rec = _record(bag, '--topics', 'joint_states', env=env)
+        _wait_ready(rec)
+        pub = _publish(duration=2.0, rate=500.0, wait_for=('joint_states',), env=env)
+        counts, _ = _finish_publisher(pub)
+        _flush_and_kill(rec, bag, counts)
+
+
+def _flush_and_kill(rec, bag, counts):
+    """Wait until the recorder has every message of ``counts`` on disk, SIGKILL it, and read
+    exactly those back (test_sigkill_keeps_everything_flushed)."""
     n = counts['joint_states']
     assert n == 1000
 
