@@ -10,8 +10,10 @@ PY     := $(VENV)/bin/python
 PIP    := $(VENV)/bin/pip
 ROBOT  ?= falling_cat
 PYTEST_ARGS ?=
-# make test: pytest-xdist workers (each its own ROS domain, test/conftest.py); 0 = one process
-TEST_WORKERS ?= 2
+# make test: pytest-xdist workers (each its own ROS domain, test/conftest.py); 0 = one process.
+# One process by default: on 2 cores, two workers let two real-time ROS tests run at once, and
+# three of them (planner service/action, tumbling IMU) then miss their real-time bounds.
+TEST_WORKERS ?= 0
 
 INTERFACE_SRC := $(wildcard gauge_ros_interfaces/msg/*.msg gauge_ros_interfaces/srv/*.srv \
                    gauge_ros_interfaces/action/*.action) gauge_ros_interfaces/CMakeLists.txt \
