@@ -33,12 +33,21 @@ control_msgs/action/FollowJointTrajectory goal per controller (``controllers``,
 ``controller_joints.<name>``) to ``<name>/follow_joint_trajectory`` with ``path_tolerance`` /
 ``goal_tolerance`` / ``goal_time_tolerance``, as MoveIt does; a controller's error code ends the
 ``reorient`` goal (``error_code``, ``success=false``) and a cancel is forwarded to the
-controllers.  Closed loop (``max_corrections`` > 0): at rest after the plan, the residual
-``R_s^T R_target`` of the gauge estimate is corrected by a loop plan from the current shape
-back to it (``correction_duration``), until the error is within ``tolerance`` (deg); the
-corrections are least-effort loops (``correction_objective: effort``, the default; velocity
-where none plans), whose area shrinks with the residual, so an unknown model error leaves a
-fixed share of each residual (:meth:`PlannerNode.plan_correction`).
+controllers.  Closed loop (the default; ``max_corrections: 0`` is open loop): at rest after
+the plan, the residual ``R_s^T R_target`` of the gauge estimate is corrected by a loop plan
+from the current shape back to it (``correction_duration``), until the error is within
+``tolerance`` (deg); the corrections are least-effort loops (``correction_objective: effort``,
+the default; velocity where none plans), whose area shrinks with the residual, so an unknown
+model error leaves a fixed share of each residual (:meth:`PlannerNode.plan_correction`).
+The result follows FollowJointTrajectory's convention: ``success`` only within ``tolerance``;
+otherwise the goal is aborted with an ``error_code`` (the constants of Reorient.Result) and a
+message with the measured error and why it stopped.  The loop cannot run away: it stops, and
+holds the joints, when a motion leaves a residual at least as large as before it
+(``RESIDUAL_GREW``), when a motion does not settle (``MOTION_NOT_SETTLED``), or when the
+estimate's rotation over a motion is more than ``consistency_limit`` deg off the ``imu``
+gyro's (``ESTIMATE_INCONSISTENT``); it ends at ``max_corrections`` corrections or
+``correction_budget`` s (``GOAL_TOLERANCE_VIOLATED``).  Without ``gauge/attitude`` (nor, for
+``measure: imu``, the gyro) the run is open loop and aborts with ``NO_MEASUREMENT``.
 ``measure: attitude`` (default) measures the rotation so far (feedback, corrections, result)
 from ``gauge/attitude``: with the gauge node's ``imu_mode: fuse`` that is the IMU-fused
 estimate, which falls back from the URDF's gauge prediction to the gyro where the URDF is off
@@ -201,10 +210,25 @@ CORRECTION_PARAMS = (
     ),
     ParamSpec(
         'max_corrections',
-        0,
-        'closed loop: correction plans after the first (0 = open loop)',
+        10,
+        'closed loop: at most this many correction plans after the first (0 = open loop)',
         range=(0, 100),
         attr='max_corrections',
+    ),
+    ParamSpec(
+        'correction_budget',
+        120.0,
+        's (node clock) from the goal after which no further correction starts',
+        range=(0.0, 1e6),
+        attr='correction_budget',
+    ),
+    ParamSpec(
+        'consistency_limit',
+        3.0,
+        'deg: the closed loop stops when the estimate rotated this much more or less than '
+        'the imu gyro over a motion (0 = no check)',
+        range=(0.0, 180.0),
+        attr='consistency_limit',
     ),
     ParamSpec(
         'correction_duration',
@@ -257,6 +281,8 @@ class PlannerNode(Node):
     goal_time_tolerance: float
     server_timeout: float
     max_corrections: int
+    correction_budget: float
+    consistency_limit: float
     correction_duration: float
     measure: str
     objective: str
@@ -290,6 +316,7 @@ class PlannerNode(Node):
             QuaternionStamped, 'gauge/attitude', self._on_att_raw, sensor_qos(), raw=True
         )
         self.gyro: GyroRotation | None = None  # while a reorient goal executes (measure: imu)
+        self.motion_gyro: GyroRotation | None = None  # the gyro over each motion (a check)
         self.create_subscription(Imu, 'imu', self._on_imu_raw, sensor_qos(), raw=True)
         self._set_use_L(p['use_angular_momentum'])
         self.pub_traj = self.create_publisher(JT, 'joint_trajectory', 10)
@@ -382,11 +409,13 @@ class PlannerNode(Node):
         self._on_att(deserialize_message(data, QuaternionStamped))
 
     def _on_imu_raw(self, data: bytes) -> None:
-        gyro = self.gyro
-        if gyro is None:
+        gyros = [g for g in (self.gyro, self.motion_gyro) if g is not None]
+        if not gyros:
             return
         msg = deserialize_message(data, Imu)
-        gyro.update(stamp_to_ns(msg.header.stamp), vector3_to_array(msg.angular_velocity))
+        ns, w = stamp_to_ns(msg.header.stamp), vector3_to_array(msg.angular_velocity)
+        for g in gyros:
+            g.update(ns, w)
 
     def _latest_js(self) -> tuple[list[str], list[float]] | None:
         """(names, positions) of the latest joint_states, or None."""
@@ -614,6 +643,77 @@ class PlannerNode(Node):
         """The node clock in seconds."""
         return self.get_clock().now().nanoseconds * 1e-9
 
+    async def _move(self, run: ReorientRun, plan: AttitudePlan) -> str | None:
+        """Execute ``plan`` as ``run`` and follow it to its end; the outcome (``done``,
+        ``unsettled``, ``canceled``, ``controller``)."""
+        self._motion = run.monitor
+        self.motion_gyro = GyroRotation(run.t_start_ns)
+        run.controller_goals = self.send_trajectory(plan.trajectory)
+        return await self._follow(run)
+
+    def _correction_stop(
+        self, run: ReorientRun, Rs: np.ndarray, before: float, t_goal: float
+    ) -> tuple[int, str] | None:
+        """Why the closed loop must not plan another correction after the motion of ``run``
+        (residual ``Rs^T R_target``, ``before`` rad before that motion), as (error code, one
+        line), or None: the budget (``max_corrections``, ``correction_budget`` s since the goal
+        started at ``t_goal``) has run out; the motion left a residual at least as large as
+        before; or the estimate's rotation over the motion disagrees with the gyro's by more
+        than ``consistency_limit`` (:meth:`_estimate_disagreement`)."""
+        R = Reorient.Result
+        after = float(so3.angle_between(Rs, run.R_target))
+        if after >= before:
+            return (
+                R.RESIDUAL_GREW,
+                f'stopped: the residual grew from {math.degrees(before):.3g} to '
+                f'{math.degrees(after):.3g} deg',
+            )
+        off = self._estimate_disagreement(run)
+        if off is not None and off > math.radians(self.consistency_limit) > 0.0:
+            return (
+                R.ESTIMATE_INCONSISTENT,
+                f'stopped: over the last motion the estimate turned {math.degrees(off):.3g} deg '
+                f'off the imu gyro (consistency_limit {self.consistency_limit:g} deg)',
+            )
+        if run.corrections >= self.max_corrections:
+            return (
+                R.GOAL_TOLERANCE_VIOLATED,
+                f'correction budget ran out ({run.corrections} of max_corrections '
+                f'{self.max_corrections})',
+            )
+        spent = self.now_s() - t_goal
+        if spent >= self.correction_budget:
+            return (
+                R.GOAL_TOLERANCE_VIOLATED,
+                f'correction budget ran out ({spent:.3g} s of correction_budget '
+                f'{self.correction_budget:g} s)',
+            )
+        return None
+
+    def _estimate_disagreement(self, run: ReorientRun) -> float | None:
+        """The difference (rad) of the rotation angles of ``gauge/attitude`` and of the ``imu``
+        gyro over the motion of ``run`` (from its start to the latest sample of each), or None
+        without gyro samples over it.  The angles of the two increments are compared, which does not
+        depend on the IMU's mounting on the reference link."""
+        gyro = self.motion_gyro
+        G = None if gyro is None else gyro.rotation()
+        if G is None or gyro is None or gyro.samples < 10 or self.last_att is None:
+            return None
+        E0 = run.motion_start_attitude()
+        if E0 is None:
+            return None
+        E = E0.T @ so3.matrix_from_quat(self.last_att)
+        return abs(float(so3.angle_between(np.eye(3), E)) - float(so3.angle_between(np.eye(3), G)))
+
+    def hold_joints(self, run: ReorientRun) -> None:
+        """Hold the joints where they are: cancel the controllers' goals (execution=action, as
+        FollowJointTrajectory's cancel holds) or publish the one-point trajectory."""
+        cg = run.controller_goals
+        if cg is not None:
+            cg.cancel()
+        else:
+            self.hold_current_joints()
+
     async def _execute(self, goal_handle: ServerGoalHandle) -> Any:
         """The ``reorient`` action: plan, publish, follow the motion, report the result."""
         g = goal_handle.request
@@ -625,6 +725,7 @@ class PlannerNode(Node):
                 )
             except GaugeRosError as exc:
                 result.success = False
+                result.error_code = Reorient.Result.INVALID_GOAL
                 result.message = one_line(exc)
                 goal_handle.abort()
                 return result
@@ -632,37 +733,46 @@ class PlannerNode(Node):
                 missing = await self._wait_for_controllers()
                 if missing:
                     result.success = False
+                    result.error_code = Reorient.Result.NO_ACTION_SERVER
                     result.message = f'no action server {missing}/follow_joint_trajectory'
                     goal_handle.abort()
                     return result
             run = ReorientRun(self, goal_handle, plan)
             if self.measure == 'imu':
                 self.gyro = GyroRotation(run.t_start_ns)
-            self._motion = run.monitor
-            run.controller_goals = self.send_trajectory(plan.trajectory)
-            outcome = await self._follow(run)
+            t_goal = self.now_s()
+            before = float(so3.angle_between(np.eye(3), run.R_target))  # residual before a motion
+            outcome = await self._move(run, plan)
+            stop = None
             # closed loop: from rest, correct the residual rotation R_s^T R_target the gauge
             # estimate measures with a loop plan from the current shape, back to it
-            while outcome == 'done' and run.corrections < self.max_corrections:
+            while outcome == 'done':
                 Rs = run.rotation_so_far()
                 if Rs is None or so3.angle_between(Rs, run.R_target) <= self.tolerance_rad:
                     break
+                stop = self._correction_stop(run, Rs, before, t_goal)
+                if stop is not None:
+                    break
+                before = float(so3.angle_between(Rs, run.R_target))
                 residual = wxyz_to_quat_msg(so3.quat_from_matrix(Rs.T @ run.R_target))
                 try:
                     fix = self.plan_correction(residual, g.joints)
                 except GaugeRosError as exc:
-                    self.get_logger().warning(f'reorient: no correction plan: {one_line(exc)}')
+                    stop = (Reorient.Result.INVALID_GOAL, f'no correction plan: {one_line(exc)}')
                     break
                 run = run.correction(fix)
                 self.get_logger().info(
-                    f'reorient: correction {run.corrections}: residual '
-                    f'{math.degrees(so3.angle_between(Rs, run.R_target)):.3g} deg'
+                    f'reorient: correction {run.corrections}: '
+                    f'residual {math.degrees(before):.3g} deg'
                 )
-                self._motion = run.monitor
-                run.controller_goals = self.send_trajectory(fix.trajectory)
-                outcome = await self._follow(run)
+                outcome = await self._move(run, fix)
+            if stop is not None and stop[0] != Reorient.Result.GOAL_TOLERANCE_VIOLATED:
+                self.get_logger().warning(f'reorient: {stop[1]}; holding the joints')
+                self.hold_joints(run)
+            elif outcome == 'unsettled':
+                self.hold_joints(run)
             result.corrections = run.corrections
-            return run.finish(outcome, result)
+            return run.finish(outcome, result, stop)
         except Exception as exc:
             result.success = False
             result.message = f'internal error: {one_line(exc)}'
@@ -673,7 +783,7 @@ class PlannerNode(Node):
             return result
         finally:
             self._motion = None
-            self.gyro = None
+            self.gyro = self.motion_gyro = None
             self.busy = False
 
 

@@ -34,6 +34,11 @@ if TYPE_CHECKING:
     from gauge_ros.trajectory import JointTrajectory
 
 
+#: s (the robot's joint_states stamps, or the node clock while no joint sample comes) past the
+#: nominal end plus ``settle_time`` before a motion that has not settled stops the goal
+SETTLE_TIMEOUT = 10.0
+
+
 class ReorientRun:
     """One executing ``reorient`` goal: feedback ticks, the end of the motion, the result.
 
@@ -78,6 +83,14 @@ class ReorientRun:
                     break
         return self._R0
 
+    def motion_start_attitude(self) -> np.ndarray | None:
+        """The first gauge estimate stamped at or after the start of this motion (None before
+        it came); a correction's own start, where :meth:`reference_attitude` is the goal's."""
+        for ns, q in self.node.att_hist:
+            if ns >= self.t_start_ns:
+                return so3.matrix_from_quat(q)
+        return None
+
     def rotation_so_far(self) -> np.ndarray | None:
         """R0^T R of the gauge estimate (``measure: imu``: of the integrated gyro), or None
         while there is none."""
@@ -109,8 +122,9 @@ class ReorientRun:
         if cg is not None and cg.failure() is not None:
             self.done.set_result('controller')
             return
-        if self._motion_finished():
-            self.done.set_result('done')
+        end = self._motion_finished()
+        if end is not None:
+            self.done.set_result(end)
 
     def _publish_feedback(self) -> None:
         # progress in the simulator's (robot's) time: from the first joint sample that moves,
@@ -128,63 +142,92 @@ class ReorientRun:
             fb.error = float(so3.angle_between(Rs, self.R_target))
         self.goal_handle.publish_feedback(fb)
 
-    def _motion_finished(self) -> bool:
-        """Done once the robot has executed the trajectory in ITS time (joint_states stamps:
-        the sim may start late and run slower than the clock we read), the joints have been
-        at rest for settle_time, and the gauge node's estimate covers that instant.  Gives up
-        waiting 10 s (node clock) after the nominal end."""
-        node, T = self.node, self.duration
+    def _motion_finished(self) -> str | None:
+        """``'done'`` once the robot has executed the trajectory in ITS time (joint_states
+        stamps: the sim may start late and run slower than the clock we read), the joints have
+        been at rest for settle_time, and the gauge node's estimate covers that instant;
+        ``'unsettled'`` when the robot's own time has gone :data:`SETTLE_TIMEOUT` s past the
+        nominal end without that (joints still moving, or no estimate for it), when no joint
+        sample came for :data:`SETTLE_TIMEOUT` s (monotonic) after that on the node clock, or
+        at the latest ``3 (T + settle_time) + 60`` s of the node clock; None before."""
+        node, T, mon = self.node, self.duration, self.monitor
         el = node.now_s() - self.t_start
-        if el < T + node.settle_time:
-            return False
-        if el >= T + node.settle_time + 10.0:
-            node.get_logger().warning(
-                'reorient: no settled end of the motion seen in '
-                'joint_states / gauge/attitude within 10 s'
-            )
-            return True
-        end_ns = self.monitor.end_ns(int(T * 1e9))
-        if end_ns is None:
-            return False
+        wait = T + node.settle_time
+        if el < wait:
+            return None
         settle_ns = int(node.settle_time * 1e9)
+        end_ns = mon.end_ns(int(T * 1e9))
         cg = self.controller_goals
-        if cg is not None and not cg.settled():
-            return False  # execution=action: the controllers' results too
-        return self.monitor.last_ns >= end_ns + settle_ns and node.last_att_ns >= end_ns + settle_ns
+        if (
+            end_ns is not None
+            and (cg is None or cg.settled())  # execution=action: the controllers' results too
+            and mon.last_ns >= end_ns + settle_ns
+            and node.last_att_ns >= end_ns + settle_ns
+        ):
+            return 'done'
+        robot_el = (mon.last_ns - self.t_start_ns) * 1e-9 if mon.last_ns else 0.0
+        stalled = time.monotonic() - mon.last_arrival > SETTLE_TIMEOUT
+        late = el >= wait + SETTLE_TIMEOUT
+        if robot_el >= wait + SETTLE_TIMEOUT or (late and stalled) or el >= 3 * wait + 60.0:
+            node.get_logger().warning(
+                f'reorient: no settled end of the motion seen in joint_states / gauge/attitude '
+                f'within {SETTLE_TIMEOUT:g} s'
+            )
+            return 'unsettled'
+        return None
 
     # the result --------------------------------------------------------------------------------
-    def finish(self, outcome: str | None, result: Any) -> Any:
-        """Fill ``result`` (final rotation and error), end the goal as ``outcome`` says."""
+    def finish(self, outcome: str | None, result: Any, stop: tuple[int, str] | None = None) -> Any:
+        """Fill ``result`` (final rotation and error) and end the goal: canceled, aborted with a
+        controller's or the closed loop's error code (``stop``: (code, why)), or succeeded;
+        ``success`` only within the planner's ``tolerance`` (FollowJointTrajectory's
+        convention: anything else aborts with an error code and the measured error)."""
         Rs = self.rotation_so_far()
         if Rs is not None:
             wxyz_to_quat_msg(so3.quat_from_matrix(Rs), result.final_rotation)
             result.final_error = float(so3.angle_between(Rs, self.R_target))
         else:
             result.final_error = float('nan')
+        result.tolerance_met = bool(
+            Rs is not None and result.final_error <= self.node.tolerance_rad
+        )
+        result.success = False
         if outcome == 'canceled':
-            result.success = False
             result.message = 'canceled: holding the current joint positions'
             self.goal_handle.canceled()
             return result
         cg = self.controller_goals
         failure = None if cg is None else cg.failure()
         if failure is not None:
-            result.success = False
             result.error_code, result.message = failure
             self.goal_handle.abort()
             return result
-        result.success = Rs is not None
-        result.tolerance_met = bool(
-            Rs is not None and result.final_error <= self.node.tolerance_rad
+        R = Reorient.Result
+        if stop is None and outcome == 'unsettled':
+            stop = (R.MOTION_NOT_SETTLED, 'stopped: the motion did not settle')
+        if Rs is None:
+            result.error_code = R.NO_MEASUREMENT
+            result.message = (
+                'open loop: no attitude measurement (no '
+                + ('imu' if self.node.measure == 'imu' else 'gauge/attitude')
+                + '): error unknown'
+            )
+            self.goal_handle.abort()
+            return result
+        source = '(imu gyro)' if self.node.measure == 'imu' else '(gauge/attitude estimate)'
+        after = f' after {self.corrections} correction(s)' if self.corrections else ''
+        err = (
+            f'error {math.degrees(result.final_error):.3g} deg {source}{after}, '
+            f'tolerance {math.degrees(self.node.tolerance_rad):.3g} deg'
         )
-        result.message = (
-            f'done, error {math.degrees(result.final_error):.3g} deg '
-            + ('(imu gyro)' if self.node.gyro is not None else '(gauge/attitude estimate)')
-            + (f' after {self.corrections} correction(s)' if self.corrections else '')
-            if Rs is not None
-            else 'done, but no gauge/attitude arrived: error unknown'
-        )
-        self.goal_handle.succeed()
+        if stop is None and result.tolerance_met:
+            result.success, result.error_code = True, R.SUCCESSFUL
+            result.message = f'done, {err}'
+            self.goal_handle.succeed()
+            return result
+        code, why = stop or (R.GOAL_TOLERANCE_VIOLATED, 'outside tolerance')
+        result.error_code, result.message = code, f'{why}: {err}'
+        self.goal_handle.abort()
         return result
 
 
@@ -296,11 +339,13 @@ class MotionMonitor:
         self.first_move_ns: int | None = None
         self.last_move_ns: int | None = None
         self.last_ns = 0
+        self.last_arrival = time.monotonic()  # monotonic s of the latest sample (or the start)
         self._prev: tuple[int, list[float]] | None = None
 
     def update(self, ns: int, positions: Sequence[float], velocities: Sequence[float]) -> None:
         """A joint_states sample stamped ``ns``: speed from the velocities, else from the
         positions' difference to the previous sample."""
+        self.last_arrival = time.monotonic()
         if ns < self.t_start_ns:
             return
         if len(velocities) == len(positions) and len(velocities):

@@ -1,0 +1,157 @@
+"""The ``reorient`` closed loop's decisions, against a scripted robot (test/helpers/
+scripted_robot.py) whose base ends each motion where the test says: the planner node (falling cat
+model, in process) corrects by default until the estimate is within ``tolerance`` and only then
+reports ``success``; it stops, aborts with the error code and holds the joints when a motion
+leaves a larger residual, when the joints do not settle, or when the estimate's rotation is off
+the gyro's; it aborts with GOAL_TOLERANCE_VIOLATED when the budget runs out and with
+NO_MEASUREMENT (open loop) without any gauge/attitude.  The oracle is the script: the residual
+after each motion is known exactly."""
+
+import math
+
+import pytest
+from action_msgs.msg import GoalStatus
+from helpers.scripted_robot import ScriptedRobot
+from rclpy.action import ActionClient
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.parameter import Parameter
+
+from gauge_ros.gauge import so3
+from gauge_ros.model import FreeFloatingModel
+from gauge_ros.nodes import reorient as reorient_mod
+from gauge_ros.nodes.convert import wxyz_to_quat_msg
+from gauge_ros.nodes.lifecycle import BackgroundSpin
+from gauge_ros.nodes.observer import Observer
+from gauge_ros.nodes.planner import PlannerNode
+from gauge_ros_interfaces.action import Reorient
+
+pytestmark = pytest.mark.ros
+
+R = Reorient.Result
+TARGET = math.radians(10.0)
+DEG = math.radians(1.0)
+
+
+def _run(ctx, residuals, truth=None, params=(), **robot):
+    """One 10 deg roll goal (1.5 s) against the scripted robot; (result, robot)."""
+    names = FreeFloatingModel.from_robot('falling_cat').joint_names
+    bot = ScriptedRobot(ctx, names, TARGET, residuals, truth, **robot)
+    planner = PlannerNode(
+        context=ctx,
+        parameter_overrides=[
+            Parameter('urdf_path', value='falling_cat'),
+            Parameter('settle_time', value=0.1),
+            Parameter('correction_duration', value=1.5),
+            Parameter('correction_objective', value='velocity'),
+            Parameter('feedback_rate', value=20.0),
+            *[Parameter(k, value=v) for k, v in params],
+        ],
+    )
+    ex = MultiThreadedExecutor(num_threads=2, context=ctx)
+    ex.add_node(bot)
+    ex.add_node(planner)
+    spin = BackgroundSpin(ex)
+    probe = Observer(ctx, name='guards_client', diagnostics=False)
+    try:
+        ac = ActionClient(probe.node, Reorient, 'reorient')
+        assert ac.wait_for_server(timeout_sec=20)
+        assert probe.wait(lambda: planner.model is not None, timeout=20)
+        assert probe.wait(lambda: planner._latest_js() is not None, timeout=20)
+        goal = Reorient.Goal(duration=1.5, return_to_start=True)
+        goal.target_rotation = wxyz_to_quat_msg(
+            so3.quat_from_matrix(so3.rotation_about([1, 0, 0], TARGET))
+        )
+        fut = ac.send_goal_async(goal)
+        assert probe.wait(fut.done, timeout=20)
+        gh = fut.result()
+        assert gh.accepted
+        rf = gh.get_result_async()
+        assert probe.wait(rf.done, timeout=90)
+        res = rf.result()
+        print(
+            f'{residuals}: status {res.status}, code {res.result.error_code}: {res.result.message}'
+        )
+        return res, bot
+    finally:
+        probe.close()
+        spin.stop(3.0)
+        planner.destroy_node()
+        bot.destroy_node()
+
+
+def _aborted(res):
+    return res.status == GoalStatus.STATUS_ABORTED
+
+
+def test_default_closes_the_loop_until_within_tolerance(ros_context):
+    res, bot = _run(ros_context, [1.0 * DEG, 0.5 * DEG, 0.1 * DEG])
+    r = res.result
+    assert r.success and r.tolerance_met and r.error_code == R.SUCCESSFUL, r.message
+    assert r.corrections == 2 and len(bot.motions) == 3
+    assert math.degrees(r.final_error) == pytest.approx(0.1, abs=0.02)
+    assert not _aborted(res) and bot.holds == 0
+
+
+def test_budget_runs_out_outside_tolerance_aborts(ros_context):
+    res, bot = _run(
+        ros_context, [2.0 * DEG, 1.5 * DEG, 1.2 * DEG, 1.0 * DEG], params=[('max_corrections', 2)]
+    )
+    r = res.result
+    assert _aborted(res) and not r.success and not r.tolerance_met
+    assert r.error_code == R.GOAL_TOLERANCE_VIOLATED and 'max_corrections' in r.message
+    assert r.corrections == 2 and len(bot.motions) == 3
+    assert math.degrees(r.final_error) == pytest.approx(1.2, abs=0.02)
+    assert f'{math.degrees(r.final_error):.3g} deg' in r.message
+
+
+def test_open_loop_outside_tolerance_is_not_success(ros_context):
+    res, bot = _run(ros_context, [2.0 * DEG], params=[('max_corrections', 0)])
+    r = res.result
+    assert _aborted(res) and not r.success and r.error_code == R.GOAL_TOLERANCE_VIOLATED
+    assert r.corrections == 0 and len(bot.motions) == 1
+
+
+def test_a_growing_residual_stops_and_holds(ros_context):
+    res, bot = _run(ros_context, [2.0 * DEG, 3.0 * DEG, 0.0])
+    r = res.result
+    assert _aborted(res) and not r.success
+    assert r.error_code == R.RESIDUAL_GREW and 'grew from 2 to 3 deg' in r.message, r.message
+    assert r.corrections == 1 and len(bot.motions) == 2  # no third motion
+    assert Observer.wait(lambda: bot.holds >= 1, 5)
+
+
+def test_a_first_motion_away_from_the_target_stops(ros_context):
+    # the estimate ends farther from the target than the start was: nothing is corrected
+    res, bot = _run(ros_context, [12.0 * DEG, 0.0])
+    assert _aborted(res) and res.result.error_code == R.RESIDUAL_GREW
+    assert res.result.corrections == 0 and len(bot.motions) == 1
+
+
+def test_a_motion_that_does_not_settle_stops_and_holds(ros_context, monkeypatch):
+    monkeypatch.setattr(reorient_mod, 'SETTLE_TIMEOUT', 1.0)
+    res, bot = _run(ros_context, [2.0 * DEG, 1.0 * DEG, 0.0], unsettled_after=0)
+    r = res.result
+    assert _aborted(res) and not r.success
+    assert r.error_code == R.MOTION_NOT_SETTLED and 'did not settle' in r.message
+    assert r.corrections == 0 and len(bot.motions) == 1
+    assert Observer.wait(lambda: bot.holds >= 1, 5)
+
+
+def test_an_estimate_off_the_gyro_stops_and_holds(ros_context):
+    # the estimate says 9 of 10 deg, the gyro 3: 6 deg apart, over the 3 deg consistency_limit
+    res, bot = _run(ros_context, [1.0 * DEG, 0.0], truth=[7.0 * DEG, 0.0])
+    r = res.result
+    assert _aborted(res) and r.error_code == R.ESTIMATE_INCONSISTENT, r.message
+    assert 'off the imu gyro' in r.message and r.corrections == 0 and len(bot.motions) == 1
+    assert Observer.wait(lambda: bot.holds >= 1, 5)
+    # within the limit (2 deg apart) the loop goes on and reaches the target
+    res, _ = _run(ros_context, [1.0 * DEG, 0.1 * DEG], truth=[3.0 * DEG, 0.1 * DEG])
+    assert res.result.success and res.result.corrections == 1, res.result.message
+
+
+def test_no_attitude_measurement_is_open_loop_and_says_so(ros_context):
+    res, bot = _run(ros_context, [0.0], attitude=False)
+    r = res.result
+    assert _aborted(res) and not r.success and r.error_code == R.NO_MEASUREMENT
+    assert 'open loop' in r.message and 'gauge/attitude' in r.message
+    assert math.isnan(r.final_error) and len(bot.motions) == 1
