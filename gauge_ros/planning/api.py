@@ -16,9 +16,15 @@ from typing import Any
 from numpy.typing import ArrayLike
 
 from gauge_ros.errors import BadInputError
+from gauge_ros.planning.deadline import deadline
 from gauge_ros.planning.effort import check_effort_request, plan_least_effort
 from gauge_ros.planning.planner import plan_least_speed
-from gauge_ros.planning.request import PlanOptions, ShapeSpec, read_request
+from gauge_ros.planning.request import (
+    PlanOptions,
+    ShapeSpec,
+    check_trajectory_size,
+    read_request,
+)
 from gauge_ros.planning.result import AttitudePlan
 
 #: the objectives :func:`plan_attitude` knows
@@ -67,9 +73,12 @@ def plan_attitude(
         The plan: trajectory, predicted rotation and its error, limits used.
 
     Raises:
-        BadInputError: a malformed request, or an unknown objective (UnknownJointError for an
-            unknown joint).
-        PlanningError: the request cannot be met within the limits.
+        BadInputError: a malformed request, an unknown objective (UnknownJointError for an
+            unknown joint), or a trajectory over ``max_trajectory_values`` (refused before
+            planning).
+        PlanningError: the request cannot be met within the limits
+            (:class:`~gauge_ros.planning.deadline.PlanningTimeout`: not within
+            ``max_planning_time``).
     """
     if objective not in OBJECTIVES:
         raise BadInputError(f'objective must be one of {", ".join(OBJECTIVES)}, got {objective!r}')
@@ -79,5 +88,9 @@ def plan_attitude(
     if objective == 'effort':
         check_effort_request(model, angular_momentum)
     req = read_request(model, target, duration, start, joints, final, return_to_start)
+    check_trajectory_size(
+        len(model.joint_names), req.T, opts.rate_hz, trajectory_times, opts.max_trajectory_values
+    )
     solver = plan_least_effort if objective == 'effort' else plan_least_speed
-    return solver(model, req, opts, angular_momentum, trajectory_times)
+    with deadline(opts.max_planning_time):
+        return solver(model, req, opts, angular_momentum, trajectory_times)

@@ -66,6 +66,7 @@ from scipy.linalg import cho_factor, cho_solve, eigh, null_space
 from gauge_ros._typing import FloatArray
 from gauge_ros.errors import BadInputError
 from gauge_ros.gauge import so3
+from gauge_ros.planning.deadline import check_deadline
 from gauge_ros.planning.effort_problem import EffortProblem, dense_positions_ok
 from gauge_ros.planning.feasibility import (
     EFFORT_MARGIN,
@@ -175,6 +176,7 @@ def _correct(
     for _ in range(n_max):
         if err < tol:
             return C, e, True
+        check_deadline()
         if Je is None:
             Je = prob.holonomy_jac(C, e)
         dx = metric.step(None, Je, e).reshape(C.shape)
@@ -204,6 +206,7 @@ def _descend(
     steps = 0
     e = prob.holonomy_error(C)  # then carried from the accepted corrections
     for _ in range(max_steps):
+        check_deadline()
         steps += 1
         r, Jr, _ = prob.linearised(C)
         Je = prob.holonomy_jac(C, e)
@@ -438,6 +441,7 @@ def _continuation(
     prob.E0 = max(prob.value(C_full)[1], 1e-300)
     C, alpha_prev, steps = C_full, 0.0, 0
     for alpha in _HOMOTOPY:
+        check_deadline()
         prob.R_aim = H0 @ so3.exp(alpha * theta)
         scale = alpha if alpha_prev == 0.0 else alpha / alpha_prev
         C, alpha_prev = C * math.sqrt(scale), alpha

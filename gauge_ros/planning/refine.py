@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from gauge_ros._typing import FloatArray
 from gauge_ros.errors import PlanningError
 from gauge_ros.gauge import so3
+from gauge_ros.planning.deadline import check_deadline
 from gauge_ros.planning.guess import Guess, bent_guess, bilinear_guess, pair_guess
 from gauge_ros.planning.holonomy import holonomy_jacobian, predict
 from gauge_ros.planning.path import LoopBasis, ShapePath
@@ -336,6 +337,7 @@ class Refinement:
             merits.append(err + 0.1 * P0)
             if len(merits) > self.STALL and merits[-1] > 0.95 * merits[-1 - self.STALL]:
                 return C, path, e, err < 1e-5
+            check_deadline()
             self.iters += 1
             dx_e, dx_n, viol_any = self.steps(C, e)
             if not viol_any:
@@ -356,6 +358,7 @@ class Refinement:
             err = float(np.linalg.norm(e))
             if err < self.tol:
                 break
+            check_deadline()
             self.iters += 1
             dx_e, _, _ = self.steps(C, e)
             lam, step = 1.0, None
@@ -403,6 +406,7 @@ class Refinement:
         :meth:`newton`; a step is kept while it solves e to ``tol`` and lowers phi by 0.1 %,
         and the phase ends once phi falls by less than 2 %."""
         for _ in range(reg_steps):
+            check_deadline()
             val0 = self.objective(C)[0]
             self.iters += 1
             dx_e, dx_n, _ = self.steps(C, e)

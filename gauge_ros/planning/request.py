@@ -28,6 +28,14 @@ from gauge_ros.trajectory import JointTrajectory
 
 #: position margin: min(POSITION_MARGIN rad (or m), 5 % of the joint range)
 POSITION_MARGIN = 0.05
+#: the default cap on a trajectory's points x joints: 80 MB per float array (positions,
+#: velocities, accelerations: 240 MB); G1 (29 joints) 5.7 min at 1 kHz, 1.9 h at 50 Hz; the
+#: falling cat (2 joints) 28 h at 50 Hz
+MAX_TRAJECTORY_VALUES = 10_000_000
+#: the default cap on the solver's wall time (s): 5x the slowest refusal of bench/plan_grid.py
+#: (hextilt, 3-10 s; every plan of the other robots < 1 s), so a request never holds a planner
+#: for minutes
+MAX_PLANNING_TIME = 60.0
 
 ShapeSpec = ArrayLike | Mapping[str, float] | None
 
@@ -50,6 +58,11 @@ class PlanOptions:
         max_effort_steps: descent steps of the effort objective at the full angle (it stops
             earlier below 1 % per step; G1 45 deg of pitch in 10 s takes 45: int tau^2 dt
             0.43, at 25 it stopped at 0.55).
+        max_trajectory_values: the most trajectory points x joints a request may ask for
+            (duration x ``rate_hz``, or the given times); more is refused before anything is
+            allocated (:func:`check_trajectory_size`).
+        max_planning_time: s of solver wall time; a plan still running then is refused
+            (:mod:`gauge_ros.planning.deadline`).  0 or inf: no cap.
     """
 
     position_margin: float = POSITION_MARGIN
@@ -60,6 +73,8 @@ class PlanOptions:
     effort_margin: float = EFFORT_MARGIN
     harmonics: int = 4
     max_effort_steps: int = 50
+    max_trajectory_values: int = MAX_TRAJECTORY_VALUES
+    max_planning_time: float = MAX_PLANNING_TIME
 
 
 class Request(NamedTuple):
@@ -223,13 +238,53 @@ def make_trajectory(
     Returns:
         The trajectory; at rest at both ends, and a closed loop ends exactly where it began.
     """
-    t = np.linspace(0.0, T, max(int(math.ceil(T * rate_hz)), 20) + 1) if times is None else times
+    t = np.linspace(0.0, T, _points(T, rate_hz)) if times is None else times
     Q, V, Acc = path.in_time(t, T)
     if path.d is not None and not np.any(path.d) and not path.basis.linear:
         Q[-1] = Q[0]  # closed loop: identical to the last bit
     V[0] = V[-1] = 0.0
     Acc[0] = Acc[-1] = 0.0
     return JointTrajectory(names, t, Q, V, Acc)
+
+
+def _points(T: float, rate_hz: float) -> int:
+    """The number of trajectory points over ``T`` s at ``rate_hz`` (at least 21)."""
+    return max(int(math.ceil(T * rate_hz)), 20) + 1
+
+
+def check_trajectory_size(
+    n_joints: int, T: float, rate_hz: float, times: ArrayLike | None, cap: float
+) -> None:
+    """Refuse a trajectory of more than ``cap`` points x joints before it is allocated.
+
+    Args:
+        n_joints: the joints of the trajectory (every model joint).
+        T: the duration (s).
+        rate_hz: points per second, where ``times`` is None.
+        times: the sample times the caller gave, or None.
+        cap: :attr:`PlanOptions.max_trajectory_values`.
+
+    Raises:
+        BadInputError: one line naming the cap, over it (or for a cap that is not > 0).
+    """
+    cap = float(cap)
+    if not cap > 0:
+        raise BadInputError(f'max_trajectory_values must be > 0, got {cap:g}')
+    if times is not None:
+        points = float(np.size(times))
+        what = f'{points:.3g} trajectory times'
+    else:
+        rate = float(rate_hz)
+        points = T * rate  # a float: 1e300 s at 1e9 Hz is inf here, not an OverflowError
+        if math.isfinite(points):
+            points = float(_points(T, rate))  # the exact count (at least 21)
+        what = f'duration {T:g} s at {rate:g} Hz is {points:.3g} points'
+    values = points * n_joints
+    if not values <= cap:
+        raise BadInputError(
+            f'{what} x {n_joints} joints = {values:.3g} trajectory values, over '
+            f'max_trajectory_values {cap:.3g} (a shorter duration or a lower rate)'
+        )
 
 
 def _shape_vector(

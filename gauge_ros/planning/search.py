@@ -22,6 +22,7 @@ import numpy as np
 from gauge_ros._typing import FloatArray, IndexArray
 from gauge_ros.errors import PlanningError
 from gauge_ros.gauge import so3
+from gauge_ros.planning.deadline import PlanningTimeout, check_deadline
 from gauge_ros.planning.feasibility import DynamicLimits, DynamicProfile
 from gauge_ros.planning.guess import bilinear_guess
 from gauge_ros.planning.holonomy import base_rotations, predict
@@ -212,10 +213,13 @@ class DurationSearch:
                 break
             tighten = None
             for _ in range(1 + EFFORT_RETRIES * (guess != 'pairs')):
+                check_deadline()
                 plain = sel is None and tighten is None
                 prob = full if plain else self.problem(Td, sel, tighten, clock)
                 try:
                     sol, R_pred, integrator, err, prof = self._attempt(prob, guess, rotations)
+                except PlanningTimeout:
+                    raise  # the cap ends the search, not just this attempt
                 except PlanningError as exc:
                     _LOG.debug('design %g s, %s guess: %s', Td, guess, exc)
                     acc.errors.setdefault(guess, exc)
@@ -268,6 +272,7 @@ class DurationSearch:
             if not prof.shortest_duration <= _RETIME_REACH * self.T * (1 + 1e-9):
                 continue
             for clock in RETIME_CLOCKS:
+                check_deadline()
                 path = sol.path.with_clock(clock)
                 prof_c = self.limits.profile(path, prob.T)
                 t_fit = prof_c.shortest_duration
