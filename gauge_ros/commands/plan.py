@@ -16,6 +16,9 @@ among exact plans within the limits, one with the least servo effort int tau^2 d
 of the short, slow default.  ``--out`` writes plan.json (points + predicted_rotation_wxyz,
 predicted_error_deg, planning_time_s, duration_s, peak_velocity_ratio, peak_acceleration_ratio,
 peak_effort_ratio, peak_effort_joint, effort_integral, shortest_duration_s).
+``--max-trajectory-values`` and ``--max-planning-time`` cap what a request may cost
+(:class:`~gauge_ros.planning.PlanOptions`); over a cap the command prints one line that names
+it and exits 1.
 """
 
 from __future__ import annotations
@@ -95,11 +98,41 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         '--rate', type=float, default=50.0, help='trajectory points per second (default 50)'
     )
+    p.add_argument(
+        '--max-trajectory-values',
+        type=float,
+        default=None,
+        metavar='N',
+        help='refuse a trajectory of more points x joints (duration x rate; default 1e7)',
+    )
+    p.add_argument(
+        '--max-planning-time',
+        type=float,
+        default=None,
+        metavar='S',
+        help='refuse a plan still running after S s of planning (default 60; 0 = no cap)',
+    )
     p.add_argument('--out', metavar='plan.json', default=None, help='write the plan as JSON')
 
 
 def _pairs(items: list[str] | None, what: str) -> dict[str, float]:
     return dict(parse_name_values(items, what))
+
+
+def _caps(args: argparse.Namespace) -> dict[str, float]:
+    """The caps given on the command line, as :class:`~gauge_ros.planning.PlanOptions` fields
+    (a cap not given keeps the planner's default)."""
+    caps: dict[str, float] = {}
+    values, seconds = args.max_trajectory_values, args.max_planning_time
+    if values is not None:
+        if not (values > 0 and math.isfinite(values)):
+            raise BadInputError('--max-trajectory-values must be a positive number')
+        caps['max_trajectory_values'] = values
+    if seconds is not None:
+        if not seconds >= 0:
+            raise BadInputError('--max-planning-time must be >= 0 s (0: no cap)')
+        caps['max_planning_time'] = seconds
+    return caps
 
 
 def run(args: argparse.Namespace) -> int:
@@ -114,6 +147,7 @@ def run(args: argparse.Namespace) -> int:
     acc = args.acceleration_limit
     if acc is not None and not (acc > 0 and math.isfinite(acc)):
         raise BadInputError('--acceleration-limit must be a positive number')
+    caps = _caps(args)
     model, path = load_model(args.urdf, args.reference_frame)
     start = _pairs(args.start, 'start')
     final = None
@@ -135,6 +169,7 @@ def run(args: argparse.Namespace) -> int:
         rate_hz=args.rate,
         acceleration_limit=acc,
         objective=args.objective,
+        **caps,
     )
     roll, pitch, yaw = args.rotation_rpy
     print(

@@ -15,13 +15,15 @@ Serves ``plan_attitude`` (gauge_ros_interfaces/srv/PlanAttitude) and the ``reori
   as the gauge node estimated it after the motion (plus ``settle_time``).  Cancel holds the current
   joint positions (a one-point trajectory).  **A second goal while one executes is rejected**.
 * Bad requests (zero/NaN quaternion, unknown joints, duration <= 0, start outside the limits, a
-  target that does not fit) answer ``success=false`` with a one-line message; the node keeps
-  running.
+  target that does not fit, a trajectory or planning time over the caps) answer
+  ``success=false`` (``reorient``: aborted) with a one-line message; the node keeps running.
 
 Parameters: ``urdf_path`` / ``robot_description`` / ``reference_frame`` (or the
 ``robot_description`` topic, see :class:`~gauge_ros.nodes.model_source.RobotModelSource`),
 ``trajectory_rate`` (points per second, 50), ``settle_time`` (s, 0.5),
-``feedback_rate`` (Hz, 10), ``use_angular_momentum`` (default false = L is zero; true: plan
+``feedback_rate`` (Hz, 10), ``max_trajectory_values`` (10^7: the most points x joints of a
+plan's trajectory, refused before planning) and ``max_planning_time`` (60 s of solver wall
+time, 0 = no cap), ``use_angular_momentum`` (default false = L is zero; true: plan
 with the angular momentum L of the latest ``gauge_state``, expressed in the current base frame,
 when it would turn the base by more than ``angular_momentum_min_drift`` (0.005 rad) over the
 duration; the target is then the attitude at the end, drift included).  The rotation so far
@@ -90,6 +92,7 @@ from gauge_ros.nodes.model_source import RobotModelSource
 from gauge_ros.nodes.params import ParamSpec, declare_list, declare_table
 from gauge_ros.nodes.reorient import ControllerGoals, GyroRotation, MotionMonitor, ReorientRun
 from gauge_ros.planning import plan_attitude  # the planner (scipy) loads with the node
+from gauge_ros.planning.request import MAX_PLANNING_TIME, MAX_TRAJECTORY_VALUES
 from gauge_ros.trajectory import JointTrajectory
 from gauge_ros_interfaces.action import Reorient
 from gauge_ros_interfaces.msg import GaugeState
@@ -133,6 +136,21 @@ PARAMS = (
         'rad: ignore an L that would turn the base by less over the duration',
         range=(0.0, 100.0),
         attr='min_drift',
+    ),
+    ParamSpec(
+        'max_trajectory_values',
+        MAX_TRAJECTORY_VALUES,
+        'most trajectory points x joints a request may ask for (duration x trajectory_rate); '
+        'more is refused before planning',
+        range=(1000, 10**12),
+        attr='max_trajectory_values',
+    ),
+    ParamSpec(
+        'max_planning_time',
+        MAX_PLANNING_TIME,
+        's of planner wall time per plan; a plan still running then is refused (0 = no cap)',
+        range=(0.0, 1e6),
+        attr='max_planning_time',
     ),
 )
 
@@ -250,6 +268,8 @@ class PlannerNode(Node):
     settle_time: float
     feedback_rate: float
     min_drift: float
+    max_trajectory_values: int
+    max_planning_time: float
     rest_velocity: float
     execution: str
     path_tolerance: float
@@ -491,6 +511,8 @@ class PlannerNode(Node):
             joints=list(joints) or None,
             return_to_start=bool(return_to_start),
             rate_hz=self.rate_hz,
+            max_trajectory_values=self.max_trajectory_values,
+            max_planning_time=self.max_planning_time,
             angular_momentum=L,
             objective=(objective or self.objective) if L is None else 'velocity',
         )
