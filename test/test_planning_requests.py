@@ -4,10 +4,12 @@ import json
 import math
 import subprocess
 import sys
+import tracemalloc
 
 import numpy as np
 import pytest
 
+import gauge_ros.planning.deadline as deadline_clock
 from gauge_ros.errors import BadInputError, PlanningError, UnknownJointError
 from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import integrate_shape_path
@@ -106,6 +108,72 @@ def test_unreachable_in_time_says_why(cat):
         plan_attitude(cat, so3.from_rpy(math.radians(170), 0, 0), 0.3)
 
 
+def test_trajectory_over_the_cap_is_refused_before_planning(cat):
+    """Issue 23 item 6: a duration of 1e9 s asked for 373 GiB.  The count, from the definition
+    (ceil(T rate) + 1 points, every model joint): 2 s at 50 Hz is 101 x 2 = 202 values."""
+    R = so3.from_rpy(0.3, 0, 0)
+    tracemalloc.start()
+    try:
+        texts = []
+        for T, rate in ((1e9, 50.0), (1e300, 1e4), (1e6, 50.0)):
+            with pytest.raises(BadInputError) as err:
+                plan_attitude(cat, R, T, rate_hz=rate)
+            texts.append(str(err.value))
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 10e6, f'{peak / 1e6:.0f} MB allocated before the refusal'
+    for text in texts:
+        assert 'over max_trajectory_values 1e+07' in text and '\n' not in text, text
+    assert 'duration 1e+09 s at 50 Hz is 5e+10 points x 2 joints = 1e+11 ' in texts[0], texts[0]
+    plan = plan_attitude(cat, R, 2.0, max_trajectory_values=202)
+    assert plan.trajectory.positions.size == 202 == 101 * len(cat.joint_names)
+    with pytest.raises(
+        BadInputError, match=r'= 202 trajectory values, over max_trajectory_values 201'
+    ):
+        plan_attitude(cat, R, 2.0, max_trajectory_values=201)
+    with pytest.raises(BadInputError, match=r'7 trajectory times x 2 joints = 14 .* over'):
+        plan_attitude(cat, R, 2.0, trajectory_times=np.linspace(0, 2, 7), max_trajectory_values=13)
+
+
+class _Ticks:
+    """A monotonic clock for :mod:`gauge_ros.planning.deadline` that advances 1 s per read:
+    a cap of k + 0.5 s then stops the plan at its (k + 1)-th check, wherever that is."""
+
+    def __init__(self):
+        self.reads = 0
+
+    def monotonic(self):
+        self.reads += 1
+        return float(self.reads)
+
+
+@pytest.mark.parametrize('objective', ['velocity', 'effort'])
+def test_planning_time_cap_stops_the_plan_at_any_check(cat, monkeypatch, objective):
+    """A plan that runs past max_planning_time is refused in one line naming the cap, at
+    whichever check it passes the cap (the duration search, Newton, effort descent: none of
+    their retries swallows it); under the cap the plan is bit for bit the uncapped one."""
+    R = so3.from_rpy(math.radians(40), 0, 0)
+    free = plan_attitude(cat, R, 2.0, objective=objective, max_planning_time=0.0)
+    ticks = _Ticks()
+    monkeypatch.setattr(deadline_clock, 'time', ticks)
+    capped = plan_attitude(cat, R, 2.0, objective=objective, max_planning_time=1e9)
+    checks = ticks.reads - 1  # the first read starts the deadline
+    assert checks >= 3, checks
+    assert np.array_equal(capped.trajectory.positions, free.trajectory.positions)
+    assert np.array_equal(capped.predicted_rotation, free.predicted_rotation)
+    for k in sorted({0, 1, checks // 2, checks - 1}):
+        ticks.reads = 0
+        with pytest.raises(PlanningError) as err:
+            plan_attitude(cat, R, 2.0, objective=objective, max_planning_time=k + 0.5)
+        text = str(err.value)
+        assert f'over max_planning_time {k + 0.5:g} s' in text and '\n' not in text, (k, text)
+        assert ticks.reads == k + 2, (k, ticks.reads)  # stopped at the (k + 1)-th check
+    ticks.reads = 0
+    again = plan_attitude(cat, R, 2.0, objective=objective, max_planning_time=checks + 0.5)
+    assert np.array_equal(again.trajectory.positions, free.trajectory.positions)
+
+
 def test_cli_writes_plan_json(tmp_path):
     out = tmp_path / 'plan.json'
     r = subprocess.run(
@@ -155,6 +223,17 @@ def test_cli_writes_plan_json(tmp_path):
         ),
         (['--rotation-rpy', '170', '0', '0', '--duration', '0.3'], 'does not fit in'),
         (['--rotation-rpy', '10', '0', '0', '--acceleration-limit', '-1'], 'acceleration-limit'),
+        (
+            ['--rotation-rpy', '10', '0', '0', '--duration', '1e9'],
+            'duration 1e+09 s at 50 Hz is 5e+10 points x 2 joints = 1e+11 trajectory values, '
+            'over max_trajectory_values 1e+07',
+        ),
+        (
+            ['--rotation-rpy', '10', '0', '0', '--max-trajectory-values', '200'],
+            'over max_trajectory_values 200',
+        ),
+        (['--rotation-rpy', '10', '0', '0', '--max-planning-time', '1e-6'], 'max_planning_time'),
+        (['--rotation-rpy', '10', '0', '0', '--max-planning-time', '-1'], 'max-planning-time'),
     ],
 )
 def test_cli_errors_are_one_line(argv, needle):
