@@ -272,19 +272,29 @@ def check_trajectory_size(
         raise BadInputError(f'max_trajectory_values must be > 0, got {cap:g}')
     if times is not None:
         points = float(np.size(times))
-        what = f'{points:.3g} trajectory times'
+        what, hint = f'{_count(points)} trajectory times', 'fewer times'
     else:
         rate = float(rate_hz)
         points = T * rate  # a float: 1e300 s at 1e9 Hz is inf here, not an OverflowError
         if math.isfinite(points):
             points = float(_points(T, rate))  # the exact count (at least 21)
-        what = f'duration {T:g} s at {rate:g} Hz is {points:.3g} points'
+        what = f'duration {T:g} s at {rate:g} Hz is {_count(points)} points'
+        hint = 'a shorter duration or a lower rate'
     values = points * n_joints
     if not values <= cap:
         raise BadInputError(
-            f'{what} x {n_joints} joints = {values:.3g} trajectory values, over '
-            f'max_trajectory_values {cap:.3g} (a shorter duration or a lower rate)'
+            f'{what} x {n_joints} joints = {_count(values, cap)} trajectory values, over '
+            f'max_trajectory_values {_count(cap, values)} ({hint})'
         )
+
+
+def _count(x: float, other: float | None = None) -> str:
+    """A count for a message: exact below 10^6, else 3 digits (exact where that would read
+    the same as ``other``)."""
+    short = f'{x:.3g}'
+    if math.isfinite(x) and (x < 1e6 or (other is not None and short == f'{other:.3g}')):
+        return f'{x:.0f}'
+    return short
 
 
 def _shape_vector(
