@@ -5,7 +5,9 @@ backwards, a missing robot_description (the node waits and says so), a robot_des
 that changes while running (the model is rebuilt) and one that is broken (counted, the
 previous model kept).  After every bad message a good one must still produce an attitude.
 Also the services (gauge/reset, gauge/set_angular_momentum) and the imu latch, against the
-closed form of a torque-free rigid rotation about a principal axis.
+closed form of a torque-free rigid rotation about a principal axis, and the planner's refusal
+of requests over its caps (``max_trajectory_values``, ``max_planning_time``) on the service
+and the action, after which it plans the next request.
 """
 
 import math
@@ -13,21 +15,26 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from action_msgs.msg import GoalStatus
 from helpers.node_inputs import Nodes, mujoco_locked_inertia, rigid_rotation_check
+from helpers.planner_client import set_planner_params
 from helpers.ros import joint_state as js
-from sensor_msgs.msg import Imu
+from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from gauge_ros.gauge import so3
 from gauge_ros.io.qos import sensor_qos
 from gauge_ros.model import FreeFloatingModel
 from gauge_ros.model.robots import resolve_robot
-from gauge_ros.nodes.convert import array_to_vector3, ns_to_stamp, stamp_to_ns
+from gauge_ros.nodes.convert import array_to_vector3, ns_to_stamp, stamp_to_ns, wxyz_to_quat_msg
 from gauge_ros.nodes.gauge_node import GaugeNode
 from gauge_ros.nodes.observer import Observer
+from gauge_ros.nodes.planner import PlannerNode
 from gauge_ros.nodes.shape_estimator import ShapeEstimatorNode
+from gauge_ros_interfaces.action import Reorient
 from gauge_ros_interfaces.msg import ShapeState
-from gauge_ros_interfaces.srv import SetAngularMomentum
+from gauge_ros_interfaces.srv import PlanAttitude, SetAngularMomentum
 
 pytestmark = pytest.mark.ros
 
@@ -261,6 +268,61 @@ def test_services_and_imu_set_the_angular_momentum(ros_context):
         assert np.allclose(node.integrator.angular_momentum, 0.0)
         q = probe.attitude[7_000_000_000]
         assert abs(abs(q[0]) - 1.0) < 1e-12
+    finally:
+        probe.close()
+        nodes.close()
+
+
+def test_planner_refuses_requests_over_its_caps_and_keeps_planning(ros_context):
+    """Issue 23 item 6: a 1e9 s request asked for 373 GiB.  The service and the action refuse
+    it in one line naming max_trajectory_values (5e10 points x 2 joints at 50 Hz), a plan past
+    max_planning_time is refused naming that cap, and the next request plans (2 s at 50 Hz:
+    ceil(2 x 50) + 1 = 101 points)."""
+    nodes = Nodes(ros_context, [PlannerNode], [('urdf_path', 'falling_cat')])
+    planner = nodes.nodes[0]
+    probe = Observer(ros_context, commands=False, diagnostics=False, planner_clients=True)
+    start = JointState(name=['spine_pitch', 'spine_yaw'], position=[0.0, 0.0])
+    target = wxyz_to_quat_msg(so3.quat_from_matrix(so3.rotation_about([1, 0, 0], 0.3)))
+
+    def call(duration):
+        req = PlanAttitude.Request(
+            target_rotation=target, duration=duration, start=start, return_to_start=True
+        )
+        res = probe.wait_future(probe.plan.call_async(req), 60)
+        assert res is not None, 'plan_attitude did not answer'
+        assert '\n' not in res.message, res.message
+        return res
+
+    try:
+        assert probe.plan.wait_for_service(timeout_sec=20)
+        assert probe.reorient.wait_for_server(timeout_sec=20)
+        assert probe.wait(lambda: planner.model is not None, timeout=20)
+        res = call(1e9)
+        assert not res.success
+        assert (
+            'duration 1e+09 s at 50 Hz is 5e+10 points x 2 joints = 1e+11 trajectory values, '
+            'over max_trajectory_values 1e+07' in res.message
+        ), res.message
+        res = call(2.0)
+        assert res.success, res.message
+        assert len(res.trajectory.points) == 101
+
+        goal = Reorient.Goal(target_rotation=target, duration=1e9, start=start)
+        goal.return_to_start = True
+        gh = probe.wait_future(probe.reorient.send_goal_async(goal), 20)
+        assert gh is not None and gh.accepted
+        out = probe.wait_future(gh.get_result_async(), 60)
+        assert out is not None and out.status == GoalStatus.STATUS_ABORTED
+        assert not out.result.success
+        assert 'over max_trajectory_values 1e+07' in out.result.message, out.result.message
+        assert '\n' not in out.result.message
+
+        set_planner_params(probe, max_planning_time=1e-6)
+        res = call(2.0)
+        assert not res.success and 'over max_planning_time 1e-06 s' in res.message, res.message
+        set_planner_params(probe, max_planning_time=0.0)  # no cap
+        res = call(2.0)
+        assert res.success, res.message
     finally:
         probe.close()
         nodes.close()

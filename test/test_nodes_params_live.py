@@ -164,6 +164,19 @@ def _point_spacing(node):
     return float(np.median(np.diff(plan.trajectory.times)))
 
 
+def _refusal(node, duration):
+    """The one-line reason the node refuses a plan of ``duration`` s (PlanAttitude's planner
+    call), or '' when it plans."""
+    c, s = math.cos(0.1), math.sin(0.1)
+    names = list(node.model.joint_names)
+    start = JointState(name=names, position=[0.0] * len(names))
+    try:
+        node.plan(Quaternion(w=c, x=s, y=0.0, z=0.0), duration, [], start, True, 'velocity')
+    except GaugeRosError as exc:
+        return str(exc)
+    return ''
+
+
 def _report(node, **feed):
     """The input topic status report after samples: ``gaps`` (s between two samples) and a
     stamp ``lag`` (s behind the node clock)."""
@@ -345,6 +358,18 @@ LIVE = {
         'feedback_rate': (4.0, lambda n: n.feedback_rate == 4.0),
         'use_angular_momentum': (True, lambda n: n.use_L and n._gauge_state_sub is not None),
         'angular_momentum_min_drift': (0.01, lambda n: n.min_drift == 0.01),
+        # 10 s at 50 Hz: 501 points x 2 joints = 1002 values
+        'max_trajectory_values': (
+            1000,
+            lambda n: (
+                '501 points x 2 joints = 1002 trajectory values, over max_trajectory_values 1000'
+                in _refusal(n, 10.0)
+            ),
+        ),
+        'max_planning_time': (
+            1e-6,
+            lambda n: 'over max_planning_time 1e-06 s' in _refusal(n, 3.0),
+        ),
         'rest_velocity': (0.01, lambda n: n.rest_velocity == 0.01),
         'execution': ('action', lambda n: n.execution == 'action'),
         'path_tolerance': (0.3, lambda n: n.path_tolerance == 0.3),
