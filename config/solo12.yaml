@@ -40,6 +40,6 @@ planner:
   ros__parameters:
     execution: topic               # topic (joint_trajectory) | action (FollowJointTrajectory)
     controllers: [joint_trajectory_controller]   # controller_joints.<name>: unset = all joints
-    max_corrections: 0             # closed-loop reorient: corrections after the plan (0 = open loop)
+    max_corrections: 10            # closed-loop reorient: at most this many corrections (0 = open loop)
     tolerance: 0.2                 # deg: corrections stop within this (estimated) error
     measure: attitude              # rotation so far from gauge/attitude | imu (the gyro integrated)

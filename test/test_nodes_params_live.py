@@ -177,6 +177,21 @@ def _refusal(node, duration):
     return ''
 
 
+class _Motion:
+    """A reorient motion, as the closed loop sees it after the motion ended."""
+
+    R_target = np.eye(3)
+    corrections = 0
+
+
+def _next_correction_stop(node, spent):
+    """Why the planner's closed loop would not correct again ("" when it would), after a
+    motion that halved a 0.02 rad residual, ``spent`` s after the goal started."""
+    Rs = so3.rotation_about([1.0, 0.0, 0.0], 0.01)
+    stop = node._correction_stop(_Motion(), Rs, 0.02, node.now_s() - spent)
+    return '' if stop is None else stop[1]
+
+
 def _report(node, **feed):
     """The input topic status report after samples: ``gaps`` (s between two samples) and a
     stamp ``lag`` (s behind the node clock)."""
@@ -378,6 +393,12 @@ LIVE = {
         'server_timeout': (2.5, lambda n: n.server_timeout == 2.5),
         'tolerance': (0.5, lambda n: abs(n.tolerance_rad - np.radians(0.5)) < 1e-15),
         'max_corrections': (3, lambda n: n.max_corrections == 3),
+        # the closed loop's decision after a motion that left 0.57 of 1.15 deg, 31 s in
+        'correction_budget': (
+            30.0,
+            lambda n: 'correction_budget 30 s' in _next_correction_stop(n, spent=31.0),
+        ),
+        'consistency_limit': (5.0, lambda n: n.consistency_limit == 5.0),
         'correction_duration': (4.0, lambda n: n.correction_duration == 4.0),
         'measure': ('imu', lambda n: n.measure == 'imu'),
         'objective': ('effort', lambda n: n.objective == 'effort'),

@@ -25,13 +25,17 @@ from gauge_ros.gauge import so3
 from gauge_ros.model.robots import resolve_robot
 from gauge_ros.nodes.convert import wxyz_to_quat_msg
 from gauge_ros.nodes.observer import Observer
+from gauge_ros.nodes.planner import CORRECTION_PARAMS
 from gauge_ros_interfaces.action import Reorient
 from gauge_ros_interfaces.srv import SetAngularMomentum
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
+#: the planner's default max_corrections (what a user gets)
+DEFAULT_MAX_CORRECTIONS = next(p.default for p in CORRECTION_PARAMS if p.name == 'max_corrections')
+
 # robot: (sim payload the nodes do not know, yaw target deg, duration s, correction duration s,
-#         max corrections)
+#         the most corrections the default closed loop may need)
 CASES = {
     'solo12': ('base_link,0.4,0.12,0.06,0.04', 30.0, 3.0, 2.0, 3),
     # the hextilt's URDF joint friction (0.1 N m) and effort limits (0.3-1 N m) are kept; each
@@ -143,9 +147,13 @@ def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_contex
 
         open_res, open_err, _ = reorient(0)
         print(f'open loop: {open_res.message}')
-        assert open_res.success and open_res.corrections == 0
+        # open loop misses: not a success, with the code and the measured error
+        assert not open_res.success and open_res.corrections == 0
+        assert open_res.error_code == Reorient.Result.GOAL_TOLERANCE_VIOLATED, open_res.message
+        assert 'max_corrections 0' in open_res.message
         for measure in measures:
-            closed_res, closed_err, feedback = reorient(max_corrections, measure=measure)
+            # the planner's default max_corrections (10) and correction_budget: closed loop
+            closed_res, closed_err, feedback = reorient(DEFAULT_MAX_CORRECTIONS, measure=measure)
             print(
                 f'{robot}, {target_deg:g} deg yaw, unknown 0.4 kg payload: open loop ends '
                 f'{open_err:.3f} deg '
@@ -156,7 +164,8 @@ def test_closed_loop_reorient_beats_open_loop_with_an_unknown_payload(ros_contex
             errs = [round(math.degrees(f.error), 1) for f in feedback]
             print(f'closed-loop feedback error, deg: {errs}')
             assert closed_res.success, closed_res.message
-            assert closed_res.tolerance_met and closed_res.corrections >= 1
+            assert closed_res.error_code == Reorient.Result.SUCCESSFUL
+            assert closed_res.tolerance_met and 1 <= closed_res.corrections <= max_corrections
             # feedback and result travel apart: the last correction's feedback may come after
             n = closed_res.corrections
             probe.wait(lambda fb=feedback, n=n: max(f.corrections for f in fb) >= n, 5)
