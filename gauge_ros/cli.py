@@ -13,6 +13,7 @@ import argparse
 import importlib
 import pkgutil
 import sys
+from collections.abc import Collection
 
 import gauge_ros.commands
 from gauge_ros import __version__
@@ -29,8 +30,15 @@ def _commands():
     return sorted(mods, key=lambda m: m.NAME)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The ``gauge-ros`` argument parser, one subparser per discovered subcommand."""
+def build_parser(only: Collection[str] | None = None) -> argparse.ArgumentParser:
+    """The ``gauge-ros`` argument parser, one subparser per discovered subcommand.
+
+    Args:
+        only: the subcommands whose arguments are added (default: all).  The others are
+            listed with their one-line help but take no arguments, so a run of one
+            subcommand does not pay for the others' ``add_arguments`` (``replay`` imports the
+            bag readers there for its defaults).
+    """
     parser = argparse.ArgumentParser(
         prog='gauge-ros',
         description='Gauge theory of shape dynamics for free-floating robots (ROS 2).',
@@ -39,9 +47,16 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest='command', metavar='COMMAND')
     for mod in _commands():
         p = sub.add_parser(mod.NAME, help=mod.HELP, description=mod.HELP)
-        mod.add_arguments(p)
+        if only is None or mod.NAME in only:
+            mod.add_arguments(p)
         p.set_defaults(_run=mod.run)
     return parser
+
+
+def _command_word(argv: list[str]) -> str | None:
+    """The subcommand named in ``argv``: its first word not starting with ``-`` (the options
+    before a subcommand, ``-h/--help`` and ``--version``, take no value), or None."""
+    return next((a for a in argv if not a.startswith('-')), None)
 
 
 def main(argv=None) -> int:
@@ -50,7 +65,10 @@ def main(argv=None) -> int:
     Returns:
         The exit status: the subcommand's, 2 without a subcommand, 1 after a
         :class:`~gauge_ros.errors.GaugeRosError` (printed as one line), 130 on Ctrl-C."""
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    # Only the named subcommand's arguments: start-up of one run pays for one subcommand.
+    word = _command_word(argv)
+    parser = build_parser(only=(word,) if word else ())
     args = parser.parse_args(argv)
     if not getattr(args, '_run', None):
         parser.print_help()
