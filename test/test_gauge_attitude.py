@@ -242,3 +242,29 @@ def test_holonomy_of_a_polygon_needs_its_corners_and_then_converges_at_fourth_or
     assert split_d[0] / split_d[1] > 10 and split_d[1] / split_d[2] > 10
     with pytest.raises(BadInputError, match="corners"):
         holonomy(tt.connection, loop, n=10, corners=[1.5])
+
+
+@pytest.mark.parametrize('seed', range(6))
+def test_hermite_interpolant_has_the_bits_of_scipys(seed):
+    """The shape interpolant along (q, qdot) is computed without scipy.interpolate (start-up of
+    ``gauge-ros plan``) but must give scipy's ``CubicHermiteSpline`` values and derivative bit
+    for bit: at the samples, the mid-steps, random points and outside the samples, with -0.0
+    in the data, for (N, n) and (N,) samples."""
+    from scipy.interpolate import CubicHermiteSpline  # noqa: PLC0415 - the oracle only
+
+    from gauge_ros.gauge.attitude import _shape_interpolant  # noqa: PLC0415 - private helper
+
+    rng = np.random.default_rng(seed)
+    N, n = int(rng.integers(2, 400)), int(rng.integers(1, 13))
+    t = np.cumsum(rng.uniform(1e-3, 0.2, N)) - 3.0 if seed % 2 else np.linspace(0, 6, N)
+    q = rng.normal(size=(N, n)) * 10.0 ** rng.uniform(-2, 2)
+    qd = rng.normal(size=(N, n)) * 10.0 ** rng.uniform(-2, 2)
+    q[rng.random((N, n)) < 0.2], qd[rng.random((N, n)) < 0.2] = -0.0, 0.0
+    x = np.concatenate([t, 0.5 * (t[1:] + t[:-1]), rng.uniform(t[0] - 1, t[-1] + 1, 64)])
+    for y, dy in ((q, qd), (q[:, 0], qd[:, 0])):
+        ref = CubicHermiteSpline(t, y, dy)
+        pos, vel = _shape_interpolant(t, y, dy)
+        for a, b in ((ref(x), pos(x)), (ref.derivative()(x), vel(x)), (ref(x[1]), pos(x[1]))):
+            b = np.asarray(b)
+            assert b.shape == a.shape and b.dtype == a.dtype
+            assert a.tobytes() == b.tobytes()

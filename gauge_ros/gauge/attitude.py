@@ -289,20 +289,65 @@ def integrate_attitude(
     )
 
 
+class _Hermite:
+    """Cubic Hermite interpolant of samples (N, ...) with their slopes at increasing t, or its
+    derivative: scipy's ``CubicHermiteSpline(t, y, dydx)`` (and ``.derivative()``) evaluated
+    with the same float operations, so the same bits, without importing scipy.interpolate
+    (~0.3-0.6 s, most of the start-up of ``gauge-ros plan`` after numba).
+
+    Coefficients per interval as scipy builds them (``c[0] s^3 + c[1] s^2 + c[2] s + c[3]``,
+    ``s = x - t_i``), the derivative's as ``PPoly.derivative`` does (``c[:-1] * [3, 2, 1]``),
+    and the sum in scipy's order (``_ppoly.evaluate``: ``0 + c[3] + c[2] s + c[1] s^2 + ...``,
+    powers by repeated products); interval ``i`` with ``t_i <= x < t_{i+1}``, the last one
+    closed, the end intervals extended outside (``extrapolate=True``).
+    ``test_gauge_attitude`` checks the bits against scipy.
+    """
+
+    def __init__(self, t: FloatArray, c: FloatArray) -> None:
+        self.t = t
+        self.c = c
+
+    @classmethod
+    def through(cls, t: FloatArray, y: FloatArray, dydx: FloatArray) -> _Hermite:
+        dxr = np.diff(t).reshape((-1,) + (1,) * (y.ndim - 1))
+        slope = np.diff(y, axis=0) / dxr
+        tt = (dydx[:-1] + dydx[1:] - 2 * slope) / dxr
+        c = np.stack((tt / dxr, (slope - dydx[:-1]) / dxr - tt, dydx[:-1], y[:-1]))
+        return cls(t, c)
+
+    def derivative(self) -> _Hermite:
+        """The derivative (a quadratic per interval)."""
+        k = self.c.shape[0]
+        factor = np.arange(k - 1, 0, -1, dtype=float)
+        return _Hermite(self.t, self.c[:-1] * factor.reshape((-1,) + (1,) * (self.c.ndim - 1)))
+
+    def __call__(self, x: ArrayLike) -> FloatArray:
+        xa = np.asarray(x, dtype=float)
+        x = xa.reshape(-1)
+        i = np.clip(np.searchsorted(self.t, x, side="right") - 1, 0, self.t.size - 2)
+        s = (x - self.t[i]).reshape((-1,) + (1,) * (self.c.ndim - 2))
+        k = self.c.shape[0]
+        res = 0.0 + self.c[k - 1][i]
+        z = s
+        for kp in range(1, k):
+            res = res + self.c[k - 1 - kp][i] * z
+            if kp < k - 1:
+                z = z * s
+        out: FloatArray = res.reshape(xa.shape + self.c.shape[2:])
+        return out
+
+
 def _shape_interpolant(t: FloatArray, q: FloatArray, qdot: FloatArray | None) -> tuple[Any, Any]:
     """(position, velocity) interpolants of sampled coordinates q (N, n): cubic Hermite with
     qdot (mid-step values O(h^4), value and slope), else an interpolating quintic spline."""
-    from scipy.interpolate import (  # noqa: PLC0415 - scipy.interpolate: ~0.6 s import; the live path never interpolates
-        CubicHermiteSpline,
-        make_interp_spline,
-    )
-
     if qdot is not None:
-        spl = CubicHermiteSpline(t, q, qdot)
+        spl = _Hermite.through(t, q, qdot)
         return spl, spl.derivative()
+    from scipy.interpolate import make_interp_spline  # noqa: PLC0415 - scipy.interpolate: ~0.6 s import; only for positions without rates
+
     k = 5 if t.size >= 6 else (3 if t.size >= 4 else 1)
-    spl = make_interp_spline(t, q, k=k)
-    return spl, spl.derivative()
+    bspl = make_interp_spline(t, q, k=k)
+    return bspl, bspl.derivative()
 
 
 def integrate_shape_path(

@@ -35,9 +35,7 @@ from gauge_ros.planning.path import ShapePath
 _GL = np.sqrt(3.0) / 6.0
 
 _integrate_shape_path: Callable[..., Any] | None
-try:  # the gauge core's high-order integrator (and the scipy module it uses), imported once
-    import scipy.interpolate  # noqa: F401
-
+try:  # the gauge core's high-order integrator (numpy only along (q, qdot): no scipy.interpolate)
     from gauge_ros.gauge.attitude import integrate_shape_path as _integrate_shape_path
 except ImportError:  # pragma: no cover - core not installed
     _integrate_shape_path = None
