@@ -2,9 +2,10 @@
 
 A run of one subcommand adds only that subcommand's arguments (:func:`gauge_ros.cli.main`),
 so ``plan`` and ``inspect`` do not load the bag readers, the replay pipeline or ROS, which
-``replay`` needs for its defaults.  Each check runs the command in a fresh interpreter and
-reads ``sys.modules`` at its end; ``replay --help`` is the control that shows the check sees
-those modules when they are loaded.  No timings: ``bench/cli_startup.py`` measures them.
+``replay`` needs for its defaults, and ``plan`` does not load scipy.interpolate.  Each check
+runs the command in a fresh interpreter and reads ``sys.modules`` at its end; ``replay
+--help`` is the control that shows the check sees those modules when they are loaded.
+No timings: ``bench/cli_startup.py`` measures them.
 """
 
 import json
@@ -92,6 +93,9 @@ def test_plan_run_loads_only_the_planner(tmp_path):
     assert json.loads(out.read_text())['points']
     assert {'gauge_ros.planning', 'gauge_ros.model', 'pinocchio'} <= mods
     assert _heavy(mods) == []
+    # the prediction's shape interpolant is numpy (gauge.attitude._Hermite): scipy.interpolate
+    # (and the scipy.optimize/special/sparse it loads) stays out
+    assert 'scipy.interpolate' not in mods
 
 
 def test_inspect_run_loads_nothing_heavy():
