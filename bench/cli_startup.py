@@ -10,9 +10,10 @@ PYTHONDONTWRITEBYTECODE; one warm-up run first fills the byte-code and numba cac
   the numba kernel loaded);
 * ``plan --help``, ``replay --help``, ``inspect --help``, a ``plan`` run and an ``inspect``
   run, and their ratio to ``python -c pass`` + bare planning;
-* the plan run split into phases in one process (parser, numpy, scipy.linalg,
-  scipy.interpolate, the rest of gauge_ros.planning, pinocchio, numba, the model, the first
-  kernel dispatch: numba's cache load, the planning, the summary and plan.json);
+* the plan run split into phases in one process (parser with numpy, the import of
+  gauge_ros.planning with what it loads (scipy), the model with pinocchio, numba's import,
+  the first kernel dispatch (numba's cache load, its registries and scipy.linalg), the
+  planning, the summary and plan.json), and whether scipy.interpolate got loaded;
 * ``-X importtime`` of the plan run: import self-time summed by top-level package.
 
 ``--against DIR`` (a checkout of another commit, e.g. ``git worktree add /tmp/base 329e381``)
@@ -63,22 +64,15 @@ except TypeError:  # before the parser took only=
     parser = cli.build_parser()
 args = parser.parse_args(sys.argv[1:])
 lap('cli import + parser')
-import numpy as np
-lap('numpy')
-import scipy.linalg
-lap('scipy.linalg')
-import scipy.interpolate
-lap('scipy.interpolate')
 import gauge_ros.planning as planning
+import numpy as np
 from gauge_ros.gauge import so3
-lap('gauge_ros.planning (rest)')
-import pinocchio
-lap('pinocchio')
-import numba
-lap('numba import')
+lap('import gauge_ros.planning')
 from gauge_ros.commands._common import load_model
 model, _ = load_model(args.urdf, args.reference_frame)
-lap('model build')
+lap('model build (+ pinocchio)')
+import numba
+lap('numba import')
 model.connection_batch(np.tile(model.neutral(), (2, 1)))
 lap('first kernel dispatch')
 start = dict((k, float(v)) for k, v in (s.split('=') for s in args.start)) or None
@@ -89,6 +83,7 @@ plan = planning.plan_attitude(
 lap('planning')
 plan.summary(); json.dumps(plan.to_dict(), indent=1)
 lap('summary + plan.json')
+out['scipy.interpolate loaded (1/0)'] = float('scipy.interpolate' in sys.modules)
 print('PHASES ' + json.dumps(out))
 """
 
@@ -194,9 +189,13 @@ def main() -> None:
         print(f'  {name:<24}{row}   {vals[-1] / (py + bare):8.2f}')
     print(f'phases of one plan run in-process (ms, median of {a.repeat})')
     print(f'  {"phase":<28}' + ''.join(f'{lab:>9}' for lab in trees))
-    for k in ph['after']:
+    flag = 'scipy.interpolate loaded (1/0)'
+    steps = [k for k in ph['after'] if k != flag]
+    for k in steps:
         print(f'  {k:<28}' + ''.join(f'{ph[lab][k]:9.1f}' for lab in trees))
-    print(f'  {"total":<28}' + ''.join(f'{sum(ph[lab].values()):9.1f}' for lab in trees))
+    total = {lab: sum(ph[lab][k] for k in steps) for lab in trees}
+    print(f'  {"total":<28}' + ''.join(f'{total[lab]:9.1f}' for lab in trees))
+    print(f'  {flag:<28}' + ''.join(f'{ph[lab][flag]:9.0f}' for lab in trees))
     print('import self-time of the plan run by top-level package (ms, one run)')
     imp = {lab: _import_self_ms(tree, plan_args) for lab, tree in trees.items()}
     top = [k for k, _ in imp['after'].most_common(12)]
