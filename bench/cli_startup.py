@@ -30,6 +30,7 @@ import argparse
 import collections
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -94,16 +95,20 @@ def _env(tree: Path) -> dict[str, str]:
     return env
 
 
-def _wall(tree: Path, argv: list[str]) -> float:
-    """Seconds of one ``python ARGV`` from ``tree`` (its gauge_ros first on the path)."""
+def _wall(tree: Path, argv: list[str]) -> tuple[float, float]:
+    """(wall s, CPU s: user + system) of one ``python ARGV`` from ``tree`` (its gauge_ros first
+    on the path).  CPU time moves less than wall time when other work loads the machine."""
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     r = subprocess.run(
         [sys.executable, *argv], cwd=tree, env=_env(tree), capture_output=True, check=False
     )
     dt = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     if r.returncode != 0:
         sys.exit(f'{argv}: exit {r.returncode}: {r.stderr.decode()[-500:]}')
-    return dt
+    cpu = r1.ru_utime - r0.ru_utime + r1.ru_stime - r0.ru_stime
+    return dt, cpu
 
 
 def _phases(tree: Path, plan_args: list[str]) -> dict[str, float]:
@@ -140,7 +145,7 @@ def _import_self_ms(tree: Path, plan_args: list[str]) -> collections.Counter[str
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    ap.add_argument('--repeat', type=int, default=5)
+    ap.add_argument('--repeat', type=int, default=7)
     ap.add_argument('--robot', choices=sorted(REQUESTS), default='falling_cat')
     ap.add_argument('--against', type=Path, default=None, help='baseline checkout (before)')
     a = ap.parse_args()
@@ -161,32 +166,38 @@ def main() -> None:
     for tree in trees.values():  # warm-up: byte code and numba caches of each tree
         for argv in cmds.values():
             _wall(tree, argv)
-    walls: dict[tuple[str, str], list[float]] = collections.defaultdict(list)
+    walls: dict[tuple[str, str], list[tuple[float, float]]] = collections.defaultdict(list)
     phases: dict[str, list[dict[str, float]]] = collections.defaultdict(list)
-    for _ in range(a.repeat):  # interleaved: load on the machine hits every tree alike
+    for rep in range(a.repeat):  # interleaved, order flipped each time: load hits both alike
         walls['', 'python -c pass'].append(_wall(HERE, ['-c', 'pass']))
-        for label, tree in trees.items():
+        order = list(trees.items())
+        for label, tree in order[::-1] if rep % 2 else order:
             for name, argv in cmds.items():
                 walls[label, name].append(_wall(tree, argv))
             phases[label].append(_phases(tree, plan_args))
-    med = {k: statistics.median(v) for k, v in walls.items()}
+    med = {k: statistics.median(w for w, _ in v) for k, v in walls.items()}
+    cpu = {k: statistics.median(c for _, c in v) for k, v in walls.items()}
     ph = {
         label: {k: statistics.median(p[k] for p in runs) for k in runs[0]}
         for label, runs in phases.items()
     }
     py = med['', 'python -c pass']
     bare = ph['after']['planning'] / 1e3
-    print(f'gauge-ros start-up, {a.robot}, median of {a.repeat} (wall, s)')
-    print(f'  python -c pass            {py:7.3f}')
+    print(f'gauge-ros start-up, {a.robot}, median of {a.repeat} (s; CPU = user + system)')
+    print(f'  python -c pass            {py:7.3f} wall {cpu["", "python -c pass"]:7.3f} CPU')
     print(f'  bare planning in-process  {bare:7.3f}   (kernel loaded, modules imported)')
-    head = ''.join(f'{lab:>9}' for lab in trees) + ('    after/before' if len(trees) > 1 else '')
-    print(f'  {"command":<24}{head}   after / (python + bare planning)')
+    cols = [f'{lab} {kind}' for kind in ('wall', 'CPU') for lab in trees]
+    head = ''.join(f'{c:>12}' for c in cols)
+    if len(trees) > 1:
+        head += '  after/before: wall   CPU'
+    print(f'  {"command":<22}{head}   after wall / (python + bare planning)')
     for name in cmds:
-        vals = [med[lab, name] for lab in trees]
-        row = ''.join(f'{v:9.3f}' for v in vals)
+        w = [med[lab, name] for lab in trees]
+        c = [cpu[lab, name] for lab in trees]
+        row = ''.join(f'{v:12.3f}' for v in w + c)
         if len(trees) > 1:
-            row += f'    {vals[1] / vals[0]:12.2f}'
-        print(f'  {name:<24}{row}   {vals[-1] / (py + bare):8.2f}')
+            row += f'{w[1] / w[0]:20.2f}{c[1] / c[0]:6.2f}'
+        print(f'  {name:<22}{row}   {w[-1] / (py + bare):8.2f}')
     print(f'phases of one plan run in-process (ms, median of {a.repeat})')
     print(f'  {"phase":<28}' + ''.join(f'{lab:>9}' for lab in trees))
     flag = 'scipy.interpolate loaded (1/0)'
