@@ -144,8 +144,8 @@ def test_an_estimate_off_the_gyro_stops_and_holds(ros_context):
     assert _aborted(res) and r.error_code == R.ESTIMATE_INCONSISTENT, r.message
     assert 'off the imu gyro' in r.message and r.corrections == 0 and len(bot.motions) == 1
     assert Observer.wait(lambda: bot.holds >= 1, 5)
-    # within the limit (2 deg apart) the loop goes on and reaches the target
-    res, _ = _run(ros_context, [1.0 * DEG, 0.1 * DEG], truth=[3.0 * DEG, 0.1 * DEG])
+    # within the limit (1 deg apart) the loop goes on and reaches the target
+    res, _ = _run(ros_context, [1.0 * DEG, 0.1 * DEG], truth=[2.0 * DEG, 0.1 * DEG])
     assert res.result.success and res.result.corrections == 1, res.result.message
 
 

@@ -145,11 +145,13 @@ class ReorientRun:
     def _motion_finished(self) -> str | None:
         """``'done'`` once the robot has executed the trajectory in ITS time (joint_states
         stamps: the sim may start late and run slower than the clock we read), the joints have
-        been at rest for settle_time, and the gauge node's estimate covers that instant;
-        ``'unsettled'`` when the robot's own time has gone :data:`SETTLE_TIMEOUT` s past the
-        nominal end without that (joints still moving, or no estimate for it), when no joint
-        sample came for :data:`SETTLE_TIMEOUT` s (monotonic) after that on the node clock, or
-        at the latest ``3 (T + settle_time) + 60`` s of the node clock; None before."""
+        been at rest for settle_time, and the gauge node's estimate covers that instant.
+        ``'unsettled'`` when the joints have not come to rest :data:`SETTLE_TIMEOUT` s past the
+        nominal end in the robot's own time, when no joint sample came for
+        :data:`SETTLE_TIMEOUT` s (monotonic) after that on the node clock, or at the latest
+        ``3 (T + settle_time) + 60`` s of the node clock.  Joints at rest with an estimate that
+        still lags by then end the motion as ``'done'`` on the latest estimate (a warning).
+        None before."""
         node, T, mon = self.node, self.duration, self.monitor
         el = node.now_s() - self.t_start
         wait = T + node.settle_time
@@ -158,23 +160,37 @@ class ReorientRun:
         settle_ns = int(node.settle_time * 1e9)
         end_ns = mon.end_ns(int(T * 1e9))
         cg = self.controller_goals
-        if (
+        at_rest = (
             end_ns is not None
             and (cg is None or cg.settled())  # execution=action: the controllers' results too
             and mon.last_ns >= end_ns + settle_ns
-            and node.last_att_ns >= end_ns + settle_ns
-        ):
+        )
+        if at_rest and end_ns is not None and node.last_att_ns >= end_ns + settle_ns:
             return 'done'
         robot_el = (mon.last_ns - self.t_start_ns) * 1e-9 if mon.last_ns else 0.0
         stalled = time.monotonic() - mon.last_arrival > SETTLE_TIMEOUT
         late = el >= wait + SETTLE_TIMEOUT
-        if robot_el >= wait + SETTLE_TIMEOUT or (late and stalled) or el >= 3 * wait + 60.0:
+        if not (robot_el >= wait + SETTLE_TIMEOUT or (late and stalled) or el >= 3 * wait + 60.0):
+            return None
+        if at_rest and end_ns is not None:
+            lag = (end_ns + settle_ns - node.last_att_ns) * 1e-9
             node.get_logger().warning(
-                f'reorient: no settled end of the motion seen in joint_states / gauge/attitude '
-                f'within {SETTLE_TIMEOUT:g} s'
+                f'reorient: the joints are at rest, but the latest gauge/attitude is stamped '
+                f'{lag:.3g} s before the end of the motion: taken as it is'
             )
-            return 'unsettled'
-        return None
+            return 'done'
+        moving = (
+            'no joint motion seen'
+            if mon.first_move_ns is None
+            else f'a joint faster than rest_velocity {mon.rest:g} rad/s '
+            f'{(mon.last_ns - (mon.last_move_ns or 0)) * 1e-9:.3g} s before the latest sample'
+        )
+        node.get_logger().warning(
+            f'reorient: no settled end of the motion within {SETTLE_TIMEOUT:g} s past the '
+            f'nominal end ({moving}; {robot_el:.3g} s of joint_states, {el:.3g} s of the node '
+            f'clock since the goal)'
+        )
+        return 'unsettled'
 
     # the result --------------------------------------------------------------------------------
     def finish(self, outcome: str | None, result: Any, stop: tuple[int, str] | None = None) -> Any:
