@@ -284,6 +284,12 @@ CORRECTION_PARAMS = (
 )
 
 
+#: the closed loop's consistency check integrates the gyro only where no step between two
+#: samples is longer (ns; a busy subscriber drops samples, and the midpoint rule over a gap
+#: misses what the base did in it)
+GYRO_MAX_GAP_NS = 50_000_000
+
+
 class PlannerNode(Node):
     """Torque-free reorientation planning as a service and an action; see the module docstring."""
 
@@ -669,7 +675,7 @@ class PlannerNode(Node):
         """Execute ``plan`` as ``run`` and follow it to its end; the outcome (``done``,
         ``unsettled``, ``canceled``, ``controller``)."""
         self._motion = run.monitor
-        self.motion_gyro = GyroRotation(run.t_start_ns)
+        self.motion_gyro = GyroRotation(run.t_start_ns, history=True)
         run.controller_goals = self.send_trajectory(plan.trajectory)
         return await self._follow(run)
 
@@ -695,7 +701,8 @@ class PlannerNode(Node):
             return (
                 R.ESTIMATE_INCONSISTENT,
                 f'stopped: over the last motion the estimate turned {math.degrees(off):.3g} deg '
-                f'off the imu gyro (consistency_limit {self.consistency_limit:g} deg)',
+                f'off the imu gyro ({self.motion_gyro.samples if self.motion_gyro else 0} '
+                f'samples; consistency_limit {self.consistency_limit:g} deg)',
             )
         if run.corrections >= self.max_corrections:
             return (
@@ -714,15 +721,20 @@ class PlannerNode(Node):
 
     def _estimate_disagreement(self, run: ReorientRun) -> float | None:
         """The difference (rad) of the rotation angles of ``gauge/attitude`` and of the ``imu``
-        gyro over the motion of ``run`` (from its start to the latest sample of each), or None
-        without gyro samples over it.  The angles of the two increments are compared, which does not
+        gyro over the motion of ``run`` (from its start to the latest estimate's stamp), or None
+        without gyro samples over it or with a gap of more than :data:`GYRO_MAX_GAP_NS` between
+        two of them.  The angles of the two increments are compared, which does not
         depend on the IMU's mounting on the reference link."""
         gyro = self.motion_gyro
-        G = None if gyro is None else gyro.rotation()
-        if G is None or gyro is None or gyro.samples < 10 or self.last_att is None:
+        if gyro is None or gyro.samples < 10 or self.last_att is None:
             return None
+        if gyro.max_gap_ns > GYRO_MAX_GAP_NS:  # samples were dropped: the integral is no judge
+            return None
+        # both up to the latest estimate's stamp: the window is the motion, not the wait for
+        # the estimate (a gyro bias turns the integral by bias x time)
+        G = gyro.rotation_at(self.last_att_ns)
         E0 = run.motion_start_attitude()
-        if E0 is None:
+        if E0 is None or G is None:
             return None
         E = E0.T @ so3.matrix_from_quat(self.last_att)
         return abs(float(so3.angle_between(np.eye(3), E)) - float(so3.angle_between(np.eye(3), G)))

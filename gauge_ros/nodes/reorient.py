@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import bisect
 import functools
 import math
 import time
@@ -253,11 +254,14 @@ class GyroRotation:
     (31) with omega measured instead of predicted from the shape; midpoint of each pair of
     samples).  Samples stamped before the start are dropped."""
 
-    def __init__(self, t_start_ns: int) -> None:
+    def __init__(self, t_start_ns: int, history: bool = False) -> None:
         self.t_start_ns = t_start_ns
         self.R = np.eye(3)
         self.last: tuple[int, np.ndarray] | None = None  # (stamp ns, omega) of the previous
         self.samples = 0
+        self.max_gap_ns = 0  # the longest step integrated (dropped samples widen it)
+        # history=True: (stamp ns, R0^T R) after every sample, for :meth:`rotation_at`
+        self.history: list[tuple[int, np.ndarray]] | None = [] if history else None
 
     def update(self, ns: int, omega: np.ndarray) -> None:
         """Integrate the gyro sample ``omega`` stamped ``ns`` (midpoint rule)."""
@@ -268,12 +272,22 @@ class GyroRotation:
             if ns <= ns0:
                 return
             self.R = self.R @ so3.exp(0.5 * (w0 + omega) * ((ns - ns0) * 1e-9))
+            self.max_gap_ns = max(self.max_gap_ns, ns - ns0)
         self.last = (ns, np.asarray(omega, dtype=float))
         self.samples += 1
+        if self.history is not None:
+            self.history.append((ns, self.R))
 
     def rotation(self) -> np.ndarray | None:
         """R0^T R, or None before the first sample."""
         return self.R.copy() if self.samples else None
+
+    def rotation_at(self, ns: int) -> np.ndarray | None:
+        """R0^T R at the latest sample stamped at or before ``ns`` (``history=True``), or None
+        before it."""
+        hist = self.history or []
+        k = bisect.bisect_right([h[0] for h in hist], ns)
+        return hist[k - 1][1] if k else None
 
 
 class ControllerGoals:

@@ -238,6 +238,21 @@ PARAMS = (
         on_change='_set_world_frame',
     ),
     ParamSpec(
+        'imu_noise',
+        0.0,
+        'rad/s: standard deviation of white noise added to each imu gyro sample per axis',
+        range=(0.0, 100.0),
+        read_only=True,
+    ),
+    ParamSpec(
+        'imu_bias',
+        description='rad/s: constant bias added to the imu gyro (IMU axes), [] = none',
+        check=finite_vector(3),
+        read_only=True,
+        list_kind='double',
+    ),
+    ParamSpec('imu_seed', 0, 'seed of the imu noise', range=(0, 2**31 - 1), read_only=True),
+    ParamSpec(
         'payload',
         '',
         "'LINK,MASS,X,Y,Z': a point mass (kg) welded to LINK at (X, Y, Z) m in its frame, "
@@ -286,6 +301,10 @@ class SimNode(Node):
         self._n_pub = 0
         self.lock = threading.Lock()
         self.names = list(self.sim.joint_names)
+        # a real gyro: bias and white noise (none by default: the ideal sensor, bit for bit)
+        self._gyro_noise = float(p['imu_noise'])
+        self._gyro_bias = np.array(p['imu_bias'], dtype=float) if p['imu_bias'] else None
+        self._gyro_rng = np.random.default_rng(int(p['imu_seed']))
         self._make_io()
         self._make_messages()
         # the truth as TF, under frame_prefix (default truth/): world -> truth/<root>, the links
@@ -413,6 +432,10 @@ class SimNode(Node):
             w = sim.base_angular_velocity()
             v = sim.base_linear_velocity()
             gyro, acc = sim.imu()
+        if self._gyro_bias is not None:
+            gyro = gyro + self._gyro_bias
+        if self._gyro_noise > 0.0:
+            gyro = gyro + self._gyro_noise * self._gyro_rng.standard_normal(3)
         ns = int(round(t * 1e9))
         self._n_pub += 1
         if self.pub_clock is not None and (self._n_pub - 1) % self.clock_every == 0:
