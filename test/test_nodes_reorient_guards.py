@@ -32,8 +32,9 @@ TARGET = math.radians(10.0)
 DEG = math.radians(1.0)
 
 
-def _run(ctx, residuals, truth=None, params=(), **robot):
-    """One 10 deg roll goal (1.5 s) against the scripted robot; (result, robot)."""
+def _run(ctx, residuals, truth=None, params=(), hold=False, **robot):
+    """One 10 deg roll goal (1.5 s) against the scripted robot; (result, robot).  ``hold``:
+    also wait (5 s) for the planner's hold of the joints, which follows the result."""
     names = FreeFloatingModel.from_robot('falling_cat').joint_names
     bot = ScriptedRobot(ctx, names, TARGET, residuals, truth, **robot)
     planner = PlannerNode(
@@ -68,6 +69,8 @@ def _run(ctx, residuals, truth=None, params=(), **robot):
         rf = gh.get_result_async()
         assert probe.wait(rf.done, timeout=90)
         res = rf.result()
+        if hold:
+            probe.wait(lambda: bot.holds >= 1, timeout=5)
         print(
             f'{residuals}: status {res.status}, code {res.result.error_code}: {res.result.message}'
         )
@@ -112,12 +115,12 @@ def test_open_loop_outside_tolerance_is_not_success(ros_context):
 
 
 def test_a_growing_residual_stops_and_holds(ros_context):
-    res, bot = _run(ros_context, [2.0 * DEG, 3.0 * DEG, 0.0])
+    res, bot = _run(ros_context, [2.0 * DEG, 3.0 * DEG, 0.0], hold=True)
     r = res.result
     assert _aborted(res) and not r.success
     assert r.error_code == R.RESIDUAL_GREW and 'grew from 2 to 3 deg' in r.message, r.message
     assert r.corrections == 1 and len(bot.motions) == 2  # no third motion
-    assert Observer.wait(lambda: bot.holds >= 1, 5)
+    assert bot.holds >= 1
 
 
 def test_a_first_motion_away_from_the_target_stops(ros_context):
@@ -129,21 +132,21 @@ def test_a_first_motion_away_from_the_target_stops(ros_context):
 
 def test_a_motion_that_does_not_settle_stops_and_holds(ros_context, monkeypatch):
     monkeypatch.setattr(reorient_mod, 'SETTLE_TIMEOUT', 1.0)
-    res, bot = _run(ros_context, [2.0 * DEG, 1.0 * DEG, 0.0], unsettled_after=0)
+    res, bot = _run(ros_context, [2.0 * DEG, 1.0 * DEG, 0.0], unsettled_after=0, hold=True)
     r = res.result
     assert _aborted(res) and not r.success
     assert r.error_code == R.MOTION_NOT_SETTLED and 'did not settle' in r.message
     assert r.corrections == 0 and len(bot.motions) == 1
-    assert Observer.wait(lambda: bot.holds >= 1, 5)
+    assert bot.holds >= 1
 
 
 def test_an_estimate_off_the_gyro_stops_and_holds(ros_context):
     # the estimate says 9 of 10 deg, the gyro 3: 6 deg apart, over the 3 deg consistency_limit
-    res, bot = _run(ros_context, [1.0 * DEG, 0.0], truth=[7.0 * DEG, 0.0])
+    res, bot = _run(ros_context, [1.0 * DEG, 0.0], truth=[7.0 * DEG, 0.0], hold=True)
     r = res.result
     assert _aborted(res) and r.error_code == R.ESTIMATE_INCONSISTENT, r.message
     assert 'off the imu gyro' in r.message and r.corrections == 0 and len(bot.motions) == 1
-    assert Observer.wait(lambda: bot.holds >= 1, 5)
+    assert bot.holds >= 1
     # within the limit (1 deg apart) the loop goes on and reaches the target
     res, _ = _run(ros_context, [1.0 * DEG, 0.1 * DEG], truth=[2.0 * DEG, 0.1 * DEG])
     assert res.result.success and res.result.corrections == 1, res.result.message

@@ -727,17 +727,25 @@ class PlannerNode(Node):
         depend on the IMU's mounting on the reference link."""
         gyro = self.motion_gyro
         if gyro is None or gyro.samples < 10 or self.last_att is None:
-            return None
+            return None  # no imu (or no estimate): nothing to check against
+        log = self.get_logger()
         if gyro.max_gap_ns > GYRO_MAX_GAP_NS:  # samples were dropped: the integral is no judge
+            log.info(f'reorient: no consistency check: imu gap {gyro.max_gap_ns * 1e-6:.3g} ms')
             return None
         # both up to the latest estimate's stamp: the window is the motion, not the wait for
         # the estimate (a gyro bias turns the integral by bias x time)
         G = gyro.rotation_at(self.last_att_ns)
         E0 = run.motion_start_attitude()
         if E0 is None or G is None:
+            log.info('reorient: no consistency check: no estimate or imu sample over the motion')
             return None
         E = E0.T @ so3.matrix_from_quat(self.last_att)
-        return abs(float(so3.angle_between(np.eye(3), E)) - float(so3.angle_between(np.eye(3), G)))
+        e, g = (float(so3.angle_between(np.eye(3), X)) for X in (E, G))
+        log.info(
+            f'reorient: over the motion the estimate turned {math.degrees(e):.3g} deg, '
+            f'the imu gyro {math.degrees(g):.3g} deg ({gyro.samples} samples)'
+        )
+        return abs(e - g)
 
     def hold_joints(self, run: ReorientRun) -> None:
         """Hold the joints where they are: cancel the controllers' goals (execution=action, as

@@ -1,7 +1,7 @@
 """A scripted robot for the planner's ``reorient`` loop: a node that executes every
 ``joint_trajectory`` it gets (positions and velocities interpolated from the points, in the
 node clock) and publishes ``joint_states``, the ``gauge/attitude`` estimate and the ``imu`` gyro
-at ``rate`` Hz, with the base attitude a script chooses instead of physics.
+on a fixed grid of ``rate`` Hz, with the base attitude a script chooses instead of physics.
 
 Each motion (a trajectory of more than one point) turns the base about ``axis``: after motion
 ``k`` the estimate is ``residuals[k]`` rad short of ``target`` (rad about ``axis``, from the
@@ -43,7 +43,7 @@ class ScriptedRobot(Node):
         axis=(1.0, 0.0, 0.0),
         unsettled_after=None,
         attitude=True,
-        rate=200.0,
+        rate=100.0,
     ):
         super().__init__('scripted_robot', context=context)
         self.names = list(joint_names)
@@ -66,7 +66,9 @@ class ScriptedRobot(Node):
         self.pub_att = self.create_publisher(QuaternionStamped, 'gauge/attitude', sensor_qos())
         self.pub_imu = self.create_publisher(Imu, 'imu', sensor_qos())
         self.create_subscription(JointTrajectory, 'joint_trajectory', self._on_traj, 10)
-        self.create_timer(1.0 / rate, self._tick)
+        self.period = 1.0 / rate
+        self._next: float | None = None  # the next grid time to publish (s)
+        self.create_timer(self.period, self._tick)
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -111,8 +113,17 @@ class ScriptedRobot(Node):
         return a0[0] + s * (a1[0] - a0[0]), a0[1] + s * (a1[1] - a0[1])
 
     def _tick(self) -> None:
+        """Publish the samples of the fixed grid (``rate`` Hz) up to now, each stamped at its
+        grid time, as a sensor's come (late under load, never with gaps)."""
+        now = self._now()
+        if self._next is None:
+            self._next = now
+        while self._next <= now:
+            self._sample(self._next)
+            self._next += self.period
+
+    def _sample(self, now: float) -> None:
         with self.lock:
-            now = self._now()
             v = np.zeros(len(self.names))
             if self._traj is not None:
                 t0, t, P, V = self._traj
@@ -123,10 +134,10 @@ class ScriptedRobot(Node):
             k = len(self.motions) - 1
             if self.unsettled_after is not None and k >= self.unsettled_after:
                 v = v + 0.05 * math.sin(7.0 * now)
-            est, tru = self._angles_at(now)
-            dt = 1e-3
+            est, _ = self._angles_at(now)
+            dt = 1e-4
             rate = (self._angles_at(now + dt)[1] - self._angles_at(now - dt)[1]) / (2 * dt)
-        ns = int(now * 1e9)
+        ns = int(round(now * 1e9))
         js = JointState(name=self.names, position=self.q.tolist(), velocity=v.tolist())
         ns_to_stamp(ns, js.header.stamp)
         self.pub_js.publish(js)
