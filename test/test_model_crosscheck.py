@@ -271,3 +271,16 @@ def test_reference_link_fixed_to_the_root_with_a_rotation():
     close(b.locked_inertia(), gp.locked_inertia)
     close(b.gauge_potential(), gp.Omega)
     close(b.com, gp.com)
+
+
+def test_body_arrays_cross_product_is_numpy_cross_bit_for_bit():
+    """body_arrays' 3-vector cross product (the kinetic energy monitor's, on the 1 kHz path)
+    is np.cross's value to the last bit, signed zeros, infinities and NaN included."""
+    from gauge_ros.model.robot import _cross3  # noqa: PLC0415 - a private helper, this test only
+
+    rng = np.random.default_rng(7)
+    vecs = rng.normal(size=(4000, 2, 3)) * 10.0 ** rng.uniform(-150, 150, size=(4000, 2, 1))
+    special = np.array([[0.0, -0.0, np.inf], [-np.inf, np.nan, 1e-310]])
+    with np.errstate(over='ignore', invalid='ignore'):  # inf - inf, 1e300 * 1e300 are cases
+        for a, b in list(vecs) + [(special[0], special[1]), (special[1], special[0])]:
+            assert _cross3(a, b).tobytes() == np.cross(a, b).tobytes()

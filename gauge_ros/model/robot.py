@@ -54,6 +54,15 @@ from gauge_ros.model.robots import resolve_robot
 _EYE3 = np.eye(3)
 
 
+def _cross3(a: FloatArray, b: FloatArray) -> FloatArray:
+    """``a x b`` of two 3-vectors: ``np.cross``'s products and differences in its order, so
+    bit for bit its result, without its ~15 us of dispatch per call (:meth:`FreeFloatingModel.
+    body_arrays` makes two per body: the gauge node's kinetic energy monitor)."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0))
+
+
 def _parse_urdf(
     xml: str, source: str
 ) -> tuple[str, str, dict[str | None, dict[str, float]], dict[str | None, str | None]]:
@@ -703,11 +712,11 @@ class FreeFloatingModel:
             x = Rj @ lever + np.array(M.translation)
             vj = data.v[j]  # LOCAL (joint frame) spatial velocity
             wj = Rj @ np.array(vj.angular)
-            xd = Rj @ (np.array(vj.linear) + np.cross(np.array(vj.angular), lever))
+            xd = Rj @ (np.array(vj.linear) + _cross3(np.array(vj.angular), lever))
             r = x - p
             masses[k] = Y.mass
             pos[k] = U.T @ r
-            vel[k] = U.T @ (xd - pdot - np.cross(wref, r))
+            vel[k] = U.T @ (xd - pdot - _cross3(wref, r))
             inert[k] = U.T @ Rj @ np.array(Y.inertia) @ Rj.T @ U
             spin[k] = U.T @ (wj - wref)
         return masses, pos, vel, inert, spin
