@@ -230,6 +230,31 @@ class ImuStage:
         self.history = []
         self.dirty = None
 
+    def spare(self, integrator: AttitudeIntegrator, imu_publisher: Callable[[], bool]) -> ImuStage:
+        """A stage with this one's settings and none of its state: its own ``integrator`` and
+        ``imu_publisher``, its reports kept in a plain :class:`ImuEvents`, this one's model.
+        The throwaway copy that :func:`gauge_ros.estimation.stream.warm_up` runs."""
+        stage = ImuStage(
+            integrator,
+            self.mode,
+            imu_publisher,
+            ImuEvents(),
+            angular_momentum=self.L0,
+            gyro_noise_density=self.gyro_noise_density,
+            gyro_bias_random_walk=self.gyro_bias_random_walk,
+            gyro_bias_std=self.gyro_bias_std,
+            imu_rate=self.imu_rate,
+            imu_link=self.imu_link,
+            shape_rate_noise=self.shape_rate_noise,
+            outlier_nis=self.outlier_nis,
+            max_offset_ns=self.max_offset_ns,
+            wait=self.wait,
+            reorder_window_ns=self.reorder_window_ns,
+        )
+        if self.model is not None:
+            stage.set_model(self.model)
+        return stage
+
     # model, parameters, services ---------------------------------------------------------------
     def set_model(self, model: FreeFloatingModel) -> None:
         """A (new) robot model: the imu axes are looked up again."""

@@ -46,16 +46,19 @@ from gauge_ros.estimation.cleaning import (
     one_line,
 )
 from gauge_ros.estimation.imu_stream import SKIP, ImuStage
+from gauge_ros.estimation.joints import JointStateMapper
 from gauge_ros.gauge.attitude import AttitudeIntegrator
 
 if TYPE_CHECKING:
-    from gauge_ros.estimation.joints import JointStateMapper
     from gauge_ros.model import FreeFloatingModel
     from gauge_ros.model.robot import GaugeTerms
 
 
 NO_MODEL = 'joint_states before any robot model: dropped'
 """Detail of the ``no_robot_description`` kind (a message before the model is known)."""
+
+WARM_SAMPLES = 8
+"""Made-up joint samples of :func:`warm_up` (the cubic mid-step needs four)."""
 
 
 def describe(exc: BaseException) -> tuple[str, str]:
@@ -178,3 +181,77 @@ class JointStateStream:
             self.bad(exc)
             return None
         return s
+
+
+def warm_up(
+    model: FreeFloatingModel, stage: ImuStage | None = None, samples: int = WARM_SAMPLES
+) -> JointSample | None:
+    """The one-time work of the per-sample path, done now (issue 22 item 7: a node calls this
+    when its model arrives, so that its first joint sample is answered as fast as the rest).
+
+    A throwaway :class:`JointStateStream` on ``model`` runs steps 1-5 over ``samples`` made-up
+    samples about the neutral shape, 1 ms apart (the last one without velocities: the
+    fallback's difference): the mapper's plan, the centroidal map (eq. (15)), the RKMK4 step of
+    eq. (31).  With ``stage``, a throwaway copy of it (:meth:`ImuStage.spare`) takes step 5: the
+    plain integrator for the first half (no imu publisher yet), then, fuse, the filter (made,
+    fed the gyro the gauge predicts at L = 0, ``-Omega`` of eq. (35), and one late imu sample
+    for the reorder path) or, latch, the latch.  Nothing is shared with a caller's state but
+    ``model``'s scratch buffers, which every evaluation overwrites, so what the caller computes
+    afterwards is bit for bit what it computed without this.
+
+    Returns:
+        The last sample (its ``terms`` are the centroidal map's), or None where the made-up
+        samples were refused (e.g. a locked inertia singular at the neutral shape): then the
+        real samples are refused and reported as they come.
+    """
+    stream = JointStateStream(lambda: 0, angular_momentum=None if stage is None else stage.L0)
+    stream.set_model(model, JointStateMapper(model))
+    imu_seen = [False]
+    spare = None if stage is None else stage.spare(stream.integrator, lambda: imu_seen[0])
+    names = list(model.joint_names)
+    q0 = np.asarray(model.neutral(), dtype=float)
+    rate = np.full(len(names), 0.1)
+    last = None
+
+    def clock() -> int:  # the stamp of an imu sample stamped 0 (none is)
+        return 1_000_000_000
+
+    try:
+        for k in range(samples):
+            t_ns = 1_000_000_000 + 1_000_000 * k
+            q = q0 + 1e-3 * k * rate
+            s = stream.sample(t_ns, names, q, rate if k < samples - 1 else None)
+            if spare is None:
+                stream.integrate(s.t_ns, s.terms.Omega, s.terms.locked_inertia)
+            else:
+                imu_seen[0] = 2 * k >= samples
+                if imu_seen[0]:
+                    gyro = -s.terms.Omega  # eq. (35): L = 0
+                    spare.imu(t_ns, gyro, '', clock)
+                    if k == samples - 1:  # one late sample: the filter goes back to it
+                        spare.imu(t_ns - 1_500_000, gyro, '', clock)
+                if spare.joint(s.t_ns, s.terms.Omega, s.terms.locked_inertia) != SKIP:
+                    stream.guard.accept(s.t_ns)
+                _read_state(spare)
+            last = s
+    except Exception:
+        return None
+    return last
+
+
+def _read_state(stage: ImuStage) -> None:
+    """What the node reads of the stage per sample (``fusion`` runs a pending reorder)."""
+    stage.attitude.tolist()
+    fu = stage.fusion
+    if fu is None:
+        stage.integrator.quaternion.tolist()
+        stage.integrator.omega.tolist()
+        return
+    fu.quaternion.tolist()
+    fu.omega.tolist()
+    fu.odometry_covariance(1.0)
+    fu.angular_momentum.tolist()
+    fu.bias.tolist()
+    fu.angular_momentum_covariance.ravel().tolist()
+    np.diag(fu.covariance)
+    _ = (fu.initialized, fu.model_error, fu.updates, fu.rejected, fu.late, stage.skipped)

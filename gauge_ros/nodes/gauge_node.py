@@ -45,11 +45,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+from geometry_msgs.msg import QuaternionStamped, Transform, Vector3Stamped
 from nav_msgs.msg import Odometry
 from numpy.typing import ArrayLike
 from rclpy.node import Node
 from rclpy.publisher import Publisher
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
@@ -57,11 +58,12 @@ from gauge_ros.estimation import imu_stream
 from gauge_ros.estimation.cleaning import BadSample, error_kind, one_line
 from gauge_ros.estimation.imu_stream import HOLD, SKIP, ImuEvents, ImuStage
 from gauge_ros.estimation.joints import JointStateMapper
-from gauge_ros.estimation.stream import JointStateStream, describe
+from gauge_ros.estimation.stream import JointStateStream, describe, warm_up
+from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import AttitudeIntegrator
 from gauge_ros.gauge.monitor import condition_number
 from gauge_ros.io.qos import SensorSubscription, create_quiet_publisher, sensor_qos
-from gauge_ros.nodes.convert import ns_to_stamp, stamp_to_ns, vector3_to_array
+from gauge_ros.nodes.convert import fill_transform, ns_to_stamp, stamp_to_ns, vector3_to_array
 from gauge_ros.nodes.diagnostics import Diagnostics
 from gauge_ros.nodes.lifecycle import spin_node_main
 from gauge_ros.nodes.model_source import RobotModelSource
@@ -391,6 +393,36 @@ class GaugeNode(Node):
         self.tree = None if model.reference_frame == model.root_link else LinkTree(model)
         self.tf.set_frames(self.odom_frame, model.root_link)
         self.imu.set_model(model)
+        self._warm_up(model)
+
+    def _warm_up(self, model: FreeFloatingModel) -> None:
+        """The per-sample path's one-time work now, not at the first joint sample (issue 22
+        item 7): :func:`gauge_ros.estimation.stream.warm_up` on a throwaway copy of the stream
+        and the imu stage (mapper plan, centroidal map, integrator, the filter), then what
+        ``_step`` adds on throwaway values (TF pose, the kinetic energy monitor's forward
+        kinematics, the condition number) and the output messages' conversion to C (each
+        serialised once; nothing is published).  Nothing the node publishes changes."""
+        s = warm_up(model, self.imu)
+        if s is None:
+            return  # refused: the real samples are reported as they come
+        try:
+            terms = s.terms
+            condition_number(terms.locked_inertia)
+            terms.connection.ravel().tolist()
+            pose = () if self.tree is None else self.tree.root_in_reference(s.q)
+            R, p = world_to_root(np.eye(3), terms.com, *pose)
+            fill_transform(Transform(), p, so3.quat_from_matrix(R))
+            if self.monitor_rate > 0:
+                model.bodies(s.q, s.qdot).shape_kinetic_energy()
+            msgs = [self.m_att, self.m_om, self.m_odom, self.m_state]
+            if self.tf.msgs is not None:
+                msgs.append(self.tf.msgs.msg)
+            for m in msgs:
+                serialize_message(m)
+            if self.use_imu:  # the graph query (its result is not kept: no clock is read)
+                self.count_publishers(self._imu_topic)
+        except Exception:
+            return  # a warm-up never stops a model: the samples report what is wrong
 
     # parameters set at run time ------------------------------------------------------------------
     def _set_imu_max_offset(self, value: float) -> None:

@@ -37,8 +37,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Transform
 from numpy.typing import ArrayLike
 from rclpy.node import Node
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 
 from gauge_ros.estimation.cleaning import (
@@ -49,10 +51,17 @@ from gauge_ros.estimation.cleaning import (
     one_line,
 )
 from gauge_ros.estimation.joints import JointStateMapper, unknown_joint_warning
+from gauge_ros.estimation.stream import warm_up
 from gauge_ros.gauge.monitor import condition_number
 from gauge_ros.io.qos import SensorSubscription, create_quiet_publisher, sensor_qos
 from gauge_ros.model import FreeFloatingModel
-from gauge_ros.nodes.convert import array_to_point, array_to_vector3, ns_to_stamp, stamp_to_ns
+from gauge_ros.nodes.convert import (
+    array_to_point,
+    array_to_vector3,
+    fill_transform,
+    ns_to_stamp,
+    stamp_to_ns,
+)
 from gauge_ros.nodes.diagnostics import Diagnostics
 from gauge_ros.nodes.lifecycle import spin_node_main
 from gauge_ros.nodes.model_source import RobotModelSource
@@ -211,6 +220,34 @@ class ShapeEstimatorNode(Node):
             ]
         self.msg = msg  # reused: only numbers change from sample to sample
         self.tf.set_model(model)
+        self._warm_up(model)
+
+    def _warm_up(self, model: FreeFloatingModel) -> None:
+        """The per-sample path's one-time work now, not at the first joint sample (issue 22
+        item 7): mapper plan, velocity fallback and centroidal map on throwaway state
+        (:func:`gauge_ros.estimation.stream.warm_up`), the body positions and the links' TF
+        (forward kinematics, into throwaway values), and the messages' conversion to C (each
+        serialised once; nothing is published).  Nothing the node publishes changes."""
+        s = warm_up(model)
+        if s is None:
+            return  # refused: the real samples are reported as they come
+        try:
+            condition_number(s.terms.locked_inertia)
+            if self.bodies is not None:
+                self.bodies(s.q).tolist()
+            msgs = [self.msg]
+            tree = self.tf.tree
+            if tree is not None:
+                for tr in tree.moving_transforms(s.q)[:1]:
+                    fill_transform(Transform(), tr.translation, tr.rotation)
+                if self.tf.msgs is not None:
+                    msgs.append(self.tf.msgs.msg)
+            for m in msgs:
+                serialize_message(m)
+            self.pub.get_subscription_count()  # the per-sample graph query
+            self.tf.pub.get_subscription_count()
+        except Exception:
+            return  # a warm-up never stops a model: the samples report what is wrong
 
     # hot path ----------------------------------------------------------------------------------
     def _on_joint_states(self, js: JointState) -> None:
