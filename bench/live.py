@@ -21,7 +21,15 @@ process), a fresh launcher each run, and ends with a table of p50/p99/max per ru
 ``--floor`` also times this process's own joint_states coming back (the measurement's floor:
 on a loaded machine it alone can miss the target; the extra receive costs this process about
 20 % of a core, which on 2 cores raises the measured tail too: leave it off for the table).
-``--callbacks`` times the nodes' callbacks in this process instead (CPU time per sample).
+``--callbacks`` times the nodes' callbacks in this process instead (CPU time per sample; the
+first ``--first`` samples of the fresh nodes too).
+``--cold`` starts the stream cold (issue 22 item 7): no probe and no warm-up, the first
+joint_states of the stream is the first the nodes get (the bench waits for a ``/diagnostics``
+report of both nodes with their model built instead); the latency of the first ``--first``
+samples (default 100) is printed beside the whole run's, in every mode.  ``--imu`` also
+publishes sensor_msgs/Imu on ``imu`` at the joint rate, stamped like each joint sample, with
+the gauge prediction ``omega = -Omega`` (eq. (35), L = 0) as its rate: the gauge node then fuses
+(``imu_mode`` fuse, its default).
 ``--profile gc`` logs the launcher's garbage-collector pauses (gc.callbacks) and counts the
 latency outliers that overlap one;
 ``--profile cprofile`` prints the launcher's top functions (main-thread CPU time).
@@ -30,6 +38,7 @@ latency outliers that overlap one;
   .venv/bin/python bench/live.py --duration 15               # shorter
   .venv/bin/python bench/live.py --runs 3 --busy both        # the issue's table (6 x 60 s)
   .venv/bin/python bench/live.py --callbacks                 # the callbacks' CPU per sample
+  .venv/bin/python bench/live.py --cold --duration 2 --runs 3 [--imu]  # the first samples
 """
 
 from __future__ import annotations
@@ -137,6 +146,23 @@ def main(argv=None) -> int:
         metavar='NODE.PARAM=VALUE',
         help='passed to the launcher, e.g. gauge.aux_rate=100 (repeatable)',
     )
+    ap.add_argument(
+        '--cold',
+        action='store_true',
+        help='no probe and no warm-up: the first joint_states measured is the first the nodes '
+        'get (readiness from /diagnostics)',
+    )
+    ap.add_argument(
+        '--first',
+        type=int,
+        default=100,
+        help='the first N measured samples get their own p50/p99/max (default 100)',
+    )
+    ap.add_argument(
+        '--imu',
+        action='store_true',
+        help='also publish sensor_msgs/Imu at the joint rate (gyro = -Omega, same stamps)',
+    )
     ap.add_argument('--runs', type=int, default=1, help='runs per condition (default 1)')
     ap.add_argument(
         '--busy',
@@ -172,11 +198,14 @@ def main(argv=None) -> int:
         help="instrument the launcher: gc pauses (gc.callbacks) or cProfile's top functions",
     )
     args = ap.parse_args(argv)
-    if args.runs < 1 or args.duration <= 0 or args.rate <= 0:
+    if args.runs < 1 or args.duration <= 0 or args.rate <= 0 or args.first < 1:
         print(
-            'bench/live.py: error: --runs, --duration and --rate must be positive', file=sys.stderr
+            'bench/live.py: error: --runs, --duration, --rate and --first must be positive',
+            file=sys.stderr,
         )
         return 2
+    if args.cold:
+        args.warmup = 0.0
 
     if args.callbacks:
         with isolated_env(prefix='gauge_ros_bench_'):
@@ -208,7 +237,7 @@ def callback_cpu(args, n_samples: int = 3000, warmup: int = 300) -> int:
     import rclpy  # noqa: PLC0415 - start-up: ROS, model after the args
     from geometry_msgs.msg import QuaternionStamped  # noqa: PLC0415 - start-up: ROS, model after the args
     from rclpy.parameter import Parameter  # noqa: PLC0415 - start-up: ROS, model after the args
-    from sensor_msgs.msg import JointState  # noqa: PLC0415 - start-up: ROS, model after the args
+    from sensor_msgs.msg import Imu, JointState  # noqa: PLC0415 - start-up: ROS, model after the args
     from tf2_msgs.msg import TFMessage  # noqa: PLC0415 - start-up: ROS, model after the args
 
     from gauge_ros.io.qos import sensor_qos, tf_qos  # noqa: PLC0415 - start-up: ROS, model after the args
@@ -224,15 +253,29 @@ def callback_cpu(args, n_samples: int = 3000, warmup: int = 300) -> int:
     freqs = 0.2 + 0.8 * np.arange(n) / n
     period_ns = int(round(1e9 / args.rate))
     msgs = []
+    imus = []  # --imu: the gyro the gauge predicts at L = 0 (eq. (35)), same stamps
     for k in range(n_samples):
         ph = 2 * math.pi * freqs * k * period_ns * 1e-9
-        m = JointState(name=names, position=(0.2 * np.sin(ph)).tolist())
-        m.velocity = (0.2 * 2 * math.pi * freqs * np.cos(ph)).tolist()
+        q, qd = 0.2 * np.sin(ph), 0.2 * 2 * math.pi * freqs * np.cos(ph)
+        m = JointState(name=names, position=q.tolist())
+        m.velocity = qd.tolist()
         ns_to_stamp(1_000_000_000 + k * period_ns, m.header.stamp)
         msgs.append(m)
+        if args.imu:
+            i = Imu()
+            i.header.stamp = m.header.stamp
+            w = i.angular_velocity
+            w.x, w.y, w.z = (-model.gauge_terms(q, qd).Omega).tolist()
+            imus.append(i)
     print(
         f'robot {args.robot}: {n} joints, {n_samples - warmup} samples at {args.rate:g} Hz '
-        f'stamps, callbacks called directly (CPU time per sample)'
+        f'stamps (after {warmup}), callbacks called directly (CPU time per sample); the first '
+        f'{args.first} samples of fresh nodes beside them'
+        + (
+            '; the gauge node also gets an imu sample before each (timed with it)'
+            if args.imu
+            else ''
+        )
     )
     rclpy.init()
     try:
@@ -241,6 +284,11 @@ def callback_cpu(args, n_samples: int = 3000, warmup: int = 300) -> int:
             est = ShapeEstimatorNode(parameter_overrides=robot)
             gauge = GaugeNode(parameter_overrides=robot + [Parameter('aux_rate', value=100.0)])
             other = rclpy.create_node('gauge_ros_bench_listener')
+            if args.imu:  # the gauge node fuses once an imu publisher exists
+                other.create_publisher(Imu, 'imu', sensor_qos())
+                deadline = time.monotonic() + 20
+                while gauge.count_publishers('imu') < 1 and time.monotonic() < deadline:
+                    time.sleep(0.05)
             if listened:
                 other.create_subscription(ShapeState, 'shape_state', lambda m: None, sensor_qos())
                 other.create_subscription(TFMessage, '/tf', lambda m: None, tf_qos())
@@ -260,18 +308,22 @@ def callback_cpu(args, n_samples: int = 3000, warmup: int = 300) -> int:
                     time.sleep(0.05)
             for node in (est, gauge):
                 cb = node._on_joint_states
-                for m in msgs[:warmup]:
-                    cb(m)
-                ts = []
-                for m in msgs[warmup:]:
+                on_imu = gauge._on_imu if args.imu and node is gauge else None
+                every = []  # from the node's very first sample
+                for k, m in enumerate(msgs):
                     t = time.thread_time_ns()
+                    if on_imu is not None:
+                        on_imu(imus[k])
                     cb(m)
-                    ts.append((time.thread_time_ns() - t) * 1e-3)
-                ts.sort()
+                    every.append((time.thread_time_ns() - t) * 1e-3)
+                ts = sorted(every[warmup:])
+                head = sorted(every[: args.first])
                 print(
                     f'  {type(node).__name__:20s} {"subscribed" if listened else "unheard":10s} '
                     f'mean {sum(ts) / len(ts):7.1f} us, p50 {percentile(ts, 50):7.1f}, '
-                    f'p99 {percentile(ts, 99):7.1f}, max {ts[-1]:7.1f} us'
+                    f'p99 {percentile(ts, 99):7.1f}, max {ts[-1]:7.1f} us; first {len(head)}: '
+                    f'p50 {percentile(head, 50):7.1f}, p99 {percentile(head, 99):7.1f}, '
+                    f'max {head[-1]:7.1f} us (first sample {every[0]:.1f} us)'
                 )
             for node in (other, gauge, est):
                 node.destroy_node()
@@ -292,21 +344,29 @@ def print_table(args, results) -> None:
         f'\nrobot {args.robot}, {args.rate:g} Hz, {args.duration:g} s per run, '
         f'{os.cpu_count()} cores ({", ".join(args.set) or "defaults"})'
     )
+    start = 'cold start (the first samples are the nodes\' first)' if args.cold else 'after a probe'
+    if args.warmup:
+        start += f' and {args.warmup:g} s warm-up'
+    print(start + (', imu at the joint rate' if args.imu else ', no imu'))
     floor = ' floor p99 ms |' if args.floor else ''
+    nf = args.first
     print(
-        '| load | run | dropped | p50 ms | p99 ms | max ms | > 2 ms | launcher CPU | load avg |'
-        + floor
+        '| load | run | dropped | p50 ms | p99 ms | max ms | > 2 ms | '
+        f'first {nf}: p50 ms | p99 ms | max ms | launcher CPU | load avg |' + floor
     )
-    print('|---|---|---|---|---|---|---|---|---|' + ('---|' if floor else ''))
+    print('|---|---|---|---|---|---|---|---|---|---|---|---|' + ('---|' if floor else ''))
     for i, r in enumerate(results):
         print(
             f'| {"1 core busy" if r["busy"] else "idle"} | {i % args.runs + 1} | {r["dropped"]} | '
             f'{r["p50"]:.3f} | {r["p99"]:.3f} | {r["max"]:.3f} | {r["over"]} | '
+            f'{r["first_p50"]:.3f} | {r["first_p99"]:.3f} | {r["first_max"]:.3f} | '
             f'{r["cpu_launcher"]:.0f} % | {r["load"]:.2f} |'
             + (f' {r.get("floor_p99", math.nan):.3f} |' if floor else '')
         )
     met = all(r['dropped'] == 0 and r['p99'] < 2.0 for r in results)
     print(f'target (0 dropped, p99 < 2 ms) in every run: {"met" if met else "NOT met"}')
+    met = all(r['first_p99'] < 2.0 for r in results)
+    print(f'target (first {nf} samples p99 < 2 ms) in every run: {"met" if met else "NOT met"}')
 
 
 def _profile_env(args, tmp: str) -> dict:
@@ -372,13 +432,15 @@ def run(args, busy: bool) -> dict:
 
 def _run(args, busy: bool, tmp: str) -> dict:
     import rclpy  # noqa: PLC0415 - start-up: ROS, model after the args
+    from diagnostic_msgs.msg import DiagnosticArray  # noqa: PLC0415 - start-up: ROS, model after the args
     from geometry_msgs.msg import QuaternionStamped  # noqa: PLC0415 - start-up: ROS, model after the args
     from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415 - start-up: ROS, model after the args
-    from sensor_msgs.msg import JointState  # noqa: PLC0415 - start-up: ROS, model after the args
+    from sensor_msgs.msg import Imu, JointState  # noqa: PLC0415 - start-up: ROS, model after the args
 
     from gauge_ros.io.qos import sensor_qos  # noqa: PLC0415 - start-up: ROS, model after the args
     from gauge_ros.model import FreeFloatingModel  # noqa: PLC0415 - start-up: ROS, model after the args
     from gauge_ros.nodes.convert import ns_to_stamp, stamp_to_ns  # noqa: PLC0415 - start-up: ROS, model after the args
+    from gauge_ros.nodes.diagnostics import parse_diagnostics  # noqa: PLC0415 - start-up: ROS, model after the args
 
     model = FreeFloatingModel.from_robot(args.robot)
     names = list(model.joint_names)
@@ -429,6 +491,16 @@ def _run(args, busy: bool, tmp: str) -> dict:
         received[stamp_to_ns(m.header.stamp)] = now
 
     node.create_subscription(QuaternionStamped, 'gauge/attitude', on_att, sensor_qos())
+    imu_pub = node.create_publisher(Imu, 'imu', sensor_qos()) if args.imu else None
+    ready: set[str] = set()  # --cold: the nodes whose /diagnostics report a built model
+
+    def on_diag(m):
+        for name, d in parse_diagnostics(m).items():
+            if 'model' in d:
+                ready.add(name.split(':', 1)[0])
+
+    if args.cold:
+        node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
     echoed = {}  # --floor: stamp ns -> receipt ns of our own joint_states
 
     def on_js(m):
@@ -452,6 +524,7 @@ def _run(args, busy: bool, tmp: str) -> dict:
     spin.start()
     res = {'rc': 0, 'busy': busy, 'dropped': -1, 'p50': math.nan, 'p99': math.nan}
     res.update({'max': math.nan, 'over': -1, 'cpu_launcher': math.nan, 'load': math.nan})
+    res.update({'first_p50': math.nan, 'first_p99': math.nan, 'first_max': math.nan})
     sent = []  # stamps of the measured window
     try:
         # wait for the launcher: subscription matched and a first attitude back
@@ -459,12 +532,19 @@ def _run(args, busy: bool, tmp: str) -> dict:
         readers = 2 + bool(args.floor)  # estimator + gauge (+ this process)
         while pub.get_subscription_count() < readers and time.monotonic() < deadline:
             time.sleep(0.05)
+        if args.cold:  # no joint sample before the stream: the nodes' /diagnostics say ready
+            while not {'gauge', 'shape_estimator'} <= ready and time.monotonic() < deadline:
+                time.sleep(0.05)
+            if not {'gauge', 'shape_estimator'} <= ready:
+                print('launcher not ready:\n' + '\n'.join(log[-30:]), file=sys.stderr)
+                res['rc'] = 1
+                return res
         probe = JointState(name=names, position=model.neutral().tolist(), velocity=[0.0] * n)
-        while not received and time.monotonic() < deadline:
+        while not args.cold and not received and time.monotonic() < deadline:
             probe.header.stamp = node.get_clock().now().to_msg()
             pub.publish(probe)
             time.sleep(0.1)
-        if not received:
+        if not args.cold and not received:
             print('launcher did not answer:\n' + '\n'.join(log[-30:]), file=sys.stderr)
             res['rc'] = 1
             return res
@@ -481,6 +561,7 @@ def _run(args, busy: bool, tmp: str) -> dict:
         total = args.warmup + args.duration
         late = 0
         msg = JointState(name=names)
+        imu_msg = Imu()  # frame_id '': the gauge node takes the reference frame's axes
         gc.collect()
         gc.freeze()  # this process's start-up objects: no gc pause of the receiver scans them
         t_start = time.monotonic()
@@ -504,10 +585,18 @@ def _run(args, busy: bool, tmp: str) -> dict:
                 late += 1
             tt = k * period
             ph = 2 * math.pi * freqs * tt
-            msg.position = (mid + amp * np.sin(ph)).tolist()
-            msg.velocity = (amp * 2 * math.pi * freqs * np.cos(ph)).tolist()
+            qk = mid + amp * np.sin(ph)
+            qdk = amp * 2 * math.pi * freqs * np.cos(ph)
+            msg.position = qk.tolist()
+            msg.velocity = qdk.tolist()
+            if imu_pub is not None:  # the gyro the gauge predicts at L = 0 (eq. (35))
+                w = imu_msg.angular_velocity
+                w.x, w.y, w.z = (-model.gauge_terms(qk, qdk).Omega).tolist()
             ns = time.time_ns()
             ns_to_stamp(ns, msg.header.stamp)
+            if imu_pub is not None:
+                imu_msg.header.stamp = msg.header.stamp
+                imu_pub.publish(imu_msg)
             pub.publish(msg)
             if tt >= args.warmup:
                 if cpu0 is None:
@@ -526,6 +615,8 @@ def _run(args, busy: bool, tmp: str) -> dict:
             time.sleep(0.05)
 
         lat = sorted((received[s] - s) * 1e-6 for s in sent if s in received)
+        head = sent[: args.first]
+        lat_first = sorted((received[s] - s) * 1e-6 for s in head if s in received)
         dropped = len(sent) - len(lat)
         span = wall1 - wall0
         cpu_launch = 100.0 * (cpu1[0] - cpu0[0]) / span
@@ -537,6 +628,8 @@ def _run(args, busy: bool, tmp: str) -> dict:
             + (', no parameter services' if args.no_parameter_services else '')
             + ''.join(f', {x}' for x in args.set)
             + (', one core kept busy' if busy else '')
+            + (', imu at the joint rate' if args.imu else '')
+            + (', cold start (no probe)' if args.cold else '')
         )
         print(
             f'  joint_states sent:     {len(sent)}  (publisher late ticks > 1 period: {late}; '
@@ -551,6 +644,17 @@ def _run(args, busy: bool, tmp: str) -> dict:
                 f'p99 {percentile(lat, 99):.3f} ms, max {lat[-1]:.3f} ms'
             )
             print(f'  samples over 2 ms:      {over} ({100.0 * over / len(lat):.2f} %)')
+        if lat_first:
+            print(
+                f'  first {len(head)} samples:      p50 {percentile(lat_first, 50):.3f} ms, '
+                f'p99 {percentile(lat_first, 99):.3f} ms, max {lat_first[-1]:.3f} ms, '
+                f'{len(head) - len(lat_first)} dropped'
+            )
+            res.update(
+                first_p50=percentile(lat_first, 50),
+                first_p99=percentile(lat_first, 99),
+                first_max=lat_first[-1],
+            )
         if args.floor:
             floor = sorted((echoed[s] - s) * 1e-6 for s in sent if s in echoed)
             if floor:
