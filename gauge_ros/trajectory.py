@@ -2,8 +2,10 @@
 gauge core integrates along.
 
 A :class:`JointTrajectory` is a list of knots ``(t_k, q_k, qdot_k, qddot_k)`` for ``n`` named
-joints.  Between knots it is interpolated piecewise by polynomials in the normalised segment time
-``u = (t - t_k) / h_k`` (``h_k = t_{k+1} - t_k``):
+joints, optionally with the joint torque ``tau_k`` each knot needs (the planner's effort
+feed-forward: free-floating inverse dynamics plus the URDF damping, trajectory_msgs'
+``effort``; it does not enter the interpolation).  Between knots it is interpolated piecewise
+by polynomials in the normalised segment time ``u = (t - t_k) / h_k`` (``h_k = t_{k+1} - t_k``):
 
 * positions only: linear (``qdot`` is the segment slope);
 * positions + velocities: cubic Hermite (C1), the interpolation ros2_control's
@@ -20,9 +22,11 @@ velocities ``qdot(t)`` are as important as the positions.
 Serialised form (``to_dict``/``from_dict``), the plan.json layout::
 
     {"joint_names": ["j1", ...],
-     "points": [{"t": 0.0, "positions": [...], "velocities": [...], "accelerations": [...]}, ...]}
+     "points": [{"t": 0.0, "positions": [...], "velocities": [...], "accelerations": [...],
+                 "effort": [...]}, ...]}
 
-``velocities``/``accelerations`` are optional but must then be given for every point or for none.
+``velocities``/``accelerations``/``effort`` are optional but must then be given for every point
+or for none.
 """
 
 from __future__ import annotations
@@ -78,6 +82,8 @@ class JointTrajectory:
     positions : (K, n) rad (revolute/continuous) or m (prismatic).
     velocities : (K, n) or None.
     accelerations : (K, n) or None (needs velocities).
+    efforts : (K, n) joint torques (N m or N) or None: a feed-forward carried along, not
+        interpolated.
 
     Raises :class:`gauge_ros.errors.BadInputError` for malformed input.
     """
@@ -89,6 +95,7 @@ class JointTrajectory:
         positions: ArrayLike,
         velocities: ArrayLike | None = None,
         accelerations: ArrayLike | None = None,
+        efforts: ArrayLike | None = None,
     ) -> None:
         if isinstance(joint_names, str):
             raise BadInputError('trajectory joint_names: expected a list of names, got a string')
@@ -123,7 +130,8 @@ class JointTrajectory:
         self._a = (
             None if accelerations is None else _as_matrix('accelerations', accelerations, K, n)
         )
-        for arr in (self._t, self._q, self._v, self._a):
+        self._e = None if efforts is None else _as_matrix('effort', efforts, K, n)
+        for arr in (self._t, self._q, self._v, self._a, self._e):
             if arr is not None:
                 arr.setflags(write=False)
         self._coef = self._coefficients()
@@ -153,6 +161,11 @@ class JointTrajectory:
     def accelerations(self) -> FloatArray | None:
         """Accelerations (K, n) at the points, or None."""
         return self._a
+
+    @property
+    def efforts(self) -> FloatArray | None:
+        """Joint torques (K, n) at the points (the effort feed-forward), or None."""
+        return self._e
 
     @property
     def num_points(self) -> int:
@@ -296,7 +309,8 @@ class JointTrajectory:
         idx = [self.index(j) for j in names]
         v = None if self._v is None else self._v[:, idx]
         a = None if self._a is None else self._a[:, idx]
-        return JointTrajectory(names, self._t, self._q[:, idx], v, a)
+        e = None if self._e is None else self._e[:, idx]
+        return JointTrajectory(names, self._t, self._q[:, idx], v, a, e)
 
     def reorder(self, joint_names: Iterable[str]) -> JointTrajectory:
         """The same joints in another order (e.g. the model's ``joint_names``)."""
@@ -311,7 +325,8 @@ class JointTrajectory:
         self, joint_names: Sequence[str], default_positions: ArrayLike | None = None
     ) -> JointTrajectory:
         """Embed into a larger joint set (e.g. the model's ``joint_names``): joints this
-        trajectory lacks hold ``default_positions[i]`` (default 0) with zero velocity.
+        trajectory lacks hold ``default_positions[i]`` (default 0) with zero velocity (and zero
+        effort, where the trajectory carries efforts).
 
         Raises :class:`UnknownJointError` if this trajectory has a joint not in ``joint_names``.
         """
@@ -326,17 +341,20 @@ class JointTrajectory:
         q = np.tile(d, (K, 1))
         v = None if self._v is None else np.zeros((K, N))
         a = None if self._a is None else np.zeros((K, N))
+        e = None if self._e is None else np.zeros((K, N))
         cols = [names.index(j) for j in self._names]
         q[:, cols] = self._q
         if v is not None:
             v[:, cols] = self._v
         if a is not None:
             a[:, cols] = self._a
-        return JointTrajectory(names, self._t, q, v, a)
+        if e is not None:
+            e[:, cols] = self._e
+        return JointTrajectory(names, self._t, q, v, a, e)
 
     def shifted(self, dt: float) -> JointTrajectory:
         """The same trajectory with every time shifted by ``dt`` seconds."""
-        return JointTrajectory(self._names, self._t + float(dt), self._q, self._v, self._a)
+        return JointTrajectory(self._names, self._t + float(dt), self._q, self._v, self._a, self._e)
 
     # ------------------------------------------------------------------ serialisation
     def to_dict(self) -> dict[str, Any]:
@@ -348,6 +366,8 @@ class JointTrajectory:
                 p['velocities'] = [float(x) for x in self._v[k]]
             if self._a is not None:
                 p['accelerations'] = [float(x) for x in self._a[k]]
+            if self._e is not None:
+                p['effort'] = [float(x) for x in self._e[k]]
             points.append(p)
         return {'joint_names': list(self._names), 'points': points}
 
@@ -364,7 +384,7 @@ class JointTrajectory:
             raise BadInputError('trajectory "joint_names" must be a list of names')
         if isinstance(points, (str, Mapping)) or not isinstance(points, Sequence) or not points:
             raise BadInputError('trajectory "points" must be a non-empty list')
-        t, q, v, a = [], [], [], []
+        t, q, v, a, e = [], [], [], [], []
         for k, p in enumerate(points):
             if not isinstance(p, Mapping) or 't' not in p or 'positions' not in p:
                 raise BadInputError(f'trajectory point {k}: needs "t" and "positions"')
@@ -372,6 +392,7 @@ class JointTrajectory:
             q.append(p['positions'])
             v.append(p.get('velocities'))
             a.append(p.get('accelerations'))
+            e.append(p.get('effort'))
 
         def column(vals: list[Any], what: str) -> list[Any] | None:
             present = [x is not None for x in vals]
@@ -388,19 +409,22 @@ class JointTrajectory:
             qv = [list(map(float, row)) for row in q]
             vv = column(v, 'velocities')
             av = column(a, 'accelerations')
+            ev = column(e, 'effort')
             vv = None if vv is None else [list(map(float, row)) for row in vv]
             av = None if av is None else [list(map(float, row)) for row in av]
+            ev = None if ev is None else [list(map(float, row)) for row in ev]
             tv = [float(x) for x in t]
         except (TypeError, ValueError) as exc:
             raise BadInputError(f'trajectory: non-numeric value ({exc})') from None
         n = len(names)
-        for what, rows in (('positions', qv), ('velocities', vv), ('accelerations', av)):
+        fields = (('positions', qv), ('velocities', vv), ('accelerations', av), ('effort', ev))
+        for what, rows in fields:
             if rows is None:
                 continue
             for k, row in enumerate(rows):
                 if len(row) != n:
                     raise BadInputError(f'trajectory point {k}: {len(row)} {what} for {n} joints')
-        return cls(names, tv, qv, vv, av)
+        return cls(names, tv, qv, vv, av, ev)
 
     @classmethod
     def from_samples(

@@ -20,10 +20,12 @@ from trajectory_msgs.msg import JointTrajectoryPoint
 
 from gauge_ros.io.qos import sensor_qos
 from gauge_ros.nodes.convert import (
+    TrajectoryGoalError,
     joint_tolerances,
     seconds_to_duration,
     trajectory_from_msg,
     trajectory_goals,
+    trajectory_to_msg,
     validate_trajectory_goal,
 )
 from gauge_ros.nodes.lifecycle import BackgroundSpin
@@ -184,9 +186,40 @@ def test_trajectory_goals_split_per_controller_and_tolerance_rules():
         back, _ = trajectory_from_msg(g.trajectory, ['a', 'b', 'c'], np.zeros(3))
         cols = [['a', 'b', 'c'].index(j) for j in ctrl[name] if j in 'abc']
         assert np.allclose(back.positions, q[:, cols])
+    # the effort feed-forward goes only to effort-capable controllers (JTC rejects it elsewhere)
+    assert all(not p.effort for g in goals.values() for p in g.trajectory.points)
     tol = joint_tolerances(
         [JointTolerance(name='a', position=-1.0, velocity=0.3), JointTolerance(name='b')],
         ['a', 'b'],
         (0.05, 0.01, 0.0),
     )
     assert np.allclose(tol, [[0.0, 0.3, 0.0], [0.05, 0.01, 0.0]])
+
+
+def test_trajectory_messages_carry_accelerations_and_effort():
+    """trajectory_to_msg writes every field the trajectory has; a goal with the effort
+    feed-forward passes JTC's validation only for an effort command interface."""
+    t = np.array([0.0, 0.5, 1.0])
+    q = np.array([[0.0, 1.0], [0.1, 1.1], [0.2, 1.2]])
+    acc = np.array([[0.0, 0.0], [0.3, -0.3], [0.0, 0.0]])
+    eff = np.array([[0.0, 0.0], [1.5, -2.5], [0.0, 0.0]])
+    traj = JointTrajectory(['a', 'b'], t, q, np.zeros_like(q), acc, eff)
+    msg = trajectory_to_msg(traj)
+    assert [list(p.accelerations) for p in msg.points] == acc.tolist()
+    assert [list(p.effort) for p in msg.points] == eff.tolist()
+    assert all(not p.effort for p in trajectory_to_msg(traj, effort=False).points)
+    back, _ = trajectory_from_msg(msg, ['a', 'b'], np.zeros(2))
+    np.testing.assert_array_equal(back.efforts, eff)
+    np.testing.assert_array_equal(back.accelerations, acc)
+    g = trajectory_goals(traj, {'arm': ['a', 'b']}, effort=True)['arm'].trajectory
+    assert [list(p.effort) for p in g.points] == eff.tolist()
+    with pytest.raises(TrajectoryGoalError, match='effort command interface') as info:
+        validate_trajectory_goal(g, ['a', 'b'], now_ns=0)
+    assert info.value.code == FJT.Result.INVALID_GOAL
+    assert validate_trajectory_goal(g, ['a', 'b'], now_ns=0, effort_interface=True) == 0
+    g.points[1].effort = [1.0]
+    with pytest.raises(TrajectoryGoalError, match='1 effort for 2 joints'):
+        validate_trajectory_goal(g, ['a', 'b'], now_ns=0, effort_interface=True)
+    g.points[1].effort = []
+    with pytest.raises(TrajectoryGoalError, match='effort given for some points'):
+        validate_trajectory_goal(g, ['a', 'b'], now_ns=0, effort_interface=True)

@@ -163,6 +163,32 @@ def test_dict_round_trip_through_json():
             np.testing.assert_array_equal(x, y)
 
 
+def test_efforts_ride_along_without_changing_the_interpolation():
+    """The effort feed-forward is carried through to_dict/from_dict, subset, expand and
+    shifted, and leaves the interpolation alone."""
+    t, q, v, a, _ = _sine_knots()
+    e = np.column_stack([np.sin(3 * t), np.cos(2 * t)])
+    traj = JointTrajectory(['a', 'b'], t, q, v, a, e)
+    plain = JointTrajectory(['a', 'b'], t, q, v, a)
+    ts = np.linspace(-0.5, 2.5, 33)
+    for x, y in zip(traj.evaluate(ts), plain.evaluate(ts)):
+        np.testing.assert_array_equal(x, y)
+    d = json.loads(json.dumps(traj.to_dict()))
+    assert set(d['points'][0]) == {'t', 'positions', 'velocities', 'accelerations', 'effort'}
+    np.testing.assert_array_equal(JointTrajectory.from_dict(d).efforts, e)
+    np.testing.assert_array_equal(traj.subset(['b']).efforts, e[:, [1]])
+    big = traj.expand(['z', 'b', 'a'])
+    np.testing.assert_array_equal(
+        big.efforts, np.column_stack([np.zeros(len(t)), e[:, 1], e[:, 0]])
+    )
+    np.testing.assert_array_equal(traj.shifted(1.0).efforts, e)
+    with pytest.raises(BadInputError, match='effort'):
+        JointTrajectory(['a', 'b'], t, q, v, a, e[:, :1])
+    d['points'][1].pop('effort')
+    with pytest.raises(BadInputError, match='"effort" missing'):
+        JointTrajectory.from_dict(d)
+
+
 @pytest.mark.parametrize(
     'data, needle',
     [

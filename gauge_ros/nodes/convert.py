@@ -92,8 +92,13 @@ def array_to_point(a: Iterable[float], msg: Point | None = None) -> Point:
     return msg
 
 
-def trajectory_to_msg(traj: JointTrajectory, msg: JT | None = None) -> JT:
-    """gauge_ros JointTrajectory -> trajectory_msgs/JointTrajectory (stamp 0: start now)."""
+def trajectory_to_msg(traj: JointTrajectory, msg: JT | None = None, effort: bool = True) -> JT:
+    """gauge_ros JointTrajectory -> trajectory_msgs/JointTrajectory (stamp 0: start now).
+
+    Every field the trajectory has goes into its points: positions, velocities, accelerations
+    and (``effort`` true) the effort feed-forward.  joint_trajectory_controller accepts
+    ``effort`` only with an effort command interface (and adds it to its PID's command
+    there); for a position or velocity controller pass ``effort=False``."""
     msg = JT() if msg is None else msg
     msg.joint_names = list(traj.joint_names)
     pts = []
@@ -104,6 +109,8 @@ def trajectory_to_msg(traj: JointTrajectory, msg: JT | None = None) -> JT:
             p.velocities = [float(x) for x in traj.velocities[k]]
         if traj.accelerations is not None:
             p.accelerations = [float(x) for x in traj.accelerations[k]]
+        if effort and traj.efforts is not None:
+            p.effort = [float(x) for x in traj.efforts[k]]
         seconds_to_duration(traj.times[k], p.time_from_start)
         pts.append(p)
     msg.points = pts
@@ -141,8 +148,10 @@ def trajectory_from_msg(
         raise BadInputError(
             f'joint_trajectory: velocities must be given for every point ({n} each) or none'
         )
+    has_e = all(len(p.effort) == n for p in pts)
     vel = [list(p.velocities) for p in pts] if has_v else None
     acc = [list(p.accelerations) for p in pts] if has_a else None
+    eff = [list(p.effort) for p in pts] if has_e else None
     if times[0] > 0.0:
         q0 = [float(current_q[index[nm]]) for nm in names]
         times.insert(0, 0.0)
@@ -151,12 +160,15 @@ def trajectory_from_msg(
             vel.insert(0, [0.0] * n)
         if acc is not None:
             acc.insert(0, [0.0] * n)
+        if eff is not None:
+            eff.insert(0, [0.0] * n)
     traj = JointTrajectory(
         names,
         np.array(times),
         np.array(pos, dtype=float),
         None if vel is None else np.array(vel, dtype=float),
         None if acc is None else np.array(acc, dtype=float),
+        None if eff is None else np.array(eff, dtype=float),
     )
     return traj, stamp_to_ns(msg.header.stamp)
 
@@ -176,7 +188,11 @@ class TrajectoryGoalError(ValueError):
 
 
 def validate_trajectory_goal(
-    msg: JT, controller_joints: Sequence[str], now_ns: int, allow_partial: bool = False
+    msg: JT,
+    controller_joints: Sequence[str],
+    now_ns: int,
+    allow_partial: bool = False,
+    effort_interface: bool = False,
 ) -> int:
     """Check a trajectory_msgs/JointTrajectory of a FollowJointTrajectory goal by
     joint_trajectory_controller's rules (``validate_trajectory_msg``); raise
@@ -186,8 +202,9 @@ def validate_trajectory_goal(
     * joint names: not empty, none repeated, all the controller's (INVALID_JOINTS); all of
       them unless ``allow_partial`` (``allow_partial_joints_goal``, INVALID_JOINTS);
     * points: at least one, ``time_from_start`` strictly increasing, ``positions`` as many as
-      joints, ``velocities`` / ``accelerations`` empty or as many, ``effort`` empty, all
-      finite (INVALID_GOAL);
+      joints, ``velocities`` / ``accelerations`` empty or as many, ``effort`` empty (or, with
+      ``effort_interface``: a controller with an effort command interface, empty or as
+      many), all finite (INVALID_GOAL);
     * a non-zero header stamp whose last point lies before ``now_ns`` (OLD_HEADER_TIMESTAMP).
     """
     bad_joints, bad_goal = FJT.Result.INVALID_JOINTS, FJT.Result.INVALID_GOAL
@@ -212,6 +229,7 @@ def validate_trajectory_goal(
     if not pts:
         raise TrajectoryGoalError(bad_goal, 'empty trajectory (no points)')
     n = len(names)
+    fields = ('velocities', 'accelerations', 'effort')
     prev = -1.0
     for i, p in enumerate(pts):
         t = duration_to_seconds(p.time_from_start)
@@ -224,16 +242,20 @@ def validate_trajectory_goal(
             raise TrajectoryGoalError(
                 bad_goal, f'point {i}: {len(p.positions)} positions for {n} joints'
             )
-        for field in ('velocities', 'accelerations'):
+        if len(p.effort) and not effort_interface:
+            raise TrajectoryGoalError(
+                bad_goal,
+                f'point {i}: effort is only supported for controllers using the effort '
+                f'command interface',
+            )
+        for field in fields:
             k = len(getattr(p, field))
             if k not in (0, n):
                 raise TrajectoryGoalError(bad_goal, f'point {i}: {k} {field} for {n} joints')
-        if len(p.effort):
-            raise TrajectoryGoalError(bad_goal, f'point {i}: effort is not a command interface')
-        vals = [*p.positions, *p.velocities, *p.accelerations]
+        vals = [*p.positions, *p.velocities, *p.accelerations, *p.effort]
         if not all(np.isfinite(vals)):
             raise TrajectoryGoalError(bad_goal, f'point {i}: values not finite')
-    for field in ('velocities', 'accelerations'):
+    for field in fields:
         given = [len(getattr(p, field)) > 0 for p in pts]
         if any(given) and not all(given):
             raise TrajectoryGoalError(bad_goal, f'{field} given for some points but not all')
@@ -277,12 +299,14 @@ def trajectory_goals(
     path_tolerance: float = 0.0,
     goal_tolerance: float = 0.0,
     goal_time: float = 0.0,
+    effort: bool = False,
 ) -> dict[str, Any]:
     """gauge_ros JointTrajectory -> {controller: FollowJointTrajectory.Goal}, one goal per
     controller with its joints (as MoveIt splits a plan); ``controllers``: {name: [joints]}.
     Joints of no controller are left out; a controller with none of the trajectory's joints
     gets no goal.  Position tolerances (rad or m) on every joint; 0 = the controller's
-    default."""
+    default.  ``effort``: send the trajectory's effort feed-forward too (controllers with an
+    effort command interface only: joint_trajectory_controller rejects it otherwise)."""
     col = {n: i for i, n in enumerate(traj.joint_names)}
     goals = {}
     for name, joints in controllers.items():
@@ -296,9 +320,10 @@ def trajectory_goals(
             traj.positions[:, c],
             None if traj.velocities is None else traj.velocities[:, c],
             None if traj.accelerations is None else traj.accelerations[:, c],
+            None if traj.efforts is None else traj.efforts[:, c],
         )
         g = FJT.Goal()
-        trajectory_to_msg(part, g.trajectory)
+        trajectory_to_msg(part, g.trajectory, effort=effort)
         if path_tolerance > 0:
             g.path_tolerance = [JointTolerance(name=j, position=float(path_tolerance)) for j in js]
         if goal_tolerance > 0:
