@@ -90,7 +90,9 @@ def test_plan_run_loads_only_the_planner(tmp_path):
         'plan', '--urdf', 'falling_cat', '--rotation-rpy', '20', '0', '0', '--out', str(out)
     )  # fmt: skip
     assert rc == 0
-    assert json.loads(out.read_text())['points']
+    points = json.loads(out.read_text())['points']
+    # every point carries the plan's accelerations and effort feed-forward
+    assert points and all({'accelerations', 'effort'} <= set(p) for p in points)
     assert {'gauge_ros.planning', 'gauge_ros.model', 'pinocchio'} <= mods
     assert _heavy(mods) == []
     # the prediction's shape interpolant is numpy (gauge.attitude._Hermite): scipy.interpolate

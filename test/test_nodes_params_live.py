@@ -385,8 +385,11 @@ LIVE = {
             1e-6,
             lambda n: 'over max_planning_time 1e-06 s' in _refusal(n, 3.0),
         ),
+        # the falling cat's 11.5 deg in 0.5 s needs 3 % of its effort limit (fits at 0.9)
+        'effort_margin': (0.01, lambda n: 'effort margin 0.01 of' in _refusal(n, 0.5)),
         'rest_velocity': (0.01, lambda n: n.rest_velocity == 0.01),
         'execution': ('action', lambda n: n.execution == 'action'),
+        'send_effort': (True, lambda n: n.send_effort is True),
         'path_tolerance': (0.3, lambda n: n.path_tolerance == 0.3),
         'goal_tolerance': (0.02, lambda n: n.goal_tolerance == 0.02),
         'goal_time_tolerance': (1.5, lambda n: n.goal_time_tolerance == 1.5),

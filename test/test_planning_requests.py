@@ -234,6 +234,11 @@ def test_cli_writes_plan_json(tmp_path):
         ),
         (['--rotation-rpy', '10', '0', '0', '--max-planning-time', '1e-6'], 'max_planning_time'),
         (['--rotation-rpy', '10', '0', '0', '--max-planning-time', '-1'], 'max-planning-time'),
+        (['--rotation-rpy', '10', '0', '0', '--effort-margin', '1.5'], 'effort_margin must be'),
+        (
+            ['--rotation-rpy', '11.5', '0', '0', '--duration', '0.5', '--effort-margin', '0.01'],
+            'effort margin 0.01 of the effort limit',
+        ),
     ],
 )
 def test_cli_errors_are_one_line(argv, needle):

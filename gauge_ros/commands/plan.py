@@ -16,6 +16,11 @@ among exact plans within the limits, one with the least servo effort int tau^2 d
 of the short, slow default.  ``--out`` writes plan.json (points + predicted_rotation_wxyz,
 predicted_error_deg, planning_time_s, duration_s, peak_velocity_ratio, peak_acceleration_ratio,
 peak_effort_ratio, peak_effort_joint, effort_integral, shortest_duration_s).
+Every point of plan.json carries ``accelerations`` and ``effort``, the joint torques of the
+free-floating inverse dynamics along the plan plus the URDF damping (the feed-forward for an
+effort-capable joint_trajectory_controller).  ``--effort-margin`` is the share of each joint's
+URDF effort limit the plan may use (:class:`~gauge_ros.planning.PlanOptions`); a request that
+does not fit within it is refused in one line naming it.
 ``--max-trajectory-values`` and ``--max-planning-time`` cap what a request may cost
 (:class:`~gauge_ros.planning.PlanOptions`); over a cap the command prints one line that names
 it and exits 1.
@@ -88,6 +93,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help='joint acceleration limit in rad/s^2 (m/s^2), all joints (default: none)',
     )
     p.add_argument(
+        '--effort-margin',
+        type=float,
+        default=None,
+        metavar='SHARE',
+        help='share of each joint\'s URDF effort limit the plan may use, in (0, 1] (default: '
+        'PlanOptions.effort_margin; the rest is the servo\'s authority for feedback)',
+    )
+    p.add_argument(
         '--objective',
         choices=['velocity', 'effort'],
         default='velocity',
@@ -120,8 +133,9 @@ def _pairs(items: list[str] | None, what: str) -> dict[str, float]:
 
 
 def _caps(args: argparse.Namespace) -> dict[str, float]:
-    """The caps given on the command line, as :class:`~gauge_ros.planning.PlanOptions` fields
-    (a cap not given keeps the planner's default)."""
+    """The caps given on the command line (and the effort margin), as
+    :class:`~gauge_ros.planning.PlanOptions` fields (one not given keeps the planner's
+    default)."""
     caps: dict[str, float] = {}
     values, seconds = args.max_trajectory_values, args.max_planning_time
     if values is not None:
@@ -132,6 +146,8 @@ def _caps(args: argparse.Namespace) -> dict[str, float]:
         if not seconds >= 0:
             raise BadInputError('--max-planning-time must be >= 0 s (0: no cap)')
         caps['max_planning_time'] = seconds
+    if args.effort_margin is not None:
+        caps['effort_margin'] = args.effort_margin  # checked by plan_attitude
     return caps
 
 

@@ -22,14 +22,23 @@ Parameters: ``urdf_path`` / ``robot_description`` / ``reference_frame`` (or the
 ``robot_description`` topic, see :class:`~gauge_ros.nodes.model_source.RobotModelSource`),
 ``trajectory_rate`` (points per second, 50), ``settle_time`` (s, 0.5),
 ``feedback_rate`` (Hz, 10), ``max_trajectory_values`` (10^7: the most points x joints of a
-plan's trajectory, refused before planning) and ``max_planning_time`` (60 s of solver wall
-time, 0 = no cap), ``use_angular_momentum`` (default false = L is zero; true: plan
+plan's trajectory, refused before planning), ``max_planning_time`` (60 s of solver wall
+time, 0 = no cap), ``effort_margin`` (:attr:`~gauge_ros.planning.PlanOptions.effort_margin`:
+the share of each joint's URDF effort limit a plan may use, the rest is the servo's authority
+for feedback; a request that does not fit within it is refused in one line naming it),
+``use_angular_momentum`` (default false = L is zero; true: plan
 with the angular momentum L of the latest ``gauge_state``, expressed in the current base frame,
 when it would turn the base by more than ``angular_momentum_min_drift`` (0.005 rad) over the
 duration; the target is then the attitude at the end, drift included).  The rotation so far
 is measured from the gauge estimate stamped at the start of the motion (the estimate may lag
 the clock on a busy machine).
 
+Every trajectory point carries the plan's accelerations and its effort feed-forward (free-
+floating inverse dynamics along the plan plus the URDF damping,
+:func:`~gauge_ros.planning.request.servo_torques`) in the ``plan_attitude`` response;
+what is executed carries the effort only with ``send_effort`` true (default false:
+joint_trajectory_controller rejects ``effort`` unless it has an effort command interface,
+and adds it to its PID's command there).
 Execution (``execution``): ``topic`` publishes ``joint_trajectory``; ``action`` sends one
 control_msgs/action/FollowJointTrajectory goal per controller (``controllers``,
 ``controller_joints.<name>``) to ``<name>/follow_joint_trajectory`` with ``path_tolerance`` /
@@ -101,6 +110,7 @@ from gauge_ros.nodes.model_source import RobotModelSource
 from gauge_ros.nodes.params import ParamSpec, declare_list, declare_table
 from gauge_ros.nodes.reorient import ControllerGoals, GyroRotation, MotionMonitor, ReorientRun
 from gauge_ros.planning import plan_attitude  # the planner (scipy) loads with the node
+from gauge_ros.planning.feasibility import EFFORT_MARGIN
 from gauge_ros.planning.request import MAX_PLANNING_TIME, MAX_TRAJECTORY_VALUES
 from gauge_ros.trajectory import JointTrajectory
 from gauge_ros_interfaces.action import Reorient
@@ -155,6 +165,14 @@ PARAMS = (
         attr='max_trajectory_values',
     ),
     ParamSpec(
+        'effort_margin',
+        EFFORT_MARGIN,
+        'share of each joint\'s URDF effort limit a plan may use (inverse dynamics + damping + '
+        'friction); the rest is left to the servo\'s feedback',
+        range=(0.01, 1.0),
+        attr='effort_margin',
+    ),
+    ParamSpec(
         'max_planning_time',
         MAX_PLANNING_TIME,
         's of planner wall time per plan; a plan still running then is refused (0 = no cap)',
@@ -180,6 +198,13 @@ EXECUTION_PARAMS = (
         'controller (<controller>/follow_joint_trajectory)',
         choices=('topic', 'action'),
         attr='execution',
+    ),
+    ParamSpec(
+        'send_effort',
+        False,
+        'send the effort feed-forward with what is executed (joint_trajectory, '
+        'FollowJointTrajectory goals): only for controllers with an effort command interface',
+        attr='send_effort',
     ),
     ParamSpec(
         'controllers',
@@ -294,8 +319,10 @@ class PlannerNode(Node):
     min_drift: float
     max_trajectory_values: int
     max_planning_time: float
+    effort_margin: float
     rest_velocity: float
     execution: str
+    send_effort: bool
     path_tolerance: float
     goal_tolerance: float
     goal_time_tolerance: float
@@ -397,7 +424,7 @@ class PlannerNode(Node):
         """Execute ``traj`` as ``execution`` says: publish it (-> None) or send one
         FollowJointTrajectory goal per controller (-> :class:`ControllerGoals`)."""
         if self.execution != 'action':
-            self.pub_traj.publish(trajectory_to_msg(traj))
+            self.pub_traj.publish(trajectory_to_msg(traj, effort=self.send_effort))
             return None
         return ControllerGoals(self, traj)
 
@@ -542,6 +569,7 @@ class PlannerNode(Node):
             rate_hz=self.rate_hz,
             max_trajectory_values=self.max_trajectory_values,
             max_planning_time=self.max_planning_time,
+            effort_margin=self.effort_margin,
             angular_momentum=L,
             objective=(objective or self.objective) if L is None else 'velocity',
         )

@@ -292,6 +292,7 @@ class ControllerGoals:
             node.path_tolerance,
             node.goal_tolerance,
             node.goal_time_tolerance,
+            effort=node.send_effort,
         )
         self.n_goals = len(goals)
         for c, g in goals.items():

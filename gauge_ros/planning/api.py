@@ -18,6 +18,7 @@ from numpy.typing import ArrayLike
 from gauge_ros.errors import BadInputError
 from gauge_ros.planning.deadline import deadline
 from gauge_ros.planning.effort import check_effort_request, plan_least_effort
+from gauge_ros.planning.feasibility import check_effort_margin
 from gauge_ros.planning.planner import plan_least_speed
 from gauge_ros.planning.request import (
     PlanOptions,
@@ -73,9 +74,9 @@ def plan_attitude(
         The plan: trajectory, predicted rotation and its error, limits used.
 
     Raises:
-        BadInputError: a malformed request, an unknown objective (UnknownJointError for an
-            unknown joint), or a trajectory over ``max_trajectory_values`` (refused before
-            planning).
+        BadInputError: a malformed request, an unknown objective, an effort margin outside
+            (0, 1] (UnknownJointError for an unknown joint), or a trajectory over
+            ``max_trajectory_values`` (refused before planning).
         PlanningError: the request cannot be met within the limits
             (:class:`~gauge_ros.planning.deadline.PlanningTimeout`: not within
             ``max_planning_time``).
@@ -85,6 +86,7 @@ def plan_attitude(
     opts = options if options is not None else PlanOptions()
     if overrides:
         opts = dataclasses.replace(opts, **overrides)
+    check_effort_margin(opts.effort_margin)
     if objective == 'effort':
         check_effort_request(model, angular_momentum)
     req = read_request(model, target, duration, start, joints, final, return_to_start)

@@ -584,7 +584,7 @@ def plan_least_effort(
     names = list(model.joint_names)
     rate = float(options.rate_hz)
     return AttitudePlan(
-        trajectory=make_trajectory(names, path, T, rate, trajectory_times),
+        trajectory=make_trajectory(names, path, T, rate, trajectory_times, model),
         target_rotation=R_target,
         predicted_rotation=R_pred,
         predicted_error=err,

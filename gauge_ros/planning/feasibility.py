@@ -32,7 +32,28 @@ from gauge_ros.planning.path import ShapePath
 VELOCITY_MARGIN = 0.95
 #: the plan keeps the servo torque (inverse dynamics + damping + friction) at or below
 #: EFFORT_MARGIN * URDF effort limit: the rest is for the servo's feedback
+#: (:attr:`~gauge_ros.planning.PlanOptions.effort_margin`).  A lower margin tracks better where
+#: it binds (the hextilt, friction 0.1 N m against 0.3-1 N m limits, 20 deg of yaw in 8 s in
+#: the honest sim: 86 % of a wrist joint's limit, 7.2 deg of tracking error and 0.63 deg off
+#: open loop at 0.9; 80 %, 3.3 deg and 0.26 deg at 0.85) but refuses more: the hextilt plans 22
+#: of bench/plan_grid.py's 30 targets at 0.9, 18 at 0.85, 17 at 0.75 (docs/planning.md)
 EFFORT_MARGIN = 0.9
+
+
+def check_effort_margin(value: float) -> float:
+    """``value`` as an effort margin: a share of the URDF effort limit in (0, 1]; a one-line
+    :class:`BadInputError` otherwise (above 1 the plan would ask for more than the servo
+    can give)."""
+    try:
+        m = float(value)
+    except (TypeError, ValueError):
+        raise BadInputError(f'effort_margin: not a number ({value!r})') from None
+    if not 0.0 < m <= 1.0:
+        raise BadInputError(
+            f'effort_margin must be in (0, 1] (the share of the URDF effort limit a plan may '
+            f'use), got {value!r}'
+        )
+    return m
 
 
 @dataclass
@@ -234,8 +255,9 @@ class DynamicLimits:
                 r_cands.append(
                     (
                         float(r_e[j]),
-                        f'{self.names[j]}: effort limit {self.effort[j]:g} (URDF; friction '
-                        f'{self.friction[j]:g}, damping {self.damping[j]:g})',
+                        f'{self.names[j]}: effort margin {self.effort_margin:g} of the effort '
+                        f'limit {self.effort[j]:g} (URDF; friction {self.friction[j]:g}, '
+                        f'damping {self.damping[j]:g})',
                     )
                 )
         scale, limiting = min(r_cands, key=lambda rc: rc[0]) if r_cands else (math.inf, '')

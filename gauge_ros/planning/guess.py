@@ -494,7 +494,8 @@ def _refuse(prob: Problem, tab: _PairTable, chosen: list[int], tot_best: float) 
     raise PlanningError(
         f'{math.degrees(ang):.1f} deg needs {n_loops} loop(s) of ({na}, {nb}) at the '
         f'position limits (with {len(chosen)} joint pair(s) looping together), does not '
-        f'fit in {prob.T:.3g} s at the velocity limit and the effort limits (needs about '
+        f'fit in {prob.T:.3g} s at the velocity limit and the effort limits (effort margin '
+        f'{prob.effort_margin:g}; needs about '
         f'{t_need:.3g} s; at most {math.degrees(tot_best):.1f} deg fit)'
     )
 

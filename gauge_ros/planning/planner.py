@@ -140,7 +140,7 @@ def plan_least_speed(
         return Problem(
             model, names, idx[s], q0, T_design, lower, upper, vlim, options.position_margin,
             None if d_fixed is None else d_fixed[s], free_end, L, acc_cap[s],
-            (servo[0][s], servo[1][s], servo[2][s]), tighten, clock,
+            (servo[0][s], servo[1][s], servo[2][s]), tighten, clock, options.effort_margin,
         )  # fmt: skip
 
     search = DurationSearch(
@@ -152,7 +152,7 @@ def plan_least_speed(
     for lp in sol.loops:
         lp.achieved_area = prob.enclosed_area(sol.path, lp.joints)
     return AttitudePlan(
-        trajectory=make_trajectory(names, sol.path, T, options.rate_hz, trajectory_times),
+        trajectory=make_trajectory(names, sol.path, T, options.rate_hz, trajectory_times, model, L),
         target_rotation=R_target,
         predicted_rotation=found.R_pred,
         predicted_error=found.error,

@@ -15,6 +15,7 @@ import numpy as np
 
 from gauge_ros._typing import FloatArray, IndexArray
 from gauge_ros.errors import PlanningError
+from gauge_ros.planning.feasibility import EFFORT_MARGIN
 from gauge_ros.planning.holonomy import ShapeModel, attitude_in_time, holonomy_sigma
 from gauge_ros.planning.path import TWO_PI, WARP_PEAK_RATE, Clock, ShapePath, clock_peaks, warp
 
@@ -59,11 +60,14 @@ class Problem:
         servo: tuple[FloatArray, FloatArray, FloatArray] | None = None,
         tighten: FloatArray | None = None,
         clock: Clock | None = None,
+        effort_margin: float = EFFORT_MARGIN,
     ) -> None:
         self.model, self.names, self.idx, self.q0, self.T = model, names, idx, q0, T
         self.clock: Clock = warp if clock is None else clock
         self.peaks = clock_peaks(self.clock)
         self.L = L
+        #: the share of the URDF effort limit the servo torque may use (``servo``'s room)
+        self.effort_margin = float(effort_margin)
         self.free_end = free_end
         self.d_fixed = d_fixed
         nj = len(idx)

@@ -22,14 +22,14 @@ from gauge_ros._typing import FloatArray, IndexArray
 from gauge_ros.errors import BadInputError, PlanningError, UnknownJointError
 from gauge_ros.gauge import so3
 from gauge_ros.planning.feasibility import EFFORT_MARGIN
-from gauge_ros.planning.holonomy import ShapeModel
+from gauge_ros.planning.holonomy import ShapeModel, base_rotations
 from gauge_ros.planning.path import ShapePath
 from gauge_ros.trajectory import JointTrajectory
 
 #: position margin: min(POSITION_MARGIN rad (or m), 5 % of the joint range)
 POSITION_MARGIN = 0.05
 #: the default cap on a trajectory's points x joints: 80 MB per float array (positions,
-#: velocities, accelerations: 240 MB); G1 (29 joints) 5.7 min at 1 kHz, 1.9 h at 50 Hz; the
+#: velocities, accelerations, efforts: 320 MB); G1 (29 joints) 5.7 min at 1 kHz, 1.9 h at 50 Hz; the
 #: falling cat (2 joints) 28 h at 50 Hz
 MAX_TRAJECTORY_VALUES = 10_000_000
 #: the default cap on the solver's wall time (s): 5x the slowest refusal of bench/plan_grid.py
@@ -53,7 +53,9 @@ class PlanOptions:
         max_iterations: Newton steps of one refinement (velocity objective).
         acceleration_limit: joint acceleration limit(s), one number or (n,) (None: none).
         effort_margin: the servo torque a plan needs (free-floating inverse dynamics + URDF
-            damping and friction) stays at or below this share of the URDF effort limit.
+            damping and friction) stays at or below this share of the URDF effort limit, in
+            (0, 1]; the rest is the servo's authority for feedback.  A request that does not
+            fit within it is refused in one line naming it.
         harmonics: harmonics of the effort objective's loops.
         max_effort_steps: descent steps of the effort objective at the full angle (it stops
             earlier below 1 % per step; G1 45 deg of pitch in 10 s takes 45: int tau^2 dt
@@ -225,8 +227,10 @@ def make_trajectory(
     T: float,
     rate_hz: float,
     times: ArrayLike | None = None,
+    model: Any = None,
+    angular_momentum: FloatArray | None = None,
 ) -> JointTrajectory:
-    """The trajectory of ``path`` over ``T`` s (all model joints).
+    """The trajectory of ``path`` over ``T`` s (all model joints), with the effort feed-forward.
 
     Args:
         names: the model's joint names.
@@ -234,17 +238,52 @@ def make_trajectory(
         T: its duration (s).
         rate_hz: points per second (at least 21 points), where ``times`` is None.
         times: the sample times (s), or None.
+        model: the robot; with inverse dynamics, every point gets its servo torque
+            (:func:`servo_torques`).
+        angular_momentum: (3,) L in the inertial frame = start base frame, or None (zero).
 
     Returns:
         The trajectory; at rest at both ends, and a closed loop ends exactly where it began.
     """
-    t = np.linspace(0.0, T, _points(T, rate_hz)) if times is None else times
+    t = np.linspace(0.0, T, _points(T, rate_hz)) if times is None else np.asarray(times, float)
     Q, V, Acc = path.in_time(t, T)
     if path.d is not None and not np.any(path.d) and not path.basis.linear:
         Q[-1] = Q[0]  # closed loop: identical to the last bit
     V[0] = V[-1] = 0.0
     Acc[0] = Acc[-1] = 0.0
-    return JointTrajectory(names, t, Q, V, Acc)
+    tau = None if model is None else servo_torques(model, t, Q, V, Acc, angular_momentum)
+    return JointTrajectory(names, t, Q, V, Acc, tau)
+
+
+def servo_torques(
+    model: Any,
+    t: FloatArray,
+    Q: FloatArray,
+    V: FloatArray,
+    A: FloatArray,
+    angular_momentum: FloatArray | None = None,
+) -> FloatArray | None:
+    """(N, n) the joint torques the servos must give along samples of a plan: the free-floating
+    inverse dynamics (base free, no external wrench, zero gravity, zero linear momentum;
+    :class:`~gauge_ros.model.dynamics.FreeFloatingDynamics`: ``M [a_b; qdd] + h = [0; tau]``)
+    plus the URDF viscous damping ``b qdot``; Coulomb friction is left to the feedback (its sign
+    flips at rest).  With angular momentum L the base twist carries ``R(t)^T L`` (paper eq.
+    ``R^-1 L = I^S (omega + Omega)``), R(t) integrated along the samples
+    (:func:`~gauge_ros.planning.holonomy.base_rotations`).  None for a model without inverse
+    dynamics.  The torque :class:`~gauge_ros.planning.feasibility.DynamicLimits` checks against
+    ``effort_margin`` of the URDF effort limit (there plus the friction)."""
+    if not callable(getattr(model, 'inverse_dynamics', None)):
+        return None
+    Lb = None
+    if angular_momentum is not None and np.any(angular_momentum):
+        L = np.asarray(angular_momentum, dtype=float).reshape(3)
+        Lb = np.einsum('nji,j->ni', base_rotations(model, t, Q, V, L), L)
+    tau = np.asarray(model.inverse_dynamics(Q, V, A, Lb), dtype=float)
+    damping = getattr(model, 'joint_damping', None)
+    if damping is not None:
+        tau = tau + np.asarray(damping, dtype=float).reshape(1, -1) * V
+    out: FloatArray = tau
+    return out
 
 
 def _points(T: float, rate_hz: float) -> int:
