@@ -201,7 +201,7 @@ def test_cli_writes_plan_json(tmp_path):
     assert 'predicted error' in r.stdout and 'loop(s)' in r.stdout and 'planning time' in r.stdout
     d = json.loads(out.read_text())
     assert d['joint_names'] == ['spine_pitch', 'spine_yaw']
-    assert set(d['points'][0]) == {'t', 'positions', 'velocities', 'accelerations'}
+    assert set(d['points'][0]) == {'t', 'positions', 'velocities', 'accelerations', 'effort'}
     assert d['predicted_error_deg'] < 1e-3 and d['planning_time_s'] > 0
     qw = np.array(d['predicted_rotation_wxyz'])
     assert abs(2 * math.degrees(math.acos(min(1.0, abs(qw[0])))) - 20.0) < 1e-3
