@@ -38,7 +38,9 @@ def test_effort_refusal_names_the_limit_and_a_duration_that_plans():
     with pytest.raises(PlanningError) as info:
         plan_attitude(m, R, 1.5)
     msg = str(info.value)
-    assert re.search(r'flying_arm_5__j_link_\d_link_\d: effort limit 0.3', msg), msg
+    assert re.search(
+        r'flying_arm_5__j_link_\d_link_\d: effort margin 0.9 of the effort limit 0.3', msg
+    ), msg
     T_fit = float(re.search(r'shortest duration that fits: ([0-9.]+) s', msg)[1])
     assert 1.5 < T_fit <= 1.99  # the loops refined for a plateau clock (docstring)
     plan = plan_attitude(m, R, T_fit)
