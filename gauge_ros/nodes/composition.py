@@ -286,8 +286,15 @@ def _start_separate(
     plan: LaunchPlan, names: Iterable[str], overrides_dir: str, log: Callable[[str], None]
 ) -> list[_Separate]:
     """Start the plan's nodes ``names`` as child processes (same parameter files); wait until
-    each has created its node (its first output line), at most 20 s."""
-    ovr = plan.write_overrides(overrides_dir)
+    each has created its node (its first output line), at most 20 s.
+
+    Their overrides file goes to a folder of its own under ``overrides_dir``: the composed
+    nodes' file (:func:`create_nodes`, same name) must not replace it before a child has read
+    it (it did: the separate nodes started without ``--set``, ``urdf_path`` and
+    ``use_sim_time``)."""
+    own = Path(overrides_dir) / 'separate'
+    own.mkdir(exist_ok=True)
+    ovr = plan.write_overrides(str(own))
     args = plan.ros_args(ovr)
     procs: list[_Separate] = []
     for n in plan.nodes:
