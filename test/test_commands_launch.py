@@ -207,8 +207,9 @@ def test_processes_respawn_restarts_a_killed_node():
 
 @pytest.mark.ros
 def test_launch_sim_defaults_start_logger_and_planner_and_stop_cleanly(tmp_path):
-    """The default `launch sim` (composed): sim, estimator, gauge, planner and logger in one
-    process; SIGINT stops it with exit code 0 and the logger has written a bag."""
+    """The default `launch sim` (composed): sim, estimator, gauge and logger in one process,
+    the planner in its own (its solves must not stall the estimate); SIGINT stops both with exit
+    code 0 and the logger has written a bag."""
     proc = subprocess.Popen(
         [sys.executable, '-m', 'gauge_ros.cli', 'launch', 'sim', '--robot', 'falling_cat'],
         cwd=tmp_path,
@@ -224,10 +225,10 @@ def test_launch_sim_defaults_start_logger_and_planner_and_stop_cleanly(tmp_path)
     th.start()
     try:
         deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and not any('composed 5 nodes' in ln for ln in lines):
+        while time.monotonic() < deadline and not any('composed 4 nodes' in ln for ln in lines):
             time.sleep(0.1)
         text = '\n'.join(lines)
-        assert any('composed 5 nodes' in ln for ln in lines), text
+        assert any('composed 4 nodes' in ln for ln in lines), text
         time.sleep(3.0)
         proc.send_signal(signal.SIGINT)
         rc = proc.wait(30)
@@ -238,7 +239,9 @@ def test_launch_sim_defaults_start_logger_and_planner_and_stop_cleanly(tmp_path)
     th.join(2)
     text = '\n'.join(lines)
     assert rc == 0, text
-    assert '/sim, /shape_estimator, /gauge, /planner, /logger' in text
+    assert '/sim, /shape_estimator, /gauge, /logger' in text
+    assert 'composed launcher: planner runs in its own process (pid ' in text, text
+    assert 'planner process exited' not in text, text  # it stopped with exit code 0
     assert 'Traceback' not in text, text
     bags = list((tmp_path / 'bags').glob('*/metadata.yaml'))
     assert bags, text

@@ -3,8 +3,11 @@
   gauge-ros launch sim --robot falling_cat      # MuJoCo sim + estimator, gauge, planner, logger
   gauge-ros launch estimator --urdf robot.urdf  # our nodes only, on the robot's joint_states
 
-``--composed`` (default) runs every node in this process on one executor; ``--processes`` runs
-each node in its own process under a supervisor (``--respawn`` restarts nodes that die).
+``--composed`` (default) runs every node in this process on one executor, except the planner,
+which runs in its own process beside them (``--compose planner`` keeps it in: its solves then
+stall the estimate), ``--separate NODE`` moves the logger or the estimator out too;
+``--processes`` runs each node in its own process under a supervisor (``--respawn`` restarts
+nodes that die).
 Parameters: ``config/<robot>.yaml`` when it exists, then each ``--params FILE`` (ROS 2
 parameter YAML), then ``--set NODE.PARAM=VALUE``.  DDS discovery is kept on this machine
 (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) unless you set a range yourself.
@@ -18,6 +21,11 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from gauge_ros.errors import GaugeRosError
+
+#: nodes a composed launch can run as their own processes (gauge_ros.nodes.composition.SEPARABLE,
+#: repeated here: the CLI parser is built without importing the launcher's modules; a test
+#: checks they agree)
+SEPARABLE = ('logger', 'shape_estimator', 'planner')
 
 if TYPE_CHECKING:
     from gauge_ros.nodes.composition import LaunchPlan
@@ -55,9 +63,19 @@ def _common(p: argparse.ArgumentParser) -> None:
         '--separate',
         action='append',
         default=[],
-        choices=('logger', 'shape_estimator'),
+        choices=SEPARABLE,
         help='--composed: run this node in its own process beside the composed ones '
-        '(uses the second core), repeatable',
+        '(uses the second core), repeatable; the planner always does unless --compose planner',
+    )
+    p.add_argument(
+        '--compose',
+        action='append',
+        default=[],
+        choices=SEPARABLE,
+        metavar='NODE',
+        help='--composed: keep this node in the launcher process although it runs in its own '
+        'process by default (planner: its solves then stall the gauge node and the estimator '
+        'for their whole length), repeatable',
     )
     p.add_argument('--respawn', action='store_true', help='--processes: restart a node that dies')
     p.add_argument(
@@ -217,21 +235,32 @@ def _resolve(spec: str) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """``gauge-ros launch``: build the plan, run it composed or as processes; the exit code."""
-    from gauge_ros.nodes.composition import run_composed, run_processes  # noqa: PLC0415 - CLI
+    from gauge_ros.nodes.composition import (  # noqa: PLC0415 - CLI
+        run_composed,
+        run_processes,
+        separate_nodes,
+    )
     from gauge_ros.rosenv import ensure_local_discovery  # noqa: PLC0415 - CLI subcommand
 
     ensure_local_discovery(announce=_say)
     plan, mode = build_plan(args)
+    separate = separate_nodes(args.separate, args.compose)
+    apart = [n.name for n in plan.nodes if n.name in separate]
     used = ', '.join(plan.params_files) or 'none'
+    how = mode
+    if mode == 'composed' and apart:
+        how += f' ({", ".join(apart)} in {"its" if len(apart) == 1 else "their"} own process)'
     _say(
         f'gauge_ros launch {args.target}: {len(plan.nodes)} nodes '
-        f'({", ".join(n.name for n in plan.nodes)}), {mode}; parameter files: {used}'
+        f'({", ".join(n.name for n in plan.nodes)}), {how}; parameter files: {used}'
     )
     if mode == 'processes':
+        if args.separate or args.compose:
+            _say('gauge_ros launch: --separate/--compose apply to --composed only (ignored)')
         return run_processes(plan, respawn=args.respawn)
     if args.respawn:
         _say('gauge_ros launch: --respawn applies to --processes only (ignored)')
-    return run_composed(plan, executor=args.executor, separate=tuple(args.separate))
+    return run_composed(plan, executor=args.executor, separate=separate)
 
 
 def main_script(target: str, argv: list[str] | None = None) -> int:

@@ -274,9 +274,42 @@ def make_executor(kind: str = 'single', context: Context | None = None) -> Execu
 #: nodes ``run_composed`` may start as their own processes (``separate``, launcher option
 #: ``--separate NODE``): the logger takes every message of every topic (~4000/s at 500 Hz) and,
 #: composed, nobody in the process reads the shape estimator's shape_state (the gauge node
-#: evaluates the model itself), so either can move to the second core.
-SEPARABLE = ('logger', 'shape_estimator')
-SEPARATE_BY_DEFAULT: tuple[str, ...] = ()
+#: evaluates the model itself), so either can move to the second core.  The planner's solve
+#: holds the GIL and the executor for its whole length (0.2 s for G1's velocity objective,
+#: seconds for the effort objective), so composed it would stall every joint_states callback of
+#: the gauge node and the estimator meanwhile: it runs separately by default.
+SEPARABLE = ('logger', 'shape_estimator', 'planner')
+#: nodes ``run_composed`` starts as their own processes unless told to compose them (launcher
+#: option ``--compose NODE``).
+SEPARATE_BY_DEFAULT: tuple[str, ...] = ('planner',)
+
+
+def separate_nodes(separate: Iterable[str] = (), compose: Iterable[str] = ()) -> tuple[str, ...]:
+    """The nodes a composed launch runs as their own processes: :data:`SEPARATE_BY_DEFAULT`
+    plus ``separate``, less ``compose`` (in :data:`SEPARABLE` order).
+
+    Args:
+        separate: nodes to run separately besides the default ones (``--separate``).
+        compose: nodes to keep in the launcher's process (``--compose``).
+
+    Returns:
+        The node names, a subset of :data:`SEPARABLE`.
+
+    Raises:
+        GaugeRosError: a node named in both, or a name not in :data:`SEPARABLE`.
+    """
+    sep, comp = set(separate), set(compose)
+    unknown = (sep | comp) - set(SEPARABLE)
+    if unknown:
+        raise GaugeRosError(
+            f'cannot run {", ".join(sorted(unknown))} separately '
+            f'(separable: {", ".join(SEPARABLE)})'
+        )
+    both = sep & comp
+    if both:
+        raise GaugeRosError(f'{", ".join(sorted(both))}: both --separate and --compose')
+    return tuple(n for n in SEPARABLE if (n in sep or n in SEPARATE_BY_DEFAULT) and n not in comp)
+
 
 #: a node started on its own by run_composed: (name, process, output pump, ready)
 _Separate = tuple[str, subprocess.Popen, threading.Thread, threading.Event]
@@ -364,9 +397,11 @@ def run_composed(
 ) -> int:
     """Compose the plan's nodes in this process on one executor; spin until SIGINT/SIGTERM.
 
-    Nodes named in ``separate`` (of :data:`SEPARABLE`; default none) run as their own
-    processes beside it (started first, so the bag has the whole run; stopped last, so it
-    closes with everything).
+    Nodes named in ``separate`` (of :data:`SEPARABLE`; default :data:`SEPARATE_BY_DEFAULT`,
+    the planner) run as their own processes beside it, with the same ``--ros-args``
+    (namespace, remappings, parameter files, overrides; started first, so the bag has the whole
+    run; stopped last, after SIGINT, so it closes with everything; ``PR_SET_PDEATHSIG``, so a
+    killed launcher takes them along).  ``separate=()`` composes every node.
     SIGINT/SIGTERM only set a flag (:class:`~gauge_ros.nodes.lifecycle.StopFlag`); the spin loop
     ends, node threads (the sim loop) stop, nodes are destroyed, then rclpy shuts down."""
     # rclpy (about 1 s) only when composing: the CLI builds and prints plans without it
