@@ -14,6 +14,8 @@ Serves ``plan_attitude`` (gauge_ros_interfaces/srv/PlanAttitude) and the ``reori
   progress (0..1 of the duration, node clock) and error.  The result carries the achieved error
   as the gauge node estimated it after the motion (plus ``settle_time``).  Cancel holds the current
   joint positions (a one-point trajectory).  **A second goal while one executes is rejected**.
+* ``plan_attitude`` and ``reorient`` are offered once the node has its first robot model (a
+  client waiting for them never meets "no robot model yet").
 * Bad requests (zero/NaN quaternion, unknown joints, duration <= 0, start outside the limits, a
   target that does not fit, a trajectory or planning time over the caps) answer
   ``success=false`` (``reorient``: aborted) with a one-line message; the node keeps running.
@@ -310,6 +312,8 @@ class PlannerNode(Node):
 
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__('planner', **node_kwargs)
+        self._constructed = False  # _on_model offers the servers only once this is true
+        self._action: ActionServer | None = None
         self.use_L = False
         self._gauge_state_sub: Subscription | None = None
         p = declare_table(self, PARAMS)
@@ -340,6 +344,17 @@ class PlannerNode(Node):
         self.create_subscription(Imu, 'imu', self._on_imu_raw, sensor_qos(), raw=True)
         self._set_use_L(p['use_angular_momentum'])
         self.pub_traj = self.create_publisher(JT, 'joint_trajectory', 10)
+        self._constructed = True
+        if self.model is not None:
+            self._offer()
+
+    def _offer(self) -> None:
+        """Create ``plan_attitude`` and ``reorient`` once the node has a robot model, so a client
+        that waits for them (``wait_for_service`` / ``wait_for_server``) never meets "no robot
+        model yet": in its own process (the launcher's default) the planner builds its model
+        after the composed nodes already estimate."""
+        if self._action is not None:
+            return
         self.create_service(PlanAttitude, 'plan_attitude', self._on_plan)
         self._action = ActionServer(
             self,
@@ -413,6 +428,8 @@ class PlannerNode(Node):
         self.model = model
         model.warm_up()  # the compiled batch kernel loads now, not on the first request
         self.get_logger().info(f'planner: model with {len(model.joint_names)} joints')
+        if self._constructed:
+            self._offer()
 
     def _on_js_raw(self, data: bytes) -> None:
         if self._motion is None:
