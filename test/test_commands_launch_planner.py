@@ -5,6 +5,7 @@ never blocks the gauge node or the shape estimator (issue 23 item 1).
 * the separate planner gets the composed nodes' ``--ros-args``: namespace, remapping,
   parameter files, ``--set`` and ``use_sim_time`` read back over its parameter service equal
   the files' values and those of the composed gauge node in the same launch;
+* it runs at niceness +10 (a solve yields busy cores to the estimating launcher);
 * SIGTERM to the launcher stops it with exit code 0; SIGKILL to the launcher takes it along;
 * while a slow ``plan_attitude`` (Solo12, effort objective: seconds) runs, the gauge node keeps
   answering: joint_states and gauge/attitude go back and forth, one sample at a time, many
@@ -50,7 +51,7 @@ def _planner_pid(proc, timeout=60.0):
         if any(' nodes on a ' in x for x in lines):
             for x in lines:
                 if needle in x:
-                    return int(x.split(needle, 1)[1].split(')', 1)[0])
+                    return int(x.split(needle, 1)[1].split(')', 1)[0].split(',')[0])
             raise AssertionError(f'no separate planner:\n{proc.output()}')
         assert proc.proc.poll() is None, proc.output()
         time.sleep(0.05)
@@ -66,9 +67,14 @@ def _alive(pid):
         return False
 
 
-def _ppid(pid):
+def _stat(pid, field):
+    """Field ``field`` of /proc/PID/stat (1-based, as proc(5) numbers them) as an int."""
     with open(f'/proc/{pid}/stat') as f:
-        return int(f.read().rsplit(')', 1)[1].split()[1])
+        return int(f.read().rsplit(')', 1)[1].split()[field - 3])
+
+
+def _ppid(pid):
+    return _stat(pid, 4)
 
 
 def test_planner_separate_by_default_and_opt_out():
@@ -134,6 +140,8 @@ def test_separate_planner_gets_the_composed_ros_args_and_stops_cleanly(ros_conte
     try:
         pid = _planner_pid(proc)
         assert pid != proc.proc.pid and _ppid(pid) == proc.proc.pid, proc.output()
+        # a solve yields busy cores to the estimating launcher: the planner is niced (+10)
+        assert _stat(pid, 19) == _stat(proc.proc.pid, 19) + 10, proc.output()
         spin_line = next(x for x in proc.lines if ' nodes on a ' in x)
         assert 'composed 2 nodes' in spin_line and '/r1/gauge' in spin_line, spin_line
         assert 'planner' not in spin_line, spin_line
