@@ -22,6 +22,13 @@ process), a fresh launcher each run, and ends with a table of p50/p99/max per ru
 on a loaded machine it alone can miss the target; the extra receive costs this process about
 20 % of a core, which on 2 cores raises the measured tail too: leave it off for the table).
 ``--callbacks`` times the nodes' callbacks in this process instead (CPU time per sample).
+``--during-plan`` (issue 23 item 1) calls ``plan_attitude`` (15 deg roll, 4 s) at sample 500,
+velocity objective, then the effort objective, while the joint states go on, once with the
+planner in its own process (the launcher's default) and once with ``--compose planner`` (in the
+launcher's process, as before); a bare rclpy relay (a process that answers every joint state
+with a QuaternionStamped of the same stamp) runs beside the launcher in the same run as the
+baseline.  It prints p50/p99/max over the run and over each planning window; target: in the
+windows p99 < max(2 ms, 1.5 x the relay's p99) and nothing dropped.
 ``--profile gc`` logs the launcher's garbage-collector pauses (gc.callbacks) and counts the
 latency outliers that overlap one;
 ``--profile cprofile`` prints the launcher's top functions (main-thread CPU time).
@@ -30,6 +37,7 @@ latency outliers that overlap one;
   .venv/bin/python bench/live.py --duration 15               # shorter
   .venv/bin/python bench/live.py --runs 3 --busy both        # the issue's table (6 x 60 s)
   .venv/bin/python bench/live.py --callbacks                 # the callbacks' CPU per sample
+  .venv/bin/python bench/live.py --during-plan               # latency while the planner plans
 """
 
 from __future__ import annotations
@@ -171,7 +179,31 @@ def main(argv=None) -> int:
         default='off',
         help="instrument the launcher: gc pauses (gc.callbacks) or cProfile's top functions",
     )
+    ap.add_argument(
+        '--during-plan',
+        action='store_true',
+        help='call plan_attitude (15 deg roll, 4 s) at sample 500 (velocity, then effort '
+        'objective) with the planner separate (default) and composed (--compose planner), '
+        'beside a bare rclpy relay: latency over the run and the planning windows',
+    )
+    ap.add_argument(
+        '--objectives',
+        nargs='+',
+        choices=('velocity', 'effort'),
+        default=['velocity', 'effort'],
+        help='--during-plan: the plan calls, one after the other (default velocity effort)',
+    )
+    ap.add_argument(
+        '--planner-modes',
+        nargs='+',
+        choices=('separate', 'composed'),
+        default=['separate', 'composed'],
+        help='--during-plan: where the planner runs (default separate composed)',
+    )
+    ap.add_argument('--relay', action='store_true', help=argparse.SUPPRESS)  # the baseline child
     args = ap.parse_args(argv)
+    if args.relay:
+        return relay_main()
     if args.runs < 1 or args.duration <= 0 or args.rate <= 0:
         print(
             'bench/live.py: error: --runs, --duration and --rate must be positive', file=sys.stderr
@@ -181,6 +213,14 @@ def main(argv=None) -> int:
     if args.callbacks:
         with isolated_env(prefix='gauge_ros_bench_'):
             return callback_cpu(args)
+    if args.during_plan:
+        with isolated_env(prefix='gauge_ros_bench_') as env:
+            print(
+                f'bench/live.py --during-plan: ROS_AUTOMATIC_DISCOVERY_RANGE='
+                f'{env["ROS_AUTOMATIC_DISCOVERY_RANGE"]} ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}',
+                flush=True,
+            )
+            return during_plan(args)
     conditions = {'off': [False], 'on': [True], 'both': [False, True]}[args.busy]
     results = []
     rc = 0
@@ -359,6 +399,30 @@ def _report_profile(args, tmp: str, sent, received) -> None:
     )
 
 
+def launcher_cmd(args, extra=()) -> list[str]:
+    """``gauge-ros launch estimator --urdf ROBOT --composed ...`` as the bench starts it."""
+    cmd = [
+        sys.executable,
+        '-m',
+        'gauge_ros.cli',
+        'launch',
+        'estimator',
+        '--urdf',
+        args.robot,
+        '--composed',
+        '--executor',
+        args.executor,
+        *extra,
+    ]
+    if args.no_planner:
+        cmd.append('--no-planner')
+    for item in args.set:
+        cmd += ['--set', item]
+    if args.no_parameter_services:
+        cmd.append('--no-parameter-services')
+    return cmd
+
+
 def run(args, busy: bool) -> dict:
     with tempfile.TemporaryDirectory(prefix='gauge_ros_bench_prof_') as tmp:
         hog = busy_core() if busy else None
@@ -383,24 +447,7 @@ def _run(args, busy: bool, tmp: str) -> dict:
     model = FreeFloatingModel.from_robot(args.robot)
     names = list(model.joint_names)
     n = len(names)
-    cmd = [
-        sys.executable,
-        '-m',
-        'gauge_ros.cli',
-        'launch',
-        'estimator',
-        '--urdf',
-        args.robot,
-        '--composed',
-        '--executor',
-        args.executor,
-    ]
-    if args.no_planner:
-        cmd.append('--no-planner')
-    for item in args.set:
-        cmd += ['--set', item]
-    if args.no_parameter_services:
-        cmd.append('--no-parameter-services')
+    cmd = launcher_cmd(args)
     log = []
 
     # SIGTERM to the launcher when this process dies (a bench killed with SIGKILL left its
@@ -590,6 +637,289 @@ def _run(args, busy: bool, tmp: str) -> dict:
     if sent:
         _report_profile(args, tmp, sent, received)
     return res
+
+
+RELAY_TOPIC = 'bench/relay'
+
+
+def relay_main() -> int:
+    """The baseline of ``--during-plan``: a bare rclpy node, in its own process on the executor
+    our node processes use (EventsExecutor), that answers every joint_states with a
+    QuaternionStamped of the same header on ``bench/relay`` (no model, no estimate)."""
+    from geometry_msgs.msg import QuaternionStamped  # noqa: PLC0415 - start-up: ROS, after the args
+    from rclpy.node import Node  # noqa: PLC0415 - start-up: ROS, after the args
+    from sensor_msgs.msg import JointState  # noqa: PLC0415 - start-up: ROS, after the args
+
+    from gauge_ros.io.qos import sensor_qos  # noqa: PLC0415 - start-up: ROS, after the args
+    from gauge_ros.nodes.lifecycle import spin_node_main  # noqa: PLC0415 - start-up: ROS, after the args
+
+    class Relay(Node):
+        def __init__(self) -> None:
+            super().__init__('bench_relay')
+            self.pub = self.create_publisher(QuaternionStamped, RELAY_TOPIC, sensor_qos())
+            self.out = QuaternionStamped()
+            self.create_subscription(JointState, 'joint_states', self._on_js, sensor_qos())
+            self.get_logger().info('relay ready')
+
+        def _on_js(self, m) -> None:
+            self.out.header = m.header
+            self.pub.publish(self.out)
+
+    return spin_node_main(Relay, [], name='bench_relay')
+
+
+def _lat_stats(lat_ms) -> dict:
+    lat = sorted(lat_ms)
+    if not lat:
+        return {'n': 0, 'p50': math.nan, 'p99': math.nan, 'max': math.nan}
+    return {'n': len(lat), 'p50': percentile(lat, 50), 'p99': percentile(lat, 99), 'max': lat[-1]}
+
+
+def during_plan(args) -> int:
+    """``--during-plan``: each planner mode in turn, then the table."""
+    rows = []
+    rc = 0
+    for mode in args.planner_modes:
+        print(f'--- planner {mode}', flush=True)
+        res = _run_during_plan(args, mode)
+        rc = rc or res.pop('rc')
+        rows.append(res)
+    print(
+        f'\nrobot {args.robot}, {args.rate:g} Hz, plan_attitude 15 deg roll, 4 s at sample 500 '
+        f'({", ".join(args.objectives)}); {os.cpu_count()} cores, load average '
+        f'{os.getloadavg()[0]:.2f}; latency stamp -> receipt, ms'
+    )
+    print(
+        '| planner | window | plan s | samples | gauge dropped | gauge p50 / p99 / max | '
+        'relay dropped | relay p50 / p99 / max | p99 target |'
+    )
+    print('|---|---|---|---|---|---|---|---|---|')
+    met_all = True
+    for r in rows:
+        for w in r['windows']:
+            g, b = w['gauge'], w['relay']
+            bound = max(2.0, 1.5 * b['p99']) if b['n'] else 2.0
+            met = bool(w['gauge_dropped'] == 0 and g['n'] and g['p99'] < bound)
+            if w['name'] != 'whole run' and r['mode'] == 'separate':
+                met_all = met_all and met
+            plan_s = f'{w["plan_s"]:.3f}' if 'plan_s' in w else ''
+            print(
+                f'| {r["mode"]} | {w["name"]} | {plan_s} | {w["sent"]} | {w["gauge_dropped"]} | '
+                f'{g["p50"]:.3f} / {g["p99"]:.3f} / {g["max"]:.3f} | {w["relay_dropped"]} | '
+                f'{b["p50"]:.3f} / {b["p99"]:.3f} / {b["max"]:.3f} | '
+                f'< {bound:.2f}: {"met" if met else "NOT met"} |'
+            )
+    if 'separate' in args.planner_modes:
+        print(
+            'target (planner separate, every planning window: 0 dropped, '
+            f'p99 < max(2 ms, 1.5 x relay p99)): {"met" if met_all else "NOT met"}'
+        )
+    return rc
+
+
+def _run_during_plan(args, mode: str) -> dict:
+    import rclpy  # noqa: PLC0415 - start-up: ROS, model after the args
+    from geometry_msgs.msg import QuaternionStamped  # noqa: PLC0415 - start-up: ROS, model after the args
+    from rcl_interfaces.srv import SetParameters  # noqa: PLC0415 - start-up: ROS, model after the args
+    from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415 - start-up: ROS, model after the args
+    from rclpy.parameter import Parameter  # noqa: PLC0415 - start-up: ROS, model after the args
+    from sensor_msgs.msg import JointState  # noqa: PLC0415 - start-up: ROS, model after the args
+
+    from gauge_ros.gauge import so3  # noqa: PLC0415 - start-up: ROS, model after the args
+    from gauge_ros.io.qos import sensor_qos  # noqa: PLC0415 - start-up: ROS, model after the args
+    from gauge_ros.model import FreeFloatingModel  # noqa: PLC0415 - start-up: ROS, model after the args
+    from gauge_ros.nodes.convert import ns_to_stamp, stamp_to_ns, wxyz_to_quat_msg  # noqa: PLC0415 - start-up: ROS, model after the args
+    from gauge_ros_interfaces.srv import PlanAttitude  # noqa: PLC0415 - start-up: ROS, model after the args
+
+    model = FreeFloatingModel.from_robot(args.robot)
+    names = list(model.joint_names)
+    n = len(names)
+    extra = ['--compose', 'planner'] if mode == 'composed' else []
+    log: list[str] = []
+
+    def start(cmd):
+        proc = subprocess.Popen(
+            cmd,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=True,
+            preexec_fn=_pdeathsig,
+        )
+        threading.Thread(
+            target=lambda: [log.append(ln.rstrip()) for ln in proc.stdout], daemon=True
+        ).start()
+        return proc
+
+    launcher = start(launcher_cmd(args, extra))
+    relay = start([sys.executable, os.path.abspath(__file__), '--relay'])
+    rclpy.init()
+    node = rclpy.create_node('gauge_ros_bench')
+    pub = node.create_publisher(JointState, 'joint_states', sensor_qos())
+    got = {'gauge': {}, 'relay': {}}  # stamp ns -> receipt ns
+
+    def recorder(d):
+        def cb(m):
+            now = time.time_ns()
+            d[stamp_to_ns(m.header.stamp)] = now
+
+        return cb
+
+    node.create_subscription(
+        QuaternionStamped, 'gauge/attitude', recorder(got['gauge']), sensor_qos()
+    )
+    node.create_subscription(QuaternionStamped, RELAY_TOPIC, recorder(got['relay']), sensor_qos())
+    plan_cli = node.create_client(PlanAttitude, 'plan_attitude')
+    param_cli = node.create_client(SetParameters, 'planner/set_parameters')
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    spin = threading.Thread(target=lambda: _spin_quiet(ex), daemon=True)
+    spin.start()
+    res = {'rc': 0, 'mode': mode, 'windows': []}
+    sent: list[int] = []
+    windows: list[dict] = []
+    try:
+        deadline = time.monotonic() + 90
+        # estimator, gauge, planner and the relay read joint_states
+        while pub.get_subscription_count() < 4 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        ok = plan_cli.wait_for_service(timeout_sec=max(1.0, deadline - time.monotonic()))
+        probe = JointState(name=names, position=model.neutral().tolist(), velocity=[0.0] * n)
+        while (not got['gauge'] or not got['relay']) and time.monotonic() < deadline:
+            probe.header.stamp = node.get_clock().now().to_msg()
+            pub.publish(probe)
+            time.sleep(0.1)
+        if not (ok and got['gauge'] and got['relay']):
+            print('launcher or relay did not answer:\n' + '\n'.join(log[-30:]), file=sys.stderr)
+            res['rc'] = 1
+            return res
+        time.sleep(0.5)
+        for d in got.values():
+            d.clear()
+        req = PlanAttitude.Request(duration=4.0, return_to_start=True)
+        req.target_rotation = wxyz_to_quat_msg(
+            so3.quat_from_matrix(so3.rotation_about([1, 0, 0], math.radians(15.0)))
+        )
+        todo = list(args.objectives)
+        call: dict = {}
+
+        def next_call() -> None:
+            """Set the planner's objective, then call plan_attitude (from the loop below)."""
+            obj = todo.pop(0)
+            f = param_cli.call_async(
+                SetParameters.Request(
+                    parameters=[Parameter('objective', value=obj).to_parameter_msg()]
+                )
+            )
+            call.update(obj=obj, param=f, plan=None)
+
+        period = 1.0 / args.rate
+        freqs = 0.2 + 0.8 * np.arange(n) / n
+        amp = 0.2
+        lo, hi = model.lower, model.upper
+        mid = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), 0.0)
+        msg = JointState(name=names)
+        gc.collect()
+        gc.freeze()
+        t_start = time.monotonic()
+        k = 0
+        t_stop = None
+        first = int(args.warmup * args.rate)  # the measured run starts after the warm-up
+        while True:
+            target = t_start + k * period
+            now = time.monotonic()
+            if t_stop is not None and now >= t_stop:
+                break
+            if now - t_start > 600:
+                print('planning did not end within 600 s', file=sys.stderr)
+                res['rc'] = 1
+                break
+            if target > now:
+                time.sleep(target - now)
+            tt = k * period
+            ph = 2 * math.pi * freqs * tt
+            msg.position = (mid + amp * np.sin(ph)).tolist()
+            msg.velocity = (amp * 2 * math.pi * freqs * np.cos(ph)).tolist()
+            ns = time.time_ns()
+            ns_to_stamp(ns, msg.header.stamp)
+            pub.publish(msg)
+            if k >= first:
+                sent.append(ns)
+            # the calls: the first at sample 500 of the measured run, each next one when the
+            # previous has returned (its objective set first over the parameter service)
+            if k == first + 500 and todo:
+                next_call()
+            if call.get('param') is not None and call['param'].done():
+                call['param'] = None
+                call['t0'] = time.time_ns()
+                call['plan'] = plan_cli.call_async(req)
+            if call.get('plan') is not None and call['plan'].done():
+                r = call['plan'].result()
+                windows.append(
+                    {
+                        'name': f'{call["obj"]} plan',
+                        't0': call['t0'],
+                        't1': time.time_ns(),
+                        'plan_s': r.planning_time,
+                        'ok': r.success,
+                    }
+                )
+                print(f'  {call["obj"]}: {r.message} ({r.planning_time:.3f} s)', flush=True)
+                call.clear()
+                if todo:
+                    next_call()
+                else:
+                    t_stop = time.monotonic() + 1.0
+            k += 1
+        t_q, seen = time.monotonic(), -1
+        while time.monotonic() - t_q < 0.5:
+            if len(got['gauge']) != seen:
+                seen, t_q = len(got['gauge']), time.monotonic()
+            time.sleep(0.05)
+        for w in [{'name': 'whole run', 't0': sent[0], 't1': sent[-1]}] + windows:
+            stamps = [x for x in sent if w['t0'] <= x <= w['t1']]
+            row = {**w, 'sent': len(stamps)}
+            for who in ('gauge', 'relay'):
+                d = got[who]
+                lat = [(d[x] - x) * 1e-6 for x in stamps if x in d]
+                row[who] = _lat_stats(lat)
+                row[f'{who}_dropped'] = len(stamps) - len(lat)
+            res['windows'].append(row)
+            g, b = row['gauge'], row['relay']
+            print(
+                f'  {w["name"]:15s} {len(stamps):6d} samples: gauge p50 {g["p50"]:.3f} p99 '
+                f'{g["p99"]:.3f} max {g["max"]:.3f} ms, {row["gauge_dropped"]} dropped; relay '
+                f'p50 {b["p50"]:.3f} p99 {b["p99"]:.3f} max {b["max"]:.3f} ms, '
+                f'{row["relay_dropped"]} dropped',
+                flush=True,
+            )
+        if not all(w['ok'] for w in windows):
+            res['rc'] = 1
+    finally:
+        gc.unfreeze()
+        ex.shutdown()
+        spin.join(2.0)
+        node.destroy_node()
+        rclpy.try_shutdown()
+        for proc, what in ((launcher, 'launcher'), (relay, 'relay')):
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+            try:
+                prc = proc.wait(30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                prc = proc.wait()
+            if prc not in (0, -signal.SIGINT):
+                print(f'{what} exit code {prc}:\n' + '\n'.join(log[-20:]), file=sys.stderr)
+                res['rc'] = 1
+    return res
+
+
+def _spin_quiet(ex) -> None:
+    try:
+        ex.spin()
+    except Exception:
+        pass
 
 
 if __name__ == '__main__':
