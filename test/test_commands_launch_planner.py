@@ -5,7 +5,6 @@ never blocks the gauge node or the shape estimator (issue 23 item 1).
 * the separate planner gets the composed nodes' ``--ros-args``: namespace, remapping,
   parameter files, ``--set`` and ``use_sim_time`` read back over its parameter service equal
   the files' values and those of the composed gauge node in the same launch;
-* it runs at niceness +10 (a solve yields busy cores to the estimating launcher);
 * SIGTERM to the launcher stops it with exit code 0; SIGKILL to the launcher takes it along;
 * while a slow ``plan_attitude`` (Solo12, effort objective: seconds) runs, the gauge node keeps
   answering: joint_states and gauge/attitude go back and forth, one sample at a time, many
@@ -140,8 +139,6 @@ def test_separate_planner_gets_the_composed_ros_args_and_stops_cleanly(ros_conte
     try:
         pid = _planner_pid(proc)
         assert pid != proc.proc.pid and _ppid(pid) == proc.proc.pid, proc.output()
-        # a solve yields busy cores to the estimating launcher: the planner is niced (+10)
-        assert _stat(pid, 19) == _stat(proc.proc.pid, 19) + 10, proc.output()
         spin_line = next(x for x in proc.lines if ' nodes on a ' in x)
         assert 'composed 2 nodes' in spin_line and '/r1/gauge' in spin_line, spin_line
         assert 'planner' not in spin_line, spin_line

@@ -16,7 +16,6 @@ their module is not importable the plan skips them with a log line.
 
 from __future__ import annotations
 
-import functools
 import importlib
 import importlib.util
 import os
@@ -312,12 +311,6 @@ def separate_nodes(separate: Iterable[str] = (), compose: Iterable[str] = ()) ->
     return tuple(n for n in SEPARABLE if (n in sep or n in SEPARATE_BY_DEFAULT) and n not in comp)
 
 
-#: scheduling niceness added to a separate node's process (``nice``): where the cores are busy
-#: the planner's solve yields them to the estimating launcher, so a solve slows down instead
-#: of the estimate (bench/live.py --during-plan; the planner's own joint_states callbacks are
-#: raw bytes kept for later, cheap at any rate).
-NICENESS = {'planner': 10}
-
 #: a node started on its own by run_composed: (name, process, output pump, ready)
 _Separate = tuple[str, subprocess.Popen, threading.Thread, threading.Event]
 
@@ -346,7 +339,7 @@ def _start_separate(
             stderr=subprocess.STDOUT,
             text=True,
             bufsize=1,
-            preexec_fn=functools.partial(_child_setup, NICENESS.get(n.name, 0)),
+            preexec_fn=_pdeathsig,
             env=dict(os.environ),
         )
         ready = threading.Event()
@@ -364,8 +357,7 @@ def _start_separate(
 
         th = threading.Thread(target=pump, daemon=True)
         th.start()
-        nice = f', nice +{NICENESS[n.name]}' if NICENESS.get(n.name) else ''
-        log(f'composed launcher: {n.name} runs in its own process (pid {proc.pid}{nice})')
+        log(f'composed launcher: {n.name} runs in its own process (pid {proc.pid})')
         procs.append((n.name, proc, th, ready))
     return procs
 
@@ -376,15 +368,6 @@ def _emit(line: str) -> None:
     lines run together)."""
     sys.stderr.write(line + '\n')
     sys.stderr.flush()
-
-
-def _child_setup(niceness: int) -> None:  # runs in the child between fork and exec
-    _pdeathsig()
-    if niceness:
-        try:
-            os.nice(niceness)
-        except OSError:
-            pass
 
 
 def _wait_separate(procs: list[_Separate], timeout: float = 30.0) -> None:
