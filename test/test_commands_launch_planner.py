@@ -217,7 +217,9 @@ def test_gauge_node_answers_joint_states_while_the_planner_plans(ros_context):
             proc.output()
         )
         assert probe.plan.wait_for_service(timeout_sec=30.0), proc.output()
-        req = PlanAttitude.Request(duration=4.0, return_to_start=True)
+        # the start shape in the request: the planner's own joint_states reader may match the
+        # probe's writer later than the gauge node's did
+        req = PlanAttitude.Request(duration=4.0, return_to_start=True, start=m0)
         req.target_rotation = wxyz_to_quat_msg(
             so3.quat_from_matrix(so3.rotation_about([1, 0, 0], math.radians(15.0)))
         )
