@@ -7,13 +7,14 @@ the gyro's; it aborts with GOAL_TOLERANCE_VIOLATED when the budget runs out and 
 NO_MEASUREMENT (open loop) without any gauge/attitude.  The oracle is the script: the residual
 after each motion is known exactly."""
 
+import itertools
 import math
 
 import pytest
 from action_msgs.msg import GoalStatus
 from helpers.scripted_robot import ScriptedRobot
 from rclpy.action import ActionClient
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
 from gauge_ros.gauge import so3
@@ -28,6 +29,7 @@ from gauge_ros_interfaces.action import Reorient
 pytestmark = pytest.mark.ros
 
 R = Reorient.Result
+_RUNS = itertools.count()
 TARGET = math.radians(10.0)
 DEG = math.radians(1.0)
 
@@ -36,9 +38,12 @@ def _run(ctx, residuals, truth=None, params=(), hold=False, **robot):
     """One 10 deg roll goal (1.5 s) against the scripted robot; (result, robot).  ``hold``:
     also wait (5 s) for the planner's hold of the joints, which follows the result."""
     names = FreeFloatingModel.from_robot('falling_cat').joint_names
-    bot = ScriptedRobot(ctx, names, TARGET, residuals, truth, **robot)
+    # a namespace of its own: the suite's other nodes share the domain (an imu, a sim)
+    ns = f'guards_{next(_RUNS)}'
+    bot = ScriptedRobot(ctx, names, TARGET, residuals, truth, namespace=ns, **robot)
     planner = PlannerNode(
         context=ctx,
+        namespace=ns,
         parameter_overrides=[
             Parameter('urdf_path', value='falling_cat'),
             Parameter('settle_time', value=0.1),
@@ -48,13 +53,15 @@ def _run(ctx, residuals, truth=None, params=(), hold=False, **robot):
             *[Parameter(k, value=v) for k, v in params],
         ],
     )
-    ex = MultiThreadedExecutor(num_threads=2, context=ctx)
-    ex.add_node(bot)
-    ex.add_node(planner)
-    spin = BackgroundSpin(ex)
+    # one executor each, as in the launcher (the planner in its own process): a shared
+    # MultiThreadedExecutor busy-waits on the ready entities of a group that is running
+    executors = [SingleThreadedExecutor(context=ctx) for _ in range(2)]
+    executors[0].add_node(bot)
+    executors[1].add_node(planner)
+    spins = [BackgroundSpin(ex) for ex in executors]
     probe = Observer(ctx, name='guards_client', diagnostics=False)
     try:
-        ac = ActionClient(probe.node, Reorient, 'reorient')
+        ac = ActionClient(probe.node, Reorient, f'/{ns}/reorient')
         assert ac.wait_for_server(timeout_sec=20)
         assert probe.wait(lambda: planner.model is not None, timeout=20)
         assert probe.wait(lambda: planner._latest_js() is not None, timeout=20)
@@ -77,7 +84,8 @@ def _run(ctx, residuals, truth=None, params=(), hold=False, **robot):
         return res, bot
     finally:
         probe.close()
-        spin.stop(3.0)
+        for spin in spins:
+            spin.stop(3.0)
         planner.destroy_node()
         bot.destroy_node()
 

@@ -9,7 +9,8 @@ attitude at the first motion's start), turned in proportion to the joint path tr
 true attitude the gyro measures is ``truth_residuals[k]`` short of it (default: the estimate's).
 One-point trajectories (the planner's hold) are recorded in ``holds``.  ``unsettled_after``: from
 that motion on the joints never come to rest (a 0.05 rad/s wobble after the trajectory's end).
-``attitude=False``: no ``gauge/attitude`` at all.
+``attitude=False``: no ``gauge/attitude`` at all.  ``namespace``: its topics' (a test's own, so
+that nothing else on the domain publishes there).
 """
 
 from __future__ import annotations
@@ -44,8 +45,9 @@ class ScriptedRobot(Node):
         unsettled_after=None,
         attitude=True,
         rate=100.0,
+        namespace='',
     ):
-        super().__init__('scripted_robot', context=context)
+        super().__init__('scripted_robot', context=context, namespace=namespace)
         self.names = list(joint_names)
         self.q = np.zeros(len(self.names))
         self.axis = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
