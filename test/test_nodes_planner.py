@@ -8,7 +8,12 @@ import numpy as np
 import pytest
 from control_msgs.action import FollowJointTrajectory as FJT
 from geometry_msgs.msg import Quaternion
-from helpers.planner_client import set_planner_params, truth_after_rest, truth_at_least
+from helpers.planner_client import (
+    set_planner_params,
+    truth_after_rest,
+    truth_at_least,
+    warm_up_planner,
+)
 from helpers.ros import angle_deg, launch_sim
 from rclpy.action import ActionClient
 from sensor_msgs.msg import JointState
@@ -50,6 +55,7 @@ def test_service_45deg_yaw_executes_on_the_running_sim(ros_context, solo_launch)
             f'no plan_attitude service:\n{solo_launch.output()}'
         )
         assert probe.wait(lambda: len(probe.truth) > 20, timeout=60), solo_launch.output()
+        warm_up_planner(probe, plan_client=cli)
 
         # bad requests first: success=false with a reason, the node keeps serving
         def call(req):
@@ -114,6 +120,7 @@ def test_reorient_action_feedback_result_reject_and_cancel(ros_context, solo_lau
     try:
         ac = ActionClient(probe.node, Reorient, 'reorient')
         assert ac.wait_for_server(timeout_sec=60.0), solo_launch.output()
+        warm_up_planner(probe, action_client=ac)
         assert probe.wait(lambda: len(probe.truth) > 20 and len(probe.attitude) > 20, timeout=60)
         # the sim robot is at rest with L = 0: tell the gauge node (it latches L from one imu
         # sample, which on a loaded machine can come from inside the previous motion)
@@ -183,6 +190,7 @@ def test_reorient_execution_action_follow_joint_trajectory(ros_context, solo_lau
     try:
         ac = ActionClient(probe.node, Reorient, 'reorient')
         assert ac.wait_for_server(timeout_sec=60.0), solo_launch.output()
+        warm_up_planner(probe, action_client=ac)
         assert probe.wait(lambda: len(probe.truth) > 20 and len(probe.attitude) > 20, timeout=60)
         set_planner_params(probe, execution='action')
 

@@ -55,7 +55,7 @@ model error leaves a fixed share of each residual (:meth:`PlannerNode.plan_corre
 The result follows FollowJointTrajectory's convention: ``success`` only within ``tolerance``;
 otherwise the goal is aborted with an ``error_code`` (the constants of Reorient.Result) and a
 message with the measured error and why it stopped.  The loop cannot run away: it stops, and
-holds the joints, when a motion leaves a residual at least as large as before it
+holds the joints, when a motion leaves a residual larger by ``tolerance`` than before it
 (``RESIDUAL_GREW``), when a motion does not settle (``MOTION_NOT_SETTLED``), or when the
 estimate's rotation over a motion is more than ``consistency_limit`` deg off the ``imu``
 gyro's (``ESTIMATE_INCONSISTENT``); it ends at ``max_corrections`` corrections or
@@ -730,12 +730,13 @@ class PlannerNode(Node):
         """Why the closed loop must not plan another correction after the motion of ``run``
         (residual ``Rs^T R_target``, ``before`` rad before that motion), as (error code, one
         line), or None: the budget (``max_corrections``, ``correction_budget`` s since the goal
-        started at ``t_goal``) has run out; the motion left a residual at least as large as
+        started at ``t_goal``) has run out; the motion left a residual larger by ``tolerance`` than
         before; or the estimate's rotation over the motion disagrees with the gyro's by more
         than ``consistency_limit`` (:meth:`_estimate_disagreement`)."""
         R = Reorient.Result
         after = float(so3.angle_between(Rs, run.R_target))
-        if after >= before:
+        # grew, by more than the tolerance (a residual near it wanders by noise)
+        if after >= before + self.tolerance_rad:
             return (
                 R.RESIDUAL_GREW,
                 f'stopped: the residual grew from {math.degrees(before):.3g} to '

@@ -6,7 +6,7 @@ from __future__ import annotations
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
 
-__all__ = ["set_planner_params", "truth_after_rest", "truth_at_least"]
+__all__ = ["set_planner_params", "truth_after_rest", "truth_at_least", "warm_up_planner"]
 
 
 def truth_at_least(probe, stamp_ns, timeout):
@@ -32,3 +32,30 @@ def set_planner_params(probe, **values):
     fut = cli.call_async(req)
     assert probe.wait(fut.done, timeout=30)
     assert all(r.successful for r in fut.result().results), fut.result().results
+
+
+def warm_up_planner(probe, plan_client=None, action_client=None, timeout=60.0):
+    """Send bad requests (a zero quaternion: refused at once) until one is answered, on the
+    ``plan_attitude`` client and/or the ``reorient`` action client: a server that appeared just
+    now (the planner's own process offers them once it has its model) may have matched the
+    request but not yet the response readers, and DDS drops the first answers then."""
+    from geometry_msgs.msg import Quaternion  # noqa: PLC0415 - test helper, ROS only here
+
+    from gauge_ros_interfaces.action import Reorient  # noqa: PLC0415 - as above
+    from gauge_ros_interfaces.srv import PlanAttitude  # noqa: PLC0415 - as above
+
+    zero = Quaternion(x=0.0, y=0.0, z=0.0, w=0.0)
+    if plan_client is not None:
+        req = PlanAttitude.Request(duration=1.0, target_rotation=zero)
+        assert probe.wait(lambda: probe.wait(plan_client.call_async(req).done, 3.0), timeout)
+    if action_client is not None:
+        goal = Reorient.Goal(duration=1.0, target_rotation=zero)
+
+        def answered():
+            fut = action_client.send_goal_async(goal)
+            if not probe.wait(fut.done, 3.0):
+                return False
+            gh = fut.result()
+            return (not gh.accepted) or probe.wait(gh.get_result_async().done, 10.0)
+
+        assert probe.wait(answered, timeout)
