@@ -459,6 +459,22 @@ def _report_profile(args, tmp: str, sent, received) -> None:
     )
 
 
+def _stop_child(proc, what, log, timeout) -> bool:
+    """SIGINT ``proc`` (killed after ``timeout`` s); False, with its last log lines on stderr,
+    when it exits with another code than 0 or -SIGINT."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    try:
+        rc = proc.wait(timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        rc = proc.wait()
+    if rc not in (0, -signal.SIGINT):
+        print(f'{what} exit code {rc}:\n' + '\n'.join(log[-20:]), file=sys.stderr)
+        return False
+    return True
+
+
 def launcher_cmd(args, extra=()) -> list[str]:
     """``gauge-ros launch estimator --urdf ROBOT --composed ...`` as the bench starts it."""
     cmd = [
@@ -728,15 +744,7 @@ def _run(args, busy: bool, tmp: str) -> dict:
         spin.join(2.0)
         node.destroy_node()
         rclpy.try_shutdown()
-        if launcher.poll() is None:
-            launcher.send_signal(signal.SIGINT)
-        try:
-            lrc = launcher.wait(20)
-        except subprocess.TimeoutExpired:
-            launcher.kill()
-            lrc = launcher.wait()
-        if lrc not in (0, -signal.SIGINT):
-            print(f'launcher exit code {lrc}:\n' + '\n'.join(log[-20:]), file=sys.stderr)
+        if not _stop_child(launcher, 'launcher', log, 20):
             res['rc'] = 1
     if sent:
         _report_profile(args, tmp, sent, received)
@@ -1006,15 +1014,7 @@ def _run_during_plan(args, mode: str) -> dict:
         node.destroy_node()
         rclpy.try_shutdown()
         for proc, what in ((launcher, 'launcher'), (relay, 'relay')):
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-            try:
-                prc = proc.wait(30)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                prc = proc.wait()
-            if prc not in (0, -signal.SIGINT):
-                print(f'{what} exit code {prc}:\n' + '\n'.join(log[-20:]), file=sys.stderr)
+            if not _stop_child(proc, what, log, 30):
                 res['rc'] = 1
     return res
 

@@ -78,10 +78,7 @@ class ReorientRun:
     def reference_attitude(self) -> np.ndarray | None:
         """R0: the first gauge estimate stamped at or after the start (None before it came)."""
         if self._R0 is None:
-            for ns, q in self.node.att_hist:
-                if ns >= self.t_start_ns:
-                    self._R0 = so3.matrix_from_quat(q)
-                    break
+            self._R0 = self.motion_start_attitude()
         return self._R0
 
     def motion_start_attitude(self) -> np.ndarray | None:
