@@ -160,7 +160,32 @@ def test_an_estimate_off_the_gyro_stops_and_holds(ros_context):
     assert res.result.success and res.result.corrections == 1, res.result.message
 
 
-def test_no_attitude_measurement_is_open_loop_and_says_so(ros_context):
+def test_a_lagging_estimate_is_waited_for(ros_context, monkeypatch):
+    # a gauge node working through a backlog: each estimate comes 2.5 s after its stamp, past
+    # the settle timeout.  The loop judges each motion on the estimate of the motion's end (1,
+    # then 0.05 deg short), not on the latest one to arrive, which is from mid-motion
+    monkeypatch.setattr(reorient_mod, 'SETTLE_TIMEOUT', 1.0)
+    res, bot = _run(ros_context, [1.0 * DEG, 0.05 * DEG], attitude_lag=2.5)
+    r = res.result
+    assert res.status == GoalStatus.STATUS_SUCCEEDED and r.success, r.message
+    assert r.corrections == 1 and len(bot.motions) == 2
+    assert abs(math.degrees(r.final_error) - 0.05) < 1e-3, r.final_error
+
+
+def test_an_estimate_that_stops_mid_motion_stops_the_loop(ros_context, monkeypatch):
+    # the estimate stops in the middle of the first motion: no residual is judged on its
+    # mid-motion value; the loop stops, holds the joints and says why
+    monkeypatch.setattr(reorient_mod, 'ESTIMATE_STALL', 1.0)
+    res, bot = _run(ros_context, [1.0 * DEG, 0.0], attitude_stops=0, hold=True)
+    r = res.result
+    assert _aborted(res) and r.error_code == R.NO_MEASUREMENT, r.message
+    assert 'no gauge/attitude after the motion' in r.message, r.message
+    assert r.corrections == 0 and len(bot.motions) == 1
+    assert bot.holds >= 1
+
+
+def test_no_attitude_measurement_is_open_loop_and_says_so(ros_context, monkeypatch):
+    monkeypatch.setattr(reorient_mod, 'ESTIMATE_STALL', 1.0)
     res, bot = _run(ros_context, [0.0], attitude=False)
     r = res.result
     assert _aborted(res) and not r.success and r.error_code == R.NO_MEASUREMENT

@@ -60,7 +60,9 @@ holds the joints, when a motion leaves a residual larger by ``tolerance`` than b
 estimate's rotation over a motion is more than ``consistency_limit`` deg off the ``imu``
 gyro's (``ESTIMATE_INCONSISTENT``); it ends at ``max_corrections`` corrections or
 ``correction_budget`` s (``GOAL_TOLERANCE_VIOLATED``).  Without ``gauge/attitude`` (nor, for
-``measure: imu``, the gyro) the run is open loop and aborts with ``NO_MEASUREMENT``.
+``measure: imu``, the gyro) the run is open loop and aborts with ``NO_MEASUREMENT``; so does
+a run whose estimate stops before the end of a motion (a gauge node that lags is waited for
+while its stamps advance: a residual is never judged on an estimate from mid-motion).
 ``measure: attitude`` (default) measures the rotation so far (feedback, corrections, result)
 from ``gauge/attitude``: with the gauge node's ``imu_mode: fuse`` that is the IMU-fused
 estimate, which falls back from the URDF's gauge prediction to the gyro where the URDF is off
@@ -854,6 +856,14 @@ class PlannerNode(Node):
                     f'residual {math.degrees(before):.3g} deg'
                 )
                 outcome = await self._move(run, fix)
+            if outcome == 'stale' and stop is None:
+                # no estimate after the motion: the residual is not judged on one from before
+                source = 'imu' if self.measure == 'imu' else 'gauge/attitude'
+                stop = (
+                    Reorient.Result.NO_MEASUREMENT,
+                    f'stopped: no {source} after the motion (the latest is stamped '
+                    f'{run.estimate_lag:.3g} s before its end)',
+                )
             if stop is not None and stop[0] != Reorient.Result.GOAL_TOLERANCE_VIOLATED:
                 self.get_logger().warning(f'reorient: {stop[1]}; holding the joints')
                 self.hold_joints(run)

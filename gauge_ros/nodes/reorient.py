@@ -39,6 +39,12 @@ if TYPE_CHECKING:
 #: nominal end plus ``settle_time`` before a motion that has not settled stops the goal
 SETTLE_TIMEOUT = 10.0
 
+#: s (monotonic) without a newer ``gauge/attitude`` stamp, while the joints are at rest and the
+#: latest estimate is stamped before the end of the motion, after which the motion ends as
+#: ``'stale'``: a gauge node working through a backlog advances its stamps and is waited for;
+#: one that has stopped does not, and no residual is judged on its estimate from mid-motion
+ESTIMATE_STALL = 10.0
+
 
 class ReorientRun:
     """One executing ``reorient`` goal: feedback ticks, the end of the motion, the result.
@@ -66,6 +72,11 @@ class ReorientRun:
             None  # monotonic time the cancel was forwarded to the controllers
         )
         self.corrections = 0
+        # while the joints rest and the estimate lags: its newest stamp, and when it advanced
+        self._att_seen_ns = -1
+        self._att_progress = 0.0
+        #: s the latest estimate is stamped before the end of the motion (a 'stale' end)
+        self.estimate_lag = 0.0
 
     def correction(self, plan: AttitudePlan) -> ReorientRun:
         """The run of correction ``plan``: same goal, reference attitude R0 and target."""
@@ -147,9 +158,11 @@ class ReorientRun:
         ``'unsettled'`` when the joints have not come to rest :data:`SETTLE_TIMEOUT` s past the
         nominal end in the robot's own time, when no joint sample came for
         :data:`SETTLE_TIMEOUT` s (monotonic) after that on the node clock, or at the latest
-        ``3 (T + settle_time) + 60`` s of the node clock.  Joints at rest with an estimate that
-        still lags by then end the motion as ``'done'`` on the latest estimate (a warning).
-        None before."""
+        ``3 (T + settle_time) + 60`` s of the node clock.  Joints at rest with an estimate
+        stamped before that instant: waited for while its stamps advance (a gauge node working
+        through a backlog), ``'stale'`` once they have not for :data:`ESTIMATE_STALL` s
+        (monotonic) or at that latest time; no residual is then judged on an estimate from
+        mid-motion (:attr:`estimate_lag` says by how much it lags).  None before."""
         node, T, mon = self.node, self.duration, self.monitor
         el = node.now_s() - self.t_start
         wait = T + node.settle_time
@@ -163,20 +176,15 @@ class ReorientRun:
             and (cg is None or cg.settled())  # execution=action: the controllers' results too
             and mon.last_ns >= end_ns + settle_ns
         )
-        if at_rest and end_ns is not None and node.last_att_ns >= end_ns + settle_ns:
-            return 'done'
+        if at_rest and end_ns is not None:
+            if self._measured_ns() >= end_ns + settle_ns:
+                return 'done'
+            return self._wait_for_estimate(end_ns + settle_ns, el >= 3 * wait + 60.0)
         robot_el = (mon.last_ns - self.t_start_ns) * 1e-9 if mon.last_ns else 0.0
         stalled = time.monotonic() - mon.last_arrival > SETTLE_TIMEOUT
         late = el >= wait + SETTLE_TIMEOUT
         if not (robot_el >= wait + SETTLE_TIMEOUT or (late and stalled) or el >= 3 * wait + 60.0):
             return None
-        if at_rest and end_ns is not None:
-            lag = (end_ns + settle_ns - node.last_att_ns) * 1e-9
-            node.get_logger().warning(
-                f'reorient: the joints are at rest, but the latest gauge/attitude is stamped '
-                f'{lag:.3g} s before the end of the motion: taken as it is'
-            )
-            return 'done'
         moving = (
             'no joint motion seen'
             if mon.first_move_ns is None
@@ -189,6 +197,36 @@ class ReorientRun:
             f'clock since the goal)'
         )
         return 'unsettled'
+
+    def _measured_ns(self) -> int:
+        """The stamp up to which the rotation is measured: the latest ``gauge/attitude``'s
+        (``measure: imu``: the latest gyro sample's); 0 before any."""
+        gyro = self.node.gyro
+        if gyro is not None:
+            return gyro.last[0] if gyro.last is not None else 0
+        return int(self.node.last_att_ns)
+
+    def _wait_for_estimate(self, end_ns: int, out_of_time: bool) -> str | None:
+        """The joints rest since ``end_ns`` but the latest measurement is stamped before:
+        None (wait) while its stamps advance, ``'stale'`` once they have not for
+        :data:`ESTIMATE_STALL` s or when ``out_of_time``."""
+        node, now, seen = self.node, time.monotonic(), self._measured_ns()
+        if seen > self._att_seen_ns:
+            self._att_seen_ns, self._att_progress = seen, now
+        if now - self._att_progress < ESTIMATE_STALL and not out_of_time:
+            return None
+        self.estimate_lag = (end_ns - seen) * 1e-9 if seen else math.inf
+        source = 'imu' if node.gyro is not None else 'gauge/attitude'
+        node.get_logger().warning(
+            'reorient: the joints are at rest, but '
+            + (
+                f'the latest {source} is stamped {self.estimate_lag:.3g} s before the end '
+                f'of the motion and has not advanced for {now - self._att_progress:.3g} s'
+                if seen
+                else f'no {source} came'
+            )
+        )
+        return 'stale'
 
     # the result --------------------------------------------------------------------------------
     def finish(self, outcome: str | None, result: Any, stop: tuple[int, str] | None = None) -> Any:

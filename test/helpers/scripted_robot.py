@@ -9,7 +9,10 @@ attitude at the first motion's start), turned in proportion to the joint path tr
 true attitude the gyro measures is ``truth_residuals[k]`` short of it (default: the estimate's).
 One-point trajectories (the planner's hold) are recorded in ``holds``.  ``unsettled_after``: from
 that motion on the joints never come to rest (a 0.05 rad/s wobble after the trajectory's end).
-``attitude=False``: no ``gauge/attitude`` at all.  ``namespace``: its topics' (a test's own, so
+``attitude=False``: no ``gauge/attitude`` at all.  ``attitude_lag`` (s): each estimate is
+published that long after its stamp (a gauge node working through a backlog; the joints and
+the gyro come on time).  ``attitude_stops``: no estimate from the middle of that motion on (a
+gauge node that stopped).  ``namespace``: its topics' (a test's own, so
 that nothing else on the domain publishes there).
 """
 
@@ -44,6 +47,8 @@ class ScriptedRobot(Node):
         axis=(1.0, 0.0, 0.0),
         unsettled_after=None,
         attitude=True,
+        attitude_lag=0.0,
+        attitude_stops=None,
         rate=100.0,
         namespace='',
     ):
@@ -56,6 +61,9 @@ class ScriptedRobot(Node):
         self.truth_residuals = list(truth_residuals or residuals)
         self.unsettled_after = unsettled_after
         self.attitude = attitude
+        self.attitude_lag = float(attitude_lag)
+        self.attitude_stops = attitude_stops
+        self._att_queue: list[tuple[float, QuaternionStamped]] = []  # (stamp s, message)
         self.lock = threading.Lock()
         self.motions: list[float] = []  # durations (s) of the trajectories executed
         self.holds = 0
@@ -123,6 +131,8 @@ class ScriptedRobot(Node):
         while self._next <= now:
             self._sample(self._next)
             self._next += self.period
+        while self._att_queue and self._att_queue[0][0] <= now - self.attitude_lag:
+            self.pub_att.publish(self._att_queue.pop(0)[1])
 
     def _sample(self, now: float) -> None:
         with self.lock:
@@ -137,19 +147,23 @@ class ScriptedRobot(Node):
             if self.unsettled_after is not None and k >= self.unsettled_after:
                 v = v + 0.05 * math.sin(7.0 * now)
             est, _ = self._angles_at(now)
+            stopped = self.attitude_stops is not None and (
+                k > self.attitude_stops
+                or (k == self.attitude_stops and now - self._motion_t[0] > 0.5 * self.motions[k])
+            )
             dt = 1e-4
             rate = (self._angles_at(now + dt)[1] - self._angles_at(now - dt)[1]) / (2 * dt)
         ns = int(round(now * 1e9))
         js = JointState(name=self.names, position=self.q.tolist(), velocity=v.tolist())
         ns_to_stamp(ns, js.header.stamp)
         self.pub_js.publish(js)
-        if self.attitude:
+        if self.attitude and not stopped:
             att = QuaternionStamped()
             ns_to_stamp(ns, att.header.stamp)
             c, s = math.cos(est / 2), math.sin(est / 2)
             att.quaternion.w, att.quaternion.x = c, s * self.axis[0]
             att.quaternion.y, att.quaternion.z = s * self.axis[1], s * self.axis[2]
-            self.pub_att.publish(att)
+            self._att_queue.append((now, att))
         imu = Imu()
         ns_to_stamp(ns, imu.header.stamp)
         w = rate * self.axis
