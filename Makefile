@@ -10,10 +10,10 @@ PY     := $(VENV)/bin/python
 PIP    := $(VENV)/bin/pip
 ROBOT  ?= falling_cat
 PYTEST_ARGS ?=
-# make test: pytest-xdist workers (each its own ROS domain, test/conftest.py); 0 = one process.
-# One process by default: on 2 cores, two workers let two real-time ROS tests run at once, and
-# three of them (planner service/action, tumbling IMU) then miss their real-time bounds.
-TEST_WORKERS ?= 0
+# make test: two lanes side by side (test/lanes.py): the tests that start ROS nodes one after
+# another, as one process runs them (two real-time ROS tests at once on 2 cores miss their
+# bounds), beside the other tests at nice 10.  TEST_LANES=1: the whole suite in one process.
+TEST_LANES ?= 2
 
 INTERFACE_SRC := $(wildcard gauge_ros_interfaces/msg/*.msg gauge_ros_interfaces/srv/*.srv \
                    gauge_ros_interfaces/action/*.action) gauge_ros_interfaces/CMakeLists.txt \
@@ -56,7 +56,11 @@ $(VENV)/.stamp-gauge-ros: $(VENV)/.stamp-interfaces setup.py setup.cfg
 	@touch $@
 
 test: venv
-	$(PY) -m pytest test -n $(TEST_WORKERS) --dist worksteal $(PYTEST_ARGS)
+ifeq ($(TEST_LANES),1)
+	$(PY) -m pytest test $(PYTEST_ARGS)
+else
+	$(PY) test/lanes.py $(PYTEST_ARGS)
+endif
 
 # Configuration: pyproject.toml ([tool.ruff], [tool.mypy]: files and strictness per package).
 lint: venv

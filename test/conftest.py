@@ -68,10 +68,33 @@ def pytest_unconfigure(config):
         pass
 
 
+def pytest_addoption(parser):
+    parser.addoption(
+        '--lane',
+        choices=('ros', 'cpu'),
+        default=None,
+        help='run only the tests that start ROS nodes (ros) or only the others (cpu); '
+        'test/lanes.py runs both lanes side by side',
+    )
+
+
+def in_ros_lane(item):
+    """The test starts ROS nodes: marked ``ros``, or it takes the ``ros_context`` fixture."""
+    return item.get_closest_marker('ros') is not None or 'ros_context' in getattr(
+        item, 'fixturenames', ()
+    )
+
+
 def pytest_collection_modifyitems(session, config, items):
-    """Run the tests marked ``slow`` first (stable order otherwise): under pytest-xdist
-    (``make test`` runs two workers) the long real-time ROS tests then start at once, side by
-    side, instead of ending the run alone on one worker."""
+    """``--lane``: keep the tests of that lane only (test/lanes.py); then the tests marked
+    ``slow`` first (stable order otherwise)."""
+    lane = config.getoption('lane')
+    if lane is not None:
+        keep = [it for it in items if in_ros_lane(it) == (lane == 'ros')]
+        dropped = [it for it in items if in_ros_lane(it) != (lane == 'ros')]
+        if dropped:
+            config.hook.pytest_deselected(items=dropped)
+        items[:] = keep
     items.sort(key=lambda item: item.get_closest_marker('slow') is None)
 
 
