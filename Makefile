@@ -10,10 +10,11 @@ PY     := $(VENV)/bin/python
 PIP    := $(VENV)/bin/pip
 ROBOT  ?= falling_cat
 PYTEST_ARGS ?=
-# make test: two lanes side by side (test/lanes.py): the tests that start ROS nodes one after
-# another, as one process runs them (two real-time ROS tests at once on 2 cores miss their
-# bounds), beside the other tests at nice 10.  TEST_LANES=1: the whole suite in one process.
-TEST_LANES ?= 2
+# make test: the whole suite in one process (TEST_LANES=1, the default).  TEST_LANES=2: two
+# lanes side by side (test/lanes.py), the tests that start ROS nodes one after another beside
+# the others under SCHED_IDLE: 9 min instead of 15 on 2 cores, but real-time ROS tests still
+# miss there (a clean clone: 2 of 796 tests, "the motion did not settle"), so not the default.
+TEST_LANES ?= 1
 
 INTERFACE_SRC := $(wildcard gauge_ros_interfaces/msg/*.msg gauge_ros_interfaces/srv/*.srv \
                    gauge_ros_interfaces/action/*.action) gauge_ros_interfaces/CMakeLists.txt \

@@ -1,4 +1,4 @@
-"""``make test``: the suite in two lanes side by side, one pytest process each.
+"""``make test TEST_LANES=2``: the suite in two lanes side by side, one pytest process each.
 
 * ``--lane ros``: the tests that start ROS nodes (test/conftest.py ``in_ros_lane``), one after
   another at the normal priority, as one process runs them.  Most run a simulator or a robot
