@@ -85,11 +85,13 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from action_msgs.msg import GoalStatusArray
 from control_msgs.action import FollowJointTrajectory
 from geometry_msgs.msg import Quaternion, QuaternionStamped
 from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
 from rclpy.action.server import ServerGoalHandle
 from rclpy.node import Node
+from rclpy.qos import qos_profile_action_status_default
 from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
 from rclpy.task import Future
@@ -420,6 +422,7 @@ class PlannerNode(Node):
         if sum(1 for j in self.controllers.values() if not j) > 1:
             raise GaugeRosError('controller_joints: at most one controller may leave them empty')
         self._fjt_clients: dict[str, ActionClient] = {}
+        self._fjt_status: dict[str, dict[bytes, int]] = {}  # controller -> goal id -> status
         p = declare_table(self, CORRECTION_PARAMS)
         self._set_tolerance(p['tolerance'])
 
@@ -436,12 +439,33 @@ class PlannerNode(Node):
         return {c: (list(js) if js else rest) for c, js in self.controllers.items()}
 
     def fjt_client(self, controller: str) -> ActionClient:
-        """The FollowJointTrajectory client of ``controller`` (made on first use)."""
+        """The FollowJointTrajectory client of ``controller`` (made on first use), and a
+        subscription to its action's status topic (:meth:`fjt_goal_status`)."""
         cli = self._fjt_clients.get(controller)
         if cli is None:
-            cli = ActionClient(self, FollowJointTrajectory, f'{controller}/follow_joint_trajectory')
+            name = f'{controller}/follow_joint_trajectory'
+            cli = ActionClient(self, FollowJointTrajectory, name)
             self._fjt_clients[controller] = cli
+            self._fjt_status[controller] = {}
+            self.create_subscription(
+                GoalStatusArray,
+                f'{name}/_action/status',
+                lambda msg, c=controller: self._on_fjt_status(c, msg),
+                qos_profile_action_status_default,
+            )
         return cli
+
+    def _on_fjt_status(self, controller: str, msg: GoalStatusArray) -> None:
+        table = self._fjt_status[controller]
+        for st in msg.status_list:
+            table[bytes(st.goal_info.goal_id.uuid)] = int(st.status)
+
+    def fjt_goal_status(self, controller: str, goal_id: bytes) -> int | None:
+        """The status (action_msgs/GoalStatus) that ``controller``'s action server last
+        published for the goal ``goal_id`` (16 bytes), or None before any.  The status topic is
+        how a goal whose goal or result response was lost (DDS drops a response until the
+        response reader has matched) is still seen to end."""
+        return self._fjt_status.get(controller, {}).get(goal_id)
 
     def send_trajectory(self, traj: JointTrajectory) -> ControllerGoals | None:
         """Execute ``traj`` as ``execution`` says: publish it (-> None) or send one

@@ -14,6 +14,7 @@ from __future__ import annotations
 import bisect
 import functools
 import math
+import os
 import time
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
@@ -24,6 +25,7 @@ from control_msgs.action import FollowJointTrajectory
 from rclpy.action.client import ClientGoalHandle
 from rclpy.action.server import ServerGoalHandle
 from rclpy.task import Future
+from unique_identifier_msgs.msg import UUID
 
 from gauge_ros.gauge import so3
 from gauge_ros.nodes.convert import trajectory_goals, wxyz_to_quat_msg
@@ -328,7 +330,13 @@ class GyroRotation:
 class ControllerGoals:
     """One FollowJointTrajectory goal per controller for one trajectory (as MoveIt sends a
     plan): sent at once, results collected by callback.  ``failure()``: (error_code, one-line
-    message) of the first controller that rejected or failed its goal, else None."""
+    message) of the first controller that rejected or failed its goal, else None.
+
+    Each goal carries an id made here, so that the action's status topic
+    (:meth:`PlannerNode.fjt_goal_status`) also tells when it has ended: DDS drops a service
+    response until its reader has matched, and a goal whose goal or result response was lost
+    so would otherwise never be seen to settle (seen under load: the plan executed, the
+    motion "did not settle")."""
 
     def __init__(self, node: PlannerNode, traj: JointTrajectory) -> None:
         self.node = node
@@ -344,13 +352,18 @@ class ControllerGoals:
             effort=node.send_effort,
         )
         self.n_goals = len(goals)
+        self.goal_ids: dict[str, bytes] = {}
+        self.rejected: set[str] = set()
         for c, g in goals.items():
-            fut = node.fjt_client(c).send_goal_async(g)
+            uid = UUID(uuid=list(os.urandom(16)))
+            self.goal_ids[c] = bytes(uid.uuid)
+            fut = node.fjt_client(c).send_goal_async(g, goal_uuid=uid)
             fut.add_done_callback(functools.partial(self._on_response, c))
 
     def _on_response(self, controller: str, fut: Future) -> None:
         gh = fut.result()
         if gh is None or not gh.accepted:
+            self.rejected.add(controller)
             self._fail(
                 FollowJointTrajectory.Result.INVALID_GOAL,
                 f'controller {controller} rejected the goal',
@@ -380,9 +393,12 @@ class ControllerGoals:
         return self._failure
 
     def settled(self) -> bool:
-        """Every goal was answered and every accepted one has its result."""
-        return len(self.handles) + (self._failure is not None) >= self.n_goals and all(
-            c in self.results for c in self.handles
+        """Every goal was rejected, has its result, or has ended by the status topic
+        (succeeded or canceled; an abort waits for its result and error code)."""
+        ended = (GoalStatus.STATUS_SUCCEEDED, GoalStatus.STATUS_CANCELED)
+        return all(
+            c in self.results or c in self.rejected or self.node.fjt_goal_status(c, uid) in ended
+            for c, uid in self.goal_ids.items()
         )
 
     def cancel(self) -> None:
