@@ -233,12 +233,19 @@ def test_remapped_joint_states_work(ros_context):
         # killed on this domain stays listed until its lease ends)
         readers = {i.node_name for i in node.get_subscriptions_info_by_topic('/joint_states')}
         assert not readers & {'gauge', 'shape_estimator'}, readers
-        # best effort: what goes out before the nodes' readers have matched this writer is lost,
-        # so a first sample is sent until its attitude comes back (a repeat is counted and
-        # ignored by the nodes), then the twenty
-        m0 = js(['spine_pitch', 'spine_yaw'], [0.0, 0.0], [0.2, 0.0], t=0.9)
-        s0 = stamp_to_ns(m0.header.stamp)
-        assert probe.wait(lambda: pub.publish(m0) or s0 in probe.attitude, 30), proc.output()
+        # best effort: what goes out before the nodes' readers (and this probe's reader of
+        # their attitude) have matched is lost, so first samples are sent, each with a new
+        # stamp (a repeated stamp is refused, and would never come back), until the attitude
+        # of one comes back; then the twenty
+        sent = []
+
+        def first_sample_back():
+            m0 = js(['spine_pitch', 'spine_yaw'], [0.0, 0.0], [0.2, 0.0], t=0.5 + 1e-5 * len(sent))
+            sent.append(stamp_to_ns(m0.header.stamp))
+            pub.publish(m0)
+            return any(s in probe.attitude for s in sent)
+
+        assert probe.wait(first_sample_back, 30), proc.output()
         stamps = []
         for k in range(20):
             m = js(['spine_pitch', 'spine_yaw'], [0.02 * k, 0.0], [0.2, 0.0], t=1.0 + 0.01 * k)
