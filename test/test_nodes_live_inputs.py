@@ -126,8 +126,10 @@ def test_best_effort_and_reliable_publishers_are_answered(ros_context, reliabili
     pub_js = probe.node.create_publisher(JointState, 'joint_states', qos)
     pub_imu = probe.node.create_publisher(Imu, 'imu', qos)
     try:
+        # at least: the readers of the previous case's nodes may still be listed on the domain
+        # until discovery drops them (a clean clone saw 3 and 2); the answers below are the test
         assert probe.wait(
-            lambda: pub_js.get_subscription_count() == 2 and pub_imu.get_subscription_count() == 1,
+            lambda: pub_js.get_subscription_count() >= 2 and pub_imu.get_subscription_count() >= 1,
             timeout=10,
         ), (pub_js.get_subscription_count(), pub_imu.get_subscription_count())
         assert probe.wait(lambda: all(n.models.model is not None for n in nodes.nodes))
