@@ -24,6 +24,29 @@ from gauge_ros_interfaces.action import Reorient
 pytestmark = pytest.mark.ros
 
 
+def _roll_result(probe, planner, duration, timeout, warm_up=False):
+    """A ``reorient`` goal of 10 deg about x in ``duration`` s, sent once ``planner`` has its
+    model and joint states (``warm_up``: after :func:`warm_up_planner`); its result, within
+    ``timeout`` s."""
+    ac = ActionClient(probe.node, Reorient, 'reorient')
+    assert ac.wait_for_server(timeout_sec=20)
+    assert probe.wait(lambda: planner.model is not None, timeout=20)
+    assert probe.wait(lambda: planner._latest_js() is not None, timeout=20)
+    if warm_up:
+        warm_up_planner(probe, action_client=ac)
+    goal = Reorient.Goal(duration=duration, return_to_start=True)
+    goal.target_rotation = wxyz_to_quat_msg(
+        so3.quat_from_matrix(so3.rotation_about([1, 0, 0], math.radians(10.0)))
+    )
+    fut = ac.send_goal_async(goal)
+    assert probe.wait(fut.done, timeout=20)
+    gh = fut.result()
+    assert gh.accepted
+    rf = gh.get_result_async()
+    assert probe.wait(rf.done, timeout=timeout)
+    return rf.result().result
+
+
 def test_controller_error_code_reaches_the_reorient_result(ros_context):
     sim = SimNode(
         context=ros_context,
@@ -51,21 +74,7 @@ def test_controller_error_code_reaches_the_reorient_result(ros_context):
     probe = Observer(ros_context, name='fjt_planner_client', diagnostics=False)
     spin = BackgroundSpin(ex)
     try:
-        ac = ActionClient(probe.node, Reorient, 'reorient')
-        assert ac.wait_for_server(timeout_sec=20)
-        assert probe.wait(lambda: planner.model is not None, timeout=20)
-        assert probe.wait(lambda: planner._latest_js() is not None, timeout=20)
-        goal = Reorient.Goal(duration=3.0, return_to_start=True)
-        goal.target_rotation = wxyz_to_quat_msg(
-            so3.quat_from_matrix(so3.rotation_about([1, 0, 0], math.radians(10.0)))
-        )
-        fut = ac.send_goal_async(goal)
-        assert probe.wait(fut.done, timeout=20)
-        gh = fut.result()
-        assert gh.accepted
-        rf = gh.get_result_async()
-        assert probe.wait(rf.done, timeout=40)
-        result = rf.result().result
+        result = _roll_result(probe, planner, duration=3.0, timeout=40)
         print(f'misconfigured controller: {result.message}')
         assert not result.success
         assert result.error_code == FJT.Result.INVALID_JOINTS
@@ -120,22 +129,7 @@ def test_a_lost_response_is_seen_ending_on_the_status_topic(ros_context, monkeyp
     spins = [BackgroundSpin(ex) for ex in executors]
     probe = Observer(ros_context, name='fjt_lost_client', diagnostics=False)
     try:
-        ac = ActionClient(probe.node, Reorient, 'reorient')
-        assert ac.wait_for_server(timeout_sec=20)
-        assert probe.wait(lambda: planner.model is not None, timeout=20)
-        assert probe.wait(lambda: planner._latest_js() is not None, timeout=20)
-        warm_up_planner(probe, action_client=ac)
-        goal = Reorient.Goal(duration=2.0, return_to_start=True)
-        goal.target_rotation = wxyz_to_quat_msg(
-            so3.quat_from_matrix(so3.rotation_about([1, 0, 0], math.radians(10.0)))
-        )
-        fut = ac.send_goal_async(goal)
-        assert probe.wait(fut.done, timeout=20)
-        gh = fut.result()
-        assert gh.accepted
-        rf = gh.get_result_async()
-        assert probe.wait(rf.done, timeout=60)
-        result = rf.result().result
+        result = _roll_result(probe, planner, duration=2.0, timeout=60, warm_up=True)
         print(f'lost {lost}: {result.message}')
         assert dropped == ['spine_controller']
         assert result.error_code != Reorient.Result.MOTION_NOT_SETTLED, result.message

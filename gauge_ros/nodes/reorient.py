@@ -351,7 +351,6 @@ class ControllerGoals:
             node.goal_time_tolerance,
             effort=node.send_effort,
         )
-        self.n_goals = len(goals)
         self.goal_ids: dict[str, bytes] = {}
         self.rejected: set[str] = set()
         for c, g in goals.items():
