@@ -22,7 +22,7 @@ INTERFACE_SRC := $(wildcard gauge_ros_interfaces/msg/*.msg gauge_ros_interfaces/
 
 # Upstream interface packages that have no PyPI wheel (interfaces/<pkg>/README.md): built from
 # their exact kilted definitions into .venv only, one stamp each; colcon skips them.
-UPSTREAM_IFACES := tf2_msgs control_msgs
+UPSTREAM_IFACES := tf2_msgs control_msgs rosbag2_interfaces
 upstream_iface_src = $(wildcard interfaces/$(1)/msg/*.msg interfaces/$(1)/srv/*.srv \
                        interfaces/$(1)/action/*.action) interfaces/$(1)/CMakeLists.txt \
                        interfaces/$(1)/package.xml interfaces/$(1)/pyproject.toml \
@@ -51,6 +51,7 @@ $(VENV)/.stamp-iface-%: $(VENV)/.stamp-deps $$(call upstream_iface_src,$$*)
 # one pip at a time in the venv, also under make -j (order only: no rebuild when another changes)
 $(VENV)/.stamp-iface-tf2_msgs: | $(VENV)/.stamp-gauge-ros
 $(VENV)/.stamp-iface-control_msgs: | $(VENV)/.stamp-iface-tf2_msgs
+$(VENV)/.stamp-iface-rosbag2_interfaces: | $(VENV)/.stamp-iface-control_msgs
 
 $(VENV)/.stamp-gauge-ros: $(VENV)/.stamp-interfaces setup.py setup.cfg
 	$(PIP) install --quiet --disable-pip-version-check --no-deps -e .

@@ -1,6 +1,7 @@
 """Upstream interface packages without a PyPI wheel, built into the venv from their exact
 ROS 2 kilted definitions (interfaces/tf2_msgs: ros2/geometry2 0.41.7; interfaces/control_msgs:
-ros-controls/control_msgs 6.10.0; see their README.md), checked as follows.
+ros-controls/control_msgs 6.10.0; interfaces/rosbag2_interfaces: ros2/rosbag2 0.32.0; see their
+README.md), checked as follows.
 
 * the copies are the upstream files, byte for byte (git blob SHA-1 of upstream's tree), all of
   them are generated, and the generated share/ copies are the same bytes;
@@ -8,7 +9,8 @@ ros-controls/control_msgs 6.10.0; see their README.md), checked as follows.
   independent reader (rosbags) with the upstream definitions;
 * the type hashes (RIHS01) that rosidl generated are those an independent implementation
   (rosbags) computes from the upstream text, those rclpy reports on the graph, and, for
-  tf2_msgs/msg/TFMessage, the hash real kilted/jazzy systems report;
+  tf2_msgs/msg/TFMessage, the hash real kilted/jazzy systems report (for
+  rosbag2_interfaces: rosbags' own kilted WriteSplitEvent and a ROS build's IsPaused);
 * a TFMessage and a FollowJointTrajectory goal cross processes (a child process with the same
   venv interpreter publishes /tf-like data and serves the action);
 * colcon does not pick the packages up (COLCON_IGNORE), and would without it.
@@ -46,7 +48,7 @@ from trajectory_msgs.msg import JointTrajectoryPoint
 ROOT = Path(__file__).resolve().parents[1]
 IFACES = ROOT / 'interfaces'
 SHARE = Path(sys.prefix) / 'share'
-PACKAGES = ('tf2_msgs', 'control_msgs')
+PACKAGES = ('tf2_msgs', 'control_msgs', 'rosbag2_interfaces')
 KINDS = ('msg', 'srv', 'action')
 ACTION_PARTS = ['_Goal', '_Result', '_Feedback']
 
@@ -60,6 +62,19 @@ TF_MESSAGE_HASH = 'RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe
 FOLLOW_JOINT_TRAJECTORY_HASH = (
     'RIHS01_ff29901b2693f5deb847e96084a1c2cdb26e70b7c847be21859b70a55fb29cf0'
 )
+# rosbag2_interfaces 0.32.0: rosbags ships kilted's WriteSplitEvent (its own definition text);
+# the IsPaused hash is the one rosidl_generator_c wrote into a ROS 2 build's
+# is_paused__description.c (a public build tree).  Rolling's (0.33) SplitBagfile has fields
+# and so another hash (a public build of it: RIHS01_d2ffa105...).
+WRITE_SPLIT_EVENT_HASH = 'RIHS01_4a50733d58c48fe31919ae8c8516beda7326d70c8e99aee98af3fdfd44ec5ae6'
+IS_PAUSED_HASH = 'RIHS01_c4d007c4a9ca1a76729d96b81c20db85b88b454eee371c0d8afe3aa31b899a40'
+VERSIONS = {'tf2_msgs': '0.41.7', 'control_msgs': '6.10.0', 'rosbag2_interfaces': '0.32.0'}
+# Python types per package: msg, srv Request/Response, action Goal/Result/Feedback
+ROUND_TRIPS = {
+    'tf2_msgs': 2 + 2 + 3,
+    'control_msgs': 39 + 2 * 3 + 3 * 8,
+    'rosbag2_interfaces': 2 + 2 * 13,
+}
 
 
 def _interface_files(folder: Path) -> set[str]:
@@ -122,7 +137,7 @@ def test_every_upstream_interface_is_generated_and_installed_unchanged(pkg):
 @pytest.mark.parametrize('pkg', PACKAGES)
 def test_package_xml_is_upstreams_name_and_version(pkg):
     root = ET.parse(IFACES / pkg / 'package.xml').getroot()
-    version = {'tf2_msgs': '0.41.7', 'control_msgs': '6.10.0'}[pkg]
+    version = VERSIONS[pkg]
     assert root.findtext('name') == pkg
     assert root.findtext('version') == version
     assert root.findtext('export/build_type') == 'ament_cmake'
@@ -183,7 +198,7 @@ def test_type_hashes_equal_an_independent_rihs01_of_the_upstream_text(pkg):
     computes from the upstream definitions: messages, service requests/responses, action
     goals, results, feedback and feedback messages (what goes on the wire)."""
     store, names = _upstream_typestore(pkg)
-    assert len(names) == {'tf2_msgs': 8, 'control_msgs': 77}[pkg]
+    assert len(names) == {'tf2_msgs': 8, 'control_msgs': 77, 'rosbag2_interfaces': 28}[pkg]
     for name in names:
         _, kind, stem = name.split('/')
         generated = _type_hashes(pkg, kind, stem if kind == 'msg' else stem.split('_')[0])
@@ -201,6 +216,23 @@ def test_tf_message_hash_is_the_one_ros_reports():
     for dep in ('JointTolerance', 'JointComponentTolerance'):
         name = f'control_msgs/msg/{dep}'
         assert action[name] == _type_hashes('control_msgs', 'msg', dep)[name]
+
+
+def test_rosbag2_interfaces_hashes_are_kilted_ones():
+    """WriteSplitEvent as rosbags' kilted typestore has it (its own copy of the definition),
+    IsPaused as a ROS 2 build generated it, and the recorder's Pause, Resume and SplitBagfile
+    have empty requests and responses, as in kilted (rolling's Resume and SplitBagfile do not)."""
+    name = 'rosbag2_interfaces/msg/WriteSplitEvent'
+    generated = _type_hashes('rosbag2_interfaces', 'msg', 'WriteSplitEvent')[name]
+    assert generated == get_typestore(Stores.ROS2_KILTED).hash_rihs01(name)
+    assert generated == WRITE_SPLIT_EVENT_HASH
+    srv = 'rosbag2_interfaces/srv/IsPaused'
+    assert _type_hashes('rosbag2_interfaces', 'srv', 'IsPaused')[srv] == IS_PAUSED_HASH
+    srvs = importlib.import_module('rosbag2_interfaces.srv')
+    for stem in ('Pause', 'Resume', 'SplitBagfile'):
+        cls = getattr(srvs, stem)
+        assert cls.Request.get_fields_and_field_types() == {}, stem
+        assert cls.Response.get_fields_and_field_types() == {}, stem
 
 
 # ---------------------------------------------------------------------------------------------
@@ -291,7 +323,7 @@ def test_every_type_imports_and_round_trips(pkg):
             value = typ()
             assert deserialize_message(serialize_message(value), typ) == value, (rel, part)
             checked += 1
-    assert checked == {'tf2_msgs': 2 + 2 + 3, 'control_msgs': 39 + 2 * 3 + 3 * 8}[pkg]
+    assert checked == ROUND_TRIPS[pkg]
 
 
 # ---------------------------------------------------------------------------------------------
