@@ -22,6 +22,7 @@
   <exec_depend>action_msgs</exec_depend>
   <exec_depend>unique_identifier_msgs</exec_depend>
   <exec_depend>tf2_msgs</exec_depend>
+  <exec_depend>rosbag2_interfaces</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>gauge_ros_interfaces</exec_depend>
   <!-- ros2 launch gauge_ros sim.launch.py / estimator.launch.py (not needed by gauge-ros launch) -->

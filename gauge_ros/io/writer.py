@@ -6,12 +6,15 @@ type, encoding ``ros2msg`` with the full dependency text; ``cdr`` messages; chan
 ``metadata.yaml`` version 9.  Messages go into zstd chunks; a chunk is closed and the file
 flushed at least every ``flush_interval`` seconds, so after a SIGKILL everything older than
 that is in the file (the reader recovers an MCAP without summary).  Files are split when they
-exceed ``max_bag_size`` bytes or ``max_bag_duration`` seconds of log time (0 = no limit).
+exceed ``max_bag_size`` bytes or ``max_bag_duration`` seconds of log time (0 = no limit), or on
+:meth:`BagWriter.split`; ``on_split(closed, opened)`` is called after each split and, with
+``opened=None``, after :meth:`BagWriter.close` (rosbag2's write-split event).
 """
 
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from time import monotonic as _monotonic
@@ -92,6 +95,8 @@ class BagWriter:
         self._file: _File | None = None
         self._last_flush = _monotonic()
         self._closed = False
+        #: called with (closed file, next file) after a split and (last file, None) after close
+        self.on_split: Callable[[Path, Path | None], None] | None = None
         self._open_file()
 
     # ---------------------------------------------------------------- files
@@ -139,10 +144,10 @@ class BagWriter:
         )
         f.channel_ids[info.name] = cid
 
-    def _finish_file(self) -> None:
+    def _finish_file(self) -> Path | None:
         f, self._file = self._file, None
         if f is None:
-            return
+            return None
         info = md.FileInfo(
             path=f.path.name,
             starting_time_ns=f.start_ns or 0,
@@ -159,11 +164,16 @@ class BagWriter:
         finally:
             f.stream.close()
         self.files.append(info)
+        return f.path
 
     def split(self) -> None:
         """Close the current file and continue in the next ``<name>_<i>.mcap``."""
-        self._finish_file()
+        if self._closed:
+            raise BagError('bag writer is closed')
+        closed = self._finish_file()
         self._open_file()
+        if closed is not None and self.on_split is not None:
+            self.on_split(closed, self._current.path)
 
     # ---------------------------------------------------------------- topics
     def add_topic(
@@ -298,8 +308,10 @@ class BagWriter:
         if self._closed:
             return self.path
         self._closed = True
-        self._finish_file()
+        closed = self._finish_file()
         md.write_metadata(self.path, self._metadata())
+        if closed is not None and self.on_split is not None:
+            self.on_split(closed, None)
         return self.path
 
     def __enter__(self) -> BagWriter:

@@ -8,6 +8,8 @@ if every publisher is reliable, transient_local if every publisher is, so a latc
 The offered profiles go to the bag (channel metadata and metadata.yaml).  The bag is closed
 properly -- MCAP summary and ``metadata.yaml`` -- when the node is destroyed, on SIGINT and on
 SIGTERM; while it runs, chunks are flushed every ~0.5 s so a SIGKILL loses at most that much.
+rosbag2's recorder services -- ``~/pause``, ``~/resume``, ``~/is_paused``, ``~/split_bagfile``
+-- and its ``events/write_split`` topic come from :mod:`gauge_ros.nodes.recorder_services`.
 
 Parameters:
   bag_path (string, '' = ``bags/gauge_ros_<YYYY_MM_DD-HH_MM_SS>``), topics (string list,
@@ -43,6 +45,7 @@ from gauge_ros.io.serde import message_class
 from gauge_ros.io.writer import BagWriter
 from gauge_ros.nodes.diagnostics import Diagnostics
 from gauge_ros.nodes.params import ParamSpec, declare_table
+from gauge_ros.nodes.recorder_services import RecorderServices
 from gauge_ros.rosenv import ensure_local_discovery
 
 
@@ -115,6 +118,7 @@ class LoggerNode(Node):
             custom_data={'recorder': 'gauge_ros logger'},
         )
         self.bag_path = str(self.writer.path)
+        self.recorder = RecorderServices(self, self.writer, self._lock)
         self.diagnostics = Diagnostics(self, hardware_id='logger')
         self.diagnostics.set('bag_path', self.bag_path)
         self._subs: dict[str, Subscription] = {}
@@ -225,6 +229,9 @@ class LoggerNode(Node):
 
     # ------------------------------------------------------------------ recording
     def _record(self, name: str, data: bytes, info: Any) -> None:
+        if self.recorder.paused:
+            self.recorder.not_written += 1
+            return
         now = self._now()
         pub: int | None = None
         if info is not None:
@@ -250,6 +257,8 @@ class LoggerNode(Node):
                 except Exception as exc:
                     self.diagnostics.bad('flush_failed', one_line(exc))
         self.diagnostics.set('messages_recorded', self.writer.message_count)
+        self.diagnostics.set('paused', self.recorder.paused)
+        self.diagnostics.set('messages_not_written_paused', self.recorder.not_written)
 
     @property
     def message_counts(self) -> dict[str, int]:
