@@ -182,7 +182,7 @@ def test_split_keeps_every_message_once_and_replays_as_one(ros_context, tmp_path
     rig.spin_until(_matched(js), 'the logger to subscribe')
     rig.spin_until(_matched(rd), 'the logger to take robot_description')
     rig.wait_taken(1)
-    split_pub = rig.logger.recorder._event_pub
+    split_pub = rig.logger.recorder.event_publisher
     rig.spin_until(lambda: split_pub.get_subscription_count() > 0, 'the event subscription')
 
     for k in range(first_part):

@@ -57,7 +57,8 @@ class RecorderServices:
         self._paused = False
         #: messages that arrived while paused (counted by the node, not written)
         self.not_written = 0
-        self._event_pub = node.create_publisher(WriteSplitEvent, WRITE_SPLIT_TOPIC, 1)
+        #: the ``events/write_split`` publisher (WriteSplitEvent, depth 1 as rosbag2)
+        self.event_publisher = node.create_publisher(WriteSplitEvent, WRITE_SPLIT_TOPIC, 1)
         writer.on_split = self._publish_split
         self.services = [
             node.create_service(Pause, '~/pause', self._on_pause),
@@ -129,7 +130,7 @@ class RecorderServices:
         )
         try:
             if self._node.context.ok():
-                self._event_pub.publish(msg)
+                self.event_publisher.publish(msg)
         except Exception as exc:  # as rosbag2: a failed event is logged, recording goes on
             self._node.get_logger().error(
                 f"Failed to publish message on '{WRITE_SPLIT_TOPIC}' topic: {one_line(exc)}"
