@@ -299,6 +299,30 @@ def test_split_by_size_and_duration(tmp_path):
         assert r.message_count == 2001
 
 
+def test_on_split_reports_every_split_and_the_close(tmp_path):
+    """``on_split(closed, opened)`` after a split by duration and one asked for, then
+    ``(last, None)`` at close (rosbag2's write-split events); a closed writer refuses to split."""
+    bag = tmp_path / 'ev'
+    events = []
+    with BagWriter(bag, max_bag_duration=0.5) as w:
+        w.on_split = lambda closed, opened: events.append((closed, opened))
+        w.add_topic('/chatter', 'std_msgs/msg/String')
+        for i in range(8):  # 0.2 s apart: a new file at 0.6 s
+            w.write_message('/chatter', String(data=str(i)), 1_000_000_000 + i * 200_000_000)
+            if i == 4:
+                w.split()
+    f = [bag / f'ev_{i}.mcap' for i in range(3)]
+    assert events == [(f[0], f[1]), (f[1], f[2]), (f[2], None)]
+    with pytest.raises(BagError, match='closed'):
+        w.split()
+    with Reader(bag) as r:
+        assert [deserialize(raw, c.msgtype).data for c, _, raw in r.messages()] == [
+            str(i) for i in range(8)
+        ]
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert [x['message_count'] for x in info['files']] == [3, 2, 3]
+
+
 WRITER_N = 2500
 """Messages the child writes, one per millisecond of the writer's (driven) clock."""
 
