@@ -214,7 +214,9 @@ def test_link_corrections_reduce_residual(panda):
     assert fit.residual_after < 1.5 * floor  # the corrections explain the data to the noise
     xml = urdf_with_link_corrections(nominal, fit)
     corrected = FreeFloatingModel.from_urdf_string(xml)
-    assert momentum_residual(corrected, data) < fit.residual_before / 3
+    # the written URDF, with the gyro bias fitted beside it, explains the same data
+    fitted_bias = CalibrationData(rec.t, rec.q, rec.qdot, gyro, gyro_bias=fit.gyro_bias[0])
+    assert momentum_residual(corrected, fitted_bias) < fit.residual_before / 3
     FreeFloatingSim(xml).step(5)  # physical inertias: MuJoCo compiles it
     rec2, _ = simulate(true_xml, arm, seed=7, T=3.0)
     Rt = rec2.rotations()

@@ -83,6 +83,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
+VELOCITY_WINDOW, VELOCITY_ORDER = 9, 4
+"""The centred polynomial fit of joint velocities from positions (a bag without velocities)."""
+
+
 def _imu_series(reader: BagReader, topic: str) -> tuple[np.ndarray, np.ndarray, str]:
     from gauge_ros.io.serde import deserialize  # noqa: PLC0415 - CLI start-up: loaded when run
 
@@ -133,8 +137,8 @@ def _run_data(
         raise BadInputError(f'{path}: only {ti.size} usable IMU samples on {it}')
     t = (js.stamp_ns - js.stamp_ns[0]) * 1e-9
     q, qdot = js.q, js.qdot
-    if qdot is None:
-        q, qdot = polynomial_velocity(t, js.q)
+    if qdot is None:  # order 4: an order-2 fit's q''' h^2 bias moves the payload's CoM by cm
+        q, qdot = polynomial_velocity(t, js.q, window=VELOCITY_WINDOW, order=VELOCITY_ORDER)
     tim = (ti - js.stamp_ns[0]) * 1e-9
     inside = (t >= tim[0]) & (t <= tim[-1])
     if inside.sum() < 20:

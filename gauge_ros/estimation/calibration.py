@@ -209,6 +209,7 @@ def _solve(
     equality: tuple[FloatArray, float] | None = None,
     extra: FloatArray | None = None,
     rounds: int = 12,
+    prior_rows: tuple[FloatArray, FloatArray] | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Least squares for x = (selected params, extra, L per run): R_k (k_0 - c x P) = L_run(k)
     at every sample, c re-evaluated from the current x.  ``cols``: (group, param index) pairs;
@@ -216,7 +217,8 @@ def _solve(
     params to 0; ``equality`` (row (p,), value): one linear constraint on the params, held by
     a heavily weighted row (the total mass: momentum alone fixes the parameters only up to a
     common scale); ``extra`` (N, 3, E): more columns, after the params and before the L's (the
-    gyro-bias corrections).  Returns (x, cov, residuals (N, 3))."""
+    gyro-bias corrections); ``prior_rows`` (G (k, p), g (k,)): more prior residuals ``G th - g``
+    (a linearised nonlinear prior).  Returns (x, cov, residuals (N, 3))."""
     N = s.R.shape[0]
     p = len(cols)
     run_ = np.zeros(N, dtype=np.intp) if run is None else run
@@ -247,6 +249,11 @@ def _solve(
         C = so3.hat(c)
         A[:, :, :p] = np.einsum('nij,njk->nik', s.R, Yk - C @ YP)
         b = -np.einsum('nij,nj->ni', s.R, s.k0 - np.cross(c, s.P))
+        if p:  # Gauss-Newton: the CoM's own dependence on the params, dc/dth
+            dc = (YS - c[:, :, None] * mass_cols[None, None, :]) / M
+            Jc = np.einsum('nij,njk->nik', s.R, so3.hat(s.P + YP @ th) @ dc)
+            A[:, :, :p] += Jc
+            b = b + Jc @ th
         A2, b2 = A.reshape(3 * N, nx), b.reshape(3 * N)
         scale = np.linalg.norm(A2, axis=0)
         scale[scale == 0] = 1.0
@@ -256,6 +263,11 @@ def _solve(
             Pr[np.arange(p), np.arange(p)] = 1.0 / prior
             As = np.vstack([As, Pr / scale])
             b2 = np.concatenate([b2, np.zeros(p)])
+        if prior_rows is not None:
+            Gr = np.zeros((prior_rows[0].shape[0], nx))
+            Gr[:, :p] = prior_rows[0]
+            As = np.vstack([As, Gr / scale])
+            b2 = np.concatenate([b2, prior_rows[1]])
         if equality is not None:
             row = np.zeros(nx)
             row[:p] = equality[0]
@@ -264,6 +276,11 @@ def _solve(
             b2 = np.concatenate([b2, [W * equality[1]]])
         xs = _least_squares(As, b2, normal=equality is None)
         x_new = xs / scale
+        if p:  # damped: a step that takes the total mass to <= 5 % of the nominal is halved
+            for _halve in range(60):
+                if s.mass + float(x_new[:p][mass_cols].sum()) > 0.05 * s.mass:
+                    break
+                x_new = 0.5 * (x + x_new)
         step = float(np.abs((x_new - x) * scale).max())
         done = step <= 1e-10 * max(float(np.abs(xs).max()), 1e-300)
         x = x_new
@@ -276,6 +293,9 @@ def _solve(
     H = As.T @ As
     if prior is not None:
         H[np.arange(p), np.arange(p)] += (1.0 / prior / scale[:p]) ** 2
+    if prior_rows is not None:
+        Gs = prior_rows[0] / scale[:p]
+        H[:p, :p] += Gs.T @ Gs
     Hinv = np.linalg.pinv(H)
     if equality is not None:  # covariance on the constraint surface
         g = np.zeros(nx)
@@ -283,8 +303,26 @@ def _solve(
         g = g / scale
         Hg = Hinv @ g
         Hinv = Hinv - np.outer(Hg, Hg) / float(g @ Hg)
-    cov = s2 * Hinv / np.outer(scale, scale)
+    cov = s2 * _correlation_inflation(res) * Hinv / np.outer(scale, scale)
     return x, cov, res
+
+
+def _correlation_inflation(res: FloatArray, max_lag: int = 2000) -> float:
+    """The factor by which correlated residuals widen a least-squares covariance that assumed
+    white ones: ``1 + 2 sum_k rho_k`` (the residuals' autocorrelation, summed up to its first
+    drop below 0.05), at least 1.  The gyro-integrated attitude and the fitted velocities make
+    neighbouring residuals alike, so ``s^2 (A^T A)^-1`` alone claims several times too little."""
+    r = res - res.mean(axis=0)
+    var = float((r**2).sum())
+    if not var > 0:
+        return 1.0
+    total = 1.0
+    for k in range(1, min(max_lag, r.shape[0] - 1)):
+        rho = float((r[k:] * r[:-k]).sum()) / var
+        if rho < 0.05:
+            break
+        total += 2.0 * rho
+    return total
 
 
 def _least_squares(A: FloatArray, b: FloatArray, normal: bool) -> FloatArray:
@@ -402,7 +440,8 @@ def _to_link(theta: FloatArray, Rf: FloatArray, pf: FloatArray) -> FloatArray:
 class PayloadFit:
     """A rigid payload on ``link``: ``mass`` (kg), ``com`` (3,, m, link frame), ``inertia``
     (3x3 about the CoM, link axes), their 1-sigma (``mass_std``, ``com_std``, ``inertia_std``
-    (6,) Ixx Ixy Iyy Ixz Iyz Izz), ``point_mass`` (the inertia was not excited and is 0),
+    (6,) Ixx Ixy Iyy Ixz Iyz Izz), ``point_mass`` (the motion does not determine the inertia:
+    it is the estimate under the prior of :data:`PAYLOAD_RADIUS`, close to a point mass),
     ``angular_momentum`` L (fit frame, one row per run), the momentum residual RMS (N m s)
     before (nominal, its own L and bias fitted) and after, and ``gyro_bias`` (runs, 3) with
     ``gyro_bias_std``."""
@@ -430,12 +469,16 @@ class PayloadFit:
             'CoM (link frame) [m]: '
             + ', '.join(f'{c:.4f} +- {s:.4f}' for c, s in zip(self.com, self.com_std)),
         ]
+        names = ('Ixx', 'Ixy', 'Iyy', 'Ixz', 'Iyz', 'Izz')
+        I = self.inertia
+        vals = (I[0, 0], I[0, 1], I[1, 1], I[0, 2], I[1, 2], I[2, 2])
         if self.point_mass:
-            out.append('inertia about the CoM: not excited by the motion, taken as 0 (point mass)')
+            out.append(
+                'inertia about the CoM [kg m^2]: not determined by the motion; with the prior '
+                f'0 +- m ({PAYLOAD_RADIUS} m)^2: '
+                + ', '.join(f'{n} {v:.2e}' for n, v in zip(names, vals))
+            )
         else:
-            names = ('Ixx', 'Ixy', 'Iyy', 'Ixz', 'Iyz', 'Izz')
-            I = self.inertia
-            vals = (I[0, 0], I[0, 1], I[1, 1], I[0, 2], I[1, 2], I[2, 2])
             out.append(
                 'inertia about the CoM [kg m^2]: '
                 + ', '.join(
@@ -541,8 +584,10 @@ def identify_payload(
     nb = 0 if extra is None else extra.shape[2]
     before = _rms(_solve(big, [], run, extra=extra)[2])
 
-    def fit(nparam: int) -> tuple[FloatArray, FloatArray, float, FloatArray, FloatArray]:
-        x, cov, res = _solve(big, full[:nparam], run, extra=extra)
+    def fit(
+        nparam: int, prior_rows: tuple[FloatArray, FloatArray] | None = None
+    ) -> tuple[FloatArray, FloatArray, float, FloatArray, FloatArray]:
+        x, cov, res = _solve(big, full[:nparam], run, extra=extra, prior_rows=prior_rows)
         db = x[nparam : nparam + nb]
         sd = np.sqrt(np.clip(np.diag(cov)[nparam : nparam + nb], 0, None))
         return x[:nparam], cov[:nparam, :nparam], _rms(res), x[nparam + nb :], np.stack([db, sd])
@@ -555,14 +600,27 @@ def identify_payload(
     phys = _to_link(theta, Rf, pf)
     Isize = max(float(np.abs(phys[4:]).max()), 1e-6)
     if not np.all(std[4:] < Isize) or not _physical(phys):
-        th4, cov4, after, Ls, bsd = fit(4)
-        theta, cov = _point_mass(th4, cov4)
+        # The inertia is not determined.  Fitting (m, m c) alone would take I_O = 0 (about the
+        # joint's origin, not the CoM) and bias m and c by decimetres; the inertia about the
+        # CoM gets a prior instead (mean 0, sigma m rho^2, rho = PAYLOAD_RADIUS).
+        th = theta  # Gauss-Newton on the data and the prior I_C(th) / sigma ~ 0 together
+        if not th[0] > 0:  # from a small point mass at the joint's origin
+            th = np.zeros(10)
+            th[0] = 0.01 * float(model.total_mass)
+        sig = max(float(th[0]), 1e-3 * float(model.total_mass)) * PAYLOAD_RADIUS**2
+        for _ in range(20):
+            G = _jacobian(_inertia_about_com, th) / sig
+            prior_rows = (G, G @ th - _inertia_about_com(th) / sig)
+            th10, cov10, after, Ls, bsd = fit(10, prior_rows)
+            step = float(np.abs(th10[:4] - th[:4]).max())
+            th = th10
+            if step <= 1e-9 * max(float(np.abs(th[:4]).max()), 1e-300):
+                break
+        theta, cov = th, cov10
         phys = _to_link(theta, Rf, pf)
         J = _jacobian(lambda th: _to_link(th, Rf, pf), theta)
         covl = J @ cov @ J.T
         std = np.sqrt(np.clip(np.diag(covl), 0, None))
-        phys[4:] = 0.0
-        std[4:] = 0.0
         point = True
     mass = float(phys[0])
     _check_payload_fit(link, mass, std, float(model.total_mass), max_mass_rel_std, max_com_std)
@@ -584,6 +642,21 @@ def identify_payload(
         bf.bias + bsd[0].reshape(-1, 3) if nb else bf.bias,
         bsd[1].reshape(-1, 3) if nb else np.zeros_like(bf.bias),
     )
+
+
+PAYLOAD_RADIUS = 0.1
+"""m: the size of a payload whose inertia the motion does not determine, for the prior on its
+inertia about its CoM (sigma ``m PAYLOAD_RADIUS^2``): a 1 kg, 17 cm cube has 0.005 kg m^2."""
+
+
+def _inertia_about_com(theta: FloatArray) -> FloatArray:
+    """I_C (6,: Ixx Ixy Iyy Ixz Iyz Izz, joint axes) of the dynamic params ``theta``:
+    ``I_O - m (|c|^2 1 - c c^T)``, c = h / m (the parallel-axis theorem)."""
+    m, h = theta[0], theta[1:4]
+    Ixx, Ixy, Iyy, Ixz, Iyz, Izz = theta[4:10]
+    IO = np.array([[Ixx, Ixy, Ixz], [Ixy, Iyy, Iyz], [Ixz, Iyz, Izz]])
+    Ic = IO - (h @ h * np.eye(3) - np.outer(h, h)) / m if m != 0 else IO
+    return np.array([Ic[0, 0], Ic[0, 1], Ic[1, 1], Ic[0, 2], Ic[1, 2], Ic[2, 2]])
 
 
 def _physical(p: FloatArray) -> bool:
