@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from rclpy.node import Node
+from rclpy.subscription import Subscription
 from rclpy.timer import Timer
 from std_msgs.msg import String
 
@@ -64,7 +65,8 @@ class RobotModelSource:
     time, or new model options (:meth:`set_model_kwargs`: ``ignore_joints`` /
     ``fixed_joints``), rebuilds the model.  ``on_model(model)`` is called on every (re)build;
     a description that cannot be built is counted (``bad_robot_description``) and reported, and
-    the previous model stays in use.
+    the previous model stays in use.  ``start=False``: parameters only, until :meth:`start`
+    (a managed node's configure; :meth:`stop` is its cleanup).
     """
 
     _description: str  # set from PARAMS
@@ -78,6 +80,7 @@ class RobotModelSource:
         diagnostics: Diagnostics | None = None,
         topic: str = 'robot_description',
         model_kwargs: dict | None = None,
+        start: bool = True,
     ) -> None:
         self.node = node
         self.model_kwargs = dict(model_kwargs or {})
@@ -92,10 +95,34 @@ class RobotModelSource:
         self._rebuild_timer: Timer | None = None
         self._topic_xml: str | None = None
         self._kwargs_changed = False
+        self.topic = topic
+        self.sub: Subscription | None = None
         declare_table(node, PARAMS, target=self)
-        self.sub = node.create_subscription(String, topic, self._on_topic, latched_qos())
+        if start:
+            self.start()
+
+    def start(self) -> None:
+        """Build the model from the parameters, else subscribe to ``robot_description`` and
+        build it when it arrives (a managed node's configure)."""
+        if self.sub is not None:
+            return
+        self.sub = self.node.create_subscription(String, self.topic, self._on_topic, latched_qos())
         if not self._from_params():
             self._wait_note()
+
+    def stop(self) -> None:
+        """Release the model and the subscription (a managed node's cleanup); the parameters
+        are kept, and :meth:`start` builds again."""
+        if self._rebuild_timer is not None:
+            self._rebuild_timer.cancel()
+            self.node.destroy_timer(self._rebuild_timer)
+            self._rebuild_timer = None
+        if self.sub is not None:
+            self.node.destroy_subscription(self.sub)
+            self.sub = None
+        self.model = None
+        self._xml = self._frame = self._topic_xml = None
+        self._waiting_logged = False
 
     # sources ---------------------------------------------------------------------------------
     def _from_params(self) -> bool:
@@ -140,7 +167,7 @@ class RobotModelSource:
         self._schedule_rebuild()
 
     def _schedule_rebuild(self) -> None:
-        if self._rebuild_timer is None:
+        if self._rebuild_timer is None and self.sub is not None:  # started
             self._rebuild_timer = self.node.create_timer(0.0, self._rebuild_once)
 
     def _rebuild_once(self) -> None:

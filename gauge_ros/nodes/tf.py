@@ -29,8 +29,9 @@ from tf2_msgs.msg import TFMessage
 
 from gauge_ros.errors import ModelError
 from gauge_ros.gauge import so3
-from gauge_ros.io.qos import create_quiet_publisher, tf_qos, tf_static_qos
+from gauge_ros.io.qos import tf_qos, tf_static_qos
 from gauge_ros.nodes.convert import fill_transform
+from gauge_ros.nodes.managed import output_publisher
 from gauge_ros.nodes.params import ParamSpec, declare_table
 
 if TYPE_CHECKING:
@@ -239,11 +240,10 @@ class TFOutput:
         self.dt_ns = 0
         p = declare_table(node, tf_params(what, default_prefix), target=self)
         self._set_rate(p['tf_rate'])
-        self.pub = create_quiet_publisher(node, TFMessage, '/tf', tf_qos())
+        # on a managed node lifecycle publishers: silent unless the node is active
+        self.pub = output_publisher(node, TFMessage, '/tf', tf_qos())
         self.pub_static = (
-            create_quiet_publisher(node, TFMessage, '/tf_static', tf_static_qos())
-            if static
-            else None
+            output_publisher(node, TFMessage, '/tf_static', tf_static_qos()) if static else None
         )
 
     def _set_enabled(self, value: bool) -> None:
