@@ -48,9 +48,10 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import QuaternionStamped, Transform, Vector3Stamped
 from nav_msgs.msg import Odometry
 from numpy.typing import ArrayLike
-from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.serialization import serialize_message
+from rclpy.service import Service
+from rclpy.subscription import Subscription
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
@@ -62,10 +63,11 @@ from gauge_ros.estimation.stream import JointStateStream, describe, warm_up
 from gauge_ros.gauge import so3
 from gauge_ros.gauge.attitude import AttitudeIntegrator
 from gauge_ros.gauge.monitor import condition_number
-from gauge_ros.io.qos import SensorSubscription, create_quiet_publisher, sensor_qos
+from gauge_ros.io.qos import SensorSubscription, sensor_qos
 from gauge_ros.nodes.convert import fill_transform, ns_to_stamp, stamp_to_ns, vector3_to_array
 from gauge_ros.nodes.diagnostics import Diagnostics
 from gauge_ros.nodes.lifecycle import spin_node_main
+from gauge_ros.nodes.managed import ManagedNode, output_publisher
 from gauge_ros.nodes.model_source import RobotModelSource
 from gauge_ros.nodes.params import ParamSpec, declare_shape_params, declare_table, finite_vector
 from gauge_ros.nodes.shape_estimator import STRICT_JOINTS, make_mapper, report_ignored
@@ -261,7 +263,7 @@ IMU_STAGE_PARAMS = (
 )
 
 
-class GaugeNode(Node):
+class GaugeNode(ManagedNode):
     """Predicted attitude from the shape motion; see the module docstring."""
 
     # set from the parameter tables (INPUT, PARAMS, IMU_STAGE_PARAMS)
@@ -311,8 +313,9 @@ class GaugeNode(Node):
         self._kin_shape = math.nan
         self._last_terms = None
         self._make_messages()
-        self._make_io(model_kwargs)
+        self._make_outputs(model_kwargs)
         self._update_L_diag()
+        self.start_lifecycle()  # autostart: configure + activate (gauge_ros.nodes.managed)
 
     def _imu_stage(self, p: dict[str, Any]) -> ImuStage:
         """The imu latch / fusion: estimation.imu_stream's (what replay --midpoints causal
@@ -348,31 +351,68 @@ class GaugeNode(Node):
         self.m_odom.twist.covariance = list(cov)
         self.m_state = GaugeState()
 
-    def _make_io(self, model_kwargs: dict) -> None:
-        """Publishers, TF, services, the subscriptions and the robot model source."""
+    def _make_outputs(self, model_kwargs: dict) -> None:
+        """Publishers (lifecycle: silent unless active), TF and the robot model source (started
+        by configure)."""
         qos = sensor_qos()
-        self.pub_att = create_quiet_publisher(self, QuaternionStamped, 'gauge/attitude', qos)
-        self.pub_om = create_quiet_publisher(self, Vector3Stamped, 'gauge/omega', qos)
-        self.pub_odom = create_quiet_publisher(self, Odometry, 'gauge/odometry', qos)
+        self.pub_att = output_publisher(self, QuaternionStamped, 'gauge/attitude', qos)
+        self.pub_om = output_publisher(self, Vector3Stamped, 'gauge/omega', qos)
+        self.pub_odom = output_publisher(self, Odometry, 'gauge/odometry', qos)
         self._set_publish_state(self.publish_state)
         self.tf = WorldTF(self, self.odom_frame)
         self.tree: LinkTree | None = None  # the root link's pose in the reference frame, if not it
         self._shape_com: Any = np.zeros(3)
-        self.create_service(Trigger, 'gauge/reset', self._on_reset)
-        self.create_service(SetAngularMomentum, 'gauge/set_angular_momentum', self._on_set_L)
-        if self.use_imu:
-            self.sub_imu = SensorSubscription(self, Imu, 'imu', self._on_imu)
+        self._gauge_services: list[Service] = []
+        self._inputs: list[SensorSubscription | Subscription] = []
         if self.input == 'joint_states':
             self.models = RobotModelSource(
-                self, self._on_model, self.diag, model_kwargs=model_kwargs
+                self, self._on_model, self.diag, model_kwargs=model_kwargs, start=False
             )
-            self.sub_js = SensorSubscription(
-                self, JointState, 'joint_states', self._on_joint_states
+
+    # lifecycle (gauge_ros.nodes.managed) -------------------------------------------------------
+    def configure(self) -> None:
+        """The services, the inputs and the robot model (built and warmed now from a parameter,
+        else when robot_description arrives).  From here on every sample is integrated, in
+        the inactive state too: the attitude stays the robot's while nothing is published."""
+        self._gauge_services = [
+            self.create_service(Trigger, 'gauge/reset', self._on_reset),
+            self.create_service(SetAngularMomentum, 'gauge/set_angular_momentum', self._on_set_L),
+        ]
+        if self.use_imu:
+            self._inputs.append(SensorSubscription(self, Imu, 'imu', self._on_imu))
+        if self.models is not None:  # input: joint_states
+            self.models.start()
+            self._inputs.append(
+                SensorSubscription(self, JointState, 'joint_states', self._on_joint_states)
             )
         else:
-            self.create_subscription(ShapeState, 'shape_state', self._on_shape_state, qos)
+            qos = sensor_qos()
+            self._inputs.append(
+                self.create_subscription(ShapeState, 'shape_state', self._on_shape_state, qos)
+            )
             self.diag.waiting = 'waiting for shape_state (from shape_estimator)'
             self.get_logger().info("input: shape_state (run shape_estimator beside this node)")
+
+    def activate(self) -> None:
+        """Output from the current attitude on (the publishers are enabled by the base)."""
+        self._last_aux_ns = None
+
+    def cleanup(self) -> None:
+        """Inputs, services and the model released; the attitude back to identity."""
+        for sub in self._inputs:
+            if isinstance(sub, SensorSubscription):
+                sub.destroy()
+            else:
+                self.destroy_subscription(sub)
+        for srv in self._gauge_services:
+            self.destroy_service(srv)
+        self._inputs, self._gauge_services = [], []
+        if self.models is not None:
+            self.models.stop()
+        self.joints.model = self.joints.mapper = self.mapper = None
+        self.tree = None
+        self.frame = ''
+        self._reset_state()
 
     def _clock_ns(self) -> int:
         """The node clock: the stamp of a sample that has none."""
@@ -451,7 +491,7 @@ class GaugeNode(Node):
     def _set_publish_state(self, value: bool) -> None:
         self.publish_state = bool(value)
         if self.publish_state and self.pub_state is None:
-            self.pub_state = create_quiet_publisher(self, GaugeState, 'gauge_state', sensor_qos())
+            self.pub_state = output_publisher(self, GaugeState, 'gauge_state', sensor_qos())
 
     def _set_frames(self, frame: str) -> None:
         self.m_att.header.frame_id = self.odom_frame
@@ -567,6 +607,9 @@ class GaugeNode(Node):
         self.guard.accept(t_ns)
         if outcome == HOLD:
             return  # the filter has the sample; nothing to publish before L is known
+        if not self.is_active:  # managed, inactive: integrated and counted, no output
+            self.diag.sample(t_ns)
+            return
         fu = self.imu.fusion
         if fu is not None:
             w, x, y, z = fu.quaternion.tolist()

@@ -90,9 +90,9 @@ from control_msgs.action import FollowJointTrajectory
 from geometry_msgs.msg import Quaternion, QuaternionStamped
 from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
 from rclpy.action.server import ServerGoalHandle
-from rclpy.node import Node
 from rclpy.qos import qos_profile_action_status_default
 from rclpy.serialization import deserialize_message
+from rclpy.service import Service
 from rclpy.subscription import Subscription
 from rclpy.task import Future
 from sensor_msgs.msg import Imu, JointState
@@ -112,6 +112,7 @@ from gauge_ros.nodes.convert import (
 )
 from gauge_ros.nodes.diagnostics import Diagnostics
 from gauge_ros.nodes.lifecycle import spin_node_main
+from gauge_ros.nodes.managed import ManagedNode, output_publisher
 from gauge_ros.nodes.model_source import RobotModelSource
 from gauge_ros.nodes.params import ParamSpec, declare_list, declare_table
 from gauge_ros.nodes.reorient import ControllerGoals, GyroRotation, MotionMonitor, ReorientRun
@@ -321,7 +322,7 @@ CORRECTION_PARAMS = (
 GYRO_MAX_GAP_NS = 50_000_000
 
 
-class PlannerNode(Node):
+class PlannerNode(ManagedNode):
     """Torque-free reorientation planning as a service and an action; see the module docstring."""
 
     # set from PARAMS, EXECUTION_PARAMS and CORRECTION_PARAMS
@@ -349,10 +350,11 @@ class PlannerNode(Node):
 
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__('planner', **node_kwargs)
-        self._constructed = False  # _on_model offers the servers only once this is true
         self._action: ActionServer | None = None
+        self._plan_srv: Service | None = None
         self.use_L = False
         self._gauge_state_sub: Subscription | None = None
+        self._inputs: list[Subscription] = []
         p = declare_table(self, PARAMS)
         self.last_L: np.ndarray | None = None  # L in the current base frame (from gauge_state)
         self.att_hist: deque = deque(maxlen=20000)  # (stamp ns, wxyz) of gauge/attitude
@@ -364,26 +366,67 @@ class PlannerNode(Node):
         self.busy = False
         self._motion: MotionMonitor | None = None  # while a reorient goal executes
         self._declare_execution()
-        self.models = RobotModelSource(self, self._on_model, self.diag)
+        self.models = RobotModelSource(self, self._on_model, self.diag, start=False)
+        self._js_raw: bytes | None = None
+        self._att_raw: bytes | None = None
+        self.gyro: GyroRotation | None = None  # while a reorient goal executes (measure: imu)
+        self.motion_gyro: GyroRotation | None = None  # the gyro over each motion (a check)
+        self._set_use_L(p['use_angular_momentum'])
+        self.pub_traj = output_publisher(self, JT, 'joint_trajectory', 10)
+        self.start_lifecycle()  # autostart: configure + activate (gauge_ros.nodes.managed)
+
+    # lifecycle (gauge_ros.nodes.managed) -------------------------------------------------------
+    def configure(self) -> None:
+        """The inputs, then the robot model (from a parameter now, else when robot_description
+        arrives), which offers ``plan_attitude`` and ``reorient``."""
         # joint_states and gauge/attitude arrive at the robot's rate (up to 1 kHz) but are needed
         # only as "the latest" between goals: take them raw (CDR bytes, no Python message) and
         # deserialise the latest one on demand; every sample only while a reorient executes
-        self._js_raw: bytes | None = None
-        self._att_raw: bytes | None = None
-        self.create_subscription(
-            JointState, 'joint_states', self._on_js_raw, sensor_qos(), raw=True
+        self._inputs = [
+            self.create_subscription(
+                JointState, 'joint_states', self._on_js_raw, sensor_qos(), raw=True
+            ),
+            self.create_subscription(
+                QuaternionStamped, 'gauge/attitude', self._on_att_raw, sensor_qos(), raw=True
+            ),
+            self.create_subscription(Imu, 'imu', self._on_imu_raw, sensor_qos(), raw=True),
+        ]
+        self._set_use_L(self.use_L)
+        self.models.start()
+
+    def deactivate(self) -> None:
+        """Refused while a reorient goal executes (cancel it first): deactivating would stop
+        the trajectory output in mid-motion."""
+        if self.busy:
+            raise GaugeRosError('a reorient goal is executing: cancel it first')
+
+    def cleanup(self) -> None:
+        """The inputs, the servers and the model released."""
+        for sub in self._inputs:
+            self.destroy_subscription(sub)
+        if self._gauge_state_sub is not None:
+            self.destroy_subscription(self._gauge_state_sub)
+        self._inputs, self._gauge_state_sub = [], None
+        if self._action is not None:
+            self._action.destroy()
+            self._action = None
+        if self._plan_srv is not None:
+            self.destroy_service(self._plan_srv)
+            self._plan_srv = None
+        self.models.stop()
+        self.model = None
+        self.last_js = self.last_att = self.last_L = None
+        self._js_raw = self._att_raw = None
+        self.att_hist.clear()
+
+    def _refusal(self) -> str | None:
+        """Why a plan or goal is refused now: the node is not active (lifecycle), else None."""
+        if self.is_active:
+            return None
+        return (
+            f'the planner is {self.lifecycle_state} (lifecycle): '
+            f'ros2 lifecycle set {self.get_fully_qualified_name()} activate'
         )
-        self.create_subscription(
-            QuaternionStamped, 'gauge/attitude', self._on_att_raw, sensor_qos(), raw=True
-        )
-        self.gyro: GyroRotation | None = None  # while a reorient goal executes (measure: imu)
-        self.motion_gyro: GyroRotation | None = None  # the gyro over each motion (a check)
-        self.create_subscription(Imu, 'imu', self._on_imu_raw, sensor_qos(), raw=True)
-        self._set_use_L(p['use_angular_momentum'])
-        self.pub_traj = self.create_publisher(JT, 'joint_trajectory', 10)
-        self._constructed = True
-        if self.model is not None:
-            self._offer()
 
     def _offer(self) -> None:
         """Create ``plan_attitude`` and ``reorient`` once the node has a robot model, so a client
@@ -392,7 +435,7 @@ class PlannerNode(Node):
         after the composed nodes already estimate."""
         if self._action is not None:
             return
-        self.create_service(PlanAttitude, 'plan_attitude', self._on_plan)
+        self._plan_srv = self.create_service(PlanAttitude, 'plan_attitude', self._on_plan)
         self._action = ActionServer(
             self,
             Reorient,
@@ -477,7 +520,7 @@ class PlannerNode(Node):
 
     def _set_use_L(self, value: bool) -> None:
         self.use_L = bool(value)
-        if self.use_L and self._gauge_state_sub is None:
+        if self.use_L and self._gauge_state_sub is None and self.is_configured:
             self._gauge_state_sub = self.create_subscription(
                 GaugeState, 'gauge_state', self._on_gauge_state, sensor_qos()
             )
@@ -487,8 +530,7 @@ class PlannerNode(Node):
         self.model = model
         model.warm_up()  # the compiled batch kernel loads now, not on the first request
         self.get_logger().info(f'planner: model with {len(model.joint_names)} joints')
-        if self._constructed:
-            self._offer()
+        self._offer()
 
     def _on_js_raw(self, data: bytes) -> None:
         if self._motion is None:
@@ -653,6 +695,10 @@ class PlannerNode(Node):
 
     def _on_plan(self, req: PlanAttitude.Request, res: PlanAttitude.Response) -> Any:
         t0 = time.perf_counter()
+        refusal = self._refusal()
+        if refusal is not None:
+            res.success, res.message = False, refusal
+            return res
         try:
             plan = self.plan(
                 req.target_rotation, req.duration, req.joints, req.start, req.return_to_start
@@ -694,6 +740,10 @@ class PlannerNode(Node):
 
     # ------------------------------------------------------------------ action
     def _on_goal(self, goal: Reorient.Goal) -> GoalResponse:
+        refusal = self._refusal()
+        if refusal is not None:
+            self.get_logger().warning(f'reorient: rejected, {refusal}')
+            return GoalResponse.REJECT
         if self.busy:
             self.get_logger().warning('reorient: rejected, a goal is executing')
             return GoalResponse.REJECT

@@ -53,7 +53,7 @@ from gauge_ros.estimation.cleaning import (
 from gauge_ros.estimation.joints import JointStateMapper, unknown_joint_warning
 from gauge_ros.estimation.stream import warm_up
 from gauge_ros.gauge.monitor import condition_number
-from gauge_ros.io.qos import SensorSubscription, create_quiet_publisher, sensor_qos
+from gauge_ros.io.qos import SensorSubscription, sensor_qos
 from gauge_ros.model import FreeFloatingModel
 from gauge_ros.nodes.convert import (
     array_to_point,
@@ -64,6 +64,7 @@ from gauge_ros.nodes.convert import (
 )
 from gauge_ros.nodes.diagnostics import Diagnostics
 from gauge_ros.nodes.lifecycle import spin_node_main
+from gauge_ros.nodes.managed import ManagedNode, output_publisher
 from gauge_ros.nodes.model_source import RobotModelSource
 from gauge_ros.nodes.params import ParamSpec, declare_shape_params, declare_table
 from gauge_ros.nodes.tf import LinkTF
@@ -164,7 +165,7 @@ def report_ignored(diag: Diagnostics, mapper: JointStateMapper) -> None:
     diag.set('ignored_joints', ' '.join(sorted(mapper.unknown_names)))
 
 
-class ShapeEstimatorNode(Node):
+class ShapeEstimatorNode(ManagedNode):
     """joint_states -> shape_state; see the module docstring."""
 
     publish_bodies: bool  # set from PARAMS
@@ -187,9 +188,35 @@ class ShapeEstimatorNode(Node):
         self.velocity = VelocityFallback()
         self.msg: ShapeState | None = None
         self.tf = LinkTF(self)
-        self.pub = create_quiet_publisher(self, ShapeState, 'shape_state', sensor_qos())
-        self.models = RobotModelSource(self, self._on_model, self.diag, model_kwargs=model_kwargs)
+        self.pub = output_publisher(self, ShapeState, 'shape_state', sensor_qos())
+        self.models = RobotModelSource(
+            self, self._on_model, self.diag, model_kwargs=model_kwargs, start=False
+        )
+        self.sub: SensorSubscription | None = None
+        self.start_lifecycle()  # autostart: configure + activate (gauge_ros.nodes.managed)
+
+    # lifecycle (gauge_ros.nodes.managed) -------------------------------------------------------
+    def configure(self) -> None:
+        """The robot model (built and warmed now from a parameter, else when robot_description
+        arrives) and the joint_states input."""
+        assert self.models is not None  # made in __init__
+        self.models.start()
         self.sub = SensorSubscription(self, JointState, 'joint_states', self._on_joint_states)
+
+    def activate(self) -> None:
+        """/tf_static again (a model built while inactive published nothing)."""
+        self.tf.publish_static()
+
+    def cleanup(self) -> None:
+        """The input and the model released."""
+        if self.sub is not None:
+            self.sub.destroy()
+            self.sub = None
+        if self.models is not None:
+            self.models.stop()
+        self.mapper = self.bodies = self.msg = None
+        self.guard.reset()
+        self.velocity = VelocityFallback()
 
     def _set_max_rate(self, rate: float) -> None:
         self.min_dt_ns = int(1e9 / rate) if rate > 0 else 0
@@ -265,7 +292,9 @@ class ShapeEstimatorNode(Node):
             )
             # /tf only when someone listens: the links' FK and one quaternion per link cost
             # ~2 ms a message for a 30-link robot, a pause of the 1 kHz path at every tf tick
-            tf_due = self.tf.due(t_ns) and self.tf.pub.get_subscription_count() > 0
+            tf_due = (
+                self.is_active and self.tf.due(t_ns) and self.tf.pub.get_subscription_count() > 0
+            )
             if skip and not tf_due:
                 self.guard.accept(t_ns)  # rate limit: skip this sample (not a bad message)
                 self.diag.sample(t_ns)
@@ -282,6 +311,10 @@ class ShapeEstimatorNode(Node):
                 self.diag.sample(t_ns)
                 return
             qdot = self.velocity(t_ns, q, qdot)
+            if not self.is_active:  # managed, inactive: checked and counted, no output
+                self.guard.accept(t_ns)
+                self.diag.sample(t_ns)
+                return
             terms = model.gauge_terms(q, qdot)
         except BadSample as exc:
             self.diag.bad(exc.kind, str(exc))
