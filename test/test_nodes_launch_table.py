@@ -97,6 +97,10 @@ def test_launch_files_are_built_from_the_table():
             ],
         ),
         ({'robot': ''}, ['estimator', '--processes']),
+        (
+            {'robot': 'falling_cat', 'record': 'true', 'autostart': 'false'},
+            ['sim', '--robot', 'falling_cat', '--processes', '--no-autostart'],
+        ),
     ],
 )
 def test_ros2_launch_nodes_equal_gauge_ros_launch_processes(config, argv):
@@ -113,6 +117,11 @@ def test_ros2_launch_nodes_equal_gauge_ros_launch_processes(config, argv):
         assert overrides == n.overrides, n.name
         assert spec['namespace'] == plan.namespace
         assert spec['executable'] == next(e.executable for e in NODES if e.name == n.name)
+        # autostart false reaches the managed nodes only (the sim and the logger are plain)
+        managed = {'shape_estimator', 'gauge', 'planner'}
+        assert ('autostart' in n.overrides) == (
+            config.get('autostart') == 'false' and n.name in managed
+        ), n.name
 
 
 def test_generated_launch_description():

@@ -7,7 +7,8 @@
 which runs in its own process beside them (``--compose planner`` keeps it in: its solves then
 stall the estimate), ``--separate NODE`` moves the logger or the estimator out too;
 ``--processes`` runs each node in its own process under a supervisor (``--respawn`` restarts
-nodes that die).
+nodes that die).  The managed nodes (shape_estimator, gauge, planner) come up active; with
+``--no-autostart`` they wait unconfigured for ``ros2 lifecycle set`` or a lifecycle manager.
 Parameters: ``config/<robot>.yaml`` when it exists, then each ``--params FILE`` (ROS 2
 parameter YAML), then ``--set NODE.PARAM=VALUE``.  DDS discovery is kept on this machine
 (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) unless you set a range yourself.
@@ -78,6 +79,13 @@ def _common(p: argparse.ArgumentParser) -> None:
         'for their whole length), repeatable',
     )
     p.add_argument('--respawn', action='store_true', help='--processes: restart a node that dies')
+    p.add_argument(
+        '--no-autostart',
+        action='store_true',
+        help='leave the managed nodes (shape_estimator, gauge, planner) unconfigured: bring '
+        'them up with "ros2 lifecycle set /gauge configure" then "activate", or a lifecycle '
+        'manager (default: configured and active at start)',
+    )
     p.add_argument(
         '--params',
         action='append',
@@ -214,6 +222,7 @@ def build_plan(
         composed=args.mode == 'composed',
         use_sim_time=use_sim_time,
         reference_frame=args.reference_frame or '',
+        autostart=not args.no_autostart,
     )
     if args.target == 'sim' and args.real_time_factor is not None:
         if args.real_time_factor < 0:
@@ -254,6 +263,13 @@ def run(args: argparse.Namespace) -> int:
         f'gauge_ros launch {args.target}: {len(plan.nodes)} nodes '
         f'({", ".join(n.name for n in plan.nodes)}), {how}; parameter files: {used}'
     )
+    if args.no_autostart:
+        managed = [n.name for n in plan.nodes if 'autostart' in n.overrides]
+        _say(
+            f'gauge_ros launch: --no-autostart: {", ".join(managed)} wait unconfigured '
+            f'(ros2 lifecycle set {plan.fq_name(managed[0]) if managed else "/gauge"} configure, '
+            'then activate)'
+        )
     if mode == 'processes':
         if args.separate or args.compose:
             _say('gauge_ros launch: --separate/--compose apply to --composed only (ignored)')

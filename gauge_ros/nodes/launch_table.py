@@ -29,6 +29,8 @@ class NodeEntry:
     executable: str
     optional: bool  # skipped (with a note) when the module is not installed
     targets: tuple[str, ...]
+    #: a managed (lifecycle) node (gauge_ros.nodes.managed): ``autostart`` applies to it
+    managed: bool = False
 
 
 NODES: tuple[NodeEntry, ...] = (
@@ -40,10 +42,20 @@ NODES: tuple[NodeEntry, ...] = (
         'shape_estimator',
         False,
         TARGETS,
+        managed=True,
     ),
-    NodeEntry('gauge', 'gauge_ros.nodes.gauge_node', 'GaugeNode', 'gauge_node', False, TARGETS),
-    NodeEntry('planner', 'gauge_ros.nodes.planner', 'PlannerNode', 'planner', True, TARGETS),
+    NodeEntry(
+        'gauge', 'gauge_ros.nodes.gauge_node', 'GaugeNode', 'gauge_node', False, TARGETS, True
+    ),
+    NodeEntry('planner', 'gauge_ros.nodes.planner', 'PlannerNode', 'planner', True, TARGETS, True),
     NodeEntry('logger', 'gauge_ros.nodes.logger', 'LoggerNode', 'logger', True, TARGETS),
+)
+
+#: the ``autostart`` launch argument (``gauge-ros launch --no-autostart``)
+AUTOSTART = (
+    'autostart',
+    'true',
+    'bring the managed nodes to active; false: unconfigured (ros2 lifecycle set / a manager)',
 )
 
 #: launch arguments of the ros2 launch files: target -> ((name, default, description), ...)
@@ -54,6 +66,7 @@ LAUNCH_ARGUMENTS: dict[str, tuple[tuple[str, str, str], ...]] = {
         ('use_sim_time', 'true', 'our nodes follow the simulator /clock'),
         ('record', 'true', 'start the logger node (bags/ under the working directory)'),
         ('planner', 'true', 'start the planner node'),
+        AUTOSTART,
     ),
     'estimator': (
         ('robot', '', "the robot's URDF (file, bundled or example-robot-data name); '' = topic"),
@@ -61,6 +74,7 @@ LAUNCH_ARGUMENTS: dict[str, tuple[tuple[str, str, str], ...]] = {
         ('use_sim_time', 'false', 'our nodes follow /clock (a Gazebo or Isaac robot)'),
         ('record', 'false', 'start the logger node'),
         ('planner', 'true', 'start the planner node'),
+        AUTOSTART,
     ),
 }
 
@@ -96,6 +110,7 @@ def launch_overrides(
     composed: bool = False,
     use_sim_time: bool = False,
     reference_frame: str = '',
+    autostart: bool = True,
 ) -> dict[str, dict[str, object]]:
     """Per-node parameters of a launch, after the parameter files (``robot``: the URDF spec,
     resolved by the caller; sim: the simulated robot, estimator: '' = robot_description topic).
@@ -105,7 +120,9 @@ def launch_overrides(
     * the gauge node reads ``joint_states`` composed (one model evaluation per sample in the
       process), ``shape_state`` from the estimator process otherwise; composed, the
       estimator's shape_state is limited to 100 Hz (nobody in the process reads it);
-    * ``reference_frame`` on every node but the sim.
+    * ``reference_frame`` on every node but the sim;
+    * ``autostart: false`` on the managed nodes unless ``autostart`` (they then wait
+      unconfigured for ``ros2 lifecycle set`` or a lifecycle manager).
     """
     out: dict[str, dict[str, object]] = {n: {} for n in names}
     if target == 'sim' and 'sim' in out:
@@ -119,6 +136,10 @@ def launch_overrides(
                 out[n]['use_sim_time'] = True
             if reference_frame:
                 out[n]['reference_frame'] = reference_frame
+    if not autostart:
+        for n in names:
+            if entry(n).managed:
+                out[n]['autostart'] = False
     if 'gauge' in out:
         out['gauge']['input'] = 'joint_states' if composed else 'shape_state'
     if composed and 'shape_estimator' in out:

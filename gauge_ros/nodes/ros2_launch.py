@@ -3,8 +3,8 @@
 Built from :mod:`gauge_ros.nodes.launch_table` (the table ``gauge-ros launch`` uses too): one
 ``launch_ros.actions.Node`` per node of the target, executable from ``lib/gauge_ros``,
 parameters ``config/<robot>.yaml`` then the table's overrides.  Launch arguments: robot,
-namespace, use_sim_time, record, planner.  Needs the ``launch`` and ``launch_ros`` packages of a
-full ROS 2 install (they are not wheels).
+namespace, use_sim_time, record, planner, autostart.  Needs the ``launch`` and ``launch_ros``
+packages of a full ROS 2 install (they are not wheels).
 """
 
 from __future__ import annotations
@@ -47,6 +47,7 @@ def node_specs(target: str, config: dict[str, str]) -> list[dict]:
         robot=resolved,
         composed=False,  # one process per node
         use_sim_time=parse_bool(config.get('use_sim_time', 'false'), 'use_sim_time'),
+        autostart=parse_bool(config.get('autostart', 'true'), 'autostart'),
     )
     files = [str(f) for f in [default_params_file(robot)] if robot and f is not None]
     return [
