@@ -78,11 +78,11 @@ def _ppid(pid):
 
 def test_planner_separate_by_default_and_opt_out():
     assert launch_cmd.SEPARABLE == composition.SEPARABLE
-    assert composition.SEPARATE_BY_DEFAULT == ('planner',)
-    assert composition.separate_nodes() == ('planner',)
-    assert composition.separate_nodes(compose=['planner']) == ()
-    assert composition.separate_nodes(['logger']) == ('logger', 'planner')
-    assert composition.separate_nodes(['logger'], ['planner']) == ('logger',)
+    assert composition.SEPARATE_BY_DEFAULT == ('planner', 'foxglove')
+    assert composition.separate_nodes() == ('planner', 'foxglove')
+    assert composition.separate_nodes(compose=['planner', 'foxglove']) == ()
+    assert composition.separate_nodes(['logger']) == ('logger', 'planner', 'foxglove')
+    assert composition.separate_nodes(['logger'], ['planner']) == ('logger', 'foxglove')
     with pytest.raises(GaugeRosError, match='both --separate and --compose'):
         composition.separate_nodes(['planner'], ['planner'])
     with pytest.raises(GaugeRosError, match='cannot run gauge separately'):

@@ -24,7 +24,14 @@ from gauge_ros.nodes.observer import Observer
 from gauge_ros.nodes.sim_node import SimNode
 
 LAYOUT = Path(__file__).resolve().parents[1] / 'config' / 'foxglove' / 'gauge_ros_layout.json'
-PUBLISHED = {'/gauge/omega', '/gauge/attitude', '/sim/ground_truth', '/sim/attitude_error'}
+PUBLISHED = {
+    '/gauge/omega',
+    '/gauge/attitude',
+    '/sim/ground_truth',
+    '/sim/attitude_error',
+    '/joint_states',
+    '/joint_trajectory',
+}
 
 
 def _panels(tree):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 
 from gauge_ros.mission.targets import TARGETS
+from gauge_ros.nodes.foxglove_address import check_free, foxglove_url, parse_address, warning
 
 NAME = 'demo'
 HELP = (
@@ -58,6 +59,13 @@ def add_arguments(p) -> None:
         default=None,
         help='simulation speed (default: the robot parameter file, 1 = real time)',
     )
+    p.add_argument(
+        '--foxglove',
+        default=None,
+        metavar='PORT',
+        help='serve the run live to the Foxglove app on ws://127.0.0.1:PORT while the demo '
+        'runs (also [HOST:]PORT)',
+    )
 
 
 def run(args) -> int:
@@ -67,6 +75,20 @@ def run(args) -> int:
         run_mission,
     )
 
+    foxglove = None
+    if args.foxglove:
+        host, port = parse_address(args.foxglove)
+        check_free(host, port)
+        foxglove = f'{host}:{port}'
+        note = warning(host)
+        if note:
+            print(f'gauge_ros demo: {note}')
+        print(
+            f'gauge_ros demo: Foxglove live on {foxglove_url(host, port)} while the demo runs: '
+            'in the Foxglove app, Open connection > Foxglove WebSocket > '
+            f'{foxglove_url(host, port)}; Layouts > Import from file > '
+            'config/foxglove/gauge_ros_layout.json'
+        )
     t0 = time.monotonic()
     res = run_mission(
         robot=args.robot,
@@ -78,6 +100,7 @@ def run(args) -> int:
         real_time_factor=args.real_time_factor,
         processes=args.processes,
         sets=args.set,
+        foxglove=foxglove,
     )
     print(f'gauge_ros demo finished in {time.monotonic() - t0:.1f} s')
     return 0 if res.ok else 1

@@ -25,10 +25,10 @@ from gauge_ros.errors import GaugeRosError
 #: nodes a composed launch can run as their own processes (gauge_ros.nodes.composition.SEPARABLE,
 #: repeated here: the CLI parser is built without importing the launcher's modules; a test
 #: checks they agree)
-SEPARABLE = ('logger', 'shape_estimator', 'planner')
+SEPARABLE = ('logger', 'shape_estimator', 'planner', 'foxglove')
 
 if TYPE_CHECKING:
-    from gauge_ros.nodes.composition import LaunchPlan
+    from gauge_ros.nodes.composition import LaunchPlan, NodeLaunch
 
 NAME = 'launch'
 HELP = 'run the simulator and the gauge nodes (sim), or the gauge nodes beside a robot (estimator)'
@@ -108,6 +108,14 @@ def _common(p: argparse.ArgumentParser) -> None:
         help='ROS remapping rule for every node, repeatable, e.g. '
         'joint_states:=/robot/joint_states (attach to a Gazebo or Isaac robot whose topics '
         'have other names)',
+    )
+    p.add_argument(
+        '--foxglove',
+        default=None,
+        metavar='[HOST:]PORT',
+        help='serve the run live to the Foxglove app over its WebSocket protocol '
+        '(foxglove-sdk; HOST defaults to 127.0.0.1), in its own process unless '
+        '--compose foxglove',
     )
     p.add_argument(
         '--reference-frame',
@@ -224,7 +232,37 @@ def build_plan(
     plan = make_plan(names, files, args.namespace, overrides, log=log)
     plan.parameter_services = not args.no_parameter_services
     plan.remaps = [check_remap(r) for r in args.remap]
+    if getattr(args, 'foxglove', None):
+        plan.nodes.append(_foxglove_node(args.foxglove, use_sim_time, log))
     return plan, args.mode
+
+
+def _foxglove_node(address: str, use_sim_time: bool, log: Callable[[str], None]) -> NodeLaunch:
+    """The plan's ``foxglove`` node (:mod:`gauge_ros.nodes.foxglove_server`) serving
+    ``address``; a bad or busy address is a one-line error before anything starts."""
+    from gauge_ros.nodes.composition import (  # noqa: PLC0415 - CLI subcommand
+        NodeLaunch,
+        module_available,
+    )
+    from gauge_ros.nodes.foxglove_address import (  # noqa: PLC0415 - CLI subcommand
+        check_free,
+        parse_address,
+        warning,
+    )
+
+    host, port = parse_address(address)
+    if not module_available('foxglove'):
+        raise GaugeRosError('--foxglove needs foxglove-sdk: pip install foxglove-sdk==0.30.3')
+    check_free(host, port)
+    note = warning(host)
+    if note:
+        log(f'gauge_ros launch: {note}')
+    overrides: dict[str, object] = {'host': host, 'port': port}
+    if use_sim_time:
+        overrides['use_sim_time'] = True
+    return NodeLaunch(
+        'foxglove', 'gauge_ros.nodes.foxglove_server', 'FoxgloveServerNode', overrides
+    )
 
 
 def _resolve(spec: str) -> str:

@@ -145,8 +145,10 @@ def _trajectory_array(traj):
     return np.array([list(p.positions) for p in traj.points], dtype=float)
 
 
-def _launch_args(real_time_factor, processes, sets) -> list[str]:
+def _launch_args(real_time_factor, processes, sets, foxglove=None) -> list[str]:
     extra = ['--real-time-factor', str(real_time_factor)] if real_time_factor else []
+    if foxglove:
+        extra += ['--foxglove', foxglove]
     if processes:
         extra.append('--processes')
     for item in sets:
@@ -406,11 +408,13 @@ def run_mission(
     real_time_factor=None,
     processes=False,
     sets=(),
+    foxglove=None,
 ) -> MissionResult:
-    """Run the mission (see module docstring); raises :class:`MissionError` on a failed step."""
+    """Run the mission (see module docstring); raises :class:`MissionError` on a failed step.
+    ``foxglove``: ``HOST:PORT`` of a Foxglove live server the launcher runs meanwhile."""
     mission = _Mission(robot, rotation_rpy, duration, out_dir, tolerance_deg, say)
     with isolated_env(prefix='gauge_ros_demo_') as env:
-        mission.start(env, _launch_args(real_time_factor, processes, sets), processes)
+        mission.start(env, _launch_args(real_time_factor, processes, sets, foxglove), processes)
         try:
             mission.connect()
             mission.plan()

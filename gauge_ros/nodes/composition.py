@@ -278,10 +278,12 @@ def make_executor(kind: str = 'single', context: Context | None = None) -> Execu
 #: holds the GIL and the executor for its whole length (0.2 s for G1's velocity objective,
 #: seconds for the effort objective), so composed it would stall every joint_states callback of
 #: the gauge node and the estimator meanwhile: it runs separately by default.
-SEPARABLE = ('logger', 'shape_estimator', 'planner')
+#: The Foxglove server (``--foxglove``, not in the node table: it has no ros2 launch entry)
+#: forwards every message of every topic, so it runs on its own too.
+SEPARABLE = ('logger', 'shape_estimator', 'planner', 'foxglove')
 #: nodes ``run_composed`` starts as their own processes unless told to compose them (launcher
 #: option ``--compose NODE``).
-SEPARATE_BY_DEFAULT: tuple[str, ...] = ('planner',)
+SEPARATE_BY_DEFAULT: tuple[str, ...] = ('planner', 'foxglove')
 
 
 def separate_nodes(separate: Iterable[str] = (), compose: Iterable[str] = ()) -> tuple[str, ...]:
