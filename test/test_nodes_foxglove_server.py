@@ -27,7 +27,8 @@ from helpers.trajectories import loop_trajectory
 from gauge_ros.commands import launch as launch_cmd
 from gauge_ros.errors import GaugeRosError
 from gauge_ros.gauge import so3
-from gauge_ros.nodes.foxglove_address import parse_address
+from gauge_ros.nodes.composition import separate_nodes
+from gauge_ros.nodes.foxglove_address import parse_address, warning
 from gauge_ros.nodes.foxglove_server import served_name
 from gauge_ros.nodes.launch_table import config_dir
 from gauge_ros.nodes.observer import Observer
@@ -53,6 +54,25 @@ def test_address_and_served_names():
     assert served_name('/tf_static', '/sat') == '/tf_static'
     assert served_name('/other/gauge/omega', '/sat') is None
     assert served_name('/reorient/_action/status', '/') is None
+
+
+def test_plan_runs_the_server_in_its_own_process_with_the_launch_clock():
+    port = _free_port()
+    plan, _ = launch_cmd.build_plan(
+        launch_args(['sim', '--robot', 'falling_cat', '--foxglove', str(port)]), log=print
+    )
+    assert plan.node('foxglove').overrides == {
+        'host': '127.0.0.1',
+        'port': port,
+        'use_sim_time': True,
+    }
+    assert 'foxglove' in separate_nodes()  # beside the composed nodes unless --compose foxglove
+    plan, _ = launch_cmd.build_plan(
+        launch_args(['estimator', '--foxglove', f'127.0.0.1:{port}']), log=print
+    )
+    assert plan.node('foxglove').overrides == {'host': '127.0.0.1', 'port': port}
+    assert warning('127.0.0.1') is None and warning('localhost') is None
+    assert 'not only on this machine' in warning('0.0.0.0')
 
 
 @pytest.mark.parametrize(
