@@ -420,6 +420,7 @@ def run_composed(
 
     from gauge_ros.nodes.lifecycle import (  # noqa: PLC0415 - imports rclpy
         StopFlag,
+        drain,
         spin_until_stopped,
         stop_node_threads,
     )
@@ -463,6 +464,11 @@ def run_composed(
                 stop.set()
                 log('shutting down')
                 stop_node_threads(nodes)  # the sim loop stops before anything is destroyed
+                if ex is not None and rclpy.ok():
+                    t_drain = time.monotonic()
+                    drain(ex)  # the backlog of a process behind real time: still recorded
+                    if time.monotonic() - t_drain > 0.5:
+                        log(f'ran the queued messages for {time.monotonic() - t_drain:.1f} s')
                 for node in reversed(nodes):
                     try:
                         if ex is not None:

@@ -3,6 +3,7 @@
 * :class:`StopFlag` -- SIGINT/SIGTERM set a flag the main loop polls (nothing raised or shut
   down inside a signal handler);
 * :func:`spin_until_stopped` -- spin an executor until the flag is set or the context goes down;
+* :func:`drain` -- after the stop, run what is still queued (nothing recorded is lost);
 * :func:`stop_node_threads` -- stop a node's own threads (the sim loop) before any node is
   destroyed;
 * :func:`node_executor` -- the executor of a single-node process (EventsExecutor);
@@ -104,6 +105,41 @@ def stop_node_threads(nodes: Iterable[Node]) -> None:
                 pass
 
 
+def drain(
+    executor: Executor, window_sec: float = 0.1, quiet_events: int = 3, budget_sec: float = 10.0
+) -> int:
+    """Run what is still queued after a stop, so nothing that arrived is lost (the logger's
+    backlog: a composed process that fell behind real time still holds seconds of samples in
+    its subscriptions' queues when the stop comes).
+
+    Spins ``executor`` in windows of ``window_sec`` until, in a window, ``spin_once`` found
+    work at most ``quiet_events`` times (timers alone: the queues are empty) or ``budget_sec``
+    is spent.  (EventsExecutor may run a whole queue in one ``spin_once``.)  Errors while the
+    context goes down end it quietly.
+
+    Returns:
+        The number of ``spin_once`` calls that found work.
+    """
+    import time  # noqa: PLC0415 - only at shutdown
+
+    done = 0
+    end = time.monotonic() + budget_sec
+    while time.monotonic() < end:
+        events = 0
+        window_end = time.monotonic() + window_sec
+        while (now := time.monotonic()) < window_end:
+            try:
+                executor.spin_once(timeout_sec=window_end - now)
+            except Exception:
+                return done
+            if time.monotonic() < window_end:
+                events += 1
+        done += events
+        if events <= quiet_events:
+            break
+    return done
+
+
 def spin_until_stopped(executor: Executor, stop: StopFlag, timeout_sec: float = 0.1) -> None:
     """Spin ``executor`` until ``stop`` is set or the context goes down.  Exceptions raised by a
     take/publish after the stop was requested (the shutdown race) are swallowed; others
@@ -163,6 +199,8 @@ def spin_node_main(
         stop.set()
         if node is not None:
             stop_node_threads([node])
+            if executor is not None and rc == 0:
+                drain(executor)
             try:
                 if executor is not None:
                     executor.remove_node(node)
