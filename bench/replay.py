@@ -7,7 +7,7 @@ fresh ``sys.executable`` process, best of ``--rounds``):
 
 * ``gauge-ros replay BAG --csv OUT`` -- the whole offline pipeline (read, decode, one
   centroidal evaluation per sample, the RKMK4 mid-steps from the local cubic (the default
-  ``--midpoints spline``), integration, CSV);
+  ``--midpoints connection``: the connection's local cubic), integration, CSV);
 * the minimal pipeline: read the bag, deserialize each JointState (rclpy), put the positions
   into a Pinocchio configuration and call ``pinocchio.computeCentroidalMap`` once per sample;
   with the ``mcap`` library's reader and with our reader.
@@ -20,9 +20,9 @@ std_msgs with its type support -- are imported before the clock starts, as the l
 the replay against its physical limit -- our reader and batched numpy CDR decoding of every
 JointState plus one ``pinocchio.computeCentroidalMap`` per sample (issue 14: target replay <=
 1.3x that) -- for the whole-bag ``replay()`` and the chunked ``replay_chunks()`` (the fleet
-path), each with
-``--midpoints exact`` (two maps per sample) and ``spline`` (one): wall and CPU time (user +
-system of the child: less sensitive to the load of a shared machine) and peak RSS; and the peak
+path), each with ``--midpoints exact`` (two maps per sample), ``spline`` and ``connection``
+(one; the default): wall and CPU time (user + system of the child: less sensitive to the load
+of a shared machine) and peak RSS; and the peak
 RSS of a chunked replay of a synthesised ``--long`` second bag (default one hour at 1 kHz,
 3.6 M samples; 0 skips it).  No asserts.
 
@@ -221,12 +221,12 @@ INPROCESS = textwrap.dedent('''
     std_msgs.msg.String.__class__.__import_type_support__()
     bag, mode = sys.argv[1], sys.argv[2]
     t0, c0 = time.perf_counter(), time.process_time()
-    if mode in ('exact', 'spline'):
+    if mode in ('exact', 'spline', 'connection'):
         n = replay(bag, ReplayOptions(midpoints=mode)).n_samples
         extra = ''
     else:
         stats, n = RowStats(), 0
-        mp = 'exact' if mode == 'chunks-exact' else 'spline'
+        mp = {'chunks-exact': 'exact', 'chunks-spline': 'spline'}.get(mode, 'connection')
         for c in replay_chunks(bag, ReplayOptions(midpoints=mp)):
             stats.add(c)
         n = stats.samples
@@ -368,6 +368,13 @@ def _inproc_timings(
             str(bag),
             'spline',
         ],
+        'replay() whole bag, --midpoints connection (1 map / sample, default)': [
+            py,
+            '-c',
+            INPROCESS,
+            str(bag),
+            'connection',
+        ],
         'replay_chunks() in chunks, --midpoints exact': [
             py,
             '-c',
@@ -375,7 +382,14 @@ def _inproc_timings(
             str(bag),
             'chunks-exact',
         ],
-        'replay_chunks() in chunks, --midpoints spline (fleet path, default)': [
+        'replay_chunks() in chunks, --midpoints spline': [
+            py,
+            '-c',
+            INPROCESS,
+            str(bag),
+            'chunks-spline',
+        ],
+        'replay_chunks() in chunks, --midpoints connection (fleet path, default)': [
             py,
             '-c',
             INPROCESS,

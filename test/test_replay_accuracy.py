@@ -22,6 +22,7 @@ from gauge_ros.replay import ReplayOptions
 from gauge_ros.replay.integration import spline_midpoints
 
 TOL_DEG = 1e-3
+CONNECTION_TOL_DEG = 1e-6
 _cache = {}
 
 
@@ -244,24 +245,29 @@ SPLINE_TOL_DEG = 1e-4
     ],
     ids=['measured', 'positions_only', 'imu_latch'],
 )
-def test_spline_midpoints_match_mujoco(tmp_path, setting):
-    """--midpoints spline (the default): the RKMK4 mid-step Omega (and I^S) from the local
-    cubic through the sample values, one centroidal map per sample instead of two: still
-    within 1e-4 deg of MuJoCo at 500 Hz; the default is the spline, bit for bit."""
+def test_midpoint_rules_match_mujoco(tmp_path, setting):
+    """The three whole-bag mid-step rules against MuJoCo at 500 Hz: ``connection`` (the
+    default, bit for bit: the connection's cubic times the interpolated joint velocity) within
+    1e-6 deg (here 4.7e-7; ``exact`` 1e-8 .. 4e-8), ``spline`` (Omega's cubic) within 1e-4 deg
+    (here 3e-7 .. 6e-6); the sample values are the same in all three.  G1 and rough joint data:
+    test_replay_midpoints.py."""
     bag = tmp_path / 'sim'
     rec = sim_bag(bag, **setting)
     imu = 'latch' if setting.get('imu') else None
-    exact = rp.replay(bag, ReplayOptions(imu=imu, midpoints='exact'), progress=False)
-    spline = rp.replay(bag, ReplayOptions(imu=imu, midpoints='spline'), progress=False)
+    runs = {
+        m: rp.replay(bag, ReplayOptions(imu=imu, midpoints=m), progress=False)
+        for m in ('exact', 'connection', 'spline')
+    }
     default = rp.replay(bag, ReplayOptions(imu=imu), progress=False)
-    np.testing.assert_array_equal(default.quaternion, spline.quaternion)
+    np.testing.assert_array_equal(default.quaternion, runs['connection'].quaternion)
     ref = relative_truth_quat(rec)
-    e_exact = rp.quaternion_angle_deg(exact.quaternion, ref).max()
-    e_spline = rp.quaternion_angle_deg(spline.quaternion, ref).max()
-    print(f'\nmax error vs MuJoCo: exact {e_exact:.2e} deg, spline {e_spline:.2e} deg')
-    assert e_exact <= TOL_DEG and e_spline <= SPLINE_TOL_DEG
-    np.testing.assert_array_equal(spline.Omega, exact.Omega)  # the samples are not splined
-    assert not np.array_equal(spline.quaternion, exact.quaternion)  # the option does something
+    err = {m: rp.quaternion_angle_deg(r.quaternion, ref).max() for m, r in runs.items()}
+    print('\nmax error vs MuJoCo: ' + ', '.join(f'{m} {e:.2e} deg' for m, e in err.items()))
+    assert err['exact'] <= TOL_DEG and err['spline'] <= SPLINE_TOL_DEG
+    assert err['connection'] <= CONNECTION_TOL_DEG
+    for m in ('connection', 'spline'):
+        np.testing.assert_array_equal(runs[m].Omega, runs['exact'].Omega)  # samples: exact
+        assert not np.array_equal(runs[m].quaternion, runs['exact'].quaternion)  # it ran
 
 
 def test_spline_midpoints_cli(tmp_path, capsys):

@@ -136,7 +136,8 @@ def test_causal_imu_modes_need_an_imu_topic_and_use_it_by_default(bad_run, tmp_p
     for imu in ('latch', 'fuse'):
         with pytest.raises(BadInputError, match='IMU'):
             replay(bag, ReplayOptions(imu=imu, midpoints='causal'), progress=False)
-    with pytest.raises(BadInputError, match='--midpoints must be one of exact, spline, causal'):
+    choices = 'connection, exact, spline, causal'
+    with pytest.raises(BadInputError, match=f'--midpoints must be one of {choices}'):
         replay(bag, ReplayOptions(midpoints='live'), progress=False)
     # a bag with an IMU topic: the default --imu uses it
     imu_bag = tmp_path / 'with_imu'

@@ -22,7 +22,7 @@ def _concat(chunks):
     return {f: np.concatenate([getattr(c, f) for c in chunks]) for f in FIELDS}
 
 
-@pytest.mark.parametrize('midpoints', ['spline', 'exact'])
+@pytest.mark.parametrize('midpoints', ['connection', 'spline', 'exact'])
 def test_clean_bag_streams_identically(tmp_path, midpoints):
     bag = make_bag(tmp_path / 'clean', n=1500)
     whole = replay(bag, ReplayOptions(midpoints=midpoints))
@@ -93,16 +93,19 @@ def test_errors_are_the_whole_bag_errors(tmp_path):
     assert not out.exists()
 
 
+@pytest.mark.parametrize('midpoints', ['connection', 'spline'])
 @pytest.mark.parametrize('n', [1500, 1474, 1473, 66, 3])
-def test_spline_midpoints_stream_identically(tmp_path, n):
-    """--midpoints spline (the default) in chunks: the local cubic of each chunk's last step
-    reads one sample ahead and its first steps use the carried samples, so every row equals
-    the whole-bag row bit for bit -- with full chunks only (1473 = 65 + 22 * 64), a last chunk
-    of one sample (1474, 66) and a bag shorter than the cubic's four rows (3)."""
+def test_cubic_midpoints_stream_identically(tmp_path, n, midpoints):
+    """--midpoints connection (the default) and spline in chunks: the local cubic of each
+    chunk's last step reads one sample ahead and its first steps use the carried samples, so
+    every row equals the whole-bag row bit for bit -- with full chunks only (1473 = 65 + 22 *
+    64), a last chunk of one sample (1474, 66) and a bag shorter than the cubic's four rows
+    (3)."""
     bag = make_bag(tmp_path / 'clean', n=n)
-    whole = replay(bag, ReplayOptions(midpoints='spline'))
+    whole = replay(bag, ReplayOptions(midpoints=midpoints))
     exact = replay(bag, ReplayOptions(midpoints='exact'))
-    chunks = list(replay_chunks(bag, chunk_steps=64))  # spline: the default
+    opts = None if midpoints == 'connection' else ReplayOptions(midpoints=midpoints)
+    chunks = list(replay_chunks(bag, opts, chunk_steps=64))  # None: the default
     assert not any(isinstance(c, Restart) for c in chunks)
     got = _concat(chunks)
     for f in FIELDS:

@@ -95,11 +95,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         '--midpoints',
-        choices=('exact', 'spline', 'causal'),
-        default='spline',
-        help='RKMK4 mid-step gauge potential: spline (the local cubic through the sample '
-        'values; default: one centroidal map per sample), exact (one more map at the '
-        'interpolated mid-step shape) or causal (what the live gauge node computes: the '
+        choices=('connection', 'exact', 'spline', 'causal'),
+        default='connection',
+        help='RKMK4 mid-step gauge potential: connection (default: the local cubic of the '
+        'connection A(q) times the interpolated joint velocity; one centroidal map per sample, '
+        'as accurate as exact), exact (one more map at the interpolated mid-step shape), '
+        'spline (the local cubic through the sample values of Omega: blind to the joint '
+        'increment between samples) or causal (what the live gauge node computes: the '
         'messages in log order through its streaming joint path, the cubic through the '
         'last four samples, out-of-order samples dropped and counted as the node does; '
         'with an IMU topic also the node\'s imu latch or filter over joint_states and imu in '

@@ -23,6 +23,7 @@ def pinocchio_series(
     q: FloatArray,
     qdot: FloatArray,
     on_sample: Callable[[int], None] | None = None,
+    momentum_matrix: FloatArray | None = None,
 ) -> GaugeSeries | None:
     """The batch fast path when the reference frame is the root link and q maps onto
     Pinocchio's q[7:] (no continuous joint): one ``pinocchio.ccrba`` per sample with the base
@@ -53,14 +54,27 @@ def pinocchio_series(
     Ls = np.empty((N, 3))
     ccrba, Ig, h_angular = pin.ccrba, data.Ig, data.hg.angular
     step = max(1, N // 50)
-    for a in range(0, N, step):
-        b = a + step
-        for qk, vk, Ik, Lk in zip(Q[a:b], V[a:b], Is[a:b], Ls[a:b]):
-            ccrba(pm, data, qk, vk)
-            Ik[...] = Ig.inertia
-            Lk[...] = h_angular
-        if on_sample is not None:
-            on_sample(a)
+    if momentum_matrix is None:
+        for a in range(0, N, step):
+            b = a + step
+            for qk, vk, Ik, Lk in zip(Q[a:b], V[a:b], Is[a:b], Ls[a:b]):
+                ccrba(pm, data, qk, vk)
+                Ik[...] = Ig.inertia
+                Lk[...] = h_angular
+            if on_sample is not None:
+                on_sample(a)
+    else:  # also the shape momentum matrix M (3, n), L^S = M qdot: Ag's angular joint block
+        # (pinocchio's centroidal map at the base's identity pose, joint columns)
+        Ag = data.Ag
+        for a in range(0, N, step):
+            b = a + step
+            for qk, vk, Ik, Lk, Mk in zip(Q[a:b], V[a:b], Is[a:b], Ls[a:b], momentum_matrix[a:b]):
+                ccrba(pm, data, qk, vk)
+                Ik[...] = Ig.inertia
+                Lk[...] = h_angular
+                Mk[...] = Ag[3:6, 6:]
+            if on_sample is not None:
+                on_sample(a)
     tr = np.trace(Is, axis1=1, axis2=2)
     ok = np.linalg.det(Is) > 1e-12 * tr**3
     if ok.all():
@@ -109,3 +123,47 @@ def gauge_series(
         if on_sample is not None and k % step == 0:
             on_sample(k)
     return Om, I, ok
+
+
+ConnectionSeries = tuple[FloatArray, FloatArray, BoolArray, FloatArray]
+"""(Omega (N, 3), I^S (N, 3, 3), ok (N,), the connection A (N, 3, n), Omega = A qdot)."""
+
+
+def connection_series(
+    model: FreeFloatingModel,
+    q: FloatArray,
+    qdot: FloatArray,
+    on_sample: Callable[[int], None] | None = None,
+) -> ConnectionSeries:
+    """:func:`gauge_series` and the connection ``A(q)`` (paper eq. (15): Omega = A qdot, A =
+    (I^S)^-1 M with ``L^S = M qdot``) at every sample, from the same centroidal evaluation.
+    Rows where I^S is singular (``ok`` False) hold zeros."""
+    N, n = q.shape
+    M = np.empty((N, 3, n))
+    fast = pinocchio_series(model, q, qdot, on_sample, M)
+    if fast is not None:
+        Om, I, ok = fast
+        A = np.zeros((N, 3, n))
+        if ok.all():
+            A[...] = np.linalg.solve(I, M)
+        else:
+            A[ok] = np.linalg.solve(I[ok], M[ok])
+        return Om, I, ok, A
+    Om = np.zeros((N, 3))
+    I = np.zeros((N, 3, 3))
+    A = np.zeros((N, 3, n))
+    ok = np.ones(N, dtype=bool)
+    terms = model.gauge_terms
+    step = max(1, N // 100)
+    for k in range(N):
+        try:
+            g = terms(q[k], qdot[k])
+        except DegenerateInertiaError:
+            ok[k] = False
+            continue
+        Om[k] = g.Omega
+        I[k] = g.locked_inertia
+        A[k] = g.connection
+        if on_sample is not None and k % step == 0:
+            on_sample(k)
+    return Om, I, ok, A

@@ -91,10 +91,12 @@ def free_attitude(
     return compose_blocked(R0, free_increments(np.diff(t), Omega, Omega_mid))
 
 
-MIDPOINTS = ('exact', 'spline')
-"""How the RKMK4 mid-step values are had: ``exact`` -- one more centroidal map at the shape
-interpolant's mid-step (:func:`gauge_ros.replay.pipeline.sample_gauge`); ``spline`` -- from the
-piecewise cubic through the sample values (:func:`spline_midpoints`)."""
+MIDPOINTS = ('connection', 'exact', 'spline')
+"""How the RKMK4 mid-step values are had: ``connection`` (the default) -- the connection A(q)
+and I^S from the local cubic through their sample values, times the shape interpolant's
+mid-step joint velocity (:func:`connection_midpoints`); ``exact`` -- one more centroidal map at
+the shape interpolant's mid-step (:func:`gauge_ros.replay.pipeline.sample_gauge`); ``spline`` --
+Omega and I^S from the local cubic through their sample values (:func:`spline_midpoints`)."""
 
 
 def _cubic_weights(t: FloatArray, first: int, last: int) -> tuple[StampArray, list[FloatArray]]:
@@ -154,6 +156,34 @@ def spline_midpoints(
     measured joint increment in between (``exact`` does)."""
     start, weights = _cubic_weights(t, 0, t.size - 1)
     return _weighted_rows(Omega, start, weights), _weighted_rows(locked_inertia, start, weights)
+
+
+def connection_midpoints(
+    t: FloatArray, connection: FloatArray, locked_inertia: FloatArray, qdot_mid: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Omega and I^S at the mid-steps: ``Omega_m = A_m qdot_m`` (paper eq. (15)), with the
+    connection ``A_m`` and ``I^S_m`` from the local cubic through their sample values
+    (:func:`cubic_midpoints`, the weights of :func:`spline_midpoints`) and ``qdot_m`` the shape
+    interpolant's mid-step joint velocity, which carries the measured joint increment.
+
+    A(q) and I^S(q) depend on the shape alone, so they are as smooth as q(t) and their cubic is
+    O(h^4); the joint velocity, whose measured increment :func:`spline_midpoints` cannot see,
+    comes from the shape interpolant as with ``exact`` -- without its second centroidal map
+    per step.  On G1's MuJoCo runs (500 Hz and 1 kHz, velocities measured or not) it lands
+    within 5 % of ``exact``'s error, 100-300x below ``spline``'s.
+
+    Args:
+        t: the sample times (N,), s.
+        connection: A at the samples (N, 3, n).
+        locked_inertia: I^S at the samples (N, 3, 3).
+        qdot_mid: the mid-step joint velocities (N - 1, n).
+
+    Returns:
+        (Omega (N - 1, 3), I^S (N - 1, 3, 3)) at the mid-steps.
+    """
+    start, weights = _cubic_weights(t, 0, t.size - 1)
+    A_mid = _weighted_rows(connection, start, weights)
+    return np.einsum('kij,kj->ki', A_mid, qdot_mid), _weighted_rows(locked_inertia, start, weights)
 
 
 @dataclass

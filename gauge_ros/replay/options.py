@@ -39,9 +39,13 @@ class ReplayOptions:
         gyro_noise_density: gyro white noise (rad/s/sqrt(Hz)) of the fuse filter.
         gyro_bias_random_walk: gyro bias random walk (rad/s^2/sqrt(Hz)) of the fuse filter.
         imu_link: the link the IMU is mounted on; None: from the messages' ``frame_id``.
-        midpoints: ``'spline'`` (default): the RKMK4 mid-step values from the local cubic
-            through the sample values around the step; ``'exact'``: one more centroidal map
-            per mid-step (:func:`.pipeline.sample_gauge`); ``'causal'``: what the live gauge
+        midpoints: ``'connection'`` (default): the RKMK4 mid-step Omega = A qdot from the
+            local cubic of the connection A(q) and the shape interpolant's joint velocity
+            (:func:`.integration.connection_midpoints`: one centroidal map per sample, as
+            accurate as ``'exact'``); ``'exact'``: one more centroidal map per mid-step
+            (:func:`.pipeline.sample_gauge`); ``'spline'``: Omega from the local cubic
+            through the sample values (blind to the joint increment between samples: 5-300x
+            less accurate); ``'causal'``: what the live gauge
             node computes, the messages in log order through its streaming joint path
             (:mod:`.causal`), with the node's filter defaults where an option is not given.
     """
@@ -55,7 +59,7 @@ class ReplayOptions:
     gyro_noise_density: float = GYRO_NOISE_DENSITY
     gyro_bias_random_walk: float = GYRO_BIAS_RANDOM_WALK
     imu_link: str | None = None
-    midpoints: str = 'spline'
+    midpoints: str = 'connection'
 
     def check(self) -> None:
         """Raise BadInputError (one line) for a ``midpoints`` or ``imu`` not in the choices."""

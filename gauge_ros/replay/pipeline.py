@@ -7,8 +7,10 @@ reference frame (relative to its attitude at the first sample), the gauge potent
 ``omega = (I^S)^-1 R^T L - Omega`` (eq. (31); ``omega = -Omega`` at L = 0, eq. (35)), by
 integrating ``dR/dt = R [omega]x`` with the gauge core's RKMK4 scheme (4th order on SO(3),
 :func:`gauge_ros.gauge.attitude.integrate_sampled`), Omega evaluated exactly at every sample
-and every mid-step with ``midpoints='exact'``; by default (``'spline'``) at every sample, the
-mid-steps from the local cubic through the sample values (:mod:`.integration`).
+and every mid-step with ``midpoints='exact'``; by default (``'connection'``) at every sample,
+the mid-steps ``A_m qdot_m`` from the local cubic of the connection and the shape interpolant's
+joint velocity; with ``'spline'`` from the local cubic through Omega's sample values
+(:mod:`.integration`).
 With ``imu='fuse'`` the attitude, L and gyro bias come from the Kalman filter of
 :mod:`gauge_ros.estimation.fusion` run over every gyro sample instead (:mod:`.imu`).
 ``midpoints='causal'`` is what the live gauge node computes: the bag's joint-state messages in
@@ -39,7 +41,7 @@ from gauge_ros.io import open_bag
 
 from .aliases import ProgressCallback
 from .causal import causal_replay
-from .centroidal import gauge_series
+from .centroidal import connection_series, gauge_series
 from .ground_truth import ground_truth
 from .imu import (
     FusedImu,
@@ -49,7 +51,7 @@ from .imu import (
     read_imu,
 )
 from .inputs import IMU, JOINT_STATE, ODOMETRY, load_model, pick_topic
-from .integration import MIDPOINTS, SampledGauge, spline_midpoints
+from .integration import MIDPOINTS, SampledGauge, connection_midpoints, spline_midpoints
 from .joint_samples import JointSamples, count, joint_samples
 from .options import ReplayOptions
 from .quaternions import continuous_quaternions
@@ -77,7 +79,7 @@ def sample_gauge(
     model: FreeFloatingModel,
     s: JointSamples,
     progress: ProgressCallback | None = None,
-    midpoints: str = 'spline',
+    midpoints: str = 'connection',
 ) -> tuple[SampledGauge, JointSamples]:
     """Omega and I^S at every sample and RKMK4 mid-step, and the samples they belong to.
 
@@ -90,13 +92,19 @@ def sample_gauge(
     (counted in ``s.skipped`` as ``degenerate_inertia``) and the pass repeated on the rest.
     ``progress(done, total)``: 2N - 1 evaluations per pass (N with ``spline``).
 
+    ``midpoints='connection'`` (the default): the connection A(q) and I^S from the local cubic
+    through their sample values, times the shape interpolant's mid-step joint velocity
+    (:func:`.integration.connection_midpoints`): one centroidal map per sample, and the joint
+    increment seen as with ``'exact'`` (within 5 % of its error on G1's MuJoCo runs).
     ``midpoints='spline'``: the mid-step Omega and I^S from the local cubic in time through the
     sample values instead (:func:`.integration.spline_midpoints`): one centroidal map per
     sample (N evaluations per pass), O(h^4), but blind to the joint increment between samples.
+    ``midpoints='exact'``: 2N - 1 evaluations per pass.
     """
     if midpoints not in MIDPOINTS:
         raise BadInputError(f'--midpoints must be one of {", ".join(MIDPOINTS)}, not {midpoints!r}')
     spline = midpoints == 'spline'
+    connection = midpoints == 'connection'
     stamp, log_ns, q, qdot = s.stamp_ns, s.log_ns, s.q, s.qdot
     for _pass in range(MAX_PASSES):
         t = (stamp - stamp[0]) * 1e-9
@@ -106,12 +114,17 @@ def sample_gauge(
             total = N
         else:
             qd, qm, qdm = shape_midpoints(t, q, qdot)
-            total = 2 * N - 1
-        Om, I, ok = gauge_series(model, q, qd, _ticker(progress, 0, total))
-        if spline:
+            total = N if connection else 2 * N - 1
+        if connection:
+            Om, I, ok, A = connection_series(model, q, qd, _ticker(progress, 0, total))
+        else:
+            Om, I, ok = gauge_series(model, q, qd, _ticker(progress, 0, total))
+        if spline or connection:
             okm = np.ones(N - 1, dtype=bool)
-            if ok.all():
+            if ok.all() and spline:
                 Omm, Im = spline_midpoints(t, Om, I)
+            elif ok.all():
+                Omm, Im = connection_midpoints(t, A, I, qdm)
         else:
             Omm, Im, okm = gauge_series(model, qm, qdm, _ticker(progress, N, total))
         if progress is not None:
@@ -180,9 +193,9 @@ def _whole_bag(
     warnings: list[str],
     progress: ProgressCallback | None,
 ) -> ReplayResult:
-    """``midpoints`` 'spline' or 'exact': the cleaned samples, Omega and I^S at the samples
-    and mid-steps (:func:`sample_gauge`), L from the IMU (:func:`_imu_momentum`), then the
-    RKMK4 attitude and the body rate (eq. (31)), or the filter's with ``imu='fuse'``."""
+    """``midpoints`` 'connection', 'spline' or 'exact': the cleaned samples, Omega and I^S at
+    the samples and mid-steps (:func:`sample_gauge`), L from the IMU (:func:`_imu_momentum`),
+    then the RKMK4 attitude and the body rate (eq. (31)), or the filter's with ``imu='fuse'``."""
     s = joint_samples(reader, js_topic, model, opts.strict_joints)
     warnings += s.warnings
     s.skipped = dict(s.skipped)

@@ -15,11 +15,12 @@ the fleet summary row).
 What streams: a bag whose joint states need no whole-bag step -- one message layout per chunk
 naming every model joint with positions and velocities, every value finite, header stamps set
 and strictly increasing in arrival order, I^S regular everywhere -- and no IMU (L = 0; or
-``imu='off'``) and no ground truth; ``midpoints='spline'`` streams too (its local cubic reaches
-one sample into the next chunk, read ahead). Anything else (skipped samples, out-of-order or
-repeated stamps, positions only: a global spline, an IMU: L couples the whole integration,
-ground truth: a slerp over the whole topic) falls back to the whole-bag :func:`replay`: the
-generator then yields :data:`RESTART` -- forget the chunks so far -- and one whole-bag result.
+``imu='off'``) and no ground truth; ``midpoints='connection'`` (the default) and ``'spline'``
+stream too (their local cubic reaches one sample into the next chunk, read ahead).  Anything
+else (skipped samples, out-of-order or repeated stamps, positions only: a global spline, an
+IMU: L couples the whole integration, ground truth: a slerp over the whole topic) falls back
+to the whole-bag :func:`replay`: the generator then yields :data:`RESTART` -- forget the
+chunks so far -- and one whole-bag result.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ from gauge_ros.io import BagReader, open_bag
 from gauge_ros.io.cdr import decode_joint_states
 
 from .aliases import ProgressCallback
-from .centroidal import gauge_series
+from .centroidal import connection_series, gauge_series
 from .inputs import IMU, JOINT_STATE, ODOMETRY, load_model, pick_topic
 from .integration import MIDPOINTS, cubic_midpoints, free_attitude
 from .joint_samples import match_layouts
@@ -71,6 +72,7 @@ class _Carry:
     sign: float  # sign the continuous quaternion series gave the last row
     hist_ns: StampArray  # the last (up to 3) stamps so far, ending with stamp_ns ...
     hist_Omega: FloatArray  # ... and their Omega: the local cubic of --midpoints spline
+    hist_A: FloatArray  # ... and their connection A: the local cubic of --midpoints connection
 
 
 Sample = tuple[StampArray, StampArray, FloatArray, FloatArray]
@@ -127,33 +129,35 @@ def _samples(
         yield flush(times[0] if len(times) == 1 else np.concatenate(times), datas)
 
 
-def _spline_mid(
+def _cubic_mid(
     model: FreeFloatingModel,
     t0: int,
     stamp: StampArray,
-    Om: FloatArray,
+    Y: FloatArray,
     carry: _Carry | None,
     lookahead: Sample | None,
+    which: str,
 ) -> FloatArray:
-    """The chunk's mid-step Omega from the local cubic (:func:`.integration.cubic_midpoints`)
-    over the carried last samples, the chunk and the next chunk's first sample: the rows the
-    whole-bag series has around these steps, so the same bits."""
-    rows_ns, rows_Om = [stamp], [Om]
+    """The chunk's mid-step values of ``Y`` (``which``: 'Omega' or the connection 'A') from
+    the local cubic (:func:`.integration.cubic_midpoints`) over the carried last samples, the
+    chunk and the next chunk's first sample: the rows the whole-bag series has around these
+    steps, so the same bits."""
+    rows_ns, rows_Y = [stamp], [Y]
     first = 0
     if carry is not None:
         rows_ns.insert(0, carry.hist_ns)
-        rows_Om.insert(0, carry.hist_Omega)
+        rows_Y.insert(0, carry.hist_Omega if which == 'Omega' else carry.hist_A)
         first = carry.hist_ns.size - 1  # the step from the carried sample
     if lookahead is not None:
         la_stamp, _la_log, la_q, la_qd = lookahead
-        la_Om, _la_I, la_ok = gauge_series(model, la_q[:1], la_qd[:1])
+        la_Om, _la_I, la_ok, la_A = connection_series(model, la_q[:1], la_qd[:1])
         if not la_ok.all() or la_stamp[0] <= stamp[-1]:
             raise _NotStreamable
         rows_ns.append(la_stamp[:1])
-        rows_Om.append(la_Om)
+        rows_Y.append(la_Om if which == 'Omega' else la_A)
     T = np.concatenate(rows_ns)
     last = first + stamp.size - (carry is None)
-    return cubic_midpoints(np.asarray((T - t0) * 1e-9, float), np.concatenate(rows_Om), first, last)
+    return cubic_midpoints(np.asarray((T - t0) * 1e-9, float), np.concatenate(rows_Y), first, last)
 
 
 def _chunk_result(
@@ -166,7 +170,7 @@ def _chunk_result(
     qdot: FloatArray,
     carry: _Carry | None,
     lookahead: Sample | None = None,
-    midpoints: str = 'spline',
+    midpoints: str = 'connection',
 ) -> tuple[ReplayResult, _Carry]:
     """One chunk: Omega, I^S at its samples and mid-steps (exact, or with ``midpoints=
     'spline'`` from the local cubic, which reaches into ``lookahead``, the next chunk), the
@@ -176,7 +180,7 @@ def _chunk_result(
     if carry is not None and stamp[0] <= carry.stamp_ns:
         raise _NotStreamable
     t0 = int(stamp[0]) if carry is None else carry.t0_ns
-    Om, I, ok = gauge_series(model, q, qdot)
+    Om, I, ok, A = connection_series(model, q, qdot)
     if carry is not None:  # the previous sample opens this chunk's first step
         st_all = np.concatenate([[carry.stamp_ns], stamp])
         q_all = np.concatenate([carry.q[None], q])
@@ -190,7 +194,14 @@ def _chunk_result(
     if midpoints == 'spline':
         if not ok.all():
             raise _NotStreamable
-        Omm = _spline_mid(model, t0, stamp, Om, carry, lookahead)
+        Omm = _cubic_mid(model, t0, stamp, Om, carry, lookahead, 'Omega')
+        okm = np.ones(Omm.shape[0], dtype=bool)
+    elif midpoints == 'connection':
+        if not ok.all():
+            raise _NotStreamable
+        _qd, _qm, qdm = shape_midpoints(t, q_all, qd_all)
+        A_mid = _cubic_mid(model, t0, stamp, A, carry, lookahead, 'A')
+        Omm = np.einsum('kij,kj->ki', A_mid, qdm)
         okm = np.ones(Omm.shape[0], dtype=bool)
     else:
         _qd, qm, qdm = shape_midpoints(t, q_all, qd_all)
@@ -227,7 +238,10 @@ def _chunk_result(
     last = (q[-1].copy(), qdot[-1].copy(), Om[-1].copy(), R[-1].copy())
     hist_ns = stamp[-3:] if carry is None else np.concatenate([carry.hist_ns, stamp])[-3:]
     hist_Om = Om[-3:] if carry is None else np.concatenate([carry.hist_Omega, Om])[-3:]
-    nxt = _Carry(t0, int(stamp[-1]), *last, sign * local_last, hist_ns.copy(), hist_Om.copy())
+    hist_A = A[-3:] if carry is None else np.concatenate([carry.hist_A, A])[-3:]
+    nxt = _Carry(
+        t0, int(stamp[-1]), *last, sign * local_last, hist_ns.copy(), hist_Om.copy(), hist_A.copy()
+    )
     return result, nxt
 
 
