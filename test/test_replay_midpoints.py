@@ -77,9 +77,7 @@ def _errors(tmp_path, xml, root, rec, velocities):
     return err
 
 
-@pytest.mark.parametrize(
-    ('rate_hz', 'velocities'), [(500.0, True), (500.0, False), (1000.0, True)]
-)
+@pytest.mark.parametrize(('rate_hz', 'velocities'), [(500.0, True), (500.0, False), (1000.0, True)])
 def test_g1_default_is_as_accurate_as_exact(tmp_path, rate_hz, velocities):
     xml, root, rec = _motion_run('g1', seed=int(rate_hz) + velocities, T=2.0, rate_hz=rate_hz,
                                  timestep=5e-4)  # fmt: skip
