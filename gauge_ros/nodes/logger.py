@@ -11,6 +11,22 @@ SIGTERM; while it runs, chunks are flushed every ~0.5 s so a SIGKILL loses at mo
 rosbag2's recorder services -- ``~/pause``, ``~/resume``, ``~/is_paused``, ``~/split_bagfile``
 -- and its ``events/write_split`` topic come from :mod:`gauge_ros.nodes.recorder_services`.
 
+A managed (lifecycle) node (:mod:`gauge_ros.nodes.managed`, ``autostart`` true: recording from
+the start, as before):
+
+* configure: the bag path is chosen and checked (free, its parent creatable) and the recorder
+  services are served; no bag yet;
+* activate: the first one after configure creates the bag and the subscriptions (so a latched
+  topic's sample arrives while active); later ones resume writing in the same bag and file;
+* inactive (deactivate): nothing is written -- the subscriptions stay (a latched sample is not
+  delivered twice) and each message taken is counted, as while paused; what was written is
+  flushed to disk;
+* cleanup: the bag is closed (MCAP summary, ``metadata.yaml``, the close event) and the
+  subscriptions and services released; the next configure + activate writes a new bag:
+  ``<bag_path>_1``, ``_2``, ... (the first free one), or a new timestamped name by default.
+
+A message is written when its callback runs while the node is active and not paused.
+
 Parameters:
   bag_path (string, '' = ``bags/gauge_ros_<YYYY_MM_DD-HH_MM_SS>``), topics (string list,
   empty = all but hidden ones), max_bag_size (bytes, 0 = no split), max_bag_duration (s,
@@ -19,11 +35,13 @@ Parameters:
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 from types import FrameType
 from typing import Any
 
@@ -31,19 +49,19 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.expand_topic_name import expand_topic_name
-from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 from rclpy.timer import Timer
 
-from gauge_ros.errors import GaugeRosError
+from gauge_ros.errors import BagError, GaugeRosError
 from gauge_ros.estimation.cleaning import one_line
 from gauge_ros.io import qos as qosmod
 from gauge_ros.io.msgdefs import message_definition, type_hash
 from gauge_ros.io.serde import message_class
 from gauge_ros.io.writer import BagWriter
 from gauge_ros.nodes.diagnostics import Diagnostics
+from gauge_ros.nodes.managed import ManagedNode
 from gauge_ros.nodes.params import ParamSpec, declare_table
 from gauge_ros.nodes.recorder_services import RecorderServices
 from gauge_ros.rosenv import ensure_local_discovery
@@ -52,6 +70,23 @@ from gauge_ros.rosenv import ensure_local_discovery
 def default_bag_path() -> str:
     """``bags/gauge_ros_<local time>`` (rosbag2's default naming)."""
     return time.strftime('bags/gauge_ros_%Y_%m_%d-%H_%M_%S')
+
+
+def _free(path: Path) -> bool:
+    """No bag there: nothing at ``path``, or an empty directory."""
+    return not path.exists() or (path.is_dir() and not any(path.iterdir()))
+
+
+def check_bag_path(path: Path) -> None:
+    """Raise a one-line :class:`BagError` unless a bag can be created at ``path`` (free, and
+    its nearest existing parent a writable directory)."""
+    if not _free(path):
+        raise BagError(f'{path} exists already; not overwriting a bag')
+    parent = path.absolute()
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise BagError(f'cannot create bag directory {path}: {parent} is not a writable directory')
 
 
 #: the logger's parameters, in declaration order
@@ -92,7 +127,7 @@ PARAMS = (
 )
 
 
-class LoggerNode(Node):
+class LoggerNode(ManagedNode):
     """Record topics (all or chosen) into a bag directory; see the module docstring."""
 
     queue_depth: int  # set from PARAMS
@@ -103,7 +138,12 @@ class LoggerNode(Node):
         self._lock = threading.RLock()
         self._discovery_timer: Timer | None = None
         p = declare_table(self, PARAMS)
-        path = p['bag_path'] or default_bag_path()
+        self._bag_param = str(p['bag_path'])
+        self._bag_kwargs: dict[str, Any] = {
+            'max_bag_size': p['max_bag_size'],
+            'max_bag_duration': p['max_bag_duration'],
+            'custom_data': {'recorder': 'gauge_ros logger'},
+        }
         self.selected = [self._expand(t) for t in p['topics']]
         # receive time: the node clock (sim time with use_sim_time), the cheap system clock
         # otherwise (rclpy's Clock.now() costs ~10 us a call, a tenth of the budget at 6 kHz)
@@ -111,26 +151,82 @@ class LoggerNode(Node):
             self._now = self._node_clock_ns
         else:
             self._now = time.time_ns
-        self.writer = BagWriter(
-            path,
-            max_bag_size=p['max_bag_size'],
-            max_bag_duration=p['max_bag_duration'],
-            custom_data={'recorder': 'gauge_ros logger'},
-        )
-        self.bag_path = str(self.writer.path)
-        self.recorder = RecorderServices(self, self.writer, self._lock)
+        #: the latest bag (None before the first activate); ``closed`` once it is closed
+        self.writer: BagWriter | None = None
+        self.closed = True
+        #: the bag the next activate creates (chosen by configure), or the open one
+        self.bag_path = ''
+        self._bags = 0  # bags created by this node
+        self._open_on_activate = False
+        #: messages taken while inactive (not written)
+        self.not_written_inactive = 0
+        self.recorder = RecorderServices(self, self._lock)
         self.diagnostics = Diagnostics(self, hardware_id='logger')
-        self.diagnostics.set('bag_path', self.bag_path)
+        self.diag = self.diagnostics  # where ManagedNode reports lifecycle_state
         self._subs: dict[str, Subscription] = {}
         self._skipped: set = set()
-        self.closed = False
-        self.get_logger().info(
-            f'recording to {self.bag_path} '
-            f'({"topics " + ", ".join(self.selected) if self.selected else "all topics"})'
-        )
-        self._discover()
         self._set_discovery_period(p['discovery_period'])
         self.create_timer(0.25, self._flush)
+        self.start_lifecycle()  # autostart: configure + activate (gauge_ros.nodes.managed)
+
+    # lifecycle (gauge_ros.nodes.managed) -------------------------------------------------------
+    def configure(self) -> None:
+        """Choose and check the bag path (nothing is created yet), serve the recorder
+        services."""
+        path = Path(self._next_bag_path())
+        check_bag_path(path)
+        self.bag_path = str(path)
+        self._open_on_activate = True
+        self.not_written_inactive = 0
+        self.recorder.start()
+
+    def activate(self) -> None:
+        """Create the bag on the first activate after configure, then subscribe (or resume
+        writing to the same bag)."""
+        if self._open_on_activate:
+            writer = BagWriter(self.bag_path, **self._bag_kwargs)
+            with self._lock:
+                self.writer, self.closed = writer, False
+            self._open_on_activate = False
+            self._bags += 1
+            self.recorder.attach(writer)
+            self.diagnostics.set('bag_path', self.bag_path)
+            self.get_logger().info(
+                f'recording to {self.bag_path} '
+                f'({"topics " + ", ".join(self.selected) if self.selected else "all topics"})'
+            )
+        self._discover()
+
+    def deactivate(self) -> None:
+        """Stop writing, the bag kept open; what was written goes to disk."""
+        with self._lock:
+            if self.writer is not None and not self.closed:
+                self.writer.flush()
+
+    def cleanup(self) -> None:
+        """Release the subscriptions, close the bag, stop serving the recorder services."""
+        for sub in self._subs.values():
+            self.destroy_subscription(sub)
+        self._subs.clear()
+        self._skipped.clear()
+        self.diagnostics.set('topics', 0)
+        self._open_on_activate = False
+        self.close()
+        self.recorder.stop()
+
+    def _next_bag_path(self) -> str:
+        """``bag_path`` for the first bag; later: ``<bag_path>_<n>`` (the first free n >= the
+        bags made so far), by default a new timestamped name (``_<n>`` if that is taken)."""
+        given = self._bag_param
+        if given and self._bags == 0:
+            return given
+        base = given or default_bag_path()
+        if not given and _free(Path(base)):
+            return base
+        n = max(self._bags, 1)
+        while not _free(Path(f'{base}_{n}')):
+            n += 1
+        return f'{base}_{n}'
 
     def _set_discovery_period(self, period: float) -> None:
         if self._discovery_timer is not None:
@@ -155,7 +251,7 @@ class LoggerNode(Node):
         return not any(part.startswith('_') for part in name.split('/'))
 
     def _discover(self) -> None:
-        if self.closed:
+        if self.closed or not self.is_active:
             return
         try:
             topics = self.get_topic_names_and_types()
@@ -197,7 +293,7 @@ class LoggerNode(Node):
             )
             msgdef = ''
         with self._lock:
-            if self.closed:
+            if self.closed or self.writer is None:
                 return
             self.writer.add_topic(
                 name,
@@ -229,6 +325,9 @@ class LoggerNode(Node):
 
     # ------------------------------------------------------------------ recording
     def _record(self, name: str, data: bytes, info: Any) -> None:
+        if not self.is_active:
+            self.not_written_inactive += 1
+            return
         if self.recorder.paused:
             self.recorder.not_written += 1
             return
@@ -240,7 +339,7 @@ class LoggerNode(Node):
             except (KeyError, TypeError, ValueError):
                 pub = None
         with self._lock:
-            if self.closed:
+            if self.closed or self.writer is None:
                 return
             try:
                 self.writer.write(name, data, now, pub)
@@ -251,34 +350,37 @@ class LoggerNode(Node):
 
     def _flush(self) -> None:
         with self._lock:
-            if not self.closed:
+            if not self.closed and self.writer is not None:
                 try:
                     self.writer.maybe_flush()
                 except Exception as exc:
                     self.diagnostics.bad('flush_failed', one_line(exc))
-        self.diagnostics.set('messages_recorded', self.writer.message_count)
+        self.diagnostics.set('messages_recorded', self.writer.message_count if self.writer else 0)
         self.diagnostics.set('paused', self.recorder.paused)
         self.diagnostics.set('messages_not_written_paused', self.recorder.not_written)
+        self.diagnostics.set('messages_not_written_inactive', self.not_written_inactive)
 
     @property
     def message_counts(self) -> dict[str, int]:
-        """Messages recorded per topic."""
-        return {n: self.writer.topic_count(n) for n in self.writer.topics}
+        """Messages recorded per topic (of the latest bag)."""
+        w = self.writer
+        return {} if w is None else {n: w.topic_count(n) for n in w.topics}
 
     def close(self) -> str:
-        """Close the bag (MCAP summary + metadata.yaml).  Idempotent; returns the bag path."""
+        """Close the bag (MCAP summary + metadata.yaml); nothing more is written to it (cleanup
+        does this; a later configure + activate makes a new bag).  Idempotent; returns the
+        latest bag's path ('' when none was made)."""
         with self._lock:
-            if not self.closed:
+            w = self.writer
+            if w is not None and not self.closed:
                 self.closed = True
-                self.writer.close()
+                w.close()
                 try:
                     if self.context.ok():
-                        self.get_logger().info(
-                            f'bag closed: {self.bag_path} ({self.writer.message_count} messages)'
-                        )
+                        self.get_logger().info(f'bag closed: {w.path} ({w.message_count} messages)')
                 except Exception:
                     pass
-        return self.bag_path
+        return '' if w is None else str(w.path)
 
     def destroy_node(self) -> None:
         """Close the bag, then destroy the node."""
@@ -320,7 +422,14 @@ def run_logger(
     old = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         node = LoggerNode(**(node_kwargs or {}))
-        announce(f'gauge-ros record: writing {node.bag_path} (Ctrl-C to stop)')
+        if node.writer is not None:
+            announce(f'gauge-ros record: writing {node.bag_path} (Ctrl-C to stop)')
+        else:
+            name = node.get_fully_qualified_name()
+            announce(
+                f'gauge-ros record: {name} unconfigured (autostart false); it records after '
+                f'"ros2 lifecycle set {name} configure" and "... activate" (Ctrl-C to stop)'
+            )
         executor = make_executor()
         executor.add_node(node)
         while not stop.is_set():
@@ -337,6 +446,8 @@ def run_logger(
             announce(
                 f'gauge-ros record: closed {path}: {sum(counts.values())} messages on '
                 f'{len(counts)} topics'
+                if path
+                else 'gauge-ros record: no bag was made'
             )
             try:
                 if executor is not None:

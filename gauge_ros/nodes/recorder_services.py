@@ -18,6 +18,13 @@ answers ``bool paused``):
   (``opened_file`` empty), with the file paths as the bag path was given and the node's fully
   qualified name.
 
+With the logger's lifecycle (:mod:`gauge_ros.nodes.logger`): the services exist from configure
+to cleanup (:meth:`RecorderServices.start` / :meth:`~RecorderServices.stop`), the bag is attached
+when activate opens it, and a message is written only while the node is active *and* not paused:
+pause and the lifecycle are two independent switches (``~/resume`` does not activate an inactive
+logger, activate does not resume a paused one); ``~/split_bagfile`` before the first activate has
+no bag to split (logged, nothing done).  A new configure starts unpaused.
+
 rosbag2's ``~/snapshot`` exists only in its snapshot mode (a ring buffer written on request),
 which the logger does not have; it is not served.
 """
@@ -28,6 +35,7 @@ import threading
 from pathlib import Path
 
 from rclpy.node import Node
+from rclpy.service import Service
 from rosbag2_interfaces.msg import WriteSplitEvent
 from rosbag2_interfaces.srv import IsPaused, Pause, Resume, SplitBagfile
 
@@ -40,32 +48,53 @@ WRITE_SPLIT_TOPIC = 'events/write_split'
 
 
 class RecorderServices:
-    """Serve rosbag2's recorder control on ``node`` for ``writer``.
+    """Serve rosbag2's recorder control on ``node`` for the bag it records.
 
     Args:
-        node: the recording node; the services are its private names (``~/pause``, ...).
-        writer: the bag writer; its splits (requested or automatic) and its close are published
-            on ``events/write_split``.
+        node: the recording node; the services are its private names (``~/pause``, ...),
+            served between :meth:`start` and :meth:`stop`.
         lock: the lock the node holds while it writes, so that a split never falls inside a
             write.
     """
 
-    def __init__(self, node: Node, writer: BagWriter, lock: threading.RLock) -> None:
+    def __init__(self, node: Node, lock: threading.RLock) -> None:
         self._node = node
-        self._writer = writer
+        self._writer: BagWriter | None = None
         self._lock = lock
         self._paused = False
         #: messages that arrived while paused (counted by the node, not written)
         self.not_written = 0
-        #: the ``events/write_split`` publisher (WriteSplitEvent, depth 1 as rosbag2)
+        #: the ``events/write_split`` publisher (WriteSplitEvent, depth 1 as rosbag2); it lives
+        #: as long as the node, so the close event of a cleanup is not lost with it
         self.event_publisher = node.create_publisher(WriteSplitEvent, WRITE_SPLIT_TOPIC, 1)
+        self.services: list[Service] = []
+
+    def start(self) -> None:
+        """Serve the four services, unpaused (the logger's configure)."""
+        self._paused = False
+        self.not_written = 0
+        if not self.services:
+            node = self._node
+            self.services = [
+                node.create_service(Pause, '~/pause', self._on_pause),
+                node.create_service(Resume, '~/resume', self._on_resume),
+                node.create_service(IsPaused, '~/is_paused', self._on_is_paused),
+                node.create_service(SplitBagfile, '~/split_bagfile', self._on_split_bagfile),
+            ]
+
+    def attach(self, writer: BagWriter) -> None:
+        """Control ``writer`` (the bag activate opened): its splits (requested or automatic)
+        and its close are published on ``events/write_split``."""
+        self._writer = writer
         writer.on_split = self._publish_split
-        self.services = [
-            node.create_service(Pause, '~/pause', self._on_pause),
-            node.create_service(Resume, '~/resume', self._on_resume),
-            node.create_service(IsPaused, '~/is_paused', self._on_is_paused),
-            node.create_service(SplitBagfile, '~/split_bagfile', self._on_split_bagfile),
-        ]
+
+    def stop(self) -> None:
+        """Stop serving and let go of the bag (the logger's cleanup, after the bag is closed)."""
+        for srv in self.services:
+            self._node.destroy_service(srv)
+        self.services = []
+        self._writer = None
+        self._paused = False
 
     @property
     def paused(self) -> bool:
@@ -91,6 +120,11 @@ class RecorderServices:
     def split(self) -> bool:
         """Finish the open file and go on in the next one; False (logged) when it cannot."""
         with self._lock:
+            if self._writer is None:
+                self._node.get_logger().error(
+                    'split_bagfile: no bag open yet (the logger opens its bag on activate)'
+                )
+                return False
             try:
                 self._writer.split()
             except GaugeRosError as exc:
