@@ -117,8 +117,8 @@ def test_ros2_launch_nodes_equal_gauge_ros_launch_processes(config, argv):
         assert overrides == n.overrides, n.name
         assert spec['namespace'] == plan.namespace
         assert spec['executable'] == next(e.executable for e in NODES if e.name == n.name)
-        # autostart false reaches the managed nodes only (the sim and the logger are plain)
-        managed = {'shape_estimator', 'gauge', 'planner'}
+        # autostart false reaches the managed nodes only (the sim is plain)
+        managed = {'shape_estimator', 'gauge', 'planner', 'logger'}
         assert ('autostart' in n.overrides) == (
             config.get('autostart') == 'false' and n.name in managed
         ), n.name

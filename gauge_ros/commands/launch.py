@@ -7,9 +7,9 @@
 which runs in its own process beside them (``--compose planner`` keeps it in: its solves then
 stall the estimate), ``--separate NODE`` moves the logger or the estimator out too;
 ``--processes`` runs each node in its own process under a supervisor (``--respawn`` restarts
-nodes that die).  The managed nodes (shape_estimator, gauge, planner) come up active; with
-``--no-autostart`` they wait unconfigured for ``ros2 lifecycle set`` or a lifecycle manager.
-Parameters: ``config/<robot>.yaml`` when it exists, then each ``--params FILE`` (ROS 2
+nodes that die).  The managed nodes (shape_estimator, gauge, planner, logger) come up active;
+with ``--no-autostart`` they wait unconfigured for ``ros2 lifecycle set`` or a lifecycle
+manager.  Parameters: ``config/<robot>.yaml`` when it exists, then each ``--params FILE`` (ROS 2
 parameter YAML), then ``--set NODE.PARAM=VALUE``.  DDS discovery is kept on this machine
 (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) unless you set a range yourself.
 """
@@ -82,7 +82,8 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         '--no-autostart',
         action='store_true',
-        help='leave the managed nodes (shape_estimator, gauge, planner) unconfigured: bring '
+        help='leave the managed nodes (shape_estimator, gauge, planner, logger) unconfigured '
+        '(the logger records nothing, no bag is made): bring '
         'them up with "ros2 lifecycle set /gauge configure" then "activate", or a lifecycle '
         'manager (default: configured and active at start)',
     )

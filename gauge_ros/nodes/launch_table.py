@@ -48,7 +48,7 @@ NODES: tuple[NodeEntry, ...] = (
         'gauge', 'gauge_ros.nodes.gauge_node', 'GaugeNode', 'gauge_node', False, TARGETS, True
     ),
     NodeEntry('planner', 'gauge_ros.nodes.planner', 'PlannerNode', 'planner', True, TARGETS, True),
-    NodeEntry('logger', 'gauge_ros.nodes.logger', 'LoggerNode', 'logger', True, TARGETS),
+    NodeEntry('logger', 'gauge_ros.nodes.logger', 'LoggerNode', 'logger', True, TARGETS, True),
 )
 
 #: the ``autostart`` launch argument (``gauge-ros launch --no-autostart``)
