@@ -234,9 +234,11 @@ def test_unconfigured_until_configured_and_cleanup_releases_the_model(ros_contex
 
 
 @pytest.mark.parametrize('mode', ['--composed', '--processes'])
-def test_launcher_no_autostart_leaves_the_managed_nodes_unconfigured(ros_context, mode):
-    """``gauge-ros launch estimator --no-autostart``: shape_estimator and gauge wait
-    unconfigured; ``ros2 lifecycle set /gauge configure`` / ``activate`` bring gauge up."""
+def test_launcher_no_autostart_leaves_the_managed_nodes_unconfigured(ros_context, mode, tmp_path):
+    """``gauge-ros launch estimator --record --no-autostart``: shape_estimator, gauge and the
+    logger wait unconfigured (no bag made); ``ros2 lifecycle set /gauge configure`` /
+    ``activate`` bring gauge up."""
+    bag = tmp_path / 'bag'
     launcher = ChildProcess(
         [
             sys.executable,
@@ -247,6 +249,9 @@ def test_launcher_no_autostart_leaves_the_managed_nodes_unconfigured(ros_context
             '--urdf',
             'falling_cat',
             '--no-planner',
+            '--record',
+            '--set',
+            f'logger.bag_path={bag}',
             '--no-autostart',
             mode,
         ]
@@ -257,8 +262,10 @@ def test_launcher_no_autostart_leaves_the_managed_nodes_unconfigured(ros_context
     spin = BackgroundSpin(ex, 0.01)
     try:
         gauge, est = LifecycleClient(probe, '/gauge'), LifecycleClient(probe, '/shape_estimator')
-        assert gauge.wait() and est.wait(), launcher.output()
-        assert gauge.state() == est.state() == 'unconfigured', launcher.output()
+        logger = LifecycleClient(probe, '/logger')
+        assert gauge.wait() and est.wait() and logger.wait(), launcher.output()
+        assert gauge.state() == est.state() == logger.state() == 'unconfigured'
+        assert not bag.exists(), launcher.output()
         assert gauge.set('configure') and gauge.set('activate'), launcher.output()
         assert gauge.state() == 'active' and est.state() == 'unconfigured'
         assert _wait(lambda: probe.count_publishers('/gauge/attitude') >= 1)
