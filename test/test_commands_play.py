@@ -161,7 +161,7 @@ def test_recorded_run_played_into_a_fresh_gauge_node_matches(ros_context, tmp_pa
     )
     ex.add_node(gauge1)
     ex.add_node(logger)
-    spin_while(ex, play(sim_log))
+    spin_while(ex, play(sim_log, '--wait-for-subscribers', '2'))  # the gauge node and the logger
     ex.remove_node(gauge1)
     ex.remove_node(logger)
     logger.destroy_node()

@@ -50,9 +50,14 @@ def add_arguments(p):
     )
     p.add_argument(
         '--wait-for-subscribers',
-        action='store_true',
+        nargs='?',
+        type=int,
+        const=1,
+        default=0,
+        metavar='N',
         help='before playing, wait (up to 60 s) until every volatile topic played has '
-        'a subscriber, so nothing is published into the void',
+        'N subscribers (default 1; e.g. 2: a node and a recorder), so nothing is published '
+        'into the void',
     )
     p.add_argument(
         '--queue-depth', type=int, default=1000, help='publisher queue depth (default 1000)'
@@ -112,8 +117,11 @@ class Player:
             self.clock_period = 1.0 / clock_hz
         self.published = 0
 
-    def wait_for_subscribers(self, timeout: float, should_stop=lambda: False) -> bool:
-        """Wait until every volatile publisher has a subscriber (latched ones need none)."""
+    def wait_for_subscribers(
+        self, timeout: float, should_stop=lambda: False, count: int = 1
+    ) -> bool:
+        """Wait until every volatile publisher has ``count`` subscribers (latched ones need
+        none)."""
         from rclpy.qos import DurabilityPolicy  # noqa: PLC0415 - rclpy: CLI start-up time
 
         volatile = [
@@ -123,10 +131,12 @@ class Player:
         ]
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline and not should_stop():
-            if all(p.get_subscription_count() > 0 for p in volatile):
+            if all(p.get_subscription_count() >= count for p in volatile):
                 return True
             time.sleep(0.02)
-        self.log('gauge-ros play: warning: not every topic has a subscriber; playing anyway')
+        self.log(
+            f'gauge-ros play: warning: not every topic has {count} subscriber(s); playing anyway'
+        )
         return False
 
     def _clock(self, bag_ns):
@@ -218,8 +228,8 @@ def run(args) -> int:
             f'gauge-ros play: {args.bag}: {len(player.publishers)} topics, '
             f'{reader.duration_ns / 1e9:.3f} s at rate {args.rate:g}'
         )
-        if args.wait_for_subscribers:
-            player.wait_for_subscribers(60.0, lambda: stop['flag'])
+        if args.wait_for_subscribers > 0:
+            player.wait_for_subscribers(60.0, lambda: stop['flag'], args.wait_for_subscribers)
         t_end = time.monotonic() + max(0.0, args.delay)
         while time.monotonic() < t_end and not stop['flag']:
             time.sleep(0.01)
