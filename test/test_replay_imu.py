@@ -77,7 +77,8 @@ def test_fuse_beats_latch_by_the_truth(bag):
     L_true = rec.angular_momentum[0]
     assert np.linalg.norm(fused.angular_momentum - L_true) < 0.01 * np.linalg.norm(L_true)
     fu = fused.fusion
-    assert fu.updates == len(rec.t) - 1 and fu.rejected == 0 and fu.dropped == 0
+    assert fu.method == 'smoother' and not fu.model_error
+    assert fu.updates == len(rec.t) and fu.rejected == 0 and fu.dropped == 0
 
 
 def test_latch_and_off_give_the_previous_numbers(bag):
@@ -109,7 +110,8 @@ def test_cli_fuse_columns_summary_and_fleet(bag, tmp_path, capsys):
     out = tmp_path / 'f.csv'
     assert cli.main(['replay', str(path), '--csv', str(out), '--no-progress']) == 0
     err = capsys.readouterr().err
-    assert 'fused 4000 gyro samples (final bias [' in err and '0 rejected' in err, err
+    assert 'fused 4001 gyro samples (whole-bag fit of L and bias [' in err, err
+    assert 'the URDF agrees with the gyro' in err, err
     rows = list(csv.reader(open(out)))
     assert rows[0][-6:] == ['bias_x', 'bias_y', 'bias_z', 'L_x', 'L_y', 'L_z']
     last = np.array([float(x) for x in rows[-1]])

@@ -146,7 +146,9 @@ class FusedImu:
     (``updates``), rejected by the innovation gate (``rejected``), used a little late
     (``late``), dropped (before the first joint sample, or unusable: ``dropped``); and whether
     the filter ended on its fallback for a URDF that is off (``model_error``, see
-    :attr:`gauge_ros.estimation.fusion.GyroFusion.model_error`)."""
+    :attr:`gauge_ros.estimation.fusion.GyroFusion.model_error`; the smoother: the gyro's
+    attitude was kept), and which ran (``method``: 'filter' or 'smoother',
+    :mod:`.smoother`)."""
 
     R: FloatArray
     omega: FloatArray
@@ -158,6 +160,7 @@ class FusedImu:
     dropped: int
     imu_link: str
     model_error: bool = False
+    method: str = 'filter'  # 'filter' (causal, GyroFusion) or 'smoother' (whole-bag fit)
 
     @property
     def final(self) -> dict[str, float]:

@@ -7,6 +7,7 @@ travels to a worker process as one picklable value.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -62,12 +63,17 @@ class ReplayOptions:
     midpoints: str = 'connection'
 
     def check(self) -> None:
-        """Raise BadInputError (one line) for a ``midpoints`` or ``imu`` not in the choices."""
+        """Raise BadInputError (one line) for a ``midpoints`` or ``imu`` not in the choices, or
+        a gyro noise figure that is not a finite number >= 0."""
         if self.midpoints not in REPLAY_MIDPOINTS:
             choices = ', '.join(REPLAY_MIDPOINTS)
             raise BadInputError(f'--midpoints must be one of {choices}, not {self.midpoints!r}')
         if self.imu is not None and self.imu not in IMU_MODES:
             raise BadInputError(f'--imu must be one of {", ".join(IMU_MODES)}, not {self.imu!r}')
+        for name in ('gyro_noise_density', 'gyro_bias_random_walk'):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise BadInputError(f'{name} must be a finite number >= 0, got {v!r}')
 
     def node_fusion(self) -> dict[str, Any]:
         """The filter options given to the causal replay's imu stage: only those that differ

@@ -45,7 +45,6 @@ from .centroidal import connection_series, gauge_series
 from .ground_truth import ground_truth
 from .imu import (
     FusedImu,
-    fuse_imu,
     imu_angular_momentum,
     imu_link_rotation,
     read_imu,
@@ -57,6 +56,7 @@ from .options import ReplayOptions
 from .quaternions import continuous_quaternions
 from .result import ReplayResult
 from .shape import shape_midpoints
+from .smoother import smooth_imu
 
 if TYPE_CHECKING:
     from gauge_ros.io import BagReader
@@ -242,7 +242,8 @@ def _imu_momentum(
     warnings: list[str],
 ) -> tuple[str, str, FloatArray, FusedImu | None]:
     """The IMU topic, the mode used ('fuse', 'latch' or 'off'), the inertial L and, with
-    fuse, the filter's run (:func:`.imu.fuse_imu`) over the whole-bag samples.  A fuse that
+    fuse, the whole-bag smoother's (:func:`.smoother.smooth_imu`; the causal filter of
+    :func:`.imu.fuse_imu` is what the live node and ``midpoints='causal'`` run).  A fuse that
     was not asked for falls back to the latch when the IMU link is unknown (a warning)."""
     topic = ''
     imu = opts.imu
@@ -266,15 +267,8 @@ def _imu_momentum(
             warnings.append(f'{topic}: cannot fuse ({exc}); latching L from the first sample')
             mode = 'latch'
         else:
-            fused = fuse_imu(
-                series,
-                int(s.stamp_ns[0]),
-                s.stamp_ns,
-                gauge,
-                R_ri,
-                link,
-                opts.gyro_noise_density,
-                opts.gyro_bias_random_walk,
+            fused = smooth_imu(
+                series, int(s.stamp_ns[0]), s.stamp_ns, gauge, R_ri, link, opts.gyro_noise_density
             )
             L = fused.angular_momentum[-1]
     if mode == 'latch':

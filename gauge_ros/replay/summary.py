@@ -27,10 +27,21 @@ def summary_line(result: ReplayResult, n_samples: int | None = None) -> str:
     fu = result.fusion
     if fu is not None:
         b = ', '.join(f'{x:.3g}' for x in fu.bias[-1])
-        parts.append(
-            f'fused {fu.updates} gyro samples (final bias [{b}] rad/s, {fu.rejected} rejected '
-            f'by the innovation gate)'
-        )
+        if fu.method == 'smoother':
+            verdict = (
+                'the URDF disagrees with the gyro: the gyro attitude, bias unknown'
+                if fu.model_error
+                else 'the URDF agrees with the gyro'
+            )
+            parts.append(
+                f'fused {fu.updates} gyro samples (whole-bag fit of L and bias [{b}] rad/s; '
+                f'{verdict})'
+            )
+        else:
+            parts.append(
+                f'fused {fu.updates} gyro samples (final bias [{b}] rad/s, {fu.rejected} '
+                'rejected by the innovation gate)'
+            )
     err = result.error_deg
     if err is not None:
         parts.append(f'max error vs {result.gt_topic} {err.max():.3g} deg')
