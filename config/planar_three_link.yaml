@@ -31,7 +31,6 @@ gauge:
     imu_mode: fuse                 # fuse: Kalman filter on attitude, L and gyro bias; latch: first imu sample sets L
     imu_rate: 250.0                # Hz of the imu (the sim publishes it with joint_states)
     gyro_noise_density: 1.0e-4     # rad/s/sqrt(Hz) (the sim's gyro is ideal)
-    odom_frame: world
     publish_gauge_state: true
     monitor_rate: 1.0              # Hz of the body-sum kinetic energy in gauge_state
     aux_rate: 50.0                 # gauge/omega, gauge/odometry, gauge_state (Hz); gauge/attitude every sample

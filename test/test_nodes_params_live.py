@@ -21,7 +21,7 @@ from tf2_msgs.msg import TFMessage
 
 from gauge_ros.errors import GaugeRosError
 from gauge_ros.gauge import so3
-from gauge_ros.io.qos import sensor_qos, tf_qos
+from gauge_ros.io.qos import sensor_qos, tf_qos, tf_static_qos
 from gauge_ros.model.robots import resolve_robot
 from gauge_ros.nodes.convert import quat_msg_to_wxyz
 from gauge_ros.nodes.gauge_node import GaugeNode
@@ -57,6 +57,7 @@ class _Outputs:
             ('shape_state', ShapeState, sensor_qos()),
             ('sim/ground_truth', Odometry, sensor_qos()),
             ('/tf', TFMessage, tf_qos()),
+            ('/tf_static', TFMessage, tf_static_qos()),
             ('/clock', Clock, 10),
         ]
         for topic, cls, qos in topics:
@@ -134,6 +135,24 @@ def _with(node, **params):
     """Set parameters of ``node`` (True when all were accepted)."""
     res = node.set_parameters([Parameter(k, value=v) for k, v in params.items()])
     return all(r.successful for r in res)
+
+
+def _anchored(node, parent, offset):
+    """``/tf_static`` brings ``parent`` -> the gauge node's ``odom_frame`` at ``offset``."""
+
+    def seen():
+        for m in list(_outputs(node).msgs['/tf_static']):
+            for t in m.transforms:
+                tr = t.transform.translation
+                if (t.header.frame_id, t.child_frame_id) == (parent, node.odom_frame) and [
+                    tr.x,
+                    tr.y,
+                    tr.z,
+                ] == list(offset):
+                    return True
+        return False
+
+    return Observer.wait(seen, 5.0)
 
 
 def _in_block(node, topic):
@@ -332,6 +351,13 @@ LIVE = {
             lambda n: (
                 _feed(n, 1, 0.01, 'gauge/attitude')[-1].header.frame_id == 'odom'
                 and _feed(n, 1, 0.01, '/tf')[-1].transforms[0].header.frame_id == 'odom'
+            ),
+        ),
+        'world_offset': ([1.0, 2.0, 3.0], lambda n: _anchored(n, 'world', [1.0, 2.0, 3.0])),
+        'world_parent': (
+            'shared',
+            lambda n: (
+                _with(n, world_offset=[0.5, 0.0, 0.0]) and _anchored(n, 'shared', [0.5, 0, 0])
             ),
         ),
         'publish_gauge_state': (

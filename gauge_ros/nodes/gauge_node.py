@@ -32,9 +32,12 @@ angular velocity), ``gauge_state`` (GaugeState) and ``/diagnostics``.  Services
 
 TF (:class:`gauge_ros.nodes.tf.WorldTF`, at ``tf_rate`` by stamp): ``odom_frame`` -> the URDF
 root link on ``/tf``, the estimated attitude with the total CoM at the origin (eq. (1)
-``x^j = R s^j + c`` with c = 0), stamped like ``gauge/attitude``.  The links' transforms are the
-shape estimator's (or an existing robot_state_publisher's).  Every parameter but ``input`` and
-``use_imu`` takes effect when set at run time.
+``x^j = R s^j + c`` with c = 0), stamped like ``gauge/attitude``.  In a namespace ``/r1`` the
+frames default to the robot's own: ``odom_frame`` ``r1/world``, ``frame_prefix`` ``r1/``;
+``world_offset`` [x, y, z] adds ``/tf_static`` ``world_parent`` (default ``world``) ->
+``odom_frame`` at that offset, so several robots share one world frame, each at its place.
+The links' transforms are the shape estimator's (or an existing robot_state_publisher's).
+Every parameter but ``input`` and ``use_imu`` takes effect when set at run time.
 """
 
 from __future__ import annotations
@@ -69,9 +72,15 @@ from gauge_ros.nodes.diagnostics import Diagnostics
 from gauge_ros.nodes.lifecycle import spin_node_main
 from gauge_ros.nodes.managed import ManagedNode, output_publisher
 from gauge_ros.nodes.model_source import RobotModelSource
-from gauge_ros.nodes.params import ParamSpec, declare_shape_params, declare_table, finite_vector
+from gauge_ros.nodes.params import (
+    ParamSpec,
+    declare_shape_params,
+    declare_table,
+    finite_vector,
+    with_defaults,
+)
 from gauge_ros.nodes.shape_estimator import STRICT_JOINTS, make_mapper, report_ignored
-from gauge_ros.nodes.tf import LinkTree, WorldTF, world_to_root
+from gauge_ros.nodes.tf import LinkTree, WorldTF, namespace_prefix, world_to_root
 from gauge_ros_interfaces.msg import GaugeState, ShapeState
 from gauge_ros_interfaces.srv import SetAngularMomentum
 
@@ -213,10 +222,26 @@ PARAMS = (
     ParamSpec(
         'odom_frame',
         'world',
-        'frame_id of gauge/attitude, gauge/odometry and the parent of the TF world -> root',
+        'frame_id of gauge/attitude, gauge/odometry and the parent of the TF world -> root '
+        '(default: world, in a namespace /r1: r1/world)',
         check=_frame_name,
         attr='odom_frame',
         on_change='_set_odom_frame',
+    ),
+    ParamSpec(
+        'world_offset',
+        description="the odom_frame's origin in world_parent (m); set: /tf_static "
+        'world_parent -> odom_frame (robots in one shared world frame); [] = none',
+        check=finite_vector(3),
+        on_change='_set_world_offset',
+        list_kind='double',
+    ),
+    ParamSpec(
+        'world_parent',
+        'world',
+        'the shared frame world_offset places odom_frame in',
+        check=_frame_name,
+        on_change='_set_world_parent',
     ),
     ParamSpec(
         'publish_gauge_state',
@@ -288,7 +313,8 @@ class GaugeNode(ManagedNode):
         self.diag = Diagnostics(self, input_topic=self.input)
         self.models: RobotModelSource | None = None
         self.pub_state: Publisher | None = None
-        p = declare_table(self, PARAMS)
+        # in a namespace (/r1) the robot's own world frame, r1/world, unless one is given
+        p = declare_table(self, with_defaults(PARAMS, odom_frame=namespace_prefix(self) + 'world'))
         self.imu_mode = p['imu_mode'] if self.use_imu else 'off'
         self.use_imu = self.imu_mode != 'off'
         self._set_aux_rate(p['aux_rate'])
@@ -315,6 +341,8 @@ class GaugeNode(ManagedNode):
         self._make_messages()
         self._make_outputs(model_kwargs)
         self._update_L_diag()
+        self._world_anchor = [p['world_parent'], p['world_offset']]
+        self._anchor_world()
         self.start_lifecycle()  # autostart: configure + activate (gauge_ros.nodes.managed)
 
     def _imu_stage(self, p: dict[str, Any]) -> ImuStage:
@@ -394,8 +422,10 @@ class GaugeNode(ManagedNode):
             self.get_logger().info("input: shape_state (run shape_estimator beside this node)")
 
     def activate(self) -> None:
-        """Output from the current attitude on (the publishers are enabled by the base)."""
+        """Output from the current attitude on (the publishers are enabled by the base), and
+        the ``world_offset`` transform on ``/tf_static``."""
         self._last_aux_ns = None
+        self.tf.publish_static()
 
     def cleanup(self) -> None:
         """Inputs, services and the model released; the attitude back to identity."""
@@ -487,6 +517,26 @@ class GaugeNode(ManagedNode):
         self.m_odom.header.frame_id = frame
         self.m_att.header.frame_id = frame
         self.tf.set_frames(frame, self.tf.child)
+        if hasattr(self, '_world_anchor'):
+            self._anchor_world()
+
+    def _set_world_offset(self, offset: list[float]) -> None:
+        self._world_anchor[1] = offset
+        self._anchor_world()
+
+    def _set_world_parent(self, parent: str) -> None:
+        self._world_anchor[0] = parent
+        self._anchor_world()
+
+    def _anchor_world(self) -> None:
+        """``/tf_static`` world_parent -> odom_frame at world_offset (none when [] or when
+        the two frames are one)."""
+        parent, offset = self._world_anchor
+        if offset and parent == self.odom_frame:
+            self.get_logger().warning(
+                f'world_offset ignored: world_parent and odom_frame are both {parent!r}'
+            )
+        self.tf.set_anchor(parent, offset or None)
 
     def _set_publish_state(self, value: bool) -> None:
         self.publish_state = bool(value)

@@ -9,6 +9,8 @@
 * :func:`declare_table` -- a node's parameters from a module-level table of
   :class:`ParamSpec` (name, default, description, range or choices, read-only, and the
   attribute or method that takes a new value at run time);
+* :func:`with_defaults` -- a table with some defaults set when the node is made (a frame
+  name from the node's namespace);
 * :func:`declare_shape_params` -- ``ignore_joints`` / ``fixed_joints`` of a node that maps
   joint states onto the shape coordinates q (paper eq. (1) ``x = R s``), as model keyword
   arguments; :func:`parse_fixed_joints` reads ``NAME`` / ``NAME=VALUE`` entries.
@@ -24,7 +26,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from rcl_interfaces.msg import (
@@ -384,6 +386,16 @@ def declare_table(node: Node, table: Iterable[ParamSpec], target: object = None)
             _set_path(target, spec.attr, value)
         values[spec.name] = value
     return values
+
+
+def with_defaults(table: Iterable[ParamSpec], **defaults: Any) -> tuple[ParamSpec, ...]:
+    """``table`` with the defaults of the parameters named in ``defaults`` replaced (the
+    others as they are): a default known only when the node exists, e.g. its namespace's
+    world frame ``r1/world``.  A value given by a file or ``-p`` still wins."""
+    return tuple(
+        replace(spec, default=defaults[spec.name]) if spec.name in defaults else spec
+        for spec in table
+    )
 
 
 def finite_vector(n: int) -> Callable[[list], str | None]:

@@ -22,8 +22,9 @@ as possible).
 
 The truth as TF (:class:`gauge_ros.nodes.tf.LinkTF`, at ``tf_rate``): ``world_frame`` ->
 ``<frame_prefix><root>`` from MuJoCo's base pose and the links under ``frame_prefix`` (default
-``truth/``), so Foxglove and RViz show it beside the estimate; ``sim/attitude_error``
-(:class:`AttitudeError`) compares ``gauge/attitude`` with the truth stamp by stamp.
+``truth/``; in a namespace ``/r1``: ``r1/truth/`` under ``r1/world``), so Foxglove and RViz
+show it beside the estimate; ``sim/attitude_error`` (:class:`AttitudeError`) compares
+``gauge/attitude`` with the truth stamp by stamp.
 ``real_time_factor``, ``clock_rate``, ``world_frame`` and the TF parameters take effect when set
 at run time; the others are read-only.
 """
@@ -74,8 +75,8 @@ from gauge_ros.nodes.convert import (
 )
 from gauge_ros.nodes.diagnostics import Diagnostics
 from gauge_ros.nodes.lifecycle import spin_node_main
-from gauge_ros.nodes.params import ParamSpec, declare_table, finite_vector
-from gauge_ros.nodes.tf import LinkTF
+from gauge_ros.nodes.params import ParamSpec, declare_table, finite_vector, with_defaults
+from gauge_ros.nodes.tf import LinkTF, namespace_prefix
 
 if TYPE_CHECKING:
     from gauge_ros.sim import FreeFloatingSim
@@ -232,7 +233,8 @@ PARAMS = (
     ParamSpec(
         'world_frame',
         'world',
-        'frame_id of sim/ground_truth and the parent of the truth TF',
+        'frame_id of sim/ground_truth and the parent of the truth TF (default: world, in '
+        'a namespace /r1: r1/world)',
         check=_frame_name,
         attr='world_frame',
         on_change='_set_world_frame',
@@ -278,7 +280,8 @@ class SimNode(Node):
         super().__init__(**node_kwargs)
         self.diag = Diagnostics(self)
         self._repace = False
-        p = declare_table(self, PARAMS)
+        # in a namespace (/r1) the robot's own world frame, r1/world, unless one is given
+        p = declare_table(self, with_defaults(PARAMS, world_frame=namespace_prefix(self) + 'world'))
         if not p['robot']:
             raise GaugeRosError(
                 'sim: parameter robot is not set '

@@ -10,6 +10,9 @@ Pure (numpy + Pinocchio); the message side (:class:`TFMessages`) imports ROS whe
 * :func:`world_to_root` -- the transform world -> root link from the attitude R of the
   reference frame and its CoM: paper eq. (1) ``x^j = R s^j + c`` with the total CoM c at the
   world origin, so the reference frame's origin sits at ``-R com_ref``.
+* :func:`namespace_prefix` -- ``r1/`` for a node in the namespace ``/r1``: the default
+  ``frame_prefix`` (and world frame ``r1/world``), so robots in their own namespaces keep
+  their frames apart on the one global ``/tf``.
 
 A transform is ``(parent, child, translation (3,), quaternion wxyz (4,))``: the child frame's
 pose in the parent frame (TF's convention: ``p_parent = R p_child + t``).
@@ -168,6 +171,14 @@ def world_to_root(
     return R_ref @ R_ref_root, p_ref + R_ref @ np.asarray(p_ref_root, dtype=float)
 
 
+def namespace_prefix(node: Node) -> str:
+    """The frame prefix of ``node``'s namespace: ``'r1/'`` for ``/r1``, ``'a/b/'`` for
+    ``/a/b``, ``''`` in the root namespace (the default ``frame_prefix`` of our TF and the
+    prefix of the default world frame, one TF tree per robot on the global ``/tf``)."""
+    ns = node.get_namespace().strip('/')
+    return f'{ns}/' if ns else ''
+
+
 class TFMessages:
     """tf2_msgs/TFMessage built once and refilled (the nodes' side of :class:`LinkTree`).
 
@@ -202,7 +213,9 @@ class TFMessages:
 
 
 def tf_params(what: str, default_prefix: str = '') -> tuple[ParamSpec, ...]:
-    """``publish_tf`` (described by ``what``), ``tf_rate`` and ``frame_prefix`` (live)."""
+    """``publish_tf`` (described by ``what``), ``tf_rate`` and ``frame_prefix`` (live;
+    ``default_prefix`` is its default, which :class:`TFOutput` puts after the node's
+    :func:`namespace_prefix`)."""
     return (
         ParamSpec('publish_tf', True, what, attr='enabled', on_change='_set_enabled'),
         ParamSpec(
@@ -215,7 +228,8 @@ def tf_params(what: str, default_prefix: str = '') -> tuple[ParamSpec, ...]:
         ParamSpec(
             'frame_prefix',
             default_prefix,
-            'put before every link frame name (robot_state_publisher frame_prefix)',
+            'put before every link frame name (robot_state_publisher frame_prefix; default: '
+            'the node namespace, r1/ in /r1)',
             attr='prefix',
             on_change='_set_prefix',
         ),
@@ -226,7 +240,8 @@ class TFOutput:
     """``/tf`` (and ``/tf_static``) of a node with tf2_ros's QoS, rate-limited by stamp.
 
     Parameters (live): ``publish_tf`` (bool), ``tf_rate`` (Hz by stamp, 0 = every sample),
-    ``frame_prefix`` (put before the link frame names).  Subclasses fill the messages."""
+    ``frame_prefix`` (put before the link frame names; default: the node's
+    :func:`namespace_prefix` then ``default_prefix``).  Subclasses fill the messages."""
 
     enabled: bool  # set from tf_params
     prefix: str
@@ -238,7 +253,8 @@ class TFOutput:
         self.msgs: TFMessages | None = None
         self.last_ns: int | None = None
         self.dt_ns = 0
-        p = declare_table(node, tf_params(what, default_prefix), target=self)
+        prefix = namespace_prefix(node) + default_prefix
+        p = declare_table(node, tf_params(what, prefix), target=self)
         self._set_rate(p['tf_rate'])
         # on a managed node lifecycle publishers: silent unless the node is active
         self.pub = output_publisher(node, TFMessage, '/tf', tf_qos())
@@ -349,17 +365,21 @@ class LinkTF(TFOutput):
 
 
 class WorldTF(TFOutput):
-    """world -> the robot's root link (or reference frame) on ``/tf``: the gauge estimate."""
+    """world -> the robot's root link (or reference frame) on ``/tf``: the gauge estimate.
+
+    With an anchor (:meth:`set_anchor`) also ``/tf_static``: a shared parent frame ->
+    the robot's world frame, translated by an offset (one frame for several robots, each
+    at its own place)."""
 
     def __init__(self, node: Node, world: str) -> None:
         super().__init__(
             node,
             'publish world -> root link on /tf (the estimated attitude, CoM at the origin)',
-            static=False,
         )
         self.world = world
         self.child = ''
         self.tree: LinkTree | None = None
+        self.anchor: tuple[str, np.ndarray] | None = None
 
     def set_frames(self, world: str, child: str) -> None:
         """Parent (``odom_frame``) and child (root link or reference frame) of the transform."""
@@ -367,11 +387,34 @@ class WorldTF(TFOutput):
         if self.msgs is None:
             self.msgs = TFMessages([(world, child)])
         self.rename()
+        self.publish_static()
+
+    def set_anchor(self, parent: str, offset: ArrayLike | None) -> None:
+        """``/tf_static`` ``parent`` -> the world frame at ``offset`` (m, in ``parent``'s
+        axes); ``offset`` None: no such transform."""
+        if offset is None or not parent or parent == self.world:
+            self.anchor = None
+            return
+        self.anchor = (parent, np.asarray(offset, dtype=float).reshape(3))
+        self.publish_static()
 
     def rename(self) -> None:
         """Apply ``frame_prefix`` to the child frame."""
         if self.msgs is not None:
             self.msgs.set_prefix(self.prefix, [(self.world, self.child)], world=self.world)
+
+    def publish_static(self) -> None:
+        """``/tf_static``: the anchor (shared parent -> world frame), stamped now."""
+        anchor = getattr(self, 'anchor', None)  # None while the base class declares
+        if not self.enabled or anchor is None or self.pub_static is None:
+            return
+        parent, offset = anchor
+        t = TransformStamped()
+        t.header.stamp = self.node.get_clock().now().to_msg()
+        t.header.frame_id = parent
+        t.child_frame_id = self.world
+        fill_transform(t.transform, offset, np.array([1.0, 0.0, 0.0, 0.0]))
+        self.pub_static.publish(TFMessage(transforms=[t]))
 
     def publish(self, stamp: Time, R: np.ndarray, p: np.ndarray) -> None:
         """``/tf``: world -> root with attitude ``R`` and position ``p``."""
