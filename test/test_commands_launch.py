@@ -89,6 +89,33 @@ def test_overrides_file_and_ros_args(tmp_path):
     args = plan.ros_args(path)
     assert args[:3] == ['--ros-args', '-r', '__ns:=/cat1']
     assert args[-2:] == ['--params-file', path]
+    # a sim in a namespace: its clock there (two sims in one domain), the user's rule first
+    assert args[3:5] == ['-r', '/clock:=/cat1/clock']
+
+
+def test_namespace_reaches_the_parameter_files_node_sections(tmp_path):
+    """rcl applies a plain ``sim:`` key to /sim only: in a namespace the launcher passes a
+    copy keyed /cat1/sim, /cat1/gauge ... (``/**`` as it was)."""
+    plan, _ = launch_cmd.build_plan(
+        launch_args(
+            ['sim', '--robot', 'falling_cat', '--namespace', 'cat1', '--remap', 'imu:=/my/imu']
+        ),
+        log=lambda s: None,
+    )
+    assert plan.remaps == ['imu:=/my/imu', '/clock:=/cat1/clock']
+    args = plan.ros_args(None, str(tmp_path))
+    files = [args[i + 1] for i, a in enumerate(args) if a == '--params-file']
+    assert len(files) == 1 and Path(files[0]).parent == tmp_path
+    original = yaml.safe_load((config_dir() / 'falling_cat.yaml').read_text())
+    copy = yaml.safe_load(Path(files[0]).read_text())
+    assert copy == {(k if k.startswith('/') else f'/cat1/{k}'): v for k, v in original.items()}
+    assert copy['/cat1/sim']['ros__parameters']['publish_rate'] == 250.0
+    # the root namespace: the files as they are, no clock remap
+    plan, _ = launch_cmd.build_plan(launch_args(['sim', '--robot', 'falling_cat']), lambda s: None)
+    assert plan.remaps == [] and plan.ros_args(None, str(tmp_path))[1:3] == [
+        '--params-file',
+        str(config_dir() / 'falling_cat.yaml'),
+    ]
 
 
 @pytest.mark.parametrize(

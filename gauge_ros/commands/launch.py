@@ -100,7 +100,12 @@ def _common(p: argparse.ArgumentParser) -> None:
         metavar='NODE.PARAM=VALUE',
         help='override one parameter, e.g. gauge.use_imu=false (value parsed as YAML)',
     )
-    p.add_argument('--namespace', default='', help='ROS namespace for all nodes (one per robot)')
+    p.add_argument(
+        '--namespace',
+        default='',
+        help='ROS namespace for all nodes (one per robot): frames r1/<link> under r1/world, '
+        'sim clock on /r1/clock',
+    )
     p.add_argument('--no-planner', action='store_true', help='do not start the planner node')
     p.add_argument(
         '--no-parameter-services',
@@ -194,6 +199,7 @@ def build_plan(
         check_remap,
         default_params_file,
         launch_overrides,
+        launch_remaps,
         node_names,
     )
 
@@ -232,7 +238,8 @@ def build_plan(
     files += list(args.params)
     plan = make_plan(names, files, args.namespace, overrides, log=log)
     plan.parameter_services = not args.no_parameter_services
-    plan.remaps = [check_remap(r) for r in args.remap]
+    # the user's rules first (rcl applies the first that matches), then the namespace's clock
+    plan.remaps = [check_remap(r) for r in args.remap] + launch_remaps(args.target, args.namespace)
     return plan, args.mode
 
 

@@ -10,8 +10,11 @@
   :class:`~gauge_ros.nodes.supervisor.Supervisor`.
 
 Both modes pass the same files in the same order (the overrides last, as a generated YAML), so
-a node sees the same parameters either way.  The planner and logger nodes are optional: when
-their module is not importable the plan skips them with a log line.
+a node sees the same parameters either way.  In a namespace the files' node sections
+(``sim:``, ``gauge:``) are passed as copies keyed ``/<namespace>/<node>``
+(:func:`namespaced_params_file`): rcl applies a plain ``sim:`` key to ``/sim`` only.  The
+planner and logger nodes are optional: when their module is not importable the plan skips them
+with a log line.
 """
 
 from __future__ import annotations
@@ -109,18 +112,49 @@ class LaunchPlan:
         path.write_text(yaml.safe_dump(doc, sort_keys=False))
         return str(path)
 
-    def ros_args(self, overrides_file: str | None) -> list[str]:
-        """``--ros-args`` of every node: namespace, remappings, parameter files, overrides."""
+    def ros_args(self, overrides_file: str | None, folder: str | None = None) -> list[str]:
+        """``--ros-args`` of every node: namespace, remappings, parameter files, overrides
+        (``folder``: where the namespaced copies of the parameter files go, see
+        :func:`namespaced_params_file`; None: the files as they are)."""
         args = ['--ros-args']
         if self.namespace.strip('/'):
             args += ['-r', f'__ns:=/{self.namespace.strip("/")}']
         for rule in self.remaps:
             args += ['-r', rule]
-        for f in self.params_files:
+        for i, f in enumerate(self.params_files):
+            if folder is not None:
+                f = namespaced_params_file(str(f), self.namespace, folder, i)
             args += ['--params-file', str(f)]
         if overrides_file:
             args += ['--params-file', overrides_file]
         return args
+
+
+def namespaced_params_file(path: str, namespace: str, folder: str, index: int = 0) -> str:
+    """``path``, or in a namespace a copy of it in ``folder`` whose node sections are keyed
+    by the node's fully qualified name (``sim:`` -> ``/r1/sim:``).
+
+    rcl matches a plain key such as ``sim:`` to the node ``/sim`` only, so a robot's
+    ``config/<robot>.yaml`` would not reach ``/r1/sim``; wildcard (``/**``) and absolute
+    (``/r1/gauge``) keys are kept as written.
+
+    Args:
+        path: a ROS 2 parameter YAML (checked by :func:`check_params_file`).
+        namespace: the plan's namespace ('' or '/': none, ``path`` is returned).
+        folder: where the copy is written.
+        index: the file's place in the plan (keeps copies of same-named files apart).
+
+    Returns:
+        The file to pass with ``--params-file``.
+    """
+    ns = namespace.strip('/')
+    if not ns:
+        return path
+    doc = yaml.safe_load(Path(path).read_text()) or {}
+    out = {(k if str(k).startswith('/') else f'/{ns}/{k}'): v for k, v in doc.items()}
+    dest = Path(folder) / f'params_{index}_{Path(path).name}'
+    dest.write_text(yaml.safe_dump(out, sort_keys=False))
+    return str(dest)
 
 
 def make_plan(
@@ -217,7 +251,7 @@ def create_nodes(
         own_dir = tempfile.mkdtemp(prefix='gauge_ros_launch_')
         overrides_dir = own_dir
     ovr = plan.write_overrides(overrides_dir)
-    cli_args = plan.ros_args(ovr)
+    cli_args = plan.ros_args(ovr, overrides_dir)
     nodes = []
     try:
         for n in plan.nodes:
@@ -328,7 +362,7 @@ def _start_separate(
     own = Path(overrides_dir) / 'separate'
     own.mkdir(exist_ok=True)
     ovr = plan.write_overrides(str(own))
-    args = plan.ros_args(ovr)
+    args = plan.ros_args(ovr, str(own))
     procs: list[_Separate] = []
     for n in plan.nodes:
         if n.name not in names:
@@ -487,7 +521,7 @@ def run_composed(
 def child_specs(plan: LaunchPlan, overrides_dir: str) -> list[ChildSpec]:
     """One supervisor child per node of ``plan``: ``python -m <module> --ros-args ...``."""
     ovr = plan.write_overrides(overrides_dir)
-    args = plan.ros_args(ovr)
+    args = plan.ros_args(ovr, overrides_dir)
     return [
         ChildSpec(n.name, [sys.executable, '-m', n.module, *args], env=dict(os.environ))
         for n in plan.nodes

@@ -147,6 +147,27 @@ def launch_overrides(
     return {n: p for n, p in out.items() if p}
 
 
+def launch_remaps(target: str, namespace: str) -> list[str]:
+    """Remapping rules a launch of ``target`` in ``namespace`` adds for every node.
+
+    A simulator in a namespace publishes its clock on ``/<namespace>/clock`` and its nodes
+    follow that one: two sims in one ROS domain (``r1``, ``r2``) then do not both drive
+    ``/clock`` (each robot's nodes would see the other's time jump in).  ``/tf`` stays
+    global (the frames carry the namespace instead, ``frame_prefix``).
+
+    Args:
+        target: ``'sim'`` or ``'estimator'`` (an estimator follows the robot's ``/clock``).
+        namespace: the launch's namespace ('' or '/': none).
+
+    Returns:
+        Rules ``FROM:=TO`` (none for the estimator or the root namespace).
+    """
+    ns = str(namespace).strip('/')
+    if target != 'sim' or not ns:
+        return []
+    return [f'/clock:=/{ns}/clock']
+
+
 def resolve_robot(spec: str) -> str:
     """A URDF path for ``spec``: a bundled name in :func:`config_dir` (``robots/<name>.urdf``,
     also in an ament install), else :func:`gauge_ros.model.robots.resolve_robot`."""

@@ -9,14 +9,17 @@ packages of a full ROS 2 install (they are not wheels).
 
 from __future__ import annotations
 
+import tempfile
 from typing import TYPE_CHECKING, Any
 
 from gauge_ros.errors import GaugeRosError
+from gauge_ros.nodes.composition import namespaced_params_file
 from gauge_ros.nodes.launch_table import (
     LAUNCH_ARGUMENTS,
     default_params_file,
     entry,
     launch_overrides,
+    launch_remaps,
     node_names,
     parse_bool,
     resolve_robot,
@@ -31,7 +34,8 @@ if TYPE_CHECKING:
 def node_specs(target: str, config: dict[str, str]) -> list[dict]:
     """What each launch_ros Node of ``target`` gets, from the launch arguments ``config``
     (pure: the test checks it without launch_ros): dicts of ``executable``, ``name``,
-    ``namespace``, ``parameters`` (files, then the overrides dict)."""
+    ``namespace``, ``parameters`` (files, then the overrides dict) and, for a sim in a
+    namespace, ``remappings`` (:func:`~gauge_ros.nodes.launch_table.launch_remaps`)."""
     robot = config.get('robot', '')
     if target == 'sim' and not robot:
         raise GaugeRosError('sim.launch.py: robot:=NAME is required (e.g. robot:=falling_cat)')
@@ -49,13 +53,19 @@ def node_specs(target: str, config: dict[str, str]) -> list[dict]:
         use_sim_time=parse_bool(config.get('use_sim_time', 'false'), 'use_sim_time'),
         autostart=parse_bool(config.get('autostart', 'true'), 'autostart'),
     )
+    namespace = config.get('namespace', '')
     files = [str(f) for f in [default_params_file(robot)] if robot and f is not None]
+    if namespace.strip('/') and files:  # rcl applies a plain 'sim:' section to /sim only
+        folder = tempfile.mkdtemp(prefix='gauge_ros_launch_')
+        files = [namespaced_params_file(f, namespace, folder, i) for i, f in enumerate(files)]
+    remaps = [tuple(r.split(':=', 1)) for r in launch_remaps(target, namespace)]
     return [
         {
             'executable': entry(name).executable,
             'name': name,
-            'namespace': config.get('namespace', ''),
+            'namespace': namespace,
             'parameters': [*files, overrides.get(name, {})],
+            **({'remappings': remaps} if remaps else {}),
         }
         for name in names
     ]
