@@ -4,6 +4,7 @@ Examples::
 
     gauge-ros record --all -o bags/run1
     gauge-ros record --topics joint_states /imu --max-bag-duration 60
+    gauge-ros record --namespaces r1 r2 -o bags/two_robots   # two robots, /tf and /tf_static
 """
 
 from __future__ import annotations
@@ -26,6 +27,14 @@ def add_arguments(p):
         help='bag directory to create (default: bags/gauge_ros_<timestamp>)',
     )
     p.add_argument('--topics', nargs='+', default=[], metavar='TOPIC', help='topics to record')
+    p.add_argument(
+        '--namespaces',
+        nargs='+',
+        default=[],
+        metavar='NS',
+        help='record every topic under these namespaces (one per robot) and the root-level '
+        'ones (/tf, /tf_static, ...)',
+    )
     p.add_argument(
         '--all', action='store_true', help='record every topic (the default without --topics)'
     )
@@ -58,8 +67,8 @@ def run(args) -> int:
 
     from gauge_ros.nodes.logger import run_logger  # noqa: PLC0415 - CLI start-up time
 
-    if args.all and args.topics:
-        raise BadInputError('give either --all or --topics, not both')
+    if args.all and (args.topics or args.namespaces):
+        raise BadInputError('give either --all or --topics/--namespaces, not both')
     if args.max_bag_size < 0 or args.max_bag_duration < 0:
         raise BadInputError('--max-bag-size and --max-bag-duration must be >= 0')
     if args.discovery_period <= 0:
@@ -72,6 +81,8 @@ def run(args) -> int:
     ]
     if args.topics:
         overrides.append(Parameter('topics', value=list(args.topics)))
+    if args.namespaces:
+        overrides.append(Parameter('namespaces', value=list(args.namespaces)))
     return run_logger(
         {'parameter_overrides': overrides},
         args=None,

@@ -13,8 +13,10 @@ rosbag2's recorder services -- ``~/pause``, ``~/resume``, ``~/is_paused``, ``~/s
 
 Parameters:
   bag_path (string, '' = ``bags/gauge_ros_<YYYY_MM_DD-HH_MM_SS>``), topics (string list,
-  empty = all but hidden ones), max_bag_size (bytes, 0 = no split), max_bag_duration (s,
-  0 = no split), discovery_period (s, 0.5), queue_depth (10000).
+  empty = all but hidden ones), namespaces (string list: also record every topic under these
+  namespaces and the root-level ones, ``/tf``, ``/tf_static``, ...: one logger for several
+  robots, ``['/r1', '/r2']``, absolute; empty with no topics = all), max_bag_size (bytes,
+  0 = no split), max_bag_duration (s, 0 = no split), discovery_period (s, 0.5), queue_depth (10000).
 """
 
 from __future__ import annotations
@@ -61,6 +63,13 @@ PARAMS = (
         'topics', description='topics to record (empty = all)', read_only=True, list_kind='string'
     ),
     ParamSpec(
+        'namespaces',
+        description='also record the topics under these namespaces and the root-level ones '
+        '(/tf, /tf_static, ...), e.g. [/r1, /r2] (empty = as topics says)',
+        read_only=True,
+        list_kind='string',
+    ),
+    ParamSpec(
         'max_bag_size',
         0,
         'split files above this many bytes (0 = off)',
@@ -105,6 +114,8 @@ class LoggerNode(Node):
         p = declare_table(self, PARAMS)
         path = p['bag_path'] or default_bag_path()
         self.selected = [self._expand(t) for t in p['topics']]
+        # absolute: 'r2' is /r2 whatever the logger's own namespace
+        self.namespaces = [f'/{n.strip("/")}/' for n in p['namespaces'] if n.strip('/')]
         # receive time: the node clock (sim time with use_sim_time), the cheap system clock
         # otherwise (rclpy's Clock.now() costs ~10 us a call, a tenth of the budget at 6 kHz)
         if self.get_parameter('use_sim_time').value:
@@ -124,10 +135,7 @@ class LoggerNode(Node):
         self._subs: dict[str, Subscription] = {}
         self._skipped: set = set()
         self.closed = False
-        self.get_logger().info(
-            f'recording to {self.bag_path} '
-            f'({"topics " + ", ".join(self.selected) if self.selected else "all topics"})'
-        )
+        self.get_logger().info(f'recording to {self.bag_path} ({self._describe_selection()})')
         self._discover()
         self._set_discovery_period(p['discovery_period'])
         self.create_timer(0.25, self._flush)
@@ -149,10 +157,20 @@ class LoggerNode(Node):
         except Exception:
             return name
 
+    def _describe_selection(self) -> str:
+        parts = [f'topics {", ".join(self.selected)}'] if self.selected else []
+        if self.namespaces:
+            parts.append(f'namespaces {", ".join(self.namespaces)} and the root-level topics')
+        return '; '.join(parts) or 'all topics'
+
     def _wanted(self, name: str) -> bool:
-        if self.selected:
-            return name in self.selected
-        return not any(part.startswith('_') for part in name.split('/'))
+        if name in self.selected:
+            return True
+        hidden = any(part.startswith('_') for part in name.split('/'))
+        if self.namespaces:  # under one of them, or a root-level topic (/tf)
+            root_level = name.count('/') == 1
+            return not hidden and (root_level or name.startswith(tuple(self.namespaces)))
+        return not self.selected and not hidden
 
     def _discover(self) -> None:
         if self.closed:
