@@ -6,12 +6,14 @@ Examples::
     gauge-ros replay robot_log.mcap --urdf g1 --reference-frame pelvis --out bags/run1_replayed
     gauge-ros replay bags/ --jobs 2 --summary summary.csv --out-dir replayed/
     gauge-ros replay bags/ --dask tcp://10.0.0.5:8786 --summary summary.csv
+    gauge-ros replay bags/two_robots --namespace r1 --csv r1.csv   # one robot of several
 
 One bag (a bag directory or a ``.mcap`` file, or a directory without bags in it, and none of
 the fleet options): the single-bag
 replay (warnings, ``--csv/--out/--plot``, one summary line).  Several bags, a directory that
 holds bags, or any of ``--jobs/--summary/--out-dir/--dask``: a fleet replay
-(:mod:`gauge_ros.replay.fleet`), one summary row per bag.
+(:mod:`gauge_ros.replay.fleet`), one summary row per bag and robot (a bag of several robots,
+one namespace each, gives a row per namespace).
 """
 
 from __future__ import annotations
@@ -51,6 +53,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         '--urdf',
         metavar='FILE',
         help="robot model (file or robot name); default: the bag's robot_description",
+    )
+    p.add_argument(
+        '--namespace',
+        metavar='NS',
+        help='the robot of a multi-robot bag: its topics under /NS (joint_states, '
+        'robot_description, imu, sim/ground_truth); default: the bag\'s only robot (a fleet '
+        'replay: every robot, one row each)',
     )
     p.add_argument(
         '--joint-states-topic', metavar='T', help='default: the JointState topic of the bag'
@@ -155,6 +164,7 @@ def _options(args: argparse.Namespace) -> ReplayOptions:
         gyro_bias_random_walk=args.gyro_bias_random_walk,
         imu_link=args.imu_link,
         midpoints=args.midpoints,
+        namespace=args.namespace,
     )
 
 
@@ -188,6 +198,8 @@ def run_fleet(args: argparse.Namespace) -> int:
     if args.jobs is not None and args.jobs < 1:
         raise BadInputError(f'--jobs must be at least 1, not {args.jobs}')
     bags = fleet.find_bags(args.bag)
+    if not args.namespace:  # a bag of several robots: one row each
+        bags = fleet.split_robots(bags)
     summary_path = args.summary
     if args.out_dir:
         try:

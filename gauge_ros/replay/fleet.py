@@ -6,6 +6,8 @@ row (:func:`summary_row`): sample count, duration, final attitude (paper eq. (1)
 wxyz quaternion of the reference frame relative to its first-sample attitude and its angle),
 the peak predicted body rate |omega| (eq. (31)), the largest stamp gap and the skipped
 samples.  A bag that fails gives an ``error`` row with its one-line reason; the others go on.
+A bag of several robots (one namespace each, :func:`gauge_ros.replay.inputs.bag_robots`)
+gives one row per robot (:func:`split_robots`; column ``namespace``).
 
 Where the work runs: :func:`run_serial` (this process), :func:`run_pool` (a local process
 pool) or :func:`run_dask` (an existing ``dask.distributed`` scheduler: the workers open the
@@ -22,21 +24,24 @@ import multiprocessing as mp
 import os
 import uuid
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from gauge_ros._typing import FloatArray
 from gauge_ros.errors import BadInputError, GaugeRosError
+from gauge_ros.io import open_bag
 
 from .csv_writer import write_csv_chunks
+from .inputs import bag_robots
 from .options import ReplayOptions
 from .result import ReplayResult, Restart
 from .stream import replay_chunks
 
 SUMMARY_HEADER = [
     'bag',
+    'namespace',
     'status',
     'message',
     'samples',
@@ -59,7 +64,8 @@ SUMMARY_HEADER = [
 """Columns of the fleet summary (one row per bag; numbers as Python's shortest repr).  The
 IMU figures: ``imu`` the mode used (fuse, latch, off), ``L_norm`` |L| (N m s; the filter's
 final L with fuse), and with fuse the final gyro bias (rad/s, IMU axes) and the gyro samples
-rejected by the innovation gate (empty otherwise)."""
+rejected by the innovation gate (empty otherwise).  ``namespace``: the robot's, for a bag of
+several robots or a replay with ``--namespace`` (empty otherwise)."""
 
 BAG_SUFFIXES = ('.mcap', '.bag')
 """Loose single-file bags a directory search picks up (more formats join here)."""
@@ -73,11 +79,13 @@ RowCallback = Callable[[int, Row], None]
 
 @dataclass(frozen=True)
 class FleetBag:
-    """One bag of a fleet: ``path`` as found (what the row's ``bag`` column shows) and
-    ``name``, unique in the fleet, for its output files."""
+    """One bag of a fleet: ``path`` as found (what the row's ``bag`` column shows),
+    ``name``, unique in the fleet, for its output files, and ``namespace``: the robot to
+    replay in a bag of several ('' = the bag's only robot, or the options' namespace)."""
 
     path: str
     name: str
+    namespace: str = ''
 
 
 @dataclass
@@ -163,6 +171,33 @@ def find_bags(paths: Sequence[str]) -> list[FleetBag]:
     return out
 
 
+def split_robots(bags: Sequence[FleetBag]) -> list[FleetBag]:
+    """``bags`` with each bag of several robots (:func:`~gauge_ros.replay.inputs.bag_robots`:
+    more than one namespace with joint states) replaced by one entry per robot, named
+    ``<name>__<namespace>``; a bag that cannot be opened stays as it is (its row says why).
+
+    Args:
+        bags: the fleet (:func:`find_bags`).
+
+    Returns:
+        The entries to replay, in bag order, the robots of a bag in namespace order.
+    """
+    out: list[FleetBag] = []
+    for b in bags:
+        try:
+            with open_bag(b.path) as reader:
+                robots = bag_robots(reader)
+        except Exception:  # the replay reports it, with its one-line reason
+            robots = []
+        if len(robots) < 2:
+            out.append(b)
+            continue
+        for ns in robots:
+            tag = ns.strip('/').replace('/', '__')
+            out.append(FleetBag(b.path, f'{b.name}__{tag}', ns))
+    return out
+
+
 # ------------------------------------------------------------------------------- one bag
 def _num(x: float) -> str:
     return repr(float(x))
@@ -210,7 +245,7 @@ class RowStats:
         for k, v in chunk.skipped.items():
             self.skipped[k] = self.skipped.get(k, 0) + v
 
-    def row(self, bag: str) -> Row:
+    def row(self, bag: str, namespace: str = '') -> Row:
         """``status`` ok; ``message``: the warnings and the skipped samples, '; '-joined.
         ``final_rotation_deg`` = 2 atan2(|q_vec|, |q_w|) of the final attitude (relative to
         the first sample); ``max_omega`` = max |omega| (rad/s) of the predicted body rate;
@@ -223,6 +258,7 @@ class RowStats:
         angle = math.degrees(2.0 * math.atan2(float(np.linalg.norm(q[1:])), abs(float(q[0]))))
         return {
             'bag': bag,
+            'namespace': namespace,
             'status': 'ok',
             'message': '; '.join(notes),
             'samples': str(self.samples),
@@ -249,10 +285,10 @@ def summary_row(bag: str, result: ReplayResult) -> Row:
     return stats.row(bag)
 
 
-def error_row(bag: str, message: str) -> Row:
+def error_row(bag: str, message: str, namespace: str = '') -> Row:
     """The row of a bag that could not be replayed: status ``error`` and the one-line reason."""
     row = dict.fromkeys(SUMMARY_HEADER, '')
-    row.update(bag=bag, status='error', message=' '.join(message.split()))
+    row.update(bag=bag, namespace=namespace, status='error', message=' '.join(message.split()))
     return row
 
 
@@ -262,6 +298,7 @@ def replay_row(
     options: ReplayOptions,
     label: str | None = None,
     out_dir: str | None = None,
+    namespace: str = '',
 ) -> Row:
     """Replay one bag and return its summary row (what travels back from a worker).
 
@@ -275,12 +312,16 @@ def replay_row(
         options: the replay's options.
         label: the row's ``bag`` column (default ``bag``).
         out_dir: where the worker writes ``<out_dir>/<name>.csv``; None: no file.
+        namespace: the robot of a multi-robot bag ('' = ``options.namespace``).
 
     Returns:
         The summary row (:func:`summary_row`), or an :func:`error_row`.
     """
     shown = bag if label is None else label
     stats = RowStats()
+    if namespace:
+        options = replace(options, namespace=namespace)
+    ns = options.namespace or ''
 
     def chunks() -> Iterator[ReplayResult | Restart]:
         for chunk in replay_chunks(bag, options):
@@ -296,12 +337,12 @@ def replay_row(
         else:
             for _chunk in chunks():
                 pass
-        return stats.row(shown)
+        return stats.row(shown, ns)
     except GaugeRosError as exc:
-        return error_row(shown, str(exc))
+        return error_row(shown, str(exc), ns)
     except Exception as exc:  # one bag's fault must not stop the fleet
         first = (str(exc).splitlines() or [''])[0]
-        return error_row(shown, f'{type(exc).__name__}: {first}')
+        return error_row(shown, f'{type(exc).__name__}: {first}', ns)
 
 
 # ------------------------------------------------------------------------------- where it runs
@@ -324,7 +365,10 @@ def run_serial(
     """Every bag in this process, one after the other (``out_dir``: as :func:`replay_row`)."""
     return _collect(
         len(bags),
-        ((i, replay_row(b.path, b.name, options, None, out_dir)) for i, b in enumerate(bags)),
+        (
+            (i, replay_row(b.path, b.name, options, None, out_dir, b.namespace))
+            for i, b in enumerate(bags)
+        ),
         on_row,
     )
 
@@ -357,7 +401,7 @@ def run_pool(
         return run_serial(bags, options, on_row, out_dir=out_dir)
     with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context('spawn')) as pool:
         futures = {
-            pool.submit(replay_row, b.path, b.name, options, None, out_dir): i
+            pool.submit(replay_row, b.path, b.name, options, None, out_dir, b.namespace): i
             for i, b in enumerate(bags)
         }
 
@@ -367,7 +411,8 @@ def run_pool(
                 try:
                     yield i, fut.result()
                 except Exception as exc:  # a dead worker: that bag's row
-                    yield i, error_row(bags[i].path, f'worker failed: {type(exc).__name__}')
+                    why = f'worker failed: {type(exc).__name__}'
+                    yield i, error_row(bags[i].path, why, bags[i].namespace)
 
         return _collect(len(bags), rows(), on_row)
 
@@ -425,6 +470,7 @@ def run_dask(
                 options,
                 b.path,
                 shared_out,
+                b.namespace,
                 key=f'gauge-ros-replay-{run}-{i}-{b.name}',
                 pure=False,
             )
@@ -438,7 +484,8 @@ def run_dask(
                 try:
                     yield i, fut.result()
                 except Exception as exc:  # a lost worker: that bag's row
-                    yield i, error_row(bags[i].path, f'worker failed: {type(exc).__name__}')
+                    why = f'worker failed: {type(exc).__name__}'
+                    yield i, error_row(bags[i].path, why, bags[i].namespace)
 
         return _collect(len(bags), rows(), on_row)
     finally:

@@ -44,6 +44,8 @@ class ReplayOptions:
             per mid-step (:func:`.pipeline.sample_gauge`); ``'causal'``: what the live gauge
             node computes, the messages in log order through its streaming joint path
             (:mod:`.causal`), with the node's filter defaults where an option is not given.
+        namespace: the robot of a multi-robot bag (``r1``: ``/r1/joint_states``,
+            ``/r1/robot_description``, ``/r1/imu``...); None: the bag's only robot.
     """
 
     urdf: str | None = None
@@ -56,6 +58,7 @@ class ReplayOptions:
     gyro_bias_random_walk: float = GYRO_BIAS_RANDOM_WALK
     imu_link: str | None = None
     midpoints: str = 'spline'
+    namespace: str | None = None
 
     def check(self) -> None:
         """Raise BadInputError (one line) for a ``midpoints`` or ``imu`` not in the choices."""

@@ -164,9 +164,14 @@ def replay(
     with open_bag(bag) as reader:
         warnings = list(reader.warnings)
         js_topic = pick_topic(
-            reader, opts.joint_states_topic, JOINT_STATE, 'joint_states', 'joint-state'
+            reader,
+            opts.joint_states_topic,
+            JOINT_STATE,
+            'joint_states',
+            'joint-state',
+            namespace=opts.namespace,
         )
-        model, _source = load_model(reader, opts.urdf, opts.reference_frame)
+        model, _source = load_model(reader, opts.urdf, opts.reference_frame, opts.namespace)
         if opts.midpoints == 'causal':
             return _causal(reader, model, js_topic, opts, warnings, on_progress)
         return _whole_bag(reader, model, js_topic, opts, warnings, on_progress)
@@ -217,6 +222,7 @@ def _whole_bag(
         dict(s.ignored_joints),
         mode,
         fused,
+        opts.namespace,
     )
 
 
@@ -235,7 +241,9 @@ def _imu_momentum(
     imu = opts.imu
     if imu != 'off' and opts.imu_topic != '':
         required = bool(opts.imu_topic) or imu == 'fuse'
-        topic = pick_topic(reader, opts.imu_topic, IMU, 'imu', 'IMU', required=required)
+        topic = pick_topic(
+            reader, opts.imu_topic, IMU, 'imu', 'IMU', required=required, namespace=opts.namespace
+        )
     if imu == 'fuse' and not topic:
         raise BadInputError("--imu fuse needs an IMU topic (--imu-topic '' turns it off)")
     mode = 'off' if not topic else (imu or 'fuse')
@@ -288,7 +296,12 @@ def _causal(
     topic = ''
     if imu != 'off' and imu_topic != '':
         required = bool(imu_topic) or imu in ('fuse', 'latch')
-        topic = pick_topic(reader, imu_topic, IMU, 'imu', 'IMU', required=required) or ''
+        topic = (
+            pick_topic(
+                reader, imu_topic, IMU, 'imu', 'IMU', required=required, namespace=opts.namespace
+            )
+            or ''
+        )
     mode = (imu or 'fuse') if topic else 'off'
     run = causal_replay(
         reader, js_topic, model, opts.strict_joints, progress, None, topic, mode,
@@ -332,6 +345,7 @@ def _causal(
         run.ignored_joints,
         mode,
         fused,
+        opts.namespace,
     )
 
 
@@ -355,10 +369,13 @@ def _result(
     ignored: dict[str, int],
     mode: str,
     fused: FusedImu | None,
+    namespace: str | None = None,
 ) -> ReplayResult:
-    """The :class:`ReplayResult`, with the bag's ground truth (when it has one) at the stamps;
-    a non-finite attitude, Omega or omega is refused."""
-    gt_topic = pick_topic(reader, None, ODOMETRY, 'ground_truth', 'ground truth', required=False)
+    """The :class:`ReplayResult`, with the bag's ground truth (when it has one, under
+    ``namespace``) at the stamps; a non-finite attitude, Omega or omega is refused."""
+    gt_topic = pick_topic(
+        reader, None, ODOMETRY, 'ground_truth', 'ground truth', required=False, namespace=namespace
+    )
     gt = None
     if gt_topic and 'ground_truth' in gt_topic:
         gt = ground_truth(reader, gt_topic, model, stamp_ns, q)

@@ -283,17 +283,24 @@ def _stream(
     """The chunks of :func:`replay_chunks` while the bag streams; raises _NotStreamable
     where it needs a whole-bag step."""
     warnings = list(reader.warnings)
-    topic = pick_topic(reader, opts.joint_states_topic, JOINT_STATE, 'joint_states', 'joint-state')
-    model, _source = load_model(reader, opts.urdf, opts.reference_frame)
+    topic = pick_topic(
+        reader,
+        opts.joint_states_topic,
+        JOINT_STATE,
+        'joint_states',
+        'joint-state',
+        namespace=opts.namespace,
+    )
+    model, _source = load_model(reader, opts.urdf, opts.reference_frame, opts.namespace)
     if opts.midpoints not in MIDPOINTS:
         raise _NotStreamable  # the whole-bag replay names the choices
     if (
         opts.imu != 'off'
         and opts.imu_topic != ''
-        and pick_topic(reader, opts.imu_topic, IMU, 'imu', 'IMU', False)
+        and pick_topic(reader, opts.imu_topic, IMU, 'imu', 'IMU', False, opts.namespace)
     ):
         raise _NotStreamable
-    gt = pick_topic(reader, None, ODOMETRY, 'ground_truth', 'ground truth', False)
+    gt = pick_topic(reader, None, ODOMETRY, 'ground_truth', 'ground truth', False, opts.namespace)
     if gt and 'ground_truth' in gt:
         raise _NotStreamable
     carry: _Carry | None = None
