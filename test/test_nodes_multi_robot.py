@@ -119,9 +119,10 @@ def test_two_robots_in_one_graph(ros_context, tmp_path):
         return [v.get('messages_recorded') for k, v in reports if k == 'logger: status']
 
     def logger_settled():
-        """The last two logger reports count the same messages: it has written its backlog."""
-        counts = logger_counts()
-        return len(counts) >= 2 and counts[-1] == counts[-2]
+        """Between its last two reports the logger recorded at most its own report and a log
+        line (it records /diagnostics and /rosout too): it has written its backlog."""
+        counts = [int(c) for c in logger_counts() if c is not None]
+        return len(counts) >= 2 and counts[-1] - counts[-2] <= 2
 
     try:
         for p in probes.values():
