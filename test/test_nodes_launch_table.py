@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
+import yaml
 from helpers.launch_args import launch_args
 from helpers.ros import ChildProcess
 from helpers.ros import joint_state as js
@@ -20,6 +21,7 @@ from sensor_msgs.msg import JointState
 from gauge_ros.commands import launch as launch_cmd
 from gauge_ros.errors import GaugeRosError
 from gauge_ros.io.qos import sensor_qos
+from gauge_ros.nodes.composition import namespaced_params_file
 from gauge_ros.nodes.convert import stamp_to_ns
 from gauge_ros.nodes.launch_table import LAUNCH_ARGUMENTS, NODES, TARGETS, check_remap
 from gauge_ros.nodes.observer import Observer
@@ -103,8 +105,9 @@ def test_launch_files_are_built_from_the_table():
         ),
     ],
 )
-def test_ros2_launch_nodes_equal_gauge_ros_launch_processes(config, argv):
-    """The launch files' nodes and parameters are those of ``gauge-ros launch --processes``."""
+def test_ros2_launch_nodes_equal_gauge_ros_launch_processes(config, argv, tmp_path):
+    """The launch files' nodes and parameters are those of ``gauge-ros launch --processes``
+    (in a namespace the same namespaced copies of the parameter files)."""
     target = argv[0]
     defaults = {n: d for n, d, _ in LAUNCH_ARGUMENTS[target]}
     specs = node_specs(target, {**defaults, **config})
@@ -113,7 +116,16 @@ def test_ros2_launch_nodes_equal_gauge_ros_launch_processes(config, argv):
     assert [s['name'] for s in specs] == [n.name for n in plan.nodes]
     for spec, n in zip(specs, plan.nodes):
         *files, overrides = spec['parameters']
-        assert files == plan.params_files
+        want = [
+            namespaced_params_file(f, plan.namespace, str(tmp_path), i)
+            for i, f in enumerate(plan.params_files)
+        ]
+        assert [yaml.safe_load(Path(f).read_text()) for f in files] == [
+            yaml.safe_load(Path(f).read_text()) for f in want
+        ]
+        assert (files == plan.params_files) == (not plan.namespace)
+        # a sim in a namespace gets its clock there; an estimator follows the robot's /clock
+        assert 'remappings' not in spec or (target == 'sim' and plan.namespace)
         assert overrides == n.overrides, n.name
         assert spec['namespace'] == plan.namespace
         assert spec['executable'] == next(e.executable for e in NODES if e.name == n.name)

@@ -22,16 +22,18 @@ import threading
 
 import numpy as np
 import pytest
+import rclpy
 from helpers.planner_client import truth_after_rest, warm_up_planner
 from helpers.ros import ChildProcess, angle_deg, attitude_error_deg, launch_sim
 from helpers.trajectories import loop_trajectory
 from rclpy.action import ActionClient
 from rosbags.highlevel import AnyReader
+from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
 
 from gauge_ros.errors import BadInputError
 from gauge_ros.gauge import so3
-from gauge_ros.io.qos import tf_qos, tf_static_qos
+from gauge_ros.io.qos import latched_qos, tf_qos, tf_static_qos
 from gauge_ros.model import FreeFloatingModel
 from gauge_ros.nodes.convert import wxyz_to_quat_msg
 from gauge_ros.nodes.observer import Observer
@@ -108,6 +110,9 @@ def test_two_robots_in_one_graph(ros_context, tmp_path):
     launches = {ns: launch_sim(['--namespace', ns, *COMMON]) for ns in ROBOTS}
     probes = {ns: Observer(ros_context, namespace=ns, name=f'multi_{ns}') for ns in ROBOTS}
     tf = TFProbe(probes['r1'].node)
+    # a third namespace the logger is not told of: none of it may reach the bag
+    other = rclpy.create_node('other_robot', namespace='/r3', context=ros_context)
+    other.create_publisher(String, 'robot_description', latched_qos()).publish(String(data='x'))
 
     def output():
         out = [f'--- {ns}:\n{launches[ns].output(40)}' for ns in ROBOTS]
@@ -186,11 +191,16 @@ def test_two_robots_in_one_graph(ros_context, tmp_path):
     finally:
         for p in probes.values():
             p.close()
+        other.destroy_node()
         rcs = {ns: launches[ns].stop() for ns in ROBOTS}
         rcs['logger'] = logger.stop()
     assert rcs == {'r1': 0, 'r2': 0, 'logger': 0}, output()
 
     # one bag, each robot replayed against its live estimate ------------------------------------
+    with AnyReader([bag]) as reader:
+        topics = {c.topic for c in reader.connections}
+    assert {'/r1/joint_states', '/r2/joint_states', '/tf'} <= topics
+    assert all(t.startswith(('/r1/', '/r2/')) or t.count('/') == 1 for t in topics), topics
     nets = {}
     for ns in ROBOTS:
         rep = replay(bag, ReplayOptions(namespace=ns, midpoints='causal', imu='off'))

@@ -353,7 +353,11 @@ LIVE = {
                 and _feed(n, 1, 0.01, '/tf')[-1].transforms[0].header.frame_id == 'odom'
             ),
         ),
-        'world_offset': ([1.0, 2.0, 3.0], lambda n: _anchored(n, 'world', [1.0, 2.0, 3.0])),
+        # (odom_frame world would be world_parent itself: the robot's own world frame first)
+        'world_offset': (
+            [1.0, 2.0, 3.0],
+            lambda n: _with(n, odom_frame='r1/world') and _anchored(n, 'world', [1.0, 2.0, 3.0]),
+        ),
         'world_parent': (
             'shared',
             lambda n: (

@@ -13,8 +13,17 @@ import pytest
 from helpers.joint_bags import make_bag
 
 from gauge_ros import cli
+from gauge_ros.errors import BadInputError
+from gauge_ros.io import BagWriter, open_bag
 from gauge_ros.replay import replay, write_csv
-from gauge_ros.replay.fleet import SUMMARY_HEADER, find_bags, summary_row
+from gauge_ros.replay.fleet import (
+    SUMMARY_HEADER,
+    find_bags,
+    run_serial,
+    split_robots,
+    summary_row,
+)
+from gauge_ros.replay.options import ReplayOptions
 
 N_GOOD = 21
 
@@ -181,3 +190,53 @@ def test_fleet_bad_options(capsys, fleet, tmp_path):
             code = cli.main(['replay', *args, '--no-progress'])
         err = _lines(capsys.readouterr().err)
         assert code == 1 and len(err) == 1 and want in err[0], err
+
+
+def _half(k, m):
+    """The second robot: the same joints at half the amplitude about the neutral pose."""
+    m.position = [0.5 * p for p in m.position]
+    m.velocity = [0.5 * v for v in m.velocity]
+    return m
+
+
+def _two_robot_bag(path, robots):
+    """One bag holding the bags ``robots`` ({namespace: one-robot bag}) under /<namespace>."""
+    with BagWriter(path) as w:
+        for ns, src in robots.items():
+            with open_bag(src) as r:
+                for name, t in r.topics.items():
+                    w.add_topic(f'/{ns}{name}', t.type)
+                    for rec in r.messages(name):
+                        w.write(f'/{ns}{name}', rec.data, rec.log_time)
+    return path
+
+
+def test_two_robot_bag_replays_each_robot_and_gives_a_row_each(tmp_path):
+    """A bag of /r1/* and /r2/* (the same URDF twice): ``namespace`` replays each robot as its
+    own one-robot bag does; a fleet replay gives one row per robot; without a namespace the
+    replay names both."""
+    single = {
+        'r1': make_bag(tmp_path / 'one_r1', n=200),
+        'r2': make_bag(tmp_path / 'one_r2', n=150, tamper=_half),
+    }
+    both = _two_robot_bag(tmp_path / 'both', single)
+    rows = {}
+    for ns, src in single.items():
+        alone = replay(src)
+        picked = replay(both, ReplayOptions(namespace=ns))
+        assert picked.joint_states_topic == f'/{ns}/joint_states'
+        np.testing.assert_array_equal(picked.stamp_ns, alone.stamp_ns)
+        np.testing.assert_array_equal(picked.quaternion, alone.quaternion)
+        rows[ns] = summary_row(str(both), alone)
+    # the two robots differ: picking the wrong one would show
+    assert rows['r1']['final_rotation_deg'] != rows['r2']['final_rotation_deg']
+    with pytest.raises(BadInputError, match=r'2 robots \(/r1, /r2\).*--namespace'):
+        replay(both)
+    with pytest.raises(BadInputError, match='under /r3'):
+        replay(both, ReplayOptions(namespace='r3'))
+    bags = split_robots(find_bags([str(both)]))
+    assert [(b.namespace, b.name) for b in bags] == [('/r1', 'both__r1'), ('/r2', 'both__r2')]
+    got = run_serial(bags, ReplayOptions()).rows
+    for row, ns in zip(got, ('r1', 'r2')):
+        want = dict(rows[ns], namespace=f'/{ns}')
+        assert row == want
