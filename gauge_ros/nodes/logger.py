@@ -29,8 +29,10 @@ A message is written when its callback runs while the node is active and not pau
 
 Parameters:
   bag_path (string, '' = ``bags/gauge_ros_<YYYY_MM_DD-HH_MM_SS>``), topics (string list,
-  empty = all but hidden ones), max_bag_size (bytes, 0 = no split), max_bag_duration (s,
-  0 = no split), discovery_period (s, 0.5), queue_depth (10000).
+  empty = all but hidden ones), namespaces (string list: also record every topic under these
+  namespaces and the root-level ones, ``/tf``, ``/tf_static``, ...: one logger for several
+  robots, ``['/r1', '/r2']``, absolute; empty with no topics = all), max_bag_size (bytes,
+  0 = no split), max_bag_duration (s, 0 = no split), discovery_period (s, 0.5), queue_depth (10000).
 """
 
 from __future__ import annotations
@@ -96,6 +98,13 @@ PARAMS = (
         'topics', description='topics to record (empty = all)', read_only=True, list_kind='string'
     ),
     ParamSpec(
+        'namespaces',
+        description='also record the topics under these namespaces and the root-level ones '
+        '(/tf, /tf_static, ...), e.g. [/r1, /r2] (empty = as topics says)',
+        read_only=True,
+        list_kind='string',
+    ),
+    ParamSpec(
         'max_bag_size',
         0,
         'split files above this many bytes (0 = off)',
@@ -145,6 +154,8 @@ class LoggerNode(ManagedNode):
             'custom_data': {'recorder': 'gauge_ros logger'},
         }
         self.selected = [self._expand(t) for t in p['topics']]
+        # absolute: 'r2' is /r2 whatever the logger's own namespace
+        self.namespaces = [f'/{n.strip("/")}/' for n in p['namespaces'] if n.strip('/')]
         # receive time: the node clock (sim time with use_sim_time), the cheap system clock
         # otherwise (rclpy's Clock.now() costs ~10 us a call, a tenth of the budget at 6 kHz)
         if self.get_parameter('use_sim_time').value:
@@ -191,10 +202,7 @@ class LoggerNode(ManagedNode):
             self._bags += 1
             self.recorder.attach(writer)
             self.diagnostics.set('bag_path', self.bag_path)
-            self.get_logger().info(
-                f'recording to {self.bag_path} '
-                f'({"topics " + ", ".join(self.selected) if self.selected else "all topics"})'
-            )
+            self.get_logger().info(f'recording to {self.bag_path} ({self._describe_selection()})')
         self._discover()
 
     def deactivate(self) -> None:
@@ -245,10 +253,20 @@ class LoggerNode(ManagedNode):
         except Exception:
             return name
 
+    def _describe_selection(self) -> str:
+        parts = [f'topics {", ".join(self.selected)}'] if self.selected else []
+        if self.namespaces:
+            parts.append(f'namespaces {", ".join(self.namespaces)} and the root-level topics')
+        return '; '.join(parts) or 'all topics'
+
     def _wanted(self, name: str) -> bool:
-        if self.selected:
-            return name in self.selected
-        return not any(part.startswith('_') for part in name.split('/'))
+        if name in self.selected:
+            return True
+        hidden = any(part.startswith('_') for part in name.split('/'))
+        if self.namespaces:  # under one of them, or a root-level topic (/tf)
+            root_level = name.count('/') == 1
+            return not hidden and (root_level or name.startswith(tuple(self.namespaces)))
+        return not self.selected and not hidden
 
     def _discover(self) -> None:
         if self.closed or not self.is_active:
