@@ -202,27 +202,29 @@ def test_live_server_serves_the_layout_to_a_third_party_client(ros_context):
     urdf = (config_dir() / 'robots' / f'{ROBOT}.urdf').read_text()
     assert out['first']['/robot_description']['data'] == urdf
 
-    # TF: every link reaches the root link, the root reaches world; estimate and truth/
+    # TF: every link reaches the root link, the root reaches the robot's world; estimate and
+    # truth/, under the namespace's frame prefix (NS/, NS/truth/, NS/world: several robots)
     links, base = _links(urdf)
     parent = {}
     for tr in out['transforms']:
         parent[tr[2]] = tr[1]
-    for prefix in ('', 'truth/'):
-        assert parent[prefix + base] == 'world', sorted(parent)
+    P = f'{NS}/'
+    for prefix in (P, P + 'truth/'):
+        assert parent[prefix + base] == P + 'world', sorted(parent)
         for link in links:
             frame, hops = prefix + link, 0
             while frame != prefix + base and hops < len(links):
                 frame, hops = parent[frame], hops + 1
             assert frame == prefix + base, (link, prefix)
     static = {tr[2] for tr in out['transforms'] if tr[0] == '/tf_static'}
-    assert {'left_panel', 'truth/left_panel'} <= static, static
+    assert {P + 'left_panel', P + 'truth/left_panel'} <= static, static
 
     # the robot turns while the arm loops: world -> root turns as MuJoCo's base (the probe's
     # sim/ground_truth, every sample) turns, and so do the truth/ frames
     def series(child):
         return {tr[5]: _rotation(tr) for tr in out['transforms'] if tr[2] == child and tr[5] >= t0}
 
-    est, truth_tf = series(base), series('truth/' + base)
+    est, truth_tf = series(P + base), series(P + 'truth/' + base)
     truth = {s: so3.matrix_from_quat(q) for s, q in probe.truth.items()}
     common = sorted(set(est) & set(truth))
     assert len(common) > 20 and common[-1] > t_end, (len(common), t0, t_end)
