@@ -12,55 +12,14 @@ own cubic, the old default) is printed beside them.
 
 from __future__ import annotations
 
-import dataclasses
-
-import numpy as np
 import pytest
+from helpers.motion_runs import motion_run, rough
 from helpers.sim_truth import relative_truth_quat, write_sim_bag
 
 from gauge_ros import replay as rp
-from gauge_ros.model import resolve_robot
 from gauge_ros.replay import ReplayOptions
-from gauge_ros.sim import FreeFloatingSim
-from gauge_ros.trajectory import JointTrajectory
 
 RULES = ('connection', 'exact', 'spline')
-
-
-def _motion_run(robot, seed, T, rate_hz, timestep, moving=8):
-    """MuJoCo run of ``robot``: ``moving`` random joints, sines with an envelope that starts and
-    ends at rest, sampled at ``rate_hz``; (URDF text, root link, SimRecord)."""
-    xml = resolve_robot(robot).read_text()
-    sim = FreeFloatingSim(xml, timestep=timestep)
-    names = list(sim.joint_names)
-    q0 = np.asarray(sim.joint_positions(), dtype=float)
-    rng = np.random.default_rng(seed)
-    tt = np.linspace(0, T, int(T * 100) + 1)
-    env = np.sin(np.pi * tt / T) ** 2
-    q = np.tile(q0, (tt.size, 1))
-    for j in rng.choice(len(names), size=min(moving, len(names)), replace=False):
-        q[:, j] += 0.45 * env * np.sin(2 * np.pi * rng.uniform(0.5, 1.5) * tt + rng.uniform(0, 6))
-    sim.set_trajectory(JointTrajectory(names, tt, q, np.gradient(q, tt, axis=0)))
-    return xml, sim.root_link, sim.record(T, rate_hz)
-
-
-def _rough(rec, seed, every=10):
-    """Every ``every``-th sample of a fine record, each moved by up to +-20 % of the period,
-    2 % of them dropped, 2e-4 rad of encoder noise added."""
-    rng = np.random.default_rng(seed)
-    base = np.arange(0, len(rec.t) - every - 2, every)
-    idx = np.clip(base + rng.integers(-every // 5, every // 5 + 1, base.size), 0, len(rec.t) - 1)
-    idx[0] = 0
-    idx = np.unique(idx)
-    idx = idx[rng.random(idx.size) > 0.02]
-    n = rec.t.size
-    fields = {
-        f.name: getattr(rec, f.name)[idx]
-        for f in dataclasses.fields(rec)
-        if isinstance(getattr(rec, f.name), np.ndarray) and getattr(rec, f.name).shape[:1] == (n,)
-    }
-    out = dataclasses.replace(rec, **fields)
-    return dataclasses.replace(out, q=out.q + 2e-4 * rng.standard_normal(out.q.shape))
 
 
 def _errors(tmp_path, xml, root, rec, velocities):
@@ -79,7 +38,7 @@ def _errors(tmp_path, xml, root, rec, velocities):
 
 @pytest.mark.parametrize(('rate_hz', 'velocities'), [(500.0, True), (500.0, False), (1000.0, True)])
 def test_g1_default_is_as_accurate_as_exact(tmp_path, rate_hz, velocities):
-    xml, root, rec = _motion_run('g1', seed=int(rate_hz) + velocities, T=2.0, rate_hz=rate_hz,
+    xml, root, rec = motion_run('g1', seed=int(rate_hz) + velocities, T=2.0, rate_hz=rate_hz,
                                  timestep=5e-4)  # fmt: skip
     err = _errors(tmp_path, xml, root, rec, velocities)
     assert err['default'] == err['connection']
@@ -88,9 +47,9 @@ def test_g1_default_is_as_accurate_as_exact(tmp_path, rate_hz, velocities):
 
 
 def test_rough_joint_data_default_is_as_accurate_as_exact(tmp_path):
-    xml, root, fine = _motion_run('solo12', seed=1, T=3.0, rate_hz=3000.0, timestep=1e-4 / 3,
+    xml, root, fine = motion_run('solo12', seed=1, T=3.0, rate_hz=3000.0, timestep=1e-4 / 3,
                                   moving=6)  # fmt: skip
-    rec = _rough(fine, seed=2)
+    rec = rough(fine, seed=2)
     err = _errors(tmp_path, xml, root, rec, velocities=False)
     assert err['connection'] <= 0.02
     assert err['connection'] <= 1.5 * err['exact'] + 1e-7

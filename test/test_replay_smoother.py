@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from helpers.attitude_errors import gyro_integration
+from helpers.motion_runs import motion_run
 from helpers.sim_truth import relative_truth, write_sim_bag
 from scipy.optimize import least_squares
 
@@ -28,8 +29,6 @@ from gauge_ros.io import BagReader
 from gauge_ros.model import resolve_robot
 from gauge_ros.replay import ReplayOptions
 from gauge_ros.replay.pipeline import sample_gauge
-from gauge_ros.sim import FreeFloatingSim
-from gauge_ros.trajectory import JointTrajectory
 
 NOISE, BIAS = 0.002, np.array([0.003, -0.003, 0.003])
 EXTRA = (
@@ -46,19 +45,9 @@ def _run(payload):
         xml = resolve_robot('solo12').read_text()
         if payload:
             xml = xml.replace('</robot>', EXTRA + '</robot>')
-        sim = FreeFloatingSim(xml, timestep=5e-4, base_angular_velocity=(0.3, -0.2, 0.25))
-        names = list(sim.joint_names)
-        q0 = np.asarray(sim.joint_positions(), dtype=float)
-        rng = np.random.default_rng(1)
-        T = 4.0
-        tt = np.linspace(0, T, 401)
-        env = np.sin(np.pi * tt / T) ** 2
-        q = np.tile(q0, (tt.size, 1))
-        for j in rng.choice(len(names), size=6, replace=False):
-            f, ph = rng.uniform(0.5, 1.5), rng.uniform(0, 6)
-            q[:, j] += 0.5 * env * np.sin(2 * np.pi * f * tt + ph)
-        sim.set_trajectory(JointTrajectory(names, tt, q, np.gradient(q, tt, axis=0)))
-        _runs[payload] = (sim.root_link, sim.record(T, 500.0))
+        _xml, root, rec = motion_run('solo12', 1, 4.0, 500.0, 5e-4, moving=6, amplitude=0.5,
+                                     spin=(0.3, -0.2, 0.25), xml=xml)  # fmt: skip
+        _runs[payload] = (root, rec)
     return _runs[payload]
 
 
