@@ -3,9 +3,22 @@
 #   make test   - build .venv (once) and run the test suite
 #   make lint   - ruff (lint + format check) and mypy, as CI runs them before the tests
 # Every target is idempotent: .venv is rebuilt only when a pinned input changes.
+# ROS_DISTRO=jazzy: the same targets on a second venv, .venv-jazzy, of the ROS 2 jazzy wheels
+# (requirements-jazzy.txt), e.g. `make test ROS_DISTRO=jazzy`; the default is kilted (.venv).
 
 PYTHON ?= python3.11
-VENV   := .venv
+ROS_DISTRO ?= kilted
+ifeq ($(ROS_DISTRO),kilted)
+VENV         := .venv
+REQUIREMENTS := requirements.txt
+else ifeq ($(ROS_DISTRO),jazzy)
+VENV         := .venv-jazzy
+REQUIREMENTS := requirements-jazzy.txt
+else
+$(error ROS_DISTRO=$(ROS_DISTRO): gauge_ros builds venvs for kilted and jazzy only; run make ROS_DISTRO=kilted or ROS_DISTRO=jazzy)
+endif
+# the tests check that the venv they run in is the distro make was asked for
+export ROS_DISTRO
 PY     := $(VENV)/bin/python
 PIP    := $(VENV)/bin/pip
 ROBOT  ?= falling_cat
@@ -21,21 +34,24 @@ INTERFACE_SRC := $(wildcard gauge_ros_interfaces/msg/*.msg gauge_ros_interfaces/
                    gauge_ros_interfaces/package.xml gauge_ros_interfaces/pyproject.toml
 
 # Upstream interface packages that have no PyPI wheel (interfaces/<pkg>/README.md): built from
-# their exact kilted definitions into .venv only, one stamp each; colcon skips them.
+# their exact release definitions into the venv only, one stamp each; colcon skips them.
+# interfaces/<pkg> is kilted's; interfaces/<distro>/<pkg>, where it exists, replaces it for
+# that distro (jazzy's tf2_msgs has the same files as kilted's, so it has no folder of its own).
 UPSTREAM_IFACES := tf2_msgs control_msgs rosbag2_interfaces
-upstream_iface_src = $(wildcard interfaces/$(1)/msg/*.msg interfaces/$(1)/srv/*.srv \
-                       interfaces/$(1)/action/*.action) interfaces/$(1)/CMakeLists.txt \
-                       interfaces/$(1)/package.xml interfaces/$(1)/pyproject.toml \
+iface_dir = $(if $(wildcard interfaces/$(ROS_DISTRO)/$(1)/package.xml),interfaces/$(ROS_DISTRO)/$(1),interfaces/$(1))
+upstream_iface_src = $(wildcard $(call iface_dir,$(1))/msg/*.msg $(call iface_dir,$(1))/srv/*.srv \
+                       $(call iface_dir,$(1))/action/*.action) $(call iface_dir,$(1))/CMakeLists.txt \
+                       $(call iface_dir,$(1))/package.xml $(call iface_dir,$(1))/pyproject.toml \
                        interfaces/cmake/ros_wheels.cmake
 
 .PHONY: venv test lint demo bench clean
 
 venv: $(VENV)/.stamp-gauge-ros $(UPSTREAM_IFACES:%=$(VENV)/.stamp-iface-%)
 
-$(VENV)/.stamp-deps: requirements.txt requirements-test.txt
+$(VENV)/.stamp-deps: $(REQUIREMENTS) requirements-test.txt
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PIP) install --quiet --disable-pip-version-check pip==24.3.1
-	$(PIP) install --quiet --disable-pip-version-check -r requirements.txt -r requirements-test.txt
+	$(PIP) install --quiet --disable-pip-version-check -r $(REQUIREMENTS) -r requirements-test.txt
 	@touch $@
 
 $(VENV)/.stamp-interfaces: $(VENV)/.stamp-deps $(INTERFACE_SRC)
@@ -45,7 +61,7 @@ $(VENV)/.stamp-interfaces: $(VENV)/.stamp-deps $(INTERFACE_SRC)
 
 .SECONDEXPANSION:
 $(VENV)/.stamp-iface-%: $(VENV)/.stamp-deps $$(call upstream_iface_src,$$*)
-	$(PIP) install --quiet --disable-pip-version-check --no-build-isolation --no-deps --force-reinstall ./interfaces/$*
+	$(PIP) install --quiet --disable-pip-version-check --no-build-isolation --no-deps --force-reinstall ./$(call iface_dir,$*)
 	@touch $@
 
 # one pip at a time in the venv, also under make -j (order only: no rebuild when another changes)
@@ -65,6 +81,8 @@ else
 endif
 
 # Configuration: pyproject.toml ([tool.ruff], [tool.mypy]: files and strictness per package).
+# mypy checks against the kilted venv (CI runs `make lint` there); the code branches on the
+# distro in gauge_ros/rosdistro.py only.
 lint: venv
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
