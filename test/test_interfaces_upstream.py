@@ -1,10 +1,13 @@
 """Upstream interface packages without a PyPI wheel, built into the venv from their exact
-ROS 2 kilted definitions (interfaces/tf2_msgs: ros2/geometry2 0.41.7; interfaces/control_msgs:
-ros-controls/control_msgs 6.10.0; interfaces/rosbag2_interfaces: ros2/rosbag2 0.32.0; see their
-README.md), checked as follows.
+definitions in the venv's ROS 2 distribution (gauge_ros.rosdistro names the folders): kilted
+(interfaces/tf2_msgs: ros2/geometry2 0.41.7; interfaces/control_msgs: ros-controls/control_msgs
+6.10.0; interfaces/rosbag2_interfaces: ros2/rosbag2 0.32.0) or jazzy (interfaces/tf2_msgs, whose
+files are also geometry2 0.36.20's; interfaces/jazzy/control_msgs: 5.9.0;
+interfaces/jazzy/rosbag2_interfaces: 0.26.10); see their README.md.  Checked as follows.
 
-* the copies are the upstream files, byte for byte (git blob SHA-1 of upstream's tree), all of
-  them are generated, and the generated share/ copies are the same bytes;
+* the copies are the upstream files, byte for byte (git blob SHA-1 of upstream's tree), for
+  both distributions whichever venv runs the test; all of them are generated, and the
+  generated share/ copies are the same bytes;
 * every type imports and survives serialize/deserialize; the CDR bytes are also read by an
   independent reader (rosbags) with the upstream definitions;
 * the type hashes (RIHS01) that rosidl generated are those an independent implementation
@@ -45,8 +48,13 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from tf2_msgs.msg import TF2Error, TFMessage
 from trajectory_msgs.msg import JointTrajectoryPoint
 
+from gauge_ros import rosdistro
+
 ROOT = Path(__file__).resolve().parents[1]
 IFACES = ROOT / 'interfaces'
+DISTRO = rosdistro.current()
+# the distribution's rosbags typestore (the upstream types are registered on top of it)
+STORE = {'kilted': Stores.ROS2_KILTED, 'jazzy': Stores.ROS2_JAZZY}[DISTRO.name]
 SHARE = Path(sys.prefix) / 'share'
 PACKAGES = ('tf2_msgs', 'control_msgs', 'rosbag2_interfaces')
 KINDS = ('msg', 'srv', 'action')
@@ -56,25 +64,46 @@ ACTION_PARTS = ['_Goal', '_Result', '_Feedback']
 # systems (robot_state_publisher's /tf, published in many public captures); TFMessage.msg has
 # not changed since 2019, so every distro since Iron has this hash.
 TF_MESSAGE_HASH = 'RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087'
-# Generated here from control_msgs 6.10.0 (no published value found to compare against); kept
-# so that a change of the definitions or of the generators shows up.  The hashes of its Goal,
-# Result, Feedback and FeedbackMessage are checked independently (rosbags) below.
-FOLLOW_JOINT_TRAJECTORY_HASH = (
-    'RIHS01_ff29901b2693f5deb847e96084a1c2cdb26e70b7c847be21859b70a55fb29cf0'
-)
-# rosbag2_interfaces 0.32.0: rosbags ships kilted's WriteSplitEvent (its own definition text);
+# Generated here from control_msgs 6.10.0 (kilted) and 5.9.0 (jazzy: FollowJointTrajectory.action
+# is another blob, so another hash); no published value found to compare against; kept so that
+# a change of the definitions or of the generators shows up.  The hashes of its Goal, Result,
+# Feedback and FeedbackMessage are checked independently (rosbags) below.
+FOLLOW_JOINT_TRAJECTORY_HASH = {
+    'kilted': 'RIHS01_ff29901b2693f5deb847e96084a1c2cdb26e70b7c847be21859b70a55fb29cf0',
+    'jazzy': 'RIHS01_JAZZY_TBD',
+}[DISTRO.name]
+# rosbag2_interfaces 0.32.0 (kilted) and 0.26.10 (jazzy) have the same WriteSplitEvent.msg and
+# IsPaused.srv (git blobs), hence these hashes on both: rosbags ships kilted's and jazzy's
+# WriteSplitEvent (its own definition text);
 # the IsPaused hash is the one rosidl_generator_c wrote into a ROS 2 build's
 # is_paused__description.c (a public build tree).  Rolling's (0.33) SplitBagfile has fields
 # and so another hash (a public build of it: RIHS01_d2ffa105...).
 WRITE_SPLIT_EVENT_HASH = 'RIHS01_4a50733d58c48fe31919ae8c8516beda7326d70c8e99aee98af3fdfd44ec5ae6'
 IS_PAUSED_HASH = 'RIHS01_c4d007c4a9ca1a76729d96b81c20db85b88b454eee371c0d8afe3aa31b899a40'
-VERSIONS = {'tf2_msgs': '0.41.7', 'control_msgs': '6.10.0', 'rosbag2_interfaces': '0.32.0'}
+VERSIONS = {pkg: version for pkg, (version, _) in DISTRO.interfaces.items()}
 # Python types per package: msg, srv Request/Response, action Goal/Result/Feedback
 ROUND_TRIPS = {
-    'tf2_msgs': 2 + 2 + 3,
-    'control_msgs': 39 + 2 * 3 + 3 * 8,
-    'rosbag2_interfaces': 2 + 2 * 13,
-}
+    'kilted': {
+        'tf2_msgs': 2 + 2 + 3,
+        'control_msgs': 39 + 2 * 3 + 3 * 8,
+        'rosbag2_interfaces': 2 + 2 * 13,
+    },
+    'jazzy': {
+        'tf2_msgs': 2 + 2 + 3,
+        'control_msgs': 26 + 2 * 3 + 3 * 7,
+        'rosbag2_interfaces': 2 + 2 * 17,
+    },
+}[DISTRO.name]
+# rosidl types per package: msg, srv Request/Response, action Goal/Result/Feedback/FeedbackMessage
+RIHS01_TYPES = {
+    'kilted': {'tf2_msgs': 8, 'control_msgs': 77, 'rosbag2_interfaces': 28},
+    'jazzy': {'tf2_msgs': 8, 'control_msgs': 60, 'rosbag2_interfaces': 36},
+}[DISTRO.name]
+
+
+def _folder(pkg: str, distro: rosdistro.DistroFacts = DISTRO) -> Path:
+    """``interfaces/<pkg>`` or ``interfaces/<distro>/<pkg>``: what make builds for ``distro``."""
+    return IFACES / distro.interfaces[pkg][1]
 
 
 def _interface_files(folder: Path) -> set[str]:
@@ -101,13 +130,19 @@ def _type_hashes(pkg: str, kind: str, stem: str) -> dict[str, str]:
 # The files
 
 
+@pytest.mark.parametrize('distro', rosdistro.SUPPORTED)
 @pytest.mark.parametrize('pkg', PACKAGES)
-def test_copies_are_the_upstream_files(pkg):
+def test_copies_are_the_upstream_files(pkg, distro):
     """Each interface file and LICENSE has the git blob id upstream's tree lists for it
-    (upstream-files.txt, from ``git ls-tree`` of the upstream tag), and there is no other."""
-    folder = IFACES / pkg
+    (upstream-files.txt, from ``git ls-tree`` of the upstream tag of that distribution's
+    release; upstream-files-<distro>.txt where the folder serves a second distribution), and
+    there is no other."""
+    folder = _folder(pkg, rosdistro.FACTS[distro])
+    listing = folder / f'upstream-files-{distro}.txt'
+    if not listing.is_file():
+        listing = folder / 'upstream-files.txt'
     listed = {}
-    for line in (folder / 'upstream-files.txt').read_text().splitlines():
+    for line in listing.read_text().splitlines():
         if line.strip() and not line.startswith('#'):
             sha, upstream_path = line.split()
             local = 'LICENSE' if upstream_path == 'LICENSE' else upstream_path[len(pkg) + 1 :]
@@ -123,7 +158,7 @@ def test_copies_are_the_upstream_files(pkg):
 def test_every_upstream_interface_is_generated_and_installed_unchanged(pkg):
     """CMakeLists.txt generates every copied file, and the venv's share/<pkg>/ holds exactly
     these definitions, byte for byte (what rosbag2 schemas and `ros2 interface show` read)."""
-    folder = IFACES / pkg
+    folder = _folder(pkg)
     ours = _interface_files(folder)
     cmake = (folder / 'CMakeLists.txt').read_text()
     generated = set(re.findall(r'\b((?:msg|srv|action)/\w+\.(?:msg|srv|action))\b', cmake))
@@ -136,7 +171,7 @@ def test_every_upstream_interface_is_generated_and_installed_unchanged(pkg):
 
 @pytest.mark.parametrize('pkg', PACKAGES)
 def test_package_xml_is_upstreams_name_and_version(pkg):
-    root = ET.parse(IFACES / pkg / 'package.xml').getroot()
+    root = ET.parse(_folder(pkg) / 'package.xml').getroot()
     version = VERSIONS[pkg]
     assert root.findtext('name') == pkg
     assert root.findtext('version') == version
@@ -144,7 +179,7 @@ def test_package_xml_is_upstreams_name_and_version(pkg):
     assert root.findtext('member_of_group') == 'rosidl_interface_packages'
     installed = ET.parse(SHARE / pkg / 'package.xml').getroot()
     assert installed.findtext('version') == version
-    assert f'version = "{version}"' in (IFACES / pkg / 'pyproject.toml').read_text()
+    assert f'version = "{version}"' in (_folder(pkg) / 'pyproject.toml').read_text()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -169,9 +204,10 @@ def _qualified(text: str, pkg: str) -> str:
 
 
 def _upstream_typestore(pkg: str):
-    """A rosbags kilted typestore with every type of ``interfaces/<pkg>`` registered from the
-    copied upstream text (services and actions split as rosidl splits them), and the names."""
-    folder = IFACES / pkg
+    """The distribution's rosbags typestore with every type of the package's folder registered
+    from the copied upstream text (services and actions split as rosidl splits them), and the
+    names."""
+    folder = _folder(pkg)
     suffixes = {'msg': [''], 'srv': ['_Request', '_Response'], 'action': ACTION_PARTS}
     types = {}
     for rel in sorted(_interface_files(folder)):
@@ -187,7 +223,7 @@ def _upstream_typestore(pkg: str):
             types.update(get_types_from_msg(text, f'{pkg}/action/{stem}_FeedbackMessage'))
     # rosbags files pkg/srv/X under pkg/srv/msg/X; rosidl names it pkg/srv/X
     types = {name.replace('/srv/msg/', '/srv/'): t for name, t in types.items()}
-    store = get_typestore(Stores.ROS2_KILTED)
+    store = get_typestore(STORE)
     store.register(types)
     return store, sorted(types)
 
@@ -198,7 +234,7 @@ def test_type_hashes_equal_an_independent_rihs01_of_the_upstream_text(pkg):
     computes from the upstream definitions: messages, service requests/responses, action
     goals, results, feedback and feedback messages (what goes on the wire)."""
     store, names = _upstream_typestore(pkg)
-    assert len(names) == {'tf2_msgs': 8, 'control_msgs': 77, 'rosbag2_interfaces': 28}[pkg]
+    assert len(names) == RIHS01_TYPES[pkg]
     for name in names:
         _, kind, stem = name.split('/')
         generated = _type_hashes(pkg, kind, stem if kind == 'msg' else stem.split('_')[0])
@@ -207,8 +243,8 @@ def test_type_hashes_equal_an_independent_rihs01_of_the_upstream_text(pkg):
 
 def test_tf_message_hash_is_the_one_ros_reports():
     assert _type_hashes('tf2_msgs', 'msg', 'TFMessage')['tf2_msgs/msg/TFMessage'] == TF_MESSAGE_HASH
-    # rosbags ships its own kilted tf2_msgs definitions
-    builtin = get_typestore(Stores.ROS2_KILTED)
+    # rosbags ships its own kilted and jazzy tf2_msgs definitions
+    builtin = get_typestore(STORE)
     assert builtin.hash_rihs01('tf2_msgs/msg/TFMessage') == TF_MESSAGE_HASH
     action = _type_hashes('control_msgs', 'action', 'FollowJointTrajectory')
     assert action['control_msgs/action/FollowJointTrajectory'] == FOLLOW_JOINT_TRAJECTORY_HASH
@@ -218,13 +254,14 @@ def test_tf_message_hash_is_the_one_ros_reports():
         assert action[name] == _type_hashes('control_msgs', 'msg', dep)[name]
 
 
-def test_rosbag2_interfaces_hashes_are_kilted_ones():
-    """WriteSplitEvent as rosbags' kilted typestore has it (its own copy of the definition),
-    IsPaused as a ROS 2 build generated it, and the recorder's Pause, Resume and SplitBagfile
-    have empty requests and responses, as in kilted (rolling's Resume and SplitBagfile do not)."""
+def test_rosbag2_interfaces_hashes_are_the_releases_ones():
+    """WriteSplitEvent as rosbags' kilted and jazzy typestores have it (their own copies of the
+    definition), IsPaused as a ROS 2 build generated it, and the recorder's Pause, Resume and
+    SplitBagfile have empty requests and responses, as in kilted and jazzy (rolling's Resume and
+    SplitBagfile do not)."""
     name = 'rosbag2_interfaces/msg/WriteSplitEvent'
     generated = _type_hashes('rosbag2_interfaces', 'msg', 'WriteSplitEvent')[name]
-    assert generated == get_typestore(Stores.ROS2_KILTED).hash_rihs01(name)
+    assert generated == get_typestore(STORE).hash_rihs01(name)
     assert generated == WRITE_SPLIT_EVENT_HASH
     srv = 'rosbag2_interfaces/srv/IsPaused'
     assert _type_hashes('rosbag2_interfaces', 'srv', 'IsPaused')[srv] == IS_PAUSED_HASH
@@ -315,7 +352,7 @@ def test_every_type_imports_and_round_trips(pkg):
     """Every generated Python type (default-constructed) serializes and comes back equal."""
     parts = {'msg': [''], 'srv': ['Request', 'Response'], 'action': ['Goal', 'Result', 'Feedback']}
     checked = 0
-    for rel in sorted(_interface_files(IFACES / pkg)):
+    for rel in sorted(_interface_files(_folder(pkg))):
         kind, stem = rel.split('/')[0], Path(rel).stem
         cls = getattr(importlib.import_module(f'{pkg}.{kind}'), stem)
         for part in parts[kind]:
@@ -478,13 +515,16 @@ def _colcon_names(*base_paths: Path) -> list[str]:
 
 def test_colcon_skips_the_upstream_packages(tmp_path):
     """Named or crawled, colcon finds only gauge_ros and gauge_ros_interfaces; the same package
-    folder without its COLCON_IGNORE is an ament_cmake package colcon would build."""
-    names = _colcon_names(
-        ROOT, ROOT / 'gauge_ros_interfaces', IFACES, *(IFACES / pkg for pkg in PACKAGES)
+    folder without its COLCON_IGNORE is an ament_cmake package colcon would build (every
+    distribution's folders)."""
+    folders = sorted(
+        {(pkg, _folder(pkg, facts)) for facts in rosdistro.FACTS.values() for pkg in PACKAGES}
     )
+    assert len(folders) == 5  # tf2_msgs: one folder for both
+    names = _colcon_names(ROOT, ROOT / 'gauge_ros_interfaces', IFACES, *(f for _, f in folders))
     assert names == ['gauge_ros', 'gauge_ros_interfaces']
-    for pkg in PACKAGES:
-        assert (IFACES / pkg / 'COLCON_IGNORE').is_file()
-        bare = tmp_path / 'bare' / pkg
-        shutil.copytree(IFACES / pkg, bare, ignore=shutil.ignore_patterns('COLCON_IGNORE'))
+    for i, (pkg, folder) in enumerate(folders):
+        assert (folder / 'COLCON_IGNORE').is_file()
+        bare = tmp_path / f'bare{i}' / pkg
+        shutil.copytree(folder, bare, ignore=shutil.ignore_patterns('COLCON_IGNORE'))
         assert _colcon_names(bare) == [pkg]

@@ -9,6 +9,7 @@ import textwrap
 import numpy as np
 import pytest
 import yaml
+from helpers.distro import venv_distro
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import deserialize_message, serialize_message
@@ -99,7 +100,7 @@ def test_roundtrip_layout_and_metadata(tmp_path):
     assert sorted(os.listdir(bag)) == ['metadata.yaml', 'run_0.mcap']
     info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert info['version'] == 9 and info['storage_identifier'] == 'mcap'
-    assert info['ros_distro'] == 'kilted' and info['relative_file_paths'] == ['run_0.mcap']
+    assert info['ros_distro'] == venv_distro() and info['relative_file_paths'] == ['run_0.mcap']
     assert info['message_count'] == 401 and info['files'][0]['message_count'] == 401
     assert info['starting_time']['nanoseconds_since_epoch'] == 999_000_000
     assert info['duration']['nanoseconds'] == 1_000_000_000 + 199_000_000 + 10 - 999_000_000

@@ -1,11 +1,12 @@
-"""rosbag2 ``metadata.yaml`` (version 9, as ``ros2 bag record -s mcap`` writes it on kilted).
+"""rosbag2 ``metadata.yaml`` (version 9, as ``ros2 bag record -s mcap`` writes it on kilted, jazzy).
 
 Layout (top key ``rosbag2_bagfile_information``): ``version``, ``storage_identifier``,
 ``duration.nanoseconds``, ``starting_time.nanoseconds_since_epoch``, ``message_count``,
 ``topics_with_message_count[] {topic_metadata {name, type, serialization_format,
 offered_qos_profiles, type_description_hash}, message_count}``, ``compression_format``,
 ``compression_mode``, ``relative_file_paths``, ``files[] {path, starting_time, duration,
-message_count}``, ``custom_data``, ``ros_distro``.  Versions 4..9 are read.
+message_count}``, ``custom_data``, ``ros_distro`` (the distribution this process runs on,
+:func:`gauge_ros.rosdistro.name`, as rosbag2 writes its ``ROS_DISTRO``).  Versions 4..9 are read.
 """
 
 from __future__ import annotations
@@ -17,12 +18,12 @@ from typing import Any
 
 import yaml
 
+from gauge_ros import rosdistro
 from gauge_ros.errors import BagError
 from gauge_ros.io import qos as qosmod
 
 METADATA_FILE = 'metadata.yaml'
 VERSION = 9
-ROS_DISTRO = 'kilted'
 
 
 @dataclass
@@ -63,7 +64,7 @@ class BagMetadata:
     compression_format: str = ''
     compression_mode: str = ''
     custom_data: dict = field(default_factory=dict)
-    ros_distro: str = ROS_DISTRO
+    ros_distro: str = field(default_factory=rosdistro.name)
 
     def to_dict(self) -> dict:
         """The YAML document as rosbag2 writes it (version 9 field names)."""
