@@ -34,6 +34,7 @@ from pathlib import Path
 
 import pytest
 import rclpy
+from action_msgs.msg import GoalStatus
 from colcon_core.package_discovery import add_package_discovery_arguments, discover_packages
 from colcon_core.package_identification import get_package_identification_extensions
 from control_msgs.action import FollowJointTrajectory
@@ -70,7 +71,7 @@ TF_MESSAGE_HASH = 'RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe
 # Feedback and FeedbackMessage are checked independently (rosbags) below.
 FOLLOW_JOINT_TRAJECTORY_HASH = {
     'kilted': 'RIHS01_ff29901b2693f5deb847e96084a1c2cdb26e70b7c847be21859b70a55fb29cf0',
-    'jazzy': 'RIHS01_JAZZY_TBD',
+    'jazzy': 'RIHS01_738ebcb7a2d7cfa42f9f1001cc99ce3a4383d1cfe508015d9be8485e4b1c66f6',
 }[DISTRO.name]
 # rosbag2_interfaces 0.32.0 (kilted) and 0.26.10 (jazzy) have the same WriteSplitEvent.msg and
 # IsPaused.srv (git blobs), hence these hashes on both: rosbags ships kilted's and jazzy's
@@ -394,7 +395,8 @@ def execute(goal_handle):
     goal = goal_handle.request
     feedback = FollowJointTrajectory.Feedback(joint_names=list(goal.trajectory.joint_names))
     feedback.desired = goal.trajectory.points[-1]
-    feedback.index = len(goal.trajectory.points) - 1
+    if hasattr(feedback, 'index'):  # control_msgs 6 (kilted); jazzy's 5.9.0 has no index
+        feedback.index = len(goal.trajectory.points) - 1
     # volatile feedback: repeat so the client's subscription surely sees one
     for _ in range(20):
         goal_handle.publish_feedback(feedback)
@@ -481,13 +483,16 @@ def test_tf_message_and_follow_joint_trajectory_cross_processes(ros_context, ven
         assert handle.accepted
         result_future = handle.get_result_async()
         assert _spin_until(executor, result_future.done), child.output()
+        assert result_future.result().status == GoalStatus.STATUS_SUCCEEDED, child.output()
         result = result_future.result().result
         assert result.error_code == FollowJointTrajectory.Result.SUCCESSFUL
         assert result.error_string == '3 points; goal tolerance knee:0.01'
         assert feedback, 'no feedback arrived'
         for f in feedback:
             assert list(f.joint_names) == ['hip', 'knee']
-            assert f.desired == goal.trajectory.points[-1] and f.index == 2
+            assert f.desired == goal.trajectory.points[-1]
+            # the Feedback field kilted's 6.10.0 added; jazzy's 5.9.0 has none
+            assert f.index == 2 if DISTRO.name == 'kilted' else not hasattr(f, 'index')
         fb_name = 'control_msgs/action/FollowJointTrajectory_FeedbackMessage'
         fb_hash = _type_hashes('control_msgs', 'action', 'FollowJointTrajectory')[fb_name]
         assert _remote_hashes(node, executor, '/upstream_fjt/_action/feedback') == {fb_hash}
