@@ -10,11 +10,13 @@ fallback, where rclpy's package.xml is not found: it can be stale in a shell tha
 distro and then runs another's venv.
 
 What differs between the two, as far as gauge_ros uses it, is kept in :class:`DistroFacts`:
-the ``ros_distro`` field rosbag2 writes into ``metadata.yaml`` and the releases of the upstream
+the ``ros_distro`` field rosbag2 writes into ``metadata.yaml``, the releases of the upstream
 interface packages built into the venv (``interfaces/``; control_msgs and rosbag2_interfaces
-differ, tf2_msgs is the same files).  rclpy's APIs that gauge_ros uses (executors including
-``rclpy.experimental.EventsExecutor``, ``rclpy.lifecycle``, QoS, parameter descriptors, type
-hashes) behave the same on both (test/test_rosdistro.py).
+differ, tf2_msgs is the same files) and what that changes for our code: jazzy's control_msgs
+5.9.0 has no ``FollowJointTrajectory.Feedback.index`` (kilted's 6.10.0 added it).  The rclpy
+APIs gauge_ros uses (executors including ``rclpy.experimental.EventsExecutor``,
+``rclpy.lifecycle``, QoS, parameter descriptors, type hashes) behave the same on both: the
+whole test suite runs on each (``make test ROS_DISTRO=jazzy``).
 """
 
 from __future__ import annotations
@@ -40,11 +42,14 @@ class DistroFacts:
         rclpy_major: rclpy's major version in that distribution.
         interfaces: {package: (version, folder under ``interfaces/``)} of the upstream interface
             packages without a PyPI wheel, as ``make venv`` builds them.
+        fjt_feedback_index: control_msgs' FollowJointTrajectory Feedback has ``index`` (the
+            trajectory point in use; control_msgs >= 6.0).
     """
 
     name: str
     rclpy_major: int
     interfaces: dict[str, tuple[str, str]]
+    fjt_feedback_index: bool
 
 
 FACTS = {
@@ -56,6 +61,7 @@ FACTS = {
             'control_msgs': ('6.10.0', 'control_msgs'),
             'rosbag2_interfaces': ('0.32.0', 'rosbag2_interfaces'),
         },
+        fjt_feedback_index=True,
     ),
     'jazzy': DistroFacts(
         name='jazzy',
@@ -67,6 +73,7 @@ FACTS = {
             'control_msgs': ('5.9.0', 'jazzy/control_msgs'),
             'rosbag2_interfaces': ('0.26.10', 'jazzy/rosbag2_interfaces'),
         },
+        fjt_feedback_index=False,
     ),
 }
 

@@ -12,6 +12,7 @@ from builtin_interfaces.msg import Time
 from control_msgs.action import FollowJointTrajectory
 from control_msgs.action import FollowJointTrajectory as FJT
 from control_msgs.msg import JointTolerance
+from helpers.distro import venv_distro
 from rclpy.action import ActionClient
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
@@ -140,6 +141,13 @@ def test_follow_joint_trajectory_validates_executes_tolerances_and_cancel(sim):
     err = np.array(f.desired.positions) - np.array(f.actual.positions)
     assert np.allclose(err, f.error.positions)
     assert 0 < np.max(np.abs(f.desired.velocities))
+    # the point in use (control_msgs 6, kilted; jazzy's 5.9.0 has no such field) moves on
+    # through the trajectory
+    if hasattr(f, 'index'):
+        index = [x.index for x in feedback]
+        assert index == sorted(index) and index[-1] > index[0]
+    else:
+        assert venv_distro() == 'jazzy'
 
     # a path through 1.7 rad, beyond the joint limit (1.4 rad) where the sim's joint stops,
     # with a path tolerance of 0.05 rad: PATH_TOLERANCE_VIOLATED

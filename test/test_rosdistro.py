@@ -47,6 +47,8 @@ def test_kilted_side():
     assert _installed_version('rosbag2_interfaces') == '0.32.0'
     # kilted's rosbag2 dropped the discovery services jazzy's recorder has
     assert not (SHARE / 'rosbag2_interfaces' / 'srv' / 'StartDiscovery.srv').exists()
+    assert rosdistro.current().fjt_feedback_index
+    assert 'index' in _fjt_feedback_fields()
 
 
 @pytest.mark.skipif(DISTRO != 'jazzy', reason='the jazzy side runs in .venv-jazzy')
@@ -59,6 +61,14 @@ def test_jazzy_side():
     assert _installed_version('control_msgs') == '5.9.0'
     assert _installed_version('rosbag2_interfaces') == '0.26.10'
     assert (SHARE / 'rosbag2_interfaces' / 'srv' / 'StartDiscovery.srv').is_file()
+    assert not rosdistro.current().fjt_feedback_index
+    assert 'index' not in _fjt_feedback_fields()
+
+
+def _fjt_feedback_fields() -> dict[str, str]:
+    from control_msgs.action import FollowJointTrajectory  # noqa: PLC0415 - built into the venv
+
+    return FollowJointTrajectory.Feedback.get_fields_and_field_types()
 
 
 def _installed_version(pkg: str) -> str:

@@ -52,6 +52,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 
+from gauge_ros import rosdistro
 from gauge_ros.errors import GaugeRosError
 from gauge_ros.estimation.cleaning import one_line
 from gauge_ros.gauge import so3
@@ -739,7 +740,8 @@ class _TrajectoryGoal:
         fb.desired.accelerations = qddr.tolist()
         fb.actual.positions, fb.actual.velocities = qa.tolist(), qda.tolist()
         fb.error.positions, fb.error.velocities = (qr - qa).tolist(), (qdr - qda).tolist()
-        fb.index = int(np.searchsorted(self.traj.times, rel, side='right')) - 1
+        if rosdistro.current().fjt_feedback_index:  # control_msgs 6 (kilted); not jazzy's 5.9
+            fb.index = int(np.searchsorted(self.traj.times, rel, side='right')) - 1
         seconds_to_duration(max(rel, 0.0), fb.desired.time_from_start)
         self.goal_handle.publish_feedback(fb)
         err = np.abs(np.stack([qr - qa, qdr - qda]))  # (2, n)
