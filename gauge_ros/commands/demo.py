@@ -5,7 +5,6 @@ from __future__ import annotations
 import time
 
 from gauge_ros.mission.targets import TARGETS
-from gauge_ros.nodes.foxglove_address import check_free, foxglove_url, parse_address, warning
 
 NAME = 'demo'
 HELP = (
@@ -77,6 +76,13 @@ def run(args) -> int:
 
     foxglove = None
     if args.foxglove:
+        from gauge_ros.nodes.foxglove_address import (  # noqa: PLC0415 - CLI start-up time
+            check_free,
+            foxglove_url,
+            parse_address,
+            warning,
+        )
+
         host, port = parse_address(args.foxglove)
         check_free(host, port)
         foxglove = f'{host}:{port}'
