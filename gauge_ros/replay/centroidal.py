@@ -106,9 +106,24 @@ def gauge_series(
     fast = pinocchio_series(model, q, qdot, on_sample)
     if fast is not None:
         return fast
-    N = q.shape[0]
-    Om = np.empty((N, 3))
-    I = np.empty((N, 3, 3))
+    Om, I, ok, _A = _terms_series(model, q, qdot, on_sample, connection=False)
+    return Om, I, ok
+
+
+def _terms_series(
+    model: FreeFloatingModel,
+    q: FloatArray,
+    qdot: FloatArray,
+    on_sample: Callable[[int], None] | None,
+    connection: bool,
+) -> ConnectionSeries:
+    """The general path: :meth:`FreeFloatingModel.gauge_terms` sample by sample (any reference
+    frame, continuous joints); with ``connection`` also A(q) (else A has no columns).  Singular
+    rows hold zeros."""
+    N, n = q.shape
+    Om = np.zeros((N, 3))
+    I = np.zeros((N, 3, 3))
+    A = np.zeros((N, 3, n if connection else 0))
     ok = np.ones(N, dtype=bool)
     terms = model.gauge_terms
     step = max(1, N // 100)
@@ -120,9 +135,11 @@ def gauge_series(
             continue
         Om[k] = g.Omega
         I[k] = g.locked_inertia
+        if connection:
+            A[k] = g.connection
         if on_sample is not None and k % step == 0:
             on_sample(k)
-    return Om, I, ok
+    return Om, I, ok, A
 
 
 ConnectionSeries = tuple[FloatArray, FloatArray, BoolArray, FloatArray]
@@ -149,21 +166,4 @@ def connection_series(
         else:
             A[ok] = np.linalg.solve(I[ok], M[ok])
         return Om, I, ok, A
-    Om = np.zeros((N, 3))
-    I = np.zeros((N, 3, 3))
-    A = np.zeros((N, 3, n))
-    ok = np.ones(N, dtype=bool)
-    terms = model.gauge_terms
-    step = max(1, N // 100)
-    for k in range(N):
-        try:
-            g = terms(q[k], qdot[k])
-        except DegenerateInertiaError:
-            ok[k] = False
-            continue
-        Om[k] = g.Omega
-        I[k] = g.locked_inertia
-        A[k] = g.connection
-        if on_sample is not None and k % step == 0:
-            on_sample(k)
-    return Om, I, ok, A
+    return _terms_series(model, q, qdot, on_sample, connection=True)

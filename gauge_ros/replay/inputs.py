@@ -18,6 +18,8 @@ from gauge_ros.model.robots import resolve_robot
 if TYPE_CHECKING:
     from gauge_ros.io import BagReader
 
+    from .options import ReplayOptions
+
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 IMU = 'sensor_msgs/msg/Imu'
 STRING = 'std_msgs/msg/String'
@@ -145,3 +147,24 @@ def load_model(
     if reference_frame:
         model = model.with_reference_frame(reference_frame)  # ModelError names the links
     return model, f'{topic} in the bag'
+
+
+def joint_states_and_model(reader: BagReader, opts: ReplayOptions) -> tuple[str, FreeFloatingModel]:
+    """The joint-state topic and the model a replay with ``opts`` uses (``--joint-states-topic``,
+    ``--urdf``, ``--reference-frame``, ``--namespace``): what the whole-bag and the chunked
+    replay both start from.
+
+    Raises:
+        BadInputError: no such topic, or several robots and no namespace.
+        ModelError: the model cannot be built.
+    """
+    topic = pick_topic(
+        reader,
+        opts.joint_states_topic,
+        JOINT_STATE,
+        'joint_states',
+        'joint-state',
+        namespace=opts.namespace,
+    )
+    model, _source = load_model(reader, opts.urdf, opts.reference_frame, opts.namespace)
+    return topic, model

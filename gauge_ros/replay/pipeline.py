@@ -49,7 +49,7 @@ from .imu import (
     imu_link_rotation,
     read_imu,
 )
-from .inputs import IMU, JOINT_STATE, ODOMETRY, load_model, pick_topic
+from .inputs import IMU, ODOMETRY, joint_states_and_model, pick_topic
 from .integration import MIDPOINTS, SampledGauge, connection_midpoints, spline_midpoints
 from .joint_samples import JointSamples, count, joint_samples
 from .options import ReplayOptions
@@ -176,15 +176,7 @@ def replay(
     on_progress = progress if callable(progress) else None
     with open_bag(bag) as reader:
         warnings = list(reader.warnings)
-        js_topic = pick_topic(
-            reader,
-            opts.joint_states_topic,
-            JOINT_STATE,
-            'joint_states',
-            'joint-state',
-            namespace=opts.namespace,
-        )
-        model, _source = load_model(reader, opts.urdf, opts.reference_frame, opts.namespace)
+        js_topic, model = joint_states_and_model(reader, opts)
         if opts.midpoints == 'causal':
             return _causal(reader, model, js_topic, opts, warnings, on_progress)
         return _whole_bag(reader, model, js_topic, opts, warnings, on_progress)

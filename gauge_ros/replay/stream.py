@@ -39,7 +39,7 @@ from gauge_ros.io.cdr import decode_joint_states
 
 from .aliases import ProgressCallback
 from .centroidal import connection_series, gauge_series
-from .inputs import IMU, JOINT_STATE, ODOMETRY, load_model, pick_topic
+from .inputs import IMU, ODOMETRY, joint_states_and_model, pick_topic
 from .integration import MIDPOINTS, cubic_midpoints, free_attitude
 from .joint_samples import match_layouts
 from .options import ReplayOptions
@@ -297,15 +297,7 @@ def _stream(
     """The chunks of :func:`replay_chunks` while the bag streams; raises _NotStreamable
     where it needs a whole-bag step."""
     warnings = list(reader.warnings)
-    topic = pick_topic(
-        reader,
-        opts.joint_states_topic,
-        JOINT_STATE,
-        'joint_states',
-        'joint-state',
-        namespace=opts.namespace,
-    )
-    model, _source = load_model(reader, opts.urdf, opts.reference_frame, opts.namespace)
+    topic, model = joint_states_and_model(reader, opts)
     if opts.midpoints not in MIDPOINTS:
         raise _NotStreamable  # the whole-bag replay names the choices
     if (
