@@ -106,7 +106,9 @@ def test_follow_joint_trajectory_validates_executes_tolerances_and_cancel(sim):
 
     # bad goals: aborted at once with joint_trajectory_controller's code and a reason
     late = _goal([(0.5, [0.1, 0.1])])
-    late.trajectory.header.stamp = Time(sec=0, nanosec=1000)  # ends long before now
+    late.trajectory.header.stamp = Time(sec=0, nanosec=1000)  # ends long before now ...
+    # ... once the sim's clock is past it (a loaded machine starts the sim slowly)
+    assert probe.wait(lambda: node.get_clock().now().nanoseconds > 1.5e9, timeout=60)
     bad = {
         'not the controller': (R.INVALID_JOINTS, _goal([(1.0, [0.1])], names=['tail'])),
         'more than once': (R.INVALID_JOINTS, _goal([(1.0, [0.1, 0.2])], names=JOINTS[:1] * 2)),

@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+import uuid
 
 import numpy as np
 import pytest
@@ -68,12 +69,10 @@ class _Rig:
     every output of the managed gauge node by topic (stamp ns -> message) and the oracle's
     attitude."""
 
-    def __init__(self, ctx, nodes):
+    def __init__(self, ctx, nodes, joint_topic='/joint_states'):
         self.nodes = nodes
         self.probe = rclpy.create_node('lifecycle_probe', context=ctx)
-        self.pub = self.probe.create_publisher(
-            type(_sample(['a'], 0)), '/joint_states', sensor_qos()
-        )
+        self.pub = self.probe.create_publisher(type(_sample(['a'], 0)), joint_topic, sensor_qos())
         self.got: dict[str, dict[int, object]] = {}
         for topic, cls in (
             ('/m/gauge/attitude', QuaternionStamped),
@@ -107,8 +106,8 @@ def _attitude(msg) -> np.ndarray:
     return so3.matrix_from_quat(np.asarray(quat_msg_to_wxyz(msg.quaternion)))
 
 
-def _remap():
-    return ['--ros-args', '-r', 'joint_states:=/joint_states']
+def _remap(topic='/joint_states'):
+    return ['--ros-args', '-r', f'joint_states:={topic}']
 
 
 def test_deactivated_gauge_is_silent_and_resumes_from_the_true_attitude(ros_context):
@@ -187,16 +186,18 @@ def test_deactivated_gauge_is_silent_and_resumes_from_the_true_attitude(ros_cont
 def test_unconfigured_until_configured_and_cleanup_releases_the_model(ros_context):
     """autostart false (launcher --no-autostart): no model, no input, no output until
     configure and activate; cleanup releases the model and the attitude."""
+    # a topic of its own: the subscription count below must not see another test's nodes
+    topic = f'/joint_states_{uuid.uuid4().hex[:8]}'
     node = GaugeNode(
         context=ros_context,
         namespace='/m',
-        cli_args=_remap(),
+        cli_args=_remap(topic),
         parameter_overrides=_params(autostart=False),
     )
     est = ShapeEstimatorNode(
-        context=ros_context, cli_args=_remap(), parameter_overrides=_params(autostart=False)
+        context=ros_context, cli_args=_remap(topic), parameter_overrides=_params(autostart=False)
     )
-    rig = _Rig(ros_context, [node, est])
+    rig = _Rig(ros_context, [node, est], topic)
     try:
         life, est_life = (
             LifecycleClient(rig.probe, '/m/gauge'),
