@@ -146,6 +146,23 @@ def from_rclpy(qos: QoSProfile) -> Profile:
     )
 
 
+def recorder_request(offers: list[Profile], depth: int) -> QoSProfile:
+    """The QoS a recording subscription asks for, given the publishers' ``offers``: the
+    adapted request (:func:`adapt_request`: reliable only if every offer is, transient_local
+    likewise), keep_last ``depth``, and only history, depth, reliability and durability set
+    (the logger and the Foxglove server)."""
+    from rclpy.qos import HistoryPolicy  # noqa: PLC0415 - rclpy: gauge_ros.io imports without ROS
+    from rclpy.qos import QoSProfile as RclpyQoS  # noqa: PLC0415 - rclpy: as above
+
+    request = to_rclpy(adapt_request(offers), depth=depth)
+    return RclpyQoS(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=request.depth,
+        reliability=request.reliability,
+        durability=request.durability,
+    )
+
+
 def to_rclpy(profile: Profile, depth: int | None = None) -> QoSProfile:
     """Profile dict -> rclpy ``QoSProfile`` for a publisher replaying the recorded offer.
 

@@ -37,7 +37,6 @@ from typing import Any
 import foxglove
 from foxglove.websocket import Capability, ChannelView, Client, ServerListener
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile
 from rclpy.subscription import Subscription
 
 from gauge_ros.errors import GaugeRosError
@@ -190,7 +189,7 @@ class FoxgloveServerNode(Node):
         if not infos:
             return  # its publishers' offer decides the QoS: try again at the next poll
         offers = [qosmod.from_rclpy(i.qos_profile) for i in infos]
-        request = qosmod.to_rclpy(qosmod.adapt_request(offers), depth=QUEUE_DEPTH)
+        request = qosmod.recorder_request(offers, QUEUE_DEPTH)
         cls = message_class(msgtype)
         schema = foxglove.Schema(
             name=msgtype, encoding='ros2msg', data=message_definition(msgtype).encode()
@@ -211,12 +210,7 @@ class FoxgloveServerNode(Node):
             cls,
             name,
             on_message,
-            QoSProfile(
-                history=HistoryPolicy.KEEP_LAST,
-                depth=request.depth,
-                reliability=request.reliability,
-                durability=request.durability,
-            ),
+            request,
             raw=True,
         )
         self.get_logger().info(

@@ -51,7 +51,6 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.expand_topic_name import expand_topic_name
-from rclpy.qos import HistoryPolicy, QoSProfile
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 from rclpy.timer import Timer
@@ -299,8 +298,7 @@ class LoggerNode(ManagedNode):
         if not infos:
             return  # no publisher yet: its offer decides the QoS; try again at the next poll
         offers = [qosmod.from_rclpy(i.qos_profile) for i in infos]
-        request = qosmod.to_rclpy(qosmod.adapt_request(offers), depth=self.queue_depth)
-        request.history = HistoryPolicy.KEEP_LAST
+        request = qosmod.recorder_request(offers, self.queue_depth)
         cls = message_class(msgtype)
         try:
             msgdef = message_definition(msgtype)
@@ -328,12 +326,7 @@ class LoggerNode(ManagedNode):
             cls,
             name,
             on_message,
-            QoSProfile(
-                history=request.history,
-                depth=request.depth,
-                reliability=request.reliability,
-                durability=request.durability,
-            ),
+            request,
             raw=True,
         )
         self.diagnostics.set('topics', len(self._subs))
