@@ -5,6 +5,10 @@
   :mod:`gauge_ros.planning.planner`);
 * ``objective='effort'``: the least servo effort int |tau|^2 dt among exact plans within the
   limits (:func:`~gauge_ros.planning.effort.plan_least_effort`; zero angular momentum).
+
+Either objective plans for ideal tracking unless ``PlanOptions.servo`` gives the servo law the
+trajectory is executed through; then the plan is aimed so that the rotation executed through
+that servo hits the target (:mod:`gauge_ros.planning.servo_aim`).
 """
 
 from __future__ import annotations
@@ -13,13 +17,14 @@ import dataclasses
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
 from numpy.typing import ArrayLike
 
 from gauge_ros.errors import BadInputError
 from gauge_ros.planning.deadline import deadline
 from gauge_ros.planning.effort import check_effort_request, plan_least_effort
 from gauge_ros.planning.feasibility import check_effort_margin
-from gauge_ros.planning.planner import plan_least_speed
+from gauge_ros.planning.planner import plan_least_speed, replan_warm
 from gauge_ros.planning.request import (
     PlanOptions,
     ShapeSpec,
@@ -27,6 +32,8 @@ from gauge_ros.planning.request import (
     read_request,
 )
 from gauge_ros.planning.result import AttitudePlan
+from gauge_ros.planning.servo_aim import aim_through_servo
+from gauge_ros.planning.servo_model import check_servo
 
 #: the objectives :func:`plan_attitude` knows
 OBJECTIVES = ('velocity', 'effort')
@@ -75,8 +82,9 @@ def plan_attitude(
 
     Raises:
         BadInputError: a malformed request, an unknown objective, an effort margin outside
-            (0, 1] (UnknownJointError for an unknown joint), or a trajectory over
-            ``max_trajectory_values`` (refused before planning).
+            (0, 1] (UnknownJointError for an unknown joint), a trajectory over
+            ``max_trajectory_values`` (refused before planning), or a bad servo law, or a
+            servo law with angular momentum or a model without Pinocchio dynamics.
         PlanningError: the request cannot be met within the limits
             (:class:`~gauge_ros.planning.deadline.PlanningTimeout`: not within
             ``max_planning_time``).
@@ -93,6 +101,33 @@ def plan_attitude(
     check_trajectory_size(
         len(model.joint_names), req.T, opts.rate_hz, trajectory_times, opts.max_trajectory_values
     )
+    if opts.servo is not None:
+        _check_servo_request(model, opts, angular_momentum)
     solver = plan_least_effort if objective == 'effort' else plan_least_speed
     with deadline(opts.max_planning_time):
-        return solver(model, req, opts, angular_momentum, trajectory_times)
+        if opts.servo is None:
+            return solver(model, req, opts, angular_momentum, trajectory_times)
+        servo, ideal = opts.servo, dataclasses.replace(opts, servo=None)
+        return aim_through_servo(
+            model,
+            req,
+            servo,
+            opts.aim_tolerance,
+            lambda r: solver(model, r, ideal, angular_momentum, trajectory_times),
+            None
+            if objective == 'effort'
+            else lambda r, prev: replan_warm(model, r, ideal, prev, trajectory_times),
+        )
+
+
+def _check_servo_request(model: Any, opts: PlanOptions, angular_momentum: Any) -> None:
+    """One-line refusals of a servo-aware request that cannot be aimed."""
+    assert opts.servo is not None  # the caller checked
+    check_servo(opts.servo, len(model.joint_names))
+    if getattr(model, 'pin_model', None) is None:
+        raise BadInputError('servo-aware aim needs a FreeFloatingModel (Pinocchio dynamics)')
+    tol = opts.aim_tolerance
+    if not (isinstance(tol, (int, float)) and tol > 0 and tol < float('inf')):
+        raise BadInputError(f'aim_tolerance must be a positive number of rad, got {tol!r}')
+    if angular_momentum is not None and np.any(np.asarray(angular_momentum, dtype=float)):
+        raise BadInputError('servo-aware aim: zero angular momentum only (servo=None plans L)')

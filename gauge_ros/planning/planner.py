@@ -66,16 +66,20 @@ Method
 
 from __future__ import annotations
 
+import copy
 import time
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from gauge_ros._typing import FloatArray, IndexArray
+from gauge_ros.errors import PlanningError
 from gauge_ros.planning.feasibility import DynamicLimits, acceleration_limits
 from gauge_ros.planning.holonomy import ShapeModel
 from gauge_ros.planning.path import Clock
 from gauge_ros.planning.problem import Problem
+from gauge_ros.planning.refine import report, solve
 from gauge_ros.planning.request import (
     PlanOptions,
     Request,
@@ -83,7 +87,7 @@ from gauge_ros.planning.request import (
     read_angular_momentum,
 )
 from gauge_ros.planning.result import AttitudePlan
-from gauge_ros.planning.search import DurationSearch
+from gauge_ros.planning.search import DurationSearch, _Found
 
 
 def plan_least_speed(
@@ -113,6 +117,69 @@ def plan_least_speed(
         PlanningError: the request cannot be met within the limits.
     """
     t_start = time.perf_counter()
+    names, idx, L, limits, problem = _setup(model, req, options, angular_momentum)
+    search = DurationSearch(
+        problem, limits, req.T, L, req.R_target, options.tolerance, options.max_iterations
+    )
+    found = search.run()
+    return _plan_of(model, req, options, found, L, trajectory_times, t_start)
+
+
+def replan_warm(
+    model: ShapeModel,
+    req: Request,
+    options: PlanOptions,
+    previous: AttitudePlan,
+    trajectory_times: ArrayLike | None = None,
+) -> AttitudePlan:
+    """The velocity objective's ``previous`` plan re-solved at ``req.R_target`` from its own
+    path: the same moved joints, loops, design duration and clock, Newton steps on the path's
+    coefficients only (:func:`~gauge_ros.planning.refine.solve` with ``warm``), so that a
+    small change of target gives a small change of path (the servo-aware aim,
+    :mod:`gauge_ros.planning.servo_aim`, needs that continuity).  Zero angular momentum.
+
+    Args:
+        model: the model ``previous`` was planned on.
+        req: the request with the new target (otherwise ``previous``'s).
+        options: the planner's tuning (``previous``'s).
+        previous: a plan of :func:`plan_least_speed`.
+        trajectory_times: the times of the returned trajectory (None: ``options.rate_hz``).
+
+    Returns:
+        The plan.
+
+    Raises:
+        PlanningError: the refinement does not converge, or the path is over a limit at T.
+    """
+    t_start = time.perf_counter()
+    names, idx, L, limits, problem = _setup(model, req, options, None)
+    assert previous.path is not None  # plan_least_speed sets it
+    pos = {int(i): k for k, i in enumerate(idx)}
+    sel = np.array([pos[names.index(j)] for j in previous.moved_joints], dtype=int)
+    prob = problem(previous.design_duration, sel, None, previous.path.clock)
+    tol, it = options.tolerance, options.max_iterations
+    sol = solve(
+        prob,
+        req.R_target,
+        tol,
+        it,
+        warm=previous.path,
+        loops=[copy.copy(lp) for lp in previous.loops],
+        reg_steps=0,
+    )
+    sol, R_pred, integrator, err = report(prob, sol, req.R_target, tol, it)
+    prof = limits.profile(sol.path, req.T, None)
+    if not prof.feasible:
+        raise PlanningError(f'the re-solved path is over a limit at {req.T:g} s ({prof.limiting})')
+    found = _Found(sol, prof, prob, R_pred, integrator, err, sol.iterations)
+    return _plan_of(model, req, options, found, None, trajectory_times, t_start)
+
+
+def _setup(
+    model: ShapeModel, req: Request, options: PlanOptions, angular_momentum: ArrayLike | None
+) -> tuple[list[str], IndexArray, FloatArray | None, DynamicLimits, Callable[..., Problem]]:
+    """The joint names, moved joints, angular momentum, limits and problem factory of a
+    request."""
     names = list(model.joint_names)
     n = len(names)
     R_target, T, q0, idx, d_fixed, free_end = req
@@ -143,10 +210,21 @@ def plan_least_speed(
             (servo[0][s], servo[1][s], servo[2][s]), tighten, clock, options.effort_margin,
         )  # fmt: skip
 
-    search = DurationSearch(
-        problem, limits, T, L, R_target, options.tolerance, options.max_iterations
-    )
-    found = search.run()
+    return names, idx, L, limits, problem
+
+
+def _plan_of(
+    model: ShapeModel,
+    req: Request,
+    options: PlanOptions,
+    found: _Found,
+    L: FloatArray | None,
+    trajectory_times: ArrayLike | None,
+    t_start: float,
+) -> AttitudePlan:
+    """The plan of a path found (positions verified, the trajectory sampled)."""
+    names = list(model.joint_names)
+    R_target, T = req.R_target, req.T
     sol, prof, prob = found.solution, found.profile, found.problem
     closure = prob.verify(sol.path)  # positions; raises PlanningError if a limit is violated
     for lp in sol.loops:

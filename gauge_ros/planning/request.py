@@ -24,6 +24,7 @@ from gauge_ros.gauge import so3
 from gauge_ros.planning.feasibility import EFFORT_MARGIN
 from gauge_ros.planning.holonomy import ShapeModel, base_rotations
 from gauge_ros.planning.path import ShapePath
+from gauge_ros.planning.servo_model import ServoModel
 from gauge_ros.trajectory import JointTrajectory
 
 #: position margin: min(POSITION_MARGIN rad (or m), 5 % of the joint range)
@@ -36,6 +37,9 @@ MAX_TRAJECTORY_VALUES = 10_000_000
 #: (hextilt, 3-10 s; every plan of the other robots < 1 s), so a request never holds a planner
 #: for minutes
 MAX_PLANNING_TIME = 60.0
+
+#: rad: the default predicted executed error the servo-aware aim stops at
+AIM_TOLERANCE = 1e-4
 
 ShapeSpec = ArrayLike | Mapping[str, float] | None
 
@@ -65,6 +69,14 @@ class PlanOptions:
             allocated (:func:`check_trajectory_size`).
         max_planning_time: s of solver wall time; a plan still running then is refused
             (:mod:`gauge_ros.planning.deadline`).  0 or inf: no cap.
+        servo: the servo law the trajectory will be executed through
+            (:class:`~gauge_ros.planning.servo_model.ServoModel`), or None (default: ideal
+            tracking, the plan as today).  Given, the planner predicts the executed rotation
+            through it and aims so that it hits the target
+            (:mod:`gauge_ros.planning.servo_aim`; zero angular momentum only).
+        aim_tolerance: rad: the servo-aware aim stops at this predicted executed error
+            (default 1e-4 rad, 0.0057 deg: well below what the servo prediction itself is
+            good for).
     """
 
     position_margin: float = POSITION_MARGIN
@@ -77,6 +89,8 @@ class PlanOptions:
     max_effort_steps: int = 50
     max_trajectory_values: int = MAX_TRAJECTORY_VALUES
     max_planning_time: float = MAX_PLANNING_TIME
+    servo: ServoModel | None = None
+    aim_tolerance: float = AIM_TOLERANCE
 
 
 class Request(NamedTuple):

@@ -60,6 +60,16 @@ class AttitudePlan:
     shortest_duration: float = 0.0  # s: this path meets every limit at any duration >= this
     design_duration: float = 0.0  # s: the duration the path was refined at (time scaling)
     limiting: str = ''  # the limit that fixes shortest_duration
+    # the servo-aware aim (gauge_ros.planning.servo_aim; empty / nan without a servo law)
+    servo: str = ''  # the servo law the execution was predicted through
+    executed_rotation: FloatArray | None = None  # 3x3, predicted through the servo
+    executed_error: float = float('nan')  # rad, executed_rotation against target_rotation
+    unaimed_executed_error: float = float('nan')  # rad, the same for the unaimed plan
+    aim_iterations: int = 0  # replans at an aimed target
+    aim_converged: bool = False  # executed_error within PlanOptions.aim_tolerance
+    aim_note: str = ''  # why the aim stopped
+    peak_tracking_error: float = 0.0  # max |q_ref - q| of the predicted execution (rad or m)
+    peak_tracking_joint: str = ''
 
     @property
     def predicted_quaternion(self) -> FloatArray:
@@ -85,7 +95,31 @@ class AttitudePlan:
         d['effort_integral'] = float(self.effort_integral)
         d['shortest_duration_s'] = float(self.shortest_duration)
         d['clock'] = self.clock
+        if self.servo:
+            assert self.executed_rotation is not None  # set with the servo
+            d['servo'] = self.servo
+            d['executed_rotation_wxyz'] = [
+                float(x) for x in so3.quat_from_matrix(self.executed_rotation)
+            ]
+            d['executed_error_deg'] = math.degrees(self.executed_error)
+            d['unaimed_executed_error_deg'] = math.degrees(self.unaimed_executed_error)
+            d['aim_iterations'] = int(self.aim_iterations)
+            d['aim_converged'] = bool(self.aim_converged)
+            d['aim_note'] = self.aim_note
         return d
+
+    def servo_line(self) -> str:
+        """One line on the servo-aware aim ('' without a servo law)."""
+        if not self.servo:
+            return ''
+        state = 'converged' if self.aim_converged else 'NOT converged'
+        return (
+            f'executed through the servo ({self.servo}): error '
+            f'{math.degrees(self.executed_error):.3g} deg predicted (unaimed plan '
+            f'{math.degrees(self.unaimed_executed_error):.3g} deg), {self.aim_iterations} aim '
+            f'iteration(s), {state}: {self.aim_note}; peak tracking error '
+            f'{math.degrees(self.peak_tracking_error):.3g} deg ({self.peak_tracking_joint})'
+        )
 
     @property
     def clock(self) -> str:
@@ -129,5 +163,7 @@ class AttitudePlan:
                 f'shortest duration of this path: {self.shortest_duration:.3g} s '
                 f'(limit: {self.limiting}){scaled}; clock: {self.clock}'
             )
+        if self.servo:
+            lines.append(self.servo_line())
         lines.append(f'planning time: {self.planning_time:.3f} s ({self.iterations} iterations)')
         return '\n'.join(lines)
