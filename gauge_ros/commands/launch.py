@@ -209,6 +209,7 @@ def build_plan(
         default_params_file,
         launch_overrides,
         launch_remaps,
+        mirror_sim_servo,
         node_names,
     )
 
@@ -243,7 +244,9 @@ def build_plan(
         if args.real_time_factor < 0:
             raise GaugeRosError('--real-time-factor must be >= 0')
         overrides['sim']['real_time_factor'] = float(args.real_time_factor)
-    overrides = merge(overrides, parse_set(args.set))
+    user = parse_set(args.set)
+    overrides = merge(overrides, user)
+    mirror_sim_servo(overrides, user)
     files += list(args.params)
     plan = make_plan(names, files, args.namespace, overrides, log=log)
     plan.parameter_services = not args.no_parameter_services

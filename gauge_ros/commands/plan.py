@@ -21,6 +21,11 @@ free-floating inverse dynamics along the plan plus the URDF damping (the feed-fo
 effort-capable joint_trajectory_controller).  ``--effort-margin`` is the share of each joint's
 URDF effort limit the plan may use (:class:`~gauge_ros.planning.PlanOptions`); a request that
 does not fit within it is refused in one line naming it.
+``--servo sim`` (or ``sim-torque-ff``, ``pid`` with ``--servo-kp``/``--servo-kd``) aims the
+plan through that servo law (:mod:`gauge_ros.planning.servo_aim`): the planner predicts the
+executed rotation and replans at an aimed target until it hits; the summary and plan.json then
+give the executed error predicted (``executed_error_deg``, ``aim_iterations``,
+``aim_converged``).  Default ``none``: ideal tracking.
 ``--max-trajectory-values`` and ``--max-planning-time`` cap what a request may cost
 (:class:`~gauge_ros.planning.PlanOptions`); over a cap the command prints one line that names
 it and exits 1.
@@ -32,6 +37,7 @@ import argparse
 import json
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -43,6 +49,9 @@ from gauge_ros.commands._common import (
 )
 from gauge_ros.errors import BadInputError
 from gauge_ros.gauge import so3
+
+if TYPE_CHECKING:
+    from gauge_ros.planning.servo_model import ServoModel
 
 NAME = 'plan'
 HELP = 'plan a torque-free reorientation (joint loops that turn the base by a rotation)'
@@ -125,7 +134,68 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar='S',
         help='refuse a plan still running after S s of planning (default 60; 0 = no cap)',
     )
+    p.add_argument(
+        '--servo',
+        choices=['none', 'sim', 'sim-torque-ff', 'pid'],
+        default='none',
+        help='the servo law to aim the plan through (gauge_ros.planning.servo_aim): none '
+        "(ideal tracking, default), sim (the gauge_ros sim's PD + velocity feed-forward, "
+        'gains from the joint-space inertia), sim-torque-ff (the same plus the trajectory\'s '
+        'effort, as the sim by default), pid (--servo-kp/--servo-kd per joint)',
+    )
+    p.add_argument(
+        '--servo-frequency',
+        type=float,
+        default=20.0,
+        metavar='HZ',
+        help='--servo sim: natural frequency of the gain rule (default 20)',
+    )
+    p.add_argument(
+        '--servo-damping-ratio',
+        type=float,
+        default=1.0,
+        metavar='ZETA',
+        help='--servo sim: damping ratio of the gain rule (default 1)',
+    )
+    p.add_argument(
+        '--servo-kp',
+        nargs='+',
+        type=float,
+        default=None,
+        metavar='KP',
+        help='--servo pid: p gain per joint (model joint order) or one for all',
+    )
+    p.add_argument(
+        '--servo-kd',
+        nargs='+',
+        type=float,
+        default=None,
+        metavar='KD',
+        help='--servo pid: d gain per joint or one for all (default: critical damping)',
+    )
     p.add_argument('--out', metavar='plan.json', default=None, help='write the plan as JSON')
+
+
+def _servo(args: argparse.Namespace, n: int) -> ServoModel | None:
+    """The ``--servo`` law for a model of ``n`` joints (checked by plan_attitude)."""
+    from gauge_ros.planning.servo_model import ServoModel  # noqa: PLC0415 - loaded when run
+
+    if args.servo == 'none':
+        return None
+    kp = kd = None
+    if args.servo == 'pid':
+        if not args.servo_kp:
+            raise BadInputError('--servo pid needs --servo-kp')
+        kp = list(args.servo_kp) * (n if len(args.servo_kp) == 1 else 1)
+        if args.servo_kd:
+            kd = list(args.servo_kd) * (n if len(args.servo_kd) == 1 else 1)
+    return ServoModel(
+        frequency=args.servo_frequency,
+        damping_ratio=args.servo_damping_ratio,
+        kp=kp,
+        kd=kd,
+        torque_feedforward=args.servo == 'sim-torque-ff',
+    )
 
 
 def _pairs(items: list[str] | None, what: str) -> dict[str, float]:
@@ -185,6 +255,7 @@ def run(args: argparse.Namespace) -> int:
         rate_hz=args.rate,
         acceleration_limit=acc,
         objective=args.objective,
+        servo=_servo(args, model.n),
         **caps,
     )
     roll, pitch, yaw = args.rotation_rpy

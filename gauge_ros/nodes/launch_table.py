@@ -17,6 +17,31 @@ from gauge_ros.paths import config_dir
 
 TARGETS = ('sim', 'estimator')
 
+#: the planner's servo parameters beside our sim (gauge_ros.nodes.servo_params): the sim's
+#: PD + velocity feed-forward with its inverse-dynamics torque feed-forward, at the sim's
+#: servo_frequency (``mirror_sim_servo`` copies a ``sim.servo_frequency`` that is set)
+SIM_SERVO: dict[str, object] = {
+    'servo_model': 'sim',
+    'servo_frequency': 20.0,
+    'servo_torque_feedforward': True,
+}
+
+
+def mirror_sim_servo(
+    overrides: dict[str, dict[str, object]], user: dict[str, dict[str, object]]
+) -> None:
+    """A user's ``sim.servo_frequency`` (``--set``) also goes to the planner, unless the user
+    set ``planner.servo_frequency`` too.
+
+    Args:
+        overrides: the launch's per-node parameters (changed in place).
+        user: the user's ``--set`` overrides.
+    """
+    f = user.get('sim', {}).get('servo_frequency')
+    if f is not None and 'planner' in overrides and 'sim' in overrides:
+        if 'servo_frequency' not in user.get('planner', {}):
+            overrides['planner']['servo_frequency'] = f
+
 
 @dataclass(frozen=True)
 class NodeEntry:
@@ -122,7 +147,10 @@ def launch_overrides(
       estimator's shape_state is limited to 100 Hz (nobody in the process reads it);
     * ``reference_frame`` on every node but the sim;
     * ``autostart: false`` on the managed nodes unless ``autostart`` (they then wait
-      unconfigured for ``ros2 lifecycle set`` or a lifecycle manager).
+      unconfigured for ``ros2 lifecycle set`` or a lifecycle manager);
+    * sim: the planner gets the sim's servo law (:data:`SIM_SERVO`: its gain rule at its
+      default frequency, with its inverse-dynamics torque feed-forward), so that its plans are
+      aimed through the servos they run on (:mod:`gauge_ros.planning.servo_aim`).
     """
     out: dict[str, dict[str, object]] = {n: {} for n in names}
     if target == 'sim' and 'sim' in out:
@@ -140,6 +168,8 @@ def launch_overrides(
         for n in names:
             if entry(n).managed:
                 out[n]['autostart'] = False
+    if target == 'sim' and 'planner' in out and 'sim' in out:
+        out['planner'].update(SIM_SERVO)
     if 'gauge' in out:
         out['gauge']['input'] = 'joint_states' if composed else 'shape_state'
     if composed and 'shape_estimator' in out:

@@ -116,6 +116,7 @@ from gauge_ros.nodes.managed import ManagedNode, output_publisher
 from gauge_ros.nodes.model_source import RobotModelSource
 from gauge_ros.nodes.params import ParamSpec, declare_list, declare_table
 from gauge_ros.nodes.reorient import ControllerGoals, GyroRotation, MotionMonitor, ReorientRun
+from gauge_ros.nodes.servo_params import SERVO_PARAMS, ServoParams
 from gauge_ros.planning import plan_attitude  # the planner (scipy) loads with the node
 from gauge_ros.planning.feasibility import EFFORT_MARGIN
 from gauge_ros.planning.request import MAX_PLANNING_TIME, MAX_TRAJECTORY_VALUES
@@ -356,6 +357,8 @@ class PlannerNode(ManagedNode):
         self._gauge_state_sub: Subscription | None = None
         self._inputs: list[Subscription] = []
         p = declare_table(self, PARAMS)
+        self.servo = ServoParams()
+        declare_table(self, SERVO_PARAMS, self.servo)
         self.last_L: np.ndarray | None = None  # L in the current base frame (from gauge_state)
         self.att_hist: deque = deque(maxlen=20000)  # (stamp ns, wxyz) of gauge/attitude
         self.diag = Diagnostics(self)
@@ -632,9 +635,12 @@ class PlannerNode(ManagedNode):
         start_msg: JointState,
         return_to_start: bool,
         objective: str | None = None,
+        aim: bool = True,
     ) -> AttitudePlan:
         """-> AttitudePlan with ``objective`` (default: the ``objective`` parameter; velocity
-        whenever the plan has angular momentum); raises GaugeRosError with a one-line reason."""
+        whenever the plan has angular momentum), aimed through the servo law of the servo
+        parameters (:mod:`gauge_ros.nodes.servo_params`) where ``aim`` and L is zero; raises
+        GaugeRosError with a one-line reason."""
         if self.model is None:
             raise GaugeRosError('no robot model yet (robot_description / urdf_path)')
         q = quat_msg_to_wxyz(target_msg)
@@ -663,6 +669,7 @@ class PlannerNode(ManagedNode):
             effort_margin=self.effort_margin,
             angular_momentum=L,
             objective=(objective or self.objective) if L is None else 'velocity',
+            **(self.servo.options(self.model.n) if aim and L is None else {}),
         )
 
     def plan_correction(self, residual_msg: Quaternion, joints: Sequence[str]) -> AttitudePlan:
@@ -683,15 +690,17 @@ class PlannerNode(ManagedNode):
         Friction and tracking are not the cause: the same plan misses by 0.13 deg without the
         payload, 3.82 deg with it and ideal servos (no friction, no clamp), 3.89 deg honest."""
         args = (residual_msg, self.correction_duration, joints, _empty_joint_state(), True)
+        # corrections are planned for ideal tracking (aim=False): the measured residual closes
+        # the loop, and each aim iteration would cost a plan and a servo prediction more
         if self.correction_objective != 'effort':
-            return self.plan(*args, objective='velocity')
+            return self.plan(*args, objective='velocity', aim=False)
         try:
-            return self.plan(*args, objective='effort')
+            return self.plan(*args, objective='effort', aim=False)
         except GaugeRosError as exc:
             self.get_logger().info(
                 f'reorient: no least-effort correction ({one_line(exc)}); velocity objective'
             )
-            return self.plan(*args, objective='velocity')
+            return self.plan(*args, objective='velocity', aim=False)
 
     def _on_plan(self, req: PlanAttitude.Request, res: PlanAttitude.Response) -> Any:
         t0 = time.perf_counter()
@@ -715,14 +724,20 @@ class PlannerNode(ManagedNode):
             self.get_logger().error(f'plan_attitude: {res.message}')
             return res
         trajectory_to_msg(plan.trajectory, res.trajectory)
-        wxyz_to_quat_msg(plan.predicted_quaternion, res.predicted_rotation)
-        res.predicted_error = float(plan.predicted_error)
         res.planning_time = float(plan.planning_time)
         res.success = True
         res.message = (
             f'{len(plan.loops)} loop pair(s), predicted error {plan.predicted_error_deg:.2g} deg, '
             f'peak speed {100 * plan.peak_velocity_ratio:.0f} % of the limit'
         )
+        if plan.executed_rotation is not None:
+            # the rotation predicted through the servo law is the one the robot will end at
+            wxyz_to_quat_msg(so3.quat_from_matrix(plan.executed_rotation), res.predicted_rotation)
+            res.predicted_error = float(plan.executed_error)
+            res.message = f'{plan.servo_line()}; ideal tracking: {res.message}'
+        else:
+            wxyz_to_quat_msg(plan.predicted_quaternion, res.predicted_rotation)
+            res.predicted_error = float(plan.predicted_error)
         if req.execute:
             if self.busy:
                 res.success = False
