@@ -35,6 +35,12 @@ within 1.2x of Crocoddyl's int tau^2 dt at >= 50x less planning time, wall and C
     .venv/bin/python bench/plan.py            # all cases, naive baseline
     .venv/bin/python bench/plan.py --case solo12
     .venv/bin/python bench/plan.py --peer crocoddyl   # Solo12, G1, hextilt against Crocoddyl
+    .venv/bin/python bench/plan.py --servo            # the servo-aware aim (issue 23 item 4)
+
+``--servo``: each of :data:`SERVO_CASES` planned for ideal tracking and aimed through the sim's
+PD + velocity feed-forward servo law (``ServoModel()``: 20 Hz, zeta 1, scheduled gains, effort
+clamp, URDF damping and friction; :mod:`gauge_ros.planning.servo_aim`), both executed in MuJoCo
+with that law (``FreeFloatingSim(feedforward='none')``) and measured 0.5 s after the end.
 
 Runs with one BLAS thread (OPENBLAS_NUM_THREADS=1, unless set): see ``_single_blas_thread``.
 """
@@ -72,6 +78,41 @@ CASES = {
         start={'arm_joint2': 0.8, 'arm_joint4': 1.2, 'arm_joint6': 0.6},
     ),
 }
+
+
+#: the servo-aware aim's cases (``--servo``): (robot, rpy deg, duration s)
+SERVO_CASES = {
+    'g1': ('g1', (0, 45, 0), 4.0),
+    'solo12': ('solo12', (0, 0, 30), 6.0),
+    'hextilt': ('hextilt', (0, 0, 10), 8.0),
+}
+
+
+def run_servo_case(name):
+    """Ideal-tracking and servo-aimed plans of a :data:`SERVO_CASES` case, executed in MuJoCo
+    through PD + velocity feed-forward: a dict of times (s), errors (deg) and the aim."""
+    from gauge_ros.planning.servo_model import ServoModel  # noqa: PLC0415 - --servo only
+    from gauge_ros.sim.mujoco_sim import FreeFloatingSim  # noqa: PLC0415 - --servo only
+
+    robot, rpy, T = SERVO_CASES[name]
+    m = FreeFloatingModel.from_urdf_file(resolve_robot(robot))
+    R = so3.from_rpy(*np.radians(rpy))
+    out = {'case': name}
+    for key, servo in (('ideal', None), ('aimed', ServoModel())):
+        t0 = time.perf_counter()
+        plan = plan_attitude(m, R, T, servo=servo)
+        out[key + '_t'] = time.perf_counter() - t0
+        traj = plan.trajectory
+        sim = FreeFloatingSim(m.urdf_xml, initial_positions=traj.positions[0], feedforward='none')
+        sim.set_trajectory(traj)
+        sim.run_until(T + 0.5)
+        Rs = so3.matrix_from_quat(sim.base_pose()[1])
+        out[key + '_err'] = math.degrees(so3.angle_between(Rs, R))
+        if servo is not None:
+            out['predicted'] = math.degrees(plan.executed_error)
+            out['iterations'] = plan.aim_iterations
+            out['converged'] = plan.aim_converged
+    return out
 
 
 def reference_rotation(model, path, T, N=4000):
@@ -386,7 +427,26 @@ def main(argv=None):
         default='baseline',
         help='naive least-squares baseline (default) or the Crocoddyl OCP',
     )
+    ap.add_argument(
+        '--servo', action='store_true', help='the servo-aware aim table (module docstring)'
+    )
     args = ap.parse_args(argv)
+    if args.servo:
+        cases = [c for c in (args.case or list(SERVO_CASES)) if c in SERVO_CASES]
+        rows = [run_servo_case(c) for c in cases]
+        print(
+            '\n| case | executed error, ideal plan | aimed | aimed, predicted | aim iterations '
+            '| planning time ideal / aimed |'
+        )
+        print('|' + '---|' * 6)
+        for r in rows:
+            print(
+                f"| {r['case']} | {r['ideal_err']:.4f}° | {r['aimed_err']:.4f}° | "
+                f"{r['predicted']:.4f}° | {r['iterations']}"
+                f"{'' if r['converged'] else ' (not converged)'} | "
+                f"{r['ideal_t']:.2f} s / {r['aimed_t']:.2f} s |"
+            )
+        return 0
     if args.peer == 'crocoddyl':
         cases = [c for c in (args.case or list(PEER_CASES)) if c in PEER_CASES]
         rows = [run_peer_case(c, args.repeat) for c in cases]

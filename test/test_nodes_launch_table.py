@@ -6,6 +6,7 @@ node, and a remapped joint_states works."""
 import ast
 import importlib
 import importlib.metadata
+import inspect
 import signal
 import sys
 import time
@@ -26,6 +27,8 @@ from gauge_ros.nodes.convert import stamp_to_ns
 from gauge_ros.nodes.launch_table import LAUNCH_ARGUMENTS, NODES, TARGETS, check_remap
 from gauge_ros.nodes.observer import Observer
 from gauge_ros.nodes.ros2_launch import generate, node_specs
+from gauge_ros.nodes.sim_node import PARAMS as SIM_PARAMS
+from gauge_ros.sim.mujoco_sim import FreeFloatingSim
 
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -278,3 +281,32 @@ def test_remapped_joint_states_work(ros_context):
         probe.close()
         rc = proc.stop(signal.SIGINT, timeout=30)
     assert rc == 0, proc.output()
+
+
+def test_launch_sim_hands_the_planner_the_sims_servo_law():
+    """Beside our sim the planner aims through the sim's servos: its servo parameters are the
+    sim's (gain rule at the sim node's servo_frequency, damping ratio and torque feed-forward
+    of FreeFloatingSim's defaults); a ``--set sim.servo_frequency`` reaches the planner too.
+    Beside a robot of its own (estimator) nothing is known: ideal tracking."""
+    sim_defaults = inspect.signature(FreeFloatingSim).parameters
+    sim_f = next(p.default for p in SIM_PARAMS if p.name == 'servo_frequency')
+
+    def planner(argv):
+        plan, _ = launch_cmd.build_plan(launch_args(argv), log=lambda s: None)
+        return next(n.overrides for n in plan.nodes if n.name == 'planner')
+
+    p = planner(['sim', '--robot', 'falling_cat', '--processes'])
+    assert p['servo_model'] == 'sim' and p['servo_frequency'] == sim_f
+    assert p['servo_torque_feedforward'] is (
+        sim_defaults['feedforward'].default == 'inverse_dynamics'
+    )
+    assert sim_defaults['servo_damping_ratio'].default == 1.0  # the planner's default zeta
+    p = planner(['sim', '--robot', 'falling_cat', '--processes', '--set', 'sim.servo_frequency=12'])
+    assert p['servo_frequency'] == 12
+    p = planner(
+        ['sim', '--robot', 'falling_cat', '--processes', '--set', 'sim.servo_frequency=12',
+         '--set', 'planner.servo_frequency=8']
+    )  # fmt: skip
+    assert p['servo_frequency'] == 8
+    p = planner(['estimator', '--urdf', 'falling_cat', '--processes'])
+    assert 'servo_model' not in p

@@ -90,6 +90,8 @@ def test_service_45deg_yaw_executes_on_the_running_sim(ros_context, solo_launch)
         res = fut.result()
         assert res.success, res.message
         assert res.predicted_error < math.radians(0.01)
+        # launch sim hands the planner the sim's servo law: the plan is aimed through it
+        assert 'executed through the servo' in res.message, res.message
         assert len(res.trajectory.points) > 10 and len(res.trajectory.joint_names) == 12
         m = FreeFloatingModel.from_robot('solo12')
         assert list(res.trajectory.joint_names) == m.joint_names

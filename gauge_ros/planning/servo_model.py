@@ -55,6 +55,9 @@ class ServoModel:
             velocity feed-forward only.
         effort_clamp: the servo torque is clamped at the URDF ``<limit effort>``.
         friction: the URDF ``<dynamics damping friction>`` act on the joints.
+        friction_slope: the smooth Coulomb friction ``f tanh(qdot / v_s)`` has the slope
+            ``f / v_s = friction_slope * kd`` at rest (:mod:`gauge_ros.planning.tracking`):
+            larger is closer to Coulomb's ``f sign(qdot)`` and stiffer to integrate.
         settle_time: s after the trajectory's end that the prediction runs on (the servo
             catches up; the base stops when the joints do).
         max_iterations: aim iterations at most (each replans and predicts once more).
@@ -68,6 +71,7 @@ class ServoModel:
     torque_feedforward: bool = False
     effort_clamp: bool = True
     friction: bool = True
+    friction_slope: float = 1.0
     settle_time: float = 0.5
     max_iterations: int = 5
 
@@ -101,7 +105,7 @@ def check_servo(servo: ServoModel, n: int) -> None:
     """
     if not isinstance(servo, ServoModel):
         raise BadInputError(f'servo: expected a ServoModel, got {type(servo).__name__}')
-    for name in ('frequency', 'damping_ratio'):
+    for name in ('frequency', 'damping_ratio', 'friction_slope'):
         v = getattr(servo, name)
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
             raise BadInputError(f'servo {name} must be a positive number, got {v!r}')

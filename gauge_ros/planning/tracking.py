@@ -18,8 +18,9 @@ recomputed from ``M^-1`` at the reference every ``GAIN_PERIOD`` and held in betw
 blocks of 10 steps of 0.2 ms).
 
 **Friction** is smooth, so that the fixed-step integration has no events:
-``f tanh(qdot / v_s)`` with ``v_s = f / kd`` at the start shape, i.e. friction acts as at most
-the servo's own damping again near rest and as Coulomb's ``f sign(qdot)`` beyond ``v_s``.  A
+``f tanh(qdot / v_s)`` with ``v_s = f / (s kd)`` at the start shape (``s`` =
+``ServoModel.friction_slope``, default 1: friction acts as at most the servo's own damping
+again near rest) and as Coulomb's ``f sign(qdot)`` beyond ``v_s``.  A
 real joint sticks below its breakaway torque instead (a deadband of ``f / kp`` in position);
 the smooth law lets it creep there.  The effort clamp is evaluated per stage (continuous, no
 events either).
@@ -100,12 +101,19 @@ class _Robot:
         out: FloatArray = self.model.pin_configuration(q)
         return out
 
-    def apparent_inertia(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """``(1 / (M^-1)_ii, M^-1 joint block)`` at shape q (the sim's gain basis)."""
+    def inverse_inertia(self, q: FloatArray) -> FloatArray:
+        """The joint block of ``M^-1`` at shape q."""
         Minv = np.array(self.pin.computeMinverse(self.pm, self.data, self.configuration(q)))
         Minv = np.triu(Minv) + np.triu(Minv, 1).T
-        Mj = Minv[6:, 6:]
-        return 1.0 / np.diag(Mj), Mj
+        out: FloatArray = Minv[6:, 6:]
+        return out
+
+    def apparent_inertia(self, q: FloatArray) -> FloatArray:
+        """``1 / (M^-1)_ii`` at shape q (the sim's gain basis; Pinocchio fills the upper
+        triangle of M^-1, the diagonal included)."""
+        Minv = self.pin.computeMinverse(self.pm, self.data, self.configuration(q))
+        out: FloatArray = 1.0 / np.diagonal(Minv)[6:]
+        return out
 
 
 def _reference(traj: JointTrajectory, names: list[str], q0: FloatArray, t: Any) -> Any:
@@ -125,18 +133,25 @@ def _reference(traj: JointTrajectory, names: list[str], q0: FloatArray, t: Any) 
 
 
 def _step_size(
-    robot: _Robot, servo: ServoModel, Qr: FloatArray, damping: FloatArray, fixed: Any
+    robot: _Robot,
+    servo: ServoModel,
+    Qr: FloatArray,
+    damping: FloatArray,
+    friction: FloatArray,
+    fixed: Any,
 ) -> float:
     """The RK4 step from the stiffest linearised servo mode at a few reference shapes."""
     n = robot.n
     lam = 0.0
     for q in Qr[np.linspace(0, len(Qr) - 1, 6).astype(int)]:
-        m, Mj = robot.apparent_inertia(q)
+        Mj = robot.inverse_inertia(q)
+        m = 1.0 / np.diag(Mj)
         kp, kd = fixed if fixed is not None else scheduled_gains(servo, m)
         A = np.zeros((2 * n, 2 * n))
         A[:n, n:] = np.eye(n)
         A[n:, :n] = -Mj * kp[None, :]
-        A[n:, n:] = -Mj * (2.0 * kd + damping)[None, :]  # friction's slope at rest: <= kd
+        slope = np.where(friction > 0, servo.friction_slope * kd, 0.0)  # friction's slope at rest
+        A[n:, n:] = -Mj * (kd + slope + damping)[None, :]
         lam = max(lam, float(np.max(np.abs(np.linalg.eigvals(A)))))
     return min(MAX_STEP, STABILITY / lam) if lam > 0 else MAX_STEP
 
@@ -176,13 +191,13 @@ def predict_tracking(model: Any, trajectory: JointTrajectory, servo: ServoModel)
     q_start = np.asarray(model.neutral(), dtype=float).reshape(n)
     q_start = _reference(trajectory, names, q_start, np.array([t0]))[0][0]
 
-    m0, _ = robot.apparent_inertia(q_start)
+    m0 = robot.apparent_inertia(q_start)
     fixed = explicit_gains(servo, m0)
     if fixed is None and not servo.gain_schedule:
         fixed = scheduled_gains(servo, m0)
     probe = _reference(trajectory, names, q_start, np.linspace(t0, t_end, 6, dtype=float))[0]
     kd0 = fixed[1] if fixed is not None else scheduled_gains(servo, m0)[1]
-    dt = _step_size(robot, servo, probe, damp, fixed)
+    dt = _step_size(robot, servo, probe, damp, fric, fixed)
     N = max(1, int(np.ceil((t_end - t0) / dt)))
     dt = (t_end - t0) / N
     # the reference on the half-step grid, the gains on the GAIN_PERIOD grid (block end values)
@@ -196,11 +211,12 @@ def predict_tracking(model: Any, trajectory: JointTrajectory, servo: ServoModel)
         Kp, Kd = np.empty((len(blocks), n)), np.empty((len(blocks), n))
         for b, kb in enumerate(blocks.tolist()):
             kk = min(2 * (kb + every), 2 * N)  # the block's end
-            Kp[b], Kd[b] = scheduled_gains(servo, robot.apparent_inertia(Qr[kk])[0])
-    vs = np.where(fric > 0, fric / np.maximum(kd0, 1e-12), 1.0)
+            Kp[b], Kd[b] = scheduled_gains(servo, robot.apparent_inertia(Qr[kk]))
+    vs = np.where(fric > 0, fric / np.maximum(servo.friction_slope * kd0, 1e-12), 1.0)
 
     tau = np.zeros(6 + n)
     sat_count = 0
+    has_friction = bool(np.any(fric > 0))
 
     def accel(i: int, q: FloatArray, v: FloatArray, kp: FloatArray, kd: FloatArray) -> FloatArray:
         nonlocal sat_count
@@ -208,10 +224,12 @@ def predict_tracking(model: Any, trajectory: JointTrajectory, servo: ServoModel)
         u = kp * (Qr[i] - q) + kd * (Vr[i] - vj)
         if Er is not None:
             u = u + Er[i]
-        uc = np.clip(u, -eff, eff)
-        if np.any(uc != u):
+        uc = np.minimum(np.maximum(u, -eff), eff)
+        if not np.array_equal(uc, u):
             sat_count += 1
-        tau[6:] = uc - damp * vj - fric * np.tanh(vj / vs)
+        tau[6:] = uc - damp * vj
+        if has_friction:
+            tau[6:] -= fric * np.tanh(vj / vs)
         return np.asarray(pin.aba(pm, data, robot.configuration(q), v, tau))
 
     q = q_start.copy()
