@@ -13,11 +13,13 @@ base ends where that loop's holonomy takes it: G1, 45 deg of pitch in 4 s throug
 3. replans at an aimed target ``R_aim = R_target exp(x)``, where x solves
    ``f(x) = log(R_target^T R_exec(x)) = 0`` by Broyden's method (first step the fixed point
    ``x <- x - f``, the Jacobian then updated from the steps taken);
-4. stops when ``|f|`` is below :attr:`~gauge_ros.planning.PlanOptions.aim_tolerance`, after
-   ``servo.max_iterations`` replans, when a replan is refused (the aimed target does not fit),
-   or when a step makes ``|f|`` no smaller; the plan with the smallest ``|f|`` is returned,
-   with its executed rotation and error, the iterations and whether it converged
-   (``aim_converged``; the note says why it stopped).
+4. a step that makes ``|f|`` no smaller is not taken (its secant still updates the Jacobian)
+   and the next is half as long; the aim stops when ``|f|`` is below
+   :attr:`~gauge_ros.planning.PlanOptions.aim_tolerance`, after ``servo.max_iterations``
+   replans, when a replan is refused (the aimed target does not fit), or after
+   ``MAX_REJECTED + 1`` steps in a row that did not help; the plan with the smallest ``|f|``
+   is returned, with its executed rotation and error, the iterations and whether it
+   converged (``aim_converged``; the note says why it stopped).
 
 Each iteration costs one plan and one prediction.  The velocity objective's replans are
 warm-started (:func:`~gauge_ros.planning.planner.replan_warm`: Newton on the last path's
@@ -44,6 +46,10 @@ from gauge_ros.planning.request import Request
 from gauge_ros.planning.result import AttitudePlan
 from gauge_ros.planning.servo_model import ServoModel
 from gauge_ros.planning.tracking import Tracking, predict_tracking
+
+#: aim steps in a row that do not reduce the executed error before the aim stops (each
+#: rejected step still updates the Jacobian, and the next is half as long)
+MAX_REJECTED = 2
 
 
 def _residual(R_target: FloatArray, tr: Tracking) -> FloatArray:
@@ -104,11 +110,12 @@ def aim_through_servo(
     x = np.zeros(3)
     J = np.eye(3)
     iterations, note = 0, ''
+    rejected = 0
     while float(np.linalg.norm(best_f)) > tolerance:
         if iterations >= int(servo.max_iterations):
             note = f'stopped after {iterations} aim iterations'
             break
-        dx = -np.linalg.solve(J, f)
+        dx = -np.linalg.solve(J, f) * 0.5**rejected
         x_new = x + dx
         iterations += 1
         aimed = req._replace(R_target=R_target @ so3.exp(x_new))
@@ -117,20 +124,22 @@ def aim_through_servo(
         except PlanningError as exc:
             note = f'the aimed target does not plan ({str(exc).splitlines()[0]})'
             break
-        last = cand
         tr_new = predict_tracking(model, cand.trajectory, servo)
         f_new = _residual(R_target, tr_new)
-        if float(np.linalg.norm(f_new)) < float(np.linalg.norm(best_f)):
-            best, best_f, best_tr = cand, f_new, tr_new
-        elif float(np.linalg.norm(f_new)) >= float(np.linalg.norm(f)):
+        # the secant of this step, taken or not, updates the Jacobian (Broyden)
+        J = J + np.outer(f_new - f - J @ dx, dx) / float(dx @ dx)
+        if float(np.linalg.norm(f_new)) < float(np.linalg.norm(f)):
+            x, f, last, rejected = x_new, f_new, cand, 0
+            if float(np.linalg.norm(f_new)) < float(np.linalg.norm(best_f)):
+                best, best_f, best_tr = cand, f_new, tr_new
+            continue
+        rejected += 1  # a step that did not help: the next one is shorter
+        if rejected > MAX_REJECTED:
             note = (
-                f'an aim step did not reduce the executed error '
-                f'({math.degrees(float(np.linalg.norm(f_new))):.3g} deg)'
+                f'{rejected} aim steps in a row did not reduce the executed error '
+                f'(last {math.degrees(float(np.linalg.norm(f_new))):.3g} deg)'
             )
             break
-        df = f_new - f
-        J = J + np.outer(df - J @ dx, dx) / float(dx @ dx)
-        x, f = x_new, f_new
     err = float(np.linalg.norm(best_f))
     converged = err <= tolerance
     if converged:
