@@ -10,7 +10,10 @@ independent oracle that executes the plans here.
 
 from __future__ import annotations
 
+import json
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -22,6 +25,7 @@ from gauge_ros.model.robots import resolve_robot
 from gauge_ros.planning import plan_attitude
 from gauge_ros.planning.servo_model import ServoModel
 from gauge_ros.sim.mujoco_sim import FreeFloatingSim
+from gauge_ros.trajectory import JointTrajectory
 
 PD_VFF = ServoModel()  # the sim's law with feedforward='none'
 
@@ -136,3 +140,51 @@ def test_explicit_pid_gains_predict_what_mujoco_executes():
     before, after = run(ideal), run(aimed)
     assert abs(math.degrees(aimed.unaimed_executed_error) - before) < 0.02 * before + 1e-3
     assert after < 0.2 * before, (before, after)
+
+
+def _cli(*argv):
+    return subprocess.run(
+        [sys.executable, '-m', 'gauge_ros.cli', 'plan', '--urdf', 'falling_cat', *argv],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+@pytest.mark.parametrize(
+    'argv,needle',
+    [
+        (['--servo', 'pid'], '--servo pid needs --servo-kp'),
+        (['--servo', 'sim', '--servo-frequency', '-2'], 'servo frequency must be'),
+        (['--servo', 'pid', '--servo-kp', '1', '2', '3'], 'servo kp: 3 values for 2 joints'),
+    ],
+)
+def test_cli_bad_servo_is_one_line(argv, needle):
+    r = _cli('--rotation-rpy', '20', '0', '0', '--duration', '3', *argv)
+    assert r.returncode == 1
+    assert needle in r.stderr and r.stderr.count('\n') == 1 and 'Traceback' not in r.stderr
+
+
+def test_cli_servo_aim_writes_the_executed_error(tmp_path):
+    """``gauge-ros plan --servo pid``: the plan.json carries the executed error predicted
+    through the servo, and MuJoCo with the same fixed gains agrees with it."""
+    out = tmp_path / 'plan.json'
+    r = _cli(
+        '--rotation-rpy', '20', '0', '0', '--duration', '3', '--servo', 'pid',
+        '--servo-kp', '0.5', '--out', str(out),
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert 'executed through the servo' in r.stdout
+    d = json.loads(out.read_text())
+    assert d['aim_converged'] is True and d['executed_error_deg'] <= 0.01
+    assert d['unaimed_executed_error_deg'] > 1.0
+    traj = JointTrajectory.from_dict(d)
+    m = FreeFloatingModel.from_urdf_file(resolve_robot('falling_cat'))
+    sim = FreeFloatingSim(m.urdf_xml, initial_positions=traj.positions[0], feedforward='none')
+    # kd left out: critical damping at the start shape, 2 sqrt(kp m_i) (MuJoCo's own m_i)
+    sim.set_servo_gains([0.5] * m.n, 2.0 * np.sqrt(0.5 * sim.apparent_inertia))
+    sim.set_trajectory(traj)
+    sim.run_until(3.5)
+    R = so3.exp(np.array([math.radians(20.0), 0.0, 0.0]))
+    err = math.degrees(so3.angle_between(so3.matrix_from_quat(sim.base_pose()[1]), R))
+    assert err < 0.1 * d['unaimed_executed_error_deg'], err
