@@ -138,7 +138,10 @@ class AttitudePlan:
             f'= {math.degrees(np.linalg.norm(rv)):.4f} deg about '
             f'{np.array2string(rv / max(float(np.linalg.norm(rv)), 1e-300), precision=4)}'
         )
-        lines.append(f'predicted error: {self.predicted_error_deg:.3g} deg ({self.integrator})')
+        aimed = ', ideal tracking of the aimed plan' if self.servo else ''
+        lines.append(
+            f'predicted error: {self.predicted_error_deg:.3g} deg ({self.integrator}{aimed})'
+        )
         lines.append(
             f'peak joint velocity: {100 * self.peak_velocity_ratio:.1f} % of the limit, '
             f'loop closure {self.loop_closure:.1e}'
