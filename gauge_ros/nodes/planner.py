@@ -795,13 +795,30 @@ class PlannerNode(ManagedNode):
             missing = [c for c in self.controller_map() if not self.fjt_client(c).server_is_ready()]
             if not missing or time.monotonic() > t_end:
                 return missing[0] if missing else None
-            fut: Future[bool] = Future()
-            timer = self.create_timer(0.1, lambda f=fut: f.done() or f.set_result(True))
-            try:
-                await fut
-            finally:
-                timer.cancel()
-                self.destroy_timer(timer)
+            await self._sleep(0.1)
+
+    async def _clock_after_solve(self) -> None:
+        """Let the node clock catch up after a solve.  With ``use_sim_time`` the clock is the
+        latest ``/clock`` the executor has taken, and a solve holds the executor: after a plan
+        of 20 s (the hextilt's servo-aware aim on a busy machine) the clock lagged the robot
+        by 20 s, a motion then started "20 s ago" and was judged unsettled at once.  A timer
+        on the node clock fires once ``/clock`` has advanced again (at once on a wall clock)."""
+        await self._sleep(1e-3)
+
+    async def _sleep(self, period: float) -> None:
+        """Wait ``period`` s of the node clock, the executor serving the other callbacks."""
+        fut: Future[bool] = Future()
+
+        def fire() -> None:  # no parameter: an rclpy executor passes its TimerInfo to one
+            if not fut.done():
+                fut.set_result(True)
+
+        timer = self.create_timer(period, fire)
+        try:
+            await fut
+        finally:
+            timer.cancel()
+            self.destroy_timer(timer)
 
     def now_s(self) -> float:
         """The node clock in seconds."""
@@ -916,6 +933,7 @@ class PlannerNode(ManagedNode):
                     result.message = f'no action server {missing}/follow_joint_trajectory'
                     goal_handle.abort()
                     return result
+            await self._clock_after_solve()
             run = ReorientRun(self, goal_handle, plan)
             if self.measure == 'imu':
                 self.gyro = GyroRotation(run.t_start_ns)
@@ -939,6 +957,7 @@ class PlannerNode(ManagedNode):
                 except GaugeRosError as exc:
                     stop = (Reorient.Result.INVALID_GOAL, f'no correction plan: {one_line(exc)}')
                     break
+                await self._clock_after_solve()
                 run = run.correction(fix)
                 self.get_logger().info(
                     f'reorient: correction {run.corrections}: '
