@@ -148,7 +148,9 @@ def test_live_server_serves_the_layout_to_a_third_party_client(ros_context):
     probe = Observer(ros_context, namespace=NS, diagnostics=False)
     client = None
     names = [f'arm_joint{i}' for i in range(1, 8)]
-    traj = loop_trajectory(names, 'arm_joint2', 'arm_joint4', 0.6, duration=2.0)
+    # the loop starts and ends at the sim's initial (bent) shape: no step for the servos
+    bent = [0.0, 0.8, 0.0, 1.2, 0.0, 0.6, 0.0]  # config/satellite_arm.yaml initial_positions
+    traj = loop_trajectory(names, 'arm_joint2', 'arm_joint4', 0.6, duration=2.0, center=bent)
     try:
         _wait_line(sim, 'Foxglove server on ws://127.0.0.1:', 60)
         for topic in ('/tf_static', '/robot_description', '/joint_trajectory'):
