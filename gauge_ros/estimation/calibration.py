@@ -612,6 +612,13 @@ def identify_payload(
             G = _jacobian(_inertia_about_com, th) / sig
             prior_rows = (G, G @ th - _inertia_about_com(th) / sig)
             th10, cov10, after, Ls, bsd = fit(10, prior_rows)
+            # damped: the mass at most halves per step.  Undamped, a weakly excited mass (a
+            # payload on the root body, gyro noise 0.002 rad/s: the hextilt's reorient) jumps
+            # from the start into a minimum of negative mass with a 10x larger residual
+            for _halve in range(30):
+                if th10[0] >= 0.5 * th[0]:
+                    break
+                th10 = 0.5 * (th + th10)
             step = float(np.abs(th10[:4] - th[:4]).max())
             th = th10
             if step <= 1e-9 * max(float(np.abs(th[:4]).max()), 1e-300):
@@ -623,6 +630,12 @@ def identify_payload(
         std = np.sqrt(np.clip(np.diag(covl), 0, None))
         point = True
     mass = float(phys[0])
+    if not after <= before:  # more parameters, a larger residual: a diverged fit, no payload
+        raise NotExcitedError(
+            f'the payload fit on {link} ({mass:.3g} kg) leaves a larger momentum residual than '
+            f'the nominal model ({after:.3g} against {before:.3g} N m s): the motion does not '
+            'excite it'
+        )
     _check_payload_fit(link, mass, std, float(model.total_mass), max_mass_rel_std, max_com_std)
     I = phys[4:]
     Im = np.array([[I[0], I[1], I[3]], [I[1], I[2], I[4]], [I[3], I[4], I[5]]])
