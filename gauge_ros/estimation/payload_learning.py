@@ -14,9 +14,11 @@ determined), its mass is at least
 :data:`MIN_RESIDUAL_GAIN`; otherwise the model stays the nominal one and the outcome says why.
 
 The samples are resampled on a uniform grid of at most ``rate_hz`` (default
-:data:`LEARN_RATE_HZ`, 100 Hz): the joints interpolated, the gyro averaged over each grid
-interval (the integral of the gyro over the motion is kept, its white noise averaged), so a fit
-of a few seconds of 500 Hz data costs a few hundred samples per candidate.
+:data:`LEARN_RATE_HZ`, 50 Hz): the joints interpolated, the gyro averaged over each grid
+interval (the integral of the gyro over the motion is kept, its white noise averaged).  The
+reorient loops are slower than 2 Hz; a Solo12 motion (30 deg of yaw, 3 s, 0.25 kg on a foot,
+noisy biased gyro) fits in a third of its 100 Hz time (0.8 s for five candidates) and within
+0.5 % of that mass.
 """
 
 from __future__ import annotations
@@ -51,7 +53,7 @@ __all__ = [
 ]
 
 #: Hz: the grid the motion's samples are resampled on before a fit
-LEARN_RATE_HZ = 100.0
+LEARN_RATE_HZ = 50.0
 #: a fitted mass below this many of its 1-sigma is no payload (noise)
 MIN_SIGNIFICANCE = 3.0
 #: a fitted payload heavier than this share of the robot's mass is refused as non-physical

@@ -100,6 +100,7 @@ from trajectory_msgs.msg import JointTrajectory as JT
 
 from gauge_ros.errors import GaugeRosError
 from gauge_ros.estimation.cleaning import one_line
+from gauge_ros.estimation.payload_learning import LEARN_RATE_HZ
 from gauge_ros.gauge import so3
 from gauge_ros.io.qos import sensor_qos
 from gauge_ros.model import FreeFloatingModel
@@ -115,6 +116,7 @@ from gauge_ros.nodes.lifecycle import spin_node_main
 from gauge_ros.nodes.managed import ManagedNode, output_publisher
 from gauge_ros.nodes.model_source import RobotModelSource
 from gauge_ros.nodes.params import ParamSpec, declare_list, declare_table
+from gauge_ros.nodes.payload_learner import GoalLearner
 from gauge_ros.nodes.reorient import ControllerGoals, GyroRotation, MotionMonitor, ReorientRun
 from gauge_ros.planning import plan_attitude  # the planner (scipy) loads with the node
 from gauge_ros.planning.feasibility import EFFORT_MARGIN
@@ -316,6 +318,39 @@ CORRECTION_PARAMS = (
 )
 
 
+#: the closed loop's learning (:mod:`gauge_ros.nodes.payload_learner`)
+LEARN_PARAMS = (
+    ParamSpec(
+        'learn',
+        True,
+        'closed loop: after each motion, identify the payload the URDF lacks (momentum '
+        'conservation, joint_states and the imu gyro) and plan the next correction with it '
+        '(this goal only; the next goal starts from the nominal URDF)',
+        attr='learn',
+    ),
+    ParamSpec(
+        'learn_links',
+        description='links the payload may be fixed to, each fitted, the best kept ([] = the '
+        'root link and the leaf links)',
+        list_kind='string',
+        attr='learn_links',
+    ),
+    ParamSpec(
+        'learn_rate',
+        LEARN_RATE_HZ,
+        'Hz: the joint and gyro samples of a motion are resampled at this rate for the fit',
+        range=(1.0, 1e4),
+        attr='learn_rate',
+    ),
+    ParamSpec(
+        'learnt_urdf_path',
+        '',
+        'write the URDF with the learnt payload here after each accepted fit (\'\' = do not)',
+        attr='learnt_urdf_path',
+    ),
+)
+
+
 #: the closed loop's consistency check integrates the gyro only where no step between two
 #: samples is longer (ns; a busy subscriber drops samples, and the midpoint rule over a gap
 #: misses what the base did in it)
@@ -347,6 +382,10 @@ class PlannerNode(ManagedNode):
     measure: str
     objective: str
     correction_objective: str
+    learn: bool
+    learn_links: list[str]
+    learn_rate: float
+    learnt_urdf_path: str
 
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__('planner', **node_kwargs)
@@ -371,6 +410,7 @@ class PlannerNode(ManagedNode):
         self._att_raw: bytes | None = None
         self.gyro: GyroRotation | None = None  # while a reorient goal executes (measure: imu)
         self.motion_gyro: GyroRotation | None = None  # the gyro over each motion (a check)
+        self.learner: GoalLearner | None = None  # while a reorient goal executes (learn)
         self._set_use_L(p['use_angular_momentum'])
         self.pub_traj = output_publisher(self, JT, 'joint_trajectory', 10)
         self.start_lifecycle()  # autostart: configure + activate (gauge_ros.nodes.managed)
@@ -468,6 +508,7 @@ class PlannerNode(ManagedNode):
         self._fjt_status: dict[str, dict[bytes, int]] = {}  # controller -> goal id -> status
         p = declare_table(self, CORRECTION_PARAMS)
         self._set_tolerance(p['tolerance'])
+        declare_table(self, LEARN_PARAMS)
 
     def _set_tolerance(self, deg: float) -> None:
         self.tolerance_rad = math.radians(deg)
@@ -548,12 +589,15 @@ class PlannerNode(ManagedNode):
 
     def _on_imu_raw(self, data: bytes) -> None:
         gyros = [g for g in (self.gyro, self.motion_gyro) if g is not None]
-        if not gyros:
+        learner = self.learner if self._motion is not None else None
+        if not gyros and learner is None:
             return
         msg = deserialize_message(data, Imu)
         ns, w = stamp_to_ns(msg.header.stamp), vector3_to_array(msg.angular_velocity)
         for g in gyros:
             g.update(ns, w)
+        if learner is not None:
+            learner.gyro_sample(ns, w, str(msg.header.frame_id))
 
     def _latest_js(self) -> tuple[list[str], list[float]] | None:
         """(names, positions) of the latest joint_states, or None."""
@@ -571,6 +615,8 @@ class PlannerNode(ManagedNode):
                 if ns == 0:
                     ns = self.get_clock().now().nanoseconds
                 mon.update(ns, msg.position, msg.velocity)
+                if self.learner is not None:
+                    self.learner.joint_sample(ns, msg.name, msg.position, msg.velocity)
         else:
             self.diag.bad('bad_joint_state', 'names/positions mismatch or NaN')
 
@@ -632,9 +678,11 @@ class PlannerNode(ManagedNode):
         start_msg: JointState,
         return_to_start: bool,
         objective: str | None = None,
+        model: FreeFloatingModel | None = None,
     ) -> AttitudePlan:
         """-> AttitudePlan with ``objective`` (default: the ``objective`` parameter; velocity
-        whenever the plan has angular momentum); raises GaugeRosError with a one-line reason."""
+        whenever the plan has angular momentum) on ``model`` (default the node's; the same
+        joints: a learnt model); raises GaugeRosError with a one-line reason."""
         if self.model is None:
             raise GaugeRosError('no robot model yet (robot_description / urdf_path)')
         q = quat_msg_to_wxyz(target_msg)
@@ -651,7 +699,7 @@ class PlannerNode(ManagedNode):
                 f'(base frame, from gauge_state)'
             )
         return plan_attitude(
-            self.model,
+            model or self.model,
             q,
             duration,
             start=q0,
@@ -665,7 +713,12 @@ class PlannerNode(ManagedNode):
             objective=(objective or self.objective) if L is None else 'velocity',
         )
 
-    def plan_correction(self, residual_msg: Quaternion, joints: Sequence[str]) -> AttitudePlan:
+    def plan_correction(
+        self,
+        residual_msg: Quaternion,
+        joints: Sequence[str],
+        model: FreeFloatingModel | None = None,
+    ) -> AttitudePlan:
         """The correction loop for the residual rotation, from the current shape back to it,
         over ``correction_duration``, with ``correction_objective`` (effort: where no least-
         effort plan is found, the velocity objective's).
@@ -684,14 +737,14 @@ class PlannerNode(ManagedNode):
         payload, 3.82 deg with it and ideal servos (no friction, no clamp), 3.89 deg honest."""
         args = (residual_msg, self.correction_duration, joints, _empty_joint_state(), True)
         if self.correction_objective != 'effort':
-            return self.plan(*args, objective='velocity')
+            return self.plan(*args, objective='velocity', model=model)
         try:
-            return self.plan(*args, objective='effort')
+            return self.plan(*args, objective='effort', model=model)
         except GaugeRosError as exc:
             self.get_logger().info(
                 f'reorient: no least-effort correction ({one_line(exc)}); velocity objective'
             )
-            return self.plan(*args, objective='velocity')
+            return self.plan(*args, objective='velocity', model=model)
 
     def _on_plan(self, req: PlanAttitude.Request, res: PlanAttitude.Response) -> Any:
         t0 = time.perf_counter()
@@ -797,22 +850,37 @@ class PlannerNode(ManagedNode):
         ``unsettled``, ``canceled``, ``controller``)."""
         self._motion = run.monitor
         self.motion_gyro = GyroRotation(run.t_start_ns, history=True)
+        if self.learner is not None:
+            self.learner.start_motion(run.t_start_ns)
         run.controller_goals = self.send_trajectory(plan.trajectory)
         return await self._follow(run)
 
     def _correction_stop(
-        self, run: ReorientRun, Rs: np.ndarray, before: float, t_goal: float
+        self,
+        run: ReorientRun,
+        Rs: np.ndarray,
+        before: float,
+        t_goal: float,
+        explained: bool = False,
     ) -> tuple[int, str] | None:
         """Why the closed loop must not plan another correction after the motion of ``run``
         (residual ``Rs^T R_target``, ``before`` rad before that motion), as (error code, one
         line), or None: the budget (``max_corrections``, ``correction_budget`` s since the goal
         started at ``t_goal``) has run out; the motion left a residual larger by ``tolerance`` than
-        before; or the estimate's rotation over the motion disagrees with the gyro's by more
+        before (unless ``explained``: the motion was planned on the nominal model and a payload
+        has just been learnt from it, which the next correction is planned with); or the
+        estimate's rotation over the motion disagrees with the gyro's by more
         than ``consistency_limit`` (:meth:`_estimate_disagreement`)."""
         R = Reorient.Result
         after = float(so3.angle_between(Rs, run.R_target))
         # grew, by more than the tolerance (a residual near it wanders by noise)
-        if after >= before + self.tolerance_rad:
+        if after >= before + self.tolerance_rad and explained:
+            self.get_logger().info(
+                f'reorient: the residual grew from {math.degrees(before):.3g} to '
+                f'{math.degrees(after):.3g} deg on the nominal model; correcting with the '
+                'learnt payload'
+            )
+        elif after >= before + self.tolerance_rad:
             return (
                 R.RESIDUAL_GREW,
                 f'stopped: the residual grew from {math.degrees(before):.3g} to '
@@ -869,6 +937,28 @@ class PlannerNode(ManagedNode):
         )
         return abs(e - g)
 
+    def _learn(self, run: ReorientRun) -> FreeFloatingModel | None:
+        """After a motion (``learn``): fit the payload from the motions so far (the fit runs
+        here, in the planner's process, between the motion's end and the next correction),
+        report it in the feedback and ``/diagnostics``; the model to plan the next correction
+        with (None: the nominal)."""
+        learner = self.learner
+        if learner is None:
+            return None
+        mon = run.monitor
+        self._motion = None  # no more samples into this motion's record
+        window = None
+        end = mon.end_ns(int(run.duration * 1e9))
+        if mon.first_move_ns is not None and end is not None:
+            pad = int(max(self.settle_time, 0.2) * 1e9)
+            window = (mon.first_move_ns - pad, end + pad)
+        line = learner.learn(window)
+        self.get_logger().info(f'reorient: {line}')
+        learner.fill(run.feedback)
+        learner.diagnostics(self.diag)
+        self.diag.publish()
+        return learner.model
+
     def hold_joints(self, run: ReorientRun) -> None:
         """Hold the joints where they are: cancel the controllers' goals (execution=action, as
         FollowJointTrajectory's cancel holds) or publish the one-point trajectory."""
@@ -902,25 +992,36 @@ class PlannerNode(ManagedNode):
                     goal_handle.abort()
                     return result
             run = ReorientRun(self, goal_handle, plan)
+            if self.learn and self.max_corrections > 0 and self.model is not None:
+                self.learner = GoalLearner(
+                    self.model, self.learn_links, self.learn_rate, self.learnt_urdf_path
+                )
+                self.learner.fill(run.feedback)
             if self.measure == 'imu':
                 self.gyro = GyroRotation(run.t_start_ns)
             t_goal = self.now_s()
             before = float(so3.angle_between(np.eye(3), run.R_target))  # residual before a motion
             outcome = await self._move(run, plan)
             stop = None
+            planned_learnt = False  # the latest motion was planned on a learnt model
             # closed loop: from rest, correct the residual rotation R_s^T R_target the gauge
             # estimate measures with a loop plan from the current shape, back to it
             while outcome == 'done':
                 Rs = run.rotation_so_far()
                 if Rs is None or so3.angle_between(Rs, run.R_target) <= self.tolerance_rad:
                     break
-                stop = self._correction_stop(run, Rs, before, t_goal)
+                learnt = self._learn(run)
+                # a residual that grew on a motion planned without the model just learnt is
+                # explained by it: one more correction, on the learnt model, is tried
+                explained = learnt is not None and not planned_learnt
+                stop = self._correction_stop(run, Rs, before, t_goal, explained)
                 if stop is not None:
                     break
                 before = float(so3.angle_between(Rs, run.R_target))
                 residual = wxyz_to_quat_msg(so3.quat_from_matrix(Rs.T @ run.R_target))
+                planned_learnt = learnt is not None
                 try:
-                    fix = self.plan_correction(residual, g.joints)
+                    fix = self.plan_correction(residual, g.joints, model=learnt)
                 except GaugeRosError as exc:
                     stop = (Reorient.Result.INVALID_GOAL, f'no correction plan: {one_line(exc)}')
                     break
@@ -944,7 +1045,12 @@ class PlannerNode(ManagedNode):
             elif outcome == 'unsettled':
                 self.hold_joints(run)
             result.corrections = run.corrections
-            return run.finish(outcome, result, stop)
+            if self.learner is not None:
+                self.learner.fill(result)
+            res = run.finish(outcome, result, stop)
+            if self.learner is not None and self.learner.attempts:
+                res.message += f'; {self.learner.line}'
+            return res
         except Exception as exc:
             result.success = False
             result.message = f'internal error: {one_line(exc)}'
@@ -956,6 +1062,7 @@ class PlannerNode(ManagedNode):
         finally:
             self._motion = None
             self.gyro = self.motion_gyro = None
+            self.learner = None
             self.busy = False
 
 
