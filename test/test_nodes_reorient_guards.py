@@ -5,7 +5,9 @@ reports ``success``; it stops, aborts with the error code and holds the joints w
 leaves a larger residual, when the joints do not settle, or when the estimate's rotation is off
 the gyro's; it aborts with GOAL_TOLERANCE_VIOLATED when the budget runs out and with
 NO_MEASUREMENT (open loop) without any gauge/attitude.  The oracle is the script: the residual
-after each motion is known exactly."""
+after each motion is known exactly.  The learning (``learn``, the default) finds no payload in a
+scripted base motion, which physics does not explain: the corrections stay on the nominal model
+and the result says why; without an ``imu`` nothing is learnt and the result says so."""
 
 import itertools
 import math
@@ -101,6 +103,25 @@ def test_default_closes_the_loop_until_within_tolerance(ros_context):
     assert r.corrections == 2 and len(bot.motions) == 3
     assert math.degrees(r.final_error) == pytest.approx(0.1, abs=0.02)
     assert not _aborted(res) and bot.holds == 0
+
+
+def test_a_refused_fit_leaves_the_model_nominal_and_says_so(ros_context):
+    # the scripted base turns in proportion to the joint path, which no payload explains
+    res, bot = _run(ros_context, [1.0 * DEG, 0.1 * DEG])
+    r = res.result
+    assert r.success and r.corrections == 1, r.message
+    assert r.learnt_link == '' and r.learnt_mass == 0.0
+    assert r.learning.startswith('learning: no payload learnt ('), r.learning
+    assert r.learning.endswith('planning on the nominal model') and r.learning in r.message
+
+
+def test_without_a_gyro_nothing_is_learnt_and_the_loop_still_runs(ros_context):
+    res, bot = _run(ros_context, [1.0 * DEG, 0.1 * DEG], imu=False)
+    r = res.result
+    assert r.success and r.corrections == 1 and len(bot.motions) == 2, r.message
+    assert r.learnt_link == ''
+    assert r.learning.startswith('no learning: no imu gyro samples'), r.learning
+    assert 'from the joints alone' in r.message
 
 
 def test_budget_runs_out_outside_tolerance_aborts(ros_context):

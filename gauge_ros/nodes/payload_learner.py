@@ -82,6 +82,15 @@ class GoalLearner:
             self._imu_frame = self._imu_frame or frame_id
 
     def learn(self, window_ns: tuple[int, int] | None = None) -> str:
+        """After a motion: :meth:`_learn`, and any unforeseen error (a bug, not a refusal) as a
+        line that keeps the model as it was, never an exception that would end the goal."""
+        try:
+            return self._learn(window_ns)
+        except Exception as exc:
+            self.line = f'learning: internal error ({one_line(exc)}); ' + self._kept()
+            return self.line
+
+    def _learn(self, window_ns: tuple[int, int] | None) -> str:
         """After a motion: add it as a run and fit the payload from the latest
         :data:`LEARN_RUNS` runs, on the candidate links (once a payload is learnt, on its link
         first: the candidates again only if that fit is refused).  An accepted fit replaces

@@ -9,11 +9,11 @@ attitude at the first motion's start), turned in proportion to the joint path tr
 true attitude the gyro measures is ``truth_residuals[k]`` short of it (default: the estimate's).
 One-point trajectories (the planner's hold) are recorded in ``holds``.  ``unsettled_after``: from
 that motion on the joints never come to rest (a 0.05 rad/s wobble after the trajectory's end).
-``attitude=False``: no ``gauge/attitude`` at all.  ``attitude_lag`` (s): each estimate is
-published that long after its stamp (a gauge node working through a backlog; the joints and
-the gyro come on time).  ``attitude_stops``: no estimate from the middle of that motion on (a
-gauge node that stopped).  ``namespace``: its topics' (a test's own, so
-that nothing else on the domain publishes there).
+``attitude=False``: no ``gauge/attitude`` at all; ``imu=False``: no ``imu``.
+``attitude_lag`` (s): each estimate is published that long after its stamp (a gauge node
+working through a backlog; the joints and the gyro come on time).  ``attitude_stops``: no
+estimate from the middle of that motion on (a gauge node that stopped).  ``namespace``: its
+topics' (a test's own, so that nothing else on the domain publishes there).
 """
 
 from __future__ import annotations
@@ -47,6 +47,7 @@ class ScriptedRobot(Node):
         axis=(1.0, 0.0, 0.0),
         unsettled_after=None,
         attitude=True,
+        imu=True,
         attitude_lag=0.0,
         attitude_stops=None,
         rate=100.0,
@@ -61,6 +62,7 @@ class ScriptedRobot(Node):
         self.truth_residuals = list(truth_residuals or residuals)
         self.unsettled_after = unsettled_after
         self.attitude = attitude
+        self.imu = imu
         self.attitude_lag = float(attitude_lag)
         self.attitude_stops = attitude_stops
         self._att_queue: list[tuple[float, QuaternionStamped]] = []  # (stamp s, message)
@@ -164,6 +166,8 @@ class ScriptedRobot(Node):
             att.quaternion.w, att.quaternion.x = c, s * self.axis[0]
             att.quaternion.y, att.quaternion.z = s * self.axis[1], s * self.axis[2]
             self._att_queue.append((now, att))
+        if not self.imu:
+            return
         imu = Imu()
         ns_to_stamp(ns, imu.header.stamp)
         w = rate * self.axis
