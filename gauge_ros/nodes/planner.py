@@ -73,6 +73,16 @@ friction and effort limits 0.195 deg from 10 deg after 8 corrections, open loop 
 ``measure: imu`` integrates the ``imu`` gyro since the goal started instead (its axes taken
 as the reference frame's, as the sim's; no bias correction): for a gauge node that does not
 fuse the imu.
+``learn`` (default true): after each motion the closed loop identifies the payload the URDF
+lacks from the joint_states and ``imu`` samples received over it (momentum conservation, on
+the candidate links ``learn_links``, default the root and leaf links;
+:mod:`gauge_ros.nodes.payload_learner`) and plans the next correction with the corrected model
+(this goal only; ``learnt_urdf_path`` writes it).  A refused fit keeps the model and says why;
+without a gyro nothing is learnt.  The payload is in the feedback, the result (``learnt_*``,
+``learning``) and ``/diagnostics``.  A residual that grew on a motion planned without the
+payload just learnt from it does not stop the loop: one correction on the learnt model is tried
+(test/test_nodes_reorient_learning.py: Solo12 with an unknown 0.25 kg on a foot, 31.1 deg
+off a 30 deg target open loop, 0.12 deg by the sim's truth after one correction).
 """
 
 from __future__ import annotations
