@@ -12,7 +12,10 @@ the fallback existed).  The corrections are least-effort loops (planner
 ``correction_objective: effort``, the default), whose area shrinks with the residual, so each
 leaves a fixed fraction of it on the hextilt (its URDF friction and effort limits cost 0.13 deg
 of the 4.17 deg open-loop miss; the payload the rest); the velocity objective's loops stalled
-there near 1 deg (2.67 deg after 3 corrections)."""
+there near 1 deg (2.67 deg after 3 corrections).  With the planner's ``learn`` (the default) the
+first correction is planned on the payload learnt from the first motion
+(test/test_nodes_reorient_learning.py): 1 correction each here (2026-12-25: Solo12 3.24 ->
+0.001 deg, the hextilt 4.17 -> 0.18 deg by the truth); the bounds below are today's rule's."""
 
 import math
 

@@ -67,9 +67,10 @@ while its stamps advance: a residual is never judged on an estimate from mid-mot
 from ``gauge/attitude``: with the gauge node's ``imu_mode: fuse`` that is the IMU-fused
 estimate, which falls back from the URDF's gauge prediction to the gyro where the URDF is off
 (a payload it lacks; :mod:`gauge_ros.estimation.fusion`), so the loop closes on it
-(test/test_nodes_reorient_closed_loop.py: Solo12 with an unknown 0.4 kg payload ends 0.03 deg
-from a 30 deg target by the sim's truth, open loop 3.25 deg; the hextilt with its URDF
-friction and effort limits 0.195 deg from 10 deg after 8 corrections, open loop 3.89 deg).
+(test/test_nodes_reorient_closed_loop.py: Solo12 with an unknown 0.4 kg payload on the base
+ends 0.001 deg from a 30 deg target by the sim's truth after 1 correction, open loop 3.24 deg;
+the hextilt with its URDF friction and effort limits 0.18 deg from 10 deg after 1 correction,
+open loop 4.17 deg; without ``learn`` 0.195 deg after 8 corrections).
 ``measure: imu`` integrates the ``imu`` gyro since the goal started instead (its axes taken
 as the reference frame's, as the sim's; no bias correction): for a gauge node that does not
 fuse the imu.
