@@ -75,7 +75,7 @@ def _same_body(robot, a, b):
     )
 
 
-def run_reorient(ros_context, robot, learn=True, max_corrections=MAX_CORRECTIONS):
+def run_reorient(ros_context, robot, learn=True, max_corrections=MAX_CORRECTIONS, urdf_out=''):
     """One reorient goal of ``CASES[robot]`` in the honest sim; (result, truth error deg,
     the estimate's error at the end deg, residuals deg, feedback, planner diagnostics)."""
     link, mass, com, target_deg, duration, correction_duration = CASES[robot]
@@ -107,6 +107,7 @@ def run_reorient(ros_context, robot, learn=True, max_corrections=MAX_CORRECTIONS
             max_corrections=max_corrections,
             correction_duration=correction_duration,
             learn=learn,
+            learnt_urdf_path=str(urdf_out),
         )
         set_L = probe.node.create_client(SetAngularMomentum, 'gauge/set_angular_momentum')
         assert set_L.wait_for_service(timeout_sec=30.0)
@@ -135,6 +136,7 @@ def run_reorient(ros_context, robot, learn=True, max_corrections=MAX_CORRECTIONS
         )
         est_off = _estimate_off_truth(probe, t0)
         print(f'the gauge estimate at the end is {est_off:.3f} deg off the sim truth')
+        res.message += '\n' + launch.output(40)  # the launcher's log, for a failure message
         return res, err, est_off, residuals, feedback, probe.diag('planner')
     finally:
         probe.close()
@@ -143,12 +145,13 @@ def run_reorient(ros_context, robot, learn=True, max_corrections=MAX_CORRECTIONS
 
 
 @pytest.mark.parametrize('robot', sorted(CASES))
-def test_the_closed_loop_learns_the_payload_and_reaches_the_target(ros_context, robot):
+def test_the_closed_loop_learns_the_payload_and_reaches_the_target(ros_context, robot, tmp_path):
     link, mass, _, _, _, _ = CASES[robot]
-    res, err, est_off, _, feedback, diag = run_reorient(ros_context, robot)
+    out = tmp_path / 'calibrated.urdf'
+    res, err, est_off, _, feedback, diag = run_reorient(ros_context, robot, urdf_out=out)
     # within the tolerance by the estimate it closes the loop on, after <= 3 corrections
     assert res.success and res.error_code == Reorient.Result.SUCCESSFUL, res.message
-    assert 1 <= res.corrections <= MAX_CORRECTIONS
+    assert 1 <= res.corrections <= MAX_CORRECTIONS, res.message
     # by the sim's truth: within the tolerance, but for the estimate's own error (the gauge
     # node keeps the nominal URDF; with the noisy biased gyro its fused estimate of the
     # hextilt's slow turn is ~0.16 deg off the truth), and never far
@@ -157,7 +160,14 @@ def test_the_closed_loop_learns_the_payload_and_reaches_the_target(ros_context, 
     assert res.learnt_link and _same_body(robot, res.learnt_link, link), res.learning
     assert abs(res.learnt_mass - mass) <= MASS_TOL * mass, res.learning
     assert 0.0 < res.learnt_mass_std < 0.25 * res.learnt_mass
-    assert res.learning.startswith('learnt payload on') and 'learnt payload' in res.message
+    assert res.learning.startswith('learnt payload on') and res.learning in res.message
     assert any(f.learnt_link == res.learnt_link for f in feedback)
     assert diag.get('learnt_link') == res.learnt_link, diag
     assert float(diag['learnt_mass']) == pytest.approx(res.learnt_mass, rel=1e-5)
+    # learnt_urdf_path: the nominal URDF plus the payload, a fixed link on the learnt link
+    assert f'written to {out}' in res.learning
+    calibrated = FreeFloatingModel.from_urdf_file(out)
+    nominal = FreeFloatingModel.from_robot(robot)
+    assert calibrated.joint_names == nominal.joint_names
+    added = calibrated.total_mass - nominal.total_mass
+    assert added == pytest.approx(res.learnt_mass, rel=1e-6)

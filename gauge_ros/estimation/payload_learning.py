@@ -6,12 +6,14 @@ angular momentum about the CoM is constant over it, and :func:`identify_payload`
 conservation, a gyro bias and an L per motion fitted) identifies a rigid payload the nominal
 model lacks.  Which link carries it is not known: :func:`learn_payload` fits it on each
 candidate link (default :func:`candidate_links`: the root link and the leaf links, one link per
-rigid body) and keeps the accepted fit whose momentum residual is smallest.  A fit is accepted
-when calibration accepts it (excited, positive mass within :data:`MAX_MASS_REL_STD`, CoM
-determined), its mass is at least
-:data:`MIN_SIGNIFICANCE` times its 1-sigma (a payload, not noise), it is below
-:data:`MAX_MASS_FRACTION` of the robot's mass, and it lowers the momentum residual by
-:data:`MIN_RESIDUAL_GAIN`; otherwise the model stays the nominal one and the outcome says why.
+rigid body; a leaf whose joints from the root did not move is the root's body and skipped) and
+keeps the accepted fit whose momentum residual is smallest (within :data:`TIE` of it, the
+earlier candidate: the root before the leaves).  A fit is accepted when calibration accepts it
+(excited, positive mass with a 1-sigma within :data:`MAX_MASS_REL_STD`, CoM determined), its
+mass is at least :data:`MIN_SIGNIFICANCE` times its 1-sigma (a payload, not noise) and below
+:data:`MAX_MASS_FRACTION` of the robot's mass, and it lowers the momentum residual to
+:data:`MIN_RESIDUAL_GAIN` of the nominal's or less; otherwise the outcome has no fit and says
+why (the caller keeps its model).
 
 The samples are resampled on a uniform grid of at most ``rate_hz`` (default
 :data:`LEARN_RATE_HZ`, 50 Hz): the joints interpolated, the gyro averaged over each grid
@@ -44,7 +46,9 @@ __all__ = [
     'MAX_MASS_FRACTION',
     'MAX_MASS_REL_STD',
     'MIN_RESIDUAL_GAIN',
+    'MIN_JOINT_TRAVEL',
     'MIN_SIGNIFICANCE',
+    'TIE',
     'LearnOutcome',
     'calibration_run',
     'candidate_links',
