@@ -46,6 +46,7 @@ class GoalLearner:
         self, nominal: FreeFloatingModel, links: Sequence[str], rate_hz: float, urdf_path: str
     ) -> None:
         self.nominal = nominal
+        self._own: FreeFloatingModel | None = None  # a copy for the fit's thread (below)
         self.links = list(links)
         self.rate_hz = float(rate_hz)
         self.urdf_path = urdf_path
@@ -83,12 +84,22 @@ class GoalLearner:
 
     def learn(self, window_ns: tuple[int, int] | None = None) -> str:
         """After a motion: :meth:`_learn`, and any unforeseen error (a bug, not a refusal) as a
-        line that keeps the model as it was, never an exception that would end the goal."""
+        line that keeps the model as it was, never an exception that would end the goal.
+
+        Safe to run in a thread of its own while the node's executor goes on (the planner does):
+        it reads only the samples recorded before it started and fits on its own copy of the
+        nominal model (a model's Pinocchio data is not thread-safe, and the node's model may
+        plan a ``plan_attitude`` request meanwhile)."""
         try:
             return self._learn(window_ns)
         except Exception as exc:
             self.line = f'learning: internal error ({one_line(exc)}); ' + self._kept()
             return self.line
+
+    def _model(self) -> FreeFloatingModel:
+        if self._own is None:
+            self._own = self.nominal.with_reference_frame(self.nominal.reference_frame)
+        return self._own
 
     def _learn(self, window_ns: tuple[int, int] | None) -> str:
         """After a motion: add it as a run and fit the payload from the latest
@@ -125,9 +136,9 @@ class GoalLearner:
         try:
             out = None
             if self.fit is not None:
-                out = learn_payload(self.nominal, self.runs, [self.fit.link])
+                out = learn_payload(self._model(), self.runs, [self.fit.link])
             if out is None or out.fit is None:
-                out = learn_payload(self.nominal, self.runs, self.links)
+                out = learn_payload(self._model(), self.runs, self.links)
         except GaugeRosError as exc:
             self.fit_time = time.perf_counter() - t0
             self.line = f'learning: no fit ({one_line(exc)}); ' + self._kept()
@@ -178,7 +189,7 @@ class GoalLearner:
         """The motion's samples as a calibration run (None without gyro samples)."""
         if len(self._gyro) < 2:
             return None
-        m = self.nominal
+        m = self._model()
         js = sorted(self._joints, key=lambda s: s[0])
         if len(js) < 2:
             raise GaugeRosError(f'{len(js)} joint_states samples over the motion')

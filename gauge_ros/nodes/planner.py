@@ -90,6 +90,7 @@ from __future__ import annotations
 
 import math
 import sys
+import threading
 import time
 from collections import deque
 from collections.abc import Sequence
@@ -948,11 +949,12 @@ class PlannerNode(ManagedNode):
         )
         return abs(e - g)
 
-    def _learn(self, run: ReorientRun) -> FreeFloatingModel | None:
-        """After a motion (``learn``): fit the payload from the motions so far (the fit runs
-        here, in the planner's process, between the motion's end and the next correction),
-        report it in the feedback and ``/diagnostics``; the model to plan the next correction
-        with (None: the nominal)."""
+    async def _learn(self, run: ReorientRun) -> FreeFloatingModel | None:
+        """After a motion (``learn``): fit the payload from the motions so far, report it in
+        the feedback and ``/diagnostics``; the model to plan the next correction with (None:
+        the nominal).  The fit runs in a thread of the planner's process between the motion's
+        end and the next correction, awaited, so the executor goes on meanwhile (the clock,
+        the inputs, other requests): under load a fit blocked it for 20 s of wall time."""
         learner = self.learner
         if learner is None:
             return None
@@ -963,7 +965,21 @@ class PlannerNode(ManagedNode):
         if mon.first_move_ns is not None and end is not None:
             pad = int(max(self.settle_time, 0.2) * 1e9)
             window = (mon.first_move_ns - pad, end + pad)
-        line = learner.learn(window)
+        worker = threading.Thread(target=learner.learn, args=(window,), daemon=True)
+        worker.start()
+        ended: Future[bool] = Future()
+
+        def poll() -> None:
+            if not ended.done() and not worker.is_alive():
+                ended.set_result(True)
+
+        timer = self.create_timer(0.05, poll)
+        try:
+            await ended
+        finally:
+            timer.cancel()
+            self.destroy_timer(timer)
+        line = learner.line
         self.get_logger().info(f'reorient: {line}')
         learner.fill(run.feedback)
         learner.diagnostics(self.diag)
@@ -1021,7 +1037,7 @@ class PlannerNode(ManagedNode):
                 Rs = run.rotation_so_far()
                 if Rs is None or so3.angle_between(Rs, run.R_target) <= self.tolerance_rad:
                     break
-                learnt = self._learn(run)
+                learnt = await self._learn(run)
                 # a residual that grew on a motion planned without the model just learnt is
                 # explained by it: one more correction, on the learnt model, is tried
                 explained = learnt is not None and not planned_learnt
