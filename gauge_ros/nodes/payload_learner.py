@@ -129,7 +129,7 @@ class GoalLearner:
         if run is None:
             self.line = (
                 'no learning: no imu gyro samples over the motion (the model error cannot be '
-                'identified from the joints alone); planning on the nominal model'
+                'identified from the joints alone); ' + self._kept()
             )
             return self.line
         self.runs = (self.runs + [run])[-LEARN_RUNS:]
@@ -141,6 +141,7 @@ class GoalLearner:
                 out = learn_payload(self._model(), self.runs, self.links)
         except GaugeRosError as exc:
             self.fit_time = time.perf_counter() - t0
+            self.fit_cpu = time.thread_time() - c0
             self.line = f'learning: no fit ({one_line(exc)}); ' + self._kept()
             return self.line
         self.fit_time = time.perf_counter() - t0
