@@ -446,6 +446,14 @@ LIVE = {
         'servo_torque_feedforward': (True, lambda n: n.servo.torque_feedforward is True),
         'aim_iterations': (2, lambda n: n.servo.iterations == 2),
         'aim_tolerance': (0.01, lambda n: n.servo.tolerance_deg == 0.01),
+        # the closed loop's learning (gauge_ros.nodes.payload_learner): the next fit's inputs
+        'learn': (False, lambda n: n.learn is False),
+        'learn_links': (['base'], lambda n: n.learn_links == ['base']),
+        'learn_rate': (25.0, lambda n: n.learn_rate == 25.0),
+        'learnt_urdf_path': (
+            '/tmp/learnt.urdf',
+            lambda n: n.learnt_urdf_path == '/tmp/learnt.urdf',
+        ),
         **_model_cases(),
         **_diag_cases(inputs=False),
     },
