@@ -353,6 +353,8 @@ class ControllerGoals:
         )
         self.goal_ids: dict[str, bytes] = {}
         self.rejected: set[str] = set()
+        #: a cancel was forwarded: a goal accepted after it is canceled when its response comes
+        self.cancel_requested = False
         for c, g in goals.items():
             uid = UUID(uuid=list(os.urandom(16)))
             self.goal_ids[c] = bytes(uid.uuid)
@@ -370,6 +372,8 @@ class ControllerGoals:
             return
         self.handles[controller] = gh
         gh.get_result_async().add_done_callback(lambda f: self._on_result(controller, f))
+        if self.cancel_requested:  # the cancel came before this goal's response
+            gh.cancel_goal_async()
 
     def _on_result(self, controller: str, fut: Future) -> None:
         res: Any = fut.result()
@@ -401,7 +405,9 @@ class ControllerGoals:
         )
 
     def cancel(self) -> None:
-        """Forward a cancel to every controller's goal."""
+        """Forward a cancel to every controller's goal, also to those whose goal response
+        has not come yet (canceled when it comes: a cancel right after the goal was sent)."""
+        self.cancel_requested = True
         for gh in self.handles.values():
             gh.cancel_goal_async()
 
