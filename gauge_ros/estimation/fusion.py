@@ -59,6 +59,7 @@ is off by the bias, 1.1-1.2x its final error in the tests).
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -76,6 +77,22 @@ if TYPE_CHECKING:
 __all__ = ['GyroFusion', 'imu_rotation', 'run_fusion']
 
 _I3 = np.eye(3)
+_ZERO3 = np.zeros(3)  # L before it is known (never changed: the kernels return new arrays)
+
+
+_KERNEL: list[Any] = []  # the kernel module, once imported
+
+
+def _kernel() -> Any:
+    """The compiled filter steps (:mod:`gauge_ros.estimation._fusion_kernel`; numba, cached on
+    disk after the first compilation; imported at the first filter step: a node's warm-up,
+    :func:`gauge_ros.estimation.stream.warm_up`, runs the filter before its first sample)."""
+    if not _KERNEL:
+        from gauge_ros.estimation import _fusion_kernel  # noqa: PLC0415 - numba: slow import
+
+        _KERNEL.append(_fusion_kernel)
+    return _KERNEL[0]
+
 
 SHAPE_RATE_NOISE = 0.3
 """Default relative model error of the gauge prediction's shape term under the hypothesis
@@ -117,15 +134,15 @@ it again, 100-160 deg off, after a later shape motion it happened to fit."""
 
 
 def _vec3(name: str, v: ArrayLike) -> FloatArray:
-    a = np.asarray(v, dtype=float).reshape(-1)
-    if a.shape != (3,) or not np.isfinite(a).all():
+    a = np.array(v, dtype=float, order='C').reshape(-1)  # a C-contiguous copy: the kernels
+    if a.shape != (3,) or not _kernel().all_finite(a):
         raise BadInputError(f'{name} must be 3 finite numbers, got {np.asarray(v).tolist()}')
     return a
 
 
 def _mat3(name: str, M: ArrayLike) -> FloatArray:
-    a = np.asarray(M, dtype=float)
-    if a.shape != (3, 3) or not np.isfinite(a).all():
+    a = np.array(M, dtype=float, order='C')  # a C-contiguous copy: the kernels
+    if a.shape != (3, 3) or not _kernel().all_finite(a.reshape(-1)):
         raise BadInputError(f'{name} must be a finite 3x3 matrix')
     return a
 
@@ -137,6 +154,13 @@ def _rotation(name: str, M: ArrayLike | None) -> FloatArray:
     if not np.allclose(R.T @ R, _I3, atol=1e-6) or np.linalg.det(R) <= 0:
         raise BadInputError(f'{name} must be a rotation matrix (orthonormal, det +1)')
     return R
+
+
+def _norm(a: FloatArray) -> float:
+    """``float(np.linalg.norm(a))`` bit for bit (numpy's 2-norm of a real array is
+    ``sqrt(a.ravel() @ a.ravel())``), without its dispatch (a third of a 3-vector's cost)."""
+    r = a.ravel()
+    return math.sqrt(float(r.dot(r)))
 
 
 def imu_rotation(model: FreeFloatingModel, imu_link: str) -> FloatArray:
@@ -201,11 +225,8 @@ class _Hypothesis:
 
     def rate(self, R: FloatArray, Iinv: FloatArray, Om: FloatArray) -> FloatArray:
         """Body rate of eq. (31): ``omega = (I^S)^-1 R^T L - Omega`` (+ ``|Omega| e``)."""
-        L = np.zeros(3) if self.L is None else self.L
-        w = Iinv @ (R.T @ L) - Om
-        if self.n == 12:
-            return np.asarray(w + math.sqrt(float(Om @ Om)) * self.e)
-        return np.asarray(w)
+        L = _ZERO3 if self.L is None else self.L
+        return _kernel().rate(R, Iinv, Om, L, self.e, self.n == 12)
 
     def propagate(
         self,
@@ -214,60 +235,25 @@ class _Hypothesis:
         Iinv0: FloatArray,
         Om1: FloatArray,
         Iinv1: FloatArray,
-        Q9: FloatArray,
+        q: tuple[float, float, float],
     ) -> None:
         """Heun step of dR/dt = R [omega]x over ``h`` s; covariance with Phi = exp(F h) to
-        second order."""
-        L = np.zeros(3) if self.L is None else self.L
-        R0 = self.R
-        w0 = self.rate(R0, Iinv0, Om0)
-        Rp = R0 @ so3.exp(h * w0)
-        if self.n == 12:  # e decays over the step (Gauss-Markov): its value at the end
-            self.e = math.exp(-h / self.tau) * self.e
-        w1 = self.rate(Rp, Iinv1, Om1)
-        wm = 0.5 * (w0 + w1)
-        self.R = np.asarray(so3.project_to_so3(R0 @ so3.exp(h * wm)), dtype=float)
-        Iinv_m = 0.5 * (Iinv0 + Iinv1)
-        Rm = R0 @ so3.exp(0.5 * h * wm)
-        n = self.n
-        F = np.zeros((n, n))
-        F[0:3, 0:3] = -so3.hat(wm) + Iinv_m @ so3.hat(Rm.T @ L)
-        F[0:3, 3:6] = Iinv_m @ Rm.T
-        Q = np.zeros((n, n))
-        Q[0:9, 0:9] = Q9
-        if n == 12:
-            Q[3:6, 3:6] = 0.0  # L as given (see the class docstring)
-        if n == 12:
-            om = 0.5 * (np.linalg.norm(Om0) + np.linalg.norm(Om1))
-            F[0:3, 9:12] = _I3 * om
-            F[9:12, 9:12] = _I3 * (-1.0 / self.tau)
-            a = math.exp(-h / self.tau)
-            qe = self.rel * self.rel * (1.0 - a * a)
-            # the noise enters e during the step, not at its end: its share of the attitude
-            # (Van Loan's discretisation to first order in h: h om / 2 and h^2 om^2 / 3)
-            Q[9:12, 9:12] = _I3 * qe
-            Q[0:3, 9:12] = Q[9:12, 0:3] = _I3 * (0.5 * h * om * qe)
-            Q[0:3, 0:3] += _I3 * (h * h * om * om * qe / 3.0)
-        Fh = F * h
-        Phi = np.eye(n) + Fh + 0.5 * Fh @ Fh
-        self.P = Phi @ self.P @ Phi.T + Q
+        second order (``q``: the step's process noise variances of attitude, L and bias;
+        :func:`gauge_ros.estimation._fusion_kernel.propagate`)."""
+        L = _ZERO3 if self.L is None else self.L
+        self.R, self.e, self.P = _kernel().propagate(
+            self.R, L, self.e, self.P, h, Om0, Iinv0, Om1, Iinv1, *q, self.rel, self.tau
+        )
 
     def innovation(
         self, z: FloatArray, R_ri: FloatArray, Iinv: FloatArray, Om: FloatArray, var: float
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """``(y, H, S)`` of a gyro sample ``z = R_ri^T omega + b + n``; sets :attr:`nis`."""
         assert self.L is not None
-        RtL = self.R.T @ self.L
-        H = np.zeros((3, self.n))
-        H[:, 0:3] = R_ri.T @ Iinv @ so3.hat(RtL)
-        H[:, 3:6] = R_ri.T @ Iinv @ self.R.T
-        H[:, 6:9] = _I3
-        if self.n == 12:
-            H[:, 9:12] = R_ri.T * math.sqrt(float(Om @ Om))
-        y = z - (R_ri.T @ self.rate(self.R, Iinv, Om) + self.b)
-        S = H @ self.P @ H.T + _I3 * var
-        self.nis = float(y @ np.linalg.solve(S, y))
-        return np.asarray(y), H, np.asarray(S)
+        y, H, S, self.nis = _kernel().innovation(
+            self.R, self.L, self.b, self.e, self.P, z, R_ri, Iinv, Om, var
+        )
+        return y, H, S
 
     def correct(
         self,
@@ -280,21 +266,9 @@ class _Hypothesis:
     ) -> None:
         """Joseph-form Kalman update; the error injected into R (right), L, b and e."""
         assert self.L is not None
-        PHt = self.P @ H.T
-        K = np.linalg.solve(S, PHt.T).T
-        if self.n == 12:
-            if self.rel * self.rel * float(Om @ Om) > var:
-                K[6:9] = 0.0  # so is b while the model error may exceed the gyro noise
-        dx = K @ y
-        IKH = np.eye(self.n) - K @ H
-        P = IKH @ self.P @ IKH.T + (K * var) @ K.T
-        self.P = 0.5 * (P + P.T)
-        self.R = np.asarray(so3.project_to_so3(self.R @ so3.exp(dx[0:3])), dtype=float)
-        self.L = self.L + dx[3:6]
-        self.b = self.b + dx[6:9]
-        if self.n == 12:
-            self.e = self.e + dx[9:12]
-        self.omega = self.rate(self.R, Iinv, Om)
+        self.R, self.L, self.b, self.e, self.P, self.omega = _kernel().correct(
+            self.R, self.L, self.b, self.e, self.P, y, H, S, var, Iinv, Om, self.rel
+        )
 
     def init_momentum(
         self, z: FloatArray, var: float, R_ri: FloatArray, I: FloatArray, Om: FloatArray
@@ -583,7 +557,7 @@ class GyroFusion:
         :class:`gauge_ros.estimation.imu_stream.ImuStage` does).  The same samples from a
         restored state give the same numbers bit for bit."""
         hyps = tuple(hy.snapshot() for hy in self._hyp)
-        return (hyps, self._hyp.index(self._sel), *(getattr(self, k) for k in self._STATE))
+        return (hyps, self._hyp.index(self._sel), *_STATE_OF(self))
 
     def restore(self, snap: tuple[Any, ...]) -> None:
         """Back to the state of a :meth:`snapshot` of this filter (parameters unchanged)."""
@@ -615,12 +589,13 @@ class GyroFusion:
         h = t - self._t
         if h <= 0.0:
             return
-        Q9 = np.zeros((9, 9))
-        Q9[0:3, 0:3] = _I3 * (self.gauge_noise**2 * h)
-        Q9[3:6, 3:6] = _I3 * (self.momentum_random_walk**2 * h)
-        Q9[6:9, 6:9] = _I3 * (self.gyro_bias_random_walk**2 * h)
+        q = (
+            self.gauge_noise**2 * h,
+            self.momentum_random_walk**2 * h,
+            self.gyro_bias_random_walk**2 * h,
+        )
         for hy in self._hyp:
-            hy.propagate(h, self._Omega, self._Iinv, Om1, Iinv1, Q9)
+            hy.propagate(h, self._Omega, self._Iinv, Om1, Iinv1, q)
         self._t = t
 
     def gauge(self, t: float, Omega: ArrayLike, locked_inertia: ArrayLike) -> FloatArray:
@@ -630,7 +605,7 @@ class GyroFusion:
         Om = _vec3('Omega', Omega)
         I = _mat3('locked_inertia', locked_inertia)
         try:
-            Iinv = np.asarray(np.linalg.inv(I), dtype=float)
+            Iinv = _kernel().inverse3(I)
         except np.linalg.LinAlgError:
             raise DegenerateInertiaError('locked inertia I^S is singular') from None
         self._propagate(t, Om, Iinv)
@@ -692,10 +667,10 @@ class GyroFusion:
         g = min(1.0, 1.0 / (self.imu_rate * MODEL_NIS_WINDOW))
         self.model_nis += g * (min(tight.nis, MODEL_NIS_CAP) - self.model_nis)
         assert self._Omega is not None and self._I is not None
-        motion = h * float(np.linalg.norm(self._Omega))
+        motion = h * _norm(self._Omega)
         if self._I_trial is not None:  # the relative change of I^S counts too
-            dI = float(np.linalg.norm(self._I - self._I_trial))
-            motion += dI / float(np.linalg.norm(self._I))
+            dI = _norm(self._I - self._I_trial)
+            motion += dI / _norm(self._I)
         self._I_trial = self._I
         if not self._moved:
             self._rest_motion += motion
@@ -760,6 +735,9 @@ class GyroFusion:
             'model_error': self.model_error,
             'model_nis': self.model_nis,
         }
+
+
+_STATE_OF = operator.attrgetter(*GyroFusion._STATE)
 
 
 def run_fusion(
