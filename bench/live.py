@@ -171,6 +171,13 @@ def main(argv=None) -> int:
         action='store_true',
         help='also publish sensor_msgs/Imu at the joint rate (gyro = -Omega, same stamps)',
     )
+    ap.add_argument(
+        '--baseline',
+        choices=('auto', 'on', 'off'),
+        default='auto',
+        help='run a bare rclpy relay beside the launcher in the same run (the target\'s '
+        'baseline: p99 < max(2 ms, 1.5 x the relay\'s p99)): auto (default: with --imu), on, off',
+    )
     ap.add_argument('--runs', type=int, default=1, help='runs per condition (default 1)')
     ap.add_argument(
         '--busy',
@@ -238,6 +245,7 @@ def main(argv=None) -> int:
         return 2
     if args.cold:
         args.warmup = 0.0
+    args.with_relay = args.baseline == 'on' or (args.baseline == 'auto' and args.imu)
 
     if args.callbacks:
         with isolated_env(prefix='gauge_ros_bench_'):
@@ -389,24 +397,50 @@ def print_table(args, results) -> None:
         start += f' and {args.warmup:g} s warm-up'
     print(start + (', imu at the joint rate' if args.imu else ', no imu'))
     floor = ' floor p99 ms |' if args.floor else ''
+    relay = (
+        ' relay dropped | relay p50 / p99 / max ms | relay first p99 ms |'
+        if args.with_relay
+        else ''
+    )
     nf = args.first
     print(
         '| load | run | dropped | p50 ms | p99 ms | max ms | > 2 ms | '
-        f'first {nf}: p50 ms | p99 ms | max ms | launcher CPU | load avg |' + floor
+        f'first {nf}: p50 ms | p99 ms | max ms | launcher CPU | load avg |' + relay + floor
     )
-    print('|---|---|---|---|---|---|---|---|---|---|---|---|' + ('---|' if floor else ''))
+    print(
+        '|---|---|---|---|---|---|---|---|---|---|---|---|'
+        + ('---|---|---|' if relay else '')
+        + ('---|' if floor else '')
+    )
     for i, r in enumerate(results):
         print(
             f'| {"1 core busy" if r["busy"] else "idle"} | {i % args.runs + 1} | {r["dropped"]} | '
             f'{r["p50"]:.3f} | {r["p99"]:.3f} | {r["max"]:.3f} | {r["over"]} | '
             f'{r["first_p50"]:.3f} | {r["first_p99"]:.3f} | {r["first_max"]:.3f} | '
             f'{r["cpu_launcher"]:.0f} % | {r["load"]:.2f} |'
+            + (
+                f' {r["relay_dropped"]} | {r["relay_p50"]:.3f} / {r["relay_p99"]:.3f} / '
+                f'{r["relay_max"]:.3f} | {r["relay_first_p99"]:.3f} |'
+                if relay
+                else ''
+            )
             + (f' {r.get("floor_p99", math.nan):.3f} |' if floor else '')
         )
     met = all(r['dropped'] == 0 and r['p99'] < 2.0 for r in results)
     print(f'target (0 dropped, p99 < 2 ms) in every run: {"met" if met else "NOT met"}')
     met = all(r['first_p99'] < 2.0 for r in results)
     print(f'target (first {nf} samples p99 < 2 ms) in every run: {"met" if met else "NOT met"}')
+    if relay:
+        met = all(r['dropped'] == 0 and r['p99'] < _relay_target(r) for r in results)
+        print(
+            'target (0 dropped, p99 < max(2 ms, 1.5 x the relay p99 of the same run)) in every '
+            f'run: {"met" if met else "NOT met"}'
+        )
+
+
+def _relay_target(r: dict) -> float:
+    """The issue 22 item 6 bound on a run's p99 (ms): max(2 ms, 1.5 x the relay's p99)."""
+    return max(2.0, 1.5 * r['relay_p99']) if math.isfinite(r['relay_p99']) else 2.0
 
 
 def _profile_env(args, tmp: str) -> dict:
@@ -543,6 +577,19 @@ def _run(args, busy: bool, tmp: str) -> dict:
         target=lambda: [log.append(ln.rstrip()) for ln in launcher.stdout], daemon=True
     )
     reader.start()
+    relay = None
+    if args.with_relay:  # the baseline: a bare rclpy relay in its own process (relay_main)
+        relay = subprocess.Popen(
+            [sys.executable, os.path.abspath(__file__), '--relay'],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=True,
+            preexec_fn=_pdeathsig,
+        )
+        threading.Thread(
+            target=lambda: [log.append(ln.rstrip()) for ln in relay.stdout], daemon=True
+        ).start()
 
     rclpy.init()
     node = rclpy.create_node('gauge_ros_bench')
@@ -554,6 +601,15 @@ def _run(args, busy: bool, tmp: str) -> dict:
         received[stamp_to_ns(m.header.stamp)] = now
 
     node.create_subscription(QuaternionStamped, 'gauge/attitude', on_att, sensor_qos())
+    relayed = {}  # the relay's answers: stamp ns -> receipt ns
+
+    def on_relay(m):
+        now = time.time_ns()
+        relayed[stamp_to_ns(m.header.stamp)] = now
+
+    relay_sub = None
+    if relay is not None:
+        relay_sub = node.create_subscription(QuaternionStamped, RELAY_TOPIC, on_relay, sensor_qos())
     imu_pub = node.create_publisher(Imu, 'imu', sensor_qos()) if args.imu else None
     ready: set[str] = set()  # --cold: the nodes whose /diagnostics report a built model
 
@@ -588,11 +644,14 @@ def _run(args, busy: bool, tmp: str) -> dict:
     res = {'rc': 0, 'busy': busy, 'dropped': -1, 'p50': math.nan, 'p99': math.nan}
     res.update({'max': math.nan, 'over': -1, 'cpu_launcher': math.nan, 'load': math.nan})
     res.update({'first_p50': math.nan, 'first_p99': math.nan, 'first_max': math.nan})
+    res.update({'relay_dropped': -1, 'relay_p50': math.nan, 'relay_p99': math.nan})
+    res.update({'relay_max': math.nan, 'relay_first_p99': math.nan})
     sent = []  # stamps of the measured window
     try:
         # wait for the launcher: subscription matched and a first attitude back
         deadline = time.monotonic() + 60
-        readers = 2 + bool(args.floor)  # estimator + gauge (+ this process)
+        readers = 2 + bool(args.floor) + (relay is not None)  # estimator + gauge (+ this
+        # process, + the relay)
         while pub.get_subscription_count() < readers and time.monotonic() < deadline:
             time.sleep(0.05)
         if args.cold:  # no joint sample before the stream: the nodes' /diagnostics say ready
@@ -602,18 +661,26 @@ def _run(args, busy: bool, tmp: str) -> dict:
                 print('launcher not ready:\n' + '\n'.join(log[-30:]), file=sys.stderr)
                 res['rc'] = 1
                 return res
+        if relay_sub is not None:  # the relay's answers reach this process
+            while relay_sub.get_publisher_count() < 1 and time.monotonic() < deadline:
+                time.sleep(0.05)
         probe = JointState(name=names, position=model.neutral().tolist(), velocity=[0.0] * n)
-        while not args.cold and not received and time.monotonic() < deadline:
+        while (
+            not args.cold
+            and not (received and (relay is None or relayed))
+            and time.monotonic() < deadline
+        ):
             probe.header.stamp = node.get_clock().now().to_msg()
             pub.publish(probe)
             time.sleep(0.1)
-        if not args.cold and not received:
-            print('launcher did not answer:\n' + '\n'.join(log[-30:]), file=sys.stderr)
+        if not args.cold and not (received and (relay is None or relayed)):
+            print('launcher or relay did not answer:\n' + '\n'.join(log[-30:]), file=sys.stderr)
             res['rc'] = 1
             return res
         time.sleep(0.5)
         received.clear()
         echoed.clear()
+        relayed.clear()
 
         # the load: every joint on its own sinusoid (positions + velocities), at args.rate Hz
         period = 1.0 / args.rate
@@ -718,6 +785,25 @@ def _run(args, busy: bool, tmp: str) -> dict:
                 first_p99=percentile(lat_first, 99),
                 first_max=lat_first[-1],
             )
+        if relay is not None:
+            rl = sorted((relayed[s] - s) * 1e-6 for s in sent if s in relayed)
+            rl_first = sorted((relayed[s] - s) * 1e-6 for s in head if s in relayed)
+            res['relay_dropped'] = len(sent) - len(rl)
+            if rl:
+                res.update(
+                    relay_p50=percentile(rl, 50), relay_p99=percentile(rl, 99), relay_max=rl[-1]
+                )
+                print(
+                    f'  bare relay (same run):  p50 {percentile(rl, 50):.3f} ms, '
+                    f'p99 {percentile(rl, 99):.3f} ms, max {rl[-1]:.3f} ms, '
+                    f'{res["relay_dropped"]} unanswered'
+                )
+            if rl_first:
+                res['relay_first_p99'] = percentile(rl_first, 99)
+                print(
+                    f'  relay first {len(head)}:        p50 {percentile(rl_first, 50):.3f} ms, '
+                    f'p99 {percentile(rl_first, 99):.3f} ms, max {rl_first[-1]:.3f} ms'
+                )
         if args.floor:
             floor = sorted((echoed[s] - s) * 1e-6 for s in sent if s in echoed)
             if floor:
@@ -738,6 +824,13 @@ def _run(args, busy: bool, tmp: str) -> dict:
         res.update(dropped=dropped, over=over, cpu_launcher=cpu_launch, load=load)
         if lat:
             res.update(p50=percentile(lat, 50), p99=percentile(lat, 99), max=lat[-1])
+        if relay is not None:
+            bound = _relay_target(res)
+            ok = bool(dropped == 0 and lat and res['p99'] < bound)
+            print(
+                f'  target (0 dropped, p99 < max(2 ms, 1.5 x relay p99) = {bound:.3f} ms): '
+                f'{"met" if ok else "NOT met"}'
+            )
     finally:
         gc.unfreeze()
         ex.shutdown()
@@ -745,6 +838,8 @@ def _run(args, busy: bool, tmp: str) -> dict:
         node.destroy_node()
         rclpy.try_shutdown()
         if not _stop_child(launcher, 'launcher', log, 20):
+            res['rc'] = 1
+        if relay is not None and not _stop_child(relay, 'relay', log, 20):
             res['rc'] = 1
     if sent:
         _report_profile(args, tmp, sent, received)
