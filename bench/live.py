@@ -671,6 +671,10 @@ def _run(args, busy: bool, tmp: str) -> dict:
             and time.monotonic() < deadline
         ):
             probe.header.stamp = node.get_clock().now().to_msg()
+            if imu_pub is not None:  # its gyro sample (at rest: 0), or the node holds the
+                probe_imu = Imu()  # probe until the first one sets L (imu_wait samples)
+                probe_imu.header.stamp = probe.header.stamp
+                imu_pub.publish(probe_imu)
             pub.publish(probe)
             time.sleep(0.1)
         if not args.cold and not (received and (relay is None or relayed)):

@@ -12,13 +12,18 @@ Floating point: the operations are those of the numpy code they replace, but the
 some sums differs from numpy's and BLAS' (matrix products are summed left to right here, the
 3x3 solves are LU with partial pivoting as LAPACK's, and the projection onto SO(3) takes the
 same polar factor by Newton's iteration instead of an SVD), so the results differ from that
-code's in the last digits (1e-16 relative per step).  Every caller (the live node and
-``gauge-ros replay --midpoints causal``, both through :class:`ImuStage`) runs these same
-kernels, so live and offline agree bit for bit.
+code's in the last digits: a round-off per step, 1e-14 in R after thousands of steps
+(test/test_estimation_fusion_kernel.py keeps that code as its oracle).  Every caller (the live
+node and ``gauge-ros replay --midpoints causal``, both through
+:class:`gauge_ros.estimation.imu_stream.ImuStage`) runs these same kernels, so live and
+offline agree bit for bit.
 
 Every array argument is float64 and C-contiguous (the signatures say so: another layout is
 a TypeError, never a compilation in the middle of a stream); the outputs are new arrays (the
-filter's snapshots keep references, see ``GyroFusion.snapshot``).
+filter's snapshots keep references, see ``GyroFusion.snapshot``).  The signatures compile
+eagerly at import: about 10 s of CPU the first time in a checkout, then loaded from the disk
+cache (``__pycache__``; ~0.3-0.6 s, numba's import aside), which a node pays when its model
+arrives (its warm-up runs the filter), not at its first sample.
 """
 
 from __future__ import annotations
