@@ -29,7 +29,11 @@ report of both nodes with their model built instead); the latency of the first `
 samples (default 100) is printed beside the whole run's, in every mode.  ``--imu`` also
 publishes sensor_msgs/Imu on ``imu`` at the joint rate, stamped like each joint sample, with
 the gauge prediction ``omega = -Omega`` (eq. (35), L = 0) as its rate: the gauge node then fuses
-(``imu_mode`` fuse, its default).
+(``imu_mode`` fuse, its default; the probe gets its gyro sample too, or the node would hold it
+for ``imu_wait`` samples).  With ``--imu`` (or ``--baseline on``) a bare rclpy relay (below,
+``--during-plan``) runs beside the launcher in the same run and its latency is printed beside
+the gauge's (whole run and first ``--first``), with the target of issue 22 item 6: every
+sample answered and p99 < max(2 ms, 1.5 x the relay's p99); ``--baseline off`` leaves it out.
 ``--during-plan`` (issue 23 item 1) calls ``plan_attitude`` (15 deg roll, 4 s) at sample 500,
 velocity objective, then the effort objective, while the joint states go on, once with the
 planner in its own process (the launcher's default) and once with ``--compose planner`` (in the
@@ -46,6 +50,8 @@ latency outliers that overlap one;
   .venv/bin/python bench/live.py --runs 3 --busy both        # the issue's table (6 x 60 s)
   .venv/bin/python bench/live.py --callbacks                 # the callbacks' CPU per sample
   .venv/bin/python bench/live.py --cold --duration 2 --runs 3 [--imu]  # the first samples
+  .venv/bin/python bench/live.py --imu --runs 3 --duration 20           # fusion beside the relay
+  .venv/bin/python bench/live.py --imu --robot solo12 --rate 500 --runs 3
   .venv/bin/python bench/live.py --during-plan               # latency while the planner plans
 """
 
@@ -613,12 +619,15 @@ def _run(args, busy: bool, tmp: str) -> dict:
     imu_pub = node.create_publisher(Imu, 'imu', sensor_qos()) if args.imu else None
     ready: set[str] = set()  # --cold: the nodes whose /diagnostics report a built model
 
+    last_diag: dict[str, dict] = {}  # the latest /diagnostics status of each node
+
     def on_diag(m):
         for name, d in parse_diagnostics(m).items():
             if 'model' in d:
                 ready.add(name.split(':', 1)[0])
+            last_diag[name] = d
 
-    if args.cold:
+    if args.cold or args.imu:
         node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
     echoed = {}  # --floor: stamp ns -> receipt ns of our own joint_states
 
@@ -817,6 +826,17 @@ def _run(args, busy: bool, tmp: str) -> dict:
                     f'{len(sent) - len(floor)} missing'
                 )
                 res['floor_p99'] = percentile(floor, 99)
+        if args.imu:  # what the gauge node's imu stage did (its latest /diagnostics report)
+            g = next(
+                (d for k, d in last_diag.items() if k.startswith('gauge') and 'imu_mode' in d), {}
+            )
+            keys = ('imu_updates', 'imu_reordered', 'imu_skipped', 'imu_late', 'imu_rejected')
+            bad = {k: v for k, v in g.items() if k.startswith(('bad', 'imu_too_late'))}
+            print(
+                '  gauge imu stage (last /diagnostics): '
+                + ', '.join(f'{k.removeprefix("imu_")} {g.get(k, "?")}' for k in keys)
+                + (f'; {bad}' if bad else '')
+            )
         load = os.getloadavg()[0]
         print(
             f'  CPU: launcher {cpu_launch:.1f} % of one core, '

@@ -47,8 +47,16 @@ gyro with a bias no gyro has, which hides its drift), after it has passed over
 I^S), its estimate is reported, bit for bit that of the one-hypothesis filter; from the first
 shape motion until then, and once it fails, the other hypothesis' is (before any shape motion
 the two predict alike and the URDF's is reported).
-:attr:`GyroFusion.model_error` says which is reported.  The second hypothesis costs 2.3x per
-sample (0.52 against 0.23 ms per joint and gyro sample here); ``shape_rate_noise=0`` drops it.
+:attr:`GyroFusion.model_error` says which is reported.  The second hypothesis costs 2x per
+sample (0.043 against 0.021 ms of CPU per joint and gyro sample, G1 at 1 kHz on the shared
+2-core machine); ``shape_rate_noise=0`` drops it.
+
+Cost (issue 22 item 6): each hypothesis' per-sample steps (predicted rate, propagation,
+innovation, Joseph update) run compiled (:mod:`gauge_ros.estimation._fusion_kernel`, numba,
+the same formulas as loops over the 3x3 and 12x12 arrays): 0.04 ms per joint and gyro sample
+where numpy's small-array overhead made it 0.44-0.58 ms.  The kernels sum in another order
+than numpy did (last digits); the live node and ``replay --midpoints causal`` run the same
+kernels, bit for bit.
 
 What the fallback can promise: the gyro's rate with the bias it learnt at rest, i.e. gyro
 integration corrected by the bias of the rests; with L given as known (a robot at rest has
