@@ -93,6 +93,16 @@ WAITING = 'waiting for the first imu sample (it sets the angular momentum)'
 _Saved = tuple[Any, ...]  # (GyroFusion.snapshot(), last_gauge, joint_dt, gap skips)
 
 
+#: N m s: the std of an L set at run time (``gauge/set_angular_momentum``), the filter's
+#: prior on it.  A set L is a statement, not a guess: at rest the gyro cannot tell a slow spin
+#: from its bias (paper eq. (31): a constant offset either way), so a loose prior let a biased
+#: gyro turn into L.  At 1e-3 (before) the hextilt's estimate followed its 0.003 rad/s bias
+#: at rest, 2.7 deg in 8 s while the robot stood still (a servo-aware plan takes that long);
+#: at 1e-6 N m s the rate it allows is below 1e-4 rad/s on the bundled robots (locked inertia
+#: above 0.01 kg m^2) and the offset is learnt as bias.
+SET_MOMENTUM_STD = 1e-6
+
+
 class _JointStep:
     """One joint sample in the filter: stamp, Omega, I^S, the imu samples of its interval
     (previous joint stamp, this stamp] in stamp order, and the state before it."""
@@ -404,7 +414,7 @@ class ImuStage:
         if previous is not None:
             kw.update(R0=previous.R, bias=previous.bias)
         if angular_momentum is not None:
-            kw.update(angular_momentum=angular_momentum, momentum_std=1e-3)
+            kw.update(angular_momentum=angular_momentum, momentum_std=SET_MOMENTUM_STD)
         fu = GyroFusion(
             self.gyro_noise_density,
             self.gyro_bias_random_walk,
