@@ -21,6 +21,7 @@ from rclpy.parameter import Parameter
 
 from gauge_ros.gauge import so3
 from gauge_ros.model import FreeFloatingModel
+from gauge_ros.nodes import planner as planner_mod
 from gauge_ros.nodes import reorient as reorient_mod
 from gauge_ros.nodes.convert import wxyz_to_quat_msg
 from gauge_ros.nodes.lifecycle import BackgroundSpin
@@ -36,9 +37,10 @@ TARGET = math.radians(10.0)
 DEG = math.radians(1.0)
 
 
-def _run(ctx, residuals, truth=None, params=(), hold=False, **robot):
+def _run(ctx, residuals, truth=None, params=(), hold=False, late_robot=0.0, **robot):
     """One 10 deg roll goal (1.5 s) against the scripted robot; (result, robot).  ``hold``:
-    also wait (5 s) for the planner's hold of the joints, which follows the result."""
+    also wait (5 s) for the planner's hold of the joints, which follows the result.
+    ``late_robot``: the robot starts (its first joint_states) that many s after the goal."""
     names = FreeFloatingModel.from_robot('falling_cat').joint_names
     # a namespace of its own: the suite's other nodes share the domain (an imu, a sim)
     ns = f'guards_{next(_RUNS)}'
@@ -60,13 +62,14 @@ def _run(ctx, residuals, truth=None, params=(), hold=False, **robot):
     executors = [SingleThreadedExecutor(context=ctx) for _ in range(2)]
     executors[0].add_node(bot)
     executors[1].add_node(planner)
-    spins = [BackgroundSpin(ex) for ex in executors]
+    spins = [BackgroundSpin(ex) for ex in executors[1 if late_robot else 0 :]]
     probe = Observer(ctx, name='guards_client', diagnostics=False)
     try:
         ac = ActionClient(probe.node, Reorient, f'/{ns}/reorient')
         assert ac.wait_for_server(timeout_sec=20)
         assert probe.wait(lambda: planner.model is not None, timeout=20)
-        assert probe.wait(lambda: planner._latest_js() is not None, timeout=20)
+        if not late_robot:
+            assert probe.wait(lambda: planner._latest_js() is not None, timeout=20)
         goal = Reorient.Goal(duration=1.5, return_to_start=True)
         goal.target_rotation = wxyz_to_quat_msg(
             so3.quat_from_matrix(so3.rotation_about([1, 0, 0], TARGET))
@@ -75,6 +78,9 @@ def _run(ctx, residuals, truth=None, params=(), hold=False, **robot):
         assert probe.wait(fut.done, timeout=20)
         gh = fut.result()
         assert gh.accepted
+        if late_robot:
+            probe.wait(lambda: False, timeout=late_robot)
+            spins.append(BackgroundSpin(executors[0]))
         rf = gh.get_result_async()
         assert probe.wait(rf.done, timeout=90)
         res = rf.result()
@@ -103,6 +109,26 @@ def test_default_closes_the_loop_until_within_tolerance(ros_context):
     assert r.corrections == 2 and len(bot.motions) == 3
     assert math.degrees(r.final_error) == pytest.approx(0.1, abs=0.02)
     assert not _aborted(res) and bot.holds == 0
+
+
+def test_a_goal_before_the_first_joint_states_waits_for_them(ros_context):
+    """A robot launched beside its planner: the goal came 1 s before any joint_states (seen
+    in the two-robot test under load).  The goal waits for them and runs."""
+    res, bot = _run(ros_context, [1.0 * DEG, 0.1 * DEG], late_robot=1.0)
+    r = res.result
+    assert r.success and r.error_code == R.SUCCESSFUL, r.message
+    assert len(bot.motions) == 2
+
+
+def test_a_goal_without_any_joint_states_is_refused_in_one_line(ros_context, monkeypatch):
+    monkeypatch.setattr(planner_mod, 'FIRST_JOINT_STATE_WAIT', 0.5)
+    res, bot = _run(ros_context, [1.0 * DEG], late_robot=2.0)
+    r = res.result
+    assert not r.success and r.error_code == R.INVALID_GOAL
+    assert r.message.endswith(
+        'no start shape: the request has none and no joint_states arrived yet'
+    )
+    assert len(bot.motions) == 0
 
 
 def test_a_refused_fit_leaves_the_model_nominal_and_says_so(ros_context):

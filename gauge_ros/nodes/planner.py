@@ -102,6 +102,7 @@ from control_msgs.action import FollowJointTrajectory
 from geometry_msgs.msg import Quaternion, QuaternionStamped
 from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
 from rclpy.action.server import ServerGoalHandle
+from rclpy.clock import Clock, ClockType
 from rclpy.qos import qos_profile_action_status_default
 from rclpy.serialization import deserialize_message
 from rclpy.service import Service
@@ -368,6 +369,10 @@ LEARN_PARAMS = (
 #: samples is longer (ns; a busy subscriber drops samples, and the midpoint rule over a gap
 #: misses what the base did in it)
 GYRO_MAX_GAP_NS = 50_000_000
+
+
+#: s (wall) a reorient goal without a start shape waits for the first joint_states
+FIRST_JOINT_STATE_WAIT = 5.0
 
 
 class PlannerNode(ManagedNode):
@@ -862,6 +867,15 @@ class PlannerNode(ManagedNode):
                 return missing[0] if missing else None
             await self._sleep(0.1)
 
+    async def _first_joint_state(self) -> None:
+        """A goal without a start shape that came before any joint_states (a robot just
+        launched beside its planner): wait up to :data:`FIRST_JOINT_STATE_WAIT` s of wall time
+        for one, the executor serving the subscription meanwhile; then plan() refuses as
+        before."""
+        deadline = time.monotonic() + FIRST_JOINT_STATE_WAIT
+        while self._latest_js() is None and time.monotonic() < deadline:
+            await self._sleep(0.05, steady=True)  # sim time may not run yet
+
     async def _clock_after_solve(self) -> None:
         """Let the node clock catch up after a solve.  With ``use_sim_time`` the clock is the
         latest ``/clock`` the executor has taken, and a solve holds the executor: after a plan
@@ -870,15 +884,17 @@ class PlannerNode(ManagedNode):
         on the node clock fires once ``/clock`` has advanced again (at once on a wall clock)."""
         await self._sleep(1e-3)
 
-    async def _sleep(self, period: float) -> None:
-        """Wait ``period`` s of the node clock, the executor serving the other callbacks."""
+    async def _sleep(self, period: float, steady: bool = False) -> None:
+        """Wait ``period`` s of the node clock (``steady``: of wall time), the executor
+        serving the other callbacks."""
         fut: Future[bool] = Future()
 
         def fire() -> None:  # no parameter: an rclpy executor passes its TimerInfo to one
             if not fut.done():
                 fut.set_result(True)
 
-        timer = self.create_timer(period, fire)
+        clock = Clock(clock_type=ClockType.STEADY_TIME) if steady else None
+        timer = self.create_timer(period, fire, clock=clock)
         try:
             await fut
         finally:
@@ -1032,6 +1048,8 @@ class PlannerNode(ManagedNode):
         g = goal_handle.request
         result = Reorient.Result()
         try:
+            if len(g.start.name) == 0:
+                await self._first_joint_state()
             try:
                 plan = self.plan(
                     g.target_rotation, g.duration, g.joints, g.start, g.return_to_start
