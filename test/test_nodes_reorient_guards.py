@@ -14,6 +14,7 @@ import math
 
 import pytest
 from action_msgs.msg import GoalStatus
+from helpers.planner_client import warm_up_planner
 from helpers.scripted_robot import ScriptedRobot
 from rclpy.action import ActionClient
 from rclpy.executors import SingleThreadedExecutor
@@ -68,6 +69,7 @@ def _run(ctx, residuals, truth=None, params=(), hold=False, late_robot=0.0, **ro
         ac = ActionClient(probe.node, Reorient, f'/{ns}/reorient')
         assert ac.wait_for_server(timeout_sec=20)
         assert probe.wait(lambda: planner.model is not None, timeout=20)
+        warm_up_planner(probe, action_client=ac)  # DDS drops a new server's first answers
         if not late_robot:
             assert probe.wait(lambda: planner._latest_js() is not None, timeout=20)
         goal = Reorient.Goal(duration=1.5, return_to_start=True)
