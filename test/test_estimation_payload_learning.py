@@ -10,6 +10,7 @@ actual error).  A run of the nominal robot (no payload) and a run whose joints d
 refused with the reason, and the model stays nominal."""
 
 import dataclasses
+import math
 import time
 
 import numpy as np
@@ -24,10 +25,12 @@ from helpers.calibration_cases import (
 )
 
 from gauge_ros.errors import ModelError
+from gauge_ros.estimation import payload_learning
 from gauge_ros.estimation.payload_learning import (
     calibration_run,
     candidate_links,
     learn_payload,
+    robot_reach,
 )
 from gauge_ros.model import FreeFloatingModel
 from gauge_ros.sim import FreeFloatingSim
@@ -117,3 +120,32 @@ def test_no_payload_and_no_motion_leave_the_model_nominal(solo12):
     run = calibration_run(still.t, still.q, still.qdot, still.t, gyro_samples(case, still))
     out = learn_payload(solo12, [run])
     assert out.fit is None and 'do not move' in out.summary, out.summary
+
+
+def test_the_robot_reach_of_the_falling_cat_is_its_far_cylinder_end():
+    # the URDF's numbers: two 1.6 kg cylinders (radius 0.06 m, length 0.22 m), the rear's CoM
+    # 0.22 m behind the front's origin; sqrt(3) r of a body with r^2 = tr(I_c) / 2m reaches
+    # past the rod's end (0.11 m) by the radius' share
+    cat = FreeFloatingModel.from_robot('falling_cat')
+    r = math.sqrt((0.00288 + 2 * 0.007893333333333334) / (2 * 1.6))
+    assert robot_reach(cat, 'front') == pytest.approx(0.22 + math.sqrt(3) * r, rel=1e-12)
+    assert robot_reach(cat, 'front') > 0.33  # the rear cylinder's end
+    assert robot_reach(cat, 'rear') == pytest.approx(0.11 + math.sqrt(3) * r, rel=1e-12)
+
+
+def test_a_fit_whose_com_lies_off_the_robot_is_refused(solo12, monkeypatch):
+    """A scripted base motion once fitted 2.68 kg on the falling cat's front, 0.44 m off it
+    (beyond the rear's end): the fit explains the momentum, the place is no payload's."""
+    case = CASES[0]
+    rec = simulate_case(case)
+    run = calibration_run(rec.t, rec.q, rec.qdot, rec.t, gyro_samples(case, rec))
+    real = payload_learning.identify_payload
+
+    def far(model, runs, link, **kw):
+        fit = real(model, runs, link, **kw)
+        return dataclasses.replace(fit, com=np.array([0.0, 0.0, 1.05 * robot_reach(model, link)]))
+
+    monkeypatch.setattr(payload_learning, 'identify_payload', far)
+    out = learn_payload(solo12, [run])
+    assert out.fit is None, out.summary
+    assert 'off the robot' in out.summary and 'beyond the robot' in out.summary, out.summary

@@ -11,9 +11,10 @@ keeps the accepted fit whose momentum residual is smallest (within :data:`TIE` o
 earlier candidate: the root before the leaves).  A fit is accepted when calibration accepts it
 (excited, positive mass with a 1-sigma within :data:`MAX_MASS_REL_STD`, CoM determined), its
 mass is at least :data:`MIN_SIGNIFICANCE` times its 1-sigma (a payload, not noise) and below
-:data:`MAX_MASS_FRACTION` of the robot's mass, and it lowers the momentum residual to
-:data:`MIN_RESIDUAL_GAIN` of the nominal's or less; otherwise the outcome has no fit and says
-why (the caller keeps its model).
+:data:`MAX_MASS_FRACTION` of the robot's mass, its CoM lies within the robot's own extent
+seen from that link (:func:`robot_reach`: a payload off in space beside the robot is no
+payload it carries), and it lowers the momentum residual to :data:`MIN_RESIDUAL_GAIN` of the
+nominal's or less; otherwise the outcome has no fit and says why (the caller keeps its model).
 
 The samples are resampled on a uniform grid of at most ``rate_hz`` (default
 :data:`LEARN_RATE_HZ`, 50 Hz): the joints interpolated, the gyro averaged over each grid
@@ -54,6 +55,7 @@ __all__ = [
     'candidate_links',
     'describe',
     'learn_payload',
+    'robot_reach',
 ]
 
 #: Hz: the grid the motion's samples are resampled on before a fit
@@ -200,7 +202,30 @@ class LearnOutcome:
     summary: str = ''
 
 
-def _refusal(fit: PayloadFit, robot_mass: float) -> str | None:
+def robot_reach(model: FreeFloatingModel, link: str) -> float:
+    """m: how far the robot extends from ``link``'s origin at the neutral shape: the largest
+    distance to a joint origin or to a body's CoM plus sqrt(3) times its radius of gyration
+    r = sqrt(tr I_c / 2m) (the RMS distance of its mass from its CoM; a uniform rod's ends lie
+    sqrt(3) r from its middle).  A payload on ``link`` whose
+    CoM lies farther than this is off the robot (:func:`learn_payload` refuses it)."""
+    import pinocchio as pin  # noqa: PLC0415 - the model layer's dependency, imported lazily
+
+    pm = model.pin_model
+    data = pm.createData()
+    pin.framesForwardKinematics(pm, data, pin.neutral(pm))
+    origin = data.oMf[pm.getFrameId(link, pin.FrameType.BODY)].translation
+    reach = 0.0
+    for i in range(1, pm.njoints):
+        M, inertia = data.oMi[i], pm.inertias[i]
+        reach = max(reach, float(np.linalg.norm(M.translation - origin)))
+        if inertia.mass > 0:
+            r = math.sqrt(max(float(np.trace(inertia.inertia)), 0.0) / (2.0 * inertia.mass))
+            com = M.act(inertia.lever)
+            reach = max(reach, float(np.linalg.norm(com - origin)) + math.sqrt(3.0) * r)
+    return reach
+
+
+def _refusal(fit: PayloadFit, robot_mass: float, reach: float) -> str | None:
     if fit.mass < MIN_SIGNIFICANCE * fit.mass_std:
         return (
             f'mass {fit.mass:.3g} +- {fit.mass_std:.2g} kg is below {MIN_SIGNIFICANCE:g} sigma '
@@ -208,6 +233,12 @@ def _refusal(fit: PayloadFit, robot_mass: float) -> str | None:
         )
     if fit.mass > MAX_MASS_FRACTION * robot_mass:
         return f'mass {fit.mass:.3g} kg exceeds the robot\'s {robot_mass:.3g} kg (non-physical)'
+    off = float(np.linalg.norm(fit.com))
+    if not off <= reach:
+        return (
+            f'CoM {off:.3g} m from {fit.link}, beyond the robot\'s own {reach:.3g} m '
+            '(non-physical: off the robot)'
+        )
     if not fit.residual_after <= MIN_RESIDUAL_GAIN * fit.residual_before:
         return (
             f'momentum residual {fit.residual_before:.3g} -> {fit.residual_after:.3g} N m s '
@@ -256,7 +287,7 @@ def learn_payload(
         except (np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
             tried[link] = f'the fit failed: {one_line(exc)}'
             continue
-        why = _refusal(fit, float(model.total_mass))
+        why = _refusal(fit, float(model.total_mass), robot_reach(model, link))
         tried[link] = fit if why is None else why
         if why is None:
             accepted.append(fit)
