@@ -6,8 +6,11 @@ leaves a larger residual, when the joints do not settle, or when the estimate's 
 the gyro's; it aborts with GOAL_TOLERANCE_VIOLATED when the budget runs out and with
 NO_MEASUREMENT (open loop) without any gauge/attitude.  The oracle is the script: the residual
 after each motion is known exactly.  The learning (``learn``, the default) finds no payload in a
-scripted base motion, which physics does not explain: the corrections stay on the nominal model
-and the result says why; without an ``imu`` nothing is learnt and the result says so."""
+scripted base motion that turns in proportion to the joint path, which physics does not
+explain: the corrections stay on the nominal model and the result says why; without an ``imu``
+nothing is learnt and the result says so.  The guards against a growing residual run with
+``learn`` false: a motion away from the target is no physics either, and its fit is refused or
+accepted by chance."""
 
 import itertools
 import math
@@ -36,6 +39,7 @@ R = Reorient.Result
 _RUNS = itertools.count()
 TARGET = math.radians(10.0)
 DEG = math.radians(1.0)
+NOMINAL = [('learn', False)]  # the corrections on the nominal model, whatever a fit says
 
 
 def _run(ctx, residuals, truth=None, params=(), hold=False, late_robot=0.0, **robot):
@@ -172,7 +176,10 @@ def test_open_loop_outside_tolerance_is_not_success(ros_context):
 
 
 def test_a_growing_residual_stops_and_holds(ros_context):
-    res, bot = _run(ros_context, [2.0 * DEG, 3.0 * DEG, 0.0], hold=True)
+    # the guard on the nominal model (a payload learnt from the motion earns one correction:
+    # test_nodes_reorient_learning.py); a scripted base motion is no physics, and a fit of it
+    # is refused or accepted by chance
+    res, bot = _run(ros_context, [2.0 * DEG, 3.0 * DEG, 0.0], params=NOMINAL, hold=True)
     r = res.result
     assert _aborted(res) and not r.success
     assert r.error_code == R.RESIDUAL_GREW and 'grew from 2 to 3 deg' in r.message, r.message
@@ -182,7 +189,8 @@ def test_a_growing_residual_stops_and_holds(ros_context):
 
 def test_a_first_motion_away_from_the_target_stops(ros_context):
     # the estimate ends farther from the target than the start was: nothing is corrected
-    res, bot = _run(ros_context, [12.0 * DEG, 0.0])
+    # (on the nominal model, as above: once a scripted motion fitted 2.68 kg off the robot)
+    res, bot = _run(ros_context, [12.0 * DEG, 0.0], params=NOMINAL)
     assert _aborted(res) and res.result.error_code == R.RESIDUAL_GREW
     assert res.result.corrections == 0 and len(bot.motions) == 1
 
