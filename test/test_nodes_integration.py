@@ -79,8 +79,10 @@ def test_attitude_matches_ground_truth_over_a_joint_loop(ros_context, robot, mod
         assert net > 1.0, 'the joint loop did not turn the base: the test would prove nothing'
         assert matched > 0.5 * expected, f'only {matched} matched samples of {expected:.0f}'
         assert err <= TOL_DEG, f'{err:.4f} deg > {TOL_DEG} deg'
+        # /diagnostics comes at 1 Hz, a loaded machine's first report late (seen in CI)
+        probe.wait(lambda: int(probe.diag('gauge').get('messages', 0)) > 0, timeout=15)
         diag = probe.diag('gauge')
-        assert diag and int(diag['messages']) > 0
+        assert diag and int(diag['messages']) > 0, diag
     finally:
         probe.close()
         rc = launch.stop()
