@@ -24,8 +24,10 @@ import pytest
 from helpers.planner_client import set_planner_params, truth_after_rest
 from helpers.ros import angle_deg, launch_sim
 from rclpy.action import ActionClient
+from sensor_msgs.msg import JointState
 
 from gauge_ros.gauge import so3
+from gauge_ros.io.qos import sensor_qos
 from gauge_ros.model import FreeFloatingModel
 from gauge_ros.nodes.convert import wxyz_to_quat_msg
 from gauge_ros.nodes.observer import Observer
@@ -55,16 +57,34 @@ def _residuals(feedback, final_deg):
     return [*out, round(final_deg, 3)]
 
 
-def _estimate_off_truth(probe, t0_ns):
-    """deg between the gauge estimate's rotation since ``t0_ns`` and the truth's, at their
-    latest common stamp (the closed loop measures with the estimate: its own error)."""
-    common = sorted(s for s in probe.attitude.keys() & probe.truth.keys() if s >= t0_ns)
-    a, b = common[0], common[-1]
+def _estimate_off_truth(probe, t0_ns, t1_ns):
+    """deg between the gauge estimate's rotation and the truth's from ``t0_ns`` to ``t1_ns``
+    (the latest stamps both hold at or before each): the estimate's own error over the goal,
+    from where the closed loop took its reference (the first motion's start)."""
+    probe.wait(lambda: probe.latest_stamp('attitude') >= t1_ns, timeout=30)
+    common = sorted(probe.attitude.keys() & probe.truth.keys())
+    a = max((s for s in common if s <= t0_ns), default=common[0])
+    b = max(s for s in common if s <= t1_ns)
     est, tru = (
         so3.matrix_from_quat(d[a]).T @ so3.matrix_from_quat(d[b])
         for d in (probe.attitude, probe.truth)
     )
     return angle_deg(est, tru)
+
+
+class _FirstMove:
+    """The stamp (ns) of the first joint_states sample after ``after_ns`` with a joint faster
+    than the planner's ``rest_velocity`` (1e-3 rad/s): the start of the goal's first motion."""
+
+    def __init__(self, probe):
+        self.after_ns, self.ns = None, None
+        probe.node.create_subscription(JointState, 'joint_states', self._on, sensor_qos())
+
+    def _on(self, m):
+        ns = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+        fast = any(abs(v) > 1e-3 for v in m.velocity)
+        if self.ns is None and self.after_ns is not None and ns > self.after_ns and fast:
+            self.ns = ns
 
 
 def _same_body(robot, a, b):
@@ -98,6 +118,7 @@ def run_reorient(ros_context, robot, learn=True, max_corrections=MAX_CORRECTIONS
         ]
     )
     probe = Observer(ros_context, name='learning_client')
+    first_move = _FirstMove(probe)
     try:
         ac = ActionClient(probe.node, Reorient, 'reorient')
         assert ac.wait_for_server(timeout_sec=60.0), launch.output()
@@ -119,6 +140,7 @@ def run_reorient(ros_context, robot, learn=True, max_corrections=MAX_CORRECTIONS
         feedback = []
         t0 = probe.latest_stamp('truth')
         R0 = so3.matrix_from_quat(probe.truth[t0])
+        first_move.after_ns = t0
         fut = ac.send_goal_async(goal, feedback_callback=lambda m: feedback.append(m.feedback))
         assert probe.wait(fut.done, timeout=60), launch.output()
         assert fut.result().accepted
@@ -127,6 +149,7 @@ def run_reorient(ros_context, robot, learn=True, max_corrections=MAX_CORRECTIONS
         assert probe.wait(rf.done, timeout=wait_s), launch.output()
         res = rf.result().result
         err = angle_deg(R0.T @ so3.matrix_from_quat(truth_after_rest(probe)), R_goal)
+        t1 = probe.latest_stamp('truth')  # the stamp of that truth
         probe.wait(lambda: 'learning' in probe.diag('planner'), timeout=10)
         residuals = _residuals(feedback, math.degrees(res.final_error))
         print(
@@ -134,8 +157,13 @@ def run_reorient(ros_context, robot, learn=True, max_corrections=MAX_CORRECTIONS
             f'{res.corrections} correction(s), measured residuals {residuals} deg, truth '
             f'{err:.3f} deg; {res.message}'
         )
-        est_off = _estimate_off_truth(probe, t0)
-        print(f'the gauge estimate at the end is {est_off:.3f} deg off the sim truth')
+        # the robot rests from t0 to the first motion, while the estimate may drift: the
+        # loop's reference is its estimate at the motion's start
+        est_off = _estimate_off_truth(probe, first_move.ns or t0, t1)
+        print(
+            f'the gauge estimate from the first motion to the end is {est_off:.3f} deg off '
+            'the sim truth'
+        )
         res.message += '\n' + launch.output(40)  # the launcher's log, for a failure message
         return res, err, est_off, residuals, feedback, probe.diag('planner')
     finally:
