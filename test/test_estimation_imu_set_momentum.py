@@ -49,8 +49,8 @@ def _rest(seconds, set_L):
 
 
 def test_a_set_momentum_holds_a_robot_at_rest_and_the_offset_is_bias():
-    stage, worst = _rest(8.0, set_L=True)
-    assert worst < 0.25, f'{worst:.3f} deg of drift at rest'  # 0.146 measured
+    stage, worst = _rest(12.0, set_L=True)
+    assert worst < 0.01, f'{worst:.4f} deg of drift at rest'  # 0.0006 measured
     np.testing.assert_allclose(stage.fusion.bias, BIAS, atol=1e-3)
     assert np.linalg.norm(stage.fusion.angular_momentum) < 1e-4
 
@@ -61,3 +61,12 @@ def test_a_loose_prior_on_the_set_momentum_let_the_bias_turn_the_estimate(monkey
     _, worst = _rest(8.0, set_L=True)
     print(f'loose prior: {worst:.3f} deg')
     assert worst > 0.5, f'{worst:.3f} deg'
+
+
+def test_the_default_random_walk_on_a_set_momentum_let_the_bias_turn_the_estimate(monkeypatch):
+    """The check can fail: with the filter's default random walk on L (1e-5 N m s/sqrt(s))
+    the prior alone does not hold the set L, and the same rest drifts (0.23 deg in 12 s)."""
+    monkeypatch.setattr(imu_stream, 'SET_MOMENTUM_RANDOM_WALK', 1e-5)
+    _, worst = _rest(12.0, set_L=True)
+    print(f'default random walk: {worst:.3f} deg')
+    assert worst > 0.1, f'{worst:.3f} deg'

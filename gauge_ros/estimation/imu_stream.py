@@ -102,6 +102,14 @@ _Saved = tuple[Any, ...]  # (GyroFusion.snapshot(), last_gauge, joint_dt, gap sk
 #: above 0.01 kg m^2) and the offset is learnt as bias.
 SET_MOMENTUM_STD = 1e-6
 
+#: N m s/sqrt(s): the random walk of an L set at run time (the filter's default, 1e-5, is for
+#: an L found from the gyro).  The prior alone does not hold it: the random walk reopens L at
+#: (1e-5)^2 per second, and at rest the gyro's bias flows into it again: 0.23 deg of drift in
+#: 12 s at rest (test_estimation_imu_set_momentum), which the fused report then undid in one
+#: step when the first motion switched it to the model-error hypothesis (that one does not
+#: take the bias into L).  At 1e-7 the rest drifts 0.0006 deg in 12 s.
+SET_MOMENTUM_RANDOM_WALK = 1e-7
+
 
 class _JointStep:
     """One joint sample in the filter: stamp, Omega, I^S, the imu samples of its interval
@@ -414,7 +422,11 @@ class ImuStage:
         if previous is not None:
             kw.update(R0=previous.R, bias=previous.bias)
         if angular_momentum is not None:
-            kw.update(angular_momentum=angular_momentum, momentum_std=SET_MOMENTUM_STD)
+            kw.update(
+                angular_momentum=angular_momentum,
+                momentum_std=SET_MOMENTUM_STD,
+                momentum_random_walk=SET_MOMENTUM_RANDOM_WALK,
+            )
         fu = GyroFusion(
             self.gyro_noise_density,
             self.gyro_bias_random_walk,
