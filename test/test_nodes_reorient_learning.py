@@ -43,9 +43,6 @@ CASES = {
     'solo12': ('FL_FOOT', 0.25, (0.02, 0.01, -0.01), 30.0, 3.0, 2.0),
     'hextilt': ('hextilt__base_link', 0.4, (0.12, 0.06, 0.04), 10.0, 6.0, 4.0),
 }
-#: robot: deg by the truth at most, where the estimate's jump at the first motion (below) is
-#: larger than the tolerance
-KNOWN_JUMP = {'hextilt': 1.0}
 GYRO_NOISE, GYRO_BIAS = 0.002, (0.003, -0.003, 0.003)
 
 
@@ -186,15 +183,7 @@ def test_the_closed_loop_learns_the_payload_and_reaches_the_target(ros_context, 
     # by the sim's truth: within the tolerance, but for the estimate's own error (the gauge
     # node keeps the nominal URDF; with the noisy biased gyro its fused estimate of the
     # hextilt's slow turn is ~0.16 deg off the truth), and never far
-    if robot in KNOWN_JUMP:
-        # known defect (issue 22): the fused estimate steps by 0.26-0.45 deg in one sample
-        # ~28 ms before the joints' first motion, after the loop took its reference (the
-        # suspect: the filter's reported hypothesis switching as its trial opens); by the
-        # truth the hextilt then ends 0.11-0.73 deg off (19 runs), not within the
-        # tolerance. It must not run away
-        assert err <= KNOWN_JUMP[robot], f'{err:.3f} deg by the sim truth'
-    else:
-        assert err <= TOLERANCE_DEG + est_off and err <= 0.5, f'{err:.3f} deg by the sim truth'
+    assert err <= TOLERANCE_DEG + est_off and err <= 0.5, f'{err:.3f} deg by the sim truth'
     # the payload: on the right rigid body, mass within 20 %, in result, feedback, diagnostics
     assert res.learnt_link and _same_body(robot, res.learnt_link, link), res.learning
     assert abs(res.learnt_mass - mass) <= MASS_TOL * mass, res.learning
