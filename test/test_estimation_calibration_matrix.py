@@ -68,9 +68,16 @@ def _check_fit(case, xml):
 
 
 IDEAL = [calibration_case(s, noisy_gyro=False) for s in (0, 1, 4, 5, 9, 11)]
+# found on seeds the matrix was not built on (bench/scenarios.py --seeds 40): a weakly excited
+# mid link (907 samples at 250 Hz), the inertia not determined: 1.11 +- 0.10 kg for 1.38 kg
+KNOWN_IDEAL = calibration_case(23, noisy_gyro=False)
+IDEAL_PARAMS = [pytest.param(c, id=c.label) for c in IDEAL] + [
+    pytest.param(KNOWN_IDEAL, id=KNOWN_IDEAL.label, marks=pytest.mark.xfail(
+        strict=True, reason='known: accepted 19.7 % light (1 sigma 9 % passes the 10 % rule)'))
+]  # fmt: skip
 
 
-@pytest.mark.parametrize('case', IDEAL, ids=[c.label for c in IDEAL])
+@pytest.mark.parametrize('case', IDEAL_PARAMS)
 def test_one_bag_identifies_the_payload(case, tmp_path, capsys):
     """An ideal gyro: every case is identified, whatever the link, L or format."""
     rc, text, xml = _calibrate(case, tmp_path, capsys)
