@@ -68,7 +68,7 @@ def _run(ctx, residuals, truth=None, params=(), hold=False, late_robot=0.0, **ro
     executors[0].add_node(bot)
     executors[1].add_node(planner)
     spins = [BackgroundSpin(ex) for ex in executors[1 if late_robot else 0 :]]
-    probe = Observer(ctx, name='guards_client', diagnostics=False)
+    probe = Observer(ctx, name=f'{ns}_client', diagnostics=False)
     try:
         ac = ActionClient(probe.node, Reorient, f'/{ns}/reorient')
         assert ac.wait_for_server(timeout_sec=20)

@@ -45,17 +45,31 @@ def warm_up_planner(probe, plan_client=None, action_client=None, timeout=60.0):
     from gauge_ros_interfaces.srv import PlanAttitude  # noqa: PLC0415 - as above
 
     zero = Quaternion(x=0.0, y=0.0, z=0.0, w=0.0)
+    # every request sent stays awaited: on a loaded machine an answer may come after the next
+    # request went out, and any answer shows the server's answers now reach this client
     if plan_client is not None:
         req = PlanAttitude.Request(duration=1.0, target_rotation=zero)
-        assert probe.wait(lambda: probe.wait(plan_client.call_async(req).done, 3.0), timeout)
+        calls = []
+
+        def replied():
+            calls.append(plan_client.call_async(req))
+            return probe.wait(lambda: any(f.done() for f in calls), 3.0)
+
+        assert probe.wait(replied, timeout), f'plan_attitude: none of {len(calls)} answered'
     if action_client is not None:
         goal = Reorient.Goal(duration=1.0, target_rotation=zero)
+        sent, results = [], []
 
         def answered():
-            fut = action_client.send_goal_async(goal)
-            if not probe.wait(fut.done, 3.0):
+            sent.append(action_client.send_goal_async(goal))
+            if not probe.wait(lambda: any(f.done() for f in sent), 3.0):
                 return False
-            gh = fut.result()
-            return (not gh.accepted) or probe.wait(gh.get_result_async().done, 10.0)
+            for f in [f for f in sent if f.done()]:
+                sent.remove(f)
+                gh = f.result()
+                if not gh.accepted:
+                    return True
+                results.append(gh.get_result_async())
+            return probe.wait(lambda: any(f.done() for f in results), 10.0)
 
-        assert probe.wait(answered, timeout)
+        assert probe.wait(answered, timeout), f'reorient: no answer ({len(sent)} goals pending)'
