@@ -212,11 +212,17 @@ def test_zero_loss_at_1khz_sigint_latched_and_late_topics(tmp_path):
 
 def test_sigterm_closes_and_splits(tmp_path):
     bag = tmp_path / 'split'
-    rec = _record(bag, '--topics', 'joint_states', 'gauge_state', '--max-bag-duration', '0.5')
-    _wait_ready(rec)
-    pub = _publish(duration=2.0, rate=200.0, wait_for=('joint_states', 'gauge_state'))
-    counts, _ = _finish_publisher(pub)
-    _stop(rec, signal.SIGTERM)
+    # a domain of its own, as the SIGKILL test: another subscriber of joint_states in the
+    # suite's domain would count as matched, and the publisher could start before the
+    # recorder matched (the suspect when a clean clone's run recorded 799 of 800)
+    with domain_id() as did:
+        env = dict(os.environ, ROS_DOMAIN_ID=str(did))
+        args = ('--topics', 'joint_states', 'gauge_state', '--max-bag-duration', '0.5')
+        rec = _record(bag, *args, env=env)
+        _wait_ready(rec)
+        pub = _publish(duration=2.0, rate=200.0, wait_for=('joint_states', 'gauge_state'), env=env)
+        counts, _ = _finish_publisher(pub)
+        _stop(rec, signal.SIGTERM)
     info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert len(info['relative_file_paths']) >= 3
     assert {t['topic_metadata']['name'] for t in info['topics_with_message_count']} == {
