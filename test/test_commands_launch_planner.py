@@ -152,8 +152,17 @@ def test_separate_planner_gets_the_composed_ros_args_and_stops_cleanly(ros_conte
         assert got['urdf_path'] == plan.node('planner').overrides['urdf_path'], got
         # ... and the composed gauge node's, read the same way in the same launch
         assert {k: got[k] for k in shared} == gauge, (got, gauge)
-        readers = probe.node.get_subscriptions_info_by_topic('/robot/joint_states')
-        assert ('planner', '/r1') in {(i.node_name, i.node_namespace) for i in readers}, readers
+        # the graph may list the planner's reader before its node's name is discovered
+        # (_NODE_NAME_UNKNOWN_, seen in a clean clone's run): wait for the name
+
+        def planner_reads():
+            readers = probe.node.get_subscriptions_info_by_topic('/robot/joint_states')
+            return ('planner', '/r1') in {(i.node_name, i.node_namespace) for i in readers}
+
+        assert probe.wait(planner_reads, timeout=20), [
+            (i.node_name, i.node_namespace)
+            for i in probe.node.get_subscriptions_info_by_topic('/robot/joint_states')
+        ]
     finally:
         probe.close()
         rc = proc.stop(signal.SIGTERM, timeout=40)
